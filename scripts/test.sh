@@ -1,0 +1,6 @@
+#!/usr/bin/env bash
+# Runs every test of the project. Tests are compiled with optimisation ([profile.test]), since
+# the hidden-effect tests run hundreds of closed loops.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo test --locked

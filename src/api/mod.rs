@@ -1,0 +1,1 @@
+//! HTTP: axum routes, wire types, errors and the OpenAPI document.

@@ -1,0 +1,1 @@
+//! Use cases, the job runner on a bounded blocking pool and the embedded SQLite store.

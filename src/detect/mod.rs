@@ -1,0 +1,2 @@
+//! Detection: which submodels of a model the closed-loop data contradict (partial correlation
+//! after Badwe et al. 2009, cross-correlation, limits, and better localisation).

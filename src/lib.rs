@@ -1,0 +1,43 @@
+//! # mpmscope
+//!
+//! mpmscope finds where the process model inside a model predictive controller (MPC) is wrong,
+//! names the cause, repairs the model and measures how much better the repaired model explains
+//! the plant.
+//!
+//! ## Architecture
+//!
+//! Data flows one way: `plant` and `signal` describe a process and its excitation, `mpc` and
+//! `sim` close the loop around it and produce a [`data::Dataset`] (or an operator uploads one);
+//! `ident` fits ARX/FIR models, `detect` locates mismatched submodels, `diagnose` names the
+//! cause, builds the extended model and measures the improvement. Every numerical stage is a
+//! pure function of its inputs and an explicit seed. `app` (use cases, jobs, store) and `api`
+//! (HTTP) sit on top; the numerical rooms never import them, nor axum, tokio or the store.
+//!
+//! ## Conventions
+//!
+//! - Submodel `Gij`: output `i` (row), input `j` (column), 1-based in names and on the wire,
+//!   0-based in code.
+//! - Signals are channels × samples ([`signal::Signals`]).
+//! - Delays are in the time unit of `ts` in continuous models and in samples after
+//!   discretisation.
+//!
+//! ## Glossary
+//!
+//! | here | operators say |
+//! |---|---|
+//! | `u` | MV, manipulated variable, input |
+//! | `y` | CV, controlled variable, output |
+//! | `r` | SP, setpoint |
+//! | `ym` | the controller model's prediction of `y` |
+//! | `e = y − ym` | model residual |
+
+pub mod api;
+pub mod app;
+pub mod data;
+pub mod detect;
+pub mod diagnose;
+pub mod ident;
+pub mod mpc;
+pub mod plant;
+pub mod signal;
+pub mod sim;

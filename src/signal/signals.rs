@@ -1,0 +1,89 @@
+//! `Signals`: the one orientation every room uses, channels × samples.
+
+use thiserror::Error;
+
+/// A bundle of equally long time series, one per channel (channels × samples).
+///
+/// Each channel is stored contiguously so that regressions and correlations can borrow a
+/// channel as a slice without copying.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Signals {
+    channels: Vec<Vec<f64>>,
+}
+
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum SignalsError {
+    #[error("channel {channel} has {found} samples, expected {expected} like channel 1")]
+    Ragged { channel: usize, expected: usize, found: usize },
+}
+
+impl Signals {
+    /// Builds from one `Vec` per channel; every channel must have the same length.
+    pub fn from_channels(channels: Vec<Vec<f64>>) -> Result<Self, SignalsError> {
+        if let Some(first) = channels.first() {
+            let expected = first.len();
+            if let Some((index, ch)) =
+                channels.iter().enumerate().find(|(_, ch)| ch.len() != expected)
+            {
+                return Err(SignalsError::Ragged { channel: index + 1, expected, found: ch.len() });
+            }
+        }
+        Ok(Self { channels })
+    }
+
+    /// `n_channels` channels of `n_samples` zeros.
+    pub fn zeros(n_channels: usize, n_samples: usize) -> Self {
+        Self { channels: vec![vec![0.0; n_samples]; n_channels] }
+    }
+
+    pub fn n_channels(&self) -> usize {
+        self.channels.len()
+    }
+
+    pub fn n_samples(&self) -> usize {
+        self.channels.first().map_or(0, Vec::len)
+    }
+
+    /// Channel `index` (0-based) as a slice.
+    pub fn channel(&self, index: usize) -> &[f64] {
+        &self.channels[index]
+    }
+
+    pub fn channel_mut(&mut self, index: usize) -> &mut [f64] {
+        &mut self.channels[index]
+    }
+
+    pub fn channels(&self) -> &[Vec<f64>] {
+        &self.channels
+    }
+
+    pub fn into_channels(self) -> Vec<Vec<f64>> {
+        self.channels
+    }
+
+    /// The value of every channel at sample `k`.
+    pub fn sample(&self, k: usize) -> Vec<f64> {
+        self.channels.iter().map(|ch| ch[k]).collect()
+    }
+
+    /// Samples `range` of every channel.
+    pub fn slice(&self, range: std::ops::Range<usize>) -> Self {
+        Self { channels: self.channels.iter().map(|ch| ch[range.clone()].to_vec()).collect() }
+    }
+
+    /// `self − other`, channel by channel; both must have the same shape.
+    pub fn minus(&self, other: &Signals) -> Signals {
+        assert_eq!(
+            (self.n_channels(), self.n_samples()),
+            (other.n_channels(), other.n_samples()),
+            "minus needs equal shapes (callers check shapes at construction)"
+        );
+        let channels = self
+            .channels
+            .iter()
+            .zip(&other.channels)
+            .map(|(a, b)| a.iter().zip(b).map(|(x, y)| x - y).collect())
+            .collect();
+        Signals { channels }
+    }
+}

@@ -1,0 +1,1 @@
+//! The closed loop: plant + controller model + mismatches + disturbances + seed -> Dataset.
