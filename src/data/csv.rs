@@ -1,0 +1,546 @@
+//! CSV in and out of a [`Dataset`].
+//!
+//! Reading resolves the header once into a plan (which column feeds which channel), then streams
+//! the rows through one reused [`csv::ByteRecord`], parsing each cell in place: no allocation per
+//! cell, so a million-row upload costs little more than the bytes it carries. Every failure names
+//! the line (1-based, as an editor shows it, the header being line 1) and the column.
+//!
+//! Writing emits `k,r1..,u1..,y1..,ym1..` with the shortest decimal form that reads back to the
+//! same `f64`, so CSV → [`Dataset`] → CSV → [`Dataset`] is lossless.
+
+use super::{Dataset, DatasetError};
+use crate::signal::Signals;
+use std::io::{self, Write};
+use thiserror::Error;
+
+/// Which header columns feed which channels when they are not named `r1.., u1.., y1.., ym1..`.
+///
+/// Columns the mapping does not mention are ignored, so an export with extra tags can be read
+/// as it is.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ColumnMapping {
+    /// Setpoint columns, one per output, in output order.
+    pub r: Vec<String>,
+    /// Manipulated-input columns in input order.
+    pub u: Vec<String>,
+    /// Measured-output columns in output order.
+    pub y: Vec<String>,
+    /// The controller model's predictions, one per output; empty when the file has none.
+    pub ym: Vec<String>,
+    /// The sample index or time column, if any.
+    pub time: Option<String>,
+}
+
+/// Bounds the reader enforces while it streams, so an oversized file fails early.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CsvLimits {
+    /// Fewest data rows accepted.
+    pub min_samples: usize,
+    /// Most data rows accepted.
+    pub max_samples: usize,
+    /// Most channels accepted in each of `r`, `u`, `y`.
+    pub max_channels: usize,
+}
+
+impl Default for CsvLimits {
+    /// Two samples are the least that make a time series; the upper bounds are the service's
+    /// defaults.
+    fn default() -> Self {
+        Self { min_samples: 2, max_samples: 1_000_000, max_channels: 32 }
+    }
+}
+
+/// The four channel groups of a dataset, named as in its CSV header.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ChannelKind {
+    R,
+    U,
+    Y,
+    Ym,
+}
+
+impl ChannelKind {
+    const ALL: [ChannelKind; 4] = [ChannelKind::R, ChannelKind::U, ChannelKind::Y, ChannelKind::Ym];
+
+    /// The column prefix and the mapping key.
+    pub fn prefix(self) -> &'static str {
+        match self {
+            ChannelKind::R => "r",
+            ChannelKind::U => "u",
+            ChannelKind::Y => "y",
+            ChannelKind::Ym => "ym",
+        }
+    }
+
+    fn describe(self) -> &'static str {
+        match self {
+            ChannelKind::R => "setpoint",
+            ChannelKind::U => "input",
+            ChannelKind::Y => "output",
+            ChannelKind::Ym => "model prediction",
+        }
+    }
+
+    fn index(self) -> usize {
+        self as usize
+    }
+}
+
+impl std::fmt::Display for ChannelKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.prefix())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum CsvError {
+    #[error("the CSV is empty: expected a header row naming the columns (k, r1.., u1.., y1.., ym1..)")]
+    Empty,
+    #[error(
+        "column {column:?} is not one of r1.., u1.., y1.., ym1.., k or t; give a column mapping to read other names"
+    )]
+    UnknownColumn { column: String },
+    #[error("column {column:?} appears more than once in the header")]
+    DuplicateColumn { column: String },
+    #[error("the mapping names column {column:?} for {kind}, but the header has no such column")]
+    MappedColumnMissing { kind: &'static str, column: String },
+    #[error("column {column} is missing: {kind} columns are numbered 1, 2, … without gaps")]
+    ChannelGap { kind: ChannelKind, column: String },
+    #[error("no {} columns: expected {kind}1, {kind}2, …", .kind.describe())]
+    NoChannels { kind: ChannelKind },
+    #[error("{kind} has {found} columns, expected {expected}: one per output y")]
+    ChannelCount { kind: ChannelKind, expected: usize, found: usize },
+    #[error("{kind} has {found} columns, the limit is {limit}")]
+    TooManyChannels { kind: ChannelKind, found: usize, limit: usize },
+    #[error("line {line} has {found} fields, expected {expected} like the header")]
+    Ragged { line: u64, expected: usize, found: usize },
+    #[error("line {line}, column {column}: {value:?} is not a number")]
+    NotNumeric { line: u64, column: String, value: String },
+    #[error("line {line}, column {column}: {value} is not a finite number")]
+    NotFinite { line: u64, column: String, value: String },
+    #[error("the CSV has {found} data rows, at least {min} are needed")]
+    TooFewRows { found: usize, min: usize },
+    #[error("the CSV has more than {limit} data rows")]
+    TooManyRows { limit: usize },
+    #[error("line {line}: {reason}")]
+    Malformed { line: u64, reason: String },
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+}
+
+impl CsvError {
+    /// The column (or the part of the request) at fault, for error bodies.
+    pub fn field(&self) -> String {
+        match self {
+            CsvError::UnknownColumn { column }
+            | CsvError::DuplicateColumn { column }
+            | CsvError::ChannelGap { column, .. }
+            | CsvError::NotNumeric { column, .. }
+            | CsvError::NotFinite { column, .. } => column.clone(),
+            CsvError::MappedColumnMissing { kind, .. } => format!("columns.{kind}"),
+            CsvError::NoChannels { kind }
+            | CsvError::ChannelCount { kind, .. }
+            | CsvError::TooManyChannels { kind, .. } => kind.prefix().to_string(),
+            CsvError::Dataset(e) => e.field().to_string(),
+            CsvError::Empty
+            | CsvError::Ragged { .. }
+            | CsvError::TooFewRows { .. }
+            | CsvError::TooManyRows { .. }
+            | CsvError::Malformed { .. } => "csv".to_string(),
+        }
+    }
+
+    /// The 1-based line of the file at fault, when there is one.
+    pub fn line(&self) -> Option<u64> {
+        match self {
+            CsvError::Ragged { line, .. }
+            | CsvError::NotNumeric { line, .. }
+            | CsvError::NotFinite { line, .. }
+            | CsvError::Malformed { line, .. } => Some(*line),
+            _ => None,
+        }
+    }
+}
+
+/// Where each header column goes: `targets[c]` is the destination of column `c`.
+struct Plan {
+    names: Vec<String>,
+    targets: Vec<Option<Target>>,
+    counts: [usize; 4],
+    has_time: bool,
+}
+
+#[derive(Clone, Copy)]
+enum Target {
+    Time,
+    Channel(ChannelKind, usize),
+}
+
+/// Reads a dataset from CSV bytes (UTF-8, comma-separated, header first; a BOM is skipped).
+pub fn read_csv(bytes: &[u8], mapping: Option<&ColumnMapping>, limits: &CsvLimits) -> Result<Dataset, CsvError> {
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(bytes);
+    let header = reader.byte_headers().map_err(|e| malformed(&e, 1))?.clone();
+    if header.is_empty() || (header.len() == 1 && header[0].is_empty()) {
+        return Err(CsvError::Empty);
+    }
+    let names = header
+        .iter()
+        .map(|cell| String::from_utf8(cell.to_vec()))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|_| CsvError::Malformed { line: 1, reason: "the header is not valid UTF-8".into() })?;
+    let plan = match mapping {
+        Some(mapping) => plan_from_mapping(names, mapping)?,
+        None => plan_from_names(names)?,
+    };
+    plan.check_counts(limits)?;
+
+    // A row of CSV is at least two bytes a column; this guess avoids regrowing every channel
+    // many times without over-reserving for short files.
+    let guess = (bytes.len() / (2 * plan.names.len()).max(1)).min(limits.max_samples);
+    let mut time = Vec::with_capacity(if plan.has_time { guess } else { 0 });
+    let mut channels: [Vec<Vec<f64>>; 4] = ChannelKind::ALL
+        .map(|kind| (0..plan.counts[kind.index()]).map(|_| Vec::with_capacity(guess)).collect());
+
+    let mut record = csv::ByteRecord::new();
+    let mut rows = 0usize;
+    loop {
+        match reader.read_byte_record(&mut record) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => return Err(malformed(&e, rows as u64 + 2)),
+        }
+        let line = record.position().map_or(rows as u64 + 2, csv::Position::line);
+        if record.len() != plan.names.len() {
+            // A lone empty field is a blank line the reader kept because of whitespace trimming.
+            if record.len() == 1 && record[0].is_empty() {
+                continue;
+            }
+            return Err(CsvError::Ragged { line, expected: plan.names.len(), found: record.len() });
+        }
+        if rows == limits.max_samples {
+            return Err(CsvError::TooManyRows { limit: limits.max_samples });
+        }
+        for (column, (cell, target)) in record.iter().zip(&plan.targets).enumerate() {
+            let Some(target) = target else { continue };
+            let value = parse_cell(cell, line, &plan.names[column])?;
+            match *target {
+                Target::Time => time.push(value),
+                Target::Channel(kind, channel) => channels[kind.index()][channel].push(value),
+            }
+        }
+        rows += 1;
+    }
+    if rows < limits.min_samples {
+        return Err(CsvError::TooFewRows { found: rows, min: limits.min_samples });
+    }
+    let [r, u, y, ym] = channels.map(signals);
+    let ym = (plan.counts[ChannelKind::Ym.index()] > 0).then_some(ym);
+    Ok(Dataset::new(plan.has_time.then_some(time), r, u, y, ym)?)
+}
+
+fn signals(channels: Vec<Vec<f64>>) -> Signals {
+    Signals::from_channels(channels).expect("every channel receives one value per accepted row")
+}
+
+fn parse_cell(cell: &[u8], line: u64, column: &str) -> Result<f64, CsvError> {
+    let not_numeric = || CsvError::NotNumeric {
+        line,
+        column: column.to_string(),
+        value: String::from_utf8_lossy(cell).into_owned(),
+    };
+    let text = std::str::from_utf8(cell).map_err(|_| not_numeric())?;
+    let value: f64 = text.parse().map_err(|_| not_numeric())?;
+    if value.is_finite() {
+        Ok(value)
+    } else {
+        Err(CsvError::NotFinite { line, column: column.to_string(), value: text.to_string() })
+    }
+}
+
+fn malformed(error: &csv::Error, fallback_line: u64) -> CsvError {
+    let line = error.position().map_or(fallback_line, csv::Position::line);
+    let reason = match error.kind() {
+        csv::ErrorKind::Utf8 { .. } => "the text is not valid UTF-8".to_string(),
+        csv::ErrorKind::Io(e) => e.to_string(),
+        _ => error.to_string(),
+    };
+    CsvError::Malformed { line, reason }
+}
+
+/// `r3` → (`R`, 3); `YM12` → (`Ym`, 12). Channel numbers start at 1.
+fn parse_channel_name(name: &str) -> Option<(ChannelKind, usize)> {
+    let lower = name.to_ascii_lowercase();
+    // `ym` before `y`, or `ym1` would read as `y` followed by garbage.
+    let (kind, digits) = [ChannelKind::Ym, ChannelKind::R, ChannelKind::U, ChannelKind::Y]
+        .into_iter()
+        .find_map(|kind| lower.strip_prefix(kind.prefix()).map(|rest| (kind, rest.to_string())))?;
+    if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) || digits.starts_with('0') {
+        return None;
+    }
+    digits.parse().ok().map(|number| (kind, number))
+}
+
+fn plan_from_names(names: Vec<String>) -> Result<Plan, CsvError> {
+    let mut targets = Vec::with_capacity(names.len());
+    let mut numbers: [Vec<(usize, usize)>; 4] = Default::default();
+    let mut has_time = false;
+    for (column, name) in names.iter().enumerate() {
+        let target = if name.eq_ignore_ascii_case("k") || name.eq_ignore_ascii_case("t") {
+            if has_time {
+                return Err(CsvError::DuplicateColumn { column: name.clone() });
+            }
+            has_time = true;
+            Target::Time
+        } else {
+            let (kind, number) =
+                parse_channel_name(name).ok_or_else(|| CsvError::UnknownColumn { column: name.clone() })?;
+            let seen = &mut numbers[kind.index()];
+            if seen.iter().any(|&(n, _)| n == number) {
+                return Err(CsvError::DuplicateColumn { column: name.clone() });
+            }
+            seen.push((number, column));
+            // Resolved to the channel index once every number is known.
+            Target::Channel(kind, number)
+        };
+        targets.push(Some(target));
+    }
+    let mut counts = [0; 4];
+    for kind in ChannelKind::ALL {
+        let seen = &numbers[kind.index()];
+        if let Some(missing) = (1..=seen.len()).find(|n| !seen.iter().any(|&(m, _)| m == *n)) {
+            return Err(CsvError::ChannelGap { kind, column: format!("{kind}{missing}") });
+        }
+        counts[kind.index()] = seen.len();
+    }
+    for target in targets.iter_mut().flatten() {
+        if let Target::Channel(_, number) = target {
+            *number -= 1;
+        }
+    }
+    Ok(Plan { names, targets, counts, has_time })
+}
+
+fn plan_from_mapping(names: Vec<String>, mapping: &ColumnMapping) -> Result<Plan, CsvError> {
+    let mut targets: Vec<Option<Target>> = vec![None; names.len()];
+    let mut assign = |kind: &'static str, column: &str, target: Target| -> Result<(), CsvError> {
+        let index = names
+            .iter()
+            .position(|name| name == column.trim())
+            .ok_or_else(|| CsvError::MappedColumnMissing { kind, column: column.to_string() })?;
+        if names.iter().filter(|name| *name == column.trim()).count() > 1 || targets[index].is_some() {
+            return Err(CsvError::DuplicateColumn { column: column.to_string() });
+        }
+        targets[index] = Some(target);
+        Ok(())
+    };
+    let groups = [
+        (ChannelKind::R, &mapping.r),
+        (ChannelKind::U, &mapping.u),
+        (ChannelKind::Y, &mapping.y),
+        (ChannelKind::Ym, &mapping.ym),
+    ];
+    let mut counts = [0; 4];
+    for (kind, columns) in groups {
+        for (channel, column) in columns.iter().enumerate() {
+            assign(kind.prefix(), column, Target::Channel(kind, channel))?;
+        }
+        counts[kind.index()] = columns.len();
+    }
+    if let Some(column) = &mapping.time {
+        assign("time", column, Target::Time)?;
+    }
+    Ok(Plan { names, targets, counts, has_time: mapping.time.is_some() })
+}
+
+impl Plan {
+    fn check_counts(&self, limits: &CsvLimits) -> Result<(), CsvError> {
+        let count = |kind: ChannelKind| self.counts[kind.index()];
+        for kind in [ChannelKind::Y, ChannelKind::U, ChannelKind::R] {
+            if count(kind) == 0 {
+                return Err(CsvError::NoChannels { kind });
+            }
+            if count(kind) > limits.max_channels {
+                return Err(CsvError::TooManyChannels { kind, found: count(kind), limit: limits.max_channels });
+            }
+        }
+        let outputs = count(ChannelKind::Y);
+        for kind in [ChannelKind::R, ChannelKind::Ym] {
+            let found = count(kind);
+            if found != outputs && !(kind == ChannelKind::Ym && found == 0) {
+                return Err(CsvError::ChannelCount { kind, expected: outputs, found });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Writes `k,r1..,u1..,y1..,ym1..` (the `ym` columns only when the dataset has them).
+pub fn write_csv<W: Write>(dataset: &Dataset, out: W) -> io::Result<()> {
+    let mut out = io::BufWriter::with_capacity(1 << 16, out);
+    let groups: Vec<(ChannelKind, &Signals)> = [
+        (ChannelKind::R, Some(&dataset.r)),
+        (ChannelKind::U, Some(&dataset.u)),
+        (ChannelKind::Y, Some(&dataset.y)),
+        (ChannelKind::Ym, dataset.ym.as_ref()),
+    ]
+    .into_iter()
+    .filter_map(|(kind, signals)| signals.map(|s| (kind, s)))
+    .collect();
+    out.write_all(b"k")?;
+    for (kind, signals) in &groups {
+        for channel in 1..=signals.n_channels() {
+            write!(out, ",{kind}{channel}")?;
+        }
+    }
+    out.write_all(b"\n")?;
+    let mut buffer = ryu::Buffer::new();
+    for k in 0..dataset.n_samples() {
+        write_number(&mut out, &mut buffer, dataset.time[k])?;
+        for (_, signals) in &groups {
+            for channel in signals.channels() {
+                out.write_all(b",")?;
+                write_number(&mut out, &mut buffer, channel[k])?;
+            }
+        }
+        out.write_all(b"\n")?;
+    }
+    out.flush()
+}
+
+/// The dataset as CSV text.
+pub fn to_csv_string(dataset: &Dataset) -> String {
+    let mut bytes = Vec::with_capacity(dataset.n_samples() * 16 * (1 + 3 * dataset.n_outputs() + dataset.n_inputs()));
+    write_csv(dataset, &mut bytes).expect("writing to a Vec cannot fail");
+    String::from_utf8(bytes).expect("the writer emits ASCII only")
+}
+
+/// Whole numbers as integers (`3`, not `3.0`), everything else in ryu's shortest round-trip
+/// form; `-0` keeps its sign so that the round trip is exact.
+fn write_number<W: Write>(out: &mut W, buffer: &mut ryu::Buffer, value: f64) -> io::Result<()> {
+    // Below 2^53 every whole f64 is an exact i64 and prints back to itself.
+    if value.fract() == 0.0 && value.abs() < 9.007_199_254_740_992e15 && !(value == 0.0 && value.is_sign_negative()) {
+        write!(out, "{}", value as i64)
+    } else {
+        out.write_all(buffer.format(value).as_bytes())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn read(text: &str) -> Result<Dataset, CsvError> {
+        read_csv(text.as_bytes(), None, &CsvLimits::default())
+    }
+
+    #[test]
+    fn reads_the_standard_columns_in_any_order_and_case() {
+        let data = read("K,y1,U1,r1,ym1\n0,1.5,2,3,1.25\n1,1.75,2.5,3,1.5\n").unwrap();
+        assert_eq!(data.time, vec![0.0, 1.0]);
+        assert_eq!(data.y.channel(0), &[1.5, 1.75]);
+        assert_eq!(data.u.channel(0), &[2.0, 2.5]);
+        assert_eq!(data.r.channel(0), &[3.0, 3.0]);
+        assert_eq!(data.ym.as_ref().unwrap().channel(0), &[1.25, 1.5]);
+    }
+
+    #[test]
+    fn numbering_decides_the_channel_not_the_column_order() {
+        let data = read("y2,y1,u1,r2,r1\n2,1,0,20,10\n2,1,0,20,10\n").unwrap();
+        assert_eq!(data.y.channel(0), &[1.0, 1.0]);
+        assert_eq!(data.y.channel(1), &[2.0, 2.0]);
+        assert_eq!(data.r.channel(1), &[20.0, 20.0]);
+        assert_eq!(data.time, vec![0.0, 1.0], "without k or t the time is the sample index");
+        assert!(data.ym.is_none());
+    }
+
+    #[test]
+    fn errors_name_the_line_and_column_at_fault() {
+        let cases: &[(&str, &str, &str)] = &[
+            ("r1,u1,y1\n1,2,3\n1,x,3\n", "u1", "line 3"),
+            ("r1,u1,y1\n1,2,3\n1,2,NaN\n", "y1", "line 3"),
+            ("r1,u1,y1\n1,2,3\n1,2,inf\n", "y1", "line 3"),
+            ("r1,u1,y1\n1,2,3\n1,2\n", "csv", "line 3 has 2 fields"),
+            ("r1,u1,y1\n1,2,3\n1,,3\n", "u1", "line 3"),
+            ("r1,u1,y2\n1,2,3\n", "y1", "y1 is missing"),
+            ("r1,u1,foo\n1,2,3\n", "foo", "\"foo\""),
+            ("r1,u1,y1,y1\n1,2,3,4\n", "y1", "more than once"),
+            ("r1,r2,u1,y1\n1,1,2,3\n", "r", "expected 1"),
+            ("r1,r2,u1,y1,y2,ym1\n1,1,2,3,4,5\n", "ym", "expected 2"),
+            ("r1,u1\n1,2\n", "y", "no output columns"),
+            ("r1,y1\n1,2\n", "u", "no input columns"),
+            ("k,t,r1,u1,y1\n0,0,1,2,3\n", "t", "more than once"),
+            ("r1,u1,y1\n1,2,3\n", "csv", "at least 2"),
+            ("", "csv", "empty"),
+        ];
+        for (text, field, message) in cases {
+            let err = read(text).unwrap_err();
+            assert_eq!(err.field(), *field, "{text:?}: {err}");
+            assert!(err.to_string().contains(message), "{text:?}: {err}");
+        }
+    }
+
+    #[test]
+    fn limits_stop_oversized_files() {
+        let limits = CsvLimits { min_samples: 1, max_samples: 2, max_channels: 1 };
+        let rows = read_csv(b"r1,u1,y1\n1,2,3\n1,2,3\n1,2,3\n", None, &limits).unwrap_err();
+        assert_eq!(rows, CsvError::TooManyRows { limit: 2 });
+        let channels = read_csv(b"r1,r2,u1,y1,y2\n1,1,2,3,3\n", None, &limits).unwrap_err();
+        assert!(matches!(channels, CsvError::TooManyChannels { found: 2, limit: 1, .. }));
+    }
+
+    #[test]
+    fn a_mapping_reads_other_names_and_ignores_unmapped_columns() {
+        let mapping = ColumnMapping {
+            r: vec!["SP1".into()],
+            u: vec!["MV1".into(), "MV2".into()],
+            y: vec!["PV1".into()],
+            ym: vec![],
+            time: Some("minute".into()),
+        };
+        let text = "minute,tag,PV1,MV2,MV1,SP1\n10,a,1,2,3,4\n11,b,5,6,7,8\n";
+        let data = read_csv(text.as_bytes(), Some(&mapping), &CsvLimits::default()).unwrap();
+        assert_eq!(data.time, vec![10.0, 11.0]);
+        assert_eq!(data.u.channel(0), &[3.0, 7.0]);
+        assert_eq!(data.u.channel(1), &[2.0, 6.0]);
+        let missing = ColumnMapping { y: vec!["PV9".into()], ..mapping };
+        let err = read_csv(text.as_bytes(), Some(&missing), &CsvLimits::default()).unwrap_err();
+        assert_eq!(err.field(), "columns.y");
+    }
+
+    #[test]
+    fn writing_then_reading_is_lossless() {
+        let awkward = [0.1, -0.0, 1e-300, 123456789.123456789, -2.5e17, f64::MIN_POSITIVE, 3.0];
+        let n = awkward.len();
+        let y = Signals::from_channels(vec![awkward.to_vec(), awkward.iter().rev().copied().collect()]).unwrap();
+        let data = Dataset::new(
+            Some((0..n).map(|k| k as f64 * 0.5).collect()),
+            Signals::zeros(2, n),
+            Signals::from_channels(vec![awkward.iter().map(|v| v * 7.0).collect()]).unwrap(),
+            y.clone(),
+            Some(y),
+        )
+        .unwrap();
+        let text = to_csv_string(&data);
+        assert!(text.starts_with("k,r1,r2,u1,y1,y2,ym1,ym2\n"), "{text}");
+        let back = read(&text).unwrap();
+        for (a, b) in back.y.channel(0).iter().zip(data.y.channel(0)) {
+            assert_eq!(a.to_bits(), b.to_bits());
+        }
+        assert_eq!(back, data);
+        assert_eq!(to_csv_string(&back), text);
+    }
+
+    #[test]
+    fn the_reference_fixture_reads_and_survives_a_round_trip() {
+        let text = include_str!("../../tests/fixtures/baseline_no_mismatch.csv");
+        let data = read(text).unwrap();
+        assert_eq!((data.n_samples(), data.n_inputs(), data.n_outputs()), (2000, 2, 2));
+        assert!(data.ym.is_some());
+        assert_eq!(read(&to_csv_string(&data)).unwrap(), data);
+    }
+}
