@@ -2,11 +2,13 @@
 //! zero), exact zero-order-hold discretisation, discrete MIMO simulation, step responses and
 //! presets.
 
+mod discrete_model;
 mod discrete_tf;
 mod model;
 mod state_space;
 mod zoh;
 
+pub use discrete_model::DiscreteModel;
 pub use discrete_tf::{DiscreteTf, discretise};
 pub use model::{Fopdt, PlantError, Rational, Submodel, SubmodelField, TfMatrix};
 pub use state_space::StateSpace;
