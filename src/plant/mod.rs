@@ -5,10 +5,12 @@
 mod discrete_model;
 mod discrete_tf;
 mod model;
+mod perturbation;
 mod state_space;
 mod zoh;
 
 pub use discrete_model::DiscreteModel;
 pub use discrete_tf::{DiscreteTf, discretise};
 pub use model::{Fopdt, PlantError, Rational, Submodel, SubmodelField, TfMatrix};
+pub use perturbation::Perturbation;
 pub use state_space::StateSpace;

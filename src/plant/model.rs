@@ -85,6 +85,9 @@ pub enum PlantError {
     Rational { at: SubmodelField, reason: String },
     #[error("{field} has {found} names, expected {expected}")]
     Names { field: &'static str, expected: usize, found: usize },
+    /// A mismatch that cannot be applied; `field` is its wire name (`gain`, `tau`, `delay`).
+    #[error("mismatch {field} {requirement}, got {value}")]
+    Perturbation { field: &'static str, value: f64, requirement: &'static str },
 }
 
 impl PlantError {
@@ -96,7 +99,7 @@ impl PlantError {
             PlantError::NotFinite { at, .. } | PlantError::Negative { at, .. } | PlantError::Rational { at, .. } => {
                 format!("submodels[{}][{}].{}", at.output - 1, at.input - 1, at.field)
             }
-            PlantError::Names { field, .. } => (*field).into(),
+            PlantError::Names { field, .. } | PlantError::Perturbation { field, .. } => (*field).into(),
         }
     }
 }
