@@ -6,6 +6,7 @@ mod discrete_model;
 mod discrete_tf;
 mod model;
 mod perturbation;
+pub mod presets;
 mod state_space;
 mod zoh;
 
@@ -13,4 +14,5 @@ pub use discrete_model::DiscreteModel;
 pub use discrete_tf::{DiscreteTf, discretise};
 pub use model::{Fopdt, PlantError, Rational, Submodel, SubmodelField, TfMatrix};
 pub use perturbation::Perturbation;
+pub use presets::{PRESET_NAMES, ogunnaike_ray, preset, wood_berry, wood_berry_feed};
 pub use state_space::StateSpace;

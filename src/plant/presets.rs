@@ -1,0 +1,109 @@
+//! Plants from the literature, in deviation variables, time in minutes, sampled every minute.
+
+use super::model::{Submodel, TfMatrix};
+
+/// Names accepted by [`preset`].
+pub const PRESET_NAMES: &[&str] = &["wood-berry", "ogunnaike-ray"];
+
+/// The preset called `name` (one of [`PRESET_NAMES`]), `None` for any other name.
+pub fn preset(name: &str) -> Option<TfMatrix> {
+    match name {
+        "wood-berry" => Some(wood_berry()),
+        "ogunnaike-ray" => Some(ogunnaike_ray()),
+        _ => None,
+    }
+}
+
+/// Wood & Berry (1973), methanol–water column: inputs reflux `R` and steam `S` (lb/min),
+/// outputs top and bottom compositions `XD`, `XB` (wt %). The classic G21 dead time, 7 min.
+pub fn wood_berry() -> TfMatrix {
+    let g = Submodel::fopdt;
+    build(
+        vec![vec![g(12.8, 16.7, 1.0), g(-18.9, 21.0, 3.0)], vec![g(6.6, 10.9, 7.0), g(-19.4, 14.4, 3.0)]],
+        &["R", "S"],
+        &["XD", "XB"],
+    )
+}
+
+/// The Wood-Berry feed-flow disturbance `F` (lb/min) on `XD` and `XB`, as a 2×1 matrix.
+pub fn wood_berry_feed() -> TfMatrix {
+    build(vec![vec![Submodel::fopdt(3.8, 14.9, 8.1)], vec![Submodel::fopdt(4.9, 13.2, 3.4)]], &["F"], &["XD", "XB"])
+}
+
+/// Ogunnaike, Lemaire, Morari & Ray (1983), "Advanced multivariable control of a pilot-plant
+/// distillation column", AIChE J. 29(4) 632–640: ethanol–water column, minutes. Inputs reflux
+/// flow `R`, side-stream draw `S`, reboiler steam pressure `P`; outputs overhead ethanol mole
+/// fraction `XD`, side-stream ethanol mole fraction `XS`, tray-19 temperature `T19` (°C).
+/// The dead times (2.6, 3.5, 1.2, 6.5, 9.2, 9.4 min) are not whole samples at `ts = 1`.
+pub fn ogunnaike_ray() -> TfMatrix {
+    let g = Submodel::fopdt;
+    // 0.87(11.61s + 1)e^-s / ((3.89s + 1)(18.8s + 1)), expanded.
+    let g33 = Submodel::Rational(super::model::Rational {
+        num: vec![0.87 * 11.61, 0.87],
+        den: vec![3.89 * 18.8, 3.89 + 18.8, 1.0],
+        delay: 1.0,
+    });
+    build(
+        vec![
+            vec![g(0.66, 6.7, 2.6), g(-0.61, 8.64, 3.5), g(-0.0049, 9.06, 1.0)],
+            vec![g(1.11, 3.25, 6.5), g(-2.36, 5.0, 3.0), g(-0.01, 7.09, 1.2)],
+            vec![g(-34.68, 8.15, 9.2), g(46.2, 10.9, 9.4), g33],
+        ],
+        &["R", "S", "P"],
+        &["XD", "XS", "T19"],
+    )
+}
+
+fn build(submodels: Vec<Vec<Submodel>>, inputs: &[&str], outputs: &[&str]) -> TfMatrix {
+    let names = |list: &[&str]| list.iter().map(|s| (*s).to_string()).collect();
+    TfMatrix::new(1.0, submodels, names(inputs), names(outputs))
+        .expect("preset constants are finite, stable and consistently shaped (checked by the preset tests)")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_listed_preset_exists_and_others_do_not() {
+        for name in PRESET_NAMES {
+            let model = preset(name).expect("listed presets exist");
+            assert_eq!(model.ts(), 1.0);
+        }
+        assert!(preset("wood_berry").is_none());
+    }
+
+    #[test]
+    fn wood_berry_has_the_design_gains_delays_and_names() {
+        let model = wood_berry();
+        assert_eq!(model.inputs(), ["R", "S"]);
+        assert_eq!(model.outputs(), ["XD", "XB"]);
+        let gains: Vec<Vec<f64>> =
+            model.submodels().iter().map(|row| row.iter().map(Submodel::steady_state_gain).collect()).collect();
+        assert_eq!(gains, vec![vec![12.8, -18.9], vec![6.6, -19.4]]);
+        assert_eq!(model.submodel(1, 0).delay(), 7.0);
+    }
+
+    #[test]
+    fn wood_berry_realisation_is_small() {
+        // Shift registers 7 (R: delays 1 and 7) + 3 (S: delays 3 and 3), one lag state each.
+        assert_eq!(wood_berry().discretise().state_space().n_states(), 14);
+    }
+
+    #[test]
+    fn feed_disturbance_is_a_two_by_one_channel() {
+        let feed = wood_berry_feed();
+        assert_eq!((feed.n_outputs(), feed.n_inputs()), (2, 1));
+        assert_eq!(feed.submodel(0, 0), &Submodel::fopdt(3.8, 14.9, 8.1));
+        assert_eq!(feed.submodel(1, 0), &Submodel::fopdt(4.9, 13.2, 3.4));
+    }
+
+    #[test]
+    fn ogunnaike_ray_g33_has_the_published_steady_state_gain_and_delay() {
+        let model = ogunnaike_ray();
+        assert_eq!((model.n_outputs(), model.n_inputs()), (3, 3));
+        assert!((model.submodel(2, 2).steady_state_gain() - 0.87).abs() < 1e-15);
+        assert_eq!(model.submodel(2, 1).delay(), 9.4);
+        assert!((model.discretise().dc_gain()[2][0] + 34.68).abs() < 1e-10);
+    }
+}
