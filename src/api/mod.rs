@@ -1,1 +1,3 @@
 //! HTTP: axum routes, wire types, errors and the OpenAPI document.
+
+pub mod wire;
