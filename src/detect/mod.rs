@@ -1,2 +1,6 @@
 //! Detection: which submodels of a model the closed-loop data contradict (partial correlation
 //! after Badwe et al. 2009, cross-correlation, limits, and better localisation).
+
+mod reidentify;
+
+pub use reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
