@@ -1,0 +1,674 @@
+//! The receding-horizon controller in the IMC/DMC arrangement of the paper's Fig. 1.
+//!
+//! The controller model runs in parallel with the plant (the caller keeps its state); the
+//! residual `e(k) = y(k) − ym(k)` is the estimate of an output disturbance and is held constant
+//! over the prediction horizon. Everything a step needs is built once in
+//! [`MpcController::new`]: the prediction matrices, the unconstrained gain over the whole
+//! control horizon, the matrix that maps the step's data straight to the unconstrained moves and
+//! predicted outputs (one mat-vec), and the Clarabel QP with its fixed matrices. A step applies
+//! the unconstrained first move when the whole unconstrained plan satisfies every bound over the
+//! horizon, and only otherwise solves the QP.
+
+use super::prediction::PredictionMatrices;
+use super::qp::{FallbackReason, Qp, StackedLimit};
+use super::settings::{Bounds, MpcError, MpcSettings};
+use crate::plant::StateSpace;
+use nalgebra::{DMatrix, DVector};
+
+/// How a step's move was obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SolveStatus {
+    /// The unconstrained optimum satisfied every bound over the horizon.
+    Unconstrained,
+    /// The constrained QP was solved.
+    Constrained,
+    /// The QP failed; the unconstrained move clipped to the hard bounds was applied.
+    Fallback(FallbackReason),
+}
+
+/// The input to apply now and how it was found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MpcMove {
+    /// `u(k)`.
+    pub u: Vec<f64>,
+    /// `Δu(k) = u(k) − u(k−1)`.
+    pub du: Vec<f64>,
+    pub status: SolveStatus,
+}
+
+pub struct MpcController {
+    settings: MpcSettings,
+    n_states: usize,
+    n_inputs: usize,
+    n_outputs: usize,
+    prediction: PredictionMatrices,
+    /// Maps `z = [x; u(k−1); e; r]` to the unconstrained moves over the control horizon.
+    gain: DMatrix<f64>,
+    /// The moves, then each bounded predicted output and input of the unconstrained plan, as
+    /// functions of `z`: one mat-vec per step tells whether the plan is feasible.
+    plan: DMatrix<f64>,
+    plan_bounds: Vec<Bounds>,
+    z: DVector<f64>,
+    w: DVector<f64>,
+    qp: Qp,
+}
+
+impl std::fmt::Debug for MpcController {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MpcController")
+            .field("n_states", &self.n_states)
+            .field("n_inputs", &self.n_inputs)
+            .field("n_outputs", &self.n_outputs)
+            .field("settings", &self.settings)
+            .finish_non_exhaustive()
+    }
+}
+
+impl MpcController {
+    /// Checks the model and the settings against each other, then builds everything a step needs.
+    pub fn new(model: &StateSpace, settings: MpcSettings) -> Result<Self, MpcError> {
+        let (n, m, p) = check_model(model)?;
+        settings.validate_for(m, p)?;
+        let (hp, hc) = (settings.prediction_horizon, settings.control_horizon);
+        let pm = PredictionMatrices::new(model, hp, hc);
+        let nz = n + m + 2 * p;
+
+        let qy: Vec<f64> = (0..hp * p)
+            .map(|r| settings.output_weights[r % p].powi(2))
+            .collect();
+        let qu: Vec<f64> = (0..hp * m)
+            .map(|r| settings.input_weights[r % m].powi(2))
+            .collect();
+        let rdu: Vec<f64> = (0..hc * m)
+            .map(|r| settings.input_rate_weights[r % m].powi(2))
+            .collect();
+        // u(k+i) = u(k−1) + Σ_{l ≤ min(i, hc−1)} Δu(k+l): T sums the moves, L repeats u(k−1).
+        let t = DMatrix::from_fn(hp * m, hc * m, |row, col| {
+            let (i, l) = (row / m, col / m);
+            if row % m == col % m && l <= i.min(hc - 1) {
+                1.0
+            } else {
+                0.0
+            }
+        });
+        let repeat_u =
+            DMatrix::from_fn(hp * m, m, |row, col| if row % m == col { 1.0 } else { 0.0 });
+        let repeat_y =
+            DMatrix::from_fn(hp * p, p, |row, col| if row % p == col { 1.0 } else { 0.0 });
+
+        let theta_t_qy = scale_columns(pm.theta.transpose(), &qy);
+        let t_t_qu = scale_columns(t.transpose(), &qu);
+        let mut hessian = &theta_t_qy * &pm.theta + &t_t_qu * &t;
+        for (i, w) in rdu.iter().enumerate() {
+            hessian[(i, i)] += w;
+        }
+        // Symmetrise away rounding so the upper triangle handed to the QP is the true Hessian.
+        let hessian = (&hessian + hessian.transpose()) * 0.5;
+
+        // f = F z, split by the blocks of z.
+        let theta_t_qy_e = &theta_t_qy * &repeat_y;
+        let f_of_z = hstack(&[
+            &theta_t_qy * &pm.psi,
+            &theta_t_qy * &pm.gamma + &t_t_qu * &repeat_u,
+            theta_t_qy_e.clone(),
+            -theta_t_qy_e,
+        ]);
+        let cholesky = hessian
+            .clone()
+            .cholesky()
+            .ok_or(MpcError::SingularHessian)?;
+        let gain = -cholesky.solve(&f_of_z);
+
+        // Y_free = M0 z with M0 = [Ψ Γ E 0]; the unconstrained plan predicts M0 z + Θ K z.
+        let free_outputs = hstack(&[
+            pm.psi.clone(),
+            pm.gamma.clone(),
+            repeat_y.clone(),
+            DMatrix::zeros(hp * p, p),
+        ]);
+        let planned_outputs = &free_outputs + &pm.theta * &gain;
+        let t_c = t.rows(0, hc * m).into_owned();
+        let held_inputs = hstack(&[
+            DMatrix::zeros(hc * m, n),
+            repeat_u.rows(0, hc * m).into_owned(),
+            DMatrix::zeros(hc * m, 2 * p),
+        ]);
+        let planned_inputs = &held_inputs + &t_c * &gain;
+
+        let rate_bounds: Vec<Bounds> = (0..hc * m)
+            .map(|r| settings.input_rate_bounds[r % m])
+            .collect();
+        let output_bounds: Vec<Bounds> =
+            (0..hp * p).map(|r| settings.output_bounds[r % p]).collect();
+        let input_bounds: Option<Vec<Bounds>> = settings
+            .input_bounds
+            .as_ref()
+            .map(|b| (0..hc * m).map(|r| b[r % m]).collect());
+
+        let bounded = |b: &Bounds| b.lo.is_finite() || b.hi.is_finite();
+        let mut plan_rows: Vec<(&DMatrix<f64>, usize)> = (0..hc * m).map(|r| (&gain, r)).collect();
+        let mut plan_bounds = rate_bounds.clone();
+        for (r, b) in output_bounds.iter().enumerate().filter(|(_, b)| bounded(b)) {
+            plan_rows.push((&planned_outputs, r));
+            plan_bounds.push(*b);
+        }
+        if let Some(bounds) = &input_bounds {
+            for (r, b) in bounds.iter().enumerate().filter(|(_, b)| bounded(b)) {
+                plan_rows.push((&planned_inputs, r));
+                plan_bounds.push(*b);
+            }
+        }
+        let plan = DMatrix::from_fn(plan_rows.len(), nz, |i, j| {
+            let (source, row) = plan_rows[i];
+            source[(row, j)]
+        });
+
+        // One slack per output with a finite bound, shared by every sample of the horizon.
+        let mut slack_of_output = vec![None; p];
+        let mut n_slacks = 0;
+        for (i, b) in settings.output_bounds.iter().enumerate() {
+            if bounded(b) {
+                slack_of_output[i] = Some(n_slacks);
+                n_slacks += 1;
+            }
+        }
+        let slack_rows: Vec<Option<usize>> = (0..hp * p).map(|r| slack_of_output[r % p]).collect();
+        let identity = DMatrix::identity(hc * m, hc * m);
+        let no_offset = DMatrix::zeros(hc * m, nz);
+        let mut limits = vec![StackedLimit {
+            of_moves: &identity,
+            of_z: &no_offset,
+            bounds: &rate_bounds,
+            slack: None,
+        }];
+        if let Some(bounds) = &input_bounds {
+            limits.push(StackedLimit {
+                of_moves: &t_c,
+                of_z: &held_inputs,
+                bounds,
+                slack: None,
+            });
+        }
+        limits.push(StackedLimit {
+            of_moves: &pm.theta,
+            of_z: &free_outputs,
+            bounds: &output_bounds,
+            slack: Some(&slack_rows),
+        });
+        let qp = Qp::new(&hessian, f_of_z, n_slacks, settings.slack_weight, &limits)
+            .map_err(MpcError::SolverSetup)?;
+
+        Ok(Self {
+            n_states: n,
+            n_inputs: m,
+            n_outputs: p,
+            prediction: pm,
+            w: DVector::zeros(plan.nrows()),
+            z: DVector::zeros(nz),
+            gain,
+            plan,
+            plan_bounds,
+            qp,
+            settings,
+        })
+    }
+
+    pub fn settings(&self) -> &MpcSettings {
+        &self.settings
+    }
+    pub fn n_states(&self) -> usize {
+        self.n_states
+    }
+    pub fn n_inputs(&self) -> usize {
+        self.n_inputs
+    }
+    pub fn n_outputs(&self) -> usize {
+        self.n_outputs
+    }
+    pub fn prediction(&self) -> &PredictionMatrices {
+        &self.prediction
+    }
+
+    /// `(Hc·m) × (n + m + 2p)`: the unconstrained moves over the control horizon are
+    /// `gain · [x; u(k−1); e; r]`; its first `m` rows are the applied feedback gain.
+    pub fn unconstrained_gain(&self) -> &DMatrix<f64> {
+        &self.gain
+    }
+
+    /// The move at sample `k` from the controller model's state `x(k)`, the input `u(k−1)`
+    /// applied at the previous sample, the residual `e(k) = y(k) − ym(k)` and the setpoint `r(k)`.
+    pub fn step(
+        &mut self,
+        model_state: &DVector<f64>,
+        u_prev: &[f64],
+        residual: &[f64],
+        setpoint: &[f64],
+    ) -> Result<MpcMove, MpcError> {
+        let (n, m, p) = (self.n_states, self.n_inputs, self.n_outputs);
+        let args: [(&'static str, &[f64], usize); 4] = [
+            ("model_state", model_state.as_slice(), n),
+            ("u_prev", u_prev, m),
+            ("residual", residual, p),
+            ("setpoint", setpoint, p),
+        ];
+        let mut offset = 0;
+        for (field, values, expected) in args {
+            if values.len() != expected {
+                return Err(MpcError::StepArgument {
+                    field,
+                    expected,
+                    found: values.len(),
+                });
+            }
+            if let Some(index) = values.iter().position(|v| !v.is_finite()) {
+                return Err(MpcError::StepNotFinite {
+                    field,
+                    index: index + 1,
+                    value: values[index],
+                });
+            }
+            self.z.rows_mut(offset, expected).copy_from_slice(values);
+            offset += expected;
+        }
+
+        self.w.gemv(1.0, &self.plan, &self.z, 0.0);
+        let feasible = self
+            .w
+            .iter()
+            .zip(&self.plan_bounds)
+            .all(|(v, b)| b.contains(*v));
+        let (du, status) = if feasible {
+            (self.w.as_slice()[..m].to_vec(), SolveStatus::Unconstrained)
+        } else {
+            match self.qp.solve(&self.z) {
+                Ok(moves) => (moves[..m].to_vec(), SolveStatus::Constrained),
+                Err(reason) => (
+                    self.w.as_slice()[..m].to_vec(),
+                    SolveStatus::Fallback(reason),
+                ),
+            }
+        };
+        Ok(if status == SolveStatus::Unconstrained {
+            let u = u_prev.iter().zip(&du).map(|(a, b)| a + b).collect();
+            MpcMove { u, du, status }
+        } else {
+            self.within_hard_bounds(du, u_prev, status)
+        })
+    }
+
+    /// Clips a move to the hard bounds: the interior-point solution may overshoot them by its
+    /// tolerance, and a fallback move was never checked. Input bounds win over rate bounds when
+    /// `u(k−1)` lies outside them.
+    fn within_hard_bounds(&self, du: Vec<f64>, u_prev: &[f64], status: SolveStatus) -> MpcMove {
+        let mut du: Vec<f64> = du
+            .iter()
+            .zip(&self.settings.input_rate_bounds)
+            .map(|(d, b)| b.clamp(*d))
+            .collect();
+        let mut u: Vec<f64> = u_prev.iter().zip(&du).map(|(a, b)| a + b).collect();
+        if let Some(bounds) = &self.settings.input_bounds {
+            for ((value, step), (b, before)) in u
+                .iter_mut()
+                .zip(du.iter_mut())
+                .zip(bounds.iter().zip(u_prev))
+            {
+                if !b.contains(*value) {
+                    *value = b.clamp(*value);
+                    *step = *value - before;
+                }
+            }
+        }
+        MpcMove { u, du, status }
+    }
+}
+
+fn check_model(model: &StateSpace) -> Result<(usize, usize, usize), MpcError> {
+    let (n, m, p) = (model.a.nrows(), model.b.ncols(), model.c.nrows());
+    let shapes: [(&'static str, &DMatrix<f64>, usize, usize); 4] = [
+        ("a", &model.a, n, n),
+        ("b", &model.b, n, m),
+        ("c", &model.c, p, n),
+        ("d", &model.d, p, m),
+    ];
+    for (field, matrix, rows, cols) in shapes {
+        if matrix.shape() != (rows, cols) {
+            return Err(MpcError::ModelShape {
+                field,
+                expected_rows: rows,
+                expected_cols: cols,
+                found_rows: matrix.nrows(),
+                found_cols: matrix.ncols(),
+            });
+        }
+        if matrix.iter().any(|v| !v.is_finite()) {
+            return Err(MpcError::ModelNotFinite { field });
+        }
+    }
+    if m == 0 {
+        return Err(MpcError::EmptyModel {
+            field: "b",
+            what: "inputs",
+        });
+    }
+    if p == 0 {
+        return Err(MpcError::EmptyModel {
+            field: "c",
+            what: "outputs",
+        });
+    }
+    Ok((n, m, p))
+}
+
+fn scale_columns(mut matrix: DMatrix<f64>, factors: &[f64]) -> DMatrix<f64> {
+    for (mut column, f) in matrix.column_iter_mut().zip(factors) {
+        column *= *f;
+    }
+    matrix
+}
+
+/// Side-by-side concatenation of blocks with equal row counts (callers build them so).
+fn hstack(blocks: &[DMatrix<f64>]) -> DMatrix<f64> {
+    let rows = blocks[0].nrows();
+    let cols = blocks.iter().map(DMatrix::ncols).sum();
+    let mut out = DMatrix::zeros(rows, cols);
+    let mut at = 0;
+    for block in blocks {
+        out.view_mut((0, at), block.shape()).copy_from(block);
+        at += block.ncols();
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mpc::prediction::tests::test_model;
+    use nalgebra::dmatrix;
+
+    /// A first-order lag with one sample of dead time, unit gain.
+    fn siso() -> StateSpace {
+        StateSpace {
+            a: dmatrix![0.9, 0.1; 0.0, 0.0],
+            b: dmatrix![0.0; 1.0],
+            c: dmatrix![1.0, 0.0],
+            d: dmatrix![0.0],
+        }
+    }
+
+    fn siso_settings() -> MpcSettings {
+        MpcSettings {
+            prediction_horizon: 15,
+            control_horizon: 5,
+            ..MpcSettings::for_size(1, 1)
+        }
+    }
+
+    struct Trace {
+        y: Vec<Vec<f64>>,
+        moves: Vec<MpcMove>,
+    }
+
+    /// Plant = model, measured output = model output + `disturbance`.
+    fn run(
+        model: &StateSpace,
+        settings: MpcSettings,
+        r: &[f64],
+        disturbance: &[f64],
+        n: usize,
+    ) -> Trace {
+        let mut mpc = MpcController::new(model, settings).unwrap();
+        let mut x_plant = DVector::zeros(model.n_states());
+        let mut x_model = DVector::zeros(model.n_states());
+        let mut u = DVector::zeros(model.n_inputs());
+        let mut trace = Trace {
+            y: Vec::new(),
+            moves: Vec::new(),
+        };
+        for _ in 0..n {
+            let zero_u = DVector::zeros(model.n_inputs());
+            let y: Vec<f64> = model
+                .output(&x_plant, &zero_u)
+                .iter()
+                .zip(disturbance)
+                .map(|(y, d)| y + d)
+                .collect();
+            let ym = model.output(&x_model, &zero_u);
+            let e: Vec<f64> = y.iter().zip(ym.iter()).map(|(a, b)| a - b).collect();
+            let mv = mpc.step(&x_model, u.as_slice(), &e, r).unwrap();
+            u = DVector::from_vec(mv.u.clone());
+            model.advance(&mut x_plant, &u);
+            model.advance(&mut x_model, &u);
+            trace.y.push(y);
+            trace.moves.push(mv);
+        }
+        trace
+    }
+
+    /// The MPC cost by direct simulation, independent of the prediction matrices.
+    fn cost(
+        model: &StateSpace,
+        s: &MpcSettings,
+        x: &DVector<f64>,
+        u_prev: &[f64],
+        e: &[f64],
+        r: &[f64],
+        du: &[f64],
+    ) -> f64 {
+        let (m, p) = (model.n_inputs(), model.n_outputs());
+        let mut x = x.clone();
+        let mut u = DVector::from_column_slice(u_prev);
+        let mut j = 0.0;
+        let u_at = |i: usize, u: &mut DVector<f64>| {
+            if i < s.control_horizon {
+                *u += DVector::from_column_slice(&du[i * m..(i + 1) * m]);
+            }
+        };
+        u_at(0, &mut u);
+        for i in 0..s.prediction_horizon {
+            for q in 0..m {
+                j += (s.input_weights[q] * u[q]).powi(2);
+                if i < s.control_horizon {
+                    j += (s.input_rate_weights[q] * du[i * m + q]).powi(2);
+                }
+            }
+            model.advance(&mut x, &u);
+            u_at(i + 1, &mut u);
+            let y = model.output(&x, &u);
+            for o in 0..p {
+                j += (s.output_weights[o] * (y[o] + e[o] - r[o])).powi(2);
+            }
+        }
+        j
+    }
+
+    #[test]
+    fn unconstrained_plan_is_the_minimiser_of_the_simulated_cost() {
+        let model = test_model();
+        let settings = MpcSettings {
+            prediction_horizon: 8,
+            control_horizon: 4,
+            input_weights: vec![0.2, 0.05],
+            output_weights: vec![1.5, 1.0],
+            output_bounds: vec![Bounds::UNBOUNDED; 2],
+            ..MpcSettings::for_size(2, 2)
+        };
+        let mpc = MpcController::new(&model, settings.clone()).unwrap();
+        let x = DVector::from_vec(vec![0.4, -0.1, 0.2]);
+        let (u_prev, e, r) = ([0.3, -0.2], [0.05, -0.02], [1.0, -0.5]);
+        let z = DVector::from_iterator(9, x.iter().chain(&u_prev).chain(&e).chain(&r).copied());
+        let du_star: Vec<f64> = (mpc.unconstrained_gain() * &z).iter().copied().collect();
+        let j_star = cost(&model, &settings, &x, &u_prev, &e, &r, &du_star);
+        let delta = 1e-4;
+        for i in 0..du_star.len() {
+            let mut plus = du_star.clone();
+            let mut minus = du_star.clone();
+            plus[i] += delta;
+            minus[i] -= delta;
+            let j_plus = cost(&model, &settings, &x, &u_prev, &e, &r, &plus);
+            let j_minus = cost(&model, &settings, &x, &u_prev, &e, &r, &minus);
+            // A quadratic's central difference is exact: only rounding of J remains.
+            assert!(
+                ((j_plus - j_minus) / (2.0 * delta)).abs() < 1e-7,
+                "gradient at move {i}"
+            );
+            assert!(j_plus > j_star && j_minus > j_star);
+        }
+    }
+
+    #[test]
+    fn matched_model_tracks_a_setpoint_step_without_offset() {
+        let trace = run(&siso(), siso_settings(), &[1.0], &[0.0], 200);
+        assert!((trace.y.last().unwrap()[0] - 1.0).abs() < 1e-9);
+        assert!(
+            trace
+                .moves
+                .iter()
+                .all(|mv| mv.status == SolveStatus::Unconstrained)
+        );
+    }
+
+    #[test]
+    fn residual_feedback_removes_a_constant_output_disturbance() {
+        let model = test_model();
+        let mut model = model;
+        model.d = DMatrix::zeros(2, 2);
+        let settings = MpcSettings {
+            output_bounds: vec![Bounds::UNBOUNDED; 2],
+            ..MpcSettings::default()
+        };
+        let trace = run(&model, settings, &[0.5, -0.25], &[0.3, -0.1], 300);
+        let y = trace.y.last().unwrap();
+        assert!(
+            (y[0] - 0.5).abs() < 1e-8 && (y[1] + 0.25).abs() < 1e-8,
+            "{y:?}"
+        );
+    }
+
+    #[test]
+    fn tight_rate_bounds_hold_at_every_step_and_use_the_qp() {
+        let bound = 0.05;
+        let settings = MpcSettings {
+            input_rate_bounds: vec![Bounds::symmetric(bound)],
+            ..siso_settings()
+        };
+        let trace = run(&siso(), settings, &[1.0], &[0.0], 150);
+        assert!(trace.moves.iter().all(|mv| mv.du[0].abs() <= bound));
+        assert_eq!(trace.moves[0].status, SolveStatus::Constrained);
+        // Far from the setpoint the best a rate-limited move can do is the full rate.
+        assert!((trace.moves[0].du[0] - bound).abs() < 1e-6);
+        assert!(
+            !trace
+                .moves
+                .iter()
+                .any(|mv| matches!(mv.status, SolveStatus::Fallback(_)))
+        );
+        assert!((trace.y.last().unwrap()[0] - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn input_bounds_hold_and_the_input_rests_on_the_active_bound() {
+        let settings = MpcSettings {
+            input_bounds: Some(vec![Bounds::new(-0.3, 0.3)]),
+            ..siso_settings()
+        };
+        let trace = run(&siso(), settings, &[1.0], &[0.0], 150);
+        assert!(trace.moves.iter().all(|mv| mv.u[0].abs() <= 0.3));
+        assert!((trace.moves.last().unwrap().u[0] - 0.3).abs() < 1e-6);
+    }
+
+    #[test]
+    fn soft_output_bounds_stay_feasible_with_a_setpoint_beyond_them() {
+        let settings = MpcSettings {
+            output_bounds: vec![Bounds::new(-1.0, 0.5)],
+            ..siso_settings()
+        };
+        let trace = run(&siso(), settings, &[1.0], &[0.0], 200);
+        assert!(
+            trace
+                .moves
+                .iter()
+                .any(|mv| mv.status == SolveStatus::Constrained)
+        );
+        assert!(
+            !trace
+                .moves
+                .iter()
+                .any(|mv| matches!(mv.status, SolveStatus::Fallback(_)))
+        );
+        let y = trace.y.last().unwrap()[0];
+        // The slack's penalty dwarfs the tracking error: the output rests at its bound.
+        assert!((y - 0.5).abs() < 0.01, "{y}");
+    }
+
+    #[test]
+    fn infeasible_hard_bounds_fall_back_to_the_clipped_move() {
+        let settings = MpcSettings {
+            input_bounds: Some(vec![Bounds::new(-1.0, 1.0)]),
+            input_rate_bounds: vec![Bounds::symmetric(0.1)],
+            ..siso_settings()
+        };
+        let mut mpc = MpcController::new(&siso(), settings).unwrap();
+        // u(k−1) = 5 cannot come back inside [−1, 1] with moves of at most 0.1.
+        let mv = mpc
+            .step(&DVector::zeros(2), &[5.0], &[0.0], &[0.0])
+            .unwrap();
+        assert!(
+            matches!(mv.status, SolveStatus::Fallback(_)),
+            "{:?}",
+            mv.status
+        );
+        assert_eq!(mv.u, vec![1.0]);
+    }
+
+    #[test]
+    fn new_rejects_models_and_settings_that_disagree() {
+        let err = MpcController::new(&test_model(), MpcSettings::for_size(1, 1)).unwrap_err();
+        assert_eq!(err.field(), "input_rate_weights");
+        let mut bad = siso();
+        bad.b = dmatrix![1.0; 0.0; 0.0];
+        assert_eq!(
+            MpcController::new(&bad, siso_settings())
+                .unwrap_err()
+                .field(),
+            "model.b"
+        );
+        let mut bad = siso();
+        bad.a[(0, 0)] = f64::NAN;
+        assert_eq!(
+            MpcController::new(&bad, siso_settings())
+                .unwrap_err()
+                .field(),
+            "model.a"
+        );
+        let no_rate_weight = MpcSettings {
+            input_rate_weights: vec![0.0],
+            output_weights: vec![0.0],
+            ..siso_settings()
+        };
+        assert_eq!(
+            MpcController::new(&siso(), no_rate_weight).unwrap_err(),
+            MpcError::SingularHessian
+        );
+    }
+
+    #[test]
+    fn step_rejects_wrong_lengths_and_non_finite_values() {
+        let mut mpc = MpcController::new(&siso(), siso_settings()).unwrap();
+        let x = DVector::zeros(2);
+        let err = mpc.step(&x, &[0.0, 0.0], &[0.0], &[0.0]).unwrap_err();
+        assert_eq!(
+            err,
+            MpcError::StepArgument {
+                field: "u_prev",
+                expected: 1,
+                found: 2
+            }
+        );
+        let err = mpc.step(&x, &[0.0], &[f64::NAN], &[0.0]).unwrap_err();
+        assert_eq!(err.field(), "residual[1]");
+        assert!(
+            mpc.step(&DVector::zeros(3), &[0.0], &[0.0], &[0.0])
+                .is_err()
+        );
+    }
+}

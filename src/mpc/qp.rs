@@ -1,0 +1,222 @@
+//! The constrained move problem as a Clarabel QP whose matrices are fixed at construction;
+//! each step only rewrites the linear term `q` and the right-hand side `b`.
+//!
+//! Decision variables `v = [ΔU; ε]` (moves over the control horizon, then one slack per output
+//! with a finite bound). With `z = [x; u(k−1); e; r]`:
+//!
+//! ```text
+//! min ½ vᵀ P v + qᵀ v     P = blkdiag(H, ρ I),  q = [F z; ρ 1]
+//! s.t. A v + s = b, s ≥ 0  b = b0 + Bz z
+//! ```
+//!
+//! with rows `±ΔU ≤ ±Δu bounds`, `±(Tc ΔU) ≤ ±(u bounds − u(k−1))`,
+//! `±(Θ ΔU) − ε ≤ ±(y bounds − Y_free)` for finite output bounds, and `−ε ≤ 0`.
+
+use super::settings::Bounds;
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
+use nalgebra::{DMatrix, DVector, DVectorViewMut};
+
+/// Why the QP gave no usable move.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum FallbackReason {
+    PrimalInfeasible,
+    DualInfeasible,
+    MaxIterations,
+    MaxTime,
+    NumericalError,
+    InsufficientProgress,
+    /// The solver refused the per-step data update (never expected: dimensions are fixed).
+    DataUpdate,
+    /// Any other outcome the solver may add in later versions.
+    Other,
+}
+
+impl FallbackReason {
+    fn from_status(status: SolverStatus) -> Self {
+        match status {
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+                Self::PrimalInfeasible
+            }
+            SolverStatus::DualInfeasible | SolverStatus::AlmostDualInfeasible => {
+                Self::DualInfeasible
+            }
+            SolverStatus::MaxIterations => Self::MaxIterations,
+            SolverStatus::MaxTime => Self::MaxTime,
+            SolverStatus::NumericalError => Self::NumericalError,
+            SolverStatus::InsufficientProgress => Self::InsufficientProgress,
+            _ => Self::Other,
+        }
+    }
+}
+
+/// One row block of the constraints `±M v ≤ ±(bound − offset)` for a stacked quantity `M v + offset`.
+pub(crate) struct StackedLimit<'a> {
+    /// Rows of the quantity as a function of the moves.
+    pub of_moves: &'a DMatrix<f64>,
+    /// Rows of the offset as a function of `z`.
+    pub of_z: &'a DMatrix<f64>,
+    /// Bounds of each row.
+    pub bounds: &'a [Bounds],
+    /// Slack column (index among the slacks) relaxing each row, if soft.
+    pub slack: Option<&'a [Option<usize>]>,
+}
+
+pub(crate) struct Qp {
+    solver: DefaultSolver<f64>,
+    /// Linear term of the moves: `f = F z`.
+    f_of_z: DMatrix<f64>,
+    b0: DVector<f64>,
+    b_of_z: DMatrix<f64>,
+    n_moves: usize,
+    q: Vec<f64>,
+    b: Vec<f64>,
+    slack_weight: f64,
+}
+
+impl Qp {
+    /// Builds the solver once; `hessian` must be symmetric positive definite.
+    pub fn new(
+        hessian: &DMatrix<f64>,
+        f_of_z: DMatrix<f64>,
+        n_slacks: usize,
+        slack_weight: f64,
+        limits: &[StackedLimit<'_>],
+    ) -> Result<Self, String> {
+        let n_moves = hessian.nrows();
+        let n_z = f_of_z.ncols();
+        let n_vars = n_moves + n_slacks;
+
+        let mut a_rows: Vec<Vec<(usize, f64)>> = Vec::new();
+        let mut b0 = Vec::new();
+        let mut b_of_z_rows: Vec<Vec<f64>> = Vec::new();
+        for limit in limits {
+            for (row, bounds) in limit.bounds.iter().enumerate() {
+                let slack = limit.slack.and_then(|s| s[row]).map(|s| n_moves + s);
+                for (sign, bound) in [(1.0, bounds.hi), (-1.0, bounds.lo)] {
+                    if !bound.is_finite() {
+                        continue;
+                    }
+                    let mut entries: Vec<(usize, f64)> = (0..n_moves)
+                        .filter_map(|col| {
+                            let value = limit.of_moves[(row, col)];
+                            (value != 0.0).then_some((col, sign * value))
+                        })
+                        .collect();
+                    if let Some(col) = slack {
+                        entries.push((col, -1.0));
+                    }
+                    a_rows.push(entries);
+                    b0.push(sign * bound);
+                    b_of_z_rows.push((0..n_z).map(|col| -sign * limit.of_z[(row, col)]).collect());
+                }
+            }
+        }
+        for s in 0..n_slacks {
+            a_rows.push(vec![(n_moves + s, -1.0)]);
+            b0.push(0.0);
+            b_of_z_rows.push(vec![0.0; n_z]);
+        }
+        let n_rows = a_rows.len();
+        let a = csc_from_rows(n_rows, n_vars, &a_rows);
+        let mut p_dense = DMatrix::zeros(n_vars, n_vars);
+        p_dense
+            .view_mut((0, 0), (n_moves, n_moves))
+            .copy_from(hessian);
+        for s in 0..n_slacks {
+            p_dense[(n_moves + s, n_moves + s)] = slack_weight;
+        }
+        let p = csc_upper_triangle(&p_dense);
+        let b_of_z = DMatrix::from_fn(n_rows, n_z, |i, j| b_of_z_rows[i][j]);
+        let q = vec![0.0; n_vars];
+        let cones = [NonnegativeConeT(n_rows)];
+        let settings = DefaultSettings::<f64> {
+            verbose: false,
+            // Per-step updates of q and b are refused once the presolver or zero-dropping has
+            // changed the problem's structure.
+            presolve_enable: false,
+            input_sparse_dropzeros: false,
+            ..DefaultSettings::default()
+        };
+        let solver =
+            DefaultSolver::new(&p, &q, &a, &b0, &cones, settings).map_err(|e| e.to_string())?;
+        Ok(Self {
+            solver,
+            f_of_z,
+            b0: DVector::from_vec(b0),
+            b_of_z,
+            n_moves,
+            q,
+            b: vec![0.0; n_rows],
+            slack_weight,
+        })
+    }
+
+    /// Solves for the current `z`; the optimal moves on success.
+    pub fn solve(&mut self, z: &DVector<f64>) -> Result<&[f64], FallbackReason> {
+        let (moves, slacks) = self.q.split_at_mut(self.n_moves);
+        let mut f = DVectorViewMut::from_slice(moves, self.n_moves);
+        f.gemv(1.0, &self.f_of_z, z, 0.0);
+        slacks.fill(self.slack_weight);
+        let n_rows = self.b.len();
+        let mut b = DVectorViewMut::from_slice(&mut self.b, n_rows);
+        b.copy_from(&self.b0);
+        b.gemv(1.0, &self.b_of_z, z, 1.0);
+        self.solver
+            .update_q(&self.q)
+            .map_err(|_| FallbackReason::DataUpdate)?;
+        self.solver
+            .update_b(&self.b)
+            .map_err(|_| FallbackReason::DataUpdate)?;
+        self.solver.solve();
+        match self.solver.solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                Ok(&self.solver.solution.x[..self.n_moves])
+            }
+            other => Err(FallbackReason::from_status(other)),
+        }
+    }
+}
+
+fn csc_from_rows(n_rows: usize, n_cols: usize, rows: &[Vec<(usize, f64)>]) -> CscMatrix<f64> {
+    let mut columns: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n_cols];
+    for (row, entries) in rows.iter().enumerate() {
+        for &(col, value) in entries {
+            columns[col].push((row, value));
+        }
+    }
+    csc_from_columns(n_rows, n_cols, columns)
+}
+
+fn csc_upper_triangle(dense: &DMatrix<f64>) -> CscMatrix<f64> {
+    let columns = (0..dense.ncols())
+        .map(|col| {
+            (0..=col)
+                .filter(|&row| dense[(row, col)] != 0.0)
+                .map(|row| (row, dense[(row, col)]))
+                .collect()
+        })
+        .collect();
+    csc_from_columns(dense.nrows(), dense.ncols(), columns)
+}
+
+/// Entries of each column must come in increasing row order.
+fn csc_from_columns(
+    n_rows: usize,
+    n_cols: usize,
+    columns: Vec<Vec<(usize, f64)>>,
+) -> CscMatrix<f64> {
+    let mut colptr = Vec::with_capacity(n_cols + 1);
+    let mut rowval = Vec::new();
+    let mut nzval = Vec::new();
+    colptr.push(0);
+    for column in columns {
+        for (row, value) in column {
+            rowval.push(row);
+            nzval.push(value);
+        }
+        colptr.push(rowval.len());
+    }
+    CscMatrix::new(n_rows, n_cols, colptr, rowval, nzval)
+}
