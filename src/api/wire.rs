@@ -6,6 +6,7 @@
 //! here, at the boundary, and their errors name the JSON path of the field at fault
 //! (`model.submodels[0][1].tau`), whichever document the model came from.
 
+pub use crate::app::store::JobStatus;
 use crate::data::ColumnMapping;
 use crate::plant::{Fopdt, Rational, Submodel, TfMatrix};
 use serde::{Deserialize, Deserializer, Serialize};
@@ -314,37 +315,6 @@ pub struct DatasetJson {
     pub y: Vec<Vec<f64>>,
     /// The controller model's predictions, when the data has them.
     pub ym: Option<Vec<Vec<f64>>>,
-}
-
-/// `queued` → `running` → `succeeded` | `failed`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum JobStatus {
-    Queued,
-    Running,
-    Succeeded,
-    Failed,
-}
-
-impl JobStatus {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            JobStatus::Queued => "queued",
-            JobStatus::Running => "running",
-            JobStatus::Succeeded => "succeeded",
-            JobStatus::Failed => "failed",
-        }
-    }
-
-    pub fn parse(text: &str) -> Option<Self> {
-        [JobStatus::Queued, JobStatus::Running, JobStatus::Succeeded, JobStatus::Failed]
-            .into_iter()
-            .find(|s| s.as_str() == text)
-    }
-
-    pub fn is_finished(self) -> bool {
-        matches!(self, JobStatus::Succeeded | JobStatus::Failed)
-    }
 }
 
 /// What a POST of a job answers at once.

@@ -1,1 +1,3 @@
 //! Use cases, the job runner on a bounded blocking pool and the embedded SQLite store.
+
+pub mod store;

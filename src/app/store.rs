@@ -1,0 +1,685 @@
+//! The embedded store: one SQLite file, `<data dir>/mpmscope.sqlite3`, in WAL mode.
+//!
+//! Three tables: `datasets` (metadata plus the samples as one little-endian `f64` blob, which
+//! is lossless, about as small as the CSV and decodes with no parsing), `jobs` (kind, request,
+//! status, result, error, timestamps) and `plants` (user-defined models as their JSON).
+//!
+//! Every public method is one transaction that has committed when it returns, so whatever the
+//! API acknowledged survives the process. `synchronous = NORMAL` in WAL mode keeps that promise
+//! against a killed process (the WAL is in the OS cache); only a power cut can lose the last
+//! few commits, a trade that keeps a commit at tens of microseconds instead of an fsync each.
+//!
+//! One connection writes and another reads, each behind its own mutex: WAL lets the reader see
+//! the last commit while the writer works, so a large upload does not stall status polls.
+
+use crate::data::Dataset;
+use crate::signal::Signals;
+use rusqlite::{Connection, OptionalExtension, params};
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, MutexGuard};
+use thiserror::Error;
+
+/// The database file inside the data directory.
+pub const DATABASE_FILE: &str = "mpmscope.sqlite3";
+
+/// The reason recorded on jobs that a previous process left unfinished.
+pub const INTERRUPTED_BY_RESTART: &str = "interrupted by a restart";
+
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum StoreError {
+    #[error("cannot create the data directory {path}: {source}")]
+    DataDir { path: PathBuf, source: std::io::Error },
+    #[error("database: {0}")]
+    Sqlite(#[from] rusqlite::Error),
+    #[error("stored data is damaged: {0}")]
+    Corrupt(String),
+    #[error("a plant named {0:?} already exists")]
+    PlantExists(String),
+}
+
+/// What kind of work a job does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum JobKind {
+    Simulation,
+    Analysis,
+}
+
+impl JobKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobKind::Simulation => "simulation",
+            JobKind::Analysis => "analysis",
+        }
+    }
+
+    /// The prefix of this kind's ids.
+    pub fn id_prefix(self) -> &'static str {
+        match self {
+            JobKind::Simulation => "sim",
+            JobKind::Analysis => "an",
+        }
+    }
+}
+
+/// `queued` → `running` → `succeeded` | `failed`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum JobStatus {
+    Queued,
+    Running,
+    Succeeded,
+    Failed,
+}
+
+impl JobStatus {
+    const ALL: [JobStatus; 4] = [JobStatus::Queued, JobStatus::Running, JobStatus::Succeeded, JobStatus::Failed];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobStatus::Queued => "queued",
+            JobStatus::Running => "running",
+            JobStatus::Succeeded => "succeeded",
+            JobStatus::Failed => "failed",
+        }
+    }
+
+    pub fn parse(text: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.as_str() == text)
+    }
+
+    pub fn is_finished(self) -> bool {
+        matches!(self, JobStatus::Succeeded | JobStatus::Failed)
+    }
+}
+
+/// A stored dataset's metadata.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DatasetRow {
+    pub id: String,
+    pub name: Option<String>,
+    pub n_samples: usize,
+    pub n_inputs: usize,
+    pub n_outputs: usize,
+    pub has_ym: bool,
+    /// `upload` or `simulation`.
+    pub source: String,
+    pub simulation_id: Option<String>,
+    /// Unix milliseconds.
+    pub created_at: i64,
+}
+
+/// A dataset about to be stored.
+pub struct NewDataset<'a> {
+    pub id: String,
+    pub name: Option<String>,
+    pub source: &'static str,
+    pub simulation_id: Option<String>,
+    pub dataset: &'a Dataset,
+}
+
+/// A stored job. `request`, `error` and `result` are JSON texts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JobRow {
+    pub id: String,
+    pub kind: JobKind,
+    pub status: JobStatus,
+    pub progress: f64,
+    pub request: String,
+    pub error: Option<String>,
+    pub result: Option<String>,
+    /// Simulations: the dataset produced. Analyses: the dataset analysed.
+    pub dataset_id: Option<String>,
+    pub created_at: i64,
+    pub started_at: Option<i64>,
+    pub finished_at: Option<i64>,
+}
+
+/// A user-defined plant. `model` is its JSON text.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantRow {
+    pub name: String,
+    pub description: Option<String>,
+    pub model: String,
+    pub created_at: i64,
+}
+
+/// What deleting a job found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Deleted {
+    Gone,
+    NotFound,
+    /// Queued or running jobs stay: a worker still owns them.
+    Unfinished,
+}
+
+pub struct Store {
+    writer: Mutex<Connection>,
+    reader: Mutex<Connection>,
+    path: PathBuf,
+}
+
+const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS datasets (
+    id TEXT PRIMARY KEY,
+    name TEXT,
+    n_samples INTEGER NOT NULL,
+    n_inputs INTEGER NOT NULL,
+    n_outputs INTEGER NOT NULL,
+    has_ym INTEGER NOT NULL,
+    source TEXT NOT NULL,
+    simulation_id TEXT,
+    created_at INTEGER NOT NULL,
+    data BLOB NOT NULL
+);
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY,
+    kind TEXT NOT NULL,
+    status TEXT NOT NULL,
+    progress REAL NOT NULL DEFAULT 0,
+    request TEXT NOT NULL,
+    error TEXT,
+    result TEXT,
+    dataset_id TEXT,
+    created_at INTEGER NOT NULL,
+    started_at INTEGER,
+    finished_at INTEGER
+);
+CREATE INDEX IF NOT EXISTS jobs_by_kind ON jobs (kind, created_at);
+CREATE INDEX IF NOT EXISTS jobs_by_status ON jobs (status);
+CREATE TABLE IF NOT EXISTS plants (
+    name TEXT PRIMARY KEY,
+    description TEXT,
+    model TEXT NOT NULL,
+    created_at INTEGER NOT NULL
+);
+PRAGMA user_version = 1;
+";
+
+const JOB_COLUMNS: &str =
+    "id, kind, status, progress, request, error, result, dataset_id, created_at, started_at, finished_at";
+const DATASET_COLUMNS: &str = "id, name, n_samples, n_inputs, n_outputs, has_ym, source, simulation_id, created_at";
+
+impl Store {
+    /// Opens (creating when needed) the store in `data_dir`, then marks every job that a dead
+    /// process left queued or running as failed. Returns the store and how many jobs it failed.
+    pub fn open(data_dir: &Path) -> Result<(Self, usize), StoreError> {
+        std::fs::create_dir_all(data_dir)
+            .map_err(|source| StoreError::DataDir { path: data_dir.to_path_buf(), source })?;
+        let path = data_dir.join(DATABASE_FILE);
+        let writer = Connection::open(&path)?;
+        writer.pragma_update(None, "journal_mode", "WAL")?;
+        configure(&writer)?;
+        writer.execute_batch(SCHEMA)?;
+        let reader = Connection::open(&path)?;
+        configure(&reader)?;
+        let store = Self { writer: Mutex::new(writer), reader: Mutex::new(reader), path };
+        let interrupted = store.fail_unfinished(INTERRUPTED_BY_RESTART)?;
+        Ok((store, interrupted))
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn writer(&self) -> MutexGuard<'_, Connection> {
+        // A panic while holding the lock cannot leave a half-done transaction behind: rusqlite
+        // rolls back on drop, so the connection is still sound.
+        self.writer.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    fn reader(&self) -> MutexGuard<'_, Connection> {
+        self.reader.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    // ---- datasets ----
+
+    pub fn insert_dataset(&self, new: &NewDataset<'_>) -> Result<DatasetRow, StoreError> {
+        let blob = encode_dataset(new.dataset);
+        let row = dataset_row(new);
+        insert_dataset_row(&self.writer(), &row, &blob)?;
+        Ok(row)
+    }
+
+    pub fn dataset_meta(&self, id: &str) -> Result<Option<DatasetRow>, StoreError> {
+        let sql = format!("SELECT {DATASET_COLUMNS} FROM datasets WHERE id = ?1");
+        Ok(self.reader().query_row(&sql, [id], read_dataset_row).optional()?)
+    }
+
+    pub fn dataset(&self, id: &str) -> Result<Option<Dataset>, StoreError> {
+        let blob: Option<Vec<u8>> =
+            self.reader().query_row("SELECT data FROM datasets WHERE id = ?1", [id], |row| row.get(0)).optional()?;
+        blob.map(|bytes| decode_dataset(&bytes)).transpose()
+    }
+
+    /// Newest first, with the size of the whole collection.
+    pub fn list_datasets(&self, limit: usize, offset: usize) -> Result<(Vec<DatasetRow>, usize), StoreError> {
+        let reader = self.reader();
+        let sql = format!("SELECT {DATASET_COLUMNS} FROM datasets ORDER BY created_at DESC, rowid DESC LIMIT ?1 OFFSET ?2");
+        let rows = reader
+            .prepare_cached(&sql)?
+            .query_map(params![limit as i64, offset as i64], read_dataset_row)?
+            .collect::<Result<Vec<_>, _>>()?;
+        let total: i64 = reader.query_row("SELECT COUNT(*) FROM datasets", [], |row| row.get(0))?;
+        Ok((rows, total as usize))
+    }
+
+    pub fn delete_dataset(&self, id: &str) -> Result<bool, StoreError> {
+        Ok(self.writer().execute("DELETE FROM datasets WHERE id = ?1", [id])? > 0)
+    }
+
+    // ---- jobs ----
+
+    /// Stores a new job as `queued`.
+    pub fn insert_job(&self, job: &JobRow) -> Result<(), StoreError> {
+        self.writer().execute(
+            &format!("INSERT INTO jobs ({JOB_COLUMNS}) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)"),
+            params![
+                job.id,
+                job.kind.as_str(),
+                job.status.as_str(),
+                job.progress,
+                job.request,
+                job.error,
+                job.result,
+                job.dataset_id,
+                job.created_at,
+                job.started_at,
+                job.finished_at
+            ],
+        )?;
+        Ok(())
+    }
+
+    pub fn job(&self, kind: JobKind, id: &str) -> Result<Option<JobRow>, StoreError> {
+        let sql = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?1 AND kind = ?2");
+        let row = self.reader().query_row(&sql, params![id, kind.as_str()], read_job_row).optional()?;
+        row.transpose()
+    }
+
+    /// Newest first, without the bulky request and result texts.
+    pub fn list_jobs(&self, kind: JobKind, limit: usize, offset: usize) -> Result<(Vec<JobRow>, usize), StoreError> {
+        let reader = self.reader();
+        let sql = "SELECT id, kind, status, progress, '', NULL, NULL, dataset_id, created_at, started_at, finished_at \
+                   FROM jobs WHERE kind = ?1 ORDER BY created_at DESC, rowid DESC LIMIT ?2 OFFSET ?3";
+        let rows = reader
+            .prepare_cached(sql)?
+            .query_map(params![kind.as_str(), limit as i64, offset as i64], read_job_row)?
+            .collect::<Result<Vec<_>, _>>()?
+            .into_iter()
+            .collect::<Result<Vec<_>, _>>()?;
+        let total: i64 =
+            reader.query_row("SELECT COUNT(*) FROM jobs WHERE kind = ?1", [kind.as_str()], |row| row.get(0))?;
+        Ok((rows, total as usize))
+    }
+
+    pub fn delete_job(&self, kind: JobKind, id: &str) -> Result<Deleted, StoreError> {
+        let writer = self.writer();
+        let status: Option<String> = writer
+            .query_row("SELECT status FROM jobs WHERE id = ?1 AND kind = ?2", params![id, kind.as_str()], |row| {
+                row.get(0)
+            })
+            .optional()?;
+        match status.as_deref().map(JobStatus::parse) {
+            None => Ok(Deleted::NotFound),
+            Some(Some(status)) if !status.is_finished() => Ok(Deleted::Unfinished),
+            Some(_) => {
+                writer.execute("DELETE FROM jobs WHERE id = ?1", [id])?;
+                Ok(Deleted::Gone)
+            }
+        }
+    }
+
+    /// `queued` → `running`; false when the job is no longer queued (deleted, or failed by a
+    /// shutdown), in which case the worker must not run it.
+    pub fn mark_running(&self, id: &str, now: i64) -> Result<bool, StoreError> {
+        let changed = self.writer().execute(
+            "UPDATE jobs SET status = 'running', started_at = ?2 WHERE id = ?1 AND status = 'queued'",
+            params![id, now],
+        )?;
+        Ok(changed > 0)
+    }
+
+    /// `running` → `succeeded`, storing the produced dataset (if any) in the same transaction
+    /// so that a crash never leaves a job pointing at a missing dataset. False when the job was
+    /// no longer running (a shutdown failed it meanwhile); nothing is stored then.
+    pub fn succeed_job(
+        &self,
+        id: &str,
+        result: Option<&str>,
+        dataset: Option<&NewDataset<'_>>,
+        now: i64,
+    ) -> Result<bool, StoreError> {
+        let blob = dataset.map(|new| (dataset_row(new), encode_dataset(new.dataset)));
+        let mut writer = self.writer();
+        let tx = writer.transaction()?;
+        let changed = tx.execute(
+            "UPDATE jobs SET status = 'succeeded', progress = 1, result = ?2, \
+             dataset_id = COALESCE(?3, dataset_id), finished_at = ?4 WHERE id = ?1 AND status = 'running'",
+            params![id, result, blob.as_ref().map(|(row, _)| row.id.as_str()), now],
+        )?;
+        if changed == 0 {
+            return Ok(false);
+        }
+        if let Some((row, bytes)) = &blob {
+            insert_dataset_row(&tx, row, bytes)?;
+        }
+        tx.commit()?;
+        Ok(true)
+    }
+
+    /// `queued` or `running` → `failed` with `error` (JSON); false when already finished.
+    pub fn fail_job(&self, id: &str, error: &str, now: i64) -> Result<bool, StoreError> {
+        let changed = self.writer().execute(
+            "UPDATE jobs SET status = 'failed', error = ?2, finished_at = ?3 \
+             WHERE id = ?1 AND status IN ('queued', 'running')",
+            params![id, error, now],
+        )?;
+        Ok(changed > 0)
+    }
+
+    /// Fails every queued or running job with `reason`; returns how many.
+    pub fn fail_unfinished(&self, reason: &str) -> Result<usize, StoreError> {
+        let error = serde_json::json!({"code": "interrupted", "message": reason, "field": null}).to_string();
+        Ok(self.writer().execute(
+            "UPDATE jobs SET status = 'failed', error = ?1, finished_at = ?2 WHERE status IN ('queued', 'running')",
+            params![error, now_millis()],
+        )?)
+    }
+
+    // ---- plants ----
+
+    pub fn insert_plant(&self, plant: &PlantRow) -> Result<(), StoreError> {
+        let result = self.writer().execute(
+            "INSERT INTO plants (name, description, model, created_at) VALUES (?1, ?2, ?3, ?4)",
+            params![plant.name, plant.description, plant.model, plant.created_at],
+        );
+        match result {
+            Err(rusqlite::Error::SqliteFailure(e, _)) if e.code == rusqlite::ErrorCode::ConstraintViolation => {
+                Err(StoreError::PlantExists(plant.name.clone()))
+            }
+            other => other.map(|_| ()).map_err(StoreError::from),
+        }
+    }
+
+    pub fn plant(&self, name: &str) -> Result<Option<PlantRow>, StoreError> {
+        Ok(self
+            .reader()
+            .query_row("SELECT name, description, model, created_at FROM plants WHERE name = ?1", [name], read_plant_row)
+            .optional()?)
+    }
+
+    pub fn list_plants(&self) -> Result<Vec<PlantRow>, StoreError> {
+        let reader = self.reader();
+        let rows = reader
+            .prepare_cached("SELECT name, description, model, created_at FROM plants ORDER BY name")?
+            .query_map([], read_plant_row)?
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(rows)
+    }
+
+    pub fn delete_plant(&self, name: &str) -> Result<bool, StoreError> {
+        Ok(self.writer().execute("DELETE FROM plants WHERE name = ?1", [name])? > 0)
+    }
+}
+
+fn configure(connection: &Connection) -> Result<(), rusqlite::Error> {
+    connection.pragma_update(None, "synchronous", "NORMAL")?;
+    connection.busy_timeout(std::time::Duration::from_secs(10))?;
+    Ok(())
+}
+
+/// Milliseconds since the Unix epoch.
+pub fn now_millis() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX))
+}
+
+/// `2024-05-01T12:34:56.789Z` for Unix milliseconds (proleptic Gregorian, UTC).
+pub fn rfc3339(millis: i64) -> String {
+    let (days, ms_of_day) = (millis.div_euclid(86_400_000), millis.rem_euclid(86_400_000));
+    // Howard Hinnant's civil_from_days.
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    let (h, m, s, ms) =
+        (ms_of_day / 3_600_000, ms_of_day / 60_000 % 60, ms_of_day / 1000 % 60, ms_of_day % 1000);
+    format!("{year:04}-{month:02}-{day:02}T{h:02}:{m:02}:{s:02}.{ms:03}Z")
+}
+
+fn dataset_row(new: &NewDataset<'_>) -> DatasetRow {
+    DatasetRow {
+        id: new.id.clone(),
+        name: new.name.clone(),
+        n_samples: new.dataset.n_samples(),
+        n_inputs: new.dataset.n_inputs(),
+        n_outputs: new.dataset.n_outputs(),
+        has_ym: new.dataset.ym.is_some(),
+        source: new.source.to_string(),
+        simulation_id: new.simulation_id.clone(),
+        created_at: now_millis(),
+    }
+}
+
+fn insert_dataset_row(connection: &Connection, row: &DatasetRow, blob: &[u8]) -> Result<(), rusqlite::Error> {
+    connection.execute(
+        "INSERT INTO datasets (id, name, n_samples, n_inputs, n_outputs, has_ym, source, simulation_id, created_at, data) \
+         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+        params![
+            row.id,
+            row.name,
+            row.n_samples as i64,
+            row.n_inputs as i64,
+            row.n_outputs as i64,
+            row.has_ym,
+            row.source,
+            row.simulation_id,
+            row.created_at,
+            blob
+        ],
+    )?;
+    Ok(())
+}
+
+fn read_dataset_row(row: &rusqlite::Row<'_>) -> rusqlite::Result<DatasetRow> {
+    Ok(DatasetRow {
+        id: row.get(0)?,
+        name: row.get(1)?,
+        n_samples: row.get::<_, i64>(2)? as usize,
+        n_inputs: row.get::<_, i64>(3)? as usize,
+        n_outputs: row.get::<_, i64>(4)? as usize,
+        has_ym: row.get(5)?,
+        source: row.get(6)?,
+        simulation_id: row.get(7)?,
+        created_at: row.get(8)?,
+    })
+}
+
+/// The outer result is SQLite's, the inner one a damaged kind or status text.
+fn read_job_row(row: &rusqlite::Row<'_>) -> rusqlite::Result<Result<JobRow, StoreError>> {
+    let kind: String = row.get(1)?;
+    let status: String = row.get(2)?;
+    let kind = match kind.as_str() {
+        "simulation" => JobKind::Simulation,
+        "analysis" => JobKind::Analysis,
+        other => return Ok(Err(StoreError::Corrupt(format!("unknown job kind {other:?}")))),
+    };
+    let Some(status) = JobStatus::parse(&status) else {
+        return Ok(Err(StoreError::Corrupt(format!("unknown job status {status:?}"))));
+    };
+    Ok(Ok(JobRow {
+        id: row.get(0)?,
+        kind,
+        status,
+        progress: row.get(3)?,
+        request: row.get(4)?,
+        error: row.get(5)?,
+        result: row.get(6)?,
+        dataset_id: row.get(7)?,
+        created_at: row.get(8)?,
+        started_at: row.get(9)?,
+        finished_at: row.get(10)?,
+    }))
+}
+
+fn read_plant_row(row: &rusqlite::Row<'_>) -> rusqlite::Result<PlantRow> {
+    Ok(PlantRow { name: row.get(0)?, description: row.get(1)?, model: row.get(2)?, created_at: row.get(3)? })
+}
+
+const BLOB_MAGIC: &[u8; 4] = b"MPD1";
+const BLOB_HEADER: usize = 4 + 8 + 4 * 4;
+
+/// `MPD1`, the sample count (u64) and the channel counts of r, u, y, ym (u32; ym 0 when
+/// absent), then time, r, u, y, ym channel after channel, little-endian f64.
+fn encode_dataset(data: &Dataset) -> Vec<u8> {
+    let n = data.n_samples();
+    let groups = [Some(&data.r), Some(&data.u), Some(&data.y), data.ym.as_ref()];
+    let channels: usize = groups.iter().flatten().map(|s| s.n_channels()).sum();
+    let mut out = Vec::with_capacity(BLOB_HEADER + 8 * n * (1 + channels));
+    out.extend_from_slice(BLOB_MAGIC);
+    out.extend_from_slice(&(n as u64).to_le_bytes());
+    for group in groups {
+        out.extend_from_slice(&(group.map_or(0, Signals::n_channels) as u32).to_le_bytes());
+    }
+    let mut put = |values: &[f64]| values.iter().for_each(|v| out.extend_from_slice(&v.to_le_bytes()));
+    put(&data.time);
+    for signals in groups.into_iter().flatten() {
+        signals.channels().iter().for_each(|ch| put(ch));
+    }
+    out
+}
+
+fn decode_dataset(bytes: &[u8]) -> Result<Dataset, StoreError> {
+    let corrupt = |what: &str| StoreError::Corrupt(format!("dataset blob: {what}"));
+    if bytes.len() < BLOB_HEADER || &bytes[..4] != BLOB_MAGIC {
+        return Err(corrupt("bad header"));
+    }
+    let u64_at = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().expect("8 bytes sliced"));
+    let u32_at = |at: usize| u32::from_le_bytes(bytes[at..at + 4].try_into().expect("4 bytes sliced")) as usize;
+    let n = usize::try_from(u64_at(4)).map_err(|_| corrupt("sample count"))?;
+    let counts = [u32_at(12), u32_at(16), u32_at(20), u32_at(24)];
+    let values = 1 + counts.iter().sum::<usize>();
+    let expected = values.checked_mul(n).and_then(|v| v.checked_mul(8)).and_then(|v| v.checked_add(BLOB_HEADER));
+    if expected != Some(bytes.len()) {
+        return Err(corrupt("length does not match the header"));
+    }
+    let mut chunks = bytes[BLOB_HEADER..]
+        .chunks_exact(8 * n.max(1))
+        .map(|chunk| chunk.chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().expect("8-byte chunk"))).collect());
+    let mut take = |count: usize| -> Result<Signals, StoreError> {
+        let channels: Vec<Vec<f64>> = (&mut chunks).take(count).collect();
+        Signals::from_channels(channels).map_err(|e| corrupt(&e.to_string()))
+    };
+    let time = take(1)?.into_channels().pop().unwrap_or_default();
+    let (r, u, y) = (take(counts[0])?, take(counts[1])?, take(counts[2])?);
+    let ym = if counts[3] > 0 { Some(take(counts[3])?) } else { None };
+    Dataset::new(Some(time), r, u, y, ym).map_err(|e| corrupt(&e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample_dataset(with_ym: bool) -> Dataset {
+        let s = |rows: &[&[f64]]| Signals::from_channels(rows.iter().map(|r| r.to_vec()).collect()).unwrap();
+        Dataset::new(
+            Some(vec![0.5, 1.5, 2.5]),
+            s(&[&[1.0, 2.0, 3.0]]),
+            s(&[&[-0.0, 1e-300, 7.25], &[4.0, 5.0, 6.0]]),
+            s(&[&[0.1, 0.2, 0.3]]),
+            with_ym.then(|| s(&[&[0.11, 0.21, 0.31]])),
+        )
+        .unwrap()
+    }
+
+    fn job(id: &str, kind: JobKind) -> JobRow {
+        JobRow {
+            id: id.into(),
+            kind,
+            status: JobStatus::Queued,
+            progress: 0.0,
+            request: "{}".into(),
+            error: None,
+            result: None,
+            dataset_id: None,
+            created_at: now_millis(),
+            started_at: None,
+            finished_at: None,
+        }
+    }
+
+    #[test]
+    fn the_dataset_blob_is_lossless_and_rejects_damage() {
+        for with_ym in [false, true] {
+            let data = sample_dataset(with_ym);
+            let blob = encode_dataset(&data);
+            assert_eq!(decode_dataset(&blob).unwrap(), data);
+            assert!(decode_dataset(&blob[..blob.len() - 1]).is_err());
+        }
+    }
+
+    #[test]
+    fn rfc3339_matches_known_instants() {
+        assert_eq!(rfc3339(0), "1970-01-01T00:00:00.000Z");
+        assert_eq!(rfc3339(951_782_400_000), "2000-02-29T00:00:00.000Z");
+        assert_eq!(rfc3339(1_714_566_896_789), "2024-05-01T12:34:56.789Z");
+    }
+
+    #[test]
+    fn a_reopened_store_keeps_data_and_fails_interrupted_jobs() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = sample_dataset(true);
+        {
+            let (store, interrupted) = Store::open(dir.path()).unwrap();
+            assert_eq!(interrupted, 0);
+            let new = NewDataset { id: "ds_1".into(), name: None, source: "upload", simulation_id: None, dataset: &data };
+            store.insert_dataset(&new).unwrap();
+            store.insert_job(&job("an_1", JobKind::Analysis)).unwrap();
+            store.insert_job(&job("an_2", JobKind::Analysis)).unwrap();
+            assert!(store.mark_running("an_2", now_millis()).unwrap());
+            store.insert_job(&job("sim_1", JobKind::Simulation)).unwrap();
+            assert!(store.mark_running("sim_1", now_millis()).unwrap());
+            assert!(store.succeed_job("sim_1", None, Some(&NewDataset { id: "ds_2".into(), ..new }), 0).unwrap());
+        }
+        let (store, interrupted) = Store::open(dir.path()).unwrap();
+        assert_eq!(interrupted, 2, "the queued and the running analysis");
+        assert_eq!(store.dataset("ds_1").unwrap().unwrap(), data);
+        let failed = store.job(JobKind::Analysis, "an_2").unwrap().unwrap();
+        assert_eq!(failed.status, JobStatus::Failed);
+        assert!(failed.error.unwrap().contains(INTERRUPTED_BY_RESTART));
+        let sim = store.job(JobKind::Simulation, "sim_1").unwrap().unwrap();
+        assert_eq!((sim.status, sim.dataset_id.as_deref()), (JobStatus::Succeeded, Some("ds_2")));
+        assert!(store.job(JobKind::Simulation, "an_1").unwrap().is_none(), "kinds do not mix");
+    }
+
+    #[test]
+    fn a_job_failed_meanwhile_is_not_overwritten_by_its_late_result() {
+        let dir = tempfile::tempdir().unwrap();
+        let (store, _) = Store::open(dir.path()).unwrap();
+        store.insert_job(&job("an_1", JobKind::Analysis)).unwrap();
+        assert!(store.mark_running("an_1", 0).unwrap());
+        assert!(store.fail_job("an_1", "{}", 0).unwrap());
+        assert!(!store.succeed_job("an_1", Some("{}"), None, 0).unwrap());
+        assert_eq!(store.job(JobKind::Analysis, "an_1").unwrap().unwrap().status, JobStatus::Failed);
+        assert_eq!(store.delete_job(JobKind::Analysis, "an_1").unwrap(), Deleted::Gone);
+        assert_eq!(store.delete_job(JobKind::Analysis, "an_1").unwrap(), Deleted::NotFound);
+    }
+
+    #[test]
+    fn plant_names_are_unique() {
+        let dir = tempfile::tempdir().unwrap();
+        let (store, _) = Store::open(dir.path()).unwrap();
+        let plant = PlantRow { name: "column".into(), description: None, model: "{}".into(), created_at: 0 };
+        store.insert_plant(&plant).unwrap();
+        assert!(matches!(store.insert_plant(&plant), Err(StoreError::PlantExists(_))));
+        assert_eq!(store.list_plants().unwrap(), vec![plant]);
+        assert!(store.delete_plant("column").unwrap());
+    }
+}
