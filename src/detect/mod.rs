@@ -4,3 +4,10 @@
 mod reidentify;
 
 pub use reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
+
+mod localise;
+
+pub use localise::{
+    DetectError, LocaliseSettings, Localisation, SubmodelTest, check_dimensions, localise, model_predictions,
+    row_targets,
+};
