@@ -222,8 +222,8 @@ fn step_responses_are_indexed_output_input_sample() {
         let mut u = Signals::zeros(3, 60);
         u.channel_mut(j).fill(1.0);
         let y = model.simulate(&u);
-        for i in 0..3 {
-            for (k, (a, b)) in steps[i][j].iter().zip(y.channel(i)).enumerate() {
+        for (i, row) in steps.iter().enumerate() {
+            for (k, (a, b)) in row[j].iter().zip(y.channel(i)).enumerate() {
                 assert!((a - b).abs() < 1e-10, "G{}{} k = {k}", i + 1, j + 1);
             }
         }
@@ -234,7 +234,7 @@ proptest! {
     #[test]
     fn fopdt_step_response_is_the_sampled_continuous_response(
         gain in -50.0f64..50.0,
-        tau in 0.05f64..30.0,
+        tau in 0.01f64..100.0,
         whole in 0usize..10,
         fraction in 0.0f64..1.0,
         ts in 0.2f64..2.0,

@@ -20,7 +20,10 @@ pub struct DiscreteTf {
 /// included (see the module `zoh` for the derivation).
 ///
 /// `sub` is expected to have passed [`super::TfMatrix::new`]'s checks (finite, non-negative
-/// delay; proper, stable rational) and `ts` to be positive and finite, as in any `TfMatrix`.
+/// delay; proper, stable rational) and `ts` to be positive and finite, as in any `TfMatrix`:
+/// build through `TfMatrix` to get a typed error. Input that cannot be realised (improper,
+/// non-finite, negative delay, `ts ≤ 0`) discretises to [`DiscreteTf::zero`] rather than
+/// panicking.
 pub fn discretise(sub: &Submodel, ts: f64) -> DiscreteTf {
     match zoh_block(sub, ts) {
         Some(block) => {

@@ -84,15 +84,22 @@ impl ZohBlock {
 /// Samples `sub` with a zero-order hold every `ts`; `None` when no input reaches the output
 /// (a `Zero` submodel, a zero gain or a zero numerator).
 ///
-/// `sub` must satisfy the checks of [`super::TfMatrix::new`] (finite, non-negative delay,
-/// proper and stable when rational) and `ts` must be positive.
+/// `sub` is meant to satisfy the checks of [`super::TfMatrix::new`] and `ts` to be positive.
+/// Input that cannot be realised at all (non-finite numbers, a negative delay, an improper
+/// numerator, a non-positive `ts`) also gives `None` instead of a panic or a non-terminating
+/// eigenvalue iteration; `TfMatrix::new` is where such input gets its error.
 pub(crate) fn zoh_block(sub: &Submodel, ts: f64) -> Option<ZohBlock> {
     let (num, den, delay) = match sub {
         Submodel::Zero => return None,
         Submodel::Fopdt(f) => (vec![f.gain], vec![f.tau, 1.0], f.delay),
         Submodel::Rational(r) => (r.num.clone(), r.den.clone(), r.delay),
     };
-    let continuous = ContinuousRealisation::new(trim_leading_zeros(&num), trim_leading_zeros(&den))?;
+    let (num, den) = (trim_leading_zeros(&num), trim_leading_zeros(&den));
+    let finite = num.iter().chain(den).chain([&delay, &ts]).all(|c| c.is_finite());
+    if !finite || delay < 0.0 || ts <= 0.0 || num.len() > den.len() {
+        return None;
+    }
+    let continuous = ContinuousRealisation::new(num, den)?;
     let (whole, fraction) = split_delay(delay, ts);
     let n = continuous.a.nrows();
     let den = discrete_characteristic_polynomial(&continuous.a, ts);
@@ -303,5 +310,15 @@ mod tests {
     fn zero_gain_and_zero_submodels_have_no_block() {
         assert!(zoh_block(&Submodel::Zero, 1.0).is_none());
         assert!(zoh_block(&Submodel::fopdt(0.0, 3.0, 1.0), 1.0).is_none());
+    }
+
+    #[test]
+    fn unrealisable_input_gives_no_block_instead_of_a_panic() {
+        let improper =
+            Submodel::Rational(super::super::Rational { num: vec![1.0, 0.0, 1.0], den: vec![1.0, 1.0], delay: 0.0 });
+        assert!(zoh_block(&improper, 1.0).is_none());
+        assert!(zoh_block(&Submodel::fopdt(1.0, f64::NAN, 1.0), 1.0).is_none());
+        assert!(zoh_block(&Submodel::fopdt(1.0, 2.0, -1.0), 1.0).is_none());
+        assert!(zoh_block(&Submodel::fopdt(1.0, 2.0, 1.0), 0.0).is_none());
     }
 }
