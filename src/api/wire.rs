@@ -6,7 +6,7 @@
 //! here, at the boundary, and their errors name the JSON path of the field at fault
 //! (`model.submodels[0][1].tau`), whichever document the model came from.
 
-pub use crate::app::store::JobStatus;
+pub use crate::app::{AnalysisMethod, JobStatus};
 use crate::data::ColumnMapping;
 use crate::plant::{Fopdt, Rational, Submodel, TfMatrix};
 use serde::{Deserialize, Deserializer, Serialize};
@@ -436,15 +436,6 @@ pub struct AnalysisRequest {
     /// Share of the samples that identifies; the rest validates (default 0.5, the paper's).
     #[serde(default)]
     pub identification_fraction: Option<f64>,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum AnalysisMethod {
-    /// Partial correlation with ARX decorrelation models (the paper's default).
-    Arx,
-    /// Partial correlation with FIR decorrelation models.
-    Fir,
 }
 
 /// A user-defined plant.

@@ -46,8 +46,8 @@ impl JobFailure {
 /// What a successful job hands back for storing.
 #[derive(Debug, Clone, PartialEq)]
 pub enum JobOutput {
-    /// A dataset to store; its id becomes the job's `dataset_id`.
-    Dataset { id: String, name: Option<String>, dataset: Box<Dataset> },
+    /// A dataset to store; its id becomes the job's `dataset_id`, `summary` its result.
+    Dataset { id: String, name: Option<String>, dataset: Box<Dataset>, summary: Option<serde_json::Value> },
     /// A JSON report stored as the job's result.
     Report(serde_json::Value),
 }
@@ -258,10 +258,11 @@ fn run(shared: &Arc<Shared>, job: Queued) {
     let now = now_millis();
     let stored = match outcome {
         Ok(Ok(JobOutput::Report(report))) => shared.store.succeed_job(&id, Some(&report.to_string()), None, now),
-        Ok(Ok(JobOutput::Dataset { id: dataset_id, name, dataset })) => {
+        Ok(Ok(JobOutput::Dataset { id: dataset_id, name, dataset, summary })) => {
             let new =
                 NewDataset { id: dataset_id, name, source: "simulation", simulation_id: Some(id.clone()), dataset: &dataset };
-            shared.store.succeed_job(&id, None, Some(&new), now)
+            let summary = summary.map(|s| s.to_string());
+            shared.store.succeed_job(&id, summary.as_deref(), Some(&new), now)
         }
         Ok(Err(failure)) => {
             tracing::info!(job = %id, code = %failure.code, message = %failure.message, "job failed");

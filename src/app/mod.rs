@@ -1,4 +1,518 @@
 //! Use cases, the job runner on a bounded blocking pool and the embedded SQLite store.
+//!
+//! [`App`] is what the HTTP layer calls: it receives validated domain values (a parsed
+//! [`TfMatrix`], a [`ClosedLoopSpec`], CSV bytes), applies the service's limits, stores and
+//! schedules. Its methods block (SQLite, CSV parsing), so async callers run them on the
+//! blocking pool. It is cheap to clone.
 
+pub mod engine;
 pub mod jobs;
 pub mod store;
+
+use crate::api::wire::ModelDto;
+use crate::data::{ColumnMapping, CsvError, CsvLimits, Dataset, read_csv};
+use crate::plant::{TfMatrix, presets};
+use crate::sim::ClosedLoopSpec;
+pub use engine::{AnalysisMethod, AnalysisSettings, Engine, Numerics, SimulationOutput};
+pub use jobs::{JobFailure, JobOutput, JobRunner, Progress, RunnerCounts, SubmitError};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+pub use store::{DatasetRow, Deleted, JobKind, JobRow, JobStatus, NewDataset, PlantRow, Store, StoreError};
+
+/// What the application needs to run: where it keeps its data, how much it runs at once, and
+/// the limits it enforces on every request.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AppSettings {
+    pub data_dir: PathBuf,
+    /// Worker threads running jobs.
+    pub workers: usize,
+    /// Jobs that may wait for a worker before submissions are refused.
+    pub queue_capacity: usize,
+    /// Most samples in a dataset or a simulation.
+    pub max_samples: usize,
+    /// Most inputs and most outputs in a dataset or model.
+    pub max_channels: usize,
+    /// Highest ARX/FIR order an analysis may search.
+    pub max_order: usize,
+    /// How long a shutdown waits for running jobs before failing them.
+    pub shutdown_grace: Duration,
+}
+
+impl Default for AppSettings {
+    fn default() -> Self {
+        Self {
+            data_dir: PathBuf::from("./data"),
+            workers: std::thread::available_parallelism().map_or(1, usize::from),
+            queue_capacity: 1024,
+            max_samples: 1_000_000,
+            max_channels: 32,
+            max_order: 50,
+            shutdown_grace: Duration::from_secs(30),
+        }
+    }
+}
+
+/// A failure of a use case, in terms the HTTP layer maps to a status.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum AppError {
+    /// The input cannot be read at all (malformed CSV, …): 400.
+    #[error("{message}")]
+    Malformed { code: &'static str, field: Option<String>, message: String },
+    /// The input is readable but not acceptable: 422.
+    #[error("{message}")]
+    Invalid { code: &'static str, field: Option<String>, message: String },
+    /// 404.
+    #[error("{what} {id:?} does not exist")]
+    NotFound { what: &'static str, id: String, field: Option<String> },
+    /// The request contradicts the stored state: 409.
+    #[error("{message}")]
+    Conflict { code: &'static str, field: Option<String>, message: String },
+    /// The job queue is full or the server is stopping: 503.
+    #[error("{message}")]
+    Busy { message: String, retry_after_secs: u64 },
+    /// A fault of the server itself: 500, logged, opaque to clients.
+    #[error("internal: {0}")]
+    Internal(String),
+}
+
+impl AppError {
+    pub fn invalid(code: &'static str, field: impl Into<String>, message: impl Into<String>) -> Self {
+        AppError::Invalid { code, field: Some(field.into()), message: message.into() }
+    }
+}
+
+impl From<StoreError> for AppError {
+    fn from(error: StoreError) -> Self {
+        AppError::Internal(error.to_string())
+    }
+}
+
+impl From<CsvError> for AppError {
+    fn from(error: CsvError) -> Self {
+        let field = Some(error.field());
+        let message = error.to_string();
+        let code = match &error {
+            CsvError::Empty => "empty_csv",
+            CsvError::Malformed { .. } => "malformed_csv",
+            CsvError::Ragged { .. } => "ragged_row",
+            CsvError::NotNumeric { .. } => "not_numeric",
+            CsvError::NotFinite { .. } => "not_finite",
+            CsvError::UnknownColumn { .. } => "unknown_column",
+            CsvError::DuplicateColumn { .. } => "duplicate_column",
+            CsvError::MappedColumnMissing { .. } | CsvError::ChannelGap { .. } | CsvError::NoChannels { .. } => {
+                "missing_column"
+            }
+            CsvError::ChannelCount { .. } | CsvError::Dataset(_) => "channel_mismatch",
+            CsvError::TooFewRows { .. } => "too_few_samples",
+            CsvError::TooManyChannels { .. } | CsvError::TooManyRows { .. } => "limit_exceeded",
+        };
+        match error {
+            CsvError::Empty | CsvError::Malformed { .. } => AppError::Malformed { code, field, message },
+            _ => AppError::Invalid { code, field, message },
+        }
+    }
+}
+
+impl From<SubmitError> for AppError {
+    fn from(error: SubmitError) -> Self {
+        match error {
+            SubmitError::QueueFull { .. } => AppError::Busy { message: error.to_string(), retry_after_secs: 1 },
+            SubmitError::ShuttingDown => AppError::Busy { message: error.to_string(), retry_after_secs: 5 },
+            SubmitError::Store(e) => AppError::Internal(e),
+        }
+    }
+}
+
+/// A plant or model as a request names it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ModelSource {
+    /// A preset or a stored plant.
+    Name(String),
+    Inline(TfMatrix),
+}
+
+/// A preset or user-defined plant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantInfo {
+    pub name: String,
+    pub preset: bool,
+    pub description: Option<String>,
+    pub model: TfMatrix,
+    pub created_at: Option<i64>,
+}
+
+struct Inner {
+    store: Arc<Store>,
+    runner: JobRunner,
+    engine: Arc<dyn Engine>,
+    settings: AppSettings,
+}
+
+#[derive(Clone)]
+pub struct App {
+    inner: Arc<Inner>,
+}
+
+fn new_id(prefix: &str) -> String {
+    format!("{prefix}_{:016x}", rand::random::<u64>())
+}
+
+impl App {
+    /// Opens the store (failing the jobs a previous process left unfinished) and starts the
+    /// workers.
+    pub fn open(settings: AppSettings, engine: Arc<dyn Engine>) -> Result<Self, AppError> {
+        let (store, interrupted) = Store::open(&settings.data_dir)?;
+        if interrupted > 0 {
+            tracing::warn!(jobs = interrupted, "marked jobs left unfinished by a previous process as failed");
+        }
+        let store = Arc::new(store);
+        let runner = JobRunner::start(Arc::clone(&store), settings.workers, settings.queue_capacity)
+            .map_err(|e| AppError::Internal(format!("cannot start the job workers: {e}")))?;
+        tracing::info!(path = %store.path().display(), workers = settings.workers, "store open");
+        Ok(Self { inner: Arc::new(Inner { store, runner, engine, settings }) })
+    }
+
+    pub fn settings(&self) -> &AppSettings {
+        &self.inner.settings
+    }
+
+    pub fn counts(&self) -> RunnerCounts {
+        self.inner.runner.counts()
+    }
+
+    /// Fails waiting jobs, lets running ones finish within the grace period, fails the rest.
+    pub fn shutdown(&self) {
+        self.inner.runner.shutdown(self.inner.settings.shutdown_grace);
+    }
+
+    fn store(&self) -> &Store {
+        &self.inner.store
+    }
+
+    // ---- datasets ----
+
+    pub fn upload_dataset(
+        &self,
+        csv: &[u8],
+        mapping: Option<&ColumnMapping>,
+        name: Option<String>,
+    ) -> Result<DatasetRow, AppError> {
+        let limits = CsvLimits {
+            max_samples: self.inner.settings.max_samples,
+            max_channels: self.inner.settings.max_channels,
+            ..CsvLimits::default()
+        };
+        let dataset = read_csv(csv, mapping, &limits)?;
+        let new = NewDataset { id: new_id("ds"), name, source: "upload", simulation_id: None, dataset: &dataset };
+        Ok(self.store().insert_dataset(&new)?)
+    }
+
+    pub fn dataset_meta(&self, id: &str) -> Result<DatasetRow, AppError> {
+        self.store().dataset_meta(id)?.ok_or_else(|| not_found("dataset", id, None))
+    }
+
+    pub fn dataset(&self, id: &str) -> Result<Dataset, AppError> {
+        self.store().dataset(id)?.ok_or_else(|| not_found("dataset", id, None))
+    }
+
+    pub fn list_datasets(&self, limit: usize, offset: usize) -> Result<(Vec<DatasetRow>, usize), AppError> {
+        Ok(self.store().list_datasets(limit, offset)?)
+    }
+
+    pub fn delete_dataset(&self, id: &str) -> Result<(), AppError> {
+        if self.store().delete_dataset(id)? { Ok(()) } else { Err(not_found("dataset", id, None)) }
+    }
+
+    // ---- plants ----
+
+    pub fn list_plants(&self) -> Result<Vec<PlantInfo>, AppError> {
+        let presets = presets::PRESET_NAMES.iter().map(|name| preset_info(name));
+        let stored = self.store().list_plants()?.into_iter().map(stored_plant);
+        presets.map(Ok).chain(stored).collect()
+    }
+
+    pub fn plant(&self, name: &str) -> Result<PlantInfo, AppError> {
+        if presets::preset(name).is_some() {
+            return Ok(preset_info(name));
+        }
+        match self.store().plant(name)? {
+            Some(row) => stored_plant(row),
+            None => Err(not_found("plant", name, None)),
+        }
+    }
+
+    /// Stores a user-defined plant under a new name.
+    pub fn create_plant(&self, name: String, description: Option<String>, model: TfMatrix) -> Result<PlantInfo, AppError> {
+        let valid = !name.is_empty()
+            && name.len() <= 64
+            && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
+        if !valid {
+            return Err(AppError::invalid(
+                "invalid_name",
+                "name",
+                "a plant name has 1 to 64 letters, digits, '-' or '_'",
+            ));
+        }
+        self.check_model_size(&model, "model")?;
+        if presets::preset(&name).is_some() {
+            return Err(AppError::Conflict {
+                code: "plant_exists",
+                field: Some("name".into()),
+                message: format!("{name:?} is the name of a preset"),
+            });
+        }
+        let json = serde_json::to_string(&ModelDto::from(&model)).expect("a model of numbers and names serialises");
+        let row = PlantRow { name, description, model: json, created_at: store::now_millis() };
+        match self.store().insert_plant(&row) {
+            Err(StoreError::PlantExists(name)) => Err(AppError::Conflict {
+                code: "plant_exists",
+                field: Some("name".into()),
+                message: format!("a plant named {name:?} already exists"),
+            }),
+            other => other.map_err(AppError::from),
+        }?;
+        stored_plant(row)
+    }
+
+    pub fn delete_plant(&self, name: &str) -> Result<(), AppError> {
+        if presets::preset(name).is_some() {
+            return Err(AppError::Conflict {
+                code: "preset_read_only",
+                field: None,
+                message: format!("{name:?} is a preset and cannot be deleted"),
+            });
+        }
+        if self.store().delete_plant(name)? { Ok(()) } else { Err(not_found("plant", name, None)) }
+    }
+
+    /// The model a request names or gives inline; `field` names it in errors.
+    pub fn resolve_model(&self, source: ModelSource, field: &str) -> Result<TfMatrix, AppError> {
+        let model = match source {
+            ModelSource::Inline(model) => model,
+            ModelSource::Name(name) => match self.plant(&name) {
+                Ok(plant) => plant.model,
+                Err(AppError::NotFound { .. }) => {
+                    let presets = presets::PRESET_NAMES.join(", ");
+                    return Err(AppError::invalid(
+                        "unknown_plant",
+                        field,
+                        format!("no preset or stored plant is called {name:?} (presets: {presets})"),
+                    ));
+                }
+                Err(e) => return Err(e),
+            },
+        };
+        self.check_model_size(&model, field)?;
+        Ok(model)
+    }
+
+    fn check_model_size(&self, model: &TfMatrix, field: &str) -> Result<(), AppError> {
+        let limit = self.inner.settings.max_channels;
+        for (what, count) in [("inputs", model.n_inputs()), ("outputs", model.n_outputs())] {
+            if count > limit {
+                return Err(AppError::invalid(
+                    "limit_exceeded",
+                    format!("{field}.submodels"),
+                    format!("the model has {count} {what}, the limit is {limit}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    // ---- jobs ----
+
+    /// Queues a closed-loop simulation; its dataset is stored when it succeeds. `request` is
+    /// the request as submitted (JSON), kept with the job.
+    pub fn submit_simulation(
+        &self,
+        spec: ClosedLoopSpec,
+        name: Option<String>,
+        request: String,
+    ) -> Result<JobRow, AppError> {
+        let limit = self.inner.settings.max_samples;
+        if spec.n_samples > limit {
+            return Err(AppError::invalid(
+                "limit_exceeded",
+                "n_samples",
+                format!("n_samples is {}, the limit is {limit}", spec.n_samples),
+            ));
+        }
+        spec.validate().map_err(|e| AppError::invalid("invalid_simulation", e.field(), e.to_string()))?;
+        let engine = Arc::clone(&self.inner.engine);
+        let row = new_job(JobKind::Simulation, request, None);
+        let dataset_id = new_id("ds");
+        self.inner.runner.submit(
+            &row,
+            Box::new(move |progress| {
+                let output = engine.simulate(&spec, progress)?;
+                Ok(JobOutput::Dataset {
+                    id: dataset_id,
+                    name,
+                    dataset: Box::new(output.dataset),
+                    summary: Some(output.summary),
+                })
+            }),
+        )?;
+        Ok(row)
+    }
+
+    /// Checks the dataset exists and fits the model and the settings, then queues the analysis.
+    pub fn submit_analysis(
+        &self,
+        dataset_id: &str,
+        model: TfMatrix,
+        settings: AnalysisSettings,
+        request: String,
+    ) -> Result<JobRow, AppError> {
+        let meta = self
+            .store()
+            .dataset_meta(dataset_id)?
+            .ok_or_else(|| not_found("dataset", dataset_id, Some("dataset_id".into())))?;
+        if (meta.n_inputs, meta.n_outputs) != (model.n_inputs(), model.n_outputs()) {
+            return Err(AppError::invalid(
+                "dimension_mismatch",
+                "model.submodels",
+                format!(
+                    "the model is {}×{} (outputs × inputs) but the dataset has {} outputs and {} inputs",
+                    model.n_outputs(),
+                    model.n_inputs(),
+                    meta.n_outputs,
+                    meta.n_inputs
+                ),
+            ));
+        }
+        self.check_analysis_settings(&settings, meta.n_samples, meta.n_inputs)?;
+        let engine = Arc::clone(&self.inner.engine);
+        let store = Arc::clone(&self.inner.store);
+        let row = new_job(JobKind::Analysis, request, Some(dataset_id.to_string()));
+        let id = dataset_id.to_string();
+        self.inner.runner.submit(
+            &row,
+            Box::new(move |progress| {
+                let dataset = store
+                    .dataset(&id)
+                    .map_err(|e| JobFailure::new("internal_error", e.to_string()))?
+                    .ok_or_else(|| {
+                        JobFailure::new("dataset_not_found", format!("dataset {id:?} was deleted before the analysis ran"))
+                            .with_field("dataset_id")
+                    })?;
+                engine.analyze(&dataset, &model, &settings, progress).map(JobOutput::Report)
+            }),
+        )?;
+        Ok(row)
+    }
+
+    /// Least squares needs more equations than unknowns: the identification part loses
+    /// `max_order` samples to the lags and fits up to `max_order` parameters per regressor
+    /// (the output and each input); the validation part needs more than `max_order` samples.
+    fn check_analysis_settings(&self, settings: &AnalysisSettings, n_samples: usize, n_inputs: usize) -> Result<(), AppError> {
+        let limit = self.inner.settings.max_order;
+        if settings.max_order == 0 || settings.max_order > limit {
+            return Err(AppError::invalid(
+                "limit_exceeded",
+                "max_order",
+                format!("max_order must be between 1 and {limit}, got {}", settings.max_order),
+            ));
+        }
+        let fraction = settings.identification_fraction;
+        if !(fraction > 0.0 && fraction < 1.0) {
+            return Err(AppError::invalid(
+                "invalid_value",
+                "identification_fraction",
+                format!("identification_fraction must lie strictly between 0 and 1, got {fraction}"),
+            ));
+        }
+        let identification = (n_samples as f64 * fraction).floor() as usize;
+        let validation = n_samples - identification;
+        let unknowns = settings.max_order * (1 + n_inputs);
+        let equations = identification.saturating_sub(settings.max_order);
+        if equations <= unknowns || validation <= settings.max_order {
+            return Err(AppError::invalid(
+                "too_few_samples",
+                "max_order",
+                format!(
+                    "{n_samples} samples are too few for max_order {}: identification uses {identification} samples \
+                     and needs more than {} for {unknowns} parameters; validation uses {validation} and needs more \
+                     than {}",
+                    settings.max_order,
+                    unknowns + settings.max_order,
+                    settings.max_order
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The job with its live progress when running here.
+    pub fn job(&self, kind: JobKind, id: &str) -> Result<JobRow, AppError> {
+        let mut row = self.store().job(kind, id)?.ok_or_else(|| not_found(kind.as_str(), id, None))?;
+        self.overlay_progress(&mut row);
+        Ok(row)
+    }
+
+    fn overlay_progress(&self, row: &mut JobRow) {
+        if row.status == JobStatus::Running {
+            if let Some(progress) = self.inner.runner.progress(&row.id) {
+                row.progress = progress;
+            }
+        }
+    }
+
+    pub fn list_jobs(&self, kind: JobKind, limit: usize, offset: usize) -> Result<(Vec<JobRow>, usize), AppError> {
+        let (mut rows, total) = self.store().list_jobs(kind, limit, offset)?;
+        rows.iter_mut().for_each(|row| self.overlay_progress(row));
+        Ok((rows, total))
+    }
+
+    pub fn delete_job(&self, kind: JobKind, id: &str) -> Result<(), AppError> {
+        match self.store().delete_job(kind, id)? {
+            Deleted::Gone => Ok(()),
+            Deleted::NotFound => Err(not_found(kind.as_str(), id, None)),
+            Deleted::Unfinished => Err(AppError::Conflict {
+                code: "job_not_finished",
+                field: None,
+                message: format!("{} {id:?} is still queued or running", kind.as_str()),
+            }),
+        }
+    }
+}
+
+fn new_job(kind: JobKind, request: String, dataset_id: Option<String>) -> JobRow {
+    JobRow {
+        id: new_id(kind.id_prefix()),
+        kind,
+        status: JobStatus::Queued,
+        progress: 0.0,
+        request,
+        error: None,
+        result: None,
+        dataset_id,
+        created_at: store::now_millis(),
+        started_at: None,
+        finished_at: None,
+    }
+}
+
+fn not_found(what: &'static str, id: &str, field: Option<String>) -> AppError {
+    AppError::NotFound { what, id: id.to_string(), field }
+}
+
+fn preset_info(name: &str) -> PlantInfo {
+    PlantInfo {
+        name: name.to_string(),
+        preset: true,
+        description: None,
+        model: presets::preset(name).expect("PRESET_NAMES lists only names that preset() knows"),
+        created_at: None,
+    }
+}
+
+fn stored_plant(row: PlantRow) -> Result<PlantInfo, AppError> {
+    let damaged = |e: String| AppError::Internal(format!("stored plant {:?} is damaged: {e}", row.name));
+    let dto: ModelDto = serde_json::from_str(&row.model).map_err(|e| damaged(e.to_string()))?;
+    let model = dto.into_tf_matrix("model").map_err(|e| damaged(e.to_string()))?;
+    Ok(PlantInfo { name: row.name, preset: false, description: row.description, model, created_at: Some(row.created_at) })
+}
