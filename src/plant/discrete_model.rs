@@ -89,7 +89,9 @@ impl DiscreteModel {
     }
 
     /// The MIMO realisation `x(k+1) = A x + B u`, `y = C x + D u`; `D` is non-zero only where a
-    /// submodel passes its input straight through (biproper, dead time below one sample).
+    /// submodel passes its input straight through (biproper, no dead time). States: first one
+    /// shift register per input (`u_j(k−1), u_j(k−2), …` up to the longest dead time read from
+    /// input `j`), then the lag states of each non-zero submodel in row-major order.
     pub fn state_space(&self) -> &StateSpace {
         &self.state_space
     }
