@@ -1,2 +1,33 @@
 //! Identification: ARX and FIR least squares with several inputs, prediction, PPE, criteria
 //! and order search.
+//!
+//! An [`ArxOrders`] spec (per-input `nb`, `nk`; `na = 0` is FIR) and data go into [`fit_arx`],
+//! which returns a [`FittedArx`]: monic `A`, per-input `B` with `nk` leading zeros, `theta`,
+//! residual variance, parameter covariance, and the [`FitStatus`] of the solve. The regression
+//! uses the samples `k ≥ n0 = max(na, nk + nb − 1)` of the rows it is given, without padding.
+//!
+//! Least squares is done by Givens QR in [`fit_arx`] (memory independent of the number of
+//! samples, backward stable). An order sweep ([`sweep_orders`]) instead builds the Gram matrix
+//! of the largest model once, from lagged cross-products of the signals (`O(N)` per signal pair
+//! and lag, not per regressor pair), orders the regressors so that every smaller model is a
+//! leading block, and solves each order by Cholesky of its block after equilibration; a block
+//! whose condition estimate is too large for the normal equations is refitted by QR instead,
+//! and the outcome is recorded, never a panic.
+//!
+//! Model quality follows the paper: [`ppe`] (Eq. 19) on a validation range for one-step or
+//! simulated prediction ([`Prediction`]), and [`InformationCriteria`] (AIC, BIC, FPE) from the
+//! identification residuals.
+
+mod arx;
+mod criteria;
+mod dense;
+mod error;
+mod lsq;
+mod orders;
+mod predict;
+
+pub use arx::{FittedArx, fit_arx, is_monic_stable, poles};
+pub use criteria::{InformationCriteria, Prediction, ppe};
+pub use error::IdentError;
+pub use lsq::{FitStatus, ILL_CONDITIONED};
+pub use orders::ArxOrders;

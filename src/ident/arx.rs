@@ -1,0 +1,391 @@
+//! `fit_arx`: orders and data in, a fitted ARX (or FIR) model out, with its prediction,
+//! simulation, stability and parameter covariance.
+
+use super::criteria::{InformationCriteria, Prediction, ppe};
+use super::error::{IdentError, check_rows};
+use super::lsq::{self, FitStatus, LsSolution};
+use super::orders::{
+    ArxOrders, Column, canonical_columns, check_data, check_inputs_finite, series,
+};
+use super::predict;
+use crate::signal::Signals;
+use nalgebra::{Complex, DMatrix};
+use std::ops::Range;
+
+/// An ARX model estimated by least squares.
+///
+/// `theta` is `[a_1 … a_na, b_1 (nb_1 values from delay nk_1), b_2 …]`, MATLAB's order; `a` is
+/// monic (`a[0] = 1`) and each `b[j]` starts with `nk[j]` zeros, so `b[j][l]` multiplies
+/// `u_j(k − l)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FittedArx {
+    orders: ArxOrders,
+    a: Vec<f64>,
+    b: Vec<Vec<f64>>,
+    theta: Vec<f64>,
+    /// `(ΦᵀΦ)⁻¹` in `theta` order; the covariance is `σ²` times it.
+    inverse_gram: DMatrix<f64>,
+    rss: f64,
+    rows: Range<usize>,
+    status: FitStatus,
+    condition: f64,
+}
+
+/// Fits `y` on the inputs `u` with the given orders, using the equations of the samples `k` in
+/// `rows` with `k ≥ n0 = orders.first_row()` (no padding: regressors may reach back before
+/// `rows.start` into the data, never before sample 0).
+///
+/// Solved by Givens QR (memory independent of the number of samples), with a truncated SVD
+/// when the regressors are rank deficient; the outcome is in [`FittedArx::status`].
+pub fn fit_arx(
+    y: &[f64],
+    u: &Signals,
+    orders: &ArxOrders,
+    rows: Range<usize>,
+) -> Result<FittedArx, IdentError> {
+    check_data(y, u)?;
+    orders.check(u.n_channels())?;
+    check_rows("rows", &rows, y.len())?;
+    let equations = equation_rows(orders, "rows", &rows)?;
+    let columns = canonical_columns(orders);
+    let series = series(y, u);
+    let solution = lsq::solve_qr(&columns, &series, equations.clone());
+    Ok(FittedArx::from_solution(
+        orders.clone(),
+        &columns,
+        &solution,
+        &series,
+        u,
+        equations,
+    ))
+}
+
+/// The equations a fit of `orders` uses in `rows`, or the error saying how many samples it needs.
+pub(crate) fn equation_rows(
+    orders: &ArxOrders,
+    field: &'static str,
+    rows: &Range<usize>,
+) -> Result<Range<usize>, IdentError> {
+    let first_row = orders.first_row();
+    let start = rows.start.max(first_row);
+    let n_params = orders.n_params();
+    let needed = start - rows.start + n_params + 1;
+    if rows.len() < needed {
+        return Err(IdentError::TooFewSamples {
+            field,
+            orders: orders.to_string(),
+            start: rows.start,
+            end: rows.end,
+            first_row,
+            n_params,
+            needed,
+            available: rows.len(),
+        });
+    }
+    Ok(start..rows.end)
+}
+
+impl FittedArx {
+    /// Assembles a model from a solve whose parameters follow `columns`, computing the
+    /// residuals over `equations` exactly (not from the Gram matrix, which loses digits when
+    /// the fit is good).
+    pub(crate) fn from_solution(
+        orders: ArxOrders,
+        columns: &[Column],
+        solution: &LsSolution,
+        series: &[&[f64]],
+        u: &Signals,
+        equations: Range<usize>,
+    ) -> Self {
+        let mut model = Self::from_parts(orders, columns, solution, 0.0, equations.clone());
+        let bu = predict::input_response(&model.b, u, equations.end);
+        let y_hat = predict::one_step(&model.a, &bu, series[0], equations.clone());
+        model.rss = predict::sum_squared_error(series[0], &y_hat, equations);
+        model
+    }
+
+    /// As [`FittedArx::from_solution`] with the residual sum of squares already known.
+    pub(crate) fn from_parts(
+        orders: ArxOrders,
+        columns: &[Column],
+        solution: &LsSolution,
+        rss: f64,
+        equations: Range<usize>,
+    ) -> Self {
+        let p = columns.len();
+        let index: Vec<usize> = columns
+            .iter()
+            .map(|c| orders.canonical_index(c.signal, c.lag))
+            .collect();
+        let mut theta = vec![0.0; p];
+        for (c, &i) in index.iter().enumerate() {
+            theta[i] = solution.theta[c];
+        }
+        let by_column = solution.inverse_gram();
+        let mut inverse_gram = DMatrix::zeros(p, p);
+        for (c, &i) in index.iter().enumerate() {
+            for (d, &j) in index.iter().enumerate() {
+                inverse_gram[(i, j)] = by_column[(c, d)];
+            }
+        }
+        let (a, b) = polynomials(&orders, &theta);
+        Self {
+            orders,
+            a,
+            b,
+            theta,
+            inverse_gram,
+            rss,
+            rows: equations,
+            status: solution.status,
+            condition: solution.condition(),
+        }
+    }
+
+    pub fn orders(&self) -> &ArxOrders {
+        &self.orders
+    }
+
+    /// `[1, a_1, …, a_na]`.
+    pub fn a(&self) -> &[f64] {
+        &self.a
+    }
+
+    /// Per input `[0 (nk times), b_nk, …]`: `b[j][l]` multiplies `u_j(k − l)`.
+    pub fn b(&self) -> &[Vec<f64>] {
+        &self.b
+    }
+
+    /// `[a_1 … a_na, b_1 …, b_2 …]` without the leading 1 and zeros.
+    pub fn theta(&self) -> &[f64] {
+        &self.theta
+    }
+
+    pub fn n_params(&self) -> usize {
+        self.theta.len()
+    }
+
+    /// Number of equations (samples) the fit used.
+    pub fn n_rows(&self) -> usize {
+        self.rows.len()
+    }
+
+    /// The samples whose equations the fit used: `max(rows.start, n0)..rows.end`.
+    pub fn rows(&self) -> Range<usize> {
+        self.rows.clone()
+    }
+
+    /// Residual sum of squares over the identification equations.
+    pub fn rss(&self) -> f64 {
+        self.rss
+    }
+
+    /// Loss `V = RSS / N`, MATLAB's `sys.Report.Fit.MSE`.
+    pub fn loss(&self) -> f64 {
+        self.rss / self.n_rows() as f64
+    }
+
+    /// Unbiased residual variance `σ² = RSS / (N − d)`.
+    pub fn sigma2(&self) -> f64 {
+        self.rss / (self.n_rows() - self.n_params()) as f64
+    }
+
+    /// Parameter covariance `σ² (ΦᵀΦ)⁻¹` in `theta` order (a pseudo-inverse when
+    /// [`FitStatus::RankDeficient`]).
+    pub fn covariance(&self) -> DMatrix<f64> {
+        &self.inverse_gram * self.sigma2()
+    }
+
+    /// Standard errors of `theta`, the square roots of the covariance diagonal.
+    pub fn standard_errors(&self) -> Vec<f64> {
+        let s2 = self.sigma2();
+        self.inverse_gram
+            .diagonal()
+            .iter()
+            .map(|v| (s2 * v).max(0.0).sqrt())
+            .collect()
+    }
+
+    pub fn status(&self) -> FitStatus {
+        self.status
+    }
+
+    /// Condition estimate of the column-equilibrated regressors (1 is ideal).
+    pub fn condition(&self) -> f64 {
+        self.condition
+    }
+
+    /// AIC, BIC and FPE from the identification residuals.
+    pub fn criteria(&self) -> InformationCriteria {
+        InformationCriteria::new(self.rss, self.n_rows(), self.n_params())
+    }
+
+    /// One-step-ahead prediction of every sample from measured past `y` and `u` (samples before
+    /// 0 count as zero).
+    pub fn predict_one_step(&self, y: &[f64], u: &Signals) -> Result<Vec<f64>, IdentError> {
+        self.check_inputs(u)?;
+        check_data(y, u)?;
+        let bu = predict::input_response(&self.b, u, y.len());
+        Ok(predict::one_step(&self.a, &bu, y, 0..y.len()))
+    }
+
+    /// The response to `u` alone, B/A filtering from zero initial conditions at k = 0.
+    pub fn simulate(&self, u: &Signals) -> Result<Vec<f64>, IdentError> {
+        self.check_inputs(u)?;
+        check_inputs_finite(u)?;
+        let bu = predict::input_response(&self.b, u, u.n_samples());
+        Ok(predict::simulate(&self.a, &bu))
+    }
+
+    /// The prediction of kind `prediction` for every sample.
+    pub fn predict(
+        &self,
+        y: &[f64],
+        u: &Signals,
+        prediction: Prediction,
+    ) -> Result<Vec<f64>, IdentError> {
+        match prediction {
+            Prediction::OneStep => self.predict_one_step(y, u),
+            Prediction::Simulation => {
+                check_data(y, u)?;
+                self.simulate(u)
+            }
+        }
+    }
+
+    /// `y − ŷ` with the one-step prediction: the part of `y` the model does not explain.
+    pub fn residuals(&self, y: &[f64], u: &Signals) -> Result<Vec<f64>, IdentError> {
+        let y_hat = self.predict_one_step(y, u)?;
+        Ok(y.iter().zip(&y_hat).map(|(a, b)| a - b).collect())
+    }
+
+    /// The paper's PPE (Eq. 19) of `prediction` over the samples `rows` (simulation still starts
+    /// from zero initial conditions at k = 0).
+    pub fn ppe(
+        &self,
+        y: &[f64],
+        u: &Signals,
+        rows: Range<usize>,
+        prediction: Prediction,
+    ) -> Result<f64, IdentError> {
+        check_data(y, u)?;
+        check_rows("rows", &rows, y.len())?;
+        let y_hat = self.predict(y, u, prediction)?;
+        ppe(&y[rows.clone()], &y_hat[rows])
+    }
+
+    /// Whether every pole (root of A) lies strictly inside the unit circle. FIR models are.
+    pub fn is_stable(&self) -> bool {
+        is_monic_stable(&self.a)
+    }
+
+    /// The roots of A, eigenvalues of its companion matrix (empty for FIR).
+    pub fn poles(&self) -> Vec<Complex<f64>> {
+        poles(&self.a)
+    }
+
+    fn check_inputs(&self, u: &Signals) -> Result<(), IdentError> {
+        if u.n_channels() != self.orders.n_inputs() {
+            return Err(IdentError::OrdersPerInput {
+                field: "u",
+                expected: self.orders.n_inputs(),
+                found: u.n_channels(),
+            });
+        }
+        if u.n_samples() == 0 && u.n_channels() > 0 {
+            return Err(IdentError::Empty { field: "u" });
+        }
+        Ok(())
+    }
+}
+
+/// `(a, b)` polynomials from canonical `theta`.
+pub(crate) fn polynomials(orders: &ArxOrders, theta: &[f64]) -> (Vec<f64>, Vec<Vec<f64>>) {
+    let mut a = Vec::with_capacity(orders.na + 1);
+    a.push(1.0);
+    a.extend_from_slice(&theta[..orders.na]);
+    let mut offset = orders.na;
+    let b = orders
+        .nb
+        .iter()
+        .zip(&orders.nk)
+        .map(|(&nb, &nk)| {
+            let mut bj = vec![0.0; nk + nb];
+            bj[nk..].copy_from_slice(&theta[offset..offset + nb]);
+            offset += nb;
+            bj
+        })
+        .collect();
+    (a, b)
+}
+
+/// Whether every root of the monic `A(z) = 1 + a_1 z⁻¹ + … + a_n z⁻ⁿ` lies strictly inside the
+/// unit circle, by the Schur–Cohn step-down recursion: `n` reflection coefficients, all of
+/// magnitude below one. Exact in `O(n²)`, no eigenvalue iteration.
+pub fn is_monic_stable(a: &[f64]) -> bool {
+    let mut c: Vec<f64> = a.iter().skip(1).copied().collect();
+    while let Some(&k) = c.last() {
+        if !(k.abs() < 1.0) {
+            return false;
+        }
+        let n = c.len();
+        let denom = 1.0 - k * k;
+        c = (1..n)
+            .map(|i| (c[i - 1] - k * c[n - i - 1]) / denom)
+            .collect();
+    }
+    true
+}
+
+/// Roots of the monic `A`, the eigenvalues of its companion matrix.
+pub fn poles(a: &[f64]) -> Vec<Complex<f64>> {
+    let n = a.len().saturating_sub(1);
+    if n == 0 {
+        return Vec::new();
+    }
+    if a.iter().any(|v| !v.is_finite()) {
+        return vec![Complex::new(f64::NAN, f64::NAN); n];
+    }
+    let mut companion = DMatrix::zeros(n, n);
+    for j in 0..n {
+        companion[(0, j)] = -a[j + 1];
+    }
+    for i in 1..n {
+        companion[(i, i - 1)] = 1.0;
+    }
+    companion.complex_eigenvalues().iter().copied().collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn schur_cohn_agrees_with_the_pole_magnitudes() {
+        let cases: [(&[f64], bool); 6] = [
+            (&[1.0, -1.2, 0.5], true),
+            (&[1.0, -2.5, 1.0], false),
+            (&[1.0, -1.0], false),
+            (&[1.0, 0.999], true),
+            (&[1.0, 0.0, 0.0, 0.9], true),
+            (&[1.0], true),
+        ];
+        for (a, stable) in cases {
+            assert_eq!(is_monic_stable(a), stable, "{a:?}");
+            let inside = poles(a).iter().all(|p| p.norm() < 1.0);
+            assert_eq!(inside, stable, "{a:?}: {:?}", poles(a));
+        }
+    }
+
+    #[test]
+    fn polynomials_put_nk_zeros_before_each_input() {
+        let orders = ArxOrders {
+            na: 1,
+            nb: vec![2, 1],
+            nk: vec![1, 0],
+        };
+        let (a, b) = polynomials(&orders, &[0.5, 1.0, 2.0, 3.0]);
+        assert_eq!(a, vec![1.0, 0.5]);
+        assert_eq!(b, vec![vec![0.0, 1.0, 2.0], vec![3.0]]);
+    }
+}

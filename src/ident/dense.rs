@@ -1,0 +1,280 @@
+//! Small dense kernels for least squares: Cholesky that reports where it broke down, triangular
+//! solves on leading blocks, Hager's 1-norm condition estimate and a Givens QR that takes one
+//! regressor row at a time.
+//!
+//! Matrices are flat, row-major, with an explicit `stride` so that the leading `n × n` block of a
+//! larger factor can be used in place: the sweep factors the largest model once and solves every
+//! smaller nested model on a leading block.
+
+/// In-place lower Cholesky factor of the symmetric `n × n` matrix `a` (row-major, stride `n`;
+/// the lower triangle is read and overwritten, the upper triangle is left as it was).
+///
+/// Stops at the first pivot that is not larger than `pivot_floor` and returns how many columns
+/// were factored: the leading `j × j` block is a valid factor even when `j < n`. On a unit
+/// diagonal matrix a pivot is the squared sine of the angle between a column and the span of the
+/// previous ones, so a floor of `1/limit` refuses blocks whose condition exceeds `limit`.
+pub(crate) fn cholesky_in_place(a: &mut [f64], n: usize, pivot_floor: f64) -> usize {
+    for j in 0..n {
+        let row_j = &mut a[j * n..(j + 1) * n];
+        let d = row_j[j] - dot(&row_j[..j], &row_j[..j]);
+        if !(d > pivot_floor) {
+            return j;
+        }
+        let ljj = d.sqrt();
+        row_j[j] = ljj;
+        for i in j + 1..n {
+            let (upper, lower) = a.split_at_mut(i * n);
+            let row_j = &upper[j * n..j * n + j];
+            let row_i = &mut lower[..n];
+            row_i[j] = (row_i[j] - dot(&row_i[..j], row_j)) / ljj;
+        }
+    }
+    n
+}
+
+/// Solves `L x = b` in place for the leading `n × n` block of a lower factor with `stride`.
+pub(crate) fn solve_lower(l: &[f64], stride: usize, n: usize, b: &mut [f64]) {
+    for i in 0..n {
+        let row = &l[i * stride..i * stride + i];
+        b[i] = (b[i] - dot(row, &b[..i])) / l[i * stride + i];
+    }
+}
+
+/// Solves `Lᵀ x = b` in place for the leading `n × n` block of a lower factor with `stride`.
+pub(crate) fn solve_lower_transposed(l: &[f64], stride: usize, n: usize, b: &mut [f64]) {
+    for i in (0..n).rev() {
+        b[i] /= l[i * stride + i];
+        let xi = b[i];
+        for (k, bk) in b[..i].iter_mut().enumerate() {
+            *bk -= l[i * stride + k] * xi;
+        }
+    }
+}
+
+/// Solves `R x = b` in place for the leading `n × n` block of an upper factor with `stride`.
+pub(crate) fn solve_upper(r: &[f64], stride: usize, n: usize, b: &mut [f64]) {
+    for i in (0..n).rev() {
+        let row = &r[i * stride + i + 1..i * stride + n];
+        b[i] = (b[i] - dot(row, &b[i + 1..n])) / r[i * stride + i];
+    }
+}
+
+/// Solves `Rᵀ x = b` in place for the leading `n × n` block of an upper factor with `stride`.
+pub(crate) fn solve_upper_transposed(r: &[f64], stride: usize, n: usize, b: &mut [f64]) {
+    for i in 0..n {
+        b[i] /= r[i * stride + i];
+        let xi = b[i];
+        for (k, bk) in b[i + 1..n].iter_mut().enumerate() {
+            *bk -= r[i * stride + i + 1 + k] * xi;
+        }
+    }
+}
+
+/// Hager's estimate (the one LAPACK's `*gecon` refines) of `‖B‖₁` for `B = M⁻¹`, an `n × n`
+/// matrix known only through `solve` (`x ← Bx`) and `solve_t` (`x ← Bᵀx`). A lower bound that is
+/// usually within a small factor of the truth; a few solves, no inverse.
+pub(crate) fn inverse_norm1_estimate(
+    n: usize,
+    mut solve: impl FnMut(&mut [f64]),
+    mut solve_t: impl FnMut(&mut [f64]),
+) -> f64 {
+    let mut x = vec![1.0 / n as f64; n];
+    let mut estimate: f64 = 0.0;
+    for _ in 0..5 {
+        let probe = x.clone();
+        solve(&mut x);
+        let norm: f64 = x.iter().map(|v| v.abs()).sum();
+        if !norm.is_finite() {
+            return f64::INFINITY;
+        }
+        estimate = estimate.max(norm);
+        let mut z: Vec<f64> = x
+            .iter()
+            .map(|v| if *v >= 0.0 { 1.0 } else { -1.0 })
+            .collect();
+        solve_t(&mut z);
+        let (j, z_max) =
+            z.iter()
+                .map(|v| v.abs())
+                .enumerate()
+                .fold((0, f64::NEG_INFINITY), |best, (i, v)| {
+                    if v > best.1 { (i, v) } else { best }
+                });
+        if !z_max.is_finite() {
+            return f64::INFINITY;
+        }
+        // Hager's optimality test: no vertex of the unit 1-ball improves on the current probe.
+        if z_max <= dot(&z, &probe) {
+            break;
+        }
+        x.iter_mut().for_each(|v| *v = 0.0);
+        x[j] = 1.0;
+    }
+    estimate
+}
+
+/// Dot product with four accumulators: faster than a single running sum (which the compiler
+/// may not reorder) and somewhat more accurate on long series.
+#[inline]
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let chunks = n / 4;
+    for c in 0..chunks {
+        let i = 4 * c;
+        acc[0] += a[i] * b[i];
+        acc[1] += a[i + 1] * b[i + 1];
+        acc[2] += a[i + 2] * b[i + 2];
+        acc[3] += a[i + 3] * b[i + 3];
+    }
+    let mut tail = 0.0;
+    for i in 4 * chunks..n {
+        tail += a[i] * b[i];
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// Householder-free QR of a tall matrix fed one row at a time by Givens rotations (the
+/// sequential scheme of Gentleman and Miller's AS 274): memory `O(p²)` whatever the number of
+/// rows, and the backward stability of an orthogonal factorisation.
+///
+/// Rows are `[φ(k)ᵀ, y(k)]`, `p + 1` long. After all rows the leading `p × p` block of the upper
+/// triangle is `R`, the first `p` entries of the last column are `Qᵀy` and the last diagonal
+/// entry is the residual norm (up to sign).
+pub(crate) struct GivensQr {
+    width: usize,
+    r: Vec<f64>,
+}
+
+impl GivensQr {
+    pub fn new(n_params: usize) -> Self {
+        let width = n_params + 1;
+        Self {
+            width,
+            r: vec![0.0; width * width],
+        }
+    }
+
+    /// Rotates `row` (length `p + 1`, consumed as scratch) into the factor.
+    pub fn add_row(&mut self, row: &mut [f64]) {
+        let w = self.width;
+        for i in 0..w {
+            let xi = row[i];
+            if xi == 0.0 {
+                continue;
+            }
+            let rii = self.r[i * w + i];
+            let h = rii.hypot(xi);
+            let (c, s) = (rii / h, xi / h);
+            self.r[i * w + i] = h;
+            let r_row = &mut self.r[i * w + i + 1..(i + 1) * w];
+            for (rij, xj) in r_row.iter_mut().zip(&mut row[i + 1..]) {
+                let (a, b) = (*rij, *xj);
+                *rij = c * a + s * b;
+                *xj = c * b - s * a;
+            }
+        }
+    }
+
+    /// The `(p + 1) × (p + 1)` upper factor, row-major.
+    pub fn factor(&self) -> &[f64] {
+        &self.r
+    }
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spd(n: usize) -> Vec<f64> {
+        // A Hilbert-like but well-conditioned symmetric positive definite matrix.
+        let mut a = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                a[i * n + j] =
+                    1.0 / (1.0 + (i as f64 - j as f64).abs()) + if i == j { n as f64 } else { 0.0 };
+            }
+        }
+        a
+    }
+
+    fn matvec(a: &[f64], n: usize, x: &[f64]) -> Vec<f64> {
+        (0..n).map(|i| dot(&a[i * n..(i + 1) * n], x)).collect()
+    }
+
+    #[test]
+    fn cholesky_solves_a_symmetric_positive_definite_system() {
+        let n = 6;
+        let a = spd(n);
+        let x_true: Vec<f64> = (0..n).map(|i| i as f64 - 2.5).collect();
+        let b = matvec(&a, n, &x_true);
+        let mut l = a.clone();
+        assert_eq!(cholesky_in_place(&mut l, n, 0.0), n);
+        let mut x = b.clone();
+        solve_lower(&l, n, n, &mut x);
+        solve_lower_transposed(&l, n, n, &mut x);
+        for (xi, ti) in x.iter().zip(&x_true) {
+            assert!((xi - ti).abs() < 1e-12, "{xi} vs {ti}");
+        }
+    }
+
+    #[test]
+    fn cholesky_reports_the_column_where_it_breaks_down() {
+        // Column 2 repeats column 1, so the third pivot is zero.
+        let a = vec![2.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0];
+        let mut l = a.clone();
+        assert_eq!(cholesky_in_place(&mut l, 3, 1e-12), 2);
+    }
+
+    #[test]
+    fn givens_qr_gives_the_least_squares_solution_and_residual() {
+        // y = 1 + 2 t with one perturbed sample: residual known in closed form.
+        let rows = [
+            (1.0, 0.0, 1.0),
+            (1.0, 1.0, 3.0),
+            (1.0, 2.0, 5.0),
+            (1.0, 3.0, 8.0),
+        ];
+        let mut qr = GivensQr::new(2);
+        for &(a, b, y) in &rows {
+            qr.add_row(&mut [a, b, y]);
+        }
+        let w = qr.width();
+        let r = qr.factor();
+        let mut z = vec![r[2], r[w + 2]];
+        solve_upper(r, w, 2, &mut z);
+        // Normal equations: [4 6; 6 14] θ = [17 37] → θ = [0.8, 2.3].
+        assert!(
+            (z[0] - 0.8).abs() < 1e-12 && (z[1] - 2.3).abs() < 1e-12,
+            "{z:?}"
+        );
+        let rss: f64 = rows
+            .iter()
+            .map(|&(a, b, y)| (y - 0.8 * a - 2.3 * b).powi(2))
+            .sum();
+        assert!((r[2 * w + 2].powi(2) - rss).abs() < 1e-12);
+    }
+
+    #[test]
+    fn condition_estimate_is_close_to_the_true_inverse_norm() {
+        // diag(1, 1e-6): ‖M⁻¹‖₁ = 1e6 exactly.
+        let l = vec![1.0, 0.0, 0.0, 1e-3];
+        let est = inverse_norm1_estimate(
+            2,
+            |x| {
+                solve_lower(&l, 2, 2, x);
+                solve_lower_transposed(&l, 2, 2, x)
+            },
+            |x| {
+                solve_lower(&l, 2, 2, x);
+                solve_lower_transposed(&l, 2, 2, x)
+            },
+        );
+        assert!((est - 1e6).abs() < 1e-3 * 1e6, "{est}");
+    }
+}
