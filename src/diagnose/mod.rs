@@ -1,2 +1,62 @@
 //! Diagnosis: the cause of each flagged submodel, the extended model and the improvement it
 //! brings on held-out data.
+//!
+//! Flow of [`analyze`]: [`crate::detect::localise`] tests every submodel on all samples; each
+//! flagged submodel's row is then re-identified on the identification part only (the first
+//! `identification_fraction` of the samples), its causes named ([`cause`]), a richer submodel
+//! fitted where the model's structure cannot express the response, and the extended model is
+//! judged on the samples the estimation never saw ([`improvement`]).
+
+mod cause;
+mod extend;
+mod improvement;
+
+pub use cause::{Cause, CauseEvidence};
+pub use extend::Finding;
+pub use improvement::{Improvement, OutputImprovement, improvement};
+
+use crate::data::Dataset;
+use crate::detect::{DetectError, LocaliseSettings, Localisation, localise};
+use crate::plant::TfMatrix;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct AnalysisSettings {
+    pub localise: LocaliseSettings,
+    /// Share of the samples (from the start) that estimation may use; the rest judge the
+    /// extended model.
+    pub identification_fraction: f64,
+}
+
+impl Default for AnalysisSettings {
+    fn default() -> Self {
+        Self { localise: LocaliseSettings::default(), identification_fraction: 0.5 }
+    }
+}
+
+/// Everything the default method finds in one dataset.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Analysis {
+    pub localisation: Localisation,
+    pub findings: Vec<Finding>,
+    pub extended_model: TfMatrix,
+    pub improvement: Improvement,
+    /// Samples used for estimation (`0..n_identification`); the rest are held out.
+    pub n_identification: usize,
+}
+
+/// Detects, diagnoses, extends and measures, all from `dataset` and `model`.
+pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings) -> Result<Analysis, DetectError> {
+    let fraction = settings.identification_fraction;
+    if !(fraction > 0.0 && fraction < 1.0) {
+        return Err(DetectError::Setting {
+            field: "identification_fraction",
+            reason: format!("must lie strictly between 0 and 1, got {fraction}"),
+        });
+    }
+    let localisation = localise(dataset, model, &settings.localise)?;
+    let n_identification = ((dataset.n_samples() as f64) * fraction).round() as usize;
+    let findings = extend::diagnose_flagged(dataset, model, &localisation, n_identification, &settings.localise)?;
+    let extended_model = extend::extended_model(model, &findings);
+    let improvement = improvement(dataset, model, &extended_model, n_identification..dataset.n_samples());
+    Ok(Analysis { localisation, findings, extended_model, improvement, n_identification })
+}

@@ -73,16 +73,25 @@ impl Signals {
 
     /// `self − other`, channel by channel; both must have the same shape.
     pub fn minus(&self, other: &Signals) -> Signals {
+        self.zip_with(other, |x, y| x - y)
+    }
+
+    /// `self + other`, channel by channel; both must have the same shape.
+    pub fn plus(&self, other: &Signals) -> Signals {
+        self.zip_with(other, |x, y| x + y)
+    }
+
+    fn zip_with(&self, other: &Signals, op: impl Fn(f64, f64) -> f64) -> Signals {
         assert_eq!(
             (self.n_channels(), self.n_samples()),
             (other.n_channels(), other.n_samples()),
-            "minus needs equal shapes (callers check shapes at construction)"
+            "element-wise operations need equal shapes (callers check shapes at construction)"
         );
         let channels = self
             .channels
             .iter()
             .zip(&other.channels)
-            .map(|(a, b)| a.iter().zip(b).map(|(x, y)| x - y).collect())
+            .map(|(a, b)| a.iter().zip(b).map(|(&x, &y)| op(x, y)).collect())
             .collect();
         Signals { channels }
     }

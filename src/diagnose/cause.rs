@@ -1,0 +1,115 @@
+//! Naming the cause of a flagged submodel from its structured re-identification.
+//!
+//! Each parameter of the model's structure (gain factor, time-constant factor, added dead time)
+//! is tested against its nominal value with a Wald statistic `((θ̂ − θ₀)/se)²`; a response the
+//! structure cannot express at all is tested by regressing what the structured fit left over on
+//! the input's own lags ([`dynamics_test`]). When that test fires, `dynamics` comes first: the
+//! structure's parameters are then only the best approximation of a shape it cannot take, and
+//! their shifts are symptoms, not causes.
+
+use statrs::distribution::{ChiSquared, ContinuousCDF, FisherSnedecor};
+
+use crate::ident::{ArxOrders, fit_arx};
+use crate::plant::Perturbation;
+use crate::signal::Signals;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Cause {
+    Gain,
+    TimeConstant,
+    Delay,
+    Dynamics,
+}
+
+impl Cause {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Cause::Gain => "gain",
+            Cause::TimeConstant => "time_constant",
+            Cause::Delay => "delay",
+            Cause::Dynamics => "dynamics",
+        }
+    }
+}
+
+/// The evidence for one cause: its statistic and p-value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CauseEvidence {
+    pub cause: Cause,
+    pub statistic: f64,
+    pub p_value: f64,
+    pub significant: bool,
+}
+
+/// Wald tests of the three structural parameters, in the order gain, time constant, delay.
+pub fn parameter_evidence(estimate: &Perturbation, std_error: &Perturbation, alpha: f64) -> Vec<CauseEvidence> {
+    // One degree of freedom by construction.
+    let chi2 = ChiSquared::new(1.0).expect("one degree of freedom is valid");
+    [
+        (Cause::Gain, estimate.gain_factor - 1.0, std_error.gain_factor),
+        (Cause::TimeConstant, estimate.tau_factor - 1.0, std_error.tau_factor),
+        (Cause::Delay, estimate.added_delay, std_error.added_delay),
+    ]
+    .into_iter()
+    // A parameter the fit held (a pure gain has no time constant) has no standard error.
+    .filter(|(_, _, se)| *se > 0.0 && se.is_finite())
+    .map(|(cause, deviation, se)| {
+        let statistic = (deviation / se).powi(2);
+        let p_value = chi2.sf(statistic);
+        CauseEvidence { cause, statistic, p_value, significant: p_value < alpha }
+    })
+    .collect()
+}
+
+/// Lags of the input the dynamics test regresses on.
+const DYNAMICS_LAGS: usize = 20;
+
+/// Does the input still explain what the structured fit of its row left over? `residual` is
+/// `target − prediction` of the free fit; `delay_samples` is where the submodel's response
+/// starts, so the lags cover its early shape, where a first-order structure misses most.
+pub fn dynamics_test(residual: &[f64], u: &Signals, input: usize, delay_samples: usize, alpha: f64) -> Option<CauseEvidence> {
+    let n = residual.len();
+    let nk = delay_samples.max(1);
+    let orders = ArxOrders { na: 0, nb: vec![DYNAMICS_LAGS], nk: vec![nk] };
+    let single = Signals::from_channels(vec![u.channel(input).to_vec()]).ok()?;
+    let fitted = fit_arx(residual, &single, &orders, 0..n).ok()?;
+    let rows = fitted.rows();
+    let total: f64 = residual[rows.clone()].iter().map(|r| r * r).sum();
+    let left = fitted.rss();
+    let dof = fitted.n_rows().checked_sub(DYNAMICS_LAGS)?;
+    let statistic = ((total - left).max(0.0) / DYNAMICS_LAGS as f64) / (left / dof as f64).max(f64::MIN_POSITIVE);
+    let distribution = FisherSnedecor::new(DYNAMICS_LAGS as f64, dof as f64).ok()?;
+    let p_value = distribution.sf(statistic);
+    Some(CauseEvidence { cause: Cause::Dynamics, statistic, p_value, significant: p_value < alpha })
+}
+
+/// The significant causes, strongest first, with `dynamics` ahead of the parameter shifts it
+/// explains.
+pub fn ranked_causes(parameters: &[CauseEvidence], dynamics: Option<&CauseEvidence>) -> Vec<Cause> {
+    let mut significant: Vec<&CauseEvidence> = parameters.iter().filter(|e| e.significant).collect();
+    significant.sort_by(|a, b| b.statistic.total_cmp(&a.statistic));
+    let head = dynamics.filter(|d| d.significant).map(|d| d.cause);
+    head.into_iter().chain(significant.into_iter().map(|e| e.cause)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_large_gain_shift_ranks_before_a_small_significant_delay() {
+        let estimate = Perturbation { gain_factor: 0.7, tau_factor: 1.001, added_delay: 0.05 };
+        let se = Perturbation { gain_factor: 0.001, tau_factor: 0.01, added_delay: 0.01 };
+        let evidence = parameter_evidence(&estimate, &se, 1e-3);
+        assert_eq!(ranked_causes(&evidence, None), vec![Cause::Gain, Cause::Delay]);
+    }
+
+    #[test]
+    fn significant_dynamics_comes_first() {
+        let estimate = Perturbation { gain_factor: 1.0, tau_factor: 1.3, added_delay: 1.0 };
+        let se = Perturbation { gain_factor: 0.01, tau_factor: 0.01, added_delay: 0.01 };
+        let evidence = parameter_evidence(&estimate, &se, 1e-3);
+        let dynamics = CauseEvidence { cause: Cause::Dynamics, statistic: 50.0, p_value: 1e-9, significant: true };
+        assert_eq!(ranked_causes(&evidence, Some(&dynamics))[0], Cause::Dynamics);
+    }
+}

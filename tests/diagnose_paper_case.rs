@@ -1,0 +1,34 @@
+//! Diagnosis on the reference data of the paper's case (the model's G11 gain 30 % too high).
+
+use mpmscope::data::{CsvLimits, Dataset, read_csv};
+use mpmscope::diagnose::{AnalysisSettings, Cause, analyze};
+use mpmscope::plant::{Submodel, wood_berry};
+
+fn fixture(name: &str) -> Dataset {
+    let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
+    let bytes = std::fs::read(&path).expect("fixture is committed");
+    read_csv(&bytes, None, &CsvLimits::default()).expect("fixture is valid CSV")
+}
+
+#[test]
+fn paper_case_names_g11_gain_and_the_extended_model_explains_held_out_data() {
+    let analysis = analyze(&fixture("paper_case_g11_gain.csv"), &wood_berry(), &AnalysisSettings::default()).unwrap();
+    assert_eq!(analysis.findings.len(), 1, "{:#?}", analysis.findings);
+    let finding = &analysis.findings[0];
+    assert_eq!((finding.output, finding.input), (0, 0));
+    assert_eq!(finding.causes.first(), Some(&Cause::Gain), "{finding:#?}");
+    let Submodel::Fopdt(estimate) = finding.estimate else { panic!("first-order estimate expected: {finding:#?}") };
+    let truth = 12.8 / 1.3;
+    assert!((estimate.gain / truth - 1.0).abs() < 0.05, "gain {} vs {truth}", estimate.gain);
+    let out1 = &analysis.improvement.outputs[0];
+    assert!(out1.reduction_pct > 80.0, "{out1:?}");
+    let out2 = &analysis.improvement.outputs[1];
+    assert_eq!(out2.residual_variance_before, out2.residual_variance_after, "row 2 is untouched");
+}
+
+#[test]
+fn baseline_has_no_findings_and_leaves_the_model_as_it_was() {
+    let analysis = analyze(&fixture("baseline_no_mismatch.csv"), &wood_berry(), &AnalysisSettings::default()).unwrap();
+    assert!(analysis.findings.is_empty());
+    assert_eq!(analysis.extended_model, wood_berry());
+}
