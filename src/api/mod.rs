@@ -1,3 +1,301 @@
 //! HTTP: axum routes, wire types, errors and the OpenAPI document.
+//!
+//! [`app`] builds the whole router from an [`ApiState`] (tested in-process with `oneshot`);
+//! [`Server::bind`] opens the store, binds the socket and [`Server::run_until`] serves until a
+//! signal, then lets the job runner finish or fail its work. [`serve`] is both for the binary.
+//!
+//! Routes live under `/api/v1`; `/healthz`, `/openapi.json`, the API reference at `/docs` and
+//! the dashboard (static files) at `/` sit beside them. Every failure, including those axum
+//! produces itself (unknown route, wrong method), answers
+//! `{"error":{"code","message","field"}}`.
 
+pub mod error;
+pub mod routes;
 pub mod wire;
+
+pub use error::ApiError;
+pub use routes::ApiState;
+
+use crate::app::{App, AppError, AppSettings, Engine, Numerics};
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::http::{Method, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use std::future::Future;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+use tower_http::services::ServeDir;
+use tower_http::trace::TraceLayer;
+use utoipa::OpenApi;
+use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+use utoipa_swagger_ui::SwaggerUi;
+
+/// Everything `mpmscope serve` can be told.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServeSettings {
+    pub host: String,
+    pub port: u16,
+    pub data_dir: PathBuf,
+    /// Worker threads running jobs (default: the number of cores).
+    pub workers: usize,
+    /// Jobs that may wait for a worker; beyond, submissions get 503.
+    pub queue_capacity: usize,
+    /// Largest request body (a 10^6-row CSV of a 2×2 loop is about 150 MB).
+    pub max_body_bytes: usize,
+    pub max_samples: usize,
+    /// Most inputs and most outputs of a dataset or model.
+    pub max_channels: usize,
+    /// Highest ARX/FIR order an analysis may search.
+    pub max_order: usize,
+    /// Longest MPC prediction horizon a simulation may ask for.
+    pub max_horizon: usize,
+    /// When set, every write needs `Authorization: Bearer <token>`.
+    pub token: Option<String>,
+    /// The dashboard's files, served at `/`.
+    pub static_dir: PathBuf,
+    /// How long a shutdown waits for running jobs.
+    pub shutdown_grace: Duration,
+}
+
+/// Where `cargo run` finds the dashboard; the Docker image puts it at the same path.
+pub const DEFAULT_STATIC_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/static");
+
+impl Default for ServeSettings {
+    fn default() -> Self {
+        let app = AppSettings::default();
+        Self {
+            host: "127.0.0.1".into(),
+            port: 8080,
+            data_dir: app.data_dir,
+            workers: app.workers,
+            queue_capacity: app.queue_capacity,
+            max_body_bytes: 256 * 1024 * 1024,
+            max_samples: app.max_samples,
+            max_channels: app.max_channels,
+            max_order: app.max_order,
+            max_horizon: app.max_horizon,
+            token: None,
+            static_dir: PathBuf::from(DEFAULT_STATIC_DIR),
+            shutdown_grace: app.shutdown_grace,
+        }
+    }
+}
+
+impl ServeSettings {
+    pub fn app_settings(&self) -> AppSettings {
+        AppSettings {
+            data_dir: self.data_dir.clone(),
+            workers: self.workers,
+            queue_capacity: self.queue_capacity,
+            max_samples: self.max_samples,
+            max_channels: self.max_channels,
+            max_order: self.max_order,
+            max_horizon: self.max_horizon,
+            shutdown_grace: self.shutdown_grace,
+        }
+    }
+}
+
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "mpmscope",
+        description = "Finds where the model inside a model predictive controller is wrong, says why, repairs it \
+                       and measures the gain.\n\nEvery failure answers `{\"error\":{\"code\",\"message\",\"field\"}}` \
+                       with a stable snake_case `code`. When the server has a token, every write (POST, DELETE) \
+                       needs `Authorization: Bearer <token>`; reads stay open. Simulations and analyses are jobs: \
+                       POST answers 202 with the job's `Location`, whose `status` goes `queued`, `running`, \
+                       `succeeded` or `failed`; a full queue answers 503 with `Retry-After`.",
+        license(name = "MIT"),
+    ),
+    modifiers(&BearerAuth),
+    tags(
+        (name = "datasets", description = "Closed-loop data: upload CSV, download CSV or JSON."),
+        (name = "jobs", description = "Simulations and analyses, run in the background."),
+        (name = "plants", description = "Presets and user-defined plants (models)."),
+        (name = "operations", description = "Health."),
+    )
+)]
+struct ApiDoc;
+
+struct BearerAuth;
+
+impl utoipa::Modify for BearerAuth {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        let components = openapi.components.get_or_insert_with(Default::default);
+        components.add_security_scheme("bearer", SecurityScheme::Http(Http::new(HttpAuthScheme::Bearer)));
+    }
+}
+
+fn api_router() -> OpenApiRouter<ApiState> {
+    use routes::*;
+    let v1 = OpenApiRouter::new()
+        .routes(routes!(list_presets))
+        .routes(routes!(list_plants, create_plant))
+        .routes(routes!(get_plant, delete_plant))
+        .routes(routes!(list_datasets, upload_dataset))
+        .routes(routes!(get_dataset, delete_dataset))
+        .routes(routes!(get_dataset_csv))
+        .routes(routes!(get_dataset_json))
+        .routes(routes!(list_simulations, create_simulation))
+        .routes(routes!(get_simulation, delete_simulation))
+        .routes(routes!(list_analyses, create_analysis))
+        .routes(routes!(get_analysis, delete_analysis));
+    OpenApiRouter::with_openapi(ApiDoc::openapi()).routes(routes!(health)).nest("/api/v1", v1)
+}
+
+/// The OpenAPI document, generated from the handlers and wire types.
+pub fn openapi() -> utoipa::openapi::OpenApi {
+    api_router().into_openapi()
+}
+
+/// The whole HTTP surface for `state`, with `settings`' body limit and static directory.
+pub fn app(state: ApiState, settings: &ServeSettings) -> Router {
+    let (router, openapi) = api_router().split_for_parts();
+    router
+        .route_layer(middleware::from_fn_with_state(state.clone(), require_token))
+        .merge(SwaggerUi::new("/docs").url("/openapi.json", openapi))
+        .fallback_service(ServeDir::new(&settings.static_dir))
+        .layer(middleware::map_response(json_errors))
+        .layer(DefaultBodyLimit::max(settings.max_body_bytes))
+        .layer(TraceLayer::new_for_http())
+        .with_state(state)
+}
+
+/// Writes need the bearer token when one is set; reads stay open.
+async fn require_token(State(state): State<ApiState>, request: Request, next: Next) -> Response {
+    let read = matches!(*request.method(), Method::GET | Method::HEAD | Method::OPTIONS);
+    if let (Some(token), false) = (&state.token, read) {
+        let given = request.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
+        let expected = format!("Bearer {token}");
+        if !given.is_some_and(|given| constant_time_eq(given.as_bytes(), expected.as_bytes())) {
+            return ApiError::new(
+                axum::http::StatusCode::UNAUTHORIZED,
+                "unauthorized",
+                "this server requires Authorization: Bearer <token> for writes",
+            )
+            .into_response();
+        }
+    }
+    next.run(request).await
+}
+
+/// Compares without stopping at the first difference, so response times do not leak how
+/// much of a guessed token was right.
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// Turns the bare error responses that axum and tower-http produce themselves (unknown route,
+/// wrong method, a missing static file) into the API's error JSON.
+async fn json_errors(response: Response) -> Response {
+    let status = response.status();
+    let is_json = response
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("application/json"));
+    if !(status.is_client_error() || status.is_server_error()) || is_json {
+        return response;
+    }
+    let mut replaced = ApiError::from_status(status).into_response();
+    for name in [header::ALLOW, header::RETRY_AFTER] {
+        if let Some(value) = response.headers().get(&name) {
+            replaced.headers_mut().insert(name, value.clone());
+        }
+    }
+    replaced
+}
+
+/// Failure to start or run the server.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    #[error("cannot open the application: {0}")]
+    App(AppError),
+    #[error("cannot listen on {address}: {source}")]
+    Bind { address: String, source: std::io::Error },
+    #[error("the server stopped: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// A bound, not yet serving, server.
+pub struct Server {
+    listener: tokio::net::TcpListener,
+    router: Router,
+    app: App,
+}
+
+impl Server {
+    /// Opens the store with the real numerics and binds `host:port` (port 0: any free port).
+    pub async fn bind(settings: ServeSettings) -> Result<Self, ServeError> {
+        Self::bind_with_engine(settings, Arc::new(Numerics)).await
+    }
+
+    pub async fn bind_with_engine(settings: ServeSettings, engine: Arc<dyn Engine>) -> Result<Self, ServeError> {
+        let app_settings = settings.app_settings();
+        let app = tokio::task::spawn_blocking(move || App::open(app_settings, engine))
+            .await
+            .map_err(|e| ServeError::App(AppError::Internal(e.to_string())))?
+            .map_err(ServeError::App)?;
+        let address = format!("{}:{}", settings.host, settings.port);
+        let listener = tokio::net::TcpListener::bind(&address)
+            .await
+            .map_err(|source| ServeError::Bind { address: address.clone(), source })?;
+        let token = settings.token.as_deref().filter(|t| !t.is_empty()).map(Arc::from);
+        let router = self::app(ApiState { app: app.clone(), token }, &settings);
+        Ok(Self { listener, router, app })
+    }
+
+    pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
+        self.listener.local_addr()
+    }
+
+    /// Serves until `stop` completes, lets in-flight requests finish, then shuts the job
+    /// runner down (running jobs finish within the grace period or are marked failed).
+    pub async fn run_until(self, stop: impl Future<Output = ()> + Send + 'static) -> Result<(), ServeError> {
+        let Server { listener, router, app } = self;
+        if let Ok(address) = listener.local_addr() {
+            tracing::info!(%address, "listening");
+        }
+        let served = axum::serve(listener, router).with_graceful_shutdown(stop).await;
+        tracing::info!("stopped taking requests; finishing jobs");
+        let shutdown = tokio::task::spawn_blocking(move || app.shutdown()).await;
+        served?;
+        shutdown.map_err(|e| ServeError::Io(std::io::Error::other(e)))?;
+        Ok(())
+    }
+}
+
+/// Runs the service until SIGINT or SIGTERM.
+pub async fn serve(settings: ServeSettings) -> Result<(), ServeError> {
+    Server::bind(settings).await?.run_until(shutdown_signal()).await
+}
+
+/// Completes on Ctrl-C (SIGINT) or, on Unix, SIGTERM (what `docker stop` sends).
+pub async fn shutdown_signal() {
+    let interrupt = async {
+        if tokio::signal::ctrl_c().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let terminate = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut signal) => {
+                signal.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let terminate = std::future::pending::<()>();
+    tokio::select! {
+        () = interrupt => tracing::info!("SIGINT received"),
+        () = terminate => tracing::info!("SIGTERM received"),
+    }
+}
