@@ -206,10 +206,10 @@ pub struct ColumnMappingDto {
     /// Output (CV) columns.
     pub y: Vec<String>,
     /// The controller model's predictions, one per output (optional).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub ym: Vec<String>,
     /// The sample index or time column (optional).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub time: Option<String>,
 }
 
@@ -388,13 +388,13 @@ pub struct MismatchDto {
     /// `Gij`: output i, input j, 1-based.
     pub submodel: String,
     /// The plant's gain is this factor times the model's.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gain: Option<f64>,
     /// The plant's time constant is this factor times the model's.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tau: Option<f64>,
     /// The plant's dead time is the model's plus this, in time units.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub delay: Option<f64>,
 }
 
@@ -406,27 +406,27 @@ pub struct SimulationRequest {
     /// The true plant: a preset or stored plant name, or a model.
     pub plant: ModelRef,
     /// The controller's model; the plant itself when absent.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub model: Option<ModelRef>,
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub mismatches: Vec<MismatchDto>,
     /// Samples to simulate (default 2000).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub n_samples: Option<usize>,
     /// Seed of every random draw (default 1).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
     /// Output measurement noise (default: the paper's σ for a 2×2, 0.001 otherwise).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub noise: Option<NoiseDto>,
     /// Setpoint excitation (default: the paper's PRBS).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub setpoints: Option<SetpointsDto>,
     /// MPC tuning; every field left out keeps the default for the model's size.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mpc: Option<MpcDto>,
     /// Name given to the dataset produced.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub name: Option<String>,
 }
 
@@ -438,7 +438,7 @@ pub struct NoiseDto {
     /// Standard deviation per output.
     pub sigma: Vec<f64>,
     /// Pole `a` of a first-order colouring filter `1/(1 − a z⁻¹)`, |a| < 1; white when absent.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub colour: Option<f64>,
 }
 
@@ -448,13 +448,13 @@ pub struct NoiseDto {
 #[schema(example = json!({"band": 0.004, "levels": [[-3.0, 3.0], [-0.3, 0.3]]}))]
 pub struct SetpointsDto {
     /// PRBS band `[0 band]` as in MATLAB `idinput` (0.004: each level held 250 samples).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub band: Option<f64>,
     /// PRBS `[low, high]` per output.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub levels: Option<Vec<[f64; 2]>>,
     /// Setpoints sample by sample, one array per output (instead of a PRBS).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub series: Option<Vec<Vec<f64>>>,
 }
 
@@ -462,28 +462,28 @@ pub struct SetpointsDto {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MpcDto {
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub prediction_horizon: Option<usize>,
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub control_horizon: Option<usize>,
     /// Weight on each input's level.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub input_weights: Option<Vec<f64>>,
     /// Weight on each input's move.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub input_rate_weights: Option<Vec<f64>>,
     /// Weight on each output's tracking error.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub output_weights: Option<Vec<f64>>,
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub input_rate_bounds: Option<Vec<[Option<f64>; 2]>>,
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub input_bounds: Option<Vec<[Option<f64>; 2]>>,
     /// Soft bounds on the outputs (deviation variables).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub output_bounds: Option<Vec<[Option<f64>; 2]>>,
     /// Penalty on output-bound violations.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub slack_weight: Option<f64>,
 }
 
@@ -630,13 +630,13 @@ pub struct AnalysisRequest {
     /// The controller's model: a preset or stored plant name, or a model.
     pub model: ModelRef,
     /// Detection method (default `arx`, the paper's ARX decorrelation).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub method: Option<AnalysisMethod>,
     /// Highest ARX/FIR order the order search may try.
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_order: Option<usize>,
     /// Share of the samples that identifies; the rest validates (default 0.5, the paper's).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub identification_fraction: Option<f64>,
 }
 
@@ -646,7 +646,7 @@ pub struct AnalysisRequest {
 pub struct PlantCreate {
     /// Unique name: letters, digits, `-` and `_`, at most 64 characters.
     pub name: String,
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub description: Option<String>,
     pub model: ModelDto,
 }

@@ -1,0 +1,238 @@
+//! The HTTP contract, in process: every call of DESIGN.md's contract table and the rest of the
+//! API, through the router built by `api::app` with `oneshot` (no socket).
+
+mod api_support;
+
+use api_support::*;
+use axum::body::Body;
+use axum::http::{Method, StatusCode};
+use mpmscope::data::{CsvLimits, read_csv};
+use serde_json::json;
+
+fn fixture() -> mpmscope::data::Dataset {
+    read_csv(FIXTURE_CSV.as_bytes(), None, &CsvLimits::default()).unwrap()
+}
+
+#[tokio::test]
+async fn healthz_reports_ok_with_the_version() {
+    let app = TestApp::new();
+    let reply = app.get("/healthz").await;
+    assert_eq!(reply.status, StatusCode::OK);
+    let body = reply.json();
+    assert_eq!(body["status"], "ok");
+    assert_eq!(body["version"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(body["workers"], 2);
+}
+
+#[tokio::test]
+async fn openapi_json_is_an_openapi_3_1_document_of_the_contract() {
+    let app = TestApp::new();
+    let reply = app.get("/openapi.json").await;
+    assert_eq!(reply.status, StatusCode::OK);
+    let doc = reply.json();
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3.1"), "{}", doc["openapi"]);
+    for path in ["/healthz", "/api/v1/datasets", "/api/v1/datasets/{id}/csv", "/api/v1/simulations/{id}", "/api/v1/analyses/{id}"]
+    {
+        assert!(doc["paths"].get(path).is_some(), "{path} missing from the document");
+    }
+}
+
+#[tokio::test]
+async fn the_api_reference_and_the_dashboard_are_served() {
+    let app = TestApp::new();
+    let docs = app.get("/docs/").await;
+    assert_eq!(docs.status, StatusCode::OK);
+    assert!(docs.text().contains("swagger"), "{}", docs.text());
+    let index = app.get("/").await;
+    assert_eq!(index.status, StatusCode::OK);
+    assert!(index.text().contains("mpmscope"));
+}
+
+#[tokio::test]
+async fn a_csv_upload_answers_201_and_downloads_unchanged() {
+    let app = TestApp::new();
+    let reply = app.upload_csv(FIXTURE_CSV).await;
+    assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
+    let meta = reply.json();
+    assert_eq!(meta["n_samples"], 2000);
+    assert_eq!((meta["n_inputs"].as_u64(), meta["n_outputs"].as_u64()), (Some(2), Some(2)));
+    assert_eq!(meta["has_model_predictions"], true);
+    let id = meta["id"].as_str().unwrap();
+    assert_eq!(reply.location(), format!("/api/v1/datasets/{id}"));
+
+    let csv = app.get(&format!("/api/v1/datasets/{id}/csv")).await;
+    assert_eq!(csv.status, StatusCode::OK);
+    assert!(csv.headers["content-type"].to_str().unwrap().starts_with("text/csv"));
+    let back = read_csv(&csv.body, None, &CsvLimits::default()).unwrap();
+    assert_eq!(back, fixture());
+
+    let json = app.get(&format!("/api/v1/datasets/{id}/json")).await.json();
+    assert_eq!(json["y"][1][5].as_f64(), Some(fixture().y.channel(1)[5]));
+    assert_eq!(json["ym"].as_array().unwrap().len(), 2);
+    assert_eq!(app.get(&format!("/api/v1/datasets/{id}")).await.json(), meta);
+}
+
+#[tokio::test]
+async fn a_multipart_upload_with_a_column_mapping_reads_other_names() {
+    let app = TestApp::new();
+    let csv = "minute,SP,MV,PV\n0,1,0.5,0.1\n1,1,0.25,0.2\n2,1,0.125,0.3\n";
+    let columns = br#"{"r":["SP"],"u":["MV"],"y":["PV"],"time":"minute"}"#;
+    let (content_type, body) =
+        multipart(&[("file", Some("plant.csv"), csv.as_bytes()), ("columns", None, columns), ("name", None, b"unit 3")]);
+    let reply = app.call(Method::POST, "/api/v1/datasets", Some(&content_type), body).await;
+    assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
+    let meta = reply.json();
+    assert_eq!((meta["n_samples"].as_u64(), meta["name"].as_str()), (Some(3), Some("unit 3")));
+    let data = app.get(&format!("/api/v1/datasets/{}/json", meta["id"].as_str().unwrap())).await.json();
+    assert_eq!(data["u"], json!([[0.5, 0.25, 0.125]]));
+    assert_eq!(data["time"], json!([0.0, 1.0, 2.0]));
+}
+
+#[tokio::test]
+async fn a_text_csv_upload_takes_its_mapping_from_the_query() {
+    let app = TestApp::new();
+    let csv = "t,SP1,MV1,PV1\n0,1,2,3\n1,1,2,4\n";
+    let reply =
+        app.call(Method::POST, "/api/v1/datasets?r=SP1&u=MV1&y=PV1&time=t&name=q", Some("text/csv"), csv).await;
+    assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
+    assert_eq!(reply.json()["name"], "q");
+}
+
+#[tokio::test]
+async fn datasets_are_listed_newest_first_and_deleted() {
+    let app = TestApp::new();
+    let mut ids = Vec::new();
+    for _ in 0..3 {
+        ids.push(app.upload_csv("r1,u1,y1\n1,2,3\n1,2,3\n").await.json()["id"].as_str().unwrap().to_string());
+    }
+    let list = app.get("/api/v1/datasets?limit=2").await.json();
+    assert_eq!(list["total"], 3);
+    assert_eq!(list["items"].as_array().unwrap().len(), 2);
+    let delete = app.call(Method::DELETE, &format!("/api/v1/datasets/{}", ids[0]), None, Body::empty()).await;
+    assert_eq!(delete.status, StatusCode::NO_CONTENT);
+    assert_eq!(app.get(&format!("/api/v1/datasets/{}", ids[0])).await.status, StatusCode::NOT_FOUND);
+    assert_eq!(app.get("/api/v1/datasets").await.json()["total"], 2);
+}
+
+#[tokio::test]
+async fn a_simulation_answers_202_and_produces_a_dataset() {
+    let app = TestApp::new();
+    let request = json!({"plant": "wood-berry", "mismatches": [{"submodel": "G11", "gain": 0.7692}],
+                         "n_samples": 300, "seed": 1});
+    let reply = app.post_json("/api/v1/simulations", &request).await;
+    assert_eq!(reply.status, StatusCode::ACCEPTED, "{}", reply.text());
+    let accepted = reply.json();
+    let id = accepted["id"].as_str().unwrap();
+    assert!(["queued", "running", "succeeded"].contains(&accepted["status"].as_str().unwrap()));
+    assert_eq!(reply.location(), format!("/api/v1/simulations/{id}"));
+
+    let job = app.finished(&reply.location()).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    assert_eq!(job["request"], request);
+    assert_eq!(job["progress"], 1.0);
+    let dataset_id = job["dataset_id"].as_str().unwrap();
+    let meta = app.get(&format!("/api/v1/datasets/{dataset_id}")).await.json();
+    assert_eq!((meta["n_samples"].as_u64(), meta["source"].as_str()), (Some(300), Some("simulation")));
+    assert_eq!(meta["simulation_id"], id);
+    let listed = app.get("/api/v1/simulations").await.json();
+    assert_eq!(listed["items"][0]["id"], id);
+}
+
+#[tokio::test]
+async fn the_same_simulation_request_gives_the_same_data() {
+    let app = TestApp::new();
+    let request = json!({"plant": "wood-berry", "model": "wood-berry", "n_samples": 120, "seed": 9,
+                         "noise": {"sigma": [0.01, 0.001]}, "mpc": {"prediction_horizon": 20, "control_horizon": 5}});
+    let mut csvs = Vec::new();
+    for _ in 0..2 {
+        let location = app.post_json("/api/v1/simulations", &request).await.location();
+        let job = app.finished(&location).await;
+        assert_eq!(job["status"], "succeeded", "{job}");
+        csvs.push(app.get(&format!("/api/v1/datasets/{}/csv", job["dataset_id"].as_str().unwrap())).await.text());
+    }
+    assert_eq!(csvs[0], csvs[1]);
+}
+
+#[tokio::test]
+async fn an_analysis_answers_202_and_its_report_appears_once_succeeded() {
+    let app = TestApp::new();
+    let dataset_id = app.upload_csv(FIXTURE_CSV).await.json()["id"].as_str().unwrap().to_string();
+    let reply = app.post_json("/api/v1/analyses", &json!({"dataset_id": dataset_id, "model": "wood-berry"})).await;
+    assert_eq!(reply.status, StatusCode::ACCEPTED, "{}", reply.text());
+    let job = app.finished(&reply.location()).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    assert_eq!(job["dataset_id"], dataset_id.as_str());
+    let report = &job["report"];
+    assert!(report["flagged"].is_array());
+    assert_eq!(report["extended_model"]["submodels"][0][0], json!({"gain": 12.8, "tau": 16.7, "delay": 1.0}));
+    assert_eq!(report["improvement"]["outputs"].as_array().unwrap().len(), 2);
+    assert_eq!(app.get("/api/v1/analyses").await.json()["total"], 1);
+    let delete = app.call(Method::DELETE, &reply.location(), None, Body::empty()).await;
+    assert_eq!(delete.status, StatusCode::NO_CONTENT);
+    assert_eq!(app.get(&reply.location()).await.status, StatusCode::NOT_FOUND);
+}
+
+#[tokio::test]
+async fn a_panicking_analysis_fails_its_job_and_the_server_carries_on() {
+    let app = TestApp::new();
+    let dataset_id = app.upload_csv("r1,u1,y1\n".to_string().as_str()).await;
+    assert_eq!(dataset_id.status, StatusCode::UNPROCESSABLE_ENTITY, "a header alone is too few rows");
+    let rows: String = (0..200).map(|k| format!("1,{},{}\n", (k % 7) as f64, (k % 5) as f64)).collect();
+    let dataset_id = app.upload_csv(&format!("r1,u1,y1\n{rows}")).await.json()["id"].as_str().unwrap().to_string();
+    let model = json!({"ts": 1, "inputs": [PANIC_INPUT], "submodels": [[{"gain": 1, "tau": 2}]]});
+    let location = app.post_json("/api/v1/analyses", &json!({"dataset_id": dataset_id, "model": model})).await.location();
+    let job = app.finished(&location).await;
+    assert_eq!(job["status"], "failed");
+    assert_eq!(job["error"]["code"], "internal_error");
+    assert!(job["report"].is_null());
+    assert_eq!(app.get("/healthz").await.status, StatusCode::OK);
+}
+
+#[tokio::test]
+async fn plants_are_created_named_in_simulations_and_deleted() {
+    let app = TestApp::new();
+    let presets = app.get("/api/v1/presets").await.json();
+    assert!(presets["items"].as_array().unwrap().iter().any(|p| p["name"] == "wood-berry"));
+    let model = json!({"ts": 1.0, "submodels": [[{"gain": 2.0, "tau": 5.0, "delay": 1.0}]]});
+    let reply = app.post_json("/api/v1/plants", &json!({"name": "tank", "description": "a tank", "model": model})).await;
+    assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
+    assert_eq!(reply.location(), "/api/v1/plants/tank");
+    let plant = app.get("/api/v1/plants/tank").await.json();
+    assert_eq!((plant["kind"].as_str(), plant["n_inputs"].as_u64()), (Some("user"), Some(1)));
+    assert_eq!(plant["model"]["submodels"], model["submodels"]);
+    let listed = app.get("/api/v1/plants").await.json();
+    assert!(listed["items"].as_array().unwrap().iter().any(|p| p["name"] == "tank"));
+
+    let location = app.post_json("/api/v1/simulations", &json!({"plant": "tank", "n_samples": 100})).await.location();
+    assert_eq!(app.finished(&location).await["status"], "succeeded");
+
+    let delete = app.call(Method::DELETE, "/api/v1/plants/tank", None, Body::empty()).await;
+    assert_eq!(delete.status, StatusCode::NO_CONTENT);
+    assert_eq!(app.get("/api/v1/plants/tank").await.status, StatusCode::NOT_FOUND);
+}
+
+#[tokio::test]
+async fn a_token_guards_writes_and_leaves_reads_open() {
+    let app = TestApp::with(|s| s.token = Some("s3cret".into()));
+    let refused = app.upload_csv("r1,u1,y1\n1,2,3\n1,2,3\n").await;
+    assert_eq!(refused.status, StatusCode::UNAUTHORIZED);
+    assert_eq!(refused.json()["error"]["code"], "unauthorized");
+    assert_eq!(refused.headers["www-authenticate"], "Bearer");
+    let wrong = axum::http::Request::builder()
+        .method(Method::POST)
+        .uri("/api/v1/datasets")
+        .header("content-type", "text/csv")
+        .header("authorization", "Bearer guess")
+        .body(Body::from("r1,u1,y1\n1,2,3\n1,2,3\n"))
+        .unwrap();
+    assert_eq!(app.send(wrong).await.0, StatusCode::UNAUTHORIZED);
+    let right = axum::http::Request::builder()
+        .method(Method::POST)
+        .uri("/api/v1/datasets")
+        .header("content-type", "text/csv")
+        .header("authorization", "Bearer s3cret")
+        .body(Body::from("r1,u1,y1\n1,2,3\n1,2,3\n"))
+        .unwrap();
+    assert_eq!(app.send(right).await.0, StatusCode::CREATED);
+    assert_eq!(app.get("/api/v1/datasets").await.status, StatusCode::OK);
+}
