@@ -47,7 +47,8 @@ pub struct MpcController {
     /// The moves, then each bounded predicted output and input of the unconstrained plan, as
     /// functions of `z`: one mat-vec per step tells whether the plan is feasible.
     plan: DMatrix<f64>,
-    plan_bounds: Vec<Bounds>,
+    plan_lo: Vec<f64>,
+    plan_hi: Vec<f64>,
     z: DVector<f64>,
     w: DVector<f64>,
     qp: Qp,
@@ -207,7 +208,8 @@ impl MpcController {
             z: DVector::zeros(nz),
             gain,
             plan,
-            plan_bounds,
+            plan_lo: plan_bounds.iter().map(|b| b.lo).collect(),
+            plan_hi: plan_bounds.iter().map(|b| b.hi).collect(),
             qp,
             settings,
         })
@@ -271,12 +273,14 @@ impl MpcController {
             offset += expected;
         }
 
-        self.w.gemv(1.0, &self.plan, &self.z, 0.0);
-        let feasible = self
+        dense_mat_vec(self.w.as_mut_slice(), &self.plan, self.z.as_slice());
+        // Branch-free so the comparison vectorises; infeasible plans are the rare case.
+        let violated = self
             .w
             .iter()
-            .zip(&self.plan_bounds)
-            .all(|(v, b)| b.contains(*v));
+            .zip(self.plan_lo.iter().zip(&self.plan_hi))
+            .fold(false, |any, (v, (lo, hi))| any | (v < lo) | (v > hi));
+        let feasible = !violated;
         let (du, status) = if feasible {
             (self.w.as_slice()[..m].to_vec(), SolveStatus::Unconstrained)
         } else {
@@ -357,6 +361,34 @@ fn check_model(model: &StateSpace) -> Result<(usize, usize, usize), MpcError> {
         });
     }
     Ok((n, m, p))
+}
+
+/// `out = a · z` for a column-major `a`, a block of rows at a time with the partial sums held
+/// in registers: the plain column-by-column form reloads and stores all of `out` once per
+/// column, which dominates a step at the sizes of an MPC plan (≈100 × 20).
+fn dense_mat_vec(out: &mut [f64], a: &DMatrix<f64>, z: &[f64]) {
+    const BLOCK: usize = 8;
+    let rows = a.nrows();
+    let data = a.as_slice();
+    let mut start = 0;
+    while start + BLOCK <= rows {
+        let mut acc = [0.0; BLOCK];
+        for (col, &zc) in z.iter().enumerate() {
+            let column = &data[col * rows + start..col * rows + start + BLOCK];
+            for (sum, value) in acc.iter_mut().zip(column) {
+                *sum += value * zc;
+            }
+        }
+        out[start..start + BLOCK].copy_from_slice(&acc);
+        start += BLOCK;
+    }
+    for (row, slot) in out.iter_mut().enumerate().skip(start) {
+        *slot = z
+            .iter()
+            .enumerate()
+            .map(|(col, &zc)| data[col * rows + row] * zc)
+            .sum();
+    }
 }
 
 fn scale_columns(mut matrix: DMatrix<f64>, factors: &[f64]) -> DMatrix<f64> {

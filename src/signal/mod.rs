@@ -13,6 +13,7 @@ mod signals;
 
 pub use error::SignalError;
 pub use noise::{NoiseSpec, white_noise};
+pub(crate) use prbs::check_levels;
 pub use prbs::{clock_period, prbs, prbs_channels};
 pub use seed::{derive_seed, seeded_rng};
 pub use setpoint::{PAPER_BAND, PAPER_LEVELS, SetpointSpec};

@@ -1,1 +1,19 @@
 //! The closed loop: plant + controller model + mismatches + disturbances + seed -> Dataset.
+//!
+//! [`ClosedLoopSpec::default`] is the paper's experiment; [`run_closed_loop`] validates a spec
+//! (typed errors naming the field), builds the plant with its mismatches, the controller and
+//! every signal from the seed, and steps the loop of the paper's Fig. 1. Same spec and seed give
+//! a bit-identical [`ClosedLoopRun`].
+
+mod error;
+mod performance;
+mod run;
+mod spec;
+
+pub use error::SimError;
+pub use performance::{OutputTracking, TrackingPerformance, tracking_performance};
+pub use run::{ClosedLoopRun, SolveCounts, run_closed_loop};
+pub use spec::{
+    ClosedLoopSpec, DEFAULT_NOISE_SIGMA, DisturbanceSignal, FeedDisturbance, Mismatch,
+    PAPER_N_SAMPLES, PAPER_NOISE_SIGMA,
+};

@@ -1,0 +1,293 @@
+//! What a closed-loop run is made of, with the paper's experiment as the default, and its
+//! validation.
+
+use super::error::SimError;
+use crate::mpc::MpcSettings;
+use crate::plant::{Perturbation, TfMatrix, presets};
+use crate::signal::{NoiseSpec, SetpointSpec, check_levels, clock_period, derive_seed, prbs};
+
+/// The paper's number of samples (the first half identifies, the second validates).
+pub const PAPER_N_SAMPLES: usize = 2000;
+/// The paper's white output noise σ for XD and XB.
+pub const PAPER_NOISE_SIGMA: [f64; 2] = [0.001, 0.0001];
+/// Output noise σ for plants other than the paper's 2×2: the paper's larger one.
+pub const DEFAULT_NOISE_SIGMA: f64 = 0.001;
+
+/// The plant's `Gij` is the model's `Gij` with `perturbation` applied (0-based indices):
+/// `gain_factor = 0.7692` means the plant's gain is 0.7692 × the model's, i.e. the model
+/// overestimates it by 30 %.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mismatch {
+    pub output: usize,
+    pub input: usize,
+    pub perturbation: Perturbation,
+}
+
+/// The time course of one unmeasured disturbance input.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DisturbanceSignal {
+    /// A seeded PRBS, MATLAB `idinput` semantics like the setpoints.
+    Prbs { band: f64, levels: (f64, f64) },
+    /// 0 before sample `at`, `magnitude` from it on.
+    Step { at: usize, magnitude: f64 },
+    /// Given sample by sample; must have `n_samples` finite values.
+    Series(Vec<f64>),
+}
+
+/// An unmeasured disturbance entering the outputs through `path` (n_outputs × n_disturbances,
+/// the model's `ts`), one signal per column; the controller never sees it except through the
+/// residual.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeedDisturbance {
+    pub path: TfMatrix,
+    pub signals: Vec<DisturbanceSignal>,
+}
+
+impl FeedDisturbance {
+    /// The Wood-Berry feed flow `F` acting on `XD` and `XB`.
+    pub fn wood_berry(signal: DisturbanceSignal) -> Self {
+        Self {
+            path: presets::wood_berry_feed(),
+            signals: vec![signal],
+        }
+    }
+}
+
+/// Everything a closed-loop run depends on. Same spec → bit-identical run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClosedLoopSpec {
+    /// The true process. Mismatched submodels are replaced by the perturbed model submodels.
+    pub plant: TfMatrix,
+    /// The controller's model.
+    pub model: TfMatrix,
+    pub mismatches: Vec<Mismatch>,
+    pub setpoints: SetpointSpec,
+    /// Measurement noise added to each plant output.
+    pub noise: NoiseSpec,
+    pub feed_disturbance: Option<FeedDisturbance>,
+    pub mpc: MpcSettings,
+    pub n_samples: usize,
+    pub seed: u64,
+}
+
+impl Default for ClosedLoopSpec {
+    /// The paper's experiment: Wood-Berry as plant and model, 2000 samples, PRBS setpoints band
+    /// 0.004 with levels ±3 and ±0.3, white noise σ = 0.001 and 0.0001, the paper's MPC, seed 1.
+    fn default() -> Self {
+        Self::for_model(presets::wood_berry())
+    }
+}
+
+impl ClosedLoopSpec {
+    /// A run with `model` as both plant and controller model and defaults sized to it: the
+    /// paper's for a 2×2, otherwise PRBS levels ±1, σ = 0.001 and unit output weights.
+    pub fn for_model(model: TfMatrix) -> Self {
+        let (m, p) = (model.n_inputs(), model.n_outputs());
+        let sigma = if p == PAPER_NOISE_SIGMA.len() {
+            PAPER_NOISE_SIGMA.to_vec()
+        } else {
+            vec![DEFAULT_NOISE_SIGMA; p]
+        };
+        Self {
+            plant: model.clone(),
+            model,
+            mismatches: Vec::new(),
+            setpoints: SetpointSpec::default_for(p),
+            noise: NoiseSpec::white(sigma),
+            feed_disturbance: None,
+            mpc: MpcSettings::for_size(m, p),
+            n_samples: PAPER_N_SAMPLES,
+            seed: 1,
+        }
+    }
+
+    /// Checks every part against the model without simulating anything.
+    pub fn validate(&self) -> Result<(), SimError> {
+        if self.n_samples == 0 {
+            return Err(SimError::NoSamples);
+        }
+        let (m, p) = (self.model.n_inputs(), self.model.n_outputs());
+        check_size("plant", "outputs", self.plant.n_outputs(), p)?;
+        check_size("plant", "inputs", self.plant.n_inputs(), m)?;
+        check_ts("plant.ts", self.plant.ts(), self.model.ts())?;
+        for (index, mismatch) in self.mismatches.iter().enumerate() {
+            if mismatch.output >= p {
+                return Err(SimError::MismatchIndex {
+                    index,
+                    field: "output",
+                    value: mismatch.output,
+                    limit: p,
+                });
+            }
+            if mismatch.input >= m {
+                return Err(SimError::MismatchIndex {
+                    index,
+                    field: "input",
+                    value: mismatch.input,
+                    limit: m,
+                });
+            }
+            if let Some(first) = self.mismatches[..index]
+                .iter()
+                .position(|o| (o.output, o.input) == (mismatch.output, mismatch.input))
+            {
+                return Err(SimError::DuplicateMismatch {
+                    index,
+                    first,
+                    output: mismatch.output,
+                    input: mismatch.input,
+                });
+            }
+            mismatch
+                .perturbation
+                .validate()
+                .map_err(|source| SimError::Plant {
+                    field: format!("mismatches[{index}].{}", source.field()),
+                    source,
+                })?;
+        }
+        self.setpoints
+            .validate(p, self.n_samples)
+            .map_err(|e| SimError::signal("setpoints", e))?;
+        check_size("noise.sigma", "channels", self.noise.n_channels(), p)?;
+        self.noise
+            .validate()
+            .map_err(|e| SimError::signal("noise", e))?;
+        if let Some(feed) = &self.feed_disturbance {
+            check_size("feed_disturbance.path", "outputs", feed.path.n_outputs(), p)?;
+            check_size(
+                "feed_disturbance.signals",
+                "signals",
+                feed.signals.len(),
+                feed.path.n_inputs(),
+            )?;
+            check_ts("feed_disturbance.path.ts", feed.path.ts(), self.model.ts())?;
+            for (index, signal) in feed.signals.iter().enumerate() {
+                signal
+                    .validate(self.n_samples)
+                    .map_err(|e| disturbance_error(index, e))?;
+            }
+        }
+        self.mpc.validate_for(m, p).map_err(SimError::Mpc)
+    }
+
+    /// The plant with every mismatch applied.
+    pub fn effective_plant(&self) -> Result<TfMatrix, SimError> {
+        let mut plant = self.plant.clone();
+        for (index, mismatch) in self.mismatches.iter().enumerate() {
+            let at = |source: crate::plant::PlantError| SimError::Plant {
+                field: format!("mismatches[{index}].{}", source.field()),
+                source,
+            };
+            let perturbed = self
+                .model
+                .submodel(mismatch.output, mismatch.input)
+                .perturbed(&mismatch.perturbation)
+                .map_err(at)?;
+            plant = plant
+                .with_submodel(mismatch.output, mismatch.input, perturbed)
+                .map_err(at)?;
+        }
+        Ok(plant)
+    }
+}
+
+impl DisturbanceSignal {
+    pub(crate) fn validate(&self, n_samples: usize) -> Result<(), crate::signal::SignalError> {
+        use crate::signal::SignalError;
+        match self {
+            DisturbanceSignal::Prbs { band, levels } => {
+                clock_period(*band)?;
+                check_levels(&[*levels])
+            }
+            DisturbanceSignal::Step { magnitude, .. } if !magnitude.is_finite() => {
+                Err(SignalError::NotFinite {
+                    field: "magnitude",
+                    channel: 1,
+                    sample: 0,
+                    value: *magnitude,
+                })
+            }
+            DisturbanceSignal::Step { .. } => Ok(()),
+            DisturbanceSignal::Series(values) => {
+                if values.len() != n_samples {
+                    return Err(SignalError::Samples {
+                        field: "series",
+                        expected: n_samples,
+                        found: values.len(),
+                    });
+                }
+                match values.iter().position(|v| !v.is_finite()) {
+                    Some(sample) => Err(SignalError::NotFinite {
+                        field: "series",
+                        channel: 1,
+                        sample,
+                        value: values[sample],
+                    }),
+                    None => Ok(()),
+                }
+            }
+        }
+    }
+
+    /// `n_samples` values; a PRBS uses the `seed` stream.
+    pub fn generate(
+        &self,
+        n_samples: usize,
+        seed: u64,
+    ) -> Result<Vec<f64>, crate::signal::SignalError> {
+        self.validate(n_samples)?;
+        Ok(match self {
+            DisturbanceSignal::Prbs { band, levels } => prbs(n_samples, *band, *levels, seed)?,
+            DisturbanceSignal::Step { at, magnitude } => (0..n_samples)
+                .map(|k| if k >= *at { *magnitude } else { 0.0 })
+                .collect(),
+            DisturbanceSignal::Series(values) => values.clone(),
+        })
+    }
+}
+
+/// Seed streams of one run, so that e.g. changing the noise leaves the setpoints alone.
+pub(crate) mod streams {
+    pub const SETPOINTS: u64 = 1;
+    pub const NOISE: u64 = 2;
+    pub const DISTURBANCE: u64 = 3;
+}
+
+pub(crate) fn disturbance_seed(seed: u64, index: usize) -> u64 {
+    derive_seed(derive_seed(seed, streams::DISTURBANCE), index as u64)
+}
+
+pub(crate) fn disturbance_error(index: usize, source: crate::signal::SignalError) -> SimError {
+    SimError::signal(&format!("feed_disturbance.signals[{index}]"), source)
+}
+
+fn check_size(
+    field: &'static str,
+    what: &'static str,
+    found: usize,
+    expected: usize,
+) -> Result<(), SimError> {
+    if found == expected {
+        Ok(())
+    } else {
+        Err(SimError::Size {
+            field,
+            what,
+            expected,
+            found,
+        })
+    }
+}
+
+fn check_ts(field: &'static str, found: f64, expected: f64) -> Result<(), SimError> {
+    if found == expected {
+        Ok(())
+    } else {
+        Err(SimError::SampleTime {
+            field,
+            expected,
+            found,
+        })
+    }
+}
