@@ -161,31 +161,37 @@ pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
 }
 
 fn json_error(error: serde_path_to_error::Error<serde_json::Error>) -> ApiError {
-    let path = error.path().to_string();
+    // `.` is the document itself, `?` a position serde could not name.
+    let path = Some(error.path().to_string()).filter(|p| p != "." && p != "?");
     let inner = error.inner();
     let message = inner.to_string();
     if matches!(inner.classify(), serde_json::error::Category::Syntax | serde_json::error::Category::Eof) {
-        let field = (path != ".").then_some(path);
-        return ApiError { field, ..ApiError::new(StatusCode::BAD_REQUEST, "malformed_json", format!("malformed JSON: {message}")) };
+        let error = ApiError::new(StatusCode::BAD_REQUEST, "malformed_json", format!("malformed JSON: {message}"));
+        return ApiError { field: path, ..error };
     }
     // serde's data errors have stable openings; the quoted name is the field at fault.
-    let quoted = message.split('`').nth(1).map(str::to_string);
-    let join = |name: Option<String>| match (path.as_str(), name) {
-        (".", Some(name)) => name,
-        (_, Some(name)) if !path.ends_with(&name) => format!("{path}.{name}"),
-        _ => path.clone(),
+    let named = || {
+        let name = message.split('`').nth(1).map(str::to_string);
+        match (&path, name) {
+            (None, name) => name,
+            (Some(path), Some(name)) if !path.ends_with(&name) => Some(format!("{path}.{name}")),
+            (Some(path), _) => Some(path.clone()),
+        }
     };
     let (code, field) = if message.starts_with("unknown field") {
-        ("unknown_field", join(quoted))
+        ("unknown_field", named())
     } else if message.starts_with("missing field") {
-        ("missing_field", join(quoted))
+        ("missing_field", named())
     } else if message.starts_with("invalid type") {
-        ("invalid_type", path.clone())
+        ("invalid_type", path)
     } else {
-        ("invalid_value", path.clone())
+        ("invalid_value", path)
     };
-    let message = if field == "." || field.is_empty() { message } else { format!("{field}: {message}") };
-    ApiError::unprocessable(code, if field.is_empty() { ".".to_string() } else { field }, message)
+    let message = match &field {
+        Some(field) => format!("{field}: {message}"),
+        None => message,
+    };
+    ApiError { field, ..ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, code, message) }
 }
 
 /// Query parameters, rejected as 400 `invalid_query` JSON.

@@ -21,6 +21,24 @@ pub const FIXTURE_CSV: &str = include_str!("../fixtures/baseline_no_mismatch.csv
 
 /// An input name that makes [`TestEngine`] panic inside the analysis job.
 pub const PANIC_INPUT: &str = "panic";
+/// An input name that makes [`TestEngine`] hold the analysis until [`release_held`].
+pub const HOLD_INPUT: &str = "hold";
+
+static HELD: std::sync::Mutex<bool> = std::sync::Mutex::new(false);
+static RELEASE: std::sync::Condvar = std::sync::Condvar::new();
+
+/// Lets every held analysis (and every later one) finish.
+pub fn release_held() {
+    *HELD.lock().unwrap() = true;
+    RELEASE.notify_all();
+}
+
+fn wait_for_release() {
+    let mut released = HELD.lock().unwrap();
+    while !*released {
+        released = RELEASE.wait(released).unwrap();
+    }
+}
 
 /// Simulates with the real numerics; analyses with a small stand-in whose report has the
 /// contract's shape (the analysis itself is the numerics team's), so that the service's
@@ -41,6 +59,9 @@ impl Engine for TestEngine {
     ) -> Result<Value, JobFailure> {
         if model.inputs().first().map(String::as_str) == Some(PANIC_INPUT) {
             panic!("the test engine panics on request");
+        }
+        if model.inputs().first().map(String::as_str) == Some(HOLD_INPUT) {
+            wait_for_release();
         }
         progress.set(0.5);
         let outputs: Vec<Value> = (0..dataset.n_outputs())
