@@ -166,3 +166,209 @@ fn fir_recovers_a_per_input_delay_structure() {
     assert_recovers(&model, &a, &b);
     assert_eq!(model.poles().len(), 0);
 }
+
+mod sweep {
+    use super::*;
+    use mpmscope::ident::{
+        Criterion, OrderSweep, RowStart, SelectionStatus, SweepStructure, sweep_orders,
+    };
+
+    fn halves(fixture: &Fixture) -> (std::ops::Range<usize>, std::ops::Range<usize>) {
+        (0..fixture.n_id, fixture.n_id..fixture.y.len())
+    }
+
+    #[test]
+    fn per_order_sweep_rows_reproduce_the_reference_ppe() {
+        let (fixture, u) = fixture();
+        let (id, val) = halves(&fixture);
+        let arx = OrderSweep {
+            structure: SweepStructure::Arx { orders: 1..=3 },
+            ..OrderSweep::arx(vec![1, 1], id.clone(), val.clone())
+        };
+        let fir = OrderSweep::fir(vec![1, 1], id, val);
+        let arx_rows = sweep_orders(&fixture.y, &u, &arx)
+            .expect("valid sweep")
+            .rows;
+        let fir_rows = sweep_orders(&fixture.y, &u, &fir)
+            .expect("valid sweep")
+            .rows;
+        let mut matched = 0;
+        for reference in fixture.fits.iter().filter(|f| f.nk == 1) {
+            let orders = reference_orders(reference, u.n_channels());
+            let rows = if reference.na == 0 {
+                &fir_rows
+            } else {
+                &arx_rows
+            };
+            let row = rows
+                .iter()
+                .find(|r| r.orders == orders)
+                .expect("the sweeps cover every nk = 1 reference");
+            assert!(
+                (row.ppe_simulation - reference.ppe_simulation_validation).abs() < 1e-9,
+                "{orders}"
+            );
+            assert!(
+                (row.ppe_one_step - reference.ppe_one_step_validation).abs() < 1e-9,
+                "{orders}"
+            );
+            matched += 1;
+        }
+        assert_eq!(matched, 5);
+    }
+
+    #[test]
+    fn every_sweep_row_equals_a_separate_fit_of_that_order() {
+        let (fixture, u) = fixture();
+        let (id, val) = halves(&fixture);
+        for sweep in [
+            OrderSweep::arx(vec![1, 0], id.clone(), val.clone()),
+            OrderSweep::fir(vec![0, 2], id.clone(), val.clone()),
+        ] {
+            let result = sweep_orders(&fixture.y, &u, &sweep).expect("valid sweep");
+            for row in &result.rows {
+                let model = fit_arx(&fixture.y, &u, &row.orders, id.clone()).expect("valid orders");
+                let one = model
+                    .ppe(&fixture.y, &u, val.clone(), Prediction::OneStep)
+                    .expect("valid rows");
+                let sim = model
+                    .ppe(&fixture.y, &u, val.clone(), Prediction::Simulation)
+                    .expect("valid rows");
+                assert!(
+                    (row.ppe_one_step - one).abs() <= 1e-9 * one.max(1.0),
+                    "{}: {} vs {one}",
+                    row.orders,
+                    row.ppe_one_step
+                );
+                assert!(
+                    (row.ppe_simulation - sim).abs() <= 1e-9 * sim.max(1.0),
+                    "{}: {} vs {sim}",
+                    row.orders,
+                    row.ppe_simulation
+                );
+                assert_eq!(row.n_rows, model.n_rows());
+                assert!(
+                    (row.aic - model.criteria().aic).abs() < 1e-8,
+                    "{}",
+                    row.orders
+                );
+            }
+            let chosen = &result.rows[result.chosen];
+            let separate =
+                fit_arx(&fixture.y, &u, &chosen.orders, id.clone()).expect("valid orders");
+            assert_close(
+                "chosen theta",
+                result.chosen_model.theta(),
+                separate.theta(),
+                1e-9,
+            );
+            assert_close(
+                "chosen standard errors",
+                &result.chosen_model.standard_errors(),
+                &separate.standard_errors(),
+                1e-9,
+            );
+        }
+    }
+
+    #[test]
+    fn simulation_ppe_picks_the_true_order_of_the_reference_system() {
+        let (fixture, u) = fixture();
+        let (id, val) = halves(&fixture);
+        let sweep = OrderSweep {
+            structure: SweepStructure::Arx { orders: 1..=3 },
+            ..OrderSweep::arx(vec![1, 1], id, val)
+        };
+        let result = sweep_orders(&fixture.y, &u, &sweep).expect("valid sweep");
+        assert_eq!(result.selection, SelectionStatus::BestValid);
+        assert_eq!(
+            result.rows[result.chosen].orders,
+            ArxOrders::arx(2, 2, 1, 2)
+        );
+        assert_close("a", result.chosen_model.a(), &fixture.fits[1].a, 1e-9);
+    }
+
+    #[test]
+    fn common_row_start_fits_every_order_on_the_same_equations() {
+        let (fixture, u) = fixture();
+        let (id, val) = halves(&fixture);
+        let sweep = OrderSweep {
+            row_start: RowStart::Common,
+            criterion: Criterion::Bic,
+            ..OrderSweep::arx(vec![1, 1], id.clone(), val)
+        };
+        let result = sweep_orders(&fixture.y, &u, &sweep).expect("valid sweep");
+        assert!(result.rows.iter().all(|r| r.n_rows == fixture.n_id - 12));
+        // The same equations by QR: the model of order 2 fitted on rows 12.. directly.
+        let row = &result.rows[1];
+        let model = fit_arx(&fixture.y, &u, &row.orders, 12..fixture.n_id).expect("valid orders");
+        assert!(
+            (row.bic - model.criteria().bic).abs() < 1e-8,
+            "{} vs {}",
+            row.bic,
+            model.criteria().bic
+        );
+        let best = result
+            .rows
+            .iter()
+            .map(|r| r.bic)
+            .fold(f64::INFINITY, f64::min);
+        assert_eq!(result.rows[result.chosen].bic, best);
+    }
+}
+
+mod recovery {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Monic A with the given real poles and complex pairs (radius, angle).
+    fn polynomial(real: &[f64], pairs: &[(f64, f64)]) -> Vec<f64> {
+        let mut a = vec![1.0];
+        let mut multiply = |factor: &[f64]| {
+            let mut next = vec![0.0; a.len() + factor.len() - 1];
+            for (i, x) in a.iter().enumerate() {
+                for (j, f) in factor.iter().enumerate() {
+                    next[i + j] += x * f;
+                }
+            }
+            a = next;
+        };
+        for &p in real {
+            multiply(&[1.0, -p]);
+        }
+        for &(r, w) in pairs {
+            multiply(&[1.0, -2.0 * r * w.cos(), r * r]);
+        }
+        a
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn arx_recovers_random_stable_two_input_systems_exactly(
+            real in proptest::collection::vec(-0.9f64..0.9, 0..3),
+            pairs in proptest::collection::vec((0.1f64..0.9, 0.2f64..2.9), 0..2),
+            b in proptest::collection::vec(proptest::collection::vec(-2.0f64..2.0, 1..4), 2),
+            nk in proptest::collection::vec(0usize..3, 2),
+            seed in any::<u64>(),
+        ) {
+            let a = polynomial(&real, &pairs);
+            let na = a.len() - 1;
+            let nb: Vec<usize> = b.iter().map(Vec::len).collect();
+            let b_full: Vec<Vec<f64>> = b.iter().zip(&nk).map(|(bj, &d)| std::iter::repeat_n(0.0, d).chain(bj.iter().copied()).collect()).collect();
+            let (y, u) = noise_free(&a, &b_full, 300, seed);
+            let orders = ArxOrders { na, nb, nk };
+            let model = fit_arx(&y, &u, &orders, 0..300).expect("300 samples cover these orders");
+            prop_assert!(model.is_stable());
+            for (got, want) in model.a().iter().zip(&a) {
+                prop_assert!((got - want).abs() < 1e-10, "a: {:?} vs {:?}", model.a(), a);
+            }
+            for (got, want) in model.b().iter().zip(&b_full) {
+                for (g, w) in got.iter().zip(want) {
+                    prop_assert!((g - w).abs() < 1e-10, "b: {:?} vs {:?}", model.b(), b_full);
+                }
+            }
+        }
+    }
+}

@@ -138,7 +138,7 @@ impl FittedArx {
             rss,
             rows: equations,
             status: solution.status,
-            condition: solution.condition(),
+            condition: solution.condition,
         }
     }
 
@@ -325,7 +325,7 @@ pub(crate) fn polynomials(orders: &ArxOrders, theta: &[f64]) -> (Vec<f64>, Vec<V
 pub fn is_monic_stable(a: &[f64]) -> bool {
     let mut c: Vec<f64> = a.iter().skip(1).copied().collect();
     while let Some(&k) = c.last() {
-        if !(k.abs() < 1.0) {
+        if k.is_nan() || k.abs() >= 1.0 {
             return false;
         }
         let n = c.len();

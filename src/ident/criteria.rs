@@ -27,7 +27,7 @@ pub fn ppe(y: &[f64], y_hat: &[f64]) -> Result<f64, IdentError> {
     }
     let mean = y.iter().sum::<f64>() / y.len() as f64;
     let spread: f64 = y.iter().map(|v| (v - mean) * (v - mean)).sum();
-    if !(spread > 0.0) {
+    if spread.is_nan() || spread <= 0.0 {
         return Err(IdentError::ConstantOutput { field: "y" });
     }
     let error: f64 = y.iter().zip(y_hat).map(|(a, b)| (a - b) * (a - b)).sum();

@@ -17,7 +17,7 @@ pub(crate) fn cholesky_in_place(a: &mut [f64], n: usize, pivot_floor: f64) -> us
     for j in 0..n {
         let row_j = &mut a[j * n..(j + 1) * n];
         let d = row_j[j] - dot(&row_j[..j], &row_j[..j]);
-        if !(d > pivot_floor) {
+        if d.is_nan() || d <= pivot_floor {
             return j;
         }
         let ljj = d.sqrt();
@@ -177,13 +177,37 @@ impl GivensQr {
         }
     }
 
-    /// The `(p + 1) × (p + 1)` upper factor, row-major.
-    pub fn factor(&self) -> &[f64] {
-        &self.r
+    /// Starts from an existing reduction `R θ = z` (`r` row-major `p × p` upper triangular), as
+    /// if the rows behind it had been added already. The residual entry starts at zero, so it
+    /// only accumulates the residual of rows added from now on.
+    pub fn from_upper(r: &[f64], z: &[f64]) -> Self {
+        let p = z.len();
+        let mut qr = Self::new(p);
+        let w = qr.width;
+        for i in 0..p {
+            qr.r[i * w + i..i * w + p].copy_from_slice(&r[i * p + i..(i + 1) * p]);
+            qr.r[i * w + p] = z[i];
+        }
+        qr
     }
 
-    pub fn width(&self) -> usize {
-        self.width
+    /// `(R, Qᵀy)`: the `p × p` upper factor (row-major) and the reduced right-hand side.
+    pub fn split(&self) -> (Vec<f64>, Vec<f64>) {
+        let w = self.width;
+        let p = w - 1;
+        let mut r = vec![0.0; p * p];
+        for i in 0..p {
+            r[i * p..(i + 1) * p].copy_from_slice(&self.r[i * w..i * w + p]);
+        }
+        let z = (0..p).map(|i| self.r[i * w + p]).collect();
+        (r, z)
+    }
+
+    /// The residual norm of the rows added (up to sign).
+    #[cfg(test)]
+    pub fn residual_norm(&self) -> f64 {
+        let w = self.width;
+        self.r[w * w - 1].abs()
     }
 }
 
@@ -244,10 +268,8 @@ mod tests {
         for &(a, b, y) in &rows {
             qr.add_row(&mut [a, b, y]);
         }
-        let w = qr.width();
-        let r = qr.factor();
-        let mut z = vec![r[2], r[w + 2]];
-        solve_upper(r, w, 2, &mut z);
+        let (r, mut z) = qr.split();
+        solve_upper(&r, 2, 2, &mut z);
         // Normal equations: [4 6; 6 14] θ = [17 37] → θ = [0.8, 2.3].
         assert!(
             (z[0] - 0.8).abs() < 1e-12 && (z[1] - 2.3).abs() < 1e-12,
@@ -257,7 +279,7 @@ mod tests {
             .iter()
             .map(|&(a, b, y)| (y - 0.8 * a - 2.3 * b).powi(2))
             .sum();
-        assert!((r[2 * w + 2].powi(2) - rss).abs() < 1e-12);
+        assert!((qr.residual_norm().powi(2) - rss).abs() < 1e-12);
     }
 
     #[test]

@@ -22,12 +22,18 @@ mod arx;
 mod criteria;
 mod dense;
 mod error;
+mod gram;
 mod lsq;
 mod orders;
 mod predict;
+mod sweep;
 
 pub use arx::{FittedArx, fit_arx, is_monic_stable, poles};
 pub use criteria::{InformationCriteria, Prediction, ppe};
 pub use error::IdentError;
 pub use lsq::{FitStatus, ILL_CONDITIONED};
 pub use orders::ArxOrders;
+pub use sweep::{
+    Criterion, OrderSweep, RowStart, SelectionStatus, SweepResult, SweepRow, SweepStructure,
+    sweep_orders,
+};

@@ -1,0 +1,555 @@
+//! Order search: fit a range of ARX or FIR orders, score each on held-out samples, keep the
+//! best valid one (the paper's Tables 1 and 3, done exhaustively).
+//!
+//! All orders share one set of sufficient statistics: the Gram matrix of the largest model,
+//! built once from lagged cross-products ([`LaggedGram`]), with the regressors interleaved by
+//! lag (`−y(k−1), u_1(k−nk_1), u_2(k−nk_2), −y(k−2), …`) so that every smaller model is a leading
+//! block. With [`RowStart::Common`] one Cholesky factor then serves every order; with
+//! [`RowStart::PerOrder`] each order adds the few extra early equations it is entitled to and
+//! is factored on its own block. An order whose block is too ill-conditioned for the normal
+//! equations is refitted by QR on its explicit regressors.
+
+use super::arx::{FittedArx, equation_rows, is_monic_stable, polynomials};
+use super::criteria::{InformationCriteria, Prediction, ppe};
+use super::error::{IdentError, check_rows};
+use super::gram::LaggedGram;
+use super::lsq::{FitStatus, Triangular};
+use super::orders::{ArxOrders, Column, check_data, series};
+use super::predict;
+use crate::signal::Signals;
+use std::ops::{Range, RangeInclusive};
+
+/// Which family of models a sweep walks through.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SweepStructure {
+    /// ARX with `na = nb = n` (every input) for each `n` in `orders`.
+    Arx { orders: RangeInclusive<usize> },
+    /// FIR with `m` taps per input for each `m` in `orders`.
+    Fir { orders: RangeInclusive<usize> },
+}
+
+impl SweepStructure {
+    /// The default ARX search, `na = nb = 1..=12`.
+    pub const DEFAULT_ARX_ORDERS: RangeInclusive<usize> = 1..=12;
+    /// The default FIR search, `m = 1..=30`.
+    pub const DEFAULT_FIR_ORDERS: RangeInclusive<usize> = 1..=30;
+
+    pub fn arx() -> Self {
+        Self::Arx {
+            orders: Self::DEFAULT_ARX_ORDERS,
+        }
+    }
+
+    pub fn fir() -> Self {
+        Self::Fir {
+            orders: Self::DEFAULT_FIR_ORDERS,
+        }
+    }
+
+    fn orders(&self) -> &RangeInclusive<usize> {
+        match self {
+            Self::Arx { orders } | Self::Fir { orders } => orders,
+        }
+    }
+
+    fn is_arx(&self) -> bool {
+        matches!(self, Self::Arx { .. })
+    }
+
+    fn model(&self, n: usize, nk: &[usize]) -> ArxOrders {
+        let na = if self.is_arx() { n } else { 0 };
+        ArxOrders {
+            na,
+            nb: vec![n; nk.len()],
+            nk: nk.to_vec(),
+        }
+    }
+}
+
+/// What a sweep minimises to choose its model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Criterion {
+    /// The paper's PPE (Eq. 19) on the validation rows.
+    Ppe(Prediction),
+    Aic,
+    Bic,
+    Fpe,
+}
+
+/// Where each order's identification equations begin.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum RowStart {
+    /// At each order's own `n0 = max(na, nk + nb − 1)`: what [`crate::ident::fit_arx`] and
+    /// MATLAB's `arx` do, so each row equals a separate fit.
+    PerOrder,
+    /// At the `n0` of the largest order, for every order: all fits see the same equations
+    /// (criteria compare like with like) and one factorisation serves the whole sweep.
+    Common,
+}
+
+/// An order search: the models to try, the samples to fit and to validate on, and the rule
+/// that picks one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OrderSweep {
+    pub structure: SweepStructure,
+    /// Input delay per input (the same for every order).
+    pub nk: Vec<usize>,
+    /// Samples whose equations identify each model.
+    pub id_rows: Range<usize>,
+    /// Samples the PPE is measured on; simulation still starts at k = 0.
+    pub val_rows: Range<usize>,
+    pub criterion: Criterion,
+    pub row_start: RowStart,
+}
+
+impl OrderSweep {
+    /// ARX `na = nb = 1..=12`, chosen by the PPE of simulation on `val_rows` (as the paper's
+    /// reference analysis does), each order from its own first row.
+    pub fn arx(nk: Vec<usize>, id_rows: Range<usize>, val_rows: Range<usize>) -> Self {
+        Self::new(SweepStructure::arx(), nk, id_rows, val_rows)
+    }
+
+    /// FIR `m = 1..=30`, otherwise as [`OrderSweep::arx`].
+    pub fn fir(nk: Vec<usize>, id_rows: Range<usize>, val_rows: Range<usize>) -> Self {
+        Self::new(SweepStructure::fir(), nk, id_rows, val_rows)
+    }
+
+    fn new(
+        structure: SweepStructure,
+        nk: Vec<usize>,
+        id_rows: Range<usize>,
+        val_rows: Range<usize>,
+    ) -> Self {
+        Self {
+            structure,
+            nk,
+            id_rows,
+            val_rows,
+            criterion: Criterion::Ppe(Prediction::Simulation),
+            row_start: RowStart::PerOrder,
+        }
+    }
+}
+
+/// One tried order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepRow {
+    pub orders: ArxOrders,
+    pub n_params: usize,
+    /// Number of identification equations used.
+    pub n_rows: usize,
+    pub ppe_one_step: f64,
+    pub ppe_simulation: f64,
+    pub aic: f64,
+    pub bic: f64,
+    pub fpe: f64,
+    /// All roots of A inside the unit circle (always true for FIR).
+    pub stable: bool,
+    pub status: FitStatus,
+}
+
+impl SweepRow {
+    /// The value `criterion` ranks this row by (lower is better).
+    pub fn score(&self, criterion: Criterion) -> f64 {
+        match criterion {
+            Criterion::Ppe(Prediction::OneStep) => self.ppe_one_step,
+            Criterion::Ppe(Prediction::Simulation) => self.ppe_simulation,
+            Criterion::Aic => self.aic,
+            Criterion::Bic => self.bic,
+            Criterion::Fpe => self.fpe,
+        }
+    }
+
+    /// Eligible for selection: stable, with a finite score.
+    pub fn is_valid(&self, criterion: Criterion) -> bool {
+        self.stable && self.score(criterion).is_finite()
+    }
+}
+
+/// How the chosen row was found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum SelectionStatus {
+    /// The best score among the valid (stable, finite) rows.
+    BestValid,
+    /// No row was valid: the best finite score regardless of stability was taken (or the
+    /// smallest order when no score was finite). Treat the model with suspicion.
+    NoValidOrder,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepResult {
+    pub rows: Vec<SweepRow>,
+    pub criterion: Criterion,
+    /// Index into `rows` of the chosen order.
+    pub chosen: usize,
+    pub chosen_model: FittedArx,
+    pub selection: SelectionStatus,
+}
+
+/// Runs an order sweep: every order of `sweep.structure`, scored, and the best kept.
+///
+/// Checks everything first (shapes, finiteness, ranges, that the largest order has enough
+/// identification samples, that the validation output varies); after that it always returns a
+/// result, with conditioning and selection outcomes as statuses.
+pub fn sweep_orders(y: &[f64], u: &Signals, sweep: &OrderSweep) -> Result<SweepResult, IdentError> {
+    check_data(y, u)?;
+    let m = u.n_channels();
+    if sweep.nk.len() != m {
+        return Err(IdentError::OrdersPerInput {
+            field: "nk",
+            expected: m,
+            found: sweep.nk.len(),
+        });
+    }
+    let range = sweep.structure.orders().clone();
+    if *range.start() == 0 || range.start() > range.end() {
+        return Err(IdentError::OrderRange {
+            field: "structure.orders",
+            start: *range.start(),
+            end: *range.end(),
+        });
+    }
+    check_rows("id_rows", &sweep.id_rows, y.len())?;
+    check_rows("val_rows", &sweep.val_rows, y.len())?;
+    let largest_order = *range.end();
+    let largest = sweep.structure.model(largest_order, &sweep.nk);
+    largest.check(m)?;
+    let common = equation_rows(&largest, "id_rows", &sweep.id_rows)?;
+    let val = sweep.val_rows.clone();
+    let y_val = &y[val.clone()];
+    // The same check ppe makes, up front, so that no order can fail on it later.
+    ppe(y_val, y_val).map_err(|_| IdentError::ConstantOutput { field: "val_rows" })?;
+
+    let series = series(y, u);
+    let is_arx = sweep.structure.is_arx();
+    let columns = nested_columns(is_arx, largest_order, &sweep.nk);
+    let width = columns.len() / largest_order;
+    let (gram, rhs) = gram_of(
+        &series,
+        &columns,
+        is_arx,
+        largest_order,
+        &sweep.nk,
+        common.clone(),
+    );
+    let full = Triangular::from_gram(&gram, &rhs)
+        .unwrap_or_else(|| Triangular::from_rows(&columns, &series, common.clone()));
+    let end = sweep.id_rows.end.max(val.end);
+
+    let mut rows = Vec::new();
+    let mut fits = Vec::new();
+    for n in range.clone() {
+        let orders = sweep.structure.model(n, &sweep.nk);
+        let cols = &columns[..n * width];
+        let equations = match sweep.row_start {
+            RowStart::Common => common.clone(),
+            RowStart::PerOrder => equation_rows(&orders, "id_rows", &sweep.id_rows)?,
+        };
+        let solution = full
+            .leading(cols.len())
+            .add_rows(cols, &series, equations.start..common.start)
+            .solve(equations.len());
+
+        let theta = canonical_theta(&orders, cols, &solution.theta);
+        let (a, b) = polynomials(&orders, &theta);
+        let bu = predict::input_response(&b, u, end);
+        let fitted = predict::one_step(&a, &bu, y, equations.clone());
+        let rss = predict::sum_squared_error(y, &fitted, equations.clone());
+        let ppe_one_step = ppe(y_val, &predict::one_step(&a, &bu, y, val.clone()))?;
+        let ppe_simulation = if is_arx {
+            let simulated = predict::simulate(&a, &bu[..val.end]);
+            ppe(y_val, &simulated[val.clone()])?
+        } else {
+            // Without A the one-step predictor never uses past outputs: it is the simulation.
+            ppe_one_step
+        };
+        let criteria = InformationCriteria::new(rss, equations.len(), cols.len());
+        rows.push(SweepRow {
+            orders: orders.clone(),
+            n_params: cols.len(),
+            n_rows: equations.len(),
+            ppe_one_step,
+            ppe_simulation,
+            aic: criteria.aic,
+            bic: criteria.bic,
+            fpe: criteria.fpe,
+            stable: is_monic_stable(&a),
+            status: solution.status,
+        });
+        fits.push((orders, solution, rss, equations));
+    }
+
+    let (chosen, selection) = choose(&rows, sweep.criterion);
+    let (orders, solution, rss, equations) = fits.swap_remove(chosen);
+    let chosen_model = FittedArx::from_parts(
+        orders,
+        &columns[..rows[chosen].n_params],
+        &solution,
+        rss,
+        equations,
+    );
+    Ok(SweepResult {
+        rows,
+        criterion: sweep.criterion,
+        chosen,
+        chosen_model,
+        selection,
+    })
+}
+
+/// The best valid row; failing that the best finite score; failing that the first row.
+fn choose(rows: &[SweepRow], criterion: Criterion) -> (usize, SelectionStatus) {
+    let best = |keep: &dyn Fn(&SweepRow) -> bool| {
+        rows.iter()
+            .enumerate()
+            .filter(|(_, r)| keep(r))
+            // min_by keeps the first of equal scores: the smaller model wins a tie.
+            .min_by(|(_, x), (_, z)| x.score(criterion).total_cmp(&z.score(criterion)))
+            .map(|(i, _)| i)
+    };
+    if let Some(i) = best(&|r| r.is_valid(criterion)) {
+        return (i, SelectionStatus::BestValid);
+    }
+    (
+        best(&|r| r.score(criterion).is_finite()).unwrap_or(0),
+        SelectionStatus::NoValidOrder,
+    )
+}
+
+/// Regressors of the largest model, interleaved by lag so that order `n` is the first
+/// `n · width` of them.
+fn nested_columns(is_arx: bool, largest: usize, nk: &[usize]) -> Vec<Column> {
+    let mut columns = Vec::new();
+    for level in 1..=largest {
+        if is_arx {
+            columns.push(Column {
+                signal: 0,
+                lag: level,
+                sign: -1.0,
+            });
+        }
+        for (j, &d) in nk.iter().enumerate() {
+            columns.push(Column {
+                signal: j + 1,
+                lag: d + level - 1,
+                sign: 1.0,
+            });
+        }
+    }
+    columns
+}
+
+/// The Gram matrix `ΦᵀΦ` (row-major) and `Φᵀy` of `columns` over `rows`.
+fn gram_of(
+    series: &[&[f64]],
+    columns: &[Column],
+    is_arx: bool,
+    largest: usize,
+    nk: &[usize],
+    rows: Range<usize>,
+) -> (Vec<f64>, Vec<f64>) {
+    let y_lags = if is_arx { 0..largest + 1 } else { 0..1 };
+    let lags = std::iter::once(y_lags)
+        .chain(nk.iter().map(|&d| d..d + largest))
+        .collect();
+    let lagged = LaggedGram::new(series, lags, rows);
+    let p = columns.len();
+    let mut gram = vec![0.0; p * p];
+    for (c, x) in columns.iter().enumerate() {
+        for (d, z) in columns.iter().enumerate() {
+            gram[c * p + d] = x.sign * z.sign * lagged.get(x.signal, x.lag, z.signal, z.lag);
+        }
+    }
+    let rhs = columns
+        .iter()
+        .map(|x| x.sign * lagged.get(x.signal, x.lag, 0, 0))
+        .collect();
+    (gram, rhs)
+}
+
+/// `theta` in canonical order from parameters that follow `cols`.
+fn canonical_theta(orders: &ArxOrders, cols: &[Column], by_column: &[f64]) -> Vec<f64> {
+    let mut theta = vec![0.0; cols.len()];
+    for (c, value) in cols.iter().zip(by_column) {
+        theta[orders.canonical_index(c.signal, c.lag)] = *value;
+    }
+    theta
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A first-order response with a small deterministic disturbance to a persistently exciting
+    /// input.
+    fn data(n: usize) -> (Vec<f64>, Signals) {
+        let u: Vec<f64> = (0..n)
+            .map(|k| ((k * 37 % 23) as f64 - 11.0) / 11.0)
+            .collect();
+        let mut y = vec![0.0; n];
+        for k in 1..n {
+            y[k] = 0.8 * y[k - 1] + 0.5 * u[k - 1] + 0.01 * ((k * 17 % 13) as f64 - 6.0);
+        }
+        (
+            y,
+            Signals::from_channels(vec![u]).expect("one channel is never ragged"),
+        )
+    }
+
+    fn row(stable: bool, ppe: f64) -> SweepRow {
+        SweepRow {
+            orders: ArxOrders::arx(1, 1, 1, 1),
+            n_params: 2,
+            n_rows: 10,
+            ppe_one_step: ppe,
+            ppe_simulation: ppe,
+            aic: 0.0,
+            bic: 0.0,
+            fpe: 0.0,
+            stable,
+            status: FitStatus::Solved,
+        }
+    }
+
+    #[test]
+    fn selection_skips_unstable_rows_and_falls_back_only_when_none_is_valid() {
+        let c = Criterion::Ppe(Prediction::Simulation);
+        let rows = [
+            row(true, 5.0),
+            row(false, 1.0),
+            row(true, 3.0),
+            row(true, 3.0),
+        ];
+        assert_eq!(choose(&rows, c), (2, SelectionStatus::BestValid));
+        let unstable = [row(false, 5.0), row(false, f64::NAN), row(false, 2.0)];
+        assert_eq!(choose(&unstable, c), (2, SelectionStatus::NoValidOrder));
+        let hopeless = [row(true, f64::NAN), row(false, f64::INFINITY)];
+        assert_eq!(choose(&hopeless, c), (0, SelectionStatus::NoValidOrder));
+    }
+
+    #[test]
+    fn the_sweep_says_how_many_samples_its_largest_order_needs() {
+        let (y, u) = data(40);
+        let sweep = OrderSweep::arx(vec![1], 0..20, 20..40);
+        match sweep_orders(&y, &u, &sweep) {
+            // n0 = 12, then 24 parameters plus one.
+            Err(IdentError::TooFewSamples {
+                needed,
+                available,
+                field,
+                ..
+            }) => {
+                assert_eq!((needed, available, field), (37, 20, "id_rows"))
+            }
+            other => panic!("expected TooFewSamples, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_sweep_checks_its_settings_before_fitting() {
+        let (y, u) = data(200);
+        let base = OrderSweep::arx(vec![1], 0..100, 100..200);
+        let field = |sweep: OrderSweep| sweep_orders(&y, &u, &sweep).expect_err("invalid").field();
+        assert_eq!(
+            field(OrderSweep {
+                nk: vec![1, 1],
+                ..base.clone()
+            }),
+            "nk"
+        );
+        assert_eq!(
+            field(OrderSweep {
+                structure: SweepStructure::Arx { orders: 0..=3 },
+                ..base.clone()
+            }),
+            "structure.orders"
+        );
+        #[allow(clippy::reversed_empty_ranges)]
+        let backwards = SweepStructure::Fir { orders: 5..=3 };
+        assert_eq!(
+            field(OrderSweep {
+                structure: backwards,
+                ..base.clone()
+            }),
+            "structure.orders"
+        );
+        assert_eq!(
+            field(OrderSweep {
+                val_rows: 150..250,
+                ..base.clone()
+            }),
+            "val_rows"
+        );
+        let flat: Vec<f64> = y
+            .iter()
+            .enumerate()
+            .map(|(k, v)| if k >= 100 { 1.0 } else { *v })
+            .collect();
+        let err = sweep_orders(&flat, &u, &base).expect_err("constant validation output");
+        assert_eq!(err, IdentError::ConstantOutput { field: "val_rows" });
+        let mut bad = y.clone();
+        bad[7] = f64::NAN;
+        assert_eq!(
+            sweep_orders(&bad, &u, &base)
+                .expect_err("non-finite")
+                .field(),
+            "y"
+        );
+    }
+
+    #[test]
+    fn every_criterion_chooses_the_row_with_its_lowest_score() {
+        let (y, u) = data(400);
+        for criterion in [
+            Criterion::Ppe(Prediction::OneStep),
+            Criterion::Aic,
+            Criterion::Bic,
+            Criterion::Fpe,
+        ] {
+            let sweep = OrderSweep {
+                criterion,
+                ..OrderSweep::arx(vec![1], 0..200, 200..400)
+            };
+            let result = sweep_orders(&y, &u, &sweep).expect("valid sweep");
+            assert_eq!(result.rows.len(), 12);
+            let best = result
+                .rows
+                .iter()
+                .filter(|r| r.stable)
+                .map(|r| r.score(criterion))
+                .fold(f64::INFINITY, f64::min);
+            assert_eq!(
+                result.rows[result.chosen].score(criterion),
+                best,
+                "{criterion:?}"
+            );
+            assert_eq!(
+                result.chosen_model.orders(),
+                &result.rows[result.chosen].orders
+            );
+        }
+    }
+
+    #[test]
+    fn nested_columns_make_each_order_a_leading_block() {
+        let cols = nested_columns(true, 3, &[1, 0]);
+        let lags: Vec<(usize, usize)> = cols.iter().map(|c| (c.signal, c.lag)).collect();
+        assert_eq!(
+            lags,
+            vec![
+                (0, 1),
+                (1, 1),
+                (2, 0),
+                (0, 2),
+                (1, 2),
+                (2, 1),
+                (0, 3),
+                (1, 3),
+                (2, 2)
+            ]
+        );
+        let fir = nested_columns(false, 2, &[2]);
+        assert_eq!(fir.iter().map(|c| c.lag).collect::<Vec<_>>(), vec![2, 3]);
+    }
+}
