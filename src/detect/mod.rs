@@ -11,3 +11,7 @@ pub use localise::{
     DetectError, LocaliseSettings, Localisation, SubmodelTest, check_dimensions, localise, model_predictions,
     row_targets,
 };
+
+mod crosscorr;
+
+pub use crosscorr::{CrossCorrError, CrossCorrelation, crosscorr};

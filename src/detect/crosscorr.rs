@@ -1,0 +1,230 @@
+//! Sample cross-correlation with MATLAB `crosscorr` normalisation and the paper's ±3/√N limits.
+
+use thiserror::Error;
+
+/// The cross-correlation of `x` and `y` at lags `−max_lag..=max_lag`.
+///
+/// `values[i]` is `r(lags[i]) = c_xy(k) / (s_x s_y)` with
+/// `c_xy(k) = 1/N Σ_t (x_t − x̄)(y_{t+k} − ȳ)` and population standard deviations: a positive
+/// lag means `y` lags `x` (a change in `x` shows in `y` k samples later).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CrossCorrelation {
+    pub lags: Vec<i32>,
+    pub values: Vec<f64>,
+    /// `3/√N`: the paper's ±3σ band for uncorrelated white series.
+    pub limit: f64,
+}
+
+impl CrossCorrelation {
+    /// The lag and value of the largest `|r|` (the first such lag on ties).
+    pub fn peak(&self) -> (i32, f64) {
+        self.lags
+            .iter()
+            .zip(&self.values)
+            .fold((0, 0.0), |best, (&lag, &r)| {
+                if r.abs() > best.1.abs() {
+                    (lag, r)
+                } else {
+                    best
+                }
+            })
+    }
+
+    /// Whether any lag leaves the ±`limit` band.
+    pub fn exceeds_limit(&self) -> bool {
+        self.values.iter().any(|r| r.abs() > self.limit)
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum CrossCorrError {
+    #[error("{field} has no samples")]
+    Empty { field: &'static str },
+    #[error("y has {found} samples, expected {expected} like x")]
+    Length { expected: usize, found: usize },
+    #[error("{field}[{index}] must be finite, got {value}")]
+    NotFinite {
+        field: &'static str,
+        index: usize,
+        value: f64,
+    },
+    #[error("max_lag must be below the {n_samples} samples, got {max_lag}")]
+    MaxLag { max_lag: usize, n_samples: usize },
+    #[error("{field} is constant, so its correlation with anything is undefined")]
+    Constant { field: &'static str },
+}
+
+impl CrossCorrError {
+    /// The name of the argument at fault, for error bodies.
+    pub fn field(&self) -> &'static str {
+        match self {
+            CrossCorrError::Empty { field }
+            | CrossCorrError::NotFinite { field, .. }
+            | CrossCorrError::Constant { field } => field,
+            CrossCorrError::Length { .. } => "y",
+            CrossCorrError::MaxLag { .. } => "max_lag",
+        }
+    }
+}
+
+/// MATLAB `crosscorr(x, y, NumLags = max_lag)`: direct sums, `O(N · max_lag)`.
+pub fn crosscorr(x: &[f64], y: &[f64], max_lag: usize) -> Result<CrossCorrelation, CrossCorrError> {
+    let n = x.len();
+    if n == 0 {
+        return Err(CrossCorrError::Empty { field: "x" });
+    }
+    if y.len() != n {
+        return Err(CrossCorrError::Length {
+            expected: n,
+            found: y.len(),
+        });
+    }
+    for (field, series) in [("x", x), ("y", y)] {
+        if let Some(index) = series.iter().position(|v| !v.is_finite()) {
+            return Err(CrossCorrError::NotFinite {
+                field,
+                index,
+                value: series[index],
+            });
+        }
+    }
+    // Lags are reported as i32: a lag that does not fit is also far beyond any series here.
+    if max_lag >= n || i32::try_from(max_lag).is_err() {
+        return Err(CrossCorrError::MaxLag {
+            max_lag,
+            n_samples: n,
+        });
+    }
+    let xc = centred(x);
+    let yc = centred(y);
+    let sx = (xc.iter().map(|v| v * v).sum::<f64>() / n as f64).sqrt();
+    let sy = (yc.iter().map(|v| v * v).sum::<f64>() / n as f64).sqrt();
+    for (field, s) in [("x", sx), ("y", sy)] {
+        if s == 0.0 {
+            return Err(CrossCorrError::Constant { field });
+        }
+    }
+    let scale = 1.0 / (n as f64 * sx * sy);
+    let lag_value = |k: usize, ahead: &[f64], behind: &[f64]| -> f64 {
+        // Σ_t behind_t · ahead_{t+k}
+        behind[..n - k]
+            .iter()
+            .zip(&ahead[k..])
+            .map(|(a, b)| a * b)
+            .sum::<f64>()
+            * scale
+    };
+    let max = max_lag as i32;
+    let lags: Vec<i32> = (-max..=max).collect();
+    let values = lags
+        .iter()
+        .map(|&lag| {
+            let k = lag.unsigned_abs() as usize;
+            // Negative lag: y leads, the sum pairs x_{t+k} with y_t.
+            if lag >= 0 {
+                lag_value(k, &yc, &xc)
+            } else {
+                lag_value(k, &xc, &yc)
+            }
+        })
+        .collect();
+    Ok(CrossCorrelation {
+        lags,
+        values,
+        limit: 3.0 / (n as f64).sqrt(),
+    })
+}
+
+fn centred(v: &[f64]) -> Vec<f64> {
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    v.iter().map(|x| x - mean).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde::Deserialize;
+
+    #[derive(Deserialize)]
+    struct Fixture {
+        x: Vec<f64>,
+        y: Vec<f64>,
+        lags: Vec<i32>,
+        r: Vec<f64>,
+        limit_3sigma: f64,
+    }
+
+    fn fixture() -> Fixture {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/crosscorr.json"
+        ))
+        .expect("the fixture ships with the crate");
+        serde_json::from_str(&text).expect("the fixture is valid JSON of this shape")
+    }
+
+    #[test]
+    fn crosscorr_matches_the_matlab_convention_of_the_fixture() {
+        let f = fixture();
+        let max_lag = f
+            .lags
+            .iter()
+            .map(|l| l.unsigned_abs() as usize)
+            .max()
+            .expect("the fixture has lags");
+        let cc = crosscorr(&f.x, &f.y, max_lag).expect("valid series");
+        assert_eq!(cc.lags, f.lags);
+        for (lag, (got, want)) in cc.lags.iter().zip(cc.values.iter().zip(&f.r)) {
+            assert!((got - want).abs() < 1e-12, "lag {lag}: {got} vs {want}");
+        }
+        assert!((cc.limit - f.limit_3sigma).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_delayed_copy_peaks_at_a_positive_lag() {
+        let x: Vec<f64> = (0..200)
+            .map(|k| ((k * 7919 % 101) as f64 - 50.0) / 50.0)
+            .collect();
+        let y: Vec<f64> = (0..200)
+            .map(|k| if k >= 3 { 2.0 * x[k - 3] } else { 0.0 })
+            .collect();
+        let cc = crosscorr(&x, &y, 10).expect("valid series");
+        let (lag, value) = cc.peak();
+        assert_eq!(lag, 3);
+        assert!(value > 0.9 && cc.exceeds_limit(), "{value}");
+    }
+
+    #[test]
+    fn crosscorr_names_what_is_wrong_with_its_arguments() {
+        let x = [1.0, 2.0, 3.0];
+        assert_eq!(crosscorr(&[], &[], 0).unwrap_err().field(), "x");
+        assert_eq!(crosscorr(&x, &[1.0, 2.0], 1).unwrap_err().field(), "y");
+        assert_eq!(
+            crosscorr(&x, &[1.0, f64::NAN, 0.0], 1).unwrap_err().field(),
+            "y"
+        );
+        assert_eq!(
+            crosscorr(&x, &[3.0, 1.0, 2.0], 3).unwrap_err().field(),
+            "max_lag"
+        );
+        assert_eq!(
+            crosscorr(&x, &[2.0; 3], 1).unwrap_err(),
+            CrossCorrError::Constant { field: "y" }
+        );
+    }
+
+    #[test]
+    fn correlation_is_bounded_and_one_with_itself_at_lag_zero() {
+        let x: Vec<f64> = (0..50)
+            .map(|k| (k as f64 * 0.3).sin() + 0.1 * k as f64)
+            .collect();
+        let cc = crosscorr(&x, &x, 20).expect("valid series");
+        assert!((cc.values[20] - 1.0).abs() < 1e-14);
+        assert!(cc.values.iter().all(|r| r.abs() <= 1.0 + 1e-12));
+        // Autocorrelation is symmetric in the lag.
+        for k in 0..20 {
+            assert!((cc.values[k] - cc.values[40 - k]).abs() < 1e-14);
+        }
+    }
+}
