@@ -1,0 +1,216 @@
+//! The service over a real socket (port 0): uploads and downloads, jobs, a restart on the same
+//! data directory, a shutdown while a job runs, and 50 simultaneous analyses.
+//!
+//! Killing the process (SIGKILL) while a job runs needs the binary; that test belongs with
+//! the command line. The store's side of it (jobs left running are failed on the next open)
+//! is tested in `app::store`.
+
+mod api_support;
+
+use api_support::*;
+use mpmscope::api::{Server, ServeSettings};
+use mpmscope::data::{CsvLimits, read_csv};
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+use std::net::SocketAddr;
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::sync::oneshot;
+
+struct Running {
+    base: String,
+    stop: oneshot::Sender<()>,
+    task: tokio::task::JoinHandle<Result<(), mpmscope::api::ServeError>>,
+    client: reqwest::Client,
+}
+
+async fn start(dir: &Path, adjust: impl FnOnce(&mut ServeSettings)) -> Running {
+    let mut settings = settings_for(dir);
+    adjust(&mut settings);
+    let server = Server::bind_with_engine(settings, Arc::new(TestEngine)).await.expect("the server binds");
+    let address: SocketAddr = server.local_addr().unwrap();
+    let (stop, stopped) = oneshot::channel::<()>();
+    let task = tokio::spawn(server.run_until(async move {
+        let _ = stopped.await;
+    }));
+    Running { base: format!("http://{address}"), stop, task, client: reqwest::Client::new() }
+}
+
+impl Running {
+    async fn stop(self) {
+        self.stop.send(()).expect("the server is still running");
+        self.task.await.expect("the server task ends").expect("the server stops cleanly");
+    }
+
+    fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    async fn get_json(&self, path: &str) -> (StatusCode, Value) {
+        let response = self.client.get(self.url(path)).send().await.unwrap();
+        (response.status(), response.json().await.unwrap())
+    }
+
+    async fn get_text(&self, path: &str) -> String {
+        let response = self.client.get(self.url(path)).send().await.unwrap();
+        assert_eq!(response.status(), StatusCode::OK);
+        response.text().await.unwrap()
+    }
+
+    async fn upload(&self, csv: &str) -> Value {
+        let response = self
+            .client
+            .post(self.url("/api/v1/datasets"))
+            .header("content-type", "text/csv")
+            .body(csv.to_string())
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(response.status(), StatusCode::CREATED);
+        response.json().await.unwrap()
+    }
+
+    async fn post(&self, path: &str, body: &Value) -> (StatusCode, Option<String>, Value) {
+        let response = self.client.post(self.url(path)).json(body).send().await.unwrap();
+        let location = response.headers().get("location").map(|v| v.to_str().unwrap().to_string());
+        (response.status(), location, response.json().await.unwrap())
+    }
+
+    async fn finished(&self, location: &str) -> Value {
+        for _ in 0..6000 {
+            let (status, job) = self.get_json(location).await;
+            assert_eq!(status, StatusCode::OK);
+            if job["status"] == "succeeded" || job["status"] == "failed" {
+                return job;
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+        panic!("job {location} did not finish within a minute");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn csv_uploaded_over_a_socket_comes_back_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = start(dir.path(), |_| {}).await;
+    let (status, health) = server.get_json("/healthz").await;
+    assert_eq!((status, health["status"].as_str()), (StatusCode::OK, Some("ok")));
+
+    let meta = server.upload(FIXTURE_CSV).await;
+    assert_eq!(meta["n_samples"], 2000);
+    let csv = server.get_text(&format!("/api/v1/datasets/{}/csv", meta["id"].as_str().unwrap())).await;
+    let original = read_csv(FIXTURE_CSV.as_bytes(), None, &CsvLimits::default()).unwrap();
+    assert_eq!(read_csv(csv.as_bytes(), None, &CsvLimits::default()).unwrap(), original);
+
+    let form = reqwest::multipart::Form::new()
+        .part("file", reqwest::multipart::Part::bytes(FIXTURE_CSV.as_bytes().to_vec()).file_name("baseline.csv"));
+    let response = server.client.post(server.url("/api/v1/datasets")).multipart(form).send().await.unwrap();
+    assert_eq!(response.status(), StatusCode::CREATED);
+    let second: Value = response.json().await.unwrap();
+    assert_ne!(second["id"], meta["id"]);
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_simulation_and_an_analysis_run_over_a_socket() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = start(dir.path(), |_| {}).await;
+    let request = json!({"plant": "wood-berry", "mismatches": [{"submodel": "G11", "gain": 0.7692}], "n_samples": 400});
+    let (status, location, accepted) = server.post("/api/v1/simulations", &request).await;
+    assert_eq!(status, StatusCode::ACCEPTED, "{accepted}");
+    let simulation = server.finished(&location.unwrap()).await;
+    assert_eq!(simulation["status"], "succeeded", "{simulation}");
+    let dataset_id = simulation["dataset_id"].as_str().unwrap();
+
+    let (status, location, _) =
+        server.post("/api/v1/analyses", &json!({"dataset_id": dataset_id, "model": "wood-berry"})).await;
+    assert_eq!(status, StatusCode::ACCEPTED);
+    let analysis = server.finished(&location.unwrap()).await;
+    assert_eq!(analysis["status"], "succeeded", "{analysis}");
+    assert_eq!(analysis["report"]["n_samples"], 400);
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restart_on_the_same_data_directory_loses_nothing_acknowledged() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = start(dir.path(), |_| {}).await;
+    let meta = server.upload(FIXTURE_CSV).await;
+    let dataset_id = meta["id"].as_str().unwrap().to_string();
+    let (_, location, _) =
+        server.post("/api/v1/analyses", &json!({"dataset_id": dataset_id, "model": "wood-berry"})).await;
+    let location = location.unwrap();
+    let analysis = server.finished(&location).await;
+    assert_eq!(analysis["status"], "succeeded");
+    let csv = server.get_text(&format!("/api/v1/datasets/{dataset_id}/csv")).await;
+    server.stop().await;
+
+    let server = start(dir.path(), |_| {}).await;
+    assert_eq!(server.get_json(&format!("/api/v1/datasets/{dataset_id}")).await.1, meta);
+    assert_eq!(server.get_text(&format!("/api/v1/datasets/{dataset_id}/csv")).await, csv);
+    assert_eq!(server.get_json(&location).await.1, analysis);
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_job_still_running_at_shutdown_is_failed_not_left_running() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = start(dir.path(), |s| s.shutdown_grace = Duration::from_millis(100)).await;
+    let rows: String = (0..200).map(|k| format!("1,{},{}\n", k % 7, k % 5)).collect();
+    let dataset_id = server.upload(&format!("r1,u1,y1\n{rows}")).await["id"].as_str().unwrap().to_string();
+    let held = json!({"dataset_id": dataset_id, "model": {"ts": 1, "inputs": [HOLD_INPUT], "submodels": [[{"gain": 1}]]}});
+    let (_, location, _) = server.post("/api/v1/analyses", &held).await;
+    let location = location.unwrap();
+    while server.get_json(&location).await.1["status"] != "running" {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    server.stop().await;
+
+    let server = start(dir.path(), |_| {}).await;
+    let (_, job) = server.get_json(&location).await;
+    assert_eq!(job["status"], "failed");
+    assert_eq!(job["error"]["code"], "interrupted");
+    assert!(job["error"]["message"].as_str().unwrap().contains("shutdown"), "{job}");
+    // Lets the abandoned worker thread of the first server end.
+    release_held();
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fifty_simultaneous_analyses_each_succeed_or_get_503_and_none_is_lost_or_duplicated() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Arc::new(start(dir.path(), |s| s.queue_capacity = 8).await);
+    let dataset_id = server.upload(FIXTURE_CSV).await["id"].as_str().unwrap().to_string();
+    let tasks: Vec<_> = (0..50)
+        .map(|_| {
+            let server = Arc::clone(&server);
+            let body = json!({"dataset_id": dataset_id, "model": "wood-berry"});
+            tokio::spawn(async move { server.post("/api/v1/analyses", &body).await })
+        })
+        .collect();
+    let mut accepted = Vec::new();
+    for task in tasks {
+        let (status, location, body) = task.await.unwrap();
+        match status {
+            StatusCode::ACCEPTED => accepted.push((body["id"].as_str().unwrap().to_string(), location.unwrap())),
+            StatusCode::SERVICE_UNAVAILABLE => assert_eq!(body["error"]["code"], "busy"),
+            other => panic!("unexpected {other}: {body}"),
+        }
+    }
+    assert!(!accepted.is_empty());
+    let mut ids: Vec<&String> = accepted.iter().map(|(id, _)| id).collect();
+    ids.sort();
+    ids.dedup();
+    assert_eq!(ids.len(), accepted.len(), "every accepted job has its own id");
+    for (_, location) in &accepted {
+        assert_eq!(server.finished(location).await["status"], "succeeded");
+    }
+    let (_, listed) = server.get_json("/api/v1/analyses?limit=1000").await;
+    assert_eq!(listed["total"].as_u64(), Some(accepted.len() as u64), "only the accepted jobs are stored");
+    let mut listed_ids: Vec<String> =
+        listed["items"].as_array().unwrap().iter().map(|j| j["id"].as_str().unwrap().to_string()).collect();
+    listed_ids.sort();
+    assert_eq!(listed_ids.iter().collect::<Vec<_>>(), ids);
+    Arc::try_unwrap(server).ok().expect("every task has ended").stop().await;
+}
