@@ -2,7 +2,7 @@
 //!
 //! Prints the median wall time of the paper's 2000-sample run (construction included: plant
 //! discretisation, controller set-up, signals) over repetitions, and of a 100 000-sample run,
-//! with the per-sample ratio between the two.
+//! with the ratio between the two, and of a one-sample run (the set-up alone).
 
 use mpmscope::sim::{ClosedLoopSpec, run_closed_loop};
 use std::hint::black_box;
@@ -39,7 +39,20 @@ fn main() {
     };
     let (long, qp_long) = median_run(&long_spec, reps_long);
 
+    // One sample: what a run costs before its loop (discretisation, controller, signals).
+    let (setup, _) = median_run(
+        &ClosedLoopSpec {
+            n_samples: 1,
+            ..paper.clone()
+        },
+        reps_short,
+    );
+
     let per_sample = |d: Duration, n: usize| d.as_secs_f64() * 1e9 / n as f64;
+    println!(
+        "closed_loop set-up (1 sample): median {:.3} ms over {reps_short} runs",
+        setup.as_secs_f64() * 1e3
+    );
     println!(
         "closed_loop paper 2000 samples: median {:.3} ms over {reps_short} runs ({:.0} ns/sample, QP at {:.2} % of steps)",
         short.as_secs_f64() * 1e3,

@@ -9,6 +9,7 @@
 //! the unconstrained first move when the whole unconstrained plan satisfies every bound over the
 //! horizon, and only otherwise solves the QP.
 
+use super::plan::PlanCheck;
 use super::prediction::PredictionMatrices;
 use super::qp::{FallbackReason, Qp, StackedLimit};
 use super::settings::{Bounds, MpcError, MpcSettings};
@@ -46,11 +47,8 @@ pub struct MpcController {
     gain: DMatrix<f64>,
     /// The moves, then each bounded predicted output and input of the unconstrained plan, as
     /// functions of `z`: one mat-vec per step tells whether the plan is feasible.
-    plan: DMatrix<f64>,
-    plan_lo: Vec<f64>,
-    plan_hi: Vec<f64>,
+    plan: PlanCheck,
     z: DVector<f64>,
-    w: DVector<f64>,
     qp: Qp,
 }
 
@@ -159,10 +157,13 @@ impl MpcController {
                 plan_bounds.push(*b);
             }
         }
-        let plan = DMatrix::from_fn(plan_rows.len(), nz, |i, j| {
-            let (source, row) = plan_rows[i];
-            source[(row, j)]
-        });
+        let plan = PlanCheck::new(
+            &DMatrix::from_fn(plan_rows.len(), nz, |i, j| {
+                let (source, row) = plan_rows[i];
+                source[(row, j)]
+            }),
+            &plan_bounds,
+        );
 
         // One slack per output with a finite bound, shared by every sample of the horizon.
         let mut slack_of_output = vec![None; p];
@@ -204,12 +205,9 @@ impl MpcController {
             n_inputs: m,
             n_outputs: p,
             prediction: pm,
-            w: DVector::zeros(plan.nrows()),
             z: DVector::zeros(nz),
             gain,
             plan,
-            plan_lo: plan_bounds.iter().map(|b| b.lo).collect(),
-            plan_hi: plan_bounds.iter().map(|b| b.hi).collect(),
             qp,
             settings,
         })
@@ -273,23 +271,13 @@ impl MpcController {
             offset += expected;
         }
 
-        dense_mat_vec(self.w.as_mut_slice(), &self.plan, self.z.as_slice());
-        // Branch-free so the comparison vectorises; infeasible plans are the rare case.
-        let violated = self
-            .w
-            .iter()
-            .zip(self.plan_lo.iter().zip(&self.plan_hi))
-            .fold(false, |any, (v, (lo, hi))| any | (v < lo) | (v > hi));
-        let feasible = !violated;
+        let feasible = self.plan.evaluate(self.z.as_slice());
         let (du, status) = if feasible {
-            (self.w.as_slice()[..m].to_vec(), SolveStatus::Unconstrained)
+            (self.plan.w()[..m].to_vec(), SolveStatus::Unconstrained)
         } else {
             match self.qp.solve(&self.z) {
                 Ok(moves) => (moves[..m].to_vec(), SolveStatus::Constrained),
-                Err(reason) => (
-                    self.w.as_slice()[..m].to_vec(),
-                    SolveStatus::Fallback(reason),
-                ),
+                Err(reason) => (self.plan.w()[..m].to_vec(), SolveStatus::Fallback(reason)),
             }
         };
         Ok(if status == SolveStatus::Unconstrained {
@@ -361,34 +349,6 @@ fn check_model(model: &StateSpace) -> Result<(usize, usize, usize), MpcError> {
         });
     }
     Ok((n, m, p))
-}
-
-/// `out = a · z` for a column-major `a`, a block of rows at a time with the partial sums held
-/// in registers: the plain column-by-column form reloads and stores all of `out` once per
-/// column, which dominates a step at the sizes of an MPC plan (≈100 × 20).
-fn dense_mat_vec(out: &mut [f64], a: &DMatrix<f64>, z: &[f64]) {
-    const BLOCK: usize = 8;
-    let rows = a.nrows();
-    let data = a.as_slice();
-    let mut start = 0;
-    while start + BLOCK <= rows {
-        let mut acc = [0.0; BLOCK];
-        for (col, &zc) in z.iter().enumerate() {
-            let column = &data[col * rows + start..col * rows + start + BLOCK];
-            for (sum, value) in acc.iter_mut().zip(column) {
-                *sum += value * zc;
-            }
-        }
-        out[start..start + BLOCK].copy_from_slice(&acc);
-        start += BLOCK;
-    }
-    for (row, slot) in out.iter_mut().enumerate().skip(start) {
-        *slot = z
-            .iter()
-            .enumerate()
-            .map(|(col, &zc)| data[col * rows + row] * zc)
-            .sum();
-    }
 }
 
 fn scale_columns(mut matrix: DMatrix<f64>, factors: &[f64]) -> DMatrix<f64> {

@@ -6,6 +6,7 @@
 //! the controller model's state, the previous input, the residual `y − ym` and the setpoint.
 
 mod controller;
+mod plan;
 mod prediction;
 mod qp;
 mod settings;

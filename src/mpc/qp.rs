@@ -1,5 +1,6 @@
 //! The constrained move problem as a Clarabel QP whose matrices are fixed at construction;
-//! each step only rewrites the linear term `q` and the right-hand side `b`.
+//! each solve only rewrites the linear term `q` and the right-hand side `b` (Clarabel's
+//! allocation-free data updates).
 //!
 //! Decision variables `v = [ΔU; ε]` (moves over the control horizon, then one slack per output
 //! with a finite bound). With `z = [x; u(k−1); e; r]`:
@@ -14,7 +15,9 @@
 
 use super::settings::Bounds;
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus};
+use clarabel::solver::{
+    DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, SupportedConeT,
+};
 use nalgebra::{DMatrix, DVector, DVectorViewMut};
 
 /// Why the QP gave no usable move.
@@ -29,6 +32,8 @@ pub enum FallbackReason {
     InsufficientProgress,
     /// The solver refused the per-step data update (never expected: dimensions are fixed).
     DataUpdate,
+    /// The solver refused the problem at its set-up (never expected: checked in `new`).
+    Setup,
     /// Any other outcome the solver may add in later versions.
     Other,
 }
@@ -63,8 +68,19 @@ pub(crate) struct StackedLimit<'a> {
     pub slack: Option<&'a [Option<usize>]>,
 }
 
+/// The solver's fixed data, kept until the first step that needs the QP.
+struct Structure {
+    p: CscMatrix<f64>,
+    a: CscMatrix<f64>,
+    cones: [SupportedConeT<f64>; 1],
+}
+
 pub(crate) struct Qp {
-    solver: DefaultSolver<f64>,
+    /// Clarabel's set-up (ordering and symbolic factorisation of the KKT system) costs about as
+    /// much as a few hundred unconstrained steps, and most runs never need the QP: the solver
+    /// is made once, at the first step that does, from matrices built and checked in `new`.
+    structure: Structure,
+    solver: Option<DefaultSolver<f64>>,
     /// Linear term of the moves: `f = F z`.
     f_of_z: DMatrix<f64>,
     b0: DVector<f64>,
@@ -76,7 +92,7 @@ pub(crate) struct Qp {
 }
 
 impl Qp {
-    /// Builds the solver once; `hessian` must be symmetric positive definite.
+    /// Builds the QP's matrices once; `hessian` must be symmetric positive definite.
     pub fn new(
         hessian: &DMatrix<f64>,
         f_of_z: DMatrix<f64>,
@@ -128,26 +144,20 @@ impl Qp {
             p_dense[(n_moves + s, n_moves + s)] = slack_weight;
         }
         let p = csc_upper_triangle(&p_dense);
-        let b_of_z = DMatrix::from_fn(n_rows, n_z, |i, j| b_of_z_rows[i][j]);
-        let q = vec![0.0; n_vars];
-        let cones = [NonnegativeConeT(n_rows)];
-        let settings = DefaultSettings::<f64> {
-            verbose: false,
-            // Per-step updates of q and b are refused once the presolver or zero-dropping has
-            // changed the problem's structure.
-            presolve_enable: false,
-            input_sparse_dropzeros: false,
-            ..DefaultSettings::default()
-        };
-        let solver =
-            DefaultSolver::new(&p, &q, &a, &b0, &cones, settings).map_err(|e| e.to_string())?;
+        p.check_format().map_err(|e| format!("P: {e}"))?;
+        a.check_format().map_err(|e| format!("A: {e}"))?;
         Ok(Self {
-            solver,
+            structure: Structure {
+                p,
+                a,
+                cones: [NonnegativeConeT(n_rows)],
+            },
+            solver: None,
             f_of_z,
             b0: DVector::from_vec(b0),
-            b_of_z,
+            b_of_z: DMatrix::from_fn(n_rows, n_z, |i, j| b_of_z_rows[i][j]),
             n_moves,
-            q,
+            q: vec![0.0; n_vars],
             b: vec![0.0; n_rows],
             slack_weight,
         })
@@ -156,23 +166,41 @@ impl Qp {
     /// Solves for the current `z`; the optimal moves on success.
     pub fn solve(&mut self, z: &DVector<f64>) -> Result<&[f64], FallbackReason> {
         let (moves, slacks) = self.q.split_at_mut(self.n_moves);
-        let mut f = DVectorViewMut::from_slice(moves, self.n_moves);
-        f.gemv(1.0, &self.f_of_z, z, 0.0);
+        DVectorViewMut::from_slice(moves, self.n_moves).gemv(1.0, &self.f_of_z, z, 0.0);
         slacks.fill(self.slack_weight);
         let n_rows = self.b.len();
         let mut b = DVectorViewMut::from_slice(&mut self.b, n_rows);
         b.copy_from(&self.b0);
         b.gemv(1.0, &self.b_of_z, z, 1.0);
-        self.solver
+
+        let solver = match self.solver.take() {
+            Some(solver) => solver,
+            None => {
+                let settings = DefaultSettings::<f64> {
+                    verbose: false,
+                    // Per-step updates of q and b are refused once the presolver or
+                    // zero-dropping has changed the problem's structure.
+                    presolve_enable: false,
+                    input_sparse_dropzeros: false,
+                    ..DefaultSettings::default()
+                };
+                let s = &self.structure;
+                DefaultSolver::new(&s.p, &self.q, &s.a, &self.b, &s.cones, settings)
+                    .map_err(|_| FallbackReason::Setup)?
+            }
+        };
+        let solver = self.solver.insert(solver);
+        // Redundant for a fresh solver, which already holds this q and b: harmless, once.
+        solver
             .update_q(&self.q)
             .map_err(|_| FallbackReason::DataUpdate)?;
-        self.solver
+        solver
             .update_b(&self.b)
             .map_err(|_| FallbackReason::DataUpdate)?;
-        self.solver.solve();
-        match self.solver.solution.status {
+        solver.solve();
+        match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {
-                Ok(&self.solver.solution.x[..self.n_moves])
+                Ok(&solver.solution.x[..self.n_moves])
             }
             other => Err(FallbackReason::from_status(other)),
         }
