@@ -155,16 +155,16 @@ fn test_row(
             restricted.push(None);
             continue;
         }
-        let held = problem.fit(&[j], Some(&full.perturbations), settings)?;
+        // Warm from the free fit and cold from a fresh grid: a dead time the free fit missed
+        // (a local minimum) is often found once the submodel that compensated for it is held.
+        let warm = problem.fit(&[j], Some(&full.perturbations), settings)?;
+        let cold = problem.fit(&[j], None, settings)?;
+        let held = if cold.rss < warm.rss { cold } else { warm };
         // A restricted fit below the free one means the free fit stopped in a local minimum:
-        // restart it from the better point so every statistic is non-negative and honest.
+        // the restricted optimum is a point of the free fit's space too, so the free fit
+        // restarts from it and can only improve. Every statistic stays non-negative and honest.
         if held.rss < full.rss {
-            let mut start = held.perturbations.clone();
-            start[j] = full.perturbations[j];
-            let refit = problem.fit(&[], Some(&start), settings)?;
-            if refit.rss < full.rss {
-                full = refit;
-            }
+            full = problem.fit(&[], Some(&held.perturbations), settings)?;
         }
         restricted.push(Some(held));
     }

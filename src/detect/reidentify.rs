@@ -252,7 +252,10 @@ impl<'p, 'a> FitState<'p, 'a> {
             (self.gains, self.offset, self.rss) = (gains, offset, rss);
         }
         let ts = self.problem.model.ts();
-        for j in self.free_indices() {
+        // Two sweeps: the second revisits each submodel once the others have moved, which
+        // matters when two submodels of a row are wrong at once.
+        let sweep: Vec<usize> = self.free_indices();
+        for j in sweep.iter().chain(sweep.iter()).copied() {
             let lowest = -self.problem.model.submodel(self.problem.output, j).delay();
             let taus: &[f64] = match self.freedom[j] {
                 Freedom::Free { with_tau: true } => &settings.tau_grid,

@@ -1,0 +1,122 @@
+//! Draws of hidden mismatches for the tests that hide an effect in closed-loop data and require
+//! the analysis, given only the data and the nominal model, to find it.
+
+use mpmscope::data::Dataset;
+use mpmscope::plant::{Perturbation, Rational, Submodel, TfMatrix, wood_berry};
+use mpmscope::signal::NoiseSpec;
+use mpmscope::sim::{ClosedLoopSpec, Mismatch, PAPER_NOISE_SIGMA, run_closed_loop};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// What was hidden in one submodel.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Hidden {
+    Gain(f64),
+    TimeConstant(f64),
+    /// Added dead time in samples (`ts` = 1 for Wood-Berry).
+    Delay(f64),
+    /// The plant's submodel is second order, `(tau1 s + 1)(tau2 s + 1)` with the model's gain,
+    /// the model's dead time and `tau1 + tau2` the model's time constant.
+    SecondOrder { ratio: f64 },
+}
+
+impl Hidden {
+    pub fn cause(&self) -> &'static str {
+        match self {
+            Hidden::Gain(_) => "gain",
+            Hidden::TimeConstant(_) => "time_constant",
+            Hidden::Delay(_) => "delay",
+            Hidden::SecondOrder { .. } => "dynamics",
+        }
+    }
+
+    /// The plant's submodel given the model's.
+    pub fn apply(&self, model: &Submodel) -> Submodel {
+        let perturbed = |p: Perturbation| model.perturbed(&p).expect("drawn perturbations are valid");
+        match *self {
+            Hidden::Gain(f) => perturbed(Perturbation { gain_factor: f, ..Perturbation::default() }),
+            Hidden::TimeConstant(f) => perturbed(Perturbation { tau_factor: f, ..Perturbation::default() }),
+            Hidden::Delay(d) => perturbed(Perturbation { added_delay: d, ..Perturbation::default() }),
+            Hidden::SecondOrder { ratio } => {
+                let Submodel::Fopdt(f) = model else { panic!("second-order draws need a first-order model") };
+                let (t1, t2) = (f.tau / (1.0 + ratio), f.tau * ratio / (1.0 + ratio));
+                Submodel::Rational(Rational { num: vec![f.gain], den: vec![t1 * t2, t1 + t2, 1.0], delay: f.delay })
+            }
+        }
+    }
+}
+
+/// One draw: where the mismatches are (0-based output, input) and what they are.
+#[derive(Debug, Clone)]
+pub struct Draw {
+    pub hidden: Vec<((usize, usize), Hidden)>,
+    pub noise_scale: f64,
+    pub seed: u64,
+}
+
+impl Draw {
+    pub fn locations(&self) -> Vec<(usize, usize)> {
+        let mut l: Vec<_> = self.hidden.iter().map(|(at, _)| *at).collect();
+        l.sort();
+        l
+    }
+
+    /// The closed-loop data of this draw: the plant is the nominal Wood-Berry model with the
+    /// hidden changes, under the paper's MPC and setpoints, noise σ × `noise_scale`.
+    pub fn simulate(&self) -> (TfMatrix, Dataset) {
+        let model = wood_berry();
+        let mut plant = model.clone();
+        for ((i, j), hidden) in &self.hidden {
+            plant = plant.with_submodel(*i, *j, hidden.apply(model.submodel(*i, *j))).expect("valid plant");
+        }
+        let mut spec = ClosedLoopSpec::default();
+        spec.plant = plant;
+        spec.mismatches = Vec::<Mismatch>::new();
+        spec.noise = NoiseSpec::white(PAPER_NOISE_SIGMA.iter().map(|s| s * self.noise_scale).collect());
+        spec.seed = self.seed;
+        let run = run_closed_loop(&spec).expect("the paper's experiment runs");
+        (model, run.dataset)
+    }
+}
+
+/// Kinds of hidden change a draw may contain.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Kinds {
+    /// Gain, time constant, dead time (the detection study).
+    Structural,
+    /// Those and second-order plants behind the first-order model (the diagnosis study).
+    WithDynamics,
+}
+
+pub fn draw_hidden(rng: &mut ChaCha8Rng, kinds: Kinds) -> Hidden {
+    let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
+    let n_kinds = if kinds == Kinds::WithDynamics { 4 } else { 3 };
+    match rng.random_range(0..n_kinds) {
+        0 => Hidden::Gain(1.0 + sign * rng.random_range(0.2..=0.6)),
+        // ×0.5–×0.77 or ×1.3–×2: a change an engineer would call a mismatch.
+        1 => Hidden::TimeConstant(if sign > 0.0 { rng.random_range(1.3..=2.0) } else { rng.random_range(0.5..=0.77) }),
+        2 => Hidden::Delay(f64::from(rng.random_range(1..=4))),
+        _ => Hidden::SecondOrder { ratio: rng.random_range(0.3..=1.0) },
+    }
+}
+
+/// `count` draws with `n_hidden` mismatches each (0, 1 or 2) at distinct random submodels.
+pub fn draws(master_seed: u64, count: usize, n_hidden: usize, noise_scale: f64, kinds: Kinds) -> Vec<Draw> {
+    let mut rng = ChaCha8Rng::seed_from_u64(master_seed);
+    (0..count)
+        .map(|_| {
+            let mut cells: Vec<(usize, usize)> = vec![(0, 0), (0, 1), (1, 0), (1, 1)];
+            let mut hidden = Vec::new();
+            for _ in 0..n_hidden {
+                let at = cells.remove(rng.random_range(0..cells.len()));
+                hidden.push((at, draw_hidden(&mut rng, kinds)));
+            }
+            Draw { hidden, noise_scale, seed: rng.random_range(1..1_000_000) }
+        })
+        .collect()
+}
+
+/// Rate as a percentage, for printing.
+pub fn pct(hits: usize, total: usize) -> f64 {
+    if total == 0 { 0.0 } else { 100.0 * hits as f64 / total as f64 }
+}

@@ -1,0 +1,50 @@
+//! Hidden-effect study of detection: random mismatches hidden in simulated closed loops; the
+//! analysis sees only the data and the nominal model and must flag exactly the hidden set.
+//! Rates are asserted over the whole draw and printed (`cargo test -- --nocapture`).
+
+mod common;
+
+use common::hidden::{Kinds, draws, pct};
+use mpmscope::detect::{LocaliseSettings, localise};
+
+const MASTER_SEED: u64 = 20_261_212;
+
+struct Rates {
+    exact: usize,
+    total: usize,
+}
+
+fn exact_localisation_rate(n_hidden: usize, count: usize, noise_scale: f64) -> Rates {
+    let seed = MASTER_SEED + 1000 * n_hidden as u64 + noise_scale as u64;
+    let mut exact = 0;
+    for draw in draws(seed, count, n_hidden, noise_scale, Kinds::Structural) {
+        let (model, data) = draw.simulate();
+        let found = localise(&data, &model, &LocaliseSettings::default()).expect("simulated data analyse");
+        if found.flagged() == draw.locations() {
+            exact += 1;
+        } else {
+            println!("missed: hidden {:?} (noise ×{noise_scale}, seed {}) flagged {:?}", draw.hidden, draw.seed, found.flagged());
+        }
+    }
+    Rates { exact, total: count }
+}
+
+#[test]
+fn default_method_localises_single_and_double_mismatches_and_rarely_raises_false_alarms() {
+    println!("hidden-effect study, master seed {MASTER_SEED}");
+    for noise_scale in [1.0, 10.0, 100.0] {
+        let single = exact_localisation_rate(1, 40, noise_scale);
+        let double = exact_localisation_rate(2, 20, noise_scale);
+        let none = exact_localisation_rate(0, 20, noise_scale);
+        let false_alarms = none.total - none.exact;
+        println!(
+            "noise ×{noise_scale}: exact single {:.0} % ({}/{}), exact double {:.0} % ({}/{}), false alarms {:.0} % ({}/{})",
+            pct(single.exact, single.total), single.exact, single.total,
+            pct(double.exact, double.total), double.exact, double.total,
+            pct(false_alarms, none.total), false_alarms, none.total,
+        );
+        assert!(pct(single.exact, single.total) >= 95.0, "single mismatches at noise ×{noise_scale}");
+        assert!(pct(double.exact, double.total) >= 90.0, "double mismatches at noise ×{noise_scale}");
+        assert!(pct(false_alarms, none.total) <= 5.0, "false alarms at noise ×{noise_scale}");
+    }
+}
