@@ -35,6 +35,8 @@ pub struct AppSettings {
     pub max_channels: usize,
     /// Highest ARX/FIR order an analysis may search.
     pub max_order: usize,
+    /// Longest MPC prediction horizon a simulation may ask for (its QP grows with the square).
+    pub max_horizon: usize,
     /// How long a shutdown waits for running jobs before failing them.
     pub shutdown_grace: Duration,
 }
@@ -48,6 +50,7 @@ impl Default for AppSettings {
             max_samples: 1_000_000,
             max_channels: 32,
             max_order: 50,
+            max_horizon: 200,
             shutdown_grace: Duration::from_secs(30),
         }
     }
@@ -338,6 +341,14 @@ impl App {
                 "limit_exceeded",
                 "n_samples",
                 format!("n_samples is {}, the limit is {limit}", spec.n_samples),
+            ));
+        }
+        let horizon = self.inner.settings.max_horizon;
+        if spec.mpc.prediction_horizon > horizon {
+            return Err(AppError::invalid(
+                "limit_exceeded",
+                "mpc.prediction_horizon",
+                format!("prediction_horizon is {}, the limit is {horizon}", spec.mpc.prediction_horizon),
             ));
         }
         spec.validate().map_err(|e| AppError::invalid("invalid_simulation", e.field(), e.to_string()))?;
