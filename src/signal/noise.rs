@@ -45,12 +45,10 @@ impl NoiseSpec {
                 });
             }
         }
-        if let Some(a) = self.colour {
-            if !(a.is_finite() && a.abs() < 1.0) {
-                return Err(SignalError::ColourPole(a));
-            }
+        match self.colour {
+            Some(a) if !(a.is_finite() && a.abs() < 1.0) => Err(SignalError::ColourPole(a)),
+            _ => Ok(()),
         }
-        Ok(())
     }
 
     /// `n_samples` samples per channel; channel `i` draws from stream `i` of `seed`, so adding a

@@ -227,7 +227,7 @@ mod tests {
             assert!(block[0] == 3.0 || block[0] == -3.0);
         }
         // A maximal-length window of eight clocks is never constant.
-        assert!(r.iter().any(|&v| v == 3.0) && r.iter().any(|&v| v == -3.0));
+        assert!(r.contains(&3.0) && r.contains(&-3.0));
     }
 
     #[test]
