@@ -244,6 +244,25 @@ impl MpcController {
         residual: &[f64],
         setpoint: &[f64],
     ) -> Result<MpcMove, MpcError> {
+        let mut out = MpcMove {
+            u: Vec::new(),
+            du: Vec::new(),
+            status: SolveStatus::Unconstrained,
+        };
+        self.step_into(model_state, u_prev, residual, setpoint, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Self::step`] writing into `out`, whose vectors are reused: a loop that keeps one
+    /// `MpcMove` allocates nothing per step on the unconstrained path.
+    pub fn step_into(
+        &mut self,
+        model_state: &DVector<f64>,
+        u_prev: &[f64],
+        residual: &[f64],
+        setpoint: &[f64],
+        out: &mut MpcMove,
+    ) -> Result<(), MpcError> {
         let (n, m, p) = (self.n_states, self.n_inputs, self.n_outputs);
         let args: [(&'static str, &[f64], usize); 4] = [
             ("model_state", model_state.as_slice(), n),
@@ -271,46 +290,53 @@ impl MpcController {
             offset += expected;
         }
 
-        let feasible = self.plan.evaluate(self.z.as_slice());
-        let (du, status) = if feasible {
-            (self.plan.w()[..m].to_vec(), SolveStatus::Unconstrained)
+        out.du.clear();
+        out.status = if self.plan.evaluate(self.z.as_slice()) {
+            out.du.extend_from_slice(&self.plan.w()[..m]);
+            SolveStatus::Unconstrained
         } else {
             match self.qp.solve(&self.z) {
-                Ok(moves) => (moves[..m].to_vec(), SolveStatus::Constrained),
-                Err(reason) => (self.plan.w()[..m].to_vec(), SolveStatus::Fallback(reason)),
-            }
-        };
-        Ok(if status == SolveStatus::Unconstrained {
-            let u = u_prev.iter().zip(&du).map(|(a, b)| a + b).collect();
-            MpcMove { u, du, status }
-        } else {
-            self.within_hard_bounds(du, u_prev, status)
-        })
-    }
-
-    /// Clips a move to the hard bounds: the interior-point solution may overshoot them by its
-    /// tolerance, and a fallback move was never checked. Input bounds win over rate bounds when
-    /// `u(k−1)` lies outside them.
-    fn within_hard_bounds(&self, du: Vec<f64>, u_prev: &[f64], status: SolveStatus) -> MpcMove {
-        let mut du: Vec<f64> = du
-            .iter()
-            .zip(&self.settings.input_rate_bounds)
-            .map(|(d, b)| b.clamp(*d))
-            .collect();
-        let mut u: Vec<f64> = u_prev.iter().zip(&du).map(|(a, b)| a + b).collect();
-        if let Some(bounds) = &self.settings.input_bounds {
-            for ((value, step), (b, before)) in u
-                .iter_mut()
-                .zip(du.iter_mut())
-                .zip(bounds.iter().zip(u_prev))
-            {
-                if !b.contains(*value) {
-                    *value = b.clamp(*value);
-                    *step = *value - before;
+                Ok(moves) => {
+                    out.du.extend_from_slice(&moves[..m]);
+                    SolveStatus::Constrained
+                }
+                Err(reason) => {
+                    out.du.extend_from_slice(&self.plan.w()[..m]);
+                    SolveStatus::Fallback(reason)
                 }
             }
+        };
+        out.u.clear();
+        out.u.extend(u_prev.iter().zip(&out.du).map(|(a, b)| a + b));
+        if out.status != SolveStatus::Unconstrained {
+            self.clip_to_hard_bounds(out, u_prev);
         }
-        MpcMove { u, du, status }
+        Ok(())
+    }
+
+    /// The interior-point solution may overshoot the hard bounds by its tolerance, and a
+    /// fallback move was never checked. Input bounds win over rate bounds when `u(k−1)` lies
+    /// outside them.
+    fn clip_to_hard_bounds(&self, out: &mut MpcMove, u_prev: &[f64]) {
+        let moves = out.du.iter_mut().zip(out.u.iter_mut());
+        for ((step, value), (b, before)) in
+            moves.zip(self.settings.input_rate_bounds.iter().zip(u_prev))
+        {
+            if !b.contains(*step) {
+                *step = b.clamp(*step);
+                *value = before + *step;
+            }
+        }
+        let Some(bounds) = &self.settings.input_bounds else {
+            return;
+        };
+        let moves = out.du.iter_mut().zip(out.u.iter_mut());
+        for ((step, value), (b, before)) in moves.zip(bounds.iter().zip(u_prev)) {
+            if !b.contains(*value) {
+                *value = b.clamp(*value);
+                *step = *value - before;
+            }
+        }
     }
 }
 

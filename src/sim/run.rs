@@ -8,7 +8,7 @@
 use super::error::SimError;
 use super::spec::{ClosedLoopSpec, disturbance_error, disturbance_seed, streams};
 use crate::data::Dataset;
-use crate::mpc::{MpcController, SolveStatus};
+use crate::mpc::{MpcController, MpcMove, SolveStatus};
 use crate::plant::{DiscreteModel, StateSpace, TfMatrix};
 use crate::signal::{Signals, derive_seed};
 use nalgebra::DVector;
@@ -105,6 +105,11 @@ pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError>
     let mut plant_state = Stepper::new(plant.state_space());
     let mut model_state = Stepper::new(model.state_space());
     let mut u_prev = vec![0.0; m];
+    let mut mv = MpcMove {
+        u: vec![0.0; m],
+        du: vec![0.0; m],
+        status: SolveStatus::Unconstrained,
+    };
     let mut residual = vec![0.0; p];
     let mut setpoint = vec![0.0; p];
     for k in 0..n {
@@ -123,8 +128,7 @@ pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError>
             ym.channel_mut(i)[k] = ymk[i];
             setpoint[i] = r.channel(i)[k];
         }
-        let mv = mpc
-            .step(model_state.state(), &u_prev, &residual, &setpoint)
+        mpc.step_into(model_state.state(), &u_prev, &residual, &setpoint, &mut mv)
             .map_err(SimError::Mpc)?;
         if mv.u.iter().any(|v| !v.is_finite()) {
             return Err(SimError::Diverged {
