@@ -5,9 +5,10 @@
 //! over the prediction horizon. Everything a step needs is built once in
 //! [`MpcController::new`]: the prediction matrices, the unconstrained gain over the whole
 //! control horizon, the matrix that maps the step's data straight to the unconstrained moves and
-//! predicted outputs (one mat-vec), and the Clarabel QP with its fixed matrices. A step applies
-//! the unconstrained first move when the whole unconstrained plan satisfies every bound over the
-//! horizon, and only otherwise solves the QP.
+//! predicted outputs (one mat-vec), and the QP's fixed matrices (the Clarabel solver itself is
+//! set up once, at the first step that needs it). A step applies the unconstrained first move
+//! when the whole unconstrained plan satisfies every bound over the horizon, and only otherwise
+//! solves the QP, updating just its linear term and right-hand side.
 
 use super::plan::PlanCheck;
 use super::prediction::PredictionMatrices;
