@@ -33,6 +33,7 @@
 
 pub mod api;
 pub mod app;
+pub mod cli;
 pub mod data;
 pub mod detect;
 pub mod diagnose;

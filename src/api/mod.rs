@@ -10,6 +10,7 @@
 //! `{"error":{"code","message","field"}}`.
 
 pub mod error;
+pub mod report;
 pub mod routes;
 pub mod wire;
 

@@ -1,0 +1,222 @@
+//! The command line: `serve` (the default), `simulate` and `analyze`.
+//!
+//! `simulate` and `analyze` read the same JSON as the API (a model file is the API's model
+//! document, a mismatch the API's mismatch) and go through the same wire types, so the command
+//! line and the service cannot disagree about what a request means. Bad arguments give one line
+//! on stderr that names the argument, and exit code 2.
+
+use std::path::{Path, PathBuf};
+
+use clap::{Parser, Subcommand};
+
+use crate::api::ServeSettings;
+use crate::api::report::report_json;
+use crate::api::wire::{MismatchDto, ModelDto, NoiseDto, SimulationRequest};
+use crate::data::{CsvLimits, read_csv, write_csv};
+use crate::diagnose::{AnalysisSettings, analyze};
+use crate::plant::{TfMatrix, preset};
+use crate::sim::{ClosedLoopSpec, run_closed_loop};
+
+#[derive(Debug, Parser)]
+#[command(name = "mpmscope", version, about = "Finds where an MPC's model is wrong, says why, repairs it and measures the gain.")]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct Cli {
+    /// Settings of the service when no command is given.
+    #[command(flatten)]
+    pub serve: ServeArgs,
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the service (the default when no command is given).
+    Serve(ServeArgs),
+    /// Simulate a plant under MPC and write the dataset CSV to stdout.
+    Simulate(SimulateArgs),
+    /// Analyse a dataset against a model and write the report JSON to stdout.
+    Analyze(AnalyzeArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct ServeArgs {
+    #[arg(long, env = "MPMSCOPE_HOST", default_value = "127.0.0.1")]
+    pub host: String,
+    #[arg(long, env = "MPMSCOPE_PORT", default_value_t = 8080)]
+    pub port: u16,
+    /// Directory of the embedded database.
+    #[arg(long, env = "MPMSCOPE_DATA", default_value = "./data")]
+    pub data: PathBuf,
+    /// When set, every write needs `Authorization: Bearer <token>`.
+    #[arg(long, env = "MPMSCOPE_TOKEN")]
+    pub token: Option<String>,
+    /// Worker threads for jobs (default: the number of cores).
+    #[arg(long, env = "MPMSCOPE_WORKERS")]
+    pub workers: Option<usize>,
+    /// Jobs that may wait for a worker before submissions get 503.
+    #[arg(long, env = "MPMSCOPE_QUEUE")]
+    pub queue: Option<usize>,
+    /// Largest request body in bytes.
+    #[arg(long, env = "MPMSCOPE_MAX_BODY")]
+    pub max_body: Option<usize>,
+    /// Most samples a dataset or simulation may have.
+    #[arg(long, env = "MPMSCOPE_MAX_SAMPLES")]
+    pub max_samples: Option<usize>,
+}
+
+impl ServeArgs {
+    pub fn settings(&self) -> ServeSettings {
+        let defaults = ServeSettings::default();
+        ServeSettings {
+            host: self.host.clone(),
+            port: self.port,
+            data_dir: self.data.clone(),
+            token: self.token.clone().filter(|t| !t.is_empty()),
+            workers: self.workers.unwrap_or(defaults.workers),
+            queue_capacity: self.queue.unwrap_or(defaults.queue_capacity),
+            max_body_bytes: self.max_body.unwrap_or(defaults.max_body_bytes),
+            max_samples: self.max_samples.unwrap_or(defaults.max_samples),
+            ..defaults
+        }
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub struct SimulateArgs {
+    /// The true plant: a preset name (`wood-berry`, `ogunnaike-ray`) or a model JSON file.
+    #[arg(long, default_value = "wood-berry")]
+    pub plant: String,
+    /// The controller's model (a preset or a JSON file); the plant itself when absent.
+    #[arg(long)]
+    pub model: Option<String>,
+    /// A mismatch of the plant relative to the model, e.g. `G11:gain=0.7692` or
+    /// `G21:tau=1.5,delay=2`; repeat for several.
+    #[arg(long = "mismatch", value_parser = parse_mismatch)]
+    pub mismatches: Vec<MismatchDto>,
+    #[arg(long, default_value_t = 2000)]
+    pub samples: usize,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output noise σ per output, comma separated (default: the paper's for a 2×2).
+    #[arg(long, value_delimiter = ',')]
+    pub noise: Option<Vec<f64>>,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct AnalyzeArgs {
+    /// The dataset CSV (columns r1.., u1.., y1.., optional ym1.., k or t).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// The controller's model: a model JSON file or a preset name.
+    #[arg(long)]
+    pub model: String,
+    /// Detection method.
+    #[arg(long, default_value = crate::api::report::DEFAULT_METHOD, value_parser = ["structured"])]
+    pub method: String,
+}
+
+/// A failure of a command, with the argument at fault when there is one.
+#[derive(Debug)]
+pub struct CliError {
+    pub argument: Option<&'static str>,
+    pub message: String,
+}
+
+impl std::fmt::Display for CliError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.argument {
+            Some(argument) => write!(f, "error: --{argument}: {}", self.message),
+            None => write!(f, "error: {}", self.message),
+        }
+    }
+}
+
+impl CliError {
+    fn at(argument: &'static str, message: impl Into<String>) -> Self {
+        Self { argument: Some(argument), message: message.into() }
+    }
+}
+
+/// `G11:gain=0.7692[,tau=1.5][,delay=2]`.
+fn parse_mismatch(text: &str) -> Result<MismatchDto, String> {
+    let (submodel, changes) =
+        text.split_once(':').ok_or_else(|| format!("{text:?} is not like G11:gain=0.7692"))?;
+    let mut mismatch = MismatchDto { submodel: submodel.to_string(), gain: None, tau: None, delay: None };
+    for change in changes.split(',') {
+        let (key, value) = change.split_once('=').ok_or_else(|| format!("{change:?} is not like gain=0.7692"))?;
+        let value: f64 = value.parse().map_err(|_| format!("{value:?} is not a number"))?;
+        let slot = match key {
+            "gain" => &mut mismatch.gain,
+            "tau" => &mut mismatch.tau,
+            "delay" => &mut mismatch.delay,
+            other => return Err(format!("{other:?} is not one of gain, tau, delay")),
+        };
+        *slot = Some(value);
+    }
+    Ok(mismatch)
+}
+
+/// A preset name or a model JSON file (the API's model document).
+fn load_model(source: &str, argument: &'static str) -> Result<TfMatrix, CliError> {
+    if let Some(model) = preset(source) {
+        return Ok(model);
+    }
+    let path = Path::new(source);
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::at(argument, format!("{source:?} is neither a preset nor a readable file ({e})")))?;
+    let dto: ModelDto =
+        serde_json::from_str(&text).map_err(|e| CliError::at(argument, format!("{source}: not a model document: {e}")))?;
+    dto.into_tf_matrix(argument).map_err(|e| CliError::at(argument, format!("{}: {}", e.field, e.message)))
+}
+
+/// `mpmscope simulate`: the dataset CSV of one closed-loop run.
+pub fn simulate(args: &SimulateArgs, out: impl std::io::Write) -> Result<(), CliError> {
+    let plant = load_model(&args.plant, "plant")?;
+    let model = match &args.model {
+        Some(source) => load_model(source, "model")?,
+        None => plant.clone(),
+    };
+    let request = SimulationRequest {
+        plant: crate::api::wire::ModelRef::Name(args.plant.clone()),
+        model: None,
+        mismatches: args.mismatches.clone(),
+        n_samples: Some(args.samples),
+        seed: Some(args.seed),
+        noise: args.noise.clone().map(|sigma| NoiseDto { sigma, colour: None }),
+        setpoints: None,
+        mpc: None,
+        name: None,
+    };
+    let mut spec = ClosedLoopSpec::for_model(model);
+    spec.plant = plant;
+    request.apply_to(&mut spec).map_err(|e| CliError::at(cli_argument(&e.field), e.message))?;
+    let run = run_closed_loop(&spec).map_err(|e| CliError::at(cli_argument(&e.field()), e.to_string()))?;
+    write_csv(&run.dataset, out).map_err(|e| CliError { argument: None, message: format!("writing the CSV: {e}") })
+}
+
+/// The command-line argument behind a request field.
+fn cli_argument(field: &str) -> &'static str {
+    match field.split(['.', '[']).next().unwrap_or_default() {
+        "mismatches" => "mismatch",
+        "n_samples" => "samples",
+        "noise" => "noise",
+        "seed" => "seed",
+        "model" => "model",
+        _ => "plant",
+    }
+}
+
+/// `mpmscope analyze`: the analysis report JSON.
+pub fn analyze_command(args: &AnalyzeArgs, out: impl std::io::Write) -> Result<(), CliError> {
+    let model = load_model(&args.model, "model")?;
+    let bytes = std::fs::read(&args.data).map_err(|e| CliError::at("data", format!("{}: {e}", args.data.display())))?;
+    let dataset = read_csv(&bytes, None, &CsvLimits::default())
+        .map_err(|e| CliError::at("data", format!("{}: {e}", args.data.display())))?;
+    let analysis = analyze(&dataset, &model, &AnalysisSettings::default()).map_err(|e| {
+        let argument = if e.field() == "dataset" { "data" } else { "model" };
+        CliError::at(argument, e.to_string())
+    })?;
+    let report = report_json(&analysis, dataset.n_samples());
+    serde_json::to_writer_pretty(out, &report)
+        .map_err(|e| CliError { argument: None, message: format!("writing the report: {e}") })
+}

@@ -1,0 +1,74 @@
+//! The command line as outside tools use it: `simulate` writes CSV, `analyze` prints the
+//! report JSON, bad arguments give one line naming the argument and exit code 2.
+
+use std::process::{Command, Output};
+
+fn mpmscope(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mpmscope")).args(args).output().expect("the binary runs")
+}
+
+fn temp_path(name: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("mpmscope-cli-{}-{name}", std::process::id()))
+}
+
+#[test]
+fn simulate_then_analyze_finds_the_paper_case_from_the_command_line() {
+    let sim = mpmscope(&["simulate", "--mismatch", "G11:gain=0.7692", "--seed", "3"]);
+    assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
+    let csv = String::from_utf8(sim.stdout).unwrap();
+    assert!(csv.starts_with("k,r1,r2,u1,u2,y1,y2,ym1,ym2\n"));
+    assert_eq!(csv.lines().count(), 2001);
+    let path = temp_path("paper.csv");
+    std::fs::write(&path, &csv).unwrap();
+    let out = mpmscope(&["analyze", "--data", path.to_str().unwrap(), "--model", "wood-berry"]);
+    std::fs::remove_file(&path).ok();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["flagged"], serde_json::json!(["G11"]));
+    assert_eq!(report["findings"][0]["causes"][0], "gain");
+    let gain = report["findings"][0]["estimate"]["gain"].as_f64().unwrap();
+    assert!((gain / (12.8 * 0.7692) - 1.0).abs() < 0.05, "gain {gain}");
+    assert!(report["improvement"]["outputs"][0]["reduction_pct"].as_f64().unwrap() > 80.0);
+    assert!(report["extended_model"]["submodels"].is_array());
+}
+
+#[test]
+fn the_same_seed_gives_the_same_bytes_and_another_seed_other_noise() {
+    let a = mpmscope(&["simulate", "--samples", "300", "--seed", "5"]).stdout;
+    let b = mpmscope(&["simulate", "--samples", "300", "--seed", "5"]).stdout;
+    let c = mpmscope(&["simulate", "--samples", "300", "--seed", "6"]).stdout;
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+}
+
+#[test]
+fn a_model_file_and_noise_list_are_accepted() {
+    let path = temp_path("model.json");
+    let model = r#"{"ts":1.0,"submodels":[[{"gain":2.0,"tau":5.0,"delay":1.0}]]}"#;
+    std::fs::write(&path, model).unwrap();
+    let out = mpmscope(&["simulate", "--plant", path.to_str().unwrap(), "--samples", "50", "--noise", "0.01"]);
+    std::fs::remove_file(&path).ok();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8(out.stdout).unwrap().starts_with("k,r1,u1,y1,ym1\n"));
+}
+
+#[test]
+fn bad_arguments_give_one_line_naming_the_argument_and_exit_code_2() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["simulate", "--samples", "abc"], "--samples"),
+        (&["simulate", "--mismatch", "G31:gain=2"], "--mismatch"),
+        (&["simulate", "--mismatch", "G11:size=2"], "--mismatch"),
+        (&["simulate", "--plant", "/no/such/plant.json"], "--plant"),
+        (&["simulate", "--noise", "0.1,0.1,0.1"], "--noise"),
+        (&["analyze", "--data", "/no/such.csv", "--model", "wood-berry"], "--data"),
+        (&["analyze", "--model", "wood-berry"], "--data"),
+        (&["simulate", "--frobnicate"], "--frobnicate"),
+    ];
+    for (args, argument) in cases {
+        let out = mpmscope(args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let stderr = String::from_utf8(out.stderr).unwrap();
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{args:?}: {stderr}");
+        assert!(stderr.contains(argument), "{args:?}: {stderr}");
+    }
+}
