@@ -154,8 +154,8 @@ fn cases() -> Vec<Case> {
         // ---- analyses ----
         post_json("unknown dataset", AN, r#"{"dataset_id":"ds_missing","model":"wood-berry"}"#, 404, "dataset_not_found", Some("dataset_id")),
         post_json("model and data of different sizes", AN, r#"{"dataset_id":"{ds}","model":"ogunnaike-ray"}"#, 422, "dimension_mismatch", Some("model.submodels")),
-        post_json("max_order past the limit", AN, r#"{"dataset_id":"{ds}","model":"wood-berry","max_order":10000}"#, 422, "limit_exceeded", Some("max_order")),
-        post_json("too few samples for the orders", AN, r#"{"dataset_id":"{small}","model":"wood-berry"}"#, 422, "too_few_samples", Some("max_order")),
+        post_json("family alpha of zero", AN, r#"{"dataset_id":"{ds}","model":"wood-berry","family_alpha":0}"#, 422, "invalid_value", Some("family_alpha")),
+        post_json("too few samples for the model", AN, r#"{"dataset_id":"{small}","model":"wood-berry"}"#, 422, "too_few_samples", Some("dataset_id")),
         post_json(
             "identification fraction above 1",
             AN,
@@ -164,7 +164,16 @@ fn cases() -> Vec<Case> {
             "invalid_value",
             Some("identification_fraction"),
         ),
-        post_json("unknown method", AN, r#"{"dataset_id":"{ds}","model":"wood-berry","method":"magic"}"#, 422, "invalid_value", Some("method")),
+        post_json("unknown analysis option", AN, r#"{"dataset_id":"{ds}","model":"wood-berry","method":"magic"}"#, 422, "unknown_field", Some("method")),
+        post_json("fraction of the wrong type", AN, r#"{"dataset_id":"{ds}","model":"wood-berry","identification_fraction":"half"}"#, 422, "invalid_type", Some("identification_fraction")),
+        post_json(
+            "model denominator past the order limit",
+            AN,
+            r#"{"dataset_id":"{ds}","model":{"ts":1,"submodels":[[{"num":[1],"den":[1,5,10,10,5,1]}]]}}"#,
+            422,
+            "limit_exceeded",
+            Some("model.submodels[0][0].den"),
+        ),
         post_json("analysis without a model", AN, r#"{"dataset_id":"{ds}"}"#, 422, "missing_field", Some("model")),
         // ---- CSV ----
         post_csv("ragged row", b"r1,u1,y1\n1,2,3\n1,2\n", 422, "ragged_row", Some("csv")),
@@ -208,9 +217,10 @@ fn cases() -> Vec<Case> {
 
 #[tokio::test]
 async fn every_malformed_request_gets_its_status_and_code_and_never_a_500() {
-    let app = TestApp::new();
+    // An order limit below the fifth-order model of one case; the presets are first order.
+    let app = TestApp::with(|s| s.max_order = 4);
     let ds = app.upload_csv(FIXTURE_CSV).await.json()["id"].as_str().unwrap().to_string();
-    let small_rows: String = (0..30).map(|k| format!("1,1,{k},{},2,2\n", k % 3)).collect();
+    let small_rows: String = (0..12).map(|k| format!("1,1,{k},{},2,2\n", k % 3)).collect();
     let small =
         app.upload_csv(&format!("r1,r2,u1,u2,y1,y2\n{small_rows}")).await.json()["id"].as_str().unwrap().to_string();
     let cases = cases();

@@ -236,3 +236,28 @@ async fn a_token_guards_writes_and_leaves_reads_open() {
     assert_eq!(app.send(right).await.0, StatusCode::CREATED);
     assert_eq!(app.get("/api/v1/datasets").await.status, StatusCode::OK);
 }
+
+#[tokio::test]
+async fn the_real_analysis_finds_the_hidden_g11_gain_mismatch_in_an_uploaded_csv() {
+    let app = TestApp::with_engine(std::sync::Arc::new(mpmscope::app::Numerics), |_| {});
+    let mut reports = Vec::new();
+    for csv in [G11_GAIN_CSV, FIXTURE_CSV] {
+        let dataset_id = app.upload_csv(csv).await.json()["id"].as_str().unwrap().to_string();
+        let location =
+            app.post_json("/api/v1/analyses", &json!({"dataset_id": dataset_id, "model": "wood-berry"})).await.location();
+        let job = app.finished(&location).await;
+        assert_eq!(job["status"], "succeeded", "{job}");
+        reports.push(job["report"].clone());
+    }
+    let (mismatched, baseline) = (&reports[0], &reports[1]);
+    assert_eq!(mismatched["flagged"], json!(["G11"]), "{mismatched}");
+    let finding = &mismatched["findings"][0];
+    assert_eq!(finding["submodel"], "G11");
+    assert!(finding["causes"].as_array().unwrap().contains(&json!("gain")), "{finding}");
+    assert_eq!(finding["model"], json!({"gain": 12.8, "tau": 16.7, "delay": 1.0}));
+    let estimate = finding["estimate"]["gain"].as_f64().unwrap();
+    assert!(estimate < 12.8, "the plant's gain is lower than the model's: {estimate}");
+    let output1 = &mismatched["improvement"]["outputs"][0];
+    assert!(output1["residual_variance_after"].as_f64() < output1["residual_variance_before"].as_f64(), "{output1}");
+    assert_eq!(baseline["flagged"], json!([]), "{baseline}");
+}

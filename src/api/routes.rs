@@ -4,7 +4,7 @@
 use super::error::{ApiError, ApiJson, ApiQuery, has_content_type, parse_json, read_body};
 use super::wire::*;
 use crate::app::{
-    AnalysisSettings, App, AppError, DatasetRow, JobKind, JobRow, JobStatus, ModelSource, PlantInfo, store::rfc3339,
+    AnalysisOptions, App, AppError, DatasetRow, JobKind, JobRow, JobStatus, ModelSource, PlantInfo, store::rfc3339,
 };
 use crate::data::{ColumnMapping, Dataset, to_csv_string};
 use crate::sim::ClosedLoopSpec;
@@ -545,15 +545,14 @@ pub async fn create_analysis(
 ) -> Result<Response, ApiError> {
     let text = request_text(&request);
     let model = model_source(request.model.clone(), "model")?;
-    let defaults = AnalysisSettings::default();
-    let settings = AnalysisSettings {
-        method: request.method.unwrap_or(defaults.method),
-        max_order: request.max_order.unwrap_or(defaults.max_order),
+    let defaults = AnalysisOptions::default();
+    let options = AnalysisOptions {
         identification_fraction: request.identification_fraction.unwrap_or(defaults.identification_fraction),
+        family_alpha: request.family_alpha.unwrap_or(defaults.family_alpha),
     };
     let row = blocking(move || {
         let model = state.app.resolve_model(model, "model")?;
-        state.app.submit_analysis(&request.dataset_id, model, settings, text)
+        state.app.submit_analysis(&request.dataset_id, model, options, text)
     })
     .await?;
     Ok(accepted(JobKind::Analysis, &row))

@@ -3,11 +3,12 @@
 //! through the API that way), while the server runs [`Numerics`].
 
 use super::jobs::{JobFailure, Progress};
+use crate::api::wire::AnalysisReport;
 use crate::data::Dataset;
+use crate::detect::{DetectError, LocaliseSettings};
+use crate::diagnose;
 use crate::plant::TfMatrix;
 use crate::sim::{ClosedLoopSpec, SimError, run_closed_loop};
-use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
 
 /// What a simulation job produces.
 #[derive(Debug, Clone, PartialEq)]
@@ -27,44 +28,26 @@ pub trait Engine: Send + Sync + 'static {
         &self,
         dataset: &Dataset,
         model: &TfMatrix,
-        settings: &AnalysisSettings,
+        options: &AnalysisOptions,
         progress: &Progress,
     ) -> Result<serde_json::Value, JobFailure>;
 }
 
-/// Detection method of an analysis.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum AnalysisMethod {
-    /// Partial correlation with ARX decorrelation models (the paper's default).
-    #[default]
-    Arx,
-    /// Partial correlation with FIR decorrelation models.
-    Fir,
-}
-
 /// The options of one analysis, validated against the service's limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AnalysisSettings {
-    pub method: AnalysisMethod,
-    /// Highest ARX/FIR order the order search may try.
-    pub max_order: usize,
-    /// Share of the samples that identifies; the rest validates.
+pub struct AnalysisOptions {
+    /// Share of the samples (from the start) that estimation may use; the rest judge the
+    /// extended model.
     pub identification_fraction: f64,
+    /// Probability of flagging any submodel when the model is right (all submodels together).
+    pub family_alpha: f64,
 }
 
-/// The reference analysis searches orders 1 to 12 (its `orders.step_a`).
-pub const DEFAULT_MAX_ORDER: usize = 12;
-/// The paper identifies on the first half and validates on the second.
-pub const DEFAULT_IDENTIFICATION_FRACTION: f64 = 0.5;
-
-impl Default for AnalysisSettings {
+impl Default for AnalysisOptions {
+    /// The numerics' own defaults.
     fn default() -> Self {
-        Self {
-            method: AnalysisMethod::default(),
-            max_order: DEFAULT_MAX_ORDER,
-            identification_fraction: DEFAULT_IDENTIFICATION_FRACTION,
-        }
+        let settings = diagnose::AnalysisSettings::default();
+        Self { identification_fraction: settings.identification_fraction, family_alpha: settings.localise.family_alpha }
     }
 }
 
@@ -89,17 +72,30 @@ impl Engine for Numerics {
 
     fn analyze(
         &self,
-        _dataset: &Dataset,
-        _model: &TfMatrix,
-        _settings: &AnalysisSettings,
-        _progress: &Progress,
+        dataset: &Dataset,
+        model: &TfMatrix,
+        options: &AnalysisOptions,
+        progress: &Progress,
     ) -> Result<serde_json::Value, JobFailure> {
-        // The lead wires `diagnose::analyze` here once the numerics team has written it.
-        Err(JobFailure::new(
-            "analysis_unavailable",
-            "this build has no analysis engine yet: diagnose::analyze is not wired into the service",
-        ))
+        let defaults = diagnose::AnalysisSettings::default();
+        let settings = diagnose::AnalysisSettings {
+            localise: LocaliseSettings { family_alpha: options.family_alpha, ..defaults.localise },
+            identification_fraction: options.identification_fraction,
+        };
+        let analysis = diagnose::analyze(dataset, model, &settings).map_err(detect_failure)?;
+        progress.set(1.0);
+        let report = AnalysisReport::new(&analysis, dataset.n_samples());
+        serde_json::to_value(report).map_err(|e| JobFailure::new("internal_error", e.to_string()))
     }
+}
+
+fn detect_failure(error: DetectError) -> JobFailure {
+    let code = match error {
+        DetectError::Dimension { .. } => "dimension_mismatch",
+        DetectError::Setting { .. } => "invalid_value",
+        _ => "analysis_failed",
+    };
+    JobFailure::new(code, error.to_string()).with_field(error.field())
 }
 
 /// A simulation that validation let through but that failed while running (it diverged, …).

@@ -11,9 +11,9 @@ pub mod store;
 
 use crate::api::wire::ModelDto;
 use crate::data::{ColumnMapping, CsvError, CsvLimits, Dataset, read_csv};
-use crate::plant::{TfMatrix, presets};
+use crate::plant::{Submodel, TfMatrix, presets};
 use crate::sim::ClosedLoopSpec;
-pub use engine::{AnalysisMethod, AnalysisSettings, Engine, Numerics, SimulationOutput};
+pub use engine::{AnalysisOptions, Engine, Numerics, SimulationOutput};
 pub use jobs::{JobFailure, JobOutput, JobRunner, Progress, RunnerCounts, SubmitError};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -33,7 +33,7 @@ pub struct AppSettings {
     pub max_samples: usize,
     /// Most inputs and most outputs in a dataset or model.
     pub max_channels: usize,
-    /// Highest ARX/FIR order an analysis may search.
+    /// Highest order (denominator degree) of a rational submodel in a model.
     pub max_order: usize,
     /// Longest MPC prediction horizon a simulation may ask for (its QP grows with the square).
     pub max_horizon: usize,
@@ -312,6 +312,21 @@ impl App {
     }
 
     fn check_model_size(&self, model: &TfMatrix, field: &str) -> Result<(), AppError> {
+        let max_order = self.inner.settings.max_order;
+        for (i, row) in model.submodels().iter().enumerate() {
+            for (j, submodel) in row.iter().enumerate() {
+                if let Submodel::Rational(r) = submodel {
+                    let order = r.den.iter().position(|&c| c != 0.0).map_or(0, |first| r.den.len() - 1 - first);
+                    if order > max_order {
+                        return Err(AppError::invalid(
+                            "limit_exceeded",
+                            format!("{field}.submodels[{i}][{j}].den"),
+                            format!("the denominator has degree {order}, the limit is {max_order}"),
+                        ));
+                    }
+                }
+            }
+        }
         let limit = self.inner.settings.max_channels;
         for (what, count) in [("inputs", model.n_inputs()), ("outputs", model.n_outputs())] {
             if count > limit {
@@ -375,7 +390,7 @@ impl App {
         &self,
         dataset_id: &str,
         model: TfMatrix,
-        settings: AnalysisSettings,
+        options: AnalysisOptions,
         request: String,
     ) -> Result<JobRow, AppError> {
         let meta = self
@@ -395,7 +410,7 @@ impl App {
                 ),
             ));
         }
-        self.check_analysis_settings(&settings, meta.n_samples, meta.n_inputs)?;
+        check_analysis_options(&options, &model, meta.n_samples)?;
         let engine = Arc::clone(&self.inner.engine);
         let store = Arc::clone(&self.inner.store);
         let row = new_job(JobKind::Analysis, request, Some(dataset_id.to_string()));
@@ -410,51 +425,10 @@ impl App {
                         JobFailure::new("dataset_not_found", format!("dataset {id:?} was deleted before the analysis ran"))
                             .with_field("dataset_id")
                     })?;
-                engine.analyze(&dataset, &model, &settings, progress).map(JobOutput::Report)
+                engine.analyze(&dataset, &model, &options, progress).map(JobOutput::Report)
             }),
         )?;
         Ok(row)
-    }
-
-    /// Least squares needs more equations than unknowns: the identification part loses
-    /// `max_order` samples to the lags and fits up to `max_order` parameters per regressor
-    /// (the output and each input); the validation part needs more than `max_order` samples.
-    fn check_analysis_settings(&self, settings: &AnalysisSettings, n_samples: usize, n_inputs: usize) -> Result<(), AppError> {
-        let limit = self.inner.settings.max_order;
-        if settings.max_order == 0 || settings.max_order > limit {
-            return Err(AppError::invalid(
-                "limit_exceeded",
-                "max_order",
-                format!("max_order must be between 1 and {limit}, got {}", settings.max_order),
-            ));
-        }
-        let fraction = settings.identification_fraction;
-        if !(fraction > 0.0 && fraction < 1.0) {
-            return Err(AppError::invalid(
-                "invalid_value",
-                "identification_fraction",
-                format!("identification_fraction must lie strictly between 0 and 1, got {fraction}"),
-            ));
-        }
-        let identification = (n_samples as f64 * fraction).floor() as usize;
-        let validation = n_samples - identification;
-        let unknowns = settings.max_order * (1 + n_inputs);
-        let equations = identification.saturating_sub(settings.max_order);
-        if equations <= unknowns || validation <= settings.max_order {
-            return Err(AppError::invalid(
-                "too_few_samples",
-                "max_order",
-                format!(
-                    "{n_samples} samples are too few for max_order {}: identification uses {identification} samples \
-                     and needs more than {} for {unknowns} parameters; validation uses {validation} and needs more \
-                     than {}",
-                    settings.max_order,
-                    unknowns + settings.max_order,
-                    settings.max_order
-                ),
-            ));
-        }
-        Ok(())
     }
 
     /// The job with its live progress when running here.
@@ -489,6 +463,40 @@ impl App {
             }),
         }
     }
+}
+
+/// Checks the options, and that the data can carry the row fits: the identification part,
+/// less the longest dead time of the model (in samples, lost to the lags), needs more samples
+/// than a row has parameters (gain, time constant and dead time per input, plus an offset);
+/// the held-out part needs at least one sample.
+fn check_analysis_options(options: &AnalysisOptions, model: &TfMatrix, n_samples: usize) -> Result<(), AppError> {
+    for (field, value) in [("identification_fraction", options.identification_fraction), ("family_alpha", options.family_alpha)]
+    {
+        if !(value > 0.0 && value < 1.0) {
+            return Err(AppError::invalid(
+                "invalid_value",
+                field,
+                format!("{field} must lie strictly between 0 and 1, got {value}"),
+            ));
+        }
+    }
+    let identification = (n_samples as f64 * options.identification_fraction).round() as usize;
+    let held_out = n_samples.saturating_sub(identification);
+    let longest_delay = model.submodels().iter().flatten().map(|s| (s.delay() / model.ts()).ceil() as usize).max();
+    let usable = identification.saturating_sub(longest_delay.unwrap_or(0));
+    let parameters = 3 * model.n_inputs() + 1;
+    if usable <= parameters || held_out == 0 {
+        return Err(AppError::invalid(
+            "too_few_samples",
+            "dataset_id",
+            format!(
+                "{n_samples} samples are too few for this model: estimation gets {identification} samples, {usable} \
+                 after the longest dead time, and needs more than {parameters}; {held_out} remain held out, at least 1 \
+                 is needed"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 fn new_job(kind: JobKind, request: String, dataset_id: Option<String>) -> JobRow {

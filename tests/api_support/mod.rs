@@ -8,7 +8,7 @@ use axum::http::{HeaderMap, Method, Request, StatusCode};
 use http_body_util::BodyExt;
 use mpmscope::api::wire::ModelDto;
 use mpmscope::api::{ApiState, ServeSettings};
-use mpmscope::app::{AnalysisSettings, App, Engine, JobFailure, Numerics, Progress, SimulationOutput};
+use mpmscope::app::{AnalysisOptions, App, Engine, JobFailure, Numerics, Progress, SimulationOutput};
 use mpmscope::data::Dataset;
 use mpmscope::plant::TfMatrix;
 use mpmscope::sim::ClosedLoopSpec;
@@ -18,6 +18,8 @@ use std::time::Duration;
 use tower::ServiceExt;
 
 pub const FIXTURE_CSV: &str = include_str!("../fixtures/baseline_no_mismatch.csv");
+/// The paper's case: the model overestimates the G11 gain by 30 %.
+pub const G11_GAIN_CSV: &str = include_str!("../fixtures/paper_case_g11_gain.csv");
 
 /// An input name that makes [`TestEngine`] panic inside the analysis job.
 pub const PANIC_INPUT: &str = "panic";
@@ -54,7 +56,7 @@ impl Engine for TestEngine {
         &self,
         dataset: &Dataset,
         model: &TfMatrix,
-        _settings: &AnalysisSettings,
+        _options: &AnalysisOptions,
         progress: &Progress,
     ) -> Result<Value, JobFailure> {
         if model.inputs().first().map(String::as_str) == Some(PANIC_INPUT) {
@@ -99,10 +101,14 @@ impl TestApp {
     }
 
     pub fn with(adjust: impl FnOnce(&mut ServeSettings)) -> Self {
+        Self::with_engine(Arc::new(TestEngine), adjust)
+    }
+
+    pub fn with_engine(engine: Arc<dyn Engine>, adjust: impl FnOnce(&mut ServeSettings)) -> Self {
         let dir = tempfile::tempdir().expect("a temporary directory can be created");
         let mut settings = settings_for(dir.path());
         adjust(&mut settings);
-        let app = App::open(settings.app_settings(), Arc::new(TestEngine)).expect("the store opens");
+        let app = App::open(settings.app_settings(), engine).expect("the store opens");
         let token = settings.token.as_deref().map(Arc::from);
         let router = mpmscope::api::app(ApiState { app: app.clone(), token }, &settings);
         Self { dir, router, app }
