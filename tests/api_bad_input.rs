@@ -20,6 +20,7 @@ struct Case {
     field: Option<&'static str>,
 }
 
+#[allow(clippy::too_many_arguments)] // one row of the table, read in place
 fn case(
     what: &'static str,
     method: Method,

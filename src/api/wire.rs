@@ -80,9 +80,7 @@ impl SubmodelDto {
     fn into_submodel(self, path: &str) -> Result<Submodel, FieldError> {
         let invalid = |field: &str, message: &str| FieldError::new("invalid_model", format!("{path}.{field}"), message);
         match self {
-            SubmodelDto { gain, tau: None, delay: None, num: None, den: None } if gain == Some(0.0) => {
-                Ok(Submodel::Zero)
-            }
+            SubmodelDto { gain: Some(0.0), tau: None, delay: None, num: None, den: None } => Ok(Submodel::Zero),
             SubmodelDto { gain: Some(gain), tau, delay, num: None, den: None } => {
                 Ok(Submodel::Fopdt(Fopdt { gain, tau: tau.unwrap_or(0.0), delay: delay.unwrap_or(0.0) }))
             }

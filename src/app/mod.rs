@@ -439,10 +439,8 @@ impl App {
     }
 
     fn overlay_progress(&self, row: &mut JobRow) {
-        if row.status == JobStatus::Running {
-            if let Some(progress) = self.inner.runner.progress(&row.id) {
-                row.progress = progress;
-            }
+        if let (JobStatus::Running, Some(progress)) = (row.status, self.inner.runner.progress(&row.id)) {
+            row.progress = progress;
         }
     }
 

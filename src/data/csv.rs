@@ -514,7 +514,7 @@ mod tests {
 
     #[test]
     fn writing_then_reading_is_lossless() {
-        let awkward = [0.1, -0.0, 1e-300, 123456789.123456789, -2.5e17, f64::MIN_POSITIVE, 3.0];
+        let awkward = [0.1, -0.0, 1e-300, 123456789.12345679, -2.5e17, f64::MIN_POSITIVE, 3.0];
         let n = awkward.len();
         let y = Signals::from_channels(vec![awkward.to_vec(), awkward.iter().rev().copied().collect()]).unwrap();
         let data = Dataset::new(
