@@ -620,6 +620,54 @@ mod tests {
     }
 
     #[test]
+    fn constrained_move_matches_an_independent_box_constrained_minimisation() {
+        let model = siso();
+        // Moves down are nearly forbidden: the optimum must start gentler than the unconstrained
+        // plan, which overshoots and then backs off, so the first move lies strictly inside.
+        let bound = Bounds::new(-0.05, 10.0);
+        let settings = MpcSettings {
+            input_rate_bounds: vec![bound],
+            ..siso_settings()
+        };
+        let mut mpc = MpcController::new(&model, settings.clone()).unwrap();
+        let x = DVector::from_vec(vec![0.2, 0.1]);
+        let (u_prev, e, r) = ([0.1], [0.05], [1.0]);
+        let mv = mpc.step(&x, &u_prev, &e, &r).unwrap();
+        assert_eq!(mv.status, SolveStatus::Constrained);
+
+        // Exact coordinate minimisation of the simulated cost, each coordinate clipped to the
+        // box: converges to the box-constrained optimum of a strictly convex quadratic.
+        let j = |du: &[f64]| cost(&model, &settings, &x, &u_prev, &e, &r, du);
+        let mut du = vec![0.0; settings.control_horizon];
+        for _ in 0..2000 {
+            for i in 0..du.len() {
+                let at = |t: f64| {
+                    let mut trial = du.clone();
+                    trial[i] = t;
+                    j(&trial)
+                };
+                let t0 = du[i];
+                let (minus, centre, plus) = (at(t0 - 1.0), at(t0), at(t0 + 1.0));
+                let curvature = (plus + minus - 2.0 * centre) / 2.0;
+                let slope = (plus - minus) / 2.0;
+                du[i] = (t0 - slope / (2.0 * curvature)).clamp(bound.lo, bound.hi);
+            }
+        }
+        let z = DVector::from_vec(vec![0.2, 0.1, u_prev[0], e[0], r[0]]);
+        let unconstrained = (mpc.unconstrained_gain().row(0) * z)[0];
+        assert!(
+            du[0] > bound.lo + 0.1 && du[0] < unconstrained - 0.1,
+            "{du:?}, unconstrained {unconstrained}"
+        );
+        assert!(
+            (mv.du[0] - du[0]).abs() < 1e-5,
+            "QP {} vs {}",
+            mv.du[0],
+            du[0]
+        );
+    }
+
+    #[test]
     fn infeasible_hard_bounds_fall_back_to_the_clipped_move() {
         let settings = MpcSettings {
             input_bounds: Some(vec![Bounds::new(-1.0, 1.0)]),
