@@ -1,8 +1,9 @@
-//! The analysis report on the wire: what `POST /api/v1/analyses` finally holds and what
-//! `mpmscope analyze` prints. DESIGN.md's contract fixes `flagged`, `findings`,
-//! `extended_model` and `improvement`; the rest explains how they were reached.
+//! The analysis report on the wire: what `GET /api/v1/analyses/{id}` holds once the job has
+//! succeeded and what `mpmscope analyze` prints. DESIGN.md's contract fixes `flagged`,
+//! `findings`, `extended_model` and `improvement`; the rest says how they were reached and what
+//! a clean report is worth. JSON has no NaN: an undefined number is `null`.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::wire::{ModelDto, SubmodelDto};
@@ -13,11 +14,12 @@ use crate::plant::Perturbation;
 /// Name of the default method in reports and requests.
 pub const DEFAULT_METHOD: &str = "structured";
 
-#[derive(Debug, Clone, Serialize, ToSchema)]
+/// The report of an analysis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct AnalysisReport {
     /// Which method and limits produced `flagged`.
     pub method: MethodDto,
-    /// Submodels the default method calls mismatched, `Gij` (output i, input j, 1-based).
+    /// The submodels the default method calls mismatched, `Gij` (output i, input j, 1-based).
     pub flagged: Vec<String>,
     /// One per flagged submodel: the causes and the re-identified submodel.
     pub findings: Vec<FindingDto>,
@@ -25,121 +27,126 @@ pub struct AnalysisReport {
     pub extended_model: ModelDto,
     /// Held-out residuals before and after the extension.
     pub improvement: ImprovementDto,
-    /// The test of every submodel, row by row.
-    pub submodels: Vec<SubmodelTestDto>,
-    /// What a report with nothing flagged is worth: the smallest gain change the data could
-    /// have revealed, per submodel.
+    /// Every submodel's test, row by row.
+    pub tests: Vec<SubmodelTestDto>,
+    /// What the report is worth when nothing is flagged.
     pub consistency: ConsistencyDto,
-    pub data: DataDto,
+    pub n_samples: usize,
+    /// Samples `[0, n_identification)` were used for estimation; the rest judged it.
+    pub n_identification: usize,
 }
 
-#[derive(Debug, Clone, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct MethodDto {
     pub name: String,
     pub description: String,
-    /// Probability of any false alarm over all submodels when the model is right.
+    /// Probability of flagging anything when the model is right (all submodels together).
     pub family_alpha: f64,
-    /// Level of each submodel's test (Bonferroni: family_alpha / number of submodels).
+    /// Level of each submodel's test: `family_alpha` / number of submodels (Bonferroni).
     pub per_test_alpha: f64,
 }
 
-/// A submodel's structural perturbation: the plant's `Gij` is the model's with its gain ×
-/// `gain_factor`, its time constants × `tau_factor` and `added_delay` more dead time.
-#[derive(Debug, Clone, Copy, Serialize, ToSchema)]
+/// A change of a submodel relative to the model: gain and time constant as factors, dead time
+/// as an addition (in time units).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct PerturbationDto {
-    pub gain_factor: f64,
-    pub tau_factor: f64,
-    pub added_delay: f64,
+    pub gain: Option<f64>,
+    pub tau: Option<f64>,
+    pub delay: Option<f64>,
 }
 
 impl From<&Perturbation> for PerturbationDto {
     fn from(p: &Perturbation) -> Self {
-        Self { gain_factor: p.gain_factor, tau_factor: p.tau_factor, added_delay: p.added_delay }
+        Self { gain: finite(p.gain_factor), tau: finite(p.tau_factor), delay: finite(p.added_delay) }
     }
 }
 
-#[derive(Debug, Clone, Serialize, ToSchema)]
+/// The test of one submodel: the F statistic of holding it at the model's value while every
+/// other submodel of its row stays free.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct SubmodelTestDto {
+    /// `Gij`.
     pub submodel: String,
-    pub output: usize,
-    pub input: usize,
-    /// `false` when the model has no path here (nothing to test).
+    /// False for a submodel without a path in the model: nothing to test.
     pub tested: bool,
-    /// F statistic of holding the submodel at the model's value.
-    pub statistic: f64,
-    pub dof: [usize; 2],
-    pub p_value: f64,
     pub flagged: bool,
-    /// Re-identified from all samples, relative to the model.
+    pub statistic: Option<f64>,
+    /// Numerator and denominator degrees of freedom.
+    pub dof: [usize; 2],
+    pub p_value: Option<f64>,
+    /// The submodel re-identified from all samples, relative to the model.
     pub estimate: PerturbationDto,
     pub std_error: Option<PerturbationDto>,
-    /// Smallest relative gain change (percent) this test would have flagged.
-    pub detectable_gain_change_pct: Option<f64>,
+    /// The smallest gain change (fraction of the model's gain) this test would flag here.
+    pub detectable_gain_change: Option<f64>,
 }
 
-#[derive(Debug, Clone, Serialize, ToSchema)]
-pub struct EvidenceDto {
+/// The statistical evidence for one cause.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct CauseEvidenceDto {
+    /// `gain`, `time_constant`, `delay` or `dynamics`.
     pub cause: String,
-    pub statistic: f64,
-    pub p_value: f64,
+    pub statistic: Option<f64>,
+    pub p_value: Option<f64>,
     pub significant: bool,
 }
 
-#[derive(Debug, Clone, Serialize, ToSchema)]
+/// A mismatched submodel, why, and what the data say it is.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct FindingDto {
+    /// `Gij`.
     pub submodel: String,
-    pub output: usize,
-    pub input: usize,
     /// Significant causes, strongest first: `gain`, `time_constant`, `delay`, `dynamics`.
     pub causes: Vec<String>,
     /// The submodel as the model gives it.
     pub model: SubmodelDto,
     /// The submodel re-identified from the identification samples.
     pub estimate: SubmodelDto,
-    /// The estimate relative to the model, with standard errors.
+    /// The estimate relative to the model.
     pub perturbation: PerturbationDto,
     pub std_error: Option<PerturbationDto>,
-    pub evidence: Vec<EvidenceDto>,
+    pub evidence: Vec<CauseEvidenceDto>,
 }
 
-#[derive(Debug, Clone, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OutputImprovementDto {
+    /// 1-based output.
+    pub output: usize,
+    /// Mean square of `y − ym` over the held-out samples under the given model.
+    pub residual_variance_before: Option<f64>,
+    /// The same under the extended model.
+    pub residual_variance_after: Option<f64>,
+    /// `100 · (before − after) / before`; negative when the extended model is worse.
+    pub reduction_pct: Option<f64>,
+    /// Percentage prediction error (the paper's Eq. 19) of the simulated output.
+    pub ppe_before: Option<f64>,
+    pub ppe_after: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ImprovementDto {
-    /// First and one-past-last held-out sample.
+    /// The held-out samples `[start, end)` the improvement is measured on.
     pub held_out: [usize; 2],
     pub outputs: Vec<OutputImprovementDto>,
 }
 
-#[derive(Debug, Clone, Serialize, ToSchema)]
-pub struct OutputImprovementDto {
-    pub output: usize,
-    pub residual_variance_before: f64,
-    pub residual_variance_after: f64,
-    pub reduction_pct: f64,
-    pub ppe_before: f64,
-    pub ppe_after: f64,
-}
-
-#[derive(Debug, Clone, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ConsistencyDto {
-    /// Nothing flagged.
+    /// Nothing was flagged.
     pub consistent: bool,
     pub message: String,
-    /// Largest of the per-submodel smallest detectable gain changes (percent).
-    pub detectable_gain_change_pct: Option<f64>,
+    /// The largest of the submodels' smallest detectable gain changes (fraction): a mismatch
+    /// at least this large would have been flagged anywhere.
+    pub detectable_gain_change: Option<f64>,
 }
 
-#[derive(Debug, Clone, Serialize, ToSchema)]
-pub struct DataDto {
-    pub n_samples: usize,
-    /// Samples `0..n_identification` estimated the findings; the rest judged them.
-    pub n_identification: usize,
-}
-
+/// `Gij` for 0-based indices; `G1_12` once an index passes 9, so that names stay unambiguous.
 pub fn submodel_name(output: usize, input: usize) -> String {
-    format!("G{}{}", output + 1, input + 1)
+    let (i, j) = (output + 1, input + 1);
+    if i < 10 && j < 10 { format!("G{i}{j}") } else { format!("G{i}_{j}") }
 }
 
-/// Finite numbers only on the wire: JSON has no NaN, so an undefined value is `None`.
+/// JSON has no NaN or infinity: those become `null`.
 fn finite(value: f64) -> Option<f64> {
     value.is_finite().then_some(value)
 }
@@ -147,67 +154,74 @@ fn finite(value: f64) -> Option<f64> {
 impl AnalysisReport {
     pub fn new(analysis: &Analysis, n_samples: usize) -> Self {
         let localisation = &analysis.localisation;
-        let submodels: Vec<SubmodelTestDto> = localisation.tests.iter().flatten().map(test_dto).collect();
-        let flagged = localisation.flagged().into_iter().map(|(i, j)| submodel_name(i, j)).collect::<Vec<_>>();
-        let detectable = submodels.iter().filter_map(|s| s.detectable_gain_change_pct).reduce(f64::max);
-        let consistent = flagged.is_empty();
-        let message = match (consistent, detectable) {
-            (true, Some(d)) => format!(
-                "the model is consistent with the data at the excitation present: no submodel's gain is off by \
-                 {d:.2} % or more (the largest change these data could have missed)"
-            ),
-            (true, None) => "the model is consistent with the data, but no submodel could be tested".to_string(),
-            (false, _) => format!("{} submodel(s) contradict the data", flagged.len()),
-        };
-        Self {
+        let tests: Vec<SubmodelTestDto> = localisation.tests.iter().flatten().map(test_dto).collect();
+        let flagged: Vec<String> = localisation.flagged().into_iter().map(|(i, j)| submodel_name(i, j)).collect();
+        let improvement = &analysis.improvement;
+        AnalysisReport {
             method: MethodDto {
                 name: DEFAULT_METHOD.into(),
-                description: "structured re-identification of each output row (gain factor, time-constant factor, \
-                              added dead time per submodel); one F test per submodel of holding it at the model's \
-                              value; Bonferroni limit over all submodels"
+                description: "structured re-identification of each output row (per submodel: gain factor, \
+                              time-constant factor, added dead time); one F test per submodel of holding it at the \
+                              model's value; Bonferroni limit over all submodels"
                     .into(),
                 family_alpha: localisation.family_alpha,
                 per_test_alpha: localisation.per_test_alpha,
             },
+            consistency: consistency(&flagged, &tests),
             flagged,
             findings: analysis.findings.iter().map(finding_dto).collect(),
             extended_model: ModelDto::from(&analysis.extended_model),
             improvement: ImprovementDto {
-                held_out: [analysis.improvement.held_out.start, analysis.improvement.held_out.end],
-                outputs: analysis.improvement.outputs.iter().map(improvement_dto).collect(),
+                held_out: [improvement.held_out.start, improvement.held_out.end],
+                outputs: improvement.outputs.iter().map(improvement_dto).collect(),
             },
-            submodels,
-            consistency: ConsistencyDto { consistent, message, detectable_gain_change_pct: detectable },
-            data: DataDto { n_samples, n_identification: analysis.n_identification },
+            tests,
+            n_samples,
+            n_identification: analysis.n_identification,
         }
     }
+}
+
+fn consistency(flagged: &[String], tests: &[SubmodelTestDto]) -> ConsistencyDto {
+    let detectable = tests.iter().filter_map(|t| t.detectable_gain_change).reduce(f64::max);
+    let message = match (flagged.is_empty(), detectable) {
+        (true, Some(d)) => format!(
+            "the model is consistent with the data at the excitation present: a gain mismatch of {:.2} % or more \
+             in any submodel would have been flagged",
+            100.0 * d
+        ),
+        (true, None) => "nothing was flagged, but no submodel could be tested with these data".into(),
+        (false, _) => format!("{} submodel(s) contradict the data: {}", flagged.len(), flagged.join(", ")),
+    };
+    ConsistencyDto { consistent: flagged.is_empty(), message, detectable_gain_change: detectable }
 }
 
 fn test_dto(t: &SubmodelTest) -> SubmodelTestDto {
     SubmodelTestDto {
         submodel: submodel_name(t.output, t.input),
-        output: t.output + 1,
-        input: t.input + 1,
         tested: t.tested,
-        statistic: t.statistic,
-        dof: [t.dof.0, t.dof.1],
-        p_value: t.p_value,
         flagged: t.flagged,
+        statistic: finite(t.statistic),
+        dof: [t.dof.0, t.dof.1],
+        p_value: finite(t.p_value),
         estimate: PerturbationDto::from(&t.estimate),
         std_error: t.std_error.as_ref().map(PerturbationDto::from),
-        detectable_gain_change_pct: finite(100.0 * t.detectable_gain_change),
+        detectable_gain_change: finite(t.detectable_gain_change),
     }
 }
 
-fn evidence_dto(e: &CauseEvidence) -> EvidenceDto {
-    EvidenceDto { cause: e.cause.as_str().into(), statistic: e.statistic, p_value: e.p_value, significant: e.significant }
+fn evidence_dto(e: &CauseEvidence) -> CauseEvidenceDto {
+    CauseEvidenceDto {
+        cause: e.cause.as_str().to_string(),
+        statistic: finite(e.statistic),
+        p_value: finite(e.p_value),
+        significant: e.significant,
+    }
 }
 
 fn finding_dto(f: &Finding) -> FindingDto {
     FindingDto {
         submodel: submodel_name(f.output, f.input),
-        output: f.output + 1,
-        input: f.input + 1,
         causes: f.causes.iter().map(|c| c.as_str().to_string()).collect(),
         model: SubmodelDto::from(&f.model),
         estimate: SubmodelDto::from(&f.estimate),
@@ -220,17 +234,16 @@ fn finding_dto(f: &Finding) -> FindingDto {
 fn improvement_dto(o: &OutputImprovement) -> OutputImprovementDto {
     OutputImprovementDto {
         output: o.output,
-        residual_variance_before: o.residual_variance_before,
-        residual_variance_after: o.residual_variance_after,
-        reduction_pct: o.reduction_pct,
-        ppe_before: o.ppe_before,
-        ppe_after: o.ppe_after,
+        residual_variance_before: finite(o.residual_variance_before),
+        residual_variance_after: finite(o.residual_variance_after),
+        reduction_pct: finite(o.reduction_pct),
+        ppe_before: finite(o.ppe_before),
+        ppe_after: finite(o.ppe_after),
     }
 }
 
-/// The report on `analysis` as JSON (what the service stores and the CLI prints).
+/// The report on `analysis` as JSON (what the service stores and the command line prints).
 pub fn report_json(analysis: &Analysis, n_samples: usize) -> serde_json::Value {
-    // Serialising plain structs of numbers and strings cannot fail.
+    // Plain structs of numbers, strings and options always serialise.
     serde_json::to_value(AnalysisReport::new(analysis, n_samples)).expect("report serialises")
 }
-

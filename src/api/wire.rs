@@ -8,7 +8,6 @@
 
 pub use crate::app::JobStatus;
 use crate::data::ColumnMapping;
-use crate::diagnose::Analysis;
 use crate::mpc::{Bounds, MpcSettings};
 use crate::plant::{Fopdt, Perturbation, Rational, Submodel, TfMatrix};
 use crate::signal::{NoiseSpec, SetpointSpec, Signals};
@@ -369,6 +368,8 @@ pub struct AnalysisView {
     /// The dataset analysed.
     pub dataset_id: Option<String>,
     /// The findings, once succeeded: `flagged`, `findings`, `extended_model`, `improvement`, …
+    /// Stored as the job wrote it, so it is kept as JSON here; its shape is `AnalysisReport`.
+    #[schema(value_type = Option<super::report::AnalysisReport>)]
     pub report: Option<serde_json::Value>,
     /// Why it failed, once failed.
     pub error: Option<ErrorDetail>,
@@ -666,189 +667,6 @@ pub struct PlantView {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct PlantList {
     pub items: Vec<PlantView>,
-}
-
-/// A change of a submodel relative to the model: gain and time constant as factors, dead time
-/// as an addition (in time units).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct PerturbationDto {
-    pub gain: f64,
-    pub tau: f64,
-    pub delay: f64,
-}
-
-impl From<&Perturbation> for PerturbationDto {
-    fn from(p: &Perturbation) -> Self {
-        Self { gain: p.gain_factor, tau: p.tau_factor, delay: p.added_delay }
-    }
-}
-
-/// The test of one submodel.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct SubmodelTestDto {
-    /// `Gij`.
-    pub submodel: String,
-    /// False for a submodel without a path in the model: nothing to test.
-    pub tested: bool,
-    pub flagged: bool,
-    pub statistic: Option<f64>,
-    /// Numerator and denominator degrees of freedom.
-    pub dof: [usize; 2],
-    pub p_value: Option<f64>,
-    /// The submodel re-identified from all samples, relative to the model.
-    pub estimate: PerturbationDto,
-    pub std_error: Option<PerturbationDto>,
-    /// The smallest gain change (fraction of the model's gain) this test would flag here.
-    pub detectable_gain_change: Option<f64>,
-}
-
-/// The statistical evidence for one cause.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct CauseEvidenceDto {
-    /// `gain`, `time_constant`, `delay` or `dynamics`.
-    pub cause: String,
-    pub statistic: Option<f64>,
-    pub p_value: Option<f64>,
-    pub significant: bool,
-}
-
-/// A mismatched submodel, why, and what the data say it is.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct FindingDto {
-    /// `Gij`.
-    pub submodel: String,
-    /// Significant causes, strongest first: `gain`, `time_constant`, `delay`, `dynamics`.
-    pub causes: Vec<String>,
-    /// The submodel as the model gives it.
-    pub model: SubmodelDto,
-    /// The submodel re-identified from the data.
-    pub estimate: SubmodelDto,
-    /// The estimate relative to the model.
-    pub perturbation: PerturbationDto,
-    pub std_error: Option<PerturbationDto>,
-    pub evidence: Vec<CauseEvidenceDto>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OutputImprovementDto {
-    /// 1-based output.
-    pub output: usize,
-    /// Mean square of `y − ym` over the held-out samples under the given model.
-    pub residual_variance_before: Option<f64>,
-    /// The same under the extended model.
-    pub residual_variance_after: Option<f64>,
-    /// `100 · (before − after) / before`; negative when the extended model is worse.
-    pub reduction_pct: Option<f64>,
-    /// Percentage prediction error of the simulated output, before and after.
-    pub ppe_before: Option<f64>,
-    pub ppe_after: Option<f64>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct ImprovementDto {
-    /// The held-out samples `[start, end)` the improvement is measured on.
-    pub held_out: [usize; 2],
-    pub outputs: Vec<OutputImprovementDto>,
-}
-
-/// The report of an analysis.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct AnalysisReport {
-    /// The submodels the default method calls mismatched.
-    pub flagged: Vec<String>,
-    pub findings: Vec<FindingDto>,
-    /// The model with the findings applied.
-    pub extended_model: ModelDto,
-    pub improvement: ImprovementDto,
-    /// Every submodel's test, row by row.
-    pub tests: Vec<SubmodelTestDto>,
-    /// Probability of flagging anything when the model is right, and its per-test share.
-    pub family_alpha: f64,
-    pub per_test_alpha: f64,
-    pub n_samples: usize,
-    /// Samples `[0, n_identification)` were used for estimation.
-    pub n_identification: usize,
-}
-
-/// `Gij` for 0-based indices; `G1_12` once an index passes 9, so that names stay unambiguous.
-pub fn submodel_name(output: usize, input: usize) -> String {
-    let (i, j) = (output + 1, input + 1);
-    if i < 10 && j < 10 { format!("G{i}{j}") } else { format!("G{i}_{j}") }
-}
-
-/// JSON has no NaN or infinity: those become `null`.
-fn finite(value: f64) -> Option<f64> {
-    value.is_finite().then_some(value)
-}
-
-impl AnalysisReport {
-    pub fn new(analysis: &Analysis, n_samples: usize) -> Self {
-        let localisation = &analysis.localisation;
-        let tests = localisation
-            .tests
-            .iter()
-            .flatten()
-            .map(|t| SubmodelTestDto {
-                submodel: submodel_name(t.output, t.input),
-                tested: t.tested,
-                flagged: t.flagged,
-                statistic: finite(t.statistic),
-                dof: [t.dof.0, t.dof.1],
-                p_value: finite(t.p_value),
-                estimate: PerturbationDto::from(&t.estimate),
-                std_error: t.std_error.as_ref().map(PerturbationDto::from),
-                detectable_gain_change: finite(t.detectable_gain_change),
-            })
-            .collect();
-        let findings = analysis
-            .findings
-            .iter()
-            .map(|f| FindingDto {
-                submodel: submodel_name(f.output, f.input),
-                causes: f.causes.iter().map(|c| c.as_str().to_string()).collect(),
-                model: SubmodelDto::from(&f.model),
-                estimate: SubmodelDto::from(&f.estimate),
-                perturbation: PerturbationDto::from(&f.perturbation),
-                std_error: f.std_error.as_ref().map(PerturbationDto::from),
-                evidence: f
-                    .evidence
-                    .iter()
-                    .map(|e| CauseEvidenceDto {
-                        cause: e.cause.as_str().to_string(),
-                        statistic: finite(e.statistic),
-                        p_value: finite(e.p_value),
-                        significant: e.significant,
-                    })
-                    .collect(),
-            })
-            .collect();
-        let improvement = &analysis.improvement;
-        AnalysisReport {
-            flagged: localisation.flagged().into_iter().map(|(i, j)| submodel_name(i, j)).collect(),
-            findings,
-            extended_model: ModelDto::from(&analysis.extended_model),
-            improvement: ImprovementDto {
-                held_out: [improvement.held_out.start, improvement.held_out.end],
-                outputs: improvement
-                    .outputs
-                    .iter()
-                    .map(|o| OutputImprovementDto {
-                        output: o.output,
-                        residual_variance_before: finite(o.residual_variance_before),
-                        residual_variance_after: finite(o.residual_variance_after),
-                        reduction_pct: finite(o.reduction_pct),
-                        ppe_before: finite(o.ppe_before),
-                        ppe_after: finite(o.ppe_after),
-                    })
-                    .collect(),
-            },
-            tests,
-            family_alpha: localisation.family_alpha,
-            per_test_alpha: localisation.per_test_alpha,
-            n_samples,
-            n_identification: analysis.n_identification,
-        }
-    }
 }
 
 #[cfg(test)]

@@ -3,7 +3,7 @@
 //! through the API that way), while the server runs [`Numerics`].
 
 use super::jobs::{JobFailure, Progress};
-use crate::api::wire::AnalysisReport;
+use crate::api::report::AnalysisReport;
 use crate::data::Dataset;
 use crate::detect::{DetectError, LocaliseSettings};
 use crate::diagnose;

@@ -135,7 +135,7 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
     let mut tests = Vec::with_capacity(model.n_outputs());
     let mut rows = Vec::with_capacity(model.n_outputs());
     for (i, target) in targets.iter().enumerate() {
-        let problem = RowProblem { model, output: i, target, u: &dataset.u, rows: 0..dataset.n_samples() };
+        let problem = RowProblem::new(model, i, target, &dataset.u, 0..dataset.n_samples());
         let (full, row_tests) = test_row(&problem, per_test_alpha, &settings.fit)?;
         tests.push(row_tests);
         rows.push(full);

@@ -12,6 +12,7 @@
 //! the output-error fit is consistent in closed loop because every response `G u_j` reads the
 //! inputs one sample back or more, and `u(k−1)` cannot depend on the noise at `k`.
 
+use std::cell::OnceCell;
 use std::ops::Range;
 
 use nalgebra::{DMatrix, DVector};
@@ -31,7 +32,7 @@ pub struct RowFitSettings {
 
 impl Default for RowFitSettings {
     fn default() -> Self {
-        Self { delay_grid_samples: -2..8, tau_grid: vec![0.5, 0.7, 1.0, 1.4, 2.0], max_iterations: 60 }
+        Self { delay_grid_samples: -2..8, tau_grid: vec![0.5, 1.0, 2.0], max_iterations: 60 }
     }
 }
 
@@ -77,6 +78,52 @@ pub struct RowProblem<'a> {
     pub u: &'a Signals,
     /// Samples whose error counts (responses are always simulated from sample 0).
     pub rows: Range<usize>,
+    /// Responses of every submodel at every start-grid point, computed on first use and shared
+    /// by every fit of this problem (the free fit and each restricted one): they depend only on
+    /// the submodel and the grid point. One problem is fitted with one `RowFitSettings`.
+    start_grid: OnceCell<Vec<Vec<(Dynamics, Vec<f64>)>>>,
+}
+
+impl<'a> RowProblem<'a> {
+    pub fn new(model: &'a TfMatrix, output: usize, target: &'a [f64], u: &'a Signals, rows: Range<usize>) -> Self {
+        Self { model, output, target, u, rows, start_grid: OnceCell::new() }
+    }
+
+    /// The same data and rows with another model (e.g. a richer submodel in one place).
+    pub fn with_model<'b>(&self, model: &'b TfMatrix) -> RowProblem<'b>
+    where
+        'a: 'b,
+    {
+        RowProblem::new(model, self.output, self.target, self.u, self.rows.clone())
+    }
+
+    fn start_grid(&self, settings: &RowFitSettings) -> &[Vec<(Dynamics, Vec<f64>)>] {
+        self.start_grid.get_or_init(|| {
+            let ts = self.model.ts();
+            (0..self.model.n_inputs())
+                .map(|j| {
+                    let sub = self.model.submodel(self.output, j);
+                    if matches!(sub, Submodel::Zero) {
+                        return Vec::new();
+                    }
+                    let lowest = -sub.delay();
+                    let taus: &[f64] = if has_dynamics(sub) { &settings.tau_grid } else { &[1.0] };
+                    let mut grid = Vec::new();
+                    for added in settings.delay_grid_samples.clone() {
+                        let delay = f64::from(added) * ts;
+                        if delay < lowest {
+                            continue;
+                        }
+                        for &tau in taus {
+                            let d = Dynamics { ln_tau: tau.ln(), delay };
+                            grid.push((d, response(self, j, d)));
+                        }
+                    }
+                    grid
+                })
+                .collect()
+        })
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -251,33 +298,25 @@ impl<'p, 'a> FitState<'p, 'a> {
         if let Some((gains, offset, rss)) = self.solve_linear(&self.responses) {
             (self.gains, self.offset, self.rss) = (gains, offset, rss);
         }
-        let ts = self.problem.model.ts();
         // Two sweeps: the second revisits each submodel once the others have moved, which
         // matters when two submodels of a row are wrong at once.
+        let grid = self.problem.start_grid(settings);
         let sweep: Vec<usize> = self.free_indices();
         for j in sweep.iter().chain(sweep.iter()).copied() {
-            let lowest = -self.problem.model.submodel(self.problem.output, j).delay();
-            let taus: &[f64] = match self.freedom[j] {
-                Freedom::Free { with_tau: true } => &settings.tau_grid,
-                _ => &[1.0],
-            };
-            for added in settings.delay_grid_samples.clone() {
-                let delay = f64::from(added) * ts;
-                if delay < lowest {
-                    continue;
-                }
-                for &tau in taus {
-                    let candidate = Dynamics { ln_tau: tau.ln(), delay };
-                    let mut responses = self.responses.clone();
-                    responses[j] = response(self.problem, j, candidate);
-                    if let Some((gains, offset, rss)) = self.solve_linear(&responses) {
-                        if rss < self.rss {
-                            (self.gains, self.offset, self.rss) = (gains, offset, rss);
-                            self.dynamics[j] = candidate;
-                            self.responses = responses;
-                        }
+            let mut best: Option<usize> = None;
+            for (index, (_, candidate)) in grid[j].iter().enumerate() {
+                let previous = std::mem::replace(&mut self.responses[j], candidate.clone());
+                if let Some((gains, offset, rss)) = self.solve_linear(&self.responses) {
+                    if rss < self.rss {
+                        (self.gains, self.offset, self.rss) = (gains, offset, rss);
+                        best = Some(index);
+                        continue;
                     }
                 }
+                self.responses[j] = previous;
+            }
+            if let Some(index) = best {
+                self.dynamics[j] = grid[j][index].0;
             }
         }
     }
@@ -565,7 +604,7 @@ mod tests {
         let p11 = Perturbation { gain_factor: 0.7692, tau_factor: 1.6, added_delay: 2.5 };
         let p12 = Perturbation::default();
         let (model, y, u) = row_one_data(p11, p12, 0.0);
-        let problem = RowProblem { model: &model, output: 0, target: &y, u: &u, rows: 0..y.len() };
+        let problem = RowProblem::new(&model, 0, &y, &u, 0..y.len());
         let fit = problem.fit(&[], None, &RowFitSettings::default()).unwrap();
         let got = fit.perturbations[0];
         assert!((got.gain_factor - 0.7692).abs() < 1e-6, "{got:?}");
@@ -580,7 +619,7 @@ mod tests {
     fn holding_a_wrong_submodel_costs_far_more_than_holding_a_right_one() {
         let p11 = Perturbation { gain_factor: 1.3, ..Perturbation::default() };
         let (model, y, u) = row_one_data(p11, Perturbation::default(), 0.01);
-        let problem = RowProblem { model: &model, output: 0, target: &y, u: &u, rows: 0..y.len() };
+        let problem = RowProblem::new(&model, 0, &y, &u, 0..y.len());
         let settings = RowFitSettings::default();
         let full = problem.fit(&[], None, &settings).unwrap();
         let hold_wrong = problem.fit(&[0], Some(&full.perturbations), &settings).unwrap();

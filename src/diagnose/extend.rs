@@ -44,7 +44,7 @@ pub(super) fn diagnose_flagged(
         if flagged.is_empty() {
             continue;
         }
-        let problem = RowProblem { model, output: i, target, u: &dataset.u, rows: 0..n_identification };
+        let problem = RowProblem::new(model, i, target, &dataset.u, 0..n_identification);
         let start = &localisation.rows[i].perturbations;
         let fit = problem.fit(&[], Some(start), &settings.fit)?;
         let residual: Vec<f64> = target.iter().zip(&fit.prediction).map(|(t, p)| t - p).collect();
@@ -112,13 +112,7 @@ fn second_order_estimate(
         let shape = Submodel::Rational(Rational { num: vec![gain], den: vec![tau1 * tau2, tau1 + tau2, 1.0], delay });
         // A candidate shape the model cannot hold (it cannot fail for a positive lag) is skipped.
         let Ok(candidate_model) = problem.model.with_submodel(problem.output, j, shape.clone()) else { continue };
-        let candidate = RowProblem {
-            model: &candidate_model,
-            output: problem.output,
-            target: problem.target,
-            u: problem.u,
-            rows: problem.rows.clone(),
-        };
+        let candidate = problem.with_model(&candidate_model);
         let mut start = first_order.perturbations.clone();
         start[j] = Perturbation { tau_factor: 1.0, ..first_order.perturbations[j] };
         let fit = candidate.fit(&[], None, &settings.fit)?;

@@ -60,17 +60,36 @@ impl DiscreteTf {
         // Dividing by den[0] keeps a hand-built, non-monic denominator meaningful.
         let lead = self.den[0];
         let r = self.relative_degree();
+        // Dead time sits in `den` as trailing zeros: skipping zero coefficients makes a long
+        // delay cost nothing per sample. Structured re-identification simulates thousands of
+        // candidate submodels per analysis, so this loop is hot.
+        let taps: Vec<(usize, f64)> =
+            self.num.iter().enumerate().filter(|(_, b)| **b != 0.0).map(|(j, b)| (r + j, b / lead)).collect();
+        let poles: Vec<(usize, f64)> =
+            self.den.iter().enumerate().skip(1).filter(|(_, a)| **a != 0.0).map(|(i, a)| (i, a / lead)).collect();
+        let history = taps.iter().chain(&poles).map(|(lag, _)| *lag).max().unwrap_or(0);
         for k in 0..u.len() {
             let mut acc = 0.0;
-            for (j, b) in self.num.iter().enumerate() {
-                if let Some(past) = k.checked_sub(r + j) {
-                    acc += b * u[past];
+            if k >= history {
+                for &(lag, b) in &taps {
+                    acc += b * u[k - lag];
+                }
+                for &(lag, a) in &poles {
+                    acc -= a * y[k - lag];
+                }
+            } else {
+                for &(lag, b) in &taps {
+                    if let Some(past) = k.checked_sub(lag) {
+                        acc += b * u[past];
+                    }
+                }
+                for &(lag, a) in &poles {
+                    if let Some(past) = k.checked_sub(lag) {
+                        acc -= a * y[past];
+                    }
                 }
             }
-            for (i, a) in self.den.iter().enumerate().skip(1).take(k) {
-                acc -= a * y[k - i];
-            }
-            y[k] = acc / lead;
+            y[k] = acc;
         }
         y
     }
