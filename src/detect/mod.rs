@@ -15,3 +15,10 @@ pub use localise::{
 mod crosscorr;
 
 pub use crosscorr::{CrossCorrError, CrossCorrelation, crosscorr};
+
+mod paper;
+
+pub use paper::{
+    CorrelationStatus, DecorrelationModel, DecorrelationRole, DecorrelationStructure, PaperDelays, PaperLimits,
+    PaperReport, PaperSettings, SubmodelCorrelation, baseline_limits, paper_method,
+};
