@@ -1,0 +1,306 @@
+// The dashboard in Debian's headless Chromium, through the page alone: simulate Wood-Berry
+// with one mismatch drawn at random (the seed is printed; MPMSCOPE_TEST_SEED repeats a run),
+// analyse it, and check what the page shows against the API's own report; then upload a
+// malformed CSV and check the error is shown. Screenshots go to ./screenshots/.
+//
+// Usage: node dashboard.test.mjs http://127.0.0.1:PORT
+// Needs /usr/bin/chromium (apt-get install chromium) and `npm ci` here; never downloads a browser.
+
+import { existsSync, mkdirSync, mkdtempSync, rmSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { dirname, join } from 'node:path';
+import { fileURLToPath } from 'node:url';
+
+const HERE = dirname(fileURLToPath(import.meta.url));
+const CHROMIUM = process.env.MPMSCOPE_CHROMIUM || '/usr/bin/chromium';
+const SHOTS = join(HERE, 'screenshots');
+// Generous ceilings for a slow shared machine; nothing asserts how fast anything is.
+const JOB_TIMEOUT_MS = 300_000;
+
+const base = (process.argv[2] || '').replace(/\/$/, '');
+if (!/^https?:\/\//.test(base)) {
+  console.error('usage: node dashboard.test.mjs <base-url of a running mpmscope service>');
+  process.exit(2);
+}
+if (!existsSync(CHROMIUM)) {
+  console.error(`no Chromium at ${CHROMIUM}: run scripts/install-browser-deps.sh (apt-get install chromium)`);
+  process.exit(1);
+}
+let chromium;
+try {
+  ({ chromium } = await import('playwright-core'));
+} catch (e) {
+  console.error(`playwright-core is not installed (${e.message}): run \`npm ci\` in tests/browser or scripts/install-browser-deps.sh`);
+  process.exit(1);
+}
+
+// ------------------------------------------------------------------ checks and the random draw
+
+const results = [];
+function check(name, ok, detail = '') {
+  results.push({ name, ok: Boolean(ok) });
+  console.log(`${ok ? 'ok' : 'not ok'} - ${name}${detail ? ` (${detail})` : ''}`);
+  return Boolean(ok);
+}
+
+/** mulberry32: a small seeded generator, so that a failing draw can be repeated. */
+function rng(seed) {
+  let a = seed >>> 0;
+  return () => {
+    a = (a + 0x6d2b79f5) >>> 0;
+    let t = a;
+    t = Math.imul(t ^ (t >>> 15), t | 1);
+    t ^= t + Math.imul(t ^ (t >>> 7), t | 61);
+    return ((t ^ (t >>> 14)) >>> 0) / 4294967296;
+  };
+}
+
+const seed = process.env.MPMSCOPE_TEST_SEED ? Number(process.env.MPMSCOPE_TEST_SEED) : Date.now() % 2147483647;
+console.log(`seed: ${seed} (set MPMSCOPE_TEST_SEED=${seed} to repeat this draw)`);
+const random = rng(seed);
+
+async function apiJson(path) {
+  const response = await fetch(`${base}/api/v1${path}`);
+  if (!response.ok) throw new Error(`GET ${path}: HTTP ${response.status} ${await response.text()}`);
+  return response.json();
+}
+
+const sameSet = (a, b) => a.length === b.length && [...a].sort().every((x, i) => x === [...b].sort()[i]);
+
+// ------------------------------------------------------------------ the browser
+
+mkdirSync(SHOTS, { recursive: true });
+const profile = mkdtempSync(join(tmpdir(), 'mpmscope-chromium-'));
+const context = await chromium.launchPersistentContext(profile, {
+  executablePath: CHROMIUM,
+  headless: true,
+  args: [
+    '--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+    '--disable-background-networking', '--disable-component-update', '--disable-sync',
+  ],
+  viewport: { width: 1280, height: 800 },
+  acceptDownloads: true,
+});
+
+// Every console error, page error, failed request and HTTP error is recorded with the phase it
+// happened in; only the deliberate bad upload may produce errors, and only its own.
+let phase = 'load';
+const problems = [];
+const page = context.pages()[0] ?? await context.newPage();
+page.setDefaultTimeout(60_000);
+page.on('console', (message) => {
+  if (message.type() === 'error') problems.push({ phase, kind: 'console', text: message.text(), url: message.location()?.url || '' });
+});
+page.on('pageerror', (error) => problems.push({ phase, kind: 'pageerror', text: String(error.stack || error) }));
+page.on('requestfailed', (request) => {
+  // A download the page starts itself may be aborted by the browser once saved: not a failure.
+  if (request.url().startsWith('blob:')) return;
+  problems.push({ phase, kind: 'requestfailed', text: `${request.method()} ${request.url()}: ${request.failure()?.errorText}` });
+});
+page.on('response', (response) => {
+  if (response.status() >= 400) {
+    problems.push({ phase, kind: 'http', status: response.status(), method: response.request().method(), url: response.url(), text: `${response.request().method()} ${response.url()} → ${response.status()}` });
+  }
+});
+
+/** Whether every plot in `selector` has drawn: a canvas with painted pixels or an SVG with shapes of some size. */
+async function plotsDrawn(selector) {
+  return page.$$eval(selector, (plots) => plots.map((plot) => {
+    const canvas = plot.querySelector('canvas');
+    if (canvas) {
+      const { width, height } = canvas;
+      if (!width || !height) return { ok: false, why: 'empty canvas' };
+      const pixels = canvas.getContext('2d').getImageData(0, 0, width, height).data;
+      let painted = 0;
+      for (let k = 3; k < pixels.length; k += 4) if (pixels[k] > 0) painted++;
+      return { ok: painted > 100, why: `${painted} painted pixels` };
+    }
+    const svg = plot.querySelector('svg');
+    if (!svg) return { ok: false, why: 'neither canvas nor SVG' };
+    const shapes = svg.querySelectorAll('line, rect, circle, path, polyline');
+    const box = svg.getBBox();
+    return { ok: shapes.length > 2 && box.width > 10 && box.height > 10, why: `${shapes.length} shapes, ${Math.round(box.width)}×${Math.round(box.height)}` };
+  }));
+}
+
+async function gridFlags(selector) {
+  return page.$$eval(`${selector} td[data-submodel]`, (cells) => cells.map((c) => ({
+    submodel: c.dataset.submodel, flagged: c.dataset.flagged === 'true', text: c.innerText,
+  })));
+}
+
+/** The grid must show exactly the API report's flagged submodels, each with a symbol and a word. */
+async function checkResults(label, analysisId, hidden) {
+  const view = await apiJson(`/analyses/${analysisId}`);
+  const report = view.report;
+  check(`${label}: the API has a report for ${analysisId}`, view.status === 'succeeded' && report, view.status);
+  const cells = await gridFlags('#res-grid');
+  const shown = cells.filter((c) => c.flagged).map((c) => c.submodel);
+  check(`${label}: the grid has one cell per submodel`, cells.length === 4, `${cells.length} cells`);
+  check(`${label}: the grid marks exactly the submodels the API flags`, sameSet(shown, report.flagged),
+    `grid ${JSON.stringify(shown)}, API ${JSON.stringify(report.flagged)}`);
+  if (hidden) check(`${label}: the grid marks the hidden mismatch ${hidden}`, shown.includes(hidden), `grid ${JSON.stringify(shown)}`);
+  const marked = cells.filter((c) => c.flagged).every((c) => c.text.includes('⚠') && /mismatch/i.test(c.text));
+  check(`${label}: flagged cells carry a symbol and a word, not only a colour`, marked);
+  for (const finding of report.findings || []) {
+    const cell = cells.find((c) => c.submodel === finding.submodel);
+    const causeWords = { gain: 'gain', time_constant: 'time constant', delay: 'dead time', dynamics: 'dynamics' };
+    const written = (finding.causes || []).every((cause) => cell?.text.toLowerCase().includes(causeWords[cause] || cause));
+    check(`${label}: the cell of ${finding.submodel} names its cause(s) ${JSON.stringify(finding.causes)}`, written, cell?.text.replace(/\s+/g, ' '));
+  }
+
+  const plots = await plotsDrawn('#results [data-plot]');
+  const seriesPlots = await page.$$eval('#results [data-plot="series"]', (n) => n.length);
+  check(`${label}: the time series are plotted (outputs, inputs, residuals)`, seriesPlots >= 4, `${seriesPlots} series plots`);
+  check(`${label}: every plot has drawn (${plots.length} plots)`, plots.length >= 5 && plots.every((p) => p.ok),
+    plots.filter((p) => !p.ok).map((p) => p.why).join('; ') || `${plots.length} drawn`);
+  const stems = await page.$$eval('#results [data-plot="stem"]', (n) => n.length);
+  if (report.paper) {
+    check(`${label}: a cross-correlation stem plot per submodel of the paper's method`, stems >= 4, `${stems} stem plots`);
+    const ppe = await page.$$eval('#res-paper table[data-table="ppe"]', (tables) => tables.map((t) => ({
+      rows: t.tBodies[0]?.rows.length ?? 0, chosen: t.querySelectorAll('tbody tr.chosen').length,
+    })));
+    check(`${label}: the PPE tables are filled, each with its chosen order marked`, ppe.length > 0 && ppe.every((t) => t.rows > 0 && t.chosen === 1),
+      JSON.stringify(ppe.slice(0, 6)));
+    const params = await page.$$eval('#res-paper table[data-table="parameters"] tbody td', (tds) => tds.filter((td) => td.textContent.trim()).length);
+    check(`${label}: the chosen models' parameters are tabulated`, params > 0, `${params} coefficients`);
+  } else {
+    console.log(`# ${label}: the report has no "paper" part (yet): no stem plots or PPE tables to check`);
+  }
+
+  const filled = await page.evaluate(() => {
+    const rows = (sel) => Array.from(document.querySelectorAll(`${sel} tbody tr`));
+    const full = (trs) => trs.length > 0 && trs.every((tr) => Array.from(tr.cells).every((c) => c.textContent.trim() !== ''));
+    return {
+      tests: rows('#res-tests').length, testsFull: full(rows('#res-tests')),
+      findings: rows('#res-findings').length, findingsFull: full(rows('#res-findings')) || rows('#res-findings').length === 0,
+      extended: document.querySelectorAll('#res-extended td[data-submodel]').length,
+      renderErrors: Array.from(document.querySelectorAll('.render-error')).map((n) => n.textContent),
+      appError: document.getElementById('app-error').hidden ? '' : document.getElementById('app-error').textContent,
+    };
+  });
+  const nTests = (report.submodels || report.tests || []).length;
+  check(`${label}: the submodel test table has a filled row per submodel`, filled.tests === nTests && nTests === 4 && filled.testsFull, `${filled.tests} rows`);
+  check(`${label}: the findings table has a filled row per finding`, filled.findings === (report.findings || []).length && filled.findingsFull, `${filled.findings} rows`);
+  check(`${label}: the extended model is tabulated`, filled.extended === 4, `${filled.extended} cells`);
+  check(`${label}: nothing failed to render`, filled.renderErrors.length === 0 && !filled.appError, [...filled.renderErrors, filled.appError].join(' | '));
+  return report;
+}
+
+try {
+  // ---------------------------------------------------------------- load
+  await page.goto(`${base}/`);
+  await page.waitForSelector('body[data-ready="true"]');
+  check('the dashboard loads and lists the presets', await page.$eval('#preset-select', (s) => Array.from(s.options).some((o) => o.value === 'wood-berry')));
+  await page.selectOption('#preset-select', 'wood-berry');
+
+  // ---------------------------------------------------------------- simulate a hidden mismatch
+  phase = 'simulate';
+  const submodels = await page.$$eval('#mismatch-table td[data-submodel]', (cells) => cells.map((c) => c.dataset.submodel));
+  check('the mismatch grid has the 2×2 submodels of Wood-Berry', sameSet(submodels, ['G11', 'G12', 'G21', 'G22']), submodels.join(','));
+  const hidden = submodels[Math.floor(random() * submodels.length)];
+  const size = 0.3 + 0.3 * random();
+  const gain = Number((1 + (random() < 0.5 ? -size : size)).toFixed(4));
+  console.log(`# hidden mismatch: ${hidden} gain ×${gain}`);
+  const [i, j] = [hidden[1], hidden[2]];
+  await page.fill(`#mm-${i}-${j}-gain`, String(gain));
+  await page.fill('#sim-seed', String(seed % 100000));
+  await page.click('#sim-run');
+  await page.waitForSelector('#data-current[data-dataset-id]', { timeout: JOB_TIMEOUT_MS });
+  const datasetId = await page.$eval('#data-current', (n) => n.dataset.datasetId);
+  check('the simulation produced a dataset', /^ds_/.test(datasetId), datasetId);
+  await page.screenshot({ path: join(SHOTS, '1-simulated-1280x800.png') });
+
+  // ---------------------------------------------------------------- analyse
+  phase = 'analyse';
+  await page.click('#an-run');
+  await page.waitForSelector('#results[data-state="ready"]', { timeout: JOB_TIMEOUT_MS });
+  const analysisId = await page.$eval('#results', (n) => n.dataset.analysisId);
+  const report = await checkResults('analysis', analysisId, hidden);
+  await page.screenshot({ path: join(SHOTS, '2-results-1280x800.png') });
+  await page.screenshot({ path: join(SHOTS, '3-results-full-page-1280.png'), fullPage: true });
+
+  // Zoom from the keyboard: the time axis narrows.
+  const window = () => page.$eval('#res-series', (n) => `${n.dataset.xMin}…${n.dataset.xMax}`);
+  const before = await window();
+  await page.focus('[data-zoom="in"]');
+  await page.keyboard.press('Enter');
+  const after = await window();
+  check('the time series zoom from the keyboard', before !== after && !after.includes('undefined'), `${before} → ${after}`);
+  await page.click('[data-zoom="reset"]');
+
+  // The report download is the API's report.
+  const [download] = await Promise.all([page.waitForEvent('download'), page.click('#res-download-report')]);
+  const saved = join(profile, 'report.json');
+  await download.saveAs(saved);
+  const { readFileSync } = await import('node:fs');
+  const downloaded = JSON.parse(readFileSync(saved, 'utf8'));
+  check('the downloaded report is the API\'s report', JSON.stringify(downloaded.report?.flagged) === JSON.stringify(report.flagged));
+  const csvHref = await page.$eval('#res-download-csv', (a) => a.getAttribute('href'));
+  const csv = await fetch(new URL(csvHref, base));
+  check('the data download link serves the CSV', csv.ok && (await csv.text()).startsWith('k,'), csvHref);
+
+  // ---------------------------------------------------------------- narrow window
+  await page.setViewportSize({ width: 400, height: 860 });
+  await page.waitForTimeout(300); // let the resize observer settle the plots before measuring
+  const overflow = await page.evaluate(() => document.documentElement.scrollWidth - window.innerWidth);
+  check('a narrow window (400 px) does not scroll sideways', overflow <= 1, `${overflow} px too wide`);
+  await page.screenshot({ path: join(SHOTS, '4-results-narrow-400.png'), fullPage: true });
+  await page.setViewportSize({ width: 1280, height: 800 });
+
+  // ---------------------------------------------------------------- re-run with the extended model
+  phase = 'rerun';
+  await page.click('#res-rerun');
+  await page.waitForFunction((previous) => {
+    const section = document.getElementById('results');
+    return section.dataset.analysisId !== previous && section.dataset.state === 'ready';
+  }, analysisId, { timeout: JOB_TIMEOUT_MS });
+  const rerunId = await page.$eval('#results', (n) => n.dataset.analysisId);
+  const rerun = await apiJson(`/analyses/${rerunId}`);
+  check('the re-run analysed new data against the extended model', typeof rerun.request.model === 'object' && rerun.dataset_id !== datasetId,
+    `model ${JSON.stringify(rerun.request.model).slice(0, 60)}…`);
+  await checkResults('re-run', rerunId, null);
+  await page.screenshot({ path: join(SHOTS, '5-rerun-1280x800.png') });
+
+  // ---------------------------------------------------------------- past runs
+  phase = 'runs';
+  await page.click('#runs-refresh');
+  await page.waitForSelector(`#runs-analyses tr[data-id="${rerunId}"]`);
+  check('the past runs list both analyses', await page.$$eval('#runs-analyses tr[data-id]', (rows, ids) => ids.every((id) => rows.some((r) => r.dataset.id === id)), [analysisId, rerunId]));
+
+  // ---------------------------------------------------------------- a malformed CSV
+  phase = 'bad-upload';
+  await page.focus('#tab-sim');
+  await page.keyboard.press('ArrowRight');
+  check('the data tabs answer the arrow keys', await page.$eval('#tab-upload', (t) => t.getAttribute('aria-selected') === 'true'));
+  const broken = 'k,r1,r2,u1,u2,y1,y2\n0,3,-0.3,3.9,0.22,0,0\n1,3,-0.3,not-a-number,0.2,0.1,0\n2,3,-0.3\n';
+  await page.setInputFiles('#csv-file', { name: 'broken.csv', mimeType: 'text/csv', buffer: Buffer.from(broken) });
+  await page.waitForSelector('#csv-upload:not([disabled])');
+  await page.click('#csv-upload');
+  await page.waitForSelector('#csv-error:not([hidden])');
+  const errorText = await page.$eval('#csv-error', (n) => n.innerText);
+  check('a malformed CSV shows the service\'s error', /broken\.csv/.test(errorText) && errorText.length > 30, errorText.replace(/\s+/g, ' '));
+  check('the error names where the file is wrong', /row|line|column|u1|field/i.test(errorText), errorText.replace(/\s+/g, ' '));
+  await page.screenshot({ path: join(SHOTS, '6-bad-csv-1280x800.png') });
+
+  // ---------------------------------------------------------------- nothing else went wrong
+  const expected = (p) => p.phase === 'bad-upload' && (
+    (p.kind === 'http' && p.method === 'POST' && /\/api\/v1\/datasets$/.test(p.url) && p.status >= 400 && p.status < 500) ||
+    (p.kind === 'console' && /status of 4\d\d/.test(p.text) && /\/api\/v1\/datasets$/.test(p.url)));
+  const badUploadAnswered = problems.some((p) => p.kind === 'http' && expected(p));
+  check('the bad upload was refused by the service with a 4xx', badUploadAnswered);
+  const unexpected = problems.filter((p) => !expected(p));
+  check('no console error, page error or failed request', unexpected.length === 0, unexpected.map((p) => `[${p.phase}] ${p.kind}: ${p.text}`).join('\n  '));
+} catch (error) {
+  check(`the run went through (stopped in phase "${phase}")`, false, error.stack || String(error));
+  await page.screenshot({ path: join(SHOTS, `failure-${phase}.png`), fullPage: true }).catch(() => {});
+  for (const p of problems) console.log(`# [${p.phase}] ${p.kind}: ${p.text}`);
+} finally {
+  await context.close();
+  rmSync(profile, { recursive: true, force: true });
+}
+
+const failed = results.filter((r) => !r.ok).length;
+console.log(`screenshots: ${SHOTS}`);
+console.log(`${results.length - failed} passed, ${failed} failed`);
+process.exit(failed ? 1 : 0);
