@@ -3,4 +3,5 @@
 # the hidden-effect tests run hundreds of closed loops.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+bash scripts/install-browser-deps.sh
 cargo test --locked
