@@ -165,7 +165,14 @@ impl GivensQr {
                 continue;
             }
             let rii = self.r[i * w + i];
-            let h = rii.hypot(xi);
+            // hypot is exact but slow (a third of a sweep's time); the plain root is as accurate
+            // whenever the squares neither overflow nor underflow.
+            let h2 = rii * rii + xi * xi;
+            let h = if h2.is_finite() && h2 > f64::MIN_POSITIVE {
+                h2.sqrt()
+            } else {
+                rii.hypot(xi)
+            };
             let (c, s) = (rii / h, xi / h);
             self.r[i * w + i] = h;
             let r_row = &mut self.r[i * w + i + 1..(i + 1) * w];

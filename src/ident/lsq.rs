@@ -14,10 +14,10 @@ use nalgebra::DMatrix;
 use std::ops::Range;
 
 /// The normal equations are used only when the condition number of the equilibrated Gram
-/// matrix is at most this (1e4 for the regressors themselves): the parameters then lose at
-/// most ~8 of 16 digits, far below what a fit of noisy data can resolve. Worse blocks are
-/// refactored by QR.
-pub(crate) const GRAM_CONDITION_LIMIT: f64 = 1e8;
+/// matrix is at most this (1e5 for the regressors themselves). Their error, relative to the
+/// statistical standard error of the parameters, is then about `ε · κ(Φ) · SNR`: below 1e-4 of a
+/// standard error for any signal-to-noise ratio under 1e6. Worse blocks are refactored by QR.
+pub(crate) const GRAM_CONDITION_LIMIT: f64 = 1e10;
 
 /// Above this condition number of the equilibrated regressors a fit is reported as
 /// [`FitStatus::IllConditioned`]: a relative change of 1e-6 in the data may then move the

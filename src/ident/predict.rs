@@ -99,6 +99,33 @@ mod tests {
     }
 
     #[test]
+    fn input_response_equals_the_convolution_for_every_length() {
+        let u1: Vec<f64> = (0..23).map(|k| ((k * 7 % 5) as f64) - 2.0).collect();
+        let u2: Vec<f64> = (0..23).map(|k| (k as f64 * 0.4).cos()).collect();
+        let u = Signals::from_channels(vec![u1.clone(), u2.clone()]).expect("equal lengths");
+        let b = vec![
+            vec![0.0, 0.5, -1.0, 2.0, 0.25, 3.0, -0.5, 1.5, 0.75, -2.0],
+            vec![1.0, 0.0, 2.0],
+        ];
+        for end in [0, 2, 5, 23] {
+            let got = input_response(&b, &u, end);
+            for k in 0..end {
+                let mut want = 0.0;
+                for (bj, uj) in b.iter().zip([&u1, &u2]) {
+                    for (l, c) in bj.iter().enumerate().filter(|(l, _)| k >= *l) {
+                        want += c * uj[k - l];
+                    }
+                }
+                assert!(
+                    (got[k] - want).abs() < 1e-12,
+                    "end {end}, k {k}: {} vs {want}",
+                    got[k]
+                );
+            }
+        }
+    }
+
+    #[test]
     fn one_step_prediction_uses_measured_outputs() {
         let u = Signals::from_channels(vec![vec![1.0, 0.0, 0.0, 0.0]])
             .expect("one channel is never ragged");

@@ -1,0 +1,131 @@
+//! Speed of identification: `cargo bench --bench ident`.
+//!
+//! Prints median wall times of the default order sweeps (ARX na = nb = 1..12, FIR m = 1..30,
+//! first half identifies, second half validates) on a two-input system, for the paper's 2000
+//! samples and for 10^6 samples; for each row start; and for two proportional inputs (the
+//! paper's setpoints r2 = r1/10), whose rank-deficient Gram matrix sends the sweep down its QR
+//! path.
+
+use mpmscope::ident::{ArxOrders, OrderSweep, RowStart, SweepStructure, fit_arx, sweep_orders};
+use mpmscope::signal::Signals;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+
+/// `y = B/A u + w` with `A = 1 − 1.5 q⁻¹ + 0.7 q⁻²`, two inputs held for random spells (a
+/// PRBS-like excitation) and white noise of σ = 0.01.
+fn two_input_system(n: usize, proportional: bool, seed: u64) -> (Vec<f64>, Signals) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let noise = Normal::new(0.0, 0.01).expect("a positive standard deviation");
+    let mut level = [1.0, -1.0];
+    let mut u = vec![Vec::with_capacity(n), Vec::with_capacity(n)];
+    for _ in 0..n {
+        for (j, l) in level.iter_mut().enumerate() {
+            if rng.random::<f64>() < 0.1 {
+                *l = -*l;
+            }
+            u[j].push(*l);
+        }
+        if proportional {
+            let last = *u[0].last().expect("just pushed");
+            *u[1].last_mut().expect("just pushed") = last / 10.0;
+        }
+    }
+    let (a, b) = ([1.0, -1.5, 0.7], [[0.0, 1.0, 0.5], [0.0, -0.8, 0.3]]);
+    let mut y = vec![0.0; n];
+    for k in 0..n {
+        let mut acc = noise.sample(&mut rng);
+        for (bj, uj) in b.iter().zip(&u) {
+            for (l, c) in bj.iter().enumerate().filter(|(l, _)| k >= *l) {
+                acc += c * uj[k - l];
+            }
+        }
+        for (i, ai) in a.iter().enumerate().skip(1).filter(|(i, _)| k >= *i) {
+            acc -= ai * y[k - i];
+        }
+        y[k] = acc;
+    }
+    (
+        y,
+        Signals::from_channels(u).expect("two channels of n samples"),
+    )
+}
+
+fn median(repetitions: usize, mut run: impl FnMut()) -> Duration {
+    let mut times: Vec<Duration> = (0..repetitions)
+        .map(|_| {
+            let start = Instant::now();
+            run();
+            start.elapsed()
+        })
+        .collect();
+    times.sort();
+    times[times.len() / 2]
+}
+
+fn report(label: &str, n: usize, repetitions: usize, run: impl FnMut()) {
+    let t = median(repetitions, run);
+    println!(
+        "{label:<44} n = {n:>8}  median {:>10.3} ms  ({repetitions} runs)",
+        t.as_secs_f64() * 1e3
+    );
+}
+
+fn main() {
+    // `cargo test --benches` runs this binary without `--bench`: keep that quick.
+    let quick = !std::env::args().any(|a| a == "--bench");
+    let sizes: &[(usize, usize)] = if quick {
+        &[(2000, 3), (20_000, 1)]
+    } else {
+        &[(2000, 51), (1_000_000, 3)]
+    };
+    for &(n, repetitions) in sizes {
+        let half = n / 2;
+        for (name, proportional) in [("independent inputs", false), ("proportional inputs", true)] {
+            let (y, u) = two_input_system(n, proportional, 7);
+            for (structure, label) in [
+                (SweepStructure::arx(), "ARX 1..12"),
+                (SweepStructure::fir(), "FIR 1..30"),
+            ] {
+                for row_start in [RowStart::PerOrder, RowStart::Common] {
+                    let sweep = OrderSweep {
+                        structure: structure.clone(),
+                        row_start,
+                        ..OrderSweep::arx(vec![1, 1], 0..half, half..n)
+                    };
+                    let result =
+                        sweep_orders(&y, &u, &sweep).expect("the bench data suit the sweep");
+                    let chosen = &result.rows[result.chosen];
+                    report(
+                        &format!(
+                            "{label} {row_start:?}, {name} (chose {}, {:?})",
+                            chosen.orders.nb[0], chosen.status
+                        ),
+                        n,
+                        repetitions,
+                        || {
+                            black_box(
+                                sweep_orders(black_box(&y), &u, &sweep).expect("checked above"),
+                            );
+                        },
+                    );
+                }
+            }
+            if !proportional {
+                let orders = ArxOrders::arx(12, 12, 1, 2);
+                report(
+                    "fit_arx [12 12 1] by Givens QR",
+                    n,
+                    repetitions.min(5),
+                    || {
+                        black_box(
+                            fit_arx(black_box(&y), &u, &orders, 0..half).expect("enough samples"),
+                        );
+                    },
+                );
+            }
+        }
+    }
+}
