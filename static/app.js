@@ -1526,46 +1526,55 @@
       el('h4', { text: `${caption} ${s.flagged ? '⚠ outside the limits' : '✓ within'}` }), svg);
   }
 
+  /** The paper's order: n for ARX [n n nk], m for FIR; the full [na nb nk] otherwise. */
   function orderLabel(row) {
     const o = row.orders || row.order || row;
     if (typeof o === 'number') return String(o);
     if (isNum(o.n)) return String(o.n);
     if (isNum(o.m)) return String(o.m);
-    const nb = Array.isArray(o.nb) ? o.nb[0] : o.nb;
-    const nk = Array.isArray(o.nk) ? o.nk[0] : o.nk;
-    if (isNum(o.na) && o.na > 0) return `[${o.na} ${nb} ${nk ?? ''}]`.replace(' ]', ']');
-    return isNum(nb) ? `${nb}` : '?';
+    const nb = Array.isArray(o.nb) ? o.nb : [o.nb];
+    const nk = Array.isArray(o.nk) ? o.nk : [o.nk];
+    const uniform = nb.every((b) => b === nb[0]);
+    if (!isNum(o.na) || o.na === 0) return uniform ? String(nb[0]) : nb.join(' ');
+    if (uniform && nb[0] === o.na) return String(o.na);
+    return `[${o.na} ${nb.join(' ')} ${nk.filter(isNum).join(' ')}]`.replace(/ \]$/, ']');
   }
 
   function ppeTable(mdl) {
     const rows = mdl.rows;
     const cols = [
-      ['ppe_simulation', 'PPE sim. %'], ['ppe_one_step', 'PPE 1-step %'], ['ppe', 'PPE %'], ['aic', 'AIC'], ['bic', 'BIC'],
+      ['ppe_simulation', 'PPE sim. %'], ['ppe_one_step', 'PPE 1-step %'], ['ppe', 'PPE %'],
     ].filter(([key]) => rows.some((r) => isNum(r[key])));
+    const describe = mdl.target && mdl.target !== mdl.name ? ` (${mdl.target}${mdl.regressors.length ? ` from ${mdl.regressors.join(', ')}` : ''})`
+      : mdl.regressors.length ? ` from ${mdl.regressors.join(', ')}` : '';
     return el('table', { class: 'data', dataset: { table: 'ppe', model: mdl.name } },
-      el('caption', { text: `${mdl.name}${mdl.target && mdl.target !== mdl.name ? ` (${mdl.target}` : ''}${mdl.regressors.length ? ` from ${mdl.regressors.join(', ')}` : ''}${mdl.target && mdl.target !== mdl.name ? ')' : ''}` }),
-      el('thead', {}, el('tr', {}, el('th', { text: 'order' }), cols.map(([, h]) => el('th', { text: h })), el('th', { text: 'stable' }), el('th', { text: '' }))),
+      el('caption', {}, el('strong', { text: mdl.name }), `${describe}; ★ the chosen order`),
+      el('thead', {}, el('tr', {}, el('th', { text: mdl.rows.some((r) => (r.orders || r).na > 0) ? 'order n' : 'taps m' }),
+        cols.map(([, h]) => el('th', { text: h })), el('th', { text: 'stable' }))),
       el('tbody', {}, rows.map((r, k) => el('tr', { class: k === mdl.chosen ? 'chosen' : '' },
-        el('td', { text: orderLabel(r) }), cols.map(([key]) => el('td', { text: fmt(r[key], 4) })),
-        el('td', { text: r.stable === undefined ? '—' : r.stable ? 'yes' : 'no' }),
-        el('td', { class: 'text', text: k === mdl.chosen ? '◀ chosen' : '' })))));
+        el('td', {}, orderLabel(r), k === mdl.chosen ? el('span', { class: 'star' }, ' ★', el('span', { class: 'sr-only', text: ' (chosen)' })) : null),
+        cols.map(([key]) => el('td', { text: fmt(r[key], 4) })),
+        el('td', { text: r.stable === undefined ? '—' : r.stable ? 'yes' : 'no' })))));
   }
 
+  /** The chosen model's polynomials, each coefficient under the power of q⁻¹ it multiplies
+   * (B's first coefficient sits at the input delay nk). */
   function parameterTable(mdl) {
     const params = mdl.params;
     if (!params) return null;
     const a = params.a || params.A || [];
     const b = params.b || params.B || [];
+    const nk = isNum(mdl.nk) ? mdl.nk : 0;
     const lines = [];
-    if (a.length) lines.push(['A(q)', a]);
-    (Array.isArray(b[0]) ? b : b.length ? [b] : []).forEach((coeffs, k) => lines.push([`B(q) ${mdl.regressors[k] ?? k + 1}`, coeffs]));
+    if (a.length) lines.push(['A(q)', a, 0]);
+    (Array.isArray(b[0]) ? b : b.length ? [b] : []).forEach((coeffs, k) => lines.push([`B(q), ${mdl.regressors[k] ?? `input ${k + 1}`}`, coeffs, nk]));
     if (!lines.length) return null;
-    const width = Math.max(...lines.map(([, c]) => c.length));
+    const width = Math.max(...lines.map(([, c, shift]) => c.length + shift));
     return el('table', { class: 'data', dataset: { table: 'parameters', model: mdl.name } },
-      el('caption', { text: `${mdl.name}: chosen model (order ${isNum(mdl.chosen) && mdl.rows[mdl.chosen] ? orderLabel(mdl.rows[mdl.chosen]) : '?'})` }),
-      el('thead', {}, el('tr', {}, el('th', { text: 'polynomial' }), Array.from({ length: width }, (_, k) => el('th', { text: `q^−${k}` })))),
-      el('tbody', {}, lines.map(([name, coeffs]) => el('tr', {}, el('th', { class: 'text', text: name }),
-        Array.from({ length: width }, (_, k) => el('td', { text: k < coeffs.length ? fmt(coeffs[k], 4) : '' }))))));
+      el('caption', { text: `${mdl.name}: the chosen model (order ${isNum(mdl.chosen) && mdl.rows[mdl.chosen] ? orderLabel(mdl.rows[mdl.chosen]) : '?'})` }),
+      el('thead', {}, el('tr', {}, el('th', { text: '' }), Array.from({ length: width }, (_, k) => el('th', {}, 'q', el('sup', { text: k ? `−${k}` : '0' }))))),
+      el('tbody', {}, lines.map(([name, coeffs, shift]) => el('tr', {}, el('th', { class: 'text', text: name }),
+        Array.from({ length: width }, (_, k) => el('td', { text: k >= shift && k - shift < coeffs.length ? fmt(coeffs[k - shift], 4) : '' }))))));
   }
 
   // -- time series (uPlot)
