@@ -792,7 +792,7 @@
     };
     for (let i = 0; i < p; i++) {
       const out = outputName(model, i);
-      guess(`map-r-${i + 1}`, [`r${i + 1}`, `${out}_sp`, `${out}sp`, `sp_${out}`]);
+      guess(`map-r-${i + 1}`, [`r${i + 1}`, `sp${i + 1}`, `sp_${i + 1}`, `setpoint${i + 1}`, `${out}_sp`, `${out}sp`, `sp_${out}`, `${out}_setpoint`]);
       guess(`map-y-${i + 1}`, [`y${i + 1}`, out]);
       guess(`map-ym-${i + 1}`, [`ym${i + 1}`, `${out}_model`]);
     }
@@ -972,7 +972,8 @@
     return s;
   }
 
-  const defaultIn = (description) => /\(default:? ([^)]*)\)/i.exec(description || '')?.[1];
+  // "(default 0.5, the paper's halves)" → "0.5".
+  const defaultIn = (description) => /\(default:? ([^),;]*)/i.exec(description || '')?.[1]?.trim();
 
   function renderAnalysisOptions() {
     const container = $('#analysis-options');
@@ -1249,13 +1250,12 @@
         const inj = injectedFor(S.result.sim, name);
         return el('td', {
           class: state, dataset: { submodel: name, flagged: String(isFlagged), injected: String(Boolean(inj)) },
-          'aria-label': `${name}, ${outputName(model, i)} from ${inputName(model, j)}: ${word.replace(/^[^A-Za-z]+/, '')}`,
         },
         el('span', { class: 'name', text: name }), ' ', el('span', { class: 'small', text: `${outputName(model, i)} ← ${inputName(model, j)}` }),
         el('span', { class: 'verdict-word', text: word }), causes, stats, paperLines,
         inj ? el('span', { class: 'inj', text: `◆ injected: ${describeMismatches({ mismatches: [inj] }).replace(`${name} `, '')}` }) : null);
       })));
-    table.replaceChildren(el('caption', { text: `Submodel tests at the ${fmt(report.method?.per_test_alpha ?? report.per_test_alpha)} level each` }),
+    table.replaceChildren(el('caption', { text: `Each submodel tested at the ${fmt(report.method?.per_test_alpha ?? report.per_test_alpha, 2)} level` }),
       el('thead', {}, head), el('tbody', {}, rows));
   }
 
@@ -1621,7 +1621,7 @@
         width,
         height: 210,
         scales: { x: { time: false } },
-        axes: [{ label: `time (${u.time})`, size: 38 }, { label: chart.unit, size: 64 }],
+        axes: [{ label: model.ts === 1 ? `time (${u.time})` : 'time or sample index', size: 38 }, { label: chart.unit, size: 64 }],
         legend: { live: true },
         cursor: { sync: { key: 'mpmscope-series' }, drag: { x: true, y: false, setScale: true } },
         series: [{ label: 't' }, ...chart.lines.map((line) => ({
