@@ -185,7 +185,8 @@ impl FittedArx {
         self.rss / self.n_rows() as f64
     }
 
-    /// Unbiased residual variance `σ² = RSS / (N − d)`.
+    /// Residual variance `σ² = RSS / (N − d)`, unbiased for a full-rank fit (`d` counts every
+    /// parameter, also when [`FitStatus::RankDeficient`]).
     pub fn sigma2(&self) -> f64 {
         self.rss / (self.n_rows() - self.n_params()) as f64
     }
@@ -286,7 +287,7 @@ impl FittedArx {
 
     fn check_inputs(&self, u: &Signals) -> Result<(), IdentError> {
         if u.n_channels() != self.orders.n_inputs() {
-            return Err(IdentError::OrdersPerInput {
+            return Err(IdentError::Channels {
                 field: "u",
                 expected: self.orders.n_inputs(),
                 found: u.n_channels(),
@@ -375,6 +376,102 @@ mod tests {
             let inside = poles(a).iter().all(|p| p.norm() < 1.0);
             assert_eq!(inside, stable, "{a:?}: {:?}", poles(a));
         }
+    }
+
+    fn ramp_data(n: usize) -> (Vec<f64>, Signals) {
+        let u: Vec<f64> = (0..n).map(|k| ((k * 13 % 7) as f64) - 3.0).collect();
+        let mut y = vec![0.0; n];
+        for k in 1..n {
+            y[k] = 0.6 * y[k - 1] + u[k - 1];
+        }
+        (
+            y,
+            Signals::from_channels(vec![u]).expect("one channel is never ragged"),
+        )
+    }
+
+    #[test]
+    fn fit_arx_says_how_many_samples_the_orders_need() {
+        let (y, u) = ramp_data(30);
+        let err = fit_arx(&y, &u, &ArxOrders::arx(4, 4, 2, 1), 0..10).expect_err("too few samples");
+        // n0 = max(4, 2 + 4 − 1) = 5, then 8 parameters plus one.
+        match err {
+            IdentError::TooFewSamples {
+                needed,
+                available,
+                first_row,
+                ..
+            } => {
+                assert_eq!((needed, available, first_row), (14, 10, 5))
+            }
+            other => panic!("expected TooFewSamples, got {other:?}"),
+        }
+        assert!(fit_arx(&y, &u, &ArxOrders::arx(4, 4, 2, 1), 0..14).is_ok());
+    }
+
+    #[test]
+    fn fit_arx_names_the_bad_argument() {
+        let (y, u) = ramp_data(30);
+        let orders = ArxOrders::arx(1, 1, 1, 1);
+        let field = |y: &[f64], u: &Signals, rows: Range<usize>| {
+            fit_arx(y, u, &orders, rows).expect_err("invalid").field()
+        };
+        assert_eq!(field(&[], &u, 0..1), "y");
+        assert_eq!(field(&y[..20], &u, 0..20), "u");
+        let mut bad = u.clone();
+        bad.channel_mut(0)[3] = f64::INFINITY;
+        assert_eq!(field(&y, &bad, 0..30), "u1");
+        assert_eq!(field(&y, &u, 5..40), "rows");
+        let model = fit_arx(&y, &u, &orders, 0..30).expect("valid");
+        let two = Signals::zeros(2, 30);
+        assert_eq!(model.simulate(&two).expect_err("two channels").field(), "u");
+    }
+
+    #[test]
+    fn a_pure_autoregression_needs_no_inputs() {
+        // Both modes (0.5 and 0.6) excited, so that two lags are identifiable.
+        let mut y = vec![1.0, 0.0];
+        for k in 2..50 {
+            y.push(1.1 * y[k - 1] - 0.3 * y[k - 2]);
+        }
+        let none = Signals::from_channels(Vec::new()).expect("no channels is not ragged");
+        let orders = ArxOrders {
+            na: 2,
+            nb: Vec::new(),
+            nk: Vec::new(),
+        };
+        let model = fit_arx(&y, &none, &orders, 0..50).expect("valid");
+        assert!(
+            (model.a()[1] + 1.1).abs() < 1e-10 && (model.a()[2] - 0.3).abs() < 1e-10,
+            "{:?}",
+            model.a()
+        );
+        let residuals = model.residuals(&y, &none).expect("same shapes");
+        assert!(residuals[2..].iter().all(|e| e.abs() < 1e-10));
+    }
+
+    #[test]
+    fn standard_errors_shrink_with_more_data() {
+        let n = 400;
+        let u: Vec<f64> = (0..n)
+            .map(|k| if (k * 7919 % 13) < 6 { 1.0 } else { -1.0 })
+            .collect();
+        let w: Vec<f64> = (0..n)
+            .map(|k| (((k * 104_729) % 1000) as f64 / 1000.0 - 0.5) * 0.1)
+            .collect();
+        let mut y = vec![0.0; n];
+        for k in 1..n {
+            y[k] = 0.7 * y[k - 1] + 0.5 * u[k - 1] + w[k];
+        }
+        let u = Signals::from_channels(vec![u]).expect("one channel is never ragged");
+        let orders = ArxOrders::arx(1, 1, 1, 1);
+        let short = fit_arx(&y, &u, &orders, 0..100).expect("valid");
+        let long = fit_arx(&y, &u, &orders, 0..400).expect("valid");
+        for (s, l) in short.standard_errors().iter().zip(long.standard_errors()) {
+            assert!(l < *s && l > 0.0, "{s} vs {l}");
+        }
+        let cov = long.covariance();
+        assert!((cov[(0, 1)] - cov[(1, 0)]).abs() < 1e-15 && cov[(0, 0)] > 0.0);
     }
 
     #[test]

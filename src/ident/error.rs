@@ -31,6 +31,12 @@ pub enum IdentError {
         expected: usize,
         found: usize,
     },
+    #[error("{field} has {found} channels, the model has {expected} inputs")]
+    Channels {
+        field: &'static str,
+        expected: usize,
+        found: usize,
+    },
     #[error("the orders {orders} have no parameter to estimate")]
     NoParameters { orders: String },
     #[error("{field} {start}..{end} must be a non-empty range within the {n_samples} samples")]
@@ -81,6 +87,7 @@ impl IdentError {
             IdentError::Empty { field }
             | IdentError::Ragged { field, .. }
             | IdentError::OrdersPerInput { field, .. }
+            | IdentError::Channels { field, .. }
             | IdentError::RowsOutOfRange { field, .. }
             | IdentError::TooFewSamples { field, .. }
             | IdentError::ConstantOutput { field }

@@ -7,12 +7,15 @@
 //! uses the samples `k ≥ n0 = max(na, nk + nb − 1)` of the rows it is given, without padding.
 //!
 //! Least squares is done by Givens QR in [`fit_arx`] (memory independent of the number of
-//! samples, backward stable). An order sweep ([`sweep_orders`]) instead builds the Gram matrix
-//! of the largest model once, from lagged cross-products of the signals (`O(N)` per signal pair
-//! and lag, not per regressor pair), orders the regressors so that every smaller model is a
-//! leading block, and solves each order by Cholesky of its block after equilibration; a block
-//! whose condition estimate is too large for the normal equations is refitted by QR instead,
-//! and the outcome is recorded, never a panic.
+//! samples, backward stable), with a minimum-norm truncated SVD (numpy's `lstsq` cut-off) when
+//! the regressors are rank deficient. An order sweep ([`sweep_orders`]) instead builds the Gram
+//! matrix of the largest model once, from lagged cross-products of the signals (`O(N)` per
+//! signal pair and lag, not per regressor pair), with the regressors interleaved by lag so that
+//! every smaller model is a leading block. The Gram is reduced to one triangular system by an
+//! equilibrated Cholesky when its condition allows (else by one QR of the largest model), and
+//! each order solves a leading block of it, after adding by Givens rotations the few early
+//! equations that order is entitled to ([`RowStart::PerOrder`], the `fit_arx` convention).
+//! Conditioning and rank are reported as a [`FitStatus`], never a panic.
 //!
 //! Model quality follows the paper: [`ppe`] (Eq. 19) on a validation range for one-step or
 //! simulated prediction ([`Prediction`]), and [`InformationCriteria`] (AIC, BIC, FPE) from the

@@ -4,10 +4,10 @@
 //! All orders share one set of sufficient statistics: the Gram matrix of the largest model,
 //! built once from lagged cross-products ([`LaggedGram`]), with the regressors interleaved by
 //! lag (`−y(k−1), u_1(k−nk_1), u_2(k−nk_2), −y(k−2), …`) so that every smaller model is a leading
-//! block. With [`RowStart::Common`] one Cholesky factor then serves every order; with
-//! [`RowStart::PerOrder`] each order adds the few extra early equations it is entitled to and
-//! is factored on its own block. An order whose block is too ill-conditioned for the normal
-//! equations is refitted by QR on its explicit regressors.
+//! block. It is reduced once to a triangular system `R θ = z` (equilibrated Cholesky, or QR of
+//! the largest model's regressors when the Gram is too ill-conditioned); every order then
+//! solves the leading block of `R`. With [`RowStart::PerOrder`] each order first adds, by
+//! Givens rotations, the few early equations its smaller lags make available.
 
 use super::arx::{FittedArx, equation_rows, is_monic_stable, polynomials};
 use super::criteria::{InformationCriteria, Prediction, ppe};
@@ -131,7 +131,8 @@ impl OrderSweep {
     }
 }
 
-/// One tried order.
+/// One tried order. The simulated PPE of an unstable model may be infinite or NaN (its
+/// simulation diverges); such a row is never chosen while a valid one exists.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepRow {
     pub orders: ArxOrders,
