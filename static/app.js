@@ -1099,6 +1099,8 @@
 
   async function submitAnalysis(request, progress, status) {
     const accepted = await api('/analyses', { method: 'POST', json: request });
+    // A reload or a bookmark while it runs comes back to this job.
+    history.replaceState(null, '', `#analysis=${accepted.id}`);
     refreshRunsSoon();
     const job = await trackJob('analyses', accepted.id, progress, status, 'Analysis');
     setStatus(status, `Analysis ${job.id} finished.`);
@@ -1846,8 +1848,11 @@
     }
     updateDataCurrent();
     refreshRunsSoon();
-    const wanted = /analysis=([\w-]+)/.exec(location.hash)?.[1];
-    if (wanted) openAnalysis(wanted);
+    const wanted = () => /analysis=([\w-]+)/.exec(location.hash)?.[1];
+    if (wanted()) openAnalysis(wanted());
+    window.addEventListener('hashchange', () => {
+      if (wanted() && wanted() !== S.result?.job.id) openAnalysis(wanted());
+    });
     document.body.dataset.ready = 'true';
   }
 
