@@ -1247,7 +1247,7 @@
         const paperLines = paper.map((block) => {
           const s = block.submodels.find((x) => x.name === name);
           if (!s || !isNum(s.maxAbs)) return null;
-          return el('span', { class: 'small', text: `${block.label}: max|r| ${fmt(s.maxAbs, 3)} ${s.flagged ? '> ' : '≤ '}${fmt(s.limitHigh, 3)}${s.flagged ? ' ⚠' : ''}` });
+          return el('span', { class: 'small', text: `paper, ${block.label}: max|r| ${fmt(s.maxAbs, 3)} ${s.flagged ? '> ' : '≤ '}${fmt(s.limitHigh, 3)}${s.flagged ? ' ⚠' : ''}` });
         });
         const inj = injectedFor(S.result.sim, name);
         return el('td', {

@@ -6,7 +6,7 @@
 // Usage: node dashboard.test.mjs http://127.0.0.1:PORT
 // Needs /usr/bin/chromium (apt-get install chromium) and `npm ci` here; never downloads a browser.
 
-import { existsSync, mkdirSync, mkdtempSync, rmSync } from 'node:fs';
+import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { dirname, join } from 'node:path';
 import { fileURLToPath } from 'node:url';
@@ -188,6 +188,15 @@ async function checkResults(label, analysisId, hidden) {
 }
 
 try {
+  // ---------------------------------------------------------------- the vendored plotting library
+  // static/vendor/uplot is a copy of the package the lockfile pins: the page must not drift from it.
+  const vendored = join(HERE, '..', '..', 'static', 'vendor', 'uplot');
+  const packaged = join(HERE, 'node_modules', 'uplot');
+  for (const [file, from] of [['uPlot.iife.min.js', 'dist'], ['uPlot.min.css', 'dist'], ['LICENSE', '.']]) {
+    const same = readFileSync(join(vendored, file)).equals(readFileSync(join(packaged, from, file)));
+    check(`static/vendor/uplot/${file} is the locked package's`, same);
+  }
+
   // ---------------------------------------------------------------- load
   await page.goto(`${base}/`);
   await page.waitForSelector('body[data-ready="true"]');
@@ -233,7 +242,6 @@ try {
   const [download] = await Promise.all([page.waitForEvent('download'), page.click('#res-download-report')]);
   const saved = join(profile, 'report.json');
   await download.saveAs(saved);
-  const { readFileSync } = await import('node:fs');
   const downloaded = JSON.parse(readFileSync(saved, 'utf8'));
   check('the downloaded report is the API\'s report', JSON.stringify(downloaded.report?.flagged) === JSON.stringify(report.flagged));
   const csvHref = await page.$eval('#res-download-csv', (a) => a.getAttribute('href'));
