@@ -1626,7 +1626,7 @@
         axes: [{ label: model.ts === 1 ? `time (${u.time})` : 'time or sample index', size: 38 }, { label: chart.unit, size: 64 }],
         legend: { live: true },
         cursor: { sync: { key: 'mpmscope-series' }, drag: { x: true, y: false, setScale: true } },
-        series: [{ label: 't' }, ...chart.lines.map((line) => ({
+        series: [{ label: 'time', value: (_, v) => fmt(v, 5) }, ...chart.lines.map((line) => ({
           label: line.label, stroke: line.stroke, width: 1.4, dash: line.dash,
           paths: line.stepped ? uPlot.paths.stepped({ align: 1 }) : undefined,
           value: (_, v) => fmt(v, 4),
