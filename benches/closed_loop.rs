@@ -2,8 +2,11 @@
 //!
 //! Prints the median wall time of the paper's 2000-sample run (construction included: plant
 //! discretisation, controller set-up, signals) over repetitions, and of a 100 000-sample run,
-//! with the ratio between the two, and of a one-sample run (the set-up alone).
+//! with the ratio between the two, and of a one-sample run (the set-up alone). Then the same
+//! 2000-sample run with a strongly mismatched plant (G22's time constant × 0.52, as the
+//! hidden-mismatch studies draw), under which the constrained QP is active at most steps.
 
+use mpmscope::plant::{Perturbation, wood_berry};
 use mpmscope::sim::{ClosedLoopSpec, run_closed_loop};
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -48,6 +51,14 @@ fn main() {
         reps_short,
     );
 
+    let mismatched = ClosedLoopSpec {
+        plant: fast_g22_plant(),
+        seed: 5,
+        ..paper.clone()
+    };
+    let reps_qp = if quick { 1 } else { 11 };
+    let (qp_run, qp_share) = median_run(&mismatched, reps_qp);
+
     let per_sample = |d: Duration, n: usize| d.as_secs_f64() * 1e9 / n as f64;
     println!(
         "closed_loop set-up (1 sample): median {:.3} ms over {reps_short} runs",
@@ -66,8 +77,30 @@ fn main() {
         100.0 * qp_long
     );
     println!(
+        "closed_loop G22 tau x0.52, 2000 samples: median {:.3} ms over {reps_qp} runs ({:.0} ns/sample, QP at {:.2} % of steps)",
+        qp_run.as_secs_f64() * 1e3,
+        per_sample(qp_run, mismatched.n_samples),
+        100.0 * qp_share
+    );
+    println!(
         "ratio long/short: {:.1} (samples ratio {:.0})",
         long.as_secs_f64() / short.as_secs_f64(),
         long_samples as f64 / paper.n_samples as f64
     );
+}
+
+/// Wood-Berry with the plant's G22 time constant × 0.52 of the model's: the loop rings
+/// against the output bounds and needs the QP at most steps.
+fn fast_g22_plant() -> mpmscope::plant::TfMatrix {
+    let model = wood_berry();
+    let g22 = model
+        .submodel(1, 1)
+        .perturbed(&Perturbation {
+            tau_factor: 0.52,
+            ..Perturbation::default()
+        })
+        .expect("a positive time-constant factor is valid");
+    model
+        .with_submodel(1, 1, g22)
+        .expect("a perturbed first-order submodel is valid")
 }
