@@ -5,18 +5,21 @@
 mod common;
 
 use common::hidden::{Kinds, draws, pct};
-use mpmscope::detect::{LocaliseSettings, localise};
+use mpmscope::detect::{LocaliseSettings, PaperSettings, localise, paper_method};
 
 const MASTER_SEED: u64 = 20_261_212;
 
 struct Rates {
     exact: usize,
+    /// The paper's method (ARX decorrelation) on the same draws, printed beside the default.
+    paper_exact: usize,
     total: usize,
 }
 
 fn exact_localisation_rate(n_hidden: usize, count: usize, noise_scale: f64) -> Rates {
     let seed = MASTER_SEED + 1000 * n_hidden as u64 + noise_scale as u64;
     let mut exact = 0;
+    let mut paper_exact = 0;
     for draw in draws(seed, count, n_hidden, noise_scale, Kinds::Structural) {
         let (model, data) = draw.simulate();
         let found = localise(&data, &model, &LocaliseSettings::default()).expect("simulated data analyse");
@@ -25,8 +28,12 @@ fn exact_localisation_rate(n_hidden: usize, count: usize, noise_scale: f64) -> R
         } else {
             println!("missed: hidden {:?} (noise ×{noise_scale}, seed {}) flagged {:?}", draw.hidden, draw.seed, found.flagged());
         }
+        let paper = paper_method(&data, &model, &PaperSettings::arx()).expect("simulated data analyse");
+        if paper.flagged == draw.locations() {
+            paper_exact += 1;
+        }
     }
-    Rates { exact, total: count }
+    Rates { exact, paper_exact, total: count }
 }
 
 #[test]
@@ -42,6 +49,13 @@ fn default_method_localises_single_and_double_mismatches_and_rarely_raises_false
             pct(single.exact, single.total), single.exact, single.total,
             pct(double.exact, double.total), double.exact, double.total,
             pct(false_alarms, none.total), false_alarms, none.total,
+        );
+        let paper_false_alarms = none.total - none.paper_exact;
+        println!(
+            "noise ×{noise_scale}, paper's method (ARX): exact single {:.0} % ({}/{}), exact double {:.0} % ({}/{}), false alarms {:.0} % ({}/{})",
+            pct(single.paper_exact, single.total), single.paper_exact, single.total,
+            pct(double.paper_exact, double.total), double.paper_exact, double.total,
+            pct(paper_false_alarms, none.total), paper_false_alarms, none.total,
         );
         assert!(pct(single.exact, single.total) >= 95.0, "single mismatches at noise ×{noise_scale}");
         assert!(pct(double.exact, double.total) >= 90.0, "double mismatches at noise ×{noise_scale}");
