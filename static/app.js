@@ -1454,7 +1454,22 @@
       return;
     }
     const { p, m } = dims(model);
-    container.replaceChildren(...blocks.map((block) => {
+    const flaggedDefault = new Set(report.flagged || []);
+    const names = Array.from({ length: p * m }, (_, k) => subName(Math.floor(k / m), k % m));
+    const verdict = (on) => (on ? '⚠ flagged' : '✓ not flagged');
+    const comparison = el('div', { class: 'scroll-x' }, el('table', { class: 'data', dataset: { table: 'methods' } },
+      el('caption', { text: 'The methods side by side: which submodels each flags' }),
+      el('thead', {}, el('tr', {}, el('th', { text: 'Submodel' }), el('th', { text: `default (${report.method?.name || 'structured'})` }),
+        blocks.map((b) => el('th', { text: `paper, ${b.label}` })), S.result.sim ? el('th', { text: 'injected' }) : null)),
+      el('tbody', {}, names.map((name) => el('tr', {},
+        el('th', { scope: 'row', text: name }),
+        el('td', { class: 'text', text: verdict(flaggedDefault.has(name)) }),
+        blocks.map((b) => {
+          const s = b.submodels.find((x) => x.name === name);
+          return el('td', { class: 'text', text: s ? `${verdict(s.flagged)} (max|r| ${fmt(s.maxAbs, 3)})` : '—' });
+        }),
+        S.result.sim ? el('td', { class: 'text', text: injectedFor(S.result.sim, name) ? `◆ ${describeMismatches({ mismatches: [injectedFor(S.result.sim, name)] })}` : '' }) : null)))));
+    container.replaceChildren(el('h3', { text: "The paper's partial-correlation method" }), comparison, ...blocks.map((block) => {
       const section = el('section', { class: 'paper-block', dataset: { paper: block.label } });
       section.append(el('h3', { text: `The paper's partial-correlation method, ${block.label} decorrelation` }),
         el('p', { class: 'hint', text: `Flagged by this method: ${block.flagged.length ? block.flagged.join(', ') : 'none'}. A submodel is flagged when its cross-correlation leaves the limits at any lag.` }));

@@ -164,6 +164,8 @@ async function checkResults(label, analysisId, hidden) {
       JSON.stringify(ppe.slice(0, 6)));
     const params = await page.$$eval('#res-paper table[data-table="parameters"] tbody td', (tds) => tds.filter((td) => td.textContent.trim()).length);
     check(`${label}: the chosen models' parameters are tabulated`, params > 0, `${params} coefficients`);
+    const compared = await page.$$eval('#res-paper table[data-table="methods"] tbody tr', (rows) => rows.length);
+    check(`${label}: the methods are compared submodel by submodel`, compared === 4, `${compared} rows`);
   } else {
     console.log(`# ${label}: the report has no "paper" part (yet): no stem plots or PPE tables to check`);
   }
