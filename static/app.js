@@ -1187,6 +1187,7 @@
     verdict.textContent = flagged.length
       ? `⚠ ${flagged.length === 1 ? 'One submodel contradicts' : `${flagged.length} submodels contradict`} the data: ${flagged.join(', ')}. ${report.consistency?.message && !report.consistency.consistent ? '' : ''}`
       : `✓ ${report.consistency?.message || 'No submodel contradicts the data.'}`;
+    if (method.description) verdict.append(el('span', { class: 'method-desc', text: `Method: ${method.description}.` }));
 
     guarded($('#res-grid'), 'the submodel matrix', () => renderGrid(model, report, u));
     guarded($('#res-improvement'), 'the improvement', () => renderImprovement(model, report, u));
