@@ -11,8 +11,9 @@
 use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 
 use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
+use super::structure::{StructureTest, enrich_row};
 use crate::data::Dataset;
-use crate::plant::{Perturbation, TfMatrix};
+use crate::plant::{Perturbation, Submodel, TfMatrix};
 use crate::signal::Signals;
 
 #[derive(Debug, Clone, PartialEq)]
@@ -48,6 +49,11 @@ pub struct SubmodelTest {
     /// The smallest gain change (as a fraction of the model's gain) this test would flag at this
     /// excitation and noise: what "consistent with the data" is worth.
     pub detectable_gain_change: f64,
+    /// Whether the model's structure could express what the data show for this submodel.
+    pub structure_test: Option<StructureTest>,
+    /// The submodel `estimate` perturbs: the model's, or a richer one when `structure_test`
+    /// found dynamics the model's structure cannot express.
+    pub structure: Submodel,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -58,6 +64,9 @@ pub struct Localisation {
     pub family_alpha: f64,
     /// The free fit of each output row.
     pub rows: Vec<FittedRow>,
+    /// The model with the richer submodels the structure tests called for: what `rows` and
+    /// every `estimate` are relative to.
+    pub structure: TfMatrix,
 }
 
 impl Localisation {
@@ -134,21 +143,34 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
     let targets = row_targets(dataset, model);
     let mut tests = Vec::with_capacity(model.n_outputs());
     let mut rows = Vec::with_capacity(model.n_outputs());
+    let mut structure = model.clone();
     for (i, target) in targets.iter().enumerate() {
         let problem = RowProblem::new(model, i, target, &dataset.u, 0..dataset.n_samples());
-        let (full, row_tests) = test_row(&problem, per_test_alpha, &settings.fit)?;
+        let first = problem.fit(&[], None, &settings.fit)?;
+        let (row_structure, first) = enrich_row(&problem, first, per_test_alpha, &settings.fit)?;
+        for (j, sub) in row_structure.submodels.iter().enumerate() {
+            // The enriched shapes are valid submodels by construction (enrich_row built them
+            // through `with_submodel`).
+            structure = structure.with_submodel(i, j, sub.clone()).expect("validated by enrich_row");
+        }
+        let problem = problem.with_structure(&structure);
+        let (full, mut row_tests) = test_row(&problem, first, per_test_alpha, &settings.fit)?;
+        for (test, structure_test) in row_tests.iter_mut().zip(&row_structure.tests) {
+            test.structure_test = *structure_test;
+        }
         tests.push(row_tests);
         rows.push(full);
     }
-    Ok(Localisation { tests, per_test_alpha, family_alpha: settings.family_alpha, rows })
+    Ok(Localisation { tests, per_test_alpha, family_alpha: settings.family_alpha, rows, structure })
 }
 
 fn test_row(
     problem: &RowProblem<'_>,
+    first: FittedRow,
     per_test_alpha: f64,
     settings: &RowFitSettings,
 ) -> Result<(FittedRow, Vec<SubmodelTest>), DetectError> {
-    let mut full = problem.fit(&[], None, settings)?;
+    let mut full = first;
     let mut restricted = Vec::with_capacity(problem.model.n_inputs());
     for j in 0..problem.model.n_inputs() {
         if !full.free[j] {
@@ -170,14 +192,14 @@ fn test_row(
     }
     let row_tests = (0..problem.model.n_inputs())
         .map(|j| match &restricted[j] {
-            None => untested(problem.output, j),
-            Some(held) => submodel_test(problem.output, j, &full, held, per_test_alpha),
+            None => untested(problem.output, j, problem.structure_submodel(j)),
+            Some(held) => submodel_test((problem.output, j), problem.structure_submodel(j), &full, held, per_test_alpha),
         })
         .collect();
     Ok((full, row_tests))
 }
 
-fn untested(output: usize, input: usize) -> SubmodelTest {
+fn untested(output: usize, input: usize, structure: &Submodel) -> SubmodelTest {
     SubmodelTest {
         output,
         input,
@@ -189,10 +211,18 @@ fn untested(output: usize, input: usize) -> SubmodelTest {
         estimate: Perturbation::default(),
         std_error: None,
         detectable_gain_change: f64::NAN,
+        structure_test: None,
+        structure: structure.clone(),
     }
 }
 
-fn submodel_test(output: usize, input: usize, full: &FittedRow, held: &FittedRow, alpha: f64) -> SubmodelTest {
+fn submodel_test(
+    (output, input): (usize, usize),
+    structure: &Submodel,
+    full: &FittedRow,
+    held: &FittedRow,
+    alpha: f64,
+) -> SubmodelTest {
     let q = full.n_params - held.n_params;
     let denominator_dof = full.n_rows - full.n_params;
     let sigma2 = full.noise_variance();
@@ -217,5 +247,7 @@ fn submodel_test(output: usize, input: usize, full: &FittedRow, held: &FittedRow
         estimate: full.perturbations[input],
         std_error,
         detectable_gain_change,
+        structure_test: None,
+        structure: structure.clone(),
     }
 }

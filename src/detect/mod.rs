@@ -2,8 +2,10 @@
 //! after Badwe et al. 2009, cross-correlation, limits, and better localisation).
 
 mod reidentify;
+mod structure;
 
 pub use reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
+pub use structure::{RowStructure, StructureTest, enrich_row, structure_test};
 
 mod localise;
 

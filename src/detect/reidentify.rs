@@ -78,6 +78,10 @@ pub struct RowProblem<'a> {
     pub u: &'a Signals,
     /// Samples whose error counts (responses are always simulated from sample 0).
     pub rows: Range<usize>,
+    /// The structure free submodels are fitted in: the model itself, or the model with richer
+    /// submodels where the data showed dynamics the model's cannot express. Held submodels are
+    /// always the model's own.
+    structure: &'a TfMatrix,
     /// Responses of every submodel at every start-grid point, computed on first use and shared
     /// by every fit of this problem (the free fit and each restricted one): they depend only on
     /// the submodel and the grid point. One problem is fitted with one `RowFitSettings`.
@@ -86,15 +90,20 @@ pub struct RowProblem<'a> {
 
 impl<'a> RowProblem<'a> {
     pub fn new(model: &'a TfMatrix, output: usize, target: &'a [f64], u: &'a Signals, rows: Range<usize>) -> Self {
-        Self { model, output, target, u, rows, start_grid: OnceCell::new() }
+        Self { model, output, target, u, rows, structure: model, start_grid: OnceCell::new() }
     }
 
-    /// The same data and rows with another model (e.g. a richer submodel in one place).
-    pub fn with_model<'b>(&self, model: &'b TfMatrix) -> RowProblem<'b>
+    /// The same problem with free submodels fitted in `structure`'s submodels (same size).
+    pub fn with_structure<'b>(&self, structure: &'b TfMatrix) -> RowProblem<'b>
     where
         'a: 'b,
     {
-        RowProblem::new(model, self.output, self.target, self.u, self.rows.clone())
+        RowProblem { structure, ..RowProblem::new(self.model, self.output, self.target, self.u, self.rows.clone()) }
+    }
+
+    /// The submodel free fits of input `j` perturb.
+    pub fn structure_submodel(&self, j: usize) -> &Submodel {
+        self.structure.submodel(self.output, j)
     }
 
     fn start_grid(&self, settings: &RowFitSettings) -> &[Vec<(Dynamics, Vec<f64>)>] {
@@ -102,7 +111,7 @@ impl<'a> RowProblem<'a> {
             let ts = self.model.ts();
             (0..self.model.n_inputs())
                 .map(|j| {
-                    let sub = self.model.submodel(self.output, j);
+                    let sub = self.structure_submodel(j);
                     if matches!(sub, Submodel::Zero) {
                         return Vec::new();
                     }
@@ -147,7 +156,7 @@ impl RowProblem<'_> {
                 if held.contains(&j) || matches!(sub, Submodel::Zero) || sub.steady_state_gain() == 0.0 {
                     Freedom::Fixed
                 } else {
-                    Freedom::Free { with_tau: has_dynamics(sub) }
+                    Freedom::Free { with_tau: has_dynamics(self.structure_submodel(j)) }
                 }
             })
             .collect();
@@ -159,12 +168,20 @@ impl RowProblem<'_> {
         if found < n_params + 10 {
             return Err(ReidentifyError::TooFewSamples { output: self.output + 1, needed: n_params + 10, found });
         }
-        let mut state = FitState::new(self, freedom, start);
-        if start.is_none() {
-            state.search_start(settings);
+        let mut state = FitState::new(self, freedom.clone(), start);
+        if start.is_some() {
+            state.levenberg_marquardt(settings.max_iterations);
+            return Ok(state.finish(n_params));
         }
+        // Two starts: the grid (robust to a dead time far from the model's) and the model
+        // itself (robust when two submodels of the row are wrong at once and the grid, which
+        // moves one submodel at a time, pairs them wrongly). The better optimum wins.
+        state.search_start(settings);
         state.levenberg_marquardt(settings.max_iterations);
-        Ok(state.finish(n_params))
+        let mut from_model = FitState::new(self, freedom, None);
+        from_model.levenberg_marquardt(settings.max_iterations);
+        let best = if from_model.rss < state.rss { from_model } else { state };
+        Ok(best.finish(n_params))
     }
 }
 
@@ -212,7 +229,12 @@ impl<'p, 'a> FitState<'p, 'a> {
                 dynamics[j] = Dynamics { ln_tau: p.tau_factor.ln(), delay: p.added_delay };
             }
         }
-        let responses: Vec<Vec<f64>> = (0..n).map(|j| response(problem, j, dynamics[j])).collect();
+        let responses: Vec<Vec<f64>> = (0..n)
+            .map(|j| match freedom[j] {
+                Freedom::Fixed => held_response(problem, j),
+                Freedom::Free { .. } => response(problem, j, dynamics[j]),
+            })
+            .collect();
         let mut free_target = problem.target.to_vec();
         for j in (0..n).filter(|&j| freedom[j] == Freedom::Fixed) {
             for (t, x) in free_target.iter_mut().zip(&responses[j]) {
@@ -518,9 +540,15 @@ enum NonlinearParameter {
     Delay,
 }
 
-/// Unit-gain-factor response of submodel `j` with the given dynamics to the whole input `u_j`.
+/// The model's own submodel `j` driven by the whole input `u_j`.
+fn held_response(problem: &RowProblem<'_>, j: usize) -> Vec<f64> {
+    discretise(problem.model.submodel(problem.output, j), problem.model.ts()).simulate(problem.u.channel(j))
+}
+
+/// Unit-gain-factor response of submodel `j` (in the fit's structure) with the given dynamics
+/// to the whole input `u_j`.
 fn response(problem: &RowProblem<'_>, j: usize, d: Dynamics) -> Vec<f64> {
-    let nominal = problem.model.submodel(problem.output, j);
+    let nominal = problem.structure_submodel(j);
     let p = Perturbation { gain_factor: 1.0, tau_factor: d.ln_tau.exp(), added_delay: d.delay };
     // A perturbation the fit proposes can only fail by a dead time below zero (clamped before
     // we get here) or an overflow of an absurd time constant: such a candidate explains

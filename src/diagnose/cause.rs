@@ -1,17 +1,15 @@
 //! Naming the cause of a flagged submodel from its structured re-identification.
 //!
-//! Each parameter of the model's structure (gain factor, time-constant factor, added dead time)
-//! is tested against its nominal value with a Wald statistic `((θ̂ − θ₀)/se)²`; a response the
-//! structure cannot express at all is tested by regressing what the structured fit left over on
-//! the input's own lags ([`dynamics_test`]). When that test fires, `dynamics` comes first: the
-//! structure's parameters are then only the best approximation of a shape it cannot take, and
-//! their shifts are symptoms, not causes.
+//! Each parameter of the structure (gain factor, time-constant factor, added dead time) is
+//! tested against its nominal value with a Wald statistic `((θ̂ − θ₀)/se)²`; a response the
+//! model's structure cannot express at all was found by detection's structure test
+//! ([`crate::detect::structure_test`]). When that test fired, `dynamics` comes first: the
+//! model's parameters could only approximate a shape they cannot take, and their shifts are
+//! symptoms, not causes.
 
-use statrs::distribution::{ChiSquared, ContinuousCDF, FisherSnedecor};
+use statrs::distribution::{ChiSquared, ContinuousCDF};
 
-use crate::ident::{ArxOrders, fit_arx};
 use crate::plant::Perturbation;
-use crate::signal::Signals;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Cause {
@@ -59,28 +57,6 @@ pub fn parameter_evidence(estimate: &Perturbation, std_error: &Perturbation, alp
         CauseEvidence { cause, statistic, p_value, significant: p_value < alpha }
     })
     .collect()
-}
-
-/// Lags of the input the dynamics test regresses on.
-const DYNAMICS_LAGS: usize = 20;
-
-/// Does the input still explain what the structured fit of its row left over? `residual` is
-/// `target − prediction` of the free fit; `delay_samples` is where the submodel's response
-/// starts, so the lags cover its early shape, where a first-order structure misses most.
-pub fn dynamics_test(residual: &[f64], u: &Signals, input: usize, delay_samples: usize, alpha: f64) -> Option<CauseEvidence> {
-    let n = residual.len();
-    let nk = delay_samples.max(1);
-    let orders = ArxOrders { na: 0, nb: vec![DYNAMICS_LAGS], nk: vec![nk] };
-    let single = Signals::from_channels(vec![u.channel(input).to_vec()]).ok()?;
-    let fitted = fit_arx(residual, &single, &orders, 0..n).ok()?;
-    let rows = fitted.rows();
-    let total: f64 = residual[rows.clone()].iter().map(|r| r * r).sum();
-    let left = fitted.rss();
-    let dof = fitted.n_rows().checked_sub(DYNAMICS_LAGS)?;
-    let statistic = ((total - left).max(0.0) / DYNAMICS_LAGS as f64) / (left / dof as f64).max(f64::MIN_POSITIVE);
-    let distribution = FisherSnedecor::new(DYNAMICS_LAGS as f64, dof as f64).ok()?;
-    let p_value = distribution.sf(statistic);
-    Some(CauseEvidence { cause: Cause::Dynamics, statistic, p_value, significant: p_value < alpha })
 }
 
 /// The significant causes, strongest first, with `dynamics` ahead of the parameter shifts it

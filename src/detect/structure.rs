@@ -1,0 +1,168 @@
+//! Is the model's structure rich enough? After the structured fit of a row, what is left over
+//! is regressed on each input's own lags; a significant fit means the submodel's response has a
+//! shape its structure cannot take (a second-order or S-shaped response behind a first-order
+//! model, say). Such a submodel is then fitted as a second-order lag with dead time, so that its
+//! misfit cannot leak into the other submodels of its row and be mistaken for their mismatch.
+
+use statrs::distribution::{ContinuousCDF, FisherSnedecor};
+
+use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
+use crate::ident::{ArxOrders, fit_arx};
+use crate::plant::{Fopdt, Perturbation, Rational, Submodel, TfMatrix};
+use crate::signal::Signals;
+
+/// The test of a submodel's structure.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StructureTest {
+    pub statistic: f64,
+    pub dof: (usize, usize),
+    pub p_value: f64,
+    pub significant: bool,
+}
+
+/// Lags of the input the structure test regresses on: long enough to cover the onset of a
+/// process response sampled at a tenth of its time constant or finer.
+const STRUCTURE_LAGS: usize = 20;
+
+/// Second-to-first time-constant ratios tried for the richer submodel; the time constants keep
+/// the model's sum, so the shape starts near the model's response.
+const SECOND_ORDER_RATIOS: [f64; 6] = [0.1, 0.2, 0.35, 0.5, 0.75, 1.0];
+
+/// Golden-section steps refining the best grid ratio (each narrows the bracket to 0.618).
+const GOLDEN_STEPS: usize = 8;
+
+/// Regresses `residual` (the row's target minus its fit, over `rows`) on `STRUCTURE_LAGS` lags of
+/// input `input` starting `delay_samples` back; an F test of the lags against nothing.
+pub fn structure_test(
+    residual: &[f64],
+    u: &Signals,
+    input: usize,
+    delay_samples: usize,
+    alpha: f64,
+) -> Option<StructureTest> {
+    let n = residual.len();
+    let orders = ArxOrders { na: 0, nb: vec![STRUCTURE_LAGS], nk: vec![delay_samples.max(1)] };
+    let single = Signals::from_channels(vec![u.channel(input)[..n].to_vec()]).ok()?;
+    let fitted = fit_arx(residual, &single, &orders, 0..n).ok()?;
+    let total: f64 = residual[fitted.rows()].iter().map(|r| r * r).sum();
+    let left = fitted.rss();
+    let dof = fitted.n_rows().checked_sub(STRUCTURE_LAGS)?;
+    let statistic = ((total - left).max(0.0) / STRUCTURE_LAGS as f64) / (left / dof as f64).max(f64::MIN_POSITIVE);
+    let distribution = FisherSnedecor::new(STRUCTURE_LAGS as f64, dof as f64).ok()?;
+    let p_value = distribution.sf(statistic);
+    Some(StructureTest { statistic, dof: (STRUCTURE_LAGS, dof), p_value, significant: p_value < alpha })
+}
+
+/// The second-order lag with `f`'s gain and dead time, time constants summing to `f.tau` in
+/// the given ratio.
+fn second_order(f: &Fopdt, ratio: f64) -> Submodel {
+    let (tau1, tau2) = (f.tau / (1.0 + ratio), f.tau * ratio / (1.0 + ratio));
+    Submodel::Rational(Rational { num: vec![f.gain], den: vec![tau1 * tau2, tau1 + tau2, 1.0], delay: f.delay })
+}
+
+/// The row fitted with submodel `j` of `structure` replaced by the second-order shape.
+fn fit_shape(
+    problem: &RowProblem<'_>,
+    structure: &TfMatrix,
+    j: usize,
+    f: &Fopdt,
+    ratio: f64,
+    start: Option<&[Perturbation]>,
+    settings: &RowFitSettings,
+) -> Option<(FittedRow, TfMatrix)> {
+    // A positive second-order lag with the model's dead time is always a valid submodel, and a
+    // fit that fails for lack of samples fails the same for every shape: either way there is
+    // no candidate.
+    let candidate = structure.with_submodel(problem.output, j, second_order(f, ratio)).ok()?;
+    let fit = problem.with_structure(&candidate).fit(&[], start, settings).ok()?;
+    Some((fit, candidate))
+}
+
+/// What [`enrich_row`] decided for one row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RowStructure {
+    /// The structure test of each submodel (`None`: not testable, e.g. no path).
+    pub tests: Vec<Option<StructureTest>>,
+    /// The submodel each input is fitted in: the model's, or a second-order lag.
+    pub submodels: Vec<Submodel>,
+}
+
+impl RowStructure {
+    pub fn enriched(&self, model: &TfMatrix, output: usize, input: usize) -> bool {
+        &self.submodels[input] != model.submodel(output, input)
+    }
+}
+
+/// Tests the structure of every free submodel of `fit`'s row and gives each first-order
+/// submodel whose test is significant the second-order shape that fits the row best, strongest
+/// evidence first. Returns the structure and the free fit in it.
+pub fn enrich_row(
+    problem: &RowProblem<'_>,
+    fit: FittedRow,
+    alpha: f64,
+    settings: &RowFitSettings,
+) -> Result<(RowStructure, FittedRow), ReidentifyError> {
+    let model = problem.model;
+    let i = problem.output;
+    let rows = problem.rows.clone();
+    let residual: Vec<f64> = rows.clone().map(|k| problem.target[k] - fit.prediction[k]).collect();
+    let u = &problem.u.slice(rows.start..rows.end);
+    let tests: Vec<Option<StructureTest>> = (0..model.n_inputs())
+        .map(|j| {
+            if !fit.free[j] {
+                return None;
+            }
+            let sub = model.submodel(i, j);
+            let delay = sub.delay() + fit.perturbations[j].added_delay.min(0.0);
+            structure_test(&residual, u, j, (delay / model.ts()).floor().max(0.0) as usize, alpha)
+        })
+        .collect();
+    let mut order: Vec<usize> = (0..tests.len()).filter(|&j| tests[j].is_some_and(|t| t.significant)).collect();
+    let statistic = |j: usize| tests[j].map_or(0.0, |t| t.statistic);
+    order.sort_by(|&a, &b| statistic(b).total_cmp(&statistic(a)));
+    let mut structure = model.clone();
+    let mut best = fit;
+    for j in order {
+        let Submodel::Fopdt(f) = *model.submodel(i, j) else { continue };
+        if f.tau <= 0.0 {
+            continue;
+        }
+        let consider = |candidate: Option<(FittedRow, TfMatrix)>, best: &mut FittedRow, structure: &mut TfMatrix| {
+            let improved = candidate.as_ref().is_some_and(|(trial, _)| trial.rss < best.rss);
+            if let (true, Some((trial, model))) = (improved, candidate) {
+                (*best, *structure) = (trial, model);
+            }
+            improved
+        };
+        let mut best_ratio = None;
+        for (index, ratio) in SECOND_ORDER_RATIOS.into_iter().enumerate() {
+            let trial = fit_shape(problem, &structure, j, &f, ratio, None, settings);
+            if consider(trial, &mut best, &mut structure) {
+                best_ratio = Some(index);
+            }
+        }
+        // The grid is coarse: at a high signal-to-noise ratio the misfit of a shape a little
+        // off would still leak into the row's other submodels. Golden-section search between
+        // the grid neighbours of the best ratio, warm-started from the best fit.
+        let Some(index) = best_ratio else { continue };
+        let mut a = if index == 0 { SECOND_ORDER_RATIOS[0] / 4.0 } else { SECOND_ORDER_RATIOS[index - 1] };
+        let mut b = SECOND_ORDER_RATIOS.get(index + 1).copied().unwrap_or(SECOND_ORDER_RATIOS[index]);
+        let golden = 0.5 * (5f64.sqrt() - 1.0);
+        for _ in 0..GOLDEN_STEPS {
+            let (c, d) = (b - golden * (b - a), a + golden * (b - a));
+            let start = best.perturbations.clone();
+            let at_c = fit_shape(problem, &structure, j, &f, c, Some(&start), settings);
+            let at_d = fit_shape(problem, &structure, j, &f, d, Some(&start), settings);
+            let rss = |x: &Option<(FittedRow, TfMatrix)>| x.as_ref().map_or(f64::INFINITY, |(fit, _)| fit.rss);
+            if rss(&at_c) < rss(&at_d) {
+                b = d;
+            } else {
+                a = c;
+            }
+            consider(at_c, &mut best, &mut structure);
+            consider(at_d, &mut best, &mut structure);
+        }
+    }
+    let submodels = structure.submodels()[i].clone();
+    Ok((RowStructure { tests, submodels }, best))
+}
