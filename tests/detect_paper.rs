@@ -274,6 +274,28 @@ fn a_dataset_without_ym_is_analysed_with_the_models_own_predictions() {
     }
 }
 
+#[test]
+fn two_identical_inputs_cannot_be_told_apart_and_are_reported_untested() {
+    let mut data = fixture(PAPER_CASE);
+    let u1 = data.u.channel(0).to_vec();
+    data.u = Signals::from_channels(vec![u1.clone(), u1]).expect("equal lengths");
+    for settings in [PaperSettings::arx(), PaperSettings::fir()] {
+        let report = paper_method(&data, &wood_berry(), &settings).expect("analyses");
+        // Each input's setpoint-driven part is explained exactly by the other's: nothing is
+        // left to correlate, so the method can neither clear nor flag either column.
+        for s in report.submodels.iter().flatten() {
+            assert_eq!(
+                s.status,
+                CorrelationStatus::InputNotExcited,
+                "{:?}",
+                settings.structure
+            );
+            assert!(!s.flagged);
+        }
+        assert!(report.model("eps_e1|u1").is_none());
+    }
+}
+
 fn simulate(model: &TfMatrix, mismatch: Option<Mismatch>, noise: bool, seed: u64) -> Dataset {
     let mut spec = ClosedLoopSpec::for_model(model.clone());
     spec.mismatches = mismatch.into_iter().collect();
