@@ -947,6 +947,12 @@
     limit: 'Limit',
   };
 
+  const ENUM_LABELS = {
+    structured: 'structured re-identification',
+    paper_arx: "the paper's partial correlation, ARX",
+    paper_fir: "the paper's partial correlation, FIR",
+  };
+
   const humanise = (key) => OPTION_LABELS[key] || key.replace(/_/g, ' ').replace(/^./, (c) => c.toUpperCase());
 
   function resolveSchema(schema) {
@@ -973,7 +979,7 @@
   }
 
   // "(default 0.5, the paper's halves)" → "0.5".
-  const defaultIn = (description) => /\(default:? ([^),;]*)/i.exec(description || '')?.[1]?.trim();
+  const defaultIn = (description) => /\(default:? ([^),;]*)/i.exec(description || '')?.[1]?.replace(/`/g, '').trim();
 
   function renderAnalysisOptions() {
     const container = $('#analysis-options');
@@ -998,7 +1004,7 @@
       common.dataset.kind = 'enum';
       return el('label', {}, label, el('select', common,
         el('option', { value: '', text: fallback ? `default (${fallback})` : 'default' }),
-        schema.enum.map((v) => el('option', { value: v, text: v }))), desc);
+        schema.enum.map((v) => el('option', { value: v, text: ENUM_LABELS[v] || v }))), desc);
     }
     if (schema.type === 'boolean') {
       common.dataset.kind = 'boolean';
@@ -1415,7 +1421,14 @@
       raw = Object.entries(paper).filter(([, d]) => d && typeof d === 'object' && !Array.isArray(d)).map(([k, d]) => [k.toUpperCase(), d]);
     } else if (Array.isArray(paper.results)) raw = paper.results.map((d) => [structureLabel(d), d]);
     else raw = [[structureLabel(paper), paper]];
-    return raw.map(([label, data]) => normalisePaper(label, data));
+    // `{structure, result, error}`: a run that could not be made carries its reason instead.
+    return raw.map(([label, data]) => {
+      if ('result' in data || 'error' in data) {
+        if (!data.result) return { label, error: data.error || 'no result and no reason given', submodels: [], models: [], flagged: [] };
+        return normalisePaper(label, data.result);
+      }
+      return normalisePaper(label, data);
+    });
   }
 
   function structureLabel(d) {
@@ -1430,10 +1443,10 @@
       const limit = s.limit ?? c.limit;
       const [lo, hi] = Array.isArray(s.limits) ? s.limits
         : [s.lower_limit ?? s.lower ?? (isNum(limit) ? -limit : null), s.upper_limit ?? s.upper ?? limit];
-      const values = c.values || c.r || c.corr || [];
+      const values = (c.values || c.r || c.corr || []).map((v) => (isNum(v) ? v : null));
       const lags = c.lags || values.map((_, k) => k - Math.floor(values.length / 2));
       const name = s.submodel || s.name || (isNum(s.output) && isNum(s.input) ? subName(s.output - 1, s.input - 1) : '?');
-      const maxAbs = s.max_abs ?? s.max_abs_corr ?? (values.length ? Math.max(...values.map(Math.abs)) : null);
+      const maxAbs = s.max_abs ?? s.max_abs_corr ?? (values.length ? Math.max(...values.filter(isNum).map(Math.abs)) : null);
       return { name, lags, values, limitLow: lo, limitHigh: hi, maxAbs, lagOfMax: s.lag_of_max, flagged: Boolean(s.flagged), status: s.status };
     });
     const models = (d.models || d.decorrelation_models || []).map((mdl) => {
@@ -1441,7 +1454,7 @@
       const rows = sweep.rows || sweep.table || mdl.ppe || [];
       let chosen = sweep.chosen ?? mdl.chosen;
       if (!isNum(chosen)) chosen = rows.findIndex((r) => r.chosen);
-      const params = mdl.parameters || mdl.chosen_model || sweep.chosen_model || mdl.model || null;
+      const params = mdl.parameters || mdl.chosen_model || sweep.chosen_model || (mdl.a || mdl.b ? { a: mdl.a, b: mdl.b } : null);
       return { name: mdl.name || mdl.target || '?', target: mdl.target, regressors: mdl.regressors || [], nk: mdl.nk, rows, chosen, params, role: mdl.role };
     });
     return { label, submodels, models, flagged: d.flagged || submodels.filter((s) => s.flagged).map((s) => s.name), raw: d };
@@ -1455,25 +1468,36 @@
       return;
     }
     const { p, m } = dims(model);
-    const flaggedDefault = new Set(report.flagged || []);
+    // The structured method's own verdicts are in its tests, whichever method chose `flagged`.
+    const structured = new Map(submodelTests(report).map((t) => [t.submodel, t.flagged]));
+    const chosen = report.method?.name || 'structured';
+    const used = (name) => (chosen === name ? ' — its verdict is the report’s' : '');
     const names = Array.from({ length: p * m }, (_, k) => subName(Math.floor(k / m), k % m));
     const verdict = (on) => (on ? '⚠ flagged' : '✓ not flagged');
+    const methodKey = (label) => `paper_${label.toLowerCase()}`;
+    const injected = (name) => injectedFor(S.result.sim, name);
     const comparison = el('div', { class: 'scroll-x' }, el('table', { class: 'data', dataset: { table: 'methods' } },
       el('caption', { text: 'The methods side by side: which submodels each flags' }),
-      el('thead', {}, el('tr', {}, el('th', { text: 'Submodel' }), el('th', { text: `default (${report.method?.name || 'structured'})` }),
-        blocks.map((b) => el('th', { text: `paper, ${b.label}` })), S.result.sim ? el('th', { text: 'injected' }) : null)),
+      el('thead', {}, el('tr', {}, el('th', { text: 'Submodel' }), el('th', { text: `structured${used('structured')}` }),
+        blocks.map((b) => el('th', { text: `paper, ${b.label}${used(methodKey(b.label))}` })), S.result.sim ? el('th', { text: 'injected' }) : null)),
       el('tbody', {}, names.map((name) => el('tr', {},
         el('th', { scope: 'row', text: name }),
-        el('td', { class: 'text', text: verdict(flaggedDefault.has(name)) }),
+        el('td', { class: 'text', text: structured.has(name) ? verdict(structured.get(name)) : '—' }),
         blocks.map((b) => {
+          if (b.error) return el('td', { class: 'text', text: 'could not run' });
           const s = b.submodels.find((x) => x.name === name);
           return el('td', { class: 'text', text: s ? `${verdict(s.flagged)} (max|r| ${fmt(s.maxAbs, 3)})` : '—' });
         }),
-        S.result.sim ? el('td', { class: 'text', text: injectedFor(S.result.sim, name) ? `◆ ${describeMismatches({ mismatches: [injectedFor(S.result.sim, name)] })}` : '' }) : null)))));
+        S.result.sim ? el('td', { class: 'text', text: injected(name) ? `◆ ${describeMismatches({ mismatches: [injected(name)] })}` : '' }) : null)))));
     container.replaceChildren(el('h3', { text: "The paper's partial-correlation method" }), comparison, ...blocks.map((block) => {
       const section = el('section', { class: 'paper-block', dataset: { paper: block.label } });
-      section.append(el('h3', { text: `The paper's partial-correlation method, ${block.label} decorrelation` }),
-        el('p', { class: 'hint', text: `Flagged by this method: ${block.flagged.length ? block.flagged.join(', ') : 'none'}. A submodel is flagged when its cross-correlation leaves the limits at any lag.` }));
+      section.append(el('h3', { text: `The paper's partial-correlation method, ${block.label} decorrelation` }));
+      if (block.error) {
+        // Not a fault of the page: the method itself could not run on these data. Say why.
+        section.append(el('p', { class: 'note', role: 'note', text: `⚠ The ${block.label} variant could not run on these data: ${block.error}` }));
+        return section;
+      }
+      section.append(el('p', { class: 'hint', text: `Flagged by this method: ${block.flagged.length ? block.flagged.join(', ') : 'none'}. A submodel is flagged when its cross-correlation leaves the limits at any lag.` }));
       // Max |corr| matrix.
       const byName = new Map(block.submodels.map((s) => [s.name, s]));
       section.append(el('div', { class: 'scroll-x' }, el('table', { class: 'data mm-grid' },
@@ -1494,8 +1518,9 @@
         el('div', { class: 'plots' }, block.submodels.map((s) => stemPlot(model, s))));
       // PPE and parameter tables.
       if (block.models.length) {
-        section.append(el('h4', { text: 'Decorrelation models: PPE by order (cf. Tables 1 and 3) and the chosen models’ parameters (Tables 2 and 4)' }),
-          el('div', { class: 'ppe-tables' }, block.models.map((mdl) => el('div', { class: 'scroll-x' }, ppeTable(mdl), parameterTable(mdl)))));
+        section.append(el('details', { open: true },
+          el('summary', {}, el('h4', { class: 'inline-h', text: `Decorrelation models (${block.models.length}): PPE by order (cf. Tables 1 and 3) and the chosen models’ parameters (Tables 2 and 4)` })),
+          el('div', { class: 'ppe-tables' }, block.models.map((mdl) => el('div', { class: 'scroll-x' }, ppeTable(mdl), parameterTable(mdl))))));
       }
       return section;
     }));
@@ -1507,7 +1532,7 @@
     const lags = s.lags || [];
     const hi = isNum(s.limitHigh) ? s.limitHigh : null;
     const lo = isNum(s.limitLow) ? s.limitLow : (hi !== null ? -hi : null);
-    const span = Math.max(...values.map(Math.abs), Math.abs(hi ?? 0), Math.abs(lo ?? 0), 1e-9) * 1.12;
+    const span = Math.max(...values.filter(isNum).map(Math.abs), Math.abs(hi ?? 0), Math.abs(lo ?? 0), 1e-9) * 1.12;
     const lagMin = Math.min(...lags, 0), lagMax = Math.max(...lags, 1);
     const x = (lag) => L + (W - L - R) * (lag - lagMin) / Math.max(lagMax - lagMin, 1);
     const y = (v) => T + (H - T - B) * (1 - (v + span) / (2 * span));
@@ -1531,6 +1556,7 @@
     }
     // Stems: a filled square where the value leaves the limits, an open circle inside.
     values.forEach((v, k) => {
+      if (!isNum(v)) return; // undefined at this lag (JSON null)
       const outside = (hi !== null && v > hi) || (lo !== null && v < lo);
       const cx = x(lags[k]);
       svg.append(svgEl('line', { x1: cx, x2: cx, y1: y(0), y2: y(v), stroke: outside ? '#a4161a' : '#0072B2', 'stroke-width': 1.3 }));
@@ -1587,12 +1613,14 @@
     if (a.length) lines.push(['A(q)', a, 0]);
     (Array.isArray(b[0]) ? b : b.length ? [b] : []).forEach((coeffs, k) => lines.push([`B(q), ${mdl.regressors[k] ?? `input ${k + 1}`}`, coeffs, nk]));
     if (!lines.length) return null;
-    const width = Math.max(...lines.map(([, c, shift]) => c.length + shift));
+    const length = Math.max(...lines.map(([, c, shift]) => c.length + shift));
+    // One row per power of q⁻¹: long FIR models stay narrow.
     return el('table', { class: 'data', dataset: { table: 'parameters', model: mdl.name } },
       el('caption', { text: `${mdl.name}: the chosen model (order ${isNum(mdl.chosen) && mdl.rows[mdl.chosen] ? orderLabel(mdl.rows[mdl.chosen]) : '?'})` }),
-      el('thead', {}, el('tr', {}, el('th', { text: '' }), Array.from({ length: width }, (_, k) => el('th', {}, 'q', el('sup', { text: k ? `−${k}` : '0' }))))),
-      el('tbody', {}, lines.map(([name, coeffs, shift]) => el('tr', {}, el('th', { class: 'text', text: name }),
-        Array.from({ length: width }, (_, k) => el('td', { text: k >= shift && k - shift < coeffs.length ? fmt(coeffs[k - shift], 4) : '' }))))));
+      el('thead', {}, el('tr', {}, el('th', { text: 'power' }), lines.map(([name]) => el('th', { text: name })))),
+      el('tbody', {}, Array.from({ length }, (_, k) => el('tr', {},
+        el('th', {}, 'q', el('sup', { text: k ? `−${k}` : '0' })),
+        lines.map(([, coeffs, shift]) => el('td', { text: k >= shift && k - shift < coeffs.length ? fmt(coeffs[k - shift], 4) : '' }))))));
   }
 
   // -- time series (uPlot)
