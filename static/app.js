@@ -290,6 +290,7 @@
     result: null, // { view, report, meta, sim, model, series }
     plots: [],
     zoomSyncing: false,
+    rerunning: false,
   };
 
   // ---------------------------------------------------------------- tabs (ARIA, arrow keys)
@@ -984,7 +985,9 @@
   function renderAnalysisOptions() {
     const container = $('#analysis-options');
     const root = resolveSchema({ $ref: '#/components/schemas/AnalysisRequest' });
-    const props = Object.entries(root.properties || {}).filter(([key]) => key !== 'dataset_id' && key !== 'model');
+    // The choice of method first; the rest in the schema's order.
+    const props = Object.entries(root.properties || {}).filter(([key]) => key !== 'dataset_id' && key !== 'model')
+      .sort(([a], [b]) => (b === 'method') - (a === 'method'));
     container.replaceChildren(...props.map(([key, schema]) => optionField(key, schema, key)));
     if (!props.length) container.append(el('p', { class: 'hint', text: 'This service offers no options beyond the data and the model.' }));
   }
@@ -993,7 +996,7 @@
     const schema = resolveSchema(rawSchema);
     const description = schema.description || rawSchema.description || '';
     const fallback = defaultIn(description);
-    const desc = description ? el('p', { class: 'desc', text: description.replace(/\s+/g, ' ') }) : null;
+    const desc = description ? el('p', { class: 'desc', text: description.replace(/\s+/g, ' ').replace(/`/g, '') }) : null;
     const label = humanise(key);
     const common = { dataset: { option: path, kind: '' } };
     if (schema.type === 'object' && schema.properties) {
@@ -1186,6 +1189,7 @@
     csv.href = `${API}/datasets/${encodeURIComponent(meta.id)}/csv`;
     csv.setAttribute('download', `${meta.id}.csv`);
     clearError($('#rerun-error'));
+    if (!S.rerunning) setStatus($('#rerun-status'), '');
 
     const flagged = report.flagged || [];
     const verdict = $('#res-verdict');
@@ -1264,7 +1268,11 @@
         el('span', { class: 'verdict-word', text: word }), causes, stats, paperLines,
         inj ? el('span', { class: 'inj', text: `◆ injected: ${describeMismatches({ mismatches: [inj] }).replace(`${name} `, '')}` }) : null);
       })));
-    table.replaceChildren(el('caption', { text: `Each submodel tested at the ${fmt(report.method?.per_test_alpha ?? report.per_test_alpha, 2)} level` }),
+    const alpha = fmt(report.method?.per_test_alpha ?? report.per_test_alpha, 2);
+    const method = report.method?.name || 'structured';
+    const caption = method === 'structured' ? `Each submodel tested at the ${alpha} level`
+      : `Verdicts of ${ENUM_LABELS[method] || method}; the structured method's F tests (each at the ${alpha} level) for comparison`;
+    table.replaceChildren(el('caption', { text: caption }),
       el('thead', {}, head), el('tbody', {}, rows));
   }
 
@@ -1741,6 +1749,7 @@
     delete options.model;
     const button = $('#res-rerun');
     button.disabled = true;
+    S.rerunning = true;
     try {
       let datasetId = meta.id;
       if (sim?.request) {
@@ -1762,6 +1771,7 @@
       showError(box, e, 'The re-run failed');
       setStatus(status, '');
     } finally {
+      S.rerunning = false;
       button.disabled = false;
     }
   }

@@ -272,6 +272,34 @@ try {
   await checkResults('re-run', rerunId, null);
   await page.screenshot({ path: join(SHOTS, '5-rerun-1280x800.png') });
 
+  // ---------------------------------------------------------------- the paper's method as the verdict
+  // The same data analysed with the paper's ARX variant chosen in the options (offered when the
+  // service's schema has a method choice): the grid must follow that method's verdict.
+  const methods = await page.$$eval('#analysis-options select[data-option="method"] option', (o) => o.map((x) => x.value));
+  if (methods.includes('paper_arx')) {
+    phase = 'paper-arx';
+    await page.click('#tab-existing');
+    await page.waitForSelector(`#dataset-select option[value="${datasetId}"]`, { state: 'attached' });
+    await page.selectOption('#dataset-select', datasetId);
+    await page.click('#dataset-use');
+    await page.waitForSelector(`#data-current[data-dataset-id="${datasetId}"]`);
+    await page.click('#tab-sim');
+    await page.selectOption('#analysis-options select[data-option="method"]', 'paper_arx');
+    const previous = await page.$eval('#results', (n) => n.dataset.analysisId);
+    await page.click('#an-run');
+    await page.waitForFunction((prev) => {
+      const section = document.getElementById('results');
+      return section.dataset.analysisId !== prev && section.dataset.state === 'ready';
+    }, previous, { timeout: JOB_TIMEOUT_MS });
+    const paperId = await page.$eval('#results', (n) => n.dataset.analysisId);
+    const paperReport = await checkResults('paper ARX', paperId, hidden);
+    check("paper ARX: the report's method is the one chosen on the page", paperReport.method?.name === 'paper_arx', paperReport.method?.name);
+    await page.screenshot({ path: join(SHOTS, '5b-paper-arx-1280x800.png') });
+    await page.selectOption('#analysis-options select[data-option="method"]', '');
+  } else {
+    console.log(`# the service offers no method choice (${JSON.stringify(methods)}): the paper's method as the verdict is not exercised`);
+  }
+
   // ---------------------------------------------------------------- past runs
   phase = 'runs';
   await page.click('#runs-refresh');
