@@ -292,7 +292,10 @@ try {
       return section.dataset.analysisId !== prev && section.dataset.state === 'ready';
     }, previous, { timeout: JOB_TIMEOUT_MS });
     const paperId = await page.$eval('#results', (n) => n.dataset.analysisId);
-    const paperReport = await checkResults('paper ARX', paperId, hidden);
+    // Only the grid's agreement with the API is asserted: the paper's method itself may miss the
+    // hidden mismatch or blame another submodel of its row (docs/paper-reproduction.md).
+    const paperReport = await checkResults('paper ARX', paperId, null);
+    console.log(`# paper ARX flags ${JSON.stringify(paperReport.flagged)}; the hidden mismatch is ${hidden}`);
     check("paper ARX: the report's method is the one chosen on the page", paperReport.method?.name === 'paper_arx', paperReport.method?.name);
     await page.screenshot({ path: join(SHOTS, '5b-paper-arx-1280x800.png') });
     await page.selectOption('#analysis-options select[data-option="method"]', '');
