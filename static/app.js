@@ -1497,7 +1497,7 @@
           return el('td', { class: 'text', text: s ? `${verdict(s.flagged)} (max|r| ${fmt(s.maxAbs, 3)})` : '—' });
         }),
         S.result.sim ? el('td', { class: 'text', text: injected(name) ? `◆ ${describeMismatches({ mismatches: [injected(name)] })}` : '' }) : null)))));
-    container.replaceChildren(el('h3', { text: "The paper's partial-correlation method" }), comparison, ...blocks.map((block) => {
+    container.replaceChildren(el('h3', { text: "The paper's partial-correlation method" }), comparison, ...blocks.map((block, index) => {
       const section = el('section', { class: 'paper-block', dataset: { paper: block.label } });
       section.append(el('h3', { text: `The paper's partial-correlation method, ${block.label} decorrelation` }));
       if (block.error) {
@@ -1526,7 +1526,8 @@
         el('div', { class: 'plots' }, block.submodels.map((s) => stemPlot(model, s))));
       // PPE and parameter tables.
       if (block.models.length) {
-        section.append(el('details', { open: true },
+        // The first variant's tables open (the paper's Tables 1–2 are ARX); the others fold.
+        section.append(el('details', { open: index === 0, dataset: { models: block.label } },
           el('summary', {}, el('h4', { class: 'inline-h', text: `Decorrelation models (${block.models.length}): PPE by order (cf. Tables 1 and 3) and the chosen models’ parameters (Tables 2 and 4)` })),
           el('div', { class: 'ppe-tables' }, block.models.map((mdl) => el('div', { class: 'scroll-x' }, ppeTable(mdl), parameterTable(mdl))))));
       }
