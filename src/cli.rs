@@ -13,7 +13,8 @@ use crate::api::ServeSettings;
 use crate::api::report::report_json;
 use crate::api::wire::{MismatchDto, ModelDto, NoiseDto, SimulationRequest};
 use crate::data::{CsvLimits, read_csv, write_csv};
-use crate::diagnose::{AnalysisSettings, analyze};
+use crate::detect::DecorrelationStructure;
+use crate::diagnose::{AnalysisSettings, Method, analyze};
 use crate::plant::{TfMatrix, preset};
 use crate::sim::{ClosedLoopSpec, run_closed_loop};
 
@@ -110,9 +111,10 @@ pub struct AnalyzeArgs {
     /// The controller's model: a model JSON file or a preset name.
     #[arg(long)]
     pub model: String,
-    /// Detection method.
-    #[arg(long, default_value = crate::api::report::DEFAULT_METHOD, value_parser = ["structured"])]
-    pub method: String,
+    /// Whose verdict becomes `flagged` and is diagnosed: `structured` (the default),
+    /// `paper-arx` or `paper-fir`; the report shows all three.
+    #[arg(long, default_value = crate::api::report::DEFAULT_METHOD, value_parser = parse_method)]
+    pub method: Method,
 }
 
 /// A failure of a command, with the argument at fault when there is one.
@@ -134,6 +136,15 @@ impl std::fmt::Display for CliError {
 impl CliError {
     fn at(argument: &'static str, message: impl Into<String>) -> Self {
         Self { argument: Some(argument), message: message.into() }
+    }
+}
+
+fn parse_method(text: &str) -> Result<Method, String> {
+    match text {
+        "structured" => Ok(Method::Structured),
+        "paper-arx" | "paper_arx" => Ok(Method::Paper(DecorrelationStructure::Arx)),
+        "paper-fir" | "paper_fir" => Ok(Method::Paper(DecorrelationStructure::Fir)),
+        other => Err(format!("{other:?} is not one of structured, paper-arx, paper-fir")),
     }
 }
 
@@ -212,7 +223,8 @@ pub fn analyze_command(args: &AnalyzeArgs, out: impl std::io::Write) -> Result<(
     let bytes = std::fs::read(&args.data).map_err(|e| CliError::at("data", format!("{}: {e}", args.data.display())))?;
     let dataset = read_csv(&bytes, None, &CsvLimits::default())
         .map_err(|e| CliError::at("data", format!("{}: {e}", args.data.display())))?;
-    let analysis = analyze(&dataset, &model, &AnalysisSettings::default()).map_err(|e| {
+    let settings = AnalysisSettings { method: args.method, ..AnalysisSettings::default() };
+    let analysis = analyze(&dataset, &model, &settings).map_err(|e| {
         let argument = if e.field() == "dataset" { "data" } else { "model" };
         CliError::at(argument, e.to_string())
     })?;

@@ -165,7 +165,8 @@ fn cases() -> Vec<Case> {
             "invalid_value",
             Some("identification_fraction"),
         ),
-        post_json("unknown analysis option", AN, r#"{"dataset_id":"{ds}","model":"wood-berry","method":"magic"}"#, 422, "unknown_field", Some("method")),
+        post_json("unknown analysis option", AN, r#"{"dataset_id":"{ds}","model":"wood-berry","max_order":12}"#, 422, "unknown_field", Some("max_order")),
+        post_json("unknown analysis method", AN, r#"{"dataset_id":"{ds}","model":"wood-berry","method":"magic"}"#, 422, "invalid_value", Some("method")),
         post_json("fraction of the wrong type", AN, r#"{"dataset_id":"{ds}","model":"wood-berry","identification_fraction":"half"}"#, 422, "invalid_type", Some("identification_fraction")),
         post_json(
             "model denominator past the order limit",

@@ -72,3 +72,22 @@ fn bad_arguments_give_one_line_naming_the_argument_and_exit_code_2() {
         assert!(stderr.contains(argument), "{args:?}: {stderr}");
     }
 }
+
+#[test]
+fn the_paper_method_can_produce_the_verdict_and_is_always_reported_beside_the_default() {
+    let data = format!("{}/tests/fixtures/paper_case_g11_gain.csv", env!("CARGO_MANIFEST_DIR"));
+    let out = mpmscope(&["analyze", "--data", &data, "--model", "wood-berry", "--method", "paper-arx"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["method"]["name"], "paper_arx");
+    let flagged: Vec<&str> = report["flagged"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+    assert!(flagged.contains(&"G11"), "{flagged:?}");
+    let fir = &report["paper"]["fir"]["result"];
+    assert_eq!(fir["correlations"].as_array().unwrap().len(), 4);
+    assert_eq!(fir["correlations"][0]["lags"].as_array().unwrap().len(), 41);
+    assert!(fir["models"].as_array().unwrap().iter().all(|m| m["table"].as_array().unwrap().len() == 30));
+    let default = mpmscope(&["analyze", "--data", &data, "--model", "wood-berry"]);
+    let report: serde_json::Value = serde_json::from_slice(&default.stdout).unwrap();
+    assert_eq!(report["flagged"], serde_json::json!(["G11"]));
+    assert!(report["paper"]["arx"]["result"]["flagged"].as_array().unwrap().len() >= 1);
+}

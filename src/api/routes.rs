@@ -547,6 +547,7 @@ pub async fn create_analysis(
     let model = model_source(request.model.clone(), "model")?;
     let defaults = AnalysisOptions::default();
     let options = AnalysisOptions {
+        method: request.method.map_or(defaults.method, Into::into),
         identification_fraction: request.identification_fraction.unwrap_or(defaults.identification_fraction),
         family_alpha: request.family_alpha.unwrap_or(defaults.family_alpha),
     };

@@ -629,6 +629,10 @@ pub struct AnalysisRequest {
     pub dataset_id: String,
     /// The controller's model: a preset or stored plant name, or a model.
     pub model: ModelRef,
+    /// Whose verdict becomes `flagged` and is diagnosed (default `structured`); the report
+    /// shows every method side by side.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub method: Option<AnalysisMethod>,
     /// Share of the samples, from the start, that estimation uses; the rest judge the extended
     /// model (default 0.5, the paper's halves).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -637,6 +641,29 @@ pub struct AnalysisRequest {
     /// (default 0.01).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub family_alpha: Option<f64>,
+}
+
+/// Detection methods.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum AnalysisMethod {
+    /// Structured re-identification, one F test per submodel, Bonferroni over all (default).
+    Structured,
+    /// The paper's partial correlation with ARX decorrelation models.
+    PaperArx,
+    /// The paper's partial correlation with FIR decorrelation models.
+    PaperFir,
+}
+
+impl From<AnalysisMethod> for crate::diagnose::Method {
+    fn from(method: AnalysisMethod) -> Self {
+        use crate::detect::DecorrelationStructure;
+        match method {
+            AnalysisMethod::Structured => Self::Structured,
+            AnalysisMethod::PaperArx => Self::Paper(DecorrelationStructure::Arx),
+            AnalysisMethod::PaperFir => Self::Paper(DecorrelationStructure::Fir),
+        }
+    }
 }
 
 /// A user-defined plant.

@@ -36,6 +36,8 @@ pub trait Engine: Send + Sync + 'static {
 /// The options of one analysis, validated against the service's limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AnalysisOptions {
+    /// Whose verdict becomes `flagged`; every method is reported.
+    pub method: diagnose::Method,
     /// Share of the samples (from the start) that estimation may use; the rest judge the
     /// extended model.
     pub identification_fraction: f64,
@@ -47,7 +49,11 @@ impl Default for AnalysisOptions {
     /// The numerics' own defaults.
     fn default() -> Self {
         let settings = diagnose::AnalysisSettings::default();
-        Self { identification_fraction: settings.identification_fraction, family_alpha: settings.localise.family_alpha }
+        Self {
+            method: settings.method,
+            identification_fraction: settings.identification_fraction,
+            family_alpha: settings.localise.family_alpha,
+        }
     }
 }
 
@@ -79,6 +85,7 @@ impl Engine for Numerics {
     ) -> Result<serde_json::Value, JobFailure> {
         let defaults = diagnose::AnalysisSettings::default();
         let settings = diagnose::AnalysisSettings {
+            method: options.method,
             localise: LocaliseSettings { family_alpha: options.family_alpha, ..defaults.localise },
             identification_fraction: options.identification_fraction,
         };

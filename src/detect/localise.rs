@@ -147,14 +147,21 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
     for (i, target) in targets.iter().enumerate() {
         let problem = RowProblem::new(model, i, target, &dataset.u, 0..dataset.n_samples());
         let first = problem.fit(&[], None, &settings.fit)?;
-        let (row_structure, first) = enrich_row(&problem, first, per_test_alpha, &settings.fit)?;
-        for (j, sub) in row_structure.submodels.iter().enumerate() {
-            // The enriched shapes are valid submodels by construction (enrich_row built them
-            // through `with_submodel`).
-            structure = structure.with_submodel(i, j, sub.clone()).expect("validated by enrich_row");
-        }
-        let problem = problem.with_structure(&structure);
-        let (full, mut row_tests) = test_row(&problem, first, per_test_alpha, &settings.fit)?;
+        // The restricted fits of the tests also repair a free fit stuck in a local minimum, so
+        // the structure is judged on the repaired fit: a local minimum's leftover is not a
+        // shape the model cannot express.
+        let (full, row_tests) = test_row(&problem, first, per_test_alpha, &settings.fit)?;
+        let (row_structure, enriched) = enrich_row(&problem, full.clone(), per_test_alpha, &settings.fit)?;
+        let (full, mut row_tests) = if row_structure.submodels == model.submodels()[i] {
+            (full, row_tests)
+        } else {
+            for (j, sub) in row_structure.submodels.iter().enumerate() {
+                // The enriched shapes are valid submodels by construction (enrich_row built
+                // them through `with_submodel`).
+                structure = structure.with_submodel(i, j, sub.clone()).expect("validated by enrich_row");
+            }
+            test_row(&problem.with_structure(&structure), enriched, per_test_alpha, &settings.fit)?
+        };
         for (test, structure_test) in row_tests.iter_mut().zip(&row_structure.tests) {
             test.structure_test = *structure_test;
         }

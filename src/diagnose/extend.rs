@@ -30,6 +30,7 @@ pub(super) fn diagnose_flagged(
     dataset: &Dataset,
     model: &TfMatrix,
     localisation: &Localisation,
+    flagged: &[(usize, usize)],
     n_identification: usize,
     settings: &LocaliseSettings,
 ) -> Result<Vec<Finding>, DetectError> {
@@ -37,7 +38,9 @@ pub(super) fn diagnose_flagged(
     let alpha = localisation.per_test_alpha;
     let mut findings = Vec::new();
     for (i, target) in targets.iter().enumerate() {
-        let flagged: Vec<&SubmodelTest> = localisation.tests[i].iter().filter(|t| t.flagged).collect();
+        // A submodel without a path has nothing to re-identify, whatever a method says of it.
+        let flagged: Vec<&SubmodelTest> =
+            localisation.tests[i].iter().filter(|t| t.tested && flagged.contains(&(t.output, t.input))).collect();
         if flagged.is_empty() {
             continue;
         }

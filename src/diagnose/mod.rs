@@ -16,11 +16,26 @@ pub use extend::Finding;
 pub use improvement::{Improvement, OutputImprovement, improvement};
 
 use crate::data::Dataset;
-use crate::detect::{DetectError, LocaliseSettings, Localisation, localise};
+use crate::detect::{
+    DecorrelationStructure, DetectError, LocaliseSettings, Localisation, PaperReport, PaperSettings, localise,
+    paper_method,
+};
 use crate::plant::TfMatrix;
+
+/// Which method's verdict becomes `flagged` (and so the findings); the others are reported
+/// beside it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Method {
+    /// Structured re-identification with one F test per submodel ([`crate::detect::localise`]).
+    #[default]
+    Structured,
+    /// The paper's partial correlation with ARX or FIR decorrelation models.
+    Paper(DecorrelationStructure),
+}
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct AnalysisSettings {
+    pub method: Method,
     pub localise: LocaliseSettings,
     /// Share of the samples (from the start) that estimation may use; the rest judge the
     /// extended model.
@@ -29,14 +44,21 @@ pub struct AnalysisSettings {
 
 impl Default for AnalysisSettings {
     fn default() -> Self {
-        Self { localise: LocaliseSettings::default(), identification_fraction: 0.5 }
+        Self { method: Method::default(), localise: LocaliseSettings::default(), identification_fraction: 0.5 }
     }
 }
 
 /// Everything the default method finds in one dataset.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Analysis {
+    pub method: Method,
+    /// The submodels the chosen method calls mismatched, `(output, input)` 0-based.
+    pub flagged: Vec<(usize, usize)>,
     pub localisation: Localisation,
+    /// The paper's method with ARX and with FIR decorrelation, side by side (or why it could
+    /// not run on these data).
+    pub paper_arx: Result<PaperReport, DetectError>,
+    pub paper_fir: Result<PaperReport, DetectError>,
     pub findings: Vec<Finding>,
     pub extended_model: TfMatrix,
     pub improvement: Improvement,
@@ -54,9 +76,27 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
         });
     }
     let localisation = localise(dataset, model, &settings.localise)?;
+    let paper_arx = paper_method(dataset, model, &PaperSettings::arx());
+    let paper_fir = paper_method(dataset, model, &PaperSettings::fir());
+    let flagged = match settings.method {
+        Method::Structured => localisation.flagged(),
+        Method::Paper(DecorrelationStructure::Arx) => paper_arx.as_ref().map_err(Clone::clone)?.flagged.clone(),
+        Method::Paper(DecorrelationStructure::Fir) => paper_fir.as_ref().map_err(Clone::clone)?.flagged.clone(),
+    };
     let n_identification = ((dataset.n_samples() as f64) * fraction).round() as usize;
-    let findings = extend::diagnose_flagged(dataset, model, &localisation, n_identification, &settings.localise)?;
+    let findings =
+        extend::diagnose_flagged(dataset, model, &localisation, &flagged, n_identification, &settings.localise)?;
     let extended_model = extend::extended_model(model, &findings);
     let improvement = improvement(dataset, model, &extended_model, n_identification..dataset.n_samples());
-    Ok(Analysis { localisation, findings, extended_model, improvement, n_identification })
+    Ok(Analysis {
+        method: settings.method,
+        flagged,
+        localisation,
+        paper_arx,
+        paper_fir,
+        findings,
+        extended_model,
+        improvement,
+        n_identification,
+    })
 }
