@@ -372,3 +372,73 @@ mod recovery {
         }
     }
 }
+
+mod paper_case {
+    use super::*;
+    use mpmscope::ident::{OrderSweep, SweepStructure, sweep_orders};
+    use std::collections::HashMap;
+
+    /// The columns of the paper-case CSV by name.
+    fn columns() -> HashMap<String, Vec<f64>> {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/paper_case_g11_gain.csv"
+        ))
+        .expect("the fixture ships with the crate");
+        let mut lines = text.lines();
+        let names: Vec<String> = lines
+            .next()
+            .expect("a header row")
+            .split(',')
+            .map(str::to_owned)
+            .collect();
+        let mut data: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
+        for line in lines {
+            for (column, value) in data.iter_mut().zip(line.split(',')) {
+                column.push(value.parse().expect("the fixture holds numbers"));
+            }
+        }
+        names.into_iter().zip(data).collect()
+    }
+
+    fn reference_orders(structure: &str, name: &str) -> Vec<usize> {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/fixtures/paper_case_g11_gain.reference.json"
+        ))
+        .expect("the fixture ships with the crate");
+        let json: serde_json::Value = serde_json::from_str(&text).expect("valid JSON");
+        serde_json::from_value(json["analysis"][structure]["chosen_orders"][name].clone())
+            .expect("[na, nb, nk]")
+    }
+
+    /// Step (a) of the paper: each input regressed on both setpoints. The setpoints are
+    /// proportional (r2 = −r1/10), so every order above 1 is rank deficient; the chosen orders
+    /// must still be the Python reference's.
+    #[test]
+    fn setpoint_sweeps_choose_the_reference_orders_on_the_paper_case() {
+        let data = columns();
+        let r = Signals::from_channels(vec![data["r1"].clone(), data["r2"].clone()])
+            .expect("equal lengths");
+        let n = r.n_samples();
+        for (structure, sweep_structure) in [
+            ("arx", SweepStructure::arx()),
+            ("fir", SweepStructure::fir()),
+        ] {
+            for input in ["u1", "u2"] {
+                let sweep = OrderSweep {
+                    structure: sweep_structure.clone(),
+                    ..OrderSweep::arx(vec![0, 0], 0..n / 2, n / 2..n)
+                };
+                let result = sweep_orders(&data[input], &r, &sweep).expect("valid sweep");
+                let chosen = &result.rows[result.chosen].orders;
+                let expected = reference_orders(structure, &format!("{input}_r"));
+                assert_eq!(
+                    vec![chosen.na, chosen.nb[0], chosen.nk[0]],
+                    expected,
+                    "{structure} {input}"
+                );
+            }
+        }
+    }
+}

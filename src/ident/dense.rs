@@ -113,6 +113,129 @@ pub(crate) fn inverse_norm1_estimate(
     estimate
 }
 
+/// Householder QR with column pivoting of the square `n × n` matrix `a` (row-major, in
+/// place): afterwards `a` is upper triangular with non-increasing diagonal magnitudes, `z` is
+/// replaced by `Qᵀz`, and the returned `perm` says which original column each column now is.
+///
+/// Used before [`jacobi_svd`]: the rows of a pivoted triangular factor are graded, so Jacobi
+/// on them converges in a few sweeps, and columns that depend on others end up as negligible
+/// trailing rows that Jacobi skips at once.
+pub(crate) fn pivoted_qr(a: &mut [f64], n: usize, z: &mut [f64]) -> Vec<usize> {
+    let mut perm: Vec<usize> = (0..n).collect();
+    let mut v = vec![0.0; n];
+    for k in 0..n {
+        let column_norm =
+            |a: &[f64], j: usize| (k..n).map(|i| a[i * n + j] * a[i * n + j]).sum::<f64>();
+        let (best, best_norm) = (k..n)
+            .map(|j| (j, column_norm(a, j)))
+            .fold((k, -1.0), |b, c| if c.1 > b.1 { c } else { b });
+        if best_norm <= 0.0 {
+            break;
+        }
+        if best != k {
+            for i in 0..n {
+                a.swap(i * n + k, i * n + best);
+            }
+            perm.swap(k, best);
+        }
+        let norm = best_norm.sqrt();
+        let alpha = if a[k * n + k] > 0.0 { -norm } else { norm };
+        let m = n - k;
+        for (i, vi) in v[..m].iter_mut().enumerate() {
+            *vi = a[(k + i) * n + k];
+        }
+        v[0] -= alpha;
+        let v_norm2: f64 = v[..m].iter().map(|x| x * x).sum();
+        a[k * n + k] = alpha;
+        for i in k + 1..n {
+            a[i * n + k] = 0.0;
+        }
+        if v_norm2 == 0.0 {
+            continue;
+        }
+        for j in k + 1..n {
+            let s: f64 = (0..m).map(|i| v[i] * a[(k + i) * n + j]).sum();
+            let f = 2.0 * s / v_norm2;
+            for i in 0..m {
+                a[(k + i) * n + j] -= f * v[i];
+            }
+        }
+        let s: f64 = (0..m).map(|i| v[i] * z[k + i]).sum();
+        let f = 2.0 * s / v_norm2;
+        for i in 0..m {
+            z[k + i] -= f * v[i];
+        }
+    }
+    perm
+}
+
+/// The singular value decomposition of a square `n × n` matrix `R` (row-major) as far as a
+/// least-squares solve needs it, by one-sided Jacobi (Hestenes) on `Rᵀ`: plane rotations
+/// orthogonalise the columns of `Rᵀ V` until every pair is orthogonal to working precision.
+/// Slower than bidiagonalisation for large matrices, but simple, and accurate even for the
+/// tiny singular values a rank decision depends on.
+///
+/// With `R = V Σ Uᵀ`, returns `(w, q)`: `w` column-major with column `j` equal to `σ_j u_j` (the
+/// right singular vectors of `R`, scaled), and `q = Vᵀ z`. Then the minimum-norm solution of
+/// `R θ = z` is `Σ_j w_j q_j / σ_j²` and `V` itself is never formed. `None` if the sweeps do not
+/// converge (not seen on finite input).
+pub(crate) fn jacobi_svd(r: &[f64], n: usize, z: &[f64]) -> Option<(Vec<f64>, Vec<f64>)> {
+    // The columns of Rᵀ are the rows of R.
+    let mut w = r[..n * n].to_vec();
+    let mut q = z.to_vec();
+    let tol = n as f64 * f64::EPSILON;
+    // Columns this small are rounding noise (their singular values lie far below any rank
+    // cut-off); rotating them against each other would never settle.
+    let negligible = (f64::EPSILON * dot(r, r).sqrt()).powi(2);
+    let mut norms = vec![0.0; n];
+    for _ in 0..100 {
+        // Fresh norms each sweep; within a sweep they follow the rotations exactly.
+        for (j, norm) in norms.iter_mut().enumerate() {
+            let col = &w[j * n..(j + 1) * n];
+            *norm = dot(col, col);
+        }
+        let mut rotated = false;
+        for i in 0..n {
+            for j in i + 1..n {
+                let (alpha, beta) = (norms[i], norms[j]);
+                if alpha <= negligible || beta <= negligible {
+                    continue;
+                }
+                let gamma = dot(&w[i * n..(i + 1) * n], &w[j * n..(j + 1) * n]);
+                if gamma.abs() <= tol * (alpha * beta).sqrt() {
+                    continue;
+                }
+                rotated = true;
+                let zeta = (beta - alpha) / (2.0 * gamma);
+                // The smaller root of t² + 2ζt − 1 = 0: the rotation that zeroes γ.
+                let t = zeta.signum() / (zeta.abs() + (1.0 + zeta * zeta).sqrt());
+                let c = 1.0 / (1.0 + t * t).sqrt();
+                let s = c * t;
+                rotate_columns(&mut w, n, i, j, c, s);
+                let (qi, qj) = (q[i], q[j]);
+                q[i] = c * qi - s * qj;
+                q[j] = s * qi + c * qj;
+                norms[i] = alpha - t * gamma;
+                norms[j] = beta + t * gamma;
+            }
+        }
+        if !rotated {
+            return Some((w, q));
+        }
+    }
+    None
+}
+
+/// `(x_i, x_j) ← (c x_i − s x_j, s x_i + c x_j)` for columns `i < j` of a column-major matrix.
+fn rotate_columns(m: &mut [f64], n: usize, i: usize, j: usize, c: f64, s: f64) {
+    let (left, right) = m.split_at_mut(j * n);
+    for (x, y) in left[i * n..(i + 1) * n].iter_mut().zip(&mut right[..n]) {
+        let (a, b) = (*x, *y);
+        *x = c * a - s * b;
+        *y = s * a + c * b;
+    }
+}
+
 /// Dot product with four accumulators: faster than a single running sum (which the compiler
 /// may not reorder) and somewhat more accurate on long series.
 #[inline]
@@ -287,6 +410,103 @@ mod tests {
             .map(|&(a, b, y)| (y - 0.8 * a - 2.3 * b).powi(2))
             .sum();
         assert!((qr.residual_norm().powi(2) - rss).abs() < 1e-12);
+    }
+
+    /// `Σ_j w_j w_jᵀ / σ_j²` over the kept columns: the projector onto the row space of `R`.
+    fn kept(w: &[f64], n: usize, cut: f64) -> Vec<usize> {
+        let smax = (0..n)
+            .map(|j| dot(&w[j * n..(j + 1) * n], &w[j * n..(j + 1) * n]).sqrt())
+            .fold(0.0, f64::max);
+        (0..n)
+            .filter(|&j| dot(&w[j * n..(j + 1) * n], &w[j * n..(j + 1) * n]).sqrt() > cut * smax)
+            .collect()
+    }
+
+    #[test]
+    fn jacobi_svd_gives_the_minimum_norm_solution_of_a_rank_deficient_system() {
+        // Columns 0, 2 and 4 identical (the lags of a constant input), as in the paper's data.
+        let n = 5;
+        let a: Vec<f64> = (0..n * n)
+            .map(|k| {
+                let (i, j) = (k / n, k % n);
+                if j % 2 == 0 {
+                    3.0
+                } else {
+                    ((i * 3 + j * 7) % 5) as f64 - 2.0
+                }
+            })
+            .collect();
+        let x_true = [0.6, 1.0, 0.6, -2.0, 0.6];
+        let z: Vec<f64> = (0..n)
+            .map(|i| dot(&a[i * n..(i + 1) * n], &x_true))
+            .collect();
+        let (w, q) = jacobi_svd(&a, n, &z).expect("converges");
+        let keep = kept(&w, n, 1e-12);
+        assert_eq!(keep.len(), 3);
+        let mut theta = vec![0.0; n];
+        for &j in &keep {
+            let col = &w[j * n..(j + 1) * n];
+            let s2 = dot(col, col);
+            for (t, v) in theta.iter_mut().zip(col) {
+                *t += v * q[j] / s2;
+            }
+        }
+        // x_true splits the constant's weight equally, so it is itself the minimum-norm solution.
+        for (t, x) in theta.iter().zip(&x_true) {
+            assert!((t - x).abs() < 1e-13, "{theta:?}");
+        }
+        // The kept columns are orthogonal.
+        for &p in &keep {
+            for &r in keep.iter().filter(|&&r| r != p) {
+                let (cp, cr) = (&w[p * n..(p + 1) * n], &w[r * n..(r + 1) * n]);
+                assert!(dot(cp, cr).abs() < 1e-12 * (dot(cp, cp) * dot(cr, cr)).sqrt());
+            }
+        }
+    }
+
+    #[test]
+    fn jacobi_svd_converges_when_many_columns_are_rounding_noise() {
+        // R of 60 regressors, 30 of them copies of one constant column: after QR the copies
+        // leave columns of rounding noise that must not keep the sweeps going.
+        let p = 60;
+        let mut qr = GivensQr::new(p);
+        for k in 0..400 {
+            let mut row: Vec<f64> = (0..=p)
+                .map(|j| {
+                    if j % 2 == 0 {
+                        3.0
+                    } else {
+                        (k as f64 * (0.37 + 0.11 * j as f64)).sin()
+                    }
+                })
+                .collect();
+            qr.add_row(&mut row);
+        }
+        let (r, z) = qr.split();
+        let (w, _) = jacobi_svd(&r, p, &z).expect("converges");
+        assert_eq!(kept(&w, p, 1e-10).len(), 31);
+    }
+
+    #[test]
+    fn pivoted_qr_preserves_the_least_squares_problem() {
+        let n = 4;
+        let a: Vec<f64> = vec![
+            1.0, 2.0, 0.5, 2.0, 0.0, 3.0, 1.0, 6.0, 0.0, 0.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        ];
+        let z = vec![1.0, -2.0, 0.5, 0.0];
+        let (mut r, mut qz) = (a.clone(), z.clone());
+        let perm = pivoted_qr(&mut r, n, &mut qz);
+        // Orthogonal transforms keep ‖z‖, and Aᵀz = P Rᵀ (Qᵀz).
+        assert!((dot(&qz, &qz) - dot(&z, &z)).abs() < 1e-13);
+        for (k, &orig) in perm.iter().enumerate() {
+            let atz: f64 = (0..n).map(|i| a[i * n + orig] * z[i]).sum();
+            let rtqz: f64 = (0..n).map(|i| r[i * n + k] * qz[i]).sum();
+            assert!((atz - rtqz).abs() < 1e-12, "column {orig}: {atz} vs {rtqz}");
+        }
+        for k in 1..n {
+            assert!(r[k * n + k].abs() <= r[(k - 1) * n + k - 1].abs() + 1e-12);
+            assert!((0..k).all(|j| r[k * n + j] == 0.0));
+        }
     }
 
     #[test]

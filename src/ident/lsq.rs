@@ -237,16 +237,15 @@ impl Triangular {
         // The minimum-norm solution of the unscaled problem, with numpy's `lstsq` cut-off, so
         // that undetermined splits (say between two proportional inputs) come out as numpy and
         // MATLAB give them: the trigger above is unit-free, the split follows the data's units.
-        let matrix = DMatrix::from_row_slice(p, p, &r);
-        // nalgebra's own default tolerance (5ε): with ε itself its implicit-shift SVD of a 2 × 2
-        // block with one tiny entry returned wrong factors (nalgebra 0.34.2).
-        let svd = matrix
-            .clone()
-            .try_svd(true, true, 5.0 * f64::EPSILON, 1000 * p.max(1));
+        // nalgebra's SVD (0.34.2) was not used: on such rank-deficient R it returned factors
+        // that reproduced R only to 1e-4.
         let cutoff_of = |sigma_max: f64| sigma_max * n_rows.max(p) as f64 * f64::EPSILON;
-        let basic = || {
-            // No trustworthy SVD (it did not converge, or did not reproduce R; never seen on
-            // finite data): a basic solution that drops the columns with negligible pivots.
+        let mut graded = r.clone();
+        let mut qz = z.clone();
+        let perm = dense::pivoted_qr(&mut graded, p, &mut qz);
+        let Some((w, q)) = dense::jacobi_svd(&graded, p, &qz) else {
+            // No convergence (never seen on finite data): a basic solution that drops the
+            // columns with negligible pivots.
             let tol = cutoff_of((0..p).map(|i| r[i * p + i].abs()).fold(0.0, f64::max));
             let (theta, rank) = solve_upper_dropping(&r, &z, tol);
             let status = if rank < p {
@@ -254,23 +253,16 @@ impl Triangular {
             } else {
                 FitStatus::IllConditioned
             };
-            LsSolution {
+            return LsSolution {
                 theta,
                 status,
                 condition,
-                factor: Factor::Triangular { r: r.clone() },
-            }
+                factor: Factor::Triangular { r },
+            };
         };
-        let Some((u, sigma, v_t)) =
-            svd.and_then(|svd| Some((svd.u?, svd.singular_values, svd.v_t?)))
-        else {
-            return basic();
-        };
-        let reconstruction = &u * DMatrix::from_diagonal(&sigma) * &v_t - &matrix;
-        let error = reconstruction.amax();
-        if error.is_nan() || error > 1e-10 * matrix.amax().max(f64::MIN_POSITIVE) {
-            return basic();
-        }
+        let sigma: Vec<f64> = (0..p)
+            .map(|j| dense::dot(&w[j * p..(j + 1) * p], &w[j * p..(j + 1) * p]).sqrt())
+            .collect();
         let sigma_max = sigma.iter().copied().fold(0.0, f64::max);
         // numpy's lstsq cut-off: singular values below max(n, p)·ε·σ_max carry no information.
         let cutoff = cutoff_of(sigma_max);
@@ -279,12 +271,15 @@ impl Triangular {
             .map(|&s| if s > cutoff { 1.0 / s } else { 0.0 })
             .collect();
         let rank = sigma_inv.iter().filter(|s| **s > 0.0).count();
-        let v = v_t.transpose();
+        // Right singular vectors u_j = w_j / σ_j of R P (rows permuted back to R's columns);
+        // θ = Σ_j u_j q_j / σ_j.
+        let mut v = DMatrix::zeros(p, p);
         let mut theta = vec![0.0; p];
-        for k in 0..p {
-            let coeff = sigma_inv[k] * (0..p).map(|i| u[(i, k)] * z[i]).sum::<f64>();
-            for (j, t) in theta.iter_mut().enumerate() {
-                *t += v[(j, k)] * coeff;
+        for j in (0..p).filter(|&j| sigma_inv[j] > 0.0) {
+            for (k, wkj) in w[j * p..(j + 1) * p].iter().enumerate() {
+                let i = perm[k];
+                v[(i, j)] = wkj * sigma_inv[j];
+                theta[i] += v[(i, j)] * q[j] * sigma_inv[j];
             }
         }
         let status = if rank < p {
