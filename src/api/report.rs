@@ -39,7 +39,9 @@ pub struct AnalysisReport {
     /// side by side with the structured method, whichever produced `flagged`.
     pub paper: PaperSectionDto,
     pub n_samples: usize,
-    /// Samples `[0, n_identification)` were used for estimation; the rest judged it.
+    /// The improvement was measured with an extension estimated on samples
+    /// `[0, n_identification)` and judged on the rest; `findings` and `extended_model` use every
+    /// sample.
     pub n_identification: usize,
 }
 

@@ -31,7 +31,7 @@ pub(super) fn diagnose_flagged(
     model: &TfMatrix,
     localisation: &Localisation,
     flagged: &[(usize, usize)],
-    n_identification: usize,
+    n_samples: usize,
     settings: &LocaliseSettings,
 ) -> Result<Vec<Finding>, DetectError> {
     let targets = row_targets(dataset, model);
@@ -44,10 +44,9 @@ pub(super) fn diagnose_flagged(
         if flagged.is_empty() {
             continue;
         }
-        let problem = RowProblem::new(model, i, target, &dataset.u, 0..n_identification)
+        let problem = RowProblem::new(model, i, target, &dataset.u, 0..n_samples)
             .with_structure(&localisation.structure);
-        // Warm from the all-sample fit and cold on the identification samples alone: the
-        // better optimum of the two.
+        // Warm from the all-sample fit and cold on these samples alone: the better optimum.
         let warm = problem.fit(&[], Some(&localisation.rows[i].perturbations), &settings.fit)?;
         let cold = problem.fit(&[], None, &settings.fit)?;
         let fit = if cold.rss < warm.rss { cold } else { warm };

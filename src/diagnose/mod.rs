@@ -2,10 +2,12 @@
 //! brings on held-out data.
 //!
 //! Flow of [`analyze`]: [`crate::detect::localise`] tests every submodel on all samples; each
-//! flagged submodel's row is then re-identified on the identification part only (the first
-//! `identification_fraction` of the samples), its causes named ([`cause`]), a richer submodel
-//! fitted where the model's structure cannot express the response, and the extended model is
-//! judged on the samples the estimation never saw ([`improvement`]).
+//! flagged submodel's row is then re-identified and its causes named ([`cause`]), in a richer
+//! structure where detection found dynamics the model's cannot express. The findings and the
+//! extended model use every sample (the most precise estimate, the one to put back into the
+//! controller); the improvement is measured honestly, by repeating the re-identification on the
+//! identification part only (the first `identification_fraction` of the samples) and judging
+//! that extension on the samples it never saw ([`improvement`]).
 
 mod cause;
 mod extend;
@@ -62,7 +64,8 @@ pub struct Analysis {
     pub findings: Vec<Finding>,
     pub extended_model: TfMatrix,
     pub improvement: Improvement,
-    /// Samples used for estimation (`0..n_identification`); the rest are held out.
+    /// The improvement is measured with an extension estimated on `0..n_identification` only;
+    /// the rest are held out.
     pub n_identification: usize,
 }
 
@@ -84,10 +87,13 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
         Method::Paper(DecorrelationStructure::Fir) => paper_fir.as_ref().map_err(Clone::clone)?.flagged.clone(),
     };
     let n_identification = ((dataset.n_samples() as f64) * fraction).round() as usize;
-    let findings =
-        extend::diagnose_flagged(dataset, model, &localisation, &flagged, n_identification, &settings.localise)?;
+    let diagnose_on = |samples: usize| {
+        extend::diagnose_flagged(dataset, model, &localisation, &flagged, samples, &settings.localise)
+    };
+    let findings = diagnose_on(dataset.n_samples())?;
     let extended_model = extend::extended_model(model, &findings);
-    let improvement = improvement(dataset, model, &extended_model, n_identification..dataset.n_samples());
+    let held_out_extension = extend::extended_model(model, &diagnose_on(n_identification)?);
+    let improvement = improvement(dataset, model, &held_out_extension, n_identification..dataset.n_samples());
     Ok(Analysis {
         method: settings.method,
         flagged,
