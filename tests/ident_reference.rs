@@ -373,13 +373,13 @@ mod recovery {
     }
 }
 
-mod paper_case {
+pub(crate) mod paper_case {
     use super::*;
     use mpmscope::ident::{OrderSweep, SweepStructure, sweep_orders};
     use std::collections::HashMap;
 
     /// The columns of the paper-case CSV by name.
-    fn columns() -> HashMap<String, Vec<f64>> {
+    pub(crate) fn columns() -> HashMap<String, Vec<f64>> {
         let text = std::fs::read_to_string(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/tests/fixtures/paper_case_g11_gain.csv"
@@ -438,6 +438,54 @@ mod paper_case {
                     expected,
                     "{structure} {input}"
                 );
+            }
+        }
+    }
+}
+
+mod rank_deficient {
+    use super::*;
+    use mpmscope::ident::{OrderSweep, RowStart, SweepStructure, sweep_orders};
+
+    /// On the paper's setpoints (r1 constant over the identification half, so all its lags are
+    /// one column) every sweep row, per-order or common, must equal a separate QR + SVD fit.
+    #[test]
+    fn sweep_rows_equal_separate_fits_when_regressors_are_collinear() {
+        let data = paper_case::columns();
+        let r = Signals::from_channels(vec![data["r1"].clone(), data["r2"].clone()])
+            .expect("equal lengths");
+        let y = &data["u1"];
+        let n = r.n_samples();
+        let (id, val) = (0..n / 2, n / 2..n);
+        for structure in [
+            SweepStructure::Arx { orders: 1..=6 },
+            SweepStructure::Fir { orders: 1..=12 },
+        ] {
+            for row_start in [RowStart::PerOrder, RowStart::Common] {
+                let sweep = OrderSweep {
+                    structure: structure.clone(),
+                    row_start,
+                    ..OrderSweep::arx(vec![0, 0], id.clone(), val.clone())
+                };
+                let result = sweep_orders(y, &r, &sweep).expect("valid sweep");
+                let common_start = result.rows.last().expect("rows").orders.first_row();
+                for row in &result.rows {
+                    let rows = match row_start {
+                        RowStart::PerOrder => id.clone(),
+                        RowStart::Common => common_start..id.end,
+                    };
+                    let model = fit_arx(y, &r, &row.orders, rows).expect("valid orders");
+                    assert_eq!(row.status, model.status(), "{}", row.orders);
+                    let sim = model
+                        .ppe(y, &r, val.clone(), Prediction::Simulation)
+                        .expect("valid rows");
+                    assert!(
+                        (row.ppe_simulation - sim).abs() <= 1e-8 * sim,
+                        "{} {row_start:?}: {} vs {sim}",
+                        row.orders,
+                        row.ppe_simulation
+                    );
+                }
             }
         }
     }

@@ -211,7 +211,8 @@ impl FittedArx {
         self.status
     }
 
-    /// Condition estimate of the column-equilibrated regressors (1 is ideal).
+    /// Condition estimate of the column-equilibrated regressors: 1 is ideal, infinite when they
+    /// are exactly collinear.
     pub fn condition(&self) -> f64 {
         self.condition
     }
