@@ -121,6 +121,16 @@ fn arx_analysis_of_the_baseline_reproduces_the_reference_and_flags_nothing() {
 }
 
 #[test]
+fn fir_analyses_of_both_data_sets_reproduce_the_reference_correlations_lags_and_orders() {
+    // Step (a) is exactly rank deficient on these data (r1 is constant on the identification
+    // half): this holds only with the minimum-norm split the reference (numpy) takes.
+    for name in [PAPER_CASE, BASELINE] {
+        let report = analyse(name, &PaperSettings::fir());
+        assert_reproduces_reference(&report, &reference(name, "fir"));
+    }
+}
+
+#[test]
 fn arx_and_fir_both_flag_g11_on_the_paper_case_far_above_the_limit() {
     for settings in [PaperSettings::arx(), PaperSettings::fir()] {
         let report = analyse(PAPER_CASE, &settings);
