@@ -7,7 +7,9 @@ use api_support::*;
 use axum::body::Body;
 use axum::http::{Method, StatusCode};
 use mpmscope::data::{CsvLimits, read_csv};
+use mpmscope::app::Numerics;
 use serde_json::json;
+use std::sync::Arc;
 
 fn fixture() -> mpmscope::data::Dataset {
     read_csv(FIXTURE_CSV.as_bytes(), None, &CsvLimits::default()).unwrap()
@@ -260,4 +262,28 @@ async fn the_real_analysis_finds_the_hidden_g11_gain_mismatch_in_an_uploaded_csv
     let output1 = &mismatched["improvement"]["outputs"][0];
     assert!(output1["residual_variance_after"].as_f64() < output1["residual_variance_before"].as_f64(), "{output1}");
     assert_eq!(baseline["flagged"], json!([]), "{baseline}");
+}
+
+#[tokio::test]
+async fn analysing_simulated_data_reruns_the_loop_with_the_extended_model() {
+    let app = TestApp::with_engine(Arc::new(Numerics), |_| {});
+    let simulation = json!({"plant": "wood-berry", "mismatches": [{"submodel": "G11", "gain": 0.6}], "seed": 4});
+    let job = app.finished(&app.post_json("/api/v1/simulations", &simulation).await.location()).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    let dataset_id = job["dataset_id"].as_str().unwrap();
+    let request = json!({"dataset_id": dataset_id, "model": "wood-berry"});
+    let analysis = app.finished(&app.post_json("/api/v1/analyses", &request).await.location()).await;
+    assert_eq!(analysis["status"], "succeeded", "{analysis}");
+    let report = &analysis["report"];
+    assert_eq!(report["flagged"], json!(["G11"]));
+    let closed_loop = &report["improvement"]["closed_loop"];
+    let xd = &closed_loop["outputs"][0];
+    assert!(xd["ise_after"].as_f64().unwrap() < xd["ise_before"].as_f64().unwrap(), "{closed_loop}");
+    let g11 = &closed_loop["submodels"][0];
+    assert_eq!(g11["submodel"], "G11");
+    assert!(g11["estimate"].as_f64().unwrap() < 0.1 * g11["model"].as_f64().unwrap(), "{closed_loop}");
+
+    let upload = app.upload_csv(FIXTURE_CSV).await.json()["id"].as_str().unwrap().to_string();
+    let uploaded = app.finished(&app.post_json("/api/v1/analyses", &json!({"dataset_id": upload, "model": "wood-berry"})).await.location()).await;
+    assert!(uploaded["report"]["improvement"]["closed_loop"].is_null(), "an upload has no known plant");
 }

@@ -11,7 +11,7 @@ use crate::detect::{
     CorrelationStatus, DecorrelationModel, DecorrelationStructure, DetectError, PaperReport, SubmodelCorrelation,
     SubmodelTest,
 };
-use crate::diagnose::{Analysis, CauseEvidence, Finding, Method, OutputImprovement};
+use crate::diagnose::{Analysis, CauseEvidence, ClosedLoopComparison, Finding, Method, OutputImprovement};
 use crate::ident::SweepRow;
 use crate::plant::Perturbation;
 
@@ -137,6 +137,35 @@ pub struct ImprovementDto {
     /// The held-out samples `[start, end)` the improvement is measured on.
     pub held_out: [usize; 2],
     pub outputs: Vec<OutputImprovementDto>,
+    /// For data simulated here (the plant is known): the same closed loop re-run with the
+    /// extended model in the controller, and each finding's distance from the true submodel.
+    pub closed_loop: Option<ClosedLoopDto>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ClosedLoopDto {
+    pub outputs: Vec<TrackingDto>,
+    pub submodels: Vec<DistanceDto>,
+}
+
+/// Tracking error sums over the run, `Σ (r − y)²` and `Σ |r − y|`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct TrackingDto {
+    pub output: usize,
+    pub ise_before: Option<f64>,
+    pub ise_after: Option<f64>,
+    pub iae_before: Option<f64>,
+    pub iae_after: Option<f64>,
+    /// `100 · (before − after) / before` of the ISE.
+    pub ise_reduction_pct: Option<f64>,
+}
+
+/// Relative 2-norm distance of unit-step responses from the true plant's submodel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct DistanceDto {
+    pub submodel: String,
+    pub model: Option<f64>,
+    pub estimate: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -238,7 +267,7 @@ fn finite(value: f64) -> Option<f64> {
 }
 
 impl AnalysisReport {
-    pub fn new(analysis: &Analysis, n_samples: usize) -> Self {
+    pub fn new(analysis: &Analysis, n_samples: usize, closed_loop: Option<&ClosedLoopComparison>) -> Self {
         let localisation = &analysis.localisation;
         let tests: Vec<SubmodelTestDto> = localisation.tests.iter().flatten().map(test_dto).collect();
         let flagged: Vec<String> = analysis.flagged.iter().map(|&(i, j)| submodel_name(i, j)).collect();
@@ -279,6 +308,7 @@ impl AnalysisReport {
             improvement: ImprovementDto {
                 held_out: [improvement.held_out.start, improvement.held_out.end],
                 outputs: improvement.outputs.iter().map(improvement_dto).collect(),
+                closed_loop: closed_loop.map(closed_loop_dto),
             },
             tests,
             n_samples,
@@ -344,6 +374,32 @@ fn improvement_dto(o: &OutputImprovement) -> OutputImprovementDto {
         reduction_pct: finite(o.reduction_pct),
         ppe_before: finite(o.ppe_before),
         ppe_after: finite(o.ppe_after),
+    }
+}
+
+fn closed_loop_dto(c: &ClosedLoopComparison) -> ClosedLoopDto {
+    ClosedLoopDto {
+        outputs: c
+            .tracking
+            .iter()
+            .map(|t| TrackingDto {
+                output: t.output,
+                ise_before: finite(t.before.ise),
+                ise_after: finite(t.after.ise),
+                iae_before: finite(t.before.iae),
+                iae_after: finite(t.after.iae),
+                ise_reduction_pct: finite(100.0 * (t.before.ise - t.after.ise) / t.before.ise),
+            })
+            .collect(),
+        submodels: c
+            .distances
+            .iter()
+            .map(|d| DistanceDto {
+                submodel: submodel_name(d.output, d.input),
+                model: finite(d.model),
+                estimate: finite(d.estimate),
+            })
+            .collect(),
     }
 }
 
@@ -414,5 +470,5 @@ fn sweep_row_dto(row: &SweepRow) -> SweepRowDto {
 /// The report on `analysis` as JSON (what the service stores and the command line prints).
 pub fn report_json(analysis: &Analysis, n_samples: usize) -> serde_json::Value {
     // Plain structs of numbers, strings and options always serialise.
-    serde_json::to_value(AnalysisReport::new(analysis, n_samples)).expect("report serialises")
+    serde_json::to_value(AnalysisReport::new(analysis, n_samples, None)).expect("report serialises")
 }

@@ -7,7 +7,6 @@ use crate::app::{
     AnalysisOptions, App, AppError, DatasetRow, JobKind, JobRow, JobStatus, ModelSource, PlantInfo, store::rfc3339,
 };
 use crate::data::{ColumnMapping, Dataset, to_csv_string};
-use crate::sim::ClosedLoopSpec;
 use axum::extract::{FromRequest, Multipart, Path, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
@@ -444,10 +443,7 @@ fn accepted(kind: JobKind, row: &JobRow) -> Response {
 }
 
 fn model_source(reference: ModelRef, field: &str) -> Result<ModelSource, ApiError> {
-    Ok(match reference {
-        ModelRef::Name(name) => ModelSource::Name(name),
-        ModelRef::Model(dto) => ModelSource::Inline(dto.into_tf_matrix(field)?),
-    })
+    Ok(ModelSource::from_ref(reference, field)?)
 }
 
 fn request_text<T: serde::Serialize>(request: &T) -> String {
@@ -470,19 +466,9 @@ pub async fn create_simulation(
     ApiJson(request): ApiJson<SimulationRequest>,
 ) -> Result<Response, ApiError> {
     let text = request_text(&request);
-    let plant = model_source(request.plant.clone(), "plant")?;
-    let model = request.model.clone().map(|m| model_source(m, "model")).transpose()?;
     let row = blocking(move || {
-        let app = &state.app;
-        let plant = app.resolve_model(plant, "plant")?;
-        let model = match model {
-            Some(model) => app.resolve_model(model, "model")?,
-            None => plant.clone(),
-        };
-        let mut spec = ClosedLoopSpec::for_model(model);
-        spec.plant = plant;
-        request.apply_to(&mut spec).map_err(|e| AppError::invalid(e.code, e.field, e.message))?;
-        app.submit_simulation(spec, request.name.clone(), text)
+        let spec = state.app.simulation_spec(&request)?;
+        state.app.submit_simulation(spec, request.name.clone(), text)
     })
     .await?;
     Ok(accepted(JobKind::Simulation, &row))

@@ -29,6 +29,7 @@ pub trait Engine: Send + Sync + 'static {
         dataset: &Dataset,
         model: &TfMatrix,
         options: &AnalysisOptions,
+        origin: Option<&ClosedLoopSpec>,
         progress: &Progress,
     ) -> Result<serde_json::Value, JobFailure>;
 }
@@ -81,6 +82,7 @@ impl Engine for Numerics {
         dataset: &Dataset,
         model: &TfMatrix,
         options: &AnalysisOptions,
+        origin: Option<&ClosedLoopSpec>,
         progress: &Progress,
     ) -> Result<serde_json::Value, JobFailure> {
         let defaults = diagnose::AnalysisSettings::default();
@@ -90,8 +92,14 @@ impl Engine for Numerics {
             identification_fraction: options.identification_fraction,
         };
         let analysis = diagnose::analyze(dataset, model, &settings).map_err(detect_failure)?;
+        progress.set(0.8);
+        // The loop can only be re-run with the extended model in the controller when the data
+        // came from a simulation whose plant is known; its failure costs the comparison only.
+        let closed_loop = origin
+            .filter(|_| !analysis.findings.is_empty())
+            .and_then(|spec| diagnose::closed_loop_comparison(spec, &analysis.extended_model, &analysis.findings).ok());
         progress.set(1.0);
-        let report = AnalysisReport::new(&analysis, dataset.n_samples());
+        let report = AnalysisReport::new(&analysis, dataset.n_samples(), closed_loop.as_ref());
         serde_json::to_value(report).map_err(|e| JobFailure::new("internal_error", e.to_string()))
     }
 }

@@ -9,7 +9,7 @@ pub mod engine;
 pub mod jobs;
 pub mod store;
 
-use crate::api::wire::ModelDto;
+use crate::api::wire::{ModelDto, ModelRef, SimulationRequest};
 use crate::data::{ColumnMapping, CsvError, CsvLimits, Dataset, read_csv};
 use crate::plant::{Submodel, TfMatrix, presets};
 use crate::sim::ClosedLoopSpec;
@@ -134,6 +134,18 @@ pub enum ModelSource {
     /// A preset or a stored plant.
     Name(String),
     Inline(TfMatrix),
+}
+
+impl ModelSource {
+    /// A request's model reference; an inline model is validated here (errors name `field`).
+    pub fn from_ref(reference: ModelRef, field: &str) -> Result<Self, AppError> {
+        Ok(match reference {
+            ModelRef::Name(name) => ModelSource::Name(name),
+            ModelRef::Model(dto) => ModelSource::Inline(
+                dto.into_tf_matrix(field).map_err(|e| AppError::invalid(e.code, e.field, e.message))?,
+            ),
+        })
+    }
 }
 
 /// A preset or user-defined plant.
@@ -342,6 +354,29 @@ impl App {
 
     // ---- jobs ----
 
+    /// The closed loop a simulation request describes: its plant, its controller model (the
+    /// plant when absent) and everything else it sets.
+    pub fn simulation_spec(&self, request: &SimulationRequest) -> Result<ClosedLoopSpec, AppError> {
+        let plant = self.resolve_model(ModelSource::from_ref(request.plant.clone(), "plant")?, "plant")?;
+        let model = match &request.model {
+            Some(model) => self.resolve_model(ModelSource::from_ref(model.clone(), "model")?, "model")?,
+            None => plant.clone(),
+        };
+        let mut spec = ClosedLoopSpec::for_model(model);
+        spec.plant = plant;
+        request.apply_to(&mut spec).map_err(|e| AppError::invalid(e.code, e.field, e.message))?;
+        Ok(spec)
+    }
+
+    /// The loop a stored dataset was simulated in, when it was: an analysis of it can then
+    /// also compare the controller with the extended model. `None` for uploads, and when the
+    /// plant the simulation named has since been deleted or changed shape.
+    fn origin_spec(&self, dataset: &DatasetRow) -> Option<ClosedLoopSpec> {
+        let job = self.store().job(JobKind::Simulation, dataset.simulation_id.as_deref()?).ok()??;
+        let request: SimulationRequest = serde_json::from_str(&job.request).ok()?;
+        self.simulation_spec(&request).ok()
+    }
+
     /// Queues a closed-loop simulation; its dataset is stored when it succeeds. `request` is
     /// the request as submitted (JSON), kept with the job.
     pub fn submit_simulation(
@@ -411,6 +446,7 @@ impl App {
             ));
         }
         check_analysis_options(&options, &model, meta.n_samples)?;
+        let origin = self.origin_spec(&meta);
         let engine = Arc::clone(&self.inner.engine);
         let store = Arc::clone(&self.inner.store);
         let row = new_job(JobKind::Analysis, request, Some(dataset_id.to_string()));
@@ -425,7 +461,7 @@ impl App {
                         JobFailure::new("dataset_not_found", format!("dataset {id:?} was deleted before the analysis ran"))
                             .with_field("dataset_id")
                     })?;
-                engine.analyze(&dataset, &model, &options, progress).map(JobOutput::Report)
+                engine.analyze(&dataset, &model, &options, origin.as_ref(), progress).map(JobOutput::Report)
             }),
         )?;
         Ok(row)

@@ -10,10 +10,12 @@
 //! that extension on the samples it never saw ([`improvement`]).
 
 mod cause;
+mod closed_loop;
 mod extend;
 mod improvement;
 
 pub use cause::{Cause, CauseEvidence};
+pub use closed_loop::{ClosedLoopComparison, SubmodelDistance, TrackingChange, closed_loop_comparison};
 pub use extend::Finding;
 pub use improvement::{Improvement, OutputImprovement, improvement};
 

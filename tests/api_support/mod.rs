@@ -57,6 +57,7 @@ impl Engine for TestEngine {
         dataset: &Dataset,
         model: &TfMatrix,
         _options: &AnalysisOptions,
+        _origin: Option<&ClosedLoopSpec>,
         progress: &Progress,
     ) -> Result<Value, JobFailure> {
         if model.inputs().first().map(String::as_str) == Some(PANIC_INPUT) {
