@@ -433,7 +433,7 @@ impl<'p, 'a> FitState<'p, 'a> {
                     let relative_gain = (self.rss - candidate.rss) / self.rss.max(f64::MIN_POSITIVE);
                     self.accept(candidate);
                     lambda = (lambda / 3.0).max(1e-12);
-                    improved = relative_gain > 1e-12;
+                    improved = relative_gain > 1e-9;
                     break;
                 }
                 lambda *= 4.0;

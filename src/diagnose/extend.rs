@@ -44,12 +44,16 @@ pub(super) fn diagnose_flagged(
         if flagged.is_empty() {
             continue;
         }
-        let problem = RowProblem::new(model, i, target, &dataset.u, 0..n_samples)
-            .with_structure(&localisation.structure);
-        // Warm from the all-sample fit and cold on these samples alone: the better optimum.
-        let warm = problem.fit(&[], Some(&localisation.rows[i].perturbations), &settings.fit)?;
-        let cold = problem.fit(&[], None, &settings.fit)?;
-        let fit = if cold.rss < warm.rss { cold } else { warm };
+        // On every sample the localisation's free fit is the estimate already; on fewer, it is
+        // the start of the refit.
+        let full = &localisation.rows[i];
+        let fit = if n_samples == full.n_rows {
+            full.clone()
+        } else {
+            RowProblem::new(model, i, target, &dataset.u, 0..n_samples)
+                .with_structure(&localisation.structure)
+                .fit(&[], Some(&full.perturbations), &settings.fit)?
+        };
         for test in flagged {
             let j = test.input;
             let perturbation = fit.perturbations[j];
