@@ -15,6 +15,7 @@ const MASTER_SEED: u64 = 4_2026;
 struct Tally {
     located: usize,
     cause_first: usize,
+    pmr_agrees: usize,
     size_right: usize,
     reductions: Vec<f64>,
     unaffected_worse: usize,
@@ -57,6 +58,10 @@ fn study(n_hidden: usize, count: usize, noise_scale: f64, tally: &mut Tally) {
                 continue;
             };
             tally.located += 1;
+            let pmr = finding.pmr.as_ref().expect("every finding has its frequency-domain reading");
+            if pmr.causes.first().map(|c| c.as_str()) == Some(hidden.cause()) {
+                tally.pmr_agrees += 1;
+            }
             if finding.causes.first().map(|c| c.as_str()) == Some(hidden.cause()) {
                 tally.cause_first += 1;
             } else {
@@ -99,10 +104,12 @@ fn diagnosis_names_the_hidden_cause_estimates_its_size_and_the_extension_explain
     let mean_reduction = tally.reductions.iter().sum::<f64>() / tally.reductions.len() as f64;
     println!(
         "diagnosis study (master seed {MASTER_SEED}): located {}, cause first {:.0} %, size right {:.0} %, \
-         mean held-out reduction of affected outputs {mean_reduction:.1} %, unaffected outputs made worse {}/{}",
+         plant-model ratio names it first {:.0} %, mean held-out reduction of affected outputs \
+         {mean_reduction:.1} %, unaffected outputs made worse {}/{}",
         tally.located,
         pct(tally.cause_first, tally.located),
         pct(tally.size_right, tally.located),
+        pct(tally.pmr_agrees, tally.located),
         tally.unaffected_worse,
         tally.unaffected,
     );

@@ -115,6 +115,23 @@ pub struct FindingDto {
     pub perturbation: PerturbationDto,
     pub std_error: Option<PerturbationDto>,
     pub evidence: Vec<CauseEvidenceDto>,
+    /// The plant-model ratio cross-check of the same estimate.
+    pub pmr: Option<PmrDto>,
+}
+
+/// `PMR(ω) = G_estimate(jω) / G_model(jω)` read as an engineer reads it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PmrDto {
+    /// `|PMR(0)|`: the gain ratio.
+    pub low_frequency_magnitude: Option<f64>,
+    /// `|PMR|` near Nyquist over `|PMR(0)|`: away from 1 when a time constant changed.
+    pub high_to_low_magnitude: Option<f64>,
+    /// Dead-time change from the phase slope, in samples.
+    pub delay_samples: Option<f64>,
+    /// What the ratio shows, most pronounced first.
+    pub causes: Vec<String>,
+    /// Whether its first cause is the parameter tests' first cause.
+    pub agrees: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -363,6 +380,13 @@ fn finding_dto(f: &Finding) -> FindingDto {
         perturbation: PerturbationDto::from(&f.perturbation),
         std_error: f.std_error.as_ref().map(PerturbationDto::from),
         evidence: f.evidence.iter().map(evidence_dto).collect(),
+        pmr: f.pmr.as_ref().map(|p| PmrDto {
+            low_frequency_magnitude: finite(p.low_frequency_magnitude),
+            high_to_low_magnitude: finite(p.high_to_low_magnitude),
+            delay_samples: finite(p.delay_samples),
+            causes: p.causes.iter().map(|c| c.as_str().to_string()).collect(),
+            agrees: p.causes.first() == f.causes.first(),
+        }),
     }
 }
 

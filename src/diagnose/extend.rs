@@ -2,6 +2,7 @@
 //! model built from the findings.
 
 use super::cause::{Cause, CauseEvidence, parameter_evidence, ranked_causes};
+use super::pmr::{PmrCheck, pmr_check};
 use crate::data::Dataset;
 use crate::detect::{DetectError, LocaliseSettings, Localisation, RowProblem, SubmodelTest, row_targets};
 use crate::plant::{Perturbation, Submodel, TfMatrix};
@@ -24,6 +25,8 @@ pub struct Finding {
     /// second-order shape of a `dynamics` finding), with standard errors.
     pub perturbation: Perturbation,
     pub std_error: Option<Perturbation>,
+    /// The same estimate read as a plant-model ratio in frequency.
+    pub pmr: Option<PmrCheck>,
 }
 
 pub(super) fn diagnose_flagged(
@@ -65,6 +68,7 @@ pub(super) fn diagnose_flagged(
             let causes = ranked_causes(&evidence, dynamics.as_ref());
             evidence.extend(dynamics);
             let estimate = test.structure.perturbed(&perturbation).unwrap_or_else(|_| test.structure.clone());
+            let pmr = pmr_check(model.submodel(i, j), &estimate, model.ts());
             findings.push(Finding {
                 output: i,
                 input: j,
@@ -74,6 +78,7 @@ pub(super) fn diagnose_flagged(
                 estimate,
                 perturbation,
                 std_error,
+                pmr,
             });
         }
     }

@@ -13,11 +13,13 @@ mod cause;
 mod closed_loop;
 mod extend;
 mod improvement;
+mod pmr;
 
 pub use cause::{Cause, CauseEvidence};
 pub use closed_loop::{ClosedLoopComparison, SubmodelDistance, TrackingChange, closed_loop_comparison};
 pub use extend::Finding;
 pub use improvement::{Improvement, OutputImprovement, improvement};
+pub use pmr::{PmrCheck, pmr_check};
 
 use crate::data::Dataset;
 use crate::detect::{
