@@ -8,20 +8,10 @@ use mpmscope::data::{CsvLimits, Dataset, read_csv};
 use mpmscope::detect::{LocaliseSettings, PaperSettings, localise, paper_method};
 use mpmscope::diagnose::{AnalysisSettings, analyze};
 use mpmscope::plant::wood_berry;
-use std::hint::black_box;
-use std::time::{Duration, Instant};
+mod support;
 
-fn median_of(repetitions: usize, mut run: impl FnMut()) -> Duration {
-    let mut times: Vec<Duration> = (0..repetitions)
-        .map(|_| {
-            let start = Instant::now();
-            run();
-            start.elapsed()
-        })
-        .collect();
-    times.sort();
-    times[times.len() / 2]
-}
+use std::hint::black_box;
+use support::median;
 
 fn fixture(name: &str) -> Dataset {
     let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
@@ -32,16 +22,16 @@ fn main() {
     let data = fixture("paper_case_g11_gain.csv");
     let model = wood_berry();
     let reps = 21;
-    let localisation = median_of(reps, || {
+    let localisation = median(reps, || {
         black_box(localise(&data, &model, &LocaliseSettings::default()).expect("analyses"));
     });
-    let arx = median_of(reps, || {
+    let arx = median(reps, || {
         black_box(paper_method(&data, &model, &PaperSettings::arx()).expect("analyses"));
     });
-    let fir = median_of(reps, || {
+    let fir = median(reps, || {
         black_box(paper_method(&data, &model, &PaperSettings::fir()).expect("analyses"));
     });
-    let whole = median_of(reps, || {
+    let whole = median(reps, || {
         black_box(analyze(&data, &model, &AnalysisSettings::default()).expect("analyses"));
     });
     println!("paper case, 2000 samples, 2×2 (median of {reps}):");

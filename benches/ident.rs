@@ -11,8 +11,10 @@ use mpmscope::signal::Signals;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
+mod support;
+
 use std::hint::black_box;
-use std::time::{Duration, Instant};
+use support::median;
 
 /// `y = B/A u + w` with `A = 1 − 1.5 q⁻¹ + 0.7 q⁻²`, two inputs held for random spells (a
 /// PRBS-like excitation) and white noise of σ = 0.01.
@@ -51,18 +53,6 @@ fn two_input_system(n: usize, proportional: bool, seed: u64) -> (Vec<f64>, Signa
         y,
         Signals::from_channels(u).expect("two channels of n samples"),
     )
-}
-
-fn median(repetitions: usize, mut run: impl FnMut()) -> Duration {
-    let mut times: Vec<Duration> = (0..repetitions)
-        .map(|_| {
-            let start = Instant::now();
-            run();
-            start.elapsed()
-        })
-        .collect();
-    times.sort();
-    times[times.len() / 2]
 }
 
 fn report(label: &str, n: usize, repetitions: usize, run: impl FnMut()) {

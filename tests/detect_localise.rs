@@ -1,15 +1,11 @@
 //! The default localisation on the reference closed-loop data sets (computed by the Python
 //! reference, not by mpmscope).
 
-use mpmscope::data::{CsvLimits, Dataset, read_csv};
+mod common;
+
+use common::fixture;
 use mpmscope::detect::{LocaliseSettings, localise};
 use mpmscope::plant::wood_berry;
-
-fn fixture(name: &str) -> Dataset {
-    let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
-    let bytes = std::fs::read(&path).expect("fixture is committed");
-    read_csv(&bytes, None, &CsvLimits::default()).expect("fixture is valid CSV")
-}
 
 #[test]
 fn paper_case_flags_g11_alone_and_estimates_its_gain() {

@@ -1,14 +1,10 @@
 //! Diagnosis on the reference data of the paper's case (the model's G11 gain 30 % too high).
 
-use mpmscope::data::{CsvLimits, Dataset, read_csv};
+mod common;
+
+use common::fixture;
 use mpmscope::diagnose::{AnalysisSettings, Cause, analyze};
 use mpmscope::plant::{Submodel, wood_berry};
-
-fn fixture(name: &str) -> Dataset {
-    let path = format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"));
-    let bytes = std::fs::read(&path).expect("fixture is committed");
-    read_csv(&bytes, None, &CsvLimits::default()).expect("fixture is valid CSV")
-}
 
 #[test]
 fn paper_case_names_g11_gain_and_the_extended_model_explains_held_out_data() {
