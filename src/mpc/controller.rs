@@ -5,10 +5,11 @@
 //! over the prediction horizon. Everything a step needs is built once in
 //! [`MpcController::new`]: the prediction matrices, the unconstrained gain over the whole
 //! control horizon, the matrix that maps the step's data straight to the unconstrained moves and
-//! predicted outputs (one mat-vec), and the QP's fixed matrices (the Clarabel solver itself is
-//! set up once, at the first step that needs it). A step applies the unconstrained first move
-//! when the whole unconstrained plan satisfies every bound over the horizon, and only otherwise
-//! solves the QP, updating just its linear term and right-hand side.
+//! predicted outputs (one mat-vec), and the QP's fixed matrices with the factors of its
+//! Hessian. A step applies the unconstrained first move when the whole unconstrained plan
+//! satisfies every bound over the horizon, and only otherwise solves the QP, updating just its
+//! linear term and right-hand side: by a dense dual active-set method, with Clarabel (set up at
+//! the first step that needs it) only where that method gives no answer.
 
 use super::plan::PlanCheck;
 use super::prediction::PredictionMatrices;
@@ -402,6 +403,7 @@ fn hstack(blocks: &[DMatrix<f64>]) -> DMatrix<f64> {
 mod tests {
     use super::*;
     use crate::mpc::prediction::tests::test_model;
+    use crate::mpc::qp::MethodComparison;
     use nalgebra::dmatrix;
 
     /// A first-order lag with one sample of dead time, unit gain.
@@ -435,8 +437,21 @@ mod tests {
         disturbance: &[f64],
         n: usize,
     ) -> Trace {
+        run_on_plant(model, model, settings, r, disturbance, n, |_, _| {})
+    }
+
+    /// [`run`] with a plant other than the model; `inspect` sees the controller after each step.
+    fn run_on_plant(
+        plant: &StateSpace,
+        model: &StateSpace,
+        settings: MpcSettings,
+        r: &[f64],
+        disturbance: &[f64],
+        n: usize,
+        mut inspect: impl FnMut(&mut MpcController, &MpcMove),
+    ) -> Trace {
         let mut mpc = MpcController::new(model, settings).unwrap();
-        let mut x_plant = DVector::zeros(model.n_states());
+        let mut x_plant = DVector::zeros(plant.n_states());
         let mut x_model = DVector::zeros(model.n_states());
         let mut u = DVector::zeros(model.n_inputs());
         let mut trace = Trace {
@@ -445,7 +460,7 @@ mod tests {
         };
         for _ in 0..n {
             let zero_u = DVector::zeros(model.n_inputs());
-            let y: Vec<f64> = model
+            let y: Vec<f64> = plant
                 .output(&x_plant, &zero_u)
                 .iter()
                 .zip(disturbance)
@@ -454,8 +469,9 @@ mod tests {
             let ym = model.output(&x_model, &zero_u);
             let e: Vec<f64> = y.iter().zip(ym.iter()).map(|(a, b)| a - b).collect();
             let mv = mpc.step(&x_model, u.as_slice(), &e, r).unwrap();
+            inspect(&mut mpc, &mv);
             u = DVector::from_vec(mv.u.clone());
-            model.advance(&mut x_plant, &u);
+            plant.advance(&mut x_plant, &u);
             model.advance(&mut x_model, &u);
             trace.y.push(y);
             trace.moves.push(mv);
@@ -665,6 +681,120 @@ mod tests {
             mv.du[0],
             du[0]
         );
+    }
+
+    /// Runs the loop and, at every step that needed the QP, solves it by both methods.
+    fn compare_methods_along(
+        plant: &StateSpace,
+        model: &StateSpace,
+        settings: MpcSettings,
+        r: &[f64],
+        n: usize,
+        reference_tolerance: f64,
+    ) -> Vec<MethodComparison> {
+        let mut comparisons = Vec::new();
+        let no_disturbance = vec![0.0; model.n_outputs()];
+        run_on_plant(plant, model, settings, r, &no_disturbance, n, |mpc, mv| {
+            if mv.status == SolveStatus::Constrained {
+                let z = mpc.z.clone();
+                comparisons.push(mpc.qp.compare_methods(&z, reference_tolerance));
+            }
+        });
+        comparisons
+    }
+
+    /// The active-set solution is the QP's optimum and the interior-point one lies within its
+    /// own tolerance of it: both feasible, the active-set objective no higher, the objective
+    /// gap within `tolerance` (relative), and the distance between the two solutions no more
+    /// than that gap allows for an objective of curvature ≥ λ_min: ‖Δv‖² ≤ 2·ΔJ / λ_min.
+    fn assert_same_optimum(c: &MethodComparison, tolerance: f64) {
+        let (fast, reference) = c.objectives;
+        let scale = 1.0 + fast.abs();
+        assert!(c.violations.0 < 1e-9, "active set infeasible: {c:?}");
+        assert!(c.violations.1 < 1e-6, "interior point infeasible: {c:?}");
+        // Rounding of the objectives themselves, which are sums of terms up to |J|.
+        let rounding = 1e-13 * scale;
+        assert!(
+            fast <= reference + rounding,
+            "active set not optimal: {c:?}"
+        );
+        let gap = reference - fast;
+        assert!(gap <= tolerance * scale, "objective gap {gap}: {c:?}");
+        let distance2: f64 = c
+            .active_set
+            .iter()
+            .zip(&c.interior_point)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum();
+        assert!(
+            distance2 <= 2.0 * (gap + rounding) / c.min_curvature,
+            "solutions {:.3e} apart for an objective gap {gap:.3e}: {c:?}",
+            distance2.sqrt()
+        );
+    }
+
+    #[test]
+    fn active_set_moves_equal_the_interior_point_moves_on_a_rate_and_output_limited_loop() {
+        // The plant's gain is 1.6 × the model's: the loop overshoots into the output bound
+        // while the rate bound holds the moves back, so both kinds of row become active.
+        let model = siso();
+        let mut plant = siso();
+        plant.b *= 1.6;
+        let settings = MpcSettings {
+            input_rate_bounds: vec![Bounds::symmetric(0.2)],
+            output_bounds: vec![Bounds::new(-0.2, 1.1)],
+            ..siso_settings()
+        };
+        // Tolerances far below Clarabel's default: with a slack active, ρ·ε²/2 dominates the
+        // objective and a relative gap of 1e-8 leaves the moves uncertain in their 5th digit.
+        let comparisons = compare_methods_along(&plant, &model, settings, &[1.0], 150, 1e-12);
+        assert!(comparisons.len() >= 10, "{}", comparisons.len());
+        // Moves on their rate bound, the output bound's row and its slack at once.
+        assert!(comparisons.iter().any(|c| c.n_active >= 3));
+        assert!(comparisons.iter().any(|c| c.active_set[5] > 1e-3));
+        for c in &comparisons {
+            assert_same_optimum(c, 1e-11);
+            let applied = (c.active_set[0] - c.interior_point[0]).abs();
+            assert!(applied < 1e-6, "{c:?}");
+        }
+    }
+
+    #[test]
+    fn active_set_optimum_is_the_interior_point_one_to_its_tolerance_on_a_mismatched_column() {
+        // The hidden-mismatch studies' hard case: the plant's G22 is nearly twice as fast as
+        // the model's, the loop rings against XB's lower bound and needs the QP at most steps.
+        let model_tf = crate::plant::wood_berry();
+        let fast_g22 = model_tf
+            .submodel(1, 1)
+            .perturbed(&crate::plant::Perturbation {
+                tau_factor: 0.52,
+                ..Default::default()
+            })
+            .expect("a positive time-constant factor is valid");
+        let plant_tf = model_tf.with_submodel(1, 1, fast_g22).expect("valid plant");
+        let (plant, model) = (plant_tf.discretise(), model_tf.discretise());
+        let settings = MpcSettings::default();
+        let n_moves = settings.control_horizon * 2;
+        // Clarabel's default tolerance: the comparison is with the solver the loop used before.
+        let comparisons = compare_methods_along(
+            plant.state_space(),
+            model.state_space(),
+            settings,
+            &[-3.0, -0.3],
+            200,
+            1e-8,
+        );
+        assert!(comparisons.len() >= 100, "{}", comparisons.len());
+        // XB's slack is positive: its lower bound cannot be met over the horizon.
+        let violating = comparisons
+            .iter()
+            .filter(|c| c.active_set[n_moves + 1] > 1.0)
+            .count();
+        assert!(violating >= 50, "{violating}");
+        assert!(comparisons.iter().any(|c| c.n_active >= 10));
+        for c in &comparisons {
+            assert_same_optimum(c, 1e-8);
+        }
     }
 
     #[test]

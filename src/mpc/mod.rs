@@ -5,6 +5,7 @@
 //! [`MpcSettings`] (default: the paper's tuning); call [`MpcController::step`] every sample with
 //! the controller model's state, the previous input, the residual `y − ym` and the setpoint.
 
+mod active_set;
 mod controller;
 mod plan;
 mod prediction;

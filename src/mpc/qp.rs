@@ -1,6 +1,11 @@
-//! The constrained move problem as a Clarabel QP whose matrices are fixed at construction;
-//! each solve only rewrites the linear term `q` and the right-hand side `b` (Clarabel's
-//! allocation-free data updates).
+//! The constrained move problem, with matrices fixed at construction; each solve only rewrites
+//! the linear term `q` and the right-hand side `b`.
+//!
+//! It is solved first by the dense dual active-set method ([`super::active_set`]), whose cost
+//! follows the few rows that are active rather than the ~200 that exist, and whose stopping
+//! test checks every row. Only when that method gives no answer (infeasible hard bounds, an
+//! iteration limit, a failed optimality check) does Clarabel solve the same problem (set up at
+//! the first such step, then updated without new allocations), and its status is the step's.
 //!
 //! Decision variables `v = [ΔU; ε]` (moves over the control horizon, then one slack per output
 //! with a finite bound). With `z = [x; u(k−1); e; r]`:
@@ -13,6 +18,7 @@
 //! with rows `±ΔU ≤ ±Δu bounds`, `±(Tc ΔU) ≤ ±(u bounds − u(k−1))`,
 //! `±(Θ ΔU) − ε ≤ ±(y bounds − Y_free)` for finite output bounds, and `−ε ≤ 0`.
 
+use super::active_set::DualActiveSet;
 use super::settings::Bounds;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -76,6 +82,7 @@ struct Structure {
 }
 
 pub(crate) struct Qp {
+    active_set: DualActiveSet,
     /// Clarabel's set-up (ordering and symbolic factorisation of the KKT system) costs about as
     /// much as a few hundred unconstrained steps, and most runs never need the QP: the solver
     /// is made once, at the first step that does, from matrices built and checked in `new`.
@@ -146,7 +153,10 @@ impl Qp {
         let p = csc_upper_triangle(&p_dense);
         p.check_format().map_err(|e| format!("P: {e}"))?;
         a.check_format().map_err(|e| format!("A: {e}"))?;
+        let active_set = DualActiveSet::new(&p_dense, &a_rows)
+            .ok_or_else(|| "P is not positive definite".to_string())?;
         Ok(Self {
+            active_set,
             structure: Structure {
                 p,
                 a,
@@ -165,6 +175,15 @@ impl Qp {
 
     /// Solves for the current `z`; the optimal moves on success.
     pub fn solve(&mut self, z: &DVector<f64>) -> Result<&[f64], FallbackReason> {
+        self.set_data(z);
+        match self.active_set.solve(&self.q, &self.b) {
+            Ok(()) => Ok(&self.active_set.solution()[..self.n_moves]),
+            Err(_) => self.solve_interior_point(),
+        }
+    }
+
+    /// `q = [F z; ρ 1]` and `b = b0 + Bz z`.
+    fn set_data(&mut self, z: &DVector<f64>) {
         let (moves, slacks) = self.q.split_at_mut(self.n_moves);
         DVectorViewMut::from_slice(moves, self.n_moves).gemv(1.0, &self.f_of_z, z, 0.0);
         slacks.fill(self.slack_weight);
@@ -172,22 +191,23 @@ impl Qp {
         let mut b = DVectorViewMut::from_slice(&mut self.b, n_rows);
         b.copy_from(&self.b0);
         b.gemv(1.0, &self.b_of_z, z, 1.0);
+    }
 
+    /// A Clarabel solver for the fixed matrices and the current `q` and `b`.
+    fn interior_point_solver(
+        &self,
+        settings: DefaultSettings<f64>,
+    ) -> Result<DefaultSolver<f64>, FallbackReason> {
+        let s = &self.structure;
+        DefaultSolver::new(&s.p, &self.q, &s.a, &self.b, &s.cones, settings)
+            .map_err(|_| FallbackReason::Setup)
+    }
+
+    /// Clarabel on the data of the last [`Self::set_data`].
+    fn solve_interior_point(&mut self) -> Result<&[f64], FallbackReason> {
         let solver = match self.solver.take() {
             Some(solver) => solver,
-            None => {
-                let settings = DefaultSettings::<f64> {
-                    verbose: false,
-                    // Per-step updates of q and b are refused once the presolver or
-                    // zero-dropping has changed the problem's structure.
-                    presolve_enable: false,
-                    input_sparse_dropzeros: false,
-                    ..DefaultSettings::default()
-                };
-                let s = &self.structure;
-                DefaultSolver::new(&s.p, &self.q, &s.a, &self.b, &s.cones, settings)
-                    .map_err(|_| FallbackReason::Setup)?
-            }
+            None => self.interior_point_solver(interior_point_settings())?,
         };
         let solver = self.solver.insert(solver);
         // Redundant for a fresh solver, which already holds this q and b: harmless, once.
@@ -204,6 +224,17 @@ impl Qp {
             }
             other => Err(FallbackReason::from_status(other)),
         }
+    }
+}
+
+fn interior_point_settings() -> DefaultSettings<f64> {
+    DefaultSettings {
+        verbose: false,
+        // Per-step updates of q and b are refused once the presolver or zero-dropping has
+        // changed the problem's structure.
+        presolve_enable: false,
+        input_sparse_dropzeros: false,
+        ..DefaultSettings::default()
     }
 }
 
@@ -247,4 +278,68 @@ fn csc_from_columns(
         colptr.push(rowval.len());
     }
     CscMatrix::new(n_rows, n_cols, colptr, rowval, nzval)
+}
+
+/// Both methods on one problem, for tests: full solutions `[moves; slacks]`, their objectives
+/// `½ vᵀ P v + qᵀ v` and worst violations `max (A v − b)`.
+#[cfg(test)]
+#[derive(Debug)]
+pub(crate) struct MethodComparison {
+    pub active_set: Vec<f64>,
+    pub interior_point: Vec<f64>,
+    pub objectives: (f64, f64),
+    pub violations: (f64, f64),
+    /// Rows active at the active-set solution.
+    pub n_active: usize,
+    /// The smallest eigenvalue of `P`: the objective's strong-convexity modulus.
+    pub min_curvature: f64,
+}
+
+#[cfg(test)]
+impl Qp {
+    /// Solves the problem at `z` by the active-set method, and by a fresh Clarabel solver
+    /// whose gap and feasibility tolerances are `reference_tolerance` instead of 1e-8.
+    pub fn compare_methods(
+        &mut self,
+        z: &DVector<f64>,
+        reference_tolerance: f64,
+    ) -> MethodComparison {
+        self.set_data(z);
+        self.active_set
+            .solve(&self.q, &self.b)
+            .expect("the compared problems are solvable");
+        let active_set = self.active_set.solution().to_vec();
+        let n_active = self.active_set.active_rows().len();
+        let mut reference = self
+            .interior_point_solver(DefaultSettings {
+                tol_gap_abs: reference_tolerance,
+                tol_gap_rel: reference_tolerance,
+                tol_feas: reference_tolerance,
+                max_iter: 500,
+                ..interior_point_settings()
+            })
+            .expect("the structure was checked in new");
+        reference.solve();
+        assert!(
+            matches!(
+                reference.solution.status,
+                SolverStatus::Solved | SolverStatus::AlmostSolved
+            ),
+            "{:?}",
+            reference.solution.status
+        );
+        let interior_point = reference.solution.x.clone();
+        let (fast, slow) = (
+            self.active_set.assess(&active_set, &self.q, &self.b),
+            self.active_set.assess(&interior_point, &self.q, &self.b),
+        );
+        MethodComparison {
+            active_set,
+            interior_point,
+            objectives: (fast.0, slow.0),
+            violations: (fast.1, slow.1),
+            n_active,
+            min_curvature: self.active_set.min_curvature(),
+        }
+    }
 }
