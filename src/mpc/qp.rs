@@ -74,15 +74,25 @@ pub(crate) struct StackedLimit<'a> {
     pub slack: Option<&'a [Option<usize>]>,
 }
 
-/// The solver's fixed data, kept until the first step that needs the QP.
+/// The fixed matrices both methods are made from at the first step that needs the QP.
 struct Structure {
     p: CscMatrix<f64>,
     a: CscMatrix<f64>,
     cones: [SupportedConeT<f64>; 1],
 }
 
+/// The active-set method's factors, made from [`Structure`] at the first step that needs the QP.
+enum ActiveSet {
+    NotBuilt,
+    Ready(DualActiveSet),
+    /// `P` was not positive definite (never expected: `new`'s caller checks the Hessian).
+    Unavailable,
+}
+
 pub(crate) struct Qp {
-    active_set: DualActiveSet,
+    /// Both methods read the same fixed matrices, `structure`; neither is made before a step
+    /// needs the QP, which most runs never do.
+    active_set: ActiveSet,
     /// Clarabel's set-up (ordering and symbolic factorisation of the KKT system) costs about as
     /// much as a few hundred unconstrained steps, and most runs never need the QP: the solver
     /// is made once, at the first step that does, from matrices built and checked in `new`.
@@ -93,6 +103,8 @@ pub(crate) struct Qp {
     b0: DVector<f64>,
     b_of_z: DMatrix<f64>,
     n_moves: usize,
+    /// The moves of the last solution, by either method.
+    moves: Vec<f64>,
     q: Vec<f64>,
     b: Vec<f64>,
     slack_weight: f64,
@@ -153,10 +165,8 @@ impl Qp {
         let p = csc_upper_triangle(&p_dense);
         p.check_format().map_err(|e| format!("P: {e}"))?;
         a.check_format().map_err(|e| format!("A: {e}"))?;
-        let active_set = DualActiveSet::new(&p_dense, &a_rows)
-            .ok_or_else(|| "P is not positive definite".to_string())?;
         Ok(Self {
-            active_set,
+            active_set: ActiveSet::NotBuilt,
             structure: Structure {
                 p,
                 a,
@@ -167,6 +177,7 @@ impl Qp {
             b0: DVector::from_vec(b0),
             b_of_z: DMatrix::from_fn(n_rows, n_z, |i, j| b_of_z_rows[i][j]),
             n_moves,
+            moves: vec![0.0; n_moves],
             q: vec![0.0; n_vars],
             b: vec![0.0; n_rows],
             slack_weight,
@@ -176,9 +187,26 @@ impl Qp {
     /// Solves for the current `z`; the optimal moves on success.
     pub fn solve(&mut self, z: &DVector<f64>) -> Result<&[f64], FallbackReason> {
         self.set_data(z);
-        match self.active_set.solve(&self.q, &self.b) {
-            Ok(()) => Ok(&self.active_set.solution()[..self.n_moves]),
-            Err(_) => self.solve_interior_point(),
+        self.build_active_set();
+        if let ActiveSet::Ready(method) = &mut self.active_set
+            && method.solve(&self.q, &self.b).is_ok()
+        {
+            self.moves
+                .copy_from_slice(&method.solution()[..self.n_moves]);
+        } else {
+            self.solve_interior_point()?;
+        }
+        Ok(&self.moves)
+    }
+
+    /// Makes the active-set method on first use.
+    fn build_active_set(&mut self) {
+        if let ActiveSet::NotBuilt = self.active_set {
+            let (p, a) = (&self.structure.p, &self.structure.a);
+            self.active_set = match DualActiveSet::new(&symmetric_from_upper(p), &rows_of(a)) {
+                Some(method) => ActiveSet::Ready(method),
+                None => ActiveSet::Unavailable,
+            };
         }
     }
 
@@ -203,8 +231,8 @@ impl Qp {
             .map_err(|_| FallbackReason::Setup)
     }
 
-    /// Clarabel on the data of the last [`Self::set_data`].
-    fn solve_interior_point(&mut self) -> Result<&[f64], FallbackReason> {
+    /// Clarabel on the data of the last [`Self::set_data`], its moves into `moves`.
+    fn solve_interior_point(&mut self) -> Result<(), FallbackReason> {
         let solver = match self.solver.take() {
             Some(solver) => solver,
             None => self.interior_point_solver(interior_point_settings())?,
@@ -220,11 +248,37 @@ impl Qp {
         solver.solve();
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {
-                Ok(&solver.solution.x[..self.n_moves])
+                self.moves
+                    .copy_from_slice(&solver.solution.x[..self.n_moves]);
+                Ok(())
             }
             other => Err(FallbackReason::from_status(other)),
         }
     }
+}
+
+/// The dense symmetric matrix whose upper triangle `upper` holds.
+fn symmetric_from_upper(upper: &CscMatrix<f64>) -> DMatrix<f64> {
+    let mut dense = DMatrix::zeros(upper.m, upper.n);
+    for col in 0..upper.n {
+        for k in upper.colptr[col]..upper.colptr[col + 1] {
+            let row = upper.rowval[k];
+            dense[(row, col)] = upper.nzval[k];
+            dense[(col, row)] = upper.nzval[k];
+        }
+    }
+    dense
+}
+
+/// The rows of `a` as `(column, value)` lists in increasing column order.
+fn rows_of(a: &CscMatrix<f64>) -> Vec<Vec<(usize, f64)>> {
+    let mut rows = vec![Vec::new(); a.m];
+    for col in 0..a.n {
+        for k in a.colptr[col]..a.colptr[col + 1] {
+            rows[a.rowval[k]].push((col, a.nzval[k]));
+        }
+    }
+    rows
 }
 
 fn interior_point_settings() -> DefaultSettings<f64> {
@@ -305,11 +359,17 @@ impl Qp {
         reference_tolerance: f64,
     ) -> MethodComparison {
         self.set_data(z);
-        self.active_set
-            .solve(&self.q, &self.b)
+        self.build_active_set();
+        let (q, b) = (self.q.clone(), self.b.clone());
+        let ActiveSet::Ready(method) = &mut self.active_set else {
+            panic!("P is positive definite");
+        };
+        method
+            .solve(&q, &b)
             .expect("the compared problems are solvable");
-        let active_set = self.active_set.solution().to_vec();
-        let n_active = self.active_set.active_rows().len();
+        let active_set = method.solution().to_vec();
+        let n_active = method.active_rows().len();
+        let min_curvature = method.min_curvature();
         let mut reference = self
             .interior_point_solver(DefaultSettings {
                 tol_gap_abs: reference_tolerance,
@@ -329,9 +389,12 @@ impl Qp {
             reference.solution.status
         );
         let interior_point = reference.solution.x.clone();
+        let ActiveSet::Ready(method) = &self.active_set else {
+            panic!("built above");
+        };
         let (fast, slow) = (
-            self.active_set.assess(&active_set, &self.q, &self.b),
-            self.active_set.assess(&interior_point, &self.q, &self.b),
+            method.assess(&active_set, &q, &b),
+            method.assess(&interior_point, &q, &b),
         );
         MethodComparison {
             active_set,
@@ -339,7 +402,7 @@ impl Qp {
             objectives: (fast.0, slow.0),
             violations: (fast.1, slow.1),
             n_active,
-            min_curvature: self.active_set.min_curvature(),
+            min_curvature,
         }
     }
 }
