@@ -21,6 +21,8 @@
 //! minimiser on its active set, multipliers ≥ 0); it stops when no row is violated. Notation
 //! follows the paper with normals `n = −a` so that the rows read `nᵀ x ≥ −b`.
 
+use super::plan::BlockedMatrix;
+
 /// Relative feasibility tolerance: a row counts as violated when `aᵀx − b` exceeds this times
 /// `1 + |b|`. Far tighter than the interior-point solver's 1e-8, so both agree to its tolerance.
 const FEASIBILITY_TOLERANCE: f64 = 1e-9;
@@ -86,9 +88,10 @@ fn rotate_columns(m: &mut [f64], n: usize, a: usize, b: usize, c: f64, s: f64) {
     }
 }
 
-/// `(c, s, h)` with `c·x + s·y = h = hypot(x, y)` and `−s·x + c·y = 0`.
+/// `(c, s, h)` with `c·x + s·y = h = √(x² + y²)` and `−s·x + c·y = 0`. Not `hypot`, which
+/// guards against overflow past 1e154 at a fifth of a solve's time here.
 fn givens(x: f64, y: f64) -> (f64, f64, f64) {
-    let h = x.hypot(y);
+    let h = (x * x + y * y).sqrt();
     if h == 0.0 {
         (1.0, 0.0, 0.0)
     } else {
@@ -103,7 +106,12 @@ pub(crate) struct DualActiveSet {
     /// `L⁻ᵀ`, column-major: the factor `J` with no row active.
     j0: Vec<f64>,
     rows: SparseRows,
+    /// `A` again, for the product with every row that each search for a violated row needs:
+    /// dense blocks beat the sparse rows' indexed loads there (the dynamic matrix is half full).
+    dense_rows: BlockedMatrix,
     row_norms: Vec<f64>,
+    /// Largest `|G|` of each column: bounds the size of `G x` for the stationarity test.
+    g_column_max: Vec<f64>,
     max_iterations: usize,
     // Workspace, sized at construction so that a solve allocates nothing.
     j: Vec<f64>,
@@ -118,6 +126,8 @@ pub(crate) struct DualActiveSet {
     z: Vec<f64>,
     step_u: Vec<f64>,
     residual: Vec<f64>,
+    /// `A x`, padded.
+    ax: Vec<f64>,
 }
 
 impl DualActiveSet {
@@ -146,9 +156,22 @@ impl DualActiveSet {
             .map(|row| row.iter().map(|(_, v)| v * v).sum::<f64>().sqrt())
             .collect();
         let m = rows.len();
+        let mut dense = nalgebra::DMatrix::zeros(m, n);
+        for (i, row) in rows.iter().enumerate() {
+            for &(c, v) in row {
+                dense[(i, c)] = v;
+            }
+        }
+        let dense_rows = BlockedMatrix::new(&dense);
         Some(Self {
             n,
             g: g.as_slice().to_vec(),
+            g_column_max: g
+                .column_iter()
+                .map(|c| c.iter().fold(0.0_f64, |m, v| m.max(v.abs())))
+                .collect(),
+            ax: vec![0.0; dense_rows.padded_rows()],
+            dense_rows,
             j: j0.clone(),
             j0,
             rows: SparseRows { start, col, value },
@@ -262,14 +285,15 @@ impl DualActiveSet {
     }
 
     /// The inactive row with the largest violation in distance (violation over row norm).
-    fn most_violated(&self, b: &[f64]) -> Option<usize> {
+    fn most_violated(&mut self, b: &[f64]) -> Option<usize> {
+        self.dense_rows.product_into(&self.x, &mut self.ax);
         let mut worst = None;
         let mut worst_distance = 0.0;
-        for (i, &bound) in b.iter().enumerate() {
+        for (i, (&bound, &ax)) in b.iter().zip(&self.ax).enumerate() {
             if self.is_active[i] {
                 continue;
             }
-            let excess = self.rows.dot(i, &self.x) - bound;
+            let excess = ax - bound;
             if excess > FEASIBILITY_TOLERANCE * (1.0 + bound.abs()) {
                 let distance = excess / self.row_norms[i];
                 if distance > worst_distance {
@@ -367,13 +391,13 @@ impl DualActiveSet {
         let mut scale = q.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
         for col in 0..n {
             let xc = self.x[col];
+            scale = scale.max(xc.abs() * self.g_column_max[col]);
             for (res, g) in self
                 .residual
                 .iter_mut()
                 .zip(&self.g[col * n..(col + 1) * n])
             {
                 *res += g * xc;
-                scale = scale.max((g * xc).abs());
             }
         }
         for (&row, &u) in self.active.iter().zip(&self.u) {

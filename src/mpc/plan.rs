@@ -8,13 +8,64 @@ use nalgebra::DMatrix;
 /// form reloads and stores every output once per column, which dominated a step.
 const BLOCK: usize = 8;
 
+/// A dense matrix stored for a fast product at this size: column-major, rows padded with zeros
+/// to a multiple of [`BLOCK`].
+#[derive(Debug, Clone)]
+pub(crate) struct BlockedMatrix {
+    values: Vec<f64>,
+    n_rows: usize,
+    padded_rows: usize,
+    n_cols: usize,
+}
+
+impl BlockedMatrix {
+    pub fn new(matrix: &DMatrix<f64>) -> Self {
+        let n_rows = matrix.nrows();
+        let padded_rows = n_rows.div_ceil(BLOCK) * BLOCK;
+        let n_cols = matrix.ncols();
+        let mut values = vec![0.0; padded_rows * n_cols];
+        for (col, column) in matrix.column_iter().enumerate() {
+            values[col * padded_rows..col * padded_rows + n_rows]
+                .copy_from_slice(column.as_slice());
+        }
+        Self {
+            values,
+            n_rows,
+            padded_rows,
+            n_cols,
+        }
+    }
+
+    /// Rows of `out` past [`Self::n_rows`] (the padding) receive zeros.
+    pub fn padded_rows(&self) -> usize {
+        self.padded_rows
+    }
+
+    /// `out = M z`, with `out` of length [`Self::padded_rows`].
+    pub fn product_into(&self, z: &[f64], out: &mut [f64]) {
+        debug_assert_eq!(z.len(), self.n_cols);
+        debug_assert_eq!(out.len(), self.padded_rows);
+        for start in (0..self.padded_rows).step_by(BLOCK) {
+            let mut acc = [0.0; BLOCK];
+            for (col, &zc) in z.iter().enumerate() {
+                let at = col * self.padded_rows + start;
+                for (sum, value) in acc.iter_mut().zip(&self.values[at..at + BLOCK]) {
+                    *sum += value * zc;
+                }
+            }
+            out[start..start + BLOCK].copy_from_slice(&acc);
+        }
+    }
+
+    pub fn n_rows(&self) -> usize {
+        self.n_rows
+    }
+}
+
 /// `w = M z` with `lo ≤ w ≤ hi` checked row by row.
 #[derive(Debug, Clone)]
 pub(crate) struct PlanCheck {
-    /// `M` column-major, rows padded with zeros to a multiple of [`BLOCK`].
-    matrix: Vec<f64>,
-    padded_rows: usize,
-    n_cols: usize,
+    matrix: BlockedMatrix,
     /// Padding rows are unbounded, so they never fail the check.
     lo: Vec<f64>,
     hi: Vec<f64>,
@@ -24,50 +75,29 @@ pub(crate) struct PlanCheck {
 impl PlanCheck {
     /// `bounds` has one entry per row of `matrix`.
     pub fn new(matrix: &DMatrix<f64>, bounds: &[Bounds]) -> Self {
-        let rows = matrix.nrows();
-        let padded_rows = rows.div_ceil(BLOCK) * BLOCK;
-        let n_cols = matrix.ncols();
-        let mut padded = vec![0.0; padded_rows * n_cols];
-        for (col, column) in matrix.column_iter().enumerate() {
-            padded[col * padded_rows..col * padded_rows + rows].copy_from_slice(column.as_slice());
-        }
+        let matrix = BlockedMatrix::new(matrix);
+        let padding = matrix.padded_rows() - matrix.n_rows();
         let pad = |value: f64, f: fn(&Bounds) -> f64| {
             bounds
                 .iter()
                 .map(f)
-                .chain(std::iter::repeat_n(value, padded_rows - rows))
+                .chain(std::iter::repeat_n(value, padding))
                 .collect()
         };
         Self {
-            matrix: padded,
-            padded_rows,
-            n_cols,
             lo: pad(f64::NEG_INFINITY, |b| b.lo),
             hi: pad(f64::INFINITY, |b| b.hi),
-            w: vec![0.0; padded_rows],
+            w: vec![0.0; matrix.padded_rows()],
+            matrix,
         }
     }
 
     /// Computes `w = M z` and tells whether every row is within its bounds.
     pub fn evaluate(&mut self, z: &[f64]) -> bool {
-        debug_assert_eq!(z.len(), self.n_cols);
+        self.matrix.product_into(z, &mut self.w);
         let mut violated = false;
-        for start in (0..self.padded_rows).step_by(BLOCK) {
-            let mut acc = [0.0; BLOCK];
-            for (col, &zc) in z.iter().enumerate() {
-                let at = col * self.padded_rows + start;
-                for (sum, value) in acc.iter_mut().zip(&self.matrix[at..at + BLOCK]) {
-                    *sum += value * zc;
-                }
-            }
-            let (lo, hi) = (
-                &self.lo[start..start + BLOCK],
-                &self.hi[start..start + BLOCK],
-            );
-            for ((v, l), h) in acc.iter().zip(lo).zip(hi) {
-                violated |= (v < l) | (v > h);
-            }
-            self.w[start..start + BLOCK].copy_from_slice(&acc);
+        for ((v, l), h) in self.w.iter().zip(&self.lo).zip(&self.hi) {
+            violated |= (v < l) | (v > h);
         }
         !violated
     }
