@@ -3,10 +3,11 @@
 //! Prints the median wall time of the paper's 2000-sample run (construction included: plant
 //! discretisation, controller set-up, signals) over repetitions, and of a 100 000-sample run,
 //! with the ratio between the two, and of a one-sample run (the set-up alone). Then the same
-//! 2000-sample run with a strongly mismatched plant (G22's time constant × 0.52, as the
-//! hidden-mismatch studies draw), under which the constrained QP is active at most steps.
+//! 2000-sample run with strongly mismatched plants of the kind the hidden-mismatch studies draw
+//! (G22's time constant × 0.52; G11's gain × 1.6 with G12's dead time + 4), under which the
+//! constrained QP is active at nearly every step.
 
-use mpmscope::plant::{Perturbation, wood_berry};
+use mpmscope::plant::{Perturbation, TfMatrix, wood_berry};
 use mpmscope::sim::{ClosedLoopSpec, run_closed_loop};
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -51,13 +52,19 @@ fn main() {
         reps_short,
     );
 
-    let mismatched = ClosedLoopSpec {
-        plant: fast_g22_plant(),
-        seed: 5,
-        ..paper.clone()
-    };
     let reps_qp = if quick { 1 } else { 11 };
-    let (qp_run, qp_share) = median_run(&mismatched, reps_qp);
+    let mismatched: Vec<(&str, Duration, f64)> = mismatched_plants()
+        .into_iter()
+        .map(|(name, plant)| {
+            let spec = ClosedLoopSpec {
+                plant,
+                seed: 5,
+                ..paper.clone()
+            };
+            let (time, qp_share) = median_run(&spec, reps_qp);
+            (name, time, qp_share)
+        })
+        .collect();
 
     let per_sample = |d: Duration, n: usize| d.as_secs_f64() * 1e9 / n as f64;
     println!(
@@ -76,12 +83,14 @@ fn main() {
         per_sample(long, long_samples),
         100.0 * qp_long
     );
-    println!(
-        "closed_loop G22 tau x0.52, 2000 samples: median {:.3} ms over {reps_qp} runs ({:.0} ns/sample, QP at {:.2} % of steps)",
-        qp_run.as_secs_f64() * 1e3,
-        per_sample(qp_run, mismatched.n_samples),
-        100.0 * qp_share
-    );
+    for (name, time, qp_share) in mismatched {
+        println!(
+            "closed_loop {name}, 2000 samples: median {:.3} ms over {reps_qp} runs ({:.0} ns/sample, QP at {:.2} % of steps)",
+            time.as_secs_f64() * 1e3,
+            per_sample(time, paper.n_samples),
+            100.0 * qp_share
+        );
+    }
     println!(
         "ratio long/short: {:.1} (samples ratio {:.0})",
         long.as_secs_f64() / short.as_secs_f64(),
@@ -89,18 +98,40 @@ fn main() {
     );
 }
 
-/// Wood-Berry with the plant's G22 time constant × 0.52 of the model's: the loop rings
-/// against the output bounds and needs the QP at most steps.
-fn fast_g22_plant() -> mpmscope::plant::TfMatrix {
+/// Wood-Berry plants so far from the model that the loop rings against the output bounds and
+/// needs the QP at nearly every step.
+fn mismatched_plants() -> Vec<(&'static str, TfMatrix)> {
     let model = wood_berry();
-    let g22 = model
-        .submodel(1, 1)
-        .perturbed(&Perturbation {
-            tau_factor: 0.52,
-            ..Perturbation::default()
-        })
-        .expect("a positive time-constant factor is valid");
-    model
-        .with_submodel(1, 1, g22)
-        .expect("a perturbed first-order submodel is valid")
+    let perturbed = |plant: TfMatrix, (i, j): (usize, usize), p: Perturbation| {
+        let sub = model
+            .submodel(i, j)
+            .perturbed(&p)
+            .expect("the perturbations here are valid");
+        plant
+            .with_submodel(i, j, sub)
+            .expect("a perturbed first-order submodel is valid")
+    };
+    let fast_g22 = Perturbation {
+        tau_factor: 0.52,
+        ..Perturbation::default()
+    };
+    let strong_g11 = Perturbation {
+        gain_factor: 1.6,
+        ..Perturbation::default()
+    };
+    let slow_g12 = Perturbation {
+        added_delay: 4.0,
+        ..Perturbation::default()
+    };
+    vec![
+        ("G22 tau x0.52", perturbed(model.clone(), (1, 1), fast_g22)),
+        (
+            "G11 gain x1.6, G12 delay +4",
+            perturbed(
+                perturbed(model.clone(), (0, 0), strong_g11),
+                (0, 1),
+                slow_g12,
+            ),
+        ),
+    ]
 }
