@@ -68,7 +68,7 @@ impl SparseRows {
     }
 }
 
-/// Column-major dense square matrix storage helpers: entry `(row, col)` at `col·n + row`.
+/// Where entry `(row, col)` of a column-major matrix with `n` rows is stored.
 #[inline]
 fn at(n: usize, row: usize, col: usize) -> usize {
     col * n + row

@@ -805,16 +805,22 @@ mod tests {
             ..siso_settings()
         };
         let mut mpc = MpcController::new(&siso(), settings).unwrap();
-        // u(k−1) = 5 cannot come back inside [−1, 1] with moves of at most 0.1.
+        // u(k−1) = 5 cannot come back inside [−1, 1] with moves of at most 0.1. The active-set
+        // method finds no answer, and the status is the one Clarabel gives the same problem.
         let mv = mpc
             .step(&DVector::zeros(2), &[5.0], &[0.0], &[0.0])
             .unwrap();
-        assert!(
-            matches!(mv.status, SolveStatus::Fallback(_)),
-            "{:?}",
-            mv.status
+        assert_eq!(
+            mv.status,
+            SolveStatus::Fallback(FallbackReason::PrimalInfeasible)
         );
         assert_eq!(mv.u, vec![1.0]);
+        // A feasible step afterwards is solved again (neither method is left broken).
+        let mv = mpc
+            .step(&DVector::zeros(2), &[0.95], &[0.0], &[0.0])
+            .unwrap();
+        assert_eq!(mv.status, SolveStatus::Constrained);
+        assert!((mv.du[0] + 0.1).abs() < 1e-9, "{:?}", mv.du);
     }
 
     #[test]

@@ -84,7 +84,7 @@ struct Structure {
 /// The active-set method's factors, made from [`Structure`] at the first step that needs the QP.
 enum ActiveSet {
     NotBuilt,
-    Ready(DualActiveSet),
+    Ready(Box<DualActiveSet>),
     /// `P` was not positive definite (never expected: `new`'s caller checks the Hessian).
     Unavailable,
 }
@@ -204,7 +204,7 @@ impl Qp {
         if let ActiveSet::NotBuilt = self.active_set {
             let (p, a) = (&self.structure.p, &self.structure.a);
             self.active_set = match DualActiveSet::new(&symmetric_from_upper(p), &rows_of(a)) {
-                Some(method) => ActiveSet::Ready(method),
+                Some(method) => ActiveSet::Ready(Box::new(method)),
                 None => ActiveSet::Unavailable,
             };
         }
