@@ -10,20 +10,19 @@
 use mpmscope::plant::{Perturbation, TfMatrix, wood_berry};
 use mpmscope::sim::{ClosedLoopSpec, run_closed_loop};
 use std::hint::black_box;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
+mod support;
+
+/// The median wall time of `repetitions` runs, and the share of steps that needed the QP.
 fn median_run(spec: &ClosedLoopSpec, repetitions: usize) -> (Duration, f64) {
-    let mut times = Vec::with_capacity(repetitions);
     let mut qp_fraction = 0.0;
-    for _ in 0..repetitions {
-        let start = Instant::now();
-        let run = run_closed_loop(black_box(spec)).expect("the paper's spec is valid");
-        times.push(start.elapsed());
+    let time = support::median(repetitions, || {
+        let run = run_closed_loop(black_box(spec)).expect("the benched specs are valid");
         qp_fraction = run.counts.qp_fraction();
         black_box(run);
-    }
-    times.sort();
-    (times[times.len() / 2], qp_fraction)
+    });
+    (time, qp_fraction)
 }
 
 fn main() {
