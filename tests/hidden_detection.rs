@@ -40,9 +40,9 @@ fn exact_localisation_rate(n_hidden: usize, count: usize, noise_scale: f64) -> R
 fn default_method_localises_single_and_double_mismatches_and_rarely_raises_false_alarms() {
     println!("hidden-effect study, master seed {MASTER_SEED}");
     for noise_scale in [1.0, 10.0, 100.0] {
-        let single = exact_localisation_rate(1, 40, noise_scale);
-        let double = exact_localisation_rate(2, 20, noise_scale);
-        let none = exact_localisation_rate(0, 20, noise_scale);
+        let single = exact_localisation_rate(1, 80, noise_scale);
+        let double = exact_localisation_rate(2, 40, noise_scale);
+        let none = exact_localisation_rate(0, 40, noise_scale);
         let false_alarms = none.total - none.exact;
         println!(
             "noise ×{noise_scale}: exact single {:.0} % ({}/{}), exact double {:.0} % ({}/{}), false alarms {:.0} % ({}/{})",

@@ -98,8 +98,8 @@ fn study(n_hidden: usize, count: usize, noise_scale: f64, tally: &mut Tally) {
 fn diagnosis_names_the_hidden_cause_estimates_its_size_and_the_extension_explains_held_out_data() {
     let mut tally = Tally::default();
     for noise_scale in [1.0, 10.0] {
-        study(1, 24, noise_scale, &mut tally);
-        study(2, 8, noise_scale, &mut tally);
+        study(1, 40, noise_scale, &mut tally);
+        study(2, 16, noise_scale, &mut tally);
     }
     let mean_reduction = tally.reductions.iter().sum::<f64>() / tally.reductions.len() as f64;
     println!(

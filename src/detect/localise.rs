@@ -184,17 +184,13 @@ fn test_row(
             restricted.push(None);
             continue;
         }
-        // Warm from the free fit and, when that would flag the submodel, cold from a fresh
-        // grid: a dead time the free fit missed (a local minimum) is often found once the
-        // submodel that compensated for it is held. A cold fit can only lower the restricted
-        // RSS, so it cannot turn a submodel the warm fit clears into a flagged one.
+        // Warm from the free fit and cold from a fresh grid: a dead time the free fit missed
+        // (a local minimum) is often found once the submodel that compensated for it is held,
+        // and then repairs the free fit below. Both always run: a warm fit that clears the
+        // submodel says nothing about whether the free fit it started from is the optimum.
         let warm = problem.fit(&[j], Some(&full.perturbations), settings)?;
-        let held = if submodel_test((problem.output, j), problem.structure_submodel(j), &full, &warm, per_test_alpha).flagged {
-            let cold = problem.fit(&[j], None, settings)?;
-            if cold.rss < warm.rss { cold } else { warm }
-        } else {
-            warm
-        };
+        let cold = problem.fit(&[j], None, settings)?;
+        let held = if cold.rss < warm.rss { cold } else { warm };
         // A restricted fit below the free one means the free fit stopped in a local minimum:
         // the restricted optimum is a point of the free fit's space too, so the free fit
         // restarts from it and can only improve. Every statistic stays non-negative and honest.

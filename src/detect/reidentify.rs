@@ -323,8 +323,23 @@ impl<'p, 'a> FitState<'p, 'a> {
         // Two sweeps: the second revisits each submodel once the others have moved, which
         // matters when two submodels of a row are wrong at once.
         let grid = self.problem.start_grid(settings);
-        let sweep: Vec<usize> = self.free_indices();
-        for j in sweep.iter().chain(sweep.iter()).copied() {
+        let free = self.free_indices();
+        // Greedy first: the one submodel whose best grid point alone explains the most goes
+        // first, so that the usual single mismatch is placed before any other submodel can
+        // move to compensate for it.
+        let explains = |state: &Self, j: usize| {
+            grid[j]
+                .iter()
+                .filter_map(|(_, candidate)| {
+                    let mut responses = state.responses.clone();
+                    responses[j] = candidate.clone();
+                    state.solve_linear(&responses).map(|(_, _, rss)| rss)
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let first = free.iter().copied().min_by(|&a, &b| explains(self, a).total_cmp(&explains(self, b)));
+        let sweep: Vec<usize> = first.into_iter().chain(free.iter().copied()).chain(free.iter().copied()).collect();
+        for j in sweep {
             let mut best: Option<usize> = None;
             for (index, (_, candidate)) in grid[j].iter().enumerate() {
                 let previous = std::mem::replace(&mut self.responses[j], candidate.clone());
