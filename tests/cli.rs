@@ -89,5 +89,5 @@ fn the_paper_method_can_produce_the_verdict_and_is_always_reported_beside_the_de
     let default = mpmscope(&["analyze", "--data", &data, "--model", "wood-berry"]);
     let report: serde_json::Value = serde_json::from_slice(&default.stdout).unwrap();
     assert_eq!(report["flagged"], serde_json::json!(["G11"]));
-    assert!(report["paper"]["arx"]["result"]["flagged"].as_array().unwrap().len() >= 1);
+    assert!(!report["paper"]["arx"]["result"]["flagged"].as_array().unwrap().is_empty());
 }

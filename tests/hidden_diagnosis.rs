@@ -122,12 +122,14 @@ fn diagnosis_names_the_hidden_cause_estimates_its_size_and_the_extension_explain
 
 #[test]
 fn simulated_paper_case_names_g11_gain_within_five_percent() {
-    let mut spec = mpmscope::sim::ClosedLoopSpec::default();
-    spec.mismatches = vec![mpmscope::sim::Mismatch {
-        output: 0,
-        input: 0,
-        perturbation: mpmscope::plant::Perturbation { gain_factor: 1.0 / 1.3, ..Default::default() },
-    }];
+    let spec = mpmscope::sim::ClosedLoopSpec {
+        mismatches: vec![mpmscope::sim::Mismatch {
+            output: 0,
+            input: 0,
+            perturbation: mpmscope::plant::Perturbation { gain_factor: 1.0 / 1.3, ..Default::default() },
+        }],
+        ..mpmscope::sim::ClosedLoopSpec::default()
+    };
     let data = mpmscope::sim::run_closed_loop(&spec).unwrap().dataset;
     let analysis = analyze(&data, &wood_berry(), &AnalysisSettings::default()).unwrap();
     assert_eq!(analysis.findings.len(), 1);

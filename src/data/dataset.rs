@@ -62,10 +62,10 @@ impl Dataset {
         if r.n_channels() != y.n_channels() {
             return Err(DatasetError::Channels { field: "r", expected: y.n_channels(), found: r.n_channels() });
         }
-        if let Some(ym) = &ym {
-            if ym.n_channels() != y.n_channels() {
-                return Err(DatasetError::Channels { field: "ym", expected: y.n_channels(), found: ym.n_channels() });
-            }
+        if let Some(ym) = &ym
+            && ym.n_channels() != y.n_channels()
+        {
+            return Err(DatasetError::Channels { field: "ym", expected: y.n_channels(), found: ym.n_channels() });
         }
         Ok(Self { time, r, u, y, ym })
     }

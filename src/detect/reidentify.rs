@@ -85,8 +85,11 @@ pub struct RowProblem<'a> {
     /// Responses of every submodel at every start-grid point, computed on first use and shared
     /// by every fit of this problem (the free fit and each restricted one): they depend only on
     /// the submodel and the grid point. One problem is fitted with one `RowFitSettings`.
-    start_grid: OnceCell<Vec<Vec<(Dynamics, Vec<f64>)>>>,
+    start_grid: OnceCell<StartGrid>,
 }
+
+/// Per input, every start-grid point with the submodel's response at it.
+type StartGrid = Vec<Vec<(Dynamics, Vec<f64>)>>;
 
 impl<'a> RowProblem<'a> {
     pub fn new(model: &'a TfMatrix, output: usize, target: &'a [f64], u: &'a Signals, rows: Range<usize>) -> Self {
@@ -343,12 +346,12 @@ impl<'p, 'a> FitState<'p, 'a> {
             let mut best: Option<usize> = None;
             for (index, (_, candidate)) in grid[j].iter().enumerate() {
                 let previous = std::mem::replace(&mut self.responses[j], candidate.clone());
-                if let Some((gains, offset, rss)) = self.solve_linear(&self.responses) {
-                    if rss < self.rss {
-                        (self.gains, self.offset, self.rss) = (gains, offset, rss);
-                        best = Some(index);
-                        continue;
-                    }
+                if let Some((gains, offset, rss)) = self.solve_linear(&self.responses)
+                    && rss < self.rss
+                {
+                    (self.gains, self.offset, self.rss) = (gains, offset, rss);
+                    best = Some(index);
+                    continue;
                 }
                 self.responses[j] = previous;
             }

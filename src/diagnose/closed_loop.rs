@@ -85,12 +85,14 @@ mod tests {
 
     #[test]
     fn the_extended_model_tracks_better_and_its_submodel_is_closer_to_the_truth() {
-        let mut spec = ClosedLoopSpec::default();
-        spec.mismatches = vec![Mismatch {
-            output: 0,
-            input: 0,
-            perturbation: Perturbation { gain_factor: 0.6, ..Perturbation::default() },
-        }];
+        let spec = ClosedLoopSpec {
+            mismatches: vec![Mismatch {
+                output: 0,
+                input: 0,
+                perturbation: Perturbation { gain_factor: 0.6, ..Perturbation::default() },
+            }],
+            ..ClosedLoopSpec::default()
+        };
         let data = run_closed_loop(&spec).unwrap().dataset;
         let analysis = analyze(&data, &wood_berry(), &AnalysisSettings::default()).unwrap();
         let comparison = closed_loop_comparison(&spec, &analysis.extended_model, &analysis.findings).unwrap();

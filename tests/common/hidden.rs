@@ -69,11 +69,13 @@ impl Draw {
         for ((i, j), hidden) in &self.hidden {
             plant = plant.with_submodel(*i, *j, hidden.apply(model.submodel(*i, *j))).expect("valid plant");
         }
-        let mut spec = ClosedLoopSpec::default();
-        spec.plant = plant;
-        spec.mismatches = Vec::<Mismatch>::new();
-        spec.noise = NoiseSpec::white(PAPER_NOISE_SIGMA.iter().map(|s| s * self.noise_scale).collect());
-        spec.seed = self.seed;
+        let spec = ClosedLoopSpec {
+            plant,
+            mismatches: Vec::<Mismatch>::new(),
+            noise: NoiseSpec::white(PAPER_NOISE_SIGMA.iter().map(|s| s * self.noise_scale).collect()),
+            seed: self.seed,
+            ..ClosedLoopSpec::default()
+        };
         let run = run_closed_loop(&spec).expect("the paper's experiment runs");
         (model, run.dataset)
     }
