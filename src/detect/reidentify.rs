@@ -207,6 +207,7 @@ struct Dynamics {
 struct FitState<'p, 'a> {
     problem: &'p RowProblem<'a>,
     freedom: Vec<Freedom>,
+    free: Vec<usize>,
     gains: Vec<f64>,
     dynamics: Vec<Dynamics>,
     offset: f64,
@@ -244,9 +245,11 @@ impl<'p, 'a> FitState<'p, 'a> {
                 *t -= x;
             }
         }
+        let free = (0..n).filter(|&j| freedom[j] != Freedom::Fixed).collect();
         let mut state = Self {
             problem,
             freedom,
+            free,
             gains,
             dynamics,
             offset: 0.0,
@@ -260,8 +263,9 @@ impl<'p, 'a> FitState<'p, 'a> {
         state
     }
 
+    /// Inputs whose submodel the fit moves, fixed at construction (per-sample sums use it).
     fn free_indices(&self) -> Vec<usize> {
-        (0..self.freedom.len()).filter(|&j| self.freedom[j] != Freedom::Fixed).collect()
+        self.free.clone()
     }
 
     fn mean_offset(&self) -> f64 {
@@ -271,7 +275,7 @@ impl<'p, 'a> FitState<'p, 'a> {
     }
 
     fn free_part(&self, k: usize, gains: &[f64], responses: &[Vec<f64>]) -> f64 {
-        self.free_indices().iter().map(|&j| gains[j] * responses[j][k]).sum()
+        self.free.iter().map(|&j| gains[j] * responses[j][k]).sum()
     }
 
     fn residual_sum_of_squares(&self, gains: &[f64], offset: f64, responses: &[Vec<f64>]) -> f64 {
@@ -286,29 +290,65 @@ impl<'p, 'a> FitState<'p, 'a> {
             .sum()
     }
 
-    /// Gains and offset that fit best for the current responses (linear least squares).
-    fn solve_linear(&self, responses: &[Vec<f64>]) -> Option<(Vec<f64>, f64, f64)> {
-        let free = self.free_indices();
-        let p = free.len() + 1;
+    /// The normal equations of the gains and the offset for `responses`: columns are the free
+    /// submodels' responses (in `free` order) and a constant.
+    fn normal_equations(&self, responses: &[Vec<f64>]) -> NormalEquations {
+        let rows = self.problem.rows.clone();
+        let target = &self.free_target[rows.clone()];
+        let columns: Vec<&[f64]> = self.free.iter().map(|&j| &responses[j][rows.clone()]).collect();
+        let p = columns.len() + 1;
         let mut gram = DMatrix::<f64>::zeros(p, p);
         let mut rhs = DVector::<f64>::zeros(p);
-        let mut regressor = vec![0.0; p];
-        for k in self.problem.rows.clone() {
-            for (c, &j) in free.iter().enumerate() {
-                regressor[c] = responses[j][k];
+        for (a, x) in columns.iter().enumerate() {
+            for (b, z) in columns.iter().enumerate().take(a + 1) {
+                gram[(a, b)] = dot(x, z);
             }
-            regressor[p - 1] = 1.0;
-            for a in 0..p {
-                rhs[a] += regressor[a] * self.free_target[k];
-                for b in 0..=a {
-                    gram[(a, b)] += regressor[a] * regressor[b];
-                }
-            }
+            gram[(p - 1, a)] = x.iter().sum();
+            rhs[a] = dot(x, target);
         }
+        gram[(p - 1, p - 1)] = target.len() as f64;
+        rhs[p - 1] = target.iter().sum();
         symmetrise(&mut gram);
+        NormalEquations { gram, rhs, target_square: dot(target, target) }
+    }
+
+    /// Gains, offset and RSS when free submodel `j`'s response is `candidate` and the others
+    /// are as in `base` (built for the current responses): only `j`'s row and column change,
+    /// so a grid point costs a few dot products instead of a new regression.
+    fn solve_with(&self, base: &NormalEquations, j: usize, candidate: &[f64]) -> Option<(Vec<f64>, f64, f64)> {
+        let rows = self.problem.rows.clone();
+        let c = self.free.iter().position(|&f| f == j)?;
+        let x = &candidate[rows.clone()];
+        let mut gram = base.gram.clone();
+        let mut rhs = base.rhs.clone();
+        for (b, &k) in self.free.iter().enumerate() {
+            let value = if b == c { dot(x, x) } else { dot(x, &self.responses[k][rows.clone()]) };
+            gram[(c, b)] = value;
+            gram[(b, c)] = value;
+        }
+        let p = self.free.len() + 1;
+        let sum: f64 = x.iter().sum();
+        gram[(c, p - 1)] = sum;
+        gram[(p - 1, c)] = sum;
+        rhs[c] = dot(x, &self.free_target[rows]);
         let theta = solve_scaled(&gram, &rhs)?;
+        // At the least-squares solution RSS = t't − θ'(X't): exact up to rounding, which at
+        // the grid's purpose (ranking start points) is far below any difference that matters.
+        let rss = (base.target_square - theta.dot(&rhs)).max(0.0);
         let mut gains = self.gains.clone();
-        for (c, &j) in free.iter().enumerate() {
+        for (index, &free) in self.free.iter().enumerate() {
+            gains[free] = theta[index];
+        }
+        Some((gains, theta[p - 1], rss))
+    }
+
+    /// Gains and offset that fit best for the current responses (linear least squares).
+    fn solve_linear(&self, responses: &[Vec<f64>]) -> Option<(Vec<f64>, f64, f64)> {
+        let equations = self.normal_equations(responses);
+        let theta = solve_scaled(&equations.gram, &equations.rhs)?;
+        let p = self.free.len() + 1;
+        let mut gains = self.gains.clone();
+        for (c, &j) in self.free.iter().enumerate() {
             gains[j] = theta[c];
         }
         let offset = theta[p - 1];
@@ -323,40 +363,35 @@ impl<'p, 'a> FitState<'p, 'a> {
         if let Some((gains, offset, rss)) = self.solve_linear(&self.responses) {
             (self.gains, self.offset, self.rss) = (gains, offset, rss);
         }
-        // Two sweeps: the second revisits each submodel once the others have moved, which
-        // matters when two submodels of a row are wrong at once.
         let grid = self.problem.start_grid(settings);
         let free = self.free_indices();
-        // Greedy first: the one submodel whose best grid point alone explains the most goes
-        // first, so that the usual single mismatch is placed before any other submodel can
-        // move to compensate for it.
-        let explains = |state: &Self, j: usize| {
+        // The best grid point of submodel `j` with the others where they are.
+        let best_point = |state: &Self, j: usize| {
+            let base = state.normal_equations(&state.responses);
             grid[j]
                 .iter()
-                .filter_map(|(_, candidate)| {
-                    let mut responses = state.responses.clone();
-                    responses[j] = candidate.clone();
-                    state.solve_linear(&responses).map(|(_, _, rss)| rss)
-                })
-                .fold(f64::INFINITY, f64::min)
+                .enumerate()
+                .filter_map(|(index, (_, candidate))| state.solve_with(&base, j, candidate).map(|fit| (index, fit)))
+                .min_by(|a, b| a.1.2.total_cmp(&b.1.2))
         };
-        let first = free.iter().copied().min_by(|&a, &b| explains(self, a).total_cmp(&explains(self, b)));
+        // Greedy first: the one submodel whose best grid point alone explains the most goes
+        // first, so that the usual single mismatch is placed before any other submodel can
+        // move to compensate for it. Then two sweeps: the second revisits each submodel once
+        // the others have moved, which matters when two submodels of a row are wrong at once.
+        let explained = |j: usize| best_point(self, j).map_or(f64::INFINITY, |(_, fit)| fit.2);
+        let first = free.iter().copied().min_by(|&a, &b| explained(a).total_cmp(&explained(b)));
         let sweep: Vec<usize> = first.into_iter().chain(free.iter().copied()).chain(free.iter().copied()).collect();
         for j in sweep {
-            let mut best: Option<usize> = None;
-            for (index, (_, candidate)) in grid[j].iter().enumerate() {
-                let previous = std::mem::replace(&mut self.responses[j], candidate.clone());
-                if let Some((gains, offset, rss)) = self.solve_linear(&self.responses)
-                    && rss < self.rss
-                {
-                    (self.gains, self.offset, self.rss) = (gains, offset, rss);
-                    best = Some(index);
-                    continue;
-                }
-                self.responses[j] = previous;
-            }
-            if let Some(index) = best {
-                self.dynamics[j] = grid[j][index].0;
+            let Some((index, _)) = best_point(self, j) else { continue };
+            let (dynamics, candidate) = &grid[j][index];
+            let mut responses = self.responses.clone();
+            responses[j] = candidate.clone();
+            if let Some((gains, offset, rss)) = self.solve_linear(&responses)
+                && rss < self.rss
+            {
+                (self.gains, self.offset, self.rss) = (gains, offset, rss);
+                self.responses = responses;
+                self.dynamics[j] = *dynamics;
             }
         }
     }
@@ -542,6 +577,16 @@ impl<'p, 'a> FitState<'p, 'a> {
             prediction,
         }
     }
+}
+
+struct NormalEquations {
+    gram: DMatrix<f64>,
+    rhs: DVector<f64>,
+    target_square: f64,
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 struct Candidate {
