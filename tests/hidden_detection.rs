@@ -26,14 +26,34 @@ fn exact_localisation_rate(n_hidden: usize, count: usize, noise_scale: f64) -> R
         if found.flagged() == draw.locations() {
             exact += 1;
         } else {
-            println!("missed: hidden {:?} (noise ×{noise_scale}, seed {}) flagged {:?}", draw.hidden, draw.seed, found.flagged());
+            println!(
+                "missed: hidden {:?} (noise ×{noise_scale}, seed {}) flagged {:?}",
+                draw.hidden,
+                draw.seed,
+                found.flagged()
+            );
         }
         let paper = paper_method(&data, &model, &PaperSettings::arx()).expect("simulated data analyse");
         if paper.flagged == draw.locations() {
             paper_exact += 1;
         }
     }
-    Rates { exact, paper_exact, total: count }
+    Rates {
+        exact,
+        paper_exact,
+        total: count,
+    }
+}
+
+/// One line of rates: `(hits, total)` for exact single, exact double and false alarms.
+fn print_rates(label: &str, single: (usize, usize), double: (usize, usize), false_alarms: (usize, usize)) {
+    let rate = |(hits, total): (usize, usize)| format!("{:.0} % ({hits}/{total})", pct(hits, total));
+    println!(
+        "{label}: exact single {}, exact double {}, false alarms {}",
+        rate(single),
+        rate(double),
+        rate(false_alarms)
+    );
 }
 
 #[test]
@@ -44,21 +64,30 @@ fn default_method_localises_single_and_double_mismatches_and_rarely_raises_false
         let double = exact_localisation_rate(2, 40, noise_scale);
         let none = exact_localisation_rate(0, 40, noise_scale);
         let false_alarms = none.total - none.exact;
-        println!(
-            "noise ×{noise_scale}: exact single {:.0} % ({}/{}), exact double {:.0} % ({}/{}), false alarms {:.0} % ({}/{})",
-            pct(single.exact, single.total), single.exact, single.total,
-            pct(double.exact, double.total), double.exact, double.total,
-            pct(false_alarms, none.total), false_alarms, none.total,
+        print_rates(
+            &format!("noise ×{noise_scale}"),
+            (single.exact, single.total),
+            (double.exact, double.total),
+            (false_alarms, none.total),
         );
         let paper_false_alarms = none.total - none.paper_exact;
-        println!(
-            "noise ×{noise_scale}, paper's method (ARX): exact single {:.0} % ({}/{}), exact double {:.0} % ({}/{}), false alarms {:.0} % ({}/{})",
-            pct(single.paper_exact, single.total), single.paper_exact, single.total,
-            pct(double.paper_exact, double.total), double.paper_exact, double.total,
-            pct(paper_false_alarms, none.total), paper_false_alarms, none.total,
+        print_rates(
+            &format!("noise ×{noise_scale}, paper's method (ARX)"),
+            (single.paper_exact, single.total),
+            (double.paper_exact, double.total),
+            (paper_false_alarms, none.total),
         );
-        assert!(pct(single.exact, single.total) >= 95.0, "single mismatches at noise ×{noise_scale}");
-        assert!(pct(double.exact, double.total) >= 90.0, "double mismatches at noise ×{noise_scale}");
-        assert!(pct(false_alarms, none.total) <= 5.0, "false alarms at noise ×{noise_scale}");
+        assert!(
+            pct(single.exact, single.total) >= 95.0,
+            "single mismatches at noise ×{noise_scale}"
+        );
+        assert!(
+            pct(double.exact, double.total) >= 90.0,
+            "double mismatches at noise ×{noise_scale}"
+        );
+        assert!(
+            pct(false_alarms, none.total) <= 5.0,
+            "false alarms at noise ×{noise_scale}"
+        );
     }
 }
