@@ -28,48 +28,28 @@ fn median_run(spec: &ClosedLoopSpec, repetitions: usize) -> (Duration, f64) {
 fn main() {
     // `cargo test --benches` runs this binary with `--bench` absent: keep that quick.
     let quick = !std::env::args().any(|a| a == "--bench");
-    let (reps_short, reps_long, long_samples) = if quick {
-        (3, 1, 10_000)
-    } else {
-        (101, 5, 100_000)
-    };
+    let (reps_short, reps_long, long_samples) = if quick { (3, 1, 10_000) } else { (101, 5, 100_000) };
 
     let paper = ClosedLoopSpec::default();
     let (short, qp_short) = median_run(&paper, reps_short);
-    let long_spec = ClosedLoopSpec {
-        n_samples: long_samples,
-        ..paper.clone()
-    };
+    let long_spec = ClosedLoopSpec { n_samples: long_samples, ..paper.clone() };
     let (long, qp_long) = median_run(&long_spec, reps_long);
 
     // One sample: what a run costs before its loop (discretisation, controller, signals).
-    let (setup, _) = median_run(
-        &ClosedLoopSpec {
-            n_samples: 1,
-            ..paper.clone()
-        },
-        reps_short,
-    );
+    let (setup, _) = median_run(&ClosedLoopSpec { n_samples: 1, ..paper.clone() }, reps_short);
 
     let reps_qp = if quick { 1 } else { 11 };
     let mismatched: Vec<(&str, Duration, f64)> = mismatched_plants()
         .into_iter()
         .map(|(name, plant)| {
-            let spec = ClosedLoopSpec {
-                plant,
-                seed: 5,
-                ..paper.clone()
-            };
+            let spec = ClosedLoopSpec { plant, seed: 5, ..paper.clone() };
             let (time, qp_share) = median_run(&spec, reps_qp);
             (name, time, qp_share)
         })
         .collect();
 
     let per_sample = |d: Duration, n: usize| d.as_secs_f64() * 1e9 / n as f64;
-    println!(
-        "closed_loop set-up (1 sample): median {:.3} ms over {reps_short} runs",
-        setup.as_secs_f64() * 1e3
-    );
+    println!("closed_loop set-up (1 sample): median {:.3} ms over {reps_short} runs", setup.as_secs_f64() * 1e3);
     println!(
         "closed_loop paper 2000 samples: median {:.3} ms over {reps_short} runs ({:.0} ns/sample, QP at {:.2} % of steps)",
         short.as_secs_f64() * 1e3,
@@ -102,35 +82,14 @@ fn main() {
 fn mismatched_plants() -> Vec<(&'static str, TfMatrix)> {
     let model = wood_berry();
     let perturbed = |plant: TfMatrix, (i, j): (usize, usize), p: Perturbation| {
-        let sub = model
-            .submodel(i, j)
-            .perturbed(&p)
-            .expect("the perturbations here are valid");
-        plant
-            .with_submodel(i, j, sub)
-            .expect("a perturbed first-order submodel is valid")
+        let sub = model.submodel(i, j).perturbed(&p).expect("the perturbations here are valid");
+        plant.with_submodel(i, j, sub).expect("a perturbed first-order submodel is valid")
     };
-    let fast_g22 = Perturbation {
-        tau_factor: 0.52,
-        ..Perturbation::default()
-    };
-    let strong_g11 = Perturbation {
-        gain_factor: 1.6,
-        ..Perturbation::default()
-    };
-    let slow_g12 = Perturbation {
-        added_delay: 4.0,
-        ..Perturbation::default()
-    };
+    let fast_g22 = Perturbation { tau_factor: 0.52, ..Perturbation::default() };
+    let strong_g11 = Perturbation { gain_factor: 1.6, ..Perturbation::default() };
+    let slow_g12 = Perturbation { added_delay: 4.0, ..Perturbation::default() };
     vec![
         ("G22 tau x0.52", perturbed(model.clone(), (1, 1), fast_g22)),
-        (
-            "G11 gain x1.6, G12 delay +4",
-            perturbed(
-                perturbed(model.clone(), (0, 0), strong_g11),
-                (0, 1),
-                slow_g12,
-            ),
-        ),
+        ("G11 gain x1.6, G12 delay +4", perturbed(perturbed(model.clone(), (0, 0), strong_g11), (0, 1), slow_g12)),
     ]
 }

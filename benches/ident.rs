@@ -49,72 +49,46 @@ fn two_input_system(n: usize, proportional: bool, seed: u64) -> (Vec<f64>, Signa
         }
         y[k] = acc;
     }
-    (
-        y,
-        Signals::from_channels(u).expect("two channels of n samples"),
-    )
+    (y, Signals::from_channels(u).expect("two channels of n samples"))
 }
 
 fn report(label: &str, n: usize, repetitions: usize, run: impl FnMut()) {
     let t = median(repetitions, run);
-    println!(
-        "{label:<44} n = {n:>8}  median {:>10.3} ms  ({repetitions} runs)",
-        t.as_secs_f64() * 1e3
-    );
+    println!("{label:<44} n = {n:>8}  median {:>10.3} ms  ({repetitions} runs)", t.as_secs_f64() * 1e3);
 }
 
 fn main() {
     // `cargo test --benches` runs this binary without `--bench`: keep that quick.
     let quick = !std::env::args().any(|a| a == "--bench");
-    let sizes: &[(usize, usize)] = if quick {
-        &[(2000, 3), (20_000, 1)]
-    } else {
-        &[(2000, 51), (1_000_000, 3)]
-    };
+    let sizes: &[(usize, usize)] = if quick { &[(2000, 3), (20_000, 1)] } else { &[(2000, 51), (1_000_000, 3)] };
     for &(n, repetitions) in sizes {
         let half = n / 2;
         for (name, proportional) in [("independent inputs", false), ("proportional inputs", true)] {
             let (y, u) = two_input_system(n, proportional, 7);
-            for (structure, label) in [
-                (SweepStructure::arx(), "ARX 1..12"),
-                (SweepStructure::fir(), "FIR 1..30"),
-            ] {
+            for (structure, label) in [(SweepStructure::arx(), "ARX 1..12"), (SweepStructure::fir(), "FIR 1..30")] {
                 for row_start in [RowStart::PerOrder, RowStart::Common] {
                     let sweep = OrderSweep {
                         structure: structure.clone(),
                         row_start,
                         ..OrderSweep::arx(vec![1, 1], 0..half, half..n)
                     };
-                    let result =
-                        sweep_orders(&y, &u, &sweep).expect("the bench data suit the sweep");
+                    let result = sweep_orders(&y, &u, &sweep).expect("the bench data suit the sweep");
                     let chosen = &result.rows[result.chosen];
                     report(
-                        &format!(
-                            "{label} {row_start:?}, {name} (chose {}, {:?})",
-                            chosen.orders.nb[0], chosen.status
-                        ),
+                        &format!("{label} {row_start:?}, {name} (chose {}, {:?})", chosen.orders.nb[0], chosen.status),
                         n,
                         repetitions,
                         || {
-                            black_box(
-                                sweep_orders(black_box(&y), &u, &sweep).expect("checked above"),
-                            );
+                            black_box(sweep_orders(black_box(&y), &u, &sweep).expect("checked above"));
                         },
                     );
                 }
             }
             if !proportional {
                 let orders = ArxOrders::arx(12, 12, 1, 2);
-                report(
-                    "fit_arx [12 12 1] by Givens QR",
-                    n,
-                    repetitions.min(5),
-                    || {
-                        black_box(
-                            fit_arx(black_box(&y), &u, &orders, 0..half).expect("enough samples"),
-                        );
-                    },
-                );
+                report("fit_arx [12 12 1] by Givens QR", n, repetitions.min(5), || {
+                    black_box(fit_arx(black_box(&y), &u, &orders, 0..half).expect("enough samples"));
+                });
             }
         }
     }

@@ -19,7 +19,11 @@ use crate::plant::{TfMatrix, preset};
 use crate::sim::{ClosedLoopSpec, run_closed_loop};
 
 #[derive(Debug, Parser)]
-#[command(name = "mpmscope", version, about = "Finds where an MPC's model is wrong, says why, repairs it and measures the gain.")]
+#[command(
+    name = "mpmscope",
+    version,
+    about = "Finds where an MPC's model is wrong, says why, repairs it and measures the gain."
+)]
 #[command(args_conflicts_with_subcommands = true)]
 pub struct Cli {
     /// Settings of the service when no command is given.
@@ -150,8 +154,7 @@ fn parse_method(text: &str) -> Result<Method, String> {
 
 /// `G11:gain=0.7692[,tau=1.5][,delay=2]`.
 fn parse_mismatch(text: &str) -> Result<MismatchDto, String> {
-    let (submodel, changes) =
-        text.split_once(':').ok_or_else(|| format!("{text:?} is not like G11:gain=0.7692"))?;
+    let (submodel, changes) = text.split_once(':').ok_or_else(|| format!("{text:?} is not like G11:gain=0.7692"))?;
     let mut mismatch = MismatchDto { submodel: submodel.to_string(), gain: None, tau: None, delay: None };
     for change in changes.split(',') {
         let (key, value) = change.split_once('=').ok_or_else(|| format!("{change:?} is not like gain=0.7692"))?;
@@ -175,8 +178,8 @@ fn load_model(source: &str, argument: &'static str) -> Result<TfMatrix, CliError
     let path = Path::new(source);
     let text = std::fs::read_to_string(path)
         .map_err(|e| CliError::at(argument, format!("{source:?} is neither a preset nor a readable file ({e})")))?;
-    let dto: ModelDto =
-        serde_json::from_str(&text).map_err(|e| CliError::at(argument, format!("{source}: not a model document: {e}")))?;
+    let dto: ModelDto = serde_json::from_str(&text)
+        .map_err(|e| CliError::at(argument, format!("{source}: not a model document: {e}")))?;
     dto.into_tf_matrix(argument).map_err(|e| CliError::at(argument, format!("{}: {}", e.field, e.message)))
 }
 

@@ -41,7 +41,14 @@ const SIM: &str = "/api/v1/simulations";
 const AN: &str = "/api/v1/analyses";
 const DS: &str = "/api/v1/datasets";
 
-fn post_json(what: &'static str, path: &'static str, body: &str, status: u16, code: &'static str, field: Option<&'static str>) -> Case {
+fn post_json(
+    what: &'static str,
+    path: &'static str,
+    body: &str,
+    status: u16,
+    code: &'static str,
+    field: Option<&'static str>,
+) -> Case {
     case(what, Method::POST, path, JSON, body.as_bytes().to_vec(), status, code, field)
 }
 
@@ -56,16 +63,27 @@ fn get(what: &'static str, path: &'static str, status: u16, code: &'static str, 
 fn cases() -> Vec<Case> {
     let (form_type, no_file) = multipart(&[("name", None, b"x")]);
     let form_type: &'static str = Box::leak(form_type.into_boxed_str());
-    let (_, bad_columns) = multipart(&[("file", Some("a.csv"), b"r1,u1,y1\n1,2,3\n1,2,3\n"), ("columns", None, b"{\"r\":")]);
-    let (_, unknown_part) = multipart(&[("file", Some("a.csv"), b"r1,u1,y1\n1,2,3\n1,2,3\n"), ("comment", None, b"hi")]);
-    let (_, typo_columns) =
-        multipart(&[("file", Some("a.csv"), b"r1,u1,y1\n1,2,3\n1,2,3\n"), ("columns", None, br#"{"r":["a"],"u":["b"],"y":["c"],"tme":"t"}"#)]);
+    let (_, bad_columns) =
+        multipart(&[("file", Some("a.csv"), b"r1,u1,y1\n1,2,3\n1,2,3\n"), ("columns", None, b"{\"r\":")]);
+    let (_, unknown_part) =
+        multipart(&[("file", Some("a.csv"), b"r1,u1,y1\n1,2,3\n1,2,3\n"), ("comment", None, b"hi")]);
+    let (_, typo_columns) = multipart(&[
+        ("file", Some("a.csv"), b"r1,u1,y1\n1,2,3\n1,2,3\n"),
+        ("columns", None, br#"{"r":["a"],"u":["b"],"y":["c"],"tme":"t"}"#),
+    ]);
     vec![
         // ---- JSON syntax and shape ----
         post_json("truncated JSON", SIM, "{", 400, "malformed_json", None),
         post_json("trailing garbage", SIM, r#"{"plant":"wood-berry"} x"#, 400, "malformed_json", None),
         post_json("empty JSON body", SIM, "", 400, "malformed_json", None),
-        post_json("unknown top-level field", SIM, r#"{"plant":"wood-berry","bogus":1}"#, 422, "unknown_field", Some("bogus")),
+        post_json(
+            "unknown top-level field",
+            SIM,
+            r#"{"plant":"wood-berry","bogus":1}"#,
+            422,
+            "unknown_field",
+            Some("bogus"),
+        ),
         post_json(
             "unknown field in a mismatch",
             SIM,
@@ -83,12 +101,37 @@ fn cases() -> Vec<Case> {
             Some("plant.submodels[0][0].tua"),
         ),
         post_json("missing plant", SIM, "{}", 422, "missing_field", Some("plant")),
-        post_json("n_samples of the wrong type", SIM, r#"{"plant":"wood-berry","n_samples":"many"}"#, 422, "invalid_type", Some("n_samples")),
+        post_json(
+            "n_samples of the wrong type",
+            SIM,
+            r#"{"plant":"wood-berry","n_samples":"many"}"#,
+            422,
+            "invalid_type",
+            Some("n_samples"),
+        ),
         post_json("negative seed", SIM, r#"{"plant":"wood-berry","seed":-1}"#, 422, "invalid_value", Some("seed")),
         post_json("an array instead of an object", SIM, "[1,2]", 422, "invalid_type", None),
         post_json("plant of the wrong type", SIM, r#"{"plant":42}"#, 422, "invalid_type", Some("plant")),
-        case("simulation sent as text/plain", Method::POST, SIM, Some("text/plain"), br#"{"plant":"wood-berry"}"#.to_vec(), 415, "unsupported_media_type", None),
-        case("simulation without a content type", Method::POST, SIM, None, br#"{"plant":"wood-berry"}"#.to_vec(), 415, "unsupported_media_type", None),
+        case(
+            "simulation sent as text/plain",
+            Method::POST,
+            SIM,
+            Some("text/plain"),
+            br#"{"plant":"wood-berry"}"#.to_vec(),
+            415,
+            "unsupported_media_type",
+            None,
+        ),
+        case(
+            "simulation without a content type",
+            Method::POST,
+            SIM,
+            None,
+            br#"{"plant":"wood-berry"}"#.to_vec(),
+            415,
+            "unsupported_media_type",
+            None,
+        ),
         // ---- simulation semantics ----
         post_json("unknown preset", SIM, r#"{"plant":"no-such-column"}"#, 422, "unknown_plant", Some("plant")),
         post_json(
@@ -99,8 +142,22 @@ fn cases() -> Vec<Case> {
             "invalid_model",
             Some("plant.submodels[0][1].tau"),
         ),
-        post_json("zero sample time", SIM, r#"{"plant":{"ts":0,"submodels":[[{"gain":1}]]}}"#, 422, "invalid_model", Some("plant.ts")),
-        post_json("ragged model", SIM, r#"{"plant":{"ts":1,"submodels":[[{"gain":1}],[]]}}"#, 422, "invalid_model", Some("plant.submodels")),
+        post_json(
+            "zero sample time",
+            SIM,
+            r#"{"plant":{"ts":0,"submodels":[[{"gain":1}]]}}"#,
+            422,
+            "invalid_model",
+            Some("plant.ts"),
+        ),
+        post_json(
+            "ragged model",
+            SIM,
+            r#"{"plant":{"ts":1,"submodels":[[{"gain":1}],[]]}}"#,
+            422,
+            "invalid_model",
+            Some("plant.submodels"),
+        ),
         post_json(
             "plant and model of different sizes",
             SIM,
@@ -133,9 +190,30 @@ fn cases() -> Vec<Case> {
             "invalid_simulation",
             Some("mismatches[0].tau"),
         ),
-        post_json("no samples", SIM, r#"{"plant":"wood-berry","n_samples":0}"#, 422, "invalid_simulation", Some("n_samples")),
-        post_json("too many samples", SIM, r#"{"plant":"wood-berry","n_samples":100000000}"#, 422, "limit_exceeded", Some("n_samples")),
-        post_json("noise for one output of two", SIM, r#"{"plant":"wood-berry","noise":{"sigma":[0.1]}}"#, 422, "invalid_simulation", Some("noise.sigma")),
+        post_json(
+            "no samples",
+            SIM,
+            r#"{"plant":"wood-berry","n_samples":0}"#,
+            422,
+            "invalid_simulation",
+            Some("n_samples"),
+        ),
+        post_json(
+            "too many samples",
+            SIM,
+            r#"{"plant":"wood-berry","n_samples":100000000}"#,
+            422,
+            "limit_exceeded",
+            Some("n_samples"),
+        ),
+        post_json(
+            "noise for one output of two",
+            SIM,
+            r#"{"plant":"wood-berry","noise":{"sigma":[0.1]}}"#,
+            422,
+            "invalid_simulation",
+            Some("noise.sigma"),
+        ),
         post_json(
             "prediction horizon past the limit",
             SIM,
@@ -153,10 +231,38 @@ fn cases() -> Vec<Case> {
             Some("mpc.control_horizon"),
         ),
         // ---- analyses ----
-        post_json("unknown dataset", AN, r#"{"dataset_id":"ds_missing","model":"wood-berry"}"#, 404, "dataset_not_found", Some("dataset_id")),
-        post_json("model and data of different sizes", AN, r#"{"dataset_id":"{ds}","model":"ogunnaike-ray"}"#, 422, "dimension_mismatch", Some("model.submodels")),
-        post_json("family alpha of zero", AN, r#"{"dataset_id":"{ds}","model":"wood-berry","family_alpha":0}"#, 422, "invalid_value", Some("family_alpha")),
-        post_json("too few samples for the model", AN, r#"{"dataset_id":"{small}","model":"wood-berry"}"#, 422, "too_few_samples", Some("dataset_id")),
+        post_json(
+            "unknown dataset",
+            AN,
+            r#"{"dataset_id":"ds_missing","model":"wood-berry"}"#,
+            404,
+            "dataset_not_found",
+            Some("dataset_id"),
+        ),
+        post_json(
+            "model and data of different sizes",
+            AN,
+            r#"{"dataset_id":"{ds}","model":"ogunnaike-ray"}"#,
+            422,
+            "dimension_mismatch",
+            Some("model.submodels"),
+        ),
+        post_json(
+            "family alpha of zero",
+            AN,
+            r#"{"dataset_id":"{ds}","model":"wood-berry","family_alpha":0}"#,
+            422,
+            "invalid_value",
+            Some("family_alpha"),
+        ),
+        post_json(
+            "too few samples for the model",
+            AN,
+            r#"{"dataset_id":"{small}","model":"wood-berry"}"#,
+            422,
+            "too_few_samples",
+            Some("dataset_id"),
+        ),
         post_json(
             "identification fraction above 1",
             AN,
@@ -165,9 +271,30 @@ fn cases() -> Vec<Case> {
             "invalid_value",
             Some("identification_fraction"),
         ),
-        post_json("unknown analysis option", AN, r#"{"dataset_id":"{ds}","model":"wood-berry","max_order":12}"#, 422, "unknown_field", Some("max_order")),
-        post_json("unknown analysis method", AN, r#"{"dataset_id":"{ds}","model":"wood-berry","method":"magic"}"#, 422, "invalid_value", Some("method")),
-        post_json("fraction of the wrong type", AN, r#"{"dataset_id":"{ds}","model":"wood-berry","identification_fraction":"half"}"#, 422, "invalid_type", Some("identification_fraction")),
+        post_json(
+            "unknown analysis option",
+            AN,
+            r#"{"dataset_id":"{ds}","model":"wood-berry","max_order":12}"#,
+            422,
+            "unknown_field",
+            Some("max_order"),
+        ),
+        post_json(
+            "unknown analysis method",
+            AN,
+            r#"{"dataset_id":"{ds}","model":"wood-berry","method":"magic"}"#,
+            422,
+            "invalid_value",
+            Some("method"),
+        ),
+        post_json(
+            "fraction of the wrong type",
+            AN,
+            r#"{"dataset_id":"{ds}","model":"wood-berry","identification_fraction":"half"}"#,
+            422,
+            "invalid_type",
+            Some("identification_fraction"),
+        ),
         post_json(
             "model denominator past the order limit",
             AN,
@@ -184,20 +311,104 @@ fn cases() -> Vec<Case> {
         post_csv("infinite cell", b"r1,u1,y1\n1,2,3\ninf,2,3\n", 422, "not_finite", Some("r1")),
         post_csv("no output columns", b"r1,u1\n1,2\n1,2\n", 422, "missing_column", Some("y")),
         post_csv("gap in the numbering", b"r1,r2,u1,y1,y3\n1,1,2,3,3\n1,1,2,3,3\n", 422, "missing_column", Some("y2")),
-        post_csv("setpoints and outputs disagree", b"r1,u1,y1,y2\n1,2,3,4\n1,2,3,4\n", 422, "channel_mismatch", Some("r")),
+        post_csv(
+            "setpoints and outputs disagree",
+            b"r1,u1,y1,y2\n1,2,3,4\n1,2,3,4\n",
+            422,
+            "channel_mismatch",
+            Some("r"),
+        ),
         post_csv("a single row", b"r1,u1,y1\n1,2,3\n", 422, "too_few_samples", Some("csv")),
         post_csv("empty body", b"", 400, "empty_csv", Some("csv")),
-        post_csv("unknown column without a mapping", b"r1,u1,y1,flow\n1,2,3,4\n1,2,3,4\n", 422, "unknown_column", Some("flow")),
+        post_csv(
+            "unknown column without a mapping",
+            b"r1,u1,y1,flow\n1,2,3,4\n1,2,3,4\n",
+            422,
+            "unknown_column",
+            Some("flow"),
+        ),
         post_csv("header that is not UTF-8", b"r1,u1,y\xff\n1,2,3\n", 400, "malformed_csv", Some("csv")),
-        case("CSV sent as JSON", Method::POST, DS, JSON, b"r1,u1,y1\n1,2,3\n".to_vec(), 415, "unsupported_media_type", None),
-        case("incomplete query mapping", Method::POST, "/api/v1/datasets?r=SP1", CSV, b"SP1\n1\n".to_vec(), 400, "invalid_query", Some("u")),
-        case("unknown query parameter", Method::POST, "/api/v1/datasets?colour=red", CSV, b"r1,u1,y1\n1,2,3\n1,2,3\n".to_vec(), 400, "invalid_query", None),
-        case("mapping names a missing column", Method::POST, "/api/v1/datasets?r=SP&u=MV&y=PV9", CSV, b"SP,MV,PV\n1,2,3\n1,2,3\n".to_vec(), 422, "missing_column", Some("columns.y")),
+        case(
+            "CSV sent as JSON",
+            Method::POST,
+            DS,
+            JSON,
+            b"r1,u1,y1\n1,2,3\n".to_vec(),
+            415,
+            "unsupported_media_type",
+            None,
+        ),
+        case(
+            "incomplete query mapping",
+            Method::POST,
+            "/api/v1/datasets?r=SP1",
+            CSV,
+            b"SP1\n1\n".to_vec(),
+            400,
+            "invalid_query",
+            Some("u"),
+        ),
+        case(
+            "unknown query parameter",
+            Method::POST,
+            "/api/v1/datasets?colour=red",
+            CSV,
+            b"r1,u1,y1\n1,2,3\n1,2,3\n".to_vec(),
+            400,
+            "invalid_query",
+            None,
+        ),
+        case(
+            "mapping names a missing column",
+            Method::POST,
+            "/api/v1/datasets?r=SP&u=MV&y=PV9",
+            CSV,
+            b"SP,MV,PV\n1,2,3\n1,2,3\n".to_vec(),
+            422,
+            "missing_column",
+            Some("columns.y"),
+        ),
         case("form without a file", Method::POST, DS, Some(form_type), no_file, 422, "missing_field", Some("file")),
-        case("form with broken columns JSON", Method::POST, DS, Some(form_type), bad_columns, 400, "malformed_json", None),
-        case("form with a typo in columns", Method::POST, DS, Some(form_type), typo_columns, 422, "unknown_field", Some("columns.tme")),
-        case("form with an unknown part", Method::POST, DS, Some(form_type), unknown_part, 422, "unknown_field", Some("comment")),
-        case("multipart without a boundary", Method::POST, DS, Some("multipart/form-data"), b"x".to_vec(), 400, "malformed_multipart", None),
+        case(
+            "form with broken columns JSON",
+            Method::POST,
+            DS,
+            Some(form_type),
+            bad_columns,
+            400,
+            "malformed_json",
+            None,
+        ),
+        case(
+            "form with a typo in columns",
+            Method::POST,
+            DS,
+            Some(form_type),
+            typo_columns,
+            422,
+            "unknown_field",
+            Some("columns.tme"),
+        ),
+        case(
+            "form with an unknown part",
+            Method::POST,
+            DS,
+            Some(form_type),
+            unknown_part,
+            422,
+            "unknown_field",
+            Some("comment"),
+        ),
+        case(
+            "multipart without a boundary",
+            Method::POST,
+            DS,
+            Some("multipart/form-data"),
+            b"x".to_vec(),
+            400,
+            "malformed_multipart",
+            None,
+        ),
         // ---- ids, routes, methods, paging ----
         get("unknown dataset id", "/api/v1/datasets/ds_nope", 404, "dataset_not_found", None),
         get("unknown dataset id for CSV", "/api/v1/datasets/ds_nope/csv", 404, "dataset_not_found", None),
@@ -208,12 +419,51 @@ fn cases() -> Vec<Case> {
         case("wrong method", Method::PUT, DS, CSV, b"r1,u1,y1\n".to_vec(), 405, "method_not_allowed", None),
         get("zero page size", "/api/v1/datasets?limit=0", 400, "invalid_query", Some("limit")),
         get("non-numeric page size", "/api/v1/simulations?limit=abc", 400, "invalid_query", None),
-        case("delete unknown dataset", Method::DELETE, "/api/v1/datasets/ds_nope", None, Vec::new(), 404, "dataset_not_found", None),
+        case(
+            "delete unknown dataset",
+            Method::DELETE,
+            "/api/v1/datasets/ds_nope",
+            None,
+            Vec::new(),
+            404,
+            "dataset_not_found",
+            None,
+        ),
         // ---- plants ----
-        post_json("plant name with spaces", "/api/v1/plants", r#"{"name":"my plant","model":{"ts":1,"submodels":[[{"gain":1}]]}}"#, 422, "invalid_name", Some("name")),
-        post_json("plant named like a preset", "/api/v1/plants", r#"{"name":"wood-berry","model":{"ts":1,"submodels":[[{"gain":1}]]}}"#, 409, "plant_exists", Some("name")),
-        post_json("plant with an improper model", "/api/v1/plants", r#"{"name":"p","model":{"ts":1,"submodels":[[{"num":[1,0,0],"den":[1,1]}]]}}"#, 422, "invalid_model", Some("model.submodels[0][0].num")),
-        case("delete a preset", Method::DELETE, "/api/v1/plants/wood-berry", None, Vec::new(), 409, "preset_read_only", None),
+        post_json(
+            "plant name with spaces",
+            "/api/v1/plants",
+            r#"{"name":"my plant","model":{"ts":1,"submodels":[[{"gain":1}]]}}"#,
+            422,
+            "invalid_name",
+            Some("name"),
+        ),
+        post_json(
+            "plant named like a preset",
+            "/api/v1/plants",
+            r#"{"name":"wood-berry","model":{"ts":1,"submodels":[[{"gain":1}]]}}"#,
+            409,
+            "plant_exists",
+            Some("name"),
+        ),
+        post_json(
+            "plant with an improper model",
+            "/api/v1/plants",
+            r#"{"name":"p","model":{"ts":1,"submodels":[[{"num":[1,0,0],"den":[1,1]}]]}}"#,
+            422,
+            "invalid_model",
+            Some("model.submodels[0][0].num"),
+        ),
+        case(
+            "delete a preset",
+            Method::DELETE,
+            "/api/v1/plants/wood-berry",
+            None,
+            Vec::new(),
+            409,
+            "preset_read_only",
+            None,
+        ),
     ]
 }
 
@@ -241,7 +491,11 @@ async fn every_malformed_request_gets_its_status_and_code_and_never_a_500() {
         let error = &json["error"];
         let field = error["field"].as_str();
         let shaped = error["message"].is_string() && error.get("field").is_some();
-        if reply.status != case.status || error["code"] != case.code || !shaped || (case.field.is_some() && field != case.field) {
+        if reply.status != case.status
+            || error["code"] != case.code
+            || !shaped
+            || (case.field.is_some() && field != case.field)
+        {
             failures.push(format!(
                 "{}: expected {} {} field {:?}, got {} {}",
                 case.what,
@@ -259,7 +513,8 @@ async fn every_malformed_request_gets_its_status_and_code_and_never_a_500() {
 #[tokio::test]
 async fn an_oversized_body_gets_413_in_the_error_json() {
     let app = TestApp::with(|s| s.max_body_bytes = 64 * 1024);
-    let big: String = std::iter::once("r1,u1,y1\n".to_string()).chain((0..20_000).map(|k| format!("1,{k},{k}\n"))).collect();
+    let big: String =
+        std::iter::once("r1,u1,y1\n".to_string()).chain((0..20_000).map(|k| format!("1,{k},{k}\n"))).collect();
     assert!(big.len() > 64 * 1024);
     let reply = app.upload_csv(&big).await;
     assert_eq!(reply.status, StatusCode::PAYLOAD_TOO_LARGE);
@@ -284,7 +539,8 @@ async fn a_full_queue_answers_503_with_retry_after() {
     });
     let rows: String = (0..200).map(|k| format!("1,{},{}\n", k % 7, k % 5)).collect();
     let ds = app.upload_csv(&format!("r1,u1,y1\n{rows}")).await.json()["id"].as_str().unwrap().to_string();
-    let held = serde_json::json!({"dataset_id": ds, "model": {"ts": 1, "inputs": [HOLD_INPUT], "submodels": [[{"gain": 1}]]}});
+    let held =
+        serde_json::json!({"dataset_id": ds, "model": {"ts": 1, "inputs": [HOLD_INPUT], "submodels": [[{"gain": 1}]]}});
     let first = app.post_json(AN, &held).await;
     assert_eq!(first.status, StatusCode::ACCEPTED);
     while app.get(&first.location()).await.json()["status"] != "running" {

@@ -63,14 +63,25 @@ fn a_job_running_when_the_server_is_killed_is_failed_after_restart_and_stored_da
 
     let server = Server::start(&data);
     let upload = json(&curl(&[
-        "-X", "POST", &format!("{}/api/v1/datasets", server.base),
-        "-H", "Content-Type: text/csv", "--data-binary", &format!("@{}", csv_path.display()),
+        "-X",
+        "POST",
+        &format!("{}/api/v1/datasets", server.base),
+        "-H",
+        "Content-Type: text/csv",
+        "--data-binary",
+        &format!("@{}", csv_path.display()),
     ]));
     let dataset_id = upload["id"].as_str().unwrap().to_string();
     let before = curl(&[&format!("{}/api/v1/datasets/{dataset_id}/csv", server.base)]);
     let body = format!(r#"{{"dataset_id":"{dataset_id}","model":"wood-berry"}}"#);
     let analysis = json(&curl(&[
-        "-X", "POST", &format!("{}/api/v1/analyses", server.base), "-H", "Content-Type: application/json", "-d", &body,
+        "-X",
+        "POST",
+        &format!("{}/api/v1/analyses", server.base),
+        "-H",
+        "Content-Type: application/json",
+        "-d",
+        &body,
     ]));
     let analysis_id = analysis["id"].as_str().unwrap().to_string();
     let deadline = Instant::now() + Duration::from_secs(30);

@@ -6,8 +6,8 @@ mod api_support;
 use api_support::*;
 use axum::body::Body;
 use axum::http::{Method, StatusCode};
-use mpmscope::data::{CsvLimits, read_csv};
 use mpmscope::app::Numerics;
+use mpmscope::data::{CsvLimits, read_csv};
 use serde_json::json;
 use std::sync::Arc;
 
@@ -33,8 +33,13 @@ async fn openapi_json_is_an_openapi_3_1_document_of_the_contract() {
     assert_eq!(reply.status, StatusCode::OK);
     let doc = reply.json();
     assert!(doc["openapi"].as_str().unwrap().starts_with("3.1"), "{}", doc["openapi"]);
-    for path in ["/healthz", "/api/v1/datasets", "/api/v1/datasets/{id}/csv", "/api/v1/simulations/{id}", "/api/v1/analyses/{id}"]
-    {
+    for path in [
+        "/healthz",
+        "/api/v1/datasets",
+        "/api/v1/datasets/{id}/csv",
+        "/api/v1/simulations/{id}",
+        "/api/v1/analyses/{id}",
+    ] {
         assert!(doc["paths"].get(path).is_some(), "{path} missing from the document");
     }
 }
@@ -79,8 +84,11 @@ async fn a_multipart_upload_with_a_column_mapping_reads_other_names() {
     let app = TestApp::new();
     let csv = "minute,SP,MV,PV\n0,1,0.5,0.1\n1,1,0.25,0.2\n2,1,0.125,0.3\n";
     let columns = br#"{"r":["SP"],"u":["MV"],"y":["PV"],"time":"minute"}"#;
-    let (content_type, body) =
-        multipart(&[("file", Some("plant.csv"), csv.as_bytes()), ("columns", None, columns), ("name", None, b"unit 3")]);
+    let (content_type, body) = multipart(&[
+        ("file", Some("plant.csv"), csv.as_bytes()),
+        ("columns", None, columns),
+        ("name", None, b"unit 3"),
+    ]);
     let reply = app.call(Method::POST, "/api/v1/datasets", Some(&content_type), body).await;
     assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
     let meta = reply.json();
@@ -94,8 +102,7 @@ async fn a_multipart_upload_with_a_column_mapping_reads_other_names() {
 async fn a_text_csv_upload_takes_its_mapping_from_the_query() {
     let app = TestApp::new();
     let csv = "t,SP1,MV1,PV1\n0,1,2,3\n1,1,2,4\n";
-    let reply =
-        app.call(Method::POST, "/api/v1/datasets?r=SP1&u=MV1&y=PV1&time=t&name=q", Some("text/csv"), csv).await;
+    let reply = app.call(Method::POST, "/api/v1/datasets?r=SP1&u=MV1&y=PV1&time=t&name=q", Some("text/csv"), csv).await;
     assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
     assert_eq!(reply.json()["name"], "q");
 }
@@ -182,7 +189,8 @@ async fn a_panicking_analysis_fails_its_job_and_the_server_carries_on() {
     let rows: String = (0..200).map(|k| format!("1,{},{}\n", (k % 7) as f64, (k % 5) as f64)).collect();
     let dataset_id = app.upload_csv(&format!("r1,u1,y1\n{rows}")).await.json()["id"].as_str().unwrap().to_string();
     let model = json!({"ts": 1, "inputs": [PANIC_INPUT], "submodels": [[{"gain": 1, "tau": 2}]]});
-    let location = app.post_json("/api/v1/analyses", &json!({"dataset_id": dataset_id, "model": model})).await.location();
+    let location =
+        app.post_json("/api/v1/analyses", &json!({"dataset_id": dataset_id, "model": model})).await.location();
     let job = app.finished(&location).await;
     assert_eq!(job["status"], "failed");
     assert_eq!(job["error"]["code"], "internal_error");
@@ -196,7 +204,8 @@ async fn plants_are_created_named_in_simulations_and_deleted() {
     let presets = app.get("/api/v1/presets").await.json();
     assert!(presets["items"].as_array().unwrap().iter().any(|p| p["name"] == "wood-berry"));
     let model = json!({"ts": 1.0, "submodels": [[{"gain": 2.0, "tau": 5.0, "delay": 1.0}]]});
-    let reply = app.post_json("/api/v1/plants", &json!({"name": "tank", "description": "a tank", "model": model})).await;
+    let reply =
+        app.post_json("/api/v1/plants", &json!({"name": "tank", "description": "a tank", "model": model})).await;
     assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
     assert_eq!(reply.location(), "/api/v1/plants/tank");
     let plant = app.get("/api/v1/plants/tank").await.json();
@@ -245,8 +254,10 @@ async fn the_real_analysis_finds_the_hidden_g11_gain_mismatch_in_an_uploaded_csv
     let mut reports = Vec::new();
     for csv in [G11_GAIN_CSV, FIXTURE_CSV] {
         let dataset_id = app.upload_csv(csv).await.json()["id"].as_str().unwrap().to_string();
-        let location =
-            app.post_json("/api/v1/analyses", &json!({"dataset_id": dataset_id, "model": "wood-berry"})).await.location();
+        let location = app
+            .post_json("/api/v1/analyses", &json!({"dataset_id": dataset_id, "model": "wood-berry"}))
+            .await
+            .location();
         let job = app.finished(&location).await;
         assert_eq!(job["status"], "succeeded", "{job}");
         reports.push(job["report"].clone());
@@ -284,6 +295,10 @@ async fn analysing_simulated_data_reruns_the_loop_with_the_extended_model() {
     assert!(g11["estimate"].as_f64().unwrap() < 0.1 * g11["model"].as_f64().unwrap(), "{closed_loop}");
 
     let upload = app.upload_csv(FIXTURE_CSV).await.json()["id"].as_str().unwrap().to_string();
-    let uploaded = app.finished(&app.post_json("/api/v1/analyses", &json!({"dataset_id": upload, "model": "wood-berry"})).await.location()).await;
+    let uploaded = app
+        .finished(
+            &app.post_json("/api/v1/analyses", &json!({"dataset_id": upload, "model": "wood-berry"})).await.location(),
+        )
+        .await;
     assert!(uploaded["report"]["improvement"]["closed_loop"].is_null(), "an upload has no known plant");
 }

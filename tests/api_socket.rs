@@ -8,7 +8,7 @@
 mod api_support;
 
 use api_support::*;
-use mpmscope::api::{Server, ServeSettings};
+use mpmscope::api::{ServeSettings, Server};
 use mpmscope::data::{CsvLimits, read_csv};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
@@ -159,7 +159,8 @@ async fn a_job_still_running_at_shutdown_is_failed_not_left_running() {
     let server = start(dir.path(), |s| s.shutdown_grace = Duration::from_millis(100)).await;
     let rows: String = (0..200).map(|k| format!("1,{},{}\n", k % 7, k % 5)).collect();
     let dataset_id = server.upload(&format!("r1,u1,y1\n{rows}")).await["id"].as_str().unwrap().to_string();
-    let held = json!({"dataset_id": dataset_id, "model": {"ts": 1, "inputs": [HOLD_INPUT], "submodels": [[{"gain": 1}]]}});
+    let held =
+        json!({"dataset_id": dataset_id, "model": {"ts": 1, "inputs": [HOLD_INPUT], "submodels": [[{"gain": 1}]]}});
     let (_, location, _) = server.post("/api/v1/analyses", &held).await;
     let location = location.unwrap();
     while server.get_json(&location).await.1["status"] != "running" {

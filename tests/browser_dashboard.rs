@@ -48,12 +48,8 @@ impl Service {
 }
 
 fn free_port() -> u16 {
-    let listener = TcpListener::bind((Ipv4Addr::LOCALHOST, 0))
-        .expect("the loopback interface accepts a listener");
-    listener
-        .local_addr()
-        .expect("a bound listener has an address")
-        .port()
+    let listener = TcpListener::bind((Ipv4Addr::LOCALHOST, 0)).expect("the loopback interface accepts a listener");
+    listener.local_addr().expect("a bound listener has an address").port()
 }
 
 /// Starts `mpmscope serve` and waits until it accepts connections, or says why it could not.
@@ -63,45 +59,23 @@ fn start_service() -> Service {
         let data = tempfile::tempdir().expect("a temporary directory can be made");
         let log = data.path().join("service.log");
         let port = free_port();
-        let output =
-            File::create(&log).expect("the log file can be created in the temporary directory");
+        let output = File::create(&log).expect("the log file can be created in the temporary directory");
         let child = Command::new(env!("CARGO_BIN_EXE_mpmscope"))
-            .args([
-                "serve",
-                "--host",
-                "127.0.0.1",
-                "--port",
-                &port.to_string(),
-                "--data",
-            ])
+            .args(["serve", "--host", "127.0.0.1", "--port", &port.to_string(), "--data"])
             .arg(data.path().join("store"))
             .stdin(Stdio::null())
-            .stdout(
-                output
-                    .try_clone()
-                    .expect("the log file handle can be duplicated"),
-            )
+            .stdout(output.try_clone().expect("the log file handle can be duplicated"))
             .stderr(output)
             .spawn()
             .expect("the mpmscope binary starts");
-        let mut service = Service {
-            child,
-            base: format!("http://127.0.0.1:{port}"),
-            log,
-            _data: data,
-        };
+        let mut service = Service { child, base: format!("http://127.0.0.1:{port}"), log, _data: data };
         let address = SocketAddr::from((Ipv4Addr::LOCALHOST, port));
         let started = Instant::now();
         while started.elapsed() < START_DEADLINE {
             if TcpStream::connect_timeout(&address, Duration::from_millis(500)).is_ok() {
                 return service;
             }
-            if service
-                .child
-                .try_wait()
-                .expect("the child's status can be read")
-                .is_some()
-            {
+            if service.child.try_wait().expect("the child's status can be read").is_some() {
                 break;
             }
             sleep(Duration::from_millis(100));
@@ -125,12 +99,7 @@ fn the_dashboard_carries_the_whole_workflow_in_headless_chromium() {
         .current_dir(browser_dir())
         .stdin(Stdio::null())
         .output()
-        .unwrap_or_else(|e| {
-            panic!(
-                "node cannot run {} ({e}): run scripts/install-browser-deps.sh",
-                script.display()
-            )
-        });
+        .unwrap_or_else(|e| panic!("node cannot run {} ({e}): run scripts/install-browser-deps.sh", script.display()));
     let stdout = String::from_utf8_lossy(&run.stdout);
     let stderr = String::from_utf8_lossy(&run.stderr);
     println!("{stdout}");
@@ -141,8 +110,5 @@ fn the_dashboard_carries_the_whole_workflow_in_headless_chromium() {
         run.status,
         service.log_text()
     );
-    assert!(
-        stdout.contains(" passed, 0 failed"),
-        "the browser test did not report its checks:\n{stdout}"
-    );
+    assert!(stdout.contains(" passed, 0 failed"), "the browser test did not report its checks:\n{stdout}");
 }

@@ -6,8 +6,7 @@ use mpmscope::mpc::{Bounds, MpcSettings, SolveStatus};
 use mpmscope::plant::{Perturbation, Submodel, presets};
 use mpmscope::signal::NoiseSpec;
 use mpmscope::sim::{
-    ClosedLoopRun, ClosedLoopSpec, DisturbanceSignal, FeedDisturbance, Mismatch, run_closed_loop,
-    tracking_performance,
+    ClosedLoopRun, ClosedLoopSpec, DisturbanceSignal, FeedDisturbance, Mismatch, run_closed_loop, tracking_performance,
 };
 
 fn run(spec: &ClosedLoopSpec) -> ClosedLoopRun {
@@ -16,20 +15,12 @@ fn run(spec: &ClosedLoopSpec) -> ClosedLoopRun {
 
 fn noise_free(spec: ClosedLoopSpec) -> ClosedLoopSpec {
     let p = spec.model.n_outputs();
-    ClosedLoopSpec {
-        noise: NoiseSpec::none(p),
-        ..spec
-    }
+    ClosedLoopSpec { noise: NoiseSpec::none(p), ..spec }
 }
 
 fn residual(data: &Dataset, output: usize) -> Vec<f64> {
     let ym = data.ym.as_ref().expect("closed-loop runs record ym");
-    data.y
-        .channel(output)
-        .iter()
-        .zip(ym.channel(output))
-        .map(|(y, ym)| y - ym)
-        .collect()
+    data.y.channel(output).iter().zip(ym.channel(output)).map(|(y, ym)| y - ym).collect()
 }
 
 fn std_dev(v: &[f64]) -> f64 {
@@ -64,14 +55,7 @@ fn worst_settled_error(data: &Dataset, tail: usize) -> f64 {
 }
 
 fn g11_overestimated_by_thirty_percent() -> Mismatch {
-    Mismatch {
-        output: 0,
-        input: 0,
-        perturbation: Perturbation {
-            gain_factor: 1.0 / 1.3,
-            ..Perturbation::default()
-        },
-    }
+    Mismatch { output: 0, input: 0, perturbation: Perturbation { gain_factor: 1.0 / 1.3, ..Perturbation::default() } }
 }
 
 #[test]
@@ -81,9 +65,7 @@ fn noise_free_matched_loop_has_zero_residual_and_reaches_every_setpoint_level() 
     let data = &out.dataset;
     assert_eq!(data.n_samples(), 2000);
     for i in 0..2 {
-        let worst = residual(data, i)
-            .iter()
-            .fold(0.0_f64, |w, e| w.max(e.abs()));
+        let worst = residual(data, i).iter().fold(0.0_f64, |w, e| w.max(e.abs()));
         assert!(worst <= 1e-9, "e{} reaches {worst}", i + 1);
     }
     // Eight levels of 250 samples (repeated levels merge into longer segments).
@@ -103,11 +85,7 @@ fn tight_rate_bounds_hold_at_every_step_and_the_qp_is_used() {
         let mut previous = 0.0;
         for (k, &value) in u.channel(j).iter().enumerate() {
             // u(k) = u(k−1) + Δu with |Δu| ≤ bound; re-differencing may round by an ulp.
-            assert!(
-                (value - previous).abs() <= bound * (1.0 + 1e-12),
-                "u{} at k={k}",
-                j + 1
-            );
+            assert!((value - previous).abs() <= bound * (1.0 + 1e-12), "u{} at k={k}", j + 1);
             previous = value;
         }
     }
@@ -127,10 +105,7 @@ fn tight_rate_bounds_hold_at_every_step_and_the_qp_is_used() {
 
 #[test]
 fn a_thirty_percent_g11_gain_mismatch_shows_in_e1_while_e2_stays_at_noise_level() {
-    let spec = ClosedLoopSpec {
-        mismatches: vec![g11_overestimated_by_thirty_percent()],
-        ..ClosedLoopSpec::default()
-    };
+    let spec = ClosedLoopSpec { mismatches: vec![g11_overestimated_by_thirty_percent()], ..ClosedLoopSpec::default() };
     let out = run(&spec);
     let (s1, s2) = (spec.noise.sigma[0], spec.noise.sigma[1]);
     let e1 = std_dev(&residual(&out.dataset, 0));
@@ -150,13 +125,8 @@ fn a_thirty_percent_g11_gain_mismatch_shows_in_e1_while_e2_stays_at_noise_level(
 fn an_explicit_plant_differs_from_the_model_only_where_it_was_changed() {
     let model = presets::wood_berry();
     let slower_g22 = Submodel::fopdt(-19.4, 14.4 * 1.5, 3.0);
-    let plant = model
-        .with_submodel(1, 1, slower_g22)
-        .expect("a valid submodel");
-    let spec = noise_free(ClosedLoopSpec {
-        plant,
-        ..ClosedLoopSpec::default()
-    });
+    let plant = model.with_submodel(1, 1, slower_g22).expect("a valid submodel");
+    let spec = noise_free(ClosedLoopSpec { plant, ..ClosedLoopSpec::default() });
     let out = run(&spec);
     assert!(residual(&out.dataset, 0).iter().all(|e| e.abs() <= 1e-9));
     assert!(residual(&out.dataset, 1).iter().any(|e| e.abs() > 1e-3));
@@ -166,10 +136,7 @@ fn an_explicit_plant_differs_from_the_model_only_where_it_was_changed() {
 fn an_unmeasured_feed_step_shows_in_both_residuals_and_is_rejected_without_offset() {
     let at = 600;
     let spec = noise_free(ClosedLoopSpec {
-        feed_disturbance: Some(FeedDisturbance::wood_berry(DisturbanceSignal::Step {
-            at,
-            magnitude: 0.5,
-        })),
+        feed_disturbance: Some(FeedDisturbance::wood_berry(DisturbanceSignal::Step { at, magnitude: 0.5 })),
         ..ClosedLoopSpec::default()
     });
     let out = run(&spec);
@@ -182,10 +149,7 @@ fn an_unmeasured_feed_step_shows_in_both_residuals_and_is_rejected_without_offse
     // Against the step's open-loop effect on XD (gain 3.8), the loop leaves under 0.1 %.
     let open_loop_effect = 3.8 * 0.5;
     let worst = worst_settled_error(&out.dataset, 10);
-    assert!(
-        worst < 1e-3 * open_loop_effect,
-        "settled tracking error {worst}"
-    );
+    assert!(worst < 1e-3 * open_loop_effect, "settled tracking error {worst}");
 }
 
 #[test]
@@ -205,15 +169,10 @@ fn same_seed_gives_identical_data_and_another_seed_different_noise() {
     let a = run(&spec);
     let b = run(&spec);
     let bits = |data: &Dataset| -> Vec<u64> {
-        [
-            &data.r,
-            &data.u,
-            &data.y,
-            data.ym.as_ref().expect("recorded"),
-        ]
-        .iter()
-        .flat_map(|s| s.channels().iter().flatten().map(|v| v.to_bits()))
-        .collect()
+        [&data.r, &data.u, &data.y, data.ym.as_ref().expect("recorded")]
+            .iter()
+            .flat_map(|s| s.channels().iter().flatten().map(|v| v.to_bits()))
+            .collect()
     };
     assert_eq!(bits(&a.dataset), bits(&b.dataset));
     assert_eq!(a.statuses, b.statuses);
@@ -227,91 +186,30 @@ fn same_seed_gives_identical_data_and_another_seed_different_noise() {
 fn invalid_specs_are_rejected_naming_the_field() {
     let field = |spec: ClosedLoopSpec| run_closed_loop(&spec).expect_err("invalid spec").field();
     let base = ClosedLoopSpec::default;
-    assert_eq!(
-        field(ClosedLoopSpec {
-            n_samples: 0,
-            ..base()
-        }),
-        "n_samples"
-    );
+    assert_eq!(field(ClosedLoopSpec { n_samples: 0, ..base() }), "n_samples");
     let mut bad_output = g11_overestimated_by_thirty_percent();
     bad_output.output = 2;
-    assert_eq!(
-        field(ClosedLoopSpec {
-            mismatches: vec![bad_output],
-            ..base()
-        }),
-        "mismatches[0].output"
-    );
+    assert_eq!(field(ClosedLoopSpec { mismatches: vec![bad_output], ..base() }), "mismatches[0].output");
     let twice = vec![g11_overestimated_by_thirty_percent(); 2];
-    assert_eq!(
-        field(ClosedLoopSpec {
-            mismatches: twice,
-            ..base()
-        }),
-        "mismatches[1]"
-    );
+    assert_eq!(field(ClosedLoopSpec { mismatches: twice, ..base() }), "mismatches[1]");
     let mut bad_gain = g11_overestimated_by_thirty_percent();
     bad_gain.perturbation.tau_factor = -1.0;
-    assert_eq!(
-        field(ClosedLoopSpec {
-            mismatches: vec![bad_gain],
-            ..base()
-        }),
-        "mismatches[0].tau"
-    );
-    assert_eq!(
-        field(ClosedLoopSpec {
-            noise: NoiseSpec::white(vec![0.1, -1.0]),
-            ..base()
-        }),
-        "noise.sigma"
-    );
-    assert_eq!(
-        field(ClosedLoopSpec {
-            noise: NoiseSpec::white(vec![0.1]),
-            ..base()
-        }),
-        "noise.sigma"
-    );
-    assert_eq!(
-        field(ClosedLoopSpec {
-            plant: presets::ogunnaike_ray(),
-            ..base()
-        }),
-        "plant"
-    );
-    let mpc = MpcSettings {
-        output_weights: vec![1.0; 3],
-        ..MpcSettings::default()
-    };
-    assert_eq!(
-        field(ClosedLoopSpec { mpc, ..base() }),
-        "mpc.output_weights"
-    );
+    assert_eq!(field(ClosedLoopSpec { mismatches: vec![bad_gain], ..base() }), "mismatches[0].tau");
+    assert_eq!(field(ClosedLoopSpec { noise: NoiseSpec::white(vec![0.1, -1.0]), ..base() }), "noise.sigma");
+    assert_eq!(field(ClosedLoopSpec { noise: NoiseSpec::white(vec![0.1]), ..base() }), "noise.sigma");
+    assert_eq!(field(ClosedLoopSpec { plant: presets::ogunnaike_ray(), ..base() }), "plant");
+    let mpc = MpcSettings { output_weights: vec![1.0; 3], ..MpcSettings::default() };
+    assert_eq!(field(ClosedLoopSpec { mpc, ..base() }), "mpc.output_weights");
     let short_series = DisturbanceSignal::Series(vec![0.0; 10]);
     let feed = Some(FeedDisturbance::wood_berry(short_series));
-    assert_eq!(
-        field(ClosedLoopSpec {
-            feed_disturbance: feed,
-            ..base()
-        }),
-        "feed_disturbance.signals[0].series"
-    );
+    assert_eq!(field(ClosedLoopSpec { feed_disturbance: feed, ..base() }), "feed_disturbance.signals[0].series");
 }
 
 #[test]
 fn every_step_records_how_its_move_was_found() {
-    let out = run(&ClosedLoopSpec {
-        n_samples: 300,
-        ..ClosedLoopSpec::default()
-    });
+    let out = run(&ClosedLoopSpec { n_samples: 300, ..ClosedLoopSpec::default() });
     assert_eq!(out.statuses.len(), 300);
-    let unconstrained = out
-        .statuses
-        .iter()
-        .filter(|s| **s == SolveStatus::Unconstrained)
-        .count();
+    let unconstrained = out.statuses.iter().filter(|s| **s == SolveStatus::Unconstrained).count();
     assert_eq!(unconstrained, out.counts.unconstrained);
     assert_eq!(out.dataset.time[299], 299.0);
 }

@@ -4,8 +4,7 @@
 
 use mpmscope::data::{CsvLimits, Dataset, read_csv};
 use mpmscope::detect::{
-    CorrelationStatus, DecorrelationStructure, PaperLimits, PaperReport, PaperSettings,
-    baseline_limits, paper_method,
+    CorrelationStatus, DecorrelationStructure, PaperLimits, PaperReport, PaperSettings, baseline_limits, paper_method,
 };
 use mpmscope::ident::SelectionStatus;
 use mpmscope::plant::{Perturbation, Submodel, TfMatrix, ogunnaike_ray, wood_berry};
@@ -25,10 +24,7 @@ fn fixture(name: &str) -> Dataset {
 
 /// The reference analysis of `name` with `structure` ("arx" or "fir").
 fn reference(name: &str, structure: &str) -> Value {
-    let path = format!(
-        "{}/tests/fixtures/{name}.reference.json",
-        env!("CARGO_MANIFEST_DIR")
-    );
+    let path = format!("{}/tests/fixtures/{name}.reference.json", env!("CARGO_MANIFEST_DIR"));
     let text = std::fs::read_to_string(&path).expect("reference is committed");
     let json: Value = serde_json::from_str(&text).expect("reference is valid JSON");
     json["analysis"][structure].clone()
@@ -39,10 +35,7 @@ fn analyse(name: &str, settings: &PaperSettings) -> PaperReport {
 }
 
 fn submodel_names(flagged: &[(usize, usize)]) -> Vec<String> {
-    flagged
-        .iter()
-        .map(|(i, j)| format!("G{}{}", i + 1, j + 1))
-        .collect()
+    flagged.iter().map(|(i, j)| format!("G{}{}", i + 1, j + 1)).collect()
 }
 
 fn matrix<T>(value: &Value, f: impl Fn(&Value) -> T) -> Vec<Vec<T>> {
@@ -57,19 +50,12 @@ fn matrix<T>(value: &Value, f: impl Fn(&Value) -> T) -> Vec<Vec<T>> {
 /// Checks the report against the reference: max |corr| (rounded to 6 decimals there), its
 /// lags, the flagged set and every chosen `[na nb nk]`.
 fn assert_reproduces_reference(report: &PaperReport, reference: &Value) {
-    let want_max = matrix(&reference["max_abs_corr"], |v| {
-        v.as_f64().expect("a number")
-    });
+    let want_max = matrix(&reference["max_abs_corr"], |v| v.as_f64().expect("a number"));
     let want_lag = matrix(&reference["lag_of_max"], |v| v.as_i64().expect("a lag"));
     for (i, row) in report.max_abs_corr().iter().enumerate() {
         for (j, got) in row.iter().enumerate() {
             let want = want_max[i][j];
-            assert!(
-                (got - want).abs() < 2e-6,
-                "G{}{}: {got} vs {want}",
-                i + 1,
-                j + 1
-            );
+            assert!((got - want).abs() < 2e-6, "G{}{}: {got} vs {want}", i + 1, j + 1);
             assert_eq!(i64::from(report.lag_of_max()[i][j]), want_lag[i][j]);
         }
     }
@@ -81,26 +67,14 @@ fn assert_reproduces_reference(report: &PaperReport, reference: &Value) {
         .collect();
     assert_eq!(submodel_names(&report.flagged), want_flagged);
     let limit = reference["limit"].as_f64().expect("a number");
-    assert!(
-        report
-            .limits()
-            .iter()
-            .flatten()
-            .all(|l| (l - limit).abs() < 1e-15)
-    );
+    assert!(report.limits().iter().flatten().all(|l| (l - limit).abs() < 1e-15));
     let chosen = reference["chosen_orders"].as_object().expect("a map");
     assert_eq!(report.models.len(), chosen.len());
     for (name, orders) in chosen {
-        let model = report
-            .model(name)
-            .unwrap_or_else(|| panic!("no model {name}"));
+        let model = report.model(name).unwrap_or_else(|| panic!("no model {name}"));
         let got = model.chosen_orders();
-        let want: Vec<usize> = orders
-            .as_array()
-            .expect("[na nb nk]")
-            .iter()
-            .map(|v| v.as_u64().expect("an order") as usize)
-            .collect();
+        let want: Vec<usize> =
+            orders.as_array().expect("[na nb nk]").iter().map(|v| v.as_u64().expect("an order") as usize).collect();
         assert_eq!(got.na, want[0], "{name}");
         assert!(got.nb.iter().all(|&nb| nb == want[1]), "{name}: {got}");
         assert!(got.nk.iter().all(|&nk| nk == want[2]), "{name}: {got}");
@@ -135,30 +109,13 @@ fn arx_and_fir_both_flag_g11_on_the_paper_case_far_above_the_limit() {
     for settings in [PaperSettings::arx(), PaperSettings::fir()] {
         let report = analyse(PAPER_CASE, &settings);
         let g11 = &report.submodels[0][0];
-        assert!(
-            g11.flagged,
-            "{:?}: {:?}",
-            settings.structure, report.flagged
-        );
+        assert!(g11.flagged, "{:?}: {:?}", settings.structure, report.flagged);
         // The paper's limit, 3/√2000.
         assert!((g11.limit - 0.0671).abs() < 1e-4);
-        assert!(
-            g11.max_abs > 5.0 * g11.limit,
-            "{:?}: {}",
-            settings.structure,
-            g11.max_abs
-        );
+        assert!(g11.max_abs > 5.0 * g11.limit, "{:?}: {}", settings.structure, g11.max_abs);
         // The mismatch is in row 1: row 2 carries no more than the disturbance.
-        assert!(
-            !report.flagged.iter().any(|&(i, _)| i == 1),
-            "{:?}",
-            report.flagged
-        );
-        let largest = report
-            .max_abs_corr()
-            .into_iter()
-            .flatten()
-            .fold(0.0, f64::max);
+        assert!(!report.flagged.iter().any(|&(i, _)| i == 1), "{:?}", report.flagged);
+        let largest = report.max_abs_corr().into_iter().flatten().fold(0.0, f64::max);
         assert_eq!(g11.max_abs, largest);
     }
 }
@@ -171,16 +128,7 @@ fn fir_analysis_of_the_baseline_flags_nothing() {
 
 #[test]
 fn every_decorrelation_model_keeps_its_full_sweep_table_and_a_stable_chosen_model() {
-    let names = [
-        "u1_r",
-        "u2_r",
-        "eps_u1",
-        "eps_u2",
-        "eps_e1|u1",
-        "eps_e1|u2",
-        "eps_e2|u1",
-        "eps_e2|u2",
-    ];
+    let names = ["u1_r", "u2_r", "eps_u1", "eps_u2", "eps_e1|u1", "eps_e1|u2", "eps_e2|u1", "eps_e2|u2"];
     for name in [PAPER_CASE, BASELINE] {
         for settings in [PaperSettings::arx(), PaperSettings::fir()] {
             let report = analyse(name, &settings);
@@ -194,11 +142,7 @@ fn every_decorrelation_model_keeps_its_full_sweep_table_and_a_stable_chosen_mode
                 let tried: Vec<usize> = model.sweep.rows.iter().map(|r| r.orders.nb[0]).collect();
                 assert_eq!(tried, range.clone().collect::<Vec<_>>(), "{}", model.name);
                 for row in &model.sweep.rows {
-                    let na = if settings.structure == DecorrelationStructure::Arx {
-                        row.orders.nb[0]
-                    } else {
-                        0
-                    };
+                    let na = if settings.structure == DecorrelationStructure::Arx { row.orders.nb[0] } else { 0 };
                     assert_eq!(row.orders.na, na, "{}", model.name);
                     assert!(row.ppe_one_step.is_finite() && row.ppe_simulation.is_finite());
                 }
@@ -236,13 +180,8 @@ fn the_correlation_matrix_and_the_flags_follow_the_correlation_functions() {
             assert_eq!(s.flagged, s.max_abs > s.limit);
             assert_eq!(s.status, CorrelationStatus::Computed);
         }
-        let flagged: Vec<(usize, usize)> = report
-            .submodels
-            .iter()
-            .flatten()
-            .filter(|s| s.flagged)
-            .map(|s| (s.output, s.input))
-            .collect();
+        let flagged: Vec<(usize, usize)> =
+            report.submodels.iter().flatten().filter(|s| s.flagged).map(|s| (s.output, s.input)).collect();
         assert_eq!(report.flagged, flagged);
     }
 }
@@ -256,10 +195,7 @@ fn limits_from_the_no_mismatch_baseline_keep_g11_flagged_and_the_baseline_clean(
             // A baseline of white-like correlations gives about the white band.
             assert!(*l > 0.02 && *l < 0.2, "{limits:?}");
         }
-        let with_baseline = PaperSettings {
-            limits: PaperLimits::Baseline(limits.clone()),
-            ..settings.clone()
-        };
+        let with_baseline = PaperSettings { limits: PaperLimits::Baseline(limits.clone()), ..settings.clone() };
         let report = analyse(PAPER_CASE, &with_baseline);
         assert_eq!(report.limits(), limits);
         assert!(report.flagged.contains(&(0, 0)), "{:?}", report.flagged);
@@ -274,12 +210,7 @@ fn a_dataset_without_ym_is_analysed_with_the_models_own_predictions() {
     data.ym = None;
     let computed = paper_method(&data, &wood_berry(), &PaperSettings::arx()).expect("analyses");
     assert_eq!(computed.flagged, given.flagged);
-    for (a, b) in computed
-        .max_abs_corr()
-        .iter()
-        .flatten()
-        .zip(given.max_abs_corr().iter().flatten())
-    {
+    for (a, b) in computed.max_abs_corr().iter().flatten().zip(given.max_abs_corr().iter().flatten()) {
         assert!((a - b).abs() < 1e-6, "{a} vs {b}");
     }
 }
@@ -294,12 +225,7 @@ fn two_identical_inputs_cannot_be_told_apart_and_are_reported_untested() {
         // Each input's setpoint-driven part is explained exactly by the other's: nothing is
         // left to correlate, so the method can neither clear nor flag either column.
         for s in report.submodels.iter().flatten() {
-            assert_eq!(
-                s.status,
-                CorrelationStatus::InputNotExcited,
-                "{:?}",
-                settings.structure
-            );
+            assert_eq!(s.status, CorrelationStatus::InputNotExcited, "{:?}", settings.structure);
             assert!(!s.flagged);
         }
         assert!(report.model("eps_e1|u1").is_none());
@@ -317,14 +243,7 @@ fn simulate(model: &TfMatrix, mismatch: Option<Mismatch>, noise: bool, seed: u64
 }
 
 fn gain_mismatch(output: usize, input: usize, gain_factor: f64) -> Mismatch {
-    Mismatch {
-        output,
-        input,
-        perturbation: Perturbation {
-            gain_factor,
-            ..Perturbation::default()
-        },
-    }
+    Mismatch { output, input, perturbation: Perturbation { gain_factor, ..Perturbation::default() } }
 }
 
 #[test]
@@ -337,29 +256,16 @@ fn a_three_by_three_loop_gets_every_decorrelation_model_and_its_mismatched_row_f
     assert!(report.model("eps_u3").is_some() && report.model("eps_e3|u2").is_some());
     let regressors = &report.model("eps_e2|u2").expect("present").regressors;
     assert_eq!(regressors, &["u1_r", "u3_r"]);
-    assert_eq!(
-        report.model("u1_r").expect("present").regressors,
-        ["r1", "r2", "r3"]
-    );
+    assert_eq!(report.model("u1_r").expect("present").regressors, ["r1", "r2", "r3"]);
     assert_eq!(report.max_abs_corr().len(), 3);
     assert!(report.max_abs_corr().iter().all(|row| row.len() == 3));
     assert!(report.flagged.contains(&(1, 1)), "{:?}", report.flagged);
-    assert!(
-        report.flagged.iter().all(|&(i, _)| i == 1),
-        "{:?}",
-        report.flagged
-    );
+    assert!(report.flagged.iter().all(|&(i, _)| i == 1), "{:?}", report.flagged);
 }
 
 #[test]
 fn a_single_input_loop_needs_only_its_setpoint_model() {
-    let model = TfMatrix::new(
-        1.0,
-        vec![vec![Submodel::fopdt(2.0, 10.0, 2.0)]],
-        vec![],
-        vec![],
-    )
-    .expect("a valid model");
+    let model = TfMatrix::new(1.0, vec![vec![Submodel::fopdt(2.0, 10.0, 2.0)]], vec![], vec![]).expect("a valid model");
     let data = simulate(&model, Some(gain_mismatch(0, 0, 0.7)), true, 1);
     for settings in [PaperSettings::arx(), PaperSettings::fir()] {
         let report = paper_method(&data, &model, &settings).expect("analyses");
@@ -372,73 +278,20 @@ fn a_single_input_loop_needs_only_its_setpoint_model() {
 #[test]
 fn invalid_settings_and_shapes_are_refused_naming_the_field() {
     let data = fixture(BASELINE);
-    let field = |settings: PaperSettings| {
-        paper_method(&data, &wood_berry(), &settings)
-            .expect_err("invalid")
-            .field()
-    };
+    let field = |settings: PaperSettings| paper_method(&data, &wood_berry(), &settings).expect_err("invalid").field();
     let arx = PaperSettings::arx;
-    assert_eq!(
-        field(PaperSettings {
-            id_fraction: 1.0,
-            ..arx()
-        }),
-        "id_fraction"
-    );
-    assert_eq!(
-        field(PaperSettings {
-            id_fraction: f64::NAN,
-            ..arx()
-        }),
-        "id_fraction"
-    );
-    assert_eq!(
-        field(PaperSettings {
-            max_lag: 2000,
-            ..arx()
-        }),
-        "max_lag"
-    );
-    assert_eq!(
-        field(PaperSettings {
-            arx_orders: 0..=3,
-            ..arx()
-        }),
-        "arx_orders"
-    );
-    assert_eq!(
-        field(PaperSettings {
-            fir_orders: 1..=900,
-            ..PaperSettings::fir()
-        }),
-        "fir_orders"
-    );
-    assert_eq!(
-        field(PaperSettings {
-            limits: PaperLimits::Baseline(vec![vec![0.1; 2]]),
-            ..arx()
-        }),
-        "limits"
-    );
-    assert_eq!(
-        field(PaperSettings {
-            limits: PaperLimits::Baseline(vec![vec![0.1, -1.0]; 2]),
-            ..arx()
-        }),
-        "limits"
-    );
-    let wrong_model =
-        paper_method(&data, &ogunnaike_ray(), &arx()).expect_err("3×3 model, 2×2 data");
+    assert_eq!(field(PaperSettings { id_fraction: 1.0, ..arx() }), "id_fraction");
+    assert_eq!(field(PaperSettings { id_fraction: f64::NAN, ..arx() }), "id_fraction");
+    assert_eq!(field(PaperSettings { max_lag: 2000, ..arx() }), "max_lag");
+    assert_eq!(field(PaperSettings { arx_orders: 0..=3, ..arx() }), "arx_orders");
+    assert_eq!(field(PaperSettings { fir_orders: 1..=900, ..PaperSettings::fir() }), "fir_orders");
+    assert_eq!(field(PaperSettings { limits: PaperLimits::Baseline(vec![vec![0.1; 2]]), ..arx() }), "limits");
+    assert_eq!(field(PaperSettings { limits: PaperLimits::Baseline(vec![vec![0.1, -1.0]; 2]), ..arx() }), "limits");
+    let wrong_model = paper_method(&data, &ogunnaike_ray(), &arx()).expect_err("3×3 model, 2×2 data");
     assert_eq!(wrong_model.field(), "inputs");
     let mut flat = data.clone();
-    flat.u = Signals::from_channels(vec![data.u.channel(0).to_vec(), vec![0.5; 2000]])
-        .expect("equal lengths");
-    assert_eq!(
-        paper_method(&flat, &wood_berry(), &arx())
-            .expect_err("constant u2")
-            .field(),
-        "u"
-    );
+    flat.u = Signals::from_channels(vec![data.u.channel(0).to_vec(), vec![0.5; 2000]]).expect("equal lengths");
+    assert_eq!(paper_method(&flat, &wood_berry(), &arx()).expect_err("constant u2").field(), "u");
 }
 
 proptest! {

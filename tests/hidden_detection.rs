@@ -38,11 +38,7 @@ fn exact_localisation_rate(n_hidden: usize, count: usize, noise_scale: f64) -> R
             paper_exact += 1;
         }
     }
-    Rates {
-        exact,
-        paper_exact,
-        total: count,
-    }
+    Rates { exact, paper_exact, total: count }
 }
 
 /// One line of rates: `(hits, total)` for exact single, exact double and false alarms.
@@ -77,17 +73,8 @@ fn default_method_localises_single_and_double_mismatches_and_rarely_raises_false
             (double.paper_exact, double.total),
             (paper_false_alarms, none.total),
         );
-        assert!(
-            pct(single.exact, single.total) >= 95.0,
-            "single mismatches at noise ×{noise_scale}"
-        );
-        assert!(
-            pct(double.exact, double.total) >= 90.0,
-            "double mismatches at noise ×{noise_scale}"
-        );
-        assert!(
-            pct(false_alarms, none.total) <= 5.0,
-            "false alarms at noise ×{noise_scale}"
-        );
+        assert!(pct(single.exact, single.total) >= 95.0, "single mismatches at noise ×{noise_scale}");
+        assert!(pct(double.exact, double.total) >= 90.0, "double mismatches at noise ×{noise_scale}");
+        assert!(pct(false_alarms, none.total) <= 5.0, "false alarms at noise ×{noise_scale}");
     }
 }

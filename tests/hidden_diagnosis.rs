@@ -65,7 +65,13 @@ fn study(n_hidden: usize, count: usize, noise_scale: f64, tally: &mut Tally) {
             if finding.causes.first().map(|c| c.as_str()) == Some(hidden.cause()) {
                 tally.cause_first += 1;
             } else {
-                println!("cause: hidden {hidden:?} at G{}{}, named {:?} (seed {})", i + 1, j + 1, finding.causes, draw.seed);
+                println!(
+                    "cause: hidden {hidden:?} at G{}{}, named {:?} (seed {})",
+                    i + 1,
+                    j + 1,
+                    finding.causes,
+                    draw.seed
+                );
             }
             if size_is_right(hidden, model.submodel(*i, *j), &finding.estimate) {
                 tally.size_right += 1;
@@ -77,7 +83,10 @@ fn study(n_hidden: usize, count: usize, noise_scale: f64, tally: &mut Tally) {
             let i = out.output - 1;
             if affected.contains(&i) {
                 if out.reduction_pct < 80.0 {
-                    println!("small reduction on output {}: {out:?}; hidden {:?} (seed {})", out.output, draw.hidden, draw.seed);
+                    println!(
+                        "small reduction on output {}: {out:?}; hidden {:?} (seed {})",
+                        out.output, draw.hidden, draw.seed
+                    );
                 }
                 tally.reductions.push(out.reduction_pct);
             } else {

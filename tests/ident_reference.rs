@@ -26,17 +26,11 @@ struct ReferenceFit {
 }
 
 fn fixture() -> (Fixture, Signals) {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/fixtures/least_squares.json"
-    ))
-    .expect("the fixture ships with the crate");
-    let fixture: Fixture =
-        serde_json::from_str(&text).expect("the fixture is valid JSON of this shape");
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/least_squares.json"))
+        .expect("the fixture ships with the crate");
+    let fixture: Fixture = serde_json::from_str(&text).expect("the fixture is valid JSON of this shape");
     let n_inputs = fixture.u[0].len();
-    let channels = (0..n_inputs)
-        .map(|j| fixture.u.iter().map(|row| row[j]).collect())
-        .collect();
+    let channels = (0..n_inputs).map(|j| fixture.u.iter().map(|row| row[j]).collect()).collect();
     let u = Signals::from_channels(channels).expect("every fixture row has the same width");
     (fixture, u)
 }
@@ -44,10 +38,7 @@ fn fixture() -> (Fixture, Signals) {
 fn assert_close(what: &str, got: &[f64], expected: &[f64], tol: f64) {
     assert_eq!(got.len(), expected.len(), "{what}: length");
     for (i, (g, e)) in got.iter().zip(expected).enumerate() {
-        assert!(
-            (g - e).abs() <= tol,
-            "{what}[{i}]: {g} vs {e} (tolerance {tol})"
-        );
+        assert!((g - e).abs() <= tol, "{what}[{i}]: {g} vs {e} (tolerance {tol})");
     }
 }
 
@@ -60,8 +51,7 @@ fn fit_arx_matches_the_numpy_reference_for_all_six_orders() {
     let (fixture, u) = fixture();
     for reference in &fixture.fits {
         let orders = reference_orders(reference, u.n_channels());
-        let model = fit_arx(&fixture.y, &u, &orders, 0..fixture.n_id)
-            .expect("the fixture has enough samples");
+        let model = fit_arx(&fixture.y, &u, &orders, 0..fixture.n_id).expect("the fixture has enough samples");
         assert_close(&format!("{orders} a"), model.a(), &reference.a, 1e-10);
         for (j, (b, expected)) in model.b().iter().zip(&reference.b).enumerate() {
             assert_close(&format!("{orders} b{}", j + 1), b, expected, 1e-10);
@@ -77,35 +67,20 @@ fn validation_ppe_matches_the_reference_for_simulation_and_one_step() {
     let validation = fixture.n_id..fixture.y.len();
     for reference in &fixture.fits {
         let orders = reference_orders(reference, u.n_channels());
-        let model = fit_arx(&fixture.y, &u, &orders, 0..fixture.n_id)
-            .expect("the fixture has enough samples");
-        let sim = model
-            .ppe(&fixture.y, &u, validation.clone(), Prediction::Simulation)
-            .expect("valid rows");
-        let one = model
-            .ppe(&fixture.y, &u, validation.clone(), Prediction::OneStep)
-            .expect("valid rows");
-        assert!(
-            (sim - reference.ppe_simulation_validation).abs() < 1e-10,
-            "{orders}: simulation PPE {sim}"
-        );
-        assert!(
-            (one - reference.ppe_one_step_validation).abs() < 1e-10,
-            "{orders}: one-step PPE {one}"
-        );
+        let model = fit_arx(&fixture.y, &u, &orders, 0..fixture.n_id).expect("the fixture has enough samples");
+        let sim = model.ppe(&fixture.y, &u, validation.clone(), Prediction::Simulation).expect("valid rows");
+        let one = model.ppe(&fixture.y, &u, validation.clone(), Prediction::OneStep).expect("valid rows");
+        assert!((sim - reference.ppe_simulation_validation).abs() < 1e-10, "{orders}: simulation PPE {sim}");
+        assert!((one - reference.ppe_one_step_validation).abs() < 1e-10, "{orders}: one-step PPE {one}");
     }
 }
 
 /// `y(k) = B/A u(k)` without noise, from a seeded white input.
 fn noise_free(a: &[f64], b: &[Vec<f64>], n: usize, seed: u64) -> (Vec<f64>, Signals) {
-    let mut state = seed
-        .wrapping_mul(6364136223846793005)
-        .wrapping_add(1442695040888963407);
+    let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
     let mut next = move || {
         // A 64-bit LCG is plenty for an excitation that only needs to be persistently exciting.
-        state = state
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((state >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
     };
     let channels: Vec<Vec<f64>> = b.iter().map(|_| (0..n).map(|_| next()).collect()).collect();
@@ -126,10 +101,7 @@ fn noise_free(a: &[f64], b: &[Vec<f64>], n: usize, seed: u64) -> (Vec<f64>, Sign
         }
         y[k] = acc;
     }
-    (
-        y,
-        Signals::from_channels(channels).expect("equal lengths by construction"),
-    )
+    (y, Signals::from_channels(channels).expect("equal lengths by construction"))
 }
 
 fn assert_recovers(model: &FittedArx, a: &[f64], b: &[Vec<f64>]) {
@@ -157,11 +129,7 @@ fn fir_recovers_a_per_input_delay_structure() {
     let a = [1.0];
     let b = vec![vec![0.0, 0.0, 0.7, -0.2], vec![0.3, 0.1]];
     let (y, u) = noise_free(&a, &b, 200, 11);
-    let orders = ArxOrders {
-        na: 0,
-        nb: vec![2, 2],
-        nk: vec![2, 0],
-    };
+    let orders = ArxOrders { na: 0, nb: vec![2, 2], nk: vec![2, 0] };
     let model = fit_arx(&y, &u, &orders, 0..200).expect("enough samples");
     assert_recovers(&model, &a, &b);
     assert_eq!(model.poles().len(), 0);
@@ -169,9 +137,7 @@ fn fir_recovers_a_per_input_delay_structure() {
 
 mod sweep {
     use super::*;
-    use mpmscope::ident::{
-        Criterion, OrderSweep, RowStart, SelectionStatus, SweepStructure, sweep_orders,
-    };
+    use mpmscope::ident::{Criterion, OrderSweep, RowStart, SelectionStatus, SweepStructure, sweep_orders};
 
     fn halves(fixture: &Fixture) -> (std::ops::Range<usize>, std::ops::Range<usize>) {
         (0..fixture.n_id, fixture.n_id..fixture.y.len())
@@ -186,32 +152,15 @@ mod sweep {
             ..OrderSweep::arx(vec![1, 1], id.clone(), val.clone())
         };
         let fir = OrderSweep::fir(vec![1, 1], id, val);
-        let arx_rows = sweep_orders(&fixture.y, &u, &arx)
-            .expect("valid sweep")
-            .rows;
-        let fir_rows = sweep_orders(&fixture.y, &u, &fir)
-            .expect("valid sweep")
-            .rows;
+        let arx_rows = sweep_orders(&fixture.y, &u, &arx).expect("valid sweep").rows;
+        let fir_rows = sweep_orders(&fixture.y, &u, &fir).expect("valid sweep").rows;
         let mut matched = 0;
         for reference in fixture.fits.iter().filter(|f| f.nk == 1) {
             let orders = reference_orders(reference, u.n_channels());
-            let rows = if reference.na == 0 {
-                &fir_rows
-            } else {
-                &arx_rows
-            };
-            let row = rows
-                .iter()
-                .find(|r| r.orders == orders)
-                .expect("the sweeps cover every nk = 1 reference");
-            assert!(
-                (row.ppe_simulation - reference.ppe_simulation_validation).abs() < 1e-9,
-                "{orders}"
-            );
-            assert!(
-                (row.ppe_one_step - reference.ppe_one_step_validation).abs() < 1e-9,
-                "{orders}"
-            );
+            let rows = if reference.na == 0 { &fir_rows } else { &arx_rows };
+            let row = rows.iter().find(|r| r.orders == orders).expect("the sweeps cover every nk = 1 reference");
+            assert!((row.ppe_simulation - reference.ppe_simulation_validation).abs() < 1e-9, "{orders}");
+            assert!((row.ppe_one_step - reference.ppe_one_step_validation).abs() < 1e-9, "{orders}");
             matched += 1;
         }
         assert_eq!(matched, 5);
@@ -221,19 +170,14 @@ mod sweep {
     fn every_sweep_row_equals_a_separate_fit_of_that_order() {
         let (fixture, u) = fixture();
         let (id, val) = halves(&fixture);
-        for sweep in [
-            OrderSweep::arx(vec![1, 0], id.clone(), val.clone()),
-            OrderSweep::fir(vec![0, 2], id.clone(), val.clone()),
-        ] {
+        for sweep in
+            [OrderSweep::arx(vec![1, 0], id.clone(), val.clone()), OrderSweep::fir(vec![0, 2], id.clone(), val.clone())]
+        {
             let result = sweep_orders(&fixture.y, &u, &sweep).expect("valid sweep");
             for row in &result.rows {
                 let model = fit_arx(&fixture.y, &u, &row.orders, id.clone()).expect("valid orders");
-                let one = model
-                    .ppe(&fixture.y, &u, val.clone(), Prediction::OneStep)
-                    .expect("valid rows");
-                let sim = model
-                    .ppe(&fixture.y, &u, val.clone(), Prediction::Simulation)
-                    .expect("valid rows");
+                let one = model.ppe(&fixture.y, &u, val.clone(), Prediction::OneStep).expect("valid rows");
+                let sim = model.ppe(&fixture.y, &u, val.clone(), Prediction::Simulation).expect("valid rows");
                 assert!(
                     (row.ppe_one_step - one).abs() <= 1e-9 * one.max(1.0),
                     "{}: {} vs {one}",
@@ -247,21 +191,11 @@ mod sweep {
                     row.ppe_simulation
                 );
                 assert_eq!(row.n_rows, model.n_rows());
-                assert!(
-                    (row.aic - model.criteria().aic).abs() < 1e-8,
-                    "{}",
-                    row.orders
-                );
+                assert!((row.aic - model.criteria().aic).abs() < 1e-8, "{}", row.orders);
             }
             let chosen = &result.rows[result.chosen];
-            let separate =
-                fit_arx(&fixture.y, &u, &chosen.orders, id.clone()).expect("valid orders");
-            assert_close(
-                "chosen theta",
-                result.chosen_model.theta(),
-                separate.theta(),
-                1e-9,
-            );
+            let separate = fit_arx(&fixture.y, &u, &chosen.orders, id.clone()).expect("valid orders");
+            assert_close("chosen theta", result.chosen_model.theta(), separate.theta(), 1e-9);
             assert_close(
                 "chosen standard errors",
                 &result.chosen_model.standard_errors(),
@@ -275,16 +209,11 @@ mod sweep {
     fn simulation_ppe_picks_the_true_order_of_the_reference_system() {
         let (fixture, u) = fixture();
         let (id, val) = halves(&fixture);
-        let sweep = OrderSweep {
-            structure: SweepStructure::Arx { orders: 1..=3 },
-            ..OrderSweep::arx(vec![1, 1], id, val)
-        };
+        let sweep =
+            OrderSweep { structure: SweepStructure::Arx { orders: 1..=3 }, ..OrderSweep::arx(vec![1, 1], id, val) };
         let result = sweep_orders(&fixture.y, &u, &sweep).expect("valid sweep");
         assert_eq!(result.selection, SelectionStatus::BestValid);
-        assert_eq!(
-            result.rows[result.chosen].orders,
-            ArxOrders::arx(2, 2, 1, 2)
-        );
+        assert_eq!(result.rows[result.chosen].orders, ArxOrders::arx(2, 2, 1, 2));
         assert_close("a", result.chosen_model.a(), &fixture.fits[1].a, 1e-9);
     }
 
@@ -302,17 +231,8 @@ mod sweep {
         // The same equations by QR: the model of order 2 fitted on rows 12.. directly.
         let row = &result.rows[1];
         let model = fit_arx(&fixture.y, &u, &row.orders, 12..fixture.n_id).expect("valid orders");
-        assert!(
-            (row.bic - model.criteria().bic).abs() < 1e-8,
-            "{} vs {}",
-            row.bic,
-            model.criteria().bic
-        );
-        let best = result
-            .rows
-            .iter()
-            .map(|r| r.bic)
-            .fold(f64::INFINITY, f64::min);
+        assert!((row.bic - model.criteria().bic).abs() < 1e-8, "{} vs {}", row.bic, model.criteria().bic);
+        let best = result.rows.iter().map(|r| r.bic).fold(f64::INFINITY, f64::min);
         assert_eq!(result.rows[result.chosen].bic, best);
     }
 }
@@ -380,18 +300,11 @@ pub(crate) mod paper_case {
 
     /// The columns of the paper-case CSV by name.
     pub(crate) fn columns() -> HashMap<String, Vec<f64>> {
-        let text = std::fs::read_to_string(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/fixtures/paper_case_g11_gain.csv"
-        ))
-        .expect("the fixture ships with the crate");
+        let text =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/paper_case_g11_gain.csv"))
+                .expect("the fixture ships with the crate");
         let mut lines = text.lines();
-        let names: Vec<String> = lines
-            .next()
-            .expect("a header row")
-            .split(',')
-            .map(str::to_owned)
-            .collect();
+        let names: Vec<String> = lines.next().expect("a header row").split(',').map(str::to_owned).collect();
         let mut data: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
         for line in lines {
             for (column, value) in data.iter_mut().zip(line.split(',')) {
@@ -408,8 +321,7 @@ pub(crate) mod paper_case {
         ))
         .expect("the fixture ships with the crate");
         let json: serde_json::Value = serde_json::from_str(&text).expect("valid JSON");
-        serde_json::from_value(json["analysis"][structure]["chosen_orders"][name].clone())
-            .expect("[na, nb, nk]")
+        serde_json::from_value(json["analysis"][structure]["chosen_orders"][name].clone()).expect("[na, nb, nk]")
     }
 
     /// Step (a) of the paper: each input regressed on both setpoints. The setpoints are
@@ -418,13 +330,9 @@ pub(crate) mod paper_case {
     #[test]
     fn setpoint_sweeps_choose_the_reference_orders_on_the_paper_case() {
         let data = columns();
-        let r = Signals::from_channels(vec![data["r1"].clone(), data["r2"].clone()])
-            .expect("equal lengths");
+        let r = Signals::from_channels(vec![data["r1"].clone(), data["r2"].clone()]).expect("equal lengths");
         let n = r.n_samples();
-        for (structure, sweep_structure) in [
-            ("arx", SweepStructure::arx()),
-            ("fir", SweepStructure::fir()),
-        ] {
+        for (structure, sweep_structure) in [("arx", SweepStructure::arx()), ("fir", SweepStructure::fir())] {
             for input in ["u1", "u2"] {
                 let sweep = OrderSweep {
                     structure: sweep_structure.clone(),
@@ -433,11 +341,7 @@ pub(crate) mod paper_case {
                 let result = sweep_orders(&data[input], &r, &sweep).expect("valid sweep");
                 let chosen = &result.rows[result.chosen].orders;
                 let expected = reference_orders(structure, &format!("{input}_r"));
-                assert_eq!(
-                    vec![chosen.na, chosen.nb[0], chosen.nk[0]],
-                    expected,
-                    "{structure} {input}"
-                );
+                assert_eq!(vec![chosen.na, chosen.nb[0], chosen.nk[0]], expected, "{structure} {input}");
             }
         }
     }
@@ -452,15 +356,11 @@ mod rank_deficient {
     #[test]
     fn sweep_rows_equal_separate_fits_when_regressors_are_collinear() {
         let data = paper_case::columns();
-        let r = Signals::from_channels(vec![data["r1"].clone(), data["r2"].clone()])
-            .expect("equal lengths");
+        let r = Signals::from_channels(vec![data["r1"].clone(), data["r2"].clone()]).expect("equal lengths");
         let y = &data["u1"];
         let n = r.n_samples();
         let (id, val) = (0..n / 2, n / 2..n);
-        for structure in [
-            SweepStructure::Arx { orders: 1..=6 },
-            SweepStructure::Fir { orders: 1..=12 },
-        ] {
+        for structure in [SweepStructure::Arx { orders: 1..=6 }, SweepStructure::Fir { orders: 1..=12 }] {
             for row_start in [RowStart::PerOrder, RowStart::Common] {
                 let sweep = OrderSweep {
                     structure: structure.clone(),
@@ -476,9 +376,7 @@ mod rank_deficient {
                     };
                     let model = fit_arx(y, &r, &row.orders, rows).expect("valid orders");
                     assert_eq!(row.status, model.status(), "{}", row.orders);
-                    let sim = model
-                        .ppe(y, &r, val.clone(), Prediction::Simulation)
-                        .expect("valid rows");
+                    let sim = model.ppe(y, &r, val.clone(), Prediction::Simulation).expect("valid rows");
                     assert!(
                         (row.ppe_simulation - sim).abs() <= 1e-8 * sim,
                         "{} {row_start:?}: {} vs {sim}",

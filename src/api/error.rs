@@ -87,7 +87,10 @@ impl From<AppError> for ApiError {
             }
             AppError::NotFound { what, ref id, ref field } => {
                 let code = format!("{what}_not_found");
-                ApiError { field: field.clone(), ..ApiError::new(StatusCode::NOT_FOUND, code, format!("{what} {id:?} does not exist")) }
+                ApiError {
+                    field: field.clone(),
+                    ..ApiError::new(StatusCode::NOT_FOUND, code, format!("{what} {id:?} does not exist"))
+                }
             }
             AppError::Conflict { code, field, message } => {
                 ApiError { field, ..ApiError::new(StatusCode::CONFLICT, code, message) }
@@ -115,7 +118,8 @@ pub fn has_content_type(headers: &HeaderMap, mime: &str) -> bool {
     };
     let essence = value.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
     let suffix = mime.split('/').nth(1).map(|s| format!("+{s}"));
-    essence == mime || suffix.is_some_and(|s| essence.starts_with(mime.split('/').next().unwrap_or("")) && essence.ends_with(&s))
+    essence == mime
+        || suffix.is_some_and(|s| essence.starts_with(mime.split('/').next().unwrap_or("")) && essence.ends_with(&s))
 }
 
 /// Reads the whole body under the router's size limit.
@@ -154,9 +158,9 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for ApiJson<T> {
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     let mut deserializer = serde_json::Deserializer::from_slice(bytes);
     let value = serde_path_to_error::deserialize(&mut deserializer).map_err(json_error)?;
-    deserializer.end().map_err(|e| {
-        ApiError::new(StatusCode::BAD_REQUEST, "malformed_json", format!("malformed JSON: {e}"))
-    })?;
+    deserializer
+        .end()
+        .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "malformed_json", format!("malformed JSON: {e}")))?;
     Ok(value)
 }
 

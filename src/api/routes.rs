@@ -29,7 +29,9 @@ pub(crate) const TAG_OPERATIONS: &str = "operations";
 
 /// Runs `work` on the blocking pool: SQLite, CSV parsing and serialising large datasets must
 /// not stall the async workers.
-async fn blocking<T: Send + 'static>(work: impl FnOnce() -> Result<T, AppError> + Send + 'static) -> Result<T, ApiError> {
+async fn blocking<T: Send + 'static>(
+    work: impl FnOnce() -> Result<T, AppError> + Send + 'static,
+) -> Result<T, ApiError> {
     tokio::task::spawn_blocking(work).await.map_err(ApiError::internal)?.map_err(ApiError::from)
 }
 
@@ -122,7 +124,10 @@ pub async fn create_plant(
     get, path = "/plants/{name}", tag = TAG_PLANTS, params(("name" = String, Path, description = "Preset or plant name")),
     responses((status = 200, body = PlantView), (status = 404, body = ErrorBody))
 )]
-pub async fn get_plant(State(state): State<ApiState>, Path(name): Path<String>) -> Result<axum::Json<PlantView>, ApiError> {
+pub async fn get_plant(
+    State(state): State<ApiState>,
+    Path(name): Path<String>,
+) -> Result<axum::Json<PlantView>, ApiError> {
     Ok(axum::Json(plant_view(blocking(move || state.app.plant(&name)).await?)))
 }
 
@@ -286,7 +291,8 @@ async fn read_form(request: Request) -> Result<Form, ApiError> {
             "file" => file = Some(bytes),
             "columns" => {
                 let dto: ColumnMappingDto = parse_json(&bytes).map_err(|e| {
-                    let field = e.field.as_deref().filter(|f| *f != ".").map_or("columns".into(), |f| format!("columns.{f}"));
+                    let field =
+                        e.field.as_deref().filter(|f| *f != ".").map_or("columns".into(), |f| format!("columns.{f}"));
                     e.with_field(field)
                 })?;
                 columns = Some(dto);
@@ -306,9 +312,8 @@ async fn read_form(request: Request) -> Result<Form, ApiError> {
             }
         }
     }
-    let file = file.ok_or_else(|| {
-        ApiError::unprocessable("missing_field", "file", "the form has no file part with the CSV")
-    })?;
+    let file =
+        file.ok_or_else(|| ApiError::unprocessable("missing_field", "file", "the form has no file part with the CSV"))?;
     Ok(Form { file, columns, name })
 }
 
@@ -329,7 +334,10 @@ pub async fn list_datasets(
     get, path = "/datasets/{id}", tag = TAG_DATASETS, params(("id" = String, Path)),
     responses((status = 200, body = DatasetMeta), (status = 404, body = ErrorBody))
 )]
-pub async fn get_dataset(State(state): State<ApiState>, Path(id): Path<String>) -> Result<axum::Json<DatasetMeta>, ApiError> {
+pub async fn get_dataset(
+    State(state): State<ApiState>,
+    Path(id): Path<String>,
+) -> Result<axum::Json<DatasetMeta>, ApiError> {
     Ok(axum::Json(dataset_meta(blocking(move || state.app.dataset_meta(&id)).await?)))
 }
 
@@ -560,7 +568,10 @@ pub async fn list_analyses(
     get, path = "/analyses/{id}", tag = TAG_JOBS, params(("id" = String, Path)),
     responses((status = 200, body = AnalysisView), (status = 404, body = ErrorBody))
 )]
-pub async fn get_analysis(State(state): State<ApiState>, Path(id): Path<String>) -> Result<axum::Json<AnalysisView>, ApiError> {
+pub async fn get_analysis(
+    State(state): State<ApiState>,
+    Path(id): Path<String>,
+) -> Result<axum::Json<AnalysisView>, ApiError> {
     let row = blocking(move || state.app.job(JobKind::Analysis, &id)).await?;
     Ok(axum::Json(analysis_view(row)?))
 }

@@ -565,11 +565,9 @@ impl SetpointsDto {
             (Some(series), None, None) => Signals::from_channels(series.clone())
                 .map(SetpointSpec::Series)
                 .map_err(|e| FieldError::new("invalid_value", "setpoints.series", e.to_string())),
-            (Some(_), _, _) => Err(FieldError::new(
-                "invalid_value",
-                "setpoints",
-                "give either series or band and levels, not both",
-            )),
+            (Some(_), _, _) => {
+                Err(FieldError::new("invalid_value", "setpoints", "give either series or band and levels, not both"))
+            }
             (None, band, levels) => {
                 let (default_band, default_levels) = match default {
                     SetpointSpec::Prbs { band, levels } => (*band, levels.clone()),

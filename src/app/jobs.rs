@@ -259,8 +259,13 @@ fn run(shared: &Arc<Shared>, job: Queued) {
     let stored = match outcome {
         Ok(Ok(JobOutput::Report(report))) => shared.store.succeed_job(&id, Some(&report.to_string()), None, now),
         Ok(Ok(JobOutput::Dataset { id: dataset_id, name, dataset, summary })) => {
-            let new =
-                NewDataset { id: dataset_id, name, source: "simulation", simulation_id: Some(id.clone()), dataset: &dataset };
+            let new = NewDataset {
+                id: dataset_id,
+                name,
+                source: "simulation",
+                simulation_id: Some(id.clone()),
+                dataset: &dataset,
+            };
             let summary = summary.map(|s| s.to_string());
             shared.store.succeed_job(&id, summary.as_deref(), Some(&new), now)
         }
@@ -275,7 +280,8 @@ fn run(shared: &Arc<Shared>, job: Queued) {
                 .or_else(|| panic.downcast_ref::<String>().cloned())
                 .unwrap_or_else(|| "a panic without a message".into());
             tracing::error!(job = %id, panic = %message, "job panicked");
-            let failure = JobFailure::new("internal_error", "the job stopped on an internal error (logged by the server)");
+            let failure =
+                JobFailure::new("internal_error", "the job stopped on an internal error (logged by the server)");
             shared.store.fail_job(&id, &failure.to_json(), now)
         }
     };

@@ -259,7 +259,12 @@ impl App {
     }
 
     /// Stores a user-defined plant under a new name.
-    pub fn create_plant(&self, name: String, description: Option<String>, model: TfMatrix) -> Result<PlantInfo, AppError> {
+    pub fn create_plant(
+        &self,
+        name: String,
+        description: Option<String>,
+        model: TfMatrix,
+    ) -> Result<PlantInfo, AppError> {
         let valid = !name.is_empty()
             && name.len() <= 64
             && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
@@ -458,8 +463,11 @@ impl App {
                     .dataset(&id)
                     .map_err(|e| JobFailure::new("internal_error", e.to_string()))?
                     .ok_or_else(|| {
-                        JobFailure::new("dataset_not_found", format!("dataset {id:?} was deleted before the analysis ran"))
-                            .with_field("dataset_id")
+                        JobFailure::new(
+                            "dataset_not_found",
+                            format!("dataset {id:?} was deleted before the analysis ran"),
+                        )
+                        .with_field("dataset_id")
                     })?;
                 engine.analyze(&dataset, &model, &options, origin.as_ref(), progress).map(JobOutput::Report)
             }),
@@ -504,7 +512,8 @@ impl App {
 /// than a row has parameters (gain, time constant and dead time per input, plus an offset);
 /// the held-out part needs at least one sample.
 fn check_analysis_options(options: &AnalysisOptions, model: &TfMatrix, n_samples: usize) -> Result<(), AppError> {
-    for (field, value) in [("identification_fraction", options.identification_fraction), ("family_alpha", options.family_alpha)]
+    for (field, value) in
+        [("identification_fraction", options.identification_fraction), ("family_alpha", options.family_alpha)]
     {
         if !(value > 0.0 && value < 1.0) {
             return Err(AppError::invalid(
@@ -567,5 +576,11 @@ fn stored_plant(row: PlantRow) -> Result<PlantInfo, AppError> {
     let damaged = |e: String| AppError::Internal(format!("stored plant {:?} is damaged: {e}", row.name));
     let dto: ModelDto = serde_json::from_str(&row.model).map_err(|e| damaged(e.to_string()))?;
     let model = dto.into_tf_matrix("model").map_err(|e| damaged(e.to_string()))?;
-    Ok(PlantInfo { name: row.name, preset: false, description: row.description, model, created_at: Some(row.created_at) })
+    Ok(PlantInfo {
+        name: row.name,
+        preset: false,
+        description: row.description,
+        model,
+        created_at: Some(row.created_at),
+    })
 }

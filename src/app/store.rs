@@ -255,7 +255,8 @@ impl Store {
     /// Newest first, with the size of the whole collection.
     pub fn list_datasets(&self, limit: usize, offset: usize) -> Result<(Vec<DatasetRow>, usize), StoreError> {
         let reader = self.reader();
-        let sql = format!("SELECT {DATASET_COLUMNS} FROM datasets ORDER BY created_at DESC, rowid DESC LIMIT ?1 OFFSET ?2");
+        let sql =
+            format!("SELECT {DATASET_COLUMNS} FROM datasets ORDER BY created_at DESC, rowid DESC LIMIT ?1 OFFSET ?2");
         let rows = reader
             .prepare_cached(&sql)?
             .query_map(params![limit as i64, offset as i64], read_dataset_row)?
@@ -405,7 +406,11 @@ impl Store {
     pub fn plant(&self, name: &str) -> Result<Option<PlantRow>, StoreError> {
         Ok(self
             .reader()
-            .query_row("SELECT name, description, model, created_at FROM plants WHERE name = ?1", [name], read_plant_row)
+            .query_row(
+                "SELECT name, description, model, created_at FROM plants WHERE name = ?1",
+                [name],
+                read_plant_row,
+            )
             .optional()?)
     }
 
@@ -449,8 +454,7 @@ pub fn rfc3339(millis: i64) -> String {
     let day = doy - (153 * mp + 2) / 5 + 1;
     let month = if mp < 10 { mp + 3 } else { mp - 9 };
     let year = yoe + era * 400 + i64::from(month <= 2);
-    let (h, m, s, ms) =
-        (ms_of_day / 3_600_000, ms_of_day / 60_000 % 60, ms_of_day / 1000 % 60, ms_of_day % 1000);
+    let (h, m, s, ms) = (ms_of_day / 3_600_000, ms_of_day / 60_000 % 60, ms_of_day / 1000 % 60, ms_of_day % 1000);
     format!("{year:04}-{month:02}-{day:02}T{h:02}:{m:02}:{s:02}.{ms:03}Z")
 }
 
@@ -639,7 +643,8 @@ mod tests {
         {
             let (store, interrupted) = Store::open(dir.path()).unwrap();
             assert_eq!(interrupted, 0);
-            let new = NewDataset { id: "ds_1".into(), name: None, source: "upload", simulation_id: None, dataset: &data };
+            let new =
+                NewDataset { id: "ds_1".into(), name: None, source: "upload", simulation_id: None, dataset: &data };
             store.insert_dataset(&new).unwrap();
             store.insert_job(&job("an_1", JobKind::Analysis)).unwrap();
             store.insert_job(&job("an_2", JobKind::Analysis)).unwrap();

@@ -179,11 +179,7 @@ enum Target {
 
 /// Reads a dataset from CSV bytes (UTF-8, comma-separated, header first; a BOM is skipped).
 pub fn read_csv(bytes: &[u8], mapping: Option<&ColumnMapping>, limits: &CsvLimits) -> Result<Dataset, CsvError> {
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .flexible(true)
-        .trim(csv::Trim::All)
-        .from_reader(bytes);
+    let mut reader = csv::ReaderBuilder::new().has_headers(true).flexible(true).trim(csv::Trim::All).from_reader(bytes);
     let header = reader.byte_headers().map_err(|e| malformed(&e, 1))?.clone();
     if header.is_empty() || (header.len() == 1 && header[0].is_empty()) {
         return Err(CsvError::Empty);
@@ -203,8 +199,8 @@ pub fn read_csv(bytes: &[u8], mapping: Option<&ColumnMapping>, limits: &CsvLimit
     // many times without over-reserving for short files.
     let guess = (bytes.len() / (2 * plan.names.len()).max(1)).min(limits.max_samples);
     let mut time = Vec::with_capacity(if plan.has_time { guess } else { 0 });
-    let mut channels: [Vec<Vec<f64>>; 4] = ChannelKind::ALL
-        .map(|kind| (0..plan.counts[kind.index()]).map(|_| Vec::with_capacity(guess)).collect());
+    let mut channels: [Vec<Vec<f64>>; 4] =
+        ChannelKind::ALL.map(|kind| (0..plan.counts[kind.index()]).map(|_| Vec::with_capacity(guess)).collect());
 
     let mut record = csv::ByteRecord::new();
     let mut rows = 0usize;
@@ -248,11 +244,8 @@ fn signals(channels: Vec<Vec<f64>>) -> Signals {
 }
 
 fn parse_cell(cell: &[u8], line: u64, column: &str) -> Result<f64, CsvError> {
-    let not_numeric = || CsvError::NotNumeric {
-        line,
-        column: column.to_string(),
-        value: String::from_utf8_lossy(cell).into_owned(),
-    };
+    let not_numeric =
+        || CsvError::NotNumeric { line, column: column.to_string(), value: String::from_utf8_lossy(cell).into_owned() };
     let text = std::str::from_utf8(cell).map_err(|_| not_numeric())?;
     let value: f64 = text.parse().map_err(|_| not_numeric())?;
     if value.is_finite() {

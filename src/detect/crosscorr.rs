@@ -18,16 +18,12 @@ pub struct CrossCorrelation {
 impl CrossCorrelation {
     /// The lag and value of the largest `|r|` (the first such lag on ties).
     pub fn peak(&self) -> (i32, f64) {
-        self.lags
-            .iter()
-            .zip(&self.values)
-            .fold((0, 0.0), |best, (&lag, &r)| {
-                if r.abs() > best.1.abs() {
-                    (lag, r)
-                } else {
-                    best
-                }
-            })
+        self.lags.iter().zip(&self.values).fold(
+            (0, 0.0),
+            |best, (&lag, &r)| {
+                if r.abs() > best.1.abs() { (lag, r) } else { best }
+            },
+        )
     }
 
     /// Whether any lag leaves the ±`limit` band.
@@ -44,11 +40,7 @@ pub enum CrossCorrError {
     #[error("y has {found} samples, expected {expected} like x")]
     Length { expected: usize, found: usize },
     #[error("{field}[{index}] must be finite, got {value}")]
-    NotFinite {
-        field: &'static str,
-        index: usize,
-        value: f64,
-    },
+    NotFinite { field: &'static str, index: usize, value: f64 },
     #[error("max_lag must be below the {n_samples} samples, got {max_lag}")]
     MaxLag { max_lag: usize, n_samples: usize },
     #[error("{field} is constant, so its correlation with anything is undefined")]
@@ -75,26 +67,16 @@ pub fn crosscorr(x: &[f64], y: &[f64], max_lag: usize) -> Result<CrossCorrelatio
         return Err(CrossCorrError::Empty { field: "x" });
     }
     if y.len() != n {
-        return Err(CrossCorrError::Length {
-            expected: n,
-            found: y.len(),
-        });
+        return Err(CrossCorrError::Length { expected: n, found: y.len() });
     }
     for (field, series) in [("x", x), ("y", y)] {
         if let Some(index) = series.iter().position(|v| !v.is_finite()) {
-            return Err(CrossCorrError::NotFinite {
-                field,
-                index,
-                value: series[index],
-            });
+            return Err(CrossCorrError::NotFinite { field, index, value: series[index] });
         }
     }
     // Lags are reported as i32: a lag that does not fit is also far beyond any series here.
     if max_lag >= n || i32::try_from(max_lag).is_err() {
-        return Err(CrossCorrError::MaxLag {
-            max_lag,
-            n_samples: n,
-        });
+        return Err(CrossCorrError::MaxLag { max_lag, n_samples: n });
     }
     let xc = centred(x);
     let yc = centred(y);
@@ -108,12 +90,7 @@ pub fn crosscorr(x: &[f64], y: &[f64], max_lag: usize) -> Result<CrossCorrelatio
     let scale = 1.0 / (n as f64 * sx * sy);
     let lag_value = |k: usize, ahead: &[f64], behind: &[f64]| -> f64 {
         // Σ_t behind_t · ahead_{t+k}
-        behind[..n - k]
-            .iter()
-            .zip(&ahead[k..])
-            .map(|(a, b)| a * b)
-            .sum::<f64>()
-            * scale
+        behind[..n - k].iter().zip(&ahead[k..]).map(|(a, b)| a * b).sum::<f64>() * scale
     };
     let max = max_lag as i32;
     let lags: Vec<i32> = (-max..=max).collect();
@@ -122,18 +99,10 @@ pub fn crosscorr(x: &[f64], y: &[f64], max_lag: usize) -> Result<CrossCorrelatio
         .map(|&lag| {
             let k = lag.unsigned_abs() as usize;
             // Negative lag: y leads, the sum pairs x_{t+k} with y_t.
-            if lag >= 0 {
-                lag_value(k, &yc, &xc)
-            } else {
-                lag_value(k, &xc, &yc)
-            }
+            if lag >= 0 { lag_value(k, &yc, &xc) } else { lag_value(k, &xc, &yc) }
         })
         .collect();
-    Ok(CrossCorrelation {
-        lags,
-        values,
-        limit: 3.0 / (n as f64).sqrt(),
-    })
+    Ok(CrossCorrelation { lags, values, limit: 3.0 / (n as f64).sqrt() })
 }
 
 fn centred(v: &[f64]) -> Vec<f64> {
@@ -156,23 +125,15 @@ mod tests {
     }
 
     fn fixture() -> Fixture {
-        let text = std::fs::read_to_string(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/tests/fixtures/crosscorr.json"
-        ))
-        .expect("the fixture ships with the crate");
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/crosscorr.json"))
+            .expect("the fixture ships with the crate");
         serde_json::from_str(&text).expect("the fixture is valid JSON of this shape")
     }
 
     #[test]
     fn crosscorr_matches_the_matlab_convention_of_the_fixture() {
         let f = fixture();
-        let max_lag = f
-            .lags
-            .iter()
-            .map(|l| l.unsigned_abs() as usize)
-            .max()
-            .expect("the fixture has lags");
+        let max_lag = f.lags.iter().map(|l| l.unsigned_abs() as usize).max().expect("the fixture has lags");
         let cc = crosscorr(&f.x, &f.y, max_lag).expect("valid series");
         assert_eq!(cc.lags, f.lags);
         for (lag, (got, want)) in cc.lags.iter().zip(cc.values.iter().zip(&f.r)) {
@@ -183,12 +144,8 @@ mod tests {
 
     #[test]
     fn a_delayed_copy_peaks_at_a_positive_lag() {
-        let x: Vec<f64> = (0..200)
-            .map(|k| ((k * 7919 % 101) as f64 - 50.0) / 50.0)
-            .collect();
-        let y: Vec<f64> = (0..200)
-            .map(|k| if k >= 3 { 2.0 * x[k - 3] } else { 0.0 })
-            .collect();
+        let x: Vec<f64> = (0..200).map(|k| ((k * 7919 % 101) as f64 - 50.0) / 50.0).collect();
+        let y: Vec<f64> = (0..200).map(|k| if k >= 3 { 2.0 * x[k - 3] } else { 0.0 }).collect();
         let cc = crosscorr(&x, &y, 10).expect("valid series");
         let (lag, value) = cc.peak();
         assert_eq!(lag, 3);
@@ -200,25 +157,14 @@ mod tests {
         let x = [1.0, 2.0, 3.0];
         assert_eq!(crosscorr(&[], &[], 0).unwrap_err().field(), "x");
         assert_eq!(crosscorr(&x, &[1.0, 2.0], 1).unwrap_err().field(), "y");
-        assert_eq!(
-            crosscorr(&x, &[1.0, f64::NAN, 0.0], 1).unwrap_err().field(),
-            "y"
-        );
-        assert_eq!(
-            crosscorr(&x, &[3.0, 1.0, 2.0], 3).unwrap_err().field(),
-            "max_lag"
-        );
-        assert_eq!(
-            crosscorr(&x, &[2.0; 3], 1).unwrap_err(),
-            CrossCorrError::Constant { field: "y" }
-        );
+        assert_eq!(crosscorr(&x, &[1.0, f64::NAN, 0.0], 1).unwrap_err().field(), "y");
+        assert_eq!(crosscorr(&x, &[3.0, 1.0, 2.0], 3).unwrap_err().field(), "max_lag");
+        assert_eq!(crosscorr(&x, &[2.0; 3], 1).unwrap_err(), CrossCorrError::Constant { field: "y" });
     }
 
     #[test]
     fn correlation_is_bounded_and_one_with_itself_at_lag_zero() {
-        let x: Vec<f64> = (0..50)
-            .map(|k| (k as f64 * 0.3).sin() + 0.1 * k as f64)
-            .collect();
+        let x: Vec<f64> = (0..50).map(|k| (k as f64 * 0.3).sin() + 0.1 * k as f64).collect();
         let cc = crosscorr(&x, &x, 20).expect("valid series");
         assert!((cc.values[20] - 1.0).abs() < 1e-14);
         assert!(cc.values.iter().all(|r| r.abs() <= 1.0 + 1e-12));

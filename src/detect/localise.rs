@@ -202,7 +202,9 @@ fn test_row(
     let row_tests = (0..problem.model.n_inputs())
         .map(|j| match &restricted[j] {
             None => untested(problem.output, j, problem.structure_submodel(j)),
-            Some(held) => submodel_test((problem.output, j), problem.structure_submodel(j), &full, held, per_test_alpha),
+            Some(held) => {
+                submodel_test((problem.output, j), problem.structure_submodel(j), &full, held, per_test_alpha)
+            }
         })
         .collect();
     Ok((full, row_tests))
@@ -238,8 +240,8 @@ fn submodel_test(
     let statistic = ((held.rss - full.rss).max(0.0) / q as f64) / sigma2.max(f64::MIN_POSITIVE);
     // Both degrees of freedom are positive by construction (q ≥ 2 free parameters per free
     // submodel; the fit refuses rows with fewer samples than parameters + 10).
-    let distribution = FisherSnedecor::new(q as f64, denominator_dof as f64)
-        .expect("positive degrees of freedom by construction");
+    let distribution =
+        FisherSnedecor::new(q as f64, denominator_dof as f64).expect("positive degrees of freedom by construction");
     let p_value = distribution.sf(statistic);
     let critical = distribution.inverse_cdf(1.0 - alpha);
     let std_error = full.std_errors[input];

@@ -10,7 +10,7 @@ pub use structure::{RowStructure, StructureTest, enrich_row, structure_test};
 mod localise;
 
 pub use localise::{
-    DetectError, LocaliseSettings, Localisation, SubmodelTest, check_dimensions, localise, model_predictions,
+    DetectError, Localisation, LocaliseSettings, SubmodelTest, check_dimensions, localise, model_predictions,
     row_targets,
 };
 

@@ -31,8 +31,8 @@ use super::crosscorr::{CrossCorrError, CrossCorrelation, crosscorr};
 use super::localise::{DetectError, check_dimensions, model_predictions};
 use crate::data::Dataset;
 use crate::ident::{
-    ArxOrders, Criterion, FittedArx, IdentError, OrderSweep, Prediction, RowStart, SweepResult,
-    SweepRow, SweepStructure, sweep_orders,
+    ArxOrders, Criterion, FittedArx, IdentError, OrderSweep, Prediction, RowStart, SweepResult, SweepRow,
+    SweepStructure, sweep_orders,
 };
 use crate::plant::TfMatrix;
 use crate::signal::Signals;
@@ -77,11 +77,7 @@ pub struct PaperDelays {
 
 impl Default for PaperDelays {
     fn default() -> Self {
-        Self {
-            r_to_u: 0,
-            u_to_u: 0,
-            u_to_e: 1,
-        }
+        Self { r_to_u: 0, u_to_u: 0, u_to_e: 1 }
     }
 }
 
@@ -132,10 +128,7 @@ impl PaperSettings {
 
     /// The paper's analysis with FIR decorrelation models.
     pub fn fir() -> Self {
-        Self {
-            structure: DecorrelationStructure::Fir,
-            ..Self::default()
-        }
+        Self { structure: DecorrelationStructure::Fir, ..Self::default() }
     }
 
     fn orders_field(&self) -> &'static str {
@@ -147,12 +140,8 @@ impl PaperSettings {
 
     fn sweep_structure(&self) -> SweepStructure {
         match self.structure {
-            DecorrelationStructure::Arx => SweepStructure::Arx {
-                orders: self.arx_orders.clone(),
-            },
-            DecorrelationStructure::Fir => SweepStructure::Fir {
-                orders: self.fir_orders.clone(),
-            },
+            DecorrelationStructure::Arx => SweepStructure::Arx { orders: self.arx_orders.clone() },
+            DecorrelationStructure::Fir => SweepStructure::Fir { orders: self.fir_orders.clone() },
         }
     }
 
@@ -164,12 +153,7 @@ impl PaperSettings {
     }
 
     /// Checks the settings against the data's shape before anything is fitted.
-    fn validate(
-        &self,
-        n_outputs: usize,
-        n_inputs: usize,
-        n_samples: usize,
-    ) -> Result<(), DetectError> {
+    fn validate(&self, n_outputs: usize, n_inputs: usize, n_samples: usize) -> Result<(), DetectError> {
         let setting = |field: &'static str, reason: String| DetectError::Setting { field, reason };
         let orders = match self.structure {
             DecorrelationStructure::Arx => &self.arx_orders,
@@ -178,55 +162,29 @@ impl PaperSettings {
         if *orders.start() == 0 || orders.start() > orders.end() {
             return Err(setting(
                 self.orders_field(),
-                format!(
-                    "must be a non-empty range of orders from 1 up, got {}..={}",
-                    orders.start(),
-                    orders.end()
-                ),
+                format!("must be a non-empty range of orders from 1 up, got {}..={}", orders.start(), orders.end()),
             ));
         }
         if !(self.id_fraction > 0.0 && self.id_fraction < 1.0) {
-            return Err(setting(
-                "id_fraction",
-                format!(
-                    "must lie strictly between 0 and 1, got {}",
-                    self.id_fraction
-                ),
-            ));
+            return Err(setting("id_fraction", format!("must lie strictly between 0 and 1, got {}", self.id_fraction)));
         }
         let (id, val) = self.split(n_samples);
         if id.is_empty() || val.is_empty() {
             return Err(setting(
                 "id_fraction",
-                format!(
-                    "leaves no identification or no validation sample of the {n_samples} samples"
-                ),
+                format!("leaves no identification or no validation sample of the {n_samples} samples"),
             ));
         }
         if self.max_lag >= n_samples {
-            return Err(setting(
-                "max_lag",
-                format!(
-                    "must be below the {n_samples} samples, got {}",
-                    self.max_lag
-                ),
-            ));
+            return Err(setting("max_lag", format!("must be below the {n_samples} samples, got {}", self.max_lag)));
         }
         if let PaperLimits::Baseline(limits) = &self.limits {
             if limits.len() != n_outputs {
-                return Err(DetectError::Dimension {
-                    field: "limits",
-                    expected: n_outputs,
-                    found: limits.len(),
-                });
+                return Err(DetectError::Dimension { field: "limits", expected: n_outputs, found: limits.len() });
             }
             for row in limits {
                 if row.len() != n_inputs {
-                    return Err(DetectError::Dimension {
-                        field: "limits",
-                        expected: n_inputs,
-                        found: row.len(),
-                    });
+                    return Err(DetectError::Dimension { field: "limits", expected: n_inputs, found: row.len() });
                 }
                 if let Some(bad) = row.iter().find(|l| !(l.is_finite() && **l > 0.0)) {
                     return Err(setting(
@@ -353,10 +311,7 @@ impl PaperReport {
     }
 
     fn per_submodel<T>(&self, f: impl Fn(&SubmodelCorrelation) -> T) -> Vec<Vec<T>> {
-        self.submodels
-            .iter()
-            .map(|row| row.iter().map(&f).collect())
-            .collect()
+        self.submodels.iter().map(|row| row.iter().map(&f).collect()).collect()
     }
 }
 
@@ -387,28 +342,17 @@ pub fn baseline_limits(baseline: &PaperReport, n_samples: usize) -> Vec<Vec<f64>
 /// model's simulation from `u`. Fails with a [`DetectError`] naming the field when a signal
 /// a decorrelation model needs does not vary over the validation samples or the data are too
 /// short for the largest order.
-pub fn paper_method(
-    dataset: &Dataset,
-    model: &TfMatrix,
-    settings: &PaperSettings,
-) -> Result<PaperReport, DetectError> {
+pub fn paper_method(dataset: &Dataset, model: &TfMatrix, settings: &PaperSettings) -> Result<PaperReport, DetectError> {
     check_dimensions(dataset, model)?;
-    let (n_outputs, n_inputs, n_samples) =
-        (dataset.n_outputs(), dataset.n_inputs(), dataset.n_samples());
+    let (n_outputs, n_inputs, n_samples) = (dataset.n_outputs(), dataset.n_inputs(), dataset.n_samples());
     settings.validate(n_outputs, n_inputs, n_samples)?;
     let (id_rows, val_rows) = settings.split(n_samples);
-    let decorrelator = Decorrelator {
-        settings,
-        id_rows: id_rows.clone(),
-        val_rows: val_rows.clone(),
-    };
+    let decorrelator = Decorrelator { settings, id_rows: id_rows.clone(), val_rows: val_rows.clone() };
     let ym = model_predictions(dataset, model);
     let mut models = Vec::new();
 
     // (a) û^r_j: the part of each input the setpoints explain.
-    let setpoint_names: Vec<String> = (1..=dataset.r.n_channels())
-        .map(|k| format!("r{k}"))
-        .collect();
+    let setpoint_names: Vec<String> = (1..=dataset.r.n_channels()).map(|k| format!("r{k}")).collect();
     let mut u_r = Vec::with_capacity(n_inputs);
     for j in 0..n_inputs {
         let fitted = decorrelator.fit(
@@ -445,9 +389,7 @@ pub fn paper_method(
         eps_u.push(difference(&u_r[j], &fitted.simulated));
         models.push(fitted.model);
     }
-    let input_excited: Vec<bool> = (0..n_inputs)
-        .map(|j| !is_round_off(&eps_u[j], rms(dataset.u.channel(j))))
-        .collect();
+    let input_excited: Vec<bool> = (0..n_inputs).map(|j| !is_round_off(&eps_u[j], rms(dataset.u.channel(j)))).collect();
 
     // (c) and (d), row by row.
     let mut submodels = Vec::with_capacity(n_outputs);
@@ -471,10 +413,7 @@ pub fn paper_method(
                     } else {
                         let (names, others) = all_but(j, &u_r_names, &u_r);
                         let fitted = decorrelator.fit(
-                            DecorrelationRole::ResidualFromOtherInputs {
-                                output: i,
-                                input: j,
-                            },
+                            DecorrelationRole::ResidualFromOtherInputs { output: i, input: j },
                             format!("eps_e{}|u{}", i + 1, j + 1),
                             format!("e{}", i + 1),
                             &e,
@@ -485,8 +424,7 @@ pub fn paper_method(
                         models.push(fitted.model);
                         difference(&e, &fitted.simulated)
                     };
-                    crosscorr(&eps_u[j], &eps_e, settings.max_lag)
-                        .map_err(|err| correlation_failure(i, j, err))?
+                    crosscorr(&eps_u[j], &eps_e, settings.max_lag).map_err(|err| correlation_failure(i, j, err))?
                 }
                 _ => silent_correlation(n_samples, settings.max_lag),
             };
@@ -494,21 +432,8 @@ pub fn paper_method(
         }
         submodels.push(row);
     }
-    let flagged = submodels
-        .iter()
-        .flatten()
-        .filter(|s| s.flagged)
-        .map(|s| (s.output, s.input))
-        .collect();
-    Ok(PaperReport {
-        settings: settings.clone(),
-        n_samples,
-        id_rows,
-        val_rows,
-        submodels,
-        flagged,
-        models,
-    })
+    let flagged = submodels.iter().flatten().filter(|s| s.flagged).map(|s| (s.output, s.input)).collect();
+    Ok(PaperReport { settings: settings.clone(), n_samples, id_rows, val_rows, submodels, flagged, models })
 }
 
 /// The settings every decorrelation model of one analysis shares.
@@ -544,55 +469,28 @@ impl Decorrelator<'_> {
             criterion: self.settings.selection,
             row_start: self.settings.row_start,
         };
-        let result = sweep_orders(y, u, &sweep)
-            .map_err(|err| self.fit_failure(&name, &target, role, err))?;
-        let simulated = result
-            .chosen_model
-            .simulate(u)
-            .map_err(|err| self.fit_failure(&name, &target, role, err))?;
-        Ok(Fitted {
-            model: DecorrelationModel {
-                name,
-                role,
-                target,
-                regressors,
-                nk,
-                sweep: result,
-            },
-            simulated,
-        })
+        let result = sweep_orders(y, u, &sweep).map_err(|err| self.fit_failure(&name, &target, role, err))?;
+        let simulated = result.chosen_model.simulate(u).map_err(|err| self.fit_failure(&name, &target, role, err))?;
+        Ok(Fitted { model: DecorrelationModel { name, role, target, regressors, nk, sweep: result }, simulated })
     }
 
     /// The error a caller can act on: a signal that does not vary, or data too short for the
     /// orders asked for.
-    fn fit_failure(
-        &self,
-        name: &str,
-        target: &str,
-        role: DecorrelationRole,
-        err: IdentError,
-    ) -> DetectError {
+    fn fit_failure(&self, name: &str, target: &str, role: DecorrelationRole, err: IdentError) -> DetectError {
         let field = match (&err, role) {
             (IdentError::TooFewSamples { .. }, _) => self.settings.orders_field(),
             (_, DecorrelationRole::ResidualFromOtherInputs { .. }) => "y",
             (_, DecorrelationRole::InputFromSetpoints { .. }) => "u",
             (_, DecorrelationRole::InputFromOtherInputs { .. }) => "u",
         };
-        DetectError::Setting {
-            field,
-            reason: format!("decorrelation model {name} (explaining {target}): {err}"),
-        }
+        DetectError::Setting { field, reason: format!("decorrelation model {name} (explaining {target}): {err}") }
     }
 }
 
 fn correlation_failure(output: usize, input: usize, err: CrossCorrError) -> DetectError {
     DetectError::Setting {
         field: "dataset",
-        reason: format!(
-            "the correlation of G{}{} cannot be computed: {err}",
-            output + 1,
-            input + 1
-        ),
+        reason: format!("the correlation of G{}{} cannot be computed: {err}", output + 1, input + 1),
     }
 }
 
@@ -627,27 +525,13 @@ fn silent_correlation(n_samples: usize, max_lag: usize) -> CrossCorrelation {
     // data set a correlation is computed on; saturate rather than wrap otherwise.
     let max = i32::try_from(max_lag).unwrap_or(i32::MAX);
     let lags: Vec<i32> = (-max..=max).collect();
-    CrossCorrelation {
-        values: vec![0.0; lags.len()],
-        lags,
-        limit: 3.0 / (n_samples as f64).sqrt(),
-    }
+    CrossCorrelation { values: vec![0.0; lags.len()], lags, limit: 3.0 / (n_samples as f64).sqrt() }
 }
 
 /// The names and signals of every channel but `skip`.
 fn all_but(skip: usize, names: &[String], signals: &[Vec<f64>]) -> (Vec<String>, Signals) {
-    let names = names
-        .iter()
-        .enumerate()
-        .filter(|(k, _)| *k != skip)
-        .map(|(_, n)| n.clone())
-        .collect();
-    let channels = signals
-        .iter()
-        .enumerate()
-        .filter(|(k, _)| *k != skip)
-        .map(|(_, s)| s.clone())
-        .collect();
+    let names = names.iter().enumerate().filter(|(k, _)| *k != skip).map(|(_, n)| n.clone()).collect();
+    let channels = signals.iter().enumerate().filter(|(k, _)| *k != skip).map(|(_, s)| s.clone()).collect();
     // Every channel is a simulation over the same samples, so they cannot be ragged.
     let signals = Signals::from_channels(channels).expect("simulations share one length");
     (names, signals)

@@ -163,10 +163,13 @@ impl RowProblem<'_> {
                 }
             })
             .collect();
-        let n_params = 1 + freedom.iter().map(|f| match f {
-            Freedom::Fixed => 0,
-            Freedom::Free { with_tau } => 2 + usize::from(*with_tau),
-        }).sum::<usize>();
+        let n_params = 1 + freedom
+            .iter()
+            .map(|f| match f {
+                Freedom::Fixed => 0,
+                Freedom::Free { with_tau } => 2 + usize::from(*with_tau),
+            })
+            .sum::<usize>();
         let found = self.rows.len();
         if found < n_params + 10 {
             return Err(ReidentifyError::TooFewSamples { output: self.output + 1, needed: n_params + 10, found });
@@ -465,9 +468,10 @@ impl<'p, 'a> FitState<'p, 'a> {
             let jac = self.jacobian();
             let residual = DVector::from_iterator(
                 self.problem.rows.len(),
-                self.problem.rows.clone().map(|k| {
-                    self.free_target[k] - self.free_part(k, &self.gains, &self.responses) - self.offset
-                }),
+                self.problem
+                    .rows
+                    .clone()
+                    .map(|k| self.free_target[k] - self.free_part(k, &self.gains, &self.responses) - self.offset),
             );
             let gram = jac.transpose() * &jac;
             let gradient = jac.transpose() * &residual;
@@ -563,7 +567,9 @@ impl<'p, 'a> FitState<'p, 'a> {
         }
         let prediction: Vec<f64> = (0..self.problem.target.len())
             .map(|k| {
-                self.problem.target[k] - self.free_target[k] + self.free_part(k, &self.gains, &self.responses) + self.offset
+                self.problem.target[k] - self.free_target[k]
+                    + self.free_part(k, &self.gains, &self.responses)
+                    + self.offset
             })
             .collect();
         FittedRow {
@@ -634,10 +640,13 @@ fn symmetrise(m: &mut DMatrix<f64>) {
 /// diagonal, so regressors of very different sizes (a gain factor and a dead time) do not ruin
 /// the conditioning; `None` when the scaled matrix is numerically singular.
 fn solve_scaled(gram: &DMatrix<f64>, rhs: &DVector<f64>) -> Option<DVector<f64>> {
-    let scale = DVector::from_iterator(gram.nrows(), (0..gram.nrows()).map(|d| {
-        let g = gram[(d, d)];
-        if g > 0.0 { 1.0 / g.sqrt() } else { 1.0 }
-    }));
+    let scale = DVector::from_iterator(
+        gram.nrows(),
+        (0..gram.nrows()).map(|d| {
+            let g = gram[(d, d)];
+            if g > 0.0 { 1.0 / g.sqrt() } else { 1.0 }
+        }),
+    );
     let scaled = DMatrix::from_fn(gram.nrows(), gram.ncols(), |a, b| gram[(a, b)] * scale[a] * scale[b]);
     let chol = scaled.cholesky()?;
     let y = chol.solve(&rhs.component_mul(&scale));

@@ -48,7 +48,8 @@ pub fn closed_loop_comparison(
     let before = tracking_performance(&run_closed_loop(spec)?.dataset);
     // Mismatches are relative to the controller's model: the extended loop gets the plant
     // they produced, stated outright.
-    let extended_spec = ClosedLoopSpec { plant: plant.clone(), model: extended.clone(), mismatches: Vec::new(), ..spec.clone() };
+    let extended_spec =
+        ClosedLoopSpec { plant: plant.clone(), model: extended.clone(), mismatches: Vec::new(), ..spec.clone() };
     let after = tracking_performance(&run_closed_loop(&extended_spec)?.dataset);
     let tracking = before
         .outputs
@@ -62,7 +63,12 @@ pub fn closed_loop_comparison(
         .map(|f| {
             let truth = plant.submodel(f.output, f.input);
             let distance = |sub: &Submodel| step_distance(sub, truth, plant.ts());
-            SubmodelDistance { output: f.output, input: f.input, model: distance(&f.model), estimate: distance(&f.estimate) }
+            SubmodelDistance {
+                output: f.output,
+                input: f.input,
+                model: distance(&f.model),
+                estimate: distance(&f.estimate),
+            }
         })
         .collect();
     Ok(ClosedLoopComparison { tracking, distances })

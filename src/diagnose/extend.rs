@@ -4,7 +4,7 @@
 use super::cause::{Cause, CauseEvidence, parameter_evidence, ranked_causes};
 use super::pmr::{PmrCheck, pmr_check};
 use crate::data::Dataset;
-use crate::detect::{DetectError, LocaliseSettings, Localisation, RowProblem, SubmodelTest, row_targets};
+use crate::detect::{DetectError, Localisation, LocaliseSettings, RowProblem, SubmodelTest, row_targets};
 use crate::plant::{Perturbation, Submodel, TfMatrix};
 
 /// What is wrong with one flagged submodel.
@@ -50,21 +50,26 @@ pub(super) fn diagnose_flagged(
         // On every sample the localisation's free fit is the estimate already; on fewer, it is
         // the start of the refit.
         let full = &localisation.rows[i];
-        let fit = if n_samples == full.n_rows {
-            full.clone()
-        } else {
-            RowProblem::new(model, i, target, &dataset.u, 0..n_samples)
-                .with_structure(&localisation.structure)
-                .fit(&[], Some(&full.perturbations), &settings.fit)?
-        };
+        let fit =
+            if n_samples == full.n_rows {
+                full.clone()
+            } else {
+                RowProblem::new(model, i, target, &dataset.u, 0..n_samples)
+                    .with_structure(&localisation.structure)
+                    .fit(&[], Some(&full.perturbations), &settings.fit)?
+            };
         for test in flagged {
             let j = test.input;
             let perturbation = fit.perturbations[j];
             let std_error = fit.std_errors[j];
             let mut evidence = std_error.map(|se| parameter_evidence(&perturbation, &se, alpha)).unwrap_or_default();
-            let dynamics = test.structure_test.filter(|_| &test.structure != model.submodel(i, j)).map(|t| {
-                CauseEvidence { cause: Cause::Dynamics, statistic: t.statistic, p_value: t.p_value, significant: t.significant }
-            });
+            let dynamics =
+                test.structure_test.filter(|_| &test.structure != model.submodel(i, j)).map(|t| CauseEvidence {
+                    cause: Cause::Dynamics,
+                    statistic: t.statistic,
+                    p_value: t.p_value,
+                    significant: t.significant,
+                });
             let causes = ranked_causes(&evidence, dynamics.as_ref());
             evidence.extend(dynamics);
             let estimate = test.structure.perturbed(&perturbation).unwrap_or_else(|_| test.structure.clone());

@@ -40,7 +40,8 @@ pub fn improvement(dataset: &Dataset, model: &TfMatrix, extended: &TfMatrix, hel
             let y = &dataset.y.channel(i)[held_out.clone()];
             let ym_before = &before.channel(i)[held_out.clone()];
             let ym_after = &after.channel(i)[held_out.clone()];
-            let mean_square = |ym: &[f64]| y.iter().zip(ym).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / y.len().max(1) as f64;
+            let mean_square =
+                |ym: &[f64]| y.iter().zip(ym).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / y.len().max(1) as f64;
             let mean = y.iter().sum::<f64>() / y.len().max(1) as f64;
             let spread = y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / y.len().max(1) as f64;
             let (residual_variance_before, residual_variance_after) = (mean_square(ym_before), mean_square(ym_after));

@@ -23,7 +23,7 @@ pub use pmr::{PmrCheck, pmr_check};
 
 use crate::data::Dataset;
 use crate::detect::{
-    DecorrelationStructure, DetectError, LocaliseSettings, Localisation, PaperReport, PaperSettings, localise,
+    DecorrelationStructure, DetectError, Localisation, LocaliseSettings, PaperReport, PaperSettings, localise,
     paper_method,
 };
 use crate::plant::TfMatrix;
@@ -91,9 +91,8 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
         Method::Paper(DecorrelationStructure::Fir) => paper_fir.as_ref().map_err(Clone::clone)?.flagged.clone(),
     };
     let n_identification = ((dataset.n_samples() as f64) * fraction).round() as usize;
-    let diagnose_on = |samples: usize| {
-        extend::diagnose_flagged(dataset, model, &localisation, &flagged, samples, &settings.localise)
-    };
+    let diagnose_on =
+        |samples: usize| extend::diagnose_flagged(dataset, model, &localisation, &flagged, samples, &settings.localise);
     let findings = diagnose_on(dataset.n_samples())?;
     let extended_model = extend::extended_model(model, &findings);
     let held_out_extension = extend::extended_model(model, &diagnose_on(n_identification)?);

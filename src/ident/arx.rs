@@ -4,9 +4,7 @@
 use super::criteria::{InformationCriteria, Prediction, ppe};
 use super::error::{IdentError, check_rows};
 use super::lsq::{self, FitStatus, LsSolution};
-use super::orders::{
-    ArxOrders, Column, canonical_columns, check_data, check_inputs_finite, series,
-};
+use super::orders::{ArxOrders, Column, canonical_columns, check_data, check_inputs_finite, series};
 use super::predict;
 use crate::signal::Signals;
 use nalgebra::{Complex, DMatrix};
@@ -37,12 +35,7 @@ pub struct FittedArx {
 ///
 /// Solved by Givens QR (memory independent of the number of samples), with a truncated SVD
 /// when the regressors are rank deficient; the outcome is in [`FittedArx::status`].
-pub fn fit_arx(
-    y: &[f64],
-    u: &Signals,
-    orders: &ArxOrders,
-    rows: Range<usize>,
-) -> Result<FittedArx, IdentError> {
+pub fn fit_arx(y: &[f64], u: &Signals, orders: &ArxOrders, rows: Range<usize>) -> Result<FittedArx, IdentError> {
     check_data(y, u)?;
     orders.check(u.n_channels())?;
     check_rows("rows", &rows, y.len())?;
@@ -50,14 +43,7 @@ pub fn fit_arx(
     let columns = canonical_columns(orders);
     let series = series(y, u);
     let solution = lsq::solve_qr(&columns, &series, equations.clone());
-    Ok(FittedArx::from_solution(
-        orders.clone(),
-        &columns,
-        &solution,
-        &series,
-        u,
-        equations,
-    ))
+    Ok(FittedArx::from_solution(orders.clone(), &columns, &solution, &series, u, equations))
 }
 
 /// The equations a fit of `orders` uses in `rows`, or the error saying how many samples it needs.
@@ -113,10 +99,7 @@ impl FittedArx {
         equations: Range<usize>,
     ) -> Self {
         let p = columns.len();
-        let index: Vec<usize> = columns
-            .iter()
-            .map(|c| orders.canonical_index(c.signal, c.lag))
-            .collect();
+        let index: Vec<usize> = columns.iter().map(|c| orders.canonical_index(c.signal, c.lag)).collect();
         let mut theta = vec![0.0; p];
         for (c, &i) in index.iter().enumerate() {
             theta[i] = solution.theta[c];
@@ -200,11 +183,7 @@ impl FittedArx {
     /// Standard errors of `theta`, the square roots of the covariance diagonal.
     pub fn standard_errors(&self) -> Vec<f64> {
         let s2 = self.sigma2();
-        self.inverse_gram
-            .diagonal()
-            .iter()
-            .map(|v| (s2 * v).max(0.0).sqrt())
-            .collect()
+        self.inverse_gram.diagonal().iter().map(|v| (s2 * v).max(0.0).sqrt()).collect()
     }
 
     pub fn status(&self) -> FitStatus {
@@ -240,12 +219,7 @@ impl FittedArx {
     }
 
     /// The prediction of kind `prediction` for every sample.
-    pub fn predict(
-        &self,
-        y: &[f64],
-        u: &Signals,
-        prediction: Prediction,
-    ) -> Result<Vec<f64>, IdentError> {
+    pub fn predict(&self, y: &[f64], u: &Signals, prediction: Prediction) -> Result<Vec<f64>, IdentError> {
         match prediction {
             Prediction::OneStep => self.predict_one_step(y, u),
             Prediction::Simulation => {
@@ -263,13 +237,7 @@ impl FittedArx {
 
     /// The paper's PPE (Eq. 19) of `prediction` over the samples `rows` (simulation still starts
     /// from zero initial conditions at k = 0).
-    pub fn ppe(
-        &self,
-        y: &[f64],
-        u: &Signals,
-        rows: Range<usize>,
-        prediction: Prediction,
-    ) -> Result<f64, IdentError> {
+    pub fn ppe(&self, y: &[f64], u: &Signals, rows: Range<usize>, prediction: Prediction) -> Result<f64, IdentError> {
         check_data(y, u)?;
         check_rows("rows", &rows, y.len())?;
         let y_hat = self.predict(y, u, prediction)?;
@@ -288,11 +256,7 @@ impl FittedArx {
 
     fn check_inputs(&self, u: &Signals) -> Result<(), IdentError> {
         if u.n_channels() != self.orders.n_inputs() {
-            return Err(IdentError::Channels {
-                field: "u",
-                expected: self.orders.n_inputs(),
-                found: u.n_channels(),
-            });
+            return Err(IdentError::Channels { field: "u", expected: self.orders.n_inputs(), found: u.n_channels() });
         }
         if u.n_samples() == 0 && u.n_channels() > 0 {
             return Err(IdentError::Empty { field: "u" });
@@ -332,9 +296,7 @@ pub fn is_monic_stable(a: &[f64]) -> bool {
         }
         let n = c.len();
         let denom = 1.0 - k * k;
-        c = (1..n)
-            .map(|i| (c[i - 1] - k * c[n - i - 1]) / denom)
-            .collect();
+        c = (1..n).map(|i| (c[i - 1] - k * c[n - i - 1]) / denom).collect();
     }
     true
 }
@@ -385,10 +347,7 @@ mod tests {
         for k in 1..n {
             y[k] = 0.6 * y[k - 1] + u[k - 1];
         }
-        (
-            y,
-            Signals::from_channels(vec![u]).expect("one channel is never ragged"),
-        )
+        (y, Signals::from_channels(vec![u]).expect("one channel is never ragged"))
     }
 
     #[test]
@@ -397,12 +356,7 @@ mod tests {
         let err = fit_arx(&y, &u, &ArxOrders::arx(4, 4, 2, 1), 0..10).expect_err("too few samples");
         // n0 = max(4, 2 + 4 − 1) = 5, then 8 parameters plus one.
         match err {
-            IdentError::TooFewSamples {
-                needed,
-                available,
-                first_row,
-                ..
-            } => {
+            IdentError::TooFewSamples { needed, available, first_row, .. } => {
                 assert_eq!((needed, available, first_row), (14, 10, 5))
             }
             other => panic!("expected TooFewSamples, got {other:?}"),
@@ -414,9 +368,8 @@ mod tests {
     fn fit_arx_names_the_bad_argument() {
         let (y, u) = ramp_data(30);
         let orders = ArxOrders::arx(1, 1, 1, 1);
-        let field = |y: &[f64], u: &Signals, rows: Range<usize>| {
-            fit_arx(y, u, &orders, rows).expect_err("invalid").field()
-        };
+        let field =
+            |y: &[f64], u: &Signals, rows: Range<usize>| fit_arx(y, u, &orders, rows).expect_err("invalid").field();
         assert_eq!(field(&[], &u, 0..1), "y");
         assert_eq!(field(&y[..20], &u, 0..20), "u");
         let mut bad = u.clone();
@@ -436,17 +389,9 @@ mod tests {
             y.push(1.1 * y[k - 1] - 0.3 * y[k - 2]);
         }
         let none = Signals::from_channels(Vec::new()).expect("no channels is not ragged");
-        let orders = ArxOrders {
-            na: 2,
-            nb: Vec::new(),
-            nk: Vec::new(),
-        };
+        let orders = ArxOrders { na: 2, nb: Vec::new(), nk: Vec::new() };
         let model = fit_arx(&y, &none, &orders, 0..50).expect("valid");
-        assert!(
-            (model.a()[1] + 1.1).abs() < 1e-10 && (model.a()[2] - 0.3).abs() < 1e-10,
-            "{:?}",
-            model.a()
-        );
+        assert!((model.a()[1] + 1.1).abs() < 1e-10 && (model.a()[2] - 0.3).abs() < 1e-10, "{:?}", model.a());
         let residuals = model.residuals(&y, &none).expect("same shapes");
         assert!(residuals[2..].iter().all(|e| e.abs() < 1e-10));
     }
@@ -454,12 +399,8 @@ mod tests {
     #[test]
     fn standard_errors_shrink_with_more_data() {
         let n = 400;
-        let u: Vec<f64> = (0..n)
-            .map(|k| if (k * 7919 % 13) < 6 { 1.0 } else { -1.0 })
-            .collect();
-        let w: Vec<f64> = (0..n)
-            .map(|k| (((k * 104_729) % 1000) as f64 / 1000.0 - 0.5) * 0.1)
-            .collect();
+        let u: Vec<f64> = (0..n).map(|k| if (k * 7919 % 13) < 6 { 1.0 } else { -1.0 }).collect();
+        let w: Vec<f64> = (0..n).map(|k| (((k * 104_729) % 1000) as f64 / 1000.0 - 0.5) * 0.1).collect();
         let mut y = vec![0.0; n];
         for k in 1..n {
             y[k] = 0.7 * y[k - 1] + 0.5 * u[k - 1] + w[k];
@@ -477,11 +418,7 @@ mod tests {
 
     #[test]
     fn polynomials_put_nk_zeros_before_each_input() {
-        let orders = ArxOrders {
-            na: 1,
-            nb: vec![2, 1],
-            nk: vec![1, 0],
-        };
+        let orders = ArxOrders { na: 1, nb: vec![2, 1], nk: vec![1, 0] };
         let (a, b) = polynomials(&orders, &[0.5, 1.0, 2.0, 3.0]);
         assert_eq!(a, vec![1.0, 0.5]);
         assert_eq!(b, vec![vec![0.0, 1.0, 2.0], vec![3.0]]);

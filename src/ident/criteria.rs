@@ -19,11 +19,7 @@ pub fn ppe(y: &[f64], y_hat: &[f64]) -> Result<f64, IdentError> {
         return Err(IdentError::Empty { field: "y" });
     }
     if y_hat.len() != y.len() {
-        return Err(IdentError::PredictionLength {
-            field: "y_hat",
-            expected: y.len(),
-            found: y_hat.len(),
-        });
+        return Err(IdentError::PredictionLength { field: "y_hat", expected: y.len(), found: y_hat.len() });
     }
     let mean = y.iter().sum::<f64>() / y.len() as f64;
     let spread: f64 = y.iter().map(|v| (v - mean) * (v - mean)).sum();
@@ -55,11 +51,7 @@ impl InformationCriteria {
         let d = n_params as f64;
         let v = rss / n;
         let log_likelihood_term = n * v.ln() + n * ((2.0 * std::f64::consts::PI).ln() + 1.0);
-        Self {
-            aic: log_likelihood_term + 2.0 * d,
-            bic: log_likelihood_term + d * n.ln(),
-            fpe: v * (n + d) / (n - d),
-        }
+        Self { aic: log_likelihood_term + 2.0 * d, bic: log_likelihood_term + d * n.ln(), fpe: v * (n + d) / (n - d) }
     }
 }
 
@@ -77,14 +69,8 @@ mod tests {
 
     #[test]
     fn ppe_refuses_a_constant_output_and_mismatched_lengths() {
-        assert!(matches!(
-            ppe(&[2.0; 3], &[1.0; 3]),
-            Err(IdentError::ConstantOutput { .. })
-        ));
-        assert!(matches!(
-            ppe(&[1.0, 2.0], &[1.0]),
-            Err(IdentError::PredictionLength { .. })
-        ));
+        assert!(matches!(ppe(&[2.0; 3], &[1.0; 3]), Err(IdentError::ConstantOutput { .. })));
+        assert!(matches!(ppe(&[1.0, 2.0], &[1.0]), Err(IdentError::PredictionLength { .. })));
         assert!(matches!(ppe(&[], &[]), Err(IdentError::Empty { .. })));
     }
 

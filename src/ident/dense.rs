@@ -88,18 +88,13 @@ pub(crate) fn inverse_norm1_estimate(
             return f64::INFINITY;
         }
         estimate = estimate.max(norm);
-        let mut z: Vec<f64> = x
-            .iter()
-            .map(|v| if *v >= 0.0 { 1.0 } else { -1.0 })
-            .collect();
+        let mut z: Vec<f64> = x.iter().map(|v| if *v >= 0.0 { 1.0 } else { -1.0 }).collect();
         solve_t(&mut z);
-        let (j, z_max) =
-            z.iter()
-                .map(|v| v.abs())
-                .enumerate()
-                .fold((0, f64::NEG_INFINITY), |best, (i, v)| {
-                    if v > best.1 { (i, v) } else { best }
-                });
+        let (j, z_max) = z
+            .iter()
+            .map(|v| v.abs())
+            .enumerate()
+            .fold((0, f64::NEG_INFINITY), |best, (i, v)| if v > best.1 { (i, v) } else { best });
         if !z_max.is_finite() {
             return f64::INFINITY;
         }
@@ -124,11 +119,9 @@ pub(crate) fn pivoted_qr(a: &mut [f64], n: usize, z: &mut [f64]) -> Vec<usize> {
     let mut perm: Vec<usize> = (0..n).collect();
     let mut v = vec![0.0; n];
     for k in 0..n {
-        let column_norm =
-            |a: &[f64], j: usize| (k..n).map(|i| a[i * n + j] * a[i * n + j]).sum::<f64>();
-        let (best, best_norm) = (k..n)
-            .map(|j| (j, column_norm(a, j)))
-            .fold((k, -1.0), |b, c| if c.1 > b.1 { c } else { b });
+        let column_norm = |a: &[f64], j: usize| (k..n).map(|i| a[i * n + j] * a[i * n + j]).sum::<f64>();
+        let (best, best_norm) =
+            (k..n).map(|j| (j, column_norm(a, j))).fold((k, -1.0), |b, c| if c.1 > b.1 { c } else { b });
         if best_norm <= 0.0 {
             break;
         }
@@ -273,10 +266,7 @@ pub(crate) struct GivensQr {
 impl GivensQr {
     pub fn new(n_params: usize) -> Self {
         let width = n_params + 1;
-        Self {
-            width,
-            r: vec![0.0; width * width],
-        }
+        Self { width, r: vec![0.0; width * width] }
     }
 
     /// Rotates `row` (length `p + 1`, consumed as scratch) into the factor.
@@ -291,11 +281,7 @@ impl GivensQr {
             // hypot is exact but slow (a third of a sweep's time); the plain root is as accurate
             // whenever the squares neither overflow nor underflow.
             let h2 = rii * rii + xi * xi;
-            let h = if h2.is_finite() && h2 > f64::MIN_POSITIVE {
-                h2.sqrt()
-            } else {
-                rii.hypot(xi)
-            };
+            let h = if h2.is_finite() && h2 > f64::MIN_POSITIVE { h2.sqrt() } else { rii.hypot(xi) };
             let (c, s) = (rii / h, xi / h);
             self.r[i * w + i] = h;
             let r_row = &mut self.r[i * w + i + 1..(i + 1) * w];
@@ -350,8 +336,7 @@ mod tests {
         let mut a = vec![0.0; n * n];
         for i in 0..n {
             for j in 0..n {
-                a[i * n + j] =
-                    1.0 / (1.0 + (i as f64 - j as f64).abs()) + if i == j { n as f64 } else { 0.0 };
+                a[i * n + j] = 1.0 / (1.0 + (i as f64 - j as f64).abs()) + if i == j { n as f64 } else { 0.0 };
             }
         }
         a
@@ -388,12 +373,7 @@ mod tests {
     #[test]
     fn givens_qr_gives_the_least_squares_solution_and_residual() {
         // y = 1 + 2 t with one perturbed sample: residual known in closed form.
-        let rows = [
-            (1.0, 0.0, 1.0),
-            (1.0, 1.0, 3.0),
-            (1.0, 2.0, 5.0),
-            (1.0, 3.0, 8.0),
-        ];
+        let rows = [(1.0, 0.0, 1.0), (1.0, 1.0, 3.0), (1.0, 2.0, 5.0), (1.0, 3.0, 8.0)];
         let mut qr = GivensQr::new(2);
         for &(a, b, y) in &rows {
             qr.add_row(&mut [a, b, y]);
@@ -401,25 +381,15 @@ mod tests {
         let (r, mut z) = qr.split();
         solve_upper(&r, 2, 2, &mut z);
         // Normal equations: [4 6; 6 14] θ = [17 37] → θ = [0.8, 2.3].
-        assert!(
-            (z[0] - 0.8).abs() < 1e-12 && (z[1] - 2.3).abs() < 1e-12,
-            "{z:?}"
-        );
-        let rss: f64 = rows
-            .iter()
-            .map(|&(a, b, y)| (y - 0.8 * a - 2.3 * b).powi(2))
-            .sum();
+        assert!((z[0] - 0.8).abs() < 1e-12 && (z[1] - 2.3).abs() < 1e-12, "{z:?}");
+        let rss: f64 = rows.iter().map(|&(a, b, y)| (y - 0.8 * a - 2.3 * b).powi(2)).sum();
         assert!((qr.residual_norm().powi(2) - rss).abs() < 1e-12);
     }
 
     /// `Σ_j w_j w_jᵀ / σ_j²` over the kept columns: the projector onto the row space of `R`.
     fn kept(w: &[f64], n: usize, cut: f64) -> Vec<usize> {
-        let smax = (0..n)
-            .map(|j| dot(&w[j * n..(j + 1) * n], &w[j * n..(j + 1) * n]).sqrt())
-            .fold(0.0, f64::max);
-        (0..n)
-            .filter(|&j| dot(&w[j * n..(j + 1) * n], &w[j * n..(j + 1) * n]).sqrt() > cut * smax)
-            .collect()
+        let smax = (0..n).map(|j| dot(&w[j * n..(j + 1) * n], &w[j * n..(j + 1) * n]).sqrt()).fold(0.0, f64::max);
+        (0..n).filter(|&j| dot(&w[j * n..(j + 1) * n], &w[j * n..(j + 1) * n]).sqrt() > cut * smax).collect()
     }
 
     #[test]
@@ -429,17 +399,11 @@ mod tests {
         let a: Vec<f64> = (0..n * n)
             .map(|k| {
                 let (i, j) = (k / n, k % n);
-                if j % 2 == 0 {
-                    3.0
-                } else {
-                    ((i * 3 + j * 7) % 5) as f64 - 2.0
-                }
+                if j % 2 == 0 { 3.0 } else { ((i * 3 + j * 7) % 5) as f64 - 2.0 }
             })
             .collect();
         let x_true = [0.6, 1.0, 0.6, -2.0, 0.6];
-        let z: Vec<f64> = (0..n)
-            .map(|i| dot(&a[i * n..(i + 1) * n], &x_true))
-            .collect();
+        let z: Vec<f64> = (0..n).map(|i| dot(&a[i * n..(i + 1) * n], &x_true)).collect();
         let (w, q) = jacobi_svd(&a, n, &z).expect("converges");
         let keep = kept(&w, n, 1e-12);
         assert_eq!(keep.len(), 3);
@@ -471,15 +435,8 @@ mod tests {
         let p = 60;
         let mut qr = GivensQr::new(p);
         for k in 0..400 {
-            let mut row: Vec<f64> = (0..=p)
-                .map(|j| {
-                    if j % 2 == 0 {
-                        3.0
-                    } else {
-                        (k as f64 * (0.37 + 0.11 * j as f64)).sin()
-                    }
-                })
-                .collect();
+            let mut row: Vec<f64> =
+                (0..=p).map(|j| if j % 2 == 0 { 3.0 } else { (k as f64 * (0.37 + 0.11 * j as f64)).sin() }).collect();
             qr.add_row(&mut row);
         }
         let (r, z) = qr.split();
@@ -490,9 +447,7 @@ mod tests {
     #[test]
     fn pivoted_qr_preserves_the_least_squares_problem() {
         let n = 4;
-        let a: Vec<f64> = vec![
-            1.0, 2.0, 0.5, 2.0, 0.0, 3.0, 1.0, 6.0, 0.0, 0.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-        ];
+        let a: Vec<f64> = vec![1.0, 2.0, 0.5, 2.0, 0.0, 3.0, 1.0, 6.0, 0.0, 0.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0];
         let z = vec![1.0, -2.0, 0.5, 0.0];
         let (mut r, mut qz) = (a.clone(), z.clone());
         let perm = pivoted_qr(&mut r, n, &mut qz);

@@ -44,9 +44,8 @@ impl LaggedGram {
                     let i = la.start + ii;
                     for jj in 1..nb {
                         let j = lb.start + jj;
-                        block[ii * nb + jj] = block[(ii - 1) * nb + jj - 1]
-                            + sa[k0 - i] * sb[k0 - j]
-                            - sa[k1 - i] * sb[k1 - j];
+                        block[ii * nb + jj] =
+                            block[(ii - 1) * nb + jj - 1] + sa[k0 - i] * sb[k0 - j] - sa[k1 - i] * sb[k1 - j];
                     }
                 }
                 blocks[a * n + b] = block;
@@ -80,15 +79,9 @@ mod tests {
             for b in 0..2 {
                 for i in lags[a].clone() {
                     for j in lags[b].clone() {
-                        let direct: f64 = rows
-                            .clone()
-                            .map(|k| series[a][k - i] * series[b][k - j])
-                            .sum();
+                        let direct: f64 = rows.clone().map(|k| series[a][k - i] * series[b][k - j]).sum();
                         let got = gram.get(a, i, b, j);
-                        assert!(
-                            (got - direct).abs() < 1e-12,
-                            "({a},{i})x({b},{j}): {got} vs {direct}"
-                        );
+                        assert!((got - direct).abs() < 1e-12, "({a},{i})x({b},{j}): {got} vs {direct}");
                     }
                 }
             }

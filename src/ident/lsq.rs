@@ -59,10 +59,7 @@ enum Factor {
     /// `ΦᵀΦ = RᵀR`.
     Triangular { r: Vec<f64> },
     /// `R = U Σ Vᵀ`; `sigma_inv` is zero for dropped directions.
-    Svd {
-        v: DMatrix<f64>,
-        sigma_inv: Vec<f64>,
-    },
+    Svd { v: DMatrix<f64>, sigma_inv: Vec<f64> },
 }
 
 impl LsSolution {
@@ -90,9 +87,7 @@ impl LsSolution {
             Factor::Svd { v, sigma_inv } => {
                 for i in 0..p {
                     for j in 0..p {
-                        out[(i, j)] = (0..p)
-                            .map(|k| v[(i, k)] * sigma_inv[k] * sigma_inv[k] * v[(j, k)])
-                            .sum();
+                        out[(i, j)] = (0..p).map(|k| v[(i, k)] * sigma_inv[k] * sigma_inv[k] * v[(j, k)]).sum();
                     }
                 }
             }
@@ -141,9 +136,7 @@ impl Triangular {
         if dense::cholesky_in_place(&mut l, p, 1.0 / GRAM_CONDITION_LIMIT) < p {
             return None;
         }
-        let norm1 = (0..p)
-            .map(|j| (0..p).map(|i| gs[i * p + j].abs()).sum::<f64>())
-            .fold(0.0, f64::max);
+        let norm1 = (0..p).map(|j| (0..p).map(|i| gs[i * p + j].abs()).sum::<f64>()).fold(0.0, f64::max);
         let solve = |x: &mut [f64]| {
             dense::solve_lower(&l, p, p, x);
             dense::solve_lower_transposed(&l, p, p, x);
@@ -172,10 +165,7 @@ impl Triangular {
         for i in 0..n {
             r[i * n + i..(i + 1) * n].copy_from_slice(&self.r[i * p + i..i * p + n]);
         }
-        Self {
-            r,
-            z: self.z[..n].to_vec(),
-        }
+        Self { r, z: self.z[..n].to_vec() }
     }
 
     /// Adds the equations of `rows` by Givens rotations.
@@ -207,9 +197,7 @@ impl Triangular {
                 rs[i * p + j] *= scale[j];
             }
         }
-        let norm1 = (0..p)
-            .map(|j| (0..=j).map(|i| rs[i * p + j].abs()).sum::<f64>())
-            .fold(0.0, f64::max);
+        let norm1 = (0..p).map(|j| (0..=j).map(|i| rs[i * p + j].abs()).sum::<f64>()).fold(0.0, f64::max);
         let condition = norm1
             * dense::inverse_norm1_estimate(
                 p,
@@ -219,17 +207,8 @@ impl Triangular {
         let triangular = |condition: f64| {
             let mut theta = z.clone();
             dense::solve_upper(&r, p, p, &mut theta);
-            let status = if condition > ILL_CONDITIONED {
-                FitStatus::IllConditioned
-            } else {
-                FitStatus::Solved
-            };
-            LsSolution {
-                theta,
-                status,
-                condition,
-                factor: Factor::Triangular { r: r.clone() },
-            }
+            let status = if condition > ILL_CONDITIONED { FitStatus::IllConditioned } else { FitStatus::Solved };
+            LsSolution { theta, status, condition, factor: Factor::Triangular { r: r.clone() } }
         };
         if condition.is_finite() && condition <= SVD_CONDITION {
             return triangular(condition);
@@ -248,28 +227,15 @@ impl Triangular {
             // columns with negligible pivots.
             let tol = cutoff_of((0..p).map(|i| r[i * p + i].abs()).fold(0.0, f64::max));
             let (theta, rank) = solve_upper_dropping(&r, &z, tol);
-            let status = if rank < p {
-                FitStatus::RankDeficient { rank }
-            } else {
-                FitStatus::IllConditioned
-            };
-            return LsSolution {
-                theta,
-                status,
-                condition,
-                factor: Factor::Triangular { r },
-            };
+            let status = if rank < p { FitStatus::RankDeficient { rank } } else { FitStatus::IllConditioned };
+            return LsSolution { theta, status, condition, factor: Factor::Triangular { r } };
         };
-        let sigma: Vec<f64> = (0..p)
-            .map(|j| dense::dot(&w[j * p..(j + 1) * p], &w[j * p..(j + 1) * p]).sqrt())
-            .collect();
+        let sigma: Vec<f64> =
+            (0..p).map(|j| dense::dot(&w[j * p..(j + 1) * p], &w[j * p..(j + 1) * p]).sqrt()).collect();
         let sigma_max = sigma.iter().copied().fold(0.0, f64::max);
         // numpy's lstsq cut-off: singular values below max(n, p)·ε·σ_max carry no information.
         let cutoff = cutoff_of(sigma_max);
-        let sigma_inv: Vec<f64> = sigma
-            .iter()
-            .map(|&s| if s > cutoff { 1.0 / s } else { 0.0 })
-            .collect();
+        let sigma_inv: Vec<f64> = sigma.iter().map(|&s| if s > cutoff { 1.0 / s } else { 0.0 }).collect();
         let rank = sigma_inv.iter().filter(|s| **s > 0.0).count();
         // Right singular vectors u_j = w_j / σ_j of R P (rows permuted back to R's columns);
         // θ = Σ_j u_j q_j / σ_j.
@@ -282,17 +248,8 @@ impl Triangular {
                 theta[i] += v[(i, j)] * q[j] * sigma_inv[j];
             }
         }
-        let status = if rank < p {
-            FitStatus::RankDeficient { rank }
-        } else {
-            FitStatus::IllConditioned
-        };
-        LsSolution {
-            theta,
-            status,
-            condition,
-            factor: Factor::Svd { v, sigma_inv },
-        }
+        let status = if rank < p { FitStatus::RankDeficient { rank } } else { FitStatus::IllConditioned };
+        LsSolution { theta, status, condition, factor: Factor::Svd { v, sigma_inv } }
     }
 }
 
@@ -336,20 +293,11 @@ mod tests {
     use super::*;
 
     fn columns(n: usize) -> Vec<Column> {
-        (1..=n)
-            .map(|signal| Column {
-                signal,
-                lag: 0,
-                sign: 1.0,
-            })
-            .collect()
+        (1..=n).map(|signal| Column { signal, lag: 0, sign: 1.0 }).collect()
     }
 
     fn gram_of(x: &[&[f64]], y: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let gram = x
-            .iter()
-            .flat_map(|a| x.iter().map(|b| dense::dot(a, b)))
-            .collect();
+        let gram = x.iter().flat_map(|a| x.iter().map(|b| dense::dot(a, b))).collect();
         (gram, x.iter().map(|a| dense::dot(a, y)).collect())
     }
 
@@ -357,19 +305,13 @@ mod tests {
     fn qr_and_normal_equations_agree_on_a_well_posed_problem() {
         let x1: Vec<f64> = (0..50).map(|k| (k as f64 * 0.37).sin()).collect();
         let x2: Vec<f64> = (0..50).map(|k| (k as f64 * 0.11).cos() * 3.0).collect();
-        let y: Vec<f64> = x1
-            .iter()
-            .zip(&x2)
-            .enumerate()
-            .map(|(k, (a, b))| 2.0 * a - 0.5 * b + 1e-3 * (k as f64).sin())
-            .collect();
+        let y: Vec<f64> =
+            x1.iter().zip(&x2).enumerate().map(|(k, (a, b))| 2.0 * a - 0.5 * b + 1e-3 * (k as f64).sin()).collect();
         let series = [&y[..], &x1[..], &x2[..]];
         let qr = solve_qr(&columns(2), &series, 0..50);
         assert_eq!(qr.status, FitStatus::Solved);
         let (gram, rhs) = gram_of(&[&x1, &x2], &y);
-        let chol = Triangular::from_gram(&gram, &rhs)
-            .expect("well conditioned")
-            .solve(50);
+        let chol = Triangular::from_gram(&gram, &rhs).expect("well conditioned").solve(50);
         for (a, b) in qr.theta.iter().zip(&chol.theta) {
             assert!((a - b).abs() < 1e-12, "{a} vs {b}");
         }
@@ -384,9 +326,7 @@ mod tests {
         let y: Vec<f64> = x1.iter().zip(&x2).map(|(a, b)| a + b * b).collect();
         let series = [&y[..], &x1[..], &x2[..]];
         let cols = columns(2);
-        let nested = Triangular::from_rows(&cols, &series, 10..40)
-            .leading(1)
-            .add_rows(&cols[..1], &series, 0..10);
+        let nested = Triangular::from_rows(&cols, &series, 10..40).leading(1).add_rows(&cols[..1], &series, 0..10);
         let direct = solve_qr(&cols[..1], &series, 0..40);
         assert!((nested.solve(40).theta[0] - direct.theta[0]).abs() < 1e-13);
     }
@@ -400,11 +340,7 @@ mod tests {
         let fit = solve_qr(&columns(2), &series, 0..30);
         assert_eq!(fit.status, FitStatus::RankDeficient { rank: 1 });
         // The minimum-norm split of the coefficient 2 between two equal columns is 1 and 1.
-        assert!(
-            (fit.theta[0] - 1.0).abs() < 1e-10 && (fit.theta[1] - 1.0).abs() < 1e-10,
-            "{:?}",
-            fit.theta
-        );
+        assert!((fit.theta[0] - 1.0).abs() < 1e-10 && (fit.theta[1] - 1.0).abs() < 1e-10, "{:?}", fit.theta);
         let (gram, rhs) = gram_of(&[&x1, &x2], &y);
         assert!(Triangular::from_gram(&gram, &rhs).is_none());
     }
@@ -413,24 +349,14 @@ mod tests {
     fn proportional_regressors_split_their_effect_as_numpy_does() {
         // x2 = x1 / 10 (the paper's setpoints r2 = r1 / 10): the unscaled minimum-norm solution
         // gives θ2 = θ1 / 10, the pattern of the paper's Table 2.
-        let x1: Vec<f64> = (0..60)
-            .map(|k| if (k / 15) % 2 == 0 { 3.0 } else { -3.0 })
-            .collect();
+        let x1: Vec<f64> = (0..60).map(|k| if (k / 15) % 2 == 0 { 3.0 } else { -3.0 }).collect();
         let x2: Vec<f64> = x1.iter().map(|v| v / 10.0).collect();
         let y: Vec<f64> = x1.iter().map(|v| 0.5 * v).collect();
         let series = [&y[..], &x1[..], &x2[..]];
         let fit = solve_qr(&columns(2), &series, 0..60);
         assert_eq!(fit.status, FitStatus::RankDeficient { rank: 1 });
-        assert!(
-            (fit.theta[1] - fit.theta[0] / 10.0).abs() < 1e-12,
-            "{:?}",
-            fit.theta
-        );
-        assert!(
-            (fit.theta[0] + fit.theta[1] / 10.0 - 0.5).abs() < 1e-12,
-            "{:?}",
-            fit.theta
-        );
+        assert!((fit.theta[1] - fit.theta[0] / 10.0).abs() < 1e-12, "{:?}", fit.theta);
+        assert!((fit.theta[0] + fit.theta[1] / 10.0 - 0.5).abs() < 1e-12, "{:?}", fit.theta);
     }
 
     #[test]
@@ -448,11 +374,7 @@ mod tests {
         let series = [&y[..], &x1[..], &x2[..]];
         let fit = solve_qr(&columns(2), &series, 0..20);
         assert_eq!(fit.status, FitStatus::RankDeficient { rank: 1 });
-        assert!(
-            (fit.theta[0] - 3.0).abs() < 1e-12 && fit.theta[1] == 0.0,
-            "{:?}",
-            fit.theta
-        );
+        assert!((fit.theta[0] - 3.0).abs() < 1e-12 && fit.theta[1] == 0.0, "{:?}", fit.theta);
         assert!(fit.inverse_gram().iter().all(|v| v.is_finite()));
     }
 }

@@ -37,6 +37,5 @@ pub use error::IdentError;
 pub use lsq::{FitStatus, ILL_CONDITIONED};
 pub use orders::ArxOrders;
 pub use sweep::{
-    Criterion, OrderSweep, RowStart, SelectionStatus, SweepResult, SweepRow, SweepStructure,
-    sweep_orders,
+    Criterion, OrderSweep, RowStart, SelectionStatus, SweepResult, SweepRow, SweepStructure, sweep_orders,
 };

@@ -19,11 +19,7 @@ pub struct ArxOrders {
 impl ArxOrders {
     /// The same `nb` and `nk` for each of `n_inputs` inputs, MATLAB's `[na nb nk]`.
     pub fn arx(na: usize, nb: usize, nk: usize, n_inputs: usize) -> Self {
-        Self {
-            na,
-            nb: vec![nb; n_inputs],
-            nk: vec![nk; n_inputs],
-        }
+        Self { na, nb: vec![nb; n_inputs], nk: vec![nk; n_inputs] }
     }
 
     /// A FIR model of `m` taps per input, the first at delay `nk`.
@@ -46,34 +42,19 @@ impl ArxOrders {
 
     /// `n0 = max(na, nk_j + nb_j − 1)`: the first sample whose regressors all exist (no padding).
     pub fn first_row(&self) -> usize {
-        self.nb
-            .iter()
-            .zip(&self.nk)
-            .filter(|(nb, _)| **nb > 0)
-            .map(|(nb, nk)| nk + nb - 1)
-            .fold(self.na, usize::max)
+        self.nb.iter().zip(&self.nk).filter(|(nb, _)| **nb > 0).map(|(nb, nk)| nk + nb - 1).fold(self.na, usize::max)
     }
 
     /// Checks the orders against the number of inputs of the data.
     pub(crate) fn check(&self, n_inputs: usize) -> Result<(), IdentError> {
         if self.nb.len() != n_inputs {
-            return Err(IdentError::OrdersPerInput {
-                field: "orders.nb",
-                expected: n_inputs,
-                found: self.nb.len(),
-            });
+            return Err(IdentError::OrdersPerInput { field: "orders.nb", expected: n_inputs, found: self.nb.len() });
         }
         if self.nk.len() != n_inputs {
-            return Err(IdentError::OrdersPerInput {
-                field: "orders.nk",
-                expected: n_inputs,
-                found: self.nk.len(),
-            });
+            return Err(IdentError::OrdersPerInput { field: "orders.nk", expected: n_inputs, found: self.nk.len() });
         }
         if self.n_params() == 0 {
-            return Err(IdentError::NoParameters {
-                orders: self.to_string(),
-            });
+            return Err(IdentError::NoParameters { orders: self.to_string() });
         }
         Ok(())
     }
@@ -106,31 +87,19 @@ pub(crate) struct Column {
 
 /// The regressor columns in canonical order (the order of `theta`).
 pub(crate) fn canonical_columns(orders: &ArxOrders) -> Vec<Column> {
-    let ar = (1..=orders.na).map(|lag| Column {
-        signal: 0,
-        lag,
-        sign: -1.0,
-    });
+    let ar = (1..=orders.na).map(|lag| Column { signal: 0, lag, sign: -1.0 });
     let x = orders
         .nb
         .iter()
         .zip(&orders.nk)
         .enumerate()
-        .flat_map(|(j, (&nb, &nk))| {
-            (nk..nk + nb).map(move |lag| Column {
-                signal: j + 1,
-                lag,
-                sign: 1.0,
-            })
-        });
+        .flat_map(|(j, (&nb, &nk))| (nk..nk + nb).map(move |lag| Column { signal: j + 1, lag, sign: 1.0 }));
     ar.chain(x).collect()
 }
 
 /// y followed by the inputs, indexed as [`Column::signal`] expects.
 pub(crate) fn series<'a>(y: &'a [f64], u: &'a Signals) -> Vec<&'a [f64]> {
-    std::iter::once(y)
-        .chain(u.channels().iter().map(Vec::as_slice))
-        .collect()
+    std::iter::once(y).chain(u.channels().iter().map(Vec::as_slice)).collect()
 }
 
 /// Fills `phi` with the regressors of sample `k`; every lag must be `≤ k`.
@@ -147,11 +116,7 @@ pub(crate) fn check_data(y: &[f64], u: &Signals) -> Result<(), IdentError> {
         return Err(IdentError::Empty { field: "y" });
     }
     if u.n_channels() > 0 && u.n_samples() != y.len() {
-        return Err(IdentError::Ragged {
-            field: "u",
-            expected: y.len(),
-            found: u.n_samples(),
-        });
+        return Err(IdentError::Ragged { field: "u", expected: y.len(), found: u.n_samples() });
     }
     super::error::check_finite(|| "y".into(), y)?;
     check_inputs_finite(u)
@@ -174,21 +139,13 @@ mod tests {
         assert_eq!(ArxOrders::arx(1, 3, 2, 1).first_row(), 4);
         assert_eq!(ArxOrders::arx(2, 2, 0, 2).first_row(), 2);
         assert_eq!(ArxOrders::fir(10, 1, 2).first_row(), 10);
-        let skipped = ArxOrders {
-            na: 1,
-            nb: vec![0, 2],
-            nk: vec![9, 1],
-        };
+        let skipped = ArxOrders { na: 1, nb: vec![0, 2], nk: vec![9, 1] };
         assert_eq!(skipped.first_row(), 2);
     }
 
     #[test]
     fn canonical_columns_follow_theta_order() {
-        let orders = ArxOrders {
-            na: 2,
-            nb: vec![1, 2],
-            nk: vec![0, 3],
-        };
+        let orders = ArxOrders { na: 2, nb: vec![1, 2], nk: vec![0, 3] };
         let cols = canonical_columns(&orders);
         let got: Vec<(usize, usize)> = cols.iter().map(|c| (c.signal, c.lag)).collect();
         assert_eq!(got, vec![(0, 1), (0, 2), (1, 0), (2, 3), (2, 4)]);
@@ -199,19 +156,9 @@ mod tests {
 
     #[test]
     fn orders_are_checked_against_the_inputs() {
-        let orders = ArxOrders {
-            na: 1,
-            nb: vec![1],
-            nk: vec![1, 1],
-        };
+        let orders = ArxOrders { na: 1, nb: vec![1], nk: vec![1, 1] };
         assert_eq!(orders.check(1).unwrap_err().field(), "orders.nk");
-        assert_eq!(
-            ArxOrders::arx(1, 1, 1, 2).check(3).unwrap_err().field(),
-            "orders.nb"
-        );
-        assert!(matches!(
-            ArxOrders::fir(0, 1, 2).check(2),
-            Err(IdentError::NoParameters { .. })
-        ));
+        assert_eq!(ArxOrders::arx(1, 1, 1, 2).check(3).unwrap_err().field(), "orders.nb");
+        assert!(matches!(ArxOrders::fir(0, 1, 2).check(2), Err(IdentError::NoParameters { .. })));
     }
 }

@@ -37,10 +37,7 @@ pub(crate) fn one_step(a: &[f64], bu: &[f64], y: &[f64], range: Range<usize>) ->
         if first >= range.end {
             continue;
         }
-        for (o, x) in out[first - start..]
-            .iter_mut()
-            .zip(&y[first - i..range.end - i])
-        {
+        for (o, x) in out[first - start..].iter_mut().zip(&y[first - i..range.end - i]) {
             *o -= ai * x;
         }
     }
@@ -75,11 +72,7 @@ pub(crate) fn simulate(a: &[f64], bu: &[f64]) -> Vec<f64> {
 
 /// Sum of squares of `y[range] − y_hat`.
 pub(crate) fn sum_squared_error(y: &[f64], y_hat: &[f64], range: Range<usize>) -> f64 {
-    y[range]
-        .iter()
-        .zip(y_hat)
-        .map(|(a, b)| (a - b) * (a - b))
-        .sum()
+    y[range].iter().zip(y_hat).map(|(a, b)| (a - b) * (a - b)).sum()
 }
 
 #[cfg(test)]
@@ -103,10 +96,7 @@ mod tests {
         let u1: Vec<f64> = (0..23).map(|k| ((k * 7 % 5) as f64) - 2.0).collect();
         let u2: Vec<f64> = (0..23).map(|k| (k as f64 * 0.4).cos()).collect();
         let u = Signals::from_channels(vec![u1.clone(), u2.clone()]).expect("equal lengths");
-        let b = vec![
-            vec![0.0, 0.5, -1.0, 2.0, 0.25, 3.0, -0.5, 1.5, 0.75, -2.0],
-            vec![1.0, 0.0, 2.0],
-        ];
+        let b = vec![vec![0.0, 0.5, -1.0, 2.0, 0.25, 3.0, -0.5, 1.5, 0.75, -2.0], vec![1.0, 0.0, 2.0]];
         for end in [0, 2, 5, 23] {
             let got = input_response(&b, &u, end);
             for k in 0..end {
@@ -116,19 +106,14 @@ mod tests {
                         want += c * uj[k - l];
                     }
                 }
-                assert!(
-                    (got[k] - want).abs() < 1e-12,
-                    "end {end}, k {k}: {} vs {want}",
-                    got[k]
-                );
+                assert!((got[k] - want).abs() < 1e-12, "end {end}, k {k}: {} vs {want}", got[k]);
             }
         }
     }
 
     #[test]
     fn one_step_prediction_uses_measured_outputs() {
-        let u = Signals::from_channels(vec![vec![1.0, 0.0, 0.0, 0.0]])
-            .expect("one channel is never ragged");
+        let u = Signals::from_channels(vec![vec![1.0, 0.0, 0.0, 0.0]]).expect("one channel is never ragged");
         let y = [0.0, 10.0, 20.0, 30.0];
         let bu = input_response(&[vec![0.0, 1.0]], &u, 4);
         let yhat = one_step(&[1.0, -0.5], &bu, &y, 1..4);

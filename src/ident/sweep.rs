@@ -35,15 +35,11 @@ impl SweepStructure {
     pub const DEFAULT_FIR_ORDERS: RangeInclusive<usize> = 1..=30;
 
     pub fn arx() -> Self {
-        Self::Arx {
-            orders: Self::DEFAULT_ARX_ORDERS,
-        }
+        Self::Arx { orders: Self::DEFAULT_ARX_ORDERS }
     }
 
     pub fn fir() -> Self {
-        Self::Fir {
-            orders: Self::DEFAULT_FIR_ORDERS,
-        }
+        Self::Fir { orders: Self::DEFAULT_FIR_ORDERS }
     }
 
     fn orders(&self) -> &RangeInclusive<usize> {
@@ -58,11 +54,7 @@ impl SweepStructure {
 
     fn model(&self, n: usize, nk: &[usize]) -> ArxOrders {
         let na = if self.is_arx() { n } else { 0 };
-        ArxOrders {
-            na,
-            nb: vec![n; nk.len()],
-            nk: nk.to_vec(),
-        }
+        ArxOrders { na, nb: vec![n; nk.len()], nk: nk.to_vec() }
     }
 }
 
@@ -114,12 +106,7 @@ impl OrderSweep {
         Self::new(SweepStructure::fir(), nk, id_rows, val_rows)
     }
 
-    fn new(
-        structure: SweepStructure,
-        nk: Vec<usize>,
-        id_rows: Range<usize>,
-        val_rows: Range<usize>,
-    ) -> Self {
+    fn new(structure: SweepStructure, nk: Vec<usize>, id_rows: Range<usize>, val_rows: Range<usize>) -> Self {
         Self {
             structure,
             nk,
@@ -197,19 +184,11 @@ pub fn sweep_orders(y: &[f64], u: &Signals, sweep: &OrderSweep) -> Result<SweepR
     check_data(y, u)?;
     let m = u.n_channels();
     if sweep.nk.len() != m {
-        return Err(IdentError::OrdersPerInput {
-            field: "nk",
-            expected: m,
-            found: sweep.nk.len(),
-        });
+        return Err(IdentError::OrdersPerInput { field: "nk", expected: m, found: sweep.nk.len() });
     }
     let range = sweep.structure.orders().clone();
     if *range.start() == 0 || range.start() > range.end() {
-        return Err(IdentError::OrderRange {
-            field: "structure.orders",
-            start: *range.start(),
-            end: *range.end(),
-        });
+        return Err(IdentError::OrderRange { field: "structure.orders", start: *range.start(), end: *range.end() });
     }
     check_rows("id_rows", &sweep.id_rows, y.len())?;
     check_rows("val_rows", &sweep.val_rows, y.len())?;
@@ -226,16 +205,9 @@ pub fn sweep_orders(y: &[f64], u: &Signals, sweep: &OrderSweep) -> Result<SweepR
     let is_arx = sweep.structure.is_arx();
     let columns = nested_columns(is_arx, largest_order, &sweep.nk);
     let width = columns.len() / largest_order;
-    let (gram, rhs) = gram_of(
-        &series,
-        &columns,
-        is_arx,
-        largest_order,
-        &sweep.nk,
-        common.clone(),
-    );
-    let full = Triangular::from_gram(&gram, &rhs)
-        .unwrap_or_else(|| Triangular::from_rows(&columns, &series, common.clone()));
+    let (gram, rhs) = gram_of(&series, &columns, is_arx, largest_order, &sweep.nk, common.clone());
+    let full =
+        Triangular::from_gram(&gram, &rhs).unwrap_or_else(|| Triangular::from_rows(&columns, &series, common.clone()));
     let end = sweep.id_rows.end.max(val.end);
 
     let mut rows = Vec::new();
@@ -247,10 +219,8 @@ pub fn sweep_orders(y: &[f64], u: &Signals, sweep: &OrderSweep) -> Result<SweepR
             RowStart::Common => common.clone(),
             RowStart::PerOrder => equation_rows(&orders, "id_rows", &sweep.id_rows)?,
         };
-        let solution = full
-            .leading(cols.len())
-            .add_rows(cols, &series, equations.start..common.start)
-            .solve(equations.len());
+        let solution =
+            full.leading(cols.len()).add_rows(cols, &series, equations.start..common.start).solve(equations.len());
 
         let theta = canonical_theta(&orders, cols, &solution.theta);
         let (a, b) = polynomials(&orders, &theta);
@@ -283,20 +253,8 @@ pub fn sweep_orders(y: &[f64], u: &Signals, sweep: &OrderSweep) -> Result<SweepR
 
     let (chosen, selection) = choose(&rows, sweep.criterion);
     let (orders, solution, rss, equations) = fits.swap_remove(chosen);
-    let chosen_model = FittedArx::from_parts(
-        orders,
-        &columns[..rows[chosen].n_params],
-        &solution,
-        rss,
-        equations,
-    );
-    Ok(SweepResult {
-        rows,
-        criterion: sweep.criterion,
-        chosen,
-        chosen_model,
-        selection,
-    })
+    let chosen_model = FittedArx::from_parts(orders, &columns[..rows[chosen].n_params], &solution, rss, equations);
+    Ok(SweepResult { rows, criterion: sweep.criterion, chosen, chosen_model, selection })
 }
 
 /// The best valid row; failing that the best finite score; failing that the first row.
@@ -312,10 +270,7 @@ fn choose(rows: &[SweepRow], criterion: Criterion) -> (usize, SelectionStatus) {
     if let Some(i) = best(&|r| r.is_valid(criterion)) {
         return (i, SelectionStatus::BestValid);
     }
-    (
-        best(&|r| r.score(criterion).is_finite()).unwrap_or(0),
-        SelectionStatus::NoValidOrder,
-    )
+    (best(&|r| r.score(criterion).is_finite()).unwrap_or(0), SelectionStatus::NoValidOrder)
 }
 
 /// Regressors of the largest model, interleaved by lag so that order `n` is the first
@@ -324,18 +279,10 @@ fn nested_columns(is_arx: bool, largest: usize, nk: &[usize]) -> Vec<Column> {
     let mut columns = Vec::new();
     for level in 1..=largest {
         if is_arx {
-            columns.push(Column {
-                signal: 0,
-                lag: level,
-                sign: -1.0,
-            });
+            columns.push(Column { signal: 0, lag: level, sign: -1.0 });
         }
         for (j, &d) in nk.iter().enumerate() {
-            columns.push(Column {
-                signal: j + 1,
-                lag: d + level - 1,
-                sign: 1.0,
-            });
+            columns.push(Column { signal: j + 1, lag: d + level - 1, sign: 1.0 });
         }
     }
     columns
@@ -351,9 +298,7 @@ fn gram_of(
     rows: Range<usize>,
 ) -> (Vec<f64>, Vec<f64>) {
     let y_lags = if is_arx { 0..largest + 1 } else { 0..1 };
-    let lags = std::iter::once(y_lags)
-        .chain(nk.iter().map(|&d| d..d + largest))
-        .collect();
+    let lags = std::iter::once(y_lags).chain(nk.iter().map(|&d| d..d + largest)).collect();
     let lagged = LaggedGram::new(series, lags, rows);
     let p = columns.len();
     let mut gram = vec![0.0; p * p];
@@ -362,10 +307,7 @@ fn gram_of(
             gram[c * p + d] = x.sign * z.sign * lagged.get(x.signal, x.lag, z.signal, z.lag);
         }
     }
-    let rhs = columns
-        .iter()
-        .map(|x| x.sign * lagged.get(x.signal, x.lag, 0, 0))
-        .collect();
+    let rhs = columns.iter().map(|x| x.sign * lagged.get(x.signal, x.lag, 0, 0)).collect();
     (gram, rhs)
 }
 
@@ -385,17 +327,12 @@ mod tests {
     /// A first-order response with a small deterministic disturbance to a persistently exciting
     /// input.
     fn data(n: usize) -> (Vec<f64>, Signals) {
-        let u: Vec<f64> = (0..n)
-            .map(|k| ((k * 37 % 23) as f64 - 11.0) / 11.0)
-            .collect();
+        let u: Vec<f64> = (0..n).map(|k| ((k * 37 % 23) as f64 - 11.0) / 11.0).collect();
         let mut y = vec![0.0; n];
         for k in 1..n {
             y[k] = 0.8 * y[k - 1] + 0.5 * u[k - 1] + 0.01 * ((k * 17 % 13) as f64 - 6.0);
         }
-        (
-            y,
-            Signals::from_channels(vec![u]).expect("one channel is never ragged"),
-        )
+        (y, Signals::from_channels(vec![u]).expect("one channel is never ragged"))
     }
 
     fn row(stable: bool, ppe: f64) -> SweepRow {
@@ -416,12 +353,7 @@ mod tests {
     #[test]
     fn selection_skips_unstable_rows_and_falls_back_only_when_none_is_valid() {
         let c = Criterion::Ppe(Prediction::Simulation);
-        let rows = [
-            row(true, 5.0),
-            row(false, 1.0),
-            row(true, 3.0),
-            row(true, 3.0),
-        ];
+        let rows = [row(true, 5.0), row(false, 1.0), row(true, 3.0), row(true, 3.0)];
         assert_eq!(choose(&rows, c), (2, SelectionStatus::BestValid));
         let unstable = [row(false, 5.0), row(false, f64::NAN), row(false, 2.0)];
         assert_eq!(choose(&unstable, c), (2, SelectionStatus::NoValidOrder));
@@ -435,12 +367,7 @@ mod tests {
         let sweep = OrderSweep::arx(vec![1], 0..20, 20..40);
         match sweep_orders(&y, &u, &sweep) {
             // n0 = 12, then 24 parameters plus one.
-            Err(IdentError::TooFewSamples {
-                needed,
-                available,
-                field,
-                ..
-            }) => {
+            Err(IdentError::TooFewSamples { needed, available, field, .. }) => {
                 assert_eq!((needed, available, field), (37, 20, "id_rows"))
             }
             other => panic!("expected TooFewSamples, got {other:?}"),
@@ -452,83 +379,34 @@ mod tests {
         let (y, u) = data(200);
         let base = OrderSweep::arx(vec![1], 0..100, 100..200);
         let field = |sweep: OrderSweep| sweep_orders(&y, &u, &sweep).expect_err("invalid").field();
+        assert_eq!(field(OrderSweep { nk: vec![1, 1], ..base.clone() }), "nk");
         assert_eq!(
-            field(OrderSweep {
-                nk: vec![1, 1],
-                ..base.clone()
-            }),
-            "nk"
-        );
-        assert_eq!(
-            field(OrderSweep {
-                structure: SweepStructure::Arx { orders: 0..=3 },
-                ..base.clone()
-            }),
+            field(OrderSweep { structure: SweepStructure::Arx { orders: 0..=3 }, ..base.clone() }),
             "structure.orders"
         );
         #[allow(clippy::reversed_empty_ranges)]
         let backwards = SweepStructure::Fir { orders: 5..=3 };
-        assert_eq!(
-            field(OrderSweep {
-                structure: backwards,
-                ..base.clone()
-            }),
-            "structure.orders"
-        );
-        assert_eq!(
-            field(OrderSweep {
-                val_rows: 150..250,
-                ..base.clone()
-            }),
-            "val_rows"
-        );
-        let flat: Vec<f64> = y
-            .iter()
-            .enumerate()
-            .map(|(k, v)| if k >= 100 { 1.0 } else { *v })
-            .collect();
+        assert_eq!(field(OrderSweep { structure: backwards, ..base.clone() }), "structure.orders");
+        assert_eq!(field(OrderSweep { val_rows: 150..250, ..base.clone() }), "val_rows");
+        let flat: Vec<f64> = y.iter().enumerate().map(|(k, v)| if k >= 100 { 1.0 } else { *v }).collect();
         let err = sweep_orders(&flat, &u, &base).expect_err("constant validation output");
         assert_eq!(err, IdentError::ConstantOutput { field: "val_rows" });
         let mut bad = y.clone();
         bad[7] = f64::NAN;
-        assert_eq!(
-            sweep_orders(&bad, &u, &base)
-                .expect_err("non-finite")
-                .field(),
-            "y"
-        );
+        assert_eq!(sweep_orders(&bad, &u, &base).expect_err("non-finite").field(), "y");
     }
 
     #[test]
     fn every_criterion_chooses_the_row_with_its_lowest_score() {
         let (y, u) = data(400);
-        for criterion in [
-            Criterion::Ppe(Prediction::OneStep),
-            Criterion::Aic,
-            Criterion::Bic,
-            Criterion::Fpe,
-        ] {
-            let sweep = OrderSweep {
-                criterion,
-                ..OrderSweep::arx(vec![1], 0..200, 200..400)
-            };
+        for criterion in [Criterion::Ppe(Prediction::OneStep), Criterion::Aic, Criterion::Bic, Criterion::Fpe] {
+            let sweep = OrderSweep { criterion, ..OrderSweep::arx(vec![1], 0..200, 200..400) };
             let result = sweep_orders(&y, &u, &sweep).expect("valid sweep");
             assert_eq!(result.rows.len(), 12);
-            let best = result
-                .rows
-                .iter()
-                .filter(|r| r.stable)
-                .map(|r| r.score(criterion))
-                .fold(f64::INFINITY, f64::min);
-            assert_eq!(
-                result.rows[result.chosen].score(criterion),
-                best,
-                "{criterion:?}"
-            );
-            assert_eq!(
-                result.chosen_model.orders(),
-                &result.rows[result.chosen].orders
-            );
+            let best =
+                result.rows.iter().filter(|r| r.stable).map(|r| r.score(criterion)).fold(f64::INFINITY, f64::min);
+            assert_eq!(result.rows[result.chosen].score(criterion), best, "{criterion:?}");
+            assert_eq!(result.chosen_model.orders(), &result.rows[result.chosen].orders);
         }
     }
 
@@ -536,20 +414,7 @@ mod tests {
     fn nested_columns_make_each_order_a_leading_block() {
         let cols = nested_columns(true, 3, &[1, 0]);
         let lags: Vec<(usize, usize)> = cols.iter().map(|c| (c.signal, c.lag)).collect();
-        assert_eq!(
-            lags,
-            vec![
-                (0, 1),
-                (1, 1),
-                (2, 0),
-                (0, 2),
-                (1, 2),
-                (2, 1),
-                (0, 3),
-                (1, 3),
-                (2, 2)
-            ]
-        );
+        assert_eq!(lags, vec![(0, 1), (1, 1), (2, 0), (0, 2), (1, 2), (2, 1), (0, 3), (1, 3), (2, 2)]);
         let fir = nested_columns(false, 2, &[2]);
         assert_eq!(fir.iter().map(|c| c.lag).collect::<Vec<_>>(), vec![2, 3]);
     }

@@ -92,11 +92,7 @@ fn rotate_columns(m: &mut [f64], n: usize, a: usize, b: usize, c: f64, s: f64) {
 /// guards against overflow past 1e154 at a fifth of a solve's time here.
 fn givens(x: f64, y: f64) -> (f64, f64, f64) {
     let h = (x * x + y * y).sqrt();
-    if h == 0.0 {
-        (1.0, 0.0, 0.0)
-    } else {
-        (x / h, y / h, h)
-    }
+    if h == 0.0 { (1.0, 0.0, 0.0) } else { (x / h, y / h, h) }
 }
 
 pub(crate) struct DualActiveSet {
@@ -136,9 +132,7 @@ impl DualActiveSet {
     pub fn new(g: &nalgebra::DMatrix<f64>, rows: &[Vec<(usize, f64)>]) -> Option<Self> {
         let n = g.nrows();
         let cholesky = g.clone().cholesky()?;
-        let l_inverse = cholesky
-            .l()
-            .solve_lower_triangular(&nalgebra::DMatrix::identity(n, n))?;
+        let l_inverse = cholesky.l().solve_lower_triangular(&nalgebra::DMatrix::identity(n, n))?;
         let j0: Vec<f64> = l_inverse.transpose().as_slice().to_vec();
         let mut start = Vec::with_capacity(rows.len() + 1);
         let (mut col, mut value) = (Vec::new(), Vec::new());
@@ -151,10 +145,7 @@ impl DualActiveSet {
             }
             start.push(col.len());
         }
-        let row_norms = rows
-            .iter()
-            .map(|row| row.iter().map(|(_, v)| v * v).sum::<f64>().sqrt())
-            .collect();
+        let row_norms = rows.iter().map(|row| row.iter().map(|(_, v)| v * v).sum::<f64>().sqrt()).collect();
         let m = rows.len();
         let mut dense = nalgebra::DMatrix::zeros(m, n);
         for (i, row) in rows.iter().enumerate() {
@@ -166,10 +157,7 @@ impl DualActiveSet {
         Some(Self {
             n,
             g: g.as_slice().to_vec(),
-            g_column_max: g
-                .column_iter()
-                .map(|c| c.iter().fold(0.0_f64, |m, v| m.max(v.abs())))
-                .collect(),
+            g_column_max: g.column_iter().map(|c| c.iter().fold(0.0_f64, |m, v| m.max(v.abs()))).collect(),
             ax: vec![0.0; dense_rows.padded_rows()],
             dense_rows,
             j: j0.clone(),
@@ -313,11 +301,7 @@ impl DualActiveSet {
         let (cols, values) = self.rows.row(p);
         for (col, d) in self.d.iter_mut().enumerate() {
             let column = &self.j[col * n..(col + 1) * n];
-            *d = -cols
-                .iter()
-                .zip(values)
-                .map(|(&c, v)| v * column[c])
-                .sum::<f64>();
+            *d = -cols.iter().zip(values).map(|(&c, v)| v * column[c]).sum::<f64>();
         }
         self.z.fill(0.0);
         for col in q_active..n {
@@ -351,8 +335,7 @@ impl DualActiveSet {
                 rotate_columns(&mut self.j, n, col - 1, col, c, s);
             }
         }
-        self.r[at(n, 0, q_active)..=at(n, q_active, q_active)]
-            .copy_from_slice(&self.d[..=q_active]);
+        self.r[at(n, 0, q_active)..=at(n, q_active, q_active)].copy_from_slice(&self.d[..=q_active]);
         self.active.push(p);
         self.u.push(u_p);
         self.is_active[p] = true;
@@ -392,11 +375,7 @@ impl DualActiveSet {
         for col in 0..n {
             let xc = self.x[col];
             scale = scale.max(xc.abs() * self.g_column_max[col]);
-            for (res, g) in self
-                .residual
-                .iter_mut()
-                .zip(&self.g[col * n..(col + 1) * n])
-            {
+            for (res, g) in self.residual.iter_mut().zip(&self.g[col * n..(col + 1) * n]) {
                 *res += g * xc;
             }
         }
@@ -408,11 +387,7 @@ impl DualActiveSet {
             }
         }
         let worst = self.residual.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
-        if worst <= STATIONARITY_TOLERANCE * (1.0 + scale) {
-            Ok(())
-        } else {
-            Err(ActiveSetStop::Inaccurate)
-        }
+        if worst <= STATIONARITY_TOLERANCE * (1.0 + scale) { Ok(()) } else { Err(ActiveSetStop::Inaccurate) }
     }
 
     /// `(½ vᵀ G v + qᵀ v, max_i (a_iᵀ v − b_i))`: the objective and worst violation of `v`.
@@ -424,9 +399,7 @@ impl DualActiveSet {
             let gv: f64 = (0..n).map(|row| self.g[at(n, row, col)] * v[row]).sum();
             objective += v[col] * (0.5 * gv + q[col]);
         }
-        let worst = (0..b.len())
-            .map(|i| self.rows.dot(i, v) - b[i])
-            .fold(f64::NEG_INFINITY, f64::max);
+        let worst = (0..b.len()).map(|i| self.rows.dot(i, v) - b[i]).fold(f64::NEG_INFINITY, f64::max);
         (objective, worst)
     }
 
@@ -453,13 +426,7 @@ mod tests {
 
     fn dense_rows(a: &DMatrix<f64>) -> Vec<Vec<(usize, f64)>> {
         a.row_iter()
-            .map(|row| {
-                row.iter()
-                    .enumerate()
-                    .filter(|(_, v)| **v != 0.0)
-                    .map(|(c, v)| (c, *v))
-                    .collect()
-            })
+            .map(|row| row.iter().enumerate().filter(|(_, v)| **v != 0.0).map(|(c, v)| (c, *v)).collect())
             .collect()
     }
 
@@ -470,12 +437,7 @@ mod tests {
     /// The optimum by enumeration: every subset of rows held with equality gives a candidate
     /// (the minimiser on that face); the feasible candidate of least objective is the optimum
     /// of a strictly convex QP, since the optimum is such a candidate for its own active set.
-    fn brute_force(
-        g: &DMatrix<f64>,
-        q: &DVector<f64>,
-        a: &DMatrix<f64>,
-        b: &DVector<f64>,
-    ) -> Option<DVector<f64>> {
+    fn brute_force(g: &DMatrix<f64>, q: &DVector<f64>, a: &DMatrix<f64>, b: &DVector<f64>) -> Option<DVector<f64>> {
         let (n, m) = (g.nrows(), a.nrows());
         let mut best: Option<(f64, DVector<f64>)> = None;
         for subset in 0u32..1 << m {
@@ -519,13 +481,7 @@ mod tests {
         let g = &f * f.transpose() + DMatrix::identity(n, n) * 0.1;
         let q = DVector::from_fn(n, |_, _| rng.random_range(-5.0..5.0));
         // Sparse rows, as the MPC's are: some entries exactly zero.
-        let a = DMatrix::from_fn(m, n, |_, _| {
-            if rng.random_bool(0.3) {
-                0.0
-            } else {
-                rng.random_range(-1.0..1.0)
-            }
-        });
+        let a = DMatrix::from_fn(m, n, |_, _| if rng.random_bool(0.3) { 0.0 } else { rng.random_range(-1.0..1.0) });
         let b = DVector::from_fn(m, |_, _| rng.random_range(-1.0..1.0));
         (g, q, a, b)
     }
@@ -544,10 +500,7 @@ mod tests {
             let mut qp = DualActiveSet::new(&g, &dense_rows(&a)).unwrap();
             qp.solve(q.as_slice(), b.as_slice()).unwrap();
             let x = DVector::from_column_slice(qp.solution());
-            assert!(
-                (&x - &expected).amax() < 1e-7 * (1.0 + expected.amax()),
-                "n {n} m {m}: {x} vs {expected}"
-            );
+            assert!((&x - &expected).amax() < 1e-7 * (1.0 + expected.amax()), "n {n} m {m}: {x} vs {expected}");
             solved += 1;
             with_active_rows += usize::from(!qp.active_rows().is_empty());
         }
@@ -561,10 +514,7 @@ mod tests {
         // x₁ ≤ −1 and x₁ ≥ 1, whatever x₂.
         let rows = vec![vec![(0, 1.0)], vec![(0, -1.0)], vec![(1, 1.0)]];
         let mut qp = DualActiveSet::new(&g, &rows).unwrap();
-        assert_eq!(
-            qp.solve(&[0.0, 0.0], &[-1.0, -1.0, 5.0]),
-            Err(ActiveSetStop::Infeasible)
-        );
+        assert_eq!(qp.solve(&[0.0, 0.0], &[-1.0, -1.0, 5.0]), Err(ActiveSetStop::Infeasible));
         // The same rows with a gap between the bounds are fine, and the solver recovers.
         qp.solve(&[0.0, -10.0], &[2.0, -1.0, 5.0]).unwrap();
         assert_eq!(qp.solution(), &[1.0, 5.0]);

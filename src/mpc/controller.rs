@@ -74,28 +74,16 @@ impl MpcController {
         let pm = PredictionMatrices::new(model, hp, hc);
         let nz = n + m + 2 * p;
 
-        let qy: Vec<f64> = (0..hp * p)
-            .map(|r| settings.output_weights[r % p].powi(2))
-            .collect();
-        let qu: Vec<f64> = (0..hp * m)
-            .map(|r| settings.input_weights[r % m].powi(2))
-            .collect();
-        let rdu: Vec<f64> = (0..hc * m)
-            .map(|r| settings.input_rate_weights[r % m].powi(2))
-            .collect();
+        let qy: Vec<f64> = (0..hp * p).map(|r| settings.output_weights[r % p].powi(2)).collect();
+        let qu: Vec<f64> = (0..hp * m).map(|r| settings.input_weights[r % m].powi(2)).collect();
+        let rdu: Vec<f64> = (0..hc * m).map(|r| settings.input_rate_weights[r % m].powi(2)).collect();
         // u(k+i) = u(k−1) + Σ_{l ≤ min(i, hc−1)} Δu(k+l): T sums the moves, L repeats u(k−1).
         let t = DMatrix::from_fn(hp * m, hc * m, |row, col| {
             let (i, l) = (row / m, col / m);
-            if row % m == col % m && l <= i.min(hc - 1) {
-                1.0
-            } else {
-                0.0
-            }
+            if row % m == col % m && l <= i.min(hc - 1) { 1.0 } else { 0.0 }
         });
-        let repeat_u =
-            DMatrix::from_fn(hp * m, m, |row, col| if row % m == col { 1.0 } else { 0.0 });
-        let repeat_y =
-            DMatrix::from_fn(hp * p, p, |row, col| if row % p == col { 1.0 } else { 0.0 });
+        let repeat_u = DMatrix::from_fn(hp * m, m, |row, col| if row % m == col { 1.0 } else { 0.0 });
+        let repeat_y = DMatrix::from_fn(hp * p, p, |row, col| if row % p == col { 1.0 } else { 0.0 });
 
         let theta_t_qy = scale_columns(pm.theta.transpose(), &qy);
         let t_t_qu = scale_columns(t.transpose(), &qu);
@@ -114,37 +102,21 @@ impl MpcController {
             theta_t_qy_e.clone(),
             -theta_t_qy_e,
         ]);
-        let cholesky = hessian
-            .clone()
-            .cholesky()
-            .ok_or(MpcError::SingularHessian)?;
+        let cholesky = hessian.clone().cholesky().ok_or(MpcError::SingularHessian)?;
         let gain = -cholesky.solve(&f_of_z);
 
         // Y_free = M0 z with M0 = [Ψ Γ E 0]; the unconstrained plan predicts M0 z + Θ K z.
-        let free_outputs = hstack(&[
-            pm.psi.clone(),
-            pm.gamma.clone(),
-            repeat_y.clone(),
-            DMatrix::zeros(hp * p, p),
-        ]);
+        let free_outputs = hstack(&[pm.psi.clone(), pm.gamma.clone(), repeat_y.clone(), DMatrix::zeros(hp * p, p)]);
         let planned_outputs = &free_outputs + &pm.theta * &gain;
         let t_c = t.rows(0, hc * m).into_owned();
-        let held_inputs = hstack(&[
-            DMatrix::zeros(hc * m, n),
-            repeat_u.rows(0, hc * m).into_owned(),
-            DMatrix::zeros(hc * m, 2 * p),
-        ]);
+        let held_inputs =
+            hstack(&[DMatrix::zeros(hc * m, n), repeat_u.rows(0, hc * m).into_owned(), DMatrix::zeros(hc * m, 2 * p)]);
         let planned_inputs = &held_inputs + &t_c * &gain;
 
-        let rate_bounds: Vec<Bounds> = (0..hc * m)
-            .map(|r| settings.input_rate_bounds[r % m])
-            .collect();
-        let output_bounds: Vec<Bounds> =
-            (0..hp * p).map(|r| settings.output_bounds[r % p]).collect();
-        let input_bounds: Option<Vec<Bounds>> = settings
-            .input_bounds
-            .as_ref()
-            .map(|b| (0..hc * m).map(|r| b[r % m]).collect());
+        let rate_bounds: Vec<Bounds> = (0..hc * m).map(|r| settings.input_rate_bounds[r % m]).collect();
+        let output_bounds: Vec<Bounds> = (0..hp * p).map(|r| settings.output_bounds[r % p]).collect();
+        let input_bounds: Option<Vec<Bounds>> =
+            settings.input_bounds.as_ref().map(|b| (0..hc * m).map(|r| b[r % m]).collect());
 
         let bounded = |b: &Bounds| b.lo.is_finite() || b.hi.is_finite();
         let mut plan_rows: Vec<(&DMatrix<f64>, usize)> = (0..hc * m).map(|r| (&gain, r)).collect();
@@ -179,19 +151,10 @@ impl MpcController {
         let slack_rows: Vec<Option<usize>> = (0..hp * p).map(|r| slack_of_output[r % p]).collect();
         let identity = DMatrix::identity(hc * m, hc * m);
         let no_offset = DMatrix::zeros(hc * m, nz);
-        let mut limits = vec![StackedLimit {
-            of_moves: &identity,
-            of_z: &no_offset,
-            bounds: &rate_bounds,
-            slack: None,
-        }];
+        let mut limits =
+            vec![StackedLimit { of_moves: &identity, of_z: &no_offset, bounds: &rate_bounds, slack: None }];
         if let Some(bounds) = &input_bounds {
-            limits.push(StackedLimit {
-                of_moves: &t_c,
-                of_z: &held_inputs,
-                bounds,
-                slack: None,
-            });
+            limits.push(StackedLimit { of_moves: &t_c, of_z: &held_inputs, bounds, slack: None });
         }
         limits.push(StackedLimit {
             of_moves: &pm.theta,
@@ -199,8 +162,7 @@ impl MpcController {
             bounds: &output_bounds,
             slack: Some(&slack_rows),
         });
-        let qp = Qp::new(&hessian, f_of_z, n_slacks, settings.slack_weight, &limits)
-            .map_err(MpcError::SolverSetup)?;
+        let qp = Qp::new(&hessian, f_of_z, n_slacks, settings.slack_weight, &limits).map_err(MpcError::SolverSetup)?;
 
         Ok(Self {
             n_states: n,
@@ -246,11 +208,7 @@ impl MpcController {
         residual: &[f64],
         setpoint: &[f64],
     ) -> Result<MpcMove, MpcError> {
-        let mut out = MpcMove {
-            u: Vec::new(),
-            du: Vec::new(),
-            status: SolveStatus::Unconstrained,
-        };
+        let mut out = MpcMove { u: Vec::new(), du: Vec::new(), status: SolveStatus::Unconstrained };
         self.step_into(model_state, u_prev, residual, setpoint, &mut out)?;
         Ok(out)
     }
@@ -275,18 +233,10 @@ impl MpcController {
         let mut offset = 0;
         for (field, values, expected) in args {
             if values.len() != expected {
-                return Err(MpcError::StepArgument {
-                    field,
-                    expected,
-                    found: values.len(),
-                });
+                return Err(MpcError::StepArgument { field, expected, found: values.len() });
             }
             if let Some(index) = values.iter().position(|v| !v.is_finite()) {
-                return Err(MpcError::StepNotFinite {
-                    field,
-                    index: index + 1,
-                    value: values[index],
-                });
+                return Err(MpcError::StepNotFinite { field, index: index + 1, value: values[index] });
             }
             self.z.rows_mut(offset, expected).copy_from_slice(values);
             offset += expected;
@@ -321,9 +271,7 @@ impl MpcController {
     /// outside them.
     fn clip_to_hard_bounds(&self, out: &mut MpcMove, u_prev: &[f64]) {
         let moves = out.du.iter_mut().zip(out.u.iter_mut());
-        for ((step, value), (b, before)) in
-            moves.zip(self.settings.input_rate_bounds.iter().zip(u_prev))
-        {
+        for ((step, value), (b, before)) in moves.zip(self.settings.input_rate_bounds.iter().zip(u_prev)) {
             if !b.contains(*step) {
                 *step = b.clamp(*step);
                 *value = before + *step;
@@ -344,12 +292,8 @@ impl MpcController {
 
 fn check_model(model: &StateSpace) -> Result<(usize, usize, usize), MpcError> {
     let (n, m, p) = (model.a.nrows(), model.b.ncols(), model.c.nrows());
-    let shapes: [(&'static str, &DMatrix<f64>, usize, usize); 4] = [
-        ("a", &model.a, n, n),
-        ("b", &model.b, n, m),
-        ("c", &model.c, p, n),
-        ("d", &model.d, p, m),
-    ];
+    let shapes: [(&'static str, &DMatrix<f64>, usize, usize); 4] =
+        [("a", &model.a, n, n), ("b", &model.b, n, m), ("c", &model.c, p, n), ("d", &model.d, p, m)];
     for (field, matrix, rows, cols) in shapes {
         if matrix.shape() != (rows, cols) {
             return Err(MpcError::ModelShape {
@@ -365,16 +309,10 @@ fn check_model(model: &StateSpace) -> Result<(usize, usize, usize), MpcError> {
         }
     }
     if m == 0 {
-        return Err(MpcError::EmptyModel {
-            field: "b",
-            what: "inputs",
-        });
+        return Err(MpcError::EmptyModel { field: "b", what: "inputs" });
     }
     if p == 0 {
-        return Err(MpcError::EmptyModel {
-            field: "c",
-            what: "outputs",
-        });
+        return Err(MpcError::EmptyModel { field: "c", what: "outputs" });
     }
     Ok((n, m, p))
 }
@@ -408,20 +346,11 @@ mod tests {
 
     /// A first-order lag with one sample of dead time, unit gain.
     fn siso() -> StateSpace {
-        StateSpace {
-            a: dmatrix![0.9, 0.1; 0.0, 0.0],
-            b: dmatrix![0.0; 1.0],
-            c: dmatrix![1.0, 0.0],
-            d: dmatrix![0.0],
-        }
+        StateSpace { a: dmatrix![0.9, 0.1; 0.0, 0.0], b: dmatrix![0.0; 1.0], c: dmatrix![1.0, 0.0], d: dmatrix![0.0] }
     }
 
     fn siso_settings() -> MpcSettings {
-        MpcSettings {
-            prediction_horizon: 15,
-            control_horizon: 5,
-            ..MpcSettings::for_size(1, 1)
-        }
+        MpcSettings { prediction_horizon: 15, control_horizon: 5, ..MpcSettings::for_size(1, 1) }
     }
 
     struct Trace {
@@ -430,13 +359,7 @@ mod tests {
     }
 
     /// Plant = model, measured output = model output + `disturbance`.
-    fn run(
-        model: &StateSpace,
-        settings: MpcSettings,
-        r: &[f64],
-        disturbance: &[f64],
-        n: usize,
-    ) -> Trace {
+    fn run(model: &StateSpace, settings: MpcSettings, r: &[f64], disturbance: &[f64], n: usize) -> Trace {
         run_on_plant(model, model, settings, r, disturbance, n, |_, _| {})
     }
 
@@ -454,18 +377,10 @@ mod tests {
         let mut x_plant = DVector::zeros(plant.n_states());
         let mut x_model = DVector::zeros(model.n_states());
         let mut u = DVector::zeros(model.n_inputs());
-        let mut trace = Trace {
-            y: Vec::new(),
-            moves: Vec::new(),
-        };
+        let mut trace = Trace { y: Vec::new(), moves: Vec::new() };
         for _ in 0..n {
             let zero_u = DVector::zeros(model.n_inputs());
-            let y: Vec<f64> = plant
-                .output(&x_plant, &zero_u)
-                .iter()
-                .zip(disturbance)
-                .map(|(y, d)| y + d)
-                .collect();
+            let y: Vec<f64> = plant.output(&x_plant, &zero_u).iter().zip(disturbance).map(|(y, d)| y + d).collect();
             let ym = model.output(&x_model, &zero_u);
             let e: Vec<f64> = y.iter().zip(ym.iter()).map(|(a, b)| a - b).collect();
             let mv = mpc.step(&x_model, u.as_slice(), &e, r).unwrap();
@@ -542,10 +457,7 @@ mod tests {
             let j_plus = cost(&model, &settings, &x, &u_prev, &e, &r, &plus);
             let j_minus = cost(&model, &settings, &x, &u_prev, &e, &r, &minus);
             // A quadratic's central difference is exact: only rounding of J remains.
-            assert!(
-                ((j_plus - j_minus) / (2.0 * delta)).abs() < 1e-7,
-                "gradient at move {i}"
-            );
+            assert!(((j_plus - j_minus) / (2.0 * delta)).abs() < 1e-7, "gradient at move {i}");
             assert!(j_plus > j_star && j_minus > j_star);
         }
     }
@@ -554,12 +466,7 @@ mod tests {
     fn matched_model_tracks_a_setpoint_step_without_offset() {
         let trace = run(&siso(), siso_settings(), &[1.0], &[0.0], 200);
         assert!((trace.y.last().unwrap()[0] - 1.0).abs() < 1e-9);
-        assert!(
-            trace
-                .moves
-                .iter()
-                .all(|mv| mv.status == SolveStatus::Unconstrained)
-        );
+        assert!(trace.moves.iter().all(|mv| mv.status == SolveStatus::Unconstrained));
     }
 
     #[test]
@@ -567,45 +474,28 @@ mod tests {
         let model = test_model();
         let mut model = model;
         model.d = DMatrix::zeros(2, 2);
-        let settings = MpcSettings {
-            output_bounds: vec![Bounds::UNBOUNDED; 2],
-            ..MpcSettings::default()
-        };
+        let settings = MpcSettings { output_bounds: vec![Bounds::UNBOUNDED; 2], ..MpcSettings::default() };
         let trace = run(&model, settings, &[0.5, -0.25], &[0.3, -0.1], 300);
         let y = trace.y.last().unwrap();
-        assert!(
-            (y[0] - 0.5).abs() < 1e-8 && (y[1] + 0.25).abs() < 1e-8,
-            "{y:?}"
-        );
+        assert!((y[0] - 0.5).abs() < 1e-8 && (y[1] + 0.25).abs() < 1e-8, "{y:?}");
     }
 
     #[test]
     fn tight_rate_bounds_hold_at_every_step_and_use_the_qp() {
         let bound = 0.05;
-        let settings = MpcSettings {
-            input_rate_bounds: vec![Bounds::symmetric(bound)],
-            ..siso_settings()
-        };
+        let settings = MpcSettings { input_rate_bounds: vec![Bounds::symmetric(bound)], ..siso_settings() };
         let trace = run(&siso(), settings, &[1.0], &[0.0], 150);
         assert!(trace.moves.iter().all(|mv| mv.du[0].abs() <= bound));
         assert_eq!(trace.moves[0].status, SolveStatus::Constrained);
         // Far from the setpoint the best a rate-limited move can do is the full rate.
         assert!((trace.moves[0].du[0] - bound).abs() < 1e-6);
-        assert!(
-            !trace
-                .moves
-                .iter()
-                .any(|mv| matches!(mv.status, SolveStatus::Fallback(_)))
-        );
+        assert!(!trace.moves.iter().any(|mv| matches!(mv.status, SolveStatus::Fallback(_))));
         assert!((trace.y.last().unwrap()[0] - 1.0).abs() < 1e-6);
     }
 
     #[test]
     fn input_bounds_hold_and_the_input_rests_on_the_active_bound() {
-        let settings = MpcSettings {
-            input_bounds: Some(vec![Bounds::new(-0.3, 0.3)]),
-            ..siso_settings()
-        };
+        let settings = MpcSettings { input_bounds: Some(vec![Bounds::new(-0.3, 0.3)]), ..siso_settings() };
         let trace = run(&siso(), settings, &[1.0], &[0.0], 150);
         assert!(trace.moves.iter().all(|mv| mv.u[0].abs() <= 0.3));
         assert!((trace.moves.last().unwrap().u[0] - 0.3).abs() < 1e-6);
@@ -613,23 +503,10 @@ mod tests {
 
     #[test]
     fn soft_output_bounds_stay_feasible_with_a_setpoint_beyond_them() {
-        let settings = MpcSettings {
-            output_bounds: vec![Bounds::new(-1.0, 0.5)],
-            ..siso_settings()
-        };
+        let settings = MpcSettings { output_bounds: vec![Bounds::new(-1.0, 0.5)], ..siso_settings() };
         let trace = run(&siso(), settings, &[1.0], &[0.0], 200);
-        assert!(
-            trace
-                .moves
-                .iter()
-                .any(|mv| mv.status == SolveStatus::Constrained)
-        );
-        assert!(
-            !trace
-                .moves
-                .iter()
-                .any(|mv| matches!(mv.status, SolveStatus::Fallback(_)))
-        );
+        assert!(trace.moves.iter().any(|mv| mv.status == SolveStatus::Constrained));
+        assert!(!trace.moves.iter().any(|mv| matches!(mv.status, SolveStatus::Fallback(_))));
         let y = trace.y.last().unwrap()[0];
         // The slack's penalty dwarfs the tracking error: the output rests at its bound.
         assert!((y - 0.5).abs() < 0.01, "{y}");
@@ -641,10 +518,7 @@ mod tests {
         // Moves down are nearly forbidden: the optimum must start gentler than the unconstrained
         // plan, which overshoots and then backs off, so the first move lies strictly inside.
         let bound = Bounds::new(-0.05, 10.0);
-        let settings = MpcSettings {
-            input_rate_bounds: vec![bound],
-            ..siso_settings()
-        };
+        let settings = MpcSettings { input_rate_bounds: vec![bound], ..siso_settings() };
         let mut mpc = MpcController::new(&model, settings.clone()).unwrap();
         let x = DVector::from_vec(vec![0.2, 0.1]);
         let (u_prev, e, r) = ([0.1], [0.05], [1.0]);
@@ -671,16 +545,8 @@ mod tests {
         }
         let z = DVector::from_vec(vec![0.2, 0.1, u_prev[0], e[0], r[0]]);
         let unconstrained = (mpc.unconstrained_gain().row(0) * z)[0];
-        assert!(
-            du[0] > bound.lo + 0.1 && du[0] < unconstrained - 0.1,
-            "{du:?}, unconstrained {unconstrained}"
-        );
-        assert!(
-            (mv.du[0] - du[0]).abs() < 1e-5,
-            "QP {} vs {}",
-            mv.du[0],
-            du[0]
-        );
+        assert!(du[0] > bound.lo + 0.1 && du[0] < unconstrained - 0.1, "{du:?}, unconstrained {unconstrained}");
+        assert!((mv.du[0] - du[0]).abs() < 1e-5, "QP {} vs {}", mv.du[0], du[0]);
     }
 
     /// Runs the loop and, at every step that needed the QP, solves it by both methods.
@@ -714,18 +580,10 @@ mod tests {
         assert!(c.violations.1 < 1e-6, "interior point infeasible: {c:?}");
         // Rounding of the objectives themselves, which are sums of terms up to |J|.
         let rounding = 1e-13 * scale;
-        assert!(
-            fast <= reference + rounding,
-            "active set not optimal: {c:?}"
-        );
+        assert!(fast <= reference + rounding, "active set not optimal: {c:?}");
         let gap = reference - fast;
         assert!(gap <= tolerance * scale, "objective gap {gap}: {c:?}");
-        let distance2: f64 = c
-            .active_set
-            .iter()
-            .zip(&c.interior_point)
-            .map(|(a, b)| (a - b).powi(2))
-            .sum();
+        let distance2: f64 = c.active_set.iter().zip(&c.interior_point).map(|(a, b)| (a - b).powi(2)).sum();
         assert!(
             distance2 <= 2.0 * (gap + rounding) / c.min_curvature,
             "solutions {:.3e} apart for an objective gap {gap:.3e}: {c:?}",
@@ -766,30 +624,18 @@ mod tests {
         let model_tf = crate::plant::wood_berry();
         let fast_g22 = model_tf
             .submodel(1, 1)
-            .perturbed(&crate::plant::Perturbation {
-                tau_factor: 0.52,
-                ..Default::default()
-            })
+            .perturbed(&crate::plant::Perturbation { tau_factor: 0.52, ..Default::default() })
             .expect("a positive time-constant factor is valid");
         let plant_tf = model_tf.with_submodel(1, 1, fast_g22).expect("valid plant");
         let (plant, model) = (plant_tf.discretise(), model_tf.discretise());
         let settings = MpcSettings::default();
         let n_moves = settings.control_horizon * 2;
         // Clarabel's default tolerance: the comparison is with the solver the loop used before.
-        let comparisons = compare_methods_along(
-            plant.state_space(),
-            model.state_space(),
-            settings,
-            &[-3.0, -0.3],
-            200,
-            1e-8,
-        );
+        let comparisons =
+            compare_methods_along(plant.state_space(), model.state_space(), settings, &[-3.0, -0.3], 200, 1e-8);
         assert!(comparisons.len() >= 100, "{}", comparisons.len());
         // XB's slack is positive: its lower bound cannot be met over the horizon.
-        let violating = comparisons
-            .iter()
-            .filter(|c| c.active_set[n_moves + 1] > 1.0)
-            .count();
+        let violating = comparisons.iter().filter(|c| c.active_set[n_moves + 1] > 1.0).count();
         assert!(violating >= 50, "{violating}");
         assert!(comparisons.iter().any(|c| c.n_active >= 10));
         for c in &comparisons {
@@ -807,18 +653,11 @@ mod tests {
         let mut mpc = MpcController::new(&siso(), settings).unwrap();
         // u(k−1) = 5 cannot come back inside [−1, 1] with moves of at most 0.1. The active-set
         // method finds no answer, and the status is the one Clarabel gives the same problem.
-        let mv = mpc
-            .step(&DVector::zeros(2), &[5.0], &[0.0], &[0.0])
-            .unwrap();
-        assert_eq!(
-            mv.status,
-            SolveStatus::Fallback(FallbackReason::PrimalInfeasible)
-        );
+        let mv = mpc.step(&DVector::zeros(2), &[5.0], &[0.0], &[0.0]).unwrap();
+        assert_eq!(mv.status, SolveStatus::Fallback(FallbackReason::PrimalInfeasible));
         assert_eq!(mv.u, vec![1.0]);
         // A feasible step afterwards is solved again (neither method is left broken).
-        let mv = mpc
-            .step(&DVector::zeros(2), &[0.95], &[0.0], &[0.0])
-            .unwrap();
+        let mv = mpc.step(&DVector::zeros(2), &[0.95], &[0.0], &[0.0]).unwrap();
         assert_eq!(mv.status, SolveStatus::Constrained);
         assert!((mv.du[0] + 0.1).abs() < 1e-9, "{:?}", mv.du);
     }
@@ -829,29 +668,13 @@ mod tests {
         assert_eq!(err.field(), "input_rate_weights");
         let mut bad = siso();
         bad.b = dmatrix![1.0; 0.0; 0.0];
-        assert_eq!(
-            MpcController::new(&bad, siso_settings())
-                .unwrap_err()
-                .field(),
-            "model.b"
-        );
+        assert_eq!(MpcController::new(&bad, siso_settings()).unwrap_err().field(), "model.b");
         let mut bad = siso();
         bad.a[(0, 0)] = f64::NAN;
-        assert_eq!(
-            MpcController::new(&bad, siso_settings())
-                .unwrap_err()
-                .field(),
-            "model.a"
-        );
-        let no_rate_weight = MpcSettings {
-            input_rate_weights: vec![0.0],
-            output_weights: vec![0.0],
-            ..siso_settings()
-        };
-        assert_eq!(
-            MpcController::new(&siso(), no_rate_weight).unwrap_err(),
-            MpcError::SingularHessian
-        );
+        assert_eq!(MpcController::new(&bad, siso_settings()).unwrap_err().field(), "model.a");
+        let no_rate_weight =
+            MpcSettings { input_rate_weights: vec![0.0], output_weights: vec![0.0], ..siso_settings() };
+        assert_eq!(MpcController::new(&siso(), no_rate_weight).unwrap_err(), MpcError::SingularHessian);
     }
 
     #[test]
@@ -859,19 +682,9 @@ mod tests {
         let mut mpc = MpcController::new(&siso(), siso_settings()).unwrap();
         let x = DVector::zeros(2);
         let err = mpc.step(&x, &[0.0, 0.0], &[0.0], &[0.0]).unwrap_err();
-        assert_eq!(
-            err,
-            MpcError::StepArgument {
-                field: "u_prev",
-                expected: 1,
-                found: 2
-            }
-        );
+        assert_eq!(err, MpcError::StepArgument { field: "u_prev", expected: 1, found: 2 });
         let err = mpc.step(&x, &[0.0], &[f64::NAN], &[0.0]).unwrap_err();
         assert_eq!(err.field(), "residual[1]");
-        assert!(
-            mpc.step(&DVector::zeros(3), &[0.0], &[0.0], &[0.0])
-                .is_err()
-        );
+        assert!(mpc.step(&DVector::zeros(3), &[0.0], &[0.0], &[0.0]).is_err());
     }
 }

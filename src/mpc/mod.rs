@@ -15,6 +15,4 @@ mod settings;
 pub use controller::{MpcController, MpcMove, SolveStatus};
 pub use prediction::PredictionMatrices;
 pub use qp::FallbackReason;
-pub use settings::{
-    Bounds, MpcError, MpcSettings, PAPER_CONTROL_HORIZON, PAPER_PREDICTION_HORIZON,
-};
+pub use settings::{Bounds, MpcError, MpcSettings, PAPER_CONTROL_HORIZON, PAPER_PREDICTION_HORIZON};

@@ -25,15 +25,9 @@ impl BlockedMatrix {
         let n_cols = matrix.ncols();
         let mut values = vec![0.0; padded_rows * n_cols];
         for (col, column) in matrix.column_iter().enumerate() {
-            values[col * padded_rows..col * padded_rows + n_rows]
-                .copy_from_slice(column.as_slice());
+            values[col * padded_rows..col * padded_rows + n_rows].copy_from_slice(column.as_slice());
         }
-        Self {
-            values,
-            n_rows,
-            padded_rows,
-            n_cols,
-        }
+        Self { values, n_rows, padded_rows, n_cols }
     }
 
     /// Rows of `out` past [`Self::n_rows`] (the padding) receive zeros.
@@ -78,11 +72,7 @@ impl PlanCheck {
         let matrix = BlockedMatrix::new(matrix);
         let padding = matrix.padded_rows() - matrix.n_rows();
         let pad = |value: f64, f: fn(&Bounds) -> f64| {
-            bounds
-                .iter()
-                .map(f)
-                .chain(std::iter::repeat_n(value, padding))
-                .collect()
+            bounds.iter().map(f).chain(std::iter::repeat_n(value, padding)).collect()
         };
         Self {
             lo: pad(f64::NEG_INFINITY, |b| b.lo),
@@ -130,10 +120,7 @@ mod tests {
             tight[row] = Bounds::new(expected[row] + 1e-9, f64::INFINITY);
             assert!(!PlanCheck::new(&m, &tight).evaluate(&z), "row {row}");
             tight[row] = Bounds::new(f64::NEG_INFINITY, expected[row]);
-            assert!(
-                PlanCheck::new(&m, &tight).evaluate(&z),
-                "row {row} on its bound"
-            );
+            assert!(PlanCheck::new(&m, &tight).evaluate(&z), "row {row} on its bound");
         }
     }
 }

@@ -39,15 +39,11 @@ impl PredictionMatrices {
             steps.push(next);
             c_a_power = &c_a_power * &model.a;
             psi.view_mut(((j - 1) * p, 0), (p, n)).copy_from(&c_a_power);
-            gamma
-                .view_mut(((j - 1) * p, 0), (p, m))
-                .copy_from(&steps[j]);
+            gamma.view_mut(((j - 1) * p, 0), (p, m)).copy_from(&steps[j]);
         }
         for j in 1..=hp {
             for l in 0..hc.min(j + 1) {
-                theta
-                    .view_mut(((j - 1) * p, l * m), (p, m))
-                    .copy_from(&steps[j - l]);
+                theta.view_mut(((j - 1) * p, l * m), (p, m)).copy_from(&steps[j - l]);
             }
         }
         Self { psi, gamma, theta }
@@ -87,11 +83,8 @@ pub(crate) mod tests {
             }
             model.advance(&mut x, &u);
             // y(k+j+1) sees u(k+j+1), which equals u(k+j) except for a move at j+1 < hc.
-            let u_next = if j + 1 < hc {
-                &u + DVector::from_column_slice(&du[(j + 1) * 2..(j + 2) * 2])
-            } else {
-                u.clone()
-            };
+            let u_next =
+                if j + 1 < hc { &u + DVector::from_column_slice(&du[(j + 1) * 2..(j + 2) * 2]) } else { u.clone() };
             simulated.extend(model.output(&x, &u_next).iter().copied());
         }
         let predicted = &pm.psi * &x0 + &pm.gamma * &u_prev + &pm.theta * DVector::from_vec(du);

@@ -21,9 +21,7 @@
 use super::active_set::DualActiveSet;
 use super::settings::Bounds;
 use clarabel::algebra::CscMatrix;
-use clarabel::solver::{
-    DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, SupportedConeT,
-};
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, SupportedConeT};
 use nalgebra::{DMatrix, DVector, DVectorViewMut};
 
 /// Why the QP gave no usable move.
@@ -47,12 +45,8 @@ pub enum FallbackReason {
 impl FallbackReason {
     fn from_status(status: SolverStatus) -> Self {
         match status {
-            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
-                Self::PrimalInfeasible
-            }
-            SolverStatus::DualInfeasible | SolverStatus::AlmostDualInfeasible => {
-                Self::DualInfeasible
-            }
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Self::PrimalInfeasible,
+            SolverStatus::DualInfeasible | SolverStatus::AlmostDualInfeasible => Self::DualInfeasible,
             SolverStatus::MaxIterations => Self::MaxIterations,
             SolverStatus::MaxTime => Self::MaxTime,
             SolverStatus::NumericalError => Self::NumericalError,
@@ -156,9 +150,7 @@ impl Qp {
         let n_rows = a_rows.len();
         let a = csc_from_rows(n_rows, n_vars, &a_rows);
         let mut p_dense = DMatrix::zeros(n_vars, n_vars);
-        p_dense
-            .view_mut((0, 0), (n_moves, n_moves))
-            .copy_from(hessian);
+        p_dense.view_mut((0, 0), (n_moves, n_moves)).copy_from(hessian);
         for s in 0..n_slacks {
             p_dense[(n_moves + s, n_moves + s)] = slack_weight;
         }
@@ -167,11 +159,7 @@ impl Qp {
         a.check_format().map_err(|e| format!("A: {e}"))?;
         Ok(Self {
             active_set: ActiveSet::NotBuilt,
-            structure: Structure {
-                p,
-                a,
-                cones: [NonnegativeConeT(n_rows)],
-            },
+            structure: Structure { p, a, cones: [NonnegativeConeT(n_rows)] },
             solver: None,
             f_of_z,
             b0: DVector::from_vec(b0),
@@ -191,8 +179,7 @@ impl Qp {
         if let ActiveSet::Ready(method) = &mut self.active_set
             && method.solve(&self.q, &self.b).is_ok()
         {
-            self.moves
-                .copy_from_slice(&method.solution()[..self.n_moves]);
+            self.moves.copy_from_slice(&method.solution()[..self.n_moves]);
         } else {
             self.solve_interior_point()?;
         }
@@ -222,13 +209,9 @@ impl Qp {
     }
 
     /// A Clarabel solver for the fixed matrices and the current `q` and `b`.
-    fn interior_point_solver(
-        &self,
-        settings: DefaultSettings<f64>,
-    ) -> Result<DefaultSolver<f64>, FallbackReason> {
+    fn interior_point_solver(&self, settings: DefaultSettings<f64>) -> Result<DefaultSolver<f64>, FallbackReason> {
         let s = &self.structure;
-        DefaultSolver::new(&s.p, &self.q, &s.a, &self.b, &s.cones, settings)
-            .map_err(|_| FallbackReason::Setup)
+        DefaultSolver::new(&s.p, &self.q, &s.a, &self.b, &s.cones, settings).map_err(|_| FallbackReason::Setup)
     }
 
     /// Clarabel on the data of the last [`Self::set_data`], its moves into `moves`.
@@ -239,17 +222,12 @@ impl Qp {
         };
         let solver = self.solver.insert(solver);
         // Redundant for a fresh solver, which already holds this q and b: harmless, once.
-        solver
-            .update_q(&self.q)
-            .map_err(|_| FallbackReason::DataUpdate)?;
-        solver
-            .update_b(&self.b)
-            .map_err(|_| FallbackReason::DataUpdate)?;
+        solver.update_q(&self.q).map_err(|_| FallbackReason::DataUpdate)?;
+        solver.update_b(&self.b).map_err(|_| FallbackReason::DataUpdate)?;
         solver.solve();
         match solver.solution.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {
-                self.moves
-                    .copy_from_slice(&solver.solution.x[..self.n_moves]);
+                self.moves.copy_from_slice(&solver.solution.x[..self.n_moves]);
                 Ok(())
             }
             other => Err(FallbackReason::from_status(other)),
@@ -304,22 +282,13 @@ fn csc_from_rows(n_rows: usize, n_cols: usize, rows: &[Vec<(usize, f64)>]) -> Cs
 
 fn csc_upper_triangle(dense: &DMatrix<f64>) -> CscMatrix<f64> {
     let columns = (0..dense.ncols())
-        .map(|col| {
-            (0..=col)
-                .filter(|&row| dense[(row, col)] != 0.0)
-                .map(|row| (row, dense[(row, col)]))
-                .collect()
-        })
+        .map(|col| (0..=col).filter(|&row| dense[(row, col)] != 0.0).map(|row| (row, dense[(row, col)])).collect())
         .collect();
     csc_from_columns(dense.nrows(), dense.ncols(), columns)
 }
 
 /// Entries of each column must come in increasing row order.
-fn csc_from_columns(
-    n_rows: usize,
-    n_cols: usize,
-    columns: Vec<Vec<(usize, f64)>>,
-) -> CscMatrix<f64> {
+fn csc_from_columns(n_rows: usize, n_cols: usize, columns: Vec<Vec<(usize, f64)>>) -> CscMatrix<f64> {
     let mut colptr = Vec::with_capacity(n_cols + 1);
     let mut rowval = Vec::new();
     let mut nzval = Vec::new();
@@ -353,20 +322,14 @@ pub(crate) struct MethodComparison {
 impl Qp {
     /// Solves the problem at `z` by the active-set method, and by a fresh Clarabel solver
     /// whose gap and feasibility tolerances are `reference_tolerance` instead of 1e-8.
-    pub fn compare_methods(
-        &mut self,
-        z: &DVector<f64>,
-        reference_tolerance: f64,
-    ) -> MethodComparison {
+    pub fn compare_methods(&mut self, z: &DVector<f64>, reference_tolerance: f64) -> MethodComparison {
         self.set_data(z);
         self.build_active_set();
         let (q, b) = (self.q.clone(), self.b.clone());
         let ActiveSet::Ready(method) = &mut self.active_set else {
             panic!("P is positive definite");
         };
-        method
-            .solve(&q, &b)
-            .expect("the compared problems are solvable");
+        method.solve(&q, &b).expect("the compared problems are solvable");
         let active_set = method.solution().to_vec();
         let n_active = method.active_rows().len();
         let min_curvature = method.min_curvature();
@@ -381,10 +344,7 @@ impl Qp {
             .expect("the structure was checked in new");
         reference.solve();
         assert!(
-            matches!(
-                reference.solution.status,
-                SolverStatus::Solved | SolverStatus::AlmostSolved
-            ),
+            matches!(reference.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved),
             "{:?}",
             reference.solution.status
         );
@@ -392,10 +352,7 @@ impl Qp {
         let ActiveSet::Ready(method) = &self.active_set else {
             panic!("built above");
         };
-        let (fast, slow) = (
-            method.assess(&active_set, &q, &b),
-            method.assess(&interior_point, &q, &b),
-        );
+        let (fast, slow) = (method.assess(&active_set, &q, &b), method.assess(&interior_point, &q, &b));
         MethodComparison {
             active_set,
             interior_point,

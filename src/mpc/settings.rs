@@ -10,10 +10,7 @@ pub struct Bounds {
 }
 
 impl Bounds {
-    pub const UNBOUNDED: Bounds = Bounds {
-        lo: f64::NEG_INFINITY,
-        hi: f64::INFINITY,
-    };
+    pub const UNBOUNDED: Bounds = Bounds { lo: f64::NEG_INFINITY, hi: f64::INFINITY };
 
     pub fn new(lo: f64, hi: f64) -> Self {
         Self { lo, hi }
@@ -21,10 +18,7 @@ impl Bounds {
 
     /// `[−half_width, half_width]`.
     pub fn symmetric(half_width: f64) -> Self {
-        Self {
-            lo: -half_width,
-            hi: half_width,
-        }
+        Self { lo: -half_width, hi: half_width }
     }
 
     pub fn contains(&self, value: f64) -> bool {
@@ -95,11 +89,7 @@ impl MpcSettings {
             control_horizon: PAPER_CONTROL_HORIZON,
             input_weights: vec![0.0; n_inputs],
             input_rate_weights: vec![0.1; n_inputs],
-            output_weights: if paper {
-                vec![1.5, 1.0]
-            } else {
-                vec![1.0; n_outputs]
-            },
+            output_weights: if paper { vec![1.5, 1.0] } else { vec![1.0; n_outputs] },
             input_rate_bounds: vec![Bounds::symmetric(10.0); n_inputs],
             input_bounds: None,
             // The paper's: XD and XB stay within 0..100 wt% around their 96 and 0.5 steady state.
@@ -123,16 +113,10 @@ impl MpcSettings {
     /// Checks horizons, weights, bounds and that the per-channel lists agree in length.
     pub fn validate(&self) -> Result<(), MpcError> {
         if self.prediction_horizon == 0 {
-            return Err(MpcError::Horizon {
-                field: "prediction_horizon",
-                value: 0,
-            });
+            return Err(MpcError::Horizon { field: "prediction_horizon", value: 0 });
         }
         if self.control_horizon == 0 {
-            return Err(MpcError::Horizon {
-                field: "control_horizon",
-                value: 0,
-            });
+            return Err(MpcError::Horizon { field: "control_horizon", value: 0 });
         }
         if self.control_horizon > self.prediction_horizon {
             return Err(MpcError::ControlHorizon {
@@ -158,11 +142,7 @@ impl MpcSettings {
         }
         if let Some(index) = self.input_rate_bounds.iter().position(|b| !b.contains(0.0)) {
             let b = self.input_rate_bounds[index];
-            return Err(MpcError::RateBoundsExcludeZero {
-                index: index + 1,
-                lo: b.lo,
-                hi: b.hi,
-            });
+            return Err(MpcError::RateBoundsExcludeZero { index: index + 1, lo: b.lo, hi: b.hi });
         }
         if !(self.slack_weight.is_finite() && self.slack_weight > 0.0) {
             return Err(MpcError::SlackWeight(self.slack_weight));
@@ -179,36 +159,19 @@ impl MpcSettings {
 }
 
 fn check_len(field: &'static str, found: usize, expected: usize) -> Result<(), MpcError> {
-    if found == expected {
-        Ok(())
-    } else {
-        Err(MpcError::Length {
-            field,
-            expected,
-            found,
-        })
-    }
+    if found == expected { Ok(()) } else { Err(MpcError::Length { field, expected, found }) }
 }
 
 fn check_weights(field: &'static str, weights: &[f64]) -> Result<(), MpcError> {
     match weights.iter().position(|w| !(w.is_finite() && *w >= 0.0)) {
-        Some(index) => Err(MpcError::Weight {
-            field,
-            index: index + 1,
-            value: weights[index],
-        }),
+        Some(index) => Err(MpcError::Weight { field, index: index + 1, value: weights[index] }),
         None => Ok(()),
     }
 }
 
 fn check_bounds(field: &'static str, bounds: &[Bounds]) -> Result<(), MpcError> {
     match bounds.iter().position(|b| !b.is_valid()) {
-        Some(index) => Err(MpcError::Bounds {
-            field,
-            index: index + 1,
-            lo: bounds[index].lo,
-            hi: bounds[index].hi,
-        }),
+        Some(index) => Err(MpcError::Bounds { field, index: index + 1, lo: bounds[index].lo, hi: bounds[index].hi }),
         None => Ok(()),
     }
 }
@@ -222,74 +185,40 @@ pub enum MpcError {
     #[error("control_horizon ({control}) must not exceed prediction_horizon ({prediction})")]
     ControlHorizon { control: usize, prediction: usize },
     #[error("{field} has {found} entries, expected {expected}")]
-    Length {
-        field: &'static str,
-        expected: usize,
-        found: usize,
-    },
+    Length { field: &'static str, expected: usize, found: usize },
     #[error("{field}[{index}] must be finite and non-negative, got {value}")]
-    Weight {
-        field: &'static str,
-        index: usize,
-        value: f64,
-    },
+    Weight { field: &'static str, index: usize, value: f64 },
     #[error(
         "{field}[{index}] must be an interval lo ≤ hi without NaN and with at least one finite point, got [{lo}, {hi}]"
     )]
-    Bounds {
-        field: &'static str,
-        index: usize,
-        lo: f64,
-        hi: f64,
-    },
-    #[error(
-        "input_rate_bounds[{index}] must contain 0 so that holding the input is allowed, got [{lo}, {hi}]"
-    )]
+    Bounds { field: &'static str, index: usize, lo: f64, hi: f64 },
+    #[error("input_rate_bounds[{index}] must contain 0 so that holding the input is allowed, got [{lo}, {hi}]")]
     RateBoundsExcludeZero { index: usize, lo: f64, hi: f64 },
     #[error("slack_weight must be finite and positive, got {0}")]
     SlackWeight(f64),
     #[error("model.{field} is {found_rows}×{found_cols}, expected {expected_rows}×{expected_cols}")]
-    ModelShape {
-        field: &'static str,
-        expected_rows: usize,
-        expected_cols: usize,
-        found_rows: usize,
-        found_cols: usize,
-    },
+    ModelShape { field: &'static str, expected_rows: usize, expected_cols: usize, found_rows: usize, found_cols: usize },
     #[error("model.{field} is empty: the model has no {what}")]
-    EmptyModel {
-        field: &'static str,
-        what: &'static str,
-    },
+    EmptyModel { field: &'static str, what: &'static str },
     #[error("model.{field} has a non-finite entry")]
     ModelNotFinite { field: &'static str },
-    #[error(
-        "the QP is not strictly convex for this model and tuning: make input_rate_weights positive"
-    )]
+    #[error("the QP is not strictly convex for this model and tuning: make input_rate_weights positive")]
     SingularHessian,
     #[error("the QP solver rejected the problem set-up: {0}")]
     SolverSetup(String),
     #[error("{field} has {found} entries, expected {expected}")]
-    StepArgument {
-        field: &'static str,
-        expected: usize,
-        found: usize,
-    },
+    StepArgument { field: &'static str, expected: usize, found: usize },
     #[error("{field}[{index}] must be finite, got {value}")]
-    StepNotFinite {
-        field: &'static str,
-        index: usize,
-        value: f64,
-    },
+    StepNotFinite { field: &'static str, index: usize, value: f64 },
 }
 
 impl MpcError {
     /// The name of the field at fault, for error bodies (`output_weights[2]`, `model.b`).
     pub fn field(&self) -> String {
         match self {
-            MpcError::Horizon { field, .. }
-            | MpcError::Length { field, .. }
-            | MpcError::StepArgument { field, .. } => (*field).into(),
+            MpcError::Horizon { field, .. } | MpcError::Length { field, .. } | MpcError::StepArgument { field, .. } => {
+                (*field).into()
+            }
             MpcError::ControlHorizon { .. } => "control_horizon".into(),
             MpcError::Weight { field, index, .. }
             | MpcError::Bounds { field, index, .. }
@@ -317,10 +246,7 @@ mod tests {
         assert_eq!(s.input_rate_weights, vec![0.1, 0.1]);
         assert_eq!(s.output_weights, vec![1.5, 1.0]);
         assert_eq!(s.input_rate_bounds, vec![Bounds::symmetric(10.0); 2]);
-        assert_eq!(
-            s.output_bounds,
-            vec![Bounds::new(-96.0, 4.0), Bounds::new(-0.5, 99.5)]
-        );
+        assert_eq!(s.output_bounds, vec![Bounds::new(-96.0, 4.0), Bounds::new(-0.5, 99.5)]);
         assert_eq!(s.input_bounds, None);
         assert!(s.validate().is_ok());
     }
@@ -332,10 +258,7 @@ mod tests {
         assert_eq!(s.output_bounds, vec![Bounds::UNBOUNDED; 4]);
         assert_eq!(s.input_rate_weights.len(), 3);
         assert!(s.validate_for(3, 4).is_ok());
-        assert_eq!(
-            s.validate_for(2, 4).unwrap_err().field(),
-            "input_rate_weights"
-        );
+        assert_eq!(s.validate_for(2, 4).unwrap_err().field(), "input_rate_weights");
     }
 
     #[test]
@@ -348,27 +271,12 @@ mod tests {
         assert_eq!(with(|s| s.prediction_horizon = 0), "prediction_horizon");
         assert_eq!(with(|s| s.control_horizon = 31), "control_horizon");
         assert_eq!(with(|s| s.output_weights[1] = -1.0), "output_weights[2]");
-        assert_eq!(
-            with(|s| s.input_rate_weights[0] = f64::NAN),
-            "input_rate_weights[1]"
-        );
-        assert_eq!(
-            with(|s| s.output_bounds[0] = Bounds::new(1.0, 0.0)),
-            "output_bounds[1]"
-        );
-        assert_eq!(
-            with(|s| s.input_rate_bounds[1] = Bounds::new(0.5, 1.0)),
-            "input_rate_bounds[2]"
-        );
-        assert_eq!(
-            with(|s| s.input_bounds = Some(vec![Bounds::UNBOUNDED])),
-            "input_bounds"
-        );
+        assert_eq!(with(|s| s.input_rate_weights[0] = f64::NAN), "input_rate_weights[1]");
+        assert_eq!(with(|s| s.output_bounds[0] = Bounds::new(1.0, 0.0)), "output_bounds[1]");
+        assert_eq!(with(|s| s.input_rate_bounds[1] = Bounds::new(0.5, 1.0)), "input_rate_bounds[2]");
+        assert_eq!(with(|s| s.input_bounds = Some(vec![Bounds::UNBOUNDED])), "input_bounds");
         assert_eq!(with(|s| s.input_weights.push(0.0)), "input_weights");
         assert_eq!(with(|s| s.slack_weight = 0.0), "slack_weight");
-        assert_eq!(
-            with(|s| s.output_bounds[0] = Bounds::new(f64::INFINITY, f64::INFINITY)),
-            "output_bounds[1]"
-        );
+        assert_eq!(with(|s| s.output_bounds[0] = Bounds::new(f64::INFINITY, f64::INFINITY)), "output_bounds[1]");
     }
 }

@@ -298,9 +298,6 @@ mod tests {
         ));
         assert_eq!(TfMatrix::new(0.0, vec![row()], vec![], vec![]), Err(PlantError::SampleTime(0.0)));
         let improper = Submodel::Rational(Rational { num: vec![1.0, 0.0, 1.0], den: vec![1.0, 1.0], delay: 0.0 });
-        assert!(matches!(
-            TfMatrix::new(1.0, vec![vec![improper]], vec![], vec![]),
-            Err(PlantError::Rational { .. })
-        ));
+        assert!(matches!(TfMatrix::new(1.0, vec![vec![improper]], vec![], vec![]), Err(PlantError::Rational { .. })));
     }
 }

@@ -5,9 +5,7 @@ use thiserror::Error;
 #[derive(Debug, Clone, PartialEq, Error)]
 #[non_exhaustive]
 pub enum SignalError {
-    #[error(
-        "band must be a finite number in (0, 1] (B of [0 B], a fraction of the Nyquist frequency), got {0}"
-    )]
+    #[error("band must be a finite number in (0, 1] (B of [0 B], a fraction of the Nyquist frequency), got {0}")]
     Band(f64),
     #[error("levels of channel {channel} must be finite, got ({lo}, {hi})")]
     Levels { channel: usize, lo: f64, hi: f64 },
@@ -16,24 +14,11 @@ pub enum SignalError {
     #[error("the colour pole must be finite and strictly inside (-1, 1), got {0}")]
     ColourPole(f64),
     #[error("{field} has {found} channels, expected {expected}")]
-    Channels {
-        field: &'static str,
-        expected: usize,
-        found: usize,
-    },
+    Channels { field: &'static str, expected: usize, found: usize },
     #[error("{field} has {found} samples, expected {expected}")]
-    Samples {
-        field: &'static str,
-        expected: usize,
-        found: usize,
-    },
+    Samples { field: &'static str, expected: usize, found: usize },
     #[error("{field} must be finite, got {value} at channel {channel}, sample {sample}")]
-    NotFinite {
-        field: &'static str,
-        channel: usize,
-        sample: usize,
-        value: f64,
-    },
+    NotFinite { field: &'static str, channel: usize, sample: usize, value: f64 },
 }
 
 impl SignalError {

@@ -20,10 +20,7 @@ pub struct NoiseSpec {
 impl NoiseSpec {
     /// White noise with the given σ per channel.
     pub fn white(sigma: Vec<f64>) -> Self {
-        Self {
-            sigma,
-            colour: None,
-        }
+        Self { sigma, colour: None }
     }
 
     /// No noise on `n_channels` channels.
@@ -39,10 +36,7 @@ impl NoiseSpec {
     pub fn validate(&self) -> Result<(), SignalError> {
         for (channel, &value) in self.sigma.iter().enumerate() {
             if !(value.is_finite() && value >= 0.0) {
-                return Err(SignalError::Sigma {
-                    channel: channel + 1,
-                    value,
-                });
+                return Err(SignalError::Sigma { channel: channel + 1, value });
             }
         }
         match self.colour {
@@ -75,10 +69,7 @@ impl NoiseSpec {
 /// `n_samples` independent draws from N(0, σ²) of the stream `seed`.
 pub fn white_noise(n_samples: usize, sigma: f64, seed: u64) -> Result<Vec<f64>, SignalError> {
     if !(sigma.is_finite() && sigma >= 0.0) {
-        return Err(SignalError::Sigma {
-            channel: 1,
-            value: sigma,
-        });
+        return Err(SignalError::Sigma { channel: 1, value: sigma });
     }
     Ok(gaussian(n_samples, sigma, seed))
 }
@@ -131,10 +122,7 @@ mod tests {
     #[test]
     fn coloured_noise_keeps_sigma_and_has_the_pole_as_lag_one_correlation() {
         let a = 0.9;
-        let spec = NoiseSpec {
-            sigma: vec![2.0],
-            colour: Some(a),
-        };
+        let spec = NoiseSpec { sigma: vec![2.0], colour: Some(a) };
         let noise = spec.generate(400_000, 3).unwrap();
         let v = noise.channel(0);
         assert!((std_dev(v) / 2.0 - 1.0).abs() < 0.02);
@@ -148,13 +136,7 @@ mod tests {
         assert_eq!(a, spec.generate(1000, 42).unwrap());
         assert_ne!(a.channel(0), a.channel(1));
         assert_ne!(a, spec.generate(1000, 43).unwrap());
-        let cross: f64 = a
-            .channel(0)
-            .iter()
-            .zip(a.channel(1))
-            .map(|(x, y)| x * y)
-            .sum::<f64>()
-            / 1000.0;
+        let cross: f64 = a.channel(0).iter().zip(a.channel(1)).map(|(x, y)| x * y).sum::<f64>() / 1000.0;
         // 1/√1000 ≈ 0.032 is one standard error of a zero correlation.
         assert!(cross.abs() < 0.15);
     }
@@ -162,32 +144,17 @@ mod tests {
     #[test]
     fn adding_a_channel_leaves_the_existing_ones_unchanged() {
         let two = NoiseSpec::white(vec![1.0, 0.5]).generate(100, 9).unwrap();
-        let three = NoiseSpec::white(vec![1.0, 0.5, 2.0])
-            .generate(100, 9)
-            .unwrap();
+        let three = NoiseSpec::white(vec![1.0, 0.5, 2.0]).generate(100, 9).unwrap();
         assert_eq!(two.channel(0), three.channel(0));
         assert_eq!(two.channel(1), three.channel(1));
     }
 
     #[test]
     fn invalid_sigma_and_pole_name_their_field() {
-        let err = NoiseSpec::white(vec![0.1, -1.0])
-            .generate(10, 0)
-            .unwrap_err();
-        assert_eq!(
-            err,
-            SignalError::Sigma {
-                channel: 2,
-                value: -1.0
-            }
-        );
+        let err = NoiseSpec::white(vec![0.1, -1.0]).generate(10, 0).unwrap_err();
+        assert_eq!(err, SignalError::Sigma { channel: 2, value: -1.0 });
         assert_eq!(err.field(), "sigma");
-        let err = NoiseSpec {
-            sigma: vec![1.0],
-            colour: Some(1.0),
-        }
-        .validate()
-        .unwrap_err();
+        let err = NoiseSpec { sigma: vec![1.0], colour: Some(1.0) }.validate().unwrap_err();
         assert_eq!(err.field(), "colour");
         assert!(white_noise(5, f64::NAN, 0).is_err());
     }

@@ -67,11 +67,7 @@ impl ShiftRegister {
         // Tap position t feeds from bit n − t so that tap n (always present) is the bit that
         // leaves the register: the recurrence then has full order n, which maximal length needs.
         let tap_mask = taps.iter().fold(0u64, |mask, &t| mask | 1 << (order - t));
-        Self {
-            state,
-            order,
-            tap_mask,
-        }
+        Self { state, order, tap_mask }
     }
 
     fn mask(order: u32) -> u64 {
@@ -98,15 +94,8 @@ pub fn clock_period(band: f64) -> Result<usize, SignalError> {
 
 /// Every level pair must be finite (`lo > hi` is allowed: it only inverts the sequence).
 pub(crate) fn check_levels(levels: &[(f64, f64)]) -> Result<(), SignalError> {
-    match levels
-        .iter()
-        .position(|(lo, hi)| !(lo.is_finite() && hi.is_finite()))
-    {
-        Some(index) => Err(SignalError::Levels {
-            channel: index + 1,
-            lo: levels[index].0,
-            hi: levels[index].1,
-        }),
+    match levels.iter().position(|(lo, hi)| !(lo.is_finite() && hi.is_finite())) {
+        Some(index) => Err(SignalError::Levels { channel: index + 1, lo: levels[index].0, hi: levels[index].1 }),
         None => Ok(()),
     }
 }
@@ -114,9 +103,7 @@ pub(crate) fn check_levels(levels: &[(f64, f64)]) -> Result<(), SignalError> {
 /// The shortest register order whose full period of clocks covers `n_clocks`; orders above 32
 /// are never needed in practice (2^32 − 1 clocks), and the sequence would repeat past that.
 fn register_order(n_clocks: usize) -> u32 {
-    (MIN_ORDER..=MAX_ORDER)
-        .find(|&n| ShiftRegister::mask(n) as u128 >= n_clocks as u128)
-        .unwrap_or(MAX_ORDER)
+    (MIN_ORDER..=MAX_ORDER).find(|&n| ShiftRegister::mask(n) as u128 >= n_clocks as u128).unwrap_or(MAX_ORDER)
 }
 
 /// One PRBS channel of `n_samples` samples, levels `lo`/`hi`, each held `round(1/band)` samples.
@@ -126,18 +113,9 @@ fn register_order(n_clocks: usize) -> u32 {
 /// assert_eq!(r.len(), 2000);
 /// assert!(r[..250].iter().all(|&v| v == r[0])); // one level per 250 samples
 /// ```
-pub fn prbs(
-    n_samples: usize,
-    band: f64,
-    levels: (f64, f64),
-    seed: u64,
-) -> Result<Vec<f64>, SignalError> {
+pub fn prbs(n_samples: usize, band: f64, levels: (f64, f64), seed: u64) -> Result<Vec<f64>, SignalError> {
     let channels = prbs_channels(n_samples, band, &[levels], seed)?;
-    Ok(channels
-        .into_channels()
-        .into_iter()
-        .next()
-        .unwrap_or_default())
+    Ok(channels.into_channels().into_iter().next().unwrap_or_default())
 }
 
 /// One PRBS per entry of `levels`, sharing the clock period, each from its own register start.
@@ -145,12 +123,7 @@ pub fn prbs(
 /// The starts are drawn without replacement from one seeded stream while the register has
 /// enough distinct states, so no two channels are the same sequence (they would make the
 /// setpoints, and everything identified from them, collinear).
-pub fn prbs_channels(
-    n_samples: usize,
-    band: f64,
-    levels: &[(f64, f64)],
-    seed: u64,
-) -> Result<Signals, SignalError> {
+pub fn prbs_channels(n_samples: usize, band: f64, levels: &[(f64, f64)], seed: u64) -> Result<Signals, SignalError> {
     let period = clock_period(band)?;
     check_levels(levels)?;
     let n_clocks = n_samples.div_ceil(period);
@@ -252,9 +225,7 @@ mod tests {
     fn same_seed_repeats_and_other_seeds_differ() {
         let a = prbs(5000, 0.05, (-1.0, 1.0), 11).unwrap();
         assert_eq!(a, prbs(5000, 0.05, (-1.0, 1.0), 11).unwrap());
-        let differing = (12..20)
-            .filter(|&s| prbs(5000, 0.05, (-1.0, 1.0), s).unwrap() != a)
-            .count();
+        let differing = (12..20).filter(|&s| prbs(5000, 0.05, (-1.0, 1.0), s).unwrap() != a).count();
         assert_eq!(differing, 8);
     }
 
@@ -269,14 +240,7 @@ mod tests {
     #[test]
     fn non_finite_levels_are_rejected_with_their_channel() {
         let err = prbs_channels(10, 0.5, &[(0.0, 1.0), (f64::INFINITY, 1.0)], 0).unwrap_err();
-        assert_eq!(
-            err,
-            SignalError::Levels {
-                channel: 2,
-                lo: f64::INFINITY,
-                hi: 1.0
-            }
-        );
+        assert_eq!(err, SignalError::Levels { channel: 2, lo: f64::INFINITY, hi: 1.0 });
         assert_eq!(err.field(), "levels");
     }
 

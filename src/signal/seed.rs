@@ -34,10 +34,7 @@ mod tests {
         let mut seen = std::collections::HashSet::new();
         for seed in 0..20 {
             for stream in 0..20 {
-                assert!(
-                    seen.insert(derive_seed(seed, stream)),
-                    "collision at seed {seed}, stream {stream}"
-                );
+                assert!(seen.insert(derive_seed(seed, stream)), "collision at seed {seed}, stream {stream}");
             }
         }
         assert_eq!(derive_seed(7, 3), derive_seed(7, 3));

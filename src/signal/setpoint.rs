@@ -22,15 +22,8 @@ impl SetpointSpec {
     /// The paper's setpoints for two outputs; for other sizes the paper's band with levels ±1
     /// on every output (a unit excitation, no plant-specific scale assumed).
     pub fn default_for(n_outputs: usize) -> Self {
-        let levels = if n_outputs == PAPER_LEVELS.len() {
-            PAPER_LEVELS.to_vec()
-        } else {
-            vec![(-1.0, 1.0); n_outputs]
-        };
-        SetpointSpec::Prbs {
-            band: PAPER_BAND,
-            levels,
-        }
+        let levels = if n_outputs == PAPER_LEVELS.len() { PAPER_LEVELS.to_vec() } else { vec![(-1.0, 1.0); n_outputs] };
+        SetpointSpec::Prbs { band: PAPER_BAND, levels }
     }
 
     pub fn n_channels(&self) -> usize {
@@ -43,11 +36,7 @@ impl SetpointSpec {
     /// Checks the spec against the run it will drive without generating anything.
     pub fn validate(&self, n_outputs: usize, n_samples: usize) -> Result<(), SignalError> {
         if self.n_channels() != n_outputs {
-            return Err(SignalError::Channels {
-                field: "setpoints",
-                expected: n_outputs,
-                found: self.n_channels(),
-            });
+            return Err(SignalError::Channels { field: "setpoints", expected: n_outputs, found: self.n_channels() });
         }
         match self {
             SetpointSpec::Prbs { band, levels } => {
@@ -63,15 +52,8 @@ impl SetpointSpec {
                     });
                 }
                 for (channel, values) in series.channels().iter().enumerate() {
-                    if let Some((sample, &value)) =
-                        values.iter().enumerate().find(|(_, v)| !v.is_finite())
-                    {
-                        return Err(SignalError::NotFinite {
-                            field: "setpoints",
-                            channel: channel + 1,
-                            sample,
-                            value,
-                        });
+                    if let Some((sample, &value)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+                        return Err(SignalError::NotFinite { field: "setpoints", channel: channel + 1, sample, value });
                     }
                 }
                 Ok(())
@@ -80,12 +62,7 @@ impl SetpointSpec {
     }
 
     /// The setpoint signals (`n_outputs` × `n_samples`).
-    pub fn generate(
-        &self,
-        n_outputs: usize,
-        n_samples: usize,
-        seed: u64,
-    ) -> Result<Signals, SignalError> {
+    pub fn generate(&self, n_outputs: usize, n_samples: usize, seed: u64) -> Result<Signals, SignalError> {
         self.validate(n_outputs, n_samples)?;
         match self {
             SetpointSpec::Prbs { band, levels } => prbs_channels(n_samples, *band, levels, seed),
@@ -119,19 +96,9 @@ mod tests {
         let series = Signals::from_channels(vec![vec![1.0; 10]]).unwrap();
         let spec = SetpointSpec::Series(series);
         assert_eq!(spec.generate(1, 10, 0).unwrap().channel(0), &[1.0; 10]);
-        assert_eq!(
-            spec.validate(2, 10),
-            Err(SignalError::Channels {
-                field: "setpoints",
-                expected: 2,
-                found: 1
-            })
-        );
+        assert_eq!(spec.validate(2, 10), Err(SignalError::Channels { field: "setpoints", expected: 2, found: 1 }));
         assert_eq!(spec.validate(1, 11).unwrap_err().field(), "setpoints");
         let bad = SetpointSpec::Series(Signals::from_channels(vec![vec![0.0, f64::NAN]]).unwrap());
-        assert!(matches!(
-            bad.validate(1, 2),
-            Err(SignalError::NotFinite { sample: 1, .. })
-        ));
+        assert!(matches!(bad.validate(1, 2), Err(SignalError::NotFinite { sample: 1, .. })));
     }
 }

@@ -22,9 +22,7 @@ impl Signals {
     pub fn from_channels(channels: Vec<Vec<f64>>) -> Result<Self, SignalsError> {
         if let Some(first) = channels.first() {
             let expected = first.len();
-            if let Some((index, ch)) =
-                channels.iter().enumerate().find(|(_, ch)| ch.len() != expected)
-            {
+            if let Some((index, ch)) = channels.iter().enumerate().find(|(_, ch)| ch.len() != expected) {
                 return Err(SignalsError::Ragged { channel: index + 1, expected, found: ch.len() });
             }
         }

@@ -12,32 +12,13 @@ pub enum SimError {
     #[error("n_samples must be at least 1")]
     NoSamples,
     #[error("{field} has {found} {what}, expected {expected} like the model")]
-    Size {
-        field: &'static str,
-        what: &'static str,
-        expected: usize,
-        found: usize,
-    },
+    Size { field: &'static str, what: &'static str, expected: usize, found: usize },
     #[error("{field} must equal the model's ts {expected}, got {found}")]
-    SampleTime {
-        field: &'static str,
-        expected: f64,
-        found: f64,
-    },
+    SampleTime { field: &'static str, expected: f64, found: f64 },
     #[error("mismatches[{index}].{field} is {value} (0-based), but the model has {limit} {field}s")]
-    MismatchIndex {
-        index: usize,
-        field: &'static str,
-        value: usize,
-        limit: usize,
-    },
+    MismatchIndex { index: usize, field: &'static str, value: usize, limit: usize },
     #[error("mismatches[{index}] targets G{}{} again, already set by mismatches[{first}]", .output + 1, .input + 1)]
-    DuplicateMismatch {
-        index: usize,
-        first: usize,
-        output: usize,
-        input: usize,
-    },
+    DuplicateMismatch { index: usize, first: usize, output: usize, input: usize },
     #[error("{field}: {source}")]
     Plant { field: String, source: PlantError },
     #[error("{field}: {source}")]
@@ -48,11 +29,7 @@ pub enum SimError {
         "{field}: G{}{} passes its input straight through within the sample (biproper with a dead time below one sample); the closed loop measures y(k) before computing u(k) and needs at least one sample of lag",
         .output + 1, .input + 1
     )]
-    DirectFeedthrough {
-        field: &'static str,
-        output: usize,
-        input: usize,
-    },
+    DirectFeedthrough { field: &'static str, output: usize, input: usize },
     #[error("the closed loop diverged at sample {sample}: {field} is no longer finite")]
     Diverged { sample: usize, field: &'static str },
     #[error("dataset: {0}")]
@@ -69,11 +46,7 @@ impl SimError {
             SimError::DuplicateMismatch { index, .. } => format!("mismatches[{index}]"),
             SimError::Plant { field, .. } | SimError::Signal { field, .. } => field.clone(),
             SimError::Mpc(e) => format!("mpc.{}", e.field()),
-            SimError::DirectFeedthrough {
-                field,
-                output,
-                input,
-            } => {
+            SimError::DirectFeedthrough { field, output, input } => {
                 format!("{field}.submodels[{output}][{input}]")
             }
             SimError::Diverged { field, .. } => (*field).into(),
@@ -83,11 +56,7 @@ impl SimError {
 
     pub(crate) fn signal(prefix: &str, source: SignalError) -> Self {
         let inner = source.field();
-        let field = if inner == prefix {
-            inner.to_string()
-        } else {
-            format!("{prefix}.{inner}")
-        };
+        let field = if inner == prefix { inner.to_string() } else { format!("{prefix}.{inner}") };
         SimError::Signal { field, source }
     }
 }

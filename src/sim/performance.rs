@@ -48,13 +48,7 @@ mod tests {
         let u = Signals::zeros(1, 3);
         let data = Dataset::new(None, r, u, y, None).unwrap();
         let perf = tracking_performance(&data);
-        assert_eq!(
-            perf.outputs[0],
-            OutputTracking {
-                ise: 1.25,
-                iae: 1.5
-            }
-        );
+        assert_eq!(perf.outputs[0], OutputTracking { ise: 1.25, iae: 1.5 });
         assert_eq!(perf.outputs[1], OutputTracking { ise: 5.0, iae: 3.0 });
     }
 }

@@ -63,8 +63,7 @@ pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError>
     let model = spec.model.discretise();
     check_strictly_proper("plant", &plant)?;
     check_strictly_proper("model", &model)?;
-    let mut mpc =
-        MpcController::new(model.state_space(), spec.mpc.clone()).map_err(SimError::Mpc)?;
+    let mut mpc = MpcController::new(model.state_space(), spec.mpc.clone()).map_err(SimError::Mpc)?;
 
     let n = spec.n_samples;
     let (m, p) = (model.n_inputs(), model.n_outputs());
@@ -73,23 +72,19 @@ pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError>
         .generate(p, n, derive_seed(spec.seed, streams::SETPOINTS))
         .map_err(|e| SimError::signal("setpoints", e))?;
     // y starts as everything that is not the plant's response to u, which is added per sample.
-    let mut y = spec
-        .noise
-        .generate(n, derive_seed(spec.seed, streams::NOISE))
-        .map_err(|e| SimError::signal("noise", e))?;
+    let mut y =
+        spec.noise.generate(n, derive_seed(spec.seed, streams::NOISE)).map_err(|e| SimError::signal("noise", e))?;
     if let Some(feed) = &spec.feed_disturbance {
         let signals = feed
             .signals
             .iter()
             .enumerate()
             .map(|(index, s)| {
-                s.generate(n, disturbance_seed(spec.seed, index))
-                    .map_err(|e| disturbance_error(index, e))
+                s.generate(n, disturbance_seed(spec.seed, index)).map_err(|e| disturbance_error(index, e))
             })
             .collect::<Result<Vec<_>, _>>()?;
         // Every signal was generated with n samples.
-        let d =
-            Signals::from_channels(signals).expect("disturbance signals have n_samples samples");
+        let d = Signals::from_channels(signals).expect("disturbance signals have n_samples samples");
         let effect = feed.path.discretise().simulate(&d);
         for i in 0..p {
             for (yk, dk) in y.channel_mut(i).iter_mut().zip(effect.channel(i)) {
@@ -105,11 +100,7 @@ pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError>
     let mut plant_state = Stepper::new(plant.state_space());
     let mut model_state = Stepper::new(model.state_space());
     let mut u_prev = vec![0.0; m];
-    let mut mv = MpcMove {
-        u: vec![0.0; m],
-        du: vec![0.0; m],
-        status: SolveStatus::Unconstrained,
-    };
+    let mut mv = MpcMove { u: vec![0.0; m], du: vec![0.0; m], status: SolveStatus::Unconstrained };
     let mut residual = vec![0.0; p];
     let mut setpoint = vec![0.0; p];
     for k in 0..n {
@@ -119,22 +110,15 @@ pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError>
             let yk = &mut y.channel_mut(i)[k];
             *yk += yp[i];
             if !yk.is_finite() {
-                return Err(SimError::Diverged {
-                    sample: k,
-                    field: "y",
-                });
+                return Err(SimError::Diverged { sample: k, field: "y" });
             }
             residual[i] = *yk - ymk[i];
             ym.channel_mut(i)[k] = ymk[i];
             setpoint[i] = r.channel(i)[k];
         }
-        mpc.step_into(model_state.state(), &u_prev, &residual, &setpoint, &mut mv)
-            .map_err(SimError::Mpc)?;
+        mpc.step_into(model_state.state(), &u_prev, &residual, &setpoint, &mut mv).map_err(SimError::Mpc)?;
         if mv.u.iter().any(|v| !v.is_finite()) {
-            return Err(SimError::Diverged {
-                sample: k,
-                field: "u",
-            });
+            return Err(SimError::Diverged { sample: k, field: "u" });
         }
         for (j, &value) in mv.u.iter().enumerate() {
             u.channel_mut(j)[k] = value;
@@ -148,12 +132,7 @@ pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError>
 
     let time = (0..n).map(|k| k as f64).collect();
     let dataset = Dataset::new(Some(time), r, u, y, Some(ym)).map_err(SimError::Dataset)?;
-    Ok(ClosedLoopRun {
-        dataset,
-        statuses,
-        counts,
-        plant: plant_tf,
-    })
+    Ok(ClosedLoopRun { dataset, statuses, counts, plant: plant_tf })
 }
 
 /// The loop measures before it acts, so no output may depend on the same sample's input.
@@ -161,11 +140,7 @@ fn check_strictly_proper(field: &'static str, model: &DiscreteModel) -> Result<(
     let d = &model.state_space().d;
     match d.iter().position(|v| *v != 0.0) {
         // Column-major: entry index = input · n_outputs + output.
-        Some(index) => Err(SimError::DirectFeedthrough {
-            field,
-            output: index % d.nrows(),
-            input: index / d.nrows(),
-        }),
+        Some(index) => Err(SimError::DirectFeedthrough { field, output: index % d.nrows(), input: index / d.nrows() }),
         None => Ok(()),
     }
 }
@@ -206,8 +181,7 @@ impl Stepper {
     }
 
     fn advance(&mut self, u: &[f64]) {
-        self.a
-            .apply(self.x.as_slice(), self.next.as_mut_slice(), false);
+        self.a.apply(self.x.as_slice(), self.next.as_mut_slice(), false);
         self.b.apply(u, self.next.as_mut_slice(), true);
         std::mem::swap(&mut self.x, &mut self.next);
     }
@@ -234,22 +208,14 @@ impl SparseRows {
             }
             row_start.push(cols.len());
         }
-        Self {
-            row_start,
-            cols,
-            values,
-        }
+        Self { row_start, cols, values }
     }
 
     /// `out = M x`, or `out += M x` when `accumulate`.
     fn apply(&self, x: &[f64], out: &mut [f64], accumulate: bool) {
         for (row, slot) in out.iter_mut().enumerate() {
             let range = self.row_start[row]..self.row_start[row + 1];
-            let sum: f64 = self.cols[range.clone()]
-                .iter()
-                .zip(&self.values[range])
-                .map(|(&c, v)| v * x[c])
-                .sum();
+            let sum: f64 = self.cols[range.clone()].iter().zip(&self.values[range]).map(|(&c, v)| v * x[c]).sum();
             *slot = if accumulate { *slot + sum } else { sum };
         }
     }
@@ -276,32 +242,12 @@ mod tests {
 
     #[test]
     fn a_plant_passing_its_input_straight_through_is_rejected_naming_the_submodel() {
-        let lead_lag = Submodel::Rational(Rational {
-            num: vec![3.0, 1.0],
-            den: vec![1.5, 1.0],
-            delay: 0.0,
-        });
-        let model = TfMatrix::new(
-            1.0,
-            vec![vec![Submodel::fopdt(1.0, 5.0, 1.0), lead_lag]],
-            vec![],
-            vec![],
-        )
-        .expect("a valid model");
-        let spec = ClosedLoopSpec {
-            n_samples: 10,
-            ..ClosedLoopSpec::for_model(model)
-        };
-        let err =
-            run_closed_loop(&spec).expect_err("D ≠ 0 cannot be closed by a measure-then-act loop");
-        assert_eq!(
-            err,
-            SimError::DirectFeedthrough {
-                field: "plant",
-                output: 0,
-                input: 1
-            }
-        );
+        let lead_lag = Submodel::Rational(Rational { num: vec![3.0, 1.0], den: vec![1.5, 1.0], delay: 0.0 });
+        let model = TfMatrix::new(1.0, vec![vec![Submodel::fopdt(1.0, 5.0, 1.0), lead_lag]], vec![], vec![])
+            .expect("a valid model");
+        let spec = ClosedLoopSpec { n_samples: 10, ..ClosedLoopSpec::for_model(model) };
+        let err = run_closed_loop(&spec).expect_err("D ≠ 0 cannot be closed by a measure-then-act loop");
+        assert_eq!(err, SimError::DirectFeedthrough { field: "plant", output: 0, input: 1 });
         assert_eq!(err.field(), "plant.submodels[0][1]");
     }
 }

@@ -46,10 +46,7 @@ pub struct FeedDisturbance {
 impl FeedDisturbance {
     /// The Wood-Berry feed flow `F` acting on `XD` and `XB`.
     pub fn wood_berry(signal: DisturbanceSignal) -> Self {
-        Self {
-            path: presets::wood_berry_feed(),
-            signals: vec![signal],
-        }
+        Self { path: presets::wood_berry_feed(), signals: vec![signal] }
     }
 }
 
@@ -83,11 +80,8 @@ impl ClosedLoopSpec {
     /// paper's for a 2×2, otherwise PRBS levels ±1, σ = 0.001 and unit output weights.
     pub fn for_model(model: TfMatrix) -> Self {
         let (m, p) = (model.n_inputs(), model.n_outputs());
-        let sigma = if p == PAPER_NOISE_SIGMA.len() {
-            PAPER_NOISE_SIGMA.to_vec()
-        } else {
-            vec![DEFAULT_NOISE_SIGMA; p]
-        };
+        let sigma =
+            if p == PAPER_NOISE_SIGMA.len() { PAPER_NOISE_SIGMA.to_vec() } else { vec![DEFAULT_NOISE_SIGMA; p] };
         Self {
             plant: model.clone(),
             model,
@@ -112,24 +106,13 @@ impl ClosedLoopSpec {
         check_ts("plant.ts", self.plant.ts(), self.model.ts())?;
         for (index, mismatch) in self.mismatches.iter().enumerate() {
             if mismatch.output >= p {
-                return Err(SimError::MismatchIndex {
-                    index,
-                    field: "output",
-                    value: mismatch.output,
-                    limit: p,
-                });
+                return Err(SimError::MismatchIndex { index, field: "output", value: mismatch.output, limit: p });
             }
             if mismatch.input >= m {
-                return Err(SimError::MismatchIndex {
-                    index,
-                    field: "input",
-                    value: mismatch.input,
-                    limit: m,
-                });
+                return Err(SimError::MismatchIndex { index, field: "input", value: mismatch.input, limit: m });
             }
-            if let Some(first) = self.mismatches[..index]
-                .iter()
-                .position(|o| (o.output, o.input) == (mismatch.output, mismatch.input))
+            if let Some(first) =
+                self.mismatches[..index].iter().position(|o| (o.output, o.input) == (mismatch.output, mismatch.input))
             {
                 return Err(SimError::DuplicateMismatch {
                     index,
@@ -138,34 +121,20 @@ impl ClosedLoopSpec {
                     input: mismatch.input,
                 });
             }
-            mismatch
-                .perturbation
-                .validate()
-                .map_err(|source| SimError::Plant {
-                    field: format!("mismatches[{index}].{}", source.field()),
-                    source,
-                })?;
+            mismatch.perturbation.validate().map_err(|source| SimError::Plant {
+                field: format!("mismatches[{index}].{}", source.field()),
+                source,
+            })?;
         }
-        self.setpoints
-            .validate(p, self.n_samples)
-            .map_err(|e| SimError::signal("setpoints", e))?;
+        self.setpoints.validate(p, self.n_samples).map_err(|e| SimError::signal("setpoints", e))?;
         check_size("noise.sigma", "channels", self.noise.n_channels(), p)?;
-        self.noise
-            .validate()
-            .map_err(|e| SimError::signal("noise", e))?;
+        self.noise.validate().map_err(|e| SimError::signal("noise", e))?;
         if let Some(feed) = &self.feed_disturbance {
             check_size("feed_disturbance.path", "outputs", feed.path.n_outputs(), p)?;
-            check_size(
-                "feed_disturbance.signals",
-                "signals",
-                feed.signals.len(),
-                feed.path.n_inputs(),
-            )?;
+            check_size("feed_disturbance.signals", "signals", feed.signals.len(), feed.path.n_inputs())?;
             check_ts("feed_disturbance.path.ts", feed.path.ts(), self.model.ts())?;
             for (index, signal) in feed.signals.iter().enumerate() {
-                signal
-                    .validate(self.n_samples)
-                    .map_err(|e| disturbance_error(index, e))?;
+                signal.validate(self.n_samples).map_err(|e| disturbance_error(index, e))?;
             }
         }
         self.mpc.validate_for(m, p).map_err(SimError::Mpc)
@@ -179,14 +148,9 @@ impl ClosedLoopSpec {
                 field: format!("mismatches[{index}].{}", source.field()),
                 source,
             };
-            let perturbed = self
-                .model
-                .submodel(mismatch.output, mismatch.input)
-                .perturbed(&mismatch.perturbation)
-                .map_err(at)?;
-            plant = plant
-                .with_submodel(mismatch.output, mismatch.input, perturbed)
-                .map_err(at)?;
+            let perturbed =
+                self.model.submodel(mismatch.output, mismatch.input).perturbed(&mismatch.perturbation).map_err(at)?;
+            plant = plant.with_submodel(mismatch.output, mismatch.input, perturbed).map_err(at)?;
         }
         Ok(plant)
     }
@@ -201,29 +165,17 @@ impl DisturbanceSignal {
                 check_levels(&[*levels])
             }
             DisturbanceSignal::Step { magnitude, .. } if !magnitude.is_finite() => {
-                Err(SignalError::NotFinite {
-                    field: "magnitude",
-                    channel: 1,
-                    sample: 0,
-                    value: *magnitude,
-                })
+                Err(SignalError::NotFinite { field: "magnitude", channel: 1, sample: 0, value: *magnitude })
             }
             DisturbanceSignal::Step { .. } => Ok(()),
             DisturbanceSignal::Series(values) => {
                 if values.len() != n_samples {
-                    return Err(SignalError::Samples {
-                        field: "series",
-                        expected: n_samples,
-                        found: values.len(),
-                    });
+                    return Err(SignalError::Samples { field: "series", expected: n_samples, found: values.len() });
                 }
                 match values.iter().position(|v| !v.is_finite()) {
-                    Some(sample) => Err(SignalError::NotFinite {
-                        field: "series",
-                        channel: 1,
-                        sample,
-                        value: values[sample],
-                    }),
+                    Some(sample) => {
+                        Err(SignalError::NotFinite { field: "series", channel: 1, sample, value: values[sample] })
+                    }
                     None => Ok(()),
                 }
             }
@@ -231,17 +183,13 @@ impl DisturbanceSignal {
     }
 
     /// `n_samples` values; a PRBS uses the `seed` stream.
-    pub fn generate(
-        &self,
-        n_samples: usize,
-        seed: u64,
-    ) -> Result<Vec<f64>, crate::signal::SignalError> {
+    pub fn generate(&self, n_samples: usize, seed: u64) -> Result<Vec<f64>, crate::signal::SignalError> {
         self.validate(n_samples)?;
         Ok(match self {
             DisturbanceSignal::Prbs { band, levels } => prbs(n_samples, *band, *levels, seed)?,
-            DisturbanceSignal::Step { at, magnitude } => (0..n_samples)
-                .map(|k| if k >= *at { *magnitude } else { 0.0 })
-                .collect(),
+            DisturbanceSignal::Step { at, magnitude } => {
+                (0..n_samples).map(|k| if k >= *at { *magnitude } else { 0.0 }).collect()
+            }
             DisturbanceSignal::Series(values) => values.clone(),
         })
     }
@@ -262,32 +210,10 @@ pub(crate) fn disturbance_error(index: usize, source: crate::signal::SignalError
     SimError::signal(&format!("feed_disturbance.signals[{index}]"), source)
 }
 
-fn check_size(
-    field: &'static str,
-    what: &'static str,
-    found: usize,
-    expected: usize,
-) -> Result<(), SimError> {
-    if found == expected {
-        Ok(())
-    } else {
-        Err(SimError::Size {
-            field,
-            what,
-            expected,
-            found,
-        })
-    }
+fn check_size(field: &'static str, what: &'static str, found: usize, expected: usize) -> Result<(), SimError> {
+    if found == expected { Ok(()) } else { Err(SimError::Size { field, what, expected, found }) }
 }
 
 fn check_ts(field: &'static str, found: f64, expected: f64) -> Result<(), SimError> {
-    if found == expected {
-        Ok(())
-    } else {
-        Err(SimError::SampleTime {
-            field,
-            expected,
-            found,
-        })
-    }
+    if found == expected { Ok(()) } else { Err(SimError::SampleTime { field, expected, found }) }
 }

@@ -36,28 +36,13 @@ impl Hidden {
     pub fn apply(&self, model: &Submodel) -> Submodel {
         let perturbed = |p: Perturbation| model.perturbed(&p).expect("drawn perturbations are valid");
         match *self {
-            Hidden::Gain(f) => perturbed(Perturbation {
-                gain_factor: f,
-                ..Perturbation::default()
-            }),
-            Hidden::TimeConstant(f) => perturbed(Perturbation {
-                tau_factor: f,
-                ..Perturbation::default()
-            }),
-            Hidden::Delay(d) => perturbed(Perturbation {
-                added_delay: d,
-                ..Perturbation::default()
-            }),
+            Hidden::Gain(f) => perturbed(Perturbation { gain_factor: f, ..Perturbation::default() }),
+            Hidden::TimeConstant(f) => perturbed(Perturbation { tau_factor: f, ..Perturbation::default() }),
+            Hidden::Delay(d) => perturbed(Perturbation { added_delay: d, ..Perturbation::default() }),
             Hidden::SecondOrder { ratio } => {
-                let Submodel::Fopdt(f) = model else {
-                    panic!("second-order draws need a first-order model")
-                };
+                let Submodel::Fopdt(f) = model else { panic!("second-order draws need a first-order model") };
                 let (t1, t2) = (f.tau / (1.0 + ratio), f.tau * ratio / (1.0 + ratio));
-                Submodel::Rational(Rational {
-                    num: vec![f.gain],
-                    den: vec![t1 * t2, t1 + t2, 1.0],
-                    delay: f.delay,
-                })
+                Submodel::Rational(Rational { num: vec![f.gain], den: vec![t1 * t2, t1 + t2, 1.0], delay: f.delay })
             }
         }
     }
@@ -84,9 +69,7 @@ impl Draw {
         let model = wood_berry();
         let mut plant = model.clone();
         for ((i, j), hidden) in &self.hidden {
-            plant = plant
-                .with_submodel(*i, *j, hidden.apply(model.submodel(*i, *j)))
-                .expect("valid plant");
+            plant = plant.with_submodel(*i, *j, hidden.apply(model.submodel(*i, *j))).expect("valid plant");
         }
         let spec = ClosedLoopSpec {
             plant,
@@ -115,15 +98,9 @@ pub fn draw_hidden(rng: &mut ChaCha8Rng, kinds: Kinds) -> Hidden {
     match rng.random_range(0..n_kinds) {
         0 => Hidden::Gain(1.0 + sign * rng.random_range(0.2..=0.6)),
         // ×0.5–×0.77 or ×1.3–×2: a change an engineer would call a mismatch.
-        1 => Hidden::TimeConstant(if sign > 0.0 {
-            rng.random_range(1.3..=2.0)
-        } else {
-            rng.random_range(0.5..=0.77)
-        }),
+        1 => Hidden::TimeConstant(if sign > 0.0 { rng.random_range(1.3..=2.0) } else { rng.random_range(0.5..=0.77) }),
         2 => Hidden::Delay(f64::from(rng.random_range(1..=4))),
-        _ => Hidden::SecondOrder {
-            ratio: rng.random_range(0.3..=1.0),
-        },
+        _ => Hidden::SecondOrder { ratio: rng.random_range(0.3..=1.0) },
     }
 }
 
@@ -138,20 +115,12 @@ pub fn draws(master_seed: u64, count: usize, n_hidden: usize, noise_scale: f64, 
                 let at = cells.remove(rng.random_range(0..cells.len()));
                 hidden.push((at, draw_hidden(&mut rng, kinds)));
             }
-            Draw {
-                hidden,
-                noise_scale,
-                seed: rng.random_range(1..1_000_000),
-            }
+            Draw { hidden, noise_scale, seed: rng.random_range(1..1_000_000) }
         })
         .collect()
 }
 
 /// Rate as a percentage, for printing.
 pub fn pct(hits: usize, total: usize) -> f64 {
-    if total == 0 {
-        0.0
-    } else {
-        100.0 * hits as f64 / total as f64
-    }
+    if total == 0 { 0.0 } else { 100.0 * hits as f64 / total as f64 }
 }
