@@ -28,3 +28,19 @@ fn baseline_has_no_findings_and_leaves_the_model_as_it_was() {
     assert!(analysis.findings.is_empty());
     assert_eq!(analysis.extended_model, wood_berry());
 }
+
+#[test]
+fn a_path_the_model_lacks_is_flagged_as_dynamics_and_fitted_into_the_extended_model() {
+    let mut data = fixture("paper_case_g11_gain.csv");
+    // The model below lacks G12, so its predictions are recomputed from it.
+    data.ym = None;
+    let model = wood_berry().with_submodel(0, 1, Submodel::Zero).unwrap();
+    let analysis = analyze(&data, &model, &AnalysisSettings::default()).unwrap();
+    assert_eq!(analysis.flagged, vec![(0, 0), (0, 1)], "{:#?}", analysis.localisation.tests);
+    let g12 = analysis.findings.iter().find(|f| (f.output, f.input) == (0, 1)).unwrap();
+    assert_eq!(g12.causes, vec![Cause::Dynamics]);
+    let Submodel::Fopdt(path) = g12.estimate else { panic!("a first-order path expected: {g12:#?}") };
+    assert!((path.gain / -18.9 - 1.0).abs() < 0.01 && (path.tau / 21.0 - 1.0).abs() < 0.02, "{path:?}");
+    assert!((path.delay - 3.0).abs() < 0.1, "{path:?}");
+    assert!(analysis.improvement.outputs[0].reduction_pct > 99.0);
+}

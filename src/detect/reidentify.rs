@@ -155,7 +155,8 @@ impl RowProblem<'_> {
     ) -> Result<FittedRow, ReidentifyError> {
         let freedom: Vec<Freedom> = (0..self.model.n_inputs())
             .map(|j| {
-                let sub = self.model.submodel(self.output, j);
+                // A path the model lacks is free once the structure gives it a shape.
+                let sub = self.structure_submodel(j);
                 if held.contains(&j) || matches!(sub, Submodel::Zero) || sub.steady_state_gain() == 0.0 {
                     Freedom::Fixed
                 } else {

@@ -78,6 +78,29 @@ fn fit_shape(
     Some((fit, candidate))
 }
 
+/// The row fitted with a first-order lag where the model has no path from input `j`: unit
+/// gain (the fit scales it), the row's typical time constant (the fit scales it too) and no
+/// dead time (the fit adds what the data show).
+fn fit_missing_path(
+    problem: &RowProblem<'_>,
+    structure: &TfMatrix,
+    j: usize,
+    settings: &RowFitSettings,
+) -> Option<(FittedRow, TfMatrix)> {
+    let ts = structure.ts();
+    let taus: Vec<f64> = structure.submodels()[problem.output]
+        .iter()
+        .filter_map(|s| match s {
+            Submodel::Fopdt(f) if f.tau > 0.0 => Some(f.tau),
+            _ => None,
+        })
+        .collect();
+    let tau = if taus.is_empty() { 10.0 * ts } else { taus.iter().sum::<f64>() / taus.len() as f64 };
+    let candidate = structure.with_submodel(problem.output, j, Submodel::fopdt(1.0, tau, 0.0)).ok()?;
+    let fit = problem.with_structure(&candidate).fit(&[], None, settings).ok()?;
+    Some((fit, candidate))
+}
+
 /// What [`enrich_row`] decided for one row.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RowStructure {
@@ -109,10 +132,14 @@ pub fn enrich_row(
     let u = &problem.u.slice(rows.start..rows.end);
     let tests: Vec<Option<StructureTest>> = (0..model.n_inputs())
         .map(|j| {
+            let sub = model.submodel(i, j);
+            // A path the model does not have is tested from the first sample on.
+            if matches!(sub, Submodel::Zero) {
+                return structure_test(&residual, u, j, 1, alpha);
+            }
             if !fit.free[j] {
                 return None;
             }
-            let sub = model.submodel(i, j);
             let delay = sub.delay() + fit.perturbations[j].added_delay.min(0.0);
             structure_test(&residual, u, j, (delay / model.ts()).floor().max(0.0) as usize, alpha)
         })
@@ -123,6 +150,14 @@ pub fn enrich_row(
     let mut structure = model.clone();
     let mut best = fit;
     for j in order {
+        if matches!(model.submodel(i, j), Submodel::Zero) {
+            if let Some((trial, candidate)) = fit_missing_path(problem, &structure, j, settings)
+                && trial.rss < best.rss
+            {
+                (best, structure) = (trial, candidate);
+            }
+            continue;
+        }
         let Submodel::Fopdt(f) = *model.submodel(i, j) else { continue };
         if f.tau <= 0.0 {
             continue;

@@ -62,7 +62,12 @@ pub(super) fn diagnose_flagged(
             let j = test.input;
             let perturbation = fit.perturbations[j];
             let std_error = fit.std_errors[j];
-            let mut evidence = std_error.map(|se| parameter_evidence(&perturbation, &se, alpha)).unwrap_or_default();
+            // A path the model lacks has no parameters of the model's to compare with.
+            let has_path = !matches!(model.submodel(i, j), Submodel::Zero);
+            let mut evidence = std_error
+                .filter(|_| has_path)
+                .map(|se| parameter_evidence(&perturbation, &se, alpha))
+                .unwrap_or_default();
             let dynamics =
                 test.structure_test.filter(|_| &test.structure != model.submodel(i, j)).map(|t| CauseEvidence {
                     cause: Cause::Dynamics,
