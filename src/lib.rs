@@ -10,8 +10,17 @@
 //! `sim` close the loop around it and produce a [`data::Dataset`] (or an operator uploads one);
 //! `ident` fits ARX/FIR models, `detect` locates mismatched submodels, `diagnose` names the
 //! cause, builds the extended model and measures the improvement. Every numerical stage is a
-//! pure function of its inputs and an explicit seed. `app` (use cases, jobs, store) and `api`
-//! (HTTP) sit on top; the numerical rooms never import them, nor axum, tokio or the store.
+//! pure function of its inputs and an explicit seed. `app` (use cases, jobs, store), `api`
+//! (HTTP, wire types, the report) and `cli` (the command line, through the same wire types) sit
+//! on top; the numerical rooms never import them, nor axum, tokio or the store.
+//!
+//! ## Methods
+//!
+//! The default localisation (`structured`, [`detect::localise`]) re-identifies each output row
+//! in the model's own structure and tests each submodel with an F test, Bonferroni over all
+//! submodels. The paper's partial-correlation method ([`detect::paper_method`], ARX or FIR
+//! decorrelation) is reproduced beside it; [`diagnose::analyze`] runs all three and diagnoses
+//! the chosen method's verdict.
 //!
 //! ## Conventions
 //!

@@ -2,7 +2,7 @@
 //! brings on held-out data.
 //!
 //! Flow of [`analyze`]: [`crate::detect::localise`] tests every submodel on all samples; each
-//! flagged submodel's row is then re-identified and its causes named ([`cause`]), in a richer
+//! flagged submodel's row is then re-identified and its causes named ([`Cause`]), in a richer
 //! structure where detection found dynamics the model's cannot express. The findings and the
 //! extended model use every sample (the most precise estimate, the one to put back into the
 //! controller); the improvement is measured honestly, by repeating the re-identification on the
