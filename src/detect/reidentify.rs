@@ -182,9 +182,14 @@ impl RowProblem<'_> {
         }
         // Two starts: the grid (robust to a dead time far from the model's) and the model
         // itself (robust when two submodels of the row are wrong at once and the grid, which
-        // moves one submodel at a time, pairs them wrongly). The better optimum wins.
+        // moves one submodel at a time, pairs them wrongly). The better optimum wins. With one
+        // free submodel the grid is exhaustive and there is nothing to pair.
+        let n_free = freedom.iter().filter(|f| **f != Freedom::Fixed).count();
         state.search_start(settings);
         state.levenberg_marquardt(settings.max_iterations);
+        if n_free < 2 {
+            return Ok(state.finish(n_params));
+        }
         let mut from_model = FitState::new(self, freedom, None);
         from_model.levenberg_marquardt(settings.max_iterations);
         let best = if from_model.rss < state.rss { from_model } else { state };
