@@ -190,8 +190,10 @@ pub fn simulate(args: &SimulateArgs, out: impl std::io::Write) -> Result<(), Cli
         Some(source) => load_model(source, "model")?,
         None => plant.clone(),
     };
+    // The same request the API would take, so that it means the same; plant and model are
+    // already loaded, and the request carries the plant as the model document it is.
     let request = SimulationRequest {
-        plant: crate::api::wire::ModelRef::Name(args.plant.clone()),
+        plant: crate::api::wire::ModelRef::Model(ModelDto::from(&plant)),
         model: None,
         mismatches: args.mismatches.clone(),
         n_samples: Some(args.samples),

@@ -104,16 +104,13 @@ fn fit_missing_path(
 /// What [`enrich_row`] decided for one row.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RowStructure {
-    /// The structure test of each submodel (`None`: not testable, e.g. no path).
+    /// The structure test of each submodel (`None`: not testable, e.g. a pure gain the fit
+    /// could not move, or too few samples for the lags).
     pub tests: Vec<Option<StructureTest>>,
-    /// The submodel each input is fitted in: the model's, or a second-order lag.
+    /// The submodel each input is fitted in: the model's, a second-order lag where the
+    /// model's first-order one cannot express the data, or a first-order lag where the model
+    /// has no path.
     pub submodels: Vec<Submodel>,
-}
-
-impl RowStructure {
-    pub fn enriched(&self, model: &TfMatrix, output: usize, input: usize) -> bool {
-        &self.submodels[input] != model.submodel(output, input)
-    }
 }
 
 /// Tests the structure of every free submodel of `fit`'s row and gives each first-order
