@@ -1,0 +1,149 @@
+//! Speed of the service over loopback: `cargo bench --bench service`.
+//!
+//! Starts the real server (real numerics, SQLite in a temporary directory) on port 0 and
+//! prints:
+//! - the throughput of upload + analysis of 2000-sample 2×2 datasets (the paper's case), each
+//!   client uploading the CSV, submitting the analysis against the nominal Wood-Berry model and
+//!   polling until the report is stored, several clients at once;
+//! - the median time to upload (parse and store) a 10^6-row CSV.
+//!
+//! The clients run on the same two cores as the server, so the throughput is that of the whole
+//! exchange, not of the server alone.
+
+use mpmscope::api::{ServeSettings, Server};
+use serde_json::{Value, json};
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+mod support;
+
+use support::median;
+
+const PAPER_CSV: &str = include_str!("../tests/fixtures/paper_case_g11_gain.csv");
+
+struct Running {
+    base: String,
+    client: reqwest::Client,
+}
+
+impl Running {
+    async fn upload(&self, csv: String) -> String {
+        let response = self
+            .client
+            .post(format!("{}/api/v1/datasets", self.base))
+            .header("content-type", "text/csv")
+            .body(csv)
+            .send()
+            .await
+            .expect("the server answers");
+        assert_eq!(response.status(), reqwest::StatusCode::CREATED, "upload accepted");
+        let body: Value = response.json().await.expect("JSON");
+        body["id"].as_str().expect("a dataset id").to_string()
+    }
+
+    /// Uploads, submits the analysis (retrying after a 503) and waits for its report.
+    async fn upload_and_analyse(&self) -> Value {
+        let dataset_id = self.upload(PAPER_CSV.to_string()).await;
+        let request = json!({"dataset_id": dataset_id, "model": "wood-berry"});
+        let location = loop {
+            let response = self
+                .client
+                .post(format!("{}/api/v1/analyses", self.base))
+                .json(&request)
+                .send()
+                .await
+                .expect("the server answers");
+            if response.status() == reqwest::StatusCode::SERVICE_UNAVAILABLE {
+                tokio::time::sleep(Duration::from_millis(5)).await;
+                continue;
+            }
+            assert_eq!(response.status(), reqwest::StatusCode::ACCEPTED, "analysis accepted");
+            break response.headers()["location"].to_str().expect("ASCII").to_string();
+        };
+        loop {
+            let view: Value = self
+                .client
+                .get(format!("{}{location}", self.base))
+                .send()
+                .await
+                .expect("the server answers")
+                .json()
+                .await
+                .expect("JSON");
+            match view["status"].as_str() {
+                Some("succeeded") => return view,
+                Some("failed") => panic!("analysis failed: {view}"),
+                _ => tokio::time::sleep(Duration::from_millis(2)).await,
+            }
+        }
+    }
+}
+
+/// The paper's CSV with its rows repeated until there are `rows` of them.
+fn large_csv(rows: usize) -> String {
+    let mut lines = PAPER_CSV.lines();
+    let header = lines.next().expect("a header");
+    let body: Vec<&str> = lines.collect();
+    let mut csv = String::with_capacity(rows * 100);
+    csv.push_str(header);
+    csv.push('\n');
+    for k in 0..rows {
+        let line = body[k % body.len()];
+        // The first column is the sample index: keep it increasing.
+        let rest = line.split_once(',').map_or("", |(_, rest)| rest);
+        csv.push_str(&format!("{k},{rest}\n"));
+    }
+    csv
+}
+
+#[tokio::main(flavor = "multi_thread")]
+async fn main() {
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let settings = ServeSettings { port: 0, data_dir: dir.path().to_path_buf(), ..ServeSettings::default() };
+    let server = Server::bind(settings).await.expect("the server binds");
+    let address: SocketAddr = server.local_addr().expect("bound");
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(server.run_until(async move {
+        let _ = stopped.await;
+    }));
+    let running = std::sync::Arc::new(Running { base: format!("http://{address}"), client: reqwest::Client::new() });
+
+    // Warm up (first analysis builds caches, SQLite pages).
+    running.upload_and_analyse().await;
+
+    let (clients, per_client) = (8, 40);
+    let started = Instant::now();
+    let mut handles = Vec::new();
+    for _ in 0..clients {
+        let running = std::sync::Arc::clone(&running);
+        handles.push(tokio::spawn(async move {
+            for _ in 0..per_client {
+                let view = running.upload_and_analyse().await;
+                assert!(view["report"]["flagged"].is_array(), "a report with a flagged set");
+            }
+        }));
+    }
+    for handle in handles {
+        handle.await.expect("a client finishes");
+    }
+    let elapsed = started.elapsed();
+    let total = clients * per_client;
+    println!("service over loopback, 2 cores shared by server and clients:");
+    println!(
+        "  upload + analysis, {total} of 2000 samples by {clients} clients: {:>7.1} per second ({:.1} s)",
+        total as f64 / elapsed.as_secs_f64(),
+        elapsed.as_secs_f64()
+    );
+
+    let csv = large_csv(1_000_000);
+    let megabytes = csv.len() as f64 / 1e6;
+    let upload = median(5, || {
+        let runtime = tokio::runtime::Handle::current();
+        let csv = csv.clone();
+        let running = std::sync::Arc::clone(&running);
+        tokio::task::block_in_place(|| runtime.block_on(async move { running.upload(csv).await }));
+    });
+    println!("  upload of a 10^6-row CSV ({megabytes:.0} MB), median of 5: {:>7.3} s", upload.as_secs_f64());
+
+    stop.send(()).expect("the server is still running");
+    task.await.expect("the server task ends").expect("the server stops cleanly");
+}
