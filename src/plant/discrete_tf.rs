@@ -1,7 +1,7 @@
 //! Discrete SISO transfer functions in `z` and the exact ZOH discretisation of one submodel.
 
-use super::model::Submodel;
-use super::zoh::zoh_block;
+use super::model::{Fopdt, Submodel};
+use super::zoh::{split_delay, zoh_block};
 
 /// A discrete SISO transfer function `num(z)/den(z)`, coefficients highest power of `z` first.
 ///
@@ -31,6 +31,105 @@ pub fn discretise(sub: &Submodel, ts: f64) -> DiscreteTf {
             DiscreteTf { num, den }
         }
         None => DiscreteTf::zero(),
+    }
+}
+
+/// A first-order lag with dead time sampled under a zero-order hold, in closed form:
+/// `y[k] = a y[k−1] + b0 u[k−m] + b1 u[k−m−1]`, `m` = [`SampledLag::lag`].
+///
+/// With `delay = d·ts + θ` (`0 ≤ θ < ts`, split as [`discretise`] splits it), `a = e^{−ts/τ}`,
+/// `c = e^{−(ts−θ)/τ}`, `b0 = K(1 − c)`, `b1 = K(c − a)` and `m = d + 1`: the input `u(k−m)`
+/// is held for the last `ts − θ` of the sample, `u(k−m−1)` for the first `θ`. For `τ = 0` it is
+/// the delayed gain `y[k] = K u[k−m]` (`a = b1 = 0`). It is the same system [`discretise`]
+/// builds through the matrix exponential, without one: structured re-identification samples
+/// first-order submodels thousands of times per analysis.
+///
+/// The partial derivatives of the coefficients come with it, so that the response's own
+/// derivatives follow from one more filter pass ([`SampledLag::simulate_with_sensitivities`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampledLag {
+    pub a: f64,
+    pub b0: f64,
+    pub b1: f64,
+    /// Samples between an input and the first output it moves.
+    pub lag: usize,
+    /// `(∂a, ∂b0, ∂b1)` with respect to `ln τ` (that is, `τ ∂/∂τ`).
+    pub d_ln_tau: [f64; 3],
+    /// `(∂a, ∂b0, ∂b1)` with respect to the dead time, from above (a longer dead time within the
+    /// same whole samples): the response is only piecewise smooth in the dead time, its kinks
+    /// at whole samples.
+    pub d_delay: [f64; 3],
+}
+
+impl Fopdt {
+    /// This lag sampled every `ts` in closed form; `None` where [`discretise`] cannot realise it
+    /// either (non-finite numbers, a negative time constant or dead time, `ts ≤ 0`).
+    pub fn sampled(&self, ts: f64) -> Option<SampledLag> {
+        let Fopdt { gain, tau, delay } = *self;
+        let finite = [gain, tau, delay, ts].iter().all(|v| v.is_finite());
+        if !finite || tau < 0.0 || delay < 0.0 || ts <= 0.0 {
+            return None;
+        }
+        let (whole, fraction) = split_delay(delay, ts);
+        if tau == 0.0 {
+            // The held input that reaches the output at sample k is u(k − d), or u(k − d − 1)
+            // when the dead time ends inside a sample.
+            let lag = whole + usize::from(fraction.is_some());
+            return Some(SampledLag { a: 0.0, b0: gain, b1: 0.0, lag, d_ln_tau: [0.0; 3], d_delay: [0.0; 3] });
+        }
+        let theta = fraction.unwrap_or(0.0);
+        let (alpha, rho) = (ts / tau, (ts - theta) / tau);
+        let a = (-alpha).exp();
+        let c = (-rho).exp();
+        // expm1 keeps the digits of 1 − e^{−x} when the sample is short against τ.
+        let b0 = -gain * (-rho).exp_m1();
+        let b1 = -gain * c * (-theta / tau).exp_m1();
+        let (da, dc) = (a * alpha, c * rho);
+        let d_ln_tau = [da, -gain * dc, gain * (dc - da)];
+        let d_delay = [0.0, -gain * c / tau, gain * c / tau];
+        Some(SampledLag { a, b0, b1, lag: whole + 1, d_ln_tau, d_delay })
+    }
+}
+
+impl SampledLag {
+    /// The first `y.len()` output samples for input `u` from zero initial conditions
+    /// (`u` at least as long as `y`).
+    pub fn simulate_into(&self, u: &[f64], y: &mut [f64]) {
+        let &Self { a, b0, b1, lag, .. } = self;
+        let mut previous = 0.0;
+        for (k, out) in y.iter_mut().enumerate() {
+            let (u0, u1) = lagged_pair(u, k, lag);
+            previous = a * previous + b0 * u0 + b1 * u1;
+            *out = previous;
+        }
+    }
+
+    /// The response (as [`SampledLag::simulate_into`]) and its derivatives with respect to
+    /// `ln τ` and to the dead time (from above), in one pass: differentiating the recursion
+    /// gives `s[k] = a s[k−1] + ∂a y[k−1] + ∂b0 u[k−m] + ∂b1 u[k−m−1]`. All three slices are
+    /// filled over `y.len()` samples.
+    pub fn simulate_with_sensitivities(&self, u: &[f64], y: &mut [f64], dy_ln_tau: &mut [f64], dy_delay: &mut [f64]) {
+        let &Self { a, b0, b1, lag, d_ln_tau: [pa, p0, p1], d_delay: [qa, q0, q1] } = self;
+        let n = y.len().min(dy_ln_tau.len()).min(dy_delay.len());
+        let (mut y_prev, mut s_prev, mut t_prev) = (0.0, 0.0, 0.0);
+        for k in 0..n {
+            let (u0, u1) = lagged_pair(u, k, lag);
+            let s = a * s_prev + pa * y_prev + p0 * u0 + p1 * u1;
+            let t = a * t_prev + qa * y_prev + q0 * u0 + q1 * u1;
+            y_prev = a * y_prev + b0 * u0 + b1 * u1;
+            (y[k], dy_ln_tau[k], dy_delay[k]) = (y_prev, s, t);
+            (s_prev, t_prev) = (s, t);
+        }
+    }
+}
+
+/// `(u[k − lag], u[k − lag − 1])`, zero before the first sample.
+#[inline(always)]
+fn lagged_pair(u: &[f64], k: usize, lag: usize) -> (f64, f64) {
+    match k.checked_sub(lag) {
+        Some(0) => (u[0], 0.0),
+        Some(i) => (u[i], u[i - 1]),
+        None => (0.0, 0.0),
     }
 }
 
@@ -163,5 +262,79 @@ mod tests {
         assert_eq!(tf, DiscreteTf::zero());
         assert_eq!(tf.simulate(&[1.0, -3.0, 2.0]), vec![0.0; 3]);
         assert_eq!(tf.relative_degree(), 0);
+    }
+
+    /// A rich test input: steps of pseudo-random height every few samples, then a ramp.
+    fn rich_input(n: usize) -> Vec<f64> {
+        (0..n).map(|k| if k < n / 2 { ((k / 7 * 37 % 11) as f64 - 5.0) * 0.2 } else { k as f64 * 0.01 }).collect()
+    }
+
+    fn max_abs(v: &[f64]) -> f64 {
+        v.iter().fold(0.0, |m, x| f64::max(m, x.abs()))
+    }
+
+    #[test]
+    fn closed_form_lag_matches_the_matrix_exponential_route() {
+        let u = rich_input(400);
+        // Whole, fractional and decimal-rounded dead times, slow and fast lags, pure gains.
+        let cases = [
+            (12.8, 16.7, 1.0, 1.0),
+            (-18.9, 21.0, 3.0, 1.0),
+            (6.6, 10.9, 7.0 + 0.37, 1.0),
+            (1.5, 0.8, 0.3, 0.1),
+            (-2.0, 3.0, 2.999_999_999_9, 1.0),
+            (0.7, 50.0, 0.05, 0.5),
+            (-1.3, 0.0, 2.5, 1.0),
+            (2.0, 0.0, 0.0, 1.0),
+        ];
+        for (gain, tau, delay, ts) in cases {
+            let f = Fopdt { gain, tau, delay };
+            let want = discretise(&Submodel::Fopdt(f), ts).simulate(&u);
+            let mut got = vec![0.0; u.len()];
+            f.sampled(ts).expect("realisable lag").simulate_into(&u, &mut got);
+            let scale = max_abs(&want);
+            for (k, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert!((g - w).abs() <= 1e-12 * scale, "{f:?} at ts {ts}, k {k}: {g} vs {w}");
+            }
+        }
+    }
+
+    #[test]
+    fn sensitivities_match_finite_differences_of_the_discretised_response() {
+        let u = rich_input(300);
+        let ts = 1.0;
+        let response = |f: Fopdt| discretise(&Submodel::Fopdt(f), ts).simulate(&u);
+        // A fractional dead time well inside its sample, and a whole one (derivative from above).
+        for delay in [2.4, 3.0] {
+            let f = Fopdt { gain: -3.1, tau: 8.0, delay };
+            let lag = f.sampled(ts).expect("realisable lag");
+            let n = u.len();
+            let (mut y, mut s, mut t) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+            lag.simulate_with_sensitivities(&u, &mut y, &mut s, &mut t);
+            let mut plain = vec![0.0; n];
+            lag.simulate_into(&u, &mut plain);
+            assert_eq!(y, plain, "the pass with sensitivities computes the same response");
+            let h = 1e-6_f64;
+            let up = response(Fopdt { tau: f.tau * h.exp(), ..f });
+            let down = response(Fopdt { tau: f.tau * (-h).exp(), ..f });
+            let later = response(Fopdt { delay: f.delay + h, ..f });
+            let base = response(f);
+            let (scale_s, scale_t) = (max_abs(&s), max_abs(&t));
+            assert!(scale_s > 0.1 && scale_t > 0.1, "both derivatives are exercised");
+            for k in 0..n {
+                let central = (up[k] - down[k]) / (2.0 * h);
+                let forward = (later[k] - base[k]) / h;
+                assert!((s[k] - central).abs() <= 1e-6 * scale_s, "d/d ln tau at delay {delay}, k {k}");
+                assert!((t[k] - forward).abs() <= 1e-5 * scale_t, "d/d delay at delay {delay}, k {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn unrealisable_lags_have_no_closed_form() {
+        assert!(Fopdt { gain: 1.0, tau: -1.0, delay: 0.0 }.sampled(1.0).is_none());
+        assert!(Fopdt { gain: 1.0, tau: 1.0, delay: -0.5 }.sampled(1.0).is_none());
+        assert!(Fopdt { gain: 1.0, tau: f64::INFINITY, delay: 0.0 }.sampled(1.0).is_none());
+        assert!(Fopdt { gain: 1.0, tau: 1.0, delay: 0.0 }.sampled(0.0).is_none());
     }
 }

@@ -124,7 +124,7 @@ pub(crate) fn zoh_block(sub: &Submodel, ts: f64) -> Option<ZohBlock> {
 }
 
 /// `delay = d·ts + θ`: `(d, None)` when `θ` is negligible, `(d, Some(θ))` with `0 < θ < ts` else.
-fn split_delay(delay: f64, ts: f64) -> (usize, Option<f64>) {
+pub(super) fn split_delay(delay: f64, ts: f64) -> (usize, Option<f64>) {
     let samples = delay / ts;
     let nearest = samples.round();
     if (samples - nearest).abs() <= WHOLE_SAMPLE_TOLERANCE * nearest.max(1.0) {
