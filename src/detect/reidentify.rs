@@ -11,6 +11,17 @@
 //! that misfit leaks into the neighbouring submodel of the same row. With white output noise
 //! the output-error fit is consistent in closed loop because every response `G u_j` reads the
 //! inputs one sample back or more, and `u(k−1)` cannot depend on the noise at `k`.
+//!
+//! How it is computed, because an analysis runs many fits: a start point from a grid of dead
+//! times and time constants with the gains solved exactly, then Levenberg–Marquardt. A
+//! first-order submodel is sampled in closed form ([`crate::plant::Fopdt::sampled`]) and its
+//! Jacobian columns (derivatives with respect to `ln` of the time-constant factor and to the
+//! dead time) come from the same filter pass; other shapes go through [`discretise`] and
+//! forward differences. Grid points that differ only in whole samples of dead time are one
+//! response shifted. Each evaluation accumulates `JᵀJ`, `Jᵀr` and the RSS in one blocked pass
+//! over the rows, and the iteration stops once a Gauss–Newton step would gain less than a small
+//! fraction of the noise variance: below what any F statistic built on the RSS can resolve. On
+//! long records the iteration runs on a leading subset of the rows and finishes on all of them.
 
 use std::cell::OnceCell;
 use std::ops::Range;
@@ -28,11 +39,26 @@ pub struct RowFitSettings {
     /// Time-constant factors tried when looking for a start point.
     pub tau_grid: Vec<f64>,
     pub max_iterations: usize,
+    /// The fit has converged when a Gauss–Newton step would lower the RSS by less than this
+    /// many noise variances: an F statistic `ΔRSS/(q σ²)` then moves by less than
+    /// `rss_tolerance / q`, and every estimate lies within `√rss_tolerance` standard errors of
+    /// the optimum.
+    pub rss_tolerance: f64,
+    /// Fits of more rows than this iterate on the leading `subset_rows` rows (plenty to place
+    /// the optimum within a fraction of its basin) and then finish on all rows, so that a long
+    /// record costs a few passes over it per fit.
+    pub subset_rows: usize,
 }
 
 impl Default for RowFitSettings {
     fn default() -> Self {
-        Self { delay_grid_samples: -2..8, tau_grid: vec![0.5, 1.0, 2.0], max_iterations: 60 }
+        Self {
+            delay_grid_samples: -2..8,
+            tau_grid: vec![0.5, 1.0, 2.0],
+            max_iterations: 60,
+            rss_tolerance: 1e-3,
+            subset_rows: 20_000,
+        }
     }
 }
 
@@ -85,15 +111,65 @@ pub struct RowProblem<'a> {
     /// Responses of every submodel at every start-grid point, computed on first use and shared
     /// by every fit of this problem (the free fit and each restricted one): they depend only on
     /// the submodel and the grid point. One problem is fitted with one `RowFitSettings`.
-    start_grid: OnceCell<StartGrid>,
+    start_grid: OnceCell<Vec<InputGrid>>,
+    /// The model's own response of each input over every sample, computed on first use: what
+    /// a held submodel contributes.
+    held: Vec<OnceCell<Vec<f64>>>,
 }
 
-/// Per input, every start-grid point with the submodel's response at it.
-type StartGrid = Vec<Vec<(Dynamics, Vec<f64>)>>;
+/// The start grid of one input: one response per time-constant factor, at the smallest added
+/// dead time on the grid; every other dead time on the grid is that response shifted by whole
+/// samples (sampling commutes with a whole-sample delay).
+struct InputGrid {
+    bases: Vec<Vec<f64>>,
+    points: Vec<GridPoint>,
+}
+
+struct GridPoint {
+    dynamics: Dynamics,
+    base: usize,
+    shift: usize,
+    /// `Σ x²` and `Σ x` of the point's response over the fit's rows: they do not depend on the
+    /// rest of the row, so each grid search reuses them.
+    square: f64,
+    sum: f64,
+}
+
+impl InputGrid {
+    fn shifted(&self, point: &GridPoint) -> Shifted<'_> {
+        Shifted { base: &self.bases[point.base], shift: point.shift }
+    }
+}
+
+/// `x[k] = base[k − shift]`, zero before `shift`.
+#[derive(Clone, Copy)]
+struct Shifted<'s> {
+    base: &'s [f64],
+    shift: usize,
+}
+
+impl Shifted<'_> {
+    /// `Σ_{k ∈ rows} x[k] z[k]`.
+    fn dot(&self, z: &[f64], rows: &Range<usize>) -> f64 {
+        let start = rows.start.max(self.shift);
+        if start >= rows.end {
+            return 0.0;
+        }
+        dot(&self.base[start - self.shift..rows.end - self.shift], &z[start..rows.end])
+    }
+
+    fn write_into(&self, x: &mut [f64]) {
+        let n = x.len();
+        let shift = self.shift.min(n);
+        x[..shift].fill(0.0);
+        x[shift..].copy_from_slice(&self.base[..n - shift]);
+    }
+}
 
 impl<'a> RowProblem<'a> {
     pub fn new(model: &'a TfMatrix, output: usize, target: &'a [f64], u: &'a Signals, rows: Range<usize>) -> Self {
-        Self { model, output, target, u, rows, structure: model, start_grid: OnceCell::new() }
+        let held = (0..model.n_inputs()).map(|_| OnceCell::new()).collect();
+        Self { model, output, target, u, rows, structure: model, start_grid: OnceCell::new(), held }
     }
 
     /// The same problem with free submodels fitted in `structure`'s submodels (same size).
@@ -109,32 +185,79 @@ impl<'a> RowProblem<'a> {
         self.structure.submodel(self.output, j)
     }
 
-    fn start_grid(&self, settings: &RowFitSettings) -> &[Vec<(Dynamics, Vec<f64>)>] {
+    /// The rows the iteration runs on: all of them, or the leading `subset_rows` of a long
+    /// record.
+    fn iteration_rows(&self, settings: &RowFitSettings) -> Range<usize> {
+        if self.rows.len() > settings.subset_rows.max(1) {
+            self.rows.start..self.rows.start + settings.subset_rows.max(1)
+        } else {
+            self.rows.clone()
+        }
+    }
+
+    fn start_grid(&self, settings: &RowFitSettings) -> &[InputGrid] {
         self.start_grid.get_or_init(|| {
             let ts = self.model.ts();
+            let rows = self.iteration_rows(settings);
             (0..self.model.n_inputs())
                 .map(|j| {
                     let sub = self.structure_submodel(j);
+                    let mut grid = InputGrid { bases: Vec::new(), points: Vec::new() };
                     if matches!(sub, Submodel::Zero) {
-                        return Vec::new();
+                        return grid;
                     }
                     let lowest = -sub.delay();
                     let taus: &[f64] = if has_dynamics(sub) { &settings.tau_grid } else { &[1.0] };
-                    let mut grid = Vec::new();
-                    for added in settings.delay_grid_samples.clone() {
-                        let delay = f64::from(added) * ts;
-                        if delay < lowest {
-                            continue;
-                        }
-                        for &tau in taus {
-                            let d = Dynamics { ln_tau: tau.ln(), delay };
-                            grid.push((d, response(self, j, d)));
+                    let added: Vec<i32> =
+                        settings.delay_grid_samples.clone().filter(|&a| f64::from(a) * ts >= lowest).collect();
+                    let Some(&first) = added.first() else { return grid };
+                    for &tau in taus {
+                        let d = Dynamics { ln_tau: tau.ln(), delay: f64::from(first) * ts };
+                        let mut base = vec![0.0; rows.end];
+                        simulate_response(self, j, d, &mut base);
+                        grid.bases.push(base);
+                    }
+                    for &a in &added {
+                        for (index, &tau) in taus.iter().enumerate() {
+                            let dynamics = Dynamics { ln_tau: tau.ln(), delay: f64::from(a) * ts };
+                            // `a ≥ first` because `added` keeps the grid's increasing order.
+                            let shift = (a - first) as usize;
+                            let x = Shifted { base: &grid.bases[index], shift };
+                            let square = x.dot_self(&rows);
+                            let sum = x.sum(&rows);
+                            grid.points.push(GridPoint { dynamics, base: index, shift, square, sum });
                         }
                     }
                     grid
                 })
                 .collect()
         })
+    }
+
+    /// The model's own submodel `j` driven by the whole input `u_j`.
+    fn held_response(&self, j: usize) -> &[f64] {
+        self.held[j].get_or_init(|| {
+            discretise(self.model.submodel(self.output, j), self.model.ts()).simulate(self.u.channel(j))
+        })
+    }
+}
+
+impl Shifted<'_> {
+    fn dot_self(&self, rows: &Range<usize>) -> f64 {
+        let start = rows.start.max(self.shift);
+        if start >= rows.end {
+            return 0.0;
+        }
+        let x = &self.base[start - self.shift..rows.end - self.shift];
+        dot(x, x)
+    }
+
+    fn sum(&self, rows: &Range<usize>) -> f64 {
+        let start = rows.start.max(self.shift);
+        if start >= rows.end {
+            return 0.0;
+        }
+        sum(&self.base[start - self.shift..rows.end - self.shift])
     }
 }
 
@@ -160,7 +283,7 @@ impl RowProblem<'_> {
                 if held.contains(&j) || matches!(sub, Submodel::Zero) || sub.steady_state_gain() == 0.0 {
                     Freedom::Fixed
                 } else {
-                    Freedom::Free { with_tau: has_dynamics(self.structure_submodel(j)) }
+                    Freedom::Free { with_tau: has_dynamics(sub) }
                 }
             })
             .collect();
@@ -175,10 +298,32 @@ impl RowProblem<'_> {
         if found < n_params + 10 {
             return Err(ReidentifyError::TooFewSamples { output: self.output + 1, needed: n_params + 10, found });
         }
-        let mut state = FitState::new(self, freedom.clone(), start);
+        let rows = self.iteration_rows(settings);
+        let best = self.iterate(&freedom, rows, start, n_params, settings);
+        if best.rows == self.rows {
+            return Ok(best.finish(n_params));
+        }
+        // The subset's optimum is within a fraction of a standard error of the full one, where
+        // the problem is nearly linear: a Gauss–Newton step or two on all rows finishes it, and
+        // the RSS every test uses is the full data's at the full data's optimum.
+        let start = best.perturbations();
+        let mut polished = FitState::new(self, freedom, Some(&start), self.rows.clone(), n_params);
+        polished.levenberg_marquardt(settings);
+        Ok(polished.finish(n_params))
+    }
+
+    fn iterate<'p>(
+        &'p self,
+        freedom: &[Freedom],
+        rows: Range<usize>,
+        start: Option<&[Perturbation]>,
+        n_params: usize,
+        settings: &RowFitSettings,
+    ) -> FitState<'p, 'p> {
+        let mut state = FitState::new(self, freedom.to_vec(), start, rows.clone(), n_params);
         if start.is_some() {
-            state.levenberg_marquardt(settings.max_iterations);
-            return Ok(state.finish(n_params));
+            state.levenberg_marquardt(settings);
+            return state;
         }
         // Two starts: the grid (robust to a dead time far from the model's) and the model
         // itself (robust when two submodels of the row are wrong at once and the grid, which
@@ -186,14 +331,13 @@ impl RowProblem<'_> {
         // free submodel the grid is exhaustive and there is nothing to pair.
         let n_free = freedom.iter().filter(|f| **f != Freedom::Fixed).count();
         state.search_start(settings);
-        state.levenberg_marquardt(settings.max_iterations);
+        state.levenberg_marquardt(settings);
         if n_free < 2 {
-            return Ok(state.finish(n_params));
+            return state;
         }
-        let mut from_model = FitState::new(self, freedom, None);
-        from_model.levenberg_marquardt(settings.max_iterations);
-        let best = if from_model.rss < state.rss { from_model } else { state };
-        Ok(best.finish(n_params))
+        let mut from_model = FitState::new(self, freedom.to_vec(), None, rows, n_params);
+        from_model.levenberg_marquardt(settings);
+        if from_model.rss < state.rss { from_model } else { state }
     }
 }
 
@@ -207,30 +351,72 @@ fn has_dynamics(sub: &Submodel) -> bool {
 
 /// Parameters of one free submodel: the gain factor enters linearly; `ln f` and the added
 /// delay nonlinearly. `ln f` keeps the factor positive without a constraint.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct Dynamics {
     ln_tau: f64,
     delay: f64,
 }
 
+/// Unit-gain-factor responses of the free submodels and their derivatives with respect to
+/// `ln f` and the added delay, over the rows' horizon (`0..rows.end`); empty for held inputs.
+struct Columns {
+    x: Vec<Vec<f64>>,
+    d_ln_tau: Vec<Vec<f64>>,
+    d_delay: Vec<Vec<f64>>,
+}
+
+impl Columns {
+    fn new(freedom: &[Freedom], horizon: usize) -> Self {
+        let buffer = |j: usize| if freedom[j] == Freedom::Fixed { Vec::new() } else { vec![0.0; horizon] };
+        let n = freedom.len();
+        Self {
+            x: (0..n).map(buffer).collect(),
+            d_ln_tau: (0..n).map(buffer).collect(),
+            d_delay: (0..n).map(buffer).collect(),
+        }
+    }
+}
+
+/// `JᵀJ`, `Jᵀr` and the RSS at one point; the parameter vector is
+/// `[gain_j…, (ln_tau_j, delay_j)…, offset]` over the free submodels.
+struct Linearisation {
+    gram: DMatrix<f64>,
+    gradient: DVector<f64>,
+    rss: f64,
+}
+
 struct FitState<'p, 'a> {
     problem: &'p RowProblem<'a>,
+    rows: Range<usize>,
+    n_params: usize,
     freedom: Vec<Freedom>,
     free: Vec<usize>,
     gains: Vec<f64>,
     dynamics: Vec<Dynamics>,
     offset: f64,
-    /// Unit-gain-factor response of each submodel at its current dynamics.
-    responses: Vec<Vec<f64>>,
-    /// `target − Σ fixed responses`: what the free part must explain.
+    /// The columns at the current dynamics; the derivatives are stale after a grid move.
+    current: Columns,
+    derivatives_current: bool,
+    /// Where a candidate is evaluated; swapped with `current` when it is accepted.
+    trial: Columns,
+    /// `target − Σ fixed responses` over the horizon: what the free part must explain.
     free_target: Vec<f64>,
+    residual: Vec<f64>,
     rss: f64,
-    jacobian: Option<DMatrix<f64>>,
+    /// At the current point, once computed.
+    linear: Option<Linearisation>,
 }
 
 impl<'p, 'a> FitState<'p, 'a> {
-    fn new(problem: &'p RowProblem<'a>, freedom: Vec<Freedom>, start: Option<&[Perturbation]>) -> Self {
+    fn new(
+        problem: &'p RowProblem<'a>,
+        freedom: Vec<Freedom>,
+        start: Option<&[Perturbation]>,
+        rows: Range<usize>,
+        n_params: usize,
+    ) -> Self {
         let n = freedom.len();
+        let horizon = rows.end;
         let nominal = Perturbation::default();
         let start_of = |j: usize| start.map_or(nominal, |s| s[j]);
         let mut gains = vec![1.0; n];
@@ -242,69 +428,60 @@ impl<'p, 'a> FitState<'p, 'a> {
                 dynamics[j] = Dynamics { ln_tau: p.tau_factor.ln(), delay: p.added_delay };
             }
         }
-        let responses: Vec<Vec<f64>> = (0..n)
-            .map(|j| match freedom[j] {
-                Freedom::Fixed => held_response(problem, j),
-                Freedom::Free { .. } => response(problem, j, dynamics[j]),
-            })
-            .collect();
-        let mut free_target = problem.target.to_vec();
+        let mut free_target = problem.target[..horizon].to_vec();
         for j in (0..n).filter(|&j| freedom[j] == Freedom::Fixed) {
-            for (t, x) in free_target.iter_mut().zip(&responses[j]) {
+            for (t, x) in free_target.iter_mut().zip(problem.held_response(j)) {
                 *t -= x;
             }
         }
         let free = (0..n).filter(|&j| freedom[j] != Freedom::Fixed).collect();
+        let mut current = Columns::new(&freedom, horizon);
+        for &j in &free {
+            let Columns { x, d_ln_tau, d_delay } = &mut current;
+            simulate_columns(problem, j, dynamics[j], &mut x[j], &mut d_ln_tau[j], &mut d_delay[j]);
+        }
+        let trial = Columns::new(&freedom, horizon);
         let mut state = Self {
             problem,
+            rows,
+            n_params,
             freedom,
             free,
             gains,
             dynamics,
             offset: 0.0,
-            responses,
+            current,
+            derivatives_current: true,
+            trial,
             free_target,
+            residual: vec![0.0; horizon],
             rss: f64::INFINITY,
-            jacobian: None,
+            linear: None,
         };
         state.offset = state.mean_offset();
-        state.rss = state.residual_sum_of_squares(&state.gains, state.offset, &state.responses);
+        state.rss = state.residual_sum_of_squares();
         state
     }
 
-    /// Inputs whose submodel the fit moves, fixed at construction (per-sample sums use it).
-    fn free_indices(&self) -> Vec<usize> {
-        self.free.clone()
+    fn mean_offset(&mut self) -> f64 {
+        let (gains, offset) = (self.gains.clone(), 0.0);
+        fill_residual(&mut self.residual, &self.free_target, &self.free, &gains, offset, &self.current.x, &self.rows);
+        sum(&self.residual[self.rows.clone()]) / self.rows.len() as f64
     }
 
-    fn mean_offset(&self) -> f64 {
-        let rows = self.problem.rows.clone();
-        let n = rows.len() as f64;
-        rows.map(|k| self.free_target[k] - self.free_part(k, &self.gains, &self.responses)).sum::<f64>() / n
+    fn residual_sum_of_squares(&mut self) -> f64 {
+        let gains = self.gains.clone();
+        fill_residual(&mut self.residual, &self.free_target, &self.free, &gains, self.offset, &self.current.x, &self.rows);
+        let r = &self.residual[self.rows.clone()];
+        dot(r, r)
     }
 
-    fn free_part(&self, k: usize, gains: &[f64], responses: &[Vec<f64>]) -> f64 {
-        self.free.iter().map(|&j| gains[j] * responses[j][k]).sum()
-    }
-
-    fn residual_sum_of_squares(&self, gains: &[f64], offset: f64, responses: &[Vec<f64>]) -> f64 {
-        let free = self.free_indices();
-        self.problem
-            .rows
-            .clone()
-            .map(|k| {
-                let fit: f64 = free.iter().map(|&j| gains[j] * responses[j][k]).sum::<f64>() + offset;
-                (self.free_target[k] - fit).powi(2)
-            })
-            .sum()
-    }
-
-    /// The normal equations of the gains and the offset for `responses`: columns are the free
-    /// submodels' responses (in `free` order) and a constant.
-    fn normal_equations(&self, responses: &[Vec<f64>]) -> NormalEquations {
-        let rows = self.problem.rows.clone();
+    /// The normal equations of the gains and the offset for the current responses, free
+    /// submodels in `free` order and the constant last.
+    fn normal_equations(&self) -> NormalEquations {
+        let rows = self.rows.clone();
         let target = &self.free_target[rows.clone()];
-        let columns: Vec<&[f64]> = self.free.iter().map(|&j| &responses[j][rows.clone()]).collect();
+        let columns: Vec<&[f64]> = self.free.iter().map(|&j| &self.current.x[j][rows.clone()]).collect();
         let p = columns.len() + 1;
         let mut gram = DMatrix::<f64>::zeros(p, p);
         let mut rhs = DVector::<f64>::zeros(p);
@@ -312,48 +489,49 @@ impl<'p, 'a> FitState<'p, 'a> {
             for (b, z) in columns.iter().enumerate().take(a + 1) {
                 gram[(a, b)] = dot(x, z);
             }
-            gram[(p - 1, a)] = x.iter().sum();
+            gram[(p - 1, a)] = sum(x);
             rhs[a] = dot(x, target);
         }
         gram[(p - 1, p - 1)] = target.len() as f64;
-        rhs[p - 1] = target.iter().sum();
+        rhs[p - 1] = sum(target);
         symmetrise(&mut gram);
         NormalEquations { gram, rhs, target_square: dot(target, target) }
     }
 
     /// Gains, offset and RSS when free submodel `j`'s response is `candidate` and the others
     /// are as in `base` (built for the current responses): only `j`'s row and column change,
-    /// so a grid point costs a few dot products instead of a new regression.
-    fn solve_with(&self, base: &NormalEquations, j: usize, candidate: &[f64]) -> Option<(Vec<f64>, f64, f64)> {
-        let rows = self.problem.rows.clone();
+    /// so a grid point costs a dot product per other free submodel instead of a regression.
+    fn solve_with(
+        &self,
+        base: &NormalEquations,
+        j: usize,
+        candidate: Shifted<'_>,
+        point: &GridPoint,
+        target_dot: f64,
+    ) -> Option<(DVector<f64>, f64)> {
         let c = self.free.iter().position(|&f| f == j)?;
-        let x = &candidate[rows.clone()];
         let mut gram = base.gram.clone();
         let mut rhs = base.rhs.clone();
         for (b, &k) in self.free.iter().enumerate() {
-            let value = if b == c { dot(x, x) } else { dot(x, &self.responses[k][rows.clone()]) };
+            let value = if b == c { point.square } else { candidate.dot(&self.current.x[k], &self.rows) };
             gram[(c, b)] = value;
             gram[(b, c)] = value;
         }
         let p = self.free.len() + 1;
-        let sum: f64 = x.iter().sum();
-        gram[(c, p - 1)] = sum;
-        gram[(p - 1, c)] = sum;
-        rhs[c] = dot(x, &self.free_target[rows]);
+        gram[(c, p - 1)] = point.sum;
+        gram[(p - 1, c)] = point.sum;
+        rhs[c] = target_dot;
         let theta = solve_scaled(&gram, &rhs)?;
         // At the least-squares solution RSS = t't − θ'(X't): exact up to rounding, which at
         // the grid's purpose (ranking start points) is far below any difference that matters.
         let rss = (base.target_square - theta.dot(&rhs)).max(0.0);
-        let mut gains = self.gains.clone();
-        for (index, &free) in self.free.iter().enumerate() {
-            gains[free] = theta[index];
-        }
-        Some((gains, theta[p - 1], rss))
+        Some((theta, rss))
     }
 
-    /// Gains and offset that fit best for the current responses (linear least squares).
-    fn solve_linear(&self, responses: &[Vec<f64>]) -> Option<(Vec<f64>, f64, f64)> {
-        let equations = self.normal_equations(responses);
+    /// Gains and offset that fit best for the current responses (linear least squares), with
+    /// the RSS computed from the residuals.
+    fn solve_linear(&mut self) -> Option<(Vec<f64>, f64, f64)> {
+        let equations = self.normal_equations();
         let theta = solve_scaled(&equations.gram, &equations.rhs)?;
         let p = self.free.len() + 1;
         let mut gains = self.gains.clone();
@@ -361,223 +539,244 @@ impl<'p, 'a> FitState<'p, 'a> {
             gains[j] = theta[c];
         }
         let offset = theta[p - 1];
-        let rss = self.residual_sum_of_squares(&gains, offset, responses);
-        Some((gains, offset, rss))
+        fill_residual(&mut self.residual, &self.free_target, &self.free, &gains, offset, &self.current.x, &self.rows);
+        let r = &self.residual[self.rows.clone()];
+        Some((gains, offset, dot(r, r)))
     }
 
     /// A start point: for each free submodel in turn, the best (dead time, time constant) on a
     /// grid with the gains solved exactly, the others held where they are. The nominal model is
     /// on the grid, so the start is never worse than "no mismatch".
     fn search_start(&mut self, settings: &RowFitSettings) {
-        if let Some((gains, offset, rss)) = self.solve_linear(&self.responses) {
+        if let Some((gains, offset, rss)) = self.solve_linear() {
             (self.gains, self.offset, self.rss) = (gains, offset, rss);
         }
         let grid = self.problem.start_grid(settings);
-        let free = self.free_indices();
-        // The best grid point of submodel `j` with the others where they are.
+        let free = self.free.clone();
+        // `x·(target − fixed responses)` of every grid point: fixed for the whole search.
+        let target_dots: Vec<Vec<f64>> = (0..self.freedom.len())
+            .map(|j| {
+                if self.freedom[j] == Freedom::Fixed {
+                    return Vec::new();
+                }
+                grid[j].points.iter().map(|point| grid[j].shifted(point).dot(&self.free_target, &self.rows)).collect()
+            })
+            .collect();
+        // The best grid point of submodel `j` with the others where they are. It does not
+        // depend on `j`'s own response, so it stays valid until another submodel moves.
         let best_point = |state: &Self, j: usize| {
-            let base = state.normal_equations(&state.responses);
+            let base = state.normal_equations();
             grid[j]
+                .points
                 .iter()
                 .enumerate()
-                .filter_map(|(index, (_, candidate))| state.solve_with(&base, j, candidate).map(|fit| (index, fit)))
-                .min_by(|a, b| a.1.2.total_cmp(&b.1.2))
+                .filter_map(|(index, point)| {
+                    state
+                        .solve_with(&base, j, grid[j].shifted(point), point, target_dots[j][index])
+                        .map(|(_, rss)| (index, rss))
+                })
+                .min_by(|a, b| a.1.total_cmp(&b.1))
         };
         // Greedy first: the one submodel whose best grid point alone explains the most goes
         // first, so that the usual single mismatch is placed before any other submodel can
         // move to compensate for it. Then two sweeps: the second revisits each submodel once
         // the others have moved, which matters when two submodels of a row are wrong at once.
-        let explained = |j: usize| best_point(self, j).map_or(f64::INFINITY, |(_, fit)| fit.2);
+        let mut known: Vec<Option<Option<(usize, f64)>>> = vec![None; self.freedom.len()];
+        for &j in &free {
+            known[j] = Some(best_point(self, j));
+        }
+        let explained = |j: usize| known[j].flatten().map_or(f64::INFINITY, |(_, rss)| rss);
         let first = free.iter().copied().min_by(|&a, &b| explained(a).total_cmp(&explained(b)));
         let sweep: Vec<usize> = first.into_iter().chain(free.iter().copied()).chain(free.iter().copied()).collect();
         for j in sweep {
-            let Some((index, _)) = best_point(self, j) else { continue };
-            let (dynamics, candidate) = &grid[j][index];
-            let mut responses = self.responses.clone();
-            responses[j] = candidate.clone();
-            if let Some((gains, offset, rss)) = self.solve_linear(&responses)
-                && rss < self.rss
-            {
-                (self.gains, self.offset, self.rss) = (gains, offset, rss);
-                self.responses = responses;
-                self.dynamics[j] = *dynamics;
-            }
-        }
-    }
-
-    /// Parameter vector layout: `[gain_j…, (ln_tau_j, delay_j)…, offset]` over free submodels.
-    fn jacobian(&self) -> DMatrix<f64> {
-        let free = self.free_indices();
-        let rows = self.problem.rows.clone();
-        let n_nonlinear: usize = free.iter().map(|&j| self.nonlinear_count(j)).sum();
-        let p = free.len() + n_nonlinear + 1;
-        let mut jac = DMatrix::<f64>::zeros(rows.len(), p);
-        for (c, &j) in free.iter().enumerate() {
-            for (r, k) in rows.clone().enumerate() {
-                jac[(r, c)] = self.responses[j][k];
-            }
-        }
-        let mut column = free.len();
-        for &j in &free {
-            for which in self.nonlinear_parameters(j) {
-                let (stepped, h) = self.stepped(j, which);
-                let shifted = response(self.problem, j, stepped);
-                for (r, k) in rows.clone().enumerate() {
-                    jac[(r, column)] = self.gains[j] * (shifted[k] - self.responses[j][k]) / h;
+            let found = match known[j] {
+                Some(found) => found,
+                None => best_point(self, j),
+            };
+            known[j] = Some(found);
+            let Some((index, _)) = found else { continue };
+            let point = &grid[j].points[index];
+            let previous = std::mem::take(&mut self.current.x[j]);
+            let mut moved = vec![0.0; previous.len()];
+            grid[j].shifted(point).write_into(&mut moved);
+            self.current.x[j] = moved;
+            match self.solve_linear() {
+                Some((gains, offset, rss)) if rss < self.rss => {
+                    (self.gains, self.offset, self.rss) = (gains, offset, rss);
+                    if self.dynamics[j] != point.dynamics {
+                        self.dynamics[j] = point.dynamics;
+                        self.derivatives_current = false;
+                        self.linear = None;
+                        // Every other submodel's best point assumed `j` where it was.
+                        for &k in free.iter().filter(|&&k| k != j) {
+                            known[k] = None;
+                        }
+                    }
                 }
-                column += 1;
+                _ => self.current.x[j] = previous,
             }
         }
-        jac.column_mut(p - 1).fill(1.0);
-        jac
+        self.linear = None;
     }
 
-    fn nonlinear_count(&self, j: usize) -> usize {
-        self.nonlinear_parameters(j).len()
-    }
-
-    fn nonlinear_parameters(&self, j: usize) -> Vec<NonlinearParameter> {
-        match self.freedom[j] {
-            Freedom::Fixed => vec![],
-            Freedom::Free { with_tau: true } => vec![NonlinearParameter::LnTau, NonlinearParameter::Delay],
-            Freedom::Free { with_tau: false } => vec![NonlinearParameter::Delay],
-        }
-    }
-
-    /// The dynamics of submodel `j` moved a small step in one parameter, and the step. The
-    /// delay steps forward so that it never crosses the non-negative bound.
-    fn stepped(&self, j: usize, which: NonlinearParameter) -> (Dynamics, f64) {
-        let mut d = self.dynamics[j];
-        match which {
-            NonlinearParameter::LnTau => {
-                let h = 1e-5;
-                d.ln_tau += h;
-                (d, h)
+    /// `JᵀJ`, `Jᵀr` and the RSS of `gains`, `offset` and the responses in `columns`.
+    fn linearise(&mut self, gains: &[f64], offset: f64, use_trial: bool) -> Linearisation {
+        let columns = if use_trial { &self.trial } else { &self.current };
+        fill_residual(&mut self.residual, &self.free_target, &self.free, gains, offset, &columns.x, &self.rows);
+        let mut raw: Vec<&[f64]> = self.free.iter().map(|&j| &columns.x[j][..]).collect();
+        let mut scale: Vec<f64> = vec![1.0; self.free.len()];
+        for &j in &self.free {
+            if let Freedom::Free { with_tau: true } = self.freedom[j] {
+                raw.push(&columns.d_ln_tau[j][..]);
+                scale.push(gains[j]);
             }
-            NonlinearParameter::Delay => {
-                let h = 1e-5 * self.problem.model.ts();
-                d.delay += h;
-                (d, h)
+            raw.push(&columns.d_delay[j][..]);
+            scale.push(gains[j]);
+        }
+        scale.push(1.0);
+        let (mut gram, mut gradient, rss) = products(&raw, &self.residual, &self.rows);
+        for a in 0..scale.len() {
+            gradient[a] *= scale[a];
+            for b in 0..scale.len() {
+                gram[(a, b)] *= scale[a] * scale[b];
             }
         }
+        Linearisation { gram, gradient, rss }
     }
 
-    fn levenberg_marquardt(&mut self, max_iterations: usize) {
-        let free = self.free_indices();
-        if free.is_empty() {
-            self.offset = self.mean_offset();
-            self.rss = self.residual_sum_of_squares(&self.gains, self.offset, &self.responses);
+    /// The linearisation at the current point, simulating the derivatives first if a grid
+    /// move left them stale.
+    fn ensure_linearised(&mut self) {
+        if self.linear.is_some() {
             return;
         }
+        if !self.derivatives_current {
+            for &j in &self.free {
+                let Columns { x, d_ln_tau, d_delay } = &mut self.current;
+                simulate_columns(self.problem, j, self.dynamics[j], &mut x[j], &mut d_ln_tau[j], &mut d_delay[j]);
+            }
+            self.derivatives_current = true;
+        }
+        let gains = self.gains.clone();
+        let linear = self.linearise(&gains, self.offset, false);
+        self.rss = linear.rss;
+        self.linear = Some(linear);
+    }
+
+    fn levenberg_marquardt(&mut self, settings: &RowFitSettings) {
+        if self.free.is_empty() {
+            self.offset = self.mean_offset();
+            self.rss = self.residual_sum_of_squares();
+            return;
+        }
+        self.ensure_linearised();
+        let dof = self.rows.len().saturating_sub(self.n_params).max(1) as f64;
         let mut lambda = 1e-3;
-        for _ in 0..max_iterations {
-            let jac = self.jacobian();
-            let residual = DVector::from_iterator(
-                self.problem.rows.len(),
-                self.problem
-                    .rows
-                    .clone()
-                    .map(|k| self.free_target[k] - self.free_part(k, &self.gains, &self.responses) - self.offset),
-            );
-            let gram = jac.transpose() * &jac;
-            let gradient = jac.transpose() * &residual;
+        for _ in 0..settings.max_iterations {
+            let Some(linear) = self.linear.as_ref() else { break };
+            // Converged when the full Gauss–Newton step would gain less than the tolerance.
+            let noise_variance = self.rss / dof;
+            if let Some(step) = solve_scaled(&linear.gram, &linear.gradient)
+                && step.dot(&linear.gradient) <= settings.rss_tolerance * noise_variance
+            {
+                break;
+            }
             let mut improved = false;
+            let mut gain = 0.0;
             for _ in 0..12 {
-                let mut damped = gram.clone();
+                let Some(linear) = self.linear.as_ref() else { break };
+                let mut damped = linear.gram.clone();
                 for d in 0..damped.nrows() {
-                    damped[(d, d)] += lambda * gram[(d, d)].max(1e-300);
+                    damped[(d, d)] += lambda * linear.gram[(d, d)].max(1e-300);
                 }
-                let Some(step) = solve_scaled(&damped, &gradient) else {
+                let Some(step) = solve_scaled(&damped, &linear.gradient) else {
                     lambda *= 10.0;
                     continue;
                 };
-                let candidate = self.apply(&free, &step);
+                let (gains, dynamics, offset) = self.stepped(&step);
+                for &j in &self.free {
+                    let Columns { x, d_ln_tau, d_delay } = &mut self.trial;
+                    simulate_columns(self.problem, j, dynamics[j], &mut x[j], &mut d_ln_tau[j], &mut d_delay[j]);
+                }
+                let candidate = self.linearise(&gains, offset, true);
                 if candidate.rss < self.rss {
-                    let relative_gain = (self.rss - candidate.rss) / self.rss.max(f64::MIN_POSITIVE);
-                    self.accept(candidate);
+                    gain = self.rss - candidate.rss;
+                    std::mem::swap(&mut self.current, &mut self.trial);
+                    (self.gains, self.dynamics, self.offset, self.rss) = (gains, dynamics, offset, candidate.rss);
+                    self.linear = Some(candidate);
                     lambda = (lambda / 3.0).max(1e-12);
-                    improved = relative_gain > 1e-9;
+                    improved = true;
                     break;
                 }
                 lambda *= 4.0;
             }
-            if !improved {
+            if !improved || gain <= 10.0 * settings.rss_tolerance * noise_variance {
                 break;
             }
         }
-        self.jacobian = Some(self.jacobian());
     }
 
-    fn apply(&self, free: &[usize], step: &DVector<f64>) -> Candidate {
+    /// The parameters moved by `step`: a time-constant factor by at most `e` per step, a dead
+    /// time by at most two samples and never below zero.
+    fn stepped(&self, step: &DVector<f64>) -> (Vec<f64>, Vec<Dynamics>, f64) {
         let mut gains = self.gains.clone();
         let mut dynamics = self.dynamics.clone();
-        let mut responses = self.responses.clone();
-        for (c, &j) in free.iter().enumerate() {
+        for (c, &j) in self.free.iter().enumerate() {
             gains[j] += step[c];
         }
-        let mut column = free.len();
-        for &j in free {
+        let ts = self.problem.model.ts();
+        let mut column = self.free.len();
+        for &j in &self.free {
             let lowest = -self.problem.model.submodel(self.problem.output, j).delay();
-            for which in self.nonlinear_parameters(j) {
-                match which {
-                    NonlinearParameter::LnTau => dynamics[j].ln_tau += step[column].clamp(-1.0, 1.0),
-                    NonlinearParameter::Delay => {
-                        let ts = self.problem.model.ts();
-                        dynamics[j].delay = (dynamics[j].delay + step[column].clamp(-2.0 * ts, 2.0 * ts)).max(lowest);
-                    }
-                }
+            if let Freedom::Free { with_tau: true } = self.freedom[j] {
+                dynamics[j].ln_tau += step[column].clamp(-1.0, 1.0);
                 column += 1;
             }
-            responses[j] = response(self.problem, j, dynamics[j]);
+            dynamics[j].delay = (dynamics[j].delay + step[column].clamp(-2.0 * ts, 2.0 * ts)).max(lowest);
+            column += 1;
         }
-        let offset = self.offset + step[column];
-        let rss = self.residual_sum_of_squares(&gains, offset, &responses);
-        Candidate { gains, dynamics, responses, offset, rss }
+        (gains, dynamics, self.offset + step[column])
     }
 
-    fn accept(&mut self, c: Candidate) {
-        self.gains = c.gains;
-        self.dynamics = c.dynamics;
-        self.responses = c.responses;
-        self.offset = c.offset;
-        self.rss = c.rss;
+    fn perturbations(&self) -> Vec<Perturbation> {
+        (0..self.freedom.len())
+            .map(|j| match self.freedom[j] {
+                Freedom::Fixed => Perturbation::default(),
+                Freedom::Free { .. } => Perturbation {
+                    gain_factor: self.gains[j],
+                    tau_factor: self.dynamics[j].ln_tau.exp(),
+                    added_delay: self.dynamics[j].delay,
+                },
+            })
+            .collect()
     }
 
-    fn finish(self, n_params: usize) -> FittedRow {
+    fn finish(mut self, n_params: usize) -> FittedRow {
         let n = self.freedom.len();
-        let free = self.free_indices();
-        let n_rows = self.problem.rows.len();
+        let n_rows = self.rows.len();
         let sigma2 = self.rss / (n_rows.saturating_sub(n_params)).max(1) as f64;
-        let covariance = self.jacobian.as_ref().and_then(|jac| {
-            let gram = jac.transpose() * jac;
-            invert_scaled(&gram).map(|inv| inv * sigma2)
-        });
-        let mut perturbations = vec![Perturbation::default(); n];
+        let covariance = if self.free.is_empty() {
+            None
+        } else {
+            self.ensure_linearised();
+            self.linear.as_ref().and_then(|linear| invert_scaled(&linear.gram)).map(|inv| inv * sigma2)
+        };
+        let perturbations = self.perturbations();
         let mut std_errors = vec![None; n];
-        let mut column = free.len();
-        for (c, &j) in free.iter().enumerate() {
-            let tau_factor = self.dynamics[j].ln_tau.exp();
-            perturbations[j] =
-                Perturbation { gain_factor: self.gains[j], tau_factor, added_delay: self.dynamics[j].delay };
+        let mut column = self.free.len();
+        for (c, &j) in self.free.iter().enumerate() {
             let se = |col: usize| covariance.as_ref().map_or(f64::NAN, |cov| cov[(col, col)].max(0.0).sqrt());
             let mut error = Perturbation { gain_factor: se(c), tau_factor: 0.0, added_delay: 0.0 };
-            for which in self.nonlinear_parameters(j) {
-                match which {
-                    // Delta method: d f = f d(ln f).
-                    NonlinearParameter::LnTau => error.tau_factor = tau_factor * se(column),
-                    NonlinearParameter::Delay => error.added_delay = se(column),
-                }
+            if let Freedom::Free { with_tau: true } = self.freedom[j] {
+                // Delta method: d f = f d(ln f).
+                error.tau_factor = perturbations[j].tau_factor * se(column);
                 column += 1;
             }
+            error.added_delay = se(column);
+            column += 1;
             std_errors[j] = Some(error);
         }
-        let prediction: Vec<f64> = (0..self.problem.target.len())
-            .map(|k| {
-                self.problem.target[k] - self.free_target[k]
-                    + self.free_part(k, &self.gains, &self.responses)
-                    + self.offset
-            })
-            .collect();
+        let prediction = self.prediction();
         FittedRow {
             perturbations,
             std_errors,
@@ -589,6 +788,34 @@ impl<'p, 'a> FitState<'p, 'a> {
             prediction,
         }
     }
+
+    /// The fitted output over every sample: held responses, free responses and the offset.
+    fn prediction(&self) -> Vec<f64> {
+        let n_all = self.problem.target.len();
+        let mut prediction = vec![self.offset; n_all];
+        for j in 0..self.freedom.len() {
+            if self.freedom[j] == Freedom::Fixed {
+                for (p, x) in prediction.iter_mut().zip(self.problem.held_response(j)) {
+                    *p += x;
+                }
+                continue;
+            }
+            let longer;
+            let x = if self.current.x[j].len() >= n_all {
+                &self.current.x[j]
+            } else {
+                let mut full = vec![0.0; n_all];
+                simulate_response(self.problem, j, self.dynamics[j], &mut full);
+                longer = full;
+                &longer
+            };
+            let g = self.gains[j];
+            for (p, x) in prediction.iter_mut().zip(x) {
+                *p += g * x;
+            }
+        }
+        prediction
+    }
 }
 
 struct NormalEquations {
@@ -597,40 +824,166 @@ struct NormalEquations {
     target_square: f64,
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
-struct Candidate {
-    gains: Vec<f64>,
-    dynamics: Vec<Dynamics>,
-    responses: Vec<Vec<f64>>,
+/// `r = target − Σ gains_j x_j − offset` over `rows` (other entries are left as they are).
+fn fill_residual(
+    residual: &mut [f64],
+    target: &[f64],
+    free: &[usize],
+    gains: &[f64],
     offset: f64,
-    rss: f64,
+    x: &[Vec<f64>],
+    rows: &Range<usize>,
+) {
+    let r = &mut residual[rows.clone()];
+    for (r, t) in r.iter_mut().zip(&target[rows.clone()]) {
+        *r = t - offset;
+    }
+    for &j in free {
+        let g = gains[j];
+        for (r, x) in r.iter_mut().zip(&x[j][rows.clone()]) {
+            *r -= g * x;
+        }
+    }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum NonlinearParameter {
-    LnTau,
-    Delay,
+/// Rows per block of [`products`]: every column's block stays in the first-level cache while
+/// all of its products are taken.
+const BLOCK: usize = 512;
+
+/// The Gram matrix of `columns` and a constant (last), their products with `residual`, and
+/// `Σ r²`, over `rows`, in one blocked pass.
+fn products(columns: &[&[f64]], residual: &[f64], rows: &Range<usize>) -> (DMatrix<f64>, DVector<f64>, f64) {
+    let m = columns.len();
+    let mut gram = DMatrix::<f64>::zeros(m + 1, m + 1);
+    let mut gradient = DVector::<f64>::zeros(m + 1);
+    let mut rss = 0.0;
+    let mut start = rows.start;
+    while start < rows.end {
+        let end = (start + BLOCK).min(rows.end);
+        let r = &residual[start..end];
+        rss += dot(r, r);
+        gradient[m] += sum(r);
+        for a in 0..m {
+            let xa = &columns[a][start..end];
+            gradient[a] += dot(xa, r);
+            gram[(a, m)] += sum(xa);
+            for b in a..m {
+                gram[(a, b)] += dot(xa, &columns[b][start..end]);
+            }
+        }
+        start = end;
+    }
+    gram[(m, m)] = rows.len() as f64;
+    for a in 0..=m {
+        for b in 0..a {
+            gram[(a, b)] = gram[(b, a)];
+        }
+    }
+    (gram, gradient, rss)
 }
 
-/// The model's own submodel `j` driven by the whole input `u_j`.
-fn held_response(problem: &RowProblem<'_>, j: usize) -> Vec<f64> {
-    discretise(problem.model.submodel(problem.output, j), problem.model.ts()).simulate(problem.u.channel(j))
+/// `Σ a_k b_k` with eight independent partial sums, so that the loop vectorises and is not
+/// bound by the latency of one long chain of additions.
+pub(super) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut partial = [0.0; 8];
+    let (chunks_a, chunks_b) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f64 = chunks_a.remainder().iter().zip(chunks_b.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in chunks_a.zip(chunks_b) {
+        for i in 0..8 {
+            partial[i] += x[i] * y[i];
+        }
+    }
+    partial.iter().sum::<f64>() + tail
 }
 
-/// Unit-gain-factor response of submodel `j` (in the fit's structure) with the given dynamics
-/// to the whole input `u_j`.
-fn response(problem: &RowProblem<'_>, j: usize, d: Dynamics) -> Vec<f64> {
-    let nominal = problem.structure_submodel(j);
+/// `Σ a_k`, vectorised like [`dot`].
+fn sum(a: &[f64]) -> f64 {
+    let mut partial = [0.0; 8];
+    let chunks = a.chunks_exact(8);
+    let tail: f64 = chunks.remainder().iter().sum();
+    for x in chunks {
+        for i in 0..8 {
+            partial[i] += x[i];
+        }
+    }
+    partial.iter().sum::<f64>() + tail
+}
+
+/// Unit-gain-factor response of submodel `j` (in the fit's structure) with dynamics `d` to
+/// `u_j`, over `x.len()` samples.
+fn simulate_response(problem: &RowProblem<'_>, j: usize, d: Dynamics, x: &mut [f64]) {
+    let ts = problem.model.ts();
+    let u = problem.u.channel(j);
+    match problem.structure_submodel(j) {
+        Submodel::Fopdt(f) => match perturbed_lag(f, d).and_then(|lag| lag.sampled(ts)) {
+            Some(lag) => lag.simulate_into(u, x),
+            None => x.fill(0.0),
+        },
+        nominal => {
+            let y = generic_response(nominal, d, ts, &u[..x.len()]);
+            x.copy_from_slice(&y);
+        }
+    }
+}
+
+/// The response (as [`simulate_response`]) and its derivatives with respect to `ln f` and to
+/// the added delay: from the closed form's own recursion for a first-order submodel, by
+/// forward differences (which never cross the non-negative delay bound) otherwise.
+fn simulate_columns(
+    problem: &RowProblem<'_>,
+    j: usize,
+    d: Dynamics,
+    x: &mut [f64],
+    d_ln_tau: &mut [f64],
+    d_delay: &mut [f64],
+) {
+    let ts = problem.model.ts();
+    let u = problem.u.channel(j);
+    match problem.structure_submodel(j) {
+        Submodel::Fopdt(f) => match perturbed_lag(f, d).and_then(|lag| lag.sampled(ts)) {
+            Some(lag) => lag.simulate_with_sensitivities(u, x, d_ln_tau, d_delay),
+            None => {
+                x.fill(0.0);
+                d_ln_tau.fill(0.0);
+                d_delay.fill(0.0);
+            }
+        },
+        nominal => {
+            let u = &u[..x.len()];
+            x.copy_from_slice(&generic_response(nominal, d, ts, u));
+            let h = 1e-5;
+            let tau_step = generic_response(nominal, Dynamics { ln_tau: d.ln_tau + h, ..d }, ts, u);
+            for ((s, a), b) in d_ln_tau.iter_mut().zip(&tau_step).zip(&*x) {
+                *s = (a - b) / h;
+            }
+            let h = 1e-5 * ts;
+            let delay_step = generic_response(nominal, Dynamics { delay: d.delay + h, ..d }, ts, u);
+            for ((s, a), b) in d_delay.iter_mut().zip(&delay_step).zip(&*x) {
+                *s = (a - b) / h;
+            }
+        }
+    }
+}
+
+/// The first-order submodel `f` with the fit's time-constant factor and added delay (unit gain
+/// factor); `None` where [`Submodel::perturbed`] would refuse them (a factor that is not a
+/// positive finite number, a dead time below zero).
+fn perturbed_lag(f: &crate::plant::Fopdt, d: Dynamics) -> Option<crate::plant::Fopdt> {
+    let factor = d.ln_tau.exp();
+    let lag = crate::plant::Fopdt { gain: f.gain, tau: f.tau * factor, delay: f.delay + d.delay };
+    (factor.is_finite() && factor > 0.0 && lag.delay >= 0.0 && lag.tau.is_finite()).then_some(lag)
+}
+
+fn generic_response(nominal: &Submodel, d: Dynamics, ts: f64, u: &[f64]) -> Vec<f64> {
     let p = Perturbation { gain_factor: 1.0, tau_factor: d.ln_tau.exp(), added_delay: d.delay };
     // A perturbation the fit proposes can only fail by a dead time below zero (clamped before
     // we get here) or an overflow of an absurd time constant: such a candidate explains
     // nothing, which a zero response says and the line search then rejects.
     match nominal.perturbed(&p) {
-        Ok(sub) => discretise(&sub, problem.model.ts()).simulate(problem.u.channel(j)),
-        Err(_) => vec![0.0; problem.u.n_samples()],
+        Ok(sub) => discretise(&sub, ts).simulate(u),
+        Err(_) => vec![0.0; u.len()],
     }
 }
 
