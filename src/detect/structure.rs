@@ -4,10 +4,11 @@
 //! model, say). Such a submodel is then fitted as a second-order lag with dead time, so that its
 //! misfit cannot leak into the other submodels of its row and be mistaken for their mismatch.
 
+use std::ops::Range;
+
 use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 
-use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
-use crate::ident::{ArxOrders, fit_arx};
+use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem, dot};
 use crate::plant::{Fopdt, Perturbation, Rational, Submodel, TfMatrix};
 use crate::signal::Signals;
 
@@ -33,6 +34,11 @@ const GOLDEN_STEPS: usize = 8;
 
 /// Regresses `residual` (the row's target minus its fit, over `rows`) on `STRUCTURE_LAGS` lags of
 /// input `input` starting `delay_samples` back; an F test of the lags against nothing.
+///
+/// The regression uses the samples from the oldest lag on (no padding) and is solved through its
+/// normal equations, built from lagged cross-products of the input in `O(N)` per lag rather than
+/// per pair of lags: the test needs only the sum of squares the lags explain, which does not
+/// depend on how they are combined.
 pub fn structure_test(
     residual: &[f64],
     u: &Signals,
@@ -41,16 +47,91 @@ pub fn structure_test(
     alpha: f64,
 ) -> Option<StructureTest> {
     let n = residual.len();
-    let orders = ArxOrders { na: 0, nb: vec![STRUCTURE_LAGS], nk: vec![delay_samples.max(1)] };
-    let single = Signals::from_channels(vec![u.channel(input)[..n].to_vec()]).ok()?;
-    let fitted = fit_arx(residual, &single, &orders, 0..n).ok()?;
-    let total: f64 = residual[fitted.rows()].iter().map(|r| r * r).sum();
-    let left = fitted.rss();
-    let dof = fitted.n_rows().checked_sub(STRUCTURE_LAGS)?;
+    let x = u.channel(input).get(..n)?;
+    let nearest = delay_samples.max(1);
+    let first = nearest + STRUCTURE_LAGS - 1;
+    // As many samples as the lags need, one per parameter and one more.
+    if n < first + STRUCTURE_LAGS + 1 || !residual.iter().chain(x).all(|v| v.is_finite()) {
+        return None;
+    }
+    let rows = first..n;
+    let gram = lag_gram(x, nearest, STRUCTURE_LAGS, &rows);
+    let target = &residual[rows.clone()];
+    let cross: Vec<f64> = (0..STRUCTURE_LAGS).map(|l| dot(target, &x[rows.start - nearest - l..n - nearest - l])).collect();
+    let total = dot(target, target);
+    let left = (total - explained_sum_of_squares(gram, &cross, STRUCTURE_LAGS)).max(0.0);
+    let dof = rows.len().checked_sub(STRUCTURE_LAGS)?;
     let statistic = ((total - left).max(0.0) / STRUCTURE_LAGS as f64) / (left / dof as f64).max(f64::MIN_POSITIVE);
     let distribution = FisherSnedecor::new(STRUCTURE_LAGS as f64, dof as f64).ok()?;
     let p_value = distribution.sf(statistic);
     Some(StructureTest { statistic, dof: (STRUCTURE_LAGS, dof), p_value, significant: p_value < alpha })
+}
+
+/// `G[a][b] = Σ_{k ∈ rows} x[k − nearest − a] x[k − nearest − b]` for `a, b < lags`, row-major;
+/// `rows.start ≥ nearest + lags − 1`. Moving both lags by one moves the summation window by
+/// one sample, so only the first row needs full dot products.
+fn lag_gram(x: &[f64], nearest: usize, lags: usize, rows: &Range<usize>) -> Vec<f64> {
+    let (k0, k1) = (rows.start, rows.end);
+    let window = |lag: usize| &x[k0 - lag..k1 - lag];
+    let mut gram = vec![0.0; lags * lags];
+    for b in 0..lags {
+        gram[b] = dot(window(nearest), window(nearest + b));
+    }
+    for a in 1..lags {
+        for b in a..lags {
+            let (i, j) = (nearest + a, nearest + b);
+            gram[a * lags + b] = gram[(a - 1) * lags + b - 1] + x[k0 - i] * x[k0 - j] - x[k1 - i] * x[k1 - j];
+        }
+    }
+    for a in 0..lags {
+        for b in 0..a {
+            gram[a * lags + b] = gram[b * lags + a];
+        }
+    }
+    gram
+}
+
+/// A regressor whose part not explained by the earlier ones is below this fraction of its own
+/// size (squared) is taken as a combination of them: the Gram's rounding is far smaller, so what
+/// is left of it is not a direction the data resolve.
+const COLLINEAR: f64 = 1e-11;
+
+/// `bᵀ G⁺ b` for the `p × p` Gram `G` of some regressors and their products `b` with a target:
+/// the sum of squares the regressors explain. Equilibrated Cholesky; a regressor the earlier
+/// ones explain to within [`COLLINEAR`] is left out, as a rank-revealing solve would.
+fn explained_sum_of_squares(mut gram: Vec<f64>, rhs: &[f64], p: usize) -> f64 {
+    let scale: Vec<f64> = (0..p).map(|d| gram[d * p + d]).map(|g| if g > 0.0 { 1.0 / g.sqrt() } else { 0.0 }).collect();
+    for a in 0..p {
+        for b in 0..p {
+            gram[a * p + b] *= scale[a] * scale[b];
+        }
+    }
+    // In-place lower Cholesky factor; a left-out regressor keeps a zero column.
+    let mut kept = vec![false; p];
+    for j in 0..p {
+        let pivot = gram[j * p + j] - (0..j).map(|k| gram[j * p + k] * gram[j * p + k]).sum::<f64>();
+        if scale[j] == 0.0 || pivot <= COLLINEAR {
+            for i in j..p {
+                gram[i * p + j] = 0.0;
+            }
+            continue;
+        }
+        kept[j] = true;
+        let diagonal = pivot.sqrt();
+        gram[j * p + j] = diagonal;
+        for i in j + 1..p {
+            let below = gram[i * p + j] - (0..j).map(|k| gram[i * p + k] * gram[j * p + k]).sum::<f64>();
+            gram[i * p + j] = below / diagonal;
+        }
+    }
+    let mut z = vec![0.0; p];
+    for i in 0..p {
+        if kept[i] {
+            let known: f64 = (0..i).map(|k| gram[i * p + k] * z[k]).sum();
+            z[i] = (rhs[i] * scale[i] - known) / gram[i * p + i];
+        }
+    }
+    z.iter().map(|v| v * v).sum()
 }
 
 /// The second-order lag with `f`'s gain and dead time, time constants summing to `f.tau` in
@@ -197,4 +278,73 @@ pub fn enrich_row(
     }
     let submodels = structure.submodels()[i].clone();
     Ok((RowStructure { tests, submodels }, best))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ident::{ArxOrders, fit_arx};
+
+    /// The F statistic of the same regression solved by `fit_arx` (Givens QR, rank-revealing).
+    fn by_qr(residual: &[f64], u: &Signals, input: usize, delay: usize) -> f64 {
+        let orders = ArxOrders { na: 0, nb: vec![STRUCTURE_LAGS], nk: vec![delay.max(1)] };
+        let single = Signals::from_channels(vec![u.channel(input).to_vec()]).expect("one channel");
+        let fitted = fit_arx(residual, &single, &orders, 0..residual.len()).expect("enough samples");
+        let total: f64 = residual[fitted.rows()].iter().map(|r| r * r).sum();
+        let dof = (fitted.n_rows() - STRUCTURE_LAGS) as f64;
+        ((total - fitted.rss()) / STRUCTURE_LAGS as f64) / (fitted.rss() / dof)
+    }
+
+    fn pseudo_random(n: usize, seed: u64) -> Vec<f64> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n).map(|_| rng.random::<f64>() - 0.5).collect()
+    }
+
+    #[test]
+    fn lagged_normal_equations_give_the_statistic_of_the_qr_fit() {
+        let n = 800;
+        // A held input (moves every fifth sample), and a residual with and without a lagged
+        // response in it.
+        let steps = pseudo_random(n / 5 + 1, 1);
+        let held: Vec<f64> = (0..n).map(|k| steps[k / 5]).collect();
+        let noise = pseudo_random(n, 2);
+        let u = Signals::from_channels(vec![pseudo_random(n, 3), held.clone()]).expect("equal lengths");
+        let shaped: Vec<f64> =
+            (0..n).map(|k| noise[k] + if k >= 6 { 0.3 * held[k - 4] - 0.2 * held[k - 6] } else { 0.0 }).collect();
+        for (residual, input, delay) in [(&noise, 0, 1), (&noise, 1, 3), (&shaped, 1, 2), (&shaped, 0, 0)] {
+            let test = structure_test(residual, &u, input, delay, 0.01).expect("enough samples");
+            let want = by_qr(residual, &u, input, delay);
+            assert!((test.statistic - want).abs() <= 1e-8 * want.abs().max(1.0), "{} vs {want}", test.statistic);
+        }
+        let shaped_test = structure_test(&shaped, &u, 1, 2, 0.01).expect("enough samples");
+        assert!(shaped_test.significant, "{shaped_test:?}");
+    }
+
+    #[test]
+    fn a_constant_input_explains_no_more_than_one_lag_can() {
+        let n = 300;
+        let residual = pseudo_random(n, 4);
+        let u = Signals::from_channels(vec![vec![0.7; n]]).expect("one channel");
+        let test = structure_test(&residual, &u, 0, 1, 0.01).expect("enough samples");
+        // Twenty identical lags span one direction: the explained part is the mean's.
+        let rows = STRUCTURE_LAGS..n;
+        let mean = residual[rows.clone()].iter().sum::<f64>() / rows.len() as f64;
+        let total: f64 = residual[rows.clone()].iter().map(|r| r * r).sum();
+        let explained = rows.len() as f64 * mean * mean;
+        let dof = (rows.len() - STRUCTURE_LAGS) as f64;
+        let want = (explained / STRUCTURE_LAGS as f64) / ((total - explained) / dof);
+        assert!((test.statistic - want).abs() <= 1e-9 * want.max(1.0), "{} vs {want}", test.statistic);
+    }
+
+    #[test]
+    fn too_short_or_non_finite_data_have_no_structure_test() {
+        let u = Signals::from_channels(vec![pseudo_random(40, 5)]).expect("one channel");
+        assert!(structure_test(&pseudo_random(40, 6), &u, 0, 1, 0.01).is_none());
+        let mut residual = pseudo_random(40, 6);
+        let long = Signals::from_channels(vec![pseudo_random(400, 5)]).expect("one channel");
+        residual.extend(pseudo_random(360, 7));
+        residual[100] = f64::NAN;
+        assert!(structure_test(&residual, &long, 0, 1, 0.01).is_none());
+    }
 }
