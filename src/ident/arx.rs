@@ -3,7 +3,7 @@
 
 use super::criteria::{InformationCriteria, Prediction, ppe};
 use super::error::{IdentError, check_rows};
-use super::lsq::{self, FitStatus, LsSolution};
+use super::lsq::{self, Factor, FitStatus, LsSolution};
 use super::orders::{ArxOrders, Column, canonical_columns, check_data, check_inputs_finite, series};
 use super::predict;
 use crate::signal::Signals;
@@ -21,8 +21,10 @@ pub struct FittedArx {
     a: Vec<f64>,
     b: Vec<Vec<f64>>,
     theta: Vec<f64>,
-    /// `(ΦᵀΦ)⁻¹` in `theta` order; the covariance is `σ²` times it.
-    inverse_gram: DMatrix<f64>,
+    /// What `(ΦᵀΦ)⁻¹` is computed from, on demand (the covariance is `σ²` times it), in the
+    /// order of the solve's columns; `to_canonical[c]` is column `c`'s place in `theta`.
+    factor: Factor,
+    to_canonical: Vec<usize>,
     rss: f64,
     rows: Range<usize>,
     status: FitStatus,
@@ -83,46 +85,38 @@ impl FittedArx {
         u: &Signals,
         equations: Range<usize>,
     ) -> Self {
-        let mut model = Self::from_parts(orders, columns, solution, 0.0, equations.clone());
-        let bu = predict::input_response(&model.b, u, equations.end);
-        let y_hat = predict::one_step(&model.a, &bu, series[0], equations.clone());
-        model.rss = predict::sum_squared_error(series[0], &y_hat, equations);
-        model
-    }
-
-    /// As [`FittedArx::from_solution`] with the residual sum of squares already known.
-    pub(crate) fn from_parts(
-        orders: ArxOrders,
-        columns: &[Column],
-        solution: &LsSolution,
-        rss: f64,
-        equations: Range<usize>,
-    ) -> Self {
-        let p = columns.len();
-        let index: Vec<usize> = columns.iter().map(|c| orders.canonical_index(c.signal, c.lag)).collect();
-        let mut theta = vec![0.0; p];
-        for (c, &i) in index.iter().enumerate() {
+        let to_canonical: Vec<usize> = columns.iter().map(|c| orders.canonical_index(c.signal, c.lag)).collect();
+        let mut theta = vec![0.0; columns.len()];
+        for (c, &i) in to_canonical.iter().enumerate() {
             theta[i] = solution.theta[c];
         }
-        let by_column = solution.inverse_gram();
-        let mut inverse_gram = DMatrix::zeros(p, p);
-        for (c, &i) in index.iter().enumerate() {
-            for (d, &j) in index.iter().enumerate() {
-                inverse_gram[(i, j)] = by_column[(c, d)];
-            }
-        }
         let (a, b) = polynomials(&orders, &theta);
+        let rss = predict::one_step_sse(&a, &b, series[0], u, equations.clone());
         Self {
             orders,
             a,
             b,
             theta,
-            inverse_gram,
+            factor: solution.factor.clone(),
+            to_canonical,
             rss,
             rows: equations,
             status: solution.status,
             condition: solution.condition,
         }
+    }
+
+    /// `(ΦᵀΦ)⁻¹` in `theta` order (a pseudo-inverse when rank deficient).
+    fn inverse_gram(&self) -> DMatrix<f64> {
+        let p = self.n_params();
+        let by_column = self.factor.inverse_gram(p);
+        let mut out = DMatrix::zeros(p, p);
+        for (c, &i) in self.to_canonical.iter().enumerate() {
+            for (d, &j) in self.to_canonical.iter().enumerate() {
+                out[(i, j)] = by_column[(c, d)];
+            }
+        }
+        out
     }
 
     pub fn orders(&self) -> &ArxOrders {
@@ -177,13 +171,13 @@ impl FittedArx {
     /// Parameter covariance `σ² (ΦᵀΦ)⁻¹` in `theta` order (a pseudo-inverse when
     /// [`FitStatus::RankDeficient`]).
     pub fn covariance(&self) -> DMatrix<f64> {
-        &self.inverse_gram * self.sigma2()
+        self.inverse_gram() * self.sigma2()
     }
 
     /// Standard errors of `theta`, the square roots of the covariance diagonal.
     pub fn standard_errors(&self) -> Vec<f64> {
         let s2 = self.sigma2();
-        self.inverse_gram.diagonal().iter().map(|v| (s2 * v).max(0.0).sqrt()).collect()
+        self.inverse_gram().diagonal().iter().map(|v| (s2 * v).max(0.0).sqrt()).collect()
     }
 
     pub fn status(&self) -> FitStatus {

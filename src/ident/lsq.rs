@@ -9,6 +9,7 @@
 //! output in wt% is not "ill-conditioned" for that.
 
 use super::dense::{self, GivensQr};
+use super::nested::KeptBasis;
 use super::orders::{Column, fill_row};
 use nalgebra::DMatrix;
 use std::ops::Range;
@@ -26,7 +27,7 @@ pub const ILL_CONDITIONED: f64 = 1e6;
 
 /// Beyond this condition estimate the triangular solve is replaced by an SVD that can drop the
 /// directions the data do not determine.
-const SVD_CONDITION: f64 = 1e10;
+pub(crate) const SVD_CONDITION: f64 = 1e10;
 
 /// How a least-squares fit came out. The parameters are usable in every case; the status says
 /// how far to trust them.
@@ -51,28 +52,46 @@ pub(crate) struct LsSolution {
     /// Condition estimate of the column-equilibrated regressor matrix (infinite when exactly
     /// singular).
     pub condition: f64,
-    factor: Factor,
+    pub factor: Factor,
 }
 
-#[derive(Debug, Clone)]
-enum Factor {
+/// What the parameter covariance of a solve is computed from, on demand.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum Factor {
     /// `ΦᵀΦ = RᵀR`.
     Triangular { r: Vec<f64> },
     /// `R = U Σ Vᵀ`; `sigma_inv` is zero for dropped directions.
     Svd { v: DMatrix<f64>, sigma_inv: Vec<f64> },
+    /// Kept columns and the exact dependence of the others on them (from the Gram).
+    Kept(KeptBasis),
 }
 
 impl LsSolution {
-    pub fn n_params(&self) -> usize {
-        self.theta.len()
+    pub fn new(theta: Vec<f64>, status: FitStatus, condition: f64, factor: Factor) -> Self {
+        Self { theta, status, condition, factor }
     }
 
     /// `(ΦᵀΦ)⁻¹` (a pseudo-inverse when rank deficient), in column order: times σ² it is the
     /// covariance of the parameters.
+    #[cfg(test)]
     pub fn inverse_gram(&self) -> DMatrix<f64> {
-        let p = self.n_params();
+        self.factor.inverse_gram(self.theta.len())
+    }
+}
+
+impl Factor {
+    /// `(ΦᵀΦ)⁻¹` (a pseudo-inverse when rank deficient) of `p` parameters, in column order.
+    pub fn inverse_gram(&self, p: usize) -> DMatrix<f64> {
         let mut out = DMatrix::zeros(p, p);
-        match &self.factor {
+        match self {
+            Factor::Kept(basis) => {
+                let flat = basis.inverse_gram();
+                for i in 0..p {
+                    for j in 0..p {
+                        out[(i, j)] = flat[i * p + j];
+                    }
+                }
+            }
             Factor::Triangular { r } => {
                 for j in 0..p {
                     let mut e = vec![0.0; p];
@@ -115,46 +134,6 @@ impl Triangular {
         add_rows(&mut qr, columns, series, rows);
         let (r, z) = qr.split();
         Self { r, z }
-    }
-
-    /// From the Gram matrix `ΦᵀΦ` (row-major `p × p`) and `Φᵀy` by Cholesky after
-    /// equilibration; `None` when the condition of the equilibrated Gram exceeds
-    /// [`GRAM_CONDITION_LIMIT`] (or it is not positive definite): then use QR.
-    pub fn from_gram(gram: &[f64], rhs: &[f64]) -> Option<Self> {
-        let p = rhs.len();
-        let norms: Vec<f64> = (0..p).map(|i| gram[i * p + i].sqrt()).collect();
-        if norms.iter().any(|n| n.is_nan() || *n <= 0.0) {
-            return None;
-        }
-        let mut gs = vec![0.0; p * p];
-        for i in 0..p {
-            for j in 0..p {
-                gs[i * p + j] = gram[i * p + j] / (norms[i] * norms[j]);
-            }
-        }
-        let mut l = gs.clone();
-        if dense::cholesky_in_place(&mut l, p, 1.0 / GRAM_CONDITION_LIMIT) < p {
-            return None;
-        }
-        let norm1 = (0..p).map(|j| (0..p).map(|i| gs[i * p + j].abs()).sum::<f64>()).fold(0.0, f64::max);
-        let solve = |x: &mut [f64]| {
-            dense::solve_lower(&l, p, p, x);
-            dense::solve_lower_transposed(&l, p, p, x);
-        };
-        let condition = norm1 * dense::inverse_norm1_estimate(p, solve, solve);
-        if condition.is_nan() || condition > GRAM_CONDITION_LIMIT {
-            return None;
-        }
-        // Gs = D G D = L Lᵀ with D = diag(1/norms), so G = RᵀR with R = Lᵀ D⁻¹ and z = L⁻¹ D b.
-        let mut r = vec![0.0; p * p];
-        for i in 0..p {
-            for j in i..p {
-                r[i * p + j] = l[j * p + i] * norms[j];
-            }
-        }
-        let mut z: Vec<f64> = rhs.iter().zip(&norms).map(|(b, n)| b / n).collect();
-        dense::solve_lower(&l, p, p, &mut z);
-        Some(Self { r, z })
     }
 
     /// The system of the first `n` columns: for regressors ordered so that a smaller model is
@@ -291,6 +270,7 @@ pub(crate) fn solve_qr(columns: &[Column], series: &[&[f64]], rows: Range<usize>
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ident::nested::NestedReduction;
 
     fn columns(n: usize) -> Vec<Column> {
         (1..=n).map(|signal| Column { signal, lag: 0, sign: 1.0 }).collect()
@@ -311,7 +291,8 @@ mod tests {
         let qr = solve_qr(&columns(2), &series, 0..50);
         assert_eq!(qr.status, FitStatus::Solved);
         let (gram, rhs) = gram_of(&[&x1, &x2], &y);
-        let chol = Triangular::from_gram(&gram, &rhs).expect("well conditioned").solve(50);
+        let reduction = NestedReduction::from_gram(&gram, &rhs, dense::dot(&y, &y), 50).expect("well conditioned");
+        let chol = reduction.solve().expect("well conditioned").solution;
         for (a, b) in qr.theta.iter().zip(&chol.theta) {
             assert!((a - b).abs() < 1e-12, "{a} vs {b}");
         }
@@ -342,7 +323,12 @@ mod tests {
         // The minimum-norm split of the coefficient 2 between two equal columns is 1 and 1.
         assert!((fit.theta[0] - 1.0).abs() < 1e-10 && (fit.theta[1] - 1.0).abs() < 1e-10, "{:?}", fit.theta);
         let (gram, rhs) = gram_of(&[&x1, &x2], &y);
-        assert!(Triangular::from_gram(&gram, &rhs).is_none());
+        let from_gram = NestedReduction::from_gram(&gram, &rhs, dense::dot(&y, &y), 30).expect("exactly dependent");
+        let from_gram = from_gram.solve().expect("the kept column is well conditioned").solution;
+        assert_eq!(from_gram.status, fit.status);
+        for (a, b) in from_gram.theta.iter().zip(&fit.theta) {
+            assert!((a - b).abs() < 1e-12, "{:?} vs {:?}", from_gram.theta, fit.theta);
+        }
     }
 
     #[test]

@@ -27,6 +27,7 @@ mod dense;
 mod error;
 mod gram;
 mod lsq;
+mod nested;
 mod orders;
 mod predict;
 mod sweep;

@@ -70,9 +70,164 @@ pub(crate) fn simulate(a: &[f64], bu: &[f64]) -> Vec<f64> {
     ys
 }
 
-/// Sum of squares of `y[range] − y_hat`.
-pub(crate) fn sum_squared_error(y: &[f64], y_hat: &[f64], range: Range<usize>) -> f64 {
-    y[range].iter().zip(y_hat).map(|(a, b)| (a - b) * (a - b)).sum()
+/// `Σ (y(k) − ŷ(k))²` over `rows` for the one-step prediction of the model `(a, b)`, straight
+/// from the samples, in blocks that stay in cache: memory `O(1)` whatever the length.
+pub(crate) fn one_step_sse(a: &[f64], b: &[Vec<f64>], y: &[f64], u: &Signals, rows: Range<usize>) -> f64 {
+    const BLOCK: usize = 256;
+    let mut e = [0.0; BLOCK];
+    let mut total = 0.0;
+    let mut k0 = rows.start;
+    while k0 < rows.end {
+        let k1 = (k0 + BLOCK).min(rows.end);
+        let e = &mut e[..k1 - k0];
+        e.copy_from_slice(&y[k0..k1]);
+        // Rows k ≥ lag have the sample k − lag; earlier ones see the zero prehistory.
+        let mut subtract = |c: f64, s: &[f64], lag: usize| {
+            let first = k0.max(lag);
+            if c != 0.0 && first < k1 {
+                for (ek, x) in e[first - k0..].iter_mut().zip(&s[first - lag..k1 - lag]) {
+                    *ek -= c * x;
+                }
+            }
+        };
+        for (bj, uj) in b.iter().zip(u.channels()) {
+            for (lag, &c) in bj.iter().enumerate() {
+                subtract(c, uj, lag);
+            }
+        }
+        for (lag, &c) in a.iter().enumerate().skip(1) {
+            subtract(-c, y, lag);
+        }
+        total += e.iter().map(|v| v * v).sum::<f64>();
+        k0 = k1;
+    }
+    total
+}
+
+/// Models evaluated side by side, one per lane: independent recursions interleave, so neither
+/// the simulation's feedback latency nor short per-model loops bound the speed.
+const LANES: usize = 4;
+type Lanes = [f64; LANES];
+
+/// The error sums of one model from [`nested_arx_errors`].
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub(crate) struct ModelErrors {
+    /// `Σ (y − y_sim)²` over the validation rows (simulation from zero initial conditions).
+    pub simulation: f64,
+    /// `Σ (y − ŷ)²` over the validation rows, one step ahead.
+    pub one_step: f64,
+    /// `Σ (y − ŷ)²` over the model's own identification equations, one step ahead.
+    pub fit: f64,
+}
+
+/// Simulation and one-step errors of several ARX models `(a, b)` on the same data, in one pass
+/// over the samples per [`LANES`] models and without allocating per sample: the sums a sweep
+/// needs from every order. `fit_rows[m]` are model `m`'s identification equations.
+pub(crate) fn nested_arx_errors(
+    models: &[(Vec<f64>, Vec<Vec<f64>>)],
+    y: &[f64],
+    u: &Signals,
+    val: Range<usize>,
+    fit_rows: &[Range<usize>],
+) -> Vec<ModelErrors> {
+    let end = fit_rows.iter().map(|r| r.end).fold(val.end, usize::max);
+    let mut out = Vec::with_capacity(models.len());
+    for (chunk, rows) in models.chunks(LANES).zip(fit_rows.chunks(LANES)) {
+        out.extend(lane_errors(chunk, rows, y, u, &val, end));
+    }
+    out
+}
+
+/// [`nested_arx_errors`] for up to [`LANES`] models.
+fn lane_errors(
+    models: &[(Vec<f64>, Vec<Vec<f64>>)],
+    fit_rows: &[Range<usize>],
+    y: &[f64],
+    u: &Signals,
+    val: &Range<usize>,
+    end: usize,
+) -> Vec<ModelErrors> {
+    let na = models.iter().map(|(a, _)| a.len() - 1).max().unwrap_or(0);
+    // Coefficients by lag, one lane per model; a model shorter than the longest has zeros.
+    let mut a_lanes = vec![[0.0; LANES]; na];
+    let mut b_lanes: Vec<Vec<Lanes>> = Vec::new();
+    for (m, (a, b)) in models.iter().enumerate() {
+        for (i, &c) in a.iter().enumerate().skip(1) {
+            a_lanes[i - 1][m] = c;
+        }
+        for (j, bj) in b.iter().enumerate() {
+            if b_lanes.len() <= j {
+                b_lanes.push(Vec::new());
+            }
+            if b_lanes[j].len() < bj.len() {
+                b_lanes[j].resize(bj.len(), [0.0; LANES]);
+            }
+            for (l, &c) in bj.iter().enumerate() {
+                b_lanes[j][l][m] = c;
+            }
+        }
+    }
+    // The simulated outputs of the last `na` samples, oldest first, in a window that slides
+    // by a copy once per `WINDOW` samples.
+    const WINDOW: usize = 1024;
+    let mut history = vec![[0.0; LANES]; na + WINDOW];
+    let mut base = 0;
+    let mut sums = [[0.0; LANES]; 3];
+    let starts: Vec<usize> = fit_rows.iter().map(|r| r.start).collect();
+    let fit_start = starts.iter().copied().min().unwrap_or(end);
+    let fit_end = fit_rows.iter().map(|r| r.end).max().unwrap_or(0);
+    for k in 0..end {
+        let mut bu = [0.0; LANES];
+        for (bl, uj) in b_lanes.iter().zip(u.channels()) {
+            let n = bl.len().min(k + 1);
+            // Oldest sample first; b[l] multiplies u(k − l).
+            for (c, &x) in bl[..n].iter().rev().zip(&uj[k + 1 - n..=k]) {
+                for t in 0..LANES {
+                    bu[t] += c[t] * x;
+                }
+            }
+        }
+        let n = na.min(k);
+        let at = k - base;
+        if at == history.len() {
+            let len = history.len();
+            history.copy_within(len - na.., 0);
+            base = k - na;
+        }
+        let at = k - base;
+        // Oldest first, so that the feedback on y_sim(k − 1) is the last operation and the
+        // recursion's latency is one multiply-add per sample.
+        let mut sim = bu;
+        for (c, h) in a_lanes[..n].iter().rev().zip(&history[at - n..at]) {
+            for t in 0..LANES {
+                sim[t] -= c[t] * h[t];
+            }
+        }
+        history[at] = sim;
+        let in_val = val.contains(&k);
+        let in_fit = k >= fit_start && k < fit_end;
+        if !(in_val || in_fit) {
+            continue;
+        }
+        let mut one = bu;
+        for (c, &x) in a_lanes[..n].iter().rev().zip(&y[k - n..k]) {
+            for t in 0..LANES {
+                one[t] -= c[t] * x;
+            }
+        }
+        let yk = y[k];
+        for t in 0..LANES {
+            let (es, eo) = (yk - sim[t], yk - one[t]);
+            if in_val {
+                sums[0][t] += es * es;
+                sums[1][t] += eo * eo;
+            }
+            if in_fit && k >= starts.get(t).copied().unwrap_or(end) && k < fit_rows.get(t).map_or(0, |r| r.end) {
+                sums[2][t] += eo * eo;
+            }
+        }
+    }
+    (0..models.len()).map(|t| ModelErrors { simulation: sums[0][t], one_step: sums[1][t], fit: sums[2][t] }).collect()
 }
 
 #[cfg(test)]

@@ -11,10 +11,13 @@
 
 use super::arx::{FittedArx, equation_rows, is_monic_stable, polynomials};
 use super::criteria::{InformationCriteria, Prediction, ppe};
+use super::dense;
 use super::error::{IdentError, check_rows};
 use super::gram::LaggedGram;
-use super::lsq::{FitStatus, Triangular};
-use super::orders::{ArxOrders, Column, check_data, series};
+use super::lsq::FitStatus;
+use super::lsq::{LsSolution, Triangular, solve_qr};
+use super::nested::{NestedReduction, gram_round_off};
+use super::orders::{ArxOrders, Column, check_data, fill_row, series};
 use super::predict;
 use crate::signal::Signals;
 use std::ops::{Range, RangeInclusive};
@@ -200,61 +203,145 @@ pub fn sweep_orders(y: &[f64], u: &Signals, sweep: &OrderSweep) -> Result<SweepR
     let y_val = &y[val.clone()];
     // The same check ppe makes, up front, so that no order can fail on it later.
     ppe(y_val, y_val).map_err(|_| IdentError::ConstantOutput { field: "val_rows" })?;
+    let orders: Vec<ArxOrders> = range.clone().map(|n| sweep.structure.model(n, &sweep.nk)).collect();
+    let equations = orders
+        .iter()
+        .map(|o| match sweep.row_start {
+            RowStart::Common => Ok(common.clone()),
+            RowStart::PerOrder => equation_rows(o, "id_rows", &sweep.id_rows),
+        })
+        .collect::<Result<Vec<_>, _>>()?;
 
     let series = series(y, u);
     let is_arx = sweep.structure.is_arx();
     let columns = nested_columns(is_arx, largest_order, &sweep.nk);
     let width = columns.len() / largest_order;
-    let (gram, rhs) = gram_of(&series, &columns, is_arx, largest_order, &sweep.nk, common.clone());
-    let full =
-        Triangular::from_gram(&gram, &rhs).unwrap_or_else(|| Triangular::from_rows(&columns, &series, common.clone()));
-    let end = sweep.id_rows.end.max(val.end);
+    let sizes: Vec<usize> = range.clone().map(|n| n * width).collect();
+    let lags = lag_ranges(is_arx, largest_order, &sweep.nk);
+    let id_gram = LaggedGram::new(&series, lags.clone(), common.clone());
+    let fits = fit_orders(&id_gram, &columns, &series, &sizes, &equations, common.start);
 
-    let mut rows = Vec::new();
-    let mut fits = Vec::new();
-    for n in range.clone() {
-        let orders = sweep.structure.model(n, &sweep.nk);
-        let cols = &columns[..n * width];
-        let equations = match sweep.row_start {
-            RowStart::Common => common.clone(),
-            RowStart::PerOrder => equation_rows(&orders, "id_rows", &sweep.id_rows)?,
-        };
-        let solution =
-            full.leading(cols.len()).add_rows(cols, &series, equations.start..common.start).solve(equations.len());
+    let polynomials: Vec<_> = orders
+        .iter()
+        .zip(&fits)
+        .map(|(o, fit)| polynomials(o, &canonical_theta(o, &columns, &fit.solution.theta)))
+        .collect();
+    let spread = {
+        let mean = y_val.iter().sum::<f64>() / y_val.len() as f64;
+        y_val.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>()
+    };
+    let errors = if is_arx {
+        predict::nested_arx_errors(&polynomials, y, u, val.clone(), &equations)
+    } else {
+        fir_errors(&series, &lags, &columns, &fits, &polynomials, u, &val, &equations, spread)
+    };
 
-        let theta = canonical_theta(&orders, cols, &solution.theta);
-        let (a, b) = polynomials(&orders, &theta);
-        let bu = predict::input_response(&b, u, end);
-        let fitted = predict::one_step(&a, &bu, y, equations.clone());
-        let rss = predict::sum_squared_error(y, &fitted, equations.clone());
-        let ppe_one_step = ppe(y_val, &predict::one_step(&a, &bu, y, val.clone()))?;
-        let ppe_simulation = if is_arx {
-            let simulated = predict::simulate(&a, &bu[..val.end]);
-            ppe(y_val, &simulated[val.clone()])?
-        } else {
-            // Without A the one-step predictor never uses past outputs: it is the simulation.
-            ppe_one_step
-        };
-        let criteria = InformationCriteria::new(rss, equations.len(), cols.len());
-        rows.push(SweepRow {
-            orders: orders.clone(),
-            n_params: cols.len(),
-            n_rows: equations.len(),
-            ppe_one_step,
-            ppe_simulation,
-            aic: criteria.aic,
-            bic: criteria.bic,
-            fpe: criteria.fpe,
-            stable: is_monic_stable(&a),
-            status: solution.status,
-        });
-        fits.push((orders, solution, rss, equations));
-    }
+    let rows: Vec<SweepRow> = orders
+        .iter()
+        .zip(&fits)
+        .zip(&errors)
+        .zip(&equations)
+        .zip(&polynomials)
+        .map(|((((orders, fit), e), eq), (a, _))| {
+            let n_params = fit.solution.theta.len();
+            let criteria = InformationCriteria::new(e.fit, eq.len(), n_params);
+            SweepRow {
+                orders: orders.clone(),
+                n_params,
+                n_rows: eq.len(),
+                ppe_one_step: 100.0 * e.one_step / spread,
+                ppe_simulation: 100.0 * e.simulation / spread,
+                aic: criteria.aic,
+                bic: criteria.bic,
+                fpe: criteria.fpe,
+                stable: is_monic_stable(a),
+                status: fit.solution.status,
+            }
+        })
+        .collect();
 
     let (chosen, selection) = choose(&rows, sweep.criterion);
-    let (orders, solution, rss, equations) = fits.swap_remove(chosen);
-    let chosen_model = FittedArx::from_parts(orders, &columns[..rows[chosen].n_params], &solution, rss, equations);
-    Ok(SweepResult { rows, criterion: sweep.criterion, chosen, chosen_model, selection })
+    let fit = fits.into_iter().nth(chosen).expect("one fit per row");
+    let model = FittedArx::from_solution(
+        orders[chosen].clone(),
+        &columns[..sizes[chosen]],
+        &fit.solution,
+        &series,
+        u,
+        equations[chosen].clone(),
+    );
+    Ok(SweepResult { rows, criterion: sweep.criterion, chosen, chosen_model: model, selection })
+}
+
+/// One order's solve, and its residual sum of squares when the reduction knows it accurately.
+struct OrderFit {
+    solution: LsSolution,
+    rss: Option<f64>,
+}
+
+/// The relative round-off up to which the reduction's residual sum of squares is taken for the
+/// criteria (AIC, BIC, FPE: `N · 1e-6` at most on AIC and BIC, far below any difference they
+/// can resolve); a fit better than that is summed from the samples.
+const RSS_ROUND_OFF: f64 = 1e-6;
+
+/// Solves every order (sizes in columns, ascending) from the Gram of the largest model over
+/// `common` rows: by the nested reduction when it applies, walking down the orders and adding
+/// each one's early equations; otherwise, and for an order the reduction cannot decide, by QR.
+fn fit_orders(
+    gram: &LaggedGram,
+    columns: &[Column],
+    series: &[&[f64]],
+    sizes: &[usize],
+    equations: &[Range<usize>],
+    common_start: usize,
+) -> Vec<OrderFit> {
+    let p = columns.len();
+    let (g, rhs) = gram_of(gram, columns);
+    let yy = gram.get(0, 0, 0, 0);
+    let n_common = equations.last().map_or(0, |e| e.end) - common_start;
+    let qr = |t: usize| {
+        let solution = solve_qr(&columns[..sizes[t]], series, equations[t].clone());
+        OrderFit { solution, rss: None }
+    };
+    let mut fits: Vec<Option<OrderFit>> = (0..sizes.len()).map(|_| None).collect();
+    if let Some(mut reduction) = NestedReduction::from_gram(&g, &rhs, yy, n_common) {
+        let mut row = vec![0.0; p + 1];
+        for t in (0..sizes.len()).rev() {
+            reduction.truncate(sizes[t]);
+            let next_start = equations.get(t + 1).map_or(common_start, |e| e.start);
+            let mut intact = true;
+            for k in equations[t].start..next_start {
+                fill_row(&columns[..sizes[t]], series, k, &mut row[..sizes[t]]);
+                row[p] = series[0][k];
+                intact &= reduction.add_row(&mut row);
+            }
+            if !intact {
+                // A row left a dependence undecided: this order and the smaller ones go by QR.
+                break;
+            }
+            fits[t] = Some(match reduction.solve() {
+                Some(s) => {
+                    let rss = (s.rss_round_off <= RSS_ROUND_OFF * s.rss).then_some(s.rss);
+                    OrderFit { solution: s.solution, rss }
+                }
+                None => qr(t),
+            });
+        }
+    }
+    if fits.iter().any(Option::is_none) {
+        // The Gram did not serve: one QR of the largest model over the common rows, each order
+        // a leading block of it plus its early rows (as the reduction would).
+        let full = Triangular::from_rows(columns, series, common_start..equations.last().map_or(0, |e| e.end));
+        for (t, fit) in fits.iter_mut().enumerate().filter(|(_, f)| f.is_none()) {
+            let cols = &columns[..sizes[t]];
+            let solution = full
+                .leading(cols.len())
+                .add_rows(cols, series, equations[t].start..common_start)
+                .solve(equations[t].len());
+            *fit = Some(OrderFit { solution, rss: None });
+        }
+    }
+    fits.into_iter().map(|f| f.expect("every order was solved above")).collect()
 }
 
 /// The best valid row; failing that the best finite score; failing that the first row.
@@ -288,27 +375,77 @@ fn nested_columns(is_arx: bool, largest: usize, nk: &[usize]) -> Vec<Column> {
     columns
 }
 
-/// The Gram matrix `ΦᵀΦ` (row-major) and `Φᵀy` of `columns` over `rows`.
-fn gram_of(
-    series: &[&[f64]],
-    columns: &[Column],
-    is_arx: bool,
-    largest: usize,
-    nk: &[usize],
-    rows: Range<usize>,
-) -> (Vec<f64>, Vec<f64>) {
+/// The lags of each series the regressors of the largest model use (y at lag 0 as the output).
+fn lag_ranges(is_arx: bool, largest: usize, nk: &[usize]) -> Vec<Range<usize>> {
     let y_lags = if is_arx { 0..largest + 1 } else { 0..1 };
-    let lags = std::iter::once(y_lags).chain(nk.iter().map(|&d| d..d + largest)).collect();
-    let lagged = LaggedGram::new(series, lags, rows);
+    std::iter::once(y_lags).chain(nk.iter().map(|&d| d..d + largest)).collect()
+}
+
+/// The Gram matrix `ΦᵀΦ` (row-major) and `Φᵀy` of `columns` from lagged cross-products.
+fn gram_of(lagged: &LaggedGram, columns: &[Column]) -> (Vec<f64>, Vec<f64>) {
     let p = columns.len();
     let mut gram = vec![0.0; p * p];
     for (c, x) in columns.iter().enumerate() {
-        for (d, z) in columns.iter().enumerate() {
-            gram[c * p + d] = x.sign * z.sign * lagged.get(x.signal, x.lag, z.signal, z.lag);
+        for (d, z) in columns.iter().enumerate().skip(c) {
+            let v = x.sign * z.sign * lagged.get(x.signal, x.lag, z.signal, z.lag);
+            gram[c * p + d] = v;
+            gram[d * p + c] = v;
         }
     }
     let rhs = columns.iter().map(|x| x.sign * lagged.get(x.signal, x.lag, 0, 0)).collect();
     (gram, rhs)
+}
+
+/// The validation error of a FIR model from the validation rows' Gram is taken when its
+/// round-off bound is below this fraction of `max(error, spread / 100)`: the PPE to about
+/// `1e-10 · max(PPE, 1 %)`. Otherwise it is summed from the samples.
+const PPE_ROUND_OFF: f64 = 1e-10;
+
+/// The error sums of FIR models. Without A the one-step prediction never uses past outputs:
+/// it is the simulation. The validation errors come from a Gram of the validation rows
+/// (`O(p²)` per order instead of `O(N p)`) and the identification residuals from the
+/// reduction, each when its round-off allows; what does not is summed from the samples.
+#[allow(clippy::too_many_arguments)]
+fn fir_errors(
+    series: &[&[f64]],
+    lags: &[Range<usize>],
+    columns: &[Column],
+    fits: &[OrderFit],
+    polynomials: &[(Vec<f64>, Vec<Vec<f64>>)],
+    u: &Signals,
+    val: &Range<usize>,
+    equations: &[Range<usize>],
+    spread: f64,
+) -> Vec<predict::ModelErrors> {
+    let y = series[0];
+    let deepest = lags.iter().map(|l| l.end.saturating_sub(1)).max().unwrap_or(0);
+    // The recursion needs every lag inside the data; a validation range that starts earlier
+    // (zero prehistory) is summed directly.
+    let val_gram = (val.start >= deepest).then(|| {
+        let lagged = LaggedGram::new(series, lags.to_vec(), val.clone());
+        let (g, b) = gram_of(&lagged, columns);
+        (g, b, lagged.get(0, 0, 0, 0))
+    });
+    let p = columns.len();
+    fits.iter()
+        .zip(polynomials)
+        .zip(equations)
+        .map(|((fit, (a, b)), eq)| {
+            let theta = &fit.solution.theta;
+            let from_gram = val_gram.as_ref().and_then(|(g, rhs, yy)| {
+                let q = theta.len();
+                let cross = dense::dot(theta, &rhs[..q]);
+                let quadratic: f64 = (0..q).map(|i| theta[i] * dense::dot(&g[i * p..i * p + q], theta)).sum();
+                let error = yy - 2.0 * cross + quadratic;
+                let s = yy.sqrt() + (0..q).map(|i| theta[i].abs() * g[i * p + i].sqrt()).sum::<f64>();
+                let bound = gram_round_off(val.len(), q) * s * s;
+                (bound <= PPE_ROUND_OFF * error.max(spread / 100.0)).then_some(error.max(0.0))
+            });
+            let one_step = from_gram.unwrap_or_else(|| predict::one_step_sse(a, b, y, u, val.clone()));
+            let fit_error = fit.rss.unwrap_or_else(|| predict::one_step_sse(a, b, y, u, eq.clone()));
+            predict::ModelErrors { simulation: one_step, one_step, fit: fit_error }
+        })
+        .collect()
 }
 
 /// `theta` in canonical order from parameters that follow `cols`.

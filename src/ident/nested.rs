@@ -1,0 +1,444 @@
+//! Nested least squares from one Gram matrix, exact rank deficiency included.
+//!
+//! The Gram matrix of the largest model, augmented by `Φᵀy` and `yᵀy`, is factored by an
+//! equilibrated Cholesky in the nested column order. A column whose pivot (the squared sine of
+//! its angle to the span of the columns before it) is at round-off level lies in that span: it
+//! is marked *dependent* and factored no further, but its coordinates on the kept columns stay
+//! in its column of `R`. Because the order is nested, every smaller model drops the same
+//! columns, and its reduction is the leading block of the largest one's.
+//!
+//! For a model with dependent columns, every column is `c_j = Σ_k T_jk c_k` over the kept ones
+//! (`T` is the identity on kept rows and the dependence coefficients `α_j` on the others), so
+//! `Φθ = Φ_K Tᵀθ` and the least-squares solutions are the `θ` with `Tᵀθ = x` for the kept
+//! solution `x`. The shortest of them, numpy's `lstsq` answer on exactly dependent columns, is
+//! `θ = T (TᵀT)⁻¹ x`: `O(p² · min(nullity, rank))` and no SVD. A pivot that is small but above
+//! round-off (near, not exact, dependence) is ambiguous: the reduction then refuses, and the
+//! caller takes the QR and SVD path, whose cut-off decides.
+//!
+//! The reduction keeps the augmented triangle `[R z; 0 ρ]` with `ρ² = RSS`, so it can walk down
+//! the orders (dropping trailing columns adds their `z_i²` to `ρ²`) and take, by Givens
+//! rotations, the early equations a smaller order is entitled to ([`super::RowStart::PerOrder`]).
+//! Such a row may break a dependence; the rotation then gives that column its own pivot, as a
+//! QR of the rows would.
+
+use super::dense;
+use super::lsq::{Factor, FitStatus, GRAM_CONDITION_LIMIT, ILL_CONDITIONED, LsSolution, SVD_CONDITION};
+
+/// A kept column's pivot is at least this (the normal equations are used only for regressors
+/// of condition up to `√GRAM_CONDITION_LIMIT`); a smaller one above round-off is ambiguous.
+const INDEPENDENT_PIVOT: f64 = 1.0 / GRAM_CONDITION_LIMIT;
+
+/// Round-off of an equilibrated Gram entry in units of `ε (√N + p + 1)`: the sum's own error
+/// grows like `√N`, the factorisation's like `p`; the factor leaves room for their constants.
+const ROUND_OFF_UNITS: f64 = 16.0;
+
+/// The relative round-off `γ` of a quadratic form in a Gram of `p` columns over `n_rows`:
+/// `yᵀy − 2θᵀΦᵀy + θᵀΦᵀΦθ` is known to `γ (‖y‖ + Σ |θ_j| ‖φ_j‖)²`.
+pub(crate) fn gram_round_off(n_rows: usize, p: usize) -> f64 {
+    ROUND_OFF_UNITS * f64::EPSILON * ((n_rows as f64).sqrt() + p as f64 + 1.0)
+}
+
+/// The equilibrated pivot (squared sine) of a column the earlier ones explain exactly is at
+/// most this; `growth = (1 + ‖β‖₁)²` for its equilibrated coordinates `β`.
+fn round_off_pivot(n_rows: usize, p: usize, growth: f64) -> f64 {
+    gram_round_off(n_rows, p) * growth
+}
+
+/// The least-squares problem of the largest model over some equations, reduced to an
+/// augmented triangle, with the columns that depend exactly on earlier ones marked.
+#[derive(Debug, Clone)]
+pub(crate) struct NestedReduction {
+    p: usize,
+    /// `(p + 1) × (p + 1)`, row-major: `R` in the leading block, `z = Qᵀy` in column `p`. The
+    /// row of a dependent column is zero; its column above the diagonal holds its coordinates.
+    r: Vec<f64>,
+    /// `ρ²`: the residual sum of squares of the current model over the current equations.
+    rss: f64,
+    /// `Σ y²` over the equations.
+    yy: f64,
+    /// `Σ φ_j²` over the equations, per column.
+    norm2: Vec<f64>,
+    dependent: Vec<bool>,
+    /// `(1 + ‖β‖₁)²` of a dependent column (its equilibrated coordinates `β`): how much the
+    /// round-off of the entries grows in its pivot.
+    growth: Vec<f64>,
+    n_rows: usize,
+    /// The columns of the current model (a leading set).
+    q: usize,
+}
+
+/// The least-squares solution of the current model of a [`NestedReduction`].
+#[derive(Debug, Clone)]
+pub(crate) struct NestedSolution {
+    /// Parameters in column order, status, condition and what the covariance needs.
+    pub solution: LsSolution,
+    /// Residual sum of squares over the equations, from the reduction.
+    pub rss: f64,
+    /// A bound on the round-off of `rss`, `γ (‖y‖ + Σ |θ_j| ‖φ_j‖)²`: the Gram holds squares, so
+    /// a fit far better than its data's scale loses the residual to cancellation.
+    pub rss_round_off: f64,
+}
+
+impl NestedReduction {
+    /// Reduces `gram = ΦᵀΦ` (row-major `p × p`), `rhs = Φᵀy` and `yy = yᵀy` over `n_rows`
+    /// equations. `None` when a pivot is neither at round-off nor clearly independent, or the
+    /// kept columns are too ill-conditioned for the normal equations: then use QR.
+    pub fn from_gram(gram: &[f64], rhs: &[f64], yy: f64, n_rows: usize) -> Option<Self> {
+        let p = rhs.len();
+        let w = p + 1;
+        let scale_of = |square: f64| if square > 0.0 { square.sqrt() } else { 1.0 };
+        let mut scale: Vec<f64> = (0..p).map(|j| scale_of(gram[j * p + j])).collect();
+        scale.push(scale_of(yy));
+        if scale.iter().any(|s| !s.is_finite()) {
+            return None;
+        }
+        // The equilibrated augmented Gram, lower triangle; overwritten by its factor.
+        let mut l = vec![0.0; w * w];
+        for i in 0..w {
+            for j in 0..=i {
+                let m = match (i == p, j == p) {
+                    (false, _) => gram[i * p + j],
+                    (true, false) => rhs[j],
+                    (true, true) => yy,
+                };
+                l[i * w + j] = m / (scale[i] * scale[j]);
+            }
+        }
+        let equilibrated = l.clone();
+        let mut dependent = vec![false; p];
+        let mut growth = vec![0.0; p];
+        for j in 0..w {
+            for k in 0..j {
+                let (upper, lower) = l.split_at_mut(j * w);
+                let row_j = &mut lower[..w];
+                row_j[k] = if dependent[k] {
+                    0.0
+                } else {
+                    (row_j[k] - dense::dot(&row_j[..k], &upper[k * w..k * w + k])) / upper[k * w + k]
+                };
+            }
+            let row_j = &l[j * w..j * w + j];
+            let d = l[j * w + j] - dense::dot(row_j, row_j);
+            if d.is_nan() {
+                return None;
+            }
+            if j == p {
+                l[j * w + j] = d.max(0.0).sqrt();
+            } else if d > INDEPENDENT_PIVOT {
+                l[j * w + j] = d.sqrt();
+            } else {
+                // β = L_K⁻ᵀ l_j, the column's equilibrated coordinates on the kept columns.
+                let mut beta = row_j.to_vec();
+                solve_lower_transposed_kept(&l, w, &dependent[..j], &mut beta);
+                let g = (1.0 + beta.iter().map(|b| b.abs()).sum::<f64>()).powi(2);
+                if d > round_off_pivot(n_rows, p, g) {
+                    return None;
+                }
+                dependent[j] = true;
+                growth[j] = g;
+                l[j * w + j] = 0.0;
+            }
+        }
+        if kept_condition(&equilibrated, &l, w, &dependent) > GRAM_CONDITION_LIMIT {
+            return None;
+        }
+        // D Ḡ D = L Lᵀ with D = diag(1/scale), so Ḡ = RᵀR with R = Lᵀ D⁻¹.
+        let mut r = vec![0.0; w * w];
+        for i in 0..w {
+            for j in i..w {
+                r[i * w + j] = l[j * w + i] * scale[j];
+            }
+        }
+        let rho = r[w * w - 1];
+        r[w * w - 1] = 0.0;
+        let norm2 = (0..p).map(|j| gram[j * p + j]).collect();
+        Some(Self { p, r, rss: rho * rho, yy, norm2, dependent, growth, n_rows, q: p })
+    }
+
+    /// Drops the trailing columns down to the first `q`: their share of `z` joins the residual.
+    pub fn truncate(&mut self, q: usize) {
+        let w = self.p + 1;
+        for i in q..self.q {
+            self.rss += self.r[i * w + self.p].powi(2);
+        }
+        self.q = self.q.min(q);
+    }
+
+    /// Adds one equation by Givens rotations: `row[..q]` are its regressors, `row[p]` its
+    /// output (the rest is ignored; the row is used as scratch). Returns false when the row
+    /// leaves a dependent column neither dependent nor clearly independent: the reduction is
+    /// then spoiled and QR must decide.
+    pub fn add_row(&mut self, row: &mut [f64]) -> bool {
+        let (p, q, w) = (self.p, self.q, self.p + 1);
+        for (n, x) in self.norm2[..q].iter_mut().zip(&row[..q]) {
+            *n += x * x;
+        }
+        self.yy += row[p] * row[p];
+        self.n_rows += 1;
+        for i in 0..q {
+            let xi = row[i];
+            if xi == 0.0 {
+                continue;
+            }
+            if self.dependent[i] {
+                // What is left of the row's entry once the kept columns before it are rotated
+                // out is the new row's distance from the dependence: at round-off it is the
+                // same dependence, clearly above it the column has become independent.
+                let sine2 = xi * xi / self.norm2[i];
+                if sine2 <= round_off_pivot(self.n_rows, p, self.growth[i]) {
+                    row[i] = 0.0;
+                    continue;
+                }
+                if sine2 < INDEPENDENT_PIVOT {
+                    return false;
+                }
+                self.dependent[i] = false;
+            }
+            let rii = self.r[i * w + i];
+            let h = rii.hypot(xi);
+            let (c, s) = (rii / h, xi / h);
+            self.r[i * w + i] = h;
+            let rotate = |a: &mut f64, b: &mut f64| {
+                let (x, y) = (*a, *b);
+                *a = c * x + s * y;
+                *b = c * y - s * x;
+            };
+            let (head, tail) = self.r.split_at_mut(i * w + p);
+            for (rij, xj) in head[i * w + i + 1..i * w + q].iter_mut().zip(&mut row[i + 1..q]) {
+                rotate(rij, xj);
+            }
+            let (zi, yk) = (&mut tail[0], &mut row[p]);
+            rotate(zi, yk);
+        }
+        self.rss += row[p] * row[p];
+        true
+    }
+
+    /// Solves the current model. `None` when its kept columns are too ill-conditioned for a
+    /// triangular solve or, with dependent columns, when an SVD cut-off might drop a kept
+    /// direction too: the QR and SVD path decides those.
+    pub fn solve(&self) -> Option<NestedSolution> {
+        let basis = self.basis()?;
+        let theta = basis.min_norm_theta(&self.z_kept(&basis.kept));
+        let norms = (0..self.q).map(|j| self.norm2[j].sqrt());
+        let s = self.yy.sqrt() + theta.iter().zip(norms).map(|(t, n)| t.abs() * n).sum::<f64>();
+        let rss_round_off = gram_round_off(self.n_rows, self.q) * s * s;
+        let status = basis.status();
+        let condition = if basis.dependence.is_empty() { basis.condition } else { f64::INFINITY };
+        let solution = LsSolution::new(theta, status, condition, Factor::Kept(basis));
+        Some(NestedSolution { solution, rss: self.rss, rss_round_off })
+    }
+
+    fn z_kept(&self, kept: &[usize]) -> Vec<f64> {
+        let w = self.p + 1;
+        kept.iter().map(|&i| self.r[i * w + self.p]).collect()
+    }
+
+    /// The kept columns' triangle, their condition and the dependent columns' coefficients.
+    fn basis(&self) -> Option<KeptBasis> {
+        let (q, w) = (self.q, self.p + 1);
+        let kept: Vec<usize> = (0..q).filter(|&j| !self.dependent[j]).collect();
+        let nk = kept.len();
+        let mut rk = vec![0.0; nk * nk];
+        for (a, &i) in kept.iter().enumerate() {
+            for (b, &j) in kept.iter().enumerate().skip(a) {
+                rk[a * nk + b] = self.r[i * w + j];
+            }
+        }
+        let condition = equilibrated_condition(&rk, nk, kept.iter().map(|&j| self.norm2[j]));
+        if !(condition <= SVD_CONDITION) {
+            return None;
+        }
+        let mut dependence = Vec::new();
+        for j in (0..q).filter(|&j| self.dependent[j]) {
+            // c_j = Σ_k R_kj q_k over the kept k < j, and c_k = Σ R_ik q_i: α = R_KK⁻¹ R_Kj.
+            let mut alpha: Vec<f64> = kept.iter().map(|&i| if i < j { self.r[i * w + j] } else { 0.0 }).collect();
+            dense::solve_upper(&rk, nk, nk, &mut alpha);
+            dependence.push((j, alpha));
+        }
+        if !dependence.is_empty() && nk > 0 {
+            // The SVD keeps every kept direction when the smallest singular value of Φ_K,
+            // at least min ‖c_k‖ / (√|K| κ), is far above its cut-off max(N, p) ε σ_max.
+            let frobenius = (0..q).map(|j| self.norm2[j]).sum::<f64>().sqrt();
+            let smallest = kept.iter().map(|&j| self.norm2[j].sqrt()).fold(f64::INFINITY, f64::min);
+            let cutoff = self.n_rows.max(q) as f64 * f64::EPSILON * frobenius;
+            if smallest / ((nk as f64).sqrt() * condition) <= 1e3 * cutoff {
+                return None;
+            }
+        }
+        Some(KeptBasis { q, kept, rk, dependence, condition })
+    }
+}
+
+/// The kept columns of a model: their triangle `R_KK` and, per dependent column, its
+/// coefficients `α_j` on them (`c_j = Σ_k α_jk c_k`).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct KeptBasis {
+    q: usize,
+    kept: Vec<usize>,
+    /// `|K| × |K|` upper triangular, row-major.
+    rk: Vec<f64>,
+    dependence: Vec<(usize, Vec<f64>)>,
+    /// Condition estimate of the equilibrated kept columns.
+    condition: f64,
+}
+
+impl KeptBasis {
+    fn status(&self) -> FitStatus {
+        if !self.dependence.is_empty() {
+            FitStatus::RankDeficient { rank: self.kept.len() }
+        } else if self.condition > ILL_CONDITIONED {
+            FitStatus::IllConditioned
+        } else {
+            FitStatus::Solved
+        }
+    }
+
+    /// `θ = T (TᵀT)⁻¹ x` for the kept solution `x` of `R_KK x = z_K`.
+    fn min_norm_theta(&self, z_kept: &[f64]) -> Vec<f64> {
+        let nk = self.kept.len();
+        let mut x = z_kept.to_vec();
+        dense::solve_upper(&self.rk, nk, nk, &mut x);
+        self.apply_min_norm(&mut x);
+        self.expand(&x)
+    }
+
+    /// `x ← (TᵀT)⁻¹ x = (I + AᵀA)⁻¹ x`, `A` the dependence coefficients (one row per dependent
+    /// column), through whichever of `I + AᵀA` and (by Woodbury) `I + AAᵀ` is smaller.
+    fn apply_min_norm(&self, x: &mut [f64]) {
+        let (nk, nd) = (self.kept.len(), self.dependence.len());
+        if nd == 0 || nk == 0 {
+            return;
+        }
+        let a = |d: usize, k: usize| self.dependence[d].1[k];
+        if nk <= nd {
+            let mut m = vec![0.0; nk * nk];
+            for i in 0..nk {
+                for j in 0..=i {
+                    m[i * nk + j] = (0..nd).map(|d| a(d, i) * a(d, j)).sum::<f64>() + if i == j { 1.0 } else { 0.0 };
+                }
+            }
+            spd_solve(&mut m, nk, x);
+        } else {
+            let mut m = vec![0.0; nd * nd];
+            for i in 0..nd {
+                for j in 0..=i {
+                    m[i * nd + j] =
+                        dense::dot(&self.dependence[i].1, &self.dependence[j].1) + if i == j { 1.0 } else { 0.0 };
+                }
+            }
+            let mut v: Vec<f64> = (0..nd).map(|d| dense::dot(&self.dependence[d].1, x)).collect();
+            spd_solve(&mut m, nd, &mut v);
+            for (k, xk) in x.iter_mut().enumerate() {
+                *xk -= (0..nd).map(|d| a(d, k) * v[d]).sum::<f64>();
+            }
+        }
+    }
+
+    /// `T x`: kept columns take `x`, a dependent one `α_j · x`.
+    fn expand(&self, x: &[f64]) -> Vec<f64> {
+        let mut theta = vec![0.0; self.q];
+        for (&k, v) in self.kept.iter().zip(x) {
+            theta[k] = *v;
+        }
+        for (j, alpha) in &self.dependence {
+            theta[*j] = dense::dot(alpha, x);
+        }
+        theta
+    }
+
+    /// `(ΦᵀΦ)⁺ = B Bᵀ` with `B = T (TᵀT)⁻¹ R_KK⁻¹`, row-major `q × q`.
+    pub fn inverse_gram(&self) -> Vec<f64> {
+        let (q, nk) = (self.q, self.kept.len());
+        // Columns of R_KK⁻¹, each taken through (TᵀT)⁻¹ and T: the columns of B.
+        let mut b = vec![0.0; q * nk];
+        for c in 0..nk {
+            let mut e = vec![0.0; nk];
+            e[c] = 1.0;
+            dense::solve_upper(&self.rk, nk, nk, &mut e);
+            self.apply_min_norm(&mut e);
+            for (i, v) in self.expand(&e).into_iter().enumerate() {
+                b[i * nk + c] = v;
+            }
+        }
+        let mut out = vec![0.0; q * q];
+        for i in 0..q {
+            for j in 0..=i {
+                let v = dense::dot(&b[i * nk..(i + 1) * nk], &b[j * nk..(j + 1) * nk]);
+                out[i * q + j] = v;
+                out[j * q + i] = v;
+            }
+        }
+        out
+    }
+}
+
+/// Solves `M x = b` for a symmetric positive definite `M` whose eigenvalues are at least one
+/// (`I + AᵀA`): its Cholesky never breaks down. The lower triangle of `m` is overwritten.
+fn spd_solve(m: &mut [f64], n: usize, x: &mut [f64]) {
+    let factored = dense::cholesky_in_place(m, n, 0.0);
+    debug_assert_eq!(factored, n, "I + AᵀA has every eigenvalue at least 1");
+    dense::solve_lower(m, n, n, x);
+    dense::solve_lower_transposed(m, n, n, x);
+}
+
+/// Solves `L_Kᵀ x = b` over the kept columns of a lower factor with `stride` (entries of
+/// dependent columns are left at zero); `b.len()` columns.
+fn solve_lower_transposed_kept(l: &[f64], stride: usize, dependent: &[bool], b: &mut [f64]) {
+    for i in (0..b.len()).rev() {
+        if dependent[i] {
+            b[i] = 0.0;
+            continue;
+        }
+        b[i] /= l[i * stride + i];
+        let xi = b[i];
+        for (k, bk) in b[..i].iter_mut().enumerate() {
+            *bk -= l[i * stride + k] * xi;
+        }
+    }
+}
+
+/// Hager's condition estimate of the kept block of the equilibrated Gram `m` (lower triangle,
+/// unit diagonal) from its factor `l`, both with `stride`, as the full-rank path always did.
+fn kept_condition(m: &[f64], l: &[f64], stride: usize, dependent: &[bool]) -> f64 {
+    let kept: Vec<usize> = (0..dependent.len()).filter(|&j| !dependent[j]).collect();
+    let nk = kept.len();
+    if nk == 0 {
+        return 1.0;
+    }
+    let mut lk = vec![0.0; nk * nk];
+    for (a, &i) in kept.iter().enumerate() {
+        for (b, &j) in kept.iter().enumerate().take(a + 1) {
+            lk[a * nk + b] = l[i * stride + j];
+        }
+    }
+    let entry = |i: usize, j: usize| if i >= j { m[i * stride + j] } else { m[j * stride + i] };
+    let norm1 = kept.iter().map(|&j| kept.iter().map(|&i| entry(i, j).abs()).sum::<f64>()).fold(0.0, f64::max);
+    let solve = |x: &mut [f64]| {
+        dense::solve_lower(&lk, nk, nk, x);
+        dense::solve_lower_transposed(&lk, nk, nk, x);
+    };
+    norm1 * dense::inverse_norm1_estimate(nk, solve, solve)
+}
+
+/// Hager's condition estimate of an upper triangle `r` (`n × n`) with its columns scaled to
+/// unit norm (`norm2` their squared norms): the regressors' condition, free of units.
+pub(crate) fn equilibrated_condition(r: &[f64], n: usize, norm2: impl Iterator<Item = f64>) -> f64 {
+    if n == 0 {
+        return 1.0;
+    }
+    let scale: Vec<f64> = norm2.map(|s| if s > 0.0 { 1.0 / s.sqrt() } else { 1.0 }).collect();
+    let mut rs = r[..n * n].to_vec();
+    for i in 0..n {
+        for j in i..n {
+            rs[i * n + j] *= scale[j];
+        }
+    }
+    let norm1 = (0..n).map(|j| (0..=j).map(|i| rs[i * n + j].abs()).sum::<f64>()).fold(0.0, f64::max);
+    norm1
+        * dense::inverse_norm1_estimate(
+            n,
+            |x| dense::solve_upper(&rs, n, n, x),
+            |x| dense::solve_upper_transposed(&rs, n, n, x),
+        )
+}
