@@ -53,6 +53,9 @@ pub struct SampledLag {
     pub b1: f64,
     /// Samples between an input and the first output it moves.
     pub lag: usize,
+    /// `θ`, the part of the dead time beyond whole samples (`0` at a whole number of samples,
+    /// where the response has a kink in the dead time).
+    pub fraction: f64,
     /// `(∂a, ∂b0, ∂b1)` with respect to `ln τ` (that is, `τ ∂/∂τ`).
     pub d_ln_tau: [f64; 3],
     /// `(∂a, ∂b0, ∂b1)` with respect to the dead time, from above (a longer dead time within the
@@ -75,7 +78,16 @@ impl Fopdt {
             // The held input that reaches the output at sample k is u(k − d), or u(k − d − 1)
             // when the dead time ends inside a sample.
             let lag = whole + usize::from(fraction.is_some());
-            return Some(SampledLag { a: 0.0, b0: gain, b1: 0.0, lag, d_ln_tau: [0.0; 3], d_delay: [0.0; 3] });
+            let fraction = fraction.unwrap_or(0.0);
+            return Some(SampledLag {
+                a: 0.0,
+                b0: gain,
+                b1: 0.0,
+                lag,
+                fraction,
+                d_ln_tau: [0.0; 3],
+                d_delay: [0.0; 3],
+            });
         }
         let theta = fraction.unwrap_or(0.0);
         let (alpha, rho) = (ts / tau, (ts - theta) / tau);
@@ -87,7 +99,7 @@ impl Fopdt {
         let (da, dc) = (a * alpha, c * rho);
         let d_ln_tau = [da, -gain * dc, gain * (dc - da)];
         let d_delay = [0.0, -gain * c / tau, gain * c / tau];
-        Some(SampledLag { a, b0, b1, lag: whole + 1, d_ln_tau, d_delay })
+        Some(SampledLag { a, b0, b1, lag: whole + 1, fraction: theta, d_ln_tau, d_delay })
     }
 }
 
@@ -99,9 +111,34 @@ impl SampledLag {
         let mut previous = 0.0;
         for (k, out) in y.iter_mut().enumerate() {
             let (u0, u1) = lagged_pair(u, k, lag);
-            previous = a * previous + b0 * u0 + b1 * u1;
+            // The input terms first: the chain from one sample to the next is one multiply-add.
+            previous = a * previous + (b0 * u0 + b1 * u1);
             *out = previous;
         }
+    }
+
+    /// At a whole-sample dead time (`fraction == 0`), the derivative of the response with
+    /// respect to the dead time from below, given the one from above (`dy_delay`, as
+    /// [`SampledLag::simulate_with_sensitivities`] fills it) over the same samples.
+    ///
+    /// From below, the dead time ends a whole sample earlier with `θ → ts`: the coefficients'
+    /// derivative is `(0, −K/τ, K/τ)` on `u(k−m+1), u(k−m)` where from above it is
+    /// `(0, −K a/τ, K a/τ)` on `u(k−m), u(k−m−1)`, so the derivative from below is the one from
+    /// above one sample later and divided by `a` (the last sample takes one more step of the
+    /// recursion). Zero for a pure gain, whose response only jumps with the dead time.
+    pub fn delay_derivative_from_below(&self, u: &[f64], dy_delay: &[f64], out: &mut [f64]) {
+        let n = dy_delay.len().min(out.len());
+        if self.a == 0.0 || n == 0 {
+            out[..n].fill(0.0);
+            return;
+        }
+        let inverse = 1.0 / self.a;
+        for k in 0..n - 1 {
+            out[k] = dy_delay[k + 1] * inverse;
+        }
+        let [_, q0, q1] = self.d_delay;
+        let (u0, u1) = lagged_pair(u, n, self.lag);
+        out[n - 1] = (self.a * dy_delay[n - 1] + q0 * u0 + q1 * u1) * inverse;
     }
 
     /// The response (as [`SampledLag::simulate_into`]) and its derivatives with respect to
@@ -109,14 +146,16 @@ impl SampledLag {
     /// gives `s[k] = a s[k−1] + ∂a y[k−1] + ∂b0 u[k−m] + ∂b1 u[k−m−1]`. All three slices are
     /// filled over `y.len()` samples.
     pub fn simulate_with_sensitivities(&self, u: &[f64], y: &mut [f64], dy_ln_tau: &mut [f64], dy_delay: &mut [f64]) {
-        let &Self { a, b0, b1, lag, d_ln_tau: [pa, p0, p1], d_delay: [qa, q0, q1] } = self;
+        let &Self { a, b0, b1, lag, d_ln_tau: [pa, p0, p1], d_delay: [qa, q0, q1], .. } = self;
         let n = y.len().min(dy_ln_tau.len()).min(dy_delay.len());
         let (mut y_prev, mut s_prev, mut t_prev) = (0.0, 0.0, 0.0);
         for k in 0..n {
             let (u0, u1) = lagged_pair(u, k, lag);
-            let s = a * s_prev + pa * y_prev + p0 * u0 + p1 * u1;
-            let t = a * t_prev + qa * y_prev + q0 * u0 + q1 * u1;
-            y_prev = a * y_prev + b0 * u0 + b1 * u1;
+            // Each chain's own term is added last, so one sample depends on the previous one
+            // through a single multiply-add; the three chains proceed side by side.
+            let s = a * s_prev + (pa * y_prev + (p0 * u0 + p1 * u1));
+            let t = a * t_prev + (qa * y_prev + (q0 * u0 + q1 * u1));
+            y_prev = a * y_prev + (b0 * u0 + b1 * u1);
             (y[k], dy_ln_tau[k], dy_delay[k]) = (y_prev, s, t);
             (s_prev, t_prev) = (s, t);
         }
@@ -327,6 +366,30 @@ mod tests {
                 assert!((s[k] - central).abs() <= 1e-6 * scale_s, "d/d ln tau at delay {delay}, k {k}");
                 assert!((t[k] - forward).abs() <= 1e-5 * scale_t, "d/d delay at delay {delay}, k {k}");
             }
+        }
+    }
+
+    #[test]
+    fn derivative_from_below_at_a_whole_sample_matches_a_backward_difference() {
+        let u = rich_input(300);
+        let ts = 1.0;
+        let f = Fopdt { gain: 2.2, tau: 6.0, delay: 4.0 };
+        let lag = f.sampled(ts).expect("realisable lag");
+        assert_eq!(lag.fraction, 0.0);
+        let n = u.len();
+        let (mut y, mut s, mut t) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        lag.simulate_with_sensitivities(&u, &mut y, &mut s, &mut t);
+        let mut below = vec![0.0; n];
+        lag.delay_derivative_from_below(&u, &t, &mut below);
+        let h = 1e-6;
+        let response = |delay: f64| discretise(&Submodel::Fopdt(Fopdt { delay, ..f }), ts).simulate(&u);
+        let (base, earlier) = (response(f.delay), response(f.delay - h));
+        let scale = max_abs(&below);
+        let differs = below.iter().zip(&t).any(|(b, a)| (b - a).abs() > 0.1 * scale);
+        assert!(differs, "the two one-sided derivatives differ at the kink");
+        for k in 0..n {
+            let backward = (base[k] - earlier[k]) / h;
+            assert!((below[k] - backward).abs() <= 1e-5 * scale, "k {k}: {} vs {backward}", below[k]);
         }
     }
 
