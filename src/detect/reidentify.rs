@@ -362,7 +362,20 @@ struct Dynamics {
 struct Columns {
     x: Vec<Vec<f64>>,
     d_ln_tau: Vec<Vec<f64>>,
+    /// From above (a longer dead time).
     d_delay: Vec<Vec<f64>>,
+    /// From below, filled only where `segment` says the dead time is at a whole sample.
+    d_delay_below: Vec<Vec<f64>>,
+    /// Where the dead time of each first-order lag lies; `None` for other shapes.
+    segment: Vec<Option<Segment>>,
+}
+
+/// The whole samples of a first-order lag's total dead time, and whether it is exactly that
+/// (a kink: the response is smooth in the dead time only between whole samples).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Segment {
+    whole: usize,
+    at_kink: bool,
 }
 
 impl Columns {
@@ -373,16 +386,95 @@ impl Columns {
             x: (0..n).map(buffer).collect(),
             d_ln_tau: (0..n).map(buffer).collect(),
             d_delay: (0..n).map(buffer).collect(),
+            d_delay_below: (0..n).map(buffer).collect(),
+            segment: vec![None; n],
         }
     }
 }
 
+/// Which one-sided derivative a delay at a kink is stepped with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Side {
+    Above,
+    Below,
+    /// Both sides rise: the kink is the minimum in this delay for now.
+    Held,
+}
+
 /// `JᵀJ`, `Jᵀr` and the RSS at one point; the parameter vector is
-/// `[gain_j…, (ln_tau_j, delay_j)…, offset]` over the free submodels.
+/// `[gain_j…, (ln_tau_j, delay_j)…, offset]` over the free submodels. The products are over
+/// the raw columns: the parameters' (delays differentiated from above), then the derivative
+/// from below of each delay at a kink, then the constant.
 struct Linearisation {
     gram: DMatrix<f64>,
     gradient: DVector<f64>,
     rss: f64,
+    n_params: usize,
+    /// `(parameter, raw column of its derivative from below)` of each delay at a kink.
+    kinks: Vec<(usize, usize)>,
+}
+
+impl Linearisation {
+    /// The raw column of each parameter for the given sides of the kinks; `None` for a held one.
+    fn columns(&self, sides: &[Side]) -> Vec<Option<usize>> {
+        let last = self.gram.nrows() - 1;
+        let mut columns: Vec<Option<usize>> = (0..self.n_params - 1).map(Some).collect();
+        columns.push(Some(last));
+        for (&(param, below), side) in self.kinks.iter().zip(sides) {
+            columns[param] = match side {
+                Side::Above => Some(param),
+                Side::Below => Some(below),
+                Side::Held => None,
+            };
+        }
+        columns
+    }
+
+    /// `JᵀJ` and `Jᵀr` of the parameters, delays at kinks differentiated from above.
+    fn normal_equations(&self) -> (DMatrix<f64>, DVector<f64>) {
+        let columns: Vec<usize> = self.columns(&vec![Side::Above; self.kinks.len()]).into_iter().flatten().collect();
+        let p = columns.len();
+        let gram = DMatrix::from_fn(p, p, |a, b| self.gram[(columns[a], columns[b])]);
+        let gradient = DVector::from_fn(p, |a, _| self.gradient[columns[a]]);
+        (gram, gradient)
+    }
+
+    /// The damped Gauss–Newton step (parameter layout) and the decrease of the RSS the linear
+    /// model predicts for it. A delay at a kink is differentiated on the side it moves to: from
+    /// above unless that step lowers it, then from below unless that step raises it, else held.
+    fn step(&self, lambda: f64) -> Option<(DVector<f64>, f64)> {
+        let mut sides = vec![Side::Above; self.kinks.len()];
+        loop {
+            let columns = self.columns(&sides);
+            let active: Vec<(usize, usize)> =
+                columns.iter().enumerate().filter_map(|(param, raw)| raw.map(|raw| (param, raw))).collect();
+            let p = active.len();
+            let mut gram = DMatrix::from_fn(p, p, |a, b| self.gram[(active[a].1, active[b].1)]);
+            let gradient = DVector::from_fn(p, |a, _| self.gradient[active[a].1]);
+            for d in 0..p {
+                gram[(d, d)] += lambda * gram[(d, d)].max(1e-300);
+            }
+            let reduced = solve_scaled(&gram, &gradient)?;
+            let mut step = DVector::zeros(self.n_params);
+            for (a, &(param, _)) in active.iter().enumerate() {
+                step[param] = reduced[a];
+            }
+            let mut changed = false;
+            for (side, &(param, _)) in sides.iter_mut().zip(&self.kinks) {
+                let next = match *side {
+                    Side::Above if step[param] < 0.0 => Side::Below,
+                    Side::Below if step[param] > 0.0 => Side::Held,
+                    other => other,
+                };
+                changed |= next != *side;
+                *side = next;
+            }
+            // Each kink only moves on (above, below, held), so this ends.
+            if !changed {
+                return Some((step, reduced.dot(&gradient)));
+            }
+        }
+    }
 }
 
 struct FitState<'p, 'a> {
@@ -437,8 +529,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         let free = (0..n).filter(|&j| freedom[j] != Freedom::Fixed).collect();
         let mut current = Columns::new(&freedom, horizon);
         for &j in &free {
-            let Columns { x, d_ln_tau, d_delay } = &mut current;
-            simulate_columns(problem, j, dynamics[j], &mut x[j], &mut d_ln_tau[j], &mut d_delay[j]);
+            simulate_columns(problem, j, dynamics[j], &mut current);
         }
         let trial = Columns::new(&freedom, horizon);
         let mut state = Self {
@@ -471,7 +562,15 @@ impl<'p, 'a> FitState<'p, 'a> {
 
     fn residual_sum_of_squares(&mut self) -> f64 {
         let gains = self.gains.clone();
-        fill_residual(&mut self.residual, &self.free_target, &self.free, &gains, self.offset, &self.current.x, &self.rows);
+        fill_residual(
+            &mut self.residual,
+            &self.free_target,
+            &self.free,
+            &gains,
+            self.offset,
+            &self.current.x,
+            &self.rows,
+        );
         let r = &self.residual[self.rows.clone()];
         dot(r, r)
     }
@@ -625,12 +724,23 @@ impl<'p, 'a> FitState<'p, 'a> {
         fill_residual(&mut self.residual, &self.free_target, &self.free, gains, offset, &columns.x, &self.rows);
         let mut raw: Vec<&[f64]> = self.free.iter().map(|&j| &columns.x[j][..]).collect();
         let mut scale: Vec<f64> = vec![1.0; self.free.len()];
+        let mut kinked = Vec::new();
         for &j in &self.free {
             if let Freedom::Free { with_tau: true } = self.freedom[j] {
                 raw.push(&columns.d_ln_tau[j][..]);
                 scale.push(gains[j]);
             }
+            if columns.segment[j].is_some_and(|s| s.at_kink) {
+                kinked.push((raw.len(), j));
+            }
             raw.push(&columns.d_delay[j][..]);
+            scale.push(gains[j]);
+        }
+        let n_params = raw.len() + 1;
+        let mut kinks = Vec::with_capacity(kinked.len());
+        for &(param, j) in &kinked {
+            kinks.push((param, raw.len()));
+            raw.push(&columns.d_delay_below[j][..]);
             scale.push(gains[j]);
         }
         scale.push(1.0);
@@ -641,7 +751,7 @@ impl<'p, 'a> FitState<'p, 'a> {
                 gram[(a, b)] *= scale[a] * scale[b];
             }
         }
-        Linearisation { gram, gradient, rss }
+        Linearisation { gram, gradient, rss, n_params, kinks }
     }
 
     /// The linearisation at the current point, simulating the derivatives first if a grid
@@ -652,8 +762,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         }
         if !self.derivatives_current {
             for &j in &self.free {
-                let Columns { x, d_ln_tau, d_delay } = &mut self.current;
-                simulate_columns(self.problem, j, self.dynamics[j], &mut x[j], &mut d_ln_tau[j], &mut d_delay[j]);
+                simulate_columns(self.problem, j, self.dynamics[j], &mut self.current);
             }
             self.derivatives_current = true;
         }
@@ -673,44 +782,37 @@ impl<'p, 'a> FitState<'p, 'a> {
         let dof = self.rows.len().saturating_sub(self.n_params).max(1) as f64;
         let mut lambda = 1e-3;
         for _ in 0..settings.max_iterations {
-            let Some(linear) = self.linear.as_ref() else { break };
             // Converged when the full Gauss–Newton step would gain less than the tolerance.
-            let noise_variance = self.rss / dof;
-            if let Some(step) = solve_scaled(&linear.gram, &linear.gradient)
-                && step.dot(&linear.gradient) <= settings.rss_tolerance * noise_variance
-            {
+            let tolerance = settings.rss_tolerance * self.rss / dof;
+            let Some(linear) = self.linear.as_ref() else { break };
+            if linear.step(0.0).is_some_and(|(_, predicted)| predicted <= tolerance) {
                 break;
             }
-            let mut improved = false;
-            let mut gain = 0.0;
+            let mut gain = None;
             for _ in 0..12 {
                 let Some(linear) = self.linear.as_ref() else { break };
-                let mut damped = linear.gram.clone();
-                for d in 0..damped.nrows() {
-                    damped[(d, d)] += lambda * linear.gram[(d, d)].max(1e-300);
-                }
-                let Some(step) = solve_scaled(&damped, &linear.gradient) else {
+                let Some((step, _)) = linear.step(lambda) else {
                     lambda *= 10.0;
                     continue;
                 };
                 let (gains, dynamics, offset) = self.stepped(&step);
                 for &j in &self.free {
-                    let Columns { x, d_ln_tau, d_delay } = &mut self.trial;
-                    simulate_columns(self.problem, j, dynamics[j], &mut x[j], &mut d_ln_tau[j], &mut d_delay[j]);
+                    simulate_columns(self.problem, j, dynamics[j], &mut self.trial);
                 }
                 let candidate = self.linearise(&gains, offset, true);
                 if candidate.rss < self.rss {
-                    gain = self.rss - candidate.rss;
+                    gain = Some(self.rss - candidate.rss);
                     std::mem::swap(&mut self.current, &mut self.trial);
                     (self.gains, self.dynamics, self.offset, self.rss) = (gains, dynamics, offset, candidate.rss);
                     self.linear = Some(candidate);
                     lambda = (lambda / 3.0).max(1e-12);
-                    improved = true;
                     break;
                 }
                 lambda *= 4.0;
             }
-            if !improved || gain <= 10.0 * settings.rss_tolerance * noise_variance {
+            // A step that gained next to nothing says the same as a small predicted gain (where
+            // the linear model is poor, as next to a kink, it is the only sign).
+            if gain.is_none_or(|gain| gain <= 10.0 * tolerance) {
                 break;
             }
         }
@@ -732,7 +834,17 @@ impl<'p, 'a> FitState<'p, 'a> {
                 dynamics[j].ln_tau += step[column].clamp(-1.0, 1.0);
                 column += 1;
             }
-            dynamics[j].delay = (dynamics[j].delay + step[column].clamp(-2.0 * ts, 2.0 * ts)).max(lowest);
+            let mut delay = dynamics[j].delay + step[column].clamp(-2.0 * ts, 2.0 * ts);
+            // A first-order lag's response is smooth in its dead time only between whole
+            // samples: a step stops at the next one, where the other side's derivative takes
+            // over.
+            if let Some(segment) = self.current.segment[j] {
+                let nominal = self.problem.structure_submodel(j).delay();
+                let whole = segment.whole as f64;
+                let low = if segment.at_kink { whole - 1.0 } else { whole };
+                delay = (nominal + delay).clamp(low * ts, (whole + 1.0) * ts) - nominal;
+            }
+            dynamics[j].delay = delay.max(lowest);
             column += 1;
         }
         (gains, dynamics, self.offset + step[column])
@@ -759,7 +871,7 @@ impl<'p, 'a> FitState<'p, 'a> {
             None
         } else {
             self.ensure_linearised();
-            self.linear.as_ref().and_then(|linear| invert_scaled(&linear.gram)).map(|inv| inv * sigma2)
+            self.linear.as_ref().and_then(|linear| invert_scaled(&linear.normal_equations().0)).map(|inv| inv * sigma2)
         };
         let perturbations = self.perturbations();
         let mut std_errors = vec![None; n];
@@ -929,21 +1041,28 @@ fn simulate_response(problem: &RowProblem<'_>, j: usize, d: Dynamics, x: &mut [f
 }
 
 /// The response (as [`simulate_response`]) and its derivatives with respect to `ln f` and to
-/// the added delay: from the closed form's own recursion for a first-order submodel, by
-/// forward differences (which never cross the non-negative delay bound) otherwise.
-fn simulate_columns(
-    problem: &RowProblem<'_>,
-    j: usize,
-    d: Dynamics,
-    x: &mut [f64],
-    d_ln_tau: &mut [f64],
-    d_delay: &mut [f64],
-) {
+/// the added delay into `columns`: from the closed form's own recursion for a first-order
+/// submodel (with the derivative from below too where the dead time is a whole number of
+/// samples), by forward differences (which never cross the non-negative delay bound) otherwise.
+fn simulate_columns(problem: &RowProblem<'_>, j: usize, d: Dynamics, columns: &mut Columns) {
     let ts = problem.model.ts();
     let u = problem.u.channel(j);
+    let Columns { x, d_ln_tau, d_delay, d_delay_below, segment } = columns;
+    let (x, d_ln_tau, d_delay) = (&mut x[j][..], &mut d_ln_tau[j][..], &mut d_delay[j][..]);
+    segment[j] = None;
     match problem.structure_submodel(j) {
         Submodel::Fopdt(f) => match perturbed_lag(f, d).and_then(|lag| lag.sampled(ts)) {
-            Some(lag) => lag.simulate_with_sensitivities(u, x, d_ln_tau, d_delay),
+            Some(lag) => {
+                lag.simulate_with_sensitivities(u, x, d_ln_tau, d_delay);
+                // A pure gain only jumps with its dead time: no side to choose.
+                if lag.a > 0.0 {
+                    let at_kink = lag.fraction == 0.0;
+                    if at_kink {
+                        lag.delay_derivative_from_below(u, d_delay, &mut d_delay_below[j]);
+                    }
+                    segment[j] = Some(Segment { whole: lag.lag - 1, at_kink });
+                }
+            }
             None => {
                 x.fill(0.0);
                 d_ln_tau.fill(0.0);
