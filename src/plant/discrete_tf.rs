@@ -108,12 +108,32 @@ impl SampledLag {
     /// (`u` at least as long as `y`).
     pub fn simulate_into(&self, u: &[f64], y: &mut [f64]) {
         let &Self { a, b0, b1, lag, .. } = self;
+        let n = y.len();
+        let head = (lag + 1).min(n);
         let mut previous = 0.0;
-        for (k, out) in y.iter_mut().enumerate() {
-            let (u0, u1) = lagged_pair(u, k, lag);
-            // The input terms first: the chain from one sample to the next is one multiply-add.
-            previous = a * previous + (b0 * u0 + b1 * u1);
+        for (k, out) in y[..head].iter_mut().enumerate() {
+            previous = a * previous + forcing(u, k, lag, b0, b1);
             *out = previous;
+        }
+        if head == n {
+            return;
+        }
+        // From sample `lag + 1` on both taps read the input: windows of it, without branches.
+        // Two samples per step, both from the one before them, so that the chain from step to
+        // step is one multiply-add per two samples.
+        let a2 = a * a;
+        let inputs = &u[..n - lag];
+        let body = &mut y[head..];
+        let mut pairs = body.chunks_exact_mut(2);
+        for (out, w) in (&mut pairs).zip(inputs.windows(3).step_by(2)) {
+            let (f0, f1) = (b0 * w[1] + b1 * w[0], b0 * w[2] + b1 * w[1]);
+            out[0] = a * previous + f0;
+            previous = a2 * previous + (a * f0 + f1);
+            out[1] = previous;
+        }
+        if let [last] = pairs.into_remainder() {
+            let k = n - 1;
+            *last = a * previous + forcing(u, k, lag, b0, b1);
         }
     }
 
@@ -148,18 +168,50 @@ impl SampledLag {
     pub fn simulate_with_sensitivities(&self, u: &[f64], y: &mut [f64], dy_ln_tau: &mut [f64], dy_delay: &mut [f64]) {
         let &Self { a, b0, b1, lag, d_ln_tau: [pa, p0, p1], d_delay: [qa, q0, q1], .. } = self;
         let n = y.len().min(dy_ln_tau.len()).min(dy_delay.len());
-        let (mut y_prev, mut s_prev, mut t_prev) = (0.0, 0.0, 0.0);
-        for k in 0..n {
-            let (u0, u1) = lagged_pair(u, k, lag);
-            // Each chain's own term is added last, so one sample depends on the previous one
-            // through a single multiply-add; the three chains proceed side by side.
-            let s = a * s_prev + (pa * y_prev + (p0 * u0 + p1 * u1));
-            let t = a * t_prev + (qa * y_prev + (q0 * u0 + q1 * u1));
-            y_prev = a * y_prev + (b0 * u0 + b1 * u1);
-            (y[k], dy_ln_tau[k], dy_delay[k]) = (y_prev, s, t);
-            (s_prev, t_prev) = (s, t);
+        // One sample of all three chains; each chain's own term is added last.
+        let single = |k: usize, [y_prev, s_prev, t_prev]: [f64; 3]| {
+            let s = a * s_prev + (pa * y_prev + forcing(u, k, lag, p0, p1));
+            let t = a * t_prev + (qa * y_prev + forcing(u, k, lag, q0, q1));
+            [a * y_prev + forcing(u, k, lag, b0, b1), s, t]
+        };
+        let mut state = [0.0; 3];
+        let head = (lag + 1).min(n);
+        for k in 0..head {
+            state = single(k, state);
+            [y[k], dy_ln_tau[k], dy_delay[k]] = state;
+        }
+        if head == n {
+            return;
+        }
+        let [mut y_prev, mut s_prev, mut t_prev] = state;
+        // As in `simulate_into`: input windows, two samples per step.
+        let a2 = a * a;
+        let inputs = &u[..n - lag];
+        let pairs = y[head..n].chunks_exact_mut(2).zip(dy_ln_tau[head..n].chunks_exact_mut(2));
+        let pairs = pairs.zip(dy_delay[head..n].chunks_exact_mut(2)).zip(inputs.windows(3).step_by(2));
+        for (((y_out, s_out), t_out), w) in pairs {
+            let (f0, f1) = (b0 * w[1] + b1 * w[0], b0 * w[2] + b1 * w[1]);
+            let y0 = a * y_prev + f0;
+            let (g0, g1) = (pa * y_prev + (p0 * w[1] + p1 * w[0]), pa * y0 + (p0 * w[2] + p1 * w[1]));
+            let (h0, h1) = (qa * y_prev + (q0 * w[1] + q1 * w[0]), qa * y0 + (q0 * w[2] + q1 * w[1]));
+            (y_out[0], s_out[0], t_out[0]) = (y0, a * s_prev + g0, a * t_prev + h0);
+            y_prev = a2 * y_prev + (a * f0 + f1);
+            s_prev = a2 * s_prev + (a * g0 + g1);
+            t_prev = a2 * t_prev + (a * h0 + h1);
+            (y_out[1], s_out[1], t_out[1]) = (y_prev, s_prev, t_prev);
+        }
+        if (n - head) % 2 == 1 {
+            let k = n - 1;
+            [y[k], dy_ln_tau[k], dy_delay[k]] = single(k, [y_prev, s_prev, t_prev]);
         }
     }
+}
+
+/// `c0 u[k − lag] + c1 u[k − lag − 1]`, the input before the first sample being zero.
+#[inline(always)]
+fn forcing(u: &[f64], k: usize, lag: usize, c0: f64, c1: f64) -> f64 {
+    let (u0, u1) = lagged_pair(u, k, lag);
+    c0 * u0 + c1 * u1
 }
 
 /// `(u[k − lag], u[k − lag − 1])`, zero before the first sample.
