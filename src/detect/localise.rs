@@ -10,7 +10,7 @@
 
 use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 
-use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
+use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem, submodel_response};
 use super::structure::{StructureTest, enrich_row};
 use crate::data::Dataset;
 use crate::plant::{Perturbation, Submodel, TfMatrix};
@@ -119,12 +119,20 @@ pub fn check_dimensions(dataset: &Dataset, model: &TfMatrix) -> Result<(), Detec
 /// What the submodels of each row must explain together: `e_i + Σ_j G_ij u_j` (equal to `y_i`
 /// when `ym` is the model's own simulation, but honest to an uploaded `ym` otherwise).
 pub fn row_targets(dataset: &Dataset, model: &TfMatrix) -> Vec<Vec<f64>> {
-    let ym = model_predictions(dataset, model);
-    let nominal = model.discretise().simulate(&dataset.u);
+    // Without an uploaded `ym` the model's simulation is both `ym` and `Σ_j G_ij u_j`.
+    let Some(ym) = &dataset.ym else { return dataset.y.channels().to_vec() };
     (0..model.n_outputs())
         .map(|i| {
-            let (y, ym, nom) = (dataset.y.channel(i), ym.channel(i), nominal.channel(i));
-            (0..y.len()).map(|k| y[k] - ym[k] + nom[k]).collect()
+            let mut target: Vec<f64> = dataset.y.channel(i).iter().zip(ym.channel(i)).map(|(y, m)| y - m).collect();
+            // Submodel by submodel: a transfer function per path is cheaper to run than the
+            // state-space realisation of the whole matrix, and gives the same sum.
+            for j in 0..model.n_inputs() {
+                let nominal = submodel_response(model.submodel(i, j), model.ts(), dataset.u.channel(j));
+                for (t, x) in target.iter_mut().zip(&nominal) {
+                    *t += x;
+                }
+            }
+            target
         })
         .collect()
 }

@@ -236,9 +236,8 @@ impl<'a> RowProblem<'a> {
 
     /// The model's own submodel `j` driven by the whole input `u_j`.
     fn held_response(&self, j: usize) -> &[f64] {
-        self.held[j].get_or_init(|| {
-            discretise(self.model.submodel(self.output, j), self.model.ts()).simulate(self.u.channel(j))
-        })
+        self.held[j]
+            .get_or_init(|| submodel_response(self.model.submodel(self.output, j), self.model.ts(), self.u.channel(j)))
     }
 }
 
@@ -719,8 +718,8 @@ impl<'p, 'a> FitState<'p, 'a> {
     }
 
     /// `JᵀJ`, `Jᵀr` and the RSS of `gains`, `offset` and the responses in `columns`.
-    fn linearise(&mut self, gains: &[f64], offset: f64, use_trial: bool) -> Linearisation {
-        let columns = if use_trial { &self.trial } else { &self.current };
+    fn linearise(&mut self, gains: &[f64], offset: f64) -> Linearisation {
+        let columns = &self.current;
         fill_residual(&mut self.residual, &self.free_target, &self.free, gains, offset, &columns.x, &self.rows);
         let mut raw: Vec<&[f64]> = self.free.iter().map(|&j| &columns.x[j][..]).collect();
         let mut scale: Vec<f64> = vec![1.0; self.free.len()];
@@ -767,7 +766,7 @@ impl<'p, 'a> FitState<'p, 'a> {
             self.derivatives_current = true;
         }
         let gains = self.gains.clone();
-        let linear = self.linearise(&gains, self.offset, false);
+        let linear = self.linearise(&gains, self.offset);
         self.rss = linear.rss;
         self.linear = Some(linear);
     }
@@ -778,10 +777,10 @@ impl<'p, 'a> FitState<'p, 'a> {
             self.rss = self.residual_sum_of_squares();
             return;
         }
-        self.ensure_linearised();
         let dof = self.rows.len().saturating_sub(self.n_params).max(1) as f64;
         let mut lambda = 1e-3;
         for _ in 0..settings.max_iterations {
+            self.ensure_linearised();
             // Converged when the full Gauss–Newton step would gain less than the tolerance.
             let tolerance = settings.rss_tolerance * self.rss / dof;
             let Some(linear) = self.linear.as_ref() else { break };
@@ -799,12 +798,23 @@ impl<'p, 'a> FitState<'p, 'a> {
                 for &j in &self.free {
                     simulate_columns(self.problem, j, dynamics[j], &mut self.trial);
                 }
-                let candidate = self.linearise(&gains, offset, true);
-                if candidate.rss < self.rss {
-                    gain = Some(self.rss - candidate.rss);
+                // The RSS alone decides; the products are taken only at a point that is kept.
+                fill_residual(
+                    &mut self.residual,
+                    &self.free_target,
+                    &self.free,
+                    &gains,
+                    offset,
+                    &self.trial.x,
+                    &self.rows,
+                );
+                let r = &self.residual[self.rows.clone()];
+                let rss = dot(r, r);
+                if rss < self.rss {
+                    gain = Some(self.rss - rss);
                     std::mem::swap(&mut self.current, &mut self.trial);
-                    (self.gains, self.dynamics, self.offset, self.rss) = (gains, dynamics, offset, candidate.rss);
-                    self.linear = Some(candidate);
+                    (self.gains, self.dynamics, self.offset, self.rss) = (gains, dynamics, offset, rss);
+                    self.linear = None;
                     lambda = (lambda / 3.0).max(1e-12);
                     break;
                 }
@@ -1023,6 +1033,22 @@ fn sum(a: &[f64]) -> f64 {
     partial.iter().sum::<f64>() + tail
 }
 
+/// `sub` sampled every `ts` and driven by `u` from rest: the closed form for a first-order lag,
+/// [`discretise`] for other shapes.
+pub(super) fn submodel_response(sub: &Submodel, ts: f64, u: &[f64]) -> Vec<f64> {
+    match sub {
+        Submodel::Fopdt(f) => {
+            let mut y = vec![0.0; u.len()];
+            // What `discretise` cannot realise it samples to no path, as here.
+            if let Some(lag) = f.sampled(ts) {
+                lag.simulate_into(u, &mut y);
+            }
+            y
+        }
+        other => discretise(other, ts).simulate(u),
+    }
+}
+
 /// Unit-gain-factor response of submodel `j` (in the fit's structure) with dynamics `d` to
 /// `u_j`, over `x.len()` samples.
 fn simulate_response(problem: &RowProblem<'_>, j: usize, d: Dynamics, x: &mut [f64]) {
@@ -1118,17 +1144,43 @@ fn symmetrise(m: &mut DMatrix<f64>) {
 /// diagonal, so regressors of very different sizes (a gain factor and a dead time) do not ruin
 /// the conditioning; `None` when the scaled matrix is numerically singular.
 fn solve_scaled(gram: &DMatrix<f64>, rhs: &DVector<f64>) -> Option<DVector<f64>> {
-    let scale = DVector::from_iterator(
-        gram.nrows(),
-        (0..gram.nrows()).map(|d| {
+    // By hand rather than through a general factorisation: the systems have a handful of
+    // unknowns and are solved thousands of times per analysis, so what counts is not to
+    // allocate.
+    let p = gram.nrows();
+    let scale: Vec<f64> = (0..p)
+        .map(|d| {
             let g = gram[(d, d)];
             if g > 0.0 { 1.0 / g.sqrt() } else { 1.0 }
-        }),
-    );
-    let scaled = DMatrix::from_fn(gram.nrows(), gram.ncols(), |a, b| gram[(a, b)] * scale[a] * scale[b]);
-    let chol = scaled.cholesky()?;
-    let y = chol.solve(&rhs.component_mul(&scale));
-    let x = y.component_mul(&scale);
+        })
+        .collect();
+    let scaled = |a: usize, b: usize| gram[(a, b)] * scale[a] * scale[b];
+    // Lower Cholesky factor, row-major.
+    let mut factor = vec![0.0; p * p];
+    for j in 0..p {
+        let pivot = scaled(j, j) - (0..j).map(|k| factor[j * p + k] * factor[j * p + k]).sum::<f64>();
+        if !(pivot > 0.0) {
+            return None;
+        }
+        let diagonal = pivot.sqrt();
+        factor[j * p + j] = diagonal;
+        for i in j + 1..p {
+            let below = scaled(i, j) - (0..j).map(|k| factor[i * p + k] * factor[j * p + k]).sum::<f64>();
+            factor[i * p + j] = below / diagonal;
+        }
+    }
+    let mut x = DVector::zeros(p);
+    for i in 0..p {
+        let known: f64 = (0..i).map(|k| factor[i * p + k] * x[k]).sum();
+        x[i] = (rhs[i] * scale[i] - known) / factor[i * p + i];
+    }
+    for i in (0..p).rev() {
+        let known: f64 = (i + 1..p).map(|k| factor[k * p + i] * x[k]).sum();
+        x[i] = (x[i] - known) / factor[i * p + i];
+    }
+    for i in 0..p {
+        x[i] *= scale[i];
+    }
     x.iter().all(|v| v.is_finite()).then_some(x)
 }
 
