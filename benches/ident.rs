@@ -4,9 +4,13 @@
 //! first half identifies, second half validates) on a two-input system, for the paper's 2000
 //! samples and for 10^6 samples; for each row start; and for two proportional inputs (the
 //! paper's setpoints r2 = r1/10), whose rank-deficient Gram matrix sends the sweep down its QR
-//! path.
+//! path. First, the paper's method itself (ARX and FIR decorrelation, eight sweeps each) on the
+//! reference data of the paper's case, whose setpoint sweeps are exactly rank deficient.
 
+use mpmscope::data::{CsvLimits, read_csv};
+use mpmscope::detect::{PaperSettings, paper_method};
 use mpmscope::ident::{ArxOrders, OrderSweep, RowStart, SweepStructure, fit_arx, sweep_orders};
+use mpmscope::plant::wood_berry;
 use mpmscope::signal::Signals;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -61,6 +65,25 @@ fn main() {
     // `cargo test --benches` runs this binary without `--bench`: keep that quick.
     let quick = !std::env::args().any(|a| a == "--bench");
     let sizes: &[(usize, usize)] = if quick { &[(2000, 3), (20_000, 1)] } else { &[(2000, 51), (1_000_000, 3)] };
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/paper_case_g11_gain.csv");
+    let bytes = std::fs::read(path).expect("the fixture is committed");
+    let data = read_csv(&bytes, None, &CsvLimits::default()).expect("the fixture is valid CSV");
+    let only = |word: &str| std::env::args().any(|a| a == word);
+    for (label, settings, word) in
+        [("paper's method, ARX", PaperSettings::arx(), "fir"), ("paper's method, FIR", PaperSettings::fir(), "arx")]
+    {
+        // `-- paper arx` (or `fir`) times one of the two.
+        if only(word) {
+            continue;
+        }
+        report(&format!("{label} (paper case)"), data.n_samples(), sizes[0].1, || {
+            black_box(paper_method(black_box(&data), &wood_berry(), &settings).expect("the fixture analyses"));
+        });
+    }
+    // `cargo bench --bench ident -- paper` stops here (for profiling the method alone).
+    if only("paper") {
+        return;
+    }
     for &(n, repetitions) in sizes {
         let half = n / 2;
         for (name, proportional) in [("independent inputs", false), ("proportional inputs", true)] {

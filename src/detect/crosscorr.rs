@@ -1,5 +1,6 @@
 //! Sample cross-correlation with MATLAB `crosscorr` normalisation and the paper's ±3/√N limits.
 
+use crate::ident::dense::dot;
 use thiserror::Error;
 
 /// The cross-correlation of `x` and `y` at lags `−max_lag..=max_lag`.
@@ -89,8 +90,9 @@ pub fn crosscorr(x: &[f64], y: &[f64], max_lag: usize) -> Result<CrossCorrelatio
     }
     let scale = 1.0 / (n as f64 * sx * sy);
     let lag_value = |k: usize, ahead: &[f64], behind: &[f64]| -> f64 {
-        // Σ_t behind_t · ahead_{t+k}
-        behind[..n - k].iter().zip(&ahead[k..]).map(|(a, b)| a * b).sum::<f64>() * scale
+        // Σ_t behind_t · ahead_{t+k}, with independent partial sums (a single running sum
+        // is a chain of dependent additions four times slower).
+        dot(&behind[..n - k], &ahead[k..]) * scale
     };
     let max = max_lag as i32;
     let lags: Vec<i32> = (-max..=max).collect();

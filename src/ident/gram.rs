@@ -37,8 +37,11 @@ impl LaggedGram {
                 for (jj, j) in lb.clone().enumerate() {
                     block[jj] = dot(window(sa, la.start, &rows), window(sb, j, &rows));
                 }
+                // A signal with itself over the same lags: the first column is the first row.
+                let symmetric = a == b;
                 for (ii, i) in la.clone().enumerate().skip(1) {
-                    block[ii * nb] = dot(window(sa, i, &rows), window(sb, lb.start, &rows));
+                    block[ii * nb] =
+                        if symmetric { block[ii] } else { dot(window(sa, i, &rows), window(sb, lb.start, &rows)) };
                 }
                 for ii in 1..na {
                     let i = la.start + ii;

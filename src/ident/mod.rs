@@ -11,11 +11,17 @@
 //! the regressors are rank deficient. An order sweep ([`sweep_orders`]) instead builds the Gram
 //! matrix of the largest model once, from lagged cross-products of the signals (`O(N)` per
 //! signal pair and lag, not per regressor pair), with the regressors interleaved by lag so that
-//! every smaller model is a leading block. The Gram is reduced to one triangular system by an
-//! equilibrated Cholesky when its condition allows (else by one QR of the largest model), and
-//! each order solves a leading block of it, after adding by Givens rotations the few early
-//! equations that order is entitled to ([`RowStart::PerOrder`], the `fit_arx` convention).
-//! Conditioning and rank are reported as a [`FitStatus`], never a panic.
+//! every smaller model is a leading block. The Gram is reduced by an equilibrated Cholesky that
+//! marks the columns lying exactly (to round-off) in the span of earlier ones; each order's
+//! minimum-norm solution follows from its kept columns without an SVD, and the sweep walks down
+//! the orders adding by Givens rotations the few early equations each is entitled to
+//! ([`RowStart::PerOrder`], the `fit_arx` convention). Only a Gram that cannot tell a column
+//! from round-off, or is too ill-conditioned for the normal equations, sends the sweep back to
+//! QR of the rows (and SVD per order). ARX orders are then simulated and predicted together in
+//! one pass over the samples; FIR orders are scored from a Gram of the validation rows. Every
+//! number from the sufficient statistics carries a round-off bound and is summed from the
+//! samples when the bound is not small. Conditioning and rank are reported as a [`FitStatus`],
+//! never a panic.
 //!
 //! Model quality follows the paper: [`ppe`] (Eq. 19) on a validation range for one-step or
 //! simulated prediction ([`Prediction`]), and [`InformationCriteria`] (AIC, BIC, FPE) from the
@@ -23,7 +29,7 @@
 
 mod arx;
 mod criteria;
-mod dense;
+pub(crate) mod dense;
 mod error;
 mod gram;
 mod lsq;

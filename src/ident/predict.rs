@@ -104,6 +104,9 @@ pub(crate) fn one_step_sse(a: &[f64], b: &[Vec<f64>], y: &[f64], u: &Signals, ro
     total
 }
 
+/// A model as `(a, b)` polynomials: monic `a`, and per input `b[j][l]` multiplying `u_j(k − l)`.
+pub(crate) type Polynomials = (Vec<f64>, Vec<Vec<f64>>);
+
 /// Models evaluated side by side, one per lane: independent recursions interleave, so neither
 /// the simulation's feedback latency nor short per-model loops bound the speed.
 const LANES: usize = 4;
@@ -124,7 +127,7 @@ pub(crate) struct ModelErrors {
 /// over the samples per [`LANES`] models and without allocating per sample: the sums a sweep
 /// needs from every order. `fit_rows[m]` are model `m`'s identification equations.
 pub(crate) fn nested_arx_errors(
-    models: &[(Vec<f64>, Vec<Vec<f64>>)],
+    models: &[Polynomials],
     y: &[f64],
     u: &Signals,
     val: Range<usize>,
@@ -140,7 +143,7 @@ pub(crate) fn nested_arx_errors(
 
 /// [`nested_arx_errors`] for up to [`LANES`] models.
 fn lane_errors(
-    models: &[(Vec<f64>, Vec<Vec<f64>>)],
+    models: &[Polynomials],
     fit_rows: &[Range<usize>],
     y: &[f64],
     u: &Signals,
@@ -264,6 +267,56 @@ mod tests {
                 assert!((got[k] - want).abs() < 1e-12, "end {end}, k {k}: {} vs {want}", got[k]);
             }
         }
+    }
+
+    /// Two inputs, an output that is neither of them, and models of orders 1..=6 (two lane
+    /// groups, the second partly empty).
+    fn models_and_data() -> (Vec<Polynomials>, Vec<f64>, Signals) {
+        let n: usize = 300;
+        let u1: Vec<f64> = (0..n).map(|k| ((k * 7 % 13) as f64) - 6.0).collect();
+        let u2: Vec<f64> = (0..n).map(|k| (k as f64 * 0.21).sin()).collect();
+        let y: Vec<f64> = (0..n).map(|k| (k as f64 * 0.05).cos() * 3.0 + u1[k.saturating_sub(1)]).collect();
+        let models = (1..=6)
+            .map(|order| {
+                let a = std::iter::once(1.0).chain((1..=order).map(|i| -0.5 / i as f64)).collect();
+                let b = (0..2)
+                    .map(|j| (0..=order).map(|l| if l == 0 { 0.0 } else { 0.3 / (l + j) as f64 }).collect())
+                    .collect();
+                (a, b)
+            })
+            .collect();
+        (models, y, Signals::from_channels(vec![u1, u2]).expect("equal lengths"))
+    }
+
+    #[test]
+    fn all_models_in_one_pass_equal_each_model_simulated_and_predicted_alone() {
+        let (models, y, u) = models_and_data();
+        let fit_rows: Vec<Range<usize>> = (1..=6).map(|n| n..200).collect();
+        let errors = nested_arx_errors(&models, &y, &u, 150..300, &fit_rows);
+        for ((a, b), (e, rows)) in models.iter().zip(errors.iter().zip(&fit_rows)) {
+            let bu = input_response(b, &u, 300);
+            let sim = simulate(a, &bu);
+            let sum = |y_hat: &[f64], range: Range<usize>| -> f64 {
+                range.clone().zip(y_hat).map(|(k, v)| (y[k] - v).powi(2)).sum()
+            };
+            let want_sim = sum(&sim[150..300], 150..300);
+            let want_one = sum(&one_step(a, &bu, &y, 150..300), 150..300);
+            let want_fit = sum(&one_step(a, &bu, &y, rows.clone()), rows.clone());
+            for (got, want) in [(e.simulation, want_sim), (e.one_step, want_one), (e.fit, want_fit)] {
+                assert!((got - want).abs() <= 1e-12 * want, "{got} vs {want}");
+            }
+            assert!((one_step_sse(a, b, &y, &u, 150..300) - want_one).abs() <= 1e-12 * want_one);
+            assert!((one_step_sse(a, b, &y, &u, rows.clone()) - want_fit).abs() <= 1e-12 * want_fit);
+        }
+    }
+
+    #[test]
+    fn direct_error_sums_see_the_zero_prehistory() {
+        let (models, y, u) = models_and_data();
+        let (a, b) = &models[5];
+        let bu = input_response(b, &u, 300);
+        let want: f64 = one_step(a, &bu, &y, 0..300).iter().zip(&y).map(|(p, v)| (v - p).powi(2)).sum();
+        assert!((one_step_sse(a, b, &y, &u, 0..300) - want).abs() <= 1e-12 * want);
     }
 
     #[test]

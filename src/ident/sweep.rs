@@ -4,10 +4,22 @@
 //! All orders share one set of sufficient statistics: the Gram matrix of the largest model,
 //! built once from lagged cross-products ([`LaggedGram`]), with the regressors interleaved by
 //! lag (`−y(k−1), u_1(k−nk_1), u_2(k−nk_2), −y(k−2), …`) so that every smaller model is a leading
-//! block. It is reduced once to a triangular system `R θ = z` (equilibrated Cholesky, or QR of
-//! the largest model's regressors when the Gram is too ill-conditioned); every order then
-//! solves the leading block of `R`. With [`RowStart::PerOrder`] each order first adds, by
-//! Givens rotations, the few early equations its smaller lags make available.
+//! block. It is reduced once ([`NestedReduction`]: equilibrated Cholesky that marks exactly
+//! dependent columns, as the paper's constant setpoint makes every lag of it); the sweep then
+//! walks down the orders, each dropping the trailing columns of the one above and, with
+//! [`RowStart::PerOrder`], adding by Givens rotations its few early equations. Each order's
+//! solution is numpy's minimum-norm one. When the Gram cannot decide a column or is too
+//! ill-conditioned, one Givens QR of the largest model's rows serves instead, with an SVD for
+//! the orders that need it.
+//!
+//! Scoring touches the samples once per sweep, not once per order. ARX orders are simulated
+//! and predicted side by side in one pass (`predict::nested_arx_errors`): the simulated and
+//! one-step PPE and the identification residuals are exact sums. A FIR model's simulation is
+//! its one-step prediction, so its validation error comes from a second Gram, over the
+//! validation rows (`O(p²)` per order), and its identification residual from the reduction;
+//! each is used only when its round-off bound is small (a very good fit loses the residual to
+//! cancellation in `yᵀy − 2θᵀΦᵀy + θᵀΦᵀΦθ`), and summed from the samples otherwise. The chosen
+//! model's residual sum of squares is always summed from the samples.
 
 use super::arx::{FittedArx, equation_rows, is_monic_stable, polynomials};
 use super::criteria::{InformationCriteria, Prediction, ppe};
@@ -411,7 +423,7 @@ fn fir_errors(
     lags: &[Range<usize>],
     columns: &[Column],
     fits: &[OrderFit],
-    polynomials: &[(Vec<f64>, Vec<Vec<f64>>)],
+    polynomials: &[predict::Polynomials],
     u: &Signals,
     val: &Range<usize>,
     equations: &[Range<usize>],
@@ -433,12 +445,7 @@ fn fir_errors(
         .map(|((fit, (a, b)), eq)| {
             let theta = &fit.solution.theta;
             let from_gram = val_gram.as_ref().and_then(|(g, rhs, yy)| {
-                let q = theta.len();
-                let cross = dense::dot(theta, &rhs[..q]);
-                let quadratic: f64 = (0..q).map(|i| theta[i] * dense::dot(&g[i * p..i * p + q], theta)).sum();
-                let error = yy - 2.0 * cross + quadratic;
-                let s = yy.sqrt() + (0..q).map(|i| theta[i].abs() * g[i * p + i].sqrt()).sum::<f64>();
-                let bound = gram_round_off(val.len(), q) * s * s;
+                let (error, bound) = gram_error(theta, g, p, rhs, *yy, val.len());
                 (bound <= PPE_ROUND_OFF * error.max(spread / 100.0)).then_some(error.max(0.0))
             });
             let one_step = from_gram.unwrap_or_else(|| predict::one_step_sse(a, b, y, u, val.clone()));
@@ -446,6 +453,16 @@ fn fir_errors(
             predict::ModelErrors { simulation: one_step, one_step, fit: fit_error }
         })
         .collect()
+}
+
+/// `‖y − Φθ‖² = yᵀy − 2θᵀΦᵀy + θᵀΦᵀΦθ` for the leading `θ.len()` columns of a Gram `g`
+/// (row-major, stride `p`) over `n_rows`, and a bound on its round-off.
+fn gram_error(theta: &[f64], g: &[f64], p: usize, rhs: &[f64], yy: f64, n_rows: usize) -> (f64, f64) {
+    let q = theta.len();
+    let cross = dense::dot(theta, &rhs[..q]);
+    let quadratic: f64 = (0..q).map(|i| theta[i] * dense::dot(&g[i * p..i * p + q], theta)).sum();
+    let s = yy.sqrt() + (0..q).map(|i| theta[i].abs() * g[i * p + i].sqrt()).sum::<f64>();
+    (yy - 2.0 * cross + quadratic, gram_round_off(n_rows, q) * s * s)
 }
 
 /// `theta` in canonical order from parameters that follow `cols`.
@@ -544,6 +561,40 @@ mod tests {
                 result.rows.iter().filter(|r| r.stable).map(|r| r.score(criterion)).fold(f64::INFINITY, f64::min);
             assert_eq!(result.rows[result.chosen].score(criterion), best, "{criterion:?}");
             assert_eq!(result.chosen_model.orders(), &result.rows[result.chosen].orders);
+        }
+    }
+
+    #[test]
+    fn a_validation_error_from_the_gram_is_the_direct_sum_within_its_bound() {
+        let (y, u) = data(300);
+        let series = series(&y, &u);
+        let (lags, columns) = (lag_ranges(false, 6, &[1]), nested_columns(false, 6, &[1]));
+        let (g, rhs) = gram_of(&LaggedGram::new(&series, lags, 100..300), &columns);
+        let yy: f64 = y[100..300].iter().map(|v| v * v).sum();
+        for theta in [vec![0.5], vec![0.5, 0.4, 0.3, 0.25], vec![0.1, -2.0, 3.0, 0.5, -0.7, 0.2]] {
+            let orders = ArxOrders::fir(theta.len(), 1, 1);
+            let (a, b) = polynomials(&orders, &theta);
+            let direct = predict::one_step_sse(&a, &b, &y, &u, 100..300);
+            let (error, bound) = gram_error(&theta, &g, columns.len(), &rhs, yy, 200);
+            assert!((error - direct).abs() <= bound, "{error} vs {direct} (bound {bound})");
+            assert!(bound < 1e-10 * direct, "{bound} vs {direct}");
+        }
+    }
+
+    #[test]
+    fn fir_sweep_rows_from_sufficient_statistics_equal_separate_fits() {
+        let (y, u) = data(400);
+        for row_start in [RowStart::PerOrder, RowStart::Common] {
+            let sweep = OrderSweep { row_start, ..OrderSweep::fir(vec![1], 0..200, 200..400) };
+            let result = sweep_orders(&y, &u, &sweep).expect("valid sweep");
+            for row in &result.rows {
+                let start = if row_start == RowStart::Common { 200 - row.n_rows } else { 0 };
+                let model = super::super::arx::fit_arx(&y, &u, &row.orders, start..200).expect("valid orders");
+                let ppe = model.ppe(&y, &u, 200..400, Prediction::OneStep).expect("valid rows");
+                assert!((row.ppe_one_step - ppe).abs() <= 1e-10 * ppe, "{}: {} vs {ppe}", row.orders, row.ppe_one_step);
+                assert_eq!(row.ppe_simulation, row.ppe_one_step);
+                assert!((row.aic - model.criteria().aic).abs() < 1e-8, "{}", row.orders);
+            }
         }
     }
 
