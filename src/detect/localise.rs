@@ -196,9 +196,7 @@ fn test_row(
         // (a local minimum) is often found once the submodel that compensated for it is held,
         // and then repairs the free fit below. Both always run: a warm fit that clears the
         // submodel says nothing about whether the free fit it started from is the optimum.
-        let warm = problem.fit(&[j], Some(&full.perturbations), settings)?;
-        let cold = problem.fit(&[j], None, settings)?;
-        let held = if cold.rss < warm.rss { cold } else { warm };
+        let held = problem.fit_best_of(&[j], &[Some(&full.perturbations), None], settings)?;
         // A restricted fit below the free one means the free fit stopped in a local minimum:
         // the restricted optimum is a point of the free fit's space too, so the free fit
         // restarts from it and can only improve. Every statistic stays non-negative and honest.

@@ -275,6 +275,18 @@ impl RowProblem<'_> {
         start: Option<&[Perturbation]>,
         settings: &RowFitSettings,
     ) -> Result<FittedRow, ReidentifyError> {
+        self.fit_best_of(held, &[start], settings)
+    }
+
+    /// The best of the fits of [`RowProblem::fit`] from each of `starts` (the first on a
+    /// tie; no start at all is one start of `None`). On a long record the starts are compared on the rows they iterate on and only
+    /// the best is finished on all rows.
+    pub fn fit_best_of(
+        &self,
+        held: &[usize],
+        starts: &[Option<&[Perturbation]>],
+        settings: &RowFitSettings,
+    ) -> Result<FittedRow, ReidentifyError> {
         let freedom: Vec<Freedom> = (0..self.model.n_inputs())
             .map(|j| {
                 // A path the model lacks is free once the structure gives it a shape.
@@ -298,7 +310,17 @@ impl RowProblem<'_> {
             return Err(ReidentifyError::TooFewSamples { output: self.output + 1, needed: n_params + 10, found });
         }
         let rows = self.iteration_rows(settings);
-        let best = self.iterate(&freedom, rows, start, n_params, settings);
+        let mut best: Option<FitState<'_, '_>> = None;
+        for &start in starts {
+            let fitted = self.iterate(&freedom, rows.clone(), start, n_params, settings);
+            if best.as_ref().is_none_or(|b| fitted.rss < b.rss) {
+                best = Some(fitted);
+            }
+        }
+        let Some(best) = best else {
+            // No start given: as a fit without one.
+            return self.fit_best_of(held, &[None], settings);
+        };
         if best.rows == self.rows {
             return Ok(best.finish(n_params));
         }
@@ -385,7 +407,8 @@ impl Columns {
             x: (0..n).map(buffer).collect(),
             d_ln_tau: (0..n).map(buffer).collect(),
             d_delay: (0..n).map(buffer).collect(),
-            d_delay_below: (0..n).map(buffer).collect(),
+            // Allocated at the first kink: most fits never need one on most inputs.
+            d_delay_below: vec![Vec::new(); n],
             segment: vec![None; n],
         }
     }
@@ -1084,6 +1107,7 @@ fn simulate_columns(problem: &RowProblem<'_>, j: usize, d: Dynamics, columns: &m
                 if lag.a > 0.0 {
                     let at_kink = lag.fraction == 0.0;
                     if at_kink {
+                        d_delay_below[j].resize(d_delay.len(), 0.0);
                         lag.delay_derivative_from_below(u, d_delay, &mut d_delay_below[j]);
                     }
                     segment[j] = Some(Segment { whole: lag.lag - 1, at_kink });
