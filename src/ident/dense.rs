@@ -229,26 +229,112 @@ fn rotate_columns(m: &mut [f64], n: usize, i: usize, j: usize, c: f64, s: f64) {
     }
 }
 
-/// Dot product with four accumulators: faster than a single running sum (which the compiler
-/// may not reorder) and somewhat more accurate on long series.
+/// Dot product with sixteen independent partial sums: a single running sum (which the
+/// compiler may not reorder) is a chain of dependent additions, and even four leave the loop
+/// waiting on the adder; sixteen keep it busy. Somewhat more accurate on long series too.
 #[inline]
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    const WIDE: usize = 16;
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
-    let mut acc = [0.0f64; 4];
-    let chunks = n / 4;
-    for c in 0..chunks {
-        let i = 4 * c;
-        acc[0] += a[i] * b[i];
-        acc[1] += a[i + 1] * b[i + 1];
-        acc[2] += a[i + 2] * b[i + 2];
-        acc[3] += a[i + 3] * b[i + 3];
+    let mut acc = [0.0f64; WIDE];
+    let (wa, wb) = (a.chunks_exact(WIDE), b.chunks_exact(WIDE));
+    let tail: f64 = wa.remainder().iter().zip(wb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in wa.zip(wb) {
+        for i in 0..WIDE {
+            acc[i] += x[i] * y[i];
+        }
     }
-    let mut tail = 0.0;
-    for i in 4 * chunks..n {
-        tail += a[i] * b[i];
+    let mut half = WIDE;
+    while half > 1 {
+        half /= 2;
+        for i in 0..half {
+            acc[i] += acc[i + half];
+        }
     }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+    acc[0] + tail
+}
+
+/// QR of a tall matrix fed a row at a time but reduced by blocks of rows with Householder
+/// reflections (the "triangle on top of a block" step of TSQR): memory `O(p²)` whatever the
+/// number of rows, the backward stability of an orthogonal factorisation, and half the
+/// arithmetic of Givens rotations in loops over a block's rows that the compiler vectorises.
+///
+/// Rows are `[φ(k)ᵀ, y(k)]`, `p + 1` long; [`BlockQr::split`] gives `R` (with a non-negative
+/// diagonal) and `Qᵀy`, as [`GivensQr`] does.
+pub(crate) struct BlockQr {
+    width: usize,
+    /// `width × width` upper triangle, row-major.
+    r: Vec<f64>,
+    /// The pending rows, column-major (`width` columns of [`BlockQr::BLOCK`]).
+    block: Vec<f64>,
+    filled: usize,
+}
+
+impl BlockQr {
+    const BLOCK: usize = 64;
+
+    pub fn new(n_params: usize) -> Self {
+        let width = n_params + 1;
+        Self { width, r: vec![0.0; width * width], block: vec![0.0; width * Self::BLOCK], filled: 0 }
+    }
+
+    pub fn push_row(&mut self, row: &[f64]) {
+        for (j, &x) in row[..self.width].iter().enumerate() {
+            self.block[j * Self::BLOCK + self.filled] = x;
+        }
+        self.filled += 1;
+        if self.filled == Self::BLOCK {
+            self.reduce();
+        }
+    }
+
+    /// Folds the pending rows into the triangle: for each column a reflection that maps its
+    /// diagonal entry and the block's column onto the diagonal.
+    fn reduce(&mut self) {
+        let (w, b, n) = (self.width, self.filled, Self::BLOCK);
+        for i in 0..w {
+            let (head, tail) = self.block.split_at_mut((i + 1) * n);
+            let x = &mut head[i * n..i * n + b];
+            let sigma = dot(x, x);
+            if sigma == 0.0 {
+                continue;
+            }
+            let alpha = self.r[i * w + i];
+            let beta = (alpha * alpha + sigma).sqrt();
+            // v = [1; x / v0] with v0 = α − β, computed without cancellation (Parlett).
+            let v0 = if alpha <= 0.0 { alpha - beta } else { -sigma / (alpha + beta) };
+            let tau = 2.0 * v0 * v0 / (sigma + v0 * v0);
+            self.r[i * w + i] = beta;
+            let inv = 1.0 / v0;
+            x.iter_mut().for_each(|v| *v *= inv);
+            for (j, column) in tail.chunks_exact_mut(n).enumerate() {
+                let rij = &mut self.r[i * w + i + 1 + j];
+                let column = &mut column[..b];
+                let s = tau * (*rij + dot(x, column));
+                *rij -= s;
+                for (c, v) in column.iter_mut().zip(x.iter()) {
+                    *c -= s * v;
+                }
+            }
+        }
+        self.filled = 0;
+    }
+
+    /// `(R, Qᵀy)`: the `p × p` upper factor (row-major) and the reduced right-hand side.
+    pub fn split(mut self) -> (Vec<f64>, Vec<f64>) {
+        if self.filled > 0 {
+            self.reduce();
+        }
+        let w = self.width;
+        let p = w - 1;
+        let mut r = vec![0.0; p * p];
+        for i in 0..p {
+            r[i * p..(i + 1) * p].copy_from_slice(&self.r[i * w..i * w + p]);
+        }
+        let z = (0..p).map(|i| self.r[i * w + p]).collect();
+        (r, z)
+    }
 }
 
 /// Householder-free QR of a tall matrix fed one row at a time by Givens rotations (the
@@ -368,6 +454,26 @@ mod tests {
         let a = vec![2.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0];
         let mut l = a.clone();
         assert_eq!(cholesky_in_place(&mut l, 3, 1e-12), 2);
+    }
+
+    #[test]
+    fn block_householder_and_givens_give_the_same_triangle() {
+        // 150 rows: two full blocks and a partial one; R is unique with a positive diagonal.
+        let rows: Vec<[f64; 4]> = (0..150)
+            .map(|k| {
+                let t = k as f64;
+                [(t * 0.3).sin(), (t * 0.11).cos() * 2.0, 1.0, (t * 0.7).sin() + 0.1 * t.cos()]
+            })
+            .collect();
+        let (mut givens, mut block) = (GivensQr::new(3), BlockQr::new(3));
+        for row in &rows {
+            block.push_row(row);
+            givens.add_row(&mut row.clone());
+        }
+        let ((rg, zg), (rb, zb)) = (givens.split(), block.split());
+        for (a, b) in rg.iter().chain(&zg).zip(rb.iter().chain(&zb)) {
+            assert!((a - b).abs() < 1e-12 * (1.0 + a.abs()), "{rg:?} {zg:?} vs {rb:?} {zb:?}");
+        }
     }
 
     #[test]

@@ -8,7 +8,7 @@
 //! so the numbers do not depend on the units of the signals: an input in lb/min next to an
 //! output in wt% is not "ill-conditioned" for that.
 
-use super::dense::{self, GivensQr};
+use super::dense::{self, BlockQr, GivensQr};
 use super::nested::KeptBasis;
 use super::orders::{Column, fill_row};
 use nalgebra::DMatrix;
@@ -130,8 +130,14 @@ impl Triangular {
     /// Givens QR of the regressors `columns` against `y = series[0]` over `rows`; memory
     /// `O(p²)` whatever the number of rows. Every lag must be `≤ rows.start`.
     pub fn from_rows(columns: &[Column], series: &[&[f64]], rows: Range<usize>) -> Self {
-        let mut qr = GivensQr::new(columns.len());
-        add_rows(&mut qr, columns, series, rows);
+        let p = columns.len();
+        let mut qr = BlockQr::new(p);
+        let mut row = vec![0.0; p + 1];
+        for k in rows {
+            fill_row(columns, series, k, &mut row[..p]);
+            row[p] = series[0][k];
+            qr.push_row(&row);
+        }
         let (r, z) = qr.split();
         Self { r, z }
     }
