@@ -60,12 +60,18 @@ pub(crate) fn simulate(a: &[f64], bu: &[f64]) -> Vec<f64> {
         }
         ys[k] = acc;
     }
-    let a_rev: Vec<f64> = a[1..].iter().rev().copied().collect();
+    // a_na .. a_2 against ys[k − na .. k − 1]: those terms do not wait for ys(k − 1), so they
+    // are summed (in two independent halves) while it is computed; only a_1 ys(k − 1) is on the
+    // recursion's critical path.
+    let older: Vec<f64> = a[2..].iter().rev().copied().collect();
+    let half = older.len() / 2;
     for k in warm..ys.len() {
-        // ys[k − na .. k] against a_na .. a_1: a fixed-length dot product without bounds checks.
-        let past = &ys[k - na..k];
-        let acc: f64 = past.iter().zip(&a_rev).map(|(y, c)| y * c).sum();
-        ys[k] -= acc;
+        let past = &ys[k - na..k - 1];
+        let (p0, p1) = past.split_at(half);
+        let (c0, c1) = older.split_at(half);
+        let s0: f64 = p0.iter().zip(c0).map(|(y, c)| y * c).sum();
+        let s1: f64 = p1.iter().zip(c1).map(|(y, c)| y * c).sum();
+        ys[k] = (ys[k] - (s0 + s1)) - a[1] * ys[k - 1];
     }
     ys
 }
