@@ -516,6 +516,8 @@ struct FitState<'p, 'a> {
     /// `target − Σ fixed responses` over the horizon: what the free part must explain.
     free_target: Vec<f64>,
     residual: Vec<f64>,
+    /// Whether `residual` is the current point's (the linearisation reuses it).
+    residual_current: bool,
     rss: f64,
     /// At the current point, once computed.
     linear: Option<Linearisation>,
@@ -568,6 +570,7 @@ impl<'p, 'a> FitState<'p, 'a> {
             trial,
             free_target,
             residual: vec![0.0; horizon],
+            residual_current: false,
             rss: f64::INFINITY,
             linear: None,
         };
@@ -579,6 +582,7 @@ impl<'p, 'a> FitState<'p, 'a> {
     fn mean_offset(&mut self) -> f64 {
         let (gains, offset) = (self.gains.clone(), 0.0);
         fill_residual(&mut self.residual, &self.free_target, &self.free, &gains, offset, &self.current.x, &self.rows);
+        self.residual_current = false;
         sum(&self.residual[self.rows.clone()]) / self.rows.len() as f64
     }
 
@@ -593,6 +597,7 @@ impl<'p, 'a> FitState<'p, 'a> {
             &self.current.x,
             &self.rows,
         );
+        self.residual_current = true;
         let r = &self.residual[self.rows.clone()];
         dot(r, r)
     }
@@ -616,37 +621,62 @@ impl<'p, 'a> FitState<'p, 'a> {
         gram[(p - 1, p - 1)] = target.len() as f64;
         rhs[p - 1] = sum(target);
         symmetrise(&mut gram);
-        NormalEquations { gram, rhs, target_square: dot(target, target) }
+        NormalEquations { gram, rhs }
     }
 
-    /// Gains, offset and RSS when free submodel `j`'s response is `candidate` and the others
-    /// are as in `base` (built for the current responses): only `j`'s row and column change,
-    /// so a grid point costs a dot product per other free submodel instead of a regression.
-    fn solve_with(
-        &self,
-        base: &NormalEquations,
-        j: usize,
-        candidate: Shifted<'_>,
-        point: &GridPoint,
-        target_dot: f64,
-    ) -> Option<(DVector<f64>, f64)> {
-        let c = self.free.iter().position(|&f| f == j)?;
-        let mut gram = base.gram.clone();
-        let mut rhs = base.rhs.clone();
-        for (b, &k) in self.free.iter().enumerate() {
-            let value = if b == c { point.square } else { candidate.dot(&self.current.x[k], &self.rows) };
-            gram[(c, b)] = value;
-            gram[(b, c)] = value;
+    /// The least-squares fit of the target by the other free submodels' current responses and a
+    /// constant, ready to rank candidate responses for submodel `j`.
+    fn others_fit(&self, j: usize) -> Option<OthersFit> {
+        let rows = self.rows.clone();
+        let target = &self.free_target[rows.clone()];
+        let others: Vec<usize> = self.free.iter().copied().filter(|&k| k != j).collect();
+        let columns: Vec<&[f64]> = others.iter().map(|&k| &self.current.x[k][rows.clone()]).collect();
+        let p = columns.len() + 1;
+        let mut gram = DMatrix::<f64>::zeros(p, p);
+        let mut rhs = vec![0.0; p];
+        for (a, x) in columns.iter().enumerate() {
+            for (b, z) in columns.iter().enumerate().take(a + 1) {
+                gram[(a, b)] = dot(x, z);
+                gram[(b, a)] = gram[(a, b)];
+            }
+            gram[(p - 1, a)] = sum(x);
+            gram[(a, p - 1)] = gram[(p - 1, a)];
+            rhs[a] = dot(x, target);
         }
-        let p = self.free.len() + 1;
-        gram[(c, p - 1)] = point.sum;
-        gram[(p - 1, c)] = point.sum;
-        rhs[c] = target_dot;
-        let theta = solve_scaled(&gram, &rhs)?;
-        // At the least-squares solution RSS = t't − θ'(X't): exact up to rounding, which at
-        // the grid's purpose (ranking start points) is far below any difference that matters.
-        let rss = (base.target_square - theta.dot(&rhs)).max(0.0);
-        Some((theta, rss))
+        gram[(p - 1, p - 1)] = target.len() as f64;
+        rhs[p - 1] = sum(target);
+        let factor = Cholesky::new(&gram)?;
+        let mut theta = vec![0.0; p];
+        if !factor.solve_into(&rhs, &mut theta) {
+            return None;
+        }
+        let rss = dot(target, target) - theta.iter().zip(&rhs).map(|(t, r)| t * r).sum::<f64>();
+        Some(OthersFit { others, factor, theta, rss })
+    }
+
+    /// The RSS when submodel `j`'s response is `candidate` and the others' are as in `base`:
+    /// adding one column to a solved regression lowers its RSS by `(β − cᵀθ)² / (xᵀx − cᵀG⁻¹c)`
+    /// (`c` the column's products with the others, `β` with the target), so a grid point costs
+    /// a dot product per other free submodel and two small triangular solves.
+    fn rss_with(&self, base: &OthersFit, candidate: Shifted<'_>, point: &GridPoint, target_dot: f64) -> Option<f64> {
+        let p = base.theta.len();
+        let mut c: Vec<f64> = base.others.iter().map(|&k| candidate.dot(&self.current.x[k], &self.rows)).collect();
+        c.push(point.sum);
+        let mut w = vec![0.0; p];
+        if !base.factor.solve_into(&c, &mut w) {
+            return None;
+        }
+        let projected: f64 = c.iter().zip(&w).map(|(c, w)| c * w).sum();
+        let residual_square = point.square - projected;
+        // A response the others already span adds nothing (and would make the full system
+        // singular, as before).
+        if !(residual_square > 1e-12 * point.square) {
+            return None;
+        }
+        let numerator = target_dot - c.iter().zip(&base.theta).map(|(c, t)| c * t).sum::<f64>();
+        // Exact up to rounding, which at the grid's purpose (ranking start points) is far below
+        // any difference that matters.
+        Some((base.rss - numerator * numerator / residual_square).max(0.0))
     }
 
     /// Gains and offset that fit best for the current responses (linear least squares), with
@@ -661,6 +691,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         }
         let offset = theta[p - 1];
         fill_residual(&mut self.residual, &self.free_target, &self.free, &gains, offset, &self.current.x, &self.rows);
+        self.residual_current = false;
         let r = &self.residual[self.rows.clone()];
         Some((gains, offset, dot(r, r)))
     }
@@ -686,15 +717,13 @@ impl<'p, 'a> FitState<'p, 'a> {
         // The best grid point of submodel `j` with the others where they are. It does not
         // depend on `j`'s own response, so it stays valid until another submodel moves.
         let best_point = |state: &Self, j: usize| {
-            let base = state.normal_equations();
+            let base = state.others_fit(j)?;
             grid[j]
                 .points
                 .iter()
                 .enumerate()
                 .filter_map(|(index, point)| {
-                    state
-                        .solve_with(&base, j, grid[j].shifted(point), point, target_dots[j][index])
-                        .map(|(_, rss)| (index, rss))
+                    state.rss_with(&base, grid[j].shifted(point), point, target_dots[j][index]).map(|rss| (index, rss))
                 })
                 .min_by(|a, b| a.1.total_cmp(&b.1))
         };
@@ -740,10 +769,21 @@ impl<'p, 'a> FitState<'p, 'a> {
         self.linear = None;
     }
 
-    /// `JᵀJ`, `Jᵀr` and the RSS of `gains`, `offset` and the responses in `columns`.
-    fn linearise(&mut self, gains: &[f64], offset: f64) -> Linearisation {
-        let columns = &self.current;
-        fill_residual(&mut self.residual, &self.free_target, &self.free, gains, offset, &columns.x, &self.rows);
+    /// `JᵀJ`, `Jᵀr` and the RSS at the current point.
+    fn linearise(&mut self) -> Linearisation {
+        let (columns, gains) = (&self.current, &self.gains);
+        if !self.residual_current {
+            fill_residual(
+                &mut self.residual,
+                &self.free_target,
+                &self.free,
+                gains,
+                self.offset,
+                &columns.x,
+                &self.rows,
+            );
+            self.residual_current = true;
+        }
         let mut raw: Vec<&[f64]> = self.free.iter().map(|&j| &columns.x[j][..]).collect();
         let mut scale: Vec<f64> = vec![1.0; self.free.len()];
         let mut kinked = Vec::new();
@@ -787,9 +827,9 @@ impl<'p, 'a> FitState<'p, 'a> {
                 simulate_columns(self.problem, j, self.dynamics[j], &mut self.current);
             }
             self.derivatives_current = true;
+            self.residual_current = false;
         }
-        let gains = self.gains.clone();
-        let linear = self.linearise(&gains, self.offset);
+        let linear = self.linearise();
         self.rss = linear.rss;
         self.linear = Some(linear);
     }
@@ -833,6 +873,7 @@ impl<'p, 'a> FitState<'p, 'a> {
                 );
                 let r = &self.residual[self.rows.clone()];
                 let rss = dot(r, r);
+                self.residual_current = rss < self.rss;
                 if rss < self.rss {
                     gain = Some(self.rss - rss);
                     std::mem::swap(&mut self.current, &mut self.trial);
@@ -966,7 +1007,14 @@ impl<'p, 'a> FitState<'p, 'a> {
 struct NormalEquations {
     gram: DMatrix<f64>,
     rhs: DVector<f64>,
-    target_square: f64,
+}
+
+/// The target fitted by every free submodel but one and a constant.
+struct OthersFit {
+    others: Vec<usize>,
+    factor: Cholesky,
+    theta: Vec<f64>,
+    rss: f64,
 }
 
 /// `r = target − Σ gains_j x_j − offset` over `rows` (other entries are left as they are).
@@ -1164,48 +1212,67 @@ fn symmetrise(m: &mut DMatrix<f64>) {
     }
 }
 
-/// Solves `G x = r` for a symmetric positive semi-definite `G` after scaling it to unit
-/// diagonal, so regressors of very different sizes (a gain factor and a dead time) do not ruin
-/// the conditioning; `None` when the scaled matrix is numerically singular.
+/// The Cholesky factor of a small symmetric positive definite matrix scaled to unit diagonal,
+/// so regressors of very different sizes (a gain factor and a dead time) do not ruin the
+/// conditioning. By hand rather than through a general factorisation: the systems have a
+/// handful of unknowns and are solved thousands of times per analysis, so what counts is not
+/// to allocate.
+struct Cholesky {
+    p: usize,
+    scale: Vec<f64>,
+    /// Lower factor of the scaled matrix, row-major.
+    factor: Vec<f64>,
+}
+
+impl Cholesky {
+    /// `None` when the scaled matrix is numerically singular.
+    fn new(gram: &DMatrix<f64>) -> Option<Self> {
+        let p = gram.nrows();
+        let scale: Vec<f64> = (0..p)
+            .map(|d| {
+                let g = gram[(d, d)];
+                if g > 0.0 { 1.0 / g.sqrt() } else { 1.0 }
+            })
+            .collect();
+        let mut factor = vec![0.0; p * p];
+        for j in 0..p {
+            let row = |i: usize, factor: &[f64]| (0..j).map(|k| factor[i * p + k] * factor[j * p + k]).sum::<f64>();
+            let pivot = gram[(j, j)] * scale[j] * scale[j] - row(j, &factor);
+            if !(pivot > 0.0) {
+                return None;
+            }
+            let diagonal = pivot.sqrt();
+            factor[j * p + j] = diagonal;
+            for i in j + 1..p {
+                factor[i * p + j] = (gram[(i, j)] * scale[i] * scale[j] - row(i, &factor)) / diagonal;
+            }
+        }
+        Some(Self { p, scale, factor })
+    }
+
+    /// `G⁻¹ r` into `x`; `false` when it is not finite.
+    fn solve_into(&self, rhs: &[f64], x: &mut [f64]) -> bool {
+        let (p, factor) = (self.p, &self.factor);
+        for i in 0..p {
+            let known: f64 = (0..i).map(|k| factor[i * p + k] * x[k]).sum();
+            x[i] = (rhs[i] * self.scale[i] - known) / factor[i * p + i];
+        }
+        for i in (0..p).rev() {
+            let known: f64 = (i + 1..p).map(|k| factor[k * p + i] * x[k]).sum();
+            x[i] = (x[i] - known) / factor[i * p + i];
+        }
+        for (x, scale) in x[..p].iter_mut().zip(&self.scale) {
+            *x *= scale;
+        }
+        x[..p].iter().all(|v| v.is_finite())
+    }
+}
+
+/// Solves `G x = r` for a symmetric positive semi-definite `G` ([`Cholesky`]); `None` when
+/// `G` is numerically singular.
 fn solve_scaled(gram: &DMatrix<f64>, rhs: &DVector<f64>) -> Option<DVector<f64>> {
-    // By hand rather than through a general factorisation: the systems have a handful of
-    // unknowns and are solved thousands of times per analysis, so what counts is not to
-    // allocate.
-    let p = gram.nrows();
-    let scale: Vec<f64> = (0..p)
-        .map(|d| {
-            let g = gram[(d, d)];
-            if g > 0.0 { 1.0 / g.sqrt() } else { 1.0 }
-        })
-        .collect();
-    let scaled = |a: usize, b: usize| gram[(a, b)] * scale[a] * scale[b];
-    // Lower Cholesky factor, row-major.
-    let mut factor = vec![0.0; p * p];
-    for j in 0..p {
-        let pivot = scaled(j, j) - (0..j).map(|k| factor[j * p + k] * factor[j * p + k]).sum::<f64>();
-        if !(pivot > 0.0) {
-            return None;
-        }
-        let diagonal = pivot.sqrt();
-        factor[j * p + j] = diagonal;
-        for i in j + 1..p {
-            let below = scaled(i, j) - (0..j).map(|k| factor[i * p + k] * factor[j * p + k]).sum::<f64>();
-            factor[i * p + j] = below / diagonal;
-        }
-    }
-    let mut x = DVector::zeros(p);
-    for i in 0..p {
-        let known: f64 = (0..i).map(|k| factor[i * p + k] * x[k]).sum();
-        x[i] = (rhs[i] * scale[i] - known) / factor[i * p + i];
-    }
-    for i in (0..p).rev() {
-        let known: f64 = (i + 1..p).map(|k| factor[k * p + i] * x[k]).sum();
-        x[i] = (x[i] - known) / factor[i * p + i];
-    }
-    for i in 0..p {
-        x[i] *= scale[i];
-    }
-    x.iter().all(|v| v.is_finite()).then_some(x)
+    let mut x = DVector::zeros(gram.nrows());
+    Cholesky::new(gram)?.solve_into(rhs.as_slice(), x.as_mut_slice()).then_some(x)
 }
 
 fn invert_scaled(gram: &DMatrix<f64>) -> Option<DMatrix<f64>> {
