@@ -670,7 +670,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         let residual_square = point.square - projected;
         // A response the others already span adds nothing (and would make the full system
         // singular, as before).
-        if !(residual_square > 1e-12 * point.square) {
+        if residual_square.is_nan() || residual_square <= 1e-12 * point.square {
             return None;
         }
         let numerator = target_dot - c.iter().zip(&base.theta).map(|(c, t)| c * t).sum::<f64>();
@@ -1238,7 +1238,7 @@ impl Cholesky {
         for j in 0..p {
             let row = |i: usize, factor: &[f64]| (0..j).map(|k| factor[i * p + k] * factor[j * p + k]).sum::<f64>();
             let pivot = gram[(j, j)] * scale[j] * scale[j] - row(j, &factor);
-            if !(pivot > 0.0) {
+            if pivot.is_nan() || pivot <= 0.0 {
                 return None;
             }
             let diagonal = pivot.sqrt();

@@ -74,8 +74,8 @@ fn lag_gram(x: &[f64], nearest: usize, lags: usize, rows: &Range<usize>) -> Vec<
     let (k0, k1) = (rows.start, rows.end);
     let window = |lag: usize| &x[k0 - lag..k1 - lag];
     let mut gram = vec![0.0; lags * lags];
-    for b in 0..lags {
-        gram[b] = dot(window(nearest), window(nearest + b));
+    for (b, first_row) in gram.iter_mut().take(lags).enumerate() {
+        *first_row = dot(window(nearest), window(nearest + b));
     }
     for a in 1..lags {
         for b in a..lags {

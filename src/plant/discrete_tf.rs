@@ -58,10 +58,11 @@ pub struct SampledLag {
     pub fraction: f64,
     /// `(∂a, ∂b0, ∂b1)` with respect to `ln τ` (that is, `τ ∂/∂τ`).
     pub d_ln_tau: [f64; 3],
-    /// `(∂a, ∂b0, ∂b1)` with respect to the dead time, from above (a longer dead time within the
-    /// same whole samples): the response is only piecewise smooth in the dead time, its kinks
-    /// at whole samples.
-    pub d_delay: [f64; 3],
+    /// `∂b1 = −∂b0` with respect to the dead time, from above (a longer dead time within the
+    /// same whole samples; `a` does not depend on it): the dead time moves weight from the newer
+    /// input tap to the older one. The response is only piecewise smooth in the dead time, its
+    /// kinks at whole samples.
+    pub d_delay: f64,
 }
 
 impl Fopdt {
@@ -79,15 +80,7 @@ impl Fopdt {
             // when the dead time ends inside a sample.
             let lag = whole + usize::from(fraction.is_some());
             let fraction = fraction.unwrap_or(0.0);
-            return Some(SampledLag {
-                a: 0.0,
-                b0: gain,
-                b1: 0.0,
-                lag,
-                fraction,
-                d_ln_tau: [0.0; 3],
-                d_delay: [0.0; 3],
-            });
+            return Some(SampledLag { a: 0.0, b0: gain, b1: 0.0, lag, fraction, d_ln_tau: [0.0; 3], d_delay: 0.0 });
         }
         let theta = fraction.unwrap_or(0.0);
         let (alpha, rho) = (ts / tau, (ts - theta) / tau);
@@ -98,7 +91,7 @@ impl Fopdt {
         let b1 = -gain * c * (-theta / tau).exp_m1();
         let (da, dc) = (a * alpha, c * rho);
         let d_ln_tau = [da, -gain * dc, gain * (dc - da)];
-        let d_delay = [0.0, -gain * c / tau, gain * c / tau];
+        let d_delay = gain * c / tau;
         Some(SampledLag { a, b0, b1, lag: whole + 1, fraction: theta, d_ln_tau, d_delay })
     }
 }
@@ -141,9 +134,9 @@ impl SampledLag {
     /// respect to the dead time from below, given the one from above (`dy_delay`, as
     /// [`SampledLag::simulate_with_sensitivities`] fills it) over the same samples.
     ///
-    /// From below, the dead time ends a whole sample earlier with `θ → ts`: the coefficients'
-    /// derivative is `(0, −K/τ, K/τ)` on `u(k−m+1), u(k−m)` where from above it is
-    /// `(0, −K a/τ, K a/τ)` on `u(k−m), u(k−m−1)`, so the derivative from below is the one from
+    /// From below, the dead time ends a whole sample earlier with `θ → ts`: the taps'
+    /// derivative is `(−K/τ, K/τ)` on `u(k−m+1), u(k−m)` where from above it is
+    /// `(−K a/τ, K a/τ)` on `u(k−m), u(k−m−1)`, so the derivative from below is the one from
     /// above one sample later and divided by `a` (the last sample takes one more step of the
     /// recursion). Zero for a pure gain, whose response only jumps with the dead time.
     pub fn delay_derivative_from_below(&self, u: &[f64], dy_delay: &[f64], out: &mut [f64]) {
@@ -156,22 +149,23 @@ impl SampledLag {
         for k in 0..n - 1 {
             out[k] = dy_delay[k + 1] * inverse;
         }
-        let [_, q0, q1] = self.d_delay;
+        let q = self.d_delay;
         let (u0, u1) = lagged_pair(u, n, self.lag);
-        out[n - 1] = (self.a * dy_delay[n - 1] + q0 * u0 + q1 * u1) * inverse;
+        out[n - 1] = (self.a * dy_delay[n - 1] + q * (u1 - u0)) * inverse;
     }
 
     /// The response (as [`SampledLag::simulate_into`]) and its derivatives with respect to
     /// `ln τ` and to the dead time (from above), in one pass: differentiating the recursion
-    /// gives `s[k] = a s[k−1] + ∂a y[k−1] + ∂b0 u[k−m] + ∂b1 u[k−m−1]`. All three slices are
+    /// gives `s[k] = a s[k−1] + ∂a y[k−1] + ∂b0 u[k−m] + ∂b1 u[k−m−1]` (no `y` term for the
+    /// dead time, which leaves `a` alone). All three slices are
     /// filled over `y.len()` samples.
     pub fn simulate_with_sensitivities(&self, u: &[f64], y: &mut [f64], dy_ln_tau: &mut [f64], dy_delay: &mut [f64]) {
-        let &Self { a, b0, b1, lag, d_ln_tau: [pa, p0, p1], d_delay: [qa, q0, q1], .. } = self;
+        let &Self { a, b0, b1, lag, d_ln_tau: [pa, p0, p1], d_delay: q, .. } = self;
         let n = y.len().min(dy_ln_tau.len()).min(dy_delay.len());
         // One sample of all three chains; each chain's own term is added last.
         let single = |k: usize, [y_prev, s_prev, t_prev]: [f64; 3]| {
             let s = a * s_prev + (pa * y_prev + forcing(u, k, lag, p0, p1));
-            let t = a * t_prev + (qa * y_prev + forcing(u, k, lag, q0, q1));
+            let t = a * t_prev + forcing(u, k, lag, -q, q);
             [a * y_prev + forcing(u, k, lag, b0, b1), s, t]
         };
         let mut state = [0.0; 3];
@@ -193,7 +187,7 @@ impl SampledLag {
             let (f0, f1) = (b0 * w[1] + b1 * w[0], b0 * w[2] + b1 * w[1]);
             let y0 = a * y_prev + f0;
             let (g0, g1) = (pa * y_prev + (p0 * w[1] + p1 * w[0]), pa * y0 + (p0 * w[2] + p1 * w[1]));
-            let (h0, h1) = (qa * y_prev + (q0 * w[1] + q1 * w[0]), qa * y0 + (q0 * w[2] + q1 * w[1]));
+            let (h0, h1) = (q * (w[0] - w[1]), q * (w[1] - w[2]));
             (y_out[0], s_out[0], t_out[0]) = (y0, a * s_prev + g0, a * t_prev + h0);
             y_prev = a2 * y_prev + (a * f0 + f1);
             s_prev = a2 * s_prev + (a * g0 + g1);
