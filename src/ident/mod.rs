@@ -19,8 +19,8 @@
 //! from round-off, or is too ill-conditioned for the normal equations, sends the sweep back to
 //! QR of the rows (and SVD per order). ARX orders are then simulated and predicted together in
 //! one pass over the samples; FIR orders are scored from a Gram of the validation rows. Every
-//! number from the sufficient statistics carries a round-off bound and is summed from the
-//! samples when the bound is not small. Conditioning and rank are reported as a [`FitStatus`],
+//! number from the sufficient statistics carries a round-off estimate and is summed from the
+//! samples when the estimate is not small. Conditioning and rank are reported as a [`FitStatus`],
 //! never a panic.
 //!
 //! Model quality follows the paper: [`ppe`] (Eq. 19) on a validation range for one-step or

@@ -33,9 +33,19 @@ const INDEPENDENT_PIVOT: f64 = 1.0 / GRAM_CONDITION_LIMIT;
 const ROUND_OFF_UNITS: f64 = 16.0;
 
 /// The relative round-off `γ` of a quadratic form in a Gram of `p` columns over `n_rows`:
-/// `yᵀy − 2θᵀΦᵀy + θᵀΦᵀΦθ` is known to `γ (‖y‖ + Σ |θ_j| ‖φ_j‖)²`.
+/// `yᵀy − 2θᵀΦᵀy + θᵀΦᵀΦθ` is known to `γ s²` with [`quadratic_scale`] `s`.
 pub(crate) fn gram_round_off(n_rows: usize, p: usize) -> f64 {
     ROUND_OFF_UNITS * f64::EPSILON * ((n_rows as f64).sqrt() + p as f64 + 1.0)
+}
+
+/// `s = ‖y‖ + (Σ θ_j² ‖φ_j‖²)^½`, the scale of `‖y − Φθ‖²`'s round-off in the Gram form.
+///
+/// Each Gram entry's error is at most a few `ε √N ‖φ_i‖ ‖φ_j‖`; were all of them aligned, the
+/// form's error would reach `(‖y‖ + Σ |θ_j| ‖φ_j‖)²`, but rounding errors are independent and
+/// add in quadrature (Higham's rule of thumb), which the ℓ2 sum states. Measured errors lie
+/// two to four orders of magnitude below `γ s²`.
+pub(crate) fn quadratic_scale(yy: f64, theta: &[f64], norm2: impl Iterator<Item = f64>) -> f64 {
+    yy.sqrt() + theta.iter().zip(norm2).map(|(t, n)| t * t * n).sum::<f64>().sqrt()
 }
 
 /// The equilibrated pivot (squared sine) of a column the earlier ones explain exactly is at
@@ -74,8 +84,8 @@ pub(crate) struct NestedSolution {
     pub solution: LsSolution,
     /// Residual sum of squares over the equations, from the reduction.
     pub rss: f64,
-    /// A bound on the round-off of `rss`, `γ (‖y‖ + Σ |θ_j| ‖φ_j‖)²`: the Gram holds squares, so
-    /// a fit far better than its data's scale loses the residual to cancellation.
+    /// An estimate of the round-off of `rss`, `γ s²` ([`quadratic_scale`]): the Gram holds
+    /// squares, so a fit far better than its data's scale loses the residual to cancellation.
     pub rss_round_off: f64,
 }
 
@@ -220,8 +230,7 @@ impl NestedReduction {
     pub fn solve(&self) -> Option<NestedSolution> {
         let basis = self.basis()?;
         let theta = basis.min_norm_theta(&self.z_kept(&basis.kept));
-        let norms = (0..self.q).map(|j| self.norm2[j].sqrt());
-        let s = self.yy.sqrt() + theta.iter().zip(norms).map(|(t, n)| t.abs() * n).sum::<f64>();
+        let s = quadratic_scale(self.yy, &theta, self.norm2.iter().copied());
         let rss_round_off = gram_round_off(self.n_rows, self.q) * s * s;
         let status = basis.status();
         let condition = if basis.dependence.is_empty() { basis.condition } else { f64::INFINITY };

@@ -17,7 +17,7 @@
 //! one-step PPE and the identification residuals are exact sums. A FIR model's simulation is
 //! its one-step prediction, so its validation error comes from a second Gram, over the
 //! validation rows (`O(p²)` per order), and its identification residual from the reduction;
-//! each is used only when its round-off bound is small (a very good fit loses the residual to
+//! each is used only when its round-off estimate is small (a very good fit loses the residual to
 //! cancellation in `yᵀy − 2θᵀΦᵀy + θᵀΦᵀΦθ`), and summed from the samples otherwise. The chosen
 //! model's residual sum of squares is always summed from the samples.
 
@@ -28,7 +28,7 @@ use super::error::{IdentError, check_rows};
 use super::gram::LaggedGram;
 use super::lsq::FitStatus;
 use super::lsq::{LsSolution, Triangular, solve_qr};
-use super::nested::{NestedReduction, gram_round_off};
+use super::nested::{NestedReduction, gram_round_off, quadratic_scale};
 use super::orders::{ArxOrders, Column, check_data, fill_row, series};
 use super::predict;
 use crate::signal::Signals;
@@ -409,7 +409,7 @@ fn gram_of(lagged: &LaggedGram, columns: &[Column]) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// The validation error of a FIR model from the validation rows' Gram is taken when its
-/// round-off bound is below this fraction of `max(error, spread / 100)`: the PPE to about
+/// round-off estimate is below this fraction of `max(error, spread / 100)`: the PPE to about
 /// `1e-10 · max(PPE, 1 %)`. Otherwise it is summed from the samples.
 const PPE_ROUND_OFF: f64 = 1e-10;
 
@@ -456,12 +456,12 @@ fn fir_errors(
 }
 
 /// `‖y − Φθ‖² = yᵀy − 2θᵀΦᵀy + θᵀΦᵀΦθ` for the leading `θ.len()` columns of a Gram `g`
-/// (row-major, stride `p`) over `n_rows`, and a bound on its round-off.
+/// (row-major, stride `p`) over `n_rows`, and an estimate of its round-off.
 fn gram_error(theta: &[f64], g: &[f64], p: usize, rhs: &[f64], yy: f64, n_rows: usize) -> (f64, f64) {
     let q = theta.len();
     let cross = dense::dot(theta, &rhs[..q]);
     let quadratic: f64 = (0..q).map(|i| theta[i] * dense::dot(&g[i * p..i * p + q], theta)).sum();
-    let s = yy.sqrt() + (0..q).map(|i| theta[i].abs() * g[i * p + i].sqrt()).sum::<f64>();
+    let s = quadratic_scale(yy, theta, (0..q).map(|i| g[i * p + i]));
     (yy - 2.0 * cross + quadratic, gram_round_off(n_rows, q) * s * s)
 }
 
@@ -565,7 +565,7 @@ mod tests {
     }
 
     #[test]
-    fn a_validation_error_from_the_gram_is_the_direct_sum_within_its_bound() {
+    fn a_validation_error_from_the_gram_is_the_direct_sum_within_its_round_off_estimate() {
         let (y, u) = data(300);
         let series = series(&y, &u);
         let (lags, columns) = (lag_ranges(false, 6, &[1]), nested_columns(false, 6, &[1]));
