@@ -328,7 +328,7 @@ impl RowProblem<'_> {
         // the problem is nearly linear: a Gauss–Newton step or two on all rows finishes it, and
         // the RSS every test uses is the full data's at the full data's optimum.
         let start = best.perturbations();
-        let mut polished = FitState::new(self, freedom, Some(&start), self.rows.clone(), n_params);
+        let mut polished = FitState::new(self, freedom, Some(&start), self.rows.clone(), n_params, None);
         polished.levenberg_marquardt(settings);
         Ok(polished.finish(n_params))
     }
@@ -341,22 +341,26 @@ impl RowProblem<'_> {
         n_params: usize,
         settings: &RowFitSettings,
     ) -> FitState<'p, 'p> {
-        let mut state = FitState::new(self, freedom.to_vec(), start, rows.clone(), n_params);
         if start.is_some() {
+            let mut state = FitState::new(self, freedom.to_vec(), start, rows, n_params, None);
             state.levenberg_marquardt(settings);
             return state;
         }
+        let grid = self.start_grid(settings);
+        let mut state = FitState::new(self, freedom.to_vec(), None, rows.clone(), n_params, Some(grid));
         // Two starts: the grid (robust to a dead time far from the model's) and the model
         // itself (robust when two submodels of the row are wrong at once and the grid, which
         // moves one submodel at a time, pairs them wrongly). The better optimum wins. With one
-        // free submodel the grid is exhaustive and there is nothing to pair.
+        // free submodel the grid is exhaustive and there is nothing to pair; and where the grid
+        // kept every submodel at the model's dynamics the two starts are one.
         let n_free = freedom.iter().filter(|f| **f != Freedom::Fixed).count();
         state.search_start(settings);
+        let at_model = state.free.iter().all(|&j| state.dynamics[j] == Dynamics { ln_tau: 0.0, delay: 0.0 });
         state.levenberg_marquardt(settings);
-        if n_free < 2 {
+        if n_free < 2 || at_model {
             return state;
         }
-        let mut from_model = FitState::new(self, freedom.to_vec(), None, rows, n_params);
+        let mut from_model = FitState::new(self, freedom.to_vec(), None, rows, n_params, None);
         from_model.levenberg_marquardt(settings);
         if from_model.rss < state.rss { from_model } else { state }
     }
@@ -530,6 +534,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         start: Option<&[Perturbation]>,
         rows: Range<usize>,
         n_params: usize,
+        grid: Option<&[InputGrid]>,
     ) -> Self {
         let n = freedom.len();
         let horizon = rows.end;
@@ -550,10 +555,23 @@ impl<'p, 'a> FitState<'p, 'a> {
                 *t -= x;
             }
         }
-        let free = (0..n).filter(|&j| freedom[j] != Freedom::Fixed).collect();
+        let free: Vec<usize> = (0..n).filter(|&j| freedom[j] != Freedom::Fixed).collect();
         let mut current = Columns::new(&freedom, horizon);
+        // A start a grid search will move from needs only its responses, which the grid has;
+        // the derivatives follow once the search has settled.
+        let mut derivatives_current = true;
         for &j in &free {
-            simulate_columns(problem, j, dynamics[j], &mut current);
+            let input = grid.map(|grid| &grid[j]);
+            let on_grid = input.and_then(|input: &InputGrid| {
+                input.points.iter().find(|p| p.dynamics == dynamics[j]).map(|p| (input, p))
+            });
+            match on_grid {
+                Some((input, point)) => {
+                    input.shifted(point).write_into(&mut current.x[j][..]);
+                    derivatives_current = false;
+                }
+                None => simulate_columns(problem, j, dynamics[j], &mut current),
+            }
         }
         let trial = Columns::new(&freedom, horizon);
         let mut state = Self {
@@ -566,7 +584,7 @@ impl<'p, 'a> FitState<'p, 'a> {
             dynamics,
             offset: 0.0,
             current,
-            derivatives_current: true,
+            derivatives_current,
             trial,
             free_target,
             residual: vec![0.0; horizon],
@@ -1376,7 +1394,7 @@ mod tests {
             Perturbation { gain_factor: 1.1, tau_factor: 1.3, added_delay: 0.4 },
             Perturbation { gain_factor: 0.9, tau_factor: 0.8, added_delay: 1.0 },
         ];
-        let state = FitState::new(&problem, freedom, Some(&start), problem.rows.clone(), 7);
+        let state = FitState::new(&problem, freedom, Some(&start), problem.rows.clone(), 7, None);
         assert_eq!(state.current.segment[0].map(|s| s.at_kink), Some(false));
         assert_eq!(state.current.segment[1].map(|s| s.at_kink), Some(true));
         let h = 1e-6;
