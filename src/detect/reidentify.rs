@@ -17,11 +17,16 @@
 //! first-order submodel is sampled in closed form ([`crate::plant::Fopdt::sampled`]) and its
 //! Jacobian columns (derivatives with respect to `ln` of the time-constant factor and to the
 //! dead time) come from the same filter pass; other shapes go through [`discretise`] and
-//! forward differences. Grid points that differ only in whole samples of dead time are one
-//! response shifted. Each evaluation accumulates `JᵀJ`, `Jᵀr` and the RSS in one blocked pass
-//! over the rows, and the iteration stops once a Gauss–Newton step would gain less than a small
-//! fraction of the noise variance: below what any F statistic built on the RSS can resolve. On
-//! long records the iteration runs on a leading subset of the rows and finishes on all of them.
+//! forward differences. The response is smooth in the dead time only between whole samples,
+//! and true dead times are usually whole samples, so the optimum often sits on a kink: a step
+//! stops at the next whole sample, and there the dead time is differentiated on the side it
+//! moves to (or held, when both sides rise). Grid points that differ only in whole samples of
+//! dead time are one response shifted, and a grid point is ranked by a one-column update of
+//! the others' solved regression. A candidate is judged by its RSS alone; `JᵀJ` and `Jᵀr` are
+//! accumulated in one blocked pass over the rows at the points that are kept. The iteration
+//! stops once a Gauss–Newton step would gain, or a step did gain, less than a small fraction
+//! of the noise variance: below what any F statistic built on the RSS can resolve. On long
+//! records the iteration runs on a leading subset of the rows and finishes on all of them.
 
 use std::cell::OnceCell;
 use std::ops::Range;
@@ -42,7 +47,8 @@ pub struct RowFitSettings {
     /// The fit has converged when a Gauss–Newton step would lower the RSS by less than this
     /// many noise variances: an F statistic `ΔRSS/(q σ²)` then moves by less than
     /// `rss_tolerance / q`, and every estimate lies within `√rss_tolerance` standard errors of
-    /// the optimum.
+    /// the optimum. A step that lowered it by less than ten times this also ends the fit (at a
+    /// kink the linear model's prediction is the weaker sign).
     pub rss_tolerance: f64,
     /// Fits of more rows than this iterate on the leading `subset_rows` rows (plenty to place
     /// the optimum within a fraction of its basin) and then finish on all rows, so that a long
