@@ -8,7 +8,8 @@
 //! - the median time to upload (parse and store) a 10^6-row CSV.
 //!
 //! The clients run on the same two cores as the server, so the throughput is that of the whole
-//! exchange, not of the server alone.
+//! exchange, not of the server alone. `-- throughput` or `-- upload` runs one part (for
+//! profiling).
 
 use mpmscope::api::{ServeSettings, Server};
 use serde_json::{Value, json};
@@ -19,6 +20,17 @@ mod support;
 use support::median;
 
 const PAPER_CSV: &str = include_str!("../tests/fixtures/paper_case_g11_gain.csv");
+
+#[derive(serde::Deserialize)]
+struct View {
+    status: String,
+    report: Option<Report>,
+}
+
+#[derive(serde::Deserialize)]
+struct Report {
+    flagged: Vec<String>,
+}
 
 struct Running {
     base: String,
@@ -40,8 +52,9 @@ impl Running {
         body["id"].as_str().expect("a dataset id").to_string()
     }
 
-    /// Uploads, submits the analysis (retrying after a 503) and waits for its report.
-    async fn upload_and_analyse(&self) -> Value {
+    /// Uploads, submits the analysis (retrying after a 503) and waits for its report; reads
+    /// the flagged submodels as a client would, without building a tree of the whole report.
+    async fn upload_and_analyse(&self) -> Vec<String> {
         let dataset_id = self.upload(PAPER_CSV.to_string()).await;
         let request = json!({"dataset_id": dataset_id, "model": "wood-berry"});
         let location = loop {
@@ -60,7 +73,7 @@ impl Running {
             break response.headers()["location"].to_str().expect("ASCII").to_string();
         };
         loop {
-            let view: Value = self
+            let view: View = self
                 .client
                 .get(format!("{}{location}", self.base))
                 .send()
@@ -69,9 +82,9 @@ impl Running {
                 .json()
                 .await
                 .expect("JSON");
-            match view["status"].as_str() {
-                Some("succeeded") => return view,
-                Some("failed") => panic!("analysis failed: {view}"),
+            match (view.status.as_str(), view.report) {
+                ("succeeded", Some(report)) => return report.flagged,
+                ("failed", _) => panic!("analysis {location} failed"),
                 _ => tokio::time::sleep(Duration::from_millis(2)).await,
             }
         }
@@ -107,6 +120,20 @@ async fn main() {
     }));
     let running = std::sync::Arc::new(Running { base: format!("http://{address}"), client: reqwest::Client::new() });
 
+    let part = std::env::args().nth(1).filter(|a| a != "--bench");
+    let runs = |name: &str| part.as_deref().is_none_or(|p| p == name);
+    println!("service over loopback, 2 cores shared by server and clients:");
+    if runs("throughput") {
+        throughput(&running).await;
+    }
+    if runs("upload") {
+        large_upload(&running);
+    }
+    stop.send(()).expect("the server is still running");
+    task.await.expect("the server task ends").expect("the server stops cleanly");
+}
+
+async fn throughput(running: &std::sync::Arc<Running>) {
     // Warm up (first analysis builds caches, SQLite pages).
     running.upload_and_analyse().await;
 
@@ -114,11 +141,11 @@ async fn main() {
     let started = Instant::now();
     let mut handles = Vec::new();
     for _ in 0..clients {
-        let running = std::sync::Arc::clone(&running);
+        let running = std::sync::Arc::clone(running);
         handles.push(tokio::spawn(async move {
             for _ in 0..per_client {
-                let view = running.upload_and_analyse().await;
-                assert!(view["report"]["flagged"].is_array(), "a report with a flagged set");
+                let flagged = running.upload_and_analyse().await;
+                assert_eq!(flagged, ["G11"], "the paper's mismatch found");
             }
         }));
     }
@@ -127,23 +154,21 @@ async fn main() {
     }
     let elapsed = started.elapsed();
     let total = clients * per_client;
-    println!("service over loopback, 2 cores shared by server and clients:");
     println!(
         "  upload + analysis, {total} of 2000 samples by {clients} clients: {:>7.1} per second ({:.1} s)",
         total as f64 / elapsed.as_secs_f64(),
         elapsed.as_secs_f64()
     );
+}
 
+fn large_upload(running: &std::sync::Arc<Running>) {
     let csv = large_csv(1_000_000);
     let megabytes = csv.len() as f64 / 1e6;
     let upload = median(5, || {
         let runtime = tokio::runtime::Handle::current();
         let csv = csv.clone();
-        let running = std::sync::Arc::clone(&running);
+        let running = std::sync::Arc::clone(running);
         tokio::task::block_in_place(|| runtime.block_on(async move { running.upload(csv).await }));
     });
     println!("  upload of a 10^6-row CSV ({megabytes:.0} MB), median of 5: {:>7.3} s", upload.as_secs_f64());
-
-    stop.send(()).expect("the server is still running");
-    task.await.expect("the server task ends").expect("the server stops cleanly");
 }

@@ -11,6 +11,7 @@ use axum::extract::{FromRequest, Multipart, Path, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
+use serde_json::value::RawValue;
 use std::sync::Arc;
 use utoipa::{IntoParams, ToSchema};
 
@@ -396,8 +397,13 @@ fn job_error(row: &JobRow) -> Result<Option<ErrorDetail>, ApiError> {
     row.error.as_deref().map(|text| serde_json::from_str(text).map_err(ApiError::internal)).transpose()
 }
 
-fn job_json(text: Option<&str>) -> Result<Option<serde_json::Value>, ApiError> {
-    text.filter(|t| !t.is_empty()).map(|t| serde_json::from_str(t).map_err(ApiError::internal)).transpose()
+/// JSON the store holds, checked but not parsed into a tree.
+fn job_json(text: Option<&str>) -> Result<Option<Box<RawValue>>, ApiError> {
+    text.filter(|t| !t.is_empty()).map(|t| RawValue::from_string(t.to_owned()).map_err(ApiError::internal)).transpose()
+}
+
+fn null_json() -> Box<RawValue> {
+    RawValue::from_string("null".to_owned()).expect("null is JSON")
 }
 
 fn job_summary(row: JobRow) -> JobSummary {
@@ -415,7 +421,7 @@ fn simulation_view(row: JobRow) -> Result<SimulationView, ApiError> {
     Ok(SimulationView {
         error: job_error(&row)?,
         summary: job_json(row.result.as_deref())?,
-        request: job_json(Some(&row.request))?.unwrap_or(serde_json::Value::Null),
+        request: job_json(Some(&row.request))?.unwrap_or_else(null_json),
         dataset_id: if row.status == JobStatus::Succeeded { row.dataset_id } else { None },
         id: row.id,
         status: row.status,
@@ -430,7 +436,7 @@ fn analysis_view(row: JobRow) -> Result<AnalysisView, ApiError> {
     Ok(AnalysisView {
         error: job_error(&row)?,
         report: job_json(row.result.as_deref())?,
-        request: job_json(Some(&row.request))?.unwrap_or(serde_json::Value::Null),
+        request: job_json(Some(&row.request))?.unwrap_or_else(null_json),
         dataset_id: row.dataset_id,
         id: row.id,
         status: row.status,

@@ -13,6 +13,7 @@ use crate::plant::{Fopdt, Perturbation, Rational, Submodel, TfMatrix};
 use crate::signal::{NoiseSpec, SetpointSpec, Signals};
 use crate::sim::{ClosedLoopSpec, Mismatch};
 use serde::{Deserialize, Deserializer, Serialize};
+use serde_json::value::RawValue;
 use utoipa::ToSchema;
 
 /// A validation failure in a request body, with the JSON path of the field at fault.
@@ -339,7 +340,9 @@ pub struct JobSummary {
 }
 
 /// A simulation job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+// The JSON a job stores (summary, request, report) is served as it was written: a report is
+// large, and parsing it on every read only to write it out again cost more than the read.
+#[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct SimulationView {
     pub id: String,
     pub status: JobStatus,
@@ -348,18 +351,21 @@ pub struct SimulationView {
     /// The dataset produced, once succeeded.
     pub dataset_id: Option<String>,
     /// How the run went (the MPC's solve counts, …), once succeeded.
-    pub summary: Option<serde_json::Value>,
+    #[schema(value_type = Option<serde_json::Value>)]
+    pub summary: Option<Box<RawValue>>,
     /// Why it failed, once failed.
     pub error: Option<ErrorDetail>,
     /// The request as submitted.
-    pub request: serde_json::Value,
+    #[schema(value_type = serde_json::Value)]
+    pub request: Box<RawValue>,
     pub created_at: String,
     pub started_at: Option<String>,
     pub finished_at: Option<String>,
 }
 
 /// An analysis job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+// Its stored JSON is served as written, as a simulation's is.
+#[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct AnalysisView {
     pub id: String,
     pub status: JobStatus,
@@ -370,11 +376,12 @@ pub struct AnalysisView {
     /// The findings, once succeeded: `flagged`, `findings`, `extended_model`, `improvement`, …
     /// Stored as the job wrote it, so it is kept as JSON here; its shape is `AnalysisReport`.
     #[schema(value_type = Option<super::report::AnalysisReport>)]
-    pub report: Option<serde_json::Value>,
+    pub report: Option<Box<RawValue>>,
     /// Why it failed, once failed.
     pub error: Option<ErrorDetail>,
     /// The request as submitted.
-    pub request: serde_json::Value,
+    #[schema(value_type = serde_json::Value)]
+    pub request: Box<RawValue>,
     pub created_at: String,
     pub started_at: Option<String>,
     pub finished_at: Option<String>,

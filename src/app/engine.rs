@@ -31,7 +31,7 @@ pub trait Engine: Send + Sync + 'static {
         options: &AnalysisOptions,
         origin: Option<&ClosedLoopSpec>,
         progress: &Progress,
-    ) -> Result<serde_json::Value, JobFailure>;
+    ) -> Result<Box<serde_json::value::RawValue>, JobFailure>;
 }
 
 /// The options of one analysis, validated against the service's limits.
@@ -84,7 +84,7 @@ impl Engine for Numerics {
         options: &AnalysisOptions,
         origin: Option<&ClosedLoopSpec>,
         progress: &Progress,
-    ) -> Result<serde_json::Value, JobFailure> {
+    ) -> Result<Box<serde_json::value::RawValue>, JobFailure> {
         let defaults = diagnose::AnalysisSettings::default();
         let settings = diagnose::AnalysisSettings {
             method: options.method,
@@ -100,7 +100,7 @@ impl Engine for Numerics {
             .and_then(|spec| diagnose::closed_loop_comparison(spec, &analysis.extended_model, &analysis.findings).ok());
         progress.set(1.0);
         let report = AnalysisReport::new(&analysis, dataset.n_samples(), closed_loop.as_ref());
-        serde_json::to_value(report).map_err(|e| JobFailure::new("internal_error", e.to_string()))
+        serde_json::value::to_raw_value(&report).map_err(|e| JobFailure::new("internal_error", e.to_string()))
     }
 }
 

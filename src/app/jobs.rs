@@ -44,12 +44,12 @@ impl JobFailure {
 }
 
 /// What a successful job hands back for storing.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub enum JobOutput {
     /// A dataset to store; its id becomes the job's `dataset_id`, `summary` its result.
     Dataset { id: String, name: Option<String>, dataset: Box<Dataset>, summary: Option<serde_json::Value> },
-    /// A JSON report stored as the job's result.
-    Report(serde_json::Value),
+    /// A JSON report stored as the job's result (written once, never parsed back into a tree).
+    Report(Box<serde_json::value::RawValue>),
 }
 
 /// A job's work: runs once on a worker thread.
@@ -257,7 +257,7 @@ fn run(shared: &Arc<Shared>, job: Queued) {
     let outcome = catch_unwind(AssertUnwindSafe(move || work(&progress)));
     let now = now_millis();
     let stored = match outcome {
-        Ok(Ok(JobOutput::Report(report))) => shared.store.succeed_job(&id, Some(&report.to_string()), None, now),
+        Ok(Ok(JobOutput::Report(report))) => shared.store.succeed_job(&id, Some(report.get()), None, now),
         Ok(Ok(JobOutput::Dataset { id: dataset_id, name, dataset, summary })) => {
             let new = NewDataset {
                 id: dataset_id,
@@ -307,6 +307,10 @@ mod tests {
     use crate::app::store::{JobKind, JobStatus};
     use std::sync::mpsc;
 
+    fn raw(value: &serde_json::Value) -> Box<serde_json::value::RawValue> {
+        serde_json::value::to_raw_value(value).expect("a JSON value is JSON")
+    }
+
     fn row(id: &str) -> JobRow {
         JobRow {
             id: id.into(),
@@ -345,7 +349,7 @@ mod tests {
         let (_dir, store, runner) = setup(2, 8);
         let report = serde_json::json!({"flagged": ["G11"]});
         let answer = report.clone();
-        runner.submit(&row("ok"), Box::new(move |_| Ok(JobOutput::Report(answer)))).unwrap();
+        runner.submit(&row("ok"), Box::new(move |_| Ok(JobOutput::Report(raw(&answer))))).unwrap();
         runner.submit(&row("err"), Box::new(|_| Err(JobFailure::new("too_few_samples", "need more")))).unwrap();
         runner.submit(&row("panic"), Box::new(|_| panic!("deliberate test panic"))).unwrap();
         let ok = wait_finished(&store, "ok");
@@ -357,7 +361,7 @@ mod tests {
         assert_eq!(panicked.status, JobStatus::Failed);
         assert!(panicked.error.unwrap().contains("internal_error"));
         // The pool survived the panic.
-        runner.submit(&row("after"), Box::new(|_| Ok(JobOutput::Report(serde_json::json!({}))))).unwrap();
+        runner.submit(&row("after"), Box::new(|_| Ok(JobOutput::Report(raw(&serde_json::json!({})))))).unwrap();
         assert_eq!(wait_finished(&store, "after").status, JobStatus::Succeeded);
         runner.shutdown(Duration::from_secs(5));
     }
@@ -374,14 +378,14 @@ mod tests {
                     progress.set(0.25);
                     started.send(()).unwrap();
                     gate.recv().unwrap();
-                    Ok(JobOutput::Report(serde_json::json!({})))
+                    Ok(JobOutput::Report(raw(&serde_json::json!({}))))
                 }),
             )
             .unwrap();
         running.recv().unwrap();
         assert_eq!(runner.progress("busy"), Some(0.25));
-        runner.submit(&row("waiting"), Box::new(|_| Ok(JobOutput::Report(serde_json::json!({}))))).unwrap();
-        let refused = runner.submit(&row("refused"), Box::new(|_| Ok(JobOutput::Report(serde_json::json!({})))));
+        runner.submit(&row("waiting"), Box::new(|_| Ok(JobOutput::Report(raw(&serde_json::json!({})))))).unwrap();
+        let refused = runner.submit(&row("refused"), Box::new(|_| Ok(JobOutput::Report(raw(&serde_json::json!({}))))));
         assert_eq!(refused, Err(SubmitError::QueueFull { capacity: 1 }));
         assert!(store.job(JobKind::Analysis, "refused").unwrap().is_none(), "a refused job is not stored");
         release.send(()).unwrap();
@@ -401,12 +405,12 @@ mod tests {
                     started.send(()).unwrap();
                     // Ends when the test drops `release`, after the shutdown gave up on it.
                     let _ = gate.recv();
-                    Ok(JobOutput::Report(serde_json::json!({})))
+                    Ok(JobOutput::Report(raw(&serde_json::json!({}))))
                 }),
             )
             .unwrap();
         running.recv().unwrap();
-        runner.submit(&row("waiting"), Box::new(|_| Ok(JobOutput::Report(serde_json::json!({}))))).unwrap();
+        runner.submit(&row("waiting"), Box::new(|_| Ok(JobOutput::Report(raw(&serde_json::json!({})))))).unwrap();
         runner.shutdown(Duration::from_millis(50));
         let slow = store.job(JobKind::Analysis, "slow").unwrap().unwrap();
         assert_eq!(slow.status, JobStatus::Failed);
@@ -415,7 +419,7 @@ mod tests {
         let waiting = wait_finished(&store, "waiting");
         assert!(waiting.error.unwrap().contains(NOT_STARTED_BEFORE_SHUTDOWN));
         assert_eq!(
-            runner.submit(&row("late"), Box::new(|_| Ok(JobOutput::Report(serde_json::json!({}))))),
+            runner.submit(&row("late"), Box::new(|_| Ok(JobOutput::Report(raw(&serde_json::json!({})))))),
             Err(SubmitError::ShuttingDown)
         );
     }

@@ -59,7 +59,7 @@ impl Engine for TestEngine {
         _options: &AnalysisOptions,
         _origin: Option<&ClosedLoopSpec>,
         progress: &Progress,
-    ) -> Result<Value, JobFailure> {
+    ) -> Result<Box<serde_json::value::RawValue>, JobFailure> {
         if model.inputs().first().map(String::as_str) == Some(PANIC_INPUT) {
             panic!("the test engine panics on request");
         }
@@ -76,13 +76,14 @@ impl Engine for TestEngine {
                        "reduction_pct": 0.0})
             })
             .collect();
-        Ok(json!({
+        let report = json!({
             "flagged": [],
             "findings": [],
             "extended_model": ModelDto::from(model),
             "improvement": {"outputs": outputs},
             "n_samples": dataset.n_samples(),
-        }))
+        });
+        Ok(serde_json::value::to_raw_value(&report).expect("a JSON value is JSON"))
     }
 }
 
