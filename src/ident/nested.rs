@@ -23,6 +23,7 @@
 
 use super::dense;
 use super::lsq::{Factor, FitStatus, GRAM_CONDITION_LIMIT, ILL_CONDITIONED, LsSolution, SVD_CONDITION};
+use std::sync::{Arc, OnceLock};
 
 /// A kept column's pivot is at least this (the normal equations are used only for regressors
 /// of condition up to `√GRAM_CONDITION_LIMIT`); a smaller one above round-off is ambiguous.
@@ -75,6 +76,9 @@ pub(crate) struct NestedReduction {
     n_rows: usize,
     /// The columns of the current model (a leading set).
     q: usize,
+    /// The dependence of the first model that had dependent columns, valid for every smaller
+    /// model until an added row makes a dependent column independent.
+    shared: OnceLock<Arc<Dependence>>,
 }
 
 /// The least-squares solution of the current model of a [`NestedReduction`].
@@ -162,7 +166,7 @@ impl NestedReduction {
         let rho = r[w * w - 1];
         r[w * w - 1] = 0.0;
         let norm2 = (0..p).map(|j| gram[j * p + j]).collect();
-        Some(Self { p, r, rss: rho * rho, yy, norm2, dependent, growth, n_rows, q: p })
+        Some(Self { p, r, rss: rho * rho, yy, norm2, dependent, growth, n_rows, q: p, shared: OnceLock::new() })
     }
 
     /// Drops the trailing columns down to the first `q`: their share of `z` joins the residual.
@@ -203,6 +207,7 @@ impl NestedReduction {
                     return false;
                 }
                 self.dependent[i] = false;
+                self.shared = OnceLock::new();
             }
             let rii = self.r[i * w + i];
             let h = rii.hypot(xi);
@@ -233,7 +238,7 @@ impl NestedReduction {
         let s = quadratic_scale(self.yy, &theta, self.norm2.iter().copied());
         let rss_round_off = gram_round_off(self.n_rows, self.q) * s * s;
         let status = basis.status();
-        let condition = if basis.dependence.is_empty() { basis.condition } else { f64::INFINITY };
+        let condition = if basis.dependence.is_none() { basis.condition } else { f64::INFINITY };
         let solution = LsSolution::new(theta, status, condition, Factor::Kept(basis));
         Some(NestedSolution { solution, rss: self.rss, rss_round_off })
     }
@@ -259,14 +264,8 @@ impl NestedReduction {
         if condition.is_nan() || condition > SVD_CONDITION {
             return None;
         }
-        let mut dependence = Vec::new();
-        for j in (0..q).filter(|&j| self.dependent[j]) {
-            // c_j = Σ_k R_kj q_k over the kept k < j, and c_k = Σ R_ik q_i: α = R_KK⁻¹ R_Kj.
-            let mut alpha: Vec<f64> = kept.iter().map(|&i| if i < j { self.r[i * w + j] } else { 0.0 }).collect();
-            dense::solve_upper(&rk, nk, nk, &mut alpha);
-            dependence.push((j, alpha));
-        }
-        if !dependence.is_empty() && nk > 0 {
+        let nd = (0..q).filter(|&j| self.dependent[j]).count();
+        if nd > 0 && nk > 0 {
             // The SVD keeps every kept direction when the smallest singular value of Φ_K,
             // at least min ‖c_k‖ / (√|K| κ), is far above its cut-off max(N, p) ε σ_max.
             let frobenius = (0..q).map(|j| self.norm2[j]).sum::<f64>().sqrt();
@@ -276,6 +275,17 @@ impl NestedReduction {
                 return None;
             }
         }
+        let dependence = (nd > 0).then(|| {
+            let shared = self.shared.get_or_init(|| {
+                // c_j = Σ_k R_kj q_k over the kept k < j, and c_k = Σ R_ik q_i: α = R_KK⁻¹ R_Kj.
+                let coordinates = (0..q)
+                    .filter(|&j| self.dependent[j])
+                    .map(|j| (j, kept.iter().map(|&i| if i < j { self.r[i * w + j] } else { 0.0 }).collect()))
+                    .collect();
+                Arc::new(Dependence::new(&rk, nk, coordinates))
+            });
+            (Arc::clone(shared), nd)
+        });
         Some(KeptBasis { q, kept, rk, dependence, condition })
     }
 }
@@ -288,14 +298,74 @@ pub(crate) struct KeptBasis {
     kept: Vec<usize>,
     /// `|K| × |K|` upper triangular, row-major.
     rk: Vec<f64>,
-    dependence: Vec<(usize, Vec<f64>)>,
+    /// The dependent columns' coefficients, shared by every order of a sweep, and how many of
+    /// them (the leading ones) this model has.
+    dependence: Option<(Arc<Dependence>, usize)>,
     /// Condition estimate of the equilibrated kept columns.
     condition: f64,
 }
 
+/// The dependent columns of a model and their coefficients on its kept columns, with what the
+/// minimum-norm solution needs. Every leading set of columns (a smaller model of the sweep) has
+/// the leading dependent columns and the leading part of everything here: each `α_j` involves
+/// only kept columns before `j`, and `I + AAᵀ` (hence its Cholesky factor) is nested too.
+#[derive(Debug, PartialEq)]
+pub(crate) struct Dependence {
+    dependent: Vec<usize>,
+    /// Row `d`: `α` of `dependent[d]` over the kept columns (`n_kept` wide, zero past the column).
+    alpha: Vec<f64>,
+    n_kept: usize,
+    /// Lower Cholesky factor of `I + AAᵀ`, row-major `nd × nd`.
+    woodbury: Vec<f64>,
+}
+
+impl Dependence {
+    /// From the kept triangle `rk` (`n_kept` columns) and each dependent column's coordinates
+    /// on the kept columns (`R_Kj`): `α_j = R_KK⁻¹ R_Kj`.
+    fn new(rk: &[f64], n_kept: usize, coordinates: Vec<(usize, Vec<f64>)>) -> Self {
+        let nd = coordinates.len();
+        let mut alpha = vec![0.0; nd * n_kept];
+        let mut dependent = Vec::with_capacity(nd);
+        for (d, (j, mut column)) in coordinates.into_iter().enumerate() {
+            dense::solve_upper(rk, n_kept, n_kept, &mut column);
+            alpha[d * n_kept..(d + 1) * n_kept].copy_from_slice(&column);
+            dependent.push(j);
+        }
+        let mut woodbury = vec![0.0; nd * nd];
+        for i in 0..nd {
+            for j in 0..=i {
+                let v = dense::dot(&alpha[i * n_kept..(i + 1) * n_kept], &alpha[j * n_kept..(j + 1) * n_kept]);
+                woodbury[i * nd + j] = v + if i == j { 1.0 } else { 0.0 };
+            }
+        }
+        let factored = dense::cholesky_in_place(&mut woodbury, nd, 0.0);
+        debug_assert_eq!(factored, nd, "I + AAᵀ has every eigenvalue at least 1");
+        Self { dependent, alpha, n_kept, woodbury }
+    }
+
+    fn alpha(&self, d: usize, nk: usize) -> &[f64] {
+        &self.alpha[d * self.n_kept..d * self.n_kept + nk]
+    }
+
+    /// `x ← (TᵀT)⁻¹ x = (I + AᵀA)⁻¹ x = x − Aᵀ (I + AAᵀ)⁻¹ A x` (Woodbury) for the model with
+    /// the first `nd` dependent and the first `x.len()` kept columns.
+    fn apply_min_norm(&self, nd: usize, x: &mut [f64]) {
+        let nk = x.len();
+        let mut v: Vec<f64> = (0..nd).map(|d| dense::dot(self.alpha(d, nk), x)).collect();
+        let stride = self.dependent.len();
+        dense::solve_lower(&self.woodbury, stride, nd, &mut v);
+        dense::solve_lower_transposed(&self.woodbury, stride, nd, &mut v);
+        for (d, vd) in v.iter().enumerate() {
+            for (xk, a) in x.iter_mut().zip(self.alpha(d, nk)) {
+                *xk -= a * vd;
+            }
+        }
+    }
+}
+
 impl KeptBasis {
     fn status(&self) -> FitStatus {
-        if !self.dependence.is_empty() {
+        if self.dependence.is_some() {
             FitStatus::RankDeficient { rank: self.kept.len() }
         } else if self.condition > ILL_CONDITIONED {
             FitStatus::IllConditioned
@@ -313,35 +383,9 @@ impl KeptBasis {
         self.expand(&x)
     }
 
-    /// `x ← (TᵀT)⁻¹ x = (I + AᵀA)⁻¹ x`, `A` the dependence coefficients (one row per dependent
-    /// column), through whichever of `I + AᵀA` and (by Woodbury) `I + AAᵀ` is smaller.
     fn apply_min_norm(&self, x: &mut [f64]) {
-        let (nk, nd) = (self.kept.len(), self.dependence.len());
-        if nd == 0 || nk == 0 {
-            return;
-        }
-        let a = |d: usize, k: usize| self.dependence[d].1[k];
-        if nk <= nd {
-            let mut m = vec![0.0; nk * nk];
-            for i in 0..nk {
-                for j in 0..=i {
-                    m[i * nk + j] = (0..nd).map(|d| a(d, i) * a(d, j)).sum::<f64>() + if i == j { 1.0 } else { 0.0 };
-                }
-            }
-            spd_solve(&mut m, nk, x);
-        } else {
-            let mut m = vec![0.0; nd * nd];
-            for i in 0..nd {
-                for j in 0..=i {
-                    m[i * nd + j] =
-                        dense::dot(&self.dependence[i].1, &self.dependence[j].1) + if i == j { 1.0 } else { 0.0 };
-                }
-            }
-            let mut v: Vec<f64> = (0..nd).map(|d| dense::dot(&self.dependence[d].1, x)).collect();
-            spd_solve(&mut m, nd, &mut v);
-            for (k, xk) in x.iter_mut().enumerate() {
-                *xk -= (0..nd).map(|d| a(d, k) * v[d]).sum::<f64>();
-            }
+        if let Some((dependence, nd)) = &self.dependence {
+            dependence.apply_min_norm(*nd, x);
         }
     }
 
@@ -351,8 +395,10 @@ impl KeptBasis {
         for (&k, v) in self.kept.iter().zip(x) {
             theta[k] = *v;
         }
-        for (j, alpha) in &self.dependence {
-            theta[*j] = dense::dot(alpha, x);
+        if let Some((dependence, nd)) = &self.dependence {
+            for d in 0..*nd {
+                theta[dependence.dependent[d]] = dense::dot(dependence.alpha(d, x.len()), x);
+            }
         }
         theta
     }
@@ -381,15 +427,6 @@ impl KeptBasis {
         }
         out
     }
-}
-
-/// Solves `M x = b` for a symmetric positive definite `M` whose eigenvalues are at least one
-/// (`I + AᵀA`): its Cholesky never breaks down. The lower triangle of `m` is overwritten.
-fn spd_solve(m: &mut [f64], n: usize, x: &mut [f64]) {
-    let factored = dense::cholesky_in_place(m, n, 0.0);
-    debug_assert_eq!(factored, n, "I + AᵀA has every eigenvalue at least 1");
-    dense::solve_lower(m, n, n, x);
-    dense::solve_lower_transposed(m, n, n, x);
 }
 
 /// Solves `L_Kᵀ x = b` over the kept columns of a lower factor with `stride` (entries of
@@ -571,6 +608,31 @@ mod tests {
             assert_eq!(got.status == FitStatus::RankDeficient { rank }, !break_it, "{:?}", got.status);
             assert_same_fit(&got, &want, 1e-9);
         }
+    }
+
+    /// The dependence coefficients are shared down the orders; a row that then breaks a
+    /// dependence must not leave the next solve with the stale ones.
+    #[test]
+    fn a_dependence_broken_after_a_solve_is_not_reused() {
+        let mut data = dependent_data(150);
+        data[3][..10].fill(0.7);
+        let series: Vec<&[f64]> = data.iter().map(Vec::as_slice).collect();
+        let cols = columns(4);
+        let (gram, rhs, yy) = statistics(&cols, &series, 10..150);
+        let mut reduction = NestedReduction::from_gram(&gram, &rhs, yy, 140).expect("exact on rows 10..");
+        let before = reduction.solve().expect("well conditioned").solution;
+        assert_same_fit(&before, &solve_qr(&cols, &series, 10..150), 1e-10);
+        // Rows where c2 is not −c1/10: it becomes independent, the copy of x stays dependent
+        // (stale coefficients would put the copy's α on c2).
+        let mut row = vec![0.0; 5];
+        for k in 0..10 {
+            fill_row(&cols, &series, k, &mut row[..4]);
+            row[4] = series[0][k];
+            assert!(reduction.add_row(&mut row), "row {k} is decided");
+        }
+        let after = reduction.solve().expect("well conditioned").solution;
+        assert_eq!(after.status, FitStatus::RankDeficient { rank: 3 });
+        assert_same_fit(&after, &solve_qr(&cols, &series, 0..150), 1e-9);
     }
 
     #[test]
