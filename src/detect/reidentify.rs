@@ -114,9 +114,9 @@ pub struct RowProblem<'a> {
     /// submodels where the data showed dynamics the model's cannot express. Held submodels are
     /// always the model's own.
     structure: &'a TfMatrix,
-    /// Responses of every submodel at every start-grid point, computed on first use and shared
-    /// by every fit of this problem (the free fit and each restricted one): they depend only on
-    /// the submodel and the grid point. One problem is fitted with one `RowFitSettings`.
+    /// Responses of every submodel on the start grid, computed on first use and shared by every
+    /// fit of this problem (the free fit and each restricted one): they depend only on the
+    /// submodel and the grid point. One problem is fitted with one `RowFitSettings`.
     start_grid: OnceCell<Vec<InputGrid>>,
     /// The model's own response of each input over every sample, computed on first use: what
     /// a held submodel contributes.
@@ -155,15 +155,33 @@ struct Shifted<'s> {
 }
 
 impl Shifted<'_> {
-    /// `Σ_{k ∈ rows} x[k] z[k]`.
-    fn dot(&self, z: &[f64], rows: &Range<usize>) -> f64 {
+    /// The part of `base` under `rows` (empty where the shift passes them), and those rows.
+    fn window(&self, rows: &Range<usize>) -> (&[f64], Range<usize>) {
         let start = rows.start.max(self.shift);
         if start >= rows.end {
-            return 0.0;
+            return (&[], rows.end..rows.end);
         }
-        dot(&self.base[start - self.shift..rows.end - self.shift], &z[start..rows.end])
+        (&self.base[start - self.shift..rows.end - self.shift], start..rows.end)
     }
 
+    /// `Σ_{k ∈ rows} x[k] z[k]`.
+    fn dot(&self, z: &[f64], rows: &Range<usize>) -> f64 {
+        let (x, under) = self.window(rows);
+        dot(x, &z[under])
+    }
+
+    /// `Σ_{k ∈ rows} x[k]²`.
+    fn dot_self(&self, rows: &Range<usize>) -> f64 {
+        let (x, _) = self.window(rows);
+        dot(x, x)
+    }
+
+    /// `Σ_{k ∈ rows} x[k]`.
+    fn sum(&self, rows: &Range<usize>) -> f64 {
+        sum(self.window(rows).0)
+    }
+
+    /// `x` over `x.len()` samples.
     fn write_into(&self, x: &mut [f64]) {
         let n = x.len();
         let shift = self.shift.min(n);
@@ -244,25 +262,6 @@ impl<'a> RowProblem<'a> {
     fn held_response(&self, j: usize) -> &[f64] {
         self.held[j]
             .get_or_init(|| submodel_response(self.model.submodel(self.output, j), self.model.ts(), self.u.channel(j)))
-    }
-}
-
-impl Shifted<'_> {
-    fn dot_self(&self, rows: &Range<usize>) -> f64 {
-        let start = rows.start.max(self.shift);
-        if start >= rows.end {
-            return 0.0;
-        }
-        let x = &self.base[start - self.shift..rows.end - self.shift];
-        dot(x, x)
-    }
-
-    fn sum(&self, rows: &Range<usize>) -> f64 {
-        let start = rows.start.max(self.shift);
-        if start >= rows.end {
-            return 0.0;
-        }
-        sum(&self.base[start - self.shift..rows.end - self.shift])
     }
 }
 
