@@ -4,7 +4,8 @@ use std::ops::Range;
 
 use crate::data::Dataset;
 use crate::detect::model_predictions;
-use crate::plant::TfMatrix;
+use crate::plant::{TfMatrix, discretise};
+use crate::signal::Signals;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct OutputImprovement {
@@ -33,8 +34,7 @@ pub struct Improvement {
 /// exactly its residual even when the dataset's `ym` came from another simulator.
 pub fn improvement(dataset: &Dataset, model: &TfMatrix, extended: &TfMatrix, held_out: Range<usize>) -> Improvement {
     let before = model_predictions(dataset, model);
-    let change = extended.discretise().simulate(&dataset.u).minus(&model.discretise().simulate(&dataset.u));
-    let after = before.plus(&change);
+    let after = before.plus(&extension_change(dataset, model, extended));
     let outputs = (0..dataset.n_outputs())
         .map(|i| {
             let y = &dataset.y.channel(i)[held_out.clone()];
@@ -62,4 +62,56 @@ pub fn improvement(dataset: &Dataset, model: &TfMatrix, extended: &TfMatrix, hel
         })
         .collect();
     Improvement { held_out, outputs }
+}
+
+/// `(G_ext − G) u`, path by path: only the submodels the extension replaced are simulated
+/// (usually one or two), each as its own transfer function; the state-space realisation of the
+/// whole matrix, twice, cost more than the rest of the diagnosis.
+fn extension_change(dataset: &Dataset, model: &TfMatrix, extended: &TfMatrix) -> Signals {
+    let mut change = Signals::zeros(dataset.n_outputs(), dataset.n_samples());
+    for i in 0..model.n_outputs() {
+        for j in 0..model.n_inputs() {
+            let (old, new) = (model.submodel(i, j), extended.submodel(i, j));
+            if old == new {
+                continue;
+            }
+            let u = dataset.u.channel(j);
+            let replaced = discretise(new, model.ts()).simulate(u);
+            let nominal = discretise(old, model.ts()).simulate(u);
+            for ((c, a), b) in change.channel_mut(i).iter_mut().zip(&replaced).zip(&nominal) {
+                *c += a - b;
+            }
+        }
+    }
+    change
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::{Submodel, wood_berry};
+
+    #[test]
+    fn the_change_path_by_path_equals_the_difference_of_the_whole_models() {
+        let model = wood_berry();
+        let extended = model
+            .with_submodel(0, 0, Submodel::fopdt(9.8, 16.7, 1.0))
+            .and_then(|m| m.with_submodel(1, 1, Submodel::fopdt(-19.4, 20.0, 4.5)))
+            .expect("valid submodels");
+        let n = 300;
+        let u = Signals::from_channels(vec![
+            (0..n).map(|k| if (k / 37) % 2 == 0 { 1.0 } else { -1.0 }).collect(),
+            (0..n).map(|k| ((k as f64) * 0.13).sin()).collect(),
+        ])
+        .expect("equal lengths");
+        let y = model.discretise().simulate(&u);
+        let dataset = Dataset::new(None, u.clone(), u.clone(), y, None).expect("consistent shapes");
+        let expected = extended.discretise().simulate(&u).minus(&model.discretise().simulate(&u));
+        let change = extension_change(&dataset, &model, &extended);
+        for i in 0..2 {
+            for (a, b) in change.channel(i).iter().zip(expected.channel(i)) {
+                assert!((a - b).abs() < 1e-10, "output {i}: {a} vs {b}");
+            }
+        }
+    }
 }
