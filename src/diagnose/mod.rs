@@ -82,9 +82,19 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
             reason: format!("must lie strictly between 0 and 1, got {fraction}"),
         });
     }
-    let localisation = localise(dataset, model, &settings.localise)?;
-    let paper_arx = paper_method(dataset, model, &PaperSettings::arx());
-    let paper_fir = paper_method(dataset, model, &PaperSettings::fir());
+    // The three methods are independent and read the same data: on a long record each takes
+    // a good share of a second, so they run side by side.
+    let (localisation, paper_arx, paper_fir) = std::thread::scope(|scope| {
+        let arx = scope.spawn(|| paper_method(dataset, model, &PaperSettings::arx()));
+        let fir = scope.spawn(|| paper_method(dataset, model, &PaperSettings::fir()));
+        let localisation = localise(dataset, model, &settings.localise);
+        // A panic in a method is the caller's to see (a job turns it into a failed job).
+        let join = |handle: std::thread::ScopedJoinHandle<'_, _>| {
+            handle.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+        };
+        (localisation, join(arx), join(fir))
+    });
+    let localisation = localisation?;
     let flagged = match settings.method {
         Method::Structured => localisation.flagged(),
         Method::Paper(DecorrelationStructure::Arx) => paper_arx.as_ref().map_err(Clone::clone)?.flagged.clone(),
