@@ -471,7 +471,7 @@ impl Linearisation {
     }
 
     /// The damped Gauss–Newton step (parameter layout) and the decrease of the RSS the linear
-    /// model predicts for it. A delay at a kink is differentiated on the side it moves to: from
+    /// model predicts for it (`2 gᵀδ − δᵀ JᵀJ δ`; `gᵀδ` for the undamped step). A delay at a kink is differentiated on the side it moves to: from
     /// above unless that step lowers it, then from below unless that step raises it, else held.
     fn step(&self, lambda: f64) -> Option<(DVector<f64>, f64)> {
         let mut sides = vec![Side::Above; self.kinks.len()];
@@ -480,12 +480,13 @@ impl Linearisation {
             let active: Vec<(usize, usize)> =
                 columns.iter().enumerate().filter_map(|(param, raw)| raw.map(|raw| (param, raw))).collect();
             let p = active.len();
-            let mut gram = DMatrix::from_fn(p, p, |a, b| self.gram[(active[a].1, active[b].1)]);
+            let gram = DMatrix::from_fn(p, p, |a, b| self.gram[(active[a].1, active[b].1)]);
             let gradient = DVector::from_fn(p, |a, _| self.gradient[active[a].1]);
+            let mut damped = gram.clone();
             for d in 0..p {
-                gram[(d, d)] += lambda * gram[(d, d)].max(1e-300);
+                damped[(d, d)] += lambda * gram[(d, d)].max(1e-300);
             }
-            let reduced = solve_scaled(&gram, &gradient)?;
+            let reduced = solve_scaled(&damped, &gradient)?;
             let mut step = DVector::zeros(self.n_params);
             for (a, &(param, _)) in active.iter().enumerate() {
                 step[param] = reduced[a];
@@ -502,7 +503,8 @@ impl Linearisation {
             }
             // Each kink only moves on (above, below, held), so this ends.
             if !changed {
-                return Some((step, reduced.dot(&gradient)));
+                let predicted = 2.0 * reduced.dot(&gradient) - reduced.dot(&(&gram * &reduced));
+                return Some((step, predicted));
             }
         }
     }
@@ -530,6 +532,9 @@ struct FitState<'p, 'a> {
     rss: f64,
     /// At the current point, once computed.
     linear: Option<Linearisation>,
+    /// At the point before, when the step from it ended the fit because the RSS fell as the
+    /// linear model said it would: the fit's standard errors come from it.
+    converged_from: Option<Linearisation>,
 }
 
 impl<'p, 'a> FitState<'p, 'a> {
@@ -596,6 +601,7 @@ impl<'p, 'a> FitState<'p, 'a> {
             residual_current: false,
             rss: f64::INFINITY,
             linear: None,
+            converged_from: None,
         };
         state.offset = state.mean_offset();
         state.rss = state.residual_sum_of_squares();
@@ -870,17 +876,19 @@ impl<'p, 'a> FitState<'p, 'a> {
             // Converged when the full Gauss–Newton step would gain less than the tolerance.
             let tolerance = settings.rss_tolerance * self.rss / dof;
             let Some(linear) = self.linear.as_ref() else { break };
-            if linear.step(0.0).is_some_and(|(_, predicted)| predicted <= tolerance) {
+            let full_step = linear.step(0.0).map(|(_, predicted)| predicted);
+            if full_step.is_some_and(|predicted| predicted <= tolerance) {
                 break;
             }
             let mut gain = None;
+            let mut converged = false;
             for _ in 0..12 {
                 let Some(linear) = self.linear.as_ref() else { break };
-                let Some((step, _)) = linear.step(lambda) else {
+                let Some((step, predicted)) = linear.step(lambda) else {
                     lambda *= 10.0;
                     continue;
                 };
-                let (gains, dynamics, offset) = self.stepped(&step);
+                let (gains, dynamics, offset, whole) = self.stepped(&step);
                 for &j in &self.free {
                     simulate_columns(self.problem, j, dynamics[j], &mut self.trial);
                 }
@@ -898,9 +906,16 @@ impl<'p, 'a> FitState<'p, 'a> {
                 let rss = dot(r, r);
                 self.residual_current = rss < self.rss;
                 if rss < self.rss {
-                    gain = Some(self.rss - rss);
+                    let gained = self.rss - rss;
+                    gain = Some(gained);
+                    // Where the RSS fell as the linear model said, by all it could, the step
+                    // reached the model's minimum and the model holds: what is left to gain is
+                    // below the tolerance, and the new point needs no products of its own.
+                    let short_of_full = full_step.map_or(f64::INFINITY, |full| (full - predicted).max(0.0));
+                    converged = whole && short_of_full + (gained - predicted).abs() <= tolerance;
                     std::mem::swap(&mut self.current, &mut self.trial);
                     (self.gains, self.dynamics, self.offset, self.rss) = (gains, dynamics, offset, rss);
+                    self.converged_from = if converged { self.linear.take() } else { None };
                     self.linear = None;
                     lambda = (lambda / 3.0).max(1e-12);
                     break;
@@ -909,15 +924,16 @@ impl<'p, 'a> FitState<'p, 'a> {
             }
             // A step that gained next to nothing says the same as a small predicted gain (where
             // the linear model is poor, as next to a kink, it is the only sign).
-            if gain.is_none_or(|gain| gain <= 10.0 * tolerance) {
+            if converged || gain.is_none_or(|gain| gain <= 10.0 * tolerance) {
                 break;
             }
         }
     }
 
     /// The parameters moved by `step`: a time-constant factor by at most `e` per step, a dead
-    /// time by at most two samples and never below zero.
-    fn stepped(&self, step: &DVector<f64>) -> (Vec<f64>, Vec<Dynamics>, f64) {
+    /// time by at most two samples, never past the next whole sample and never below zero; and
+    /// whether the step was taken whole.
+    fn stepped(&self, step: &DVector<f64>) -> (Vec<f64>, Vec<Dynamics>, f64, bool) {
         let mut gains = self.gains.clone();
         let mut dynamics = self.dynamics.clone();
         for (c, &j) in self.free.iter().enumerate() {
@@ -925,12 +941,15 @@ impl<'p, 'a> FitState<'p, 'a> {
         }
         let ts = self.problem.model.ts();
         let mut column = self.free.len();
+        let mut whole = true;
         for &j in &self.free {
             let lowest = -self.problem.model.submodel(self.problem.output, j).delay();
             if let Freedom::Free { with_tau: true } = self.freedom[j] {
                 dynamics[j].ln_tau += step[column].clamp(-1.0, 1.0);
+                whole &= step[column].abs() <= 1.0;
                 column += 1;
             }
+            let wanted = dynamics[j].delay + step[column];
             let mut delay = dynamics[j].delay + step[column].clamp(-2.0 * ts, 2.0 * ts);
             // A first-order lag's response is smooth in its dead time only between whole
             // samples: a step stops at the next one, where the other side's derivative takes
@@ -942,9 +961,10 @@ impl<'p, 'a> FitState<'p, 'a> {
                 delay = (nominal + delay).clamp(low * ts, (whole + 1.0) * ts) - nominal;
             }
             dynamics[j].delay = delay.max(lowest);
+            whole &= dynamics[j].delay == wanted;
             column += 1;
         }
-        (gains, dynamics, self.offset + step[column])
+        (gains, dynamics, self.offset + step[column], whole)
     }
 
     fn perturbations(&self) -> Vec<Perturbation> {
@@ -967,8 +987,13 @@ impl<'p, 'a> FitState<'p, 'a> {
         let covariance = if self.free.is_empty() {
             None
         } else {
-            self.ensure_linearised();
-            self.linear.as_ref().and_then(|linear| invert_scaled(&linear.normal_equations().0)).map(|inv| inv * sigma2)
+            // One step back, where the model that the last step confirmed was built: the
+            // Jacobian there is the one at the optimum to within that step.
+            if self.linear.is_none() && self.converged_from.is_none() {
+                self.ensure_linearised();
+            }
+            let linear = self.linear.as_ref().or(self.converged_from.as_ref());
+            linear.and_then(|linear| invert_scaled(&linear.normal_equations().0)).map(|inv| inv * sigma2)
         };
         let perturbations = self.perturbations();
         let mut std_errors = vec![None; n];
