@@ -7,7 +7,7 @@
 //! path. First, the paper's method itself (ARX and FIR decorrelation, eight sweeps each) on the
 //! reference data of the paper's case, whose setpoint sweeps are exactly rank deficient.
 
-use mpmscope::data::{CsvLimits, read_csv};
+use mpmscope::data::{CsvLimits, Dataset, read_csv};
 use mpmscope::detect::{PaperSettings, paper_method};
 use mpmscope::ident::{ArxOrders, OrderSweep, RowStart, SweepStructure, fit_arx, sweep_orders};
 use mpmscope::plant::wood_berry;
@@ -56,6 +56,16 @@ fn two_input_system(n: usize, proportional: bool, seed: u64) -> (Vec<f64>, Signa
     (y, Signals::from_channels(u).expect("two channels of n samples"))
 }
 
+/// `data` repeated end to end to `n` samples.
+fn tiled(data: &Dataset, n: usize) -> Dataset {
+    let tile = |s: &Signals| {
+        let channels = s.channels().iter().map(|c| c.iter().copied().cycle().take(n).collect()).collect();
+        Signals::from_channels(channels).expect("every channel is tiled to n")
+    };
+    Dataset::new(None, tile(&data.r), tile(&data.u), tile(&data.y), data.ym.as_ref().map(tile))
+        .expect("tiling keeps the shape")
+}
+
 fn report(label: &str, n: usize, repetitions: usize, run: impl FnMut()) {
     let t = median(repetitions, run);
     println!("{label:<44} n = {n:>8}  median {:>10.3} ms  ({repetitions} runs)", t.as_secs_f64() * 1e3);
@@ -78,6 +88,20 @@ fn main() {
         }
         report(&format!("{label} (paper case)"), data.n_samples(), sizes[0].1, || {
             black_box(paper_method(black_box(&data), &wood_berry(), &settings).expect("the fixture analyses"));
+        });
+    }
+    // The same analysis on the paper case repeated end to end up to the largest size: how the
+    // method scales (the statistics are those of the reference data, the length is not).
+    let (long_n, long_reps) = sizes[sizes.len() - 1];
+    let long = tiled(&data, long_n);
+    for (label, settings, word) in
+        [("paper's method, ARX", PaperSettings::arx(), "fir"), ("paper's method, FIR", PaperSettings::fir(), "arx")]
+    {
+        if only(word) {
+            continue;
+        }
+        report(&format!("{label} (paper case tiled)"), long_n, long_reps, || {
+            black_box(paper_method(black_box(&long), &wood_berry(), &settings).expect("the tiled data analyse"));
         });
     }
     // `cargo bench --bench ident -- paper` stops here (for profiling the method alone).
@@ -109,7 +133,7 @@ fn main() {
             }
             if !proportional {
                 let orders = ArxOrders::arx(12, 12, 1, 2);
-                report("fit_arx [12 12 1] by Givens QR", n, repetitions.min(5), || {
+                report("fit_arx [12 12 1] by Householder QR", n, repetitions.min(5), || {
                     black_box(fit_arx(black_box(&y), &u, &orders, 0..half).expect("enough samples"));
                 });
             }

@@ -229,12 +229,15 @@ fn rotate_columns(m: &mut [f64], n: usize, i: usize, j: usize, c: f64, s: f64) {
     }
 }
 
+/// The independent partial sums of [`dot`].
+pub(crate) const DOT_LANES: usize = 16;
+
 /// Dot product with sixteen independent partial sums: a single running sum (which the
 /// compiler may not reorder) is a chain of dependent additions, and even four leave the loop
 /// waiting on the adder; sixteen keep it busy. Somewhat more accurate on long series too.
 #[inline]
 pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
-    const WIDE: usize = 16;
+    const WIDE: usize = DOT_LANES;
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
     let mut acc = [0.0f64; WIDE];

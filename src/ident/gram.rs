@@ -9,6 +9,9 @@
 use super::dense::dot;
 use std::ops::Range;
 
+/// The rows a cross-product is summed over at a time (see [`LaggedGram::new`]).
+pub(crate) const ROW_BLOCK: usize = 2048;
+
 pub(crate) struct LaggedGram {
     lags: Vec<Range<usize>>,
     /// Block `(a, b)` for `a ≤ b`, row-major `lags[a].len() × lags[b].len()`.
@@ -21,9 +24,42 @@ impl LaggedGram {
     pub fn new(series: &[&[f64]], lags: Vec<Range<usize>>, rows: Range<usize>) -> Self {
         let n = series.len();
         let (k0, k1) = (rows.start, rows.end);
+        // The full dot products: the first row and column of each block, `(a, i, b, j, slot)`.
+        let mut products: Vec<(usize, usize, usize, usize, usize)> = Vec::new();
         let mut blocks = vec![Vec::new(); n * n];
-        fn window<'s>(s: &'s [f64], lag: usize, rows: &Range<usize>) -> &'s [f64] {
-            &s[rows.start - lag..rows.end - lag]
+        for a in 0..n {
+            for b in a..n {
+                let (la, lb) = (lags[a].clone(), lags[b].clone());
+                if la.is_empty() || lb.is_empty() {
+                    continue;
+                }
+                let nb = lb.len();
+                blocks[a * n + b] = vec![0.0; la.len() * nb];
+                for (jj, j) in lb.clone().enumerate() {
+                    products.push((a, la.start, b, j, jj));
+                }
+                // A signal with itself over the same lags: the first column is the first row.
+                if a != b {
+                    for (ii, i) in la.clone().enumerate().skip(1) {
+                        products.push((a, i, b, lb.start, ii * nb));
+                    }
+                }
+            }
+        }
+        // Summed over blocks of rows, every product of a block before the next: the lagged
+        // windows of a signal overlap, so one block of it serves all its lags from cache.
+        const BLOCK: usize = ROW_BLOCK;
+        let mut sums = vec![0.0; products.len()];
+        let mut c0 = k0;
+        while c0 < k1 {
+            let c1 = (c0 + BLOCK).min(k1);
+            for (sum, &(a, i, b, j, _)) in sums.iter_mut().zip(&products) {
+                *sum += dot(&series[a][c0 - i..c1 - i], &series[b][c0 - j..c1 - j]);
+            }
+            c0 = c1;
+        }
+        for (sum, &(a, _, b, _, slot)) in sums.iter().zip(&products) {
+            blocks[a * n + b][slot] = *sum;
         }
         for a in 0..n {
             for b in a..n {
@@ -33,15 +69,11 @@ impl LaggedGram {
                     continue;
                 }
                 let (sa, sb) = (series[a], series[b]);
-                let mut block = vec![0.0; na * nb];
-                for (jj, j) in lb.clone().enumerate() {
-                    block[jj] = dot(window(sa, la.start, &rows), window(sb, j, &rows));
-                }
-                // A signal with itself over the same lags: the first column is the first row.
-                let symmetric = a == b;
-                for (ii, i) in la.clone().enumerate().skip(1) {
-                    block[ii * nb] =
-                        if symmetric { block[ii] } else { dot(window(sa, i, &rows), window(sb, lb.start, &rows)) };
+                let block = &mut blocks[a * n + b];
+                if a == b {
+                    for ii in 1..na {
+                        block[ii * nb] = block[ii];
+                    }
                 }
                 for ii in 1..na {
                     let i = la.start + ii;
@@ -51,7 +83,6 @@ impl LaggedGram {
                             block[(ii - 1) * nb + jj - 1] + sa[k0 - i] * sb[k0 - j] - sa[k1 - i] * sb[k1 - j];
                     }
                 }
-                blocks[a * n + b] = block;
             }
         }
         Self { lags, blocks }

@@ -22,6 +22,7 @@
 //! QR of the rows would.
 
 use super::dense;
+use super::gram::ROW_BLOCK;
 use super::lsq::{Factor, FitStatus, GRAM_CONDITION_LIMIT, ILL_CONDITIONED, LsSolution, SVD_CONDITION};
 use std::sync::{Arc, OnceLock};
 
@@ -35,8 +36,16 @@ const ROUND_OFF_UNITS: f64 = 16.0;
 
 /// The relative round-off `γ` of a quadratic form in a Gram of `p` columns over `n_rows`:
 /// `yᵀy − 2θᵀΦᵀy + θᵀΦᵀΦθ` is known to `γ s²` with [`quadratic_scale`] `s`.
+///
+/// A Gram entry is summed in [`dense::DOT_LANES`] partial sums over blocks of
+/// [`ROW_BLOCK`] rows, the blocks then added: its rounding errors grow like the square root of
+/// the terms per partial sum plus that of the number of blocks, not like `√N`; the lag
+/// recursion, the factorisation and the form itself add sums of about `p` terms, `√p` more.
 pub(crate) fn gram_round_off(n_rows: usize, p: usize) -> f64 {
-    ROUND_OFF_UNITS * f64::EPSILON * ((n_rows as f64).sqrt() + p as f64 + 1.0)
+    let n = n_rows as f64;
+    let per_lane = (n.min(ROW_BLOCK as f64) / dense::DOT_LANES as f64).sqrt();
+    let blocks = (n / ROW_BLOCK as f64).sqrt();
+    ROUND_OFF_UNITS * f64::EPSILON * (per_lane + blocks + (p as f64 + 1.0).sqrt())
 }
 
 /// `s = ‖y‖ + (Σ θ_j² ‖φ_j‖²)^½`, the scale of `‖y − Φθ‖²`'s round-off in the Gram form.
