@@ -1107,19 +1107,15 @@ fn products(columns: &[&[f64]], residual: &[f64], rows: &Range<usize>) -> (DMatr
         for a in 0..m {
             let xa = &columns[a][start..end];
             gradient[a] += dot(xa, r);
-            gram[(a, m)] += sum(xa);
+            gram[(m, a)] += sum(xa);
             for b in a..m {
-                gram[(a, b)] += dot(xa, &columns[b][start..end]);
+                gram[(b, a)] += dot(xa, &columns[b][start..end]);
             }
         }
         start = end;
     }
     gram[(m, m)] = rows.len() as f64;
-    for a in 0..=m {
-        for b in 0..a {
-            gram[(a, b)] = gram[(b, a)];
-        }
-    }
+    symmetrise(&mut gram);
     (gram, gradient, rss)
 }
 
