@@ -89,21 +89,27 @@ pub fn crosscorr(x: &[f64], y: &[f64], max_lag: usize) -> Result<CrossCorrelatio
         }
     }
     let scale = 1.0 / (n as f64 * sx * sy);
-    let lag_value = |k: usize, ahead: &[f64], behind: &[f64]| -> f64 {
-        // Σ_t behind_t · ahead_{t+k}, with independent partial sums (a single running sum
-        // is a chain of dependent additions four times slower).
-        dot(&behind[..n - k], &ahead[k..]) * scale
-    };
     let max = max_lag as i32;
     let lags: Vec<i32> = (-max..=max).collect();
-    let values = lags
-        .iter()
-        .map(|&lag| {
+    // Σ_t behind_t · ahead_{t+k} for every lag, summed by blocks of t so that the shifted
+    // windows of a block come from cache (each dot has independent partial sums too).
+    const BLOCK: usize = 2048;
+    let mut sums = vec![0.0; lags.len()];
+    let mut t0 = 0;
+    while t0 < n {
+        let t1 = (t0 + BLOCK).min(n);
+        for (sum, &lag) in sums.iter_mut().zip(&lags) {
             let k = lag.unsigned_abs() as usize;
             // Negative lag: y leads, the sum pairs x_{t+k} with y_t.
-            if lag >= 0 { lag_value(k, &yc, &xc) } else { lag_value(k, &xc, &yc) }
-        })
-        .collect();
+            let (ahead, behind) = if lag >= 0 { (&yc, &xc) } else { (&xc, &yc) };
+            let t1 = t1.min(n - k);
+            if t0 < t1 {
+                *sum += dot(&behind[t0..t1], &ahead[t0 + k..t1 + k]);
+            }
+        }
+        t0 = t1;
+    }
+    let values = sums.into_iter().map(|s| s * scale).collect();
     Ok(CrossCorrelation { lags, values, limit: 3.0 / (n as f64).sqrt() })
 }
 

@@ -6,17 +6,24 @@ use std::ops::Range;
 
 /// `Σ_j B_j(q) u_j(k)` for `k` in `0..end`; `b[j][l]` multiplies `u_j(k − l)`.
 ///
-/// Loops over coefficients outside and samples inside, so that the inner loop is a
-/// contiguous `axpy` the compiler vectorises.
+/// By blocks of samples that stay in cache, and within a block coefficients outside and
+/// samples inside, so that the inner loop is a contiguous `axpy` the compiler vectorises.
 pub(crate) fn input_response(b: &[Vec<f64>], u: &Signals, end: usize) -> Vec<f64> {
+    const BLOCK: usize = 2048;
     let mut out = vec![0.0; end];
-    for (bj, uj) in b.iter().zip(u.channels()) {
-        for (lag, &c) in bj.iter().enumerate() {
-            if c == 0.0 || lag >= end {
-                continue;
-            }
-            for (o, x) in out[lag..].iter_mut().zip(&uj[..end - lag]) {
-                *o += c * x;
+    for (block, o) in out.chunks_mut(BLOCK).enumerate() {
+        let k0 = block * BLOCK;
+        let k1 = k0 + o.len();
+        for (bj, uj) in b.iter().zip(u.channels()) {
+            for (lag, &c) in bj.iter().enumerate() {
+                // Samples k ≥ lag have u(k − lag); earlier ones see the zero prehistory.
+                let first = k0.max(lag);
+                if c == 0.0 || first >= k1 {
+                    continue;
+                }
+                for (ok, x) in o[first - k0..].iter_mut().zip(&uj[first - lag..k1 - lag]) {
+                    *ok += c * x;
+                }
             }
         }
     }
@@ -142,12 +149,47 @@ pub(crate) fn nested_arx_errors(
     let end = fit_rows.iter().map(|r| r.end).fold(val.end, usize::max);
     let mut out = Vec::with_capacity(models.len());
     for (chunk, rows) in models.chunks(LANES).zip(fit_rows.chunks(LANES)) {
-        out.extend(lane_errors(chunk, rows, y, u, &val, end));
+        out.extend(dispatch_lane_errors(chunk, rows, y, u, &val, end));
     }
     out
 }
 
+/// [`lane_errors`] compiled for AVX2 when the processor has it: the kernel is bound by the
+/// number of instructions, which 256-bit lanes (one instruction per four models instead of two,
+/// broadcasts in one) roughly halve. The results are the same bit for bit: Rust never fuses a
+/// multiply and an add, and wider registers do not change the order of any sum.
+fn dispatch_lane_errors(
+    models: &[Polynomials],
+    fit_rows: &[Range<usize>],
+    y: &[f64],
+    u: &Signals,
+    val: &Range<usize>,
+    end: usize,
+) -> Vec<ModelErrors> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the processor was just found to support AVX2, the only requirement of
+        // `lane_errors_avx2`.
+        return unsafe { lane_errors_avx2(models, fit_rows, y, u, val, end) };
+    }
+    lane_errors(models, fit_rows, y, u, val, end)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn lane_errors_avx2(
+    models: &[Polynomials],
+    fit_rows: &[Range<usize>],
+    y: &[f64],
+    u: &Signals,
+    val: &Range<usize>,
+    end: usize,
+) -> Vec<ModelErrors> {
+    lane_errors(models, fit_rows, y, u, val, end)
+}
+
 /// [`nested_arx_errors`] for up to [`LANES`] models.
+#[inline(always)]
 fn lane_errors(
     models: &[Polynomials],
     fit_rows: &[Range<usize>],
@@ -314,6 +356,20 @@ mod tests {
             assert!((one_step_sse(a, b, &y, &u, 150..300) - want_one).abs() <= 1e-12 * want_one);
             assert!((one_step_sse(a, b, &y, &u, rows.clone()) - want_fit).abs() <= 1e-12 * want_fit);
         }
+    }
+
+    #[test]
+    fn the_avx2_build_of_the_kernel_gives_the_portable_results_bit_for_bit() {
+        let (models, y, u) = models_and_data();
+        let fit_rows: Vec<Range<usize>> = (1..=4).map(|n| n..200).collect();
+        let portable = lane_errors(&models[..4], &fit_rows, &y, &u, &(150..300), 300);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 was just detected.
+            let wide = unsafe { lane_errors_avx2(&models[..4], &fit_rows, &y, &u, &(150..300), 300) };
+            assert_eq!(wide, portable);
+        }
+        assert_eq!(dispatch_lane_errors(&models[..4], &fit_rows, &y, &u, &(150..300), 300), portable);
     }
 
     #[test]
