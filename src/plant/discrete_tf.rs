@@ -100,33 +100,35 @@ impl SampledLag {
     /// The first `y.len()` output samples for input `u` from zero initial conditions
     /// (`u` at least as long as `y`).
     pub fn simulate_into(&self, u: &[f64], y: &mut [f64]) {
+        self.filter(u, y, |_, _, _| {});
+    }
+
+    /// The lag's recursion in the form both simulations share: the filtered input
+    /// `w[k] = a w[k−1] + u[k−m]` (one chain, two samples per step so that the chain is one
+    /// multiply-add per two samples), the output `y[k] = b0 w[k] + b1 w[k−1]` written to `y`,
+    /// and `each(k, w, y)` with `w[k..]` and `y[k..]` for every pair of samples from `m` on
+    /// (then the last one alone; zero before `m`).
+    #[inline(always)]
+    fn filter(&self, u: &[f64], y: &mut [f64], mut each: impl FnMut(usize, &[f64], &[f64])) {
         let &Self { a, b0, b1, lag, .. } = self;
         let n = y.len();
-        let head = (lag + 1).min(n);
-        let mut previous = 0.0;
-        for (k, out) in y[..head].iter_mut().enumerate() {
-            previous = a * previous + forcing(u, k, lag, b0, b1);
-            *out = previous;
-        }
-        if head == n {
-            return;
-        }
-        // From sample `lag + 1` on both taps read the input: windows of it, without branches.
-        // Two samples per step, both from the one before them, so that the chain from step to
-        // step is one multiply-add per two samples.
+        let head = lag.min(n);
+        y[..head].fill(0.0);
         let a2 = a * a;
-        let inputs = &u[..n - lag];
-        let body = &mut y[head..];
-        let mut pairs = body.chunks_exact_mut(2);
-        for (out, w) in (&mut pairs).zip(inputs.windows(3).step_by(2)) {
-            let (f0, f1) = (b0 * w[1] + b1 * w[0], b0 * w[2] + b1 * w[1]);
-            out[0] = a * previous + f0;
-            previous = a2 * previous + (a * f0 + f1);
-            out[1] = previous;
+        let (mut w_prev, mut k) = (0.0, head);
+        let mut pairs = y[head..].chunks_exact_mut(2);
+        for (out, v) in (&mut pairs).zip(u[..n - head].chunks_exact(2)) {
+            let w0 = a * w_prev + v[0];
+            let w1 = a2 * w_prev + (a * v[0] + v[1]);
+            out[0] = b0 * w0 + b1 * w_prev;
+            out[1] = b0 * w1 + b1 * w0;
+            each(k, &[w0, w1], out);
+            (w_prev, k) = (w1, k + 2);
         }
         if let [last] = pairs.into_remainder() {
-            let k = n - 1;
-            *last = a * previous + forcing(u, k, lag, b0, b1);
+            let w = a * w_prev + u[n - 1 - head];
+            *last = b0 * w + b1 * w_prev;
+            each(k, &[w], &[*last]);
         }
     }
 
@@ -155,57 +157,42 @@ impl SampledLag {
     }
 
     /// The response (as [`SampledLag::simulate_into`]) and its derivatives with respect to
-    /// `ln τ` and to the dead time (from above), in one pass: differentiating the recursion
-    /// gives `s[k] = a s[k−1] + ∂a y[k−1] + ∂b0 u[k−m] + ∂b1 u[k−m−1]` (no `y` term for the
-    /// dead time, which leaves `a` alone). All three slices are
-    /// filled over `y.len()` samples.
+    /// `ln τ` and to the dead time (from above). Differentiating the recursion gives
+    /// `s[k] = a s[k−1] + ∂a y[k−1] + ∂b0 u[k−m] + ∂b1 u[k−m−1]` (no `y` term for the dead
+    /// time, which leaves `a` alone). In terms of the filtered input `w` of the recursion and
+    /// `F[k] = a F[k−1] + y[k]` that is `s[k] = ∂b0 w[k] + ∂b1 w[k−1] + ∂a F[k−1]` (derivatives
+    /// by `ln τ`) and, for the dead time, `t[k] = q (w[k−1] − w[k])` with `q` =
+    /// [`SampledLag::d_delay`]: two chains in one pass, then a pass without any. All three
+    /// slices are filled over `y.len()` samples.
     pub fn simulate_with_sensitivities(&self, u: &[f64], y: &mut [f64], dy_ln_tau: &mut [f64], dy_delay: &mut [f64]) {
-        let &Self { a, b0, b1, lag, d_ln_tau: [pa, p0, p1], d_delay: q, .. } = self;
+        let &Self { a, lag, d_ln_tau: [pa, p0, p1], d_delay: q, .. } = self;
         let n = y.len().min(dy_ln_tau.len()).min(dy_delay.len());
-        // One sample of all three chains; each chain's own term is added last.
-        let single = |k: usize, [y_prev, s_prev, t_prev]: [f64; 3]| {
-            let s = a * s_prev + (pa * y_prev + forcing(u, k, lag, p0, p1));
-            let t = a * t_prev + forcing(u, k, lag, -q, q);
-            [a * y_prev + forcing(u, k, lag, b0, b1), s, t]
-        };
-        let mut state = [0.0; 3];
-        let head = (lag + 1).min(n);
-        for k in 0..head {
-            state = single(k, state);
-            [y[k], dy_ln_tau[k], dy_delay[k]] = state;
-        }
-        if head == n {
-            return;
-        }
-        let [mut y_prev, mut s_prev, mut t_prev] = state;
-        // As in `simulate_into`: input windows, two samples per step.
-        let a2 = a * a;
-        let inputs = &u[..n - lag];
-        let pairs = y[head..n].chunks_exact_mut(2).zip(dy_ln_tau[head..n].chunks_exact_mut(2));
-        let pairs = pairs.zip(dy_delay[head..n].chunks_exact_mut(2)).zip(inputs.windows(3).step_by(2));
-        for (((y_out, s_out), t_out), w) in pairs {
-            let (f0, f1) = (b0 * w[1] + b1 * w[0], b0 * w[2] + b1 * w[1]);
-            let y0 = a * y_prev + f0;
-            let (g0, g1) = (pa * y_prev + (p0 * w[1] + p1 * w[0]), pa * y0 + (p0 * w[2] + p1 * w[1]));
-            let (h0, h1) = (q * (w[0] - w[1]), q * (w[1] - w[2]));
-            (y_out[0], s_out[0], t_out[0]) = (y0, a * s_prev + g0, a * t_prev + h0);
-            y_prev = a2 * y_prev + (a * f0 + f1);
-            s_prev = a2 * s_prev + (a * g0 + g1);
-            t_prev = a2 * t_prev + (a * h0 + h1);
-            (y_out[1], s_out[1], t_out[1]) = (y_prev, s_prev, t_prev);
-        }
-        if (n - head) % 2 == 1 {
-            let k = n - 1;
-            [y[k], dy_ln_tau[k], dy_delay[k]] = single(k, [y_prev, s_prev, t_prev]);
+        let head = lag.min(n);
+        dy_ln_tau[..head].fill(0.0);
+        dy_delay[..head].fill(0.0);
+        // First `w` into `dy_delay` and `∂a F[k−1]` into `dy_ln_tau`, `F` two samples per step
+        // like `w`.
+        let (a2, mut f_prev) = (a * a, 0.0);
+        self.filter(u, &mut y[..n], |k, w, y| match (w, y) {
+            (&[w0, w1], &[y0, y1]) => {
+                (dy_delay[k], dy_delay[k + 1]) = (w0, w1);
+                let f0 = a * f_prev + y0;
+                (dy_ln_tau[k], dy_ln_tau[k + 1]) = (pa * f_prev, pa * f0);
+                f_prev = a2 * f_prev + (a * y0 + y1);
+            }
+            _ => {
+                dy_delay[k] = w[0];
+                dy_ln_tau[k] = pa * f_prev;
+            }
+        });
+        let mut w_prev = 0.0;
+        for (s, t) in dy_ln_tau[head..n].iter_mut().zip(&mut dy_delay[head..n]) {
+            let w = *t;
+            *s += p0 * w + p1 * w_prev;
+            *t = q * (w_prev - w);
+            w_prev = w;
         }
     }
-}
-
-/// `c0 u[k − lag] + c1 u[k − lag − 1]`, the input before the first sample being zero.
-#[inline(always)]
-fn forcing(u: &[f64], k: usize, lag: usize, c0: f64, c1: f64) -> f64 {
-    let (u0, u1) = lagged_pair(u, k, lag);
-    c0 * u0 + c1 * u1
 }
 
 /// `(u[k − lag], u[k − lag − 1])`, zero before the first sample.
