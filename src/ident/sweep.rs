@@ -409,9 +409,11 @@ fn gram_of(lagged: &LaggedGram, columns: &[Column]) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// The validation error of a FIR model from the validation rows' Gram is taken when its
-/// round-off estimate is below this fraction of `max(error, spread / 100)`: the PPE to about
-/// `1e-10 · max(PPE, 1 %)`. Otherwise it is summed from the samples.
-const PPE_ROUND_OFF: f64 = 1e-10;
+/// round-off estimate is below this fraction of `max(error, spread / 100)`: the PPE to
+/// `1e-9 · max(PPE, 1 %)` by the estimate, a millionth of the PPE's own sampling error at any
+/// length; the errors measured on the paper case (2000 and 10⁶ samples) and the test data stay
+/// below `5e-12` of it. Otherwise it is summed from the samples.
+const PPE_ROUND_OFF: f64 = 1e-9;
 
 /// The error sums of FIR models. Without A the one-step prediction never uses past outputs:
 /// it is the simulation. The validation errors come from a Gram of the validation rows
