@@ -35,7 +35,7 @@ pub struct FittedArx {
 /// `rows` with `k ≥ n0 = orders.first_row()` (no padding: regressors may reach back before
 /// `rows.start` into the data, never before sample 0).
 ///
-/// Solved by Givens QR (memory independent of the number of samples), with a truncated SVD
+/// Solved by Householder QR in blocks of rows (memory independent of the number of samples), with a truncated SVD
 /// when the regressors are rank deficient; the outcome is in [`FittedArx::status`].
 pub fn fit_arx(y: &[f64], u: &Signals, orders: &ArxOrders, rows: Range<usize>) -> Result<FittedArx, IdentError> {
     check_data(y, u)?;

@@ -1,8 +1,9 @@
 //! Least squares with a recorded outcome. Every solve goes through one triangular system
-//! `R θ = z` equivalent to `min ‖Φθ − y‖`, obtained either by Givens QR of the regressors or,
-//! when that is safe, by Cholesky of their Gram matrix (`R = Lᵀ`); the triangular system is
-//! then solved directly, or by a truncated SVD of `R` when the regressors are (numerically)
-//! rank deficient.
+//! `R θ = z` equivalent to `min ‖Φθ − y‖`, obtained by QR of the regressors (Householder
+//! reflections over blocks of rows, Givens rotations for a few added rows) or, in a sweep
+//! whose Gram matrix allows it, by the nested Cholesky of [`super::nested`]; the triangular
+//! system is then solved directly, or by a truncated SVD of `R` when the regressors are
+//! (numerically) rank deficient.
 //!
 //! Conditioning is judged on column-equilibrated regressors (each column scaled to unit norm),
 //! so the numbers do not depend on the units of the signals: an input in lb/min next to an
@@ -127,8 +128,9 @@ impl Triangular {
         self.z.len()
     }
 
-    /// Givens QR of the regressors `columns` against `y = series[0]` over `rows`; memory
-    /// `O(p²)` whatever the number of rows. Every lag must be `≤ rows.start`.
+    /// Householder QR (by blocks of rows) of the regressors `columns` against `y = series[0]`
+    /// over `rows`; memory `O(p²)` whatever the number of rows. Every lag must be
+    /// `≤ rows.start`.
     pub fn from_rows(columns: &[Column], series: &[&[f64]], rows: Range<usize>) -> Self {
         let p = columns.len();
         let mut qr = BlockQr::new(p);
@@ -267,7 +269,7 @@ fn add_rows(qr: &mut GivensQr, columns: &[Column], series: &[&[f64]], rows: Rang
     }
 }
 
-/// Least squares of `y(k)` on `columns` for every `k` in `rows`, by Givens QR.
+/// Least squares of `y(k)` on `columns` for every `k` in `rows`, by QR.
 pub(crate) fn solve_qr(columns: &[Column], series: &[&[f64]], rows: Range<usize>) -> LsSolution {
     let n_rows = rows.len();
     Triangular::from_rows(columns, series, rows).solve(n_rows)

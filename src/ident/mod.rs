@@ -6,9 +6,9 @@
 //! residual variance, parameter covariance, and the [`FitStatus`] of the solve. The regression
 //! uses the samples `k ≥ n0 = max(na, nk + nb − 1)` of the rows it is given, without padding.
 //!
-//! Least squares is done by Givens QR in [`fit_arx`] (memory independent of the number of
-//! samples, backward stable), with a minimum-norm truncated SVD (numpy's `lstsq` cut-off) when
-//! the regressors are rank deficient. An order sweep ([`sweep_orders`]) instead builds the Gram
+//! Least squares is done by Householder QR over blocks of rows in [`fit_arx`] (memory
+//! independent of the number of samples, backward stable), with a minimum-norm truncated SVD
+//! (numpy's `lstsq` cut-off) when the regressors are rank deficient. An order sweep ([`sweep_orders`]) instead builds the Gram
 //! matrix of the largest model once, from lagged cross-products of the signals (`O(N)` per
 //! signal pair and lag, not per regressor pair), with the regressors interleaved by lag so that
 //! every smaller model is a leading block. The Gram is reduced by an equilibrated Cholesky that

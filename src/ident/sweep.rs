@@ -9,7 +9,7 @@
 //! walks down the orders, each dropping the trailing columns of the one above and, with
 //! [`RowStart::PerOrder`], adding by Givens rotations its few early equations. Each order's
 //! solution is numpy's minimum-norm one. When the Gram cannot decide a column or is too
-//! ill-conditioned, one Givens QR of the largest model's rows serves instead, with an SVD for
+//! ill-conditioned, one QR of the largest model's rows serves instead, with an SVD for
 //! the orders that need it.
 //!
 //! Scoring touches the samples once per sweep, not once per order. ARX orders are simulated
