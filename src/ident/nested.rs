@@ -30,8 +30,8 @@ use std::sync::{Arc, OnceLock};
 /// of condition up to `√GRAM_CONDITION_LIMIT`); a smaller one above round-off is ambiguous.
 const INDEPENDENT_PIVOT: f64 = 1.0 / GRAM_CONDITION_LIMIT;
 
-/// Round-off of an equilibrated Gram entry in units of `ε (√N + p + 1)`: the sum's own error
-/// grows like `√N`, the factorisation's like `p`; the factor leaves room for their constants.
+/// The margin of [`gram_round_off`] over its model of independent rounding errors, which
+/// leaves out the constants of each step.
 const ROUND_OFF_UNITS: f64 = 16.0;
 
 /// The relative round-off `γ` of a quadratic form in a Gram of `p` columns over `n_rows`:
@@ -50,10 +50,10 @@ pub(crate) fn gram_round_off(n_rows: usize, p: usize) -> f64 {
 
 /// `s = ‖y‖ + (Σ θ_j² ‖φ_j‖²)^½`, the scale of `‖y − Φθ‖²`'s round-off in the Gram form.
 ///
-/// Each Gram entry's error is at most a few `ε √N ‖φ_i‖ ‖φ_j‖`; were all of them aligned, the
-/// form's error would reach `(‖y‖ + Σ |θ_j| ‖φ_j‖)²`, but rounding errors are independent and
-/// add in quadrature (Higham's rule of thumb), which the ℓ2 sum states. Measured errors lie
-/// two to four orders of magnitude below `γ s²`.
+/// Each Gram entry's error is about `γ ‖φ_i‖ ‖φ_j‖`; were all of them aligned, the form's
+/// error would reach `γ (‖y‖ + Σ |θ_j| ‖φ_j‖)²`, but rounding errors are independent and add
+/// in quadrature (Higham's rule of thumb), which the ℓ2 sum states. Measured errors lie one to
+/// four orders of magnitude below `γ s²`.
 pub(crate) fn quadratic_scale(yy: f64, theta: &[f64], norm2: impl Iterator<Item = f64>) -> f64 {
     yy.sqrt() + theta.iter().zip(norm2).map(|(t, n)| t * t * n).sum::<f64>().sqrt()
 }
