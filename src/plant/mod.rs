@@ -11,7 +11,7 @@ mod state_space;
 mod zoh;
 
 pub use discrete_model::DiscreteModel;
-pub use discrete_tf::{DiscreteTf, discretise};
+pub use discrete_tf::{DiscreteTf, SampledLag, discretise};
 pub use model::{Fopdt, PlantError, Rational, Submodel, SubmodelField, TfMatrix};
 pub use perturbation::Perturbation;
 pub use presets::{PRESET_NAMES, ogunnaike_ray, preset, wood_berry, wood_berry_feed};
