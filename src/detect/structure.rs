@@ -57,7 +57,8 @@ pub fn structure_test(
     let rows = first..n;
     let gram = lag_gram(x, nearest, STRUCTURE_LAGS, &rows);
     let target = &residual[rows.clone()];
-    let cross: Vec<f64> = (0..STRUCTURE_LAGS).map(|l| dot(target, &x[rows.start - nearest - l..n - nearest - l])).collect();
+    let cross: Vec<f64> =
+        (0..STRUCTURE_LAGS).map(|l| dot(target, &x[rows.start - nearest - l..n - nearest - l])).collect();
     let total = dot(target, target);
     let left = (total - explained_sum_of_squares(gram, &cross, STRUCTURE_LAGS)).max(0.0);
     let dof = rows.len().checked_sub(STRUCTURE_LAGS)?;
