@@ -324,7 +324,17 @@ impl BlockQr {
         self.filled = 0;
     }
 
+    /// The augmented triangle `[R Qᵀy; 0 ρ]`, row-major `(p + 1) × (p + 1)`, `ρ` the residual
+    /// norm of the rows.
+    pub fn into_augmented(mut self) -> Vec<f64> {
+        if self.filled > 0 {
+            self.reduce();
+        }
+        self.r
+    }
+
     /// `(R, Qᵀy)`: the `p × p` upper factor (row-major) and the reduced right-hand side.
+    #[cfg(test)]
     pub fn split(mut self) -> (Vec<f64>, Vec<f64>) {
         if self.filled > 0 {
             self.reduce();

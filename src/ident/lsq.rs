@@ -132,15 +132,17 @@ impl Triangular {
     /// over `rows`; memory `O(p²)` whatever the number of rows. Every lag must be
     /// `≤ rows.start`.
     pub fn from_rows(columns: &[Column], series: &[&[f64]], rows: Range<usize>) -> Self {
-        let p = columns.len();
-        let mut qr = BlockQr::new(p);
-        let mut row = vec![0.0; p + 1];
-        for k in rows {
-            fill_row(columns, series, k, &mut row[..p]);
-            row[p] = series[0][k];
-            qr.push_row(&row);
+        Self::from_augmented(&augmented_qr(columns, series, rows), columns.len())
+    }
+
+    /// `R` and `z` of an augmented triangle `[R z; 0 ρ]` (row-major, `(p + 1)²`).
+    pub fn from_augmented(augmented: &[f64], p: usize) -> Self {
+        let w = p + 1;
+        let mut r = vec![0.0; p * p];
+        for i in 0..p {
+            r[i * p..(i + 1) * p].copy_from_slice(&augmented[i * w..i * w + p]);
         }
-        let (r, z) = qr.split();
+        let z = (0..p).map(|i| augmented[i * w + p]).collect();
         Self { r, z }
     }
 
@@ -256,6 +258,21 @@ fn solve_upper_dropping(r: &[f64], z: &[f64], tol: f64) -> (Vec<f64>, usize) {
         theta[i] = (z[i] - tail) / pivot;
     }
     (theta, kept)
+}
+
+/// Householder QR (by blocks of rows) of the regressors `columns` against `y = series[0]` over
+/// `rows`: the augmented triangle `[R z; 0 ρ]`, row-major `(p + 1)²`. Every lag must be
+/// `≤ rows.start`.
+pub(crate) fn augmented_qr(columns: &[Column], series: &[&[f64]], rows: Range<usize>) -> Vec<f64> {
+    let p = columns.len();
+    let mut qr = BlockQr::new(p);
+    let mut row = vec![0.0; p + 1];
+    for k in rows {
+        fill_row(columns, series, k, &mut row[..p]);
+        row[p] = series[0][k];
+        qr.push_row(&row);
+    }
+    qr.into_augmented()
 }
 
 fn add_rows(qr: &mut GivensQr, columns: &[Column], series: &[&[f64]], rows: Range<usize>) {

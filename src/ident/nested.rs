@@ -23,7 +23,7 @@
 
 use super::dense;
 use super::gram::ROW_BLOCK;
-use super::lsq::{Factor, FitStatus, GRAM_CONDITION_LIMIT, ILL_CONDITIONED, LsSolution, SVD_CONDITION};
+use super::lsq::{Factor, FitStatus, GRAM_CONDITION_LIMIT, ILL_CONDITIONED, LsSolution, SVD_CONDITION, Triangular};
 use std::sync::{Arc, OnceLock};
 
 /// A kept column's pivot is at least this (the normal equations are used only for regressors
@@ -88,6 +88,8 @@ pub(crate) struct NestedReduction {
     /// The dependence of the first model that had dependent columns, valid for every smaller
     /// model until an added row makes a dependent column independent.
     shared: OnceLock<Arc<Dependence>>,
+    /// A lower bound on the regressors' largest singular value, for numpy's cut-off.
+    sigma_max: f64,
 }
 
 /// The least-squares solution of the current model of a [`NestedReduction`].
@@ -175,7 +177,140 @@ impl NestedReduction {
         let rho = r[w * w - 1];
         r[w * w - 1] = 0.0;
         let norm2 = (0..p).map(|j| gram[j * p + j]).collect();
-        Some(Self { p, r, rss: rho * rho, yy, norm2, dependent, growth, n_rows, q: p, shared: OnceLock::new() })
+        let sigma_max = largest_singular_value_at_least(&r, w, p);
+        Some(Self {
+            p,
+            r,
+            rss: rho * rho,
+            yy,
+            norm2,
+            dependent,
+            growth,
+            n_rows,
+            q: p,
+            shared: OnceLock::new(),
+            sigma_max,
+        })
+    }
+
+    /// From a QR of the rows, the augmented triangle `[R z; 0 ρ]` (row-major `(p + 1)²`) over
+    /// `n_rows` equations, for a Gram too ill-conditioned to decide by itself. QR resolves a
+    /// dependence to the round-off of the data, not of their squares: a column whose diagonal
+    /// is below half of `max(N, p) ε σ` for a lower bound `σ` of the largest singular value, so
+    /// under numpy's `lstsq` cut-off, is dependent (numpy drops a direction for it), and its row of
+    /// `R` is rotated into the rows below (the data then move by that diagonal only). `None`
+    /// when a diagonal lies between that and twice the cut-off's upper bound: the SVD decides.
+    pub fn from_triangle(mut r: Vec<f64>, p: usize, n_rows: usize) -> Option<Self> {
+        let w = p + 1;
+        let rho = r[w * w - 1];
+        r[w * w - 1] = 0.0;
+        let norm2: Vec<f64> = (0..p).map(|j| (0..=j).map(|i| r[i * w + j].powi(2)).sum()).collect();
+        let yy = (0..p).map(|i| r[i * w + p].powi(2)).sum::<f64>() + rho * rho;
+        let cutoff = n_rows.max(p) as f64 * f64::EPSILON;
+        let sigma_max = largest_singular_value_at_least(&r, w, p);
+        let below = cutoff * sigma_max / 2.0;
+        let above = 2.0 * cutoff * norm2.iter().sum::<f64>().sqrt();
+        let mut reduction = Self {
+            p,
+            r,
+            rss: rho * rho,
+            yy,
+            norm2,
+            dependent: vec![false; p],
+            growth: vec![0.0; p],
+            n_rows,
+            q: p,
+            shared: OnceLock::new(),
+            sigma_max,
+        };
+        for j in 0..p {
+            let rjj = reduction.r[j * w + j].abs();
+            if rjj > above {
+                continue;
+            }
+            if rjj > below {
+                return None;
+            }
+            // β, the column's equilibrated coordinates on the kept columns before it, scales
+            // the round-off of later rows' test of this dependence.
+            let kept: Vec<usize> = (0..j).filter(|&i| !reduction.dependent[i]).collect();
+            let nk = kept.len();
+            let mut rk = vec![0.0; nk * nk];
+            for (a, &i) in kept.iter().enumerate() {
+                for (b, &k) in kept.iter().enumerate().skip(a) {
+                    rk[a * nk + b] = reduction.r[i * w + k];
+                }
+            }
+            let mut beta: Vec<f64> = kept.iter().map(|&i| reduction.r[i * w + j]).collect();
+            dense::solve_upper(&rk, nk, nk, &mut beta);
+            let norm = reduction.norm2[j].sqrt().max(f64::MIN_POSITIVE);
+            let spread: f64 = kept.iter().zip(&beta).map(|(&k, b)| (b * reduction.norm2[k].sqrt() / norm).abs()).sum();
+            reduction.growth[j] = (1.0 + spread).powi(2);
+            reduction.dependent[j] = true;
+            let mut tail = vec![0.0; w];
+            tail[j + 1..].copy_from_slice(&reduction.r[j * w + j + 1..(j + 1) * w]);
+            reduction.r[j * w + j..(j + 1) * w].fill(0.0);
+            // Columns after j are not classified yet: the rotation cannot meet a dependence.
+            reduction.rotate_in(&mut tail);
+        }
+        Some(reduction)
+    }
+
+    /// The current model's `R θ = z` (a dependent column's row is zero, which leaves `RᵀR` the
+    /// Gram), for an SVD where [`NestedReduction::solve`] declines. Meaningful when the
+    /// reduction came from QR: a Gram-built triangle carries the Gram's round-off.
+    pub fn triangle(&self) -> Triangular {
+        let (q, w) = (self.q, self.p + 1);
+        let mut r = vec![0.0; q * q];
+        for i in 0..q {
+            r[i * q + i..(i + 1) * q].copy_from_slice(&self.r[i * w + i..i * w + q]);
+        }
+        Triangular { r, z: (0..q).map(|i| self.r[i * w + self.p]).collect() }
+    }
+
+    pub fn n_rows(&self) -> usize {
+        self.n_rows
+    }
+
+    /// numpy's `lstsq` cut-off `max(N, p) ε σ_max` with the lower bound of `σ_max`.
+    fn cutoff(&self) -> f64 {
+        self.n_rows.max(self.p) as f64 * f64::EPSILON * self.sigma_max
+    }
+
+    /// A combination `v` of the dependent columns' null vectors (`e_j − α_j` over the kept
+    /// columns, each of unit length, with fixed irregular weights), with the bound `‖Φ v‖` must
+    /// stay under for every dependence to hold on the data, not just in the Gram; `None`
+    /// without dependent columns. The Gram resolves a dependence only to a sine of about `√γ`:
+    /// a column that nearly lies in the span (which numpy keeps) looks the same there. One pass
+    /// over the rows with `v` tells them apart.
+    pub fn null_combination(&self) -> Option<(Vec<f64>, f64)> {
+        let (p, w) = (self.p, self.p + 1);
+        let kept: Vec<usize> = (0..p).filter(|&j| !self.dependent[j]).collect();
+        let nk = kept.len();
+        if nk == p {
+            return None;
+        }
+        let mut rk = vec![0.0; nk * nk];
+        for (a, &i) in kept.iter().enumerate() {
+            for (b, &j) in kept.iter().enumerate().skip(a) {
+                rk[a * nk + b] = self.r[i * w + j];
+            }
+        }
+        let mut v = vec![0.0; p];
+        for (d, j) in (0..p).filter(|&j| self.dependent[j]).enumerate() {
+            let mut alpha: Vec<f64> = kept.iter().map(|&i| if i < j { self.r[i * w + j] } else { 0.0 }).collect();
+            dense::solve_upper(&rk, nk, nk, &mut alpha);
+            let length = (1.0 + dense::dot(&alpha, &alpha)).sqrt();
+            // The fractional parts of multiples of the golden ratio: weights in [1, 2) that no
+            // pattern of the data can cancel.
+            let weight = (1.0 + (d as f64 * 0.618_033_988_749_895).fract()) / length;
+            v[j] += weight;
+            for (&k, a) in kept.iter().zip(&alpha) {
+                v[k] -= weight * a;
+            }
+        }
+        let length = dense::dot(&v, &v).sqrt();
+        Some((v, self.cutoff() / 2.0 * length))
     }
 
     /// Drops the trailing columns down to the first `q`: their share of `z` joins the residual.
@@ -192,12 +327,19 @@ impl NestedReduction {
     /// leaves a dependent column neither dependent nor clearly independent: the reduction is
     /// then spoiled and QR must decide.
     pub fn add_row(&mut self, row: &mut [f64]) -> bool {
-        let (p, q, w) = (self.p, self.q, self.p + 1);
+        let (p, q) = (self.p, self.q);
         for (n, x) in self.norm2[..q].iter_mut().zip(&row[..q]) {
             *n += x * x;
         }
         self.yy += row[p] * row[p];
         self.n_rows += 1;
+        self.rotate_in(row)
+    }
+
+    /// Rotates `row` (layout as in [`NestedReduction::add_row`]) into the triangle, its
+    /// leftover output into the residual; false when it leaves a dependence undecided.
+    fn rotate_in(&mut self, row: &mut [f64]) -> bool {
+        let (p, q, w) = (self.p, self.q, self.p + 1);
         for i in 0..q {
             let xi = row[i];
             if xi == 0.0 {
@@ -209,6 +351,10 @@ impl NestedReduction {
                 // same dependence, clearly above it the column has become independent.
                 let sine2 = xi * xi / self.norm2[i];
                 if sine2 <= round_off_pivot(self.n_rows, p, self.growth[i]) {
+                    // Also under numpy's cut-off, or numpy would keep what is left.
+                    if xi.abs() > self.cutoff() / 2.0 {
+                        return false;
+                    }
                     row[i] = 0.0;
                     continue;
                 }
@@ -438,6 +584,30 @@ impl KeptBasis {
     }
 }
 
+/// A lower bound on the largest singular value of the `p × p` upper triangle `r` (stride
+/// `stride`): `‖R v‖` for a unit `v` from a few power iterations on `RᵀR`, which for the
+/// strongly correlated columns of lagged signals is close to the truth (and never above it).
+fn largest_singular_value_at_least(r: &[f64], stride: usize, p: usize) -> f64 {
+    let mut v = vec![1.0 / (p.max(1) as f64).sqrt(); p];
+    let mut rv = vec![0.0; p];
+    let mut sigma: f64 = 0.0;
+    for _ in 0..8 {
+        for (i, out) in rv.iter_mut().enumerate() {
+            *out = dense::dot(&r[i * stride + i..i * stride + p], &v[i..]);
+        }
+        sigma = sigma.max(dense::dot(&rv, &rv).sqrt());
+        for (j, vj) in v.iter_mut().enumerate() {
+            *vj = (0..=j).map(|i| r[i * stride + j] * rv[i]).sum();
+        }
+        let norm = dense::dot(&v, &v).sqrt();
+        if norm.is_nan() || norm <= 0.0 {
+            break;
+        }
+        v.iter_mut().for_each(|x| *x /= norm);
+    }
+    sigma
+}
+
 /// Solves `L_Kᵀ x = b` over the kept columns of a lower factor with `stride` (entries of
 /// dependent columns are left at zero); `b.len()` columns.
 fn solve_lower_transposed_kept(l: &[f64], stride: usize, dependent: &[bool], b: &mut [f64]) {
@@ -642,6 +812,59 @@ mod tests {
         let after = reduction.solve().expect("well conditioned").solution;
         assert_eq!(after.status, FitStatus::RankDeficient { rank: 3 });
         assert_same_fit(&after, &solve_qr(&cols, &series, 0..150), 1e-9);
+    }
+
+    /// `‖Φ v‖` over `rows`, summed directly.
+    fn residual_of(v: &[f64], cols: &[Column], series: &[&[f64]], rows: std::ops::Range<usize>) -> f64 {
+        let mut phi = vec![0.0; cols.len()];
+        rows.map(|k| {
+            fill_row(cols, series, k, &mut phi);
+            dense::dot(&phi, v).powi(2)
+        })
+        .sum::<f64>()
+        .sqrt()
+    }
+
+    /// A copy of x off by a part in 10⁹ looks exactly dependent in the Gram (its pivot is 1e-18)
+    /// but not on the data, where numpy keeps it: the null-vector check tells them apart.
+    #[test]
+    fn the_data_tell_an_exact_dependence_from_one_the_gram_cannot_resolve() {
+        for offset in [0.0, 1e-9] {
+            let mut data = dependent_data(200);
+            for (k, v) in data[4].iter_mut().enumerate() {
+                *v += offset * (k as f64 * 0.9).cos();
+            }
+            let series: Vec<&[f64]> = data.iter().map(Vec::as_slice).collect();
+            let cols = columns(4);
+            let (gram, rhs, yy) = statistics(&cols, &series, 0..200);
+            let reduction = NestedReduction::from_gram(&gram, &rhs, yy, 200).expect("both look exact in the Gram");
+            let (v, bound) = reduction.null_combination().expect("dependent columns");
+            let holds = residual_of(&v, &cols, &series, 0..200) <= bound;
+            assert_eq!(holds, offset == 0.0, "offset {offset}");
+        }
+    }
+
+    /// From a QR triangle, exactly dependent columns are dropped and the rest solved as the
+    /// SVD path solves them; a near dependence (a part in 10⁹) is kept, as numpy keeps it.
+    #[test]
+    fn a_qr_triangle_resolves_dependences_at_the_precision_of_the_data() {
+        for offset in [0.0, 1e-9] {
+            let mut data = dependent_data(200);
+            for (k, v) in data[4].iter_mut().enumerate() {
+                *v += offset * (k as f64 * 0.9).cos();
+            }
+            let series: Vec<&[f64]> = data.iter().map(Vec::as_slice).collect();
+            let cols = columns(4);
+            let triangle = crate::ident::lsq::augmented_qr(&cols, &series, 0..200);
+            let reduction = NestedReduction::from_triangle(triangle, 4, 200).expect("decided by QR");
+            let got = reduction.solve().expect("well enough conditioned").solution;
+            let want = solve_qr(&cols, &series, 0..200);
+            let rank = if offset == 0.0 { 2 } else { 3 };
+            assert_eq!(got.status, FitStatus::RankDeficient { rank }, "offset {offset}");
+            assert_eq!(got.status, want.status, "offset {offset}");
+            // A dependence this weak leaves its split to κ ε ≈ 1e-7; the exact one is tight.
+            assert_same_fit(&got, &want, if offset == 0.0 { 1e-10 } else { 1e-6 });
+        }
     }
 
     #[test]

@@ -27,7 +27,7 @@ use super::dense;
 use super::error::{IdentError, check_rows};
 use super::gram::LaggedGram;
 use super::lsq::FitStatus;
-use super::lsq::{LsSolution, Triangular, solve_qr};
+use super::lsq::{LsSolution, Triangular, augmented_qr, solve_qr};
 use super::nested::{NestedReduction, gram_round_off, quadratic_scale};
 use super::orders::{ArxOrders, Column, check_data, fill_row, series};
 use super::predict;
@@ -316,7 +316,17 @@ fn fit_orders(
         OrderFit { solution, rss: None }
     };
     let mut fits: Vec<Option<OrderFit>> = (0..sizes.len()).map(|_| None).collect();
-    if let Some(mut reduction) = NestedReduction::from_gram(&g, &rhs, yy, n_common) {
+    let rows = common_start..equations.last().map_or(0, |e| e.end);
+    // The QR of the rows, made only when the Gram cannot decide, and once.
+    let mut qr_triangle: Option<Vec<f64>> = None;
+    let from_gram = NestedReduction::from_gram(&g, &rhs, yy, n_common).filter(|r| {
+        r.null_combination().is_none_or(|(v, bound)| null_norm(&v, columns, series, rows.clone()) <= bound)
+    });
+    let reduction = from_gram.map(|r| (r, false)).or_else(|| {
+        let triangle = qr_triangle.insert(augmented_qr(columns, series, rows.clone())).clone();
+        NestedReduction::from_triangle(triangle, p, n_common).map(|r| (r, true))
+    });
+    if let Some((mut reduction, from_qr)) = reduction {
         let mut row = vec![0.0; p + 1];
         for t in (0..sizes.len()).rev() {
             reduction.truncate(sizes[t]);
@@ -336,6 +346,11 @@ fn fit_orders(
                     let rss = (s.rss_round_off <= RSS_ROUND_OFF * s.rss).then_some(s.rss);
                     OrderFit { solution: s.solution, rss }
                 }
+                // A reduction from QR holds an accurate triangle for the SVD; a Gram's does not.
+                None if from_qr => {
+                    let solution = reduction.triangle().solve(reduction.n_rows());
+                    OrderFit { solution, rss: None }
+                }
                 None => qr(t),
             });
         }
@@ -343,7 +358,8 @@ fn fit_orders(
     if fits.iter().any(Option::is_none) {
         // The Gram did not serve: one QR of the largest model over the common rows, each order
         // a leading block of it plus its early rows (as the reduction would).
-        let full = Triangular::from_rows(columns, series, common_start..equations.last().map_or(0, |e| e.end));
+        let triangle = qr_triangle.unwrap_or_else(|| augmented_qr(columns, series, rows));
+        let full = Triangular::from_augmented(&triangle, p);
         for (t, fit) in fits.iter_mut().enumerate().filter(|(_, f)| f.is_none()) {
             let cols = &columns[..sizes[t]];
             let solution = full
@@ -385,6 +401,29 @@ fn nested_columns(is_arx: bool, largest: usize, nk: &[usize]) -> Vec<Column> {
         }
     }
     columns
+}
+
+/// `‖Φ v‖` over `rows`, straight from the samples, a block of rows at a time with one
+/// contiguous `axpy` per column. Every lag must be `≤ rows.start`.
+fn null_norm(v: &[f64], columns: &[Column], series: &[&[f64]], rows: Range<usize>) -> f64 {
+    const BLOCK: usize = 256;
+    let mut e = [0.0; BLOCK];
+    let mut sum = 0.0;
+    let mut k0 = rows.start;
+    while k0 < rows.end {
+        let k1 = (k0 + BLOCK).min(rows.end);
+        let e = &mut e[..k1 - k0];
+        e.fill(0.0);
+        for (c, &vj) in columns.iter().zip(v).filter(|(_, vj)| **vj != 0.0) {
+            let coefficient = vj * c.sign;
+            for (ek, x) in e.iter_mut().zip(&series[c.signal][k0 - c.lag..k1 - c.lag]) {
+                *ek += coefficient * x;
+            }
+        }
+        sum += dense::dot(e, e);
+        k0 = k1;
+    }
+    sum.sqrt()
 }
 
 /// The lags of each series the regressors of the largest model use (y at lag 0 as the output).
