@@ -8,20 +8,21 @@
 //!
 //! Least squares is done by Householder QR over blocks of rows in [`fit_arx`] (memory
 //! independent of the number of samples, backward stable), with a minimum-norm truncated SVD
-//! (numpy's `lstsq` cut-off) when the regressors are rank deficient. An order sweep ([`sweep_orders`]) instead builds the Gram
-//! matrix of the largest model once, from lagged cross-products of the signals (`O(N)` per
-//! signal pair and lag, not per regressor pair), with the regressors interleaved by lag so that
-//! every smaller model is a leading block. The Gram is reduced by an equilibrated Cholesky that
-//! marks the columns lying exactly (to round-off) in the span of earlier ones; each order's
-//! minimum-norm solution follows from its kept columns without an SVD, and the sweep walks down
-//! the orders adding by Givens rotations the few early equations each is entitled to
-//! ([`RowStart::PerOrder`], the `fit_arx` convention). Only a Gram that cannot tell a column
-//! from round-off, or is too ill-conditioned for the normal equations, sends the sweep back to
-//! QR of the rows (and SVD per order). ARX orders are then simulated and predicted together in
-//! one pass over the samples; FIR orders are scored from a Gram of the validation rows. Every
-//! number from the sufficient statistics carries a round-off estimate and is summed from the
-//! samples when the estimate is not small. Conditioning and rank are reported as a [`FitStatus`],
-//! never a panic.
+//! (numpy's `lstsq` cut-off) when the regressors are rank deficient. An order sweep
+//! ([`sweep_orders`]) instead builds the Gram matrix of the largest model once, from lagged
+//! cross-products of the signals (`O(N)` per signal pair and lag, not per regressor pair), with
+//! the regressors interleaved by lag so that every smaller model is a leading block. The Gram
+//! is reduced by an equilibrated Cholesky that marks the columns lying exactly (to round-off)
+//! in the span of earlier ones; each order's minimum-norm solution follows from its kept
+//! columns without an SVD, and the sweep walks down the orders adding by Givens rotations the
+//! few early equations each is entitled to ([`RowStart::PerOrder`], the `fit_arx` convention);
+//! a dependence the Gram declares is confirmed on the data. A Gram that cannot tell a column
+//! from round-off, or is too ill-conditioned for the normal equations, sends the sweep to a QR
+//! of the rows, reduced the same way, with an SVD only for an order whose kept columns stay too
+//! ill-conditioned. ARX orders are then simulated and predicted together in one pass over the
+//! samples; FIR orders are scored from a Gram of the validation rows. Every number from the
+//! sufficient statistics carries a round-off estimate and is summed from the samples when the
+//! estimate is not small. Conditioning and rank are reported as a [`FitStatus`], never a panic.
 //!
 //! Model quality follows the paper: [`ppe`] (Eq. 19) on a validation range for one-step or
 //! simulated prediction ([`Prediction`]), and [`InformationCriteria`] (AIC, BIC, FPE) from the

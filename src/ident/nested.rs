@@ -20,6 +20,12 @@
 //! rotations, the early equations a smaller order is entitled to ([`super::RowStart::PerOrder`]).
 //! Such a row may break a dependence; the rotation then gives that column its own pivot, as a
 //! QR of the rows would.
+//!
+//! The Gram holds squares, so it resolves a dependence only to a sine of about `√γ` (`γ` its
+//! relative round-off): a column that nearly lies in the span, which numpy keeps, looks exact
+//! there. [`NestedReduction::null_combination`] gives the caller one vector to check on the
+//! data. A QR triangle ([`NestedReduction::from_triangle`]) resolves dependences to the
+//! precision of the data and is reduced the same way, deciding against numpy's cut-off.
 
 use super::dense;
 use super::gram::ROW_BLOCK;

@@ -8,9 +8,11 @@
 //! dependent columns, as the paper's constant setpoint makes every lag of it); the sweep then
 //! walks down the orders, each dropping the trailing columns of the one above and, with
 //! [`RowStart::PerOrder`], adding by Givens rotations its few early equations. Each order's
-//! solution is numpy's minimum-norm one. When the Gram cannot decide a column or is too
-//! ill-conditioned, one QR of the largest model's rows serves instead, with an SVD for
-//! the orders that need it.
+//! solution is numpy's minimum-norm one. A dependence the Gram declares is confirmed on the
+//! data (one pass with a combination of the null vectors). When the Gram cannot decide a
+//! column, or is too ill-conditioned, a QR of the largest model's rows is reduced the same way
+//! (its triangle resolves dependences at the precision of the data), with an SVD of that
+//! triangle for an order whose kept columns stay too ill-conditioned.
 //!
 //! Scoring touches the samples once per sweep, not once per order. ARX orders are simulated
 //! and predicted side by side in one pass (`predict::nested_arx_errors`): the simulated and
