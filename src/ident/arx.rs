@@ -209,7 +209,7 @@ impl FittedArx {
         self.check_inputs(u)?;
         check_inputs_finite(u)?;
         let bu = predict::input_response(&self.b, u, u.n_samples());
-        Ok(predict::simulate(&self.a, &bu))
+        Ok(predict::simulate(&self.a, bu))
     }
 
     /// The prediction of kind `prediction` for every sample.

@@ -52,10 +52,10 @@ pub(crate) fn one_step(a: &[f64], bu: &[f64], y: &[f64], range: Range<usize>) ->
 }
 
 /// Simulation `y_s(k) = bu(k) − Σ a_i y_s(k − i)` for `k` in `0..bu.len()`: the output the
-/// model gives from the inputs alone.
-pub(crate) fn simulate(a: &[f64], bu: &[f64]) -> Vec<f64> {
+/// model gives from the inputs alone, computed in the input response's own buffer.
+pub(crate) fn simulate(a: &[f64], bu: Vec<f64>) -> Vec<f64> {
     let na = a.len().saturating_sub(1);
-    let mut ys = bu.to_vec();
+    let mut ys = bu;
     if na == 0 {
         return ys;
     }
@@ -290,7 +290,7 @@ mod tests {
         // y(k) = 0.5 y(k−1) + 2 u(k−1), unit step from k = 0.
         let u = Signals::from_channels(vec![vec![1.0; 5]]).expect("one channel is never ragged");
         let bu = input_response(&[vec![0.0, 2.0]], &u, 5);
-        let ys = simulate(&[1.0, -0.5], &bu);
+        let ys = simulate(&[1.0, -0.5], bu);
         let expected = [0.0, 2.0, 3.0, 3.5, 3.75];
         for (a, b) in ys.iter().zip(&expected) {
             assert!((a - b).abs() < 1e-15, "{ys:?}");
@@ -343,7 +343,7 @@ mod tests {
         let errors = nested_arx_errors(&models, &y, &u, 150..300, &fit_rows);
         for ((a, b), (e, rows)) in models.iter().zip(errors.iter().zip(&fit_rows)) {
             let bu = input_response(b, &u, 300);
-            let sim = simulate(a, &bu);
+            let sim = simulate(a, bu.clone());
             let sum = |y_hat: &[f64], range: Range<usize>| -> f64 {
                 range.clone().zip(y_hat).map(|(k, v)| (y[k] - v).powi(2)).sum()
             };
