@@ -19,10 +19,10 @@
 //! a dependence the Gram declares is confirmed on the data. A Gram that cannot tell a column
 //! from round-off, or is too ill-conditioned for the normal equations, sends the sweep to a QR
 //! of the rows, reduced the same way, with an SVD only for an order whose kept columns stay too
-//! ill-conditioned. ARX orders are then simulated and predicted together in one pass over the
-//! samples; FIR orders are scored from a Gram of the validation rows. Every number from the
-//! sufficient statistics carries a round-off estimate and is summed from the samples when the
-//! estimate is not small. Conditioning and rank are reported as a [`FitStatus`], never a panic.
+//! ill-conditioned. One-step errors come from a Gram of the validation rows and from the
+//! reduction, each with a round-off estimate, and are summed from the samples when it is not
+//! small; ARX orders are simulated together in one pass over the samples, which also takes
+//! those sums. Conditioning and rank are reported as a [`FitStatus`], never a panic.
 //!
 //! Model quality follows the paper: [`ppe`] (Eq. 19) on a validation range for one-step or
 //! simulated prediction ([`Prediction`]), and [`InformationCriteria`] (AIC, BIC, FPE) from the

@@ -138,18 +138,32 @@ pub(crate) struct ModelErrors {
 
 /// Simulation and one-step errors of several ARX models `(a, b)` on the same data, in one pass
 /// over the samples per [`LANES`] models and without allocating per sample: the sums a sweep
-/// needs from every order. `fit_rows[m]` are model `m`'s identification equations.
+/// needs from every order. `fit_rows[m]` are model `m`'s identification equations;
+/// `needs[m]` says whether its validation and its identification one-step sums are wanted
+/// (the simulation always is): a group of models none of which wants one skips that work,
+/// and an unwanted sum is zero.
 pub(crate) fn nested_arx_errors(
     models: &[Polynomials],
     y: &[f64],
     u: &Signals,
     val: Range<usize>,
     fit_rows: &[Range<usize>],
+    needs: &[(bool, bool)],
 ) -> Vec<ModelErrors> {
     let end = fit_rows.iter().map(|r| r.end).fold(val.end, usize::max);
     let mut out = Vec::with_capacity(models.len());
-    for (chunk, rows) in models.chunks(LANES).zip(fit_rows.chunks(LANES)) {
-        out.extend(dispatch_lane_errors(chunk, rows, y, u, &val, end));
+    for ((chunk, rows), wants) in models.chunks(LANES).zip(fit_rows.chunks(LANES)).zip(needs.chunks(LANES)) {
+        // Only the rows of the wanted sums; an empty range skips the one-step work.
+        let one_step_val = wants.iter().any(|w| w.0);
+        let wanted: Vec<Range<usize>> =
+            rows.iter().zip(wants).map(|(r, w)| if w.1 { r.clone() } else { r.end..r.end }).collect();
+        let mut errors = dispatch_lane_errors(chunk, &wanted, y, u, &val, one_step_val, end);
+        for (e, w) in errors.iter_mut().zip(wants) {
+            if !w.0 {
+                e.one_step = 0.0;
+            }
+        }
+        out.extend(errors);
     }
     out
 }
@@ -164,15 +178,16 @@ fn dispatch_lane_errors(
     y: &[f64],
     u: &Signals,
     val: &Range<usize>,
+    one_step_val: bool,
     end: usize,
 ) -> Vec<ModelErrors> {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the processor was just found to support AVX2, the only requirement of
         // `lane_errors_avx2`.
-        return unsafe { lane_errors_avx2(models, fit_rows, y, u, val, end) };
+        return unsafe { lane_errors_avx2(models, fit_rows, y, u, val, one_step_val, end) };
     }
-    lane_errors(models, fit_rows, y, u, val, end)
+    lane_errors(models, fit_rows, y, u, val, one_step_val, end)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -183,9 +198,10 @@ fn lane_errors_avx2(
     y: &[f64],
     u: &Signals,
     val: &Range<usize>,
+    one_step_val: bool,
     end: usize,
 ) -> Vec<ModelErrors> {
-    lane_errors(models, fit_rows, y, u, val, end)
+    lane_errors(models, fit_rows, y, u, val, one_step_val, end)
 }
 
 /// [`nested_arx_errors`] for up to [`LANES`] models.
@@ -196,6 +212,7 @@ fn lane_errors(
     y: &[f64],
     u: &Signals,
     val: &Range<usize>,
+    one_step_val: bool,
     end: usize,
 ) -> Vec<ModelErrors> {
     let na = models.iter().map(|(a, _)| a.len() - 1).max().unwrap_or(0);
@@ -255,9 +272,15 @@ fn lane_errors(
             }
         }
         history[at] = sim;
+        let yk = y[k];
         let in_val = val.contains(&k);
+        if in_val {
+            for t in 0..LANES {
+                sums[0][t] += (yk - sim[t]) * (yk - sim[t]);
+            }
+        }
         let in_fit = k >= fit_start && k < fit_end;
-        if !(in_val || in_fit) {
+        if !((in_val && one_step_val) || in_fit) {
             continue;
         }
         let mut one = bu;
@@ -266,11 +289,9 @@ fn lane_errors(
                 one[t] -= c[t] * x;
             }
         }
-        let yk = y[k];
         for t in 0..LANES {
-            let (es, eo) = (yk - sim[t], yk - one[t]);
+            let eo = yk - one[t];
             if in_val {
-                sums[0][t] += es * es;
                 sums[1][t] += eo * eo;
             }
             if in_fit && k >= starts.get(t).copied().unwrap_or(end) && k < fit_rows.get(t).map_or(0, |r| r.end) {
@@ -340,7 +361,7 @@ mod tests {
     fn all_models_in_one_pass_equal_each_model_simulated_and_predicted_alone() {
         let (models, y, u) = models_and_data();
         let fit_rows: Vec<Range<usize>> = (1..=6).map(|n| n..200).collect();
-        let errors = nested_arx_errors(&models, &y, &u, 150..300, &fit_rows);
+        let errors = nested_arx_errors(&models, &y, &u, 150..300, &fit_rows, &[(true, true); 6]);
         for ((a, b), (e, rows)) in models.iter().zip(errors.iter().zip(&fit_rows)) {
             let bu = input_response(b, &u, 300);
             let sim = simulate(a, bu.clone());
@@ -359,17 +380,31 @@ mod tests {
     }
 
     #[test]
+    fn unwanted_one_step_sums_are_skipped_and_the_simulation_is_not() {
+        let (models, y, u) = models_and_data();
+        let fit_rows: Vec<Range<usize>> = (1..=6).map(|n| n..200).collect();
+        let all = nested_arx_errors(&models, &y, &u, 150..300, &fit_rows, &[(true, true); 6]);
+        let needs = [(false, false), (true, false), (false, true), (false, false), (false, false), (false, false)];
+        let some = nested_arx_errors(&models, &y, &u, 150..300, &fit_rows, &needs);
+        for ((a, s), (val, fit)) in all.iter().zip(&some).zip(needs) {
+            assert_eq!(s.simulation, a.simulation);
+            assert_eq!(s.one_step, if val { a.one_step } else { 0.0 });
+            assert_eq!(s.fit, if fit { a.fit } else { 0.0 });
+        }
+    }
+
+    #[test]
     fn the_avx2_build_of_the_kernel_gives_the_portable_results_bit_for_bit() {
         let (models, y, u) = models_and_data();
         let fit_rows: Vec<Range<usize>> = (1..=4).map(|n| n..200).collect();
-        let portable = lane_errors(&models[..4], &fit_rows, &y, &u, &(150..300), 300);
+        let portable = lane_errors(&models[..4], &fit_rows, &y, &u, &(150..300), true, 300);
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: AVX2 was just detected.
-            let wide = unsafe { lane_errors_avx2(&models[..4], &fit_rows, &y, &u, &(150..300), 300) };
+            let wide = unsafe { lane_errors_avx2(&models[..4], &fit_rows, &y, &u, &(150..300), true, 300) };
             assert_eq!(wide, portable);
         }
-        assert_eq!(dispatch_lane_errors(&models[..4], &fit_rows, &y, &u, &(150..300), 300), portable);
+        assert_eq!(dispatch_lane_errors(&models[..4], &fit_rows, &y, &u, &(150..300), true, 300), portable);
     }
 
     #[test]

@@ -14,14 +14,15 @@
 //! (its triangle resolves dependences at the precision of the data), with an SVD of that
 //! triangle for an order whose kept columns stay too ill-conditioned.
 //!
-//! Scoring touches the samples once per sweep, not once per order. ARX orders are simulated
-//! and predicted side by side in one pass (`predict::nested_arx_errors`): the simulated and
-//! one-step PPE and the identification residuals are exact sums. A FIR model's simulation is
-//! its one-step prediction, so its validation error comes from a second Gram, over the
-//! validation rows (`O(p²)` per order), and its identification residual from the reduction;
-//! each is used only when its round-off estimate is small (a very good fit loses the residual to
-//! cancellation in `yᵀy − 2θᵀΦᵀy + θᵀΦᵀΦθ`), and summed from the samples otherwise. The chosen
-//! model's residual sum of squares is always summed from the samples.
+//! Scoring touches the samples once per sweep, not once per order. Each order's validation
+//! one-step error comes from a second Gram, over the validation rows (`O(p²)` per order), and
+//! its identification residual from the reduction, each only when its round-off estimate is
+//! small (a very good fit loses the residual to cancellation in `yᵀy − 2θᵀΦᵀy + θᵀΦᵀΦθ`). ARX
+//! orders are simulated side by side in one pass (`predict::nested_arx_errors`), which also sums
+//! whatever one-step errors the statistics could not give; the simulated PPE is always an
+//! exact sum. A FIR model's simulation is its one-step prediction, and what the statistics
+//! cannot give is summed order by order. The chosen model's residual sum of squares is always
+//! summed from the samples.
 
 use super::arx::{FittedArx, equation_rows, is_monic_stable, polynomials};
 use super::criteria::{InformationCriteria, Prediction, ppe};
@@ -244,11 +245,7 @@ pub fn sweep_orders(y: &[f64], u: &Signals, sweep: &OrderSweep) -> Result<SweepR
         let mean = y_val.iter().sum::<f64>() / y_val.len() as f64;
         y_val.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>()
     };
-    let errors = if is_arx {
-        predict::nested_arx_errors(&polynomials, y, u, val.clone(), &equations)
-    } else {
-        fir_errors(&series, &lags, &columns, &fits, &polynomials, u, &val, &equations, spread)
-    };
+    let errors = order_errors(is_arx, &series, &lags, &columns, &fits, &polynomials, u, &val, &equations, spread);
 
     let rows: Vec<SweepRow> = orders
         .iter()
@@ -456,12 +453,44 @@ fn gram_of(lagged: &LaggedGram, columns: &[Column]) -> (Vec<f64>, Vec<f64>) {
 /// below `5e-12` of it. Otherwise it is summed from the samples.
 const PPE_ROUND_OFF: f64 = 1e-9;
 
-/// The error sums of FIR models. Without A the one-step prediction never uses past outputs:
-/// it is the simulation. The validation errors come from a Gram of the validation rows
-/// (`O(p²)` per order instead of `O(N p)`) and the identification residuals from the
-/// reduction, each when its round-off allows; what does not is summed from the samples.
+/// What the sufficient statistics give each order without touching the samples: its
+/// validation one-step error from a Gram of the validation rows and its identification
+/// residual from the reduction, each when its round-off estimate allows (`None` otherwise).
+fn errors_from_statistics(
+    series: &[&[f64]],
+    lags: &[Range<usize>],
+    columns: &[Column],
+    fits: &[OrderFit],
+    val: &Range<usize>,
+    spread: f64,
+) -> Vec<(Option<f64>, Option<f64>)> {
+    let deepest = lags.iter().map(|l| l.end.saturating_sub(1)).max().unwrap_or(0);
+    // The recursion needs every lag inside the data; a validation range that starts earlier
+    // (zero prehistory) is summed directly.
+    let val_gram = (val.start >= deepest).then(|| {
+        let lagged = LaggedGram::new(series, lags.to_vec(), val.clone());
+        let (g, b) = gram_of(&lagged, columns);
+        (g, b, lagged.get(0, 0, 0, 0))
+    });
+    let p = columns.len();
+    fits.iter()
+        .map(|fit| {
+            let one_step = val_gram.as_ref().and_then(|(g, rhs, yy)| {
+                let (error, bound) = gram_error(&fit.solution.theta, g, p, rhs, *yy, val.len());
+                (bound <= PPE_ROUND_OFF * error.max(spread / 100.0)).then_some(error.max(0.0))
+            });
+            (one_step, fit.rss)
+        })
+        .collect()
+}
+
+/// The error sums of every order. What the sufficient statistics cannot give is summed from
+/// the samples: for ARX in the one pass that simulates every order (it must touch the samples
+/// for the simulation anyway), for FIR, whose one-step prediction is its simulation, order by
+/// order.
 #[allow(clippy::too_many_arguments)]
-fn fir_errors(
+fn order_errors(
+    is_arx: bool,
     series: &[&[f64]],
     lags: &[Range<usize>],
     columns: &[Column],
@@ -473,27 +502,24 @@ fn fir_errors(
     spread: f64,
 ) -> Vec<predict::ModelErrors> {
     let y = series[0];
-    let deepest = lags.iter().map(|l| l.end.saturating_sub(1)).max().unwrap_or(0);
-    // The recursion needs every lag inside the data; a validation range that starts earlier
-    // (zero prehistory) is summed directly.
-    let val_gram = (val.start >= deepest).then(|| {
-        let lagged = LaggedGram::new(series, lags.to_vec(), val.clone());
-        let (g, b) = gram_of(&lagged, columns);
-        (g, b, lagged.get(0, 0, 0, 0))
-    });
-    let p = columns.len();
-    fits.iter()
+    let known = errors_from_statistics(series, lags, columns, fits, val, spread);
+    if is_arx {
+        let needs: Vec<(bool, bool)> = known.iter().map(|(v, f)| (v.is_none(), f.is_none())).collect();
+        let mut errors = predict::nested_arx_errors(polynomials, y, u, val.clone(), equations, &needs);
+        for (e, (one_step, fit)) in errors.iter_mut().zip(&known) {
+            e.one_step = one_step.unwrap_or(e.one_step);
+            e.fit = fit.unwrap_or(e.fit);
+        }
+        return errors;
+    }
+    known
+        .into_iter()
         .zip(polynomials)
         .zip(equations)
-        .map(|((fit, (a, b)), eq)| {
-            let theta = &fit.solution.theta;
-            let from_gram = val_gram.as_ref().and_then(|(g, rhs, yy)| {
-                let (error, bound) = gram_error(theta, g, p, rhs, *yy, val.len());
-                (bound <= PPE_ROUND_OFF * error.max(spread / 100.0)).then_some(error.max(0.0))
-            });
-            let one_step = from_gram.unwrap_or_else(|| predict::one_step_sse(a, b, y, u, val.clone()));
-            let fit_error = fit.rss.unwrap_or_else(|| predict::one_step_sse(a, b, y, u, eq.clone()));
-            predict::ModelErrors { simulation: one_step, one_step, fit: fit_error }
+        .map(|(((one_step, fit), (a, b)), eq)| {
+            let one_step = one_step.unwrap_or_else(|| predict::one_step_sse(a, b, y, u, val.clone()));
+            let fit = fit.unwrap_or_else(|| predict::one_step_sse(a, b, y, u, eq.clone()));
+            predict::ModelErrors { simulation: one_step, one_step, fit }
         })
         .collect()
 }
