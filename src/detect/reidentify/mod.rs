@@ -36,6 +36,10 @@ use nalgebra::{DMatrix, DVector};
 use crate::plant::{Perturbation, Submodel, TfMatrix, discretise};
 use crate::signal::Signals;
 
+mod kernels;
+pub(super) use kernels::dot;
+use kernels::{fill_residual, products, sum};
+
 /// Knobs of the nonlinear fit; the defaults suit sampled FOPDT-like process data.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RowFitSettings {
@@ -1065,178 +1069,6 @@ struct OthersFit {
     rss: f64,
 }
 
-/// `r = target − Σ gains_j x_j − offset` over `rows` (other entries are left as they are);
-/// compiled for AVX2 as well and chosen at run time (see [`dot`]).
-fn fill_residual(
-    residual: &mut [f64],
-    target: &[f64],
-    free: &[usize],
-    gains: &[f64],
-    offset: f64,
-    x: &[Vec<f64>],
-    rows: &Range<usize>,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the processor was just found to support AVX2, the only requirement of
-        // `fill_residual_avx2`.
-        return unsafe { fill_residual_avx2(residual, target, free, gains, offset, x, rows) };
-    }
-    fill_residual_lanes(residual, target, free, gains, offset, x, rows)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn fill_residual_avx2(
-    residual: &mut [f64],
-    target: &[f64],
-    free: &[usize],
-    gains: &[f64],
-    offset: f64,
-    x: &[Vec<f64>],
-    rows: &Range<usize>,
-) {
-    fill_residual_lanes(residual, target, free, gains, offset, x, rows)
-}
-
-#[inline(always)]
-fn fill_residual_lanes(
-    residual: &mut [f64],
-    target: &[f64],
-    free: &[usize],
-    gains: &[f64],
-    offset: f64,
-    x: &[Vec<f64>],
-    rows: &Range<usize>,
-) {
-    let r = &mut residual[rows.clone()];
-    for (r, t) in r.iter_mut().zip(&target[rows.clone()]) {
-        *r = t - offset;
-    }
-    for &j in free {
-        let g = gains[j];
-        for (r, x) in r.iter_mut().zip(&x[j][rows.clone()]) {
-            *r -= g * x;
-        }
-    }
-}
-
-/// Rows per block of [`products`]: every column's block stays in the first-level cache while
-/// all of its products are taken.
-const BLOCK: usize = 512;
-
-/// The Gram matrix of `columns` and a constant (last), their products with `residual`, and
-/// `Σ r²`, over `rows`, in one blocked pass; compiled for AVX2 as well and chosen at run time
-/// (see [`dot`]).
-fn products(columns: &[&[f64]], residual: &[f64], rows: &Range<usize>) -> (DMatrix<f64>, DVector<f64>, f64) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the processor was just found to support AVX2, the only requirement of
-        // `products_avx2`.
-        return unsafe { products_avx2(columns, residual, rows) };
-    }
-    products_portable(columns, residual, rows)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn products_avx2(columns: &[&[f64]], residual: &[f64], rows: &Range<usize>) -> (DMatrix<f64>, DVector<f64>, f64) {
-    products_portable(columns, residual, rows)
-}
-
-#[inline(always)]
-fn products_portable(columns: &[&[f64]], residual: &[f64], rows: &Range<usize>) -> (DMatrix<f64>, DVector<f64>, f64) {
-    let m = columns.len();
-    let mut gram = DMatrix::<f64>::zeros(m + 1, m + 1);
-    let mut gradient = DVector::<f64>::zeros(m + 1);
-    let mut rss = 0.0;
-    let mut start = rows.start;
-    while start < rows.end {
-        let end = (start + BLOCK).min(rows.end);
-        let r = &residual[start..end];
-        rss += dot_lanes(r, r);
-        gradient[m] += sum_lanes(r);
-        for a in 0..m {
-            let xa = &columns[a][start..end];
-            gradient[a] += dot_lanes(xa, r);
-            gram[(m, a)] += sum_lanes(xa);
-            for b in a..m {
-                gram[(b, a)] += dot_lanes(xa, &columns[b][start..end]);
-            }
-        }
-        start = end;
-    }
-    gram[(m, m)] = rows.len() as f64;
-    symmetrise(&mut gram);
-    (gram, gradient, rss)
-}
-
-/// `Σ a_k b_k` with eight independent partial sums, so that the loop vectorises and is not
-/// bound by the latency of one long chain of additions. Compiled for AVX2 as well and chosen
-/// at run time: the products are bound by the number of instructions, which 256-bit lanes
-/// halve, and the results are the same bit for bit (Rust never fuses a multiply and an add,
-/// and wider registers do not change the order of any sum).
-pub(super) fn dot(a: &[f64], b: &[f64]) -> f64 {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the processor was just found to support AVX2, the only requirement of
-        // `dot_avx2`.
-        return unsafe { dot_avx2(a, b) };
-    }
-    dot_lanes(a, b)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn dot_avx2(a: &[f64], b: &[f64]) -> f64 {
-    dot_lanes(a, b)
-}
-
-#[inline(always)]
-fn dot_lanes(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut partial = [0.0; 8];
-    let (chunks_a, chunks_b) = (a.chunks_exact(8), b.chunks_exact(8));
-    let tail: f64 = chunks_a.remainder().iter().zip(chunks_b.remainder()).map(|(x, y)| x * y).sum();
-    for (x, y) in chunks_a.zip(chunks_b) {
-        for i in 0..8 {
-            partial[i] += x[i] * y[i];
-        }
-    }
-    partial.iter().sum::<f64>() + tail
-}
-
-/// `Σ a_k`, vectorised like [`dot`].
-fn sum(a: &[f64]) -> f64 {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the processor was just found to support AVX2, the only requirement of
-        // `sum_avx2`.
-        return unsafe { sum_avx2(a) };
-    }
-    sum_lanes(a)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn sum_avx2(a: &[f64]) -> f64 {
-    sum_lanes(a)
-}
-
-#[inline(always)]
-fn sum_lanes(a: &[f64]) -> f64 {
-    let mut partial = [0.0; 8];
-    let chunks = a.chunks_exact(8);
-    let tail: f64 = chunks.remainder().iter().sum();
-    for x in chunks {
-        for i in 0..8 {
-            partial[i] += x[i];
-        }
-    }
-    partial.iter().sum::<f64>() + tail
-}
-
 /// `sub` sampled every `ts` and driven by `u` from rest: the closed form for a first-order lag,
 /// [`discretise`] for other shapes.
 pub(super) fn submodel_response(sub: &Submodel, ts: f64, u: &[f64]) -> Vec<f64> {
@@ -1624,27 +1456,5 @@ mod tests {
         assert!((got.gain_factor - 0.9).abs() < 1e-4, "{got:?}");
         assert!((got.tau_factor - 1.25).abs() < 1e-4, "{got:?}");
         assert!((got.added_delay - 1.5).abs() < 1e-3, "{got:?}");
-    }
-
-    #[test]
-    fn the_products_chosen_at_run_time_equal_the_portable_ones_bit_for_bit() {
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        // Lengths that leave every remainder of the eight lanes, and more than one block.
-        let n = 2 * BLOCK + 13;
-        let mut series = || (0..n).map(|_| rng.random::<f64>() - 0.5).collect::<Vec<f64>>();
-        let (a, b, r) = (series(), series(), series());
-        let columns = [&a[..], &b[..]];
-        for rows in [0..n, 5..n - 3, 7..7 + 5] {
-            let (x, z) = (&a[rows.clone()], &b[rows.clone()]);
-            assert_eq!(dot(x, z).to_bits(), dot_lanes(x, z).to_bits());
-            assert_eq!(sum(x).to_bits(), sum_lanes(x).to_bits());
-            assert_eq!(products(&columns, &r, &rows), products_portable(&columns, &r, &rows));
-            let (mut wide, mut portable) = (vec![0.0; n], vec![0.0; n]);
-            let x = vec![a.clone(), b.clone()];
-            fill_residual(&mut wide, &r, &[0, 1], &[0.3, -1.7], 0.25, &x, &rows);
-            fill_residual_lanes(&mut portable, &r, &[0, 1], &[0.3, -1.7], 0.25, &x, &rows);
-            assert_eq!(wide, portable);
-        }
     }
 }
