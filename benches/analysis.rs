@@ -41,7 +41,8 @@ fn main() {
     }
 }
 
-/// Median times of each method and of the whole analysis, each alone on one thread.
+/// Median times of each method alone on one thread, of the three side by side on two cores,
+/// and of the whole analysis.
 fn time_methods(data: &Dataset, model: &TfMatrix, reps: usize) {
     let localisation = median(reps, || {
         black_box(localise(data, model, &LocaliseSettings::default()).expect("analyses"));
@@ -52,6 +53,15 @@ fn time_methods(data: &Dataset, model: &TfMatrix, reps: usize) {
     let fir = median(reps, || {
         black_box(paper_method(data, model, &PaperSettings::fir()).expect("analyses"));
     });
+    // As `analyze` runs them: side by side, the structured method on the calling thread.
+    let side_by_side = median(reps, || {
+        std::thread::scope(|scope| {
+            let arx = scope.spawn(|| paper_method(data, model, &PaperSettings::arx()).expect("analyses"));
+            let fir = scope.spawn(|| paper_method(data, model, &PaperSettings::fir()).expect("analyses"));
+            black_box(localise(data, model, &LocaliseSettings::default()).expect("analyses"));
+            black_box((arx.join().expect("no panic"), fir.join().expect("no panic")));
+        });
+    });
     let whole = median(reps, || {
         black_box(analyze(data, model, &AnalysisSettings::default()).expect("analyses"));
     });
@@ -59,7 +69,8 @@ fn time_methods(data: &Dataset, model: &TfMatrix, reps: usize) {
     println!("  structured localisation      {:>8.2} ms", ms(localisation));
     println!("  paper's method, ARX          {:>8.2} ms", ms(arx));
     println!("  paper's method, FIR          {:>8.2} ms", ms(fir));
-    println!("  the three together           {:>8.2} ms", ms(localisation + arx + fir));
+    println!("  the three together, one core {:>8.2} ms", ms(localisation + arx + fir));
+    println!("  the three side by side       {:>8.2} ms", ms(side_by_side));
     println!("  whole analysis               {:>8.2} ms", ms(whole));
 }
 
