@@ -9,7 +9,7 @@
 
 use mpmscope::data::{CsvLimits, Dataset, read_csv};
 use mpmscope::detect::{LocaliseSettings, PaperSettings, localise, paper_method};
-use mpmscope::diagnose::{AnalysisSettings, analyze};
+use mpmscope::diagnose::{AnalysisSettings, analyze, run_methods};
 use mpmscope::plant::{Perturbation, TfMatrix, wood_berry};
 use mpmscope::sim::{ClosedLoopSpec, Mismatch, run_closed_loop};
 mod support;
@@ -41,8 +41,8 @@ fn main() {
     }
 }
 
-/// Median times of each method alone on one thread, of the three side by side on two cores,
-/// and of the whole analysis.
+/// Median times of each method alone on one thread, of the three side by side (as many threads
+/// as cores), and of the whole analysis.
 fn time_methods(data: &Dataset, model: &TfMatrix, reps: usize) {
     let localisation = median(reps, || {
         black_box(localise(data, model, &LocaliseSettings::default()).expect("analyses"));
@@ -53,14 +53,10 @@ fn time_methods(data: &Dataset, model: &TfMatrix, reps: usize) {
     let fir = median(reps, || {
         black_box(paper_method(data, model, &PaperSettings::fir()).expect("analyses"));
     });
-    // As `analyze` runs them: side by side, the structured method on the calling thread.
+    // As `analyze` runs them.
     let side_by_side = median(reps, || {
-        std::thread::scope(|scope| {
-            let arx = scope.spawn(|| paper_method(data, model, &PaperSettings::arx()).expect("analyses"));
-            let fir = scope.spawn(|| paper_method(data, model, &PaperSettings::fir()).expect("analyses"));
-            black_box(localise(data, model, &LocaliseSettings::default()).expect("analyses"));
-            black_box((arx.join().expect("no panic"), fir.join().expect("no panic")));
-        });
+        let (structured, arx, fir) = run_methods(data, model, &LocaliseSettings::default());
+        black_box((structured.expect("analyses"), arx.expect("analyses"), fir.expect("analyses")));
     });
     let whole = median(reps, || {
         black_box(analyze(data, model, &AnalysisSettings::default()).expect("analyses"));

@@ -44,3 +44,29 @@ fn a_path_the_model_lacks_is_flagged_as_dynamics_and_fitted_into_the_extended_mo
     assert!((path.delay - 3.0).abs() < 0.1, "{path:?}");
     assert!(analysis.improvement.outputs[0].reduction_pct > 99.0);
 }
+
+#[test]
+fn the_methods_run_side_by_side_give_what_each_gives_alone() {
+    use mpmscope::detect::{LocaliseSettings, PaperSettings, localise, paper_method};
+    use mpmscope::diagnose::run_methods;
+    let (data, model, settings) = (fixture("paper_case_g11_gain.csv"), wood_berry(), LocaliseSettings::default());
+    let (structured, arx, fir) = run_methods(&data, &model, &settings);
+    assert_eq!(structured, localise(&data, &model, &settings));
+    assert_eq!(arx, paper_method(&data, &model, &PaperSettings::arx()));
+    assert_eq!(fir, paper_method(&data, &model, &PaperSettings::fir()));
+    // A failure is each method's own: too few samples for the paper's orders, enough for the
+    // structured fit.
+    let head = 0..60;
+    let short = mpmscope::data::Dataset::new(
+        None,
+        data.r.slice(head.clone()),
+        data.u.slice(head.clone()),
+        data.y.slice(head.clone()),
+        data.ym.as_ref().map(|ym| ym.slice(head.clone())),
+    )
+    .expect("a slice of a valid dataset");
+    let (structured, arx, fir) = run_methods(&short, &model, &settings);
+    assert!(structured.is_ok(), "{structured:?}");
+    assert_eq!(arx.expect_err("12 ARX orders need more than 30 identification samples").field(), "arx_orders");
+    assert_eq!(fir.expect_err("30 FIR taps need more").field(), "fir_orders");
+}

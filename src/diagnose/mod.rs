@@ -27,6 +27,8 @@ use crate::detect::{
     paper_method,
 };
 use crate::plant::TfMatrix;
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Which method's verdict becomes `flagged` (and so the findings); the others are reported
 /// beside it.
@@ -73,6 +75,43 @@ pub struct Analysis {
     pub n_identification: usize,
 }
 
+pub type PaperOutcome = Result<PaperReport, DetectError>;
+
+/// The three methods, which are independent and read the same data, on as many threads as
+/// there are cores (at most three): each thread takes the next method until none is left.
+/// The paper's ARX sweeps (they simulate every order) usually cost most, so they go first;
+/// on two cores they then run beside the other two, which is the balanced split.
+pub fn run_methods(
+    dataset: &Dataset,
+    model: &TfMatrix,
+    settings: &LocaliseSettings,
+) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
+    let (arx, structured, fir) = (OnceLock::new(), OnceLock::new(), OnceLock::new());
+    let next = AtomicUsize::new(0);
+    let work = || {
+        loop {
+            match next.fetch_add(1, Ordering::Relaxed) {
+                0 => _ = arx.set(paper_method(dataset, model, &PaperSettings::arx())),
+                1 => _ = structured.set(localise(dataset, model, settings)),
+                2 => _ = fir.set(paper_method(dataset, model, &PaperSettings::fir())),
+                _ => break,
+            }
+        }
+    };
+    let helpers = std::thread::available_parallelism().map_or(1, usize::from).clamp(1, 3) - 1;
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..helpers).map(|_| scope.spawn(work)).collect();
+        work();
+        // A panic in a method is the caller's to see (a job turns it into a failed job).
+        for handle in handles {
+            handle.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        }
+    });
+    // Every index below three was taken by a thread that returned, so every slot is set.
+    let taken = "each method ran on a thread that finished";
+    (structured.into_inner().expect(taken), arx.into_inner().expect(taken), fir.into_inner().expect(taken))
+}
+
 /// Detects, diagnoses, extends and measures, all from `dataset` and `model`.
 pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings) -> Result<Analysis, DetectError> {
     let fraction = settings.identification_fraction;
@@ -82,18 +121,7 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
             reason: format!("must lie strictly between 0 and 1, got {fraction}"),
         });
     }
-    // The three methods are independent and read the same data: on a long record each takes
-    // a good share of a second, so they run side by side.
-    let (localisation, paper_arx, paper_fir) = std::thread::scope(|scope| {
-        let arx = scope.spawn(|| paper_method(dataset, model, &PaperSettings::arx()));
-        let fir = scope.spawn(|| paper_method(dataset, model, &PaperSettings::fir()));
-        let localisation = localise(dataset, model, &settings.localise);
-        // A panic in a method is the caller's to see (a job turns it into a failed job).
-        let join = |handle: std::thread::ScopedJoinHandle<'_, _>| {
-            handle.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))
-        };
-        (localisation, join(arx), join(fir))
-    });
+    let (localisation, paper_arx, paper_fir) = run_methods(dataset, model, &settings.localise);
     let localisation = localisation?;
     let flagged = match settings.method {
         Method::Structured => localisation.flagged(),
