@@ -339,14 +339,7 @@ impl BlockQr {
         if self.filled > 0 {
             self.reduce();
         }
-        let w = self.width;
-        let p = w - 1;
-        let mut r = vec![0.0; p * p];
-        for i in 0..p {
-            r[i * p..(i + 1) * p].copy_from_slice(&self.r[i * w..i * w + p]);
-        }
-        let z = (0..p).map(|i| self.r[i * w + p]).collect();
-        (r, z)
+        split_augmented(&self.r, self.width)
     }
 }
 
@@ -408,14 +401,7 @@ impl GivensQr {
 
     /// `(R, Qᵀy)`: the `p × p` upper factor (row-major) and the reduced right-hand side.
     pub fn split(&self) -> (Vec<f64>, Vec<f64>) {
-        let w = self.width;
-        let p = w - 1;
-        let mut r = vec![0.0; p * p];
-        for i in 0..p {
-            r[i * p..(i + 1) * p].copy_from_slice(&self.r[i * w..i * w + p]);
-        }
-        let z = (0..p).map(|i| self.r[i * w + p]).collect();
-        (r, z)
+        split_augmented(&self.r, self.width)
     }
 
     /// The residual norm of the rows added (up to sign).
@@ -424,6 +410,17 @@ impl GivensQr {
         let w = self.width;
         self.r[w * w - 1].abs()
     }
+}
+
+/// `(R, Qᵀy)` from an augmented triangle `[R Qᵀy; 0 ρ]` (row-major, `width = p + 1` wide).
+fn split_augmented(augmented: &[f64], width: usize) -> (Vec<f64>, Vec<f64>) {
+    let p = width - 1;
+    let mut r = vec![0.0; p * p];
+    for i in 0..p {
+        r[i * p..(i + 1) * p].copy_from_slice(&augmented[i * width..i * width + p]);
+    }
+    let z = (0..p).map(|i| augmented[i * width + p]).collect();
+    (r, z)
 }
 
 #[cfg(test)]
