@@ -86,13 +86,7 @@ pub(crate) fn simulate(a: &[f64], bu: Vec<f64>) -> Vec<f64> {
 /// `Σ (y(k) − ŷ(k))²` over `rows` for the one-step prediction of the model `(a, b)`, straight
 /// from the samples, in blocks that stay in cache: memory `O(1)` whatever the length.
 pub(crate) fn one_step_sse(a: &[f64], b: &[Vec<f64>], y: &[f64], u: &Signals, rows: Range<usize>) -> f64 {
-    const BLOCK: usize = 256;
-    let mut e = [0.0; BLOCK];
-    let mut total = 0.0;
-    let mut k0 = rows.start;
-    while k0 < rows.end {
-        let k1 = (k0 + BLOCK).min(rows.end);
-        let e = &mut e[..k1 - k0];
+    blocked_sum_of_squares(rows, |k0, k1, e| {
         e.copy_from_slice(&y[k0..k1]);
         // Rows k ≥ lag have the sample k − lag; earlier ones see the zero prehistory.
         let mut subtract = |c: f64, s: &[f64], lag: usize| {
@@ -111,6 +105,20 @@ pub(crate) fn one_step_sse(a: &[f64], b: &[Vec<f64>], y: &[f64], u: &Signals, ro
         for (lag, &c) in a.iter().enumerate().skip(1) {
             subtract(-c, y, lag);
         }
+    })
+}
+
+/// `Σ e²` over `rows` of a series `fill(k0, k1, e)` writes a block `k0..k1` at a time into a
+/// buffer that stays in cache: memory `O(1)` whatever the length.
+pub(crate) fn blocked_sum_of_squares(rows: Range<usize>, mut fill: impl FnMut(usize, usize, &mut [f64])) -> f64 {
+    const BLOCK: usize = 256;
+    let mut buffer = [0.0; BLOCK];
+    let mut total = 0.0;
+    let mut k0 = rows.start;
+    while k0 < rows.end {
+        let k1 = (k0 + BLOCK).min(rows.end);
+        let e = &mut buffer[..k1 - k0];
+        fill(k0, k1, e);
         total += e.iter().map(|v| v * v).sum::<f64>();
         k0 = k1;
     }

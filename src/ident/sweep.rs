@@ -405,13 +405,7 @@ fn nested_columns(is_arx: bool, largest: usize, nk: &[usize]) -> Vec<Column> {
 /// `‖Φ v‖` over `rows`, straight from the samples, a block of rows at a time with one
 /// contiguous `axpy` per column. Every lag must be `≤ rows.start`.
 fn null_norm(v: &[f64], columns: &[Column], series: &[&[f64]], rows: Range<usize>) -> f64 {
-    const BLOCK: usize = 256;
-    let mut e = [0.0; BLOCK];
-    let mut sum = 0.0;
-    let mut k0 = rows.start;
-    while k0 < rows.end {
-        let k1 = (k0 + BLOCK).min(rows.end);
-        let e = &mut e[..k1 - k0];
+    predict::blocked_sum_of_squares(rows, |k0, k1, e| {
         e.fill(0.0);
         for (c, &vj) in columns.iter().zip(v).filter(|(_, vj)| **vj != 0.0) {
             let coefficient = vj * c.sign;
@@ -419,10 +413,8 @@ fn null_norm(v: &[f64], columns: &[Column], series: &[&[f64]], rows: Range<usize
                 *ek += coefficient * x;
             }
         }
-        sum += dense::dot(e, e);
-        k0 = k1;
-    }
-    sum.sqrt()
+    })
+    .sqrt()
 }
 
 /// The lags of each series the regressors of the largest model use (y at lag 0 as the output).
