@@ -145,7 +145,8 @@ pub(crate) struct ModelErrors {
 }
 
 /// Simulation and one-step errors of several ARX models `(a, b)` on the same data, in one pass
-/// over the samples per [`LANES`] models and without allocating per sample: the sums a sweep
+/// over the samples ([`LANES`] models side by side per group) and without allocating per
+/// sample: the sums a sweep
 /// needs from every order. `fit_rows[m]` are model `m`'s identification equations;
 /// `needs[m]` says whether its validation and its identification one-step sums are wanted
 /// (the simulation always is): a group of models none of which wants one skips that work,
@@ -159,21 +160,208 @@ pub(crate) fn nested_arx_errors(
     needs: &[(bool, bool)],
 ) -> Vec<ModelErrors> {
     let end = fit_rows.iter().map(|r| r.end).fold(val.end, usize::max);
-    let mut out = Vec::with_capacity(models.len());
-    for ((chunk, rows), wants) in models.chunks(LANES).zip(fit_rows.chunks(LANES)).zip(needs.chunks(LANES)) {
-        // Only the rows of the wanted sums; an empty range skips the one-step work.
-        let one_step_val = wants.iter().any(|w| w.0);
-        let wanted: Vec<Range<usize>> =
-            rows.iter().zip(wants).map(|(r, w)| if w.1 { r.clone() } else { r.end..r.end }).collect();
-        let mut errors = dispatch_lane_errors(chunk, &wanted, y, u, &val, one_step_val, end);
-        for (e, w) in errors.iter_mut().zip(wants) {
-            if !w.0 {
-                e.one_step = 0.0;
+    let groups: Vec<LaneGroup> = models
+        .chunks(LANES)
+        .zip(fit_rows.chunks(LANES))
+        .zip(needs.chunks(LANES))
+        .map(|((chunk, rows), wants)| LaneGroup::new(chunk, rows, wants))
+        .collect();
+    let mut errors = dispatch_lane_errors(groups, y, u, &val, end);
+    for (e, w) in errors.iter_mut().zip(needs) {
+        if !w.0 {
+            e.one_step = 0.0;
+        }
+    }
+    errors
+}
+
+/// Up to [`LANES`] models evaluated side by side, with their state over one block of samples.
+struct LaneGroup {
+    n_models: usize,
+    na: usize,
+    /// `a_1`, on the recursion's critical path.
+    a_first: Lanes,
+    /// `a_2 .. a_na`, oldest first (the order of `history`).
+    older: Vec<Lanes>,
+    /// Coefficients by lag; a model shorter than the longest has zeros.
+    a_lanes: Vec<Lanes>,
+    b_lanes: Vec<Vec<Lanes>>,
+    /// The simulated outputs of the current block and the `na` samples before it.
+    history: Vec<Lanes>,
+    /// The input response of the current block.
+    bu: Vec<Lanes>,
+    /// Each model's wanted identification rows (empty when that sum is not wanted).
+    fit_rows: Vec<Range<usize>>,
+    one_step_val: bool,
+    /// Simulation, validation one-step and identification one-step sums.
+    sums: [Lanes; 3],
+}
+
+/// Samples per block: the block's input responses and outputs stay in the first-level cache.
+const LANE_BLOCK: usize = 256;
+
+impl LaneGroup {
+    fn new(models: &[Polynomials], fit_rows: &[Range<usize>], wants: &[(bool, bool)]) -> Self {
+        let na = models.iter().map(|(a, _)| a.len() - 1).max().unwrap_or(0);
+        let mut a_lanes = vec![[0.0; LANES]; na];
+        let mut b_lanes: Vec<Vec<Lanes>> = Vec::new();
+        for (m, (a, b)) in models.iter().enumerate() {
+            for (i, &c) in a.iter().enumerate().skip(1) {
+                a_lanes[i - 1][m] = c;
+            }
+            for (j, bj) in b.iter().enumerate() {
+                if b_lanes.len() <= j {
+                    b_lanes.push(Vec::new());
+                }
+                if b_lanes[j].len() < bj.len() {
+                    b_lanes[j].resize(bj.len(), [0.0; LANES]);
+                }
+                for (l, &c) in bj.iter().enumerate() {
+                    b_lanes[j][l][m] = c;
+                }
             }
         }
-        out.extend(errors);
+        // Only the rows of the wanted sums; an empty range skips the one-step work.
+        let fit_rows = fit_rows.iter().zip(wants).map(|(r, w)| if w.1 { r.clone() } else { r.end..r.end }).collect();
+        Self {
+            n_models: models.len(),
+            na,
+            a_first: a_lanes.first().copied().unwrap_or([0.0; LANES]),
+            older: a_lanes.iter().skip(1).rev().copied().collect(),
+            a_lanes,
+            b_lanes,
+            history: vec![[0.0; LANES]; na + LANE_BLOCK],
+            bu: vec![[0.0; LANES]; LANE_BLOCK],
+            fit_rows,
+            one_step_val: wants.iter().any(|w| w.0),
+            sums: [[0.0; LANES]; 3],
+        }
     }
-    out
+
+    /// `B(q) u` over samples `k0..k1`, four lags at a time, so that each sample's sum is loaded
+    /// and stored once per four multiply-adds and no sample waits on another.
+    #[inline(always)]
+    fn input_response(&mut self, u: &Signals, k0: usize, k1: usize) {
+        let bu = &mut self.bu[..k1 - k0];
+        bu.fill([0.0; LANES]);
+        for (bl, uj) in self.b_lanes.iter().zip(u.channels()) {
+            for (quad, cs) in bl.chunks(4).enumerate() {
+                let lag0 = 4 * quad;
+                let first = k0.max(lag0 + cs.len() - 1).min(k1);
+                // The first samples of the recording see part of the zero prehistory.
+                for k in k0..first {
+                    for (l, c) in cs.iter().enumerate().filter(|(l, _)| k >= lag0 + l) {
+                        let x = uj[k - lag0 - l];
+                        for t in 0..LANES {
+                            bu[k - k0][t] += c[t] * x;
+                        }
+                    }
+                }
+                if first >= k1 {
+                    continue;
+                }
+                if let [c0, c1, c2, c3] = cs {
+                    for (o, x) in bu[first - k0..].iter_mut().zip(uj[first - lag0 - 3..k1 - lag0].windows(4)) {
+                        for t in 0..LANES {
+                            o[t] += (c0[t] * x[3] + c1[t] * x[2]) + (c2[t] * x[1] + c3[t] * x[0]);
+                        }
+                    }
+                } else {
+                    for (l, c) in cs.iter().enumerate() {
+                        for (o, x) in bu[first - k0..].iter_mut().zip(&uj[first - lag0 - l..k1 - lag0 - l]) {
+                            for t in 0..LANES {
+                                o[t] += c[t] * x;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// `y_sim(k)` for the sample `k0 + i` of the block: the older feedback terms, in two
+    /// independent halves, do not wait for `y_sim(k − 1)`, which comes last.
+    #[inline(always)]
+    fn simulate_step(&mut self, i: usize) {
+        let at = self.na + i;
+        let (mut s0, mut s1) = ([0.0; LANES], [0.0; LANES]);
+        let past = &self.history[at - self.na..at - self.na.min(1)];
+        let half = self.older.len() / 2;
+        let (p0, p1) = past.split_at(half);
+        let (c0, c1) = self.older.split_at(half);
+        for (c, h) in c0.iter().zip(p0) {
+            for t in 0..LANES {
+                s0[t] += c[t] * h[t];
+            }
+        }
+        for (c, h) in c1.iter().zip(p1) {
+            for t in 0..LANES {
+                s1[t] += c[t] * h[t];
+            }
+        }
+        let previous = if self.na > 0 { self.history[at - 1] } else { [0.0; LANES] };
+        let mut sim = self.bu[i];
+        for t in 0..LANES {
+            sim[t] = (sim[t] - (s0[t] + s1[t])) - self.a_first[t] * previous[t];
+        }
+        self.history[at] = sim;
+    }
+
+    /// The error sums over the block `k0..k1` once it is simulated; then its last `na` outputs
+    /// become the next block's past.
+    #[inline(always)]
+    fn finish_block(&mut self, y: &[f64], val: &Range<usize>, k0: usize, k1: usize) {
+        let na = self.na;
+        // Two partial sums in registers: one running sum would wait on the adder each sample.
+        let mut partial = [[0.0; LANES]; 2];
+        let first = val.start.clamp(k0, k1);
+        let rows = first..val.end.clamp(first, k1);
+        let (y_val, sim_val) = (&y[rows.clone()], &self.history[na + rows.start - k0..na + rows.end - k0]);
+        for (i, (yk, sim)) in y_val.iter().zip(sim_val).enumerate() {
+            let acc = &mut partial[i % 2];
+            for t in 0..LANES {
+                acc[t] += (yk - sim[t]) * (yk - sim[t]);
+            }
+        }
+        for ((sum, p0), p1) in self.sums[0].iter_mut().zip(partial[0]).zip(partial[1]) {
+            *sum += p0 + p1;
+        }
+        let fit_start = self.fit_rows.iter().map(|r| r.start).min().unwrap_or(k1);
+        let fit_end = self.fit_rows.iter().map(|r| r.end).max().unwrap_or(0);
+        for k in k0..k1 {
+            let in_val = self.one_step_val && val.contains(&k);
+            let in_fit = k >= fit_start && k < fit_end;
+            if !(in_val || in_fit) {
+                continue;
+            }
+            let n = na.min(k);
+            let mut one = self.bu[k - k0];
+            for (c, &x) in self.a_lanes[..n].iter().rev().zip(&y[k - n..k]) {
+                for t in 0..LANES {
+                    one[t] -= c[t] * x;
+                }
+            }
+            for (t, predicted) in one.iter().enumerate() {
+                let eo = y[k] - predicted;
+                if in_val {
+                    self.sums[1][t] += eo * eo;
+                }
+                if self.fit_rows.get(t).is_some_and(|r| r.contains(&k)) {
+                    self.sums[2][t] += eo * eo;
+                }
+            }
+        }
+        let len = na + (k1 - k0);
+        self.history.copy_within(len - na..len, 0);
+    }
+
+    fn errors(&self) -> impl Iterator<Item = ModelErrors> + '_ {
+        (0..self.n_models).map(|t| ModelErrors {
+            simulation: self.sums[0][t],
+            one_step: self.sums[1][t],
+            fit: self.sums[2][t],
+        })
+    }
 }
 
 /// [`lane_errors`] compiled for AVX2 when the processor has it: the kernel is bound by the
@@ -181,133 +369,56 @@ pub(crate) fn nested_arx_errors(
 /// broadcasts in one) roughly halve. The results are the same bit for bit: Rust never fuses a
 /// multiply and an add, and wider registers do not change the order of any sum.
 fn dispatch_lane_errors(
-    models: &[Polynomials],
-    fit_rows: &[Range<usize>],
+    groups: Vec<LaneGroup>,
     y: &[f64],
     u: &Signals,
     val: &Range<usize>,
-    one_step_val: bool,
     end: usize,
 ) -> Vec<ModelErrors> {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the processor was just found to support AVX2, the only requirement of
         // `lane_errors_avx2`.
-        return unsafe { lane_errors_avx2(models, fit_rows, y, u, val, one_step_val, end) };
+        return unsafe { lane_errors_avx2(groups, y, u, val, end) };
     }
-    lane_errors(models, fit_rows, y, u, val, one_step_val, end)
+    lane_errors(groups, y, u, val, end)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn lane_errors_avx2(
-    models: &[Polynomials],
-    fit_rows: &[Range<usize>],
+    groups: Vec<LaneGroup>,
     y: &[f64],
     u: &Signals,
     val: &Range<usize>,
-    one_step_val: bool,
     end: usize,
 ) -> Vec<ModelErrors> {
-    lane_errors(models, fit_rows, y, u, val, one_step_val, end)
+    lane_errors(groups, y, u, val, end)
 }
 
-/// [`nested_arx_errors`] for up to [`LANES`] models.
+/// [`nested_arx_errors`] for every group in one pass over the samples, block by block: each
+/// group's input responses first (no sample waits on another), then the recursions of all
+/// groups sample by sample, so that the groups' independent feedback chains overlap and the
+/// speed is bound by the arithmetic, not by the latency of one chain.
 #[inline(always)]
-fn lane_errors(
-    models: &[Polynomials],
-    fit_rows: &[Range<usize>],
-    y: &[f64],
-    u: &Signals,
-    val: &Range<usize>,
-    one_step_val: bool,
-    end: usize,
-) -> Vec<ModelErrors> {
-    let na = models.iter().map(|(a, _)| a.len() - 1).max().unwrap_or(0);
-    // Coefficients by lag, one lane per model; a model shorter than the longest has zeros.
-    let mut a_lanes = vec![[0.0; LANES]; na];
-    let mut b_lanes: Vec<Vec<Lanes>> = Vec::new();
-    for (m, (a, b)) in models.iter().enumerate() {
-        for (i, &c) in a.iter().enumerate().skip(1) {
-            a_lanes[i - 1][m] = c;
+fn lane_errors(mut groups: Vec<LaneGroup>, y: &[f64], u: &Signals, val: &Range<usize>, end: usize) -> Vec<ModelErrors> {
+    let mut k0 = 0;
+    while k0 < end {
+        let k1 = (k0 + LANE_BLOCK).min(end);
+        for g in &mut groups {
+            g.input_response(u, k0, k1);
         }
-        for (j, bj) in b.iter().enumerate() {
-            if b_lanes.len() <= j {
-                b_lanes.push(Vec::new());
-            }
-            if b_lanes[j].len() < bj.len() {
-                b_lanes[j].resize(bj.len(), [0.0; LANES]);
-            }
-            for (l, &c) in bj.iter().enumerate() {
-                b_lanes[j][l][m] = c;
+        for i in 0..k1 - k0 {
+            for g in &mut groups {
+                g.simulate_step(i);
             }
         }
+        for g in &mut groups {
+            g.finish_block(y, val, k0, k1);
+        }
+        k0 = k1;
     }
-    // The simulated outputs of the last `na` samples, oldest first, in a window that slides
-    // by a copy once per `WINDOW` samples.
-    const WINDOW: usize = 1024;
-    let mut history = vec![[0.0; LANES]; na + WINDOW];
-    let mut base = 0;
-    let mut sums = [[0.0; LANES]; 3];
-    let starts: Vec<usize> = fit_rows.iter().map(|r| r.start).collect();
-    let fit_start = starts.iter().copied().min().unwrap_or(end);
-    let fit_end = fit_rows.iter().map(|r| r.end).max().unwrap_or(0);
-    for k in 0..end {
-        let mut bu = [0.0; LANES];
-        for (bl, uj) in b_lanes.iter().zip(u.channels()) {
-            let n = bl.len().min(k + 1);
-            // Oldest sample first; b[l] multiplies u(k − l).
-            for (c, &x) in bl[..n].iter().rev().zip(&uj[k + 1 - n..=k]) {
-                for t in 0..LANES {
-                    bu[t] += c[t] * x;
-                }
-            }
-        }
-        let n = na.min(k);
-        let at = k - base;
-        if at == history.len() {
-            let len = history.len();
-            history.copy_within(len - na.., 0);
-            base = k - na;
-        }
-        let at = k - base;
-        // Oldest first, so that the feedback on y_sim(k − 1) is the last operation and the
-        // recursion's latency is one multiply-add per sample.
-        let mut sim = bu;
-        for (c, h) in a_lanes[..n].iter().rev().zip(&history[at - n..at]) {
-            for t in 0..LANES {
-                sim[t] -= c[t] * h[t];
-            }
-        }
-        history[at] = sim;
-        let yk = y[k];
-        let in_val = val.contains(&k);
-        if in_val {
-            for t in 0..LANES {
-                sums[0][t] += (yk - sim[t]) * (yk - sim[t]);
-            }
-        }
-        let in_fit = k >= fit_start && k < fit_end;
-        if !((in_val && one_step_val) || in_fit) {
-            continue;
-        }
-        let mut one = bu;
-        for (c, &x) in a_lanes[..n].iter().rev().zip(&y[k - n..k]) {
-            for t in 0..LANES {
-                one[t] -= c[t] * x;
-            }
-        }
-        for t in 0..LANES {
-            let eo = yk - one[t];
-            if in_val {
-                sums[1][t] += eo * eo;
-            }
-            if in_fit && k >= starts.get(t).copied().unwrap_or(end) && k < fit_rows.get(t).map_or(0, |r| r.end) {
-                sums[2][t] += eo * eo;
-            }
-        }
-    }
-    (0..models.len()).map(|t| ModelErrors { simulation: sums[0][t], one_step: sums[1][t], fit: sums[2][t] }).collect()
+    groups.iter().flat_map(LaneGroup::errors).collect()
 }
 
 #[cfg(test)]
@@ -405,14 +516,15 @@ mod tests {
     fn the_avx2_build_of_the_kernel_gives_the_portable_results_bit_for_bit() {
         let (models, y, u) = models_and_data();
         let fit_rows: Vec<Range<usize>> = (1..=4).map(|n| n..200).collect();
-        let portable = lane_errors(&models[..4], &fit_rows, &y, &u, &(150..300), true, 300);
+        let group = || vec![LaneGroup::new(&models[..4], &fit_rows, &[(true, true); 4])];
+        let portable = lane_errors(group(), &y, &u, &(150..300), 300);
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: AVX2 was just detected.
-            let wide = unsafe { lane_errors_avx2(&models[..4], &fit_rows, &y, &u, &(150..300), true, 300) };
+            let wide = unsafe { lane_errors_avx2(group(), &y, &u, &(150..300), 300) };
             assert_eq!(wide, portable);
         }
-        assert_eq!(dispatch_lane_errors(&models[..4], &fit_rows, &y, &u, &(150..300), true, 300), portable);
+        assert_eq!(dispatch_lane_errors(group(), &y, &u, &(150..300), 300), portable);
     }
 
     #[test]
