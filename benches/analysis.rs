@@ -41,16 +41,18 @@ fn main() {
     }
 }
 
-/// Median times of each method alone on one thread, of the three side by side (as many threads
-/// as cores), and of the whole analysis.
+/// Median times of each method alone on one thread, of the three side by side (on the
+/// work-stealing pool, one thread per core), and of the whole analysis.
 fn time_methods(data: &Dataset, model: &TfMatrix, reps: usize) {
-    let localisation = median(reps, || {
+    let one_thread = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("a pool of one thread");
+    let alone = |run: &(dyn Fn() + Sync)| one_thread.install(|| median(reps, run));
+    let localisation = alone(&|| {
         black_box(localise(data, model, &LocaliseSettings::default()).expect("analyses"));
     });
-    let arx = median(reps, || {
+    let arx = alone(&|| {
         black_box(paper_method(data, model, &PaperSettings::arx()).expect("analyses"));
     });
-    let fir = median(reps, || {
+    let fir = alone(&|| {
         black_box(paper_method(data, model, &PaperSettings::fir()).expect("analyses"));
     });
     // As `analyze` runs them.

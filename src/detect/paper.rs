@@ -25,6 +25,7 @@
 //! and submodels, so it often flags the other submodels of a mismatched row as well
 //! (`docs/paper-reproduction.md` has the measurements).
 
+use rayon::prelude::*;
 use std::ops::{Range, RangeInclusive};
 
 use super::crosscorr::{CrossCorrError, CrossCorrelation, crosscorr};
@@ -351,11 +352,11 @@ pub fn paper_method(dataset: &Dataset, model: &TfMatrix, settings: &PaperSetting
     let ym = model_predictions(dataset, model);
     let mut models = Vec::new();
 
-    // (a) û^r_j: the part of each input the setpoints explain.
+    // (a) û^r_j: the part of each input the setpoints explain. The sweeps of one step are
+    // independent, so each step's run side by side.
     let setpoint_names: Vec<String> = (1..=dataset.r.n_channels()).map(|k| format!("r{k}")).collect();
-    let mut u_r = Vec::with_capacity(n_inputs);
-    for j in 0..n_inputs {
-        let fitted = decorrelator.fit(
+    let step_a = in_parallel(n_inputs, |j| {
+        decorrelator.fit(
             DecorrelationRole::InputFromSetpoints { input: j },
             format!("u{}_r", j + 1),
             format!("u{}", j + 1),
@@ -363,72 +364,94 @@ pub fn paper_method(dataset: &Dataset, model: &TfMatrix, settings: &PaperSetting
             setpoint_names.clone(),
             &dataset.r,
             settings.delays.r_to_u,
-        )?;
-        u_r.push(fitted.simulated);
-        models.push(fitted.model);
-    }
+        )
+    })?;
+    let (u_r, step_a_models): (Vec<Vec<f64>>, Vec<DecorrelationModel>) =
+        step_a.into_iter().map(|fitted| (fitted.simulated, fitted.model)).unzip();
+    models.extend(step_a_models);
     let u_r_names: Vec<String> = (1..=n_inputs).map(|j| format!("u{j}_r")).collect();
 
     // (b) ε_uj: û^r_j without what the other inputs' û^r explain.
-    let mut eps_u = Vec::with_capacity(n_inputs);
-    for j in 0..n_inputs {
-        if n_inputs == 1 {
-            eps_u.push(u_r[j].clone());
-            continue;
-        }
-        let (names, others) = all_but(j, &u_r_names, &u_r);
-        let fitted = decorrelator.fit(
-            DecorrelationRole::InputFromOtherInputs { input: j },
-            format!("eps_u{}", j + 1),
-            u_r_names[j].clone(),
-            &u_r[j],
-            names,
-            &others,
-            settings.delays.u_to_u,
-        )?;
-        eps_u.push(difference(&u_r[j], &fitted.simulated));
-        models.push(fitted.model);
-    }
+    let eps_u = if n_inputs == 1 {
+        u_r.clone()
+    } else {
+        let step_b = in_parallel(n_inputs, |j| {
+            let (names, others) = all_but(j, &u_r_names, &u_r);
+            decorrelator.fit(
+                DecorrelationRole::InputFromOtherInputs { input: j },
+                format!("eps_u{}", j + 1),
+                u_r_names[j].clone(),
+                &u_r[j],
+                names,
+                &others,
+                settings.delays.u_to_u,
+            )
+        })?;
+        step_b
+            .into_iter()
+            .enumerate()
+            .map(|(j, fitted)| {
+                models.push(fitted.model);
+                difference(&u_r[j], &fitted.simulated)
+            })
+            .collect()
+    };
     let input_excited: Vec<bool> = (0..n_inputs).map(|j| !is_round_off(&eps_u[j], rms(dataset.u.channel(j)))).collect();
 
-    // (c) and (d), row by row.
+    // (c) ε_eij, for every submodel that has a residual and an excited input; then (d).
+    let residuals: Vec<Vec<f64>> = (0..n_outputs).map(|i| difference(dataset.y.channel(i), ym.channel(i))).collect();
+    let zero_residual: Vec<bool> = (0..n_outputs)
+        .map(|i| is_round_off(&residuals[i], rms(dataset.y.channel(i)).max(rms(ym.channel(i)))))
+        .collect();
+    let status = |i: usize, j: usize| {
+        if zero_residual[i] {
+            CorrelationStatus::ZeroResidual
+        } else if !input_excited[j] {
+            CorrelationStatus::InputNotExcited
+        } else {
+            CorrelationStatus::Computed
+        }
+    };
+    let computed: Vec<(usize, usize)> = (0..n_outputs)
+        .flat_map(|i| (0..n_inputs).map(move |j| (i, j)))
+        .filter(|&(i, j)| status(i, j) == CorrelationStatus::Computed)
+        .collect();
+    let step_c = in_parallel(computed.len(), |t| {
+        let (i, j) = computed[t];
+        let e = &residuals[i];
+        let (eps_e, model) = if n_inputs == 1 {
+            (e.clone(), None)
+        } else {
+            let (names, others) = all_but(j, &u_r_names, &u_r);
+            let fitted = decorrelator.fit(
+                DecorrelationRole::ResidualFromOtherInputs { output: i, input: j },
+                format!("eps_e{}|u{}", i + 1, j + 1),
+                format!("e{}", i + 1),
+                e,
+                names,
+                &others,
+                settings.delays.u_to_e,
+            )?;
+            (difference(e, &fitted.simulated), Some(fitted.model))
+        };
+        let correlation =
+            crosscorr(&eps_u[j], &eps_e, settings.max_lag).map_err(|err| correlation_failure(i, j, err))?;
+        Ok((correlation, model))
+    })?;
+    let mut correlations = step_c.into_iter();
     let mut submodels = Vec::with_capacity(n_outputs);
     for i in 0..n_outputs {
-        let (y, ymi) = (dataset.y.channel(i), ym.channel(i));
-        let e = difference(y, ymi);
-        let zero_residual = is_round_off(&e, rms(y).max(rms(ymi)));
         let mut row = Vec::with_capacity(n_inputs);
         for j in 0..n_inputs {
-            let status = if zero_residual {
-                CorrelationStatus::ZeroResidual
-            } else if !input_excited[j] {
-                CorrelationStatus::InputNotExcited
-            } else {
-                CorrelationStatus::Computed
-            };
-            let correlation = match status {
+            let correlation = match status(i, j) {
                 CorrelationStatus::Computed => {
-                    let eps_e = if n_inputs == 1 {
-                        e.clone()
-                    } else {
-                        let (names, others) = all_but(j, &u_r_names, &u_r);
-                        let fitted = decorrelator.fit(
-                            DecorrelationRole::ResidualFromOtherInputs { output: i, input: j },
-                            format!("eps_e{}|u{}", i + 1, j + 1),
-                            format!("e{}", i + 1),
-                            &e,
-                            names,
-                            &others,
-                            settings.delays.u_to_e,
-                        )?;
-                        models.push(fitted.model);
-                        difference(&e, &fitted.simulated)
-                    };
-                    crosscorr(&eps_u[j], &eps_e, settings.max_lag).map_err(|err| correlation_failure(i, j, err))?
+                    let (correlation, model) = correlations.next().expect("one correlation per computed submodel");
+                    models.extend(model);
+                    correlation
                 }
                 _ => silent_correlation(n_samples, settings.max_lag),
             };
-            row.push(verdict(i, j, correlation, status, &settings.limits));
+            row.push(verdict(i, j, correlation, status(i, j), &settings.limits));
         }
         submodels.push(row);
     }
@@ -526,6 +549,16 @@ fn silent_correlation(n_samples: usize, max_lag: usize) -> CrossCorrelation {
     let max = i32::try_from(max_lag).unwrap_or(i32::MAX);
     let lags: Vec<i32> = (-max..=max).collect();
     CrossCorrelation { values: vec![0.0; lags.len()], lags, limit: 3.0 / (n_samples as f64).sqrt() }
+}
+
+/// `task(0..n)` side by side on the work-stealing pool, in index order; the first error in that
+/// order, whichever thread met it, so that a failure reads the same on every run.
+fn in_parallel<T: Send>(
+    n: usize,
+    task: impl Fn(usize) -> Result<T, DetectError> + Sync + Send,
+) -> Result<Vec<T>, DetectError> {
+    let results: Vec<Result<T, DetectError>> = (0..n).into_par_iter().map(task).collect();
+    results.into_iter().collect()
 }
 
 /// The names and signals of every channel but `skip`.

@@ -27,8 +27,6 @@ use crate::detect::{
     paper_method,
 };
 use crate::plant::TfMatrix;
-use std::sync::OnceLock;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Which method's verdict becomes `flagged` (and so the findings); the others are reported
 /// beside it.
@@ -77,39 +75,25 @@ pub struct Analysis {
 
 pub type PaperOutcome = Result<PaperReport, DetectError>;
 
-/// The three methods, which are independent and read the same data, on as many threads as
-/// there are cores (at most three): each thread takes the next method until none is left.
-/// The paper's ARX sweeps (they simulate every order) usually cost most, so they go first;
-/// on two cores they then run beside the other two, which is the balanced split.
+/// The three methods, which are independent and read the same data, side by side on the
+/// work-stealing pool (as are the paper's decorrelation sweeps within each method), so that
+/// whichever core is free takes the next piece of work. A panic in a method reaches the
+/// caller (a job turns it into a failed job).
 pub fn run_methods(
     dataset: &Dataset,
     model: &TfMatrix,
     settings: &LocaliseSettings,
 ) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
-    let (arx, structured, fir) = (OnceLock::new(), OnceLock::new(), OnceLock::new());
-    let next = AtomicUsize::new(0);
-    let work = || {
-        loop {
-            match next.fetch_add(1, Ordering::Relaxed) {
-                0 => _ = arx.set(paper_method(dataset, model, &PaperSettings::arx())),
-                1 => _ = structured.set(localise(dataset, model, settings)),
-                2 => _ = fir.set(paper_method(dataset, model, &PaperSettings::fir())),
-                _ => break,
-            }
-        }
-    };
-    let helpers = std::thread::available_parallelism().map_or(1, usize::from).clamp(1, 3) - 1;
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..helpers).map(|_| scope.spawn(work)).collect();
-        work();
-        // A panic in a method is the caller's to see (a job turns it into a failed job).
-        for handle in handles {
-            handle.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
-        }
-    });
-    // Every index below three was taken by a thread that returned, so every slot is set.
-    let taken = "each method ran on a thread that finished";
-    (structured.into_inner().expect(taken), arx.into_inner().expect(taken), fir.into_inner().expect(taken))
+    let ((arx, fir), structured) = rayon::join(
+        || {
+            rayon::join(
+                || paper_method(dataset, model, &PaperSettings::arx()),
+                || paper_method(dataset, model, &PaperSettings::fir()),
+            )
+        },
+        || localise(dataset, model, settings),
+    );
+    (structured, arx, fir)
 }
 
 /// Detects, diagnoses, extends and measures, all from `dataset` and `model`.
