@@ -73,19 +73,30 @@ pub(crate) fn solve_upper_transposed(r: &[f64], stride: usize, n: usize, b: &mut
 /// Hager's estimate (the one LAPACK's `*gecon` refines) of `‖B‖₁` for `B = M⁻¹`, an `n × n`
 /// matrix known only through `solve` (`x ← Bx`) and `solve_t` (`x ← Bᵀx`). A lower bound that is
 /// usually within a small factor of the truth; a few solves, no inverse.
+///
+/// It starts from `e/n`, or from the unit vector `e_start` when given: the vertex where the
+/// estimate of a similar matrix ended (the leading block of the next larger model), which
+/// usually passes the optimality test at once and halves the solves. Returns the estimate and
+/// the vertex it ended on.
 pub(crate) fn inverse_norm1_estimate(
     n: usize,
+    start: Option<usize>,
     mut solve: impl FnMut(&mut [f64]),
     mut solve_t: impl FnMut(&mut [f64]),
-) -> f64 {
+) -> (f64, usize) {
     let mut x = vec![1.0 / n as f64; n];
+    let mut vertex = start.filter(|&j| j < n);
+    if let Some(j) = vertex {
+        x.fill(0.0);
+        x[j] = 1.0;
+    }
     let mut estimate: f64 = 0.0;
     for _ in 0..5 {
         let probe = x.clone();
         solve(&mut x);
         let norm: f64 = x.iter().map(|v| v.abs()).sum();
         if !norm.is_finite() {
-            return f64::INFINITY;
+            return (f64::INFINITY, vertex.unwrap_or(0));
         }
         estimate = estimate.max(norm);
         let mut z: Vec<f64> = x.iter().map(|v| if *v >= 0.0 { 1.0 } else { -1.0 }).collect();
@@ -96,7 +107,7 @@ pub(crate) fn inverse_norm1_estimate(
             .enumerate()
             .fold((0, f64::NEG_INFINITY), |best, (i, v)| if v > best.1 { (i, v) } else { best });
         if !z_max.is_finite() {
-            return f64::INFINITY;
+            return (f64::INFINITY, vertex.unwrap_or(0));
         }
         // Hager's optimality test: no vertex of the unit 1-ball improves on the current probe.
         if z_max <= dot(&z, &probe) {
@@ -104,8 +115,9 @@ pub(crate) fn inverse_norm1_estimate(
         }
         x.iter_mut().for_each(|v| *v = 0.0);
         x[j] = 1.0;
+        vertex = Some(j);
     }
-    estimate
+    (estimate, vertex.unwrap_or(0))
 }
 
 /// Householder QR with column pivoting of the square `n × n` matrix `a` (row-major, in
@@ -584,8 +596,9 @@ mod tests {
     fn condition_estimate_is_close_to_the_true_inverse_norm() {
         // diag(1, 1e-6): ‖M⁻¹‖₁ = 1e6 exactly.
         let l = vec![1.0, 0.0, 0.0, 1e-3];
-        let est = inverse_norm1_estimate(
+        let (est, _) = inverse_norm1_estimate(
             2,
+            None,
             |x| {
                 solve_lower(&l, 2, 2, x);
                 solve_lower_transposed(&l, 2, 2, x)

@@ -10,7 +10,7 @@
 //! output in wt% is not "ill-conditioned" for that.
 
 use super::dense::{self, BlockQr, GivensQr};
-use super::nested::KeptBasis;
+use super::nested::{KeptBasis, equilibrated_condition};
 use super::orders::{Column, fill_row};
 use nalgebra::DMatrix;
 use std::ops::Range;
@@ -174,25 +174,8 @@ impl Triangular {
         let Self { r, z } = self;
         let p = z.len();
         // The column norms of R are those of Φ (Q is orthogonal).
-        let scale: Vec<f64> = (0..p)
-            .map(|j| {
-                let norm = (0..=j).map(|i| r[i * p + j].powi(2)).sum::<f64>().sqrt();
-                if norm > 0.0 { 1.0 / norm } else { 1.0 }
-            })
-            .collect();
-        let mut rs = r.clone();
-        for i in 0..p {
-            for j in i..p {
-                rs[i * p + j] *= scale[j];
-            }
-        }
-        let norm1 = (0..p).map(|j| (0..=j).map(|i| rs[i * p + j].abs()).sum::<f64>()).fold(0.0, f64::max);
-        let condition = norm1
-            * dense::inverse_norm1_estimate(
-                p,
-                |x| dense::solve_upper(&rs, p, p, x),
-                |x| dense::solve_upper_transposed(&rs, p, p, x),
-            );
+        let norm2 = (0..p).map(|j| (0..=j).map(|i| r[i * p + j].powi(2)).sum::<f64>());
+        let (condition, _) = equilibrated_condition(&r, p, norm2, None);
         let triangular = |condition: f64| {
             let mut theta = z.clone();
             dense::solve_upper(&r, p, p, &mut theta);

@@ -30,6 +30,7 @@
 use super::dense;
 use super::gram::ROW_BLOCK;
 use super::lsq::{Factor, FitStatus, GRAM_CONDITION_LIMIT, ILL_CONDITIONED, LsSolution, SVD_CONDITION, Triangular};
+use std::cell::Cell;
 use std::sync::{Arc, OnceLock};
 
 /// A kept column's pivot is at least this (the normal equations are used only for regressors
@@ -96,6 +97,9 @@ pub(crate) struct NestedReduction {
     shared: OnceLock<Arc<Dependence>>,
     /// A lower bound on the regressors' largest singular value, for numpy's cut-off.
     sigma_max: f64,
+    /// Where the last condition estimate ended: the next (smaller) model's estimate starts
+    /// there.
+    condition_vertex: Cell<Option<usize>>,
 }
 
 /// The least-squares solution of the current model of a [`NestedReduction`].
@@ -196,6 +200,7 @@ impl NestedReduction {
             q: p,
             shared: OnceLock::new(),
             sigma_max,
+            condition_vertex: Cell::new(None),
         })
     }
 
@@ -228,6 +233,7 @@ impl NestedReduction {
             q: p,
             shared: OnceLock::new(),
             sigma_max,
+            condition_vertex: Cell::new(None),
         };
         for j in 0..p {
             let rjj = reduction.r[j * w + j].abs();
@@ -420,7 +426,9 @@ impl NestedReduction {
                 rk[a * nk + b] = self.r[i * w + j];
             }
         }
-        let condition = equilibrated_condition(&rk, nk, kept.iter().map(|&j| self.norm2[j]));
+        let norm2 = kept.iter().map(|&j| self.norm2[j]);
+        let (condition, vertex) = equilibrated_condition(&rk, nk, norm2, self.condition_vertex.get());
+        self.condition_vertex.set(Some(vertex));
         // NaN (a singular block) fails this as well.
         if condition.is_nan() || condition > SVD_CONDITION {
             return None;
@@ -650,29 +658,43 @@ fn kept_condition(m: &[f64], l: &[f64], stride: usize, dependent: &[bool]) -> f6
         dense::solve_lower(&lk, nk, nk, x);
         dense::solve_lower_transposed(&lk, nk, nk, x);
     };
-    norm1 * dense::inverse_norm1_estimate(nk, solve, solve)
+    norm1 * dense::inverse_norm1_estimate(nk, None, solve, solve).0
 }
 
 /// Hager's condition estimate of an upper triangle `r` (`n × n`) with its columns scaled to
-/// unit norm (`norm2` their squared norms): the regressors' condition, free of units.
-pub(crate) fn equilibrated_condition(r: &[f64], n: usize, norm2: impl Iterator<Item = f64>) -> f64 {
+/// unit norm (`norm2` their squared norms): the regressors' condition, free of units. The
+/// scaling `D` is applied in the solves (`(RD)⁻¹ = D⁻¹R⁻¹`), not to a copy of `r`. `start` and
+/// the vertex returned are as in [`dense::inverse_norm1_estimate`].
+pub(crate) fn equilibrated_condition(
+    r: &[f64],
+    n: usize,
+    norm2: impl Iterator<Item = f64>,
+    start: Option<usize>,
+) -> (f64, usize) {
     if n == 0 {
-        return 1.0;
+        return (1.0, 0);
     }
-    let scale: Vec<f64> = norm2.map(|s| if s > 0.0 { 1.0 / s.sqrt() } else { 1.0 }).collect();
-    let mut rs = r[..n * n].to_vec();
+    let norm: Vec<f64> = norm2.map(|s| if s > 0.0 { s.sqrt() } else { 1.0 }).collect();
+    let mut column_sums = vec![0.0; n];
     for i in 0..n {
-        for j in i..n {
-            rs[i * n + j] *= scale[j];
+        for (sum, v) in column_sums[i..].iter_mut().zip(&r[i * n + i..(i + 1) * n]) {
+            *sum += v.abs();
         }
     }
-    let norm1 = (0..n).map(|j| (0..=j).map(|i| rs[i * n + j].abs()).sum::<f64>()).fold(0.0, f64::max);
-    norm1
-        * dense::inverse_norm1_estimate(
-            n,
-            |x| dense::solve_upper(&rs, n, n, x),
-            |x| dense::solve_upper_transposed(&rs, n, n, x),
-        )
+    let norm1 = column_sums.iter().zip(&norm).map(|(s, c)| s / c).fold(0.0, f64::max);
+    let (inverse_norm1, vertex) = dense::inverse_norm1_estimate(
+        n,
+        start,
+        |x| {
+            dense::solve_upper(r, n, n, x);
+            x.iter_mut().zip(&norm).for_each(|(v, c)| *v *= c);
+        },
+        |x| {
+            x.iter_mut().zip(&norm).for_each(|(v, c)| *v *= c);
+            dense::solve_upper_transposed(r, n, n, x);
+        },
+    );
+    (norm1 * inverse_norm1, vertex)
 }
 
 #[cfg(test)]
