@@ -8,6 +8,7 @@
 //! so it cannot raise `Gij`'s statistic. Bonferroni over the m×n tests keeps the chance of any
 //! false alarm at or below `family_alpha`.
 
+use rayon::prelude::*;
 use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 
 use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem, submodel_response};
@@ -149,34 +150,71 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
     let n_tests = model.n_outputs() * model.n_inputs();
     let per_test_alpha = settings.family_alpha / n_tests as f64;
     let targets = row_targets(dataset, model);
+    // Each row's fits read only that row's submodels, so the rows are fitted side by side on
+    // the work-stealing pool; results (and the first error) are taken in row order.
+    let fitted: Vec<Result<RowOutcome, DetectError>> = targets
+        .par_iter()
+        .enumerate()
+        .map(|(i, target)| localise_row(dataset, model, i, target, per_test_alpha, &settings.fit))
+        .collect();
     let mut tests = Vec::with_capacity(model.n_outputs());
     let mut rows = Vec::with_capacity(model.n_outputs());
     let mut structure = model.clone();
-    for (i, target) in targets.iter().enumerate() {
-        let problem = RowProblem::new(model, i, target, &dataset.u, 0..dataset.n_samples());
-        let first = problem.fit(&[], None, &settings.fit)?;
-        // The restricted fits of the tests also repair a free fit stuck in a local minimum, so
-        // the structure is judged on the repaired fit: a local minimum's leftover is not a
-        // shape the model cannot express.
-        let (full, row_tests) = test_row(&problem, first, per_test_alpha, &settings.fit)?;
-        let (row_structure, enriched) = enrich_row(&problem, full.clone(), per_test_alpha, &settings.fit)?;
-        let (full, mut row_tests) = if row_structure.submodels == model.submodels()[i] {
-            (full, row_tests)
-        } else {
-            for (j, sub) in row_structure.submodels.iter().enumerate() {
-                // The enriched shapes are valid submodels by construction (enrich_row built
-                // them through `with_submodel`).
-                structure = structure.with_submodel(i, j, sub.clone()).expect("validated by enrich_row");
-            }
-            test_row(&problem.with_structure(&structure), enriched, per_test_alpha, &settings.fit)?
-        };
-        for (test, structure_test) in row_tests.iter_mut().zip(&row_structure.tests) {
-            test.structure_test = *structure_test;
+    for (i, outcome) in fitted.into_iter().enumerate() {
+        let RowOutcome { tests: row_tests, full, enriched } = outcome?;
+        for (j, sub) in enriched.into_iter().enumerate().flat_map(|(j, sub)| sub.map(|s| (j, s))) {
+            // The enriched shapes are valid submodels by construction (enrich_row built them
+            // through `with_submodel`).
+            structure = structure.with_submodel(i, j, sub).expect("validated by enrich_row");
         }
         tests.push(row_tests);
         rows.push(full);
     }
     Ok(Localisation { tests, per_test_alpha, family_alpha: settings.family_alpha, rows, structure })
+}
+
+/// What the tests of one output row found.
+struct RowOutcome {
+    tests: Vec<SubmodelTest>,
+    full: FittedRow,
+    /// Per input, the richer submodel the structure test chose, if any.
+    enriched: Vec<Option<Submodel>>,
+}
+
+/// The free fit of row `i`, its tests, and, when the structure test finds dynamics the model's
+/// structure cannot express, the tests again in the enriched structure.
+fn localise_row(
+    dataset: &Dataset,
+    model: &TfMatrix,
+    i: usize,
+    target: &[f64],
+    per_test_alpha: f64,
+    settings: &RowFitSettings,
+) -> Result<RowOutcome, DetectError> {
+    let problem = RowProblem::new(model, i, target, &dataset.u, 0..dataset.n_samples());
+    let first = problem.fit(&[], None, settings)?;
+    // The restricted fits of the tests also repair a free fit stuck in a local minimum, so the
+    // structure is judged on the repaired fit: a local minimum's leftover is not a shape the
+    // model cannot express.
+    let (full, row_tests) = test_row(&problem, first, per_test_alpha, settings)?;
+    let (row_structure, enriched) = enrich_row(&problem, full.clone(), per_test_alpha, settings)?;
+    let model_row = &model.submodels()[i];
+    let (full, mut row_tests, changed) = if row_structure.submodels == *model_row {
+        (full, row_tests, vec![None; model_row.len()])
+    } else {
+        let mut structure = model.clone();
+        for (j, sub) in row_structure.submodels.iter().enumerate() {
+            // The enriched shapes are valid submodels by construction (enrich_row built them
+            // through `with_submodel`).
+            structure = structure.with_submodel(i, j, sub.clone()).expect("validated by enrich_row");
+        }
+        let (full, row_tests) = test_row(&problem.with_structure(&structure), enriched, per_test_alpha, settings)?;
+        (full, row_tests, row_structure.submodels.iter().cloned().map(Some).collect())
+    };
+    for (test, structure_test) in row_tests.iter_mut().zip(&row_structure.tests) {
+        test.structure_test = *structure_test;
+    }
+    Ok(RowOutcome { tests: row_tests, full, enriched: changed })
 }
 
 fn test_row(
