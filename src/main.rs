@@ -6,6 +6,11 @@ use clap::Parser;
 use clap::error::ErrorKind;
 use mpmscope::cli::{Cli, CliError, Command, ServeArgs, analyze_command, simulate};
 
+/// An analysis allocates and frees many short-lived buffers, often from several threads at
+/// once; mimalloc's per-thread free lists serve them at a fraction of glibc's cost.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,

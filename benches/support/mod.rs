@@ -2,6 +2,10 @@
 
 use std::time::{Duration, Instant};
 
+/// The shipped binary's allocator (`src/main.rs`), so that the benches time what it runs.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// Median wall time of `repetitions` runs.
 pub fn median(repetitions: usize, mut run: impl FnMut()) -> Duration {
     let mut times: Vec<Duration> = (0..repetitions)
