@@ -24,8 +24,9 @@ impl LaggedGram {
     pub fn new(series: &[&[f64]], lags: Vec<Range<usize>>, rows: Range<usize>) -> Self {
         let n = series.len();
         let (k0, k1) = (rows.start, rows.end);
-        // The full dot products: the first row and column of each block, `(a, i, b, j, slot)`.
-        let mut products: Vec<(usize, usize, usize, usize, usize)> = Vec::new();
+        // The full sums: the first row of each block (`s_a` at its first lag against every lag
+        // of `s_b`) and, for two different signals, its first column; one pass over the rows
+        // for all the lags of each.
         let mut blocks = vec![Vec::new(); n * n];
         for a in 0..n {
             for b in a..n {
@@ -34,32 +35,17 @@ impl LaggedGram {
                     continue;
                 }
                 let nb = lb.len();
-                blocks[a * n + b] = vec![0.0; la.len() * nb];
-                for (jj, j) in lb.clone().enumerate() {
-                    products.push((a, la.start, b, j, jj));
-                }
-                // A signal with itself over the same lags: the first column is the first row.
-                if a != b {
-                    for (ii, i) in la.clone().enumerate().skip(1) {
-                        products.push((a, i, b, lb.start, ii * nb));
+                let mut block = vec![0.0; la.len() * nb];
+                let first_row = lagged_dots(series[a], la.start, series[b], lb.clone(), rows.clone());
+                block[..nb].copy_from_slice(&first_row);
+                if a != b && la.len() > 1 {
+                    let first_column = lagged_dots(series[b], lb.start, series[a], la.start + 1..la.end, rows.clone());
+                    for (ii, v) in first_column.into_iter().enumerate() {
+                        block[(ii + 1) * nb] = v;
                     }
                 }
+                blocks[a * n + b] = block;
             }
-        }
-        // Summed over blocks of rows, every product of a block before the next: the lagged
-        // windows of a signal overlap, so one block of it serves all its lags from cache.
-        const BLOCK: usize = ROW_BLOCK;
-        let mut sums = vec![0.0; products.len()];
-        let mut c0 = k0;
-        while c0 < k1 {
-            let c1 = (c0 + BLOCK).min(k1);
-            for (sum, &(a, i, b, j, _)) in sums.iter_mut().zip(&products) {
-                *sum += dot(&series[a][c0 - i..c1 - i], &series[b][c0 - j..c1 - j]);
-            }
-            c0 = c1;
-        }
-        for (sum, &(a, _, b, _, slot)) in sums.iter().zip(&products) {
-            blocks[a * n + b][slot] = *sum;
         }
         for a in 0..n {
             for b in a..n {
@@ -97,17 +83,111 @@ impl LaggedGram {
     }
 }
 
+/// `Σ_{k ∈ rows} x(k − x_lag) · z(k − l)` for every `l` in `z_lags`: one pass over the rows for
+/// a tile of lags at a time, each sample of `x` loaded once per tile and the tile's sums held in
+/// registers. Lags left over from whole tiles are plain dot products.
+///
+/// Round-off: a tile's sum runs in two chains of [`SUB_BLOCK`]` / 2` terms, whose sums are
+/// added per block of [`ROW_BLOCK`] rows, the blocks then added; the chains and the block sum
+/// together are no longer than the partial sums of [`dot`] over a block, which is what
+/// `nested::gram_round_off` assumes.
+pub(crate) fn lagged_dots(x: &[f64], x_lag: usize, z: &[f64], z_lags: Range<usize>, rows: Range<usize>) -> Vec<f64> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the processor was just found to support AVX2, the only requirement of
+        // `lagged_dots_avx2`.
+        return unsafe { lagged_dots_avx2(x, x_lag, z, z_lags, rows) };
+    }
+    lagged_dots_tiled(x, x_lag, z, z_lags, rows)
+}
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn lagged_dots_avx2(x: &[f64], x_lag: usize, z: &[f64], z_lags: Range<usize>, rows: Range<usize>) -> Vec<f64> {
+    lagged_dots_tiled(x, x_lag, z, z_lags, rows)
+}
+
+/// Rows summed in registers before they join a lag's total.
+pub(crate) const SUB_BLOCK: usize = 32;
+
+#[inline(always)]
+fn lagged_dots_tiled(x: &[f64], x_lag: usize, z: &[f64], z_lags: Range<usize>, rows: Range<usize>) -> Vec<f64> {
+    let mut out = vec![0.0; z_lags.len()];
+    let mut c0 = rows.start;
+    while c0 < rows.end {
+        let c1 = (c0 + ROW_BLOCK).min(rows.end);
+        let mut at = 0;
+        while out.len() - at >= 16 {
+            add(&mut out[at..at + 16], &lag_tile::<16>(x, x_lag, z, z_lags.start + at, c0..c1));
+            at += 16;
+        }
+        if out.len() - at >= 8 {
+            add(&mut out[at..at + 8], &lag_tile::<8>(x, x_lag, z, z_lags.start + at, c0..c1));
+            at += 8;
+        }
+        for (t, sum) in out.iter_mut().enumerate().skip(at) {
+            let l = z_lags.start + t;
+            *sum += dot(&x[c0 - x_lag..c1 - x_lag], &z[c0 - l..c1 - l]);
+        }
+        c0 = c1;
+    }
+    out
+}
+
+fn add(total: &mut [f64], block: &[f64]) {
+    for (t, b) in total.iter_mut().zip(block) {
+        *t += b;
+    }
+}
+
+/// [`lagged_dots`] for the `T` lags `first..first + T`, in that order.
+#[inline(always)]
+fn lag_tile<const T: usize>(x: &[f64], x_lag: usize, z: &[f64], first: usize, rows: Range<usize>) -> [f64; T] {
+    // The window of z a sample k needs, oldest first: z(k − first − T + 1 ..= k − first), so
+    // position p holds lag first + T − 1 − p.
+    let deepest = first + T - 1;
+    let window = |k: usize| -> &[f64; T] { z[k - deepest..k - deepest + T].try_into().expect("T samples") };
+    let mut total = [0.0; T];
+    let mut k0 = rows.start;
+    while k0 < rows.end {
+        let k1 = (k0 + SUB_BLOCK).min(rows.end);
+        let (mut even, mut odd) = ([0.0; T], [0.0; T]);
+        let mut k = k0;
+        while k + 1 < k1 {
+            let (x0, w0) = (x[k - x_lag], window(k));
+            let (x1, w1) = (x[k + 1 - x_lag], window(k + 1));
+            for p in 0..T {
+                even[p] += x0 * w0[p];
+                odd[p] += x1 * w1[p];
+            }
+            k += 2;
+        }
+        if k < k1 {
+            let (x0, w0) = (x[k - x_lag], window(k));
+            for p in 0..T {
+                even[p] += x0 * w0[p];
+            }
+        }
+        for p in 0..T {
+            total[p] += even[p] + odd[p];
+        }
+        k0 = k1;
+    }
+    total.reverse();
+    total
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn shifted_recursion_matches_direct_sums() {
-        let x: Vec<f64> = (0..40).map(|k| ((k * 7 % 11) as f64 - 5.0) * 0.3).collect();
-        let z: Vec<f64> = (0..40).map(|k| (k as f64 * 0.9).sin()).collect();
+        let x: Vec<f64> = (0..90).map(|k| ((k * 7 % 11) as f64 - 5.0) * 0.3).collect();
+        let z: Vec<f64> = (0..90).map(|k| (k as f64 * 0.9).sin()).collect();
         let series = [&x[..], &z[..]];
-        let lags = vec![0..5, 2..6];
-        let rows = 6..40;
+        // Enough lags for whole tiles of lagged_dots in the first row and column.
+        let lags = vec![0..19, 2..29];
+        let rows = 29..90;
         let gram = LaggedGram::new(&series, lags.clone(), rows.clone());
         for a in 0..2 {
             for b in 0..2 {
@@ -119,6 +199,32 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn lagged_dots_equal_direct_sums_for_tiles_leftovers_and_several_row_blocks() {
+        let n = ROW_BLOCK + 300;
+        let x: Vec<f64> = (0..n).map(|k| ((k * 13 % 17) as f64 - 8.0) * 0.25).collect();
+        let z: Vec<f64> = (0..n).map(|k| (k as f64 * 0.37).cos() + 0.1).collect();
+        for n_lags in [1, 7, 8, 15, 16, 27, 40] {
+            let z_lags = 3..3 + n_lags;
+            let rows = 45..n;
+            let got = lagged_dots(&x, 2, &z, z_lags.clone(), rows.clone());
+            assert_eq!(got.len(), n_lags);
+            for (l, sum) in z_lags.zip(&got) {
+                let direct: f64 = rows.clone().map(|k| x[k - 2] * z[k - l]).sum();
+                assert!(
+                    (sum - direct).abs() < 1e-11 * direct.abs().max(1.0),
+                    "{n_lags} lags, lag {l}: {sum} vs {direct}"
+                );
+            }
+            #[cfg(target_arch = "x86_64")]
+            assert_eq!(
+                lagged_dots_tiled(&x, 2, &z, 3..3 + n_lags, rows.clone()),
+                got,
+                "the AVX2 build gives the same bits"
+            );
         }
     }
 }

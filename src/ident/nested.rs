@@ -44,10 +44,12 @@ const ROUND_OFF_UNITS: f64 = 16.0;
 /// The relative round-off `γ` of a quadratic form in a Gram of `p` columns over `n_rows`:
 /// `yᵀy − 2θᵀΦᵀy + θᵀΦᵀΦθ` is known to `γ s²` with [`quadratic_scale`] `s`.
 ///
-/// A Gram entry is summed in [`dense::DOT_LANES`] partial sums over blocks of
-/// [`ROW_BLOCK`] rows, the blocks then added: its rounding errors grow like the square root of
-/// the terms per partial sum plus that of the number of blocks, not like `√N`; the lag
-/// recursion, the factorisation and the form itself add sums of about `p` terms, `√p` more.
+/// A Gram entry is summed over blocks of [`ROW_BLOCK`] rows, the blocks then added, and within
+/// a block in running sums no longer than [`dense::DOT_LANES`] partial sums of the block's
+/// rows would be (a dot product's lanes, or `gram::lagged_dots`'s chains and sub-block
+/// totals): its rounding errors grow like the square root of the terms per partial sum plus
+/// that of the number of blocks, not like `√N`; the lag recursion, the factorisation and the
+/// form itself add sums of about `p` terms, `√p` more.
 pub(crate) fn gram_round_off(n_rows: usize, p: usize) -> f64 {
     let n = n_rows as f64;
     let per_lane = (n.min(ROW_BLOCK as f64) / dense::DOT_LANES as f64).sqrt();
