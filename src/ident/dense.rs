@@ -70,6 +70,15 @@ pub(crate) fn solve_upper_transposed(r: &[f64], stride: usize, n: usize, b: &mut
     }
 }
 
+/// `√(a² + b²)`, the length a Givens rotation gives. `hypot` is exact but slow (a third of a
+/// sweep's time once); the plain root is as accurate whenever the squares neither overflow nor
+/// underflow, and `hypot` takes the rest.
+#[inline]
+pub(crate) fn rotation_length(a: f64, b: f64) -> f64 {
+    let h2 = a * a + b * b;
+    if h2.is_finite() && h2 > f64::MIN_POSITIVE { h2.sqrt() } else { a.hypot(b) }
+}
+
 /// Hager's estimate (the one LAPACK's `*gecon` refines) of `‖B‖₁` for `B = M⁻¹`, an `n × n`
 /// matrix known only through `solve` (`x ← Bx`) and `solve_t` (`x ← Bᵀx`). A lower bound that is
 /// usually within a small factor of the truth; a few solves, no inverse.
@@ -382,10 +391,7 @@ impl GivensQr {
                 continue;
             }
             let rii = self.r[i * w + i];
-            // hypot is exact but slow (a third of a sweep's time); the plain root is as accurate
-            // whenever the squares neither overflow nor underflow.
-            let h2 = rii * rii + xi * xi;
-            let h = if h2.is_finite() && h2 > f64::MIN_POSITIVE { h2.sqrt() } else { rii.hypot(xi) };
+            let h = rotation_length(rii, xi);
             let (c, s) = (rii / h, xi / h);
             self.r[i * w + i] = h;
             let r_row = &mut self.r[i * w + i + 1..(i + 1) * w];

@@ -379,7 +379,7 @@ impl NestedReduction {
                 self.shared = OnceLock::new();
             }
             let rii = self.r[i * w + i];
-            let h = rii.hypot(xi);
+            let h = dense::rotation_length(rii, xi);
             let (c, s) = (rii / h, xi / h);
             self.r[i * w + i] = h;
             let rotate = |a: &mut f64, b: &mut f64| {
