@@ -4,8 +4,9 @@
 //! first half identifies, second half validates) on a two-input system, for the paper's 2000
 //! samples and for 10^6 samples; for each row start; and for two proportional inputs (the
 //! paper's setpoints r2 = r1/10), whose rank-deficient Gram matrix sends the sweep down its QR
-//! path. First, the paper's method itself (ARX and FIR decorrelation, eight sweeps each) on the
-//! reference data of the paper's case, whose setpoint sweeps are exactly rank deficient.
+//! path. First, the paper's method itself (ARX and FIR decorrelation, eight sweeps each, each
+//! step's sweeps side by side on the cores as an analysis runs them) on the reference data of
+//! the paper's case, whose setpoint sweeps are exactly rank deficient.
 
 use mpmscope::data::{CsvLimits, Dataset, read_csv};
 use mpmscope::detect::{PaperSettings, paper_method};

@@ -146,8 +146,8 @@ pub(crate) struct ModelErrors {
 
 /// Simulation and one-step errors of several ARX models `(a, b)` on the same data, in one pass
 /// over the samples ([`LANES`] models side by side per group) and without allocating per
-/// sample: the sums a sweep
-/// needs from every order. `fit_rows[m]` are model `m`'s identification equations;
+/// sample: the sums a sweep needs from every order. `fit_rows[m]` are model `m`'s
+/// identification equations;
 /// `needs[m]` says whether its validation and its identification one-step sums are wanted
 /// (the simulation always is): a group of models none of which wants one skips that work,
 /// and an unwanted sum is zero.
