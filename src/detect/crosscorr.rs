@@ -1,6 +1,6 @@
 //! Sample cross-correlation with MATLAB `crosscorr` normalisation and the paper's ±3/√N limits.
 
-use crate::ident::dense::dot;
+use crate::ident::lagged_dots;
 use thiserror::Error;
 
 /// The cross-correlation of `x` and `y` at lags `−max_lag..=max_lag`.
@@ -91,24 +91,20 @@ pub fn crosscorr(x: &[f64], y: &[f64], max_lag: usize) -> Result<CrossCorrelatio
     let scale = 1.0 / (n as f64 * sx * sy);
     let max = max_lag as i32;
     let lags: Vec<i32> = (-max..=max).collect();
-    // Σ_t behind_t · ahead_{t+k} for every lag, summed by blocks of t so that the shifted
-    // windows of a block come from cache (each dot has independent partial sums too).
-    const BLOCK: usize = 2048;
-    let mut sums = vec![0.0; lags.len()];
-    let mut t0 = 0;
-    while t0 < n {
-        let t1 = (t0 + BLOCK).min(n);
-        for (sum, &lag) in sums.iter_mut().zip(&lags) {
-            let k = lag.unsigned_abs() as usize;
-            // Negative lag: y leads, the sum pairs x_{t+k} with y_t.
-            let (ahead, behind) = if lag >= 0 { (&yc, &xc) } else { (&xc, &yc) };
-            let t1 = t1.min(n - k);
-            if t0 < t1 {
-                *sum += dot(&behind[t0..t1], &ahead[t0 + k..t1 + k]);
-            }
+    // Σ_t behind_t · ahead_{t+k} for every lag: with m = t + k, Σ_{m ≥ k} ahead_m · behind_{m−k},
+    // summed for all lags at once over the rows every lag has (m ≥ max_lag), then each lag's
+    // few earlier rows.
+    let max_lag = max as usize;
+    let one_side = |ahead: &[f64], behind: &[f64]| -> Vec<f64> {
+        let mut sums = lagged_dots(ahead, 0, behind, 0..max_lag + 1, max_lag..n);
+        for (k, sum) in sums.iter_mut().enumerate() {
+            *sum += (k..max_lag).map(|m| ahead[m] * behind[m - k]).sum::<f64>();
         }
-        t0 = t1;
-    }
+        sums
+    };
+    // Positive lags: y lags x; negative ones: x lags y (lag 0 is in both, taken once).
+    let (positive, negative) = (one_side(&yc, &xc), one_side(&xc, &yc));
+    let sums: Vec<f64> = negative.into_iter().skip(1).rev().chain(positive).collect();
     let values = sums.into_iter().map(|s| s * scale).collect();
     Ok(CrossCorrelation { lags, values, limit: 3.0 / (n as f64).sqrt() })
 }

@@ -42,6 +42,7 @@ mod sweep;
 pub use arx::{FittedArx, fit_arx, is_monic_stable, poles};
 pub use criteria::{InformationCriteria, Prediction, ppe};
 pub use error::IdentError;
+pub(crate) use gram::lagged_dots;
 pub use lsq::{FitStatus, ILL_CONDITIONED};
 pub use orders::ArxOrders;
 pub use sweep::{
