@@ -177,4 +177,37 @@ mod tests {
             assert!((cc.values[k] - cc.values[40 - k]).abs() < 1e-14);
         }
     }
+
+    proptest::proptest! {
+        /// The tiled sums equal the definition's direct sums for any length and number of lags
+        /// (whole tiles, left-over lags, more than one block of rows).
+        #[test]
+        fn crosscorr_equals_the_direct_sums_of_its_definition(
+            n in 30usize..3000,
+            lag_share in 0.0f64..1.0,
+            seed in 0u64..1000,
+        ) {
+            let max_lag = ((lag_share * 45.0) as usize).min(n - 1);
+            let value = |k: usize, salt: u64| (((k as u64 * 2654435761 + seed * 97 + salt) % 1000) as f64 - 500.0) / 250.0;
+            let x: Vec<f64> = (0..n).map(|k| value(k, 1)).collect();
+            let y: Vec<f64> = (0..n).map(|k| 0.5 * value(k, 7) + if k >= 2 { x[k - 2] } else { 0.0 }).collect();
+            let cc = crosscorr(&x, &y, max_lag).expect("valid series");
+            let centred = |v: &[f64]| -> Vec<f64> {
+                let mean = v.iter().sum::<f64>() / n as f64;
+                v.iter().map(|a| a - mean).collect()
+            };
+            let (xc, yc) = (centred(&x), centred(&y));
+            let spread = |v: &[f64]| (v.iter().map(|a| a * a).sum::<f64>() / n as f64).sqrt();
+            let scale = n as f64 * spread(&xc) * spread(&yc);
+            for (&lag, got) in cc.lags.iter().zip(&cc.values) {
+                let k = lag.unsigned_abs() as usize;
+                let direct: f64 = if lag >= 0 {
+                    (0..n - k).map(|t| xc[t] * yc[t + k]).sum()
+                } else {
+                    (0..n - k).map(|t| yc[t] * xc[t + k]).sum()
+                };
+                proptest::prop_assert!((got - direct / scale).abs() < 1e-12, "lag {}: {} vs {}", lag, got, direct / scale);
+            }
+        }
+    }
 }
