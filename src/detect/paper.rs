@@ -33,7 +33,7 @@ use super::localise::{DetectError, check_dimensions, model_predictions};
 use crate::data::Dataset;
 use crate::ident::{
     ArxOrders, Criterion, FittedArx, IdentError, OrderSweep, Prediction, RowStart, SweepResult, SweepRow,
-    SweepStructure, sweep_orders,
+    SweepStructure, sweep_orders_together,
 };
 use crate::plant::TfMatrix;
 use crate::signal::Signals;
@@ -352,20 +352,18 @@ pub fn paper_method(dataset: &Dataset, model: &TfMatrix, settings: &PaperSetting
     let ym = model_predictions(dataset, model);
     let mut models = Vec::new();
 
-    // (a) û^r_j: the part of each input the setpoints explain. The sweeps of one step are
-    // independent, so each step's run side by side.
+    // (a) û^r_j: the part of each input the setpoints explain. Every input has the same
+    // regressors, so the sweeps run together (sharing what the regressors alone determine).
     let setpoint_names: Vec<String> = (1..=dataset.r.n_channels()).map(|k| format!("r{k}")).collect();
-    let step_a = in_parallel(n_inputs, |j| {
-        decorrelator.fit(
-            DecorrelationRole::InputFromSetpoints { input: j },
-            format!("u{}_r", j + 1),
-            format!("u{}", j + 1),
-            dataset.u.channel(j),
-            setpoint_names.clone(),
-            &dataset.r,
-            settings.delays.r_to_u,
-        )
-    })?;
+    let explained = (0..n_inputs)
+        .map(|j| Explained {
+            role: DecorrelationRole::InputFromSetpoints { input: j },
+            name: format!("u{}_r", j + 1),
+            target: format!("u{}", j + 1),
+            y: dataset.u.channel(j),
+        })
+        .collect();
+    let step_a = decorrelator.fit(explained, setpoint_names, &dataset.r, settings.delays.r_to_u)?;
     let (u_r, step_a_models): (Vec<Vec<f64>>, Vec<DecorrelationModel>) =
         step_a.into_iter().map(|fitted| (fitted.simulated, fitted.model)).unzip();
     models.extend(step_a_models);
@@ -375,17 +373,17 @@ pub fn paper_method(dataset: &Dataset, model: &TfMatrix, settings: &PaperSetting
     let eps_u = if n_inputs == 1 {
         u_r.clone()
     } else {
+        // Each input has other regressors: the sweeps run side by side.
         let step_b = in_parallel(n_inputs, |j| {
             let (names, others) = all_but(j, &u_r_names, &u_r);
-            decorrelator.fit(
-                DecorrelationRole::InputFromOtherInputs { input: j },
-                format!("eps_u{}", j + 1),
-                u_r_names[j].clone(),
-                &u_r[j],
-                names,
-                &others,
-                settings.delays.u_to_u,
-            )
+            let explained = vec![Explained {
+                role: DecorrelationRole::InputFromOtherInputs { input: j },
+                name: format!("eps_u{}", j + 1),
+                target: u_r_names[j].clone(),
+                y: &u_r[j],
+            }];
+            let mut fitted = decorrelator.fit(explained, names, &others, settings.delays.u_to_u)?;
+            Ok(fitted.pop().expect("one model per signal explained"))
         })?;
         step_b
             .into_iter()
@@ -416,28 +414,63 @@ pub fn paper_method(dataset: &Dataset, model: &TfMatrix, settings: &PaperSetting
         .flat_map(|i| (0..n_inputs).map(move |j| (i, j)))
         .filter(|&(i, j)| status(i, j) == CorrelationStatus::Computed)
         .collect();
+    // The residuals decorrelated from the same inputs (all but `j`) run together; the inputs
+    // side by side. A failure is the first in row order, as if the submodels went one by one.
+    let step_c: Vec<Result<Vec<Fitted>, (usize, DetectError)>> = (0..n_inputs)
+        .into_par_iter()
+        .map(|j| {
+            let outputs: Vec<usize> = computed.iter().filter(|&&(_, jj)| jj == j).map(|&(i, _)| i).collect();
+            if n_inputs == 1 || outputs.is_empty() {
+                return Ok(Vec::new());
+            }
+            let explained = outputs
+                .iter()
+                .map(|&i| Explained {
+                    role: DecorrelationRole::ResidualFromOtherInputs { output: i, input: j },
+                    name: format!("eps_e{}|u{}", i + 1, j + 1),
+                    target: format!("e{}", i + 1),
+                    y: &residuals[i],
+                })
+                .collect();
+            let (names, others) = all_but(j, &u_r_names, &u_r);
+            decorrelator
+                .fit_reporting(explained, names, &others, settings.delays.u_to_e)
+                .map_err(|(t, err)| (outputs[t], err))
+        })
+        .collect();
+    let mut step_c_fits = Vec::with_capacity(n_inputs);
+    let mut first_failure: Option<((usize, usize), DetectError)> = None;
+    for (j, result) in step_c.into_iter().enumerate() {
+        match result {
+            Ok(fitted) => step_c_fits.push(fitted.into_iter()),
+            Err((i, err)) => {
+                if first_failure.as_ref().is_none_or(|(at, _)| (i, j) < *at) {
+                    first_failure = Some(((i, j), err));
+                }
+                step_c_fits.push(Vec::new().into_iter());
+            }
+        }
+    }
+    if let Some((_, err)) = first_failure {
+        return Err(err);
+    }
+    // (d) the correlation of each computed submodel, in row order.
+    let decorrelated: Vec<(Vec<f64>, Option<DecorrelationModel>)> = computed
+        .iter()
+        .map(|&(i, j)| match step_c_fits[j].next() {
+            Some(fitted) => (difference(&residuals[i], &fitted.simulated), Some(fitted.model)),
+            None => (residuals[i].clone(), None),
+        })
+        .collect();
     let step_c = in_parallel(computed.len(), |t| {
         let (i, j) = computed[t];
-        let e = &residuals[i];
-        let (eps_e, model) = if n_inputs == 1 {
-            (e.clone(), None)
-        } else {
-            let (names, others) = all_but(j, &u_r_names, &u_r);
-            let fitted = decorrelator.fit(
-                DecorrelationRole::ResidualFromOtherInputs { output: i, input: j },
-                format!("eps_e{}|u{}", i + 1, j + 1),
-                format!("e{}", i + 1),
-                e,
-                names,
-                &others,
-                settings.delays.u_to_e,
-            )?;
-            (difference(e, &fitted.simulated), Some(fitted.model))
-        };
-        let correlation =
-            crosscorr(&eps_u[j], &eps_e, settings.max_lag).map_err(|err| correlation_failure(i, j, err))?;
-        Ok((correlation, model))
+        crosscorr(&eps_u[j], &decorrelated[t].0, settings.max_lag).map_err(|err| correlation_failure(i, j, err))
     })?;
+    let mut decorrelation_models = decorrelated.into_iter().map(|(_, model)| model);
+    let step_c: Vec<(CrossCorrelation, Option<DecorrelationModel>)> = step_c
+        .into_iter()
+        .map(|correlation| (correlation, decorrelation_models.next().expect("one per computed submodel")))
+        .collect();
     let mut correlations = step_c.into_iter();
     let mut submodels = Vec::with_capacity(n_outputs);
     for i in 0..n_outputs {
@@ -466,6 +499,14 @@ struct Decorrelator<'a> {
     val_rows: Range<usize>,
 }
 
+/// A signal a decorrelation model explains, with its names.
+struct Explained<'d> {
+    role: DecorrelationRole,
+    name: String,
+    target: String,
+    y: &'d [f64],
+}
+
 struct Fitted {
     model: DecorrelationModel,
     /// The chosen model's simulated response to its regressors, over every sample.
@@ -473,17 +514,27 @@ struct Fitted {
 }
 
 impl Decorrelator<'_> {
-    #[allow(clippy::too_many_arguments)]
+    /// The decorrelation models of signals explained by the same regressors `u` (one sweep
+    /// each, run together so that they share what the regressors alone determine), with each
+    /// chosen model's response to `u`. Fails with the first signal's error, in order.
     fn fit(
         &self,
-        role: DecorrelationRole,
-        name: String,
-        target: String,
-        y: &[f64],
+        explained: Vec<Explained<'_>>,
         regressors: Vec<String>,
         u: &Signals,
         nk: usize,
-    ) -> Result<Fitted, DetectError> {
+    ) -> Result<Vec<Fitted>, DetectError> {
+        self.fit_reporting(explained, regressors, u, nk).map_err(|(_, err)| err)
+    }
+
+    /// [`Decorrelator::fit`], with the index of the signal that failed.
+    fn fit_reporting(
+        &self,
+        explained: Vec<Explained<'_>>,
+        regressors: Vec<String>,
+        u: &Signals,
+        nk: usize,
+    ) -> Result<Vec<Fitted>, (usize, DetectError)> {
         let sweep = OrderSweep {
             structure: self.settings.sweep_structure(),
             nk: vec![nk; u.n_channels()],
@@ -492,9 +543,27 @@ impl Decorrelator<'_> {
             criterion: self.settings.selection,
             row_start: self.settings.row_start,
         };
-        let result = sweep_orders(y, u, &sweep).map_err(|err| self.fit_failure(&name, &target, role, err))?;
-        let simulated = result.chosen_model.simulate(u).map_err(|err| self.fit_failure(&name, &target, role, err))?;
-        Ok(Fitted { model: DecorrelationModel { name, role, target, regressors, nk, sweep: result }, simulated })
+        let ys: Vec<&[f64]> = explained.iter().map(|e| e.y).collect();
+        let failure =
+            |t: usize, e: &Explained<'_>, err: IdentError| (t, self.fit_failure(&e.name, &e.target, e.role, err));
+        let results = sweep_orders_together(&ys, u, &sweep).map_err(|(t, err)| failure(t, &explained[t], err))?;
+        explained
+            .into_iter()
+            .zip(results)
+            .enumerate()
+            .map(|(t, (e, result))| {
+                let simulated = result.chosen_model.simulate(u).map_err(|err| failure(t, &e, err))?;
+                let model = DecorrelationModel {
+                    name: e.name,
+                    role: e.role,
+                    target: e.target,
+                    regressors: regressors.clone(),
+                    nk,
+                    sweep: result,
+                };
+                Ok(Fitted { model, simulated })
+            })
+            .collect()
     }
 
     /// The error a caller can act on: a signal that does not vary, or data too short for the

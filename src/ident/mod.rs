@@ -47,4 +47,5 @@ pub use lsq::{FitStatus, ILL_CONDITIONED};
 pub use orders::ArxOrders;
 pub use sweep::{
     Criterion, OrderSweep, RowStart, SelectionStatus, SweepResult, SweepRow, SweepStructure, sweep_orders,
+    sweep_orders_together,
 };

@@ -102,6 +102,17 @@ pub(crate) struct NestedReduction {
     /// Where the last condition estimate ended: the next (smaller) model's estimate starts
     /// there.
     condition_vertex: Cell<Option<usize>>,
+    /// From a Gram: its equilibrated factor and scaling, which another target of the same
+    /// regressors reuses ([`NestedReduction::retarget`]).
+    factor: Option<Arc<GramFactor>>,
+}
+
+/// The equilibrated lower factor of the regressors' Gram (row-major, stride `p + 1`, the
+/// target's row not included) and the columns' scales.
+#[derive(Debug)]
+struct GramFactor {
+    l: Vec<f64>,
+    scale: Vec<f64>,
 }
 
 /// The least-squares solution of the current model of a [`NestedReduction`].
@@ -190,6 +201,8 @@ impl NestedReduction {
         r[w * w - 1] = 0.0;
         let norm2 = (0..p).map(|j| gram[j * p + j]).collect();
         let sigma_max = largest_singular_value_at_least(&r, w, p);
+        l.truncate(p * w);
+        scale.truncate(p);
         Some(Self {
             p,
             r,
@@ -203,6 +216,7 @@ impl NestedReduction {
             shared: OnceLock::new(),
             sigma_max,
             condition_vertex: Cell::new(None),
+            factor: Some(Arc::new(GramFactor { l, scale })),
         })
     }
 
@@ -236,6 +250,7 @@ impl NestedReduction {
             shared: OnceLock::new(),
             sigma_max,
             condition_vertex: Cell::new(None),
+            factor: None,
         };
         for j in 0..p {
             let rjj = reduction.r[j * w + j].abs();
@@ -329,6 +344,9 @@ impl NestedReduction {
 
     /// Drops the trailing columns down to the first `q`: their share of `z` joins the residual.
     pub fn truncate(&mut self, q: usize) {
+        if q < self.q {
+            self.factor = None;
+        }
         let w = self.p + 1;
         for i in q..self.q {
             self.rss += self.r[i * w + self.p].powi(2);
@@ -341,6 +359,7 @@ impl NestedReduction {
     /// leaves a dependent column neither dependent nor clearly independent: the reduction is
     /// then spoiled and QR must decide.
     pub fn add_row(&mut self, row: &mut [f64]) -> bool {
+        self.factor = None;
         let (p, q) = (self.p, self.q);
         for (n, x) in self.norm2[..q].iter_mut().zip(&row[..q]) {
             *n += x * x;
@@ -398,18 +417,64 @@ impl NestedReduction {
         true
     }
 
+    /// The same reduction for another target `y'` of the same regressors and equations, from
+    /// `rhs = Φᵀy'` and `yy = y'ᵀy'`: only the target's row of the factor is computed, exactly as
+    /// [`NestedReduction::from_gram`] would (so the result is the same bit for bit). `None` when
+    /// this reduction was not made from a Gram, has already been truncated or taken rows, or
+    /// the target's row is not finite.
+    pub fn retarget(&self, rhs: &[f64], yy: f64) -> Option<Self> {
+        let factor = self.factor.as_ref()?;
+        let (p, w) = (self.p, self.p + 1);
+        if rhs.len() != p {
+            return None;
+        }
+        let scale_y = if yy > 0.0 { yy.sqrt() } else { 1.0 };
+        if !scale_y.is_finite() {
+            return None;
+        }
+        let l = &factor.l;
+        let mut row: Vec<f64> = (0..w)
+            .map(|k| if k < p { rhs[k] / (scale_y * factor.scale[k]) } else { yy / (scale_y * scale_y) })
+            .collect();
+        for k in 0..p {
+            row[k] = if self.dependent[k] {
+                0.0
+            } else {
+                (row[k] - dense::dot(&row[..k], &l[k * w..k * w + k])) / l[k * w + k]
+            };
+        }
+        let d = row[p] - dense::dot(&row[..p], &row[..p]);
+        if d.is_nan() {
+            return None;
+        }
+        let mut r = self.r.clone();
+        for i in 0..p {
+            r[i * w + p] = row[i] * scale_y;
+        }
+        let rho = d.max(0.0).sqrt() * scale_y;
+        Some(Self { r, rss: rho * rho, yy, condition_vertex: Cell::new(None), ..self.clone() })
+    }
+
     /// Solves the current model. `None` when its kept columns are too ill-conditioned for a
     /// triangular solve or, with dependent columns, when an SVD cut-off might drop a kept
-    /// direction too: the QR and SVD path decides those.
+    /// direction too: the QR and SVD path decides those. (The sweep takes the basis and the
+    /// solve apart, to share the basis between targets.)
+    #[cfg(test)]
     pub fn solve(&self) -> Option<NestedSolution> {
-        let basis = self.basis()?;
+        Some(self.solve_in(self.kept_basis()?))
+    }
+
+    /// Solves the current model in `basis`: its own [`NestedReduction::kept_basis`], or that of
+    /// a reduction of another target with the same regressors and equations (rotations by the
+    /// same rows leave both the same triangle), which saves the condition estimate.
+    pub fn solve_in(&self, basis: KeptBasis) -> NestedSolution {
         let theta = basis.min_norm_theta(&self.z_kept(&basis.kept));
         let s = quadratic_scale(self.yy, &theta, self.norm2.iter().copied());
         let rss_round_off = gram_round_off(self.n_rows, self.q) * s * s;
         let status = basis.status();
         let condition = if basis.dependence.is_none() { basis.condition } else { f64::INFINITY };
         let solution = LsSolution::new(theta, status, condition, Factor::Kept(basis));
-        Some(NestedSolution { solution, rss: self.rss, rss_round_off })
+        NestedSolution { solution, rss: self.rss, rss_round_off }
     }
 
     fn z_kept(&self, kept: &[usize]) -> Vec<f64> {
@@ -417,8 +482,9 @@ impl NestedReduction {
         kept.iter().map(|&i| self.r[i * w + self.p]).collect()
     }
 
-    /// The kept columns' triangle, their condition and the dependent columns' coefficients.
-    fn basis(&self) -> Option<KeptBasis> {
+    /// The kept columns' triangle, their condition and the dependent columns' coefficients;
+    /// `None` where [`NestedReduction::solve`] declines.
+    pub fn kept_basis(&self) -> Option<KeptBasis> {
         let (q, w) = (self.q, self.p + 1);
         let kept: Vec<usize> = (0..q).filter(|&j| !self.dependent[j]).collect();
         let nk = kept.len();

@@ -31,10 +31,11 @@ use super::error::{IdentError, check_rows};
 use super::gram::LaggedGram;
 use super::lsq::FitStatus;
 use super::lsq::{LsSolution, Triangular, augmented_qr, solve_qr};
-use super::nested::{NestedReduction, gram_round_off, quadratic_scale};
+use super::nested::{KeptBasis, NestedReduction, gram_round_off, quadratic_scale};
 use super::orders::{ArxOrders, Column, check_data, fill_row, series};
 use super::predict;
 use crate::signal::Signals;
+use rayon::prelude::*;
 use std::ops::{Range, RangeInclusive};
 
 /// Which family of models a sweep walks through.
@@ -199,8 +200,56 @@ pub struct SweepResult {
 /// identification samples, that the validation output varies); after that it always returns a
 /// result, with conditioning and selection outcomes as statuses.
 pub fn sweep_orders(y: &[f64], u: &Signals, sweep: &OrderSweep) -> Result<SweepResult, IdentError> {
-    check_data(y, u)?;
-    let m = u.n_channels();
+    let mut results = sweep_orders_together(&[y], u, sweep).map_err(|(_, err)| err)?;
+    Ok(results.pop().expect("one result per target"))
+}
+
+/// The same sweep for several targets explained by the same inputs, each result equal bit for
+/// bit to its own [`sweep_orders`]. FIR regressors are the inputs' lags alone, so the targets
+/// share their statistics, the factorisation of their Gram and each order's condition estimate
+/// (computed once); an ARX model's regressors include its target's own lags, so its sweeps
+/// share nothing and run side by side on the work-stealing pool. Fails with the index of the
+/// first target that fails and its error (an error of the common settings names target 0);
+/// no targets, no sweeps.
+pub fn sweep_orders_together(
+    targets: &[&[f64]],
+    u: &Signals,
+    sweep: &OrderSweep,
+) -> Result<Vec<SweepResult>, (usize, IdentError)> {
+    if targets.is_empty() {
+        return Ok(Vec::new());
+    }
+    if sweep.structure.is_arx() && targets.len() > 1 {
+        let results: Vec<Result<SweepResult, IdentError>> =
+            targets.par_iter().map(|y| sweep_orders(y, u, sweep)).collect();
+        return results.into_iter().enumerate().map(|(t, r)| r.map_err(|err| (t, err))).collect();
+    }
+    let n_samples = targets.first().map_or(u.n_samples(), |y| y.len());
+    for (t, y) in targets.iter().enumerate() {
+        check_data(y, u).map_err(|err| (t, err))?;
+        if y.len() != n_samples {
+            return Err((t, IdentError::Ragged { field: "y", expected: n_samples, found: y.len() }));
+        }
+    }
+    let ready = prepare(sweep, u.n_channels(), n_samples).map_err(|err| (0, err))?;
+    let val = sweep.val_rows.clone();
+    for (t, y) in targets.iter().enumerate() {
+        let y_val = &y[val.clone()];
+        // The same check ppe makes, up front, so that no order can fail on it later.
+        ppe(y_val, y_val).map_err(|_| (t, IdentError::ConstantOutput { field: "val_rows" }))?;
+    }
+    Ok(sweep_prepared(targets, u, sweep, ready))
+}
+
+/// The orders of a sweep and their identification equations, once its settings are checked.
+struct Prepared {
+    orders: Vec<ArxOrders>,
+    equations: Vec<Range<usize>>,
+    common: Range<usize>,
+    largest_order: usize,
+}
+
+fn prepare(sweep: &OrderSweep, m: usize, n_samples: usize) -> Result<Prepared, IdentError> {
     if sweep.nk.len() != m {
         return Err(IdentError::OrdersPerInput { field: "nk", expected: m, found: sweep.nk.len() });
     }
@@ -208,16 +257,12 @@ pub fn sweep_orders(y: &[f64], u: &Signals, sweep: &OrderSweep) -> Result<SweepR
     if *range.start() == 0 || range.start() > range.end() {
         return Err(IdentError::OrderRange { field: "structure.orders", start: *range.start(), end: *range.end() });
     }
-    check_rows("id_rows", &sweep.id_rows, y.len())?;
-    check_rows("val_rows", &sweep.val_rows, y.len())?;
+    check_rows("id_rows", &sweep.id_rows, n_samples)?;
+    check_rows("val_rows", &sweep.val_rows, n_samples)?;
     let largest_order = *range.end();
     let largest = sweep.structure.model(largest_order, &sweep.nk);
     largest.check(m)?;
     let common = equation_rows(&largest, "id_rows", &sweep.id_rows)?;
-    let val = sweep.val_rows.clone();
-    let y_val = &y[val.clone()];
-    // The same check ppe makes, up front, so that no order can fail on it later.
-    ppe(y_val, y_val).map_err(|_| IdentError::ConstantOutput { field: "val_rows" })?;
     let orders: Vec<ArxOrders> = range.clone().map(|n| sweep.structure.model(n, &sweep.nk)).collect();
     let equations = orders
         .iter()
@@ -226,62 +271,127 @@ pub fn sweep_orders(y: &[f64], u: &Signals, sweep: &OrderSweep) -> Result<SweepR
             RowStart::PerOrder => equation_rows(o, "id_rows", &sweep.id_rows),
         })
         .collect::<Result<Vec<_>, _>>()?;
+    Ok(Prepared { orders, equations, common, largest_order })
+}
 
-    let series = series(y, u);
+/// [`sweep_orders_together`] once everything is checked.
+fn sweep_prepared(targets: &[&[f64]], u: &Signals, sweep: &OrderSweep, ready: Prepared) -> Vec<SweepResult> {
+    let Prepared { orders, equations, common, largest_order } = ready;
+    let range = sweep.structure.orders().clone();
+    let val = sweep.val_rows.clone();
+
     let is_arx = sweep.structure.is_arx();
     let columns = nested_columns(is_arx, largest_order, &sweep.nk);
     let width = columns.len() / largest_order;
     let sizes: Vec<usize> = range.clone().map(|n| n * width).collect();
     let lags = lag_ranges(is_arx, largest_order, &sweep.nk);
-    let id_gram = LaggedGram::new(&series, lags.clone(), common.clone());
-    let fits = fit_orders(&id_gram, &columns, &series, &sizes, &equations, common.start);
+    let shared = SharedStatistics::new(targets, u, &lags);
+    let id_stats = shared.over(&columns, common.clone());
+    let series: Vec<Vec<&[f64]>> = targets.iter().map(|y| series(y, u)).collect();
+    let fits = fit_orders(&id_stats, &columns, &series, &sizes, &equations, common.start);
+    let deepest = lags.iter().map(|l| l.end.saturating_sub(1)).max().unwrap_or(0);
+    // The recursion needs every lag inside the data; a validation range that starts earlier
+    // (zero prehistory) is summed directly.
+    let val_stats = (val.start >= deepest).then(|| shared.over(&columns, val.clone()));
 
-    let polynomials: Vec<_> = orders
-        .iter()
-        .zip(&fits)
-        .map(|(o, fit)| polynomials(o, &canonical_theta(o, &columns, &fit.solution.theta)))
-        .collect();
-    let spread = {
-        let mean = y_val.iter().sum::<f64>() / y_val.len() as f64;
-        y_val.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>()
-    };
-    let errors = order_errors(is_arx, &series, &lags, &columns, &fits, &polynomials, u, &val, &equations, spread);
+    let results = targets.iter().zip(series.iter().zip(fits)).enumerate().map(|(t, (y, (series, fits)))| {
+        let y_val = &y[val.clone()];
+        let polynomials: Vec<_> = orders
+            .iter()
+            .zip(&fits)
+            .map(|(o, fit)| polynomials(o, &canonical_theta(o, &columns, &fit.solution.theta)))
+            .collect();
+        let spread = {
+            let mean = y_val.iter().sum::<f64>() / y_val.len() as f64;
+            y_val.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>()
+        };
+        let val_target = val_stats.as_ref().map(|stats| stats.target(t));
+        let errors = order_errors(is_arx, series, val_target, &fits, &polynomials, u, &val, &equations, spread);
+        let rows: Vec<SweepRow> = orders
+            .iter()
+            .zip(&fits)
+            .zip(&errors)
+            .zip(&equations)
+            .zip(&polynomials)
+            .map(|((((orders, fit), e), eq), (a, _))| {
+                let n_params = fit.solution.theta.len();
+                let criteria = InformationCriteria::new(e.fit, eq.len(), n_params);
+                SweepRow {
+                    orders: orders.clone(),
+                    n_params,
+                    n_rows: eq.len(),
+                    ppe_one_step: 100.0 * e.one_step / spread,
+                    ppe_simulation: 100.0 * e.simulation / spread,
+                    aic: criteria.aic,
+                    bic: criteria.bic,
+                    fpe: criteria.fpe,
+                    stable: is_monic_stable(a),
+                    status: fit.solution.status,
+                }
+            })
+            .collect();
+        let (chosen, selection) = choose(&rows, sweep.criterion);
+        let fit = fits.into_iter().nth(chosen).expect("one fit per row");
+        let model = FittedArx::from_solution(
+            orders[chosen].clone(),
+            &columns[..sizes[chosen]],
+            &fit.solution,
+            series,
+            u,
+            equations[chosen].clone(),
+        );
+        SweepResult { rows, criterion: sweep.criterion, chosen, chosen_model: model, selection }
+    });
+    results.collect()
+}
 
-    let rows: Vec<SweepRow> = orders
-        .iter()
-        .zip(&fits)
-        .zip(&errors)
-        .zip(&equations)
-        .zip(&polynomials)
-        .map(|((((orders, fit), e), eq), (a, _))| {
-            let n_params = fit.solution.theta.len();
-            let criteria = InformationCriteria::new(e.fit, eq.len(), n_params);
-            SweepRow {
-                orders: orders.clone(),
-                n_params,
-                n_rows: eq.len(),
-                ppe_one_step: 100.0 * e.one_step / spread,
-                ppe_simulation: 100.0 * e.simulation / spread,
-                aic: criteria.aic,
-                bic: criteria.bic,
-                fpe: criteria.fpe,
-                stable: is_monic_stable(a),
-                status: fit.solution.status,
-            }
-        })
-        .collect();
+/// The lagged cross-products of every target and every input at once (targets first): each
+/// target's view of them is what its own sweep would have computed.
+struct SharedStatistics<'a> {
+    series: Vec<&'a [f64]>,
+    lags: Vec<Range<usize>>,
+    n_targets: usize,
+}
 
-    let (chosen, selection) = choose(&rows, sweep.criterion);
-    let fit = fits.into_iter().nth(chosen).expect("one fit per row");
-    let model = FittedArx::from_solution(
-        orders[chosen].clone(),
-        &columns[..sizes[chosen]],
-        &fit.solution,
-        &series,
-        u,
-        equations[chosen].clone(),
-    );
-    Ok(SweepResult { rows, criterion: sweep.criterion, chosen, chosen_model: model, selection })
+/// A Gram over some rows, shared by the targets, and each target's `Φᵀy` and `yᵀy`.
+struct Statistics {
+    gram: Vec<f64>,
+    targets: Vec<(Vec<f64>, f64)>,
+}
+
+impl Statistics {
+    fn target(&self, t: usize) -> (&[f64], &[f64], f64) {
+        let (rhs, yy) = &self.targets[t];
+        (&self.gram, rhs, *yy)
+    }
+}
+
+impl<'a> SharedStatistics<'a> {
+    /// `lags` as for one sweep: the target's first, then each input's.
+    fn new(targets: &[&'a [f64]], u: &'a Signals, lags: &[Range<usize>]) -> Self {
+        let series = targets.iter().copied().chain(u.channels().iter().map(Vec::as_slice)).collect();
+        let lags = targets.iter().map(|_| lags[0].clone()).chain(lags[1..].iter().cloned()).collect();
+        Self { series, lags, n_targets: targets.len() }
+    }
+
+    /// The Gram of `columns` (numbered as in one sweep: 0 the target, `j + 1` input `j`) over
+    /// `rows`, which every target shares, and each target's right-hand side.
+    fn over(&self, columns: &[Column], rows: Range<usize>) -> Statistics {
+        let lagged = LaggedGram::new(&self.series, self.lags.clone(), rows);
+        let view = |t: usize| {
+            let index = move |s: usize| if s == 0 { t } else { self.n_targets + s - 1 };
+            let lagged = &lagged;
+            move |a: usize, i: usize, b: usize, j: usize| lagged.get(index(a), i, index(b), j)
+        };
+        let gram = gram_matrix(view(0), columns);
+        let targets = (0..self.n_targets)
+            .map(|t| {
+                let get = view(t);
+                (columns.iter().map(|x| x.sign * get(x.signal, x.lag, 0, 0)).collect(), get(0, 0, 0, 0))
+            })
+            .collect();
+        Statistics { gram, targets }
+    }
 }
 
 /// One order's solve, and its residual sum of squares when the reduction knows it accurately.
@@ -295,32 +405,79 @@ struct OrderFit {
 /// can resolve); a fit better than that is summed from the samples.
 const RSS_ROUND_OFF: f64 = 1e-6;
 
-/// Solves every order (sizes in columns, ascending) from the Gram of the largest model over
-/// `common` rows: by the nested reduction when it applies, walking down the orders and adding
-/// each one's early equations; otherwise, and for an order the reduction cannot decide, by QR.
+/// Solves every order (sizes in columns, ascending) of every target from the Gram of the
+/// largest model over `common` rows: by the nested reduction when it applies, walking down the
+/// orders and adding each one's early equations; otherwise, and for an order the reduction
+/// cannot decide, by QR. The targets (one per entry of `series`, each `[y, inputs…]`) share
+/// the regressors: the first target's reduction is factored, the others' take only their own
+/// row of it and each order's kept basis (so its condition estimate) from the first.
 fn fit_orders(
-    gram: &LaggedGram,
+    stats: &Statistics,
+    columns: &[Column],
+    series: &[Vec<&[f64]>],
+    sizes: &[usize],
+    equations: &[Range<usize>],
+    common_start: usize,
+) -> Vec<Vec<OrderFit>> {
+    let rows = common_start..equations.last().map_or(0, |e| e.end);
+    let (g, rhs, yy) = stats.target(0);
+    // The dependences the Gram declares concern the regressors alone: checked once.
+    let first = NestedReduction::from_gram(g, rhs, yy, rows.len()).filter(|r| {
+        r.null_combination().is_none_or(|(v, bound)| null_norm(&v, columns, &series[0], rows.clone()) <= bound)
+    });
+    let mut shared_bases: Option<Vec<Option<KeptBasis>>> = None;
+    (0..series.len())
+        .map(|t| {
+            let (_, rhs, yy) = stats.target(t);
+            let reduction = match &first {
+                Some(first) if t == 0 => Some(first.clone()),
+                Some(first) => first.retarget(rhs, yy),
+                None => None,
+            };
+            let shared = if t == 0 { None } else { shared_bases.as_deref() };
+            let bases_given = shared.is_some() && reduction.is_some();
+            let (fits, bases) = fit_target(
+                reduction,
+                shared.filter(|_| bases_given),
+                columns,
+                &series[t],
+                sizes,
+                equations,
+                common_start,
+            );
+            if t == 0 {
+                shared_bases = bases;
+            }
+            fits
+        })
+        .collect()
+}
+
+/// [`fit_orders`] for one target, from its reduction of the Gram (`None`: the Gram could not
+/// decide, so QR). With `shared`, each order is solved in the basis given for it, as the
+/// target whose reduction this one was retargeted from found it; without, the bases found are
+/// returned for the others (when the reduction came from the Gram).
+fn fit_target(
+    from_gram: Option<NestedReduction>,
+    shared: Option<&[Option<KeptBasis>]>,
     columns: &[Column],
     series: &[&[f64]],
     sizes: &[usize],
     equations: &[Range<usize>],
     common_start: usize,
-) -> Vec<OrderFit> {
+) -> (Vec<OrderFit>, Option<Vec<Option<KeptBasis>>>) {
     let p = columns.len();
-    let (g, rhs) = gram_of(gram, columns);
-    let yy = gram.get(0, 0, 0, 0);
-    let n_common = equations.last().map_or(0, |e| e.end) - common_start;
+    let rows = common_start..equations.last().map_or(0, |e| e.end);
+    let n_common = rows.len();
     let qr = |t: usize| {
         let solution = solve_qr(&columns[..sizes[t]], series, equations[t].clone());
         OrderFit { solution, rss: None }
     };
     let mut fits: Vec<Option<OrderFit>> = (0..sizes.len()).map(|_| None).collect();
-    let rows = common_start..equations.last().map_or(0, |e| e.end);
+    let mut bases: Vec<Option<KeptBasis>> = vec![None; sizes.len()];
+    let found_by_gram = from_gram.is_some();
     // The QR of the rows, made only when the Gram cannot decide, and once.
     let mut qr_triangle: Option<Vec<f64>> = None;
-    let from_gram = NestedReduction::from_gram(&g, &rhs, yy, n_common).filter(|r| {
-        r.null_combination().is_none_or(|(v, bound)| null_norm(&v, columns, series, rows.clone()) <= bound)
-    });
     let reduction = from_gram.map(|r| (r, false)).or_else(|| {
         let triangle = qr_triangle.insert(augmented_qr(columns, series, rows.clone())).clone();
         NestedReduction::from_triangle(triangle, p, n_common).map(|r| (r, true))
@@ -340,7 +497,12 @@ fn fit_orders(
                 // A row left a dependence undecided: this order and the smaller ones go by QR.
                 break;
             }
-            fits[t] = Some(match reduction.solve() {
+            let basis = match shared {
+                Some(bases) => bases[t].clone(),
+                None => reduction.kept_basis(),
+            };
+            bases[t] = basis.clone();
+            fits[t] = Some(match basis.map(|b| reduction.solve_in(b)) {
                 Some(s) => {
                     let rss = (s.rss_round_off <= RSS_ROUND_OFF * s.rss).then_some(s.rss);
                     OrderFit { solution: s.solution, rss }
@@ -368,7 +530,8 @@ fn fit_orders(
             *fit = Some(OrderFit { solution, rss: None });
         }
     }
-    fits.into_iter().map(|f| f.expect("every order was solved above")).collect()
+    let fits = fits.into_iter().map(|f| f.expect("every order was solved above")).collect();
+    (fits, found_by_gram.then_some(bases))
 }
 
 /// The best valid row; failing that the best finite score; failing that the first row.
@@ -423,19 +586,18 @@ fn lag_ranges(is_arx: bool, largest: usize, nk: &[usize]) -> Vec<Range<usize>> {
     std::iter::once(y_lags).chain(nk.iter().map(|&d| d..d + largest)).collect()
 }
 
-/// The Gram matrix `ΦᵀΦ` (row-major) and `Φᵀy` of `columns` from lagged cross-products.
-fn gram_of(lagged: &LaggedGram, columns: &[Column]) -> (Vec<f64>, Vec<f64>) {
+/// The Gram matrix `ΦᵀΦ` (row-major) of `columns` from lagged cross-products `get(a, i, b, j)`.
+fn gram_matrix(get: impl Fn(usize, usize, usize, usize) -> f64, columns: &[Column]) -> Vec<f64> {
     let p = columns.len();
     let mut gram = vec![0.0; p * p];
     for (c, x) in columns.iter().enumerate() {
         for (d, z) in columns.iter().enumerate().skip(c) {
-            let v = x.sign * z.sign * lagged.get(x.signal, x.lag, z.signal, z.lag);
+            let v = x.sign * z.sign * get(x.signal, x.lag, z.signal, z.lag);
             gram[c * p + d] = v;
             gram[d * p + c] = v;
         }
     }
-    let rhs = columns.iter().map(|x| x.sign * lagged.get(x.signal, x.lag, 0, 0)).collect();
-    (gram, rhs)
+    gram
 }
 
 /// The validation error of a FIR model from the validation rows' Gram is taken when its
@@ -449,26 +611,15 @@ const PPE_ROUND_OFF: f64 = 1e-9;
 /// validation one-step error from a Gram of the validation rows and its identification
 /// residual from the reduction, each when its round-off estimate allows (`None` otherwise).
 fn errors_from_statistics(
-    series: &[&[f64]],
-    lags: &[Range<usize>],
-    columns: &[Column],
+    val_stats: Option<(&[f64], &[f64], f64)>,
     fits: &[OrderFit],
     val: &Range<usize>,
     spread: f64,
 ) -> Vec<(Option<f64>, Option<f64>)> {
-    let deepest = lags.iter().map(|l| l.end.saturating_sub(1)).max().unwrap_or(0);
-    // The recursion needs every lag inside the data; a validation range that starts earlier
-    // (zero prehistory) is summed directly.
-    let val_gram = (val.start >= deepest).then(|| {
-        let lagged = LaggedGram::new(series, lags.to_vec(), val.clone());
-        let (g, b) = gram_of(&lagged, columns);
-        (g, b, lagged.get(0, 0, 0, 0))
-    });
-    let p = columns.len();
     fits.iter()
         .map(|fit| {
-            let one_step = val_gram.as_ref().and_then(|(g, rhs, yy)| {
-                let (error, bound) = gram_error(&fit.solution.theta, g, p, rhs, *yy, val.len());
+            let one_step = val_stats.and_then(|(g, rhs, yy)| {
+                let (error, bound) = gram_error(&fit.solution.theta, g, rhs.len(), rhs, yy, val.len());
                 (bound <= PPE_ROUND_OFF * error.max(spread / 100.0)).then_some(error.max(0.0))
             });
             (one_step, fit.rss)
@@ -484,8 +635,7 @@ fn errors_from_statistics(
 fn order_errors(
     is_arx: bool,
     series: &[&[f64]],
-    lags: &[Range<usize>],
-    columns: &[Column],
+    val_stats: Option<(&[f64], &[f64], f64)>,
     fits: &[OrderFit],
     polynomials: &[predict::Polynomials],
     u: &Signals,
@@ -494,7 +644,7 @@ fn order_errors(
     spread: f64,
 ) -> Vec<predict::ModelErrors> {
     let y = series[0];
-    let known = errors_from_statistics(series, lags, columns, fits, val, spread);
+    let known = errors_from_statistics(val_stats, fits, val, spread);
     if is_arx {
         let needs: Vec<(bool, bool)> = known.iter().map(|(v, f)| (v.is_none(), f.is_none())).collect();
         let mut errors = predict::nested_arx_errors(polynomials, y, u, val.clone(), equations, &needs);
@@ -628,15 +778,15 @@ mod tests {
     #[test]
     fn a_validation_error_from_the_gram_is_the_direct_sum_within_its_round_off_estimate() {
         let (y, u) = data(300);
-        let series = series(&y, &u);
         let (lags, columns) = (lag_ranges(false, 6, &[1]), nested_columns(false, 6, &[1]));
-        let (g, rhs) = gram_of(&LaggedGram::new(&series, lags, 100..300), &columns);
+        let stats = SharedStatistics::new(&[&y], &u, &lags).over(&columns, 100..300);
+        let (g, rhs, _) = stats.target(0);
         let yy: f64 = y[100..300].iter().map(|v| v * v).sum();
         for theta in [vec![0.5], vec![0.5, 0.4, 0.3, 0.25], vec![0.1, -2.0, 3.0, 0.5, -0.7, 0.2]] {
             let orders = ArxOrders::fir(theta.len(), 1, 1);
             let (a, b) = polynomials(&orders, &theta);
             let direct = predict::one_step_sse(&a, &b, &y, &u, 100..300);
-            let (error, bound) = gram_error(&theta, &g, columns.len(), &rhs, yy, 200);
+            let (error, bound) = gram_error(&theta, g, columns.len(), rhs, yy, 200);
             assert!((error - direct).abs() <= bound, "{error} vs {direct} (bound {bound})");
             assert!(bound < 1e-10 * direct, "{bound} vs {direct}");
         }
@@ -657,6 +807,52 @@ mod tests {
                 assert!((row.aic - model.criteria().aic).abs() < 1e-8, "{}", row.orders);
             }
         }
+    }
+
+    /// Two inputs and two targets of them, the second input's first half constant (exactly
+    /// dependent lags there, as the paper's setpoints).
+    fn shared_data(n: usize) -> (Vec<Vec<f64>>, Signals) {
+        let u1: Vec<f64> = (0..n).map(|k| ((k * 37 % 23) as f64 - 11.0) / 11.0).collect();
+        let u2: Vec<f64> = (0..n).map(|k| if k < n / 2 { 0.5 } else { (k as f64 * 0.3).sin() }).collect();
+        let targets = (0..2)
+            .map(|t| {
+                let mut y = vec![0.0; n];
+                for k in 2..n {
+                    let g = 0.3 + 0.2 * t as f64;
+                    y[k] = 0.6 * y[k - 1] + g * u1[k - 1] - 0.4 * u2[k - 2] + 0.01 * ((k * (13 + t) % 7) as f64 - 3.0);
+                }
+                y
+            })
+            .collect();
+        (targets, Signals::from_channels(vec![u1, u2]).expect("equal lengths"))
+    }
+
+    #[test]
+    fn sweeps_run_together_equal_separate_sweeps_bit_for_bit() {
+        let (targets, u) = shared_data(400);
+        let ys: Vec<&[f64]> = targets.iter().map(Vec::as_slice).collect();
+        for row_start in [RowStart::PerOrder, RowStart::Common] {
+            for structure in [SweepStructure::Fir { orders: 1..=12 }, SweepStructure::Arx { orders: 1..=6 }] {
+                let sweep = OrderSweep { row_start, structure, ..OrderSweep::fir(vec![1, 0], 0..200, 200..400) };
+                let together = sweep_orders_together(&ys, &u, &sweep).expect("valid sweeps");
+                for (y, shared) in ys.iter().zip(&together) {
+                    assert_eq!(shared, &sweep_orders(y, &u, &sweep).expect("valid sweep"), "{:?}", sweep.structure);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn sweeps_run_together_name_the_target_that_fails() {
+        let (mut targets, u) = shared_data(400);
+        targets[1][300..].fill(1.0);
+        targets[1][200..300].fill(1.0);
+        let ys: Vec<&[f64]> = targets.iter().map(Vec::as_slice).collect();
+        let sweep = OrderSweep::fir(vec![1, 0], 0..200, 200..400);
+        let failure = sweep_orders_together(&ys, &u, &sweep).expect_err("a constant validation output");
+        assert_eq!(failure, (1, IdentError::ConstantOutput { field: "val_rows" }));
+        let short = [ys[0], &ys[1][..399]];
+        assert_eq!(sweep_orders_together(&short, &u, &sweep).expect_err("ragged").0, 1);
     }
 
     #[test]
