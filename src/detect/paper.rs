@@ -415,7 +415,8 @@ pub fn paper_method(dataset: &Dataset, model: &TfMatrix, settings: &PaperSetting
         .filter(|&(i, j)| status(i, j) == CorrelationStatus::Computed)
         .collect();
     // The residuals decorrelated from the same inputs (all but `j`) run together; the inputs
-    // side by side. A failure is the first in row order, as if the submodels went one by one.
+    // side by side. A failing fit is reported as the first in row order, before any failing
+    // correlation.
     let step_c: Vec<Result<Vec<Fitted>, (usize, DetectError)>> = (0..n_inputs)
         .into_par_iter()
         .map(|j| {
