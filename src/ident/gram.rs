@@ -83,27 +83,22 @@ impl LaggedGram {
     }
 }
 
-/// `Σ_{k ∈ rows} x(k − x_lag) · z(k − l)` for every `l` in `z_lags`: one pass over the rows for
-/// a tile of lags at a time, each sample of `x` loaded once per tile and the tile's sums held in
-/// registers. Lags left over from whole tiles are plain dot products.
-///
-/// Round-off: a tile's sum runs in two chains of [`SUB_BLOCK`]` / 2` terms, whose sums are
-/// added per block of [`ROW_BLOCK`] rows, the blocks then added; the chains and the block sum
-/// together are no longer than the partial sums of [`dot`] over a block, which is what
-/// `nested::gram_round_off` assumes.
-pub(crate) fn lagged_dots(x: &[f64], x_lag: usize, z: &[f64], z_lags: Range<usize>, rows: Range<usize>) -> Vec<f64> {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the processor was just found to support AVX2, the only requirement of
-        // `lagged_dots_avx2`.
-        return unsafe { lagged_dots_avx2(x, x_lag, z, z_lags, rows) };
-    }
-    lagged_dots_tiled(x, x_lag, z, z_lags, rows)
-}
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn lagged_dots_avx2(x: &[f64], x_lag: usize, z: &[f64], z_lags: Range<usize>, rows: Range<usize>) -> Vec<f64> {
-    lagged_dots_tiled(x, x_lag, z, z_lags, rows)
+with_avx2! {
+    /// `Σ_{k ∈ rows} x(k − x_lag) · z(k − l)` for every `l` in `z_lags`: one pass over the rows for
+    /// a tile of lags at a time, each sample of `x` loaded once per tile and the tile's sums held in
+    /// registers. Lags left over from whole tiles are plain dot products.
+    ///
+    /// Round-off: a tile's sum runs in two chains of [`SUB_BLOCK`]` / 2` terms, whose sums are
+    /// added per block of [`ROW_BLOCK`] rows, the blocks then added; the chains and the block sum
+    /// together are no longer than the partial sums of [`dot`] over a block, which is what
+    /// `nested::gram_round_off` assumes.
+    pub(crate) fn lagged_dots(
+        x: &[f64],
+        x_lag: usize,
+        z: &[f64],
+        z_lags: Range<usize>,
+        rows: Range<usize>,
+    ) -> Vec<f64> => lagged_dots_tiled
 }
 
 /// Rows summed in registers before they join a lag's total.

@@ -364,36 +364,17 @@ impl LaneGroup {
     }
 }
 
-/// [`lane_errors`] compiled for AVX2 when the processor has it: the kernel is bound by the
-/// number of instructions, which 256-bit lanes (one instruction per four models instead of two,
-/// broadcasts in one) roughly halve. The results are the same bit for bit: Rust never fuses a
-/// multiply and an add, and wider registers do not change the order of any sum.
-fn dispatch_lane_errors(
-    groups: Vec<LaneGroup>,
-    y: &[f64],
-    u: &Signals,
-    val: &Range<usize>,
-    end: usize,
-) -> Vec<ModelErrors> {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the processor was just found to support AVX2, the only requirement of
-        // `lane_errors_avx2`.
-        return unsafe { lane_errors_avx2(groups, y, u, val, end) };
-    }
-    lane_errors(groups, y, u, val, end)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn lane_errors_avx2(
-    groups: Vec<LaneGroup>,
-    y: &[f64],
-    u: &Signals,
-    val: &Range<usize>,
-    end: usize,
-) -> Vec<ModelErrors> {
-    lane_errors(groups, y, u, val, end)
+with_avx2! {
+    /// [`lane_errors`], for AVX2 where the processor has it: the kernel is bound by the number
+    /// of instructions, which 256-bit lanes (one instruction per four models instead of two,
+    /// broadcasts in one) roughly halve.
+    fn dispatch_lane_errors(
+        groups: Vec<LaneGroup>,
+        y: &[f64],
+        u: &Signals,
+        val: &Range<usize>,
+        end: usize,
+    ) -> Vec<ModelErrors> => lane_errors
 }
 
 /// [`nested_arx_errors`] for every group in one pass over the samples, block by block: each
@@ -518,12 +499,6 @@ mod tests {
         let fit_rows: Vec<Range<usize>> = (1..=4).map(|n| n..200).collect();
         let group = || vec![LaneGroup::new(&models[..4], &fit_rows, &[(true, true); 4])];
         let portable = lane_errors(group(), &y, &u, &(150..300), 300);
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 was just detected.
-            let wide = unsafe { lane_errors_avx2(group(), &y, &u, &(150..300), 300) };
-            assert_eq!(wide, portable);
-        }
         assert_eq!(dispatch_lane_errors(group(), &y, &u, &(150..300), 300), portable);
     }
 

@@ -1,10 +1,8 @@
 //! The per-sample kernels of the row fit: residuals, the Gram matrix with its products and
 //! the residual's sum of squares in one blocked pass, dot products and sums. Each is written
 //! once for eight independent lanes (so the loop vectorises and no long chain of dependent
-//! additions bounds it) and compiled twice, plain and for AVX2, the variant chosen at run time
-//! (the only `unsafe` here: each call follows the feature check): the results are the same bit
-//! for bit (Rust never fuses a multiply and an add, and wider registers do not change the order
-//! of any sum).
+//! additions bounds it) and compiled twice by `with_avx2!`, plain and for AVX2, the variant
+//! chosen at run time: the results are the same bit for bit.
 
 use std::ops::Range;
 
@@ -12,38 +10,18 @@ use nalgebra::{DMatrix, DVector};
 
 use super::symmetrise;
 
-/// `r = target − Σ gains_j x_j − offset` over `rows` (other entries are left as they are);
-/// in two variants like every kernel here.
-pub(super) fn fill_residual(
-    residual: &mut [f64],
-    target: &[f64],
-    free: &[usize],
-    gains: &[f64],
-    offset: f64,
-    x: &[Vec<f64>],
-    rows: &Range<usize>,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the processor was just found to support AVX2, the only requirement of
-        // `fill_residual_avx2`.
-        return unsafe { fill_residual_avx2(residual, target, free, gains, offset, x, rows) };
-    }
-    fill_residual_lanes(residual, target, free, gains, offset, x, rows)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn fill_residual_avx2(
-    residual: &mut [f64],
-    target: &[f64],
-    free: &[usize],
-    gains: &[f64],
-    offset: f64,
-    x: &[Vec<f64>],
-    rows: &Range<usize>,
-) {
-    fill_residual_lanes(residual, target, free, gains, offset, x, rows)
+with_avx2! {
+    /// `r = target − Σ gains_j x_j − offset` over `rows` (other entries are left as they are);
+    /// in two variants like every kernel here.
+    pub(super) fn fill_residual(
+        residual: &mut [f64],
+        target: &[f64],
+        free: &[usize],
+        gains: &[f64],
+        offset: f64,
+        x: &[Vec<f64>],
+        rows: &Range<usize>,
+    ) => fill_residual_lanes
 }
 
 #[inline(always)]
@@ -72,22 +50,14 @@ fn fill_residual_lanes(
 /// all of its products are taken.
 const BLOCK: usize = 512;
 
-/// The Gram matrix of `columns` and a constant (last), their products with `residual`, and
-/// `Σ r²`, over `rows`, in one blocked pass.
-pub(super) fn products(columns: &[&[f64]], residual: &[f64], rows: &Range<usize>) -> (DMatrix<f64>, DVector<f64>, f64) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the processor was just found to support AVX2, the only requirement of
-        // `products_avx2`.
-        return unsafe { products_avx2(columns, residual, rows) };
-    }
-    products_portable(columns, residual, rows)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn products_avx2(columns: &[&[f64]], residual: &[f64], rows: &Range<usize>) -> (DMatrix<f64>, DVector<f64>, f64) {
-    products_portable(columns, residual, rows)
+with_avx2! {
+    /// The Gram matrix of `columns` and a constant (last), their products with `residual`, and
+    /// `Σ r²`, over `rows`, in one blocked pass.
+    pub(super) fn products(
+        columns: &[&[f64]],
+        residual: &[f64],
+        rows: &Range<usize>,
+    ) -> (DMatrix<f64>, DVector<f64>, f64) => products_portable
 }
 
 #[inline(always)]
@@ -117,22 +87,10 @@ fn products_portable(columns: &[&[f64]], residual: &[f64], rows: &Range<usize>) 
     (gram, gradient, rss)
 }
 
-/// `Σ a_k b_k`. AVX2 pays here because the products are bound by the number of instructions,
-/// which 256-bit lanes halve.
-pub(in crate::detect) fn dot(a: &[f64], b: &[f64]) -> f64 {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the processor was just found to support AVX2, the only requirement of
-        // `dot_avx2`.
-        return unsafe { dot_avx2(a, b) };
-    }
-    dot_lanes(a, b)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn dot_avx2(a: &[f64], b: &[f64]) -> f64 {
-    dot_lanes(a, b)
+with_avx2! {
+    /// `Σ a_k b_k`. AVX2 pays here because the products are bound by the number of instructions,
+    /// which 256-bit lanes halve.
+    pub(in crate::detect) fn dot(a: &[f64], b: &[f64]) -> f64 => dot_lanes
 }
 
 #[inline(always)]
@@ -150,21 +108,9 @@ fn dot_lanes(a: &[f64], b: &[f64]) -> f64 {
     partial.iter().sum::<f64>() + tail
 }
 
-/// `Σ a_k`, vectorised like [`dot`].
-pub(super) fn sum(a: &[f64]) -> f64 {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the processor was just found to support AVX2, the only requirement of
-        // `sum_avx2`.
-        return unsafe { sum_avx2(a) };
-    }
-    sum_lanes(a)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn sum_avx2(a: &[f64]) -> f64 {
-    sum_lanes(a)
+with_avx2! {
+    /// `Σ a_k`, vectorised like [`dot`].
+    pub(super) fn sum(a: &[f64]) -> f64 => sum_lanes
 }
 
 #[inline(always)]
