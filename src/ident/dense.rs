@@ -313,35 +313,9 @@ impl BlockQr {
         }
     }
 
-    /// Folds the pending rows into the triangle: for each column a reflection that maps its
-    /// diagonal entry and the block's column onto the diagonal.
+    /// Folds the pending rows into the triangle.
     fn reduce(&mut self) {
-        let (w, b, n) = (self.width, self.filled, Self::BLOCK);
-        for i in 0..w {
-            let (head, tail) = self.block.split_at_mut((i + 1) * n);
-            let x = &mut head[i * n..i * n + b];
-            let sigma = dot(x, x);
-            if sigma == 0.0 {
-                continue;
-            }
-            let alpha = self.r[i * w + i];
-            let beta = (alpha * alpha + sigma).sqrt();
-            // v = [1; x / v0] with v0 = α − β, computed without cancellation (Parlett).
-            let v0 = if alpha <= 0.0 { alpha - beta } else { -sigma / (alpha + beta) };
-            let tau = 2.0 * v0 * v0 / (sigma + v0 * v0);
-            self.r[i * w + i] = beta;
-            let inv = 1.0 / v0;
-            x.iter_mut().for_each(|v| *v *= inv);
-            for (j, column) in tail.chunks_exact_mut(n).enumerate() {
-                let rij = &mut self.r[i * w + i + 1 + j];
-                let column = &mut column[..b];
-                let s = tau * (*rij + dot(x, column));
-                *rij -= s;
-                for (c, v) in column.iter_mut().zip(x.iter()) {
-                    *c -= s * v;
-                }
-            }
-        }
+        reflect_block(&mut self.r, &mut self.block, self.width, self.filled, Self::BLOCK);
         self.filled = 0;
     }
 
@@ -361,6 +335,41 @@ impl BlockQr {
             self.reduce();
         }
         split_augmented(&self.r, self.width)
+    }
+}
+
+with_avx2! {
+    /// Folds the `filled` pending rows of `block` (column-major, `stride` rows per column) into
+    /// the `width × width` triangle `r`: for each column a reflection that maps its diagonal
+    /// entry and the block's column onto the diagonal. Its loops are dot products and
+    /// multiply-adds over a block's column, which 256-bit lanes halve.
+    fn reflect_block(r: &mut [f64], block: &mut [f64], width: usize, filled: usize, stride: usize) {
+        let (w, n) = (width, stride);
+        for i in 0..w {
+            let (head, tail) = block.split_at_mut((i + 1) * n);
+            let x = &mut head[i * n..i * n + filled];
+            let sigma = dot(x, x);
+            if sigma == 0.0 {
+                continue;
+            }
+            let alpha = r[i * w + i];
+            let beta = (alpha * alpha + sigma).sqrt();
+            // v = [1; x / v0] with v0 = α − β, computed without cancellation (Parlett).
+            let v0 = if alpha <= 0.0 { alpha - beta } else { -sigma / (alpha + beta) };
+            let tau = 2.0 * v0 * v0 / (sigma + v0 * v0);
+            r[i * w + i] = beta;
+            let inv = 1.0 / v0;
+            x.iter_mut().for_each(|v| *v *= inv);
+            for (j, column) in tail.chunks_exact_mut(n).enumerate() {
+                let rij = &mut r[i * w + i + 1 + j];
+                let column = &mut column[..filled];
+                let s = tau * (*rij + dot(x, column));
+                *rij -= s;
+                for (c, v) in column.iter_mut().zip(x.iter()) {
+                    *c -= s * v;
+                }
+            }
+        }
     }
 }
 
