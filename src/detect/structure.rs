@@ -9,6 +9,7 @@ use std::ops::Range;
 use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 
 use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem, dot};
+use crate::ident::lagged_dots;
 use crate::plant::{Fopdt, Perturbation, Rational, Submodel, TfMatrix};
 use crate::signal::Signals;
 
@@ -57,8 +58,7 @@ pub fn structure_test(
     let rows = first..n;
     let gram = lag_gram(x, nearest, STRUCTURE_LAGS, &rows);
     let target = &residual[rows.clone()];
-    let cross: Vec<f64> =
-        (0..STRUCTURE_LAGS).map(|l| dot(target, &x[rows.start - nearest - l..n - nearest - l])).collect();
+    let cross = lagged_dots(residual, 0, x, nearest..nearest + STRUCTURE_LAGS, rows.clone());
     let total = dot(target, target);
     let left = (total - explained_sum_of_squares(gram, &cross, STRUCTURE_LAGS)).max(0.0);
     let dof = rows.len().checked_sub(STRUCTURE_LAGS)?;
@@ -70,14 +70,11 @@ pub fn structure_test(
 
 /// `G[a][b] = Σ_{k ∈ rows} x[k − nearest − a] x[k − nearest − b]` for `a, b < lags`, row-major;
 /// `rows.start ≥ nearest + lags − 1`. Moving both lags by one moves the summation window by
-/// one sample, so only the first row needs full dot products.
+/// one sample, so only the first row needs full sums (all its lags in one pass).
 fn lag_gram(x: &[f64], nearest: usize, lags: usize, rows: &Range<usize>) -> Vec<f64> {
     let (k0, k1) = (rows.start, rows.end);
-    let window = |lag: usize| &x[k0 - lag..k1 - lag];
     let mut gram = vec![0.0; lags * lags];
-    for (b, first_row) in gram.iter_mut().take(lags).enumerate() {
-        *first_row = dot(window(nearest), window(nearest + b));
-    }
+    gram[..lags].copy_from_slice(&lagged_dots(x, nearest, x, nearest..nearest + lags, rows.clone()));
     for a in 1..lags {
         for b in a..lags {
             let (i, j) = (nearest + a, nearest + b);
