@@ -10,11 +10,11 @@ use std::path::{Path, PathBuf};
 use clap::{Parser, Subcommand};
 
 use crate::api::ServeSettings;
-use crate::api::report::report_json;
-use crate::api::wire::{MismatchDto, ModelDto, NoiseDto, SimulationRequest};
 use crate::data::{CsvLimits, read_csv, write_csv};
 use crate::detect::DecorrelationStructure;
 use crate::diagnose::{AnalysisSettings, Method, analyze};
+use crate::document::report::{DEFAULT_METHOD, report_json};
+use crate::document::{MismatchDto, ModelDto, ModelRef, NoiseDto, SimulationRequest};
 use crate::plant::{TfMatrix, preset};
 use crate::sim::{ClosedLoopSpec, run_closed_loop};
 
@@ -117,7 +117,7 @@ pub struct AnalyzeArgs {
     pub model: String,
     /// Whose verdict becomes `flagged` and is diagnosed: `structured` (the default),
     /// `paper-arx` or `paper-fir`; the report shows all three.
-    #[arg(long, default_value = crate::api::report::DEFAULT_METHOD, value_parser = parse_method)]
+    #[arg(long, default_value = DEFAULT_METHOD, value_parser = parse_method)]
     pub method: Method,
 }
 
@@ -193,7 +193,7 @@ pub fn simulate(args: &SimulateArgs, out: impl std::io::Write) -> Result<(), Cli
     // The same request the API would take, so that it means the same; plant and model are
     // already loaded, and the request carries the plant as the model document it is.
     let request = SimulationRequest {
-        plant: crate::api::wire::ModelRef::Model(ModelDto::from(&plant)),
+        plant: ModelRef::Model(ModelDto::from(&plant)),
         model: None,
         mismatches: args.mismatches.clone(),
         n_samples: Some(args.samples),

@@ -10,9 +10,10 @@
 //! `sim` close the loop around it and produce a [`data::Dataset`] (or an operator uploads one);
 //! `ident` fits ARX/FIR models, `detect` locates mismatched submodels, `diagnose` names the
 //! cause, builds the extended model and measures the improvement. Every numerical stage is a
-//! pure function of its inputs and an explicit seed. `app` (use cases, jobs, store), `api`
-//! (HTTP, wire types, the report) and `cli` (the command line, through the same wire types) sit
-//! on top; the numerical rooms never import them, nor axum, tokio or the store.
+//! pure function of its inputs and an explicit seed. `document` (the JSON documents: models, the
+//! simulation request, the report), `app` (use cases, jobs, store), `api` (HTTP, wire types) and
+//! `cli` (the command line, through the same documents) sit on top; the numerical rooms never
+//! import them, nor axum, tokio or the store.
 //!
 //! ## Methods
 //!
@@ -83,6 +84,7 @@ pub mod cli;
 pub mod data;
 pub mod detect;
 pub mod diagnose;
+pub mod document;
 pub mod ident;
 pub mod mpc;
 pub mod plant;

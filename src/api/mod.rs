@@ -10,7 +10,7 @@
 //! `{"error":{"code","message","field"}}`.
 
 pub mod error;
-pub mod report;
+pub use crate::document::report;
 pub mod routes;
 pub mod wire;
 

@@ -3,10 +3,10 @@
 //! through the API that way), while the server runs [`Numerics`].
 
 use super::jobs::{JobFailure, Progress};
-use crate::api::report::AnalysisReport;
 use crate::data::Dataset;
 use crate::detect::{DetectError, LocaliseSettings};
 use crate::diagnose;
+use crate::document::report::AnalysisReport;
 use crate::plant::TfMatrix;
 use crate::sim::{ClosedLoopSpec, SimError, run_closed_loop};
 

@@ -9,8 +9,8 @@ pub mod engine;
 pub mod jobs;
 pub mod store;
 
-use crate::api::wire::{ModelDto, ModelRef, SimulationRequest};
 use crate::data::{ColumnMapping, CsvError, CsvLimits, Dataset, read_csv};
+use crate::document::{ModelDto, ModelRef, SimulationRequest};
 use crate::plant::{Submodel, TfMatrix, presets};
 use crate::sim::ClosedLoopSpec;
 pub use engine::{AnalysisOptions, Engine, Numerics, SimulationOutput};

@@ -6,7 +6,7 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::wire::{ModelDto, SubmodelDto};
+use super::{ModelDto, SubmodelDto};
 use crate::detect::{
     CorrelationStatus, DecorrelationModel, DecorrelationStructure, DetectError, PaperReport, SubmodelCorrelation,
     SubmodelTest,

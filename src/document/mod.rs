@@ -1,0 +1,34 @@
+//! The JSON documents the service stores and serves and the command line reads: models, the
+//! simulation request and the analysis report, with their conversions to and from the domain
+//! types. `app` stores and runs them and `api` puts them on the wire (with the request types
+//! of its own routes), so both depend on this room and not on each other.
+//!
+//! Every document that arrives from outside denies unknown fields so that a typo fails loudly
+//! instead of being silently ignored; every type derives `ToSchema` so that the OpenAPI
+//! document is generated from the same definitions that parse them. Conversion errors name
+//! the JSON path of the field at fault (`model.submodels[0][1].tau`), whichever document the
+//! model came from.
+
+mod model;
+pub mod report;
+mod simulation;
+
+pub use model::{ModelDto, ModelRef, SubmodelDto};
+pub use simulation::{MismatchDto, MpcDto, NoiseDto, SetpointsDto, SimulationRequest, parse_submodel_name};
+
+/// A validation failure in a request body, with the JSON path of the field at fault.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct FieldError {
+    /// Stable snake_case code, e.g. `invalid_model`.
+    pub code: &'static str,
+    /// JSON path, e.g. `model.submodels[0][1].tau`.
+    pub field: String,
+    pub message: String,
+}
+
+impl FieldError {
+    pub fn new(code: &'static str, field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self { code, field: field.into(), message: message.into() }
+    }
+}

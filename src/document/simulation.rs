@@ -1,0 +1,248 @@
+//! The simulation request: the closed loop to run (mismatches, noise, setpoints, controller).
+
+use super::{FieldError, ModelRef};
+use crate::mpc::{Bounds, MpcSettings};
+use crate::plant::Perturbation;
+use crate::signal::{NoiseSpec, SetpointSpec, Signals};
+use crate::sim::{ClosedLoopSpec, Mismatch};
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+/// A mismatch injected into the simulated plant relative to the controller model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+#[schema(example = json!({"submodel": "G11", "gain": 0.7692}))]
+pub struct MismatchDto {
+    /// `Gij`: output i, input j, 1-based.
+    pub submodel: String,
+    /// The plant's gain is this factor times the model's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain: Option<f64>,
+    /// The plant's time constant is this factor times the model's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tau: Option<f64>,
+    /// The plant's dead time is the model's plus this, in time units.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delay: Option<f64>,
+}
+
+/// A closed-loop simulation: a plant under MPC with a (perhaps wrong) controller model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+#[schema(example = json!({"plant": "wood-berry", "mismatches": [{"submodel": "G11", "gain": 0.7692}], "n_samples": 2000, "seed": 1}))]
+pub struct SimulationRequest {
+    /// The true plant: a preset or stored plant name, or a model.
+    pub plant: ModelRef,
+    /// The controller's model; the plant itself when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<ModelRef>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub mismatches: Vec<MismatchDto>,
+    /// Samples to simulate (default 2000).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub n_samples: Option<usize>,
+    /// Seed of every random draw (default 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    /// Output measurement noise (default: the paper's σ for a 2×2, 0.001 otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise: Option<NoiseDto>,
+    /// Setpoint excitation (default: the paper's PRBS).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub setpoints: Option<SetpointsDto>,
+    /// MPC tuning; every field left out keeps the default for the model's size.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mpc: Option<MpcDto>,
+    /// Name given to the dataset produced.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+}
+
+/// Measurement noise added to each plant output.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+#[schema(example = json!({"sigma": [0.001, 0.0001]}))]
+pub struct NoiseDto {
+    /// Standard deviation per output.
+    pub sigma: Vec<f64>,
+    /// Pole `a` of a first-order colouring filter `1/(1 − a z⁻¹)`, |a| < 1; white when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub colour: Option<f64>,
+}
+
+/// Setpoints: one PRBS per output (`band`, `levels`) or a series given sample by sample.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+#[schema(example = json!({"band": 0.004, "levels": [[-3.0, 3.0], [-0.3, 0.3]]}))]
+pub struct SetpointsDto {
+    /// PRBS band `[0 band]` as in MATLAB `idinput` (0.004: each level held 250 samples).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub band: Option<f64>,
+    /// PRBS `[low, high]` per output.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub levels: Option<Vec<[f64; 2]>>,
+    /// Setpoints sample by sample, one array per output (instead of a PRBS).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub series: Option<Vec<Vec<f64>>>,
+}
+
+/// MPC tuning. Bounds are `[low, high]`; `null` leaves that side unbounded.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct MpcDto {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prediction_horizon: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub control_horizon: Option<usize>,
+    /// Weight on each input's level.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_weights: Option<Vec<f64>>,
+    /// Weight on each input's move.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_rate_weights: Option<Vec<f64>>,
+    /// Weight on each output's tracking error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_weights: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_rate_bounds: Option<Vec<[Option<f64>; 2]>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input_bounds: Option<Vec<[Option<f64>; 2]>>,
+    /// Soft bounds on the outputs (deviation variables).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_bounds: Option<Vec<[Option<f64>; 2]>>,
+    /// Penalty on output-bound violations.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slack_weight: Option<f64>,
+}
+
+impl SimulationRequest {
+    /// Applies everything but `plant`, `model` and `name` to `spec` (which
+    /// [`ClosedLoopSpec::for_model`] sized to the model); errors name the request field.
+    pub fn apply_to(&self, spec: &mut ClosedLoopSpec) -> Result<(), FieldError> {
+        let (m, p) = (spec.model.n_inputs(), spec.model.n_outputs());
+        spec.mismatches = self
+            .mismatches
+            .iter()
+            .enumerate()
+            .map(|(index, mismatch)| mismatch.to_mismatch(&format!("mismatches[{index}]"), m, p))
+            .collect::<Result<_, _>>()?;
+        if let Some(n) = self.n_samples {
+            spec.n_samples = n;
+        }
+        if let Some(seed) = self.seed {
+            spec.seed = seed;
+        }
+        if let Some(noise) = &self.noise {
+            spec.noise = NoiseSpec { sigma: noise.sigma.clone(), colour: noise.colour };
+        }
+        if let Some(setpoints) = &self.setpoints {
+            spec.setpoints = setpoints.to_spec(&spec.setpoints)?;
+        }
+        if let Some(mpc) = &self.mpc {
+            mpc.apply_to(&mut spec.mpc);
+        }
+        Ok(())
+    }
+}
+
+impl MismatchDto {
+    fn to_mismatch(&self, path: &str, n_inputs: usize, n_outputs: usize) -> Result<Mismatch, FieldError> {
+        let field = format!("{path}.submodel");
+        let (output, input) = parse_submodel_name(&self.submodel).ok_or_else(|| {
+            FieldError::new("invalid_value", &field, format!("{:?} is not a submodel name like \"G12\"", self.submodel))
+        })?;
+        if output == 0 || input == 0 || output > n_outputs || input > n_inputs {
+            return Err(FieldError::new(
+                "invalid_value",
+                field,
+                format!("the model has G11 to G{n_outputs}{n_inputs}; there is no {}", self.submodel),
+            ));
+        }
+        if self.gain.is_none() && self.tau.is_none() && self.delay.is_none() {
+            return Err(FieldError::new("invalid_value", path, "a mismatch changes at least one of gain, tau, delay"));
+        }
+        let defaults = Perturbation::default();
+        Ok(Mismatch {
+            output: output - 1,
+            input: input - 1,
+            perturbation: Perturbation {
+                gain_factor: self.gain.unwrap_or(defaults.gain_factor),
+                tau_factor: self.tau.unwrap_or(defaults.tau_factor),
+                added_delay: self.delay.unwrap_or(defaults.added_delay),
+            },
+        })
+    }
+}
+
+/// `G12` → (1, 2); `G1_12` (for ten or more channels) → (1, 12).
+pub fn parse_submodel_name(name: &str) -> Option<(usize, usize)> {
+    let digits = name.strip_prefix('G').or_else(|| name.strip_prefix('g'))?;
+    if let Some((i, j)) = digits.split_once('_') {
+        return Some((i.parse().ok()?, j.parse().ok()?));
+    }
+    if digits.len() != 2 || !digits.bytes().all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    let (i, j) = digits.split_at(1);
+    Some((i.parse().ok()?, j.parse().ok()?))
+}
+
+impl SetpointsDto {
+    fn to_spec(&self, default: &SetpointSpec) -> Result<SetpointSpec, FieldError> {
+        match (&self.series, self.band, &self.levels) {
+            (Some(series), None, None) => Signals::from_channels(series.clone())
+                .map(SetpointSpec::Series)
+                .map_err(|e| FieldError::new("invalid_value", "setpoints.series", e.to_string())),
+            (Some(_), _, _) => {
+                Err(FieldError::new("invalid_value", "setpoints", "give either series or band and levels, not both"))
+            }
+            (None, band, levels) => {
+                let (default_band, default_levels) = match default {
+                    SetpointSpec::Prbs { band, levels } => (*band, levels.clone()),
+                    SetpointSpec::Series(_) => (crate::signal::PAPER_BAND, Vec::new()),
+                };
+                Ok(SetpointSpec::Prbs {
+                    band: band.unwrap_or(default_band),
+                    levels: levels.as_ref().map_or(default_levels, |l| l.iter().map(|[lo, hi]| (*lo, *hi)).collect()),
+                })
+            }
+        }
+    }
+}
+
+impl MpcDto {
+    fn apply_to(&self, mpc: &mut MpcSettings) {
+        let bounds = |list: &Vec<[Option<f64>; 2]>| -> Vec<Bounds> {
+            list.iter()
+                .map(|[lo, hi]| Bounds { lo: lo.unwrap_or(f64::NEG_INFINITY), hi: hi.unwrap_or(f64::INFINITY) })
+                .collect()
+        };
+        if let Some(v) = self.prediction_horizon {
+            mpc.prediction_horizon = v;
+        }
+        if let Some(v) = self.control_horizon {
+            mpc.control_horizon = v;
+        }
+        if let Some(v) = &self.input_weights {
+            mpc.input_weights = v.clone();
+        }
+        if let Some(v) = &self.input_rate_weights {
+            mpc.input_rate_weights = v.clone();
+        }
+        if let Some(v) = &self.output_weights {
+            mpc.output_weights = v.clone();
+        }
+        if let Some(v) = &self.input_rate_bounds {
+            mpc.input_rate_bounds = bounds(v);
+        }
+        if let Some(v) = &self.input_bounds {
+            mpc.input_bounds = Some(bounds(v));
+        }
+        if let Some(v) = &self.output_bounds {
+            mpc.output_bounds = bounds(v);
+        }
+        if let Some(v) = self.slack_weight {
+            mpc.slack_weight = v;
+        }
+    }
+}
