@@ -434,17 +434,9 @@ fn fit_orders(
                 Some(first) => first.retarget(rhs, yy),
                 None => None,
             };
-            let shared = if t == 0 { None } else { shared_bases.as_deref() };
-            let bases_given = shared.is_some() && reduction.is_some();
-            let (fits, bases) = fit_target(
-                reduction,
-                shared.filter(|_| bases_given),
-                columns,
-                &series[t],
-                sizes,
-                equations,
-                common_start,
-            );
+            // The first target's bases serve a reduction retargeted from its own.
+            let shared = if t == 0 || reduction.is_none() { None } else { shared_bases.as_deref() };
+            let (fits, bases) = fit_target(reduction, shared, columns, &series[t], sizes, equations, common_start);
             if t == 0 {
                 shared_bases = bases;
             }
