@@ -5,9 +5,9 @@
 
 mod common;
 
-use common::hidden::{Hidden, Kinds, draws, pct};
+use common::hidden::{Kinds, draws, pct, size_is_right};
 use mpmscope::diagnose::{AnalysisSettings, analyze};
-use mpmscope::plant::{Submodel, wood_berry};
+use mpmscope::plant::wood_berry;
 
 const MASTER_SEED: u64 = 4_2026;
 
@@ -20,30 +20,6 @@ struct Tally {
     reductions: Vec<f64>,
     unaffected_worse: usize,
     unaffected: usize,
-}
-
-/// Within 10 % for gain and time constant, one sample for dead time. For a second-order truth
-/// only the steady-state gain and the dead time have a first-order counterpart.
-fn size_is_right(hidden: &Hidden, model: &Submodel, estimate: &Submodel) -> bool {
-    let Submodel::Fopdt(nominal) = model else { unreachable!("Wood-Berry is first order") };
-    let gain = estimate.steady_state_gain();
-    let close = |a: f64, b: f64| (a / b - 1.0).abs() <= 0.10;
-    let estimated_tau = match estimate {
-        Submodel::Fopdt(f) => Some(f.tau),
-        _ => None,
-    };
-    let (true_gain, true_tau, true_delay) = match *hidden {
-        Hidden::Gain(f) => (nominal.gain * f, Some(nominal.tau), nominal.delay),
-        Hidden::TimeConstant(f) => (nominal.gain, Some(nominal.tau * f), nominal.delay),
-        Hidden::Delay(d) => (nominal.gain, Some(nominal.tau), nominal.delay + d),
-        Hidden::SecondOrder { .. } => (nominal.gain, None, nominal.delay),
-    };
-    let tau_ok = match (true_tau, estimated_tau) {
-        (Some(t), Some(e)) => close(e, t),
-        (None, _) => true,
-        (Some(_), None) => false,
-    };
-    close(gain, true_gain) && tau_ok && (estimate.delay() - true_delay).abs() <= 1.0
 }
 
 fn study(n_hidden: usize, count: usize, noise_scale: f64, tally: &mut Tally) {

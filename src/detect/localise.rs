@@ -11,23 +11,56 @@
 use rayon::prelude::*;
 use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 
-use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem, submodel_response};
+use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
 use super::structure::{StructureTest, enrich_row};
 use crate::data::Dataset;
+use crate::ident::{NoiseModel, NoiseModelSettings, fit_noise_model};
 use crate::plant::{Perturbation, Submodel, TfMatrix};
 use crate::signal::Signals;
 
+/// How the localisation fits and tests each output row.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LocaliseSettings {
     /// Probability of flagging anything when the model is right (family-wise, all submodels).
     pub family_alpha: f64,
+    /// The nonlinear fit of each row.
     pub fit: RowFitSettings,
+    /// The search for each row's noise model; `None` fits output error (white noise assumed).
+    pub noise_model: Option<NoiseModelSettings>,
+    /// A submodel the data do not contradict is still "cannot tell" when its test could not
+    /// see a gain change smaller than this fraction of the model's gain.
+    pub max_detectable_gain_change: f64,
 }
 
 impl Default for LocaliseSettings {
     fn default() -> Self {
-        Self { family_alpha: 0.01, fit: RowFitSettings::default() }
+        Self {
+            family_alpha: 0.01,
+            fit: RowFitSettings::default(),
+            noise_model: Some(NoiseModelSettings::default()),
+            max_detectable_gain_change: 0.2,
+        }
     }
+}
+
+/// Rounds of (noise model from the residuals, fit of the whitened row) before the tests: the
+/// first noise model comes from an output-error fit, which a load disturbance biases; one
+/// refit on whitened data removes most of that bias from the residuals the final model sees.
+const NOISE_MODEL_ROUNDS: usize = 2;
+
+/// What the data say of one submodel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// The data contradict the model's submodel (flagged).
+    Mismatch,
+    /// The data do not contradict it, and would have shown a gain change of the settings'
+    /// `max_detectable_gain_change`.
+    Consistent,
+    /// Not contradicted, but the test could not have seen a change that size: too little
+    /// excitation or too much noise. Not a sign the submodel is right.
+    CannotTell,
+    /// Neither the model nor the structure has a path here: nothing to test.
+    NoPath,
 }
 
 /// The test of one submodel.
@@ -43,6 +76,8 @@ pub struct SubmodelTest {
     pub dof: (usize, usize),
     pub p_value: f64,
     pub flagged: bool,
+    /// What the test says of the submodel.
+    pub verdict: Verdict,
     /// The submodel's re-identified perturbation (free fit of the whole row) and its standard
     /// errors.
     pub estimate: Perturbation,
@@ -63,8 +98,13 @@ pub struct Localisation {
     pub tests: Vec<Vec<SubmodelTest>>,
     pub per_test_alpha: f64,
     pub family_alpha: f64,
-    /// The free fit of each output row.
+    /// The free fit of each output row, on its whitened data.
     pub rows: Vec<FittedRow>,
+    /// The noise model of each output row that the fits and tests whiten with.
+    pub noise_models: Vec<NoiseModel>,
+    /// Every output's residual `y − Σ_j G'_ij u_j` at the free fits' estimates, over every
+    /// sample: what the noise models' cross terms read.
+    pub residuals: Vec<Vec<f64>>,
     /// The model with the richer submodels the structure tests called for: what `rows` and
     /// every `estimate` are relative to.
     pub structure: TfMatrix,
@@ -97,9 +137,10 @@ impl DetectError {
     }
 }
 
-/// `ym` of the dataset, or the model's simulation from `u` when the dataset has none.
+/// The model's own prediction of `y` from `u`. A dataset's `ym` is never taken for it: it may
+/// come from another model than the one under test (the controller's own, say).
 pub fn model_predictions(dataset: &Dataset, model: &TfMatrix) -> Signals {
-    dataset.ym.clone().unwrap_or_else(|| model.discretise().simulate(&dataset.u))
+    model.discretise().simulate(&dataset.u)
 }
 
 /// Checks that the dataset and the model have the same inputs and outputs.
@@ -117,25 +158,95 @@ pub fn check_dimensions(dataset: &Dataset, model: &TfMatrix) -> Result<(), Detec
     Ok(())
 }
 
-/// What the submodels of each row must explain together: `e_i + Σ_j G_ij u_j` (equal to `y_i`
-/// when `ym` is the model's own simulation, but honest to an uploaded `ym` otherwise).
-pub fn row_targets(dataset: &Dataset, model: &TfMatrix) -> Vec<Vec<f64>> {
-    // Without an uploaded `ym` the model's simulation is both `ym` and `Σ_j G_ij u_j`.
-    let Some(ym) = &dataset.ym else { return dataset.y.channels().to_vec() };
-    (0..model.n_outputs())
-        .map(|i| {
-            let mut target: Vec<f64> = dataset.y.channel(i).iter().zip(ym.channel(i)).map(|(y, m)| y - m).collect();
-            // Submodel by submodel: a transfer function per path is cheaper to run than the
-            // state-space realisation of the whole matrix, and gives the same sum.
-            for j in 0..model.n_inputs() {
-                let nominal = submodel_response(model.submodel(i, j), model.ts(), dataset.u.channel(j));
-                for (t, x) in target.iter_mut().zip(&nominal) {
-                    *t += x;
-                }
-            }
-            target
+/// What the submodels of each row must explain together: the measured output `y_i`.
+pub fn row_targets(dataset: &Dataset) -> Vec<Vec<f64>> {
+    dataset.y.channels().to_vec()
+}
+
+/// One output row's data seen through its noise model: `C(q) y_i` less what the other
+/// outputs' residuals predict, and every input through `C(q)`. Responses simulated from the
+/// filtered inputs are the filtered responses (both start at rest), so a fit of these data
+/// in the model's structure is the prediction-error fit with that noise model.
+pub struct WhitenedRow {
+    pub target: Vec<f64>,
+    pub u: Signals,
+    /// The first sample whose prediction error the filter defines.
+    pub start: usize,
+}
+
+impl WhitenedRow {
+    pub fn new(noise: &NoiseModel, target: &[f64], u: &Signals, residuals: &[Vec<f64>]) -> Self {
+        if noise.is_white() {
+            return Self { target: target.to_vec(), u: u.clone(), start: 0 };
+        }
+        let mut filtered = noise.filter(target);
+        for (t, c) in filtered.iter_mut().zip(noise.cross_prediction(residuals)) {
+            *t -= c;
+        }
+        let channels = u.channels().iter().map(|c| noise.filter(c)).collect();
+        // Filtering keeps the channel count and the length, so the signals are well formed.
+        let u = Signals::from_channels(channels).expect("filtered channels keep their shape");
+        Self { target: filtered, u, start: noise.memory() }
+    }
+}
+
+/// Each row's residual `y_i − Σ_j G'_ij u_j − mean` at `perturbations`, over every sample.
+fn row_residuals(
+    model: &TfMatrix,
+    targets: &[Vec<f64>],
+    u: &Signals,
+    perturbations: &[Vec<Perturbation>],
+) -> Vec<Vec<f64>> {
+    targets
+        .iter()
+        .enumerate()
+        .map(|(i, target)| {
+            let response = RowProblem::new(model, i, target, u, 0..target.len()).response(&perturbations[i]);
+            let mut w: Vec<f64> = target.iter().zip(&response).map(|(y, x)| y - x).collect();
+            let mean = w.iter().sum::<f64>() / w.len().max(1) as f64;
+            w.iter_mut().for_each(|x| *x -= mean);
+            w
         })
         .collect()
+}
+
+/// The noise model of every row, starting from output-error fits and alternating with fits of
+/// the whitened rows ([`NOISE_MODEL_ROUNDS`]); with the residuals of the last fits.
+fn noise_models(
+    model: &TfMatrix,
+    targets: &[Vec<f64>],
+    u: &Signals,
+    settings: &LocaliseSettings,
+) -> Result<(Vec<NoiseModel>, Vec<Vec<f64>>), DetectError> {
+    let n = targets.first().map_or(0, Vec::len);
+    let white = || (0..targets.len()).map(|i| NoiseModel::white(i, targets.len())).collect::<Vec<_>>();
+    let Some(noise_settings) = &settings.noise_model else { return Ok((white(), Vec::new())) };
+    let mut noise = white();
+    let mut perturbations: Vec<Vec<Perturbation>> = Vec::new();
+    for round in 0..=NOISE_MODEL_ROUNDS {
+        let residuals = if round == 0 { Vec::new() } else { row_residuals(model, targets, u, &perturbations) };
+        if round > 0 {
+            noise = (0..targets.len()).map(|i| fit_noise_model(&residuals, i, 0..n, noise_settings)).collect();
+        }
+        if round == NOISE_MODEL_ROUNDS {
+            return Ok((noise, residuals));
+        }
+        let previous = std::mem::take(&mut perturbations);
+        perturbations = targets
+            .par_iter()
+            .enumerate()
+            .map(|(i, target)| {
+                let row = WhitenedRow::new(&noise[i], target, u, &residuals);
+                let problem = RowProblem::new(model, i, &row.target, &row.u, row.start..n);
+                let starts: Vec<Option<&[Perturbation]>> = match previous.get(i) {
+                    Some(p) => vec![Some(p.as_slice()), None],
+                    None => vec![None],
+                };
+                Ok(problem.fit_best_of(&[], &starts, &settings.fit)?.perturbations)
+            })
+            .collect::<Result<_, DetectError>>()?;
+    }
+    unreachable!("the last round returns")
 }
 
 /// Tests every submodel of `model` against `dataset`.
@@ -149,13 +260,17 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
     }
     let n_tests = model.n_outputs() * model.n_inputs();
     let per_test_alpha = settings.family_alpha / n_tests as f64;
-    let targets = row_targets(dataset, model);
+    let targets = row_targets(dataset);
+    let (noise_models, residuals) = noise_models(model, &targets, &dataset.u, settings)?;
     // Each row's fits read only that row's submodels, so the rows are fitted side by side on
     // the work-stealing pool; results (and the first error) are taken in row order.
     let fitted: Vec<Result<RowOutcome, DetectError>> = targets
         .par_iter()
         .enumerate()
-        .map(|(i, target)| localise_row(dataset, model, i, target, per_test_alpha, &settings.fit))
+        .map(|(i, target)| {
+            let row = WhitenedRow::new(&noise_models[i], target, &dataset.u, &residuals);
+            localise_row(&row, model, i, per_test_alpha, settings)
+        })
         .collect();
     let mut tests = Vec::with_capacity(model.n_outputs());
     let mut rows = Vec::with_capacity(model.n_outputs());
@@ -170,7 +285,15 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
         tests.push(row_tests);
         rows.push(full);
     }
-    Ok(Localisation { tests, per_test_alpha, family_alpha: settings.family_alpha, rows, structure })
+    Ok(Localisation {
+        tests,
+        per_test_alpha,
+        family_alpha: settings.family_alpha,
+        rows,
+        noise_models,
+        residuals,
+        structure,
+    })
 }
 
 /// What the tests of one output row found.
@@ -184,19 +307,20 @@ struct RowOutcome {
 /// The free fit of row `i`, its tests, and, when the structure test finds dynamics the model's
 /// structure cannot express, the tests again in the enriched structure.
 fn localise_row(
-    dataset: &Dataset,
+    row: &WhitenedRow,
     model: &TfMatrix,
     i: usize,
-    target: &[f64],
     per_test_alpha: f64,
-    settings: &RowFitSettings,
+    localise: &LocaliseSettings,
 ) -> Result<RowOutcome, DetectError> {
-    let problem = RowProblem::new(model, i, target, &dataset.u, 0..dataset.n_samples());
+    let settings = &localise.fit;
+    let problem = RowProblem::new(model, i, &row.target, &row.u, row.start..row.target.len());
     let first = problem.fit(&[], None, settings)?;
     // The restricted fits of the tests also repair a free fit stuck in a local minimum, so the
     // structure is judged on the repaired fit: a local minimum's leftover is not a shape the
     // model cannot express.
-    let (full, row_tests) = test_row(&problem, first, per_test_alpha, settings)?;
+    let limits = TestLimits { alpha: per_test_alpha, max_detectable_gain_change: localise.max_detectable_gain_change };
+    let (full, row_tests) = test_row(&problem, first, &limits, settings)?;
     let (row_structure, enriched) = enrich_row(&problem, full.clone(), per_test_alpha, settings)?;
     let model_row = &model.submodels()[i];
     let (full, mut row_tests, changed) = if row_structure.submodels == *model_row {
@@ -208,7 +332,7 @@ fn localise_row(
             // through `with_submodel`).
             structure = structure.with_submodel(i, j, sub.clone()).expect("validated by enrich_row");
         }
-        let (full, row_tests) = test_row(&problem.with_structure(&structure), enriched, per_test_alpha, settings)?;
+        let (full, row_tests) = test_row(&problem.with_structure(&structure), enriched, &limits, settings)?;
         (full, row_tests, row_structure.submodels.iter().cloned().map(Some).collect())
     };
     for (test, structure_test) in row_tests.iter_mut().zip(&row_structure.tests) {
@@ -217,10 +341,17 @@ fn localise_row(
     Ok(RowOutcome { tests: row_tests, full, enriched: changed })
 }
 
+/// What a submodel's test compares with: its share of the family's error rate, and the
+/// largest gain change a "consistent" verdict may leave unseen.
+struct TestLimits {
+    alpha: f64,
+    max_detectable_gain_change: f64,
+}
+
 fn test_row(
     problem: &RowProblem<'_>,
     first: FittedRow,
-    per_test_alpha: f64,
+    limits: &TestLimits,
     settings: &RowFitSettings,
 ) -> Result<(FittedRow, Vec<SubmodelTest>), DetectError> {
     let mut full = first;
@@ -246,9 +377,7 @@ fn test_row(
     let row_tests = (0..problem.model.n_inputs())
         .map(|j| match &restricted[j] {
             None => untested(problem.output, j, problem.structure_submodel(j)),
-            Some(held) => {
-                submodel_test((problem.output, j), problem.structure_submodel(j), &full, held, per_test_alpha)
-            }
+            Some(held) => submodel_test((problem.output, j), problem.structure_submodel(j), &full, held, limits),
         })
         .collect();
     Ok((full, row_tests))
@@ -263,6 +392,7 @@ fn untested(output: usize, input: usize, structure: &Submodel) -> SubmodelTest {
         dof: (0, 0),
         p_value: 1.0,
         flagged: false,
+        verdict: Verdict::NoPath,
         estimate: Perturbation::default(),
         std_error: None,
         detectable_gain_change: f64::NAN,
@@ -276,8 +406,9 @@ fn submodel_test(
     structure: &Submodel,
     full: &FittedRow,
     held: &FittedRow,
-    alpha: f64,
+    limits: &TestLimits,
 ) -> SubmodelTest {
+    let alpha = limits.alpha;
     let q = full.n_params - held.n_params;
     let denominator_dof = full.n_rows - full.n_params;
     let sigma2 = full.noise_variance();
@@ -291,6 +422,14 @@ fn submodel_test(
     let std_error = full.std_errors[input];
     // A pure gain change Δ moves the statistic by about (Δ/se)²/q: solve for the critical value.
     let detectable_gain_change = std_error.map_or(f64::NAN, |se| se.gain_factor * (q as f64 * critical).sqrt());
+    let flagged = p_value < alpha;
+    // NaN (no standard error) is no power either.
+    let powerful = detectable_gain_change <= limits.max_detectable_gain_change;
+    let verdict = match (flagged, powerful) {
+        (true, _) => Verdict::Mismatch,
+        (false, true) => Verdict::Consistent,
+        (false, false) => Verdict::CannotTell,
+    };
     SubmodelTest {
         output,
         input,
@@ -298,7 +437,8 @@ fn submodel_test(
         statistic,
         dof: (q, denominator_dof),
         p_value,
-        flagged: p_value < alpha,
+        flagged,
+        verdict,
         estimate: full.perturbations[input],
         std_error,
         detectable_gain_change,

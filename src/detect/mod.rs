@@ -10,8 +10,8 @@ pub use structure::{RowStructure, StructureTest, enrich_row, structure_test};
 mod localise;
 
 pub use localise::{
-    DetectError, Localisation, LocaliseSettings, SubmodelTest, check_dimensions, localise, model_predictions,
-    row_targets,
+    DetectError, Localisation, LocaliseSettings, SubmodelTest, Verdict, WhitenedRow, check_dimensions, localise,
+    model_predictions, row_targets,
 };
 
 mod crosscorr;

@@ -4,7 +4,7 @@
 use super::cause::{Cause, CauseEvidence, parameter_evidence, ranked_causes};
 use super::pmr::{PmrCheck, pmr_check};
 use crate::data::Dataset;
-use crate::detect::{DetectError, Localisation, LocaliseSettings, RowProblem, SubmodelTest, row_targets};
+use crate::detect::{DetectError, Localisation, LocaliseSettings, RowProblem, SubmodelTest, WhitenedRow, row_targets};
 use crate::plant::{Perturbation, Submodel, TfMatrix};
 
 /// What is wrong with one flagged submodel.
@@ -37,7 +37,7 @@ pub(super) fn diagnose_flagged(
     n_samples: usize,
     settings: &LocaliseSettings,
 ) -> Result<Vec<Finding>, DetectError> {
-    let targets = row_targets(dataset, model);
+    let targets = row_targets(dataset);
     let alpha = localisation.per_test_alpha;
     let mut findings = Vec::new();
     for (i, target) in targets.iter().enumerate() {
@@ -50,14 +50,15 @@ pub(super) fn diagnose_flagged(
         // On every sample the localisation's free fit is the estimate already; on fewer, it is
         // the start of the refit.
         let full = &localisation.rows[i];
-        let fit =
-            if n_samples == full.n_rows {
-                full.clone()
-            } else {
-                RowProblem::new(model, i, target, &dataset.u, 0..n_samples)
-                    .with_structure(&localisation.structure)
-                    .fit(&[], Some(&full.perturbations), &settings.fit)?
-            };
+        let fit = if n_samples == dataset.n_samples() {
+            full.clone()
+        } else {
+            // The same noise model as the localisation's: a prediction-error fit on fewer rows.
+            let row = WhitenedRow::new(&localisation.noise_models[i], target, &dataset.u, &localisation.residuals);
+            RowProblem::new(model, i, &row.target, &row.u, row.start..n_samples)
+                .with_structure(&localisation.structure)
+                .fit(&[], Some(&full.perturbations), &settings.fit)?
+        };
         for test in flagged {
             let j = test.input;
             let perturbation = fit.perturbations[j];

@@ -4,6 +4,7 @@ use std::ops::Range;
 
 use crate::data::Dataset;
 use crate::detect::model_predictions;
+use crate::ident::NoiseModel;
 use crate::plant::{TfMatrix, discretise};
 use crate::signal::Signals;
 
@@ -20,6 +21,17 @@ pub struct OutputImprovement {
     /// Percentage prediction error (the paper's Eq. 19) of the simulated output.
     pub ppe_before: f64,
     pub ppe_after: f64,
+    /// The part of `residual_variance_before` the extension attributes to model error: the
+    /// mean square of `(G_ext − G) u`. Zero when nothing was extended.
+    pub model_error_variance: f64,
+    /// What is left, `y − ym_ext`: unmeasured disturbances and noise, which no model of the
+    /// inputs' paths can explain.
+    pub disturbance_noise_variance: f64,
+    /// Mean square one-step prediction error with the localisation's noise model, under the
+    /// model and under the extension. A load disturbance inflates both alike, so their ratio
+    /// credits only what the extension explains of the inputs' effect.
+    pub prediction_error_variance_before: f64,
+    pub prediction_error_variance_after: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -32,9 +44,20 @@ pub struct Improvement {
 /// compared over `held_out`. The extended prediction is the given one corrected by what the
 /// extension changes, `ym + (G_ext − G) u`, so an output whose submodels were left alone keeps
 /// exactly its residual even when the dataset's `ym` came from another simulator.
-pub fn improvement(dataset: &Dataset, model: &TfMatrix, extended: &TfMatrix, held_out: Range<usize>) -> Improvement {
+pub fn improvement(
+    dataset: &Dataset,
+    model: &TfMatrix,
+    extended: &TfMatrix,
+    noise_models: &[NoiseModel],
+    held_out: Range<usize>,
+) -> Improvement {
     let before = model_predictions(dataset, model);
     let after = before.plus(&extension_change(dataset, model, extended));
+    let innovations = |prediction: &Signals| {
+        let residuals = residuals(dataset, prediction);
+        noise_models.iter().map(|noise| noise.innovations(&residuals)).collect::<Vec<_>>()
+    };
+    let (innovations_before, innovations_after) = (innovations(&before), innovations(&after));
     let outputs = (0..dataset.n_outputs())
         .map(|i| {
             let y = &dataset.y.channel(i)[held_out.clone()];
@@ -51,6 +74,12 @@ pub fn improvement(dataset: &Dataset, model: &TfMatrix, extended: &TfMatrix, hel
                 0.0
             };
             let ppe = |v: f64| if spread > 0.0 { 100.0 * v / spread } else { f64::NAN };
+            let held = |x: &[f64]| {
+                let x = &x[held_out.clone()];
+                x.iter().map(|v| v * v).sum::<f64>() / x.len().max(1) as f64
+            };
+            let change: Vec<f64> = ym_after.iter().zip(ym_before).map(|(a, b)| a - b).collect();
+            let model_error_variance = change.iter().map(|v| v * v).sum::<f64>() / change.len().max(1) as f64;
             OutputImprovement {
                 output: i + 1,
                 residual_variance_before,
@@ -58,10 +87,27 @@ pub fn improvement(dataset: &Dataset, model: &TfMatrix, extended: &TfMatrix, hel
                 reduction_pct,
                 ppe_before: ppe(residual_variance_before),
                 ppe_after: ppe(residual_variance_after),
+                model_error_variance,
+                disturbance_noise_variance: residual_variance_after,
+                prediction_error_variance_before: innovations_before.get(i).map_or(f64::NAN, |e| held(e)),
+                prediction_error_variance_after: innovations_after.get(i).map_or(f64::NAN, |e| held(e)),
             }
         })
         .collect();
     Improvement { held_out, outputs }
+}
+
+/// Every output's residual `y − prediction` less its mean, over every sample: what the noise
+/// models were estimated on.
+fn residuals(dataset: &Dataset, prediction: &Signals) -> Vec<Vec<f64>> {
+    (0..dataset.n_outputs())
+        .map(|i| {
+            let mut w: Vec<f64> = dataset.y.channel(i).iter().zip(prediction.channel(i)).map(|(y, m)| y - m).collect();
+            let mean = w.iter().sum::<f64>() / w.len().max(1) as f64;
+            w.iter_mut().for_each(|x| *x -= mean);
+            w
+        })
+        .collect()
 }
 
 /// `(G_ext − G) u`, path by path: only the submodels the extension replaced are simulated

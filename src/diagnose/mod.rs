@@ -118,7 +118,13 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
     let findings = diagnose_on(dataset.n_samples())?;
     let extended_model = extend::extended_model(model, &findings);
     let held_out_extension = extend::extended_model(model, &diagnose_on(n_identification)?);
-    let improvement = improvement(dataset, model, &held_out_extension, n_identification..dataset.n_samples());
+    let improvement = improvement(
+        dataset,
+        model,
+        &held_out_extension,
+        &localisation.noise_models,
+        n_identification..dataset.n_samples(),
+    );
     Ok(Analysis {
         method: settings.method,
         flagged,

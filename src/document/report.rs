@@ -9,7 +9,7 @@ use utoipa::ToSchema;
 use super::{ModelDto, SubmodelDto};
 use crate::detect::{
     CorrelationStatus, DecorrelationModel, DecorrelationStructure, DetectError, PaperReport, SubmodelCorrelation,
-    SubmodelTest,
+    SubmodelTest, Verdict,
 };
 use crate::diagnose::{Analysis, CauseEvidence, ClosedLoopComparison, Finding, Method, OutputImprovement};
 use crate::ident::SweepRow;
@@ -35,6 +35,8 @@ pub struct AnalysisReport {
     pub tests: Vec<SubmodelTestDto>,
     /// What the report is worth when nothing is flagged.
     pub consistency: ConsistencyDto,
+    /// The noise model of each output that the structured fits and tests whiten with.
+    pub noise_models: Vec<NoiseModelDto>,
     /// The paper's partial-correlation method with ARX and with FIR decorrelation models,
     /// side by side with the structured method, whichever produced `flagged`.
     pub paper: PaperSectionDto,
@@ -79,6 +81,10 @@ pub struct SubmodelTestDto {
     /// False for a submodel without a path in the model: nothing to test.
     pub tested: bool,
     pub flagged: bool,
+    /// `mismatch` (flagged), `consistent` (not contradicted, and a gain change of the
+    /// method's `max_detectable_gain_change` would have been seen), `cannot_tell` (not
+    /// contradicted, but the data could not have shown a change that size) or `no_path`.
+    pub verdict: String,
     pub statistic: Option<f64>,
     /// Numerator and denominator degrees of freedom.
     pub dof: [usize; 2],
@@ -147,6 +153,15 @@ pub struct OutputImprovementDto {
     /// Percentage prediction error (the paper's Eq. 19) of the simulated output.
     pub ppe_before: Option<f64>,
     pub ppe_after: Option<f64>,
+    /// The held-out residual variance split: the part the extension explains as model error,
+    /// `mean((G_ext − G) u)²`, …
+    pub model_error_variance: Option<f64>,
+    /// … and the rest, unmeasured disturbances and noise (`residual_variance_after`).
+    pub disturbance_noise_variance: Option<f64>,
+    /// Mean square one-step prediction error with the analysis's noise model of this output,
+    /// before and after the extension: a load disturbance cannot inflate their difference.
+    pub prediction_error_variance_before: Option<f64>,
+    pub prediction_error_variance_after: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -183,6 +198,22 @@ pub struct DistanceDto {
     pub submodel: String,
     pub model: Option<f64>,
     pub estimate: Option<f64>,
+}
+
+/// How one output's residual was modelled: `D w_i(k) = Σ_o Σ_l a_{o,l} D w_o(k − l) +
+/// (1 + c q⁻¹) ε_i(k)` with `D = 1 − q⁻¹` when differenced, chosen by BIC.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct NoiseModelDto {
+    /// 1-based output.
+    pub output: usize,
+    /// Whether the residual was differenced (steps, drifts, random-walk loads).
+    pub differenced: bool,
+    /// The moving-average coefficient `c`.
+    pub moving_average: f64,
+    /// The autoregressive order over every output's residual; 0 and not differenced is white.
+    pub order: usize,
+    /// Variance of the one-step prediction errors.
+    pub innovation_variance: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -293,8 +324,10 @@ impl AnalysisReport {
             Method::Structured => (
                 DEFAULT_METHOD,
                 "structured re-identification of each output row (per submodel: gain factor, time-constant factor, \
-                 added dead time; a second-order lag where the structure test calls for it); one F test per \
-                 submodel of holding it at the model's value; Bonferroni limit over all submodels",
+                 added dead time; a second-order lag where the structure test calls for it) by prediction error \
+                 with a noise model per row (multivariable autoregression, differenced with a moving average \
+                 where BIC prefers it); one F test per submodel of holding it at the model's value on the \
+                 whitened row; Bonferroni limit over all submodels",
             ),
             Method::Paper(DecorrelationStructure::Arx) => (
                 "paper_arx",
@@ -319,6 +352,17 @@ impl AnalysisReport {
                 fir: paper_outcome("fir", &analysis.paper_fir),
             },
             consistency: consistency(&flagged, &tests),
+            noise_models: localisation
+                .noise_models
+                .iter()
+                .map(|m| NoiseModelDto {
+                    output: m.output + 1,
+                    differenced: m.differenced,
+                    moving_average: m.moving_average,
+                    order: m.order,
+                    innovation_variance: finite(m.innovation_variance),
+                })
+                .collect(),
             flagged,
             findings: analysis.findings.iter().map(finding_dto).collect(),
             extended_model: ModelDto::from(&analysis.extended_model),
@@ -336,7 +380,14 @@ impl AnalysisReport {
 
 fn consistency(flagged: &[String], tests: &[SubmodelTestDto]) -> ConsistencyDto {
     let detectable = tests.iter().filter_map(|t| t.detectable_gain_change).reduce(f64::max);
+    let undecided: Vec<&str> =
+        tests.iter().filter(|t| t.verdict == "cannot_tell").map(|t| t.submodel.as_str()).collect();
     let message = match (flagged.is_empty(), detectable) {
+        (true, _) if !undecided.is_empty() => format!(
+            "nothing was flagged, but the data cannot tell whether {} are right: too little excitation or too \
+             much noise to see a gain change of the size the method requires",
+            undecided.join(", ")
+        ),
         (true, Some(d)) => format!(
             "the model is consistent with the data at the excitation present: a gain mismatch of {:.2} % or more \
              in any submodel would have been flagged",
@@ -345,7 +396,11 @@ fn consistency(flagged: &[String], tests: &[SubmodelTestDto]) -> ConsistencyDto 
         (true, None) => "nothing was flagged, but no submodel could be tested with these data".into(),
         (false, _) => format!("{} submodel(s) contradict the data: {}", flagged.len(), flagged.join(", ")),
     };
-    ConsistencyDto { consistent: flagged.is_empty(), message, detectable_gain_change: detectable }
+    ConsistencyDto {
+        consistent: flagged.is_empty() && undecided.is_empty(),
+        message,
+        detectable_gain_change: detectable,
+    }
 }
 
 fn test_dto(t: &SubmodelTest) -> SubmodelTestDto {
@@ -353,12 +408,22 @@ fn test_dto(t: &SubmodelTest) -> SubmodelTestDto {
         submodel: submodel_name(t.output, t.input),
         tested: t.tested,
         flagged: t.flagged,
+        verdict: verdict_name(t.verdict).into(),
         statistic: finite(t.statistic),
         dof: [t.dof.0, t.dof.1],
         p_value: finite(t.p_value),
         estimate: PerturbationDto::from(&t.estimate),
         std_error: t.std_error.as_ref().map(PerturbationDto::from),
         detectable_gain_change: finite(t.detectable_gain_change),
+    }
+}
+
+fn verdict_name(verdict: Verdict) -> &'static str {
+    match verdict {
+        Verdict::Mismatch => "mismatch",
+        Verdict::Consistent => "consistent",
+        Verdict::CannotTell => "cannot_tell",
+        Verdict::NoPath => "no_path",
     }
 }
 
@@ -398,6 +463,10 @@ fn improvement_dto(o: &OutputImprovement) -> OutputImprovementDto {
         reduction_pct: finite(o.reduction_pct),
         ppe_before: finite(o.ppe_before),
         ppe_after: finite(o.ppe_after),
+        model_error_variance: finite(o.model_error_variance),
+        disturbance_noise_variance: finite(o.disturbance_noise_variance),
+        prediction_error_variance_before: finite(o.prediction_error_variance_before),
+        prediction_error_variance_after: finite(o.prediction_error_variance_after),
     }
 }
 

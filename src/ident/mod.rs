@@ -35,6 +35,7 @@ mod error;
 mod gram;
 mod lsq;
 mod nested;
+mod noise_model;
 mod orders;
 mod predict;
 mod sweep;
@@ -44,6 +45,7 @@ pub use criteria::{InformationCriteria, Prediction, ppe};
 pub use error::IdentError;
 pub(crate) use gram::lagged_dots;
 pub use lsq::{FitStatus, ILL_CONDITIONED};
+pub use noise_model::{NoiseModel, NoiseModelSettings, fit_noise_model};
 pub use orders::ArxOrders;
 pub use sweep::{
     Criterion, OrderSweep, RowStart, SelectionStatus, SweepResult, SweepRow, SweepStructure, sweep_orders,

@@ -262,6 +262,24 @@ impl<'a> RowProblem<'a> {
         })
     }
 
+    /// `Σ_j G'_ij u_j` over every sample, each submodel of the fit's structure perturbed by
+    /// `perturbations[j]` (no offset): the row's output at a fit's estimate, on this problem's
+    /// inputs.
+    pub fn response(&self, perturbations: &[Perturbation]) -> Vec<f64> {
+        let mut total = vec![0.0; self.target.len()];
+        for (j, p) in perturbations.iter().enumerate() {
+            let base = self.structure_submodel(j);
+            // A perturbation a fit returned is valid for the submodel it perturbed; the
+            // submodel itself is the answer if one ever were not.
+            let sub = base.perturbed(p).unwrap_or_else(|_| base.clone());
+            let x = submodel_response(&sub, self.model.ts(), self.u.channel(j));
+            for (t, x) in total.iter_mut().zip(&x) {
+                *t += x;
+            }
+        }
+        total
+    }
+
     /// The model's own submodel `j` driven by the whole input `u_j`.
     fn held_response(&self, j: usize) -> &[f64] {
         self.held[j]

@@ -1,0 +1,349 @@
+//! Noise models of one output's residual in closed loop, for a prediction-error fit of the
+//! output's submodels.
+//!
+//! Why: real records carry coloured noise and unmeasured load disturbances, and the controller
+//! moves `u` against them, so `u` is correlated with the output's disturbance. An output-error
+//! fit then takes part of the disturbance for plant dynamics (the closed-loop bias), and its
+//! F tests, which assume white errors, flag right submodels. The direct prediction-error method
+//! is consistent in closed loop once the noise model is flexible enough (Ljung 1999, ch. 13;
+//! Forssell & Ljung 1999): the one-step prediction error is then the innovation, which no past
+//! input can depend on.
+//!
+//! The model of output `i`'s residual `w_i` is a high-order multivariable autoregression,
+//! optionally on first differences (`D = 1 − q⁻¹`, for random-walk and step loads, which no
+//! stationary model whitens) with a moving-average term `c`:
+//!
+//! `D w_i(k) = Σ_o Σ_{l=1..p} a_{o,l} D w_o(k − l) + (1 + c q⁻¹) ε_i(k)`.
+//!
+//! The moving average matters for the commonest load of all, a few steps under white
+//! measurement noise: differenced white noise has a unit root in its moving average
+//! (`c = −1`), which no finite autoregression on differences can whiten, while an
+//! autoregression on levels cannot follow the steps. With `c` near −1 the model is the
+//! filter that tracks a level and forgets the noise. `c` is chosen on a grid; for each value
+//! every residual is prefiltered by `D / (1 + c q⁻¹)` and the rest is linear least squares.
+//!
+//! The other outputs' lags carry what they saw of a load first: a feed disturbance reaches one
+//! output minutes before the other, and the controller reacts in between, so without those lags
+//! the later output's innovation would be predictable from the inputs. The order `p` and the
+//! differencing are chosen by BIC from one Gram matrix of the largest model, with the
+//! regressors interleaved by lag so that every order is a leading block of one Cholesky factor.
+
+use std::ops::Range;
+
+use nalgebra::{DMatrix, DVector};
+
+use super::dense::dot;
+
+/// Knobs of the noise-model search.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NoiseModelSettings {
+    /// Largest autoregressive order tried.
+    pub max_order: usize,
+    /// The model is estimated on at most this many leading rows: its few coefficients are
+    /// precise long before a long record ends, and the cost stays bounded.
+    pub max_rows: usize,
+}
+
+impl Default for NoiseModelSettings {
+    fn default() -> Self {
+        Self { max_order: 10, max_rows: 50_000 }
+    }
+}
+
+/// A fitted noise model of output `output`'s residual.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NoiseModel {
+    /// 0-based output whose residual the model predicts.
+    pub output: usize,
+    /// Whether the residuals are differenced before the autoregression.
+    pub differenced: bool,
+    /// Moving-average coefficient `c` of the differenced model (0 without differencing).
+    pub moving_average: f64,
+    /// Autoregressive order `p`.
+    pub order: usize,
+    /// `coefficients[o][l − 1]` is `a_{o,l}`: how output `o`'s residual at lag `l` predicts this
+    /// output's.
+    pub coefficients: Vec<Vec<f64>>,
+    /// Variance of the innovations `ε_i` on the rows the model was estimated on.
+    pub innovation_variance: f64,
+}
+
+impl NoiseModel {
+    /// No model at all: the residual is taken as white (the output-error fit).
+    pub fn white(output: usize, n_outputs: usize) -> Self {
+        Self {
+            output,
+            differenced: false,
+            moving_average: 0.0,
+            order: 0,
+            coefficients: vec![Vec::new(); n_outputs],
+            innovation_variance: f64::NAN,
+        }
+    }
+
+    /// Whether the model changes anything.
+    pub fn is_white(&self) -> bool {
+        !self.differenced && self.order == 0
+    }
+
+    /// Samples of history the innovation at a sample needs: rows before this are not whitened.
+    pub fn memory(&self) -> usize {
+        self.order + usize::from(self.differenced)
+    }
+
+    /// `D x / (1 + c q⁻¹)`, what the autoregression runs on, with `x` zero before its first
+    /// sample.
+    pub fn prefilter(&self, x: &[f64]) -> Vec<f64> {
+        prefilter(x, self.differenced, self.moving_average)
+    }
+
+    /// The whole whitening filter of the output's own residual,
+    /// `(1 − Σ_l a_{i,l} q^−l) D / (1 + c q⁻¹)`, applied to `x`.
+    pub fn filter(&self, x: &[f64]) -> Vec<f64> {
+        let mut z = self.prefilter(x);
+        let own = lagged_sum(&z, &self.coefficients[self.output]);
+        z.iter_mut().zip(own).for_each(|(z, p)| *z -= p);
+        z
+    }
+
+    /// What the other outputs' residuals predict of this output's prefiltered residual,
+    /// `Σ_{o≠i} Σ_l a_{o,l} z_o(k − l)`, over every sample of `residuals`.
+    pub fn cross_prediction(&self, residuals: &[Vec<f64>]) -> Vec<f64> {
+        let n = residuals.first().map_or(0, Vec::len);
+        let mut prediction = vec![0.0; n];
+        for (o, w) in residuals.iter().enumerate() {
+            if o == self.output || self.coefficients[o].iter().all(|a| *a == 0.0) {
+                continue;
+            }
+            let part = lagged_sum(&self.prefilter(w), &self.coefficients[o]);
+            prediction.iter_mut().zip(part).for_each(|(p, x)| *p += x);
+        }
+        prediction
+    }
+
+    /// The innovations of `residuals[output]` under this model, given every output's residual.
+    pub fn innovations(&self, residuals: &[Vec<f64>]) -> Vec<f64> {
+        let mut e = self.filter(&residuals[self.output]);
+        for (e, c) in e.iter_mut().zip(self.cross_prediction(residuals)) {
+            *e -= c;
+        }
+        e
+    }
+}
+
+/// `Σ_{l=1..} a_l z(k − l)` at every sample, `z` zero before sample 0.
+fn lagged_sum(z: &[f64], a: &[f64]) -> Vec<f64> {
+    let mut out = vec![0.0; z.len()];
+    for (l, al) in a.iter().enumerate() {
+        let lag = l + 1;
+        for k in lag..out.len() {
+            out[k] += al * z[k - lag];
+        }
+    }
+    out
+}
+
+/// `D x / (1 + c q⁻¹)` with `D = 1 − q⁻¹` when `differenced`, `x` zero before sample 0.
+fn prefilter(x: &[f64], differenced: bool, c: f64) -> Vec<f64> {
+    let mut z = x.to_vec();
+    if differenced {
+        for k in (1..z.len()).rev() {
+            z[k] -= z[k - 1];
+        }
+    }
+    if c != 0.0 {
+        for k in 1..z.len() {
+            z[k] -= c * z[k - 1];
+        }
+    }
+    z
+}
+
+/// Whether the output's own autoregression has a root within 0.05 of 1 in sum, `A(1) < 0.05`.
+fn near_unit_root(model: &NoiseModel) -> bool {
+    1.0 - model.coefficients[model.output].iter().sum::<f64>() < 0.05
+}
+
+/// Moving-average coefficients tried with differencing: from none to a nearly cancelled unit
+/// root (a level that steps now and then under white noise).
+const MOVING_AVERAGE_GRID: [f64; 7] = [0.0, -0.3, -0.6, -0.8, -0.9, -0.95, -0.98];
+
+/// The noise model of `residuals[output]` with the smallest BIC over orders `0..=max_order`,
+/// with and without differencing, estimated on `rows` (or their leading `max_rows`). The
+/// residuals are those of every output over the same samples.
+pub fn fit_noise_model(
+    residuals: &[Vec<f64>],
+    output: usize,
+    rows: Range<usize>,
+    settings: &NoiseModelSettings,
+) -> NoiseModel {
+    let m = residuals.len();
+    let p_max = settings.max_order;
+    let start = rows.start + p_max + 1;
+    let end = rows.end.min(start.saturating_add(settings.max_rows));
+    if end <= start + (p_max * m + 1) * 2 {
+        return NoiseModel::white(output, m);
+    }
+    let n = (end - start) as f64;
+    // The best model on levels and the best on differences, by BIC.
+    let mut best: [Option<(f64, NoiseModel)>; 2] = [None, None];
+    let candidates = std::iter::once((false, 0.0)).chain(MOVING_AVERAGE_GRID.iter().map(|&c| (true, c)));
+    for (differenced, moving_average) in candidates {
+        let z: Vec<Vec<f64>> = residuals.iter().map(|w| prefilter(w, differenced, moving_average)).collect();
+        let extra = f64::from(u8::from(moving_average != 0.0));
+        let target = &z[output][start..end];
+        // Columns interleaved by lag: (lag 1: every output), (lag 2: …), so order p is the
+        // leading p·m columns. The last column is the target.
+        let columns: Vec<&[f64]> = (1..=p_max)
+            .flat_map(|lag| z.iter().map(move |zo| &zo[start - lag..end - lag]))
+            .chain(std::iter::once(target))
+            .collect();
+        let k = columns.len();
+        let mut gram = DMatrix::from_fn(k, k, |a, b| if a >= b { dot(columns[a], columns[b]) } else { 0.0 });
+        gram.fill_upper_triangle_with_lower_triangle();
+        // Exactly dependent regressors (a residual that is zero, or one output the copy of
+        // another) must not break the factor: a ridge far below any innovation variance keeps
+        // it definite and leaves every order's RSS as it is to round-off.
+        let scale = (0..k).map(|a| gram[(a, a)]).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+        for a in 0..k - 1 {
+            gram[(a, a)] += 1e-12 * scale;
+        }
+        let Some(factor) = nalgebra::linalg::Cholesky::new(gram) else { continue };
+        let l = factor.l();
+        let last = k - 1;
+        for p in 0..=p_max {
+            let c = p * m;
+            let rss: f64 = (c..=last).map(|t| l[(last, t)].powi(2)).sum();
+            let variance = (rss / n).max(f64::MIN_POSITIVE);
+            let bic = n * variance.ln() + (c as f64 + extra) * n.ln();
+            let best = &mut best[usize::from(differenced)];
+            if best.as_ref().is_some_and(|(b, _)| *b <= bic) {
+                continue;
+            }
+            let theta = if c == 0 {
+                DVector::zeros(0)
+            } else {
+                let leading = l.view((0, 0), (c, c)).into_owned();
+                let rhs = DVector::from_fn(c, |t, _| l[(last, t)]);
+                match leading.transpose().solve_upper_triangular(&rhs) {
+                    Some(theta) => theta,
+                    None => continue,
+                }
+            };
+            let mut coefficients = vec![vec![0.0; p]; m];
+            for lag in 0..p {
+                for (o, row) in coefficients.iter_mut().enumerate() {
+                    row[lag] = theta[lag * m + o];
+                }
+            }
+            *best = Some((
+                bic,
+                NoiseModel {
+                    output,
+                    differenced,
+                    moving_average,
+                    order: p,
+                    coefficients,
+                    innovation_variance: rss / n,
+                },
+            ));
+        }
+    }
+    let [levels, differences] = best;
+    let chosen = match (levels, differences) {
+        // A level model whose own autoregression sums to nearly one has a root near the unit
+        // circle: it imitates a drifting load, badly where the record starts and after each
+        // move, and that misfit is what the controller reacts to. Differencing models the
+        // drift itself.
+        (Some(l), Some(d)) => Some(if l.0 <= d.0 && !near_unit_root(&l.1) { l } else { d }),
+        (l, d) => l.or(d),
+    };
+    chosen.map_or_else(|| NoiseModel::white(output, m), |(_, model)| model)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    fn white(n: usize, seed: u64) -> Vec<f64> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n).map(|_| StandardNormal.sample(&mut rng)).collect()
+    }
+
+    #[test]
+    fn an_ar1_residual_is_found_with_its_pole() {
+        let e = white(4000, 1);
+        let mut w = vec![0.0; e.len()];
+        for k in 1..w.len() {
+            w[k] = 0.9 * w[k - 1] + e[k];
+        }
+        let model = fit_noise_model(&[w.clone()], 0, 0..w.len(), &NoiseModelSettings::default());
+        assert_eq!((model.order, model.differenced), (1, false), "{model:?}");
+        assert!((model.coefficients[0][0] - 0.9).abs() < 0.03, "{model:?}");
+        let innovations = model.innovations(&[w]);
+        let tail = &innovations[10..];
+        let variance = tail.iter().map(|x| x * x).sum::<f64>() / tail.len() as f64;
+        assert!((variance - 1.0).abs() < 0.1, "innovation variance {variance}");
+    }
+
+    #[test]
+    fn a_random_walk_is_differenced() {
+        let e = white(4000, 2);
+        let w: Vec<f64> = e
+            .iter()
+            .scan(0.0, |s, x| {
+                *s += x;
+                Some(*s)
+            })
+            .collect();
+        let model = fit_noise_model(&[w], 0, 0..4000, &NoiseModelSettings::default());
+        assert!(model.differenced && model.order == 0 && model.moving_average == 0.0, "{model:?}");
+        assert_eq!(model.filter(&[1.0, 0.0, 0.0]), vec![1.0, -1.0, 0.0]);
+    }
+
+    #[test]
+    fn white_noise_stays_white() {
+        let w = white(4000, 3);
+        let model = fit_noise_model(&[w], 0, 0..4000, &NoiseModelSettings::default());
+        assert!(model.is_white(), "{model:?}");
+    }
+
+    #[test]
+    fn a_residual_led_by_another_output_takes_its_lags() {
+        // Output 1 sees the load three samples after output 0.
+        let d = white(4000, 4);
+        let noise = white(4000, 5);
+        let w0: Vec<f64> = d.iter().zip(white(4000, 6)).map(|(d, n)| d + 0.1 * n).collect();
+        let w1: Vec<f64> = (0..4000).map(|k| if k >= 3 { d[k - 3] } else { 0.0 } + 0.1 * noise[k]).collect();
+        let model = fit_noise_model(&[w0, w1], 1, 0..4000, &NoiseModelSettings::default());
+        assert!(model.order >= 3, "{model:?}");
+        assert!((model.coefficients[0][2] - 1.0).abs() < 0.05, "{model:?}");
+    }
+
+    #[test]
+    fn rare_steps_under_white_noise_take_a_nearly_cancelled_unit_root() {
+        let e = white(4000, 7);
+        let w: Vec<f64> =
+            (0..4000).map(|k| 0.1 * e[k] + [500, 1700, 3100].iter().filter(|&&at| k >= at).count() as f64).collect();
+        let model = fit_noise_model(&[w], 0, 0..4000, &NoiseModelSettings::default());
+        assert!(model.differenced && model.moving_average <= -0.8, "{model:?}");
+    }
+
+    #[test]
+    fn the_filter_with_differencing_is_the_product_of_both() {
+        let model = NoiseModel {
+            output: 0,
+            differenced: true,
+            moving_average: 0.0,
+            order: 1,
+            coefficients: vec![vec![0.5]],
+            innovation_variance: 1.0,
+        };
+        assert_eq!(model.filter(&[1.0, 0.0, 0.0, 0.0]), vec![1.0, -1.5, 0.5, 0.0]);
+        let with_ma = NoiseModel { moving_average: -0.5, order: 0, coefficients: vec![Vec::new()], ..model };
+        assert_eq!(with_ma.filter(&[1.0, 0.0, 0.0]), vec![1.0, -0.5, -0.25]);
+    }
+}
