@@ -1,12 +1,13 @@
 //! The closed loop of the paper's experiment end to end: plant, controller model, MPC,
-//! setpoints, noise, mismatches.
+//! setpoints, noise, mismatches, unmeasured disturbances.
 
 use mpmscope::data::Dataset;
 use mpmscope::mpc::{Bounds, MpcSettings, SolveStatus};
 use mpmscope::plant::{Perturbation, Submodel, presets};
-use mpmscope::signal::NoiseSpec;
+use mpmscope::signal::{NoiseSpec, Signals};
 use mpmscope::sim::{
-    ClosedLoopRun, ClosedLoopSpec, DisturbanceSignal, FeedDisturbance, Mismatch, run_closed_loop, tracking_performance,
+    ClosedLoopRun, ClosedLoopSpec, DisturbanceSignal, DisturbanceStep, FeedDisturbance, Mismatch, PAPER_N_SAMPLES,
+    run_closed_loop, tracking_performance,
 };
 
 fn run(spec: &ClosedLoopSpec) -> ClosedLoopRun {
@@ -136,7 +137,10 @@ fn an_explicit_plant_differs_from_the_model_only_where_it_was_changed() {
 fn an_unmeasured_feed_step_shows_in_both_residuals_and_is_rejected_without_offset() {
     let at = 600;
     let spec = noise_free(ClosedLoopSpec {
-        feed_disturbance: Some(FeedDisturbance::wood_berry(DisturbanceSignal::Step { at, magnitude: 0.5 })),
+        feed_disturbance: Some(FeedDisturbance::wood_berry(DisturbanceSignal::Steps(vec![DisturbanceStep {
+            at,
+            size: 0.5,
+        }]))),
         ..ClosedLoopSpec::default()
     });
     let out = run(&spec);
@@ -150,6 +154,102 @@ fn an_unmeasured_feed_step_shows_in_both_residuals_and_is_rejected_without_offse
     let open_loop_effect = 3.8 * 0.5;
     let worst = worst_settled_error(&out.dataset, 10);
     assert!(worst < 1e-3 * open_loop_effect, "settled tracking error {worst}");
+}
+
+/// Asserts that two signals agree to rounding, sample by sample.
+fn assert_close(found: &[f64], expected: &[f64], what: &str) {
+    assert_eq!(found.len(), expected.len(), "{what}");
+    for (k, (f, e)) in found.iter().zip(expected).enumerate() {
+        assert!((f - e).abs() <= 1e-12 * (1.0 + e.abs()), "{what} at k={k}: {f} vs {e}");
+    }
+}
+
+/// What the disturbance of `spec` adds to each output on its own, computed outside the loop.
+fn disturbance_response(spec: &ClosedLoopSpec) -> Signals {
+    let feed = spec.feed_disturbance.as_ref().expect("the spec has a disturbance");
+    let d = feed.generate(spec.n_samples, spec.seed).expect("a valid disturbance");
+    feed.path.discretise().simulate(&d)
+}
+
+#[test]
+fn a_disturbance_reaches_y_through_its_path_while_ym_stays_the_models_prediction_from_u() {
+    let walk = FeedDisturbance::wood_berry(DisturbanceSignal::RandomWalk { sigma: 0.01 });
+    let spec = noise_free(ClosedLoopSpec { n_samples: 600, feed_disturbance: Some(walk), ..ClosedLoopSpec::default() });
+    let out = run(&spec);
+    let data = &out.dataset;
+    // Plant == model and no noise: y − ym is the disturbance's response and nothing else.
+    let response = disturbance_response(&spec);
+    for i in 0..2 {
+        assert_close(&residual(data, i), response.channel(i), &format!("e{}", i + 1));
+        assert!(response.channel(i).iter().any(|v| v.abs() > 1e-2), "the walk moves y{}", i + 1);
+    }
+    // ym is the model driven by the inputs the controller chose, with no trace of the disturbance.
+    let ym = data.ym.as_ref().expect("recorded");
+    let predicted = spec.model.discretise().simulate(&data.u);
+    for i in 0..2 {
+        assert_close(ym.channel(i), predicted.channel(i), &format!("ym{}", i + 1));
+    }
+    // The controller saw the disturbance only through the residual, and answered it.
+    let calm = run(&noise_free(ClosedLoopSpec { n_samples: 600, ..ClosedLoopSpec::default() }));
+    assert_ne!(data.u, calm.dataset.u);
+}
+
+#[test]
+fn a_seeded_disturbance_repeats_and_leaves_the_setpoints_and_the_noise_draws_alone() {
+    let walk = FeedDisturbance::wood_berry(DisturbanceSignal::RandomWalk { sigma: 0.01 });
+    let spec = ClosedLoopSpec { n_samples: 500, feed_disturbance: Some(walk.clone()), ..ClosedLoopSpec::default() };
+    let disturbed = run(&spec);
+    assert_eq!(disturbed, run(&spec));
+    assert_ne!(walk.generate(500, 1).unwrap(), walk.generate(500, 2).unwrap());
+
+    let undisturbed = run(&ClosedLoopSpec { feed_disturbance: None, ..spec.clone() });
+    assert_eq!(disturbed.dataset.r, undisturbed.dataset.r);
+    // Plant == model: each residual is noise + disturbance response, so if the noise draws are
+    // the same with and without the disturbance, the residuals differ by the response alone.
+    let response = disturbance_response(&spec);
+    for i in 0..2 {
+        let difference: Vec<f64> = residual(&disturbed.dataset, i)
+            .iter()
+            .zip(residual(&undisturbed.dataset, i))
+            .map(|(with, without)| with - without)
+            .collect();
+        for (k, (found, expected)) in difference.iter().zip(response.channel(i)).enumerate() {
+            // y sums noise, disturbance and the plant's output, so it rounds at the output's scale.
+            assert!((found - expected).abs() <= 1e-9, "e{} at k={k}: {found} vs {expected}", i + 1);
+        }
+    }
+}
+
+#[test]
+fn a_run_s_random_walk_has_independent_increments_of_the_stated_sigma() {
+    let sigma = 0.003;
+    let walk = FeedDisturbance::wood_berry(DisturbanceSignal::RandomWalk { sigma });
+    let d = walk.generate(PAPER_N_SAMPLES, 1).unwrap();
+    let d = d.channel(0);
+    assert_eq!(d[0], 0.0, "the walk starts at rest");
+    let increments: Vec<f64> = d.windows(2).map(|w| w[1] - w[0]).collect();
+    // 1999 increments estimate σ within ±1.6 % (one standard error); 10 % is six of them.
+    assert!((std_dev(&increments) / sigma - 1.0).abs() < 0.1, "σ of the increments {}", std_dev(&increments));
+    let lag_one: f64 =
+        increments.windows(2).map(|w| w[0] * w[1]).sum::<f64>() / increments.iter().map(|x| x * x).sum::<f64>();
+    // 1/√1999 ≈ 0.022 is one standard error of a zero correlation.
+    assert!(lag_one.abs() < 0.1, "lag-one correlation {lag_one}");
+}
+
+#[test]
+fn several_steps_add_up_each_from_its_own_sample() {
+    let steps =
+        DisturbanceSignal::Steps(vec![DisturbanceStep { at: 100, size: 0.5 }, DisturbanceStep { at: 300, size: -0.2 }]);
+    let d = steps.generate(400, 0).unwrap();
+    assert!(d[..100].iter().all(|v| *v == 0.0));
+    assert!(d[100..300].iter().all(|v| *v == 0.5));
+    assert!(d[300..].iter().all(|v| *v == 0.5 + -0.2));
+}
+
+#[test]
+fn the_default_disturbance_path_is_the_wood_berry_feed_for_two_by_two_plants_only() {
+    assert_eq!(FeedDisturbance::default_path_for(&presets::wood_berry()), Some(presets::wood_berry_feed()));
+    assert_eq!(FeedDisturbance::default_path_for(&presets::ogunnaike_ray()), None);
 }
 
 #[test]
@@ -202,7 +302,15 @@ fn invalid_specs_are_rejected_naming_the_field() {
     assert_eq!(field(ClosedLoopSpec { mpc, ..base() }), "mpc.output_weights");
     let short_series = DisturbanceSignal::Series(vec![0.0; 10]);
     let feed = Some(FeedDisturbance::wood_berry(short_series));
-    assert_eq!(field(ClosedLoopSpec { feed_disturbance: feed, ..base() }), "feed_disturbance.signals[0].series");
+    assert_eq!(field(ClosedLoopSpec { feed_disturbance: feed, ..base() }), "feed_disturbance.signals[0].values");
+    let late_step = DisturbanceSignal::Steps(vec![DisturbanceStep { at: 2000, size: 1.0 }]);
+    let feed = Some(FeedDisturbance::wood_berry(late_step));
+    assert_eq!(field(ClosedLoopSpec { feed_disturbance: feed, ..base() }), "feed_disturbance.signals[0].steps");
+    let nan_step = DisturbanceSignal::Steps(vec![DisturbanceStep { at: 5, size: f64::NAN }]);
+    let feed = Some(FeedDisturbance::wood_berry(nan_step));
+    assert_eq!(field(ClosedLoopSpec { feed_disturbance: feed, ..base() }), "feed_disturbance.signals[0].steps");
+    let feed = Some(FeedDisturbance::wood_berry(DisturbanceSignal::RandomWalk { sigma: -0.1 }));
+    assert_eq!(field(ClosedLoopSpec { feed_disturbance: feed, ..base() }), "feed_disturbance.signals[0].sigma");
 }
 
 #[test]

@@ -17,6 +17,10 @@ pub enum SignalError {
     Channels { field: &'static str, expected: usize, found: usize },
     #[error("{field} has {found} samples, expected {expected}")]
     Samples { field: &'static str, expected: usize, found: usize },
+    #[error("steps[{index}].at is {at}, but the run has samples 0 to {last}")]
+    StepTime { index: usize, at: usize, last: usize },
+    #[error("steps[{index}].size must be finite, got {value}")]
+    StepSize { index: usize, value: f64 },
     #[error("{field} must be finite, got {value} at channel {channel}, sample {sample}")]
     NotFinite { field: &'static str, channel: usize, sample: usize, value: f64 },
 }
@@ -29,6 +33,7 @@ impl SignalError {
             SignalError::Levels { .. } => "levels",
             SignalError::Sigma { .. } => "sigma",
             SignalError::ColourPole(_) => "colour",
+            SignalError::StepTime { .. } | SignalError::StepSize { .. } => "steps",
             SignalError::Channels { field, .. }
             | SignalError::Samples { field, .. }
             | SignalError::NotFinite { field, .. } => field,

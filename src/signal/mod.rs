@@ -1,5 +1,5 @@
 //! Signals and excitation: the channels × samples container, PRBS with MATLAB `idinput`
-//! semantics, seeded white and coloured noise, setpoint specifications.
+//! semantics, seeded white and coloured noise, random walks, setpoint specifications.
 //!
 //! Everything random here is a pure function of an explicit seed: the same seed gives
 //! bit-identical signals on every run and machine (ChaCha8 streams, see [`derive_seed`]).
@@ -12,7 +12,7 @@ mod setpoint;
 mod signals;
 
 pub use error::SignalError;
-pub use noise::{NoiseSpec, white_noise};
+pub use noise::{NoiseSpec, random_walk, white_noise};
 pub(crate) use prbs::check_levels;
 pub use prbs::{clock_period, prbs, prbs_channels};
 pub use seed::{derive_seed, seeded_rng};

@@ -74,6 +74,20 @@ pub fn white_noise(n_samples: usize, sigma: f64, seed: u64) -> Result<Vec<f64>, 
     Ok(gaussian(n_samples, sigma, seed))
 }
 
+/// A random walk of `n_samples` samples from the stream `seed`: `d(0) = 0` (the plant starts at
+/// rest) and `d(k) = d(k−1) + w(k−1)` with independent increments `w ~ N(0, σ²)`, so that
+/// `var d(k) = k·σ²`, the drifting load a plant sees from a slowly wandering feed.
+pub fn random_walk(n_samples: usize, sigma: f64, seed: u64) -> Result<Vec<f64>, SignalError> {
+    let mut walk = white_noise(n_samples, sigma, seed)?;
+    let mut level = 0.0;
+    for value in &mut walk {
+        let increment = *value;
+        *value = level;
+        level += increment;
+    }
+    Ok(walk)
+}
+
 fn gaussian(n_samples: usize, sigma: f64, seed: u64) -> Vec<f64> {
     let mut rng = seeded_rng(seed);
     (0..n_samples)
@@ -157,6 +171,29 @@ mod tests {
         let err = NoiseSpec { sigma: vec![1.0], colour: Some(1.0) }.validate().unwrap_err();
         assert_eq!(err.field(), "colour");
         assert!(white_noise(5, f64::NAN, 0).is_err());
+    }
+
+    #[test]
+    fn a_random_walk_starts_at_rest_with_independent_increments_of_the_stated_sigma() {
+        let (n, sigma) = (200_000, 0.002);
+        let walk = random_walk(n, sigma, 5).unwrap();
+        assert_eq!(walk[0], 0.0);
+        let increments: Vec<f64> = walk.windows(2).map(|w| w[1] - w[0]).collect();
+        assert!((std_dev(&increments) / sigma - 1.0).abs() < 0.01);
+        assert!(lag_one_correlation(&increments).abs() < 0.01);
+        assert_eq!(walk, random_walk(n, sigma, 5).unwrap());
+    }
+
+    #[test]
+    fn a_random_walk_spreads_as_the_square_root_of_time() {
+        // Across independent walks d(k) has variance k·σ²; the sample variance of 2000 of them has
+        // a standard error of √(2/2000) ≈ 3.2 %, so 10 % is three of them.
+        let (k, sigma, walks) = (400, 0.5, 2000);
+        let ends: Vec<f64> = (0..walks).map(|seed| random_walk(k + 1, sigma, seed).unwrap()[k]).collect();
+        let variance = ends.iter().map(|d| d * d).sum::<f64>() / walks as f64;
+        let expected = k as f64 * sigma * sigma;
+        assert!((variance / expected - 1.0).abs() < 0.1, "var d({k}) = {variance}, expected {expected}");
+        assert_eq!(random_walk(10, -1.0, 0).unwrap_err().field(), "sigma");
     }
 
     #[test]

@@ -14,6 +14,6 @@ pub use error::SimError;
 pub use performance::{OutputTracking, TrackingPerformance, tracking_performance};
 pub use run::{ClosedLoopRun, SolveCounts, run_closed_loop};
 pub use spec::{
-    ClosedLoopSpec, DEFAULT_NOISE_SIGMA, DisturbanceSignal, FeedDisturbance, Mismatch, PAPER_N_SAMPLES,
-    PAPER_NOISE_SIGMA,
+    ClosedLoopSpec, DEFAULT_NOISE_SIGMA, DisturbanceSignal, DisturbanceStep, FeedDisturbance, Mismatch,
+    PAPER_N_SAMPLES, PAPER_NOISE_SIGMA,
 };

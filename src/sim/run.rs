@@ -6,7 +6,7 @@
 //! `u(k)`. Both start at rest (deviation variables) with `u(−1) = 0`.
 
 use super::error::SimError;
-use super::spec::{ClosedLoopSpec, disturbance_error, disturbance_seed, streams};
+use super::spec::{ClosedLoopSpec, streams};
 use crate::data::Dataset;
 use crate::mpc::{MpcController, MpcMove, SolveStatus};
 use crate::plant::{DiscreteModel, StateSpace, TfMatrix};
@@ -75,17 +75,7 @@ pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError>
     let mut y =
         spec.noise.generate(n, derive_seed(spec.seed, streams::NOISE)).map_err(|e| SimError::signal("noise", e))?;
     if let Some(feed) = &spec.feed_disturbance {
-        let signals = feed
-            .signals
-            .iter()
-            .enumerate()
-            .map(|(index, s)| {
-                s.generate(n, disturbance_seed(spec.seed, index)).map_err(|e| disturbance_error(index, e))
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        // Every signal was generated with n samples.
-        let d = Signals::from_channels(signals).expect("disturbance signals have n_samples samples");
-        let effect = feed.path.discretise().simulate(&d);
+        let effect = feed.path.discretise().simulate(&feed.generate(n, spec.seed)?);
         for i in 0..p {
             for (yk, dk) in y.channel_mut(i).iter_mut().zip(effect.channel(i)) {
                 *yk += dk;

@@ -4,7 +4,9 @@
 use super::error::SimError;
 use crate::mpc::MpcSettings;
 use crate::plant::{Perturbation, TfMatrix, presets};
-use crate::signal::{NoiseSpec, SetpointSpec, check_levels, clock_period, derive_seed, prbs};
+use crate::signal::{
+    NoiseSpec, SetpointSpec, SignalError, Signals, check_levels, clock_period, derive_seed, prbs, random_walk,
+};
 
 /// The paper's number of samples (the first half identifies, the second validates).
 pub const PAPER_N_SAMPLES: usize = 2000;
@@ -26,12 +28,21 @@ pub struct Mismatch {
 /// The time course of one unmeasured disturbance input.
 #[derive(Debug, Clone, PartialEq)]
 pub enum DisturbanceSignal {
+    /// Steps that add up: from sample `at` on, each step's `size` is added to the level.
+    Steps(Vec<DisturbanceStep>),
+    /// A seeded random walk: increments `N(0, σ²)` summed from 0 (see [`random_walk`]).
+    RandomWalk { sigma: f64 },
     /// A seeded PRBS, MATLAB `idinput` semantics like the setpoints.
     Prbs { band: f64, levels: (f64, f64) },
-    /// 0 before sample `at`, `magnitude` from it on.
-    Step { at: usize, magnitude: f64 },
     /// Given sample by sample; must have `n_samples` finite values.
     Series(Vec<f64>),
+}
+
+/// One step of [`DisturbanceSignal::Steps`]: `size` added from sample `at` (0-based) on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DisturbanceStep {
+    pub at: usize,
+    pub size: f64,
 }
 
 /// An unmeasured disturbance entering the outputs through `path` (n_outputs × n_disturbances,
@@ -47,6 +58,33 @@ impl FeedDisturbance {
     /// The Wood-Berry feed flow `F` acting on `XD` and `XB`.
     pub fn wood_berry(signal: DisturbanceSignal) -> Self {
         Self { path: presets::wood_berry_feed(), signals: vec![signal] }
+    }
+
+    /// The path a disturbance takes into `model`'s outputs when none is given: the Wood-Berry
+    /// feed paths, sampled at the model's `ts`, for a plant of Wood-Berry's shape (2×2). Other
+    /// plants have no path one could presume, so `None`.
+    pub fn default_path_for(model: &TfMatrix) -> Option<TfMatrix> {
+        let shape = |m: &TfMatrix| (m.n_outputs(), m.n_inputs());
+        let feed = presets::wood_berry_feed();
+        (shape(model) == shape(&presets::wood_berry())).then(|| {
+            TfMatrix::new(model.ts(), feed.submodels().to_vec(), feed.inputs().to_vec(), feed.outputs().to_vec())
+                .expect("the model's ts is valid and the feed paths are the preset's, which are")
+        })
+    }
+
+    /// The disturbance inputs of a run with seed `seed` (n_disturbances × `n_samples`), each
+    /// from its own stream, independent of the setpoint and noise streams.
+    pub fn generate(&self, n_samples: usize, seed: u64) -> Result<Signals, SimError> {
+        let signals = self
+            .signals
+            .iter()
+            .enumerate()
+            .map(|(index, s)| {
+                s.generate(n_samples, disturbance_seed(seed, index)).map_err(|e| disturbance_error(index, e))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        // Every signal was generated with n_samples samples.
+        Ok(Signals::from_channels(signals).expect("disturbance signals have n_samples samples"))
     }
 }
 
@@ -157,24 +195,33 @@ impl ClosedLoopSpec {
 }
 
 impl DisturbanceSignal {
-    pub(crate) fn validate(&self, n_samples: usize) -> Result<(), crate::signal::SignalError> {
-        use crate::signal::SignalError;
+    /// Checks the signal against a run of `n_samples` samples without generating it.
+    pub fn validate(&self, n_samples: usize) -> Result<(), SignalError> {
         match self {
+            DisturbanceSignal::Steps(steps) => {
+                for (index, step) in steps.iter().enumerate() {
+                    if step.at >= n_samples {
+                        return Err(SignalError::StepTime { index, at: step.at, last: n_samples.saturating_sub(1) });
+                    }
+                    if !step.size.is_finite() {
+                        return Err(SignalError::StepSize { index, value: step.size });
+                    }
+                }
+                Ok(())
+            }
+            // Drawing nothing still checks σ.
+            DisturbanceSignal::RandomWalk { sigma } => random_walk(0, *sigma, 0).map(drop),
             DisturbanceSignal::Prbs { band, levels } => {
                 clock_period(*band)?;
                 check_levels(&[*levels])
             }
-            DisturbanceSignal::Step { magnitude, .. } if !magnitude.is_finite() => {
-                Err(SignalError::NotFinite { field: "magnitude", channel: 1, sample: 0, value: *magnitude })
-            }
-            DisturbanceSignal::Step { .. } => Ok(()),
             DisturbanceSignal::Series(values) => {
                 if values.len() != n_samples {
-                    return Err(SignalError::Samples { field: "series", expected: n_samples, found: values.len() });
+                    return Err(SignalError::Samples { field: "values", expected: n_samples, found: values.len() });
                 }
                 match values.iter().position(|v| !v.is_finite()) {
                     Some(sample) => {
-                        Err(SignalError::NotFinite { field: "series", channel: 1, sample, value: values[sample] })
+                        Err(SignalError::NotFinite { field: "values", channel: 1, sample, value: values[sample] })
                     }
                     None => Ok(()),
                 }
@@ -182,14 +229,21 @@ impl DisturbanceSignal {
         }
     }
 
-    /// `n_samples` values; a PRBS uses the `seed` stream.
-    pub fn generate(&self, n_samples: usize, seed: u64) -> Result<Vec<f64>, crate::signal::SignalError> {
+    /// `n_samples` values; a random walk or a PRBS draws from the `seed` stream.
+    pub fn generate(&self, n_samples: usize, seed: u64) -> Result<Vec<f64>, SignalError> {
         self.validate(n_samples)?;
         Ok(match self {
-            DisturbanceSignal::Prbs { band, levels } => prbs(n_samples, *band, *levels, seed)?,
-            DisturbanceSignal::Step { at, magnitude } => {
-                (0..n_samples).map(|k| if k >= *at { *magnitude } else { 0.0 }).collect()
+            DisturbanceSignal::Steps(steps) => {
+                let mut level = vec![0.0; n_samples];
+                for step in steps {
+                    for value in &mut level[step.at..] {
+                        *value += step.size;
+                    }
+                }
+                level
             }
+            DisturbanceSignal::RandomWalk { sigma } => random_walk(n_samples, *sigma, seed)?,
+            DisturbanceSignal::Prbs { band, levels } => prbs(n_samples, *band, *levels, seed)?,
             DisturbanceSignal::Series(values) => values.clone(),
         })
     }
@@ -202,11 +256,11 @@ pub(crate) mod streams {
     pub const DISTURBANCE: u64 = 3;
 }
 
-pub(crate) fn disturbance_seed(seed: u64, index: usize) -> u64 {
+fn disturbance_seed(seed: u64, index: usize) -> u64 {
     derive_seed(derive_seed(seed, streams::DISTURBANCE), index as u64)
 }
 
-pub(crate) fn disturbance_error(index: usize, source: crate::signal::SignalError) -> SimError {
+fn disturbance_error(index: usize, source: SignalError) -> SimError {
     SimError::signal(&format!("feed_disturbance.signals[{index}]"), source)
 }
 
