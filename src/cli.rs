@@ -14,7 +14,10 @@ use crate::data::{CsvLimits, read_csv, write_csv};
 use crate::detect::DecorrelationStructure;
 use crate::diagnose::{AnalysisSettings, Method, analyze};
 use crate::document::report::{DEFAULT_METHOD, report_json};
-use crate::document::{MismatchDto, ModelDto, ModelRef, NoiseDto, SimulationRequest};
+use crate::document::{
+    DisturbanceDto, DisturbanceSignalDto, DisturbanceStepDto, MismatchDto, ModelDto, ModelRef, NoiseDto,
+    SimulationRequest,
+};
 use crate::plant::{TfMatrix, preset};
 use crate::sim::{ClosedLoopSpec, run_closed_loop};
 
@@ -105,6 +108,15 @@ pub struct SimulateArgs {
     /// Output noise σ per output, comma separated (default: the paper's for a 2×2).
     #[arg(long, value_delimiter = ',')]
     pub noise: Option<Vec<f64>>,
+    /// Pole `a` of the noise's colouring filter `1/(1 − a z⁻¹)`, |a| < 1; the noise keeps its
+    /// σ (default: white).
+    #[arg(long)]
+    pub colour: Option<f64>,
+    /// An unmeasured load disturbance through the Wood-Berry feed paths (2×2 plants):
+    /// `steps:300=0.05,900=-0.03` (sample=size, the steps add up), `random-walk:0.001` (σ of
+    /// each increment) or `prbs:0.004:0.1` (band, level ±).
+    #[arg(long, value_parser = parse_disturbance)]
+    pub disturbance: Option<DisturbanceDto>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -170,6 +182,37 @@ fn parse_mismatch(text: &str) -> Result<MismatchDto, String> {
     Ok(mismatch)
 }
 
+/// `steps:AT=SIZE[,AT=SIZE…]`, `random-walk:SIGMA` or `prbs:BAND:LEVEL`.
+fn parse_disturbance(text: &str) -> Result<DisturbanceDto, String> {
+    let (kind, rest) = text
+        .split_once(':')
+        .ok_or_else(|| format!("{text:?} is not like steps:300=0.05, random-walk:0.001 or prbs:0.004:0.1"))?;
+    let number = |value: &str| value.parse::<f64>().map_err(|_| format!("{value:?} is not a number"));
+    let signal = match kind {
+        "steps" => {
+            let steps = rest
+                .split(',')
+                .map(|step| {
+                    let (at, size) =
+                        step.split_once('=').ok_or_else(|| format!("{step:?} is not like 300=0.05 (sample=size)"))?;
+                    let at = at.parse().map_err(|_| format!("{at:?} is not a sample index"))?;
+                    Ok(DisturbanceStepDto { at, size: number(size)? })
+                })
+                .collect::<Result<_, String>>()?;
+            DisturbanceSignalDto::Steps { steps }
+        }
+        "random-walk" => DisturbanceSignalDto::RandomWalk { sigma: number(rest)? },
+        "prbs" => {
+            let (band, level) =
+                rest.split_once(':').ok_or_else(|| format!("{rest:?} is not like 0.004:0.1 (band:level)"))?;
+            let level = number(level)?;
+            DisturbanceSignalDto::Prbs { band: number(band)?, levels: [-level, level] }
+        }
+        other => return Err(format!("{other:?} is not one of steps, random-walk, prbs")),
+    };
+    Ok(DisturbanceDto { signal, path: None })
+}
+
 /// A preset name or a model JSON file (the API's model document).
 fn load_model(source: &str, argument: &'static str) -> Result<TfMatrix, CliError> {
     if let Some(model) = preset(source) {
@@ -190,6 +233,13 @@ pub fn simulate(args: &SimulateArgs, out: impl std::io::Write) -> Result<(), Cli
         Some(source) => load_model(source, "model")?,
         None => plant.clone(),
     };
+    let mut spec = ClosedLoopSpec::for_model(model);
+    spec.plant = plant.clone();
+    // A colour alone colours the default noise.
+    let noise = match (&args.noise, args.colour) {
+        (None, None) => None,
+        (sigma, colour) => Some(NoiseDto { sigma: sigma.clone().unwrap_or_else(|| spec.noise.sigma.clone()), colour }),
+    };
     // The same request the API would take, so that it means the same; plant and model are
     // already loaded, and the request carries the plant as the model document it is.
     let request = SimulationRequest {
@@ -198,13 +248,12 @@ pub fn simulate(args: &SimulateArgs, out: impl std::io::Write) -> Result<(), Cli
         mismatches: args.mismatches.clone(),
         n_samples: Some(args.samples),
         seed: Some(args.seed),
-        noise: args.noise.clone().map(|sigma| NoiseDto { sigma, colour: None }),
+        noise,
+        disturbance: args.disturbance.clone(),
         setpoints: None,
         mpc: None,
         name: None,
     };
-    let mut spec = ClosedLoopSpec::for_model(model);
-    spec.plant = plant;
     request.apply_to(&mut spec).map_err(|e| CliError::at(cli_argument(&e.field), e.message))?;
     let run = run_closed_loop(&spec).map_err(|e| CliError::at(cli_argument(&e.field()), e.to_string()))?;
     write_csv(&run.dataset, out).map_err(|e| CliError { argument: None, message: format!("writing the CSV: {e}") })
@@ -212,7 +261,11 @@ pub fn simulate(args: &SimulateArgs, out: impl std::io::Write) -> Result<(), Cli
 
 /// The command-line argument behind a request field.
 fn cli_argument(field: &str) -> &'static str {
+    if field == "noise.colour" {
+        return "colour";
+    }
     match field.split(['.', '[']).next().unwrap_or_default() {
+        "disturbance" => "disturbance",
         "mismatches" => "mismatch",
         "n_samples" => "samples",
         "noise" => "noise",

@@ -2,10 +2,12 @@
 //! API, through the router built by `api::app` with `oneshot` (no socket).
 
 mod api_support;
+mod common;
 
 use api_support::*;
 use axum::body::Body;
 use axum::http::{Method, StatusCode};
+use common::csv_residual;
 use mpmscope::app::Numerics;
 use mpmscope::data::{CsvLimits, read_csv};
 use serde_json::json;
@@ -160,6 +162,37 @@ async fn the_same_simulation_request_gives_the_same_data() {
         csvs.push(app.get(&format!("/api/v1/datasets/{}/csv", job["dataset_id"].as_str().unwrap())).await.text());
     }
     assert_eq!(csvs[0], csvs[1]);
+}
+
+#[tokio::test]
+async fn a_simulation_with_an_unmeasured_disturbance_is_accepted_and_moves_only_y() {
+    let app = TestApp::new();
+    let base = json!({"plant": "wood-berry", "n_samples": 200, "seed": 4, "noise": {"sigma": [0.0, 0.0]}});
+    let mut disturbed = base.clone();
+    disturbed["disturbance"] = json!({"signal": {"kind": "steps", "steps": [{"at": 50, "size": 0.5}]}});
+    let mut csvs = Vec::new();
+    for request in [&base, &disturbed] {
+        let reply = app.post_json("/api/v1/simulations", request).await;
+        assert_eq!(reply.status, StatusCode::ACCEPTED, "{}", reply.text());
+        let job = app.finished(&reply.location()).await;
+        assert_eq!(job["status"], "succeeded", "{job}");
+        assert_eq!(&job["request"], request);
+        csvs.push(app.get(&format!("/api/v1/datasets/{}/csv", job["dataset_id"].as_str().unwrap())).await.text());
+    }
+    // Plant == model without noise: y = ym until the step, and y ≠ ym once it has arrived.
+    assert!(csv_residual(csvs[0].as_bytes(), 0).iter().all(|e| e.abs() < 1e-9));
+    let e1 = csv_residual(csvs[1].as_bytes(), 0);
+    assert!(e1[..50].iter().all(|e| e.abs() < 1e-9));
+    // F → XD has 8.1 min of dead time and a gain of 3.8.
+    assert!(e1[70..].iter().all(|e| e.abs() > 1e-2), "{:?}", &e1[70..75]);
+
+    // A plant of another shape gives its own path.
+    let siso = json!({"plant": {"ts": 1, "submodels": [[{"gain": 2, "tau": 5, "delay": 1}]]}, "n_samples": 100,
+                      "disturbance": {"signal": {"kind": "random_walk", "sigma": 0.01},
+                                      "path": [[{"gain": 1, "tau": 10, "delay": 2}]]}});
+    let reply = app.post_json("/api/v1/simulations", &siso).await;
+    assert_eq!(reply.status, StatusCode::ACCEPTED, "{}", reply.text());
+    assert_eq!(app.finished(&reply.location()).await["status"], "succeeded");
 }
 
 #[tokio::test]

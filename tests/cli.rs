@@ -1,6 +1,9 @@
 //! The command line as outside tools use it: `simulate` writes CSV, `analyze` prints the
 //! report JSON, bad arguments give one line naming the argument and exit code 2.
 
+mod common;
+
+use common::csv_residual;
 use std::process::{Command, Output};
 
 fn mpmscope(args: &[&str]) -> Output {
@@ -53,6 +56,30 @@ fn a_model_file_and_noise_list_are_accepted() {
 }
 
 #[test]
+fn a_disturbance_and_a_noise_colour_can_be_set_from_the_command_line() {
+    let quiet = ["simulate", "--samples", "300", "--noise", "0,0"];
+    let stepped = mpmscope(&[&quiet[..], &["--disturbance", "steps:100=0.5,200=-0.5"]].concat());
+    assert!(stepped.status.success(), "{}", String::from_utf8_lossy(&stepped.stderr));
+    let e1 = csv_residual(&stepped.stdout, 0);
+    assert!(e1[..100].iter().all(|e| e.abs() < 1e-9));
+    assert!(e1[120..200].iter().all(|e| e.abs() > 1e-2), "the step reaches y1 after F → XD's 8.1 min");
+    for spec in ["random-walk:0.001", "prbs:0.02:0.1"] {
+        let out = mpmscope(&[&quiet[..], &["--disturbance", spec]].concat());
+        assert!(out.status.success(), "{spec}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(csv_residual(&out.stdout, 0).iter().any(|e| e.abs() > 1e-4), "{spec}");
+    }
+    // Without mismatch e1 is the noise itself, so its lag-one correlation is the colour pole
+    // (300 samples: one standard error ≈ 0.06).
+    let lag_one = |e: &[f64]| e.windows(2).map(|w| w[0] * w[1]).sum::<f64>() / e.iter().map(|x| x * x).sum::<f64>();
+    let white = csv_residual(&mpmscope(&["simulate", "--samples", "300"]).stdout, 0);
+    let coloured = mpmscope(&["simulate", "--samples", "300", "--colour", "0.9"]);
+    assert!(coloured.status.success(), "{}", String::from_utf8_lossy(&coloured.stderr));
+    assert!(lag_one(&white).abs() < 0.25, "white: {}", lag_one(&white));
+    let coloured = csv_residual(&coloured.stdout, 0);
+    assert!((lag_one(&coloured) - 0.9).abs() < 0.15, "coloured: {}", lag_one(&coloured));
+}
+
+#[test]
 fn bad_arguments_give_one_line_naming_the_argument_and_exit_code_2() {
     let cases: &[(&[&str], &str)] = &[
         (&["simulate", "--samples", "abc"], "--samples"),
@@ -63,6 +90,14 @@ fn bad_arguments_give_one_line_naming_the_argument_and_exit_code_2() {
         (&["analyze", "--data", "/no/such.csv", "--model", "wood-berry"], "--data"),
         (&["analyze", "--model", "wood-berry"], "--data"),
         (&["simulate", "--frobnicate"], "--frobnicate"),
+        (&["simulate", "--colour", "1.5"], "--colour"),
+        (&["simulate", "--colour", "red"], "--colour"),
+        (&["simulate", "--disturbance", "ramp:1"], "--disturbance"),
+        (&["simulate", "--disturbance", "steps:300"], "--disturbance"),
+        (&["simulate", "--samples", "100", "--disturbance", "steps:100=0.1"], "--disturbance"),
+        (&["simulate", "--disturbance", "random-walk:-0.001"], "--disturbance"),
+        (&["simulate", "--disturbance", "prbs:0.004"], "--disturbance"),
+        (&["simulate", "--plant", "ogunnaike-ray", "--disturbance", "random-walk:0.001"], "--disturbance"),
     ];
     for (args, argument) in cases {
         let out = mpmscope(args);

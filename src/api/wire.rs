@@ -9,8 +9,8 @@
 pub use crate::app::JobStatus;
 use crate::data::ColumnMapping;
 pub use crate::document::{
-    FieldError, MismatchDto, ModelDto, ModelRef, MpcDto, NoiseDto, SetpointsDto, SimulationRequest, SubmodelDto,
-    parse_submodel_name,
+    DisturbanceDto, DisturbanceSignalDto, DisturbanceStepDto, FieldError, MismatchDto, ModelDto, ModelRef, MpcDto,
+    NoiseDto, SetpointsDto, SimulationRequest, SubmodelDto, parse_submodel_name,
 };
 use serde::{Deserialize, Serialize};
 use serde_json::value::RawValue;

@@ -14,7 +14,10 @@ pub mod report;
 mod simulation;
 
 pub use model::{ModelDto, ModelRef, SubmodelDto};
-pub use simulation::{MismatchDto, MpcDto, NoiseDto, SetpointsDto, SimulationRequest, parse_submodel_name};
+pub use simulation::{
+    DisturbanceDto, DisturbanceSignalDto, DisturbanceStepDto, MismatchDto, MpcDto, NoiseDto, SetpointsDto,
+    SimulationRequest, parse_submodel_name,
+};
 
 /// A validation failure in a request body, with the JSON path of the field at fault.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

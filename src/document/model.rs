@@ -49,7 +49,7 @@ pub struct SubmodelDto {
 }
 
 impl SubmodelDto {
-    fn into_submodel(self, path: &str) -> Result<Submodel, FieldError> {
+    pub(super) fn into_submodel(self, path: &str) -> Result<Submodel, FieldError> {
         let invalid = |field: &str, message: &str| FieldError::new("invalid_model", format!("{path}.{field}"), message);
         match self {
             SubmodelDto { gain: Some(0.0), tau: None, delay: None, num: None, den: None } => Ok(Submodel::Zero),

@@ -1,10 +1,10 @@
 //! The simulation request: the closed loop to run (mismatches, noise, setpoints, controller).
 
-use super::{FieldError, ModelRef};
+use super::{FieldError, ModelRef, SubmodelDto};
 use crate::mpc::{Bounds, MpcSettings};
-use crate::plant::Perturbation;
+use crate::plant::{Perturbation, TfMatrix};
 use crate::signal::{NoiseSpec, SetpointSpec, Signals};
-use crate::sim::{ClosedLoopSpec, Mismatch};
+use crate::sim::{ClosedLoopSpec, DisturbanceSignal, DisturbanceStep, FeedDisturbance, Mismatch};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
@@ -47,6 +47,9 @@ pub struct SimulationRequest {
     /// Output measurement noise (default: the paper's σ for a 2×2, 0.001 otherwise).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub noise: Option<NoiseDto>,
+    /// An unmeasured load disturbance on the outputs (default: none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disturbance: Option<DisturbanceDto>,
     /// Setpoint excitation (default: the paper's PRBS).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub setpoints: Option<SetpointsDto>,
@@ -68,6 +71,64 @@ pub struct NoiseDto {
     /// Pole `a` of a first-order colouring filter `1/(1 − a z⁻¹)`, |a| < 1; white when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub colour: Option<f64>,
+}
+
+/// An unmeasured load disturbance: one signal entering each output through its own transfer
+/// function. The measured outputs `y` carry it; the controller does not measure it, and its
+/// model's prediction `ym` never contains it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+#[schema(example = json!({"signal": {"kind": "steps", "steps": [{"at": 300, "size": 0.05}, {"at": 900, "size": -0.03}]}}))]
+pub struct DisturbanceDto {
+    pub signal: DisturbanceSignalDto,
+    /// The path into each output: one row per output holding one submodel (the model
+    /// document's submodel shape, time in the model's unit). Default: the Wood-Berry feed
+    /// paths `3.8e^-8.1s/(14.9s+1)` on output 1 and `4.9e^-3.4s/(13.2s+1)` on output 2, which
+    /// only a plant of two outputs and two inputs may rely on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(example = json!([[{"gain": 3.8, "tau": 14.9, "delay": 8.1}], [{"gain": 4.9, "tau": 13.2, "delay": 3.4}]]))]
+    pub path: Option<Vec<Vec<SubmodelDto>>>,
+}
+
+/// The disturbance's time course, by `kind`. Random kinds draw from their own stream of the
+/// request's `seed`, so adding a disturbance leaves the setpoints and the noise unchanged.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[schema(example = json!({"kind": "random_walk", "sigma": 0.001}))]
+pub enum DisturbanceSignalDto {
+    /// Steps that add up: each `size` is added from sample `at` on.
+    Steps {
+        /// In any order; steps at the same sample add up too.
+        steps: Vec<DisturbanceStepDto>,
+    },
+    /// A random walk from 0 with independent increments N(0, sigma²) per sample.
+    RandomWalk {
+        /// Standard deviation of each increment (≥ 0); after k samples the walk's is σ·√k.
+        sigma: f64,
+    },
+    /// A PRBS like the setpoints'.
+    Prbs {
+        /// Band `[0 band]` as in MATLAB `idinput`: each level held `round(1/band)` samples.
+        band: f64,
+        /// `[low, high]`.
+        levels: [f64; 2],
+    },
+    /// The disturbance sample by sample.
+    Series {
+        /// `n_samples` finite values.
+        values: Vec<f64>,
+    },
+}
+
+/// One step of a `steps` disturbance.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+#[schema(example = json!({"at": 300, "size": 0.05}))]
+pub struct DisturbanceStepDto {
+    /// The sample (0-based, below `n_samples`) from which `size` is added.
+    pub at: usize,
+    /// The change of the disturbance, in its own unit (lb/min for the Wood-Berry feed).
+    pub size: f64,
 }
 
 /// Setpoints: one PRBS per output (`band`, `levels`) or a series given sample by sample.
@@ -135,6 +196,9 @@ impl SimulationRequest {
         if let Some(noise) = &self.noise {
             spec.noise = NoiseSpec { sigma: noise.sigma.clone(), colour: noise.colour };
         }
+        if let Some(disturbance) = &self.disturbance {
+            spec.feed_disturbance = Some(disturbance.to_feed(&spec.model, spec.n_samples)?);
+        }
         if let Some(setpoints) = &self.setpoints {
             spec.setpoints = setpoints.to_spec(&spec.setpoints)?;
         }
@@ -171,6 +235,82 @@ impl MismatchDto {
                 added_delay: self.delay.unwrap_or(defaults.added_delay),
             },
         })
+    }
+}
+
+const PATH_FIELD: &str = "disturbance.path";
+
+impl DisturbanceDto {
+    /// The disturbance of a run of `n_samples` samples of `model`, checked with errors that name
+    /// the request field (`disturbance.signal.sigma`, `disturbance.path[1][0].tau`).
+    fn to_feed(&self, model: &TfMatrix, n_samples: usize) -> Result<FeedDisturbance, FieldError> {
+        let path = match &self.path {
+            Some(rows) => path_matrix(rows, model)?,
+            None => FeedDisturbance::default_path_for(model).ok_or_else(|| {
+                FieldError::new(
+                    "invalid_value",
+                    PATH_FIELD,
+                    format!(
+                        "the default path (the Wood-Berry feed paths) fits a plant of two outputs and two inputs; \
+                         this one has {} outputs and {} inputs, so give one submodel per output",
+                        model.n_outputs(),
+                        model.n_inputs()
+                    ),
+                )
+            })?,
+        };
+        let signal = self.signal.to_signal();
+        signal.validate(n_samples).map_err(|e| {
+            FieldError::new("invalid_simulation", format!("disturbance.signal.{}", e.field()), e.to_string())
+        })?;
+        Ok(FeedDisturbance { path, signals: vec![signal] })
+    }
+}
+
+/// The `path` rows as a matrix of one column sampled like `model`.
+fn path_matrix(rows: &[Vec<SubmodelDto>], model: &TfMatrix) -> Result<TfMatrix, FieldError> {
+    if rows.len() != model.n_outputs() {
+        return Err(FieldError::new(
+            "invalid_value",
+            PATH_FIELD,
+            format!("the path has {} rows, expected one per output ({})", rows.len(), model.n_outputs()),
+        ));
+    }
+    if let Some(i) = rows.iter().position(|row| row.len() != 1) {
+        return Err(FieldError::new(
+            "invalid_value",
+            format!("{PATH_FIELD}[{i}]"),
+            format!("row {i} has {} submodels; each row holds the one path into its output", rows[i].len()),
+        ));
+    }
+    let submodels = rows
+        .iter()
+        .enumerate()
+        .map(|(i, row)| row.iter().map(|s| s.clone().into_submodel(&format!("{PATH_FIELD}[{i}][0]"))).collect())
+        .collect::<Result<Vec<Vec<_>>, _>>()?;
+    // The matrix's own field paths start with `submodels`, which is the path itself here.
+    TfMatrix::new(model.ts(), submodels, Vec::new(), Vec::new()).map_err(|e| {
+        let inner = e.field();
+        FieldError::new(
+            "invalid_model",
+            format!("{PATH_FIELD}{}", inner.trim_start_matches("submodels")),
+            e.to_string(),
+        )
+    })
+}
+
+impl DisturbanceSignalDto {
+    fn to_signal(&self) -> DisturbanceSignal {
+        match self {
+            DisturbanceSignalDto::Steps { steps } => {
+                DisturbanceSignal::Steps(steps.iter().map(|s| DisturbanceStep { at: s.at, size: s.size }).collect())
+            }
+            DisturbanceSignalDto::RandomWalk { sigma } => DisturbanceSignal::RandomWalk { sigma: *sigma },
+            DisturbanceSignalDto::Prbs { band, levels: [lo, hi] } => {
+                DisturbanceSignal::Prbs { band: *band, levels: (*lo, *hi) }
+            }
+            DisturbanceSignalDto::Series { values } => DisturbanceSignal::Series(values.clone()),
+        }
     }
 }
 
