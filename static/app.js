@@ -621,6 +621,10 @@
     };
   }
 
+  /** A feed step of 0.05 lb/min moves XD by about 0.19 wt %; a random walk of σ 0.001 per
+   * sample drifts about as far over the paper's 2000 samples. */
+  const DIST_SIZES = { steps: 0.05, random_walk: 0.001 };
+
   function renderSimAdvanced() {
     const model = S.model;
     const d = simDefaults(model);
@@ -638,6 +642,14 @@
       el('fieldset', {}, el('legend', { text: 'Output noise (white, σ)' }),
         Array.from({ length: p }, (_, i) => num(`sim-sigma-${i + 1}`, d.sigma[i], `σ ${outLabel(i)}`, { min: 0 })),
         num('sim-colour', null, 'colouring pole a (blank: white)', { placeholder: 'white' })),
+      el('fieldset', {}, el('legend', { text: 'Unmeasured disturbance (Wood-Berry feed paths; 2×2 plants)' }),
+        el('label', {}, 'kind', el('select', {
+          id: 'sim-dist-kind', disabled: !(p === 2 && m === 2),
+          onchange: (e) => { $('#sim-dist-size').value = DIST_SIZES[e.target.value] ?? ''; },
+        }, el('option', { value: '', text: 'none' }), el('option', { value: 'steps', text: 'step' }),
+        el('option', { value: 'random_walk', text: 'random walk' }))),
+        num('sim-dist-size', DIST_SIZES.steps, 'size (step) or σ per sample (random walk)'),
+        num('sim-dist-at', Math.floor(Number($('#sim-n').value) / 2) || 0, 'step at sample', { min: 0 })),
       el('fieldset', {}, el('legend', { text: 'Setpoints: PRBS' }),
         num('sim-band', d.band, 'band [0 b] (0.004: each level held 250 samples)', { min: 0 }),
         Array.from({ length: p }, (_, i) => pair(`sim-level-${i + 1}`, d.levels[i], `levels ${outLabel(i)}`))),
@@ -687,6 +699,9 @@
         slack_weight: readNumber('mpc-slack'),
       },
     };
+    const kind = $('#sim-dist-kind').value;
+    if (kind === 'steps') request.disturbance = { signal: { kind, steps: [{ at: readNumber('sim-dist-at'), size: readNumber('sim-dist-size') }] } };
+    if (kind === 'random_walk') request.disturbance = { signal: { kind, sigma: readNumber('sim-dist-size') } };
     const colour = readNumber('sim-colour', { optional: true });
     if (colour !== null) request.noise.colour = colour;
     const name = $('#sim-name').value.trim();
@@ -700,6 +715,7 @@
     const ids = {
       n_samples: 'sim-n', seed: 'sim-seed', 'setpoints.band': 'sim-band', 'mpc.prediction_horizon': 'mpc-ph',
       'mpc.control_horizon': 'mpc-ch', 'mpc.slack_weight': 'mpc-slack', 'noise.colour': 'sim-colour',
+      'disturbance.signal.steps': 'sim-dist-at', 'disturbance.signal.sigma': 'sim-dist-size', 'disturbance.path': 'sim-dist-kind',
     };
     const input = ids[field] && document.getElementById(ids[field]);
     if (input) input.classList.add('invalid');
