@@ -200,8 +200,8 @@ pub struct DistanceDto {
     pub estimate: Option<f64>,
 }
 
-/// How one output's residual was modelled: `D w_i(k) = Σ_o Σ_l a_{o,l} D w_o(k − l) +
-/// (1 + c q⁻¹) ε_i(k)` with `D = 1 − q⁻¹` when differenced, chosen by BIC.
+/// How one output's residual was modelled: `D w_i(k) = Σ_l a_l D w_i(k − l) + (1 + c q⁻¹) ε_i(k)`
+/// with `D = 1 − q⁻¹` when differenced, chosen by BIC.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct NoiseModelDto {
     /// 1-based output.
@@ -210,7 +210,7 @@ pub struct NoiseModelDto {
     pub differenced: bool,
     /// The moving-average coefficient `c`.
     pub moving_average: f64,
-    /// The autoregressive order over every output's residual; 0 and not differenced is white.
+    /// The autoregressive order; 0 and not differenced is white.
     pub order: usize,
     /// Variance of the one-step prediction errors.
     pub innovation_variance: Option<f64>,
@@ -325,8 +325,8 @@ impl AnalysisReport {
                 DEFAULT_METHOD,
                 "structured re-identification of each output row (per submodel: gain factor, time-constant factor, \
                  added dead time; a second-order lag where the structure test calls for it) by prediction error \
-                 with a noise model per row (multivariable autoregression, differenced with a moving average \
-                 where BIC prefers it); one F test per submodel of holding it at the model's value on the \
+                 with a noise model per row (autoregression, differenced with a moving average where BIC \
+                 prefers it); one F test per submodel of holding it at the model's value on the \
                  whitened row; Bonferroni limit over all submodels",
             ),
             Method::Paper(DecorrelationStructure::Arx) => (

@@ -9,11 +9,14 @@
 //! Forssell & Ljung 1999): the one-step prediction error is then the innovation, which no past
 //! input can depend on.
 //!
-//! The model of output `i`'s residual `w_i` is a high-order multivariable autoregression,
-//! optionally on first differences (`D = 1 − q⁻¹`, for random-walk and step loads, which no
+//! The model of output `i`'s residual `w_i` is a high-order autoregression, optionally on
+//! first differences (`D = 1 − q⁻¹`, for random-walk and step loads, which no
 //! stationary model whitens) with a moving-average term `c`:
 //!
-//! `D w_i(k) = Σ_o Σ_{l=1..p} a_{o,l} D w_o(k − l) + (1 + c q⁻¹) ε_i(k)`.
+//! `D w_i(k) = Σ_{l=1..p} a_l D w_i(k − l) + (1 + c q⁻¹) ε_i(k)`,
+//!
+//! and, when [`NoiseModelSettings::cross_outputs`] asks for it, the same lags of every other
+//! output's residual.
 //!
 //! The moving average matters for the commonest load of all, a few steps under white
 //! measurement noise: differenced white noise has a unit root in its moving average
@@ -22,9 +25,11 @@
 //! filter that tracks a level and forgets the noise. `c` is chosen on a grid; for each value
 //! every residual is prefiltered by `D / (1 + c q⁻¹)` and the rest is linear least squares.
 //!
-//! The other outputs' lags carry what they saw of a load first: a feed disturbance reaches one
-//! output minutes before the other, and the controller reacts in between, so without those lags
-//! the later output's innovation would be predictable from the inputs. The order `p` and the
+//! The other outputs' lags would carry what they saw of a load first (a feed disturbance
+//! reaches one output minutes before the other). They are off by default: those residuals
+//! hold the other row's estimate, whose misfit is a function of the inputs, and on Wood-Berry
+//! data with random-walk loads the multivariable model flagged 6 of 10 clean records where
+//! the model of each output's own residual flagged none. The order `p` and the
 //! differencing are chosen by BIC from one Gram matrix of the largest model, with the
 //! regressors interleaved by lag so that every order is a leading block of one Cholesky factor.
 
@@ -42,11 +47,14 @@ pub struct NoiseModelSettings {
     /// The model is estimated on at most this many leading rows: its few coefficients are
     /// precise long before a long record ends, and the cost stays bounded.
     pub max_rows: usize,
+    /// Whether the other outputs' residuals are regressors too (see the module doc for why
+    /// not by default).
+    pub cross_outputs: bool,
 }
 
 impl Default for NoiseModelSettings {
     fn default() -> Self {
-        Self { max_order: 10, max_rows: 50_000 }
+        Self { max_order: 10, max_rows: 50_000, cross_outputs: false }
     }
 }
 
@@ -159,11 +167,6 @@ fn prefilter(x: &[f64], differenced: bool, c: f64) -> Vec<f64> {
     z
 }
 
-/// Whether the output's own autoregression has a root within 0.05 of 1 in sum, `A(1) < 0.05`.
-fn near_unit_root(model: &NoiseModel) -> bool {
-    1.0 - model.coefficients[model.output].iter().sum::<f64>() < 0.05
-}
-
 /// Moving-average coefficients tried with differencing: from none to a nearly cancelled unit
 /// root (a level that steps now and then under white noise).
 const MOVING_AVERAGE_GRID: [f64; 7] = [0.0, -0.3, -0.6, -0.8, -0.9, -0.95, -0.98];
@@ -178,15 +181,16 @@ pub fn fit_noise_model(
     settings: &NoiseModelSettings,
 ) -> NoiseModel {
     let m = residuals.len();
+    let sources: Vec<usize> = if settings.cross_outputs { (0..m).collect() } else { vec![output] };
+    let m_eff = sources.len();
     let p_max = settings.max_order;
     let start = rows.start + p_max + 1;
     let end = rows.end.min(start.saturating_add(settings.max_rows));
-    if end <= start + (p_max * m + 1) * 2 {
+    if end <= start + (p_max * m_eff + 1) * 2 {
         return NoiseModel::white(output, m);
     }
     let n = (end - start) as f64;
-    // The best model on levels and the best on differences, by BIC.
-    let mut best: [Option<(f64, NoiseModel)>; 2] = [None, None];
+    let mut best: Option<(f64, NoiseModel)> = None;
     let candidates = std::iter::once((false, 0.0)).chain(MOVING_AVERAGE_GRID.iter().map(|&c| (true, c)));
     for (differenced, moving_average) in candidates {
         let z: Vec<Vec<f64>> = residuals.iter().map(|w| prefilter(w, differenced, moving_average)).collect();
@@ -195,7 +199,10 @@ pub fn fit_noise_model(
         // Columns interleaved by lag: (lag 1: every output), (lag 2: …), so order p is the
         // leading p·m columns. The last column is the target.
         let columns: Vec<&[f64]> = (1..=p_max)
-            .flat_map(|lag| z.iter().map(move |zo| &zo[start - lag..end - lag]))
+            .flat_map(|lag| {
+                let z = &z;
+                sources.iter().map(move |&o| &z[o][start - lag..end - lag])
+            })
             .chain(std::iter::once(target))
             .collect();
         let k = columns.len();
@@ -212,11 +219,10 @@ pub fn fit_noise_model(
         let l = factor.l();
         let last = k - 1;
         for p in 0..=p_max {
-            let c = p * m;
+            let c = p * m_eff;
             let rss: f64 = (c..=last).map(|t| l[(last, t)].powi(2)).sum();
             let variance = (rss / n).max(f64::MIN_POSITIVE);
             let bic = n * variance.ln() + (c as f64 + extra) * n.ln();
-            let best = &mut best[usize::from(differenced)];
             if best.as_ref().is_some_and(|(b, _)| *b <= bic) {
                 continue;
             }
@@ -232,11 +238,11 @@ pub fn fit_noise_model(
             };
             let mut coefficients = vec![vec![0.0; p]; m];
             for lag in 0..p {
-                for (o, row) in coefficients.iter_mut().enumerate() {
-                    row[lag] = theta[lag * m + o];
+                for (s, &o) in sources.iter().enumerate() {
+                    coefficients[o][lag] = theta[lag * m_eff + s];
                 }
             }
-            *best = Some((
+            best = Some((
                 bic,
                 NoiseModel {
                     output,
@@ -249,16 +255,7 @@ pub fn fit_noise_model(
             ));
         }
     }
-    let [levels, differences] = best;
-    let chosen = match (levels, differences) {
-        // A level model whose own autoregression sums to nearly one has a root near the unit
-        // circle: it imitates a drifting load, badly where the record starts and after each
-        // move, and that misfit is what the controller reacts to. Differencing models the
-        // drift itself.
-        (Some(l), Some(d)) => Some(if l.0 <= d.0 && !near_unit_root(&l.1) { l } else { d }),
-        (l, d) => l.or(d),
-    };
-    chosen.map_or_else(|| NoiseModel::white(output, m), |(_, model)| model)
+    best.map_or_else(|| NoiseModel::white(output, m), |(_, model)| model)
 }
 
 #[cfg(test)]
@@ -318,7 +315,8 @@ mod tests {
         let noise = white(4000, 5);
         let w0: Vec<f64> = d.iter().zip(white(4000, 6)).map(|(d, n)| d + 0.1 * n).collect();
         let w1: Vec<f64> = (0..4000).map(|k| if k >= 3 { d[k - 3] } else { 0.0 } + 0.1 * noise[k]).collect();
-        let model = fit_noise_model(&[w0, w1], 1, 0..4000, &NoiseModelSettings::default());
+        let settings = NoiseModelSettings { cross_outputs: true, ..NoiseModelSettings::default() };
+        let model = fit_noise_model(&[w0, w1], 1, 0..4000, &settings);
         assert!(model.order >= 3, "{model:?}");
         assert!((model.coefficients[0][2] - 1.0).abs() < 0.05, "{model:?}");
     }
