@@ -10,11 +10,12 @@ use std::path::{Path, PathBuf};
 use clap::{Parser, Subcommand};
 
 use crate::api::ServeSettings;
-use crate::data::{CsvLimits, read_csv, write_csv};
+use crate::app::{AnalysisOptions, analysis_report};
+use crate::data::{CsvLimits, MissingMarkers, read_csv_marked, write_csv};
 use crate::detect::DecorrelationStructure;
-use crate::diagnose::{AnalysisSettings, Method, analyze};
-use crate::document::report::{DEFAULT_METHOD, report_json};
-use crate::document::{MismatchDto, ModelDto, ModelRef, NoiseDto, SimulationRequest};
+use crate::diagnose::Method;
+use crate::document::report::DEFAULT_METHOD;
+use crate::document::{MismatchDto, ModelDto, ModelRef, NoiseDto, PreparationRequest, SimulationRequest, UnitsChoice};
 use crate::plant::{TfMatrix, preset};
 use crate::sim::{ClosedLoopSpec, run_closed_loop};
 
@@ -119,6 +120,26 @@ pub struct AnalyzeArgs {
     /// `paper-arx` or `paper-fir`; the report shows all three.
     #[arg(long, default_value = DEFAULT_METHOD, value_parser = parse_method)]
     pub method: Method,
+    /// What the data's values are: `auto` (decided from the data and the model's operating
+    /// point), `absolute` or `deviation`.
+    #[arg(long, default_value = "auto", value_parser = parse_units)]
+    pub units: UnitsChoice,
+    /// Put irregularly spaced samples on a regular grid instead of refusing them.
+    #[arg(long)]
+    pub resample: bool,
+    /// Cell texts that mark a missing sample, comma separated, in place of the default
+    /// historian markers (empty cells and NaN always do).
+    #[arg(long, value_delimiter = ',')]
+    pub missing: Option<Vec<String>>,
+}
+
+fn parse_units(text: &str) -> Result<UnitsChoice, String> {
+    match text {
+        "auto" => Ok(UnitsChoice::Auto),
+        "absolute" => Ok(UnitsChoice::Absolute),
+        "deviation" => Ok(UnitsChoice::Deviation),
+        other => Err(format!("{other:?} is not one of auto, absolute, deviation")),
+    }
 }
 
 /// A failure of a command, with the argument at fault when there is one.
@@ -222,18 +243,21 @@ fn cli_argument(field: &str) -> &'static str {
     }
 }
 
-/// `mpmscope analyze`: the analysis report JSON.
+/// `mpmscope analyze`: the analysis report JSON, by the same path as the service's jobs.
 pub fn analyze_command(args: &AnalyzeArgs, out: impl std::io::Write) -> Result<(), CliError> {
     let model = load_model(&args.model, "model")?;
     let bytes = std::fs::read(&args.data).map_err(|e| CliError::at("data", format!("{}: {e}", args.data.display())))?;
-    let dataset = read_csv(&bytes, None, &CsvLimits::default())
+    let markers = args.missing.clone().map(MissingMarkers).unwrap_or_default();
+    let dataset = read_csv_marked(&bytes, None, &CsvLimits::default(), &markers)
         .map_err(|e| CliError::at("data", format!("{}: {e}", args.data.display())))?;
-    let settings = AnalysisSettings { method: args.method, ..AnalysisSettings::default() };
-    let analysis = analyze(&dataset, &model, &settings).map_err(|e| {
-        let argument = if e.field() == "dataset" { "data" } else { "model" };
-        CliError::at(argument, e.to_string())
+    let preparation =
+        PreparationRequest { units: Some(args.units), resample: Some(args.resample), ..Default::default() };
+    let options =
+        AnalysisOptions { method: args.method, preparation: preparation.settings(), ..AnalysisOptions::default() };
+    let report = analysis_report(&dataset, &model, &options, None, &|_| {}).map_err(|e| {
+        let argument = if e.field.as_deref().is_some_and(|f| f.starts_with("model")) { "model" } else { "data" };
+        CliError::at(argument, e.message.clone())
     })?;
-    let report = report_json(&analysis, dataset.n_samples());
     serde_json::to_writer_pretty(out, &report)
         .map_err(|e| CliError { argument: None, message: format!("writing the report: {e}") })
 }

@@ -205,11 +205,12 @@
   ];
 
   function unitsFor(model) {
+    const given = model?.units;
     const known = model && KNOWN_UNITS.find((k) => sameList(k.inputs, model.inputs) && sameList(k.outputs, model.outputs));
     return {
-      time: known ? known.time : 'time units',
-      input: (j) => (known && known.inputUnits[j]) || '',
-      output: (i) => (known && known.outputUnits[i]) || '',
+      time: given?.time || (known ? known.time : 'time units'),
+      input: (j) => given?.inputs?.[j] || (known && known.inputUnits[j]) || '',
+      output: (i) => given?.outputs?.[i] || (known && known.outputUnits[i]) || '',
     };
   }
 
@@ -289,6 +290,7 @@
     csvColumns: [],
     result: null, // { view, report, meta, sim, model, series }
     plots: [],
+    prepPlots: [],
     zoomSyncing: false,
     rerunning: false,
   };
@@ -842,11 +844,70 @@
       setDataset(meta, null);
       setStatus($('#csv-status'), `Stored as ${meta.id}.`);
       refreshRunsSoon();
+      await showPreparation(meta);
     } catch (e) {
       setStatus($('#csv-status'), '');
       showError(box, e, `The file ${S.csvFile.name} was not accepted`);
     } finally {
       $('#csv-upload').disabled = !S.csvFile;
+    }
+  }
+
+  // What the analysis will make of uploaded data, before it runs: sample time, units and
+  // operating point, gaps, and the data themselves (missing samples show as breaks).
+  async function showPreparation(meta) {
+    const box = $('#csv-preparation');
+    box.hidden = true;
+    if (!S.modelRef || !S.model) return;
+    const id = encodeURIComponent(meta.id);
+    let prep, series;
+    try {
+      [prep, series] = await Promise.all([
+        api(`/datasets/${id}/preparation`, { method: 'POST', json: { model: S.modelRef } }),
+        api(`/datasets/${id}/json`),
+      ]);
+    } catch (e) {
+      showError($('#csv-error'), e, 'The analysis could not read these data against the model above');
+      return;
+    }
+    const unit = prep.channels.time_unit || 'time units';
+    const st = prep.sample_time;
+    const point = prep.operating_point;
+    const gaps = prep.gaps;
+    const channelList = (list, values) => list.map((c, k) => `${c.name} ${fmt(values[k], 5)}${c.unit ? ` ${c.unit}` : ''}`).join(', ');
+    const facts = [
+      `Sample time: ${fmt(st.data, 5)} ${unit} (${st.time_column === 'index' ? 'a sample index: the model\'s' : `from the ${st.time_column} column`})${st.model_resampled ? `; the model (ts ${fmt(st.model, 5)}) will be discretised at it` : ''}.`,
+      point.inputs
+        ? `Operating point (${point.source}): inputs ${channelList(prep.channels.inputs, point.inputs)}; outputs ${channelList(prep.channels.outputs, point.outputs)}.`
+        : 'Read as deviation variables: no operating point subtracted.',
+      `Why: ${point.reason}.`,
+      `Missing samples: ${gaps.n_excluded} of ${gaps.n_samples} (${fmt(100 * gaps.share, 3)} %)${gaps.runs.length ? ` in ${gaps.runs.length} runs, filled with the last good value and excluded` : ''}.`,
+      ...point.notes,
+    ];
+    $('#prep-facts').replaceChildren(...facts.map((text) => el('li', { text })));
+    box.hidden = false;
+    const plots = $('#prep-plots');
+    S.prepPlots.forEach((plot) => plot.destroy());
+    S.prepPlots = [];
+    plots.replaceChildren();
+    if (typeof uPlot !== 'function') return;
+    const u = unitsFor(S.model);
+    const charts = series.y.map((y, i) => ({
+      title: `${outputName(S.model, i)} as recorded`, unit: u.output(i),
+      lines: [
+        { label: `setpoint r${i + 1}`, data: series.r[i], stroke: '#555d66', dash: [6, 4], stepped: true },
+        { label: `measured ${outputName(S.model, i)}`, data: y, stroke: COLOURS[0] },
+      ],
+    }));
+    charts.push({
+      title: 'Inputs as recorded', unit: u.input(0),
+      lines: series.u.map((data, j) => ({ label: inputName(S.model, j), data, stroke: COLOURS[(j + 2) % COLOURS.length], stepped: true })),
+    });
+    const width = Math.max(280, plots.clientWidth - 4);
+    for (const chart of charts) {
+      const plotBox = el('div', { class: 'series-plot plot', dataset: { plot: 'preparation' } }, el('h4', { text: chart.title }));
+      plots.append(plotBox);
+      S.prepPlots.push(new uPlot(seriesOptions(chart, width, `time (${st.time_column === 'timestamp' ? 's since 1970' : unit})`, null), [series.time, ...chart.lines.map((l) => l.data)], plotBox));
     }
   }
 
@@ -1199,6 +1260,9 @@
       : `✓ ${report.consistency?.message || 'No submodel contradicts the data.'}`;
     if (method.description) verdict.append(el('span', { class: 'method-desc', text: `Method: ${method.description}.` }));
 
+    const prep = report.preparation;
+    const offsets = (prep?.output_offsets || []).map((o) => `Offset of ${o.output}: ${fmt(o.offset, 4)}${o.unit ? ` ${o.unit}` : ''} (residual σ ${fmt(o.residual_std, 3)}): a bias of the operating point, not a submodel mismatch.`);
+    $('#res-preparation').replaceChildren(...[...(prep?.summary || []), ...offsets].map((text) => el('li', { text })));
     guarded($('#res-grid'), 'the submodel matrix', () => renderGrid(model, report, u));
     guarded($('#res-improvement'), 'the improvement', () => renderImprovement(model, report, u));
     guarded($('#res-findings'), 'the findings', () => renderFindings(model, report, u));
@@ -1672,22 +1736,27 @@
     for (const chart of charts) {
       const box = el('div', { class: 'series-plot plot', dataset: { plot: 'series' } }, el('h4', { text: chart.title }));
       container.append(box);
-      const options = {
-        width,
-        height: 210,
-        scales: { x: { time: false } },
-        axes: [{ label: model.ts === 1 ? `time (${u.time})` : 'time or sample index', size: 38 }, { label: chart.unit, size: 64 }],
-        legend: { live: true },
-        cursor: { sync: { key: 'mpmscope-series' }, drag: { x: true, y: false, setScale: true } },
-        series: [{ label: 'time', value: (_, v) => fmt(v, 5) }, ...chart.lines.map((line) => ({
-          label: line.label, stroke: line.stroke, width: 1.4, dash: line.dash,
-          paths: line.stepped ? uPlot.paths.stepped({ align: 1 }) : undefined,
-          value: (_, v) => fmt(v, 4),
-        }))],
-        hooks: { setScale: [(plot, key) => { if (key === 'x') syncZoom(plot); }] },
-      };
+      const options = seriesOptions(chart, width, model.ts === 1 ? `time (${u.time})` : 'time or sample index', 'mpmscope-series');
+      options.hooks = { setScale: [(plot, key) => { if (key === 'x') syncZoom(plot); }] };
       S.plots.push(new uPlot(options, [t, ...chart.lines.map((l) => l.data)], box));
     }
+  }
+
+  // uPlot options for one chart of time series; `syncKey` links the cursors of a group.
+  function seriesOptions(chart, width, timeLabel, syncKey) {
+    return {
+      width,
+      height: 210,
+      scales: { x: { time: false } },
+      axes: [{ label: timeLabel, size: 38 }, { label: chart.unit, size: 64 }],
+      legend: { live: true },
+      cursor: { ...(syncKey ? { sync: { key: syncKey } } : {}), drag: { x: true, y: false, setScale: true } },
+      series: [{ label: 'time', value: (_, v) => fmt(v, 5) }, ...chart.lines.map((line) => ({
+        label: line.label, stroke: line.stroke, width: 1.4, dash: line.dash,
+        paths: line.stepped ? uPlot.paths.stepped({ align: 1 }) : undefined,
+        value: (_, v) => fmt(v, 4),
+      }))],
+    };
   }
 
   function syncZoom(source) {

@@ -143,6 +143,7 @@ fn api_router() -> OpenApiRouter<ApiState> {
         .routes(routes!(get_dataset, delete_dataset))
         .routes(routes!(get_dataset_csv))
         .routes(routes!(get_dataset_json))
+        .routes(routes!(check_preparation))
         .routes(routes!(list_simulations, create_simulation))
         .routes(routes!(get_simulation, delete_simulation))
         .routes(routes!(list_analyses, create_analysis))

@@ -6,7 +6,7 @@ use super::wire::*;
 use crate::app::{
     AnalysisOptions, App, AppError, DatasetRow, JobKind, JobRow, JobStatus, ModelSource, PlantInfo, store::rfc3339,
 };
-use crate::data::{ColumnMapping, Dataset, to_csv_string};
+use crate::data::{ColumnMapping, Dataset, MissingMarkers, to_csv_string};
 use axum::extract::{FromRequest, Multipart, Path, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
@@ -176,9 +176,17 @@ pub struct UploadQuery {
     pub ym: Option<String>,
     /// Time or sample-index column.
     pub time: Option<String>,
+    /// Cell texts that mark a missing (bad-quality) sample, comma-separated, in place of the
+    /// default `NA,N/A,#N/A,null,Bad,Bad Input,I/O Timeout,Shutdown,Comm Fail`; empty cells and
+    /// `NaN` always mark one.
+    pub missing: Option<String>,
 }
 
 impl UploadQuery {
+    fn markers(&self) -> Option<MissingMarkers> {
+        self.missing.as_deref().map(|list| MissingMarkers(list.split(',').map(|m| m.trim().to_string()).collect()))
+    }
+
     fn mapping(&self) -> Result<Option<ColumnMapping>, ApiError> {
         let split = |list: &Option<String>| -> Vec<String> {
             list.as_deref().map_or_else(Vec::new, |l| l.split(',').map(|s| s.trim().to_string()).collect())
@@ -220,8 +228,11 @@ pub struct UploadForm {
 }
 
 /// Uploads closed-loop data as CSV: a `text/csv` body, or a multipart form with a `file` part.
-/// Columns `r1..rn, u1..um, y1..yp`, optional `ym1..ymp`, optional `k` or `t`; other names
-/// through a mapping (query parameters, or a `columns` part with JSON).
+/// Columns `r1..rn, u1..um, y1..yp`, optional `ym1..ymp`, optional `k` (sample index) or `t`
+/// (times in the model's time unit, or ISO 8601 timestamps); other names through a mapping
+/// (query parameters, or a `columns` part with JSON). Values may be in absolute units; empty
+/// cells and bad-quality markers are missing samples, kept as recorded (`null` in the JSON
+/// view) until an analysis fills and excludes them.
 #[utoipa::path(
     post, path = "/datasets", tag = TAG_DATASETS, params(UploadQuery), security((), ("bearer" = [])),
     request_body(content(
@@ -240,6 +251,7 @@ pub async fn upload_dataset(
     request: Request,
 ) -> Result<Response, ApiError> {
     let mut mapping = query.mapping()?;
+    let markers = query.markers();
     let mut name = query.name.clone();
     let bytes = if has_content_type(request.headers(), "multipart/form-data") {
         let form = read_form(request).await?;
@@ -263,7 +275,7 @@ pub async fn upload_dataset(
             "send the CSV as text/csv or as the file part of multipart/form-data",
         ));
     };
-    let row = blocking(move || state.app.upload_dataset(&bytes, mapping.as_ref(), name)).await?;
+    let row = blocking(move || state.app.upload_dataset(&bytes, mapping.as_ref(), markers.as_ref(), name)).await?;
     let location = format!("/api/v1/datasets/{}", row.id);
     Ok(created(StatusCode::CREATED, location, &dataset_meta(row)))
 }
@@ -380,6 +392,34 @@ fn dataset_json(id: String, dataset: Dataset) -> DatasetJson {
         y: dataset.y.into_channels(),
         ym: dataset.ym.map(|s| s.into_channels()),
     }
+}
+
+/// How an analysis against `model` would read the stored data, before it runs: the sample
+/// time found and whether the model is sampled anew, the units and the operating point used,
+/// the missing samples it would exclude. Nothing is stored.
+#[utoipa::path(
+    post, path = "/datasets/{id}/preparation", tag = TAG_DATASETS, params(("id" = String, Path)),
+    request_body = PreparationCheck,
+    responses(
+        (status = 200, body = PreparationDto), (status = 400, body = ErrorBody),
+        (status = 404, body = ErrorBody), (status = 422, body = ErrorBody),
+    )
+)]
+pub async fn check_preparation(
+    State(state): State<ApiState>,
+    Path(id): Path<String>,
+    ApiJson(request): ApiJson<PreparationCheck>,
+) -> Result<axum::Json<PreparationDto>, ApiError> {
+    let model = model_source(request.model, "model")?;
+    let preparation = request.preparation.unwrap_or_default();
+    let dto = blocking(move || {
+        let model = state.app.resolve_model(model, "model")?;
+        preparation.check(&model).map_err(|e| AppError::invalid(e.code, e.field, e.message))?;
+        let prepared = state.app.prepare_dataset(&id, &model, &preparation.settings())?;
+        Ok(PreparationDto::new(&prepared.preparation, &prepared.model))
+    })
+    .await?;
+    Ok(axum::Json(dto))
 }
 
 #[utoipa::path(
@@ -546,13 +586,16 @@ pub async fn create_analysis(
     let text = request_text(&request);
     let model = model_source(request.model.clone(), "model")?;
     let defaults = AnalysisOptions::default();
+    let preparation = request.preparation.clone().unwrap_or_default();
     let options = AnalysisOptions {
         method: request.method.map_or(defaults.method, Into::into),
         identification_fraction: request.identification_fraction.unwrap_or(defaults.identification_fraction),
         family_alpha: request.family_alpha.unwrap_or(defaults.family_alpha),
+        preparation: preparation.settings(),
     };
     let row = blocking(move || {
         let model = state.app.resolve_model(model, "model")?;
+        preparation.check(&model).map_err(|e| AppError::invalid(e.code, e.field, e.message))?;
         state.app.submit_analysis(&request.dataset_id, model, options, text)
     })
     .await?;

@@ -9,8 +9,8 @@
 pub use crate::app::JobStatus;
 use crate::data::ColumnMapping;
 pub use crate::document::{
-    FieldError, MismatchDto, ModelDto, ModelRef, MpcDto, NoiseDto, SetpointsDto, SimulationRequest, SubmodelDto,
-    parse_submodel_name,
+    FieldError, MismatchDto, ModelDto, ModelRef, MpcDto, NoiseDto, PreparationDto, PreparationRequest, SetpointsDto,
+    SimulationRequest, SubmodelDto, parse_submodel_name,
 };
 use serde::{Deserialize, Serialize};
 use serde_json::value::RawValue;
@@ -230,6 +230,22 @@ pub struct AnalysisRequest {
     /// (default 0.01).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub family_alpha: Option<f64>,
+    /// How to read the data: units and operating point, resampling. The report's
+    /// `preparation` says what was done.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preparation: Option<PreparationRequest>,
+}
+
+/// A dry run of the first step of an analysis: how the stored data would be read against this
+/// model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+#[schema(example = json!({"model": "wood-berry", "preparation": {"units": "auto"}}))]
+pub struct PreparationCheck {
+    /// The controller's model: a preset or stored plant name, or a model.
+    pub model: ModelRef,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preparation: Option<PreparationRequest>,
 }
 
 /// Detection methods.

@@ -3,9 +3,10 @@
 //! through the API that way), while the server runs [`Numerics`].
 
 use super::jobs::{JobFailure, Progress};
-use crate::data::Dataset;
+use crate::data::{Dataset, PrepareError, PrepareSettings, prepare};
 use crate::detect::{DetectError, LocaliseSettings};
 use crate::diagnose;
+use crate::document::PreparationDto;
 use crate::document::report::AnalysisReport;
 use crate::plant::TfMatrix;
 use crate::sim::{ClosedLoopSpec, SimError, run_closed_loop};
@@ -35,7 +36,7 @@ pub trait Engine: Send + Sync + 'static {
 }
 
 /// The options of one analysis, validated against the service's limits.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct AnalysisOptions {
     /// Whose verdict becomes `flagged`; every method is reported.
     pub method: diagnose::Method,
@@ -44,6 +45,8 @@ pub struct AnalysisOptions {
     pub identification_fraction: f64,
     /// Probability of flagging any submodel when the model is right (all submodels together).
     pub family_alpha: f64,
+    /// How the data are made ready: units, operating point, resampling.
+    pub preparation: PrepareSettings,
 }
 
 impl Default for AnalysisOptions {
@@ -54,6 +57,7 @@ impl Default for AnalysisOptions {
             method: settings.method,
             identification_fraction: settings.identification_fraction,
             family_alpha: settings.localise.family_alpha,
+            preparation: PrepareSettings::default(),
         }
     }
 }
@@ -85,23 +89,48 @@ impl Engine for Numerics {
         origin: Option<&ClosedLoopSpec>,
         progress: &Progress,
     ) -> Result<Box<serde_json::value::RawValue>, JobFailure> {
-        let defaults = diagnose::AnalysisSettings::default();
-        let settings = diagnose::AnalysisSettings {
-            method: options.method,
-            localise: LocaliseSettings { family_alpha: options.family_alpha, ..defaults.localise },
-            identification_fraction: options.identification_fraction,
-        };
-        let analysis = diagnose::analyze(dataset, model, &settings).map_err(detect_failure)?;
-        progress.set(0.8);
-        // The loop can only be re-run with the extended model in the controller when the data
-        // came from a simulation whose plant is known; its failure costs the comparison only.
-        let closed_loop = origin
-            .filter(|_| !analysis.findings.is_empty())
-            .and_then(|spec| diagnose::closed_loop_comparison(spec, &analysis.extended_model, &analysis.findings).ok());
-        progress.set(1.0);
-        let report = AnalysisReport::new(&analysis, dataset.n_samples(), closed_loop.as_ref());
+        let report = analysis_report(dataset, model, options, origin, &|done| progress.set(done))?;
         serde_json::value::to_raw_value(&report).map_err(|e| JobFailure::new("internal_error", e.to_string()))
     }
+}
+
+/// The whole analysis of recorded data, as the service's jobs and the command line run it: the
+/// data prepared (deviation variables, the model at their sample time, gaps filled and
+/// excluded), checked for enough clean samples, analysed and reported with what was done.
+/// `progress` hears the share done.
+pub fn analysis_report(
+    dataset: &Dataset,
+    model: &TfMatrix,
+    options: &AnalysisOptions,
+    origin: Option<&ClosedLoopSpec>,
+    progress: &dyn Fn(f64),
+) -> Result<AnalysisReport, JobFailure> {
+    let prepared = prepare(dataset, model, &options.preparation).map_err(prepare_failure)?;
+    let needed = super::required_samples(options, &prepared.model)
+        .map_err(|e| JobFailure::new("invalid_value", e.to_string()))?;
+    prepared.check_clean(needed).map_err(prepare_failure)?;
+    let defaults = diagnose::AnalysisSettings::default();
+    let settings = diagnose::AnalysisSettings {
+        method: options.method,
+        localise: LocaliseSettings { family_alpha: options.family_alpha, ..defaults.localise },
+        identification_fraction: options.identification_fraction,
+    };
+    let (data, model) = (&prepared.dataset, &prepared.model);
+    let analysis = diagnose::analyze(data, model, &settings).map_err(detect_failure)?;
+    progress(0.8);
+    // The loop can only be re-run with the extended model in the controller when the data
+    // came from a simulation whose plant is known; its failure costs the comparison only.
+    let closed_loop = origin
+        .filter(|_| !analysis.findings.is_empty())
+        .and_then(|spec| diagnose::closed_loop_comparison(spec, &analysis.extended_model, &analysis.findings).ok());
+    progress(1.0);
+    let preparation = PreparationDto::new(&prepared.preparation, model).with_offsets(&analysis, model);
+    Ok(AnalysisReport::new(&analysis, data.n_samples(), closed_loop.as_ref()).with_preparation(preparation))
+}
+
+/// Data that cannot be made ready for the analysis.
+pub fn prepare_failure(error: PrepareError) -> JobFailure {
+    JobFailure::new(error.code(), error.to_string()).with_field(error.field())
 }
 
 fn detect_failure(error: DetectError) -> JobFailure {

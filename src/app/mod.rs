@@ -9,11 +9,14 @@ pub mod engine;
 pub mod jobs;
 pub mod store;
 
-use crate::data::{ColumnMapping, CsvError, CsvLimits, Dataset, read_csv};
+use crate::data::{
+    ColumnMapping, CsvError, CsvLimits, Dataset, MissingMarkers, PrepareError, PrepareSettings, Prepared, prepare,
+    read_csv_marked,
+};
 use crate::document::{ModelDto, ModelRef, SimulationRequest};
 use crate::plant::{Submodel, TfMatrix, presets};
 use crate::sim::ClosedLoopSpec;
-pub use engine::{AnalysisOptions, Engine, Numerics, SimulationOutput};
+pub use engine::{AnalysisOptions, Engine, Numerics, SimulationOutput, analysis_report};
 pub use jobs::{JobFailure, JobOutput, JobRunner, Progress, RunnerCounts, SubmitError};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -101,6 +104,7 @@ impl From<CsvError> for AppError {
             CsvError::Malformed { .. } => "malformed_csv",
             CsvError::Ragged { .. } => "ragged_row",
             CsvError::NotNumeric { .. } => "not_numeric",
+            CsvError::NotTime { .. } => "invalid_time",
             CsvError::NotFinite { .. } => "not_finite",
             CsvError::UnknownColumn { .. } => "unknown_column",
             CsvError::DuplicateColumn { .. } => "duplicate_column",
@@ -115,6 +119,12 @@ impl From<CsvError> for AppError {
             CsvError::Empty | CsvError::Malformed { .. } => AppError::Malformed { code, field, message },
             _ => AppError::Invalid { code, field, message },
         }
+    }
+}
+
+impl From<PrepareError> for AppError {
+    fn from(error: PrepareError) -> Self {
+        AppError::invalid(error.code(), error.field(), error.to_string())
     }
 }
 
@@ -208,10 +218,13 @@ impl App {
 
     // ---- datasets ----
 
+    /// Stores the data as recorded: missing samples (empty cells, NaN, `markers`, by default
+    /// the common historian ones) stay missing until an analysis prepares the data.
     pub fn upload_dataset(
         &self,
         csv: &[u8],
         mapping: Option<&ColumnMapping>,
+        markers: Option<&MissingMarkers>,
         name: Option<String>,
     ) -> Result<DatasetRow, AppError> {
         let limits = CsvLimits {
@@ -219,7 +232,7 @@ impl App {
             max_channels: self.inner.settings.max_channels,
             ..CsvLimits::default()
         };
-        let dataset = read_csv(csv, mapping, &limits)?;
+        let dataset = read_csv_marked(csv, mapping, &limits, markers.unwrap_or(&MissingMarkers::default()))?;
         let new = NewDataset { id: new_id("ds"), name, source: "upload", simulation_id: None, dataset: &dataset };
         Ok(self.store().insert_dataset(&new)?)
     }
@@ -230,6 +243,17 @@ impl App {
 
     pub fn dataset(&self, id: &str) -> Result<Dataset, AppError> {
         self.store().dataset(id)?.ok_or_else(|| not_found("dataset", id, None))
+    }
+
+    /// What an analysis of the stored dataset against `model` would make of the data (sample
+    /// time, operating point, gaps), without running it.
+    pub fn prepare_dataset(
+        &self,
+        id: &str,
+        model: &TfMatrix,
+        settings: &PrepareSettings,
+    ) -> Result<Prepared, AppError> {
+        Ok(prepare(&self.dataset(id)?, model, settings)?)
     }
 
     pub fn list_datasets(&self, limit: usize, offset: usize) -> Result<(Vec<DatasetRow>, usize), AppError> {
@@ -437,19 +461,7 @@ impl App {
             .store()
             .dataset_meta(dataset_id)?
             .ok_or_else(|| not_found("dataset", dataset_id, Some("dataset_id".into())))?;
-        if (meta.n_inputs, meta.n_outputs) != (model.n_inputs(), model.n_outputs()) {
-            return Err(AppError::invalid(
-                "dimension_mismatch",
-                "model.submodels",
-                format!(
-                    "the model is {}×{} (outputs × inputs) but the dataset has {} outputs and {} inputs",
-                    model.n_outputs(),
-                    model.n_inputs(),
-                    meta.n_outputs,
-                    meta.n_inputs
-                ),
-            ));
-        }
+        check_sizes(meta.n_inputs, meta.n_outputs, &model)?;
         check_analysis_options(&options, &model, meta.n_samples)?;
         let origin = self.origin_spec(&meta);
         let engine = Arc::clone(&self.inner.engine);
@@ -507,11 +519,32 @@ impl App {
     }
 }
 
+fn check_sizes(n_inputs: usize, n_outputs: usize, model: &TfMatrix) -> Result<(), AppError> {
+    if (n_inputs, n_outputs) != (model.n_inputs(), model.n_outputs()) {
+        return Err(AppError::invalid(
+            "dimension_mismatch",
+            "model.submodels",
+            format!(
+                "the model is {}×{} (outputs × inputs) but the dataset has {n_outputs} outputs and {n_inputs} inputs",
+                model.n_outputs(),
+                model.n_inputs(),
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Checks the options, and that the data can carry the row fits: the identification part,
 /// less the longest dead time of the model (in samples, lost to the lags), needs more samples
 /// than a row has parameters (gain, time constant and dead time per input, plus an offset);
 /// the held-out part needs at least one sample.
 fn check_analysis_options(options: &AnalysisOptions, model: &TfMatrix, n_samples: usize) -> Result<(), AppError> {
+    check_fractions(options)?;
+    sample_budget(options, model, n_samples)
+        .map_err(|message| AppError::invalid("too_few_samples", "dataset_id", message))
+}
+
+fn check_fractions(options: &AnalysisOptions) -> Result<(), AppError> {
     for (field, value) in
         [("identification_fraction", options.identification_fraction), ("family_alpha", options.family_alpha)]
     {
@@ -523,23 +556,31 @@ fn check_analysis_options(options: &AnalysisOptions, model: &TfMatrix, n_samples
             ));
         }
     }
+    Ok(())
+}
+
+/// Why `n_samples` cannot carry the row fits of `model`, if they cannot.
+fn sample_budget(options: &AnalysisOptions, model: &TfMatrix, n_samples: usize) -> Result<(), String> {
     let identification = (n_samples as f64 * options.identification_fraction).round() as usize;
     let held_out = n_samples.saturating_sub(identification);
     let longest_delay = model.submodels().iter().flatten().map(|s| (s.delay() / model.ts()).ceil() as usize).max();
     let usable = identification.saturating_sub(longest_delay.unwrap_or(0));
     let parameters = 3 * model.n_inputs() + 1;
     if usable <= parameters || held_out == 0 {
-        return Err(AppError::invalid(
-            "too_few_samples",
-            "dataset_id",
-            format!(
-                "{n_samples} samples are too few for this model: estimation gets {identification} samples, {usable} \
-                 after the longest dead time, and needs more than {parameters}; {held_out} remain held out, at least 1 \
-                 is needed"
-            ),
+        return Err(format!(
+            "{n_samples} samples are too few for this model: estimation gets {identification} samples, {usable} after \
+             the longest dead time, and needs more than {parameters}; {held_out} remain held out, at least 1 is needed"
         ));
     }
     Ok(())
+}
+
+/// The fewest samples an analysis of `model` with `options` can run on.
+fn required_samples(options: &AnalysisOptions, model: &TfMatrix) -> Result<usize, AppError> {
+    check_fractions(options)?;
+    // The budget grows with the count (the held-out part too, since the fraction is below 1),
+    // so the first count that passes is the least.
+    Ok((1..).find(|&n| sample_budget(options, model, n).is_ok()).expect("a large enough count always passes"))
 }
 
 fn new_job(kind: JobKind, request: String, dataset_id: Option<String>) -> JobRow {

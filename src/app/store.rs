@@ -12,7 +12,7 @@
 //! One connection writes and another reads, each behind its own mutex: WAL lets the reader see
 //! the last commit while the writer works, so a large upload does not stall status polls.
 
-use crate::data::Dataset;
+use crate::data::{Dataset, TimeBase};
 use crate::signal::Signals;
 use rusqlite::{Connection, OptionalExtension, params};
 use std::path::{Path, PathBuf};
@@ -537,16 +537,20 @@ fn read_plant_row(row: &rusqlite::Row<'_>) -> rusqlite::Result<PlantRow> {
     Ok(PlantRow { name: row.get(0)?, description: row.get(1)?, model: row.get(2)?, created_at: row.get(3)? })
 }
 
-const BLOB_MAGIC: &[u8; 4] = b"MPD1";
+/// Blobs written before datasets knew what their time counts; read as a sample index, which
+/// is what every analysis took them for.
+const BLOB_MAGIC_V1: &[u8; 4] = b"MPD1";
+const BLOB_MAGIC: &[u8; 4] = b"MPD2";
 const BLOB_HEADER: usize = 4 + 8 + 4 * 4;
 
-/// `MPD1`, the sample count (u64) and the channel counts of r, u, y, ym (u32; ym 0 when
-/// absent), then time, r, u, y, ym channel after channel, little-endian f64.
+/// `MPD2`, the sample count (u64) and the channel counts of r, u, y, ym (u32; ym 0 when
+/// absent), then time, r, u, y, ym channel after channel, little-endian f64 (NaN where a sample
+/// is missing), and last one byte: what the time counts (0 index, 1 number, 2 timestamp).
 fn encode_dataset(data: &Dataset) -> Vec<u8> {
     let n = data.n_samples();
     let groups = [Some(&data.r), Some(&data.u), Some(&data.y), data.ym.as_ref()];
     let channels: usize = groups.iter().flatten().map(|s| s.n_channels()).sum();
-    let mut out = Vec::with_capacity(BLOB_HEADER + 8 * n * (1 + channels));
+    let mut out = Vec::with_capacity(BLOB_HEADER + 8 * n * (1 + channels) + 1);
     out.extend_from_slice(BLOB_MAGIC);
     out.extend_from_slice(&(n as u64).to_le_bytes());
     for group in groups {
@@ -557,14 +561,32 @@ fn encode_dataset(data: &Dataset) -> Vec<u8> {
     for signals in groups.into_iter().flatten() {
         signals.channels().iter().for_each(|ch| put(ch));
     }
+    out.push(match data.time_base {
+        TimeBase::Index => 0,
+        TimeBase::Number => 1,
+        TimeBase::Timestamp => 2,
+    });
     out
 }
 
 fn decode_dataset(bytes: &[u8]) -> Result<Dataset, StoreError> {
     let corrupt = |what: &str| StoreError::Corrupt(format!("dataset blob: {what}"));
-    if bytes.len() < BLOB_HEADER || &bytes[..4] != BLOB_MAGIC {
+    let current = bytes.get(..4) == Some(BLOB_MAGIC.as_slice());
+    if bytes.len() < BLOB_HEADER || !(current || &bytes[..4] == BLOB_MAGIC_V1) {
         return Err(corrupt("bad header"));
     }
+    let (bytes, time_base) = if current {
+        let (samples, tail) = bytes.split_at(bytes.len() - 1);
+        let base = match tail[0] {
+            0 => TimeBase::Index,
+            1 => TimeBase::Number,
+            2 => TimeBase::Timestamp,
+            _ => return Err(corrupt("unknown time base")),
+        };
+        (samples, base)
+    } else {
+        (bytes, TimeBase::Index)
+    };
     let u64_at = |at: usize| u64::from_le_bytes(bytes[at..at + 8].try_into().expect("8 bytes sliced"));
     let u32_at = |at: usize| u32::from_le_bytes(bytes[at..at + 4].try_into().expect("4 bytes sliced")) as usize;
     let n = usize::try_from(u64_at(4)).map_err(|_| corrupt("sample count"))?;
@@ -584,7 +606,7 @@ fn decode_dataset(bytes: &[u8]) -> Result<Dataset, StoreError> {
     let time = take(1)?.into_channels().pop().unwrap_or_default();
     let (r, u, y) = (take(counts[0])?, take(counts[1])?, take(counts[2])?);
     let ym = if counts[3] > 0 { Some(take(counts[3])?) } else { None };
-    Dataset::new(Some(time), r, u, y, ym).map_err(|e| corrupt(&e.to_string()))
+    Ok(Dataset::new(Some(time), r, u, y, ym).map_err(|e| corrupt(&e.to_string()))?.with_time_base(time_base))
 }
 
 #[cfg(test)]
@@ -627,6 +649,12 @@ mod tests {
             assert_eq!(decode_dataset(&blob).unwrap(), data);
             assert!(decode_dataset(&blob[..blob.len() - 1]).is_err());
         }
+        let stamped = sample_dataset(false).with_time_base(TimeBase::Timestamp);
+        assert_eq!(decode_dataset(&encode_dataset(&stamped)).unwrap(), stamped);
+        let mut first_format = encode_dataset(&stamped);
+        first_format.pop();
+        first_format[..4].copy_from_slice(BLOB_MAGIC_V1);
+        assert_eq!(decode_dataset(&first_format).unwrap().time_base, TimeBase::Index, "the first format's time is k");
     }
 
     #[test]

@@ -5,10 +5,15 @@
 //! cell, so a million-row upload costs little more than the bytes it carries. Every failure names
 //! the line (1-based, as an editor shows it, the header being line 1) and the column.
 //!
-//! Writing emits `k,r1..,u1..,y1..,ym1..` with the shortest decimal form that reads back to the
-//! same `f64`, so CSV → [`Dataset`] → CSV → [`Dataset`] is lossless.
+//! Plants record bad-quality samples with markers ([`MissingMarkers`]) or leave the cell
+//! empty: those cells are read as NaN, missing samples for [`super::prepare`] to fill and
+//! exclude. A `t` column holds numbers or ISO 8601 timestamps, the first row deciding which.
+//!
+//! Writing emits `k,r1..,u1..,y1..,ym1..` (`t` instead of `k` when the data carry times) with
+//! the shortest decimal form that reads back to the same `f64` and an empty cell where a sample
+//! is missing, so CSV → [`Dataset`] → CSV → [`Dataset`] is lossless.
 
-use super::{Dataset, DatasetError};
+use super::{Dataset, DatasetError, TimeBase};
 use crate::signal::Signals;
 use std::io::{self, Write};
 use thiserror::Error;
@@ -29,6 +34,27 @@ pub struct ColumnMapping {
     pub ym: Vec<String>,
     /// The sample index or time column, if any.
     pub time: Option<String>,
+}
+
+/// Cell texts that mean "no good value here" (compared without regard to ASCII case), besides
+/// an empty cell and `NaN`, which always do. The default is what plant historians commonly
+/// write for bad-quality samples.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MissingMarkers(pub Vec<String>);
+
+impl Default for MissingMarkers {
+    fn default() -> Self {
+        let markers = ["NA", "N/A", "#N/A", "null", "Bad", "Bad Input", "I/O Timeout", "Shutdown", "Comm Fail"];
+        Self(markers.iter().map(|m| (*m).to_string()).collect())
+    }
+}
+
+impl MissingMarkers {
+    fn matches(&self, text: &str) -> bool {
+        text.is_empty()
+            || text.eq_ignore_ascii_case("nan")
+            || self.0.iter().any(|m| m.trim().eq_ignore_ascii_case(text))
+    }
 }
 
 /// Bounds the reader enforces while it streams, so an oversized file fails early.
@@ -115,8 +141,12 @@ pub enum CsvError {
     TooManyChannels { kind: ChannelKind, found: usize, limit: usize },
     #[error("line {line} has {found} fields, expected {expected} like the header")]
     Ragged { line: u64, expected: usize, found: usize },
-    #[error("line {line}, column {column}: {value:?} is not a number")]
-    NotNumeric { line: u64, column: String, value: String },
+    #[error(
+        "line {line}, column {column}: {value:?} is not a number nor a marker of a missing sample (empty, NaN or one of: {markers})"
+    )]
+    NotNumeric { line: u64, column: String, value: String, markers: String },
+    #[error("line {line}, column {column}: {value:?} is not {expected}, as the first row's time is")]
+    NotTime { line: u64, column: String, value: String, expected: &'static str },
     #[error("line {line}, column {column}: {value} is not a finite number")]
     NotFinite { line: u64, column: String, value: String },
     #[error("the CSV has {found} data rows, at least {min} are needed")]
@@ -137,6 +167,7 @@ impl CsvError {
             | CsvError::DuplicateColumn { column }
             | CsvError::ChannelGap { column, .. }
             | CsvError::NotNumeric { column, .. }
+            | CsvError::NotTime { column, .. }
             | CsvError::NotFinite { column, .. } => column.clone(),
             CsvError::MappedColumnMissing { kind, .. } => format!("columns.{kind}"),
             CsvError::NoChannels { kind }
@@ -156,6 +187,7 @@ impl CsvError {
         match self {
             CsvError::Ragged { line, .. }
             | CsvError::NotNumeric { line, .. }
+            | CsvError::NotTime { line, .. }
             | CsvError::NotFinite { line, .. }
             | CsvError::Malformed { line, .. } => Some(*line),
             _ => None,
@@ -169,6 +201,8 @@ struct Plan {
     targets: Vec<Option<Target>>,
     counts: [usize; 4],
     has_time: bool,
+    /// The time column is called `k`: a sample index, not a time.
+    time_is_index: bool,
 }
 
 #[derive(Clone, Copy)]
@@ -177,8 +211,19 @@ enum Target {
     Channel(ChannelKind, usize),
 }
 
-/// Reads a dataset from CSV bytes (UTF-8, comma-separated, header first; a BOM is skipped).
+/// Reads a dataset from CSV bytes (UTF-8, comma-separated, header first; a BOM is skipped),
+/// with the default markers of missing samples.
 pub fn read_csv(bytes: &[u8], mapping: Option<&ColumnMapping>, limits: &CsvLimits) -> Result<Dataset, CsvError> {
+    read_csv_marked(bytes, mapping, limits, &MissingMarkers::default())
+}
+
+/// [`read_csv`] with the given markers of missing samples.
+pub fn read_csv_marked(
+    bytes: &[u8],
+    mapping: Option<&ColumnMapping>,
+    limits: &CsvLimits,
+    markers: &MissingMarkers,
+) -> Result<Dataset, CsvError> {
     let mut reader = csv::ReaderBuilder::new().has_headers(true).flexible(true).trim(csv::Trim::All).from_reader(bytes);
     let header = reader.byte_headers().map_err(|e| malformed(&e, 1))?.clone();
     if header.is_empty() || (header.len() == 1 && header[0].is_empty()) {
@@ -202,6 +247,7 @@ pub fn read_csv(bytes: &[u8], mapping: Option<&ColumnMapping>, limits: &CsvLimit
     let mut channels: [Vec<Vec<f64>>; 4] =
         ChannelKind::ALL.map(|kind| (0..plan.counts[kind.index()]).map(|_| Vec::with_capacity(guess)).collect());
 
+    let mut time_base = plan.time_is_index.then_some(TimeBase::Index);
     let mut record = csv::ByteRecord::new();
     let mut rows = 0usize;
     loop {
@@ -223,10 +269,12 @@ pub fn read_csv(bytes: &[u8], mapping: Option<&ColumnMapping>, limits: &CsvLimit
         }
         for (column, (cell, target)) in record.iter().zip(&plan.targets).enumerate() {
             let Some(target) = target else { continue };
-            let value = parse_cell(cell, line, &plan.names[column])?;
+            let column = &plan.names[column];
             match *target {
-                Target::Time => time.push(value),
-                Target::Channel(kind, channel) => channels[kind.index()][channel].push(value),
+                Target::Time => time.push(parse_time(cell, line, column, &mut time_base)?),
+                Target::Channel(kind, channel) => {
+                    channels[kind.index()][channel].push(parse_cell(cell, line, column, markers)?)
+                }
             }
         }
         rows += 1;
@@ -236,23 +284,69 @@ pub fn read_csv(bytes: &[u8], mapping: Option<&ColumnMapping>, limits: &CsvLimit
     }
     let [r, u, y, ym] = channels.map(signals);
     let ym = (plan.counts[ChannelKind::Ym.index()] > 0).then_some(ym);
-    Ok(Dataset::new(plan.has_time.then_some(time), r, u, y, ym)?)
+    let dataset = Dataset::new(plan.has_time.then_some(time), r, u, y, ym)?;
+    Ok(dataset.with_time_base(time_base.unwrap_or(TimeBase::Index)))
 }
 
 fn signals(channels: Vec<Vec<f64>>) -> Signals {
     Signals::from_channels(channels).expect("every channel receives one value per accepted row")
 }
 
-fn parse_cell(cell: &[u8], line: u64, column: &str) -> Result<f64, CsvError> {
-    let not_numeric =
-        || CsvError::NotNumeric { line, column: column.to_string(), value: String::from_utf8_lossy(cell).into_owned() };
+/// A value, or NaN for a missing sample.
+fn parse_cell(cell: &[u8], line: u64, column: &str, markers: &MissingMarkers) -> Result<f64, CsvError> {
+    let not_numeric = || CsvError::NotNumeric {
+        line,
+        column: column.to_string(),
+        value: String::from_utf8_lossy(cell).into_owned(),
+        markers: markers.0.join(", "),
+    };
     let text = std::str::from_utf8(cell).map_err(|_| not_numeric())?;
+    if markers.matches(text) {
+        return Ok(f64::NAN);
+    }
     let value: f64 = text.parse().map_err(|_| not_numeric())?;
     if value.is_finite() {
         Ok(value)
     } else {
         Err(CsvError::NotFinite { line, column: column.to_string(), value: text.to_string() })
     }
+}
+
+/// A time: a number, or an ISO 8601 timestamp as Unix seconds; `base` is set by the first row
+/// and every later row must be of the same kind.
+fn parse_time(cell: &[u8], line: u64, column: &str, base: &mut Option<TimeBase>) -> Result<f64, CsvError> {
+    let text = std::str::from_utf8(cell).unwrap_or_default();
+    let number = || text.parse::<f64>().ok().filter(|v| v.is_finite());
+    let (value, found) = match *base {
+        Some(TimeBase::Index | TimeBase::Number) => (number(), None),
+        Some(TimeBase::Timestamp) => (parse_timestamp(text), None),
+        None => match number() {
+            Some(value) => (Some(value), Some(TimeBase::Number)),
+            None => (parse_timestamp(text), Some(TimeBase::Timestamp)),
+        },
+    };
+    let expected = match base.or(found) {
+        Some(TimeBase::Timestamp) => "an ISO 8601 timestamp",
+        _ => "a finite number",
+    };
+    let value = value.ok_or_else(|| CsvError::NotTime {
+        line,
+        column: column.to_string(),
+        value: String::from_utf8_lossy(cell).into_owned(),
+        expected: if base.is_none() { "a number or an ISO 8601 timestamp" } else { expected },
+    })?;
+    *base = base.or(found);
+    Ok(value)
+}
+
+/// `2026-12-01T00:00:00Z`, `…+01:00`, or without a zone (read as UTC: only the spacing matters);
+/// `T` or a space between date and time.
+fn parse_timestamp(text: &str) -> Option<f64> {
+    let timestamp = text.parse::<jiff::Timestamp>().ok().or_else(|| {
+        let civil = text.parse::<jiff::civil::DateTime>().ok()?;
+        jiff::tz::TimeZone::UTC.to_timestamp(civil).ok()
+    })?;
+    Some(timestamp.as_second() as f64 + f64::from(timestamp.subsec_nanosecond()) * 1e-9)
 }
 
 fn malformed(error: &csv::Error, fallback_line: u64) -> CsvError {
@@ -281,13 +375,14 @@ fn parse_channel_name(name: &str) -> Option<(ChannelKind, usize)> {
 fn plan_from_names(names: Vec<String>) -> Result<Plan, CsvError> {
     let mut targets = Vec::with_capacity(names.len());
     let mut numbers: [Vec<(usize, usize)>; 4] = Default::default();
-    let mut has_time = false;
+    let (mut has_time, mut time_is_index) = (false, false);
     for (column, name) in names.iter().enumerate() {
         let target = if name.eq_ignore_ascii_case("k") || name.eq_ignore_ascii_case("t") {
             if has_time {
                 return Err(CsvError::DuplicateColumn { column: name.clone() });
             }
             has_time = true;
+            time_is_index = name.eq_ignore_ascii_case("k");
             Target::Time
         } else {
             let (kind, number) =
@@ -315,7 +410,7 @@ fn plan_from_names(names: Vec<String>) -> Result<Plan, CsvError> {
             *number -= 1;
         }
     }
-    Ok(Plan { names, targets, counts, has_time })
+    Ok(Plan { names, targets, counts, has_time, time_is_index })
 }
 
 fn plan_from_mapping(names: Vec<String>, mapping: &ColumnMapping) -> Result<Plan, CsvError> {
@@ -347,7 +442,8 @@ fn plan_from_mapping(names: Vec<String>, mapping: &ColumnMapping) -> Result<Plan
     if let Some(column) = &mapping.time {
         assign("time", column, Target::Time)?;
     }
-    Ok(Plan { names, targets, counts, has_time: mapping.time.is_some() })
+    let time_is_index = mapping.time.as_deref().is_some_and(|name| name.trim().eq_ignore_ascii_case("k"));
+    Ok(Plan { names, targets, counts, has_time: mapping.time.is_some(), time_is_index })
 }
 
 impl Plan {
@@ -372,7 +468,8 @@ impl Plan {
     }
 }
 
-/// Writes `k,r1..,u1..,y1..,ym1..` (the `ym` columns only when the dataset has them).
+/// Writes `k,r1..,u1..,y1..,ym1..` (the `ym` columns only when the dataset has them; `t`
+/// instead of `k` for times, timestamps in RFC 3339 UTC; missing samples as empty cells).
 pub fn write_csv<W: Write>(dataset: &Dataset, out: W) -> io::Result<()> {
     let mut out = io::BufWriter::with_capacity(1 << 16, out);
     let groups: Vec<(ChannelKind, &Signals)> = [
@@ -384,7 +481,7 @@ pub fn write_csv<W: Write>(dataset: &Dataset, out: W) -> io::Result<()> {
     .into_iter()
     .filter_map(|(kind, signals)| signals.map(|s| (kind, s)))
     .collect();
-    out.write_all(b"k")?;
+    out.write_all(if dataset.time_base == TimeBase::Index { b"k" } else { b"t" })?;
     for (kind, signals) in &groups {
         for channel in 1..=signals.n_channels() {
             write!(out, ",{kind}{channel}")?;
@@ -393,7 +490,10 @@ pub fn write_csv<W: Write>(dataset: &Dataset, out: W) -> io::Result<()> {
     out.write_all(b"\n")?;
     let mut buffer = ryu::Buffer::new();
     for k in 0..dataset.n_samples() {
-        write_number(&mut out, &mut buffer, dataset.time[k])?;
+        match dataset.time_base {
+            TimeBase::Timestamp => write_timestamp(&mut out, dataset.time[k])?,
+            TimeBase::Index | TimeBase::Number => write_number(&mut out, &mut buffer, dataset.time[k])?,
+        }
         for (_, signals) in &groups {
             for channel in signals.channels() {
                 out.write_all(b",")?;
@@ -412,9 +512,22 @@ pub fn to_csv_string(dataset: &Dataset) -> String {
     String::from_utf8(bytes).expect("the writer emits ASCII only")
 }
 
+/// Unix seconds as RFC 3339 UTC, to the nanosecond the reader kept.
+fn write_timestamp<W: Write>(out: &mut W, seconds: f64) -> io::Result<()> {
+    let whole = seconds.floor();
+    let nanos = ((seconds - whole) * 1e9).round().min(999_999_999.0) as i32;
+    let timestamp = jiff::Timestamp::new(whole as i64, nanos)
+        .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, format!("time {seconds} is no timestamp: {e}")))?;
+    write!(out, "{timestamp}")
+}
+
 /// Whole numbers as integers (`3`, not `3.0`), everything else in ryu's shortest round-trip
-/// form; `-0` keeps its sign so that the round trip is exact.
+/// form; `-0` keeps its sign so that the round trip is exact; NaN (a missing sample) as an
+/// empty cell.
 fn write_number<W: Write>(out: &mut W, buffer: &mut ryu::Buffer, value: f64) -> io::Result<()> {
+    if value.is_nan() {
+        return Ok(());
+    }
     // Below 2^53 every whole f64 is an exact i64 and prints back to itself.
     if value.fract() == 0.0 && value.abs() < 9.007_199_254_740_992e15 && !(value == 0.0 && value.is_sign_negative()) {
         write!(out, "{}", value as i64)
@@ -455,10 +568,12 @@ mod tests {
     fn errors_name_the_line_and_column_at_fault() {
         let cases: &[(&str, &str, &str)] = &[
             ("r1,u1,y1\n1,2,3\n1,x,3\n", "u1", "line 3"),
-            ("r1,u1,y1\n1,2,3\n1,2,NaN\n", "y1", "line 3"),
             ("r1,u1,y1\n1,2,3\n1,2,inf\n", "y1", "line 3"),
             ("r1,u1,y1\n1,2,3\n1,2\n", "csv", "line 3 has 2 fields"),
-            ("r1,u1,y1\n1,2,3\n1,,3\n", "u1", "line 3"),
+            ("r1,u1,y1\n1,2,3\n1,Comm Failure,3\n", "u1", "Bad Input"),
+            ("t,r1,u1,y1\n0,1,2,3\n2026-12-01T00:01:00,1,2,3\n", "t", "a finite number"),
+            ("t,r1,u1,y1\n2026-12-01T00:00:00,1,2,3\n3,1,2,3\n", "t", "an ISO 8601 timestamp"),
+            ("t,r1,u1,y1\n,1,2,3\n1,1,2,3\n", "t", "a number or an ISO 8601 timestamp"),
             ("r1,u1,y2\n1,2,3\n", "y1", "y1 is missing"),
             ("r1,u1,foo\n1,2,3\n", "foo", "\"foo\""),
             ("r1,u1,y1,y1\n1,2,3,4\n", "y1", "more than once"),
@@ -475,6 +590,53 @@ mod tests {
             assert_eq!(err.field(), *field, "{text:?}: {err}");
             assert!(err.to_string().contains(message), "{text:?}: {err}");
         }
+    }
+
+    #[test]
+    fn empty_cells_nan_and_bad_quality_markers_are_missing_samples() {
+        let data = read("r1,u1,y1\n1,2,3\n1,,NaN\n1,#N/A,bad input\n1,I/O Timeout,null\n").unwrap();
+        let missing = |values: &[f64]| values.iter().map(|v| v.is_nan()).collect::<Vec<_>>();
+        assert_eq!(missing(data.u.channel(0)), [false, true, true, true]);
+        assert_eq!(missing(data.y.channel(0)), [false, true, true, true]);
+        let only_questions = MissingMarkers(vec!["?".into()]);
+        let marked = read_csv(b"r1,u1,y1\n1,?,3\n1,2,\n", None, &CsvLimits::default()).map(|_| ());
+        assert!(marked.is_err(), "? is no default marker");
+        let data = read_csv_marked(b"r1,u1,y1\n1,?,3\n1,2,\n", None, &CsvLimits::default(), &only_questions).unwrap();
+        assert!(data.u.channel(0)[0].is_nan() && data.y.channel(0)[1].is_nan());
+        let err = read_csv_marked(b"r1,u1,y1\n1,Bad,3\n", None, &CsvLimits::default(), &only_questions).unwrap_err();
+        assert!(err.to_string().contains("one of: ?"), "{err}");
+    }
+
+    #[test]
+    fn a_time_column_holds_numbers_or_iso_timestamps_with_or_without_a_zone() {
+        let numbers = read("t,r1,u1,y1\n0.5,1,2,3\n1,1,2,3\n").unwrap();
+        assert_eq!((numbers.time_base, numbers.time.clone()), (TimeBase::Number, vec![0.5, 1.0]));
+        assert_eq!(read("k,r1,u1,y1\n0,1,2,3\n1,1,2,3\n").unwrap().time_base, TimeBase::Index);
+        let cases = [
+            "2026-12-01T00:00:00\n2026-12-01T00:01:00",
+            "2026-12-01 00:00:00\n2026-12-01 00:01:00",
+            "2026-12-01T01:00:00+01:00\n2026-12-01T00:01:00Z",
+            "2026-12-01T00:00:00.000Z\n2026-12-01T00:01:00.000Z",
+        ];
+        for case in cases {
+            let (first, second) = case.split_once('\n').unwrap();
+            let text = format!("t,r1,u1,y1\n{first},1,2,3\n{second},1,2,3\n");
+            let data = read(&text).unwrap_or_else(|e| panic!("{case}: {e}"));
+            assert_eq!(data.time_base, TimeBase::Timestamp, "{case}");
+            assert_eq!(data.time[1] - data.time[0], 60.0, "{case}");
+            assert_eq!(data.time[0], 1_796_083_200.0, "{case}: 2026-12-01T00:00:00Z");
+        }
+    }
+
+    #[test]
+    fn timestamps_and_missing_samples_survive_a_round_trip() {
+        let text = "t,r1,u1,y1\n2026-12-01T00:00:00Z,1,2,3\n2026-12-01T00:00:30.5Z,1,,3\n";
+        let data = read(text).unwrap();
+        let written = to_csv_string(&data);
+        assert_eq!(written, "t,r1,u1,y1\n2026-12-01T00:00:00Z,1,2,3\n2026-12-01T00:00:30.5Z,1,,3\n");
+        let back = read(&written).unwrap();
+        assert_eq!((back.time.clone(), back.time_base), (data.time.clone(), TimeBase::Timestamp));
+        assert!(back.u.channel(0)[1].is_nan());
     }
 
     #[test]

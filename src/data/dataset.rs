@@ -1,13 +1,31 @@
 //! `Dataset`: closed-loop records, setpoints `r`, inputs `u`, outputs `y` and the controller
 //! model's own predictions `ym`, all on one time base.
+//!
+//! A dataset as read from a file may hold NaN where the plant recorded no good value;
+//! [`super::prepare`] fills those and marks them in `excluded`, and every analysis works on a
+//! prepared dataset.
 
 use crate::signal::Signals;
+use std::ops::Range;
 use thiserror::Error;
+
+/// What the `time` of a dataset counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TimeBase {
+    /// The sample index `k`: one sample per sample time of whatever model analyses it.
+    #[default]
+    Index,
+    /// Times in the time unit of the model (`t` as numbers).
+    Number,
+    /// Unix seconds, read from ISO 8601 timestamps.
+    Timestamp,
+}
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Dataset {
-    /// Sample index or time stamp of each sample (`k` or `t` of a CSV).
+    /// Sample index or time of each sample (`k` or `t` of a CSV), as `time_base` says.
     pub time: Vec<f64>,
+    pub time_base: TimeBase,
     /// Setpoints, one channel per output.
     pub r: Signals,
     /// Manipulated inputs (MVs).
@@ -16,6 +34,9 @@ pub struct Dataset {
     pub y: Signals,
     /// The controller model's predictions of `y` from `u`; `None` until computed from a model.
     pub ym: Option<Signals>,
+    /// `excluded[k]`: sample `k` holds a value the plant did not record (filled in), so it must
+    /// not be used to judge a fit. All `false` unless set with [`Dataset::with_excluded`].
+    pub excluded: Vec<bool>,
 }
 
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -67,7 +88,52 @@ impl Dataset {
         {
             return Err(DatasetError::Channels { field: "ym", expected: y.n_channels(), found: ym.n_channels() });
         }
-        Ok(Self { time, r, u, y, ym })
+        Ok(Self { time, time_base: TimeBase::Index, r, u, y, ym, excluded: vec![false; n] })
+    }
+
+    /// The same data with `time` read as `time_base`.
+    pub fn with_time_base(self, time_base: TimeBase) -> Self {
+        Self { time_base, ..self }
+    }
+
+    /// The same data with the samples where `excluded` is true marked as not to be judged.
+    pub fn with_excluded(self, excluded: Vec<bool>) -> Result<Self, DatasetError> {
+        if excluded.len() != self.n_samples() {
+            return Err(DatasetError::Length { field: "excluded", expected: self.n_samples(), found: excluded.len() });
+        }
+        Ok(Self { excluded, ..self })
+    }
+
+    pub fn n_excluded(&self) -> usize {
+        self.excluded.iter().filter(|&&e| e).count()
+    }
+
+    /// The longest run of samples none of which is excluded (the first of equal length).
+    pub fn longest_clean_segment(&self) -> Range<usize> {
+        let mut best = 0..0;
+        let mut start = 0;
+        for k in 0..=self.n_samples() {
+            if k == self.n_samples() || self.excluded[k] {
+                if k - start > best.len() {
+                    best = start..k;
+                }
+                start = k + 1;
+            }
+        }
+        best
+    }
+
+    /// Samples `range` as a dataset of their own.
+    pub fn slice(&self, range: Range<usize>) -> Self {
+        Self {
+            time: self.time[range.clone()].to_vec(),
+            time_base: self.time_base,
+            r: self.r.slice(range.clone()),
+            u: self.u.slice(range.clone()),
+            y: self.y.slice(range.clone()),
+            ym: self.ym.as_ref().map(|ym| ym.slice(range.clone())),
+            excluded: self.excluded[range].to_vec(),
+        }
     }
 
     pub fn n_samples(&self) -> usize {
@@ -78,5 +144,21 @@ impl Dataset {
     }
     pub fn n_outputs(&self) -> usize {
         self.y.n_channels()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_longest_clean_segment_skips_every_excluded_sample() {
+        let data = Dataset::new(None, Signals::zeros(1, 9), Signals::zeros(1, 9), Signals::zeros(1, 9), None).unwrap();
+        assert_eq!(data.longest_clean_segment(), 0..9);
+        let mask = [false, false, true, false, false, false, true, true, false].to_vec();
+        let data = data.with_excluded(mask).unwrap();
+        assert_eq!((data.longest_clean_segment(), data.n_excluded()), (3..6, 3));
+        assert_eq!(data.slice(3..6).excluded, vec![false; 3]);
+        assert!(data.with_excluded(vec![true]).is_err());
     }
 }

@@ -1,8 +1,16 @@
 //! Data: the `Dataset` every stage consumes, CSV reading and writing, validation with precise
-//! errors.
+//! errors, and the preparation of measured data (operating point, sample time, gaps) for the
+//! analysis.
 
 pub mod csv;
 mod dataset;
+mod prepare;
 
-pub use self::csv::{ColumnMapping, CsvError, CsvLimits, read_csv, to_csv_string, write_csv};
-pub use dataset::{Dataset, DatasetError};
+pub use self::csv::{
+    ColumnMapping, CsvError, CsvLimits, MissingMarkers, read_csv, read_csv_marked, to_csv_string, write_csv,
+};
+pub use dataset::{Dataset, DatasetError, TimeBase};
+pub use prepare::{
+    DataUnits, Gaps, Levels, OperatingPointSource, Preparation, PrepareError, PrepareSettings, Prepared, Resampling,
+    Sampling, prepare,
+};

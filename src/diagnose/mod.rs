@@ -78,17 +78,20 @@ pub type PaperOutcome = Result<PaperReport, DetectError>;
 /// The three methods, which are independent and read the same data, side by side on the
 /// work-stealing pool (as are the paper's decorrelation sweeps within each method), so that
 /// whichever core is free takes the next piece of work. A panic in a method reaches the
-/// caller (a job turns it into a failed job).
+/// caller (a job turns it into a failed job). The paper's method has no notion of excluded
+/// samples, so it runs on the longest stretch without any.
 pub fn run_methods(
     dataset: &Dataset,
     model: &TfMatrix,
     settings: &LocaliseSettings,
 ) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
+    let clean = (dataset.n_excluded() > 0).then(|| dataset.slice(dataset.longest_clean_segment()));
+    let paper_data = clean.as_ref().unwrap_or(dataset);
     let ((arx, fir), structured) = rayon::join(
         || {
             rayon::join(
-                || paper_method(dataset, model, &PaperSettings::arx()),
-                || paper_method(dataset, model, &PaperSettings::fir()),
+                || paper_method(paper_data, model, &PaperSettings::arx()),
+                || paper_method(paper_data, model, &PaperSettings::fir()),
             )
         },
         || localise(dataset, model, settings),

@@ -1,5 +1,5 @@
 //! The JSON documents the service stores and serves and the command line reads: models, the
-//! simulation request and the analysis report, with their conversions to and from the domain
+//! simulation request, how to prepare measured data and the analysis report, with their conversions to and from the domain
 //! types. `app` stores and runs them and `api` puts them on the wire (with the request types
 //! of its own routes), so both depend on this room and not on each other.
 //!
@@ -10,10 +10,15 @@
 //! model came from.
 
 mod model;
+mod preparation;
 pub mod report;
 mod simulation;
 
-pub use model::{ModelDto, ModelRef, SubmodelDto};
+pub use model::{ModelDto, ModelRef, OperatingPointDto, SubmodelDto, UnitsDto};
+pub use preparation::{
+    ChannelDto, ChannelGapDto, ChannelsDto, GapsDto, OperatingPointUsedDto, OutputOffsetDto, PreparationDto,
+    PreparationRequest, ResamplingDto, SampleTimeDto, UnitsChoice,
+};
 pub use simulation::{MismatchDto, MpcDto, NoiseDto, SetpointsDto, SimulationRequest, parse_submodel_name};
 
 /// A validation failure in a request body, with the JSON path of the field at fault.

@@ -1,7 +1,7 @@
 //! Models: a transfer-function matrix, and a reference to one by preset name or inline.
 
 use super::FieldError;
-use crate::plant::{Fopdt, Rational, Submodel, TfMatrix};
+use crate::plant::{Fopdt, OperatingPoint, Rational, Submodel, TfMatrix, TimeUnit, Units};
 use serde::{Deserialize, Deserializer, Serialize};
 use utoipa::ToSchema;
 
@@ -11,7 +11,9 @@ use utoipa::ToSchema;
 #[schema(example = json!({
     "ts": 1.0, "inputs": ["R", "S"], "outputs": ["XD", "XB"],
     "submodels": [[{"gain": 12.8, "tau": 16.7, "delay": 1.0}, {"gain": -18.9, "tau": 21.0, "delay": 3.0}],
-                  [{"gain": 6.6, "tau": 10.9, "delay": 7.0}, {"gain": -19.4, "tau": 14.4, "delay": 3.0}]]
+                  [{"gain": 6.6, "tau": 10.9, "delay": 7.0}, {"gain": -19.4, "tau": 14.4, "delay": 3.0}]],
+    "operating_point": {"inputs": [1.95, 1.71], "outputs": [96.0, 0.5]},
+    "units": {"inputs": ["lb/min", "lb/min"], "outputs": ["wt %", "wt %"], "time": "min"}
 }))]
 pub struct ModelDto {
     /// Sample time; `tau` and `delay` are in the same time unit.
@@ -24,6 +26,77 @@ pub struct ModelDto {
     pub outputs: Option<Vec<String>>,
     /// One row per output, one submodel per input.
     pub submodels: Vec<Vec<SubmodelDto>>,
+    /// The steady state the deviation variables are taken around, in the plant's absolute
+    /// units: data recorded in those units are analysed as deviations from it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub operating_point: Option<OperatingPointDto>,
+    /// What the inputs, outputs and time are measured in.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub units: Option<UnitsDto>,
+}
+
+/// One steady-state value per input and per output.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+#[schema(example = json!({"inputs": [1.95, 1.71], "outputs": [96.0, 0.5]}))]
+pub struct OperatingPointDto {
+    pub inputs: Vec<f64>,
+    pub outputs: Vec<f64>,
+}
+
+impl From<OperatingPointDto> for OperatingPoint {
+    fn from(dto: OperatingPointDto) -> Self {
+        OperatingPoint { inputs: dto.inputs, outputs: dto.outputs }
+    }
+}
+
+impl From<&OperatingPoint> for OperatingPointDto {
+    fn from(point: &OperatingPoint) -> Self {
+        OperatingPointDto { inputs: point.inputs.clone(), outputs: point.outputs.clone() }
+    }
+}
+
+/// Units as the plant writes them, one per input and per output; `time` is the unit of `ts`,
+/// `tau` and `delay` (`s`, `min` or `h`), which timestamps in the data are converted to
+/// (minutes when absent, and the report says so).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct UnitsDto {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inputs: Option<Vec<String>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outputs: Option<Vec<String>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(example = "min")]
+    pub time: Option<String>,
+}
+
+impl UnitsDto {
+    fn into_units(self, path: &str) -> Result<Units, FieldError> {
+        let time = self
+            .time
+            .map(|text| {
+                TimeUnit::parse(&text).ok_or_else(|| {
+                    FieldError::new(
+                        "invalid_model",
+                        format!("{path}.units.time"),
+                        format!("{text:?} is not one of s, min, h"),
+                    )
+                })
+            })
+            .transpose()?;
+        Ok(Units { inputs: self.inputs, outputs: self.outputs, time })
+    }
+}
+
+impl From<&Units> for UnitsDto {
+    fn from(units: &Units) -> Self {
+        UnitsDto {
+            inputs: units.inputs.clone(),
+            outputs: units.outputs.clone(),
+            time: units.time.map(|unit| unit.as_str().to_string()),
+        }
+    }
 }
 
 /// One submodel: `{"gain","tau","delay"}` (first order plus dead time; `tau` and `delay`
@@ -109,8 +182,19 @@ impl ModelDto {
                     .collect::<Result<Vec<_>, _>>()
             })
             .collect::<Result<Vec<_>, _>>()?;
-        TfMatrix::new(self.ts, submodels, self.inputs.unwrap_or_default(), self.outputs.unwrap_or_default())
-            .map_err(|e| FieldError::new("invalid_model", format!("{path}.{}", e.field()), e.to_string()))
+        let invalid = |e: crate::plant::PlantError| {
+            FieldError::new("invalid_model", format!("{path}.{}", e.field()), e.to_string())
+        };
+        let mut model =
+            TfMatrix::new(self.ts, submodels, self.inputs.unwrap_or_default(), self.outputs.unwrap_or_default())
+                .map_err(invalid)?;
+        if let Some(units) = self.units {
+            model = model.with_units(units.into_units(path)?).map_err(invalid)?;
+        }
+        if let Some(point) = self.operating_point {
+            model = model.with_operating_point(point.into()).map_err(invalid)?;
+        }
+        Ok(model)
     }
 }
 
@@ -130,6 +214,8 @@ impl From<&TfMatrix> for ModelDto {
             inputs: Some(model.inputs().to_vec()),
             outputs: Some(model.outputs().to_vec()),
             submodels: model.submodels().iter().map(|row| row.iter().map(SubmodelDto::from).collect()).collect(),
+            operating_point: model.operating_point().map(OperatingPointDto::from),
+            units: Some(UnitsDto::from(model.units())).filter(|units| *units != UnitsDto::default()),
         }
     }
 }
@@ -184,6 +270,8 @@ mod tests {
         assert!(matches!(model.submodel(1, 0), Submodel::Rational(_)));
         let back = TfMatrix::try_from(ModelDto::from(&model)).unwrap();
         assert_eq!(back, model);
+        let preset = crate::plant::wood_berry();
+        assert_eq!(TfMatrix::try_from(ModelDto::from(&preset)).unwrap(), preset, "operating point and units survive");
     }
 
     #[test]
@@ -197,6 +285,12 @@ mod tests {
             (r#"{"ts":1,"submodels":[[{"gain":1,"num":[1],"den":[1,1]}]]}"#, "model.submodels[0][0]"),
             (r#"{"ts":1,"submodels":[[{"num":[1],"den":[1,-1]}]]}"#, "model.submodels[0][0].den"),
             (r#"{"ts":1,"inputs":["a","b"],"submodels":[[{"gain":1}]]}"#, "model.inputs"),
+            (
+                r#"{"ts":1,"submodels":[[{"gain":1}]],"operating_point":{"inputs":[1,2],"outputs":[3]}}"#,
+                "model.operating_point.inputs",
+            ),
+            (r#"{"ts":1,"submodels":[[{"gain":1}]],"units":{"outputs":["a","b"]}}"#, "model.units.outputs"),
+            (r#"{"ts":1,"submodels":[[{"gain":1}]],"units":{"time":"minutes"}}"#, "model.units.time"),
         ];
         for (text, field) in cases {
             assert_eq!(parse(text).unwrap_err().field, field, "{text}");

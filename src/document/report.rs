@@ -6,7 +6,7 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::{ModelDto, SubmodelDto};
+use super::{ModelDto, PreparationDto, SubmodelDto};
 use crate::detect::{
     CorrelationStatus, DecorrelationModel, DecorrelationStructure, DetectError, PaperReport, SubmodelCorrelation,
     SubmodelTest,
@@ -43,6 +43,10 @@ pub struct AnalysisReport {
     /// `[0, n_identification)` and judged on the rest; `findings` and `extended_model` use every
     /// sample.
     pub n_identification: usize,
+    /// How the data were made ready: units and operating point, sample time, gaps, and the
+    /// offset each output needed. Absent only in reports of data analysed as they were.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preparation: Option<PreparationDto>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -330,7 +334,13 @@ impl AnalysisReport {
             tests,
             n_samples,
             n_identification: analysis.n_identification,
+            preparation: None,
         }
+    }
+
+    /// The report with its `preparation` section.
+    pub fn with_preparation(self, preparation: PreparationDto) -> Self {
+        Self { preparation: Some(preparation), ..self }
     }
 }
 
@@ -489,10 +499,4 @@ fn sweep_row_dto(row: &SweepRow) -> SweepRowDto {
         fpe: finite(row.fpe),
         stable: row.stable,
     }
-}
-
-/// The report on `analysis` as JSON (what the service stores and the command line prints).
-pub fn report_json(analysis: &Analysis, n_samples: usize) -> serde_json::Value {
-    // Plain structs of numbers, strings and options always serialise.
-    serde_json::to_value(AnalysisReport::new(analysis, n_samples, None)).expect("report serialises")
 }

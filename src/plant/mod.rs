@@ -12,7 +12,7 @@ mod zoh;
 
 pub use discrete_model::DiscreteModel;
 pub use discrete_tf::{DiscreteTf, SampledLag, discretise};
-pub use model::{Fopdt, PlantError, Rational, Submodel, SubmodelField, TfMatrix};
+pub use model::{Fopdt, OperatingPoint, PlantError, Rational, Submodel, SubmodelField, TfMatrix, TimeUnit, Units};
 pub use perturbation::Perturbation;
 pub use presets::{PRESET_NAMES, ogunnaike_ray, preset, wood_berry, wood_berry_feed};
 pub use state_space::StateSpace;

@@ -85,6 +85,10 @@ pub enum PlantError {
     Rational { at: SubmodelField, reason: String },
     #[error("{field} has {found} names, expected {expected}")]
     Names { field: &'static str, expected: usize, found: usize },
+    /// An operating point or unit list that does not fit the model; `field` is its wire name
+    /// (`operating_point.inputs`, `units.outputs`, …).
+    #[error("{field}: {reason}")]
+    Metadata { field: &'static str, reason: String },
     /// A mismatch that cannot be applied; `field` is its wire name (`gain`, `tau`, `delay`).
     #[error("mismatch {field} {requirement}, got {value}")]
     Perturbation { field: &'static str, value: f64, requirement: &'static str },
@@ -99,18 +103,74 @@ impl PlantError {
             PlantError::NotFinite { at, .. } | PlantError::Negative { at, .. } | PlantError::Rational { at, .. } => {
                 format!("submodels[{}][{}].{}", at.output - 1, at.input - 1, at.field)
             }
-            PlantError::Names { field, .. } | PlantError::Perturbation { field, .. } => (*field).into(),
+            PlantError::Names { field, .. }
+            | PlantError::Perturbation { field, .. }
+            | PlantError::Metadata { field, .. } => (*field).into(),
         }
     }
 }
 
+/// The steady state around which a model's deviation variables are taken, in the absolute
+/// units a plant records: data in those units are analysed as deviations from it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OperatingPoint {
+    /// One value per input.
+    pub inputs: Vec<f64>,
+    /// One value per output (the setpoints are taken around the same values).
+    pub outputs: Vec<f64>,
+}
+
+/// The unit of the model's time (of `ts`, `tau` and `delay`), needed to read timestamps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TimeUnit {
+    Second,
+    Minute,
+    Hour,
+}
+
+impl TimeUnit {
+    pub fn seconds(self) -> f64 {
+        match self {
+            TimeUnit::Second => 1.0,
+            TimeUnit::Minute => 60.0,
+            TimeUnit::Hour => 3600.0,
+        }
+    }
+
+    /// `s`, `min` or `h`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TimeUnit::Second => "s",
+            TimeUnit::Minute => "min",
+            TimeUnit::Hour => "h",
+        }
+    }
+
+    pub fn parse(text: &str) -> Option<Self> {
+        [TimeUnit::Second, TimeUnit::Minute, TimeUnit::Hour].into_iter().find(|unit| unit.as_str() == text)
+    }
+}
+
+/// What the model's signals are measured in, as the plant writes it (`lb/min`, `wt %`); each
+/// list is absent when unknown.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Units {
+    pub inputs: Option<Vec<String>>,
+    pub outputs: Option<Vec<String>>,
+    pub time: Option<TimeUnit>,
+}
+
 /// An m×n matrix of continuous submodels sampled every `ts`: row i is output i, column j input j.
+/// It may say around which operating point its deviation variables are taken and in which
+/// units its signals are measured; neither changes its dynamics.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TfMatrix {
     ts: f64,
     submodels: Vec<Vec<Submodel>>,
     inputs: Vec<String>,
     outputs: Vec<String>,
+    operating_point: Option<OperatingPoint>,
+    units: Units,
 }
 
 impl TfMatrix {
@@ -138,7 +198,57 @@ impl TfMatrix {
         }
         let inputs = default_names(inputs, n_inputs, "u", "inputs")?;
         let outputs = default_names(outputs, submodels.len(), "y", "outputs")?;
-        Ok(Self { ts, submodels, inputs, outputs })
+        Ok(Self { ts, submodels, inputs, outputs, operating_point: None, units: Units::default() })
+    }
+
+    /// A copy that carries `operating_point`, one finite value per input and per output.
+    pub fn with_operating_point(&self, operating_point: OperatingPoint) -> Result<Self, PlantError> {
+        for (field, values, expected) in [
+            ("operating_point.inputs", &operating_point.inputs, self.n_inputs()),
+            ("operating_point.outputs", &operating_point.outputs, self.n_outputs()),
+        ] {
+            if values.len() != expected {
+                let reason = format!("has {} values, expected {expected}, one per channel", values.len());
+                return Err(PlantError::Metadata { field, reason });
+            }
+            if let Some(value) = values.iter().find(|v| !v.is_finite()) {
+                return Err(PlantError::Metadata { field, reason: format!("{value} is not a finite number") });
+            }
+        }
+        Ok(Self { operating_point: Some(operating_point), ..self.clone() })
+    }
+
+    /// A copy whose signals are measured in `units`, one name per input and per output where
+    /// given.
+    pub fn with_units(&self, units: Units) -> Result<Self, PlantError> {
+        for (field, names, expected) in
+            [("units.inputs", &units.inputs, self.n_inputs()), ("units.outputs", &units.outputs, self.n_outputs())]
+        {
+            if let Some(names) = names
+                && names.len() != expected
+            {
+                let reason = format!("has {} names, expected {expected}, one per channel", names.len());
+                return Err(PlantError::Metadata { field, reason });
+            }
+        }
+        Ok(Self { units, ..self.clone() })
+    }
+
+    /// The same continuous model sampled every `ts`: time constants and dead times stay in time
+    /// units, so only their length in samples changes.
+    pub fn with_ts(&self, ts: f64) -> Result<Self, PlantError> {
+        if !(ts.is_finite() && ts > 0.0) {
+            return Err(PlantError::SampleTime(ts));
+        }
+        Ok(Self { ts, ..self.clone() })
+    }
+
+    pub fn operating_point(&self) -> Option<&OperatingPoint> {
+        self.operating_point.as_ref()
+    }
+
+    pub fn units(&self) -> &Units {
+        &self.units
     }
 
     pub fn ts(&self) -> f64 {
@@ -286,6 +396,26 @@ mod tests {
         let err = TfMatrix::new(1.0, bad, vec![], vec![]).unwrap_err();
         assert_eq!(err.field(), "submodels[0][1].tau");
         assert!(err.to_string().contains("G12.tau"));
+    }
+
+    #[test]
+    fn an_operating_point_and_units_must_fit_the_channels() {
+        let model = TfMatrix::new(1.0, vec![vec![Submodel::fopdt(1.0, 5.0, 0.0); 2]], vec![], vec![]).unwrap();
+        let point = |inputs: Vec<f64>| OperatingPoint { inputs, outputs: vec![3.0] };
+        assert_eq!(
+            model.with_operating_point(point(vec![1.0, 2.0])).unwrap().operating_point(),
+            Some(&point(vec![1.0, 2.0]))
+        );
+        assert_eq!(model.with_operating_point(point(vec![1.0])).unwrap_err().field(), "operating_point.inputs");
+        assert_eq!(
+            model.with_operating_point(point(vec![1.0, f64::NAN])).unwrap_err().field(),
+            "operating_point.inputs"
+        );
+        let units = Units { outputs: Some(vec!["°C".into(), "bar".into()]), ..Units::default() };
+        assert_eq!(model.with_units(units).unwrap_err().field(), "units.outputs");
+        let resampled = model.with_ts(0.5).unwrap();
+        assert_eq!((resampled.ts(), resampled.submodels()), (0.5, model.submodels()));
+        assert_eq!(model.with_ts(-1.0), Err(PlantError::SampleTime(-1.0)));
     }
 
     #[test]

@@ -1,6 +1,7 @@
-//! Plants from the literature, in deviation variables, time in minutes, sampled every minute.
+//! Plants from the literature, in deviation variables, time in minutes, sampled every minute,
+//! with the operating points and units their papers give.
 
-use super::model::{Submodel, TfMatrix};
+use super::model::{OperatingPoint, Submodel, TfMatrix, TimeUnit, Units};
 
 /// Names accepted by [`preset`].
 pub const PRESET_NAMES: &[&str] = &["wood-berry", "ogunnaike-ray"];
@@ -16,13 +17,24 @@ pub fn preset(name: &str) -> Option<TfMatrix> {
 
 /// Wood & Berry (1973), methanol–water column: inputs reflux `R` and steam `S` (lb/min),
 /// outputs top and bottom compositions `XD`, `XB` (wt %). The classic G21 dead time, 7 min.
+/// Its steady state: XD 96, XB 0.5 wt %, R 1.95, S 1.71 lb/min.
 pub fn wood_berry() -> TfMatrix {
     let g = Submodel::fopdt;
-    build(
+    let model = build(
         vec![vec![g(12.8, 16.7, 1.0), g(-18.9, 21.0, 3.0)], vec![g(6.6, 10.9, 7.0), g(-19.4, 14.4, 3.0)]],
         &["R", "S"],
         &["XD", "XB"],
-    )
+    );
+    let units = Units {
+        inputs: Some(vec!["lb/min".into(), "lb/min".into()]),
+        outputs: Some(vec!["wt %".into(), "wt %".into()]),
+        time: Some(TimeUnit::Minute),
+    };
+    let steady_state = OperatingPoint { inputs: vec![1.95, 1.71], outputs: vec![96.0, 0.5] };
+    model
+        .with_units(units)
+        .and_then(|m| m.with_operating_point(steady_state))
+        .expect("two names and two values per side of a 2×2")
 }
 
 /// The Wood-Berry feed-flow disturbance `F` (lb/min) on `XD` and `XB`, as a 2×1 matrix.
@@ -36,6 +48,11 @@ pub fn wood_berry_feed() -> TfMatrix {
 /// fraction `XD`, side-stream ethanol mole fraction `XS`, tray-19 temperature `T19` (°C).
 /// The dead times (2.6, 3.5, 1.2, 6.5, 9.2, 9.4 min) are not whole samples at `ts = 1`.
 pub fn ogunnaike_ray() -> TfMatrix {
+    let units = Units {
+        outputs: Some(vec!["mole fraction".into(), "mole fraction".into(), "°C".into()]),
+        time: Some(TimeUnit::Minute),
+        ..Units::default()
+    };
     let g = Submodel::fopdt;
     // 0.87(11.61s + 1)e^-s / ((3.89s + 1)(18.8s + 1)), expanded.
     let g33 = Submodel::Rational(super::model::Rational {
@@ -43,7 +60,7 @@ pub fn ogunnaike_ray() -> TfMatrix {
         den: vec![3.89 * 18.8, 3.89 + 18.8, 1.0],
         delay: 1.0,
     });
-    build(
+    let model = build(
         vec![
             vec![g(0.66, 6.7, 2.6), g(-0.61, 8.64, 3.5), g(-0.0049, 9.06, 1.0)],
             vec![g(1.11, 3.25, 6.5), g(-2.36, 5.0, 3.0), g(-0.01, 7.09, 1.2)],
@@ -51,7 +68,8 @@ pub fn ogunnaike_ray() -> TfMatrix {
         ],
         &["R", "S", "P"],
         &["XD", "XS", "T19"],
-    )
+    );
+    model.with_units(units).expect("three output units for three outputs")
 }
 
 fn build(submodels: Vec<Vec<Submodel>>, inputs: &[&str], outputs: &[&str]) -> TfMatrix {
@@ -82,6 +100,12 @@ mod tests {
             model.submodels().iter().map(|row| row.iter().map(Submodel::steady_state_gain).collect()).collect();
         assert_eq!(gains, vec![vec![12.8, -18.9], vec![6.6, -19.4]]);
         assert_eq!(model.submodel(1, 0).delay(), 7.0);
+        let point = model.operating_point().expect("the preset carries its steady state");
+        assert_eq!(
+            (point.inputs.as_slice(), point.outputs.as_slice()),
+            ([1.95, 1.71].as_slice(), [96.0, 0.5].as_slice())
+        );
+        assert_eq!(model.units().time, Some(TimeUnit::Minute));
     }
 
     #[test]
