@@ -202,17 +202,12 @@ fn row_residuals(
         .enumerate()
         .map(|(i, target)| {
             let response = RowProblem::new(model, i, target, u, 0..target.len()).response(&perturbations[i]);
-            demeaned_difference(target, &response)
+            let mut w: Vec<f64> = target.iter().zip(&response).map(|(y, x)| y - x).collect();
+            let mean = w.iter().sum::<f64>() / w.len().max(1) as f64;
+            w.iter_mut().for_each(|x| *x -= mean);
+            w
         })
         .collect()
-}
-
-/// `y − x` less its mean.
-fn demeaned_difference(y: &[f64], x: &[f64]) -> Vec<f64> {
-    let mut w: Vec<f64> = y.iter().zip(x).map(|(y, x)| y - x).collect();
-    let mean = w.iter().sum::<f64>() / w.len().max(1) as f64;
-    w.iter_mut().for_each(|v| *v -= mean);
-    w
 }
 
 /// The noise model of every row, starting from output-error fits and alternating with fits of
@@ -269,46 +264,19 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
     let (noise_models, residuals) = noise_models(model, &targets, &dataset.u, settings)?;
     // Each row's fits read only that row's submodels, so the rows are fitted side by side on
     // the work-stealing pool; results (and the first error) are taken in row order.
-    let fitted: Vec<Result<(RowOutcome, Option<(NoiseModel, Vec<f64>)>), DetectError>> = targets
+    let fitted: Vec<Result<RowOutcome, DetectError>> = targets
         .par_iter()
         .enumerate()
         .map(|(i, target)| {
             let row = WhitenedRow::new(&noise_models[i], target, &dataset.u, &residuals);
-            let outcome = localise_row(&row, model, i, per_test_alpha, settings)?;
-            let Some(noise_settings) = settings.noise_model.as_ref().filter(|_| outcome.is_enriched()) else {
-                return Ok((outcome, None));
-            };
-            // The row's noise model was fitted to the residual of the model's structure, which
-            // holds the misfit of the dynamics it cannot express: a function of the inputs. In
-            // the richer structure that misfit is gone, so the noise model is fitted again to
-            // what is left, and the row is tested once more on data whitened by it.
-            let mut structure = model.clone();
-            for (j, sub) in outcome.enriched.iter().enumerate() {
-                if let Some(sub) = sub {
-                    // Valid by construction, as below.
-                    structure = structure.with_submodel(i, j, sub.clone()).expect("validated by enrich_row");
-                }
-            }
-            let response = RowProblem::new(model, i, target, &dataset.u, 0..target.len())
-                .with_structure(&structure)
-                .response(&outcome.full.perturbations);
-            let mut row_residuals = residuals.clone();
-            row_residuals[i] = demeaned_difference(target, &response);
-            let noise = fit_noise_model(&row_residuals, i, 0..target.len(), noise_settings);
-            let row = WhitenedRow::new(&noise, target, &dataset.u, &row_residuals);
-            let outcome = localise_row(&row, model, i, per_test_alpha, settings)?;
-            Ok((outcome, Some((noise, row_residuals.swap_remove(i)))))
+            localise_row(&row, model, i, per_test_alpha, settings)
         })
         .collect();
-    let (mut noise_models, mut residuals) = (noise_models, residuals);
     let mut tests = Vec::with_capacity(model.n_outputs());
     let mut rows = Vec::with_capacity(model.n_outputs());
     let mut structure = model.clone();
     for (i, outcome) in fitted.into_iter().enumerate() {
-        let (RowOutcome { tests: row_tests, full, enriched }, refitted) = outcome?;
-        if let Some((noise, residual)) = refitted {
-            (noise_models[i], residuals[i]) = (noise, residual);
-        }
+        let RowOutcome { tests: row_tests, full, enriched } = outcome?;
         for (j, sub) in enriched.into_iter().enumerate().flat_map(|(j, sub)| sub.map(|s| (j, s))) {
             // The enriched shapes are valid submodels by construction (enrich_row built them
             // through `with_submodel`).
@@ -334,12 +302,6 @@ struct RowOutcome {
     full: FittedRow,
     /// Per input, the richer submodel the structure test chose, if any.
     enriched: Vec<Option<Submodel>>,
-}
-
-impl RowOutcome {
-    fn is_enriched(&self) -> bool {
-        self.enriched.iter().any(Option::is_some)
-    }
 }
 
 /// The free fit of row `i`, its tests, and, when the structure test finds dynamics the model's
