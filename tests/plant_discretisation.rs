@@ -123,7 +123,7 @@ fn a_pure_delay_passes_the_step_through_unchanged_after_its_dead_time() {
 }
 
 fn state_space_gain(model: &DiscreteModel) -> DMatrix<f64> {
-    let ss = model.state_space();
+    let ss = model.realise();
     let n = ss.n_states();
     let inverse = (DMatrix::identity(n, n) - &ss.a).try_inverse().expect("a stable model has no pole at z = 1");
     &ss.c * inverse * &ss.b + &ss.d

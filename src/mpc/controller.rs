@@ -631,8 +631,7 @@ mod tests {
         let settings = MpcSettings::default();
         let n_moves = settings.control_horizon * 2;
         // Clarabel's default tolerance: the comparison is with the solver the loop used before.
-        let comparisons =
-            compare_methods_along(plant.state_space(), model.state_space(), settings, &[-3.0, -0.3], 200, 1e-8);
+        let comparisons = compare_methods_along(&plant.realise(), &model.realise(), settings, &[-3.0, -0.3], 200, 1e-8);
         assert!(comparisons.len() >= 100, "{}", comparisons.len());
         // XB's slack is positive: its lower bound cannot be met over the horizon.
         let violating = comparisons.iter().filter(|c| c.active_set[n_moves + 1] > 1.0).count();

@@ -1,5 +1,12 @@
-//! The sampled MIMO model: one [`DiscreteTf`] per submodel and one state-space realisation,
-//! both built once from the same ZOH blocks.
+//! The sampled MIMO model: one [`DiscreteTf`] per submodel, the ZOH blocks both are built
+//! from, a delay-line simulation and, on request, a state-space realisation.
+//!
+//! Dead time costs memory linear in its length only in the delay line ([`DelayLine`]): one ring
+//! of past inputs per input, as long as the longest dead time read from it, and the few lag
+//! states of each submodel. The state-space realisation ([`DiscreteModel::realise`]) turns the
+//! same rings into shift-register states, so its square matrices grow with the square of the
+//! dead time; only the MPC needs it, for its prediction matrices, and callers bound
+//! [`DiscreteModel::n_states`] before asking for it.
 //!
 //! The realisation keeps one shift register per input, as long as the longest dead time any
 //! submodel reads from that input, and one small block of states per non-zero submodel that
@@ -8,7 +15,7 @@
 //! states and 4 lag states = 14, against 18 with a chain per submodel), which the MPC pays for
 //! at every step.
 
-use nalgebra::DVector;
+use nalgebra::DMatrix;
 
 use super::discrete_tf::DiscreteTf;
 use super::model::TfMatrix;
@@ -21,7 +28,8 @@ use crate::signal::Signals;
 pub struct DiscreteModel {
     continuous: TfMatrix,
     submodels: Vec<Vec<DiscreteTf>>,
-    state_space: StateSpace,
+    /// `[output][input]`, `None` where no input reaches the output.
+    blocks: Vec<Vec<Option<ZohBlock>>>,
 }
 
 impl TfMatrix {
@@ -51,8 +59,7 @@ impl DiscreteModel {
                     .collect()
             })
             .collect();
-        let state_space = realise(&blocks, continuous.n_inputs(), continuous.n_outputs());
-        Self { continuous: continuous.clone(), submodels, state_space }
+        Self { continuous: continuous.clone(), submodels, blocks }
     }
 
     pub fn ts(&self) -> f64 {
@@ -88,12 +95,45 @@ impl DiscreteModel {
         &self.submodels
     }
 
+    /// The input history each input needs: the oldest sample any submodel reads from it.
+    fn history_lengths(&self) -> Vec<usize> {
+        (0..self.n_inputs())
+            .map(|j| self.blocks.iter().filter_map(|row| row[j].as_ref()).map(ZohBlock::max_tap).max().unwrap_or(0))
+            .collect()
+    }
+
+    /// The state dimension of [`Self::realise`], counted without building it: the shift
+    /// registers (one state per sample of dead time) and the lag states. It is also the number
+    /// of values a [`DelayLine`] keeps, whose memory is linear in it where the realisation's is
+    /// quadratic.
+    pub fn n_states(&self) -> usize {
+        let lags: usize = self.blocks.iter().flatten().flatten().map(ZohBlock::n_states).sum();
+        self.history_lengths().iter().sum::<usize>() + lags
+    }
+
+    /// The first direct path `(output, input)`, inputs first: a submodel that passes its input
+    /// straight through within the sample (biproper without dead time), the `D ≠ 0` of the
+    /// realisation.
+    pub fn direct_feedthrough(&self) -> Option<(usize, usize)> {
+        (0..self.n_inputs()).find_map(|j| {
+            (0..self.n_outputs())
+                .find(|&i| self.blocks[i][j].as_ref().is_some_and(|b| feeds_through_now(b.feedthrough)))
+                .map(|i| (i, j))
+        })
+    }
+
     /// The MIMO realisation `x(k+1) = A x + B u`, `y = C x + D u`; `D` is non-zero only where a
     /// submodel passes its input straight through (biproper, no dead time). States: first one
     /// shift register per input (`u_j(k−1), u_j(k−2), …` up to the longest dead time read from
-    /// input `j`), then the lag states of each non-zero submodel in row-major order.
-    pub fn state_space(&self) -> &StateSpace {
-        &self.state_space
+    /// input `j`), then the lag states of each non-zero submodel in row-major order. Its
+    /// matrices hold `n_states()²` numbers: bound [`Self::n_states`] first.
+    pub fn realise(&self) -> StateSpace {
+        realise(&self.blocks, &self.history_lengths(), self.n_inputs(), self.n_outputs())
+    }
+
+    /// A simulation stepped sample by sample from rest, with memory linear in the dead time.
+    pub fn delay_line(&self) -> DelayLine {
+        DelayLine::new(self)
     }
 
     /// Steady-state gains `[output][input]` of the sampled model (equal to the continuous ones).
@@ -112,25 +152,18 @@ impl DiscreteModel {
             self.n_inputs(),
             "simulate needs one input channel per model input (callers check shapes at construction)"
         );
-        let ss = &self.state_space;
         let n_samples = u.n_samples();
-        let mut x = DVector::zeros(ss.n_states());
-        let mut next = DVector::zeros(ss.n_states());
-        let mut uk = DVector::zeros(ss.n_inputs());
-        let mut yk = DVector::zeros(ss.n_outputs());
-        let mut y = vec![vec![0.0; n_samples]; ss.n_outputs()];
+        let mut line = self.delay_line();
+        let mut uk = vec![0.0; self.n_inputs()];
+        let mut y = vec![vec![0.0; n_samples]; self.n_outputs()];
         for k in 0..n_samples {
             for (j, value) in uk.iter_mut().enumerate() {
                 *value = u.channel(j)[k];
             }
-            yk.gemv(1.0, &ss.c, &x, 0.0);
-            yk.gemv(1.0, &ss.d, &uk, 1.0);
-            for (channel, value) in y.iter_mut().zip(yk.iter()) {
+            for (channel, value) in y.iter_mut().zip(line.output_with(&uk)) {
                 channel[k] = *value;
             }
-            next.gemv(1.0, &ss.a, &x, 0.0);
-            next.gemv(1.0, &ss.b, &uk, 1.0);
-            std::mem::swap(&mut x, &mut next);
+            line.advance(&uk);
         }
         Signals::from_channels(y).expect("every output channel was allocated with n_samples samples")
     }
@@ -141,13 +174,154 @@ impl DiscreteModel {
     }
 }
 
+/// Whether a block's direct term reads the input of the same sample.
+fn feeds_through_now((age, d): (usize, f64)) -> bool {
+    d != 0.0 && age == 0
+}
+
+/// One submodel's lag states in a [`DelayLine`].
+#[derive(Debug, Clone)]
+struct LagBlock {
+    output: usize,
+    input: usize,
+    phi: DMatrix<f64>,
+    /// `(t, Γₜ)` with `t ≥ 1`, newest first, read from the input history.
+    past_taps: Vec<(usize, Vec<f64>)>,
+    /// `Γ₀`, driven by the input of the same sample (`None` when the dead time is a sample or
+    /// more).
+    present_tap: Option<Vec<f64>>,
+    c: Vec<f64>,
+    /// The direct term and the age of the input it reads.
+    feedthrough: (usize, f64),
+    x: Vec<f64>,
+    next: Vec<f64>,
+}
+
+/// The inputs of the past, one ring per input: `u_j(k−1) … u_j(k−L_j)`.
+#[derive(Debug, Clone)]
+struct InputHistory {
+    rings: Vec<Vec<f64>>,
+    /// Per input, the slot of the oldest value, where `u(k)` goes.
+    oldest: Vec<usize>,
+}
+
+impl InputHistory {
+    /// `u_j(k − age)`, `1 ≤ age ≤ L_j`.
+    fn past(&self, j: usize, age: usize) -> f64 {
+        let ring = &self.rings[j];
+        let index = self.oldest[j] + ring.len() - age;
+        ring[if index >= ring.len() { index - ring.len() } else { index }]
+    }
+
+    fn push(&mut self, u: &[f64]) {
+        for ((ring, oldest), &value) in self.rings.iter_mut().zip(&mut self.oldest).zip(u) {
+            if !ring.is_empty() {
+                ring[*oldest] = value;
+                *oldest = if *oldest + 1 == ring.len() { 0 } else { *oldest + 1 };
+            }
+        }
+    }
+}
+
+/// The sampled model stepped in place from rest (`u(k) = 0` for `k < 0`): one ring of past
+/// inputs per input and the lag states of each submodel, allocated once. Its sums run in the
+/// order of the realisation's rows (older input taps, then lag states, then the present input),
+/// so it gives the numbers the state-space simulation gives.
+#[derive(Debug, Clone)]
+pub struct DelayLine {
+    history: InputHistory,
+    blocks: Vec<LagBlock>,
+    y: Vec<f64>,
+}
+
+impl DelayLine {
+    fn new(model: &DiscreteModel) -> Self {
+        let rings: Vec<Vec<f64>> = model.history_lengths().into_iter().map(|len| vec![0.0; len]).collect();
+        let history = InputHistory { oldest: vec![0; rings.len()], rings };
+        let column = |gamma: &nalgebra::DVector<f64>| gamma.iter().copied().collect::<Vec<_>>();
+        let mut blocks = Vec::new();
+        for (output, row) in model.blocks.iter().enumerate() {
+            for (input, block) in row.iter().enumerate() {
+                let Some(block) = block else { continue };
+                let mut past_taps: Vec<(usize, Vec<f64>)> =
+                    block.taps.iter().filter(|(t, _)| *t > 0).map(|(t, g)| (*t, column(g))).collect();
+                past_taps.sort_by_key(|(t, _)| *t);
+                let n = block.n_states();
+                blocks.push(LagBlock {
+                    output,
+                    input,
+                    phi: block.phi.clone(),
+                    past_taps,
+                    present_tap: block.taps.iter().find(|(t, _)| *t == 0).map(|(_, g)| column(g)),
+                    c: block.c.iter().copied().collect(),
+                    feedthrough: block.feedthrough,
+                    x: vec![0.0; n],
+                    next: vec![0.0; n],
+                });
+            }
+        }
+        Self { history, blocks, y: vec![0.0; model.n_outputs()] }
+    }
+
+    /// `y(k)` from the lag states and the past inputs, without any direct term of `u(k)`
+    /// (for a loop that measures before it acts; see [`DiscreteModel::direct_feedthrough`]).
+    pub fn output(&mut self) -> &[f64] {
+        self.y.fill(0.0);
+        // The realisation's C has the delayed direct terms (register columns) before every lag
+        // state.
+        for block in &self.blocks {
+            let (age, d) = block.feedthrough;
+            if d != 0.0 && age > 0 {
+                self.y[block.output] += d * self.history.past(block.input, age);
+            }
+        }
+        for block in &self.blocks {
+            let sum: f64 = block.c.iter().zip(&block.x).map(|(c, x)| c * x).sum();
+            self.y[block.output] += sum;
+        }
+        &self.y
+    }
+
+    /// `y(k)` for the input `u(k)`, direct terms included (the realisation's `D`, added by
+    /// input after everything else).
+    pub fn output_with(&mut self, u: &[f64]) -> &[f64] {
+        self.output();
+        for (j, &value) in u.iter().enumerate() {
+            for block in &self.blocks {
+                if block.input == j && feeds_through_now(block.feedthrough) {
+                    self.y[block.output] += block.feedthrough.1 * value;
+                }
+            }
+        }
+        &self.y
+    }
+
+    /// Steps every lag with `u(k)` and pushes `u(k)` into the history.
+    pub fn advance(&mut self, u: &[f64]) {
+        let history = &self.history;
+        for block in &mut self.blocks {
+            for r in 0..block.x.len() {
+                let from_history =
+                    block.past_taps.iter().map(|(age, gamma)| gamma[r] * history.past(block.input, *age));
+                let phi_row = block.phi.row(r);
+                let from_lags = phi_row.iter().zip(&block.x).map(|(a, x)| a * x);
+                let sum: f64 = from_history.chain(from_lags).sum();
+                block.next[r] = match &block.present_tap {
+                    Some(gamma) => sum + gamma[r] * u[block.input],
+                    None => sum,
+                };
+            }
+            std::mem::swap(&mut block.x, &mut block.next);
+        }
+        self.history.push(u);
+    }
+}
+
 /// Builds the MIMO realisation. State layout: the shift registers of inputs 1..m
 /// (`s_j,t(k) = u_j(k − t)`, `t = 1..L_j`), then the states of each non-zero block in
 /// row-major order. A block reading tap 0 enters through `B` (state) or `D` (output); any
 /// older tap enters through the register state in `A` or `C`.
-fn realise(blocks: &[Vec<Option<ZohBlock>>], n_inputs: usize, n_outputs: usize) -> StateSpace {
-    let column = |j: usize| blocks.iter().filter_map(move |row| row[j].as_ref());
-    let register_len: Vec<usize> = (0..n_inputs).map(|j| column(j).map(ZohBlock::max_tap).max().unwrap_or(0)).collect();
+fn realise(blocks: &[Vec<Option<ZohBlock>>], register_len: &[usize], n_inputs: usize, n_outputs: usize) -> StateSpace {
     let register_start: Vec<usize> = register_len
         .iter()
         .scan(0, |start, len| {
@@ -160,10 +334,10 @@ fn realise(blocks: &[Vec<Option<ZohBlock>>], n_inputs: usize, n_outputs: usize) 
     let n_states = n_register + blocks.iter().flatten().flatten().map(ZohBlock::n_states).sum::<usize>();
 
     let mut ss = StateSpace {
-        a: nalgebra::DMatrix::zeros(n_states, n_states),
-        b: nalgebra::DMatrix::zeros(n_states, n_inputs),
-        c: nalgebra::DMatrix::zeros(n_outputs, n_states),
-        d: nalgebra::DMatrix::zeros(n_outputs, n_inputs),
+        a: DMatrix::zeros(n_states, n_states),
+        b: DMatrix::zeros(n_states, n_inputs),
+        c: DMatrix::zeros(n_outputs, n_states),
+        d: DMatrix::zeros(n_outputs, n_inputs),
     };
     for j in 0..n_inputs {
         for t in 0..register_len[j] {
@@ -259,7 +433,7 @@ mod tests {
     #[test]
     fn direct_feedthrough_appears_in_d_only_for_the_undelayed_biproper_submodel() {
         let model = mixed_model().discretise();
-        let d = &model.state_space().d;
+        let d = &model.realise().d;
         assert!((d[(0, 1)] - 2.0).abs() < 1e-14, "(3s+1)/(1.5s+1) starts at 2");
         let others = d.iter().enumerate().filter(|(index, _)| *index != 2).all(|(_, v)| *v == 0.0);
         assert!(others, "D = {d}");
@@ -268,7 +442,7 @@ mod tests {
     #[test]
     fn state_space_steady_state_gain_equals_the_continuous_gains() {
         let model = mixed_model().discretise();
-        let ss = model.state_space();
+        let ss = model.realise();
         let n = ss.n_states();
         let identity_minus_a = DMatrix::identity(n, n) - &ss.a;
         let inverse = identity_minus_a.try_inverse().expect("a stable realisation has no pole at z = 1");
@@ -288,6 +462,36 @@ mod tests {
         // Registers: input 1 reads taps 2 (FOPDT 0.8 → d=1, θ>0: taps 1, 2) and 2 (pure gain,
         // 1.0 = 2 samples); input 2 reads tap 1 (biproper, 0.2 → feed on tap 1); input 3 reads
         // taps 3, 4 (1.7 = 3.4 samples). Blocks: 1 + 1 + 0 + 1 + 2 states.
-        assert_eq!(model.state_space().n_states(), 2 + 1 + 4 + 5);
+        assert_eq!(model.realise().n_states(), 2 + 1 + 4 + 5);
+    }
+
+    #[test]
+    fn delay_line_gives_the_numbers_of_the_realisation_stepped_densely() {
+        let model = mixed_model().discretise();
+        let ss = model.realise();
+        let u = test_input(3, 200);
+        let y = model.simulate(&u);
+        let mut x = nalgebra::DVector::zeros(ss.n_states());
+        for k in 0..u.n_samples() {
+            let uk = nalgebra::DVector::from_iterator(3, (0..3).map(|j| u.channel(j)[k]));
+            let want = ss.output(&x, &uk);
+            for i in 0..model.n_outputs() {
+                assert!((y.channel(i)[k] - want[i]).abs() <= 1e-12 * (1.0 + want[i].abs()), "y{} k={k}", i + 1);
+            }
+            ss.advance(&mut x, &uk);
+        }
+    }
+
+    #[test]
+    fn a_dead_time_of_a_million_samples_costs_a_million_values_not_their_square() {
+        let model = TfMatrix::new(1.0, vec![vec![Submodel::fopdt(2.0, 3.0, 1e6)]], vec![], vec![])
+            .expect("a valid model")
+            .discretise();
+        assert_eq!(model.n_states(), 1_000_000 + 1);
+        let mut line = model.delay_line();
+        for _ in 0..1000 {
+            assert_eq!(line.output(), &[0.0]);
+            line.advance(&[1.0]);
+        }
     }
 }

@@ -10,7 +10,7 @@ pub mod presets;
 mod state_space;
 mod zoh;
 
-pub use discrete_model::DiscreteModel;
+pub use discrete_model::{DelayLine, DiscreteModel};
 pub use discrete_tf::{DiscreteTf, SampledLag, discretise};
 pub use model::{Fopdt, PlantError, Rational, Submodel, SubmodelField, TfMatrix};
 pub use perturbation::Perturbation;

@@ -87,7 +87,7 @@ mod tests {
     #[test]
     fn wood_berry_realisation_is_small() {
         // Shift registers 7 (R: delays 1 and 7) + 3 (S: delays 3 and 3), one lag state each.
-        assert_eq!(wood_berry().discretise().state_space().n_states(), 14);
+        assert_eq!(wood_berry().discretise().n_states(), 14);
     }
 
     #[test]

@@ -63,7 +63,11 @@ pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError>
     let model = spec.model.discretise();
     check_strictly_proper("plant", &plant)?;
     check_strictly_proper("model", &model)?;
-    let mut mpc = MpcController::new(model.state_space(), spec.mpc.clone()).map_err(SimError::Mpc)?;
+    // Only the controller's model is realised in state space, which its prediction matrices need
+    // (`validate` has bounded its state dimension); the plant runs as a delay line, linear in
+    // its dead times.
+    let model_state_space = model.realise();
+    let mut mpc = MpcController::new(&model_state_space, spec.mpc.clone()).map_err(SimError::Mpc)?;
 
     let n = spec.n_samples;
     let (m, p) = (model.n_inputs(), model.n_outputs());
@@ -87,8 +91,8 @@ pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError>
     let mut u = Signals::zeros(m, n);
     let mut statuses = Vec::with_capacity(n);
     let mut counts = SolveCounts::default();
-    let mut plant_state = Stepper::new(plant.state_space());
-    let mut model_state = Stepper::new(model.state_space());
+    let mut plant_state = plant.delay_line();
+    let mut model_state = Stepper::new(&model_state_space);
     let mut u_prev = vec![0.0; m];
     let mut mv = MpcMove { u: vec![0.0; m], du: vec![0.0; m], status: SolveStatus::Unconstrained };
     let mut residual = vec![0.0; p];
@@ -127,10 +131,8 @@ pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError>
 
 /// The loop measures before it acts, so no output may depend on the same sample's input.
 fn check_strictly_proper(field: &'static str, model: &DiscreteModel) -> Result<(), SimError> {
-    let d = &model.state_space().d;
-    match d.iter().position(|v| *v != 0.0) {
-        // Column-major: entry index = input · n_outputs + output.
-        Some(index) => Err(SimError::DirectFeedthrough { field, output: index % d.nrows(), input: index / d.nrows() }),
+    match model.direct_feedthrough() {
+        Some((output, input)) => Err(SimError::DirectFeedthrough { field, output, input }),
         None => Ok(()),
     }
 }
