@@ -70,6 +70,10 @@ pub struct ServeArgs {
     /// Most samples a dataset or simulation may have.
     #[arg(long, env = "MPMSCOPE_MAX_SAMPLES")]
     pub max_samples: Option<usize>,
+    /// Most memory one simulation may need, in bytes, estimated before it is queued
+    /// (default 1 GiB).
+    #[arg(long, env = "MPMSCOPE_MAX_JOB_BYTES")]
+    pub max_job_bytes: Option<usize>,
 }
 
 impl ServeArgs {
@@ -84,6 +88,7 @@ impl ServeArgs {
             queue_capacity: self.queue.unwrap_or(defaults.queue_capacity),
             max_body_bytes: self.max_body.unwrap_or(defaults.max_body_bytes),
             max_samples: self.max_samples.unwrap_or(defaults.max_samples),
+            max_job_bytes: self.max_job_bytes.unwrap_or(defaults.max_job_bytes),
             ..defaults
         }
     }

@@ -55,6 +55,8 @@ pub struct ServeSettings {
     pub max_order: usize,
     /// Longest MPC prediction horizon a simulation may ask for.
     pub max_horizon: usize,
+    /// Most memory one simulation may need, estimated before it is queued.
+    pub max_job_bytes: usize,
     /// When set, every write needs `Authorization: Bearer <token>`.
     pub token: Option<String>,
     /// The dashboard's files, served at `/`.
@@ -80,6 +82,7 @@ impl Default for ServeSettings {
             max_channels: app.max_channels,
             max_order: app.max_order,
             max_horizon: app.max_horizon,
+            max_job_bytes: app.max_job_bytes,
             token: None,
             static_dir: PathBuf::from(DEFAULT_STATIC_DIR),
             shutdown_grace: app.shutdown_grace,
@@ -97,6 +100,7 @@ impl ServeSettings {
             max_channels: self.max_channels,
             max_order: self.max_order,
             max_horizon: self.max_horizon,
+            max_job_bytes: self.max_job_bytes,
             shutdown_grace: self.shutdown_grace,
         }
     }

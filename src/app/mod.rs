@@ -12,7 +12,7 @@ pub mod store;
 use crate::data::{ColumnMapping, CsvError, CsvLimits, Dataset, read_csv};
 use crate::document::{ModelDto, ModelRef, SimulationRequest};
 use crate::plant::{Submodel, TfMatrix, presets};
-use crate::sim::ClosedLoopSpec;
+use crate::sim::{ClosedLoopSpec, SimError};
 pub use engine::{AnalysisOptions, Engine, Numerics, SimulationOutput};
 pub use jobs::{JobFailure, JobOutput, JobRunner, Progress, RunnerCounts, SubmitError};
 use std::path::PathBuf;
@@ -37,6 +37,9 @@ pub struct AppSettings {
     pub max_order: usize,
     /// Longest MPC prediction horizon a simulation may ask for (its QP grows with the square).
     pub max_horizon: usize,
+    /// Most memory one simulation may need by [`crate::sim::JobCost::bytes`]; larger ones are
+    /// refused before they are queued.
+    pub max_job_bytes: usize,
     /// How long a shutdown waits for running jobs before failing them.
     pub shutdown_grace: Duration,
 }
@@ -51,6 +54,9 @@ impl Default for AppSettings {
             max_channels: 32,
             max_order: 50,
             max_horizon: 200,
+            // A 2×2 loop of the most samples (10⁶) needs about 200 MB; a worker per core each
+            // holding this much must still fit a small server.
+            max_job_bytes: 1 << 30,
             shutdown_grace: Duration::from_secs(30),
         }
     }
@@ -406,7 +412,19 @@ impl App {
                 format!("prediction_horizon is {}, the limit is {horizon}", spec.mpc.prediction_horizon),
             ));
         }
-        spec.validate().map_err(|e| AppError::invalid("invalid_simulation", e.field(), e.to_string()))?;
+        spec.check_cost(self.inner.settings.max_job_bytes).map_err(|e| {
+            let code = match e {
+                SimError::TooLarge { .. } | SimError::DeadTime { .. } | SimError::ModelStates { .. } => {
+                    "limit_exceeded"
+                }
+                _ => "invalid_simulation",
+            };
+            let message = match e {
+                SimError::TooLarge { .. } => format!("{e} (MPMSCOPE_MAX_JOB_BYTES)"),
+                _ => e.to_string(),
+            };
+            AppError::invalid(code, e.field(), message)
+        })?;
         let engine = Arc::clone(&self.inner.engine);
         let row = new_job(JobKind::Simulation, request, None);
         let dataset_id = new_id("ds");

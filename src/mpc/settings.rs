@@ -158,6 +158,27 @@ impl MpcSettings {
     }
 }
 
+impl MpcSettings {
+    /// The `f64`s a controller for a model of `n_states` states, `n_inputs` inputs and
+    /// `n_outputs` outputs holds at its largest, while [`super::MpcController::new`] builds it:
+    /// the model's `A` (`n²`), then with `nz = n + m + 2p` the stacked prediction (`Hp·p` rows by
+    /// `n`, `m` and `Hc·m` columns), the matrices that map `z` to the moves, the planned outputs
+    /// and the QP's stacked limits (each `Hc·m` or `Hp·p` rows by `nz`, counted twice for the
+    /// temporaries their products make), and the Hessians (`(Hc·m)²`). An estimate to refuse
+    /// what cannot fit, in `f64` so that it cannot overflow.
+    pub fn controller_values(&self, n_states: usize, n_inputs: usize, n_outputs: usize) -> f64 {
+        let (n, m, p) = (n_states as f64, n_inputs as f64, n_outputs as f64);
+        let (hp, hc) = (self.prediction_horizon as f64, self.control_horizon as f64);
+        let (rows_y, moves) = (hp * p, hc * m);
+        let nz = n + m + 2.0 * p;
+        let model = n * n + n * (m + p) + m * p;
+        let prediction = rows_y * (n + m + moves) + hp * m * (moves + m);
+        let maps = 2.0 * (4.0 * moves + 3.0 * rows_y) * nz;
+        let hessians = 4.0 * moves * moves;
+        model + prediction + maps + hessians
+    }
+}
+
 fn check_len(field: &'static str, found: usize, expected: usize) -> Result<(), MpcError> {
     if found == expected { Ok(()) } else { Err(MpcError::Length { field, expected, found }) }
 }

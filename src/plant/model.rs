@@ -43,6 +43,19 @@ impl Submodel {
         }
     }
 
+    /// The time constants of the dynamics, in the unit of the dead time: `tau` of a lag with
+    /// `tau > 0` (none for a pure gain), `1/|λ|` for each pole `λ` of a rational submodel.
+    pub fn time_constants(&self) -> Vec<f64> {
+        match self {
+            Submodel::Zero => Vec::new(),
+            Submodel::Fopdt(f) if f.tau > 0.0 => vec![f.tau],
+            Submodel::Fopdt(_) => Vec::new(),
+            Submodel::Rational(r) => {
+                super::zoh::roots(trim_leading_zeros(&r.den)).iter().map(|pole| 1.0 / pole.norm()).collect()
+            }
+        }
+    }
+
     pub fn delay(&self) -> f64 {
         match self {
             Submodel::Zero => 0.0,

@@ -158,13 +158,7 @@ impl ContinuousRealisation {
         // Split off the direct term so that the rest is strictly proper: num = d·den + rest.
         let d = padded[0];
         let rest: Vec<f64> = padded.iter().zip(&den).skip(1).map(|(b, a)| b - d * a).collect();
-        let mut a = DMatrix::zeros(n, n);
-        for i in 0..n.saturating_sub(1) {
-            a[(i, i + 1)] = 1.0;
-        }
-        for j in 0..n {
-            a[(n - 1, j)] = -den[n - j];
-        }
+        let a = companion(&den);
         let mut b = DVector::zeros(n);
         if n > 0 {
             b[n - 1] = 1.0;
@@ -182,6 +176,29 @@ impl ContinuousRealisation {
         let e = augmented.exp();
         (e.view((0, 0), (n, n)).into_owned(), e.view((0, n), (n, 1)).column(0).into_owned())
     }
+}
+
+/// The companion matrix of a monic polynomial (highest power first), whose eigenvalues are
+/// its roots: ones above the diagonal, the negated coefficients in the last row.
+fn companion(monic: &[f64]) -> DMatrix<f64> {
+    let n = monic.len() - 1;
+    let mut a = DMatrix::zeros(n, n);
+    for i in 0..n.saturating_sub(1) {
+        a[(i, i + 1)] = 1.0;
+    }
+    for j in 0..n {
+        a[(n - 1, j)] = -monic[n - j];
+    }
+    a
+}
+
+/// The roots of a polynomial (highest power first, leading coefficient non-zero).
+pub(crate) fn roots(poly: &[f64]) -> Vec<Complex<f64>> {
+    if poly.len() < 2 {
+        return Vec::new();
+    }
+    let monic: Vec<f64> = poly.iter().map(|c| c / poly[0]).collect();
+    companion(&monic).complex_eigenvalues().iter().copied().collect()
 }
 
 /// `det(zI − e^{A ts})` from the continuous poles: the eigenvalues of `e^{A ts}` are `e^{λ ts}`,

@@ -34,6 +34,22 @@ pub enum SimError {
     Diverged { sample: usize, field: &'static str },
     #[error("dataset: {0}")]
     Dataset(DatasetError),
+    #[error(
+        "{field}: the dead time is {samples} samples at ts {ts}; the limit is {limit} samples (at most {} per path, and no more than n_samples)",
+        super::MAX_DELAY_SAMPLES
+    )]
+    DeadTime { field: String, samples: f64, ts: f64, limit: usize },
+    #[error(
+        "{field}: a time constant of {tau} is {} samples at ts {ts}; it must lie within {}·ts and {}·ts (write tau 0 for a pure gain)",
+        .tau / .ts, super::MIN_TAU_SAMPLES, super::MAX_TAU_SAMPLES
+    )]
+    TimeConstant { field: String, tau: f64, ts: f64 },
+    #[error(
+        "{field}: the controller model needs {states} states (one per sample of dead time read from each input, plus its lags); the MPC's matrices grow with their square and the limit is {limit}"
+    )]
+    ModelStates { field: String, states: usize, limit: usize },
+    #[error("the run needs about {bytes:.0} bytes, above the limit of {limit} bytes per job")]
+    TooLarge { field: &'static str, bytes: f64, limit: usize },
 }
 
 impl SimError {
@@ -49,7 +65,10 @@ impl SimError {
             SimError::DirectFeedthrough { field, output, input } => {
                 format!("{field}.submodels[{output}][{input}]")
             }
-            SimError::Diverged { field, .. } => (*field).into(),
+            SimError::Diverged { field, .. } | SimError::TooLarge { field, .. } => (*field).into(),
+            SimError::DeadTime { field, .. }
+            | SimError::TimeConstant { field, .. }
+            | SimError::ModelStates { field, .. } => field.clone(),
             SimError::Dataset(e) => e.field().into(),
         }
     }

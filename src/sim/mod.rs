@@ -5,11 +5,13 @@
 //! every signal from the seed, and steps the loop of the paper's Fig. 1. Same spec and seed give
 //! a bit-identical [`ClosedLoopRun`].
 
+mod cost;
 mod error;
 mod performance;
 mod run;
 mod spec;
 
+pub use cost::{JobCost, MAX_DELAY_SAMPLES, MAX_MODEL_STATES, MAX_TAU_SAMPLES, MIN_TAU_SAMPLES};
 pub use error::SimError;
 pub use performance::{OutputTracking, TrackingPerformance, tracking_performance};
 pub use run::{ClosedLoopRun, SolveCounts, run_closed_loop};

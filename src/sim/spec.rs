@@ -1,6 +1,7 @@
 //! What a closed-loop run is made of, with the paper's experiment as the default, and its
 //! validation.
 
+use super::cost::{Named, check_model_states};
 use super::error::SimError;
 use crate::mpc::MpcSettings;
 use crate::plant::{Perturbation, TfMatrix, presets};
@@ -164,6 +165,17 @@ impl ClosedLoopSpec {
                 source,
             })?;
         }
+        // What the run will sample, before anything is sampled: the delay line and the
+        // controller's realisation grow with the dead times.
+        let plant = self.effective_plant()?;
+        let mismatched = self.mismatches.iter().enumerate().map(|(k, x)| (x.output, x.input, k)).collect();
+        Named { matrix: &plant, prefix: "plant", mismatched }.check_sampling(self.n_samples)?;
+        Named { matrix: &self.model, prefix: "model", mismatched: Vec::new() }.check_sampling(self.n_samples)?;
+        if let Some(feed) = &self.feed_disturbance {
+            Named { matrix: &feed.path, prefix: "feed_disturbance.path", mismatched: Vec::new() }
+                .check_sampling(self.n_samples)?;
+        }
+        check_model_states(&self.model)?;
         self.setpoints.validate(p, self.n_samples).map_err(|e| SimError::signal("setpoints", e))?;
         check_size("noise.sigma", "channels", self.noise.n_channels(), p)?;
         self.noise.validate().map_err(|e| SimError::signal("noise", e))?;
