@@ -1,0 +1,186 @@
+//! Issue 13: no simulation request may take the service down. Whatever a job would cost is
+//! checked before it is accepted, and a property test throws extreme numbers at every numeric
+//! field of the simulation request through the in-process router.
+
+mod api_support;
+
+use api_support::*;
+use axum::http::StatusCode;
+use proptest::prelude::*;
+use serde_json::{Value, json};
+use std::time::{Duration, Instant};
+
+/// Posts `request` and returns the status and the error's code and field when refused.
+async fn refusal(app: &TestApp, request: &Value) -> (StatusCode, Value) {
+    let reply = app.post_json("/api/v1/simulations", request).await;
+    let body = reply.json();
+    (reply.status, body["error"].clone())
+}
+
+fn wood_berry_with(ts: f64, g11: Value) -> Value {
+    json!({"ts": ts, "submodels": [
+        [g11, {"gain": -18.9, "tau": 21.0, "delay": 3.0}],
+        [{"gain": 6.6, "tau": 10.9, "delay": 7.0}, {"gain": -19.4, "tau": 14.4, "delay": 3.0}]]})
+}
+
+#[tokio::test]
+async fn a_mismatch_delay_of_ten_million_is_refused_before_it_is_queued_naming_the_mismatch() {
+    let app = TestApp::new();
+    let request = json!({"plant": "wood-berry", "mismatches": [{"submodel": "G12", "delay": 1e7}], "n_samples": 300});
+    let (status, error) = refusal(&app, &request).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{error}");
+    assert_eq!(
+        (error["code"].as_str(), error["field"].as_str()),
+        (Some("limit_exceeded"), Some("mismatches[0].delay"))
+    );
+    assert!(error["message"].as_str().unwrap().contains("10000003 samples"), "{error}");
+    assert_eq!(app.get("/api/v1/simulations").await.json()["total"], 0, "nothing was queued");
+}
+
+#[tokio::test]
+async fn a_plant_sampled_every_microsecond_with_ten_units_of_dead_time_is_refused_naming_the_delay() {
+    let app = TestApp::new();
+    let plant = wood_berry_with(1e-6, json!({"gain": 12.8, "tau": 16.7, "delay": 10.0}));
+    let (status, error) = refusal(&app, &json!({"plant": plant, "n_samples": 300})).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{error}");
+    assert_eq!(error["field"], "plant.submodels[0][0].delay");
+}
+
+#[tokio::test]
+async fn a_negative_mismatch_delay_that_leaves_a_negative_dead_time_is_refused_up_front() {
+    let app = TestApp::new();
+    let request = json!({"plant": "wood-berry", "mismatches": [{"submodel": "G12", "delay": -5.0}], "n_samples": 300});
+    let (status, error) = refusal(&app, &request).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{error}");
+    assert_eq!(error["field"], "mismatches[0].delay");
+}
+
+#[tokio::test]
+async fn a_time_constant_of_1e_300_is_refused_up_front_naming_the_field() {
+    let app = TestApp::new();
+    let mismatch = json!({"plant": "wood-berry", "mismatches": [{"submodel": "G11", "tau": 1e-300}], "n_samples": 300});
+    let (status, error) = refusal(&app, &mismatch).await;
+    assert_eq!((status, error["field"].as_str()), (StatusCode::UNPROCESSABLE_ENTITY, Some("mismatches[0].tau")));
+    let plant = wood_berry_with(1.0, json!({"gain": 12.8, "tau": 1e-300, "delay": 1.0}));
+    let (status, error) = refusal(&app, &json!({"plant": plant, "n_samples": 300})).await;
+    assert_eq!(
+        (status, error["field"].as_str()),
+        (StatusCode::UNPROCESSABLE_ENTITY, Some("plant.submodels[0][0].tau"))
+    );
+}
+
+#[tokio::test]
+async fn a_controller_model_with_thousands_of_samples_of_dead_time_is_refused_for_its_state_dimension() {
+    let app = TestApp::new();
+    let model = wood_berry_with(1.0, json!({"gain": 12.8, "tau": 16.7, "delay": 5000.0}));
+    let request = json!({"plant": "wood-berry", "model": model, "n_samples": 6000});
+    let (status, error) = refusal(&app, &request).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{error}");
+    assert_eq!(error["field"], "model.submodels[0][0].delay");
+    assert!(error["message"].as_str().unwrap().contains("states"), "{error}");
+}
+
+#[tokio::test]
+async fn a_plant_dead_time_of_thousands_of_samples_runs_as_a_delay_line() {
+    let app = TestApp::new();
+    let request =
+        json!({"plant": "wood-berry", "mismatches": [{"submodel": "G12", "delay": 4000.0}], "n_samples": 4500});
+    let started = Instant::now();
+    let reply = app.post_json("/api/v1/simulations", &request).await;
+    assert_eq!(reply.status, StatusCode::ACCEPTED, "{}", reply.text());
+    let job = app.finished(&reply.location()).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    // The state-space plant took 11.3 s and 306 MB for this dead time.
+    assert!(started.elapsed() < Duration::from_secs(5), "{:?}", started.elapsed());
+}
+
+#[tokio::test]
+async fn a_simulation_above_the_job_memory_limit_is_refused_naming_the_limit() {
+    let app = TestApp::with(|settings| settings.max_job_bytes = 1_000_000);
+    let (status, error) = refusal(&app, &json!({"plant": "wood-berry", "n_samples": 20_000})).await;
+    assert_eq!(status, StatusCode::UNPROCESSABLE_ENTITY, "{error}");
+    assert_eq!((error["code"].as_str(), error["field"].as_str()), (Some("limit_exceeded"), Some("n_samples")));
+    assert!(error["message"].as_str().unwrap().contains("MPMSCOPE_MAX_JOB_BYTES"), "{error}");
+    let (small, _) = refusal(&app, &json!({"plant": "wood-berry", "n_samples": 200})).await;
+    assert_eq!(small, StatusCode::ACCEPTED);
+}
+
+/// Finite numbers from the harmless to the absurd, either sign.
+fn extreme() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        Just(0.0),
+        Just(1e-300),
+        Just(-1e-300),
+        Just(f64::MIN_POSITIVE),
+        Just(1e308),
+        Just(-1e308),
+        Just(-1.0),
+        prop::num::f64::NORMAL,
+    ]
+}
+
+/// Mostly an ordinary value from `ordinary`, one time in seven an extreme one: a case then
+/// often has a single absurd field among sensible ones, which is what reaches deep into a run.
+fn mostly(ordinary: std::ops::Range<f64>) -> impl Strategy<Value = f64> {
+    prop_oneof![6 => ordinary, 1 => extreme()]
+}
+
+fn mostly_count(ordinary: std::ops::Range<u64>) -> impl Strategy<Value = u64> {
+    prop_oneof![6 => ordinary, 1 => prop_oneof![Just(0), Just(3000), Just(100_000), Just(u64::MAX), any::<u64>()]]
+}
+
+prop_compose! {
+    fn request()(
+        ts in mostly(0.5..2.0), gain in mostly(-20.0..20.0), tau in mostly(1.0..30.0), delay in mostly(0.0..10.0),
+        mismatch in (mostly(0.5..2.0), mostly(0.5..2.0), mostly(-1.0..5.0)),
+        n_samples in mostly_count(50..400),
+        sigma in (mostly(0.0..0.01), mostly(0.0..0.01)), colour in mostly(-0.9..0.9),
+        walk in mostly(0.0..0.01),
+        (prediction, control) in (mostly_count(10..40), mostly_count(1..10)),
+        weights in (mostly(0.1..5.0), mostly(0.1..5.0)), slack in mostly(1.0..1e4),
+    ) -> Value {
+        json!({
+            "plant": wood_berry_with(ts, json!({"gain": gain, "tau": tau, "delay": delay})),
+            "mismatches": [{"submodel": "G12", "gain": mismatch.0, "tau": mismatch.1, "delay": mismatch.2}],
+            "n_samples": n_samples,
+            "noise": {"sigma": [sigma.0, sigma.1], "colour": colour},
+            "disturbance": {"signal": {"kind": "random_walk", "sigma": walk}},
+            "mpc": {"prediction_horizon": prediction, "control_horizon": control,
+                    "output_weights": [weights.0, weights.1], "slack_weight": slack},
+        })
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 128, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn no_simulation_request_gets_a_server_error_or_a_job_that_does_not_end(request in request()) {
+        let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build().unwrap();
+        runtime.block_on(async {
+            let app = TestApp::with(|settings| settings.max_samples = 2000);
+            let reply = app.post_json("/api/v1/simulations", &request).await;
+            prop_assert!(!reply.status.is_server_error(), "{} for {request}: {}", reply.status, reply.text());
+            if reply.status == StatusCode::ACCEPTED {
+                let deadline = Instant::now() + Duration::from_secs(20);
+                let job = loop {
+                    let job = app.get(&reply.location()).await.json();
+                    if job["status"] == "succeeded" || job["status"] == "failed" {
+                        break job;
+                    }
+                    prop_assert!(Instant::now() < deadline, "still {} for {request}", job["status"]);
+                    tokio::time::sleep(Duration::from_millis(5)).await;
+                };
+                if job["status"] == "failed" {
+                    prop_assert!(job["error"]["code"].is_string() && job["error"]["message"].is_string(), "{job}");
+                }
+            } else {
+                let body = reply.json();
+                prop_assert!(reply.status.is_client_error(), "{}", reply.status);
+                prop_assert!(body["error"]["code"].is_string(), "{body}");
+            }
+            prop_assert_eq!(app.get("/healthz").await.status, StatusCode::OK);
+            Ok(())
+        })?;
+    }
+}
