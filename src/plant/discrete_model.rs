@@ -275,9 +275,11 @@ impl DelayLine {
                 self.y[block.output] += d * self.history.past(block.input, age);
             }
         }
+        // Term by term into the output, as the realisation's row of C sums them.
         for block in &self.blocks {
-            let sum: f64 = block.c.iter().zip(&block.x).map(|(c, x)| c * x).sum();
-            self.y[block.output] += sum;
+            for (c, x) in block.c.iter().zip(&block.x) {
+                self.y[block.output] += c * x;
+            }
         }
         &self.y
     }
