@@ -202,12 +202,17 @@ fn row_residuals(
         .enumerate()
         .map(|(i, target)| {
             let response = RowProblem::new(model, i, target, u, 0..target.len()).response(&perturbations[i]);
-            let mut w: Vec<f64> = target.iter().zip(&response).map(|(y, x)| y - x).collect();
-            let mean = w.iter().sum::<f64>() / w.len().max(1) as f64;
-            w.iter_mut().for_each(|x| *x -= mean);
-            w
+            demeaned_difference(target, &response)
         })
         .collect()
+}
+
+/// `y − x` less its mean.
+fn demeaned_difference(y: &[f64], x: &[f64]) -> Vec<f64> {
+    let mut w: Vec<f64> = y.iter().zip(x).map(|(y, x)| y - x).collect();
+    let mean = w.iter().sum::<f64>() / w.len().max(1) as f64;
+    w.iter_mut().for_each(|v| *v -= mean);
+    w
 }
 
 /// The noise model of every row, starting from output-error fits and alternating with fits of
@@ -264,19 +269,39 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
     let (noise_models, residuals) = noise_models(model, &targets, &dataset.u, settings)?;
     // Each row's fits read only that row's submodels, so the rows are fitted side by side on
     // the work-stealing pool; results (and the first error) are taken in row order.
-    let fitted: Vec<Result<RowOutcome, DetectError>> = targets
+    let fitted: Vec<Result<(RowOutcome, Option<(NoiseModel, Vec<f64>)>), DetectError>> = targets
         .par_iter()
         .enumerate()
         .map(|(i, target)| {
             let row = WhitenedRow::new(&noise_models[i], target, &dataset.u, &residuals);
-            localise_row(&row, model, i, per_test_alpha, settings)
+            let outcome = localise_row(&row, model, i, per_test_alpha, settings)?;
+            match settings.noise_model.as_ref().filter(|_| outcome.is_enriched()) {
+                Some(noise_settings) => {
+                    let refitted = refit_enriched_row(
+                        model,
+                        i,
+                        target,
+                        &dataset.u,
+                        &residuals,
+                        per_test_alpha,
+                        settings,
+                        noise_settings,
+                    )?;
+                    Ok((refitted.0, Some(refitted.1)))
+                }
+                None => Ok((outcome, None)),
+            }
         })
         .collect();
+    let (mut noise_models, mut residuals) = (noise_models, residuals);
     let mut tests = Vec::with_capacity(model.n_outputs());
     let mut rows = Vec::with_capacity(model.n_outputs());
     let mut structure = model.clone();
     for (i, outcome) in fitted.into_iter().enumerate() {
-        let RowOutcome { tests: row_tests, full, enriched } = outcome?;
+        let (RowOutcome { tests: row_tests, full, enriched }, refitted) = outcome?;
+        if let Some((noise, residual)) = refitted {
+            (noise_models[i], residuals[i]) = (noise, residual);
+        }
         for (j, sub) in enriched.into_iter().enumerate().flat_map(|(j, sub)| sub.map(|s| (j, s))) {
             // The enriched shapes are valid submodels by construction (enrich_row built them
             // through `with_submodel`).
@@ -302,6 +327,12 @@ struct RowOutcome {
     full: FittedRow,
     /// Per input, the richer submodel the structure test chose, if any.
     enriched: Vec<Option<Submodel>>,
+}
+
+impl RowOutcome {
+    fn is_enriched(&self) -> bool {
+        self.enriched.iter().any(Option::is_some)
+    }
 }
 
 /// The free fit of row `i`, its tests, and, when the structure test finds dynamics the model's
@@ -346,6 +377,55 @@ fn localise_row(
 struct TestLimits {
     alpha: f64,
     max_detectable_gain_change: f64,
+}
+
+/// A row the structure test enriched, localised again from its output-error fit. Its first
+/// noise model was fitted to the residual of the model's structure, which holds what that
+/// structure cannot express (a path the model lacks, a second-order lag): a function of the
+/// inputs that the noise model partly absorbs, so the richer submodel is then estimated on data
+/// that no longer show it. The structure is found on the raw row instead, the noise model is
+/// fitted to what that structure leaves, and the tests run again on data whitened by it (or
+/// stand as they are when that residual is white).
+#[allow(clippy::too_many_arguments)]
+fn refit_enriched_row(
+    model: &TfMatrix,
+    i: usize,
+    target: &[f64],
+    u: &Signals,
+    residuals: &[Vec<f64>],
+    per_test_alpha: f64,
+    settings: &LocaliseSettings,
+    noise_settings: &NoiseModelSettings,
+) -> Result<(RowOutcome, (NoiseModel, Vec<f64>)), DetectError> {
+    let n = target.len();
+    let white = NoiseModel::white(i, residuals.len());
+    let raw = WhitenedRow::new(&white, target, u, residuals);
+    let first = localise_row(&raw, model, i, per_test_alpha, settings)?;
+    let mut structure = model.clone();
+    for (j, sub) in first.enriched.iter().enumerate() {
+        if let Some(sub) = sub {
+            // Valid by construction, as in `localise`.
+            structure = structure.with_submodel(i, j, sub.clone()).expect("validated by enrich_row");
+        }
+    }
+    let response =
+        RowProblem::new(model, i, target, u, 0..n).with_structure(&structure).response(&first.full.perturbations);
+    let mut row_residuals = residuals.to_vec();
+    row_residuals[i] = demeaned_difference(target, &response);
+    let noise = fit_noise_model(&row_residuals, i, 0..n, noise_settings);
+    if noise.is_white() {
+        return Ok((first, (noise, row_residuals.swap_remove(i))));
+    }
+    let row = WhitenedRow::new(&noise, target, u, &row_residuals);
+    let limits = TestLimits { alpha: per_test_alpha, max_detectable_gain_change: settings.max_detectable_gain_change };
+    let base = RowProblem::new(model, i, &row.target, &row.u, row.start..n);
+    let problem = base.with_structure(&structure);
+    let start = problem.fit_best_of(&[], &[Some(&first.full.perturbations), None], &settings.fit)?;
+    let (full, mut tests) = test_row(&problem, start, &limits, &settings.fit)?;
+    for (test, before) in tests.iter_mut().zip(&first.tests) {
+        test.structure_test = before.structure_test;
+    }
+    Ok((RowOutcome { tests, full, enriched: first.enriched }, (noise, row_residuals.swap_remove(i))))
 }
 
 fn test_row(
