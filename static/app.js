@@ -1328,8 +1328,12 @@
         const finding = findings.get(name);
         const isFlagged = flagged.has(name);
         const untested = !isFlagged && (test ? test.tested === false : isZeroPath(model.submodels[i][j]));
-        const state = isFlagged ? 'flagged' : untested ? 'untested' : 'consistent';
-        const word = isFlagged ? '⚠ Mismatch' : untested ? '– not tested (no path)' : '✓ Consistent';
+        // "Cannot tell" is a verdict of its own: not contradicted, but the test could not have
+        // seen a 20 % gain change, so the cell must not look consistent.
+        const undecided = !isFlagged && !untested && test?.verdict === 'cannot_tell';
+        const state = isFlagged ? 'flagged' : untested ? 'untested' : undecided ? 'undecided' : 'consistent';
+        const word = isFlagged ? '⚠ Mismatch' : untested ? '– not tested (no path)'
+          : undecided ? '? Cannot tell (too little excitation or too much noise)' : '✓ Consistent';
         const causes = finding?.causes?.length
           ? finding.causes.map((c) => el('span', { class: 'cause', text: causeText(c, finding.perturbation, u) }))
           : isFlagged ? el('span', { class: 'cause', text: 'cause not determined' }) : null;
@@ -1403,7 +1407,8 @@
       const detectable = t.detectable_gain_change_pct ?? (isNum(t.detectable_gain_change) ? 100 * t.detectable_gain_change : null);
       return el('tr', { class: t.flagged ? 'chosen' : '', dataset: { submodel: t.submodel } },
         el('th', { scope: 'row', text: t.submodel }),
-        el('td', { class: 'text', text: t.tested === false ? '– not tested' : t.flagged ? '⚠ mismatch' : '✓ consistent' }),
+        el('td', { class: 'text', text: t.tested === false ? '– not tested' : t.flagged ? '⚠ mismatch'
+          : t.verdict === 'cannot_tell' ? '? cannot tell' : '✓ consistent' }),
         el('td', { text: t.tested === false ? '—' : `${fmt(t.statistic, 3)}${t.dof ? ` (${t.dof.join(', ')})` : ''}` }),
         el('td', { text: t.tested === false ? '—' : fmtP(t.p_value) }),
         el('td', { text: pm(factor(t.estimate, 'gain'), factor(t.std_error, 'gain')) }),
