@@ -258,20 +258,20 @@ fn master_seed() -> u64 {
 fn verdicts_hold_under_coloured_noise_and_unmeasured_feed_disturbances() {
     let master = master_seed();
     println!("master seed {master} (MPMSCOPE_STUDY_SEED)");
-    // (name, load, coloured noise, whether the targets are asserted).
+    // (name, load, coloured noise, noise ×100 with AR 0.97, whether the guards are asserted).
     let categories = [
-        ("white, no load", Load::None, false, true),
-        ("AR noise, no load", Load::None, true, true),
-        ("white, random-walk feed", Load::RandomWalk, false, true),
-        ("AR noise, random-walk feed", Load::RandomWalk, true, true),
-        ("white, feed steps", Load::Steps, false, true),
-        ("AR noise, feed steps", Load::Steps, true, true),
+        ("white, no load", Load::None, false, false, true),
+        ("AR noise, no load", Load::None, true, false, true),
+        ("white, random-walk feed", Load::RandomWalk, false, false, true),
+        ("AR noise, random-walk feed", Load::RandomWalk, true, false, true),
+        ("white, feed steps", Load::Steps, false, false, true),
+        ("AR noise, feed steps", Load::Steps, true, false, true),
         // Noise ×100 and AR 0.97: rates reported; "cannot tell" is a right answer here.
-        ("x100 noise, AR 0.97, no load", Load::None, true, false),
+        ("x100 noise, AR 0.97, no load", Load::None, true, true, false),
     ];
     let mut failures = Vec::new();
-    for (index, (name, load, coloured, asserted)) in categories.into_iter().enumerate() {
-        let category = Category { name: name.into(), load, coloured, harsh: name.starts_with("x100") };
+    for (index, (name, load, coloured, harsh, asserted)) in categories.into_iter().enumerate() {
+        let category = Category { name: name.into(), load, coloured, harsh };
         let mut r = study(&category, master.wrapping_add(index as u64), DRAWS_PER_KIND);
         let improvement = median(&mut r.clean_improvements);
         println!(

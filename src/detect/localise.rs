@@ -207,8 +207,18 @@ fn row_residuals(
         .collect()
 }
 
-/// `y − x` less its mean.
-fn demeaned_difference(y: &[f64], x: &[f64]) -> Vec<f64> {
+/// `structure` with row `i`'s submodels replaced where `enriched` holds one.
+fn with_enriched_row(structure: TfMatrix, i: usize, enriched: impl IntoIterator<Item = Option<Submodel>>) -> TfMatrix {
+    enriched.into_iter().enumerate().fold(structure, |structure, (j, sub)| match sub {
+        // The enriched shapes are valid submodels by construction (enrich_row built them
+        // through `with_submodel`).
+        Some(sub) => structure.with_submodel(i, j, sub).expect("validated by enrich_row"),
+        None => structure,
+    })
+}
+
+/// `y − x` less its mean: a residual as the noise models are estimated on it.
+pub(crate) fn demeaned_difference(y: &[f64], x: &[f64]) -> Vec<f64> {
     let mut w: Vec<f64> = y.iter().zip(x).map(|(y, x)| y - x).collect();
     let mean = w.iter().sum::<f64>() / w.len().max(1) as f64;
     w.iter_mut().for_each(|v| *v -= mean);
@@ -302,11 +312,7 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
         if let Some((noise, residual)) = refitted {
             (noise_models[i], residuals[i]) = (noise, residual);
         }
-        for (j, sub) in enriched.into_iter().enumerate().flat_map(|(j, sub)| sub.map(|s| (j, s))) {
-            // The enriched shapes are valid submodels by construction (enrich_row built them
-            // through `with_submodel`).
-            structure = structure.with_submodel(i, j, sub).expect("validated by enrich_row");
-        }
+        structure = with_enriched_row(structure, i, enriched);
         tests.push(row_tests);
         rows.push(full);
     }
@@ -357,12 +363,7 @@ fn localise_row(
     let (full, mut row_tests, changed) = if row_structure.submodels == *model_row {
         (full, row_tests, vec![None; model_row.len()])
     } else {
-        let mut structure = model.clone();
-        for (j, sub) in row_structure.submodels.iter().enumerate() {
-            // The enriched shapes are valid submodels by construction (enrich_row built them
-            // through `with_submodel`).
-            structure = structure.with_submodel(i, j, sub.clone()).expect("validated by enrich_row");
-        }
+        let structure = with_enriched_row(model.clone(), i, row_structure.submodels.iter().cloned().map(Some));
         let (full, row_tests) = test_row(&problem.with_structure(&structure), enriched, &limits, settings)?;
         (full, row_tests, row_structure.submodels.iter().cloned().map(Some).collect())
     };
@@ -401,13 +402,7 @@ fn refit_enriched_row(
     let white = NoiseModel::white(i, residuals.len());
     let raw = WhitenedRow::new(&white, target, u, residuals);
     let first = localise_row(&raw, model, i, per_test_alpha, settings)?;
-    let mut structure = model.clone();
-    for (j, sub) in first.enriched.iter().enumerate() {
-        if let Some(sub) = sub {
-            // Valid by construction, as in `localise`.
-            structure = structure.with_submodel(i, j, sub.clone()).expect("validated by enrich_row");
-        }
-    }
+    let structure = with_enriched_row(model.clone(), i, first.enriched.iter().cloned());
     let response =
         RowProblem::new(model, i, target, u, 0..n).with_structure(&structure).response(&first.full.perturbations);
     let mut row_residuals = residuals.to_vec();

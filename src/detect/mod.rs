@@ -9,6 +9,8 @@ pub use structure::{RowStructure, StructureTest, enrich_row, structure_test};
 
 mod localise;
 
+pub(crate) use localise::demeaned_difference;
+
 pub use localise::{
     DetectError, Localisation, LocaliseSettings, SubmodelTest, Verdict, WhitenedRow, check_dimensions, localise,
     model_predictions, row_targets,

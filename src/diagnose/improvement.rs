@@ -3,7 +3,7 @@
 use std::ops::Range;
 
 use crate::data::Dataset;
-use crate::detect::model_predictions;
+use crate::detect::{demeaned_difference, model_predictions};
 use crate::ident::NoiseModel;
 use crate::plant::{TfMatrix, discretise};
 use crate::signal::Signals;
@@ -100,14 +100,7 @@ pub fn improvement(
 /// Every output's residual `y − prediction` less its mean, over every sample: what the noise
 /// models were estimated on.
 fn residuals(dataset: &Dataset, prediction: &Signals) -> Vec<Vec<f64>> {
-    (0..dataset.n_outputs())
-        .map(|i| {
-            let mut w: Vec<f64> = dataset.y.channel(i).iter().zip(prediction.channel(i)).map(|(y, m)| y - m).collect();
-            let mean = w.iter().sum::<f64>() / w.len().max(1) as f64;
-            w.iter_mut().for_each(|x| *x -= mean);
-            w
-        })
-        .collect()
+    (0..dataset.n_outputs()).map(|i| demeaned_difference(dataset.y.channel(i), prediction.channel(i))).collect()
 }
 
 /// `(G_ext − G) u`, path by path: only the submodels the extension replaced are simulated
