@@ -149,8 +149,18 @@ fn score(draw: &Draw, model: &TfMatrix, analysis: &Analysis) -> Score {
     let mut flagged = analysis.flagged.clone();
     flagged.sort();
     if flagged != expected {
+        let p_values: Vec<String> = flagged
+            .iter()
+            .map(|&(i, j)| format!("G{}{} p {:.1e}", i + 1, j + 1, analysis.localisation.tests[i][j].p_value))
+            .collect();
+        let noise: Vec<String> = analysis
+            .localisation
+            .noise_models
+            .iter()
+            .map(|m| format!("{}AR({}) c {}", if m.differenced { "D" } else { "" }, m.order, m.moving_average))
+            .collect();
         println!(
-            "  missed: hidden {:?} flagged {flagged:?} (load {:?}, colour {:?}, noise x{}, hold {}, N {}, seed {})",
+            "  missed: hidden {:?} flagged {p_values:?} noise {noise:?} (load {:?}, colour {:?}, noise x{}, hold {}, N {}, seed {})",
             draw.hidden, draw.load, draw.colour, draw.noise_scale, draw.hold, draw.n_samples, draw.seed
         );
     }
@@ -247,8 +257,16 @@ fn median(values: &mut [f64]) -> f64 {
     if values.is_empty() { 0.0 } else { values[values.len() / 2] }
 }
 
-/// Clean and single-mismatch draws per category (half as many doubles).
-const DRAWS_PER_KIND: usize = 16;
+/// Clean and single-mismatch draws per category (half as many doubles), unless
+/// `MPMSCOPE_STUDY_DRAWS` asks for more to measure a rate closely.
+fn draws_per_kind() -> usize {
+    std::env::var("MPMSCOPE_STUDY_DRAWS").ok().and_then(|s| s.parse().ok()).unwrap_or(16)
+}
+
+/// Categories whose name contains `MPMSCOPE_STUDY_ONLY` (all when unset): to replay one.
+fn selected(name: &str) -> bool {
+    std::env::var("MPMSCOPE_STUDY_ONLY").map_or(true, |only| name.contains(&only))
+}
 
 fn master_seed() -> u64 {
     std::env::var("MPMSCOPE_STUDY_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(20261216)
@@ -271,8 +289,11 @@ fn verdicts_hold_under_coloured_noise_and_unmeasured_feed_disturbances() {
     ];
     let mut failures = Vec::new();
     for (index, (name, load, coloured, harsh, asserted)) in categories.into_iter().enumerate() {
+        if !selected(name) {
+            continue;
+        }
         let category = Category { name: name.into(), load, coloured, harsh };
-        let mut r = study(&category, master.wrapping_add(index as u64), DRAWS_PER_KIND);
+        let mut r = study(&category, master.wrapping_add(index as u64), draws_per_kind());
         let improvement = median(&mut r.clean_improvements);
         println!(
             "{:<28} clean {:>2}: false alarms {:>5.1} %, median claimed improvement {:>5.1} %, extended = model {}/{} | \

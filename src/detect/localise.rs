@@ -401,26 +401,35 @@ fn refit_enriched_row(
     let n = target.len();
     let white = NoiseModel::white(i, residuals.len());
     let raw = WhitenedRow::new(&white, target, u, residuals);
-    let first = localise_row(&raw, model, i, per_test_alpha, settings)?;
-    let structure = with_enriched_row(model.clone(), i, first.enriched.iter().cloned());
-    let response =
-        RowProblem::new(model, i, target, u, 0..n).with_structure(&structure).response(&first.full.perturbations);
-    let mut row_residuals = residuals.to_vec();
-    row_residuals[i] = demeaned_difference(target, &response);
-    let noise = fit_noise_model(&row_residuals, i, 0..n, noise_settings);
-    if noise.is_white() {
-        return Ok((first, (noise, row_residuals.swap_remove(i))));
-    }
-    let row = WhitenedRow::new(&noise, target, u, &row_residuals);
     let limits = TestLimits { alpha: per_test_alpha, max_detectable_gain_change: settings.max_detectable_gain_change };
-    let base = RowProblem::new(model, i, &row.target, &row.u, row.start..n);
-    let problem = base.with_structure(&structure);
-    let start = problem.fit_best_of(&[], &[Some(&first.full.perturbations), None], &settings.fit)?;
-    let (full, mut tests) = test_row(&problem, start, &limits, &settings.fit)?;
-    for (test, before) in tests.iter_mut().zip(&first.tests) {
-        test.structure_test = before.structure_test;
+    let mut outcome = localise_row(&raw, model, i, per_test_alpha, settings)?;
+    let mut row_residuals = residuals.to_vec();
+    let mut noise = white;
+    for _ in 0..NOISE_MODEL_ROUNDS {
+        let structure = with_enriched_row(model.clone(), i, outcome.enriched.iter().cloned());
+        let response =
+            RowProblem::new(model, i, target, u, 0..n).with_structure(&structure).response(&outcome.full.perturbations);
+        row_residuals[i] = demeaned_difference(target, &response);
+        noise = fit_noise_model(&row_residuals, i, 0..n, noise_settings);
+        if noise.is_white() {
+            break;
+        }
+        let row = WhitenedRow::new(&noise, target, u, &row_residuals);
+        let base = RowProblem::new(model, i, &row.target, &row.u, row.start..n);
+        let problem = base.with_structure(&structure);
+        let start = problem.fit_best_of(&[], &[Some(&outcome.full.perturbations), None], &settings.fit)?;
+        let (full, mut tests) = test_row(&problem, start, &limits, &settings.fit)?;
+        for (test, before) in tests.iter_mut().zip(&outcome.tests) {
+            test.structure_test = before.structure_test;
+        }
+        let kept = RowOutcome { tests, full, enriched: outcome.enriched };
+        // A large load moves the output-error fit's shape (its residual is mostly the load),
+        // so the shape is also searched again on the whitened row; the closer fit is kept, and
+        // the noise model is fitted again to what it leaves.
+        let searched = localise_row(&row, model, i, per_test_alpha, settings)?;
+        outcome = if searched.is_enriched() && searched.full.rss < kept.full.rss { searched } else { kept };
     }
-    Ok((RowOutcome { tests, full, enriched: first.enriched }, (noise, row_residuals.swap_remove(i))))
+    Ok((outcome, (noise, row_residuals.swap_remove(i))))
 }
 
 fn test_row(

@@ -30,8 +30,14 @@ const STRUCTURE_LAGS: usize = 20;
 /// the model's sum, so the shape starts near the model's response.
 const SECOND_ORDER_RATIOS: [f64; 6] = [0.1, 0.2, 0.35, 0.5, 0.75, 1.0];
 
-/// Golden-section steps refining the best grid ratio (each narrows the bracket to 0.618).
-const GOLDEN_STEPS: usize = 8;
+/// Most golden-section steps refining the best grid ratio (each narrows the bracket to 0.618;
+/// 40 reach 1e-8 of the bracket).
+const MAX_GOLDEN_STEPS: usize = 40;
+
+/// The refinement stops once both inner points' sums of squares are within this fraction of
+/// the noise variance of the best fit: a shape error that costs less cannot lift another
+/// submodel's F statistic by more than about this much, however high the signal-to-noise ratio.
+const RATIO_TOLERANCE: f64 = 1e-3;
 
 /// Regresses `residual` (the row's target minus its fit, over `rows`) on `STRUCTURE_LAGS` lags of
 /// input `input` starting `delay_samples` back; an F test of the lags against nothing.
@@ -254,24 +260,29 @@ pub fn enrich_row(
         }
         // The grid is coarse: at a high signal-to-noise ratio the misfit of a shape a little
         // off would still leak into the row's other submodels. Golden-section search between
-        // the grid neighbours of the best ratio, warm-started from the best fit.
+        // the grid neighbours of the best ratio, warm-started from the best fit, until the
+        // shapes it compares differ by less than the noise can show.
         let Some(index) = best_ratio else { continue };
         let mut a = if index == 0 { SECOND_ORDER_RATIOS[0] / 4.0 } else { SECOND_ORDER_RATIOS[index - 1] };
         let mut b = SECOND_ORDER_RATIOS.get(index + 1).copied().unwrap_or(SECOND_ORDER_RATIOS[index]);
         let golden = 0.5 * (5f64.sqrt() - 1.0);
-        for _ in 0..GOLDEN_STEPS {
+        for _ in 0..MAX_GOLDEN_STEPS {
             let (c, d) = (b - golden * (b - a), a + golden * (b - a));
             let start = best.perturbations.clone();
             let at_c = fit_shape(problem, &structure, j, &f, c, Some(&start), settings);
             let at_d = fit_shape(problem, &structure, j, &f, d, Some(&start), settings);
             let rss = |x: &Option<(FittedRow, TfMatrix)>| x.as_ref().map_or(f64::INFINITY, |(fit, _)| fit.rss);
-            if rss(&at_c) < rss(&at_d) {
+            let (rss_c, rss_d) = (rss(&at_c), rss(&at_d));
+            if rss_c < rss_d {
                 b = d;
             } else {
                 a = c;
             }
             consider(at_c, &mut best, &mut structure);
             consider(at_d, &mut best, &mut structure);
+            if rss_c.max(rss_d) - best.rss < RATIO_TOLERANCE * best.noise_variance() {
+                break;
+            }
         }
     }
     let submodels = structure.submodels()[i].clone();
