@@ -8,8 +8,10 @@
 //! so it cannot raise `Gij`'s statistic. Bonferroni over the m×n tests keeps the chance of any
 //! false alarm at or below `family_alpha`.
 
+use std::ops::Range;
+
 use rayon::prelude::*;
-use statrs::distribution::{ContinuousCDF, FisherSnedecor};
+use statrs::distribution::{Binomial, ContinuousCDF, DiscreteCDF, FisherSnedecor, Normal};
 
 use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
 use super::structure::{StructureTest, enrich_row};
@@ -284,7 +286,7 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
         .enumerate()
         .map(|(i, target)| {
             let row = WhitenedRow::new(&noise_models[i], target, &dataset.u, &residuals);
-            let outcome = localise_row(&row, model, i, per_test_alpha, settings)?;
+            let outcome = localise_row(&row, model, i, per_test_alpha, settings, settings.noise_model.is_some())?;
             match settings.noise_model.as_ref().filter(|_| outcome.is_enriched()) {
                 Some(noise_settings) => {
                     let refitted = refit_enriched_row(
@@ -342,13 +344,17 @@ impl RowOutcome {
 }
 
 /// The free fit of row `i`, its tests, and, when the structure test finds dynamics the model's
-/// structure cannot express, the tests again in the enriched structure.
+/// structure cannot express, the tests again in the enriched structure. With `robust`, a row
+/// whose errors in the final structure are heavy-tailed is tested on Huber's pseudo-observations
+/// ([`RobustRow`]); the structure itself is chosen by least squares, since pseudo-observations
+/// built around a structure that cannot express the data would hide what it lacks.
 fn localise_row(
     row: &WhitenedRow,
     model: &TfMatrix,
     i: usize,
     per_test_alpha: f64,
     localise: &LocaliseSettings,
+    robust: bool,
 ) -> Result<RowOutcome, DetectError> {
     let settings = &localise.fit;
     let problem = RowProblem::new(model, i, &row.target, &row.u, row.start..row.target.len());
@@ -356,20 +362,31 @@ fn localise_row(
     // The restricted fits of the tests also repair a free fit stuck in a local minimum, so the
     // structure is judged on the repaired fit: a local minimum's leftover is not a shape the
     // model cannot express.
-    let limits = TestLimits { alpha: per_test_alpha, max_detectable_gain_change: localise.max_detectable_gain_change };
+    let limits = TestLimits {
+        alpha: per_test_alpha,
+        max_detectable_gain_change: localise.max_detectable_gain_change,
+        variance_inflation: 1.0,
+    };
     let (full, row_tests) = test_row(&problem, first, &limits, settings)?;
     let (row_structure, enriched) = enrich_row(&problem, full.clone(), per_test_alpha, settings)?;
     let model_row = &model.submodels()[i];
-    let (full, mut row_tests, changed) = if row_structure.submodels == *model_row {
-        (full, row_tests, vec![None; model_row.len()])
-    } else {
-        let structure = with_enriched_row(model.clone(), i, row_structure.submodels.iter().cloned().map(Some));
-        let (full, row_tests) = test_row(&problem.with_structure(&structure), enriched, &limits, settings)?;
-        (full, row_tests, row_structure.submodels.iter().cloned().map(Some).collect())
+    let unchanged = row_structure.submodels == *model_row;
+    let structure = with_enriched_row(model.clone(), i, row_structure.submodels.iter().cloned().map(Some));
+    let fit = if unchanged { &full } else { &enriched };
+    let huber = if robust { RobustRow::huber(row, model, &structure, i, fit, settings)? } else { None };
+    let (full, mut row_tests) = match huber {
+        Some(huber) => {
+            let base = RowProblem::new(model, i, &huber.target, &row.u, problem.rows.clone());
+            let limits = TestLimits { variance_inflation: huber.variance_inflation, ..limits };
+            test_row(&base.with_structure(&structure), huber.fit, &limits, settings)?
+        }
+        None if unchanged => (full, row_tests),
+        None => test_row(&problem.with_structure(&structure), enriched, &limits, settings)?,
     };
     for (test, structure_test) in row_tests.iter_mut().zip(&row_structure.tests) {
         test.structure_test = *structure_test;
     }
+    let changed = if unchanged { vec![None; model_row.len()] } else { row_structure.submodels.into_iter().map(Some).collect() };
     Ok(RowOutcome { tests: row_tests, full, enriched: changed })
 }
 
@@ -378,6 +395,100 @@ fn localise_row(
 struct TestLimits {
     alpha: f64,
     max_detectable_gain_change: f64,
+    /// How much the variance of the estimates exceeds what least squares on the row's target
+    /// assumes: 1, or the Huber correction when the target holds pseudo-observations.
+    variance_inflation: f64,
+}
+
+/// Rounds of Huber pseudo-observations (each one least-squares fit) on a heavy-tailed row:
+/// the first moves the estimate most of the way from the least-squares one to the Huber one.
+const HUBER_ROUNDS: usize = 3;
+
+/// Residuals beyond this many robust standard deviations are clipped (Huber's ψ).
+const HUBER_CLIP: f64 = 2.0;
+
+/// A residual beyond this many robust standard deviations is an exceedance; Gaussian errors
+/// give 0.27 % of them.
+const TAIL: f64 = 3.0;
+
+/// A whitened row's Huber M-estimate in a given structure: the pseudo-observations whose
+/// least-squares fit it is, that fit, and its variance correction.
+struct RobustRow {
+    target: Vec<f64>,
+    fit: FittedRow,
+    variance_inflation: f64,
+}
+
+impl RobustRow {
+    /// The M-estimate started from the least-squares `fit` of `row` in `structure`, or `None`
+    /// when that fit's errors are not [`heavy_tailed`] and least squares stands.
+    fn huber(
+        row: &WhitenedRow,
+        model: &TfMatrix,
+        structure: &TfMatrix,
+        i: usize,
+        fit: &FittedRow,
+        settings: &RowFitSettings,
+    ) -> Result<Option<Self>, DetectError> {
+        let rows = row.start..row.target.len();
+        if !heavy_tailed(&row.target, &fit.prediction, rows.clone()) {
+            return Ok(None);
+        }
+        let (mut prediction, mut start) = (fit.prediction.clone(), fit.perturbations.clone());
+        let mut robust = None;
+        for _ in 0..HUBER_ROUNDS {
+            let (target, variance_inflation) = huber_pseudo_observations(&row.target, &prediction, rows.clone());
+            let base = RowProblem::new(model, i, &target, &row.u, rows.clone());
+            let fit = base.with_structure(structure).fit(&[], Some(&start), settings)?;
+            (prediction, start) = (fit.prediction.clone(), fit.perturbations.clone());
+            robust = Some(Self { target, fit, variance_inflation });
+        }
+        Ok(robust)
+    }
+}
+
+/// Whether the row's residual has more exceedances of [`TAIL`] robust standard deviations than
+/// Gaussian errors would give at a one-in-a-thousand chance: the few large innovations of a
+/// load that steps. Such a row is fitted by Huber's M-estimate; a Gaussian one keeps least
+/// squares, which is then the most efficient.
+fn heavy_tailed(target: &[f64], prediction: &[f64], rows: Range<usize>) -> bool {
+    let residual: Vec<f64> = rows.map(|k| target[k] - prediction[k]).collect();
+    let scale = robust_scale(&residual);
+    if !(scale > 0.0) {
+        return false;
+    }
+    let exceedances = residual.iter().filter(|e| e.abs() > TAIL * scale).count();
+    let gaussian_share = 2.0 * Normal::standard().sf(TAIL);
+    let binomial = Binomial::new(gaussian_share, residual.len() as u64).expect("a share in (0, 1)");
+    exceedances > 0 && binomial.sf(exceedances as u64 - 1) < 1e-3
+}
+
+/// `1.4826 · median |e − median e|`: the standard deviation of Gaussian errors, which a few
+/// large ones do not move.
+fn robust_scale(residual: &[f64]) -> f64 {
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        if v.is_empty() { 0.0 } else { v[v.len() / 2] }
+    };
+    let centre = median(&mut residual.to_vec());
+    1.4826 * median(&mut residual.iter().map(|e| (e - centre).abs()).collect())
+}
+
+/// Huber's pseudo-observations `ŷ + ψ(y − ŷ)` over `rows` (the target elsewhere): least squares
+/// on them is one step of the M-estimate, and iterated it converges to it. The second value is
+/// the M-estimate's variance over that least squares assumes, `1 / m²` with `m` the share of
+/// residuals left unclipped (the mean of ψ′).
+fn huber_pseudo_observations(target: &[f64], prediction: &[f64], rows: Range<usize>) -> (Vec<f64>, f64) {
+    let residual: Vec<f64> = rows.clone().map(|k| target[k] - prediction[k]).collect();
+    let clip = HUBER_CLIP * robust_scale(&residual);
+    let mut pseudo = target.to_vec();
+    let mut unclipped = 0usize;
+    for (k, e) in rows.zip(&residual) {
+        unclipped += usize::from(e.abs() <= clip);
+        pseudo[k] = prediction[k] + e.clamp(-clip, clip);
+    }
+    let share = unclipped.max(1) as f64 / residual.len().max(1) as f64;
+    (pseudo, 1.0 / (share * share))
 }
 
 /// A row the structure test enriched, localised again from its output-error fit. Its first
@@ -401,8 +512,12 @@ fn refit_enriched_row(
     let n = target.len();
     let white = NoiseModel::white(i, residuals.len());
     let raw = WhitenedRow::new(&white, target, u, residuals);
-    let limits = TestLimits { alpha: per_test_alpha, max_detectable_gain_change: settings.max_detectable_gain_change };
-    let mut outcome = localise_row(&raw, model, i, per_test_alpha, settings)?;
+    let limits = TestLimits {
+        alpha: per_test_alpha,
+        max_detectable_gain_change: settings.max_detectable_gain_change,
+        variance_inflation: 1.0,
+    };
+    let mut outcome = localise_row(&raw, model, i, per_test_alpha, settings, false)?;
     let mut row_residuals = residuals.to_vec();
     let mut noise = white;
     for _ in 0..NOISE_MODEL_ROUNDS {
@@ -418,7 +533,14 @@ fn refit_enriched_row(
         let base = RowProblem::new(model, i, &row.target, &row.u, row.start..n);
         let problem = base.with_structure(&structure);
         let start = problem.fit_best_of(&[], &[Some(&outcome.full.perturbations), None], &settings.fit)?;
-        let (full, mut tests) = test_row(&problem, start, &limits, &settings.fit)?;
+        let (full, mut tests) = match RobustRow::huber(&row, model, &structure, i, &start, &settings.fit)? {
+            Some(huber) => {
+                let base = RowProblem::new(model, i, &huber.target, &row.u, row.start..n);
+                let limits = TestLimits { variance_inflation: huber.variance_inflation, ..limits };
+                test_row(&base.with_structure(&structure), huber.fit, &limits, &settings.fit)?
+            }
+            None => test_row(&problem, start, &limits, &settings.fit)?,
+        };
         for (test, before) in tests.iter_mut().zip(&outcome.tests) {
             test.structure_test = before.structure_test;
         }
@@ -426,7 +548,7 @@ fn refit_enriched_row(
         // A large load moves the output-error fit's shape (its residual is mostly the load),
         // so the shape is also searched again on the whitened row; the closer fit is kept, and
         // the noise model is fitted again to what it leaves.
-        let searched = localise_row(&row, model, i, per_test_alpha, settings)?;
+        let searched = localise_row(&row, model, i, per_test_alpha, settings, true)?;
         outcome = if searched.is_enriched() && searched.full.rss < kept.full.rss { searched } else { kept };
     }
     Ok((outcome, (noise, row_residuals.swap_remove(i))))
@@ -496,14 +618,20 @@ fn submodel_test(
     let q = full.n_params - held.n_params;
     let denominator_dof = full.n_rows - full.n_params;
     let sigma2 = full.noise_variance();
-    let statistic = ((held.rss - full.rss).max(0.0) / q as f64) / sigma2.max(f64::MIN_POSITIVE);
+    let statistic = ((held.rss - full.rss).max(0.0) / q as f64)
+        / (sigma2 * limits.variance_inflation).max(f64::MIN_POSITIVE);
     // Both degrees of freedom are positive by construction (q ≥ 2 free parameters per free
     // submodel; the fit refuses rows with fewer samples than parameters + 10).
     let distribution =
         FisherSnedecor::new(q as f64, denominator_dof as f64).expect("positive degrees of freedom by construction");
     let p_value = distribution.sf(statistic);
     let critical = distribution.inverse_cdf(1.0 - alpha);
-    let std_error = full.std_errors[input];
+    let inflation = limits.variance_inflation.sqrt();
+    let std_error = full.std_errors[input].map(|se| Perturbation {
+        gain_factor: se.gain_factor * inflation,
+        tau_factor: se.tau_factor * inflation,
+        added_delay: se.added_delay * inflation,
+    });
     // A pure gain change Δ moves the statistic by about (Δ/se)²/q: solve for the critical value.
     let detectable_gain_change = std_error.map_or(f64::NAN, |se| se.gain_factor * (q as f64 * critical).sqrt());
     let flagged = p_value < alpha;
