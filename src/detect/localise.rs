@@ -463,6 +463,11 @@ fn heavy_tailed(target: &[f64], prediction: &[f64], rows: Range<usize>) -> bool 
     exceedances > 0 && binomial.sf(exceedances as u64 - 1) < 1e-3
 }
 
+/// `Σ_{k ∈ rows} (target[k] − prediction[k])²`.
+fn sum_of_squares(target: &[f64], prediction: &[f64], rows: Range<usize>) -> f64 {
+    rows.map(|k| (target[k] - prediction[k]).powi(2)).sum()
+}
+
 /// `1.4826 · median |e − median e|`: the standard deviation of Gaussian errors, which a few
 /// large ones do not move.
 fn robust_scale(residual: &[f64]) -> f64 {
@@ -549,7 +554,9 @@ fn refit_enriched_row(
         // so the shape is also searched again on the whitened row; the closer fit is kept, and
         // the noise model is fitted again to what it leaves.
         let searched = localise_row(&row, model, i, per_test_alpha, settings, true)?;
-        outcome = if searched.is_enriched() && searched.full.rss < kept.full.rss { searched } else { kept };
+        // Compared on the whitened row itself: a Huber fit's own sum is over its pseudo-observations.
+        let misfit = |outcome: &RowOutcome| sum_of_squares(&row.target, &outcome.full.prediction, row.start..n);
+        outcome = if searched.is_enriched() && misfit(&searched) < misfit(&kept) { searched } else { kept };
     }
     Ok((outcome, (noise, row_residuals.swap_remove(i))))
 }
