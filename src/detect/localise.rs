@@ -11,7 +11,7 @@
 use std::ops::Range;
 
 use rayon::prelude::*;
-use statrs::distribution::{Binomial, ContinuousCDF, DiscreteCDF, FisherSnedecor, Normal};
+use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 
 use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
 use super::structure::{StructureTest, enrich_row};
@@ -407,10 +407,6 @@ const HUBER_ROUNDS: usize = 3;
 /// Residuals beyond this many robust standard deviations are clipped (Huber's ψ).
 const HUBER_CLIP: f64 = 2.0;
 
-/// A residual beyond this many robust standard deviations is an exceedance; Gaussian errors
-/// give 0.27 % of them.
-const TAIL: f64 = 3.0;
-
 /// A whitened row's Huber M-estimate in a given structure: the pseudo-observations whose
 /// least-squares fit it is, that fit, and its variance correction.
 struct RobustRow {
@@ -447,20 +443,26 @@ impl RobustRow {
     }
 }
 
-/// Whether the row's residual has more exceedances of [`TAIL`] robust standard deviations than
-/// Gaussian errors would give at a one-in-a-thousand chance: the few large innovations of a
-/// load that steps. Such a row is fitted by Huber's M-estimate; a Gaussian one keeps least
+/// How far (in standard deviations of the ratio under Gaussian errors) the residual's variance
+/// may exceed the square of its robust scale before the errors count as heavy-tailed.
+const HEAVY_TAIL_MARGIN: f64 = 4.0;
+
+/// Whether the row's errors are heavy-tailed: their variance well above the square of their
+/// robust scale. For Gaussian errors the ratio is 1 with a standard deviation below
+/// `√(8/N)` (`2/N` from the variance, `5.4/N` from the MAD's); the few large innovations of a
+/// load that steps lift it far above, because least squares weighs them by their square
+/// however few they are. Such a row is fitted by Huber's M-estimate; a Gaussian one keeps least
 /// squares, which is then the most efficient.
 fn heavy_tailed(target: &[f64], prediction: &[f64], rows: Range<usize>) -> bool {
     let residual: Vec<f64> = rows.map(|k| target[k] - prediction[k]).collect();
+    let n = residual.len() as f64;
     let scale = robust_scale(&residual);
-    if !(scale > 0.0) {
+    if !(scale > 0.0 && n > 0.0) {
         return false;
     }
-    let exceedances = residual.iter().filter(|e| e.abs() > TAIL * scale).count();
-    let gaussian_share = 2.0 * Normal::standard().sf(TAIL);
-    let binomial = Binomial::new(gaussian_share, residual.len() as u64).expect("a share in (0, 1)");
-    exceedances > 0 && binomial.sf(exceedances as u64 - 1) < 1e-3
+    let mean = residual.iter().sum::<f64>() / n;
+    let variance = residual.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n;
+    variance / (scale * scale) > 1.0 + HEAVY_TAIL_MARGIN * (8.0 / n).sqrt()
 }
 
 /// `Σ_{k ∈ rows} (target[k] − prediction[k])²`.
