@@ -227,6 +227,16 @@ pub(crate) fn demeaned_difference(y: &[f64], x: &[f64]) -> Vec<f64> {
     w
 }
 
+/// What the alternation of noise models and fits leaves for the tests.
+struct NoiseRounds {
+    /// The noise model of each row that the tests whiten with.
+    noise: Vec<NoiseModel>,
+    /// Every output's residual at the last fits (empty without a noise-model search).
+    residuals: Vec<Vec<f64>>,
+    /// Each row's last free fit: where the tests' own free fit starts.
+    perturbations: Vec<Vec<Perturbation>>,
+}
+
 /// The noise model of every row, starting from output-error fits and alternating with fits of
 /// the whitened rows ([`NOISE_MODEL_ROUNDS`]); with the residuals of the last fits.
 fn noise_models(
@@ -234,25 +244,33 @@ fn noise_models(
     targets: &[Vec<f64>],
     u: &Signals,
     settings: &LocaliseSettings,
-) -> Result<(Vec<NoiseModel>, Vec<Vec<f64>>), DetectError> {
+) -> Result<NoiseRounds, DetectError> {
     let n = targets.first().map_or(0, Vec::len);
     let white = || (0..targets.len()).map(|i| NoiseModel::white(i, targets.len())).collect::<Vec<_>>();
-    let Some(noise_settings) = &settings.noise_model else { return Ok((white(), Vec::new())) };
+    let Some(noise_settings) = &settings.noise_model else {
+        return Ok(NoiseRounds { noise: white(), residuals: Vec::new(), perturbations: Vec::new() });
+    };
     let mut noise = white();
+    // The noise model each row's last fit whitened with: a row whose new model is the same
+    // needs no new fit, and once no row needs one the residuals, and so the models, are final.
+    let mut fitted_with = white();
     let mut perturbations: Vec<Vec<Perturbation>> = Vec::new();
     for round in 0..=NOISE_MODEL_ROUNDS {
         let residuals = if round == 0 { Vec::new() } else { row_residuals(model, targets, u, &perturbations) };
         if round > 0 {
             noise = (0..targets.len()).map(|i| fit_noise_model(&residuals, i, 0..n, noise_settings)).collect();
         }
-        if round == NOISE_MODEL_ROUNDS {
-            return Ok((noise, residuals));
+        if round == NOISE_MODEL_ROUNDS || (round > 0 && noise == fitted_with) {
+            return Ok(NoiseRounds { noise, residuals, perturbations });
         }
         let previous = std::mem::take(&mut perturbations);
         perturbations = targets
             .par_iter()
             .enumerate()
             .map(|(i, target)| {
+                if let Some(p) = previous.get(i).filter(|_| noise[i] == fitted_with[i]) {
+                    return Ok(p.clone());
+                }
                 let row = WhitenedRow::new(&noise[i], target, u, &residuals);
                 let problem = RowProblem::new(model, i, &row.target, &row.u, row.start..n);
                 let starts: Vec<Option<&[Perturbation]>> = match previous.get(i) {
@@ -262,6 +280,7 @@ fn noise_models(
                 Ok(problem.fit_best_of(&[], &starts, &settings.fit)?.perturbations)
             })
             .collect::<Result<_, DetectError>>()?;
+        fitted_with.clone_from(&noise);
     }
     unreachable!("the last round returns")
 }
@@ -278,7 +297,8 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
     let n_tests = model.n_outputs() * model.n_inputs();
     let per_test_alpha = settings.family_alpha / n_tests as f64;
     let targets = row_targets(dataset);
-    let (noise_models, residuals) = noise_models(model, &targets, &dataset.u, settings)?;
+    let NoiseRounds { noise: noise_models, residuals, perturbations: starts } =
+        noise_models(model, &targets, &dataset.u, settings)?;
     // Each row's fits read only that row's submodels, so the rows are fitted side by side on
     // the work-stealing pool; results (and the first error) are taken in row order.
     let fitted: Vec<Result<(RowOutcome, Option<(NoiseModel, Vec<f64>)>), DetectError>> = targets
@@ -286,7 +306,8 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
         .enumerate()
         .map(|(i, target)| {
             let row = WhitenedRow::new(&noise_models[i], target, &dataset.u, &residuals);
-            let outcome = localise_row(&row, model, i, per_test_alpha, settings, settings.noise_model.is_some())?;
+            let start = starts.get(i).map(Vec::as_slice);
+            let outcome = localise_row(&row, start, model, i, per_test_alpha, settings, settings.noise_model.is_some())?;
             match settings.noise_model.as_ref().filter(|_| outcome.is_enriched()) {
                 Some(noise_settings) => {
                     let refitted = refit_enriched_row(
@@ -343,13 +364,15 @@ impl RowOutcome {
     }
 }
 
-/// The free fit of row `i`, its tests, and, when the structure test finds dynamics the model's
-/// structure cannot express, the tests again in the enriched structure. With `robust`, a row
+/// The free fit of row `i` (from `start`, or from the start grid), its tests, and, when the
+/// structure test finds dynamics the model's structure cannot express, the tests again in the
+/// enriched structure. With `robust`, a row
 /// whose errors in the final structure are heavy-tailed is tested on Huber's pseudo-observations
 /// ([`RobustRow`]); the structure itself is chosen by least squares, since pseudo-observations
 /// built around a structure that cannot express the data would hide what it lacks.
 fn localise_row(
     row: &WhitenedRow,
+    start: Option<&[Perturbation]>,
     model: &TfMatrix,
     i: usize,
     per_test_alpha: f64,
@@ -358,7 +381,7 @@ fn localise_row(
 ) -> Result<RowOutcome, DetectError> {
     let settings = &localise.fit;
     let problem = RowProblem::new(model, i, &row.target, &row.u, row.start..row.target.len());
-    let first = problem.fit(&[], None, settings)?;
+    let first = problem.fit(&[], start, settings)?;
     // The restricted fits of the tests also repair a free fit stuck in a local minimum, so the
     // structure is judged on the repaired fit: a local minimum's leftover is not a shape the
     // model cannot express.
@@ -524,7 +547,7 @@ fn refit_enriched_row(
         max_detectable_gain_change: settings.max_detectable_gain_change,
         variance_inflation: 1.0,
     };
-    let mut outcome = localise_row(&raw, model, i, per_test_alpha, settings, false)?;
+    let mut outcome = localise_row(&raw, None, model, i, per_test_alpha, settings, false)?;
     let mut row_residuals = residuals.to_vec();
     let mut noise = white;
     for _ in 0..NOISE_MODEL_ROUNDS {
@@ -555,7 +578,7 @@ fn refit_enriched_row(
         // A large load moves the output-error fit's shape (its residual is mostly the load),
         // so the shape is also searched again on the whitened row; the closer fit is kept, and
         // the noise model is fitted again to what it leaves.
-        let searched = localise_row(&row, model, i, per_test_alpha, settings, true)?;
+        let searched = localise_row(&row, None, model, i, per_test_alpha, settings, true)?;
         // Compared on the whitened row itself: a Huber fit's own sum is over its pseudo-observations.
         let misfit = |outcome: &RowOutcome| sum_of_squares(&row.target, &outcome.full.prediction, row.start..n);
         outcome = if searched.is_enriched() && misfit(&searched) < misfit(&kept) { searched } else { kept };
