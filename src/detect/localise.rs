@@ -398,11 +398,7 @@ fn localise_row(
     let fit = if unchanged { &full } else { &enriched };
     let huber = if robust { RobustRow::huber(row, model, &structure, i, fit, settings)? } else { None };
     let (full, mut row_tests) = match huber {
-        Some(huber) => {
-            let base = RowProblem::new(model, i, &huber.target, &row.u, problem.rows.clone());
-            let limits = TestLimits { variance_inflation: huber.variance_inflation, ..limits };
-            test_row(&base.with_structure(&structure), huber.fit, &limits, settings)?
-        }
+        Some(huber) => huber.test(row, model, &structure, i, limits, settings)?,
         None if unchanged => (full, row_tests),
         None => test_row(&problem.with_structure(&structure), enriched, &limits, settings)?,
     };
@@ -415,6 +411,7 @@ fn localise_row(
 
 /// What a submodel's test compares with: its share of the family's error rate, and the
 /// largest gain change a "consistent" verdict may leave unseen.
+#[derive(Clone, Copy)]
 struct TestLimits {
     alpha: f64,
     max_detectable_gain_change: f64,
@@ -463,6 +460,21 @@ impl RobustRow {
             robust = Some(Self { target, fit, variance_inflation });
         }
         Ok(robust)
+    }
+
+    /// The tests of the row on the pseudo-observations, corrected for the M-estimate's variance.
+    fn test(
+        self,
+        row: &WhitenedRow,
+        model: &TfMatrix,
+        structure: &TfMatrix,
+        i: usize,
+        limits: TestLimits,
+        settings: &RowFitSettings,
+    ) -> Result<(FittedRow, Vec<SubmodelTest>), DetectError> {
+        let base = RowProblem::new(model, i, &self.target, &row.u, row.start..row.target.len());
+        let limits = TestLimits { variance_inflation: self.variance_inflation, ..limits };
+        test_row(&base.with_structure(structure), self.fit, &limits, settings)
     }
 }
 
@@ -564,11 +576,7 @@ fn refit_enriched_row(
         let problem = base.with_structure(&structure);
         let start = problem.fit_best_of(&[], &[Some(&outcome.full.perturbations), None], &settings.fit)?;
         let (full, mut tests) = match RobustRow::huber(&row, model, &structure, i, &start, &settings.fit)? {
-            Some(huber) => {
-                let base = RowProblem::new(model, i, &huber.target, &row.u, row.start..n);
-                let limits = TestLimits { variance_inflation: huber.variance_inflation, ..limits };
-                test_row(&base.with_structure(&structure), huber.fit, &limits, &settings.fit)?
-            }
+            Some(huber) => huber.test(&row, model, &structure, i, limits, &settings.fit)?,
             None => test_row(&problem, start, &limits, &settings.fit)?,
         };
         for (test, before) in tests.iter_mut().zip(&outcome.tests) {
@@ -688,5 +696,67 @@ fn submodel_test(
         detectable_gain_change,
         structure_test: None,
         structure: structure.clone(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    fn gaussian(n: usize, seed: u64) -> Vec<f64> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n).map(|_| StandardNormal.sample(&mut rng)).collect()
+    }
+
+    #[test]
+    fn gaussian_errors_of_any_length_are_not_heavy_tailed() {
+        for (n, seed) in [(500, 1), (2000, 2), (8000, 3), (50_000, 4)] {
+            let e = gaussian(n, seed);
+            assert!(!heavy_tailed(&e, &vec![0.0; n], 0..n), "N {n}");
+        }
+    }
+
+    #[test]
+    fn a_few_large_innovations_make_errors_heavy_tailed_though_they_are_few() {
+        // Four transients of five samples, 30 sigma: 0.5 % of the samples, most of the energy.
+        let n = 4000;
+        let mut e = gaussian(n, 5);
+        for at in [500, 1400, 2600, 3500] {
+            for (lag, decay) in [1.0, 0.8, 0.6, 0.4, 0.2].iter().enumerate() {
+                e[at + lag] += 30.0 * decay;
+            }
+        }
+        assert!(heavy_tailed(&e, &vec![0.0; n], 0..n));
+        // Outside the rows judged, the transients do not count.
+        assert!(!heavy_tailed(&e, &vec![0.0; n], 3600..n));
+    }
+
+    #[test]
+    fn pseudo_observations_clip_only_the_large_errors_and_correct_the_variance_by_the_share_kept() {
+        let n = 1000;
+        let e = gaussian(n, 6);
+        let prediction: Vec<f64> = (0..n).map(|k| (k as f64 * 0.01).sin()).collect();
+        let target: Vec<f64> = prediction.iter().zip(&e).map(|(p, e)| p + e).collect();
+        let (pseudo, inflation) = huber_pseudo_observations(&target, &prediction, 10..n);
+        let clip = HUBER_CLIP * robust_scale(&e[10..]);
+        let mut kept = 0;
+        for k in 0..n {
+            let residual = pseudo[k] - prediction[k];
+            if k < 10 {
+                assert_eq!(pseudo[k], target[k]);
+            } else if e[k].abs() <= clip {
+                assert!((residual - e[k]).abs() < 1e-12);
+                kept += 1;
+            } else {
+                assert!((residual.abs() - clip).abs() < 1e-12 && residual.signum() == e[k].signum());
+            }
+        }
+        let share = kept as f64 / (n - 10) as f64;
+        assert!((inflation - 1.0 / (share * share)).abs() < 1e-12);
+        // About 95 % of Gaussian errors lie within two standard deviations.
+        assert!((0.93..0.97).contains(&share), "{share}");
     }
 }
