@@ -11,9 +11,9 @@ use common::hidden::{Hidden, Kinds, draw_hidden, pct, size_is_right};
 use mpmscope::data::Dataset;
 use mpmscope::detect::Verdict;
 use mpmscope::diagnose::{Analysis, AnalysisSettings, analyze};
-use mpmscope::plant::{TfMatrix, wood_berry};
+use mpmscope::plant::{Submodel, TfMatrix, ogunnaike_ray, wood_berry};
 use mpmscope::signal::{NoiseSpec, SetpointSpec};
-use mpmscope::sim::{ClosedLoopSpec, DisturbanceSignal, FeedDisturbance, PAPER_NOISE_SIGMA, run_closed_loop};
+use mpmscope::sim::{ClosedLoopSpec, DisturbanceSignal, FeedDisturbance, run_closed_loop};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -28,6 +28,8 @@ enum Load {
 
 #[derive(Debug, Clone)]
 struct Draw {
+    /// The model: Wood-Berry, or the Ogunnaike-Ray 3×3 column.
+    three_by_three: bool,
     load: Load,
     /// AR(1) pole of the output noise; `None` is white.
     colour: Option<f64>,
@@ -39,7 +41,8 @@ struct Draw {
 }
 
 impl Draw {
-    fn random(rng: &mut ChaCha8Rng, load: Load, coloured: bool, n_hidden: usize, harsh: bool) -> Self {
+    fn random(rng: &mut ChaCha8Rng, category: &Category, n_hidden: usize) -> Self {
+        let (load, coloured, harsh) = (category.load, category.coloured, category.harsh);
         let colour = match (coloured, harsh) {
             (false, _) => None,
             (true, false) => Some(rng.random_range(0.5..=0.95)),
@@ -52,14 +55,24 @@ impl Draw {
         } else {
             10.0
         };
-        let mut cells = vec![(0, 0), (0, 1), (1, 0), (1, 1)];
+        let model = category.model();
+        let mut cells: Vec<(usize, usize)> =
+            (0..model.n_outputs()).flat_map(|i| (0..model.n_inputs()).map(move |j| (i, j))).collect();
         let hidden = (0..n_hidden)
             .map(|_| {
                 let at = cells.remove(rng.random_range(0..cells.len()));
-                (at, draw_hidden(rng, Kinds::WithDynamics))
+                // A submodel that is already second order (Ogunnaike-Ray's G33) has no
+                // second-order counterpart to hide.
+                let kinds = if matches!(model.submodel(at.0, at.1), Submodel::Fopdt(_)) {
+                    Kinds::WithDynamics
+                } else {
+                    Kinds::Structural
+                };
+                (at, draw_hidden(rng, kinds))
             })
             .collect();
         Self {
+            three_by_three: category.three_by_three,
             load,
             colour,
             noise_scale,
@@ -102,26 +115,27 @@ impl Draw {
     }
 
     fn simulate(&self) -> (TfMatrix, Dataset) {
-        let model = wood_berry();
+        let model = if self.three_by_three { ogunnaike_ray() } else { wood_berry() };
         let mut plant = model.clone();
         for ((i, j), hidden) in &self.hidden {
             plant = plant.with_submodel(*i, *j, hidden.apply(model.submodel(*i, *j))).expect("valid plant");
         }
-        let levels = match ClosedLoopSpec::default().setpoints {
+        let defaults = ClosedLoopSpec::for_model(model.clone());
+        let levels = match defaults.setpoints.clone() {
             SetpointSpec::Prbs { levels, .. } => levels,
             SetpointSpec::Series(_) => unreachable!("the default setpoints are a PRBS"),
         };
         let spec = ClosedLoopSpec {
             plant,
             noise: NoiseSpec {
-                sigma: PAPER_NOISE_SIGMA.iter().map(|s| s * self.noise_scale).collect(),
+                sigma: defaults.noise.sigma.iter().map(|s| s * self.noise_scale).collect(),
                 colour: self.colour,
             },
             setpoints: SetpointSpec::Prbs { band: 1.0 / self.hold as f64, levels },
             feed_disturbance: self.disturbance(),
             n_samples: self.n_samples,
             seed: self.seed,
-            ..ClosedLoopSpec::default()
+            ..defaults
         };
         let run = run_closed_loop(&spec).expect("the study's runs are valid");
         (model, run.dataset)
@@ -187,9 +201,16 @@ fn score(draw: &Draw, model: &TfMatrix, analysis: &Analysis) -> Score {
 
 struct Category {
     name: String,
+    three_by_three: bool,
     load: Load,
     coloured: bool,
     harsh: bool,
+}
+
+impl Category {
+    fn model(&self) -> TfMatrix {
+        if self.three_by_three { ogunnaike_ray() } else { wood_berry() }
+    }
 }
 
 #[derive(Default)]
@@ -208,6 +229,23 @@ struct Rates {
     clean_extended_is_model: usize,
 }
 
+impl Rates {
+    fn add(&mut self, other: &Rates) {
+        self.clean += other.clean;
+        self.false_alarms += other.false_alarms;
+        self.singles += other.singles;
+        self.singles_exact += other.singles_exact;
+        self.doubles += other.doubles;
+        self.doubles_exact += other.doubles_exact;
+        self.effects += other.effects;
+        self.cause_right += other.cause_right;
+        self.size_right += other.size_right;
+        self.undecided += other.undecided;
+        self.clean_improvements.extend_from_slice(&other.clean_improvements);
+        self.clean_extended_is_model += other.clean_extended_is_model;
+    }
+}
+
 fn study(category: &Category, master: u64, per_kind: usize) -> Rates {
     let mut rng = ChaCha8Rng::seed_from_u64(master);
     let draws: Vec<Draw> = [0usize, 1, 2]
@@ -216,7 +254,7 @@ fn study(category: &Category, master: u64, per_kind: usize) -> Rates {
             let count = if n_hidden == 2 { per_kind / 2 } else { per_kind };
             (0..count).map(move |_| n_hidden).collect::<Vec<_>>()
         })
-        .map(|n_hidden| Draw::random(&mut rng, category.load, category.coloured, n_hidden, category.harsh))
+        .map(|n_hidden| Draw::random(&mut rng, category, n_hidden))
         .collect();
     let scores: Vec<(usize, Score)> = draws
         .par_iter()
@@ -276,23 +314,26 @@ fn master_seed() -> u64 {
 fn verdicts_hold_under_coloured_noise_and_unmeasured_feed_disturbances() {
     let master = master_seed();
     println!("master seed {master} (MPMSCOPE_STUDY_SEED)");
-    // (name, load, coloured noise, noise ×100 with AR 0.97, whether the guards are asserted).
+    // (name, Ogunnaike-Ray 3×3, load, coloured noise, noise ×100 with AR 0.97, whether the
+    // guards are asserted). The 3×3 preset has no documented load path, so it carries none.
     let categories = [
-        ("white, no load", Load::None, false, false, true),
-        ("AR noise, no load", Load::None, true, false, true),
-        ("white, random-walk feed", Load::RandomWalk, false, false, true),
-        ("AR noise, random-walk feed", Load::RandomWalk, true, false, true),
-        ("white, feed steps", Load::Steps, false, false, true),
-        ("AR noise, feed steps", Load::Steps, true, false, true),
+        ("white, no load", false, Load::None, false, false, true),
+        ("AR noise, no load", false, Load::None, true, false, true),
+        ("white, random-walk feed", false, Load::RandomWalk, false, false, true),
+        ("AR noise, random-walk feed", false, Load::RandomWalk, true, false, true),
+        ("white, feed steps", false, Load::Steps, false, false, true),
+        ("AR noise, feed steps", false, Load::Steps, true, false, true),
+        ("3x3, AR noise, no load", true, Load::None, true, false, true),
         // Noise ×100 and AR 0.97: rates reported; "cannot tell" is a right answer here.
-        ("x100 noise, AR 0.97, no load", Load::None, true, true, false),
+        ("x100 noise, AR 0.97, no load", false, Load::None, true, true, false),
     ];
     let mut failures = Vec::new();
-    for (index, (name, load, coloured, harsh, asserted)) in categories.into_iter().enumerate() {
+    let mut pooled = Rates::default();
+    for (index, (name, three_by_three, load, coloured, harsh, asserted)) in categories.into_iter().enumerate() {
         if !selected(name) {
             continue;
         }
-        let category = Category { name: name.into(), load, coloured, harsh };
+        let category = Category { name: name.into(), three_by_three, load, coloured, harsh };
         let mut r = study(&category, master.wrapping_add(index as u64), draws_per_kind());
         let improvement = median(&mut r.clean_improvements);
         println!(
@@ -322,16 +363,41 @@ fn verdicts_hold_under_coloured_noise_and_unmeasured_feed_disturbances() {
                 failures.push(format!("{name}: {what}"));
             }
         };
-        // Regression guards that held on three master seeds (20261216, 7, 99), below the
-        // issue's targets (95 % single, 90 % double, ≤ 2 % false alarms): second-order plants
-        // still leak into the row's other submodel, and a few feed steps under white noise
-        // still raise false alarms.
-        check(r.false_alarms * 16 <= 3 * r.clean, "false alarms on clean draws");
+        // Per category, 16 draws of a kind: one clean draw in 16 is flagged by chance about
+        // one master seed in seven at family_alpha 0.01, so two are allowed here and the
+        // issue's targets are asserted on the pooled rates below.
+        check(r.false_alarms * 8 <= r.clean, "false alarms on clean draws");
         check(improvement <= 5.0, "median claimed improvement on clean draws");
-        check(pct(r.singles_exact, r.singles) >= 62.5, "single mismatches located exactly");
-        check(pct(r.doubles_exact, r.doubles) >= 37.5, "double mismatches located exactly");
-        check(pct(r.cause_right, r.effects) >= 87.5, "first cause right over every hidden effect");
-        check(pct(r.size_right, r.effects) >= 84.0, "size right over every hidden effect");
+        check(pct(r.singles_exact, r.singles) >= 87.5, "single mismatches located exactly");
+        check(pct(r.doubles_exact, r.doubles) >= 75.0, "double mismatches located exactly");
+        check(pct(r.cause_right, r.effects) >= 90.0, "first cause right over every hidden effect");
+        check(pct(r.size_right, r.effects) >= 90.0, "size right over every hidden effect");
+        pooled.add(&r);
     }
+    println!(
+        "pooled over the asserted categories: false alarms {:.1} % of {}, single {:.1} % of {}, double {:.1} % of {} \
+         exact, cause {:.1} %, size {:.1} % of {} effects",
+        pct(pooled.false_alarms, pooled.clean),
+        pooled.clean,
+        pct(pooled.singles_exact, pooled.singles),
+        pooled.singles,
+        pct(pooled.doubles_exact, pooled.doubles),
+        pooled.doubles,
+        pct(pooled.cause_right, pooled.effects),
+        pct(pooled.size_right, pooled.effects),
+        pooled.effects,
+    );
+    // The issue's targets, on the pooled draws. False alarms: at most 3 of the 96 clean draws
+    // (3.1 %); at the design's 1 %, four or more happen on fewer than one master seed in fifty.
+    let mut check = |ok: bool, what: &str| {
+        if !ok {
+            failures.push(format!("pooled: {what}"));
+        }
+    };
+    check(pooled.false_alarms * 32 <= pooled.clean, "false alarms on clean draws");
+    check(pct(pooled.singles_exact, pooled.singles) >= 95.0, "single mismatches located exactly");
+    check(pct(pooled.doubles_exact, pooled.doubles) >= 90.0, "double mismatches located exactly");
+    check(pct(pooled.cause_right, pooled.effects) >= 95.0, "first cause right over every hidden effect");
+    check(pct(pooled.size_right, pooled.effects) >= 95.0, "size right over every hidden effect");
     assert!(failures.is_empty(), "{failures:?}");
 }

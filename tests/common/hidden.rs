@@ -128,23 +128,28 @@ pub fn pct(hits: usize, total: usize) -> f64 {
 /// Within 10 % for gain and time constant, one sample for dead time. For a second-order truth
 /// only the steady-state gain and the dead time have a first-order counterpart.
 pub fn size_is_right(hidden: &Hidden, model: &Submodel, estimate: &Submodel) -> bool {
-    let Submodel::Fopdt(nominal) = model else { unreachable!("Wood-Berry is first order") };
-    let gain = estimate.steady_state_gain();
     let close = |a: f64, b: f64| (a / b - 1.0).abs() <= 0.10;
-    let estimated_tau = match estimate {
-        Submodel::Fopdt(f) => Some(f.tau),
-        _ => None,
+    let (gain, delay) = (model.steady_state_gain(), model.delay());
+    let (true_gain, true_time, true_delay) = match *hidden {
+        Hidden::Gain(f) => (gain * f, time_scale(model), delay),
+        Hidden::TimeConstant(f) => (gain, time_scale(model).map(|t| t * f), delay),
+        Hidden::Delay(d) => (gain, time_scale(model), delay + d),
+        Hidden::SecondOrder { .. } => (gain, None, delay),
     };
-    let (true_gain, true_tau, true_delay) = match *hidden {
-        Hidden::Gain(f) => (nominal.gain * f, Some(nominal.tau), nominal.delay),
-        Hidden::TimeConstant(f) => (nominal.gain, Some(nominal.tau * f), nominal.delay),
-        Hidden::Delay(d) => (nominal.gain, Some(nominal.tau), nominal.delay + d),
-        Hidden::SecondOrder { .. } => (nominal.gain, None, nominal.delay),
-    };
-    let tau_ok = match (true_tau, estimated_tau) {
+    let time_ok = match (true_time, time_scale(estimate)) {
         (Some(t), Some(e)) => close(e, t),
         (None, _) => true,
         (Some(_), None) => false,
     };
-    close(gain, true_gain) && tau_ok && (estimate.delay() - true_delay).abs() <= 1.0
+    close(estimate.steady_state_gain(), true_gain) && time_ok && (estimate.delay() - true_delay).abs() <= 1.0
+}
+
+/// The coefficient of `s` over the constant in the denominator: the time constant of a first-order
+/// lag, and what a time-constant factor scales in a rational submodel.
+fn time_scale(sub: &Submodel) -> Option<f64> {
+    match sub {
+        Submodel::Fopdt(f) => Some(f.tau),
+        Submodel::Rational(r) if r.den.len() >= 2 => Some(r.den[r.den.len() - 2] / r.den[r.den.len() - 1]),
+        _ => None,
+    }
 }
