@@ -387,8 +387,8 @@ fn verdicts_hold_under_coloured_noise_and_unmeasured_feed_disturbances() {
         pct(pooled.size_right, pooled.effects),
         pooled.effects,
     );
-    // The targets, on the pooled draws. False alarms: at most 3 of the 96 clean draws
-    // (3.1 %); at the design's 1 %, four or more happen on fewer than one master seed in fifty.
+    // The targets, on the pooled draws. False alarms: at most 3.1 % of the clean draws
+    // (3 of 112); at the design's 1 %, four or more happen on about one master seed in thirty.
     let mut check = |ok: bool, what: &str| {
         if !ok {
             failures.push(format!("pooled: {what}"));
