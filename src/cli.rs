@@ -6,6 +6,7 @@
 //! on stderr that names the argument, and exit code 2.
 
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use clap::{Parser, Subcommand};
 
@@ -75,6 +76,32 @@ pub struct ServeArgs {
     /// (default 1 GiB).
     #[arg(long, env = "MPMSCOPE_MAX_JOB_BYTES")]
     pub max_job_bytes: Option<usize>,
+    /// Host names the service answers to besides localhost, --host and IP addresses, comma
+    /// separated (`*`: any).
+    #[arg(long, env = "MPMSCOPE_ALLOWED_HOSTS", value_delimiter = ',')]
+    pub allowed_hosts: Vec<String>,
+    /// Seconds a client has to send a request head, from connecting or from the end of the
+    /// previous response (default 10).
+    #[arg(long, env = "MPMSCOPE_HEADER_TIMEOUT", value_parser = parse_seconds)]
+    pub header_timeout: Option<Duration>,
+    /// Longest pause in seconds between two chunks of a request body (default 10).
+    #[arg(long, env = "MPMSCOPE_BODY_TIMEOUT", value_parser = parse_seconds)]
+    pub body_timeout: Option<Duration>,
+    /// Seconds a whole request may take before it gets 408 (default 60).
+    #[arg(long, env = "MPMSCOPE_REQUEST_TIMEOUT", value_parser = parse_seconds)]
+    pub request_timeout: Option<Duration>,
+    /// Connections open at once; beyond, 503 (default 512).
+    #[arg(long, env = "MPMSCOPE_MAX_CONNECTIONS", value_parser = clap::value_parser!(u32).range(1..))]
+    pub max_connections: Option<u32>,
+}
+
+/// A positive, finite number of seconds.
+fn parse_seconds(text: &str) -> Result<Duration, String> {
+    let seconds: f64 = text.trim().parse().map_err(|_| format!("{text:?} is not a number of seconds"))?;
+    if !(seconds > 0.0 && seconds <= 86_400.0) {
+        return Err(format!("{text:?} is not between 0 and 86400 seconds"));
+    }
+    Ok(Duration::from_secs_f64(seconds))
 }
 
 impl ServeArgs {
@@ -90,6 +117,11 @@ impl ServeArgs {
             max_body_bytes: self.max_body.unwrap_or(defaults.max_body_bytes),
             max_samples: self.max_samples.unwrap_or(defaults.max_samples),
             max_job_bytes: self.max_job_bytes.unwrap_or(defaults.max_job_bytes),
+            allowed_hosts: self.allowed_hosts.clone(),
+            header_timeout: self.header_timeout.unwrap_or(defaults.header_timeout),
+            body_timeout: self.body_timeout.unwrap_or(defaults.body_timeout),
+            request_timeout: self.request_timeout.unwrap_or(defaults.request_timeout),
+            max_connections: self.max_connections.map_or(defaults.max_connections, |n| n as usize),
             ..defaults
         }
     }

@@ -111,6 +111,8 @@
     }
     const token = sessionStorage.getItem('mpmscope-token');
     if (token && method !== 'GET') headers.authorization = `Bearer ${token}`;
+    // The service takes a multipart upload only with a header that no other site's form can add.
+    if (method !== 'GET') headers['x-requested-with'] = 'mpmscope';
     const url = path.startsWith('/api/') || path.startsWith('/healthz') || path.startsWith('/openapi') ? path : API + path;
     let response;
     try {

@@ -576,7 +576,13 @@ async fn every_malformed_request_gets_its_status_and_code_and_never_a_500() {
         let body = String::from_utf8(case.body.clone())
             .map(|text| text.replace("{ds}", &ds).replace("{small}", &small).into_bytes())
             .unwrap_or_else(|_| case.body.clone());
-        let reply = app.call(case.method.clone(), case.path, case.content_type, Body::from(body)).await;
+        // Forms go as the dashboard sends them; their refusal without the header is tested
+        // with the other cross-site rules.
+        let mut headers: Vec<(&str, &str)> = case.content_type.map(|c| ("content-type", c)).into_iter().collect();
+        if case.content_type.is_some_and(|c| c.starts_with("multipart/")) {
+            headers.push(FORM_HEADER);
+        }
+        let reply = app.call_with(case.method.clone(), case.path, &headers, Body::from(body)).await;
         assert!(reply.status.as_u16() < 500, "{}: {} {}", case.what, reply.status, reply.text());
         let Ok(json) = serde_json::from_slice::<serde_json::Value>(&reply.body) else {
             failures.push(format!("{}: not JSON: {}", case.what, reply.text()));
@@ -614,7 +620,7 @@ async fn an_oversized_body_gets_413_in_the_error_json() {
     assert_eq!(reply.status, StatusCode::PAYLOAD_TOO_LARGE);
     assert_eq!(reply.json()["error"]["code"], "payload_too_large");
     let (content_type, form) = multipart(&[("file", Some("big.csv"), big.as_bytes())]);
-    let reply = app.call(Method::POST, DS, Some(&content_type), form).await;
+    let reply = app.post_form(DS, &content_type, form).await;
     assert_eq!(reply.status, StatusCode::PAYLOAD_TOO_LARGE);
     assert_eq!(reply.json()["error"]["code"], "payload_too_large");
     let json_body = format!(r#"{{"plant":"wood-berry","name":"{}"}}"#, "x".repeat(70 * 1024));

@@ -91,7 +91,7 @@ async fn a_multipart_upload_with_a_column_mapping_reads_other_names() {
         ("columns", None, columns),
         ("name", None, b"unit 3"),
     ]);
-    let reply = app.call(Method::POST, "/api/v1/datasets", Some(&content_type), body).await;
+    let reply = app.post_form("/api/v1/datasets", &content_type, body).await;
     assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
     let meta = reply.json();
     assert_eq!((meta["n_samples"].as_u64(), meta["name"].as_str()), (Some(3), Some("unit 3")));

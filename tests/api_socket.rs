@@ -105,7 +105,14 @@ async fn csv_uploaded_over_a_socket_comes_back_unchanged() {
 
     let form = reqwest::multipart::Form::new()
         .part("file", reqwest::multipart::Part::bytes(FIXTURE_CSV.as_bytes().to_vec()).file_name("baseline.csv"));
-    let response = server.client.post(server.url("/api/v1/datasets")).multipart(form).send().await.unwrap();
+    let response = server
+        .client
+        .post(server.url("/api/v1/datasets"))
+        .header(FORM_HEADER.0, FORM_HEADER.1)
+        .multipart(form)
+        .send()
+        .await
+        .unwrap();
     assert_eq!(response.status(), StatusCode::CREATED);
     let second: Value = response.json().await.unwrap();
     assert_ne!(second["id"], meta["id"]);

@@ -9,6 +9,7 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header, request::Parts};
 use axum::response::{IntoResponse, Response};
 use serde::de::DeserializeOwned;
 use std::borrow::Cow;
+use tower_http::timeout::TimeoutError;
 
 /// Every failure the API answers: a status, a stable snake_case code, a message for people and
 /// the field at fault. Server faults (500) keep their cause for the log and show clients only
@@ -49,6 +50,11 @@ impl ApiError {
             StatusCode::PAYLOAD_TOO_LARGE => ("payload_too_large", "the request body exceeds the size limit"),
             StatusCode::UNSUPPORTED_MEDIA_TYPE => ("unsupported_media_type", "this content type is not accepted here"),
             StatusCode::UNAUTHORIZED => ("unauthorized", "a bearer token is required"),
+            StatusCode::REQUEST_TIMEOUT => ("request_timeout", "the request took longer than the server waits"),
+            StatusCode::URI_TOO_LONG => ("uri_too_long", "the request path and query exceed the length limit"),
+            StatusCode::SERVICE_UNAVAILABLE => {
+                ("unavailable", "the server cannot take this request now; retry shortly")
+            }
             s if s.is_server_error() => ("internal_error", "internal error"),
             _ => ("bad_request", "the request cannot be processed"),
         };
@@ -58,7 +64,9 @@ impl ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        let message = if self.status.is_server_error() {
+        // Only a fault of the server itself is hidden and logged as an error; a 503 is a
+        // state the client is told about (a full queue), not a fault.
+        let message = if self.status == StatusCode::INTERNAL_SERVER_ERROR {
             tracing::error!(code = %self.code, cause = %self.message, "internal error");
             "internal error; the server logged its cause".to_string()
         } else {
@@ -122,16 +130,35 @@ pub fn has_content_type(headers: &HeaderMap, mime: &str) -> bool {
         || suffix.is_some_and(|s| essence.starts_with(mime.split('/').next().unwrap_or("")) && essence.ends_with(&s))
 }
 
+/// 415 for a body whose `Content-Type` this route does not take; `advice` says which it does.
+pub fn unsupported_media_type(advice: &str) -> ApiError {
+    ApiError::new(StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_media_type", advice).with_field("content-type")
+}
+
 /// Reads the whole body under the router's size limit.
 pub async fn read_body(request: Request) -> Result<Bytes, ApiError> {
-    Bytes::from_request(request, &()).await.map_err(|rejection| {
-        let status = rejection.status();
-        if status == StatusCode::PAYLOAD_TOO_LARGE {
-            ApiError::from_status(status)
-        } else {
-            ApiError::new(StatusCode::BAD_REQUEST, "body_unreadable", rejection.body_text())
-        }
-    })
+    Bytes::from_request(request, &()).await.map_err(|rejection| body_error(rejection.status(), &rejection))
+}
+
+/// The error for a body that could not be read: too large (413), too slow (408, the body's
+/// chunks came further apart than the server waits) or broken off (400).
+pub fn body_error(status: StatusCode, rejection: &(dyn std::error::Error + 'static)) -> ApiError {
+    if status == StatusCode::PAYLOAD_TOO_LARGE {
+        return ApiError::from_status(status);
+    }
+    let timed_out = std::iter::successors(Some(rejection), |e| e.source()).any(|e| e.is::<TimeoutError>());
+    if timed_out {
+        return ApiError::new(
+            StatusCode::REQUEST_TIMEOUT,
+            "request_timeout",
+            "the request body paused longer than the server waits between chunks",
+        );
+    }
+    ApiError::new(
+        StatusCode::BAD_REQUEST,
+        "body_unreadable",
+        format!("the request body could not be read: {rejection}"),
+    )
 }
 
 /// A JSON body: 415 unless the content type is JSON, 413 past the size limit, 400
@@ -143,11 +170,7 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for ApiJson<T> {
 
     async fn from_request(request: Request, _state: &S) -> Result<Self, ApiError> {
         if !has_content_type(request.headers(), "application/json") {
-            return Err(ApiError::new(
-                StatusCode::UNSUPPORTED_MEDIA_TYPE,
-                "unsupported_media_type",
-                "send the body as application/json",
-            ));
+            return Err(unsupported_media_type("send the body as application/json"));
         }
         let bytes = read_body(request).await?;
         parse_json(&bytes).map(ApiJson)

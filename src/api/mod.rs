@@ -9,7 +9,9 @@
 //! produces itself (unknown route, wrong method), answers
 //! `{"error":{"code","message","field"}}`.
 
+pub mod connections;
 pub mod error;
+pub mod guard;
 pub use crate::document::report;
 pub mod routes;
 pub mod wire;
@@ -19,16 +21,20 @@ pub use routes::ApiState;
 
 use crate::app::{App, AppError, AppSettings, Engine, Numerics};
 use axum::Router;
-use axum::extract::{DefaultBodyLimit, Request, State};
-use axum::http::{Method, header};
-use axum::middleware::{self, Next};
+use axum::extract::DefaultBodyLimit;
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::middleware;
 use axum::response::{IntoResponse, Response};
+use connections::{ConnectionLimits, serve_connections};
+use guard::{DOCS_POLICY, HostPolicy, PAGE_POLICY, check_host_and_origin, require_token, security_headers};
 use std::future::Future;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 use tower_http::services::ServeDir;
+use tower_http::set_header::SetResponseHeaderLayer;
+use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::TraceLayer;
 use utoipa::OpenApi;
 use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
@@ -63,6 +69,17 @@ pub struct ServeSettings {
     pub static_dir: PathBuf,
     /// How long a shutdown waits for running jobs.
     pub shutdown_grace: Duration,
+    /// Host names the server answers to besides `localhost`, `host` and IP literals (`*`: any).
+    pub allowed_hosts: Vec<String>,
+    /// Deadline for a request head, counted from the connection's opening or the end of the
+    /// previous response (so it also closes idle keep-alive connections).
+    pub header_timeout: Duration,
+    /// Longest pause between two chunks of a request body.
+    pub body_timeout: Duration,
+    /// Deadline for a whole request, body and answer; beyond it, 408.
+    pub request_timeout: Duration,
+    /// Connections open at once; beyond, 503 `too_many_connections`.
+    pub max_connections: usize,
 }
 
 /// Where `cargo run` finds the dashboard; the Docker image puts it at the same path.
@@ -86,11 +103,24 @@ impl Default for ServeSettings {
             token: None,
             static_dir: PathBuf::from(DEFAULT_STATIC_DIR),
             shutdown_grace: app.shutdown_grace,
+            allowed_hosts: Vec::new(),
+            header_timeout: Duration::from_secs(10),
+            body_timeout: Duration::from_secs(10),
+            request_timeout: Duration::from_secs(60),
+            max_connections: 512,
         }
     }
 }
 
 impl ServeSettings {
+    pub fn connection_limits(&self) -> ConnectionLimits {
+        ConnectionLimits {
+            header_timeout: self.header_timeout,
+            body_timeout: self.body_timeout,
+            max_connections: self.max_connections,
+        }
+    }
+
     pub fn app_settings(&self) -> AppSettings {
         AppSettings {
             data_dir: self.data_dir.clone(),
@@ -160,41 +190,30 @@ pub fn openapi() -> utoipa::openapi::OpenApi {
     api_router().into_openapi()
 }
 
-/// The whole HTTP surface for `state`, with `settings`' body limit and static directory.
+/// The whole HTTP surface for `state`, with `settings`' body limit, request deadline, allowed
+/// hosts and static directory. Every response carries the security headers; the API reference
+/// has a content security policy of its own.
 pub fn app(state: ApiState, settings: &ServeSettings) -> Router {
     let (router, openapi) = api_router().split_for_parts();
-    router
+    let hosts = Arc::new(HostPolicy::new(&settings.host, &settings.allowed_hosts));
+    let docs = Router::from(SwaggerUi::new("/docs").url("/openapi.json", openapi)).layer(
+        SetResponseHeaderLayer::overriding(header::CONTENT_SECURITY_POLICY, HeaderValue::from_static(DOCS_POLICY)),
+    );
+    let mut app = router
         .route_layer(middleware::from_fn_with_state(state.clone(), require_token))
-        .merge(SwaggerUi::new("/docs").url("/openapi.json", openapi))
+        .merge(docs)
         .fallback_service(ServeDir::new(&settings.static_dir))
+        .layer(TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, settings.request_timeout))
         .layer(middleware::map_response(json_errors))
-        .layer(DefaultBodyLimit::max(settings.max_body_bytes))
-        .layer(TraceLayer::new_for_http())
-        .with_state(state)
-}
-
-/// Writes need the bearer token when one is set; reads stay open.
-async fn require_token(State(state): State<ApiState>, request: Request, next: Next) -> Response {
-    let read = matches!(*request.method(), Method::GET | Method::HEAD | Method::OPTIONS);
-    if let (Some(token), false) = (&state.token, read) {
-        let given = request.headers().get(header::AUTHORIZATION).and_then(|v| v.to_str().ok());
-        let expected = format!("Bearer {token}");
-        if !given.is_some_and(|given| constant_time_eq(given.as_bytes(), expected.as_bytes())) {
-            return ApiError::new(
-                axum::http::StatusCode::UNAUTHORIZED,
-                "unauthorized",
-                "this server requires Authorization: Bearer <token> for writes",
-            )
-            .into_response();
-        }
+        .layer(middleware::from_fn_with_state(hosts, check_host_and_origin))
+        .layer(SetResponseHeaderLayer::if_not_present(
+            header::CONTENT_SECURITY_POLICY,
+            HeaderValue::from_static(PAGE_POLICY),
+        ));
+    for (name, value) in security_headers() {
+        app = app.layer(SetResponseHeaderLayer::overriding(name, value));
     }
-    next.run(request).await
-}
-
-/// Compares without stopping at the first difference, so response times do not leak how
-/// much of a guessed token was right.
-fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+    app.layer(DefaultBodyLimit::max(settings.max_body_bytes)).layer(TraceLayer::new_for_http()).with_state(state)
 }
 
 /// Turns the bare error responses that axum and tower-http produce themselves (unknown route,
@@ -234,6 +253,7 @@ pub struct Server {
     listener: tokio::net::TcpListener,
     router: Router,
     app: App,
+    limits: ConnectionLimits,
 }
 
 impl Server {
@@ -254,7 +274,7 @@ impl Server {
             .map_err(|source| ServeError::Bind { address: address.clone(), source })?;
         let token = settings.token.as_deref().filter(|t| !t.is_empty()).map(Arc::from);
         let router = self::app(ApiState { app: app.clone(), token }, &settings);
-        Ok(Self { listener, router, app })
+        Ok(Self { listener, router, app, limits: settings.connection_limits() })
     }
 
     pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
@@ -264,14 +284,13 @@ impl Server {
     /// Serves until `stop` completes, lets in-flight requests finish, then shuts the job
     /// runner down (running jobs finish within the grace period or are marked failed).
     pub async fn run_until(self, stop: impl Future<Output = ()> + Send + 'static) -> Result<(), ServeError> {
-        let Server { listener, router, app } = self;
+        let Server { listener, router, app, limits } = self;
         if let Ok(address) = listener.local_addr() {
             tracing::info!(%address, "listening");
         }
-        let served = axum::serve(listener, router).with_graceful_shutdown(stop).await;
+        serve_connections(listener, router, limits, stop).await;
         tracing::info!("stopped taking requests; finishing jobs");
         let shutdown = tokio::task::spawn_blocking(move || app.shutdown()).await;
-        served?;
         shutdown.map_err(|e| ServeError::Io(std::io::Error::other(e)))?;
         Ok(())
     }

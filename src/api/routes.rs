@@ -1,7 +1,7 @@
 //! The handlers. Each one parses its input into domain values (wire DTOs → `TryFrom`), hands
 //! the blocking work to [`App`] on the blocking pool and serialises the answer.
 
-use super::error::{ApiError, ApiJson, ApiQuery, has_content_type, parse_json, read_body};
+use super::error::{ApiError, ApiJson, ApiQuery, has_content_type, parse_json, read_body, unsupported_media_type};
 use super::wire::*;
 use crate::app::{
     AnalysisOptions, App, AppError, DatasetRow, JobKind, JobRow, JobStatus, ModelSource, PlantInfo, store::rfc3339,
@@ -22,6 +22,9 @@ pub struct ApiState {
     /// When set, writes need `Authorization: Bearer <token>`.
     pub token: Option<Arc<str>>,
 }
+
+/// The header a multipart upload must carry when the server has no token.
+pub const UPLOAD_HEADER: &str = "x-requested-with";
 
 pub(crate) const TAG_DATASETS: &str = "datasets";
 pub(crate) const TAG_JOBS: &str = "jobs";
@@ -254,6 +257,14 @@ pub async fn upload_dataset(
     let markers = query.markers();
     let mut name = query.name.clone();
     let bytes = if has_content_type(request.headers(), "multipart/form-data") {
+        // Any web page can make a browser send a form; only a script of this origin can add a
+        // header, and a token is never sent by a form either.
+        if state.token.is_none() && !request.headers().contains_key(UPLOAD_HEADER) {
+            return Err(unsupported_media_type(
+                "a multipart upload needs the X-Requested-With header (any value), or a server token, so that \
+                 other web sites cannot post one; or send the CSV as text/csv",
+            ));
+        }
         let form = read_form(request).await?;
         if form.columns.is_some() && mapping.is_some() {
             return Err(ApiError::new(
@@ -266,13 +277,12 @@ pub async fn upload_dataset(
         mapping = form.columns.map(ColumnMapping::from).or(mapping);
         name = form.name.or(name);
         form.file
-    } else if ["text/csv", "application/csv", "text/plain"].iter().any(|m| has_content_type(request.headers(), m)) {
+    } else if ["text/csv", "application/csv"].iter().any(|m| has_content_type(request.headers(), m)) {
         read_body(request).await?
     } else {
-        return Err(ApiError::new(
-            StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            "unsupported_media_type",
-            "send the CSV as text/csv or as the file part of multipart/form-data",
+        // text/plain is refused: a page on any site may send it without asking.
+        return Err(unsupported_media_type(
+            "send the CSV as text/csv, or as the file part of multipart/form-data with an X-Requested-With header",
         ));
     };
     let row = blocking(move || state.app.upload_dataset(&bytes, mapping.as_ref(), markers.as_ref(), name)).await?;

@@ -87,6 +87,9 @@ impl Engine for TestEngine {
     }
 }
 
+/// The header a multipart upload needs when the server has no token.
+pub const FORM_HEADER: (&str, &str) = ("x-requested-with", "mpmscope-test");
+
 pub struct TestApp {
     pub dir: tempfile::TempDir,
     pub router: Router,
@@ -124,12 +127,23 @@ impl TestApp {
     }
 
     pub async fn call(&self, method: Method, uri: &str, content_type: Option<&str>, body: impl Into<Body>) -> Reply {
+        let headers: Vec<(&str, &str)> = content_type.map(|c| ("content-type", c)).into_iter().collect();
+        self.call_with(method, uri, &headers, body).await
+    }
+
+    pub async fn call_with(&self, method: Method, uri: &str, headers: &[(&str, &str)], body: impl Into<Body>) -> Reply {
         let mut builder = Request::builder().method(method).uri(uri);
-        if let Some(content_type) = content_type {
-            builder = builder.header("content-type", content_type);
+        for (name, value) in headers {
+            builder = builder.header(*name, *value);
         }
         let (status, headers, body) = self.send(builder.body(body.into()).expect("a valid request")).await;
         Reply { status, headers, body }
+    }
+
+    /// Posts a multipart form as the dashboard does, with the header that only a script of
+    /// this origin can add.
+    pub async fn post_form(&self, uri: &str, content_type: &str, body: impl Into<Body>) -> Reply {
+        self.call_with(Method::POST, uri, &[("content-type", content_type), FORM_HEADER], body).await
     }
 
     pub async fn get(&self, uri: &str) -> Reply {
