@@ -2,6 +2,8 @@
 //! requests through `oneshot`, and a test engine.
 #![allow(dead_code)] // each test binary uses its own subset
 
+pub mod socket;
+
 use axum::Router;
 use axum::body::{Body, Bytes};
 use axum::http::{HeaderMap, Method, Request, StatusCode};
