@@ -657,6 +657,8 @@ async fn a_full_queue_answers_503_with_retry_after() {
     );
     let busy = &replies[3];
     assert_eq!(busy.json()["error"]["code"], "busy");
+    let message = busy.json()["error"]["message"].as_str().unwrap().to_string();
+    assert!(message.contains("queue") && !message.contains("internal"), "the 503 says why: {message}");
     let retry_after = busy.headers.get("retry-after").expect("a Retry-After header");
     assert!(retry_after.to_str().unwrap().parse::<u64>().unwrap() >= 1);
     release_held();

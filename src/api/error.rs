@@ -135,9 +135,33 @@ pub fn unsupported_media_type(advice: &str) -> ApiError {
     ApiError::new(StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_media_type", advice).with_field("content-type")
 }
 
-/// Reads the whole body under the router's size limit.
+/// Reads the whole body under the router's size limit; a compressed one is refused.
 pub async fn read_body(request: Request) -> Result<Bytes, ApiError> {
-    Bytes::from_request(request, &()).await.map_err(|rejection| body_error(rejection.status(), &rejection))
+    let encoding = request.headers().get(header::CONTENT_ENCODING).and_then(|v| v.to_str().ok());
+    if let Some(encoding) = encoding.filter(|e| !e.trim().eq_ignore_ascii_case("identity")) {
+        return Err(compressed(encoding));
+    }
+    let bytes =
+        Bytes::from_request(request, &()).await.map_err(|rejection| body_error(rejection.status(), &rejection))?;
+    uncompressed(bytes)
+}
+
+/// The bytes, unless they open like a gzip stream (sent without saying so).
+pub fn uncompressed(bytes: Bytes) -> Result<Bytes, ApiError> {
+    const GZIP_MAGIC: [u8; 2] = [0x1f, 0x8b];
+    if bytes.starts_with(&GZIP_MAGIC) {
+        return Err(compressed("gzip"));
+    }
+    Ok(bytes)
+}
+
+fn compressed(encoding: &str) -> ApiError {
+    ApiError::new(
+        StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        "unsupported_media_type",
+        format!("the body is {encoding}-encoded; this server takes bodies uncompressed"),
+    )
+    .with_field("content-encoding")
 }
 
 /// The error for a body that could not be read: too large (413), too slow (408, the body's
@@ -165,7 +189,7 @@ pub fn body_error(status: StatusCode, rejection: &(dyn std::error::Error + 'stat
 /// `malformed_json` for broken syntax, 422 with the JSON path for the rest.
 pub struct ApiJson<T>(pub T);
 
-impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for ApiJson<T> {
+impl<T: DeserializeOwned + serde::Serialize, S: Send + Sync> FromRequest<S> for ApiJson<T> {
     type Rejection = ApiError;
 
     async fn from_request(request: Request, _state: &S) -> Result<Self, ApiError> {
@@ -173,28 +197,77 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for ApiJson<T> {
             return Err(unsupported_media_type("send the body as application/json"));
         }
         let bytes = read_body(request).await?;
-        parse_json(&bytes).map(ApiJson)
+        let value: T = parse_json(&bytes)?;
+        let body: serde_json::Value = serde_json::from_slice(&bytes).map_err(ApiError::internal)?;
+        let read = serde_json::to_value(&value).map_err(ApiError::internal)?;
+        refuse_arrays_for_objects(&body, &read, "")?;
+        Ok(ApiJson(value))
+    }
+}
+
+/// serde reads an object also from the array of its field values, in order; the API documents
+/// objects only, so an array where the parsed request has an object is refused. `read` is the
+/// request as parsed, written back: where both have a value, their shapes must agree.
+fn refuse_arrays_for_objects(body: &serde_json::Value, read: &serde_json::Value, path: &str) -> Result<(), ApiError> {
+    use serde_json::Value;
+    match (body, read) {
+        (Value::Array(_), Value::Object(_)) => {
+            let field = path.trim_start_matches('.');
+            let mut error = ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "invalid_type",
+                format!(
+                    "{}expected an object, found an array",
+                    if field.is_empty() { String::new() } else { format!("{field}: ") }
+                ),
+            );
+            if !field.is_empty() {
+                error = error.with_field(field);
+            }
+            Err(error)
+        }
+        (Value::Object(given), Value::Object(parsed)) => given.iter().try_for_each(|(key, value)| {
+            parsed.get(key).map_or(Ok(()), |parsed| refuse_arrays_for_objects(value, parsed, &format!("{path}.{key}")))
+        }),
+        (Value::Array(given), Value::Array(parsed)) if given.len() == parsed.len() => {
+            given.iter().zip(parsed).enumerate().try_for_each(|(index, (value, parsed))| {
+                refuse_arrays_for_objects(value, parsed, &format!("{path}[{index}]"))
+            })
+        }
+        _ => Ok(()),
     }
 }
 
 /// Parses a JSON document into `T` with errors that name the path of the field at fault.
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
     let mut deserializer = serde_json::Deserializer::from_slice(bytes);
-    let value = serde_path_to_error::deserialize(&mut deserializer).map_err(json_error)?;
-    deserializer
-        .end()
-        .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "malformed_json", format!("malformed JSON: {e}")))?;
+    let value = serde_path_to_error::deserialize(&mut deserializer).map_err(|e| json_error(&e, bytes))?;
+    deserializer.end().map_err(|e| malformed_json(&e, None))?;
     Ok(value)
 }
 
-fn json_error(error: serde_path_to_error::Error<serde_json::Error>) -> ApiError {
+fn malformed_json(error: &serde_json::Error, field: Option<String>) -> ApiError {
+    ApiError { field, ..ApiError::new(StatusCode::BAD_REQUEST, "malformed_json", format!("malformed JSON: {error}")) }
+}
+
+fn json_error(error: &serde_path_to_error::Error<serde_json::Error>, bytes: &[u8]) -> ApiError {
+    // A body that is not JSON is malformed whatever the reader met first: cut short, it may
+    // still have shown an unknown field before it ended.
+    if let Err(syntax) = serde_json::from_slice::<serde::de::IgnoredAny>(bytes) {
+        return malformed_json(&syntax, None);
+    }
     // `.` is the document itself, `?` a position serde could not name.
-    let path = Some(error.path().to_string()).filter(|p| p != "." && p != "?");
-    let inner = error.inner();
-    let message = inner.to_string();
-    if matches!(inner.classify(), serde_json::error::Category::Syntax | serde_json::error::Category::Eof) {
-        let error = ApiError::new(StatusCode::BAD_REQUEST, "malformed_json", format!("malformed JSON: {message}"));
-        return ApiError { field: path, ..error };
+    let path = error.path().to_string();
+    let path = Some(path.trim_end_matches(".?").to_string()).filter(|p| p != "." && p != "?");
+    let message = error.inner().to_string();
+    // serde reads an object also from an array of its values; a well-formed array of the
+    // wrong length then reads as "trailing characters" or "invalid length … expected struct".
+    let array_for_object = message.starts_with("trailing characters")
+        || (message.starts_with("invalid length") && message.contains("expected struct"));
+    if array_for_object {
+        let message = "expected an object, found an array";
+        let message = path.as_ref().map_or(message.to_string(), |p| format!("{p}: {message}"));
+        return ApiError { field: path, ..ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_type", message) };
     }
     // serde's data errors have stable openings; the quoted name is the field at fault.
     let named = || {

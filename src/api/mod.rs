@@ -206,6 +206,7 @@ pub fn app(state: ApiState, settings: &ServeSettings) -> Router {
         .layer(TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, settings.request_timeout))
         .layer(middleware::map_response(json_errors))
         .layer(middleware::from_fn_with_state(hosts, check_host_and_origin))
+        .layer(middleware::from_fn(refuse_long_uris))
         .layer(SetResponseHeaderLayer::if_not_present(
             header::CONTENT_SECURITY_POLICY,
             HeaderValue::from_static(PAGE_POLICY),
@@ -214,6 +215,19 @@ pub fn app(state: ApiState, settings: &ServeSettings) -> Router {
         app = app.layer(SetResponseHeaderLayer::overriding(name, value));
     }
     app.layer(DefaultBodyLimit::max(settings.max_body_bytes)).layer(TraceLayer::new_for_http()).with_state(state)
+}
+
+/// Longest path and query taken. hyper refuses longer heads itself, with an empty 414 above
+/// 64 KiB; below that, this limit answers in the API's error JSON.
+pub const MAX_URI_BYTES: usize = 8 * 1024;
+
+async fn refuse_long_uris(request: axum::extract::Request, next: middleware::Next) -> Response {
+    let length = request.uri().path_and_query().map_or(0, |pq| pq.as_str().len());
+    if length > MAX_URI_BYTES {
+        let message = format!("the path and query have {length} bytes; at most {MAX_URI_BYTES} are taken");
+        return ApiError::new(StatusCode::URI_TOO_LONG, "uri_too_long", message).into_response();
+    }
+    next.run(request).await
 }
 
 /// Turns the bare error responses that axum and tower-http produce themselves (unknown route,

@@ -1,7 +1,9 @@
 //! The handlers. Each one parses its input into domain values (wire DTOs → `TryFrom`), hands
 //! the blocking work to [`App`] on the blocking pool and serialises the answer.
 
-use super::error::{ApiError, ApiJson, ApiQuery, has_content_type, parse_json, read_body, unsupported_media_type};
+use super::error::{
+    ApiError, ApiJson, ApiQuery, has_content_type, parse_json, read_body, uncompressed, unsupported_media_type,
+};
 use super::wire::*;
 use crate::app::{
     AnalysisOptions, App, AppError, DatasetRow, JobKind, JobRow, JobStatus, ModelSource, PlantInfo, store::rfc3339,
@@ -45,6 +47,24 @@ fn created<T: serde::Serialize>(status: StatusCode, location: String, body: &T) 
         response.headers_mut().insert(header::LOCATION, value);
     }
     response
+}
+
+/// Longest name of a dataset or simulation, in characters.
+pub const MAX_NAME_CHARS: usize = 200;
+/// Longest description of a plant, in characters.
+pub const MAX_DESCRIPTION_CHARS: usize = 2000;
+
+/// 422 `too_long` when `text` has more than `max` characters.
+fn check_length(field: &str, text: Option<&str>, max: usize) -> Result<(), ApiError> {
+    let length = text.map_or(0, |t| t.chars().count());
+    if length > max {
+        return Err(ApiError::unprocessable(
+            "too_long",
+            field,
+            format!("{field} has {length} characters; at most {max} are kept"),
+        ));
+    }
+    Ok(())
 }
 
 fn page_bounds(page: &Page) -> Result<(usize, usize), ApiError> {
@@ -117,6 +137,7 @@ pub async fn create_plant(
     State(state): State<ApiState>,
     ApiJson(request): ApiJson<PlantCreate>,
 ) -> Result<Response, ApiError> {
+    check_length("description", request.description.as_deref(), MAX_DESCRIPTION_CHARS)?;
     let model = request.model.into_tf_matrix("model")?;
     let (name, description) = (request.name, request.description);
     let plant = blocking(move || state.app.create_plant(name, description, model)).await?;
@@ -285,6 +306,7 @@ pub async fn upload_dataset(
             "send the CSV as text/csv, or as the file part of multipart/form-data with an X-Requested-With header",
         ));
     };
+    check_length("name", name.as_deref(), MAX_NAME_CHARS)?;
     let row = blocking(move || state.app.upload_dataset(&bytes, mapping.as_ref(), markers.as_ref(), name)).await?;
     let location = format!("/api/v1/datasets/{}", row.id);
     Ok(created(StatusCode::CREATED, location, &dataset_meta(row)))
@@ -311,7 +333,7 @@ async fn read_form(request: Request) -> Result<Form, ApiError> {
         let part = field.name().unwrap_or("").to_string();
         let bytes = field.bytes().await.map_err(|e| multipart_error(e.status(), e.body_text()))?;
         match part.as_str() {
-            "file" => file = Some(bytes),
+            "file" => file = Some(uncompressed(bytes)?),
             "columns" => {
                 let dto: ColumnMappingDto = parse_json(&bytes).map_err(|e| {
                     let field =
@@ -529,6 +551,7 @@ pub async fn create_simulation(
     State(state): State<ApiState>,
     ApiJson(request): ApiJson<SimulationRequest>,
 ) -> Result<Response, ApiError> {
+    check_length("name", request.name.as_deref(), MAX_NAME_CHARS)?;
     let text = request_text(&request);
     let row = blocking(move || {
         let spec = state.app.simulation_spec(&request)?;

@@ -111,6 +111,7 @@ impl From<CsvError> for AppError {
             CsvError::Ragged { .. } => "ragged_row",
             CsvError::NotNumeric { .. } => "not_numeric",
             CsvError::NotTime { .. } => "invalid_time",
+            CsvError::TimeNotIncreasing { .. } => "time_not_increasing",
             CsvError::NotFinite { .. } => "not_finite",
             CsvError::UnknownColumn { .. } => "unknown_column",
             CsvError::DuplicateColumn { .. } => "duplicate_column",

@@ -147,6 +147,10 @@ pub enum CsvError {
     NotNumeric { line: u64, column: String, value: String, markers: String },
     #[error("line {line}, column {column}: {value:?} is not {expected}, as the first row's time is")]
     NotTime { line: u64, column: String, value: String, expected: &'static str },
+    #[error(
+        "line {line}, column {column}: {value:?} does not come after the row above; the sample index or time must increase from row to row"
+    )]
+    TimeNotIncreasing { line: u64, column: String, value: String },
     #[error("line {line}, column {column}: {value} is not a finite number")]
     NotFinite { line: u64, column: String, value: String },
     #[error("the CSV has {found} data rows, at least {min} are needed")]
@@ -168,6 +172,7 @@ impl CsvError {
             | CsvError::ChannelGap { column, .. }
             | CsvError::NotNumeric { column, .. }
             | CsvError::NotTime { column, .. }
+            | CsvError::TimeNotIncreasing { column, .. }
             | CsvError::NotFinite { column, .. } => column.clone(),
             CsvError::MappedColumnMissing { kind, .. } => format!("columns.{kind}"),
             CsvError::NoChannels { kind }
@@ -188,6 +193,7 @@ impl CsvError {
             CsvError::Ragged { line, .. }
             | CsvError::NotNumeric { line, .. }
             | CsvError::NotTime { line, .. }
+            | CsvError::TimeNotIncreasing { line, .. }
             | CsvError::NotFinite { line, .. }
             | CsvError::Malformed { line, .. } => Some(*line),
             _ => None,
@@ -271,7 +277,15 @@ pub fn read_csv_marked(
             let Some(target) = target else { continue };
             let column = &plan.names[column];
             match *target {
-                Target::Time => time.push(parse_time(cell, line, column, &mut time_base)?),
+                Target::Time => {
+                    let at = parse_time(cell, line, column, &mut time_base)?;
+                    // Rows out of order or repeated would be read as a series they are not.
+                    if time.last().is_some_and(|&previous| at <= previous) {
+                        let value = String::from_utf8_lossy(cell).into_owned();
+                        return Err(CsvError::TimeNotIncreasing { line, column: column.clone(), value });
+                    }
+                    time.push(at);
+                }
                 Target::Channel(kind, channel) => {
                     channels[kind.index()][channel].push(parse_cell(cell, line, column, markers)?)
                 }
@@ -590,6 +604,19 @@ mod tests {
             assert_eq!(err.field(), *field, "{text:?}: {err}");
             assert!(err.to_string().contains(message), "{text:?}: {err}");
         }
+    }
+
+    #[test]
+    fn a_time_column_that_repeats_or_goes_back_is_refused_at_its_line() {
+        for (text, line, value) in [
+            ("k,r1,u1,y1\n0,1,2,3\n2,1,2,3\n1,1,2,3\n", 4, "1"),
+            ("k,r1,u1,y1\n0,1,2,3\n0,1,2,3\n", 3, "0"),
+            ("t,r1,u1,y1\n2026-12-01T00:01:00Z,1,2,3\n2026-12-01T00:00:00Z,1,2,3\n", 3, "2026-12-01T00:00:00Z"),
+        ] {
+            let error = read(text).unwrap_err();
+            assert_eq!(error, CsvError::TimeNotIncreasing { line, column: text[..1].into(), value: value.into() });
+        }
+        assert!(read("t,r1,u1,y1\n0,1,2,3\n0.5,1,2,3\n3,1,2,3\n").is_ok(), "irregular but increasing is data");
     }
 
     #[test]

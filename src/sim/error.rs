@@ -40,7 +40,9 @@ pub enum SimError {
     )]
     DeadTime { field: String, samples: f64, ts: f64, limit: usize },
     #[error(
-        "{field}: a time constant of {tau} is {} samples at ts {ts}; it must lie within {}·ts and {}·ts (write tau 0 for a pure gain)",
+        // Exponent form: the values refused are tiny or huge, and written out in full they
+        // run to hundreds of digits.
+        "{field}: a time constant of {tau:e} is {:e} samples at ts {ts}; it must lie within {}·ts and {}·ts (write tau 0 for a pure gain)",
         .tau / .ts, super::MIN_TAU_SAMPLES, super::MAX_TAU_SAMPLES
     )]
     TimeConstant { field: String, tau: f64, ts: f64 },
