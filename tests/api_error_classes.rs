@@ -22,17 +22,24 @@ fn assert_error(reply: &Reply, status: StatusCode, code: &str, field: Option<&st
 #[tokio::test]
 async fn well_formed_json_with_an_array_for_an_object_is_a_type_error_naming_the_field() {
     let app = TestApp::new();
+    let object = "expected an object, found an array";
+    let longer = "an array longer than this field takes";
     let cases = [
-        (json!({"plant": "wood-berry", "setpoints": [0.004, [[-3, 3], [-0.3, 0.3]]]}), Some("setpoints")),
-        (json!({"plant": "wood-berry", "mismatches": [["G11", 0.7692]]}), Some("mismatches[0]")),
-        (json!({"plant": "wood-berry", "noise": [[0.001, 0.0001]]}), Some("noise")),
-        (json!(["wood-berry", null, [], 100, 1, null, null, null, null, null, "one too many"]), None),
-        (json!(["wood-berry"]), None),
+        (json!({"plant": "wood-berry", "setpoints": [0.004, [[-3, 3], [-0.3, 0.3]]]}), Some("setpoints"), object),
+        (json!({"plant": "wood-berry", "mismatches": [["G11", 0.7692]]}), Some("mismatches[0]"), object),
+        (json!({"plant": "wood-berry", "noise": [[0.001, 0.0001]]}), Some("noise"), object),
+        (json!(["wood-berry"]), None, object),
+        (json!(["wood-berry", null, [], 100, 1, null, null, null, null, null, "one too many"]), None, longer),
+        (
+            json!({"plant": "wood-berry", "mpc": {"output_bounds": [[-1, 1, 2], [-1, 1]]}}),
+            Some("mpc.output_bounds[0]"),
+            longer,
+        ),
     ];
-    for (body, field) in cases {
+    for (body, field, message) in cases {
         let reply = app.post_json(SIM, &body).await;
         assert_error(&reply, StatusCode::UNPROCESSABLE_ENTITY, "invalid_type", field);
-        assert!(reply.json()["error"]["message"].as_str().unwrap().contains("expected an object"), "{body}");
+        assert!(reply.json()["error"]["message"].as_str().unwrap().contains(message), "{body}: {}", reply.text());
     }
     assert_eq!(app.get(SIM).await.json()["total"], 0, "nothing was queued");
 }

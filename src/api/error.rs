@@ -260,13 +260,18 @@ fn json_error(error: &serde_path_to_error::Error<serde_json::Error>, bytes: &[u8
     let path = error.path().to_string();
     let path = Some(path.trim_end_matches(".?").to_string()).filter(|p| p != "." && p != "?");
     let message = error.inner().to_string();
-    // serde reads an object also from an array of its values; a well-formed array of the
-    // wrong length then reads as "trailing characters" or "invalid length … expected struct".
-    let array_for_object = message.starts_with("trailing characters")
-        || (message.starts_with("invalid length") && message.contains("expected struct"));
-    if array_for_object {
-        let message = "expected an object, found an array";
-        let message = path.as_ref().map_or(message.to_string(), |p| format!("{p}: {message}"));
+    // serde reads an object also from the array of its field values, and a pair from an
+    // array; a well-formed array longer than either reads as "trailing characters", one too
+    // short for an object as "invalid length … expected struct".
+    let shape = if message.starts_with("trailing characters") {
+        Some("an array longer than this field takes (an object is written {…}, a pair [low, high])")
+    } else if message.starts_with("invalid length") && message.contains("expected struct") {
+        Some("expected an object, found an array")
+    } else {
+        None
+    };
+    if let Some(shape) = shape {
+        let message = path.as_ref().map_or(shape.to_string(), |p| format!("{p}: {shape}"));
         return ApiError { field: path, ..ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_type", message) };
     }
     // serde's data errors have stable openings; the quoted name is the field at fault.

@@ -189,6 +189,7 @@ fn dataset_meta(row: DatasetRow) -> DatasetMeta {
 #[into_params(parameter_in = Query)]
 pub struct UploadQuery {
     /// A name to remember the dataset by.
+    #[param(max_length = 200)]
     pub name: Option<String>,
     /// Setpoint columns, e.g. `SP1,SP2`.
     pub r: Option<String>,
@@ -248,6 +249,7 @@ pub struct UploadForm {
     /// Optional column mapping as JSON (see `ColumnMappingDto`).
     columns: Option<String>,
     /// Optional dataset name.
+    #[schema(max_length = 200)]
     name: Option<String>,
 }
 
@@ -258,9 +260,15 @@ pub struct UploadForm {
 /// cells and bad-quality markers are missing samples, kept as recorded (`null` in the JSON
 /// view) until an analysis fills and excludes them.
 #[utoipa::path(
-    post, path = "/datasets", tag = TAG_DATASETS, params(UploadQuery), security((), ("bearer" = [])),
+    post, path = "/datasets", tag = TAG_DATASETS, security((), ("bearer" = [])),
+    params(
+        UploadQuery,
+        ("X-Requested-With" = Option<String>, Header,
+         description = "Any value; a multipart upload needs it when the server has no token, so that other \
+                        web sites cannot post one."),
+    ),
     request_body(content(
-        (String = "text/csv", example = "k,r1,r2,u1,u2,y1,y2\n0,3,-0.3,3.9,0.22,0.0,0.0\n"),
+        (String = "text/csv", example = "k,r1,r2,u1,u2,y1,y2\n0,3,-0.3,3.9,0.22,0.0,0.0\n1,3,-0.3,3.9,0.22,0.73,-0.09\n2,3,-0.3,3.1,0.35,1.4,-0.17\n"),
         (UploadForm = "multipart/form-data"),
     )),
     responses(

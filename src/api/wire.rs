@@ -78,6 +78,8 @@ pub struct Health {
 pub struct Page {
     /// Most items to return (1–1000, default 100).
     #[serde(default = "Page::default_limit")]
+    #[param(minimum = 1, maximum = 1000)]
+    #[schema(minimum = 1, maximum = 1000)]
     pub limit: usize,
     /// Items to skip.
     #[serde(default)]
@@ -276,8 +278,10 @@ impl From<AnalysisMethod> for crate::diagnose::Method {
 #[serde(deny_unknown_fields)]
 pub struct PlantCreate {
     /// Unique name: letters, digits, `-` and `_`, at most 64 characters.
+    #[schema(pattern = "^[A-Za-z0-9_-]{1,64}$")]
     pub name: String,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(max_length = 2000)]
     pub description: Option<String>,
     pub model: ModelDto,
 }

@@ -17,6 +17,7 @@ use utoipa::ToSchema;
 }))]
 pub struct ModelDto {
     /// Sample time; `tau` and `delay` are in the same time unit.
+    #[schema(exclusive_minimum = 0.0)]
     pub ts: f64,
     /// Input (MV) names; `u1, u2, …` when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]

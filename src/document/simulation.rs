@@ -40,6 +40,7 @@ pub struct SimulationRequest {
     pub mismatches: Vec<MismatchDto>,
     /// Samples to simulate (default 2000).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1)]
     pub n_samples: Option<usize>,
     /// Seed of every random draw (default 1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -58,6 +59,7 @@ pub struct SimulationRequest {
     pub mpc: Option<MpcDto>,
     /// Name given to the dataset produced.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(max_length = 200)]
     pub name: Option<String>,
 }
 
@@ -111,6 +113,7 @@ pub enum DisturbanceSignalDto {
         /// Band `[0 band]` as in MATLAB `idinput`: each level held `round(1/band)` samples.
         band: f64,
         /// `[low, high]`.
+        #[schema(min_items = 2, max_items = 2)]
         levels: [f64; 2],
     },
     /// The disturbance sample by sample.
@@ -139,8 +142,9 @@ pub struct SetpointsDto {
     /// PRBS band `[0 band]` as in MATLAB `idinput` (0.004: each level held 250 samples).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub band: Option<f64>,
-    /// PRBS `[low, high]` per output.
+    // Described in its schema, `level_pairs`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = level_pairs)]
     pub levels: Option<Vec<[f64; 2]>>,
     /// Setpoints sample by sample, one array per output (instead of a PRBS).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -152,8 +156,10 @@ pub struct SetpointsDto {
 #[serde(deny_unknown_fields)]
 pub struct MpcDto {
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1)]
     pub prediction_horizon: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(minimum = 1)]
     pub control_horizon: Option<usize>,
     /// Weight on each input's level.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -165,15 +171,46 @@ pub struct MpcDto {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub output_weights: Option<Vec<f64>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = bound_pairs)]
     pub input_rate_bounds: Option<Vec<[Option<f64>; 2]>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = bound_pairs)]
     pub input_bounds: Option<Vec<[Option<f64>; 2]>>,
-    /// Soft bounds on the outputs (deviation variables).
+    // Described in its schema, `output_bound_pairs`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(schema_with = output_bound_pairs)]
     pub output_bounds: Option<Vec<[Option<f64>; 2]>>,
     /// Penalty on output-bound violations.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub slack_weight: Option<f64>,
+}
+
+/// The schema of a list of `[low, high]` pairs, one per channel, or `null`; `sides` is the
+/// type of each side. utoipa writes a Rust pair as an array of any length.
+fn pairs(sides: utoipa::openapi::schema::SchemaType, description: Option<&str>) -> utoipa::openapi::schema::Array {
+    use utoipa::openapi::schema::{ArrayBuilder, KnownFormat, ObjectBuilder, SchemaFormat, SchemaType, Type};
+    let side = ObjectBuilder::new().schema_type(sides).format(Some(SchemaFormat::KnownFormat(KnownFormat::Double)));
+    let pair = ArrayBuilder::new().items(side).min_items(Some(2)).max_items(Some(2));
+    ArrayBuilder::new()
+        .schema_type(SchemaType::from_iter([Type::Array, Type::Null]))
+        .items(pair)
+        .description(description)
+        .build()
+}
+
+fn bound_pairs() -> utoipa::openapi::schema::Array {
+    use utoipa::openapi::schema::{SchemaType, Type};
+    pairs(SchemaType::from_iter([Type::Number, Type::Null]), None)
+}
+
+fn output_bound_pairs() -> utoipa::openapi::schema::Array {
+    use utoipa::openapi::schema::{SchemaType, Type};
+    pairs(SchemaType::from_iter([Type::Number, Type::Null]), Some("Soft bounds on the outputs (deviation variables)."))
+}
+
+fn level_pairs() -> utoipa::openapi::schema::Array {
+    use utoipa::openapi::schema::{SchemaType, Type};
+    pairs(SchemaType::Type(Type::Number), Some("PRBS `[low, high]` per output."))
 }
 
 impl SimulationRequest {
