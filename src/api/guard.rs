@@ -95,15 +95,15 @@ fn host_and_origin(policy: &HostPolicy, headers: &HeaderMap) -> Result<(), ApiEr
 /// without regard to case (RFC 7235).
 pub async fn require_token(State(state): State<ApiState>, request: Request, next: Next) -> Response {
     let read = matches!(*request.method(), Method::GET | Method::HEAD | Method::OPTIONS);
-    if let (Some(token), false) = (&state.token, read) {
-        if !bearer_token(request.headers()).is_some_and(|given| constant_time_eq(given.as_bytes(), token.as_bytes())) {
-            return ApiError::new(
-                StatusCode::UNAUTHORIZED,
-                "unauthorized",
-                "this server requires Authorization: Bearer <token> for writes",
-            )
-            .into_response();
-        }
+    if let (Some(token), false) = (&state.token, read)
+        && !bearer_token(request.headers()).is_some_and(|given| constant_time_eq(given.as_bytes(), token.as_bytes()))
+    {
+        return ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "unauthorized",
+            "this server requires Authorization: Bearer <token> for writes",
+        )
+        .into_response();
     }
     next.run(request).await
 }
