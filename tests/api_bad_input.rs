@@ -629,8 +629,34 @@ async fn an_oversized_body_gets_413_in_the_error_json() {
     assert_eq!(reply.json()["error"]["code"], "payload_too_large");
 }
 
+/// Everything logged while it lives, as text.
+#[derive(Clone, Default)]
+struct CapturedLog(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+
+impl std::io::Write for CapturedLog {
+    fn write(&mut self, bytes: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(bytes);
+        Ok(bytes.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl CapturedLog {
+    fn text(&self) -> String {
+        String::from_utf8_lossy(&self.0.lock().unwrap()).into_owned()
+    }
+}
+
 #[tokio::test]
 async fn a_full_queue_answers_503_with_retry_after() {
+    let log = CapturedLog::default();
+    let writer = log.clone();
+    let subscriber = tracing_subscriber::fmt().with_ansi(false).with_writer(move || writer.clone()).finish();
+    // The test runtime has one thread, so the handlers log where this subscriber is the default.
+    let _logging = tracing::subscriber::set_default(subscriber);
     // One worker held by the first analysis, room for one more in the queue: the third and
     // later submissions find the queue full whatever the scheduling.
     let app = TestApp::with(|s| {
@@ -659,6 +685,8 @@ async fn a_full_queue_answers_503_with_retry_after() {
     assert_eq!(busy.json()["error"]["code"], "busy");
     let message = busy.json()["error"]["message"].as_str().unwrap().to_string();
     assert!(message.contains("queue") && !message.contains("internal"), "the 503 says why: {message}");
+    let logged = log.text();
+    assert!(logged.contains("WARN") && !logged.contains("ERROR"), "a full queue is no error:\n{logged}");
     let retry_after = busy.headers.get("retry-after").expect("a Retry-After header");
     assert!(retry_after.to_str().unwrap().parse::<u64>().unwrap() >= 1);
     release_held();

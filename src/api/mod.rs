@@ -35,7 +35,7 @@ use std::time::Duration;
 use tower_http::services::ServeDir;
 use tower_http::set_header::SetResponseHeaderLayer;
 use tower_http::timeout::TimeoutLayer;
-use tower_http::trace::TraceLayer;
+use tower_http::trace::{DefaultOnFailure, TraceLayer};
 use utoipa::OpenApi;
 use utoipa::openapi::security::{Http, HttpAuthScheme, SecurityScheme};
 use utoipa_axum::router::OpenApiRouter;
@@ -214,7 +214,10 @@ pub fn app(state: ApiState, settings: &ServeSettings) -> Router {
     for (name, value) in security_headers() {
         app = app.layer(SetResponseHeaderLayer::overriding(name, value));
     }
-    app.layer(DefaultBodyLimit::max(settings.max_body_bytes)).layer(TraceLayer::new_for_http()).with_state(state)
+    // A 5xx is a warning here: a 503 is the queue or the connection cap doing its work, and a
+    // 500 is logged as an error, with its cause, where it is answered.
+    let trace = TraceLayer::new_for_http().on_failure(DefaultOnFailure::new().level(tracing::Level::WARN));
+    app.layer(DefaultBodyLimit::max(settings.max_body_bytes)).layer(trace).with_state(state)
 }
 
 /// Longest path and query taken. hyper refuses longer heads itself, with an empty 414 above
