@@ -76,8 +76,8 @@ pub struct ServeArgs {
     /// (default 1 GiB).
     #[arg(long, env = "MPMSCOPE_MAX_JOB_BYTES")]
     pub max_job_bytes: Option<usize>,
-    /// Host names the service answers to besides localhost, --host and IP addresses, comma
-    /// separated (`*`: any).
+    /// Host names the service answers to besides localhost, --host and IP addresses, and whose
+    /// pages may call it, comma separated (`*`: any).
     #[arg(long, env = "MPMSCOPE_ALLOWED_HOSTS", value_delimiter = ',')]
     pub allowed_hosts: Vec<String>,
     /// Seconds a client has to send a request head, from connecting or from the end of the

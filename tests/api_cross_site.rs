@@ -79,8 +79,11 @@ async fn a_host_name_the_server_was_not_given_gets_421_and_its_own_names_pass() 
 #[tokio::test]
 async fn a_write_from_a_foreign_origin_gets_403_and_one_from_the_server_itself_passes() {
     let app = TestApp::new();
-    for origin in ["https://attacker.example", "null", "http://localhost.attacker.example:8080"] {
-        let headers = [("content-type", "text/csv"), ("origin", origin)];
+    // Another port of the same machine is another site.
+    for origin in
+        ["https://attacker.example", "null", "http://localhost.attacker.example:8080", "http://127.0.0.1:3000"]
+    {
+        let headers = [("content-type", "text/csv"), ("origin", origin), ("host", "127.0.0.1:8080")];
         let reply = app.call_with(Method::POST, DS, &headers, SMALL_CSV).await;
         assert_error(&reply, StatusCode::FORBIDDEN, "origin_not_allowed", "origin");
     }

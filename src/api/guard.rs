@@ -17,28 +17,49 @@ use std::sync::Arc;
 /// host the server is bound to, or listed. `*` allows every name.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HostPolicy {
-    names: Vec<String>,
+    /// `localhost` and the bound host.
+    own: Vec<String>,
+    /// The names the operator listed.
+    listed: Vec<String>,
     any: bool,
 }
 
 impl HostPolicy {
     /// `bound` is the `--host` the server listens on; `listed` the extra allowed names.
     pub fn new(bound: &str, listed: &[String]) -> Self {
-        let mut names: Vec<String> = ["localhost", bound].into_iter().map(str::to_string).collect();
-        names.extend(listed.iter().map(|name| name.trim().to_string()).filter(|name| !name.is_empty()));
-        let any = names.iter().any(|name| name == "*");
-        let names = names.into_iter().map(|name| name.trim_end_matches('.').to_ascii_lowercase()).collect();
-        Self { names, any }
+        let normal = |name: &str| name.trim().trim_end_matches('.').to_ascii_lowercase();
+        let listed: Vec<String> = listed.iter().map(|name| normal(name)).filter(|name| !name.is_empty()).collect();
+        let any = listed.iter().any(|name| name == "*");
+        Self { own: vec!["localhost".into(), normal(bound)], listed, any }
     }
 
-    /// Whether `authority` (`host[:port]`, as in a `Host` header or an origin) is one of ours.
+    /// Whether `authority` (`host[:port]`, as in a `Host` header) is one of ours.
     pub fn allows(&self, authority: &str) -> bool {
         let host = host_of(authority);
-        if self.any || host.trim_matches(['[', ']']).parse::<IpAddr>().is_ok() {
+        if host.trim_matches(['[', ']']).parse::<IpAddr>().is_ok() {
             return true;
         }
         let host = host.trim_end_matches('.').to_ascii_lowercase();
-        self.names.iter().any(|name| *name == host || host.strip_suffix(".localhost").is_some() && name == "localhost")
+        let local = host.ends_with(".localhost") && self.own.iter().any(|name| name == "localhost");
+        local || self.lists(&host) || self.own.contains(&host)
+    }
+
+    /// Whether the operator trusts `host` by name (or trusts every name).
+    fn lists(&self, host: &str) -> bool {
+        self.any || self.listed.iter().any(|name| name == host)
+    }
+
+    /// Whether a page of `origin` may send requests that arrived for `host`: the page is this
+    /// server's own (same authority), or the operator listed its host. Another site on the
+    /// same machine (another port of localhost) is another origin.
+    pub fn allows_origin(&self, origin: &str, host: Option<&str>) -> bool {
+        let Some(authority) =
+            origin.parse::<Uri>().ok().and_then(|uri| uri.authority().map(|a| a.as_str().to_string()))
+        else {
+            return false;
+        };
+        let same = host.is_some_and(|host| host.eq_ignore_ascii_case(&authority));
+        same || self.lists(&host_of(&authority).trim_end_matches('.').to_ascii_lowercase())
     }
 }
 
@@ -76,8 +97,8 @@ fn host_and_origin(policy: &HostPolicy, headers: &HeaderMap) -> Result<(), ApiEr
     }
     if let Some(origin) = headers.get(header::ORIGIN) {
         let origin = origin.to_str().unwrap_or_default();
-        let authority = origin.parse::<Uri>().ok().and_then(|uri| uri.authority().map(|a| a.as_str().to_string()));
-        if !authority.is_some_and(|authority| policy.allows(&authority)) {
+        let host = headers.get(header::HOST).and_then(|v| v.to_str().ok());
+        if !policy.allows_origin(origin, host) {
             return Err(ApiError::new(
                 StatusCode::FORBIDDEN,
                 "origin_not_allowed",
@@ -166,6 +187,21 @@ mod tests {
             assert!(!policy.allows(refused), "{refused}");
         }
         assert!(HostPolicy::new("127.0.0.1", &["*".to_string()]).allows("evil.example"));
+    }
+
+    #[test]
+    fn an_origin_passes_when_it_is_the_server_itself_or_a_listed_name() {
+        let policy = HostPolicy::new("127.0.0.1", &["front.plant.example".to_string()]);
+        assert!(policy.allows_origin("http://127.0.0.1:8080", Some("127.0.0.1:8080")));
+        assert!(policy.allows_origin("https://front.plant.example", Some("127.0.0.1:8080")));
+        for (origin, host) in [
+            ("http://127.0.0.1:3000", Some("127.0.0.1:8080")),
+            ("http://localhost:5173", Some("localhost:8080")),
+            ("http://127.0.0.1:8080", None),
+            ("null", Some("127.0.0.1:8080")),
+        ] {
+            assert!(!policy.allows_origin(origin, host), "{origin} for {host:?}");
+        }
     }
 
     #[test]

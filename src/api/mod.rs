@@ -8,6 +8,11 @@
 //! the dashboard (static files) at `/` sit beside them. Every failure, including those axum
 //! produces itself (unknown route, wrong method), answers
 //! `{"error":{"code","message","field"}}`.
+//!
+//! Two rooms guard the edge: [`guard`] decides which requests a browser may have been made to
+//! send (host and origin allow-list, the token, the security headers every answer carries), and
+//! [`connections`] serves each connection with hyper under deadlines and a cap, so that slow or
+//! idle clients cannot exhaust the process.
 
 pub mod connections;
 pub mod error;
@@ -69,7 +74,8 @@ pub struct ServeSettings {
     pub static_dir: PathBuf,
     /// How long a shutdown waits for running jobs.
     pub shutdown_grace: Duration,
-    /// Host names the server answers to besides `localhost`, `host` and IP literals (`*`: any).
+    /// Host names the server answers to besides `localhost`, `host` and IP literals, and whose
+    /// pages may call it (`*`: any).
     pub allowed_hosts: Vec<String>,
     /// Deadline for a request head, counted from the connection's opening or the end of the
     /// previous response (so it also closes idle keep-alive connections).
