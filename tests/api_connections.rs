@@ -82,12 +82,26 @@ async fn a_keep_alive_connection_left_idle_is_closed_at_the_header_deadline() {
     server.stop().await;
 }
 
-/// Sends the head of a CSV upload of `length` bytes, then `chunks` of its body `every` apart,
-/// and returns the server's answer and when it came.
-async fn trickle_upload(server: &Running, length: usize, chunks: usize, every: Duration) -> (String, Duration) {
+/// The opening of a CSV upload: its own header lines and the first bytes of its body.
+const CSV_UPLOAD: (&str, &str) = ("Content-Type: text/csv", "r1,u1,y1\n");
+/// The opening of a multipart upload of a CSV file.
+const FORM_UPLOAD: (&str, &str) = (
+    "Content-Type: multipart/form-data; boundary=b\r\nX-Requested-With: test",
+    "--b\r\nContent-Disposition: form-data; name=\"file\"; filename=\"a.csv\"\r\n\r\nr1,u1,y1\n",
+);
+
+/// Sends the head of an upload of `length` bytes opening as `upload`, then `chunks` more bytes
+/// `every` apart, and returns the server's answer and when it came.
+async fn trickle_upload(
+    server: &Running,
+    (headers, opening): (&str, &str),
+    length: usize,
+    chunks: usize,
+    every: Duration,
+) -> (String, Duration) {
     let mut stream = TcpStream::connect(server.address).await.unwrap();
     let head = format!(
-        "POST /api/v1/datasets HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: text/csv\r\nContent-Length: {length}\r\n\r\nr1,u1,y1\n"
+        "POST /api/v1/datasets HTTP/1.1\r\nHost: 127.0.0.1\r\n{headers}\r\nContent-Length: {length}\r\n\r\n{opening}"
     );
     stream.write_all(head.as_bytes()).await.unwrap();
     let began = Instant::now();
@@ -113,13 +127,15 @@ fn assert_request_timeout(answer: &str) {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_request_body_that_pauses_past_the_body_deadline_gets_408() {
+async fn a_request_body_or_form_that_pauses_past_the_body_deadline_gets_408() {
     let dir = tempfile::tempdir().unwrap();
     let deadline = Duration::from_secs(1);
     let server = start(dir.path(), |s| s.body_timeout = deadline).await;
-    let (answer, elapsed) = trickle_upload(&server, 1000, 1, Duration::from_secs(30)).await;
-    assert_request_timeout(&answer);
-    assert_cut_off_near(elapsed, deadline);
+    for upload in [CSV_UPLOAD, FORM_UPLOAD] {
+        let (answer, elapsed) = trickle_upload(&server, upload, 1000, 1, Duration::from_secs(30)).await;
+        assert_request_timeout(&answer);
+        assert_cut_off_near(elapsed, deadline);
+    }
     server.stop().await;
 }
 
@@ -133,7 +149,7 @@ async fn a_request_body_trickled_past_the_request_deadline_gets_408() {
     })
     .await;
     // A byte every 300 ms never pauses long enough for the body deadline.
-    let (answer, elapsed) = trickle_upload(&server, 1000, 900, Duration::from_millis(300)).await;
+    let (answer, elapsed) = trickle_upload(&server, CSV_UPLOAD, 1000, 900, Duration::from_millis(300)).await;
     assert_request_timeout(&answer);
     assert_cut_off_near(elapsed, deadline);
     server.stop().await;

@@ -39,6 +39,11 @@ pub struct ConnectionLimits {
 /// How long a refused connection is given to send its request head.
 const REFUSAL_HEADER_TIMEOUT: Duration = Duration::from_secs(2);
 
+/// The most a connection buffers of what it reads, a request head included (hyper's default is
+/// 400 KiB; a head of more than this gets 431). Bodies stream through it in pieces, so this
+/// bounds the memory held connections take, not what an upload may weigh.
+const READ_BUFFER_BYTES: usize = 64 * 1024;
+
 /// Serves `router` on `listener` until `stop` completes, then waits for the open connections to
 /// finish their requests (idle ones are closed at once).
 pub async fn serve_connections(
@@ -51,9 +56,13 @@ pub async fn serve_connections(
     let refusals = Arc::new(Semaphore::new(limits.max_connections));
     let graceful = GracefulShutdown::new();
     let mut served = http1::Builder::new();
-    served.timer(TokioTimer::new()).header_read_timeout(limits.header_timeout);
+    served.timer(TokioTimer::new()).header_read_timeout(limits.header_timeout).max_buf_size(READ_BUFFER_BYTES);
     let mut refused = http1::Builder::new();
-    refused.timer(TokioTimer::new()).header_read_timeout(REFUSAL_HEADER_TIMEOUT).keep_alive(false);
+    refused
+        .timer(TokioTimer::new())
+        .header_read_timeout(REFUSAL_HEADER_TIMEOUT)
+        .max_buf_size(READ_BUFFER_BYTES)
+        .keep_alive(false);
     tokio::pin!(stop);
     loop {
         let stream = tokio::select! {

@@ -2,7 +2,8 @@
 //! the blocking work to [`App`] on the blocking pool and serialises the answer.
 
 use super::error::{
-    ApiError, ApiJson, ApiQuery, has_content_type, parse_json, read_body, uncompressed, unsupported_media_type,
+    ApiError, ApiJson, ApiQuery, body_error, has_content_type, parse_json, read_body, uncompressed,
+    unsupported_media_type,
 };
 use super::wire::*;
 use crate::app::{
@@ -327,19 +328,21 @@ struct Form {
 }
 
 async fn read_form(request: Request) -> Result<Form, ApiError> {
-    let multipart_error = |status: StatusCode, text: String| {
-        if status == StatusCode::PAYLOAD_TOO_LARGE {
-            ApiError::from_status(status)
-        } else {
+    // Too large and too slow are what they are; anything else is a broken form.
+    let multipart_error = |status: StatusCode, error: &(dyn std::error::Error + 'static), text: String| {
+        let error = body_error(status, error);
+        if error.code == "body_unreadable" {
             ApiError::new(StatusCode::BAD_REQUEST, "malformed_multipart", text)
+        } else {
+            error
         }
     };
     let mut multipart =
-        Multipart::from_request(request, &()).await.map_err(|e| multipart_error(e.status(), e.body_text()))?;
+        Multipart::from_request(request, &()).await.map_err(|e| multipart_error(e.status(), &e, e.body_text()))?;
     let (mut file, mut columns, mut name) = (None, None, None);
-    while let Some(field) = multipart.next_field().await.map_err(|e| multipart_error(e.status(), e.body_text()))? {
+    while let Some(field) = multipart.next_field().await.map_err(|e| multipart_error(e.status(), &e, e.body_text()))? {
         let part = field.name().unwrap_or("").to_string();
-        let bytes = field.bytes().await.map_err(|e| multipart_error(e.status(), e.body_text()))?;
+        let bytes = field.bytes().await.map_err(|e| multipart_error(e.status(), &e, e.body_text()))?;
         match part.as_str() {
             "file" => file = Some(uncompressed(bytes)?),
             "columns" => {
