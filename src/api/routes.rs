@@ -1,7 +1,10 @@
 //! The handlers. Each one parses its input into domain values (wire DTOs → `TryFrom`), hands
 //! the blocking work to [`App`] on the blocking pool and serialises the answer.
 
-use super::error::{ApiError, ApiJson, ApiQuery, has_content_type, parse_json, read_body};
+use super::error::{
+    ApiError, ApiJson, ApiQuery, body_error, has_content_type, parse_json, read_body, uncompressed,
+    unsupported_media_type,
+};
 use super::wire::*;
 use crate::app::{
     AnalysisOptions, App, AppError, DatasetRow, JobKind, JobRow, JobStatus, ModelSource, PlantInfo, store::rfc3339,
@@ -23,6 +26,9 @@ pub struct ApiState {
     pub token: Option<Arc<str>>,
 }
 
+/// The header a multipart upload must carry when the server has no token.
+pub const UPLOAD_HEADER: &str = "x-requested-with";
+
 pub(crate) const TAG_DATASETS: &str = "datasets";
 pub(crate) const TAG_JOBS: &str = "jobs";
 pub(crate) const TAG_PLANTS: &str = "plants";
@@ -42,6 +48,24 @@ fn created<T: serde::Serialize>(status: StatusCode, location: String, body: &T) 
         response.headers_mut().insert(header::LOCATION, value);
     }
     response
+}
+
+/// Longest name of a dataset or simulation, in characters.
+pub const MAX_NAME_CHARS: usize = 200;
+/// Longest description of a plant, in characters.
+pub const MAX_DESCRIPTION_CHARS: usize = 2000;
+
+/// 422 `too_long` when `text` has more than `max` characters.
+fn check_length(field: &str, text: Option<&str>, max: usize) -> Result<(), ApiError> {
+    let length = text.map_or(0, |t| t.chars().count());
+    if length > max {
+        return Err(ApiError::unprocessable(
+            "too_long",
+            field,
+            format!("{field} has {length} characters; at most {max} are kept"),
+        ));
+    }
+    Ok(())
 }
 
 fn page_bounds(page: &Page) -> Result<(usize, usize), ApiError> {
@@ -114,6 +138,7 @@ pub async fn create_plant(
     State(state): State<ApiState>,
     ApiJson(request): ApiJson<PlantCreate>,
 ) -> Result<Response, ApiError> {
+    check_length("description", request.description.as_deref(), MAX_DESCRIPTION_CHARS)?;
     let model = request.model.into_tf_matrix("model")?;
     let (name, description) = (request.name, request.description);
     let plant = blocking(move || state.app.create_plant(name, description, model)).await?;
@@ -165,6 +190,7 @@ fn dataset_meta(row: DatasetRow) -> DatasetMeta {
 #[into_params(parameter_in = Query)]
 pub struct UploadQuery {
     /// A name to remember the dataset by.
+    #[param(max_length = 200)]
     pub name: Option<String>,
     /// Setpoint columns, e.g. `SP1,SP2`.
     pub r: Option<String>,
@@ -224,6 +250,7 @@ pub struct UploadForm {
     /// Optional column mapping as JSON (see `ColumnMappingDto`).
     columns: Option<String>,
     /// Optional dataset name.
+    #[schema(max_length = 200)]
     name: Option<String>,
 }
 
@@ -234,9 +261,15 @@ pub struct UploadForm {
 /// cells and bad-quality markers are missing samples, kept as recorded (`null` in the JSON
 /// view) until an analysis fills and excludes them.
 #[utoipa::path(
-    post, path = "/datasets", tag = TAG_DATASETS, params(UploadQuery), security((), ("bearer" = [])),
+    post, path = "/datasets", tag = TAG_DATASETS, security((), ("bearer" = [])),
+    params(
+        UploadQuery,
+        ("X-Requested-With" = Option<String>, Header,
+         description = "Any value; a multipart upload needs it when the server has no token, so that other \
+                        web sites cannot post one."),
+    ),
     request_body(content(
-        (String = "text/csv", example = "k,r1,r2,u1,u2,y1,y2\n0,3,-0.3,3.9,0.22,0.0,0.0\n"),
+        (String = "text/csv", example = "k,r1,r2,u1,u2,y1,y2\n0,3,-0.3,3.9,0.22,0.0,0.0\n1,3,-0.3,3.9,0.22,0.73,-0.09\n2,3,-0.3,3.1,0.35,1.4,-0.17\n"),
         (UploadForm = "multipart/form-data"),
     )),
     responses(
@@ -254,6 +287,14 @@ pub async fn upload_dataset(
     let markers = query.markers();
     let mut name = query.name.clone();
     let bytes = if has_content_type(request.headers(), "multipart/form-data") {
+        // Any web page can make a browser send a form; only a script of this origin can add a
+        // header, and a token is never sent by a form either.
+        if state.token.is_none() && !request.headers().contains_key(UPLOAD_HEADER) {
+            return Err(unsupported_media_type(
+                "a multipart upload needs the X-Requested-With header (any value), or a server token, so that \
+                 other web sites cannot post one; or send the CSV as text/csv",
+            ));
+        }
         let form = read_form(request).await?;
         if form.columns.is_some() && mapping.is_some() {
             return Err(ApiError::new(
@@ -266,15 +307,15 @@ pub async fn upload_dataset(
         mapping = form.columns.map(ColumnMapping::from).or(mapping);
         name = form.name.or(name);
         form.file
-    } else if ["text/csv", "application/csv", "text/plain"].iter().any(|m| has_content_type(request.headers(), m)) {
+    } else if ["text/csv", "application/csv"].iter().any(|m| has_content_type(request.headers(), m)) {
         read_body(request).await?
     } else {
-        return Err(ApiError::new(
-            StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            "unsupported_media_type",
-            "send the CSV as text/csv or as the file part of multipart/form-data",
+        // text/plain is refused: a page on any site may send it without asking.
+        return Err(unsupported_media_type(
+            "send the CSV as text/csv, or as the file part of multipart/form-data with an X-Requested-With header",
         ));
     };
+    check_length("name", name.as_deref(), MAX_NAME_CHARS)?;
     let row = blocking(move || state.app.upload_dataset(&bytes, mapping.as_ref(), markers.as_ref(), name)).await?;
     let location = format!("/api/v1/datasets/{}", row.id);
     Ok(created(StatusCode::CREATED, location, &dataset_meta(row)))
@@ -287,21 +328,23 @@ struct Form {
 }
 
 async fn read_form(request: Request) -> Result<Form, ApiError> {
-    let multipart_error = |status: StatusCode, text: String| {
-        if status == StatusCode::PAYLOAD_TOO_LARGE {
-            ApiError::from_status(status)
-        } else {
+    // Too large and too slow are what they are; anything else is a broken form.
+    let multipart_error = |status: StatusCode, error: &(dyn std::error::Error + 'static), text: String| {
+        let error = body_error(status, error);
+        if error.code == "body_unreadable" {
             ApiError::new(StatusCode::BAD_REQUEST, "malformed_multipart", text)
+        } else {
+            error
         }
     };
     let mut multipart =
-        Multipart::from_request(request, &()).await.map_err(|e| multipart_error(e.status(), e.body_text()))?;
+        Multipart::from_request(request, &()).await.map_err(|e| multipart_error(e.status(), &e, e.body_text()))?;
     let (mut file, mut columns, mut name) = (None, None, None);
-    while let Some(field) = multipart.next_field().await.map_err(|e| multipart_error(e.status(), e.body_text()))? {
+    while let Some(field) = multipart.next_field().await.map_err(|e| multipart_error(e.status(), &e, e.body_text()))? {
         let part = field.name().unwrap_or("").to_string();
-        let bytes = field.bytes().await.map_err(|e| multipart_error(e.status(), e.body_text()))?;
+        let bytes = field.bytes().await.map_err(|e| multipart_error(e.status(), &e, e.body_text()))?;
         match part.as_str() {
-            "file" => file = Some(bytes),
+            "file" => file = Some(uncompressed(bytes)?),
             "columns" => {
                 let dto: ColumnMappingDto = parse_json(&bytes).map_err(|e| {
                     let field =
@@ -519,6 +562,7 @@ pub async fn create_simulation(
     State(state): State<ApiState>,
     ApiJson(request): ApiJson<SimulationRequest>,
 ) -> Result<Response, ApiError> {
+    check_length("name", request.name.as_deref(), MAX_NAME_CHARS)?;
     let text = request_text(&request);
     let row = blocking(move || {
         let spec = state.app.simulation_spec(&request)?;
