@@ -99,7 +99,7 @@ impl From<AppError> for ApiError {
                 retry_after_secs: Some(retry_after_secs),
                 ..ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", message)
             },
-            AppError::Internal(cause) => ApiError::internal(cause),
+            AppError::Internal(cause) | AppError::DataDir(cause) => ApiError::internal(cause),
         }
     }
 }

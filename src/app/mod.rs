@@ -87,6 +87,10 @@ pub enum AppError {
     /// A fault of the server itself: 500, logged, opaque to clients.
     #[error("internal: {0}")]
     Internal(String),
+    /// The data directory cannot be used (missing and not creatable, read-only, owned by
+    /// another process): the server does not start.
+    #[error("{0}")]
+    DataDir(String),
 }
 
 impl AppError {
@@ -194,7 +198,7 @@ impl App {
     /// Opens the store (failing the jobs a previous process left unfinished) and starts the
     /// workers.
     pub fn open(settings: AppSettings, engine: Arc<dyn Engine>) -> Result<Self, AppError> {
-        let (store, interrupted) = Store::open(&settings.data_dir)?;
+        let (store, interrupted) = Store::open(&settings.data_dir).map_err(|e| AppError::DataDir(e.to_string()))?;
         if interrupted > 0 {
             tracing::warn!(jobs = interrupted, "marked jobs left unfinished by a previous process as failed");
         }

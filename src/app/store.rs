@@ -11,16 +11,27 @@
 //!
 //! One connection writes and another reads, each behind its own mutex: WAL lets the reader see
 //! the last commit while the writer works, so a large upload does not stall status polls.
+//!
+//! One process owns a data directory: [`Store::open`] first takes an exclusive lock on
+//! `<data dir>/mpmscope.lock` and writes its process id into it, so that a second server on the
+//! same directory stops at once and names the owner instead of failing the owner's jobs and
+//! writing the same database. The operating system releases the lock when the process ends,
+//! however it ends, so a killed server never leaves a stale lock behind.
 
 use crate::data::{Dataset, TimeBase};
 use crate::signal::Signals;
 use rusqlite::{Connection, OptionalExtension, params};
+use std::fs::File;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, MutexGuard};
 use thiserror::Error;
 
 /// The database file inside the data directory.
 pub const DATABASE_FILE: &str = "mpmscope.sqlite3";
+
+/// The lock file inside the data directory; it holds the owner's process id.
+pub const LOCK_FILE: &str = "mpmscope.lock";
 
 /// The reason recorded on jobs that a previous process left unfinished.
 pub const INTERRUPTED_BY_RESTART: &str = "interrupted by a restart";
@@ -30,6 +41,15 @@ pub const INTERRUPTED_BY_RESTART: &str = "interrupted by a restart";
 pub enum StoreError {
     #[error("cannot create the data directory {path}: {source}")]
     DataDir { path: PathBuf, source: std::io::Error },
+    #[error("the data directory {path} is not writable ({source}); mpmscope keeps its database there")]
+    NotWritable { path: PathBuf, source: std::io::Error },
+    #[error(
+        "the data directory {path} is in use by another mpmscope server ({}); stop it or give this one another --data",
+        holder.map_or("its process id is not recorded".to_string(), |pid| format!("process {pid}"))
+    )]
+    InUse { path: PathBuf, holder: Option<u32> },
+    #[error("cannot lock the data directory {path}: {source}")]
+    Lock { path: PathBuf, source: std::io::Error },
     #[error("database: {0}")]
     Sqlite(#[from] rusqlite::Error),
     #[error("stored data is damaged: {0}")]
@@ -157,6 +177,9 @@ pub struct Store {
     writer: Mutex<Connection>,
     reader: Mutex<Connection>,
     path: PathBuf,
+    /// Held, never read, for as long as the store lives; declared last so that the
+    /// connections close before another process can take the directory.
+    _owner: File,
 }
 
 const SCHEMA: &str = "
@@ -206,6 +229,7 @@ impl Store {
     pub fn open(data_dir: &Path) -> Result<(Self, usize), StoreError> {
         std::fs::create_dir_all(data_dir)
             .map_err(|source| StoreError::DataDir { path: data_dir.to_path_buf(), source })?;
+        let owner = lock_data_dir(data_dir)?;
         let path = data_dir.join(DATABASE_FILE);
         let writer = Connection::open(&path)?;
         writer.pragma_update(None, "journal_mode", "WAL")?;
@@ -213,7 +237,7 @@ impl Store {
         writer.execute_batch(SCHEMA)?;
         let reader = Connection::open(&path)?;
         configure(&reader)?;
-        let store = Self { writer: Mutex::new(writer), reader: Mutex::new(reader), path };
+        let store = Self { writer: Mutex::new(writer), reader: Mutex::new(reader), path, _owner: owner };
         let interrupted = store.fail_unfinished(INTERRUPTED_BY_RESTART)?;
         Ok((store, interrupted))
     }
@@ -426,6 +450,33 @@ impl Store {
     pub fn delete_plant(&self, name: &str) -> Result<bool, StoreError> {
         Ok(self.writer().execute("DELETE FROM plants WHERE name = ?1", [name])? > 0)
     }
+}
+
+/// Takes the data directory's lock without waiting and records this process as its owner.
+fn lock_data_dir(data_dir: &Path) -> Result<File, StoreError> {
+    let path = data_dir.join(LOCK_FILE);
+    let dir = || data_dir.to_path_buf();
+    let mut file = File::options()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .map_err(|source| StoreError::NotWritable { path: dir(), source })?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let mut text = String::new();
+            // The owner may not have written its id yet; the message then says so.
+            let holder = file.read_to_string(&mut text).ok().and_then(|_| text.trim().parse().ok());
+            return Err(StoreError::InUse { path: dir(), holder });
+        }
+        Err(std::fs::TryLockError::Error(source)) => return Err(StoreError::Lock { path: dir(), source }),
+    }
+    file.set_len(0)
+        .and_then(|()| file.write_all(format!("{}\n", std::process::id()).as_bytes()))
+        .map_err(|source| StoreError::NotWritable { path: dir(), source })?;
+    Ok(file)
 }
 
 fn configure(connection: &Connection) -> Result<(), rusqlite::Error> {
@@ -703,6 +754,23 @@ mod tests {
         assert_eq!(store.job(JobKind::Analysis, "an_1").unwrap().unwrap().status, JobStatus::Failed);
         assert_eq!(store.delete_job(JobKind::Analysis, "an_1").unwrap(), Deleted::Gone);
         assert_eq!(store.delete_job(JobKind::Analysis, "an_1").unwrap(), Deleted::NotFound);
+    }
+
+    #[test]
+    fn a_second_store_on_the_same_directory_names_the_owner_and_the_first_keeps_its_jobs() {
+        let dir = tempfile::tempdir().unwrap();
+        let (store, _) = Store::open(dir.path()).unwrap();
+        store.insert_job(&job("an_1", JobKind::Analysis)).unwrap();
+        match Store::open(dir.path()) {
+            Err(e @ StoreError::InUse { holder, .. }) => {
+                assert_eq!(holder, Some(std::process::id()));
+                assert!(e.to_string().contains(&format!("process {}", std::process::id())), "{e}");
+            }
+            other => panic!("the second open should be refused, got {:?}", other.map(|(_, n)| n)),
+        }
+        assert_eq!(store.job(JobKind::Analysis, "an_1").unwrap().unwrap().status, JobStatus::Queued);
+        drop(store);
+        assert!(Store::open(dir.path()).is_ok(), "the lock ends with its store");
     }
 
     #[test]
