@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use clap::{Parser, Subcommand};
 
 use crate::api::ServeSettings;
-use crate::app::{AnalysisOptions, analysis_report};
+use crate::app::{AnalysisOptions, StoragePolicy, analysis_report};
 use crate::data::{CsvLimits, MissingMarkers, read_csv_marked, write_csv};
 use crate::detect::DecorrelationStructure;
 use crate::diagnose::Method;
@@ -75,6 +75,12 @@ pub struct ServeArgs {
     /// (default 1 GiB).
     #[arg(long, env = "MPMSCOPE_MAX_JOB_BYTES")]
     pub max_job_bytes: Option<usize>,
+    /// Starts of one job that restarts may interrupt before it fails (default 3).
+    #[arg(long, env = "MPMSCOPE_MAX_ATTEMPTS", value_parser = clap::value_parser!(u32).range(1..))]
+    pub max_attempts: Option<u32>,
+    /// Largest database in bytes; writes beyond get 507 insufficient_storage (default: none).
+    #[arg(long, env = "MPMSCOPE_MAX_STORE_BYTES")]
+    pub max_store_bytes: Option<u64>,
 }
 
 impl ServeArgs {
@@ -90,6 +96,10 @@ impl ServeArgs {
             max_body_bytes: self.max_body.unwrap_or(defaults.max_body_bytes),
             max_samples: self.max_samples.unwrap_or(defaults.max_samples),
             max_job_bytes: self.max_job_bytes.unwrap_or(defaults.max_job_bytes),
+            storage: StoragePolicy {
+                max_attempts: self.max_attempts.unwrap_or(defaults.storage.max_attempts),
+                max_bytes: self.max_store_bytes.or(defaults.storage.max_bytes),
+            },
             ..defaults
         }
     }

@@ -1,9 +1,9 @@
 //! The service over a real socket (port 0): uploads and downloads, jobs, a restart on the same
 //! data directory, a shutdown while a job runs, and 50 simultaneous analyses.
 //!
-//! Killing the process (SIGKILL) while a job runs needs the binary; that test belongs with
-//! the command line. The store's side of it (jobs left running are failed on the next open)
-//! is tested in `app::store`.
+//! Killing the process (SIGKILL) while a job runs needs the binary: `api_kill_restart`. The
+//! store's side of it (jobs left running are queued again on the next open, up to a number
+//! of attempts) is tested in `app::store`.
 
 mod api_support;
 
@@ -28,7 +28,10 @@ struct Running {
 async fn start(dir: &Path, adjust: impl FnOnce(&mut ServeSettings)) -> Running {
     let mut settings = settings_for(dir);
     adjust(&mut settings);
-    let server = Server::bind_with_engine(settings, Arc::new(TestEngine)).await.expect("the server binds");
+    serve(Server::bind_with_engine(settings, Arc::new(TestEngine)).await.expect("the server binds"))
+}
+
+fn serve(server: Server) -> Running {
     let address: SocketAddr = server.local_addr().unwrap();
     let (stop, stopped) = oneshot::channel::<()>();
     let task = tokio::spawn(server.run_until(async move {
@@ -154,7 +157,7 @@ async fn a_restart_on_the_same_data_directory_loses_nothing_acknowledged() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_job_still_running_at_shutdown_is_failed_not_left_running() {
+async fn a_job_still_running_at_shutdown_is_queued_again_and_runs_after_the_restart() {
     let dir = tempfile::tempdir().unwrap();
     let server = start(dir.path(), |s| s.shutdown_grace = Duration::from_millis(100)).await;
     let rows: String = (0..200).map(|k| format!("1,{},{}\n", k % 7, k % 5)).collect();
@@ -168,13 +171,25 @@ async fn a_job_still_running_at_shutdown_is_failed_not_left_running() {
     }
     server.stop().await;
 
-    let server = start(dir.path(), |_| {}).await;
-    let (_, job) = server.get_json(&location).await;
-    assert_eq!(job["status"], "failed");
-    assert_eq!(job["error"]["code"], "interrupted");
-    assert!(job["error"]["message"].as_str().unwrap().contains("shutdown"), "{job}");
-    // Lets the abandoned worker thread of the first server end.
+    // The abandoned worker thread still owns the store (a process would have ended): let it
+    // end, then the directory is free for the next server.
     release_held();
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let server = loop {
+        match Server::bind_with_engine(settings_for(dir.path()), Arc::new(TestEngine)).await {
+            Ok(server) => break serve(server),
+            Err(e) => assert!(std::time::Instant::now() < deadline, "the directory stays locked: {e}"),
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    };
+    let job = loop {
+        let (_, job) = server.get_json(&location).await;
+        if job["status"].as_str().is_some_and(|s| s != "queued" && s != "running") {
+            break job;
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    };
+    assert_eq!((&job["status"], &job["attempts"]), (&"succeeded".into(), &2.into()), "{job}");
     server.stop().await;
 }
 

@@ -99,6 +99,9 @@ impl From<AppError> for ApiError {
                 retry_after_secs: Some(retry_after_secs),
                 ..ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", message)
             },
+            AppError::InsufficientStorage { message } => {
+                ApiError::new(StatusCode::INSUFFICIENT_STORAGE, "insufficient_storage", message)
+            }
             AppError::Internal(cause) | AppError::DataDir(cause) => ApiError::internal(cause),
         }
     }

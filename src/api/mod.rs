@@ -17,7 +17,7 @@ pub mod wire;
 pub use error::ApiError;
 pub use routes::ApiState;
 
-use crate::app::{App, AppError, AppSettings, Engine, Numerics};
+use crate::app::{App, AppError, AppSettings, Engine, Numerics, StoragePolicy};
 use axum::Router;
 use axum::extract::{DefaultBodyLimit, Request, State};
 use axum::http::{Method, header};
@@ -63,6 +63,7 @@ pub struct ServeSettings {
     pub static_dir: PathBuf,
     /// How long a shutdown waits for running jobs.
     pub shutdown_grace: Duration,
+    pub storage: StoragePolicy,
 }
 
 /// Where `cargo run` finds the dashboard; the Docker image puts it at the same path.
@@ -86,6 +87,7 @@ impl Default for ServeSettings {
             token: None,
             static_dir: PathBuf::from(DEFAULT_STATIC_DIR),
             shutdown_grace: app.shutdown_grace,
+            storage: app.storage,
         }
     }
 }
@@ -102,6 +104,7 @@ impl ServeSettings {
             max_horizon: self.max_horizon,
             max_job_bytes: self.max_job_bytes,
             shutdown_grace: self.shutdown_grace,
+            storage: self.storage.clone(),
         }
     }
 }
@@ -123,7 +126,7 @@ impl ServeSettings {
         (name = "datasets", description = "Closed-loop data: upload CSV, download CSV or JSON."),
         (name = "jobs", description = "Simulations and analyses, run in the background."),
         (name = "plants", description = "Presets and user-defined plants (models)."),
-        (name = "operations", description = "Health."),
+        (name = "operations", description = "Health and storage."),
     )
 )]
 struct ApiDoc;
@@ -150,8 +153,11 @@ fn api_router() -> OpenApiRouter<ApiState> {
         .routes(routes!(check_preparation))
         .routes(routes!(list_simulations, create_simulation))
         .routes(routes!(get_simulation, delete_simulation))
+        .routes(routes!(retry_simulation))
         .routes(routes!(list_analyses, create_analysis))
-        .routes(routes!(get_analysis, delete_analysis));
+        .routes(routes!(get_analysis, delete_analysis))
+        .routes(routes!(retry_analysis))
+        .routes(routes!(get_storage));
     OpenApiRouter::with_openapi(ApiDoc::openapi()).routes(routes!(health)).nest("/api/v1", v1)
 }
 

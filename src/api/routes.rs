@@ -3,9 +3,7 @@
 
 use super::error::{ApiError, ApiJson, ApiQuery, has_content_type, parse_json, read_body};
 use super::wire::*;
-use crate::app::{
-    AnalysisOptions, App, AppError, DatasetRow, JobKind, JobRow, JobStatus, ModelSource, PlantInfo, store::rfc3339,
-};
+use crate::app::{App, AppError, DatasetRow, JobKind, JobRow, JobStatus, ModelSource, PlantInfo, store::rfc3339};
 use crate::data::{ColumnMapping, Dataset, MissingMarkers, to_csv_string};
 use axum::extract::{FromRequest, Multipart, Path, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
@@ -58,18 +56,36 @@ fn page_bounds(page: &Page) -> Result<(usize, usize), ApiError> {
 
 // ---- operations ----
 
-/// Liveness and load.
+/// Liveness and load; `degraded` with the `reason` while the store cannot take more data.
 #[utoipa::path(get, path = "/healthz", tag = TAG_OPERATIONS, responses((status = 200, body = Health)))]
 pub async fn health(State(state): State<ApiState>) -> axum::Json<Health> {
     let counts = state.app.counts();
+    let reason = state.app.storage_problem();
     axum::Json(Health {
-        status: "ok".into(),
+        status: if reason.is_some() { "degraded" } else { "ok" }.into(),
+        reason,
         version: env!("CARGO_PKG_VERSION").into(),
         workers: counts.workers,
         queue_capacity: counts.queue_capacity,
         queued: counts.queued,
         running: counts.running,
     })
+}
+
+/// The store's size: what the datasets and jobs hold, the free pages, the size limit.
+#[utoipa::path(get, path = "/storage", tag = TAG_OPERATIONS, responses((status = 200, body = StorageView)))]
+pub async fn get_storage(State(state): State<ApiState>) -> Result<axum::Json<StorageView>, ApiError> {
+    let usage = blocking(move || state.app.storage_usage()).await?;
+    Ok(axum::Json(StorageView {
+        database_bytes: usage.database_bytes,
+        free_bytes: usage.free_bytes,
+        wal_bytes: usage.wal_bytes,
+        max_bytes: usage.max_bytes,
+        datasets: usage.datasets,
+        dataset_bytes: usage.dataset_bytes,
+        jobs: usage.jobs,
+        job_bytes: usage.job_bytes,
+    }))
 }
 
 // ---- plants ----
@@ -466,6 +482,7 @@ fn simulation_view(row: JobRow) -> Result<SimulationView, ApiError> {
         id: row.id,
         status: row.status,
         progress: row.progress,
+        attempts: row.attempts,
         created_at: rfc3339(row.created_at),
         started_at: row.started_at.map(rfc3339),
         finished_at: row.finished_at.map(rfc3339),
@@ -481,6 +498,7 @@ fn analysis_view(row: JobRow) -> Result<AnalysisView, ApiError> {
         id: row.id,
         status: row.status,
         progress: row.progress,
+        attempts: row.attempts,
         created_at: rfc3339(row.created_at),
         started_at: row.started_at.map(rfc3339),
         finished_at: row.finished_at.map(rfc3339),
@@ -500,10 +518,6 @@ fn model_source(reference: ModelRef, field: &str) -> Result<ModelSource, ApiErro
     Ok(ModelSource::from_ref(reference, field)?)
 }
 
-fn request_text<T: serde::Serialize>(request: &T) -> String {
-    serde_json::to_string(request).expect("wire types serialise")
-}
-
 /// Queues a closed-loop simulation: `plant` under an MPC built on `model` (the plant itself
 /// when absent) with `mismatches` injected into the plant. Answers at once; poll the
 /// `Location` for the status and, once succeeded, the `dataset_id`.
@@ -519,13 +533,26 @@ pub async fn create_simulation(
     State(state): State<ApiState>,
     ApiJson(request): ApiJson<SimulationRequest>,
 ) -> Result<Response, ApiError> {
-    let text = request_text(&request);
-    let row = blocking(move || {
-        let spec = state.app.simulation_spec(&request)?;
-        state.app.submit_simulation(spec, request.name.clone(), text)
-    })
-    .await?;
+    let row = blocking(move || state.app.submit_simulation(&request)).await?;
     Ok(accepted(JobKind::Simulation, &row))
+}
+
+/// Runs a failed simulation again (its attempts counted anew); 409 unless it failed.
+#[utoipa::path(
+    post, path = "/simulations/{id}/retry", tag = TAG_JOBS, params(("id" = String, Path)), security((), ("bearer" = [])),
+    responses(
+        (status = 202, body = JobAccepted, headers(("Location" = String))),
+        (status = 404, body = ErrorBody), (status = 409, body = ErrorBody), (status = 422, body = ErrorBody),
+        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))),
+    )
+)]
+pub async fn retry_simulation(State(state): State<ApiState>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    retry_job(state, JobKind::Simulation, id).await
+}
+
+async fn retry_job(state: ApiState, kind: JobKind, id: String) -> Result<Response, ApiError> {
+    let row = blocking(move || state.app.retry(kind, &id)).await?;
+    Ok(accepted(kind, &row))
 }
 
 #[utoipa::path(
@@ -583,23 +610,22 @@ pub async fn create_analysis(
     State(state): State<ApiState>,
     ApiJson(request): ApiJson<AnalysisRequest>,
 ) -> Result<Response, ApiError> {
-    let text = request_text(&request);
-    let model = model_source(request.model.clone(), "model")?;
-    let defaults = AnalysisOptions::default();
-    let preparation = request.preparation.clone().unwrap_or_default();
-    let options = AnalysisOptions {
-        method: request.method.map_or(defaults.method, Into::into),
-        identification_fraction: request.identification_fraction.unwrap_or(defaults.identification_fraction),
-        family_alpha: request.family_alpha.unwrap_or(defaults.family_alpha),
-        preparation: preparation.settings(),
-    };
-    let row = blocking(move || {
-        let model = state.app.resolve_model(model, "model")?;
-        preparation.check(&model).map_err(|e| AppError::invalid(e.code, e.field, e.message))?;
-        state.app.submit_analysis(&request.dataset_id, model, options, text)
-    })
-    .await?;
+    let row = blocking(move || state.app.submit_analysis(&request)).await?;
     Ok(accepted(JobKind::Analysis, &row))
+}
+
+/// Runs a failed analysis again (its attempts counted anew), checked as when it was
+/// submitted; 409 unless it failed.
+#[utoipa::path(
+    post, path = "/analyses/{id}/retry", tag = TAG_JOBS, params(("id" = String, Path)), security((), ("bearer" = [])),
+    responses(
+        (status = 202, body = JobAccepted, headers(("Location" = String))),
+        (status = 404, body = ErrorBody), (status = 409, body = ErrorBody), (status = 422, body = ErrorBody),
+        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))),
+    )
+)]
+pub async fn retry_analysis(State(state): State<ApiState>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    retry_job(state, JobKind::Analysis, id).await
 }
 
 #[utoipa::path(

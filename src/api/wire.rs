@@ -1,5 +1,5 @@
 //! Wire types: the JSON shapes of the API's routes. The documents it shares with the store and
-//! the command line (models, the simulation request, the report) are the `document` room's,
+//! the command line (models, the simulation and analysis requests, the report) are the `document` room's,
 //! re-exported here so that every wire type has one path.
 //!
 //! Every request type denies unknown fields so that a typo fails loudly instead of being
@@ -9,8 +9,9 @@
 pub use crate::app::JobStatus;
 use crate::data::ColumnMapping;
 pub use crate::document::{
-    DisturbanceDto, DisturbanceSignalDto, DisturbanceStepDto, FieldError, MismatchDto, ModelDto, ModelRef, MpcDto,
-    NoiseDto, PreparationDto, PreparationRequest, SetpointsDto, SimulationRequest, SubmodelDto, parse_submodel_name,
+    AnalysisMethod, AnalysisRequest, DisturbanceDto, DisturbanceSignalDto, DisturbanceStepDto, FieldError, MismatchDto,
+    ModelDto, ModelRef, MpcDto, NoiseDto, PreparationDto, PreparationRequest, SetpointsDto, SimulationRequest,
+    SubmodelDto, parse_submodel_name,
 };
 use serde::{Deserialize, Serialize};
 use serde_json::value::RawValue;
@@ -60,8 +61,12 @@ pub struct ErrorDetail {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Health {
-    /// Always `ok` when the server answers.
+    /// `ok`, or `degraded` while the store cannot take more data (a full disk, the size limit
+    /// reached, a read-only disk); reads and deletes still work then.
     pub status: String,
+    /// Why the status is `degraded`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
     pub version: String,
     pub workers: usize,
     pub queue_capacity: usize,
@@ -171,6 +176,9 @@ pub struct SimulationView {
     pub status: JobStatus,
     /// 0 to 1.
     pub progress: f64,
+    /// How many times a worker started it; a restart that interrupts it queues it again,
+    /// up to `MPMSCOPE_MAX_ATTEMPTS` starts.
+    pub attempts: u32,
     /// The dataset produced, once succeeded.
     pub dataset_id: Option<String>,
     /// How the run went (the MPC's solve counts, …), once succeeded.
@@ -194,6 +202,9 @@ pub struct AnalysisView {
     pub status: JobStatus,
     /// 0 to 1.
     pub progress: f64,
+    /// How many times a worker started it; a restart that interrupts it queues it again,
+    /// up to `MPMSCOPE_MAX_ATTEMPTS` starts.
+    pub attempts: u32,
     /// The dataset analysed.
     pub dataset_id: Option<String>,
     /// The findings, once succeeded: `flagged`, `findings`, `extended_model`, `improvement`, …
@@ -210,32 +221,6 @@ pub struct AnalysisView {
     pub finished_at: Option<String>,
 }
 
-/// An analysis of a stored dataset against the controller's model.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-#[schema(example = json!({"dataset_id": "ds_0123456789abcdef", "model": "wood-berry"}))]
-pub struct AnalysisRequest {
-    pub dataset_id: String,
-    /// The controller's model: a preset or stored plant name, or a model.
-    pub model: ModelRef,
-    /// Whose verdict becomes `flagged` and is diagnosed (default `structured`); the report
-    /// shows every method side by side.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub method: Option<AnalysisMethod>,
-    /// Share of the samples, from the start, that estimation uses; the rest judge the extended
-    /// model (default 0.5, the paper's halves).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub identification_fraction: Option<f64>,
-    /// Probability of flagging any submodel when the model is right, all submodels together
-    /// (default 0.01).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub family_alpha: Option<f64>,
-    /// How to read the data: units and operating point, resampling. The report's
-    /// `preparation` says what was done.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub preparation: Option<PreparationRequest>,
-}
-
 /// A dry run of the first step of an analysis: how the stored data would be read against this
 /// model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -246,29 +231,6 @@ pub struct PreparationCheck {
     pub model: ModelRef,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub preparation: Option<PreparationRequest>,
-}
-
-/// Detection methods.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum AnalysisMethod {
-    /// Structured re-identification, one F test per submodel, Bonferroni over all (default).
-    Structured,
-    /// The paper's partial correlation with ARX decorrelation models.
-    PaperArx,
-    /// The paper's partial correlation with FIR decorrelation models.
-    PaperFir,
-}
-
-impl From<AnalysisMethod> for crate::diagnose::Method {
-    fn from(method: AnalysisMethod) -> Self {
-        use crate::detect::DecorrelationStructure;
-        match method {
-            AnalysisMethod::Structured => Self::Structured,
-            AnalysisMethod::PaperArx => Self::Paper(DecorrelationStructure::Arx),
-            AnalysisMethod::PaperFir => Self::Paper(DecorrelationStructure::Fir),
-        }
-    }
 }
 
 /// A user-defined plant.
@@ -299,4 +261,24 @@ pub struct PlantView {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct PlantList {
     pub items: Vec<PlantView>,
+}
+
+/// The store's size, in bytes where not a count.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct StorageView {
+    /// Pages in use by the database.
+    pub database_bytes: u64,
+    /// Free pages inside the database file, not yet given back to the disk.
+    pub free_bytes: u64,
+    /// The write-ahead log on disk.
+    pub wal_bytes: u64,
+    /// The size limit of the database (`MPMSCOPE_MAX_STORE_BYTES`), if any.
+    pub max_bytes: Option<u64>,
+    pub datasets: usize,
+    /// The samples of all datasets.
+    pub dataset_bytes: u64,
+    /// Simulations and analyses.
+    pub jobs: usize,
+    /// Their requests, reports and errors.
+    pub job_bytes: u64,
 }

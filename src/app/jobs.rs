@@ -10,8 +10,12 @@
 //! lost; a worker moves it to `running`, then to `succeeded` with its output or `failed` with a
 //! reason. A job's error or panic fails that job only (panics are caught and logged). Progress
 //! lives in memory: it is only meaningful while the process that runs the job lives.
+//!
+//! A shutdown leaves the jobs it did not finish `queued` in the store, and a start hands the
+//! queued jobs it finds back to the runner ([`JobRunner::resume`]), so a restart delays work
+//! but never drops it; how often one job may be interrupted is the store's to bound.
 
-use super::store::{JobRow, NewDataset, Store, StoreError, now_millis};
+use super::store::{JobKind, JobRow, NewDataset, Store, StoreError, now_millis};
 use crate::data::Dataset;
 use serde::Serialize;
 use std::collections::{HashMap, VecDeque};
@@ -38,7 +42,7 @@ impl JobFailure {
         self
     }
 
-    fn to_json(&self) -> String {
+    pub(super) fn to_json(&self) -> String {
         serde_json::to_string(self).expect("a struct of strings always serialises")
     }
 }
@@ -71,19 +75,15 @@ impl Progress {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 pub enum SubmitError {
     #[error("the job queue is full ({capacity} jobs wait already)")]
     QueueFull { capacity: usize },
     #[error("the server is shutting down")]
     ShuttingDown,
     #[error("the job could not be stored: {0}")]
-    Store(String),
+    Store(#[from] StoreError),
 }
-
-/// The reason given to jobs that a shutdown stopped.
-pub const INTERRUPTED_BY_SHUTDOWN: &str = "interrupted by a shutdown";
-const NOT_STARTED_BEFORE_SHUTDOWN: &str = "the server shut down before the job started";
 
 struct Queued {
     id: String,
@@ -150,6 +150,31 @@ impl JobRunner {
 
     /// Stores `row` as queued and queues `work` for it, or refuses when the queue is full.
     pub fn submit(&self, row: &JobRow, work: Work) -> Result<(), SubmitError> {
+        self.admit(&row.id, work, |store| store.insert_job(row).map(|()| true)).map(|_| ())
+    }
+
+    /// Queues a failed job again with `work`, or refuses when the queue is full; false (and
+    /// nothing queued) when the job is not failed.
+    pub fn retry(&self, kind: JobKind, id: &str, work: Work) -> Result<bool, SubmitError> {
+        self.admit(id, work, |store| store.requeue_failed(kind, id))
+    }
+
+    /// Queues `work` for a job the store already holds as queued (one a previous process
+    /// accepted), whatever the queue's length: refusing it now would drop acknowledged work.
+    pub fn resume(&self, id: &str, work: Work) {
+        lock(&self.shared.state).queue.push_back(Queued { id: id.to_string(), work });
+        self.shared.available.notify_one();
+    }
+
+    /// Reserves a place in the queue, lets `persist` store the job as queued (false: nothing to
+    /// queue) and queues `work`. A job stored while a shutdown began stays queued in the
+    /// store, for the next start.
+    fn admit(
+        &self,
+        id: &str,
+        work: Work,
+        persist: impl FnOnce(&Store) -> Result<bool, StoreError>,
+    ) -> Result<bool, SubmitError> {
         {
             let mut state = lock(&self.shared.state);
             if state.shutting_down {
@@ -161,21 +186,19 @@ impl JobRunner {
             state.reserved += 1;
         }
         // Stored outside the lock so that a slow commit does not hold up the workers.
-        let stored = self.shared.store.insert_job(row);
+        let stored = persist(&self.shared.store);
         let mut state = lock(&self.shared.state);
         state.reserved -= 1;
-        stored.map_err(|e| SubmitError::Store(e.to_string()))?;
+        if !stored? {
+            return Ok(false);
+        }
         if state.shutting_down {
-            // The shutdown drained the queue while this job was being stored.
-            drop(state);
-            let failure = JobFailure::new("interrupted", NOT_STARTED_BEFORE_SHUTDOWN);
-            record(self.shared.store.fail_job(&row.id, &failure.to_json(), now_millis()), &row.id);
             return Err(SubmitError::ShuttingDown);
         }
-        state.queue.push_back(Queued { id: row.id.clone(), work });
+        state.queue.push_back(Queued { id: id.to_string(), work });
         drop(state);
         self.shared.available.notify_one();
-        Ok(())
+        Ok(true)
     }
 
     /// The progress of a running job, `None` when it is not running here.
@@ -193,18 +216,20 @@ impl JobRunner {
         }
     }
 
-    /// Stops taking jobs, fails those still waiting, lets the running ones finish for up to
-    /// `grace`, then fails those still running. Idempotent.
+    /// Stops taking jobs, leaves those still waiting queued in the store, lets the running
+    /// ones finish for up to `grace`, then puts those still running back in the queue: the
+    /// next start runs them all. Idempotent.
     pub fn shutdown(&self, grace: Duration) {
-        let abandoned: Vec<Queued> = {
+        let left = {
             let mut state = lock(&self.shared.state);
             state.shutting_down = true;
-            state.queue.drain(..).collect()
+            let left = state.queue.len();
+            state.queue.clear();
+            left
         };
         self.shared.available.notify_all();
-        let failure = JobFailure::new("interrupted", NOT_STARTED_BEFORE_SHUTDOWN).to_json();
-        for job in abandoned {
-            record(self.shared.store.fail_job(&job.id, &failure, now_millis()), &job.id);
+        if left > 0 {
+            tracing::info!(jobs = left, "jobs not started stay queued for the next start");
         }
         let deadline = Instant::now() + grace;
         let mut workers = lock(&self.workers);
@@ -217,9 +242,8 @@ impl JobRunner {
         }
         let still_running: Vec<String> = lock(&self.shared.live).keys().cloned().collect();
         for id in still_running {
-            let failure = JobFailure::new("interrupted", INTERRUPTED_BY_SHUTDOWN);
-            record(self.shared.store.fail_job(&id, &failure.to_json(), now_millis()), &id);
-            tracing::warn!(job = %id, "job still running at the end of the shutdown grace period; marked failed");
+            record(self.shared.store.return_to_queue(&id), &id);
+            tracing::warn!(job = %id, "job still running at the end of the shutdown grace period; queued for the next start");
         }
     }
 }
@@ -245,7 +269,7 @@ fn run(shared: &Arc<Shared>, job: Queued) {
     let Queued { id, work } = job;
     match shared.store.mark_running(&id, now_millis()) {
         Ok(true) => {}
-        Ok(false) => return, // failed or deleted while it waited
+        Ok(false) => return, // deleted while it waited
         Err(e) => {
             tracing::error!(job = %id, error = %e, "cannot mark the job running");
             return;
@@ -297,14 +321,14 @@ fn run(shared: &Arc<Shared>, job: Queued) {
 
 fn record(result: Result<bool, StoreError>, id: &str) {
     if let Err(e) = result {
-        tracing::error!(job = %id, error = %e, "cannot record the job's failure");
+        tracing::error!(job = %id, error = %e, "cannot record the job's state");
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::app::store::{JobKind, JobStatus};
+    use crate::app::store::JobStatus;
     use std::sync::mpsc;
 
     fn raw(value: &serde_json::Value) -> Box<serde_json::value::RawValue> {
@@ -324,12 +348,13 @@ mod tests {
             created_at: now_millis(),
             started_at: None,
             finished_at: None,
+            attempts: 0,
         }
     }
 
     fn setup(workers: usize, capacity: usize) -> (tempfile::TempDir, Arc<Store>, JobRunner) {
         let dir = tempfile::tempdir().unwrap();
-        let store = Arc::new(Store::open(dir.path()).unwrap().0);
+        let store = Arc::new(Store::open(dir.path()).unwrap());
         let runner = JobRunner::start(Arc::clone(&store), workers, capacity).unwrap();
         (dir, store, runner)
     }
@@ -386,7 +411,7 @@ mod tests {
         assert_eq!(runner.progress("busy"), Some(0.25));
         runner.submit(&row("waiting"), Box::new(|_| Ok(JobOutput::Report(raw(&serde_json::json!({})))))).unwrap();
         let refused = runner.submit(&row("refused"), Box::new(|_| Ok(JobOutput::Report(raw(&serde_json::json!({}))))));
-        assert_eq!(refused, Err(SubmitError::QueueFull { capacity: 1 }));
+        assert!(matches!(refused, Err(SubmitError::QueueFull { capacity: 1 })), "{refused:?}");
         assert!(store.job(JobKind::Analysis, "refused").unwrap().is_none(), "a refused job is not stored");
         release.send(()).unwrap();
         assert_eq!(wait_finished(&store, "waiting").status, JobStatus::Succeeded);
@@ -394,7 +419,7 @@ mod tests {
     }
 
     #[test]
-    fn shutdown_fails_waiting_jobs_and_those_outliving_the_grace_period() {
+    fn shutdown_leaves_waiting_jobs_and_those_outliving_the_grace_period_queued() {
         let (_dir, store, runner) = setup(1, 4);
         let (release, gate) = mpsc::channel::<()>();
         let (started, running) = mpsc::channel::<()>();
@@ -412,15 +437,29 @@ mod tests {
         running.recv().unwrap();
         runner.submit(&row("waiting"), Box::new(|_| Ok(JobOutput::Report(raw(&serde_json::json!({})))))).unwrap();
         runner.shutdown(Duration::from_millis(50));
-        let slow = store.job(JobKind::Analysis, "slow").unwrap().unwrap();
-        assert_eq!(slow.status, JobStatus::Failed);
-        assert!(slow.error.unwrap().contains(INTERRUPTED_BY_SHUTDOWN));
         drop(release);
-        let waiting = wait_finished(&store, "waiting");
-        assert!(waiting.error.unwrap().contains(NOT_STARTED_BEFORE_SHUTDOWN));
-        assert_eq!(
-            runner.submit(&row("late"), Box::new(|_| Ok(JobOutput::Report(raw(&serde_json::json!({})))))),
-            Err(SubmitError::ShuttingDown)
-        );
+        for id in ["slow", "waiting"] {
+            let job = store.job(JobKind::Analysis, id).unwrap().unwrap();
+            assert_eq!((job.status, job.error), (JobStatus::Queued, None), "{id}");
+        }
+        assert_eq!(store.job(JobKind::Analysis, "slow").unwrap().unwrap().attempts, 1);
+        let late = runner.submit(&row("late"), Box::new(|_| Ok(JobOutput::Report(raw(&serde_json::json!({}))))));
+        assert!(matches!(late, Err(SubmitError::ShuttingDown)), "{late:?}");
+    }
+
+    #[test]
+    fn a_retried_job_runs_again_and_one_not_failed_is_not_queued() {
+        let (_dir, store, runner) = setup(1, 4);
+        runner.submit(&row("flaky"), Box::new(|_| Err(JobFailure::new("internal_error", "first try")))).unwrap();
+        assert_eq!(wait_finished(&store, "flaky").status, JobStatus::Failed);
+        let again = Box::new(|_: &Progress| Ok(JobOutput::Report(raw(&serde_json::json!({"second": true})))));
+        assert!(runner.retry(JobKind::Analysis, "flaky", again).unwrap());
+        let done = wait_finished(&store, "flaky");
+        assert_eq!((done.status, done.attempts, done.error), (JobStatus::Succeeded, 1, None));
+        let never =
+            Box::new(|_: &Progress| -> Result<JobOutput, JobFailure> { panic!("a succeeded job must not run again") });
+        assert!(!runner.retry(JobKind::Analysis, "flaky", never).unwrap());
+        assert_eq!(runner.counts().queued, 0);
+        runner.shutdown(Duration::from_secs(5));
     }
 }

@@ -13,15 +13,15 @@ use crate::data::{
     ColumnMapping, CsvError, CsvLimits, Dataset, MissingMarkers, PrepareError, PrepareSettings, Prepared, prepare,
     read_csv_marked,
 };
-use crate::document::{ModelDto, ModelRef, SimulationRequest};
+use crate::document::{AnalysisRequest, FieldError, ModelDto, ModelRef, SimulationRequest};
 use crate::plant::{Submodel, TfMatrix, presets};
 use crate::sim::{ClosedLoopSpec, SimError};
 pub use engine::{AnalysisOptions, Engine, Numerics, SimulationOutput, analysis_report};
-pub use jobs::{JobFailure, JobOutput, JobRunner, Progress, RunnerCounts, SubmitError};
+pub use jobs::{JobFailure, JobOutput, JobRunner, Progress, RunnerCounts, SubmitError, Work};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
-pub use store::{DatasetRow, Deleted, JobKind, JobRow, JobStatus, NewDataset, PlantRow, Store, StoreError};
+pub use store::{DatasetRow, Deleted, JobKind, JobRow, JobStatus, NewDataset, PlantRow, Store, StoreError, Usage};
 
 /// What the application needs to run: where it keeps its data, how much it runs at once, and
 /// the limits it enforces on every request.
@@ -43,8 +43,28 @@ pub struct AppSettings {
     /// Most memory one simulation may need by [`crate::sim::JobCost::bytes`]; larger ones are
     /// refused before they are queued.
     pub max_job_bytes: usize,
-    /// How long a shutdown waits for running jobs before failing them.
+    /// How long a shutdown waits for running jobs before leaving them for the next start.
     pub shutdown_grace: Duration,
+    pub storage: StoragePolicy,
+}
+
+/// How the store treats its jobs and its size.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoragePolicy {
+    /// Starts of one job that restarts may interrupt before the job fails with the reason
+    /// (`MPMSCOPE_MAX_ATTEMPTS`); a retry counts anew.
+    pub max_attempts: u32,
+    /// Largest database file in bytes (`MPMSCOPE_MAX_STORE_BYTES`); a write beyond gets 507,
+    /// as on a full disk.
+    pub max_bytes: Option<u64>,
+}
+
+impl Default for StoragePolicy {
+    fn default() -> Self {
+        // A job that a restart interrupts twice is more likely the restarts' cause than their
+        // victim: a third try is its last.
+        Self { max_attempts: 3, max_bytes: None }
+    }
 }
 
 impl Default for AppSettings {
@@ -61,6 +81,7 @@ impl Default for AppSettings {
             // holding this much must still fit a small server.
             max_job_bytes: 1 << 30,
             shutdown_grace: Duration::from_secs(30),
+            storage: StoragePolicy::default(),
         }
     }
 }
@@ -84,6 +105,9 @@ pub enum AppError {
     /// The job queue is full or the server is stopping: 503.
     #[error("{message}")]
     Busy { message: String, retry_after_secs: u64 },
+    /// The store cannot grow (disk or size limit full, disk read-only): 507.
+    #[error("{message}")]
+    InsufficientStorage { message: String },
     /// A fault of the server itself: 500, logged, opaque to clients.
     #[error("internal: {0}")]
     Internal(String),
@@ -101,7 +125,18 @@ impl AppError {
 
 impl From<StoreError> for AppError {
     fn from(error: StoreError) -> Self {
-        AppError::Internal(error.to_string())
+        match error {
+            StoreError::NoSpace(reason) => AppError::InsufficientStorage {
+                message: format!("{reason}: nothing more can be stored; deleting datasets or jobs frees space"),
+            },
+            other => AppError::Internal(other.to_string()),
+        }
+    }
+}
+
+impl From<FieldError> for AppError {
+    fn from(error: FieldError) -> Self {
+        AppError::invalid(error.code, error.field, error.message)
     }
 }
 
@@ -143,7 +178,7 @@ impl From<SubmitError> for AppError {
         match error {
             SubmitError::QueueFull { .. } => AppError::Busy { message: error.to_string(), retry_after_secs: 1 },
             SubmitError::ShuttingDown => AppError::Busy { message: error.to_string(), retry_after_secs: 5 },
-            SubmitError::Store(e) => AppError::Internal(e),
+            SubmitError::Store(e) => AppError::from(e),
         }
     }
 }
@@ -161,9 +196,7 @@ impl ModelSource {
     pub fn from_ref(reference: ModelRef, field: &str) -> Result<Self, AppError> {
         Ok(match reference {
             ModelRef::Name(name) => ModelSource::Name(name),
-            ModelRef::Model(dto) => ModelSource::Inline(
-                dto.into_tf_matrix(field).map_err(|e| AppError::invalid(e.code, e.field, e.message))?,
-            ),
+            ModelRef::Model(dto) => ModelSource::Inline(dto.into_tf_matrix(field)?),
         })
     }
 }
@@ -195,18 +228,55 @@ fn new_id(prefix: &str) -> String {
 }
 
 impl App {
-    /// Opens the store (failing the jobs a previous process left unfinished) and starts the
-    /// workers.
+    /// Opens the store, starts the workers and hands them the jobs a previous process left
+    /// unfinished (failing those out of attempts).
     pub fn open(settings: AppSettings, engine: Arc<dyn Engine>) -> Result<Self, AppError> {
-        let (store, interrupted) = Store::open(&settings.data_dir).map_err(|e| AppError::DataDir(e.to_string()))?;
-        if interrupted > 0 {
-            tracing::warn!(jobs = interrupted, "marked jobs left unfinished by a previous process as failed");
+        let data_dir = |e: StoreError| AppError::DataDir(e.to_string());
+        let store = Store::open(&settings.data_dir).map_err(data_dir)?;
+        if let Some(bytes) = settings.storage.max_bytes {
+            store.limit_size(bytes).map_err(data_dir)?;
+        }
+        let recovered = store.recover_unfinished(settings.storage.max_attempts).map_err(data_dir)?;
+        if recovered.failed > 0 {
+            tracing::warn!(jobs = recovered.failed, "failed jobs that restarts interrupted on every attempt");
         }
         let store = Arc::new(store);
         let runner = JobRunner::start(Arc::clone(&store), settings.workers, settings.queue_capacity)
             .map_err(|e| AppError::Internal(format!("cannot start the job workers: {e}")))?;
         tracing::info!(path = %store.path().display(), workers = settings.workers, "store open");
-        Ok(Self { inner: Arc::new(Inner { store, runner, engine, settings }) })
+        let app = Self { inner: Arc::new(Inner { store, runner, engine, settings }) };
+        app.resume(recovered.queued);
+        Ok(app)
+    }
+
+    /// Queues again the jobs a previous process accepted; one that can no longer run (its
+    /// dataset or plant deleted meanwhile) fails with the reason.
+    fn resume(&self, jobs: Vec<JobRow>) {
+        let count = jobs.len();
+        for job in jobs {
+            match self.job_work(job.kind, &job.request) {
+                Ok(work) => self.inner.runner.resume(&job.id, work),
+                Err(e) => {
+                    let failure = job_failure(&e);
+                    tracing::warn!(job = %job.id, reason = %failure.message, "a job left queued can no longer run");
+                    if let Err(e) = self.store().fail_job(&job.id, &failure.to_json(), store::now_millis()) {
+                        tracing::error!(job = %job.id, error = %e, "cannot record the job's failure");
+                    }
+                }
+            }
+        }
+        if count > 0 {
+            tracing::info!(jobs = count, "queued the jobs a previous process left unfinished");
+        }
+    }
+
+    /// Why the store cannot take more data, while it cannot.
+    pub fn storage_problem(&self) -> Option<String> {
+        self.store().space_problem()
+    }
+
+    pub fn storage_usage(&self) -> Result<Usage, AppError> {
+        Ok(self.store().usage()?)
     }
 
     pub fn settings(&self) -> &AppSettings {
@@ -403,7 +473,7 @@ impl App {
         };
         let mut spec = ClosedLoopSpec::for_model(model);
         spec.plant = plant;
-        request.apply_to(&mut spec).map_err(|e| AppError::invalid(e.code, e.field, e.message))?;
+        request.apply_to(&mut spec)?;
         Ok(spec)
     }
 
@@ -416,14 +486,47 @@ impl App {
         self.simulation_spec(&request).ok()
     }
 
-    /// Queues a closed-loop simulation; its dataset is stored when it succeeds. `request` is
-    /// the request as submitted (JSON), kept with the job.
-    pub fn submit_simulation(
-        &self,
-        spec: ClosedLoopSpec,
-        name: Option<String>,
-        request: String,
-    ) -> Result<JobRow, AppError> {
+    /// Queues a closed-loop simulation; its dataset is stored when it succeeds. The request is
+    /// kept with the job, to show and to run it again.
+    pub fn submit_simulation(&self, request: &SimulationRequest) -> Result<JobRow, AppError> {
+        let work = self.simulation_work(request)?;
+        let row = new_job(JobKind::Simulation, request_text(request), None);
+        self.inner.runner.submit(&row, work)?;
+        Ok(row)
+    }
+
+    /// Checks what a job of `kind` with the stored `request` would run, and builds its work.
+    fn job_work(&self, kind: JobKind, request: &str) -> Result<Work, AppError> {
+        let damaged = |e: serde_json::Error| AppError::Internal(format!("the stored request is damaged: {e}"));
+        match kind {
+            JobKind::Simulation => self.simulation_work(&serde_json::from_str(request).map_err(damaged)?),
+            JobKind::Analysis => self.analysis_work(&serde_json::from_str(request).map_err(damaged)?),
+        }
+    }
+
+    /// Puts a failed job of `kind` back in the queue, checked as at its submission (its
+    /// dataset or plant may be gone meanwhile).
+    pub fn retry(&self, kind: JobKind, id: &str) -> Result<JobRow, AppError> {
+        let job = self.store().job(kind, id)?.ok_or_else(|| not_found(kind.as_str(), id, None))?;
+        let not_failed = |status: JobStatus| AppError::Conflict {
+            code: "job_not_failed",
+            field: None,
+            message: format!("{} {id:?} is {}; only a failed job can be retried", kind.as_str(), status.as_str()),
+        };
+        if job.status != JobStatus::Failed {
+            return Err(not_failed(job.status));
+        }
+        let work = self.job_work(kind, &job.request)?;
+        if !self.inner.runner.retry(kind, id, work)? {
+            // Retried (or deleted) by another request meanwhile.
+            let now = self.store().job(kind, id)?.ok_or_else(|| not_found(kind.as_str(), id, None))?;
+            return Err(not_failed(now.status));
+        }
+        self.job(kind, id)
+    }
+
+    fn simulation_work(&self, request: &SimulationRequest) -> Result<Work, AppError> {
+        let spec = self.simulation_spec(request)?;
         let limit = self.inner.settings.max_samples;
         if spec.n_samples > limit {
             return Err(AppError::invalid(
@@ -454,31 +557,39 @@ impl App {
             AppError::invalid(code, e.field(), message)
         })?;
         let engine = Arc::clone(&self.inner.engine);
-        let row = new_job(JobKind::Simulation, request, None);
-        let dataset_id = new_id("ds");
-        self.inner.runner.submit(
-            &row,
-            Box::new(move |progress| {
-                let output = engine.simulate(&spec, progress)?;
-                Ok(JobOutput::Dataset {
-                    id: dataset_id,
-                    name,
-                    dataset: Box::new(output.dataset),
-                    summary: Some(output.summary),
-                })
-            }),
-        )?;
-        Ok(row)
+        let name = request.name.clone();
+        Ok(Box::new(move |progress| {
+            let output = engine.simulate(&spec, progress)?;
+            // A new id at each run: a retried simulation's dataset is a new dataset.
+            Ok(JobOutput::Dataset {
+                id: new_id("ds"),
+                name,
+                dataset: Box::new(output.dataset),
+                summary: Some(output.summary),
+            })
+        }))
     }
 
     /// Checks the dataset exists and fits the model and the settings, then queues the analysis.
-    pub fn submit_analysis(
-        &self,
-        dataset_id: &str,
-        model: TfMatrix,
-        options: AnalysisOptions,
-        request: String,
-    ) -> Result<JobRow, AppError> {
+    pub fn submit_analysis(&self, request: &AnalysisRequest) -> Result<JobRow, AppError> {
+        let work = self.analysis_work(request)?;
+        let row = new_job(JobKind::Analysis, request_text(request), Some(request.dataset_id.clone()));
+        self.inner.runner.submit(&row, work)?;
+        Ok(row)
+    }
+
+    fn analysis_work(&self, request: &AnalysisRequest) -> Result<Work, AppError> {
+        let model = self.resolve_model(ModelSource::from_ref(request.model.clone(), "model")?, "model")?;
+        let preparation = request.preparation.clone().unwrap_or_default();
+        preparation.check(&model)?;
+        let defaults = AnalysisOptions::default();
+        let options = AnalysisOptions {
+            method: request.method.map_or(defaults.method, Into::into),
+            identification_fraction: request.identification_fraction.unwrap_or(defaults.identification_fraction),
+            family_alpha: request.family_alpha.unwrap_or(defaults.family_alpha),
+            preparation: preparation.settings(),
+        };
+        let dataset_id = request.dataset_id.as_str();
         let meta = self
             .store()
             .dataset_meta(dataset_id)?
@@ -488,25 +599,15 @@ impl App {
         let origin = self.origin_spec(&meta);
         let engine = Arc::clone(&self.inner.engine);
         let store = Arc::clone(&self.inner.store);
-        let row = new_job(JobKind::Analysis, request, Some(dataset_id.to_string()));
         let id = dataset_id.to_string();
-        self.inner.runner.submit(
-            &row,
-            Box::new(move |progress| {
-                let dataset = store
-                    .dataset(&id)
-                    .map_err(|e| JobFailure::new("internal_error", e.to_string()))?
-                    .ok_or_else(|| {
-                        JobFailure::new(
-                            "dataset_not_found",
-                            format!("dataset {id:?} was deleted before the analysis ran"),
-                        )
+        Ok(Box::new(move |progress| {
+            let dataset =
+                store.dataset(&id).map_err(|e| JobFailure::new("internal_error", e.to_string()))?.ok_or_else(|| {
+                    JobFailure::new("dataset_not_found", format!("dataset {id:?} was deleted before the analysis ran"))
                         .with_field("dataset_id")
-                    })?;
-                engine.analyze(&dataset, &model, &options, origin.as_ref(), progress).map(JobOutput::Report)
-            }),
-        )?;
-        Ok(row)
+                })?;
+            engine.analyze(&dataset, &model, &options, origin.as_ref(), progress).map(JobOutput::Report)
+        }))
     }
 
     /// The job with its live progress when running here.
@@ -605,6 +706,26 @@ fn required_samples(options: &AnalysisOptions, model: &TfMatrix) -> Result<usize
     Ok((1..).find(|&n| sample_budget(options, model, n).is_ok()).expect("a large enough count always passes"))
 }
 
+fn request_text<T: serde::Serialize>(request: &T) -> String {
+    serde_json::to_string(request).expect("request documents serialise")
+}
+
+/// A use case's refusal as the reason of a job that can no longer run.
+fn job_failure(error: &AppError) -> JobFailure {
+    let (code, field) = match error {
+        AppError::Malformed { code, field, .. }
+        | AppError::Invalid { code, field, .. }
+        | AppError::Conflict { code, field, .. } => ((*code).to_string(), field.clone()),
+        AppError::NotFound { what, field, .. } => (format!("{what}_not_found"), field.clone()),
+        AppError::InsufficientStorage { .. } => ("insufficient_storage".into(), None),
+        AppError::Busy { .. } | AppError::Internal(_) | AppError::DataDir(_) => {
+            tracing::error!(%error, "a job cannot be run again");
+            return JobFailure::new("internal_error", "the job cannot be run again (logged by the server)");
+        }
+    };
+    JobFailure { code, message: error.to_string(), field }
+}
+
 fn new_job(kind: JobKind, request: String, dataset_id: Option<String>) -> JobRow {
     JobRow {
         id: new_id(kind.id_prefix()),
@@ -618,6 +739,7 @@ fn new_job(kind: JobKind, request: String, dataset_id: Option<String>) -> JobRow
         created_at: store::now_millis(),
         started_at: None,
         finished_at: None,
+        attempts: 0,
     }
 }
 

@@ -4,6 +4,13 @@
 //! is lossless, about as small as the CSV and decodes with no parsing), `jobs` (kind, request,
 //! status, result, error, timestamps) and `plants` (user-defined models as their JSON).
 //!
+//! Deleted rows give their pages back to the file system (`auto_vacuum = INCREMENTAL`, run
+//! after each delete), so deleting data through the API frees disk even when the disk is full.
+//! A write refused for want of space (SQLite's `SQLITE_FULL`, the disk's `ENOSPC`, or the
+//! configured size limit, SQLite's `max_page_count`) or because the disk turned read-only is a
+//! [`StoreError::NoSpace`]; until a later write that grows or frees the store succeeds,
+//! [`Store::space_problem`] says why, for the health check.
+//!
 //! Every public method is one transaction that has committed when it returns, so whatever the
 //! API acknowledged survives the process. `synchronous = NORMAL` in WAL mode keeps that promise
 //! against a killed process (the WAL is in the OS cache); only a power cut can lose the last
@@ -24,7 +31,7 @@ use rusqlite::{Connection, OptionalExtension, params};
 use std::fs::File;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-use std::sync::{Mutex, MutexGuard};
+use std::sync::{Mutex, MutexGuard, PoisonError};
 use thiserror::Error;
 
 /// The database file inside the data directory.
@@ -33,8 +40,12 @@ pub const DATABASE_FILE: &str = "mpmscope.sqlite3";
 /// The lock file inside the data directory; it holds the owner's process id.
 pub const LOCK_FILE: &str = "mpmscope.lock";
 
-/// The reason recorded on jobs that a previous process left unfinished.
+/// Part of the reason recorded on jobs that restarts interrupted on every attempt allowed.
 pub const INTERRUPTED_BY_RESTART: &str = "interrupted by a restart";
+
+/// The WAL is cut back to this size after a checkpoint: a large upload leaves no lasting
+/// hundred-megabyte file, while a small one stays for the writes (deletes too) of a full disk.
+const WAL_SIZE_LIMIT: i64 = 32 << 20;
 
 #[derive(Debug, Error)]
 #[non_exhaustive]
@@ -52,6 +63,9 @@ pub enum StoreError {
     Lock { path: PathBuf, source: std::io::Error },
     #[error("database: {0}")]
     Sqlite(#[from] rusqlite::Error),
+    /// The disk (or the configured size limit) is full, or the disk became read-only.
+    #[error("the store cannot grow: {0}")]
+    NoSpace(String),
     #[error("stored data is damaged: {0}")]
     Corrupt(String),
     #[error("a plant named {0:?} already exists")]
@@ -153,6 +167,8 @@ pub struct JobRow {
     pub created_at: i64,
     pub started_at: Option<i64>,
     pub finished_at: Option<i64>,
+    /// How many times a worker started it (restarts may interrupt a start).
+    pub attempts: u32,
 }
 
 /// A user-defined plant. `model` is its JSON text.
@@ -173,10 +189,51 @@ pub enum Deleted {
     Unfinished,
 }
 
+/// What a write does to the store's size, which decides whether its success ends a shortage of
+/// space: an update in place may fit where nothing larger would.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Effect {
+    Grows,
+    Frees,
+    InPlace,
+}
+
+/// The store's size, for `GET /api/v1/storage`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Usage {
+    /// Pages in use, in bytes.
+    pub database_bytes: u64,
+    /// Free pages inside the file, in bytes, not yet given back.
+    pub free_bytes: u64,
+    /// The write-ahead log on disk.
+    pub wal_bytes: u64,
+    pub datasets: usize,
+    /// The samples of all datasets (their encoded blobs).
+    pub dataset_bytes: u64,
+    pub jobs: usize,
+    /// Requests, reports and errors of all jobs.
+    pub job_bytes: u64,
+    /// The configured size limit, if any.
+    pub max_bytes: Option<u64>,
+}
+
+/// The jobs a start found left unfinished by an earlier process.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recovered {
+    /// Queued again, oldest first, to be run by this process.
+    pub queued: Vec<JobRow>,
+    /// Failed because every attempt allowed was interrupted.
+    pub failed: usize,
+}
+
 pub struct Store {
     writer: Mutex<Connection>,
     reader: Mutex<Connection>,
     path: PathBuf,
+    /// Why the last write that grew or freed the store failed for want of space, until one
+    /// succeeds.
+    space_problem: Mutex<Option<String>>,
+    max_bytes: Mutex<Option<u64>>,
     /// Held, never read, for as long as the store lives; declared last so that the
     /// connections close before another process can take the directory.
     _owner: File,
@@ -206,7 +263,8 @@ CREATE TABLE IF NOT EXISTS jobs (
     dataset_id TEXT,
     created_at INTEGER NOT NULL,
     started_at INTEGER,
-    finished_at INTEGER
+    finished_at INTEGER,
+    attempts INTEGER NOT NULL DEFAULT 0
 );
 CREATE INDEX IF NOT EXISTS jobs_by_kind ON jobs (kind, created_at);
 CREATE INDEX IF NOT EXISTS jobs_by_status ON jobs (status);
@@ -216,30 +274,66 @@ CREATE TABLE IF NOT EXISTS plants (
     model TEXT NOT NULL,
     created_at INTEGER NOT NULL
 );
-PRAGMA user_version = 1;
 ";
 
+/// `user_version` of the current schema: 1 had no `jobs.attempts`.
+const SCHEMA_VERSION: i64 = 2;
+
 const JOB_COLUMNS: &str =
-    "id, kind, status, progress, request, error, result, dataset_id, created_at, started_at, finished_at";
+    "id, kind, status, progress, request, error, result, dataset_id, created_at, started_at, finished_at, attempts";
 const DATASET_COLUMNS: &str = "id, name, n_samples, n_inputs, n_outputs, has_ym, source, simulation_id, created_at";
 
 impl Store {
-    /// Opens (creating when needed) the store in `data_dir`, then marks every job that a dead
-    /// process left queued or running as failed. Returns the store and how many jobs it failed.
-    pub fn open(data_dir: &Path) -> Result<(Self, usize), StoreError> {
+    /// Opens (creating when needed) the store in `data_dir` once this process owns the
+    /// directory. Jobs left unfinished stay as they were until [`Store::recover_unfinished`].
+    pub fn open(data_dir: &Path) -> Result<Self, StoreError> {
         std::fs::create_dir_all(data_dir)
             .map_err(|source| StoreError::DataDir { path: data_dir.to_path_buf(), source })?;
         let owner = lock_data_dir(data_dir)?;
         let path = data_dir.join(DATABASE_FILE);
         let writer = Connection::open(&path)?;
+        let version: i64 = writer.pragma_query_value(None, "user_version", |row| row.get(0))?;
+        let auto_vacuum: i64 = writer.pragma_query_value(None, "auto_vacuum", |row| row.get(0))?;
+        // Takes effect by itself only before the first table exists; an older file is
+        // rewritten once by VACUUM.
+        writer.pragma_update(None, "auto_vacuum", "INCREMENTAL")?;
         writer.pragma_update(None, "journal_mode", "WAL")?;
+        writer.pragma_update(None, "journal_size_limit", WAL_SIZE_LIMIT)?;
         configure(&writer)?;
         writer.execute_batch(SCHEMA)?;
+        if version == 1 {
+            writer.execute_batch("ALTER TABLE jobs ADD COLUMN attempts INTEGER NOT NULL DEFAULT 0")?;
+        }
+        writer.pragma_update(None, "user_version", SCHEMA_VERSION)?;
+        if version > 0 && auto_vacuum != INCREMENTAL_VACUUM {
+            writer.execute_batch("VACUUM")?;
+        }
         let reader = Connection::open(&path)?;
         configure(&reader)?;
-        let store = Self { writer: Mutex::new(writer), reader: Mutex::new(reader), path, _owner: owner };
-        let interrupted = store.fail_unfinished(INTERRUPTED_BY_RESTART)?;
-        Ok((store, interrupted))
+        Ok(Self {
+            writer: Mutex::new(writer),
+            reader: Mutex::new(reader),
+            path,
+            space_problem: Mutex::new(None),
+            max_bytes: Mutex::new(None),
+            _owner: owner,
+        })
+    }
+
+    /// Caps the database file at about `bytes` (whole pages, never below what it holds now);
+    /// writes beyond fail as [`StoreError::NoSpace`].
+    pub fn limit_size(&self, bytes: u64) -> Result<(), StoreError> {
+        let writer = self.writer();
+        let page_size: i64 = writer.pragma_query_value(None, "page_size", |row| row.get(0))?;
+        let pages = i64::try_from(bytes / page_size as u64).unwrap_or(i64::MAX).max(1);
+        writer.pragma_update(None, "max_page_count", pages)?;
+        *lock(&self.max_bytes) = Some(bytes);
+        Ok(())
+    }
+
+    /// Why the store could not grow at its last attempt, while that lasts.
+    pub fn space_problem(&self) -> Option<String> {
+        lock(&self.space_problem).clone()
     }
 
     pub fn path(&self) -> &Path {
@@ -256,12 +350,85 @@ impl Store {
         self.reader.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
+    /// Runs `write` on the writer, turning a refusal for want of space into
+    /// [`StoreError::NoSpace`] and keeping [`Store::space_problem`] up to date.
+    fn write<T>(
+        &self,
+        effect: Effect,
+        write: impl FnOnce(&mut Connection) -> Result<T, StoreError>,
+    ) -> Result<T, StoreError> {
+        let result = write(&mut self.writer());
+        match result {
+            Err(StoreError::Sqlite(e)) if is_out_of_space(&e) => {
+                let reason = match e.sqlite_error_code() {
+                    Some(rusqlite::ErrorCode::ReadOnly) => "the data directory became read-only".to_string(),
+                    _ if lock(&self.max_bytes).is_some() => {
+                        "the store reached its size limit (MPMSCOPE_MAX_STORE_BYTES) or the disk is full".to_string()
+                    }
+                    _ => "the disk is full".to_string(),
+                };
+                tracing::warn!(error = %e, %reason, "a write was refused for want of space");
+                *lock(&self.space_problem) = Some(reason.clone());
+                Err(StoreError::NoSpace(reason))
+            }
+            Ok(value) => {
+                if effect != Effect::InPlace {
+                    *lock(&self.space_problem) = None;
+                }
+                Ok(value)
+            }
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Gives the pages that deletes freed back to the file system: the vacuum moves them to
+    /// the end of the database, the checkpoint writes that shorter database into its file.
+    fn release_free_pages(connection: &Connection) -> Result<(), StoreError> {
+        // The pragma frees one page per step (each answers an empty row): step to the end.
+        let mut statement = connection.prepare_cached("PRAGMA incremental_vacuum")?;
+        let mut steps = statement.raw_query();
+        while steps.next()?.is_some() {}
+        drop(steps);
+        connection.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(()))?;
+        Ok(())
+    }
+
+    /// Sizes of the database, its log and what the rows hold.
+    pub fn usage(&self) -> Result<Usage, StoreError> {
+        let reader = self.reader();
+        let pragma = |name: &str| reader.pragma_query_value(None, name, |row| row.get::<_, i64>(0));
+        let page_size = pragma("page_size")? as u64;
+        let (pages, free) = (pragma("page_count")? as u64, pragma("freelist_count")? as u64);
+        let (datasets, dataset_bytes): (i64, i64) =
+            reader.query_row("SELECT COUNT(*), COALESCE(SUM(LENGTH(data)), 0) FROM datasets", [], |row| {
+                Ok((row.get(0)?, row.get(1)?))
+            })?;
+        let (jobs, job_bytes): (i64, i64) = reader.query_row(
+            "SELECT COUNT(*), COALESCE(SUM(LENGTH(request) + COALESCE(LENGTH(result), 0) + COALESCE(LENGTH(error), 0)), 0) \
+             FROM jobs",
+            [],
+            |row| Ok((row.get(0)?, row.get(1)?)),
+        )?;
+        let mut wal = self.path.clone().into_os_string();
+        wal.push("-wal");
+        Ok(Usage {
+            database_bytes: (pages - free) * page_size,
+            free_bytes: free * page_size,
+            wal_bytes: std::fs::metadata(wal).map_or(0, |m| m.len()),
+            datasets: datasets as usize,
+            dataset_bytes: dataset_bytes as u64,
+            jobs: jobs as usize,
+            job_bytes: job_bytes as u64,
+            max_bytes: *lock(&self.max_bytes),
+        })
+    }
+
     // ---- datasets ----
 
     pub fn insert_dataset(&self, new: &NewDataset<'_>) -> Result<DatasetRow, StoreError> {
         let blob = encode_dataset(new.dataset);
         let row = dataset_row(new);
-        insert_dataset_row(&self.writer(), &row, &blob)?;
+        self.write(Effect::Grows, |writer| Ok(insert_dataset_row(writer, &row, &blob)?))?;
         Ok(row)
     }
 
@@ -290,30 +457,37 @@ impl Store {
     }
 
     pub fn delete_dataset(&self, id: &str) -> Result<bool, StoreError> {
-        Ok(self.writer().execute("DELETE FROM datasets WHERE id = ?1", [id])? > 0)
+        self.write(Effect::Frees, |writer| {
+            let deleted = writer.execute("DELETE FROM datasets WHERE id = ?1", [id])? > 0;
+            Self::release_free_pages(writer)?;
+            Ok(deleted)
+        })
     }
 
     // ---- jobs ----
 
     /// Stores a new job as `queued`.
     pub fn insert_job(&self, job: &JobRow) -> Result<(), StoreError> {
-        self.writer().execute(
-            &format!("INSERT INTO jobs ({JOB_COLUMNS}) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)"),
-            params![
-                job.id,
-                job.kind.as_str(),
-                job.status.as_str(),
-                job.progress,
-                job.request,
-                job.error,
-                job.result,
-                job.dataset_id,
-                job.created_at,
-                job.started_at,
-                job.finished_at
-            ],
-        )?;
-        Ok(())
+        self.write(Effect::Grows, |writer| {
+            writer.execute(
+                &format!("INSERT INTO jobs ({JOB_COLUMNS}) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12)"),
+                params![
+                    job.id,
+                    job.kind.as_str(),
+                    job.status.as_str(),
+                    job.progress,
+                    job.request,
+                    job.error,
+                    job.result,
+                    job.dataset_id,
+                    job.created_at,
+                    job.started_at,
+                    job.finished_at,
+                    job.attempts
+                ],
+            )?;
+            Ok(())
+        })
     }
 
     pub fn job(&self, kind: JobKind, id: &str) -> Result<Option<JobRow>, StoreError> {
@@ -325,8 +499,8 @@ impl Store {
     /// Newest first, without the bulky request and result texts.
     pub fn list_jobs(&self, kind: JobKind, limit: usize, offset: usize) -> Result<(Vec<JobRow>, usize), StoreError> {
         let reader = self.reader();
-        let sql = "SELECT id, kind, status, progress, '', NULL, NULL, dataset_id, created_at, started_at, finished_at \
-                   FROM jobs WHERE kind = ?1 ORDER BY created_at DESC, rowid DESC LIMIT ?2 OFFSET ?3";
+        let sql = "SELECT id, kind, status, progress, '', NULL, NULL, dataset_id, created_at, started_at, finished_at, \
+                   attempts FROM jobs WHERE kind = ?1 ORDER BY created_at DESC, rowid DESC LIMIT ?2 OFFSET ?3";
         let rows = reader
             .prepare_cached(sql)?
             .query_map(params![kind.as_str(), limit as i64, offset as i64], read_job_row)?
@@ -339,30 +513,95 @@ impl Store {
     }
 
     pub fn delete_job(&self, kind: JobKind, id: &str) -> Result<Deleted, StoreError> {
-        let writer = self.writer();
-        let status: Option<String> = writer
-            .query_row("SELECT status FROM jobs WHERE id = ?1 AND kind = ?2", params![id, kind.as_str()], |row| {
-                row.get(0)
-            })
-            .optional()?;
-        match status.as_deref().map(JobStatus::parse) {
-            None => Ok(Deleted::NotFound),
-            Some(Some(status)) if !status.is_finished() => Ok(Deleted::Unfinished),
-            Some(_) => {
-                writer.execute("DELETE FROM jobs WHERE id = ?1", [id])?;
-                Ok(Deleted::Gone)
+        self.write(Effect::Frees, |writer| {
+            let status: Option<String> = writer
+                .query_row("SELECT status FROM jobs WHERE id = ?1 AND kind = ?2", params![id, kind.as_str()], |row| {
+                    row.get(0)
+                })
+                .optional()?;
+            match status.as_deref().map(JobStatus::parse) {
+                None => Ok(Deleted::NotFound),
+                Some(Some(status)) if !status.is_finished() => Ok(Deleted::Unfinished),
+                Some(_) => {
+                    writer.execute("DELETE FROM jobs WHERE id = ?1", [id])?;
+                    Self::release_free_pages(writer)?;
+                    Ok(Deleted::Gone)
+                }
             }
-        }
+        })
     }
 
-    /// `queued` → `running`; false when the job is no longer queued (deleted, or failed by a
-    /// shutdown), in which case the worker must not run it.
+    /// `queued` → `running`, counting the attempt; false when the job is no longer queued
+    /// (deleted meanwhile), in which case the worker must not run it.
     pub fn mark_running(&self, id: &str, now: i64) -> Result<bool, StoreError> {
-        let changed = self.writer().execute(
-            "UPDATE jobs SET status = 'running', started_at = ?2 WHERE id = ?1 AND status = 'queued'",
-            params![id, now],
-        )?;
-        Ok(changed > 0)
+        self.write(Effect::InPlace, |writer| {
+            let changed = writer.execute(
+                "UPDATE jobs SET status = 'running', started_at = ?2, attempts = attempts + 1 \
+                 WHERE id = ?1 AND status = 'queued'",
+                params![id, now],
+            )?;
+            Ok(changed > 0)
+        })
+    }
+
+    /// `running` → `queued`, for a job a shutdown stopped: the next start runs it again.
+    pub fn return_to_queue(&self, id: &str) -> Result<bool, StoreError> {
+        self.write(Effect::InPlace, |writer| {
+            let changed = writer.execute(
+                "UPDATE jobs SET status = 'queued', progress = 0, started_at = NULL WHERE id = ?1 AND status = 'running'",
+                [id],
+            )?;
+            Ok(changed > 0)
+        })
+    }
+
+    /// `failed` → `queued` with its attempts counted anew; false when the job is not failed.
+    pub fn requeue_failed(&self, kind: JobKind, id: &str) -> Result<bool, StoreError> {
+        self.write(Effect::InPlace, |writer| {
+            let changed = writer.execute(
+                "UPDATE jobs SET status = 'queued', progress = 0, error = NULL, result = NULL, started_at = NULL, \
+                 finished_at = NULL, attempts = 0 WHERE id = ?1 AND kind = ?2 AND status = 'failed'",
+                params![id, kind.as_str()],
+            )?;
+            Ok(changed > 0)
+        })
+    }
+
+    /// Takes over the jobs an earlier process left unfinished: those started `max_attempts`
+    /// times already fail with the reason, running ones go back to the queue, and every queued
+    /// job is returned, oldest first, for this process to run.
+    pub fn recover_unfinished(&self, max_attempts: u32) -> Result<Recovered, StoreError> {
+        self.write(Effect::InPlace, |writer| {
+            let tx = writer.transaction()?;
+            let exhausted: Vec<(String, u32)> = tx
+                .prepare("SELECT id, attempts FROM jobs WHERE status IN ('queued', 'running') AND attempts >= ?1")?
+                .query_map([max_attempts], |row| Ok((row.get(0)?, row.get(1)?)))?
+                .collect::<Result<_, _>>()?;
+            for (id, attempts) in &exhausted {
+                let reason = format!(
+                    "{INTERRUPTED_BY_RESTART} on each of its {attempts} attempts (MPMSCOPE_MAX_ATTEMPTS); retry it to \
+                     run it again"
+                );
+                let error = serde_json::json!({"code": "interrupted", "message": reason, "field": null}).to_string();
+                tx.execute(
+                    "UPDATE jobs SET status = 'failed', error = ?2, finished_at = ?3 WHERE id = ?1",
+                    params![id, error, now_millis()],
+                )?;
+            }
+            tx.execute(
+                "UPDATE jobs SET status = 'queued', progress = 0, started_at = NULL WHERE status = 'running'",
+                [],
+            )?;
+            let sql = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE status = 'queued' ORDER BY created_at, rowid");
+            let queued = tx
+                .prepare(&sql)?
+                .query_map([], read_job_row)?
+                .collect::<Result<Vec<_>, _>>()?
+                .into_iter()
+                .collect::<Result<Vec<_>, _>>()?;
+            tx.commit()?;
+            Ok(Recovered { queued, failed: exhausted.len() })
+        })
     }
 
     /// `running` → `succeeded`, storing the produced dataset (if any) in the same transaction
@@ -376,55 +615,51 @@ impl Store {
         now: i64,
     ) -> Result<bool, StoreError> {
         let blob = dataset.map(|new| (dataset_row(new), encode_dataset(new.dataset)));
-        let mut writer = self.writer();
-        let tx = writer.transaction()?;
-        let changed = tx.execute(
-            "UPDATE jobs SET status = 'succeeded', progress = 1, result = ?2, \
-             dataset_id = COALESCE(?3, dataset_id), finished_at = ?4 WHERE id = ?1 AND status = 'running'",
-            params![id, result, blob.as_ref().map(|(row, _)| row.id.as_str()), now],
-        )?;
-        if changed == 0 {
-            return Ok(false);
-        }
-        if let Some((row, bytes)) = &blob {
-            insert_dataset_row(&tx, row, bytes)?;
-        }
-        tx.commit()?;
-        Ok(true)
+        self.write(Effect::Grows, |writer| {
+            let tx = writer.transaction()?;
+            let changed = tx.execute(
+                "UPDATE jobs SET status = 'succeeded', progress = 1, result = ?2, \
+                 dataset_id = COALESCE(?3, dataset_id), finished_at = ?4 WHERE id = ?1 AND status = 'running'",
+                params![id, result, blob.as_ref().map(|(row, _)| row.id.as_str()), now],
+            )?;
+            if changed == 0 {
+                return Ok(false);
+            }
+            if let Some((row, bytes)) = &blob {
+                insert_dataset_row(&tx, row, bytes)?;
+            }
+            tx.commit()?;
+            Ok(true)
+        })
     }
 
     /// `queued` or `running` → `failed` with `error` (JSON); false when already finished.
     pub fn fail_job(&self, id: &str, error: &str, now: i64) -> Result<bool, StoreError> {
-        let changed = self.writer().execute(
-            "UPDATE jobs SET status = 'failed', error = ?2, finished_at = ?3 \
-             WHERE id = ?1 AND status IN ('queued', 'running')",
-            params![id, error, now],
-        )?;
-        Ok(changed > 0)
-    }
-
-    /// Fails every queued or running job with `reason`; returns how many.
-    pub fn fail_unfinished(&self, reason: &str) -> Result<usize, StoreError> {
-        let error = serde_json::json!({"code": "interrupted", "message": reason, "field": null}).to_string();
-        Ok(self.writer().execute(
-            "UPDATE jobs SET status = 'failed', error = ?1, finished_at = ?2 WHERE status IN ('queued', 'running')",
-            params![error, now_millis()],
-        )?)
+        self.write(Effect::InPlace, |writer| {
+            let changed = writer.execute(
+                "UPDATE jobs SET status = 'failed', error = ?2, finished_at = ?3 \
+                 WHERE id = ?1 AND status IN ('queued', 'running')",
+                params![id, error, now],
+            )?;
+            Ok(changed > 0)
+        })
     }
 
     // ---- plants ----
 
     pub fn insert_plant(&self, plant: &PlantRow) -> Result<(), StoreError> {
-        let result = self.writer().execute(
-            "INSERT INTO plants (name, description, model, created_at) VALUES (?1, ?2, ?3, ?4)",
-            params![plant.name, plant.description, plant.model, plant.created_at],
-        );
-        match result {
-            Err(rusqlite::Error::SqliteFailure(e, _)) if e.code == rusqlite::ErrorCode::ConstraintViolation => {
-                Err(StoreError::PlantExists(plant.name.clone()))
+        self.write(Effect::Grows, |writer| {
+            let result = writer.execute(
+                "INSERT INTO plants (name, description, model, created_at) VALUES (?1, ?2, ?3, ?4)",
+                params![plant.name, plant.description, plant.model, plant.created_at],
+            );
+            match result {
+                Err(rusqlite::Error::SqliteFailure(e, _)) if e.code == rusqlite::ErrorCode::ConstraintViolation => {
+                    Err(StoreError::PlantExists(plant.name.clone()))
+                }
+                other => other.map(|_| ()).map_err(StoreError::from),
             }
-            other => other.map(|_| ()).map_err(StoreError::from),
-        }
+        })
     }
 
     pub fn plant(&self, name: &str) -> Result<Option<PlantRow>, StoreError> {
@@ -448,7 +683,7 @@ impl Store {
     }
 
     pub fn delete_plant(&self, name: &str) -> Result<bool, StoreError> {
-        Ok(self.writer().execute("DELETE FROM plants WHERE name = ?1", [name])? > 0)
+        self.write(Effect::Frees, |writer| Ok(writer.execute("DELETE FROM plants WHERE name = ?1", [name])? > 0))
     }
 }
 
@@ -477,6 +712,20 @@ fn lock_data_dir(data_dir: &Path) -> Result<File, StoreError> {
         .and_then(|()| file.write_all(format!("{}\n", std::process::id()).as_bytes()))
         .map_err(|source| StoreError::NotWritable { path: dir(), source })?;
     Ok(file)
+}
+
+/// `PRAGMA auto_vacuum`'s value for `INCREMENTAL`.
+const INCREMENTAL_VACUUM: i64 = 2;
+
+/// Whether SQLite refused a write because the disk, or the database's page limit, is full, or
+/// because the file became read-only: errors of the storage, not of the request.
+fn is_out_of_space(error: &rusqlite::Error) -> bool {
+    matches!(error.sqlite_error_code(), Some(rusqlite::ErrorCode::DiskFull | rusqlite::ErrorCode::ReadOnly))
+}
+
+fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
+    // Both guarded values are plain data that every critical section leaves whole.
+    mutex.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
 fn configure(connection: &Connection) -> Result<(), rusqlite::Error> {
@@ -581,6 +830,7 @@ fn read_job_row(row: &rusqlite::Row<'_>) -> rusqlite::Result<Result<JobRow, Stor
         created_at: row.get(8)?,
         started_at: row.get(9)?,
         finished_at: row.get(10)?,
+        attempts: row.get(11)?,
     }))
 }
 
@@ -689,7 +939,14 @@ mod tests {
             created_at: now_millis(),
             started_at: None,
             finished_at: None,
+            attempts: 0,
         }
+    }
+
+    /// A dataset of `n` samples of one setpoint, input and output.
+    fn dataset_of(n: usize) -> Dataset {
+        let s = |offset: f64| Signals::from_channels(vec![(0..n).map(|k| k as f64 + offset).collect()]).unwrap();
+        Dataset::new(None, s(0.0), s(0.25), s(0.5), None).unwrap()
     }
 
     #[test]
@@ -716,37 +973,83 @@ mod tests {
     }
 
     #[test]
-    fn a_reopened_store_keeps_data_and_fails_interrupted_jobs() {
+    fn a_reopened_store_keeps_data_queues_interrupted_jobs_again_and_fails_those_out_of_attempts() {
         let dir = tempfile::tempdir().unwrap();
         let data = sample_dataset(true);
         {
-            let (store, interrupted) = Store::open(dir.path()).unwrap();
-            assert_eq!(interrupted, 0);
+            let store = Store::open(dir.path()).unwrap();
             let new =
                 NewDataset { id: "ds_1".into(), name: None, source: "upload", simulation_id: None, dataset: &data };
             store.insert_dataset(&new).unwrap();
             store.insert_job(&job("an_1", JobKind::Analysis)).unwrap();
             store.insert_job(&job("an_2", JobKind::Analysis)).unwrap();
             assert!(store.mark_running("an_2", now_millis()).unwrap());
+            store.insert_job(&job("an_3", JobKind::Analysis)).unwrap();
+            for _ in 0..2 {
+                assert!(store.mark_running("an_3", now_millis()).unwrap());
+                assert!(store.return_to_queue("an_3").unwrap());
+            }
+            assert!(store.mark_running("an_3", now_millis()).unwrap());
             store.insert_job(&job("sim_1", JobKind::Simulation)).unwrap();
             assert!(store.mark_running("sim_1", now_millis()).unwrap());
             assert!(store.succeed_job("sim_1", None, Some(&NewDataset { id: "ds_2".into(), ..new }), 0).unwrap());
         }
-        let (store, interrupted) = Store::open(dir.path()).unwrap();
-        assert_eq!(interrupted, 2, "the queued and the running analysis");
+        let store = Store::open(dir.path()).unwrap();
+        let recovered = store.recover_unfinished(3).unwrap();
+        assert_eq!(recovered.failed, 1, "the analysis started three times");
+        let queued: Vec<(&str, u32)> = recovered.queued.iter().map(|j| (j.id.as_str(), j.attempts)).collect();
+        assert_eq!(queued, [("an_1", 0), ("an_2", 1)], "never started and interrupted once, oldest first");
+        assert_eq!(store.job(JobKind::Analysis, "an_2").unwrap().unwrap().status, JobStatus::Queued);
+        let failed = store.job(JobKind::Analysis, "an_3").unwrap().unwrap();
+        assert_eq!((failed.status, failed.attempts), (JobStatus::Failed, 3));
+        let reason = failed.error.unwrap();
+        assert!(reason.contains(INTERRUPTED_BY_RESTART) && reason.contains("3 attempts"), "{reason}");
+        assert!(store.requeue_failed(JobKind::Analysis, "an_3").unwrap());
+        assert!(!store.requeue_failed(JobKind::Analysis, "an_3").unwrap(), "only a failed job goes back");
+        let again = store.job(JobKind::Analysis, "an_3").unwrap().unwrap();
+        assert_eq!((again.status, again.attempts, again.error), (JobStatus::Queued, 0, None));
         assert_eq!(store.dataset("ds_1").unwrap().unwrap(), data);
-        let failed = store.job(JobKind::Analysis, "an_2").unwrap().unwrap();
-        assert_eq!(failed.status, JobStatus::Failed);
-        assert!(failed.error.unwrap().contains(INTERRUPTED_BY_RESTART));
         let sim = store.job(JobKind::Simulation, "sim_1").unwrap().unwrap();
         assert_eq!((sim.status, sim.dataset_id.as_deref()), (JobStatus::Succeeded, Some("ds_2")));
         assert!(store.job(JobKind::Simulation, "an_1").unwrap().is_none(), "kinds do not mix");
     }
 
     #[test]
+    fn a_full_store_refuses_growth_reports_why_and_deleting_frees_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        let limit = 1 << 20;
+        store.limit_size(limit).unwrap();
+        let data = dataset_of(4000); // about 128 kB of samples
+        let insert = |i: usize| {
+            let new =
+                NewDataset { id: format!("ds_{i}"), name: None, source: "upload", simulation_id: None, dataset: &data };
+            store.insert_dataset(&new)
+        };
+        let stored = (0..).take_while(|&i| insert(i).is_ok()).count();
+        let expected = limit as usize / (8 * 4 * 4000);
+        assert!(stored > 0 && stored <= expected, "{stored} datasets of 128 kB fit in 1 MiB");
+        assert!(matches!(insert(stored), Err(StoreError::NoSpace(_))));
+        let reason = store.space_problem().expect("the refusal is remembered");
+        assert!(reason.contains("size limit"), "{reason}");
+        assert!(store.fail_job("none", "{}", 0).is_ok(), "an update in place still works");
+        assert!(store.space_problem().is_some(), "and does not end the shortage");
+        let full = store.usage().unwrap().database_bytes;
+        for i in 0..stored {
+            assert!(store.delete_dataset(&format!("ds_{i}")).unwrap());
+        }
+        assert_eq!(store.space_problem(), None, "a delete ends the shortage");
+        let emptied = std::fs::metadata(store.path()).unwrap().len();
+        assert!(emptied * 4 < full, "the file holds {emptied} bytes after deleting {full} bytes of pages");
+        let usage = store.usage().unwrap();
+        assert_eq!((usage.datasets, usage.dataset_bytes, usage.max_bytes), (0, 0, Some(limit)));
+        assert!(insert(stored).is_ok(), "space freed by deletes is usable again");
+    }
+
+    #[test]
     fn a_job_failed_meanwhile_is_not_overwritten_by_its_late_result() {
         let dir = tempfile::tempdir().unwrap();
-        let (store, _) = Store::open(dir.path()).unwrap();
+        let store = Store::open(dir.path()).unwrap();
         store.insert_job(&job("an_1", JobKind::Analysis)).unwrap();
         assert!(store.mark_running("an_1", 0).unwrap());
         assert!(store.fail_job("an_1", "{}", 0).unwrap());
@@ -759,14 +1062,14 @@ mod tests {
     #[test]
     fn a_second_store_on_the_same_directory_names_the_owner_and_the_first_keeps_its_jobs() {
         let dir = tempfile::tempdir().unwrap();
-        let (store, _) = Store::open(dir.path()).unwrap();
+        let store = Store::open(dir.path()).unwrap();
         store.insert_job(&job("an_1", JobKind::Analysis)).unwrap();
         match Store::open(dir.path()) {
             Err(e @ StoreError::InUse { holder, .. }) => {
                 assert_eq!(holder, Some(std::process::id()));
                 assert!(e.to_string().contains(&format!("process {}", std::process::id())), "{e}");
             }
-            other => panic!("the second open should be refused, got {:?}", other.map(|(_, n)| n)),
+            other => panic!("the second open should be refused, got {:?}", other.map(|store| store.path().to_owned())),
         }
         assert_eq!(store.job(JobKind::Analysis, "an_1").unwrap().unwrap().status, JobStatus::Queued);
         drop(store);
@@ -776,7 +1079,7 @@ mod tests {
     #[test]
     fn plant_names_are_unique() {
         let dir = tempfile::tempdir().unwrap();
-        let (store, _) = Store::open(dir.path()).unwrap();
+        let store = Store::open(dir.path()).unwrap();
         let plant = PlantRow { name: "column".into(), description: None, model: "{}".into(), created_at: 0 };
         store.insert_plant(&plant).unwrap();
         assert!(matches!(store.insert_plant(&plant), Err(StoreError::PlantExists(_))));

@@ -1,6 +1,6 @@
 //! The JSON documents the service stores and serves and the command line reads: models, the
-//! simulation request, how to prepare measured data and the analysis report, with their conversions to and from the domain
-//! types. `app` stores and runs them and `api` puts them on the wire (with the request types
+//! simulation and analysis requests, how to prepare measured data and the analysis report,
+//! with their conversions to and from the domain types. `app` stores and runs them and `api` puts them on the wire (with the request types
 //! of its own routes), so both depend on this room and not on each other.
 //!
 //! Every document that arrives from outside denies unknown fields so that a typo fails loudly
@@ -9,11 +9,13 @@
 //! the JSON path of the field at fault (`model.submodels[0][1].tau`), whichever document the
 //! model came from.
 
+mod analysis;
 mod model;
 mod preparation;
 pub mod report;
 mod simulation;
 
+pub use analysis::{AnalysisMethod, AnalysisRequest};
 pub use model::{ModelDto, ModelRef, OperatingPointDto, SubmodelDto, UnitsDto};
 pub use preparation::{
     ChannelDto, ChannelGapDto, ChannelsDto, GapsDto, OperatingPointUsedDto, OutputOffsetDto, PreparationDto,
