@@ -58,7 +58,8 @@ impl ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        let message = if self.status.is_server_error() {
+        // Only a fault of the server hides its cause; 503 and 507 say what the client can do.
+        let message = if self.status == StatusCode::INTERNAL_SERVER_ERROR {
             tracing::error!(code = %self.code, cause = %self.message, "internal error");
             "internal error; the server logged its cause".to_string()
         } else {

@@ -124,6 +124,7 @@ pub async fn list_plants(State(state): State<ApiState>) -> Result<axum::Json<Pla
     responses(
         (status = 201, body = PlantView, headers(("Location" = String))),
         (status = "4XX", body = ErrorBody),
+        (status = 507, body = ErrorBody),
     )
 )]
 pub async fn create_plant(
@@ -259,6 +260,7 @@ pub struct UploadForm {
         (status = 201, body = DatasetMeta, headers(("Location" = String))),
         (status = 400, body = ErrorBody), (status = 413, body = ErrorBody),
         (status = 415, body = ErrorBody), (status = 422, body = ErrorBody),
+        (status = 507, body = ErrorBody),
     )
 )]
 pub async fn upload_dataset(
@@ -526,7 +528,7 @@ fn model_source(reference: ModelRef, field: &str) -> Result<ModelSource, ApiErro
     responses(
         (status = 202, body = JobAccepted, headers(("Location" = String))),
         (status = 400, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody),
-        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))),
+        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))), (status = 507, body = ErrorBody),
     )
 )]
 pub async fn create_simulation(
@@ -543,7 +545,7 @@ pub async fn create_simulation(
     responses(
         (status = 202, body = JobAccepted, headers(("Location" = String))),
         (status = 404, body = ErrorBody), (status = 409, body = ErrorBody), (status = 422, body = ErrorBody),
-        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))),
+        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))), (status = 507, body = ErrorBody),
     )
 )]
 pub async fn retry_simulation(State(state): State<ApiState>, Path(id): Path<String>) -> Result<Response, ApiError> {
@@ -603,7 +605,7 @@ pub async fn delete_simulation(State(state): State<ApiState>, Path(id): Path<Str
         (status = 202, body = JobAccepted, headers(("Location" = String))),
         (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
         (status = 415, body = ErrorBody), (status = 422, body = ErrorBody),
-        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))),
+        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))), (status = 507, body = ErrorBody),
     )
 )]
 pub async fn create_analysis(
@@ -621,7 +623,7 @@ pub async fn create_analysis(
     responses(
         (status = 202, body = JobAccepted, headers(("Location" = String))),
         (status = 404, body = ErrorBody), (status = 409, body = ErrorBody), (status = 422, body = ErrorBody),
-        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))),
+        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))), (status = 507, body = ErrorBody),
     )
 )]
 pub async fn retry_analysis(State(state): State<ApiState>, Path(id): Path<String>) -> Result<Response, ApiError> {

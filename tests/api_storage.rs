@@ -1,0 +1,61 @@
+//! The store's limits through the API: a full store (the size limit stands in for a full
+//! disk: both are SQLite's `SQLITE_FULL`) refuses writes with 507 `insufficient_storage`,
+//! `/healthz` says `degraded` and why, reads go on, and deleting frees room for new data and
+//! shrinks the database file.
+
+mod api_support;
+
+use api_support::*;
+use axum::body::Body;
+use axum::http::{Method, StatusCode};
+
+async fn delete(app: &TestApp, id: &str) -> StatusCode {
+    app.call(Method::DELETE, &format!("/api/v1/datasets/{id}"), None, Body::empty()).await.status
+}
+
+#[tokio::test]
+async fn a_full_store_answers_507_says_degraded_and_deleting_makes_room_again() {
+    let limit: u64 = 2 << 20;
+    let app = TestApp::with(|s| s.storage.max_bytes = Some(limit));
+    let mut ids = Vec::new();
+    let refused = loop {
+        let reply = app.upload_csv(G11_GAIN_CSV).await;
+        if reply.status != StatusCode::CREATED {
+            break reply;
+        }
+        ids.push(reply.json()["id"].as_str().unwrap().to_string());
+        assert!(ids.len() < 100, "a 2 MiB store took 100 datasets of 2000 samples");
+    };
+    let database = app.dir.path().join("mpmscope.sqlite3");
+    let usage = app.get("/api/v1/storage").await.json();
+    eprintln!("{} uploads fit in {limit} bytes, then: {}; usage {usage}", ids.len(), refused.text());
+    assert_eq!(refused.status, StatusCode::INSUFFICIENT_STORAGE);
+    let error = refused.json()["error"].clone();
+    assert_eq!(error["code"], "insufficient_storage");
+    assert!(error["message"].as_str().unwrap().contains("size limit"), "{error}");
+    assert_eq!((&usage["datasets"], &usage["max_bytes"]), (&ids.len().into(), &limit.into()), "{usage}");
+    let per_dataset = usage["dataset_bytes"].as_u64().unwrap() / ids.len() as u64;
+    assert!(ids.len() as u64 >= limit / per_dataset - 2, "the limit, not something else, refused: {usage}");
+
+    let health = app.get("/healthz").await.json();
+    assert_eq!(health["status"], "degraded", "{health}");
+    assert!(health["reason"].as_str().unwrap().contains("size limit"), "{health}");
+    let first = app.get(&format!("/api/v1/datasets/{}/csv", ids[0])).await;
+    assert_eq!(first.status, StatusCode::OK, "reads go on");
+
+    // The pages in use: the file itself lags behind in the write-ahead log until a checkpoint.
+    let full_file = usage["database_bytes"].as_u64().unwrap();
+    assert_eq!(delete(&app, &ids.pop().unwrap()).await, StatusCode::NO_CONTENT);
+    let health = app.get("/healthz").await.json();
+    assert_eq!((&health["status"], health.get("reason")), (&"ok".into(), None), "{health}");
+    assert_eq!(app.upload_csv(G11_GAIN_CSV).await.status, StatusCode::CREATED, "the freed room takes new data");
+
+    for id in ids {
+        assert_eq!(delete(&app, &id).await, StatusCode::NO_CONTENT);
+    }
+    let emptied_file = std::fs::metadata(&database).unwrap().len();
+    let usage = app.get("/api/v1/storage").await.json();
+    eprintln!("database: {full_file} bytes full, a file of {emptied_file} bytes after the deletes; usage {usage}");
+    assert!(emptied_file * 4 < full_file, "deleting gave the pages back: {full_file} → {emptied_file} bytes");
+    assert_eq!(usage["datasets"], 1, "{usage}");
+}
