@@ -6,6 +6,7 @@
 //! on stderr that names the argument, and exit code 2.
 
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use clap::{Parser, Subcommand};
 
@@ -81,6 +82,13 @@ pub struct ServeArgs {
     /// Largest database in bytes; writes beyond get 507 insufficient_storage (default: none).
     #[arg(long, env = "MPMSCOPE_MAX_STORE_BYTES")]
     pub max_store_bytes: Option<u64>,
+    /// Hours to keep datasets (with their analyses) and finished jobs (default: for ever).
+    #[arg(long, env = "MPMSCOPE_RETAIN_HOURS", value_parser = clap::value_parser!(u64).range(1..))]
+    pub retain_hours: Option<u64>,
+    /// Bytes that datasets and jobs may hold before the oldest datasets are deleted with their
+    /// analyses (default: no limit).
+    #[arg(long, env = "MPMSCOPE_RETAIN_BYTES")]
+    pub retain_bytes: Option<u64>,
 }
 
 impl ServeArgs {
@@ -99,6 +107,11 @@ impl ServeArgs {
             storage: StoragePolicy {
                 max_attempts: self.max_attempts.unwrap_or(defaults.storage.max_attempts),
                 max_bytes: self.max_store_bytes.or(defaults.storage.max_bytes),
+                retain_for: self
+                    .retain_hours
+                    .map(|hours| Duration::from_secs(hours.saturating_mul(3600)))
+                    .or(defaults.storage.retain_for),
+                retain_bytes: self.retain_bytes.or(defaults.storage.retain_bytes),
             },
             ..defaults
         }

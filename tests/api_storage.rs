@@ -59,3 +59,33 @@ async fn a_full_store_answers_507_says_degraded_and_deleting_makes_room_again() 
     assert!(emptied_file * 4 < full_file, "deleting gave the pages back: {full_file} → {emptied_file} bytes");
     assert_eq!(usage["datasets"], 1, "{usage}");
 }
+
+#[tokio::test]
+async fn retention_keeps_the_newest_datasets_within_the_byte_limit_and_a_deleted_dataset_takes_its_analyses() {
+    let app = TestApp::with(|s| s.storage.retain_bytes = Some(500_000));
+    let mut ids = Vec::new();
+    for _ in 0..6 {
+        let reply = app.upload_csv(G11_GAIN_CSV).await;
+        assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
+        ids.push(reply.json()["id"].as_str().unwrap().to_string());
+    }
+    let usage = app.get("/api/v1/storage").await.json();
+    let per_dataset = usage["dataset_bytes"].as_u64().unwrap() / usage["datasets"].as_u64().unwrap();
+    let kept = (500_000 / per_dataset) as usize;
+    eprintln!("6 uploads of {per_dataset} bytes under a 500 000-byte limit keep {kept}: {usage}");
+    assert_eq!((&usage["datasets"], &usage["retain_bytes"]), (&kept.into(), &500_000.into()), "{usage}");
+    for (i, id) in ids.iter().enumerate() {
+        let expected = if i < ids.len() - kept { StatusCode::NOT_FOUND } else { StatusCode::OK };
+        assert_eq!(app.get(&format!("/api/v1/datasets/{id}")).await.status, expected, "dataset {i}, oldest first");
+    }
+
+    let newest = ids.last().unwrap();
+    let analysis =
+        app.post_json("/api/v1/analyses", &serde_json::json!({"dataset_id": newest, "model": "wood-berry"})).await;
+    assert_eq!(analysis.status, StatusCode::ACCEPTED, "{}", analysis.text());
+    let location = analysis.location();
+    assert_eq!(app.finished(&location).await["status"], "succeeded");
+    assert_eq!(delete(&app, newest).await, StatusCode::NO_CONTENT);
+    let gone = app.get(&location).await;
+    assert_eq!((gone.status, &gone.json()["error"]["code"]), (StatusCode::NOT_FOUND, &"analysis_not_found".into()));
+}

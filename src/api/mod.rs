@@ -268,7 +268,8 @@ impl Server {
     }
 
     /// Serves until `stop` completes, lets in-flight requests finish, then shuts the job
-    /// runner down (running jobs finish within the grace period or are queued for the next start).
+    /// runner down (running jobs finish within the grace period or are queued for the next
+    /// start).
     pub async fn run_until(self, stop: impl Future<Output = ()> + Send + 'static) -> Result<(), ServeError> {
         let Server { listener, router, app } = self;
         if let Ok(address) = listener.local_addr() {

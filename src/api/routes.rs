@@ -72,11 +72,15 @@ pub async fn health(State(state): State<ApiState>) -> axum::Json<Health> {
     })
 }
 
-/// The store's size: what the datasets and jobs hold, the free pages, the size limit.
+/// The store's size: what the datasets and jobs hold, the free pages, the size and retention
+/// limits.
 #[utoipa::path(get, path = "/storage", tag = TAG_OPERATIONS, responses((status = 200, body = StorageView)))]
 pub async fn get_storage(State(state): State<ApiState>) -> Result<axum::Json<StorageView>, ApiError> {
+    let policy = state.app.settings().storage.clone();
     let usage = blocking(move || state.app.storage_usage()).await?;
     Ok(axum::Json(StorageView {
+        retain_seconds: policy.retain_for.map(|age| age.as_secs()),
+        retain_bytes: policy.retain_bytes,
         database_bytes: usage.database_bytes,
         free_bytes: usage.free_bytes,
         wal_bytes: usage.wal_bytes,
@@ -440,9 +444,11 @@ pub async fn check_preparation(
     Ok(axum::Json(dto))
 }
 
+/// Deletes the dataset with its analyses and gives its space back; the simulation that made
+/// it keeps its record without a `dataset_id`. 409 while an analysis of it is queued or running.
 #[utoipa::path(
     delete, path = "/datasets/{id}", tag = TAG_DATASETS, params(("id" = String, Path)), security((), ("bearer" = [])),
-    responses((status = 204), (status = 404, body = ErrorBody))
+    responses((status = 204), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody))
 )]
 pub async fn delete_dataset(State(state): State<ApiState>, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
     blocking(move || state.app.delete_dataset(&id)).await?;

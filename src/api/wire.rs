@@ -179,7 +179,7 @@ pub struct SimulationView {
     /// How many times a worker started it; a restart that interrupts it queues it again,
     /// up to `MPMSCOPE_MAX_ATTEMPTS` starts.
     pub attempts: u32,
-    /// The dataset produced, once succeeded.
+    /// The dataset produced, once succeeded (absent again once that dataset is deleted).
     pub dataset_id: Option<String>,
     /// How the run went (the MPC's solve counts, …), once succeeded.
     #[schema(value_type = Option<serde_json::Value>)]
@@ -274,6 +274,10 @@ pub struct StorageView {
     pub wal_bytes: u64,
     /// The size limit of the database (`MPMSCOPE_MAX_STORE_BYTES`), if any.
     pub max_bytes: Option<u64>,
+    /// How long datasets and finished jobs are kept (`MPMSCOPE_RETAIN_HOURS`), if limited.
+    pub retain_seconds: Option<u64>,
+    /// What datasets and jobs may hold before the oldest datasets go (`MPMSCOPE_RETAIN_BYTES`).
+    pub retain_bytes: Option<u64>,
     pub datasets: usize,
     /// The samples of all datasets.
     pub dataset_bytes: u64,

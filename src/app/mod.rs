@@ -57,13 +57,19 @@ pub struct StoragePolicy {
     /// Largest database file in bytes (`MPMSCOPE_MAX_STORE_BYTES`); a write beyond gets 507,
     /// as on a full disk.
     pub max_bytes: Option<u64>,
+    /// Datasets older than this are deleted with their analyses, and finished jobs older than
+    /// this too (`MPMSCOPE_RETAIN_HOURS`).
+    pub retain_for: Option<Duration>,
+    /// Datasets are deleted with their analyses, oldest first, while datasets and jobs hold
+    /// more than this many bytes (`MPMSCOPE_RETAIN_BYTES`).
+    pub retain_bytes: Option<u64>,
 }
 
 impl Default for StoragePolicy {
     fn default() -> Self {
         // A job that a restart interrupts twice is more likely the restarts' cause than their
         // victim: a third try is its last.
-        Self { max_attempts: 3, max_bytes: None }
+        Self { max_attempts: 3, max_bytes: None, retain_for: None, retain_bytes: None }
     }
 }
 
@@ -246,7 +252,25 @@ impl App {
         tracing::info!(path = %store.path().display(), workers = settings.workers, "store open");
         let app = Self { inner: Arc::new(Inner { store, runner, engine, settings }) };
         app.resume(recovered.queued);
+        app.apply_retention();
         Ok(app)
+    }
+
+    /// Deletes what the retention limits no longer allow. Run at start and after each write
+    /// that adds data, so the store stays within them without a timer; a failure is logged and
+    /// left for the next run, since the write that triggered it succeeded.
+    fn apply_retention(&self) {
+        let policy = &self.inner.settings.storage;
+        let created_before = policy
+            .retain_for
+            .map(|age| store::now_millis().saturating_sub(i64::try_from(age.as_millis()).unwrap_or(i64::MAX)));
+        match self.store().evict(created_before, policy.retain_bytes) {
+            Ok(evicted) if evicted.datasets + evicted.jobs > 0 => {
+                tracing::info!(datasets = evicted.datasets, jobs = evicted.jobs, "retention deleted old data");
+            }
+            Ok(_) => {}
+            Err(e) => tracing::error!(error = %e, "cannot apply the retention limits"),
+        }
     }
 
     /// Queues again the jobs a previous process accepted; one that can no longer run (its
@@ -314,7 +338,9 @@ impl App {
         };
         let dataset = read_csv_marked(csv, mapping, &limits, markers.unwrap_or(&MissingMarkers::default()))?;
         let new = NewDataset { id: new_id("ds"), name, source: "upload", simulation_id: None, dataset: &dataset };
-        Ok(self.store().insert_dataset(&new)?)
+        let row = self.store().insert_dataset(&new)?;
+        self.apply_retention();
+        Ok(row)
     }
 
     pub fn dataset_meta(&self, id: &str) -> Result<DatasetRow, AppError> {
@@ -340,8 +366,19 @@ impl App {
         Ok(self.store().list_datasets(limit, offset)?)
     }
 
+    /// Deletes the dataset with its analyses; refused while an analysis of it waits or runs.
     pub fn delete_dataset(&self, id: &str) -> Result<(), AppError> {
-        if self.store().delete_dataset(id)? { Ok(()) } else { Err(not_found("dataset", id, None)) }
+        match self.store().delete_dataset(id)? {
+            Deleted::Gone => Ok(()),
+            Deleted::NotFound => Err(not_found("dataset", id, None)),
+            Deleted::Unfinished => Err(AppError::Conflict {
+                code: "dataset_in_use",
+                field: None,
+                message: format!(
+                    "an analysis of dataset {id:?} is queued or running; delete it once that has finished"
+                ),
+            }),
+        }
     }
 
     // ---- plants ----
@@ -492,6 +529,7 @@ impl App {
         let work = self.simulation_work(request)?;
         let row = new_job(JobKind::Simulation, request_text(request), None);
         self.inner.runner.submit(&row, work)?;
+        self.apply_retention();
         Ok(row)
     }
 
@@ -575,6 +613,7 @@ impl App {
         let work = self.analysis_work(request)?;
         let row = new_job(JobKind::Analysis, request_text(request), Some(request.dataset_id.clone()));
         self.inner.runner.submit(&row, work)?;
+        self.apply_retention();
         Ok(row)
     }
 

@@ -11,6 +11,9 @@
 //! [`StoreError::NoSpace`]; until a later write that grows or frees the store succeeds,
 //! [`Store::space_problem`] says why, for the health check.
 //!
+//! Retention ([`Store::evict`]) deletes datasets oldest first, each with its analyses, so
+//! that no analysis is left pointing at a deleted dataset.
+//!
 //! Every public method is one transaction that has committed when it returns, so whatever the
 //! API acknowledged survives the process. `synchronous = NORMAL` in WAL mode keeps that promise
 //! against a killed process (the WAL is in the OS cache); only a power cut can lose the last
@@ -180,13 +183,21 @@ pub struct PlantRow {
     pub created_at: i64,
 }
 
-/// What deleting a job found.
+/// What deleting a job or a dataset found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Deleted {
     Gone,
     NotFound,
-    /// Queued or running jobs stay: a worker still owns them.
+    /// Queued or running jobs stay: a worker still owns them; so does the dataset such a job
+    /// analyses.
     Unfinished,
+}
+
+/// What the retention limits removed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Evicted {
+    pub datasets: usize,
+    pub jobs: usize,
 }
 
 /// What a write does to the store's size, which decides whether its success ends a shortage of
@@ -281,6 +292,8 @@ const SCHEMA_VERSION: i64 = 2;
 
 const JOB_COLUMNS: &str =
     "id, kind, status, progress, request, error, result, dataset_id, created_at, started_at, finished_at, attempts";
+/// What a set of job rows holds: requests, reports and errors.
+const JOB_BYTES: &str = "COALESCE(SUM(LENGTH(request) + COALESCE(LENGTH(result), 0) + COALESCE(LENGTH(error), 0)), 0)";
 const DATASET_COLUMNS: &str = "id, name, n_samples, n_inputs, n_outputs, has_ym, source, simulation_id, created_at";
 
 impl Store {
@@ -403,12 +416,10 @@ impl Store {
             reader.query_row("SELECT COUNT(*), COALESCE(SUM(LENGTH(data)), 0) FROM datasets", [], |row| {
                 Ok((row.get(0)?, row.get(1)?))
             })?;
-        let (jobs, job_bytes): (i64, i64) = reader.query_row(
-            "SELECT COUNT(*), COALESCE(SUM(LENGTH(request) + COALESCE(LENGTH(result), 0) + COALESCE(LENGTH(error), 0)), 0) \
-             FROM jobs",
-            [],
-            |row| Ok((row.get(0)?, row.get(1)?)),
-        )?;
+        let (jobs, job_bytes): (i64, i64) =
+            reader.query_row(&format!("SELECT COUNT(*), {JOB_BYTES} FROM jobs"), [], |row| {
+                Ok((row.get(0)?, row.get(1)?))
+            })?;
         let mut wal = self.path.clone().into_os_string();
         wal.push("-wal");
         Ok(Usage {
@@ -456,12 +467,79 @@ impl Store {
         Ok((rows, total as usize))
     }
 
-    pub fn delete_dataset(&self, id: &str) -> Result<bool, StoreError> {
+    /// Deletes the dataset with its analyses (a report without its data cannot be checked
+    /// or rerun); the simulation that made it keeps its record, without a `dataset_id`.
+    pub fn delete_dataset(&self, id: &str) -> Result<Deleted, StoreError> {
         self.write(Effect::Frees, |writer| {
-            let deleted = writer.execute("DELETE FROM datasets WHERE id = ?1", [id])? > 0;
+            let tx = writer.transaction()?;
+            if tx.query_row("SELECT COUNT(*) FROM datasets WHERE id = ?1", [id], |row| row.get::<_, i64>(0))? == 0 {
+                return Ok(Deleted::NotFound);
+            }
+            if in_use(&tx, id)? {
+                return Ok(Deleted::Unfinished);
+            }
+            let analyses = delete_dataset_and_analyses(&tx, id)?;
+            tx.commit()?;
+            tracing::debug!(dataset = %id, analyses, "deleted a dataset with its analyses");
             Self::release_free_pages(writer)?;
-            Ok(deleted)
+            Ok(Deleted::Gone)
         })
+    }
+
+    /// Deletes, oldest first, the datasets (with their analyses) created before `created_before`
+    /// (Unix ms) and as many more as it takes to bring datasets and jobs within `max_bytes`,
+    /// then the finished jobs older than `created_before`. Datasets that a queued or running
+    /// analysis needs stay.
+    pub fn evict(&self, created_before: Option<i64>, max_bytes: Option<u64>) -> Result<Evicted, StoreError> {
+        if created_before.is_none() && max_bytes.is_none() {
+            return Ok(Evicted::default());
+        }
+        let evicted = self.write(Effect::InPlace, |writer| {
+            let tx = writer.transaction()?;
+            let mut total: u64 = tx.query_row(
+                &format!(
+                    "SELECT (SELECT COALESCE(SUM(LENGTH(data)), 0) FROM datasets) + (SELECT {JOB_BYTES} FROM jobs)"
+                ),
+                [],
+                |row| row.get::<_, i64>(0),
+            )? as u64;
+            let candidates: Vec<(String, i64, u64)> = tx
+                .prepare(&format!(
+                    "SELECT d.id, d.created_at, LENGTH(d.data) + \
+                     (SELECT {JOB_BYTES} FROM jobs WHERE kind = 'analysis' AND dataset_id = d.id) \
+                     FROM datasets d WHERE NOT EXISTS (SELECT 1 FROM jobs WHERE kind = 'analysis' \
+                     AND dataset_id = d.id AND status IN ('queued', 'running')) ORDER BY d.created_at, d.rowid"
+                ))?
+                .query_map([], |row| Ok((row.get(0)?, row.get(1)?, row.get::<_, i64>(2)? as u64)))?
+                .collect::<Result<_, _>>()?;
+            let mut evicted = Evicted::default();
+            for (id, created_at, bytes) in candidates {
+                let too_old = created_before.is_some_and(|cutoff| created_at < cutoff);
+                let too_much = max_bytes.is_some_and(|max| total > max);
+                if !(too_old || too_much) {
+                    // Younger datasets are neither too old nor needed to get below the limit.
+                    break;
+                }
+                evicted.jobs += delete_dataset_and_analyses(&tx, &id)?;
+                evicted.datasets += 1;
+                total = total.saturating_sub(bytes);
+            }
+            if let Some(cutoff) = created_before {
+                evicted.jobs += tx.execute(
+                    "DELETE FROM jobs WHERE status IN ('succeeded', 'failed') AND created_at < ?1",
+                    [cutoff],
+                )?;
+            }
+            tx.commit()?;
+            if evicted != Evicted::default() {
+                Self::release_free_pages(writer)?;
+            }
+            Ok(evicted)
+        })?;
+        if evicted != Evicted::default() {
+            *lock(&self.space_problem) = None;
+        }
+        Ok(evicted)
     }
 
     // ---- jobs ----
@@ -712,6 +790,24 @@ fn lock_data_dir(data_dir: &Path) -> Result<File, StoreError> {
         .and_then(|()| file.write_all(format!("{}\n", std::process::id()).as_bytes()))
         .map_err(|source| StoreError::NotWritable { path: dir(), source })?;
     Ok(file)
+}
+
+/// Whether a queued or running analysis needs the dataset.
+fn in_use(connection: &Connection, dataset_id: &str) -> Result<bool, rusqlite::Error> {
+    connection.query_row(
+        "SELECT EXISTS (SELECT 1 FROM jobs WHERE kind = 'analysis' AND dataset_id = ?1 AND status IN ('queued', 'running'))",
+        [dataset_id],
+        |row| row.get(0),
+    )
+}
+
+/// Deletes a dataset and its analyses, and forgets it in the simulation that made it; returns
+/// how many analyses went with it.
+fn delete_dataset_and_analyses(connection: &Connection, id: &str) -> Result<usize, rusqlite::Error> {
+    let analyses = connection.execute("DELETE FROM jobs WHERE kind = 'analysis' AND dataset_id = ?1", [id])?;
+    connection.execute("UPDATE jobs SET dataset_id = NULL WHERE kind = 'simulation' AND dataset_id = ?1", [id])?;
+    connection.execute("DELETE FROM datasets WHERE id = ?1", [id])?;
+    Ok(analyses)
 }
 
 /// `PRAGMA auto_vacuum`'s value for `INCREMENTAL`.
@@ -1036,7 +1132,7 @@ mod tests {
         assert!(store.space_problem().is_some(), "and does not end the shortage");
         let full = store.usage().unwrap().database_bytes;
         for i in 0..stored {
-            assert!(store.delete_dataset(&format!("ds_{i}")).unwrap());
+            assert_eq!(store.delete_dataset(&format!("ds_{i}")).unwrap(), Deleted::Gone);
         }
         assert_eq!(store.space_problem(), None, "a delete ends the shortage");
         let emptied = std::fs::metadata(store.path()).unwrap().len();
@@ -1074,6 +1170,45 @@ mod tests {
         assert_eq!(store.job(JobKind::Analysis, "an_1").unwrap().unwrap().status, JobStatus::Queued);
         drop(store);
         assert!(Store::open(dir.path()).is_ok(), "the lock ends with its store");
+    }
+
+    #[test]
+    fn retention_evicts_the_oldest_datasets_with_their_analyses_and_keeps_those_in_use() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        let data = dataset_of(4000);
+        let rows: Vec<DatasetRow> = (0..4)
+            .map(|i| {
+                // Distinct creation times, so that "oldest" is well defined.
+                std::thread::sleep(std::time::Duration::from_millis(2));
+                let new = NewDataset {
+                    id: format!("ds_{i}"),
+                    name: None,
+                    source: "upload",
+                    simulation_id: None,
+                    dataset: &data,
+                };
+                store.insert_dataset(&new).unwrap()
+            })
+            .collect();
+        let analysis_of =
+            |id: &str, dataset: &str| JobRow { dataset_id: Some(dataset.into()), ..job(id, JobKind::Analysis) };
+        store.insert_job(&analysis_of("an_0", "ds_0")).unwrap();
+        assert!(store.mark_running("an_0", 0).unwrap() && store.succeed_job("an_0", Some("{}"), None, 0).unwrap());
+        store.insert_job(&analysis_of("an_1", "ds_1")).unwrap();
+        let usage = store.usage().unwrap();
+        let blob = usage.dataset_bytes / 4;
+
+        let evicted = store.evict(None, Some(blob * 5 / 2 + usage.job_bytes)).unwrap();
+        assert_eq!(evicted, Evicted { datasets: 2, jobs: 1 }, "ds_0 with its analysis, then ds_2");
+        let left: Vec<String> = store.list_datasets(10, 0).unwrap().0.into_iter().map(|d| d.id).collect();
+        assert_eq!(left, ["ds_3", "ds_1"], "the queued analysis keeps the older ds_1");
+        assert!(store.job(JobKind::Analysis, "an_0").unwrap().is_none(), "the analysis went with its dataset");
+
+        let evicted = store.evict(Some(rows[3].created_at + 1), None).unwrap();
+        assert_eq!(evicted, Evicted { datasets: 1, jobs: 0 }, "ds_3 is too old now; ds_1 is still in use");
+        assert_eq!(store.delete_dataset("ds_1").unwrap(), Deleted::Unfinished);
+        assert_eq!(store.evict(None, None).unwrap(), Evicted::default(), "no limits, nothing goes");
     }
 
     #[test]
