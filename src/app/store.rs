@@ -5,7 +5,10 @@
 //! status, result, error, timestamps) and `plants` (user-defined models as their JSON).
 //!
 //! Deleted rows give their pages back to the file system (`auto_vacuum = INCREMENTAL`, run
-//! after each delete), so deleting data through the API frees disk even when the disk is full.
+//! after each delete in rounds of 512 KiB, each written back and the log emptied), and a large
+//! write is written back at once, so that the data live in the database file rather than in
+//! the log. A full disk gives up `mpmscope.reserve` (4 MiB, taken again once there is room),
+//! so that deleting data through the API finds the room to free disk.
 //! A write refused for want of space (SQLite's `SQLITE_FULL`, the disk's `ENOSPC`, or the
 //! configured size limit, SQLite's `max_page_count`) or because the disk turned read-only is a
 //! [`StoreError::NoSpace`]; until a later write that grows or frees the store succeeds,
@@ -45,6 +48,15 @@ pub const LOCK_FILE: &str = "mpmscope.lock";
 
 /// Part of the reason recorded on jobs that restarts interrupted on every attempt allowed.
 pub const INTERRUPTED_BY_RESTART: &str = "interrupted by a restart";
+
+/// Space kept in `mpmscope.reserve` for the deletes of a full disk: a round of the vacuum
+/// (below) and a delete's own pages fit in it several times over.
+const RESERVE_FILE: &str = "mpmscope.reserve";
+const RESERVE_BYTES: usize = 4 << 20;
+
+/// Pages the vacuum moves per round; each round's log is written back and cut before the
+/// next, so freeing space never needs more than about this much of it (512 KiB).
+const VACUUM_ROUND_PAGES: i64 = 128;
 
 /// The WAL is cut back to this size after a checkpoint: a large upload leaves no lasting
 /// hundred-megabyte file, while a small one stays for the writes (deletes too) of a full disk.
@@ -245,6 +257,9 @@ pub struct Store {
     /// succeeds.
     space_problem: Mutex<Option<String>>,
     max_bytes: Mutex<Option<u64>>,
+    /// A file of [`RESERVE_BYTES`] given up when the disk is full, so that the writes of a
+    /// delete (its log, the vacuum's moved pages) find room.
+    reserve: PathBuf,
     /// Held, never read, for as long as the store lives; declared last so that the
     /// connections close before another process can take the directory.
     _owner: File,
@@ -323,14 +338,17 @@ impl Store {
         }
         let reader = Connection::open(&path)?;
         configure(&reader)?;
-        Ok(Self {
+        let store = Self {
             writer: Mutex::new(writer),
             reader: Mutex::new(reader),
             path,
             space_problem: Mutex::new(None),
             max_bytes: Mutex::new(None),
+            reserve: data_dir.join(RESERVE_FILE),
             _owner: owner,
-        })
+        };
+        store.restore_reserve();
+        Ok(store)
     }
 
     /// Caps the database file at about `bytes` (whole pages, never below what it holds now);
@@ -382,11 +400,12 @@ impl Store {
                 };
                 tracing::warn!(error = %e, %reason, "a write was refused for want of space");
                 *lock(&self.space_problem) = Some(reason.clone());
+                self.release_reserve();
                 Err(StoreError::NoSpace(reason))
             }
             Ok(value) => {
-                if effect != Effect::InPlace {
-                    *lock(&self.space_problem) = None;
+                if effect != Effect::InPlace && lock(&self.space_problem).take().is_some() {
+                    self.restore_reserve();
                 }
                 Ok(value)
             }
@@ -396,14 +415,41 @@ impl Store {
 
     /// Gives the pages that deletes freed back to the file system: the vacuum moves them to
     /// the end of the database, the checkpoint writes that shorter database into its file.
-    fn release_free_pages(connection: &Connection) -> Result<(), StoreError> {
-        // The pragma frees one page per step (each answers an empty row): step to the end.
-        let mut statement = connection.prepare_cached("PRAGMA incremental_vacuum")?;
-        let mut steps = statement.raw_query();
-        while steps.next()?.is_some() {}
-        drop(steps);
-        connection.query_row("PRAGMA wal_checkpoint(PASSIVE)", [], |_| Ok(()))?;
-        Ok(())
+    /// Best effort after a commit: what is not given back now is at the next delete, and the
+    /// delete itself has happened.
+    fn release_free_pages(connection: &Connection) {
+        if let Err(e) = vacuum_in_rounds(connection) {
+            tracing::warn!(error = %e, "freed pages stay in the database file until a later delete");
+        }
+    }
+
+    /// Keeps the log short after a large write, so that the data live in the database file and
+    /// a full disk later needs no room to write them back before a delete can free space.
+    fn write_back(connection: &Connection) {
+        if let Err(e) = write_back_log(connection) {
+            tracing::debug!(error = %e, "the log is written back at a later checkpoint");
+        }
+    }
+
+    /// Gives the reserve's space to the writes that free space.
+    fn release_reserve(&self) {
+        if std::fs::remove_file(&self.reserve).is_ok() {
+            tracing::warn!(bytes = RESERVE_BYTES, "released the reserved space so that deletes can free more");
+        }
+    }
+
+    /// Takes the reserve again once there is room for it; without room it waits for more
+    /// deletes.
+    fn restore_reserve(&self) {
+        if self.reserve.exists() {
+            return;
+        }
+        // Not zeros: a file system that compresses or deduplicates would store them in nothing.
+        let filled = File::create(&self.reserve).and_then(|mut file| file.write_all(&[0xA5; RESERVE_BYTES]));
+        if let Err(e) = filled {
+            let _ = std::fs::remove_file(&self.reserve);
+            tracing::debug!(error = %e, "no room yet for the reserved space");
+        }
     }
 
     /// Sizes of the database, its log and what the rows hold.
@@ -439,7 +485,11 @@ impl Store {
     pub fn insert_dataset(&self, new: &NewDataset<'_>) -> Result<DatasetRow, StoreError> {
         let blob = encode_dataset(new.dataset);
         let row = dataset_row(new);
-        self.write(Effect::Grows, |writer| Ok(insert_dataset_row(writer, &row, &blob)?))?;
+        self.write(Effect::Grows, |writer| {
+            insert_dataset_row(writer, &row, &blob)?;
+            Self::write_back(writer);
+            Ok(())
+        })?;
         Ok(row)
     }
 
@@ -481,7 +531,7 @@ impl Store {
             let analyses = delete_dataset_and_analyses(&tx, id)?;
             tx.commit()?;
             tracing::debug!(dataset = %id, analyses, "deleted a dataset with its analyses");
-            Self::release_free_pages(writer)?;
+            Self::release_free_pages(writer);
             Ok(Deleted::Gone)
         })
     }
@@ -532,12 +582,12 @@ impl Store {
             }
             tx.commit()?;
             if evicted != Evicted::default() {
-                Self::release_free_pages(writer)?;
+                Self::release_free_pages(writer);
             }
             Ok(evicted)
         })?;
-        if evicted != Evicted::default() {
-            *lock(&self.space_problem) = None;
+        if evicted != Evicted::default() && lock(&self.space_problem).take().is_some() {
+            self.restore_reserve();
         }
         Ok(evicted)
     }
@@ -602,7 +652,7 @@ impl Store {
                 Some(Some(status)) if !status.is_finished() => Ok(Deleted::Unfinished),
                 Some(_) => {
                     writer.execute("DELETE FROM jobs WHERE id = ?1", [id])?;
-                    Self::release_free_pages(writer)?;
+                    Self::release_free_pages(writer);
                     Ok(Deleted::Gone)
                 }
             }
@@ -707,6 +757,9 @@ impl Store {
                 insert_dataset_row(&tx, row, bytes)?;
             }
             tx.commit()?;
+            if blob.is_some() {
+                Self::write_back(writer);
+            }
             Ok(true)
         })
     }
@@ -790,6 +843,34 @@ fn lock_data_dir(data_dir: &Path) -> Result<File, StoreError> {
         .and_then(|()| file.write_all(format!("{}\n", std::process::id()).as_bytes()))
         .map_err(|source| StoreError::NotWritable { path: dir(), source })?;
     Ok(file)
+}
+
+/// Gives the pages that deletes freed back to the file system: the vacuum moves them to the
+/// end of the database, the checkpoint writes the shorter database into its file and empties
+/// the log; in rounds, so that a full disk can afford each.
+fn vacuum_in_rounds(connection: &Connection) -> Result<(), rusqlite::Error> {
+    let mut free = i64::MAX;
+    loop {
+        if !write_back_log(connection)? {
+            return Ok(()); // a reader holds the log; the next delete carries on
+        }
+        let left: i64 = connection.pragma_query_value(None, "freelist_count", |row| row.get(0))?;
+        if left == 0 || left >= free {
+            return Ok(());
+        }
+        free = left;
+        // The pragma moves one page per step (each answers an empty row): step to the end.
+        let mut statement = connection.prepare_cached(&format!("PRAGMA incremental_vacuum({VACUUM_ROUND_PAGES})"))?;
+        let mut steps = statement.raw_query();
+        while steps.next()?.is_some() {}
+    }
+}
+
+/// Writes the log back into the database file and empties it; false when a reader kept the
+/// checkpoint from finishing.
+fn write_back_log(connection: &Connection) -> Result<bool, rusqlite::Error> {
+    let busy: i64 = connection.query_row("PRAGMA wal_checkpoint(TRUNCATE)", [], |row| row.get(0))?;
+    Ok(busy == 0)
 }
 
 /// Whether a queued or running analysis needs the dataset.
@@ -1128,6 +1209,8 @@ mod tests {
         assert!(matches!(insert(stored), Err(StoreError::NoSpace(_))));
         let reason = store.space_problem().expect("the refusal is remembered");
         assert!(reason.contains("size limit"), "{reason}");
+        let reserve = dir.path().join(RESERVE_FILE);
+        assert!(!reserve.exists(), "the reserve makes room for the deletes");
         assert!(store.fail_job("none", "{}", 0).is_ok(), "an update in place still works");
         assert!(store.space_problem().is_some(), "and does not end the shortage");
         let full = store.usage().unwrap().database_bytes;
@@ -1135,6 +1218,7 @@ mod tests {
             assert_eq!(store.delete_dataset(&format!("ds_{i}")).unwrap(), Deleted::Gone);
         }
         assert_eq!(store.space_problem(), None, "a delete ends the shortage");
+        assert_eq!(std::fs::metadata(&reserve).unwrap().len(), RESERVE_BYTES as u64, "and takes the reserve back");
         let emptied = std::fs::metadata(store.path()).unwrap().len();
         assert!(emptied * 4 < full, "the file holds {emptied} bytes after deleting {full} bytes of pages");
         let usage = store.usage().unwrap();
