@@ -2,7 +2,8 @@
 # Fills a real disk under the service: mounts a 16 MiB tmpfs (root, or sudo), serves on it,
 # uploads the paper's 2000-sample dataset until the disk refuses, then checks that the refusal
 # is 507 insufficient_storage, that /healthz says degraded, that DELETE still answers 204 and
-# frees the disk, and that uploads succeed again. The size-limited store of tests/api_storage.rs
+# frees the disk, and that uploads succeed again; last, that a start on the disk turned
+# read-only stops with exit code 2 and a message naming the directory. The size-limited store of tests/api_storage.rs
 # stands in for this in `cargo test`, which cannot mount a file system.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -61,3 +62,15 @@ health=$(curl -s "$base/healthz")
 echo "$health" | grep -q '"status":"ok"' || fail "/healthz after the deletes said $health"
 [ "$(upload)" = 201 ] || fail "an upload after the deletes got $(cat "$work/answer.json")"
 echo "/healthz ok again and a new upload got 201"
+
+# The same disk turned read-only: the next start names the directory and the cause, exit 2.
+kill "$server"
+wait "$server" 2>/dev/null || true
+"${sudo[@]}" mount -o remount,ro "$disk"
+set +e
+"$bin" serve --port "$port" --data "$disk/data" 2> "$work/start.log"
+code=$?
+set -e
+message=$(tail -1 "$work/start.log")
+[ "$code" = 2 ] && echo "$message" | grep -q "not writable" || fail "a read-only start gave $code: $message"
+echo "a start on the read-only disk exits 2: $message"

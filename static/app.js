@@ -1922,7 +1922,7 @@
   async function health() {
     try {
       const h = await api('/healthz');
-      setStatus($('#health'), `Service ${h.status} · v${h.version} · ${h.workers} workers · ${h.running} running, ${h.queued} queued`);
+      setStatus($('#health'), `Service ${h.status}${h.reason ? ` (${h.reason})` : ''} · v${h.version} · ${h.workers} workers · ${h.running} running, ${h.queued} queued`);
     } catch (e) {
       setStatus($('#health'), `Service unreachable: ${e.message}`);
     }

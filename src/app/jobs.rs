@@ -311,8 +311,16 @@ fn run(shared: &Arc<Shared>, job: Queued) {
     };
     if let Err(e) = &stored {
         // The result could not be stored: fail the job so that it does not stay `running`.
-        tracing::error!(job = %id, error = %e, "cannot store the job's outcome");
-        let failure = JobFailure::new("internal_error", "the job's result could not be stored (logged by the server)");
+        let failure = match e {
+            StoreError::NoSpace(reason) => JobFailure::new(
+                "insufficient_storage",
+                format!("{reason}: the result could not be stored; retry the job once space is freed"),
+            ),
+            _ => {
+                tracing::error!(job = %id, error = %e, "cannot store the job's outcome");
+                JobFailure::new("internal_error", "the job's result could not be stored (logged by the server)")
+            }
+        };
         record(shared.store.fail_job(&id, &failure.to_json(), now_millis()), &id);
     }
     tracing::debug!(job = %id, elapsed_ms = started.elapsed().as_millis() as u64, "job done");

@@ -560,7 +560,17 @@ impl App {
             let now = self.store().job(kind, id)?.ok_or_else(|| not_found(kind.as_str(), id, None))?;
             return Err(not_failed(now.status));
         }
-        self.job(kind, id)
+        // As the store holds it once queued again; a worker may have started it since.
+        Ok(JobRow {
+            status: JobStatus::Queued,
+            progress: 0.0,
+            error: None,
+            result: None,
+            started_at: None,
+            finished_at: None,
+            attempts: 0,
+            ..job
+        })
     }
 
     fn simulation_work(&self, request: &SimulationRequest) -> Result<Work, AppError> {
