@@ -11,7 +11,7 @@ use std::time::Duration;
 use clap::{Parser, Subcommand};
 
 use crate::api::ServeSettings;
-use crate::app::{AnalysisOptions, analysis_report};
+use crate::app::{AnalysisOptions, StoragePolicy, analysis_report};
 use crate::data::{CsvLimits, MissingMarkers, read_csv_marked, write_csv};
 use crate::detect::DecorrelationStructure;
 use crate::diagnose::Method;
@@ -76,6 +76,19 @@ pub struct ServeArgs {
     /// (default 1 GiB).
     #[arg(long, env = "MPMSCOPE_MAX_JOB_BYTES")]
     pub max_job_bytes: Option<usize>,
+    /// Starts of one job that restarts may interrupt before it fails (default 3).
+    #[arg(long, env = "MPMSCOPE_MAX_ATTEMPTS", value_parser = clap::value_parser!(u32).range(1..))]
+    pub max_attempts: Option<u32>,
+    /// Largest database in bytes; writes beyond get 507 insufficient_storage (default: none).
+    #[arg(long, env = "MPMSCOPE_MAX_STORE_BYTES")]
+    pub max_store_bytes: Option<u64>,
+    /// Hours to keep datasets (with their analyses) and finished jobs (default: for ever).
+    #[arg(long, env = "MPMSCOPE_RETAIN_HOURS", value_parser = clap::value_parser!(u64).range(1..))]
+    pub retain_hours: Option<u64>,
+    /// Bytes that datasets and jobs may hold before the oldest datasets are deleted with their
+    /// analyses (default: no limit).
+    #[arg(long, env = "MPMSCOPE_RETAIN_BYTES")]
+    pub retain_bytes: Option<u64>,
     /// Host names the service answers to besides localhost, --host and IP addresses, and whose
     /// pages may call it, comma separated (`*`: any).
     #[arg(long, env = "MPMSCOPE_ALLOWED_HOSTS", value_delimiter = ',')]
@@ -122,6 +135,15 @@ impl ServeArgs {
             body_timeout: self.body_timeout.unwrap_or(defaults.body_timeout),
             request_timeout: self.request_timeout.unwrap_or(defaults.request_timeout),
             max_connections: self.max_connections.map_or(defaults.max_connections, |n| n as usize),
+            storage: StoragePolicy {
+                max_attempts: self.max_attempts.unwrap_or(defaults.storage.max_attempts),
+                max_bytes: self.max_store_bytes.or(defaults.storage.max_bytes),
+                retain_for: self
+                    .retain_hours
+                    .map(|hours| Duration::from_secs(hours.saturating_mul(3600)))
+                    .or(defaults.storage.retain_for),
+                retain_bytes: self.retain_bytes.or(defaults.storage.retain_bytes),
+            },
             ..defaults
         }
     }

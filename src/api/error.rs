@@ -64,8 +64,8 @@ impl ApiError {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        // Only a fault of the server itself is hidden and logged as an error; a 503 is a
-        // state the client is told about (a full queue), not a fault.
+        // Only a fault of the server itself hides its cause and is logged as an error; 503 and
+        // 507 are states the client is told about, with what it can do.
         let message = if self.status == StatusCode::INTERNAL_SERVER_ERROR {
             tracing::error!(code = %self.code, cause = %self.message, "internal error");
             "internal error; the server logged its cause".to_string()
@@ -107,7 +107,10 @@ impl From<AppError> for ApiError {
                 retry_after_secs: Some(retry_after_secs),
                 ..ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", message)
             },
-            AppError::Internal(cause) => ApiError::internal(cause),
+            AppError::InsufficientStorage { message } => {
+                ApiError::new(StatusCode::INSUFFICIENT_STORAGE, "insufficient_storage", message)
+            }
+            AppError::Internal(cause) | AppError::DataDir(cause) => ApiError::internal(cause),
         }
     }
 }

@@ -24,7 +24,7 @@ pub mod wire;
 pub use error::ApiError;
 pub use routes::ApiState;
 
-use crate::app::{App, AppError, AppSettings, Engine, Numerics};
+use crate::app::{App, AppError, AppSettings, Engine, Numerics, StoragePolicy};
 use axum::Router;
 use axum::extract::DefaultBodyLimit;
 use axum::http::{HeaderValue, StatusCode, header};
@@ -86,6 +86,7 @@ pub struct ServeSettings {
     pub request_timeout: Duration,
     /// Connections open at once; beyond, 503 `too_many_connections`.
     pub max_connections: usize,
+    pub storage: StoragePolicy,
 }
 
 /// Where `cargo run` finds the dashboard; the Docker image puts it at the same path.
@@ -114,6 +115,7 @@ impl Default for ServeSettings {
             body_timeout: Duration::from_secs(10),
             request_timeout: Duration::from_secs(60),
             max_connections: 512,
+            storage: app.storage,
         }
     }
 }
@@ -138,6 +140,7 @@ impl ServeSettings {
             max_horizon: self.max_horizon,
             max_job_bytes: self.max_job_bytes,
             shutdown_grace: self.shutdown_grace,
+            storage: self.storage.clone(),
         }
     }
 }
@@ -159,7 +162,7 @@ impl ServeSettings {
         (name = "datasets", description = "Closed-loop data: upload CSV, download CSV or JSON."),
         (name = "jobs", description = "Simulations and analyses, run in the background."),
         (name = "plants", description = "Presets and user-defined plants (models)."),
-        (name = "operations", description = "Health."),
+        (name = "operations", description = "Health and storage."),
     )
 )]
 struct ApiDoc;
@@ -186,8 +189,11 @@ fn api_router() -> OpenApiRouter<ApiState> {
         .routes(routes!(check_preparation))
         .routes(routes!(list_simulations, create_simulation))
         .routes(routes!(get_simulation, delete_simulation))
+        .routes(routes!(retry_simulation))
         .routes(routes!(list_analyses, create_analysis))
-        .routes(routes!(get_analysis, delete_analysis));
+        .routes(routes!(get_analysis, delete_analysis))
+        .routes(routes!(retry_analysis))
+        .routes(routes!(get_storage));
     OpenApiRouter::with_openapi(ApiDoc::openapi()).routes(routes!(health)).nest("/api/v1", v1)
 }
 
@@ -305,7 +311,8 @@ impl Server {
     }
 
     /// Serves until `stop` completes, lets in-flight requests finish, then shuts the job
-    /// runner down (running jobs finish within the grace period or are marked failed).
+    /// runner down (running jobs finish within the grace period or are queued for the next
+    /// start).
     pub async fn run_until(self, stop: impl Future<Output = ()> + Send + 'static) -> Result<(), ServeError> {
         let Server { listener, router, app, limits } = self;
         if let Ok(address) = listener.local_addr() {

@@ -6,9 +6,7 @@ use super::error::{
     unsupported_media_type,
 };
 use super::wire::*;
-use crate::app::{
-    AnalysisOptions, App, AppError, DatasetRow, JobKind, JobRow, JobStatus, ModelSource, PlantInfo, store::rfc3339,
-};
+use crate::app::{App, AppError, DatasetRow, JobKind, JobRow, JobStatus, ModelSource, PlantInfo, store::rfc3339};
 use crate::data::{ColumnMapping, Dataset, MissingMarkers, to_csv_string};
 use axum::extract::{FromRequest, Multipart, Path, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
@@ -82,18 +80,40 @@ fn page_bounds(page: &Page) -> Result<(usize, usize), ApiError> {
 
 // ---- operations ----
 
-/// Liveness and load.
+/// Liveness and load; `degraded` with the `reason` while the store cannot take more data.
 #[utoipa::path(get, path = "/healthz", tag = TAG_OPERATIONS, responses((status = 200, body = Health)))]
 pub async fn health(State(state): State<ApiState>) -> axum::Json<Health> {
     let counts = state.app.counts();
+    let reason = state.app.storage_problem();
     axum::Json(Health {
-        status: "ok".into(),
+        status: if reason.is_some() { "degraded" } else { "ok" }.into(),
+        reason,
         version: env!("CARGO_PKG_VERSION").into(),
         workers: counts.workers,
         queue_capacity: counts.queue_capacity,
         queued: counts.queued,
         running: counts.running,
     })
+}
+
+/// The store's size: what the datasets and jobs hold, the free pages, the size and retention
+/// limits.
+#[utoipa::path(get, path = "/storage", tag = TAG_OPERATIONS, responses((status = 200, body = StorageView)))]
+pub async fn get_storage(State(state): State<ApiState>) -> Result<axum::Json<StorageView>, ApiError> {
+    let policy = state.app.settings().storage.clone();
+    let usage = blocking(move || state.app.storage_usage()).await?;
+    Ok(axum::Json(StorageView {
+        retain_seconds: policy.retain_for.map(|age| age.as_secs()),
+        retain_bytes: policy.retain_bytes,
+        database_bytes: usage.database_bytes,
+        free_bytes: usage.free_bytes,
+        wal_bytes: usage.wal_bytes,
+        max_bytes: usage.max_bytes,
+        datasets: usage.datasets,
+        dataset_bytes: usage.dataset_bytes,
+        jobs: usage.jobs,
+        job_bytes: usage.job_bytes,
+    }))
 }
 
 // ---- plants ----
@@ -132,6 +152,7 @@ pub async fn list_plants(State(state): State<ApiState>) -> Result<axum::Json<Pla
     responses(
         (status = 201, body = PlantView, headers(("Location" = String))),
         (status = "4XX", body = ErrorBody),
+        (status = 507, body = ErrorBody),
     )
 )]
 pub async fn create_plant(
@@ -276,6 +297,7 @@ pub struct UploadForm {
         (status = 201, body = DatasetMeta, headers(("Location" = String))),
         (status = 400, body = ErrorBody), (status = 413, body = ErrorBody),
         (status = 415, body = ErrorBody), (status = 422, body = ErrorBody),
+        (status = 507, body = ErrorBody),
     )
 )]
 pub async fn upload_dataset(
@@ -465,9 +487,11 @@ pub async fn check_preparation(
     Ok(axum::Json(dto))
 }
 
+/// Deletes the dataset with its analyses and gives its space back; the simulation that made
+/// it keeps its record without a `dataset_id`. 409 while an analysis of it is queued or running.
 #[utoipa::path(
     delete, path = "/datasets/{id}", tag = TAG_DATASETS, params(("id" = String, Path)), security((), ("bearer" = [])),
-    responses((status = 204), (status = 404, body = ErrorBody))
+    responses((status = 204), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody))
 )]
 pub async fn delete_dataset(State(state): State<ApiState>, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
     blocking(move || state.app.delete_dataset(&id)).await?;
@@ -509,6 +533,7 @@ fn simulation_view(row: JobRow) -> Result<SimulationView, ApiError> {
         id: row.id,
         status: row.status,
         progress: row.progress,
+        attempts: row.attempts,
         created_at: rfc3339(row.created_at),
         started_at: row.started_at.map(rfc3339),
         finished_at: row.finished_at.map(rfc3339),
@@ -524,6 +549,7 @@ fn analysis_view(row: JobRow) -> Result<AnalysisView, ApiError> {
         id: row.id,
         status: row.status,
         progress: row.progress,
+        attempts: row.attempts,
         created_at: rfc3339(row.created_at),
         started_at: row.started_at.map(rfc3339),
         finished_at: row.finished_at.map(rfc3339),
@@ -543,10 +569,6 @@ fn model_source(reference: ModelRef, field: &str) -> Result<ModelSource, ApiErro
     Ok(ModelSource::from_ref(reference, field)?)
 }
 
-fn request_text<T: serde::Serialize>(request: &T) -> String {
-    serde_json::to_string(request).expect("wire types serialise")
-}
-
 /// Queues a closed-loop simulation: `plant` under an MPC built on `model` (the plant itself
 /// when absent) with `mismatches` injected into the plant. Answers at once; poll the
 /// `Location` for the status and, once succeeded, the `dataset_id`.
@@ -555,7 +577,7 @@ fn request_text<T: serde::Serialize>(request: &T) -> String {
     responses(
         (status = 202, body = JobAccepted, headers(("Location" = String))),
         (status = 400, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody),
-        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))),
+        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))), (status = 507, body = ErrorBody),
     )
 )]
 pub async fn create_simulation(
@@ -563,13 +585,26 @@ pub async fn create_simulation(
     ApiJson(request): ApiJson<SimulationRequest>,
 ) -> Result<Response, ApiError> {
     check_length("name", request.name.as_deref(), MAX_NAME_CHARS)?;
-    let text = request_text(&request);
-    let row = blocking(move || {
-        let spec = state.app.simulation_spec(&request)?;
-        state.app.submit_simulation(spec, request.name.clone(), text)
-    })
-    .await?;
+    let row = blocking(move || state.app.submit_simulation(&request)).await?;
     Ok(accepted(JobKind::Simulation, &row))
+}
+
+/// Runs a failed simulation again (its attempts counted anew); 409 unless it failed.
+#[utoipa::path(
+    post, path = "/simulations/{id}/retry", tag = TAG_JOBS, params(("id" = String, Path)), security((), ("bearer" = [])),
+    responses(
+        (status = 202, body = JobAccepted, headers(("Location" = String))),
+        (status = 404, body = ErrorBody), (status = 409, body = ErrorBody), (status = 422, body = ErrorBody),
+        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))), (status = 507, body = ErrorBody),
+    )
+)]
+pub async fn retry_simulation(State(state): State<ApiState>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    retry_job(state, JobKind::Simulation, id).await
+}
+
+async fn retry_job(state: ApiState, kind: JobKind, id: String) -> Result<Response, ApiError> {
+    let row = blocking(move || state.app.retry(kind, &id)).await?;
+    Ok(accepted(kind, &row))
 }
 
 #[utoipa::path(
@@ -620,30 +655,29 @@ pub async fn delete_simulation(State(state): State<ApiState>, Path(id): Path<Str
         (status = 202, body = JobAccepted, headers(("Location" = String))),
         (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
         (status = 415, body = ErrorBody), (status = 422, body = ErrorBody),
-        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))),
+        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))), (status = 507, body = ErrorBody),
     )
 )]
 pub async fn create_analysis(
     State(state): State<ApiState>,
     ApiJson(request): ApiJson<AnalysisRequest>,
 ) -> Result<Response, ApiError> {
-    let text = request_text(&request);
-    let model = model_source(request.model.clone(), "model")?;
-    let defaults = AnalysisOptions::default();
-    let preparation = request.preparation.clone().unwrap_or_default();
-    let options = AnalysisOptions {
-        method: request.method.map_or(defaults.method, Into::into),
-        identification_fraction: request.identification_fraction.unwrap_or(defaults.identification_fraction),
-        family_alpha: request.family_alpha.unwrap_or(defaults.family_alpha),
-        preparation: preparation.settings(),
-    };
-    let row = blocking(move || {
-        let model = state.app.resolve_model(model, "model")?;
-        preparation.check(&model).map_err(|e| AppError::invalid(e.code, e.field, e.message))?;
-        state.app.submit_analysis(&request.dataset_id, model, options, text)
-    })
-    .await?;
+    let row = blocking(move || state.app.submit_analysis(&request)).await?;
     Ok(accepted(JobKind::Analysis, &row))
+}
+
+/// Runs a failed analysis again (its attempts counted anew), checked as when it was
+/// submitted; 409 unless it failed.
+#[utoipa::path(
+    post, path = "/analyses/{id}/retry", tag = TAG_JOBS, params(("id" = String, Path)), security((), ("bearer" = [])),
+    responses(
+        (status = 202, body = JobAccepted, headers(("Location" = String))),
+        (status = 404, body = ErrorBody), (status = 409, body = ErrorBody), (status = 422, body = ErrorBody),
+        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))), (status = 507, body = ErrorBody),
+    )
+)]
+pub async fn retry_analysis(State(state): State<ApiState>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    retry_job(state, JobKind::Analysis, id).await
 }
 
 #[utoipa::path(

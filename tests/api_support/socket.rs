@@ -21,7 +21,11 @@ pub struct Running {
 pub async fn start(dir: &Path, adjust: impl FnOnce(&mut ServeSettings)) -> Running {
     let mut settings = settings_for(dir);
     adjust(&mut settings);
-    let server = Server::bind_with_engine(settings, Arc::new(TestEngine)).await.expect("the server binds");
+    serve(Server::bind_with_engine(settings, Arc::new(TestEngine)).await.expect("the server binds"))
+}
+
+/// Runs a bound server until [`Running::stop`].
+pub fn serve(server: Server) -> Running {
     let address: SocketAddr = server.local_addr().unwrap();
     let (stop, stopped) = oneshot::channel::<()>();
     let task = tokio::spawn(server.run_until(async move {
