@@ -9,6 +9,7 @@ mod api_support;
 
 use api_support::socket::*;
 use api_support::*;
+use mpmscope::api::Server;
 use mpmscope::data::{CsvLimits, read_csv};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
