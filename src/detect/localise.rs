@@ -478,16 +478,18 @@ impl RobustRow {
     }
 }
 
-/// How far (in standard deviations of the ratio under Gaussian errors) the residual's variance
-/// may exceed the square of its robust scale before the errors count as heavy-tailed.
-const HEAVY_TAIL_MARGIN: f64 = 4.0;
+/// How far, in units of `√(8/N)`, the residual's variance may exceed the square of its robust
+/// scale before the errors count as heavy-tailed.
+const HEAVY_TAIL_MARGIN: f64 = 1.5;
 
-/// Whether the row's errors are heavy-tailed: their variance well above the square of their
-/// robust scale. For Gaussian errors the ratio is 1 with a standard deviation below
-/// `√(8/N)` (`2/N` from the variance, `5.4/N` from the MAD's); the few large innovations of a
-/// load that steps lift it far above, because least squares weighs them by their square
-/// however few they are. Such a row is fitted by Huber's M-estimate; a Gaussian one keeps least
-/// squares, which is then the most efficient.
+/// Whether the row's errors are heavy-tailed: their variance above the square of their robust
+/// scale. For Gaussian errors the ratio is 1 with a standard deviation near `2/√N` (`√(8/N)`
+/// bounds it), so the margin trips on about one Gaussian row in fifty; the few large
+/// innovations of a load that steps lift it well above, because least squares weighs them by
+/// their square however few they are. The judgement leans to robustness: a Gaussian row fitted
+/// by the M-estimate loses a few per cent of efficiency, a heavy-tailed one fitted by least
+/// squares raises false alarms (a ratio of 1.11 at N = 2522 still flagged a clean G11 at
+/// p 4e-5). Gaussian rows otherwise keep least squares, the efficient estimate.
 fn heavy_tailed(target: &[f64], prediction: &[f64], rows: Range<usize>) -> bool {
     let residual: Vec<f64> = rows.map(|k| target[k] - prediction[k]).collect();
     let n = residual.len() as f64;
