@@ -229,7 +229,55 @@ struct Rates {
     clean_extended_is_model: usize,
 }
 
+/// The least rates a set of draws must reach (percentages; false alarms as a share).
+struct Limits {
+    false_alarms: f64,
+    single: f64,
+    double: f64,
+    cause: f64,
+    size: f64,
+}
+
 impl Rates {
+    fn median_claimed_improvement(&self) -> f64 {
+        median(&mut self.clean_improvements.clone())
+    }
+
+    fn summary(&self) -> String {
+        format!(
+            "clean {:>3}: false alarms {:>5.1} %, median claimed improvement {:>5.1} %, extended = model {}/{} | \
+             single {:>5.1} % of {}, double {:>5.1} % of {} exact | cause {:>5.1} %, size {:>5.1} % of {} effects, \
+             cannot tell {}",
+            self.clean,
+            pct(self.false_alarms, self.clean),
+            self.median_claimed_improvement(),
+            self.clean_extended_is_model,
+            self.clean,
+            pct(self.singles_exact, self.singles),
+            self.singles,
+            pct(self.doubles_exact, self.doubles),
+            self.doubles,
+            pct(self.cause_right, self.effects),
+            pct(self.size_right, self.effects),
+            self.effects,
+            self.undecided,
+        )
+    }
+
+    fn check(&self, scope: &str, failures: &mut Vec<String>, limits: Limits) {
+        let mut check = |ok: bool, what: &str| {
+            if !ok {
+                failures.push(format!("{scope}: {what}"));
+            }
+        };
+        check(self.false_alarms as f64 <= limits.false_alarms * self.clean as f64, "false alarms on clean draws");
+        check(self.median_claimed_improvement() <= 5.0, "median claimed improvement on clean draws");
+        check(pct(self.singles_exact, self.singles) >= limits.single, "single mismatches located exactly");
+        check(pct(self.doubles_exact, self.doubles) >= limits.double, "double mismatches located exactly");
+        check(pct(self.cause_right, self.effects) >= limits.cause, "first cause right over every hidden effect");
+        check(pct(self.size_right, self.effects) >= limits.size, "size right over every hidden effect");
+    }
+
     fn add(&mut self, other: &Rates) {
         self.clean += other.clean;
         self.false_alarms += other.false_alarms;
@@ -334,70 +382,28 @@ fn verdicts_hold_under_coloured_noise_and_unmeasured_feed_disturbances() {
             continue;
         }
         let category = Category { name: name.into(), three_by_three, load, coloured, harsh };
-        let mut r = study(&category, master.wrapping_add(index as u64), draws_per_kind());
-        let improvement = median(&mut r.clean_improvements);
-        println!(
-            "{:<28} clean {:>2}: false alarms {:>5.1} %, median claimed improvement {:>5.1} %, extended = model {}/{} | \
-             single {:>5.1} % of {}, double {:>5.1} % of {} exact | cause {:>5.1} %, size {:>5.1} % of {} effects, \
-             cannot tell {}",
-            category.name,
-            r.clean,
-            pct(r.false_alarms, r.clean),
-            improvement,
-            r.clean_extended_is_model,
-            r.clean,
-            pct(r.singles_exact, r.singles),
-            r.singles,
-            pct(r.doubles_exact, r.doubles),
-            r.doubles,
-            pct(r.cause_right, r.effects),
-            pct(r.size_right, r.effects),
-            r.effects,
-            r.undecided,
-        );
+        let r = study(&category, master.wrapping_add(index as u64), draws_per_kind());
+        println!("{:<28} {}", category.name, r.summary());
         if !asserted {
             continue;
         }
-        let mut check = |ok: bool, what: &str| {
-            if !ok {
-                failures.push(format!("{name}: {what}"));
-            }
-        };
         // Per category, 16 draws of a kind: one clean draw in 16 is flagged by chance about
         // one master seed in seven at family_alpha 0.01, so two are allowed here and the
         // issue's targets are asserted on the pooled rates below.
-        check(r.false_alarms * 8 <= r.clean, "false alarms on clean draws");
-        check(improvement <= 5.0, "median claimed improvement on clean draws");
-        check(pct(r.singles_exact, r.singles) >= 87.5, "single mismatches located exactly");
-        check(pct(r.doubles_exact, r.doubles) >= 75.0, "double mismatches located exactly");
-        check(pct(r.cause_right, r.effects) >= 90.0, "first cause right over every hidden effect");
-        check(pct(r.size_right, r.effects) >= 90.0, "size right over every hidden effect");
+        r.check(
+            name,
+            &mut failures,
+            Limits { false_alarms: 1.0 / 8.0, single: 87.5, double: 75.0, cause: 90.0, size: 90.0 },
+        );
         pooled.add(&r);
     }
-    println!(
-        "pooled over the asserted categories: false alarms {:.1} % of {}, single {:.1} % of {}, double {:.1} % of {} \
-         exact, cause {:.1} %, size {:.1} % of {} effects",
-        pct(pooled.false_alarms, pooled.clean),
-        pooled.clean,
-        pct(pooled.singles_exact, pooled.singles),
-        pooled.singles,
-        pct(pooled.doubles_exact, pooled.doubles),
-        pooled.doubles,
-        pct(pooled.cause_right, pooled.effects),
-        pct(pooled.size_right, pooled.effects),
-        pooled.effects,
-    );
+    println!("{:<28} {}", "pooled (asserted)", pooled.summary());
     // The issue's targets, on the pooled draws. False alarms: at most 3.1 % of the clean draws
     // (3 of 112); at the design's 1 %, four or more happen on about one master seed in thirty.
-    let mut check = |ok: bool, what: &str| {
-        if !ok {
-            failures.push(format!("pooled: {what}"));
-        }
-    };
-    check(pooled.false_alarms * 32 <= pooled.clean, "false alarms on clean draws");
-    check(pct(pooled.singles_exact, pooled.singles) >= 95.0, "single mismatches located exactly");
-    check(pct(pooled.doubles_exact, pooled.doubles) >= 90.0, "double mismatches located exactly");
-    check(pct(pooled.cause_right, pooled.effects) >= 95.0, "first cause right over every hidden effect");
-    check(pct(pooled.size_right, pooled.effects) >= 95.0, "size right over every hidden effect");
+    pooled.check(
+        "pooled",
+        &mut failures,
+        Limits { false_alarms: 1.0 / 32.0, single: 95.0, double: 90.0, cause: 95.0, size: 95.0 },
+    );
     assert!(failures.is_empty(), "{failures:?}");
 }

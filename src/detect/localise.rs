@@ -307,7 +307,8 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
         .map(|(i, target)| {
             let row = WhitenedRow::new(&noise_models[i], target, &dataset.u, &residuals);
             let start = starts.get(i).map(Vec::as_slice);
-            let outcome = localise_row(&row, start, model, i, per_test_alpha, settings, settings.noise_model.is_some())?;
+            let outcome =
+                localise_row(&row, start, model, i, per_test_alpha, settings, settings.noise_model.is_some())?;
             match settings.noise_model.as_ref().filter(|_| outcome.is_enriched()) {
                 Some(noise_settings) => {
                     let refitted = refit_enriched_row(
@@ -405,7 +406,8 @@ fn localise_row(
     for (test, structure_test) in row_tests.iter_mut().zip(&row_structure.tests) {
         test.structure_test = *structure_test;
     }
-    let changed = if unchanged { vec![None; model_row.len()] } else { row_structure.submodels.into_iter().map(Some).collect() };
+    let changed =
+        if unchanged { vec![None; model_row.len()] } else { row_structure.submodels.into_iter().map(Some).collect() };
     Ok(RowOutcome { tests: row_tests, full, enriched: changed })
 }
 
@@ -660,8 +662,8 @@ fn submodel_test(
     let q = full.n_params - held.n_params;
     let denominator_dof = full.n_rows - full.n_params;
     let sigma2 = full.noise_variance();
-    let statistic = ((held.rss - full.rss).max(0.0) / q as f64)
-        / (sigma2 * limits.variance_inflation).max(f64::MIN_POSITIVE);
+    let statistic =
+        ((held.rss - full.rss).max(0.0) / q as f64) / (sigma2 * limits.variance_inflation).max(f64::MIN_POSITIVE);
     // Both degrees of freedom are positive by construction (q ≥ 2 free parameters per free
     // submodel; the fit refuses rows with fewer samples than parameters + 10).
     let distribution =
