@@ -118,16 +118,23 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
     let n_identification = ((dataset.n_samples() as f64) * fraction).round() as usize;
     let diagnose_on =
         |samples: usize| extend::diagnose_flagged(dataset, model, &localisation, &flagged, samples, &settings.localise);
-    let findings = diagnose_on(dataset.n_samples())?;
-    let extended_model = extend::extended_model(model, &findings);
-    let held_out_extension = extend::extended_model(model, &diagnose_on(n_identification)?);
-    let improvement = improvement(
-        dataset,
-        model,
-        &held_out_extension,
-        &localisation.noise_models,
-        n_identification..dataset.n_samples(),
+    // The diagnosis on every sample and the held-out check (its own diagnosis on the leading
+    // samples, then the improvement on the rest) share nothing, so they run side by side.
+    let (findings, improvement) = rayon::join(
+        || diagnose_on(dataset.n_samples()),
+        || {
+            let held_out_extension = extend::extended_model(model, &diagnose_on(n_identification)?);
+            Ok::<_, DetectError>(improvement(
+                dataset,
+                model,
+                &held_out_extension,
+                &localisation.noise_models,
+                n_identification..dataset.n_samples(),
+            ))
+        },
     );
+    let (findings, improvement) = (findings?, improvement?);
+    let extended_model = extend::extended_model(model, &findings);
     Ok(Analysis {
         method: settings.method,
         flagged,
