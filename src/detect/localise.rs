@@ -7,6 +7,11 @@
 //! another submodel of the row is absorbed by that submodel's own free parameters in both fits,
 //! so it cannot raise `Gij`'s statistic. Bonferroni over the m×n tests keeps the chance of any
 //! false alarm at or below `family_alpha`.
+//!
+//! The rows are fitted and tested on data whitened by each output's noise model (the
+//! prediction-error fit, consistent in closed loop); a whitened row whose errors are
+//! heavy-tailed (a load that steps) is fitted and tested as Huber's M-estimate instead. The
+//! method and its reasons are in docs/closed-loop-noise.md.
 
 use std::ops::Range;
 
