@@ -1,6 +1,7 @@
 //! Hidden-effect study under what real plant data carry: coloured output noise and unmeasured
-//! feed disturbances through the Wood-Berry feed paths, at several noise levels, PRBS holds and
-//! record lengths, with clean draws in every category as false-alarm traps.
+//! loads, through the Wood-Berry feed paths or where the reflux enters, at several noise levels,
+//! PRBS holds and record lengths, on Wood-Berry and the Ogunnaike-Ray 3×3, with clean draws in
+//! every category as false-alarm traps.
 //!
 //! The master seed comes from `MPMSCOPE_STUDY_SEED` (printed, so that a failure can be
 //! replayed); rates are scored over every draw, cause and size over every hidden effect.
@@ -31,6 +32,9 @@ struct Draw {
     /// The model: Wood-Berry, or the Ogunnaike-Ray 3×3 column.
     three_by_three: bool,
     load: Load,
+    /// The load enters where the reflux does (through the plant's own `R` column), not with
+    /// the feed.
+    through_reflux: bool,
     /// AR(1) pole of the output noise; `None` is white.
     colour: Option<f64>,
     noise_scale: f64,
@@ -73,6 +77,7 @@ impl Draw {
             .collect();
         Self {
             three_by_three: category.three_by_three,
+            through_reflux: category.through_reflux,
             load,
             colour,
             noise_scale,
@@ -111,6 +116,12 @@ impl Draw {
                 DisturbanceSignal::Series(series)
             }
         };
+        if self.through_reflux {
+            let column = |i: usize| vec![wood_berry().submodel(i, 0).clone()];
+            let path = TfMatrix::new(1.0, vec![column(0), column(1)], vec!["R load".into()], vec![])
+                .expect("a column of the preset is a valid model");
+            return Some(FeedDisturbance { path, signals: vec![signal] });
+        }
         Some(FeedDisturbance::wood_berry(signal))
     }
 
@@ -203,6 +214,7 @@ struct Category {
     name: String,
     three_by_three: bool,
     load: Load,
+    through_reflux: bool,
     coloured: bool,
     harsh: bool,
 }
@@ -372,16 +384,19 @@ fn verdicts_hold_under_coloured_noise_and_unmeasured_feed_disturbances() {
         ("white, feed steps", false, Load::Steps, false, false, true),
         ("AR noise, feed steps", false, Load::Steps, true, false, true),
         ("3x3, AR noise, no load", true, Load::None, true, false, true),
+        ("AR noise, random-walk reflux load", false, Load::RandomWalk, true, false, true),
+        ("white, reflux load steps", false, Load::Steps, false, false, true),
         // Noise ×100 and AR 0.97: rates reported; "cannot tell" is a right answer here.
         ("x100 noise, AR 0.97, no load", false, Load::None, true, true, false),
     ];
     let mut failures = Vec::new();
     let mut pooled = Rates::default();
     for (index, (name, three_by_three, load, coloured, harsh, asserted)) in categories.into_iter().enumerate() {
+        let through_reflux = name.contains("reflux");
         if !selected(name) {
             continue;
         }
-        let category = Category { name: name.into(), three_by_three, load, coloured, harsh };
+        let category = Category { name: name.into(), three_by_three, load, through_reflux, coloured, harsh };
         let r = study(&category, master.wrapping_add(index as u64), draws_per_kind());
         println!("{:<28} {}", category.name, r.summary());
         if !asserted {
@@ -399,7 +414,7 @@ fn verdicts_hold_under_coloured_noise_and_unmeasured_feed_disturbances() {
     }
     println!("{:<28} {}", "pooled (asserted)", pooled.summary());
     // The targets, on the pooled draws. False alarms: at most 3.1 % of the clean draws
-    // (3 of 112); at the design's 1 %, four or more happen on about one master seed in thirty.
+    // (4 of 144); at the design's 1 %, five or more happen on about one master seed in sixty.
     pooled.check(
         "pooled",
         &mut failures,
