@@ -26,7 +26,7 @@
 
 use super::{Dataset, TimeBase};
 use crate::plant::{OperatingPoint, PlantError, TfMatrix, TimeUnit};
-use crate::signal::Signals;
+use crate::signal::{Signals, median};
 use std::ops::Range;
 use thiserror::Error;
 
@@ -287,16 +287,6 @@ fn regular_samples(
         irregular_rows: irregular.into_iter().take(BREAKS_NAMED).collect(),
     });
     Ok((resampled, sampling))
-}
-
-fn median(values: &[f64]) -> Option<f64> {
-    let mut sorted: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
-    if sorted.is_empty() {
-        return None;
-    }
-    sorted.sort_by(f64::total_cmp);
-    let mid = sorted.len() / 2;
-    Some(if sorted.len() % 2 == 1 { sorted[mid] } else { 0.5 * (sorted[mid - 1] + sorted[mid]) })
 }
 
 /// Every channel on `times[0] + k·spacing`: inputs and setpoints held, outputs and predictions

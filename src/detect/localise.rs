@@ -23,7 +23,7 @@ use super::structure::{StructureTest, enrich_row};
 use crate::data::Dataset;
 use crate::ident::{NoiseModel, NoiseModelSettings, fit_noise_model};
 use crate::plant::{Perturbation, Submodel, TfMatrix};
-use crate::signal::Signals;
+use crate::signal::{Signals, median};
 
 /// How the localisation fits and tests each output row.
 #[derive(Debug, Clone, PartialEq)]
@@ -517,12 +517,9 @@ fn sum_of_squares(target: &[f64], prediction: &[f64], rows: Range<usize>) -> f64
 /// `1.4826 · median |e − median e|`: the standard deviation of Gaussian errors, which a few
 /// large ones do not move.
 fn robust_scale(residual: &[f64]) -> f64 {
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        if v.is_empty() { 0.0 } else { v[v.len() / 2] }
-    };
-    let centre = median(&mut residual.to_vec());
-    1.4826 * median(&mut residual.iter().map(|e| (e - centre).abs()).collect())
+    let centre = median(residual).unwrap_or(0.0);
+    let deviations: Vec<f64> = residual.iter().map(|e| (e - centre).abs()).collect();
+    1.4826 * median(&deviations).unwrap_or(0.0)
 }
 
 /// Huber's pseudo-observations `ŷ + ψ(y − ŷ)` over `rows` (the target elsewhere): least squares
@@ -711,13 +708,9 @@ fn submodel_test(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
-    use rand_chacha::ChaCha8Rng;
-    use rand_distr::{Distribution, StandardNormal};
 
     fn gaussian(n: usize, seed: u64) -> Vec<f64> {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        (0..n).map(|_| StandardNormal.sample(&mut rng)).collect()
+        crate::signal::white_noise(n, 1.0, seed).expect("a unit standard deviation is valid")
     }
 
     #[test]

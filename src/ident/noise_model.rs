@@ -261,13 +261,9 @@ pub fn fit_noise_model(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
-    use rand_chacha::ChaCha8Rng;
-    use rand_distr::{Distribution, StandardNormal};
 
     fn white(n: usize, seed: u64) -> Vec<f64> {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        (0..n).map(|_| StandardNormal.sample(&mut rng)).collect()
+        crate::signal::white_noise(n, 1.0, seed).expect("a unit standard deviation is valid")
     }
 
     #[test]

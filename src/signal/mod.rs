@@ -17,4 +17,4 @@ pub(crate) use prbs::check_levels;
 pub use prbs::{clock_period, prbs, prbs_channels};
 pub use seed::{derive_seed, seeded_rng};
 pub use setpoint::{PAPER_BAND, PAPER_LEVELS, SetpointSpec};
-pub use signals::{Signals, SignalsError};
+pub use signals::{Signals, SignalsError, median};
