@@ -1,7 +1,7 @@
 //! Hidden-effect study under what real plant data carry: coloured output noise and unmeasured
 //! loads, through the Wood-Berry feed paths or where the reflux enters, at several noise levels,
-//! PRBS holds and record lengths, on Wood-Berry and the Ogunnaike-Ray 3×3, with clean draws in
-//! every category as false-alarm traps.
+//! PRBS holds and record lengths, on Wood-Berry and the Ogunnaike-Ray 3×3, and outputs that go
+//! unrecorded now and then, with clean draws in every category as false-alarm traps.
 //!
 //! The master seed comes from `MPMSCOPE_STUDY_SEED` (printed, so that a failure can be
 //! replayed); rates are scored over every draw, cause and size over every hidden effect.
@@ -9,7 +9,7 @@
 mod common;
 
 use common::hidden::{Hidden, Kinds, draw_hidden, pct, size_is_right};
-use mpmscope::data::Dataset;
+use mpmscope::data::{DataUnits, Dataset, PrepareSettings, prepare};
 use mpmscope::detect::Verdict;
 use mpmscope::diagnose::{Analysis, AnalysisSettings, analyze};
 use mpmscope::plant::{Submodel, TfMatrix, ogunnaike_ray, wood_berry};
@@ -37,6 +37,8 @@ struct Draw {
     through_reflux: bool,
     /// AR(1) pole of the output noise; `None` is white.
     colour: Option<f64>,
+    /// Outputs go unrecorded now and then, as in a historian's export (see [`Draw::drop_outputs`]).
+    gaps: bool,
     noise_scale: f64,
     hold: usize,
     n_samples: usize,
@@ -80,6 +82,7 @@ impl Draw {
             through_reflux: category.through_reflux,
             load,
             colour,
+            gaps: category.gaps,
             noise_scale,
             hold: rng.random_range(50..=250),
             n_samples: rng.random_range(2000..=8000),
@@ -149,7 +152,27 @@ impl Draw {
             ..defaults
         };
         let run = run_closed_loop(&spec).expect("the study's runs are valid");
-        (model, run.dataset)
+        if !self.gaps {
+            return (model, run.dataset);
+        }
+        let settings = PrepareSettings { units: DataUnits::Deviation, ..PrepareSettings::default() };
+        let prepared = prepare(&self.drop_outputs(run.dataset), &model, &settings).expect("gappy records prepare");
+        (model, prepared.dataset)
+    }
+
+    /// The record with 3 % of its output samples missing (NaN, as a reader leaves a
+    /// bad-quality cell), in runs of 1 to 40 samples of one output at random places.
+    fn drop_outputs(&self, mut data: Dataset) -> Dataset {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed ^ 0x6a95);
+        let (n, m) = (data.n_samples(), data.n_outputs());
+        let mut missing = vec![false; n];
+        while missing.iter().filter(|&&x| x).count() < n * 3 / 100 {
+            let (length, output) = (rng.random_range(1..=40), rng.random_range(0..m));
+            let at = rng.random_range(0..n - length);
+            data.y.channel_mut(output)[at..at + length].fill(f64::NAN);
+            missing[at..at + length].fill(true);
+        }
+        data
     }
 }
 
@@ -215,6 +238,7 @@ struct Category {
     three_by_three: bool,
     load: Load,
     through_reflux: bool,
+    gaps: bool,
     coloured: bool,
     harsh: bool,
 }
@@ -386,17 +410,18 @@ fn verdicts_hold_under_coloured_noise_and_unmeasured_feed_disturbances() {
         ("3x3, AR noise, no load", true, Load::None, true, false, true),
         ("AR noise, random-walk reflux load", false, Load::RandomWalk, true, false, true),
         ("white, reflux load steps", false, Load::Steps, false, false, true),
+        ("AR noise, random-walk feed, output gaps", false, Load::RandomWalk, true, false, true),
         // Noise ×100 and AR 0.97: rates reported; "cannot tell" is a right answer here.
         ("x100 noise, AR 0.97, no load", false, Load::None, true, true, false),
     ];
     let mut failures = Vec::new();
     let mut pooled = Rates::default();
     for (index, (name, three_by_three, load, coloured, harsh, asserted)) in categories.into_iter().enumerate() {
-        let through_reflux = name.contains("reflux");
+        let (through_reflux, gaps) = (name.contains("reflux"), name.contains("gaps"));
         if !selected(name) {
             continue;
         }
-        let category = Category { name: name.into(), three_by_three, load, through_reflux, coloured, harsh };
+        let category = Category { name: name.into(), three_by_three, load, through_reflux, gaps, coloured, harsh };
         let r = study(&category, master.wrapping_add(index as u64), draws_per_kind());
         println!("{:<28} {}", category.name, r.summary());
         if !asserted {
@@ -414,7 +439,7 @@ fn verdicts_hold_under_coloured_noise_and_unmeasured_feed_disturbances() {
     }
     println!("{:<28} {}", "pooled (asserted)", pooled.summary());
     // The targets, on the pooled draws. False alarms: at most 3.1 % of the clean draws
-    // (4 of 144); at the design's 1 %, five or more happen on about one master seed in sixty.
+    // (5 of 160); at the design's 1 %, six or more happen on about one master seed in 170.
     pooled.check(
         "pooled",
         &mut failures,

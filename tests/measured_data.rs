@@ -207,6 +207,47 @@ fn one_percent_of_the_samples_missing_in_runs_of_1_to_20_gives_the_clean_verdict
     assert_same_verdict(clean_report(), &measured, 1.0);
 }
 
+/// Runs of 20 to 50 samples of one output or the other, one every 150 samples after the rest:
+/// about a fifth of the record.
+fn long_output_gaps(n: usize) -> Vec<(&'static str, Range<usize>)> {
+    (0..)
+        .map(|g| (g, REST as usize + 50 + 150 * g))
+        .take_while(|&(_, at)| at + 50 < n)
+        .map(|(g, at)| (if g % 2 == 0 { "y1" } else { "y2" }, at..at + 20 + (g * 7) % 31))
+        .collect()
+}
+
+#[test]
+fn a_fifth_of_the_outputs_missing_in_runs_of_20_to_50_gives_the_clean_verdict() {
+    let (model, data) = one_minute_case();
+    let missing = long_output_gaps(data.n_samples());
+    let n_missing: usize = missing.iter().map(|(_, run)| run.len()).sum();
+    let export = Export { missing, ..Export::default() };
+    let measured = report(&export.read(data), model, PrepareSettings::default());
+    let gaps = &measured.preparation.as_ref().unwrap().gaps;
+    assert_eq!(gaps.n_excluded, n_missing, "{gaps:?}");
+    assert!(gaps.share > 0.18, "{gaps:?}");
+    assert_same_verdict(clean_report(), &measured, 1.0);
+}
+
+#[test]
+fn long_gaps_in_data_the_model_explains_flag_nothing() {
+    let (model, mut data) = simulate(1.0);
+    // The same loop with the plant the model describes.
+    let spec = ClosedLoopSpec {
+        plant: model.clone(),
+        setpoints: SetpointSpec::Series(data.r.clone()),
+        n_samples: data.n_samples(),
+        seed: 5,
+        ..ClosedLoopSpec::for_model(model.clone())
+    };
+    data = run_closed_loop(&spec).expect("the loop runs").dataset;
+    data.ym = None;
+    let export = Export { missing: long_output_gaps(data.n_samples()), ..Export::default() };
+    let measured = report(&export.read(&data), &model, PrepareSettings::default());
+    assert!(measured.flagged.is_empty(), "{:?}", measured.flagged);
+}
+
 #[test]
 fn data_sampled_at_half_and_two_minutes_against_the_one_minute_model_give_their_clean_verdicts() {
     for ts in [0.5, 2.0] {

@@ -5,7 +5,7 @@
 //! [`super::prepare`] fills those and marks them in `excluded`, and every analysis works on a
 //! prepared dataset.
 
-use crate::signal::Signals;
+use crate::signal::{Samples, Signals};
 use std::ops::Range;
 use thiserror::Error;
 
@@ -108,19 +108,16 @@ impl Dataset {
         self.excluded.iter().filter(|&&e| e).count()
     }
 
+    /// The samples none of whose values was filled in, in runs between the gaps.
+    pub fn recorded(&self) -> Samples {
+        Samples::clean(&self.excluded)
+    }
+
     /// The longest run of samples none of which is excluded (the first of equal length).
     pub fn longest_clean_segment(&self) -> Range<usize> {
-        let mut best = 0..0;
-        let mut start = 0;
-        for k in 0..=self.n_samples() {
-            if k == self.n_samples() || self.excluded[k] {
-                if k - start > best.len() {
-                    best = start..k;
-                }
-                start = k + 1;
-            }
-        }
-        best
+        let recorded = self.recorded();
+        let longest = recorded.runs().iter().rev().max_by_key(|run| run.len());
+        longest.cloned().unwrap_or(0..0)
     }
 
     /// Samples `range` as a dataset of their own.

@@ -13,8 +13,6 @@
 //! heavy-tailed (a load that steps) is fitted and tested as Huber's M-estimate instead. The
 //! method and its reasons are in docs/closed-loop-noise.md.
 
-use std::ops::Range;
-
 use rayon::prelude::*;
 use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 
@@ -23,7 +21,7 @@ use super::structure::{StructureTest, enrich_row};
 use crate::data::Dataset;
 use crate::ident::{NoiseModel, NoiseModelSettings, fit_noise_model};
 use crate::plant::{Perturbation, Submodel, TfMatrix};
-use crate::signal::{Signals, median};
+use crate::signal::{Samples, Signals, median};
 
 /// How the localisation fits and tests each output row.
 #[derive(Debug, Clone, PartialEq)]
@@ -165,9 +163,35 @@ pub fn check_dimensions(dataset: &Dataset, model: &TfMatrix) -> Result<(), Detec
     Ok(())
 }
 
-/// What the submodels of each row must explain together: the measured output `y_i`.
-pub fn row_targets(dataset: &Dataset) -> Vec<Vec<f64>> {
-    dataset.y.channels().to_vec()
+/// What the submodels of each row must explain together: the measured output `y_i`, and in a
+/// gap the model's prediction plus the residual `y_i − ym_i` interpolated linearly between the
+/// recorded samples on either side (held beyond the first and the last). No fit reads a gap,
+/// but a noise model's filter with a moving average remembers it for a while after: the held
+/// values a record's preparation filled in would leave a step in the residual there (the
+/// output moved while it was not recorded), the interpolation leaves about one noise level.
+pub fn row_targets(dataset: &Dataset, model: &TfMatrix) -> Vec<Vec<f64>> {
+    let mut targets = dataset.y.channels().to_vec();
+    if dataset.n_excluded() == 0 {
+        return targets;
+    }
+    let recorded = dataset.recorded();
+    let prediction = model_predictions(dataset, model);
+    for (target, ym) in targets.iter_mut().zip(prediction.channels()) {
+        let n = target.len();
+        for gap in recorded.gaps(n) {
+            let left = gap.start.checked_sub(1).map(|k| (k, target[k] - ym[k]));
+            let right = (gap.end < n).then(|| (gap.end, target[gap.end] - ym[gap.end]));
+            for k in gap {
+                let e = match (left, right) {
+                    (Some((a, l)), Some((b, r))) => l + (r - l) * (k - a) as f64 / (b - a) as f64,
+                    (Some((_, e)), None) | (None, Some((_, e))) => e,
+                    (None, None) => 0.0,
+                };
+                target[k] = ym[k] + e;
+            }
+        }
+    }
+    targets
 }
 
 /// One output row's data seen through its noise model: `C(q) y_i` less what the other
@@ -177,14 +201,17 @@ pub fn row_targets(dataset: &Dataset) -> Vec<Vec<f64>> {
 pub struct WhitenedRow {
     pub target: Vec<f64>,
     pub u: Signals,
-    /// The first sample whose prediction error the filter defines.
-    pub start: usize,
+    /// The samples whose prediction error the filter defines: the recorded ones whose
+    /// filter window holds no gap (the recursion restarts after each).
+    pub rows: Samples,
 }
 
 impl WhitenedRow {
-    pub fn new(noise: &NoiseModel, target: &[f64], u: &Signals, residuals: &[Vec<f64>]) -> Self {
+    /// The row on the `recorded` samples (the others were filled in and carry no output).
+    pub fn new(noise: &NoiseModel, target: &[f64], u: &Signals, residuals: &[Vec<f64>], recorded: &Samples) -> Self {
+        let rows = recorded.trimmed(noise.memory());
         if noise.is_white() {
-            return Self { target: target.to_vec(), u: u.clone(), start: 0 };
+            return Self { target: target.to_vec(), u: u.clone(), rows };
         }
         let mut filtered = noise.filter(target);
         for (t, c) in filtered.iter_mut().zip(noise.cross_prediction(residuals)) {
@@ -193,23 +220,25 @@ impl WhitenedRow {
         let channels = u.channels().iter().map(|c| noise.filter(c)).collect();
         // Filtering keeps the channel count and the length, so the signals are well formed.
         let u = Signals::from_channels(channels).expect("filtered channels keep their shape");
-        Self { target: filtered, u, start: noise.memory() }
+        Self { target: filtered, u, rows }
     }
 }
 
-/// Each row's residual `y_i − Σ_j G'_ij u_j − mean` at `perturbations`, over every sample.
+/// Each row's residual `y_i − Σ_j G'_ij u_j − mean` at `perturbations`, over every sample (the
+/// mean over the `recorded` ones).
 fn row_residuals(
     model: &TfMatrix,
     targets: &[Vec<f64>],
     u: &Signals,
     perturbations: &[Vec<Perturbation>],
+    recorded: &Samples,
 ) -> Vec<Vec<f64>> {
     targets
         .iter()
         .enumerate()
         .map(|(i, target)| {
             let response = RowProblem::new(model, i, target, u, 0..target.len()).response(&perturbations[i]);
-            demeaned_difference(target, &response)
+            demeaned_difference(target, &response, recorded)
         })
         .collect()
 }
@@ -224,10 +253,10 @@ fn with_enriched_row(structure: TfMatrix, i: usize, enriched: impl IntoIterator<
     })
 }
 
-/// `y − x` less its mean: a residual as the noise models are estimated on it.
-pub(crate) fn demeaned_difference(y: &[f64], x: &[f64]) -> Vec<f64> {
+/// `y − x` less its mean over `recorded`: a residual as the noise models are estimated on it.
+pub(crate) fn demeaned_difference(y: &[f64], x: &[f64], recorded: &Samples) -> Vec<f64> {
     let mut w: Vec<f64> = y.iter().zip(x).map(|(y, x)| y - x).collect();
-    let mean = w.iter().sum::<f64>() / w.len().max(1) as f64;
+    let mean = recorded.iter().map(|k| w[k]).sum::<f64>() / recorded.len().max(1) as f64;
     w.iter_mut().for_each(|v| *v -= mean);
     w
 }
@@ -248,9 +277,9 @@ fn noise_models(
     model: &TfMatrix,
     targets: &[Vec<f64>],
     u: &Signals,
+    recorded: &Samples,
     settings: &LocaliseSettings,
 ) -> Result<NoiseRounds, DetectError> {
-    let n = targets.first().map_or(0, Vec::len);
     let white = || (0..targets.len()).map(|i| NoiseModel::white(i, targets.len())).collect::<Vec<_>>();
     let Some(noise_settings) = &settings.noise_model else {
         return Ok(NoiseRounds { noise: white(), residuals: Vec::new(), perturbations: Vec::new() });
@@ -261,9 +290,10 @@ fn noise_models(
     let mut fitted_with = white();
     let mut perturbations: Vec<Vec<Perturbation>> = Vec::new();
     for round in 0..=NOISE_MODEL_ROUNDS {
-        let residuals = if round == 0 { Vec::new() } else { row_residuals(model, targets, u, &perturbations) };
+        let residuals =
+            if round == 0 { Vec::new() } else { row_residuals(model, targets, u, &perturbations, recorded) };
         if round > 0 {
-            noise = (0..targets.len()).map(|i| fit_noise_model(&residuals, i, 0..n, noise_settings)).collect();
+            noise = (0..targets.len()).map(|i| fit_noise_model(&residuals, i, recorded, noise_settings)).collect();
         }
         if round == NOISE_MODEL_ROUNDS || (round > 0 && noise == fitted_with) {
             return Ok(NoiseRounds { noise, residuals, perturbations });
@@ -276,8 +306,8 @@ fn noise_models(
                 if let Some(p) = previous.get(i).filter(|_| noise[i] == fitted_with[i]) {
                     return Ok(p.clone());
                 }
-                let row = WhitenedRow::new(&noise[i], target, u, &residuals);
-                let problem = RowProblem::new(model, i, &row.target, &row.u, row.start..n);
+                let row = WhitenedRow::new(&noise[i], target, u, &residuals, recorded);
+                let problem = RowProblem::new(model, i, &row.target, &row.u, row.rows.clone());
                 let starts: Vec<Option<&[Perturbation]>> = match previous.get(i) {
                     Some(p) => vec![Some(p.as_slice()), None],
                     None => vec![None],
@@ -301,16 +331,17 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
     }
     let n_tests = model.n_outputs() * model.n_inputs();
     let per_test_alpha = settings.family_alpha / n_tests as f64;
-    let targets = row_targets(dataset);
+    let targets = row_targets(dataset, model);
+    let recorded = dataset.recorded();
     let NoiseRounds { noise: noise_models, residuals, perturbations: starts } =
-        noise_models(model, &targets, &dataset.u, settings)?;
+        noise_models(model, &targets, &dataset.u, &recorded, settings)?;
     // Each row's fits read only that row's submodels, so the rows are fitted side by side on
     // the work-stealing pool; results (and the first error) are taken in row order.
     let fitted: Vec<Result<(RowOutcome, Option<(NoiseModel, Vec<f64>)>), DetectError>> = targets
         .par_iter()
         .enumerate()
         .map(|(i, target)| {
-            let row = WhitenedRow::new(&noise_models[i], target, &dataset.u, &residuals);
+            let row = WhitenedRow::new(&noise_models[i], target, &dataset.u, &residuals, &recorded);
             let start = starts.get(i).map(Vec::as_slice);
             let outcome =
                 localise_row(&row, start, model, i, per_test_alpha, settings, settings.noise_model.is_some())?;
@@ -322,6 +353,7 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
                         target,
                         &dataset.u,
                         &residuals,
+                        &recorded,
                         per_test_alpha,
                         settings,
                         noise_settings,
@@ -386,7 +418,7 @@ fn localise_row(
     robust: bool,
 ) -> Result<RowOutcome, DetectError> {
     let settings = &localise.fit;
-    let problem = RowProblem::new(model, i, &row.target, &row.u, row.start..row.target.len());
+    let problem = RowProblem::new(model, i, &row.target, &row.u, row.rows.clone());
     let first = problem.fit(&[], start, settings)?;
     // The restricted fits of the tests also repair a free fit stuck in a local minimum, so the
     // structure is judged on the repaired fit: a local minimum's leftover is not a shape the
@@ -453,14 +485,14 @@ impl RobustRow {
         fit: &FittedRow,
         settings: &RowFitSettings,
     ) -> Result<Option<Self>, DetectError> {
-        let rows = row.start..row.target.len();
-        if !heavy_tailed(&row.target, &fit.prediction, rows.clone()) {
+        let rows = &row.rows;
+        if !heavy_tailed(&row.target, &fit.prediction, rows) {
             return Ok(None);
         }
         let (mut prediction, mut start) = (fit.prediction.clone(), fit.perturbations.clone());
         let mut robust = None;
         for _ in 0..HUBER_ROUNDS {
-            let (target, variance_inflation) = huber_pseudo_observations(&row.target, &prediction, rows.clone());
+            let (target, variance_inflation) = huber_pseudo_observations(&row.target, &prediction, rows);
             let base = RowProblem::new(model, i, &target, &row.u, rows.clone());
             let fit = base.with_structure(structure).fit(&[], Some(&start), settings)?;
             (prediction, start) = (fit.prediction.clone(), fit.perturbations.clone());
@@ -479,7 +511,7 @@ impl RobustRow {
         limits: TestLimits,
         settings: &RowFitSettings,
     ) -> Result<(FittedRow, Vec<SubmodelTest>), DetectError> {
-        let base = RowProblem::new(model, i, &self.target, &row.u, row.start..row.target.len());
+        let base = RowProblem::new(model, i, &self.target, &row.u, row.rows.clone());
         let limits = TestLimits { variance_inflation: self.variance_inflation, ..limits };
         test_row(&base.with_structure(structure), self.fit, &limits, settings)
     }
@@ -497,8 +529,8 @@ const HEAVY_TAIL_MARGIN: f64 = 1.5;
 /// by the M-estimate loses a few per cent of efficiency, a heavy-tailed one fitted by least
 /// squares raises false alarms (a ratio of 1.11 at N = 2522 still flagged a clean G11 at
 /// p 4e-5). Gaussian rows otherwise keep least squares, the efficient estimate.
-fn heavy_tailed(target: &[f64], prediction: &[f64], rows: Range<usize>) -> bool {
-    let residual: Vec<f64> = rows.map(|k| target[k] - prediction[k]).collect();
+fn heavy_tailed(target: &[f64], prediction: &[f64], rows: &Samples) -> bool {
+    let residual: Vec<f64> = rows.iter().map(|k| target[k] - prediction[k]).collect();
     let n = residual.len() as f64;
     let scale = robust_scale(&residual);
     if !(scale > 0.0 && n > 0.0) {
@@ -510,8 +542,8 @@ fn heavy_tailed(target: &[f64], prediction: &[f64], rows: Range<usize>) -> bool 
 }
 
 /// `Σ_{k ∈ rows} (target[k] − prediction[k])²`.
-fn sum_of_squares(target: &[f64], prediction: &[f64], rows: Range<usize>) -> f64 {
-    rows.map(|k| (target[k] - prediction[k]).powi(2)).sum()
+fn sum_of_squares(target: &[f64], prediction: &[f64], rows: &Samples) -> f64 {
+    rows.iter().map(|k| (target[k] - prediction[k]).powi(2)).sum()
 }
 
 /// `1.4826 · median |e − median e|`: the standard deviation of Gaussian errors, which a few
@@ -526,12 +558,12 @@ fn robust_scale(residual: &[f64]) -> f64 {
 /// on them is one step of the M-estimate, and iterated it converges to it. The second value is
 /// the M-estimate's variance over that least squares assumes, `1 / m²` with `m` the share of
 /// residuals left unclipped (the mean of ψ′).
-fn huber_pseudo_observations(target: &[f64], prediction: &[f64], rows: Range<usize>) -> (Vec<f64>, f64) {
-    let residual: Vec<f64> = rows.clone().map(|k| target[k] - prediction[k]).collect();
+fn huber_pseudo_observations(target: &[f64], prediction: &[f64], rows: &Samples) -> (Vec<f64>, f64) {
+    let residual: Vec<f64> = rows.iter().map(|k| target[k] - prediction[k]).collect();
     let clip = HUBER_CLIP * robust_scale(&residual);
     let mut pseudo = target.to_vec();
     let mut unclipped = 0usize;
-    for (k, e) in rows.zip(&residual) {
+    for (k, e) in rows.iter().zip(&residual) {
         unclipped += usize::from(e.abs() <= clip);
         pseudo[k] = prediction[k] + e.clamp(-clip, clip);
     }
@@ -553,13 +585,14 @@ fn refit_enriched_row(
     target: &[f64],
     u: &Signals,
     residuals: &[Vec<f64>],
+    recorded: &Samples,
     per_test_alpha: f64,
     settings: &LocaliseSettings,
     noise_settings: &NoiseModelSettings,
 ) -> Result<(RowOutcome, (NoiseModel, Vec<f64>)), DetectError> {
     let n = target.len();
     let white = NoiseModel::white(i, residuals.len());
-    let raw = WhitenedRow::new(&white, target, u, residuals);
+    let raw = WhitenedRow::new(&white, target, u, residuals, recorded);
     let limits = TestLimits {
         alpha: per_test_alpha,
         max_detectable_gain_change: settings.max_detectable_gain_change,
@@ -572,13 +605,13 @@ fn refit_enriched_row(
         let structure = with_enriched_row(model.clone(), i, outcome.enriched.iter().cloned());
         let response =
             RowProblem::new(model, i, target, u, 0..n).with_structure(&structure).response(&outcome.full.perturbations);
-        row_residuals[i] = demeaned_difference(target, &response);
-        noise = fit_noise_model(&row_residuals, i, 0..n, noise_settings);
+        row_residuals[i] = demeaned_difference(target, &response, recorded);
+        noise = fit_noise_model(&row_residuals, i, recorded, noise_settings);
         if noise.is_white() {
             break;
         }
-        let row = WhitenedRow::new(&noise, target, u, &row_residuals);
-        let base = RowProblem::new(model, i, &row.target, &row.u, row.start..n);
+        let row = WhitenedRow::new(&noise, target, u, &row_residuals, recorded);
+        let base = RowProblem::new(model, i, &row.target, &row.u, row.rows.clone());
         let problem = base.with_structure(&structure);
         let start = problem.fit_best_of(&[], &[Some(&outcome.full.perturbations), None], &settings.fit)?;
         let (full, mut tests) = match RobustRow::huber(&row, model, &structure, i, &start, &settings.fit)? {
@@ -594,7 +627,7 @@ fn refit_enriched_row(
         // the noise model is fitted again to what it leaves.
         let searched = localise_row(&row, None, model, i, per_test_alpha, settings, true)?;
         // Compared on the whitened row itself: a Huber fit's own sum is over its pseudo-observations.
-        let misfit = |outcome: &RowOutcome| sum_of_squares(&row.target, &outcome.full.prediction, row.start..n);
+        let misfit = |outcome: &RowOutcome| sum_of_squares(&row.target, &outcome.full.prediction, &row.rows);
         outcome = if searched.is_enriched() && misfit(&searched) < misfit(&kept) { searched } else { kept };
     }
     Ok((outcome, (noise, row_residuals.swap_remove(i))))
@@ -717,7 +750,7 @@ mod tests {
     fn gaussian_errors_of_any_length_are_not_heavy_tailed() {
         for (n, seed) in [(500, 1), (2000, 2), (8000, 3), (50_000, 4)] {
             let e = gaussian(n, seed);
-            assert!(!heavy_tailed(&e, &vec![0.0; n], 0..n), "N {n}");
+            assert!(!heavy_tailed(&e, &vec![0.0; n], &(0..n).into()), "N {n}");
         }
     }
 
@@ -731,9 +764,9 @@ mod tests {
                 e[at + lag] += 30.0 * decay;
             }
         }
-        assert!(heavy_tailed(&e, &vec![0.0; n], 0..n));
+        assert!(heavy_tailed(&e, &vec![0.0; n], &(0..n).into()));
         // Outside the rows judged, the transients do not count.
-        assert!(!heavy_tailed(&e, &vec![0.0; n], 3600..n));
+        assert!(!heavy_tailed(&e, &vec![0.0; n], &(3600..n).into()));
     }
 
     #[test]
@@ -742,7 +775,7 @@ mod tests {
         let e = gaussian(n, 6);
         let prediction: Vec<f64> = (0..n).map(|k| (k as f64 * 0.01).sin()).collect();
         let target: Vec<f64> = prediction.iter().zip(&e).map(|(p, e)| p + e).collect();
-        let (pseudo, inflation) = huber_pseudo_observations(&target, &prediction, 10..n);
+        let (pseudo, inflation) = huber_pseudo_observations(&target, &prediction, &(10..n).into());
         let clip = HUBER_CLIP * robust_scale(&e[10..]);
         let mut kept = 0;
         for k in 0..n {

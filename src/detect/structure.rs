@@ -11,7 +11,7 @@ use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem, dot};
 use crate::ident::lagged_dots;
 use crate::plant::{Fopdt, Perturbation, Rational, Submodel, TfMatrix};
-use crate::signal::Signals;
+use crate::signal::{Samples, Signals};
 
 /// The test of a submodel's structure.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,15 +39,17 @@ const MAX_GOLDEN_STEPS: usize = 40;
 /// submodel's F statistic by more than about this much, however high the signal-to-noise ratio.
 const RATIO_TOLERANCE: f64 = 1e-3;
 
-/// Regresses `residual` (the row's target minus its fit, over `rows`) on `STRUCTURE_LAGS` lags of
-/// input `input` starting `delay_samples` back; an F test of the lags against nothing.
+/// Regresses `residual` (the row's target minus its fit, read on `rows`) on `STRUCTURE_LAGS` lags
+/// of input `input` starting `delay_samples` back; an F test of the lags against nothing.
 ///
-/// The regression uses the samples from the oldest lag on (no padding) and is solved through its
-/// normal equations, built from lagged cross-products of the input in `O(N)` per lag rather than
-/// per pair of lags: the test needs only the sum of squares the lags explain, which does not
-/// depend on how they are combined.
+/// The regression uses the samples of `rows` from the oldest lag on (no padding) and is solved
+/// through its normal equations, built run by run from lagged cross-products of the input in
+/// `O(N)` per lag rather than per pair of lags: the test needs only the sum of squares the lags
+/// explain, which does not depend on how they are combined. The input is known at every sample,
+/// so a lag may reach into a gap of the residual.
 pub fn structure_test(
     residual: &[f64],
+    rows: &Samples,
     u: &Signals,
     input: usize,
     delay_samples: usize,
@@ -57,21 +59,33 @@ pub fn structure_test(
     let x = u.channel(input).get(..n)?;
     let nearest = delay_samples.max(1);
     let first = nearest + STRUCTURE_LAGS - 1;
+    let rows = rows.within(first..n);
     // As many samples as the lags need, one per parameter and one more.
-    if n < first + STRUCTURE_LAGS + 1 || !residual.iter().chain(x).all(|v| v.is_finite()) {
+    if rows.len() < STRUCTURE_LAGS + 1
+        || !rows.iter().all(|k| residual[k].is_finite())
+        || !x.iter().all(|v| v.is_finite())
+    {
         return None;
     }
-    let rows = first..n;
-    let gram = lag_gram(x, nearest, STRUCTURE_LAGS, &rows);
-    let target = &residual[rows.clone()];
-    let cross = lagged_dots(residual, 0, x, nearest..nearest + STRUCTURE_LAGS, rows.clone());
-    let total = dot(target, target);
+    let lags = nearest..nearest + STRUCTURE_LAGS;
+    let mut gram = vec![0.0; STRUCTURE_LAGS * STRUCTURE_LAGS];
+    let mut cross = vec![0.0; STRUCTURE_LAGS];
+    let mut total = 0.0;
+    for run in rows.runs() {
+        add(&mut gram, &lag_gram(x, nearest, STRUCTURE_LAGS, run));
+        add(&mut cross, &lagged_dots(residual, 0, x, lags.clone(), run.clone()));
+        total += dot(&residual[run.clone()], &residual[run.clone()]);
+    }
     let left = (total - explained_sum_of_squares(gram, &cross, STRUCTURE_LAGS)).max(0.0);
     let dof = rows.len().checked_sub(STRUCTURE_LAGS)?;
     let statistic = ((total - left).max(0.0) / STRUCTURE_LAGS as f64) / (left / dof as f64).max(f64::MIN_POSITIVE);
     let distribution = FisherSnedecor::new(STRUCTURE_LAGS as f64, dof as f64).ok()?;
     let p_value = distribution.sf(statistic);
     Some(StructureTest { statistic, dof: (STRUCTURE_LAGS, dof), p_value, significant: p_value < alpha })
+}
+
+fn add(total: &mut [f64], part: &[f64]) {
+    total.iter_mut().zip(part).for_each(|(t, p)| *t += p);
 }
 
 /// `G[a][b] = Σ_{k ∈ rows} x[k − nearest − a] x[k − nearest − b]` for `a, b < lags`, row-major;
@@ -209,21 +223,24 @@ pub fn enrich_row(
 ) -> Result<(RowStructure, FittedRow), ReidentifyError> {
     let model = problem.model;
     let i = problem.output;
-    let rows = problem.rows.clone();
-    let residual: Vec<f64> = rows.clone().map(|k| problem.target[k] - fit.prediction[k]).collect();
-    let u = &problem.u.slice(rows.start..rows.end);
+    let rows = &problem.rows;
+    let mut residual = vec![0.0; rows.end()];
+    for k in rows.iter() {
+        residual[k] = problem.target[k] - fit.prediction[k];
+    }
+    let u = problem.u;
     let tests: Vec<Option<StructureTest>> = (0..model.n_inputs())
         .map(|j| {
             let sub = model.submodel(i, j);
             // A path the model does not have is tested from the first sample on.
             if matches!(sub, Submodel::Zero) {
-                return structure_test(&residual, u, j, 1, alpha);
+                return structure_test(&residual, rows, u, j, 1, alpha);
             }
             if !fit.free[j] {
                 return None;
             }
             let delay = sub.delay() + fit.perturbations[j].added_delay.min(0.0);
-            structure_test(&residual, u, j, (delay / model.ts()).floor().max(0.0) as usize, alpha)
+            structure_test(&residual, rows, u, j, (delay / model.ts()).floor().max(0.0) as usize, alpha)
         })
         .collect();
     let mut order: Vec<usize> = (0..tests.len()).filter(|&j| tests[j].is_some_and(|t| t.significant)).collect();
@@ -322,11 +339,11 @@ mod tests {
         let shaped: Vec<f64> =
             (0..n).map(|k| noise[k] + if k >= 6 { 0.3 * held[k - 4] - 0.2 * held[k - 6] } else { 0.0 }).collect();
         for (residual, input, delay) in [(&noise, 0, 1), (&noise, 1, 3), (&shaped, 1, 2), (&shaped, 0, 0)] {
-            let test = structure_test(residual, &u, input, delay, 0.01).expect("enough samples");
+            let test = structure_test(residual, &(0..n).into(), &u, input, delay, 0.01).expect("enough samples");
             let want = by_qr(residual, &u, input, delay);
             assert!((test.statistic - want).abs() <= 1e-8 * want.abs().max(1.0), "{} vs {want}", test.statistic);
         }
-        let shaped_test = structure_test(&shaped, &u, 1, 2, 0.01).expect("enough samples");
+        let shaped_test = structure_test(&shaped, &(0..n).into(), &u, 1, 2, 0.01).expect("enough samples");
         assert!(shaped_test.significant, "{shaped_test:?}");
     }
 
@@ -335,7 +352,7 @@ mod tests {
         let n = 300;
         let residual = pseudo_random(n, 4);
         let u = Signals::from_channels(vec![vec![0.7; n]]).expect("one channel");
-        let test = structure_test(&residual, &u, 0, 1, 0.01).expect("enough samples");
+        let test = structure_test(&residual, &(0..n).into(), &u, 0, 1, 0.01).expect("enough samples");
         // Twenty identical lags span one direction: the explained part is the mean's.
         let rows = STRUCTURE_LAGS..n;
         let mean = residual[rows.clone()].iter().sum::<f64>() / rows.len() as f64;
@@ -349,11 +366,11 @@ mod tests {
     #[test]
     fn too_short_or_non_finite_data_have_no_structure_test() {
         let u = Signals::from_channels(vec![pseudo_random(40, 5)]).expect("one channel");
-        assert!(structure_test(&pseudo_random(40, 6), &u, 0, 1, 0.01).is_none());
+        assert!(structure_test(&pseudo_random(40, 6), &(0..40).into(), &u, 0, 1, 0.01).is_none());
         let mut residual = pseudo_random(40, 6);
         let long = Signals::from_channels(vec![pseudo_random(400, 5)]).expect("one channel");
         residual.extend(pseudo_random(360, 7));
         residual[100] = f64::NAN;
-        assert!(structure_test(&residual, &long, 0, 1, 0.01).is_none());
+        assert!(structure_test(&residual, &(0..400).into(), &long, 0, 1, 0.01).is_none());
     }
 }

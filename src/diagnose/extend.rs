@@ -37,7 +37,7 @@ pub(super) fn diagnose_flagged(
     n_samples: usize,
     settings: &LocaliseSettings,
 ) -> Result<Vec<Finding>, DetectError> {
-    let targets = row_targets(dataset);
+    let targets = row_targets(dataset, model);
     let alpha = localisation.per_test_alpha;
     let mut findings = Vec::new();
     for (i, target) in targets.iter().enumerate() {
@@ -54,8 +54,14 @@ pub(super) fn diagnose_flagged(
             full.clone()
         } else {
             // The same noise model as the localisation's: a prediction-error fit on fewer rows.
-            let row = WhitenedRow::new(&localisation.noise_models[i], target, &dataset.u, &localisation.residuals);
-            RowProblem::new(model, i, &row.target, &row.u, row.start..n_samples)
+            let row = WhitenedRow::new(
+                &localisation.noise_models[i],
+                target,
+                &dataset.u,
+                &localisation.residuals,
+                &dataset.recorded(),
+            );
+            RowProblem::new(model, i, &row.target, &row.u, row.rows.within(0..n_samples))
                 .with_structure(&localisation.structure)
                 .fit(&[], Some(&full.perturbations), &settings.fit)?
         };

@@ -6,7 +6,7 @@ use crate::data::Dataset;
 use crate::detect::{demeaned_difference, model_predictions};
 use crate::ident::NoiseModel;
 use crate::plant::{TfMatrix, discretise};
-use crate::signal::Signals;
+use crate::signal::{Samples, Signals};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct OutputImprovement {
@@ -40,10 +40,10 @@ pub struct Improvement {
     pub outputs: Vec<OutputImprovement>,
 }
 
-/// Residuals of `model` (the dataset's `ym`, or the model's simulation) and of `extended`
-/// compared over `held_out`. The extended prediction is the given one corrected by what the
-/// extension changes, `ym + (G_ext − G) u`, so an output whose submodels were left alone keeps
-/// exactly its residual even when the dataset's `ym` came from another simulator.
+/// Residuals of `model`'s own prediction and of `extended`'s compared on the recorded samples
+/// of `held_out`. The extended prediction is the model's corrected by what the extension
+/// changes, `ym + (G_ext − G) u`, so an output whose submodels were left alone keeps exactly
+/// its residual.
 pub fn improvement(
     dataset: &Dataset,
     model: &TfMatrix,
@@ -58,28 +58,33 @@ pub fn improvement(
         noise_models.iter().map(|noise| noise.innovations(&residuals)).collect::<Vec<_>>()
     };
     let (innovations_before, innovations_after) = (innovations(&before), innovations(&after));
+    let recorded = dataset.recorded();
+    // Filled-in samples are no measurement to judge a prediction on, and a prediction error
+    // whose filter reaches into a gap is no innovation.
+    let judged = recorded.within(held_out.clone());
+    let mean_square =
+        |x: &[f64], rows: &Samples| rows.iter().map(|k| x[k] * x[k]).sum::<f64>() / rows.len().max(1) as f64;
     let outputs = (0..dataset.n_outputs())
         .map(|i| {
-            let y = &dataset.y.channel(i)[held_out.clone()];
-            let ym_before = &before.channel(i)[held_out.clone()];
-            let ym_after = &after.channel(i)[held_out.clone()];
-            let mean_square =
-                |ym: &[f64]| y.iter().zip(ym).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / y.len().max(1) as f64;
-            let mean = y.iter().sum::<f64>() / y.len().max(1) as f64;
-            let spread = y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / y.len().max(1) as f64;
-            let (residual_variance_before, residual_variance_after) = (mean_square(ym_before), mean_square(ym_after));
+            let y = dataset.y.channel(i);
+            let error = |ym: &Signals| y.iter().zip(ym.channel(i)).map(|(a, b)| a - b).collect::<Vec<f64>>();
+            let mean = judged.iter().map(|k| y[k]).sum::<f64>() / judged.len().max(1) as f64;
+            let spread = judged.iter().map(|k| (y[k] - mean).powi(2)).sum::<f64>() / judged.len().max(1) as f64;
+            let (residual_variance_before, residual_variance_after) =
+                (mean_square(&error(&before), &judged), mean_square(&error(&after), &judged));
             let reduction_pct = if residual_variance_before > 0.0 {
                 100.0 * (residual_variance_before - residual_variance_after) / residual_variance_before
             } else {
                 0.0
             };
             let ppe = |v: f64| if spread > 0.0 { 100.0 * v / spread } else { f64::NAN };
-            let held = |x: &[f64]| {
-                let x = &x[held_out.clone()];
-                x.iter().map(|v| v * v).sum::<f64>() / x.len().max(1) as f64
+            let innovation_rows =
+                noise_models.get(i).map(|noise| recorded.trimmed(noise.memory()).within(held_out.clone()));
+            let prediction_error = |innovations: &[Vec<f64>]| match (innovations.get(i), &innovation_rows) {
+                (Some(e), Some(rows)) => mean_square(e, rows),
+                _ => f64::NAN,
             };
-            let change: Vec<f64> = ym_after.iter().zip(ym_before).map(|(a, b)| a - b).collect();
-            let model_error_variance = change.iter().map(|v| v * v).sum::<f64>() / change.len().max(1) as f64;
+            let change: Vec<f64> = after.channel(i).iter().zip(before.channel(i)).map(|(a, b)| a - b).collect();
             OutputImprovement {
                 output: i + 1,
                 residual_variance_before,
@@ -87,10 +92,10 @@ pub fn improvement(
                 reduction_pct,
                 ppe_before: ppe(residual_variance_before),
                 ppe_after: ppe(residual_variance_after),
-                model_error_variance,
+                model_error_variance: mean_square(&change, &judged),
                 disturbance_noise_variance: residual_variance_after,
-                prediction_error_variance_before: innovations_before.get(i).map_or(f64::NAN, |e| held(e)),
-                prediction_error_variance_after: innovations_after.get(i).map_or(f64::NAN, |e| held(e)),
+                prediction_error_variance_before: prediction_error(&innovations_before),
+                prediction_error_variance_after: prediction_error(&innovations_after),
             }
         })
         .collect();
@@ -100,7 +105,10 @@ pub fn improvement(
 /// Every output's residual `y − prediction` less its mean, over every sample: what the noise
 /// models were estimated on.
 fn residuals(dataset: &Dataset, prediction: &Signals) -> Vec<Vec<f64>> {
-    (0..dataset.n_outputs()).map(|i| demeaned_difference(dataset.y.channel(i), prediction.channel(i))).collect()
+    let recorded = dataset.recorded();
+    (0..dataset.n_outputs())
+        .map(|i| demeaned_difference(dataset.y.channel(i), prediction.channel(i), &recorded))
+        .collect()
 }
 
 /// `(G_ext − G) u`, path by path: only the submodels the extension replaced are simulated

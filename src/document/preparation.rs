@@ -140,8 +140,8 @@ pub struct OperatingPointUsedDto {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct GapsDto {
     pub n_samples: usize,
-    /// Samples with a missing value: filled with the channel's last good value and excluded
-    /// from judging any fit.
+    /// Samples with a missing value: no fit or test reads them, and every filter restarts
+    /// after each gap (the paper's method runs on the longest stretch without one).
     pub n_excluded: usize,
     /// `n_excluded / n_samples`.
     pub share: f64,
@@ -300,8 +300,8 @@ fn summary(preparation: &Preparation, model: &TfMatrix) -> Vec<String> {
     let gaps = &preparation.gaps;
     if gaps.n_excluded > 0 {
         lines.push(format!(
-            "Excluded {} of {} samples ({:.2} %) in {} runs where values were missing; they were filled with the \
-             last good value.",
+            "Excluded {} of {} samples ({:.2} %) in {} runs where values were missing: no fit or test reads them \
+             and every filter restarts after each gap; the paper's method used the longest stretch without one.",
             gaps.n_excluded,
             gaps.n_samples,
             100.0 * gaps.share,

@@ -33,11 +33,10 @@
 //! differencing are chosen by BIC from one Gram matrix of the largest model, with the
 //! regressors interleaved by lag so that every order is a leading block of one Cholesky factor.
 
-use std::ops::Range;
-
 use nalgebra::{DMatrix, DVector};
 
 use super::dense::dot;
+use crate::signal::Samples;
 
 /// Knobs of the noise-model search.
 #[derive(Debug, Clone, PartialEq)]
@@ -172,41 +171,44 @@ fn prefilter(x: &[f64], differenced: bool, c: f64) -> Vec<f64> {
 const MOVING_AVERAGE_GRID: [f64; 7] = [0.0, -0.3, -0.6, -0.8, -0.9, -0.95, -0.98];
 
 /// The noise model of `residuals[output]` with the smallest BIC over orders `0..=max_order`,
-/// with and without differencing, estimated on `rows` (or their leading `max_rows`). The
-/// residuals are those of every output over the same samples.
+/// with and without differencing, estimated on the samples of `recorded` whose lags are
+/// recorded too (or their leading `max_rows`). The residuals are those of every output over
+/// the same samples.
 pub fn fit_noise_model(
     residuals: &[Vec<f64>],
     output: usize,
-    rows: Range<usize>,
+    recorded: &Samples,
     settings: &NoiseModelSettings,
 ) -> NoiseModel {
     let m = residuals.len();
     let sources: Vec<usize> = if settings.cross_outputs { (0..m).collect() } else { vec![output] };
     let m_eff = sources.len();
     let p_max = settings.max_order;
-    let start = rows.start + p_max + 1;
-    let end = rows.end.min(start.saturating_add(settings.max_rows));
-    if end <= start + (p_max * m_eff + 1) * 2 {
+    let rows = recorded.trimmed(p_max + 1).leading(settings.max_rows);
+    if rows.len() <= (p_max * m_eff + 1) * 2 {
         return NoiseModel::white(output, m);
     }
-    let n = (end - start) as f64;
+    let n = rows.len() as f64;
     let mut best: Option<(f64, NoiseModel)> = None;
     let candidates = std::iter::once((false, 0.0)).chain(MOVING_AVERAGE_GRID.iter().map(|&c| (true, c)));
     for (differenced, moving_average) in candidates {
         let z: Vec<Vec<f64>> = residuals.iter().map(|w| prefilter(w, differenced, moving_average)).collect();
         let extra = f64::from(u8::from(moving_average != 0.0));
-        let target = &z[output][start..end];
         // Columns interleaved by lag: (lag 1: every output), (lag 2: …), so order p is the
-        // leading p·m columns. The last column is the target.
-        let columns: Vec<&[f64]> = (1..=p_max)
-            .flat_map(|lag| {
-                let z = &z;
-                sources.iter().map(move |&o| &z[o][start - lag..end - lag])
-            })
-            .chain(std::iter::once(target))
-            .collect();
-        let k = columns.len();
-        let mut gram = DMatrix::from_fn(k, k, |a, b| if a >= b { dot(columns[a], columns[b]) } else { 0.0 });
+        // leading p·m columns. The last column is the target. Each run of rows adds its own
+        // products.
+        let lagged: Vec<(usize, usize)> =
+            (1..=p_max).flat_map(|lag| sources.iter().map(move |&o| (o, lag))).chain([(output, 0)]).collect();
+        let k = lagged.len();
+        let mut gram = DMatrix::<f64>::zeros(k, k);
+        for run in rows.runs() {
+            let column = |(o, lag): (usize, usize)| &z[o][run.start - lag..run.end - lag];
+            for a in 0..k {
+                for b in 0..=a {
+                    gram[(a, b)] += dot(column(lagged[a]), column(lagged[b]));
+                }
+            }
+        }
         gram.fill_upper_triangle_with_lower_triangle();
         // Exactly dependent regressors (a residual that is zero, or one output the copy of
         // another) must not break the factor: a ridge far below any innovation variance keeps
@@ -273,7 +275,7 @@ mod tests {
         for k in 1..w.len() {
             w[k] = 0.9 * w[k - 1] + e[k];
         }
-        let model = fit_noise_model(&[w.clone()], 0, 0..w.len(), &NoiseModelSettings::default());
+        let model = fit_noise_model(&[w.clone()], 0, &(0..w.len()).into(), &NoiseModelSettings::default());
         assert_eq!((model.order, model.differenced), (1, false), "{model:?}");
         assert!((model.coefficients[0][0] - 0.9).abs() < 0.03, "{model:?}");
         let innovations = model.innovations(&[w]);
@@ -292,7 +294,7 @@ mod tests {
                 Some(*s)
             })
             .collect();
-        let model = fit_noise_model(&[w], 0, 0..4000, &NoiseModelSettings::default());
+        let model = fit_noise_model(&[w], 0, &(0..4000).into(), &NoiseModelSettings::default());
         assert!(model.differenced && model.order == 0 && model.moving_average == 0.0, "{model:?}");
         assert_eq!(model.filter(&[1.0, 0.0, 0.0]), vec![1.0, -1.0, 0.0]);
     }
@@ -300,7 +302,7 @@ mod tests {
     #[test]
     fn white_noise_stays_white() {
         let w = white(4000, 3);
-        let model = fit_noise_model(&[w], 0, 0..4000, &NoiseModelSettings::default());
+        let model = fit_noise_model(&[w], 0, &(0..4000).into(), &NoiseModelSettings::default());
         assert!(model.is_white(), "{model:?}");
     }
 
@@ -312,7 +314,7 @@ mod tests {
         let w0: Vec<f64> = d.iter().zip(white(4000, 6)).map(|(d, n)| d + 0.1 * n).collect();
         let w1: Vec<f64> = (0..4000).map(|k| if k >= 3 { d[k - 3] } else { 0.0 } + 0.1 * noise[k]).collect();
         let settings = NoiseModelSettings { cross_outputs: true, ..NoiseModelSettings::default() };
-        let model = fit_noise_model(&[w0, w1], 1, 0..4000, &settings);
+        let model = fit_noise_model(&[w0, w1], 1, &(0..4000).into(), &settings);
         assert!(model.order >= 3, "{model:?}");
         assert!((model.coefficients[0][2] - 1.0).abs() < 0.05, "{model:?}");
     }
@@ -322,7 +324,7 @@ mod tests {
         let e = white(4000, 7);
         let w: Vec<f64> =
             (0..4000).map(|k| 0.1 * e[k] + [500, 1700, 3100].iter().filter(|&&at| k >= at).count() as f64).collect();
-        let model = fit_noise_model(&[w], 0, 0..4000, &NoiseModelSettings::default());
+        let model = fit_noise_model(&[w], 0, &(0..4000).into(), &NoiseModelSettings::default());
         assert!(model.differenced && model.moving_average <= -0.8, "{model:?}");
     }
 

@@ -4,14 +4,13 @@
 //! additions bounds it) and compiled twice by `with_avx2!`, plain and for AVX2, the variant
 //! chosen at run time: the results are the same bit for bit.
 
-use std::ops::Range;
-
 use nalgebra::{DMatrix, DVector};
 
 use super::symmetrise;
+use crate::signal::Samples;
 
 with_avx2! {
-    /// `r = target − Σ gains_j x_j − offset` over `rows` (other entries are left as they are);
+    /// `r = target − Σ gains_j x_j − offset` on `rows` (other entries are left as they are);
     /// in two variants like every kernel here.
     pub(super) fn fill_residual(
         residual: &mut [f64],
@@ -20,7 +19,7 @@ with_avx2! {
         gains: &[f64],
         offset: f64,
         x: &[Vec<f64>],
-        rows: &Range<usize>,
+        rows: &Samples,
     ) => fill_residual_lanes
 }
 
@@ -32,16 +31,18 @@ fn fill_residual_lanes(
     gains: &[f64],
     offset: f64,
     x: &[Vec<f64>],
-    rows: &Range<usize>,
+    rows: &Samples,
 ) {
-    let r = &mut residual[rows.clone()];
-    for (r, t) in r.iter_mut().zip(&target[rows.clone()]) {
-        *r = t - offset;
-    }
-    for &j in free {
-        let g = gains[j];
-        for (r, x) in r.iter_mut().zip(&x[j][rows.clone()]) {
-            *r -= g * x;
+    for run in rows.runs() {
+        let r = &mut residual[run.clone()];
+        for (r, t) in r.iter_mut().zip(&target[run.clone()]) {
+            *r = t - offset;
+        }
+        for &j in free {
+            let g = gains[j];
+            for (r, x) in r.iter_mut().zip(&x[j][run.clone()]) {
+                *r -= g * x;
+            }
         }
     }
 }
@@ -52,23 +53,23 @@ const BLOCK: usize = 512;
 
 with_avx2! {
     /// The Gram matrix of `columns` and a constant (last), their products with `residual`, and
-    /// `Σ r²`, over `rows`, in one blocked pass.
+    /// `Σ r²`, on `rows`, in one blocked pass.
     pub(super) fn products(
         columns: &[&[f64]],
         residual: &[f64],
-        rows: &Range<usize>,
+        rows: &Samples,
     ) -> (DMatrix<f64>, DVector<f64>, f64) => products_portable
 }
 
 #[inline(always)]
-fn products_portable(columns: &[&[f64]], residual: &[f64], rows: &Range<usize>) -> (DMatrix<f64>, DVector<f64>, f64) {
+fn products_portable(columns: &[&[f64]], residual: &[f64], rows: &Samples) -> (DMatrix<f64>, DVector<f64>, f64) {
     let m = columns.len();
     let mut gram = DMatrix::<f64>::zeros(m + 1, m + 1);
     let mut gradient = DVector::<f64>::zeros(m + 1);
     let mut rss = 0.0;
-    let mut start = rows.start;
-    while start < rows.end {
-        let end = (start + BLOCK).min(rows.end);
+    let blocks = rows.runs().iter().flat_map(|run| run.clone().step_by(BLOCK).map(move |start| (start, run.end)));
+    for (start, run_end) in blocks {
+        let end = (start + BLOCK).min(run_end);
         let r = &residual[start..end];
         rss += dot_lanes(r, r);
         gradient[m] += sum_lanes(r);
@@ -80,7 +81,6 @@ fn products_portable(columns: &[&[f64]], residual: &[f64], rows: &Range<usize>) 
                 gram[(b, a)] += dot_lanes(xa, &columns[b][start..end]);
             }
         }
-        start = end;
     }
     gram[(m, m)] = rows.len() as f64;
     symmetrise(&mut gram);
@@ -139,8 +139,12 @@ mod tests {
         let mut series = || (0..n).map(|_| rng.random::<f64>() - 0.5).collect::<Vec<f64>>();
         let (a, b, r) = (series(), series(), series());
         let columns = [&a[..], &b[..]];
-        for rows in [0..n, 5..n - 3, 7..7 + 5] {
-            let (x, z) = (&a[rows.clone()], &b[rows.clone()]);
+        let runs = [0..n, 5..n - 3, 7..7 + 5].map(Samples::range);
+        let holed =
+            Samples::clean(&(0..n).map(|k| (BLOCK - 3..BLOCK + 40).contains(&k) || k % 97 == 0).collect::<Vec<_>>());
+        for rows in runs.into_iter().chain([holed]) {
+            let whole = rows.runs()[0].clone();
+            let (x, z) = (&a[whole.clone()], &b[whole]);
             assert_eq!(dot(x, z).to_bits(), dot_lanes(x, z).to_bits());
             assert_eq!(sum(x).to_bits(), sum_lanes(x).to_bits());
             assert_eq!(products(&columns, &r, &rows), products_portable(&columns, &r, &rows));
@@ -149,6 +153,14 @@ mod tests {
             fill_residual(&mut wide, &r, &[0, 1], &[0.3, -1.7], 0.25, &x, &rows);
             fill_residual_lanes(&mut portable, &r, &[0, 1], &[0.3, -1.7], 0.25, &x, &rows);
             assert_eq!(wide, portable);
+            // Every product reads the set's samples alone.
+            let (gram, gradient, rss) = products(&columns, &r, &rows);
+            let (ga, gb, gr) = (rows.gather(&a), rows.gather(&b), rows.gather(&r));
+            let close = |x: f64, want: f64| (x - want).abs() <= 1e-9 * want.abs().max(1.0);
+            assert!(close(rss, gr.iter().map(|v| v * v).sum()));
+            assert!(close(gradient[0], ga.iter().zip(&gr).map(|(x, r)| x * r).sum()));
+            assert!(close(gram[(1, 0)], ga.iter().zip(&gb).map(|(x, z)| x * z).sum()));
+            assert!(close(gram[(2, 1)], gb.iter().sum()) && gram[(2, 2)] == rows.len() as f64);
         }
     }
 }

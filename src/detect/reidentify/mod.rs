@@ -34,7 +34,7 @@ use std::ops::Range;
 use nalgebra::{DMatrix, DVector};
 
 use crate::plant::{Perturbation, Submodel, TfMatrix, discretise};
-use crate::signal::Signals;
+use crate::signal::{Samples, Signals};
 
 mod kernels;
 pub(super) use kernels::dot;
@@ -113,7 +113,7 @@ pub struct RowProblem<'a> {
     pub target: &'a [f64],
     pub u: &'a Signals,
     /// Samples whose error counts (responses are always simulated from sample 0).
-    pub rows: Range<usize>,
+    pub rows: Samples,
     /// The structure free submodels are fitted in: the model itself, or the model with richer
     /// submodels where the data showed dynamics the model's cannot express. Held submodels are
     /// always the model's own.
@@ -159,7 +159,7 @@ struct Shifted<'s> {
 }
 
 impl Shifted<'_> {
-    /// The part of `base` under `rows` (empty where the shift passes them), and those rows.
+    /// The part of `base` under the run `rows` (empty where the shift passes them), and those rows.
     fn window(&self, rows: &Range<usize>) -> (&[f64], Range<usize>) {
         let start = rows.start.max(self.shift);
         if start >= rows.end {
@@ -169,20 +169,30 @@ impl Shifted<'_> {
     }
 
     /// `Σ_{k ∈ rows} x[k] z[k]`.
-    fn dot(&self, z: &[f64], rows: &Range<usize>) -> f64 {
-        let (x, under) = self.window(rows);
-        dot(x, &z[under])
+    fn dot(&self, z: &[f64], rows: &Samples) -> f64 {
+        rows.runs()
+            .iter()
+            .map(|run| {
+                let (x, under) = self.window(run);
+                dot(x, &z[under])
+            })
+            .sum()
     }
 
     /// `Σ_{k ∈ rows} x[k]²`.
-    fn dot_self(&self, rows: &Range<usize>) -> f64 {
-        let (x, _) = self.window(rows);
-        dot(x, x)
+    fn dot_self(&self, rows: &Samples) -> f64 {
+        rows.runs()
+            .iter()
+            .map(|run| {
+                let (x, _) = self.window(run);
+                dot(x, x)
+            })
+            .sum()
     }
 
     /// `Σ_{k ∈ rows} x[k]`.
-    fn sum(&self, rows: &Range<usize>) -> f64 {
-        sum(self.window(rows).0)
+    fn sum(&self, rows: &Samples) -> f64 {
+        rows.runs().iter().map(|run| sum(self.window(run).0)).sum()
     }
 
     /// `x` over `x.len()` samples.
@@ -195,9 +205,15 @@ impl Shifted<'_> {
 }
 
 impl<'a> RowProblem<'a> {
-    pub fn new(model: &'a TfMatrix, output: usize, target: &'a [f64], u: &'a Signals, rows: Range<usize>) -> Self {
+    pub fn new(
+        model: &'a TfMatrix,
+        output: usize,
+        target: &'a [f64],
+        u: &'a Signals,
+        rows: impl Into<Samples>,
+    ) -> Self {
         let held = (0..model.n_inputs()).map(|_| OnceCell::new()).collect();
-        Self { model, output, target, u, rows, structure: model, start_grid: OnceCell::new(), held }
+        Self { model, output, target, u, rows: rows.into(), structure: model, start_grid: OnceCell::new(), held }
     }
 
     /// The same problem with free submodels fitted in `structure`'s submodels (same size).
@@ -215,12 +231,8 @@ impl<'a> RowProblem<'a> {
 
     /// The rows the iteration runs on: all of them, or the leading `subset_rows` of a long
     /// record.
-    fn iteration_rows(&self, settings: &RowFitSettings) -> Range<usize> {
-        if self.rows.len() > settings.subset_rows.max(1) {
-            self.rows.start..self.rows.start + settings.subset_rows.max(1)
-        } else {
-            self.rows.clone()
-        }
+    fn iteration_rows(&self, settings: &RowFitSettings) -> Samples {
+        self.rows.leading(settings.subset_rows.max(1))
     }
 
     fn start_grid(&self, settings: &RowFitSettings) -> &[InputGrid] {
@@ -241,7 +253,7 @@ impl<'a> RowProblem<'a> {
                     let Some(&first) = added.first() else { return grid };
                     for &tau in taus {
                         let d = Dynamics { ln_tau: tau.ln(), delay: f64::from(first) * ts };
-                        let mut base = vec![0.0; rows.end];
+                        let mut base = vec![0.0; rows.end()];
                         simulate_response(self, j, d, &mut base);
                         grid.bases.push(base);
                     }
@@ -363,7 +375,7 @@ impl RowProblem<'_> {
     fn iterate<'p>(
         &'p self,
         freedom: &[Freedom],
-        rows: Range<usize>,
+        rows: Samples,
         start: Option<&[Perturbation]>,
         n_params: usize,
         settings: &RowFitSettings,
@@ -534,7 +546,7 @@ impl Linearisation {
 
 struct FitState<'p, 'a> {
     problem: &'p RowProblem<'a>,
-    rows: Range<usize>,
+    rows: Samples,
     n_params: usize,
     freedom: Vec<Freedom>,
     free: Vec<usize>,
@@ -564,12 +576,12 @@ impl<'p, 'a> FitState<'p, 'a> {
         problem: &'p RowProblem<'a>,
         freedom: Vec<Freedom>,
         start: Option<&[Perturbation]>,
-        rows: Range<usize>,
+        rows: Samples,
         n_params: usize,
         grid: Option<&[InputGrid]>,
     ) -> Self {
         let n = freedom.len();
-        let horizon = rows.end;
+        let horizon = rows.end();
         let nominal = Perturbation::default();
         let start_of = |j: usize| start.map_or(nominal, |s| s[j]);
         let mut gains = vec![1.0; n];
@@ -634,7 +646,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         let (gains, offset) = (self.gains.clone(), 0.0);
         fill_residual(&mut self.residual, &self.free_target, &self.free, &gains, offset, &self.current.x, &self.rows);
         self.residual_current = false;
-        sum(&self.residual[self.rows.clone()]) / self.rows.len() as f64
+        sum_on(&self.residual, &self.rows) / self.rows.len() as f64
     }
 
     fn residual_sum_of_squares(&mut self) -> f64 {
@@ -649,28 +661,27 @@ impl<'p, 'a> FitState<'p, 'a> {
             &self.rows,
         );
         self.residual_current = true;
-        let r = &self.residual[self.rows.clone()];
-        dot(r, r)
+        dot_on(&self.residual, &self.residual, &self.rows)
     }
 
     /// The normal equations of the gains and the offset for the current responses, free
     /// submodels in `free` order and the constant last.
     fn normal_equations(&self) -> NormalEquations {
-        let rows = self.rows.clone();
-        let target = &self.free_target[rows.clone()];
-        let columns: Vec<&[f64]> = self.free.iter().map(|&j| &self.current.x[j][rows.clone()]).collect();
+        let rows = &self.rows;
+        let target = &self.free_target;
+        let columns: Vec<&[f64]> = self.free.iter().map(|&j| &self.current.x[j][..]).collect();
         let p = columns.len() + 1;
         let mut gram = DMatrix::<f64>::zeros(p, p);
         let mut rhs = DVector::<f64>::zeros(p);
         for (a, x) in columns.iter().enumerate() {
             for (b, z) in columns.iter().enumerate().take(a + 1) {
-                gram[(a, b)] = dot(x, z);
+                gram[(a, b)] = dot_on(x, z, rows);
             }
-            gram[(p - 1, a)] = sum(x);
-            rhs[a] = dot(x, target);
+            gram[(p - 1, a)] = sum_on(x, rows);
+            rhs[a] = dot_on(x, target, rows);
         }
-        gram[(p - 1, p - 1)] = target.len() as f64;
-        rhs[p - 1] = sum(target);
+        gram[(p - 1, p - 1)] = rows.len() as f64;
+        rhs[p - 1] = sum_on(target, rows);
         symmetrise(&mut gram);
         NormalEquations { gram, rhs }
     }
@@ -678,30 +689,30 @@ impl<'p, 'a> FitState<'p, 'a> {
     /// The least-squares fit of the target by the other free submodels' current responses and a
     /// constant, ready to rank candidate responses for submodel `j`.
     fn others_fit(&self, j: usize) -> Option<OthersFit> {
-        let rows = self.rows.clone();
-        let target = &self.free_target[rows.clone()];
+        let rows = &self.rows;
+        let target = &self.free_target;
         let others: Vec<usize> = self.free.iter().copied().filter(|&k| k != j).collect();
-        let columns: Vec<&[f64]> = others.iter().map(|&k| &self.current.x[k][rows.clone()]).collect();
+        let columns: Vec<&[f64]> = others.iter().map(|&k| &self.current.x[k][..]).collect();
         let p = columns.len() + 1;
         let mut gram = DMatrix::<f64>::zeros(p, p);
         let mut rhs = vec![0.0; p];
         for (a, x) in columns.iter().enumerate() {
             for (b, z) in columns.iter().enumerate().take(a + 1) {
-                gram[(a, b)] = dot(x, z);
+                gram[(a, b)] = dot_on(x, z, rows);
                 gram[(b, a)] = gram[(a, b)];
             }
-            gram[(p - 1, a)] = sum(x);
+            gram[(p - 1, a)] = sum_on(x, rows);
             gram[(a, p - 1)] = gram[(p - 1, a)];
-            rhs[a] = dot(x, target);
+            rhs[a] = dot_on(x, target, rows);
         }
-        gram[(p - 1, p - 1)] = target.len() as f64;
-        rhs[p - 1] = sum(target);
+        gram[(p - 1, p - 1)] = rows.len() as f64;
+        rhs[p - 1] = sum_on(target, rows);
         let factor = Cholesky::new(&gram)?;
         let mut theta = vec![0.0; p];
         if !factor.solve_into(&rhs, &mut theta) {
             return None;
         }
-        let rss = dot(target, target) - theta.iter().zip(&rhs).map(|(t, r)| t * r).sum::<f64>();
+        let rss = dot_on(target, target, rows) - theta.iter().zip(&rhs).map(|(t, r)| t * r).sum::<f64>();
         Some(OthersFit { others, factor, theta, rss })
     }
 
@@ -743,8 +754,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         let offset = theta[p - 1];
         fill_residual(&mut self.residual, &self.free_target, &self.free, &gains, offset, &self.current.x, &self.rows);
         self.residual_current = false;
-        let r = &self.residual[self.rows.clone()];
-        Some((gains, offset, dot(r, r)))
+        Some((gains, offset, dot_on(&self.residual, &self.residual, &self.rows)))
     }
 
     /// A start point: for each free submodel in turn, the best (dead time, time constant) on a
@@ -924,8 +934,7 @@ impl<'p, 'a> FitState<'p, 'a> {
                     &self.trial.x,
                     &self.rows,
                 );
-                let r = &self.residual[self.rows.clone()];
-                let rss = dot(r, r);
+                let rss = dot_on(&self.residual, &self.residual, &self.rows);
                 self.residual_current = rss < self.rss;
                 if rss < self.rss {
                     let gained = self.rss - rss;
@@ -1185,6 +1194,16 @@ fn generic_response(nominal: &Submodel, d: Dynamics, ts: f64, u: &[f64]) -> Vec<
         Ok(sub) => discretise(&sub, ts).simulate(u),
         Err(_) => vec![0.0; u.len()],
     }
+}
+
+/// `Σ_{k ∈ rows} a[k] b[k]`, one vectorised product per run.
+fn dot_on(a: &[f64], b: &[f64], rows: &Samples) -> f64 {
+    rows.runs().iter().map(|run| dot(&a[run.clone()], &b[run.clone()])).sum()
+}
+
+/// `Σ_{k ∈ rows} a[k]`.
+fn sum_on(a: &[f64], rows: &Samples) -> f64 {
+    rows.runs().iter().map(|run| sum(&a[run.clone()])).sum()
 }
 
 fn symmetrise(m: &mut DMatrix<f64>) {

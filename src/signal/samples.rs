@@ -1,0 +1,160 @@
+//! Which samples a fit or a statistic reads: sorted, disjoint runs of sample indices.
+//!
+//! Measured records lose samples (a historian's bad-quality marks, a dropped link), and a
+//! recursion over the record (a noise model's filter, a regression on lags) is only defined
+//! where every sample it reaches back to was recorded. Such a set is a few long runs, so the
+//! kernels keep their contiguous, vectorised loops and take one per run.
+
+use std::ops::Range;
+
+/// A set of sample indices as sorted, disjoint, non-empty runs.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Samples {
+    runs: Vec<Range<usize>>,
+}
+
+impl Samples {
+    /// The samples of `range` (none if it is empty).
+    pub fn range(range: Range<usize>) -> Self {
+        Self { runs: if range.is_empty() { Vec::new() } else { vec![range] } }
+    }
+
+    /// The samples `k` with `excluded[k]` false, in runs between the excluded ones.
+    pub fn clean(excluded: &[bool]) -> Self {
+        let mut runs = Vec::new();
+        let mut start = None;
+        for (k, &out) in excluded.iter().chain(std::iter::once(&true)).enumerate() {
+            match (start, out) {
+                (None, false) => start = Some(k),
+                (Some(s), true) => {
+                    runs.push(s..k);
+                    start = None;
+                }
+                _ => {}
+            }
+        }
+        Self { runs }
+    }
+
+    pub fn runs(&self) -> &[Range<usize>] {
+        &self.runs
+    }
+
+    /// How many samples the set holds.
+    pub fn len(&self) -> usize {
+        self.runs.iter().map(ExactSizeIterator::len).sum()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.runs.is_empty()
+    }
+
+    /// Whether the set is one run without holes.
+    pub fn is_contiguous(&self) -> bool {
+        self.runs.len() <= 1
+    }
+
+    /// One past the last sample (0 for an empty set): how far a response must be simulated.
+    pub fn end(&self) -> usize {
+        self.runs.last().map_or(0, |r| r.end)
+    }
+
+    /// Every run without its first `lead` samples: where a recursion that reaches `lead`
+    /// samples back is defined, restarted after each gap.
+    pub fn trimmed(&self, lead: usize) -> Self {
+        Self { runs: self.runs.iter().map(|r| r.start + lead..r.end).filter(|r| !r.is_empty()).collect() }
+    }
+
+    /// The samples that also lie in `range`.
+    pub fn within(&self, range: Range<usize>) -> Self {
+        let runs = self
+            .runs
+            .iter()
+            .map(|r| r.start.max(range.start)..r.end.min(range.end))
+            .filter(|r| !r.is_empty())
+            .collect();
+        Self { runs }
+    }
+
+    /// The first `count` samples of the set (all of them if it holds fewer).
+    pub fn leading(&self, count: usize) -> Self {
+        let mut left = count;
+        let mut runs = Vec::new();
+        for r in &self.runs {
+            if left == 0 {
+                break;
+            }
+            let take = r.len().min(left);
+            runs.push(r.start..r.start + take);
+            left -= take;
+        }
+        Self { runs }
+    }
+
+    /// The runs of `0..n` outside the set.
+    pub fn gaps(&self, n: usize) -> Vec<Range<usize>> {
+        let mut gaps = Vec::new();
+        let mut from = 0;
+        for run in self.runs.iter().take_while(|r| r.start < n) {
+            if run.start > from {
+                gaps.push(from..run.start);
+            }
+            from = run.end;
+        }
+        if from < n {
+            gaps.push(from..n);
+        }
+        gaps
+    }
+
+    /// Every sample, in order.
+    pub fn iter(&self) -> impl Iterator<Item = usize> + '_ {
+        self.runs.iter().cloned().flatten()
+    }
+
+    /// `x[k]` for every sample `k` of the set, in order.
+    pub fn gather(&self, x: &[f64]) -> Vec<f64> {
+        self.runs.iter().flat_map(|r| x[r.clone()].iter().copied()).collect()
+    }
+}
+
+impl From<Range<usize>> for Samples {
+    fn from(range: Range<usize>) -> Self {
+        Self::range(range)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn clean_samples_run_between_the_excluded_ones() {
+        let excluded = [true, false, false, true, true, false, false, false, true, false];
+        let clean = Samples::clean(&excluded);
+        assert_eq!(clean.runs(), &[1..3, 5..8, 9..10]);
+        assert_eq!((clean.len(), clean.end()), (6, 10));
+        assert_eq!(clean.iter().collect::<Vec<_>>(), vec![1, 2, 5, 6, 7, 9]);
+        assert_eq!(clean.gaps(10), vec![0..1, 3..5, 8..9]);
+        assert_eq!(clean.gaps(12), vec![0..1, 3..5, 8..9, 10..12]);
+        assert_eq!(Samples::clean(&[false; 4]), Samples::range(0..4));
+        assert!(Samples::clean(&[true; 4]).is_empty());
+    }
+
+    #[test]
+    fn trimming_restarts_a_recursion_after_each_gap() {
+        let clean = Samples::clean(&[false, false, false, true, false, false, false, false, true, false]);
+        assert_eq!(clean.trimmed(2).runs(), &[2..3, 6..8]);
+        assert_eq!(clean.trimmed(0), clean);
+    }
+
+    #[test]
+    fn a_window_and_a_leading_count_cut_across_runs() {
+        let set = Samples::clean(&[false, false, false, true, false, false, false, false]);
+        assert_eq!(set.within(2..6).runs(), &[2..3, 4..6]);
+        assert_eq!(set.leading(4).runs(), &[0..3, 4..5]);
+        assert_eq!(set.leading(100), set);
+        assert_eq!(set.gather(&[0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]), vec![0.0, 1.0, 2.0, 4.0, 5.0, 6.0, 7.0]);
+        assert!(Samples::range(3..3).is_empty() && Samples::range(0..5).is_contiguous());
+    }
+}
