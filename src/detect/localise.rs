@@ -202,14 +202,15 @@ pub struct WhitenedRow {
     pub target: Vec<f64>,
     pub u: Signals,
     /// The samples whose prediction error the filter defines: the recorded ones whose
-    /// filter window holds no gap (the recursion restarts after each).
+    /// filter window holds no gap and that the filter has forgotten the gaps by
+    /// ([`NoiseModel::settling`]).
     pub rows: Samples,
 }
 
 impl WhitenedRow {
     /// The row on the `recorded` samples (the others were filled in and carry no output).
     pub fn new(noise: &NoiseModel, target: &[f64], u: &Signals, residuals: &[Vec<f64>], recorded: &Samples) -> Self {
-        let rows = recorded.trimmed(noise.memory());
+        let rows = recorded.restarted(noise.memory(), noise.settling() - noise.memory());
         if noise.is_white() {
             return Self { target: target.to_vec(), u: u.clone(), rows };
         }

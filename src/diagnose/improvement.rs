@@ -78,8 +78,9 @@ pub fn improvement(
                 0.0
             };
             let ppe = |v: f64| if spread > 0.0 { 100.0 * v / spread } else { f64::NAN };
-            let innovation_rows =
-                noise_models.get(i).map(|noise| recorded.trimmed(noise.memory()).within(held_out.clone()));
+            let innovation_rows = noise_models.get(i).map(|noise| {
+                recorded.restarted(noise.memory(), noise.settling() - noise.memory()).within(held_out.clone())
+            });
             let prediction_error = |innovations: &[Vec<f64>]| match (innovations.get(i), &innovation_rows) {
                 (Some(e), Some(rows)) => mean_square(e, rows),
                 _ => f64::NAN,

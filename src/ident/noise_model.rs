@@ -98,6 +98,17 @@ impl NoiseModel {
         self.order + usize::from(self.differenced)
     }
 
+    /// Samples after a gap before the innovations stop remembering it: the
+    /// [`Self::memory`], and with a moving average the samples `c^k` takes to fall below
+    /// [`GAP_ECHO`]. Values filled into a gap are a guess, and the controller acted on the
+    /// output it saw there, so a guess's error that lingers in the innovations correlates
+    /// with the inputs that follow, as a load does.
+    pub fn settling(&self) -> usize {
+        let c = self.moving_average.abs();
+        let echo = if c > 0.0 && c < 1.0 { (GAP_ECHO.ln() / c.ln()).ceil() as usize } else { 0 };
+        self.memory() + echo
+    }
+
     /// `D x / (1 + c q⁻¹)`, what the autoregression runs on, with `x` zero before its first
     /// sample.
     pub fn prefilter(&self, x: &[f64]) -> Vec<f64> {
@@ -165,6 +176,10 @@ fn prefilter(x: &[f64], differenced: bool, c: f64) -> Vec<f64> {
     }
     z
 }
+
+/// How much of a gap's filled values the innovations may still carry where the samples after
+/// the gap count again (see [`NoiseModel::settling`]).
+pub const GAP_ECHO: f64 = 0.05;
 
 /// Moving-average coefficients tried with differencing: from none to a nearly cancelled unit
 /// root (a level that steps now and then under white noise).
