@@ -95,7 +95,9 @@ async fn a_write_from_a_foreign_origin_gets_403_and_one_from_the_server_itself_p
 #[tokio::test]
 async fn every_page_and_answer_carries_the_security_headers() {
     let app = TestApp::new();
-    for path in ["/", "/index.html", "/app.js", "/docs/", "/openapi.json", "/healthz", "/api/v1/datasets", "/nowhere"] {
+    for path in
+        ["/", "/index.html", "/js/main.js", "/docs/", "/openapi.json", "/healthz", "/api/v1/datasets", "/nowhere"]
+    {
         let reply = app.get(path).await;
         let header = |name: &str| reply.headers.get(name).and_then(|v| v.to_str().ok()).unwrap_or_default().to_string();
         assert_eq!(header("x-content-type-options"), "nosniff", "{path}");
@@ -125,9 +127,13 @@ fn the_dashboard_needs_nothing_its_content_security_policy_forbids() {
     assert!(!page.contains("<style"), "an inline style sheet");
     assert!(!page.contains(" style="), "an inline style attribute");
     assert_eq!(page.split_whitespace().find(|word| is_event_handler(word)), None, "an inline event handler");
-    let script = std::fs::read_to_string(dir.join("app.js")).unwrap();
-    for forbidden in ["setAttribute('style'", "setAttribute(\"style\"", "innerHTML", "eval(", "new Function"] {
-        assert!(!script.contains(forbidden), "app.js uses {forbidden}");
+    let modules: Vec<_> = std::fs::read_dir(dir.join("js")).unwrap().map(|entry| entry.unwrap().path()).collect();
+    assert!(modules.iter().any(|path| path.ends_with("main.js")), "no js/main.js among {modules:?}");
+    for path in modules {
+        let script = std::fs::read_to_string(&path).unwrap();
+        for forbidden in ["setAttribute('style'", "setAttribute(\"style\"", "innerHTML", "eval(", "new Function"] {
+            assert!(!script.contains(forbidden), "{} uses {forbidden}", path.display());
+        }
     }
 }
 

@@ -1,0 +1,68 @@
+// The JSON API: one fetch wrapper that turns every failure into an ApiError carrying the
+// service's code, message and field, and the polling of jobs until they are done.
+
+export const API = '/api/v1';
+export const DONE_STATES = new Set(['succeeded', 'failed']);
+
+export class ApiError extends Error {
+  constructor(status, code, message, field) {
+    super(message);
+    this.status = status;
+    this.code = code;
+    this.field = field || null;
+  }
+}
+
+const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
+
+export async function api(path, { method = 'GET', json, body, text = false } = {}) {
+  const headers = {};
+  if (json !== undefined) {
+    headers['content-type'] = 'application/json';
+    body = JSON.stringify(json);
+  }
+  const token = sessionStorage.getItem('mpmscope-token');
+  if (token && method !== 'GET') headers.authorization = `Bearer ${token}`;
+  // The service takes a multipart upload only with a header that no other site's form can add.
+  if (method !== 'GET') headers['x-requested-with'] = 'mpmscope';
+  const url = path.startsWith('/api/') || path.startsWith('/healthz') || path.startsWith('/openapi') ? path : API + path;
+  let response;
+  try {
+    response = await fetch(url, { method, headers, body });
+  } catch (e) {
+    throw new ApiError(0, 'network_error', `The service did not answer (${e.message}). Is it running?`, null);
+  }
+  if (!response.ok) {
+    let detail = null;
+    try {
+      detail = (await response.json()).error;
+    } catch {
+      detail = null;
+    }
+    throw new ApiError(response.status, detail?.code ?? `http_${response.status}`,
+      detail?.message ?? `${response.status} ${response.statusText}`, detail?.field ?? null);
+  }
+  if (response.status === 204) return null;
+  return text ? response.text() : response.json();
+}
+
+/** The error a failed job carries, as an ApiError. */
+export function jobFailure(job, kind) {
+  const e = job.error || {};
+  return new ApiError(0, e.code || 'job_failed', e.message || `the ${kind} job failed`, e.field);
+}
+
+/** Polls a job until it is done; `onProgress(job)` sees every state. Fails with the job's error. */
+export async function waitForJob(kind, id, onProgress) {
+  let delay = 150;
+  for (;;) {
+    const job = await api(`/${kind}/${encodeURIComponent(id)}`);
+    onProgress?.(job);
+    if (DONE_STATES.has(job.status)) {
+      if (job.status === 'failed') throw jobFailure(job, kind);
+      return job;
+    }
+    await sleep(delay);
+    delay = Math.min(delay * 1.5, 1000);
+  }
+}

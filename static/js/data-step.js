@@ -1,0 +1,459 @@
+// Step 2, the closed-loop data: simulated here (the model with the mismatches set in the
+// grid), uploaded as CSV (with a column mapping for other names) or a stored dataset.
+
+import { ApiError, api } from './api.js';
+import { $, $$, el, setStatus, setupTabs } from './dom.js';
+import { clearError, fieldProblem, showError, trackJob } from './feedback.js';
+import { fmt, fmtTime } from './format.js';
+import { describeMismatches, dims, inputName, isZeroPath, outputName, sameList, subName, unitsFor, withUnit } from './models.js';
+import { drawPreparation } from './plots.js';
+import { jobsChanged, setCsvFile, setDataset, state, subscribe } from './state.js';
+
+// ---------------------------------------------------------------- simulation
+
+const MM_KEYS = [['gain', 'gain ×', 1], ['tau', 'τ ×', 1], ['delay', 'dead time +', 0]];
+
+function renderMismatchTable() {
+  const model = state.model;
+  const { p, m } = dims(model);
+  const u = unitsFor(model);
+  const table = $('#mismatch-table');
+  const caption = table.querySelector('caption');
+  const head = el('tr', {}, el('th', { text: 'output ← input' }),
+    Array.from({ length: m }, (_, j) => el('th', { scope: 'col', text: inputName(model, j) })));
+  const body = Array.from({ length: p }, (_, i) => el('tr', {}, el('th', { scope: 'row', text: outputName(model, i) }),
+    Array.from({ length: m }, (_, j) => {
+      const zero = isZeroPath(model.submodels[i][j]);
+      const inputs = MM_KEYS.map(([key, label, value]) => el('label', {},
+        key === 'delay' ? `${label} (${u.time})` : label,
+        el('input', {
+          type: 'number', step: key === 'delay' ? '0.5' : '0.01', value, id: `mm-${i + 1}-${j + 1}-${key}`,
+          min: key === 'tau' ? '0.01' : null, dataset: { i, j, key, default: value }, disabled: zero,
+          'aria-label': `${subName(i, j)} ${label}${key === 'delay' ? ` (${u.time})` : ''}`,
+        })));
+      return el('td', { dataset: { submodel: subName(i, j) } }, el('div', { class: 'cell' },
+        el('span', { class: 'tag', text: zero ? `${subName(i, j)} (no path)` : subName(i, j) }), inputs));
+    })));
+  table.replaceChildren(caption, el('thead', {}, head), el('tbody', {}, body));
+  markMismatches();
+}
+
+function markMismatches() {
+  for (const td of $$('#mismatch-table td[data-submodel]')) {
+    const changed = $$('input', td).some((input) => input.value !== '' && Number(input.value) !== Number(input.dataset.default));
+    td.classList.toggle('changed', changed);
+    const tag = $('.tag', td);
+    tag.textContent = `${td.dataset.submodel}${changed ? ' ◆ mismatch' : ''}`;
+  }
+}
+
+function collectMismatches() {
+  const out = [];
+  for (const td of $$('#mismatch-table td[data-submodel]')) {
+    const entry = { submodel: td.dataset.submodel };
+    let changed = false;
+    for (const input of $$('input', td)) {
+      const value = input.valueAsNumber;
+      if (Number.isNaN(value)) throw fieldProblem(input, `${td.dataset.submodel}: the ${input.dataset.key} value is empty or not a number`);
+      if (value !== Number(input.dataset.default)) {
+        entry[input.dataset.key] = value;
+        changed = true;
+      }
+    }
+    if (changed) out.push(entry);
+  }
+  return out;
+}
+
+/** The paper's defaults for a 2×2; the service's generic ones otherwise (MpcSettings::for_size). */
+function simDefaults(model) {
+  const { p, m } = dims(model);
+  const paper = p === 2 && m === 2;
+  return {
+    sigma: paper ? [0.001, 0.0001] : Array(p).fill(0.001),
+    band: 0.004,
+    levels: paper ? [[-3, 3], [-0.3, 0.3]] : Array.from({ length: p }, () => [-1, 1]),
+    prediction_horizon: 30,
+    control_horizon: 20,
+    input_weights: Array(m).fill(0),
+    input_rate_weights: Array(m).fill(0.1),
+    output_weights: paper ? [1.5, 1] : Array(p).fill(1),
+    input_rate_bounds: Array.from({ length: m }, () => [-10, 10]),
+    output_bounds: paper ? [[-96, 4], [-0.5, 99.5]] : Array.from({ length: p }, () => [null, null]),
+    slack_weight: 1e5,
+  };
+}
+
+/** A feed step of 0.05 lb/min moves XD by about 0.19 wt %; a random walk of σ 0.001 per
+ * sample drifts about as far over the paper's 2000 samples. */
+const DIST_SIZES = { steps: 0.05, random_walk: 0.001 };
+
+function renderSimAdvanced() {
+  const model = state.model;
+  const d = simDefaults(model);
+  const u = unitsFor(model);
+  const { p, m } = dims(model);
+  const num = (id, value, label, extra = {}) => el('label', {}, label,
+    el('input', { type: 'number', step: 'any', id, value: value ?? '', class: 'num-m', placeholder: extra.placeholder, min: extra.min }));
+  const pair = (id, [lo, hi], label) => el('label', {}, label, el('span', { class: 'pair' },
+    el('input', { type: 'number', step: 'any', id: `${id}-lo`, value: lo ?? '', placeholder: '−∞', 'aria-label': `${label} low` }),
+    '…',
+    el('input', { type: 'number', step: 'any', id: `${id}-hi`, value: hi ?? '', placeholder: '+∞', 'aria-label': `${label} high` })));
+  const outLabel = (i) => withUnit(outputName(model, i), u.output(i));
+  const inLabel = (j) => withUnit(inputName(model, j), u.input(j));
+  $('#sim-advanced').replaceChildren(
+    el('fieldset', {}, el('legend', { text: 'Output noise (white, σ)' }),
+      Array.from({ length: p }, (_, i) => num(`sim-sigma-${i + 1}`, d.sigma[i], `σ ${outLabel(i)}`, { min: 0 })),
+      num('sim-colour', null, 'colouring pole a (blank: white)', { placeholder: 'white' })),
+    el('fieldset', {}, el('legend', { text: 'Unmeasured disturbance (Wood-Berry feed paths; 2×2 plants)' }),
+      el('label', {}, 'kind', el('select', {
+        id: 'sim-dist-kind', disabled: !(p === 2 && m === 2),
+        onchange: (e) => { $('#sim-dist-size').value = DIST_SIZES[e.target.value] ?? ''; },
+      }, el('option', { value: '', text: 'none' }), el('option', { value: 'steps', text: 'step' }),
+      el('option', { value: 'random_walk', text: 'random walk' }))),
+      num('sim-dist-size', DIST_SIZES.steps, 'size (step) or σ per sample (random walk)'),
+      num('sim-dist-at', Math.floor(Number($('#sim-n').value) / 2) || 0, 'step at sample', { min: 0 })),
+    el('fieldset', {}, el('legend', { text: 'Setpoints: PRBS' }),
+      num('sim-band', d.band, 'band [0 b] (0.004: each level held 250 samples)', { min: 0 }),
+      Array.from({ length: p }, (_, i) => pair(`sim-level-${i + 1}`, d.levels[i], `levels ${outLabel(i)}`))),
+    el('fieldset', {}, el('legend', { text: 'MPC horizons and weights' }),
+      num('mpc-ph', d.prediction_horizon, 'prediction horizon (samples)', { min: 1 }),
+      num('mpc-ch', d.control_horizon, 'control horizon (samples)', { min: 1 }),
+      Array.from({ length: m }, (_, j) => num(`mpc-wu-${j + 1}`, d.input_weights[j], `input weight ${inputName(model, j)}`)),
+      Array.from({ length: m }, (_, j) => num(`mpc-wdu-${j + 1}`, d.input_rate_weights[j], `input-rate weight ${inputName(model, j)}`)),
+      Array.from({ length: p }, (_, i) => num(`mpc-wy-${i + 1}`, d.output_weights[i], `output weight ${outputName(model, i)}`)),
+      num('mpc-slack', d.slack_weight, 'output-bound violation penalty', { min: 0 })),
+    el('fieldset', {}, el('legend', { text: 'MPC bounds (deviation variables; blank: none)' }),
+      Array.from({ length: m }, (_, j) => pair(`mpc-du-${j + 1}`, d.input_rate_bounds[j], `input rate ${inLabel(j)} per sample`)),
+      Array.from({ length: p }, (_, i) => pair(`mpc-y-${i + 1}`, d.output_bounds[i], `output ${outLabel(i)}`))),
+  );
+}
+
+function readNumber(id, { optional = false } = {}) {
+  const input = document.getElementById(id);
+  const value = input.valueAsNumber;
+  if (Number.isNaN(value)) {
+    if (optional) return null;
+    throw fieldProblem(input, `${input.closest('label')?.firstChild?.textContent?.trim() || id} is empty or not a number`);
+  }
+  return value;
+}
+
+function simulationRequest() {
+  const { p, m } = dims(state.model);
+  $$('#panel-sim .invalid').forEach((n) => n.classList.remove('invalid'));
+  const range = (n, f) => Array.from({ length: n }, (_, k) => f(k + 1));
+  const bounds = (id) => [readNumber(`${id}-lo`, { optional: true }), readNumber(`${id}-hi`, { optional: true })];
+  const request = {
+    plant: state.modelRef,
+    mismatches: collectMismatches(),
+    n_samples: readNumber('sim-n'),
+    seed: readNumber('sim-seed'),
+    noise: { sigma: range(p, (i) => readNumber(`sim-sigma-${i}`)) },
+    setpoints: { band: readNumber('sim-band'), levels: range(p, (i) => [readNumber(`sim-level-${i}-lo`), readNumber(`sim-level-${i}-hi`)]) },
+    mpc: {
+      prediction_horizon: readNumber('mpc-ph'),
+      control_horizon: readNumber('mpc-ch'),
+      input_weights: range(m, (j) => readNumber(`mpc-wu-${j}`)),
+      input_rate_weights: range(m, (j) => readNumber(`mpc-wdu-${j}`)),
+      output_weights: range(p, (i) => readNumber(`mpc-wy-${i}`)),
+      input_rate_bounds: range(m, (j) => bounds(`mpc-du-${j}`)),
+      output_bounds: range(p, (i) => bounds(`mpc-y-${i}`)),
+      slack_weight: readNumber('mpc-slack'),
+    },
+  };
+  const kind = $('#sim-dist-kind').value;
+  if (kind === 'steps') request.disturbance = { signal: { kind, steps: [{ at: readNumber('sim-dist-at'), size: readNumber('sim-dist-size') }] } };
+  if (kind === 'random_walk') request.disturbance = { signal: { kind, sigma: readNumber('sim-dist-size') } };
+  const colour = readNumber('sim-colour', { optional: true });
+  if (colour !== null) request.noise.colour = colour;
+  const name = $('#sim-name').value.trim();
+  if (name) request.name = name;
+  return request;
+}
+
+/** Puts the service's field path (`mismatches[0].gain`, `mpc.prediction_horizon`) on the input. */
+function markSimField(field) {
+  if (!field) return;
+  const ids = {
+    n_samples: 'sim-n', seed: 'sim-seed', 'setpoints.band': 'sim-band', 'mpc.prediction_horizon': 'mpc-ph',
+    'mpc.control_horizon': 'mpc-ch', 'mpc.slack_weight': 'mpc-slack', 'noise.colour': 'sim-colour',
+    'disturbance.signal.steps': 'sim-dist-at', 'disturbance.signal.sigma': 'sim-dist-size', 'disturbance.path': 'sim-dist-kind',
+  };
+  const input = ids[field] && document.getElementById(ids[field]);
+  if (input) input.classList.add('invalid');
+}
+
+async function runSimulation() {
+  const box = $('#sim-error');
+  clearError(box);
+  let request;
+  try {
+    request = simulationRequest();
+  } catch (e) {
+    showError(box, e, 'Check the simulation settings');
+    return;
+  }
+  const button = $('#sim-run');
+  button.disabled = true;
+  const progress = $('#sim-progress');
+  try {
+    const accepted = await api('/simulations', { method: 'POST', json: request });
+    jobsChanged();
+    const job = await trackJob('simulations', accepted.id, progress, $('#sim-status'), 'Simulation');
+    const meta = await api(`/datasets/${encodeURIComponent(job.dataset_id)}`);
+    setDataset(meta, job);
+    setStatus($('#sim-status'), `Simulation ${job.id} finished: dataset ${meta.id}.`);
+  } catch (e) {
+    markSimField(e.field);
+    showError(box, e, 'The simulation failed');
+    setStatus($('#sim-status'), '');
+  } finally {
+    button.disabled = false;
+    progress.hidden = true;
+    jobsChanged();
+  }
+}
+
+// ---------------------------------------------------------------- upload
+
+const STANDARD_COLUMN = /^(r|u|y|ym)\d+$|^(k|t)$/;
+
+async function chooseCsv(file) {
+  clearError($('#csv-error'));
+  setCsvFile(file);
+  $('#csv-upload').disabled = !file;
+  $('#csv-mapping').hidden = true;
+  if (!file) {
+    setStatus($('#csv-file-info'), '');
+    return;
+  }
+  const head = await file.slice(0, 65536).text();
+  const firstLine = head.split(/\r?\n/, 1)[0] ?? '';
+  const columns = firstLine.split(',').map((c) => c.trim().replace(/^"(.*)"$/, '$1')).filter((c) => c !== '');
+  setStatus($('#csv-file-info'), `${file.name}, ${fmt(file.size / 1024, 3)} kB; columns: ${columns.join(', ') || '(none found)'}`);
+  const standard = columns.length > 0 && columns.every((c) => STANDARD_COLUMN.test(c));
+  if (!standard && columns.length) renderMapping(columns);
+}
+
+function renderMapping(columns) {
+  const model = state.model;
+  const { p, m } = dims(model);
+  const select = (id, label, optional) => el('label', {}, label, el('select', { id, dataset: { optional: optional ? '1' : '' } },
+    el('option', { value: '', text: optional ? '— none —' : '— choose —' }),
+    columns.map((c) => el('option', { value: c, text: c }))));
+  const fields = [
+    Array.from({ length: p }, (_, i) => select(`map-r-${i + 1}`, `setpoint of ${outputName(model, i)}`)),
+    Array.from({ length: m }, (_, j) => select(`map-u-${j + 1}`, `input ${inputName(model, j)}`)),
+    Array.from({ length: p }, (_, i) => select(`map-y-${i + 1}`, `output ${outputName(model, i)}`)),
+    Array.from({ length: p }, (_, i) => select(`map-ym-${i + 1}`, `model prediction of ${outputName(model, i)}`, true)),
+    select('map-time', 'time or sample index', true),
+  ];
+  $('#csv-mapping-fields').replaceChildren(...fields.flat());
+  // Preselect exact, case-insensitive name matches.
+  const guess = (id, names) => {
+    const found = columns.find((c) => names.some((n) => n.toLowerCase() === c.toLowerCase()));
+    if (found) document.getElementById(id).value = found;
+  };
+  for (let i = 0; i < p; i++) {
+    const out = outputName(model, i);
+    guess(`map-r-${i + 1}`, [`r${i + 1}`, `sp${i + 1}`, `sp_${i + 1}`, `setpoint${i + 1}`, `${out}_sp`, `${out}sp`, `sp_${out}`, `${out}_setpoint`]);
+    guess(`map-y-${i + 1}`, [`y${i + 1}`, out]);
+    guess(`map-ym-${i + 1}`, [`ym${i + 1}`, `${out}_model`]);
+  }
+  for (let j = 0; j < m; j++) guess(`map-u-${j + 1}`, [`u${j + 1}`, inputName(model, j)]);
+  guess('map-time', ['t', 'k', 'time']);
+  $('#csv-mapping').hidden = false;
+}
+
+function collectMapping() {
+  if ($('#csv-mapping').hidden) return null;
+  const { p, m } = dims(state.model);
+  const pick = (prefix, n, optional) => {
+    const values = Array.from({ length: n }, (_, k) => document.getElementById(`map-${prefix}-${k + 1}`));
+    if (optional && values.every((s) => !s.value)) return [];
+    const missing = values.find((s) => !s.value);
+    if (missing) {
+      missing.classList.add('invalid');
+      missing.focus();
+      throw new ApiError(0, 'missing_column', `choose the column for “${missing.closest('label').firstChild.textContent}”`, missing.id);
+    }
+    return values.map((s) => s.value);
+  };
+  const mapping = { r: pick('r', p), u: pick('u', m), y: pick('y', p) };
+  const ym = pick('ym', p, true);
+  if (ym.length) mapping.ym = ym;
+  const time = $('#map-time').value;
+  if (time) mapping.time = time;
+  return mapping;
+}
+
+async function uploadCsv() {
+  const box = $('#csv-error');
+  clearError(box);
+  $$('#csv-mapping .invalid').forEach((n) => n.classList.remove('invalid'));
+  const file = state.csvFile;
+  if (!file) return;
+  const form = new FormData();
+  form.append('file', file, file.name);
+  try {
+    const mapping = collectMapping();
+    if (mapping) form.append('columns', JSON.stringify(mapping));
+    const name = $('#csv-name').value.trim();
+    if (name) form.append('name', name);
+    $('#csv-upload').disabled = true;
+    setStatus($('#csv-status'), 'Uploading…');
+    const meta = await api('/datasets', { method: 'POST', body: form });
+    setDataset(meta, null);
+    setStatus($('#csv-status'), `Stored as ${meta.id}.`);
+    jobsChanged();
+    await showPreparation(meta);
+  } catch (e) {
+    setStatus($('#csv-status'), '');
+    showError(box, e, `The file ${file.name} was not accepted`);
+  } finally {
+    $('#csv-upload').disabled = !state.csvFile;
+  }
+}
+
+// What the analysis will make of uploaded data, before it runs: sample time, units and
+// operating point, gaps, and the data themselves (missing samples show as breaks).
+async function showPreparation(meta) {
+  const box = $('#csv-preparation');
+  box.hidden = true;
+  if (!state.modelRef || !state.model) return;
+  const id = encodeURIComponent(meta.id);
+  let prep, series;
+  try {
+    [prep, series] = await Promise.all([
+      api(`/datasets/${id}/preparation`, { method: 'POST', json: { model: state.modelRef } }),
+      api(`/datasets/${id}/json`),
+    ]);
+  } catch (e) {
+    showError($('#csv-error'), e, 'The analysis could not read these data against the model above');
+    return;
+  }
+  const unit = prep.channels.time_unit || 'time units';
+  const st = prep.sample_time;
+  const point = prep.operating_point;
+  const gaps = prep.gaps;
+  const channelList = (list, values) => list.map((c, k) => `${c.name} ${fmt(values[k], 5)}${c.unit ? ` ${c.unit}` : ''}`).join(', ');
+  const facts = [
+    `Sample time: ${fmt(st.data, 5)} ${unit} (${st.time_column === 'index' ? 'a sample index: the model\'s' : `from the ${st.time_column} column`})${st.model_resampled ? `; the model (ts ${fmt(st.model, 5)}) will be discretised at it` : ''}.`,
+    point.inputs
+      ? `Operating point (${point.source}): inputs ${channelList(prep.channels.inputs, point.inputs)}; outputs ${channelList(prep.channels.outputs, point.outputs)}.`
+      : 'Read as deviation variables: no operating point subtracted.',
+    `Why: ${point.reason}.`,
+    `Missing samples: ${gaps.n_excluded} of ${gaps.n_samples} (${fmt(100 * gaps.share, 3)} %)${gaps.runs.length ? ` in ${gaps.runs.length} runs, filled with the last good value and excluded` : ''}.`,
+    ...point.notes,
+  ];
+  $('#prep-facts').replaceChildren(...facts.map((text) => el('li', { text })));
+  box.hidden = false;
+  const timeLabel = `time (${st.time_column === 'timestamp' ? 's since 1970' : unit})`;
+  drawPreparation($('#prep-plots'), state.model, series, unitsFor(state.model), timeLabel);
+}
+
+function setupDropZone() {
+  const zone = $('#drop-zone');
+  zone.addEventListener('dragover', (e) => {
+    e.preventDefault();
+    zone.classList.add('over');
+  });
+  zone.addEventListener('dragleave', () => zone.classList.remove('over'));
+  zone.addEventListener('drop', (e) => {
+    e.preventDefault();
+    zone.classList.remove('over');
+    const file = e.dataTransfer?.files?.[0];
+    if (file) chooseCsv(file).catch((err) => showError($('#csv-error'), err, 'Could not read the file'));
+  });
+  $('#csv-file').addEventListener('change', (e) => {
+    chooseCsv(e.target.files[0]).catch((err) => showError($('#csv-error'), err, 'Could not read the file'));
+  });
+}
+
+// ---------------------------------------------------------------- stored datasets
+
+async function loadDatasets() {
+  const list = await api('/datasets?limit=200');
+  const select = $('#dataset-select');
+  select.replaceChildren(...list.items.map((d) => el('option', {
+    value: d.id,
+    text: `${d.name ? `${d.name} · ` : ''}${d.id} · ${d.n_samples} samples · ${d.n_outputs}×${d.n_inputs} · ${d.source} · ${fmtTime(d.created_at)}`,
+  })));
+  if (!list.items.length) select.append(el('option', { value: '', text: 'no datasets stored yet' }));
+  return list.items;
+}
+
+async function useStoredDataset() {
+  const id = $('#dataset-select').value;
+  clearError($('#dataset-error'));
+  if (!id) return;
+  try {
+    const meta = await api(`/datasets/${encodeURIComponent(id)}`);
+    const sim = meta.simulation_id ? await api(`/simulations/${encodeURIComponent(meta.simulation_id)}`) : null;
+    setDataset(meta, sim);
+  } catch (e) {
+    showError($('#dataset-error'), e, 'Could not open the dataset');
+  }
+}
+
+// ---------------------------------------------------------------- the data to analyse
+
+export function updateDataCurrent() {
+  const node = $('#data-current');
+  const meta = state.dataset;
+  $('#an-run').disabled = !meta;
+  if (!meta) {
+    node.textContent = 'No data yet: simulate, upload or pick a stored dataset.';
+    delete node.dataset.datasetId;
+    return;
+  }
+  node.dataset.datasetId = meta.id;
+  const sim = state.datasetSim;
+  const origin = meta.source === 'simulation' && sim ? `simulated by ${sim.id}, ${describeMismatches(sim.request)}` : meta.source;
+  let text = `Data to analyse: ${meta.name ? `${meta.name} · ` : ''}${meta.id} — ${meta.n_samples} samples, ${meta.n_inputs} inputs, ${meta.n_outputs} outputs${meta.has_model_predictions ? ', with model predictions' : ''} (${origin}).`;
+  if (state.model) {
+    const { p, m } = dims(state.model);
+    if (p !== meta.n_outputs || m !== meta.n_inputs) text += ` Note: the model above is ${p}×${m}, the data ${meta.n_outputs}×${meta.n_inputs}.`;
+  }
+  node.textContent = text;
+}
+
+/** The grid and the settings follow the model's size and channel names. */
+function followModel({ model, previous }) {
+  const resized = !previous || dims(previous).p !== dims(model).p || dims(previous).m !== dims(model).m ||
+    !sameList(previous.inputs, model.inputs) || !sameList(previous.outputs, model.outputs);
+  if (resized) {
+    renderMismatchTable();
+    renderSimAdvanced();
+  }
+  updateDataCurrent();
+}
+
+export function wireDataStep() {
+  subscribe('model', followModel);
+  subscribe('dataset', updateDataCurrent);
+  setupTabs($('#step-data .tabs'), (tab) => {
+    if (tab.id === 'tab-existing') loadDatasets().catch((e) => showError($('#dataset-error'), e, 'Could not list the datasets'));
+  });
+  $('#mismatch-table').addEventListener('input', (e) => {
+    e.target.classList.remove('invalid');
+    markMismatches();
+  });
+  $('#mm-clear').addEventListener('click', () => {
+    for (const input of $$('#mismatch-table input')) input.value = input.dataset.default;
+    markMismatches();
+  });
+  $('#mm-paper').addEventListener('click', () => {
+    $('#mm-clear').click();
+    const gain = $('#mm-1-1-gain');
+    gain.value = '0.7692';
+    markMismatches();
+    gain.focus();
+  });
+  $('#sim-run').addEventListener('click', runSimulation);
+  setupDropZone();
+  $('#csv-upload').addEventListener('click', uploadCsv);
+  $('#dataset-use').addEventListener('click', useStoredDataset);
+  $('#dataset-refresh').addEventListener('click', () => loadDatasets().catch((e) => showError($('#dataset-error'), e, 'Could not list the datasets')));
+}

@@ -1,0 +1,88 @@
+// The dashboard's one state: what the operator has chosen so far and what the service answered.
+// Other modules read it through `state` and change it only through the functions below, which
+// tell the subscribers of a topic what changed:
+//   'model'    the model in use changed: listener({ model, previous })
+//   'dataset'  the data to analyse changed: listener({ dataset, sim })
+//   'jobs'     a job was submitted or finished: the list of past runs is out of date
+// View resources (uPlot instances, timers) stay with the module that draws them.
+
+const current = {
+  plants: [], // presets and stored plants, as GET /plants lists them
+  schema: null, // the OpenAPI document, for the analysis options
+  modelRef: 'wood-berry', // a plant name or an inline model: what requests send
+  model: null, // the model JSON in use (for sizes, names, units)
+  custom: null, // the model being entered
+  dataset: null, // DatasetMeta of the data to analyse
+  datasetSim: null, // the simulation view that produced it, when simulated
+  csvFile: null, // the file chosen for upload
+  result: null, // the analysis shown: { job, report, meta, series, model, sim }
+  rerunning: false, // a re-run with the extended model is under way
+};
+
+/** Read-only access to the state. */
+export const state = Object.freeze({
+  get plants() { return current.plants; },
+  get schema() { return current.schema; },
+  get modelRef() { return current.modelRef; },
+  get model() { return current.model; },
+  get custom() { return current.custom; },
+  get dataset() { return current.dataset; },
+  get datasetSim() { return current.datasetSim; },
+  get csvFile() { return current.csvFile; },
+  get result() { return current.result; },
+  get rerunning() { return current.rerunning; },
+});
+
+const listeners = new Map();
+
+export function subscribe(topic, listener) {
+  if (!listeners.has(topic)) listeners.set(topic, []);
+  listeners.get(topic).push(listener);
+}
+
+function publish(topic, detail) {
+  for (const listener of listeners.get(topic) || []) listener(detail);
+}
+
+export function setPlants(items) {
+  current.plants = items;
+}
+
+export function setSchema(document) {
+  current.schema = document;
+}
+
+/** The model requests name (`ref`: a plant name or the inline model) and its JSON. */
+export function setModel(ref, model) {
+  const previous = current.model;
+  current.modelRef = ref;
+  current.model = model;
+  publish('model', { model, previous });
+}
+
+export function setCustom(model) {
+  current.custom = model;
+}
+
+export function setDataset(meta, sim) {
+  current.dataset = meta;
+  current.datasetSim = sim;
+  publish('dataset', { dataset: meta, sim });
+}
+
+export function setCsvFile(file) {
+  current.csvFile = file || null;
+}
+
+export function setResult(result) {
+  current.result = result;
+}
+
+export function setRerunning(on) {
+  current.rerunning = on;
+}
+
+/** A job was submitted or has finished. */
+export function jobsChanged() {
+  publish('jobs');
+}
