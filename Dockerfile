@@ -8,8 +8,7 @@
 # unprivileged user with the data directory on a volume.
 
 FROM rust:1-slim-bookworm AS build
-# The dashboard is served from <manifest dir>/static (api::DEFAULT_STATIC_DIR), so the build
-# happens in /app and the runtime stage keeps the files at /app/static.
+# The dashboard (static/) is compiled into the binary: the runtime stage needs the binary alone.
 WORKDIR /app
 
 # Dependencies only: a placeholder crate with the real manifest and lock file.
@@ -31,7 +30,6 @@ RUN useradd --system --uid 10001 --home-dir /nonexistent --shell /usr/sbin/nolog
     && mkdir -p /data \
     && chown mpmscope /data
 COPY --from=build /app/target/release/mpmscope /usr/local/bin/mpmscope
-COPY --from=build /app/static /app/static
 
 ENV MPMSCOPE_HOST=0.0.0.0 \
     MPMSCOPE_PORT=8080 \

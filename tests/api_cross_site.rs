@@ -117,7 +117,7 @@ async fn every_page_and_answer_carries_the_security_headers() {
 /// page, and no script that writes a `style` attribute (setting `element.style` is allowed).
 #[test]
 fn the_dashboard_needs_nothing_its_content_security_policy_forbids() {
-    let dir = std::path::Path::new(mpmscope::api::DEFAULT_STATIC_DIR);
+    let dir = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/static"));
     let page = std::fs::read_to_string(dir.join("index.html")).unwrap().to_ascii_lowercase();
     for tag in page.split("<script").skip(1) {
         let opening = &tag[..tag.find('>').unwrap()];

@@ -57,6 +57,47 @@ async fn the_api_reference_and_the_dashboard_are_served() {
     assert!(index.text().contains("mpmscope"));
 }
 
+/// The dashboard comes from the binary, each file with the type a browser needs: a module
+/// script served as anything but JavaScript is refused.
+#[tokio::test]
+async fn the_dashboard_files_are_served_from_the_binary_with_their_content_types() {
+    let app = TestApp::new();
+    let dir = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/static"));
+    let mut files = vec![
+        ("index.html", "text/html"),
+        ("style.css", "text/css"),
+        ("favicon.svg", "image/svg+xml"),
+        ("vendor/uplot/uPlot.iife.min.js", "text/javascript"),
+    ];
+    let modules: Vec<String> = std::fs::read_dir(dir.join("js"))
+        .unwrap()
+        .map(|entry| format!("js/{}", entry.unwrap().file_name().to_string_lossy()))
+        .collect();
+    assert!(modules.contains(&"js/main.js".to_string()), "{modules:?}");
+    files.extend(modules.iter().map(|module| (module.as_str(), "text/javascript")));
+    for (file, content_type) in files {
+        let reply = app.get(&format!("/{file}")).await;
+        assert_eq!(reply.status, StatusCode::OK, "{file}: {}", reply.text());
+        let served = reply.headers["content-type"].to_str().unwrap();
+        assert!(served.starts_with(content_type), "{file} came as {served}");
+        assert_eq!(reply.body, std::fs::read(dir.join(file)).unwrap(), "{file} is served as it is in static/");
+    }
+
+    let index = app.get("/").await;
+    assert!(index.headers["content-type"].to_str().unwrap().starts_with("text/html"));
+    assert!(index.text().contains(r#"<script type="module" src="js/main.js">"#), "{}", index.text());
+    let tag = index.headers["etag"].to_str().unwrap().to_string();
+    let again = app.call_with(Method::GET, "/", &[("if-none-match", &tag)], Body::empty()).await;
+    assert_eq!(again.status, StatusCode::NOT_MODIFIED, "a browser revalidating with the tag gets 304");
+    assert!(again.body.is_empty());
+
+    let missing = app.get("/js/nowhere.js").await;
+    assert_eq!((missing.status, missing.json()["error"]["code"].as_str()), (StatusCode::NOT_FOUND, Some("not_found")));
+    let write = app.call(Method::POST, "/index.html", None, Body::empty()).await;
+    assert_eq!(write.status, StatusCode::METHOD_NOT_ALLOWED);
+    assert_eq!(write.headers["allow"], "GET, HEAD");
+}
+
 #[tokio::test]
 async fn a_csv_upload_answers_201_and_downloads_unchanged() {
     let app = TestApp::new();

@@ -15,6 +15,7 @@
 //! idle clients cannot exhaust the process.
 
 pub mod connections;
+mod dashboard;
 pub mod error;
 pub mod guard;
 pub use crate::document::report;
@@ -37,7 +38,6 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
-use tower_http::services::ServeDir;
 use tower_http::set_header::SetResponseHeaderLayer;
 use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::{DefaultOnFailure, TraceLayer};
@@ -70,8 +70,6 @@ pub struct ServeSettings {
     pub max_job_bytes: usize,
     /// When set, every write needs `Authorization: Bearer <token>`.
     pub token: Option<String>,
-    /// The dashboard's files, served at `/`.
-    pub static_dir: PathBuf,
     /// How long a shutdown waits for running jobs.
     pub shutdown_grace: Duration,
     /// Host names the server answers to besides `localhost`, `host` and IP literals, and whose
@@ -89,9 +87,6 @@ pub struct ServeSettings {
     pub storage: StoragePolicy,
 }
 
-/// Where `cargo run` finds the dashboard; the Docker image puts it at the same path.
-pub const DEFAULT_STATIC_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/static");
-
 impl Default for ServeSettings {
     fn default() -> Self {
         let app = AppSettings::default();
@@ -108,7 +103,6 @@ impl Default for ServeSettings {
             max_horizon: app.max_horizon,
             max_job_bytes: app.max_job_bytes,
             token: None,
-            static_dir: PathBuf::from(DEFAULT_STATIC_DIR),
             shutdown_grace: app.shutdown_grace,
             allowed_hosts: Vec::new(),
             header_timeout: Duration::from_secs(10),
@@ -202,9 +196,9 @@ pub fn openapi() -> utoipa::openapi::OpenApi {
     api_router().into_openapi()
 }
 
-/// The whole HTTP surface for `state`, with `settings`' body limit, request deadline, allowed
-/// hosts and static directory. Every response carries the security headers; the API reference
-/// has a content security policy of its own.
+/// The whole HTTP surface for `state`, with `settings`' body limit, request deadline and allowed
+/// hosts; the dashboard's files come from the binary itself. Every response carries the
+/// security headers; the API reference has a content security policy of its own.
 pub fn app(state: ApiState, settings: &ServeSettings) -> Router {
     let (router, openapi) = api_router().split_for_parts();
     let hosts = Arc::new(HostPolicy::new(&settings.host, &settings.allowed_hosts));
@@ -214,7 +208,7 @@ pub fn app(state: ApiState, settings: &ServeSettings) -> Router {
     let mut app = router
         .route_layer(middleware::from_fn_with_state(state.clone(), require_token))
         .merge(docs)
-        .fallback_service(ServeDir::new(&settings.static_dir))
+        .fallback(dashboard::serve)
         .layer(TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, settings.request_timeout))
         .layer(middleware::map_response(json_errors))
         .layer(middleware::from_fn_with_state(hosts, check_host_and_origin))
