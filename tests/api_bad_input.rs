@@ -410,7 +410,7 @@ fn cases() -> Vec<Case> {
             b"r1,u1,y1,y2\n1,2,3,4\n1,2,3,4\n",
             422,
             "channel_mismatch",
-            Some("r"),
+            Some("r2"),
         ),
         post_csv("a single row", b"r1,u1,y1\n1,2,3\n", 422, "too_few_samples", Some("csv")),
         post_csv("empty body", b"", 400, "empty_csv", Some("csv")),

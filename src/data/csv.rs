@@ -135,7 +135,9 @@ pub enum CsvError {
     ChannelGap { kind: ChannelKind, column: String },
     #[error("no {} columns: expected {kind}1, {kind}2, …", .kind.describe())]
     NoChannels { kind: ChannelKind },
-    #[error("{kind} has {found} columns, expected {expected}: one per output y")]
+    /// `kind` (setpoints or model predictions) has `found` columns where the outputs ask for
+    /// `expected`: one of either side is missing.
+    #[error("column {} is missing: {}", missing_channel(*kind, *expected, *found), count_mismatch(*kind, *expected, *found))]
     ChannelCount { kind: ChannelKind, expected: usize, found: usize },
     #[error("{kind} has {found} columns, the limit is {limit}")]
     TooManyChannels { kind: ChannelKind, found: usize, limit: usize },
@@ -175,9 +177,8 @@ impl CsvError {
             | CsvError::TimeNotIncreasing { column, .. }
             | CsvError::NotFinite { column, .. } => column.clone(),
             CsvError::MappedColumnMissing { kind, .. } => format!("columns.{kind}"),
-            CsvError::NoChannels { kind }
-            | CsvError::ChannelCount { kind, .. }
-            | CsvError::TooManyChannels { kind, .. } => kind.prefix().to_string(),
+            CsvError::ChannelCount { kind, expected, found } => missing_channel(*kind, *expected, *found),
+            CsvError::NoChannels { kind } | CsvError::TooManyChannels { kind, .. } => kind.prefix().to_string(),
             CsvError::Dataset(e) => e.field().to_string(),
             CsvError::Empty
             | CsvError::Ragged { .. }
@@ -199,6 +200,23 @@ impl CsvError {
             _ => None,
         }
     }
+}
+
+/// The first column that would pair `kind`'s columns with the outputs: `r2` when there are
+/// fewer setpoints than outputs, `y2` when there are more.
+fn missing_channel(kind: ChannelKind, outputs: usize, found: usize) -> String {
+    if found < outputs { format!("{kind}{}", found + 1) } else { format!("{}{}", ChannelKind::Y, outputs + 1) }
+}
+
+fn count_mismatch(kind: ChannelKind, outputs: usize, found: usize) -> String {
+    let columns = |n: usize, what: &str| format!("{n} {what} column{}", if n == 1 { "" } else { "s" });
+    format!(
+        "{} ({kind}) for {} (y); each output needs one {} column{}",
+        columns(found, kind.describe()),
+        columns(outputs, "output"),
+        kind.describe(),
+        if kind == ChannelKind::Ym { ", or none has one" } else { "" },
+    )
 }
 
 /// Where each header column goes: `targets[c]` is the destination of column `c`.
@@ -591,8 +609,9 @@ mod tests {
             ("r1,u1,y2\n1,2,3\n", "y1", "y1 is missing"),
             ("r1,u1,foo\n1,2,3\n", "foo", "\"foo\""),
             ("r1,u1,y1,y1\n1,2,3,4\n", "y1", "more than once"),
-            ("r1,r2,u1,y1\n1,1,2,3\n", "r", "expected 1"),
-            ("r1,r2,u1,y1,y2,ym1\n1,1,2,3,4,5\n", "ym", "expected 2"),
+            ("r1,r2,u1,y1\n1,1,2,3\n", "y2", "column y2 is missing"),
+            ("r1,r2,u1,y1,y2,ym1\n1,1,2,3,4,5\n", "ym2", "column ym2 is missing"),
+            ("r1,u1,y1,y2\n1,2,3,4\n", "r2", "column r2 is missing"),
             ("r1,u1\n1,2\n", "y", "no output columns"),
             ("r1,y1\n1,2\n", "u", "no input columns"),
             ("k,t,r1,u1,y1\n0,0,1,2,3\n", "t", "more than once"),
@@ -604,6 +623,16 @@ mod tests {
             assert_eq!(err.field(), *field, "{text:?}: {err}");
             assert!(err.to_string().contains(message), "{text:?}: {err}");
         }
+    }
+
+    #[test]
+    fn a_file_without_y2_says_that_y2_is_missing_rather_than_counting_setpoints() {
+        let error = read("k,r1,r2,u1,u2,y1\n0,1,1,2,2,3\n1,1,1,2,2,3\n").unwrap_err();
+        assert_eq!(error.field(), "y2");
+        assert_eq!(
+            error.to_string(),
+            "column y2 is missing: 2 setpoint columns (r) for 1 output column (y); each output needs one setpoint column"
+        );
     }
 
     #[test]
