@@ -4,10 +4,11 @@
 
 import { DONE_STATES, api, jobFailure } from './api.js';
 import { $, $$, el, setStatus } from './dom.js';
-import { clearError, fieldProblem, showError, trackJob } from './feedback.js';
+import { clearError, fieldProblem, labelOf, showError, trackJob } from './feedback.js';
+import { unusableModelError, useModel } from './model-editor.js';
 import { METHOD_LABELS, clone, resolveModel, truePlant } from './models.js';
 import { showAnalysis } from './results.js';
-import { jobsChanged, setRerunning, state } from './state.js';
+import { jobsChanged, setDataset, setRerunning, state } from './state.js';
 
 const OPTION_LABELS = {
   family_alpha: 'False-alarm probability, all submodels together',
@@ -157,6 +158,11 @@ async function runAnalysis() {
   const box = $('#an-error');
   clearError(box);
   if (!state.dataset) return;
+  const unusable = unusableModelError();
+  if (unusable) {
+    showError(box, unusable, 'Not analysed');
+    return;
+  }
   let request;
   try {
     request = { dataset_id: state.dataset.id, model: state.modelRef, ...collectAnalysisOptions() };
@@ -169,7 +175,10 @@ async function runAnalysis() {
     await submitAnalysis(request, $('#an-progress'), $('#an-status'));
   } catch (e) {
     const input = e.field && $(`#analysis-options [data-option="${CSS.escape(e.field)}"]`);
-    if (input) input.classList.add('invalid');
+    if (input) {
+      input.classList.add('invalid');
+      e.label = labelOf(input);
+    }
     showError(box, e, 'The analysis failed');
     setStatus($('#an-status'), '');
   } finally {
@@ -199,6 +208,9 @@ export async function openAnalysis(id) {
     if (job.status === 'failed') throw jobFailure(job, 'analysis');
     setStatus(status, `Showing analysis ${job.id}.`);
     await showAnalysis(job);
+    // Steps 1 and 2 take its model and data, so that what runs next starts from what is shown.
+    useModel(job.request?.model);
+    setDataset(state.result.meta, state.result.sim);
   } catch (e) {
     showError($('#an-error'), e, `Analysis ${id}`);
   }

@@ -10,6 +10,8 @@ export class ApiError extends Error {
     this.status = status;
     this.code = code;
     this.field = field || null;
+    // The field as the page names it, when the page knows it.
+    this.label = null;
   }
 }
 

@@ -3,8 +3,9 @@
 
 import { ApiError, api } from './api.js';
 import { $, $$, el, setStatus, setupTabs } from './dom.js';
-import { clearError, fieldProblem, showError, trackJob } from './feedback.js';
+import { clearError, fieldProblem, labelOf, showError, trackJob } from './feedback.js';
 import { fmt, fmtTime } from './format.js';
+import { unusableModelError } from './model-editor.js';
 import { describeMismatches, dims, inputName, isZeroPath, outputName, sameList, subName, unitsFor, withUnit } from './models.js';
 import { drawPreparation } from './plots.js';
 import { jobsChanged, setCsvFile, setDataset, state, subscribe } from './state.js';
@@ -172,8 +173,10 @@ function simulationRequest() {
   return request;
 }
 
-/** Puts the service's field path (`mismatches[0].gain`, `mpc.prediction_horizon`) on the input. */
-function markSimField(field) {
+/** Puts the service's field path (`mismatches[0].gain`, `mpc.prediction_horizon`) on the
+ * input, and names the input in the error. */
+function markSimField(error) {
+  const field = error.field;
   if (!field) return;
   const ids = {
     n_samples: 'sim-n', seed: 'sim-seed', 'setpoints.band': 'sim-band', 'mpc.prediction_horizon': 'mpc-ph',
@@ -181,12 +184,19 @@ function markSimField(field) {
     'disturbance.signal.steps': 'sim-dist-at', 'disturbance.signal.sigma': 'sim-dist-size', 'disturbance.path': 'sim-dist-kind',
   };
   const input = ids[field] && document.getElementById(ids[field]);
-  if (input) input.classList.add('invalid');
+  if (!input) return;
+  input.classList.add('invalid');
+  error.label = labelOf(input);
 }
 
 async function runSimulation() {
   const box = $('#sim-error');
   clearError(box);
+  const unusable = unusableModelError();
+  if (unusable) {
+    showError(box, unusable, 'Not simulated');
+    return;
+  }
   let request;
   try {
     request = simulationRequest();
@@ -205,7 +215,7 @@ async function runSimulation() {
     setDataset(meta, job);
     setStatus($('#sim-status'), `Simulation ${job.id} finished: dataset ${meta.id}.`);
   } catch (e) {
-    markSimField(e.field);
+    if (e instanceof ApiError) markSimField(e);
     showError(box, e, 'The simulation failed');
     setStatus($('#sim-status'), '');
   } finally {
@@ -229,11 +239,37 @@ async function chooseCsv(file) {
     return;
   }
   const head = await file.slice(0, 65536).text();
-  const firstLine = head.split(/\r?\n/, 1)[0] ?? '';
-  const columns = firstLine.split(',').map((c) => c.trim().replace(/^"(.*)"$/, '$1')).filter((c) => c !== '');
-  setStatus($('#csv-file-info'), `${file.name}, ${fmt(file.size / 1024, 3)} kB; columns: ${columns.join(', ') || '(none found)'}`);
+  const lines = head.split(/\r?\n/).filter((line) => line.trim() !== '');
+  const columns = (lines[0] ?? '').split(',').map((c) => c.trim().replace(/^"(.*)"$/, '$1')).filter((c) => c !== '');
+  const size = `${file.name}, ${fmt(file.size / 1024, 3)} kB`;
+  const refusal = notSamplesReason(head, lines, columns);
+  if (refusal) {
+    setCsvFile(null);
+    $('#csv-upload').disabled = true;
+    setStatus($('#csv-file-info'), size);
+    showError($('#csv-error'), new ApiError(0, 'not_csv', `${file.name} is not a dataset CSV: ${refusal}`, 'file'));
+    return;
+  }
+  setStatus($('#csv-file-info'), `${size}; columns: ${columns.join(', ')}`);
   const standard = columns.length > 0 && columns.every((c) => STANDARD_COLUMN.test(c));
   if (!standard && columns.length) renderMapping(columns);
+}
+
+/** Why a file whose first 64 KiB are `head` cannot be closed-loop samples, or null: a binary
+ * file, a header of fewer than the three columns (setpoint, input, output) every dataset has,
+ * or no number in its first rows (prose with commas in it). */
+function notSamplesReason(head, lines, columns) {
+  if (head.includes('\u0000')) return 'it is not text.';
+  if (!lines.length) return 'it is empty.';
+  if (columns.length === 1 && lines[0].includes(';')) return 'its columns are separated by semicolons; the service reads commas.';
+  if (columns.length < 3) {
+    return `its first line has ${columns.length === 1 ? 'no comma' : `${columns.length} columns`}; a dataset names at least a setpoint, an input and an output column, separated by commas.`;
+  }
+  const rows = lines.slice(1, 6);
+  if (!rows.length) return 'it has a header but no rows of samples.';
+  const isNumber = (cell) => cell.trim() !== '' && Number.isFinite(Number(cell.trim()));
+  if (!rows.some((row) => row.split(',').some(isNumber))) return 'its first rows hold no numbers: this reads as text, not samples.';
+  return null;
 }
 
 function renderMapping(columns) {
@@ -276,7 +312,9 @@ function collectMapping() {
     if (missing) {
       missing.classList.add('invalid');
       missing.focus();
-      throw new ApiError(0, 'missing_column', `choose the column for “${missing.closest('label').firstChild.textContent}”`, missing.id);
+      const error = new ApiError(0, 'missing_column', `choose which column of the file holds the ${labelOf(missing)}`, missing.id);
+      error.label = labelOf(missing);
+      throw error;
     }
     return values.map((s) => s.value);
   };
@@ -294,11 +332,17 @@ async function uploadCsv() {
   $$('#csv-mapping .invalid').forEach((n) => n.classList.remove('invalid'));
   const file = state.csvFile;
   if (!file) return;
+  let mapping;
+  try {
+    mapping = collectMapping();
+  } catch (e) {
+    showError(box, e, `${file.name} is not uploaded yet`);
+    return;
+  }
   const form = new FormData();
   form.append('file', file, file.name);
+  if (mapping) form.append('columns', JSON.stringify(mapping));
   try {
-    const mapping = collectMapping();
-    if (mapping) form.append('columns', JSON.stringify(mapping));
     const name = $('#csv-name').value.trim();
     if (name) form.append('name', name);
     $('#csv-upload').disabled = true;

@@ -3,7 +3,6 @@
 
 import { ApiError, waitForJob } from './api.js';
 import { $, el, setStatus } from './dom.js';
-import { isNum } from './format.js';
 
 export function showError(box, error, context) {
   box.hidden = false;
@@ -11,12 +10,13 @@ export function showError(box, error, context) {
   const title = context ? `${context}: ${error.message}` : error.message;
   box.append(el('strong', { text: title }));
   if (error instanceof ApiError) {
-    const bits = [];
-    if (error.field) bits.push(el('span', {}, 'at ', el('span', { class: 'field', text: error.field })));
-    if (error.code) bits.push(el('span', { text: ` (${error.code}${error.status ? `, HTTP ${error.status}` : ''})` }));
-    box.append(el('span', {}, bits));
+    // The code and the field's path serve whoever reports the fault: a tooltip, not the text.
+    box.title = [error.code, error.status ? `HTTP ${error.status}` : null, error.field ? `field ${error.field}` : null]
+      .filter(Boolean).join(', ');
+    if (error.label && !error.message.includes(error.label)) box.append(el('span', { text: `Check “${error.label}”.` }));
     if (error.status === 401) box.append(tokenForm());
   } else {
+    box.removeAttribute('title');
     // Not an API answer: a bug of this page. Say so rather than hide it.
     box.append(el('span', { text: ` (a fault in the dashboard: ${error.name})` }));
   }
@@ -25,6 +25,12 @@ export function showError(box, error, context) {
 export function clearError(box) {
   box.hidden = true;
   box.replaceChildren();
+  box.removeAttribute('title');
+}
+
+/** What the operator reads as the name of `input`: its ARIA label or its label's text. */
+export function labelOf(input) {
+  return input.getAttribute('aria-label') || input.closest('label')?.firstChild?.textContent?.trim() || '';
 }
 
 function tokenForm() {
@@ -43,18 +49,25 @@ function tokenForm() {
 export function fieldProblem(input, message) {
   input.classList.add('invalid');
   input.focus();
-  return new ApiError(0, 'invalid_value', message, input.id);
+  const error = new ApiError(0, 'invalid_value', message, input.id);
+  error.label = labelOf(input);
+  return error;
 }
 
-/** Polls a job with a progress bar and status text; returns the finished job. */
+/** Polls a job with a progress bar and status text; returns the finished job. The service
+ * knows whether a job waits or runs, not how far its numerics have got: the bar (given no
+ * value in the page) is indeterminate, and the text says what is known and for how long. */
 export async function trackJob(kind, id, progress, status, label) {
   progress.hidden = false;
-  progress.value = 0;
+  let runningSince = null;
+  const describe = (job) => {
+    if (job.status === 'queued') return 'waiting for a worker';
+    if (job.status !== 'running') return job.status;
+    runningSince ??= Date.now();
+    return `running (${Math.round((Date.now() - runningSince) / 1000)} s)`;
+  };
   try {
-    return await waitForJob(kind, id, (job) => {
-      progress.value = isNum(job.progress) ? job.progress : 0;
-      setStatus(status, `${label} ${job.id}: ${job.status}${job.status === 'running' ? ` ${Math.round(100 * (job.progress || 0))} %` : ''}…`);
-    });
+    return await waitForJob(kind, id, (job) => setStatus(status, `${label} ${job.id}: ${describe(job)}…`));
   } finally {
     progress.hidden = true;
   }

@@ -3,10 +3,10 @@
 
 import { ApiError, api } from './api.js';
 import { $, $$, el, setStatus, setupTabs } from './dom.js';
-import { clearError, showError } from './feedback.js';
+import { clearError, labelOf, showError } from './feedback.js';
 import { fmt, isNum } from './format.js';
 import { clone, dims, inputName, outputName, subName, submodelText, unitsFor, withUnit } from './models.js';
-import { setCustom, setModel, setPlants, state, subscribe } from './state.js';
+import { setCustom, setModel, setModelProblem, setPlants, state, subscribe } from './state.js';
 
 export async function loadPlants(selectName) {
   const list = await api('/plants');
@@ -32,6 +32,7 @@ function usePreset() {
   const u = unitsFor(model);
   const names = `${model.outputs?.join(', ') || 'y1…'} ← ${model.inputs?.join(', ') || 'u1…'}`;
   setStatus($('#preset-desc'), `${plant.description ? `${plant.description} · ` : ''}${p} outputs × ${m} inputs (${names}), Ts = ${fmt(model.ts)} ${u.time}.`);
+  setModelProblem(null);
   setModel(plant.name, model);
 }
 
@@ -56,6 +57,8 @@ export function renderModelView(container, model, original) {
 }
 
 // -- entering a model
+
+const PARAMETER_NAMES = { gain: 'gain K', tau: 'time constant τ', delay: 'dead time' };
 
 function startCustom(from = state.model) {
   setCustom(clone(from || { ts: 1, submodels: [[{ gain: 1, tau: 1, delay: 0 }]] }));
@@ -142,6 +145,7 @@ function customFromJson() {
     } catch (e) {
       $('#model-json').classList.add('invalid');
       showError($('#model-error'), new ApiError(0, 'invalid_json', `the JSON does not parse: ${e.message}`, null));
+      setModelProblem('its JSON does not parse');
       return;
     }
     setCustom(parsed);
@@ -162,29 +166,42 @@ function checkCustom() {
       for (const [j, sub] of row.entries()) {
         if (!sub || typeof sub !== 'object') return [`model.submodels[${i}][${j}]`, 'a submodel is an object'];
         for (const key of ['gain', 'tau', 'delay']) {
-          if (key in sub && !isNum(sub[key])) return [`model.submodels[${i}][${j}].${key}`, `${subName(i, j)}: ${key} must be a number`];
+          const path = `model.submodels[${i}][${j}].${key}`;
+          if (key in sub && !isNum(sub[key])) return [path, `${subName(i, j)}: ${PARAMETER_NAMES[key]} must be a number`];
+          // The service refuses these too, but only once a simulation or an analysis sends them.
+          if (key !== 'gain' && sub[key] < 0) return [path, `${subName(i, j)}: the ${PARAMETER_NAMES[key]} is ${fmt(sub[key])}; it must be zero or more`];
         }
       }
     }
     return null;
   })();
-  $$('#model-table .invalid, #model-json.invalid').forEach((n) => n.classList.remove('invalid'));
+  $$('#model-table .invalid, #model-json.invalid').forEach((n) => {
+    n.classList.remove('invalid');
+    n.removeAttribute('aria-invalid');
+  });
   if (problem) {
-    markModelField(problem[0]);
-    showError($('#model-error'), new ApiError(0, 'invalid_model', problem[1], problem[0]));
+    const error = new ApiError(0, 'invalid_model', problem[1], problem[0]);
+    error.label = markModelField(problem[0]);
+    showError($('#model-error'), error);
+    setModelProblem(problem[1]);
     return false;
   }
   clearError($('#model-error'));
+  setModelProblem(null);
   setStatus($('#model-status'), 'The model is used inline by the next simulation and analysis; save it to reuse it by name.');
   setModel(clone(model), clone(model));
   return true;
 }
 
+/** Marks the table's input of `field` (a path such as `model.submodels[0][1].tau`), or the
+ * JSON when the table has none; returns what the page calls it. */
 function markModelField(field) {
   const path = (field || '').replace(/^model\./, '');
   const input = path && $(`#model-table [data-path="${CSS.escape(path)}"]`);
-  if (input) input.classList.add('invalid');
-  else $('#model-json').classList.add('invalid');
+  const marked = input || $('#model-json');
+  marked.classList.add('invalid');
+  marked.setAttribute('aria-invalid', 'true');
+  return input ? labelOf(input) : 'the model JSON';
 }
 
 /** Shows the preset picker or the model entry. */
@@ -208,9 +225,34 @@ async function saveCustom() {
     await loadPlants(name);
     setStatus($('#model-status'), `The service accepted the model and stored it as “${name}”.`);
   } catch (e) {
-    if (e.field) markModelField(e.field);
+    if (e.field) e.label = markModelField(e.field);
     showError($('#model-error'), e, 'The service refused the model');
   }
+}
+
+/** The error to show instead of running when the model being entered has a problem: the
+ * requests would otherwise carry the last valid model, not the one on screen. */
+export function unusableModelError() {
+  if (!state.modelProblem) return null;
+  return new ApiError(0, 'invalid_model', `the model in step 1 cannot be used yet: ${state.modelProblem}`, 'model');
+}
+
+/** Makes step 1 use `ref`, as a stored analysis names its model: a preset or stored plant's
+ * name, or an inline model. */
+export function useModel(ref) {
+  clearError($('#model-error'));
+  if (ref && typeof ref === 'object') {
+    showSource('custom');
+    startCustom(ref);
+    return;
+  }
+  if (!state.plants.some((p) => p.name === ref)) {
+    setStatus($('#model-status'), `The analysis used the plant “${ref}”, which is no longer stored; step 1 keeps its model.`);
+    return;
+  }
+  showSource('preset');
+  $('#preset-select').value = ref;
+  usePreset();
 }
 
 /** Makes `model` the one being entered in step 1 (the extended model of a result). */

@@ -6,6 +6,7 @@ import { openAnalysis } from './analysis-step.js';
 import { $, el, setStatus } from './dom.js';
 import { clearError, showError } from './feedback.js';
 import { fmtTime } from './format.js';
+import { describeMismatches } from './models.js';
 import { setDataset, subscribe } from './state.js';
 
 let runsTimer = 0;
@@ -16,27 +17,72 @@ export function refreshRunsSoon() {
 
 const STATUS_MARK = { queued: '… queued', running: '▶ running', succeeded: '✓ succeeded', failed: '✗ failed' };
 
+// A finished job never changes: its view (request, report) is fetched once.
+const finishedViews = new Map();
+
+/** The full view of each listed job, or null where it could not be read (deleted meanwhile). */
+async function viewsOf(kind, items) {
+  return Promise.all(items.map(async (job) => {
+    if (finishedViews.has(job.id)) return finishedViews.get(job.id);
+    try {
+      const view = await api(`/${kind}/${encodeURIComponent(job.id)}`);
+      if (DONE_STATES.has(view.status)) finishedViews.set(job.id, view);
+      return view;
+    } catch {
+      return null;
+    }
+  }));
+}
+
+/** A plant or model as a request names it: a preset or stored plant's name, or inline. */
+const modelLabel = (ref, inline) => (typeof ref === 'string' ? ref : ref ? inline : '—');
+
+function flaggedSummary(view) {
+  if (!view) return '—';
+  if (view.status === 'failed') return `✗ ${view.error?.message || 'failed'}`;
+  if (view.status !== 'succeeded') return STATUS_MARK[view.status] || view.status;
+  const flagged = view.report?.flagged || [];
+  return flagged.length ? `⚠ ${flagged.join(', ')}` : '✓ none flagged';
+}
+
+/** When a job was made, with its id beneath for reference. */
+const whenCell = (job) => el('td', { class: 'text' }, fmtTime(job.created_at), el('br'), el('code', { class: 'small', text: job.id }));
+
+function runsTable(kind, items, views, datasets) {
+  if (!items.length) return el('p', { class: 'hint', text: 'None yet.' });
+  const analyses = kind === 'analyses';
+  const headings = analyses ? ['Created', 'Data', 'Model', 'Flagged', ''] : ['Created', 'Name', 'Plant', 'Mismatch injected', 'Status', ''];
+  const dataName = (id) => {
+    const meta = datasets.get(id);
+    return meta ? `${meta.name || meta.id} (${meta.source}, ${meta.n_samples} samples)` : id || '—';
+  };
+  return el('table', { class: 'data', dataset: { runs: kind } },
+    el('thead', {}, el('tr', {}, headings.map((h) => el('th', { scope: 'col', text: h })))),
+    el('tbody', {}, items.map((job, k) => {
+      const request = views[k]?.request;
+      const cells = analyses
+        ? [dataName(job.dataset_id), modelLabel(request?.model, 'entered model'), flaggedSummary(views[k] ?? job)]
+        : [request?.name || '—', modelLabel(request?.plant, 'entered plant') + (request?.model ? `, model ${modelLabel(request.model, 'entered')}` : ''),
+          request ? describeMismatches(request) : '—', STATUS_MARK[job.status] || job.status];
+      return el('tr', { dataset: { id: job.id } }, whenCell(job), cells.map((text) => el('td', { class: 'text', text })),
+        el('td', {}, el('button', {
+          type: 'button', class: 'secondary', text: analyses ? 'Open' : 'Use its data',
+          'aria-label': `${analyses ? 'Open analysis' : 'Use the data of simulation'} ${job.id}`,
+          disabled: !analyses && job.status !== 'succeeded' ? true : null,
+          onclick: () => (analyses ? openAnalysis(job.id) : useSimulation(job.id)),
+        })));
+    })));
+}
+
 async function refreshRuns() {
   clearError($('#runs-error'));
-  const [analyses, simulations] = await Promise.all([api('/analyses?limit=50'), api('/simulations?limit=50')]);
-  const table = (items, kind) => {
-    if (!items.length) return el('p', { class: 'hint', text: 'None yet.' });
-    return el('table', { class: 'data', dataset: { runs: kind } },
-      el('thead', {}, el('tr', {}, ['Id', 'Status', 'Created', 'Dataset', ''].map((h) => el('th', { scope: 'col', text: h })))),
-      el('tbody', {}, items.map((job) => el('tr', { dataset: { id: job.id } },
-        el('td', { class: 'text' }, el('code', { text: job.id })),
-        el('td', { class: 'text', text: `${STATUS_MARK[job.status] || job.status}${job.status === 'running' ? ` ${Math.round(100 * job.progress)} %` : ''}` }),
-        el('td', { class: 'text', text: fmtTime(job.created_at) }),
-        el('td', { class: 'text' }, job.dataset_id ? el('code', { text: job.dataset_id }) : '—'),
-        el('td', {}, el('button', {
-          type: 'button', class: 'secondary', text: kind === 'analyses' ? 'Open' : 'Use its data',
-          'aria-label': `${kind === 'analyses' ? 'Open analysis' : 'Use the data of simulation'} ${job.id}`,
-          disabled: kind === 'simulations' && job.status !== 'succeeded' ? true : null,
-          onclick: () => (kind === 'analyses' ? openAnalysis(job.id) : useSimulation(job.id)),
-        }))))));
-  };
-  $('#runs-analyses').replaceChildren(table(analyses.items, 'analyses'));
-  $('#runs-simulations').replaceChildren(table(simulations.items, 'simulations'));
+  const [analyses, simulations, datasets] = await Promise.all([
+    api('/analyses?limit=50'), api('/simulations?limit=50'), api('/datasets?limit=200'),
+  ]);
+  const [analysisViews, simulationViews] = await Promise.all([viewsOf('analyses', analyses.items), viewsOf('simulations', simulations.items)]);
+  const byId = new Map(datasets.items.map((d) => [d.id, d]));
+  $('#runs-analyses').replaceChildren(runsTable('analyses', analyses.items, analysisViews, byId));
+  $('#runs-simulations').replaceChildren(runsTable('simulations', simulations.items, simulationViews, byId));
   const active = [...analyses.items, ...simulations.items].filter((j) => !DONE_STATES.has(j.status)).length;
   setStatus($('#runs-status'), `${analyses.total} analyses, ${simulations.total} simulations stored${active ? `; ${active} still running (refreshing)` : ''}.`);
   if (active) {

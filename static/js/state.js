@@ -12,6 +12,7 @@ const current = {
   modelRef: 'wood-berry', // a plant name or an inline model: what requests send
   model: null, // the model JSON in use (for sizes, names, units)
   custom: null, // the model being entered
+  modelProblem: null, // why the model being entered cannot be used yet, or null
   dataset: null, // DatasetMeta of the data to analyse
   datasetSim: null, // the simulation view that produced it, when simulated
   csvFile: null, // the file chosen for upload
@@ -26,6 +27,7 @@ export const state = Object.freeze({
   get modelRef() { return current.modelRef; },
   get model() { return current.model; },
   get custom() { return current.custom; },
+  get modelProblem() { return current.modelProblem; },
   get dataset() { return current.dataset; },
   get datasetSim() { return current.datasetSim; },
   get csvFile() { return current.csvFile; },
@@ -62,6 +64,11 @@ export function setModel(ref, model) {
 
 export function setCustom(model) {
   current.custom = model;
+}
+
+/** Why the model in step 1 cannot be used (it stays the last valid one), or null. */
+export function setModelProblem(text) {
+  current.modelProblem = text;
 }
 
 export function setDataset(meta, sim) {

@@ -170,6 +170,17 @@ async function checkResults(label, analysisId, hidden) {
     console.log(`# ${label}: the report has no "paper" part (yet): no stem plots or PPE tables to check`);
   }
 
+  const loop = report.improvement?.closed_loop;
+  const tracking = await page.$$eval('#res-closed-loop table[data-table="tracking"] tbody tr',
+    (rows) => rows.map((row) => Array.from(row.cells).map((cell) => cell.textContent.trim())));
+  if (loop) {
+    check(`${label}: the closed-loop ISE and IAE before and after are shown for each output`,
+      tracking.length === loop.outputs.length && tracking.every((cells) => cells.length === 6 && cells.every((c) => c !== '' && c !== '—')),
+      JSON.stringify(tracking));
+  } else {
+    check(`${label}: no tracking table where the report has no closed-loop comparison`, tracking.length === 0, JSON.stringify(tracking));
+  }
+
   const filled = await page.evaluate(() => {
     const rows = (sel) => Array.from(document.querySelectorAll(`${sel} tbody tr`));
     const full = (trs) => trs.length > 0 && trs.every((tr) => Array.from(tr.cells).every((c) => c.textContent.trim() !== ''));
@@ -203,6 +214,29 @@ try {
   await page.goto(`${base}/`);
   await page.waitForSelector('body[data-ready="true"]');
   check('the dashboard loads and lists the presets', await page.$eval('#preset-select', (s) => Array.from(s.options).some((o) => o.value === 'wood-berry')));
+
+  // ---------------------------------------------------------------- entering a model
+  await page.check('input[name="model-source"][value="custom"]');
+  check('"Enter or paste" hides the preset picker and shows the model table',
+    !(await page.isVisible('#preset-wrap')) && await page.isVisible('#model-table'));
+  // A negative time constant is caught in its cell as it is typed, and nothing runs on it.
+  const tau = '#model-table input[data-path="submodels[0][0].tau"]';
+  await page.fill(tau, '-3');
+  await page.press(tau, 'Tab');
+  await page.waitForSelector('#model-error:not([hidden])');
+  const tauError = await page.evaluate((selector) => ({
+    text: document.getElementById('model-error').innerText,
+    invalid: document.querySelector(selector).getAttribute('aria-invalid'),
+  }), tau);
+  check('a negative τ is refused in its cell, the cell named', /G11/.test(tauError.text) && /time constant/.test(tauError.text) && tauError.invalid === 'true',
+    JSON.stringify(tauError));
+  await page.click('#sim-run');
+  await page.waitForSelector('#sim-error:not([hidden])');
+  const simRefused = await page.$eval('#sim-error', (n) => n.innerText);
+  check('Simulate refuses the model in step 1 and says why, not "plant"', /model in step 1/.test(simRefused) && /G11/.test(simRefused) && !/plant/i.test(simRefused),
+    simRefused.replace(/\s+/g, ' '));
+  await page.check('input[name="model-source"][value="preset"]');
+  check('"Preset or stored plant" shows the picker again', await page.isVisible('#preset-wrap') && !(await page.isVisible('#custom-model')));
   await page.selectOption('#preset-select', 'wood-berry');
 
   // ---------------------------------------------------------------- simulate a hidden mismatch
@@ -224,8 +258,19 @@ try {
 
   // ---------------------------------------------------------------- analyse
   phase = 'analyse';
+  await page.evaluate(() => {
+    const status = document.getElementById('an-status');
+    window.analysisStatuses = [];
+    new MutationObserver(() => window.analysisStatuses.push(status.textContent))
+      .observe(status, { childList: true, characterData: true, subtree: true });
+  });
   await page.click('#an-run');
   await page.waitForSelector('#results[data-state="ready"]', { timeout: JOB_TIMEOUT_MS });
+  const progress = await page.evaluate(() => ({
+    statuses: window.analysisStatuses, determinate: document.getElementById('an-progress').hasAttribute('value'),
+  }));
+  check('the analysis progress claims no percentage it does not know', !progress.determinate && progress.statuses.length > 0 &&
+    progress.statuses.every((text) => !/%/.test(text)), JSON.stringify(progress.statuses.slice(0, 4)));
   const analysisId = await page.$eval('#results', (n) => n.dataset.analysisId);
   const report = await checkResults('analysis', analysisId, hidden);
   await page.screenshot({ path: join(SHOTS, '2-results-1280x800.png') });
@@ -308,12 +353,63 @@ try {
   await page.click('#runs-refresh');
   await page.waitForSelector(`#runs-analyses tr[data-id="${rerunId}"]`);
   check('the past runs list both analyses', await page.$$eval('#runs-analyses tr[data-id]', (rows, ids) => ids.every((id) => rows.some((r) => r.dataset.id === id)), [analysisId, rerunId]));
+  const runRow = (list, id) => page.$eval(`${list} tr[data-id="${id}"]`, (row) => row.innerText);
+  const firstRow = await runRow('#runs-analyses', analysisId);
+  const flaggedWords = report.flagged.length ? report.flagged : ['none flagged'];
+  check('a past analysis shows its data, model and what it flagged', /wood-berry/.test(firstRow) && flaggedWords.every((name) => firstRow.includes(name)),
+    firstRow.replace(/\s+/g, ' '));
+  const simulationRow = await runRow('#runs-simulations', (await apiJson(`/datasets/${datasetId}`)).simulation_id);
+  check('a past simulation shows its plant and the mismatch injected', /wood-berry/.test(simulationRow) && simulationRow.includes(hidden),
+    simulationRow.replace(/\s+/g, ' '));
+
+  // Opening a stored analysis brings its model and data back into steps 1 and 2.
+  const openStored = async (id) => {
+    await page.click(`#runs-analyses tr[data-id="${id}"] button`);
+    await page.waitForFunction((wanted) => {
+      const section = document.getElementById('results');
+      return section.dataset.analysisId === wanted && section.dataset.state === 'ready';
+    }, id, { timeout: JOB_TIMEOUT_MS });
+    return page.evaluate(() => ({
+      dataset: document.getElementById('data-current').dataset.datasetId,
+      source: document.querySelector('input[name="model-source"]:checked').value,
+      preset: document.getElementById('preset-select').value,
+    }));
+  };
+  const openedRerun = await openStored(rerunId);
+  check('opening the re-run puts its extended model in step 1 and its data in step 2',
+    openedRerun.source === 'custom' && openedRerun.dataset === rerun.dataset_id, JSON.stringify(openedRerun));
+  const openedFirst = await openStored(analysisId);
+  check('opening the first analysis puts Wood-Berry back in step 1 and its data in step 2',
+    openedFirst.source === 'preset' && openedFirst.preset === 'wood-berry' && openedFirst.dataset === datasetId, JSON.stringify(openedFirst));
 
   // ---------------------------------------------------------------- a malformed CSV
   phase = 'bad-upload';
   await page.focus('#tab-sim');
   await page.keyboard.press('ArrowRight');
   check('the data tabs answer the arrow keys', await page.$eval('#tab-upload', (t) => t.getAttribute('aria-selected') === 'true'));
+  // A text file is refused before any column is offered for mapping.
+  const note = 'Dear team, the column is back on line, all good\nThanks, Bob\n';
+  await page.setInputFiles('#csv-file', { name: 'shift-notes.txt', mimeType: 'text/plain', buffer: Buffer.from(note) });
+  await page.waitForSelector('#csv-error:not([hidden])');
+  const refused = await page.evaluate(() => ({
+    text: document.getElementById('csv-error').innerText,
+    mapping: !document.getElementById('csv-mapping').hidden,
+    upload: !document.getElementById('csv-upload').disabled,
+  }));
+  check('a text file is refused as not a dataset CSV, and no mapping is offered',
+    /shift-notes\.txt is not a dataset CSV/.test(refused.text) && !refused.mapping && !refused.upload, JSON.stringify(refused));
+
+  // A file whose columns need a mapping, uploaded before the mapping is complete: the page
+  // names the field in words and keeps its code for the tooltip.
+  await page.setInputFiles('#csv-file', { name: 'other-names.csv', mimeType: 'text/csv', buffer: Buffer.from('a,b,c,d,e,f\n1,2,3,4,5,6\n2,3,4,5,6,7\n') });
+  await page.waitForSelector('#csv-mapping:not([hidden])');
+  await page.click('#csv-upload');
+  await page.waitForSelector('#csv-error:not([hidden])');
+  const mappingError = await page.$eval('#csv-error', (n) => ({ text: n.innerText, title: n.title }));
+  check('an incomplete mapping names the field in words, its code only in the tooltip',
+    /setpoint of XD/.test(mappingError.text) && !/missing_column|map-r-1/.test(mappingError.text) && /missing_column/.test(mappingError.title),
+    JSON.stringify(mappingError));
+
   const broken = 'k,r1,r2,u1,u2,y1,y2\n0,3,-0.3,3.9,0.22,0,0\n1,3,-0.3,not-a-number,0.2,0.1,0\n2,3,-0.3\n';
   await page.setInputFiles('#csv-file', { name: 'broken.csv', mimeType: 'text/csv', buffer: Buffer.from(broken) });
   await page.waitForSelector('#csv-upload:not([disabled])');
@@ -323,6 +419,14 @@ try {
   check('a malformed CSV shows the service\'s error', /broken\.csv/.test(errorText) && errorText.length > 30, errorText.replace(/\s+/g, ' '));
   check('the error names where the file is wrong', /row|line|column|u1|field/i.test(errorText), errorText.replace(/\s+/g, ' '));
   await page.screenshot({ path: join(SHOTS, '6-bad-csv-1280x800.png') });
+  // A file without y2: the message names the missing column, not a count of setpoints.
+  const noY2 = 'k,r1,r2,u1,u2,y1\n0,3,-0.3,3.9,0.22,0\n1,3,-0.3,3.8,0.2,0.1\n2,3,-0.3,3.8,0.2,0.1\n';
+  await page.setInputFiles('#csv-file', { name: 'no-y2.csv', mimeType: 'text/csv', buffer: Buffer.from(noY2) });
+  await page.waitForSelector('#csv-upload:not([disabled])');
+  await page.click('#csv-upload');
+  await page.waitForFunction(() => /no-y2\.csv/.test(document.getElementById('csv-error').innerText));
+  const noY2Error = await page.$eval('#csv-error', (n) => n.innerText);
+  check('a CSV without y2 is told that column y2 is missing', /column y2 is missing/.test(noY2Error), noY2Error.replace(/\s+/g, ' '));
 
   // ---------------------------------------------------------------- nothing else went wrong
   const expected = (p) => p.phase === 'bad-upload' && (
