@@ -388,7 +388,7 @@ async function showPreparation(meta) {
       ? `Operating point (${point.source}): inputs ${channelList(prep.channels.inputs, point.inputs)}; outputs ${channelList(prep.channels.outputs, point.outputs)}.`
       : 'Read as deviation variables: no operating point subtracted.',
     `Why: ${point.reason}.`,
-    `Missing samples: ${gaps.n_excluded} of ${gaps.n_samples} (${fmt(100 * gaps.share, 3)} %)${gaps.runs.length ? ` in ${gaps.runs.length} runs, filled with the last good value and excluded` : ''}.`,
+    `Missing samples: ${gaps.n_excluded} of ${gaps.n_samples} (${fmt(100 * gaps.share, 3)} %)${gaps.runs.length ? ` in ${gaps.runs.length} runs; no fit reads them and the filters restart after each gap` : ''}.`,
     ...point.notes,
   ];
   $('#prep-facts').replaceChildren(...facts.map((text) => el('li', { text })));
