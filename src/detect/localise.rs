@@ -17,7 +17,7 @@ use rayon::prelude::*;
 use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 
 use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
-use super::structure::{StructureTest, enrich_row};
+use super::structure::{StructureTest, enrich_row, refit_shapes_when_held};
 use crate::data::Dataset;
 use crate::ident::{NoiseModel, NoiseModelSettings, fit_noise_model};
 use crate::plant::{Perturbation, Submodel, TfMatrix};
@@ -652,6 +652,7 @@ fn test_row(
         // and then repairs the free fit below. Both always run: a warm fit that clears the
         // submodel says nothing about whether the free fit it started from is the optimum.
         let held = problem.fit_best_of(&[j], &[Some(&full.perturbations), None], settings)?;
+        let held = refit_shapes_when_held(problem, &[j], held, settings);
         // A restricted fit below the free one means the free fit stopped in a local minimum:
         // the restricted optimum is a point of the free fit's space too, so the free fit
         // restarts from it and can only improve. Every statistic stays non-negative and honest.

@@ -160,6 +160,7 @@ fn second_order(f: &Fopdt, ratio: f64) -> Submodel {
 }
 
 /// The row fitted with submodel `j` of `structure` replaced by the second-order shape.
+#[allow(clippy::too_many_arguments)]
 fn fit_shape(
     problem: &RowProblem<'_>,
     structure: &TfMatrix,
@@ -167,14 +168,90 @@ fn fit_shape(
     f: &Fopdt,
     ratio: f64,
     start: Option<&[Perturbation]>,
+    held: &[usize],
     settings: &RowFitSettings,
 ) -> Option<(FittedRow, TfMatrix)> {
     // A positive second-order lag with the model's dead time is always a valid submodel, and a
     // fit that fails for lack of samples fails the same for every shape: either way there is
     // no candidate.
     let candidate = structure.with_submodel(problem.output, j, second_order(f, ratio)).ok()?;
-    let fit = problem.with_structure(&candidate).fit(&[], start, settings).ok()?;
+    let fit = problem.with_structure(&candidate).fit(held, start, settings).ok()?;
     Some((fit, candidate))
+}
+
+/// Golden-section search of a time-constant ratio in `bracket` for the fit `fit(ratio, start)`
+/// with the smallest RSS, from `found` (the best fit so far and its structure), each trial
+/// warm-started from the best. Stops once both inner points' sums are within
+/// [`RATIO_TOLERANCE`] noise variances of the best, after at most [`MAX_GOLDEN_STEPS`].
+fn golden_ratio_search(
+    bracket: Range<f64>,
+    found: (FittedRow, TfMatrix),
+    fit: impl Fn(f64, &[Perturbation]) -> Option<(FittedRow, TfMatrix)>,
+) -> (FittedRow, TfMatrix) {
+    let (mut a, mut b) = (bracket.start, bracket.end);
+    let mut found = found;
+    let golden = 0.5 * (5f64.sqrt() - 1.0);
+    for _ in 0..MAX_GOLDEN_STEPS {
+        let (c, d) = (b - golden * (b - a), a + golden * (b - a));
+        let start = found.0.perturbations.clone();
+        let (at_c, at_d) = (fit(c, &start), fit(d, &start));
+        let rss = |x: &Option<(FittedRow, TfMatrix)>| x.as_ref().map_or(f64::INFINITY, |(fit, _)| fit.rss);
+        let (rss_c, rss_d) = (rss(&at_c), rss(&at_d));
+        if rss_c < rss_d {
+            b = d;
+        } else {
+            a = c;
+        }
+        for trial in [at_c, at_d].into_iter().flatten() {
+            if trial.0.rss < found.0.rss {
+                found = trial;
+            }
+        }
+        if rss_c.max(rss_d) - found.0.rss < RATIO_TOLERANCE * found.0.noise_variance() {
+            break;
+        }
+    }
+    found
+}
+
+/// `held` (the row's fit with the submodels `inputs` held at the model's) with the ratio of
+/// every second-order shape the structure chose searched again. The shapes were chosen with
+/// every submodel free, and holding one moves the best shape of the others: a restricted fit
+/// that kept the shapes would charge the held submodel with their misfit, and flag it.
+pub fn refit_shapes_when_held(
+    problem: &RowProblem<'_>,
+    inputs: &[usize],
+    held: FittedRow,
+    settings: &RowFitSettings,
+) -> FittedRow {
+    let i = problem.output;
+    let mut found = (held, problem.structure().clone());
+    for k in (0..problem.model.n_inputs()).filter(|k| !inputs.contains(k)) {
+        let (Submodel::Fopdt(f), Some(ratio)) = (problem.model.submodel(i, k), chosen_ratio(problem, k)) else {
+            continue;
+        };
+        let base = found.1.clone();
+        let bracket = (ratio / 2.0).max(SECOND_ORDER_RATIOS[0] / 4.0)..(ratio * 2.0).min(1.0);
+        found = golden_ratio_search(bracket, found, |ratio, start| {
+            fit_shape(problem, &base, k, f, ratio, Some(start), inputs, settings)
+        });
+    }
+    found.0
+}
+
+/// The ratio of the second-order shape the structure chose for input `k`, if it chose one in
+/// place of the model's first-order lag.
+fn chosen_ratio(problem: &RowProblem<'_>, k: usize) -> Option<f64> {
+    let (Submodel::Fopdt(_), Submodel::Rational(r)) =
+        (problem.model.submodel(problem.output, k), problem.structure_submodel(k))
+    else {
+        return None;
+    };
+    // den = [τ₁τ₂, τ₁ + τ₂, 1]; the ratio is τ₂/τ₁ with τ₂ the smaller.
+    let [product, sum, _] = r.den[..] else { return None };
+    let root = (sum * sum - 4.0 * product).max(0.0).sqrt();
+    let (tau1, tau2) = ((sum + root) / 2.0, (sum - root) / 2.0);
+    (tau1 > 0.0).then(|| tau2 / tau1)
 }
 
 /// The row fitted with a first-order lag where the model has no path from input `j`: unit
@@ -270,7 +347,7 @@ pub fn enrich_row(
         };
         let mut best_ratio = None;
         for (index, ratio) in SECOND_ORDER_RATIOS.into_iter().enumerate() {
-            let trial = fit_shape(problem, &structure, j, &f, ratio, None, settings);
+            let trial = fit_shape(problem, &structure, j, &f, ratio, None, &[], settings);
             if consider(trial, &mut best, &mut structure) {
                 best_ratio = Some(index);
             }
@@ -280,27 +357,12 @@ pub fn enrich_row(
         // the grid neighbours of the best ratio, warm-started from the best fit, until the
         // shapes it compares differ by less than the noise can show.
         let Some(index) = best_ratio else { continue };
-        let mut a = if index == 0 { SECOND_ORDER_RATIOS[0] / 4.0 } else { SECOND_ORDER_RATIOS[index - 1] };
-        let mut b = SECOND_ORDER_RATIOS.get(index + 1).copied().unwrap_or(SECOND_ORDER_RATIOS[index]);
-        let golden = 0.5 * (5f64.sqrt() - 1.0);
-        for _ in 0..MAX_GOLDEN_STEPS {
-            let (c, d) = (b - golden * (b - a), a + golden * (b - a));
-            let start = best.perturbations.clone();
-            let at_c = fit_shape(problem, &structure, j, &f, c, Some(&start), settings);
-            let at_d = fit_shape(problem, &structure, j, &f, d, Some(&start), settings);
-            let rss = |x: &Option<(FittedRow, TfMatrix)>| x.as_ref().map_or(f64::INFINITY, |(fit, _)| fit.rss);
-            let (rss_c, rss_d) = (rss(&at_c), rss(&at_d));
-            if rss_c < rss_d {
-                b = d;
-            } else {
-                a = c;
-            }
-            consider(at_c, &mut best, &mut structure);
-            consider(at_d, &mut best, &mut structure);
-            if rss_c.max(rss_d) - best.rss < RATIO_TOLERANCE * best.noise_variance() {
-                break;
-            }
-        }
+        let a = if index == 0 { SECOND_ORDER_RATIOS[0] / 4.0 } else { SECOND_ORDER_RATIOS[index - 1] };
+        let b = SECOND_ORDER_RATIOS.get(index + 1).copied().unwrap_or(SECOND_ORDER_RATIOS[index]);
+        let base = structure.clone();
+        (best, structure) = golden_ratio_search(a..b, (best, structure), |ratio, start| {
+            fit_shape(problem, &base, j, &f, ratio, Some(start), &[], settings)
+        });
     }
     let submodels = structure.submodels()[i].clone();
     Ok((RowStructure { tests, submodels }, best))

@@ -224,6 +224,11 @@ impl<'a> RowProblem<'a> {
         RowProblem { structure, ..RowProblem::new(self.model, self.output, self.target, self.u, self.rows.clone()) }
     }
 
+    /// The model with the submodels free fits perturb.
+    pub fn structure(&self) -> &TfMatrix {
+        self.structure
+    }
+
     /// The submodel free fits of input `j` perturb.
     pub fn structure_submodel(&self, j: usize) -> &Submodel {
         self.structure.submodel(self.output, j)
@@ -337,11 +342,20 @@ impl RowProblem<'_> {
                 }
             })
             .collect();
+        // A shape the structure search chose in place of the model's (the time constants'
+        // ratio of a second-order lag) was estimated from these data too, so it counts as a
+        // parameter: the F test of that submodel frees it with the rest. A path the model
+        // lacks starts from a guess the fit rescales, and adds none.
+        let shape_chosen = |j: usize| {
+            let own = self.model.submodel(self.output, j);
+            !matches!(own, Submodel::Zero) && self.structure_submodel(j) != own
+        };
         let n_params = 1 + freedom
             .iter()
-            .map(|f| match f {
+            .enumerate()
+            .map(|(j, f)| match f {
                 Freedom::Fixed => 0,
-                Freedom::Free { with_tau } => 2 + usize::from(*with_tau),
+                Freedom::Free { with_tau } => 2 + usize::from(*with_tau) + usize::from(shape_chosen(j)),
             })
             .sum::<usize>();
         let found = self.rows.len();
