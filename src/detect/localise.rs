@@ -652,7 +652,6 @@ fn test_row(
         // and then repairs the free fit below. Both always run: a warm fit that clears the
         // submodel says nothing about whether the free fit it started from is the optimum.
         let held = problem.fit_best_of(&[j], &[Some(&full.perturbations), None], settings)?;
-        let held = refit_shapes_when_held(problem, &[j], held, settings);
         // A restricted fit below the free one means the free fit stopped in a local minimum:
         // the restricted optimum is a point of the free fit's space too, so the free fit
         // restarts from it and can only improve. Every statistic stays non-negative and honest.
@@ -662,9 +661,20 @@ fn test_row(
         restricted.push(Some(held));
     }
     let row_tests = (0..problem.model.n_inputs())
-        .map(|j| match &restricted[j] {
-            None => untested(problem.output, j, problem.structure_submodel(j)),
-            Some(held) => submodel_test((problem.output, j), problem.structure_submodel(j), &full, held, limits),
+        .map(|j| {
+            let Some(held) = restricted[j].take() else {
+                return untested(problem.output, j, problem.structure_submodel(j));
+            };
+            let test = |held: &FittedRow| {
+                submodel_test((problem.output, j), problem.structure_submodel(j), &full, held, limits)
+            };
+            let first = test(&held);
+            // Letting the row's second-order shapes move can only lower the restricted fit's
+            // sum, so only a flag can change: the search runs for flagged submodels alone.
+            if !first.flagged {
+                return first;
+            }
+            test(&refit_shapes_when_held(problem, &[j], held, settings))
         })
         .collect();
     Ok((full, row_tests))
