@@ -44,7 +44,8 @@ pub enum Command {
     Serve(ServeArgs),
     /// Simulate a plant under MPC and write the dataset CSV to stdout.
     Simulate(SimulateArgs),
-    /// Analyse a dataset against a model and write the report JSON to stdout.
+    /// Analyse a dataset against a model and write the report JSON to stdout; when the file's
+    /// own predictions (ym columns) do not come from the model, say so on stderr too.
     Analyze(AnalyzeArgs),
 }
 
@@ -181,7 +182,9 @@ pub struct SimulateArgs {
 
 #[derive(Debug, clap::Args)]
 pub struct AnalyzeArgs {
-    /// The dataset CSV (columns r1.., u1.., y1.., optional ym1.., k or t).
+    /// The dataset CSV (columns r1.., u1.., y1.., optional ym1.., k or t). The controller's own
+    /// predictions ym1.. are compared with the model's prediction from u, never used in its
+    /// place; the report's `controller_predictions` says whether they come from the model.
     #[arg(long)]
     pub data: PathBuf,
     /// The controller's model: a model JSON file or a preset name.
@@ -355,8 +358,14 @@ fn cli_argument(field: &str) -> &'static str {
     }
 }
 
-/// `mpmscope analyze`: the analysis report JSON, by the same path as the service's jobs.
-pub fn analyze_command(args: &AnalyzeArgs, out: impl std::io::Write) -> Result<(), CliError> {
+/// `mpmscope analyze`: the analysis report JSON on `out`, by the same path as the service's
+/// jobs; each output whose file predictions do not come from the model gets a line on `notes`,
+/// since a person reading the terminal would not look for it in the JSON.
+pub fn analyze_command(
+    args: &AnalyzeArgs,
+    out: impl std::io::Write,
+    mut notes: impl std::io::Write,
+) -> Result<(), CliError> {
     let model = load_model(&args.model, "model")?;
     let bytes = std::fs::read(&args.data).map_err(|e| CliError::at("data", format!("{}: {e}", args.data.display())))?;
     let markers = args.missing.clone().map(MissingMarkers).unwrap_or_default();
@@ -371,5 +380,11 @@ pub fn analyze_command(args: &AnalyzeArgs, out: impl std::io::Write) -> Result<(
         CliError::at(argument, e.message.clone())
     })?;
     serde_json::to_writer_pretty(out, &report)
-        .map_err(|e| CliError { argument: None, message: format!("writing the report: {e}") })
+        .map_err(|e| CliError { argument: None, message: format!("writing the report: {e}") })?;
+    let disagreeing = report.controller_predictions.iter().flat_map(|p| &p.outputs).filter(|o| o.agrees == Some(false));
+    for output in disagreeing {
+        writeln!(notes, "note: {}", output.message)
+            .map_err(|e| CliError { argument: None, message: format!("writing a note: {e}") })?;
+    }
+    Ok(())
 }

@@ -28,7 +28,7 @@ fn main() -> ExitCode {
         None => serve(&cli.serve),
         Some(Command::Serve(args)) => serve(&args),
         Some(Command::Simulate(args)) => simulate(&args, std::io::stdout().lock()),
-        Some(Command::Analyze(args)) => analyze_command(&args, std::io::stdout().lock()),
+        Some(Command::Analyze(args)) => analyze_command(&args, std::io::stdout().lock(), std::io::stderr().lock()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -347,6 +347,10 @@ async fn the_real_analysis_finds_the_hidden_g11_gain_mismatch_in_an_uploaded_csv
     let output1 = &mismatched["improvement"]["outputs"][0];
     assert!(output1["residual_variance_after"].as_f64() < output1["residual_variance_before"].as_f64(), "{output1}");
     assert_eq!(baseline["flagged"], json!([]), "{baseline}");
+    for report in &reports {
+        let predictions = &report["controller_predictions"];
+        assert_eq!(predictions["agree"], true, "the files' ym come from the nominal model: {predictions}");
+    }
 }
 
 #[tokio::test]

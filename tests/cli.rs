@@ -33,6 +33,61 @@ fn simulate_then_analyze_finds_the_paper_case_from_the_command_line() {
     assert!((gain / (12.8 * 0.7692) - 1.0).abs() < 0.05, "gain {gain}");
     assert!(report["improvement"]["outputs"][0]["reduction_pct"].as_f64().unwrap() > 80.0);
     assert!(report["extended_model"]["submodels"].is_array());
+    // The simulated controller ran the model analysed, so its predictions are the model's own.
+    let predictions = &report["controller_predictions"];
+    assert_eq!(predictions["agree"], true, "{predictions}");
+    assert!(predictions["outputs"].as_array().unwrap().iter().all(|o| o["share"].as_f64().unwrap() < 1e-9));
+    assert!(out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// The paper case's controller runs the nominal Wood-Berry model; the model analysed here has
+/// G11's gain at the plant's value, so the file's predictions of XD are not its own.
+#[test]
+fn a_file_whose_predictions_come_from_another_model_says_so_per_output_and_keeps_its_verdict() {
+    let sim = mpmscope(&["simulate", "--mismatch", "G11:gain=0.7692", "--seed", "3"]);
+    assert!(sim.status.success(), "{}", String::from_utf8_lossy(&sim.stderr));
+    let with_ym = String::from_utf8(sim.stdout).unwrap();
+    // k, r1, r2, u1, u2, y1, y2 of each line: the last two columns are ym1, ym2.
+    let without_ym: String =
+        with_ym.lines().map(|line| line.splitn(8, ',').take(7).collect::<Vec<_>>().join(",") + "\n").collect();
+    let model = r#"{"ts":1.0,"outputs":["XD","XB"],"submodels":[
+        [{"gain":9.846,"tau":16.7,"delay":1.0},{"gain":-18.9,"tau":21.0,"delay":3.0}],
+        [{"gain":6.6,"tau":10.9,"delay":7.0},{"gain":-19.4,"tau":14.4,"delay":3.0}]]}"#;
+    let model_path = temp_path("g11-at-the-plant.json");
+    std::fs::write(&model_path, model).unwrap();
+    let mut reports = Vec::new();
+    for (name, csv) in [("with-ym.csv", &with_ym), ("without-ym.csv", &without_ym)] {
+        let path = temp_path(name);
+        std::fs::write(&path, csv).unwrap();
+        let out = mpmscope(&["analyze", "--data", path.to_str().unwrap(), "--model", model_path.to_str().unwrap()]);
+        std::fs::remove_file(&path).ok();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        reports.push((report, String::from_utf8(out.stderr).unwrap()));
+    }
+    std::fs::remove_file(&model_path).ok();
+    let ((with, notes), (without, silence)) = (&reports[0], &reports[1]);
+    assert_eq!(with["flagged"], without["flagged"], "the file's ym never enters the analysis");
+    assert!(without.get("controller_predictions").is_none() && silence.is_empty(), "{silence}");
+
+    let predictions = &with["controller_predictions"];
+    assert_eq!(predictions["agree"], false, "{predictions}");
+    assert!(predictions["message"].as_str().unwrap().contains("XD"), "{predictions}");
+    let (xd, xb) = (&predictions["outputs"][0], &predictions["outputs"][1]);
+    assert_eq!((xd["name"].as_str(), xd["agrees"].as_bool()), (Some("XD"), Some(false)), "{xd}");
+    assert!(xd["share"].as_f64().unwrap() > 0.05, "a 23 % gain on XD's main path: {xd}");
+    assert!(
+        xd["message"]
+            .as_str()
+            .unwrap()
+            .starts_with("the controller's predictions in the file do not come from this model")
+    );
+    assert_eq!(xb["agrees"], true, "G11 does not reach XB: {xb}");
+    assert_eq!(notes.lines().count(), 1, "{notes}");
+    assert!(
+        notes.starts_with("note: the controller's predictions in the file do not come from this model: ym1 (XD)"),
+        "{notes}"
+    );
 }
 
 #[test]

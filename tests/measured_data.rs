@@ -9,7 +9,10 @@ mod api_support;
 
 use api_support::TestApp;
 use mpmscope::app::{AnalysisOptions, Numerics, analysis_report};
-use mpmscope::data::{CsvLimits, DataUnits, Dataset, PrepareSettings, read_csv};
+use mpmscope::data::{
+    CsvLimits, DataUnits, Dataset, PREDICTION_TOLERANCE, PrepareSettings, check_predictions, prepare, read_csv,
+};
+use mpmscope::detect::model_predictions;
 use mpmscope::document::report::{AnalysisReport, FindingDto};
 use mpmscope::plant::{Perturbation, TfMatrix, wood_berry};
 use mpmscope::signal::{PAPER_BAND, PAPER_LEVELS, SetpointSpec, Signals, prbs_channels};
@@ -24,8 +27,8 @@ const REST: f64 = 100.0;
 const G11_GAIN_FACTOR: f64 = 0.75;
 
 /// The paper's case sampled every `ts` minutes (the model's continuous parameters, the
-/// setpoints' holds as long in minutes), with `REST` minutes at rest first; without `ym`, which
-/// historians do not record.
+/// setpoints' holds as long in minutes), with `REST` minutes at rest first; with the
+/// controller's `ym`, which an export may carry.
 fn simulate(ts: f64) -> (TfMatrix, Dataset) {
     let model = wood_berry().with_ts(ts).unwrap();
     let g11 = model.submodel(0, 0).perturbed(&Perturbation { gain_factor: G11_GAIN_FACTOR, ..Default::default() });
@@ -40,9 +43,7 @@ fn simulate(ts: f64) -> (TfMatrix, Dataset) {
         seed: 5,
         ..ClosedLoopSpec::for_model(model.clone())
     };
-    let mut data = run_closed_loop(&spec).expect("the paper's loop runs").dataset;
-    data.ym = None;
-    (model, data)
+    (model, run_closed_loop(&spec).expect("the paper's loop runs").dataset)
 }
 
 fn one_minute_case() -> &'static (TfMatrix, Dataset) {
@@ -77,13 +78,18 @@ struct Export {
     minutes: Option<f64>,
     /// `(column, samples)` whose cells are bad-quality markers.
     missing: Vec<(&'static str, Range<usize>)>,
+    /// Write the controller's predictions `ym` too (most historians do not record them).
+    predictions: bool,
+    /// Round every value to this many significant digits.
+    significant_digits: Option<usize>,
 }
 
 impl Export {
     fn csv(&self, data: &Dataset) -> String {
         let (u_level, y_level) = self.operating_point.clone().unwrap_or((vec![0.0; 2], vec![0.0; 2]));
         let time = if self.timestamps.is_some() || self.minutes.is_some() { "t" } else { "k" };
-        let mut text = format!("{time},r1,r2,u1,u2,y1,y2\n");
+        let predictions = if self.predictions { ",ym1,ym2" } else { "" };
+        let mut text = format!("{time},r1,r2,u1,u2,y1,y2{predictions}\n");
         let markers = ["", "Bad Input", "NaN", "I/O Timeout"];
         for k in 0..data.n_samples() {
             match (self.timestamps, self.minutes) {
@@ -95,7 +101,7 @@ impl Export {
                 (None, Some(ts)) => write!(text, "{}", k as f64 * ts).unwrap(),
                 (None, None) => write!(text, "{k}").unwrap(),
             }
-            let columns = [
+            let mut columns = vec![
                 ("r1", data.r.channel(0)[k] + y_level[0]),
                 ("r2", data.r.channel(1)[k] + y_level[1]),
                 ("u1", data.u.channel(0)[k] + u_level[0]),
@@ -103,9 +109,15 @@ impl Export {
                 ("y1", data.y.channel(0)[k] + y_level[0]),
                 ("y2", data.y.channel(1)[k] + y_level[1]),
             ];
+            if self.predictions {
+                let ym = data.ym.as_ref().expect("the simulation recorded the controller's predictions");
+                columns.extend([("ym1", ym.channel(0)[k] + y_level[0]), ("ym2", ym.channel(1)[k] + y_level[1])]);
+            }
             for (index, (name, value)) in columns.into_iter().enumerate() {
                 if self.missing.iter().any(|(column, samples)| *column == name && samples.contains(&k)) {
                     write!(text, ",{}", markers[(k + index) % markers.len()]).unwrap();
+                } else if let Some(digits) = self.significant_digits {
+                    write!(text, ",{value:.*e}", digits - 1).unwrap();
                 } else {
                     write!(text, ",{value}").unwrap();
                 }
@@ -288,6 +300,45 @@ fn a_pure_offset_flags_no_submodel_and_is_reported_as_an_offset() {
     let shift = after[0].offset.unwrap() - before[0].offset.unwrap();
     assert!((shift / bias - 1.0).abs() < 0.1, "offset moved by {shift}, the bias is {bias}");
     assert!((after[1].offset.unwrap() - before[1].offset.unwrap()).abs() < 0.1 * bias, "{after:?}");
+}
+
+/// The controller's predictions in a historian's export (absolute units, six significant
+/// digits, timestamps, gaps in an input, an output and a prediction) stay the model's own
+/// through the preparation, around the model's operating point or an estimated one; a model
+/// with G21's gain 1 % off is told apart at XB alone. No analysis runs: the check reads the
+/// prepared data only.
+#[test]
+fn the_controllers_own_predictions_survive_the_export_and_the_preparation_and_a_1_percent_gain_does_not() {
+    let (model, data) = one_minute_case();
+    let export = Export {
+        operating_point: Some(wood_berry_levels()),
+        timestamps: Some("Z"),
+        missing: vec![("u2", 812..817), ("y1", 1650..1670), ("ym2", 300..302)],
+        predictions: true,
+        significant_digits: Some(6),
+        ..Export::default()
+    };
+    let read = export.read(data);
+    let bare = TfMatrix::new(1.0, model.submodels().to_vec(), vec![], vec![]).unwrap();
+    let g21 = model.submodel(1, 0).perturbed(&Perturbation { gain_factor: 1.01, ..Default::default() }).unwrap();
+    let other = model.with_submodel(1, 0, g21).unwrap();
+    let check = |label: &str, model: &TfMatrix| {
+        let prepared = prepare(&read, model, &PrepareSettings::default()).unwrap();
+        let predicted = model_predictions(&prepared.dataset, &prepared.model);
+        let check = check_predictions(&prepared.dataset, &prepared.model, &predicted, PREDICTION_TOLERANCE).unwrap();
+        let shares: Vec<f64> = check.outputs.iter().map(|o| o.share).collect();
+        println!("{label}: {} samples compared, shares {shares:?}", check.n_compared);
+        check
+    };
+    for (label, model) in [("the model's operating point", model), ("an estimated one", &bare)] {
+        let check = check(label, model);
+        assert!(check.outputs.iter().all(|o| o.agrees == Some(true)), "{check:?}");
+        // The start and three gaps of 150 samples each, and the gaps themselves.
+        assert_eq!(check.n_compared, data.n_samples() - 4 * check.memory - 5 - 20 - 2, "{check:?}");
+    }
+    let off = check("G21 1 % off", &other);
+    let agrees: Vec<Option<bool>> = off.outputs.iter().map(|o| o.agrees).collect();
+    assert_eq!(agrees, [Some(true), Some(false)], "{off:?}");
 }
 
 #[tokio::test]

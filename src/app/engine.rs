@@ -3,11 +3,11 @@
 //! through the API that way), while the server runs [`Numerics`].
 
 use super::jobs::{JobFailure, Progress};
-use crate::data::{Dataset, PrepareError, PrepareSettings, prepare};
-use crate::detect::{DetectError, LocaliseSettings};
+use crate::data::{Dataset, PREDICTION_TOLERANCE, PrepareError, PrepareSettings, check_predictions, prepare};
+use crate::detect::{DetectError, LocaliseSettings, model_predictions};
 use crate::diagnose;
 use crate::document::PreparationDto;
-use crate::document::report::AnalysisReport;
+use crate::document::report::{AnalysisReport, ControllerPredictionsDto};
 use crate::plant::TfMatrix;
 use crate::sim::{ClosedLoopSpec, SimError, run_closed_loop};
 
@@ -96,7 +96,8 @@ impl Engine for Numerics {
 
 /// The whole analysis of recorded data, as the service's jobs and the command line run it: the
 /// data prepared (deviation variables, the model at their sample time, gaps filled and
-/// excluded), checked for enough clean samples, analysed and reported with what was done.
+/// excluded), checked for enough clean samples, analysed and reported with what was done, and
+/// the file's own predictions `ym`, when it has them, compared with the model's.
 /// `progress` hears the share done.
 pub fn analysis_report(
     dataset: &Dataset,
@@ -125,7 +126,12 @@ pub fn analysis_report(
         .and_then(|spec| diagnose::closed_loop_comparison(spec, &analysis.extended_model, &analysis.findings).ok());
     progress(1.0);
     let preparation = PreparationDto::new(&prepared.preparation, model).with_offsets(&analysis, model);
-    Ok(AnalysisReport::new(&analysis, data.n_samples(), closed_loop.as_ref()).with_preparation(preparation))
+    let report = AnalysisReport::new(&analysis, data.n_samples(), closed_loop.as_ref()).with_preparation(preparation);
+    let predictions = check_predictions(data, model, &model_predictions(data, model), PREDICTION_TOLERANCE);
+    Ok(match predictions {
+        Some(check) => report.with_controller_predictions(ControllerPredictionsDto::new(&check, model)),
+        None => report,
+    })
 }
 
 /// Data that cannot be made ready for the analysis.

@@ -32,7 +32,9 @@ pub struct Dataset {
     pub u: Signals,
     /// Measured outputs (CVs).
     pub y: Signals,
-    /// The controller model's predictions of `y` from `u`; `None` until computed from a model.
+    /// The running controller's own predictions of `y`, as a simulation or a file recorded
+    /// them; `None` when the file has none. Never taken for the prediction of the model under
+    /// test, only compared with it ([`super::check_predictions`]).
     pub ym: Option<Signals>,
     /// `excluded[k]`: sample `k` holds a value the plant did not record (filled in), so it must
     /// not be used to judge a fit. All `false` unless set with [`Dataset::with_excluded`].

@@ -1,15 +1,17 @@
 //! Data: the `Dataset` every stage consumes, CSV reading and writing, validation with precise
-//! errors, and the preparation of measured data (operating point, sample time, gaps) for the
-//! analysis.
+//! errors, the preparation of measured data (operating point, sample time, gaps) for the
+//! analysis, and the check of a file's own predictions `ym` against the model under test.
 
 pub mod csv;
 mod dataset;
+mod predictions;
 mod prepare;
 
 pub use self::csv::{
     ColumnMapping, CsvError, CsvLimits, MissingMarkers, read_csv, read_csv_marked, to_csv_string, write_csv,
 };
 pub use dataset::{Dataset, DatasetError, TimeBase};
+pub use predictions::{OutputPredictionCheck, PREDICTION_TOLERANCE, PredictionCheck, check_predictions};
 pub use prepare::{
     DataUnits, Gaps, Levels, OperatingPointSource, Preparation, PrepareError, PrepareSettings, Prepared, Resampling,
     Sampling, prepare,

@@ -7,13 +7,14 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::{ModelDto, PreparationDto, SubmodelDto};
+use crate::data::PredictionCheck;
 use crate::detect::{
     CorrelationStatus, DecorrelationModel, DecorrelationStructure, DetectError, PaperReport, SubmodelCorrelation,
     SubmodelTest, Verdict,
 };
 use crate::diagnose::{Analysis, CauseEvidence, ClosedLoopComparison, Finding, Method, OutputImprovement};
 use crate::ident::SweepRow;
-use crate::plant::Perturbation;
+use crate::plant::{Perturbation, TfMatrix};
 
 /// Name of the default method in reports and requests.
 pub const DEFAULT_METHOD: &str = "structured";
@@ -49,6 +50,117 @@ pub struct AnalysisReport {
     /// offset each output needed. Absent only in reports of data analysed as they were.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub preparation: Option<PreparationDto>,
+    /// Whether the controller's own predictions that the file carries (`ym` columns) come from
+    /// the model under test: a finding of its own. Absent when the file has none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller_predictions: Option<ControllerPredictionsDto>,
+}
+
+/// The file's `ym` against the model's own prediction from `u`, on the prepared data. A
+/// disagreement means the controller that recorded the file runs another model than the one
+/// analysed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ControllerPredictionsDto {
+    /// Every output agrees; `false` when one does not; `null` when no sample could be compared.
+    pub agree: Option<bool>,
+    /// What the comparison found, for people.
+    pub message: String,
+    /// The RMS difference, as a share of the larger RMS of the two predictions (each less its
+    /// mean), above which an output's predictions are not the model's: beyond round-off.
+    pub tolerance: f64,
+    /// Samples compared: neither excluded nor within `memory` samples after an excluded
+    /// sample or the record's start.
+    pub n_compared: usize,
+    /// Samples the model needs to forget a filled-in input or an initial state.
+    pub memory: usize,
+    pub outputs: Vec<OutputPredictionsDto>,
+}
+
+/// One output's `ym` against the model's prediction.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct OutputPredictionsDto {
+    /// 1-based output.
+    pub output: usize,
+    /// The model's name of the output.
+    pub name: String,
+    /// `share ≤ tolerance`; `null` when no sample could be compared.
+    pub agrees: Option<bool>,
+    /// RMS of `ym − prediction` less its mean.
+    pub rms_difference: Option<f64>,
+    /// RMS of the model's prediction less its mean.
+    pub rms_prediction: Option<f64>,
+    /// RMS of the file's `ym` less its mean.
+    pub rms_recorded: Option<f64>,
+    /// `rms_difference` over the larger of `rms_prediction` and `rms_recorded`.
+    pub share: Option<f64>,
+    /// Mean of `ym − prediction`: a difference of operating points, not of models.
+    pub offset: Option<f64>,
+    pub message: String,
+}
+
+/// What every disagreeing output's message opens with.
+pub const PREDICTIONS_DISAGREE: &str = "the controller's predictions in the file do not come from this model";
+
+impl ControllerPredictionsDto {
+    /// `model` is the model the analysis used (its output names).
+    pub fn new(check: &PredictionCheck, model: &TfMatrix) -> Self {
+        let outputs: Vec<OutputPredictionsDto> = check
+            .outputs
+            .iter()
+            .map(|o| {
+                let name = model.outputs()[o.output].clone();
+                let column = format!("ym{} ({name})", o.output + 1);
+                let (rms, percent) = (significant(o.rms_difference), significant(100.0 * o.share));
+                let message = match o.agrees {
+                    Some(true) => format!(
+                        "{column} is this model's prediction to round-off: an RMS difference of {rms}, {percent} % of \
+                         the prediction's RMS"
+                    ),
+                    Some(false) => format!(
+                        "{PREDICTIONS_DISAGREE}: {column} differs from the model's prediction by an RMS of {rms}, \
+                         {percent} % of the prediction's RMS"
+                    ),
+                    None => format!("{column} could not be compared: no sample is left once the record's start and its gaps are set aside"),
+                };
+                OutputPredictionsDto {
+                    output: o.output + 1,
+                    name,
+                    agrees: o.agrees,
+                    rms_difference: finite(o.rms_difference),
+                    rms_prediction: finite(o.rms_prediction),
+                    rms_recorded: finite(o.rms_recorded),
+                    share: finite(o.share),
+                    offset: finite(o.offset),
+                    message,
+                }
+            })
+            .collect();
+        let disagreeing: Vec<String> = check
+            .disagreeing()
+            .map(|o| format!("{} ({} % of the prediction's RMS)", outputs[o.output].name, significant(100.0 * o.share)))
+            .collect();
+        let (agree, message) = if !disagreeing.is_empty() {
+            (
+                Some(false),
+                format!(
+                    "{PREDICTIONS_DISAGREE}: {}; the controller runs another model than the one analysed",
+                    disagreeing.join(", ")
+                ),
+            )
+        } else if check.n_compared == 0 {
+            (
+                None,
+                format!(
+                    "the controller's predictions in the file could not be compared with this model's: no sample is \
+                     left once the {} samples after the record's start and after each gap are set aside",
+                    check.memory
+                ),
+            )
+        } else {
+            (Some(true), "the controller's predictions in the file are this model's own, to round-off".to_string())
+        };
+        Self { agree, message, tolerance: check.tolerance, n_compared: check.n_compared, memory: check.memory, outputs }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -313,6 +425,19 @@ pub fn submodel_name(output: usize, input: usize) -> String {
     if i < 10 && j < 10 { format!("G{i}{j}") } else { format!("G{i}_{j}") }
 }
 
+/// Four significant digits, in plain decimals where they read well.
+fn significant(value: f64) -> String {
+    let magnitude = value.abs();
+    if value == 0.0 || !value.is_finite() {
+        format!("{value}")
+    } else if (1e-3..1e4).contains(&magnitude) {
+        let decimals = (3 - magnitude.log10().floor() as i32).max(0) as usize;
+        format!("{value:.decimals$}")
+    } else {
+        format!("{value:.3e}")
+    }
+}
+
 /// JSON has no NaN or infinity: those become `null`.
 fn finite(value: f64) -> Option<f64> {
     value.is_finite().then_some(value)
@@ -379,12 +504,18 @@ impl AnalysisReport {
             n_samples,
             n_identification: analysis.n_identification,
             preparation: None,
+            controller_predictions: None,
         }
     }
 
     /// The report with its `preparation` section.
     pub fn with_preparation(self, preparation: PreparationDto) -> Self {
         Self { preparation: Some(preparation), ..self }
+    }
+
+    /// The report with its `controller_predictions` section.
+    pub fn with_controller_predictions(self, predictions: ControllerPredictionsDto) -> Self {
+        Self { controller_predictions: Some(predictions), ..self }
     }
 }
 
@@ -567,5 +698,16 @@ fn sweep_row_dto(row: &SweepRow) -> SweepRowDto {
         bic: finite(row.bic),
         fpe: finite(row.fpe),
         stable: row.stable,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::significant;
+
+    #[test]
+    fn numbers_in_messages_keep_four_significant_digits() {
+        let shown: Vec<String> = [2.273187, 45.2392, 1234.56, 0.0012345, 4.3e-5, 0.0].map(significant).to_vec();
+        assert_eq!(shown, ["2.273", "45.24", "1235", "0.001234", "4.300e-5", "0"]);
     }
 }
