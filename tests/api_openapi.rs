@@ -5,6 +5,7 @@
 mod api_support;
 
 use api_support::TestApp;
+use axum::http::Method;
 
 const COMMITTED: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/openapi/openapi.json");
 
@@ -105,6 +106,9 @@ async fn every_request_example_in_the_document_is_accepted() {
     let plant = serde_json::json!({"name": "example-model", "model": schemas["ModelDto"]["example"]});
     let created = app.post_json("/api/v1/plants", &plant).await;
     assert_eq!(created.status.as_u16(), 201, "the model example: {}", created.text());
+    let upload = schemas["UploadSettingsDto"]["example"].to_string();
+    let saved = app.call(Method::PUT, "/api/v1/plants/example-model/upload", Some("application/json"), upload).await;
+    assert_eq!(saved.status.as_u16(), 200, "the upload settings example: {}", saved.text());
     // The examples name a dataset that exists on no server; a stored run of the paper's
     // length stands in.
     let dataset_id = app.upload_csv(api_support::FIXTURE_CSV).await.json()["id"].as_str().unwrap().to_string();

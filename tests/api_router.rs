@@ -9,7 +9,7 @@ use axum::body::Body;
 use axum::http::{Method, StatusCode};
 use common::csv_residual;
 use mpmscope::app::Numerics;
-use mpmscope::data::{CsvLimits, read_csv};
+use mpmscope::data::{CsvLimits, MissingMarkers, read_csv};
 use serde_json::json;
 use std::sync::Arc;
 
@@ -119,6 +119,9 @@ async fn a_csv_upload_answers_201_and_downloads_unchanged() {
     let json = app.get(&format!("/api/v1/datasets/{id}/json")).await.json();
     assert_eq!(json["y"][1][5].as_f64(), Some(fixture().y.channel(1)[5]));
     assert_eq!(json["ym"].as_array().unwrap().len(), 2);
+    let reading = json!({"plant": null, "columns": null, "columns_source": "default",
+                         "missing": MissingMarkers::default().0, "missing_source": "default"});
+    assert_eq!(meta["reading"], reading, "the standard names, the default markers");
     assert_eq!(app.get(&format!("/api/v1/datasets/{id}")).await.json(), meta);
 }
 
@@ -186,6 +189,7 @@ async fn a_simulation_answers_202_and_produces_a_dataset() {
     let meta = app.get(&format!("/api/v1/datasets/{dataset_id}")).await.json();
     assert_eq!((meta["n_samples"].as_u64(), meta["source"].as_str()), (Some(300), Some("simulation")));
     assert_eq!(meta["simulation_id"], id);
+    assert!(meta["reading"].is_null(), "no CSV was read: {meta}");
     let listed = app.get("/api/v1/simulations").await.json();
     assert_eq!(listed["items"][0]["id"], id);
 }
@@ -294,6 +298,170 @@ async fn plants_are_created_named_in_simulations_and_deleted() {
     let delete = app.call(Method::DELETE, "/api/v1/plants/tank", None, Body::empty()).await;
     assert_eq!(delete.status, StatusCode::NO_CONTENT);
     assert_eq!(app.get("/api/v1/plants/tank").await.status, StatusCode::NOT_FOUND);
+}
+
+/// A historian's export of a one-loop unit: its own tag names, an extra column and its own
+/// marker of a bad sample.
+const HISTORIAN_CSV: &str = "minute,SP,MV,PV,status\n0,1,0.5,0.1,ok\n1,1,No Data,0.2,ok\n2,1,0.125,0.3,ok\n";
+
+async fn create_unit_7(app: &TestApp) -> serde_json::Value {
+    let upload = json!({"columns": {"r": ["SP"], "u": ["MV"], "y": ["PV"], "time": "minute"}, "missing": ["No Data"]});
+    let model = json!({"ts": 1.0, "submodels": [[{"gain": 2.0, "tau": 5.0, "delay": 1.0}]]});
+    let reply = app.post_json("/api/v1/plants", &json!({"name": "unit-7", "model": model, "upload": upload})).await;
+    assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
+    assert_eq!(reply.json()["upload"], upload);
+    assert_eq!(app.get("/api/v1/plants/unit-7").await.json()["upload"], upload);
+    upload
+}
+
+#[tokio::test]
+async fn an_upload_naming_a_plant_is_read_with_the_mapping_saved_with_it() {
+    let app = TestApp::new();
+    let upload = create_unit_7(&app).await;
+    let saved = json!({"plant": "unit-7", "columns": upload["columns"], "columns_source": "plant",
+                       "missing": ["No Data"], "missing_source": "plant"});
+
+    let reply = app.call(Method::POST, "/api/v1/datasets?plant=unit-7", Some("text/csv"), HISTORIAN_CSV).await;
+    assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
+    assert_eq!(reply.json()["reading"], saved);
+    let data = app.get(&format!("/api/v1/datasets/{}/json", reply.json()["id"].as_str().unwrap())).await.json();
+    assert_eq!((data["u"].clone(), data["time"].clone()), (json!([[0.5, null, 0.125]]), json!([0.0, 1.0, 2.0])));
+
+    let (content_type, body) =
+        multipart(&[("file", Some("unit-7.csv"), HISTORIAN_CSV.as_bytes()), ("plant", None, b"unit-7")]);
+    let form = app.post_form("/api/v1/datasets", &content_type, body).await;
+    assert_eq!(form.status, StatusCode::CREATED, "{}", form.text());
+    assert_eq!(form.json()["reading"], saved, "a form names the plant in a part of its own");
+
+    let without = app.upload_csv(HISTORIAN_CSV).await;
+    assert_eq!(without.status, StatusCode::UNPROCESSABLE_ENTITY, "without the plant the tags are unknown columns");
+    assert_eq!(without.json()["error"]["code"], "unknown_column");
+}
+
+#[tokio::test]
+async fn a_mapping_or_markers_given_with_the_upload_win_over_the_plants() {
+    let app = TestApp::new();
+    let upload = create_unit_7(&app).await;
+    let uri = "/api/v1/datasets?plant=unit-7&r=A&u=B&y=C&time=k";
+    let reply = app.call(Method::POST, uri, Some("text/csv"), "k,A,B,C\n0,1,2,3\n1,1,No Data,4\n").await;
+    assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
+    let reading = &reply.json()["reading"];
+    assert_eq!(reading["columns"], json!({"r": ["A"], "u": ["B"], "y": ["C"], "time": "k"}));
+    assert_eq!(
+        (reading["columns_source"].as_str(), reading["missing_source"].as_str()),
+        (Some("request"), Some("plant"))
+    );
+    assert_eq!(reading["missing"], json!(["No Data"]));
+    let csv = "k,A,B,C\n0,1,2,3\n1,1,NA,4\n";
+    let refused = app.call(Method::POST, uri, Some("text/csv"), csv).await;
+    assert_eq!(refused.status, StatusCode::UNPROCESSABLE_ENTITY, "NA is no marker of this plant: {}", refused.text());
+
+    let reply = app.call(Method::POST, &format!("{uri}&missing=NA"), Some("text/csv"), csv).await;
+    assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
+    let reading = &reply.json()["reading"];
+    assert_eq!((reading["missing"].clone(), reading["missing_source"].as_str()), (json!(["NA"]), Some("request")));
+
+    let columns = serde_json::to_vec(&json!({"r": ["A"], "u": ["B"], "y": ["C"]})).unwrap();
+    let (content_type, body) = multipart(&[
+        ("file", Some("a.csv"), b"A,B,C\n1,2,3\n1,2,4\n"),
+        ("columns", None, &columns),
+        ("plant", None, b"unit-7"),
+    ]);
+    let form = app.post_form("/api/v1/datasets", &content_type, body).await;
+    assert_eq!(form.status, StatusCode::CREATED, "{}", form.text());
+    assert_eq!(form.json()["reading"]["columns_source"], "request");
+    assert_ne!(form.json()["reading"]["columns"], upload["columns"]);
+}
+
+#[tokio::test]
+async fn a_plants_saved_mapping_is_replaced_cleared_and_checked_against_its_model() {
+    let app = TestApp::new();
+    create_unit_7(&app).await;
+    let put = |body: serde_json::Value, plant: &'static str| {
+        let app = &app;
+        async move {
+            app.call(Method::PUT, &format!("/api/v1/plants/{plant}/upload"), Some("application/json"), body.to_string())
+                .await
+        }
+    };
+    let renamed = json!({"columns": {"r": ["SP2"], "u": ["MV2"], "y": ["PV2"]}});
+    let reply = put(renamed.clone(), "unit-7").await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text());
+    assert_eq!(reply.json()["upload"], renamed, "the markers go with the old settings");
+    let csv = "SP2,MV2,PV2\n1,2,3\n1,Bad,4\n";
+    let reply = app.call(Method::POST, "/api/v1/datasets?plant=unit-7", Some("text/csv"), csv).await;
+    assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
+    assert_eq!(reply.json()["reading"]["missing_source"], "default");
+
+    let reply = app.call(Method::POST, "/api/v1/datasets?plant=unit-7", Some("text/csv"), HISTORIAN_CSV).await;
+    let error = &reply.json()["error"];
+    assert_eq!(
+        (reply.status, error["code"].as_str(), error["field"].as_str()),
+        (StatusCode::UNPROCESSABLE_ENTITY, Some("missing_column"), Some("plant")),
+        "{error}"
+    );
+    assert!(error["message"].as_str().unwrap().contains("saved with plant \"unit-7\""), "{error}");
+
+    let cleared = put(json!({}), "unit-7").await;
+    assert_eq!((cleared.status, cleared.json()["upload"].clone()), (StatusCode::OK, serde_json::Value::Null));
+    let reply =
+        app.call(Method::POST, "/api/v1/datasets?plant=unit-7", Some("text/csv"), "r1,u1,y1\n1,2,3\n1,2,4\n").await;
+    assert_eq!(reply.json()["reading"]["columns_source"], "default", "{}", reply.text());
+
+    let two_inputs = json!({"columns": {"r": ["SP"], "u": ["MV1", "MV2"], "y": ["PV"]}});
+    let cases = [
+        (
+            put(two_inputs.clone(), "unit-7").await,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "dimension_mismatch",
+            Some("columns.u"),
+        ),
+        (
+            put(json!({"missing": ["x".repeat(201)]}), "unit-7").await,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "too_long",
+            Some("missing[0]"),
+        ),
+        (
+            put(json!({"columns": {"r": [""], "u": ["MV"], "y": ["PV"]}}), "unit-7").await,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_value",
+            Some("columns.r[0]"),
+        ),
+        (put(json!({"colums": {}}), "unit-7").await, StatusCode::UNPROCESSABLE_ENTITY, "unknown_field", Some("colums")),
+        (put(json!({}), "wood-berry").await, StatusCode::CONFLICT, "preset_read_only", None),
+        (put(json!({}), "no-such-plant").await, StatusCode::NOT_FOUND, "plant_not_found", None),
+        (
+            app.call(
+                Method::POST,
+                "/api/v1/datasets?plant=no-such-plant",
+                Some("text/csv"),
+                "r1,u1,y1\n1,2,3\n1,2,4\n",
+            )
+            .await,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "unknown_plant",
+            Some("plant"),
+        ),
+    ];
+    for (reply, status, code, field) in cases {
+        let error = &reply.json()["error"];
+        assert_eq!(
+            (reply.status, error["code"].as_str(), error["field"].as_str()),
+            (status, Some(code), field),
+            "{error}"
+        );
+    }
+    let model = json!({"ts": 1.0, "submodels": [[{"gain": 2.0, "tau": 5.0}]]});
+    let misfit =
+        app.post_json("/api/v1/plants", &json!({"name": "unit-8", "model": model, "upload": two_inputs})).await;
+    let error = &misfit.json()["error"];
+    assert_eq!(
+        (misfit.status, error["field"].as_str()),
+        (StatusCode::UNPROCESSABLE_ENTITY, Some("upload.columns.u")),
+        "{error}"
+    );
+    assert_eq!(app.get("/api/v1/plants/unit-8").await.status, StatusCode::NOT_FOUND, "nothing was stored");
 }
 
 #[tokio::test]

@@ -176,6 +176,7 @@ fn api_router() -> OpenApiRouter<ApiState> {
         .routes(routes!(list_presets))
         .routes(routes!(list_plants, create_plant))
         .routes(routes!(get_plant, delete_plant))
+        .routes(routes!(set_plant_upload))
         .routes(routes!(list_datasets, upload_dataset))
         .routes(routes!(get_dataset, delete_dataset))
         .routes(routes!(get_dataset_csv))

@@ -127,6 +127,7 @@ fn plant_view(plant: PlantInfo) -> PlantView {
         kind: if plant.preset { "preset" } else { "user" }.into(),
         description: plant.description,
         created_at: plant.created_at.map(rfc3339),
+        upload: (!plant.upload.is_empty()).then(|| UploadSettingsDto::from(&plant.upload)),
     }
 }
 
@@ -161,8 +162,8 @@ pub async fn create_plant(
 ) -> Result<Response, ApiError> {
     check_length("description", request.description.as_deref(), MAX_DESCRIPTION_CHARS)?;
     let model = request.model.into_tf_matrix("model")?;
-    let (name, description) = (request.name, request.description);
-    let plant = blocking(move || state.app.create_plant(name, description, model)).await?;
+    let (name, description, upload) = (request.name, request.description, request.upload.unwrap_or_default());
+    let plant = blocking(move || state.app.create_plant(name, description, model, upload)).await?;
     let location = format!("/api/v1/plants/{}", plant.name);
     Ok(created(StatusCode::CREATED, location, &plant_view(plant)))
 }
@@ -178,6 +179,25 @@ pub async fn get_plant(
     Ok(axum::Json(plant_view(blocking(move || state.app.plant(&name)).await?)))
 }
 
+/// Replaces how uploads that name the plant are read when they give no column mapping or
+/// markers of their own (`{}` forgets both); the mapping must fit the plant's model.
+#[utoipa::path(
+    put, path = "/plants/{name}/upload", tag = TAG_PLANTS, params(("name" = String, Path)),
+    request_body = UploadSettingsDto, security((), ("bearer" = [])),
+    responses(
+        (status = 200, body = PlantView), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 409, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody),
+        (status = 507, body = ErrorBody),
+    )
+)]
+pub async fn set_plant_upload(
+    State(state): State<ApiState>,
+    Path(name): Path<String>,
+    ApiJson(upload): ApiJson<UploadSettingsDto>,
+) -> Result<axum::Json<PlantView>, ApiError> {
+    Ok(axum::Json(plant_view(blocking(move || state.app.set_plant_upload(&name, upload)).await?)))
+}
+
 /// Deletes a user-defined plant (presets stay).
 #[utoipa::path(
     delete, path = "/plants/{name}", tag = TAG_PLANTS, params(("name" = String, Path)), security((), ("bearer" = [])),
@@ -190,8 +210,9 @@ pub async fn delete_plant(State(state): State<ApiState>, Path(name): Path<String
 
 // ---- datasets ----
 
-fn dataset_meta(row: DatasetRow) -> DatasetMeta {
-    DatasetMeta {
+fn dataset_meta(row: DatasetRow) -> Result<DatasetMeta, ApiError> {
+    let reading = row.reading.as_deref().map(serde_json::from_str).transpose().map_err(ApiError::internal)?;
+    Ok(DatasetMeta {
         id: row.id,
         name: row.name,
         n_samples: row.n_samples,
@@ -201,11 +222,13 @@ fn dataset_meta(row: DatasetRow) -> DatasetMeta {
         source: row.source,
         simulation_id: row.simulation_id,
         created_at: rfc3339(row.created_at),
-    }
+        reading,
+    })
 }
 
 /// Options of a CSV upload. The column lists are comma-separated header names, for files whose
-/// columns are not named `r1.., u1.., y1.., ym1.., k|t`; give `r`, `u` and `y` together.
+/// columns are not named `r1.., u1.., y1.., ym1.., k|t`; give `r`, `u` and `y` together. What
+/// the upload does not give comes from the settings saved with `plant`, if it names one.
 #[derive(Debug, Default, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
@@ -227,6 +250,9 @@ pub struct UploadQuery {
     /// default `NA,N/A,#N/A,null,Bad,Bad Input,I/O Timeout,Shutdown,Comm Fail`; empty cells and
     /// `NaN` always mark one.
     pub missing: Option<String>,
+    /// A preset or stored plant whose saved column mapping and markers read the file when the
+    /// upload gives none of its own.
+    pub plant: Option<String>,
 }
 
 impl UploadQuery {
@@ -273,14 +299,19 @@ pub struct UploadForm {
     /// Optional dataset name.
     #[schema(max_length = 200)]
     name: Option<String>,
+    /// Optional plant whose saved mapping and markers read the file (as the `plant` query
+    /// parameter).
+    plant: Option<String>,
 }
 
 /// Uploads closed-loop data as CSV: a `text/csv` body, or a multipart form with a `file` part.
 /// Columns `r1..rn, u1..um, y1..yp`, optional `ym1..ymp`, optional `k` (sample index) or `t`
 /// (times in the model's time unit, or ISO 8601 timestamps); other names through a mapping
-/// (query parameters, or a `columns` part with JSON). Values may be in absolute units; empty
-/// cells and bad-quality markers are missing samples, kept as recorded (`null` in the JSON
-/// view) until an analysis fills and excludes them.
+/// (query parameters, or a `columns` part with JSON), or the mapping saved with the plant
+/// that `plant` names. Values may be in absolute units; empty cells and bad-quality markers
+/// are missing samples, kept as recorded (`null` in the JSON view) until an analysis fills and
+/// excludes them. The answer's `reading` says which mapping and markers were used and where
+/// they came from; the dataset keeps it.
 #[utoipa::path(
     post, path = "/datasets", tag = TAG_DATASETS, security((), ("bearer" = [])),
     params(
@@ -308,6 +339,7 @@ pub async fn upload_dataset(
     let mut mapping = query.mapping()?;
     let markers = query.markers();
     let mut name = query.name.clone();
+    let mut plant = query.plant.clone();
     let bytes = if has_content_type(request.headers(), "multipart/form-data") {
         // Any web page can make a browser send a form; only a script of this origin can add a
         // header, and a token is never sent by a form either.
@@ -328,6 +360,7 @@ pub async fn upload_dataset(
         }
         mapping = form.columns.map(ColumnMapping::from).or(mapping);
         name = form.name.or(name);
+        plant = form.plant.or(plant);
         form.file
     } else if ["text/csv", "application/csv"].iter().any(|m| has_content_type(request.headers(), m)) {
         read_body(request).await?
@@ -338,15 +371,16 @@ pub async fn upload_dataset(
         ));
     };
     check_length("name", name.as_deref(), MAX_NAME_CHARS)?;
-    let row = blocking(move || state.app.upload_dataset(&bytes, mapping.as_ref(), markers.as_ref(), name)).await?;
+    let row = blocking(move || state.app.upload_dataset(&bytes, mapping, markers, name, plant.as_deref())).await?;
     let location = format!("/api/v1/datasets/{}", row.id);
-    Ok(created(StatusCode::CREATED, location, &dataset_meta(row)))
+    Ok(created(StatusCode::CREATED, location, &dataset_meta(row)?))
 }
 
 struct Form {
     file: axum::body::Bytes,
     columns: Option<ColumnMappingDto>,
     name: Option<String>,
+    plant: Option<String>,
 }
 
 async fn read_form(request: Request) -> Result<Form, ApiError> {
@@ -361,7 +395,7 @@ async fn read_form(request: Request) -> Result<Form, ApiError> {
     };
     let mut multipart =
         Multipart::from_request(request, &()).await.map_err(|e| multipart_error(e.status(), &e, e.body_text()))?;
-    let (mut file, mut columns, mut name) = (None, None, None);
+    let (mut file, mut columns, mut name, mut plant) = (None, None, None, None);
     while let Some(field) = multipart.next_field().await.map_err(|e| multipart_error(e.status(), &e, e.body_text()))? {
         let part = field.name().unwrap_or("").to_string();
         let bytes = field.bytes().await.map_err(|e| multipart_error(e.status(), &e, e.body_text()))?;
@@ -375,24 +409,27 @@ async fn read_form(request: Request) -> Result<Form, ApiError> {
                 })?;
                 columns = Some(dto);
             }
-            "name" => {
-                name = Some(String::from_utf8(bytes.to_vec()).map_err(|_| {
-                    ApiError::new(StatusCode::BAD_REQUEST, "malformed_multipart", "the name part is not UTF-8")
-                        .with_field("name")
-                })?)
-            }
+            "name" => name = Some(text_part("name", &bytes)?),
+            "plant" => plant = Some(text_part("plant", &bytes)?),
             other => {
                 return Err(ApiError::unprocessable(
                     "unknown_field",
                     other,
-                    format!("unknown form part {other:?}: expected file, columns or name"),
+                    format!("unknown form part {other:?}: expected file, columns, name or plant"),
                 ));
             }
         }
     }
     let file =
         file.ok_or_else(|| ApiError::unprocessable("missing_field", "file", "the form has no file part with the CSV"))?;
-    Ok(Form { file, columns, name })
+    Ok(Form { file, columns, name, plant })
+}
+
+fn text_part(part: &str, bytes: &[u8]) -> Result<String, ApiError> {
+    String::from_utf8(bytes.to_vec()).map_err(|_| {
+        ApiError::new(StatusCode::BAD_REQUEST, "malformed_multipart", format!("the {part} part is not UTF-8"))
+            .with_field(part)
+    })
 }
 
 #[utoipa::path(
@@ -405,7 +442,8 @@ pub async fn list_datasets(
 ) -> Result<axum::Json<List<DatasetMeta>>, ApiError> {
     let (limit, offset) = page_bounds(&page)?;
     let (rows, total) = blocking(move || state.app.list_datasets(limit, offset)).await?;
-    Ok(axum::Json(List { items: rows.into_iter().map(dataset_meta).collect(), total, limit, offset }))
+    let items = rows.into_iter().map(dataset_meta).collect::<Result<_, _>>()?;
+    Ok(axum::Json(List { items, total, limit, offset }))
 }
 
 #[utoipa::path(
@@ -416,7 +454,7 @@ pub async fn get_dataset(
     State(state): State<ApiState>,
     Path(id): Path<String>,
 ) -> Result<axum::Json<DatasetMeta>, ApiError> {
-    Ok(axum::Json(dataset_meta(blocking(move || state.app.dataset_meta(&id)).await?)))
+    Ok(axum::Json(dataset_meta(blocking(move || state.app.dataset_meta(&id)).await?)?))
 }
 
 /// The data as CSV: `k,r1..,u1..,y1..,ym1..`, numbers in their shortest exact form.

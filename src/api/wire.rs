@@ -7,40 +7,14 @@
 //! from the same definitions that parse the requests.
 
 pub use crate::app::JobStatus;
-use crate::data::ColumnMapping;
 pub use crate::document::{
-    AnalysisMethod, AnalysisRequest, DisturbanceDto, DisturbanceSignalDto, DisturbanceStepDto, FieldError, MismatchDto,
-    ModelDto, ModelRef, MpcDto, NoiseDto, PreparationDto, PreparationRequest, SetpointsDto, SimulationRequest,
-    SubmodelDto, parse_submodel_name,
+    AnalysisMethod, AnalysisRequest, ColumnMappingDto, DisturbanceDto, DisturbanceSignalDto, DisturbanceStepDto,
+    FieldError, MismatchDto, ModelDto, ModelRef, MpcDto, NoiseDto, PreparationDto, PreparationRequest, SetpointsDto,
+    SettingSource, SimulationRequest, SubmodelDto, UploadReadingDto, UploadSettingsDto, parse_submodel_name,
 };
 use serde::{Deserialize, Serialize};
 use serde_json::value::RawValue;
 use utoipa::ToSchema;
-
-/// Names of CSV columns to read when they are not `r1.., u1.., y1.., ym1.., k|t`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-#[schema(example = json!({"r": ["SP1", "SP2"], "u": ["MV1", "MV2"], "y": ["PV1", "PV2"], "time": "t"}))]
-pub struct ColumnMappingDto {
-    /// Setpoint columns, one per output.
-    pub r: Vec<String>,
-    /// Input (MV) columns.
-    pub u: Vec<String>,
-    /// Output (CV) columns.
-    pub y: Vec<String>,
-    /// The controller model's predictions, one per output (optional).
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub ym: Vec<String>,
-    /// The sample index or time column (optional).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub time: Option<String>,
-}
-
-impl From<ColumnMappingDto> for ColumnMapping {
-    fn from(dto: ColumnMappingDto) -> Self {
-        ColumnMapping { r: dto.r, u: dto.u, y: dto.y, ym: dto.ym, time: dto.time }
-    }
-}
 
 /// The error body of every failure.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -130,6 +104,10 @@ pub struct DatasetMeta {
     pub simulation_id: Option<String>,
     /// RFC 3339 UTC.
     pub created_at: String,
+    /// For uploads: the column mapping and markers of missing samples the CSV was read with,
+    /// and where each came from (the upload itself, the plant it named, or neither). `null`
+    /// for simulated data and for uploads stored before this was kept.
+    pub reading: Option<UploadReadingDto>,
 }
 
 /// A dataset's samples: each signal is channels × samples.
@@ -246,6 +224,10 @@ pub struct PlantCreate {
     #[schema(max_length = 2000)]
     pub description: Option<String>,
     pub model: ModelDto,
+    /// How uploads that name this plant are read when they give no column mapping or markers
+    /// of their own; the mapping must fit `model`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub upload: Option<UploadSettingsDto>,
 }
 
 /// A preset or user-defined plant.
@@ -260,6 +242,9 @@ pub struct PlantView {
     pub n_outputs: usize,
     /// RFC 3339 UTC; absent for presets.
     pub created_at: Option<String>,
+    /// How uploads that name this plant are read when they say nothing themselves; `null`
+    /// when nothing is saved (always for presets).
+    pub upload: Option<UploadSettingsDto>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]

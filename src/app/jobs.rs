@@ -289,6 +289,7 @@ fn run(shared: &Arc<Shared>, job: Queued) {
                 source: "simulation",
                 simulation_id: Some(id.clone()),
                 dataset: &dataset,
+                reading: None,
             };
             let summary = summary.map(|s| s.to_string());
             shared.store.succeed_job(&id, summary.as_deref(), Some(&new), now)

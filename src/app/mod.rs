@@ -13,7 +13,10 @@ use crate::data::{
     ColumnMapping, CsvError, CsvLimits, Dataset, MissingMarkers, PrepareError, PrepareSettings, Prepared, prepare,
     read_csv_marked,
 };
-use crate::document::{AnalysisRequest, FieldError, ModelDto, ModelRef, SimulationRequest};
+use crate::document::{
+    AnalysisRequest, FieldError, ModelDto, ModelRef, SettingSource, SimulationRequest, UploadReadingDto,
+    UploadSettings, UploadSettingsDto,
+};
 use crate::plant::{Submodel, TfMatrix, presets};
 use crate::sim::{ClosedLoopSpec, SimError};
 pub use engine::{AnalysisOptions, Engine, Numerics, SimulationOutput, analysis_report};
@@ -216,6 +219,9 @@ pub struct PlantInfo {
     pub description: Option<String>,
     pub model: TfMatrix,
     pub created_at: Option<i64>,
+    /// How uploads that name the plant are read when they say nothing themselves; empty for
+    /// presets.
+    pub upload: UploadSettings,
 }
 
 struct Inner {
@@ -324,21 +330,58 @@ impl App {
     // ---- datasets ----
 
     /// Stores the data as recorded: missing samples (empty cells, NaN, `markers`, by default
-    /// the common historian ones) stay missing until an analysis prepares the data.
+    /// the common historian ones) stay missing until an analysis prepares the data. A mapping
+    /// or markers the upload does not give come from the settings saved with `plant`, when it
+    /// names one (an unknown name is refused, field `plant`). The dataset keeps how it was
+    /// read.
     pub fn upload_dataset(
         &self,
         csv: &[u8],
-        mapping: Option<&ColumnMapping>,
-        markers: Option<&MissingMarkers>,
+        mapping: Option<ColumnMapping>,
+        markers: Option<MissingMarkers>,
         name: Option<String>,
+        plant: Option<&str>,
     ) -> Result<DatasetRow, AppError> {
+        let saved = match plant {
+            Some(plant) => self.named_plant(plant, "plant")?.upload,
+            None => UploadSettings::default(),
+        };
+        let (columns, columns_source) = given_or_saved(mapping, saved.columns);
+        let (missing, missing_source) = given_or_saved(markers, saved.missing);
+        let missing = missing.unwrap_or_default();
         let limits = CsvLimits {
             max_samples: self.inner.settings.max_samples,
             max_channels: self.inner.settings.max_channels,
             ..CsvLimits::default()
         };
-        let dataset = read_csv_marked(csv, mapping, &limits, markers.unwrap_or(&MissingMarkers::default()))?;
-        let new = NewDataset { id: new_id("ds"), name, source: "upload", simulation_id: None, dataset: &dataset };
+        let dataset = read_csv_marked(csv, columns.as_ref(), &limits, &missing).map_err(|e| match &e {
+            // The client sent no mapping: the plant's is what names a column the file lacks.
+            CsvError::MappedColumnMissing { .. } if columns_source == SettingSource::Plant => AppError::invalid(
+                "missing_column",
+                "plant",
+                format!(
+                    "{e} (the mapping saved with plant {:?}; give one with the upload to read this file)",
+                    plant.unwrap_or_default()
+                ),
+            ),
+            _ => AppError::from(e),
+        })?;
+        let reading = UploadReadingDto {
+            plant: plant.map(str::to_string),
+            columns: columns.as_ref().map(Into::into),
+            columns_source,
+            missing: missing.0,
+            missing_source,
+        };
+        let reading = serde_json::to_string(&reading).expect("names and markers serialise");
+        let new = NewDataset {
+            id: new_id("ds"),
+            name,
+            source: "upload",
+            simulation_id: None,
+            dataset: &dataset,
+            reading: Some(reading),
+        };
         let row = self.store().insert_dataset(&new)?;
         self.apply_retention();
         Ok(row)
@@ -400,12 +443,30 @@ impl App {
         }
     }
 
-    /// Stores a user-defined plant under a new name.
+    /// The preset or stored plant `name`, which a request names in `field`: 422
+    /// `unknown_plant` when there is none.
+    fn named_plant(&self, name: &str, field: &str) -> Result<PlantInfo, AppError> {
+        match self.plant(name) {
+            Err(AppError::NotFound { .. }) => {
+                let presets = presets::PRESET_NAMES.join(", ");
+                Err(AppError::invalid(
+                    "unknown_plant",
+                    field,
+                    format!("no preset or stored plant is called {name:?} (presets: {presets})"),
+                ))
+            }
+            other => other,
+        }
+    }
+
+    /// Stores a user-defined plant under a new name, with the settings its uploads are read
+    /// with (checked against its model; errors name `upload.…`).
     pub fn create_plant(
         &self,
         name: String,
         description: Option<String>,
         model: TfMatrix,
+        upload: UploadSettingsDto,
     ) -> Result<PlantInfo, AppError> {
         let valid = !name.is_empty()
             && name.len() <= 64
@@ -418,6 +479,7 @@ impl App {
             ));
         }
         self.check_model_size(&model, "model")?;
+        upload.check(&model, "upload")?;
         if presets::preset(&name).is_some() {
             return Err(AppError::Conflict {
                 code: "plant_exists",
@@ -426,7 +488,8 @@ impl App {
             });
         }
         let json = serde_json::to_string(&ModelDto::from(&model)).expect("a model of numbers and names serialises");
-        let row = PlantRow { name, description, model: json, created_at: store::now_millis() };
+        let row =
+            PlantRow { name, description, model: json, created_at: store::now_millis(), upload: upload_json(upload) };
         match self.store().insert_plant(&row) {
             Err(StoreError::PlantExists(name)) => Err(AppError::Conflict {
                 code: "plant_exists",
@@ -438,13 +501,23 @@ impl App {
         stored_plant(row)
     }
 
+    /// Replaces the settings uploads naming plant `name` are read with (checked against its
+    /// model; `{}` forgets them). Presets have none.
+    pub fn set_plant_upload(&self, name: &str, upload: UploadSettingsDto) -> Result<PlantInfo, AppError> {
+        if presets::preset(name).is_some() {
+            return Err(preset_read_only(name, "changed"));
+        }
+        let plant = self.plant(name)?;
+        upload.check(&plant.model, "")?;
+        if !self.store().set_plant_upload(name, upload_json(upload.clone()).as_deref())? {
+            return Err(not_found("plant", name, None));
+        }
+        Ok(PlantInfo { upload: upload.into(), ..plant })
+    }
+
     pub fn delete_plant(&self, name: &str) -> Result<(), AppError> {
         if presets::preset(name).is_some() {
-            return Err(AppError::Conflict {
-                code: "preset_read_only",
-                field: None,
-                message: format!("{name:?} is a preset and cannot be deleted"),
-            });
+            return Err(preset_read_only(name, "deleted"));
         }
         if self.store().delete_plant(name)? { Ok(()) } else { Err(not_found("plant", name, None)) }
     }
@@ -453,18 +526,7 @@ impl App {
     pub fn resolve_model(&self, source: ModelSource, field: &str) -> Result<TfMatrix, AppError> {
         let model = match source {
             ModelSource::Inline(model) => model,
-            ModelSource::Name(name) => match self.plant(&name) {
-                Ok(plant) => plant.model,
-                Err(AppError::NotFound { .. }) => {
-                    let presets = presets::PRESET_NAMES.join(", ");
-                    return Err(AppError::invalid(
-                        "unknown_plant",
-                        field,
-                        format!("no preset or stored plant is called {name:?} (presets: {presets})"),
-                    ));
-                }
-                Err(e) => return Err(e),
-            },
+            ModelSource::Name(name) => self.named_plant(&name, field)?.model,
         };
         self.check_model_size(&model, field)?;
         Ok(model)
@@ -804,18 +866,47 @@ fn preset_info(name: &str) -> PlantInfo {
         description: None,
         model: presets::preset(name).expect("PRESET_NAMES lists only names that preset() knows"),
         created_at: None,
+        upload: UploadSettings::default(),
     }
+}
+
+/// An upload's own setting wins over the one saved with its plant.
+fn given_or_saved<T>(given: Option<T>, saved: Option<T>) -> (Option<T>, SettingSource) {
+    match (given, saved) {
+        (Some(given), _) => (Some(given), SettingSource::Request),
+        (None, Some(saved)) => (Some(saved), SettingSource::Plant),
+        (None, None) => (None, SettingSource::Default),
+    }
+}
+
+fn preset_read_only(name: &str, what: &str) -> AppError {
+    AppError::Conflict {
+        code: "preset_read_only",
+        field: None,
+        message: format!("{name:?} is a preset and cannot be {what}"),
+    }
+}
+
+/// The settings as the store keeps them: nothing when there are none.
+fn upload_json(upload: UploadSettingsDto) -> Option<String> {
+    (upload != UploadSettingsDto::default())
+        .then(|| serde_json::to_string(&upload).expect("names and markers serialise"))
 }
 
 fn stored_plant(row: PlantRow) -> Result<PlantInfo, AppError> {
     let damaged = |e: String| AppError::Internal(format!("stored plant {:?} is damaged: {e}", row.name));
     let dto: ModelDto = serde_json::from_str(&row.model).map_err(|e| damaged(e.to_string()))?;
     let model = dto.into_tf_matrix("model").map_err(|e| damaged(e.to_string()))?;
+    let upload = match &row.upload {
+        Some(json) => serde_json::from_str::<UploadSettingsDto>(json).map_err(|e| damaged(e.to_string()))?.into(),
+        None => UploadSettings::default(),
+    };
     Ok(PlantInfo {
         name: row.name,
         preset: false,
         description: row.description,
         model,
         created_at: Some(row.created_at),
+        upload,
     })
 }

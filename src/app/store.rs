@@ -1,8 +1,10 @@
 //! The embedded store: one SQLite file, `<data dir>/mpmscope.sqlite3`, in WAL mode.
 //!
-//! Three tables: `datasets` (metadata plus the samples as one little-endian `f64` blob, which
-//! is lossless, about as small as the CSV and decodes with no parsing), `jobs` (kind, request,
-//! status, result, error, timestamps) and `plants` (user-defined models as their JSON).
+//! Three tables: `datasets` (metadata, how an upload was read, and the samples as one
+//! little-endian `f64` blob, which is lossless, about as small as the CSV and decodes with no
+//! parsing), `jobs` (kind, request,
+//! status, result, error, timestamps) and `plants` (user-defined models as their JSON, with
+//! the upload settings saved for them).
 //!
 //! Deleted rows give their pages back to the file system (`auto_vacuum = INCREMENTAL`, run
 //! after each delete in rounds of 512 KiB, each written back and the log emptied), and a large
@@ -156,6 +158,9 @@ pub struct DatasetRow {
     pub simulation_id: Option<String>,
     /// Unix milliseconds.
     pub created_at: i64,
+    /// How an upload's CSV was read, as JSON text; `None` for simulated data and for uploads
+    /// stored before it was kept.
+    pub reading: Option<String>,
 }
 
 /// A dataset about to be stored.
@@ -165,6 +170,8 @@ pub struct NewDataset<'a> {
     pub source: &'static str,
     pub simulation_id: Option<String>,
     pub dataset: &'a Dataset,
+    /// JSON text, see [`DatasetRow::reading`].
+    pub reading: Option<String>,
 }
 
 /// A stored job. `request`, `error` and `result` are JSON texts.
@@ -186,13 +193,15 @@ pub struct JobRow {
     pub attempts: u32,
 }
 
-/// A user-defined plant. `model` is its JSON text.
+/// A user-defined plant. `model` is its JSON text, `upload` that of the settings its uploads
+/// are read with.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantRow {
     pub name: String,
     pub description: Option<String>,
     pub model: String,
     pub created_at: i64,
+    pub upload: Option<String>,
 }
 
 /// What deleting a job or a dataset found.
@@ -276,7 +285,8 @@ CREATE TABLE IF NOT EXISTS datasets (
     source TEXT NOT NULL,
     simulation_id TEXT,
     created_at INTEGER NOT NULL,
-    data BLOB NOT NULL
+    data BLOB NOT NULL,
+    reading TEXT
 );
 CREATE TABLE IF NOT EXISTS jobs (
     id TEXT PRIMARY KEY,
@@ -298,18 +308,21 @@ CREATE TABLE IF NOT EXISTS plants (
     name TEXT PRIMARY KEY,
     description TEXT,
     model TEXT NOT NULL,
-    created_at INTEGER NOT NULL
+    created_at INTEGER NOT NULL,
+    upload TEXT
 );
 ";
 
-/// `user_version` of the current schema: 1 had no `jobs.attempts`.
-const SCHEMA_VERSION: i64 = 2;
+/// `user_version` of the current schema: 1 had no `jobs.attempts`, 2 neither `plants.upload`
+/// nor `datasets.reading`.
+const SCHEMA_VERSION: i64 = 3;
 
 const JOB_COLUMNS: &str =
     "id, kind, status, progress, request, error, result, dataset_id, created_at, started_at, finished_at, attempts";
 /// What a set of job rows holds: requests, reports and errors.
 const JOB_BYTES: &str = "COALESCE(SUM(LENGTH(request) + COALESCE(LENGTH(result), 0) + COALESCE(LENGTH(error), 0)), 0)";
-const DATASET_COLUMNS: &str = "id, name, n_samples, n_inputs, n_outputs, has_ym, source, simulation_id, created_at";
+const DATASET_COLUMNS: &str =
+    "id, name, n_samples, n_inputs, n_outputs, has_ym, source, simulation_id, created_at, reading";
 
 impl Store {
     /// Opens (creating when needed) the store in `data_dir` once this process owns the
@@ -331,6 +344,11 @@ impl Store {
         writer.execute_batch(SCHEMA)?;
         if version == 1 {
             writer.execute_batch("ALTER TABLE jobs ADD COLUMN attempts INTEGER NOT NULL DEFAULT 0")?;
+        }
+        if version == 1 || version == 2 {
+            writer.execute_batch(
+                "ALTER TABLE plants ADD COLUMN upload TEXT; ALTER TABLE datasets ADD COLUMN reading TEXT;",
+            )?;
         }
         writer.pragma_update(None, "user_version", SCHEMA_VERSION)?;
         if version > 0 && auto_vacuum != INCREMENTAL_VACUUM {
@@ -781,8 +799,8 @@ impl Store {
     pub fn insert_plant(&self, plant: &PlantRow) -> Result<(), StoreError> {
         self.write(Effect::Grows, |writer| {
             let result = writer.execute(
-                "INSERT INTO plants (name, description, model, created_at) VALUES (?1, ?2, ?3, ?4)",
-                params![plant.name, plant.description, plant.model, plant.created_at],
+                "INSERT INTO plants (name, description, model, created_at, upload) VALUES (?1, ?2, ?3, ?4, ?5)",
+                params![plant.name, plant.description, plant.model, plant.created_at, plant.upload],
             );
             match result {
                 Err(rusqlite::Error::SqliteFailure(e, _)) if e.code == rusqlite::ErrorCode::ConstraintViolation => {
@@ -797,7 +815,7 @@ impl Store {
         Ok(self
             .reader()
             .query_row(
-                "SELECT name, description, model, created_at FROM plants WHERE name = ?1",
+                "SELECT name, description, model, created_at, upload FROM plants WHERE name = ?1",
                 [name],
                 read_plant_row,
             )
@@ -807,10 +825,18 @@ impl Store {
     pub fn list_plants(&self) -> Result<Vec<PlantRow>, StoreError> {
         let reader = self.reader();
         let rows = reader
-            .prepare_cached("SELECT name, description, model, created_at FROM plants ORDER BY name")?
+            .prepare_cached("SELECT name, description, model, created_at, upload FROM plants ORDER BY name")?
             .query_map([], read_plant_row)?
             .collect::<Result<Vec<_>, _>>()?;
         Ok(rows)
+    }
+
+    /// Replaces the upload settings of plant `name` (`None` forgets them); `false` when there
+    /// is no such plant.
+    pub fn set_plant_upload(&self, name: &str, upload: Option<&str>) -> Result<bool, StoreError> {
+        self.write(Effect::InPlace, |writer| {
+            Ok(writer.execute("UPDATE plants SET upload = ?2 WHERE name = ?1", params![name, upload])? > 0)
+        })
     }
 
     pub fn delete_plant(&self, name: &str) -> Result<bool, StoreError> {
@@ -946,13 +972,14 @@ fn dataset_row(new: &NewDataset<'_>) -> DatasetRow {
         source: new.source.to_string(),
         simulation_id: new.simulation_id.clone(),
         created_at: now_millis(),
+        reading: new.reading.clone(),
     }
 }
 
 fn insert_dataset_row(connection: &Connection, row: &DatasetRow, blob: &[u8]) -> Result<(), rusqlite::Error> {
     connection.execute(
-        "INSERT INTO datasets (id, name, n_samples, n_inputs, n_outputs, has_ym, source, simulation_id, created_at, data) \
-         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)",
+        "INSERT INTO datasets (id, name, n_samples, n_inputs, n_outputs, has_ym, source, simulation_id, created_at, data, \
+         reading) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
         params![
             row.id,
             row.name,
@@ -963,7 +990,8 @@ fn insert_dataset_row(connection: &Connection, row: &DatasetRow, blob: &[u8]) ->
             row.source,
             row.simulation_id,
             row.created_at,
-            blob
+            blob,
+            row.reading
         ],
     )?;
     Ok(())
@@ -980,6 +1008,7 @@ fn read_dataset_row(row: &rusqlite::Row<'_>) -> rusqlite::Result<DatasetRow> {
         source: row.get(6)?,
         simulation_id: row.get(7)?,
         created_at: row.get(8)?,
+        reading: row.get(9)?,
     })
 }
 
@@ -1012,7 +1041,13 @@ fn read_job_row(row: &rusqlite::Row<'_>) -> rusqlite::Result<Result<JobRow, Stor
 }
 
 fn read_plant_row(row: &rusqlite::Row<'_>) -> rusqlite::Result<PlantRow> {
-    Ok(PlantRow { name: row.get(0)?, description: row.get(1)?, model: row.get(2)?, created_at: row.get(3)? })
+    Ok(PlantRow {
+        name: row.get(0)?,
+        description: row.get(1)?,
+        model: row.get(2)?,
+        created_at: row.get(3)?,
+        upload: row.get(4)?,
+    })
 }
 
 /// Blobs written before datasets knew what their time counts; read as a sample index, which
@@ -1155,8 +1190,14 @@ mod tests {
         let data = sample_dataset(true);
         {
             let store = Store::open(dir.path()).unwrap();
-            let new =
-                NewDataset { id: "ds_1".into(), name: None, source: "upload", simulation_id: None, dataset: &data };
+            let new = NewDataset {
+                id: "ds_1".into(),
+                name: None,
+                source: "upload",
+                simulation_id: None,
+                dataset: &data,
+                reading: Some("{}".into()),
+            };
             store.insert_dataset(&new).unwrap();
             store.insert_job(&job("an_1", JobKind::Analysis)).unwrap();
             store.insert_job(&job("an_2", JobKind::Analysis)).unwrap();
@@ -1186,6 +1227,7 @@ mod tests {
         let again = store.job(JobKind::Analysis, "an_3").unwrap().unwrap();
         assert_eq!((again.status, again.attempts, again.error), (JobStatus::Queued, 0, None));
         assert_eq!(store.dataset("ds_1").unwrap().unwrap(), data);
+        assert_eq!(store.dataset_meta("ds_1").unwrap().unwrap().reading.as_deref(), Some("{}"));
         let sim = store.job(JobKind::Simulation, "sim_1").unwrap().unwrap();
         assert_eq!((sim.status, sim.dataset_id.as_deref()), (JobStatus::Succeeded, Some("ds_2")));
         assert!(store.job(JobKind::Simulation, "an_1").unwrap().is_none(), "kinds do not mix");
@@ -1199,8 +1241,14 @@ mod tests {
         store.limit_size(limit).unwrap();
         let data = dataset_of(4000); // about 128 kB of samples
         let insert = |i: usize| {
-            let new =
-                NewDataset { id: format!("ds_{i}"), name: None, source: "upload", simulation_id: None, dataset: &data };
+            let new = NewDataset {
+                id: format!("ds_{i}"),
+                name: None,
+                source: "upload",
+                simulation_id: None,
+                dataset: &data,
+                reading: None,
+            };
             store.insert_dataset(&new)
         };
         let stored = (0..).take_while(|&i| insert(i).is_ok()).count();
@@ -1271,6 +1319,7 @@ mod tests {
                     source: "upload",
                     simulation_id: None,
                     dataset: &data,
+                    reading: None,
                 };
                 store.insert_dataset(&new).unwrap()
             })
@@ -1299,10 +1348,69 @@ mod tests {
     fn plant_names_are_unique() {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open(dir.path()).unwrap();
-        let plant = PlantRow { name: "column".into(), description: None, model: "{}".into(), created_at: 0 };
+        let plant =
+            PlantRow { name: "column".into(), description: None, model: "{}".into(), created_at: 0, upload: None };
         store.insert_plant(&plant).unwrap();
         assert!(matches!(store.insert_plant(&plant), Err(StoreError::PlantExists(_))));
         assert_eq!(store.list_plants().unwrap(), vec![plant]);
         assert!(store.delete_plant("column").unwrap());
+    }
+
+    #[test]
+    fn a_store_of_schema_2_keeps_its_plants_and_datasets_and_saves_upload_settings() {
+        let dir = tempfile::tempdir().unwrap();
+        let old = Connection::open(dir.path().join(DATABASE_FILE)).unwrap();
+        old.execute_batch(
+            "CREATE TABLE datasets (id TEXT PRIMARY KEY, name TEXT, n_samples INTEGER NOT NULL, \
+             n_inputs INTEGER NOT NULL, n_outputs INTEGER NOT NULL, has_ym INTEGER NOT NULL, source TEXT NOT NULL, \
+             simulation_id TEXT, created_at INTEGER NOT NULL, data BLOB NOT NULL);
+             CREATE TABLE plants (name TEXT PRIMARY KEY, description TEXT, model TEXT NOT NULL, \
+             created_at INTEGER NOT NULL);
+             INSERT INTO plants VALUES ('column', 'kept', '{}', 7);
+             PRAGMA user_version = 2;",
+        )
+        .unwrap();
+        let data = sample_dataset(false);
+        let new = NewDataset {
+            id: "ds_old".into(),
+            name: None,
+            source: "upload",
+            simulation_id: None,
+            dataset: &data,
+            reading: None,
+        };
+        let row = dataset_row(&new);
+        old.execute(
+            "INSERT INTO datasets VALUES (?1, NULL, ?2, ?3, ?4, 0, 'upload', NULL, ?5, ?6)",
+            params![
+                row.id,
+                row.n_samples as i64,
+                row.n_inputs as i64,
+                row.n_outputs as i64,
+                row.created_at,
+                encode_dataset(&data)
+            ],
+        )
+        .unwrap();
+        drop(old);
+        let store = Store::open(dir.path()).unwrap();
+        assert_eq!(store.dataset_meta("ds_old").unwrap(), Some(row));
+        assert_eq!(store.dataset("ds_old").unwrap(), Some(data));
+        let kept = PlantRow {
+            name: "column".into(),
+            description: Some("kept".into()),
+            model: "{}".into(),
+            created_at: 7,
+            upload: None,
+        };
+        assert_eq!(store.plant("column").unwrap(), Some(kept));
+        let settings = r#"{"missing":["Bad"]}"#;
+        assert!(store.set_plant_upload("column", Some(settings)).unwrap());
+        assert!(!store.set_plant_upload("other", None).unwrap(), "no such plant");
+        drop(store);
+        let store = Store::open(dir.path()).unwrap();
+        assert_eq!(store.plant("column").unwrap().unwrap().upload.as_deref(), Some(settings));
+        let version: i64 = store.reader().pragma_query_value(None, "user_version", |row| row.get(0)).unwrap();
+        assert_eq!(version, SCHEMA_VERSION);
     }
 }

@@ -1,6 +1,6 @@
 //! The JSON documents the service stores and serves and the command line reads: models, the
-//! simulation and analysis requests, how to prepare measured data and the analysis report,
-//! with their conversions to and from the domain types. `app` stores and runs them and `api` puts them on the wire (with the request types
+//! simulation and analysis requests, how to read an upload and how to prepare measured data,
+//! the analysis report, with their conversions to and from the domain types. `app` stores and runs them and `api` puts them on the wire (with the request types
 //! of its own routes), so both depend on this room and not on each other.
 //!
 //! Every document that arrives from outside denies unknown fields so that a typo fails loudly
@@ -14,6 +14,7 @@ mod model;
 mod preparation;
 pub mod report;
 mod simulation;
+mod upload;
 
 pub use analysis::{AnalysisMethod, AnalysisRequest};
 pub use model::{ModelDto, ModelRef, OperatingPointDto, SubmodelDto, UnitsDto};
@@ -24,6 +25,9 @@ pub use preparation::{
 pub use simulation::{
     DisturbanceDto, DisturbanceSignalDto, DisturbanceStepDto, MismatchDto, MpcDto, NoiseDto, SetpointsDto,
     SimulationRequest, parse_submodel_name,
+};
+pub use upload::{
+    ColumnMappingDto, MAX_COLUMN_CHARS, MAX_MARKERS, SettingSource, UploadReadingDto, UploadSettings, UploadSettingsDto,
 };
 
 /// A validation failure in a request body, with the JSON path of the field at fault.
