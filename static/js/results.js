@@ -78,7 +78,13 @@ function renderResults() {
 
   const prep = report.preparation;
   const offsets = (prep?.output_offsets || []).map((o) => `Offset of ${o.output}: ${fmt(o.offset, 4)}${o.unit ? ` ${o.unit}` : ''} (residual σ ${fmt(o.residual_std, 3)}): a bias of the operating point, not a submodel mismatch.`);
-  $('#res-preparation').replaceChildren(...[...(prep?.summary || []), ...offsets].map((text) => el('li', { text })));
+  // The file's own ym columns, when it has them, compared with the model's prediction: a
+  // disagreement says the running controller does not use the model under test.
+  const predictions = report.controller_predictions;
+  const disagreements = predictions && predictions.agree === false
+    ? (predictions.outputs || []).filter((o) => o.agrees === false).map((o) => `⚠ ${o.message}`)
+    : [];
+  $('#res-preparation').replaceChildren(...[...(prep?.summary || []), ...offsets, ...disagreements].map((text) => el('li', { text })));
   guarded($('#res-grid'), 'the submodel matrix', () => renderGrid(model, report, u, sim));
   guarded($('#res-improvement'), 'the improvement', () => renderImprovement(model, report, u));
   guarded($('#res-closed-loop'), 'the closed-loop comparison', () => renderClosedLoop(model, report, u));
