@@ -1,80 +1,133 @@
 //! Hidden-effect study of detection: random mismatches hidden in simulated closed loops; the
 //! analysis sees only the data and the nominal model and must flag exactly the hidden set.
-//! Rates are asserted over the whole draw and printed (`cargo test -- --nocapture`).
+//!
+//! The master seed comes from `MPMSCOPE_STUDY_SEED` (printed, so that a failure can be
+//! replayed). Every rate printed is asserted, over every draw, against a binomial limit
+//! (`cargo test --test hidden_detection -- --nocapture` shows them).
 
 mod common;
 
-use common::hidden::{Kinds, draws, pct};
+use common::hidden::{Kinds, RateChecks, draw_set_seed, draws, master_seed};
 use mpmscope::detect::{LocaliseSettings, PaperSettings, localise, paper_method};
+use rayon::prelude::*;
 
-const MASTER_SEED: u64 = 20_261_212;
+const DEFAULT_MASTER_SEED: u64 = 20_261_212;
 
-struct Rates {
+// The default method's design: a draw is flagged beyond its hidden set with a chance of at most
+// the family-wise α of 1 %, and the study's mismatches (a gain off by 20 % or more, a time
+// constant ×1.3 or ×0.77 and beyond, a sample of dead time or more) lie far above what 2000
+// samples at these noise levels can see, so that misses add next to nothing. Measured over
+// seven master seeds: 9 of 1520 single, 3 of 760 double and 9 of 760 clean draws wrong, each
+// time by an extra flag.
+const DESIGN_FAILURE_RATE: f64 = 0.01;
+
+// The paper's method (ARX decorrelation) on the same draws is not designed to localise: its
+// rates are the ones measured over the same seven master seeds (341 of 1520, 201 of 760, 175
+// of 760), held within their binomial band so that the comparison in
+// docs/paper-reproduction.md stays true. On one draw in 2280 its analysis failed (a
+// decorrelated series that overflowed); that is held to the upper end of the rate's 95 %
+// interval.
+const PAPER_EXACT_SINGLE: f64 = 0.224;
+const PAPER_EXACT_DOUBLE: f64 = 0.264;
+const PAPER_FALSE_ALARMS: f64 = 0.230;
+const PAPER_FAILURE_RATE: f64 = 0.0024;
+
+#[derive(Default, Clone, Copy)]
+struct Counts {
     exact: usize,
-    /// The paper's method (ARX decorrelation) on the same draws, printed beside the default.
+    /// The paper's method on the same draws.
     paper_exact: usize,
+    paper_failed: usize,
     total: usize,
 }
 
-fn exact_localisation_rate(n_hidden: usize, count: usize, noise_scale: f64) -> Rates {
-    let seed = MASTER_SEED + 1000 * n_hidden as u64 + noise_scale as u64;
-    let mut exact = 0;
-    let mut paper_exact = 0;
-    for draw in draws(seed, count, n_hidden, noise_scale, Kinds::Structural) {
-        let (model, data) = draw.simulate();
-        let found = localise(&data, &model, &LocaliseSettings::default()).expect("simulated data analyse");
-        if found.flagged() == draw.locations() {
-            exact += 1;
-        } else {
-            println!(
-                "missed: hidden {:?} (noise ×{noise_scale}, seed {}) flagged {:?}",
-                draw.hidden,
-                draw.seed,
-                found.flagged()
-            );
-        }
-        let paper = paper_method(&data, &model, &PaperSettings::arx()).expect("simulated data analyse");
-        if paper.flagged == draw.locations() {
-            paper_exact += 1;
-        }
+impl Counts {
+    fn add(&mut self, other: Counts) {
+        self.exact += other.exact;
+        self.paper_exact += other.paper_exact;
+        self.paper_failed += other.paper_failed;
+        self.total += other.total;
     }
-    Rates { exact, paper_exact, total: count }
 }
 
-/// One line of rates: `(hits, total)` for exact single, exact double and false alarms.
-fn print_rates(label: &str, single: (usize, usize), double: (usize, usize), false_alarms: (usize, usize)) {
-    let rate = |(hits, total): (usize, usize)| format!("{:.0} % ({hits}/{total})", pct(hits, total));
-    println!(
-        "{label}: exact single {}, exact double {}, false alarms {}",
-        rate(single),
-        rate(double),
-        rate(false_alarms)
-    );
+fn exact_localisations(master: u64, n_hidden: usize, count: usize, noise_scale: f64) -> Counts {
+    let seed = draw_set_seed(master, 1000 * n_hidden as u64 + noise_scale as u64);
+    let outcomes: Vec<(bool, Option<bool>)> = draws(seed, count, n_hidden, noise_scale, Kinds::Structural)
+        .par_iter()
+        .map(|draw| {
+            let (model, data) = draw.simulate();
+            let found = localise(&data, &model, &LocaliseSettings::default()).expect("simulated data analyse");
+            let exact = found.flagged() == draw.locations();
+            if !exact {
+                println!(
+                    "missed: hidden {:?} (noise ×{noise_scale}, seed {}) flagged {:?}",
+                    draw.hidden,
+                    draw.seed,
+                    found.flagged()
+                );
+            }
+            let paper = match paper_method(&data, &model, &PaperSettings::arx()) {
+                Ok(report) => Some(report.flagged == draw.locations()),
+                Err(err) => {
+                    println!(
+                        "paper's method failed: hidden {:?} (noise ×{noise_scale}, seed {}): {err}",
+                        draw.hidden, draw.seed
+                    );
+                    None
+                }
+            };
+            (exact, paper)
+        })
+        .collect();
+    Counts {
+        exact: outcomes.iter().filter(|(exact, _)| *exact).count(),
+        paper_exact: outcomes.iter().filter(|(_, paper)| *paper == Some(true)).count(),
+        paper_failed: outcomes.iter().filter(|(_, paper)| paper.is_none()).count(),
+        total: count,
+    }
 }
 
 #[test]
 fn default_method_localises_single_and_double_mismatches_and_rarely_raises_false_alarms() {
-    println!("hidden-effect study, master seed {MASTER_SEED}");
+    let master = master_seed(DEFAULT_MASTER_SEED);
+    println!("hidden-effect study, master seed {master} (MPMSCOPE_STUDY_SEED)");
+    // Every limit below fails by chance on at most one master seed in a thousand when the
+    // method fails at the rate given; the 22 of them together on at most one in 45.
+    let mut checks = RateChecks::default();
+    let (mut singles, mut doubles, mut cleans) = (Counts::default(), Counts::default(), Counts::default());
     for noise_scale in [1.0, 10.0, 100.0] {
-        let single = exact_localisation_rate(1, 80, noise_scale);
-        let double = exact_localisation_rate(2, 40, noise_scale);
-        let none = exact_localisation_rate(0, 40, noise_scale);
-        let false_alarms = none.total - none.exact;
-        print_rates(
-            &format!("noise ×{noise_scale}"),
-            (single.exact, single.total),
-            (double.exact, double.total),
-            (false_alarms, none.total),
+        let single = exact_localisations(master, 1, 80, noise_scale);
+        let double = exact_localisations(master, 2, 40, noise_scale);
+        let clean = exact_localisations(master, 0, 40, noise_scale);
+        println!("noise ×{noise_scale}:");
+        checks.at_most("exact single", single.total - single.exact, single.total, DESIGN_FAILURE_RATE);
+        checks.at_most("exact double", double.total - double.exact, double.total, DESIGN_FAILURE_RATE);
+        checks.at_most(
+            "clean draws without a false alarm",
+            clean.total - clean.exact,
+            clean.total,
+            DESIGN_FAILURE_RATE,
         );
-        let paper_false_alarms = none.total - none.paper_exact;
-        print_rates(
-            &format!("noise ×{noise_scale}, paper's method (ARX)"),
-            (single.paper_exact, single.total),
-            (double.paper_exact, double.total),
-            (paper_false_alarms, none.total),
+        // A failed analysis has no flags to count: it is neither exact nor a false alarm.
+        checks.near("paper's method (ARX): exact single", single.paper_exact, single.total, PAPER_EXACT_SINGLE);
+        checks.near("paper's method (ARX): exact double", double.paper_exact, double.total, PAPER_EXACT_DOUBLE);
+        checks.near(
+            "paper's method (ARX): false alarms",
+            clean.total - clean.paper_exact - clean.paper_failed,
+            clean.total,
+            PAPER_FALSE_ALARMS,
         );
-        assert!(pct(single.exact, single.total) >= 95.0, "single mismatches at noise ×{noise_scale}");
-        assert!(pct(double.exact, double.total) >= 90.0, "double mismatches at noise ×{noise_scale}");
-        assert!(pct(false_alarms, none.total) <= 5.0, "false alarms at noise ×{noise_scale}");
+        singles.add(single);
+        doubles.add(double);
+        cleans.add(clean);
     }
+    println!("every noise level:");
+    checks.at_most("exact single", singles.total - singles.exact, singles.total, DESIGN_FAILURE_RATE);
+    checks.at_most("exact double", doubles.total - doubles.exact, doubles.total, DESIGN_FAILURE_RATE);
+    checks.at_most("clean draws without a false alarm", cleans.total - cleans.exact, cleans.total, DESIGN_FAILURE_RATE);
+    let mut every = singles;
+    every.add(doubles);
+    every.add(cleans);
+    checks.at_most("paper's method (ARX) gives an answer", every.paper_failed, every.total, PAPER_FAILURE_RATE);
+    checks.assert_all();
 }

@@ -153,3 +153,92 @@ fn time_scale(sub: &Submodel) -> Option<f64> {
         _ => None,
     }
 }
+
+/// The master seed of a study: `MPMSCOPE_STUDY_SEED` when set (to replay a failure or to try
+/// another set of draws), the study's own default otherwise.
+pub fn master_seed(default: u64) -> u64 {
+    match std::env::var("MPMSCOPE_STUDY_SEED") {
+        Ok(text) => {
+            text.parse().unwrap_or_else(|_| panic!("MPMSCOPE_STUDY_SEED must be an unsigned integer, got {text:?}"))
+        }
+        Err(_) => default,
+    }
+}
+
+/// The seed of one set of draws of a study (one kind at one noise level, `set`): a stream of
+/// the master seed of its own, so that no two sets share draws, whether of one master seed or
+/// of two.
+pub fn draw_set_seed(master: u64, set: u64) -> u64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(master);
+    rng.set_stream(set);
+    rng.random()
+}
+
+/// Chance that one limit of [`RateChecks`] fails on a master seed when the method fails at
+/// exactly its design rate: one seed in a thousand.
+pub const LIMIT_CHANCE: f64 = 1e-3;
+
+/// `P(X > k)` for `X ~ Binomial(n, p)`.
+pub fn binomial_above(n: usize, p: f64, k: usize) -> f64 {
+    if k >= n {
+        return 0.0;
+    }
+    // The terms P(X = x) by their ratio to the previous one, from P(X = 0) = (1 − p)^n.
+    let mut term = (1.0 - p).powi(n as i32);
+    let mut at_most = term;
+    for x in 0..k {
+        term *= (n - x) as f64 / (x + 1) as f64 * p / (1.0 - p);
+        at_most += term;
+    }
+    (1.0 - at_most).max(0.0)
+}
+
+/// The most failures among `n` trials that a study may allow: the least `k` that a failure
+/// rate `p` exceeds with a chance of at most `chance`.
+pub fn most_failures_allowed(n: usize, p: f64, chance: f64) -> usize {
+    (0..=n).find(|&k| binomial_above(n, p, k) <= chance).unwrap_or(n)
+}
+
+/// The rates a study prints, each checked against a binomial limit, and asserted together once
+/// every one has printed (so that a failure shows them all).
+#[derive(Default)]
+pub struct RateChecks {
+    failures: Vec<String>,
+}
+
+impl RateChecks {
+    /// `wrong` of `trials` failed, where the method fails at a rate of at most `rate`: more
+    /// failures than that rate reaches with a chance of [`LIMIT_CHANCE`] fail the study.
+    pub fn at_most(&mut self, what: &str, wrong: usize, trials: usize, rate: f64) {
+        let limit = most_failures_allowed(trials, rate, LIMIT_CHANCE);
+        println!(
+            "  {what:<40} right {:>5.1} % ({}/{trials}); wrong {wrong}, at most {limit} at a rate of {:.1} %",
+            pct(trials - wrong, trials),
+            trials - wrong,
+            100.0 * rate
+        );
+        if wrong > limit {
+            self.failures.push(format!("{what}: {wrong} of {trials} wrong, at most {limit} allowed"));
+        }
+    }
+
+    /// `hits` of `trials`, where the rate is a measured property rather than a design target
+    /// (the paper's method): outside the binomial band that holds it with a chance of
+    /// [`LIMIT_CHANCE`] (half on each side) fails the study.
+    pub fn near(&mut self, what: &str, hits: usize, trials: usize, rate: f64) {
+        let high = most_failures_allowed(trials, rate, LIMIT_CHANCE / 2.0);
+        let low = trials - most_failures_allowed(trials, 1.0 - rate, LIMIT_CHANCE / 2.0);
+        println!(
+            "  {what:<40} {:>5.1} % ({hits}/{trials}); between {low} and {high} at a rate of {:.1} %",
+            pct(hits, trials),
+            100.0 * rate
+        );
+        if hits < low || hits > high {
+            self.failures.push(format!("{what}: {hits} of {trials}, outside {low}..={high}"));
+        }
+    }
+
+    pub fn assert_all(self) {
+        assert!(self.failures.is_empty(), "{:#?}", self.failures);
+    }
+}
