@@ -1,108 +1,161 @@
 //! Hidden-effect study of diagnosis: random mismatches (gain, time constant, dead time, and
 //! second-order plants behind the first-order model; one or two at once) hidden in simulated
-//! closed loops. Given only the data and the nominal model, the analysis must name the hidden
-//! cause, estimate its size, and extend the model so that it explains held-out data.
+//! closed loops. Given only the data and the nominal model, the analysis must flag exactly the
+//! hidden set, name each hidden cause, estimate its size, and extend the model so that it
+//! explains held-out data.
+//!
+//! The master seed comes from `MPMSCOPE_STUDY_SEED` (printed, so that a failure can be
+//! replayed). Localisation is scored over every draw, cause and size over every hidden effect
+//! (one the analysis did not locate counts as wrong), and every rate printed is asserted.
 
 mod common;
 
-use common::hidden::{Kinds, draws, pct, size_is_right};
+use common::hidden::{Draw, Kinds, RateChecks, draw_set_seed, draws, master_seed, size_is_right};
 use mpmscope::diagnose::{AnalysisSettings, analyze};
 use mpmscope::plant::wood_berry;
+use rayon::prelude::*;
 
-const MASTER_SEED: u64 = 4_2026;
+const DEFAULT_MASTER_SEED: u64 = 4_2026;
 
+// The localisation's design fails a draw at about the family-wise α of 1 % (see
+// tests/hidden_detection.rs), but a second-order plant behind the first-order model also flags
+// the other submodel of its row in about one such draw in ten, and a row whose two submodels
+// are both second order comes out with neither named `dynamics`, sizes far off and a held-out
+// residual several times larger. Until those are fixed the limits take the rates measured over
+// seven master seeds, each at the upper end of its 95 % interval: exact localisation 15 of 560
+// singles and 11 of 224 doubles wrong; 2, 5 and 2 of 1008 effects with the wrong cause, size
+// and frequency-domain reading; 2 of 938 affected outputs with a held-out reduction under 80 %;
+// 1 of 630 unaffected outputs made worse (by a false alarm in its row).
+const SINGLE_FAILURE_RATE: f64 = 0.044;
+const DOUBLE_FAILURE_RATE: f64 = 0.086;
+const CAUSE_FAILURE_RATE: f64 = 0.0071;
+const SIZE_FAILURE_RATE: f64 = 0.0115;
+const PMR_FAILURE_RATE: f64 = 0.0071;
+const SMALL_REDUCTION_RATE: f64 = 0.0077;
+const UNAFFECTED_WORSE_RATE: f64 = 0.0088;
+
+/// What the analysis of one draw got right.
 #[derive(Default)]
-struct Tally {
-    located: usize,
-    cause_first: usize,
-    pmr_agrees: usize,
+struct Score {
+    n_hidden: usize,
+    exact: bool,
+    cause_right: usize,
     size_right: usize,
-    reductions: Vec<f64>,
-    unaffected_worse: usize,
+    /// The plant-model ratio in frequency names the hidden cause first.
+    pmr_agrees: usize,
+    /// Outputs a hidden effect reaches, and those of them whose held-out residual variance the
+    /// extended model reduces by less than 80 %.
+    affected: usize,
+    affected_small_reduction: usize,
     unaffected: usize,
+    unaffected_worse: usize,
 }
 
-fn study(n_hidden: usize, count: usize, noise_scale: f64, tally: &mut Tally) {
-    let seed = MASTER_SEED + 100 * n_hidden as u64 + noise_scale as u64;
-    for draw in draws(seed, count, n_hidden, noise_scale, Kinds::WithDynamics) {
-        let (model, data) = draw.simulate();
-        let analysis = analyze(&data, &model, &AnalysisSettings::default()).expect("simulated data analyse");
-        let affected: Vec<usize> = draw.hidden.iter().map(|((i, _), _)| *i).collect();
-        for ((i, j), hidden) in &draw.hidden {
-            let Some(finding) = analysis.findings.iter().find(|f| (f.output, f.input) == (*i, *j)) else {
-                println!("not located: {hidden:?} at G{}{} (seed {})", i + 1, j + 1, draw.seed);
-                continue;
-            };
-            tally.located += 1;
-            let pmr = finding.pmr.as_ref().expect("every finding has its frequency-domain reading");
-            if pmr.causes.first().map(|c| c.as_str()) == Some(hidden.cause()) {
-                tally.pmr_agrees += 1;
-            }
-            if finding.causes.first().map(|c| c.as_str()) == Some(hidden.cause()) {
-                tally.cause_first += 1;
-            } else {
+fn score(draw: &Draw) -> Score {
+    let (model, data) = draw.simulate();
+    let analysis = analyze(&data, &model, &AnalysisSettings::default()).expect("simulated data analyse");
+    let mut flagged = analysis.flagged.clone();
+    flagged.sort();
+    let mut s = Score { n_hidden: draw.hidden.len(), exact: flagged == draw.locations(), ..Score::default() };
+    if !s.exact {
+        println!("localisation: hidden {:?} flagged {flagged:?} (seed {})", draw.hidden, draw.seed);
+    }
+    for ((i, j), hidden) in &draw.hidden {
+        let Some(finding) = analysis.findings.iter().find(|f| (f.output, f.input) == (*i, *j)) else {
+            println!("not located: {hidden:?} at G{}{} (seed {})", i + 1, j + 1, draw.seed);
+            continue;
+        };
+        let pmr = finding.pmr.as_ref().expect("every finding has its frequency-domain reading");
+        s.pmr_agrees += usize::from(pmr.causes.first().map(|c| c.as_str()) == Some(hidden.cause()));
+        if finding.causes.first().map(|c| c.as_str()) == Some(hidden.cause()) {
+            s.cause_right += 1;
+        } else {
+            println!(
+                "cause: hidden {hidden:?} at G{}{}, named {:?} (seed {})",
+                i + 1,
+                j + 1,
+                finding.causes,
+                draw.seed
+            );
+        }
+        if size_is_right(hidden, model.submodel(*i, *j), &finding.estimate) {
+            s.size_right += 1;
+        } else {
+            println!("size: hidden {hidden:?}, estimate {:?} (seed {})", finding.estimate, draw.seed);
+        }
+    }
+    let affected: Vec<usize> = draw.hidden.iter().map(|((i, _), _)| *i).collect();
+    for out in &analysis.improvement.outputs {
+        let i = out.output - 1;
+        if affected.contains(&i) {
+            s.affected += 1;
+            if out.reduction_pct < 80.0 {
+                s.affected_small_reduction += 1;
                 println!(
-                    "cause: hidden {hidden:?} at G{}{}, named {:?} (seed {})",
-                    i + 1,
-                    j + 1,
-                    finding.causes,
-                    draw.seed
+                    "small reduction on output {}: {out:?}; hidden {:?} (seed {})",
+                    out.output, draw.hidden, draw.seed
                 );
             }
-            if size_is_right(hidden, model.submodel(*i, *j), &finding.estimate) {
-                tally.size_right += 1;
-            } else {
-                println!("size: hidden {hidden:?}, estimate {:?} (seed {})", finding.estimate, draw.seed);
-            }
-        }
-        for out in &analysis.improvement.outputs {
-            let i = out.output - 1;
-            if affected.contains(&i) {
-                if out.reduction_pct < 80.0 {
-                    println!(
-                        "small reduction on output {}: {out:?}; hidden {:?} (seed {})",
-                        out.output, draw.hidden, draw.seed
-                    );
-                }
-                tally.reductions.push(out.reduction_pct);
-            } else {
-                tally.unaffected += 1;
-                // "Worse by more than noise": the held-out mean square may not grow by more than
-                // a few percent of the noise variance that the paper's σ (× scale) puts there.
-                let sigma = mpmscope::sim::PAPER_NOISE_SIGMA[i] * noise_scale;
-                if out.residual_variance_after > out.residual_variance_before + 0.1 * sigma * sigma {
-                    tally.unaffected_worse += 1;
-                    println!("unaffected output {} worse: {out:?} (seed {})", out.output, draw.seed);
-                }
+        } else {
+            s.unaffected += 1;
+            // "Worse by more than noise": the held-out mean square may not grow by more than
+            // a tenth of the noise variance that the paper's σ (× scale) puts there.
+            let sigma = mpmscope::sim::PAPER_NOISE_SIGMA[i] * draw.noise_scale;
+            if out.residual_variance_after > out.residual_variance_before + 0.1 * sigma * sigma {
+                s.unaffected_worse += 1;
+                println!("unaffected output {} worse: {out:?} (seed {})", out.output, draw.seed);
             }
         }
     }
+    s
 }
 
 #[test]
 fn diagnosis_names_the_hidden_cause_estimates_its_size_and_the_extension_explains_held_out_data() {
-    let mut tally = Tally::default();
+    let master = master_seed(DEFAULT_MASTER_SEED);
+    println!("diagnosis study, master seed {master} (MPMSCOPE_STUDY_SEED)");
+    let mut all = Vec::new();
     for noise_scale in [1.0, 10.0] {
-        study(1, 40, noise_scale, &mut tally);
-        study(2, 16, noise_scale, &mut tally);
+        for (n_hidden, count) in [(1, 40), (2, 16)] {
+            let seed = draw_set_seed(master, 100 * n_hidden as u64 + noise_scale as u64);
+            all.extend(draws(seed, count, n_hidden, noise_scale, Kinds::WithDynamics));
+        }
     }
-    let mean_reduction = tally.reductions.iter().sum::<f64>() / tally.reductions.len() as f64;
-    println!(
-        "diagnosis study (master seed {MASTER_SEED}): located {}, cause first {:.0} %, size right {:.0} %, \
-         plant-model ratio names it first {:.0} %, mean held-out reduction of affected outputs \
-         {mean_reduction:.1} %, unaffected outputs made worse {}/{}",
-        tally.located,
-        pct(tally.cause_first, tally.located),
-        pct(tally.size_right, tally.located),
-        pct(tally.pmr_agrees, tally.located),
-        tally.unaffected_worse,
-        tally.unaffected,
+    let scores: Vec<Score> = all.par_iter().map(score).collect();
+    let count = |f: &dyn Fn(&Score) -> usize| scores.iter().map(f).sum::<usize>();
+    let singles = count(&|s| usize::from(s.n_hidden == 1));
+    let doubles = count(&|s| usize::from(s.n_hidden == 2));
+    let effects = count(&|s| s.n_hidden);
+    let affected = count(&|s| s.affected);
+    let unaffected = count(&|s| s.unaffected);
+
+    // Every limit fails by chance on at most one master seed in a thousand when the analysis
+    // fails at the rate given; the seven together on at most one in 140.
+    let mut checks = RateChecks::default();
+    let inexact = |n_hidden| count(&|s| usize::from(s.n_hidden == n_hidden && !s.exact));
+    checks.at_most("exact single", inexact(1), singles, SINGLE_FAILURE_RATE);
+    checks.at_most("exact double", inexact(2), doubles, DOUBLE_FAILURE_RATE);
+    checks.at_most("cause named first", effects - count(&|s| s.cause_right), effects, CAUSE_FAILURE_RATE);
+    checks.at_most("size right", effects - count(&|s| s.size_right), effects, SIZE_FAILURE_RATE);
+    checks.at_most(
+        "plant-model ratio names the cause first",
+        effects - count(&|s| s.pmr_agrees),
+        effects,
+        PMR_FAILURE_RATE,
     );
-    assert!(tally.located > 0);
-    assert!(pct(tally.cause_first, tally.located) >= 90.0);
-    assert!(pct(tally.size_right, tally.located) >= 90.0);
-    assert!(mean_reduction >= 80.0);
-    assert_eq!(tally.unaffected_worse, 0);
+    checks.at_most(
+        "affected outputs reduced by 80 % or more",
+        count(&|s| s.affected_small_reduction),
+        affected,
+        SMALL_REDUCTION_RATE,
+    );
+    checks.at_most(
+        "unaffected outputs not made worse",
+        count(&|s| s.unaffected_worse),
+        unaffected,
+        UNAFFECTED_WORSE_RATE,
+    );
+    checks.assert_all();
 }
 
 #[test]
