@@ -2,6 +2,9 @@
 //! the Python reference, not by mpmscope), on simulated loops of other sizes, and its
 //! properties.
 
+mod common;
+
+use common::hidden::{RateChecks, master_seed};
 use mpmscope::data::{CsvLimits, Dataset, read_csv};
 use mpmscope::detect::{
     CorrelationStatus, DecorrelationStructure, PaperLimits, PaperReport, PaperSettings, baseline_limits, paper_method,
@@ -246,21 +249,53 @@ fn gain_mismatch(output: usize, input: usize, gain_factor: f64) -> Mismatch {
     Mismatch { output, input, perturbation: Perturbation { gain_factor, ..Perturbation::default() } }
 }
 
+// The paper's method on the 3×3 with G22's gain 40 % below the model's, measured over 200 seeds:
+// G22 went unflagged in 7 (in 6 of them one input's setpoint-driven part was explained by the
+// others': three setpoints with four PRBS holds per half can come out nearly dependent), a row
+// without mismatch was flagged in 29. The limits take the upper ends of the 95 % intervals of
+// those rates, 7 % and 20 %.
+const THREE_BY_THREE_MISS_RATE: f64 = 0.07;
+const THREE_BY_THREE_OTHER_ROW_RATE: f64 = 0.20;
+
 #[test]
 fn a_three_by_three_loop_gets_every_decorrelation_model_and_its_mismatched_row_flagged() {
     let model = ogunnaike_ray();
-    let data = simulate(&model, Some(gain_mismatch(1, 1, 0.6)), true, 1);
-    let report = paper_method(&data, &model, &PaperSettings::arx()).expect("analyses");
-    // 3 setpoint models, 3 input decorrelations, 9 residual decorrelations.
-    assert_eq!(report.models.len(), 15);
-    assert!(report.model("eps_u3").is_some() && report.model("eps_e3|u2").is_some());
-    let regressors = &report.model("eps_e2|u2").expect("present").regressors;
-    assert_eq!(regressors, &["u1_r", "u3_r"]);
-    assert_eq!(report.model("u1_r").expect("present").regressors, ["r1", "r2", "r3"]);
-    assert_eq!(report.max_abs_corr().len(), 3);
-    assert!(report.max_abs_corr().iter().all(|row| row.len() == 3));
-    assert!(report.flagged.contains(&(1, 1)), "{:?}", report.flagged);
-    assert!(report.flagged.iter().all(|&(i, _)| i == 1), "{:?}", report.flagged);
+    let master = master_seed(1);
+    println!("master seed {master} (MPMSCOPE_STUDY_SEED)");
+    let runs = 100;
+    let (mut missed, mut other_row_flagged) = (0, 0);
+    for seed in (0..runs).map(|k| master.wrapping_add(k as u64)) {
+        let data = simulate(&model, Some(gain_mismatch(1, 1, 0.6)), true, seed);
+        let report = paper_method(&data, &model, &PaperSettings::arx()).expect("analyses");
+        // On every seed: 3 setpoint models and 3 input decorrelations, and 3 residual
+        // decorrelations for each input the setpoints excite apart from the others.
+        let excited: Vec<usize> =
+            (0..3).filter(|&j| report.submodels[1][j].status == CorrelationStatus::Computed).collect();
+        assert_eq!(report.models.len(), 6 + 3 * excited.len(), "seed {seed}");
+        for j in 1..=3 {
+            assert_eq!(report.model(&format!("u{j}_r")).expect("present").regressors, ["r1", "r2", "r3"]);
+            assert!(report.model(&format!("eps_u{j}")).is_some());
+            let others: Vec<String> = (1..=3).filter(|&k| k != j).map(|k| format!("u{k}_r")).collect();
+            for i in 1..=3 {
+                let residual = report.model(&format!("eps_e{i}|u{j}"));
+                if excited.contains(&(j - 1)) {
+                    assert_eq!(residual.expect("an excited input's residual model").regressors, others);
+                } else {
+                    assert!(residual.is_none(), "seed {seed}: G{i}{j} has no input to correlate with");
+                    assert_eq!(report.submodels[i - 1][j - 1].status, CorrelationStatus::InputNotExcited);
+                }
+            }
+        }
+        assert_eq!(report.max_abs_corr().len(), 3);
+        assert!(report.max_abs_corr().iter().all(|row| row.len() == 3));
+        missed += usize::from(!report.flagged.contains(&(1, 1)));
+        other_row_flagged += usize::from(report.flagged.iter().any(|&(i, _)| i != 1));
+    }
+    // Each limit fails by chance on one master seed in a thousand at the rate given.
+    let mut checks = RateChecks::default();
+    checks.at_most("G22 flagged", missed, runs, THREE_BY_THREE_MISS_RATE);
+    checks.at_most("rows 1 and 3 clear", other_row_flagged, runs, THREE_BY_THREE_OTHER_ROW_RATE);
+    checks.assert_all();
 }
 
 #[test]
