@@ -17,20 +17,33 @@ const DEFAULT_MASTER_SEED: u64 = 20_261_212;
 // the family-wise α of 1 %, and the study's mismatches (a gain off by 20 % or more, a time
 // constant ×1.3 or ×0.77 and beyond, a sample of dead time or more) lie far above what 2000
 // samples at these noise levels can see, so that misses add next to nothing. Measured over
-// seven master seeds: 9 of 1520 single, 3 of 760 double and 9 of 760 clean draws wrong, each
-// time by an extra flag.
+// eleven master seeds: 12 of 2480 single, 5 of 1240 double and 11 of 1240 clean draws wrong,
+// each time by an extra flag.
 const DESIGN_FAILURE_RATE: f64 = 0.01;
 
-// The paper's method (ARX decorrelation) on the same draws is not designed to localise: its
-// rates are the ones measured over the same seven master seeds (341 of 1520, 201 of 760, 175
-// of 760), held within their binomial band so that the comparison in
-// docs/paper-reproduction.md stays true. On one draw in 2280 its analysis failed (a
-// decorrelated series that overflowed); that is held to the upper end of the rate's 95 %
-// interval.
-const PAPER_EXACT_SINGLE: f64 = 0.224;
-const PAPER_EXACT_DOUBLE: f64 = 0.264;
-const PAPER_FALSE_ALARMS: f64 = 0.230;
-const PAPER_FAILURE_RATE: f64 = 0.0024;
+/// The paper's method (ARX decorrelation) on the same draws at one noise level. It is not
+/// designed to localise: its rates are the ones measured over the same eleven master seeds,
+/// held within their binomial band so that the comparison in docs/paper-reproduction.md stays
+/// true. It locates single mismatches less often as the noise grows.
+struct PaperRates {
+    noise_scale: f64,
+    exact_single: f64,
+    exact_double: f64,
+    false_alarms: f64,
+}
+
+const PAPER_RATES: [PaperRates; 3] = [
+    // 240 of 880 single, 117 of 440 double, 101 of 440 clean draws.
+    PaperRates { noise_scale: 1.0, exact_single: 0.273, exact_double: 0.266, false_alarms: 0.230 },
+    // 178 of 800, 120 of 400, 93 of 400.
+    PaperRates { noise_scale: 10.0, exact_single: 0.223, exact_double: 0.300, false_alarms: 0.233 },
+    // 135 of 800, 96 of 400, 100 of 400.
+    PaperRates { noise_scale: 100.0, exact_single: 0.169, exact_double: 0.240, false_alarms: 0.250 },
+];
+
+// On one draw in 4200 the paper's analysis failed (a decorrelated series that overflowed): held
+// to the upper end of that rate's 95 % interval.
+const PAPER_FAILURE_RATE: f64 = 0.0013;
 
 #[derive(Default, Clone, Copy)]
 struct Counts {
@@ -95,7 +108,8 @@ fn default_method_localises_single_and_double_mismatches_and_rarely_raises_false
     // method fails at the rate given; the 22 of them together on at most one in 45.
     let mut checks = RateChecks::default();
     let (mut singles, mut doubles, mut cleans) = (Counts::default(), Counts::default(), Counts::default());
-    for noise_scale in [1.0, 10.0, 100.0] {
+    for paper_rates in &PAPER_RATES {
+        let noise_scale = paper_rates.noise_scale;
         let single = exact_localisations(master, 1, 80, noise_scale);
         let double = exact_localisations(master, 2, 40, noise_scale);
         let clean = exact_localisations(master, 0, 40, noise_scale);
@@ -109,13 +123,13 @@ fn default_method_localises_single_and_double_mismatches_and_rarely_raises_false
             DESIGN_FAILURE_RATE,
         );
         // A failed analysis has no flags to count: it is neither exact nor a false alarm.
-        checks.near("paper's method (ARX): exact single", single.paper_exact, single.total, PAPER_EXACT_SINGLE);
-        checks.near("paper's method (ARX): exact double", double.paper_exact, double.total, PAPER_EXACT_DOUBLE);
+        checks.near("paper's method (ARX): exact single", single.paper_exact, single.total, paper_rates.exact_single);
+        checks.near("paper's method (ARX): exact double", double.paper_exact, double.total, paper_rates.exact_double);
         checks.near(
             "paper's method (ARX): false alarms",
             clean.total - clean.paper_exact - clean.paper_failed,
             clean.total,
-            PAPER_FALSE_ALARMS,
+            paper_rates.false_alarms,
         );
         singles.add(single);
         doubles.add(double);
