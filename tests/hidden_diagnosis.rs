@@ -20,19 +20,20 @@ const DEFAULT_MASTER_SEED: u64 = 4_2026;
 // The localisation's design fails a draw at about the family-wise α of 1 % (see
 // tests/hidden_detection.rs), but a second-order plant behind the first-order model also flags
 // the other submodel of its row in about one such draw in ten, and a row whose two submodels
-// are both second order comes out with neither named `dynamics`, sizes far off and a held-out
-// residual several times larger. Until those are fixed the limits take the rates measured over
-// seven master seeds, each at the upper end of its 95 % interval: exact localisation 15 of 560
-// singles and 11 of 224 doubles wrong; 2, 5 and 2 of 1008 effects with the wrong cause, size
-// and frequency-domain reading; 2 of 938 affected outputs with a held-out reduction under 80 %;
-// 1 of 630 unaffected outputs made worse (by a false alarm in its row).
-const SINGLE_FAILURE_RATE: f64 = 0.044;
-const DOUBLE_FAILURE_RATE: f64 = 0.086;
-const CAUSE_FAILURE_RATE: f64 = 0.0071;
-const SIZE_FAILURE_RATE: f64 = 0.0115;
-const PMR_FAILURE_RATE: f64 = 0.0071;
-const SMALL_REDUCTION_RATE: f64 = 0.0077;
-const UNAFFECTED_WORSE_RATE: f64 = 0.0088;
+// are both second order can come out with sizes far off and a held-out residual several times
+// larger; a false alarm's extension can make its output worse. Until those are fixed the
+// limits take the rates measured over seventeen master seeds, each at the upper end of its
+// 95 % interval: exact localisation 48 of 1360 singles and 27 of 544 doubles wrong; 2, 14 and
+// 2 of 2448 effects with the wrong cause, size and frequency-domain reading; 6 of 2291
+// affected outputs reduced by less than 80 % on held-out data; 6 of 1517 unaffected outputs
+// made worse.
+const SINGLE_FAILURE_RATE: f64 = 0.047;
+const DOUBLE_FAILURE_RATE: f64 = 0.071;
+const CAUSE_FAILURE_RATE: f64 = 0.0029;
+const SIZE_FAILURE_RATE: f64 = 0.0096;
+const PMR_FAILURE_RATE: f64 = 0.0029;
+const SMALL_REDUCTION_RATE: f64 = 0.0057;
+const UNAFFECTED_WORSE_RATE: f64 = 0.0086;
 
 /// What the analysis of one draw got right.
 #[derive(Default)]
