@@ -29,7 +29,7 @@ async fn well_formed_json_with_an_array_for_an_object_is_a_type_error_naming_the
         (json!({"plant": "wood-berry", "mismatches": [["G11", 0.7692]]}), Some("mismatches[0]"), object),
         (json!({"plant": "wood-berry", "noise": [[0.001, 0.0001]]}), Some("noise"), object),
         (json!(["wood-berry"]), None, object),
-        (json!(["wood-berry", null, [], 100, 1, null, null, null, null, null, "one too many"]), None, longer),
+        (json!(["wood-berry", null, [], 100, 1, null, null, null, null, null, "one too many"]), None, object),
         (
             json!({"plant": "wood-berry", "mpc": {"output_bounds": [[-1, 1, 2], [-1, 1]]}}),
             Some("mpc.output_bounds[0]"),

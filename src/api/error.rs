@@ -200,7 +200,12 @@ impl<T: DeserializeOwned + serde::Serialize, S: Send + Sync> FromRequest<S> for 
             return Err(unsupported_media_type("send the body as application/json"));
         }
         let bytes = read_body(request).await?;
-        let value: T = parse_json(&bytes)?;
+        // serde reads a document from the array of its field values too, and then names the
+        // array's items (`[0]`) for what is wrong with them; every request body is an object.
+        let value: T = parse_json(&bytes).map_err(|e| {
+            let array = e.code != "malformed_json" && bytes.trim_ascii_start().starts_with(b"[");
+            if array { array_for_object("") } else { e }
+        })?;
         let body: serde_json::Value = serde_json::from_slice(&bytes).map_err(ApiError::internal)?;
         let read = serde_json::to_value(&value).map_err(ApiError::internal)?;
         refuse_arrays_for_objects(&body, &read, "")?;
@@ -214,21 +219,7 @@ impl<T: DeserializeOwned + serde::Serialize, S: Send + Sync> FromRequest<S> for 
 fn refuse_arrays_for_objects(body: &serde_json::Value, read: &serde_json::Value, path: &str) -> Result<(), ApiError> {
     use serde_json::Value;
     match (body, read) {
-        (Value::Array(_), Value::Object(_)) => {
-            let field = path.trim_start_matches('.');
-            let mut error = ApiError::new(
-                StatusCode::UNPROCESSABLE_ENTITY,
-                "invalid_type",
-                format!(
-                    "{}expected an object, found an array",
-                    if field.is_empty() { String::new() } else { format!("{field}: ") }
-                ),
-            );
-            if !field.is_empty() {
-                error = error.with_field(field);
-            }
-            Err(error)
-        }
+        (Value::Array(_), Value::Object(_)) => Err(array_for_object(path)),
         (Value::Object(given), Value::Object(parsed)) => given.iter().try_for_each(|(key, value)| {
             parsed.get(key).map_or(Ok(()), |parsed| refuse_arrays_for_objects(value, parsed, &format!("{path}.{key}")))
         }),
@@ -241,8 +232,35 @@ fn refuse_arrays_for_objects(body: &serde_json::Value, read: &serde_json::Value,
     }
 }
 
+/// 422 `invalid_type` for an array at `path` (`.a.b`; empty for the document) where an object
+/// belongs.
+fn array_for_object(path: &str) -> ApiError {
+    let field = path.trim_start_matches('.');
+    let mut error = ApiError::new(
+        StatusCode::UNPROCESSABLE_ENTITY,
+        "invalid_type",
+        format!(
+            "{}expected an object, found an array",
+            if field.is_empty() { String::new() } else { format!("{field}: ") }
+        ),
+    );
+    if !field.is_empty() {
+        error = error.with_field(field);
+    }
+    error
+}
+
 /// Parses a JSON document into `T` with errors that name the path of the field at fault.
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
+    // JSON is UTF-8 (RFC 8259); serde_json checks it only inside the strings it reads, and
+    // then blames the field that held the bytes.
+    if let Err(e) = std::str::from_utf8(bytes) {
+        return Err(ApiError::new(
+            StatusCode::BAD_REQUEST,
+            "malformed_json",
+            format!("malformed JSON: the body is not UTF-8 (at byte {})", e.valid_up_to()),
+        ));
+    }
     let mut deserializer = serde_json::Deserializer::from_slice(bytes);
     let value = serde_path_to_error::deserialize(&mut deserializer).map_err(|e| json_error(&e, bytes))?;
     deserializer.end().map_err(|e| malformed_json(&e, None))?;
@@ -288,6 +306,8 @@ fn json_error(error: &serde_path_to_error::Error<serde_json::Error>, bytes: &[u8
     };
     let (code, field) = if message.starts_with("unknown field") {
         ("unknown_field", named())
+    } else if message.starts_with("duplicate field") {
+        ("invalid_value", named())
     } else if message.starts_with("missing field") {
         ("missing_field", named())
     } else if message.starts_with("invalid type") {
@@ -302,15 +322,33 @@ fn json_error(error: &serde_path_to_error::Error<serde_json::Error>, bytes: &[u8
     ApiError { field, ..ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, code, message) }
 }
 
-/// Query parameters, rejected as 400 `invalid_query` JSON.
+/// Query parameters, rejected as 400 `invalid_query` JSON naming the parameter at fault.
 pub struct ApiQuery<T>(pub T);
 
 impl<T: DeserializeOwned, S: Send + Sync> FromRequestParts<S> for ApiQuery<T> {
     type Rejection = ApiError;
 
     async fn from_request_parts(parts: &mut Parts, _state: &S) -> Result<Self, ApiError> {
-        axum::extract::Query::<T>::try_from_uri(&parts.uri)
-            .map(|query| ApiQuery(query.0))
-            .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "invalid_query", e.body_text()))
+        let query = parts.uri.query().unwrap_or_default();
+        let deserializer = serde_urlencoded::Deserializer::new(form_urlencoded::parse(query.as_bytes()));
+        serde_path_to_error::deserialize(deserializer).map(ApiQuery).map_err(|e| {
+            let message = e.inner().to_string();
+            // A value's error has its parameter as the path; an unknown or repeated parameter
+            // is the quoted name.
+            let path = Some(e.path().to_string()).filter(|p| p != "." && p != "?");
+            let field = path.or_else(|| message.split('`').nth(1).map(str::to_string));
+            let error = ApiError::new(
+                StatusCode::BAD_REQUEST,
+                "invalid_query",
+                match &field {
+                    Some(field) => format!("query parameter {field}: {message}"),
+                    None => format!("query string: {message}"),
+                },
+            );
+            match field {
+                Some(field) => error.with_field(field),
+                None => error,
+            }
+        })
     }
 }

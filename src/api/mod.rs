@@ -218,7 +218,7 @@ pub fn app(state: ApiState, settings: &ServeSettings) -> Router {
         .layer(TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, settings.request_timeout))
         .layer(middleware::map_response(json_errors))
         .layer(middleware::from_fn_with_state(hosts, check_host_and_origin))
-        .layer(middleware::from_fn(refuse_long_uris))
+        .layer(middleware::from_fn(check_uri))
         .layer(SetResponseHeaderLayer::if_not_present(
             header::CONTENT_SECURITY_POLICY,
             HeaderValue::from_static(PAGE_POLICY),
@@ -236,13 +236,43 @@ pub fn app(state: ApiState, settings: &ServeSettings) -> Router {
 /// 64 KiB; below that, this limit answers in the API's error JSON.
 pub const MAX_URI_BYTES: usize = 8 * 1024;
 
-async fn refuse_long_uris(request: axum::extract::Request, next: middleware::Next) -> Response {
+/// Refuses a path and query past [`MAX_URI_BYTES`] (414), and a path whose percent-escapes do
+/// not decode to UTF-8 (400 `invalid_path`), which no id or name can be.
+async fn check_uri(request: axum::extract::Request, next: middleware::Next) -> Response {
     let length = request.uri().path_and_query().map_or(0, |pq| pq.as_str().len());
     if length > MAX_URI_BYTES {
         let message = format!("the path and query have {length} bytes; at most {MAX_URI_BYTES} are taken");
         return ApiError::new(StatusCode::URI_TOO_LONG, "uri_too_long", message).into_response();
     }
+    if std::str::from_utf8(&percent_decoded(request.uri().path())).is_err() {
+        let message = "the path's percent-escapes do not decode to UTF-8 text";
+        return ApiError::new(StatusCode::BAD_REQUEST, "invalid_path", message).with_field("path").into_response();
+    }
     next.run(request).await
+}
+
+/// The bytes `%XX` escapes stand for; a `%` without two hex digits stays as it is.
+fn percent_decoded(path: &str) -> Vec<u8> {
+    let bytes = path.as_bytes();
+    let mut decoded = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        let hex = bytes
+            .get(i + 1..i + 3)
+            .filter(|h| h.iter().all(u8::is_ascii_hexdigit))
+            .and_then(|h| u8::from_str_radix(std::str::from_utf8(h).ok()?, 16).ok());
+        match (bytes[i], hex) {
+            (b'%', Some(byte)) => {
+                decoded.push(byte);
+                i += 3;
+            }
+            (byte, _) => {
+                decoded.push(byte);
+                i += 1;
+            }
+        }
+    }
+    decoded
 }
 
 /// Turns the bare error responses that axum and tower-http produce themselves (unknown route,

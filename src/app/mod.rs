@@ -345,11 +345,11 @@ impl App {
     }
 
     pub fn dataset_meta(&self, id: &str) -> Result<DatasetRow, AppError> {
-        self.store().dataset_meta(id)?.ok_or_else(|| not_found("dataset", id, None))
+        self.store().dataset_meta(id)?.ok_or_else(|| not_found("dataset", id, "id"))
     }
 
     pub fn dataset(&self, id: &str) -> Result<Dataset, AppError> {
-        self.store().dataset(id)?.ok_or_else(|| not_found("dataset", id, None))
+        self.store().dataset(id)?.ok_or_else(|| not_found("dataset", id, "id"))
     }
 
     /// What an analysis of the stored dataset against `model` would make of the data (sample
@@ -371,7 +371,7 @@ impl App {
     pub fn delete_dataset(&self, id: &str) -> Result<(), AppError> {
         match self.store().delete_dataset(id)? {
             Deleted::Gone => Ok(()),
-            Deleted::NotFound => Err(not_found("dataset", id, None)),
+            Deleted::NotFound => Err(not_found("dataset", id, "id")),
             Deleted::Unfinished => Err(AppError::Conflict {
                 code: "dataset_in_use",
                 field: None,
@@ -396,7 +396,7 @@ impl App {
         }
         match self.store().plant(name)? {
             Some(row) => stored_plant(row),
-            None => Err(not_found("plant", name, None)),
+            None => Err(not_found("plant", name, "name")),
         }
     }
 
@@ -442,11 +442,11 @@ impl App {
         if presets::preset(name).is_some() {
             return Err(AppError::Conflict {
                 code: "preset_read_only",
-                field: None,
+                field: Some("name".into()),
                 message: format!("{name:?} is a preset and cannot be deleted"),
             });
         }
-        if self.store().delete_plant(name)? { Ok(()) } else { Err(not_found("plant", name, None)) }
+        if self.store().delete_plant(name)? { Ok(()) } else { Err(not_found("plant", name, "name")) }
     }
 
     /// The model a request names or gives inline; `field` names it in errors.
@@ -546,7 +546,7 @@ impl App {
     /// Puts a failed job of `kind` back in the queue, checked as at its submission (its
     /// dataset or plant may be gone meanwhile).
     pub fn retry(&self, kind: JobKind, id: &str) -> Result<JobRow, AppError> {
-        let job = self.store().job(kind, id)?.ok_or_else(|| not_found(kind.as_str(), id, None))?;
+        let job = self.store().job(kind, id)?.ok_or_else(|| not_found(kind.as_str(), id, "id"))?;
         let not_failed = |status: JobStatus| AppError::Conflict {
             code: "job_not_failed",
             field: None,
@@ -558,7 +558,7 @@ impl App {
         let work = self.job_work(kind, &job.request)?;
         if !self.inner.runner.retry(kind, id, work)? {
             // Retried (or deleted) by another request meanwhile.
-            let now = self.store().job(kind, id)?.ok_or_else(|| not_found(kind.as_str(), id, None))?;
+            let now = self.store().job(kind, id)?.ok_or_else(|| not_found(kind.as_str(), id, "id"))?;
             return Err(not_failed(now.status));
         }
         // As the store holds it once queued again; a worker may have started it since.
@@ -640,10 +640,8 @@ impl App {
             preparation: preparation.settings(),
         };
         let dataset_id = request.dataset_id.as_str();
-        let meta = self
-            .store()
-            .dataset_meta(dataset_id)?
-            .ok_or_else(|| not_found("dataset", dataset_id, Some("dataset_id".into())))?;
+        let meta =
+            self.store().dataset_meta(dataset_id)?.ok_or_else(|| not_found("dataset", dataset_id, "dataset_id"))?;
         check_sizes(meta.n_inputs, meta.n_outputs, &model)?;
         check_analysis_options(&options, &model, meta.n_samples)?;
         let origin = self.origin_spec(&meta);
@@ -662,7 +660,7 @@ impl App {
 
     /// The job with its live progress when running here.
     pub fn job(&self, kind: JobKind, id: &str) -> Result<JobRow, AppError> {
-        let mut row = self.store().job(kind, id)?.ok_or_else(|| not_found(kind.as_str(), id, None))?;
+        let mut row = self.store().job(kind, id)?.ok_or_else(|| not_found(kind.as_str(), id, "id"))?;
         self.overlay_progress(&mut row);
         Ok(row)
     }
@@ -682,7 +680,7 @@ impl App {
     pub fn delete_job(&self, kind: JobKind, id: &str) -> Result<(), AppError> {
         match self.store().delete_job(kind, id)? {
             Deleted::Gone => Ok(()),
-            Deleted::NotFound => Err(not_found(kind.as_str(), id, None)),
+            Deleted::NotFound => Err(not_found(kind.as_str(), id, "id")),
             Deleted::Unfinished => Err(AppError::Conflict {
                 code: "job_not_finished",
                 field: None,
@@ -793,8 +791,9 @@ fn new_job(kind: JobKind, request: String, dataset_id: Option<String>) -> JobRow
     }
 }
 
-fn not_found(what: &'static str, id: &str, field: Option<String>) -> AppError {
-    AppError::NotFound { what, id: id.to_string(), field }
+/// `field` is the request field or path parameter that named the missing item.
+fn not_found(what: &'static str, id: &str, field: &str) -> AppError {
+    AppError::NotFound { what, id: id.to_string(), field: Some(field.to_string()) }
 }
 
 fn preset_info(name: &str) -> PlantInfo {
