@@ -253,6 +253,7 @@ fn json_shape_cases() -> Vec<Case> {
             sim(r#""n_samples":18446744073709551616"#).gets(422, "invalid_type", Some("n_samples")),
         ),
         case("negative seed", sim(r#""seed":-1"#).gets(422, "invalid_value", Some("seed"))),
+        case("seed past int64", sim(r#""seed":9223372036854775808"#).gets(422, "invalid_value", Some("seed"))),
         case("fractional seed", sim(r#""seed":0.5"#).gets(422, "invalid_type", Some("seed"))),
         case("seed as a string", sim(r#""seed":"1""#).gets(422, "invalid_type", Some("seed"))),
         case("plant of the wrong type", json(SIM, r#"{"plant":42}"#).gets(422, "invalid_type", Some("plant"))),

@@ -199,7 +199,25 @@ fn api_router() -> OpenApiRouter<ApiState> {
 
 /// The OpenAPI document, generated from the handlers and wire types.
 pub fn openapi() -> utoipa::openapi::OpenApi {
-    api_router().into_openapi()
+    with_refusals(api_router().into_openapi())
+}
+
+/// Documents the refusals that every operation may answer besides its own: the guards in front
+/// of every route (token, host and origin, content type and encoding, body size, URI length,
+/// deadlines) answer any 4xx in the error JSON, so the document says so once for all.
+fn with_refusals(mut openapi: utoipa::openapi::OpenApi) -> utoipa::openapi::OpenApi {
+    use utoipa::openapi::{ContentBuilder, Ref, ResponseBuilder};
+    let refusal = ResponseBuilder::new()
+        .description("Refused: the error JSON says why and names the field at fault.")
+        .content("application/json", ContentBuilder::new().schema(Some(Ref::from_schema_name("ErrorBody"))).build())
+        .build();
+    for item in openapi.paths.paths.values_mut() {
+        let operations = [&mut item.get, &mut item.put, &mut item.post, &mut item.delete, &mut item.patch];
+        for operation in operations.into_iter().flatten() {
+            operation.responses.responses.entry("4XX".into()).or_insert_with(|| refusal.clone().into());
+        }
+    }
+    openapi
 }
 
 /// The whole HTTP surface for `state`, with `settings`' body limit, request deadline, allowed
@@ -207,6 +225,7 @@ pub fn openapi() -> utoipa::openapi::OpenApi {
 /// has a content security policy of its own.
 pub fn app(state: ApiState, settings: &ServeSettings) -> Router {
     let (router, openapi) = api_router().split_for_parts();
+    let openapi = with_refusals(openapi);
     let hosts = Arc::new(HostPolicy::new(&settings.host, &settings.allowed_hosts));
     let docs = Router::from(SwaggerUi::new("/docs").url("/openapi.json", openapi)).layer(
         SetResponseHeaderLayer::overriding(header::CONTENT_SECURITY_POLICY, HeaderValue::from_static(DOCS_POLICY)),

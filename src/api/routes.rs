@@ -367,6 +367,8 @@ async fn read_form(request: Request) -> Result<Form, ApiError> {
         let bytes = field.bytes().await.map_err(|e| multipart_error(e.status(), &e, e.body_text()))?;
         match part.as_str() {
             "file" => file = Some(uncompressed(bytes)?),
+            // A form's field left empty sends an empty part: no mapping.
+            "columns" if bytes.trim_ascii().is_empty() => {}
             "columns" => {
                 let dto: ColumnMappingDto = parse_json(&bytes).map_err(|e| {
                     let field =

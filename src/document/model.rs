@@ -25,7 +25,8 @@ pub struct ModelDto {
     /// Output (CV) names; `y1, y2, …` when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub outputs: Option<Vec<String>>,
-    /// One row per output, one submodel per input.
+    // Described in its schema, `submodel_rows`.
+    #[schema(schema_with = submodel_rows)]
     pub submodels: Vec<Vec<SubmodelDto>>,
     /// The steady state the deviation variables are taken around, in the plant's absolute
     /// units: data recorded in those units are analysed as deviations from it.
@@ -34,6 +35,17 @@ pub struct ModelDto {
     /// What the inputs, outputs and time are measured in.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub units: Option<UnitsDto>,
+}
+
+/// The schema of `submodels`: a matrix has at least one row and each row at least one column.
+fn submodel_rows() -> utoipa::openapi::schema::Array {
+    use utoipa::openapi::schema::{ArrayBuilder, Ref};
+    let row = ArrayBuilder::new().items(Ref::from_schema_name("SubmodelDto")).min_items(Some(1));
+    ArrayBuilder::new()
+        .items(row)
+        .min_items(Some(1))
+        .description(Some("One row per output, one submodel per input; every row has as many submodels."))
+        .build()
 }
 
 /// One steady-state value per input and per output.

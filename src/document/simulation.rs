@@ -228,6 +228,14 @@ impl SimulationRequest {
             spec.n_samples = n;
         }
         if let Some(seed) = self.seed {
+            // The document's range: an int64, which every JSON reader holds exactly.
+            if i64::try_from(seed).is_err() {
+                return Err(FieldError::new(
+                    "invalid_value",
+                    "seed",
+                    format!("seed must lie in 0 … {}, got {seed}", i64::MAX),
+                ));
+            }
             spec.seed = seed;
         }
         if let Some(noise) = &self.noise {
