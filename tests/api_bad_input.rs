@@ -1165,6 +1165,15 @@ fn route_cases() -> Vec<Case> {
             "delete unknown plant",
             request(Method::DELETE, "/api/v1/plants/nope").gets(404, "plant_not_found", Some("name")),
         ),
+        case(
+            "pin of an unknown dataset",
+            request(Method::PUT, "/api/v1/datasets/ds_nope/pin").gets(404, "dataset_not_found", Some("id")),
+        ),
+        case(
+            "unpin of an unknown dataset",
+            request(Method::DELETE, "/api/v1/datasets/ds_nope/pin").gets(404, "dataset_not_found", Some("id")),
+        ),
+        case("POST of a pin", request(Method::POST, "/api/v1/datasets/{ds}/pin").gets(405, "method_not_allowed", None)),
         case("unknown route", get("/api/v1/nowhere").gets(404, "not_found", None)),
         case("another API version", get("/api/v2/datasets").gets(404, "not_found", None)),
         case("a segment past the CSV", get("/api/v1/datasets/{ds}/csv/extra").gets(404, "not_found", None)),
@@ -1334,6 +1343,10 @@ fn guard_cases() -> Vec<Case> {
         case(
             "a delete without the token",
             request(Method::DELETE, "/api/v1/datasets/{ds}").on(Server::Token).gets(401, "unauthorized", None),
+        ),
+        case(
+            "a pin without the token",
+            request(Method::PUT, "/api/v1/datasets/{ds}/pin").on(Server::Token).gets(401, "unauthorized", None),
         ),
         case(
             "a retry without the token",

@@ -89,3 +89,71 @@ async fn retention_keeps_the_newest_datasets_within_the_byte_limit_and_a_deleted
     let gone = app.get(&location).await;
     assert_eq!((gone.status, &gone.json()["error"]["code"]), (StatusCode::NOT_FOUND, &"analysis_not_found".into()));
 }
+
+async fn status_of(app: &TestApp, id: &str) -> StatusCode {
+    app.get(&format!("/api/v1/datasets/{id}")).await.status
+}
+
+async fn upload(app: &TestApp) -> String {
+    app.upload_csv(G11_GAIN_CSV).await.json()["id"].as_str().unwrap().to_string()
+}
+
+async fn pin(app: &TestApp, id: &str, method: Method) -> Reply {
+    app.call(method, &format!("/api/v1/datasets/{id}/pin"), None, Body::empty()).await
+}
+
+#[tokio::test]
+async fn byte_retention_keeps_pinned_datasets_and_evicts_the_oldest_unpinned_first() {
+    let app = TestApp::with(|s| s.storage.retain_bytes = Some(500_000));
+    let mut ids = Vec::new();
+    for i in 0..4 {
+        let reply = app.upload_csv(G11_GAIN_CSV).await;
+        assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
+        let id = reply.json()["id"].as_str().unwrap().to_string();
+        assert_eq!(reply.json()["pinned"], false);
+        if i < 2 {
+            let pinned = pin(&app, &id, Method::PUT).await;
+            assert_eq!((pinned.status, &pinned.json()["pinned"]), (StatusCode::OK, &true.into()), "{}", pinned.text());
+        }
+        ids.push(id);
+    }
+    let usage = app.get("/api/v1/storage").await.json();
+    let per_dataset = usage["dataset_bytes"].as_u64().unwrap() / usage["datasets"].as_u64().unwrap();
+    let kept = (500_000 / per_dataset) as usize;
+    assert!(kept >= 2 && kept < 4, "the test needs a limit between two and four datasets: {usage}");
+    eprintln!("4 uploads of {per_dataset} bytes, the two oldest pinned, under 500 000 bytes: {usage}");
+    assert_eq!(status_of(&app, &ids[0]).await, StatusCode::OK, "pinned, though the oldest");
+    assert_eq!(status_of(&app, &ids[1]).await, StatusCode::OK, "pinned");
+    assert_eq!(status_of(&app, &ids[2]).await, StatusCode::NOT_FOUND, "the oldest unpinned went first");
+    let newest = if kept == 3 { StatusCode::OK } else { StatusCode::NOT_FOUND };
+    assert_eq!(status_of(&app, &ids[3]).await, newest, "the newest stays while the limit allows");
+
+    // Unpinned, the oldest is the first to go at the next write.
+    let unpinned = pin(&app, &ids[0], Method::DELETE).await;
+    assert_eq!((unpinned.status, &unpinned.json()["pinned"]), (StatusCode::OK, &false.into()), "{}", unpinned.text());
+    assert_eq!(app.upload_csv(G11_GAIN_CSV).await.status, StatusCode::CREATED);
+    assert_eq!(status_of(&app, &ids[0]).await, StatusCode::NOT_FOUND, "unpinned, the oldest went");
+    assert_eq!(status_of(&app, &ids[1]).await, StatusCode::OK, "still pinned");
+    let missing = pin(&app, "ds_nope", Method::PUT).await;
+    assert_eq!((missing.status, &missing.json()["error"]["field"]), (StatusCode::NOT_FOUND, &"id".into()));
+}
+
+#[tokio::test]
+async fn age_retention_keeps_a_pinned_dataset_with_its_analyses() {
+    let age = std::time::Duration::from_secs(1);
+    let app = TestApp::with(|s| s.storage.retain_for = Some(age));
+    let pinned = upload(&app).await;
+    assert_eq!(pin(&app, &pinned, Method::PUT).await.status, StatusCode::OK);
+    let unpinned = upload(&app).await;
+    let analysis =
+        app.post_json("/api/v1/analyses", &serde_json::json!({"dataset_id": pinned, "model": "wood-berry"})).await;
+    assert_eq!(analysis.status, StatusCode::ACCEPTED, "{}", analysis.text());
+    let location = analysis.location();
+    assert_eq!(app.finished(&location).await["status"], "succeeded");
+    tokio::time::sleep(age + std::time::Duration::from_millis(100)).await;
+    // Retention runs after each write: this upload finds both datasets and the analysis too old.
+    upload(&app).await;
+    assert_eq!(status_of(&app, &unpinned).await, StatusCode::NOT_FOUND);
+    assert_eq!(status_of(&app, &pinned).await, StatusCode::OK);
+    assert_eq!(app.get(&location).await.status, StatusCode::OK, "the pinned dataset's analysis stays");
+}

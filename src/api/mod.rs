@@ -187,6 +187,7 @@ fn api_router() -> OpenApiRouter<ApiState> {
         .routes(routes!(get_dataset_csv))
         .routes(routes!(get_dataset_json))
         .routes(routes!(check_preparation))
+        .routes(routes!(pin_dataset, unpin_dataset))
         .routes(routes!(list_simulations, create_simulation))
         .routes(routes!(get_simulation, delete_simulation))
         .routes(routes!(retry_simulation))

@@ -201,6 +201,7 @@ fn dataset_meta(row: DatasetRow) -> DatasetMeta {
         source: row.source,
         simulation_id: row.simulation_id,
         created_at: rfc3339(row.created_at),
+        pinned: row.pinned,
     }
 }
 
@@ -498,6 +499,31 @@ pub async fn check_preparation(
 pub async fn delete_dataset(State(state): State<ApiState>, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
     blocking(move || state.app.delete_dataset(&id)).await?;
     Ok(StatusCode::NO_CONTENT)
+}
+
+/// Pins the dataset: the retention limits (`MPMSCOPE_RETAIN_HOURS`, `MPMSCOPE_RETAIN_BYTES`)
+/// keep it and its analyses; a DELETE still removes it.
+#[utoipa::path(
+    put, path = "/datasets/{id}/pin", tag = TAG_DATASETS, params(("id" = String, Path)), security((), ("bearer" = [])),
+    responses((status = 200, body = DatasetMeta), (status = 404, body = ErrorBody), (status = 507, body = ErrorBody))
+)]
+pub async fn pin_dataset(
+    State(state): State<ApiState>,
+    Path(id): Path<String>,
+) -> Result<axum::Json<DatasetMeta>, ApiError> {
+    Ok(axum::Json(dataset_meta(blocking(move || state.app.pin_dataset(&id, true)).await?)))
+}
+
+/// Unpins the dataset: retention may delete it again, oldest first.
+#[utoipa::path(
+    delete, path = "/datasets/{id}/pin", tag = TAG_DATASETS, params(("id" = String, Path)), security((), ("bearer" = [])),
+    responses((status = 200, body = DatasetMeta), (status = 404, body = ErrorBody), (status = 507, body = ErrorBody))
+)]
+pub async fn unpin_dataset(
+    State(state): State<ApiState>,
+    Path(id): Path<String>,
+) -> Result<axum::Json<DatasetMeta>, ApiError> {
+    Ok(axum::Json(dataset_meta(blocking(move || state.app.pin_dataset(&id, false)).await?)))
 }
 
 // ---- jobs ----

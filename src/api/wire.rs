@@ -130,6 +130,8 @@ pub struct DatasetMeta {
     pub simulation_id: Option<String>,
     /// RFC 3339 UTC.
     pub created_at: String,
+    /// Kept, with its analyses, by the retention limits (`PUT`/`DELETE …/pin`).
+    pub pinned: bool,
 }
 
 /// A dataset's samples: each signal is channels × samples.

@@ -367,6 +367,11 @@ impl App {
         Ok(self.store().list_datasets(limit, offset)?)
     }
 
+    /// Pins (or unpins) a dataset: the retention limits keep a pinned dataset and its analyses.
+    pub fn pin_dataset(&self, id: &str, pinned: bool) -> Result<DatasetRow, AppError> {
+        self.store().set_pinned(id, pinned)?.ok_or_else(|| not_found("dataset", id, "id"))
+    }
+
     /// Deletes the dataset with its analyses; refused while an analysis of it waits or runs.
     pub fn delete_dataset(&self, id: &str) -> Result<(), AppError> {
         match self.store().delete_dataset(id)? {

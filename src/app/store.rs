@@ -15,7 +15,7 @@
 //! [`Store::space_problem`] says why, for the health check.
 //!
 //! Retention ([`Store::evict`]) deletes datasets oldest first, each with its analyses, so
-//! that no analysis is left pointing at a deleted dataset.
+//! that no analysis is left pointing at a deleted dataset; a pinned dataset is passed over.
 //!
 //! Every public method is one transaction that has committed when it returns, so whatever the
 //! API acknowledged survives the process. `synchronous = NORMAL` in WAL mode keeps that promise
@@ -156,6 +156,8 @@ pub struct DatasetRow {
     pub simulation_id: Option<String>,
     /// Unix milliseconds.
     pub created_at: i64,
+    /// Kept by the retention limits (a delete still removes it).
+    pub pinned: bool,
 }
 
 /// A dataset about to be stored.
@@ -276,7 +278,8 @@ CREATE TABLE IF NOT EXISTS datasets (
     source TEXT NOT NULL,
     simulation_id TEXT,
     created_at INTEGER NOT NULL,
-    data BLOB NOT NULL
+    data BLOB NOT NULL,
+    pinned INTEGER NOT NULL DEFAULT 0
 );
 CREATE TABLE IF NOT EXISTS jobs (
     id TEXT PRIMARY KEY,
@@ -302,14 +305,15 @@ CREATE TABLE IF NOT EXISTS plants (
 );
 ";
 
-/// `user_version` of the current schema: 1 had no `jobs.attempts`.
-const SCHEMA_VERSION: i64 = 2;
+/// `user_version` of the current schema: 1 had no `jobs.attempts`, 2 no `datasets.pinned`.
+const SCHEMA_VERSION: i64 = 3;
 
 const JOB_COLUMNS: &str =
     "id, kind, status, progress, request, error, result, dataset_id, created_at, started_at, finished_at, attempts";
 /// What a set of job rows holds: requests, reports and errors.
 const JOB_BYTES: &str = "COALESCE(SUM(LENGTH(request) + COALESCE(LENGTH(result), 0) + COALESCE(LENGTH(error), 0)), 0)";
-const DATASET_COLUMNS: &str = "id, name, n_samples, n_inputs, n_outputs, has_ym, source, simulation_id, created_at";
+const DATASET_COLUMNS: &str =
+    "id, name, n_samples, n_inputs, n_outputs, has_ym, source, simulation_id, created_at, pinned";
 
 impl Store {
     /// Opens (creating when needed) the store in `data_dir` once this process owns the
@@ -331,6 +335,9 @@ impl Store {
         writer.execute_batch(SCHEMA)?;
         if version == 1 {
             writer.execute_batch("ALTER TABLE jobs ADD COLUMN attempts INTEGER NOT NULL DEFAULT 0")?;
+        }
+        if (1..=2).contains(&version) {
+            writer.execute_batch("ALTER TABLE datasets ADD COLUMN pinned INTEGER NOT NULL DEFAULT 0")?;
         }
         writer.pragma_update(None, "user_version", SCHEMA_VERSION)?;
         if version > 0 && auto_vacuum != INCREMENTAL_VACUUM {
@@ -536,10 +543,19 @@ impl Store {
         })
     }
 
+    /// Pins or unpins a dataset; `None` when there is no such dataset.
+    pub fn set_pinned(&self, id: &str, pinned: bool) -> Result<Option<DatasetRow>, StoreError> {
+        let changed = self.write(Effect::InPlace, |writer| {
+            Ok(writer.execute("UPDATE datasets SET pinned = ?2 WHERE id = ?1", params![id, pinned])?)
+        })?;
+        if changed == 0 { Ok(None) } else { self.dataset_meta(id) }
+    }
+
     /// Deletes, oldest first, the datasets (with their analyses) created before `created_before`
     /// (Unix ms) and as many more as it takes to bring datasets and jobs within `max_bytes`,
-    /// then the finished jobs older than `created_before`. Datasets that a queued or running
-    /// analysis needs stay.
+    /// then the finished jobs older than `created_before`. Pinned datasets stay with their
+    /// analyses, and so do datasets that a queued or running analysis needs; their bytes still
+    /// count towards `max_bytes`.
     pub fn evict(&self, created_before: Option<i64>, max_bytes: Option<u64>) -> Result<Evicted, StoreError> {
         if created_before.is_none() && max_bytes.is_none() {
             return Ok(Evicted::default());
@@ -557,7 +573,7 @@ impl Store {
                 .prepare(&format!(
                     "SELECT d.id, d.created_at, LENGTH(d.data) + \
                      (SELECT {JOB_BYTES} FROM jobs WHERE kind = 'analysis' AND dataset_id = d.id) \
-                     FROM datasets d WHERE NOT EXISTS (SELECT 1 FROM jobs WHERE kind = 'analysis' \
+                     FROM datasets d WHERE d.pinned = 0 AND NOT EXISTS (SELECT 1 FROM jobs WHERE kind = 'analysis' \
                      AND dataset_id = d.id AND status IN ('queued', 'running')) ORDER BY d.created_at, d.rowid"
                 ))?
                 .query_map([], |row| Ok((row.get(0)?, row.get(1)?, row.get::<_, i64>(2)? as u64)))?
@@ -576,7 +592,8 @@ impl Store {
             }
             if let Some(cutoff) = created_before {
                 evicted.jobs += tx.execute(
-                    "DELETE FROM jobs WHERE status IN ('succeeded', 'failed') AND created_at < ?1",
+                    "DELETE FROM jobs WHERE status IN ('succeeded', 'failed') AND created_at < ?1 \
+                     AND NOT (kind = 'analysis' AND dataset_id IN (SELECT id FROM datasets WHERE pinned = 1))",
                     [cutoff],
                 )?;
             }
@@ -946,6 +963,7 @@ fn dataset_row(new: &NewDataset<'_>) -> DatasetRow {
         source: new.source.to_string(),
         simulation_id: new.simulation_id.clone(),
         created_at: now_millis(),
+        pinned: false,
     }
 }
 
@@ -980,6 +998,7 @@ fn read_dataset_row(row: &rusqlite::Row<'_>) -> rusqlite::Result<DatasetRow> {
         source: row.get(6)?,
         simulation_id: row.get(7)?,
         created_at: row.get(8)?,
+        pinned: row.get(9)?,
     })
 }
 
@@ -1293,6 +1312,21 @@ mod tests {
         assert_eq!(evicted, Evicted { datasets: 1, jobs: 0 }, "ds_3 is too old now; ds_1 is still in use");
         assert_eq!(store.delete_dataset("ds_1").unwrap(), Deleted::Unfinished);
         assert_eq!(store.evict(None, None).unwrap(), Evicted::default(), "no limits, nothing goes");
+    }
+
+    #[test]
+    fn a_store_of_schema_2_gains_the_pin_and_keeps_its_datasets_unpinned() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dataset_of(10);
+        let new = NewDataset { id: "ds_old".into(), name: None, source: "upload", simulation_id: None, dataset: &data };
+        Store::open(dir.path()).unwrap().insert_dataset(&new).unwrap();
+        let old = Connection::open(dir.path().join(DATABASE_FILE)).unwrap();
+        old.execute_batch("ALTER TABLE datasets DROP COLUMN pinned; PRAGMA user_version = 2;").unwrap();
+        drop(old);
+        let store = Store::open(dir.path()).unwrap();
+        assert!(!store.dataset_meta("ds_old").unwrap().unwrap().pinned);
+        assert!(store.set_pinned("ds_old", true).unwrap().unwrap().pinned);
+        assert_eq!(store.set_pinned("ds_missing", true).unwrap(), None);
     }
 
     #[test]
