@@ -120,7 +120,7 @@ async fn byte_retention_keeps_pinned_datasets_and_evicts_the_oldest_unpinned_fir
     let usage = app.get("/api/v1/storage").await.json();
     let per_dataset = usage["dataset_bytes"].as_u64().unwrap() / usage["datasets"].as_u64().unwrap();
     let kept = (500_000 / per_dataset) as usize;
-    assert!(kept >= 2 && kept < 4, "the test needs a limit between two and four datasets: {usage}");
+    assert!((2..4).contains(&kept), "the test needs a limit between two and four datasets: {usage}");
     eprintln!("4 uploads of {per_dataset} bytes, the two oldest pinned, under 500 000 bytes: {usage}");
     assert_eq!(status_of(&app, &ids[0]).await, StatusCode::OK, "pinned, though the oldest");
     assert_eq!(status_of(&app, &ids[1]).await, StatusCode::OK, "pinned");
