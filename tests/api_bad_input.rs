@@ -204,7 +204,7 @@ fn json_shape_cases() -> Vec<Case> {
             sim(r#""disturbance":{"signal":{"kind":"steps","steps":[{"at":3,"size":1,"when":4}]}}"#).gets(
                 422,
                 "unknown_field",
-                Some("disturbance.signal.when"),
+                Some("disturbance.signal.steps[0].when"),
             ),
         ),
         case(
@@ -238,11 +238,27 @@ fn json_shape_cases() -> Vec<Case> {
             ),
         ),
         case(
+            "a random walk without sigma",
+            sim(r#""disturbance":{"signal":{"kind":"random_walk"}}"#).gets(
+                422,
+                "missing_field",
+                Some("disturbance.signal.sigma"),
+            ),
+        ),
+        case(
+            "a PRBS disturbance of levels as a number",
+            sim(r#""disturbance":{"signal":{"kind":"prbs","band":0.1,"levels":1}}"#).gets(
+                422,
+                "invalid_type",
+                Some("disturbance.signal.levels"),
+            ),
+        ),
+        case(
             "disturbance step without a size",
             sim(r#""disturbance":{"signal":{"kind":"steps","steps":[{"at":3}]}}"#).gets(
                 422,
                 "missing_field",
-                Some("disturbance.signal.size"),
+                Some("disturbance.signal.steps[0].size"),
             ),
         ),
         case("n_samples of the wrong type", sim(r#""n_samples":"many""#).gets(422, "invalid_type", Some("n_samples"))),
@@ -297,7 +313,7 @@ fn json_shape_cases() -> Vec<Case> {
             sim(r#""disturbance":{"signal":{"kind":"steps","steps":[{"at":-1,"size":1}]}}"#).gets(
                 422,
                 "invalid_value",
-                Some("disturbance.signal"),
+                Some("disturbance.signal.steps[0].at"),
             ),
         ),
         case(

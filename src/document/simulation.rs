@@ -94,8 +94,10 @@ pub struct DisturbanceDto {
 
 /// The disturbance's time course, by `kind`. Random kinds draw from their own stream of the
 /// request's `seed`, so adding a disturbance leaves the setpoints and the noise unchanged.
+// Read through `SignalFields`: serde buffers an internally tagged enum before it knows the
+// variant, and an error inside the buffer loses its path (`steps[0].at` became `signal`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields, try_from = "SignalFields")]
 #[schema(example = json!({"kind": "random_walk", "sigma": 0.001}))]
 pub enum DisturbanceSignalDto {
     /// Steps that add up: each `size` is added from sample `at` on.
@@ -121,6 +123,68 @@ pub enum DisturbanceSignalDto {
         /// `n_samples` finite values.
         values: Vec<f64>,
     },
+}
+
+/// Every field a disturbance signal may have, read in one pass so that errors keep their path;
+/// [`DisturbanceSignalDto`]'s `TryFrom` then takes those of its `kind`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SignalFields {
+    kind: SignalKind,
+    steps: Option<Vec<DisturbanceStepDto>>,
+    sigma: Option<f64>,
+    band: Option<f64>,
+    levels: Option<[f64; 2]>,
+    values: Option<Vec<f64>>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum SignalKind {
+    Steps,
+    RandomWalk,
+    Prbs,
+    Series,
+}
+
+impl TryFrom<SignalFields> for DisturbanceSignalDto {
+    /// Worded as serde words its own errors, which the API reads for the code and the field.
+    type Error = String;
+
+    fn try_from(fields: SignalFields) -> Result<Self, String> {
+        let SignalFields { kind, steps, sigma, band, levels, values } = fields;
+        let (own, given): (&[&str], [(&str, bool); 5]) = (
+            match kind {
+                SignalKind::Steps => &["steps"],
+                SignalKind::RandomWalk => &["sigma"],
+                SignalKind::Prbs => &["band", "levels"],
+                SignalKind::Series => &["values"],
+            },
+            [
+                ("steps", steps.is_some()),
+                ("sigma", sigma.is_some()),
+                ("band", band.is_some()),
+                ("levels", levels.is_some()),
+                ("values", values.is_some()),
+            ],
+        );
+        if let Some((name, _)) = given.iter().find(|(name, present)| *present && !own.contains(name)) {
+            let expected = own.iter().map(|f| format!("`{f}`")).collect::<Vec<_>>().join(" or ");
+            return Err(format!("unknown field `{name}`, expected `kind` or {expected}"));
+        }
+        let missing = |name: &str| format!("missing field `{name}`");
+        Ok(match kind {
+            SignalKind::Steps => DisturbanceSignalDto::Steps { steps: steps.ok_or_else(|| missing("steps"))? },
+            SignalKind::RandomWalk => {
+                DisturbanceSignalDto::RandomWalk { sigma: sigma.ok_or_else(|| missing("sigma"))? }
+            }
+            SignalKind::Prbs => DisturbanceSignalDto::Prbs {
+                band: band.ok_or_else(|| missing("band"))?,
+                levels: levels.ok_or_else(|| missing("levels"))?,
+            },
+            SignalKind::Series => DisturbanceSignalDto::Series { values: values.ok_or_else(|| missing("values"))? },
+        })
+    }
 }
 
 /// One step of a `steps` disturbance.
