@@ -1246,6 +1246,14 @@ fn route_cases() -> Vec<Case> {
             get("/api/v1/analyses?limit=many").gets(400, "invalid_query", Some("limit")),
         ),
         case("negative offset", get("/api/v1/datasets?offset=-1").gets(400, "invalid_query", Some("offset"))),
+        case(
+            "offset past 2^53",
+            get("/api/v1/datasets?offset=9007199254740992").gets(400, "invalid_query", Some("offset")),
+        ),
+        case(
+            "offset past usize",
+            get("/api/v1/simulations?offset=9299865088318898452824064").gets(400, "invalid_query", Some("offset")),
+        ),
         case("offset as text", get("/api/v1/analyses?offset=start").gets(400, "invalid_query", Some("offset"))),
         case("unknown paging parameter", get("/api/v1/simulations?page=2").gets(400, "invalid_query", Some("page"))),
         case(

@@ -75,6 +75,10 @@ fn page_bounds(page: &Page) -> Result<(usize, usize), ApiError> {
         )
         .with_field("limit"));
     }
+    if page.offset > Page::MAX_OFFSET {
+        let message = format!("offset must be at most {}", Page::MAX_OFFSET);
+        return Err(ApiError::new(StatusCode::BAD_REQUEST, "invalid_query", message).with_field("offset"));
+    }
     Ok((page.limit, page.offset))
 }
 

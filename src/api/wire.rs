@@ -86,13 +86,18 @@ pub struct Page {
     #[param(minimum = 1, maximum = 1000)]
     #[schema(minimum = 1, maximum = 1000)]
     pub limit: usize,
-    /// Items to skip.
+    /// Items to skip (at most 2^53 − 1).
     #[serde(default)]
+    #[param(minimum = 0, maximum = 9_007_199_254_740_991_f64)]
+    #[schema(minimum = 0, maximum = 9_007_199_254_740_991_f64)]
     pub offset: usize,
 }
 
 impl Page {
     pub const MAX_LIMIT: usize = 1000;
+    /// The largest integer that every JSON reader holds exactly; SQLite takes an offset as an
+    /// i64, which a larger usize would overflow.
+    pub const MAX_OFFSET: usize = (1 << 53) - 1;
     fn default_limit() -> usize {
         100
     }
