@@ -429,8 +429,8 @@ async fn a_plants_saved_mapping_is_replaced_cleared_and_checked_against_its_mode
             Some("columns.r[0]"),
         ),
         (put(json!({"colums": {}}), "unit-7").await, StatusCode::UNPROCESSABLE_ENTITY, "unknown_field", Some("colums")),
-        (put(json!({}), "wood-berry").await, StatusCode::CONFLICT, "preset_read_only", None),
-        (put(json!({}), "no-such-plant").await, StatusCode::NOT_FOUND, "plant_not_found", None),
+        (put(json!({}), "wood-berry").await, StatusCode::CONFLICT, "preset_read_only", Some("name")),
+        (put(json!({}), "no-such-plant").await, StatusCode::NOT_FOUND, "plant_not_found", Some("name")),
         (
             app.call(
                 Method::POST,

@@ -182,6 +182,7 @@ fn api_router() -> OpenApiRouter<ApiState> {
         .routes(routes!(get_dataset_csv))
         .routes(routes!(get_dataset_json))
         .routes(routes!(check_preparation))
+        .routes(routes!(pin_dataset, unpin_dataset))
         .routes(routes!(list_simulations, create_simulation))
         .routes(routes!(get_simulation, delete_simulation))
         .routes(routes!(retry_simulation))
@@ -194,7 +195,25 @@ fn api_router() -> OpenApiRouter<ApiState> {
 
 /// The OpenAPI document, generated from the handlers and wire types.
 pub fn openapi() -> utoipa::openapi::OpenApi {
-    api_router().into_openapi()
+    with_refusals(api_router().into_openapi())
+}
+
+/// Documents the refusals that every operation may answer besides its own: the guards in front
+/// of every route (token, host and origin, content type and encoding, body size, URI length,
+/// deadlines) answer any 4xx in the error JSON, so the document says so once for all.
+fn with_refusals(mut openapi: utoipa::openapi::OpenApi) -> utoipa::openapi::OpenApi {
+    use utoipa::openapi::{ContentBuilder, Ref, ResponseBuilder};
+    let refusal = ResponseBuilder::new()
+        .description("Refused: the error JSON says why and names the field at fault.")
+        .content("application/json", ContentBuilder::new().schema(Some(Ref::from_schema_name("ErrorBody"))).build())
+        .build();
+    for item in openapi.paths.paths.values_mut() {
+        let operations = [&mut item.get, &mut item.put, &mut item.post, &mut item.delete, &mut item.patch];
+        for operation in operations.into_iter().flatten() {
+            operation.responses.responses.entry("4XX".into()).or_insert_with(|| refusal.clone().into());
+        }
+    }
+    openapi
 }
 
 /// The whole HTTP surface for `state`, with `settings`' body limit, request deadline and allowed
@@ -202,6 +221,7 @@ pub fn openapi() -> utoipa::openapi::OpenApi {
 /// security headers; the API reference has a content security policy of its own.
 pub fn app(state: ApiState, settings: &ServeSettings) -> Router {
     let (router, openapi) = api_router().split_for_parts();
+    let openapi = with_refusals(openapi);
     let hosts = Arc::new(HostPolicy::new(&settings.host, &settings.allowed_hosts));
     let docs = Router::from(SwaggerUi::new("/docs").url("/openapi.json", openapi)).layer(
         SetResponseHeaderLayer::overriding(header::CONTENT_SECURITY_POLICY, HeaderValue::from_static(DOCS_POLICY)),
@@ -213,7 +233,7 @@ pub fn app(state: ApiState, settings: &ServeSettings) -> Router {
         .layer(TimeoutLayer::with_status_code(StatusCode::REQUEST_TIMEOUT, settings.request_timeout))
         .layer(middleware::map_response(json_errors))
         .layer(middleware::from_fn_with_state(hosts, check_host_and_origin))
-        .layer(middleware::from_fn(refuse_long_uris))
+        .layer(middleware::from_fn(check_uri))
         .layer(SetResponseHeaderLayer::if_not_present(
             header::CONTENT_SECURITY_POLICY,
             HeaderValue::from_static(PAGE_POLICY),
@@ -231,13 +251,43 @@ pub fn app(state: ApiState, settings: &ServeSettings) -> Router {
 /// 64 KiB; below that, this limit answers in the API's error JSON.
 pub const MAX_URI_BYTES: usize = 8 * 1024;
 
-async fn refuse_long_uris(request: axum::extract::Request, next: middleware::Next) -> Response {
+/// Refuses a path and query past [`MAX_URI_BYTES`] (414), and a path whose percent-escapes do
+/// not decode to UTF-8 (400 `invalid_path`), which no id or name can be.
+async fn check_uri(request: axum::extract::Request, next: middleware::Next) -> Response {
     let length = request.uri().path_and_query().map_or(0, |pq| pq.as_str().len());
     if length > MAX_URI_BYTES {
         let message = format!("the path and query have {length} bytes; at most {MAX_URI_BYTES} are taken");
         return ApiError::new(StatusCode::URI_TOO_LONG, "uri_too_long", message).into_response();
     }
+    if std::str::from_utf8(&percent_decoded(request.uri().path())).is_err() {
+        let message = "the path's percent-escapes do not decode to UTF-8 text";
+        return ApiError::new(StatusCode::BAD_REQUEST, "invalid_path", message).with_field("path").into_response();
+    }
     next.run(request).await
+}
+
+/// The bytes `%XX` escapes stand for; a `%` without two hex digits stays as it is.
+fn percent_decoded(path: &str) -> Vec<u8> {
+    let bytes = path.as_bytes();
+    let mut decoded = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        let hex = bytes
+            .get(i + 1..i + 3)
+            .filter(|h| h.iter().all(u8::is_ascii_hexdigit))
+            .and_then(|h| u8::from_str_radix(std::str::from_utf8(h).ok()?, 16).ok());
+        match (bytes[i], hex) {
+            (b'%', Some(byte)) => {
+                decoded.push(byte);
+                i += 3;
+            }
+            (byte, _) => {
+                decoded.push(byte);
+                i += 1;
+            }
+        }
+    }
+    decoded
 }
 
 /// Turns the bare error responses that axum and tower-http produce themselves (unknown route,

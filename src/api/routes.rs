@@ -75,6 +75,10 @@ fn page_bounds(page: &Page) -> Result<(usize, usize), ApiError> {
         )
         .with_field("limit"));
     }
+    if page.offset > Page::MAX_OFFSET {
+        let message = format!("offset must be at most {}", Page::MAX_OFFSET);
+        return Err(ApiError::new(StatusCode::BAD_REQUEST, "invalid_query", message).with_field("offset"));
+    }
     Ok((page.limit, page.offset))
 }
 
@@ -223,6 +227,7 @@ fn dataset_meta(row: DatasetRow) -> Result<DatasetMeta, ApiError> {
         simulation_id: row.simulation_id,
         created_at: rfc3339(row.created_at),
         reading,
+        pinned: row.pinned,
     })
 }
 
@@ -401,6 +406,8 @@ async fn read_form(request: Request) -> Result<Form, ApiError> {
         let bytes = field.bytes().await.map_err(|e| multipart_error(e.status(), &e, e.body_text()))?;
         match part.as_str() {
             "file" => file = Some(uncompressed(bytes)?),
+            // A form's field left empty sends an empty part: no mapping.
+            "columns" if bytes.trim_ascii().is_empty() => {}
             "columns" => {
                 let dto: ColumnMappingDto = parse_json(&bytes).map_err(|e| {
                     let field =
@@ -534,6 +541,31 @@ pub async fn check_preparation(
 pub async fn delete_dataset(State(state): State<ApiState>, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
     blocking(move || state.app.delete_dataset(&id)).await?;
     Ok(StatusCode::NO_CONTENT)
+}
+
+/// Pins the dataset: the retention limits (`MPMSCOPE_RETAIN_HOURS`, `MPMSCOPE_RETAIN_BYTES`)
+/// keep it and its analyses; a DELETE still removes it.
+#[utoipa::path(
+    put, path = "/datasets/{id}/pin", tag = TAG_DATASETS, params(("id" = String, Path)), security((), ("bearer" = [])),
+    responses((status = 200, body = DatasetMeta), (status = 404, body = ErrorBody), (status = 507, body = ErrorBody))
+)]
+pub async fn pin_dataset(
+    State(state): State<ApiState>,
+    Path(id): Path<String>,
+) -> Result<axum::Json<DatasetMeta>, ApiError> {
+    Ok(axum::Json(dataset_meta(blocking(move || state.app.pin_dataset(&id, true)).await?)?))
+}
+
+/// Unpins the dataset: retention may delete it again, oldest first.
+#[utoipa::path(
+    delete, path = "/datasets/{id}/pin", tag = TAG_DATASETS, params(("id" = String, Path)), security((), ("bearer" = [])),
+    responses((status = 200, body = DatasetMeta), (status = 404, body = ErrorBody), (status = 507, body = ErrorBody))
+)]
+pub async fn unpin_dataset(
+    State(state): State<ApiState>,
+    Path(id): Path<String>,
+) -> Result<axum::Json<DatasetMeta>, ApiError> {
+    Ok(axum::Json(dataset_meta(blocking(move || state.app.pin_dataset(&id, false)).await?)?))
 }
 
 // ---- jobs ----

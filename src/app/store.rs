@@ -17,7 +17,7 @@
 //! [`Store::space_problem`] says why, for the health check.
 //!
 //! Retention ([`Store::evict`]) deletes datasets oldest first, each with its analyses, so
-//! that no analysis is left pointing at a deleted dataset.
+//! that no analysis is left pointing at a deleted dataset; a pinned dataset is passed over.
 //!
 //! Every public method is one transaction that has committed when it returns, so whatever the
 //! API acknowledged survives the process. `synchronous = NORMAL` in WAL mode keeps that promise
@@ -161,6 +161,8 @@ pub struct DatasetRow {
     /// How an upload's CSV was read, as JSON text; `None` for simulated data and for uploads
     /// stored before it was kept.
     pub reading: Option<String>,
+    /// Kept by the retention limits (a delete still removes it).
+    pub pinned: bool,
 }
 
 /// A dataset about to be stored.
@@ -286,7 +288,8 @@ CREATE TABLE IF NOT EXISTS datasets (
     simulation_id TEXT,
     created_at INTEGER NOT NULL,
     data BLOB NOT NULL,
-    reading TEXT
+    reading TEXT,
+    pinned INTEGER NOT NULL DEFAULT 0
 );
 CREATE TABLE IF NOT EXISTS jobs (
     id TEXT PRIMARY KEY,
@@ -314,15 +317,15 @@ CREATE TABLE IF NOT EXISTS plants (
 ";
 
 /// `user_version` of the current schema: 1 had no `jobs.attempts`, 2 neither `plants.upload`
-/// nor `datasets.reading`.
-const SCHEMA_VERSION: i64 = 3;
+/// nor `datasets.reading`, 3 no `datasets.pinned`.
+const SCHEMA_VERSION: i64 = 4;
 
 const JOB_COLUMNS: &str =
     "id, kind, status, progress, request, error, result, dataset_id, created_at, started_at, finished_at, attempts";
 /// What a set of job rows holds: requests, reports and errors.
 const JOB_BYTES: &str = "COALESCE(SUM(LENGTH(request) + COALESCE(LENGTH(result), 0) + COALESCE(LENGTH(error), 0)), 0)";
 const DATASET_COLUMNS: &str =
-    "id, name, n_samples, n_inputs, n_outputs, has_ym, source, simulation_id, created_at, reading";
+    "id, name, n_samples, n_inputs, n_outputs, has_ym, source, simulation_id, created_at, reading, pinned";
 
 impl Store {
     /// Opens (creating when needed) the store in `data_dir` once this process owns the
@@ -345,10 +348,13 @@ impl Store {
         if version == 1 {
             writer.execute_batch("ALTER TABLE jobs ADD COLUMN attempts INTEGER NOT NULL DEFAULT 0")?;
         }
-        if version == 1 || version == 2 {
+        if (1..=2).contains(&version) {
             writer.execute_batch(
                 "ALTER TABLE plants ADD COLUMN upload TEXT; ALTER TABLE datasets ADD COLUMN reading TEXT;",
             )?;
+        }
+        if (1..=3).contains(&version) {
+            writer.execute_batch("ALTER TABLE datasets ADD COLUMN pinned INTEGER NOT NULL DEFAULT 0")?;
         }
         writer.pragma_update(None, "user_version", SCHEMA_VERSION)?;
         if version > 0 && auto_vacuum != INCREMENTAL_VACUUM {
@@ -554,10 +560,19 @@ impl Store {
         })
     }
 
+    /// Pins or unpins a dataset; `None` when there is no such dataset.
+    pub fn set_pinned(&self, id: &str, pinned: bool) -> Result<Option<DatasetRow>, StoreError> {
+        let changed = self.write(Effect::InPlace, |writer| {
+            Ok(writer.execute("UPDATE datasets SET pinned = ?2 WHERE id = ?1", params![id, pinned])?)
+        })?;
+        if changed == 0 { Ok(None) } else { self.dataset_meta(id) }
+    }
+
     /// Deletes, oldest first, the datasets (with their analyses) created before `created_before`
     /// (Unix ms) and as many more as it takes to bring datasets and jobs within `max_bytes`,
-    /// then the finished jobs older than `created_before`. Datasets that a queued or running
-    /// analysis needs stay.
+    /// then the finished jobs older than `created_before`. Pinned datasets stay with their
+    /// analyses, and so do datasets that a queued or running analysis needs; their bytes still
+    /// count towards `max_bytes`.
     pub fn evict(&self, created_before: Option<i64>, max_bytes: Option<u64>) -> Result<Evicted, StoreError> {
         if created_before.is_none() && max_bytes.is_none() {
             return Ok(Evicted::default());
@@ -575,7 +590,7 @@ impl Store {
                 .prepare(&format!(
                     "SELECT d.id, d.created_at, LENGTH(d.data) + \
                      (SELECT {JOB_BYTES} FROM jobs WHERE kind = 'analysis' AND dataset_id = d.id) \
-                     FROM datasets d WHERE NOT EXISTS (SELECT 1 FROM jobs WHERE kind = 'analysis' \
+                     FROM datasets d WHERE d.pinned = 0 AND NOT EXISTS (SELECT 1 FROM jobs WHERE kind = 'analysis' \
                      AND dataset_id = d.id AND status IN ('queued', 'running')) ORDER BY d.created_at, d.rowid"
                 ))?
                 .query_map([], |row| Ok((row.get(0)?, row.get(1)?, row.get::<_, i64>(2)? as u64)))?
@@ -594,7 +609,8 @@ impl Store {
             }
             if let Some(cutoff) = created_before {
                 evicted.jobs += tx.execute(
-                    "DELETE FROM jobs WHERE status IN ('succeeded', 'failed') AND created_at < ?1",
+                    "DELETE FROM jobs WHERE status IN ('succeeded', 'failed') AND created_at < ?1 \
+                     AND NOT (kind = 'analysis' AND dataset_id IN (SELECT id FROM datasets WHERE pinned = 1))",
                     [cutoff],
                 )?;
             }
@@ -973,6 +989,7 @@ fn dataset_row(new: &NewDataset<'_>) -> DatasetRow {
         simulation_id: new.simulation_id.clone(),
         created_at: now_millis(),
         reading: new.reading.clone(),
+        pinned: false,
     }
 }
 
@@ -1009,6 +1026,7 @@ fn read_dataset_row(row: &rusqlite::Row<'_>) -> rusqlite::Result<DatasetRow> {
         simulation_id: row.get(7)?,
         created_at: row.get(8)?,
         reading: row.get(9)?,
+        pinned: row.get(10)?,
     })
 }
 
@@ -1342,6 +1360,28 @@ mod tests {
         assert_eq!(evicted, Evicted { datasets: 1, jobs: 0 }, "ds_3 is too old now; ds_1 is still in use");
         assert_eq!(store.delete_dataset("ds_1").unwrap(), Deleted::Unfinished);
         assert_eq!(store.evict(None, None).unwrap(), Evicted::default(), "no limits, nothing goes");
+    }
+
+    #[test]
+    fn a_store_of_schema_3_gains_the_pin_and_keeps_its_datasets_unpinned() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dataset_of(10);
+        let new = NewDataset {
+            id: "ds_old".into(),
+            name: None,
+            source: "upload",
+            simulation_id: None,
+            dataset: &data,
+            reading: None,
+        };
+        Store::open(dir.path()).unwrap().insert_dataset(&new).unwrap();
+        let old = Connection::open(dir.path().join(DATABASE_FILE)).unwrap();
+        old.execute_batch("ALTER TABLE datasets DROP COLUMN pinned; PRAGMA user_version = 3;").unwrap();
+        drop(old);
+        let store = Store::open(dir.path()).unwrap();
+        assert!(!store.dataset_meta("ds_old").unwrap().unwrap().pinned);
+        assert!(store.set_pinned("ds_old", true).unwrap().unwrap().pinned);
+        assert_eq!(store.set_pinned("ds_missing", true).unwrap(), None);
     }
 
     #[test]
