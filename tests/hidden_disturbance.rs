@@ -8,7 +8,7 @@
 
 mod common;
 
-use common::hidden::{Hidden, Kinds, draw_hidden, pct, size_is_right};
+use common::hidden::{Hidden, Kinds, draw_hidden, master_seed, pct, size_is_right};
 use mpmscope::data::{DataUnits, Dataset, PrepareSettings, prepare};
 use mpmscope::detect::Verdict;
 use mpmscope::diagnose::{Analysis, AnalysisSettings, analyze};
@@ -390,13 +390,9 @@ fn selected(name: &str) -> bool {
     std::env::var("MPMSCOPE_STUDY_ONLY").map_or(true, |only| name.contains(&only))
 }
 
-fn master_seed() -> u64 {
-    std::env::var("MPMSCOPE_STUDY_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(20261216)
-}
-
 #[test]
 fn verdicts_hold_under_coloured_noise_and_unmeasured_feed_disturbances() {
-    let master = master_seed();
+    let master = master_seed(20261216);
     println!("master seed {master} (MPMSCOPE_STUDY_SEED)");
     // (name, Ogunnaike-Ray 3×3, load, coloured noise, noise ×100 with AR 0.97, whether the
     // guards are asserted). The 3×3 preset has no documented load path, so it carries none.
