@@ -1174,6 +1174,11 @@ mod tests {
     }
 
     /// A dataset of `n` samples of one setpoint, input and output.
+    /// An upload of `dataset` without a name or a reading.
+    fn upload(id: impl Into<String>, dataset: &Dataset) -> NewDataset<'_> {
+        NewDataset { id: id.into(), name: None, source: "upload", simulation_id: None, dataset, reading: None }
+    }
+
     fn dataset_of(n: usize) -> Dataset {
         let s = |offset: f64| Signals::from_channels(vec![(0..n).map(|k| k as f64 + offset).collect()]).unwrap();
         Dataset::new(None, s(0.0), s(0.25), s(0.5), None).unwrap()
@@ -1259,14 +1264,7 @@ mod tests {
         store.limit_size(limit).unwrap();
         let data = dataset_of(4000); // about 128 kB of samples
         let insert = |i: usize| {
-            let new = NewDataset {
-                id: format!("ds_{i}"),
-                name: None,
-                source: "upload",
-                simulation_id: None,
-                dataset: &data,
-                reading: None,
-            };
+            let new = upload(format!("ds_{i}"), &data);
             store.insert_dataset(&new)
         };
         let stored = (0..).take_while(|&i| insert(i).is_ok()).count();
@@ -1331,14 +1329,7 @@ mod tests {
             .map(|i| {
                 // Distinct creation times, so that "oldest" is well defined.
                 std::thread::sleep(std::time::Duration::from_millis(2));
-                let new = NewDataset {
-                    id: format!("ds_{i}"),
-                    name: None,
-                    source: "upload",
-                    simulation_id: None,
-                    dataset: &data,
-                    reading: None,
-                };
+                let new = upload(format!("ds_{i}"), &data);
                 store.insert_dataset(&new).unwrap()
             })
             .collect();
@@ -1366,14 +1357,7 @@ mod tests {
     fn a_store_of_schema_3_gains_the_pin_and_keeps_its_datasets_unpinned() {
         let dir = tempfile::tempdir().unwrap();
         let data = dataset_of(10);
-        let new = NewDataset {
-            id: "ds_old".into(),
-            name: None,
-            source: "upload",
-            simulation_id: None,
-            dataset: &data,
-            reading: None,
-        };
+        let new = upload("ds_old", &data);
         Store::open(dir.path()).unwrap().insert_dataset(&new).unwrap();
         let old = Connection::open(dir.path().join(DATABASE_FILE)).unwrap();
         old.execute_batch("ALTER TABLE datasets DROP COLUMN pinned; PRAGMA user_version = 3;").unwrap();
@@ -1411,14 +1395,7 @@ mod tests {
         )
         .unwrap();
         let data = sample_dataset(false);
-        let new = NewDataset {
-            id: "ds_old".into(),
-            name: None,
-            source: "upload",
-            simulation_id: None,
-            dataset: &data,
-            reading: None,
-        };
+        let new = upload("ds_old", &data);
         let row = dataset_row(&new);
         old.execute(
             "INSERT INTO datasets VALUES (?1, NULL, ?2, ?3, ?4, 0, 'upload', NULL, ?5, ?6)",
