@@ -254,7 +254,8 @@ fn regular_samples(
     };
     let times: Vec<f64> = dataset.time.iter().map(|t| t * scale).collect();
     let spacings: Vec<f64> = times.windows(2).map(|w| w[1] - w[0]).collect();
-    if let Some(row) = spacings.iter().position(|&d| !(d > 0.0)) {
+    // A NaN spacing is no increase either.
+    if let Some(row) = spacings.iter().position(|&d| d.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater)) {
         return Err(PrepareError::TimeNotIncreasing {
             row: row + 1,
             from: dataset.time[row],

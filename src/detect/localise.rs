@@ -338,7 +338,7 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
         noise_models(model, &targets, &dataset.u, &recorded, settings)?;
     // Each row's fits read only that row's submodels, so the rows are fitted side by side on
     // the work-stealing pool; results (and the first error) are taken in row order.
-    let fitted: Vec<Result<(RowOutcome, Option<(NoiseModel, Vec<f64>)>), DetectError>> = targets
+    let fitted: Vec<Result<LocalisedRow, DetectError>> = targets
         .par_iter()
         .enumerate()
         .map(|(i, target)| {
@@ -388,6 +388,10 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
         structure,
     })
 }
+
+/// A row's outcome, with the noise model and residual it was refitted with when its
+/// structure was enriched.
+type LocalisedRow = (RowOutcome, Option<(NoiseModel, Vec<f64>)>);
 
 /// What the tests of one output row found.
 struct RowOutcome {

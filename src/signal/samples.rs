@@ -155,7 +155,7 @@ mod tests {
         assert_eq!(clean.trimmed(2).runs(), &[2..3, 6..8]);
         assert_eq!(clean.trimmed(0), clean);
         assert_eq!(clean.restarted(1, 2).runs(), &[1..3, 7..8]);
-        assert_eq!(Samples::range(2..9).restarted(1, 2).runs(), &[5..9]);
+        assert_eq!(Samples::range(2..9).restarted(1, 2), Samples::range(5..9));
     }
 
     #[test]
