@@ -210,7 +210,7 @@ pub struct WhitenedRow {
 impl WhitenedRow {
     /// The row on the `recorded` samples (the others were filled in and carry no output).
     pub fn new(noise: &NoiseModel, target: &[f64], u: &Signals, residuals: &[Vec<f64>], recorded: &Samples) -> Self {
-        let rows = recorded.restarted(noise.memory(), noise.settling() - noise.memory());
+        let rows = noise.innovation_rows(recorded);
         if noise.is_white() {
             return Self { target: target.to_vec(), u: u.clone(), rows };
         }

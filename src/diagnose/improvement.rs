@@ -53,12 +53,12 @@ pub fn improvement(
 ) -> Improvement {
     let before = model_predictions(dataset, model);
     let after = before.plus(&extension_change(dataset, model, extended));
+    let recorded = dataset.recorded();
     let innovations = |prediction: &Signals| {
-        let residuals = residuals(dataset, prediction);
+        let residuals = residuals(dataset, prediction, &recorded);
         noise_models.iter().map(|noise| noise.innovations(&residuals)).collect::<Vec<_>>()
     };
     let (innovations_before, innovations_after) = (innovations(&before), innovations(&after));
-    let recorded = dataset.recorded();
     // Filled-in samples are no measurement to judge a prediction on, and a prediction error
     // whose filter reaches into a gap is no innovation.
     let judged = recorded.within(held_out.clone());
@@ -78,9 +78,8 @@ pub fn improvement(
                 0.0
             };
             let ppe = |v: f64| if spread > 0.0 { 100.0 * v / spread } else { f64::NAN };
-            let innovation_rows = noise_models.get(i).map(|noise| {
-                recorded.restarted(noise.memory(), noise.settling() - noise.memory()).within(held_out.clone())
-            });
+            let innovation_rows =
+                noise_models.get(i).map(|noise| noise.innovation_rows(&recorded).within(held_out.clone()));
             let prediction_error = |innovations: &[Vec<f64>]| match (innovations.get(i), &innovation_rows) {
                 (Some(e), Some(rows)) => mean_square(e, rows),
                 _ => f64::NAN,
@@ -103,12 +102,11 @@ pub fn improvement(
     Improvement { held_out, outputs }
 }
 
-/// Every output's residual `y − prediction` less its mean, over every sample: what the noise
-/// models were estimated on.
-fn residuals(dataset: &Dataset, prediction: &Signals) -> Vec<Vec<f64>> {
-    let recorded = dataset.recorded();
+/// Every output's residual `y − prediction` less its mean on the `recorded` samples, over every
+/// sample: what the noise models were estimated on.
+fn residuals(dataset: &Dataset, prediction: &Signals, recorded: &Samples) -> Vec<Vec<f64>> {
     (0..dataset.n_outputs())
-        .map(|i| demeaned_difference(dataset.y.channel(i), prediction.channel(i), &recorded))
+        .map(|i| demeaned_difference(dataset.y.channel(i), prediction.channel(i), recorded))
         .collect()
 }
 

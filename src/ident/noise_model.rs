@@ -109,6 +109,12 @@ impl NoiseModel {
         self.memory() + echo
     }
 
+    /// The samples of `recorded` whose innovation this model defines: past the filter's memory
+    /// at the record's start, and [`Self::settling`] samples into every run after a gap.
+    pub fn innovation_rows(&self, recorded: &Samples) -> Samples {
+        recorded.restarted(self.memory(), self.settling())
+    }
+
     /// `D x / (1 + c q⁻¹)`, what the autoregression runs on, with `x` zero before its first
     /// sample.
     pub fn prefilter(&self, x: &[f64]) -> Vec<f64> {

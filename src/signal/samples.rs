@@ -66,10 +66,10 @@ impl Samples {
     }
 
     /// As [`Self::trimmed`], the run at the record's first sample losing `lead` and every
-    /// other run `lead + after_gap`: a recursion that started at rest with the record is
-    /// defined once it has its history, one that runs across a gap needs longer to forget it.
+    /// other run `after_gap`: a recursion that started at rest with the record is defined
+    /// once it has its history, one that runs across a gap needs longer to forget it.
     pub fn restarted(&self, lead: usize, after_gap: usize) -> Self {
-        let skip = |r: &Range<usize>| if r.start == 0 { lead } else { lead + after_gap };
+        let skip = |r: &Range<usize>| if r.start == 0 { lead } else { after_gap };
         Self { runs: self.runs.iter().map(|r| r.start + skip(r)..r.end).filter(|r| !r.is_empty()).collect() }
     }
 
@@ -154,8 +154,8 @@ mod tests {
         let clean = Samples::clean(&[false, false, false, true, false, false, false, false, true, false]);
         assert_eq!(clean.trimmed(2).runs(), &[2..3, 6..8]);
         assert_eq!(clean.trimmed(0), clean);
-        assert_eq!(clean.restarted(1, 2).runs(), &[1..3, 7..8]);
-        assert_eq!(Samples::range(2..9).restarted(1, 2), Samples::range(5..9));
+        assert_eq!(clean.restarted(1, 3).runs(), &[1..3, 7..8]);
+        assert_eq!(Samples::range(2..9).restarted(1, 3), Samples::range(5..9));
     }
 
     #[test]
