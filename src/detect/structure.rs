@@ -39,6 +39,10 @@ const MAX_GOLDEN_STEPS: usize = 40;
 /// submodel's F statistic by more than about this much, however high the signal-to-noise ratio.
 const RATIO_TOLERANCE: f64 = 1e-3;
 
+/// Most passes of golden-section search over the shapes of a row with several second-order
+/// submodels, each with the others in place.
+const SHAPE_PASSES: usize = 3;
+
 /// Regresses `residual` (the row's target minus its fit, read on `rows`) on `STRUCTURE_LAGS` lags
 /// of input `input` starting `delay_samples` back; an F test of the lags against nothing.
 ///
@@ -277,6 +281,97 @@ fn fit_missing_path(
     Some((fit, candidate))
 }
 
+/// The best second-order shape for the first-order submodel `j` of `found`'s structure, with the
+/// rest of the structure as it is: the ratio grid from the fit's own start, then golden-section
+/// search between the grid neighbours of the best ratio, warm-started from the best fit. `None`
+/// when no shape fits better than `found`.
+fn search_shape(
+    problem: &RowProblem<'_>,
+    found: (FittedRow, TfMatrix),
+    j: usize,
+    settings: &RowFitSettings,
+) -> Option<(FittedRow, TfMatrix)> {
+    let Submodel::Fopdt(f) = *problem.model.submodel(problem.output, j) else { return None };
+    if f.tau <= 0.0 {
+        return None;
+    }
+    let (found, base) = found;
+    let mut best_grid: Option<(usize, (FittedRow, TfMatrix))> = None;
+    for (index, ratio) in SECOND_ORDER_RATIOS.into_iter().enumerate() {
+        let to_beat = best_grid.as_ref().map_or(found.rss, |(_, (fit, _))| fit.rss);
+        if let Some(trial) = fit_shape(problem, &base, j, &f, ratio, None, &[], settings)
+            && trial.0.rss < to_beat
+        {
+            best_grid = Some((index, trial));
+        }
+    }
+    // The grid is coarse: at a high signal-to-noise ratio the misfit of a shape a little off
+    // would still leak into the row's other submodels.
+    let (index, grid_best) = best_grid?;
+    Some(golden_ratio_search(grid_bracket(index), grid_best, |ratio, start| {
+        fit_shape(problem, &base, j, &f, ratio, Some(start), &[], settings)
+    }))
+}
+
+/// The ratios between the grid neighbours of `SECOND_ORDER_RATIOS[index]`.
+fn grid_bracket(index: usize) -> Range<f64> {
+    let a = if index == 0 { SECOND_ORDER_RATIOS[0] / 4.0 } else { SECOND_ORDER_RATIOS[index - 1] };
+    let b = SECOND_ORDER_RATIOS.get(index + 1).copied().unwrap_or(SECOND_ORDER_RATIOS[index]);
+    a..b
+}
+
+/// The shapes of the submodels `shaped` of a row searched together: every combination of grid
+/// ratios, then golden-section search of each ratio with the others in place, for as long as
+/// a pass improves the fit. Each shape was first searched with the shapes chosen after it
+/// still first order; their misfit then looks like dead time and a slower lag, which the
+/// earlier submodel's scales absorb, so that with two second-order submodels in a row the
+/// one-at-a-time search settles on near first-order shapes with dead time, time constants and
+/// gains far off. Keeps `found` unless a combination fits better.
+fn search_shapes_jointly(
+    problem: &RowProblem<'_>,
+    found: (FittedRow, TfMatrix),
+    shaped: &[usize],
+    settings: &RowFitSettings,
+) -> (FittedRow, TfMatrix) {
+    let i = problem.output;
+    let lags: Vec<(usize, Fopdt)> = shaped
+        .iter()
+        .filter_map(|&j| match problem.model.submodel(i, j) {
+            Submodel::Fopdt(f) => Some((j, *f)),
+            _ => None,
+        })
+        .collect();
+    let n = SECOND_ORDER_RATIOS.len();
+    let mut best = found;
+    let mut best_indices = None;
+    for combination in 0..n.pow(lags.len() as u32) {
+        let indices: Vec<usize> = (0..lags.len()).map(|k| combination / n.pow(k as u32) % n).collect();
+        let candidate = lags.iter().zip(&indices).try_fold(best.1.clone(), |structure, (&(j, f), &index)| {
+            structure.with_submodel(i, j, second_order(&f, SECOND_ORDER_RATIOS[index])).ok()
+        });
+        let Some(candidate) = candidate else { continue };
+        if let Ok(fit) = problem.with_structure(&candidate).fit(&[], None, settings)
+            && fit.rss < best.0.rss
+        {
+            (best, best_indices) = ((fit, candidate), Some(indices));
+        }
+    }
+    let Some(indices) = best_indices else { return best };
+    for _ in 0..SHAPE_PASSES {
+        let before = best.0.rss;
+        for (&(j, f), &index) in lags.iter().zip(&indices) {
+            let base = best.1.clone();
+            best = golden_ratio_search(grid_bracket(index), best, |ratio, start| {
+                fit_shape(problem, &base, j, &f, ratio, Some(start), &[], settings)
+            });
+        }
+        if before - best.0.rss < RATIO_TOLERANCE * best.0.noise_variance() {
+            break;
+        }
+    }
+    best
+}
+
 /// What [`enrich_row`] decided for one row.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RowStructure {
@@ -325,7 +420,8 @@ pub fn enrich_row(
     order.sort_by(|&a, &b| statistic(b).total_cmp(&statistic(a)));
     let mut structure = model.clone();
     let mut best = fit;
-    for j in order {
+    let mut shaped = Vec::new();
+    for &j in &order {
         if matches!(model.submodel(i, j), Submodel::Zero) {
             if let Some((trial, candidate)) = fit_missing_path(problem, &structure, j, settings)
                 && trial.rss < best.rss
@@ -334,35 +430,13 @@ pub fn enrich_row(
             }
             continue;
         }
-        let Submodel::Fopdt(f) = *model.submodel(i, j) else { continue };
-        if f.tau <= 0.0 {
-            continue;
+        if let Some(found) = search_shape(problem, (best.clone(), structure.clone()), j, settings) {
+            (best, structure) = found;
+            shaped.push(j);
         }
-        let consider = |candidate: Option<(FittedRow, TfMatrix)>, best: &mut FittedRow, structure: &mut TfMatrix| {
-            let improved = candidate.as_ref().is_some_and(|(trial, _)| trial.rss < best.rss);
-            if let (true, Some((trial, model))) = (improved, candidate) {
-                (*best, *structure) = (trial, model);
-            }
-            improved
-        };
-        let mut best_ratio = None;
-        for (index, ratio) in SECOND_ORDER_RATIOS.into_iter().enumerate() {
-            let trial = fit_shape(problem, &structure, j, &f, ratio, None, &[], settings);
-            if consider(trial, &mut best, &mut structure) {
-                best_ratio = Some(index);
-            }
-        }
-        // The grid is coarse: at a high signal-to-noise ratio the misfit of a shape a little
-        // off would still leak into the row's other submodels. Golden-section search between
-        // the grid neighbours of the best ratio, warm-started from the best fit, until the
-        // shapes it compares differ by less than the noise can show.
-        let Some(index) = best_ratio else { continue };
-        let a = if index == 0 { SECOND_ORDER_RATIOS[0] / 4.0 } else { SECOND_ORDER_RATIOS[index - 1] };
-        let b = SECOND_ORDER_RATIOS.get(index + 1).copied().unwrap_or(SECOND_ORDER_RATIOS[index]);
-        let base = structure.clone();
-        (best, structure) = golden_ratio_search(a..b, (best, structure), |ratio, start| {
-            fit_shape(problem, &base, j, &f, ratio, Some(start), &[], settings)
-        });
+    }
+    if shaped.len() > 1 {
+        (best, structure) = search_shapes_jointly(problem, (best, structure), &shaped, settings);
     }
     let submodels = structure.submodels()[i].clone();
     Ok((RowStructure { tests, submodels }, best))
