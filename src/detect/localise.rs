@@ -225,6 +225,29 @@ impl WhitenedRow {
     }
 }
 
+/// Row `i`'s fit in `structure` with the submodels `held` at `structure`'s, on `row`, as the
+/// localisation fits a row: least squares, with the ratio of every second-order shape searched
+/// again when some submodels are held, then Huber's M-estimate when its errors are
+/// heavy-tailed.
+pub fn fit_row(
+    row: &WhitenedRow,
+    model: &TfMatrix,
+    structure: &TfMatrix,
+    i: usize,
+    held: &[usize],
+    start: Option<&[Perturbation]>,
+    settings: &RowFitSettings,
+) -> Result<FittedRow, DetectError> {
+    let problem = RowProblem::new(model, i, &row.target, &row.u, row.rows.clone());
+    let problem = problem.with_structure(structure);
+    let fit = problem.fit(held, start, settings)?;
+    let fit = if held.is_empty() { fit } else { refit_shapes_when_held(&problem, held, fit, settings) };
+    Ok(match RobustRow::huber(row, model, structure, i, held, &fit, settings)? {
+        Some(huber) => huber.fit,
+        None => fit,
+    })
+}
+
 /// Each row's residual `y_i − Σ_j G'_ij u_j − mean` at `perturbations`, over every sample (the
 /// mean over the `recorded` ones).
 fn row_residuals(
@@ -439,7 +462,7 @@ fn localise_row(
     let unchanged = row_structure.submodels == *model_row;
     let structure = with_enriched_row(model.clone(), i, row_structure.submodels.iter().cloned().map(Some));
     let fit = if unchanged { &full } else { &enriched };
-    let huber = if robust { RobustRow::huber(row, model, &structure, i, fit, settings)? } else { None };
+    let huber = if robust { RobustRow::huber(row, model, &structure, i, &[], fit, settings)? } else { None };
     let (full, mut row_tests) = match huber {
         Some(huber) => huber.test(row, model, &structure, i, limits, settings)?,
         None if unchanged => (full, row_tests),
@@ -487,6 +510,7 @@ impl RobustRow {
         model: &TfMatrix,
         structure: &TfMatrix,
         i: usize,
+        held: &[usize],
         fit: &FittedRow,
         settings: &RowFitSettings,
     ) -> Result<Option<Self>, DetectError> {
@@ -499,7 +523,7 @@ impl RobustRow {
         for _ in 0..HUBER_ROUNDS {
             let (target, variance_inflation) = huber_pseudo_observations(&row.target, &prediction, rows);
             let base = RowProblem::new(model, i, &target, &row.u, rows.clone());
-            let fit = base.with_structure(structure).fit(&[], Some(&start), settings)?;
+            let fit = base.with_structure(structure).fit(held, Some(&start), settings)?;
             (prediction, start) = (fit.prediction.clone(), fit.perturbations.clone());
             robust = Some(Self { target, fit, variance_inflation });
         }
@@ -619,7 +643,7 @@ fn refit_enriched_row(
         let base = RowProblem::new(model, i, &row.target, &row.u, row.rows.clone());
         let problem = base.with_structure(&structure);
         let start = problem.fit_best_of(&[], &[Some(&outcome.full.perturbations), None], &settings.fit)?;
-        let (full, mut tests) = match RobustRow::huber(&row, model, &structure, i, &start, &settings.fit)? {
+        let (full, mut tests) = match RobustRow::huber(&row, model, &structure, i, &[], &start, &settings.fit)? {
             Some(huber) => huber.test(&row, model, &structure, i, limits, &settings.fit)?,
             None => test_row(&problem, start, &limits, &settings.fit)?,
         };

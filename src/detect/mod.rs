@@ -12,8 +12,8 @@ mod localise;
 pub(crate) use localise::demeaned_difference;
 
 pub use localise::{
-    DetectError, Localisation, LocaliseSettings, SubmodelTest, Verdict, WhitenedRow, check_dimensions, localise,
-    model_predictions, row_targets,
+    DetectError, Localisation, LocaliseSettings, SubmodelTest, Verdict, WhitenedRow, check_dimensions, fit_row,
+    localise, model_predictions, row_targets,
 };
 
 mod crosscorr;

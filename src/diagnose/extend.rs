@@ -4,7 +4,7 @@
 use super::cause::{Cause, CauseEvidence, parameter_evidence, ranked_causes};
 use super::pmr::{PmrCheck, pmr_check};
 use crate::data::Dataset;
-use crate::detect::{DetectError, Localisation, LocaliseSettings, RowProblem, SubmodelTest, WhitenedRow, row_targets};
+use crate::detect::{DetectError, Localisation, LocaliseSettings, SubmodelTest, WhitenedRow, fit_row, row_targets};
 use crate::plant::{Perturbation, Submodel, TfMatrix};
 
 /// What is wrong with one flagged submodel.
@@ -47,23 +47,36 @@ pub(super) fn diagnose_flagged(
         if flagged.is_empty() {
             continue;
         }
-        // On every sample the localisation's free fit is the estimate already; on fewer, it is
-        // the start of the refit.
+        // The extension keeps the submodels the analysis found consistent, so the flagged ones
+        // are estimated with those held at the model's: the free fit's estimate of a flagged
+        // submodel leans on the free fit's small moves of the others (in closed loop the
+        // inputs move together), and put in place alone it can make the output's prediction
+        // worse than the model's. On every sample with nothing held, the localisation's free
+        // fit is the estimate already.
+        let flagged_inputs: Vec<usize> = flagged.iter().map(|t| t.input).collect();
+        let held: Vec<usize> = localisation.tests[i]
+            .iter()
+            .filter(|t| t.tested && !flagged_inputs.contains(&t.input))
+            .map(|t| t.input)
+            .collect();
         let full = &localisation.rows[i];
-        let fit = if n_samples == dataset.n_samples() {
+        let fit = if n_samples == dataset.n_samples() && held.is_empty() {
             full.clone()
         } else {
-            // The same noise model as the localisation's: a prediction-error fit on fewer rows.
-            let row = WhitenedRow::new(
+            // The same noise model as the localisation's: a prediction-error fit.
+            let mut row = WhitenedRow::new(
                 &localisation.noise_models[i],
                 target,
                 &dataset.u,
                 &localisation.residuals,
                 &dataset.recorded(),
             );
-            RowProblem::new(model, i, &row.target, &row.u, row.rows.within(0..n_samples))
-                .with_structure(&localisation.structure)
-                .fit(&[], Some(&full.perturbations), &settings.fit)?
+            row.rows = row.rows.within(0..n_samples);
+            let structure = held.iter().fold(localisation.structure.clone(), |structure, &j| {
+                // The model's own submodel passed the same validation when the model was built.
+                structure.with_submodel(i, j, model.submodel(i, j).clone()).expect("the model's submodel is valid")
+            });
+            fit_row(&row, model, &structure, i, &held, Some(&full.perturbations), &settings.fit)?
         };
         for test in flagged {
             let j = test.input;
