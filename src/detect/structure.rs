@@ -320,13 +320,14 @@ fn grid_bracket(index: usize) -> Range<f64> {
     a..b
 }
 
-/// The shapes of the submodels `shaped` of a row searched together: every combination of grid
-/// ratios, then golden-section search of each ratio with the others in place, for as long as
-/// a pass improves the fit. Each shape was first searched with the shapes chosen after it
-/// still first order; their misfit then looks like dead time and a slower lag, which the
-/// earlier submodel's scales absorb, so that with two second-order submodels in a row the
-/// one-at-a-time search settles on near first-order shapes with dead time, time constants and
-/// gains far off. Keeps `found` unless a combination fits better.
+/// The shapes of the submodels `shaped` (those whose structure test is significant) of a row
+/// searched together: every combination of grid ratios, then golden-section search of each
+/// ratio with the others in place, for as long as a pass improves the fit. Each shape was
+/// first searched with the shapes searched after it still first order; their misfit then
+/// looks like dead time and a slower lag, which the earlier submodel's scales absorb, so that
+/// with two second-order submodels in a row the one-at-a-time search settles on near
+/// first-order shapes, or on none, with dead time, time constants and gains far off. Keeps
+/// `found` unless a combination fits better.
 fn search_shapes_jointly(
     problem: &RowProblem<'_>,
     found: (FittedRow, TfMatrix),
@@ -337,7 +338,7 @@ fn search_shapes_jointly(
     let lags: Vec<(usize, Fopdt)> = shaped
         .iter()
         .filter_map(|&j| match problem.model.submodel(i, j) {
-            Submodel::Fopdt(f) => Some((j, *f)),
+            Submodel::Fopdt(f) if f.tau > 0.0 => Some((j, *f)),
             _ => None,
         })
         .collect();
@@ -430,11 +431,13 @@ pub fn enrich_row(
             }
             continue;
         }
+        shaped.push(j);
         if let Some(found) = search_shape(problem, (best.clone(), structure.clone()), j, settings) {
             (best, structure) = found;
-            shaped.push(j);
         }
     }
+    // Searched one at a time, a shape may fit no better than the first-order lag while another
+    // submodel's misfit is still in the row, though together they fit far better.
     if shaped.len() > 1 {
         (best, structure) = search_shapes_jointly(problem, (best, structure), &shaped, settings);
     }
