@@ -345,20 +345,7 @@ mod tests {
     }
 
     fn row(id: &str) -> JobRow {
-        JobRow {
-            id: id.into(),
-            kind: JobKind::Analysis,
-            status: JobStatus::Queued,
-            progress: 0.0,
-            request: "{}".into(),
-            error: None,
-            result: None,
-            dataset_id: None,
-            created_at: now_millis(),
-            started_at: None,
-            finished_at: None,
-            attempts: 0,
-        }
+        JobRow::queued(id.into(), JobKind::Analysis, "{}".into(), None)
     }
 
     fn setup(workers: usize, capacity: usize) -> (tempfile::TempDir, Arc<Store>, JobRunner) {

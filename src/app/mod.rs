@@ -842,20 +842,7 @@ fn job_failure(error: &AppError) -> JobFailure {
 }
 
 fn new_job(kind: JobKind, request: String, dataset_id: Option<String>) -> JobRow {
-    JobRow {
-        id: new_id(kind.id_prefix()),
-        kind,
-        status: JobStatus::Queued,
-        progress: 0.0,
-        request,
-        error: None,
-        result: None,
-        dataset_id,
-        created_at: store::now_millis(),
-        started_at: None,
-        finished_at: None,
-        attempts: 0,
-    }
+    JobRow::queued(new_id(kind.id_prefix()), kind, request, dataset_id)
 }
 
 /// `field` is the request field or path parameter that named the missing item.
