@@ -7,6 +7,7 @@
 //! from the same definitions that parse the requests.
 
 pub use crate::app::JobStatus;
+use crate::app::{JobRow, store::rfc3339};
 pub use crate::document::{
     AnalysisMethod, AnalysisRequest, ColumnMappingDto, DisturbanceDto, DisturbanceSignalDto, DisturbanceStepDto,
     FieldError, MismatchDto, ModelDto, ModelRef, MpcDto, NoiseDto, PreparationDto, PreparationRequest, SetpointsDto,
@@ -154,58 +155,76 @@ pub struct JobSummary {
     pub dataset_id: Option<String>,
 }
 
-/// A simulation job.
-// The JSON a job stores (summary, request, report) is served as it was written: a report is
-// large, and parsing it on every read only to write it out again cost more than the read.
-#[derive(Debug, Clone, Serialize, ToSchema)]
-pub struct SimulationView {
-    pub id: String,
-    pub status: JobStatus,
-    /// 0 to 1.
-    pub progress: f64,
-    /// How many times a worker started it; a restart that interrupts it queues it again,
-    /// up to `MPMSCOPE_MAX_ATTEMPTS` starts.
-    pub attempts: u32,
-    /// The dataset produced, once succeeded (absent again once that dataset is deleted).
-    pub dataset_id: Option<String>,
-    /// How the run went (the MPC's solve counts, …), once succeeded.
-    #[schema(value_type = Option<serde_json::Value>)]
-    pub summary: Option<Box<RawValue>>,
-    /// Why it failed, once failed.
-    pub error: Option<ErrorDetail>,
-    /// The request as submitted.
-    #[schema(value_type = serde_json::Value)]
-    pub request: Box<RawValue>,
-    pub created_at: String,
-    pub started_at: Option<String>,
-    pub finished_at: Option<String>,
+/// Declares a job's view: the fields every job shows around those of its kind (`fields`,
+/// placed after `attempts`), and `new`, which builds the view from the stored row.
+macro_rules! job_view {
+    ($(#[$meta:meta])* pub struct $name:ident { $($(#[$field_meta:meta])* pub $field:ident: $type:ty,)* }) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, Serialize, ToSchema)]
+        pub struct $name {
+            pub id: String,
+            pub status: JobStatus,
+            /// 0 to 1.
+            pub progress: f64,
+            /// How many times a worker started it; a restart that interrupts it queues it again,
+            /// up to `MPMSCOPE_MAX_ATTEMPTS` starts.
+            pub attempts: u32,
+            $($(#[$field_meta])* pub $field: $type,)*
+            /// Why it failed, once failed.
+            pub error: Option<ErrorDetail>,
+            /// The request as submitted.
+            #[schema(value_type = serde_json::Value)]
+            pub request: Box<RawValue>,
+            pub created_at: String,
+            pub started_at: Option<String>,
+            pub finished_at: Option<String>,
+        }
+
+        impl $name {
+            /// The view of `row`, whose stored `error` and `request` come parsed, with the
+            /// fields of its kind.
+            pub(crate) fn new(row: JobRow, error: Option<ErrorDetail>, request: Box<RawValue>, $($field: $type),*) -> Self {
+                Self {
+                    id: row.id,
+                    status: row.status,
+                    progress: row.progress,
+                    attempts: row.attempts,
+                    $($field,)*
+                    error,
+                    request,
+                    created_at: rfc3339(row.created_at),
+                    started_at: row.started_at.map(rfc3339),
+                    finished_at: row.finished_at.map(rfc3339),
+                }
+            }
+        }
+    };
 }
 
-/// An analysis job.
-// Its stored JSON is served as written, as a simulation's is.
-#[derive(Debug, Clone, Serialize, ToSchema)]
-pub struct AnalysisView {
-    pub id: String,
-    pub status: JobStatus,
-    /// 0 to 1.
-    pub progress: f64,
-    /// How many times a worker started it; a restart that interrupts it queues it again,
-    /// up to `MPMSCOPE_MAX_ATTEMPTS` starts.
-    pub attempts: u32,
-    /// The dataset analysed.
-    pub dataset_id: Option<String>,
-    /// The findings, once succeeded: `flagged`, `findings`, `extended_model`, `improvement`, …
-    /// Stored as the job wrote it, so it is kept as JSON here; its shape is `AnalysisReport`.
-    #[schema(value_type = Option<super::report::AnalysisReport>)]
-    pub report: Option<Box<RawValue>>,
-    /// Why it failed, once failed.
-    pub error: Option<ErrorDetail>,
-    /// The request as submitted.
-    #[schema(value_type = serde_json::Value)]
-    pub request: Box<RawValue>,
-    pub created_at: String,
-    pub started_at: Option<String>,
-    pub finished_at: Option<String>,
+job_view! {
+    /// A simulation job.
+    // The JSON a job stores (summary, request, report) is served as it was written: a report is
+    // large, and parsing it on every read only to write it out again cost more than the read.
+    pub struct SimulationView {
+        /// The dataset produced, once succeeded (absent again once that dataset is deleted).
+        pub dataset_id: Option<String>,
+        /// How the run went (the MPC's solve counts, …), once succeeded.
+        #[schema(value_type = Option<serde_json::Value>)]
+        pub summary: Option<Box<RawValue>>,
+    }
+}
+
+job_view! {
+    /// An analysis job.
+    // Its stored JSON is served as written, as a simulation's is.
+    pub struct AnalysisView {
+        /// The dataset analysed.
+        pub dataset_id: Option<String>,
+        /// The findings, once succeeded: `flagged`, `findings`, `extended_model`, `improvement`, …
+        /// Stored as the job wrote it, so it is kept as JSON here; its shape is `AnalysisReport`.
+        #[schema(value_type = Option<super::report::AnalysisReport>)]
+        pub report: Option<Box<RawValue>>,
+    }
 }
 
 /// A dry run of the first step of an analysis: how the stored data would be read against this

@@ -1,0 +1,180 @@
+//! Simulations and analyses: jobs that run in the background. Both kinds are listed, shown,
+//! retried and deleted alike; they differ in what a submission takes and what a job shows.
+
+use super::{ApiState, MAX_NAME_CHARS, TAG_JOBS, blocking, check_length, created, page_bounds};
+use crate::api::error::{ApiError, ApiJson, ApiQuery};
+use crate::api::wire::*;
+use crate::app::{JobKind, JobRow, store::rfc3339};
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use axum::response::Response;
+use serde_json::value::RawValue;
+
+/// A stored job's error and request, parsed for its view.
+fn stored_error_and_request(row: &JobRow) -> Result<(Option<ErrorDetail>, Box<RawValue>), ApiError> {
+    let error = row.error.as_deref().map(|text| serde_json::from_str(text).map_err(ApiError::internal)).transpose()?;
+    let request = stored_json(Some(&row.request))?
+        .unwrap_or_else(|| RawValue::from_string("null".to_owned()).expect("null is JSON"));
+    Ok((error, request))
+}
+
+/// JSON the store holds, checked but not parsed into a tree.
+fn stored_json(text: Option<&str>) -> Result<Option<Box<RawValue>>, ApiError> {
+    text.filter(|t| !t.is_empty()).map(|t| RawValue::from_string(t.to_owned()).map_err(ApiError::internal)).transpose()
+}
+
+fn job_summary(row: JobRow) -> JobSummary {
+    JobSummary {
+        id: row.id,
+        status: row.status,
+        progress: row.progress,
+        created_at: rfc3339(row.created_at),
+        finished_at: row.finished_at.map(rfc3339),
+        dataset_id: row.dataset_id,
+    }
+}
+
+fn simulation_view(row: JobRow) -> Result<SimulationView, ApiError> {
+    let (error, request) = stored_error_and_request(&row)?;
+    let summary = stored_json(row.result.as_deref())?;
+    let dataset_id = if row.status == JobStatus::Succeeded { row.dataset_id.clone() } else { None };
+    Ok(SimulationView::new(row, error, request, dataset_id, summary))
+}
+
+fn analysis_view(row: JobRow) -> Result<AnalysisView, ApiError> {
+    let (error, request) = stored_error_and_request(&row)?;
+    let report = stored_json(row.result.as_deref())?;
+    let dataset_id = row.dataset_id.clone();
+    Ok(AnalysisView::new(row, error, request, dataset_id, report))
+}
+
+fn accepted(kind: JobKind, row: &JobRow) -> Response {
+    let collection = match kind {
+        JobKind::Simulation => "simulations",
+        JobKind::Analysis => "analyses",
+    };
+    let body = JobAccepted { id: row.id.clone(), status: row.status };
+    created(StatusCode::ACCEPTED, format!("/api/v1/{collection}/{}", row.id), &body)
+}
+
+/// The handlers both kinds of job have alike: the listing, one job's view, a retry and a
+/// delete, each with its path and the doc comments that become its operation's description.
+/// `view` turns a stored row into the kind's view.
+macro_rules! job_handlers {
+    (
+        kind: $kind:expr, view: $view:ident($to_view:ident);
+        $(#[$list_doc:meta])* list: $list:ident $list_path:literal;
+        $(#[$get_doc:meta])* get: $get:ident $item_path:literal;
+        $(#[$retry_doc:meta])* retry: $retry:ident $retry_path:literal;
+        $(#[$delete_doc:meta])* delete: $delete:ident;
+    ) => {
+        $(#[$list_doc])*
+        #[utoipa::path(
+            get, path = $list_path, tag = TAG_JOBS, params(Page),
+            responses((status = 200, body = List<JobSummary>), (status = 400, body = ErrorBody))
+        )]
+        pub async fn $list(
+            State(state): State<ApiState>,
+            ApiQuery(page): ApiQuery<Page>,
+        ) -> Result<axum::Json<List<JobSummary>>, ApiError> {
+            let (limit, offset) = page_bounds(&page)?;
+            let (rows, total) = blocking(move || state.app.list_jobs($kind, limit, offset)).await?;
+            Ok(axum::Json(List { items: rows.into_iter().map(job_summary).collect(), total, limit, offset }))
+        }
+
+        $(#[$get_doc])*
+        #[utoipa::path(
+            get, path = $item_path, tag = TAG_JOBS, params(("id" = String, Path)),
+            responses((status = 200, body = $view), (status = 404, body = ErrorBody))
+        )]
+        pub async fn $get(State(state): State<ApiState>, Path(id): Path<String>) -> Result<axum::Json<$view>, ApiError> {
+            let row = blocking(move || state.app.job($kind, &id)).await?;
+            Ok(axum::Json($to_view(row)?))
+        }
+
+        $(#[$retry_doc])*
+        #[utoipa::path(
+            post, path = $retry_path, tag = TAG_JOBS, params(("id" = String, Path)), security((), ("bearer" = [])),
+            responses(
+                (status = 202, body = JobAccepted, headers(("Location" = String))),
+                (status = 404, body = ErrorBody), (status = 409, body = ErrorBody), (status = 422, body = ErrorBody),
+                (status = 503, body = ErrorBody, headers(("Retry-After" = u64))), (status = 507, body = ErrorBody),
+            )
+        )]
+        pub async fn $retry(State(state): State<ApiState>, Path(id): Path<String>) -> Result<Response, ApiError> {
+            let row = blocking(move || state.app.retry($kind, &id)).await?;
+            Ok(accepted($kind, &row))
+        }
+
+        $(#[$delete_doc])*
+        #[utoipa::path(
+            delete, path = $item_path, tag = TAG_JOBS, params(("id" = String, Path)), security((), ("bearer" = [])),
+            responses((status = 204), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody))
+        )]
+        pub async fn $delete(State(state): State<ApiState>, Path(id): Path<String>) -> Result<StatusCode, ApiError> {
+            blocking(move || state.app.delete_job($kind, &id)).await?;
+            Ok(StatusCode::NO_CONTENT)
+        }
+    };
+}
+
+/// Queues a closed-loop simulation: `plant` under an MPC built on `model` (the plant itself
+/// when absent) with `mismatches` injected into the plant. Answers at once; poll the
+/// `Location` for the status and, once succeeded, the `dataset_id`.
+#[utoipa::path(
+    post, path = "/simulations", tag = TAG_JOBS, request_body = SimulationRequest, security((), ("bearer" = [])),
+    responses(
+        (status = 202, body = JobAccepted, headers(("Location" = String))),
+        (status = 400, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody),
+        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))), (status = 507, body = ErrorBody),
+    )
+)]
+pub async fn create_simulation(
+    State(state): State<ApiState>,
+    ApiJson(request): ApiJson<SimulationRequest>,
+) -> Result<Response, ApiError> {
+    check_length("name", request.name.as_deref(), MAX_NAME_CHARS)?;
+    let row = blocking(move || state.app.submit_simulation(&request)).await?;
+    Ok(accepted(JobKind::Simulation, &row))
+}
+
+job_handlers! {
+    kind: JobKind::Simulation, view: SimulationView(simulation_view);
+    list: list_simulations "/simulations";
+    get: get_simulation "/simulations/{id}";
+    /// Runs a failed simulation again (its attempts counted anew); 409 unless it failed.
+    retry: retry_simulation "/simulations/{id}/retry";
+    /// Deletes a finished simulation (its dataset stays).
+    delete: delete_simulation;
+}
+
+/// Queues an analysis of a stored dataset against the controller's model: detection of the
+/// mismatched submodels, their causes, the extended model and its improvement on held-out
+/// data. Answers at once; poll the `Location` for the `report`.
+#[utoipa::path(
+    post, path = "/analyses", tag = TAG_JOBS, request_body = AnalysisRequest, security((), ("bearer" = [])),
+    responses(
+        (status = 202, body = JobAccepted, headers(("Location" = String))),
+        (status = 400, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 415, body = ErrorBody), (status = 422, body = ErrorBody),
+        (status = 503, body = ErrorBody, headers(("Retry-After" = u64))), (status = 507, body = ErrorBody),
+    )
+)]
+pub async fn create_analysis(
+    State(state): State<ApiState>,
+    ApiJson(request): ApiJson<AnalysisRequest>,
+) -> Result<Response, ApiError> {
+    let row = blocking(move || state.app.submit_analysis(&request)).await?;
+    Ok(accepted(JobKind::Analysis, &row))
+}
+
+job_handlers! {
+    kind: JobKind::Analysis, view: AnalysisView(analysis_view);
+    list: list_analyses "/analyses";
+    get: get_analysis "/analyses/{id}";
+    /// Runs a failed analysis again (its attempts counted anew), checked as when it was
+    /// submitted; 409 unless it failed.
+    retry: retry_analysis "/analyses/{id}/retry";
+    /// Deletes a finished analysis and its report.
+    delete: delete_analysis;
+}
