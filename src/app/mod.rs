@@ -6,223 +6,25 @@
 //! blocking pool. It is cheap to clone.
 
 pub mod engine;
+mod error;
 pub mod jobs;
+mod plants;
+mod settings;
 pub mod store;
 
 use crate::data::{
-    ColumnMapping, CsvError, CsvLimits, Dataset, MissingMarkers, PrepareError, PrepareSettings, Prepared, prepare,
-    read_csv_marked,
+    ColumnMapping, CsvError, CsvLimits, Dataset, MissingMarkers, PrepareSettings, Prepared, prepare, read_csv_marked,
 };
-use crate::document::{
-    AnalysisRequest, FieldError, ModelDto, ModelRef, SettingSource, SimulationRequest, UploadReadingDto,
-    UploadSettings, UploadSettingsDto,
-};
-use crate::plant::{Submodel, TfMatrix, presets};
+use crate::document::{AnalysisRequest, SettingSource, SimulationRequest, UploadReadingDto, UploadSettings};
+use crate::plant::TfMatrix;
 use crate::sim::{ClosedLoopSpec, SimError};
 pub use engine::{AnalysisOptions, Engine, Numerics, SimulationOutput, analysis_report};
+pub use error::AppError;
 pub use jobs::{JobFailure, JobOutput, JobRunner, Progress, RunnerCounts, SubmitError, Work};
-use std::path::PathBuf;
+pub use plants::{ModelSource, PlantInfo};
+pub use settings::{AppSettings, StoragePolicy};
 use std::sync::Arc;
-use std::time::Duration;
 pub use store::{DatasetRow, Deleted, JobKind, JobRow, JobStatus, NewDataset, PlantRow, Store, StoreError, Usage};
-
-/// What the application needs to run: where it keeps its data, how much it runs at once, and
-/// the limits it enforces on every request.
-#[derive(Debug, Clone, PartialEq)]
-pub struct AppSettings {
-    pub data_dir: PathBuf,
-    /// Worker threads running jobs.
-    pub workers: usize,
-    /// Jobs that may wait for a worker before submissions are refused.
-    pub queue_capacity: usize,
-    /// Most samples in a dataset or a simulation.
-    pub max_samples: usize,
-    /// Most inputs and most outputs in a dataset or model.
-    pub max_channels: usize,
-    /// Highest order (denominator degree) of a rational submodel in a model.
-    pub max_order: usize,
-    /// Longest MPC prediction horizon a simulation may ask for (its QP grows with the square).
-    pub max_horizon: usize,
-    /// Most memory one simulation may need by [`crate::sim::JobCost::bytes`]; larger ones are
-    /// refused before they are queued.
-    pub max_job_bytes: usize,
-    /// How long a shutdown waits for running jobs before leaving them for the next start.
-    pub shutdown_grace: Duration,
-    pub storage: StoragePolicy,
-}
-
-/// How the store treats its jobs and its size.
-#[derive(Debug, Clone, PartialEq)]
-pub struct StoragePolicy {
-    /// Starts of one job that restarts may interrupt before the job fails with the reason
-    /// (`MPMSCOPE_MAX_ATTEMPTS`); a retry counts anew.
-    pub max_attempts: u32,
-    /// Largest database file in bytes (`MPMSCOPE_MAX_STORE_BYTES`); a write beyond gets 507,
-    /// as on a full disk.
-    pub max_bytes: Option<u64>,
-    /// Datasets older than this are deleted with their analyses, and finished jobs older than
-    /// this too (`MPMSCOPE_RETAIN_HOURS`).
-    pub retain_for: Option<Duration>,
-    /// Datasets are deleted with their analyses, oldest first, while datasets and jobs hold
-    /// more than this many bytes (`MPMSCOPE_RETAIN_BYTES`).
-    pub retain_bytes: Option<u64>,
-}
-
-impl Default for StoragePolicy {
-    fn default() -> Self {
-        // A job that a restart interrupts twice is more likely the restarts' cause than their
-        // victim: a third try is its last.
-        Self { max_attempts: 3, max_bytes: None, retain_for: None, retain_bytes: None }
-    }
-}
-
-impl Default for AppSettings {
-    fn default() -> Self {
-        Self {
-            data_dir: PathBuf::from("./data"),
-            workers: std::thread::available_parallelism().map_or(1, usize::from),
-            queue_capacity: 1024,
-            max_samples: 1_000_000,
-            max_channels: 32,
-            max_order: 50,
-            max_horizon: 200,
-            // A 2×2 loop of the most samples (10⁶) needs about 200 MB; a worker per core each
-            // holding this much must still fit a small server.
-            max_job_bytes: 1 << 30,
-            shutdown_grace: Duration::from_secs(30),
-            storage: StoragePolicy::default(),
-        }
-    }
-}
-
-/// A failure of a use case, in terms the HTTP layer maps to a status.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[non_exhaustive]
-pub enum AppError {
-    /// The input cannot be read at all (malformed CSV, …): 400.
-    #[error("{message}")]
-    Malformed { code: &'static str, field: Option<String>, message: String },
-    /// The input is readable but not acceptable: 422.
-    #[error("{message}")]
-    Invalid { code: &'static str, field: Option<String>, message: String },
-    /// 404.
-    #[error("{what} {id:?} does not exist")]
-    NotFound { what: &'static str, id: String, field: Option<String> },
-    /// The request contradicts the stored state: 409.
-    #[error("{message}")]
-    Conflict { code: &'static str, field: Option<String>, message: String },
-    /// The job queue is full or the server is stopping: 503.
-    #[error("{message}")]
-    Busy { message: String, retry_after_secs: u64 },
-    /// The store cannot grow (disk or size limit full, disk read-only): 507.
-    #[error("{message}")]
-    InsufficientStorage { message: String },
-    /// A fault of the server itself: 500, logged, opaque to clients.
-    #[error("internal: {0}")]
-    Internal(String),
-    /// The data directory cannot be used (missing and not creatable, read-only, owned by
-    /// another process): the server does not start.
-    #[error("{0}")]
-    DataDir(String),
-}
-
-impl AppError {
-    pub fn invalid(code: &'static str, field: impl Into<String>, message: impl Into<String>) -> Self {
-        AppError::Invalid { code, field: Some(field.into()), message: message.into() }
-    }
-}
-
-impl From<StoreError> for AppError {
-    fn from(error: StoreError) -> Self {
-        match error {
-            StoreError::NoSpace(reason) => AppError::InsufficientStorage {
-                message: format!("{reason}: nothing more can be stored; deleting datasets or jobs frees space"),
-            },
-            other => AppError::Internal(other.to_string()),
-        }
-    }
-}
-
-impl From<FieldError> for AppError {
-    fn from(error: FieldError) -> Self {
-        AppError::invalid(error.code, error.field, error.message)
-    }
-}
-
-impl From<CsvError> for AppError {
-    fn from(error: CsvError) -> Self {
-        let field = Some(error.field());
-        let message = error.to_string();
-        let code = match &error {
-            CsvError::Empty => "empty_csv",
-            CsvError::Malformed { .. } => "malformed_csv",
-            CsvError::Ragged { .. } => "ragged_row",
-            CsvError::NotNumeric { .. } => "not_numeric",
-            CsvError::NotTime { .. } => "invalid_time",
-            CsvError::TimeNotIncreasing { .. } => "time_not_increasing",
-            CsvError::NotFinite { .. } => "not_finite",
-            CsvError::UnknownColumn { .. } => "unknown_column",
-            CsvError::DuplicateColumn { .. } => "duplicate_column",
-            CsvError::MappedColumnMissing { .. } | CsvError::ChannelGap { .. } | CsvError::NoChannels { .. } => {
-                "missing_column"
-            }
-            CsvError::ChannelCount { .. } | CsvError::Dataset(_) => "channel_mismatch",
-            CsvError::TooFewRows { .. } => "too_few_samples",
-            CsvError::TooManyChannels { .. } | CsvError::TooManyRows { .. } => "limit_exceeded",
-        };
-        match error {
-            CsvError::Empty | CsvError::Malformed { .. } => AppError::Malformed { code, field, message },
-            _ => AppError::Invalid { code, field, message },
-        }
-    }
-}
-
-impl From<PrepareError> for AppError {
-    fn from(error: PrepareError) -> Self {
-        AppError::invalid(error.code(), error.field(), error.to_string())
-    }
-}
-
-impl From<SubmitError> for AppError {
-    fn from(error: SubmitError) -> Self {
-        match error {
-            SubmitError::QueueFull { .. } => AppError::Busy { message: error.to_string(), retry_after_secs: 1 },
-            SubmitError::ShuttingDown => AppError::Busy { message: error.to_string(), retry_after_secs: 5 },
-            SubmitError::Store(e) => AppError::from(e),
-        }
-    }
-}
-
-/// A plant or model as a request names it.
-#[derive(Debug, Clone, PartialEq)]
-pub enum ModelSource {
-    /// A preset or a stored plant.
-    Name(String),
-    Inline(TfMatrix),
-}
-
-impl ModelSource {
-    /// A request's model reference; an inline model is validated here (errors name `field`).
-    pub fn from_ref(reference: ModelRef, field: &str) -> Result<Self, AppError> {
-        Ok(match reference {
-            ModelRef::Name(name) => ModelSource::Name(name),
-            ModelRef::Model(dto) => ModelSource::Inline(dto.into_tf_matrix(field)?),
-        })
-    }
-}
-
-/// A preset or user-defined plant.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PlantInfo {
-    pub name: String,
-    pub preset: bool,
-    pub description: Option<String>,
-    pub model: TfMatrix,
-    pub created_at: Option<i64>,
-    /// How uploads that name the plant are read when they say nothing themselves; empty for
-    /// presets.
-    pub upload: UploadSettings,
-}
 
 struct Inner {
     store: Arc<Store>,
@@ -428,142 +230,6 @@ impl App {
                 ),
             }),
         }
-    }
-
-    // ---- plants ----
-
-    pub fn list_plants(&self) -> Result<Vec<PlantInfo>, AppError> {
-        let presets = presets::PRESET_NAMES.iter().map(|name| preset_info(name));
-        let stored = self.store().list_plants()?.into_iter().map(stored_plant);
-        presets.map(Ok).chain(stored).collect()
-    }
-
-    pub fn plant(&self, name: &str) -> Result<PlantInfo, AppError> {
-        if presets::preset(name).is_some() {
-            return Ok(preset_info(name));
-        }
-        match self.store().plant(name)? {
-            Some(row) => stored_plant(row),
-            None => Err(not_found("plant", name, "name")),
-        }
-    }
-
-    /// The preset or stored plant `name`, which a request names in `field`: 422
-    /// `unknown_plant` when there is none.
-    fn named_plant(&self, name: &str, field: &str) -> Result<PlantInfo, AppError> {
-        match self.plant(name) {
-            Err(AppError::NotFound { .. }) => {
-                let presets = presets::PRESET_NAMES.join(", ");
-                Err(AppError::invalid(
-                    "unknown_plant",
-                    field,
-                    format!("no preset or stored plant is called {name:?} (presets: {presets})"),
-                ))
-            }
-            other => other,
-        }
-    }
-
-    /// Stores a user-defined plant under a new name, with the settings its uploads are read
-    /// with (checked against its model; errors name `upload.…`).
-    pub fn create_plant(
-        &self,
-        name: String,
-        description: Option<String>,
-        model: TfMatrix,
-        upload: UploadSettingsDto,
-    ) -> Result<PlantInfo, AppError> {
-        let valid = !name.is_empty()
-            && name.len() <= 64
-            && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_');
-        if !valid {
-            return Err(AppError::invalid(
-                "invalid_name",
-                "name",
-                "a plant name has 1 to 64 letters, digits, '-' or '_'",
-            ));
-        }
-        self.check_model_size(&model, "model")?;
-        upload.check(&model, "upload")?;
-        if presets::preset(&name).is_some() {
-            return Err(AppError::Conflict {
-                code: "plant_exists",
-                field: Some("name".into()),
-                message: format!("{name:?} is the name of a preset"),
-            });
-        }
-        let json = serde_json::to_string(&ModelDto::from(&model)).expect("a model of numbers and names serialises");
-        let row =
-            PlantRow { name, description, model: json, created_at: store::now_millis(), upload: upload_json(upload) };
-        match self.store().insert_plant(&row) {
-            Err(StoreError::PlantExists(name)) => Err(AppError::Conflict {
-                code: "plant_exists",
-                field: Some("name".into()),
-                message: format!("a plant named {name:?} already exists"),
-            }),
-            other => other.map_err(AppError::from),
-        }?;
-        stored_plant(row)
-    }
-
-    /// Replaces the settings uploads naming plant `name` are read with (checked against its
-    /// model; `{}` forgets them). Presets have none.
-    pub fn set_plant_upload(&self, name: &str, upload: UploadSettingsDto) -> Result<PlantInfo, AppError> {
-        if presets::preset(name).is_some() {
-            return Err(preset_read_only(name, "changed"));
-        }
-        let plant = self.plant(name)?;
-        upload.check(&plant.model, "")?;
-        if !self.store().set_plant_upload(name, upload_json(upload.clone()).as_deref())? {
-            return Err(not_found("plant", name, "name"));
-        }
-        Ok(PlantInfo { upload: upload.into(), ..plant })
-    }
-
-    pub fn delete_plant(&self, name: &str) -> Result<(), AppError> {
-        if presets::preset(name).is_some() {
-            return Err(preset_read_only(name, "deleted"));
-        }
-        if self.store().delete_plant(name)? { Ok(()) } else { Err(not_found("plant", name, "name")) }
-    }
-
-    /// The model a request names or gives inline; `field` names it in errors.
-    pub fn resolve_model(&self, source: ModelSource, field: &str) -> Result<TfMatrix, AppError> {
-        let model = match source {
-            ModelSource::Inline(model) => model,
-            ModelSource::Name(name) => self.named_plant(&name, field)?.model,
-        };
-        self.check_model_size(&model, field)?;
-        Ok(model)
-    }
-
-    fn check_model_size(&self, model: &TfMatrix, field: &str) -> Result<(), AppError> {
-        let max_order = self.inner.settings.max_order;
-        for (i, row) in model.submodels().iter().enumerate() {
-            for (j, submodel) in row.iter().enumerate() {
-                if let Submodel::Rational(r) = submodel {
-                    let order = r.den.iter().position(|&c| c != 0.0).map_or(0, |first| r.den.len() - 1 - first);
-                    if order > max_order {
-                        return Err(AppError::invalid(
-                            "limit_exceeded",
-                            format!("{field}.submodels[{i}][{j}].den"),
-                            format!("the denominator has degree {order}, the limit is {max_order}"),
-                        ));
-                    }
-                }
-            }
-        }
-        let limit = self.inner.settings.max_channels;
-        for (what, count) in [("inputs", model.n_inputs()), ("outputs", model.n_outputs())] {
-            if count > limit {
-                return Err(AppError::invalid(
-                    "limit_exceeded",
-                    format!("{field}.submodels"),
-                    format!("the model has {count} {what}, the limit is {limit}"),
-                ));
-            }
-        }
-        Ok(())
     }
 
     // ---- jobs ----
@@ -850,17 +516,6 @@ fn not_found(what: &'static str, id: &str, field: &str) -> AppError {
     AppError::NotFound { what, id: id.to_string(), field: Some(field.to_string()) }
 }
 
-fn preset_info(name: &str) -> PlantInfo {
-    PlantInfo {
-        name: name.to_string(),
-        preset: true,
-        description: None,
-        model: presets::preset(name).expect("PRESET_NAMES lists only names that preset() knows"),
-        created_at: None,
-        upload: UploadSettings::default(),
-    }
-}
-
 /// An upload's own setting wins over the one saved with its plant.
 fn given_or_saved<T>(given: Option<T>, saved: Option<T>) -> (Option<T>, SettingSource) {
     match (given, saved) {
@@ -868,36 +523,4 @@ fn given_or_saved<T>(given: Option<T>, saved: Option<T>) -> (Option<T>, SettingS
         (None, Some(saved)) => (Some(saved), SettingSource::Plant),
         (None, None) => (None, SettingSource::Default),
     }
-}
-
-fn preset_read_only(name: &str, what: &str) -> AppError {
-    AppError::Conflict {
-        code: "preset_read_only",
-        field: Some("name".into()),
-        message: format!("{name:?} is a preset and cannot be {what}"),
-    }
-}
-
-/// The settings as the store keeps them: nothing when there are none.
-fn upload_json(upload: UploadSettingsDto) -> Option<String> {
-    (upload != UploadSettingsDto::default())
-        .then(|| serde_json::to_string(&upload).expect("names and markers serialise"))
-}
-
-fn stored_plant(row: PlantRow) -> Result<PlantInfo, AppError> {
-    let damaged = |e: String| AppError::Internal(format!("stored plant {:?} is damaged: {e}", row.name));
-    let dto: ModelDto = serde_json::from_str(&row.model).map_err(|e| damaged(e.to_string()))?;
-    let model = dto.into_tf_matrix("model").map_err(|e| damaged(e.to_string()))?;
-    let upload = match &row.upload {
-        Some(json) => serde_json::from_str::<UploadSettingsDto>(json).map_err(|e| damaged(e.to_string()))?.into(),
-        None => UploadSettings::default(),
-    };
-    Ok(PlantInfo {
-        name: row.name,
-        preset: false,
-        description: row.description,
-        model,
-        created_at: Some(row.created_at),
-        upload,
-    })
 }
