@@ -8,13 +8,13 @@ use utoipa::ToSchema;
 
 use super::{ModelDto, PreparationDto, SubmodelDto};
 use crate::data::PredictionCheck;
-use crate::detect::{
-    CorrelationStatus, DecorrelationModel, DecorrelationStructure, DetectError, PaperReport, SubmodelCorrelation,
-    SubmodelTest, Verdict,
-};
+use crate::detect::{DecorrelationStructure, SubmodelTest, Verdict};
 use crate::diagnose::{Analysis, CauseEvidence, ClosedLoopComparison, Finding, Method, OutputImprovement};
-use crate::ident::SweepRow;
 use crate::plant::{Perturbation, TfMatrix};
+use paper::paper_outcome;
+pub use paper::{CorrelationDto, DecorrelationDto, PaperDto, PaperOutcomeDto, PaperSectionDto, SweepRowDto};
+
+mod paper;
 
 /// Name of the default method in reports and requests.
 pub const DEFAULT_METHOD: &str = "structured";
@@ -342,83 +342,6 @@ pub struct ConsistencyDto {
     pub detectable_gain_change: Option<f64>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct PaperSectionDto {
-    pub arx: PaperOutcomeDto,
-    pub fir: PaperOutcomeDto,
-}
-
-/// One run of the paper's method, or why it could not run on these data.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct PaperOutcomeDto {
-    /// `arx` or `fir`.
-    pub structure: String,
-    pub result: Option<PaperDto>,
-    pub error: Option<String>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct PaperDto {
-    /// Submodels whose correlation leaves the limit band at some lag.
-    pub flagged: Vec<String>,
-    /// `max |corr|` of every submodel (the paper's Eq. 11), rows = outputs.
-    pub max_abs_corr: Vec<Vec<Option<f64>>>,
-    /// The lag where it occurs.
-    pub lag_of_max: Vec<Vec<i32>>,
-    /// One correlation function per submodel, row by row.
-    pub correlations: Vec<CorrelationDto>,
-    /// Every decorrelation model: its order sweep (the paper's Tables 1 and 3) and the chosen
-    /// model's parameters (Tables 2 and 4).
-    pub models: Vec<DecorrelationDto>,
-    /// Identification samples `[start, end)`; the rest validate.
-    pub id_rows: [usize; 2],
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct CorrelationDto {
-    pub submodel: String,
-    pub lags: Vec<i32>,
-    pub values: Vec<Option<f64>>,
-    /// The limit band is `±limit` at every lag.
-    pub limit: f64,
-    pub max_abs: Option<f64>,
-    pub lag_of_max: i32,
-    pub flagged: bool,
-    /// `computed`, `zero_residual` (the model explains the output exactly) or
-    /// `input_not_excited`.
-    pub status: String,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct DecorrelationDto {
-    /// `u1_r`, `eps_u1`, `eps_e1|u2`, … (the names of the reference analysis).
-    pub name: String,
-    /// The signal explained and what explains it.
-    pub target: String,
-    pub regressors: Vec<String>,
-    /// Index of the chosen row in `table`.
-    pub chosen: usize,
-    /// The chosen model: `A(q)` (monic) and one `B(q)` per regressor, with `nk` leading zeros.
-    pub a: Vec<f64>,
-    pub b: Vec<Vec<f64>>,
-    pub table: Vec<SweepRowDto>,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct SweepRowDto {
-    pub na: usize,
-    pub nb: Vec<usize>,
-    pub nk: Vec<usize>,
-    pub n_params: usize,
-    /// PPE (Eq. 19) on the validation samples, one-step-ahead and simulated prediction.
-    pub ppe_one_step: Option<f64>,
-    pub ppe_simulation: Option<f64>,
-    pub aic: Option<f64>,
-    pub bic: Option<f64>,
-    pub fpe: Option<f64>,
-    pub stable: bool,
-}
-
 /// `Gij` for 0-based indices; `G1_12` once an index passes 9, so that names stay unambiguous.
 pub fn submodel_name(output: usize, input: usize) -> String {
     let (i, j) = (output + 1, input + 1);
@@ -634,70 +557,6 @@ fn closed_loop_dto(c: &ClosedLoopComparison) -> ClosedLoopDto {
                 estimate: finite(d.estimate),
             })
             .collect(),
-    }
-}
-
-fn paper_outcome(structure: &str, outcome: &Result<PaperReport, DetectError>) -> PaperOutcomeDto {
-    match outcome {
-        Ok(report) => PaperOutcomeDto { structure: structure.into(), result: Some(paper_dto(report)), error: None },
-        Err(e) => PaperOutcomeDto { structure: structure.into(), result: None, error: Some(e.to_string()) },
-    }
-}
-
-fn paper_dto(report: &PaperReport) -> PaperDto {
-    PaperDto {
-        flagged: report.flagged.iter().map(|&(i, j)| submodel_name(i, j)).collect(),
-        max_abs_corr: report.max_abs_corr().iter().map(|row| row.iter().map(|&v| finite(v)).collect()).collect(),
-        lag_of_max: report.lag_of_max(),
-        correlations: report.submodels.iter().flatten().map(correlation_dto).collect(),
-        models: report.models.iter().map(decorrelation_dto).collect(),
-        id_rows: [report.id_rows.start, report.id_rows.end],
-    }
-}
-
-fn correlation_dto(c: &SubmodelCorrelation) -> CorrelationDto {
-    CorrelationDto {
-        submodel: submodel_name(c.output, c.input),
-        lags: c.correlation.lags.clone(),
-        values: c.correlation.values.iter().map(|&v| finite(v)).collect(),
-        limit: c.limit,
-        max_abs: finite(c.max_abs),
-        lag_of_max: c.lag_of_max,
-        flagged: c.flagged,
-        status: match c.status {
-            CorrelationStatus::Computed => "computed",
-            CorrelationStatus::ZeroResidual => "zero_residual",
-            CorrelationStatus::InputNotExcited => "input_not_excited",
-        }
-        .into(),
-    }
-}
-
-fn decorrelation_dto(m: &DecorrelationModel) -> DecorrelationDto {
-    let chosen = m.chosen_model();
-    DecorrelationDto {
-        name: m.name.clone(),
-        target: m.target.clone(),
-        regressors: m.regressors.clone(),
-        chosen: m.sweep.chosen,
-        a: chosen.a().to_vec(),
-        b: chosen.b().to_vec(),
-        table: m.sweep.rows.iter().map(sweep_row_dto).collect(),
-    }
-}
-
-fn sweep_row_dto(row: &SweepRow) -> SweepRowDto {
-    SweepRowDto {
-        na: row.orders.na,
-        nb: row.orders.nb.clone(),
-        nk: row.orders.nk.clone(),
-        n_params: row.n_params,
-        ppe_one_step: finite(row.ppe_one_step),
-        ppe_simulation: finite(row.ppe_simulation),
-        aic: finite(row.aic),
-        bic: finite(row.bic),
-        fpe: finite(row.fpe),
-        stable: row.stable,
     }
 }
 
