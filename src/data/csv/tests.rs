@@ -1,0 +1,184 @@
+use super::*;
+
+fn read(text: &str) -> Result<Dataset, CsvError> {
+    read_csv(text.as_bytes(), None, &CsvLimits::default())
+}
+
+#[test]
+fn reads_the_standard_columns_in_any_order_and_case() {
+    let data = read("K,y1,U1,r1,ym1\n0,1.5,2,3,1.25\n1,1.75,2.5,3,1.5\n").unwrap();
+    assert_eq!(data.time, vec![0.0, 1.0]);
+    assert_eq!(data.y.channel(0), &[1.5, 1.75]);
+    assert_eq!(data.u.channel(0), &[2.0, 2.5]);
+    assert_eq!(data.r.channel(0), &[3.0, 3.0]);
+    assert_eq!(data.ym.as_ref().unwrap().channel(0), &[1.25, 1.5]);
+}
+
+#[test]
+fn numbering_decides_the_channel_not_the_column_order() {
+    let data = read("y2,y1,u1,r2,r1\n2,1,0,20,10\n2,1,0,20,10\n").unwrap();
+    assert_eq!(data.y.channel(0), &[1.0, 1.0]);
+    assert_eq!(data.y.channel(1), &[2.0, 2.0]);
+    assert_eq!(data.r.channel(1), &[20.0, 20.0]);
+    assert_eq!(data.time, vec![0.0, 1.0], "without k or t the time is the sample index");
+    assert!(data.ym.is_none());
+}
+
+#[test]
+fn errors_name_the_line_and_column_at_fault() {
+    let cases: &[(&str, &str, &str)] = &[
+        ("r1,u1,y1\n1,2,3\n1,x,3\n", "u1", "line 3"),
+        ("r1,u1,y1\n1,2,3\n1,2,inf\n", "y1", "line 3"),
+        ("r1,u1,y1\n1,2,3\n1,2\n", "csv", "line 3 has 2 fields"),
+        ("r1,u1,y1\n1,2,3\n1,Comm Failure,3\n", "u1", "Bad Input"),
+        ("t,r1,u1,y1\n0,1,2,3\n2026-12-01T00:01:00,1,2,3\n", "t", "a finite number"),
+        ("t,r1,u1,y1\n2026-12-01T00:00:00,1,2,3\n3,1,2,3\n", "t", "an ISO 8601 timestamp"),
+        ("t,r1,u1,y1\n,1,2,3\n1,1,2,3\n", "t", "a number or an ISO 8601 timestamp"),
+        ("r1,u1,y2\n1,2,3\n", "y1", "y1 is missing"),
+        ("r1,u1,foo\n1,2,3\n", "foo", "\"foo\""),
+        ("r1,u1,y1,y1\n1,2,3,4\n", "y1", "more than once"),
+        ("r1,r2,u1,y1\n1,1,2,3\n", "y2", "column y2 is missing"),
+        ("r1,r2,u1,y1,y2,ym1\n1,1,2,3,4,5\n", "ym2", "column ym2 is missing"),
+        ("r1,u1,y1,y2\n1,2,3,4\n", "r2", "column r2 is missing"),
+        ("r1,u1\n1,2\n", "y", "no output columns"),
+        ("r1,y1\n1,2\n", "u", "no input columns"),
+        ("k,t,r1,u1,y1\n0,0,1,2,3\n", "t", "more than once"),
+        ("r1,u1,y1\n1,2,3\n", "csv", "at least 2"),
+        ("", "csv", "empty"),
+    ];
+    for (text, field, message) in cases {
+        let err = read(text).unwrap_err();
+        assert_eq!(err.field(), *field, "{text:?}: {err}");
+        assert!(err.to_string().contains(message), "{text:?}: {err}");
+    }
+}
+
+#[test]
+fn a_file_without_y2_says_that_y2_is_missing_rather_than_counting_setpoints() {
+    let error = read("k,r1,r2,u1,u2,y1\n0,1,1,2,2,3\n1,1,1,2,2,3\n").unwrap_err();
+    assert_eq!(error.field(), "y2");
+    assert_eq!(
+        error.to_string(),
+        "column y2 is missing: 2 setpoint columns (r) for 1 output column (y); each output needs one setpoint column"
+    );
+}
+
+#[test]
+fn a_time_column_that_repeats_or_goes_back_is_refused_at_its_line() {
+    for (text, line, value) in [
+        ("k,r1,u1,y1\n0,1,2,3\n2,1,2,3\n1,1,2,3\n", 4, "1"),
+        ("k,r1,u1,y1\n0,1,2,3\n0,1,2,3\n", 3, "0"),
+        ("t,r1,u1,y1\n2026-12-01T00:01:00Z,1,2,3\n2026-12-01T00:00:00Z,1,2,3\n", 3, "2026-12-01T00:00:00Z"),
+    ] {
+        let error = read(text).unwrap_err();
+        assert_eq!(error, CsvError::TimeNotIncreasing { line, column: text[..1].into(), value: value.into() });
+    }
+    assert!(read("t,r1,u1,y1\n0,1,2,3\n0.5,1,2,3\n3,1,2,3\n").is_ok(), "irregular but increasing is data");
+}
+
+#[test]
+fn empty_cells_nan_and_bad_quality_markers_are_missing_samples() {
+    let data = read("r1,u1,y1\n1,2,3\n1,,NaN\n1,#N/A,bad input\n1,I/O Timeout,null\n").unwrap();
+    let missing = |values: &[f64]| values.iter().map(|v| v.is_nan()).collect::<Vec<_>>();
+    assert_eq!(missing(data.u.channel(0)), [false, true, true, true]);
+    assert_eq!(missing(data.y.channel(0)), [false, true, true, true]);
+    let only_questions = MissingMarkers(vec!["?".into()]);
+    let marked = read_csv(b"r1,u1,y1\n1,?,3\n1,2,\n", None, &CsvLimits::default()).map(|_| ());
+    assert!(marked.is_err(), "? is no default marker");
+    let data = read_csv_marked(b"r1,u1,y1\n1,?,3\n1,2,\n", None, &CsvLimits::default(), &only_questions).unwrap();
+    assert!(data.u.channel(0)[0].is_nan() && data.y.channel(0)[1].is_nan());
+    let err = read_csv_marked(b"r1,u1,y1\n1,Bad,3\n", None, &CsvLimits::default(), &only_questions).unwrap_err();
+    assert!(err.to_string().contains("one of: ?"), "{err}");
+}
+
+#[test]
+fn a_time_column_holds_numbers_or_iso_timestamps_with_or_without_a_zone() {
+    let numbers = read("t,r1,u1,y1\n0.5,1,2,3\n1,1,2,3\n").unwrap();
+    assert_eq!((numbers.time_base, numbers.time.clone()), (TimeBase::Number, vec![0.5, 1.0]));
+    assert_eq!(read("k,r1,u1,y1\n0,1,2,3\n1,1,2,3\n").unwrap().time_base, TimeBase::Index);
+    let cases = [
+        "2026-12-01T00:00:00\n2026-12-01T00:01:00",
+        "2026-12-01 00:00:00\n2026-12-01 00:01:00",
+        "2026-12-01T01:00:00+01:00\n2026-12-01T00:01:00Z",
+        "2026-12-01T00:00:00.000Z\n2026-12-01T00:01:00.000Z",
+    ];
+    for case in cases {
+        let (first, second) = case.split_once('\n').unwrap();
+        let text = format!("t,r1,u1,y1\n{first},1,2,3\n{second},1,2,3\n");
+        let data = read(&text).unwrap_or_else(|e| panic!("{case}: {e}"));
+        assert_eq!(data.time_base, TimeBase::Timestamp, "{case}");
+        assert_eq!(data.time[1] - data.time[0], 60.0, "{case}");
+        assert_eq!(data.time[0], 1_796_083_200.0, "{case}: 2026-12-01T00:00:00Z");
+    }
+}
+
+#[test]
+fn timestamps_and_missing_samples_survive_a_round_trip() {
+    let text = "t,r1,u1,y1\n2026-12-01T00:00:00Z,1,2,3\n2026-12-01T00:00:30.5Z,1,,3\n";
+    let data = read(text).unwrap();
+    let written = to_csv_string(&data);
+    assert_eq!(written, "t,r1,u1,y1\n2026-12-01T00:00:00Z,1,2,3\n2026-12-01T00:00:30.5Z,1,,3\n");
+    let back = read(&written).unwrap();
+    assert_eq!((back.time.clone(), back.time_base), (data.time.clone(), TimeBase::Timestamp));
+    assert!(back.u.channel(0)[1].is_nan());
+}
+
+#[test]
+fn limits_stop_oversized_files() {
+    let limits = CsvLimits { min_samples: 1, max_samples: 2, max_channels: 1 };
+    let rows = read_csv(b"r1,u1,y1\n1,2,3\n1,2,3\n1,2,3\n", None, &limits).unwrap_err();
+    assert_eq!(rows, CsvError::TooManyRows { limit: 2 });
+    let channels = read_csv(b"r1,r2,u1,y1,y2\n1,1,2,3,3\n", None, &limits).unwrap_err();
+    assert!(matches!(channels, CsvError::TooManyChannels { found: 2, limit: 1, .. }));
+}
+
+#[test]
+fn a_mapping_reads_other_names_and_ignores_unmapped_columns() {
+    let mapping = ColumnMapping {
+        r: vec!["SP1".into()],
+        u: vec!["MV1".into(), "MV2".into()],
+        y: vec!["PV1".into()],
+        ym: vec![],
+        time: Some("minute".into()),
+    };
+    let text = "minute,tag,PV1,MV2,MV1,SP1\n10,a,1,2,3,4\n11,b,5,6,7,8\n";
+    let data = read_csv(text.as_bytes(), Some(&mapping), &CsvLimits::default()).unwrap();
+    assert_eq!(data.time, vec![10.0, 11.0]);
+    assert_eq!(data.u.channel(0), &[3.0, 7.0]);
+    assert_eq!(data.u.channel(1), &[2.0, 6.0]);
+    let missing = ColumnMapping { y: vec!["PV9".into()], ..mapping };
+    let err = read_csv(text.as_bytes(), Some(&missing), &CsvLimits::default()).unwrap_err();
+    assert_eq!(err.field(), "columns.y");
+}
+
+#[test]
+fn writing_then_reading_is_lossless() {
+    let awkward = [0.1, -0.0, 1e-300, 123456789.12345679, -2.5e17, f64::MIN_POSITIVE, 3.0];
+    let n = awkward.len();
+    let y = Signals::from_channels(vec![awkward.to_vec(), awkward.iter().rev().copied().collect()]).unwrap();
+    let data = Dataset::new(
+        Some((0..n).map(|k| k as f64 * 0.5).collect()),
+        Signals::zeros(2, n),
+        Signals::from_channels(vec![awkward.iter().map(|v| v * 7.0).collect()]).unwrap(),
+        y.clone(),
+        Some(y),
+    )
+    .unwrap();
+    let text = to_csv_string(&data);
+    assert!(text.starts_with("k,r1,r2,u1,y1,y2,ym1,ym2\n"), "{text}");
+    let back = read(&text).unwrap();
+    for (a, b) in back.y.channel(0).iter().zip(data.y.channel(0)) {
+        assert_eq!(a.to_bits(), b.to_bits());
+    }
+    assert_eq!(back, data);
+    assert_eq!(to_csv_string(&back), text);
+}
+
+#[test]
+fn the_reference_fixture_reads_and_survives_a_round_trip() {
+    let text = include_str!("../../../tests/fixtures/baseline_no_mismatch.csv");
+    let data = read(text).unwrap();
+    assert_eq!((data.n_samples(), data.n_inputs(), data.n_outputs()), (2000, 2, 2));
+    assert!(data.ym.is_some());
+    assert_eq!(read(&to_csv_string(&data)).unwrap(), data);
+}
