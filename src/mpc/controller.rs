@@ -36,9 +36,11 @@ pub struct MpcMove {
     pub u: Vec<f64>,
     /// `Δu(k) = u(k) − u(k−1)`.
     pub du: Vec<f64>,
+    /// Whether the unconstrained move was kept, the QP solved, or its fallback taken.
     pub status: SolveStatus,
 }
 
+/// A receding-horizon controller built once for a model and a tuning; [`MpcController::step`] computes each move.
 pub struct MpcController {
     settings: MpcSettings,
     n_states: usize,
@@ -177,18 +179,23 @@ impl MpcController {
         })
     }
 
+    /// The tuning it was built with.
     pub fn settings(&self) -> &MpcSettings {
         &self.settings
     }
+    /// States of the model's state-space form.
     pub fn n_states(&self) -> usize {
         self.n_states
     }
+    /// Inputs it moves.
     pub fn n_inputs(&self) -> usize {
         self.n_inputs
     }
+    /// Outputs it controls.
     pub fn n_outputs(&self) -> usize {
         self.n_outputs
     }
+    /// The prediction matrices over the horizons.
     pub fn prediction(&self) -> &PredictionMatrices {
         &self.prediction
     }

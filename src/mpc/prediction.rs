@@ -13,6 +13,7 @@
 use crate::plant::StateSpace;
 use nalgebra::DMatrix;
 
+/// The outputs over the prediction horizon as a function of the state and of the planned moves; see the module docs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PredictionMatrices {
     /// `(Hp·p) × n`: free response to the state.

@@ -28,11 +28,17 @@ use nalgebra::{DMatrix, DVector, DVectorViewMut};
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[non_exhaustive]
 pub enum FallbackReason {
+    /// The constraints cannot all hold.
     PrimalInfeasible,
+    /// The QP is unbounded below.
     DualInfeasible,
+    /// The solver ran out of iterations.
     MaxIterations,
+    /// The solver ran out of time.
     MaxTime,
+    /// The solver failed numerically.
     NumericalError,
+    /// The solver stopped making progress.
     InsufficientProgress,
     /// The solver refused the per-step data update (never expected: dimensions are fixed).
     DataUpdate,

@@ -5,13 +5,17 @@ use thiserror::Error;
 /// A closed interval `[lo, hi]`; either end may be infinite (no bound on that side).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Bounds {
+    /// The lower end.
     pub lo: f64,
+    /// The upper end.
     pub hi: f64,
 }
 
 impl Bounds {
+    /// `(−∞, ∞)`: no bound.
     pub const UNBOUNDED: Bounds = Bounds { lo: f64::NEG_INFINITY, hi: f64::INFINITY };
 
+    /// `[lo, hi]`.
     pub fn new(lo: f64, hi: f64) -> Self {
         Self { lo, hi }
     }
@@ -21,10 +25,12 @@ impl Bounds {
         Self { lo: -half_width, hi: half_width }
     }
 
+    /// Whether `value` lies in the interval.
     pub fn contains(&self, value: f64) -> bool {
         self.lo <= value && value <= self.hi
     }
 
+    /// `value` moved into the interval.
     pub fn clamp(&self, value: f64) -> f64 {
         value.max(self.lo).min(self.hi)
     }
@@ -54,7 +60,9 @@ pub const PAPER_CONTROL_HORIZON: usize = 20;
 /// hard bounds are.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MpcSettings {
+    /// Samples the controller predicts ahead.
     pub prediction_horizon: usize,
+    /// Moves it plans ahead; the input holds after the last.
     pub control_horizon: usize,
     /// One per input.
     pub input_weights: Vec<f64>,
@@ -102,10 +110,12 @@ impl MpcSettings {
         }
     }
 
+    /// Inputs the tuning is for, by its per-input lists.
     pub fn n_inputs(&self) -> usize {
         self.input_rate_weights.len()
     }
 
+    /// Outputs the tuning is for, by its per-output lists.
     pub fn n_outputs(&self) -> usize {
         self.output_weights.len()
     }
@@ -201,36 +211,123 @@ fn check_bounds(field: &'static str, bounds: &[Bounds]) -> Result<(), MpcError> 
 #[derive(Debug, Clone, PartialEq, Error)]
 #[non_exhaustive]
 pub enum MpcError {
+    /// A horizon of 0.
     #[error("{field} must be at least 1, got {value}")]
-    Horizon { field: &'static str, value: usize },
+    Horizon {
+        /// Which horizon.
+        field: &'static str,
+        /// The value given.
+        value: usize,
+    },
+    /// A control horizon longer than the prediction horizon.
     #[error("control_horizon ({control}) must not exceed prediction_horizon ({prediction})")]
-    ControlHorizon { control: usize, prediction: usize },
+    ControlHorizon {
+        /// The control horizon.
+        control: usize,
+        /// The prediction horizon.
+        prediction: usize,
+    },
+    /// A per-channel list of the wrong length.
     #[error("{field} has {found} entries, expected {expected}")]
-    Length { field: &'static str, expected: usize, found: usize },
+    Length {
+        /// The list.
+        field: &'static str,
+        /// Entries the model's channels ask for.
+        expected: usize,
+        /// Entries given.
+        found: usize,
+    },
+    /// A negative or non-finite weight.
     #[error("{field}[{index}] must be finite and non-negative, got {value}")]
-    Weight { field: &'static str, index: usize, value: f64 },
+    Weight {
+        /// The weight list.
+        field: &'static str,
+        /// The entry, 1-based.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// An empty or NaN interval, or one without a finite point.
     #[error(
         "{field}[{index}] must be an interval lo ≤ hi without NaN and with at least one finite point, got [{lo}, {hi}]"
     )]
-    Bounds { field: &'static str, index: usize, lo: f64, hi: f64 },
+    Bounds {
+        /// The bound list.
+        field: &'static str,
+        /// The entry, 1-based.
+        index: usize,
+        /// Its lower end.
+        lo: f64,
+        /// Its upper end.
+        hi: f64,
+    },
+    /// Input-rate bounds that forbid holding the input.
     #[error("input_rate_bounds[{index}] must contain 0 so that holding the input is allowed, got [{lo}, {hi}]")]
-    RateBoundsExcludeZero { index: usize, lo: f64, hi: f64 },
+    RateBoundsExcludeZero {
+        /// The input, 1-based.
+        index: usize,
+        /// The lower end.
+        lo: f64,
+        /// The upper end.
+        hi: f64,
+    },
+    /// A slack weight that is not finite and positive.
     #[error("slack_weight must be finite and positive, got {0}")]
     SlackWeight(f64),
+    /// A model matrix of the wrong shape.
     #[error("model.{field} is {found_rows}×{found_cols}, expected {expected_rows}×{expected_cols}")]
-    ModelShape { field: &'static str, expected_rows: usize, expected_cols: usize, found_rows: usize, found_cols: usize },
+    ModelShape {
+        /// The matrix (`a`, `b`, `c` or `d`).
+        field: &'static str,
+        /// Rows expected.
+        expected_rows: usize,
+        /// Columns expected.
+        expected_cols: usize,
+        /// Rows found.
+        found_rows: usize,
+        /// Columns found.
+        found_cols: usize,
+    },
+    /// A model without inputs or outputs.
     #[error("model.{field} is empty: the model has no {what}")]
-    EmptyModel { field: &'static str, what: &'static str },
+    EmptyModel {
+        /// The matrix found empty.
+        field: &'static str,
+        /// What the model lacks (`inputs`, `outputs`).
+        what: &'static str,
+    },
+    /// A model matrix with a NaN or infinite entry.
     #[error("model.{field} has a non-finite entry")]
-    ModelNotFinite { field: &'static str },
+    ModelNotFinite {
+        /// The matrix.
+        field: &'static str,
+    },
+    /// The QP's Hessian is singular: some move costs nothing.
     #[error("the QP is not strictly convex for this model and tuning: make input_rate_weights positive")]
     SingularHessian,
+    /// The QP solver refused the problem.
     #[error("the QP solver rejected the problem set-up: {0}")]
     SolverSetup(String),
+    /// A step's argument of the wrong length.
     #[error("{field} has {found} entries, expected {expected}")]
-    StepArgument { field: &'static str, expected: usize, found: usize },
+    StepArgument {
+        /// The argument (`model_state`, `u_prev`, `residual`, `setpoint`).
+        field: &'static str,
+        /// Entries the controller needs.
+        expected: usize,
+        /// Entries given.
+        found: usize,
+    },
+    /// A step's argument with a NaN or infinite entry.
     #[error("{field}[{index}] must be finite, got {value}")]
-    StepNotFinite { field: &'static str, index: usize, value: f64 },
+    StepNotFinite {
+        /// The argument.
+        field: &'static str,
+        /// The entry, 1-based.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
 }
 
 impl MpcError {

@@ -62,18 +62,23 @@ impl DiscreteModel {
         Self { continuous: continuous.clone(), submodels, blocks }
     }
 
+    /// The sample time.
     pub fn ts(&self) -> f64 {
         self.continuous.ts()
     }
+    /// Inputs of the model.
     pub fn n_inputs(&self) -> usize {
         self.continuous.n_inputs()
     }
+    /// Outputs of the model.
     pub fn n_outputs(&self) -> usize {
         self.continuous.n_outputs()
     }
+    /// The inputs' names.
     pub fn inputs(&self) -> &[String] {
         self.continuous.inputs()
     }
+    /// The outputs' names.
     pub fn outputs(&self) -> &[String] {
         self.continuous.outputs()
     }

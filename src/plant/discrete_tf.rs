@@ -12,7 +12,9 @@ use super::zoh::{split_delay, zoh_block};
 /// `num = []`, `den = [1]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DiscreteTf {
+    /// Numerator coefficients in `z`, highest power first.
     pub num: Vec<f64>,
+    /// Denominator coefficients in `z`, highest power first, monic.
     pub den: Vec<f64>,
 }
 
@@ -48,8 +50,11 @@ pub fn discretise(sub: &Submodel, ts: f64) -> DiscreteTf {
 /// derivatives follow from one more filter pass ([`SampledLag::simulate_with_sensitivities`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SampledLag {
+    /// The pole, `e^{−ts/τ}`.
     pub a: f64,
+    /// The weight of `u[k−m]`.
     pub b0: f64,
+    /// The weight of `u[k−m−1]`.
     pub b1: f64,
     /// Samples between an input and the first output it moves.
     pub lag: usize,
@@ -211,6 +216,7 @@ impl DiscreteTf {
         Self { num: Vec::new(), den: vec![1.0] }
     }
 
+    /// Whether there is no path (every numerator coefficient 0).
     pub fn is_zero(&self) -> bool {
         self.num.iter().all(|&c| c == 0.0)
     }

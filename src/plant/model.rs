@@ -5,6 +5,7 @@ use thiserror::Error;
 /// First-order lag with dead time: `gain · e^(−delay·s) / (tau·s + 1)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Fopdt {
+    /// Steady-state gain.
     pub gain: f64,
     /// Time constant in the time unit of `ts`; 0 means a pure gain with dead time.
     pub tau: f64,
@@ -15,8 +16,11 @@ pub struct Fopdt {
 /// Rational transfer function with dead time, continuous coefficients, highest power of s first.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Rational {
+    /// Numerator coefficients, highest power of s first.
     pub num: Vec<f64>,
+    /// Denominator coefficients, highest power of s first.
     pub den: Vec<f64>,
+    /// Dead time in the time unit of `ts`.
     pub delay: f64,
 }
 
@@ -25,11 +29,14 @@ pub struct Rational {
 pub enum Submodel {
     /// No path from the input to the output.
     Zero,
+    /// A first-order lag with dead time.
     Fopdt(Fopdt),
+    /// A rational transfer function with dead time.
     Rational(Rational),
 }
 
 impl Submodel {
+    /// `gain · e^(−delay·s) / (tau·s + 1)`.
     pub fn fopdt(gain: f64, tau: f64, delay: f64) -> Self {
         Submodel::Fopdt(Fopdt { gain, tau, delay })
     }
@@ -56,6 +63,7 @@ impl Submodel {
         }
     }
 
+    /// The dead time; 0 without a path.
     pub fn delay(&self) -> f64 {
         match self {
             Submodel::Zero => 0.0,
@@ -72,6 +80,7 @@ pub struct SubmodelField {
     pub output: usize,
     /// 1-based input (column).
     pub input: usize,
+    /// The field's name (`gain`, `tau`, `delay`, `num`, `den`).
     pub field: &'static str,
 }
 
@@ -81,30 +90,79 @@ impl std::fmt::Display for SubmodelField {
     }
 }
 
+/// Why a transfer-function matrix, its metadata or a mismatch is not valid.
 #[derive(Debug, Clone, PartialEq, Error)]
 #[non_exhaustive]
 pub enum PlantError {
+    /// No submodel at all.
     #[error("the submodel matrix is empty: give at least one output row with one input")]
     Empty,
+    /// Rows of different lengths.
     #[error("output row {row} has {found} submodels, expected {expected} like row 1")]
-    Ragged { row: usize, expected: usize, found: usize },
+    Ragged {
+        /// The row, 1-based.
+        row: usize,
+        /// Submodels in row 1.
+        expected: usize,
+        /// Submodels in this row.
+        found: usize,
+    },
+    /// A sample time that is not a positive finite number.
     #[error("ts must be a positive finite number, got {0}")]
     SampleTime(f64),
+    /// A NaN or infinite number.
     #[error("{at} must be finite, got {value}")]
-    NotFinite { at: SubmodelField, value: f64 },
+    NotFinite {
+        /// Where.
+        at: SubmodelField,
+        /// The number.
+        value: f64,
+    },
+    /// A negative time constant or dead time.
     #[error("{at} must not be negative, got {value}")]
-    Negative { at: SubmodelField, value: f64 },
+    Negative {
+        /// Where.
+        at: SubmodelField,
+        /// The number.
+        value: f64,
+    },
+    /// Rational coefficients that make no proper, causal transfer function.
     #[error("{at}: {reason}")]
-    Rational { at: SubmodelField, reason: String },
+    Rational {
+        /// Where.
+        at: SubmodelField,
+        /// What is wrong with them.
+        reason: String,
+    },
+    /// A name list of the wrong length.
     #[error("{field} has {found} names, expected {expected}")]
-    Names { field: &'static str, expected: usize, found: usize },
+    Names {
+        /// The list (`inputs` or `outputs`).
+        field: &'static str,
+        /// Names the model's channels ask for.
+        expected: usize,
+        /// Names given.
+        found: usize,
+    },
     /// An operating point or unit list that does not fit the model; `field` is its wire name
     /// (`operating_point.inputs`, `units.outputs`, …).
     #[error("{field}: {reason}")]
-    Metadata { field: &'static str, reason: String },
+    Metadata {
+        /// The wire name.
+        field: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
     /// A mismatch that cannot be applied; `field` is its wire name (`gain`, `tau`, `delay`).
     #[error("mismatch {field} {requirement}, got {value}")]
-    Perturbation { field: &'static str, value: f64, requirement: &'static str },
+    Perturbation {
+        /// The wire name.
+        field: &'static str,
+        /// The value given.
+        value: f64,
+        /// What the value must be.
+        requirement: &'static str,
+    },
 }
 
 impl PlantError {
@@ -136,12 +194,16 @@ pub struct OperatingPoint {
 /// The unit of the model's time (of `ts`, `tau` and `delay`), needed to read timestamps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TimeUnit {
+    /// Seconds (`s`).
     Second,
+    /// Minutes (`min`).
     Minute,
+    /// Hours (`h`).
     Hour,
 }
 
 impl TimeUnit {
+    /// The unit in seconds.
     pub fn seconds(self) -> f64 {
         match self {
             TimeUnit::Second => 1.0,
@@ -159,6 +221,7 @@ impl TimeUnit {
         }
     }
 
+    /// The unit written `text` (`s`, `min` or `h`), if it is one.
     pub fn parse(text: &str) -> Option<Self> {
         [TimeUnit::Second, TimeUnit::Minute, TimeUnit::Hour].into_iter().find(|unit| unit.as_str() == text)
     }
@@ -168,8 +231,11 @@ impl TimeUnit {
 /// list is absent when unknown.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Units {
+    /// One unit per input.
     pub inputs: Option<Vec<String>>,
+    /// One unit per output.
     pub outputs: Option<Vec<String>>,
+    /// The unit of `ts`, `tau` and `delay`.
     pub time: Option<TimeUnit>,
 }
 
@@ -256,29 +322,37 @@ impl TfMatrix {
         Ok(Self { ts, ..self.clone() })
     }
 
+    /// The steady state the deviation variables are taken around, when given.
     pub fn operating_point(&self) -> Option<&OperatingPoint> {
         self.operating_point.as_ref()
     }
 
+    /// What the signals are measured in.
     pub fn units(&self) -> &Units {
         &self.units
     }
 
+    /// The sample time of data and controller, in the model's time unit.
     pub fn ts(&self) -> f64 {
         self.ts
     }
+    /// Inputs (columns).
     pub fn n_inputs(&self) -> usize {
         self.submodels[0].len()
     }
+    /// Outputs (rows).
     pub fn n_outputs(&self) -> usize {
         self.submodels.len()
     }
+    /// The inputs' names (`u1, u2, …` when none were given).
     pub fn inputs(&self) -> &[String] {
         &self.inputs
     }
+    /// The outputs' names (`y1, y2, …` when none were given).
     pub fn outputs(&self) -> &[String] {
         &self.outputs
     }
+    /// The submodels row by row: `submodels()[i][j]` is output i, input j, 0-based.
     pub fn submodels(&self) -> &[Vec<Submodel>] {
         &self.submodels
     }

@@ -8,8 +8,11 @@ use super::model::{Fopdt, PlantError, Rational, Submodel};
 /// `× tau_factor`, dead time `+ added_delay` (in the time unit of `ts`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Perturbation {
+    /// The factor on the gain.
     pub gain_factor: f64,
+    /// The factor on every time constant.
     pub tau_factor: f64,
+    /// The dead time added, in the time unit of `ts`.
     pub added_delay: f64,
 }
 

@@ -13,7 +13,9 @@ use rand_distr::{Distribution, StandardNormal};
 /// sample while its spectrum is low-pass (a > 0) or high-pass (a < 0).
 #[derive(Debug, Clone, PartialEq)]
 pub struct NoiseSpec {
+    /// σ of each channel.
     pub sigma: Vec<f64>,
+    /// The pole `a` of first-order coloured noise; white when `None`.
     pub colour: Option<f64>,
 }
 
@@ -28,6 +30,7 @@ impl NoiseSpec {
         Self::white(vec![0.0; n_channels])
     }
 
+    /// Channels the noise is for.
     pub fn n_channels(&self) -> usize {
         self.sigma.len()
     }

@@ -36,6 +36,7 @@ impl Samples {
         Self { runs }
     }
 
+    /// The runs, `[start, end)`, in order.
     pub fn runs(&self) -> &[Range<usize>] {
         &self.runs
     }
@@ -45,6 +46,7 @@ impl Samples {
         self.runs.iter().map(ExactSizeIterator::len).sum()
     }
 
+    /// Whether the set holds no sample.
     pub fn is_empty(&self) -> bool {
         self.runs.is_empty()
     }

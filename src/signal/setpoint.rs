@@ -13,7 +13,12 @@ pub const PAPER_LEVELS: [(f64, f64); 2] = [(-3.0, 3.0), (-0.3, 0.3)];
 #[derive(Debug, Clone, PartialEq)]
 pub enum SetpointSpec {
     /// One PRBS per output, MATLAB `idinput(N, 'prbs', [0 band], levels[i])` semantics.
-    Prbs { band: f64, levels: Vec<(f64, f64)> },
+    Prbs {
+        /// The band `B` of `[0 B]`, a fraction of the Nyquist frequency.
+        band: f64,
+        /// `(low, high)` of each output's PRBS.
+        levels: Vec<(f64, f64)>,
+    },
     /// Setpoints given sample by sample, one channel per output.
     Series(Signals),
 }
@@ -26,6 +31,7 @@ impl SetpointSpec {
         SetpointSpec::Prbs { band: PAPER_BAND, levels }
     }
 
+    /// Setpoint channels: one per output.
     pub fn n_channels(&self) -> usize {
         match self {
             SetpointSpec::Prbs { levels, .. } => levels.len(),

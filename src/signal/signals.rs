@@ -11,10 +11,19 @@ pub struct Signals {
     channels: Vec<Vec<f64>>,
 }
 
+/// Why channels do not make [`Signals`].
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum SignalsError {
+    /// Channels of different lengths.
     #[error("channel {channel} has {found} samples, expected {expected} like channel 1")]
-    Ragged { channel: usize, expected: usize, found: usize },
+    Ragged {
+        /// The channel, 1-based.
+        channel: usize,
+        /// Samples of channel 1.
+        expected: usize,
+        /// Samples of this channel.
+        found: usize,
+    },
 }
 
 impl Signals {
@@ -34,10 +43,12 @@ impl Signals {
         Self { channels: vec![vec![0.0; n_samples]; n_channels] }
     }
 
+    /// Channels.
     pub fn n_channels(&self) -> usize {
         self.channels.len()
     }
 
+    /// Samples per channel; 0 without channels.
     pub fn n_samples(&self) -> usize {
         self.channels.first().map_or(0, Vec::len)
     }
@@ -47,14 +58,17 @@ impl Signals {
         &self.channels[index]
     }
 
+    /// Channel `index` (0-based), to write.
     pub fn channel_mut(&mut self, index: usize) -> &mut [f64] {
         &mut self.channels[index]
     }
 
+    /// Every channel, in order.
     pub fn channels(&self) -> &[Vec<f64>] {
         &self.channels
     }
 
+    /// The channels, taken out.
     pub fn into_channels(self) -> Vec<Vec<f64>> {
         self.channels
     }

@@ -15,6 +15,7 @@ pub struct OutputTracking {
 /// One [`OutputTracking`] per output, in output order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrackingPerformance {
+    /// One entry per output.
     pub outputs: Vec<OutputTracking>,
 }
 

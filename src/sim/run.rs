@@ -16,8 +16,11 @@ use nalgebra::DVector;
 /// How often each kind of move was used.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct SolveCounts {
+    /// Moves where the unconstrained optimum respected every bound.
     pub unconstrained: usize,
+    /// Moves the constrained QP found.
     pub constrained: usize,
+    /// Moves where the QP failed and the fallback was applied.
     pub fallback: usize,
 }
 
@@ -30,6 +33,7 @@ impl SolveCounts {
         }
     }
 
+    /// Moves in all.
     pub fn total(&self) -> usize {
         self.unconstrained + self.constrained + self.fallback
     }
@@ -50,6 +54,7 @@ pub struct ClosedLoopRun {
     pub dataset: Dataset,
     /// How each sample's move was obtained.
     pub statuses: Vec<SolveStatus>,
+    /// How often each kind of move was used.
     pub counts: SolveCounts,
     /// The plant that was simulated, mismatches applied.
     pub plant: TfMatrix,

@@ -21,8 +21,11 @@ pub const DEFAULT_NOISE_SIGMA: f64 = 0.001;
 /// overestimates it by 30 %.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Mismatch {
+    /// The output (row), 0-based.
     pub output: usize,
+    /// The input (column), 0-based.
     pub input: usize,
+    /// How the plant's submodel differs from the model's.
     pub perturbation: Perturbation,
 }
 
@@ -32,9 +35,17 @@ pub enum DisturbanceSignal {
     /// Steps that add up: from sample `at` on, each step's `size` is added to the level.
     Steps(Vec<DisturbanceStep>),
     /// A seeded random walk: increments `N(0, σ²)` summed from 0 (see [`random_walk`]).
-    RandomWalk { sigma: f64 },
+    RandomWalk {
+        /// σ of each increment.
+        sigma: f64,
+    },
     /// A seeded PRBS, MATLAB `idinput` semantics like the setpoints.
-    Prbs { band: f64, levels: (f64, f64) },
+    Prbs {
+        /// The band `B` of `[0 B]`.
+        band: f64,
+        /// `(low, high)`.
+        levels: (f64, f64),
+    },
     /// Given sample by sample; must have `n_samples` finite values.
     Series(Vec<f64>),
 }
@@ -42,7 +53,9 @@ pub enum DisturbanceSignal {
 /// One step of [`DisturbanceSignal::Steps`]: `size` added from sample `at` (0-based) on.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DisturbanceStep {
+    /// The sample it starts at, 0-based.
     pub at: usize,
+    /// What it adds to the level.
     pub size: f64,
 }
 
@@ -51,7 +64,9 @@ pub struct DisturbanceStep {
 /// residual.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FeedDisturbance {
+    /// Each disturbance's path into each output.
     pub path: TfMatrix,
+    /// One signal per column of `path`.
     pub signals: Vec<DisturbanceSignal>,
 }
 
@@ -96,13 +111,19 @@ pub struct ClosedLoopSpec {
     pub plant: TfMatrix,
     /// The controller's model.
     pub model: TfMatrix,
+    /// What differs between the plant and the model.
     pub mismatches: Vec<Mismatch>,
+    /// How the setpoints are made.
     pub setpoints: SetpointSpec,
     /// Measurement noise added to each plant output.
     pub noise: NoiseSpec,
+    /// An unmeasured load disturbance, if any.
     pub feed_disturbance: Option<FeedDisturbance>,
+    /// The controller's tuning.
     pub mpc: MpcSettings,
+    /// Samples to simulate.
     pub n_samples: usize,
+    /// The seed of every random signal of the run.
     pub seed: u64,
 }
 
