@@ -16,28 +16,37 @@ use tower_http::timeout::TimeoutError;
 /// that something went wrong.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ApiError {
+    /// The HTTP status answered.
     pub status: StatusCode,
+    /// The stable snake_case code scripts match on.
     pub code: Cow<'static, str>,
+    /// What went wrong, for people; for a 500, the cause, which only the log sees.
     pub message: String,
+    /// The request field, CSV column or path parameter at fault, when there is one.
     pub field: Option<String>,
+    /// Seconds a 503 tells the client to wait (`Retry-After`).
     pub retry_after_secs: Option<u64>,
 }
 
 impl ApiError {
+    /// An error with `status`, `code` and `message`, naming no field.
     pub fn new(status: StatusCode, code: impl Into<Cow<'static, str>>, message: impl Into<String>) -> Self {
         Self { status, code: code.into(), message: message.into(), field: None, retry_after_secs: None }
     }
 
+    /// The same error naming `field` as the one at fault.
     pub fn with_field(mut self, field: impl Into<String>) -> Self {
         self.field = Some(field.into());
         self
     }
 
+    /// A fault of the server (500): `cause` is logged, never sent.
     pub fn internal(cause: impl std::fmt::Display) -> Self {
         // The cause stays in the message for the log; `into_response` never sends it.
         Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal_error", cause.to_string())
     }
 
+    /// A readable request that cannot be accepted (422), naming `field`.
     pub fn unprocessable(code: &'static str, field: impl Into<String>, message: impl Into<String>) -> Self {
         Self::new(StatusCode::UNPROCESSABLE_ENTITY, code, message).with_field(field)
     }

@@ -50,8 +50,11 @@ use utoipa_swagger_ui::SwaggerUi;
 /// Everything `mpmscope serve` can be told.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ServeSettings {
+    /// The address to listen on (`--host`, `MPMSCOPE_HOST`).
     pub host: String,
+    /// The port to listen on; 0 takes any free port.
     pub port: u16,
+    /// Where the store keeps its database (`--data`, `MPMSCOPE_DATA`).
     pub data_dir: PathBuf,
     /// Worker threads running jobs (default: the number of cores).
     pub workers: usize,
@@ -59,6 +62,7 @@ pub struct ServeSettings {
     pub queue_capacity: usize,
     /// Largest request body (a 10^6-row CSV of a 2×2 loop is about 150 MB).
     pub max_body_bytes: usize,
+    /// Most samples in a dataset or a simulation.
     pub max_samples: usize,
     /// Most inputs and most outputs of a dataset or model.
     pub max_channels: usize,
@@ -84,6 +88,7 @@ pub struct ServeSettings {
     pub request_timeout: Duration,
     /// Connections open at once; beyond, 503 `too_many_connections`.
     pub max_connections: usize,
+    /// Attempts, size limit and retention of the store.
     pub storage: StoragePolicy,
 }
 
@@ -115,6 +120,7 @@ impl Default for ServeSettings {
 }
 
 impl ServeSettings {
+    /// The deadlines and the cap the connections are served under.
     pub fn connection_limits(&self) -> ConnectionLimits {
         ConnectionLimits {
             header_timeout: self.header_timeout,
@@ -123,6 +129,7 @@ impl ServeSettings {
         }
     }
 
+    /// The part of the settings the application itself takes.
     pub fn app_settings(&self) -> AppSettings {
         AppSettings {
             data_dir: self.data_dir.clone(),
@@ -314,10 +321,18 @@ async fn json_errors(response: Response) -> Response {
 /// Failure to start or run the server.
 #[derive(Debug, thiserror::Error)]
 pub enum ServeError {
+    /// The store or the job workers could not start.
     #[error("cannot open the application: {0}")]
     App(AppError),
+    /// The socket could not be bound.
     #[error("cannot listen on {address}: {source}")]
-    Bind { address: String, source: std::io::Error },
+    Bind {
+        /// The `host:port` asked for.
+        address: String,
+        /// Why binding failed.
+        source: std::io::Error,
+    },
+    /// Serving failed after the start.
     #[error("the server stopped: {0}")]
     Io(#[from] std::io::Error),
 }
@@ -336,6 +351,7 @@ impl Server {
         Self::bind_with_engine(settings, Arc::new(Numerics)).await
     }
 
+    /// As [`Server::bind`], with the numerical work done by `engine` (tests give a fake one).
     pub async fn bind_with_engine(settings: ServeSettings, engine: Arc<dyn Engine>) -> Result<Self, ServeError> {
         let app_settings = settings.app_settings();
         let app = tokio::task::spawn_blocking(move || App::open(app_settings, engine))
@@ -351,6 +367,7 @@ impl Server {
         Ok(Self { listener, router, app, limits: settings.connection_limits() })
     }
 
+    /// The address bound, with the port chosen when 0 was asked for.
     pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
         self.listener.local_addr()
     }

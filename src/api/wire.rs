@@ -21,9 +21,11 @@ use utoipa::ToSchema;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[schema(example = json!({"error": {"code": "invalid_model", "message": "G12.tau must not be negative, got -2", "field": "model.submodels[0][1].tau"}}))]
 pub struct ErrorBody {
+    /// What went wrong.
     pub error: ErrorDetail,
 }
 
+/// The detail of an error: its code, its message and the field at fault.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ErrorDetail {
     /// Stable snake_case code that scripts can match on.
@@ -34,6 +36,7 @@ pub struct ErrorDetail {
     pub field: Option<String>,
 }
 
+/// The answer of `GET /healthz`: the status and the job runner's load.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Health {
     /// `ok`, or `degraded` while the store cannot take more data (a full disk, the size limit
@@ -42,8 +45,11 @@ pub struct Health {
     /// Why the status is `degraded`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// The server's version (the crate's).
     pub version: String,
+    /// Worker threads running jobs.
     pub workers: usize,
+    /// Jobs that may wait for a worker before submissions get 503.
     pub queue_capacity: usize,
     /// Jobs waiting for a worker.
     pub queued: usize,
@@ -69,6 +75,7 @@ pub struct Page {
 }
 
 impl Page {
+    /// The most items one page holds.
     pub const MAX_LIMIT: usize = 1000;
     /// The largest integer that every JSON reader holds exactly; SQLite takes an offset as an
     /// i64, which a larger usize would overflow.
@@ -87,20 +94,28 @@ impl Default for Page {
 /// One page of a listing.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct List<T> {
+    /// This page's items.
     pub items: Vec<T>,
     /// Items in the whole collection.
     pub total: usize,
+    /// The most items asked for.
     pub limit: usize,
+    /// Items skipped before this page.
     pub offset: usize,
 }
 
 /// A stored dataset (without its samples).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct DatasetMeta {
+    /// The dataset's id (`ds_…`).
     pub id: String,
+    /// The name given at upload or simulation, if any.
     pub name: Option<String>,
+    /// Samples per channel.
     pub n_samples: usize,
+    /// Inputs (MVs) `u`.
     pub n_inputs: usize,
+    /// Outputs (CVs) `y`, and as many setpoints `r`.
     pub n_outputs: usize,
     /// Whether the data carries the controller model's predictions `ym`.
     pub has_model_predictions: bool,
@@ -121,7 +136,9 @@ pub struct DatasetMeta {
 /// A dataset's samples: each signal is channels × samples.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct DatasetJson {
+    /// The dataset's id.
     pub id: String,
+    /// Samples per channel.
     pub n_samples: usize,
     /// The sample index or time stamp of each sample.
     pub time: Vec<f64>,
@@ -138,18 +155,24 @@ pub struct DatasetJson {
 /// What a POST of a job answers at once.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct JobAccepted {
+    /// The job's id (`sim_…` or `an_…`).
     pub id: String,
+    /// `queued` at once, or where a retried job stands.
     pub status: JobStatus,
 }
 
 /// A job in a listing.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct JobSummary {
+    /// The job's id.
     pub id: String,
+    /// Where the job stands.
     pub status: JobStatus,
     /// 0 to 1.
     pub progress: f64,
+    /// When it was submitted, RFC 3339 UTC.
     pub created_at: String,
+    /// When it succeeded or failed, RFC 3339 UTC.
     pub finished_at: Option<String>,
     /// Simulations: the dataset produced once succeeded. Analyses: the dataset analysed.
     pub dataset_id: Option<String>,
@@ -162,7 +185,9 @@ macro_rules! job_view {
         $(#[$meta])*
         #[derive(Debug, Clone, Serialize, ToSchema)]
         pub struct $name {
+            /// The job's id (`sim_…` or `an_…`).
             pub id: String,
+            /// Where the job stands.
             pub status: JobStatus,
             /// 0 to 1.
             pub progress: f64,
@@ -175,8 +200,11 @@ macro_rules! job_view {
             /// The request as submitted.
             #[schema(value_type = serde_json::Value)]
             pub request: Box<RawValue>,
+            /// When it was submitted, RFC 3339 UTC.
             pub created_at: String,
+            /// When a worker last started it, RFC 3339 UTC.
             pub started_at: Option<String>,
+            /// When it succeeded or failed, RFC 3339 UTC.
             pub finished_at: Option<String>,
         }
 
@@ -235,6 +263,7 @@ job_view! {
 pub struct PreparationCheck {
     /// The controller's model: a preset or stored plant name, or a model.
     pub model: ModelRef,
+    /// How the data are prepared (units, operating point, gaps); the defaults when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub preparation: Option<PreparationRequest>,
 }
@@ -246,9 +275,11 @@ pub struct PlantCreate {
     /// Unique name: letters, digits, `-` and `_`, at most 64 characters.
     #[schema(pattern = "^[A-Za-z0-9_-]{1,64}$")]
     pub name: String,
+    /// A free text shown with the plant.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(max_length = 2000)]
     pub description: Option<String>,
+    /// The plant's transfer-function matrix.
     pub model: ModelDto,
     /// How uploads that name this plant are read when they give no column mapping or markers
     /// of their own; the mapping must fit `model`.
@@ -259,12 +290,17 @@ pub struct PlantCreate {
 /// A preset or user-defined plant.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct PlantView {
+    /// The preset's or plant's name.
     pub name: String,
     /// `preset` or `user`.
     pub kind: String,
+    /// The free text given with a user-defined plant.
     pub description: Option<String>,
+    /// The plant's transfer-function matrix.
     pub model: ModelDto,
+    /// Inputs of the model.
     pub n_inputs: usize,
+    /// Outputs of the model.
     pub n_outputs: usize,
     /// RFC 3339 UTC; absent for presets.
     pub created_at: Option<String>,
@@ -273,8 +309,10 @@ pub struct PlantView {
     pub upload: Option<UploadSettingsDto>,
 }
 
+/// The presets or plants, by name.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct PlantList {
+    /// One entry per plant.
     pub items: Vec<PlantView>,
 }
 
@@ -293,6 +331,7 @@ pub struct StorageView {
     pub retain_seconds: Option<u64>,
     /// What datasets and jobs may hold before the oldest datasets go (`MPMSCOPE_RETAIN_BYTES`).
     pub retain_bytes: Option<u64>,
+    /// Datasets stored.
     pub datasets: usize,
     /// The samples of all datasets.
     pub dataset_bytes: u64,

@@ -14,6 +14,7 @@ use crate::sim::{ClosedLoopSpec, SimError, run_closed_loop};
 /// What a simulation job produces.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimulationOutput {
+    /// The closed-loop data to store.
     pub dataset: Dataset,
     /// A short JSON summary of the run (how the MPC solved its steps, …).
     pub summary: serde_json::Value,
@@ -22,6 +23,7 @@ pub struct SimulationOutput {
 /// The numerical work of the jobs. Implementations run on worker threads, may take long, and
 /// report their progress through `progress`.
 pub trait Engine: Send + Sync + 'static {
+    /// The closed loop `spec` describes, run to its end.
     fn simulate(&self, spec: &ClosedLoopSpec, progress: &Progress) -> Result<SimulationOutput, JobFailure>;
 
     /// The analysis report (`flagged`, `findings`, `extended_model`, `improvement`, …) as JSON.

@@ -11,22 +11,58 @@ use crate::document::FieldError;
 pub enum AppError {
     /// The input cannot be read at all (malformed CSV, …): 400.
     #[error("{message}")]
-    Malformed { code: &'static str, field: Option<String>, message: String },
+    Malformed {
+        /// The stable snake_case code.
+        code: &'static str,
+        /// The request field or CSV column at fault.
+        field: Option<String>,
+        /// What is wrong, for people.
+        message: String,
+    },
     /// The input is readable but not acceptable: 422.
     #[error("{message}")]
-    Invalid { code: &'static str, field: Option<String>, message: String },
+    Invalid {
+        /// The stable snake_case code.
+        code: &'static str,
+        /// The request field or CSV column at fault.
+        field: Option<String>,
+        /// What is wrong, for people.
+        message: String,
+    },
     /// 404.
     #[error("{what} {id:?} does not exist")]
-    NotFound { what: &'static str, id: String, field: Option<String> },
+    NotFound {
+        /// What kind of thing was looked for (`dataset`, `plant`, …).
+        what: &'static str,
+        /// Its id or name.
+        id: String,
+        /// The request field or path parameter that named it.
+        field: Option<String>,
+    },
     /// The request contradicts the stored state: 409.
     #[error("{message}")]
-    Conflict { code: &'static str, field: Option<String>, message: String },
+    Conflict {
+        /// The stable snake_case code.
+        code: &'static str,
+        /// The request field at fault, if one is.
+        field: Option<String>,
+        /// What conflicts, for people.
+        message: String,
+    },
     /// The job queue is full or the server is stopping: 503.
     #[error("{message}")]
-    Busy { message: String, retry_after_secs: u64 },
+    Busy {
+        /// Why the job was refused.
+        message: String,
+        /// Seconds to wait before trying again.
+        retry_after_secs: u64,
+    },
     /// The store cannot grow (disk or size limit full, disk read-only): 507.
     #[error("{message}")]
-    InsufficientStorage { message: String },
+    InsufficientStorage {
+        /// Why nothing more can be stored, and what frees space.
+        message: String,
+    },
     /// A fault of the server itself: 500, logged, opaque to clients.
     #[error("internal: {0}")]
     Internal(String),
@@ -37,6 +73,7 @@ pub enum AppError {
 }
 
 impl AppError {
+    /// A readable input that cannot be accepted (422), naming `field`.
     pub fn invalid(code: &'static str, field: impl Into<String>, message: impl Into<String>) -> Self {
         AppError::Invalid { code, field: Some(field.into()), message: message.into() }
     }

@@ -27,16 +27,21 @@ use std::time::{Duration, Instant};
 /// Why a job failed, in the shape of an API error detail.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct JobFailure {
+    /// The stable snake_case code.
     pub code: String,
+    /// What went wrong, for people.
     pub message: String,
+    /// The request field at fault, if one is.
     pub field: Option<String>,
 }
 
 impl JobFailure {
+    /// A failure with `code` and `message`, naming no field.
     pub fn new(code: &str, message: impl Into<String>) -> Self {
         Self { code: code.to_string(), message: message.into(), field: None }
     }
 
+    /// The same failure naming `field`.
     pub fn with_field(mut self, field: impl Into<String>) -> Self {
         self.field = Some(field.into());
         self
@@ -51,7 +56,16 @@ impl JobFailure {
 #[derive(Debug, Clone)]
 pub enum JobOutput {
     /// A dataset to store; its id becomes the job's `dataset_id`, `summary` its result.
-    Dataset { id: String, name: Option<String>, dataset: Box<Dataset>, summary: Option<serde_json::Value> },
+    Dataset {
+        /// The new dataset's id.
+        id: String,
+        /// The name it is stored under, if any.
+        name: Option<String>,
+        /// The samples.
+        dataset: Box<Dataset>,
+        /// Stored as the job's result.
+        summary: Option<serde_json::Value>,
+    },
     /// A JSON report stored as the job's result (written once, never parsed back into a tree).
     Report(Box<serde_json::value::RawValue>),
 }
@@ -75,12 +89,19 @@ impl Progress {
     }
 }
 
+/// Why a job was not accepted.
 #[derive(Debug, thiserror::Error)]
 pub enum SubmitError {
+    /// Every slot of the queue is taken.
     #[error("the job queue is full ({capacity} jobs wait already)")]
-    QueueFull { capacity: usize },
+    QueueFull {
+        /// The queue's size.
+        capacity: usize,
+    },
+    /// The runner takes no new jobs once a shutdown began.
     #[error("the server is shutting down")]
     ShuttingDown,
+    /// The job could not be recorded as queued.
     #[error("the job could not be stored: {0}")]
     Store(#[from] StoreError),
 }
@@ -110,12 +131,17 @@ struct Shared {
 /// A job counts, for health checks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RunnerCounts {
+    /// Worker threads.
     pub workers: usize,
+    /// Jobs that may wait at once.
     pub queue_capacity: usize,
+    /// Jobs waiting now.
     pub queued: usize,
+    /// Jobs running now.
     pub running: usize,
 }
 
+/// A fixed pool of workers fed by a bounded queue; every job is stored before it is queued.
 pub struct JobRunner {
     shared: Arc<Shared>,
     workers: Mutex<Vec<JoinHandle<()>>>,
@@ -206,6 +232,7 @@ impl JobRunner {
         lock(&self.shared.live).get(id).copied()
     }
 
+    /// The workers, the queue's size and the jobs waiting and running now.
     pub fn counts(&self) -> RunnerCounts {
         let queued = lock(&self.shared.state).queue.len();
         RunnerCounts {

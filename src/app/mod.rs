@@ -33,6 +33,7 @@ struct Inner {
     settings: AppSettings,
 }
 
+/// The service's use cases over one store and one job runner; cheap to clone.
 #[derive(Clone)]
 pub struct App {
     inner: Arc<Inner>,
@@ -108,14 +109,17 @@ impl App {
         self.store().space_problem()
     }
 
+    /// The store's size and what its rows hold.
     pub fn storage_usage(&self) -> Result<Usage, AppError> {
         Ok(self.store().usage()?)
     }
 
+    /// The settings the application was opened with.
     pub fn settings(&self) -> &AppSettings {
         &self.inner.settings
     }
 
+    /// The job runner's load.
     pub fn counts(&self) -> RunnerCounts {
         self.inner.runner.counts()
     }
@@ -189,10 +193,12 @@ impl App {
         Ok(row)
     }
 
+    /// A stored dataset's metadata; 404 when there is none.
     pub fn dataset_meta(&self, id: &str) -> Result<DatasetRow, AppError> {
         self.store().dataset_meta(id)?.ok_or_else(|| not_found("dataset", id, "id"))
     }
 
+    /// A stored dataset's samples; 404 when there is none.
     pub fn dataset(&self, id: &str) -> Result<Dataset, AppError> {
         self.store().dataset(id)?.ok_or_else(|| not_found("dataset", id, "id"))
     }
@@ -208,6 +214,7 @@ impl App {
         Ok(prepare(&self.dataset(id)?, model, settings)?)
     }
 
+    /// A page of the stored datasets, newest first, with their total count.
     pub fn list_datasets(&self, limit: usize, offset: usize) -> Result<(Vec<DatasetRow>, usize), AppError> {
         Ok(self.store().list_datasets(limit, offset)?)
     }
@@ -404,12 +411,14 @@ impl App {
         }
     }
 
+    /// A page of the jobs of `kind`, newest first, with their total count.
     pub fn list_jobs(&self, kind: JobKind, limit: usize, offset: usize) -> Result<(Vec<JobRow>, usize), AppError> {
         let (mut rows, total) = self.store().list_jobs(kind, limit, offset)?;
         rows.iter_mut().for_each(|row| self.overlay_progress(row));
         Ok((rows, total))
     }
 
+    /// Deletes a finished job; refused while it is queued or running.
     pub fn delete_job(&self, kind: JobKind, id: &str) -> Result<(), AppError> {
         match self.store().delete_job(kind, id)? {
             Deleted::Gone => Ok(()),

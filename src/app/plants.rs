@@ -10,6 +10,7 @@ use crate::plant::{Submodel, TfMatrix, presets};
 pub enum ModelSource {
     /// A preset or a stored plant.
     Name(String),
+    /// A model given in the request itself, already validated.
     Inline(TfMatrix),
 }
 
@@ -26,10 +27,15 @@ impl ModelSource {
 /// A preset or user-defined plant.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantInfo {
+    /// The preset's or plant's name.
     pub name: String,
+    /// A built-in preset, which cannot be changed or deleted.
     pub preset: bool,
+    /// The free text given with a user-defined plant.
     pub description: Option<String>,
+    /// The plant's transfer-function matrix.
     pub model: TfMatrix,
+    /// When it was stored (Unix ms); `None` for presets.
     pub created_at: Option<i64>,
     /// How uploads that name the plant are read when they say nothing themselves; empty for
     /// presets.
@@ -37,12 +43,14 @@ pub struct PlantInfo {
 }
 
 impl App {
+    /// The presets, then the stored plants by name.
     pub fn list_plants(&self) -> Result<Vec<PlantInfo>, AppError> {
         let presets = presets::PRESET_NAMES.iter().map(|name| preset_info(name));
         let stored = self.store().list_plants()?.into_iter().map(stored_plant);
         presets.map(Ok).chain(stored).collect()
     }
 
+    /// The preset or stored plant `name`; 404 when there is none.
     pub fn plant(&self, name: &str) -> Result<PlantInfo, AppError> {
         if presets::preset(name).is_some() {
             return Ok(preset_info(name));
@@ -125,6 +133,7 @@ impl App {
         Ok(PlantInfo { upload: upload.into(), ..plant })
     }
 
+    /// Deletes a user-defined plant; presets cannot be deleted.
     pub fn delete_plant(&self, name: &str) -> Result<(), AppError> {
         if presets::preset(name).is_some() {
             return Err(preset_read_only(name, "deleted"));

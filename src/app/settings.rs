@@ -8,6 +8,7 @@ use std::time::Duration;
 /// the limits it enforces on every request.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AppSettings {
+    /// Where the store keeps its database.
     pub data_dir: PathBuf,
     /// Worker threads running jobs.
     pub workers: usize,
@@ -26,6 +27,7 @@ pub struct AppSettings {
     pub max_job_bytes: usize,
     /// How long a shutdown waits for running jobs before leaving them for the next start.
     pub shutdown_grace: Duration,
+    /// Attempts, size limit and retention of the store.
     pub storage: StoragePolicy,
 }
 

@@ -13,10 +13,14 @@
 //! the shortest decimal form that reads back to the same `f64` and an empty cell where a sample
 //! is missing, so CSV → [`Dataset`] → CSV → [`Dataset`] is lossless.
 
-use super::{Dataset, DatasetError, TimeBase};
+mod error;
+mod write;
+
+pub use error::CsvError;
+pub use write::{to_csv_string, write_csv};
+
+use super::{Dataset, TimeBase};
 use crate::signal::Signals;
-use std::io::{self, Write};
-use thiserror::Error;
 
 /// Which header columns feed which channels when they are not named `r1.., u1.., y1.., ym1..`.
 ///
@@ -79,9 +83,13 @@ impl Default for CsvLimits {
 /// The four channel groups of a dataset, named as in its CSV header.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ChannelKind {
+    /// Setpoints, `r1..`.
     R,
+    /// Manipulated inputs (MVs), `u1..`.
     U,
+    /// Measured outputs (CVs), `y1..`.
     Y,
+    /// The controller model's predictions, `ym1..`.
     Ym,
 }
 
@@ -116,107 +124,6 @@ impl std::fmt::Display for ChannelKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.prefix())
     }
-}
-
-#[derive(Debug, Clone, PartialEq, Error)]
-#[non_exhaustive]
-pub enum CsvError {
-    #[error("the CSV is empty: expected a header row naming the columns (k, r1.., u1.., y1.., ym1..)")]
-    Empty,
-    #[error(
-        "column {column:?} is not one of r1.., u1.., y1.., ym1.., k or t; give a column mapping to read other names"
-    )]
-    UnknownColumn { column: String },
-    #[error("column {column:?} appears more than once in the header")]
-    DuplicateColumn { column: String },
-    #[error("the mapping names column {column:?} for {kind}, but the header has no such column")]
-    MappedColumnMissing { kind: &'static str, column: String },
-    #[error("column {column} is missing: {kind} columns are numbered 1, 2, … without gaps")]
-    ChannelGap { kind: ChannelKind, column: String },
-    #[error("no {} columns: expected {kind}1, {kind}2, …", .kind.describe())]
-    NoChannels { kind: ChannelKind },
-    /// `kind` (setpoints or model predictions) has `found` columns where the outputs ask for
-    /// `expected`: one of either side is missing.
-    #[error("column {} is missing: {}", missing_channel(*kind, *expected, *found), count_mismatch(*kind, *expected, *found))]
-    ChannelCount { kind: ChannelKind, expected: usize, found: usize },
-    #[error("{kind} has {found} columns, the limit is {limit}")]
-    TooManyChannels { kind: ChannelKind, found: usize, limit: usize },
-    #[error("line {line} has {found} fields, expected {expected} like the header")]
-    Ragged { line: u64, expected: usize, found: usize },
-    #[error(
-        "line {line}, column {column}: {value:?} is not a number nor a marker of a missing sample (empty, NaN or one of: {markers})"
-    )]
-    NotNumeric { line: u64, column: String, value: String, markers: String },
-    #[error("line {line}, column {column}: {value:?} is not {expected}, as the first row's time is")]
-    NotTime { line: u64, column: String, value: String, expected: &'static str },
-    #[error(
-        "line {line}, column {column}: {value:?} does not come after the row above; the sample index or time must increase from row to row"
-    )]
-    TimeNotIncreasing { line: u64, column: String, value: String },
-    #[error("line {line}, column {column}: {value} is not a finite number")]
-    NotFinite { line: u64, column: String, value: String },
-    #[error("the CSV has {found} data rows, at least {min} are needed")]
-    TooFewRows { found: usize, min: usize },
-    #[error("the CSV has more than {limit} data rows")]
-    TooManyRows { limit: usize },
-    #[error("line {line}: {reason}")]
-    Malformed { line: u64, reason: String },
-    #[error(transparent)]
-    Dataset(#[from] DatasetError),
-}
-
-impl CsvError {
-    /// The column (or the part of the request) at fault, for error bodies.
-    pub fn field(&self) -> String {
-        match self {
-            CsvError::UnknownColumn { column }
-            | CsvError::DuplicateColumn { column }
-            | CsvError::ChannelGap { column, .. }
-            | CsvError::NotNumeric { column, .. }
-            | CsvError::NotTime { column, .. }
-            | CsvError::TimeNotIncreasing { column, .. }
-            | CsvError::NotFinite { column, .. } => column.clone(),
-            CsvError::MappedColumnMissing { kind, .. } => format!("columns.{kind}"),
-            CsvError::ChannelCount { kind, expected, found } => missing_channel(*kind, *expected, *found),
-            CsvError::NoChannels { kind } | CsvError::TooManyChannels { kind, .. } => kind.prefix().to_string(),
-            CsvError::Dataset(e) => e.field().to_string(),
-            CsvError::Empty
-            | CsvError::Ragged { .. }
-            | CsvError::TooFewRows { .. }
-            | CsvError::TooManyRows { .. }
-            | CsvError::Malformed { .. } => "csv".to_string(),
-        }
-    }
-
-    /// The 1-based line of the file at fault, when there is one.
-    pub fn line(&self) -> Option<u64> {
-        match self {
-            CsvError::Ragged { line, .. }
-            | CsvError::NotNumeric { line, .. }
-            | CsvError::NotTime { line, .. }
-            | CsvError::TimeNotIncreasing { line, .. }
-            | CsvError::NotFinite { line, .. }
-            | CsvError::Malformed { line, .. } => Some(*line),
-            _ => None,
-        }
-    }
-}
-
-/// The first column that would pair `kind`'s columns with the outputs: `r2` when there are
-/// fewer setpoints than outputs, `y2` when there are more.
-fn missing_channel(kind: ChannelKind, outputs: usize, found: usize) -> String {
-    if found < outputs { format!("{kind}{}", found + 1) } else { format!("{}{}", ChannelKind::Y, outputs + 1) }
-}
-
-fn count_mismatch(kind: ChannelKind, outputs: usize, found: usize) -> String {
-    let columns = |n: usize, what: &str| format!("{n} {what} column{}", if n == 1 { "" } else { "s" });
-    format!(
-        "{} ({kind}) for {} (y); each output needs one {} column{}",
-        columns(found, kind.describe()),
-        columns(outputs, "output"),
-        kind.describe(),
-        if kind == ChannelKind::Ym { ", or none has one" } else { "" },
-    )
 }
 
 /// Where each header column goes: `targets[c]` is the destination of column `c`.
@@ -497,74 +404,6 @@ impl Plan {
             }
         }
         Ok(())
-    }
-}
-
-/// Writes `k,r1..,u1..,y1..,ym1..` (the `ym` columns only when the dataset has them; `t`
-/// instead of `k` for times, timestamps in RFC 3339 UTC; missing samples as empty cells).
-pub fn write_csv<W: Write>(dataset: &Dataset, out: W) -> io::Result<()> {
-    let mut out = io::BufWriter::with_capacity(1 << 16, out);
-    let groups: Vec<(ChannelKind, &Signals)> = [
-        (ChannelKind::R, Some(&dataset.r)),
-        (ChannelKind::U, Some(&dataset.u)),
-        (ChannelKind::Y, Some(&dataset.y)),
-        (ChannelKind::Ym, dataset.ym.as_ref()),
-    ]
-    .into_iter()
-    .filter_map(|(kind, signals)| signals.map(|s| (kind, s)))
-    .collect();
-    out.write_all(if dataset.time_base == TimeBase::Index { b"k" } else { b"t" })?;
-    for (kind, signals) in &groups {
-        for channel in 1..=signals.n_channels() {
-            write!(out, ",{kind}{channel}")?;
-        }
-    }
-    out.write_all(b"\n")?;
-    let mut buffer = ryu::Buffer::new();
-    for k in 0..dataset.n_samples() {
-        match dataset.time_base {
-            TimeBase::Timestamp => write_timestamp(&mut out, dataset.time[k])?,
-            TimeBase::Index | TimeBase::Number => write_number(&mut out, &mut buffer, dataset.time[k])?,
-        }
-        for (_, signals) in &groups {
-            for channel in signals.channels() {
-                out.write_all(b",")?;
-                write_number(&mut out, &mut buffer, channel[k])?;
-            }
-        }
-        out.write_all(b"\n")?;
-    }
-    out.flush()
-}
-
-/// The dataset as CSV text.
-pub fn to_csv_string(dataset: &Dataset) -> String {
-    let mut bytes = Vec::with_capacity(dataset.n_samples() * 16 * (1 + 3 * dataset.n_outputs() + dataset.n_inputs()));
-    write_csv(dataset, &mut bytes).expect("writing to a Vec cannot fail");
-    String::from_utf8(bytes).expect("the writer emits ASCII only")
-}
-
-/// Unix seconds as RFC 3339 UTC, to the nanosecond the reader kept.
-fn write_timestamp<W: Write>(out: &mut W, seconds: f64) -> io::Result<()> {
-    let whole = seconds.floor();
-    let nanos = ((seconds - whole) * 1e9).round().min(999_999_999.0) as i32;
-    let timestamp = jiff::Timestamp::new(whole as i64, nanos)
-        .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, format!("time {seconds} is no timestamp: {e}")))?;
-    write!(out, "{timestamp}")
-}
-
-/// Whole numbers as integers (`3`, not `3.0`), everything else in ryu's shortest round-trip
-/// form; `-0` keeps its sign so that the round trip is exact; NaN (a missing sample) as an
-/// empty cell.
-fn write_number<W: Write>(out: &mut W, buffer: &mut ryu::Buffer, value: f64) -> io::Result<()> {
-    if value.is_nan() {
-        return Ok(());
-    }
-    // Below 2^53 every whole f64 is an exact i64 and prints back to itself.
-    if value.fract() == 0.0 && value.abs() < 9.007_199_254_740_992e15 && !(value == 0.0 && value.is_sign_negative()) {
-        write!(out, "{}", value as i64)
-    } else {
-        out.write_all(buffer.format(value).as_bytes())
     }
 }
 

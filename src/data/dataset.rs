@@ -21,10 +21,12 @@ pub enum TimeBase {
     Timestamp,
 }
 
+/// Closed-loop data: setpoints, inputs, outputs and perhaps the controller's predictions, channels × samples, on one time axis.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Dataset {
     /// Sample index or time of each sample (`k` or `t` of a CSV), as `time_base` says.
     pub time: Vec<f64>,
+    /// What `time` counts: a sample index, a number in the model's time unit, or Unix seconds.
     pub time_base: TimeBase,
     /// Setpoints, one channel per output.
     pub r: Signals,
@@ -41,18 +43,37 @@ pub struct Dataset {
     pub excluded: Vec<bool>,
 }
 
+/// Why signals do not make a dataset.
 #[derive(Debug, Clone, PartialEq, Error)]
 #[non_exhaustive]
 pub enum DatasetError {
+    /// A signal has another number of samples than the others.
     #[error("{field} has {found} samples, expected {expected}")]
-    Length { field: &'static str, expected: usize, found: usize },
+    Length {
+        /// The signal (`time`, `r`, `u`, `y`, `ym`, `excluded`).
+        field: &'static str,
+        /// Samples the others have.
+        expected: usize,
+        /// Samples it has.
+        found: usize,
+    },
+    /// A signal has another number of channels than its role asks for.
     #[error("{field} has {found} channels, expected {expected}")]
-    Channels { field: &'static str, expected: usize, found: usize },
+    Channels {
+        /// The signal (`r` or `ym`, which have one channel per output).
+        field: &'static str,
+        /// Channels asked for (the outputs').
+        expected: usize,
+        /// Channels it has.
+        found: usize,
+    },
+    /// No samples at all.
     #[error("the dataset has no samples")]
     Empty,
 }
 
 impl DatasetError {
+    /// The signal at fault, as a field name.
     pub fn field(&self) -> &'static str {
         match self {
             DatasetError::Length { field, .. } | DatasetError::Channels { field, .. } => field,
@@ -106,6 +127,7 @@ impl Dataset {
         Ok(Self { excluded, ..self })
     }
 
+    /// How many samples are marked as not to be judged.
     pub fn n_excluded(&self) -> usize {
         self.excluded.iter().filter(|&&e| e).count()
     }
@@ -135,12 +157,15 @@ impl Dataset {
         }
     }
 
+    /// Samples per channel.
     pub fn n_samples(&self) -> usize {
         self.y.n_samples()
     }
+    /// Inputs (MVs), the channels of `u`.
     pub fn n_inputs(&self) -> usize {
         self.u.n_channels()
     }
+    /// Outputs (CVs), the channels of `y` (and of `r`).
     pub fn n_outputs(&self) -> usize {
         self.y.n_channels()
     }

@@ -27,8 +27,11 @@
 use super::{Dataset, TimeBase};
 use crate::plant::{OperatingPoint, PlantError, TfMatrix, TimeUnit};
 use crate::signal::{Signals, median};
+use levels::remove_levels;
 use std::ops::Range;
 use thiserror::Error;
+
+mod levels;
 
 /// In which units the data's values are.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -36,12 +39,16 @@ pub enum DataUnits {
     /// Decided from the data (see the module docs).
     #[default]
     Auto,
+    /// In the plant's absolute units, around its operating point.
     Absolute,
+    /// Deviations from the operating point already.
     Deviation,
 }
 
+/// How data are to be prepared for an analysis; the default decides the units from the data and refuses irregular sampling.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PrepareSettings {
+    /// In which units the data's values are.
     pub units: DataUnits,
     /// Overrides the model's operating point.
     pub operating_point: Option<OperatingPoint>,
@@ -62,20 +69,29 @@ impl Default for PrepareSettings {
 /// The prepared data, the model at their sample time, and what was done to get them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Prepared {
+    /// The data as the analysis reads them: deviations, on a regular grid, gaps filled and excluded.
     pub dataset: Dataset,
+    /// The model, at the data's sample time.
     pub model: TfMatrix,
+    /// What was done, for the report.
     pub preparation: Preparation,
 }
 
+/// What preparing the data did: to the time axis, to the levels, to the gaps.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Preparation {
+    /// The sample time found and what became of the model's.
     pub sampling: Sampling,
+    /// The units read and the operating point subtracted.
     pub levels: Levels,
+    /// The samples filled in and excluded.
     pub gaps: Gaps,
 }
 
+/// The data's time axis against the model's sample time.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sampling {
+    /// What the data's time counts.
     pub time_base: TimeBase,
     /// The data's sample time, in the model's time unit.
     pub sample_time: f64,
@@ -91,9 +107,12 @@ pub struct Sampling {
     pub resampling: Option<Resampling>,
 }
 
+/// How irregular samples were put on a regular grid.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Resampling {
+    /// Samples in the record.
     pub n_samples_before: usize,
+    /// Samples on the regular grid.
     pub n_samples_after: usize,
     /// Data rows (0-based) whose spacing to the next row was irregular, the first few.
     pub irregular_rows: Vec<usize>,
@@ -112,12 +131,14 @@ pub enum OperatingPointSource {
     None,
 }
 
+/// The units the data were read in, and the operating point taken off them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Levels {
     /// Whether the data were in absolute units.
     pub absolute: bool,
     /// Why they were taken to be (or not to be).
     pub reason: String,
+    /// Where the operating point came from.
     pub source: OperatingPointSource,
     /// What was subtracted (inputs from `u`, outputs from `y`, `r` and `ym`).
     pub operating_point: Option<OperatingPoint>,
@@ -127,8 +148,10 @@ pub struct Levels {
     pub notes: Vec<String>,
 }
 
+/// The missing samples of the record.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Gaps {
+    /// Samples in the record.
     pub n_samples: usize,
     /// Samples with at least one missing value, filled in and excluded.
     pub n_excluded: usize,
@@ -140,28 +163,72 @@ pub struct Gaps {
     pub runs: Vec<Range<usize>>,
 }
 
+/// Why the data cannot be prepared for the model; [`PrepareError::field`] names what is at fault.
 #[derive(Debug, Clone, PartialEq, Error)]
 #[non_exhaustive]
 pub enum PrepareError {
+    /// The time column does not increase.
     #[error("the time does not increase from data row {row} to row {next} ({from} then {to})", next = row + 1)]
-    TimeNotIncreasing { row: usize, from: f64, to: f64 },
+    TimeNotIncreasing {
+        /// The data row (0-based) the decrease starts at.
+        row: usize,
+        /// Its time.
+        from: f64,
+        /// The next row's.
+        to: f64,
+    },
+    /// The spacing of the samples varies and resampling was not asked for.
     #[error(
         "the samples are not evenly spaced: the median spacing is {median}, but {}; ask for resampling to put them on a regular grid",
         describe_breaks(.breaks)
     )]
-    IrregularSampling { median: f64, breaks: Vec<(usize, f64)>, n_breaks: usize },
+    IrregularSampling {
+        /// The median spacing.
+        median: f64,
+        /// The first irregular spacings, `(row, spacing)`.
+        breaks: Vec<(usize, f64)>,
+        /// How many there are in all.
+        n_breaks: usize,
+    },
+    /// The model and the data have different numbers of channels.
     #[error("the model has {model} {what}, the data {data}")]
-    Dimension { what: &'static str, model: usize, data: usize },
+    Dimension {
+        /// `inputs` or `outputs`.
+        what: &'static str,
+        /// How many the model has.
+        model: usize,
+        /// How many the data have.
+        data: usize,
+    },
+    /// A channel without a single recorded value.
     #[error("channel {channel} has no recorded value at all")]
-    NoValues { channel: String },
+    NoValues {
+        /// The channel (`u1`, `y2`, …).
+        channel: String,
+    },
+    /// Too few samples without a missing value for the model's fits.
     #[error(
         "{clean} of {n_samples} samples are clean (none of their values missing), at least {needed} are needed for this model"
     )]
-    TooLittleCleanData { clean: usize, needed: usize, n_samples: usize },
+    TooLittleCleanData {
+        /// Samples without a missing value.
+        clean: usize,
+        /// The fewest the model's fits take.
+        needed: usize,
+        /// Samples in the record.
+        n_samples: usize,
+    },
+    /// The operating point given does not fit the model.
     #[error("{0}")]
     OperatingPoint(PlantError),
+    /// A setting is out of its range.
     #[error("{field}: {reason}")]
-    Setting { field: &'static str, reason: String },
+    Setting {
+        /// The setting.
+        field: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
 }
 
 fn describe_breaks(breaks: &[(usize, f64)]) -> String {
@@ -197,9 +264,6 @@ impl PrepareError {
 
 /// How many irregular spacings an error or a report names.
 const BREAKS_NAMED: usize = 3;
-/// A channel's departure from its first value, as a share of its range over the record, that
-/// ends the initial rest: a deliberate move is a large part of the range, noise a small one.
-const REST_DEPARTURE: f64 = 0.05;
 
 /// The dataset and the model as the analysis needs them; see the module docs.
 pub fn prepare(dataset: &Dataset, model: &TfMatrix, settings: &PrepareSettings) -> Result<Prepared, PrepareError> {
@@ -386,159 +450,6 @@ fn clean_moments(values: &[f64], excluded: &[bool]) -> (f64, f64) {
     let mean = clean.iter().sum::<f64>() / n;
     let variance = clean.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
     (mean, variance.sqrt())
-}
-
-/// Decides the units and subtracts the operating point when the data are absolute.
-fn remove_levels(data: &mut Dataset, model: &TfMatrix, settings: &PrepareSettings) -> Result<Levels, PrepareError> {
-    let given = match &settings.operating_point {
-        Some(point) => {
-            // Checked against the model's channels like a model's own.
-            model.with_operating_point(point.clone()).map_err(PrepareError::OperatingPoint)?;
-            Some((point.clone(), OperatingPointSource::Request))
-        }
-        None => model.operating_point().map(|point| (point.clone(), OperatingPointSource::Model)),
-    };
-    let (absolute, reason) = match (settings.units, &given) {
-        (DataUnits::Absolute, _) => (true, "the request says the data are in absolute units".to_string()),
-        (DataUnits::Deviation, _) => (false, "the request says the data are deviation variables".to_string()),
-        (DataUnits::Auto, Some((point, _))) => nearer_operating_point(data, model, point),
-        (DataUnits::Auto, None) => starts_away_from_zero(data, model),
-    };
-    let mut notes = Vec::new();
-    if !absolute {
-        if let Some((_, source)) = &given {
-            let whose = if *source == OperatingPointSource::Request { "the request's" } else { "the model's" };
-            notes.push(format!("{whose} operating point was not subtracted"));
-        }
-        return Ok(Levels {
-            absolute,
-            reason,
-            source: OperatingPointSource::None,
-            operating_point: None,
-            estimate_window: None,
-            notes,
-        });
-    }
-    let (point, source, window) = match given {
-        Some((point, source)) => (point, source, None),
-        None => {
-            let window = initial_rest(data);
-            if window.len() == 1 {
-                notes.push(
-                    "the record moves from its first sample on, so the estimated operating point is that sample's \
-                     values; give the operating point if the plant was not at rest there"
-                        .to_string(),
-                );
-            }
-            let mean = |values: &[f64]| {
-                let (sum, count) = values[window.clone()]
-                    .iter()
-                    .zip(&data.excluded[window.clone()])
-                    .filter(|(_, e)| !**e)
-                    .fold((0.0, 0usize), |(s, c), (v, _)| (s + v, c + 1));
-                if count == 0 { values[window.start] } else { sum / count as f64 }
-            };
-            let point = OperatingPoint {
-                inputs: data.u.channels().iter().map(|ch| mean(ch)).collect(),
-                outputs: data.y.channels().iter().map(|ch| mean(ch)).collect(),
-            };
-            (point, OperatingPointSource::Estimated, Some(window))
-        }
-    };
-    let subtract = |signals: &mut Signals, levels: &[f64]| {
-        for (c, level) in levels.iter().enumerate() {
-            signals.channel_mut(c).iter_mut().for_each(|v| *v -= level);
-        }
-    };
-    subtract(&mut data.u, &point.inputs);
-    subtract(&mut data.y, &point.outputs);
-    subtract(&mut data.r, &point.outputs);
-    if let Some(ym) = data.ym.as_mut() {
-        subtract(ym, &point.outputs);
-    }
-    Ok(Levels { absolute, reason, source, operating_point: Some(point), estimate_window: window, notes })
-}
-
-/// With an operating point: the two readings of each channel's mean `m`, "a deviation near 0"
-/// and "an absolute value near the operating point `p`", are weighed by the log-likelihood
-/// ratio `(m² − (m − p)²) / (2 s²)` with the channel's spread `s`, summed over the channels;
-/// the data are absolute when it is positive.
-fn nearer_operating_point(data: &Dataset, model: &TfMatrix, point: &OperatingPoint) -> (bool, String) {
-    let channels = data
-        .u
-        .channels()
-        .iter()
-        .zip(&point.inputs)
-        .zip(model.inputs())
-        .chain(data.y.channels().iter().zip(&point.outputs).zip(model.outputs()))
-        .chain(data.r.channels().iter().zip(&point.outputs).zip(model.outputs()));
-    let mut total = 0.0;
-    let mut strongest: Option<(f64, String, f64, f64)> = None;
-    for ((values, &level), name) in channels {
-        let (mean, spread) = clean_moments(values, &data.excluded);
-        // A constant channel has no spread to weigh by; its scale is then its own size.
-        let scale = if spread > 0.0 { spread } else { mean.abs().max(level.abs()).max(f64::MIN_POSITIVE) };
-        let score = (mean * mean - (mean - level).powi(2)) / (2.0 * scale * scale);
-        total += score;
-        if strongest.as_ref().is_none_or(|(s, ..)| score.abs() > s.abs()) {
-            strongest = Some((score, name.clone(), mean, level));
-        }
-    }
-    let (_, name, mean, level) = strongest.expect("a model has at least one input and one output");
-    let absolute = total > 0.0;
-    let nearer = if absolute { "the operating point" } else { "zero" };
-    (
-        absolute,
-        format!(
-            "the data's levels lie nearer {nearer} than the other (most clearly {name}: mean {mean:.4} against {level})"
-        ),
-    )
-}
-
-/// Without an operating point: deviation variables start at zero, so an output whose initial
-/// level is farther from zero than its record's standard deviation marks absolute data.
-fn starts_away_from_zero(data: &Dataset, model: &TfMatrix) -> (bool, String) {
-    let window = initial_rest(data);
-    let mut farthest: Option<(f64, &str, f64)> = None;
-    for (values, name) in data.y.channels().iter().zip(model.outputs()) {
-        let start = values[window.start];
-        let (_, spread) = clean_moments(values, &data.excluded);
-        let distance = if spread > 0.0 {
-            start.abs() / spread
-        } else if start == 0.0 {
-            0.0
-        } else {
-            f64::INFINITY
-        };
-        if farthest.is_none_or(|(d, ..)| distance > d) {
-            farthest = Some((distance, name, start));
-        }
-    }
-    let (distance, name, start) = farthest.expect("a model has at least one output");
-    let absolute = distance > 1.0;
-    let verdict = if absolute { "absolute units" } else { "deviation variables" };
-    (
-        absolute,
-        format!("{name} starts at {start:.4}, {distance:.1} standard deviations of its record from zero: {verdict}"),
-    )
-}
-
-/// The samples before the record's first move: before any setpoint changes and before any
-/// input or output departs from its first value by more than [`REST_DEPARTURE`] of its range.
-/// At least the first sample.
-fn initial_rest(data: &Dataset) -> Range<usize> {
-    let n = data.n_samples();
-    let first_move = |values: &[f64], threshold: f64| values.iter().position(|v| (v - values[0]).abs() > threshold);
-    let range = |values: &[f64]| {
-        let clean = values.iter().zip(&data.excluded).filter(|(_, e)| !**e).map(|(v, _)| *v);
-        let (lo, hi) = clean.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
-        if hi > lo { hi - lo } else { 0.0 }
-    };
-    let setpoints = data.r.channels().iter().filter_map(|ch| first_move(ch, 1e-9 * ch[0].abs().max(1.0)));
-    let signals =
-        data.u.channels().iter().chain(data.y.channels()).filter_map(|ch| first_move(ch, REST_DEPARTURE * range(ch)));
-    let end = setpoints.chain(signals).min().unwrap_or(n).max(1);
-    0..end
 }
 
 #[cfg(test)]

@@ -9,6 +9,7 @@ use utoipa::ToSchema;
 #[serde(deny_unknown_fields)]
 #[schema(example = json!({"dataset_id": "ds_0123456789abcdef", "model": "wood-berry"}))]
 pub struct AnalysisRequest {
+    /// The stored dataset to analyse.
     pub dataset_id: String,
     /// The controller's model: a preset or stored plant name, or a model.
     pub model: ModelRef,

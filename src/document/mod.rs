@@ -38,10 +38,12 @@ pub struct FieldError {
     pub code: &'static str,
     /// JSON path, e.g. `model.submodels[0][1].tau`.
     pub field: String,
+    /// What is wrong, for people.
     pub message: String,
 }
 
 impl FieldError {
+    /// An error with `code` at `field`, told by `message`.
     pub fn new(code: &'static str, field: impl Into<String>, message: impl Into<String>) -> Self {
         Self { code, field: field.into(), message: message.into() }
     }

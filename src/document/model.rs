@@ -26,6 +26,7 @@ pub struct ModelDto {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub outputs: Option<Vec<String>>,
     // Described in its schema, `submodel_rows`.
+    /// The submodels row by row: `submodels[i][j]` is `G(i+1)(j+1)`, output i, input j.
     #[schema(schema_with = submodel_rows)]
     pub submodels: Vec<Vec<SubmodelDto>>,
     /// The steady state the deviation variables are taken around, in the plant's absolute
@@ -53,7 +54,9 @@ fn submodel_rows() -> utoipa::openapi::schema::Array {
 #[serde(deny_unknown_fields)]
 #[schema(example = json!({"inputs": [1.95, 1.71], "outputs": [96.0, 0.5]}))]
 pub struct OperatingPointDto {
+    /// One value per input, in the model's input order.
     pub inputs: Vec<f64>,
+    /// One value per output, in the model's output order.
     pub outputs: Vec<f64>,
 }
 
@@ -75,10 +78,13 @@ impl From<&OperatingPoint> for OperatingPointDto {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct UnitsDto {
+    /// One unit per input.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub inputs: Option<Vec<String>>,
+    /// One unit per output.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub outputs: Option<Vec<String>>,
+    /// The unit of `ts`, `tau` and `delay`: `s`, `min` or `h`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(example = "min")]
     pub time: Option<String>,
@@ -118,6 +124,7 @@ impl From<&Units> for UnitsDto {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SubmodelDto {
+    /// Steady-state gain.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gain: Option<f64>,
     /// Time constant.
@@ -240,6 +247,7 @@ impl From<&TfMatrix> for ModelDto {
 pub enum ModelRef {
     /// A preset or a stored plant, by name.
     Name(String),
+    /// A model given in the request itself.
     Model(ModelDto),
 }
 

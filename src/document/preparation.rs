@@ -30,15 +30,20 @@ pub struct PreparationRequest {
     pub resample: Option<bool>,
 }
 
+/// In which units the data's values are: decided from the data, or given.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum UnitsChoice {
+    /// Decided from the data.
     Auto,
+    /// In the plant's absolute units, around the operating point.
     Absolute,
+    /// Deviations from the operating point already.
     Deviation,
 }
 
 impl PreparationRequest {
+    /// The request as the preparation's settings, the defaults where it says nothing.
     pub fn settings(&self) -> PrepareSettings {
         let defaults = PrepareSettings::default();
         PrepareSettings {
@@ -70,9 +75,13 @@ impl PreparationRequest {
 pub struct PreparationDto {
     /// One sentence per conversion and exclusion, for people.
     pub summary: Vec<String>,
+    /// The channels' names and units.
     pub channels: ChannelsDto,
+    /// The data's sample time and what became of the model's.
     pub sample_time: SampleTimeDto,
+    /// The units read and the operating point subtracted.
     pub operating_point: OperatingPointUsedDto,
+    /// The samples filled in and excluded.
     pub gaps: GapsDto,
     /// In an analysis report: the constant each output's free fit needed besides the
     /// submodels. An offset is a bias of the operating point, never a mismatch of a submodel.
@@ -80,20 +89,27 @@ pub struct PreparationDto {
     pub output_offsets: Option<Vec<OutputOffsetDto>>,
 }
 
+/// The model's channels, as the report names them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ChannelsDto {
+    /// One per input.
     pub inputs: Vec<ChannelDto>,
+    /// One per output.
     pub outputs: Vec<ChannelDto>,
     /// The unit of time of `ts`, `tau` and `delay`, when the model gives it.
     pub time_unit: Option<String>,
 }
 
+/// One channel's name and unit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ChannelDto {
+    /// The model's name for it, or `u1`, `y2`, … when it gives none.
     pub name: String,
+    /// Its unit, when the model gives one.
     pub unit: Option<String>,
 }
 
+/// The data's time axis against the model's sample time.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct SampleTimeDto {
     /// `index` (a `k` column or none: one sample per model `ts`), `number` (times in the
@@ -110,17 +126,22 @@ pub struct SampleTimeDto {
     pub time_unit: Option<String>,
     /// The model gives no time unit: minutes were assumed.
     pub time_unit_assumed: bool,
+    /// Set when the data were put on a regular grid.
     pub resampling: Option<ResamplingDto>,
 }
 
+/// How irregular samples were put on a regular grid.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ResamplingDto {
+    /// Samples in the record.
     pub n_samples_before: usize,
+    /// Samples on the regular grid.
     pub n_samples_after: usize,
     /// The first data rows (0-based) whose spacing to the next was irregular.
     pub irregular_rows: Vec<usize>,
 }
 
+/// The units the data were read in and the operating point taken off them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct OperatingPointUsedDto {
     /// `absolute` or `deviation`: what the data were read as.
@@ -131,36 +152,47 @@ pub struct OperatingPointUsedDto {
     pub source: String,
     /// What was subtracted: inputs from `u`, outputs from `y`, `r` and `ym`.
     pub inputs: Option<Vec<f64>>,
+    /// What was subtracted from `y`, `r` and `ym`.
     pub outputs: Option<Vec<f64>>,
     /// The samples `[start, end)` an estimate averages.
     pub estimate_window: Option<[usize; 2]>,
+    /// Caveats worth a reader's attention.
     pub notes: Vec<String>,
 }
 
+/// The record's missing samples.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct GapsDto {
+    /// Samples in the record.
     pub n_samples: usize,
     /// Samples with a missing value: no fit or test reads them, and every filter restarts
     /// after each gap (the paper's method runs on the longest stretch without one).
     pub n_excluded: usize,
     /// `n_excluded / n_samples`.
     pub share: f64,
+    /// Every channel with a missing value, and how many.
     pub missing_per_channel: Vec<ChannelGapDto>,
     /// Runs of excluded samples `[start, end)`, 0-based.
     pub runs: Vec<[usize; 2]>,
 }
 
+/// How many values of one channel are missing.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ChannelGapDto {
     /// `r1`, `u2`, `y1`, `ym1`, …
     pub channel: String,
+    /// Missing values.
     pub missing: usize,
 }
 
+/// The constant an output's free fit needed besides its submodels.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct OutputOffsetDto {
+    /// The output's name.
     pub output: String,
+    /// Its unit, when the model gives one.
     pub unit: Option<String>,
+    /// The constant, in the output's unit.
     pub offset: Option<f64>,
     /// Standard deviation of the fit's residual, to judge the offset against.
     pub residual_std: Option<f64>,

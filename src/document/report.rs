@@ -7,14 +7,15 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::{ModelDto, PreparationDto, SubmodelDto};
-use crate::data::PredictionCheck;
 use crate::detect::{DecorrelationStructure, SubmodelTest, Verdict};
 use crate::diagnose::{Analysis, CauseEvidence, ClosedLoopComparison, Finding, Method, OutputImprovement};
-use crate::plant::{Perturbation, TfMatrix};
+use crate::plant::Perturbation;
 use paper::paper_outcome;
 pub use paper::{CorrelationDto, DecorrelationDto, PaperDto, PaperOutcomeDto, PaperSectionDto, SweepRowDto};
+pub use predictions::{ControllerPredictionsDto, OutputPredictionsDto, PREDICTIONS_DISAGREE};
 
 mod paper;
+mod predictions;
 
 /// Name of the default method in reports and requests.
 pub const DEFAULT_METHOD: &str = "structured";
@@ -41,6 +42,7 @@ pub struct AnalysisReport {
     /// The paper's partial-correlation method with ARX and with FIR decorrelation models,
     /// side by side with the structured method, whichever produced `flagged`.
     pub paper: PaperSectionDto,
+    /// Samples the analysis read.
     pub n_samples: usize,
     /// The improvement was measured with an extension estimated on samples
     /// `[0, n_identification)` and judged on the rest; `findings` and `extended_model` use every
@@ -56,116 +58,12 @@ pub struct AnalysisReport {
     pub controller_predictions: Option<ControllerPredictionsDto>,
 }
 
-/// The file's `ym` against the model's own prediction from `u`, on the prepared data. A
-/// disagreement means the controller that recorded the file runs another model than the one
-/// analysed.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct ControllerPredictionsDto {
-    /// Every output agrees; `false` when one does not; `null` when no sample could be compared.
-    pub agree: Option<bool>,
-    /// What the comparison found, for people.
-    pub message: String,
-    /// The RMS difference, as a share of the larger RMS of the two predictions (each less its
-    /// mean), above which an output's predictions are not the model's: beyond round-off.
-    pub tolerance: f64,
-    /// Samples compared: neither excluded nor within `memory` samples after an excluded
-    /// sample or the record's start.
-    pub n_compared: usize,
-    /// Samples the model needs to forget a filled-in input or an initial state.
-    pub memory: usize,
-    pub outputs: Vec<OutputPredictionsDto>,
-}
-
-/// One output's `ym` against the model's prediction.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct OutputPredictionsDto {
-    /// 1-based output.
-    pub output: usize,
-    /// The model's name of the output.
-    pub name: String,
-    /// `share ≤ tolerance`; `null` when no sample could be compared.
-    pub agrees: Option<bool>,
-    /// RMS of `ym − prediction` less its mean.
-    pub rms_difference: Option<f64>,
-    /// RMS of the model's prediction less its mean.
-    pub rms_prediction: Option<f64>,
-    /// RMS of the file's `ym` less its mean.
-    pub rms_recorded: Option<f64>,
-    /// `rms_difference` over the larger of `rms_prediction` and `rms_recorded`.
-    pub share: Option<f64>,
-    /// Mean of `ym − prediction`: a difference of operating points, not of models.
-    pub offset: Option<f64>,
-    pub message: String,
-}
-
-/// What every disagreeing output's message opens with.
-pub const PREDICTIONS_DISAGREE: &str = "the controller's predictions in the file do not come from this model";
-
-impl ControllerPredictionsDto {
-    /// `model` is the model the analysis used (its output names).
-    pub fn new(check: &PredictionCheck, model: &TfMatrix) -> Self {
-        let outputs: Vec<OutputPredictionsDto> = check
-            .outputs
-            .iter()
-            .map(|o| {
-                let name = model.outputs()[o.output].clone();
-                let column = format!("ym{} ({name})", o.output + 1);
-                let (rms, percent) = (significant(o.rms_difference), significant(100.0 * o.share));
-                let message = match o.agrees {
-                    Some(true) => format!(
-                        "{column} is this model's prediction to round-off: an RMS difference of {rms}, {percent} % of \
-                         the prediction's RMS"
-                    ),
-                    Some(false) => format!(
-                        "{PREDICTIONS_DISAGREE}: {column} differs from the model's prediction by an RMS of {rms}, \
-                         {percent} % of the prediction's RMS"
-                    ),
-                    None => format!("{column} could not be compared: no sample is left once the record's start and its gaps are set aside"),
-                };
-                OutputPredictionsDto {
-                    output: o.output + 1,
-                    name,
-                    agrees: o.agrees,
-                    rms_difference: finite(o.rms_difference),
-                    rms_prediction: finite(o.rms_prediction),
-                    rms_recorded: finite(o.rms_recorded),
-                    share: finite(o.share),
-                    offset: finite(o.offset),
-                    message,
-                }
-            })
-            .collect();
-        let disagreeing: Vec<String> = check
-            .disagreeing()
-            .map(|o| format!("{} ({} % of the prediction's RMS)", outputs[o.output].name, significant(100.0 * o.share)))
-            .collect();
-        let (agree, message) = if !disagreeing.is_empty() {
-            (
-                Some(false),
-                format!(
-                    "{PREDICTIONS_DISAGREE}: {}; the controller runs another model than the one analysed",
-                    disagreeing.join(", ")
-                ),
-            )
-        } else if check.n_compared == 0 {
-            (
-                None,
-                format!(
-                    "the controller's predictions in the file could not be compared with this model's: no sample is \
-                     left once the {} samples after the record's start and after each gap are set aside",
-                    check.memory
-                ),
-            )
-        } else {
-            (Some(true), "the controller's predictions in the file are this model's own, to round-off".to_string())
-        };
-        Self { agree, message, tolerance: check.tolerance, n_compared: check.n_compared, memory: check.memory, outputs }
-    }
-}
-
+/// Which method produced `flagged`, and at what significance.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct MethodDto {
+    /// The method's name: `structured`, `paper_arx` or `paper_fir`.
     pub name: String,
+    /// What it does, in a sentence.
     pub description: String,
     /// Probability of flagging anything when the model is right (all submodels together).
     pub family_alpha: f64,
@@ -177,8 +75,11 @@ pub struct MethodDto {
 /// as an addition (in time units).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct PerturbationDto {
+    /// The gain as a factor of the model's.
     pub gain: Option<f64>,
+    /// The time constant as a factor of the model's.
     pub tau: Option<f64>,
+    /// The dead time added to the model's, in time units.
     pub delay: Option<f64>,
 }
 
@@ -196,17 +97,21 @@ pub struct SubmodelTestDto {
     pub submodel: String,
     /// False for a submodel without a path in the model: nothing to test.
     pub tested: bool,
+    /// The test contradicts the model's submodel.
     pub flagged: bool,
     /// `mismatch` (flagged), `consistent` (not contradicted, and a gain change of the
     /// method's `max_detectable_gain_change` would have been seen), `cannot_tell` (not
     /// contradicted, but the data could not have shown a change that size) or `no_path`.
     pub verdict: String,
+    /// The F statistic.
     pub statistic: Option<f64>,
     /// Numerator and denominator degrees of freedom.
     pub dof: [usize; 2],
+    /// Its p-value.
     pub p_value: Option<f64>,
     /// The submodel re-identified from all samples, relative to the model.
     pub estimate: PerturbationDto,
+    /// Standard errors of `estimate`.
     pub std_error: Option<PerturbationDto>,
     /// The smallest gain change (fraction of the model's gain) this test would flag here.
     pub detectable_gain_change: Option<f64>,
@@ -217,8 +122,11 @@ pub struct SubmodelTestDto {
 pub struct CauseEvidenceDto {
     /// `gain`, `time_constant`, `delay` or `dynamics`.
     pub cause: String,
+    /// The test's statistic.
     pub statistic: Option<f64>,
+    /// Its p-value.
     pub p_value: Option<f64>,
+    /// Below the per-test level.
     pub significant: bool,
 }
 
@@ -235,7 +143,9 @@ pub struct FindingDto {
     pub estimate: SubmodelDto,
     /// The estimate relative to the model.
     pub perturbation: PerturbationDto,
+    /// Standard errors of `perturbation`.
     pub std_error: Option<PerturbationDto>,
+    /// The test of each cause.
     pub evidence: Vec<CauseEvidenceDto>,
     /// The plant-model ratio cross-check of the same estimate.
     pub pmr: Option<PmrDto>,
@@ -256,6 +166,7 @@ pub struct PmrDto {
     pub agrees: bool,
 }
 
+/// How much better the extended model explains one output's held-out samples.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct OutputImprovementDto {
     /// 1-based output.
@@ -268,6 +179,7 @@ pub struct OutputImprovementDto {
     pub reduction_pct: Option<f64>,
     /// Percentage prediction error (the paper's Eq. 19) of the simulated output.
     pub ppe_before: Option<f64>,
+    /// The same under the extended model.
     pub ppe_after: Option<f64>,
     /// The held-out residual variance split: the part the extension explains as model error,
     /// `mean((G_ext − G) u)²`, …
@@ -277,32 +189,43 @@ pub struct OutputImprovementDto {
     /// Mean square one-step prediction error with the analysis's noise model of this output,
     /// before and after the extension: a load disturbance cannot inflate their difference.
     pub prediction_error_variance_before: Option<f64>,
+    /// The same under the extended model.
     pub prediction_error_variance_after: Option<f64>,
 }
 
+/// The extended model against the given one, on samples neither was fitted to.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ImprovementDto {
     /// The held-out samples `[start, end)` the improvement is measured on.
     pub held_out: [usize; 2],
+    /// One entry per output.
     pub outputs: Vec<OutputImprovementDto>,
     /// For data simulated here (the plant is known): the same closed loop re-run with the
     /// extended model in the controller, and each finding's distance from the true submodel.
     pub closed_loop: Option<ClosedLoopDto>,
 }
 
+/// A simulated loop re-run with the extended model in the controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ClosedLoopDto {
+    /// Each output's tracking before and after.
     pub outputs: Vec<TrackingDto>,
+    /// Each finding's distance from the true submodel.
     pub submodels: Vec<DistanceDto>,
 }
 
 /// Tracking error sums over the run, `Σ (r − y)²` and `Σ |r − y|`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct TrackingDto {
+    /// 1-based output.
     pub output: usize,
+    /// `Σ (r − y)²` with the given model in the controller.
     pub ise_before: Option<f64>,
+    /// The same with the extended model.
     pub ise_after: Option<f64>,
+    /// `Σ |r − y|` with the given model in the controller.
     pub iae_before: Option<f64>,
+    /// The same with the extended model.
     pub iae_after: Option<f64>,
     /// `100 · (before − after) / before` of the ISE.
     pub ise_reduction_pct: Option<f64>,
@@ -311,8 +234,11 @@ pub struct TrackingDto {
 /// Relative 2-norm distance of unit-step responses from the true plant's submodel.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct DistanceDto {
+    /// `Gij`.
     pub submodel: String,
+    /// The given model's submodel's distance.
     pub model: Option<f64>,
+    /// The estimate's distance.
     pub estimate: Option<f64>,
 }
 
@@ -332,10 +258,12 @@ pub struct NoiseModelDto {
     pub innovation_variance: Option<f64>,
 }
 
+/// Whether a report without findings can be trusted: what the data could have shown.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ConsistencyDto {
     /// Nothing was flagged.
     pub consistent: bool,
+    /// What that means, for people.
     pub message: String,
     /// The largest of the submodels' smallest detectable gain changes (fraction): a mismatch
     /// at least this large would have been flagged anywhere.
@@ -367,6 +295,7 @@ fn finite(value: f64) -> Option<f64> {
 }
 
 impl AnalysisReport {
+    /// The report of `analysis` on `n_samples` samples, with the closed-loop comparison of simulated data.
     pub fn new(analysis: &Analysis, n_samples: usize, closed_loop: Option<&ClosedLoopComparison>) -> Self {
         let localisation = &analysis.localisation;
         let tests: Vec<SubmodelTestDto> = localisation.tests.iter().flatten().map(test_dto).collect();

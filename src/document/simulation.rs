@@ -36,6 +36,7 @@ pub struct SimulationRequest {
     /// The controller's model; the plant itself when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub model: Option<ModelRef>,
+    /// Mismatches injected into the plant relative to the controller's model.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub mismatches: Vec<MismatchDto>,
     /// Samples to simulate (default 2000).
@@ -82,6 +83,7 @@ pub struct NoiseDto {
 #[serde(deny_unknown_fields)]
 #[schema(example = json!({"signal": {"kind": "steps", "steps": [{"at": 300, "size": 0.05}, {"at": 900, "size": -0.03}]}}))]
 pub struct DisturbanceDto {
+    /// The disturbance's signal.
     pub signal: DisturbanceSignalDto,
     /// The path into each output: one row per output holding one submodel (the model
     /// document's submodel shape, time in the model's unit). Default: the Wood-Berry feed
@@ -207,6 +209,7 @@ pub struct SetpointsDto {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub band: Option<f64>,
     // Described in its schema, `level_pairs`.
+    /// PRBS levels `[low, high]`, one pair per setpoint.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(schema_with = level_pairs)]
     pub levels: Option<Vec<[f64; 2]>>,
@@ -219,9 +222,11 @@ pub struct SetpointsDto {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MpcDto {
+    /// Samples the MPC predicts ahead.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 1)]
     pub prediction_horizon: Option<usize>,
+    /// Moves the MPC plans ahead.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(minimum = 1)]
     pub control_horizon: Option<usize>,
@@ -234,13 +239,16 @@ pub struct MpcDto {
     /// Weight on each output's tracking error.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub output_weights: Option<Vec<f64>>,
+    /// Bounds on each input's move per sample.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(schema_with = bound_pairs)]
     pub input_rate_bounds: Option<Vec<[Option<f64>; 2]>>,
+    /// Bounds on each input's level.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(schema_with = bound_pairs)]
     pub input_bounds: Option<Vec<[Option<f64>; 2]>>,
     // Described in its schema, `output_bound_pairs`.
+    /// Bounds on each output, soft: a violation costs `slack_weight`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(schema_with = output_bound_pairs)]
     pub output_bounds: Option<Vec<[Option<f64>; 2]>>,

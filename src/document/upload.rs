@@ -142,7 +142,9 @@ impl UploadSettingsDto {
 /// [`UploadSettingsDto`] as the application holds it.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct UploadSettings {
+    /// The column mapping, when one is saved.
     pub columns: Option<ColumnMapping>,
+    /// The markers of a missing sample, when saved.
     pub missing: Option<MissingMarkers>,
 }
 
@@ -187,8 +189,10 @@ pub struct UploadReadingDto {
     pub plant: Option<String>,
     /// The column mapping used; `null` when the header's standard names were read.
     pub columns: Option<ColumnMappingDto>,
+    /// Where the mapping came from.
     pub columns_source: SettingSource,
     /// The markers of missing samples used (besides empty cells and `NaN`).
     pub missing: Vec<String>,
+    /// Where the markers came from.
     pub missing_source: SettingSource,
 }

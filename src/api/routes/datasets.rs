@@ -242,6 +242,7 @@ fn text_part(part: &str, bytes: &[u8]) -> Result<String, ApiError> {
     })
 }
 
+/// The stored datasets, newest first, without their samples.
 #[utoipa::path(
     get, path = "/datasets", tag = TAG_DATASETS, params(Page),
     responses((status = 200, body = List<DatasetMeta>), (status = 400, body = ErrorBody))
@@ -256,6 +257,7 @@ pub async fn list_datasets(
     Ok(axum::Json(List { items, total, limit, offset }))
 }
 
+/// One dataset's metadata, without its samples.
 #[utoipa::path(
     get, path = "/datasets/{id}", tag = TAG_DATASETS, params(("id" = String, Path)),
     responses((status = 200, body = DatasetMeta), (status = 404, body = ErrorBody))

@@ -140,7 +140,9 @@ pub async fn create_simulation(
 
 job_handlers! {
     kind: JobKind::Simulation, view: SimulationView(simulation_view);
+    /// The simulations, newest first, without their requests and summaries.
     list: list_simulations "/simulations";
+    /// One simulation: where it stands, its request and, once succeeded, its `dataset_id`.
     get: get_simulation "/simulations/{id}";
     /// Runs a failed simulation again (its attempts counted anew); 409 unless it failed.
     retry: retry_simulation "/simulations/{id}/retry";
@@ -170,7 +172,9 @@ pub async fn create_analysis(
 
 job_handlers! {
     kind: JobKind::Analysis, view: AnalysisView(analysis_view);
+    /// The analyses, newest first, without their requests and reports.
     list: list_analyses "/analyses";
+    /// One analysis: where it stands, its request and, once succeeded, its `report`.
     get: get_analysis "/analyses/{id}";
     /// Runs a failed analysis again (its attempts counted anew), checked as when it was
     /// submitted; 409 unless it failed.

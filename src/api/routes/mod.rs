@@ -25,6 +25,7 @@ use std::sync::Arc;
 /// What every handler can reach.
 #[derive(Clone)]
 pub struct ApiState {
+    /// The use cases the handlers call.
     pub app: App,
     /// When set, writes need `Authorization: Bearer <token>`.
     pub token: Option<Arc<str>>,

@@ -58,6 +58,7 @@ pub async fn create_plant(
     Ok(created(StatusCode::CREATED, location, &plant_view(plant)))
 }
 
+/// One preset or user-defined plant.
 #[utoipa::path(
     get, path = "/plants/{name}", tag = TAG_PLANTS, params(("name" = String, Path, description = "Preset or plant name")),
     responses((status = 200, body = PlantView), (status = 404, body = ErrorBody))

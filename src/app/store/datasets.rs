@@ -8,14 +8,21 @@ use rusqlite::{Connection, OptionalExtension, params};
 /// A stored dataset's metadata.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DatasetRow {
+    /// The dataset's id (`ds_…`).
     pub id: String,
+    /// The name it was given, if any.
     pub name: Option<String>,
+    /// Samples per channel.
     pub n_samples: usize,
+    /// Inputs `u`.
     pub n_inputs: usize,
+    /// Outputs `y` (and setpoints `r`).
     pub n_outputs: usize,
+    /// Whether it carries the controller's predictions `ym`.
     pub has_ym: bool,
     /// `upload` or `simulation`.
     pub source: String,
+    /// The simulation that made it, for simulated data.
     pub simulation_id: Option<String>,
     /// Unix milliseconds.
     pub created_at: i64,
@@ -28,10 +35,15 @@ pub struct DatasetRow {
 
 /// A dataset about to be stored.
 pub struct NewDataset<'a> {
+    /// The id to store it under.
     pub id: String,
+    /// The name it was given, if any.
     pub name: Option<String>,
+    /// `upload` or `simulation`.
     pub source: &'static str,
+    /// The simulation that made it, for simulated data.
     pub simulation_id: Option<String>,
+    /// The samples.
     pub dataset: &'a Dataset,
     /// JSON text, see [`DatasetRow::reading`].
     pub reading: Option<String>,
@@ -41,6 +53,7 @@ const DATASET_COLUMNS: &str =
     "id, name, n_samples, n_inputs, n_outputs, has_ym, source, simulation_id, created_at, reading, pinned";
 
 impl Store {
+    /// Stores a new dataset and answers its metadata.
     pub fn insert_dataset(&self, new: &NewDataset<'_>) -> Result<DatasetRow, StoreError> {
         let blob = encode_dataset(new.dataset);
         let row = dataset_row(new);
@@ -52,11 +65,13 @@ impl Store {
         Ok(row)
     }
 
+    /// A dataset's metadata, without decoding its samples.
     pub fn dataset_meta(&self, id: &str) -> Result<Option<DatasetRow>, StoreError> {
         let sql = format!("SELECT {DATASET_COLUMNS} FROM datasets WHERE id = ?1");
         Ok(self.reader().query_row(&sql, [id], read_dataset_row).optional()?)
     }
 
+    /// A dataset's samples.
     pub fn dataset(&self, id: &str) -> Result<Option<Dataset>, StoreError> {
         let blob: Option<Vec<u8>> =
             self.reader().query_row("SELECT data FROM datasets WHERE id = ?1", [id], |row| row.get(0)).optional()?;

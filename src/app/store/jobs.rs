@@ -8,11 +8,14 @@ use rusqlite::{OptionalExtension, params};
 /// What kind of work a job does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum JobKind {
+    /// A closed-loop simulation, which produces a dataset.
     Simulation,
+    /// An analysis of a stored dataset, which produces a report.
     Analysis,
 }
 
 impl JobKind {
+    /// The kind's name in the store and in messages.
     pub fn as_str(self) -> &'static str {
         match self {
             JobKind::Simulation => "simulation",
@@ -33,15 +36,20 @@ impl JobKind {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum JobStatus {
+    /// Waiting for a worker.
     Queued,
+    /// On a worker now.
     Running,
+    /// Done, with its result.
     Succeeded,
+    /// Done, with the reason.
     Failed,
 }
 
 impl JobStatus {
     const ALL: [JobStatus; 4] = [JobStatus::Queued, JobStatus::Running, JobStatus::Succeeded, JobStatus::Failed];
 
+    /// The status as the store and the API write it.
     pub fn as_str(self) -> &'static str {
         match self {
             JobStatus::Queued => "queued",
@@ -51,10 +59,12 @@ impl JobStatus {
         }
     }
 
+    /// The status written `text`, if it is one.
     pub fn parse(text: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|s| s.as_str() == text)
     }
 
+    /// Whether the job is done (succeeded or failed).
     pub fn is_finished(self) -> bool {
         matches!(self, JobStatus::Succeeded | JobStatus::Failed)
     }
@@ -63,17 +73,27 @@ impl JobStatus {
 /// A stored job. `request`, `error` and `result` are JSON texts.
 #[derive(Debug, Clone, PartialEq)]
 pub struct JobRow {
+    /// The job's id (`sim_…` or `an_…`).
     pub id: String,
+    /// What the job does.
     pub kind: JobKind,
+    /// Where the job stands.
     pub status: JobStatus,
+    /// The share of the work done, 0 to 1.
     pub progress: f64,
+    /// The request as submitted.
     pub request: String,
+    /// Why it failed (`{"code","message","field"}`), once failed.
     pub error: Option<String>,
+    /// The report or summary, once succeeded.
     pub result: Option<String>,
     /// Simulations: the dataset produced. Analyses: the dataset analysed.
     pub dataset_id: Option<String>,
+    /// When it was submitted (Unix ms).
     pub created_at: i64,
+    /// When a worker last started it (Unix ms).
     pub started_at: Option<i64>,
+    /// When it succeeded or failed (Unix ms).
     pub finished_at: Option<i64>,
     /// How many times a worker started it (restarts may interrupt a start).
     pub attempts: u32,
@@ -136,6 +156,7 @@ impl Store {
         })
     }
 
+    /// The job `id` of `kind`, with its request and result.
     pub fn job(&self, kind: JobKind, id: &str) -> Result<Option<JobRow>, StoreError> {
         let sql = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?1 AND kind = ?2");
         let row = self.reader().query_row(&sql, params![id, kind.as_str()], read_job_row).optional()?;
@@ -158,6 +179,7 @@ impl Store {
         Ok((rows, total as usize))
     }
 
+    /// Deletes a finished job; a queued or running one stays.
     pub fn delete_job(&self, kind: JobKind, id: &str) -> Result<Deleted, StoreError> {
         self.write(Effect::Frees, |writer| {
             let status: Option<String> = writer

@@ -78,27 +78,55 @@ const VACUUM_ROUND_PAGES: i64 = 128;
 /// hundred-megabyte file, while a small one stays for the writes (deletes too) of a full disk.
 const WAL_SIZE_LIMIT: i64 = 32 << 20;
 
+/// Why the store could not open, read or write.
 #[derive(Debug, Error)]
 #[non_exhaustive]
 pub enum StoreError {
+    /// The data directory does not exist and cannot be created.
     #[error("cannot create the data directory {path}: {source}")]
-    DataDir { path: PathBuf, source: std::io::Error },
+    DataDir {
+        /// The data directory.
+        path: PathBuf,
+        /// Why it cannot be created.
+        source: std::io::Error,
+    },
+    /// The data directory cannot be written.
     #[error("the data directory {path} is not writable ({source}); mpmscope keeps its database there")]
-    NotWritable { path: PathBuf, source: std::io::Error },
+    NotWritable {
+        /// The data directory.
+        path: PathBuf,
+        /// Why it cannot be written.
+        source: std::io::Error,
+    },
+    /// Another server owns the data directory.
     #[error(
         "the data directory {path} is in use by another mpmscope server ({}); stop it or give this one another --data",
         holder.map_or("its process id is not recorded".to_string(), |pid| format!("process {pid}"))
     )]
-    InUse { path: PathBuf, holder: Option<u32> },
+    InUse {
+        /// The data directory.
+        path: PathBuf,
+        /// The owner's process id, when it has written it.
+        holder: Option<u32>,
+    },
+    /// The data directory's lock cannot be taken for another reason than its owner.
     #[error("cannot lock the data directory {path}: {source}")]
-    Lock { path: PathBuf, source: std::io::Error },
+    Lock {
+        /// The data directory.
+        path: PathBuf,
+        /// Why the lock failed.
+        source: std::io::Error,
+    },
+    /// SQLite failed.
     #[error("database: {0}")]
     Sqlite(#[from] rusqlite::Error),
     /// The disk (or the configured size limit) is full, or the disk became read-only.
     #[error("the store cannot grow: {0}")]
     NoSpace(String),
+    /// A stored row cannot be read back (an unknown kind or status, a damaged blob).
     #[error("stored data is damaged: {0}")]
     Corrupt(String),
+    /// A plant of that name is stored already.
     #[error("a plant named {0:?} already exists")]
     PlantExists(String),
 }
@@ -106,7 +134,9 @@ pub enum StoreError {
 /// What deleting a job or a dataset found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Deleted {
+    /// Deleted.
     Gone,
+    /// There was no such row.
     NotFound,
     /// Queued or running jobs stay: a worker still owns them; so does the dataset such a job
     /// analyses.
@@ -116,7 +146,9 @@ pub enum Deleted {
 /// What the retention limits removed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Evicted {
+    /// Datasets deleted.
     pub datasets: usize,
+    /// Jobs deleted, the analyses that went with their datasets among them.
     pub jobs: usize,
 }
 
@@ -138,9 +170,11 @@ pub struct Usage {
     pub free_bytes: u64,
     /// The write-ahead log on disk.
     pub wal_bytes: u64,
+    /// Datasets stored.
     pub datasets: usize,
     /// The samples of all datasets (their encoded blobs).
     pub dataset_bytes: u64,
+    /// Jobs stored.
     pub jobs: usize,
     /// Requests, reports and errors of all jobs.
     pub job_bytes: u64,
@@ -148,6 +182,7 @@ pub struct Usage {
     pub max_bytes: Option<u64>,
 }
 
+/// The embedded SQLite store of one data directory, which it owns while it lives.
 pub struct Store {
     writer: Mutex<Connection>,
     reader: Mutex<Connection>,
@@ -275,6 +310,7 @@ impl Store {
         lock(&self.space_problem).clone()
     }
 
+    /// The database file.
     pub fn path(&self) -> &Path {
         &self.path
     }

@@ -8,14 +8,20 @@ use rusqlite::{OptionalExtension, params};
 /// are read with.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantRow {
+    /// The plant's unique name.
     pub name: String,
+    /// A free text shown with it.
     pub description: Option<String>,
+    /// The model's JSON text.
     pub model: String,
+    /// When it was stored (Unix ms).
     pub created_at: i64,
+    /// The JSON text of the settings its uploads are read with, if any.
     pub upload: Option<String>,
 }
 
 impl Store {
+    /// Stores a new plant; [`StoreError::PlantExists`] when the name is taken.
     pub fn insert_plant(&self, plant: &PlantRow) -> Result<(), StoreError> {
         self.write(Effect::Grows, |writer| {
             let result = writer.execute(
@@ -31,6 +37,7 @@ impl Store {
         })
     }
 
+    /// The plant `name`.
     pub fn plant(&self, name: &str) -> Result<Option<PlantRow>, StoreError> {
         Ok(self
             .reader()
@@ -42,6 +49,7 @@ impl Store {
             .optional()?)
     }
 
+    /// Every stored plant, by name.
     pub fn list_plants(&self) -> Result<Vec<PlantRow>, StoreError> {
         let reader = self.reader();
         let rows = reader
@@ -59,6 +67,7 @@ impl Store {
         })
     }
 
+    /// Deletes the plant `name`; false when there is none.
     pub fn delete_plant(&self, name: &str) -> Result<bool, StoreError> {
         self.write(Effect::Frees, |writer| Ok(writer.execute("DELETE FROM plants WHERE name = ?1", [name])? > 0))
     }

@@ -7,9 +7,12 @@ use crate::ident::SweepRow;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+/// The paper's method with ARX and with FIR decorrelation models.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct PaperSectionDto {
+    /// With ARX decorrelation models.
     pub arx: PaperOutcomeDto,
+    /// With FIR decorrelation models.
     pub fir: PaperOutcomeDto,
 }
 
@@ -18,10 +21,13 @@ pub struct PaperSectionDto {
 pub struct PaperOutcomeDto {
     /// `arx` or `fir`.
     pub structure: String,
+    /// What it found, when it ran.
     pub result: Option<PaperDto>,
+    /// Why it could not run.
     pub error: Option<String>,
 }
 
+/// What the paper's method found: the correlation of every submodel and the models behind it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct PaperDto {
     /// Submodels whose correlation leaves the limit band at some lag.
@@ -39,48 +45,69 @@ pub struct PaperDto {
     pub id_rows: [usize; 2],
 }
 
+/// One submodel's correlation function against its limit band.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct CorrelationDto {
+    /// `Gij`.
     pub submodel: String,
+    /// The lags, negative to positive.
     pub lags: Vec<i32>,
+    /// The correlation at each lag.
     pub values: Vec<Option<f64>>,
     /// The limit band is `±limit` at every lag.
     pub limit: f64,
+    /// The largest `|corr|` over the lags.
     pub max_abs: Option<f64>,
+    /// The lag where it occurs.
     pub lag_of_max: i32,
+    /// Some lag leaves the band.
     pub flagged: bool,
     /// `computed`, `zero_residual` (the model explains the output exactly) or
     /// `input_not_excited`.
     pub status: String,
 }
 
+/// One decorrelation model of the paper's method: what it explains, its order sweep and the chosen orders.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct DecorrelationDto {
     /// `u1_r`, `eps_u1`, `eps_e1|u2`, … (the names of the reference analysis).
     pub name: String,
     /// The signal explained and what explains it.
     pub target: String,
+    /// The signals that explain it.
     pub regressors: Vec<String>,
     /// Index of the chosen row in `table`.
     pub chosen: usize,
     /// The chosen model: `A(q)` (monic) and one `B(q)` per regressor, with `nk` leading zeros.
     pub a: Vec<f64>,
+    /// One `B(q)` per regressor.
     pub b: Vec<Vec<f64>>,
+    /// The order sweep, one row per candidate.
     pub table: Vec<SweepRowDto>,
 }
 
+/// One candidate of an order sweep.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct SweepRowDto {
+    /// Order of `A(q)`; 0 for FIR.
     pub na: usize,
+    /// Order of each `B(q)`.
     pub nb: Vec<usize>,
+    /// Dead time of each regressor, in samples.
     pub nk: Vec<usize>,
+    /// Parameters estimated.
     pub n_params: usize,
     /// PPE (Eq. 19) on the validation samples, one-step-ahead and simulated prediction.
     pub ppe_one_step: Option<f64>,
+    /// PPE of the simulated prediction.
     pub ppe_simulation: Option<f64>,
+    /// Akaike's criterion.
     pub aic: Option<f64>,
+    /// The Bayesian information criterion.
     pub bic: Option<f64>,
+    /// Akaike's final prediction error.
     pub fpe: Option<f64>,
+    /// The estimated `A(q)` is stable.
     pub stable: bool,
 }
 

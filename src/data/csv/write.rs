@@ -1,0 +1,74 @@
+//! Datasets out as CSV, losslessly.
+
+use super::ChannelKind;
+use crate::data::{Dataset, TimeBase};
+use crate::signal::Signals;
+use std::io::{self, Write};
+
+/// Writes `k,r1..,u1..,y1..,ym1..` (the `ym` columns only when the dataset has them; `t`
+/// instead of `k` for times, timestamps in RFC 3339 UTC; missing samples as empty cells).
+pub fn write_csv<W: Write>(dataset: &Dataset, out: W) -> io::Result<()> {
+    let mut out = io::BufWriter::with_capacity(1 << 16, out);
+    let groups: Vec<(ChannelKind, &Signals)> = [
+        (ChannelKind::R, Some(&dataset.r)),
+        (ChannelKind::U, Some(&dataset.u)),
+        (ChannelKind::Y, Some(&dataset.y)),
+        (ChannelKind::Ym, dataset.ym.as_ref()),
+    ]
+    .into_iter()
+    .filter_map(|(kind, signals)| signals.map(|s| (kind, s)))
+    .collect();
+    out.write_all(if dataset.time_base == TimeBase::Index { b"k" } else { b"t" })?;
+    for (kind, signals) in &groups {
+        for channel in 1..=signals.n_channels() {
+            write!(out, ",{kind}{channel}")?;
+        }
+    }
+    out.write_all(b"\n")?;
+    let mut buffer = ryu::Buffer::new();
+    for k in 0..dataset.n_samples() {
+        match dataset.time_base {
+            TimeBase::Timestamp => write_timestamp(&mut out, dataset.time[k])?,
+            TimeBase::Index | TimeBase::Number => write_number(&mut out, &mut buffer, dataset.time[k])?,
+        }
+        for (_, signals) in &groups {
+            for channel in signals.channels() {
+                out.write_all(b",")?;
+                write_number(&mut out, &mut buffer, channel[k])?;
+            }
+        }
+        out.write_all(b"\n")?;
+    }
+    out.flush()
+}
+
+/// The dataset as CSV text.
+pub fn to_csv_string(dataset: &Dataset) -> String {
+    let mut bytes = Vec::with_capacity(dataset.n_samples() * 16 * (1 + 3 * dataset.n_outputs() + dataset.n_inputs()));
+    write_csv(dataset, &mut bytes).expect("writing to a Vec cannot fail");
+    String::from_utf8(bytes).expect("the writer emits ASCII only")
+}
+
+/// Unix seconds as RFC 3339 UTC, to the nanosecond the reader kept.
+fn write_timestamp<W: Write>(out: &mut W, seconds: f64) -> io::Result<()> {
+    let whole = seconds.floor();
+    let nanos = ((seconds - whole) * 1e9).round().min(999_999_999.0) as i32;
+    let timestamp = jiff::Timestamp::new(whole as i64, nanos)
+        .map_err(|e| io::Error::new(io::ErrorKind::InvalidData, format!("time {seconds} is no timestamp: {e}")))?;
+    write!(out, "{timestamp}")
+}
+
+/// Whole numbers as integers (`3`, not `3.0`), everything else in ryu's shortest round-trip
+/// form; `-0` keeps its sign so that the round trip is exact; NaN (a missing sample) as an
+/// empty cell.
+fn write_number<W: Write>(out: &mut W, buffer: &mut ryu::Buffer, value: f64) -> io::Result<()> {
+    if value.is_nan() {
+        return Ok(());
+    }
+    // Below 2^53 every whole f64 is an exact i64 and prints back to itself.
+    if value.fract() == 0.0 && value.abs() < 9.007_199_254_740_992e15 && !(value == 0.0 && value.is_sign_negative()) {
+        write!(out, "{}", value as i64)
+    } else {
+        out.write_all(buffer.format(value).as_bytes())
+    }
+}
