@@ -1,6 +1,5 @@
 //! The handlers. Each one parses its input into domain values (wire DTOs → `TryFrom`), hands
 //! the blocking work to [`App`] on the blocking pool and serialises the answer.
-
 //!
 //! One file per collection: `operations` (health, storage), `plants`, `datasets` and `jobs`
 //! (simulations and analyses); what they share is here.
