@@ -27,8 +27,11 @@
 use super::{Dataset, TimeBase};
 use crate::plant::{OperatingPoint, PlantError, TfMatrix, TimeUnit};
 use crate::signal::{Signals, median};
+use levels::remove_levels;
 use std::ops::Range;
 use thiserror::Error;
+
+mod levels;
 
 /// In which units the data's values are.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -36,12 +39,16 @@ pub enum DataUnits {
     /// Decided from the data (see the module docs).
     #[default]
     Auto,
+    /// In the plant's absolute units, around its operating point.
     Absolute,
+    /// Deviations from the operating point already.
     Deviation,
 }
 
+/// How data are to be prepared for an analysis; the default decides the units from the data and refuses irregular sampling.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PrepareSettings {
+    /// In which units the data's values are.
     pub units: DataUnits,
     /// Overrides the model's operating point.
     pub operating_point: Option<OperatingPoint>,
@@ -62,20 +69,29 @@ impl Default for PrepareSettings {
 /// The prepared data, the model at their sample time, and what was done to get them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Prepared {
+    /// The data as the analysis reads them: deviations, on a regular grid, gaps filled and excluded.
     pub dataset: Dataset,
+    /// The model, at the data's sample time.
     pub model: TfMatrix,
+    /// What was done, for the report.
     pub preparation: Preparation,
 }
 
+/// What preparing the data did: to the time axis, to the levels, to the gaps.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Preparation {
+    /// The sample time found and what became of the model's.
     pub sampling: Sampling,
+    /// The units read and the operating point subtracted.
     pub levels: Levels,
+    /// The samples filled in and excluded.
     pub gaps: Gaps,
 }
 
+/// The data's time axis against the model's sample time.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Sampling {
+    /// What the data's time counts.
     pub time_base: TimeBase,
     /// The data's sample time, in the model's time unit.
     pub sample_time: f64,
@@ -91,9 +107,12 @@ pub struct Sampling {
     pub resampling: Option<Resampling>,
 }
 
+/// How irregular samples were put on a regular grid.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Resampling {
+    /// Samples in the record.
     pub n_samples_before: usize,
+    /// Samples on the regular grid.
     pub n_samples_after: usize,
     /// Data rows (0-based) whose spacing to the next row was irregular, the first few.
     pub irregular_rows: Vec<usize>,
@@ -112,12 +131,14 @@ pub enum OperatingPointSource {
     None,
 }
 
+/// The units the data were read in, and the operating point taken off them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Levels {
     /// Whether the data were in absolute units.
     pub absolute: bool,
     /// Why they were taken to be (or not to be).
     pub reason: String,
+    /// Where the operating point came from.
     pub source: OperatingPointSource,
     /// What was subtracted (inputs from `u`, outputs from `y`, `r` and `ym`).
     pub operating_point: Option<OperatingPoint>,
@@ -127,8 +148,10 @@ pub struct Levels {
     pub notes: Vec<String>,
 }
 
+/// The missing samples of the record.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Gaps {
+    /// Samples in the record.
     pub n_samples: usize,
     /// Samples with at least one missing value, filled in and excluded.
     pub n_excluded: usize,
@@ -140,28 +163,72 @@ pub struct Gaps {
     pub runs: Vec<Range<usize>>,
 }
 
+/// Why the data cannot be prepared for the model; [`PrepareError::field`] names what is at fault.
 #[derive(Debug, Clone, PartialEq, Error)]
 #[non_exhaustive]
 pub enum PrepareError {
+    /// The time column does not increase.
     #[error("the time does not increase from data row {row} to row {next} ({from} then {to})", next = row + 1)]
-    TimeNotIncreasing { row: usize, from: f64, to: f64 },
+    TimeNotIncreasing {
+        /// The data row (0-based) the decrease starts at.
+        row: usize,
+        /// Its time.
+        from: f64,
+        /// The next row's.
+        to: f64,
+    },
+    /// The spacing of the samples varies and resampling was not asked for.
     #[error(
         "the samples are not evenly spaced: the median spacing is {median}, but {}; ask for resampling to put them on a regular grid",
         describe_breaks(.breaks)
     )]
-    IrregularSampling { median: f64, breaks: Vec<(usize, f64)>, n_breaks: usize },
+    IrregularSampling {
+        /// The median spacing.
+        median: f64,
+        /// The first irregular spacings, `(row, spacing)`.
+        breaks: Vec<(usize, f64)>,
+        /// How many there are in all.
+        n_breaks: usize,
+    },
+    /// The model and the data have different numbers of channels.
     #[error("the model has {model} {what}, the data {data}")]
-    Dimension { what: &'static str, model: usize, data: usize },
+    Dimension {
+        /// `inputs` or `outputs`.
+        what: &'static str,
+        /// How many the model has.
+        model: usize,
+        /// How many the data have.
+        data: usize,
+    },
+    /// A channel without a single recorded value.
     #[error("channel {channel} has no recorded value at all")]
-    NoValues { channel: String },
+    NoValues {
+        /// The channel (`u1`, `y2`, …).
+        channel: String,
+    },
+    /// Too few samples without a missing value for the model's fits.
     #[error(
         "{clean} of {n_samples} samples are clean (none of their values missing), at least {needed} are needed for this model"
     )]
-    TooLittleCleanData { clean: usize, needed: usize, n_samples: usize },
+    TooLittleCleanData {
+        /// Samples without a missing value.
+        clean: usize,
+        /// The fewest the model's fits take.
+        needed: usize,
+        /// Samples in the record.
+        n_samples: usize,
+    },
+    /// The operating point given does not fit the model.
     #[error("{0}")]
     OperatingPoint(PlantError),
+    /// A setting is out of its range.
     #[error("{field}: {reason}")]
-    Setting { field: &'static str, reason: String },
+    Setting {
+        /// The setting.
+        field: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
 }
 
 fn describe_breaks(breaks: &[(usize, f64)]) -> String {
@@ -197,9 +264,6 @@ impl PrepareError {
 
 /// How many irregular spacings an error or a report names.
 const BREAKS_NAMED: usize = 3;
-/// A channel's departure from its first value, as a share of its range over the record, that
-/// ends the initial rest: a deliberate move is a large part of the range, noise a small one.
-const REST_DEPARTURE: f64 = 0.05;
 
 /// The dataset and the model as the analysis needs them; see the module docs.
 pub fn prepare(dataset: &Dataset, model: &TfMatrix, settings: &PrepareSettings) -> Result<Prepared, PrepareError> {
@@ -388,271 +452,5 @@ fn clean_moments(values: &[f64], excluded: &[bool]) -> (f64, f64) {
     (mean, variance.sqrt())
 }
 
-/// Decides the units and subtracts the operating point when the data are absolute.
-fn remove_levels(data: &mut Dataset, model: &TfMatrix, settings: &PrepareSettings) -> Result<Levels, PrepareError> {
-    let given = match &settings.operating_point {
-        Some(point) => {
-            // Checked against the model's channels like a model's own.
-            model.with_operating_point(point.clone()).map_err(PrepareError::OperatingPoint)?;
-            Some((point.clone(), OperatingPointSource::Request))
-        }
-        None => model.operating_point().map(|point| (point.clone(), OperatingPointSource::Model)),
-    };
-    let (absolute, reason) = match (settings.units, &given) {
-        (DataUnits::Absolute, _) => (true, "the request says the data are in absolute units".to_string()),
-        (DataUnits::Deviation, _) => (false, "the request says the data are deviation variables".to_string()),
-        (DataUnits::Auto, Some((point, _))) => nearer_operating_point(data, model, point),
-        (DataUnits::Auto, None) => starts_away_from_zero(data, model),
-    };
-    let mut notes = Vec::new();
-    if !absolute {
-        if let Some((_, source)) = &given {
-            let whose = if *source == OperatingPointSource::Request { "the request's" } else { "the model's" };
-            notes.push(format!("{whose} operating point was not subtracted"));
-        }
-        return Ok(Levels {
-            absolute,
-            reason,
-            source: OperatingPointSource::None,
-            operating_point: None,
-            estimate_window: None,
-            notes,
-        });
-    }
-    let (point, source, window) = match given {
-        Some((point, source)) => (point, source, None),
-        None => {
-            let window = initial_rest(data);
-            if window.len() == 1 {
-                notes.push(
-                    "the record moves from its first sample on, so the estimated operating point is that sample's \
-                     values; give the operating point if the plant was not at rest there"
-                        .to_string(),
-                );
-            }
-            let mean = |values: &[f64]| {
-                let (sum, count) = values[window.clone()]
-                    .iter()
-                    .zip(&data.excluded[window.clone()])
-                    .filter(|(_, e)| !**e)
-                    .fold((0.0, 0usize), |(s, c), (v, _)| (s + v, c + 1));
-                if count == 0 { values[window.start] } else { sum / count as f64 }
-            };
-            let point = OperatingPoint {
-                inputs: data.u.channels().iter().map(|ch| mean(ch)).collect(),
-                outputs: data.y.channels().iter().map(|ch| mean(ch)).collect(),
-            };
-            (point, OperatingPointSource::Estimated, Some(window))
-        }
-    };
-    let subtract = |signals: &mut Signals, levels: &[f64]| {
-        for (c, level) in levels.iter().enumerate() {
-            signals.channel_mut(c).iter_mut().for_each(|v| *v -= level);
-        }
-    };
-    subtract(&mut data.u, &point.inputs);
-    subtract(&mut data.y, &point.outputs);
-    subtract(&mut data.r, &point.outputs);
-    if let Some(ym) = data.ym.as_mut() {
-        subtract(ym, &point.outputs);
-    }
-    Ok(Levels { absolute, reason, source, operating_point: Some(point), estimate_window: window, notes })
-}
-
-/// With an operating point: the two readings of each channel's mean `m`, "a deviation near 0"
-/// and "an absolute value near the operating point `p`", are weighed by the log-likelihood
-/// ratio `(m² − (m − p)²) / (2 s²)` with the channel's spread `s`, summed over the channels;
-/// the data are absolute when it is positive.
-fn nearer_operating_point(data: &Dataset, model: &TfMatrix, point: &OperatingPoint) -> (bool, String) {
-    let channels = data
-        .u
-        .channels()
-        .iter()
-        .zip(&point.inputs)
-        .zip(model.inputs())
-        .chain(data.y.channels().iter().zip(&point.outputs).zip(model.outputs()))
-        .chain(data.r.channels().iter().zip(&point.outputs).zip(model.outputs()));
-    let mut total = 0.0;
-    let mut strongest: Option<(f64, String, f64, f64)> = None;
-    for ((values, &level), name) in channels {
-        let (mean, spread) = clean_moments(values, &data.excluded);
-        // A constant channel has no spread to weigh by; its scale is then its own size.
-        let scale = if spread > 0.0 { spread } else { mean.abs().max(level.abs()).max(f64::MIN_POSITIVE) };
-        let score = (mean * mean - (mean - level).powi(2)) / (2.0 * scale * scale);
-        total += score;
-        if strongest.as_ref().is_none_or(|(s, ..)| score.abs() > s.abs()) {
-            strongest = Some((score, name.clone(), mean, level));
-        }
-    }
-    let (_, name, mean, level) = strongest.expect("a model has at least one input and one output");
-    let absolute = total > 0.0;
-    let nearer = if absolute { "the operating point" } else { "zero" };
-    (
-        absolute,
-        format!(
-            "the data's levels lie nearer {nearer} than the other (most clearly {name}: mean {mean:.4} against {level})"
-        ),
-    )
-}
-
-/// Without an operating point: deviation variables start at zero, so an output whose initial
-/// level is farther from zero than its record's standard deviation marks absolute data.
-fn starts_away_from_zero(data: &Dataset, model: &TfMatrix) -> (bool, String) {
-    let window = initial_rest(data);
-    let mut farthest: Option<(f64, &str, f64)> = None;
-    for (values, name) in data.y.channels().iter().zip(model.outputs()) {
-        let start = values[window.start];
-        let (_, spread) = clean_moments(values, &data.excluded);
-        let distance = if spread > 0.0 {
-            start.abs() / spread
-        } else if start == 0.0 {
-            0.0
-        } else {
-            f64::INFINITY
-        };
-        if farthest.is_none_or(|(d, ..)| distance > d) {
-            farthest = Some((distance, name, start));
-        }
-    }
-    let (distance, name, start) = farthest.expect("a model has at least one output");
-    let absolute = distance > 1.0;
-    let verdict = if absolute { "absolute units" } else { "deviation variables" };
-    (
-        absolute,
-        format!("{name} starts at {start:.4}, {distance:.1} standard deviations of its record from zero: {verdict}"),
-    )
-}
-
-/// The samples before the record's first move: before any setpoint changes and before any
-/// input or output departs from its first value by more than [`REST_DEPARTURE`] of its range.
-/// At least the first sample.
-fn initial_rest(data: &Dataset) -> Range<usize> {
-    let n = data.n_samples();
-    let first_move = |values: &[f64], threshold: f64| values.iter().position(|v| (v - values[0]).abs() > threshold);
-    let range = |values: &[f64]| {
-        let clean = values.iter().zip(&data.excluded).filter(|(_, e)| !**e).map(|(v, _)| *v);
-        let (lo, hi) = clean.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
-        if hi > lo { hi - lo } else { 0.0 }
-    };
-    let setpoints = data.r.channels().iter().filter_map(|ch| first_move(ch, 1e-9 * ch[0].abs().max(1.0)));
-    let signals =
-        data.u.channels().iter().chain(data.y.channels()).filter_map(|ch| first_move(ch, REST_DEPARTURE * range(ch)));
-    let end = setpoints.chain(signals).min().unwrap_or(n).max(1);
-    0..end
-}
-
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::plant::wood_berry;
-
-    fn dataset(time: Vec<f64>, base: TimeBase, u: Vec<Vec<f64>>, y: Vec<Vec<f64>>) -> Dataset {
-        let n = time.len();
-        let s = |c: Vec<Vec<f64>>| Signals::from_channels(c).unwrap();
-        Dataset::new(Some(time), Signals::zeros(2, n), s(u), s(y), None).unwrap().with_time_base(base)
-    }
-
-    fn steps(n: usize, level: f64) -> Vec<f64> {
-        (0..n).map(|k| level + if k >= n / 2 { 1.0 } else { 0.0 }).collect()
-    }
-
-    #[test]
-    fn irregular_spacing_names_the_first_rows_where_it_breaks() {
-        let mut time: Vec<f64> = (0..50).map(f64::from).collect();
-        time[20] = 20.5;
-        time[31] = 31.5;
-        let data = dataset(time, TimeBase::Number, vec![steps(50, 0.0); 2], vec![steps(50, 0.0); 2]);
-        let err = prepare(&data, &wood_berry(), &PrepareSettings::default()).unwrap_err();
-        assert_eq!(err.field(), "t");
-        assert!(err.to_string().contains("data rows 20 to 21 are 1.5 apart"), "{err}");
-        assert!(err.to_string().contains("rows 21 to 22 are 0.5 apart"), "{err}");
-        let resampled =
-            prepare(&data, &wood_berry(), &PrepareSettings { resample: true, ..Default::default() }).unwrap();
-        let record = resampled.preparation.sampling.resampling.expect("resampling is reported");
-        assert_eq!((record.n_samples_before, record.n_samples_after), (50, 50));
-        assert_eq!(resampled.dataset.time[21], 21.0);
-        let backwards = dataset(vec![0.0, 1.0, 1.0], TimeBase::Number, vec![vec![0.0; 3]; 2], vec![vec![0.0; 3]; 2]);
-        assert!(matches!(
-            prepare(&backwards, &wood_berry(), &PrepareSettings::default()),
-            Err(PrepareError::TimeNotIncreasing { row: 2, .. })
-        ));
-    }
-
-    #[test]
-    fn timestamps_give_the_sample_time_in_the_models_unit_and_resample_the_model() {
-        let time = (0..40).map(|k| 1.8e9 + 30.0 * f64::from(k)).collect();
-        let data = dataset(time, TimeBase::Timestamp, vec![steps(40, 0.0); 2], vec![steps(40, 0.0); 2]);
-        let prepared = prepare(&data, &wood_berry(), &PrepareSettings::default()).unwrap();
-        let sampling = &prepared.preparation.sampling;
-        assert_eq!((sampling.sample_time, sampling.model_resampled, sampling.time_unit_assumed), (0.5, true, false));
-        assert_eq!(prepared.model.ts(), 0.5);
-        assert_eq!(prepared.model.submodels(), wood_berry().submodels());
-    }
-
-    #[test]
-    fn missing_values_are_held_and_their_samples_excluded() {
-        let mut y = steps(10, 0.0);
-        y[0] = f64::NAN;
-        y[4] = f64::NAN;
-        y[5] = f64::NAN;
-        let mut u = steps(10, 0.0);
-        u[8] = f64::NAN;
-        let data = dataset(
-            (0..10).map(f64::from).collect(),
-            TimeBase::Index,
-            vec![u, steps(10, 0.0)],
-            vec![y, steps(10, 0.0)],
-        );
-        let prepared = prepare(&data, &wood_berry(), &PrepareSettings::default()).unwrap();
-        let gaps = &prepared.preparation.gaps;
-        assert_eq!(gaps.runs, vec![0..1, 4..6, 8..9]);
-        assert_eq!(gaps.missing_per_channel, vec![("u1".to_string(), 1), ("y1".to_string(), 3)]);
-        assert_eq!(prepared.dataset.y.channel(0)[..7], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
-        assert_eq!(prepared.dataset.u.channel(0)[8], 1.0);
-        assert!(prepared.check_clean(6).is_ok());
-        let err = prepared.check_clean(7).unwrap_err();
-        assert!(
-            err.to_string().contains("6 of 10 samples are clean") && err.to_string().contains("at least 7"),
-            "{err}"
-        );
-    }
-
-    #[test]
-    fn absolute_data_become_deviations_around_the_given_or_estimated_operating_point() {
-        let n = 60;
-        let deviation = |level: f64| (0..n).map(|k| level + if k >= 20 { 0.3 } else { 0.0 }).collect::<Vec<f64>>();
-        let absolute = dataset(
-            (0..n).map(f64::from).collect(),
-            TimeBase::Index,
-            vec![deviation(1.95), deviation(1.71)],
-            vec![deviation(96.0), deviation(0.5)],
-        );
-        let with_model = prepare(&absolute, &wood_berry(), &PrepareSettings::default()).unwrap();
-        assert_eq!(with_model.preparation.levels.source, OperatingPointSource::Model);
-        assert!((with_model.dataset.y.channel(0)[30] - 0.3).abs() < 1e-12);
-        assert!((with_model.dataset.r.channel(0)[0] + 96.0).abs() < 1e-12, "setpoints around the outputs' level");
-
-        let bare = TfMatrix::new(1.0, wood_berry().submodels().to_vec(), vec![], vec![]).unwrap();
-        let estimated = prepare(&absolute, &bare, &PrepareSettings::default()).unwrap();
-        let levels = &estimated.preparation.levels;
-        assert_eq!((levels.source, levels.estimate_window.clone()), (OperatingPointSource::Estimated, Some(0..20)));
-        assert_eq!(levels.operating_point.as_ref().unwrap().outputs, vec![96.0, 0.5]);
-
-        let deviations = dataset(
-            (0..n).map(f64::from).collect(),
-            TimeBase::Index,
-            vec![deviation(0.0), deviation(0.0)],
-            vec![deviation(0.0), deviation(0.0)],
-        );
-        for model in [wood_berry(), bare] {
-            let kept = prepare(&deviations, &model, &PrepareSettings::default()).unwrap();
-            assert_eq!(
-                kept.preparation.levels.source,
-                OperatingPointSource::None,
-                "{}",
-                kept.preparation.levels.reason
-            );
-            assert_eq!(kept.dataset.y, deviations.y);
-        }
-    }
-}
+mod tests;
