@@ -7,6 +7,7 @@ use crate::data::{Dataset, PREDICTION_TOLERANCE, PrepareError, PrepareSettings, 
 use crate::detect::{DetectError, LocaliseSettings, model_predictions};
 use crate::diagnose;
 use crate::document::PreparationDto;
+use crate::document::comparison::{ComparisonDto, PREDICTION_POINTS, STEP_POINTS, StepResponseDto};
 use crate::document::report::{AnalysisReport, ControllerPredictionsDto};
 use crate::plant::TfMatrix;
 use crate::sim::{ClosedLoopSpec, SimError, run_closed_loop};
@@ -126,8 +127,20 @@ pub fn analysis_report(
         .and_then(|spec| diagnose::closed_loop_comparison(spec, &analysis.extended_model, &analysis.findings).ok());
     progress(1.0);
     let preparation = PreparationDto::new(&prepared.preparation, model).with_offsets(&analysis, model);
-    let report = AnalysisReport::new(&analysis, data.n_samples(), closed_loop.as_ref()).with_preparation(preparation);
-    let predictions = check_predictions(data, model, &model_predictions(data, model), PREDICTION_TOLERANCE);
+    let nominal = model_predictions(data, model);
+    let comparison = diagnose::compare_predictions(
+        data,
+        model,
+        &analysis.held_out_extension,
+        &nominal,
+        analysis.improvement.held_out.clone(),
+        PREDICTION_POINTS,
+    );
+    let steps = diagnose::step_responses(model, &analysis.extended_model, STEP_POINTS);
+    let report = AnalysisReport::new(&analysis, data.n_samples(), closed_loop.as_ref())
+        .with_preparation(preparation)
+        .with_comparison(ComparisonDto::from(&comparison), steps.iter().map(StepResponseDto::from).collect());
+    let predictions = check_predictions(data, model, &nominal, PREDICTION_TOLERANCE);
     Ok(match predictions {
         Some(check) => report.with_controller_predictions(ControllerPredictionsDto::new(&check, model)),
         None => report,

@@ -113,7 +113,7 @@ fn residuals(dataset: &Dataset, prediction: &Signals, recorded: &Samples) -> Vec
 /// `(G_ext − G) u`, path by path: only the submodels the extension replaced are simulated
 /// (usually one or two), each as its own transfer function; the state-space realisation of the
 /// whole matrix, twice, cost more than the rest of the diagnosis.
-fn extension_change(dataset: &Dataset, model: &TfMatrix, extended: &TfMatrix) -> Signals {
+pub(super) fn extension_change(dataset: &Dataset, model: &TfMatrix, extended: &TfMatrix) -> Signals {
     let mut change = Signals::zeros(dataset.n_outputs(), dataset.n_samples());
     for i in 0..model.n_outputs() {
         for j in 0..model.n_inputs() {

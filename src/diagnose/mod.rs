@@ -11,12 +11,16 @@
 
 mod cause;
 mod closed_loop;
+mod compare;
 mod extend;
 mod improvement;
 mod pmr;
 
 pub use cause::{Cause, CauseEvidence};
 pub use closed_loop::{ClosedLoopComparison, SubmodelDistance, TrackingChange, closed_loop_comparison};
+pub use compare::{
+    OutputComparison, PredictionComparison, StepComparison, compare_predictions, fit_pct, step_responses,
+};
 pub use extend::Finding;
 pub use improvement::{Improvement, OutputImprovement, improvement};
 pub use pmr::{PmrCheck, pmr_check};
@@ -67,6 +71,9 @@ pub struct Analysis {
     pub paper_fir: Result<PaperReport, DetectError>,
     pub findings: Vec<Finding>,
     pub extended_model: TfMatrix,
+    /// The extension estimated on the samples `0..n_identification` alone: the one
+    /// `improvement` judges on the rest.
+    pub held_out_extension: TfMatrix,
     pub improvement: Improvement,
     /// The improvement is measured with an extension estimated on `0..n_identification` only;
     /// the rest are held out.
@@ -124,16 +131,17 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
         || diagnose_on(dataset.n_samples()),
         || {
             let held_out_extension = extend::extended_model(model, &diagnose_on(n_identification)?);
-            Ok::<_, DetectError>(improvement(
+            let improvement = improvement(
                 dataset,
                 model,
                 &held_out_extension,
                 &localisation.noise_models,
                 n_identification..dataset.n_samples(),
-            ))
+            );
+            Ok::<_, DetectError>((held_out_extension, improvement))
         },
     );
-    let (findings, improvement) = (findings?, improvement?);
+    let (findings, (held_out_extension, improvement)) = (findings?, improvement?);
     let extended_model = extend::extended_model(model, &findings);
     Ok(Analysis {
         method: settings.method,
@@ -143,6 +151,7 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
         paper_fir,
         findings,
         extended_model,
+        held_out_extension,
         improvement,
         n_identification,
     })

@@ -10,6 +10,7 @@
 //! model came from.
 
 mod analysis;
+pub mod comparison;
 mod model;
 mod preparation;
 pub mod report;

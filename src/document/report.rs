@@ -6,6 +6,7 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::comparison::{ComparisonDto, StepResponseDto};
 use super::{ModelDto, PreparationDto, SubmodelDto};
 use crate::data::PredictionCheck;
 use crate::detect::{
@@ -54,6 +55,14 @@ pub struct AnalysisReport {
     /// the model under test: a finding of its own. Absent when the file has none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub controller_predictions: Option<ControllerPredictionsDto>,
+    /// The measured outputs against the given and the extended model's predictions, with the
+    /// fit of each on the held-out samples.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub comparison: Option<ComparisonDto>,
+    /// The unit-step response of every submodel with a path, under the given model and under
+    /// `extended_model`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step_responses: Option<Vec<StepResponseDto>>,
 }
 
 /// The file's `ym` against the model's own prediction from `u`, on the prepared data. A
@@ -505,6 +514,8 @@ impl AnalysisReport {
             n_identification: analysis.n_identification,
             preparation: None,
             controller_predictions: None,
+            comparison: None,
+            step_responses: None,
         }
     }
 
@@ -516,6 +527,11 @@ impl AnalysisReport {
     /// The report with its `controller_predictions` section.
     pub fn with_controller_predictions(self, predictions: ControllerPredictionsDto) -> Self {
         Self { controller_predictions: Some(predictions), ..self }
+    }
+
+    /// The report with its `comparison` and `step_responses` sections.
+    pub fn with_comparison(self, comparison: ComparisonDto, step_responses: Vec<StepResponseDto>) -> Self {
+        Self { comparison: Some(comparison), step_responses: Some(step_responses), ..self }
     }
 }
 

@@ -5,6 +5,7 @@
 import { API, ApiError, api } from './api.js';
 import { $, el, setStatus } from './dom.js';
 import { clearError } from './feedback.js';
+import { renderComparison, renderStepResponses, resizeComparison, stepLink } from './compare.js';
 import { fmt, fmtP, fmtPct, fmtTime, isNum, signedPct } from './format.js';
 import { adoptModel, renderModelView } from './model-editor.js';
 import { METHOD_LABELS, describeMismatches, dims, inputName, isZeroPath, outputName, parseSubName, resolveModel, subName, unitsFor, withUnit } from './models.js';
@@ -88,6 +89,8 @@ function renderResults() {
   guarded($('#res-grid'), 'the submodel matrix', () => renderGrid(model, report, u, sim));
   guarded($('#res-improvement'), 'the improvement', () => renderImprovement(model, report, u));
   guarded($('#res-closed-loop'), 'the closed-loop comparison', () => renderClosedLoop(model, report, u));
+  guarded($('#res-comparison'), 'the prediction comparison', () => renderComparison($('#res-comparison'), model, report, u));
+  guarded($('#res-steps'), 'the step responses', () => renderStepResponses($('#res-steps'), model, report, u));
   guarded($('#res-findings'), 'the findings', () => renderFindings(model, report, u));
   guarded($('#res-tests'), "every submodel's test", () => renderTests(report));
   guarded($('#res-extended'), 'the extended model', () => renderExtended(model, report));
@@ -141,11 +144,12 @@ function renderGrid(model, report, u, sim) {
         return el('span', { class: 'small', text: `paper, ${block.label}: max|r| ${fmt(s.maxAbs, 3)} ${s.flagged ? '> ' : '≤ '}${fmt(s.limitHigh, 3)}${s.flagged ? ' ⚠' : ''}` });
       });
       const inj = injectedFor(sim, name);
+      const step = report.step_responses?.some((r) => r.submodel === name) ? stepLink(name) : null;
       return el('td', {
         class: state, dataset: { submodel: name, flagged: String(isFlagged), injected: String(Boolean(inj)) },
       },
       el('span', { class: 'name', text: name }), ' ', el('span', { class: 'small', text: `${outputName(model, i)} ← ${inputName(model, j)}` }),
-      el('span', { class: 'verdict-word', text: word }), causes, stats, paperLines,
+      el('span', { class: 'verdict-word', text: word }), causes, stats, paperLines, step,
       inj ? el('span', { class: 'inj', text: `◆ injected: ${describeMismatches({ mismatches: [inj] }).replace(`${name} `, '')}` }) : null);
     })));
   const alpha = fmt(report.method?.per_test_alpha ?? report.per_test_alpha, 2);
@@ -306,6 +310,9 @@ export function wireResults() {
   let resizeFrame = 0;
   new ResizeObserver(() => {
     cancelAnimationFrame(resizeFrame);
-    resizeFrame = requestAnimationFrame(resizeSeries);
+    resizeFrame = requestAnimationFrame(() => {
+      resizeSeries();
+      resizeComparison();
+    });
   }).observe($('#main'));
 }

@@ -181,6 +181,73 @@ async function checkResults(label, analysisId, hidden) {
     check(`${label}: no tracking table where the report has no closed-loop comparison`, tracking.length === 0, JSON.stringify(tracking));
   }
 
+  // The measured outputs against both models' predictions: the page's fit is the report's,
+  // and the estimation samples are shaded on the drawn canvas.
+  const comparison = report.comparison;
+  check(`${label}: the report compares the predictions with a fit per output`, comparison?.outputs?.length === 2 &&
+    comparison.outputs.every((o) => Number.isFinite(o.fit_model_pct) && Number.isFinite(o.fit_extended_pct) && o.fit_model_pct <= 100),
+    JSON.stringify(comparison?.outputs?.map((o) => [o.fit_model_pct, o.fit_extended_pct])));
+  const fitRows = await page.$$eval('#res-comparison table[data-table="fit"] tbody tr', (rows) => rows.map((row) => Array.from(row.cells).map((c) => c.textContent.trim())));
+  const pct = (x) => `${x.toFixed(2).replace('-', '−')} %`;
+  check(`${label}: the fit table shows the report's fit % of both models for each output`, fitRows.length === 2 &&
+    fitRows.every((cells, k) => cells[1] === pct(comparison.outputs[k].fit_model_pct) && cells[2] === pct(comparison.outputs[k].fit_extended_pct)),
+    JSON.stringify(fitRows));
+  const comparisonPlots = await page.$$eval('#res-comparison [data-plot="comparison"]', (boxes) => boxes.map((box) => {
+    const canvas = box.querySelector('canvas');
+    const legend = Array.from(box.querySelectorAll('.u-legend .u-label')).map((n) => n.textContent);
+    // The shading is a translucent grey (85, 93, 102) on the transparent canvas, under the
+    // lines: count its pixels along a few rows of the plotting area (a line held at one level
+    // covers one row for long stretches) and keep the best.
+    const ctx = canvas.getContext('2d');
+    const { width, height } = canvas;
+    const shadedIn = (y) => {
+      const row = ctx.getImageData(0, Math.floor(height * y), width, 1).data;
+      let shaded = 0;
+      for (let k = 0; k < row.length; k += 4) if (row[k + 3] >= 20 && row[k + 3] <= 60 && Math.abs(row[k] - 85) < 20 && Math.abs(row[k + 2] - 102) < 20) shaded++;
+      return shaded / width;
+    };
+    return { legend, shadedFraction: Math.max(...[0.1, 0.3, 0.5, 0.7].map(shadedIn)) };
+  }));
+  check(`${label}: one comparison plot per output with measured, given and extended lines`, comparisonPlots.length === 2 &&
+    comparisonPlots.every((c) => ['given model', 'extended model'].every((l) => c.legend.includes(l)) && c.legend.some((l) => /^measured/.test(l))),
+    JSON.stringify(comparisonPlots.map((c) => c.legend)));
+  const heldShare = comparison.held_out[0] / report.n_samples;
+  check(`${label}: the estimation samples are shaded on each comparison plot`, comparisonPlots.every((c) => c.shadedFraction > 0.5 * heldShare && c.shadedFraction < heldShare),
+    `${comparisonPlots.map((c) => c.shadedFraction.toFixed(2)).join(', ')} of the width shaded, estimation ${heldShare.toFixed(2)} of the run`);
+
+  // Step responses: one per submodel with a path, each reached from its grid cell.
+  const steps = report.step_responses || [];
+  const stepPlots = await page.$$eval('#res-steps [data-plot="step"]', (n) => n.map((x) => x.dataset.submodel));
+  check(`${label}: a step-response plot for each submodel of the report`, steps.length === 4 && sameSet(stepPlots, steps.map((s) => s.submodel)),
+    `${stepPlots.join(',')}`);
+  // Each extended response settles at its submodel's gain in the report's extended model; a
+  // finding of a wrong gain shows as two different final values.
+  const gainOf = (sub) => (sub.den ? sub.num.at(-1) / sub.den.at(-1) : sub.gain ?? 0);
+  const settled = steps.map((step) => {
+    const [i, j] = [Number(step.submodel[1]) - 1, Number(step.submodel[2]) - 1];
+    const gain = gainOf(report.extended_model.submodels[i][j]);
+    return { name: step.submodel, gain, last: step.extended.at(-1), ok: Math.abs(step.extended.at(-1) - gain) <= 0.01 * Math.abs(gain) + 1e-9 };
+  });
+  check(`${label}: each extended step response settles at the gain of the report's extended model`, settled.length > 0 && settled.every((x) => x.ok),
+    JSON.stringify(settled.filter((x) => !x.ok)));
+  const gainFinding = (report.findings || []).find((f) => f.causes?.includes('gain'));
+  const gainStep = gainFinding && steps.find((s) => s.submodel === gainFinding.submodel);
+  if (gainStep) {
+    const [lastModel, lastExtended] = [gainStep.model.at(-1), gainStep.extended.at(-1)];
+    check(`${label}: the step response of ${gainStep.submodel}, found with a wrong gain, ends elsewhere under the extension`,
+      Math.abs(lastModel - lastExtended) > 0.01 * Math.abs(lastModel), `final values ${lastModel} and ${lastExtended}`);
+  }
+  const target = gainStep?.submodel || steps.find((s) => report.flagged.includes(s.submodel))?.submodel || steps[0]?.submodel;
+  if (target) {
+    await page.click(`#res-grid td[data-submodel="${target}"] a[data-step-link]`);
+    const reached = await page.evaluate((name) => ({
+      focused: document.activeElement?.id, hash: location.hash,
+      visible: (() => { const r = document.getElementById(`step-${name}`).getBoundingClientRect(); return r.top >= 0 && r.bottom <= window.innerHeight + 1; })(),
+    }), target);
+    check(`${label}: the grid cell of ${target} links to its step response and keeps the analysis address`,
+      reached.focused === `step-${target}` && reached.visible && /analysis=/.test(reached.hash), JSON.stringify(reached));
+  }
+
   const filled = await page.evaluate(() => {
     const rows = (sel) => Array.from(document.querySelectorAll(`${sel} tbody tr`));
     const full = (trs) => trs.length > 0 && trs.every((tr) => Array.from(tr.cells).every((c) => c.textContent.trim() !== ''));
