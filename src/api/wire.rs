@@ -161,7 +161,7 @@ pub struct JobSummary {
 pub struct SimulationView {
     pub id: String,
     pub status: JobStatus,
-    /// 0 to 1.
+    /// 0 to 1: the share of `n_samples` simulated, updated every 1024 samples.
     pub progress: f64,
     /// How many times a worker started it; a restart that interrupts it queues it again,
     /// up to `MPMSCOPE_MAX_ATTEMPTS` starts.
@@ -187,7 +187,10 @@ pub struct SimulationView {
 pub struct AnalysisView {
     pub id: String,
     pub status: JobStatus,
-    /// 0 to 1.
+    /// 0 to 1: `k/4` as the k-th of four stages begins: 0 preparing the data, 0.25 testing
+    /// every submodel and diagnosing the flagged ones, 0.5 re-running the closed loop with the
+    /// extended model (data simulated here, something flagged), 0.75 comparing the
+    /// predictions and writing the report.
     pub progress: f64,
     /// How many times a worker started it; a restart that interrupts it queues it again,
     /// up to `MPMSCOPE_MAX_ATTEMPTS` starts.

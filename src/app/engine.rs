@@ -10,7 +10,7 @@ use crate::document::PreparationDto;
 use crate::document::comparison::{ComparisonDto, PREDICTION_POINTS, STEP_POINTS, StepResponseDto};
 use crate::document::report::{AnalysisReport, ControllerPredictionsDto};
 use crate::plant::TfMatrix;
-use crate::sim::{ClosedLoopSpec, SimError, run_closed_loop};
+use crate::sim::{ClosedLoopSpec, SimError, run_closed_loop_reporting};
 
 /// What a simulation job produces.
 #[derive(Debug, Clone, PartialEq)]
@@ -69,8 +69,8 @@ pub struct Numerics;
 
 impl Engine for Numerics {
     fn simulate(&self, spec: &ClosedLoopSpec, progress: &Progress) -> Result<SimulationOutput, JobFailure> {
-        let run = run_closed_loop(spec).map_err(sim_failure)?;
-        progress.set(1.0);
+        let n = spec.n_samples.max(1) as f64;
+        let run = run_closed_loop_reporting(spec, &mut |done| progress.set(done as f64 / n)).map_err(sim_failure)?;
         let summary = serde_json::json!({
             "solve_counts": {
                 "unconstrained": run.counts.unconstrained,
@@ -95,11 +95,26 @@ impl Engine for Numerics {
     }
 }
 
+/// The stages of an analysis, in the order it goes through them. As stage `k` (0-based)
+/// begins, the job's progress becomes `k / ANALYSIS_STAGES.len()`; the closed-loop stage is
+/// passed over for data not simulated here, or when nothing was flagged.
+pub const ANALYSIS_STAGES: [&str; 4] = [
+    "preparing the data",
+    "testing every submodel, diagnosing the flagged ones and judging the extension on held-out samples",
+    "re-running the closed loop with the extended model",
+    "comparing the predictions and writing the report",
+];
+
+/// The progress at the start of `stage`, an index into [`ANALYSIS_STAGES`].
+fn stage_start(stage: usize) -> f64 {
+    stage as f64 / ANALYSIS_STAGES.len() as f64
+}
+
 /// The whole analysis of recorded data, as the service's jobs and the command line run it: the
 /// data prepared (deviation variables, the model at their sample time, gaps filled and
 /// excluded), checked for enough clean samples, analysed and reported with what was done, and
 /// the file's own predictions `ym`, when it has them, compared with the model's.
-/// `progress` hears the share done.
+/// `progress` hears the share done as each of the [`ANALYSIS_STAGES`] begins.
 pub fn analysis_report(
     dataset: &Dataset,
     model: &TfMatrix,
@@ -107,6 +122,7 @@ pub fn analysis_report(
     origin: Option<&ClosedLoopSpec>,
     progress: &dyn Fn(f64),
 ) -> Result<AnalysisReport, JobFailure> {
+    progress(stage_start(0));
     let prepared = prepare(dataset, model, &options.preparation).map_err(prepare_failure)?;
     let needed = super::required_samples(options, &prepared.model)
         .map_err(|e| JobFailure::new("invalid_value", e.to_string()))?;
@@ -118,14 +134,15 @@ pub fn analysis_report(
         identification_fraction: options.identification_fraction,
     };
     let (data, model) = (&prepared.dataset, &prepared.model);
+    progress(stage_start(1));
     let analysis = diagnose::analyze(data, model, &settings).map_err(detect_failure)?;
-    progress(0.8);
     // The loop can only be re-run with the extended model in the controller when the data
     // came from a simulation whose plant is known; its failure costs the comparison only.
-    let closed_loop = origin
-        .filter(|_| !analysis.findings.is_empty())
-        .and_then(|spec| diagnose::closed_loop_comparison(spec, &analysis.extended_model, &analysis.findings).ok());
-    progress(1.0);
+    let closed_loop = origin.filter(|_| !analysis.findings.is_empty()).and_then(|spec| {
+        progress(stage_start(2));
+        diagnose::closed_loop_comparison(spec, &analysis.extended_model, &analysis.findings).ok()
+    });
+    progress(stage_start(3));
     let preparation = PreparationDto::new(&prepared.preparation, model).with_offsets(&analysis, model);
     let nominal = model_predictions(data, model);
     let comparison = diagnose::compare_predictions(

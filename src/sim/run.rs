@@ -57,6 +57,19 @@ pub struct ClosedLoopRun {
 
 /// Simulates the plant under the MPC for `spec.n_samples` samples.
 pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError> {
+    run_closed_loop_reporting(spec, &mut |_| {})
+}
+
+/// How often [`run_closed_loop_reporting`] says how far it has got, in samples: often enough
+/// for a progress bar, rarely enough to cost nothing against the MPC's step.
+pub const PROGRESS_EVERY: usize = 1024;
+
+/// [`run_closed_loop`], telling `samples_done` the number of samples simulated every
+/// [`PROGRESS_EVERY`] samples and once at the end.
+pub fn run_closed_loop_reporting(
+    spec: &ClosedLoopSpec,
+    samples_done: &mut dyn FnMut(usize),
+) -> Result<ClosedLoopRun, SimError> {
     spec.validate()?;
     let plant_tf = spec.effective_plant()?;
     let plant = plant_tf.discretise();
@@ -98,6 +111,9 @@ pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError>
     let mut residual = vec![0.0; p];
     let mut setpoint = vec![0.0; p];
     for k in 0..n {
+        if k % PROGRESS_EVERY == 0 {
+            samples_done(k);
+        }
         let yp = plant_state.output();
         let ymk = model_state.output();
         for i in 0..p {
@@ -123,6 +139,7 @@ pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError>
         counts.record(mv.status);
         statuses.push(mv.status);
     }
+    samples_done(n);
 
     let time = (0..n).map(|k| k as f64).collect();
     let dataset = Dataset::new(Some(time), r, u, y, Some(ym)).map_err(SimError::Dataset)?;

@@ -54,21 +54,46 @@ export function fieldProblem(input, message) {
   return error;
 }
 
-/** Polls a job with a progress bar and status text; returns the finished job. The service
- * knows whether a job waits or runs, not how far its numerics have got: the bar (given no
- * value in the page) is indeterminate, and the text says what is known and for how long. */
+// An analysis's stages as the service reports them (AnalysisView.progress in the OpenAPI
+// document): its progress is k/4 as the k-th begins.
+const ANALYSIS_STAGES = [
+  'preparing the data',
+  'testing every submodel and diagnosing the flagged ones',
+  're-running the closed loop with the extended model',
+  'comparing the predictions and writing the report',
+];
+
+/** How far a running job has got, as the bar shows it and in words: a simulation by samples
+ * (its progress is the share simulated), an analysis by stage. */
+function progressOf(kind, job) {
+  if (kind === 'simulations') {
+    const n = job.request?.n_samples;
+    if (!Number.isFinite(n)) return { value: job.progress, max: 1, text: 'simulating' };
+    return { value: job.progress, max: 1, text: `sample ${Math.round(job.progress * n)} of ${n}` };
+  }
+  const count = ANALYSIS_STAGES.length;
+  const stage = Math.min(count - 1, Math.floor(job.progress * count + 1e-9));
+  return { value: stage, max: count, text: `stage ${stage + 1} of ${count}: ${ANALYSIS_STAGES[stage]}` };
+}
+
+/** Polls a job with a progress bar and status text; returns the finished job. The bar is
+ * indeterminate while the job waits for a worker and follows the service's progress while it
+ * runs. */
 export async function trackJob(kind, id, progress, status, label) {
   progress.hidden = false;
-  let runningSince = null;
+  progress.removeAttribute('value');
   const describe = (job) => {
     if (job.status === 'queued') return 'waiting for a worker';
     if (job.status !== 'running') return job.status;
-    runningSince ??= Date.now();
-    return `running (${Math.round((Date.now() - runningSince) / 1000)} s)`;
+    const { value, max, text } = progressOf(kind, job);
+    progress.max = max;
+    progress.value = value;
+    return text;
   };
   try {
     return await waitForJob(kind, id, (job) => setStatus(status, `${label} ${job.id}: ${describe(job)}…`));
   } finally {
     progress.hidden = true;
+    progress.removeAttribute('value');
   }
 }

@@ -336,8 +336,10 @@ try {
   const progress = await page.evaluate(() => ({
     statuses: window.analysisStatuses, determinate: document.getElementById('an-progress').hasAttribute('value'),
   }));
-  check('the analysis progress claims no percentage it does not know', !progress.determinate && progress.statuses.length > 0 &&
-    progress.statuses.every((text) => !/%/.test(text)), JSON.stringify(progress.statuses.slice(0, 4)));
+  const running = progress.statuses.filter((text) => !/waiting for a worker|finished|succeeded/.test(text));
+  check('the analysis progress names its stages and claims no percentage', !progress.determinate && progress.statuses.length > 0 &&
+    progress.statuses.every((text) => !/%/.test(text)) && running.every((text) => /stage [1-4] of 4: \w/.test(text)),
+    JSON.stringify(progress.statuses.slice(0, 6)));
   const analysisId = await page.$eval('#results', (n) => n.dataset.analysisId);
   const report = await checkResults('analysis', analysisId, hidden);
   await page.screenshot({ path: join(SHOTS, '2-results-1280x800.png') });
@@ -494,6 +496,25 @@ try {
   await page.waitForFunction(() => /no-y2\.csv/.test(document.getElementById('csv-error').innerText));
   const noY2Error = await page.$eval('#csv-error', (n) => n.innerText);
   check('a CSV without y2 is told that column y2 is missing', /column y2 is missing/.test(noY2Error), noY2Error.replace(/\s+/g, ' '));
+
+  // ---------------------------------------------------------------- a long simulation
+  // Long enough to be seen running: its progress counts samples.
+  phase = 'long-simulation';
+  const longRun = 60_000;
+  await page.click('#tab-sim');
+  await page.fill('#sim-n', String(longRun));
+  await page.click('#sim-run');
+  await page.waitForFunction((n) => new RegExp(`sample \\d+ of ${n}`).test(document.getElementById('sim-status').textContent), longRun, { timeout: JOB_TIMEOUT_MS });
+  const during = await page.evaluate(() => {
+    const bar = document.getElementById('sim-progress');
+    return { status: document.getElementById('sim-status').textContent, determinate: bar.hasAttribute('value'), value: bar.value, max: bar.max, shown: !bar.hidden };
+  });
+  check('a running simulation counts its samples on a determinate bar',
+    during.determinate && during.shown && during.max === 1 && during.value >= 0 && during.value <= 1, JSON.stringify(during));
+  await page.waitForSelector(`#data-current[data-dataset-id]:not([data-dataset-id="${datasetId}"])`, { timeout: JOB_TIMEOUT_MS });
+  const longData = await page.$eval('#data-current', (n) => n.dataset.datasetId);
+  const longMeta = await apiJson(`/datasets/${longData}`);
+  check('the long simulation\'s data have all its samples', longMeta.n_samples === longRun, `${longMeta.n_samples} samples`);
 
   // ---------------------------------------------------------------- nothing else went wrong
   const expected = (p) => p.phase === 'bad-upload' && (
