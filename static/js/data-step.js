@@ -5,7 +5,7 @@ import { ApiError, api } from './api.js';
 import { $, $$, el, setStatus, setupTabs } from './dom.js';
 import { clearError, fieldProblem, labelOf, showError, trackJob } from './feedback.js';
 import { fmt, fmtTime } from './format.js';
-import { unusableModelError } from './model-editor.js';
+import { unusableModelError, useModel } from './model-editor.js';
 import { describeMismatches, dims, inputName, isZeroPath, outputName, sameList, subName, unitsFor, withUnit } from './models.js';
 import { drawPreparation } from './plots.js';
 import { jobsChanged, setCsvFile, setDataset, state, subscribe } from './state.js';
@@ -204,13 +204,24 @@ async function runSimulation() {
     showError(box, e, 'Check the simulation settings');
     return;
   }
+  await followSimulation(async () => {
+    const accepted = await api('/simulations', { method: 'POST', json: request });
+    // A reload while it runs comes back to this job (see resumeSimulation).
+    history.replaceState(null, '', `#simulation=${accepted.id}`);
+    jobsChanged();
+    return accepted.id;
+  });
+}
+
+/** Follows the simulation that `start` submits or names until its data are the data to
+ * analyse, with the Simulate button held and any failure shown in step 2. */
+async function followSimulation(start) {
+  const box = $('#sim-error');
   const button = $('#sim-run');
   button.disabled = true;
-  const progress = $('#sim-progress');
   try {
-    const accepted = await api('/simulations', { method: 'POST', json: request });
-    jobsChanged();
-    const job = await trackJob('simulations', accepted.id, progress, $('#sim-status'), 'Simulation');
+    const id = await start();
+    const job = await trackJob('simulations', id, $('#sim-progress'), $('#sim-status'), 'Simulation');
     const meta = await api(`/datasets/${encodeURIComponent(job.dataset_id)}`);
     setDataset(meta, job);
     setStatus($('#sim-status'), `Simulation ${job.id} finished: dataset ${meta.id}.`);
@@ -220,9 +231,20 @@ async function runSimulation() {
     setStatus($('#sim-status'), '');
   } finally {
     button.disabled = false;
-    progress.hidden = true;
     jobsChanged();
   }
+}
+
+/** Takes up the simulation the address names (`#simulation=ID`): after a reload while it ran,
+ * or from a link, step 1 takes its controller's model, its progress is followed again and its
+ * data become the data to analyse. */
+export function resumeSimulation(id) {
+  clearError($('#sim-error'));
+  return followSimulation(async () => {
+    const job = await api(`/simulations/${encodeURIComponent(id)}`);
+    useModel(job.request?.model ?? job.request?.plant);
+    return id;
+  });
 }
 
 // ---------------------------------------------------------------- upload

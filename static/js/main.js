@@ -5,7 +5,7 @@
 
 import { api } from './api.js';
 import { openAnalysis, renderAnalysisOptions, wireAnalysisStep } from './analysis-step.js';
-import { updateDataCurrent, wireDataStep } from './data-step.js';
+import { resumeSimulation, updateDataCurrent, wireDataStep } from './data-step.js';
 import { $, setStatus } from './dom.js';
 import { showError } from './feedback.js';
 import { loadPlants, wireModelEditor } from './model-editor.js';
@@ -47,7 +47,9 @@ async function start() {
   updateDataCurrent();
   refreshRunsSoon();
   const wanted = () => /analysis=([\w-]+)/.exec(location.hash)?.[1];
+  const simulation = /simulation=([\w-]+)/.exec(location.hash)?.[1];
   if (wanted()) openAnalysis(wanted());
+  else if (simulation) resumeSimulation(simulation);
   window.addEventListener('hashchange', () => {
     if (wanted() && wanted() !== state.result?.job.id) openAnalysis(wanted());
   });

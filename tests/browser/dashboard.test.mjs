@@ -497,9 +497,10 @@ try {
   const noY2Error = await page.$eval('#csv-error', (n) => n.innerText);
   check('a CSV without y2 is told that column y2 is missing', /column y2 is missing/.test(noY2Error), noY2Error.replace(/\s+/g, ' '));
 
-  // ---------------------------------------------------------------- a long simulation
-  // Long enough to be seen running: its progress counts samples.
-  phase = 'long-simulation';
+  // ---------------------------------------------------------------- a reload during a simulation
+  // A long run, so that it is still going when the page reloads: its progress counts samples,
+  // and the reloaded page takes the job up again from its address.
+  phase = 'reload-simulation';
   const longRun = 60_000;
   await page.click('#tab-sim');
   await page.fill('#sim-n', String(longRun));
@@ -507,19 +508,29 @@ try {
   await page.waitForFunction((n) => new RegExp(`sample \\d+ of ${n}`).test(document.getElementById('sim-status').textContent), longRun, { timeout: JOB_TIMEOUT_MS });
   const during = await page.evaluate(() => {
     const bar = document.getElementById('sim-progress');
-    return { status: document.getElementById('sim-status').textContent, determinate: bar.hasAttribute('value'), value: bar.value, max: bar.max, shown: !bar.hidden };
+    return { status: document.getElementById('sim-status').textContent, hash: location.hash, determinate: bar.hasAttribute('value'), value: bar.value, max: bar.max, shown: !bar.hidden };
   });
-  check('a running simulation counts its samples on a determinate bar',
-    during.determinate && during.shown && during.max === 1 && during.value >= 0 && during.value <= 1, JSON.stringify(during));
-  await page.waitForSelector(`#data-current[data-dataset-id]:not([data-dataset-id="${datasetId}"])`, { timeout: JOB_TIMEOUT_MS });
-  const longData = await page.$eval('#data-current', (n) => n.dataset.datasetId);
-  const longMeta = await apiJson(`/datasets/${longData}`);
-  check('the long simulation\'s data have all its samples', longMeta.n_samples === longRun, `${longMeta.n_samples} samples`);
+  const runningId = /simulation=([\w-]+)/.exec(during.hash)?.[1];
+  check('a running simulation counts its samples on a determinate bar and puts its job in the address',
+    Boolean(runningId) && during.determinate && during.shown && during.max === 1 && during.value >= 0 && during.value <= 1, JSON.stringify(during));
+  await page.reload();
+  await page.waitForSelector('body[data-ready="true"]');
+  const afterReload = await page.evaluate(() => ({ status: document.getElementById('sim-status').textContent, disabled: document.getElementById('sim-run').disabled }));
+  await page.waitForSelector('#data-current[data-dataset-id]', { timeout: JOB_TIMEOUT_MS });
+  const longView = await apiJson(`/simulations/${runningId}`);
+  const resumedData = await page.$eval('#data-current', (n) => n.dataset.datasetId);
+  check('after a reload the page follows the same simulation and takes its data', longView.status === 'succeeded' && resumedData === longView.dataset_id &&
+    (afterReload.disabled || /finished/.test(afterReload.status) || afterReload.status.includes(runningId)),
+    `${JSON.stringify(afterReload)}; data ${resumedData}, simulation ${longView.status} → ${longView.dataset_id}`);
+  const resumedMeta = await apiJson(`/datasets/${resumedData}`);
+  check('the resumed simulation\'s data have all its samples', resumedMeta.n_samples === longRun, `${resumedMeta.n_samples} samples`);
 
   // ---------------------------------------------------------------- nothing else went wrong
-  const expected = (p) => p.phase === 'bad-upload' && (
+  // The reload cancels the requests the page had in flight.
+  const cancelledByReload = (p) => p.phase === 'reload-simulation' && p.kind === 'requestfailed' && /ERR_ABORTED/.test(p.text);
+  const expected = (p) => cancelledByReload(p) || (p.phase === 'bad-upload' && (
     (p.kind === 'http' && p.method === 'POST' && /\/api\/v1\/datasets$/.test(p.url) && p.status >= 400 && p.status < 500) ||
-    (p.kind === 'console' && /status of 4\d\d/.test(p.text) && /\/api\/v1\/datasets$/.test(p.url)));
+    (p.kind === 'console' && /status of 4\d\d/.test(p.text) && /\/api\/v1\/datasets$/.test(p.url))));
   const badUploadAnswered = problems.some((p) => p.kind === 'http' && expected(p));
   check('the bad upload was refused by the service with a 4xx', badUploadAnswered);
   const unexpected = problems.filter((p) => !expected(p));
