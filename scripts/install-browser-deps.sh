@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Installs what the browser test (tests/browser_dashboard.rs) needs on Debian: Chromium, Node
-# and npm from apt, then the npm packages pinned in tests/browser/package-lock.json with `npm ci`.
+# Installs what the browser test (tests/browser_dashboard.rs) and the dashboard's type check
+# (tests/dashboard_types.rs) need on Debian: Chromium, Node and npm from apt, then the npm
+# packages pinned in tests/browser/package-lock.json (playwright-core, uPlot, TypeScript) with
+# `npm ci`.
 # Each step is skipped when what it installs is already there. No browser build is ever
 # downloaded: playwright-core drives Debian's /usr/bin/chromium.
 set -euo pipefail
@@ -32,7 +34,8 @@ fi
 # npm ci again only when the lockfile changed since the last install.
 browser=tests/browser
 stamp="$browser/node_modules/.package-lock.json"
-if [ ! -f "$stamp" ] || [ "$browser/package-lock.json" -nt "$stamp" ] || [ ! -d "$browser/node_modules/playwright-core" ]; then
+if [ ! -f "$stamp" ] || [ "$browser/package-lock.json" -nt "$stamp" ] || [ ! -d "$browser/node_modules/playwright-core" ] \
+    || [ ! -d "$browser/node_modules/typescript" ]; then
     echo "install-browser-deps: npm ci in $browser"
     (cd "$browser" && npm ci --no-audit --no-fund)
 fi

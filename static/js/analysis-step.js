@@ -1,3 +1,4 @@
+// @ts-check
 // Step 3, the analysis: its options drawn from the service's own schema (AnalysisRequest in
 // the OpenAPI document), the job submitted and followed, a stored analysis opened again, and
 // the re-run with the extended model.
@@ -27,6 +28,7 @@ const OPTION_LABELS = {
 
 const humanise = (key) => OPTION_LABELS[key] || key.replace(/_/g, ' ').replace(/^./, (c) => c.toUpperCase());
 
+/** @param {any} schema a JSON Schema, maybe a $ref @returns {any} */
 function resolveSchema(schema) {
   let s = schema || {};
   const schemas = state.schema?.components?.schemas;
@@ -59,11 +61,12 @@ export function renderAnalysisOptions() {
   const root = resolveSchema({ $ref: '#/components/schemas/AnalysisRequest' });
   // The choice of method first; the rest in the schema's order.
   const props = Object.entries(root.properties || {}).filter(([key]) => key !== 'dataset_id' && key !== 'model')
-    .sort(([a], [b]) => (b === 'method') - (a === 'method'));
+    .sort(([a], [b]) => Number(b === 'method') - Number(a === 'method'));
   container.replaceChildren(...props.map(([key, schema]) => optionField(key, schema, key)));
   if (!props.length) container.append(el('p', { class: 'hint', text: 'This service offers no options beyond the data and the model.' }));
 }
 
+/** @param {string} key @param {any} rawSchema @param {string} path dotted, as the request nests it @returns {HTMLElement} */
 function optionField(key, rawSchema, path) {
   const schema = resolveSchema(rawSchema);
   const description = schema.description || rawSchema.description || '';
@@ -113,6 +116,7 @@ function optionField(key, rawSchema, path) {
   return el('label', {}, label, el('input', { ...common, type: 'text', placeholder: fallback ?? 'default' }), desc);
 }
 
+/** @param {Record<string, any>} target @param {string} path @param {unknown} value */
 function setPath(target, path, value) {
   const keys = path.split('.');
   let node = target;
@@ -120,6 +124,7 @@ function setPath(target, path, value) {
   node[keys.at(-1)] = value;
 }
 
+/** @returns {Record<string, any>} */
 function collectAnalysisOptions() {
   const options = {};
   $$('#analysis-options .invalid').forEach((n) => n.classList.remove('invalid'));
@@ -186,6 +191,7 @@ async function runAnalysis() {
   }
 }
 
+/** @param {Record<string, any>} request @param {HTMLProgressElement} progress @param {HTMLElement} status @returns {Promise<import('./types.js').Job>} */
 async function submitAnalysis(request, progress, status) {
   const accepted = await api('/analyses', { method: 'POST', json: request });
   // A reload or a bookmark while it runs comes back to this job.
@@ -198,7 +204,10 @@ async function submitAnalysis(request, progress, status) {
   return job;
 }
 
-/** Shows a stored analysis, following it first when it is still running. */
+/**
+ * Shows a stored analysis, following it first when it is still running.
+ * @param {string} id
+ */
 export async function openAnalysis(id) {
   const status = $('#an-status');
   clearError($('#an-error'));

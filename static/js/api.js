@@ -1,3 +1,4 @@
+// @ts-check
 // The JSON API: one fetch wrapper that turns every failure into an ApiError carrying the
 // service's code, message and field, and the polling of jobs until they are done.
 
@@ -5,19 +6,29 @@ export const API = '/api/v1';
 export const DONE_STATES = new Set(['succeeded', 'failed']);
 
 export class ApiError extends Error {
+  /**
+   * @param {number} status the HTTP status, 0 where the page found the problem itself
+   * @param {string} code @param {string} message @param {string | null | undefined} field
+   */
   constructor(status, code, message, field) {
     super(message);
     this.status = status;
     this.code = code;
     this.field = field || null;
-    // The field as the page names it, when the page knows it.
+    /** The field as the page names it, when the page knows it. @type {string | null} */
     this.label = null;
   }
 }
 
-const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
+const sleep = (/** @type {number} */ ms) => new Promise((resolve) => setTimeout(resolve, ms));
 
+/**
+ * @param {string} path under /api/v1, or /healthz and /openapi.json
+ * @param {{ method?: string, json?: unknown, body?: BodyInit, text?: boolean }} [options]
+ * @returns {Promise<any>} the answer's JSON (or text), null for 204
+ */
 export async function api(path, { method = 'GET', json, body, text = false } = {}) {
+  /** @type {Record<string, string>} */
   const headers = {};
   if (json !== undefined) {
     headers['content-type'] = 'application/json';
@@ -48,13 +59,21 @@ export async function api(path, { method = 'GET', json, body, text = false } = {
   return text ? response.text() : response.json();
 }
 
-/** The error a failed job carries, as an ApiError. */
+/**
+ * The error a failed job carries, as an ApiError.
+ * @param {import('./types.js').Job} job @param {string} kind
+ */
 export function jobFailure(job, kind) {
-  const e = job.error || {};
+  const e = job.error || { code: '', message: '', field: null };
   return new ApiError(0, e.code || 'job_failed', e.message || `the ${kind} job failed`, e.field);
 }
 
-/** Polls a job until it is done; `onProgress(job)` sees every state. Fails with the job's error. */
+/**
+ * Polls a job until it is done; `onProgress(job)` sees every state. Fails with the job's error.
+ * @param {'simulations' | 'analyses'} kind @param {string} id
+ * @param {(job: import('./types.js').Job) => void} [onProgress]
+ * @returns {Promise<import('./types.js').Job>}
+ */
 export async function waitForJob(kind, id, onProgress) {
   let delay = 150;
   for (;;) {

@@ -1,3 +1,4 @@
+// @ts-check
 // The model under test against its extension, as the report's `comparison` and
 // `step_responses` give them: each output measured against both predictions with the fit on the
 // held-out samples and the estimation samples shaded, and each submodel's unit-step response.

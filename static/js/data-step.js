@@ -1,3 +1,4 @@
+// @ts-check
 // Step 2, the closed-loop data: simulated here (the model with the mismatches set in the
 // grid), uploaded as CSV (with a column mapping for other names) or a stored dataset.
 
@@ -48,6 +49,7 @@ function markMismatches() {
   }
 }
 
+/** @returns {{ submodel: string, gain?: number, tau?: number, delay?: number }[]} */
 function collectMismatches() {
   const out = [];
   for (const td of $$('#mismatch-table td[data-submodel]')) {
@@ -66,7 +68,10 @@ function collectMismatches() {
   return out;
 }
 
-/** The paper's defaults for a 2×2; the service's generic ones otherwise (MpcSettings::for_size). */
+/**
+ * The paper's defaults for a 2×2; the service's generic ones otherwise (MpcSettings::for_size).
+ * @param {import('./types.js').Model} model
+ */
 function simDefaults(model) {
   const { p, m } = dims(model);
   const paper = p === 2 && m === 2;
@@ -94,8 +99,10 @@ function renderSimAdvanced() {
   const d = simDefaults(model);
   const u = unitsFor(model);
   const { p, m } = dims(model);
+  /** @type {(id: string, value: any, label: string, extra?: { placeholder?: string, min?: number }) => any} */
   const num = (id, value, label, extra = {}) => el('label', {}, label,
     el('input', { type: 'number', step: 'any', id, value: value ?? '', class: 'num-m', placeholder: extra.placeholder, min: extra.min }));
+  /** @type {(id: string, ends: any[], label: string) => any} */
   const pair = (id, [lo, hi], label) => el('label', {}, label, el('span', { class: 'pair' },
     el('input', { type: 'number', step: 'any', id: `${id}-lo`, value: lo ?? '', placeholder: '−∞', 'aria-label': `${label} low` }),
     '…',
@@ -130,8 +137,9 @@ function renderSimAdvanced() {
   );
 }
 
+/** @param {string} id @param {{ optional?: boolean }} [options] @returns {number | null} */
 function readNumber(id, { optional = false } = {}) {
-  const input = document.getElementById(id);
+  const input = /** @type {HTMLInputElement} */ (document.getElementById(id));
   const value = input.valueAsNumber;
   if (Number.isNaN(value)) {
     if (optional) return null;
@@ -140,6 +148,7 @@ function readNumber(id, { optional = false } = {}) {
   return value;
 }
 
+/** @returns {Record<string, any>} */
 function simulationRequest() {
   const { p, m } = dims(state.model);
   $$('#panel-sim .invalid').forEach((n) => n.classList.remove('invalid'));
@@ -173,8 +182,11 @@ function simulationRequest() {
   return request;
 }
 
-/** Puts the service's field path (`mismatches[0].gain`, `mpc.prediction_horizon`) on the
- * input, and names the input in the error. */
+/**
+ * Puts the service's field path (`mismatches[0].gain`, `mpc.prediction_horizon`) on the
+ * input, and names the input in the error.
+ * @param {import('./api.js').ApiError} error
+ */
 function markSimField(error) {
   const field = error.field;
   if (!field) return;
@@ -213,8 +225,11 @@ async function runSimulation() {
   });
 }
 
-/** Follows the simulation that `start` submits or names until its data are the data to
- * analyse, with the Simulate button held and any failure shown in step 2. */
+/**
+ * Follows the simulation that `start` submits or names until its data are the data to
+ * analyse, with the Simulate button held and any failure shown in step 2.
+ * @param {() => Promise<string>} start submits or names the job; its id
+ */
 async function followSimulation(start) {
   const box = $('#sim-error');
   const button = $('#sim-run');
@@ -235,9 +250,12 @@ async function followSimulation(start) {
   }
 }
 
-/** Takes up the simulation the address names (`#simulation=ID`): after a reload while it ran,
+/**
+ * Takes up the simulation the address names (`#simulation=ID`): after a reload while it ran,
  * or from a link, step 1 takes its controller's model, its progress is followed again and its
- * data become the data to analyse. */
+ * data become the data to analyse.
+ * @param {string} id @returns {Promise<void>}
+ */
 export function resumeSimulation(id) {
   clearError($('#sim-error'));
   return followSimulation(async () => {
@@ -251,6 +269,7 @@ export function resumeSimulation(id) {
 
 const STANDARD_COLUMN = /^(r|u|y|ym)\d+$|^(k|t)$/;
 
+/** @param {File | null | undefined} file */
 async function chooseCsv(file) {
   clearError($('#csv-error'));
   setCsvFile(file);
@@ -277,9 +296,12 @@ async function chooseCsv(file) {
   if (!standard && columns.length) renderMapping(columns);
 }
 
-/** Why a file whose first 64 KiB are `head` cannot be closed-loop samples, or null: a binary
+/**
+ * Why a file whose first 64 KiB are `head` cannot be closed-loop samples, or null: a binary
  * file, a header of fewer than the three columns (setpoint, input, output) every dataset has,
- * or no number in its first rows (prose with commas in it). */
+ * or no number in its first rows (prose with commas in it).
+ * @param {string} head @param {string[]} lines @param {string[]} columns @returns {string | null}
+ */
 function notSamplesReason(head, lines, columns) {
   if (head.includes('\u0000')) return 'it is not text.';
   if (!lines.length) return 'it is empty.';
@@ -294,6 +316,7 @@ function notSamplesReason(head, lines, columns) {
   return null;
 }
 
+/** @param {string[]} columns */
 function renderMapping(columns) {
   const model = state.model;
   const { p, m } = dims(model);
@@ -311,7 +334,7 @@ function renderMapping(columns) {
   // Preselect exact, case-insensitive name matches.
   const guess = (id, names) => {
     const found = columns.find((c) => names.some((n) => n.toLowerCase() === c.toLowerCase()));
-    if (found) document.getElementById(id).value = found;
+    if (found) $(`#${id}`).value = found;
   };
   for (let i = 0; i < p; i++) {
     const out = outputName(model, i);
@@ -324,11 +347,12 @@ function renderMapping(columns) {
   $('#csv-mapping').hidden = false;
 }
 
+/** @returns {Record<string, string | string[]> | null} */
 function collectMapping() {
   if ($('#csv-mapping').hidden) return null;
   const { p, m } = dims(state.model);
   const pick = (prefix, n, optional) => {
-    const values = Array.from({ length: n }, (_, k) => document.getElementById(`map-${prefix}-${k + 1}`));
+    const values = Array.from({ length: n }, (_, k) => $(`#map-${prefix}-${k + 1}`));
     if (optional && values.every((s) => !s.value)) return [];
     const missing = values.find((s) => !s.value);
     if (missing) {
@@ -384,6 +408,7 @@ async function uploadCsv() {
 
 // What the analysis will make of uploaded data, before it runs: sample time, units and
 // operating point, gaps, and the data themselves (missing samples show as breaks).
+/** @param {any} meta the DatasetMeta */
 async function showPreparation(meta) {
   const box = $('#csv-preparation');
   box.hidden = true;
@@ -485,7 +510,10 @@ export function updateDataCurrent() {
   node.textContent = text;
 }
 
-/** The grid and the settings follow the model's size and channel names. */
+/**
+ * The grid and the settings follow the model's size and channel names.
+ * @param {{ model: import('./types.js').Model, previous: import('./types.js').Model | null }} change
+ */
 function followModel({ model, previous }) {
   const resized = !previous || dims(previous).p !== dims(model).p || dims(previous).m !== dims(model).m ||
     !sameList(previous.inputs, model.inputs) || !sameList(previous.outputs, model.outputs);

@@ -1,9 +1,14 @@
+// @ts-check
 // How the page answers the operator: an error shown where it happened (with the service's
 // code, message and field), the invalid input marked, and a job's progress while it runs.
 
 import { ApiError, waitForJob } from './api.js';
 import { $, el, setStatus } from './dom.js';
 
+/**
+ * Shows `error` in `box`, titled with `context`.
+ * @param {HTMLElement} box @param {Error} error @param {string} [context]
+ */
 export function showError(box, error, context) {
   box.hidden = false;
   box.replaceChildren();
@@ -22,13 +27,14 @@ export function showError(box, error, context) {
   }
 }
 
+/** @param {HTMLElement} box */
 export function clearError(box) {
   box.hidden = true;
   box.replaceChildren();
   box.removeAttribute('title');
 }
 
-/** What the operator reads as the name of `input`: its ARIA label or its label's text. */
+/** What the operator reads as the name of `input`: its ARIA label or its label's text. @param {HTMLElement} input @returns {string} */
 export function labelOf(input) {
   return input.getAttribute('aria-label') || input.closest('label')?.firstChild?.textContent?.trim() || '';
 }
@@ -45,7 +51,7 @@ function tokenForm() {
     }));
 }
 
-/** Marks `input` invalid, focuses it and returns the error to show. */
+/** Marks `input` invalid, focuses it and returns the error to show. @param {HTMLElement} input @param {string} message */
 export function fieldProblem(input, message) {
   input.classList.add('invalid');
   input.focus();
@@ -65,6 +71,7 @@ const ANALYSIS_STAGES = [
 
 /** How far a running job has got, as the bar shows it and in words: a simulation by samples
  * (its progress is the share simulated), an analysis by stage. */
+/** @param {'simulations' | 'analyses'} kind @param {import('./types.js').Job} job @returns {{ value: number, max: number, text: string }} */
 function progressOf(kind, job) {
   if (kind === 'simulations') {
     const n = job.request?.n_samples;
@@ -78,7 +85,10 @@ function progressOf(kind, job) {
 
 /** Polls a job with a progress bar and status text; returns the finished job. The bar is
  * indeterminate while the job waits for a worker and follows the service's progress while it
- * runs. */
+ * runs.
+ * @param {'simulations' | 'analyses'} kind @param {string} id @param {HTMLProgressElement} progress
+ * @param {HTMLElement} status @param {string} label @returns {Promise<import('./types.js').Job>}
+ */
 export async function trackJob(kind, id, progress, status, label) {
   progress.hidden = false;
   progress.removeAttribute('value');

@@ -1,3 +1,4 @@
+// @ts-check
 // mpmscope dashboard: the whole workflow (model → data → analysis → results) over the JSON
 // API alone. Native ES modules, no build step; uPlot (vendored) draws the time series, SVG the
 // rest. Every failure is shown where it happened, with the API's code, message and field.
@@ -19,6 +20,7 @@ window.addEventListener('unhandledrejection', (event) => {
   showError($('#app-error'), reason, 'Unexpected fault');
 });
 
+/** @returns {Promise<void>} */
 async function health() {
   try {
     const h = await api('/healthz');
@@ -28,6 +30,7 @@ async function health() {
   }
 }
 
+/** @returns {Promise<void>} */
 async function start() {
   // Step 1 before step 2: a new model redraws its own view before the data step follows it.
   wireModelEditor();

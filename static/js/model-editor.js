@@ -1,3 +1,4 @@
+// @ts-check
 // Step 1, the controller model: a preset or stored plant, or one entered in the gain / τ /
 // dead-time table or as JSON, checked as it is typed and by the service when saved.
 
@@ -8,6 +9,7 @@ import { fmt, isNum } from './format.js';
 import { clone, dims, inputName, outputName, subName, submodelText, unitsFor, withUnit } from './models.js';
 import { setCustom, setModel, setModelProblem, setPlants, state, subscribe } from './state.js';
 
+/** @param {string} [selectName] the plant to select once listed */
 export async function loadPlants(selectName) {
   const list = await api('/plants');
   setPlants(list.items);
@@ -36,7 +38,10 @@ function usePreset() {
   setModel(plant.name, model);
 }
 
-/** The model as a table of submodels; cells that differ from `original` are marked. */
+/**
+ * The model as a table of submodels; cells that differ from `original` are marked.
+ * @param {HTMLElement} container @param {import('./types.js').Model} model @param {import('./types.js').Model | null} [original] the model it extends, whose changed cells are marked
+ */
 export function renderModelView(container, model, original) {
   const u = unitsFor(model);
   const { p, m } = dims(model);
@@ -60,6 +65,7 @@ export function renderModelView(container, model, original) {
 
 const PARAMETER_NAMES = { gain: 'gain K', tau: 'time constant τ', delay: 'dead time' };
 
+/** @param {import('./types.js').Model | null} [from] */
 function startCustom(from = state.model) {
   setCustom(clone(from || { ts: 1, submodels: [[{ gain: 1, tau: 1, delay: 0 }]] }));
   $('#model-json').value = JSON.stringify(state.custom, null, 2);
@@ -95,14 +101,16 @@ function renderCustomTable() {
   table.replaceChildren(caption, el('thead', {}, head), el('tbody', {}, body));
 }
 
+/** @param {string} text @returns {string[] | undefined} */
 function splitNames(text) {
   const names = text.split(',').map((s) => s.trim()).filter(Boolean);
   return names.length ? names : undefined;
 }
 
+/** @param {Event} event an input in the table or its sizes */
 function customFromTable(event) {
   const model = state.custom;
-  const target = event.target;
+  const target = /** @type {HTMLInputElement} */ (event.target);
   if (target.dataset.key) {
     const { i, j, key } = target.dataset;
     const value = target.valueAsNumber;
@@ -193,8 +201,11 @@ function checkCustom() {
   return true;
 }
 
-/** Marks the table's input of `field` (a path such as `model.submodels[0][1].tau`), or the
- * JSON when the table has none; returns what the page calls it. */
+/**
+ * Marks the table's input of `field` (a path such as `model.submodels[0][1].tau`), or the
+ * JSON when the table has none; returns what the page calls it.
+ * @param {string | null} field
+ */
 function markModelField(field) {
   const path = (field || '').replace(/^model\./, '');
   const input = path && $(`#model-table [data-path="${CSS.escape(path)}"]`);
@@ -204,7 +215,10 @@ function markModelField(field) {
   return input ? labelOf(input) : 'the model JSON';
 }
 
-/** Shows the preset picker or the model entry. */
+/**
+ * Shows the preset picker or the model entry.
+ * @param {'preset' | 'custom'} source
+ */
 function showSource(source) {
   $$('input[name="model-source"]').forEach((r) => { r.checked = r.value === source; });
   $('#custom-model').hidden = source !== 'custom';
@@ -230,15 +244,21 @@ async function saveCustom() {
   }
 }
 
-/** The error to show instead of running when the model being entered has a problem: the
- * requests would otherwise carry the last valid model, not the one on screen. */
+/**
+ * The error to show instead of running when the model being entered has a problem: the
+ * requests would otherwise carry the last valid model, not the one on screen.
+ * @returns {Error | null}
+ */
 export function unusableModelError() {
   if (!state.modelProblem) return null;
   return new ApiError(0, 'invalid_model', `the model in step 1 cannot be used yet: ${state.modelProblem}`, 'model');
 }
 
-/** Makes step 1 use `ref`, as a stored analysis names its model: a preset or stored plant's
- * name, or an inline model. */
+/**
+ * Makes step 1 use `ref`, as a stored analysis names its model: a preset or stored plant's
+ * name, or an inline model.
+ * @param {string | import('./types.js').Model | undefined} ref
+ */
 export function useModel(ref) {
   clearError($('#model-error'));
   if (ref && typeof ref === 'object') {
@@ -255,7 +275,10 @@ export function useModel(ref) {
   usePreset();
 }
 
-/** Makes `model` the one being entered in step 1 (the extended model of a result). */
+/**
+ * Makes `model` the one being entered in step 1 (the extended model of a result).
+ * @param {import('./types.js').Model} model
+ */
 export function adoptModel(model) {
   showSource('custom');
   startCustom(model);

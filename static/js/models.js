@@ -1,3 +1,4 @@
+// @ts-check
 // The domain's vocabulary on the page: models and their submodels Gij (output i, input j),
 // channel names and units, mismatches and the method names.
 
@@ -5,7 +6,9 @@ import { api } from './api.js';
 import { fmt, isNum } from './format.js';
 import { state } from './state.js';
 
+/** @type {<T>(value: T) => T} */
 export const clone = (value) => JSON.parse(JSON.stringify(value));
+/** @type {(a: unknown, b: unknown) => boolean} */
 export const sameList = (a, b) => Array.isArray(a) && Array.isArray(b) && a.length === b.length && a.every((x, i) => x === b[i]);
 
 // Presets whose physical units are known (matched by their channel names).
@@ -14,6 +17,7 @@ const KNOWN_UNITS = [
   { inputs: ['R', 'S', 'P'], outputs: ['XD', 'XS', 'T19'], time: 'min', inputUnits: [], outputUnits: [] },
 ];
 
+/** @param {import('./types.js').Model | null} model @returns {import('./types.js').Units} */
 export function unitsFor(model) {
   const given = model?.units;
   const known = model && KNOWN_UNITS.find((k) => sameList(k.inputs, model.inputs) && sameList(k.outputs, model.outputs));
@@ -24,13 +28,20 @@ export function unitsFor(model) {
   };
 }
 
+/** @type {(model: import('./types.js').Model | null, j: number) => string} */
 export const inputName = (model, j) => model?.inputs?.[j] || `u${j + 1}`;
+/** @type {(model: import('./types.js').Model | null, i: number) => string} */
 export const outputName = (model, i) => model?.outputs?.[i] || `y${i + 1}`;
+/** `Gij` of 0-based indices. @type {(i: number, j: number) => string} */
 export const subName = (i, j) => (i < 9 && j < 9 ? `G${i + 1}${j + 1}` : `G${i + 1}_${j + 1}`);
+/** @type {(model: import('./types.js').Model) => { p: number, m: number }} */
 export const dims = (model) => ({ p: model.submodels.length, m: model.submodels[0]?.length ?? 0 });
+/** @type {(name: string, unit: string) => string} */
 export const withUnit = (name, unit) => (unit ? `${name} (${unit})` : name);
+/** @type {(sub: import('./types.js').Submodel | null | undefined) => boolean} */
 export const isZeroPath = (sub) => !sub || (!sub.num && !sub.den && !sub.gain);
 
+/** 0-based `[output, input]` of `Gij`, or null. @param {string} name @returns {[number, number] | null} */
 export function parseSubName(name) {
   const m = /^G(\d)(\d)$/i.exec(name) || /^G(\d+)_(\d+)$/i.exec(name);
   return m ? [Number(m[1]) - 1, Number(m[2]) - 1] : null;
@@ -43,7 +54,7 @@ export const METHOD_LABELS = {
   paper_fir: "the paper's partial correlation, FIR",
 };
 
-/** A submodel as text: K·e^(−θs)/(τs+1) or num/den. */
+/** A submodel as text: K·e^(−θs)/(τs+1) or num/den. @param {import('./types.js').Submodel | null} sub @param {string} timeUnit */
 export function submodelText(sub, timeUnit) {
   if (!sub) return '—';
   if (sub.num || sub.den) {
@@ -59,18 +70,25 @@ export function submodelText(sub, timeUnit) {
   return `K ${fmt(sub.gain)}, τ ${fmt(sub.tau ?? 0)} ${timeUnit}${delay}`;
 }
 
-/** The model a reference names (a preset or stored plant) or the inline model itself. */
+/**
+ * The model a reference names (a preset or stored plant) or the inline model itself.
+ * @param {string | import('./types.js').Model} ref @returns {Promise<import('./types.js').Model>}
+ */
 export async function resolveModel(ref) {
   if (ref && typeof ref === 'object') return ref;
   const known = state.plants.find((p) => p.name === ref);
   if (known) return known.model;
-  const plant = await api(`/plants/${encodeURIComponent(ref)}`);
+  const plant = await api(`/plants/${encodeURIComponent(String(ref))}`);
   return plant.model;
 }
 
 /** The true plant of a simulation request, as the service builds it: the plant, with each
  * mismatched submodel replaced by the model's submodel perturbed (gain ×, every time constant
- * ×, dead time +). Mirrors `Submodel::perturbed`. */
+ * ×, dead time +). Mirrors `Submodel::perturbed`.
+ * @param {import('./types.js').Model} plant @param {import('./types.js').Model} model
+ * @param {{ submodel: string, gain?: number, tau?: number, delay?: number }[] | undefined} mismatches
+ * @returns {import('./types.js').Model}
+ */
 export function truePlant(plant, model, mismatches) {
   const result = clone(plant);
   for (const mm of mismatches || []) {
@@ -94,7 +112,10 @@ export function truePlant(plant, model, mismatches) {
   return result;
 }
 
-/** A simulation request's mismatches in words: "G11 gain ×0.7692; G22 dead time +2". */
+/**
+ * A simulation request's mismatches in words: "G11 gain ×0.7692; G22 dead time +2".
+ * @param {{ mismatches?: { submodel: string, gain?: number, tau?: number, delay?: number }[] } | null | undefined} request
+ */
 export function describeMismatches(request) {
   const list = request?.mismatches || [];
   if (!list.length) return 'no mismatch injected';

@@ -1,3 +1,4 @@
+// @ts-check
 // The paper's partial-correlation method in the results: the methods side by side, and per
 // decorrelation structure the max |corr| matrix, the stem plots, the PPE tables by order and
 // the chosen models' parameters (the paper's Figs. 3–5 and Tables 1–4).
@@ -8,8 +9,11 @@ import { describeMismatches, dims, inputName, outputName, subName } from './mode
 import { stemPlot } from './plots.js';
 import { injectedFor, paperBlocks, submodelTests } from './report.js';
 
-/** Fills `container` with the paper's method for `report`; `sim` is the simulation that made
- * the data, when there is one, for the injected column. */
+/**
+ * Fills `container` with the paper's method for `report`; `sim` is the simulation that made
+ * the data, when there is one, for the injected column.
+ * @param {HTMLElement} container @param {import('./types.js').Model} model @param {import('./types.js').Report} report @param {import('./types.js').Job | null} sim
+ */
 export function renderPaper(container, model, report, sim) {
   const blocks = paperBlocks(report.paper);
   if (!blocks.length) {
@@ -76,7 +80,10 @@ export function renderPaper(container, model, report, sim) {
   }));
 }
 
-/** The paper's order: n for ARX [n n nk], m for FIR; the full [na nb nk] otherwise. */
+/**
+ * The paper's order: n for ARX [n n nk], m for FIR; the full [na nb nk] otherwise.
+ * @param {any} row a sweep row @returns {string}
+ */
 function orderLabel(row) {
   const o = row.orders || row.order || row;
   if (typeof o === 'number') return String(o);
@@ -90,6 +97,7 @@ function orderLabel(row) {
   return `[${o.na} ${nb.join(' ')} ${nk.filter(isNum).join(' ')}]`.replace(/ \]$/, ']');
 }
 
+/** @param {any} mdl a decorrelation model @returns {HTMLElement} */
 function ppeTable(mdl) {
   const rows = mdl.rows;
   const cols = [
@@ -107,8 +115,11 @@ function ppeTable(mdl) {
       el('td', { text: r.stable === undefined ? '—' : r.stable ? 'yes' : 'no' })))));
 }
 
-/** The chosen model's polynomials, each coefficient under the power of q⁻¹ it multiplies
- * (B's first coefficient sits at the input delay nk). */
+/**
+ * The chosen model's polynomials, each coefficient under the power of q⁻¹ it multiplies
+ * (B's first coefficient sits at the input delay nk).
+ * @param {any} mdl a decorrelation model @returns {HTMLElement | null}
+ */
 function parameterTable(mdl) {
   const params = mdl.params;
   if (!params) return null;

@@ -1,3 +1,4 @@
+// @ts-check
 // Every plot of the page: the time series with uPlot (vendored, loaded as a classic script
 // before the modules, so `uPlot` is a global), the cross-correlation stems and the improvement
 // bars in SVG. The uPlot instances live here, with the zoom that keeps them on one time axis.
@@ -17,6 +18,7 @@ let zoomSyncing = false;
 const widthIn = (container) => Math.max(280, container.clientWidth - 4);
 
 // uPlot options for one chart of time series; `syncKey` links the cursors of a group.
+/** @param {{ unit: string, lines: any[] }} chart @param {number} width @param {string} timeLabel @param {string | null} syncKey */
 function seriesOptions(chart, width, timeLabel, syncKey) {
   return {
     width,
@@ -36,7 +38,11 @@ function seriesOptions(chart, width, timeLabel, syncKey) {
 const setpointLine = (series, i) => ({ label: `setpoint r${i + 1}`, data: series.r[i], stroke: '#555d66', dash: [6, 4], stepped: true });
 const inputLines = (model, series) => series.u.map((data, j) => ({ label: inputName(model, j), data, stroke: COLOURS[(j + 2) % COLOURS.length], stepped: true }));
 
-/** The uploaded data as recorded, before the analysis: one chart per output, one of the inputs. */
+/**
+ * The uploaded data as recorded, before the analysis: one chart per output, one of the inputs.
+ * @param {HTMLElement} container @param {import('./types.js').Model} model @param {any} series the DatasetJson
+ * @param {import('./types.js').Units} u @param {string} timeLabel
+ */
 export function drawPreparation(container, model, series, u, timeLabel) {
   preparationPlots.forEach((plot) => plot.destroy());
   preparationPlots = [];
@@ -55,8 +61,11 @@ export function drawPreparation(container, model, series, u, timeLabel) {
   }
 }
 
-/** The analysed run: outputs with setpoints and model predictions, inputs, residuals; the
- * charts share the cursor and the zoom. */
+/**
+ * The analysed run: outputs with setpoints and model predictions, inputs, residuals; the
+ * charts share the cursor and the zoom.
+ * @param {HTMLElement} container @param {import('./types.js').Model} model @param {any} series the DatasetJson @param {import('./types.js').Units} u
+ */
 export function drawSeries(container, model, series, u) {
   for (const plot of seriesPlots) plot.destroy();
   seriesPlots = [];
@@ -93,6 +102,7 @@ export function drawSeries(container, model, series, u) {
   }
 }
 
+/** @param {any} source the uPlot instance whose time axis moved */
 function syncZoom(source) {
   if (zoomSyncing) return;
   zoomSyncing = true;
@@ -103,7 +113,10 @@ function syncZoom(source) {
   Object.assign($('#res-series').dataset, { xMin: fmt(min, 6), xMax: fmt(max, 6) });
 }
 
-/** The keyboard's zoom: `in`, `out`, `left`, `right` or back to the whole run. */
+/**
+ * The keyboard's zoom: `in`, `out`, `left`, `right` or back to the whole run.
+ * @param {'in' | 'out' | 'left' | 'right' | 'reset' | string} action
+ */
 export function zoomSeries(action) {
   const plot = seriesPlots[0];
   if (!plot) return;
@@ -127,8 +140,11 @@ export function resizeSeries() {
   for (const plot of seriesPlots) if (Math.abs(plot.width - width) > 2) plot.setSize({ width, height: plot.height });
 }
 
-/** Held-out residual variance before and after the extension, per output, as bars relative
- * to "before". */
+/**
+ * Held-out residual variance before and after the extension, per output, as bars relative
+ * to "before".
+ * @param {import('./types.js').Model} model @param {any[]} outputs the report's improvement.outputs @param {import('./types.js').Units} u @returns {SVGSVGElement}
+ */
 export function improvementChart(model, outputs, u) {
   const W = 520, rowH = 62, left = 96, right = 150, top = 22;
   const H = top + outputs.length * rowH + 26;
@@ -165,7 +181,10 @@ export function improvementChart(model, outputs, u) {
   return svg;
 }
 
-/** One submodel's cross-correlation over the lags with its limits (the paper's Figs. 3–5). */
+/**
+ * One submodel's cross-correlation over the lags with its limits (the paper's Figs. 3–5).
+ * @param {import('./types.js').Model} model @param {any} s one submodel's correlation, as paperBlocks gives it @returns {HTMLElement}
+ */
 export function stemPlot(model, s) {
   const W = 340, H = 190, L = 42, R = 8, T = 10, B = 30;
   const values = s.values || [];

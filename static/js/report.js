@@ -1,25 +1,31 @@
+// @ts-check
 // Reading the analysis report: where its parts are, whatever the shape the service's version
 // gives them (the page reads older and newer reports alike).
 
 import { isNum } from './format.js';
 import { subName } from './models.js';
 
-/** The structured method's per-submodel tests. */
+/** The structured method's per-submodel tests. @param {import('./types.js').Report} report @returns {any[]} */
 export function submodelTests(report) {
   return report.submodels || report.tests || [];
 }
 
 /** A gain or τ factor of a perturbation or standard error. */
+/** @type {(p: any, key: string) => number | undefined} */
 export const factor = (p, key) => p?.[`${key}_factor`] ?? p?.[key];
+/** @type {(p: any) => number | undefined} */
 export const addedDelay = (p) => p?.added_delay ?? p?.delay;
 
-/** The mismatch a simulation injected into submodel `name`, if any. */
+/** The mismatch a simulation injected into submodel `name`, if any. @param {import('./types.js').Job | null} sim @param {string} name */
 export function injectedFor(sim, name) {
   return (sim?.request?.mismatches || []).find((mm) => mm.submodel === name) || null;
 }
 
-/** The report's `paper` part as a list of blocks, one per decorrelation structure, whatever
- * the nesting: `{arx, fir}`, a list, or one result. */
+/**
+ * The report's `paper` part as a list of blocks, one per decorrelation structure, whatever
+ * the nesting: `{arx, fir}`, a list, or one result.
+ * @param {any} paper @returns {{ label: string, error?: string, submodels: any[], models: any[], flagged: string[] }[]}
+ */
 export function paperBlocks(paper) {
   if (!paper) return [];
   let raw;

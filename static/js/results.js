@@ -1,3 +1,4 @@
+// @ts-check
 // Step 4, the results of one analysis: the verdict, the submodel matrix, the improvement on
 // held-out data, the findings and every test, the extended model, the time series and the
 // paper's method; and the report's download.
@@ -14,7 +15,10 @@ import { drawSeries, improvementChart, resizeSeries, zoomSeries } from './plots.
 import { addedDelay, factor, injectedFor, paperBlocks, submodelTests } from './report.js';
 import { setResult, state } from './state.js';
 
-/** Shows the finished analysis `job` with its data, model and (when simulated) simulation. */
+/**
+ * Shows the finished analysis `job` with its data, model and (when simulated) simulation.
+ * @param {import('./types.js').Job} job
+ */
 export async function showAnalysis(job) {
   const section = $('#results');
   section.dataset.state = 'loading';
@@ -39,7 +43,10 @@ export async function showAnalysis(job) {
   section.scrollIntoView({ block: 'start' });
 }
 
-/** Runs `render` into `container`; a failure is shown there and marked for everyone to see. */
+/**
+ * Runs `render` into `container`; a failure is shown there and marked for everyone to see.
+ * @param {HTMLElement} container @param {string} what @param {() => void} render
+ */
 function guarded(container, what, render) {
   try {
     render();
@@ -98,6 +105,7 @@ function renderResults() {
   guarded($('#res-series'), 'the time series', () => drawSeries($('#res-series'), model, state.result.series, u));
 }
 
+/** @param {string} cause @param {any} perturbation @param {import('./types.js').Units} u @returns {string} */
 function causeText(cause, perturbation, u) {
   switch (cause) {
     case 'gain': return `gain ×${fmt(factor(perturbation, 'gain'), 3)} (${signedPct(factor(perturbation, 'gain'))})`;
@@ -111,6 +119,7 @@ function causeText(cause, perturbation, u) {
   }
 }
 
+/** @param {import('./types.js').Model} model @param {import('./types.js').Report} report @param {import('./types.js').Units} u @param {import('./types.js').Job | null} sim */
 function renderGrid(model, report, u, sim) {
   const { p, m } = dims(model);
   const flagged = new Set(report.flagged || []);
@@ -160,12 +169,14 @@ function renderGrid(model, report, u, sim) {
     el('thead', {}, head), el('tbody', {}, rows));
 }
 
+/** @param {number | undefined} modelValue @param {number | undefined} estimate @param {number | null | undefined} se @param {string} unit */
 function estimateCell(modelValue, estimate, se, unit) {
   if (!isNum(estimate)) return el('td', { text: '—' });
   const uncertainty = isNum(se) ? ` ± ${fmt(se, 2)}` : '';
   return el('td', {}, `${fmt(modelValue)} → `, el('strong', { text: `${fmt(estimate)}${uncertainty}` }), unit ? ` ${unit}` : '');
 }
 
+/** @param {import('./types.js').Model} model @param {import('./types.js').Report} report @param {import('./types.js').Units} u */
 function renderFindings(model, report, u) {
   const container = $('#res-findings');
   const findings = report.findings || [];
@@ -195,6 +206,7 @@ function renderFindings(model, report, u) {
     el('tbody', {}, rows)));
 }
 
+/** @param {import('./types.js').Report} report */
 function renderTests(report) {
   const tests = submodelTests(report);
   const container = $('#res-tests');
@@ -222,6 +234,7 @@ function renderTests(report) {
     el('tbody', {}, rows)));
 }
 
+/** @param {import('./types.js').Model} model @param {import('./types.js').Report} report */
 function renderExtended(model, report) {
   const container = $('#res-extended');
   const ext = report.extended_model;
@@ -247,6 +260,7 @@ function renderExtended(model, report) {
       el('textarea', { rows: 8, readonly: true, 'aria-label': 'Extended model JSON', spellcheck: 'false' }, json)));
 }
 
+/** @param {import('./types.js').Model} model @param {import('./types.js').Report} report @param {import('./types.js').Units} u */
 function renderImprovement(model, report, u) {
   const container = $('#res-improvement');
   const outputs = report.improvement?.outputs || [];
@@ -260,9 +274,12 @@ function renderImprovement(model, report, u) {
     held ? el('p', { class: 'hint', text: `Held-out samples ${held[0]}–${held[1] - 1}; the reduction is 100 · (before − after) / before.` }) : null);
 }
 
-/** For data simulated here: the same run again with the extended model in the controller
+/**
+ * For data simulated here: the same run again with the extended model in the controller
  * (the report's `improvement.closed_loop`), its tracking errors before and after and each
- * finding's distance from the true submodel. */
+ * finding's distance from the true submodel.
+ * @param {import('./types.js').Model} model @param {import('./types.js').Report} report @param {import('./types.js').Units} u
+ */
 function renderClosedLoop(model, report, u) {
   const container = $('#res-closed-loop');
   const loop = report.improvement?.closed_loop;
@@ -305,7 +322,7 @@ function downloadReport() {
 
 export function wireResults() {
   $('#res-download-report').addEventListener('click', downloadReport);
-  for (const button of document.querySelectorAll('[data-zoom]')) button.addEventListener('click', () => zoomSeries(button.dataset.zoom));
+  for (const button of /** @type {NodeListOf<HTMLElement>} */ (document.querySelectorAll('[data-zoom]'))) button.addEventListener('click', () => zoomSeries(button.dataset.zoom));
   // Resizing inside the observer's callback would re-trigger it in the same frame.
   let resizeFrame = 0;
   new ResizeObserver(() => {

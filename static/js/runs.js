@@ -1,3 +1,4 @@
+// @ts-check
 // Past runs: the analyses and simulations the server keeps, listed again whenever a job is
 // submitted or finishes, and refreshed while any is still running.
 
@@ -20,7 +21,10 @@ const STATUS_MARK = { queued: '… queued', running: '▶ running', succeeded: '
 // A finished job never changes: its view (request, report) is fetched once.
 const finishedViews = new Map();
 
-/** The full view of each listed job, or null where it could not be read (deleted meanwhile). */
+/**
+ * The full view of each listed job, or null where it could not be read (deleted meanwhile).
+ * @param {'simulations' | 'analyses'} kind @param {any[]} items JobSummary rows @returns {Promise<(import('./types.js').Job | null)[]>}
+ */
 async function viewsOf(kind, items) {
   return Promise.all(items.map(async (job) => {
     if (finishedViews.has(job.id)) return finishedViews.get(job.id);
@@ -37,6 +41,7 @@ async function viewsOf(kind, items) {
 /** A plant or model as a request names it: a preset or stored plant's name, or inline. */
 const modelLabel = (ref, inline) => (typeof ref === 'string' ? ref : ref ? inline : '—');
 
+/** @param {import('./types.js').Job | null} view @returns {string} */
 function flaggedSummary(view) {
   if (!view) return '—';
   if (view.status === 'failed') return `✗ ${view.error?.message || 'failed'}`;
@@ -48,6 +53,10 @@ function flaggedSummary(view) {
 /** When a job was made, with its id beneath for reference. */
 const whenCell = (job) => el('td', { class: 'text' }, fmtTime(job.created_at), el('br'), el('code', { class: 'small', text: job.id }));
 
+/**
+ * @param {'simulations' | 'analyses'} kind @param {any[]} items @param {(import('./types.js').Job | null)[]} views
+ * @param {Map<string, any>} datasets DatasetMeta by id @returns {HTMLElement}
+ */
 function runsTable(kind, items, views, datasets) {
   if (!items.length) return el('p', { class: 'hint', text: 'None yet.' });
   const analyses = kind === 'analyses';
@@ -91,6 +100,7 @@ async function refreshRuns() {
   }
 }
 
+/** @param {string} id */
 async function useSimulation(id) {
   try {
     const sim = await api(`/simulations/${encodeURIComponent(id)}`);
