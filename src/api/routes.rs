@@ -583,15 +583,19 @@ fn null_json() -> Box<RawValue> {
     RawValue::from_string("null".to_owned()).expect("null is JSON")
 }
 
-fn job_summary(row: JobRow) -> JobSummary {
-    JobSummary {
+/// A listed job: its row holds of the result only an analysis report's `flagged`.
+fn job_summary(row: JobRow) -> Result<JobSummary, ApiError> {
+    Ok(JobSummary {
+        error: job_error(&row)?,
+        request: Some(serde_json::from_str(&row.request).map_err(ApiError::internal)?),
+        flagged: row.result.as_deref().map(serde_json::from_str).transpose().map_err(ApiError::internal)?,
         id: row.id,
         status: row.status,
         progress: row.progress,
         created_at: rfc3339(row.created_at),
         finished_at: row.finished_at.map(rfc3339),
         dataset_id: row.dataset_id,
-    }
+    })
 }
 
 fn simulation_view(row: JobRow) -> Result<SimulationView, ApiError> {
@@ -691,7 +695,8 @@ pub async fn list_simulations(
 async fn list_jobs(state: ApiState, kind: JobKind, page: Page) -> Result<axum::Json<List<JobSummary>>, ApiError> {
     let (limit, offset) = page_bounds(&page)?;
     let (rows, total) = blocking(move || state.app.list_jobs(kind, limit, offset)).await?;
-    Ok(axum::Json(List { items: rows.into_iter().map(job_summary).collect(), total, limit, offset }))
+    let items = rows.into_iter().map(job_summary).collect::<Result<_, _>>()?;
+    Ok(axum::Json(List { items, total, limit, offset }))
 }
 
 #[utoipa::path(

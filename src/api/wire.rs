@@ -152,6 +152,15 @@ pub struct JobSummary {
     pub finished_at: Option<String>,
     /// Simulations: the dataset produced once succeeded. Analyses: the dataset analysed.
     pub dataset_id: Option<String>,
+    /// The request as submitted: what a list of past runs shows without reading each job.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub request: Option<serde_json::Value>,
+    /// Analyses, once succeeded: the report's `flagged`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flagged: Option<Vec<String>>,
+    /// Why it failed, once failed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<ErrorDetail>,
 }
 
 /// A simulation job.

@@ -658,11 +658,15 @@ impl Store {
         row.transpose()
     }
 
-    /// Newest first, without the bulky request and result texts.
+    /// Newest first, with the request and error but, of the bulky result, only an analysis
+    /// report's `flagged` (its JSON array in `result`; `None` for anything else), so that a
+    /// listing says what each job was and found without a read per job.
     pub fn list_jobs(&self, kind: JobKind, limit: usize, offset: usize) -> Result<(Vec<JobRow>, usize), StoreError> {
         let reader = self.reader();
-        let sql = "SELECT id, kind, status, progress, '', NULL, NULL, dataset_id, created_at, started_at, finished_at, \
-                   attempts FROM jobs WHERE kind = ?1 ORDER BY created_at DESC, rowid DESC LIMIT ?2 OFFSET ?3";
+        let sql = "SELECT id, kind, status, progress, request, error, \
+                   CASE WHEN json_valid(result) THEN json_extract(result, '$.flagged') END, dataset_id, created_at, \
+                   started_at, finished_at, attempts FROM jobs WHERE kind = ?1 ORDER BY created_at DESC, rowid DESC \
+                   LIMIT ?2 OFFSET ?3";
         let rows = reader
             .prepare_cached(sql)?
             .query_map(params![kind.as_str(), limit as i64, offset as i64], read_job_row)?

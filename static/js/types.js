@@ -43,6 +43,13 @@
 /** @typedef {{ code: string, message: string, field?: string | null }} ErrorDetail */
 
 /**
+ * A job in a listing (JobSummary in the OpenAPI document).
+ * @typedef {{ id: string, status: JobStatus, progress: number, created_at: string,
+ *   finished_at: string | null, dataset_id: string | null, request?: any, flagged?: string[],
+ *   error?: ErrorDetail }} JobSummary
+ */
+
+/**
  * A job as the service shows it (SimulationView or AnalysisView).
  * @typedef {{ id: string, status: JobStatus, progress: number, request?: any, report?: Report,
  *   dataset_id?: string | null, error?: ErrorDetail, [more: string]: any }} Job

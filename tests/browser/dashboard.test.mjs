@@ -97,6 +97,11 @@ page.on('requestfailed', (request) => {
   if (request.url().startsWith('blob:')) return;
   problems.push({ phase, kind: 'requestfailed', text: `${request.method()} ${request.url()}: ${request.failure()?.errorText}` });
 });
+// Every API request the page makes, with its phase: some phases must make only a few.
+const requests = [];
+page.on('request', (request) => {
+  if (request.url().includes('/api/v1/')) requests.push({ phase, method: request.method(), path: new URL(request.url()).pathname + new URL(request.url()).search });
+});
 page.on('response', (response) => {
   if (response.status() >= 400) {
     problems.push({ phase, kind: 'http', status: response.status(), method: response.request().method(), url: response.url(), text: `${response.request().method()} ${response.url()} → ${response.status()}` });
@@ -418,9 +423,17 @@ try {
   }
 
   // ---------------------------------------------------------------- past runs
-  phase = 'runs';
+  phase = 'runs-list';
+  // The status is written once the lists are drawn: cleared first, it marks this refresh's end.
+  await page.$eval('#runs-status', (n) => { n.textContent = ''; });
   await page.click('#runs-refresh');
+  await page.waitForFunction(() => /stored/.test(document.getElementById('runs-status').textContent));
   await page.waitForSelector(`#runs-analyses tr[data-id="${rerunId}"]`);
+  const listed = requests.filter((r) => r.phase === 'runs-list').map((r) => `${r.method} ${r.path}`);
+  check('the past runs are listed with one request per kind, none per job',
+    listed.filter((r) => /^GET \/api\/v1\/(analyses|simulations)\?/.test(r)).length >= 2 && !listed.some((r) => /\/(analyses|simulations)\/[a-z]+_/.test(r)),
+    JSON.stringify(listed));
+  phase = 'runs';
   check('the past runs list both analyses', await page.$$eval('#runs-analyses tr[data-id]', (rows, ids) => ids.every((id) => rows.some((r) => r.dataset.id === id)), [analysisId, rerunId]));
   const runRow = (list, id) => page.$eval(`${list} tr[data-id="${id}"]`, (row) => row.innerText);
   const firstRow = await runRow('#runs-analyses', analysisId);
