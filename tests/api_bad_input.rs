@@ -717,6 +717,35 @@ fn analysis_cases() -> Vec<Case> {
             analysis(r#""identification_fraction":0.99999999"#).gets(422, "too_few_samples", Some("dataset_id")),
         ),
         case("unknown analysis option", analysis(r#""max_order":12"#).gets(422, "unknown_field", Some("max_order"))),
+        case(
+            "an ARX order range that runs backwards",
+            analysis(r#""paper":{"arx_orders":[8,3]}"#).gets(422, "invalid_value", Some("paper.arx_orders")),
+        ),
+        case(
+            "an ARX order range from order 0",
+            analysis(r#""paper":{"arx_orders":[0,4]}"#).gets(422, "invalid_value", Some("paper.arx_orders")),
+        ),
+        case(
+            "FIR orders past what an analysis may cost",
+            analysis(r#""paper":{"fir_orders":[1,500]}"#).gets(422, "invalid_value", Some("paper.fir_orders")),
+        ),
+        case(
+            "an ARX order range of one number",
+            analysis(r#""paper":{"arx_orders":[4]}"#).gets(422, "invalid_value", Some("paper.arx_orders")),
+        ),
+        case("a largest lag of zero", analysis(r#""paper":{"max_lag":0}"#).gets(422, "invalid_value", Some("paper.max_lag"))),
+        case(
+            "a largest lag past the bound",
+            analysis(r#""paper":{"max_lag":100000}"#).gets(422, "invalid_value", Some("paper.max_lag")),
+        ),
+        case(
+            "a limit below one sigma",
+            analysis(r#""paper":{"limit_sigmas":0.5}"#).gets(422, "invalid_value", Some("paper.limit_sigmas")),
+        ),
+        case(
+            "an unknown setting of the paper's method",
+            analysis(r#""paper":{"orders":[1,3]}"#).gets(422, "unknown_field", Some("paper.orders")),
+        ),
         case("unknown analysis method", analysis(r#""method":"magic""#).gets(422, "invalid_value", Some("method"))),
         case("a method in capitals", analysis(r#""method":"PAPER_ARX""#).gets(422, "invalid_value", Some("method"))),
         case("a method as a number", analysis(r#""method":1"#).gets(422, "invalid_value", Some("method"))),

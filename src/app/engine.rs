@@ -4,7 +4,7 @@
 
 use super::jobs::{JobFailure, Progress};
 use crate::data::{Dataset, PREDICTION_TOLERANCE, PrepareError, PrepareSettings, check_predictions, prepare};
-use crate::detect::{DetectError, LocaliseSettings, model_predictions};
+use crate::detect::{DetectError, LocaliseSettings, PaperSettings, model_predictions};
 use crate::diagnose;
 use crate::document::PreparationDto;
 use crate::document::comparison::{ComparisonDto, PREDICTION_POINTS, STEP_POINTS, StepResponseDto};
@@ -48,6 +48,8 @@ pub struct AnalysisOptions {
     pub family_alpha: f64,
     /// How the data are made ready: units, operating point, resampling.
     pub preparation: PrepareSettings,
+    /// The paper's method (its ARX and FIR runs alike): orders swept, largest lag, limit.
+    pub paper: PaperSettings,
 }
 
 impl Default for AnalysisOptions {
@@ -59,6 +61,7 @@ impl Default for AnalysisOptions {
             identification_fraction: settings.identification_fraction,
             family_alpha: settings.localise.family_alpha,
             preparation: PrepareSettings::default(),
+            paper: settings.paper,
         }
     }
 }
@@ -132,6 +135,7 @@ pub fn analysis_report(
         method: options.method,
         localise: LocaliseSettings { family_alpha: options.family_alpha, ..defaults.localise },
         identification_fraction: options.identification_fraction,
+        paper: options.paper.clone(),
     };
     let (data, model) = (&prepared.dataset, &prepared.model);
     progress(stage_start(1));

@@ -14,8 +14,8 @@ use crate::data::{
     read_csv_marked,
 };
 use crate::document::{
-    AnalysisRequest, FieldError, ModelDto, ModelRef, SettingSource, SimulationRequest, UploadReadingDto,
-    UploadSettings, UploadSettingsDto,
+    AnalysisRequest, FieldError, ModelDto, ModelRef, PaperOptionsDto, SettingSource, SimulationRequest,
+    UploadReadingDto, UploadSettings, UploadSettingsDto,
 };
 use crate::plant::{Submodel, TfMatrix, presets};
 use crate::sim::{ClosedLoopSpec, SimError};
@@ -705,6 +705,7 @@ impl App {
             identification_fraction: request.identification_fraction.unwrap_or(defaults.identification_fraction),
             family_alpha: request.family_alpha.unwrap_or(defaults.family_alpha),
             preparation: preparation.settings(),
+            paper: request.paper.as_ref().map(PaperOptionsDto::settings).transpose()?.unwrap_or(defaults.paper),
         };
         let dataset_id = request.dataset_id.as_str();
         let meta =

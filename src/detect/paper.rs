@@ -60,6 +60,8 @@ pub enum PaperLimits {
     /// `±3/√N` (the paper's 0.0671 for N = 2000): the 3σ band of the correlation of two
     /// independent white series.
     Sigma3,
+    /// `±k/√N` for another `k`: a wider band for fewer false alarms, a narrower one to see more.
+    Sigmas(f64),
     /// One limit per submodel, `limits[i][j]` for `Gij` (0-based), usually from a baseline
     /// (no-mismatch) data set through [`baseline_limits`].
     Baseline(Vec<Vec<f64>>),
@@ -178,6 +180,11 @@ impl PaperSettings {
         }
         if self.max_lag >= n_samples {
             return Err(setting("max_lag", format!("must be below the {n_samples} samples, got {}", self.max_lag)));
+        }
+        if let PaperLimits::Sigmas(k) = self.limits
+            && !(k.is_finite() && k > 0.0)
+        {
+            return Err(setting("limits", format!("the limit must be a positive number of sigmas, got {k}")));
         }
         if let PaperLimits::Baseline(limits) = &self.limits {
             if limits.len() != n_outputs {
@@ -596,6 +603,8 @@ fn verdict(
 ) -> SubmodelCorrelation {
     let limit = match limits {
         PaperLimits::Sigma3 => correlation.limit,
+        // The correlation's own limit is the 3σ one, 3/√N.
+        PaperLimits::Sigmas(k) => correlation.limit * k / 3.0,
         PaperLimits::Baseline(limits) => limits[output][input],
     };
     let (lag_of_max, peak) = correlation.peak();

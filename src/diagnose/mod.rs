@@ -50,11 +50,19 @@ pub struct AnalysisSettings {
     /// Share of the samples (from the start) that estimation may use; the rest judge the
     /// extended model.
     pub identification_fraction: f64,
+    /// The paper's method as it runs with ARX decorrelation models; the FIR run takes the same
+    /// settings with FIR models.
+    pub paper: PaperSettings,
 }
 
 impl Default for AnalysisSettings {
     fn default() -> Self {
-        Self { method: Method::default(), localise: LocaliseSettings::default(), identification_fraction: 0.5 }
+        Self {
+            method: Method::default(),
+            localise: LocaliseSettings::default(),
+            identification_fraction: 0.5,
+            paper: PaperSettings::arx(),
+        }
     }
 }
 
@@ -92,15 +100,23 @@ pub fn run_methods(
     model: &TfMatrix,
     settings: &LocaliseSettings,
 ) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
+    run_methods_with(dataset, model, settings, &PaperSettings::arx())
+}
+
+/// [`run_methods`] with the paper's method run with `paper`, once with its ARX decorrelation
+/// models and once with FIR ones.
+pub fn run_methods_with(
+    dataset: &Dataset,
+    model: &TfMatrix,
+    settings: &LocaliseSettings,
+    paper: &PaperSettings,
+) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
+    let arx = PaperSettings { structure: DecorrelationStructure::Arx, ..paper.clone() };
+    let fir = PaperSettings { structure: DecorrelationStructure::Fir, ..paper.clone() };
     let clean = (dataset.n_excluded() > 0).then(|| dataset.slice(dataset.longest_clean_segment()));
     let paper_data = clean.as_ref().unwrap_or(dataset);
     let ((arx, fir), structured) = rayon::join(
-        || {
-            rayon::join(
-                || paper_method(paper_data, model, &PaperSettings::arx()),
-                || paper_method(paper_data, model, &PaperSettings::fir()),
-            )
-        },
+        || rayon::join(|| paper_method(paper_data, model, &arx), || paper_method(paper_data, model, &fir)),
         || localise(dataset, model, settings),
     );
     (structured, arx, fir)
@@ -115,7 +131,7 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
             reason: format!("must lie strictly between 0 and 1, got {fraction}"),
         });
     }
-    let (localisation, paper_arx, paper_fir) = run_methods(dataset, model, &settings.localise);
+    let (localisation, paper_arx, paper_fir) = run_methods_with(dataset, model, &settings.localise, &settings.paper);
     let localisation = localisation?;
     let flagged = match settings.method {
         Method::Structured => localisation.flagged(),

@@ -17,7 +17,7 @@ pub mod report;
 mod simulation;
 mod upload;
 
-pub use analysis::{AnalysisMethod, AnalysisRequest};
+pub use analysis::{AnalysisMethod, AnalysisRequest, PaperOptionsDto};
 pub use model::{ModelDto, ModelRef, OperatingPointDto, SubmodelDto, UnitsDto};
 pub use preparation::{
     ChannelDto, ChannelGapDto, ChannelsDto, GapsDto, OperatingPointUsedDto, OutputOffsetDto, PreparationDto,

@@ -24,6 +24,7 @@ const OPTION_LABELS = {
   fir_orders: 'FIR orders tried',
   limits: 'Limits',
   limit: 'Limit',
+  limit_sigmas: 'Limit of the correlation, in standard deviations (±k/√N)',
 };
 
 const humanise = (key) => OPTION_LABELS[key] || key.replace(/_/g, ' ').replace(/^./, (c) => c.toUpperCase());

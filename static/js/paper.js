@@ -51,6 +51,13 @@ export function renderPaper(container, model, report, sim) {
       return section;
     }
     section.append(el('p', { class: 'hint', text: `Flagged by this method: ${block.flagged.length ? block.flagged.join(', ') : 'none'}. A submodel is flagged when its cross-correlation leaves the limits at any lag.` }));
+    const edges = edgeChoices(block);
+    if (edges.length) {
+      const orders = block.label === 'FIR' ? 'FIR orders tried' : 'ARX orders tried';
+      section.append(el('p', { class: 'note', role: 'note', dataset: { edgeOrders: edges.map((e) => e.name).join(' ') } },
+        `⚠ ${edges.map((e) => `${e.name}: order ${e.order} is the ${e.end} of the orders tried (${e.range})`).join('; ')}. `
+        + `A better order may lie beyond the range: widen “${orders}” under “The paper's method” in step 3 and analyse again.`));
+    }
     // Max |corr| matrix.
     const byName = new Map(block.submodels.map((s) => [s.name, s]));
     section.append(el('div', { class: 'scroll-x' }, el('table', { class: 'data mm-grid' },
@@ -78,6 +85,22 @@ export function renderPaper(container, model, report, sim) {
     }
     return section;
   }));
+}
+
+/**
+ * The decorrelation models whose chosen order sits at an end of the orders tried: the top, or
+ * the bottom when it is above 1 (nothing lies below order 1). A better order may lie beyond.
+ * @param {{ models: any[] }} block
+ * @returns {{ name: string, order: string, end: 'top' | 'bottom', range: string }[]}
+ */
+function edgeChoices(block) {
+  return block.models.flatMap((mdl) => {
+    const rows = mdl.rows || [];
+    if (rows.length < 2 || !isNum(mdl.chosen)) return [];
+    const [first, last] = [orderLabel(rows[0]), orderLabel(rows.at(-1))];
+    const end = mdl.chosen === rows.length - 1 ? 'top' : mdl.chosen === 0 && first !== '1' ? 'bottom' : null;
+    return end ? [{ name: mdl.name, order: orderLabel(rows[mdl.chosen]), end, range: `${first}–${last}` }] : [];
+  });
 }
 
 /**

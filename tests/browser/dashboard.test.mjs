@@ -404,6 +404,26 @@ try {
     await page.waitForSelector(`#data-current[data-dataset-id="${datasetId}"]`);
     await page.click('#tab-sim');
     await page.selectOption('#analysis-options select[data-option="method"]', 'paper_arx');
+    // The paper's settings are options of their own: a range that runs backwards is refused
+    // with the field named, then ARX orders 2 to 3, where every choice is at an end.
+    const arxOrders = '#analysis-options [data-option="paper.arx_orders"] input';
+    check('the analysis options offer the paper\'s order ranges, largest lag and limit',
+      await page.$$eval('#analysis-options [data-option^="paper."]', (n) => n.map((x) => x.dataset.option).sort().join(',')) ===
+        'paper.arx_orders,paper.fir_orders,paper.limit_sigmas,paper.max_lag');
+    phase = 'paper-options-refused';
+    await page.fill(`${arxOrders} >> nth=0`, '5');
+    await page.fill(`${arxOrders} >> nth=1`, '2');
+    await page.click('#an-run');
+    await page.waitForSelector('#an-error:not([hidden])');
+    const refusedOrders = await page.evaluate(() => ({
+      text: document.getElementById('an-error').innerText, title: document.getElementById('an-error').title,
+      marked: document.querySelector('#analysis-options [data-option="paper.arx_orders"]').classList.contains('invalid'),
+    }));
+    check('ARX orders 5 to 2 are refused by the service, the field named and marked', /arx_orders|ARX orders/.test(refusedOrders.text + refusedOrders.title) &&
+      /422/.test(refusedOrders.title) && refusedOrders.marked, JSON.stringify(refusedOrders));
+    phase = 'paper-arx';
+    await page.fill(`${arxOrders} >> nth=0`, '2');
+    await page.fill(`${arxOrders} >> nth=1`, '3');
     const previous = await page.$eval('#results', (n) => n.dataset.analysisId);
     await page.click('#an-run');
     await page.waitForFunction((prev) => {
@@ -416,6 +436,17 @@ try {
     const paperReport = await checkResults('paper ARX', paperId, null);
     console.log(`# paper ARX flags ${JSON.stringify(paperReport.flagged)}; the hidden mismatch is ${hidden}`);
     check("paper ARX: the report's method is the one chosen on the page", paperReport.method?.name === 'paper_arx', paperReport.method?.name);
+    const paperView = await apiJson(`/analyses/${paperId}`);
+    const arxModels = paperReport.paper.arx.result?.models || [];
+    check('paper ARX: the request carries the orders set on the page and every sweep tried orders 2 and 3',
+      JSON.stringify(paperView.request.paper?.arx_orders) === '[2,3]' && arxModels.length > 0 && arxModels.every((mdl) => mdl.table.map((r) => r.na).join() === '2,3'),
+      JSON.stringify(paperView.request.paper));
+    const edgeNote = await page.$eval('#res-paper [data-paper="ARX"] [data-edge-orders]', (n) => ({ names: n.dataset.edgeOrders.split(' ').sort(), text: n.innerText })).catch(() => null);
+    check('paper ARX: a warning names every decorrelation model whose chosen order is at an end of the range',
+      edgeNote !== null && JSON.stringify(edgeNote.names) === JSON.stringify(arxModels.map((mdl) => mdl.name).sort()) && /widen/.test(edgeNote.text),
+      JSON.stringify(edgeNote));
+    await page.fill(`${arxOrders} >> nth=0`, '');
+    await page.fill(`${arxOrders} >> nth=1`, '');
     await page.screenshot({ path: join(SHOTS, '5b-paper-arx-1280x800.png') });
     await page.selectOption('#analysis-options select[data-option="method"]', '');
   } else {
@@ -541,7 +572,9 @@ try {
   // ---------------------------------------------------------------- nothing else went wrong
   // The reload cancels the requests the page had in flight.
   const cancelledByReload = (p) => p.phase === 'reload-simulation' && p.kind === 'requestfailed' && /ERR_ABORTED/.test(p.text);
-  const expected = (p) => cancelledByReload(p) || (p.phase === 'bad-upload' && (
+  const refusedOptions = (p) => p.phase === 'paper-options-refused' && /\/api\/v1\/analyses$/.test(p.url) &&
+    ((p.kind === 'http' && p.status === 422) || (p.kind === 'console' && /status of 422/.test(p.text)));
+  const expected = (p) => cancelledByReload(p) || refusedOptions(p) || (p.phase === 'bad-upload' && (
     (p.kind === 'http' && p.method === 'POST' && /\/api\/v1\/datasets$/.test(p.url) && p.status >= 400 && p.status < 500) ||
     (p.kind === 'console' && /status of 4\d\d/.test(p.text) && /\/api\/v1\/datasets$/.test(p.url))));
   const badUploadAnswered = problems.some((p) => p.kind === 'http' && expected(p));
