@@ -40,13 +40,13 @@ function shade(plot, from, to) {
 /**
  * uPlot options for one chart of lines over a shared x.
  * @param {{ unit: string, xLabel: string, width: number, height: number,
- *   lines: { label: string, stroke: string, dash?: number[] }[], shadeTo?: number }} chart
+ *   lines: { label: string, stroke: string, dash?: number[] }[], shadeTo?: number, yRange?: [number, number] }} chart
  */
 function options(chart) {
   return {
     width: chart.width,
     height: chart.height,
-    scales: { x: { time: false } },
+    scales: { x: { time: false }, ...(chart.yRange ? { y: { range: chart.yRange } } : {}) },
     axes: [{ label: chart.xLabel, size: 38 }, { label: chart.unit, size: 64 }],
     legend: { live: true },
     cursor: { drag: { x: true, y: false, setScale: true } },
@@ -55,6 +55,22 @@ function options(chart) {
         value: (/** @type {any} */ _, /** @type {number} */ v) => fmt(v, 4) }))],
     hooks: isNum(chart.shadeTo) ? { drawClear: [(/** @type {any} */ plot) => shade(plot, plot.scales.x.min, chart.shadeTo)] } : {},
   };
+}
+
+/**
+ * The range of `values` with a margin, or undefined when none is a number.
+ * @param {(number | null)[]} values @returns {[number, number] | undefined}
+ */
+function spanOf(values) {
+  let [lo, hi] = [Infinity, -Infinity];
+  for (const v of values) {
+    if (!isNum(v)) continue;
+    lo = Math.min(lo, v);
+    hi = Math.max(hi, v);
+  }
+  if (!(hi >= lo)) return undefined;
+  const pad = (hi - lo) * 0.08 || Math.abs(hi) * 0.1 || 1;
+  return [lo - pad, hi + pad];
 }
 
 function destroyPlots() {
@@ -95,11 +111,15 @@ export function renderComparison(container, model, report, u) {
   for (const o of comparison.outputs) {
     const i = o.output - 1;
     const name = outputName(model, i);
+    // The scale follows the measurement (and the extension, which should track it): a model
+    // far off would otherwise flatten both into a line. What leaves the scale is said.
+    const yRange = spanOf([...o.measured, ...o.extended]);
+    const offScale = yRange && o.model.some((v) => isNum(v) && (v < yRange[0] || v > yRange[1]));
     const box = el('div', { class: 'series-plot plot', dataset: { plot: 'comparison', output: o.output } },
-      el('h4', { text: `${withUnit(name, u.output(i))}: measured, given model (fit ${fitText(o.fit_model_pct)}), extended model (fit ${fitText(o.fit_extended_pct)})` }));
+      el('h4', { text: `${withUnit(name, u.output(i))}: measured, given model (fit ${fitText(o.fit_model_pct)}), extended model (fit ${fitText(o.fit_extended_pct)})${offScale ? '; the given model\'s prediction runs off the scale' : ''}` }));
     container.append(box);
     const chart = {
-      unit: u.output(i), xLabel, width, height: 200, shadeTo: start * model.ts,
+      unit: u.output(i), xLabel, width, height: 200, shadeTo: start * model.ts, yRange,
       lines: [{ label: `measured ${name}`, stroke: MEASURED }, { label: 'given model', stroke: GIVEN, dash: [5, 3] },
         { label: 'extended model', stroke: EXTENDED }],
     };
@@ -120,7 +140,6 @@ export function renderStepResponses(container, model, report, u) {
   if (typeof uPlot !== 'function') throw new Error('the plotting library (static/vendor/uplot) did not load');
   const changed = new Set((report.findings || []).map((f) => f.submodel));
   container.replaceChildren();
-  const width = Math.min(widthIn(container), 420);
   for (const step of steps) {
     const ij = parseSubName(step.submodel);
     const [i, j] = ij || [0, 0];
@@ -131,7 +150,7 @@ export function renderStepResponses(container, model, report, u) {
     }, el('h4', { text: `${step.submodel}: ${outputName(model, i)} ← ${inputName(model, j)}${changed.has(step.submodel) ? ' (extended)' : ' (unchanged)'}` }));
     container.append(box);
     const chart = {
-      unit, xLabel: `time since the unit step (${u.time})`, width, height: 180,
+      unit, xLabel: `time since the unit step (${u.time})`, width: stepWidth(box), height: 180,
       lines: [{ label: 'given model', stroke: GIVEN, dash: [5, 3] }, { label: 'extended model', stroke: EXTENDED }],
     };
     plots.push(new uPlot(options(chart), [step.time, step.model, step.extended], box));
@@ -158,12 +177,16 @@ export function stepLink(submodel) {
   }, `step response of ${submodel}`);
 }
 
+/** A step plot fills its cell of the grid, whose width the style sheet decides. */
+const stepWidth = (/** @type {HTMLElement} */ figure) => Math.max(200, figure.clientWidth - 10);
+
 export function resizeComparison() {
   const box = $('#res-comparison');
   if (!box) return;
   const width = widthIn(box);
   for (const plot of plots) {
-    const target = plot.root.closest('[data-plot="step"]') ? Math.min(width, 420) : width;
+    const figure = plot.root.closest('[data-plot="step"]');
+    const target = figure ? stepWidth(figure) : width;
     if (Math.abs(plot.width - target) > 2) plot.setSize({ width: target, height: plot.height });
   }
 }

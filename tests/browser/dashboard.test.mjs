@@ -349,6 +349,8 @@ try {
   const report = await checkResults('analysis', analysisId, hidden);
   await page.screenshot({ path: join(SHOTS, '2-results-1280x800.png') });
   await page.screenshot({ path: join(SHOTS, '3-results-full-page-1280.png'), fullPage: true });
+  await page.locator('#res-comparison').screenshot({ path: join(SHOTS, '3b-comparison-1280.png') });
+  await page.locator('#res-steps').screenshot({ path: join(SHOTS, '3c-step-responses-1280.png') });
 
   // Zoom from the keyboard: the time axis narrows.
   const window = () => page.$eval('#res-series', (n) => `${n.dataset.xMin}…${n.dataset.xMax}`);
