@@ -176,6 +176,15 @@ pub struct JobSummary {
     pub finished_at: Option<String>,
     /// Simulations: the dataset produced once succeeded. Analyses: the dataset analysed.
     pub dataset_id: Option<String>,
+    /// The request as submitted: what a list of past runs shows without reading each job.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub request: Option<serde_json::Value>,
+    /// Analyses, once succeeded: the report's `flagged`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flagged: Option<Vec<String>>,
+    /// Why it failed, once failed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<ErrorDetail>,
 }
 
 /// Declares a job's view: the fields every job shows around those of its kind (`fields`,
@@ -189,7 +198,11 @@ macro_rules! job_view {
             pub id: String,
             /// Where the job stands.
             pub status: JobStatus,
-            /// 0 to 1.
+            /// 0 to 1. A simulation: the share of `n_samples` simulated, updated every 1024
+            /// samples. An analysis: `k/4` as the k-th of four stages begins: 0 preparing the
+            /// data, 0.25 testing every submodel and diagnosing the flagged ones, 0.5 re-running
+            /// the closed loop with the extended model (data simulated here, something flagged),
+            /// 0.75 comparing the predictions and writing the report.
             pub progress: f64,
             /// How many times a worker started it; a restart that interrupts it queues it again,
             /// up to `MPMSCOPE_MAX_ATTEMPTS` starts.

@@ -4,12 +4,13 @@
 
 use super::jobs::{JobFailure, Progress};
 use crate::data::{Dataset, PREDICTION_TOLERANCE, PrepareError, PrepareSettings, check_predictions, prepare};
-use crate::detect::{DetectError, LocaliseSettings, model_predictions};
+use crate::detect::{DetectError, LocaliseSettings, PaperSettings, model_predictions};
 use crate::diagnose;
 use crate::document::PreparationDto;
+use crate::document::comparison::{ComparisonDto, PREDICTION_POINTS, STEP_POINTS, StepResponseDto};
 use crate::document::report::{AnalysisReport, ControllerPredictionsDto};
 use crate::plant::TfMatrix;
-use crate::sim::{ClosedLoopSpec, SimError, run_closed_loop};
+use crate::sim::{ClosedLoopSpec, SimError, run_closed_loop_reporting};
 
 /// What a simulation job produces.
 #[derive(Debug, Clone, PartialEq)]
@@ -49,6 +50,8 @@ pub struct AnalysisOptions {
     pub family_alpha: f64,
     /// How the data are made ready: units, operating point, resampling.
     pub preparation: PrepareSettings,
+    /// The paper's method (its ARX and FIR runs alike): orders swept, largest lag, limit.
+    pub paper: PaperSettings,
 }
 
 impl Default for AnalysisOptions {
@@ -60,6 +63,7 @@ impl Default for AnalysisOptions {
             identification_fraction: settings.identification_fraction,
             family_alpha: settings.localise.family_alpha,
             preparation: PrepareSettings::default(),
+            paper: settings.paper,
         }
     }
 }
@@ -70,8 +74,8 @@ pub struct Numerics;
 
 impl Engine for Numerics {
     fn simulate(&self, spec: &ClosedLoopSpec, progress: &Progress) -> Result<SimulationOutput, JobFailure> {
-        let run = run_closed_loop(spec).map_err(sim_failure)?;
-        progress.set(1.0);
+        let n = spec.n_samples.max(1) as f64;
+        let run = run_closed_loop_reporting(spec, &mut |done| progress.set(done as f64 / n)).map_err(sim_failure)?;
         let summary = serde_json::json!({
             "solve_counts": {
                 "unconstrained": run.counts.unconstrained,
@@ -96,11 +100,26 @@ impl Engine for Numerics {
     }
 }
 
+/// The stages of an analysis, in the order it goes through them. As stage `k` (0-based)
+/// begins, the job's progress becomes `k / ANALYSIS_STAGES.len()`; the closed-loop stage is
+/// passed over for data not simulated here, or when nothing was flagged.
+pub const ANALYSIS_STAGES: [&str; 4] = [
+    "preparing the data",
+    "testing every submodel, diagnosing the flagged ones and judging the extension on held-out samples",
+    "re-running the closed loop with the extended model",
+    "comparing the predictions and writing the report",
+];
+
+/// The progress at the start of `stage`, an index into [`ANALYSIS_STAGES`].
+fn stage_start(stage: usize) -> f64 {
+    stage as f64 / ANALYSIS_STAGES.len() as f64
+}
+
 /// The whole analysis of recorded data, as the service's jobs and the command line run it: the
 /// data prepared (deviation variables, the model at their sample time, gaps filled and
 /// excluded), checked for enough clean samples, analysed and reported with what was done, and
 /// the file's own predictions `ym`, when it has them, compared with the model's.
-/// `progress` hears the share done.
+/// `progress` hears the share done as each of the [`ANALYSIS_STAGES`] begins.
 pub fn analysis_report(
     dataset: &Dataset,
     model: &TfMatrix,
@@ -108,6 +127,7 @@ pub fn analysis_report(
     origin: Option<&ClosedLoopSpec>,
     progress: &dyn Fn(f64),
 ) -> Result<AnalysisReport, JobFailure> {
+    progress(stage_start(0));
     let prepared = prepare(dataset, model, &options.preparation).map_err(prepare_failure)?;
     let needed = super::required_samples(options, &prepared.model)
         .map_err(|e| JobFailure::new("invalid_value", e.to_string()))?;
@@ -117,19 +137,33 @@ pub fn analysis_report(
         method: options.method,
         localise: LocaliseSettings { family_alpha: options.family_alpha, ..defaults.localise },
         identification_fraction: options.identification_fraction,
+        paper: options.paper.clone(),
     };
     let (data, model) = (&prepared.dataset, &prepared.model);
+    progress(stage_start(1));
     let analysis = diagnose::analyze(data, model, &settings).map_err(detect_failure)?;
-    progress(0.8);
     // The loop can only be re-run with the extended model in the controller when the data
     // came from a simulation whose plant is known; its failure costs the comparison only.
-    let closed_loop = origin
-        .filter(|_| !analysis.findings.is_empty())
-        .and_then(|spec| diagnose::closed_loop_comparison(spec, &analysis.extended_model, &analysis.findings).ok());
-    progress(1.0);
+    let closed_loop = origin.filter(|_| !analysis.findings.is_empty()).and_then(|spec| {
+        progress(stage_start(2));
+        diagnose::closed_loop_comparison(spec, &analysis.extended_model, &analysis.findings).ok()
+    });
+    progress(stage_start(3));
     let preparation = PreparationDto::new(&prepared.preparation, model).with_offsets(&analysis, model);
-    let report = AnalysisReport::new(&analysis, data.n_samples(), closed_loop.as_ref()).with_preparation(preparation);
-    let predictions = check_predictions(data, model, &model_predictions(data, model), PREDICTION_TOLERANCE);
+    let nominal = model_predictions(data, model);
+    let comparison = diagnose::compare_predictions(
+        data,
+        model,
+        &analysis.held_out_extension,
+        &nominal,
+        analysis.improvement.held_out.clone(),
+        PREDICTION_POINTS,
+    );
+    let steps = diagnose::step_responses(model, &analysis.extended_model, STEP_POINTS);
+    let report = AnalysisReport::new(&analysis, data.n_samples(), closed_loop.as_ref())
+        .with_preparation(preparation)
+        .with_comparison(ComparisonDto::from(&comparison), steps.iter().map(StepResponseDto::from).collect());
+    let predictions = check_predictions(data, model, &nominal, PREDICTION_TOLERANCE);
     Ok(match predictions {
         Some(check) => report.with_controller_predictions(ControllerPredictionsDto::new(&check, model)),
         None => report,

@@ -15,7 +15,9 @@ pub mod store;
 use crate::data::{
     ColumnMapping, CsvError, CsvLimits, Dataset, MissingMarkers, PrepareSettings, Prepared, prepare, read_csv_marked,
 };
-use crate::document::{AnalysisRequest, SettingSource, SimulationRequest, UploadReadingDto, UploadSettings};
+use crate::document::{
+    AnalysisRequest, PaperOptionsDto, SettingSource, SimulationRequest, UploadReadingDto, UploadSettings,
+};
 use crate::plant::TfMatrix;
 use crate::sim::{ClosedLoopSpec, SimError};
 pub use engine::{AnalysisOptions, Engine, Numerics, SimulationOutput, analysis_report};
@@ -378,6 +380,7 @@ impl App {
             identification_fraction: request.identification_fraction.unwrap_or(defaults.identification_fraction),
             family_alpha: request.family_alpha.unwrap_or(defaults.family_alpha),
             preparation: preparation.settings(),
+            paper: request.paper.as_ref().map(PaperOptionsDto::settings).transpose()?.unwrap_or(defaults.paper),
         };
         let dataset_id = request.dataset_id.as_str();
         let meta =

@@ -11,12 +11,16 @@
 
 mod cause;
 mod closed_loop;
+mod compare;
 mod extend;
 mod improvement;
 mod pmr;
 
 pub use cause::{Cause, CauseEvidence};
 pub use closed_loop::{ClosedLoopComparison, SubmodelDistance, TrackingChange, closed_loop_comparison};
+pub use compare::{
+    OutputComparison, PredictionComparison, StepComparison, compare_predictions, fit_pct, step_responses,
+};
 pub use extend::Finding;
 pub use improvement::{Improvement, OutputImprovement, improvement};
 pub use pmr::{PmrCheck, pmr_check};
@@ -46,11 +50,19 @@ pub struct AnalysisSettings {
     /// Share of the samples (from the start) that estimation may use; the rest judge the
     /// extended model.
     pub identification_fraction: f64,
+    /// The paper's method as it runs with ARX decorrelation models; the FIR run takes the same
+    /// settings with FIR models.
+    pub paper: PaperSettings,
 }
 
 impl Default for AnalysisSettings {
     fn default() -> Self {
-        Self { method: Method::default(), localise: LocaliseSettings::default(), identification_fraction: 0.5 }
+        Self {
+            method: Method::default(),
+            localise: LocaliseSettings::default(),
+            identification_fraction: 0.5,
+            paper: PaperSettings::arx(),
+        }
     }
 }
 
@@ -67,6 +79,9 @@ pub struct Analysis {
     pub paper_fir: Result<PaperReport, DetectError>,
     pub findings: Vec<Finding>,
     pub extended_model: TfMatrix,
+    /// The extension estimated on the samples `0..n_identification` alone: the one
+    /// `improvement` judges on the rest.
+    pub held_out_extension: TfMatrix,
     pub improvement: Improvement,
     /// The improvement is measured with an extension estimated on `0..n_identification` only;
     /// the rest are held out.
@@ -85,15 +100,23 @@ pub fn run_methods(
     model: &TfMatrix,
     settings: &LocaliseSettings,
 ) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
+    run_methods_with(dataset, model, settings, &PaperSettings::arx())
+}
+
+/// [`run_methods`] with the paper's method run with `paper`, once with its ARX decorrelation
+/// models and once with FIR ones.
+pub fn run_methods_with(
+    dataset: &Dataset,
+    model: &TfMatrix,
+    settings: &LocaliseSettings,
+    paper: &PaperSettings,
+) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
+    let arx = PaperSettings { structure: DecorrelationStructure::Arx, ..paper.clone() };
+    let fir = PaperSettings { structure: DecorrelationStructure::Fir, ..paper.clone() };
     let clean = (dataset.n_excluded() > 0).then(|| dataset.slice(dataset.longest_clean_segment()));
     let paper_data = clean.as_ref().unwrap_or(dataset);
     let ((arx, fir), structured) = rayon::join(
-        || {
-            rayon::join(
-                || paper_method(paper_data, model, &PaperSettings::arx()),
-                || paper_method(paper_data, model, &PaperSettings::fir()),
-            )
-        },
+        || rayon::join(|| paper_method(paper_data, model, &arx), || paper_method(paper_data, model, &fir)),
         || localise(dataset, model, settings),
     );
     (structured, arx, fir)
@@ -108,7 +131,7 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
             reason: format!("must lie strictly between 0 and 1, got {fraction}"),
         });
     }
-    let (localisation, paper_arx, paper_fir) = run_methods(dataset, model, &settings.localise);
+    let (localisation, paper_arx, paper_fir) = run_methods_with(dataset, model, &settings.localise, &settings.paper);
     let localisation = localisation?;
     let flagged = match settings.method {
         Method::Structured => localisation.flagged(),
@@ -124,16 +147,17 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
         || diagnose_on(dataset.n_samples()),
         || {
             let held_out_extension = extend::extended_model(model, &diagnose_on(n_identification)?);
-            Ok::<_, DetectError>(improvement(
+            let improvement = improvement(
                 dataset,
                 model,
                 &held_out_extension,
                 &localisation.noise_models,
                 n_identification..dataset.n_samples(),
-            ))
+            );
+            Ok::<_, DetectError>((held_out_extension, improvement))
         },
     );
-    let (findings, improvement) = (findings?, improvement?);
+    let (findings, (held_out_extension, improvement)) = (findings?, improvement?);
     let extended_model = extend::extended_model(model, &findings);
     Ok(Analysis {
         method: settings.method,
@@ -143,6 +167,7 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
         paper_fir,
         findings,
         extended_model,
+        held_out_extension,
         improvement,
         n_identification,
     })

@@ -10,13 +10,14 @@
 //! model came from.
 
 mod analysis;
+pub mod comparison;
 mod model;
 mod preparation;
 pub mod report;
 mod simulation;
 mod upload;
 
-pub use analysis::{AnalysisMethod, AnalysisRequest};
+pub use analysis::{AnalysisMethod, AnalysisRequest, PaperOptionsDto};
 pub use model::{ModelDto, ModelRef, OperatingPointDto, SubmodelDto, UnitsDto};
 pub use preparation::{
     ChannelDto, ChannelGapDto, ChannelsDto, GapsDto, OperatingPointUsedDto, OutputOffsetDto, PreparationDto,

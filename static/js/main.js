@@ -1,3 +1,4 @@
+// @ts-check
 // mpmscope dashboard: the whole workflow (model → data → analysis → results) over the JSON
 // API alone. Native ES modules, no build step; uPlot (vendored) draws the time series, SVG the
 // rest. Every failure is shown where it happened, with the API's code, message and field.
@@ -5,7 +6,7 @@
 
 import { api } from './api.js';
 import { openAnalysis, renderAnalysisOptions, wireAnalysisStep } from './analysis-step.js';
-import { updateDataCurrent, wireDataStep } from './data-step.js';
+import { resumeSimulation, updateDataCurrent, wireDataStep } from './data-step.js';
 import { $, setStatus } from './dom.js';
 import { showError } from './feedback.js';
 import { loadPlants, wireModelEditor } from './model-editor.js';
@@ -19,6 +20,7 @@ window.addEventListener('unhandledrejection', (event) => {
   showError($('#app-error'), reason, 'Unexpected fault');
 });
 
+/** @returns {Promise<void>} */
 async function health() {
   try {
     const h = await api('/healthz');
@@ -28,6 +30,7 @@ async function health() {
   }
 }
 
+/** @returns {Promise<void>} */
 async function start() {
   // Step 1 before step 2: a new model redraws its own view before the data step follows it.
   wireModelEditor();
@@ -47,7 +50,9 @@ async function start() {
   updateDataCurrent();
   refreshRunsSoon();
   const wanted = () => /analysis=([\w-]+)/.exec(location.hash)?.[1];
+  const simulation = /simulation=([\w-]+)/.exec(location.hash)?.[1];
   if (wanted()) openAnalysis(wanted());
+  else if (simulation) resumeSimulation(simulation);
   window.addEventListener('hashchange', () => {
     if (wanted() && wanted() !== state.result?.job.id) openAnalysis(wanted());
   });

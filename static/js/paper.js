@@ -1,3 +1,4 @@
+// @ts-check
 // The paper's partial-correlation method in the results: the methods side by side, and per
 // decorrelation structure the max |corr| matrix, the stem plots, the PPE tables by order and
 // the chosen models' parameters (the paper's Figs. 3–5 and Tables 1–4).
@@ -8,8 +9,11 @@ import { describeMismatches, dims, inputName, outputName, subName } from './mode
 import { stemPlot } from './plots.js';
 import { injectedFor, paperBlocks, submodelTests } from './report.js';
 
-/** Fills `container` with the paper's method for `report`; `sim` is the simulation that made
- * the data, when there is one, for the injected column. */
+/**
+ * Fills `container` with the paper's method for `report`; `sim` is the simulation that made
+ * the data, when there is one, for the injected column.
+ * @param {HTMLElement} container @param {import('./types.js').Model} model @param {import('./types.js').Report} report @param {import('./types.js').Job | null} sim
+ */
 export function renderPaper(container, model, report, sim) {
   const blocks = paperBlocks(report.paper);
   if (!blocks.length) {
@@ -47,6 +51,13 @@ export function renderPaper(container, model, report, sim) {
       return section;
     }
     section.append(el('p', { class: 'hint', text: `Flagged by this method: ${block.flagged.length ? block.flagged.join(', ') : 'none'}. A submodel is flagged when its cross-correlation leaves the limits at any lag.` }));
+    const edges = edgeChoices(block);
+    if (edges.length) {
+      const orders = block.label === 'FIR' ? 'FIR orders tried' : 'ARX orders tried';
+      section.append(el('p', { class: 'note', role: 'note', dataset: { edgeOrders: edges.map((e) => e.name).join(' ') } },
+        `⚠ ${edges.map((e) => `${e.name}: order ${e.order} is the ${e.end} of the orders tried (${e.range})`).join('; ')}. `
+        + `A better order may lie beyond the range: widen “${orders}” under “The paper's method” in step 3 and analyse again.`));
+    }
     // Max |corr| matrix.
     const byName = new Map(block.submodels.map((s) => [s.name, s]));
     section.append(el('div', { class: 'scroll-x' }, el('table', { class: 'data mm-grid' },
@@ -76,7 +87,26 @@ export function renderPaper(container, model, report, sim) {
   }));
 }
 
-/** The paper's order: n for ARX [n n nk], m for FIR; the full [na nb nk] otherwise. */
+/**
+ * The decorrelation models whose chosen order sits at an end of the orders tried: the top, or
+ * the bottom when it is above 1 (nothing lies below order 1). A better order may lie beyond.
+ * @param {{ models: any[] }} block
+ * @returns {{ name: string, order: string, end: 'top' | 'bottom', range: string }[]}
+ */
+function edgeChoices(block) {
+  return block.models.flatMap((mdl) => {
+    const rows = mdl.rows || [];
+    if (rows.length < 2 || !isNum(mdl.chosen)) return [];
+    const [first, last] = [orderLabel(rows[0]), orderLabel(rows.at(-1))];
+    const end = mdl.chosen === rows.length - 1 ? 'top' : mdl.chosen === 0 && first !== '1' ? 'bottom' : null;
+    return end ? [{ name: mdl.name, order: orderLabel(rows[mdl.chosen]), end, range: `${first}–${last}` }] : [];
+  });
+}
+
+/**
+ * The paper's order: n for ARX [n n nk], m for FIR; the full [na nb nk] otherwise.
+ * @param {any} row a sweep row @returns {string}
+ */
 function orderLabel(row) {
   const o = row.orders || row.order || row;
   if (typeof o === 'number') return String(o);
@@ -90,6 +120,7 @@ function orderLabel(row) {
   return `[${o.na} ${nb.join(' ')} ${nk.filter(isNum).join(' ')}]`.replace(/ \]$/, ']');
 }
 
+/** @param {any} mdl a decorrelation model @returns {HTMLElement} */
 function ppeTable(mdl) {
   const rows = mdl.rows;
   const cols = [
@@ -107,8 +138,11 @@ function ppeTable(mdl) {
       el('td', { text: r.stable === undefined ? '—' : r.stable ? 'yes' : 'no' })))));
 }
 
-/** The chosen model's polynomials, each coefficient under the power of q⁻¹ it multiplies
- * (B's first coefficient sits at the input delay nk). */
+/**
+ * The chosen model's polynomials, each coefficient under the power of q⁻¹ it multiplies
+ * (B's first coefficient sits at the input delay nk).
+ * @param {any} mdl a decorrelation model @returns {HTMLElement | null}
+ */
 function parameterTable(mdl) {
   const params = mdl.params;
   if (!params) return null;

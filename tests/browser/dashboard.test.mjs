@@ -97,6 +97,11 @@ page.on('requestfailed', (request) => {
   if (request.url().startsWith('blob:')) return;
   problems.push({ phase, kind: 'requestfailed', text: `${request.method()} ${request.url()}: ${request.failure()?.errorText}` });
 });
+// Every API request the page makes, with its phase: some phases must make only a few.
+const requests = [];
+page.on('request', (request) => {
+  if (request.url().includes('/api/v1/')) requests.push({ phase, method: request.method(), path: new URL(request.url()).pathname + new URL(request.url()).search });
+});
 page.on('response', (response) => {
   if (response.status() >= 400) {
     problems.push({ phase, kind: 'http', status: response.status(), method: response.request().method(), url: response.url(), text: `${response.request().method()} ${response.url()} → ${response.status()}` });
@@ -179,6 +184,73 @@ async function checkResults(label, analysisId, hidden) {
       JSON.stringify(tracking));
   } else {
     check(`${label}: no tracking table where the report has no closed-loop comparison`, tracking.length === 0, JSON.stringify(tracking));
+  }
+
+  // The measured outputs against both models' predictions: the page's fit is the report's,
+  // and the estimation samples are shaded on the drawn canvas.
+  const comparison = report.comparison;
+  check(`${label}: the report compares the predictions with a fit per output`, comparison?.outputs?.length === 2 &&
+    comparison.outputs.every((o) => Number.isFinite(o.fit_model_pct) && Number.isFinite(o.fit_extended_pct) && o.fit_model_pct <= 100),
+    JSON.stringify(comparison?.outputs?.map((o) => [o.fit_model_pct, o.fit_extended_pct])));
+  const fitRows = await page.$$eval('#res-comparison table[data-table="fit"] tbody tr', (rows) => rows.map((row) => Array.from(row.cells).map((c) => c.textContent.trim())));
+  const pct = (x) => `${x.toFixed(2).replace('-', '−')} %`;
+  check(`${label}: the fit table shows the report's fit % of both models for each output`, fitRows.length === 2 &&
+    fitRows.every((cells, k) => cells[1] === pct(comparison.outputs[k].fit_model_pct) && cells[2] === pct(comparison.outputs[k].fit_extended_pct)),
+    JSON.stringify(fitRows));
+  const comparisonPlots = await page.$$eval('#res-comparison [data-plot="comparison"]', (boxes) => boxes.map((box) => {
+    const canvas = box.querySelector('canvas');
+    const legend = Array.from(box.querySelectorAll('.u-legend .u-label')).map((n) => n.textContent);
+    // The shading is a translucent grey (85, 93, 102) on the transparent canvas, under the
+    // lines: count its pixels along a few rows of the plotting area (a line held at one level
+    // covers one row for long stretches) and keep the best.
+    const ctx = canvas.getContext('2d');
+    const { width, height } = canvas;
+    const shadedIn = (y) => {
+      const row = ctx.getImageData(0, Math.floor(height * y), width, 1).data;
+      let shaded = 0;
+      for (let k = 0; k < row.length; k += 4) if (row[k + 3] >= 20 && row[k + 3] <= 60 && Math.abs(row[k] - 85) < 20 && Math.abs(row[k + 2] - 102) < 20) shaded++;
+      return shaded / width;
+    };
+    return { legend, shadedFraction: Math.max(...[0.1, 0.3, 0.5, 0.7].map(shadedIn)) };
+  }));
+  check(`${label}: one comparison plot per output with measured, given and extended lines`, comparisonPlots.length === 2 &&
+    comparisonPlots.every((c) => ['given model', 'extended model'].every((l) => c.legend.includes(l)) && c.legend.some((l) => /^measured/.test(l))),
+    JSON.stringify(comparisonPlots.map((c) => c.legend)));
+  const heldShare = comparison.held_out[0] / report.n_samples;
+  check(`${label}: the estimation samples are shaded on each comparison plot`, comparisonPlots.every((c) => c.shadedFraction > 0.5 * heldShare && c.shadedFraction < heldShare),
+    `${comparisonPlots.map((c) => c.shadedFraction.toFixed(2)).join(', ')} of the width shaded, estimation ${heldShare.toFixed(2)} of the run`);
+
+  // Step responses: one per submodel with a path, each reached from its grid cell.
+  const steps = report.step_responses || [];
+  const stepPlots = await page.$$eval('#res-steps [data-plot="step"]', (n) => n.map((x) => x.dataset.submodel));
+  check(`${label}: a step-response plot for each submodel of the report`, steps.length === 4 && sameSet(stepPlots, steps.map((s) => s.submodel)),
+    `${stepPlots.join(',')}`);
+  // Each extended response settles at its submodel's gain in the report's extended model; a
+  // finding of a wrong gain shows as two different final values.
+  const gainOf = (sub) => (sub.den ? sub.num.at(-1) / sub.den.at(-1) : sub.gain ?? 0);
+  const settled = steps.map((step) => {
+    const [i, j] = [Number(step.submodel[1]) - 1, Number(step.submodel[2]) - 1];
+    const gain = gainOf(report.extended_model.submodels[i][j]);
+    return { name: step.submodel, gain, last: step.extended.at(-1), ok: Math.abs(step.extended.at(-1) - gain) <= 0.01 * Math.abs(gain) + 1e-9 };
+  });
+  check(`${label}: each extended step response settles at the gain of the report's extended model`, settled.length > 0 && settled.every((x) => x.ok),
+    JSON.stringify(settled.filter((x) => !x.ok)));
+  const gainFinding = (report.findings || []).find((f) => f.causes?.includes('gain'));
+  const gainStep = gainFinding && steps.find((s) => s.submodel === gainFinding.submodel);
+  if (gainStep) {
+    const [lastModel, lastExtended] = [gainStep.model.at(-1), gainStep.extended.at(-1)];
+    check(`${label}: the step response of ${gainStep.submodel}, found with a wrong gain, ends elsewhere under the extension`,
+      Math.abs(lastModel - lastExtended) > 0.01 * Math.abs(lastModel), `final values ${lastModel} and ${lastExtended}`);
+  }
+  const target = gainStep?.submodel || steps.find((s) => report.flagged.includes(s.submodel))?.submodel || steps[0]?.submodel;
+  if (target) {
+    await page.click(`#res-grid td[data-submodel="${target}"] a[data-step-link]`);
+    const reached = await page.evaluate((name) => ({
+      focused: document.activeElement?.id, hash: location.hash,
+      visible: (() => { const r = document.getElementById(`step-${name}`).getBoundingClientRect(); return r.top >= 0 && r.bottom <= window.innerHeight + 1; })(),
+    }), target);
+    check(`${label}: the grid cell of ${target} links to its step response and keeps the analysis address`,
+      reached.focused === `step-${target}` && reached.visible && /analysis=/.test(reached.hash), JSON.stringify(reached));
   }
 
   const filled = await page.evaluate(() => {
@@ -269,12 +341,16 @@ try {
   const progress = await page.evaluate(() => ({
     statuses: window.analysisStatuses, determinate: document.getElementById('an-progress').hasAttribute('value'),
   }));
-  check('the analysis progress claims no percentage it does not know', !progress.determinate && progress.statuses.length > 0 &&
-    progress.statuses.every((text) => !/%/.test(text)), JSON.stringify(progress.statuses.slice(0, 4)));
+  const running = progress.statuses.filter((text) => !/waiting for a worker|finished|succeeded/.test(text));
+  check('the analysis progress names its stages and claims no percentage', !progress.determinate && progress.statuses.length > 0 &&
+    progress.statuses.every((text) => !/%/.test(text)) && running.every((text) => /stage [1-4] of 4: \w/.test(text)),
+    JSON.stringify(progress.statuses.slice(0, 6)));
   const analysisId = await page.$eval('#results', (n) => n.dataset.analysisId);
   const report = await checkResults('analysis', analysisId, hidden);
   await page.screenshot({ path: join(SHOTS, '2-results-1280x800.png') });
   await page.screenshot({ path: join(SHOTS, '3-results-full-page-1280.png'), fullPage: true });
+  await page.locator('#res-comparison').screenshot({ path: join(SHOTS, '3b-comparison-1280.png') });
+  await page.locator('#res-steps').screenshot({ path: join(SHOTS, '3c-step-responses-1280.png') });
 
   // Zoom from the keyboard: the time axis narrows.
   const window = () => page.$eval('#res-series', (n) => `${n.dataset.xMin}…${n.dataset.xMax}`);
@@ -330,6 +406,26 @@ try {
     await page.waitForSelector(`#data-current[data-dataset-id="${datasetId}"]`);
     await page.click('#tab-sim');
     await page.selectOption('#analysis-options select[data-option="method"]', 'paper_arx');
+    // The paper's settings are options of their own: a range that runs backwards is refused
+    // with the field named, then ARX orders 2 to 3, where every choice is at an end.
+    const arxOrders = '#analysis-options [data-option="paper.arx_orders"] input';
+    check('the analysis options offer the paper\'s order ranges, largest lag and limit',
+      await page.$$eval('#analysis-options [data-option^="paper."]', (n) => n.map((x) => x.dataset.option).sort().join(',')) ===
+        'paper.arx_orders,paper.fir_orders,paper.limit_sigmas,paper.max_lag');
+    phase = 'paper-options-refused';
+    await page.fill(`${arxOrders} >> nth=0`, '5');
+    await page.fill(`${arxOrders} >> nth=1`, '2');
+    await page.click('#an-run');
+    await page.waitForSelector('#an-error:not([hidden])');
+    const refusedOrders = await page.evaluate(() => ({
+      text: document.getElementById('an-error').innerText, title: document.getElementById('an-error').title,
+      marked: document.querySelector('#analysis-options [data-option="paper.arx_orders"]').classList.contains('invalid'),
+    }));
+    check('ARX orders 5 to 2 are refused by the service, the field named and marked', /arx_orders|ARX orders/.test(refusedOrders.text + refusedOrders.title) &&
+      /422/.test(refusedOrders.title) && refusedOrders.marked, JSON.stringify(refusedOrders));
+    phase = 'paper-arx';
+    await page.fill(`${arxOrders} >> nth=0`, '2');
+    await page.fill(`${arxOrders} >> nth=1`, '3');
     const previous = await page.$eval('#results', (n) => n.dataset.analysisId);
     await page.click('#an-run');
     await page.waitForFunction((prev) => {
@@ -342,6 +438,17 @@ try {
     const paperReport = await checkResults('paper ARX', paperId, null);
     console.log(`# paper ARX flags ${JSON.stringify(paperReport.flagged)}; the hidden mismatch is ${hidden}`);
     check("paper ARX: the report's method is the one chosen on the page", paperReport.method?.name === 'paper_arx', paperReport.method?.name);
+    const paperView = await apiJson(`/analyses/${paperId}`);
+    const arxModels = paperReport.paper.arx.result?.models || [];
+    check('paper ARX: the request carries the orders set on the page and every sweep tried orders 2 and 3',
+      JSON.stringify(paperView.request.paper?.arx_orders) === '[2,3]' && arxModels.length > 0 && arxModels.every((mdl) => mdl.table.map((r) => r.na).join() === '2,3'),
+      JSON.stringify(paperView.request.paper));
+    const edgeNote = await page.$eval('#res-paper [data-paper="ARX"] [data-edge-orders]', (n) => ({ names: n.dataset.edgeOrders.split(' ').sort(), text: n.innerText })).catch(() => null);
+    check('paper ARX: a warning names every decorrelation model whose chosen order is at an end of the range',
+      edgeNote !== null && JSON.stringify(edgeNote.names) === JSON.stringify(arxModels.map((mdl) => mdl.name).sort()) && /widen/.test(edgeNote.text),
+      JSON.stringify(edgeNote));
+    await page.fill(`${arxOrders} >> nth=0`, '');
+    await page.fill(`${arxOrders} >> nth=1`, '');
     await page.screenshot({ path: join(SHOTS, '5b-paper-arx-1280x800.png') });
     await page.selectOption('#analysis-options select[data-option="method"]', '');
   } else {
@@ -349,9 +456,17 @@ try {
   }
 
   // ---------------------------------------------------------------- past runs
-  phase = 'runs';
+  phase = 'runs-list';
+  // The status is written once the lists are drawn: cleared first, it marks this refresh's end.
+  await page.$eval('#runs-status', (n) => { n.textContent = ''; });
   await page.click('#runs-refresh');
+  await page.waitForFunction(() => /stored/.test(document.getElementById('runs-status').textContent));
   await page.waitForSelector(`#runs-analyses tr[data-id="${rerunId}"]`);
+  const listed = requests.filter((r) => r.phase === 'runs-list').map((r) => `${r.method} ${r.path}`);
+  check('the past runs are listed with one request per kind, none per job',
+    listed.filter((r) => /^GET \/api\/v1\/(analyses|simulations)\?/.test(r)).length >= 2 && !listed.some((r) => /\/(analyses|simulations)\/[a-z]+_/.test(r)),
+    JSON.stringify(listed));
+  phase = 'runs';
   check('the past runs list both analyses', await page.$$eval('#runs-analyses tr[data-id]', (rows, ids) => ids.every((id) => rows.some((r) => r.dataset.id === id)), [analysisId, rerunId]));
   const runRow = (list, id) => page.$eval(`${list} tr[data-id="${id}"]`, (row) => row.innerText);
   const firstRow = await runRow('#runs-analyses', analysisId);
@@ -428,10 +543,42 @@ try {
   const noY2Error = await page.$eval('#csv-error', (n) => n.innerText);
   check('a CSV without y2 is told that column y2 is missing', /column y2 is missing/.test(noY2Error), noY2Error.replace(/\s+/g, ' '));
 
+  // ---------------------------------------------------------------- a reload during a simulation
+  // A long run, so that it is still going when the page reloads: its progress counts samples,
+  // and the reloaded page takes the job up again from its address.
+  phase = 'reload-simulation';
+  const longRun = 60_000;
+  await page.click('#tab-sim');
+  await page.fill('#sim-n', String(longRun));
+  await page.click('#sim-run');
+  await page.waitForFunction((n) => new RegExp(`sample \\d+ of ${n}`).test(document.getElementById('sim-status').textContent), longRun, { timeout: JOB_TIMEOUT_MS });
+  const during = await page.evaluate(() => {
+    const bar = document.getElementById('sim-progress');
+    return { status: document.getElementById('sim-status').textContent, hash: location.hash, determinate: bar.hasAttribute('value'), value: bar.value, max: bar.max, shown: !bar.hidden };
+  });
+  const runningId = /simulation=([\w-]+)/.exec(during.hash)?.[1];
+  check('a running simulation counts its samples on a determinate bar and puts its job in the address',
+    Boolean(runningId) && during.determinate && during.shown && during.max === 1 && during.value >= 0 && during.value <= 1, JSON.stringify(during));
+  await page.reload();
+  await page.waitForSelector('body[data-ready="true"]');
+  const afterReload = await page.evaluate(() => ({ status: document.getElementById('sim-status').textContent, disabled: document.getElementById('sim-run').disabled }));
+  await page.waitForSelector('#data-current[data-dataset-id]', { timeout: JOB_TIMEOUT_MS });
+  const longView = await apiJson(`/simulations/${runningId}`);
+  const resumedData = await page.$eval('#data-current', (n) => n.dataset.datasetId);
+  check('after a reload the page follows the same simulation and takes its data', longView.status === 'succeeded' && resumedData === longView.dataset_id &&
+    (afterReload.disabled || /finished/.test(afterReload.status) || afterReload.status.includes(runningId)),
+    `${JSON.stringify(afterReload)}; data ${resumedData}, simulation ${longView.status} → ${longView.dataset_id}`);
+  const resumedMeta = await apiJson(`/datasets/${resumedData}`);
+  check('the resumed simulation\'s data have all its samples', resumedMeta.n_samples === longRun, `${resumedMeta.n_samples} samples`);
+
   // ---------------------------------------------------------------- nothing else went wrong
-  const expected = (p) => p.phase === 'bad-upload' && (
+  // The reload cancels the requests the page had in flight.
+  const cancelledByReload = (p) => p.phase === 'reload-simulation' && p.kind === 'requestfailed' && /ERR_ABORTED/.test(p.text);
+  const refusedOptions = (p) => p.phase === 'paper-options-refused' && /\/api\/v1\/analyses$/.test(p.url) &&
+    ((p.kind === 'http' && p.status === 422) || (p.kind === 'console' && /status of 422/.test(p.text)));
+  const expected = (p) => cancelledByReload(p) || refusedOptions(p) || (p.phase === 'bad-upload' && (
     (p.kind === 'http' && p.method === 'POST' && /\/api\/v1\/datasets$/.test(p.url) && p.status >= 400 && p.status < 500) ||
-    (p.kind === 'console' && /status of 4\d\d/.test(p.text) && /\/api\/v1\/datasets$/.test(p.url)));
+    (p.kind === 'console' && /status of 4\d\d/.test(p.text) && /\/api\/v1\/datasets$/.test(p.url))));
   const badUploadAnswered = problems.some((p) => p.kind === 'http' && expected(p));
   check('the bad upload was refused by the service with a 4xx', badUploadAnswered);
   const unexpected = problems.filter((p) => !expected(p));

@@ -11,8 +11,12 @@ use axum::response::Response;
 use serde_json::value::RawValue;
 
 /// A stored job's error and request, parsed for its view.
+fn stored_error(row: &JobRow) -> Result<Option<ErrorDetail>, ApiError> {
+    row.error.as_deref().map(|text| serde_json::from_str(text).map_err(ApiError::internal)).transpose()
+}
+
 fn stored_error_and_request(row: &JobRow) -> Result<(Option<ErrorDetail>, Box<RawValue>), ApiError> {
-    let error = row.error.as_deref().map(|text| serde_json::from_str(text).map_err(ApiError::internal)).transpose()?;
+    let error = stored_error(row)?;
     let request = stored_json(Some(&row.request))?
         .unwrap_or_else(|| RawValue::from_string("null".to_owned()).expect("null is JSON"));
     Ok((error, request))
@@ -23,15 +27,19 @@ fn stored_json(text: Option<&str>) -> Result<Option<Box<RawValue>>, ApiError> {
     text.filter(|t| !t.is_empty()).map(|t| RawValue::from_string(t.to_owned()).map_err(ApiError::internal)).transpose()
 }
 
-fn job_summary(row: JobRow) -> JobSummary {
-    JobSummary {
+/// A listed job: its row holds of the result only an analysis report's `flagged`.
+fn job_summary(row: JobRow) -> Result<JobSummary, ApiError> {
+    Ok(JobSummary {
+        error: stored_error(&row)?,
+        request: Some(serde_json::from_str(&row.request).map_err(ApiError::internal)?),
+        flagged: row.result.as_deref().map(serde_json::from_str).transpose().map_err(ApiError::internal)?,
         id: row.id,
         status: row.status,
         progress: row.progress,
         created_at: rfc3339(row.created_at),
         finished_at: row.finished_at.map(rfc3339),
         dataset_id: row.dataset_id,
-    }
+    })
 }
 
 fn simulation_view(row: JobRow) -> Result<SimulationView, ApiError> {
@@ -79,7 +87,8 @@ macro_rules! job_handlers {
         ) -> Result<axum::Json<List<JobSummary>>, ApiError> {
             let (limit, offset) = page_bounds(&page)?;
             let (rows, total) = blocking(move || state.app.list_jobs($kind, limit, offset)).await?;
-            Ok(axum::Json(List { items: rows.into_iter().map(job_summary).collect(), total, limit, offset }))
+            let items = rows.into_iter().map(job_summary).collect::<Result<_, _>>()?;
+            Ok(axum::Json(List { items, total, limit, offset }))
         }
 
         $(#[$get_doc])*
