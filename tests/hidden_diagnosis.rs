@@ -18,22 +18,19 @@ use rayon::prelude::*;
 const DEFAULT_MASTER_SEED: u64 = 4_2026;
 
 // The localisation's design fails a draw at about the family-wise α of 1 % (see
-// tests/hidden_detection.rs), but a second-order plant behind the first-order model also flags
-// the other submodel of its row in about one such draw in ten, and a row whose two submodels
-// are both second order can come out with sizes far off and a held-out residual several times
-// larger; a false alarm's extension can make its output worse. Until those are fixed the
-// limits take the rates measured over seventeen master seeds, each at the upper end of its
-// 95 % interval: exact localisation 48 of 1360 singles and 27 of 544 doubles wrong; 2, 14 and
-// 2 of 2448 effects with the wrong cause, size and frequency-domain reading; 6 of 2291
-// affected outputs reduced by less than 80 % on held-out data; 6 of 1517 unaffected outputs
-// made worse.
-const SINGLE_FAILURE_RATE: f64 = 0.047;
-const DOUBLE_FAILURE_RATE: f64 = 0.071;
-const CAUSE_FAILURE_RATE: f64 = 0.0029;
-const SIZE_FAILURE_RATE: f64 = 0.0096;
-const PMR_FAILURE_RATE: f64 = 0.0029;
-const SMALL_REDUCTION_RATE: f64 = 0.0057;
-const UNAFFECTED_WORSE_RATE: f64 = 0.0086;
+// tests/hidden_detection.rs); a second-order plant behind the first-order model sometimes also
+// flags the other submodel of its row. The limits take the rates measured over thirty master
+// seeds (42026, 1–5, 7, 11, 31, 99, 100–119), each at the upper end of its 95 % interval:
+// exact localisation 20 of 2400 singles and 6 of 960 doubles wrong; none of 4320 effects with
+// the wrong cause, size or frequency-domain reading; none of 3991 affected outputs reduced by
+// less than 80 % on held-out data; none of 2729 unaffected outputs made worse.
+const SINGLE_FAILURE_RATE: f64 = 0.013;
+const DOUBLE_FAILURE_RATE: f64 = 0.014;
+const CAUSE_FAILURE_RATE: f64 = 0.00086;
+const SIZE_FAILURE_RATE: f64 = 0.00086;
+const PMR_FAILURE_RATE: f64 = 0.00086;
+const SMALL_REDUCTION_RATE: f64 = 0.00093;
+const UNAFFECTED_WORSE_RATE: f64 = 0.0014;
 
 /// What the analysis of one draw got right.
 #[derive(Default)]
