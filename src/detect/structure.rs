@@ -10,6 +10,7 @@ use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 
 use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem, dot};
 use crate::ident::lagged_dots;
+use crate::linalg::cholesky::{Cholesky, dropping_collinear};
 use crate::plant::{Fopdt, Perturbation, Rational, Submodel, TfMatrix};
 use crate::signal::{Samples, Signals};
 
@@ -109,46 +110,16 @@ fn lag_gram(x: &[f64], nearest: usize, lags: usize, rows: &Range<usize>) -> Vec<
     gram
 }
 
-/// A regressor whose part not explained by the earlier ones is below this fraction of its own
-/// size (squared) is taken as a combination of them: the Gram's rounding is far smaller, so what
-/// is left of it is not a direction the data resolve.
-const COLLINEAR: f64 = 1e-11;
-
 /// `bᵀ G⁺ b` for the `p × p` Gram `G` of some regressors and their products `b` with a target:
 /// the sum of squares the regressors explain. Equilibrated Cholesky; a regressor the earlier
-/// ones explain to within [`COLLINEAR`] is left out, as a rank-revealing solve would.
-fn explained_sum_of_squares(mut gram: Vec<f64>, rhs: &[f64], p: usize) -> f64 {
-    let scale: Vec<f64> = (0..p).map(|d| gram[d * p + d]).map(|g| if g > 0.0 { 1.0 / g.sqrt() } else { 0.0 }).collect();
-    for a in 0..p {
-        for b in 0..p {
-            gram[a * p + b] *= scale[a] * scale[b];
-        }
-    }
-    // In-place lower Cholesky factor; a left-out regressor keeps a zero column.
-    let mut kept = vec![false; p];
-    for j in 0..p {
-        let pivot = gram[j * p + j] - (0..j).map(|k| gram[j * p + k] * gram[j * p + k]).sum::<f64>();
-        if scale[j] == 0.0 || pivot <= COLLINEAR {
-            for i in j..p {
-                gram[i * p + j] = 0.0;
-            }
-            continue;
-        }
-        kept[j] = true;
-        let diagonal = pivot.sqrt();
-        gram[j * p + j] = diagonal;
-        for i in j + 1..p {
-            let below = gram[i * p + j] - (0..j).map(|k| gram[i * p + k] * gram[j * p + k]).sum::<f64>();
-            gram[i * p + j] = below / diagonal;
-        }
-    }
-    let mut z = vec![0.0; p];
-    for i in 0..p {
-        if kept[i] {
-            let known: f64 = (0..i).map(|k| gram[i * p + k] * z[k]).sum();
-            z[i] = (rhs[i] * scale[i] - known) / gram[i * p + i];
-        }
-    }
+/// ones explain to within `linalg::cholesky::COLLINEAR_PIVOT` is left out, as a rank-revealing solve would: the
+/// Gram's rounding is far smaller, so what is left of it is not a direction the data resolve.
+fn explained_sum_of_squares(gram: Vec<f64>, rhs: &[f64], p: usize) -> f64 {
+    let Some(cholesky) = Cholesky::equilibrated(&gram, p, dropping_collinear) else {
+        return f64::NAN;
+    };
+    let mut z: Vec<f64> = rhs.iter().zip(cholesky.scale()).map(|(b, s)| b / s).collect();
+    cholesky.solve_lower_kept(&mut z);
     z.iter().map(|v| v * v).sum()
 }
 

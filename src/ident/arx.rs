@@ -3,9 +3,10 @@
 
 use super::criteria::{InformationCriteria, Prediction, ppe};
 use super::error::{IdentError, check_rows};
-use super::lsq::{self, Factor, FitStatus, LsSolution};
+use super::lsq;
 use super::orders::{ArxOrders, Column, canonical_columns, check_data, check_inputs_finite, series};
 use super::predict;
+use super::solution::{Factor, FitStatus, LsSolution};
 use crate::signal::Signals;
 use nalgebra::{Complex, DMatrix};
 use std::ops::Range;

@@ -5,8 +5,12 @@
 //! Moving both lags by one moves the summation window by one sample, so
 //! `G(i, j) = G(i−1, j−1) + s_a(k0−i) s_b(k0−j) − s_a(k1−i) s_b(k1−j)` over rows `k0..k1`:
 //! only the first row and column of each signal-pair block need full dot products.
+//!
+//! The round-off model of a Gram summed this way ([`gram_round_off`], [`quadratic_scale`]) is
+//! here too, next to the summation layout it describes: a change to the blocks, the tiles or
+//! the lanes of [`dot`] must be matched there.
 
-use super::dense::dot;
+use crate::linalg::{DOT_LANES, dot};
 use std::ops::Range;
 
 /// The rows a cross-product is summed over at a time (see [`LaggedGram::new`]).
@@ -91,7 +95,7 @@ with_avx2! {
     /// Round-off: a tile's sum runs in two chains of [`SUB_BLOCK`]` / 2` terms, whose sums are
     /// added per block of [`ROW_BLOCK`] rows, the blocks then added; the chains and the block sum
     /// together are no longer than the partial sums of [`dot`] over a block, which is what
-    /// `nested::gram_round_off` assumes.
+    /// [`gram_round_off`] assumes.
     pub(crate) fn lagged_dots(
         x: &[f64],
         x_lag: usize,
@@ -169,6 +173,36 @@ fn lag_tile<const T: usize>(x: &[f64], x_lag: usize, z: &[f64], first: usize, ro
     }
     total.reverse();
     total
+}
+
+/// The margin of [`gram_round_off`] over its model of independent rounding errors, which
+/// leaves out the constants of each step.
+const ROUND_OFF_UNITS: f64 = 16.0;
+
+/// The relative round-off `γ` of a quadratic form in a Gram of `p` columns over `n_rows`:
+/// `yᵀy − 2θᵀΦᵀy + θᵀΦᵀΦθ` is known to `γ s²` with [`quadratic_scale`] `s`.
+///
+/// A Gram entry is summed over blocks of [`ROW_BLOCK`] rows, the blocks then added, and within
+/// a block in running sums no longer than [`DOT_LANES`] partial sums of the block's
+/// rows would be (a dot product's lanes, or [`lagged_dots`]'s chains and sub-block
+/// totals): its rounding errors grow like the square root of the terms per partial sum plus
+/// that of the number of blocks, not like `√N`; the lag recursion, the factorisation and the
+/// form itself add sums of about `p` terms, `√p` more.
+pub(crate) fn gram_round_off(n_rows: usize, p: usize) -> f64 {
+    let n = n_rows as f64;
+    let per_lane = (n.min(ROW_BLOCK as f64) / DOT_LANES as f64).sqrt();
+    let blocks = (n / ROW_BLOCK as f64).sqrt();
+    ROUND_OFF_UNITS * f64::EPSILON * (per_lane + blocks + (p as f64 + 1.0).sqrt())
+}
+
+/// `s = ‖y‖ + (Σ θ_j² ‖φ_j‖²)^½`, the scale of `‖y − Φθ‖²`'s round-off in the Gram form.
+///
+/// Each Gram entry's error is about `γ ‖φ_i‖ ‖φ_j‖`; were all of them aligned, the form's
+/// error would reach `γ (‖y‖ + Σ |θ_j| ‖φ_j‖)²`, but rounding errors are independent and add
+/// in quadrature (Higham's rule of thumb), which the ℓ2 sum states. Measured errors lie one to
+/// four orders of magnitude below `γ s²`.
+pub(crate) fn quadratic_scale(yy: f64, theta: &[f64], norm2: impl Iterator<Item = f64>) -> f64 {
+    yy.sqrt() + theta.iter().zip(norm2).map(|(t, n)| t * t * n).sum::<f64>().sqrt()
 }
 
 #[cfg(test)]

@@ -9,112 +9,14 @@
 //! so the numbers do not depend on the units of the signals: an input in lb/min next to an
 //! output in wt% is not "ill-conditioned" for that.
 
-use super::dense::{self, BlockQr, GivensQr};
-use super::nested::{KeptBasis, equilibrated_condition};
 use super::orders::{Column, fill_row};
+use super::solution::{Factor, FitStatus, LsSolution, SVD_CONDITION};
+use crate::linalg::condition::equilibrated_condition;
+use crate::linalg::qr::{BlockQr, GivensQr, pivoted_qr};
+use crate::linalg::svd::jacobi_svd;
+use crate::linalg::{dot, triangular};
 use nalgebra::DMatrix;
 use std::ops::Range;
-
-/// The normal equations are used only when the condition number of the equilibrated Gram
-/// matrix is at most this (1e5 for the regressors themselves). Their error, relative to the
-/// statistical standard error of the parameters, is then about `ε · κ(Φ) · SNR`: below 1e-4 of a
-/// standard error for any signal-to-noise ratio under 1e6. Worse blocks are refactored by QR.
-pub(crate) const GRAM_CONDITION_LIMIT: f64 = 1e10;
-
-/// Above this condition number of the equilibrated regressors a fit is reported as
-/// [`FitStatus::IllConditioned`]: a relative change of 1e-6 in the data may then move the
-/// parameters by 100 %.
-pub const ILL_CONDITIONED: f64 = 1e6;
-
-/// Beyond this condition estimate the triangular solve is replaced by an SVD that can drop the
-/// directions the data do not determine.
-pub(crate) const SVD_CONDITION: f64 = 1e10;
-
-/// How a least-squares fit came out. The parameters are usable in every case; the status says
-/// how far to trust them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[non_exhaustive]
-pub enum FitStatus {
-    /// Condition number of the equilibrated regressors at most [`ILL_CONDITIONED`].
-    Solved,
-    /// The regressors are nearly collinear: predictions are fine, individual parameters (and
-    /// their standard errors) are poorly determined.
-    IllConditioned,
-    /// Some parameter combinations are not determined by the data at all; `rank` of them are.
-    /// The minimum-norm solution (truncated SVD, numpy's `lstsq` cut-off) is returned.
-    RankDeficient { rank: usize },
-}
-
-/// The outcome of one solve, parameters in the order of the columns it was given.
-#[derive(Debug, Clone)]
-pub(crate) struct LsSolution {
-    pub theta: Vec<f64>,
-    pub status: FitStatus,
-    /// Condition estimate of the column-equilibrated regressor matrix (infinite when exactly
-    /// singular).
-    pub condition: f64,
-    pub factor: Factor,
-}
-
-/// What the parameter covariance of a solve is computed from, on demand.
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) enum Factor {
-    /// `ΦᵀΦ = RᵀR`.
-    Triangular { r: Vec<f64> },
-    /// `R = U Σ Vᵀ`; `sigma_inv` is zero for dropped directions.
-    Svd { v: DMatrix<f64>, sigma_inv: Vec<f64> },
-    /// Kept columns and the exact dependence of the others on them (from the Gram).
-    Kept(KeptBasis),
-}
-
-impl LsSolution {
-    pub fn new(theta: Vec<f64>, status: FitStatus, condition: f64, factor: Factor) -> Self {
-        Self { theta, status, condition, factor }
-    }
-
-    /// `(ΦᵀΦ)⁻¹` (a pseudo-inverse when rank deficient), in column order: times σ² it is the
-    /// covariance of the parameters.
-    #[cfg(test)]
-    pub fn inverse_gram(&self) -> DMatrix<f64> {
-        self.factor.inverse_gram(self.theta.len())
-    }
-}
-
-impl Factor {
-    /// `(ΦᵀΦ)⁻¹` (a pseudo-inverse when rank deficient) of `p` parameters, in column order.
-    pub fn inverse_gram(&self, p: usize) -> DMatrix<f64> {
-        let mut out = DMatrix::zeros(p, p);
-        match self {
-            Factor::Kept(basis) => {
-                let flat = basis.inverse_gram();
-                for i in 0..p {
-                    for j in 0..p {
-                        out[(i, j)] = flat[i * p + j];
-                    }
-                }
-            }
-            Factor::Triangular { r } => {
-                for j in 0..p {
-                    let mut e = vec![0.0; p];
-                    e[j] = 1.0;
-                    dense::solve_upper_transposed(r, p, p, &mut e);
-                    dense::solve_upper(r, p, p, &mut e);
-                    for (i, v) in e.into_iter().enumerate() {
-                        out[(i, j)] = v;
-                    }
-                }
-            }
-            Factor::Svd { v, sigma_inv } => {
-                for i in 0..p {
-                    for j in 0..p {
-                        out[(i, j)] = (0..p).map(|k| v[(i, k)] * sigma_inv[k] * sigma_inv[k] * v[(j, k)]).sum();
-                    }
-                }
-            }
-        }
-        out
-    }
-}
 
 /// `R θ = z`: a least-squares problem reduced to `p × p` (`r` row-major upper triangular).
 #[derive(Debug, Clone)]
@@ -178,8 +80,8 @@ impl Triangular {
         let (condition, _) = equilibrated_condition(&r, p, norm2, None);
         let triangular = |condition: f64| {
             let mut theta = z.clone();
-            dense::solve_upper(&r, p, p, &mut theta);
-            let status = if condition > ILL_CONDITIONED { FitStatus::IllConditioned } else { FitStatus::Solved };
+            triangular::solve_upper(&r, p, p, &mut theta);
+            let status = FitStatus::of(p, p, condition);
             LsSolution { theta, status, condition, factor: Factor::Triangular { r: r.clone() } }
         };
         if condition.is_finite() && condition <= SVD_CONDITION {
@@ -188,13 +90,13 @@ impl Triangular {
         // The minimum-norm solution of the unscaled problem, with numpy's `lstsq` cut-off, so
         // that undetermined splits (say between two proportional inputs) come out as numpy and
         // MATLAB give them: the trigger above is unit-free, the split follows the data's units.
-        // nalgebra's SVD (0.34.2) was not used: on such rank-deficient R it returned factors
-        // that reproduced R only to 1e-4.
+        // Our Jacobi SVD, not nalgebra's, which gets exactly rank-deficient R wrong (see
+        // `linalg::svd`).
         let cutoff_of = |sigma_max: f64| sigma_max * n_rows.max(p) as f64 * f64::EPSILON;
         let mut graded = r.clone();
         let mut qz = z.clone();
-        let perm = dense::pivoted_qr(&mut graded, p, &mut qz);
-        let Some((w, q)) = dense::jacobi_svd(&graded, p, &qz) else {
+        let perm = pivoted_qr(&mut graded, p, &mut qz);
+        let Some((w, q)) = jacobi_svd(&graded, p, &qz) else {
             // No convergence (never seen on finite data): a basic solution that drops the
             // columns with negligible pivots.
             let tol = cutoff_of((0..p).map(|i| r[i * p + i].abs()).fold(0.0, f64::max));
@@ -202,8 +104,7 @@ impl Triangular {
             let status = if rank < p { FitStatus::RankDeficient { rank } } else { FitStatus::IllConditioned };
             return LsSolution { theta, status, condition, factor: Factor::Triangular { r } };
         };
-        let sigma: Vec<f64> =
-            (0..p).map(|j| dense::dot(&w[j * p..(j + 1) * p], &w[j * p..(j + 1) * p]).sqrt()).collect();
+        let sigma: Vec<f64> = (0..p).map(|j| dot(&w[j * p..(j + 1) * p], &w[j * p..(j + 1) * p]).sqrt()).collect();
         let sigma_max = sigma.iter().copied().fold(0.0, f64::max);
         // numpy's lstsq cut-off: singular values below max(n, p)·ε·σ_max carry no information.
         let cutoff = cutoff_of(sigma_max);
@@ -278,34 +179,9 @@ pub(crate) fn solve_qr(columns: &[Column], series: &[&[f64]], rows: Range<usize>
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ident::nested::NestedReduction;
 
     fn columns(n: usize) -> Vec<Column> {
         (1..=n).map(|signal| Column { signal, lag: 0, sign: 1.0 }).collect()
-    }
-
-    fn gram_of(x: &[&[f64]], y: &[f64]) -> (Vec<f64>, Vec<f64>) {
-        let gram = x.iter().flat_map(|a| x.iter().map(|b| dense::dot(a, b))).collect();
-        (gram, x.iter().map(|a| dense::dot(a, y)).collect())
-    }
-
-    #[test]
-    fn qr_and_normal_equations_agree_on_a_well_posed_problem() {
-        let x1: Vec<f64> = (0..50).map(|k| (k as f64 * 0.37).sin()).collect();
-        let x2: Vec<f64> = (0..50).map(|k| (k as f64 * 0.11).cos() * 3.0).collect();
-        let y: Vec<f64> =
-            x1.iter().zip(&x2).enumerate().map(|(k, (a, b))| 2.0 * a - 0.5 * b + 1e-3 * (k as f64).sin()).collect();
-        let series = [&y[..], &x1[..], &x2[..]];
-        let qr = solve_qr(&columns(2), &series, 0..50);
-        assert_eq!(qr.status, FitStatus::Solved);
-        let (gram, rhs) = gram_of(&[&x1, &x2], &y);
-        let reduction = NestedReduction::from_gram(&gram, &rhs, dense::dot(&y, &y), 50).expect("well conditioned");
-        let chol = reduction.solve().expect("well conditioned").solution;
-        for (a, b) in qr.theta.iter().zip(&chol.theta) {
-            assert!((a - b).abs() < 1e-12, "{a} vs {b}");
-        }
-        assert!((qr.inverse_gram() - chol.inverse_gram()).abs().max() < 1e-12);
-        assert!((qr.condition - chol.condition).abs() < 1e-9 * qr.condition);
     }
 
     #[test]
@@ -318,25 +194,6 @@ mod tests {
         let nested = Triangular::from_rows(&cols, &series, 10..40).leading(1).add_rows(&cols[..1], &series, 0..10);
         let direct = solve_qr(&cols[..1], &series, 0..40);
         assert!((nested.solve(40).theta[0] - direct.theta[0]).abs() < 1e-13);
-    }
-
-    #[test]
-    fn collinear_regressors_give_a_rank_deficient_minimum_norm_solution() {
-        let x1: Vec<f64> = (0..30).map(|k| (k as f64 * 0.5).sin()).collect();
-        let x2 = x1.clone();
-        let y: Vec<f64> = x1.iter().map(|v| 2.0 * v).collect();
-        let series = [&y[..], &x1[..], &x2[..]];
-        let fit = solve_qr(&columns(2), &series, 0..30);
-        assert_eq!(fit.status, FitStatus::RankDeficient { rank: 1 });
-        // The minimum-norm split of the coefficient 2 between two equal columns is 1 and 1.
-        assert!((fit.theta[0] - 1.0).abs() < 1e-10 && (fit.theta[1] - 1.0).abs() < 1e-10, "{:?}", fit.theta);
-        let (gram, rhs) = gram_of(&[&x1, &x2], &y);
-        let from_gram = NestedReduction::from_gram(&gram, &rhs, dense::dot(&y, &y), 30).expect("exactly dependent");
-        let from_gram = from_gram.solve().expect("the kept column is well conditioned").solution;
-        assert_eq!(from_gram.status, fit.status);
-        for (a, b) in from_gram.theta.iter().zip(&fit.theta) {
-            assert!((a - b).abs() < 1e-12, "{:?} vs {:?}", from_gram.theta, fit.theta);
-        }
     }
 
     #[test]

@@ -30,23 +30,24 @@
 
 mod arx;
 mod criteria;
-pub(crate) mod dense;
 mod error;
 mod gram;
+mod kept;
 mod lsq;
 mod nested;
 mod noise_model;
 mod orders;
 mod predict;
+mod solution;
 mod sweep;
 
 pub use arx::{FittedArx, fit_arx, is_monic_stable, poles};
 pub use criteria::{InformationCriteria, Prediction, ppe};
 pub use error::IdentError;
 pub(crate) use gram::lagged_dots;
-pub use lsq::{FitStatus, ILL_CONDITIONED};
 pub use noise_model::{NoiseModel, NoiseModelSettings, fit_noise_model};
 pub use orders::ArxOrders;
+pub use solution::{FitStatus, ILL_CONDITIONED};
 pub use sweep::{
     Criterion, OrderSweep, RowStart, SelectionStatus, SweepResult, SweepRow, SweepStructure, sweep_orders,
     sweep_orders_together,

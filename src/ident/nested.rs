@@ -7,13 +7,10 @@
 //! in its column of `R`. Because the order is nested, every smaller model drops the same
 //! columns, and its reduction is the leading block of the largest one's.
 //!
-//! For a model with dependent columns, every column is `c_j = Σ_k T_jk c_k` over the kept ones
-//! (`T` is the identity on kept rows and the dependence coefficients `α_j` on the others), so
-//! `Φθ = Φ_K Tᵀθ` and the least-squares solutions are the `θ` with `Tᵀθ = x` for the kept
-//! solution `x`. The shortest of them, numpy's `lstsq` answer on exactly dependent columns, is
-//! `θ = T (TᵀT)⁻¹ x`: `O(p² · min(nullity, rank))` and no SVD. A pivot that is small but above
-//! round-off (near, not exact, dependence) is ambiguous: the reduction then refuses, and the
-//! caller takes the QR and SVD path, whose cut-off decides.
+//! A model with dependent columns gets numpy's minimum-norm solution from its kept columns
+//! without an SVD ([`super::kept`]). A pivot that is small but above round-off (near, not exact,
+//! dependence) is ambiguous: the reduction then refuses, and the caller takes the QR and SVD
+//! path, whose cut-off decides.
 //!
 //! The reduction keeps the augmented triangle `[R z; 0 ρ]` with `ρ² = RSS`, so it can walk down
 //! the orders (dropping trailing columns adds their `z_i²` to `ρ²`) and take, by Givens
@@ -27,45 +24,20 @@
 //! data. A QR triangle ([`NestedReduction::from_triangle`]) resolves dependences to the
 //! precision of the data and is reduced the same way, deciding against numpy's cut-off.
 
-use super::dense;
-use super::gram::ROW_BLOCK;
-use super::lsq::{Factor, FitStatus, GRAM_CONDITION_LIMIT, ILL_CONDITIONED, LsSolution, SVD_CONDITION, Triangular};
+use super::gram::{gram_round_off, quadratic_scale};
+use super::kept::{Dependence, KeptBasis};
+use super::lsq::Triangular;
+use super::solution::{Factor, FitStatus, GRAM_CONDITION_LIMIT, LsSolution, SVD_CONDITION};
+use crate::linalg::cholesky::{COLLINEAR_PIVOT, Cholesky, Pivot, solve_lower_transposed_kept};
+use crate::linalg::condition::equilibrated_condition;
+use crate::linalg::qr::rotation_length;
+use crate::linalg::{dot, triangular};
 use std::cell::Cell;
 use std::sync::{Arc, OnceLock};
 
-/// A kept column's pivot is at least this (the normal equations are used only for regressors
-/// of condition up to `√GRAM_CONDITION_LIMIT`); a smaller one above round-off is ambiguous.
-const INDEPENDENT_PIVOT: f64 = 1.0 / GRAM_CONDITION_LIMIT;
-
-/// The margin of [`gram_round_off`] over its model of independent rounding errors, which
-/// leaves out the constants of each step.
-const ROUND_OFF_UNITS: f64 = 16.0;
-
-/// The relative round-off `γ` of a quadratic form in a Gram of `p` columns over `n_rows`:
-/// `yᵀy − 2θᵀΦᵀy + θᵀΦᵀΦθ` is known to `γ s²` with [`quadratic_scale`] `s`.
-///
-/// A Gram entry is summed over blocks of [`ROW_BLOCK`] rows, the blocks then added, and within
-/// a block in running sums no longer than [`dense::DOT_LANES`] partial sums of the block's
-/// rows would be (a dot product's lanes, or `gram::lagged_dots`'s chains and sub-block
-/// totals): its rounding errors grow like the square root of the terms per partial sum plus
-/// that of the number of blocks, not like `√N`; the lag recursion, the factorisation and the
-/// form itself add sums of about `p` terms, `√p` more.
-pub(crate) fn gram_round_off(n_rows: usize, p: usize) -> f64 {
-    let n = n_rows as f64;
-    let per_lane = (n.min(ROW_BLOCK as f64) / dense::DOT_LANES as f64).sqrt();
-    let blocks = (n / ROW_BLOCK as f64).sqrt();
-    ROUND_OFF_UNITS * f64::EPSILON * (per_lane + blocks + (p as f64 + 1.0).sqrt())
-}
-
-/// `s = ‖y‖ + (Σ θ_j² ‖φ_j‖²)^½`, the scale of `‖y − Φθ‖²`'s round-off in the Gram form.
-///
-/// Each Gram entry's error is about `γ ‖φ_i‖ ‖φ_j‖`; were all of them aligned, the form's
-/// error would reach `γ (‖y‖ + Σ |θ_j| ‖φ_j‖)²`, but rounding errors are independent and add
-/// in quadrature (Higham's rule of thumb), which the ℓ2 sum states. Measured errors lie one to
-/// four orders of magnitude below `γ s²`.
-pub(crate) fn quadratic_scale(yy: f64, theta: &[f64], norm2: impl Iterator<Item = f64>) -> f64 {
-    yy.sqrt() + theta.iter().zip(norm2).map(|(t, n)| t * t * n).sum::<f64>().sqrt()
-}
+/// A kept column's pivot is above this (the normal equations are used only for regressors of
+/// condition up to `√GRAM_CONDITION_LIMIT`); a smaller one above round-off is ambiguous.
+const INDEPENDENT_PIVOT: f64 = COLLINEAR_PIVOT;
 
 /// The equilibrated pivot (squared sine) of a column the earlier ones explain exactly is at
 /// most this; `growth = (1 + ‖β‖₁)²` for its equilibrated coordinates `β`.
@@ -102,17 +74,10 @@ pub(crate) struct NestedReduction {
     /// Where the last condition estimate ended: the next (smaller) model's estimate starts
     /// there.
     condition_vertex: Cell<Option<usize>>,
-    /// From a Gram: its equilibrated factor and scaling, which another target of the same
-    /// regressors reuses ([`NestedReduction::retarget`]).
-    factor: Option<Arc<GramFactor>>,
-}
-
-/// The equilibrated lower factor of the regressors' Gram (row-major, stride `p + 1`, the
-/// target's row not included) and the columns' scales.
-#[derive(Debug)]
-struct GramFactor {
-    l: Vec<f64>,
-    scale: Vec<f64>,
+    /// From a Gram: the equilibrated factor of the regressors' Gram (the target's row not
+    /// included), which another target of the same regressors reuses
+    /// ([`NestedReduction::retarget`]).
+    factor: Option<Arc<Cholesky>>,
 }
 
 /// The least-squares solution of the current model of a [`NestedReduction`].
@@ -134,89 +99,52 @@ impl NestedReduction {
     pub fn from_gram(gram: &[f64], rhs: &[f64], yy: f64, n_rows: usize) -> Option<Self> {
         let p = rhs.len();
         let w = p + 1;
-        let scale_of = |square: f64| if square > 0.0 { square.sqrt() } else { 1.0 };
-        let mut scale: Vec<f64> = (0..p).map(|j| scale_of(gram[j * p + j])).collect();
-        scale.push(scale_of(yy));
-        if scale.iter().any(|s| !s.is_finite()) {
-            return None;
-        }
-        // The equilibrated augmented Gram, lower triangle; overwritten by its factor.
-        let mut l = vec![0.0; w * w];
-        for i in 0..w {
-            for j in 0..=i {
-                let m = match (i == p, j == p) {
-                    (false, _) => gram[i * p + j],
-                    (true, false) => rhs[j],
-                    (true, true) => yy,
-                };
-                l[i * w + j] = m / (scale[i] * scale[j]);
-            }
-        }
-        let equilibrated = l.clone();
-        let mut dependent = vec![false; p];
         let mut growth = vec![0.0; p];
-        for j in 0..w {
-            for k in 0..j {
-                let (upper, lower) = l.split_at_mut(j * w);
-                let row_j = &mut lower[..w];
-                row_j[k] = if dependent[k] {
-                    0.0
-                } else {
-                    (row_j[k] - dense::dot(&row_j[..k], &upper[k * w..k * w + k])) / upper[k * w + k]
-                };
+        let judge = |j: usize, pivot: f64, l: &[f64], dependent: &[bool]| {
+            if pivot > INDEPENDENT_PIVOT {
+                return Pivot::Keep;
             }
-            let row_j = &l[j * w..j * w + j];
-            let d = l[j * w + j] - dense::dot(row_j, row_j);
-            if d.is_nan() {
-                return None;
+            // β = L_K⁻ᵀ l_j, the column's equilibrated coordinates on the kept columns.
+            let mut beta = l[j * p..j * p + j].to_vec();
+            solve_lower_transposed_kept(l, p, dependent, &mut beta);
+            let g = (1.0 + beta.iter().map(|b| b.abs()).sum::<f64>()).powi(2);
+            if pivot > round_off_pivot(n_rows, p, g) {
+                return Pivot::Refuse;
             }
-            if j == p {
-                l[j * w + j] = d.max(0.0).sqrt();
-            } else if d > INDEPENDENT_PIVOT {
-                l[j * w + j] = d.sqrt();
-            } else {
-                // β = L_K⁻ᵀ l_j, the column's equilibrated coordinates on the kept columns.
-                let mut beta = row_j.to_vec();
-                solve_lower_transposed_kept(&l, w, &dependent[..j], &mut beta);
-                let g = (1.0 + beta.iter().map(|b| b.abs()).sum::<f64>()).powi(2);
-                if d > round_off_pivot(n_rows, p, g) {
-                    return None;
-                }
-                dependent[j] = true;
-                growth[j] = g;
-                l[j * w + j] = 0.0;
-            }
-        }
-        if kept_condition(&equilibrated, &l, w, &dependent) > GRAM_CONDITION_LIMIT {
+            growth[j] = g;
+            Pivot::Dependent
+        };
+        let cholesky = Cholesky::equilibrated(gram, p, judge)?;
+        if cholesky.kept_condition(gram) > GRAM_CONDITION_LIMIT {
             return None;
         }
+        let (target, rho) = target_row(&cholesky, rhs, yy)?;
         // D Ḡ D = L Lᵀ with D = diag(1/scale), so Ḡ = RᵀR with R = Lᵀ D⁻¹.
+        let l = cholesky.factor();
+        let scale = cholesky.scale();
         let mut r = vec![0.0; w * w];
-        for i in 0..w {
-            for j in i..w {
-                r[i * w + j] = l[j * w + i] * scale[j];
+        for i in 0..p {
+            for j in i..p {
+                r[i * w + j] = l[j * p + i] * scale[j];
             }
+            r[i * w + p] = target[i];
         }
-        let rho = r[w * w - 1];
-        r[w * w - 1] = 0.0;
         let norm2 = (0..p).map(|j| gram[j * p + j]).collect();
         let sigma_max = largest_singular_value_at_least(&r, w, p);
-        l.truncate(p * w);
-        scale.truncate(p);
         Some(Self {
             p,
             r,
             rss: rho * rho,
             yy,
             norm2,
-            dependent,
+            dependent: cholesky.dependent().to_vec(),
             growth,
             n_rows,
             q: p,
             shared: OnceLock::new(),
             sigma_max,
             condition_vertex: Cell::new(None),
-            factor: Some(Arc::new(GramFactor { l, scale })),
+            factor: Some(Arc::new(cholesky)),
         })
     }
 
@@ -271,7 +199,7 @@ impl NestedReduction {
                 }
             }
             let mut beta: Vec<f64> = kept.iter().map(|&i| reduction.r[i * w + j]).collect();
-            dense::solve_upper(&rk, nk, nk, &mut beta);
+            triangular::solve_upper(&rk, nk, nk, &mut beta);
             let norm = reduction.norm2[j].sqrt().max(f64::MIN_POSITIVE);
             let spread: f64 = kept.iter().zip(&beta).map(|(&k, b)| (b * reduction.norm2[k].sqrt() / norm).abs()).sum();
             reduction.growth[j] = (1.0 + spread).powi(2);
@@ -328,8 +256,8 @@ impl NestedReduction {
         let mut v = vec![0.0; p];
         for (d, j) in (0..p).filter(|&j| self.dependent[j]).enumerate() {
             let mut alpha: Vec<f64> = kept.iter().map(|&i| if i < j { self.r[i * w + j] } else { 0.0 }).collect();
-            dense::solve_upper(&rk, nk, nk, &mut alpha);
-            let length = (1.0 + dense::dot(&alpha, &alpha)).sqrt();
+            triangular::solve_upper(&rk, nk, nk, &mut alpha);
+            let length = (1.0 + dot(&alpha, &alpha)).sqrt();
             // The fractional parts of multiples of the golden ratio: weights in [1, 2) that no
             // pattern of the data can cancel.
             let weight = (1.0 + (d as f64 * 0.618_033_988_749_895).fract()) / length;
@@ -338,7 +266,7 @@ impl NestedReduction {
                 v[k] -= weight * a;
             }
         }
-        let length = dense::dot(&v, &v).sqrt();
+        let length = dot(&v, &v).sqrt();
         Some((v, self.cutoff() / 2.0 * length))
     }
 
@@ -398,7 +326,7 @@ impl NestedReduction {
                 self.shared = OnceLock::new();
             }
             let rii = self.r[i * w + i];
-            let h = dense::rotation_length(rii, xi);
+            let h = rotation_length(rii, xi);
             let (c, s) = (rii / h, xi / h);
             self.r[i * w + i] = h;
             let rotate = |a: &mut f64, b: &mut f64| {
@@ -418,8 +346,8 @@ impl NestedReduction {
     }
 
     /// The same reduction for another target `y'` of the same regressors and equations, from
-    /// `rhs = Φᵀy'` and `yy = y'ᵀy'`: only the target's row of the factor is computed, exactly as
-    /// [`NestedReduction::from_gram`] would (so the result is the same bit for bit). `None` when
+    /// `rhs = Φᵀy'` and `yy = y'ᵀy'`: only the target's row of the factor is computed, by the
+    /// [`target_row`] of [`NestedReduction::from_gram`] (so the result is the same bit for bit). `None` when
     /// this reduction was not made from a Gram, has already been truncated or taken rows, or
     /// the target's row is not finite.
     pub fn retarget(&self, rhs: &[f64], yy: f64) -> Option<Self> {
@@ -428,30 +356,11 @@ impl NestedReduction {
         if rhs.len() != p {
             return None;
         }
-        let scale_y = if yy > 0.0 { yy.sqrt() } else { 1.0 };
-        if !scale_y.is_finite() {
-            return None;
-        }
-        let l = &factor.l;
-        let mut row: Vec<f64> = (0..w)
-            .map(|k| if k < p { rhs[k] / (scale_y * factor.scale[k]) } else { yy / (scale_y * scale_y) })
-            .collect();
-        for k in 0..p {
-            row[k] = if self.dependent[k] {
-                0.0
-            } else {
-                (row[k] - dense::dot(&row[..k], &l[k * w..k * w + k])) / l[k * w + k]
-            };
-        }
-        let d = row[p] - dense::dot(&row[..p], &row[..p]);
-        if d.is_nan() {
-            return None;
-        }
+        let (target, rho) = target_row(factor, rhs, yy)?;
         let mut r = self.r.clone();
-        for i in 0..p {
-            r[i * w + p] = row[i] * scale_y;
+        for (i, v) in target.into_iter().enumerate() {
+            r[i * w + p] = v;
         }
-        let rho = d.max(0.0).sqrt() * scale_y;
         Some(Self { r, rss: rho * rho, yy, condition_vertex: Cell::new(None), ..self.clone() })
     }
 
@@ -471,7 +380,7 @@ impl NestedReduction {
         let theta = basis.min_norm_theta(&self.z_kept(&basis.kept));
         let s = quadratic_scale(self.yy, &theta, self.norm2.iter().copied());
         let rss_round_off = gram_round_off(self.n_rows, self.q) * s * s;
-        let status = basis.status();
+        let status = FitStatus::of(basis.kept.len(), self.q, basis.condition);
         let condition = if basis.dependence.is_none() { basis.condition } else { f64::INFINITY };
         let solution = LsSolution::new(theta, status, condition, Factor::Kept(basis));
         NestedSolution { solution, rss: self.rss, rss_round_off }
@@ -527,143 +436,22 @@ impl NestedReduction {
     }
 }
 
-/// The kept columns of a model: their triangle `R_KK` and, per dependent column, its
-/// coefficients `α_j` on them (`c_j = Σ_k α_jk c_k`).
-#[derive(Debug, Clone, PartialEq)]
-pub(crate) struct KeptBasis {
-    q: usize,
-    kept: Vec<usize>,
-    /// `|K| × |K|` upper triangular, row-major.
-    rk: Vec<f64>,
-    /// The dependent columns' coefficients, shared by every order of a sweep, and how many of
-    /// them (the leading ones) this model has.
-    dependence: Option<(Arc<Dependence>, usize)>,
-    /// Condition estimate of the equilibrated kept columns.
-    condition: f64,
-}
-
-/// The dependent columns of a model and their coefficients on its kept columns, with what the
-/// minimum-norm solution needs. Every leading set of columns (a smaller model of the sweep) has
-/// the leading dependent columns and the leading part of everything here: each `α_j` involves
-/// only kept columns before `j`, and `I + AAᵀ` (hence its Cholesky factor) is nested too.
-#[derive(Debug, PartialEq)]
-pub(crate) struct Dependence {
-    dependent: Vec<usize>,
-    /// Row `d`: `α` of `dependent[d]` over the kept columns (`n_kept` wide, zero past the column).
-    alpha: Vec<f64>,
-    n_kept: usize,
-    /// Lower Cholesky factor of `I + AAᵀ`, row-major `nd × nd`.
-    woodbury: Vec<f64>,
-}
-
-impl Dependence {
-    /// From the kept triangle `rk` (`n_kept` columns) and each dependent column's coordinates
-    /// on the kept columns (`R_Kj`): `α_j = R_KK⁻¹ R_Kj`.
-    fn new(rk: &[f64], n_kept: usize, coordinates: Vec<(usize, Vec<f64>)>) -> Self {
-        let nd = coordinates.len();
-        let mut alpha = vec![0.0; nd * n_kept];
-        let mut dependent = Vec::with_capacity(nd);
-        for (d, (j, mut column)) in coordinates.into_iter().enumerate() {
-            dense::solve_upper(rk, n_kept, n_kept, &mut column);
-            alpha[d * n_kept..(d + 1) * n_kept].copy_from_slice(&column);
-            dependent.push(j);
-        }
-        let mut woodbury = vec![0.0; nd * nd];
-        for i in 0..nd {
-            for j in 0..=i {
-                let v = dense::dot(&alpha[i * n_kept..(i + 1) * n_kept], &alpha[j * n_kept..(j + 1) * n_kept]);
-                woodbury[i * nd + j] = v + if i == j { 1.0 } else { 0.0 };
-            }
-        }
-        let factored = dense::cholesky_in_place(&mut woodbury, nd, 0.0);
-        debug_assert_eq!(factored, nd, "I + AAᵀ has every eigenvalue at least 1");
-        Self { dependent, alpha, n_kept, woodbury }
+/// The target's row of the augmented Gram's factor, given the regressors' `factor`: `z = Qᵀy`
+/// (unscaled, a dependent column's entry zero) and the residual norm `ρ`. `None` when the
+/// target's scale or row is not finite.
+fn target_row(factor: &Cholesky, rhs: &[f64], yy: f64) -> Option<(Vec<f64>, f64)> {
+    let scale_y = if yy > 0.0 { yy.sqrt() } else { 1.0 };
+    if !scale_y.is_finite() {
+        return None;
     }
-
-    fn alpha(&self, d: usize, nk: usize) -> &[f64] {
-        &self.alpha[d * self.n_kept..d * self.n_kept + nk]
+    let mut row: Vec<f64> = rhs.iter().zip(factor.scale()).map(|(b, s)| b / (scale_y * s)).collect();
+    factor.solve_lower_kept(&mut row);
+    let d = yy / (scale_y * scale_y) - dot(&row, &row);
+    if d.is_nan() {
+        return None;
     }
-
-    /// `x ← (TᵀT)⁻¹ x = (I + AᵀA)⁻¹ x = x − Aᵀ (I + AAᵀ)⁻¹ A x` (Woodbury) for the model with
-    /// the first `nd` dependent and the first `x.len()` kept columns.
-    fn apply_min_norm(&self, nd: usize, x: &mut [f64]) {
-        let nk = x.len();
-        let mut v: Vec<f64> = (0..nd).map(|d| dense::dot(self.alpha(d, nk), x)).collect();
-        let stride = self.dependent.len();
-        dense::solve_lower(&self.woodbury, stride, nd, &mut v);
-        dense::solve_lower_transposed(&self.woodbury, stride, nd, &mut v);
-        for (d, vd) in v.iter().enumerate() {
-            for (xk, a) in x.iter_mut().zip(self.alpha(d, nk)) {
-                *xk -= a * vd;
-            }
-        }
-    }
-}
-
-impl KeptBasis {
-    fn status(&self) -> FitStatus {
-        if self.dependence.is_some() {
-            FitStatus::RankDeficient { rank: self.kept.len() }
-        } else if self.condition > ILL_CONDITIONED {
-            FitStatus::IllConditioned
-        } else {
-            FitStatus::Solved
-        }
-    }
-
-    /// `θ = T (TᵀT)⁻¹ x` for the kept solution `x` of `R_KK x = z_K`.
-    fn min_norm_theta(&self, z_kept: &[f64]) -> Vec<f64> {
-        let nk = self.kept.len();
-        let mut x = z_kept.to_vec();
-        dense::solve_upper(&self.rk, nk, nk, &mut x);
-        self.apply_min_norm(&mut x);
-        self.expand(&x)
-    }
-
-    fn apply_min_norm(&self, x: &mut [f64]) {
-        if let Some((dependence, nd)) = &self.dependence {
-            dependence.apply_min_norm(*nd, x);
-        }
-    }
-
-    /// `T x`: kept columns take `x`, a dependent one `α_j · x`.
-    fn expand(&self, x: &[f64]) -> Vec<f64> {
-        let mut theta = vec![0.0; self.q];
-        for (&k, v) in self.kept.iter().zip(x) {
-            theta[k] = *v;
-        }
-        if let Some((dependence, nd)) = &self.dependence {
-            for d in 0..*nd {
-                theta[dependence.dependent[d]] = dense::dot(dependence.alpha(d, x.len()), x);
-            }
-        }
-        theta
-    }
-
-    /// `(ΦᵀΦ)⁺ = B Bᵀ` with `B = T (TᵀT)⁻¹ R_KK⁻¹`, row-major `q × q`.
-    pub fn inverse_gram(&self) -> Vec<f64> {
-        let (q, nk) = (self.q, self.kept.len());
-        // Columns of R_KK⁻¹, each taken through (TᵀT)⁻¹ and T: the columns of B.
-        let mut b = vec![0.0; q * nk];
-        for c in 0..nk {
-            let mut e = vec![0.0; nk];
-            e[c] = 1.0;
-            dense::solve_upper(&self.rk, nk, nk, &mut e);
-            self.apply_min_norm(&mut e);
-            for (i, v) in self.expand(&e).into_iter().enumerate() {
-                b[i * nk + c] = v;
-            }
-        }
-        let mut out = vec![0.0; q * q];
-        for i in 0..q {
-            for j in 0..=i {
-                let v = dense::dot(&b[i * nk..(i + 1) * nk], &b[j * nk..(j + 1) * nk]);
-                out[i * q + j] = v;
-                out[j * q + i] = v;
-            }
-        }
-        out
-    }
+    let rho = d.max(0.0).sqrt() * scale_y;
+    Some((row.into_iter().map(|v| v * scale_y).collect(), rho))
 }
 
 /// A lower bound on the largest singular value of the `p × p` upper triangle `r` (stride
@@ -675,13 +463,13 @@ fn largest_singular_value_at_least(r: &[f64], stride: usize, p: usize) -> f64 {
     let mut sigma: f64 = 0.0;
     for _ in 0..8 {
         for (i, out) in rv.iter_mut().enumerate() {
-            *out = dense::dot(&r[i * stride + i..i * stride + p], &v[i..]);
+            *out = dot(&r[i * stride + i..i * stride + p], &v[i..]);
         }
-        sigma = sigma.max(dense::dot(&rv, &rv).sqrt());
+        sigma = sigma.max(dot(&rv, &rv).sqrt());
         for (j, vj) in v.iter_mut().enumerate() {
             *vj = (0..=j).map(|i| r[i * stride + j] * rv[i]).sum();
         }
-        let norm = dense::dot(&v, &v).sqrt();
+        let norm = dot(&v, &v).sqrt();
         if norm.is_nan() || norm <= 0.0 {
             break;
         }
@@ -690,303 +478,5 @@ fn largest_singular_value_at_least(r: &[f64], stride: usize, p: usize) -> f64 {
     sigma
 }
 
-/// Solves `L_Kᵀ x = b` over the kept columns of a lower factor with `stride` (entries of
-/// dependent columns are left at zero); `b.len()` columns.
-fn solve_lower_transposed_kept(l: &[f64], stride: usize, dependent: &[bool], b: &mut [f64]) {
-    for i in (0..b.len()).rev() {
-        if dependent[i] {
-            b[i] = 0.0;
-            continue;
-        }
-        b[i] /= l[i * stride + i];
-        let xi = b[i];
-        for (k, bk) in b[..i].iter_mut().enumerate() {
-            *bk -= l[i * stride + k] * xi;
-        }
-    }
-}
-
-/// Hager's condition estimate of the kept block of the equilibrated Gram `m` (lower triangle,
-/// unit diagonal) from its factor `l`, both with `stride`, as the full-rank path always did.
-fn kept_condition(m: &[f64], l: &[f64], stride: usize, dependent: &[bool]) -> f64 {
-    let kept: Vec<usize> = (0..dependent.len()).filter(|&j| !dependent[j]).collect();
-    let nk = kept.len();
-    if nk == 0 {
-        return 1.0;
-    }
-    let mut lk = vec![0.0; nk * nk];
-    for (a, &i) in kept.iter().enumerate() {
-        for (b, &j) in kept.iter().enumerate().take(a + 1) {
-            lk[a * nk + b] = l[i * stride + j];
-        }
-    }
-    let entry = |i: usize, j: usize| if i >= j { m[i * stride + j] } else { m[j * stride + i] };
-    let norm1 = kept.iter().map(|&j| kept.iter().map(|&i| entry(i, j).abs()).sum::<f64>()).fold(0.0, f64::max);
-    let solve = |x: &mut [f64]| {
-        dense::solve_lower(&lk, nk, nk, x);
-        dense::solve_lower_transposed(&lk, nk, nk, x);
-    };
-    norm1 * dense::inverse_norm1_estimate(nk, None, solve, solve).0
-}
-
-/// Hager's condition estimate of an upper triangle `r` (`n × n`) with its columns scaled to
-/// unit norm (`norm2` their squared norms): the regressors' condition, free of units. The
-/// scaling `D` is applied in the solves (`(RD)⁻¹ = D⁻¹R⁻¹`), not to a copy of `r`. `start` and
-/// the vertex returned are as in [`dense::inverse_norm1_estimate`].
-pub(crate) fn equilibrated_condition(
-    r: &[f64],
-    n: usize,
-    norm2: impl Iterator<Item = f64>,
-    start: Option<usize>,
-) -> (f64, usize) {
-    if n == 0 {
-        return (1.0, 0);
-    }
-    let norm: Vec<f64> = norm2.map(|s| if s > 0.0 { s.sqrt() } else { 1.0 }).collect();
-    let mut column_sums = vec![0.0; n];
-    for i in 0..n {
-        for (sum, v) in column_sums[i..].iter_mut().zip(&r[i * n + i..(i + 1) * n]) {
-            *sum += v.abs();
-        }
-    }
-    let norm1 = column_sums.iter().zip(&norm).map(|(s, c)| s / c).fold(0.0, f64::max);
-    let (inverse_norm1, vertex) = dense::inverse_norm1_estimate(
-        n,
-        start,
-        |x| {
-            dense::solve_upper(r, n, n, x);
-            x.iter_mut().zip(&norm).for_each(|(v, c)| *v *= c);
-        },
-        |x| {
-            x.iter_mut().zip(&norm).for_each(|(v, c)| *v *= c);
-            dense::solve_upper_transposed(r, n, n, x);
-        },
-    );
-    (norm1 * inverse_norm1, vertex)
-}
-
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::ident::lsq::solve_qr;
-    use crate::ident::orders::{Column, fill_row};
-
-    /// Columns `signal ≥ 1` at lag 0 against `series[0]`.
-    fn columns(n: usize) -> Vec<Column> {
-        (1..=n).map(|signal| Column { signal, lag: 0, sign: 1.0 }).collect()
-    }
-
-    /// The Gram, `Φᵀy` and `yᵀy` of `columns` over `rows`, summed directly.
-    fn statistics(cols: &[Column], series: &[&[f64]], rows: std::ops::Range<usize>) -> (Vec<f64>, Vec<f64>, f64) {
-        let p = cols.len();
-        let (mut gram, mut rhs, mut yy) = (vec![0.0; p * p], vec![0.0; p], 0.0);
-        let mut phi = vec![0.0; p];
-        for k in rows {
-            fill_row(cols, series, k, &mut phi);
-            for i in 0..p {
-                rhs[i] += phi[i] * series[0][k];
-                for j in 0..p {
-                    gram[i * p + j] += phi[i] * phi[j];
-                }
-            }
-            yy += series[0][k] * series[0][k];
-        }
-        (gram, rhs, yy)
-    }
-
-    fn assert_same_fit(got: &LsSolution, want: &LsSolution, tol: f64) {
-        assert_eq!(got.status, want.status);
-        for (a, b) in got.theta.iter().zip(&want.theta) {
-            assert!((a - b).abs() <= tol * (1.0 + b.abs()), "{:?} vs {:?}", got.theta, want.theta);
-        }
-        let (gi, wi) = (got.factor.inverse_gram(got.theta.len()), want.factor.inverse_gram(want.theta.len()));
-        assert!((gi - &wi).abs().max() <= tol * (1.0 + wi.abs().max()), "pseudo-inverses differ");
-    }
-
-    /// A varying input, a constant one, the same constant scaled by −1/10 (the paper's r2 on its
-    /// identification half) and a copy of the first: two exactly dependent columns and one
-    /// proportional one.
-    fn dependent_data(n: usize) -> Vec<Vec<f64>> {
-        let x: Vec<f64> = (0..n).map(|k| (k as f64 * 0.37).sin() + 0.2 * (k as f64 * 1.3).cos()).collect();
-        let c = vec![3.0; n];
-        let c2: Vec<f64> = c.iter().map(|v| -v / 10.0).collect();
-        let y: Vec<f64> = (0..n).map(|k| 0.8 * x[k] + 0.1 * c[k] + 1e-3 * (k as f64 * 2.1).sin()).collect();
-        vec![y, x.clone(), c, c2, x]
-    }
-
-    #[test]
-    fn exactly_dependent_columns_get_numpys_minimum_norm_solution_without_an_svd() {
-        let data = dependent_data(200);
-        let series: Vec<&[f64]> = data.iter().map(Vec::as_slice).collect();
-        let cols = columns(4);
-        let (gram, rhs, yy) = statistics(&cols, &series, 0..200);
-        let reduction = NestedReduction::from_gram(&gram, &rhs, yy, 200).expect("dependence is exact");
-        let fit = reduction.solve().expect("the kept columns are well conditioned");
-        let reference = solve_qr(&cols, &series, 0..200);
-        assert_eq!(fit.solution.status, FitStatus::RankDeficient { rank: 2 });
-        assert_same_fit(&fit.solution, &reference, 1e-10);
-        // A coefficient splits over dependent columns as their sizes: x's 0.8 in halves, and the
-        // constant's between 3 and −0.3 so that θ₃ = −θ₂ / 10.
-        let t = &fit.solution.theta;
-        assert!((t[2] + t[1] / 10.0).abs() < 1e-12 && (t[0] - t[3]).abs() < 1e-12, "{t:?}");
-        assert!((t[0] - 0.4).abs() < 1e-3, "{t:?}");
-        assert!((fit.rss - reference_rss(&data, t)).abs() < 1e-12);
-    }
-
-    fn reference_rss(data: &[Vec<f64>], theta: &[f64]) -> f64 {
-        (0..data[0].len())
-            .map(|k| {
-                let fit: f64 = theta.iter().enumerate().map(|(j, t)| t * data[j + 1][k]).sum();
-                (data[0][k] - fit).powi(2)
-            })
-            .sum()
-    }
-
-    #[test]
-    fn leading_blocks_drop_the_same_columns_as_separate_reductions() {
-        let data = dependent_data(120);
-        let series: Vec<&[f64]> = data.iter().map(Vec::as_slice).collect();
-        let cols = columns(4);
-        let (gram, rhs, yy) = statistics(&cols, &series, 0..120);
-        let mut nested = NestedReduction::from_gram(&gram, &rhs, yy, 120).expect("dependence is exact");
-        for q in (1..=4).rev() {
-            nested.truncate(q);
-            let got = nested.solve().expect("well conditioned kept columns");
-            assert_same_fit(&got.solution, &solve_qr(&cols[..q], &series, 0..120), 1e-10);
-        }
-    }
-
-    /// Rows added by Givens either keep a dependence (at round-off it stays) or break it (the
-    /// column gets its own pivot), and the result is that of a QR of all the rows.
-    #[test]
-    fn early_rows_keep_or_break_a_dependence_as_a_qr_of_all_rows_would() {
-        for break_it in [false, true] {
-            let mut data = dependent_data(150);
-            if break_it {
-                // Before row 20 the "constant" setpoint was elsewhere.
-                data[2][..20].fill(-1.0);
-            }
-            let series: Vec<&[f64]> = data.iter().map(Vec::as_slice).collect();
-            let cols = columns(3);
-            let (gram, rhs, yy) = statistics(&cols, &series, 20..150);
-            let mut reduction = NestedReduction::from_gram(&gram, &rhs, yy, 130).expect("exact on rows 20..");
-            let mut row = vec![0.0; 4];
-            for k in 0..20 {
-                fill_row(&cols, &series, k, &mut row[..3]);
-                row[3] = series[0][k];
-                assert!(reduction.add_row(&mut row), "row {k} is decided");
-            }
-            let got = reduction.solve().expect("well conditioned").solution;
-            let want = solve_qr(&cols, &series, 0..150);
-            let rank = if break_it { 3 } else { 2 };
-            assert_eq!(want.status == FitStatus::RankDeficient { rank: 2 }, !break_it);
-            assert_eq!(got.status == FitStatus::RankDeficient { rank }, !break_it, "{:?}", got.status);
-            assert_same_fit(&got, &want, 1e-9);
-        }
-    }
-
-    /// The dependence coefficients are shared down the orders; a row that then breaks a
-    /// dependence must not leave the next solve with the stale ones.
-    #[test]
-    fn a_dependence_broken_after_a_solve_is_not_reused() {
-        let mut data = dependent_data(150);
-        data[3][..10].fill(0.7);
-        let series: Vec<&[f64]> = data.iter().map(Vec::as_slice).collect();
-        let cols = columns(4);
-        let (gram, rhs, yy) = statistics(&cols, &series, 10..150);
-        let mut reduction = NestedReduction::from_gram(&gram, &rhs, yy, 140).expect("exact on rows 10..");
-        let before = reduction.solve().expect("well conditioned").solution;
-        assert_same_fit(&before, &solve_qr(&cols, &series, 10..150), 1e-10);
-        // Rows where c2 is not −c1/10: it becomes independent, the copy of x stays dependent
-        // (stale coefficients would put the copy's α on c2).
-        let mut row = vec![0.0; 5];
-        for k in 0..10 {
-            fill_row(&cols, &series, k, &mut row[..4]);
-            row[4] = series[0][k];
-            assert!(reduction.add_row(&mut row), "row {k} is decided");
-        }
-        let after = reduction.solve().expect("well conditioned").solution;
-        assert_eq!(after.status, FitStatus::RankDeficient { rank: 3 });
-        assert_same_fit(&after, &solve_qr(&cols, &series, 0..150), 1e-9);
-    }
-
-    /// `‖Φ v‖` over `rows`, summed directly.
-    fn residual_of(v: &[f64], cols: &[Column], series: &[&[f64]], rows: std::ops::Range<usize>) -> f64 {
-        let mut phi = vec![0.0; cols.len()];
-        rows.map(|k| {
-            fill_row(cols, series, k, &mut phi);
-            dense::dot(&phi, v).powi(2)
-        })
-        .sum::<f64>()
-        .sqrt()
-    }
-
-    /// A copy of x off by a part in 10⁹ looks exactly dependent in the Gram (its pivot is 1e-18)
-    /// but not on the data, where numpy keeps it: the null-vector check tells them apart.
-    #[test]
-    fn the_data_tell_an_exact_dependence_from_one_the_gram_cannot_resolve() {
-        for offset in [0.0, 1e-9] {
-            let mut data = dependent_data(200);
-            for (k, v) in data[4].iter_mut().enumerate() {
-                *v += offset * (k as f64 * 0.9).cos();
-            }
-            let series: Vec<&[f64]> = data.iter().map(Vec::as_slice).collect();
-            let cols = columns(4);
-            let (gram, rhs, yy) = statistics(&cols, &series, 0..200);
-            let reduction = NestedReduction::from_gram(&gram, &rhs, yy, 200).expect("both look exact in the Gram");
-            let (v, bound) = reduction.null_combination().expect("dependent columns");
-            let holds = residual_of(&v, &cols, &series, 0..200) <= bound;
-            assert_eq!(holds, offset == 0.0, "offset {offset}");
-        }
-    }
-
-    /// From a QR triangle, exactly dependent columns are dropped and the rest solved as the
-    /// SVD path solves them; a near dependence (a part in 10⁹) is kept, as numpy keeps it.
-    #[test]
-    fn a_qr_triangle_resolves_dependences_at_the_precision_of_the_data() {
-        for offset in [0.0, 1e-9] {
-            let mut data = dependent_data(200);
-            for (k, v) in data[4].iter_mut().enumerate() {
-                *v += offset * (k as f64 * 0.9).cos();
-            }
-            let series: Vec<&[f64]> = data.iter().map(Vec::as_slice).collect();
-            let cols = columns(4);
-            let triangle = crate::ident::lsq::augmented_qr(&cols, &series, 0..200);
-            let reduction = NestedReduction::from_triangle(triangle, 4, 200).expect("decided by QR");
-            let got = reduction.solve().expect("well enough conditioned").solution;
-            let want = solve_qr(&cols, &series, 0..200);
-            let rank = if offset == 0.0 { 2 } else { 3 };
-            assert_eq!(got.status, FitStatus::RankDeficient { rank }, "offset {offset}");
-            assert_eq!(got.status, want.status, "offset {offset}");
-            // A dependence this weak leaves its split to κ ε ≈ 1e-7; the exact one is tight.
-            assert_same_fit(&got, &want, if offset == 0.0 { 1e-10 } else { 1e-6 });
-        }
-    }
-
-    #[test]
-    fn a_nearly_dependent_column_is_left_to_the_qr_path() {
-        let mut data = dependent_data(100);
-        // The copy of x differs by a part in 10⁶: neither round-off nor independent enough.
-        for (k, v) in data[4].iter_mut().enumerate() {
-            *v += 1e-6 * (k as f64 * 0.9).cos();
-        }
-        let series: Vec<&[f64]> = data.iter().map(Vec::as_slice).collect();
-        let cols = vec![Column { signal: 1, lag: 0, sign: 1.0 }, Column { signal: 4, lag: 0, sign: 1.0 }];
-        let (gram, rhs, yy) = statistics(&cols, &series, 0..100);
-        assert!(NestedReduction::from_gram(&gram, &rhs, yy, 100).is_none());
-    }
-
-    #[test]
-    fn a_zero_column_is_dependent_and_gets_a_zero_parameter() {
-        let data =
-            [(0..30).map(|k| 2.0 * k as f64).collect::<Vec<f64>>(), (0..30).map(|k| k as f64).collect(), vec![0.0; 30]];
-        let series: Vec<&[f64]> = data.iter().map(Vec::as_slice).collect();
-        let cols = columns(2);
-        let (gram, rhs, yy) = statistics(&cols, &series, 0..30);
-        let fit =
-            NestedReduction::from_gram(&gram, &rhs, yy, 30).expect("a zero column is exact").solve().expect("solved");
-        assert_eq!(fit.solution.status, FitStatus::RankDeficient { rank: 1 });
-        assert!((fit.solution.theta[0] - 2.0).abs() < 1e-12 && fit.solution.theta[1] == 0.0);
-        assert!(fit.rss.abs() < 1e-18 && fit.rss_round_off > 0.0);
-    }
-}
+mod tests;

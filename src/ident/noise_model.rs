@@ -35,7 +35,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::dense::dot;
+use crate::linalg::dot;
 use crate::signal::Samples;
 
 /// Knobs of the noise-model search.

@@ -26,14 +26,15 @@
 
 use super::arx::{FittedArx, equation_rows, is_monic_stable, polynomials};
 use super::criteria::{InformationCriteria, Prediction, ppe};
-use super::dense;
 use super::error::{IdentError, check_rows};
-use super::gram::LaggedGram;
-use super::lsq::FitStatus;
-use super::lsq::{LsSolution, Triangular, augmented_qr, solve_qr};
-use super::nested::{KeptBasis, NestedReduction, gram_round_off, quadratic_scale};
+use super::gram::{LaggedGram, gram_round_off, quadratic_scale};
+use super::kept::KeptBasis;
+use super::lsq::{Triangular, augmented_qr, solve_qr};
+use super::nested::NestedReduction;
 use super::orders::{ArxOrders, Column, check_data, fill_row, series};
 use super::predict;
+use super::solution::{FitStatus, LsSolution};
+use crate::linalg::dot;
 use crate::signal::Signals;
 use rayon::prelude::*;
 use std::ops::{Range, RangeInclusive};
@@ -662,8 +663,8 @@ fn order_errors(
 /// (row-major, stride `p`) over `n_rows`, and an estimate of its round-off.
 fn gram_error(theta: &[f64], g: &[f64], p: usize, rhs: &[f64], yy: f64, n_rows: usize) -> (f64, f64) {
     let q = theta.len();
-    let cross = dense::dot(theta, &rhs[..q]);
-    let quadratic: f64 = (0..q).map(|i| theta[i] * dense::dot(&g[i * p..i * p + q], theta)).sum();
+    let cross = dot(theta, &rhs[..q]);
+    let quadratic: f64 = (0..q).map(|i| theta[i] * dot(&g[i * p..i * p + q], theta)).sum();
     let s = quadratic_scale(yy, theta, (0..q).map(|i| g[i * p + i]));
     (yy - 2.0 * cross + quadratic, gram_round_off(n_rows, q) * s * s)
 }

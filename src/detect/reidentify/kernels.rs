@@ -1,12 +1,14 @@
 //! The per-sample kernels of the row fit: residuals, the Gram matrix with its products and
 //! the residual's sum of squares in one blocked pass, dot products and sums. Each is written
-//! once for eight independent lanes (so the loop vectorises and no long chain of dependent
-//! additions bounds it) and compiled twice by `with_avx2!`, plain and for AVX2, the variant
-//! chosen at run time: the results are the same bit for bit.
+//! once for independent lanes (so the loop vectorises and no long chain of dependent additions
+//! bounds it; the dot product is the crate's one, `linalg::dot`) and compiled twice by
+//! `with_avx2!`, plain and for AVX2, the variant chosen at run time: the results are the same
+//! bit for bit.
 
 use nalgebra::{DMatrix, DVector};
 
 use super::symmetrise;
+use crate::linalg::dot as dot_lanes;
 use crate::signal::Samples;
 
 with_avx2! {
@@ -91,21 +93,6 @@ with_avx2! {
     /// `Σ a_k b_k`. AVX2 pays here because the products are bound by the number of instructions,
     /// which 256-bit lanes halve.
     pub(in crate::detect) fn dot(a: &[f64], b: &[f64]) -> f64 => dot_lanes
-}
-
-#[inline(always)]
-fn dot_lanes(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
-    let mut partial = [0.0; 8];
-    let (chunks_a, chunks_b) = (a.chunks_exact(8), b.chunks_exact(8));
-    let tail: f64 = chunks_a.remainder().iter().zip(chunks_b.remainder()).map(|(x, y)| x * y).sum();
-    for (x, y) in chunks_a.zip(chunks_b) {
-        for i in 0..8 {
-            partial[i] += x[i] * y[i];
-        }
-    }
-    partial.iter().sum::<f64>() + tail
 }
 
 with_avx2! {

@@ -33,6 +33,7 @@ use std::ops::Range;
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::linalg::cholesky::{Cholesky, definite};
 use crate::plant::{Perturbation, Submodel, TfMatrix, discretise};
 use crate::signal::{Samples, Signals};
 
@@ -721,9 +722,9 @@ impl<'p, 'a> FitState<'p, 'a> {
         }
         gram[(p - 1, p - 1)] = rows.len() as f64;
         rhs[p - 1] = sum_on(target, rows);
-        let factor = Cholesky::new(&gram)?;
+        let factor = equilibrated_factor(&gram)?;
         let mut theta = vec![0.0; p];
-        if !factor.solve_into(&rhs, &mut theta) {
+        if !solve_into(&factor, &rhs, &mut theta) {
             return None;
         }
         let rss = dot_on(target, target, rows) - theta.iter().zip(&rhs).map(|(t, r)| t * r).sum::<f64>();
@@ -739,7 +740,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         let mut c: Vec<f64> = base.others.iter().map(|&k| candidate.dot(&self.current.x[k], &self.rows)).collect();
         c.push(point.sum);
         let mut w = vec![0.0; p];
-        if !base.factor.solve_into(&c, &mut w) {
+        if !solve_into(&base.factor, &c, &mut w) {
             return None;
         }
         let projected: f64 = c.iter().zip(&w).map(|(c, w)| c * w).sum();
@@ -1228,78 +1229,33 @@ fn symmetrise(m: &mut DMatrix<f64>) {
     }
 }
 
-/// The Cholesky factor of a small symmetric positive definite matrix scaled to unit diagonal,
-/// so regressors of very different sizes (a gain factor and a dead time) do not ruin the
-/// conditioning. By hand rather than through a general factorisation: the systems have a
-/// handful of unknowns and are solved thousands of times per analysis, so what counts is not
-/// to allocate.
-struct Cholesky {
-    p: usize,
-    scale: Vec<f64>,
-    /// Lower factor of the scaled matrix, row-major.
-    factor: Vec<f64>,
+/// The Cholesky factor of a small symmetric positive definite matrix equilibrated to unit
+/// diagonal, so regressors of very different sizes (a gain factor and a dead time) do not ruin
+/// the conditioning; `None` when it is numerically singular.
+fn equilibrated_factor(gram: &DMatrix<f64>) -> Option<Cholesky> {
+    let n = gram.nrows();
+    let rows: Vec<f64> = (0..n * n).map(|k| gram[(k / n, k % n)]).collect();
+    Cholesky::equilibrated(&rows, n, definite)
 }
 
-impl Cholesky {
-    /// `None` when the scaled matrix is numerically singular.
-    fn new(gram: &DMatrix<f64>) -> Option<Self> {
-        let p = gram.nrows();
-        let scale: Vec<f64> = (0..p)
-            .map(|d| {
-                let g = gram[(d, d)];
-                if g > 0.0 { 1.0 / g.sqrt() } else { 1.0 }
-            })
-            .collect();
-        let mut factor = vec![0.0; p * p];
-        for j in 0..p {
-            let row = |i: usize, factor: &[f64]| (0..j).map(|k| factor[i * p + k] * factor[j * p + k]).sum::<f64>();
-            let pivot = gram[(j, j)] * scale[j] * scale[j] - row(j, &factor);
-            if pivot.is_nan() || pivot <= 0.0 {
-                return None;
-            }
-            let diagonal = pivot.sqrt();
-            factor[j * p + j] = diagonal;
-            for i in j + 1..p {
-                factor[i * p + j] = (gram[(i, j)] * scale[i] * scale[j] - row(i, &factor)) / diagonal;
-            }
-        }
-        Some(Self { p, scale, factor })
-    }
-
-    /// `G⁻¹ r` into `x`; `false` when it is not finite.
-    fn solve_into(&self, rhs: &[f64], x: &mut [f64]) -> bool {
-        let (p, factor) = (self.p, &self.factor);
-        for i in 0..p {
-            let known: f64 = (0..i).map(|k| factor[i * p + k] * x[k]).sum();
-            x[i] = (rhs[i] * self.scale[i] - known) / factor[i * p + i];
-        }
-        for i in (0..p).rev() {
-            let known: f64 = (i + 1..p).map(|k| factor[k * p + i] * x[k]).sum();
-            x[i] = (x[i] - known) / factor[i * p + i];
-        }
-        for (x, scale) in x[..p].iter_mut().zip(&self.scale) {
-            *x *= scale;
-        }
-        x[..p].iter().all(|v| v.is_finite())
-    }
+/// `G⁻¹ r` into `x`; `false` when it is not finite.
+fn solve_into(factor: &Cholesky, rhs: &[f64], x: &mut [f64]) -> bool {
+    x.copy_from_slice(rhs);
+    factor.solve(x);
+    x.iter().all(|v| v.is_finite())
 }
 
-/// Solves `G x = r` for a symmetric positive semi-definite `G` ([`Cholesky`]); `None` when
-/// `G` is numerically singular.
+/// Solves `G x = r` for a symmetric positive definite `G` ([`equilibrated_factor`]); `None`
+/// when `G` is numerically singular or the solution is not finite.
 fn solve_scaled(gram: &DMatrix<f64>, rhs: &DVector<f64>) -> Option<DVector<f64>> {
     let mut x = DVector::zeros(gram.nrows());
-    Cholesky::new(gram)?.solve_into(rhs.as_slice(), x.as_mut_slice()).then_some(x)
+    solve_into(&equilibrated_factor(gram)?, rhs.as_slice(), x.as_mut_slice()).then_some(x)
 }
 
 fn invert_scaled(gram: &DMatrix<f64>) -> Option<DMatrix<f64>> {
     let n = gram.nrows();
-    let mut inverse = DMatrix::zeros(n, n);
-    for c in 0..n {
-        let mut unit = DVector::zeros(n);
-        unit[c] = 1.0;
-        inverse.set_column(c, &solve_scaled(gram, &unit)?);
-    }
-    Some(inverse)
+    let inverse = equilibrated_factor(gram)?.inverse();
+    inverse.iter().all(|v| v.is_finite()).then(|| DMatrix::from_row_slice(n, n, &inverse))
 }
 
 #[cfg(test)]
