@@ -188,25 +188,54 @@ fn split_augmented(augmented: &[f64], width: usize) -> (Vec<f64>, Vec<f64>) {
 /// place): afterwards `a` is upper triangular with non-increasing diagonal magnitudes, `z` is
 /// replaced by `Qᵀz`, and the returned `perm` says which original column each column now is.
 ///
-/// Used before [`super::svd::jacobi_svd`]: the rows of a pivoted triangular factor are graded,
-/// so Jacobi on them converges in a few sweeps, and columns that depend on others end up as
-/// negligible trailing rows that Jacobi skips at once. nalgebra's `ColPivQR` does the work.
+/// Used before [`super::svd::jacobi_svd`]: the rows of a pivoted triangular factor are graded, so Jacobi
+/// on them converges in a few sweeps, and columns that depend on others end up as negligible
+/// trailing rows that Jacobi skips at once.
 pub(crate) fn pivoted_qr(a: &mut [f64], n: usize, z: &mut [f64]) -> Vec<usize> {
-    let qr = nalgebra::DMatrix::from_row_slice(n, n, &a[..n * n]).col_piv_qr();
-    let r = qr.r();
-    for i in 0..n {
-        for j in 0..n {
-            a[i * n + j] = r[(i, j)];
+    let mut perm: Vec<usize> = (0..n).collect();
+    let mut v = vec![0.0; n];
+    for k in 0..n {
+        let column_norm = |a: &[f64], j: usize| (k..n).map(|i| a[i * n + j] * a[i * n + j]).sum::<f64>();
+        let (best, best_norm) =
+            (k..n).map(|j| (j, column_norm(a, j))).fold((k, -1.0), |b, c| if c.1 > b.1 { c } else { b });
+        if best_norm <= 0.0 {
+            break;
+        }
+        if best != k {
+            for i in 0..n {
+                a.swap(i * n + k, i * n + best);
+            }
+            perm.swap(k, best);
+        }
+        let norm = best_norm.sqrt();
+        let alpha = if a[k * n + k] > 0.0 { -norm } else { norm };
+        let m = n - k;
+        for (i, vi) in v[..m].iter_mut().enumerate() {
+            *vi = a[(k + i) * n + k];
+        }
+        v[0] -= alpha;
+        let v_norm2: f64 = v[..m].iter().map(|x| x * x).sum();
+        a[k * n + k] = alpha;
+        for i in k + 1..n {
+            a[i * n + k] = 0.0;
+        }
+        if v_norm2 == 0.0 {
+            continue;
+        }
+        for j in k + 1..n {
+            let s: f64 = (0..m).map(|i| v[i] * a[(k + i) * n + j]).sum();
+            let f = 2.0 * s / v_norm2;
+            for i in 0..m {
+                a[(k + i) * n + j] -= f * v[i];
+            }
+        }
+        let s: f64 = (0..m).map(|i| v[i] * z[k + i]).sum();
+        let f = 2.0 * s / v_norm2;
+        for i in 0..m {
+            z[k + i] -= f * v[i];
         }
     }
-    let mut qz = nalgebra::DVector::from_column_slice(&z[..n]);
-    qr.q_tr_mul(&mut qz);
-    z[..n].copy_from_slice(qz.as_slice());
-    // nalgebra does not expose the permutation's indices: they are what it does to a row of
-    // column numbers.
-    let mut columns = nalgebra::DMatrix::from_fn(1, n, |_, j| j as f64);
-    qr.p().permute_columns(&mut columns);
-    columns.iter().map(|&j| j as usize).collect()
+    perm
 }
 
 #[cfg(test)]
