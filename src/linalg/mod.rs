@@ -18,6 +18,10 @@
 //! - [`svd`] is one-sided Jacobi after a pivoted QR. nalgebra's SVD (0.34.2) returns wrong
 //!   singular values on exactly rank-deficient matrices, such as the equal columns of a constant
 //!   input's lags (dimforge/nalgebra#1172); a test in [`svd`] shows it.
+//! - The pivoted QR before it ([`qr::pivoted_qr`]) could be nalgebra's `ColPivQR`, but that
+//!   one rounds differently, and on the paper case's exact fits (residuals near 1e-30) it moved
+//!   the FPE of the highest ARX orders tenfold and flipped the stability flag of two of them in
+//!   the report. Ours keeps the answers as they were.
 //! - [`dot`] is the kernel whose summation layout the Gram round-off model of
 //!   `ident::gram` describes.
 //!
