@@ -12,7 +12,7 @@
 use super::orders::{Column, fill_row};
 use super::solution::{Factor, FitStatus, LsSolution, SVD_CONDITION};
 use crate::linalg::condition::equilibrated_condition;
-use crate::linalg::qr::{BlockQr, GivensQr, pivoted_qr};
+use crate::linalg::qr::{BlockQr, GivensQr, pivoted_qr, split_augmented};
 use crate::linalg::svd::jacobi_svd;
 use crate::linalg::{dot, triangular};
 use nalgebra::DMatrix;
@@ -39,12 +39,7 @@ impl Triangular {
 
     /// `R` and `z` of an augmented triangle `[R z; 0 ρ]` (row-major, `(p + 1)²`).
     pub fn from_augmented(augmented: &[f64], p: usize) -> Self {
-        let w = p + 1;
-        let mut r = vec![0.0; p * p];
-        for i in 0..p {
-            r[i * p..(i + 1) * p].copy_from_slice(&augmented[i * w..i * w + p]);
-        }
-        let z = (0..p).map(|i| augmented[i * w + p]).collect();
+        let (r, z) = split_augmented(augmented, p + 1);
         Self { r, z }
     }
 

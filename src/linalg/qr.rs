@@ -174,7 +174,7 @@ impl GivensQr {
 }
 
 /// `(R, Qᵀy)` from an augmented triangle `[R Qᵀy; 0 ρ]` (row-major, `width = p + 1` wide).
-fn split_augmented(augmented: &[f64], width: usize) -> (Vec<f64>, Vec<f64>) {
+pub(crate) fn split_augmented(augmented: &[f64], width: usize) -> (Vec<f64>, Vec<f64>) {
     let p = width - 1;
     let mut r = vec![0.0; p * p];
     for i in 0..p {
