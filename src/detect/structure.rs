@@ -112,8 +112,9 @@ fn lag_gram(x: &[f64], nearest: usize, lags: usize, rows: &Range<usize>) -> Vec<
 
 /// `bᵀ G⁺ b` for the `p × p` Gram `G` of some regressors and their products `b` with a target:
 /// the sum of squares the regressors explain. Equilibrated Cholesky; a regressor the earlier
-/// ones explain to within `linalg::cholesky::COLLINEAR_PIVOT` is left out, as a rank-revealing solve would: the
-/// Gram's rounding is far smaller, so what is left of it is not a direction the data resolve.
+/// ones explain to within `linalg::cholesky::COLLINEAR_PIVOT` is left out, as a rank-revealing
+/// solve would: the Gram's rounding is far smaller, so what is left of it is not a direction
+/// the data resolve.
 fn explained_sum_of_squares(gram: Vec<f64>, rhs: &[f64], p: usize) -> f64 {
     let Some(cholesky) = Cholesky::equilibrated(&gram, p, dropping_collinear) else {
         return f64::NAN;
