@@ -121,14 +121,24 @@ impl Cholesky {
     /// each pivot decided by `judge` as in [`factor_in_place`]. `None` when refused or a
     /// diagonal entry is not finite.
     pub fn equilibrated(a: &[f64], n: usize, judge: impl FnMut(usize, f64, &[f64], &[bool]) -> Pivot) -> Option<Self> {
-        let scale: Vec<f64> = (0..n).map(|j| equilibrating_scale(a[j * n + j])).collect();
+        Self::equilibrated_by(n, |i, j| a[i * n + j], judge)
+    }
+
+    /// [`Cholesky::equilibrated`] of the matrix whose entry `(i, j)` is `entry(i, j)` (read for
+    /// `j ≤ i`), without a row-major copy of it.
+    pub fn equilibrated_by(
+        n: usize,
+        entry: impl Fn(usize, usize) -> f64,
+        judge: impl FnMut(usize, f64, &[f64], &[bool]) -> Pivot,
+    ) -> Option<Self> {
+        let scale: Vec<f64> = (0..n).map(|j| equilibrating_scale(entry(j, j))).collect();
         if scale.iter().any(|s| !s.is_finite()) {
             return None;
         }
         let mut l = vec![0.0; n * n];
         for i in 0..n {
             for j in 0..=i {
-                l[i * n + j] = a[i * n + j] / (scale[i] * scale[j]);
+                l[i * n + j] = entry(i, j) / (scale[i] * scale[j]);
             }
         }
         let dependent = factor_in_place(&mut l, n, judge)?;

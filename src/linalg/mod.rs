@@ -23,7 +23,11 @@
 //!   the FPE of the highest ARX orders tenfold and flipped the stability flag of two of them in
 //!   the report. Ours keeps the answers as they were.
 //! - [`dot`] is the kernel whose summation layout the Gram round-off model of
-//!   `ident::gram` describes.
+//!   `ident::gram` describes. It has sixteen lanes, ident's; detect's had eight. Eight were
+//!   faster on 2000 in-cache samples alone (0.21 µs against 0.29 µs with AVX2) but the analysis
+//!   and ident benches do not tell them apart, and eight change the sweep's sums: on the paper
+//!   case that flipped the stability flag of over-fitted ARX orders whose residuals are
+//!   round-off. Sixteen keep the sweep's results bit for bit.
 //!
 //! ## Cut-offs
 //!

@@ -1233,9 +1233,7 @@ fn symmetrise(m: &mut DMatrix<f64>) {
 /// diagonal, so regressors of very different sizes (a gain factor and a dead time) do not ruin
 /// the conditioning; `None` when it is numerically singular.
 fn equilibrated_factor(gram: &DMatrix<f64>) -> Option<Cholesky> {
-    let n = gram.nrows();
-    let rows: Vec<f64> = (0..n * n).map(|k| gram[(k / n, k % n)]).collect();
-    Cholesky::equilibrated(&rows, n, definite)
+    Cholesky::equilibrated_by(gram.nrows(), |i, j| gram[(i, j)], definite)
 }
 
 /// `G⁻¹ r` into `x`; `false` when it is not finite.
