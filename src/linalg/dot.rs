@@ -15,6 +15,11 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     const WIDE: usize = DOT_LANES;
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
+    if n < WIDE {
+        // The short rows of a small factor: the same sum as below (the lanes would add zeros),
+        // without zeroing and folding them.
+        return 0.0 + a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    }
     let mut acc = [0.0f64; WIDE];
     let (wa, wb) = (a.chunks_exact(WIDE), b.chunks_exact(WIDE));
     let tail: f64 = wa.remainder().iter().zip(wb.remainder()).map(|(x, y)| x * y).sum();
