@@ -357,24 +357,15 @@ pub struct RowStructure {
     pub submodels: Vec<Submodel>,
 }
 
-/// Tests the structure of every free submodel of `fit`'s row and gives each first-order
-/// submodel whose test is significant the second-order shape that fits the row best, strongest
-/// evidence first. Returns the structure and the free fit in it.
-pub fn enrich_row(
-    problem: &RowProblem<'_>,
-    fit: FittedRow,
-    alpha: f64,
-    settings: &RowFitSettings,
-) -> Result<(RowStructure, FittedRow), ReidentifyError> {
-    let model = problem.model;
-    let i = problem.output;
-    let rows = &problem.rows;
+/// The structure test of every free submodel of `fit`'s row (and of every path the model
+/// lacks), on what the fit leaves.
+fn structure_tests(problem: &RowProblem<'_>, fit: &FittedRow, alpha: f64) -> Vec<Option<StructureTest>> {
+    let (model, i, rows, u) = (problem.model, problem.output, &problem.rows, problem.u);
     let mut residual = vec![0.0; rows.end()];
     for k in rows.iter() {
         residual[k] = problem.target[k] - fit.prediction[k];
     }
-    let u = problem.u;
-    let tests: Vec<Option<StructureTest>> = (0..model.n_inputs())
+    (0..model.n_inputs())
         .map(|j| {
             let sub = model.submodel(i, j);
             // A path the model does not have is tested from the first sample on.
@@ -387,7 +378,21 @@ pub fn enrich_row(
             let delay = sub.delay() + fit.perturbations[j].added_delay.min(0.0);
             structure_test(&residual, rows, u, j, (delay / model.ts()).floor().max(0.0) as usize, alpha)
         })
-        .collect();
+        .collect()
+}
+
+/// Tests the structure of every free submodel of `fit`'s row and gives each first-order
+/// submodel whose test is significant the second-order shape that fits the row best, strongest
+/// evidence first. Returns the structure and the free fit in it.
+pub fn enrich_row(
+    problem: &RowProblem<'_>,
+    fit: FittedRow,
+    alpha: f64,
+    settings: &RowFitSettings,
+) -> Result<(RowStructure, FittedRow), ReidentifyError> {
+    let model = problem.model;
+    let i = problem.output;
+    let tests = structure_tests(problem, &fit, alpha);
     let mut order: Vec<usize> = (0..tests.len()).filter(|&j| tests[j].is_some_and(|t| t.significant)).collect();
     let statistic = |j: usize| tests[j].map_or(0.0, |t| t.statistic);
     order.sort_by(|&a, &b| statistic(b).total_cmp(&statistic(a)));
@@ -409,8 +414,10 @@ pub fn enrich_row(
         }
     }
     // Searched one at a time, a shape may fit no better than the first-order lag while another
-    // submodel's misfit is still in the row, though together they fit far better.
-    if shaped.len() > 1 {
+    // submodel's misfit is still in the row, though together they fit far better; what the
+    // one-at-a-time search leaves then still has a shape the structure test sees.
+    let still_shaped = || structure_tests(problem, &best, alpha).iter().any(|t| t.is_some_and(|t| t.significant));
+    if shaped.len() > 1 && still_shaped() {
         (best, structure) = search_shapes_jointly(problem, (best, structure), &shaped, settings);
     }
     let submodels = structure.submodels()[i].clone();
