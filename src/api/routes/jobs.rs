@@ -149,7 +149,7 @@ pub async fn create_simulation(
 
 job_handlers! {
     kind: JobKind::Simulation, view: SimulationView(simulation_view);
-    /// The simulations, newest first, without their requests and summaries.
+    /// The simulations, newest first: each with its request and error, without its summary.
     list: list_simulations "/simulations";
     /// One simulation: where it stands, its request and, once succeeded, its `dataset_id`.
     get: get_simulation "/simulations/{id}";
@@ -181,7 +181,8 @@ pub async fn create_analysis(
 
 job_handlers! {
     kind: JobKind::Analysis, view: AnalysisView(analysis_view);
-    /// The analyses, newest first, without their requests and reports.
+    /// The analyses, newest first: each with its request, error and the report's `flagged`,
+    /// without the rest of the report.
     list: list_analyses "/analyses";
     /// One analysis: where it stands, its request and, once succeeded, its `report`.
     get: get_analysis "/analyses/{id}";
