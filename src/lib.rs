@@ -57,5 +57,6 @@ pub mod document;
 pub mod ident;
 pub mod mpc;
 pub mod plant;
+pub mod reidentify;
 pub mod signal;
 pub mod sim;

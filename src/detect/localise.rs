@@ -16,7 +16,7 @@
 use rayon::prelude::*;
 use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 
-use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
+use crate::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
 use super::structure::{StructureTest, enrich_row, refit_shapes_when_held};
 use crate::data::Dataset;
 use crate::ident::{NoiseModel, NoiseModelSettings, fit_noise_model};

@@ -1,10 +1,8 @@
 //! Detection: which submodels of a model the closed-loop data contradict (partial correlation
 //! after Badwe et al. 2009, cross-correlation, limits, and better localisation).
 
-mod reidentify;
 mod structure;
 
-pub use reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
 pub use structure::{RowStructure, StructureTest, enrich_row, structure_test};
 
 mod localise;

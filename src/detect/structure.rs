@@ -8,7 +8,7 @@ use std::ops::Range;
 
 use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 
-use super::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem, dot};
+use crate::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem, dot};
 use crate::ident::lagged_dots;
 use crate::linalg::cholesky::{Cholesky, dropping_collinear};
 use crate::plant::{Fopdt, Perturbation, Rational, Submodel, TfMatrix};

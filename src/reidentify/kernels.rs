@@ -92,7 +92,7 @@ fn products_portable(columns: &[&[f64]], residual: &[f64], rows: &Samples) -> (D
 with_avx2! {
     /// `Σ a_k b_k`. AVX2 pays here because the products are bound by the number of instructions,
     /// which 256-bit lanes halve.
-    pub(in crate::detect) fn dot(a: &[f64], b: &[f64]) -> f64 => dot_lanes
+    pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 => dot_lanes
 }
 
 with_avx2! {

@@ -38,7 +38,7 @@ use crate::plant::{Perturbation, Submodel, TfMatrix, discretise};
 use crate::signal::{Samples, Signals};
 
 mod kernels;
-pub(super) use kernels::dot;
+pub(crate) use kernels::dot;
 use kernels::{fill_residual, products, sum};
 
 /// Knobs of the nonlinear fit; the defaults suit sampled FOPDT-like process data.
