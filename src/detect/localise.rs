@@ -16,11 +16,11 @@
 use rayon::prelude::*;
 use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 
-use crate::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
 use super::structure::{StructureTest, enrich_row, refit_shapes_when_held};
 use crate::data::Dataset;
 use crate::ident::{NoiseModel, NoiseModelSettings, fit_noise_model};
 use crate::plant::{Perturbation, Submodel, TfMatrix};
+use crate::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
 use crate::signal::{Samples, Signals, median};
 
 /// How the localisation fits and tests each output row.

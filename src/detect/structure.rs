@@ -8,10 +8,11 @@ use std::ops::Range;
 
 use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 
-use crate::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem, dot};
 use crate::ident::lagged_dots;
 use crate::linalg::cholesky::{Cholesky, dropping_collinear};
+use crate::linalg::dispatched_dot;
 use crate::plant::{Fopdt, Perturbation, Rational, Submodel, TfMatrix};
+use crate::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
 use crate::signal::{Samples, Signals};
 
 /// The test of a submodel's structure.
@@ -79,7 +80,7 @@ pub fn structure_test(
     for run in rows.runs() {
         add(&mut gram, &lag_gram(x, nearest, STRUCTURE_LAGS, run));
         add(&mut cross, &lagged_dots(residual, 0, x, lags.clone(), run.clone()));
-        total += dot(&residual[run.clone()], &residual[run.clone()]);
+        total += dispatched_dot(&residual[run.clone()], &residual[run.clone()]);
     }
     let left = (total - explained_sum_of_squares(gram, &cross, STRUCTURE_LAGS)).max(0.0);
     let dof = rows.len().checked_sub(STRUCTURE_LAGS)?;

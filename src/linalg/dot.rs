@@ -38,9 +38,26 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     acc[0] + tail
 }
 
+with_avx2! {
+    /// [`dot`] for a caller that is not itself a `with_avx2!` kernel: compiled for AVX2 as well
+    /// and chosen at run time. AVX2 pays here because the products are bound by the number of
+    /// instructions, which 256-bit lanes halve.
+    pub(crate) fn dispatched_dot(a: &[f64], b: &[f64]) -> f64 => dot
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_dot_chosen_at_run_time_equals_the_portable_one_bit_for_bit() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for n in [5, 3 * DOT_LANES + 7, 1037] {
+            let (a, b): (Vec<f64>, Vec<f64>) = (0..n).map(|_| (rng.random::<f64>() - 0.5, rng.random::<f64>())).unzip();
+            assert_eq!(dispatched_dot(&a, &b).to_bits(), dot(&a, &b).to_bits(), "n = {n}");
+        }
+    }
 
     #[test]
     fn dot_sums_every_product_whatever_the_remainder_of_the_lanes() {

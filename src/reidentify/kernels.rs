@@ -1,14 +1,13 @@
 //! The per-sample kernels of the row fit: residuals, the Gram matrix with its products and
-//! the residual's sum of squares in one blocked pass, dot products and sums. Each is written
-//! once for independent lanes (so the loop vectorises and no long chain of dependent additions
-//! bounds it; the dot product is the crate's one, `linalg::dot`) and compiled twice by
-//! `with_avx2!`, plain and for AVX2, the variant chosen at run time: the results are the same
-//! bit for bit.
+//! the residual's sum of squares in one blocked pass, dot products and sums over a fit's rows.
+//! Each is written once for independent lanes (so the loop vectorises and no long chain of
+//! dependent additions bounds it; the dot product is the crate's one, `linalg::dot`) and
+//! compiled twice by `with_avx2!`, plain and for AVX2, the variant chosen at run time: the
+//! results are the same bit for bit.
 
 use nalgebra::{DMatrix, DVector};
 
-use super::symmetrise;
-use crate::linalg::dot as dot_lanes;
+use crate::linalg::{dispatched_dot, dot};
 use crate::signal::Samples;
 
 with_avx2! {
@@ -73,30 +72,24 @@ fn products_portable(columns: &[&[f64]], residual: &[f64], rows: &Samples) -> (D
     for (start, run_end) in blocks {
         let end = (start + BLOCK).min(run_end);
         let r = &residual[start..end];
-        rss += dot_lanes(r, r);
+        rss += dot(r, r);
         gradient[m] += sum_lanes(r);
         for a in 0..m {
             let xa = &columns[a][start..end];
-            gradient[a] += dot_lanes(xa, r);
+            gradient[a] += dot(xa, r);
             gram[(m, a)] += sum_lanes(xa);
             for b in a..m {
-                gram[(b, a)] += dot_lanes(xa, &columns[b][start..end]);
+                gram[(b, a)] += dot(xa, &columns[b][start..end]);
             }
         }
     }
     gram[(m, m)] = rows.len() as f64;
-    symmetrise(&mut gram);
+    gram.fill_upper_triangle_with_lower_triangle();
     (gram, gradient, rss)
 }
 
 with_avx2! {
-    /// `Σ a_k b_k`. AVX2 pays here because the products are bound by the number of instructions,
-    /// which 256-bit lanes halve.
-    pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 => dot_lanes
-}
-
-with_avx2! {
-    /// `Σ a_k`, vectorised like [`dot`].
+    /// `Σ a_k`, vectorised like [`dispatched_dot`].
     pub(super) fn sum(a: &[f64]) -> f64 => sum_lanes
 }
 
@@ -111,6 +104,16 @@ fn sum_lanes(a: &[f64]) -> f64 {
         }
     }
     partial.iter().sum::<f64>() + tail
+}
+
+/// `Σ_{k ∈ rows} a[k] b[k]`, one vectorised product per run.
+pub(super) fn dot_on(a: &[f64], b: &[f64], rows: &Samples) -> f64 {
+    rows.runs().iter().map(|run| dispatched_dot(&a[run.clone()], &b[run.clone()])).sum()
+}
+
+/// `Σ_{k ∈ rows} a[k]`.
+pub(super) fn sum_on(a: &[f64], rows: &Samples) -> f64 {
+    rows.runs().iter().map(|run| sum(&a[run.clone()])).sum()
 }
 
 #[cfg(test)]
@@ -131,8 +134,7 @@ mod tests {
             Samples::clean(&(0..n).map(|k| (BLOCK - 3..BLOCK + 40).contains(&k) || k % 97 == 0).collect::<Vec<_>>());
         for rows in runs.into_iter().chain([holed]) {
             let whole = rows.runs()[0].clone();
-            let (x, z) = (&a[whole.clone()], &b[whole]);
-            assert_eq!(dot(x, z).to_bits(), dot_lanes(x, z).to_bits());
+            let x = &a[whole];
             assert_eq!(sum(x).to_bits(), sum_lanes(x).to_bits());
             assert_eq!(products(&columns, &r, &rows), products_portable(&columns, &r, &rows));
             let (mut wide, mut portable) = (vec![0.0; n], vec![0.0; n]);

@@ -1,0 +1,194 @@
+//! The linearisation of a row fit at one point (`JᵀJ`, `Jᵀr`, the RSS) and its damped
+//! Gauss–Newton step, with each delay at a kink differentiated on the side it moves to; and
+//! the small definite solves of the fit, through the crate's one Cholesky.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::Freedom;
+use super::kernels::{fill_residual, products};
+use super::lm::FitState;
+use super::responses::simulate_columns;
+use crate::linalg::cholesky::{Cholesky, definite};
+
+/// Which one-sided derivative a delay at a kink is stepped with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Side {
+    Above,
+    Below,
+    /// Both sides rise: the kink is the minimum in this delay for now.
+    Held,
+}
+
+/// `JᵀJ`, `Jᵀr` and the RSS at one point; the parameter vector is
+/// `[gain_j…, (ln_tau_j, delay_j)…, offset]` over the free submodels. The products are over
+/// the raw columns: the parameters' (delays differentiated from above), then the derivative
+/// from below of each delay at a kink, then the constant.
+pub(super) struct Linearisation {
+    gram: DMatrix<f64>,
+    gradient: DVector<f64>,
+    pub(super) rss: f64,
+    n_params: usize,
+    /// `(parameter, raw column of its derivative from below)` of each delay at a kink.
+    kinks: Vec<(usize, usize)>,
+}
+
+impl Linearisation {
+    /// The raw column of each parameter for the given sides of the kinks; `None` for a held one.
+    fn columns(&self, sides: &[Side]) -> Vec<Option<usize>> {
+        let last = self.gram.nrows() - 1;
+        let mut columns: Vec<Option<usize>> = (0..self.n_params - 1).map(Some).collect();
+        columns.push(Some(last));
+        for (&(param, below), side) in self.kinks.iter().zip(sides) {
+            columns[param] = match side {
+                Side::Above => Some(param),
+                Side::Below => Some(below),
+                Side::Held => None,
+            };
+        }
+        columns
+    }
+
+    /// `JᵀJ` and `Jᵀr` of the parameters, delays at kinks differentiated from above.
+    pub(super) fn normal_equations(&self) -> (DMatrix<f64>, DVector<f64>) {
+        let columns: Vec<usize> = self.columns(&vec![Side::Above; self.kinks.len()]).into_iter().flatten().collect();
+        let p = columns.len();
+        let gram = DMatrix::from_fn(p, p, |a, b| self.gram[(columns[a], columns[b])]);
+        let gradient = DVector::from_fn(p, |a, _| self.gradient[columns[a]]);
+        (gram, gradient)
+    }
+
+    /// The damped Gauss–Newton step (parameter layout) and the decrease of the RSS the linear
+    /// model predicts for it (`2 gᵀδ − δᵀ JᵀJ δ`; `gᵀδ` for the undamped step). A delay at a kink is differentiated on the side it moves to: from
+    /// above unless that step lowers it, then from below unless that step raises it, else held.
+    pub(super) fn step(&self, lambda: f64) -> Option<(DVector<f64>, f64)> {
+        let mut sides = vec![Side::Above; self.kinks.len()];
+        loop {
+            let columns = self.columns(&sides);
+            let active: Vec<(usize, usize)> =
+                columns.iter().enumerate().filter_map(|(param, raw)| raw.map(|raw| (param, raw))).collect();
+            let p = active.len();
+            let gram = DMatrix::from_fn(p, p, |a, b| self.gram[(active[a].1, active[b].1)]);
+            let gradient = DVector::from_fn(p, |a, _| self.gradient[active[a].1]);
+            let mut damped = gram.clone();
+            for d in 0..p {
+                damped[(d, d)] += lambda * gram[(d, d)].max(1e-300);
+            }
+            let reduced = solve_scaled(&damped, &gradient)?;
+            let mut step = DVector::zeros(self.n_params);
+            for (a, &(param, _)) in active.iter().enumerate() {
+                step[param] = reduced[a];
+            }
+            let mut changed = false;
+            for (side, &(param, _)) in sides.iter_mut().zip(&self.kinks) {
+                let next = match *side {
+                    Side::Above if step[param] < 0.0 => Side::Below,
+                    Side::Below if step[param] > 0.0 => Side::Held,
+                    other => other,
+                };
+                changed |= next != *side;
+                *side = next;
+            }
+            // Each kink only moves on (above, below, held), so this ends.
+            if !changed {
+                let predicted = 2.0 * reduced.dot(&gradient) - reduced.dot(&(&gram * &reduced));
+                return Some((step, predicted));
+            }
+        }
+    }
+}
+
+impl FitState<'_, '_> {
+    /// `JᵀJ`, `Jᵀr` and the RSS at the current point.
+    fn linearise(&mut self) -> Linearisation {
+        let (columns, gains) = (&self.current, &self.gains);
+        if !self.residual_current {
+            fill_residual(
+                &mut self.residual,
+                &self.free_target,
+                &self.free,
+                gains,
+                self.offset,
+                &columns.x,
+                &self.rows,
+            );
+            self.residual_current = true;
+        }
+        let mut raw: Vec<&[f64]> = self.free.iter().map(|&j| &columns.x[j][..]).collect();
+        let mut scale: Vec<f64> = vec![1.0; self.free.len()];
+        let mut kinked = Vec::new();
+        for &j in &self.free {
+            if let Freedom::Free { with_tau: true } = self.freedom[j] {
+                raw.push(&columns.d_ln_tau[j][..]);
+                scale.push(gains[j]);
+            }
+            if columns.segment[j].is_some_and(|s| s.at_kink) {
+                kinked.push((raw.len(), j));
+            }
+            raw.push(&columns.d_delay[j][..]);
+            scale.push(gains[j]);
+        }
+        let n_params = raw.len() + 1;
+        let mut kinks = Vec::with_capacity(kinked.len());
+        for &(param, j) in &kinked {
+            kinks.push((param, raw.len()));
+            raw.push(&columns.d_delay_below[j][..]);
+            scale.push(gains[j]);
+        }
+        scale.push(1.0);
+        let (mut gram, mut gradient, rss) = products(&raw, &self.residual, &self.rows);
+        for a in 0..scale.len() {
+            gradient[a] *= scale[a];
+            for b in 0..scale.len() {
+                gram[(a, b)] *= scale[a] * scale[b];
+            }
+        }
+        Linearisation { gram, gradient, rss, n_params, kinks }
+    }
+
+    /// The linearisation at the current point, simulating the derivatives first if a grid
+    /// move left them stale.
+    pub(super) fn ensure_linearised(&mut self) {
+        if self.linear.is_some() {
+            return;
+        }
+        if !self.derivatives_current {
+            for &j in &self.free {
+                simulate_columns(self.problem, j, self.dynamics[j], &mut self.current);
+            }
+            self.derivatives_current = true;
+            self.residual_current = false;
+        }
+        let linear = self.linearise();
+        self.rss = linear.rss;
+        self.linear = Some(linear);
+    }
+}
+
+/// The Cholesky factor of a small symmetric positive definite matrix equilibrated to unit
+/// diagonal, so regressors of very different sizes (a gain factor and a dead time) do not ruin
+/// the conditioning; `None` when it is numerically singular.
+pub(super) fn equilibrated_factor(gram: &DMatrix<f64>) -> Option<Cholesky> {
+    Cholesky::equilibrated_by(gram.nrows(), |i, j| gram[(i, j)], definite)
+}
+
+/// `G⁻¹ r` into `x`; `false` when it is not finite.
+pub(super) fn solve_into(factor: &Cholesky, rhs: &[f64], x: &mut [f64]) -> bool {
+    x.copy_from_slice(rhs);
+    factor.solve(x);
+    x.iter().all(|v| v.is_finite())
+}
+
+/// Solves `G x = r` for a symmetric positive definite `G` ([`equilibrated_factor`]); `None`
+/// when `G` is numerically singular or the solution is not finite.
+pub(super) fn solve_scaled(gram: &DMatrix<f64>, rhs: &DVector<f64>) -> Option<DVector<f64>> {
+    let mut x = DVector::zeros(gram.nrows());
+    solve_into(&equilibrated_factor(gram)?, rhs.as_slice(), x.as_mut_slice()).then_some(x)
+}
+
+/// The inverse of a symmetric positive definite `G` ([`equilibrated_factor`]); `None` when `G`
+/// is numerically singular or the inverse is not finite.
+pub(super) fn invert_scaled(gram: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let n = gram.nrows();
+    let inverse = equilibrated_factor(gram)?.inverse();
+    inverse.iter().all(|v| v.is_finite()).then(|| DMatrix::from_row_slice(n, n, &inverse))
+}
