@@ -7,9 +7,9 @@
 //! model), 2·10^5 and 10^6 samples, with the process's peak resident memory after each: memory
 //! should grow linearly with the samples. `-- paper-case` or `-- long` runs one part.
 
+use mpmscope::analysis::{AnalysisSettings, analyze, run_methods};
 use mpmscope::data::{CsvLimits, Dataset, read_csv};
 use mpmscope::detect::{LocaliseSettings, PaperSettings, localise, paper_method};
-use mpmscope::diagnose::{AnalysisSettings, analyze, run_methods};
 use mpmscope::plant::{Perturbation, TfMatrix, wood_berry};
 use mpmscope::sim::{ClosedLoopSpec, Mismatch, run_closed_loop};
 mod support;

@@ -10,11 +10,11 @@ use std::time::Duration;
 
 use clap::{Parser, Subcommand};
 
+use crate::analysis::Method;
 use crate::api::ServeSettings;
 use crate::app::{AnalysisOptions, StoragePolicy, analysis_report};
 use crate::data::{CsvLimits, MissingMarkers, read_csv_marked, write_csv};
 use crate::detect::DecorrelationStructure;
-use crate::diagnose::Method;
 use crate::document::report::DEFAULT_METHOD;
 use crate::document::{
     DisturbanceDto, DisturbanceSignalDto, DisturbanceStepDto, MismatchDto, ModelDto, ModelRef, NoiseDto,

@@ -3,7 +3,8 @@
 mod common;
 
 use common::fixture;
-use mpmscope::diagnose::{AnalysisSettings, Cause, analyze};
+use mpmscope::analysis::{AnalysisSettings, analyze};
+use mpmscope::diagnose::Cause;
 use mpmscope::plant::{Submodel, wood_berry};
 
 #[test]
@@ -47,8 +48,8 @@ fn a_path_the_model_lacks_is_flagged_as_dynamics_and_fitted_into_the_extended_mo
 
 #[test]
 fn the_methods_run_side_by_side_give_what_each_gives_alone() {
+    use mpmscope::analysis::run_methods;
     use mpmscope::detect::{LocaliseSettings, PaperSettings, localise, paper_method};
-    use mpmscope::diagnose::run_methods;
     let (data, model, settings) = (fixture("paper_case_g11_gain.csv"), wood_berry(), LocaliseSettings::default());
     let (structured, arx, fir) = run_methods(&data, &model, &settings);
     assert_eq!(structured, localise(&data, &model, &settings));

@@ -11,7 +11,7 @@
 mod common;
 
 use common::hidden::{Draw, Kinds, RateChecks, draw_set_seed, draws, master_seed, size_is_right};
-use mpmscope::diagnose::{AnalysisSettings, analyze};
+use mpmscope::analysis::{AnalysisSettings, analyze};
 use mpmscope::plant::wood_berry;
 use rayon::prelude::*;
 

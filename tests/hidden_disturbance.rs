@@ -9,9 +9,9 @@
 mod common;
 
 use common::hidden::{Hidden, Kinds, draw_hidden, master_seed, pct, size_is_right};
+use mpmscope::analysis::{Analysis, AnalysisSettings, analyze};
 use mpmscope::data::{DataUnits, Dataset, PrepareSettings, prepare};
 use mpmscope::detect::Verdict;
-use mpmscope::diagnose::{Analysis, AnalysisSettings, analyze};
 use mpmscope::plant::{Submodel, TfMatrix, ogunnaike_ray, wood_berry};
 use mpmscope::signal::{NoiseSpec, SetpointSpec};
 use mpmscope::sim::{ClosedLoopSpec, DisturbanceSignal, FeedDisturbance, run_closed_loop};

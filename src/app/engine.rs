@@ -5,12 +5,12 @@
 use super::jobs::{JobFailure, Progress};
 use crate::data::{Dataset, PREDICTION_TOLERANCE, PrepareError, PrepareSettings, check_predictions, prepare};
 use crate::detect::{DetectError, LocaliseSettings, PaperSettings, model_predictions};
-use crate::diagnose;
 use crate::document::PreparationDto;
 use crate::document::comparison::{ComparisonDto, PREDICTION_POINTS, STEP_POINTS, StepResponseDto};
 use crate::document::report::{AnalysisReport, ControllerPredictionsDto};
 use crate::plant::TfMatrix;
 use crate::sim::{ClosedLoopSpec, SimError, run_closed_loop_reporting};
+use crate::{analysis, diagnose};
 
 /// What a simulation job produces.
 #[derive(Debug, Clone, PartialEq)]
@@ -42,7 +42,7 @@ pub trait Engine: Send + Sync + 'static {
 #[derive(Debug, Clone, PartialEq)]
 pub struct AnalysisOptions {
     /// Whose verdict becomes `flagged`; every method is reported.
-    pub method: diagnose::Method,
+    pub method: analysis::Method,
     /// Share of the samples (from the start) that estimation may use; the rest judge the
     /// extended model.
     pub identification_fraction: f64,
@@ -57,7 +57,7 @@ pub struct AnalysisOptions {
 impl Default for AnalysisOptions {
     /// The numerics' own defaults.
     fn default() -> Self {
-        let settings = diagnose::AnalysisSettings::default();
+        let settings = analysis::AnalysisSettings::default();
         Self {
             method: settings.method,
             identification_fraction: settings.identification_fraction,
@@ -132,8 +132,8 @@ pub fn analysis_report(
     let needed = super::required_samples(options, &prepared.model)
         .map_err(|e| JobFailure::new("invalid_value", e.to_string()))?;
     prepared.check_clean(needed).map_err(prepare_failure)?;
-    let defaults = diagnose::AnalysisSettings::default();
-    let settings = diagnose::AnalysisSettings {
+    let defaults = analysis::AnalysisSettings::default();
+    let settings = analysis::AnalysisSettings {
         method: options.method,
         localise: LocaliseSettings { family_alpha: options.family_alpha, ..defaults.localise },
         identification_fraction: options.identification_fraction,
@@ -141,7 +141,7 @@ pub fn analysis_report(
     };
     let (data, model) = (&prepared.dataset, &prepared.model);
     progress(stage_start(1));
-    let analysis = diagnose::analyze(data, model, &settings).map_err(detect_failure)?;
+    let analysis = analysis::analyze(data, model, &settings).map_err(detect_failure)?;
     // The loop can only be re-run with the extended model in the controller when the data
     // came from a simulation whose plant is known; its failure costs the comparison only.
     let closed_loop = origin.filter(|_| !analysis.findings.is_empty()).and_then(|spec| {

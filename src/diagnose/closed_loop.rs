@@ -85,7 +85,7 @@ fn step_distance(sub: &Submodel, truth: &Submodel, ts: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::diagnose::{AnalysisSettings, analyze};
+    use crate::analysis::{AnalysisSettings, analyze};
     use crate::plant::{Perturbation, wood_berry};
     use crate::sim::Mismatch;
 

@@ -29,7 +29,10 @@ pub struct Finding {
     pub pmr: Option<PmrCheck>,
 }
 
-pub(super) fn diagnose_flagged(
+/// The finding of each `flagged` submodel (`(output, input)`, 0-based), its row re-identified on
+/// the samples `0..n_samples` in the localisation's structure and with its noise model, the
+/// submodels the localisation found consistent held at the model's.
+pub fn diagnose_flagged(
     dataset: &Dataset,
     model: &TfMatrix,
     localisation: &Localisation,
@@ -116,7 +119,7 @@ pub(super) fn diagnose_flagged(
 }
 
 /// The model with every finding's estimate in place of the submodel it names.
-pub(super) fn extended_model(model: &TfMatrix, findings: &[Finding]) -> TfMatrix {
+pub fn extended_model(model: &TfMatrix, findings: &[Finding]) -> TfMatrix {
     findings.iter().fold(model.clone(), |extended, f| {
         // Estimates are built by `perturbed`, which validates them, so replacing cannot fail;
         // keeping the model's submodel is the safe answer if it ever did.

@@ -124,7 +124,7 @@ pub enum AnalysisMethod {
     PaperFir,
 }
 
-impl From<AnalysisMethod> for crate::diagnose::Method {
+impl From<AnalysisMethod> for crate::analysis::Method {
     fn from(method: AnalysisMethod) -> Self {
         use crate::detect::DecorrelationStructure;
         match method {

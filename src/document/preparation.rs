@@ -5,8 +5,8 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::{FieldError, OperatingPointDto};
+use crate::analysis::Analysis;
 use crate::data::{DataUnits, OperatingPointSource, Preparation, PrepareSettings, TimeBase};
-use crate::diagnose::Analysis;
 use crate::plant::TfMatrix;
 
 /// How to read the data's values and time; every field is optional.

@@ -8,8 +8,9 @@ use utoipa::ToSchema;
 
 use super::comparison::{ComparisonDto, StepResponseDto};
 use super::{ModelDto, PreparationDto, SubmodelDto};
+use crate::analysis::{Analysis, Method};
 use crate::detect::{DecorrelationStructure, SubmodelTest, Verdict};
-use crate::diagnose::{Analysis, CauseEvidence, ClosedLoopComparison, Finding, Method, OutputImprovement};
+use crate::diagnose::{CauseEvidence, ClosedLoopComparison, Finding, OutputImprovement};
 use crate::plant::Perturbation;
 use paper::paper_outcome;
 pub use paper::{CorrelationDto, DecorrelationDto, PaperDto, PaperOutcomeDto, PaperSectionDto, SweepRowDto};

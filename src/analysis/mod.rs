@@ -1,0 +1,174 @@
+//! The analysis pipeline: detect, diagnose, extend, measure, all from one dataset and one
+//! model, top down through the numerical rooms.
+//!
+//! Flow of [`analyze`]: the three detection methods run side by side ([`run_methods`]):
+//! [`crate::detect::localise`] tests every submodel on all samples, and the paper's method
+//! ([`crate::detect::paper_method`]) runs with ARX and with FIR decorrelation. The chosen
+//! method's flagged submodels are then diagnosed ([`crate::diagnose`]): each flagged
+//! submodel's row is re-identified and its causes named, in a richer structure where detection
+//! found dynamics the model's cannot express. The findings and the extended model use every
+//! sample (the most precise estimate, the one to put back into the controller); the
+//! improvement is measured honestly, by repeating the re-identification on the identification
+//! part only (the first `identification_fraction` of the samples) and judging that extension
+//! on the samples it never saw ([`crate::diagnose::improvement`]).
+
+use crate::data::Dataset;
+use crate::detect::{
+    DecorrelationStructure, DetectError, Localisation, LocaliseSettings, PaperReport, PaperSettings, localise,
+    paper_method,
+};
+use crate::diagnose::{self, Finding, Improvement, diagnose_flagged, improvement};
+use crate::plant::TfMatrix;
+
+/// Which method's verdict becomes `flagged` (and so the findings); the others are reported
+/// beside it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Method {
+    /// Structured re-identification with one F test per submodel ([`crate::detect::localise`]).
+    #[default]
+    Structured,
+    /// The paper's partial correlation with ARX or FIR decorrelation models.
+    Paper(DecorrelationStructure),
+}
+
+/// How an analysis runs; the default is the structured method with the paper's ARX settings
+/// beside it and half the samples held out.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AnalysisSettings {
+    /// Whose verdict becomes `flagged` and is diagnosed.
+    pub method: Method,
+    /// The structured localisation, and the row fits of the diagnosis.
+    pub localise: LocaliseSettings,
+    /// Share of the samples (from the start) that estimation may use; the rest judge the
+    /// extended model.
+    pub identification_fraction: f64,
+    /// The paper's method as it runs with ARX decorrelation models; the FIR run takes the same
+    /// settings with FIR models.
+    pub paper: PaperSettings,
+}
+
+impl Default for AnalysisSettings {
+    fn default() -> Self {
+        Self {
+            method: Method::default(),
+            localise: LocaliseSettings::default(),
+            identification_fraction: 0.5,
+            paper: PaperSettings::arx(),
+        }
+    }
+}
+
+/// Everything an analysis finds in one dataset: the chosen method's verdict beside the other
+/// methods' reports, the findings, the extended model and the improvement it brings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Analysis {
+    /// The method whose verdict `flagged` is.
+    pub method: Method,
+    /// The submodels the chosen method calls mismatched, `(output, input)` 0-based.
+    pub flagged: Vec<(usize, usize)>,
+    /// The structured method's tests of every submodel, whichever method was chosen.
+    pub localisation: Localisation,
+    /// The paper's method with ARX decorrelation models (or why it could not run on these
+    /// data).
+    pub paper_arx: PaperOutcome,
+    /// As `paper_arx`, with FIR decorrelation models.
+    pub paper_fir: PaperOutcome,
+    /// What is wrong with each flagged submodel, estimated on every sample.
+    pub findings: Vec<Finding>,
+    /// The model with every finding's estimate in place of its submodel.
+    pub extended_model: TfMatrix,
+    /// The extension estimated on the samples `0..n_identification` alone: the one
+    /// `improvement` judges on the rest.
+    pub held_out_extension: TfMatrix,
+    /// What `held_out_extension` gains over the model on the held-out samples.
+    pub improvement: Improvement,
+    /// The samples `0..n_identification` estimate the held-out extension; the rest are held
+    /// out.
+    pub n_identification: usize,
+}
+
+/// The paper's method's report, or why it could not run on the data.
+pub type PaperOutcome = Result<PaperReport, DetectError>;
+
+/// The three methods, which are independent and read the same data, side by side on the
+/// work-stealing pool (as are the paper's decorrelation sweeps within each method), so that
+/// whichever core is free takes the next piece of work. A panic in a method reaches the
+/// caller (a job turns it into a failed job). The paper's method has no notion of excluded
+/// samples, so it runs on the longest stretch without any.
+pub fn run_methods(
+    dataset: &Dataset,
+    model: &TfMatrix,
+    settings: &LocaliseSettings,
+) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
+    run_methods_with(dataset, model, settings, &PaperSettings::arx())
+}
+
+/// [`run_methods`] with the paper's method run with `paper`, once with its ARX decorrelation
+/// models and once with FIR ones.
+pub fn run_methods_with(
+    dataset: &Dataset,
+    model: &TfMatrix,
+    settings: &LocaliseSettings,
+    paper: &PaperSettings,
+) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
+    let arx = PaperSettings { structure: DecorrelationStructure::Arx, ..paper.clone() };
+    let fir = PaperSettings { structure: DecorrelationStructure::Fir, ..paper.clone() };
+    let clean = (dataset.n_excluded() > 0).then(|| dataset.slice(dataset.longest_clean_segment()));
+    let paper_data = clean.as_ref().unwrap_or(dataset);
+    let ((arx, fir), structured) = rayon::join(
+        || rayon::join(|| paper_method(paper_data, model, &arx), || paper_method(paper_data, model, &fir)),
+        || localise(dataset, model, settings),
+    );
+    (structured, arx, fir)
+}
+
+/// Detects, diagnoses, extends and measures, all from `dataset` and `model`.
+pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings) -> Result<Analysis, DetectError> {
+    let fraction = settings.identification_fraction;
+    if !(fraction > 0.0 && fraction < 1.0) {
+        return Err(DetectError::Setting {
+            field: "identification_fraction",
+            reason: format!("must lie strictly between 0 and 1, got {fraction}"),
+        });
+    }
+    let (localisation, paper_arx, paper_fir) = run_methods_with(dataset, model, &settings.localise, &settings.paper);
+    let localisation = localisation?;
+    let flagged = match settings.method {
+        Method::Structured => localisation.flagged(),
+        Method::Paper(DecorrelationStructure::Arx) => paper_arx.as_ref().map_err(Clone::clone)?.flagged.clone(),
+        Method::Paper(DecorrelationStructure::Fir) => paper_fir.as_ref().map_err(Clone::clone)?.flagged.clone(),
+    };
+    let n_identification = ((dataset.n_samples() as f64) * fraction).round() as usize;
+    let diagnose_on =
+        |samples: usize| diagnose_flagged(dataset, model, &localisation, &flagged, samples, &settings.localise);
+    // The diagnosis on every sample and the held-out check (its own diagnosis on the leading
+    // samples, then the improvement on the rest) share nothing, so they run side by side.
+    let (findings, improvement) = rayon::join(
+        || diagnose_on(dataset.n_samples()),
+        || {
+            let held_out_extension = diagnose::extended_model(model, &diagnose_on(n_identification)?);
+            let improvement = improvement(
+                dataset,
+                model,
+                &held_out_extension,
+                &localisation.noise_models,
+                n_identification..dataset.n_samples(),
+            );
+            Ok::<_, DetectError>((held_out_extension, improvement))
+        },
+    );
+    let (findings, (held_out_extension, improvement)) = (findings?, improvement?);
+    let extended_model = diagnose::extended_model(model, &findings);
+    Ok(Analysis {
+        method: settings.method,
+        flagged,
+        localisation,
+        paper_arx,
+        paper_fir,
+        findings,
+        extended_model,
+        held_out_extension,
+        improvement,
+        n_identification,
+    })
+}
