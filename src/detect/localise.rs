@@ -21,7 +21,8 @@ use crate::data::Dataset;
 use crate::ident::{NoiseModel, NoiseModelSettings, fit_noise_model};
 use crate::plant::{Perturbation, Submodel, TfMatrix};
 use crate::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
-use crate::signal::{Samples, Signals, median};
+use crate::signal::robust::{self, HUBER_CLIP, robust_scale};
+use crate::signal::{Samples, Signals};
 
 /// How the localisation fits and tests each output row.
 #[derive(Debug, Clone, PartialEq)]
@@ -491,9 +492,6 @@ struct TestLimits {
 /// the first moves the estimate most of the way from the least-squares one to the Huber one.
 const HUBER_ROUNDS: usize = 3;
 
-/// Residuals beyond this many robust standard deviations are clipped (Huber's ψ).
-const HUBER_CLIP: f64 = 2.0;
-
 /// A whitened row's Huber M-estimate in a given structure: the pseudo-observations whose
 /// least-squares fit it is, that fit, and its variance correction.
 struct RobustRow {
@@ -546,41 +544,16 @@ impl RobustRow {
     }
 }
 
-/// How far, in units of `√(8/N)`, the residual's variance may exceed the square of its robust
-/// scale before the errors count as heavy-tailed.
-const HEAVY_TAIL_MARGIN: f64 = 1.5;
-
-/// Whether the row's errors are heavy-tailed: their variance above the square of their robust
-/// scale. For Gaussian errors the ratio is 1 with a standard deviation near `2/√N` (`√(8/N)`
-/// bounds it), so the margin trips on about one Gaussian row in fifty; the few large
-/// innovations of a load that steps lift it well above, because least squares weighs them by
-/// their square however few they are. The judgement leans to robustness: a Gaussian row fitted
-/// by the M-estimate loses a few per cent of efficiency, a heavy-tailed one fitted by least
-/// squares raises false alarms (a ratio of 1.11 at N = 2522 still flagged a clean G11 at
-/// p 4e-5). Gaussian rows otherwise keep least squares, the efficient estimate.
+/// Whether the row's errors over `rows` are heavy-tailed ([`robust::heavy_tailed`]): Gaussian
+/// rows keep least squares, the efficient estimate.
 fn heavy_tailed(target: &[f64], prediction: &[f64], rows: &Samples) -> bool {
     let residual: Vec<f64> = rows.iter().map(|k| target[k] - prediction[k]).collect();
-    let n = residual.len() as f64;
-    let scale = robust_scale(&residual);
-    if !(scale > 0.0 && n > 0.0) {
-        return false;
-    }
-    let mean = residual.iter().sum::<f64>() / n;
-    let variance = residual.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / n;
-    variance / (scale * scale) > 1.0 + HEAVY_TAIL_MARGIN * (8.0 / n).sqrt()
+    robust::heavy_tailed(&residual)
 }
 
 /// `Σ_{k ∈ rows} (target[k] − prediction[k])²`.
 fn sum_of_squares(target: &[f64], prediction: &[f64], rows: &Samples) -> f64 {
     rows.iter().map(|k| (target[k] - prediction[k]).powi(2)).sum()
-}
-
-/// `1.4826 · median |e − median e|`: the standard deviation of Gaussian errors, which a few
-/// large ones do not move.
-fn robust_scale(residual: &[f64]) -> f64 {
-    let centre = median(residual).unwrap_or(0.0);
-    let deviations: Vec<f64> = residual.iter().map(|e| (e - centre).abs()).collect();
-    1.4826 * median(&deviations).unwrap_or(0.0)
 }
 
 /// Huber's pseudo-observations `ŷ + ψ(y − ŷ)` over `rows` (the target elsewhere): least squares
@@ -787,16 +760,8 @@ mod tests {
     }
 
     #[test]
-    fn gaussian_errors_of_any_length_are_not_heavy_tailed() {
-        for (n, seed) in [(500, 1), (2000, 2), (8000, 3), (50_000, 4)] {
-            let e = gaussian(n, seed);
-            assert!(!heavy_tailed(&e, &vec![0.0; n], &(0..n).into()), "N {n}");
-        }
-    }
-
-    #[test]
-    fn a_few_large_innovations_make_errors_heavy_tailed_though_they_are_few() {
-        // Four transients of five samples, 30 sigma: 0.5 % of the samples, most of the energy.
+    fn only_the_rows_judged_make_a_row_heavy_tailed() {
+        // Four transients of five samples, 30 sigma, all before sample 3600.
         let n = 4000;
         let mut e = gaussian(n, 5);
         for at in [500, 1400, 2600, 3500] {
@@ -805,7 +770,6 @@ mod tests {
             }
         }
         assert!(heavy_tailed(&e, &vec![0.0; n], &(0..n).into()));
-        // Outside the rows judged, the transients do not count.
         assert!(!heavy_tailed(&e, &vec![0.0; n], &(3600..n).into()));
     }
 

@@ -7,6 +7,7 @@
 mod error;
 mod noise;
 mod prbs;
+pub mod robust;
 mod samples;
 mod seed;
 mod setpoint;
