@@ -1,0 +1,351 @@
+//! The default localisation: one likelihood-ratio (F) test per submodel on the structured
+//! re-identification of its output row, with a family-wise error rate held over all m×n tests.
+//!
+//! For submodel `Gij` the row is fitted twice: with every submodel free in the model's own
+//! structure, and with `Gij` held at the model's value. If `Gij` is right, the second fit loses
+//! only noise, and `F = (ΔRSS/q) / (RSS/(N−p))` follows an F(q, N−p) distribution; a mismatch at
+//! another submodel of the row is absorbed by that submodel's own free parameters in both fits,
+//! so it cannot raise `Gij`'s statistic. Bonferroni over the m×n tests keeps the chance of any
+//! false alarm at or below `family_alpha`.
+//!
+//! The rows are fitted and tested on data whitened by each output's noise model (the
+//! prediction-error fit, consistent in closed loop); a whitened row whose errors are
+//! heavy-tailed (a load that steps) is fitted and tested as Huber's M-estimate instead. The
+//! method and its reasons are in docs/closed-loop-noise.md.
+//!
+//! The room's files: the rows' data and fit in `rows`, the noise models in `noise`, the F tests
+//! in `f_test`, Huber's M-estimate in `robust`.
+
+use rayon::prelude::*;
+
+use super::structure::{StructureTest, enrich_row};
+use crate::data::Dataset;
+use crate::ident::{NoiseModel, NoiseModelSettings, fit_noise_model};
+use crate::plant::{Perturbation, Submodel, TfMatrix};
+use crate::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
+use crate::signal::{Samples, Signals};
+
+mod f_test;
+mod noise;
+mod robust;
+mod rows;
+
+use f_test::{TestLimits, test_row};
+use noise::{NoiseRounds, noise_models};
+use robust::{RobustRow, sum_of_squares};
+pub(crate) use rows::demeaned_difference;
+use rows::with_enriched_row;
+pub use rows::{WhitenedRow, check_dimensions, fit_row, model_predictions, row_targets};
+
+/// How the localisation fits and tests each output row.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocaliseSettings {
+    /// Probability of flagging anything when the model is right (family-wise, all submodels).
+    pub family_alpha: f64,
+    /// The nonlinear fit of each row.
+    pub fit: RowFitSettings,
+    /// The search for each row's noise model; `None` fits output error (white noise assumed).
+    pub noise_model: Option<NoiseModelSettings>,
+    /// A submodel the data do not contradict is still "cannot tell" when its test could not
+    /// see a gain change smaller than this fraction of the model's gain.
+    pub max_detectable_gain_change: f64,
+}
+
+impl Default for LocaliseSettings {
+    fn default() -> Self {
+        Self {
+            family_alpha: 0.01,
+            fit: RowFitSettings::default(),
+            noise_model: Some(NoiseModelSettings::default()),
+            max_detectable_gain_change: 0.2,
+        }
+    }
+}
+
+/// Rounds of (noise model from the residuals, fit of the whitened row) before the tests: the
+/// first noise model comes from an output-error fit, which a load disturbance biases; one
+/// refit on whitened data removes most of that bias from the residuals the final model sees.
+const NOISE_MODEL_ROUNDS: usize = 2;
+
+/// What the data say of one submodel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// The data contradict the model's submodel (flagged).
+    Mismatch,
+    /// The data do not contradict it, and would have shown a gain change of the settings'
+    /// `max_detectable_gain_change`.
+    Consistent,
+    /// Not contradicted, but the test could not have seen a change that size: too little
+    /// excitation or too much noise. Not a sign the submodel is right.
+    CannotTell,
+    /// Neither the model nor the structure has a path here: nothing to test.
+    NoPath,
+}
+
+/// The test of one submodel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SubmodelTest {
+    /// 0-based output (row) and input (column).
+    pub output: usize,
+    pub input: usize,
+    /// `false` for a submodel without a path in the model: nothing to test.
+    pub tested: bool,
+    pub statistic: f64,
+    /// Numerator and denominator degrees of freedom.
+    pub dof: (usize, usize),
+    pub p_value: f64,
+    pub flagged: bool,
+    /// What the test says of the submodel.
+    pub verdict: Verdict,
+    /// The submodel's re-identified perturbation (free fit of the whole row) and its standard
+    /// errors.
+    pub estimate: Perturbation,
+    pub std_error: Option<Perturbation>,
+    /// The smallest gain change (as a fraction of the model's gain) this test would flag at this
+    /// excitation and noise: what "consistent with the data" is worth.
+    pub detectable_gain_change: f64,
+    /// Whether the model's structure could express what the data show for this submodel.
+    pub structure_test: Option<StructureTest>,
+    /// The submodel `estimate` perturbs: the model's, or a richer one when `structure_test`
+    /// found dynamics the model's structure cannot express.
+    pub structure: Submodel,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Localisation {
+    /// `tests[i][j]` is the test of `Gij` (0-based).
+    pub tests: Vec<Vec<SubmodelTest>>,
+    pub per_test_alpha: f64,
+    pub family_alpha: f64,
+    /// The free fit of each output row, on its whitened data.
+    pub rows: Vec<FittedRow>,
+    /// The noise model of each output row that the fits and tests whiten with.
+    pub noise_models: Vec<NoiseModel>,
+    /// Every output's residual `y − Σ_j G'_ij u_j` at the free fits' estimates, over every
+    /// sample: what the noise models' cross terms read.
+    pub residuals: Vec<Vec<f64>>,
+    /// The model with the richer submodels the structure tests called for: what `rows` and
+    /// every `estimate` are relative to.
+    pub structure: TfMatrix,
+}
+
+impl Localisation {
+    /// `(output, input)` pairs, 0-based, row by row.
+    pub fn flagged(&self) -> Vec<(usize, usize)> {
+        self.tests.iter().flatten().filter(|t| t.flagged).map(|t| (t.output, t.input)).collect()
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum DetectError {
+    #[error("the data have {found} {field}, the model has {expected}")]
+    Dimension { field: &'static str, expected: usize, found: usize },
+    #[error(transparent)]
+    Fit(#[from] ReidentifyError),
+    #[error("{field}: {reason}")]
+    Setting { field: &'static str, reason: String },
+}
+
+impl DetectError {
+    pub fn field(&self) -> &'static str {
+        match self {
+            DetectError::Dimension { field, .. } | DetectError::Setting { field, .. } => field,
+            DetectError::Fit(_) => "dataset",
+        }
+    }
+}
+
+/// Tests every submodel of `model` against `dataset`.
+pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings) -> Result<Localisation, DetectError> {
+    check_dimensions(dataset, model)?;
+    if !(settings.family_alpha > 0.0 && settings.family_alpha < 1.0) {
+        return Err(DetectError::Setting {
+            field: "family_alpha",
+            reason: format!("must lie strictly between 0 and 1, got {}", settings.family_alpha),
+        });
+    }
+    let n_tests = model.n_outputs() * model.n_inputs();
+    let per_test_alpha = settings.family_alpha / n_tests as f64;
+    let targets = row_targets(dataset, model);
+    let recorded = dataset.recorded();
+    let NoiseRounds { noise: noise_models, residuals, perturbations: starts } =
+        noise_models(model, &targets, &dataset.u, &recorded, settings)?;
+    // Each row's fits read only that row's submodels, so the rows are fitted side by side on
+    // the work-stealing pool; results (and the first error) are taken in row order.
+    let fitted: Vec<Result<LocalisedRow, DetectError>> = targets
+        .par_iter()
+        .enumerate()
+        .map(|(i, target)| {
+            let row = WhitenedRow::new(&noise_models[i], target, &dataset.u, &residuals, &recorded);
+            let start = starts.get(i).map(Vec::as_slice);
+            let outcome =
+                localise_row(&row, start, model, i, per_test_alpha, settings, settings.noise_model.is_some())?;
+            match settings.noise_model.as_ref().filter(|_| outcome.is_enriched()) {
+                Some(noise_settings) => {
+                    let refitted = refit_enriched_row(
+                        model,
+                        i,
+                        target,
+                        &dataset.u,
+                        &residuals,
+                        &recorded,
+                        per_test_alpha,
+                        settings,
+                        noise_settings,
+                    )?;
+                    Ok((refitted.0, Some(refitted.1)))
+                }
+                None => Ok((outcome, None)),
+            }
+        })
+        .collect();
+    let (mut noise_models, mut residuals) = (noise_models, residuals);
+    let mut tests = Vec::with_capacity(model.n_outputs());
+    let mut rows = Vec::with_capacity(model.n_outputs());
+    let mut structure = model.clone();
+    for (i, outcome) in fitted.into_iter().enumerate() {
+        let (RowOutcome { tests: row_tests, full, enriched }, refitted) = outcome?;
+        if let Some((noise, residual)) = refitted {
+            (noise_models[i], residuals[i]) = (noise, residual);
+        }
+        structure = with_enriched_row(structure, i, enriched);
+        tests.push(row_tests);
+        rows.push(full);
+    }
+    Ok(Localisation {
+        tests,
+        per_test_alpha,
+        family_alpha: settings.family_alpha,
+        rows,
+        noise_models,
+        residuals,
+        structure,
+    })
+}
+
+/// A row's outcome, with the noise model and residual it was refitted with when its
+/// structure was enriched.
+type LocalisedRow = (RowOutcome, Option<(NoiseModel, Vec<f64>)>);
+
+/// What the tests of one output row found.
+struct RowOutcome {
+    tests: Vec<SubmodelTest>,
+    full: FittedRow,
+    /// Per input, the richer submodel the structure test chose, if any.
+    enriched: Vec<Option<Submodel>>,
+}
+
+impl RowOutcome {
+    fn is_enriched(&self) -> bool {
+        self.enriched.iter().any(Option::is_some)
+    }
+}
+
+/// The free fit of row `i` (from `start`, or from the start grid), its tests, and, when the
+/// structure test finds dynamics the model's structure cannot express, the tests again in the
+/// enriched structure. With `robust`, a row
+/// whose errors in the final structure are heavy-tailed is tested on Huber's pseudo-observations
+/// ([`RobustRow`]); the structure itself is chosen by least squares, since pseudo-observations
+/// built around a structure that cannot express the data would hide what it lacks.
+fn localise_row(
+    row: &WhitenedRow,
+    start: Option<&[Perturbation]>,
+    model: &TfMatrix,
+    i: usize,
+    per_test_alpha: f64,
+    localise: &LocaliseSettings,
+    robust: bool,
+) -> Result<RowOutcome, DetectError> {
+    let settings = &localise.fit;
+    let problem = RowProblem::new(model, i, &row.target, &row.u, row.rows.clone());
+    let first = problem.fit(&[], start, settings)?;
+    // The restricted fits of the tests also repair a free fit stuck in a local minimum, so the
+    // structure is judged on the repaired fit: a local minimum's leftover is not a shape the
+    // model cannot express.
+    let limits = TestLimits {
+        alpha: per_test_alpha,
+        max_detectable_gain_change: localise.max_detectable_gain_change,
+        variance_inflation: 1.0,
+    };
+    let (full, row_tests) = test_row(&problem, first, &limits, settings)?;
+    let (row_structure, enriched) = enrich_row(&problem, full.clone(), per_test_alpha, settings)?;
+    let model_row = &model.submodels()[i];
+    let unchanged = row_structure.submodels == *model_row;
+    let structure = with_enriched_row(model.clone(), i, row_structure.submodels.iter().cloned().map(Some));
+    let fit = if unchanged { &full } else { &enriched };
+    let huber = if robust { RobustRow::huber(row, model, &structure, i, &[], fit, settings)? } else { None };
+    let (full, mut row_tests) = match huber {
+        Some(huber) => huber.test(row, model, &structure, i, limits, settings)?,
+        None if unchanged => (full, row_tests),
+        None => test_row(&problem.with_structure(&structure), enriched, &limits, settings)?,
+    };
+    for (test, structure_test) in row_tests.iter_mut().zip(&row_structure.tests) {
+        test.structure_test = *structure_test;
+    }
+    let changed =
+        if unchanged { vec![None; model_row.len()] } else { row_structure.submodels.into_iter().map(Some).collect() };
+    Ok(RowOutcome { tests: row_tests, full, enriched: changed })
+}
+
+/// A row the structure test enriched, localised again from its output-error fit. Its first
+/// noise model was fitted to the residual of the model's structure, which holds what that
+/// structure cannot express (a path the model lacks, a second-order lag): a function of the
+/// inputs that the noise model partly absorbs, so the richer submodel is then estimated on data
+/// that no longer show it. The structure is found on the raw row instead, the noise model is
+/// fitted to what that structure leaves, and the tests run again on data whitened by it (or
+/// stand as they are when that residual is white).
+#[allow(clippy::too_many_arguments)]
+fn refit_enriched_row(
+    model: &TfMatrix,
+    i: usize,
+    target: &[f64],
+    u: &Signals,
+    residuals: &[Vec<f64>],
+    recorded: &Samples,
+    per_test_alpha: f64,
+    settings: &LocaliseSettings,
+    noise_settings: &NoiseModelSettings,
+) -> Result<(RowOutcome, (NoiseModel, Vec<f64>)), DetectError> {
+    let n = target.len();
+    let white = NoiseModel::white(i, residuals.len());
+    let raw = WhitenedRow::new(&white, target, u, residuals, recorded);
+    let limits = TestLimits {
+        alpha: per_test_alpha,
+        max_detectable_gain_change: settings.max_detectable_gain_change,
+        variance_inflation: 1.0,
+    };
+    let mut outcome = localise_row(&raw, None, model, i, per_test_alpha, settings, false)?;
+    let mut row_residuals = residuals.to_vec();
+    let mut noise = white;
+    for _ in 0..NOISE_MODEL_ROUNDS {
+        let structure = with_enriched_row(model.clone(), i, outcome.enriched.iter().cloned());
+        let response =
+            RowProblem::new(model, i, target, u, 0..n).with_structure(&structure).response(&outcome.full.perturbations);
+        row_residuals[i] = demeaned_difference(target, &response, recorded);
+        noise = fit_noise_model(&row_residuals, i, recorded, noise_settings);
+        if noise.is_white() {
+            break;
+        }
+        let row = WhitenedRow::new(&noise, target, u, &row_residuals, recorded);
+        let base = RowProblem::new(model, i, &row.target, &row.u, row.rows.clone());
+        let problem = base.with_structure(&structure);
+        let start = problem.fit_best_of(&[], &[Some(&outcome.full.perturbations), None], &settings.fit)?;
+        let (full, mut tests) = match RobustRow::huber(&row, model, &structure, i, &[], &start, &settings.fit)? {
+            Some(huber) => huber.test(&row, model, &structure, i, limits, &settings.fit)?,
+            None => test_row(&problem, start, &limits, &settings.fit)?,
+        };
+        for (test, before) in tests.iter_mut().zip(&outcome.tests) {
+            test.structure_test = before.structure_test;
+        }
+        let kept = RowOutcome { tests, full, enriched: outcome.enriched };
+        // A large load moves the output-error fit's shape (its residual is mostly the load),
+        // so the shape is also searched again on the whitened row; the closer fit is kept, and
+        // the noise model is fitted again to what it leaves.
+        let searched = localise_row(&row, None, model, i, per_test_alpha, settings, true)?;
+        // Compared on the whitened row itself: a Huber fit's own sum is over its pseudo-observations.
+        let misfit = |outcome: &RowOutcome| sum_of_squares(&row.target, &outcome.full.prediction, &row.rows);
+        outcome = if searched.is_enriched() && misfit(&searched) < misfit(&kept) { searched } else { kept };
+    }
+    Ok((outcome, (noise, row_residuals.swap_remove(i))))
+}

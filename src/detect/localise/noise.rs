@@ -1,0 +1,69 @@
+//! The noise model of every output row, alternating with fits of the rows it whitens.
+
+use rayon::prelude::*;
+
+use super::rows::{WhitenedRow, row_residuals};
+use super::{DetectError, LocaliseSettings, NOISE_MODEL_ROUNDS};
+use crate::ident::{NoiseModel, fit_noise_model};
+use crate::plant::{Perturbation, TfMatrix};
+use crate::reidentify::RowProblem;
+use crate::signal::{Samples, Signals};
+
+/// What the alternation of noise models and fits leaves for the tests.
+pub(super) struct NoiseRounds {
+    /// The noise model of each row that the tests whiten with.
+    pub(super) noise: Vec<NoiseModel>,
+    /// Every output's residual at the last fits (empty without a noise-model search).
+    pub(super) residuals: Vec<Vec<f64>>,
+    /// Each row's last free fit: where the tests' own free fit starts.
+    pub(super) perturbations: Vec<Vec<Perturbation>>,
+}
+
+/// The noise model of every row, starting from output-error fits and alternating with fits of
+/// the whitened rows ([`NOISE_MODEL_ROUNDS`]); with the residuals of the last fits.
+pub(super) fn noise_models(
+    model: &TfMatrix,
+    targets: &[Vec<f64>],
+    u: &Signals,
+    recorded: &Samples,
+    settings: &LocaliseSettings,
+) -> Result<NoiseRounds, DetectError> {
+    let white = || (0..targets.len()).map(|i| NoiseModel::white(i, targets.len())).collect::<Vec<_>>();
+    let Some(noise_settings) = &settings.noise_model else {
+        return Ok(NoiseRounds { noise: white(), residuals: Vec::new(), perturbations: Vec::new() });
+    };
+    let mut noise = white();
+    // The noise model each row's last fit whitened with: a row whose new model is the same
+    // needs no new fit, and once no row needs one the residuals, and so the models, are final.
+    let mut fitted_with = white();
+    let mut perturbations: Vec<Vec<Perturbation>> = Vec::new();
+    for round in 0..=NOISE_MODEL_ROUNDS {
+        let residuals =
+            if round == 0 { Vec::new() } else { row_residuals(model, targets, u, &perturbations, recorded) };
+        if round > 0 {
+            noise = (0..targets.len()).map(|i| fit_noise_model(&residuals, i, recorded, noise_settings)).collect();
+        }
+        if round == NOISE_MODEL_ROUNDS || (round > 0 && noise == fitted_with) {
+            return Ok(NoiseRounds { noise, residuals, perturbations });
+        }
+        let previous = std::mem::take(&mut perturbations);
+        perturbations = targets
+            .par_iter()
+            .enumerate()
+            .map(|(i, target)| {
+                if let Some(p) = previous.get(i).filter(|_| noise[i] == fitted_with[i]) {
+                    return Ok(p.clone());
+                }
+                let row = WhitenedRow::new(&noise[i], target, u, &residuals, recorded);
+                let problem = RowProblem::new(model, i, &row.target, &row.u, row.rows.clone());
+                let starts: Vec<Option<&[Perturbation]>> = match previous.get(i) {
+                    Some(p) => vec![Some(p.as_slice()), None],
+                    None => vec![None],
+                };
+                Ok(problem.fit_best_of(&[], &starts, &settings.fit)?.perturbations)
+            })
+            .collect::<Result<_, DetectError>>()?;
+        fitted_with.clone_from(&noise);
+    }
+    unreachable!("the last round returns")
+}

@@ -1,0 +1,159 @@
+//! An output row's data as the localisation fits it: the targets the row's submodels must
+//! explain, the row seen through its noise model, the row's fit, and the residuals the noise
+//! models are estimated on.
+
+use super::DetectError;
+use super::robust::RobustRow;
+use crate::data::Dataset;
+use crate::detect::structure::refit_shapes_when_held;
+use crate::ident::NoiseModel;
+use crate::plant::{Perturbation, Submodel, TfMatrix};
+use crate::reidentify::{FittedRow, RowFitSettings, RowProblem};
+use crate::signal::{Samples, Signals};
+
+/// The model's own prediction of `y` from `u`. A dataset's `ym` is never taken for it: it may
+/// come from another model than the one under test (the controller's own, say).
+pub fn model_predictions(dataset: &Dataset, model: &TfMatrix) -> Signals {
+    model.discretise().simulate(&dataset.u)
+}
+
+/// Checks that the dataset and the model have the same inputs and outputs.
+pub fn check_dimensions(dataset: &Dataset, model: &TfMatrix) -> Result<(), DetectError> {
+    if dataset.n_inputs() != model.n_inputs() {
+        return Err(DetectError::Dimension { field: "inputs", expected: model.n_inputs(), found: dataset.n_inputs() });
+    }
+    if dataset.n_outputs() != model.n_outputs() {
+        return Err(DetectError::Dimension {
+            field: "outputs",
+            expected: model.n_outputs(),
+            found: dataset.n_outputs(),
+        });
+    }
+    Ok(())
+}
+
+/// What the submodels of each row must explain together: the measured output `y_i`, and in a
+/// gap the model's prediction plus the residual `y_i − ym_i` interpolated linearly between the
+/// recorded samples on either side (held beyond the first and the last). No fit reads a gap,
+/// but a noise model's filter with a moving average remembers it for a while after: the held
+/// values a record's preparation filled in would leave a step in the residual there (the
+/// output moved while it was not recorded), the interpolation leaves about one noise level.
+pub fn row_targets(dataset: &Dataset, model: &TfMatrix) -> Vec<Vec<f64>> {
+    let mut targets = dataset.y.channels().to_vec();
+    if dataset.n_excluded() == 0 {
+        return targets;
+    }
+    let recorded = dataset.recorded();
+    let prediction = model_predictions(dataset, model);
+    for (target, ym) in targets.iter_mut().zip(prediction.channels()) {
+        let n = target.len();
+        for gap in recorded.gaps(n) {
+            let left = gap.start.checked_sub(1).map(|k| (k, target[k] - ym[k]));
+            let right = (gap.end < n).then(|| (gap.end, target[gap.end] - ym[gap.end]));
+            for k in gap {
+                let e = match (left, right) {
+                    (Some((a, l)), Some((b, r))) => l + (r - l) * (k - a) as f64 / (b - a) as f64,
+                    (Some((_, e)), None) | (None, Some((_, e))) => e,
+                    (None, None) => 0.0,
+                };
+                target[k] = ym[k] + e;
+            }
+        }
+    }
+    targets
+}
+
+/// One output row's data seen through its noise model: `C(q) y_i` less what the other
+/// outputs' residuals predict, and every input through `C(q)`. Responses simulated from the
+/// filtered inputs are the filtered responses (both start at rest), so a fit of these data
+/// in the model's structure is the prediction-error fit with that noise model.
+pub struct WhitenedRow {
+    pub target: Vec<f64>,
+    pub u: Signals,
+    /// The samples whose prediction error the filter defines: the recorded ones whose
+    /// filter window holds no gap and that the filter has forgotten the gaps by
+    /// ([`NoiseModel::settling`]).
+    pub rows: Samples,
+}
+
+impl WhitenedRow {
+    /// The row on the `recorded` samples (the others were filled in and carry no output).
+    pub fn new(noise: &NoiseModel, target: &[f64], u: &Signals, residuals: &[Vec<f64>], recorded: &Samples) -> Self {
+        let rows = noise.innovation_rows(recorded);
+        if noise.is_white() {
+            return Self { target: target.to_vec(), u: u.clone(), rows };
+        }
+        let mut filtered = noise.filter(target);
+        for (t, c) in filtered.iter_mut().zip(noise.cross_prediction(residuals)) {
+            *t -= c;
+        }
+        let channels = u.channels().iter().map(|c| noise.filter(c)).collect();
+        // Filtering keeps the channel count and the length, so the signals are well formed.
+        let u = Signals::from_channels(channels).expect("filtered channels keep their shape");
+        Self { target: filtered, u, rows }
+    }
+}
+
+/// Row `i`'s fit in `structure` with the submodels `held` at `structure`'s, on `row`, as the
+/// localisation fits a row: least squares, with the ratio of every second-order shape searched
+/// again when some submodels are held, then Huber's M-estimate when its errors are
+/// heavy-tailed.
+pub fn fit_row(
+    row: &WhitenedRow,
+    model: &TfMatrix,
+    structure: &TfMatrix,
+    i: usize,
+    held: &[usize],
+    start: Option<&[Perturbation]>,
+    settings: &RowFitSettings,
+) -> Result<FittedRow, DetectError> {
+    let problem = RowProblem::new(model, i, &row.target, &row.u, row.rows.clone());
+    let problem = problem.with_structure(structure);
+    let fit = problem.fit(held, start, settings)?;
+    let fit = if held.is_empty() { fit } else { refit_shapes_when_held(&problem, held, fit, settings) };
+    Ok(match RobustRow::huber(row, model, structure, i, held, &fit, settings)? {
+        Some(huber) => huber.fit,
+        None => fit,
+    })
+}
+
+/// Each row's residual `y_i − Σ_j G'_ij u_j − mean` at `perturbations`, over every sample (the
+/// mean over the `recorded` ones).
+pub(super) fn row_residuals(
+    model: &TfMatrix,
+    targets: &[Vec<f64>],
+    u: &Signals,
+    perturbations: &[Vec<Perturbation>],
+    recorded: &Samples,
+) -> Vec<Vec<f64>> {
+    targets
+        .iter()
+        .enumerate()
+        .map(|(i, target)| {
+            let response = RowProblem::new(model, i, target, u, 0..target.len()).response(&perturbations[i]);
+            demeaned_difference(target, &response, recorded)
+        })
+        .collect()
+}
+
+/// `structure` with row `i`'s submodels replaced where `enriched` holds one.
+pub(super) fn with_enriched_row(
+    structure: TfMatrix,
+    i: usize,
+    enriched: impl IntoIterator<Item = Option<Submodel>>,
+) -> TfMatrix {
+    enriched.into_iter().enumerate().fold(structure, |structure, (j, sub)| match sub {
+        // The enriched shapes are valid submodels by construction (enrich_row built them
+        // through `with_submodel`).
+        Some(sub) => structure.with_submodel(i, j, sub).expect("validated by enrich_row"),
+        None => structure,
+    })
+}
+
+/// `y − x` less its mean over `recorded`: a residual as the noise models are estimated on it.
+pub(crate) fn demeaned_difference(y: &[f64], x: &[f64], recorded: &Samples) -> Vec<f64> {
+    let mut w: Vec<f64> = y.iter().zip(x).map(|(y, x)| y - x).collect();
+    let mean = recorded.iter().map(|k| w[k]).sum::<f64>() / recorded.len().max(1) as f64;
+    w.iter_mut().for_each(|v| *v -= mean);
+    w
+}
