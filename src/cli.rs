@@ -23,6 +23,7 @@ use crate::document::{
 use crate::plant::{TfMatrix, preset};
 use crate::sim::{ClosedLoopSpec, run_closed_loop};
 
+/// The command line as parsed: a command, or the service's settings when none is given.
 #[derive(Debug, Parser)]
 #[command(
     name = "mpmscope",
@@ -34,10 +35,12 @@ pub struct Cli {
     /// Settings of the service when no command is given.
     #[command(flatten)]
     pub serve: ServeArgs,
+    /// The command, if one was given.
     #[command(subcommand)]
     pub command: Option<Command>,
 }
 
+/// The commands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Run the service (the default when no command is given).
@@ -49,10 +52,13 @@ pub enum Command {
     Analyze(AnalyzeArgs),
 }
 
+/// The service's settings.
 #[derive(Debug, clap::Args)]
 pub struct ServeArgs {
+    /// Address to listen on.
     #[arg(long, env = "MPMSCOPE_HOST", default_value = "127.0.0.1")]
     pub host: String,
+    /// Port to listen on.
     #[arg(long, env = "MPMSCOPE_PORT", default_value_t = 8080)]
     pub port: u16,
     /// Directory of the embedded database.
@@ -119,6 +125,7 @@ fn parse_seconds(text: &str) -> Result<Duration, String> {
 }
 
 impl ServeArgs {
+    /// The service's settings, the defaults where an argument was not given.
     pub fn settings(&self) -> ServeSettings {
         let defaults = ServeSettings::default();
         ServeSettings {
@@ -150,6 +157,7 @@ impl ServeArgs {
     }
 }
 
+/// What to simulate.
 #[derive(Debug, clap::Args)]
 pub struct SimulateArgs {
     /// The true plant: a preset name (`wood-berry`, `ogunnaike-ray`) or a model JSON file.
@@ -162,8 +170,10 @@ pub struct SimulateArgs {
     /// `G21:tau=1.5,delay=2`; repeat for several.
     #[arg(long = "mismatch", value_parser = parse_mismatch)]
     pub mismatches: Vec<MismatchDto>,
+    /// Samples to simulate.
     #[arg(long, default_value_t = 2000)]
     pub samples: usize,
+    /// Seed of the setpoints' and the noise's random numbers.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Output noise σ per output, comma separated (default: the paper's for a 2×2).
@@ -180,6 +190,7 @@ pub struct SimulateArgs {
     pub disturbance: Option<DisturbanceDto>,
 }
 
+/// What to analyse, and how.
 #[derive(Debug, clap::Args)]
 pub struct AnalyzeArgs {
     /// The dataset CSV (columns r1.., u1.., y1.., optional ym1.., k or t). The controller's own
@@ -219,7 +230,9 @@ fn parse_units(text: &str) -> Result<UnitsChoice, String> {
 /// A failure of a command, with the argument at fault when there is one.
 #[derive(Debug)]
 pub struct CliError {
+    /// The argument at fault, without its `--`.
     pub argument: Option<&'static str>,
+    /// What is wrong.
     pub message: String,
 }
 

@@ -44,6 +44,8 @@
 //! | `ym` | the controller model's prediction of `y` |
 //! | `e = y − ym` | model residual |
 
+#![warn(missing_docs)]
+
 // First, so that its `with_avx2!` is in scope in every room after it.
 #[macro_use]
 pub(crate) mod linalg;

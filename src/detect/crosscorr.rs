@@ -10,7 +10,9 @@ use thiserror::Error;
 /// lag means `y` lags `x` (a change in `x` shows in `y` k samples later).
 #[derive(Debug, Clone, PartialEq)]
 pub struct CrossCorrelation {
+    /// `−max_lag..=max_lag`.
     pub lags: Vec<i32>,
+    /// The correlation at each lag.
     pub values: Vec<f64>,
     /// `3/√N`: the paper's ±3σ band for uncorrelated white series.
     pub limit: f64,
@@ -33,19 +35,48 @@ impl CrossCorrelation {
     }
 }
 
+/// What is wrong with the series or the lag range handed to [`crosscorr`].
 #[derive(Debug, Clone, PartialEq, Error)]
 #[non_exhaustive]
 pub enum CrossCorrError {
+    /// A series has no samples.
     #[error("{field} has no samples")]
-    Empty { field: &'static str },
+    Empty {
+        /// `x` or `y`.
+        field: &'static str,
+    },
+    /// The series differ in length.
     #[error("y has {found} samples, expected {expected} like x")]
-    Length { expected: usize, found: usize },
+    Length {
+        /// The length of `x`.
+        expected: usize,
+        /// The length of `y`.
+        found: usize,
+    },
+    /// A sample is NaN or infinite.
     #[error("{field}[{index}] must be finite, got {value}")]
-    NotFinite { field: &'static str, index: usize, value: f64 },
+    NotFinite {
+        /// `x` or `y`.
+        field: &'static str,
+        /// The first sample at fault.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// Lags as long as the series or longer.
     #[error("max_lag must be below the {n_samples} samples, got {max_lag}")]
-    MaxLag { max_lag: usize, n_samples: usize },
+    MaxLag {
+        /// The largest lag asked for.
+        max_lag: usize,
+        /// The series' length.
+        n_samples: usize,
+    },
+    /// A series does not vary.
     #[error("{field} is constant, so its correlation with anything is undefined")]
-    Constant { field: &'static str },
+    Constant {
+        /// `x` or `y`.
+        field: &'static str,
+    },
 }
 
 impl CrossCorrError {

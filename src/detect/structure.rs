@@ -15,12 +15,17 @@ use crate::plant::{Fopdt, Perturbation, Rational, Submodel, TfMatrix};
 use crate::reidentify::{FittedRow, ReidentifyError, RowFitSettings, RowProblem};
 use crate::signal::{Samples, Signals};
 
-/// The test of a submodel's structure.
+/// The test of a submodel's structure: does what the row's fit leaves over follow the input's
+/// lags?
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StructureTest {
+    /// The F statistic of the lags against nothing.
     pub statistic: f64,
+    /// Numerator (the lags) and denominator degrees of freedom.
     pub dof: (usize, usize),
+    /// The statistic's p-value.
     pub p_value: f64,
+    /// Whether the p-value is below the test's level: a shape the structure cannot take.
     pub significant: bool,
 }
 

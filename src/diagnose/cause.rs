@@ -11,15 +11,21 @@ use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use crate::plant::Perturbation;
 
+/// Why a flagged submodel is wrong.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Cause {
+    /// The gain factor differs from 1.
     Gain,
+    /// The time-constant factor differs from 1.
     TimeConstant,
+    /// The added dead time differs from 0.
     Delay,
+    /// The response has a shape the model's submodel cannot take (detection's structure test).
     Dynamics,
 }
 
 impl Cause {
+    /// The cause's name in the report: `gain`, `time_constant`, `delay` or `dynamics`.
     pub fn as_str(self) -> &'static str {
         match self {
             Cause::Gain => "gain",
@@ -33,9 +39,13 @@ impl Cause {
 /// The evidence for one cause: its statistic and p-value.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CauseEvidence {
+    /// The cause tested.
     pub cause: Cause,
+    /// Its statistic: a Wald `χ²(1)` for a parameter, the structure test's F for `dynamics`.
     pub statistic: f64,
+    /// The statistic's p-value.
     pub p_value: f64,
+    /// Whether the p-value is below the per-test level.
     pub significant: bool,
 }
 

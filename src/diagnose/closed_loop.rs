@@ -10,7 +10,9 @@ use crate::sim::{ClosedLoopSpec, OutputTracking, SimError, run_closed_loop, trac
 pub struct TrackingChange {
     /// 1-based output.
     pub output: usize,
+    /// With the given model in the controller.
     pub before: OutputTracking,
+    /// With the extended model in the controller.
     pub after: OutputTracking,
 }
 
@@ -18,8 +20,9 @@ pub struct TrackingChange {
 /// unit-step responses over `STEP_SAMPLES` samples.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SubmodelDistance {
-    /// 0-based output and input.
+    /// 0-based output (row).
     pub output: usize,
+    /// 0-based input (column).
     pub input: usize,
     /// The model's submodel against the truth.
     pub model: f64,
@@ -27,9 +30,13 @@ pub struct SubmodelDistance {
     pub estimate: f64,
 }
 
+/// The loop run again with the extended model, beside the re-identified submodels' distances
+/// from the true plant's.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ClosedLoopComparison {
+    /// Per output, the tracking before and after.
     pub tracking: Vec<TrackingChange>,
+    /// Per finding, how far the model's and the estimate's submodel are from the plant's.
     pub distances: Vec<SubmodelDistance>,
 }
 

@@ -17,6 +17,7 @@ pub struct PredictionComparison {
     pub held_out: Range<usize>,
     /// The sample index of each point of the series.
     pub samples: Vec<usize>,
+    /// One per output.
     pub outputs: Vec<OutputComparison>,
 }
 
@@ -94,7 +95,9 @@ pub struct StepComparison {
     pub input: usize,
     /// The time of each point, in the unit of the model's sample time, from the step at 0.
     pub time: Vec<f64>,
+    /// The given model's submodel's response at each time.
     pub model: Vec<f64>,
+    /// The extended model's submodel's response at each time.
     pub extended: Vec<f64>,
 }
 

@@ -10,11 +10,13 @@ use crate::plant::{Perturbation, Submodel, TfMatrix};
 /// What is wrong with one flagged submodel.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Finding {
-    /// 0-based output (row) and input (column).
+    /// 0-based output (row).
     pub output: usize,
+    /// 0-based input (column).
     pub input: usize,
     /// Significant causes, strongest first.
     pub causes: Vec<Cause>,
+    /// Every cause's test, significant or not.
     pub evidence: Vec<CauseEvidence>,
     /// The submodel as the model gives it.
     pub model: Submodel,
@@ -22,8 +24,9 @@ pub struct Finding {
     /// the cause is `dynamics`).
     pub estimate: Submodel,
     /// The estimate relative to the structure it was fitted in (the model's submodel, or the
-    /// second-order shape of a `dynamics` finding), with standard errors.
+    /// second-order shape of a `dynamics` finding).
     pub perturbation: Perturbation,
+    /// The standard errors of `perturbation`, where the fit could estimate them.
     pub std_error: Option<Perturbation>,
     /// The same estimate read as a plant-model ratio in frequency.
     pub pmr: Option<PmrCheck>,

@@ -8,6 +8,7 @@ use crate::ident::NoiseModel;
 use crate::plant::{TfMatrix, discretise};
 use crate::signal::{Samples, Signals};
 
+/// What the extension changes in one output's prediction on the held-out samples.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OutputImprovement {
     /// 1-based output.
@@ -20,6 +21,7 @@ pub struct OutputImprovement {
     pub reduction_pct: f64,
     /// Percentage prediction error (the paper's Eq. 19) of the simulated output.
     pub ppe_before: f64,
+    /// The same under the extended model.
     pub ppe_after: f64,
     /// The part of `residual_variance_before` the extension attributes to model error: the
     /// mean square of `(G_ext − G) u`. Zero when nothing was extended.
@@ -31,12 +33,16 @@ pub struct OutputImprovement {
     /// model and under the extension. A load disturbance inflates both alike, so their ratio
     /// credits only what the extension explains of the inputs' effect.
     pub prediction_error_variance_before: f64,
+    /// The same under the extension.
     pub prediction_error_variance_after: f64,
 }
 
+/// The extension judged on samples it was not estimated on.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Improvement {
+    /// The held-out samples, `[start, end)`.
     pub held_out: Range<usize>,
+    /// One per output.
     pub outputs: Vec<OutputImprovement>,
 }
 

@@ -18,10 +18,12 @@ const GAIN_TOLERANCE: f64 = 0.05;
 const MAGNITUDE_SHIFT_TOLERANCE: f64 = 0.10;
 const DELAY_TOLERANCE_SAMPLES: f64 = 0.25;
 
-/// Frequencies of the phase reading, up to this share of the Nyquist frequency.
+/// Frequencies of the phase reading.
 const PHASE_POINTS: usize = 64;
+/// The highest of them, as a share of the Nyquist frequency.
 const HIGHEST_SHARE_OF_NYQUIST: f64 = 0.9;
 
+/// What the plant-model ratio of one finding shows.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PmrCheck {
     /// `|PMR|` at zero frequency: the gain ratio.

@@ -23,6 +23,7 @@ pub struct ComparisonDto {
     /// The sample index of each point of the series: every few samples of the whole run, the
     /// last included.
     pub samples: Vec<usize>,
+    /// One per output.
     pub outputs: Vec<OutputComparisonDto>,
 }
 
@@ -51,7 +52,9 @@ pub struct StepResponseDto {
     pub submodel: String,
     /// Time since the step, in the time unit of the model's `ts`.
     pub time: Vec<f64>,
+    /// The given model's response at each time (`null` where it is not finite).
     pub model: Vec<Option<f64>>,
+    /// The extended model's response at each time (`null` where it is not finite).
     pub extended: Vec<Option<f64>>,
 }
 

@@ -120,6 +120,7 @@ impl FittedArx {
         out
     }
 
+    /// The orders fitted.
     pub fn orders(&self) -> &ArxOrders {
         &self.orders
     }
@@ -139,6 +140,7 @@ impl FittedArx {
         &self.theta
     }
 
+    /// The parameters estimated, `theta`'s length.
     pub fn n_params(&self) -> usize {
         self.theta.len()
     }
@@ -181,6 +183,7 @@ impl FittedArx {
         self.inverse_gram().diagonal().iter().map(|v| (s2 * v).max(0.0).sqrt()).collect()
     }
 
+    /// How the least-squares solve went.
     pub fn status(&self) -> FitStatus {
         self.status
     }

@@ -100,7 +100,7 @@ impl NoiseModel {
 
     /// Samples after a gap before the innovations stop remembering it: the
     /// [`Self::memory`], and with a moving average the samples `c^k` takes to fall below
-    /// [`GAP_ECHO`]. Values filled into a gap are a guess, and the controller acted on the
+    /// `GAP_ECHO`. Values filled into a gap are a guess, and the controller acted on the
     /// output it saw there, so a guess's error that lingers in the innovations correlates
     /// with the inputs that follow, as a load does.
     pub fn settling(&self) -> usize {

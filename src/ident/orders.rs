@@ -11,8 +11,11 @@ use std::fmt;
 /// `nb[j]` and `nk[j]` belong to input `j` (0-based); `nb[j] == 0` leaves input `j` out.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct ArxOrders {
+    /// Order of `A`, the output's lags (0 for FIR).
     pub na: usize,
+    /// Per input, the number of `B` coefficients.
     pub nb: Vec<usize>,
+    /// Per input, the delay in samples of the first `B` coefficient.
     pub nk: Vec<usize>,
 }
 
@@ -27,10 +30,12 @@ impl ArxOrders {
         Self::arx(0, m, nk, n_inputs)
     }
 
+    /// The inputs the orders cover.
     pub fn n_inputs(&self) -> usize {
         self.nb.len()
     }
 
+    /// No output lags: a FIR model.
     pub fn is_fir(&self) -> bool {
         self.na == 0
     }

@@ -36,7 +36,10 @@ pub enum FitStatus {
     IllConditioned,
     /// Some parameter combinations are not determined by the data at all; `rank` of them are.
     /// The minimum-norm solution (truncated SVD, numpy's `lstsq` cut-off) is returned.
-    RankDeficient { rank: usize },
+    RankDeficient {
+        /// The parameter combinations the data determine.
+        rank: usize,
+    },
 }
 
 impl FitStatus {

@@ -40,9 +40,15 @@ use fit::{SharedStatistics, fit_orders, lag_ranges, nested_columns, order_errors
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum SweepStructure {
     /// ARX with `na = nb = n` (every input) for each `n` in `orders`.
-    Arx { orders: RangeInclusive<usize> },
+    Arx {
+        /// The orders `n` tried.
+        orders: RangeInclusive<usize>,
+    },
     /// FIR with `m` taps per input for each `m` in `orders`.
-    Fir { orders: RangeInclusive<usize> },
+    Fir {
+        /// The tap counts `m` tried.
+        orders: RangeInclusive<usize>,
+    },
 }
 
 impl SweepStructure {
@@ -51,10 +57,12 @@ impl SweepStructure {
     /// The default FIR search, `m = 1..=30`.
     pub const DEFAULT_FIR_ORDERS: RangeInclusive<usize> = 1..=30;
 
+    /// ARX over [`Self::DEFAULT_ARX_ORDERS`].
     pub fn arx() -> Self {
         Self::Arx { orders: Self::DEFAULT_ARX_ORDERS }
     }
 
+    /// FIR over [`Self::DEFAULT_FIR_ORDERS`].
     pub fn fir() -> Self {
         Self::Fir { orders: Self::DEFAULT_FIR_ORDERS }
     }
@@ -80,8 +88,11 @@ impl SweepStructure {
 pub enum Criterion {
     /// The paper's PPE (Eq. 19) on the validation rows.
     Ppe(Prediction),
+    /// Akaike's information criterion on the identification rows ([`InformationCriteria::aic`]).
     Aic,
+    /// The Bayesian information criterion on the identification rows.
     Bic,
+    /// Akaike's final prediction error on the identification rows.
     Fpe,
 }
 
@@ -100,6 +111,7 @@ pub enum RowStart {
 /// that picks one.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OrderSweep {
+    /// The models tried.
     pub structure: SweepStructure,
     /// Input delay per input (the same for every order).
     pub nk: Vec<usize>,
@@ -107,7 +119,9 @@ pub struct OrderSweep {
     pub id_rows: Range<usize>,
     /// Samples the PPE is measured on; simulation still starts at k = 0.
     pub val_rows: Range<usize>,
+    /// What picks the model.
     pub criterion: Criterion,
+    /// Where each order's identification equations begin.
     pub row_start: RowStart,
 }
 
@@ -139,17 +153,26 @@ impl OrderSweep {
 /// simulation diverges); such a row is never chosen while a valid one exists.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepRow {
+    /// The order tried.
     pub orders: ArxOrders,
+    /// Its parameters.
     pub n_params: usize,
     /// Number of identification equations used.
     pub n_rows: usize,
+    /// PPE (Eq. 19) of the one-step-ahead prediction on the validation rows.
     pub ppe_one_step: f64,
+    /// PPE of the simulation from `k = 0`, read on the validation rows.
     pub ppe_simulation: f64,
+    /// The information criteria of the fit on the identification rows
+    /// ([`InformationCriteria`]).
     pub aic: f64,
+    /// See `aic`.
     pub bic: f64,
+    /// See `aic`.
     pub fpe: f64,
     /// All roots of A inside the unit circle (always true for FIR).
     pub stable: bool,
+    /// How the least-squares fit of this order went.
     pub status: FitStatus,
 }
 
@@ -182,13 +205,18 @@ pub enum SelectionStatus {
     NoValidOrder,
 }
 
+/// A finished sweep: every order tried, and the one chosen.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepResult {
+    /// Every order tried, lowest first.
     pub rows: Vec<SweepRow>,
+    /// What chose the model.
     pub criterion: Criterion,
     /// Index into `rows` of the chosen order.
     pub chosen: usize,
+    /// The chosen order's model, fitted on the identification rows.
     pub chosen_model: FittedArx,
+    /// How the chosen row was found.
     pub selection: SelectionStatus,
 }
 

@@ -74,14 +74,18 @@ pub struct FittedRow {
     pub free: Vec<bool>,
     /// Constant offset of the output.
     pub offset: f64,
+    /// Residual sum of squares over the fitted rows.
     pub rss: f64,
+    /// Samples the fit's error counts.
     pub n_rows: usize,
+    /// Parameters estimated, the offset included (what the F tests' degrees of freedom count).
     pub n_params: usize,
     /// The fitted output over every sample (not only the fitted rows).
     pub prediction: Vec<f64>,
 }
 
 impl FittedRow {
+    /// The residual variance `RSS / (N − p)`, the fit's estimate of the noise variance.
     pub fn noise_variance(&self) -> f64 {
         self.rss / (self.n_rows.saturating_sub(self.n_params)).max(1) as f64
     }
@@ -89,10 +93,13 @@ impl FittedRow {
 
 /// Fitting problem for output `output` (0-based) of `model`.
 pub struct RowProblem<'a> {
+    /// The model under test; held submodels are its own.
     pub model: &'a TfMatrix,
+    /// The row, 0-based.
     pub output: usize,
     /// What the row's submodels together must explain: `y_i`, or `e_i + Σ_j G_ij u_j`.
     pub target: &'a [f64],
+    /// The inputs, over the same samples as `target`.
     pub u: &'a Signals,
     /// Samples whose error counts (responses are always simulated from sample 0).
     pub rows: Samples,
@@ -110,6 +117,8 @@ pub struct RowProblem<'a> {
 }
 
 impl<'a> RowProblem<'a> {
+    /// The problem of fitting row `output` of `model` to `target` from `u` on `rows`, free
+    /// submodels in the model's own structure.
     pub fn new(
         model: &'a TfMatrix,
         output: usize,
@@ -170,10 +179,19 @@ impl<'a> RowProblem<'a> {
     }
 }
 
+/// Why a row could not be fitted.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ReidentifyError {
+    /// Fewer samples than the parameters and ten more.
     #[error("{needed} samples are needed to fit output {output}, got {found}")]
-    TooFewSamples { output: usize, needed: usize, found: usize },
+    TooFewSamples {
+        /// The row, 1-based.
+        output: usize,
+        /// Samples the fit needs.
+        needed: usize,
+        /// Samples it was given.
+        found: usize,
+    },
 }
 
 impl RowProblem<'_> {

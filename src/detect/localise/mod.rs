@@ -85,21 +85,26 @@ pub enum Verdict {
 /// The test of one submodel.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SubmodelTest {
-    /// 0-based output (row) and input (column).
+    /// 0-based output (row).
     pub output: usize,
+    /// 0-based input (column).
     pub input: usize,
     /// `false` for a submodel without a path in the model: nothing to test.
     pub tested: bool,
+    /// `F = (ΔRSS/q) / (RSS/(N−p))` of holding the submodel at the model's.
     pub statistic: f64,
     /// Numerator and denominator degrees of freedom.
     pub dof: (usize, usize),
+    /// The statistic's p-value under `F(q, N−p)`.
     pub p_value: f64,
+    /// Whether the p-value is below the per-test level: the data contradict the submodel.
     pub flagged: bool,
     /// What the test says of the submodel.
     pub verdict: Verdict,
     /// The submodel's re-identified perturbation (free fit of the whole row) and its standard
     /// errors.
     pub estimate: Perturbation,
+    /// The standard errors of `estimate`, where the fit could estimate them.
     pub std_error: Option<Perturbation>,
     /// The smallest gain change (as a fraction of the model's gain) this test would flag at this
     /// excitation and noise: what "consistent with the data" is worth.
@@ -111,11 +116,15 @@ pub struct SubmodelTest {
     pub structure: Submodel,
 }
 
+/// What the localisation found: every submodel's test, with the fits and noise models behind
+/// them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Localisation {
     /// `tests[i][j]` is the test of `Gij` (0-based).
     pub tests: Vec<Vec<SubmodelTest>>,
+    /// Each test's level: `family_alpha` over the number of submodels (Bonferroni).
     pub per_test_alpha: f64,
+    /// The chance of any false alarm when the model is right.
     pub family_alpha: f64,
     /// The free fit of each output row, on its whitened data.
     pub rows: Vec<FittedRow>,
@@ -136,18 +145,36 @@ impl Localisation {
     }
 }
 
+/// Why a detection method could not run on the data.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum DetectError {
+    /// A count does not match: the data's inputs or outputs against the model's, or a
+    /// setting's rows or columns against them.
     #[error("the data have {found} {field}, the model has {expected}")]
-    Dimension { field: &'static str, expected: usize, found: usize },
+    Dimension {
+        /// `inputs`, `outputs`, or the setting at fault.
+        field: &'static str,
+        /// The count the model calls for.
+        expected: usize,
+        /// The count given.
+        found: usize,
+    },
+    /// A row could not be fitted.
     #[error(transparent)]
     Fit(#[from] ReidentifyError),
+    /// A setting is out of its range, or does not suit the data.
     #[error("{field}: {reason}")]
-    Setting { field: &'static str, reason: String },
+    Setting {
+        /// The setting.
+        field: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
 }
 
 impl DetectError {
+    /// The name of the field at fault, for error bodies (`dataset` when a row cannot be fitted).
     pub fn field(&self) -> &'static str {
         match self {
             DetectError::Dimension { field, .. } | DetectError::Setting { field, .. } => field,

@@ -68,7 +68,9 @@ pub fn row_targets(dataset: &Dataset, model: &TfMatrix) -> Vec<Vec<f64>> {
 /// filtered inputs are the filtered responses (both start at rest), so a fit of these data
 /// in the model's structure is the prediction-error fit with that noise model.
 pub struct WhitenedRow {
+    /// The filtered target, less the other outputs' predicted residuals.
     pub target: Vec<f64>,
+    /// The filtered inputs.
     pub u: Signals,
     /// The samples whose prediction error the filter defines: the recorded ones whose
     /// filter window holds no gap and that the filter has forgotten the gaps by

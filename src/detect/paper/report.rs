@@ -11,12 +11,23 @@ use crate::ident::{ArxOrders, FittedArx, SweepResult, SweepRow};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum DecorrelationRole {
     /// Step (a): `u_j` from every setpoint; its simulation is `û^r_j`.
-    InputFromSetpoints { input: usize },
+    InputFromSetpoints {
+        /// `j`.
+        input: usize,
+    },
     /// Step (b): `û^r_j` from the other inputs' `û^r`; what is left is `ε_uj`.
-    InputFromOtherInputs { input: usize },
+    InputFromOtherInputs {
+        /// `j`.
+        input: usize,
+    },
     /// Step (c): `e_output` from the `û^r` of every input but `input`; what is left is the
     /// residual side of the correlation for `G(output, input)`.
-    ResidualFromOtherInputs { output: usize, input: usize },
+    ResidualFromOtherInputs {
+        /// The residual's output `i`.
+        output: usize,
+        /// The input `j` left out of the regressors.
+        input: usize,
+    },
 }
 
 /// One decorrelation model: its order sweep (every row) and the chosen model.
@@ -25,6 +36,7 @@ pub struct DecorrelationModel {
     /// `u1_r`, `eps_u1` or `eps_e1|u2` (1-based, the names of the reference analysis; for
     /// `eps_e{i}|u{j}` the model serves `Gij`, so `u_j` is the input it is *not* given).
     pub name: String,
+    /// What it explains, and from what.
     pub role: DecorrelationRole,
     /// The signal explained: `u1`, `u1_r`, `e1`.
     pub target: String,
@@ -38,10 +50,12 @@ pub struct DecorrelationModel {
 }
 
 impl DecorrelationModel {
+    /// The chosen order's row of the sweep.
     pub fn chosen_row(&self) -> &SweepRow {
         &self.sweep.rows[self.sweep.chosen]
     }
 
+    /// The chosen orders.
     pub fn chosen_orders(&self) -> &ArxOrders {
         &self.chosen_row().orders
     }
@@ -56,6 +70,7 @@ impl DecorrelationModel {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[non_exhaustive]
 pub enum CorrelationStatus {
+    /// Both sides of the correlation carry information, and it was computed.
     Computed,
     /// The residual `e_i` is round-off of the model's own prediction: the model explains
     /// `y_i` exactly, nothing correlates with it (reported as zero at every lag).
@@ -68,26 +83,35 @@ pub enum CorrelationStatus {
 /// The correlation function of one submodel and its verdict.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SubmodelCorrelation {
-    /// 0-based output (row) and input (column).
+    /// 0-based output (row).
     pub output: usize,
+    /// 0-based input (column).
     pub input: usize,
     /// `corr(ε_uj, ε_eij)` at each lag; a positive lag means the residual lags the input. Its
     /// `limit` field is `3/√N` whatever limit was applied.
     pub correlation: CrossCorrelation,
     /// The limit applied at every lag.
     pub limit: f64,
+    /// The largest `|corr|` over the lags.
     pub max_abs: f64,
+    /// The lag where it is reached.
     pub lag_of_max: i32,
+    /// Whether any lag leaves the limit band.
     pub flagged: bool,
+    /// Whether the correlation could be computed.
     pub status: CorrelationStatus,
 }
 
 /// What the paper's method found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PaperReport {
+    /// The settings the method ran with.
     pub settings: PaperSettings,
+    /// The samples analysed.
     pub n_samples: usize,
+    /// The samples that identify each decorrelation model.
     pub id_rows: Range<usize>,
+    /// The samples that validate them (their PPE).
     pub val_rows: Range<usize>,
     /// `submodels[i][j]` for `Gij` (0-based).
     pub submodels: Vec<Vec<SubmodelCorrelation>>,

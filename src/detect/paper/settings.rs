@@ -25,7 +25,7 @@ pub enum PaperLimits {
     /// `±k/√N` for another `k`: a wider band for fewer false alarms, a narrower one to see more.
     Sigmas(f64),
     /// One limit per submodel, `limits[i][j]` for `Gij` (0-based), usually from a baseline
-    /// (no-mismatch) data set through [`baseline_limits`].
+    /// (no-mismatch) data set through [`baseline_limits`](crate::detect::baseline_limits).
     Baseline(Vec<Vec<f64>>),
 }
 
@@ -50,6 +50,7 @@ impl Default for PaperDelays {
 /// decorrelation models; [`PaperSettings::fir`] the same with FIR.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PaperSettings {
+    /// The family of every decorrelation model.
     pub structure: DecorrelationStructure,
     /// ARX orders `na = nb` swept for every decorrelation model.
     pub arx_orders: RangeInclusive<usize>,
@@ -60,12 +61,14 @@ pub struct PaperSettings {
     pub row_start: RowStart,
     /// The correlation function covers lags `−max_lag..=max_lag`.
     pub max_lag: usize,
+    /// The limit band each submodel's correlation is compared with.
     pub limits: PaperLimits,
     /// The first `round(id_fraction · N)` samples identify each decorrelation model, the rest
     /// validate it.
     pub id_fraction: f64,
     /// How each sweep chooses its order: the PPE of simulation on the validation samples.
     pub selection: Criterion,
+    /// The input delays of the three kinds of decorrelation model.
     pub delays: PaperDelays,
 }
 
