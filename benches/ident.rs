@@ -10,7 +10,7 @@
 
 use mpmscope::data::{CsvLimits, Dataset, read_csv};
 use mpmscope::detect::{PaperSettings, paper_method};
-use mpmscope::ident::{ArxOrders, OrderSweep, RowStart, SweepStructure, fit_arx, sweep_orders};
+use mpmscope::ident::{ArxOrders, OrderSweep, RowStart, SweepFamily, fit_arx, sweep_orders};
 use mpmscope::plant::wood_berry;
 use mpmscope::signal::Signals;
 use rand::{Rng, SeedableRng};
@@ -113,10 +113,10 @@ fn main() {
         let half = n / 2;
         for (name, proportional) in [("independent inputs", false), ("proportional inputs", true)] {
             let (y, u) = two_input_system(n, proportional, 7);
-            for (structure, label) in [(SweepStructure::arx(), "ARX 1..12"), (SweepStructure::fir(), "FIR 1..30")] {
+            for (family, label) in [(SweepFamily::arx(), "ARX 1..12"), (SweepFamily::fir(), "FIR 1..30")] {
                 for row_start in [RowStart::PerOrder, RowStart::Common] {
                     let sweep = OrderSweep {
-                        structure: structure.clone(),
+                        family: family.clone(),
                         row_start,
                         ..OrderSweep::arx(vec![1, 1], 0..half, half..n)
                     };

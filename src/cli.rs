@@ -14,7 +14,7 @@ use crate::analysis::Method;
 use crate::api::ServeSettings;
 use crate::app::{AnalysisOptions, StoragePolicy, analysis_report};
 use crate::data::{CsvLimits, MissingMarkers, read_csv_marked, write_csv};
-use crate::detect::DecorrelationStructure;
+use crate::detect::DecorrelationFamily;
 use crate::document::report::DEFAULT_METHOD;
 use crate::document::{
     DisturbanceDto, DisturbanceSignalDto, DisturbanceStepDto, MismatchDto, ModelDto, ModelRef, NoiseDto,
@@ -254,8 +254,8 @@ impl CliError {
 fn parse_method(text: &str) -> Result<Method, String> {
     match text {
         "structured" => Ok(Method::Structured),
-        "paper-arx" | "paper_arx" => Ok(Method::Paper(DecorrelationStructure::Arx)),
-        "paper-fir" | "paper_fir" => Ok(Method::Paper(DecorrelationStructure::Fir)),
+        "paper-arx" | "paper_arx" => Ok(Method::Paper(DecorrelationFamily::Arx)),
+        "paper-fir" | "paper_fir" => Ok(Method::Paper(DecorrelationFamily::Fir)),
         other => Err(format!("{other:?} is not one of structured, paper-arx, paper-fir")),
     }
 }

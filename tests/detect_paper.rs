@@ -7,7 +7,7 @@ mod common;
 use common::hidden::{RateChecks, master_seed};
 use mpmscope::data::{CsvLimits, Dataset, read_csv};
 use mpmscope::detect::{
-    CorrelationStatus, DecorrelationStructure, PaperLimits, PaperReport, PaperSettings, baseline_limits, paper_method,
+    CorrelationStatus, DecorrelationFamily, PaperLimits, PaperReport, PaperSettings, baseline_limits, paper_method,
 };
 use mpmscope::ident::SelectionStatus;
 use mpmscope::plant::{Perturbation, Submodel, TfMatrix, ogunnaike_ray, wood_berry};
@@ -112,10 +112,10 @@ fn arx_and_fir_both_flag_g11_on_the_paper_case_far_above_the_limit() {
     for settings in [PaperSettings::arx(), PaperSettings::fir()] {
         let report = analyse(PAPER_CASE, &settings);
         let g11 = &report.submodels[0][0];
-        assert!(g11.flagged, "{:?}: {:?}", settings.structure, report.flagged);
+        assert!(g11.flagged, "{:?}: {:?}", settings.family, report.flagged);
         // The paper's limit, 3/√2000.
         assert!((g11.limit - 0.0671).abs() < 1e-4);
-        assert!(g11.max_abs > 5.0 * g11.limit, "{:?}: {}", settings.structure, g11.max_abs);
+        assert!(g11.max_abs > 5.0 * g11.limit, "{:?}: {}", settings.family, g11.max_abs);
         // The mismatch is in row 1: row 2 carries no more than the disturbance.
         assert!(!report.flagged.iter().any(|&(i, _)| i == 1), "{:?}", report.flagged);
         let largest = report.max_abs_corr().into_iter().flatten().fold(0.0, f64::max);
@@ -135,9 +135,9 @@ fn every_decorrelation_model_keeps_its_full_sweep_table_and_a_stable_chosen_mode
     for name in [PAPER_CASE, BASELINE] {
         for settings in [PaperSettings::arx(), PaperSettings::fir()] {
             let report = analyse(name, &settings);
-            let range = match settings.structure {
-                DecorrelationStructure::Arx => settings.arx_orders.clone(),
-                DecorrelationStructure::Fir => settings.fir_orders.clone(),
+            let range = match settings.family {
+                DecorrelationFamily::Arx => settings.arx_orders.clone(),
+                DecorrelationFamily::Fir => settings.fir_orders.clone(),
             };
             let got: Vec<&str> = report.models.iter().map(|m| m.name.as_str()).collect();
             assert_eq!(got, names);
@@ -145,7 +145,7 @@ fn every_decorrelation_model_keeps_its_full_sweep_table_and_a_stable_chosen_mode
                 let tried: Vec<usize> = model.sweep.rows.iter().map(|r| r.orders.nb[0]).collect();
                 assert_eq!(tried, range.clone().collect::<Vec<_>>(), "{}", model.name);
                 for row in &model.sweep.rows {
-                    let na = if settings.structure == DecorrelationStructure::Arx { row.orders.nb[0] } else { 0 };
+                    let na = if settings.family == DecorrelationFamily::Arx { row.orders.nb[0] } else { 0 };
                     assert_eq!(row.orders.na, na, "{}", model.name);
                     assert!(row.ppe_one_step.is_finite() && row.ppe_simulation.is_finite());
                 }
@@ -228,7 +228,7 @@ fn two_identical_inputs_cannot_be_told_apart_and_are_reported_untested() {
         // Each input's setpoint-driven part is explained exactly by the other's: nothing is
         // left to correlate, so the method can neither clear nor flag either column.
         for s in report.submodels.iter().flatten() {
-            assert_eq!(s.status, CorrelationStatus::InputNotExcited, "{:?}", settings.structure);
+            assert_eq!(s.status, CorrelationStatus::InputNotExcited, "{:?}", settings.family);
             assert!(!s.flagged);
         }
         assert!(report.model("eps_e1|u1").is_none());

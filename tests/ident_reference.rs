@@ -137,7 +137,7 @@ fn fir_recovers_a_per_input_delay_structure() {
 
 mod sweep {
     use super::*;
-    use mpmscope::ident::{Criterion, OrderSweep, RowStart, SelectionStatus, SweepStructure, sweep_orders};
+    use mpmscope::ident::{Criterion, OrderSweep, RowStart, SelectionStatus, SweepFamily, sweep_orders};
 
     fn halves(fixture: &Fixture) -> (std::ops::Range<usize>, std::ops::Range<usize>) {
         (0..fixture.n_id, fixture.n_id..fixture.y.len())
@@ -148,7 +148,7 @@ mod sweep {
         let (fixture, u) = fixture();
         let (id, val) = halves(&fixture);
         let arx = OrderSweep {
-            structure: SweepStructure::Arx { orders: 1..=3 },
+            family: SweepFamily::Arx { orders: 1..=3 },
             ..OrderSweep::arx(vec![1, 1], id.clone(), val.clone())
         };
         let fir = OrderSweep::fir(vec![1, 1], id, val);
@@ -209,8 +209,7 @@ mod sweep {
     fn simulation_ppe_picks_the_true_order_of_the_reference_system() {
         let (fixture, u) = fixture();
         let (id, val) = halves(&fixture);
-        let sweep =
-            OrderSweep { structure: SweepStructure::Arx { orders: 1..=3 }, ..OrderSweep::arx(vec![1, 1], id, val) };
+        let sweep = OrderSweep { family: SweepFamily::Arx { orders: 1..=3 }, ..OrderSweep::arx(vec![1, 1], id, val) };
         let result = sweep_orders(&fixture.y, &u, &sweep).expect("valid sweep");
         assert_eq!(result.selection, SelectionStatus::BestValid);
         assert_eq!(result.rows[result.chosen].orders, ArxOrders::arx(2, 2, 1, 2));
@@ -295,7 +294,7 @@ mod recovery {
 
 pub(crate) mod paper_case {
     use super::*;
-    use mpmscope::ident::{OrderSweep, SweepStructure, sweep_orders};
+    use mpmscope::ident::{OrderSweep, SweepFamily, sweep_orders};
     use std::collections::HashMap;
 
     /// The columns of the paper-case CSV by name.
@@ -332,12 +331,10 @@ pub(crate) mod paper_case {
         let data = columns();
         let r = Signals::from_channels(vec![data["r1"].clone(), data["r2"].clone()]).expect("equal lengths");
         let n = r.n_samples();
-        for (structure, sweep_structure) in [("arx", SweepStructure::arx()), ("fir", SweepStructure::fir())] {
+        for (structure, sweep_family) in [("arx", SweepFamily::arx()), ("fir", SweepFamily::fir())] {
             for input in ["u1", "u2"] {
-                let sweep = OrderSweep {
-                    structure: sweep_structure.clone(),
-                    ..OrderSweep::arx(vec![0, 0], 0..n / 2, n / 2..n)
-                };
+                let sweep =
+                    OrderSweep { family: sweep_family.clone(), ..OrderSweep::arx(vec![0, 0], 0..n / 2, n / 2..n) };
                 let result = sweep_orders(&data[input], &r, &sweep).expect("valid sweep");
                 let chosen = &result.rows[result.chosen].orders;
                 let expected = reference_orders(structure, &format!("{input}_r"));
@@ -349,7 +346,7 @@ pub(crate) mod paper_case {
 
 mod rank_deficient {
     use super::*;
-    use mpmscope::ident::{OrderSweep, RowStart, SweepStructure, sweep_orders};
+    use mpmscope::ident::{OrderSweep, RowStart, SweepFamily, sweep_orders};
 
     /// On the paper's setpoints (r1 constant over the identification half, so all its lags are
     /// one column) every sweep row, per-order or common, must equal a separate QR + SVD fit.
@@ -360,10 +357,10 @@ mod rank_deficient {
         let y = &data["u1"];
         let n = r.n_samples();
         let (id, val) = (0..n / 2, n / 2..n);
-        for structure in [SweepStructure::Arx { orders: 1..=6 }, SweepStructure::Fir { orders: 1..=12 }] {
+        for family in [SweepFamily::Arx { orders: 1..=6 }, SweepFamily::Fir { orders: 1..=12 }] {
             for row_start in [RowStart::PerOrder, RowStart::Common] {
                 let sweep = OrderSweep {
-                    structure: structure.clone(),
+                    family: family.clone(),
                     row_start,
                     ..OrderSweep::arx(vec![0, 0], id.clone(), val.clone())
                 };

@@ -14,7 +14,7 @@
 
 use crate::data::Dataset;
 use crate::detect::{
-    DecorrelationStructure, DetectError, Localisation, LocaliseSettings, PaperReport, PaperSettings, localise,
+    DecorrelationFamily, DetectError, Localisation, LocaliseSettings, PaperReport, PaperSettings, localise,
     paper_method,
 };
 use crate::diagnose::{self, Finding, Improvement, diagnose_flagged, improvement};
@@ -28,7 +28,7 @@ pub enum Method {
     #[default]
     Structured,
     /// The paper's partial correlation with ARX or FIR decorrelation models.
-    Paper(DecorrelationStructure),
+    Paper(DecorrelationFamily),
 }
 
 /// How an analysis runs; the default is the structured method with the paper's ARX settings
@@ -111,8 +111,8 @@ pub fn run_methods_with(
     settings: &LocaliseSettings,
     paper: &PaperSettings,
 ) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
-    let arx = PaperSettings { structure: DecorrelationStructure::Arx, ..paper.clone() };
-    let fir = PaperSettings { structure: DecorrelationStructure::Fir, ..paper.clone() };
+    let arx = PaperSettings { family: DecorrelationFamily::Arx, ..paper.clone() };
+    let fir = PaperSettings { family: DecorrelationFamily::Fir, ..paper.clone() };
     let clean = (dataset.n_excluded() > 0).then(|| dataset.slice(dataset.longest_clean_segment()));
     let paper_data = clean.as_ref().unwrap_or(dataset);
     let ((arx, fir), structured) = rayon::join(
@@ -135,8 +135,8 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
     let localisation = localisation?;
     let flagged = match settings.method {
         Method::Structured => localisation.flagged(),
-        Method::Paper(DecorrelationStructure::Arx) => paper_arx.as_ref().map_err(Clone::clone)?.flagged.clone(),
-        Method::Paper(DecorrelationStructure::Fir) => paper_fir.as_ref().map_err(Clone::clone)?.flagged.clone(),
+        Method::Paper(DecorrelationFamily::Arx) => paper_arx.as_ref().map_err(Clone::clone)?.flagged.clone(),
+        Method::Paper(DecorrelationFamily::Fir) => paper_fir.as_ref().map_err(Clone::clone)?.flagged.clone(),
     };
     let n_identification = ((dataset.n_samples() as f64) * fraction).round() as usize;
     let diagnose_on =

@@ -21,6 +21,6 @@ pub use crosscorr::{CrossCorrError, CrossCorrelation, crosscorr};
 mod paper;
 
 pub use paper::{
-    CorrelationStatus, DecorrelationModel, DecorrelationRole, DecorrelationStructure, PaperDelays, PaperLimits,
+    CorrelationStatus, DecorrelationFamily, DecorrelationModel, DecorrelationRole, PaperDelays, PaperLimits,
     PaperReport, PaperSettings, SubmodelCorrelation, baseline_limits, paper_method,
 };

@@ -126,11 +126,11 @@ pub enum AnalysisMethod {
 
 impl From<AnalysisMethod> for crate::analysis::Method {
     fn from(method: AnalysisMethod) -> Self {
-        use crate::detect::DecorrelationStructure;
+        use crate::detect::DecorrelationFamily;
         match method {
             AnalysisMethod::Structured => Self::Structured,
-            AnalysisMethod::PaperArx => Self::Paper(DecorrelationStructure::Arx),
-            AnalysisMethod::PaperFir => Self::Paper(DecorrelationStructure::Fir),
+            AnalysisMethod::PaperArx => Self::Paper(DecorrelationFamily::Arx),
+            AnalysisMethod::PaperFir => Self::Paper(DecorrelationFamily::Fir),
         }
     }
 }

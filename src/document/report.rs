@@ -9,7 +9,7 @@ use utoipa::ToSchema;
 use super::comparison::{ComparisonDto, StepResponseDto};
 use super::{ModelDto, PreparationDto, SubmodelDto};
 use crate::analysis::{Analysis, Method};
-use crate::detect::{DecorrelationStructure, SubmodelTest, Verdict};
+use crate::detect::{DecorrelationFamily, SubmodelTest, Verdict};
 use crate::diagnose::{CauseEvidence, ClosedLoopComparison, Finding, OutputImprovement};
 use crate::plant::Perturbation;
 use paper::paper_outcome;
@@ -320,12 +320,12 @@ impl AnalysisReport {
                  prefers it); one F test per submodel of holding it at the model's value on the \
                  whitened row; Bonferroni limit over all submodels",
             ),
-            Method::Paper(DecorrelationStructure::Arx) => (
+            Method::Paper(DecorrelationFamily::Arx) => (
                 "paper_arx",
                 "partial correlation (Badwe et al. 2009) with ARX decorrelation models chosen by validation PPE; \
                  flagged where the cross-correlation leaves ±3/√N at any lag",
             ),
-            Method::Paper(DecorrelationStructure::Fir) => (
+            Method::Paper(DecorrelationFamily::Fir) => (
                 "paper_fir",
                 "partial correlation (Badwe et al. 2009) with FIR decorrelation models chosen by validation PPE; \
                  flagged where the cross-correlation leaves ±3/√N at any lag",

@@ -49,6 +49,6 @@ pub use noise_model::{NoiseModel, NoiseModelSettings, fit_noise_model};
 pub use orders::ArxOrders;
 pub use solution::{FitStatus, ILL_CONDITIONED};
 pub use sweep::{
-    Criterion, OrderSweep, RowStart, SelectionStatus, SweepResult, SweepRow, SweepStructure, sweep_orders,
+    Criterion, OrderSweep, RowStart, SelectionStatus, SweepFamily, SweepResult, SweepRow, sweep_orders,
     sweep_orders_together,
 };

@@ -38,7 +38,7 @@ use fit::{SharedStatistics, fit_orders, lag_ranges, nested_columns, order_errors
 
 /// Which family of models a sweep walks through.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum SweepStructure {
+pub enum SweepFamily {
     /// ARX with `na = nb = n` (every input) for each `n` in `orders`.
     Arx {
         /// The orders `n` tried.
@@ -51,7 +51,7 @@ pub enum SweepStructure {
     },
 }
 
-impl SweepStructure {
+impl SweepFamily {
     /// The default ARX search, `na = nb = 1..=12`.
     pub const DEFAULT_ARX_ORDERS: RangeInclusive<usize> = 1..=12;
     /// The default FIR search, `m = 1..=30`.
@@ -112,7 +112,7 @@ pub enum RowStart {
 #[derive(Debug, Clone, PartialEq)]
 pub struct OrderSweep {
     /// The models tried.
-    pub structure: SweepStructure,
+    pub family: SweepFamily,
     /// Input delay per input (the same for every order).
     pub nk: Vec<usize>,
     /// Samples whose equations identify each model.
@@ -129,17 +129,17 @@ impl OrderSweep {
     /// ARX `na = nb = 1..=12`, chosen by the PPE of simulation on `val_rows` (as the paper's
     /// reference analysis does), each order from its own first row.
     pub fn arx(nk: Vec<usize>, id_rows: Range<usize>, val_rows: Range<usize>) -> Self {
-        Self::new(SweepStructure::arx(), nk, id_rows, val_rows)
+        Self::new(SweepFamily::arx(), nk, id_rows, val_rows)
     }
 
     /// FIR `m = 1..=30`, otherwise as [`OrderSweep::arx`].
     pub fn fir(nk: Vec<usize>, id_rows: Range<usize>, val_rows: Range<usize>) -> Self {
-        Self::new(SweepStructure::fir(), nk, id_rows, val_rows)
+        Self::new(SweepFamily::fir(), nk, id_rows, val_rows)
     }
 
-    fn new(structure: SweepStructure, nk: Vec<usize>, id_rows: Range<usize>, val_rows: Range<usize>) -> Self {
+    fn new(family: SweepFamily, nk: Vec<usize>, id_rows: Range<usize>, val_rows: Range<usize>) -> Self {
         Self {
-            structure,
+            family,
             nk,
             id_rows,
             val_rows,
@@ -220,7 +220,7 @@ pub struct SweepResult {
     pub selection: SelectionStatus,
 }
 
-/// Runs an order sweep: every order of `sweep.structure`, scored, and the best kept.
+/// Runs an order sweep: every order of `sweep.family`, scored, and the best kept.
 ///
 /// Checks everything first (shapes, finiteness, ranges, that the largest order has enough
 /// identification samples, that the validation output varies); after that it always returns a
@@ -245,7 +245,7 @@ pub fn sweep_orders_together(
     if targets.is_empty() {
         return Ok(Vec::new());
     }
-    if sweep.structure.is_arx() && targets.len() > 1 {
+    if sweep.family.is_arx() && targets.len() > 1 {
         let results: Vec<Result<SweepResult, IdentError>> =
             targets.par_iter().map(|y| sweep_orders(y, u, sweep)).collect();
         return results.into_iter().enumerate().map(|(t, r)| r.map_err(|err| (t, err))).collect();
@@ -279,17 +279,17 @@ fn prepare(sweep: &OrderSweep, m: usize, n_samples: usize) -> Result<Prepared, I
     if sweep.nk.len() != m {
         return Err(IdentError::OrdersPerInput { field: "nk", expected: m, found: sweep.nk.len() });
     }
-    let range = sweep.structure.orders().clone();
+    let range = sweep.family.orders().clone();
     if *range.start() == 0 || range.start() > range.end() {
-        return Err(IdentError::OrderRange { field: "structure.orders", start: *range.start(), end: *range.end() });
+        return Err(IdentError::OrderRange { field: "family.orders", start: *range.start(), end: *range.end() });
     }
     check_rows("id_rows", &sweep.id_rows, n_samples)?;
     check_rows("val_rows", &sweep.val_rows, n_samples)?;
     let largest_order = *range.end();
-    let largest = sweep.structure.model(largest_order, &sweep.nk);
+    let largest = sweep.family.model(largest_order, &sweep.nk);
     largest.check(m)?;
     let common = equation_rows(&largest, "id_rows", &sweep.id_rows)?;
-    let orders: Vec<ArxOrders> = range.clone().map(|n| sweep.structure.model(n, &sweep.nk)).collect();
+    let orders: Vec<ArxOrders> = range.clone().map(|n| sweep.family.model(n, &sweep.nk)).collect();
     let equations = orders
         .iter()
         .map(|o| match sweep.row_start {
@@ -303,10 +303,10 @@ fn prepare(sweep: &OrderSweep, m: usize, n_samples: usize) -> Result<Prepared, I
 /// [`sweep_orders_together`] once everything is checked.
 fn sweep_prepared(targets: &[&[f64]], u: &Signals, sweep: &OrderSweep, ready: Prepared) -> Vec<SweepResult> {
     let Prepared { orders, equations, common, largest_order } = ready;
-    let range = sweep.structure.orders().clone();
+    let range = sweep.family.orders().clone();
     let val = sweep.val_rows.clone();
 
-    let is_arx = sweep.structure.is_arx();
+    let is_arx = sweep.family.is_arx();
     let columns = nested_columns(is_arx, largest_order, &sweep.nk);
     let width = columns.len() / largest_order;
     let sizes: Vec<usize> = range.clone().map(|n| n * width).collect();

@@ -51,7 +51,7 @@ impl Decorrelator<'_> {
         nk: usize,
     ) -> Result<Vec<Fitted>, (usize, DetectError)> {
         let sweep = OrderSweep {
-            structure: self.settings.sweep_structure(),
+            family: self.settings.sweep_family(),
             nk: vec![nk; u.n_channels()],
             id_rows: self.id_rows.clone(),
             val_rows: self.val_rows.clone(),

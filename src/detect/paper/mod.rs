@@ -39,7 +39,7 @@ mod settings;
 
 use decorrelate::{Decorrelator, Explained, Fitted};
 pub use report::{CorrelationStatus, DecorrelationModel, DecorrelationRole, PaperReport, SubmodelCorrelation};
-pub use settings::{DecorrelationStructure, PaperDelays, PaperLimits, PaperSettings};
+pub use settings::{DecorrelationFamily, PaperDelays, PaperLimits, PaperSettings};
 
 /// A signal whose RMS is below this fraction of the RMS of what it was derived from is
 /// floating-point round-off (a residual of a model that explains the output exactly, an input

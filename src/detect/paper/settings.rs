@@ -4,11 +4,11 @@
 use std::ops::{Range, RangeInclusive};
 
 use super::DetectError;
-use crate::ident::{Criterion, Prediction, RowStart, SweepStructure};
+use crate::ident::{Criterion, Prediction, RowStart, SweepFamily};
 
 /// The model family of every decorrelation model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum DecorrelationStructure {
+pub enum DecorrelationFamily {
     /// ARX `[n n nk]` (the same `nb = n` for every regressor), `n` from
     /// [`PaperSettings::arx_orders`].
     Arx,
@@ -51,7 +51,7 @@ impl Default for PaperDelays {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PaperSettings {
     /// The family of every decorrelation model.
-    pub structure: DecorrelationStructure,
+    pub family: DecorrelationFamily,
     /// ARX orders `na = nb` swept for every decorrelation model.
     pub arx_orders: RangeInclusive<usize>,
     /// FIR orders `m` swept for every decorrelation model.
@@ -75,9 +75,9 @@ pub struct PaperSettings {
 impl Default for PaperSettings {
     fn default() -> Self {
         Self {
-            structure: DecorrelationStructure::Arx,
-            arx_orders: SweepStructure::DEFAULT_ARX_ORDERS,
-            fir_orders: SweepStructure::DEFAULT_FIR_ORDERS,
+            family: DecorrelationFamily::Arx,
+            arx_orders: SweepFamily::DEFAULT_ARX_ORDERS,
+            fir_orders: SweepFamily::DEFAULT_FIR_ORDERS,
             row_start: RowStart::PerOrder,
             max_lag: 20,
             limits: PaperLimits::Sigma3,
@@ -96,20 +96,20 @@ impl PaperSettings {
 
     /// The paper's analysis with FIR decorrelation models.
     pub fn fir() -> Self {
-        Self { structure: DecorrelationStructure::Fir, ..Self::default() }
+        Self { family: DecorrelationFamily::Fir, ..Self::default() }
     }
 
     pub(super) fn orders_field(&self) -> &'static str {
-        match self.structure {
-            DecorrelationStructure::Arx => "arx_orders",
-            DecorrelationStructure::Fir => "fir_orders",
+        match self.family {
+            DecorrelationFamily::Arx => "arx_orders",
+            DecorrelationFamily::Fir => "fir_orders",
         }
     }
 
-    pub(super) fn sweep_structure(&self) -> SweepStructure {
-        match self.structure {
-            DecorrelationStructure::Arx => SweepStructure::Arx { orders: self.arx_orders.clone() },
-            DecorrelationStructure::Fir => SweepStructure::Fir { orders: self.fir_orders.clone() },
+    pub(super) fn sweep_family(&self) -> SweepFamily {
+        match self.family {
+            DecorrelationFamily::Arx => SweepFamily::Arx { orders: self.arx_orders.clone() },
+            DecorrelationFamily::Fir => SweepFamily::Fir { orders: self.fir_orders.clone() },
         }
     }
 
@@ -123,9 +123,9 @@ impl PaperSettings {
     /// Checks the settings against the data's shape before anything is fitted.
     pub(super) fn validate(&self, n_outputs: usize, n_inputs: usize, n_samples: usize) -> Result<(), DetectError> {
         let setting = |field: &'static str, reason: String| DetectError::Setting { field, reason };
-        let orders = match self.structure {
-            DecorrelationStructure::Arx => &self.arx_orders,
-            DecorrelationStructure::Fir => &self.fir_orders,
+        let orders = match self.family {
+            DecorrelationFamily::Arx => &self.arx_orders,
+            DecorrelationFamily::Fir => &self.fir_orders,
         };
         if *orders.start() == 0 || orders.start() > orders.end() {
             return Err(setting(

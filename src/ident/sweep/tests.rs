@@ -60,13 +60,10 @@ fn the_sweep_checks_its_settings_before_fitting() {
     let base = OrderSweep::arx(vec![1], 0..100, 100..200);
     let field = |sweep: OrderSweep| sweep_orders(&y, &u, &sweep).expect_err("invalid").field();
     assert_eq!(field(OrderSweep { nk: vec![1, 1], ..base.clone() }), "nk");
-    assert_eq!(
-        field(OrderSweep { structure: SweepStructure::Arx { orders: 0..=3 }, ..base.clone() }),
-        "structure.orders"
-    );
+    assert_eq!(field(OrderSweep { family: SweepFamily::Arx { orders: 0..=3 }, ..base.clone() }), "family.orders");
     #[allow(clippy::reversed_empty_ranges)]
-    let backwards = SweepStructure::Fir { orders: 5..=3 };
-    assert_eq!(field(OrderSweep { structure: backwards, ..base.clone() }), "structure.orders");
+    let backwards = SweepFamily::Fir { orders: 5..=3 };
+    assert_eq!(field(OrderSweep { family: backwards, ..base.clone() }), "family.orders");
     assert_eq!(field(OrderSweep { val_rows: 150..250, ..base.clone() }), "val_rows");
     let flat: Vec<f64> = y.iter().enumerate().map(|(k, v)| if k >= 100 { 1.0 } else { *v }).collect();
     let err = sweep_orders(&flat, &u, &base).expect_err("constant validation output");
@@ -146,11 +143,11 @@ fn sweeps_run_together_equal_separate_sweeps_bit_for_bit() {
     let (targets, u) = shared_data(400);
     let ys: Vec<&[f64]> = targets.iter().map(Vec::as_slice).collect();
     for row_start in [RowStart::PerOrder, RowStart::Common] {
-        for structure in [SweepStructure::Fir { orders: 1..=12 }, SweepStructure::Arx { orders: 1..=6 }] {
-            let sweep = OrderSweep { row_start, structure, ..OrderSweep::fir(vec![1, 0], 0..200, 200..400) };
+        for family in [SweepFamily::Fir { orders: 1..=12 }, SweepFamily::Arx { orders: 1..=6 }] {
+            let sweep = OrderSweep { row_start, family, ..OrderSweep::fir(vec![1, 0], 0..200, 200..400) };
             let together = sweep_orders_together(&ys, &u, &sweep).expect("valid sweeps");
             for (y, shared) in ys.iter().zip(&together) {
-                assert_eq!(shared, &sweep_orders(y, &u, &sweep).expect("valid sweep"), "{:?}", sweep.structure);
+                assert_eq!(shared, &sweep_orders(y, &u, &sweep).expect("valid sweep"), "{:?}", sweep.family);
             }
         }
     }
