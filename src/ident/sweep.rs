@@ -38,23 +38,31 @@ use fit::{SharedStatistics, fit_orders, lag_ranges, nested_columns, order_errors
 
 /// Which family of models a sweep walks through.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum SweepStructure {
+pub enum SweepFamily {
     /// ARX with `na = nb = n` (every input) for each `n` in `orders`.
-    Arx { orders: RangeInclusive<usize> },
+    Arx {
+        /// The orders `n` tried.
+        orders: RangeInclusive<usize>,
+    },
     /// FIR with `m` taps per input for each `m` in `orders`.
-    Fir { orders: RangeInclusive<usize> },
+    Fir {
+        /// The tap counts `m` tried.
+        orders: RangeInclusive<usize>,
+    },
 }
 
-impl SweepStructure {
+impl SweepFamily {
     /// The default ARX search, `na = nb = 1..=12`.
     pub const DEFAULT_ARX_ORDERS: RangeInclusive<usize> = 1..=12;
     /// The default FIR search, `m = 1..=30`.
     pub const DEFAULT_FIR_ORDERS: RangeInclusive<usize> = 1..=30;
 
+    /// ARX over [`Self::DEFAULT_ARX_ORDERS`].
     pub fn arx() -> Self {
         Self::Arx { orders: Self::DEFAULT_ARX_ORDERS }
     }
 
+    /// FIR over [`Self::DEFAULT_FIR_ORDERS`].
     pub fn fir() -> Self {
         Self::Fir { orders: Self::DEFAULT_FIR_ORDERS }
     }
@@ -80,8 +88,11 @@ impl SweepStructure {
 pub enum Criterion {
     /// The paper's PPE (Eq. 19) on the validation rows.
     Ppe(Prediction),
+    /// Akaike's information criterion on the identification rows ([`InformationCriteria::aic`]).
     Aic,
+    /// The Bayesian information criterion on the identification rows.
     Bic,
+    /// Akaike's final prediction error on the identification rows.
     Fpe,
 }
 
@@ -100,14 +111,17 @@ pub enum RowStart {
 /// that picks one.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OrderSweep {
-    pub structure: SweepStructure,
+    /// The models tried.
+    pub family: SweepFamily,
     /// Input delay per input (the same for every order).
     pub nk: Vec<usize>,
     /// Samples whose equations identify each model.
     pub id_rows: Range<usize>,
     /// Samples the PPE is measured on; simulation still starts at k = 0.
     pub val_rows: Range<usize>,
+    /// What picks the model.
     pub criterion: Criterion,
+    /// Where each order's identification equations begin.
     pub row_start: RowStart,
 }
 
@@ -115,17 +129,17 @@ impl OrderSweep {
     /// ARX `na = nb = 1..=12`, chosen by the PPE of simulation on `val_rows` (as the paper's
     /// reference analysis does), each order from its own first row.
     pub fn arx(nk: Vec<usize>, id_rows: Range<usize>, val_rows: Range<usize>) -> Self {
-        Self::new(SweepStructure::arx(), nk, id_rows, val_rows)
+        Self::new(SweepFamily::arx(), nk, id_rows, val_rows)
     }
 
     /// FIR `m = 1..=30`, otherwise as [`OrderSweep::arx`].
     pub fn fir(nk: Vec<usize>, id_rows: Range<usize>, val_rows: Range<usize>) -> Self {
-        Self::new(SweepStructure::fir(), nk, id_rows, val_rows)
+        Self::new(SweepFamily::fir(), nk, id_rows, val_rows)
     }
 
-    fn new(structure: SweepStructure, nk: Vec<usize>, id_rows: Range<usize>, val_rows: Range<usize>) -> Self {
+    fn new(family: SweepFamily, nk: Vec<usize>, id_rows: Range<usize>, val_rows: Range<usize>) -> Self {
         Self {
-            structure,
+            family,
             nk,
             id_rows,
             val_rows,
@@ -139,17 +153,26 @@ impl OrderSweep {
 /// simulation diverges); such a row is never chosen while a valid one exists.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepRow {
+    /// The order tried.
     pub orders: ArxOrders,
+    /// Its parameters.
     pub n_params: usize,
     /// Number of identification equations used.
     pub n_rows: usize,
+    /// PPE (Eq. 19) of the one-step-ahead prediction on the validation rows.
     pub ppe_one_step: f64,
+    /// PPE of the simulation from `k = 0`, read on the validation rows.
     pub ppe_simulation: f64,
+    /// The information criteria of the fit on the identification rows
+    /// ([`InformationCriteria`]).
     pub aic: f64,
+    /// See `aic`.
     pub bic: f64,
+    /// See `aic`.
     pub fpe: f64,
     /// All roots of A inside the unit circle (always true for FIR).
     pub stable: bool,
+    /// How the least-squares fit of this order went.
     pub status: FitStatus,
 }
 
@@ -182,17 +205,22 @@ pub enum SelectionStatus {
     NoValidOrder,
 }
 
+/// A finished sweep: every order tried, and the one chosen.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepResult {
+    /// Every order tried, lowest first.
     pub rows: Vec<SweepRow>,
+    /// What chose the model.
     pub criterion: Criterion,
     /// Index into `rows` of the chosen order.
     pub chosen: usize,
+    /// The chosen order's model, fitted on the identification rows.
     pub chosen_model: FittedArx,
+    /// How the chosen row was found.
     pub selection: SelectionStatus,
 }
 
-/// Runs an order sweep: every order of `sweep.structure`, scored, and the best kept.
+/// Runs an order sweep: every order of `sweep.family`, scored, and the best kept.
 ///
 /// Checks everything first (shapes, finiteness, ranges, that the largest order has enough
 /// identification samples, that the validation output varies); after that it always returns a
@@ -217,7 +245,7 @@ pub fn sweep_orders_together(
     if targets.is_empty() {
         return Ok(Vec::new());
     }
-    if sweep.structure.is_arx() && targets.len() > 1 {
+    if sweep.family.is_arx() && targets.len() > 1 {
         let results: Vec<Result<SweepResult, IdentError>> =
             targets.par_iter().map(|y| sweep_orders(y, u, sweep)).collect();
         return results.into_iter().enumerate().map(|(t, r)| r.map_err(|err| (t, err))).collect();
@@ -251,17 +279,17 @@ fn prepare(sweep: &OrderSweep, m: usize, n_samples: usize) -> Result<Prepared, I
     if sweep.nk.len() != m {
         return Err(IdentError::OrdersPerInput { field: "nk", expected: m, found: sweep.nk.len() });
     }
-    let range = sweep.structure.orders().clone();
+    let range = sweep.family.orders().clone();
     if *range.start() == 0 || range.start() > range.end() {
-        return Err(IdentError::OrderRange { field: "structure.orders", start: *range.start(), end: *range.end() });
+        return Err(IdentError::OrderRange { field: "family.orders", start: *range.start(), end: *range.end() });
     }
     check_rows("id_rows", &sweep.id_rows, n_samples)?;
     check_rows("val_rows", &sweep.val_rows, n_samples)?;
     let largest_order = *range.end();
-    let largest = sweep.structure.model(largest_order, &sweep.nk);
+    let largest = sweep.family.model(largest_order, &sweep.nk);
     largest.check(m)?;
     let common = equation_rows(&largest, "id_rows", &sweep.id_rows)?;
-    let orders: Vec<ArxOrders> = range.clone().map(|n| sweep.structure.model(n, &sweep.nk)).collect();
+    let orders: Vec<ArxOrders> = range.clone().map(|n| sweep.family.model(n, &sweep.nk)).collect();
     let equations = orders
         .iter()
         .map(|o| match sweep.row_start {
@@ -275,10 +303,10 @@ fn prepare(sweep: &OrderSweep, m: usize, n_samples: usize) -> Result<Prepared, I
 /// [`sweep_orders_together`] once everything is checked.
 fn sweep_prepared(targets: &[&[f64]], u: &Signals, sweep: &OrderSweep, ready: Prepared) -> Vec<SweepResult> {
     let Prepared { orders, equations, common, largest_order } = ready;
-    let range = sweep.structure.orders().clone();
+    let range = sweep.family.orders().clone();
     let val = sweep.val_rows.clone();
 
-    let is_arx = sweep.structure.is_arx();
+    let is_arx = sweep.family.is_arx();
     let columns = nested_columns(is_arx, largest_order, &sweep.nk);
     let width = columns.len() / largest_order;
     let sizes: Vec<usize> = range.clone().map(|n| n * width).collect();
