@@ -107,6 +107,11 @@ pub struct ServeArgs {
     /// Connections open at once; beyond, 503 (default 512).
     #[arg(long, env = "MPMSCOPE_MAX_CONNECTIONS", value_parser = clap::value_parser!(u32).range(1..))]
     pub max_connections: Option<u32>,
+    /// Longest request head in bytes, request line and header fields together, from 8 KiB to
+    /// 1 MiB; beyond, 431 (414 while still in the request line). Each open connection may
+    /// hold this much (default 65536).
+    #[arg(long, env = "MPMSCOPE_MAX_HEAD_BYTES", value_parser = clap::value_parser!(u32).range(8192..=1_048_576))]
+    pub max_head_bytes: Option<u32>,
 }
 
 /// A positive, finite number of seconds.
@@ -136,6 +141,7 @@ impl ServeArgs {
             body_timeout: self.body_timeout.unwrap_or(defaults.body_timeout),
             request_timeout: self.request_timeout.unwrap_or(defaults.request_timeout),
             max_connections: self.max_connections.map_or(defaults.max_connections, |n| n as usize),
+            max_head_bytes: self.max_head_bytes.map_or(defaults.max_head_bytes, |n| n as usize),
             storage: StoragePolicy {
                 max_attempts: self.max_attempts.unwrap_or(defaults.storage.max_attempts),
                 max_bytes: self.max_store_bytes.or(defaults.storage.max_bytes),

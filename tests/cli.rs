@@ -153,6 +153,8 @@ fn bad_arguments_give_one_line_naming_the_argument_and_exit_code_2() {
         (&["simulate", "--disturbance", "random-walk:-0.001"], "--disturbance"),
         (&["simulate", "--disturbance", "prbs:0.004"], "--disturbance"),
         (&["simulate", "--plant", "ogunnaike-ray", "--disturbance", "random-walk:0.001"], "--disturbance"),
+        (&["serve", "--max-head-bytes", "4096"], "--max-head-bytes"),
+        (&["serve", "--max-head-bytes", "2000000"], "--max-head-bytes"),
     ];
     for (args, argument) in cases {
         let out = mpmscope(args);

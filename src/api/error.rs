@@ -61,6 +61,9 @@ impl ApiError {
             StatusCode::UNAUTHORIZED => ("unauthorized", "a bearer token is required"),
             StatusCode::REQUEST_TIMEOUT => ("request_timeout", "the request took longer than the server waits"),
             StatusCode::URI_TOO_LONG => ("uri_too_long", "the request path and query exceed the length limit"),
+            StatusCode::REQUEST_HEADER_FIELDS_TOO_LARGE => {
+                ("headers_too_large", "the request's header fields exceed the size limit")
+            }
             StatusCode::SERVICE_UNAVAILABLE => {
                 ("unavailable", "the server cannot take this request now; retry shortly")
             }

@@ -88,6 +88,10 @@ pub struct ServeSettings {
     pub request_timeout: Duration,
     /// Connections open at once; beyond, 503 `too_many_connections`.
     pub max_connections: usize,
+    /// Longest request head, request line and header fields together; beyond, 431
+    /// `headers_too_large` (414 `uri_too_long` while still in the request line). Each open
+    /// connection may hold this much of a head.
+    pub max_head_bytes: usize,
     /// Attempts, size limit and retention of the store.
     pub storage: StoragePolicy,
 }
@@ -114,6 +118,7 @@ impl Default for ServeSettings {
             body_timeout: Duration::from_secs(10),
             request_timeout: Duration::from_secs(60),
             max_connections: 512,
+            max_head_bytes: connections::head::DEFAULT_MAX_HEAD_BYTES,
             storage: app.storage,
         }
     }
@@ -126,6 +131,7 @@ impl ServeSettings {
             header_timeout: self.header_timeout,
             body_timeout: self.body_timeout,
             max_connections: self.max_connections,
+            max_head_bytes: self.max_head_bytes,
         }
     }
 
@@ -155,7 +161,10 @@ impl ServeSettings {
                        with a stable snake_case `code`. When the server has a token, every write (POST, DELETE) \
                        needs `Authorization: Bearer <token>`; reads stay open. Simulations and analyses are jobs: \
                        POST answers 202 with the job's `Location`, whose `status` goes `queued`, `running`, \
-                       `succeeded` or `failed`; a full queue answers 503 with `Retry-After`.",
+                       `succeeded` or `failed`; a full queue answers 503 with `Retry-After`. A request head (request \
+                       line and header fields) longer than the server's limit (64 KiB unless set) or with more \
+                       than 100 fields gets 431 `headers_too_large`, or 414 `uri_too_long` while still in the \
+                       request line, in the same JSON, and its connection is closed.",
         license(name = "MIT"),
     ),
     modifiers(&BearerAuth),
@@ -207,7 +216,7 @@ pub fn openapi() -> utoipa::openapi::OpenApi {
 
 /// Documents the refusals that every operation may answer besides its own: the guards in front
 /// of every route (token, host and origin, content type and encoding, body size, URI length,
-/// deadlines) answer any 4xx in the error JSON, so the document says so once for all.
+/// head size, deadlines) answer any 4xx in the error JSON, so the document says so once for all.
 fn with_refusals(mut openapi: utoipa::openapi::OpenApi) -> utoipa::openapi::OpenApi {
     use utoipa::openapi::{ContentBuilder, Ref, ResponseBuilder};
     let refusal = ResponseBuilder::new()
@@ -254,8 +263,8 @@ pub fn app(state: ApiState, settings: &ServeSettings) -> Router {
     app.layer(DefaultBodyLimit::max(settings.max_body_bytes)).layer(trace).with_state(state)
 }
 
-/// Longest path and query taken. hyper refuses longer heads itself, with an empty 414 above
-/// 64 KiB; below that, this limit answers in the API's error JSON.
+/// Longest path and query taken. A request line too long for the head limit is refused before
+/// it reaches the router, by [`connections::head`], in the same error JSON.
 pub const MAX_URI_BYTES: usize = 8 * 1024;
 
 /// Refuses a path and query past [`MAX_URI_BYTES`] (414), and a path whose percent-escapes do
