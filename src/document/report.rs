@@ -12,8 +12,8 @@ use crate::analysis::{Analysis, Method};
 use crate::detect::{DecorrelationStructure, SubmodelTest, Verdict};
 use crate::diagnose::{CauseEvidence, ClosedLoopComparison, Finding, OutputImprovement};
 use crate::plant::Perturbation;
-use paper::paper_outcome;
 pub use paper::{CorrelationDto, DecorrelationDto, PaperDto, PaperOutcomeDto, PaperSectionDto, SweepRowDto};
+use paper::{paper_description, paper_outcome};
 pub use predictions::{ControllerPredictionsDto, OutputPredictionsDto, PREDICTIONS_DISAGREE};
 
 mod paper;
@@ -318,23 +318,21 @@ impl AnalysisReport {
                  added dead time; a second-order lag where the structure test calls for it) by prediction error \
                  with a noise model per row (autoregression, differenced with a moving average where BIC \
                  prefers it); one F test per submodel of holding it at the model's value on the \
-                 whitened row; Bonferroni limit over all submodels",
+                 whitened row; Bonferroni limit over all submodels"
+                    .to_string(),
             ),
-            Method::Paper(DecorrelationStructure::Arx) => (
-                "paper_arx",
-                "partial correlation (Badwe et al. 2009) with ARX decorrelation models chosen by validation PPE; \
-                 flagged where the cross-correlation leaves ±3/√N at any lag",
-            ),
-            Method::Paper(DecorrelationStructure::Fir) => (
-                "paper_fir",
-                "partial correlation (Badwe et al. 2009) with FIR decorrelation models chosen by validation PPE; \
-                 flagged where the cross-correlation leaves ±3/√N at any lag",
-            ),
+            Method::Paper(structure) => {
+                let (name, outcome) = match structure {
+                    DecorrelationStructure::Arx => ("paper_arx", &analysis.paper_arx),
+                    DecorrelationStructure::Fir => ("paper_fir", &analysis.paper_fir),
+                };
+                (name, paper_description(structure, outcome))
+            }
         };
         AnalysisReport {
             method: MethodDto {
                 name: name.into(),
-                description: description.into(),
+                description,
                 family_alpha: localisation.family_alpha,
                 per_test_alpha: localisation.per_test_alpha,
             },

@@ -426,6 +426,9 @@ try {
     phase = 'paper-arx';
     await page.fill(`${arxOrders} >> nth=0`, '2');
     await page.fill(`${arxOrders} >> nth=1`, '3');
+    // A limit of 2.5σ in place of the paper's 3σ: the method's description must say so.
+    const limitSigmas = '#analysis-options input[data-option="paper.limit_sigmas"]';
+    await page.fill(limitSigmas, '2.5');
     const previous = await page.$eval('#results', (n) => n.dataset.analysisId);
     await page.click('#an-run');
     await page.waitForFunction((prev) => {
@@ -443,12 +446,19 @@ try {
     check('paper ARX: the request carries the orders set on the page and every sweep tried orders 2 and 3',
       JSON.stringify(paperView.request.paper?.arx_orders) === '[2,3]' && arxModels.length > 0 && arxModels.every((mdl) => mdl.table.map((r) => r.na).join() === '2,3'),
       JSON.stringify(paperView.request.paper));
+    const methodText = await page.$eval('#res-verdict .method-desc', (n) => n.innerText).catch(() => '');
+    const arxLimit = paperReport.paper.arx.result?.correlations?.find((c) => c.status === 'computed')?.limit;
+    check('paper ARX: the method\'s description states the 2.5σ limit set on the page, not the paper\'s 3σ',
+      paperView.request.paper?.limit_sigmas === 2.5 && /±2\.5\/√N = ±/.test(methodText) && !/3\/√N/.test(methodText) &&
+        methodText.includes(`±${arxLimit?.toPrecision(4)}`),
+      `${methodText} (limit ${arxLimit})`);
     const edgeNote = await page.$eval('#res-paper [data-paper="ARX"] [data-edge-orders]', (n) => ({ names: n.dataset.edgeOrders.split(' ').sort(), text: n.innerText })).catch(() => null);
     check('paper ARX: a warning names every decorrelation model whose chosen order is at an end of the range',
       edgeNote !== null && JSON.stringify(edgeNote.names) === JSON.stringify(arxModels.map((mdl) => mdl.name).sort()) && /widen/.test(edgeNote.text),
       JSON.stringify(edgeNote));
     await page.fill(`${arxOrders} >> nth=0`, '');
     await page.fill(`${arxOrders} >> nth=1`, '');
+    await page.fill(limitSigmas, '');
     await page.screenshot({ path: join(SHOTS, '5b-paper-arx-1280x800.png') });
     await page.selectOption('#analysis-options select[data-option="method"]', '');
   } else {

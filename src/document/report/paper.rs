@@ -1,8 +1,11 @@
 //! The paper's method in the report: its ARX and FIR runs, each with its correlation
 //! functions, decorrelation models and their order sweeps (the paper's Tables 1 to 4).
 
-use super::{finite, submodel_name};
-use crate::detect::{CorrelationStatus, DecorrelationModel, DetectError, PaperReport, SubmodelCorrelation};
+use super::{finite, significant, submodel_name};
+use crate::detect::{
+    CorrelationStatus, DecorrelationModel, DecorrelationStructure, DetectError, PaperLimits, PaperReport,
+    SubmodelCorrelation,
+};
 use crate::ident::SweepRow;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
@@ -109,6 +112,34 @@ pub struct SweepRowDto {
     pub fpe: Option<f64>,
     /// The estimated `A(q)` is stable.
     pub stable: bool,
+}
+
+/// The paper's method in words, with the limit its run applied: `±k/√N` for the `k` it was
+/// given, with its value on these data.
+pub(super) fn paper_description(
+    structure: DecorrelationStructure,
+    outcome: &Result<PaperReport, DetectError>,
+) -> String {
+    let kind = match structure {
+        DecorrelationStructure::Arx => "ARX",
+        DecorrelationStructure::Fir => "FIR",
+    };
+    let limit = match outcome.as_ref().map(|report| (&report.settings.limits, report)) {
+        Ok((PaperLimits::Baseline(_), _)) => "its own limit from the baseline data".to_string(),
+        Ok((limits, report)) => {
+            let sigmas = if let PaperLimits::Sigmas(k) = limits { *k } else { 3.0 };
+            let computed = report.submodels.iter().flatten().find(|c| c.status == CorrelationStatus::Computed);
+            match computed {
+                Some(c) => format!("±{sigmas}/√N = ±{}", significant(c.limit)),
+                None => format!("±{sigmas}/√N"),
+            }
+        }
+        Err(_) => "the limit set".to_string(),
+    };
+    format!(
+        "partial correlation (Badwe et al. 2009) with {kind} decorrelation models chosen by validation PPE; \
+         flagged where the cross-correlation leaves {limit} at any lag"
+    )
 }
 
 pub(super) fn paper_outcome(structure: &str, outcome: &Result<PaperReport, DetectError>) -> PaperOutcomeDto {
