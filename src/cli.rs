@@ -18,7 +18,7 @@ use crate::detect::DecorrelationStructure;
 use crate::document::report::DEFAULT_METHOD;
 use crate::document::{
     DisturbanceDto, DisturbanceSignalDto, DisturbanceStepDto, MismatchDto, ModelDto, ModelRef, NoiseDto,
-    PreparationRequest, SimulationRequest, UnitsChoice,
+    PaperOptionsDto, PreparationRequest, SimulationRequest, UnitsChoice,
 };
 use crate::plant::{TfMatrix, preset};
 use crate::sim::{ClosedLoopSpec, run_closed_loop};
@@ -211,6 +211,52 @@ pub struct AnalyzeArgs {
     /// historian markers (empty cells and NaN always do).
     #[arg(long, value_delimiter = ',')]
     pub missing: Option<Vec<String>>,
+    /// ARX orders `na = nb` the paper's method sweeps, `FROM,TO` (default 1,12); from 1 up to
+    /// 30. Its ARX and FIR runs are always reported, whichever method gives the verdict.
+    #[arg(long, value_name = "FROM,TO", value_parser = parse_order_range)]
+    pub arx_orders: Option<[usize; 2]>,
+    /// FIR orders the paper's method sweeps, `FROM,TO` (default 1,30); from 1 up to 60.
+    #[arg(long, value_name = "FROM,TO", value_parser = parse_order_range)]
+    pub fir_orders: Option<[usize; 2]>,
+    /// The paper's correlation covers lags −N to N (default 20); 1 to 200.
+    #[arg(long, value_name = "N")]
+    pub max_lag: Option<usize>,
+    /// The paper's limit band ±k/√N, k in standard deviations of the correlation of two white
+    /// series (default 3, the paper's); 1 to 10.
+    #[arg(long, value_name = "K")]
+    pub limit_sigmas: Option<f64>,
+}
+
+impl AnalyzeArgs {
+    /// The paper's options as the API takes them (`AnalysisRequest.paper`), so that they are
+    /// checked, and refused, in the same words.
+    fn paper_options(&self) -> PaperOptionsDto {
+        PaperOptionsDto {
+            arx_orders: self.arx_orders,
+            fir_orders: self.fir_orders,
+            max_lag: self.max_lag,
+            limit_sigmas: self.limit_sigmas,
+        }
+    }
+}
+
+/// `FROM,TO`: two orders; their bounds are checked with the API's.
+fn parse_order_range(text: &str) -> Result<[usize; 2], String> {
+    let order = |part: &str| part.trim().parse::<usize>().map_err(|_| format!("{part:?} is not an order"));
+    match text.split(',').collect::<Vec<_>>()[..] {
+        [from, to] => Ok([order(from)?, order(to)?]),
+        _ => Err(format!("{text:?} is not like 1,12 (from,to)")),
+    }
+}
+
+/// The command-line argument behind a `paper.*` request field.
+fn paper_argument(field: &str) -> &'static str {
+    match field {
+        "paper.arx_orders" => "arx-orders",
+        "paper.fir_orders" => "fir-orders",
+        "paper.max_lag" => "max-lag",
+        _ => "limit-sigmas",
+    }
 }
 
 fn parse_units(text: &str) -> Result<UnitsChoice, String> {
@@ -379,8 +425,13 @@ pub fn analyze_command(
         .map_err(|e| CliError::at("data", format!("{}: {e}", args.data.display())))?;
     let preparation =
         PreparationRequest { units: Some(args.units), resample: Some(args.resample), ..Default::default() };
-    let options =
-        AnalysisOptions { method: args.method, preparation: preparation.settings(), ..AnalysisOptions::default() };
+    let paper = args.paper_options().settings().map_err(|e| CliError::at(paper_argument(&e.field), e.message))?;
+    let options = AnalysisOptions {
+        method: args.method,
+        preparation: preparation.settings(),
+        paper,
+        ..AnalysisOptions::default()
+    };
     let report = analysis_report(&dataset, &model, &options, None, &|_| {}).map_err(|e| {
         let argument = if e.field.as_deref().is_some_and(|f| f.starts_with("model")) { "model" } else { "data" };
         CliError::at(argument, e.message.clone())

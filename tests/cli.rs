@@ -153,6 +153,8 @@ fn bad_arguments_give_one_line_naming_the_argument_and_exit_code_2() {
         (&["simulate", "--disturbance", "random-walk:-0.001"], "--disturbance"),
         (&["simulate", "--disturbance", "prbs:0.004"], "--disturbance"),
         (&["simulate", "--plant", "ogunnaike-ray", "--disturbance", "random-walk:0.001"], "--disturbance"),
+        (&["analyze", "--data", "x.csv", "--model", "wood-berry", "--arx-orders", "2"], "--arx-orders"),
+        (&["analyze", "--data", "x.csv", "--model", "wood-berry", "--max-lag", "abc"], "--max-lag"),
         (&["serve", "--max-head-bytes", "4096"], "--max-head-bytes"),
         (&["serve", "--max-head-bytes", "2000000"], "--max-head-bytes"),
     ];
@@ -182,4 +184,63 @@ fn the_paper_method_can_produce_the_verdict_and_is_always_reported_beside_the_de
     let report: serde_json::Value = serde_json::from_slice(&default.stdout).unwrap();
     assert_eq!(report["flagged"], serde_json::json!(["G11"]));
     assert!(!report["paper"]["arx"]["result"]["flagged"].as_array().unwrap().is_empty());
+}
+
+/// The paper's options from the command line are the API's `paper`: the same bounds, refused
+/// in the same words, and a report whose method description states the limit applied.
+#[test]
+fn the_paper_methods_orders_lag_and_limit_can_be_set_and_are_checked_as_the_api_checks_them() {
+    let data = format!("{}/tests/fixtures/paper_case_g11_gain.csv", env!("CARGO_MANIFEST_DIR"));
+    let analyze = |extra: &[&str]| mpmscope(&[&["analyze", "--data", &data, "--model", "wood-berry"], extra].concat());
+    let out = analyze(&[
+        "--method",
+        "paper-arx",
+        "--arx-orders",
+        "2,3",
+        "--fir-orders",
+        "4,6",
+        "--max-lag",
+        "15",
+        "--limit-sigmas",
+        "2.5",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // Each sweep's rows, by the order of their first B(q) (an ARX model's na equals it).
+    let orders = |kind: &str| -> Vec<Vec<u64>> {
+        let models = report["paper"][kind]["result"]["models"].as_array().unwrap();
+        models
+            .iter()
+            .map(|m| m["table"].as_array().unwrap().iter().map(|r| r["nb"][0].as_u64().unwrap()).collect())
+            .collect()
+    };
+    assert!(orders("arx").iter().all(|tried| tried == &[2, 3]), "{:?}", orders("arx"));
+    assert!(orders("fir").iter().all(|tried| tried == &[4, 5, 6]), "{:?}", orders("fir"));
+    let correlation = &report["paper"]["arx"]["result"]["correlations"][0];
+    assert_eq!(correlation["lags"].as_array().unwrap().len(), 31, "lags −15 to 15");
+    // 2.5/√N on the 2000 samples: 0.0559, where the paper's 3σ limit is 0.0671.
+    let limit = correlation["limit"].as_f64().unwrap();
+    assert!((limit - 2.5 / 2000f64.sqrt()).abs() < 1e-12, "{limit}");
+    let description = report["method"]["description"].as_str().unwrap();
+    assert!(description.contains("±2.5/√N = ±0.0559"), "{description}");
+    assert!(!description.contains("3/√N"), "{description}");
+
+    let refused = analyze(&["--arx-orders", "5,2"]);
+    assert_eq!(refused.status.code(), Some(2));
+    let stderr = String::from_utf8(refused.stderr).unwrap();
+    assert_eq!(
+        stderr.trim_end(),
+        "error: --arx-orders: must be a range [from, to] with 1 ≤ from ≤ to ≤ 30, got [5, 2]",
+        "the API's words for paper.arx_orders"
+    );
+    for (args, argument, words) in [
+        (["--fir-orders", "1,61"], "--fir-orders", "≤ 60, got [1, 61]"),
+        (["--max-lag", "201"], "--max-lag", "must lie between 1 and 200, got 201"),
+        (["--limit-sigmas", "0.5"], "--limit-sigmas", "must lie between 1 and 10, got 0.5"),
+    ] {
+        let out = analyze(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let stderr = String::from_utf8(out.stderr).unwrap();
+        assert!(stderr.starts_with(&format!("error: {argument}: ")) && stderr.contains(words), "{args:?}: {stderr}");
+    }
 }
