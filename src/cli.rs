@@ -432,7 +432,7 @@ pub fn analyze_command(
         paper,
         ..AnalysisOptions::default()
     };
-    let report = analysis_report(&dataset, &model, &options, None, &|_| {}).map_err(|e| {
+    let report = analysis_report(&dataset, &model, &options, None, &|_, _| {}).map_err(|e| {
         let argument = if e.field.as_deref().is_some_and(|f| f.starts_with("model")) { "model" } else { "data" };
         CliError::at(argument, e.message.clone())
     })?;

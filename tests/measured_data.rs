@@ -53,7 +53,7 @@ fn one_minute_case() -> &'static (TfMatrix, Dataset) {
 
 fn report(data: &Dataset, model: &TfMatrix, preparation: PrepareSettings) -> AnalysisReport {
     let options = AnalysisOptions { preparation, ..AnalysisOptions::default() };
-    analysis_report(data, model, &options, None, &|_| {}).unwrap_or_else(|e| panic!("{}: {}", e.code, e.message))
+    analysis_report(data, model, &options, None, &|_, _| {}).unwrap_or_else(|e| panic!("{}: {}", e.code, e.message))
 }
 
 fn clean_report() -> &'static AnalysisReport {

@@ -14,11 +14,12 @@
 
 use crate::data::Dataset;
 use crate::detect::{
-    DecorrelationStructure, DetectError, Localisation, LocaliseSettings, PaperReport, PaperSettings, localise,
-    paper_method,
+    DecorrelationStructure, DetectError, Localisation, LocaliseSettings, PaperReport, PaperSettings,
+    localise_reporting, paper_method,
 };
 use crate::diagnose::{self, Finding, Improvement, diagnose_flagged, improvement};
 use crate::plant::TfMatrix;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Which method's verdict becomes `flagged` (and so the findings); the others are reported
 /// beside it.
@@ -100,16 +101,18 @@ pub fn run_methods(
     model: &TfMatrix,
     settings: &LocaliseSettings,
 ) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
-    run_methods_with(dataset, model, settings, &PaperSettings::arx())
+    run_methods_with(dataset, model, settings, &PaperSettings::arx(), &|| {})
 }
 
 /// [`run_methods`] with the paper's method run with `paper`, once with its ARX decorrelation
-/// models and once with FIR ones.
+/// models and once with FIR ones; `row_tested` is called as the structured method finishes
+/// each output row.
 pub fn run_methods_with(
     dataset: &Dataset,
     model: &TfMatrix,
     settings: &LocaliseSettings,
     paper: &PaperSettings,
+    row_tested: &(dyn Fn() + Sync),
 ) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
     let arx = PaperSettings { structure: DecorrelationStructure::Arx, ..paper.clone() };
     let fir = PaperSettings { structure: DecorrelationStructure::Fir, ..paper.clone() };
@@ -117,13 +120,39 @@ pub fn run_methods_with(
     let paper_data = clean.as_ref().unwrap_or(dataset);
     let ((arx, fir), structured) = rayon::join(
         || rayon::join(|| paper_method(paper_data, model, &arx), || paper_method(paper_data, model, &fir)),
-        || localise(dataset, model, settings),
+        || localise_reporting(dataset, model, settings, row_tested),
     );
     (structured, arx, fir)
 }
 
+/// How far an analysis has got, as [`analyze_reporting`] tells its caller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AnalysisStep {
+    /// The methods run: the structured one has tested `done` of the model's `rows` output
+    /// rows (the paper's method runs beside it).
+    Testing {
+        /// Output rows whose submodels are tested.
+        done: usize,
+        /// The model's output rows.
+        rows: usize,
+    },
+    /// Every method has run: the flagged submodels are diagnosed, and the extension judged on
+    /// the held-out samples.
+    Diagnosing,
+}
+
 /// Detects, diagnoses, extends and measures, all from `dataset` and `model`.
 pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings) -> Result<Analysis, DetectError> {
+    analyze_reporting(dataset, model, settings, &|_| {})
+}
+
+/// [`analyze`], telling `step` where it has got as it goes (from the pool's threads).
+pub fn analyze_reporting(
+    dataset: &Dataset,
+    model: &TfMatrix,
+    settings: &AnalysisSettings,
+    step: &(dyn Fn(AnalysisStep) + Sync),
+) -> Result<Analysis, DetectError> {
     let fraction = settings.identification_fraction;
     if !(fraction > 0.0 && fraction < 1.0) {
         return Err(DetectError::Setting {
@@ -131,8 +160,14 @@ pub fn analyze(dataset: &Dataset, model: &TfMatrix, settings: &AnalysisSettings)
             reason: format!("must lie strictly between 0 and 1, got {fraction}"),
         });
     }
-    let (localisation, paper_arx, paper_fir) = run_methods_with(dataset, model, &settings.localise, &settings.paper);
+    let rows = model.n_outputs();
+    let tested = AtomicUsize::new(0);
+    step(AnalysisStep::Testing { done: 0, rows });
+    let row_tested = || step(AnalysisStep::Testing { done: tested.fetch_add(1, Ordering::Relaxed) + 1, rows });
+    let (localisation, paper_arx, paper_fir) =
+        run_methods_with(dataset, model, &settings.localise, &settings.paper, &row_tested);
     let localisation = localisation?;
+    step(AnalysisStep::Diagnosing);
     let flagged = match settings.method {
         Method::Structured => localisation.flagged(),
         Method::Paper(DecorrelationStructure::Arx) => paper_arx.as_ref().map_err(Clone::clone)?.flagged.clone(),

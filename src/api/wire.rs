@@ -199,11 +199,17 @@ macro_rules! job_view {
             /// Where the job stands.
             pub status: JobStatus,
             /// 0 to 1. A simulation: the share of `n_samples` simulated, updated every 1024
-            /// samples. An analysis: `k/4` as the k-th of four stages begins: 0 preparing the
-            /// data, 0.25 testing every submodel and diagnosing the flagged ones, 0.5 re-running
-            /// the closed loop with the extended model (data simulated here, something flagged),
-            /// 0.75 comparing the predictions and writing the report.
+            /// samples. An analysis: the share as each stage begins, as `stage` names it: 0
+            /// preparing the data; 0.05 testing every submodel, moving on to 0.65 as each output
+            /// row is tested; 0.65 diagnosing the flagged submodels and judging the extension on
+            /// held-out samples; 0.85 re-running the closed loop with the extended model (data
+            /// simulated here, something flagged); 0.95 comparing the predictions and writing
+            /// the report.
             pub progress: f64,
+            /// While an analysis runs: its stage in words, the testing stage with the output
+            /// rows done (`testing every submodel (1 of 2 output rows done)`).
+            #[serde(skip_serializing_if = "Option::is_none")]
+            pub stage: Option<String>,
             /// How many times a worker started it; a restart that interrupts it queues it again,
             /// up to `MPMSCOPE_MAX_ATTEMPTS` starts.
             pub attempts: u32,
@@ -229,6 +235,7 @@ macro_rules! job_view {
                     id: row.id,
                     status: row.status,
                     progress: row.progress,
+                    stage: row.stage,
                     attempts: row.attempts,
                     $($field,)*
                     error,

@@ -95,39 +95,56 @@ impl Engine for Numerics {
         origin: Option<&ClosedLoopSpec>,
         progress: &Progress,
     ) -> Result<Box<serde_json::value::RawValue>, JobFailure> {
-        let report = analysis_report(dataset, model, options, origin, &|done| progress.set(done))?;
+        let report = analysis_report(dataset, model, options, origin, &|done, stage| progress.set_stage(done, stage))?;
         serde_json::value::to_raw_value(&report).map_err(|e| JobFailure::new("internal_error", e.to_string()))
     }
 }
 
-/// The stages of an analysis, in the order it goes through them. As stage `k` (0-based)
-/// begins, the job's progress becomes `k / ANALYSIS_STAGES.len()`; the closed-loop stage is
-/// passed over for data not simulated here, or when nothing was flagged.
-pub const ANALYSIS_STAGES: [&str; 4] = [
-    "preparing the data",
-    "testing every submodel, diagnosing the flagged ones and judging the extension on held-out samples",
-    "re-running the closed loop with the extended model",
-    "comparing the predictions and writing the report",
+/// The stages of an analysis, in the order it goes through them, each with the share of the
+/// work taken to be done as it begins (the testing stage moves on as each output row is
+/// tested). The closed-loop stage is passed over for data not simulated here, or when nothing
+/// was flagged.
+pub const ANALYSIS_STAGES: [(f64, &str); 5] = [
+    (0.0, "preparing the data"),
+    (0.05, "testing every submodel"),
+    (0.65, "diagnosing the flagged submodels and judging the extension on held-out samples"),
+    (0.85, "re-running the closed loop with the extended model"),
+    (0.95, "comparing the predictions and writing the report"),
 ];
 
-/// The progress at the start of `stage`, an index into [`ANALYSIS_STAGES`].
-fn stage_start(stage: usize) -> f64 {
-    stage as f64 / ANALYSIS_STAGES.len() as f64
+/// Tells `progress` that stage `stage` (an index into [`ANALYSIS_STAGES`]) begins.
+fn begin(progress: &(dyn Fn(f64, &str) + Sync), stage: usize) {
+    let (share, words) = ANALYSIS_STAGES[stage];
+    progress(share, words);
+}
+
+/// The share done and the words for `step` of the analysis proper.
+fn analysis_step(progress: &(dyn Fn(f64, &str) + Sync), step: analysis::AnalysisStep) {
+    match step {
+        analysis::AnalysisStep::Testing { done, rows } => {
+            let (from, words) = ANALYSIS_STAGES[1];
+            let to = ANALYSIS_STAGES[2].0;
+            let share = from + (to - from) * done as f64 / rows.max(1) as f64;
+            progress(share, &format!("{words} ({done} of {rows} output rows done)"));
+        }
+        analysis::AnalysisStep::Diagnosing => begin(progress, 2),
+    }
 }
 
 /// The whole analysis of recorded data, as the service's jobs and the command line run it: the
 /// data prepared (deviation variables, the model at their sample time, gaps filled and
 /// excluded), checked for enough clean samples, analysed and reported with what was done, and
 /// the file's own predictions `ym`, when it has them, compared with the model's.
-/// `progress` hears the share done as each of the [`ANALYSIS_STAGES`] begins.
+/// `progress` hears the share done and the stage in words as each of the [`ANALYSIS_STAGES`]
+/// begins, and as each output row is tested (from the threads that test them).
 pub fn analysis_report(
     dataset: &Dataset,
     model: &TfMatrix,
     options: &AnalysisOptions,
     origin: Option<&ClosedLoopSpec>,
-    progress: &dyn Fn(f64),
+    progress: &(dyn Fn(f64, &str) + Sync),
 ) -> Result<AnalysisReport, JobFailure> {
-    progress(stage_start(0));
+    begin(progress, 0);
     let prepared = prepare(dataset, model, &options.preparation).map_err(prepare_failure)?;
     let needed = super::required_samples(options, &prepared.model)
         .map_err(|e| JobFailure::new("invalid_value", e.to_string()))?;
@@ -140,15 +157,15 @@ pub fn analysis_report(
         paper: options.paper.clone(),
     };
     let (data, model) = (&prepared.dataset, &prepared.model);
-    progress(stage_start(1));
-    let analysis = analysis::analyze(data, model, &settings).map_err(detect_failure)?;
+    let analysis = analysis::analyze_reporting(data, model, &settings, &|step| analysis_step(progress, step))
+        .map_err(detect_failure)?;
     // The loop can only be re-run with the extended model in the controller when the data
     // came from a simulation whose plant is known; its failure costs the comparison only.
     let closed_loop = origin.filter(|_| !analysis.findings.is_empty()).and_then(|spec| {
-        progress(stage_start(2));
+        begin(progress, 3);
         diagnose::closed_loop_comparison(spec, &analysis.extended_model, &analysis.findings).ok()
     });
-    progress(stage_start(3));
+    begin(progress, 4);
     let preparation = PreparationDto::new(&prepared.preparation, model).with_offsets(&analysis, model);
     let nominal = model_predictions(data, model);
     let comparison = diagnose::compare_predictions(

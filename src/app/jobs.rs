@@ -82,11 +82,28 @@ pub struct Progress {
 impl Progress {
     /// Records the share of the work done, clamped to 0–1.
     pub fn set(&self, fraction: f64) {
-        let fraction = if fraction.is_nan() { 0.0 } else { fraction.clamp(0.0, 1.0) };
         if let Some(entry) = lock(&self.shared.live).get_mut(&self.id) {
-            *entry = fraction;
+            entry.fraction = clamped(fraction);
         }
     }
+
+    /// Records the share of the work done and, in words, what the job is doing.
+    pub fn set_stage(&self, fraction: f64, stage: &str) {
+        if let Some(entry) = lock(&self.shared.live).get_mut(&self.id) {
+            *entry = Live { fraction: clamped(fraction), stage: Some(stage.to_string()) };
+        }
+    }
+}
+
+fn clamped(fraction: f64) -> f64 {
+    if fraction.is_nan() { 0.0 } else { fraction.clamp(0.0, 1.0) }
+}
+
+/// How far a running job has got.
+#[derive(Debug, Clone, Default)]
+struct Live {
+    fraction: f64,
+    stage: Option<String>,
 }
 
 /// Why a job was not accepted.
@@ -125,7 +142,7 @@ struct Shared {
     state: Mutex<QueueState>,
     available: Condvar,
     /// Progress of the running jobs.
-    live: Mutex<HashMap<String, f64>>,
+    live: Mutex<HashMap<String, Live>>,
 }
 
 /// A job counts, for health checks.
@@ -227,9 +244,10 @@ impl JobRunner {
         Ok(true)
     }
 
-    /// The progress of a running job, `None` when it is not running here.
-    pub fn progress(&self, id: &str) -> Option<f64> {
-        lock(&self.shared.live).get(id).copied()
+    /// The progress of a running job and what it is doing, in words, when it said; `None` when
+    /// it is not running here.
+    pub fn progress(&self, id: &str) -> Option<(f64, Option<String>)> {
+        lock(&self.shared.live).get(id).map(|live| (live.fraction, live.stage.clone()))
     }
 
     /// The workers, the queue's size and the jobs waiting and running now.
@@ -302,7 +320,7 @@ fn run(shared: &Arc<Shared>, job: Queued) {
             return;
         }
     }
-    lock(&shared.live).insert(id.clone(), 0.0);
+    lock(&shared.live).insert(id.clone(), Live::default());
     let started = Instant::now();
     let progress = Progress { id: id.clone(), shared: Arc::clone(shared) };
     let outcome = catch_unwind(AssertUnwindSafe(move || work(&progress)));
@@ -423,7 +441,8 @@ mod tests {
             .submit(
                 &row("busy"),
                 Box::new(move |progress| {
-                    progress.set(0.25);
+                    progress.set_stage(0.25, "testing");
+                    progress.set(0.5);
                     started.send(()).unwrap();
                     gate.recv().unwrap();
                     Ok(JobOutput::Report(raw(&serde_json::json!({}))))
@@ -431,7 +450,7 @@ mod tests {
             )
             .unwrap();
         running.recv().unwrap();
-        assert_eq!(runner.progress("busy"), Some(0.25));
+        assert_eq!(runner.progress("busy"), Some((0.5, Some("testing".to_string()))), "a share alone keeps the stage");
         runner.submit(&row("waiting"), Box::new(|_| Ok(JobOutput::Report(raw(&serde_json::json!({})))))).unwrap();
         let refused = runner.submit(&row("refused"), Box::new(|_| Ok(JobOutput::Report(raw(&serde_json::json!({}))))));
         assert!(matches!(refused, Err(SubmitError::QueueFull { capacity: 1 })), "{refused:?}");

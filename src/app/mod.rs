@@ -20,7 +20,7 @@ use crate::document::{
 };
 use crate::plant::TfMatrix;
 use crate::sim::{ClosedLoopSpec, SimError};
-pub use engine::{AnalysisOptions, Engine, Numerics, SimulationOutput, analysis_report};
+pub use engine::{ANALYSIS_STAGES, AnalysisOptions, Engine, Numerics, SimulationOutput, analysis_report};
 pub use error::AppError;
 pub use jobs::{JobFailure, JobOutput, JobRunner, Progress, RunnerCounts, SubmitError, Work};
 pub use plants::{ModelSource, PlantInfo};
@@ -307,6 +307,7 @@ impl App {
         Ok(JobRow {
             status: JobStatus::Queued,
             progress: 0.0,
+            stage: None,
             error: None,
             result: None,
             started_at: None,
@@ -409,8 +410,8 @@ impl App {
     }
 
     fn overlay_progress(&self, row: &mut JobRow) {
-        if let (JobStatus::Running, Some(progress)) = (row.status, self.inner.runner.progress(&row.id)) {
-            row.progress = progress;
+        if let (JobStatus::Running, Some((progress, stage))) = (row.status, self.inner.runner.progress(&row.id)) {
+            (row.progress, row.stage) = (progress, stage);
         }
     }
 

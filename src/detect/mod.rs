@@ -11,7 +11,7 @@ pub(crate) use localise::demeaned_difference;
 
 pub use localise::{
     DetectError, Localisation, LocaliseSettings, SubmodelTest, Verdict, WhitenedRow, check_dimensions, fit_row,
-    localise, model_predictions, row_targets,
+    localise, localise_reporting, model_predictions, row_targets,
 };
 
 mod crosscorr;

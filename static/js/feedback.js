@@ -60,17 +60,9 @@ export function fieldProblem(input, message) {
   return error;
 }
 
-// An analysis's stages as the service reports them (AnalysisView.progress in the OpenAPI
-// document): its progress is k/4 as the k-th begins.
-const ANALYSIS_STAGES = [
-  'preparing the data',
-  'testing every submodel and diagnosing the flagged ones',
-  're-running the closed loop with the extended model',
-  'comparing the predictions and writing the report',
-];
-
 /** How far a running job has got, as the bar shows it and in words: a simulation by samples
- * (its progress is the share simulated), an analysis by stage. */
+ * (its progress is the share simulated), an analysis by the stage it names (AnalysisView.stage
+ * in the OpenAPI document), the testing stage with the output rows done. */
 /** @param {'simulations' | 'analyses'} kind @param {import('./types.js').Job} job @returns {{ value: number, max: number, text: string }} */
 function progressOf(kind, job) {
   if (kind === 'simulations') {
@@ -78,9 +70,7 @@ function progressOf(kind, job) {
     if (!Number.isFinite(n)) return { value: job.progress, max: 1, text: 'simulating' };
     return { value: job.progress, max: 1, text: `sample ${Math.round(job.progress * n)} of ${n}` };
   }
-  const count = ANALYSIS_STAGES.length;
-  const stage = Math.min(count - 1, Math.floor(job.progress * count + 1e-9));
-  return { value: stage, max: count, text: `stage ${stage + 1} of ${count}: ${ANALYSIS_STAGES[stage]}` };
+  return { value: job.progress, max: 1, text: job.stage || 'starting' };
 }
 
 /** Polls a job with a progress bar and status text; returns the finished job. The bar is

@@ -51,7 +51,7 @@
 
 /**
  * A job as the service shows it (SimulationView or AnalysisView).
- * @typedef {{ id: string, status: JobStatus, progress: number, request?: any, report?: Report,
+ * @typedef {{ id: string, status: JobStatus, progress: number, stage?: string, request?: any, report?: Report,
  *   dataset_id?: string | null, error?: ErrorDetail, [more: string]: any }} Job
  */
 

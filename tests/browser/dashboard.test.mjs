@@ -342,9 +342,10 @@ try {
     statuses: window.analysisStatuses, determinate: document.getElementById('an-progress').hasAttribute('value'),
   }));
   const running = progress.statuses.filter((text) => !/waiting for a worker|finished|succeeded/.test(text));
+  const stages = /: (starting|preparing the data|testing every submodel( \(\d of 2 output rows done\))?|diagnosing the flagged submodels|re-running the closed loop|comparing the predictions)/;
   check('the analysis progress names its stages and claims no percentage', !progress.determinate && progress.statuses.length > 0 &&
-    progress.statuses.every((text) => !/%/.test(text)) && running.every((text) => /stage [1-4] of 4: \w/.test(text)),
-    JSON.stringify(progress.statuses.slice(0, 6)));
+    progress.statuses.every((text) => !/%/.test(text)) && running.every((text) => stages.test(text)),
+    JSON.stringify(progress.statuses.slice(0, 8)));
   const analysisId = await page.$eval('#results', (n) => n.dataset.analysisId);
   const report = await checkResults('analysis', analysisId, hidden);
   await page.screenshot({ path: join(SHOTS, '2-results-1280x800.png') });

@@ -81,6 +81,9 @@ pub struct JobRow {
     pub status: JobStatus,
     /// The share of the work done, 0 to 1.
     pub progress: f64,
+    /// What a running job is doing, in words, while a worker of this process runs it; the
+    /// store keeps none.
+    pub stage: Option<String>,
     /// The request as submitted.
     pub request: String,
     /// Why it failed (`{"code","message","field"}`), once failed.
@@ -107,6 +110,7 @@ impl JobRow {
             kind,
             status: JobStatus::Queued,
             progress: 0.0,
+            stage: None,
             request,
             error: None,
             result: None,
@@ -338,6 +342,7 @@ fn read_job_row(row: &rusqlite::Row<'_>) -> rusqlite::Result<Result<JobRow, Stor
         kind,
         status,
         progress: row.get(3)?,
+        stage: None,
         request: row.get(4)?,
         error: row.get(5)?,
         result: row.get(6)?,

@@ -158,6 +158,17 @@ impl DetectError {
 
 /// Tests every submodel of `model` against `dataset`.
 pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings) -> Result<Localisation, DetectError> {
+    localise_reporting(dataset, model, settings, &|| {})
+}
+
+/// [`localise`], calling `row_tested` as the tests of each output row are done (on the pool's
+/// threads, in any order), so that a caller can tell how far it has got.
+pub fn localise_reporting(
+    dataset: &Dataset,
+    model: &TfMatrix,
+    settings: &LocaliseSettings,
+    row_tested: &(dyn Fn() + Sync),
+) -> Result<Localisation, DetectError> {
     check_dimensions(dataset, model)?;
     if !(settings.family_alpha > 0.0 && settings.family_alpha < 1.0) {
         return Err(DetectError::Setting {
@@ -199,6 +210,7 @@ pub fn localise(dataset: &Dataset, model: &TfMatrix, settings: &LocaliseSettings
                 None => Ok((outcome, None)),
             }
         })
+        .inspect(|_| row_tested())
         .collect();
     let (mut noise_models, mut residuals) = (noise_models, residuals);
     let mut tests = Vec::with_capacity(model.n_outputs());
