@@ -186,7 +186,7 @@ export function improvementChart(model, outputs, u) {
  * @param {import('./types.js').Model} model @param {any} s one submodel's correlation, as paperBlocks gives it @returns {HTMLElement}
  */
 export function stemPlot(model, s) {
-  const W = 340, H = 190, L = 42, R = 8, T = 10, B = 30;
+  const W = 340, H = 190, L = 52, R = 8, T = 10, B = 30;
   const values = s.values || [];
   const lags = s.lags || [];
   const hi = isNum(s.limitHigh) ? s.limitHigh : null;
@@ -208,6 +208,8 @@ export function stemPlot(model, s) {
     svg.append(svgEl('text', { x: x(lag), y: H - B + 13, 'text-anchor': 'middle', 'font-size': 9.5 }, String(lag)));
   }
   svg.append(svgEl('text', { x: (L + W - R) / 2, y: H - 3, 'text-anchor': 'middle', 'font-size': 10, fill: '#555d66' }, 'lag (samples)'));
+  const middle = (T + H - B) / 2;
+  svg.append(svgEl('text', { x: 10, y: middle, transform: `rotate(-90 10 ${middle})`, 'text-anchor': 'middle', 'font-size': 10, fill: '#555d66', dataset: { axis: 'y' } }, 'corr(ε_u, ε_e)'));
   // Limits: dashed, as in the paper's figures.
   for (const [v, name] of [[hi, 'upper'], [lo, 'lower']]) {
     if (v === null) continue;
@@ -225,6 +227,10 @@ export function stemPlot(model, s) {
   });
   const ij = parseSubName(s.name);
   const caption = ij ? `${s.name}: ${outputName(model, ij[0])} ← ${inputName(model, ij[1])}` : s.name;
+  // The key to the marks, in words beside the plot rather than drawn into it.
+  const limits = hi !== null ? `limits ${fmt(lo, 3)} and ${fmt(hi, 3)}` : 'no limits';
+  const legend = el('figcaption', { class: 'small', dataset: { legend: 'stem' },
+    text: `dashed red: ${limits}; ■ a lag outside them, ○ a lag within` });
   return el('figure', { class: `plot${s.flagged ? ' flagged' : ''}`, dataset: { plot: 'stem', submodel: s.name } },
-    el('h4', { text: `${caption} ${s.flagged ? '⚠ outside the limits' : '✓ within'}` }), svg);
+    el('h4', { text: `${caption} ${s.flagged ? '⚠ outside the limits' : '✓ within'}` }), svg, legend);
 }

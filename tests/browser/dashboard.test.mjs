@@ -162,6 +162,12 @@ async function checkResults(label, analysisId, hidden) {
   const stems = await page.$$eval('#results [data-plot="stem"]', (n) => n.length);
   if (report.paper) {
     check(`${label}: a cross-correlation stem plot per submodel of the paper's method`, stems >= 4, `${stems} stem plots`);
+    const keyed = await page.$$eval('#results [data-plot="stem"]', (figures) => figures.map((f) => ({
+      axis: f.querySelector('svg text[data-axis="y"]')?.textContent ?? '', legend: f.querySelector('[data-legend="stem"]')?.textContent ?? '',
+    })));
+    check(`${label}: every stem plot labels its y-axis and has a legend for its limit lines`,
+      keyed.length === stems && keyed.every((k) => /corr/.test(k.axis) && /dashed red: limits −?-?0\.\d+ and 0\.\d+/.test(k.legend)),
+      JSON.stringify(keyed.slice(0, 2)));
     const ppe = await page.$$eval('#res-paper table[data-table="ppe"]', (tables) => tables.map((t) => ({
       rows: t.tBodies[0]?.rows.length ?? 0, chosen: t.querySelectorAll('tbody tr.chosen').length,
     })));
