@@ -1,6 +1,7 @@
-//! Issue 13: no simulation request may take the service down. Whatever a job would cost is
-//! checked before it is accepted, and a property test throws extreme numbers at every numeric
-//! field of the simulation request through the in-process router.
+//! Issue 13: no simulation or analysis request may take the service down. Whatever a job would
+//! cost is checked before it is accepted, and property tests throw extreme numbers at every
+//! numeric field of the simulation request and of the analysis request (its model, fractions
+//! and the paper method's options) through the in-process router.
 
 mod api_support;
 
@@ -178,6 +179,60 @@ proptest! {
                 let body = reply.json();
                 prop_assert!(reply.status.is_client_error(), "{}", reply.status);
                 prop_assert!(body["error"]["code"].is_string(), "{body}");
+            }
+            prop_assert_eq!(app.get("/healthz").await.status, StatusCode::OK);
+            Ok(())
+        })?;
+    }
+}
+
+prop_compose! {
+    fn analysis_request()(
+        ts in mostly(0.5..2.0), gain in mostly(5.0..20.0), tau in mostly(5.0..30.0), delay in mostly(0.0..3.0),
+        identification_fraction in mostly(0.3..0.7), family_alpha in mostly(0.01..0.1),
+        arx in (mostly_count(1..4), mostly_count(4..8)), fir in (mostly_count(1..5), mostly_count(5..15)),
+        max_lag in mostly_count(5..40), limit_sigmas in mostly(1.0..5.0),
+    ) -> Value {
+        json!({
+            "model": wood_berry_with(ts, json!({"gain": gain, "tau": tau, "delay": delay})),
+            "identification_fraction": identification_fraction,
+            "family_alpha": family_alpha,
+            "paper": {"arx_orders": [arx.0, arx.1], "fir_orders": [fir.0, fir.1], "max_lag": max_lag,
+                      "limit_sigmas": limit_sigmas},
+        })
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 32, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn no_analysis_request_gets_a_server_error_or_a_job_that_does_not_end(mut request in analysis_request()) {
+        let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build().unwrap();
+        runtime.block_on(async {
+            let app = TestApp::with_engine(std::sync::Arc::new(mpmscope::app::Numerics), |_| {});
+            let uploaded = app.upload_csv(G11_GAIN_CSV).await;
+            prop_assert_eq!(uploaded.status, StatusCode::CREATED);
+            request["dataset_id"] = uploaded.json()["id"].clone();
+            let reply = app.post_json("/api/v1/analyses", &request).await;
+            prop_assert!(!reply.status.is_server_error(), "{} for {request}: {}", reply.status, reply.text());
+            if reply.status == StatusCode::ACCEPTED {
+                let deadline = Instant::now() + Duration::from_secs(60);
+                let job = loop {
+                    let job = app.get(&reply.location()).await.json();
+                    if job["status"] == "succeeded" || job["status"] == "failed" {
+                        break job;
+                    }
+                    prop_assert!(Instant::now() < deadline, "still {} for {request}", job["status"]);
+                    tokio::time::sleep(Duration::from_millis(10)).await;
+                };
+                if job["status"] == "failed" {
+                    prop_assert!(job["error"]["code"].is_string() && job["error"]["message"].is_string(), "{job}");
+                }
+            } else {
+                let body = reply.json();
+                prop_assert!(reply.status.is_client_error(), "{}", reply.status);
+                prop_assert!(body["error"]["code"].is_string() && body["error"]["field"].is_string(), "{body}");
             }
             prop_assert_eq!(app.get("/healthz").await.status, StatusCode::OK);
             Ok(())
