@@ -18,7 +18,7 @@ use crate::detect::DecorrelationFamily;
 use crate::document::report::DEFAULT_METHOD;
 use crate::document::{
     DisturbanceDto, DisturbanceSignalDto, DisturbanceStepDto, MismatchDto, ModelDto, ModelRef, NoiseDto,
-    PreparationRequest, SimulationRequest, UnitsChoice,
+    PaperOptionsDto, PreparationRequest, SimulationRequest, UnitsChoice,
 };
 use crate::plant::{TfMatrix, preset};
 use crate::sim::{ClosedLoopSpec, run_closed_loop};
@@ -113,6 +113,11 @@ pub struct ServeArgs {
     /// Connections open at once; beyond, 503 (default 512).
     #[arg(long, env = "MPMSCOPE_MAX_CONNECTIONS", value_parser = clap::value_parser!(u32).range(1..))]
     pub max_connections: Option<u32>,
+    /// Longest request head in bytes, request line and header fields together, from 8 KiB to
+    /// 1 MiB; beyond, 431 (414 while still in the request line). Each open connection may
+    /// hold this much (default 65536).
+    #[arg(long, env = "MPMSCOPE_MAX_HEAD_BYTES", value_parser = clap::value_parser!(u32).range(8192..=1_048_576))]
+    pub max_head_bytes: Option<u32>,
 }
 
 /// A positive, finite number of seconds.
@@ -143,6 +148,7 @@ impl ServeArgs {
             body_timeout: self.body_timeout.unwrap_or(defaults.body_timeout),
             request_timeout: self.request_timeout.unwrap_or(defaults.request_timeout),
             max_connections: self.max_connections.map_or(defaults.max_connections, |n| n as usize),
+            max_head_bytes: self.max_head_bytes.map_or(defaults.max_head_bytes, |n| n as usize),
             storage: StoragePolicy {
                 max_attempts: self.max_attempts.unwrap_or(defaults.storage.max_attempts),
                 max_bytes: self.max_store_bytes.or(defaults.storage.max_bytes),
@@ -216,6 +222,52 @@ pub struct AnalyzeArgs {
     /// historian markers (empty cells and NaN always do).
     #[arg(long, value_delimiter = ',')]
     pub missing: Option<Vec<String>>,
+    /// ARX orders `na = nb` the paper's method sweeps, `FROM,TO` (default 1,12); from 1 up to
+    /// 30. Its ARX and FIR runs are always reported, whichever method gives the verdict.
+    #[arg(long, value_name = "FROM,TO", value_parser = parse_order_range)]
+    pub arx_orders: Option<[usize; 2]>,
+    /// FIR orders the paper's method sweeps, `FROM,TO` (default 1,30); from 1 up to 60.
+    #[arg(long, value_name = "FROM,TO", value_parser = parse_order_range)]
+    pub fir_orders: Option<[usize; 2]>,
+    /// The paper's correlation covers lags −N to N (default 20); 1 to 200.
+    #[arg(long, value_name = "N")]
+    pub max_lag: Option<usize>,
+    /// The paper's limit band ±k/√N, k in standard deviations of the correlation of two white
+    /// series (default 3, the paper's); 1 to 10.
+    #[arg(long, value_name = "K")]
+    pub limit_sigmas: Option<f64>,
+}
+
+impl AnalyzeArgs {
+    /// The paper's options as the API takes them (`AnalysisRequest.paper`), so that they are
+    /// checked, and refused, in the same words.
+    fn paper_options(&self) -> PaperOptionsDto {
+        PaperOptionsDto {
+            arx_orders: self.arx_orders,
+            fir_orders: self.fir_orders,
+            max_lag: self.max_lag,
+            limit_sigmas: self.limit_sigmas,
+        }
+    }
+}
+
+/// `FROM,TO`: two orders; their bounds are checked with the API's.
+fn parse_order_range(text: &str) -> Result<[usize; 2], String> {
+    let order = |part: &str| part.trim().parse::<usize>().map_err(|_| format!("{part:?} is not an order"));
+    match text.split(',').collect::<Vec<_>>()[..] {
+        [from, to] => Ok([order(from)?, order(to)?]),
+        _ => Err(format!("{text:?} is not like 1,12 (from,to)")),
+    }
+}
+
+/// The command-line argument behind a `paper.*` request field.
+fn paper_argument(field: &str) -> &'static str {
+    match field {
+        "paper.arx_orders" => "arx-orders",
+        "paper.fir_orders" => "fir-orders",
+        "paper.max_lag" => "max-lag",
+        _ => "limit-sigmas",
+    }
 }
 
 fn parse_units(text: &str) -> Result<UnitsChoice, String> {
@@ -386,9 +438,14 @@ pub fn analyze_command(
         .map_err(|e| CliError::at("data", format!("{}: {e}", args.data.display())))?;
     let preparation =
         PreparationRequest { units: Some(args.units), resample: Some(args.resample), ..Default::default() };
-    let options =
-        AnalysisOptions { method: args.method, preparation: preparation.settings(), ..AnalysisOptions::default() };
-    let report = analysis_report(&dataset, &model, &options, None, &|_| {}).map_err(|e| {
+    let paper = args.paper_options().settings().map_err(|e| CliError::at(paper_argument(&e.field), e.message))?;
+    let options = AnalysisOptions {
+        method: args.method,
+        preparation: preparation.settings(),
+        paper,
+        ..AnalysisOptions::default()
+    };
+    let report = analysis_report(&dataset, &model, &options, None, &|_, _| {}).map_err(|e| {
         let argument = if e.field.as_deref().is_some_and(|f| f.starts_with("model")) { "model" } else { "data" };
         CliError::at(argument, e.message.clone())
     })?;

@@ -162,6 +162,12 @@ async function checkResults(label, analysisId, hidden) {
   const stems = await page.$$eval('#results [data-plot="stem"]', (n) => n.length);
   if (report.paper) {
     check(`${label}: a cross-correlation stem plot per submodel of the paper's method`, stems >= 4, `${stems} stem plots`);
+    const keyed = await page.$$eval('#results [data-plot="stem"]', (figures) => figures.map((f) => ({
+      axis: f.querySelector('svg text[data-axis="y"]')?.textContent ?? '', legend: f.querySelector('[data-legend="stem"]')?.textContent ?? '',
+    })));
+    check(`${label}: every stem plot labels its y-axis and has a legend for its limit lines`,
+      keyed.length === stems && keyed.every((k) => /corr/.test(k.axis) && /dashed red: limits −?-?0\.\d+ and 0\.\d+/.test(k.legend)),
+      JSON.stringify(keyed.slice(0, 2)));
     const ppe = await page.$$eval('#res-paper table[data-table="ppe"]', (tables) => tables.map((t) => ({
       rows: t.tBodies[0]?.rows.length ?? 0, chosen: t.querySelectorAll('tbody tr.chosen').length,
     })));
@@ -342,9 +348,10 @@ try {
     statuses: window.analysisStatuses, determinate: document.getElementById('an-progress').hasAttribute('value'),
   }));
   const running = progress.statuses.filter((text) => !/waiting for a worker|finished|succeeded/.test(text));
+  const stages = /: (starting|preparing the data|testing every submodel( \(\d of 2 output rows done\))?|diagnosing the flagged submodels|re-running the closed loop|comparing the predictions)/;
   check('the analysis progress names its stages and claims no percentage', !progress.determinate && progress.statuses.length > 0 &&
-    progress.statuses.every((text) => !/%/.test(text)) && running.every((text) => /stage [1-4] of 4: \w/.test(text)),
-    JSON.stringify(progress.statuses.slice(0, 6)));
+    progress.statuses.every((text) => !/%/.test(text)) && running.every((text) => stages.test(text)),
+    JSON.stringify(progress.statuses.slice(0, 8)));
   const analysisId = await page.$eval('#results', (n) => n.dataset.analysisId);
   const report = await checkResults('analysis', analysisId, hidden);
   await page.screenshot({ path: join(SHOTS, '2-results-1280x800.png') });
@@ -426,6 +433,9 @@ try {
     phase = 'paper-arx';
     await page.fill(`${arxOrders} >> nth=0`, '2');
     await page.fill(`${arxOrders} >> nth=1`, '3');
+    // A limit of 2.5σ in place of the paper's 3σ: the method's description must say so.
+    const limitSigmas = '#analysis-options input[data-option="paper.limit_sigmas"]';
+    await page.fill(limitSigmas, '2.5');
     const previous = await page.$eval('#results', (n) => n.dataset.analysisId);
     await page.click('#an-run');
     await page.waitForFunction((prev) => {
@@ -443,12 +453,19 @@ try {
     check('paper ARX: the request carries the orders set on the page and every sweep tried orders 2 and 3',
       JSON.stringify(paperView.request.paper?.arx_orders) === '[2,3]' && arxModels.length > 0 && arxModels.every((mdl) => mdl.table.map((r) => r.na).join() === '2,3'),
       JSON.stringify(paperView.request.paper));
+    const methodText = await page.$eval('#res-verdict .method-desc', (n) => n.innerText).catch(() => '');
+    const arxLimit = paperReport.paper.arx.result?.correlations?.find((c) => c.status === 'computed')?.limit;
+    check('paper ARX: the method\'s description states the 2.5σ limit set on the page, not the paper\'s 3σ',
+      paperView.request.paper?.limit_sigmas === 2.5 && /±2\.5\/√N = ±/.test(methodText) && !/3\/√N/.test(methodText) &&
+        methodText.includes(`±${arxLimit?.toPrecision(4)}`),
+      `${methodText} (limit ${arxLimit})`);
     const edgeNote = await page.$eval('#res-paper [data-paper="ARX"] [data-edge-orders]', (n) => ({ names: n.dataset.edgeOrders.split(' ').sort(), text: n.innerText })).catch(() => null);
     check('paper ARX: a warning names every decorrelation model whose chosen order is at an end of the range',
       edgeNote !== null && JSON.stringify(edgeNote.names) === JSON.stringify(arxModels.map((mdl) => mdl.name).sort()) && /widen/.test(edgeNote.text),
       JSON.stringify(edgeNote));
     await page.fill(`${arxOrders} >> nth=0`, '');
     await page.fill(`${arxOrders} >> nth=1`, '');
+    await page.fill(limitSigmas, '');
     await page.screenshot({ path: join(SHOTS, '5b-paper-arx-1280x800.png') });
     await page.selectOption('#analysis-options select[data-option="method"]', '');
   } else {
