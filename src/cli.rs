@@ -13,7 +13,7 @@ use clap::{Parser, Subcommand};
 use crate::analysis::Method;
 use crate::api::ServeSettings;
 use crate::app::{AnalysisOptions, StoragePolicy, analysis_report};
-use crate::data::{CsvLimits, MissingMarkers, read_csv_marked, write_csv};
+use crate::data::{CsvLimits, MissingMarkers, read_csv_from, write_csv};
 use crate::detect::DecorrelationStructure;
 use crate::document::report::DEFAULT_METHOD;
 use crate::document::{
@@ -367,10 +367,14 @@ pub fn analyze_command(
     mut notes: impl std::io::Write,
 ) -> Result<(), CliError> {
     let model = load_model(&args.model, "model")?;
-    let bytes = std::fs::read(&args.data).map_err(|e| CliError::at("data", format!("{}: {e}", args.data.display())))?;
+    let unreadable = |e: &dyn std::fmt::Display| CliError::at("data", format!("{}: {e}", args.data.display()));
+    // Streamed: a large file costs the memory of its values, not of its text as well.
+    let file = std::fs::File::open(&args.data).map_err(|e| unreadable(&e))?;
+    let size = file.metadata().map_err(|e| unreadable(&e))?.len();
     let markers = args.missing.clone().map(MissingMarkers).unwrap_or_default();
-    let dataset = read_csv_marked(&bytes, None, &CsvLimits::default(), &markers)
-        .map_err(|e| CliError::at("data", format!("{}: {e}", args.data.display())))?;
+    let dataset =
+        read_csv_from(file, usize::try_from(size).unwrap_or(usize::MAX), None, &CsvLimits::default(), &markers)
+            .map_err(|e| unreadable(&e))?;
     let preparation =
         PreparationRequest { units: Some(args.units), resample: Some(args.resample), ..Default::default() };
     let options =

@@ -1,9 +1,10 @@
 //! CSV in and out of a [`Dataset`].
 //!
 //! Reading resolves the header once into a plan (which column feeds which channel), then streams
-//! the rows through one reused [`csv::ByteRecord`], parsing each cell in place: no allocation per
-//! cell, so a million-row upload costs little more than the bytes it carries. Every failure names
-//! the line (1-based, as an editor shows it, the header being line 1) and the column.
+//! the rows in batches of reused [`csv::ByteRecord`]s, parsing each cell in place while the next
+//! batch is read (`rows`): no allocation per row or cell, so a million-row upload costs little
+//! more than the values it carries, and a file is never held whole. Every failure names the line
+//! (1-based, as an editor shows it, the header being line 1) and the column.
 //!
 //! Plants record bad-quality samples with markers ([`MissingMarkers`]) or leave the cell
 //! empty: those cells are read as NaN, missing samples for [`super::prepare`] to fill and
@@ -14,6 +15,7 @@
 //! is missing, so CSV → [`Dataset`] → CSV → [`Dataset`] is lossless.
 
 mod error;
+mod rows;
 mod write;
 
 pub use error::CsvError;
@@ -50,14 +52,6 @@ impl Default for MissingMarkers {
     fn default() -> Self {
         let markers = ["NA", "N/A", "#N/A", "null", "Bad", "Bad Input", "I/O Timeout", "Shutdown", "Comm Fail"];
         Self(markers.iter().map(|m| (*m).to_string()).collect())
-    }
-}
-
-impl MissingMarkers {
-    fn matches(&self, text: &str) -> bool {
-        text.is_empty()
-            || text.eq_ignore_ascii_case("nan")
-            || self.0.iter().any(|m| m.trim().eq_ignore_ascii_case(text))
     }
 }
 
@@ -155,14 +149,28 @@ pub fn read_csv_marked(
     limits: &CsvLimits,
     markers: &MissingMarkers,
 ) -> Result<Dataset, CsvError> {
-    let mut reader = csv::ReaderBuilder::new().has_headers(true).flexible(true).trim(csv::Trim::All).from_reader(bytes);
+    read_csv_from(bytes, bytes.len(), mapping, limits, markers)
+}
+
+/// [`read_csv_marked`] from a stream, such as a file, of about `size_hint` bytes: the text is
+/// read a little at a time, so a large file costs the memory of its values, not of its text.
+pub fn read_csv_from<R: std::io::Read + Send>(
+    source: R,
+    size_hint: usize,
+    mapping: Option<&ColumnMapping>,
+    limits: &CsvLimits,
+    markers: &MissingMarkers,
+) -> Result<Dataset, CsvError> {
+    // Cells are trimmed here rather than by the reader, whose trimming copies every record.
+    let mut reader =
+        csv::ReaderBuilder::new().has_headers(true).flexible(true).buffer_capacity(1 << 18).from_reader(source);
     let header = reader.byte_headers().map_err(|e| malformed(&e, 1))?.clone();
-    if header.is_empty() || (header.len() == 1 && header[0].is_empty()) {
+    if header.is_empty() || (header.len() == 1 && header[0].trim_ascii().is_empty()) {
         return Err(CsvError::Empty);
     }
     let names = header
         .iter()
-        .map(|cell| String::from_utf8(cell.to_vec()))
+        .map(|cell| String::from_utf8(cell.trim_ascii().to_vec()))
         .collect::<Result<Vec<_>, _>>()
         .map_err(|_| CsvError::Malformed { line: 1, reason: "the header is not valid UTF-8".into() })?;
     let plan = match mapping {
@@ -170,74 +178,45 @@ pub fn read_csv_marked(
         None => plan_from_names(names)?,
     };
     plan.check_counts(limits)?;
-
-    // A row of CSV is at least two bytes a column; this guess avoids regrowing every channel
-    // many times without over-reserving for short files.
-    let guess = (bytes.len() / (2 * plan.names.len()).max(1)).min(limits.max_samples);
-    let mut time = Vec::with_capacity(if plan.has_time { guess } else { 0 });
-    let mut channels: [Vec<Vec<f64>>; 4] =
-        ChannelKind::ALL.map(|kind| (0..plan.counts[kind.index()]).map(|_| Vec::with_capacity(guess)).collect());
-
-    let mut time_base = plan.time_is_index.then_some(TimeBase::Index);
-    let mut record = csv::ByteRecord::new();
-    let mut rows = 0usize;
-    loop {
-        match reader.read_byte_record(&mut record) {
-            Ok(true) => {}
-            Ok(false) => break,
-            Err(e) => return Err(malformed(&e, rows as u64 + 2)),
-        }
-        let line = record.position().map_or(rows as u64 + 2, csv::Position::line);
-        if record.len() != plan.names.len() {
-            // A lone empty field is a blank line the reader kept because of whitespace trimming.
-            if record.len() == 1 && record[0].is_empty() {
-                continue;
-            }
-            return Err(CsvError::Ragged { line, expected: plan.names.len(), found: record.len() });
-        }
-        if rows == limits.max_samples {
-            return Err(CsvError::TooManyRows { limit: limits.max_samples });
-        }
-        for (column, (cell, target)) in record.iter().zip(&plan.targets).enumerate() {
-            let Some(target) = target else { continue };
-            let column = &plan.names[column];
-            match *target {
-                Target::Time => {
-                    let at = parse_time(cell, line, column, &mut time_base)?;
-                    // Rows out of order or repeated would be read as a series they are not.
-                    if time.last().is_some_and(|&previous| at <= previous) {
-                        let value = String::from_utf8_lossy(cell).into_owned();
-                        return Err(CsvError::TimeNotIncreasing { line, column: column.clone(), value });
-                    }
-                    time.push(at);
-                }
-                Target::Channel(kind, channel) => {
-                    channels[kind.index()][channel].push(parse_cell(cell, line, column, markers)?)
-                }
-            }
-        }
-        rows += 1;
-    }
+    let columns = rows::read_rows(&mut reader, &plan, size_hint, limits, &Markers::new(markers))?;
+    let rows = columns.n_rows();
     if rows < limits.min_samples {
         return Err(CsvError::TooFewRows { found: rows, min: limits.min_samples });
     }
-    let [r, u, y, ym] = channels.map(signals);
+    let [r, u, y, ym] = columns.channels.map(signals);
     let ym = (plan.counts[ChannelKind::Ym.index()] > 0).then_some(ym);
-    let dataset = Dataset::new(plan.has_time.then_some(time), r, u, y, ym)?;
-    Ok(dataset.with_time_base(time_base.unwrap_or(TimeBase::Index)))
+    let dataset = Dataset::new(plan.has_time.then_some(columns.time), r, u, y, ym)?;
+    Ok(dataset.with_time_base(columns.time_base.unwrap_or(TimeBase::Index)))
 }
 
 fn signals(channels: Vec<Vec<f64>>) -> Signals {
     Signals::from_channels(channels).expect("every channel receives one value per accepted row")
 }
 
+/// [`MissingMarkers`] trimmed once, as every cell is compared with them.
+struct Markers<'m> {
+    texts: Vec<&'m str>,
+    given: &'m MissingMarkers,
+}
+
+impl<'m> Markers<'m> {
+    fn new(given: &'m MissingMarkers) -> Self {
+        Self { texts: given.0.iter().map(|m| m.trim()).collect(), given }
+    }
+
+    /// The cell (trimmed) is empty, `NaN` or one of the markers.
+    fn matches(&self, text: &str) -> bool {
+        text.is_empty() || text.eq_ignore_ascii_case("nan") || self.texts.iter().any(|m| m.eq_ignore_ascii_case(text))
+    }
+}
+
 /// A value, or NaN for a missing sample.
-fn parse_cell(cell: &[u8], line: u64, column: &str, markers: &MissingMarkers) -> Result<f64, CsvError> {
+fn parse_cell(cell: &[u8], line: u64, column: &str, markers: &Markers<'_>) -> Result<f64, CsvError> {
     let not_numeric = || CsvError::NotNumeric {
         line,
         column: column.to_string(),
         value: String::from_utf8_lossy(cell).into_owned(),
-        markers: markers.0.join(", "),
+        markers: markers.given.0.join(", "),
     };
     let text = std::str::from_utf8(cell).map_err(|_| not_numeric())?;
     if markers.matches(text) {

@@ -8,7 +8,8 @@ mod predictions;
 mod prepare;
 
 pub use self::csv::{
-    ColumnMapping, CsvError, CsvLimits, MissingMarkers, read_csv, read_csv_marked, to_csv_string, write_csv,
+    ColumnMapping, CsvError, CsvLimits, MissingMarkers, read_csv, read_csv_from, read_csv_marked, to_csv_string,
+    write_csv,
 };
 pub use dataset::{Dataset, DatasetError, TimeBase};
 pub use predictions::{OutputPredictionCheck, PREDICTION_TOLERANCE, PredictionCheck, check_predictions};

@@ -182,3 +182,76 @@ fn the_reference_fixture_reads_and_survives_a_round_trip() {
     assert!(data.ym.is_some());
     assert_eq!(read(&to_csv_string(&data)).unwrap(), data);
 }
+
+/// A CSV of `rows` rows `k,r1,u1,y1` whose values tell the row: `k, k/4, −k/8, k + 0.5`.
+fn numbered_rows(rows: usize) -> String {
+    let mut text = String::from("k,r1,u1,y1\n");
+    for k in 0..rows {
+        text.push_str(&format!("{k},{},{},{}\n", k as f64 / 4.0, -(k as f64) / 8.0, k as f64 + 0.5));
+    }
+    text
+}
+
+#[test]
+fn a_file_of_many_batches_reads_every_row_in_order() {
+    let rows = 10_007;
+    let data = read(&numbered_rows(rows)).unwrap();
+    assert_eq!(data.n_samples(), rows);
+    for k in [0, 1, 2047, 2048, 2049, 5000, rows - 1] {
+        assert_eq!(data.time[k], k as f64);
+        assert_eq!(data.r.channel(0)[k], k as f64 / 4.0);
+        assert_eq!(data.u.channel(0)[k], -(k as f64) / 8.0);
+        assert_eq!(data.y.channel(0)[k], k as f64 + 0.5);
+    }
+}
+
+#[test]
+fn errors_past_the_first_batch_name_the_first_bad_row_wherever_the_rows_are_split() {
+    let text = numbered_rows(9000);
+    let lines: Vec<&str> = text.lines().collect();
+    let with_line = |index: usize, replacement: &str| {
+        let mut changed = lines.clone();
+        changed[index] = replacement;
+        changed.join("\n")
+    };
+    // Rows at and around the batches' and their pieces' edges.
+    for row in [1, 1023, 1024, 1025, 2047, 2048, 2049, 3072, 4096, 6143, 8500] {
+        // `lines[0]` is the header, on line 1 of the file.
+        let (index, line) = (row + 1, row as u64 + 2);
+        let previous = (row - 1).to_string();
+        let repeated = with_line(index, &format!("{previous},1,2,3"));
+        assert_eq!(
+            read(&repeated).unwrap_err(),
+            CsvError::TimeNotIncreasing { line, column: "k".into(), value: previous },
+            "row {row}"
+        );
+        let text = with_line(index, &format!("{row},1,x,3"));
+        // A later bad row does not hide the first.
+        let text = text.replacen("\n8800,", "\n8800,y", 1);
+        match read(&text).unwrap_err() {
+            CsvError::NotNumeric { line: at, column, .. } => assert_eq!((at, column.as_str()), (line, "u1")),
+            other => panic!("row {row}: {other}"),
+        }
+        let ragged = with_line(index, "1,2");
+        assert!(matches!(read(&ragged).unwrap_err(), CsvError::Ragged { line: at, .. } if at == line));
+    }
+}
+
+#[test]
+fn cells_are_trimmed_and_blank_lines_and_crlf_endings_are_passed_over() {
+    let data = read(" k , r1,u1 ,y1\r\n0 , 1.5,\t2, 3 \r\n   \r\n\r\n1,\" 2 \",NA , \r\n").unwrap();
+    assert_eq!(data.time, vec![0.0, 1.0]);
+    assert_eq!(data.r.channel(0), &[1.5, 2.0]);
+    assert!(data.u.channel(0)[1].is_nan() && data.y.channel(0)[1].is_nan());
+}
+
+#[test]
+fn a_stream_reads_as_the_same_bytes_whatever_its_size_is_thought_to_be() {
+    let text = numbered_rows(5000);
+    let whole = read(&text).unwrap();
+    for hint in [0, 10, text.len(), 100 * text.len()] {
+        let streamed =
+            read_csv_from(text.as_bytes(), hint, None, &CsvLimits::default(), &MissingMarkers::default()).unwrap();
+        assert_eq!(streamed, whole, "size hint {hint}");
+    }
+}
