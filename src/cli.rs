@@ -379,7 +379,7 @@ pub fn analyze_command(
         PreparationRequest { units: Some(args.units), resample: Some(args.resample), ..Default::default() };
     let options =
         AnalysisOptions { method: args.method, preparation: preparation.settings(), ..AnalysisOptions::default() };
-    let report = analysis_report(&dataset, &model, &options, None, &|_| {}).map_err(|e| {
+    let report = analysis_report(dataset, &model, &options, None, &|_| {}).map_err(|e| {
         let argument = if e.field.as_deref().is_some_and(|f| f.starts_with("model")) { "model" } else { "data" };
         CliError::at(argument, e.message.clone())
     })?;

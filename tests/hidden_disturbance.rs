@@ -156,7 +156,7 @@ impl Draw {
             return (model, run.dataset);
         }
         let settings = PrepareSettings { units: DataUnits::Deviation, ..PrepareSettings::default() };
-        let prepared = prepare(&self.drop_outputs(run.dataset), &model, &settings).expect("gappy records prepare");
+        let prepared = prepare(self.drop_outputs(run.dataset), &model, &settings).expect("gappy records prepare");
         (model, prepared.dataset)
     }
 

@@ -53,7 +53,8 @@ fn one_minute_case() -> &'static (TfMatrix, Dataset) {
 
 fn report(data: &Dataset, model: &TfMatrix, preparation: PrepareSettings) -> AnalysisReport {
     let options = AnalysisOptions { preparation, ..AnalysisOptions::default() };
-    analysis_report(data, model, &options, None, &|_| {}).unwrap_or_else(|e| panic!("{}: {}", e.code, e.message))
+    analysis_report(data.clone(), model, &options, None, &|_| {})
+        .unwrap_or_else(|e| panic!("{}: {}", e.code, e.message))
 }
 
 fn clean_report() -> &'static AnalysisReport {
@@ -323,7 +324,7 @@ fn the_controllers_own_predictions_survive_the_export_and_the_preparation_and_a_
     let g21 = model.submodel(1, 0).perturbed(&Perturbation { gain_factor: 1.01, ..Default::default() }).unwrap();
     let other = model.with_submodel(1, 0, g21).unwrap();
     let check = |label: &str, model: &TfMatrix| {
-        let prepared = prepare(&read, model, &PrepareSettings::default()).unwrap();
+        let prepared = prepare(read.clone(), model, &PrepareSettings::default()).unwrap();
         let predicted = model_predictions(&prepared.dataset, &prepared.model);
         let check = check_predictions(&prepared.dataset, &prepared.model, &predicted, PREDICTION_TOLERANCE).unwrap();
         let shares: Vec<f64> = check.outputs.iter().map(|o| o.share).collect();

@@ -28,9 +28,10 @@ pub trait Engine: Send + Sync + 'static {
     fn simulate(&self, spec: &ClosedLoopSpec, progress: &Progress) -> Result<SimulationOutput, JobFailure>;
 
     /// The analysis report (`flagged`, `findings`, `extended_model`, `improvement`, …) as JSON.
+    /// The dataset is handed over, so that preparing it need not copy it.
     fn analyze(
         &self,
-        dataset: &Dataset,
+        dataset: Dataset,
         model: &TfMatrix,
         options: &AnalysisOptions,
         origin: Option<&ClosedLoopSpec>,
@@ -89,7 +90,7 @@ impl Engine for Numerics {
 
     fn analyze(
         &self,
-        dataset: &Dataset,
+        dataset: Dataset,
         model: &TfMatrix,
         options: &AnalysisOptions,
         origin: Option<&ClosedLoopSpec>,
@@ -119,9 +120,10 @@ fn stage_start(stage: usize) -> f64 {
 /// data prepared (deviation variables, the model at their sample time, gaps filled and
 /// excluded), checked for enough clean samples, analysed and reported with what was done, and
 /// the file's own predictions `ym`, when it has them, compared with the model's.
-/// `progress` hears the share done as each of the [`ANALYSIS_STAGES`] begins.
+/// `progress` hears the share done as each of the [`ANALYSIS_STAGES`] begins. The dataset is
+/// taken because preparing it works in place.
 pub fn analysis_report(
-    dataset: &Dataset,
+    dataset: Dataset,
     model: &TfMatrix,
     options: &AnalysisOptions,
     origin: Option<&ClosedLoopSpec>,

@@ -213,7 +213,7 @@ impl App {
         model: &TfMatrix,
         settings: &PrepareSettings,
     ) -> Result<Prepared, AppError> {
-        Ok(prepare(&self.dataset(id)?, model, settings)?)
+        Ok(prepare(self.dataset(id)?, model, settings)?)
     }
 
     /// A page of the stored datasets, newest first, with their total count.
@@ -397,7 +397,7 @@ impl App {
                     JobFailure::new("dataset_not_found", format!("dataset {id:?} was deleted before the analysis ran"))
                         .with_field("dataset_id")
                 })?;
-            engine.analyze(&dataset, &model, &options, origin.as_ref(), progress).map(JobOutput::Report)
+            engine.analyze(dataset, &model, &options, origin.as_ref(), progress).map(JobOutput::Report)
         }))
     }
 

@@ -265,8 +265,9 @@ impl PrepareError {
 /// How many irregular spacings an error or a report names.
 const BREAKS_NAMED: usize = 3;
 
-/// The dataset and the model as the analysis needs them; see the module docs.
-pub fn prepare(dataset: &Dataset, model: &TfMatrix, settings: &PrepareSettings) -> Result<Prepared, PrepareError> {
+/// The dataset and the model as the analysis needs them; see the module docs. The dataset is
+/// taken, not borrowed: regular data are prepared in place rather than copied.
+pub fn prepare(dataset: Dataset, model: &TfMatrix, settings: &PrepareSettings) -> Result<Prepared, PrepareError> {
     for (what, model, data) in
         [("inputs", model.n_inputs(), dataset.n_inputs()), ("outputs", model.n_outputs(), dataset.n_outputs())]
     {
@@ -306,7 +307,7 @@ impl Prepared {
 
 /// The data on a regular grid and their sample time in the model's time unit.
 fn regular_samples(
-    dataset: &Dataset,
+    dataset: Dataset,
     model: &TfMatrix,
     settings: &PrepareSettings,
 ) -> Result<(Dataset, Sampling), PrepareError> {
@@ -339,13 +340,13 @@ fn regular_samples(
         resampling: None,
     };
     if irregular.is_empty() {
-        return Ok((dataset.clone(), sampling));
+        return Ok((dataset, sampling));
     }
     if !settings.resample {
         let breaks = irregular.iter().take(BREAKS_NAMED).map(|&k| (k + 1, spacings[k] / scale)).collect();
         return Err(PrepareError::IrregularSampling { median: median / scale, breaks, n_breaks: irregular.len() });
     }
-    let resampled = resample(dataset, &times, median, scale);
+    let resampled = resample(&dataset, &times, median, scale);
     sampling.resampling = Some(Resampling {
         n_samples_before: dataset.n_samples(),
         n_samples_after: resampled.n_samples(),
@@ -445,10 +446,10 @@ fn fill_gaps(data: &mut Dataset) -> Result<Gaps, PrepareError> {
 
 /// Mean and standard deviation of the clean samples of a channel.
 fn clean_moments(values: &[f64], excluded: &[bool]) -> (f64, f64) {
-    let clean: Vec<f64> = values.iter().zip(excluded).filter(|(_, e)| !**e).map(|(v, _)| *v).collect();
-    let n = clean.len().max(1) as f64;
-    let mean = clean.iter().sum::<f64>() / n;
-    let variance = clean.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    let clean = || values.iter().zip(excluded).filter(|(_, e)| !**e).map(|(v, _)| *v);
+    let n = clean().count().max(1) as f64;
+    let mean = clean().sum::<f64>() / n;
+    let variance = clean().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
     (mean, variance.sqrt())
 }
 

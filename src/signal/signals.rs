@@ -111,11 +111,30 @@ impl Signals {
 
 /// The median of the finite values, `None` when there are none.
 pub fn median(values: &[f64]) -> Option<f64> {
-    let mut sorted: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
-    if sorted.is_empty() {
+    let mut finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    if finite.is_empty() {
         return None;
     }
-    sorted.sort_by(f64::total_cmp);
-    let mid = sorted.len() / 2;
-    Some(if sorted.len() % 2 == 1 { sorted[mid] } else { 0.5 * (sorted[mid - 1] + sorted[mid]) })
+    // Selecting the middle is linear where sorting a long record is not; the values picked
+    // are the ones a sort would put there.
+    let (n, mid) = (finite.len(), finite.len() / 2);
+    let (below, &mut upper, _) = finite.select_nth_unstable_by(mid, f64::total_cmp);
+    if n % 2 == 1 {
+        return Some(upper);
+    }
+    let lower = below.iter().copied().max_by(f64::total_cmp).expect("an even count has a lower half");
+    Some(0.5 * (lower + upper))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::median;
+
+    #[test]
+    fn the_median_is_the_middle_value_or_the_mean_of_the_middle_two_of_the_finite_ones() {
+        assert_eq!(median(&[5.0, f64::NAN, 1.0, 3.0]), Some(3.0));
+        assert_eq!(median(&[4.0, 1.0, f64::INFINITY, 3.0, 2.0]), Some(2.5));
+        assert_eq!(median(&[2.0, 2.0, 7.0, 2.0]), Some(2.0));
+        assert_eq!(median(&[f64::NAN]), None);
+    }
 }

@@ -56,7 +56,7 @@ impl Engine for TestEngine {
 
     fn analyze(
         &self,
-        dataset: &Dataset,
+        dataset: Dataset,
         model: &TfMatrix,
         _options: &AnalysisOptions,
         _origin: Option<&ClosedLoopSpec>,
