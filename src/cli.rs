@@ -383,7 +383,10 @@ pub fn analyze_command(
         let argument = if e.field.as_deref().is_some_and(|f| f.starts_with("model")) { "model" } else { "data" };
         CliError::at(argument, e.message.clone())
     })?;
-    serde_json::to_writer_pretty(out, &report)
+    // Standard output flushes at every line, and a pretty report has thousands of them.
+    let mut out = std::io::BufWriter::new(out);
+    serde_json::to_writer_pretty(&mut out, &report)
+        .and_then(|()| std::io::Write::flush(&mut out).map_err(serde_json::Error::io))
         .map_err(|e| CliError { argument: None, message: format!("writing the report: {e}") })?;
     let disagreeing = report.controller_predictions.iter().flat_map(|p| &p.outputs).filter(|o| o.agrees == Some(false));
     for output in disagreeing {
