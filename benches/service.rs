@@ -5,11 +5,13 @@
 //! - the throughput of upload + analysis of 2000-sample 2×2 datasets (the paper's case), each
 //!   client uploading the CSV, submitting the analysis against the nominal Wood-Berry model and
 //!   polling until the report is stored, several clients at once;
-//! - the median time to upload (parse and store) a 10^6-row CSV.
+//! - the median time to upload (parse and store) a 10^6-row CSV;
+//! - the median time from the start of that upload to the analysis's report in the client's
+//!   hands: upload, submit, poll until it succeeded, the report read.
 //!
 //! The clients run on the same two cores as the server, so the throughput is that of the whole
-//! exchange, not of the server alone. `-- throughput` or `-- upload` runs one part (for
-//! profiling).
+//! exchange, not of the server alone. `-- throughput`, `-- upload` or `-- analysis` runs one
+//! part (for profiling).
 
 use mpmscope::api::{ServeSettings, Server};
 use serde_json::{Value, json};
@@ -54,8 +56,8 @@ impl Running {
 
     /// Uploads, submits the analysis (retrying after a 503) and waits for its report; reads
     /// the flagged submodels as a client would, without building a tree of the whole report.
-    async fn upload_and_analyse(&self) -> Vec<String> {
-        let dataset_id = self.upload(PAPER_CSV.to_string()).await;
+    async fn upload_and_analyse(&self, csv: String) -> Vec<String> {
+        let dataset_id = self.upload(csv).await;
         let request = json!({"dataset_id": dataset_id, "model": "wood-berry"});
         let location = loop {
             let response = self
@@ -129,13 +131,16 @@ async fn main() {
     if runs("upload") {
         large_upload(&running);
     }
+    if runs("analysis") {
+        large_analysis(&running);
+    }
     stop.send(()).expect("the server is still running");
     task.await.expect("the server task ends").expect("the server stops cleanly");
 }
 
 async fn throughput(running: &std::sync::Arc<Running>) {
     // Warm up (first analysis builds caches, SQLite pages).
-    running.upload_and_analyse().await;
+    running.upload_and_analyse(PAPER_CSV.to_string()).await;
 
     let (clients, per_client) = (8, 40);
     let started = Instant::now();
@@ -144,7 +149,7 @@ async fn throughput(running: &std::sync::Arc<Running>) {
         let running = std::sync::Arc::clone(running);
         handles.push(tokio::spawn(async move {
             for _ in 0..per_client {
-                let flagged = running.upload_and_analyse().await;
+                let flagged = running.upload_and_analyse(PAPER_CSV.to_string()).await;
                 assert_eq!(flagged, ["G11"], "the paper's mismatch found");
             }
         }));
@@ -171,4 +176,15 @@ fn large_upload(running: &std::sync::Arc<Running>) {
         tokio::task::block_in_place(|| runtime.block_on(async move { running.upload(csv).await }));
     });
     println!("  upload of a 10^6-row CSV ({megabytes:.0} MB), median of 5: {:>7.3} s", upload.as_secs_f64());
+}
+
+fn large_analysis(running: &std::sync::Arc<Running>) {
+    let csv = large_csv(1_000_000);
+    let whole = median(3, || {
+        let runtime = tokio::runtime::Handle::current();
+        let csv = csv.clone();
+        let running = std::sync::Arc::clone(running);
+        tokio::task::block_in_place(|| runtime.block_on(async move { running.upload_and_analyse(csv).await }));
+    });
+    println!("  upload + analysis + report of a 10^6-row CSV, median of 3: {:>7.3} s", whole.as_secs_f64());
 }
