@@ -13,7 +13,7 @@ use clap::{Parser, Subcommand};
 use crate::analysis::Method;
 use crate::api::ServeSettings;
 use crate::app::{AnalysisOptions, StoragePolicy, analysis_report};
-use crate::data::{CsvLimits, MissingMarkers, read_csv_marked, write_csv};
+use crate::data::{CsvLimits, MissingMarkers, read_csv_from, write_csv};
 use crate::detect::DecorrelationFamily;
 use crate::document::report::DEFAULT_METHOD;
 use crate::document::{
@@ -432,10 +432,14 @@ pub fn analyze_command(
     mut notes: impl std::io::Write,
 ) -> Result<(), CliError> {
     let model = load_model(&args.model, "model")?;
-    let bytes = std::fs::read(&args.data).map_err(|e| CliError::at("data", format!("{}: {e}", args.data.display())))?;
+    let unreadable = |e: &dyn std::fmt::Display| CliError::at("data", format!("{}: {e}", args.data.display()));
+    // Streamed: a large file costs the memory of its values, not of its text as well.
+    let file = std::fs::File::open(&args.data).map_err(|e| unreadable(&e))?;
+    let size = file.metadata().map_err(|e| unreadable(&e))?.len();
     let markers = args.missing.clone().map(MissingMarkers).unwrap_or_default();
-    let dataset = read_csv_marked(&bytes, None, &CsvLimits::default(), &markers)
-        .map_err(|e| CliError::at("data", format!("{}: {e}", args.data.display())))?;
+    let dataset =
+        read_csv_from(file, usize::try_from(size).unwrap_or(usize::MAX), None, &CsvLimits::default(), &markers)
+            .map_err(|e| unreadable(&e))?;
     let preparation =
         PreparationRequest { units: Some(args.units), resample: Some(args.resample), ..Default::default() };
     let paper = args.paper_options().settings().map_err(|e| CliError::at(paper_argument(&e.field), e.message))?;
@@ -445,11 +449,14 @@ pub fn analyze_command(
         paper,
         ..AnalysisOptions::default()
     };
-    let report = analysis_report(&dataset, &model, &options, None, &|_, _| {}).map_err(|e| {
+    let report = analysis_report(dataset, &model, &options, None, &|_, _| {}).map_err(|e| {
         let argument = if e.field.as_deref().is_some_and(|f| f.starts_with("model")) { "model" } else { "data" };
         CliError::at(argument, e.message.clone())
     })?;
-    serde_json::to_writer_pretty(out, &report)
+    // Standard output flushes at every line, and a pretty report has thousands of them.
+    let mut out = std::io::BufWriter::new(out);
+    serde_json::to_writer_pretty(&mut out, &report)
+        .and_then(|()| std::io::Write::flush(&mut out).map_err(serde_json::Error::io))
         .map_err(|e| CliError { argument: None, message: format!("writing the report: {e}") })?;
     let disagreeing = report.controller_predictions.iter().flat_map(|p| &p.outputs).filter(|o| o.agrees == Some(false));
     for output in disagreeing {

@@ -13,7 +13,7 @@ const G11_GAIN_CSV: &str = include_str!("fixtures/paper_case_g11_gain.csv");
 fn an_analysis_reports_each_stage_and_each_tested_output_row_in_order() {
     let dataset = read_csv(G11_GAIN_CSV.as_bytes(), None, &CsvLimits::default()).unwrap();
     let heard = Mutex::new(Vec::<(f64, String)>::new());
-    let report = analysis_report(&dataset, &wood_berry(), &AnalysisOptions::default(), None, &|share, stage| {
+    let report = analysis_report(dataset, &wood_berry(), &AnalysisOptions::default(), None, &|share, stage| {
         heard.lock().unwrap().push((share, stage.to_string()))
     })
     .unwrap();
