@@ -27,6 +27,7 @@ struct Run {
 
 /// Runs `args` with stdout to `output`, and waits for it with `wait4`, which reports the
 /// child's own peak memory (`getrusage` for all children would give the largest so far).
+#[expect(clippy::zombie_processes, reason = "wait4 reaps the child, which `Child::wait` would do without its rusage")]
 fn run(args: &[&str], output: &Path) -> Run {
     let stdout = File::create(output).expect("the scratch directory is writable");
     let start = Instant::now();
