@@ -14,6 +14,9 @@
 //! part (for profiling).
 
 use mpmscope::api::{ServeSettings, Server};
+use mpmscope::data::write_csv;
+use mpmscope::plant::{Submodel, wood_berry};
+use mpmscope::sim::{ClosedLoopSpec, run_closed_loop};
 use serde_json::{Value, json};
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
@@ -93,21 +96,18 @@ impl Running {
     }
 }
 
-/// The paper's CSV with its rows repeated until there are `rows` of them.
-fn large_csv(rows: usize) -> String {
-    let mut lines = PAPER_CSV.lines();
-    let header = lines.next().expect("a header");
-    let body: Vec<&str> = lines.collect();
-    let mut csv = String::with_capacity(rows * 100);
-    csv.push_str(header);
-    csv.push('\n');
-    for k in 0..rows {
-        let line = body[k % body.len()];
-        // The first column is the sample index: keep it increasing.
-        let rest = line.split_once(',').map_or("", |(_, rest)| rest);
-        csv.push_str(&format!("{k},{rest}\n"));
-    }
-    csv
+/// A record of `samples` samples of the paper's case (G11's gain 20 % low in the model) from
+/// the simulator, as CSV. A short record repeated would be periodic, which no plant's record
+/// is, and the analysis takes far longer on one (an open problem, not the service's cost).
+fn simulated_csv(samples: usize) -> String {
+    let model = wood_berry();
+    let Submodel::Fopdt(g11) = model.submodel(0, 0).clone() else { unreachable!("Wood-Berry's G11 is first order") };
+    let plant = model.with_submodel(0, 0, Submodel::fopdt(g11.gain / 0.8, g11.tau, g11.delay)).expect("a valid plant");
+    let spec = ClosedLoopSpec { plant, n_samples: samples, seed: 7, ..ClosedLoopSpec::for_model(model) };
+    let run = run_closed_loop(&spec).expect("the paper's loop runs");
+    let mut csv = Vec::new();
+    write_csv(&run.dataset, &mut csv).expect("writing to memory succeeds");
+    String::from_utf8(csv).expect("CSV is UTF-8")
 }
 
 #[tokio::main(flavor = "multi_thread")]
@@ -167,7 +167,7 @@ async fn throughput(running: &std::sync::Arc<Running>) {
 }
 
 fn large_upload(running: &std::sync::Arc<Running>) {
-    let csv = large_csv(1_000_000);
+    let csv = simulated_csv(1_000_000);
     let megabytes = csv.len() as f64 / 1e6;
     let upload = median(5, || {
         let runtime = tokio::runtime::Handle::current();
@@ -179,7 +179,7 @@ fn large_upload(running: &std::sync::Arc<Running>) {
 }
 
 fn large_analysis(running: &std::sync::Arc<Running>) {
-    let csv = large_csv(1_000_000);
+    let csv = simulated_csv(1_000_000);
     let whole = median(3, || {
         let runtime = tokio::runtime::Handle::current();
         let csv = csv.clone();
