@@ -128,11 +128,15 @@ async fn main() {
     if runs("throughput") {
         throughput(&running).await;
     }
-    if runs("upload") {
-        large_upload(&running);
-    }
-    if runs("analysis") {
-        large_analysis(&running);
+    // One record for both: simulating 10^6 samples takes longer than a run it serves.
+    let large = (runs("upload") || runs("analysis")).then(|| simulated_csv(1_000_000));
+    if let Some(csv) = large.as_deref() {
+        if runs("upload") {
+            large_upload(&running, csv);
+        }
+        if runs("analysis") {
+            large_analysis(&running, csv);
+        }
     }
     stop.send(()).expect("the server is still running");
     task.await.expect("the server task ends").expect("the server stops cleanly");
@@ -166,25 +170,23 @@ async fn throughput(running: &std::sync::Arc<Running>) {
     );
 }
 
-fn large_upload(running: &std::sync::Arc<Running>) {
-    let csv = simulated_csv(1_000_000);
+/// Runs `request` to its end from this synchronous closure on the bench's runtime.
+fn block_on<F: std::future::Future>(request: F) -> F::Output {
+    let runtime = tokio::runtime::Handle::current();
+    tokio::task::block_in_place(|| runtime.block_on(request))
+}
+
+fn large_upload(running: &std::sync::Arc<Running>, csv: &str) {
     let megabytes = csv.len() as f64 / 1e6;
     let upload = median(5, || {
-        let runtime = tokio::runtime::Handle::current();
-        let csv = csv.clone();
-        let running = std::sync::Arc::clone(running);
-        tokio::task::block_in_place(|| runtime.block_on(async move { running.upload(csv).await }));
+        block_on(running.upload(csv.to_string()));
     });
     println!("  upload of a 10^6-row CSV ({megabytes:.0} MB), median of 5: {:>7.3} s", upload.as_secs_f64());
 }
 
-fn large_analysis(running: &std::sync::Arc<Running>) {
-    let csv = simulated_csv(1_000_000);
+fn large_analysis(running: &std::sync::Arc<Running>, csv: &str) {
     let whole = median(3, || {
-        let runtime = tokio::runtime::Handle::current();
-        let csv = csv.clone();
-        let running = std::sync::Arc::clone(running);
-        tokio::task::block_in_place(|| runtime.block_on(async move { running.upload_and_analyse(csv).await }));
+        block_on(running.upload_and_analyse(csv.to_string()));
     });
     println!("  upload + analysis + report of a 10^6-row CSV, median of 3: {:>7.3} s", whole.as_secs_f64());
 }
