@@ -187,6 +187,7 @@ pub fn analyze_reporting(
                 model,
                 &held_out_extension,
                 &localisation.noise_models,
+                &localisation.load_steps,
                 n_identification..dataset.n_samples(),
             );
             Ok::<_, DetectError>((held_out_extension, improvement))

@@ -75,7 +75,8 @@ pub fn diagnose_flagged(
                 target,
                 &dataset.u,
                 &localisation.residuals,
-                &dataset.recorded(),
+                &localisation.judged(dataset),
+                &localisation.load_steps.level_breaks(),
             );
             row.rows = row.rows.within(0..n_samples);
             let structure = held.iter().fold(localisation.structure.clone(), |structure, &j| {

@@ -3,7 +3,7 @@
 use std::ops::Range;
 
 use crate::data::Dataset;
-use crate::detect::{demeaned_difference, model_predictions};
+use crate::detect::{LoadSteps, demeaned_difference, model_predictions};
 use crate::ident::NoiseModel;
 use crate::plant::{TfMatrix, discretise};
 use crate::signal::{Samples, Signals};
@@ -55,13 +55,16 @@ pub fn improvement(
     model: &TfMatrix,
     extended: &TfMatrix,
     noise_models: &[NoiseModel],
+    load_steps: &LoadSteps,
     held_out: Range<usize>,
 ) -> Improvement {
     let before = model_predictions(dataset, model);
     let after = before.plus(&extension_change(dataset, model, extended));
-    let recorded = dataset.recorded();
+    // A load step's transient is no more a measurement of the model than a filled-in sample.
+    let recorded = load_steps.judged(&dataset.recorded());
+    let breaks = load_steps.level_breaks();
     let innovations = |prediction: &Signals| {
-        let residuals = residuals(dataset, prediction, &recorded);
+        let residuals = residuals(dataset, prediction, &recorded, &breaks);
         noise_models.iter().map(|noise| noise.innovations(&residuals)).collect::<Vec<_>>()
     };
     let (innovations_before, innovations_after) = (innovations(&before), innovations(&after));
@@ -108,11 +111,11 @@ pub fn improvement(
     Improvement { held_out, outputs }
 }
 
-/// Every output's residual `y − prediction` less its mean on the `recorded` samples, over every
-/// sample: what the noise models were estimated on.
-fn residuals(dataset: &Dataset, prediction: &Signals, recorded: &Samples) -> Vec<Vec<f64>> {
+/// Every output's residual `y − prediction` less its level on the `recorded` samples between
+/// two of `level_breaks`, over every sample: what the noise models were estimated on.
+fn residuals(dataset: &Dataset, prediction: &Signals, recorded: &Samples, level_breaks: &[usize]) -> Vec<Vec<f64>> {
     (0..dataset.n_outputs())
-        .map(|i| demeaned_difference(dataset.y.channel(i), prediction.channel(i), recorded))
+        .map(|i| demeaned_difference(dataset.y.channel(i), prediction.channel(i), recorded, level_breaks))
         .collect()
 }
 

@@ -130,6 +130,25 @@ impl NoiseModel {
         z
     }
 
+    /// The residual this model makes of `innovations` on its own output, from rest: the
+    /// inverse of [`Self::filter`], `(1 + c q⁻¹) / ((1 − Σ_l a_{i,l} q^−l) D) ε`. It shows how
+    /// a burst of innovations moves the output's level and how long the move takes to settle.
+    pub fn colour(&self, innovations: &[f64]) -> Vec<f64> {
+        let own = &self.coefficients[self.output];
+        let mut v = innovations.to_vec();
+        for k in 0..v.len() {
+            v[k] += own.iter().enumerate().filter(|(l, _)| *l < k).map(|(l, a)| a * v[k - l - 1]).sum::<f64>();
+        }
+        let c = self.moving_average;
+        let mut w: Vec<f64> = (0..v.len()).map(|k| v[k] + if k > 0 { c * v[k - 1] } else { 0.0 }).collect();
+        if self.differenced {
+            for k in 1..w.len() {
+                w[k] += w[k - 1];
+            }
+        }
+        w
+    }
+
     /// What the other outputs' residuals predict of this output's prefiltered residual,
     /// `Σ_{o≠i} Σ_l a_{o,l} z_o(k − l)`, over every sample of `residuals`.
     pub fn cross_prediction(&self, residuals: &[Vec<f64>]) -> Vec<f64> {
@@ -318,6 +337,21 @@ mod tests {
         let model = fit_noise_model(&[w], 0, &(0..4000).into(), &NoiseModelSettings::default());
         assert!(model.differenced && model.order == 0 && model.moving_average == 0.0, "{model:?}");
         assert_eq!(model.filter(&[1.0, 0.0, 0.0]), vec![1.0, -1.0, 0.0]);
+    }
+
+    #[test]
+    fn colouring_innovations_undoes_the_whitening_filter() {
+        let model = NoiseModel {
+            output: 0,
+            differenced: true,
+            moving_average: -0.6,
+            order: 2,
+            coefficients: vec![vec![0.5, -0.2]],
+            innovation_variance: 1.0,
+        };
+        let e = white(300, 4);
+        let back = model.filter(&model.colour(&e));
+        assert!(back.iter().zip(&e).all(|(b, e)| (b - e).abs() < 1e-9));
     }
 
     #[test]

@@ -138,7 +138,7 @@ impl RowProblem<'_> {
     }
 }
 
-/// The target fitted by every free submodel but one and a constant.
+/// The target fitted by every free submodel but one, the levels and a constant.
 struct OthersFit {
     others: Vec<usize>,
     factor: Cholesky,
@@ -152,7 +152,7 @@ impl FitState<'_, '_> {
     fn others_fit(&self, j: usize) -> Option<OthersFit> {
         let rows = &self.rows;
         let target = &self.free_target;
-        let others: Vec<usize> = self.free.iter().copied().filter(|&k| k != j).collect();
+        let others: Vec<usize> = self.gain_columns.iter().copied().filter(|&k| k != j).collect();
         let columns: Vec<&[f64]> = others.iter().map(|&k| &self.current.x[k][..]).collect();
         let p = columns.len() + 1;
         let mut gram = DMatrix::<f64>::zeros(p, p);

@@ -20,7 +20,7 @@ enum Side {
 }
 
 /// `JᵀJ`, `Jᵀr` and the RSS at one point; the parameter vector is
-/// `[gain_j…, (ln_tau_j, delay_j)…, offset]` over the free submodels. The products are over
+/// `[gain_j…, level…, (ln_tau_j, delay_j)…, offset]` over the free submodels and the levels. The products are over
 /// the raw columns: the parameters' (delays differentiated from above), then the derivative
 /// from below of each delay at a kink, then the constant.
 pub(super) struct Linearisation {
@@ -105,7 +105,7 @@ impl FitState<'_, '_> {
             fill_residual(
                 &mut self.residual,
                 &self.free_target,
-                &self.free,
+                &self.gain_columns,
                 gains,
                 self.offset,
                 &columns.x,
@@ -113,8 +113,8 @@ impl FitState<'_, '_> {
             );
             self.residual_current = true;
         }
-        let mut raw: Vec<&[f64]> = self.free.iter().map(|&j| &columns.x[j][..]).collect();
-        let mut scale: Vec<f64> = vec![1.0; self.free.len()];
+        let mut raw: Vec<&[f64]> = self.gain_columns.iter().map(|&j| &columns.x[j][..]).collect();
+        let mut scale: Vec<f64> = vec![1.0; self.gain_columns.len()];
         let mut kinked = Vec::new();
         for &j in &self.free {
             if let Freedom::Free { with_tau: true } = self.freedom[j] {

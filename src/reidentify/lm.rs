@@ -20,6 +20,9 @@ pub(super) struct FitState<'p, 'a> {
     pub(super) n_params: usize,
     pub(super) freedom: Vec<Freedom>,
     pub(super) free: Vec<usize>,
+    /// Every column whose coefficient enters linearly: the free submodels' responses (`free`,
+    /// in order), then the levels the rows can estimate (at `freedom.len() + break`).
+    pub(super) gain_columns: Vec<usize>,
     pub(super) gains: Vec<f64>,
     pub(super) dynamics: Vec<Dynamics>,
     pub(super) offset: f64,
@@ -70,7 +73,10 @@ impl<'p, 'a> FitState<'p, 'a> {
             }
         }
         let free: Vec<usize> = (0..n).filter(|&j| freedom[j] != Freedom::Fixed).collect();
-        let mut current = Columns::new(&freedom, horizon);
+        let levels = problem.active_levels(&rows);
+        let gain_columns: Vec<usize> = free.iter().copied().chain(levels.iter().map(|&k| n + k)).collect();
+        gains.resize(n + problem.level_breaks.len(), 0.0);
+        let mut current = Columns::new(&freedom, horizon).with_levels(problem.level_columns(), &levels, horizon);
         // A start a grid search will move from needs only its responses, which the grid has;
         // the derivatives follow once the search has settled.
         let mut derivatives_current = true;
@@ -87,13 +93,14 @@ impl<'p, 'a> FitState<'p, 'a> {
                 None => simulate_columns(problem, j, dynamics[j], &mut current),
             }
         }
-        let trial = Columns::new(&freedom, horizon);
+        let trial = Columns::new(&freedom, horizon).with_levels(problem.level_columns(), &levels, horizon);
         let mut state = Self {
             problem,
             rows,
             n_params,
             freedom,
             free,
+            gain_columns,
             gains,
             dynamics,
             offset: 0.0,
@@ -114,7 +121,15 @@ impl<'p, 'a> FitState<'p, 'a> {
 
     fn mean_offset(&mut self) -> f64 {
         let (gains, offset) = (self.gains.clone(), 0.0);
-        fill_residual(&mut self.residual, &self.free_target, &self.free, &gains, offset, &self.current.x, &self.rows);
+        fill_residual(
+            &mut self.residual,
+            &self.free_target,
+            &self.gain_columns,
+            &gains,
+            offset,
+            &self.current.x,
+            &self.rows,
+        );
         self.residual_current = false;
         sum_on(&self.residual, &self.rows) / self.rows.len() as f64
     }
@@ -124,7 +139,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         fill_residual(
             &mut self.residual,
             &self.free_target,
-            &self.free,
+            &self.gain_columns,
             &gains,
             self.offset,
             &self.current.x,
@@ -134,12 +149,12 @@ impl<'p, 'a> FitState<'p, 'a> {
         dot_on(&self.residual, &self.residual, &self.rows)
     }
 
-    /// The normal equations of the gains and the offset for the current responses, free
-    /// submodels in `free` order and the constant last.
+    /// The normal equations of the gains and the offset for the current responses, columns in
+    /// `gain_columns` order and the constant last.
     fn normal_equations(&self) -> NormalEquations {
         let rows = &self.rows;
         let target = &self.free_target;
-        let columns: Vec<&[f64]> = self.free.iter().map(|&j| &self.current.x[j][..]).collect();
+        let columns: Vec<&[f64]> = self.gain_columns.iter().map(|&j| &self.current.x[j][..]).collect();
         let p = columns.len() + 1;
         let mut gram = DMatrix::<f64>::zeros(p, p);
         let mut rhs = DVector::<f64>::zeros(p);
@@ -161,20 +176,33 @@ impl<'p, 'a> FitState<'p, 'a> {
     pub(super) fn solve_linear(&mut self) -> Option<(Vec<f64>, f64, f64)> {
         let equations = self.normal_equations();
         let theta = solve_scaled(&equations.gram, &equations.rhs)?;
-        let p = self.free.len() + 1;
+        let p = self.gain_columns.len() + 1;
         let mut gains = self.gains.clone();
-        for (c, &j) in self.free.iter().enumerate() {
+        for (c, &j) in self.gain_columns.iter().enumerate() {
             gains[j] = theta[c];
         }
         let offset = theta[p - 1];
-        fill_residual(&mut self.residual, &self.free_target, &self.free, &gains, offset, &self.current.x, &self.rows);
+        fill_residual(
+            &mut self.residual,
+            &self.free_target,
+            &self.gain_columns,
+            &gains,
+            offset,
+            &self.current.x,
+            &self.rows,
+        );
         self.residual_current = false;
         Some((gains, offset, dot_on(&self.residual, &self.residual, &self.rows)))
     }
 
     pub(super) fn levenberg_marquardt(&mut self, settings: &RowFitSettings) {
         if self.free.is_empty() {
-            self.offset = self.mean_offset();
+            // Only the levels and the offset are left, and they enter linearly.
+            if self.gain_columns.is_empty() {
+                self.offset = self.mean_offset();
+            } else if let Some((gains, offset, _)) = self.solve_linear() {
+                (self.gains, self.offset) = (gains, offset);
+            }
             self.rss = self.residual_sum_of_squares();
             return;
         }
@@ -205,7 +233,7 @@ impl<'p, 'a> FitState<'p, 'a> {
                 fill_residual(
                     &mut self.residual,
                     &self.free_target,
-                    &self.free,
+                    &self.gain_columns,
                     &gains,
                     offset,
                     &self.trial.x,
@@ -244,11 +272,11 @@ impl<'p, 'a> FitState<'p, 'a> {
     fn stepped(&self, step: &DVector<f64>) -> (Vec<f64>, Vec<Dynamics>, f64, bool) {
         let mut gains = self.gains.clone();
         let mut dynamics = self.dynamics.clone();
-        for (c, &j) in self.free.iter().enumerate() {
+        for (c, &j) in self.gain_columns.iter().enumerate() {
             gains[j] += step[c];
         }
         let ts = self.problem.model.ts();
-        let mut column = self.free.len();
+        let mut column = self.gain_columns.len();
         let mut whole = true;
         for &j in &self.free {
             let lowest = -self.problem.model.submodel(self.problem.output, j).delay();
@@ -305,7 +333,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         };
         let perturbations = self.perturbations();
         let mut std_errors = vec![None; n];
-        let mut column = self.free.len();
+        let mut column = self.gain_columns.len();
         for (c, &j) in self.free.iter().enumerate() {
             let se = |col: usize| covariance.as_ref().map_or(f64::NAN, |cov| cov[(col, col)].max(0.0).sqrt());
             let mut error = Perturbation { gain_factor: se(c), tau_factor: 0.0, added_delay: 0.0 };
@@ -331,10 +359,18 @@ impl<'p, 'a> FitState<'p, 'a> {
         }
     }
 
-    /// The fitted output over every sample: held responses, free responses and the offset.
+    /// The fitted output over every sample: held responses, free responses, the levels and
+    /// the offset.
     fn prediction(&self) -> Vec<f64> {
         let n_all = self.problem.target.len();
         let mut prediction = vec![self.offset; n_all];
+        let n = self.freedom.len();
+        for &j in self.gain_columns.iter().filter(|&&j| j >= n) {
+            let g = self.gains[j];
+            for (p, x) in prediction.iter_mut().zip(&self.problem.level_columns()[j - n]) {
+                *p += g * x;
+            }
+        }
         for j in 0..self.freedom.len() {
             if self.freedom[j] == Freedom::Fixed {
                 for (p, x) in prediction.iter_mut().zip(self.problem.held_response(j)) {

@@ -78,7 +78,8 @@ pub struct FittedRow {
     pub rss: f64,
     /// Samples the fit's error counts.
     pub n_rows: usize,
-    /// Parameters estimated, the offset included (what the F tests' degrees of freedom count).
+    /// Parameters estimated, the offset and the levels included (what the F tests' degrees of
+    /// freedom count).
     pub n_params: usize,
     /// The fitted output over every sample (not only the fitted rows).
     pub prediction: Vec<f64>,
@@ -114,6 +115,11 @@ pub struct RowProblem<'a> {
     /// The model's own response of each input over every sample, computed on first use: what
     /// a held submodel contributes.
     held: Vec<OnceCell<Vec<f64>>>,
+    /// Samples at which the row's level may jump (a load that steps), in increasing order:
+    /// each adds a level, estimated with the gains.
+    level_breaks: Vec<usize>,
+    /// `1` from each break on and `0` before it, over every sample, built on first use.
+    level_columns: OnceCell<Vec<Vec<f64>>>,
 }
 
 impl<'a> RowProblem<'a> {
@@ -127,7 +133,27 @@ impl<'a> RowProblem<'a> {
         rows: impl Into<Samples>,
     ) -> Self {
         let held = (0..model.n_inputs()).map(|_| OnceCell::new()).collect();
-        Self { model, output, target, u, rows: rows.into(), structure: model, start_grid: OnceCell::new(), held }
+        Self {
+            model,
+            output,
+            target,
+            u,
+            rows: rows.into(),
+            structure: model,
+            start_grid: OnceCell::new(),
+            held,
+            level_breaks: Vec::new(),
+            level_columns: OnceCell::new(),
+        }
+    }
+
+    /// The same problem with a level of its own after each of `breaks` (sample indices): where
+    /// a load stepped, its transient left out of the rows, and the row's level after it is
+    /// unknown. The breaks must lie outside the rows.
+    pub fn with_level_breaks(mut self, breaks: &[usize]) -> Self {
+        self.level_breaks = breaks.to_vec();
+        self.level_columns = OnceCell::new();
+        self
     }
 
     /// The same problem with free submodels fitted in `structure`'s submodels (same size).
@@ -135,7 +161,31 @@ impl<'a> RowProblem<'a> {
     where
         'a: 'b,
     {
-        RowProblem { structure, ..RowProblem::new(self.model, self.output, self.target, self.u, self.rows.clone()) }
+        let problem = RowProblem::new(self.model, self.output, self.target, self.u, self.rows.clone());
+        RowProblem { structure, ..problem.with_level_breaks(&self.level_breaks) }
+    }
+
+    /// The levels a fit on `rows` can estimate: each break whose stretch (up to the next break)
+    /// holds rows, less the first of them when no row lies before it (the offset is that level).
+    fn active_levels(&self, rows: &Samples) -> Vec<usize> {
+        let n = self.target.len();
+        let stretch_has_rows = |from: usize, to: usize| !rows.within(from..to).is_empty();
+        let first = self.level_breaks.first().copied().unwrap_or(n);
+        let mut active: Vec<usize> = (0..self.level_breaks.len())
+            .filter(|&k| stretch_has_rows(self.level_breaks[k], self.level_breaks.get(k + 1).copied().unwrap_or(n)))
+            .collect();
+        if !stretch_has_rows(0, first) && !active.is_empty() {
+            active.remove(0);
+        }
+        active
+    }
+
+    /// The step column of each level break over every sample.
+    fn level_columns(&self) -> &[Vec<f64>] {
+        self.level_columns.get_or_init(|| {
+            let n = self.target.len();
+            self.level_breaks.iter().map(|&b| (0..n).map(|k| if k >= b { 1.0 } else { 0.0 }).collect()).collect()
+        })
     }
 
     /// The model with the submodels free fits perturb.
@@ -234,14 +284,16 @@ impl RowProblem<'_> {
             let own = self.model.submodel(self.output, j);
             !matches!(own, Submodel::Zero) && self.structure_submodel(j) != own
         };
-        let n_params = 1 + freedom
-            .iter()
-            .enumerate()
-            .map(|(j, f)| match f {
-                Freedom::Fixed => 0,
-                Freedom::Free { with_tau } => 2 + usize::from(*with_tau) + usize::from(shape_chosen(j)),
-            })
-            .sum::<usize>();
+        let n_params = 1
+            + self.active_levels(&self.rows).len()
+            + freedom
+                .iter()
+                .enumerate()
+                .map(|(j, f)| match f {
+                    Freedom::Fixed => 0,
+                    Freedom::Free { with_tau } => 2 + usize::from(*with_tau) + usize::from(shape_chosen(j)),
+                })
+                .sum::<usize>();
         let found = self.rows.len();
         if found < n_params + 10 {
             return Err(ReidentifyError::TooFewSamples { output: self.output + 1, needed: n_params + 10, found });

@@ -48,6 +48,15 @@ impl Columns {
             segment: vec![None; n],
         }
     }
+
+    /// The columns with the step column of each `active` level after the inputs' (at
+    /// `inputs + break`; empty for the others), over `horizon` samples.
+    pub(super) fn with_levels(mut self, levels: &[Vec<f64>], active: &[usize], horizon: usize) -> Self {
+        for (k, level) in levels.iter().enumerate() {
+            self.x.push(if active.contains(&k) { level[..horizon].to_vec() } else { Vec::new() });
+        }
+        self
+    }
 }
 
 /// `sub` sampled every `ts` and driven by `u` from rest: the closed form for a first-order lag,

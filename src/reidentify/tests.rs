@@ -53,6 +53,36 @@ fn noise_free_row_recovers_gain_tau_and_fractional_delay() {
 }
 
 #[test]
+fn levels_that_jump_at_the_breaks_are_fitted_with_the_submodels() {
+    // A load that stepped twice, its transients left out of the rows: the row's level is
+    // unknown after each break, and a noise-free row still gives the plant's parameters back.
+    let p11 = Perturbation { gain_factor: 1.25, tau_factor: 0.8, added_delay: 1.0 };
+    let (model, mut y, u) = row_one_data(p11, Perturbation::default(), 0.0);
+    let (breaks, levels) = ([500, 1100], [0.3, -0.45]);
+    for (k, v) in y.iter_mut().enumerate() {
+        *v += 0.1 + breaks.iter().zip(levels).filter(|(b, _)| k >= **b).map(|(_, l)| l).sum::<f64>();
+    }
+    let rows = Samples::range(0..y.len()).without(&[500..540, 1100..1140]);
+    let problem = RowProblem::new(&model, 0, &y, &u, rows.clone()).with_level_breaks(&breaks);
+    let fit = problem.fit(&[], None, &RowFitSettings::default()).unwrap();
+    let got = fit.perturbations[0];
+    assert!((got.gain_factor - 1.25).abs() < 1e-6 && (got.tau_factor - 0.8).abs() < 1e-6, "{got:?}");
+    assert!((got.added_delay - 1.0).abs() < 1e-5, "{got:?}");
+    assert!(fit.rss < 1e-12, "rss {}", fit.rss);
+    // Two levels beyond the offset, counted as parameters.
+    let without = RowProblem::new(&model, 0, &y, &u, rows.clone()).fit(&[], None, &RowFitSettings::default()).unwrap();
+    assert_eq!(fit.n_params, without.n_params + 2);
+    assert!(without.rss > 1.0, "a single offset cannot follow the steps: {}", without.rss);
+    // The prediction carries the levels, on every row.
+    assert!(rows.iter().all(|k| (fit.prediction[k] - y[k]).abs() < 1e-6));
+    // A level whose stretch holds no row is not estimated: rows that end before the second break.
+    let early = RowProblem::new(&model, 0, &y, &u, rows.within(0..1000)).with_level_breaks(&breaks);
+    let fit = early.fit(&[], None, &RowFitSettings::default()).unwrap();
+    assert_eq!(fit.n_params, without.n_params + 1);
+    assert!(fit.rss < 1e-12, "rss {}", fit.rss);
+}
+
+#[test]
 fn holding_a_wrong_submodel_costs_far_more_than_holding_a_right_one() {
     let p11 = Perturbation { gain_factor: 1.3, ..Perturbation::default() };
     let (model, y, u) = row_one_data(p11, Perturbation::default(), 0.01);

@@ -86,6 +86,24 @@ impl Samples {
         Self { runs }
     }
 
+    /// The samples that lie in none of `ranges` (sorted and disjoint, as the runs are).
+    pub fn without(&self, ranges: &[Range<usize>]) -> Self {
+        let mut runs = Vec::with_capacity(self.runs.len() + ranges.len());
+        for run in &self.runs {
+            let mut start = run.start;
+            for cut in ranges.iter().filter(|c| c.start < run.end && c.end > run.start) {
+                if cut.start > start {
+                    runs.push(start..cut.start);
+                }
+                start = start.max(cut.end);
+            }
+            if start < run.end {
+                runs.push(start..run.end);
+            }
+        }
+        Self { runs }
+    }
+
     /// The first `count` samples of the set (all of them if it holds fewer).
     pub fn leading(&self, count: usize) -> Self {
         let mut left = count;
@@ -158,6 +176,14 @@ mod tests {
         assert_eq!(clean.trimmed(0), clean);
         assert_eq!(clean.restarted(1, 3).runs(), &[1..3, 7..8]);
         assert_eq!(Samples::range(2..9).restarted(1, 3), Samples::range(5..9));
+    }
+
+    #[test]
+    fn cut_ranges_leave_the_samples_on_either_side() {
+        let set = Samples::clean(&(0..30).map(|k| (10..12).contains(&k)).collect::<Vec<_>>());
+        let cut = set.without(&[3..5, 11..15, 25..40]);
+        assert_eq!(cut.runs(), &[0..3, 5..10, 15..25]);
+        assert_eq!(set.without(&[]), set);
     }
 
     #[test]

@@ -29,6 +29,7 @@ mod f_test;
 mod noise;
 mod robust;
 mod rows;
+mod steps;
 
 use f_test::{TestLimits, test_row};
 use noise::{NoiseRounds, noise_models};
@@ -36,6 +37,7 @@ use robust::{RobustRow, sum_of_squares};
 pub(crate) use rows::demeaned_difference;
 use rows::with_enriched_row;
 pub use rows::{WhitenedRow, check_dimensions, fit_row, model_predictions, row_targets};
+pub use steps::LoadSteps;
 
 /// How the localisation fits and tests each output row.
 #[derive(Debug, Clone, PartialEq)]
@@ -136,9 +138,17 @@ pub struct Localisation {
     /// The model with the richer submodels the structure tests called for: what `rows` and
     /// every `estimate` are relative to.
     pub structure: TfMatrix,
+    /// The steps of an unmeasured load the fits and tests left out, with a level after each.
+    pub load_steps: LoadSteps,
 }
 
 impl Localisation {
+    /// The samples of `dataset` the fits and tests read: the recorded ones outside the load
+    /// steps' transients.
+    pub fn judged(&self, dataset: &Dataset) -> Samples {
+        self.load_steps.judged(&dataset.recorded())
+    }
+
     /// `(output, input)` pairs, 0-based, row by row.
     pub fn flagged(&self) -> Vec<(usize, usize)> {
         self.tests.iter().flatten().filter(|t| t.flagged).map(|t| (t.output, t.input)).collect()
@@ -207,15 +217,17 @@ pub fn localise_reporting(
     let per_test_alpha = settings.family_alpha / n_tests as f64;
     let targets = row_targets(dataset, model);
     let recorded = dataset.recorded();
-    let NoiseRounds { noise: noise_models, residuals, perturbations: starts } =
+    let NoiseRounds { noise: noise_models, residuals, perturbations: starts, steps: load_steps } =
         noise_models(model, &targets, &dataset.u, &recorded, settings)?;
+    let judged = load_steps.judged(&recorded);
+    let breaks = load_steps.level_breaks();
     // Each row's fits read only that row's submodels, so the rows are fitted side by side on
     // the work-stealing pool; results (and the first error) are taken in row order.
     let fitted: Vec<Result<LocalisedRow, DetectError>> = targets
         .par_iter()
         .enumerate()
         .map(|(i, target)| {
-            let row = WhitenedRow::new(&noise_models[i], target, &dataset.u, &residuals, &recorded);
+            let row = WhitenedRow::new(&noise_models[i], target, &dataset.u, &residuals, &judged, &breaks);
             let start = starts.get(i).map(Vec::as_slice);
             let outcome =
                 localise_row(&row, start, model, i, per_test_alpha, settings, settings.noise_model.is_some())?;
@@ -227,7 +239,7 @@ pub fn localise_reporting(
                         target,
                         &dataset.u,
                         &residuals,
-                        &recorded,
+                        (&judged, &breaks),
                         per_test_alpha,
                         settings,
                         noise_settings,
@@ -260,6 +272,7 @@ pub fn localise_reporting(
         noise_models,
         residuals,
         structure,
+        load_steps,
     })
 }
 
@@ -297,7 +310,7 @@ fn localise_row(
     robust: bool,
 ) -> Result<RowOutcome, DetectError> {
     let settings = &localise.fit;
-    let problem = RowProblem::new(model, i, &row.target, &row.u, row.rows.clone());
+    let problem = row.problem(model, i, None);
     let first = problem.fit(&[], start, settings)?;
     // The restricted fits of the tests also repair a free fit stuck in a local minimum, so the
     // structure is judged on the repaired fit: a local minimum's leftover is not a shape the
@@ -341,14 +354,14 @@ fn refit_enriched_row(
     target: &[f64],
     u: &Signals,
     residuals: &[Vec<f64>],
-    recorded: &Samples,
+    (judged, breaks): (&Samples, &[usize]),
     per_test_alpha: f64,
     settings: &LocaliseSettings,
     noise_settings: &NoiseModelSettings,
 ) -> Result<(RowOutcome, (NoiseModel, Vec<f64>)), DetectError> {
     let n = target.len();
     let white = NoiseModel::white(i, residuals.len());
-    let raw = WhitenedRow::new(&white, target, u, residuals, recorded);
+    let raw = WhitenedRow::new(&white, target, u, residuals, judged, breaks);
     let limits = TestLimits {
         alpha: per_test_alpha,
         max_detectable_gain_change: settings.max_detectable_gain_change,
@@ -361,13 +374,13 @@ fn refit_enriched_row(
         let structure = with_enriched_row(model.clone(), i, outcome.enriched.iter().cloned());
         let response =
             RowProblem::new(model, i, target, u, 0..n).with_structure(&structure).response(&outcome.full.perturbations);
-        row_residuals[i] = demeaned_difference(target, &response, recorded);
-        noise = fit_noise_model(&row_residuals, i, recorded, noise_settings);
+        row_residuals[i] = demeaned_difference(target, &response, judged, breaks);
+        noise = fit_noise_model(&row_residuals, i, judged, noise_settings);
         if noise.is_white() {
             break;
         }
-        let row = WhitenedRow::new(&noise, target, u, &row_residuals, recorded);
-        let base = RowProblem::new(model, i, &row.target, &row.u, row.rows.clone());
+        let row = WhitenedRow::new(&noise, target, u, &row_residuals, judged, breaks);
+        let base = row.problem(model, i, None);
         let problem = base.with_structure(&structure);
         let start = problem.fit_best_of(&[], &[Some(&outcome.full.perturbations), None], &settings.fit)?;
         let (full, mut tests) = match RobustRow::huber(&row, model, &structure, i, &[], &start, &settings.fit)? {

@@ -3,10 +3,10 @@
 use rayon::prelude::*;
 
 use super::rows::{WhitenedRow, row_residuals};
+use super::steps::{LoadSteps, find_load_steps};
 use super::{DetectError, LocaliseSettings, NOISE_MODEL_ROUNDS};
 use crate::ident::{NoiseModel, fit_noise_model};
 use crate::plant::{Perturbation, TfMatrix};
-use crate::reidentify::RowProblem;
 use crate::signal::{Samples, Signals};
 
 /// What the alternation of noise models and fits leaves for the tests.
@@ -17,10 +17,14 @@ pub(super) struct NoiseRounds {
     pub(super) residuals: Vec<Vec<f64>>,
     /// Each row's last free fit: where the tests' own free fit starts.
     pub(super) perturbations: Vec<Vec<Perturbation>>,
+    /// The load steps found, whose transients the fits and tests leave out.
+    pub(super) steps: LoadSteps,
 }
 
 /// The noise model of every row, starting from output-error fits and alternating with fits of
-/// the whitened rows ([`NOISE_MODEL_ROUNDS`]); with the residuals of the last fits.
+/// the whitened rows ([`NOISE_MODEL_ROUNDS`]); with the residuals of the last fits. When the
+/// last noise models show load steps ([`find_load_steps`]), the alternation starts again with
+/// their transients left out and a level after each.
 pub(super) fn noise_models(
     model: &TfMatrix,
     targets: &[Vec<f64>],
@@ -30,21 +34,42 @@ pub(super) fn noise_models(
 ) -> Result<NoiseRounds, DetectError> {
     let white = || (0..targets.len()).map(|i| NoiseModel::white(i, targets.len())).collect::<Vec<_>>();
     let Some(noise_settings) = &settings.noise_model else {
-        return Ok(NoiseRounds { noise: white(), residuals: Vec::new(), perturbations: Vec::new() });
+        return Ok(NoiseRounds {
+            noise: white(),
+            residuals: Vec::new(),
+            perturbations: Vec::new(),
+            steps: LoadSteps::default(),
+        });
     };
+    let mut steps = LoadSteps::default();
+    let mut judged = recorded.clone();
     let mut noise = white();
     // The noise model each row's last fit whitened with: a row whose new model is the same
     // needs no new fit, and once no row needs one the residuals, and so the models, are final.
     let mut fitted_with = white();
     let mut perturbations: Vec<Vec<Perturbation>> = Vec::new();
-    for round in 0..=NOISE_MODEL_ROUNDS {
+    let mut round = 0;
+    loop {
+        let breaks = steps.level_breaks();
         let residuals =
-            if round == 0 { Vec::new() } else { row_residuals(model, targets, u, &perturbations, recorded) };
+            if round == 0 { Vec::new() } else { row_residuals(model, targets, u, &perturbations, &judged, &breaks) };
         if round > 0 {
-            noise = (0..targets.len()).map(|i| fit_noise_model(&residuals, i, recorded, noise_settings)).collect();
+            noise = (0..targets.len()).map(|i| fit_noise_model(&residuals, i, &judged, noise_settings)).collect();
         }
         if round == NOISE_MODEL_ROUNDS || (round > 0 && noise == fitted_with) {
-            return Ok(NoiseRounds { noise, residuals, perturbations });
+            // Steps are looked for once the fits are prediction-error fits: an output-error
+            // fit takes part of the load for plant dynamics, and its misfit at every setpoint
+            // change would look like a step that lasts until the next one.
+            let found =
+                if steps.is_empty() { find_load_steps(&residuals, &noise, &judged) } else { LoadSteps::default() };
+            if found.is_empty() {
+                return Ok(NoiseRounds { noise, residuals, perturbations, steps });
+            }
+            judged = found.judged(recorded);
+            steps = found;
+            (noise, fitted_with, round) = (white(), white(), 0);
+            perturbations.clear();
+            continue;
         }
         let previous = std::mem::take(&mut perturbations);
         perturbations = targets
@@ -54,8 +79,8 @@ pub(super) fn noise_models(
                 if let Some(p) = previous.get(i).filter(|_| noise[i] == fitted_with[i]) {
                     return Ok(p.clone());
                 }
-                let row = WhitenedRow::new(&noise[i], target, u, &residuals, recorded);
-                let problem = RowProblem::new(model, i, &row.target, &row.u, row.rows.clone());
+                let row = WhitenedRow::new(&noise[i], target, u, &residuals, &judged, &breaks);
+                let problem = row.problem(model, i, None);
                 let starts: Vec<Option<&[Perturbation]>> = match previous.get(i) {
                     Some(p) => vec![Some(p.as_slice()), None],
                     None => vec![None],
@@ -64,6 +89,6 @@ pub(super) fn noise_models(
             })
             .collect::<Result<_, DetectError>>()?;
         fitted_with.clone_from(&noise);
+        round += 1;
     }
-    unreachable!("the last round returns")
 }

@@ -5,7 +5,7 @@ use super::f_test::{TestLimits, test_row};
 use super::rows::WhitenedRow;
 use super::{DetectError, SubmodelTest};
 use crate::plant::TfMatrix;
-use crate::reidentify::{FittedRow, RowFitSettings, RowProblem};
+use crate::reidentify::{FittedRow, RowFitSettings};
 use crate::signal::Samples;
 use crate::signal::robust::{self, HUBER_CLIP, robust_scale};
 
@@ -41,7 +41,7 @@ impl RobustRow {
         let mut robust = None;
         for _ in 0..HUBER_ROUNDS {
             let (target, variance_inflation) = huber_pseudo_observations(&row.target, &prediction, rows);
-            let base = RowProblem::new(model, i, &target, &row.u, rows.clone());
+            let base = row.problem(model, i, Some(&target));
             let fit = base.with_structure(structure).fit(held, Some(&start), settings)?;
             (prediction, start) = (fit.prediction.clone(), fit.perturbations.clone());
             robust = Some(Self { target, fit, variance_inflation });
@@ -59,7 +59,7 @@ impl RobustRow {
         limits: TestLimits,
         settings: &RowFitSettings,
     ) -> Result<(FittedRow, Vec<SubmodelTest>), DetectError> {
-        let base = RowProblem::new(model, i, &self.target, &row.u, row.rows.clone());
+        let base = row.problem(model, i, Some(&self.target));
         let limits = TestLimits { variance_inflation: self.variance_inflation, ..limits };
         test_row(&base.with_structure(structure), self.fit, &limits, settings)
     }

@@ -76,14 +76,27 @@ pub struct WhitenedRow {
     /// filter window holds no gap and that the filter has forgotten the gaps by
     /// ([`NoiseModel::settling`]).
     pub rows: Samples,
+    /// Where the row's level may jump (the load steps' breaks): none under a differenced
+    /// noise model, whose filter removes every level.
+    pub level_breaks: Vec<usize>,
 }
 
 impl WhitenedRow {
-    /// The row on the `recorded` samples (the others were filled in and carry no output).
-    pub fn new(noise: &NoiseModel, target: &[f64], u: &Signals, residuals: &[Vec<f64>], recorded: &Samples) -> Self {
+    /// The row on the `recorded` samples (the others were filled in, or lie in a load step's
+    /// transient, and carry no output the fit can use), its level free to jump at
+    /// `level_breaks`.
+    pub fn new(
+        noise: &NoiseModel,
+        target: &[f64],
+        u: &Signals,
+        residuals: &[Vec<f64>],
+        recorded: &Samples,
+        level_breaks: &[usize],
+    ) -> Self {
         let rows = noise.innovation_rows(recorded);
+        let level_breaks = if noise.differenced { Vec::new() } else { level_breaks.to_vec() };
         if noise.is_white() {
-            return Self { target: target.to_vec(), u: u.clone(), rows };
+            return Self { target: target.to_vec(), u: u.clone(), rows, level_breaks };
         }
         let mut filtered = noise.filter(target);
         for (t, c) in filtered.iter_mut().zip(noise.cross_prediction(residuals)) {
@@ -92,7 +105,14 @@ impl WhitenedRow {
         let channels = u.channels().iter().map(|c| noise.filter(c)).collect();
         // Filtering keeps the channel count and the length, so the signals are well formed.
         let u = Signals::from_channels(channels).expect("filtered channels keep their shape");
-        Self { target: filtered, u, rows }
+        Self { target: filtered, u, rows, level_breaks }
+    }
+
+    /// The problem of fitting row `i` of `model` to this row's data, or to `target` in its
+    /// place (a robust fit's pseudo-observations).
+    pub fn problem<'a>(&'a self, model: &'a TfMatrix, i: usize, target: Option<&'a [f64]>) -> RowProblem<'a> {
+        let target = target.unwrap_or(&self.target);
+        RowProblem::new(model, i, target, &self.u, self.rows.clone()).with_level_breaks(&self.level_breaks)
     }
 }
 
@@ -109,7 +129,7 @@ pub fn fit_row(
     start: Option<&[Perturbation]>,
     settings: &RowFitSettings,
 ) -> Result<FittedRow, DetectError> {
-    let problem = RowProblem::new(model, i, &row.target, &row.u, row.rows.clone());
+    let problem = row.problem(model, i, None);
     let problem = problem.with_structure(structure);
     let fit = problem.fit(held, start, settings)?;
     let fit = if held.is_empty() { fit } else { refit_shapes_when_held(&problem, held, fit, settings) };
@@ -119,21 +139,22 @@ pub fn fit_row(
     })
 }
 
-/// Each row's residual `y_i − Σ_j G'_ij u_j − mean` at `perturbations`, over every sample (the
-/// mean over the `recorded` ones).
+/// Each row's residual `y_i − Σ_j G'_ij u_j − level` at `perturbations`, over every sample
+/// (each level the mean over the `recorded` samples between two of `level_breaks`).
 pub(super) fn row_residuals(
     model: &TfMatrix,
     targets: &[Vec<f64>],
     u: &Signals,
     perturbations: &[Vec<Perturbation>],
     recorded: &Samples,
+    level_breaks: &[usize],
 ) -> Vec<Vec<f64>> {
     targets
         .iter()
         .enumerate()
         .map(|(i, target)| {
             let response = RowProblem::new(model, i, target, u, 0..target.len()).response(&perturbations[i]);
-            demeaned_difference(target, &response, recorded)
+            demeaned_difference(target, &response, recorded, level_breaks)
         })
         .collect()
 }
@@ -152,10 +173,21 @@ pub(super) fn with_enriched_row(
     })
 }
 
-/// `y − x` less its mean over `recorded`: a residual as the noise models are estimated on it.
-pub(crate) fn demeaned_difference(y: &[f64], x: &[f64], recorded: &Samples) -> Vec<f64> {
+/// `y − x` less its mean over the `recorded` samples of each stretch between two of
+/// `level_breaks` (over the whole record without breaks): a residual as the noise models are
+/// estimated on it.
+pub(crate) fn demeaned_difference(y: &[f64], x: &[f64], recorded: &Samples, level_breaks: &[usize]) -> Vec<f64> {
     let mut w: Vec<f64> = y.iter().zip(x).map(|(y, x)| y - x).collect();
-    let mean = recorded.iter().map(|k| w[k]).sum::<f64>() / recorded.len().max(1) as f64;
-    w.iter_mut().for_each(|v| *v -= mean);
+    let n = w.len();
+    let bounds: Vec<usize> = std::iter::once(0).chain(level_breaks.iter().copied()).chain([n]).collect();
+    // A stretch with no recorded sample keeps the level of the one before it.
+    let mut mean = 0.0;
+    for stretch in bounds.windows(2) {
+        let rows = recorded.within(stretch[0]..stretch[1]);
+        if !rows.is_empty() {
+            mean = rows.iter().map(|k| w[k]).sum::<f64>() / rows.len() as f64;
+        }
+        w[stretch[0]..stretch[1]].iter_mut().for_each(|v| *v -= mean);
+    }
     w
 }

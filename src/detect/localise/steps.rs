@@ -1,0 +1,206 @@
+//! Steps of an unmeasured load, found in the outputs' innovations and left out of the fits
+//! like gaps, each output's level after a step estimated with the row's submodels.
+//!
+//! Why: a load that steps a few times (a feed change) moves an output by hundreds of noise
+//! deviations. A differenced noise model turns each step into a short burst of innovations, but
+//! between the steps it over-differences the noise's own autocorrelation, and the F tests on
+//! those innovations are no longer exact (clean records flagged at p 1e-5). No time-invariant
+//! filter can do both: removing a level step needs a zero at frequency 0, and that zero colours
+//! any noise without a pole there. So a step is treated as an event instead. Its transient, from
+//! the burst until the level the noise model says it settles at is reached, is left out of the
+//! rows like a gap, and the level of every output after it is a parameter of the row fit
+//! ([`crate::reidentify::RowProblem::with_level_breaks`]), estimated jointly with the gains: a
+//! level held at the free fit's value would make every restricted fit worse than it is, and the
+//! test anti-conservative. The noise between the steps is then modelled on levels, where an
+//! autoregression whitens it.
+//!
+//! A burst counts as a step only when the noise model says it moves the level for good: a
+//! model's misfit at a setpoint change (a shape its structure cannot express) is a transient
+//! that returns, and the data it sits in are what its test needs.
+
+use std::ops::Range;
+
+use crate::ident::NoiseModel;
+use crate::signal::Samples;
+use crate::signal::robust::robust_scale;
+
+/// Innovations beyond this many robust standard deviations start a burst. Gaussian
+/// innovations pass it once in about 10^15 samples.
+const BURST_INNOVATIONS: f64 = 8.0;
+
+/// Large innovations at most this many samples apart belong to one burst.
+const BURST_GAP: usize = 5;
+
+/// A burst is a step when the level it settles at is at least this share of the farthest the
+/// model's output moves on the way.
+const SETTLED_SHARE: f64 = 0.5;
+
+/// The longest transient left out for one step, in samples.
+const MAX_TRANSIENT: usize = 500;
+
+/// Steps are not events when their transients would leave out more than this share of the
+/// record: the load then is a process of its own, which the noise model has to carry.
+const MAX_LEFT_OUT_SHARE: f64 = 0.5;
+
+/// The steps of an unmeasured load found in a record.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct LoadSteps {
+    /// Each step's transient, sorted and disjoint: from the first large innovation until the
+    /// level has settled. Left out of every fit; the level may differ after each one.
+    pub transients: Vec<Range<usize>>,
+}
+
+impl LoadSteps {
+    /// Whether no step was found.
+    pub fn is_empty(&self) -> bool {
+        self.transients.is_empty()
+    }
+
+    /// Where each output's level may jump: the start of every transient.
+    pub fn level_breaks(&self) -> Vec<usize> {
+        self.transients.iter().map(|t| t.start).collect()
+    }
+
+    /// The samples of `recorded` outside every transient: what the fits and tests read.
+    pub fn judged(&self, recorded: &Samples) -> Samples {
+        recorded.without(&self.transients)
+    }
+}
+
+/// The load steps in `residuals` (every output's, over every sample), from the bursts of each
+/// differenced model in `noise` (one per output) on the samples of `recorded`.
+pub(super) fn find_load_steps(residuals: &[Vec<f64>], noise: &[NoiseModel], recorded: &Samples) -> LoadSteps {
+    let mut transients: Vec<Range<usize>> =
+        noise.iter().filter(|model| model.differenced).flat_map(|model| bursts(model, residuals, recorded)).collect();
+    transients.sort_by_key(|t| t.start);
+    let mut merged: Vec<Range<usize>> = Vec::with_capacity(transients.len());
+    for transient in transients {
+        match merged.last_mut() {
+            Some(last) if transient.start <= last.end => last.end = last.end.max(transient.end),
+            _ => merged.push(transient),
+        }
+    }
+    let left_out = recorded.len() - recorded.without(&merged).len();
+    if left_out as f64 > MAX_LEFT_OUT_SHARE * recorded.len() as f64 {
+        return LoadSteps::default();
+    }
+    LoadSteps { transients: merged }
+}
+
+/// The transient of every burst of `model`'s innovations that moves the level for good.
+fn bursts(model: &NoiseModel, residuals: &[Vec<f64>], recorded: &Samples) -> Vec<Range<usize>> {
+    let innovations = model.innovations(residuals);
+    let rows = model.innovation_rows(recorded);
+    let scale = robust_scale(&rows.gather(&innovations));
+    // A scale of zero (or NaN) leaves nothing to measure a burst against.
+    if scale.is_nan() || scale <= 0.0 {
+        return Vec::new();
+    }
+    let large: Vec<usize> = rows.iter().filter(|&k| innovations[k].abs() > BURST_INNOVATIONS * scale).collect();
+    let mut groups: Vec<Range<usize>> = Vec::new();
+    for k in large {
+        match groups.last_mut() {
+            Some(group) if k < group.end + BURST_GAP => group.end = k + 1,
+            _ => groups.push(k..k + 1),
+        }
+    }
+    let n = innovations.len();
+    groups.into_iter().filter_map(|burst| settled_transient(model, &innovations, burst, scale, n)).collect()
+}
+
+/// From the burst's start until the level the model makes of the burst's innovations stays
+/// within `scale` of where it settles; `None` when that level is not a lasting move.
+fn settled_transient(
+    model: &NoiseModel,
+    innovations: &[f64],
+    burst: Range<usize>,
+    scale: f64,
+    n: usize,
+) -> Option<Range<usize>> {
+    let horizon = n.min(burst.end + MAX_TRANSIENT);
+    let mut driven = vec![0.0; horizon - burst.start];
+    driven[..burst.len()].copy_from_slice(&innovations[burst.clone()]);
+    let level = model.colour(&driven);
+    let settled = *level.last()?;
+    let farthest = level.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    if settled.abs() < SETTLED_SHARE * farthest {
+        return None;
+    }
+    let unsettled = level.iter().rposition(|v| (v - settled).abs() > scale).map_or(0, |k| k + 1);
+    Some(burst.start..(burst.start + unsettled).max(burst.end))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn differenced(order_one: f64) -> NoiseModel {
+        NoiseModel {
+            output: 0,
+            differenced: true,
+            moving_average: 0.0,
+            order: 1,
+            coefficients: vec![vec![order_one]],
+            innovation_variance: 1.0,
+        }
+    }
+
+    fn gaussian(n: usize, seed: u64) -> Vec<f64> {
+        crate::signal::white_noise(n, 1.0, seed).expect("a unit standard deviation is valid")
+    }
+
+    /// White noise plus steps of `size` at `at`, each reaching the output through a first-order
+    /// lag with pole `pole`.
+    fn stepped(n: usize, at: &[usize], size: f64, pole: f64) -> Vec<f64> {
+        let mut load = 0.0;
+        let mut level = 0.0;
+        let noise = gaussian(n, 9);
+        (0..n)
+            .map(|k| {
+                if at.contains(&k) {
+                    level += size;
+                }
+                load = pole * load + (1.0 - pole) * level;
+                load + noise[k]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn steps_through_a_lag_are_left_out_until_they_settle() {
+        let n = 4000;
+        let w = stepped(n, &[1000, 2500], 500.0, 0.9);
+        let steps = find_load_steps(&[w], &[differenced(0.9)], &(0..n).into());
+        assert_eq!(steps.transients.len(), 2, "{steps:?}");
+        for (transient, at) in steps.transients.iter().zip([1000, 2500]) {
+            // The lag's transient falls below the innovations' scale (2.3) after about 50 samples.
+            assert!(transient.start.abs_diff(at) <= 1, "{transient:?}");
+            assert!((40..120).contains(&transient.len()), "{transient:?}");
+        }
+        assert_eq!(steps.level_breaks(), steps.transients.iter().map(|t| t.start).collect::<Vec<_>>());
+        assert_eq!(steps.judged(&(0..n).into()).len(), n - steps.transients.iter().map(|t| t.len()).sum::<usize>());
+    }
+
+    #[test]
+    fn a_transient_that_returns_is_no_step_and_gaussian_noise_has_none() {
+        let n = 4000;
+        let mut w = gaussian(n, 10);
+        // A blip that comes back: a misfit at a setpoint change, not a load.
+        for (k, v) in [60.0, 120.0, 60.0].iter().enumerate() {
+            w[2000 + k] += v;
+        }
+        let steps = find_load_steps(&[w], &[differenced(0.0)], &(0..n).into());
+        assert!(steps.is_empty(), "{steps:?}");
+        let steps = find_load_steps(&[gaussian(n, 11)], &[differenced(0.0)], &(0..n).into());
+        assert!(steps.is_empty(), "{steps:?}");
+    }
+
+    #[test]
+    fn steps_that_would_leave_out_most_of_the_record_are_no_events() {
+        let n = 2000;
+        let at: Vec<usize> = (1..20).map(|k| k * 100).collect();
+        let w = stepped(n, &at, 2000.0, 0.97);
+        let steps = find_load_steps(&[w], &[differenced(0.97)], &(0..n).into());
+        assert!(steps.is_empty(), "{steps:?}");
+    }
+}
