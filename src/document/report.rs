@@ -9,7 +9,7 @@ use utoipa::ToSchema;
 use super::comparison::{ComparisonDto, StepResponseDto};
 use super::{ModelDto, PreparationDto, SubmodelDto};
 use crate::analysis::{Analysis, Method};
-use crate::detect::{DecorrelationFamily, SubmodelTest, Verdict};
+use crate::detect::{DecorrelationFamily, LoadSteps, SubmodelTest, Verdict};
 use crate::diagnose::{CauseEvidence, ClosedLoopComparison, Finding, OutputImprovement};
 use crate::plant::Perturbation;
 pub use paper::{CorrelationDto, DecorrelationDto, PaperDto, PaperOutcomeDto, PaperSectionDto, SweepRowDto};
@@ -41,6 +41,9 @@ pub struct AnalysisReport {
     pub consistency: ConsistencyDto,
     /// The noise model of each output that the structured fits and tests whiten with.
     pub noise_models: Vec<NoiseModelDto>,
+    /// The steps of an unmeasured load that the structured method found and left out, in order.
+    #[serde(default)]
+    pub load_steps: Vec<LoadStepDto>,
     /// The paper's partial-correlation method with ARX and with FIR decorrelation models,
     /// side by side with the structured method, whichever produced `flagged`.
     pub paper: PaperSectionDto,
@@ -268,6 +271,16 @@ pub struct NoiseModelDto {
     pub innovation_variance: Option<f64>,
 }
 
+/// A step of an unmeasured load (a feed change, say): its transient is left out of every fit
+/// and test like a gap, and each output's level after it is estimated with the row's submodels.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct LoadStepDto {
+    /// The transient left out, samples `[start, end)` of the analysed record (0-based).
+    pub samples: [usize; 2],
+    /// Per output, in order: how far its level moves across the step, in the output's units.
+    pub level_change: Vec<Option<f64>>,
+}
+
 /// Whether a report without findings can be trusted: what the data could have shown.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ConsistencyDto {
@@ -297,6 +310,18 @@ fn significant(value: f64) -> String {
     } else {
         format!("{value:.3e}")
     }
+}
+
+fn load_steps_dto(steps: &LoadSteps) -> Vec<LoadStepDto> {
+    steps
+        .transients
+        .iter()
+        .enumerate()
+        .map(|(s, transient)| LoadStepDto {
+            samples: [transient.start, transient.end],
+            level_change: steps.level_changes.get(s).map_or_else(Vec::new, |c| c.iter().copied().map(finite).collect()),
+        })
+        .collect()
 }
 
 /// JSON has no NaN or infinity: those become `null`.
@@ -352,6 +377,7 @@ impl AnalysisReport {
                     innovation_variance: finite(m.innovation_variance),
                 })
                 .collect(),
+            load_steps: load_steps_dto(&localisation.load_steps),
             flagged,
             findings: analysis.findings.iter().map(finding_dto).collect(),
             extended_model: ModelDto::from(&analysis.extended_model),

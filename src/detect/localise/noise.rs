@@ -2,7 +2,7 @@
 
 use rayon::prelude::*;
 
-use super::rows::{WhitenedRow, row_residuals};
+use super::rows::{WhitenedRow, level_changes, row_residuals};
 use super::steps::{LoadSteps, find_load_steps};
 use super::{DetectError, LocaliseSettings, NOISE_MODEL_ROUNDS};
 use crate::ident::{NoiseModel, fit_noise_model};
@@ -63,6 +63,9 @@ pub(super) fn noise_models(
             let found =
                 if steps.is_empty() { find_load_steps(&residuals, &noise, &judged) } else { LoadSteps::default() };
             if found.is_empty() {
+                if !steps.is_empty() {
+                    steps.level_changes = level_changes(model, targets, u, &perturbations, &judged, &breaks);
+                }
                 return Ok(NoiseRounds { noise, residuals, perturbations, steps });
             }
             judged = found.judged(recorded);

@@ -159,6 +159,28 @@ pub(super) fn row_residuals(
         .collect()
 }
 
+/// `changes[s][i]`: how far output `i`'s level (the mean of `y_i − Σ_j G'_ij u_j` at
+/// `perturbations` over the `recorded` samples of a stretch) moves across `level_breaks[s]`.
+pub(super) fn level_changes(
+    model: &TfMatrix,
+    targets: &[Vec<f64>],
+    u: &Signals,
+    perturbations: &[Vec<Perturbation>],
+    recorded: &Samples,
+    level_breaks: &[usize],
+) -> Vec<Vec<f64>> {
+    let levels: Vec<Vec<f64>> = targets
+        .iter()
+        .enumerate()
+        .map(|(i, target)| {
+            let response = RowProblem::new(model, i, target, u, 0..target.len()).response(&perturbations[i]);
+            let difference: Vec<f64> = target.iter().zip(&response).map(|(y, x)| y - x).collect();
+            stretch_levels(&difference, recorded, level_breaks)
+        })
+        .collect();
+    (0..level_breaks.len()).map(|s| levels.iter().map(|output| output[s + 1] - output[s]).collect()).collect()
+}
+
 /// `structure` with row `i`'s submodels replaced where `enriched` holds one.
 pub(super) fn with_enriched_row(
     structure: TfMatrix,
@@ -178,16 +200,32 @@ pub(super) fn with_enriched_row(
 /// estimated on it.
 pub(crate) fn demeaned_difference(y: &[f64], x: &[f64], recorded: &Samples, level_breaks: &[usize]) -> Vec<f64> {
     let mut w: Vec<f64> = y.iter().zip(x).map(|(y, x)| y - x).collect();
-    let n = w.len();
-    let bounds: Vec<usize> = std::iter::once(0).chain(level_breaks.iter().copied()).chain([n]).collect();
-    // A stretch with no recorded sample keeps the level of the one before it.
-    let mut mean = 0.0;
-    for stretch in bounds.windows(2) {
-        let rows = recorded.within(stretch[0]..stretch[1]);
-        if !rows.is_empty() {
-            mean = rows.iter().map(|k| w[k]).sum::<f64>() / rows.len() as f64;
-        }
-        w[stretch[0]..stretch[1]].iter_mut().for_each(|v| *v -= mean);
+    let levels = stretch_levels(&w, recorded, level_breaks);
+    for (stretch, level) in stretches(w.len(), level_breaks).zip(levels) {
+        w[stretch].iter_mut().for_each(|v| *v -= level);
     }
     w
+}
+
+/// The mean of `w` over the `recorded` samples of each stretch between two of `level_breaks`,
+/// in order. A stretch with no recorded sample keeps the level of the one before it (0 for the
+/// first): nothing there says it moved.
+fn stretch_levels(w: &[f64], recorded: &Samples, level_breaks: &[usize]) -> Vec<f64> {
+    let mut mean = 0.0;
+    stretches(w.len(), level_breaks)
+        .map(|stretch| {
+            let rows = recorded.within(stretch);
+            if !rows.is_empty() {
+                mean = rows.iter().map(|k| w[k]).sum::<f64>() / rows.len() as f64;
+            }
+            mean
+        })
+        .collect()
+}
+
+/// The stretches `[0, b₁), [b₁, b₂), …, [b_last, n)` of `n` samples between `level_breaks`.
+fn stretches(n: usize, level_breaks: &[usize]) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
+    let starts = std::iter::once(0).chain(level_breaks.iter().copied());
+    let ends = level_breaks.iter().copied().chain([n]);
+    starts.zip(ends).map(|(start, end)| start..end)
 }

@@ -43,11 +43,14 @@ const MAX_TRANSIENT: usize = 500;
 const MAX_LEFT_OUT_SHARE: f64 = 0.5;
 
 /// The steps of an unmeasured load found in a record.
-#[derive(Debug, Clone, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct LoadSteps {
     /// Each step's transient, sorted and disjoint: from the first large innovation until the
     /// level has settled. Left out of every fit; the level may differ after each one.
     pub transients: Vec<Range<usize>>,
+    /// `level_changes[s][i]`: how far output `i`'s level moves across step `s`, in its units,
+    /// at the last prediction-error fits (empty until they are made).
+    pub level_changes: Vec<Vec<f64>>,
 }
 
 impl LoadSteps {
@@ -84,12 +87,21 @@ pub(super) fn find_load_steps(residuals: &[Vec<f64>], noise: &[NoiseModel], reco
     if left_out as f64 > MAX_LEFT_OUT_SHARE * recorded.len() as f64 {
         return LoadSteps::default();
     }
-    LoadSteps { transients: merged }
+    LoadSteps { transients: merged, level_changes: Vec::new() }
 }
 
 /// The transient of every burst of `model`'s innovations that moves the level for good.
 fn bursts(model: &NoiseModel, residuals: &[Vec<f64>], recorded: &Samples) -> Vec<Range<usize>> {
-    let innovations = model.innovations(residuals);
+    // A differenced filter from rest reads the record's first level as a step up from zero at
+    // its first sample; measured from that sample, the record starts level.
+    let from_first: Vec<Vec<f64>> = residuals
+        .iter()
+        .map(|w| {
+            let first = w.first().copied().unwrap_or(0.0);
+            w.iter().map(|v| v - first).collect()
+        })
+        .collect();
+    let innovations = model.innovations(&from_first);
     let rows = model.innovation_rows(recorded);
     let scale = robust_scale(&rows.gather(&innovations));
     // A scale of zero (or NaN) leaves nothing to measure a burst against.
@@ -192,6 +204,14 @@ mod tests {
         let steps = find_load_steps(&[w], &[differenced(0.0)], &(0..n).into());
         assert!(steps.is_empty(), "{steps:?}");
         let steps = find_load_steps(&[gaussian(n, 11)], &[differenced(0.0)], &(0..n).into());
+        assert!(steps.is_empty(), "{steps:?}");
+    }
+
+    #[test]
+    fn a_record_that_starts_away_from_zero_has_no_step_at_its_start() {
+        let n = 4000;
+        let w: Vec<f64> = gaussian(n, 12).iter().map(|v| v - 80.0).collect();
+        let steps = find_load_steps(&[w], &[differenced(0.9)], &(0..n).into());
         assert!(steps.is_empty(), "{steps:?}");
     }
 

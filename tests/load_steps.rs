@@ -1,0 +1,60 @@
+//! An unmeasured load that steps, on Wood-Berry closed-loop data with coloured noise: the
+//! analysis finds each step where it was made, sizes the level change it leaves in each
+//! output, and reports both, while the right model stays unflagged.
+
+use mpmscope::analysis::{AnalysisSettings, analyze};
+use mpmscope::document::report::AnalysisReport;
+use mpmscope::plant::wood_berry;
+use mpmscope::signal::NoiseSpec;
+use mpmscope::sim::{ClosedLoopSpec, DisturbanceSignal, DisturbanceStep, FeedDisturbance, run_closed_loop};
+
+/// The steady-state gains of the Wood-Berry feed paths (DESIGN.md): F → XD and F → XB.
+const FEED_GAINS: [f64; 2] = [3.8, 4.9];
+
+#[test]
+fn feed_steps_are_found_sized_and_reported_and_the_right_model_stays_unflagged() {
+    let steps = [DisturbanceStep { at: 700, size: 0.03 }, DisturbanceStep { at: 1400, size: -0.02 }];
+    let defaults = ClosedLoopSpec::default();
+    for seed in [3, 11, 29] {
+        let spec = ClosedLoopSpec {
+            noise: NoiseSpec { sigma: defaults.noise.sigma.clone(), colour: Some(0.9) },
+            feed_disturbance: Some(FeedDisturbance::wood_berry(DisturbanceSignal::Steps(steps.to_vec()))),
+            seed,
+            ..defaults.clone()
+        };
+        let data = run_closed_loop(&spec).expect("a valid run").dataset;
+        let analysis = analyze(&data, &wood_berry(), &AnalysisSettings::default()).expect("the analysis runs");
+        assert!(analysis.flagged.is_empty(), "seed {seed}: {:?}", analysis.flagged);
+        let found = &analysis.localisation.load_steps;
+        assert_eq!(found.transients.len(), steps.len(), "seed {seed}: {found:?}");
+        for (s, (transient, step)) in found.transients.iter().zip(&steps).enumerate() {
+            // The feed reaches XB after 3.4 samples of dead time and XD after 8.1: the first
+            // large innovation comes within a few samples of that.
+            assert!((step.at..step.at + 15).contains(&transient.start), "seed {seed}, step {s}: {transient:?}");
+            for (i, gain) in FEED_GAINS.iter().enumerate() {
+                let (change, truth) = (found.level_changes[s][i], gain * step.size);
+                assert!(
+                    (change - truth).abs() < 0.05 * truth.abs(),
+                    "seed {seed}, step {s}, y{}: {change} vs {truth}",
+                    i + 1
+                );
+            }
+        }
+        let report = AnalysisReport::new(&analysis, data.n_samples(), None);
+        let json = serde_json::to_value(&report).expect("a report serialises");
+        let listed = json["load_steps"].as_array().expect("load_steps is a list");
+        assert_eq!(listed.len(), steps.len());
+        for (dto, transient) in listed.iter().zip(&found.transients) {
+            assert_eq!(dto["samples"], serde_json::json!([transient.start, transient.end]));
+            assert_eq!(dto["level_change"].as_array().map(Vec::len), Some(2));
+        }
+    }
+}
+
+#[test]
+fn a_record_without_load_steps_reports_none() {
+    let data = run_closed_loop(&ClosedLoopSpec::default()).expect("a valid run").dataset;
+    let analysis = analyze(&data, &wood_berry(), &AnalysisSettings::default()).expect("the analysis runs");
+    let report = serde_json::to_value(AnalysisReport::new(&analysis, data.n_samples(), None)).expect("serialises");
+    assert_eq!(report["load_steps"], serde_json::json!([]));
+}
