@@ -75,13 +75,13 @@ pub(crate) struct StackedLimit<'a> {
 }
 
 /// The fixed matrices both methods are made from at the first step that needs the QP.
-struct Structure {
+struct QpMatrices {
     p: CscMatrix<f64>,
     a: CscMatrix<f64>,
     cones: [SupportedConeT<f64>; 1],
 }
 
-/// The active-set method's factors, made from [`Structure`] at the first step that needs the QP.
+/// The active-set method's factors, made from [`QpMatrices`] at the first step that needs the QP.
 enum ActiveSet {
     NotBuilt,
     Ready(Box<DualActiveSet>),
@@ -90,13 +90,13 @@ enum ActiveSet {
 }
 
 pub(crate) struct Qp {
-    /// Both methods read the same fixed matrices, `structure`; neither is made before a step
+    /// Both methods read the same fixed matrices, `matrices`; neither is made before a step
     /// needs the QP, which most runs never do.
     active_set: ActiveSet,
     /// Clarabel's set-up (ordering and symbolic factorisation of the KKT system) costs about as
     /// much as a few hundred unconstrained steps, and most runs never need the QP: the solver
     /// is made once, at the first step that does, from matrices built and checked in `new`.
-    structure: Structure,
+    matrices: QpMatrices,
     solver: Option<DefaultSolver<f64>>,
     /// Linear term of the moves: `f = F z`.
     f_of_z: DMatrix<f64>,
@@ -165,7 +165,7 @@ impl Qp {
         a.check_format().map_err(|e| format!("A: {e}"))?;
         Ok(Self {
             active_set: ActiveSet::NotBuilt,
-            structure: Structure { p, a, cones: [NonnegativeConeT(n_rows)] },
+            matrices: QpMatrices { p, a, cones: [NonnegativeConeT(n_rows)] },
             solver: None,
             f_of_z,
             b0: DVector::from_vec(b0),
@@ -195,7 +195,7 @@ impl Qp {
     /// Makes the active-set method on first use.
     fn build_active_set(&mut self) {
         if let ActiveSet::NotBuilt = self.active_set {
-            let (p, a) = (&self.structure.p, &self.structure.a);
+            let (p, a) = (&self.matrices.p, &self.matrices.a);
             self.active_set = match DualActiveSet::new(&symmetric_from_upper(p), &rows_of(a)) {
                 Some(method) => ActiveSet::Ready(Box::new(method)),
                 None => ActiveSet::Unavailable,
@@ -216,7 +216,7 @@ impl Qp {
 
     /// A Clarabel solver for the fixed matrices and the current `q` and `b`.
     fn interior_point_solver(&self, settings: DefaultSettings<f64>) -> Result<DefaultSolver<f64>, FallbackReason> {
-        let s = &self.structure;
+        let s = &self.matrices;
         DefaultSolver::new(&s.p, &self.q, &s.a, &self.b, &s.cones, settings).map_err(|_| FallbackReason::Setup)
     }
 
@@ -347,7 +347,7 @@ impl Qp {
                 max_iter: 500,
                 ..interior_point_settings()
             })
-            .expect("the structure was checked in new");
+            .expect("the matrices were checked in new");
         reference.solve();
         assert!(
             matches!(reference.solution.status, SolverStatus::Solved | SolverStatus::AlmostSolved),
