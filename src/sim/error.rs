@@ -154,6 +154,22 @@ pub enum SimError {
         /// The most allowed.
         limit: usize,
     },
+    /// A loop too large to compute the eigenvalues of.
+    #[error(
+        "the closed loop has {states} states (the plant's, the controller model's and the previous input); its eigenvalues are computed up to {limit}"
+    )]
+    LoopStates {
+        /// States of the loop.
+        states: usize,
+        /// The most allowed.
+        limit: usize,
+    },
+    /// The eigenvalues of a loop's state matrix did not converge.
+    #[error("the eigenvalues of the closed loop's {states}-state matrix did not converge")]
+    NoSpectrum {
+        /// States of the loop.
+        states: usize,
+    },
 }
 
 impl SimError {
@@ -174,6 +190,7 @@ impl SimError {
             | SimError::TimeConstant { field, .. }
             | SimError::ModelStates { field, .. } => field.clone(),
             SimError::Dataset(e) => e.field().into(),
+            SimError::LoopStates { .. } | SimError::NoSpectrum { .. } => "plant".into(),
         }
     }
 
