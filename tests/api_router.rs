@@ -546,5 +546,35 @@ async fn analysing_simulated_data_reruns_the_loop_with_the_extended_model() {
             &app.post_json("/api/v1/analyses", &json!({"dataset_id": upload, "model": "wood-berry"})).await.location(),
         )
         .await;
-    assert!(uploaded["report"]["improvement"]["closed_loop"].is_null(), "an upload has no known plant");
+    assert_eq!(uploaded["report"]["flagged"], json!([]));
+    assert!(uploaded["report"]["improvement"]["closed_loop"].is_null(), "nothing flagged, nothing to compare");
+}
+
+#[tokio::test]
+async fn an_uploaded_record_with_a_mismatch_compares_the_controllers_on_the_extended_model_as_its_plant() {
+    let app = TestApp::with_engine(Arc::new(Numerics), |_| {});
+    let upload = app.upload_csv(G11_GAIN_CSV).await.json()["id"].as_str().unwrap().to_string();
+    let request = json!({"dataset_id": upload, "model": "wood-berry"});
+    let analysis = app.finished(&app.post_json("/api/v1/analyses", &request).await.location()).await;
+    assert_eq!(analysis["status"], "succeeded", "{analysis}");
+    let report = &analysis["report"];
+    assert_eq!(report["flagged"], json!(["G11"]));
+    let closed_loop = &report["improvement"]["closed_loop"];
+    assert_eq!(closed_loop["plant"], "estimate", "{closed_loop}");
+    assert_eq!(closed_loop["submodels"], json!([]), "no true submodel to measure the estimate against");
+    let outputs = closed_loop["outputs"].as_array().unwrap();
+    assert_eq!(outputs.len(), 2);
+    for o in outputs {
+        let worse = o["ise_after"].as_f64().unwrap() > o["ise_before"].as_f64().unwrap();
+        assert_eq!(o["worse"], worse, "{o}");
+    }
+    let xd = &outputs[0];
+    assert!(xd["ise_after"].as_f64().unwrap() < xd["ise_before"].as_f64().unwrap(), "{closed_loop}");
+    let stability = &closed_loop["stability"];
+    for side in ["before", "after"] {
+        let radius = stability[format!("spectral_radius_{side}")].as_f64().expect("a 2×2 loop is small enough");
+        assert!(radius > 0.0, "{stability}");
+        assert_eq!(stability[format!("stable_{side}")], radius < 1.0, "{stability}");
+    }
+    assert_eq!(stability["stable_after"], true, "the extended model controls its own plant: {stability}");
 }

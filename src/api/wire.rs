@@ -202,9 +202,8 @@ macro_rules! job_view {
             /// samples. An analysis: the share as each stage begins, as `stage` names it: 0
             /// preparing the data; 0.05 testing every submodel, moving on to 0.65 as each output
             /// row is tested; 0.65 diagnosing the flagged submodels and judging the extension on
-            /// held-out samples; 0.85 re-running the closed loop with the extended model (data
-            /// simulated here, something flagged); 0.95 comparing the predictions and writing
-            /// the report.
+            /// held-out samples; 0.85 re-running the closed loop with the extended model
+            /// (something flagged); 0.95 comparing the predictions and writing the report.
             pub progress: f64,
             /// While an analysis runs: its stage in words, the testing stage with the output
             /// rows done (`testing every submodel (1 of 2 output rows done)`).

@@ -103,8 +103,7 @@ impl Engine for Numerics {
 
 /// The stages of an analysis, in the order it goes through them, each with the share of the
 /// work taken to be done as it begins (the testing stage moves on as each output row is
-/// tested). The closed-loop stage is passed over for data not simulated here, or when nothing
-/// was flagged.
+/// tested). The closed-loop stage is passed over when nothing was flagged.
 pub const ANALYSIS_STAGES: [(f64, &str); 5] = [
     (0.0, "preparing the data"),
     (0.05, "testing every submodel"),
@@ -161,12 +160,19 @@ pub fn analysis_report(
     let (data, model) = (&prepared.dataset, &prepared.model);
     let analysis = analysis::analyze_reporting(data, model, &settings, &|step| analysis_step(progress, step))
         .map_err(detect_failure)?;
-    // The loop can only be re-run with the extended model in the controller when the data
-    // came from a simulation whose plant is known; its failure costs the comparison only.
-    let closed_loop = origin.filter(|_| !analysis.findings.is_empty()).and_then(|spec| {
+    // The loop the data came from is re-run when it was simulated here; other data have the
+    // extended model as the only estimate of their plant. A failure costs the comparison only.
+    let closed_loop = if analysis.findings.is_empty() {
+        None
+    } else {
         begin(progress, 3);
-        diagnose::closed_loop_comparison(spec, &analysis.extended_model, &analysis.findings).ok()
-    });
+        let extended = &analysis.extended_model;
+        match origin {
+            Some(spec) => diagnose::closed_loop_comparison(spec, extended, &analysis.findings),
+            None => diagnose::estimated_closed_loop_comparison(model, extended),
+        }
+        .ok()
+    };
     begin(progress, 4);
     let preparation = PreparationDto::new(&prepared.preparation, model).with_offsets(&analysis, model);
     let nominal = model_predictions(data, model);

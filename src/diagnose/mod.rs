@@ -16,7 +16,10 @@ mod improvement;
 mod pmr;
 
 pub use cause::{Cause, CauseEvidence};
-pub use closed_loop::{ClosedLoopComparison, SubmodelDistance, TrackingChange, closed_loop_comparison};
+pub use closed_loop::{
+    ClosedLoopComparison, ComparisonPlant, StabilityChange, SubmodelDistance, TrackingChange, closed_loop_comparison,
+    estimated_closed_loop_comparison,
+};
 pub use compare::{
     OutputComparison, PredictionComparison, StepComparison, compare_predictions, fit_pct, step_responses,
 };

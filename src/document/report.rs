@@ -12,10 +12,12 @@ use crate::analysis::{Analysis, Method};
 use crate::detect::{DecorrelationFamily, SubmodelTest, Verdict};
 use crate::diagnose::{CauseEvidence, ClosedLoopComparison, Finding, OutputImprovement};
 use crate::plant::Perturbation;
+pub use closed_loop::{ClosedLoopDto, ClosedLoopPlant, DistanceDto, StabilityDto, TrackingDto};
 pub use paper::{CorrelationDto, DecorrelationDto, PaperDto, PaperOutcomeDto, PaperSectionDto, SweepRowDto};
 use paper::{paper_description, paper_outcome};
 pub use predictions::{ControllerPredictionsDto, OutputPredictionsDto, PREDICTIONS_DISAGREE};
 
+mod closed_loop;
 mod paper;
 mod predictions;
 
@@ -210,46 +212,11 @@ pub struct ImprovementDto {
     pub held_out: [usize; 2],
     /// One entry per output.
     pub outputs: Vec<OutputImprovementDto>,
-    /// For data simulated here (the plant is known): the same closed loop re-run with the
-    /// extended model in the controller, and each finding's distance from the true submodel.
+    /// When something was flagged: a closed loop run with the given and with the extended model
+    /// in the controller, its tracking and its stability margin, on the true plant for data
+    /// simulated here (with each finding's distance from the true submodel) and on the extended
+    /// model as the plant's estimate otherwise.
     pub closed_loop: Option<ClosedLoopDto>,
-}
-
-/// A simulated loop re-run with the extended model in the controller.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct ClosedLoopDto {
-    /// Each output's tracking before and after.
-    pub outputs: Vec<TrackingDto>,
-    /// Each finding's distance from the true submodel.
-    pub submodels: Vec<DistanceDto>,
-}
-
-/// Tracking error sums over the run, `Σ (r − y)²` and `Σ |r − y|`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct TrackingDto {
-    /// 1-based output.
-    pub output: usize,
-    /// `Σ (r − y)²` with the given model in the controller.
-    pub ise_before: Option<f64>,
-    /// The same with the extended model.
-    pub ise_after: Option<f64>,
-    /// `Σ |r − y|` with the given model in the controller.
-    pub iae_before: Option<f64>,
-    /// The same with the extended model.
-    pub iae_after: Option<f64>,
-    /// `100 · (before − after) / before` of the ISE.
-    pub ise_reduction_pct: Option<f64>,
-}
-
-/// Relative 2-norm distance of unit-step responses from the true plant's submodel.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct DistanceDto {
-    /// `Gij`.
-    pub submodel: String,
-    /// The given model's submodel's distance.
-    pub model: Option<f64>,
-    /// The estimate's distance.
-    pub estimate: Option<f64>,
 }
 
 /// How one output's residual was modelled: `D w_i(k) = Σ_l a_l D w_i(k − l) + (1 + c q⁻¹) ε_i(k)`
@@ -305,7 +272,7 @@ fn finite(value: f64) -> Option<f64> {
 }
 
 impl AnalysisReport {
-    /// The report of `analysis` on `n_samples` samples, with the closed-loop comparison of simulated data.
+    /// The report of `analysis` on `n_samples` samples, with its closed-loop comparison when one was made.
     pub fn new(analysis: &Analysis, n_samples: usize, closed_loop: Option<&ClosedLoopComparison>) -> Self {
         let localisation = &analysis.localisation;
         let tests: Vec<SubmodelTestDto> = localisation.tests.iter().flatten().map(test_dto).collect();
@@ -358,7 +325,7 @@ impl AnalysisReport {
             improvement: ImprovementDto {
                 held_out: [improvement.held_out.start, improvement.held_out.end],
                 outputs: improvement.outputs.iter().map(improvement_dto).collect(),
-                closed_loop: closed_loop.map(closed_loop_dto),
+                closed_loop: closed_loop.map(ClosedLoopDto::from),
             },
             tests,
             n_samples,
@@ -475,32 +442,6 @@ fn improvement_dto(o: &OutputImprovement) -> OutputImprovementDto {
         disturbance_noise_variance: finite(o.disturbance_noise_variance),
         prediction_error_variance_before: finite(o.prediction_error_variance_before),
         prediction_error_variance_after: finite(o.prediction_error_variance_after),
-    }
-}
-
-fn closed_loop_dto(c: &ClosedLoopComparison) -> ClosedLoopDto {
-    ClosedLoopDto {
-        outputs: c
-            .tracking
-            .iter()
-            .map(|t| TrackingDto {
-                output: t.output,
-                ise_before: finite(t.before.ise),
-                ise_after: finite(t.after.ise),
-                iae_before: finite(t.before.iae),
-                iae_after: finite(t.after.iae),
-                ise_reduction_pct: finite(100.0 * (t.before.ise - t.after.ise) / t.before.ise),
-            })
-            .collect(),
-        submodels: c
-            .distances
-            .iter()
-            .map(|d| DistanceDto {
-                submodel: submodel_name(d.output, d.input),
-                model: finite(d.model),
-                estimate: finite(d.estimate),
-            })
-            .collect(),
     }
 }
 
