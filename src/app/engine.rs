@@ -134,8 +134,9 @@ fn analysis_step(progress: &(dyn Fn(f64, &str) + Sync), step: analysis::Analysis
 /// The whole analysis of recorded data, as the service's jobs and the command line run it: the
 /// data prepared (deviation variables, the model at their sample time, gaps filled and
 /// excluded), checked for enough clean samples, analysed and reported with what was done, and
-/// the file's own predictions `ym`, when it has them, compared with the model's.
-/// `progress` hears the share done and the stage in words as each of the [`ANALYSIS_STAGES`]
+/// the file's own predictions `ym`, when it has them, compared with the model's. `origin` is the
+/// loop the data were simulated in, when they were: the closed-loop comparison then runs on its
+/// true plant instead of the extended model. `progress` hears the share done and the stage in words as each of the [`ANALYSIS_STAGES`]
 /// begins, and as each output row is tested (from the threads that test them). The dataset is
 /// taken because preparing it works in place.
 pub fn analysis_report(

@@ -257,9 +257,9 @@ impl App {
         Ok(spec)
     }
 
-    /// The loop a stored dataset was simulated in, when it was: an analysis of it can then
-    /// also compare the controller with the extended model. `None` for uploads, and when the
-    /// plant the simulation named has since been deleted or changed shape.
+    /// The loop a stored dataset was simulated in, when it was: an analysis of it then compares
+    /// the controllers on that loop's true plant rather than on the extended model. `None` for
+    /// uploads, and when the plant the simulation named has since been deleted or changed shape.
     fn origin_spec(&self, dataset: &DatasetRow) -> Option<ClosedLoopSpec> {
         let job = self.store().job(JobKind::Simulation, dataset.simulation_id.as_deref()?).ok()??;
         let request: SimulationRequest = serde_json::from_str(&job.request).ok()?;
