@@ -1,11 +1,13 @@
 //! Data: the `Dataset` every stage consumes, CSV reading and writing, validation with precise
 //! errors, the preparation of measured data (operating point, sample time, gaps) for the
-//! analysis, and the check of a file's own predictions `ym` against the model under test.
+//! analysis, the check of a file's own predictions `ym` against the model under test, and each
+//! column's summary for a first look before any analysis.
 
 pub mod csv;
 mod dataset;
 mod predictions;
 mod prepare;
+mod summary;
 
 pub use self::csv::{
     ColumnMapping, CsvError, CsvLimits, MissingMarkers, read_csv, read_csv_from, read_csv_marked, to_csv_string,
@@ -17,3 +19,4 @@ pub use prepare::{
     DataUnits, Gaps, Levels, OperatingPointSource, Preparation, PrepareError, PrepareSettings, Prepared, Resampling,
     Sampling, prepare,
 };
+pub use summary::ColumnSummary;
