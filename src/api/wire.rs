@@ -152,6 +152,59 @@ pub struct DatasetJson {
     pub ym: Option<Vec<Vec<f64>>>,
 }
 
+/// A first look at a dataset before it is analysed: the first rows and every column's summary,
+/// with the inputs and outputs thinned for a small plot. Missing samples are `null`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct DatasetPreview {
+    /// The dataset's id.
+    pub id: String,
+    /// Samples per channel.
+    pub n_samples: usize,
+    /// The columns in CSV order: `k` or `t`, `r1`…, `u1`…, `y1`…, `ym1`….
+    pub columns: Vec<String>,
+    /// The first `rows` samples, one array per sample in the order of `columns`.
+    pub rows: Vec<Vec<Option<f64>>>,
+    /// Per column, in the order of `columns`: its recorded samples, smallest, largest and mean.
+    pub summary: Vec<ColumnSummaryDto>,
+    /// Every `stride`-th sample of the time, the inputs and the outputs: at most `points` of
+    /// each, for a plot that need not carry the whole record.
+    pub plot: PreviewPlot,
+}
+
+/// One column in summary.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct ColumnSummaryDto {
+    /// The column's CSV name.
+    pub column: String,
+    /// Recorded samples (missing ones are not counted).
+    pub count: usize,
+    /// Smallest recorded value; `null` when nothing was recorded.
+    pub min: Option<f64>,
+    /// Largest recorded value.
+    pub max: Option<f64>,
+    /// Mean of the recorded values.
+    pub mean: Option<f64>,
+}
+
+impl From<crate::data::ColumnSummary> for ColumnSummaryDto {
+    fn from(s: crate::data::ColumnSummary) -> Self {
+        Self { column: s.column, count: s.count, min: s.min, max: s.max, mean: s.mean }
+    }
+}
+
+/// The inputs and outputs of a dataset, thinned to every `stride`-th sample.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct PreviewPlot {
+    /// Samples skipped between two kept ones, plus one (1: every sample).
+    pub stride: usize,
+    /// The kept samples' index or time.
+    pub time: Vec<f64>,
+    /// Inputs (MVs), one array per input.
+    pub u: Vec<Vec<Option<f64>>>,
+    /// Outputs (CVs), one array per output.
+    pub y: Vec<Vec<Option<f64>>>,
+}
+
 /// What a POST of a job answers at once.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct JobAccepted {

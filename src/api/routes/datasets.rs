@@ -309,6 +309,85 @@ fn dataset_json(id: String, dataset: Dataset) -> DatasetJson {
     }
 }
 
+/// How much of a dataset its preview carries.
+#[derive(Debug, Clone, Copy, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct PreviewQuery {
+    /// First rows to show (1–100, default 10).
+    #[serde(default = "PreviewQuery::default_rows")]
+    #[param(minimum = 1, maximum = 100)]
+    pub rows: usize,
+    /// Most samples per plotted channel (10–5000, default 600).
+    #[serde(default = "PreviewQuery::default_points")]
+    #[param(minimum = 10, maximum = 5000)]
+    pub points: usize,
+}
+
+impl PreviewQuery {
+    const ROWS: std::ops::RangeInclusive<usize> = 1..=100;
+    const POINTS: std::ops::RangeInclusive<usize> = 10..=5000;
+
+    fn default_rows() -> usize {
+        10
+    }
+
+    fn default_points() -> usize {
+        600
+    }
+
+    fn check(self) -> Result<Self, ApiError> {
+        for (field, value, range) in [("rows", self.rows, Self::ROWS), ("points", self.points, Self::POINTS)] {
+            if !range.contains(&value) {
+                let message = format!("{field} must be between {} and {}, got {value}", range.start(), range.end());
+                return Err(ApiError::new(StatusCode::BAD_REQUEST, "invalid_query", message).with_field(field));
+            }
+        }
+        Ok(self)
+    }
+}
+
+/// A first look at the data before an analysis: the first rows, each column's recorded
+/// samples, minimum, maximum and mean, and the inputs and outputs thinned for a small plot.
+/// Its size does not grow with the record's, unlike `…/json`.
+#[utoipa::path(
+    get, path = "/datasets/{id}/preview", tag = TAG_DATASETS, params(("id" = String, Path), PreviewQuery),
+    responses((status = 200, body = DatasetPreview), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody))
+)]
+pub async fn get_dataset_preview(
+    State(state): State<ApiState>,
+    Path(id): Path<String>,
+    ApiQuery(query): ApiQuery<PreviewQuery>,
+) -> Result<axum::Json<DatasetPreview>, ApiError> {
+    let query = query.check()?;
+    let (dataset, id) = blocking(move || state.app.dataset(&id).map(|d| (d, id))).await?;
+    Ok(axum::Json(dataset_preview(id, &dataset, query)))
+}
+
+fn dataset_preview(id: String, dataset: &Dataset, query: PreviewQuery) -> DatasetPreview {
+    let recorded = |v: f64| v.is_finite().then_some(v);
+    let columns = dataset.named_columns();
+    let n = dataset.n_samples();
+    let rows =
+        (0..n.min(query.rows)).map(|k| columns.iter().map(|(_, values)| recorded(values[k])).collect()).collect();
+    let stride = n.div_ceil(query.points).max(1);
+    let thin = |values: &[f64]| values.iter().step_by(stride).map(|&v| recorded(v)).collect::<Vec<_>>();
+    let plot = PreviewPlot {
+        stride,
+        time: dataset.time.iter().step_by(stride).copied().collect(),
+        u: dataset.u.channels().iter().map(|c| thin(c)).collect(),
+        y: dataset.y.channels().iter().map(|c| thin(c)).collect(),
+    };
+    DatasetPreview {
+        id,
+        n_samples: n,
+        columns: columns.iter().map(|(name, _)| name.clone()).collect(),
+        rows,
+        summary: dataset.column_summaries().into_iter().map(Into::into).collect(),
+        plot,
+    }
+}
+
 /// How an analysis against `model` would read the stored data, before it runs: the sample
 /// time found and whether the model is sampled anew, the units and the operating point used,
 /// the missing samples it would exclude. Nothing is stored.
