@@ -235,6 +235,10 @@ pub struct JobSummary {
     /// Analyses, once succeeded: the report's `flagged`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub flagged: Option<Vec<String>>,
+    /// Analyses, once succeeded: each submodel's verdict in the report's `tests` (`mismatch`,
+    /// `consistent`, `cannot_tell` or `no_path`), by `Gij`: enough for a small verdict grid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub verdicts: Option<std::collections::BTreeMap<String, String>>,
     /// Why it failed, once failed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<ErrorDetail>,

@@ -364,6 +364,12 @@ impl App {
 
     /// Checks the dataset exists and fits the model and the settings, then queues the analysis.
     pub fn submit_analysis(&self, request: &AnalysisRequest) -> Result<JobRow, AppError> {
+        // Checked only here: a retry must not fail because the parent was deleted meanwhile.
+        if let Some(parent) = request.parent_id.as_deref()
+            && self.store().job(JobKind::Analysis, parent)?.is_none()
+        {
+            return Err(not_found("analysis", parent, "parent_id"));
+        }
         let work = self.analysis_work(request)?;
         let row = new_job(JobKind::Analysis, request_text(request), Some(request.dataset_id.clone()));
         self.inner.runner.submit(&row, work)?;

@@ -14,6 +14,14 @@ pub struct AnalysisRequest {
     pub dataset_id: String,
     /// The controller's model: a preset or stored plant name, or a model.
     pub model: ModelRef,
+    /// A name to remember the run by (at most 200 characters).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    /// The stored analysis whose extended model this one tests, for a re-run with that model:
+    /// the runs it starts are its children. It must name an analysis when submitted (404
+    /// otherwise); deleting the parent later leaves the child as it is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parent_id: Option<String>,
     /// Whose verdict becomes `flagged` and is diagnosed (default `structured`); the report
     /// shows every method side by side.
     #[serde(default, skip_serializing_if = "Option::is_none")]

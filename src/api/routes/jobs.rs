@@ -27,12 +27,23 @@ fn stored_json(text: Option<&str>) -> Result<Option<Box<RawValue>>, ApiError> {
     text.filter(|t| !t.is_empty()).map(|t| RawValue::from_string(t.to_owned()).map_err(ApiError::internal)).transpose()
 }
 
-/// A listed job: its row holds of the result only an analysis report's `flagged`.
+/// What a listed analysis's row holds of its report (see `Store::list_jobs`).
+#[derive(serde::Deserialize)]
+struct ListedReport {
+    flagged: Vec<String>,
+    verdicts: std::collections::BTreeMap<String, String>,
+}
+
+/// A listed job: its row holds of the result only an analysis report's verdicts.
 fn job_summary(row: JobRow) -> Result<JobSummary, ApiError> {
+    let listed: Option<ListedReport> =
+        row.result.as_deref().map(serde_json::from_str).transpose().map_err(ApiError::internal)?;
+    let (flagged, verdicts) = listed.map(|l| (l.flagged, l.verdicts)).unzip();
     Ok(JobSummary {
         error: stored_error(&row)?,
         request: Some(serde_json::from_str(&row.request).map_err(ApiError::internal)?),
-        flagged: row.result.as_deref().map(serde_json::from_str).transpose().map_err(ApiError::internal)?,
+        flagged,
+        verdicts,
         id: row.id,
         status: row.status,
         progress: row.progress,
@@ -175,6 +186,7 @@ pub async fn create_analysis(
     State(state): State<ApiState>,
     ApiJson(request): ApiJson<AnalysisRequest>,
 ) -> Result<Response, ApiError> {
+    check_length("name", request.name.as_deref(), MAX_NAME_CHARS)?;
     let row = blocking(move || state.app.submit_analysis(&request)).await?;
     Ok(accepted(JobKind::Analysis, &row))
 }

@@ -167,13 +167,18 @@ impl Store {
         row.transpose()
     }
 
-    /// Newest first, with the request and error but, of the bulky result, only an analysis
-    /// report's `flagged` (its JSON array in `result`; `None` for anything else), so that a
-    /// listing says what each job was and found without a read per job.
+    /// Newest first, with the request and error but, of the bulky result, only what an
+    /// analysis report says of each submodel: `result` holds `{"flagged": [...], "verdicts":
+    /// {"G11": "mismatch", ...}}` (each test's verdict) for an analysis that succeeded, `None`
+    /// for anything else, so that a listing says what each job was and found without a read per
+    /// job.
     pub fn list_jobs(&self, kind: JobKind, limit: usize, offset: usize) -> Result<(Vec<JobRow>, usize), StoreError> {
         let reader = self.reader();
         let sql = "SELECT id, kind, status, progress, request, error, \
-                   CASE WHEN json_valid(result) THEN json_extract(result, '$.flagged') END, dataset_id, created_at, \
+                   CASE WHEN ?1 = 'analysis' AND json_valid(result) THEN json_object(\
+                     'flagged', json(json_extract(result, '$.flagged')), \
+                     'verdicts', (SELECT json_group_object(json_extract(value, '$.submodel'), json_extract(value, '$.verdict')) \
+                                  FROM json_each(result, '$.tests'))) END, dataset_id, created_at, \
                    started_at, finished_at, attempts FROM jobs WHERE kind = ?1 ORDER BY created_at DESC, rowid DESC \
                    LIMIT ?2 OFFSET ?3";
         let rows = reader

@@ -1,0 +1,174 @@
+//! The history of runs and the first look at the data, in process: an analysis's name and
+//! parent (a re-run with another analysis's extended model), the listing's lineage and
+//! per-submodel verdicts, and a dataset's preview (first rows, column summaries, thinned plot).
+
+mod api_support;
+
+use api_support::*;
+use axum::body::Body;
+use axum::http::{Method, StatusCode};
+use mpmscope::app::Numerics;
+use serde_json::{Value, json};
+use std::sync::Arc;
+
+async fn upload(app: &TestApp, csv: &str) -> String {
+    let reply = app.upload_csv(csv).await;
+    assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.text());
+    reply.json()["id"].as_str().unwrap().to_string()
+}
+
+async fn analyse(app: &TestApp, request: &Value) -> Value {
+    let reply = app.post_json("/api/v1/analyses", request).await;
+    assert_eq!(reply.status, StatusCode::ACCEPTED, "{}", reply.text());
+    let job = app.finished(&reply.location()).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    job
+}
+
+fn listed<'a>(listing: &'a Value, id: &str) -> &'a Value {
+    listing["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|item| item["id"] == id)
+        .unwrap_or_else(|| panic!("{id} is not listed"))
+}
+
+#[tokio::test]
+async fn a_rerun_names_its_parent_and_the_listing_shows_the_lineage_and_every_verdict() {
+    let app = TestApp::with_engine(Arc::new(Numerics), |_| {});
+    let dataset_id = upload(&app, G11_GAIN_CSV).await;
+    let first = analyse(&app, &json!({"dataset_id": dataset_id, "model": "wood-berry", "name": "paper case"})).await;
+    let first_id = first["id"].as_str().unwrap();
+    let extended = first["report"]["extended_model"].clone();
+    let rerun = analyse(
+        &app,
+        &json!({"dataset_id": dataset_id, "model": extended, "parent_id": first_id, "name": "paper case, re-run"}),
+    )
+    .await;
+    assert_eq!(rerun["request"]["parent_id"], first_id, "the view keeps the parent: {}", rerun["request"]);
+
+    let listing = app.get("/api/v1/analyses").await.json();
+    let parent = listed(&listing, first_id);
+    let child = listed(&listing, rerun["id"].as_str().unwrap());
+    assert_eq!(parent["request"]["name"], "paper case");
+    assert!(parent["request"].get("parent_id").is_none(), "{}", parent["request"]);
+    assert_eq!(child["request"]["parent_id"], first_id);
+    assert_eq!(child["request"]["name"], "paper case, re-run");
+    assert_eq!(parent["flagged"], json!(["G11"]));
+    let verdicts = parent["verdicts"].as_object().expect("a succeeded analysis lists its verdicts");
+    let tests = first["report"]["tests"].as_array().unwrap();
+    assert_eq!(verdicts.len(), tests.len(), "{verdicts:?}");
+    for test in tests {
+        let name = test["submodel"].as_str().unwrap();
+        assert_eq!(verdicts[name], test["verdict"], "the listed verdict of {name} is its test's");
+    }
+    assert_eq!(verdicts["G11"], "mismatch");
+    assert_eq!(child["flagged"], json!([]), "the extended model explains the data: {child}");
+}
+
+#[tokio::test]
+async fn a_parent_that_is_not_a_stored_analysis_is_refused_with_its_field_named() {
+    let app = TestApp::new();
+    let dataset_id = upload(&app, FIXTURE_CSV).await;
+    let simulation = app.post_json("/api/v1/simulations", &json!({"plant": "wood-berry", "n_samples": 200})).await;
+    let simulation_id = simulation.json()["id"].as_str().unwrap().to_string();
+    for parent in ["an_0000000000000000", simulation_id.as_str(), ""] {
+        let request = json!({"dataset_id": dataset_id, "model": "wood-berry", "parent_id": parent});
+        let reply = app.post_json("/api/v1/analyses", &request).await;
+        assert_eq!(reply.status, StatusCode::NOT_FOUND, "parent {parent:?}: {}", reply.text());
+        let error = &reply.json()["error"];
+        assert_eq!((error["code"].as_str(), error["field"].as_str()), (Some("analysis_not_found"), Some("parent_id")));
+    }
+    assert_eq!(app.get("/api/v1/analyses").await.json()["total"], 0, "nothing was queued");
+}
+
+#[tokio::test]
+async fn an_analysis_name_past_200_characters_is_refused() {
+    let app = TestApp::new();
+    let dataset_id = upload(&app, FIXTURE_CSV).await;
+    let request = json!({"dataset_id": dataset_id, "model": "wood-berry", "name": "x".repeat(201)});
+    let reply = app.post_json("/api/v1/analyses", &request).await;
+    assert_eq!(reply.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", reply.text());
+    assert_eq!(reply.json()["error"]["field"], "name");
+}
+
+#[tokio::test]
+async fn deleting_a_parent_leaves_its_rerun_and_the_reruns_record_of_it() {
+    let app = TestApp::new();
+    let dataset_id = upload(&app, FIXTURE_CSV).await;
+    let parent = analyse(&app, &json!({"dataset_id": dataset_id, "model": "wood-berry"})).await;
+    let parent_id = parent["id"].as_str().unwrap();
+    let child = analyse(&app, &json!({"dataset_id": dataset_id, "model": "wood-berry", "parent_id": parent_id})).await;
+    let deleted = app.call(Method::DELETE, &format!("/api/v1/analyses/{parent_id}"), None, Body::empty()).await;
+    assert_eq!(deleted.status, StatusCode::NO_CONTENT);
+    let view = app.get(&format!("/api/v1/analyses/{}", child["id"].as_str().unwrap())).await;
+    assert_eq!(view.status, StatusCode::OK);
+    assert_eq!(view.json()["request"]["parent_id"], parent_id);
+}
+
+/// The column `name` of a CSV text, as numbers.
+fn csv_column(csv: &str, name: &str) -> Vec<f64> {
+    let mut lines = csv.lines();
+    let index = lines.next().unwrap().split(',').position(|c| c == name).unwrap();
+    lines.map(|line| line.split(',').nth(index).unwrap().parse().unwrap()).collect()
+}
+
+#[tokio::test]
+async fn a_preview_gives_the_first_rows_every_columns_summary_and_a_thinned_plot() {
+    let app = TestApp::new();
+    let dataset_id = upload(&app, FIXTURE_CSV).await;
+    let reply = app.get(&format!("/api/v1/datasets/{dataset_id}/preview?rows=3&points=100")).await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.text());
+    let preview = reply.json();
+    let columns: Vec<&str> = preview["columns"].as_array().unwrap().iter().map(|c| c.as_str().unwrap()).collect();
+    assert_eq!(columns, FIXTURE_CSV.lines().next().unwrap().split(',').collect::<Vec<_>>());
+    let rows = preview["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 3);
+    let second: Vec<f64> = FIXTURE_CSV.lines().nth(2).unwrap().split(',').map(|c| c.parse().unwrap()).collect();
+    assert_eq!(rows[1], json!(second), "the rows are the file's");
+    for (k, summary) in preview["summary"].as_array().unwrap().iter().enumerate() {
+        let values = csv_column(FIXTURE_CSV, columns[k]);
+        let mean = values.iter().sum::<f64>() / values.len() as f64;
+        assert_eq!(summary["column"], columns[k]);
+        assert_eq!(summary["count"], 2000);
+        assert_eq!(summary["min"].as_f64().unwrap(), values.iter().copied().fold(f64::INFINITY, f64::min));
+        assert_eq!(summary["max"].as_f64().unwrap(), values.iter().copied().fold(f64::NEG_INFINITY, f64::max));
+        let tolerance = 1e-12 * (1.0 + mean.abs());
+        assert!((summary["mean"].as_f64().unwrap() - mean).abs() <= tolerance, "{summary} against {mean}");
+    }
+    let plot = &preview["plot"];
+    assert_eq!(plot["stride"], 20);
+    assert_eq!(plot["time"].as_array().unwrap().len(), 100);
+    assert_eq!(plot["time"][1], 20.0);
+    assert_eq!(plot["y"].as_array().unwrap().len(), 2);
+    assert_eq!(plot["u"][1][1].as_f64().unwrap(), csv_column(FIXTURE_CSV, "u2")[20]);
+}
+
+#[tokio::test]
+async fn a_preview_leaves_missing_samples_out_of_its_counts_and_shows_them_empty() {
+    let app = TestApp::new();
+    let csv = "k,r1,u1,y1\n0,1,2,3\n1,1,,4\n2,1,5,\n3,1,8,6\n";
+    let dataset_id = upload(&app, csv).await;
+    let preview = app.get(&format!("/api/v1/datasets/{dataset_id}/preview")).await.json();
+    assert_eq!(preview["rows"][1], json!([1.0, 1.0, null, 4.0]), "{preview}");
+    let u1 = &preview["summary"][2];
+    assert_eq!((u1["count"].as_u64(), u1["min"].as_f64(), u1["max"].as_f64()), (Some(3), Some(2.0), Some(8.0)), "{u1}");
+    assert_eq!(preview["plot"]["stride"], 1);
+}
+
+#[tokio::test]
+async fn a_preview_refuses_sizes_out_of_bounds_naming_the_parameter() {
+    let app = TestApp::new();
+    let dataset_id = upload(&app, FIXTURE_CSV).await;
+    for (query, field) in [("rows=0", "rows"), ("rows=101", "rows"), ("points=9", "points"), ("points=5001", "points")]
+    {
+        let reply = app.get(&format!("/api/v1/datasets/{dataset_id}/preview?{query}")).await;
+        assert_eq!(reply.status, StatusCode::BAD_REQUEST, "{query}: {}", reply.text());
+        assert_eq!(reply.json()["error"]["field"], field, "{query}");
+    }
+    let unknown = app.get(&format!("/api/v1/datasets/{dataset_id}/preview?colums=3")).await;
+    assert_eq!(unknown.status, StatusCode::BAD_REQUEST, "{}", unknown.text());
+    let missing = app.get("/api/v1/datasets/ds_0000000000000000/preview").await;
+    assert_eq!(missing.status, StatusCode::NOT_FOUND, "{}", missing.text());
+}
