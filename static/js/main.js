@@ -13,6 +13,7 @@ import { loadPlants, wireModelEditor } from './model-editor.js';
 import { wireResults } from './results.js';
 import { refreshRunsSoon, wireRuns } from './runs.js';
 import { setSchema, state } from './state.js';
+import { wireUpload } from './upload.js';
 
 window.addEventListener('error', (event) => showError($('#app-error'), event.error || new Error(event.message), 'Unexpected fault'));
 window.addEventListener('unhandledrejection', (event) => {
@@ -35,6 +36,7 @@ async function start() {
   // Step 1 before step 2: a new model redraws its own view before the data step follows it.
   wireModelEditor();
   wireDataStep();
+  wireUpload();
   wireAnalysisStep();
   wireResults();
   wireRuns();
