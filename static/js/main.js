@@ -10,6 +10,7 @@ import { resumeSimulation, updateDataCurrent, wireDataStep } from './data-step.j
 import { $, setStatus } from './dom.js';
 import { showError } from './feedback.js';
 import { loadPlants, wireModelEditor } from './model-editor.js';
+import { wirePreview } from './preview.js';
 import { wireResults } from './results.js';
 import { refreshRunsSoon, wireRuns } from './runs.js';
 import { setSchema, state } from './state.js';
@@ -37,6 +38,7 @@ async function start() {
   wireModelEditor();
   wireDataStep();
   wireUpload();
+  wirePreview();
   wireAnalysisStep();
   wireResults();
   wireRuns();

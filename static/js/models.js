@@ -41,6 +41,22 @@ export const withUnit = (name, unit) => (unit ? `${name} (${unit})` : name);
 /** @type {(sub: import('./types.js').Submodel | null | undefined) => boolean} */
 export const isZeroPath = (sub) => !sub || (!sub.num && !sub.den && !sub.gain);
 
+/**
+ * A dataset column's CSV name in the model's words and units: `y1` → "y1: XD (wt %)".
+ * @param {import('./types.js').Model | null} model @param {string} column @param {import('./types.js').Units} u
+ * @returns {string}
+ */
+export function columnLabel(model, column, u) {
+  if (column === 'k') return 'k (sample)';
+  if (column === 't') return `t (${u.time})`;
+  const match = /^(r|u|y|ym)(\d+)$/.exec(column);
+  if (!match) return column;
+  const k = Number(match[2]) - 1;
+  if (match[1] === 'u') return `${column}: ${withUnit(inputName(model, k), u.input(k))}`;
+  const output = withUnit(outputName(model, k), u.output(k));
+  return `${column}: ${{ r: 'setpoint of ', y: '', ym: 'prediction of ' }[match[1]]}${output}`;
+}
+
 /** 0-based `[output, input]` of `Gij`, or null. @param {string} name @returns {[number, number] | null} */
 export function parseSubName(name) {
   const m = /^G(\d)(\d)$/i.exec(name) || /^G(\d+)_(\d+)$/i.exec(name);

@@ -5,24 +5,25 @@
 
 import { $, el, svgEl } from './dom.js';
 import { fmt, fmtPct, isNum } from './format.js';
-import { inputName, outputName, parseSubName } from './models.js';
+import { inputName, outputName, parseSubName, withUnit } from './models.js';
 
 // Okabe–Ito colours: distinguishable with the common colour-vision deficiencies.
 const COLOURS = ['#0072B2', '#E69F00', '#009E73', '#CC79A7', '#D55E00', '#56B4E9', '#000000', '#F0E442'];
 
 let seriesPlots = [];
 let preparationPlots = [];
+let previewPlots = [];
 let zoomSyncing = false;
 
 /** The width a plot takes in `container`. */
 const widthIn = (container) => Math.max(280, container.clientWidth - 4);
 
 // uPlot options for one chart of time series; `syncKey` links the cursors of a group.
-/** @param {{ unit: string, lines: any[] }} chart @param {number} width @param {string} timeLabel @param {string | null} syncKey */
-function seriesOptions(chart, width, timeLabel, syncKey) {
+/** @param {{ unit: string, lines: any[] }} chart @param {number} width @param {string} timeLabel @param {string | null} syncKey @param {number} [height] */
+function seriesOptions(chart, width, timeLabel, syncKey, height = 210) {
   return {
     width,
-    height: 210,
+    height,
     scales: { x: { time: false } },
     axes: [{ label: timeLabel, size: 38 }, { label: chart.unit, size: 64 }],
     legend: { live: true },
@@ -60,6 +61,37 @@ export function drawPreparation(container, model, series, u, timeLabel) {
     preparationPlots.push(new uPlot(seriesOptions(chart, width, timeLabel, null), [series.time, ...chart.lines.map((l) => l.data)], plotBox));
   }
 }
+
+/** One unit for a chart of several channels, or none when they differ. @param {number} n @param {(k: number) => string} unitOf */
+const sharedUnit = (n, unitOf) => (new Set(Array.from({ length: n }, (_, k) => unitOf(k))).size === 1 ? unitOf(0) : '');
+
+/**
+ * The data just chosen, small: one chart of the outputs, one of the inputs, from the
+ * service's thinned preview.
+ * @param {HTMLElement} container @param {import('./types.js').Model} model
+ * @param {{ time: number[], u: (number | null)[][], y: (number | null)[][] }} plot the DatasetPreview's plot
+ * @param {import('./types.js').Units} u @param {string} timeLabel
+ */
+export function drawPreview(container, model, plot, u, timeLabel) {
+  previewPlots.forEach((chart) => chart.destroy());
+  previewPlots = [];
+  container.replaceChildren();
+  if (typeof uPlot !== 'function') throw new Error('the plotting library (static/vendor/uplot) did not load');
+  const charts = [
+    { title: 'Outputs', unit: sharedUnit(plot.y.length, u.output),
+      lines: plot.y.map((data, i) => ({ label: withUnit(outputName(model, i), u.output(i)), data, stroke: COLOURS[i % COLOURS.length] })) },
+    { title: 'Inputs', unit: sharedUnit(plot.u.length, u.input),
+      lines: plot.u.map((data, j) => ({ label: withUnit(inputName(model, j), u.input(j)), data, stroke: COLOURS[(j + 2) % COLOURS.length], stepped: true })) },
+  ];
+  for (const chart of charts) {
+    const box = el('div', { class: 'series-plot plot', dataset: { plot: 'preview' } }, el('h4', { text: chart.title }));
+    container.append(box);
+    previewPlots.push(new uPlot(seriesOptions(chart, previewWidth(box), timeLabel, null, 150), [plot.time, ...chart.lines.map((l) => l.data)], box));
+  }
+}
+
+/** A preview chart fills its cell of the grid, whose width the style sheet decides, inside its padding. */
+const previewWidth = (/** @type {HTMLElement} */ box) => Math.max(200, box.clientWidth - 12);
 
 /**
  * The analysed run: outputs with setpoints and model predictions, inputs, residuals; the
@@ -133,6 +165,14 @@ export function zoomSeries(action) {
   min = Math.max(full[0], Math.min(min, full[1] - width));
   max = min + width;
   plot.setScale('x', { min, max });
+}
+
+/** The preview's charts follow the width of their box, as the time series do. */
+export function resizePreview() {
+  for (const plot of previewPlots) {
+    const width = previewWidth(plot.root.parentElement);
+    if (Math.abs(plot.width - width) > 2) plot.setSize({ width, height: plot.height });
+  }
 }
 
 export function resizeSeries() {

@@ -11,7 +11,7 @@ import { fmt, fmtP, fmtPct, fmtTime, isNum, signedPct } from './format.js';
 import { adoptModel, renderModelView } from './model-editor.js';
 import { METHOD_LABELS, describeMismatches, dims, inputName, isZeroPath, outputName, parseSubName, resolveModel, subName, unitsFor, withUnit } from './models.js';
 import { renderPaper } from './paper.js';
-import { drawSeries, improvementChart, resizeSeries, zoomSeries } from './plots.js';
+import { drawSeries, improvementChart, resizePreview, resizeSeries, zoomSeries } from './plots.js';
 import { addedDelay, factor, injectedFor, paperBlocks, submodelTests } from './report.js';
 import { setResult, state } from './state.js';
 
@@ -330,6 +330,7 @@ export function wireResults() {
     resizeFrame = requestAnimationFrame(() => {
       resizeSeries();
       resizeComparison();
+      resizePreview();
     });
   }).observe($('#main'));
 }

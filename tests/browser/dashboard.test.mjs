@@ -1,7 +1,8 @@
 // The dashboard in Debian's headless Chromium, through the page alone: simulate Wood-Berry
 // with one mismatch drawn at random (the seed is printed; MPMSCOPE_TEST_SEED repeats a run),
-// analyse it, and check what the page shows against the API's own report; then upload a
-// malformed CSV and check the error is shown. Screenshots go to ./screenshots/.
+// analyse it, and check what the page shows against the API's own report (operator-views.mjs
+// checks the data preview); then upload a malformed CSV and check the error is shown.
+// Screenshots go to ./screenshots/.
 //
 // Usage: node dashboard.test.mjs http://127.0.0.1:PORT
 // Needs /usr/bin/chromium (apt-get install chromium) and `npm ci` here; never downloads a browser.
@@ -10,6 +11,7 @@ import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync } from 'node:f
 import { tmpdir } from 'node:os';
 import { dirname, join } from 'node:path';
 import { fileURLToPath } from 'node:url';
+import { checkPreview } from './operator-views.mjs';
 
 const HERE = dirname(fileURLToPath(import.meta.url));
 const CHROMIUM = process.env.MPMSCOPE_CHROMIUM || '/usr/bin/chromium';
@@ -127,6 +129,9 @@ async function plotsDrawn(selector) {
     return { ok: shapes.length > 2 && box.width > 10 && box.height > 10, why: `${shapes.length} shapes, ${Math.round(box.width)}×${Math.round(box.height)}` };
   }));
 }
+
+/** What the checks of operator-views.mjs work with. */
+const ctx = { page, check, apiJson, base, plotsDrawn, shots: SHOTS };
 
 async function gridFlags(selector) {
   return page.$$eval(`${selector} td[data-submodel]`, (cells) => cells.map((c) => ({
@@ -332,6 +337,7 @@ try {
   await page.waitForSelector('#data-current[data-dataset-id]', { timeout: JOB_TIMEOUT_MS });
   const datasetId = await page.$eval('#data-current', (n) => n.dataset.datasetId);
   check('the simulation produced a dataset', /^ds_/.test(datasetId), datasetId);
+  await checkPreview(ctx, 'simulation', datasetId, [['y1', 'XD (wt %)'], ['u1', 'R (lb/min)'], ['r2', 'setpoint of XB (wt %)'], ['ym2', 'prediction of XB (wt %)']]);
   await page.screenshot({ path: join(SHOTS, '1-simulated-1280x800.png') });
 
   // ---------------------------------------------------------------- analyse
@@ -513,6 +519,18 @@ try {
   const openedFirst = await openStored(analysisId);
   check('opening the first analysis puts Wood-Berry back in step 1 and its data in step 2',
     openedFirst.source === 'preset' && openedFirst.preset === 'wood-berry' && openedFirst.dataset === datasetId, JSON.stringify(openedFirst));
+
+  // ---------------------------------------------------------------- an upload is previewed too
+  phase = 'upload-preview';
+  const recorded = await (await fetch(new URL(csvHref, base))).text();
+  await page.click('#tab-upload');
+  await page.setInputFiles('#csv-file', { name: 'recorded.csv', mimeType: 'text/csv', buffer: Buffer.from(recorded) });
+  await page.waitForSelector('#csv-upload:not([disabled])');
+  await page.click('#csv-upload');
+  await page.waitForFunction(() => /Stored as ds_/.test(document.getElementById('csv-status').textContent), null, { timeout: JOB_TIMEOUT_MS });
+  const uploadedId = await page.$eval('#data-current', (n) => n.dataset.datasetId);
+  await checkPreview(ctx, 'upload', uploadedId, [['y2', 'XB (wt %)'], ['u2', 'S (lb/min)']]);
+  await page.locator('#data-preview').screenshot({ path: join(SHOTS, '5c-upload-preview-1280.png') });
 
   // ---------------------------------------------------------------- a malformed CSV
   phase = 'bad-upload';
