@@ -4,6 +4,7 @@
 // the re-run with the extended model.
 
 import { DONE_STATES, api, jobFailure } from './api.js';
+import { showSimulationSettings } from './data-step.js';
 import { $, $$, el, setStatus } from './dom.js';
 import { clearError, fieldProblem, labelOf, showError, trackJob } from './feedback.js';
 import { unusableModelError, useModel } from './model-editor.js';
@@ -171,7 +172,8 @@ async function runAnalysis() {
   }
   let request;
   try {
-    request = { dataset_id: state.dataset.id, model: state.modelRef, ...collectAnalysisOptions() };
+    const name = $('#an-name').value.trim();
+    request = { dataset_id: state.dataset.id, model: state.modelRef, ...(name ? { name } : {}), ...collectAnalysisOptions() };
   } catch (e) {
     showError(box, e, 'Check the analysis options');
     return;
@@ -179,6 +181,8 @@ async function runAnalysis() {
   $('#an-run').disabled = true;
   try {
     await submitAnalysis(request, $('#an-progress'), $('#an-status'));
+    // The name was this run's: the next one, on other data or options, gets its own.
+    $('#an-name').value = '';
   } catch (e) {
     const input = e.field && $(`#analysis-options [data-option="${CSS.escape(e.field)}"]`);
     if (input) {
@@ -218,8 +222,10 @@ export async function openAnalysis(id) {
     if (job.status === 'failed') throw jobFailure(job, 'analysis');
     setStatus(status, `Showing analysis ${job.id}.`);
     await showAnalysis(job);
-    // Steps 1 and 2 take its model and data, so that what runs next starts from what is shown.
+    // Steps 1 and 2 take its model, its data and the settings that simulated them, so that
+    // what runs next starts from what is shown.
     useModel(job.request?.model);
+    showSimulationSettings(state.result.sim?.request);
     setDataset(state.result.meta, state.result.sim);
   } catch (e) {
     showError($('#an-error'), e, `Analysis ${id}`);
@@ -238,6 +244,9 @@ async function rerunWithExtended() {
   const options = { ...(job.request || {}) };
   delete options.dataset_id;
   delete options.model;
+  // The re-run is the child of this analysis, whatever this one's own parent and name were.
+  options.parent_id = job.id;
+  options.name = `${job.request?.name || job.id}, re-run with its extended model`;
   const button = $('#res-rerun');
   button.disabled = true;
   setRerunning(true);

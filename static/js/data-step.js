@@ -5,9 +5,9 @@
 import { ApiError, api } from './api.js';
 import { $, $$, el, setStatus, setupTabs } from './dom.js';
 import { clearError, fieldProblem, labelOf, showError, trackJob } from './feedback.js';
-import { fmtTime } from './format.js';
+import { fmtTime, isNum } from './format.js';
 import { unusableModelError, useModel } from './model-editor.js';
-import { describeMismatches, dims, inputName, isZeroPath, outputName, sameList, subName, unitsFor, withUnit } from './models.js';
+import { describeMismatches, dims, inputName, isZeroPath, outputName, parseSubName, sameList, subName, unitsFor, withUnit } from './models.js';
 import { jobsChanged, setDataset, state, subscribe } from './state.js';
 
 // ---------------------------------------------------------------- simulation
@@ -251,8 +251,8 @@ async function followSimulation(start) {
 
 /**
  * Takes up the simulation the address names (`#simulation=ID`): after a reload while it ran,
- * or from a link, step 1 takes its controller's model, its progress is followed again and its
- * data become the data to analyse.
+ * or from a link, step 1 takes its controller's model, step 2 its settings, its progress is
+ * followed again and its data become the data to analyse.
  * @param {string} id @returns {Promise<void>}
  */
 export function resumeSimulation(id) {
@@ -260,8 +260,61 @@ export function resumeSimulation(id) {
   return followSimulation(async () => {
     const job = await api(`/simulations/${encodeURIComponent(id)}`);
     useModel(job.request?.model ?? job.request?.plant);
+    showSimulationSettings(job.request);
     return id;
   });
+}
+
+/**
+ * Step 2's settings as a stored simulation `request` gave them, once step 1 holds its model:
+ * an opened run shows what it injected and how it ran, and simulating again changes only what
+ * is edited. A setting the request left out shows its default.
+ * @param {Record<string, any> | undefined} request
+ */
+export function showSimulationSettings(request) {
+  if (!request) return;
+  /** @type {(id: string, value: unknown) => void} */
+  const put = (id, value) => {
+    const input = /** @type {HTMLInputElement | null} */ (document.getElementById(id));
+    if (input && (isNum(value) || value === null || typeof value === 'string')) input.value = value === null ? '' : String(value);
+  };
+  /** @type {(list: unknown[] | undefined, id: string) => void} */
+  const each = (list, id) => (list || []).forEach((v, k) => put(`${id}-${k + 1}`, v));
+  /** @type {(list: any[][] | undefined, id: string) => void} */
+  const ends = (list, id) => (list || []).forEach(([lo, hi], k) => {
+    put(`${id}-${k + 1}-lo`, lo);
+    put(`${id}-${k + 1}-hi`, hi);
+  });
+  put('sim-n', request.n_samples);
+  put('sim-seed', request.seed);
+  put('sim-name', request.name ?? '');
+  renderMismatchTable();
+  for (const mm of request.mismatches || []) {
+    const at = parseSubName(mm.submodel);
+    if (at) for (const [key] of MM_KEYS) put(`mm-${at[0] + 1}-${at[1] + 1}-${key}`, mm[key]);
+  }
+  markMismatches();
+  // The defaults first (they follow the model and the record's length), then the request's.
+  renderSimAdvanced();
+  each(request.noise?.sigma, 'sim-sigma');
+  put('sim-colour', request.noise?.colour);
+  put('sim-band', request.setpoints?.band);
+  ends(request.setpoints?.levels, 'sim-level');
+  const mpc = request.mpc || {};
+  put('mpc-ph', mpc.prediction_horizon);
+  put('mpc-ch', mpc.control_horizon);
+  put('mpc-slack', mpc.slack_weight);
+  each(mpc.input_weights, 'mpc-wu');
+  each(mpc.input_rate_weights, 'mpc-wdu');
+  each(mpc.output_weights, 'mpc-wy');
+  ends(mpc.input_rate_bounds, 'mpc-du');
+  ends(mpc.output_bounds, 'mpc-y');
+  const signal = request.disturbance?.signal;
+  if (signal) {
+    put('sim-dist-kind', signal.kind);
+    put('sim-dist-size', signal.kind === 'steps' ? signal.steps?.[0]?.size : signal.sigma);
+    put('sim-dist-at', signal.steps?.[0]?.at);
+  }
 }
 
 // ---------------------------------------------------------------- stored datasets

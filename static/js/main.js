@@ -54,11 +54,13 @@ async function start() {
   updateDataCurrent();
   refreshRunsSoon();
   const wanted = () => /analysis=([\w-]+)/.exec(location.hash)?.[1];
-  const simulation = /simulation=([\w-]+)/.exec(location.hash)?.[1];
+  const wantedSimulation = () => /simulation=([\w-]+)/.exec(location.hash)?.[1];
   if (wanted()) openAnalysis(wanted());
-  else if (simulation) resumeSimulation(simulation);
+  else if (wantedSimulation()) resumeSimulation(wantedSimulation());
+  // A run's link (from the past runs, a bookmark or another person) opens it in place.
   window.addEventListener('hashchange', () => {
     if (wanted() && wanted() !== state.result?.job.id) openAnalysis(wanted());
+    else if (wantedSimulation() && wantedSimulation() !== state.datasetSim?.id) resumeSimulation(wantedSimulation());
   });
   document.body.dataset.ready = 'true';
 }

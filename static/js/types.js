@@ -46,7 +46,7 @@
  * A job in a listing (JobSummary in the OpenAPI document).
  * @typedef {{ id: string, status: JobStatus, progress: number, created_at: string,
  *   finished_at: string | null, dataset_id: string | null, request?: any, flagged?: string[],
- *   error?: ErrorDetail }} JobSummary
+ *   verdicts?: Record<string, string>, error?: ErrorDetail }} JobSummary
  */
 
 /**

@@ -1,8 +1,8 @@
 // The dashboard in Debian's headless Chromium, through the page alone: simulate Wood-Berry
 // with one mismatch drawn at random (the seed is printed; MPMSCOPE_TEST_SEED repeats a run),
 // analyse it, and check what the page shows against the API's own report (operator-views.mjs
-// checks the data preview); then upload a malformed CSV and check the error is shown.
-// Screenshots go to ./screenshots/.
+// checks the data preview and the history of runs); then upload a malformed CSV and check the
+// error is shown. Screenshots go to ./screenshots/.
 //
 // Usage: node dashboard.test.mjs http://127.0.0.1:PORT
 // Needs /usr/bin/chromium (apt-get install chromium) and `npm ci` here; never downloads a browser.
@@ -11,7 +11,7 @@ import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync } from 'node:f
 import { tmpdir } from 'node:os';
 import { dirname, join } from 'node:path';
 import { fileURLToPath } from 'node:url';
-import { checkPreview } from './operator-views.mjs';
+import { checkHistory, checkPreview } from './operator-views.mjs';
 
 const HERE = dirname(fileURLToPath(import.meta.url));
 const CHROMIUM = process.env.MPMSCOPE_CHROMIUM || '/usr/bin/chromium';
@@ -94,9 +94,15 @@ page.on('console', (message) => {
   if (message.type() === 'error') problems.push({ phase, kind: 'console', text: message.text(), url: message.location()?.url || '' });
 });
 page.on('pageerror', (error) => problems.push({ phase, kind: 'pageerror', text: String(error.stack || error) }));
+// Chromium ends a fetch answered 204 No Content (a DELETE) as ERR_ABORTED after its response
+// has arrived (microsoft/playwright#32752): the page's fetch resolves, nothing failed.
+const answeredNoContent = new WeakSet();
+page.on('response', (response) => {
+  if (response.status() === 204) answeredNoContent.add(response.request());
+});
 page.on('requestfailed', (request) => {
   // A download the page starts itself may be aborted by the browser once saved: not a failure.
-  if (request.url().startsWith('blob:')) return;
+  if (request.url().startsWith('blob:') || answeredNoContent.has(request)) return;
   problems.push({ phase, kind: 'requestfailed', text: `${request.method()} ${request.url()}: ${request.failure()?.errorText}` });
 });
 // Every API request the page makes, with its phase: some phases must make only a few.
@@ -348,6 +354,8 @@ try {
     new MutationObserver(() => window.analysisStatuses.push(status.textContent))
       .observe(status, { childList: true, characterData: true, subtree: true });
   });
+  const analysisName = `hidden ${hidden} ×${gain}, draw ${seed}`;
+  await page.fill('#an-name', analysisName);
   await page.click('#an-run');
   await page.waitForSelector('#results[data-state="ready"]', { timeout: JOB_TIMEOUT_MS });
   const progress = await page.evaluate(() => ({
@@ -519,6 +527,7 @@ try {
   const openedFirst = await openStored(analysisId);
   check('opening the first analysis puts Wood-Berry back in step 1 and its data in step 2',
     openedFirst.source === 'preset' && openedFirst.preset === 'wood-berry' && openedFirst.dataset === datasetId, JSON.stringify(openedFirst));
+  await checkHistory(ctx, { analysisId, analysisName, rerunId, datasetId, hidden, gain, seed: seed % 100000, report });
 
   // ---------------------------------------------------------------- an upload is previewed too
   phase = 'upload-preview';
