@@ -1,9 +1,11 @@
 //! The dashboard in a real headless Chromium: starts the service binary on a free port with a
 //! fresh data directory and runs `tests/browser/dashboard.test.mjs` (playwright-core driving
 //! Debian's `/usr/bin/chromium`) against it. The script does everything through the page:
-//! simulates a mismatch drawn at random, analyses it, compares the grid with the API's report,
-//! checks that every plot drew and every table filled, re-runs with the extended model and
-//! uploads a malformed CSV.
+//! simulates a mismatch drawn at random, previews and analyses it, compares the grid with the
+//! API's report (which method rules, every disagreement marked), checks that every plot drew,
+//! every table filled and every channel carries its unit, downloads the extended model, re-runs
+//! with it, goes through the history of runs (lineage, verdict grids, filter, links, delete)
+//! and uploads a good and a malformed CSV.
 //!
 //! Nothing here is skipped when a tool is missing: `scripts/install-browser-deps.sh` (run by
 //! `scripts/test.sh`) installs Chromium, Node and the npm packages; without them this fails.

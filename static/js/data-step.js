@@ -21,8 +21,8 @@ function renderMismatchTable() {
   const table = $('#mismatch-table');
   const caption = table.querySelector('caption');
   const head = el('tr', {}, el('th', { text: 'output ← input' }),
-    Array.from({ length: m }, (_, j) => el('th', { scope: 'col', text: inputName(model, j) })));
-  const body = Array.from({ length: p }, (_, i) => el('tr', {}, el('th', { scope: 'row', text: outputName(model, i) }),
+    Array.from({ length: m }, (_, j) => el('th', { scope: 'col', text: withUnit(inputName(model, j), u.input(j)) })));
+  const body = Array.from({ length: p }, (_, i) => el('tr', {}, el('th', { scope: 'row', text: withUnit(outputName(model, i), u.output(i)) }),
     Array.from({ length: m }, (_, j) => {
       const zero = isZeroPath(model.submodels[i][j]);
       const inputs = MM_KEYS.map(([key, label, value]) => el('label', {},

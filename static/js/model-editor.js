@@ -32,10 +32,21 @@ function usePreset() {
   const model = plant.model;
   const { p, m } = dims(model);
   const u = unitsFor(model);
-  const names = `${model.outputs?.join(', ') || 'y1…'} ← ${model.inputs?.join(', ') || 'u1…'}`;
-  setStatus($('#preset-desc'), `${plant.description ? `${plant.description} · ` : ''}${p} outputs × ${m} inputs (${names}), Ts = ${fmt(model.ts)} ${u.time}.`);
+  setStatus($('#preset-desc'), `${plant.description ? `${plant.description} · ` : ''}${p} outputs × ${m} inputs · ${channelsWithUnits(model)} · Ts = ${fmt(model.ts)} ${u.time}.`);
   setModelProblem(null);
   setModel(plant.name, model);
+}
+
+/**
+ * Every channel with its unit, the way an engineer reads a plant: "outputs XD (wt %), XB (wt %)
+ * ← inputs R (lb/min), S (lb/min)"; a channel the model gives no unit says so.
+ * @param {import('./types.js').Model} model @returns {string}
+ */
+export function channelsWithUnits(model) {
+  const u = unitsFor(model);
+  const { p, m } = dims(model);
+  const list = (n, name, unit) => Array.from({ length: n }, (_, k) => `${name(model, k)} (${unit(k) || 'no unit given'})`).join(', ');
+  return `outputs ${list(p, outputName, u.output)} ← inputs ${list(m, inputName, u.input)}`;
 }
 
 /**
@@ -83,8 +94,9 @@ function renderCustomTable() {
   $('#model-outputs').value = (model.outputs || []).join(', ');
   const table = $('#model-table');
   const caption = table.querySelector('caption');
-  const head = el('tr', {}, el('th', { text: '' }), Array.from({ length: m }, (_, j) => el('th', { scope: 'col', text: inputName(model, j) })));
-  const body = model.submodels.map((row, i) => el('tr', {}, el('th', { scope: 'row', text: outputName(model, i) }),
+  const u = unitsFor(model);
+  const head = el('tr', {}, el('th', { text: '' }), Array.from({ length: m }, (_, j) => el('th', { scope: 'col', text: withUnit(inputName(model, j), u.input(j)) })));
+  const body = model.submodels.map((row, i) => el('tr', {}, el('th', { scope: 'row', text: withUnit(outputName(model, i), u.output(i)) }),
     row.map((sub, j) => {
       const path = `submodels[${i}][${j}]`;
       if (sub.num || sub.den) {

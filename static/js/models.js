@@ -14,7 +14,7 @@ export const sameList = (a, b) => Array.isArray(a) && Array.isArray(b) && a.leng
 // Presets whose physical units are known (matched by their channel names).
 const KNOWN_UNITS = [
   { inputs: ['R', 'S'], outputs: ['XD', 'XB'], time: 'min', inputUnits: ['lb/min', 'lb/min'], outputUnits: ['wt %', 'wt %'] },
-  { inputs: ['R', 'S', 'P'], outputs: ['XD', 'XS', 'T19'], time: 'min', inputUnits: [], outputUnits: [] },
+  { inputs: ['R', 'S', 'P'], outputs: ['XD', 'XS', 'T19'], time: 'min', inputUnits: [], outputUnits: ['mole fraction', 'mole fraction', '°C'] },
 ];
 
 /** @param {import('./types.js').Model | null} model @returns {import('./types.js').Units} */

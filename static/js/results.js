@@ -4,7 +4,7 @@
 // paper's method; and the report's download.
 
 import { API, ApiError, api } from './api.js';
-import { $, el, setStatus } from './dom.js';
+import { $, $$, el, setStatus } from './dom.js';
 import { clearError } from './feedback.js';
 import { renderComparison, renderStepResponses, resizeComparison, stepLink } from './compare.js';
 import { fmt, fmtP, fmtPct, fmtTime, isNum, signedPct } from './format.js';
@@ -126,10 +126,12 @@ function renderGrid(model, report, u, sim) {
   const tests = new Map(submodelTests(report).map((t) => [t.submodel, t]));
   const findings = new Map((report.findings || []).map((f) => [f.submodel, f]));
   const paper = paperBlocks(report.paper);
+  const ruling = report.method?.name || 'structured';
+  const others = otherVerdicts(ruling, tests, paper);
   const table = $('#res-grid');
   const head = el('tr', {}, el('th', { scope: 'col', text: 'output ← input' }),
-    Array.from({ length: m }, (_, j) => el('th', { scope: 'col', text: inputName(model, j) })));
-  const rows = Array.from({ length: p }, (_, i) => el('tr', {}, el('th', { scope: 'row', text: outputName(model, i) }),
+    Array.from({ length: m }, (_, j) => el('th', { scope: 'col', text: withUnit(inputName(model, j), u.input(j)) })));
+  const rows = Array.from({ length: p }, (_, i) => el('tr', {}, el('th', { scope: 'row', text: withUnit(outputName(model, i), u.output(i)) }),
     Array.from({ length: m }, (_, j) => {
       const name = subName(i, j);
       const test = tests.get(name);
@@ -150,23 +152,79 @@ function renderGrid(model, report, u, sim) {
       const paperLines = paper.map((block) => {
         const s = block.submodels.find((x) => x.name === name);
         if (!s || !isNum(s.maxAbs)) return null;
-        return el('span', { class: 'small', text: `paper, ${block.label}: max|r| ${fmt(s.maxAbs, 3)} ${s.flagged ? '> ' : '≤ '}${fmt(s.limitHigh, 3)}${s.flagged ? ' ⚠' : ''}` });
+        return el('span', { class: 'small', text: `paper, ${block.label}: max|r| ${fmt(s.maxAbs, 3)} ${s.flagged ? '> ' : '≤ '}${fmt(s.limitHigh, 3)}` });
+      });
+      const disagreements = untested ? [] : others.filter((o) => {
+        const verdict = o.flags(name);
+        return verdict !== undefined && verdict !== isFlagged;
       });
       const inj = injectedFor(sim, name);
       const step = report.step_responses?.some((r) => r.submodel === name) ? stepLink(name) : null;
       return el('td', {
-        class: state, dataset: { submodel: name, flagged: String(isFlagged), injected: String(Boolean(inj)) },
+        class: state, dataset: {
+          submodel: name, flagged: String(isFlagged), injected: String(Boolean(inj)),
+          ...(disagreements.length ? { disagree: disagreements.map((o) => o.key).join(' ') } : {}),
+        },
       },
       el('span', { class: 'name', text: name }), ' ', el('span', { class: 'small', text: `${outputName(model, i)} ← ${inputName(model, j)}` }),
-      el('span', { class: 'verdict-word', text: word }), causes, stats, paperLines, step,
+      el('span', { class: 'verdict-word', text: word }), causes, stats, paperLines,
+      disagreements.map((o) => disagreementNote(o, name, isFlagged, ruling)), step,
       inj ? el('span', { class: 'inj', text: `◆ injected: ${describeMismatches({ mismatches: [inj] }).replace(`${name} `, '')}` }) : null);
     })));
   const alpha = fmt(report.method?.per_test_alpha ?? report.per_test_alpha, 2);
-  const method = report.method?.name || 'structured';
-  const caption = method === 'structured' ? `Each submodel tested at the ${alpha} level`
-    : `Verdicts of ${METHOD_LABELS[method] || method}; the structured method's F tests (each at the ${alpha} level) for comparison`;
+  const caption = ruling === 'structured' ? `Verdicts of the structured method, which rules: each submodel tested at the ${alpha} level`
+    : `Verdicts of ${METHOD_LABELS[ruling] || ruling}, which rules (chosen in step 3); the structured method's F tests (each at the ${alpha} level) for comparison`;
   table.replaceChildren(el('caption', { text: caption }),
     el('thead', {}, head), el('tbody', {}, rows));
+  const disagreeing = $$('#res-grid td[data-disagree]').length;
+  $('#res-ruling').textContent = `The ruling verdicts are those of ${METHOD_LABELS[ruling] || ruling}${ruling === 'structured' ? ' (the default)' : ''}: `
+    + 'the flagged submodels, the findings and the extended model follow them. The other methods are shown for comparison; '
+    + (disagreeing ? `they disagree on ${disagreeing === 1 ? 'one submodel' : `${disagreeing} submodels`}, marked ≠.` : 'they agree on every submodel.');
+}
+
+/**
+ * The verdicts of every method but the ruling one, each as a function of `Gij`: true
+ * (flagged), false (not flagged) or undefined (not judged, or the method could not run).
+ * @param {string} ruling @param {Map<string, any>} tests the structured tests by submodel
+ * @param {ReturnType<typeof paperBlocks>} paper
+ * @returns {{ key: string, label: string, flags: (name: string) => boolean | undefined }[]}
+ */
+function otherVerdicts(ruling, tests, paper) {
+  const structured = { key: 'structured', label: 'the structured method', flags: (name) => (tests.get(name)?.tested === false ? undefined : tests.get(name)?.flagged) };
+  const papers = paper.filter((block) => !block.error).map((block) => ({
+    key: `paper_${block.label.toLowerCase()}`,
+    label: `the paper's method (${block.label})`,
+    flags: (name) => {
+      const s = block.submodels.find((x) => x.name === name);
+      // A correlation the method could not compute is no verdict of its.
+      return s && (!s.status || s.status === 'computed') ? s.flagged : undefined;
+    },
+  }));
+  return [structured, ...papers].filter((o) => o.key !== ruling);
+}
+
+// Why the methods can part, in words: the paper's flags a submodel when its correlation
+// crosses the limits at any one lag, the structured method tests its parameters with one
+// false-alarm rate for the whole matrix.
+const WHY_PAPER = "The paper's method flags a submodel when the cross-correlation of its two decorrelated residuals leaves the limits at any one lag: "
+  + 'with many lags per submodel a crossing can come by chance, and a mismatch elsewhere in the row can leak into it.';
+const WHY_STRUCTURED = 'The structured method re-identifies each output row with every submodel free and tests each against the model, '
+  + 'holding the whole matrix to one false-alarm rate.';
+
+/**
+ * The mark of a cell where another method parts from the ruling verdict: a symbol, the words
+ * and, as a tooltip, why the two can differ.
+ * @param {{ key: string, label: string }} other @param {string} name @param {boolean} rulingFlags @param {string} ruling
+ */
+function disagreementNote(other, name, rulingFlags, ruling) {
+  const rulingLabel = METHOD_LABELS[ruling] || ruling;
+  const text = rulingFlags
+    ? `≠ ${other.label} does not flag ${name}; ${rulingLabel} does, and its verdict rules.`
+    : `≠ ${other.label} flags ${name}; ${rulingLabel} does not, and its verdict rules.`;
+  return el('span', {
+    class: 'disagree', dataset: { disagreeWith: other.key },
+    title: `${WHY_PAPER} ${WHY_STRUCTURED} The ruling method is chosen in step 3 (“Method”).`,
+  }, text);
 }
 
 /** @param {number | undefined} modelValue @param {number | undefined} estimate @param {number | null | undefined} se @param {string} unit */
@@ -245,7 +303,12 @@ function renderExtended(model, report) {
   const view = el('div');
   renderModelView(view, ext, model);
   const json = JSON.stringify(ext, null, 2);
+  const { job } = state.result;
   container.replaceChildren(view,
+    el('div', { class: 'row' }, el('button', {
+      type: 'button', id: 'res-download-extended', class: 'secondary', text: 'Download the extended model (JSON)',
+      'aria-describedby': 'res-extended-hint', onclick: () => saveJson(`${job.id}-extended-model.json`, ext),
+    }), el('span', { id: 'res-extended-hint', class: 'hint', text: 'The same form the API takes as a model: use it as "model" of a request, or save it as a plant.' })),
     el('details', {}, el('summary', { text: 'Extended model as JSON' }),
       el('div', { class: 'row' }, el('button', {
         type: 'button', class: 'secondary', text: 'Copy JSON', onclick: async (e) => {
@@ -309,15 +372,20 @@ function renderClosedLoop(model, report, u) {
   container.replaceChildren(tracking, distances);
 }
 
-function downloadReport() {
-  const { job, report } = state.result;
-  const blob = new Blob([JSON.stringify({ id: job.id, dataset_id: job.dataset_id, request: job.request, report }, null, 2)], { type: 'application/json' });
+/** Offers `value` as a JSON file called `name`, made in the page (no request). @param {string} name @param {unknown} value */
+function saveJson(name, value) {
+  const blob = new Blob([JSON.stringify(value, null, 2)], { type: 'application/json' });
   const url = URL.createObjectURL(blob);
-  const a = el('a', { href: url, download: `${job.id}-report.json` });
+  const a = el('a', { href: url, download: name });
   document.body.append(a);
   a.click();
   a.remove();
   setTimeout(() => URL.revokeObjectURL(url), 1000);
+}
+
+function downloadReport() {
+  const { job, report } = state.result;
+  saveJson(`${job.id}-report.json`, { id: job.id, dataset_id: job.dataset_id, request: job.request, report });
 }
 
 export function wireResults() {

@@ -1,8 +1,9 @@
 // The dashboard in Debian's headless Chromium, through the page alone: simulate Wood-Berry
 // with one mismatch drawn at random (the seed is printed; MPMSCOPE_TEST_SEED repeats a run),
 // analyse it, and check what the page shows against the API's own report (operator-views.mjs
-// checks the data preview and the history of runs); then upload a malformed CSV and check the
-// error is shown. Screenshots go to ./screenshots/.
+// checks the data preview, the reconciled verdicts, units, the extended model's download and
+// the history of runs); then upload a malformed CSV and check the error is shown. Screenshots
+// go to ./screenshots/.
 //
 // Usage: node dashboard.test.mjs http://127.0.0.1:PORT
 // Needs /usr/bin/chromium (apt-get install chromium) and `npm ci` here; never downloads a browser.
@@ -11,7 +12,7 @@ import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync } from 'node:f
 import { tmpdir } from 'node:os';
 import { dirname, join } from 'node:path';
 import { fileURLToPath } from 'node:url';
-import { checkHistory, checkPreview } from './operator-views.mjs';
+import { checkExtendedDownload, checkGridUnits, checkHistory, checkPreview, checkReconciled, checkUnits } from './operator-views.mjs';
 
 const HERE = dirname(fileURLToPath(import.meta.url));
 const CHROMIUM = process.env.MPMSCOPE_CHROMIUM || '/usr/bin/chromium';
@@ -286,6 +287,8 @@ async function checkResults(label, analysisId, hidden) {
   check(`${label}: the findings table has a filled row per finding`, filled.findings === (report.findings || []).length && filled.findingsFull, `${filled.findings} rows`);
   check(`${label}: the extended model is tabulated`, filled.extended === 4, `${filled.extended} cells`);
   check(`${label}: nothing failed to render`, filled.renderErrors.length === 0 && !filled.appError, [...filled.renderErrors, filled.appError].join(' | '));
+  await checkReconciled(ctx, label, report);
+  await checkGridUnits(ctx, label);
   return report;
 }
 
@@ -327,6 +330,7 @@ try {
   await page.check('input[name="model-source"][value="preset"]');
   check('"Preset or stored plant" shows the picker again', await page.isVisible('#preset-wrap') && !(await page.isVisible('#custom-model')));
   await page.selectOption('#preset-select', 'wood-berry');
+  await checkUnits(ctx);
 
   // ---------------------------------------------------------------- simulate a hidden mismatch
   phase = 'simulate';
@@ -388,6 +392,7 @@ try {
   await download.saveAs(saved);
   const downloaded = JSON.parse(readFileSync(saved, 'utf8'));
   check('the downloaded report is the API\'s report', JSON.stringify(downloaded.report?.flagged) === JSON.stringify(report.flagged));
+  await checkExtendedDownload(ctx, report, profile);
   const csvHref = await page.$eval('#res-download-csv', (a) => a.getAttribute('href'));
   const csv = await fetch(new URL(csvHref, base));
   check('the data download link serves the CSV', csv.ok && (await csv.text()).startsWith('k,'), csvHref);

@@ -1,8 +1,11 @@
 // The views an MPC engineer expects, checked through the page by dashboard.test.mjs: the data
-// preview after a simulation or an upload, and the history of runs (names, lineage, verdict
-// grids, filter, links, delete).
+// preview after a simulation or an upload, the verdicts reconciled (which method rules, its
+// disagreements marked), the history of runs (names, lineage, verdict grids, filter, links,
+// delete), units on every channel's label, and the extended model as a file.
 //
 // Each function takes the test's context: { page, check, apiJson, base, plotsDrawn, shots }.
+
+import { readFileSync } from 'node:fs';
 
 /** The page's number text back as a number: a real minus sign, exponent form. */
 const number = (text) => Number(text.replace(/−/g, '-'));
@@ -36,6 +39,106 @@ export async function checkPreview({ page, check, apiJson, plotsDrawn }, label, 
   check(`${label}: the preview's columns are named with their channels and units`, headed, JSON.stringify(shown.headers.map((h) => h.text)));
   const plots = await plotsDrawn('#data-preview [data-plot="preview"]');
   check(`${label}: the preview plots the outputs and the inputs`, plots.length === 2 && plots.every((p) => p.ok), JSON.stringify(plots));
+}
+
+/**
+ * The submodels where another method's verdict parts from the ruling one, from the report:
+ * the structured tests (unless they rule) and each paper variant that ran, on what it computed.
+ */
+function expectedDisagreements(report) {
+  const ruling = report.method?.name || 'structured';
+  const flagged = new Set(report.flagged);
+  const untested = new Set((report.tests || []).filter((t) => t.tested === false).map((t) => t.submodel));
+  const others = [];
+  if (ruling !== 'structured') others.push(['structured', (report.tests || []).filter((t) => t.tested !== false).map((t) => [t.submodel, t.flagged])]);
+  for (const key of ['arx', 'fir']) {
+    const result = report.paper?.[key]?.result;
+    if (result && ruling !== `paper_${key}`) {
+      others.push([`paper_${key}`, result.correlations.filter((c) => c.status === 'computed').map((c) => [c.submodel, c.flagged])]);
+    }
+  }
+  const cells = new Map();
+  for (const [method, verdicts] of others) {
+    for (const [name, on] of verdicts) {
+      if (untested.has(name) && !flagged.has(name)) continue;
+      if (on !== flagged.has(name)) cells.set(name, [...(cells.get(name) || []), method]);
+    }
+  }
+  return { ruling, cells };
+}
+
+/** The grid says which method rules and marks each disagreement with ≠, in words and a tooltip. */
+export async function checkReconciled({ page, check }, label, report) {
+  const { ruling, cells } = expectedDisagreements(report);
+  const shown = await page.evaluate(() => ({
+    ruling: document.getElementById('res-ruling').textContent,
+    caption: document.querySelector('#res-grid caption').textContent,
+    cells: Array.from(document.querySelectorAll('#res-grid td[data-submodel]')).map((td) => ({
+      name: td.dataset.submodel, flagged: td.dataset.flagged === 'true', disagree: td.dataset.disagree || '', text: td.innerText,
+      notes: Array.from(td.querySelectorAll('.disagree')).map((n) => ({ text: n.textContent, title: n.title, with: n.dataset.disagreeWith })),
+    })),
+  }));
+  const rulingWords = { structured: 'structured re-identification (the default)', paper_arx: "the paper's partial correlation, ARX", paper_fir: "the paper's partial correlation, FIR" }[ruling];
+  check(`${label}: the grid and its legend say which method's verdicts rule`,
+    shown.ruling.includes(`ruling verdicts are those of ${rulingWords}`) && /which rules/.test(shown.caption), `${shown.ruling} | ${shown.caption}`);
+  const marked = shown.cells.filter((c) => c.disagree).map((c) => `${c.name}:${c.disagree}`).sort();
+  const expected = [...cells].map(([name, methods]) => `${name}:${methods.join(' ')}`).sort();
+  console.log(`# ${label}: ruling ${ruling}; disagreements expected ${JSON.stringify(expected)}`);
+  check(`${label}: exactly the cells where another method disagrees with the ruling verdict are marked ≠`,
+    JSON.stringify(marked) === JSON.stringify(expected), `page ${JSON.stringify(marked)}, report ${JSON.stringify(expected)}`);
+  const explained = shown.cells.filter((c) => c.disagree).every((c) => c.notes.length === c.disagree.split(' ').length &&
+    c.notes.every((n) => n.text.startsWith('≠ ') && /flag/.test(n.text) && /verdict rules/.test(n.text) && n.title.length > 80));
+  check(`${label}: every ≠ says in words which method disagrees and why the ruling one decides (tooltip)`, explained,
+    JSON.stringify(shown.cells.filter((c) => c.disagree).map((c) => c.notes)));
+  const quiet = shown.cells.filter((c) => !c.flagged).every((c) => !c.text.includes('⚠'));
+  check(`${label}: a cell the ruling method does not flag carries no ⚠`, quiet,
+    JSON.stringify(shown.cells.filter((c) => !c.flagged && c.text.includes('⚠')).map((c) => c.text)));
+}
+
+/** The extended model downloads as a file in the API's model form, and the API takes it as one. */
+export async function checkExtendedDownload({ page, check, base }, report, folder) {
+  const [download] = await Promise.all([page.waitForEvent('download'), page.click('#res-download-extended')]);
+  const saved = `${folder}/extended-model.json`;
+  await download.saveAs(saved);
+  const model = JSON.parse(readFileSync(saved, 'utf8'));
+  check('the extended model downloads as the report’s extended model', JSON.stringify(model) === JSON.stringify(report.extended_model),
+    download.suggestedFilename());
+  const response = await fetch(`${base}/api/v1/plants`, {
+    method: 'POST', headers: { 'content-type': 'application/json' },
+    body: JSON.stringify({ name: 'downloaded-extended-model', model }),
+  });
+  check('the downloaded extended model is accepted by the API as a model', response.status === 201, `${response.status} ${await response.text()}`);
+}
+
+/** Units on the 3×3 preset and on every channel's label of the Wood-Berry one. */
+export async function checkUnits({ page, check }) {
+  await page.selectOption('#preset-select', 'ogunnaike-ray');
+  await page.waitForFunction(() => document.querySelectorAll('#mismatch-table td[data-submodel]').length === 9);
+  const threeByThree = await page.evaluate(() => ({
+    desc: document.getElementById('preset-desc').textContent,
+    rows: Array.from(document.querySelectorAll('#mismatch-table tbody th')).map((th) => th.textContent),
+  }));
+  check('the 3×3 preset names every channel with its unit, or says that it has none',
+    ['XD (mole fraction)', 'XS (mole fraction)', 'T19 (°C)', 'R (no unit given)', 'Ts = 1 min'].every((t) => threeByThree.desc.includes(t)) &&
+      JSON.stringify(threeByThree.rows) === JSON.stringify(['XD (mole fraction)', 'XS (mole fraction)', 'T19 (°C)']),
+    JSON.stringify(threeByThree));
+  await page.selectOption('#preset-select', 'wood-berry');
+  await page.waitForFunction(() => document.querySelectorAll('#mismatch-table td[data-submodel]').length === 4);
+  const woodBerry = await page.evaluate(() => ({
+    desc: document.getElementById('preset-desc').textContent,
+    heads: Array.from(document.querySelectorAll('#mismatch-table th[scope]')).map((th) => th.textContent),
+  }));
+  check('Wood-Berry names every channel with its unit in step 1 and in the mismatch grid',
+    ['XD (wt %)', 'XB (wt %)', 'R (lb/min)', 'S (lb/min)', 'Ts = 1 min'].every((t) => woodBerry.desc.includes(t)) &&
+      JSON.stringify(woodBerry.heads) === JSON.stringify(['R (lb/min)', 'S (lb/min)', 'XD (wt %)', 'XB (wt %)']),
+    JSON.stringify(woodBerry));
+}
+
+/** The result grid's channels carry their units. */
+export async function checkGridUnits({ page, check }, label) {
+  const heads = await page.$$eval('#res-grid th[scope]', (ths) => ths.map((th) => th.textContent));
+  check(`${label}: the submodel matrix names its channels with their units`,
+    JSON.stringify(heads) === JSON.stringify(['output ← input', 'R (lb/min)', 'S (lb/min)', 'XD (wt %)', 'XB (wt %)']), JSON.stringify(heads));
 }
 
 /** Whether the page shows the rows of the past runs' `list` that `ids` name, and only those. */
