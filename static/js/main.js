@@ -10,9 +10,11 @@ import { resumeSimulation, updateDataCurrent, wireDataStep } from './data-step.j
 import { $, setStatus } from './dom.js';
 import { showError } from './feedback.js';
 import { loadPlants, wireModelEditor } from './model-editor.js';
+import { wirePreview } from './preview.js';
 import { wireResults } from './results.js';
 import { refreshRunsSoon, wireRuns } from './runs.js';
 import { setSchema, state } from './state.js';
+import { wireUpload } from './upload.js';
 
 window.addEventListener('error', (event) => showError($('#app-error'), event.error || new Error(event.message), 'Unexpected fault'));
 window.addEventListener('unhandledrejection', (event) => {
@@ -35,6 +37,8 @@ async function start() {
   // Step 1 before step 2: a new model redraws its own view before the data step follows it.
   wireModelEditor();
   wireDataStep();
+  wireUpload();
+  wirePreview();
   wireAnalysisStep();
   wireResults();
   wireRuns();
@@ -50,11 +54,13 @@ async function start() {
   updateDataCurrent();
   refreshRunsSoon();
   const wanted = () => /analysis=([\w-]+)/.exec(location.hash)?.[1];
-  const simulation = /simulation=([\w-]+)/.exec(location.hash)?.[1];
+  const wantedSimulation = () => /simulation=([\w-]+)/.exec(location.hash)?.[1];
   if (wanted()) openAnalysis(wanted());
-  else if (simulation) resumeSimulation(simulation);
+  else if (wantedSimulation()) resumeSimulation(wantedSimulation());
+  // A run's link (from the past runs, a bookmark or another person) opens it in place.
   window.addEventListener('hashchange', () => {
     if (wanted() && wanted() !== state.result?.job.id) openAnalysis(wanted());
+    else if (wantedSimulation() && wantedSimulation() !== state.datasetSim?.id) resumeSimulation(wantedSimulation());
   });
   document.body.dataset.ready = 'true';
 }

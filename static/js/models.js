@@ -14,7 +14,7 @@ export const sameList = (a, b) => Array.isArray(a) && Array.isArray(b) && a.leng
 // Presets whose physical units are known (matched by their channel names).
 const KNOWN_UNITS = [
   { inputs: ['R', 'S'], outputs: ['XD', 'XB'], time: 'min', inputUnits: ['lb/min', 'lb/min'], outputUnits: ['wt %', 'wt %'] },
-  { inputs: ['R', 'S', 'P'], outputs: ['XD', 'XS', 'T19'], time: 'min', inputUnits: [], outputUnits: [] },
+  { inputs: ['R', 'S', 'P'], outputs: ['XD', 'XS', 'T19'], time: 'min', inputUnits: [], outputUnits: ['mole fraction', 'mole fraction', '°C'] },
 ];
 
 /** @param {import('./types.js').Model | null} model @returns {import('./types.js').Units} */
@@ -40,6 +40,22 @@ export const dims = (model) => ({ p: model.submodels.length, m: model.submodels[
 export const withUnit = (name, unit) => (unit ? `${name} (${unit})` : name);
 /** @type {(sub: import('./types.js').Submodel | null | undefined) => boolean} */
 export const isZeroPath = (sub) => !sub || (!sub.num && !sub.den && !sub.gain);
+
+/**
+ * A dataset column's CSV name in the model's words and units: `y1` → "y1: XD (wt %)".
+ * @param {import('./types.js').Model | null} model @param {string} column @param {import('./types.js').Units} u
+ * @returns {string}
+ */
+export function columnLabel(model, column, u) {
+  if (column === 'k') return 'k (sample)';
+  if (column === 't') return `t (${u.time})`;
+  const match = /^(r|u|y|ym)(\d+)$/.exec(column);
+  if (!match) return column;
+  const k = Number(match[2]) - 1;
+  if (match[1] === 'u') return `${column}: ${withUnit(inputName(model, k), u.input(k))}`;
+  const output = withUnit(outputName(model, k), u.output(k));
+  return `${column}: ${{ r: 'setpoint of ', y: '', ym: 'prediction of ' }[match[1]]}${output}`;
+}
 
 /** 0-based `[output, input]` of `Gij`, or null. @param {string} name @returns {[number, number] | null} */
 export function parseSubName(name) {

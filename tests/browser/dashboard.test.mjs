@@ -1,7 +1,9 @@
 // The dashboard in Debian's headless Chromium, through the page alone: simulate Wood-Berry
 // with one mismatch drawn at random (the seed is printed; MPMSCOPE_TEST_SEED repeats a run),
-// analyse it, and check what the page shows against the API's own report; then upload a
-// malformed CSV and check the error is shown. Screenshots go to ./screenshots/.
+// analyse it, and check what the page shows against the API's own report (operator-views.mjs
+// checks the data preview, the reconciled verdicts, units, the extended model's download and
+// the history of runs); then upload a malformed CSV and check the error is shown. Screenshots
+// go to ./screenshots/.
 //
 // Usage: node dashboard.test.mjs http://127.0.0.1:PORT
 // Needs /usr/bin/chromium (apt-get install chromium) and `npm ci` here; never downloads a browser.
@@ -10,6 +12,7 @@ import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync } from 'node:f
 import { tmpdir } from 'node:os';
 import { dirname, join } from 'node:path';
 import { fileURLToPath } from 'node:url';
+import { checkExtendedDownload, checkGridUnits, checkHistory, checkPreview, checkReconciled, checkUnits } from './operator-views.mjs';
 
 const HERE = dirname(fileURLToPath(import.meta.url));
 const CHROMIUM = process.env.MPMSCOPE_CHROMIUM || '/usr/bin/chromium';
@@ -92,9 +95,15 @@ page.on('console', (message) => {
   if (message.type() === 'error') problems.push({ phase, kind: 'console', text: message.text(), url: message.location()?.url || '' });
 });
 page.on('pageerror', (error) => problems.push({ phase, kind: 'pageerror', text: String(error.stack || error) }));
+// Chromium ends a fetch answered 204 No Content (a DELETE) as ERR_ABORTED after its response
+// has arrived (microsoft/playwright#32752): the page's fetch resolves, nothing failed.
+const answeredNoContent = new WeakSet();
+page.on('response', (response) => {
+  if (response.status() === 204) answeredNoContent.add(response.request());
+});
 page.on('requestfailed', (request) => {
   // A download the page starts itself may be aborted by the browser once saved: not a failure.
-  if (request.url().startsWith('blob:')) return;
+  if (request.url().startsWith('blob:') || answeredNoContent.has(request)) return;
   problems.push({ phase, kind: 'requestfailed', text: `${request.method()} ${request.url()}: ${request.failure()?.errorText}` });
 });
 // Every API request the page makes, with its phase: some phases must make only a few.
@@ -127,6 +136,9 @@ async function plotsDrawn(selector) {
     return { ok: shapes.length > 2 && box.width > 10 && box.height > 10, why: `${shapes.length} shapes, ${Math.round(box.width)}×${Math.round(box.height)}` };
   }));
 }
+
+/** What the checks of operator-views.mjs work with. */
+const ctx = { page, check, apiJson, base, plotsDrawn, shots: SHOTS };
 
 async function gridFlags(selector) {
   return page.$$eval(`${selector} td[data-submodel]`, (cells) => cells.map((c) => ({
@@ -275,6 +287,8 @@ async function checkResults(label, analysisId, hidden) {
   check(`${label}: the findings table has a filled row per finding`, filled.findings === (report.findings || []).length && filled.findingsFull, `${filled.findings} rows`);
   check(`${label}: the extended model is tabulated`, filled.extended === 4, `${filled.extended} cells`);
   check(`${label}: nothing failed to render`, filled.renderErrors.length === 0 && !filled.appError, [...filled.renderErrors, filled.appError].join(' | '));
+  await checkReconciled(ctx, label, report);
+  await checkGridUnits(ctx, label);
   return report;
 }
 
@@ -316,6 +330,7 @@ try {
   await page.check('input[name="model-source"][value="preset"]');
   check('"Preset or stored plant" shows the picker again', await page.isVisible('#preset-wrap') && !(await page.isVisible('#custom-model')));
   await page.selectOption('#preset-select', 'wood-berry');
+  await checkUnits(ctx);
 
   // ---------------------------------------------------------------- simulate a hidden mismatch
   phase = 'simulate';
@@ -332,6 +347,7 @@ try {
   await page.waitForSelector('#data-current[data-dataset-id]', { timeout: JOB_TIMEOUT_MS });
   const datasetId = await page.$eval('#data-current', (n) => n.dataset.datasetId);
   check('the simulation produced a dataset', /^ds_/.test(datasetId), datasetId);
+  await checkPreview(ctx, 'simulation', datasetId, [['y1', 'XD (wt %)'], ['u1', 'R (lb/min)'], ['r2', 'setpoint of XB (wt %)'], ['ym2', 'prediction of XB (wt %)']]);
   await page.screenshot({ path: join(SHOTS, '1-simulated-1280x800.png') });
 
   // ---------------------------------------------------------------- analyse
@@ -342,6 +358,8 @@ try {
     new MutationObserver(() => window.analysisStatuses.push(status.textContent))
       .observe(status, { childList: true, characterData: true, subtree: true });
   });
+  const analysisName = `hidden ${hidden} ×${gain}, draw ${seed}`;
+  await page.fill('#an-name', analysisName);
   await page.click('#an-run');
   await page.waitForSelector('#results[data-state="ready"]', { timeout: JOB_TIMEOUT_MS });
   const progress = await page.evaluate(() => ({
@@ -374,6 +392,7 @@ try {
   await download.saveAs(saved);
   const downloaded = JSON.parse(readFileSync(saved, 'utf8'));
   check('the downloaded report is the API\'s report', JSON.stringify(downloaded.report?.flagged) === JSON.stringify(report.flagged));
+  await checkExtendedDownload(ctx, report, profile);
   const csvHref = await page.$eval('#res-download-csv', (a) => a.getAttribute('href'));
   const csv = await fetch(new URL(csvHref, base));
   check('the data download link serves the CSV', csv.ok && (await csv.text()).startsWith('k,'), csvHref);
@@ -513,6 +532,19 @@ try {
   const openedFirst = await openStored(analysisId);
   check('opening the first analysis puts Wood-Berry back in step 1 and its data in step 2',
     openedFirst.source === 'preset' && openedFirst.preset === 'wood-berry' && openedFirst.dataset === datasetId, JSON.stringify(openedFirst));
+  await checkHistory(ctx, { analysisId, analysisName, rerunId, datasetId, hidden, gain, seed: seed % 100000, report });
+
+  // ---------------------------------------------------------------- an upload is previewed too
+  phase = 'upload-preview';
+  const recorded = await (await fetch(new URL(csvHref, base))).text();
+  await page.click('#tab-upload');
+  await page.setInputFiles('#csv-file', { name: 'recorded.csv', mimeType: 'text/csv', buffer: Buffer.from(recorded) });
+  await page.waitForSelector('#csv-upload:not([disabled])');
+  await page.click('#csv-upload');
+  await page.waitForFunction(() => /Stored as ds_/.test(document.getElementById('csv-status').textContent), null, { timeout: JOB_TIMEOUT_MS });
+  const uploadedId = await page.$eval('#data-current', (n) => n.dataset.datasetId);
+  await checkPreview(ctx, 'upload', uploadedId, [['y2', 'XB (wt %)'], ['u2', 'S (lb/min)']]);
+  await page.locator('#data-preview').screenshot({ path: join(SHOTS, '5c-upload-preview-1280.png') });
 
   // ---------------------------------------------------------------- a malformed CSV
   phase = 'bad-upload';
