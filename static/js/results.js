@@ -6,8 +6,9 @@
 import { API, ApiError, api } from './api.js';
 import { $, $$, el, setStatus } from './dom.js';
 import { clearError } from './feedback.js';
+import { renderClosedLoop, renderDisturbances } from './closed-loop.js';
 import { renderComparison, renderStepResponses, resizeComparison, stepLink } from './compare.js';
-import { fmt, fmtP, fmtPct, fmtTime, isNum, signedPct } from './format.js';
+import { fmt, fmtP, fmtTime, isNum, signedPct } from './format.js';
 import { adoptModel, renderModelView } from './model-editor.js';
 import { METHOD_LABELS, describeMismatches, dims, inputName, isZeroPath, outputName, parseSubName, resolveModel, subName, unitsFor, withUnit } from './models.js';
 import { renderPaper } from './paper.js';
@@ -96,6 +97,7 @@ function renderResults() {
   guarded($('#res-grid'), 'the submodel matrix', () => renderGrid(model, report, u, sim));
   guarded($('#res-improvement'), 'the improvement', () => renderImprovement(model, report, u));
   guarded($('#res-closed-loop'), 'the closed-loop comparison', () => renderClosedLoop(model, report, u));
+  guarded($('#res-disturbances'), 'the noise and load steps', () => renderDisturbances(model, report, u));
   guarded($('#res-comparison'), 'the prediction comparison', () => renderComparison($('#res-comparison'), model, report, u));
   guarded($('#res-steps'), 'the step responses', () => renderStepResponses($('#res-steps'), model, report, u));
   guarded($('#res-findings'), 'the findings', () => renderFindings(model, report, u));
@@ -335,41 +337,6 @@ function renderImprovement(model, report, u) {
   const held = report.improvement?.held_out;
   container.replaceChildren(el('div', { class: 'plot', dataset: { plot: 'improvement' } }, svg),
     held ? el('p', { class: 'hint', text: `Held-out samples ${held[0]}–${held[1] - 1}; the reduction is 100 · (before − after) / before.` }) : null);
-}
-
-/**
- * For data simulated here: the same run again with the extended model in the controller
- * (the report's `improvement.closed_loop`), its tracking errors before and after and each
- * finding's distance from the true submodel.
- * @param {import('./types.js').Model} model @param {import('./types.js').Report} report @param {import('./types.js').Units} u
- */
-function renderClosedLoop(model, report, u) {
-  const container = $('#res-closed-loop');
-  const loop = report.improvement?.closed_loop;
-  if (!loop) {
-    container.replaceChildren(el('p', { class: 'hint', text: 'No closed-loop comparison: the loop is run again with the extended model only for data simulated here (where the plant is known), and only when a submodel was flagged.' }));
-    return;
-  }
-  const change = (pct) => (!isNum(pct) ? '—' : Math.abs(pct) < 0.005 ? 'unchanged'
-    : pct > 0 ? `${fmtPct(pct)} less` : `${fmtPct(-pct)} more`);
-  const squared = (i) => (u.output(i) ? ` (${u.output(i)})²` : '');
-  const tracking = el('table', { class: 'data', dataset: { table: 'tracking' } },
-    el('caption', { text: 'Tracking error over the whole run, same plant, setpoints and noise: ISE = Σ (r − y)², IAE = Σ |r − y|; before: the given model in the controller, after: the extended one' }),
-    el('thead', {}, el('tr', {}, ['Output', 'ISE before', 'ISE after', 'ISE change', 'IAE before', 'IAE after'].map((h) => el('th', { scope: 'col', text: h })))),
-    el('tbody', {}, (loop.outputs || []).map((o) => {
-      const i = o.output - 1;
-      return el('tr', { dataset: { output: o.output } },
-        el('th', { scope: 'row', text: withUnit(outputName(model, i), u.output(i)) }),
-        el('td', { text: `${fmt(o.ise_before, 3)}${squared(i)}` }), el('td', { text: `${fmt(o.ise_after, 3)}${squared(i)}` }),
-        el('td', { text: change(o.ise_reduction_pct) }),
-        el('td', { text: fmt(o.iae_before, 3) }), el('td', { text: fmt(o.iae_after, 3) }));
-    })));
-  const distances = loop.submodels?.length ? el('table', { class: 'data', dataset: { table: 'distances' } },
-    el('caption', { text: 'Distance of each flagged submodel’s unit-step response from the true plant’s (relative 2-norm; 0 is exact)' }),
-    el('thead', {}, el('tr', {}, ['Submodel', 'given model', 'extended model'].map((h) => el('th', { scope: 'col', text: h })))),
-    el('tbody', {}, loop.submodels.map((d) => el('tr', { dataset: { submodel: d.submodel } },
-      el('th', { scope: 'row', text: d.submodel }), el('td', { text: fmt(d.model, 3) }), el('td', { text: fmt(d.estimate, 3) }))))) : null;
-  container.replaceChildren(tracking, distances);
 }
 
 /** Offers `value` as a JSON file called `name`, made in the page (no request). @param {string} name @param {unknown} value */

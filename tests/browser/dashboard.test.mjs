@@ -200,9 +200,37 @@ async function checkResults(label, analysisId, hidden) {
     check(`${label}: the closed-loop ISE and IAE before and after are shown for each output`,
       tracking.length === loop.outputs.length && tracking.every((cells) => cells.length === 6 && cells.every((c) => c !== '' && c !== '—')),
       JSON.stringify(tracking));
+    const shown = await page.evaluate(() => {
+      const table = document.querySelector('#res-closed-loop table[data-table="tracking"]');
+      return {
+        plant: table?.dataset.plant,
+        worse: Array.from(table?.tBodies[0].rows || []).filter((r) => r.dataset.worse === 'true').map((r) => Number(r.dataset.output)),
+        stability: Array.from(document.querySelectorAll('#res-closed-loop table[data-table="stability"] tbody tr'))
+          .map((r) => ({ loop: r.dataset.loop, stable: r.dataset.stable, radius: Number(r.cells[1].textContent.replace(/−/g, '-')) })),
+      };
+    });
+    check(`${label}: the closed loop says which plant it ran on`, shown.plant === (loop.plant || 'simulated'), JSON.stringify(shown.plant));
+    const worse = loop.outputs.filter((o) => o.worse).map((o) => o.output);
+    check(`${label}: exactly the outputs tracked worse after are marked`, JSON.stringify(shown.worse) === JSON.stringify(worse), JSON.stringify(shown.worse));
+    const radii = loop.stability ? [['before', loop.stability.spectral_radius_before, loop.stability.stable_before], ['after', loop.stability.spectral_radius_after, loop.stability.stable_after]] : [];
+    check(`${label}: each loop's spectral radius and whether it is stable are shown`, shown.stability.length === radii.length &&
+      radii.every(([key, radius, stable], k) => shown.stability[k].loop === key && shown.stability[k].stable === String(stable) &&
+        Math.abs(shown.stability[k].radius - radius) <= 1e-3 * Math.max(1, Math.abs(radius))),
+      JSON.stringify(shown.stability));
   } else {
     check(`${label}: no tracking table where the report has no closed-loop comparison`, tracking.length === 0, JSON.stringify(tracking));
   }
+
+  // What the data hold besides model error: each output's noise model and the load steps.
+  const disturbances = await page.evaluate(() => ({
+    noise: document.querySelectorAll('#res-disturbances table[data-table="noise-models"] tbody tr').length,
+    steps: Array.from(document.querySelectorAll('#res-disturbances table[data-table="load-steps"] tbody tr')).map((r) => Number(r.dataset.start)),
+    none: Boolean(document.querySelector('#res-disturbances [data-load-steps="none"]')),
+  }));
+  check(`${label}: the noise model of every output is shown`, disturbances.noise === report.noise_models.length, JSON.stringify(disturbances));
+  const loadSteps = (report.load_steps || []).map((s) => s.samples[0]);
+  check(`${label}: the load steps found are listed, or their absence said`,
+    JSON.stringify(disturbances.steps) === JSON.stringify(loadSteps) && disturbances.none === (loadSteps.length === 0), JSON.stringify(disturbances));
 
   // The measured outputs against both models' predictions: the page's fit is the report's,
   // and the estimation samples are shaded on the drawn canvas.
@@ -545,6 +573,21 @@ try {
   const uploadedId = await page.$eval('#data-current', (n) => n.dataset.datasetId);
   await checkPreview(ctx, 'upload', uploadedId, [['y2', 'XB (wt %)'], ['u2', 'S (lb/min)']]);
   await page.locator('#data-preview').screenshot({ path: join(SHOTS, '5c-upload-preview-1280.png') });
+
+  // The uploaded record analysed: no simulation says what the plant is, so the closed loop
+  // runs on the extended model as the plant's estimate.
+  phase = 'upload-analyse';
+  const shownBefore = await page.$eval('#results', (section) => section.dataset.analysisId);
+  await page.waitForSelector('#an-run:not([disabled])');
+  await page.click('#an-run');
+  await page.waitForFunction((old) => {
+    const section = document.getElementById('results');
+    return section.dataset.state === 'ready' && section.dataset.analysisId && section.dataset.analysisId !== old;
+  }, shownBefore, { timeout: JOB_TIMEOUT_MS });
+  const uploadAnalysisId = await page.$eval('#results', (section) => section.dataset.analysisId);
+  const uploadReport = await checkResults('upload analysis', uploadAnalysisId, hidden);
+  check("the uploaded record's closed loop runs on the extended model as the plant's estimate",
+    uploadReport.improvement?.closed_loop?.plant === 'estimate', JSON.stringify(uploadReport.improvement?.closed_loop?.plant));
 
   // ---------------------------------------------------------------- a malformed CSV
   phase = 'bad-upload';
