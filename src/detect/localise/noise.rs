@@ -21,6 +21,10 @@ pub(super) struct NoiseRounds {
     pub(super) steps: LoadSteps,
 }
 
+/// How many times the load steps are searched for, each on the record with the steps found
+/// before left out and given their levels.
+const LOAD_STEP_SEARCHES: usize = 3;
+
 /// The noise model of every row, starting from output-error fits and alternating with fits of
 /// the whitened rows ([`NOISE_MODEL_ROUNDS`]); with the residuals of the last fits. When the
 /// last noise models show load steps ([`find_load_steps`]), the alternation starts again with
@@ -49,6 +53,7 @@ pub(super) fn noise_models(
     let mut fitted_with = white();
     let mut perturbations: Vec<Vec<Perturbation>> = Vec::new();
     let mut round = 0;
+    let mut searches = 0;
     loop {
         let breaks = steps.level_breaks();
         let residuals =
@@ -60,9 +65,14 @@ pub(super) fn noise_models(
             // Steps are looked for once the fits are prediction-error fits: an output-error
             // fit takes part of the load for plant dynamics, and its misfit at every setpoint
             // change would look like a step that lasts until the next one.
-            let found =
-                if steps.is_empty() { find_load_steps(&residuals, &noise, &judged) } else { LoadSteps::default() };
-            if found.is_empty() {
+            // Steps too small to stand out under a differenced model may stand out once the
+            // larger ones have their levels, so the search is repeated on what is left.
+            let found = if searches < LOAD_STEP_SEARCHES {
+                find_load_steps(&residuals, &noise, recorded, &steps)
+            } else {
+                steps.clone()
+            };
+            if found.transients == steps.transients {
                 if !steps.is_empty() {
                     steps.level_changes = level_changes(model, targets, u, &perturbations, &judged, &breaks);
                 }
@@ -70,6 +80,7 @@ pub(super) fn noise_models(
             }
             judged = found.judged(recorded);
             steps = found;
+            searches += 1;
             (noise, fitted_with, round) = (white(), white(), 0);
             perturbations.clear();
             continue;

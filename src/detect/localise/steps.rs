@@ -21,8 +21,8 @@
 use std::ops::Range;
 
 use crate::ident::NoiseModel;
-use crate::signal::Samples;
 use crate::signal::robust::robust_scale;
+use crate::signal::{Samples, median};
 
 /// Innovations beyond this many robust standard deviations start a burst. Gaussian
 /// innovations pass it once in about 10^15 samples.
@@ -70,11 +70,22 @@ impl LoadSteps {
     }
 }
 
-/// The load steps in `residuals` (every output's, over every sample), from the bursts of each
-/// differenced model in `noise` (one per output) on the samples of `recorded`.
-pub(super) fn find_load_steps(residuals: &[Vec<f64>], noise: &[NoiseModel], recorded: &Samples) -> LoadSteps {
-    let mut transients: Vec<Range<usize>> =
-        noise.iter().filter(|model| model.differenced).flat_map(|model| bursts(model, residuals, recorded)).collect();
+/// `known` with the load steps added that `residuals` (every output's, over every sample)
+/// show outside its transients: the bursts of each differenced model in `noise` (one per
+/// output) on the `recorded` samples. The transients of both are merged where they overlap.
+pub(super) fn find_load_steps(
+    residuals: &[Vec<f64>],
+    noise: &[NoiseModel],
+    recorded: &Samples,
+    known: &LoadSteps,
+) -> LoadSteps {
+    let judged = known.judged(recorded);
+    let mut transients: Vec<Range<usize>> = noise
+        .iter()
+        .filter(|model| model.differenced)
+        .flat_map(|model| bursts(model, residuals, &judged))
+        .chain(known.transients.iter().cloned())
+        .collect();
     transients.sort_by_key(|t| t.start);
     let mut merged: Vec<Range<usize>> = Vec::with_capacity(transients.len());
     for transient in transients {
@@ -83,11 +94,58 @@ pub(super) fn find_load_steps(residuals: &[Vec<f64>], noise: &[NoiseModel], reco
             _ => merged.push(transient),
         }
     }
+    let n = residuals.first().map_or(0, Vec::len);
+    for k in 0..merged.len() {
+        let limit = merged.get(k + 1).map_or(n, |next| next.start).min(merged[k].start + MAX_TRANSIENT);
+        let end = residuals.iter().map(|w| settled_in_data(w, merged[k].end, limit)).max().unwrap_or(merged[k].end);
+        merged[k].end = end.max(merged[k].end);
+    }
     let left_out = recorded.len() - recorded.without(&merged).len();
     if left_out as f64 > MAX_LEFT_OUT_SHARE * recorded.len() as f64 {
-        return LoadSteps::default();
+        return known.clone();
     }
     LoadSteps { transients: merged, level_changes: Vec::new() }
+}
+
+/// Samples per block of [`settled_in_data`]: a block's mean is compared with the level.
+const SETTLING_BLOCK: usize = 10;
+
+/// Blocks after a transient that give the level it settles at and the spread of a block's mean.
+const SETTLED_BLOCKS: usize = 20;
+
+/// A block whose mean lies more than this many robust deviations of a block's mean from the
+/// level is still on its way there.
+const SETTLING_DEVIATIONS: f64 = 3.0;
+
+/// Where the residual `w` has settled after a transient that the noise model ends at `end`:
+/// block by block, until a block's mean lies within [`SETTLING_DEVIATIONS`] of the level the
+/// blocks after it share (their median, with their spread as the scale), at most up to `limit`.
+/// The model's level settles where its forecast from the burst does, but a load that reaches
+/// the output through a lag keeps moving it after the burst by innovations each too small to
+/// count: at 1500 noise deviations a step's tail was still four off its level there, and
+/// it followed the controller's moves.
+fn settled_in_data(w: &[f64], mut end: usize, limit: usize) -> usize {
+    let block_means = |from: usize| -> Vec<f64> {
+        (0..SETTLED_BLOCKS)
+            .map(|b| from + b * SETTLING_BLOCK)
+            .take_while(|start| start + SETTLING_BLOCK <= limit)
+            .map(|start| w[start..start + SETTLING_BLOCK].iter().sum::<f64>() / SETTLING_BLOCK as f64)
+            .collect()
+    };
+    let means = block_means(end);
+    // Too short a stretch says nothing reliable of its own level.
+    if means.len() < SETTLED_BLOCKS / 2 {
+        return end;
+    }
+    let level = median(&means).unwrap_or(0.0);
+    let spread = SETTLING_DEVIATIONS * robust_scale(&means);
+    for mean in means {
+        if (mean - level).abs() <= spread {
+            break;
+        }
+        end += SETTLING_BLOCK;
+    }
+    end
 }
 
 /// The transient of every burst of `model`'s innovations that moves the level for good.
@@ -182,7 +240,7 @@ mod tests {
     fn steps_through_a_lag_are_left_out_until_they_settle() {
         let n = 4000;
         let w = stepped(n, &[1000, 2500], 500.0, 0.9);
-        let steps = find_load_steps(&[w], &[differenced(0.9)], &(0..n).into());
+        let steps = find_load_steps(&[w], &[differenced(0.9)], &(0..n).into(), &LoadSteps::default());
         assert_eq!(steps.transients.len(), 2, "{steps:?}");
         for (transient, at) in steps.transients.iter().zip([1000, 2500]) {
             // The lag's transient falls below the innovations' scale (2.3) after about 50 samples.
@@ -201,9 +259,9 @@ mod tests {
         for (k, v) in [60.0, 120.0, 60.0].iter().enumerate() {
             w[2000 + k] += v;
         }
-        let steps = find_load_steps(&[w], &[differenced(0.0)], &(0..n).into());
+        let steps = find_load_steps(&[w], &[differenced(0.0)], &(0..n).into(), &LoadSteps::default());
         assert!(steps.is_empty(), "{steps:?}");
-        let steps = find_load_steps(&[gaussian(n, 11)], &[differenced(0.0)], &(0..n).into());
+        let steps = find_load_steps(&[gaussian(n, 11)], &[differenced(0.0)], &(0..n).into(), &LoadSteps::default());
         assert!(steps.is_empty(), "{steps:?}");
     }
 
@@ -211,7 +269,7 @@ mod tests {
     fn a_record_that_starts_away_from_zero_has_no_step_at_its_start() {
         let n = 4000;
         let w: Vec<f64> = gaussian(n, 12).iter().map(|v| v - 80.0).collect();
-        let steps = find_load_steps(&[w], &[differenced(0.9)], &(0..n).into());
+        let steps = find_load_steps(&[w], &[differenced(0.9)], &(0..n).into(), &LoadSteps::default());
         assert!(steps.is_empty(), "{steps:?}");
     }
 
@@ -220,7 +278,7 @@ mod tests {
         let n = 2000;
         let at: Vec<usize> = (1..20).map(|k| k * 100).collect();
         let w = stepped(n, &at, 2000.0, 0.97);
-        let steps = find_load_steps(&[w], &[differenced(0.97)], &(0..n).into());
+        let steps = find_load_steps(&[w], &[differenced(0.97)], &(0..n).into(), &LoadSteps::default());
         assert!(steps.is_empty(), "{steps:?}");
     }
 }
