@@ -38,6 +38,7 @@ pub(crate) use rows::demeaned_difference;
 use rows::with_enriched_row;
 pub use rows::{WhitenedRow, check_dimensions, fit_row, model_predictions, row_targets};
 pub use steps::LoadSteps;
+use steps::SetpointMoves;
 
 /// How the localisation fits and tests each output row.
 #[derive(Debug, Clone, PartialEq)]
@@ -218,7 +219,7 @@ pub fn localise_reporting(
     let targets = row_targets(dataset, model);
     let recorded = dataset.recorded();
     let NoiseRounds { noise: noise_models, residuals, perturbations: starts, steps: load_steps } =
-        noise_models(model, &targets, &dataset.u, &recorded, settings)?;
+        noise_models(model, &targets, &dataset.u, &recorded, &SetpointMoves::new(&dataset.r, model), settings)?;
     let judged = load_steps.judged(&recorded);
     let breaks = load_steps.level_breaks();
     // Each row's fits read only that row's submodels, so the rows are fitted side by side on

@@ -3,7 +3,7 @@
 use rayon::prelude::*;
 
 use super::rows::{WhitenedRow, level_changes, row_residuals};
-use super::steps::{LoadSteps, find_load_steps};
+use super::steps::{LoadSteps, SetpointMoves, find_load_steps};
 use super::{DetectError, LocaliseSettings, NOISE_MODEL_ROUNDS};
 use crate::ident::{NoiseModel, fit_noise_model};
 use crate::plant::{Perturbation, TfMatrix};
@@ -34,6 +34,7 @@ pub(super) fn noise_models(
     targets: &[Vec<f64>],
     u: &Signals,
     recorded: &Samples,
+    setpoints: &SetpointMoves,
     settings: &LocaliseSettings,
 ) -> Result<NoiseRounds, DetectError> {
     let white = || (0..targets.len()).map(|i| NoiseModel::white(i, targets.len())).collect::<Vec<_>>();
@@ -68,7 +69,7 @@ pub(super) fn noise_models(
             // Steps too small to stand out under a differenced model may stand out once the
             // larger ones have their levels, so the search is repeated on what is left.
             let found = if searches < LOAD_STEP_SEARCHES {
-                find_load_steps(&residuals, &noise, recorded, &steps)
+                find_load_steps(&residuals, &noise, recorded, &steps, setpoints)
             } else {
                 steps.clone()
             };

@@ -21,8 +21,9 @@
 use std::ops::Range;
 
 use crate::ident::NoiseModel;
+use crate::plant::TfMatrix;
 use crate::signal::robust::robust_scale;
-use crate::signal::{Samples, median};
+use crate::signal::{Samples, Signals, median};
 
 /// Innovations beyond this many robust standard deviations start a burst. Gaussian
 /// innovations pass it once in about 10^15 samples.
@@ -41,6 +42,75 @@ const MAX_TRANSIENT: usize = 500;
 /// Steps are not events when their transients would leave out more than this share of the
 /// record: the load then is a process of its own, which the noise model has to carry.
 const MAX_LEFT_OUT_SHARE: f64 = 0.5;
+
+/// A burst that starts within this many samples past the model's longest dead time after a
+/// setpoint change may be the model's misfit to the moves that change caused.
+const SETPOINT_REACH: usize = 10;
+
+/// Bursts that follow setpoint changes this improbably often for loads that come at random
+/// are the model's misfit, not loads.
+const MISFIT_LEVEL: f64 = 0.01;
+
+/// Where the setpoints changed, and how long after a change the model's misfit to the moves
+/// it caused may start.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(super) struct SetpointMoves {
+    changes: Vec<usize>,
+    reach: usize,
+}
+
+impl SetpointMoves {
+    /// The samples at which any of `r`'s channels changes, with the reach of a misfit after it:
+    /// the longest dead time of `model` (in samples) and [`SETPOINT_REACH`] more.
+    pub(super) fn new(r: &Signals, model: &TfMatrix) -> Self {
+        let n = r.n_samples();
+        let changes = (1..n).filter(|&k| r.channels().iter().any(|c| c[k] != c[k - 1])).collect();
+        let longest = model.submodels().iter().flatten().map(|s| s.delay() / model.ts()).fold(0.0, f64::max);
+        Self { changes, reach: longest.ceil() as usize + SETPOINT_REACH }
+    }
+
+    /// Whether a burst at `start` begins within the reach of a change.
+    fn follows(&self, start: usize) -> bool {
+        let after = self.changes.partition_point(|&c| c <= start);
+        after > 0 && start - self.changes[after - 1] < self.reach
+    }
+
+    /// The share of `n` samples within the reach of a change: how often a burst at a random
+    /// sample follows one.
+    fn coverage(&self, n: usize) -> f64 {
+        let mut covered = 0;
+        let mut until = 0;
+        for &c in &self.changes {
+            let end = (c + self.reach).min(n);
+            covered += end.saturating_sub(c.max(until));
+            until = until.max(end);
+        }
+        covered as f64 / n.max(1) as f64
+    }
+
+    /// Whether `bursts` follow setpoint changes more often than loads arriving at random
+    /// could (a binomial tail below [`MISFIT_LEVEL`]): then those that follow one are the
+    /// model's misfit to the moves, a path it lacks or gets wrong, and that misfit is what the
+    /// tests must see.
+    fn explain(&self, bursts: &[Range<usize>], n: usize) -> bool {
+        let following = bursts.iter().filter(|b| self.follows(b.start)).count();
+        binomial_tail(bursts.len(), following, self.coverage(n)) < MISFIT_LEVEL
+    }
+}
+
+/// `P(X ≥ k)` for `X ~ Binomial(n, p)`.
+fn binomial_tail(n: usize, k: usize, p: f64) -> f64 {
+    if k == 0 {
+        return 1.0;
+    }
+    let mut term = (1.0 - p).powi(n as i32);
+    let mut below = 0.0;
+    for i in 0..k {
+        below += term;
+        term *= (n - i) as f64 / (i + 1) as f64 * p / (1.0 - p);
+    }
+    (1.0 - below).max(0.0)
+}
 
 /// The steps of an unmeasured load found in a record.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -78,23 +148,20 @@ pub(super) fn find_load_steps(
     noise: &[NoiseModel],
     recorded: &Samples,
     known: &LoadSteps,
+    setpoints: &SetpointMoves,
 ) -> LoadSteps {
     let judged = known.judged(recorded);
-    let mut transients: Vec<Range<usize>> = noise
-        .iter()
-        .filter(|model| model.differenced)
-        .flat_map(|model| bursts(model, residuals, &judged))
-        .chain(known.transients.iter().cloned())
-        .collect();
-    transients.sort_by_key(|t| t.start);
-    let mut merged: Vec<Range<usize>> = Vec::with_capacity(transients.len());
-    for transient in transients {
-        match merged.last_mut() {
-            Some(last) if transient.start <= last.end => last.end = last.end.max(transient.end),
-            _ => merged.push(transient),
-        }
-    }
+    // One step shows in every output it reaches: merged, the bursts are one per event.
+    let found = merged(
+        noise.iter().filter(|model| model.differenced).flat_map(|model| bursts(model, residuals, &judged)).collect(),
+    );
     let n = residuals.first().map_or(0, Vec::len);
+    let found: Vec<Range<usize>> = if setpoints.explain(&found, n) {
+        found.into_iter().filter(|burst| !setpoints.follows(burst.start)).collect()
+    } else {
+        found
+    };
+    let mut merged = merged(found.into_iter().chain(known.transients.iter().cloned()).collect());
     for k in 0..merged.len() {
         let limit = merged.get(k + 1).map_or(n, |next| next.start).min(merged[k].start + MAX_TRANSIENT);
         let end = residuals.iter().map(|w| settled_in_data(w, merged[k].end, limit)).max().unwrap_or(merged[k].end);
@@ -105,6 +172,19 @@ pub(super) fn find_load_steps(
         return known.clone();
     }
     LoadSteps { transients: merged, level_changes: Vec::new() }
+}
+
+/// `transients` sorted, those that overlap merged into one.
+fn merged(mut transients: Vec<Range<usize>>) -> Vec<Range<usize>> {
+    transients.sort_by_key(|t| t.start);
+    let mut merged: Vec<Range<usize>> = Vec::with_capacity(transients.len());
+    for transient in transients {
+        match merged.last_mut() {
+            Some(last) if transient.start <= last.end => last.end = last.end.max(transient.end),
+            _ => merged.push(transient),
+        }
+    }
+    merged
 }
 
 /// Samples per block of [`settled_in_data`]: a block's mean is compared with the level.
@@ -204,6 +284,29 @@ fn settled_transient(
 mod tests {
     use super::*;
 
+    fn no_moves() -> SetpointMoves {
+        SetpointMoves { changes: Vec::new(), reach: SETPOINT_REACH }
+    }
+
+    #[test]
+    fn bursts_that_follow_setpoint_changes_beyond_chance_are_misfit_not_loads() {
+        let moves = SetpointMoves { changes: (1..20).map(|k| k * 100).collect(), reach: 17 };
+        assert!((moves.coverage(2000) - 19.0 * 17.0 / 2000.0).abs() < 1e-12);
+        let after = |starts: &[usize]| starts.iter().map(|&s| s..s + 40).collect::<Vec<_>>();
+        // Every burst a few samples after a change: a path the model lacks.
+        assert!(moves.explain(&after(&[104, 305, 503, 704, 1103, 1502]), 2000));
+        // Loads at random: one of four after a change is what chance gives.
+        assert!(!moves.explain(&after(&[150, 705, 1240, 1777]), 2000));
+        assert!(!moves.explain(&after(&[]), 2000));
+    }
+
+    #[test]
+    fn the_binomial_tail_sums_the_upper_terms() {
+        assert!((binomial_tail(3, 2, 0.5) - 0.5).abs() < 1e-12);
+        assert!((binomial_tail(4, 4, 0.1) - 1e-4).abs() < 1e-15);
+        assert_eq!(binomial_tail(5, 0, 0.3), 1.0);
+    }
+
     fn differenced(order_one: f64) -> NoiseModel {
         NoiseModel {
             output: 0,
@@ -240,7 +343,7 @@ mod tests {
     fn steps_through_a_lag_are_left_out_until_they_settle() {
         let n = 4000;
         let w = stepped(n, &[1000, 2500], 500.0, 0.9);
-        let steps = find_load_steps(&[w], &[differenced(0.9)], &(0..n).into(), &LoadSteps::default());
+        let steps = find_load_steps(&[w], &[differenced(0.9)], &(0..n).into(), &LoadSteps::default(), &no_moves());
         assert_eq!(steps.transients.len(), 2, "{steps:?}");
         for (transient, at) in steps.transients.iter().zip([1000, 2500]) {
             // The lag's transient falls below the innovations' scale (2.3) after about 50 samples.
@@ -259,9 +362,15 @@ mod tests {
         for (k, v) in [60.0, 120.0, 60.0].iter().enumerate() {
             w[2000 + k] += v;
         }
-        let steps = find_load_steps(&[w], &[differenced(0.0)], &(0..n).into(), &LoadSteps::default());
+        let steps = find_load_steps(&[w], &[differenced(0.0)], &(0..n).into(), &LoadSteps::default(), &no_moves());
         assert!(steps.is_empty(), "{steps:?}");
-        let steps = find_load_steps(&[gaussian(n, 11)], &[differenced(0.0)], &(0..n).into(), &LoadSteps::default());
+        let steps = find_load_steps(
+            &[gaussian(n, 11)],
+            &[differenced(0.0)],
+            &(0..n).into(),
+            &LoadSteps::default(),
+            &no_moves(),
+        );
         assert!(steps.is_empty(), "{steps:?}");
     }
 
@@ -269,7 +378,7 @@ mod tests {
     fn a_record_that_starts_away_from_zero_has_no_step_at_its_start() {
         let n = 4000;
         let w: Vec<f64> = gaussian(n, 12).iter().map(|v| v - 80.0).collect();
-        let steps = find_load_steps(&[w], &[differenced(0.9)], &(0..n).into(), &LoadSteps::default());
+        let steps = find_load_steps(&[w], &[differenced(0.9)], &(0..n).into(), &LoadSteps::default(), &no_moves());
         assert!(steps.is_empty(), "{steps:?}");
     }
 
@@ -278,7 +387,7 @@ mod tests {
         let n = 2000;
         let at: Vec<usize> = (1..20).map(|k| k * 100).collect();
         let w = stepped(n, &at, 2000.0, 0.97);
-        let steps = find_load_steps(&[w], &[differenced(0.97)], &(0..n).into(), &LoadSteps::default());
+        let steps = find_load_steps(&[w], &[differenced(0.97)], &(0..n).into(), &LoadSteps::default(), &no_moves());
         assert!(steps.is_empty(), "{steps:?}");
     }
 }
