@@ -149,13 +149,8 @@ pub(super) fn row_residuals(
     recorded: &Samples,
     level_breaks: &[usize],
 ) -> Vec<Vec<f64>> {
-    targets
-        .iter()
-        .enumerate()
-        .map(|(i, target)| {
-            let response = RowProblem::new(model, i, target, u, 0..target.len()).response(&perturbations[i]);
-            demeaned_difference(target, &response, recorded, level_breaks)
-        })
+    row_differences(model, targets, u, perturbations)
+        .map(|difference| demeaned(difference, recorded, level_breaks))
         .collect()
 }
 
@@ -169,16 +164,23 @@ pub(super) fn level_changes(
     recorded: &Samples,
     level_breaks: &[usize],
 ) -> Vec<Vec<f64>> {
-    let levels: Vec<Vec<f64>> = targets
-        .iter()
-        .enumerate()
-        .map(|(i, target)| {
-            let response = RowProblem::new(model, i, target, u, 0..target.len()).response(&perturbations[i]);
-            let difference: Vec<f64> = target.iter().zip(&response).map(|(y, x)| y - x).collect();
-            stretch_levels(&difference, recorded, level_breaks)
-        })
+    let levels: Vec<Vec<f64>> = row_differences(model, targets, u, perturbations)
+        .map(|difference| stretch_levels(&difference, recorded, level_breaks))
         .collect();
     (0..level_breaks.len()).map(|s| levels.iter().map(|output| output[s + 1] - output[s]).collect()).collect()
+}
+
+/// Each row's `y_i − Σ_j G'_ij u_j` at `perturbations`, over every sample.
+fn row_differences<'a>(
+    model: &'a TfMatrix,
+    targets: &'a [Vec<f64>],
+    u: &'a Signals,
+    perturbations: &'a [Vec<Perturbation>],
+) -> impl Iterator<Item = Vec<f64>> + 'a {
+    targets.iter().enumerate().map(move |(i, target)| {
+        let response = RowProblem::new(model, i, target, u, 0..target.len()).response(&perturbations[i]);
+        target.iter().zip(&response).map(|(y, x)| y - x).collect()
+    })
 }
 
 /// `structure` with row `i`'s submodels replaced where `enriched` holds one.
@@ -199,7 +201,11 @@ pub(super) fn with_enriched_row(
 /// `level_breaks` (over the whole record without breaks): a residual as the noise models are
 /// estimated on it.
 pub(crate) fn demeaned_difference(y: &[f64], x: &[f64], recorded: &Samples, level_breaks: &[usize]) -> Vec<f64> {
-    let mut w: Vec<f64> = y.iter().zip(x).map(|(y, x)| y - x).collect();
+    demeaned(y.iter().zip(x).map(|(y, x)| y - x).collect(), recorded, level_breaks)
+}
+
+/// `w` less its mean over the `recorded` samples of each stretch between two of `level_breaks`.
+fn demeaned(mut w: Vec<f64>, recorded: &Samples, level_breaks: &[usize]) -> Vec<f64> {
     let levels = stretch_levels(&w, recorded, level_breaks);
     for (stretch, level) in stretches(w.len(), level_breaks).zip(levels) {
         w[stretch].iter_mut().for_each(|v| *v -= level);
