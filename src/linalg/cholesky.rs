@@ -13,6 +13,10 @@
 //! A dependent column is factored no further (its column of `L` is zero, its diagonal too), but
 //! its row keeps its coordinates on the kept columns, and the factorisation goes on: every
 //! leading block of the factor is the factor of that leading block, dependences included.
+//!
+//! A [`Cholesky`] owns its factor, allocated when it is built. The systems have at most a few
+//! dozen columns, and forming them (a Gram over N samples, `O(N p²)`) costs a hundred times and more
+//! that allocation, so a caller gains nothing from keeping a workspace across factorisations.
 
 use super::condition::inverse_norm1_estimate;
 use super::dot;

@@ -5,8 +5,8 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::Freedom;
-use super::kernels::{fill_residual, products};
-use super::lm::FitState;
+use super::kernels::products;
+use super::lm::{FitState, Responses};
 use super::responses::simulate_columns;
 use crate::linalg::cholesky::{Cholesky, definite};
 
@@ -100,19 +100,12 @@ impl Linearisation {
 impl FitState<'_, '_> {
     /// `JᵀJ`, `Jᵀr` and the RSS at the current point.
     fn linearise(&mut self) -> Linearisation {
-        let (columns, gains) = (&self.current, &self.gains);
         if !self.residual_current {
-            fill_residual(
-                &mut self.residual,
-                &self.free_target,
-                &self.gain_columns,
-                gains,
-                self.offset,
-                &columns.x,
-                &self.rows,
-            );
+            let gains = self.gains.clone();
+            self.fill_residual_of(&gains, self.offset, Responses::Current);
             self.residual_current = true;
         }
+        let (columns, gains) = (&self.current, &self.gains);
         let mut raw: Vec<&[f64]> = self.gain_columns.iter().map(|&j| &columns.x[j][..]).collect();
         let mut scale: Vec<f64> = vec![1.0; self.gain_columns.len()];
         let mut kinked = Vec::new();

@@ -119,32 +119,26 @@ impl<'p, 'a> FitState<'p, 'a> {
         state
     }
 
+    /// `residual = free_target − Σ gains_j x_j − offset` on the fit's rows, from the current
+    /// point's responses or a trial step's.
+    pub(super) fn fill_residual_of(&mut self, gains: &[f64], offset: f64, responses: Responses) {
+        let x = match responses {
+            Responses::Current => &self.current.x,
+            Responses::Trial => &self.trial.x,
+        };
+        fill_residual(&mut self.residual, &self.free_target, &self.gain_columns, gains, offset, x, &self.rows);
+    }
+
     fn mean_offset(&mut self) -> f64 {
-        let (gains, offset) = (self.gains.clone(), 0.0);
-        fill_residual(
-            &mut self.residual,
-            &self.free_target,
-            &self.gain_columns,
-            &gains,
-            offset,
-            &self.current.x,
-            &self.rows,
-        );
+        let gains = self.gains.clone();
+        self.fill_residual_of(&gains, 0.0, Responses::Current);
         self.residual_current = false;
         sum_on(&self.residual, &self.rows) / self.rows.len() as f64
     }
 
     fn residual_sum_of_squares(&mut self) -> f64 {
         let gains = self.gains.clone();
-        fill_residual(
-            &mut self.residual,
-            &self.free_target,
-            &self.gain_columns,
-            &gains,
-            self.offset,
-            &self.current.x,
-            &self.rows,
-        );
+        self.fill_residual_of(&gains, self.offset, Responses::Current);
         self.residual_current = true;
         dot_on(&self.residual, &self.residual, &self.rows)
     }
@@ -182,15 +176,7 @@ impl<'p, 'a> FitState<'p, 'a> {
             gains[j] = theta[c];
         }
         let offset = theta[p - 1];
-        fill_residual(
-            &mut self.residual,
-            &self.free_target,
-            &self.gain_columns,
-            &gains,
-            offset,
-            &self.current.x,
-            &self.rows,
-        );
+        self.fill_residual_of(&gains, offset, Responses::Current);
         self.residual_current = false;
         Some((gains, offset, dot_on(&self.residual, &self.residual, &self.rows)))
     }
@@ -230,15 +216,7 @@ impl<'p, 'a> FitState<'p, 'a> {
                     simulate_columns(self.problem, j, dynamics[j], &mut self.trial);
                 }
                 // The RSS alone decides; the products are taken only at a point that is kept.
-                fill_residual(
-                    &mut self.residual,
-                    &self.free_target,
-                    &self.gain_columns,
-                    &gains,
-                    offset,
-                    &self.trial.x,
-                    &self.rows,
-                );
+                self.fill_residual_of(&gains, offset, Responses::Trial);
                 let rss = dot_on(&self.residual, &self.residual, &self.rows);
                 self.residual_current = rss < self.rss;
                 if rss < self.rss {
@@ -394,6 +372,15 @@ impl<'p, 'a> FitState<'p, 'a> {
         }
         prediction
     }
+}
+
+/// Which responses a residual is formed from.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Responses {
+    /// The current point's.
+    Current,
+    /// A candidate step's, before it is accepted.
+    Trial,
 }
 
 struct NormalEquations {
