@@ -2,8 +2,9 @@
 
 use rayon::prelude::*;
 
+use super::robust::RobustRow;
 use super::rows::{WhitenedRow, level_changes, row_residuals};
-use super::steps::{LoadSteps, SetpointMoves, find_load_steps};
+use super::steps::{LoadSteps, SetpointMoves, find_load_steps, longest_dead_time};
 use super::{DetectError, LocaliseSettings, NOISE_MODEL_ROUNDS};
 use crate::ident::{NoiseModel, fit_noise_model};
 use crate::plant::{Perturbation, TfMatrix};
@@ -23,10 +24,13 @@ pub(super) struct NoiseRounds {
 
 /// How many times the load steps are searched for, each on the record with the steps found
 /// before left out and given their levels.
-const LOAD_STEP_SEARCHES: usize = 3;
+const LOAD_STEP_SEARCHES: usize = 4;
 
 /// The noise model of every row, starting from output-error fits and alternating with fits of
-/// the whitened rows ([`NOISE_MODEL_ROUNDS`]); with the residuals of the last fits. When the
+/// the whitened rows ([`NOISE_MODEL_ROUNDS`]), Huber's M-estimate where a whitened row is
+/// heavy-tailed ([`RobustRow`]): least squares bent by a load step not yet found misses the
+/// setpoint moves by bursts that hide the step from [`find_load_steps`]. With the residuals
+/// of the last fits. When the
 /// last noise models show load steps ([`find_load_steps`]), the alternation starts again with
 /// their transients left out and a level after each.
 pub(super) fn noise_models(
@@ -69,7 +73,7 @@ pub(super) fn noise_models(
             // Steps too small to stand out under a differenced model may stand out once the
             // larger ones have their levels, so the search is repeated on what is left.
             let found = if searches < LOAD_STEP_SEARCHES {
-                find_load_steps(&residuals, &noise, recorded, &steps, setpoints)
+                find_load_steps(&residuals, &noise, recorded, &steps, setpoints, longest_dead_time(model))
             } else {
                 steps.clone()
             };
@@ -100,7 +104,11 @@ pub(super) fn noise_models(
                     Some(p) => vec![Some(p.as_slice()), None],
                     None => vec![None],
                 };
-                Ok(problem.fit_best_of(&[], &starts, &settings.fit)?.perturbations)
+                let fit = problem.fit_best_of(&[], &starts, &settings.fit)?;
+                Ok(match RobustRow::huber(&row, model, model, i, &[], &fit, &settings.fit)? {
+                    Some(robust) => robust.fit.perturbations,
+                    None => fit.perturbations,
+                })
             })
             .collect::<Result<_, DetectError>>()?;
         fitted_with.clone_from(&noise);

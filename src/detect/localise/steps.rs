@@ -36,6 +36,14 @@ const BURST_GAP: usize = 5;
 /// model's output moves on the way.
 const SETTLED_SHARE: f64 = 0.5;
 
+/// Of one output's bursts, only those whose largest innovation is at least this share of the
+/// largest burst's are steps in one search; the rest wait for the next. A step left out of the
+/// fits biases them, since the controller acted on it, and the biased fit misses the model's
+/// responses to the setpoint moves by bursts of their own: 8 to 10 deviations after steps of
+/// 53 to 63, and setpoint changes that many bursts follow read as the model's misfit (the
+/// steps among them were then kept in). Fitted with the large steps' levels, those echoes go.
+const ECHO_SHARE: f64 = 0.25;
+
 /// The longest transient left out for one step, in samples.
 const MAX_TRANSIENT: usize = 500;
 
@@ -65,8 +73,7 @@ impl SetpointMoves {
     pub(super) fn new(r: &Signals, model: &TfMatrix) -> Self {
         let n = r.n_samples();
         let changes = (1..n).filter(|&k| r.channels().iter().any(|c| c[k] != c[k - 1])).collect();
-        let longest = model.submodels().iter().flatten().map(|s| s.delay() / model.ts()).fold(0.0, f64::max);
-        Self { changes, reach: longest.ceil() as usize + SETPOINT_REACH }
+        Self { changes, reach: longest_dead_time(model) + SETPOINT_REACH }
     }
 
     /// Whether a burst at `start` begins within the reach of a change.
@@ -96,6 +103,11 @@ impl SetpointMoves {
         let following = bursts.iter().filter(|b| self.follows(b.start)).count();
         binomial_tail(bursts.len(), following, self.coverage(n)) < MISFIT_LEVEL
     }
+}
+
+/// The longest dead time of `model`'s submodels, in whole samples (rounded up).
+pub(super) fn longest_dead_time(model: &TfMatrix) -> usize {
+    model.submodels().iter().flatten().map(|s| s.delay() / model.ts()).fold(0.0, f64::max).ceil() as usize
 }
 
 /// `P(X ≥ k)` for `X ~ Binomial(n, p)`.
@@ -141,28 +153,39 @@ impl LoadSteps {
 }
 
 /// `known` with the load steps added that `residuals` (every output's, over every sample)
-/// show outside its transients: the bursts of each differenced model in `noise` (one per
-/// output) on the `recorded` samples. The transients of both are merged where they overlap.
+/// show outside its transients: the bursts of each output's model in `noise`, differenced
+/// ([`with_difference`]), on the `recorded` samples. The transients of both are merged where
+/// they overlap. Each new transient starts `onset_margin` samples before its burst: a load
+/// reaches the outputs after different dead times, and where it arrives first its first
+/// innovations may stay below a burst's, so a transient that began at the burst left the
+/// start of the step's rise in the data (3 samples of up to 19 deviations on a clean record,
+/// which flagged the row at p 3e-4). The margin is the model's longest dead time, the spread
+/// of arrivals a load's paths are taken to have.
 pub(super) fn find_load_steps(
     residuals: &[Vec<f64>],
     noise: &[NoiseModel],
     recorded: &Samples,
     known: &LoadSteps,
     setpoints: &SetpointMoves,
+    onset_margin: usize,
 ) -> LoadSteps {
     let judged = known.judged(recorded);
     // One step shows in every output it reaches: merged, the bursts are one per event.
-    let found = merged(
-        noise.iter().filter(|model| model.differenced).flat_map(|model| bursts(model, residuals, &judged)).collect(),
-    );
+    let found =
+        merged(noise.iter().map(with_difference).flat_map(|model| bursts(&model, residuals, &judged)).collect());
     let n = residuals.first().map_or(0, Vec::len);
     let found: Vec<Range<usize>> = if setpoints.explain(&found, n) {
         found.into_iter().filter(|burst| !setpoints.follows(burst.start)).collect()
     } else {
         found
     };
-    let mut merged = merged(found.into_iter().chain(known.transients.iter().cloned()).collect());
+    let early = found.into_iter().map(|burst| burst.start.saturating_sub(onset_margin).max(1)..burst.end);
+    let mut merged = merged(early.chain(known.transients.iter().cloned()).collect());
     for k in 0..merged.len() {
+        // A record's first sample is never a step.
+        let floor = if k == 0 { 1 } else { merged[k - 1].end };
+        let start = residuals.iter().map(|w| level_before(w, merged[k].start, floor)).min().unwrap_or(merged[k].start);
+        merged[k].start = start.min(merged[k].start);
         let limit = merged.get(k + 1).map_or(n, |next| next.start).min(merged[k].start + MAX_TRANSIENT);
         let end = residuals.iter().map(|w| settled_in_data(w, merged[k].end, limit)).max().unwrap_or(merged[k].end);
         merged[k].end = end.max(merged[k].end);
@@ -172,6 +195,16 @@ pub(super) fn find_load_steps(
         return known.clone();
     }
     LoadSteps { transients: merged, level_changes: Vec::new() }
+}
+
+/// `model`'s filter behind a difference, whichever form the model selection chose. A step
+/// through a lag starts as a burst of differenced innovations in every output it reaches,
+/// where an autoregression on levels spreads it into an offset that lasts and that no single
+/// innovation shows. Searched in one output alone, a step's transient began where it reached
+/// that output: 5 samples after it had reached the other one, whose model was on levels, and
+/// those samples' innovations of hundreds of deviations were left in and flagged its row.
+fn with_difference(model: &NoiseModel) -> NoiseModel {
+    NoiseModel { differenced: true, ..model.clone() }
 }
 
 /// `transients` sorted, those that overlap merged into one.
@@ -190,42 +223,50 @@ fn merged(mut transients: Vec<Range<usize>>) -> Vec<Range<usize>> {
 /// Samples per block of [`settled_in_data`]: a block's mean is compared with the level.
 const SETTLING_BLOCK: usize = 10;
 
-/// Blocks after a transient that give the level it settles at and the spread of a block's mean.
+/// Blocks beside a transient that give the level it settles at (or starts from) and the spread of
+/// a block's mean.
 const SETTLED_BLOCKS: usize = 20;
 
 /// A block whose mean lies more than this many robust deviations of a block's mean from the
 /// level is still on its way there.
 const SETTLING_DEVIATIONS: f64 = 3.0;
 
-/// Where the residual `w` has settled after a transient that the noise model ends at `end`:
-/// block by block, until a block's mean lies within [`SETTLING_DEVIATIONS`] of the level the
-/// blocks after it share (their median, with their spread as the scale), at most up to `limit`.
-/// The model's level settles where its forecast from the burst does, but a load that reaches
-/// the output through a lag keeps moving it after the burst by innovations each too small to
-/// count: at 1500 noise deviations a step's tail was still four off its level there, and
-/// it followed the controller's moves.
-fn settled_in_data(w: &[f64], mut end: usize, limit: usize) -> usize {
-    let block_means = |from: usize| -> Vec<f64> {
-        (0..SETTLED_BLOCKS)
-            .map(|b| from + b * SETTLING_BLOCK)
-            .take_while(|start| start + SETTLING_BLOCK <= limit)
-            .map(|start| w[start..start + SETTLING_BLOCK].iter().sum::<f64>() / SETTLING_BLOCK as f64)
-            .collect()
-    };
-    let means = block_means(end);
-    // Too short a stretch says nothing reliable of its own level.
+/// Where the residual `w` has settled after a transient that the noise model ends at `end`,
+/// at most at `limit`: the blocks from `end` on that lie off the level of the blocks after
+/// them ([`unsettled_blocks`]) are the transient's too. The model's level settles where its
+/// forecast from the burst does, but a load that reaches the output through a lag keeps moving
+/// it after the burst by innovations each too small to count: at 1500 noise deviations a
+/// step's tail was still four off its level there, and it followed the controller's moves.
+fn settled_in_data(w: &[f64], end: usize, limit: usize) -> usize {
+    let blocks = (0..).map(|b| end + b * SETTLING_BLOCK).take_while(|start| start + SETTLING_BLOCK <= limit);
+    end + SETTLING_BLOCK * unsettled_blocks(w, blocks)
+}
+
+/// Where the residual `w` was still level before a transient that starts at `start`, at the
+/// earliest at `floor`: the blocks before `start` that lie off the level of the blocks before
+/// them are the transient's too. A small step just before a large one (18 samples earlier, at
+/// 14 noise deviations, on a clean record) rises under no burst of its own, and left out with
+/// the large one's transient it needs no level of its own.
+fn level_before(w: &[f64], start: usize, floor: usize) -> usize {
+    let blocks = (1..=start.saturating_sub(floor) / SETTLING_BLOCK).map(|b| start - b * SETTLING_BLOCK);
+    start - SETTLING_BLOCK * unsettled_blocks(w, blocks)
+}
+
+/// How many of the blocks of [`SETTLING_BLOCK`] samples starting at `starts` (nearest the
+/// transient first) lie more than [`SETTLING_DEVIATIONS`] robust deviations of a block's mean
+/// off the level the first [`SETTLED_BLOCKS`] of them share (their median), counted from the
+/// nearest until one lies within. Too few blocks to say what the level is count none.
+fn unsettled_blocks(w: &[f64], starts: impl Iterator<Item = usize>) -> usize {
+    let means: Vec<f64> = starts
+        .take(SETTLED_BLOCKS)
+        .map(|start| w[start..start + SETTLING_BLOCK].iter().sum::<f64>() / SETTLING_BLOCK as f64)
+        .collect();
     if means.len() < SETTLED_BLOCKS / 2 {
-        return end;
+        return 0;
     }
     let level = median(&means).unwrap_or(0.0);
     let spread = SETTLING_DEVIATIONS * robust_scale(&means);
-    for mean in means {
-        if (mean - level).abs() <= spread {
-            break;
-        }
-        end += SETTLING_BLOCK;
-    }
-    end
+    means.iter().take_while(|mean| (*mean - level).abs() > spread).count()
 }
 
 /// The transient of every burst of `model`'s innovations that moves the level for good.
@@ -255,7 +296,15 @@ fn bursts(model: &NoiseModel, residuals: &[Vec<f64>], recorded: &Samples) -> Vec
         }
     }
     let n = innovations.len();
-    groups.into_iter().filter_map(|burst| settled_transient(model, &innovations, burst, scale, n)).collect()
+    let steps: Vec<(Range<usize>, f64)> = groups
+        .into_iter()
+        .filter_map(|burst| {
+            let peak = innovations[burst.clone()].iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+            settled_transient(model, &innovations, burst, scale, n).map(|transient| (transient, peak))
+        })
+        .collect();
+    let largest = steps.iter().fold(0.0_f64, |m, (_, peak)| m.max(*peak));
+    steps.into_iter().filter(|(_, peak)| *peak >= ECHO_SHARE * largest).map(|(transient, _)| transient).collect()
 }
 
 /// From the burst's start until the level the model makes of the burst's innovations stays
@@ -343,7 +392,7 @@ mod tests {
     fn steps_through_a_lag_are_left_out_until_they_settle() {
         let n = 4000;
         let w = stepped(n, &[1000, 2500], 500.0, 0.9);
-        let steps = find_load_steps(&[w], &[differenced(0.9)], &(0..n).into(), &LoadSteps::default(), &no_moves());
+        let steps = find_load_steps(&[w], &[differenced(0.9)], &(0..n).into(), &LoadSteps::default(), &no_moves(), 0);
         assert_eq!(steps.transients.len(), 2, "{steps:?}");
         for (transient, at) in steps.transients.iter().zip([1000, 2500]) {
             // The lag's transient falls below the innovations' scale (2.3) after about 50 samples.
@@ -355,6 +404,51 @@ mod tests {
     }
 
     #[test]
+    fn a_step_is_found_under_a_noise_model_on_levels_too() {
+        let n = 4000;
+        let w = stepped(n, &[1500], 400.0, 0.9);
+        let levels = NoiseModel { differenced: false, ..differenced(0.5) };
+        let steps = find_load_steps(&[w], &[levels], &(0..n).into(), &LoadSteps::default(), &no_moves(), 0);
+        assert_eq!(steps.transients.len(), 1, "{steps:?}");
+        assert!(steps.transients[0].start.abs_diff(1500) <= 1, "{steps:?}");
+    }
+
+    #[test]
+    fn one_search_takes_the_largest_bursts_and_leaves_the_small_for_the_next() {
+        let n = 4000;
+        let large = stepped(n, &[1000], 600.0, 0.0);
+        let small = stepped(n, &[3000], 60.0, 0.0);
+        let w: Vec<f64> = large.iter().zip(&small).zip(gaussian(n, 9)).map(|((a, b), e)| a + b - e).collect();
+        let first = find_load_steps(
+            std::slice::from_ref(&w),
+            &[differenced(0.0)],
+            &(0..n).into(),
+            &LoadSteps::default(),
+            &no_moves(),
+            0,
+        );
+        assert_eq!(first.level_breaks(), [1000], "{first:?}");
+        let second = find_load_steps(&[w], &[differenced(0.0)], &(0..n).into(), &first, &no_moves(), 0);
+        assert_eq!(second.level_breaks(), [1000, 3000], "{second:?}");
+    }
+
+    #[test]
+    fn a_transient_starts_where_the_level_before_it_ends() {
+        let n = 4000;
+        // A rise too slow for a burst, 20 samples before a step that makes one.
+        let mut w = stepped(n, &[2000], 500.0, 0.0);
+        for (k, v) in w[1980..].iter_mut().enumerate() {
+            *v += 15.0 * (1.0 - 0.9_f64.powi(k as i32));
+        }
+        let margin = 3;
+        let steps =
+            find_load_steps(&[w], &[differenced(0.0)], &(0..n).into(), &LoadSteps::default(), &no_moves(), margin);
+        assert_eq!(steps.transients.len(), 1, "{steps:?}");
+        let start = steps.transients[0].start;
+        assert!((1970..=1980).contains(&start), "{steps:?}");
+    }
+
+    #[test]
     fn a_transient_that_returns_is_no_step_and_gaussian_noise_has_none() {
         let n = 4000;
         let mut w = gaussian(n, 10);
@@ -362,7 +456,7 @@ mod tests {
         for (k, v) in [60.0, 120.0, 60.0].iter().enumerate() {
             w[2000 + k] += v;
         }
-        let steps = find_load_steps(&[w], &[differenced(0.0)], &(0..n).into(), &LoadSteps::default(), &no_moves());
+        let steps = find_load_steps(&[w], &[differenced(0.0)], &(0..n).into(), &LoadSteps::default(), &no_moves(), 0);
         assert!(steps.is_empty(), "{steps:?}");
         let steps = find_load_steps(
             &[gaussian(n, 11)],
@@ -370,6 +464,7 @@ mod tests {
             &(0..n).into(),
             &LoadSteps::default(),
             &no_moves(),
+            0,
         );
         assert!(steps.is_empty(), "{steps:?}");
     }
@@ -378,7 +473,7 @@ mod tests {
     fn a_record_that_starts_away_from_zero_has_no_step_at_its_start() {
         let n = 4000;
         let w: Vec<f64> = gaussian(n, 12).iter().map(|v| v - 80.0).collect();
-        let steps = find_load_steps(&[w], &[differenced(0.9)], &(0..n).into(), &LoadSteps::default(), &no_moves());
+        let steps = find_load_steps(&[w], &[differenced(0.9)], &(0..n).into(), &LoadSteps::default(), &no_moves(), 0);
         assert!(steps.is_empty(), "{steps:?}");
     }
 
@@ -387,7 +482,7 @@ mod tests {
         let n = 2000;
         let at: Vec<usize> = (1..20).map(|k| k * 100).collect();
         let w = stepped(n, &at, 2000.0, 0.97);
-        let steps = find_load_steps(&[w], &[differenced(0.97)], &(0..n).into(), &LoadSteps::default(), &no_moves());
+        let steps = find_load_steps(&[w], &[differenced(0.97)], &(0..n).into(), &LoadSteps::default(), &no_moves(), 0);
         assert!(steps.is_empty(), "{steps:?}");
     }
 }
