@@ -29,10 +29,9 @@ fn feed_steps_are_found_sized_and_reported_and_the_right_model_stays_unflagged()
         assert_eq!(found.transients.len(), steps.len(), "seed {seed}: {found:?}");
         for (s, (transient, step)) in found.transients.iter().zip(&steps).enumerate() {
             // The feed reaches XB after 3.4 samples of dead time and XD after 8.1: the first
-            // large innovation comes within a few samples of that. The transient starts up to
-            // the model's longest dead time (7 samples) before it, and a block of 10 more where
-            // the residual before it is off its level.
-            assert!((step.at - 17..step.at + 15).contains(&transient.start), "seed {seed}, step {s}: {transient:?}");
+            // large innovation comes within a few samples of that, and the transient starts up
+            // to the model's longest dead time (7 samples) before it.
+            assert!((step.at - 7..step.at + 15).contains(&transient.start), "seed {seed}, step {s}: {transient:?}");
             for (i, gain) in FEED_GAINS.iter().enumerate() {
                 let (change, truth) = (found.level_changes[s][i], gain * step.size);
                 assert!(

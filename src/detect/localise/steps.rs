@@ -182,10 +182,6 @@ pub(super) fn find_load_steps(
     let early = found.into_iter().map(|burst| burst.start.saturating_sub(onset_margin).max(1)..burst.end);
     let mut merged = merged(early.chain(known.transients.iter().cloned()).collect());
     for k in 0..merged.len() {
-        // A record's first sample is never a step.
-        let floor = if k == 0 { 1 } else { merged[k - 1].end };
-        let start = residuals.iter().map(|w| level_before(w, merged[k].start, floor)).min().unwrap_or(merged[k].start);
-        merged[k].start = start.min(merged[k].start);
         let limit = merged.get(k + 1).map_or(n, |next| next.start).min(merged[k].start + MAX_TRANSIENT);
         let end = residuals.iter().map(|w| settled_in_data(w, merged[k].end, limit)).max().unwrap_or(merged[k].end);
         merged[k].end = end.max(merged[k].end);
@@ -223,8 +219,7 @@ fn merged(mut transients: Vec<Range<usize>>) -> Vec<Range<usize>> {
 /// Samples per block of [`settled_in_data`]: a block's mean is compared with the level.
 const SETTLING_BLOCK: usize = 10;
 
-/// Blocks beside a transient that give the level it settles at (or starts from) and the spread of
-/// a block's mean.
+/// Blocks after a transient that give the level it settles at and the spread of a block's mean.
 const SETTLED_BLOCKS: usize = 20;
 
 /// A block whose mean lies more than this many robust deviations of a block's mean from the
@@ -240,16 +235,6 @@ const SETTLING_DEVIATIONS: f64 = 3.0;
 fn settled_in_data(w: &[f64], end: usize, limit: usize) -> usize {
     let blocks = (0..).map(|b| end + b * SETTLING_BLOCK).take_while(|start| start + SETTLING_BLOCK <= limit);
     end + SETTLING_BLOCK * unsettled_blocks(w, blocks)
-}
-
-/// Where the residual `w` was still level before a transient that starts at `start`, at the
-/// earliest at `floor`: the blocks before `start` that lie off the level of the blocks before
-/// them are the transient's too. A small step just before a large one (18 samples earlier, at
-/// 14 noise deviations, on a clean record) rises under no burst of its own, and left out with
-/// the large one's transient it needs no level of its own.
-fn level_before(w: &[f64], start: usize, floor: usize) -> usize {
-    let blocks = (1..=start.saturating_sub(floor) / SETTLING_BLOCK).map(|b| start - b * SETTLING_BLOCK);
-    start - SETTLING_BLOCK * unsettled_blocks(w, blocks)
 }
 
 /// How many of the blocks of [`SETTLING_BLOCK`] samples starting at `starts` (nearest the
@@ -430,22 +415,6 @@ mod tests {
         assert_eq!(first.level_breaks(), [1000], "{first:?}");
         let second = find_load_steps(&[w], &[differenced(0.0)], &(0..n).into(), &first, &no_moves(), 0);
         assert_eq!(second.level_breaks(), [1000, 3000], "{second:?}");
-    }
-
-    #[test]
-    fn a_transient_starts_where_the_level_before_it_ends() {
-        let n = 4000;
-        // A rise too slow for a burst, 20 samples before a step that makes one.
-        let mut w = stepped(n, &[2000], 500.0, 0.0);
-        for (k, v) in w[1980..].iter_mut().enumerate() {
-            *v += 15.0 * (1.0 - 0.9_f64.powi(k as i32));
-        }
-        let margin = 3;
-        let steps =
-            find_load_steps(&[w], &[differenced(0.0)], &(0..n).into(), &LoadSteps::default(), &no_moves(), margin);
-        assert_eq!(steps.transients.len(), 1, "{steps:?}");
-        let start = steps.transients[0].start;
-        assert!((1970..=1980).contains(&start), "{steps:?}");
     }
 
     #[test]
