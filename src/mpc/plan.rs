@@ -6,7 +6,7 @@ use nalgebra::DMatrix;
 
 /// Rows are processed in blocks whose partial sums stay in registers; the plain column-by-column
 /// form reloads and stores every output once per column, which dominated a step.
-const BLOCK: usize = 8;
+const BLOCK: usize = 16;
 
 /// A dense matrix stored for a fast product at this size: column-major, rows padded with zeros
 /// to a multiple of [`BLOCK`].
@@ -35,24 +35,33 @@ impl BlockedMatrix {
         self.padded_rows
     }
 
-    /// `out = M z`, with `out` of length [`Self::padded_rows`].
+    /// `out = M z`, with `out` of length [`Self::padded_rows`]. Each row is summed over the
+    /// columns in order, whatever the instruction set, so the result is the same bits.
     pub fn product_into(&self, z: &[f64], out: &mut [f64]) {
         debug_assert_eq!(z.len(), self.n_cols);
         debug_assert_eq!(out.len(), self.padded_rows);
-        for start in (0..self.padded_rows).step_by(BLOCK) {
+        blocked_product(&self.values, self.padded_rows, z, out);
+    }
+
+    pub fn n_rows(&self) -> usize {
+        self.n_rows
+    }
+}
+
+with_avx2! {
+    /// [`BlockedMatrix::product_into`]'s loop, compiled for AVX2 as well: a step's products
+    /// are bound by the number of instructions, which 256-bit lanes halve.
+    fn blocked_product(values: &[f64], padded_rows: usize, z: &[f64], out: &mut [f64]) {
+        for start in (0..padded_rows).step_by(BLOCK) {
             let mut acc = [0.0; BLOCK];
             for (col, &zc) in z.iter().enumerate() {
-                let at = col * self.padded_rows + start;
-                for (sum, value) in acc.iter_mut().zip(&self.values[at..at + BLOCK]) {
+                let at = col * padded_rows + start;
+                for (sum, value) in acc.iter_mut().zip(&values[at..at + BLOCK]) {
                     *sum += value * zc;
                 }
             }
             out[start..start + BLOCK].copy_from_slice(&acc);
         }
-    }
-
-    pub fn n_rows(&self) -> usize {
-        self.n_rows
     }
 }
 
