@@ -35,7 +35,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::linalg::dot;
+use crate::linalg::dispatched_dot;
 use crate::signal::Samples;
 
 /// Knobs of the noise-model search.
@@ -232,7 +232,17 @@ pub fn fit_noise_model(
     let mut best: Option<(f64, NoiseModel)> = None;
     let candidates = std::iter::once((false, 0.0)).chain(MOVING_AVERAGE_GRID.iter().map(|&c| (true, c)));
     for (differenced, moving_average) in candidates {
-        let z: Vec<Vec<f64>> = residuals.iter().map(|w| prefilter(w, differenced, moving_average)).collect();
+        // Only the sources are regressors: the other outputs' residuals are not filtered.
+        let z: Vec<Vec<f64>> =
+            (0..m)
+                .map(|o| {
+                    if sources.contains(&o) {
+                        prefilter(&residuals[o], differenced, moving_average)
+                    } else {
+                        Vec::new()
+                    }
+                })
+                .collect();
         let extra = f64::from(u8::from(moving_average != 0.0));
         // Columns interleaved by lag: (lag 1: every output), (lag 2: …), so order p is the
         // leading p·m columns. The last column is the target. Each run of rows adds its own
@@ -245,7 +255,7 @@ pub fn fit_noise_model(
             let column = |(o, lag): (usize, usize)| &z[o][run.start - lag..run.end - lag];
             for a in 0..k {
                 for b in 0..=a {
-                    gram[(a, b)] += dot(column(lagged[a]), column(lagged[b]));
+                    gram[(a, b)] += dispatched_dot(column(lagged[a]), column(lagged[b]));
                 }
             }
         }
