@@ -35,7 +35,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::linalg::dispatched_dot;
+use crate::linalg::lower_dots;
 use crate::signal::Samples;
 
 /// Knobs of the noise-model search.
@@ -252,11 +252,10 @@ pub fn fit_noise_model(
         let k = lagged.len();
         let mut gram = DMatrix::<f64>::zeros(k, k);
         for run in rows.runs() {
-            let column = |(o, lag): (usize, usize)| &z[o][run.start - lag..run.end - lag];
-            for a in 0..k {
-                for b in 0..=a {
-                    gram[(a, b)] += dispatched_dot(column(lagged[a]), column(lagged[b]));
-                }
+            let columns: Vec<&[f64]> = lagged.iter().map(|&(o, lag)| &z[o][run.start - lag..run.end - lag]).collect();
+            let pairs = (0..k).flat_map(|a| (0..=a).map(move |b| (a, b)));
+            for ((a, b), product) in pairs.zip(lower_dots(&columns)) {
+                gram[(a, b)] += product;
             }
         }
         gram.fill_upper_triangle_with_lower_triangle();
