@@ -3,7 +3,9 @@
 use super::ChannelKind;
 use crate::data::{Dataset, TimeBase};
 use crate::signal::Signals;
+use rayon::prelude::*;
 use std::io::{self, Write};
+use std::ops::Range;
 
 /// Writes `k,r1..,u1..,y1..,ym1..` (the `ym` columns only when the dataset has them; `t`
 /// instead of `k` for times, timestamps in RFC 3339 UTC; missing samples as empty cells).
@@ -25,21 +27,56 @@ pub fn write_csv<W: Write>(dataset: &Dataset, out: W) -> io::Result<()> {
         }
     }
     out.write_all(b"\n")?;
-    let mut buffer = ryu::Buffer::new();
-    for k in 0..dataset.n_samples() {
-        match dataset.time_base {
-            TimeBase::Timestamp => write_timestamp(&mut out, dataset.time[k])?,
-            TimeBase::Index | TimeBase::Number => write_number(&mut out, &mut buffer, dataset.time[k])?,
+    // Formatting the numbers is most of the writer's time, and rows format independently:
+    // blocks of rows are formatted on the pool, a few blocks per thread at a time so that the
+    // text held stays small, and written in order.
+    let n = dataset.n_samples();
+    let columns = 1 + groups.iter().map(|(_, signals)| signals.n_channels()).sum::<usize>();
+    let blocks: Vec<Range<usize>> =
+        (0..n).step_by(FORMAT_ROWS).map(|start| start..(start + FORMAT_ROWS).min(n)).collect();
+    for batch in blocks.chunks(2 * rayon::current_num_threads().max(1)) {
+        let texts: Vec<(Vec<u8>, io::Result<()>)> = batch
+            .par_iter()
+            .map(|rows| {
+                let mut text = Vec::with_capacity(rows.len() * columns * 24);
+                let written = write_rows(&mut text, dataset, &groups, rows.clone());
+                (text, written)
+            })
+            .collect();
+        // A row that cannot be written ends the text where a row-by-row writer would stop.
+        for (text, written) in texts {
+            out.write_all(&text)?;
+            written?;
         }
-        for (_, signals) in &groups {
+    }
+    out.flush()
+}
+
+/// Rows formatted per task of [`write_csv`].
+const FORMAT_ROWS: usize = 4096;
+
+/// The lines of `rows`, each `time,values…\n`, onto `out`.
+fn write_rows(
+    out: &mut Vec<u8>,
+    dataset: &Dataset,
+    groups: &[(ChannelKind, &Signals)],
+    rows: Range<usize>,
+) -> io::Result<()> {
+    let mut buffer = ryu::Buffer::new();
+    for k in rows {
+        match dataset.time_base {
+            TimeBase::Timestamp => write_timestamp(out, dataset.time[k])?,
+            TimeBase::Index | TimeBase::Number => write_number(out, &mut buffer, dataset.time[k])?,
+        }
+        for (_, signals) in groups {
             for channel in signals.channels() {
                 out.write_all(b",")?;
-                write_number(&mut out, &mut buffer, channel[k])?;
+                write_number(out, &mut buffer, channel[k])?;
             }
         }
         out.write_all(b"\n")?;
     }
-    out.flush()
+    Ok(())
 }
 
 /// The dataset as CSV text.
