@@ -232,17 +232,11 @@ pub fn fit_noise_model(
     let mut best: Option<(f64, NoiseModel)> = None;
     let candidates = std::iter::once((false, 0.0)).chain(MOVING_AVERAGE_GRID.iter().map(|&c| (true, c)));
     for (differenced, moving_average) in candidates {
-        // Only the sources are regressors: the other outputs' residuals are not filtered.
-        let z: Vec<Vec<f64>> =
-            (0..m)
-                .map(|o| {
-                    if sources.contains(&o) {
-                        prefilter(&residuals[o], differenced, moving_average)
-                    } else {
-                        Vec::new()
-                    }
-                })
-                .collect();
+        // Only the sources are regressors, and only up to the last row: the filter is causal,
+        // so what it gives there does not depend on the samples after (a long record's rows
+        // end long before the record does).
+        let filtered = |o: usize| prefilter(&residuals[o][..rows.end()], differenced, moving_average);
+        let z: Vec<Vec<f64>> = (0..m).map(|o| if sources.contains(&o) { filtered(o) } else { Vec::new() }).collect();
         let extra = f64::from(u8::from(moving_average != 0.0));
         // Columns interleaved by lag: (lag 1: every output), (lag 2: …), so order p is the
         // leading p·m columns. The last column is the target. Each run of rows adds its own
