@@ -35,7 +35,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::linalg::dot;
+use crate::linalg::lower_dots;
 use crate::signal::Samples;
 
 /// Knobs of the noise-model search.
@@ -232,7 +232,11 @@ pub fn fit_noise_model(
     let mut best: Option<(f64, NoiseModel)> = None;
     let candidates = std::iter::once((false, 0.0)).chain(MOVING_AVERAGE_GRID.iter().map(|&c| (true, c)));
     for (differenced, moving_average) in candidates {
-        let z: Vec<Vec<f64>> = residuals.iter().map(|w| prefilter(w, differenced, moving_average)).collect();
+        // Only the sources are regressors, and only up to the last row: the filter is causal,
+        // so what it gives there does not depend on the samples after (a long record's rows
+        // end long before the record does).
+        let filtered = |o: usize| prefilter(&residuals[o][..rows.end()], differenced, moving_average);
+        let z: Vec<Vec<f64>> = (0..m).map(|o| if sources.contains(&o) { filtered(o) } else { Vec::new() }).collect();
         let extra = f64::from(u8::from(moving_average != 0.0));
         // Columns interleaved by lag: (lag 1: every output), (lag 2: …), so order p is the
         // leading p·m columns. The last column is the target. Each run of rows adds its own
@@ -242,11 +246,10 @@ pub fn fit_noise_model(
         let k = lagged.len();
         let mut gram = DMatrix::<f64>::zeros(k, k);
         for run in rows.runs() {
-            let column = |(o, lag): (usize, usize)| &z[o][run.start - lag..run.end - lag];
-            for a in 0..k {
-                for b in 0..=a {
-                    gram[(a, b)] += dot(column(lagged[a]), column(lagged[b]));
-                }
+            let columns: Vec<&[f64]> = lagged.iter().map(|&(o, lag)| &z[o][run.start - lag..run.end - lag]).collect();
+            let pairs = (0..k).flat_map(|a| (0..=a).map(move |b| (a, b)));
+            for ((a, b), product) in pairs.zip(lower_dots(&columns)) {
+                gram[(a, b)] += product;
             }
         }
         gram.fill_upper_triangle_with_lower_triangle();
