@@ -28,7 +28,14 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
             acc[i] += x[i] * y[i];
         }
     }
-    let mut half = WIDE;
+    folded(acc, tail)
+}
+
+/// The lanes of [`dot`] summed pairwise, halves onto halves, and the tail added last: the
+/// order the Gram round-off model counts on.
+#[inline(always)]
+fn folded(mut acc: [f64; DOT_LANES], tail: f64) -> f64 {
+    let mut half = DOT_LANES;
     while half > 1 {
         half /= 2;
         for i in 0..half {
@@ -81,17 +88,9 @@ with_avx2! {
         }
         pairs()
             .zip(lanes)
-            .map(|((a, b), mut acc)| {
+            .map(|((a, b), acc)| {
                 let (x, y) = (&columns[a][whole..], &columns[b][whole..]);
-                let tail: f64 = x.iter().zip(y).map(|(x, y)| x * y).sum();
-                let mut half = DOT_LANES;
-                while half > 1 {
-                    half /= 2;
-                    for i in 0..half {
-                        acc[i] += acc[i + half];
-                    }
-                }
-                acc[0] + tail
+                folded(acc, x.iter().zip(y).map(|(x, y)| x * y).sum())
             })
             .collect()
     }
