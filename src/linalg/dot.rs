@@ -28,14 +28,7 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
             acc[i] += x[i] * y[i];
         }
     }
-    folded(acc, tail)
-}
-
-/// The lanes of [`dot`] summed pairwise, halves onto halves, and the tail added last: the
-/// order the Gram round-off model counts on.
-#[inline(always)]
-fn folded(mut acc: [f64; DOT_LANES], tail: f64) -> f64 {
-    let mut half = DOT_LANES;
+    let mut half = WIDE;
     while half > 1 {
         half /= 2;
         for i in 0..half {
@@ -88,9 +81,19 @@ with_avx2! {
         }
         pairs()
             .zip(lanes)
-            .map(|((a, b), acc)| {
+            .map(|((a, b), mut acc)| {
                 let (x, y) = (&columns[a][whole..], &columns[b][whole..]);
-                folded(acc, x.iter().zip(y).map(|(x, y)| x * y).sum())
+                let tail: f64 = x.iter().zip(y).map(|(x, y)| x * y).sum();
+                // Folded as in `dot`, written out: `dot` is the hottest kernel of the crate and
+                // keeps its fold inline, as benched.
+                let mut half = DOT_LANES;
+                while half > 1 {
+                    half /= 2;
+                    for i in 0..half {
+                        acc[i] += acc[i + half];
+                    }
+                }
+                acc[0] + tail
             })
             .collect()
     }
