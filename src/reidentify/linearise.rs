@@ -101,8 +101,7 @@ impl FitState<'_, '_> {
     /// `JᵀJ`, `Jᵀr` and the RSS at the current point.
     fn linearise(&mut self) -> Linearisation {
         if !self.residual_current {
-            let gains = self.gains.clone();
-            self.fill_residual_of(&gains, self.offset, Responses::Current);
+            self.fill_residual_of(None, self.offset, Responses::Current);
             self.residual_current = true;
         }
         let (columns, gains) = (&self.current, &self.gains);

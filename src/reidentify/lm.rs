@@ -120,8 +120,9 @@ impl<'p, 'a> FitState<'p, 'a> {
     }
 
     /// `residual = free_target − Σ gains_j x_j − offset` on the fit's rows, from the current
-    /// point's responses or a trial step's.
-    pub(super) fn fill_residual_of(&mut self, gains: &[f64], offset: f64, responses: Responses) {
+    /// point's responses or a trial step's; the current gains where `gains` is `None`.
+    pub(super) fn fill_residual_of(&mut self, gains: Option<&[f64]>, offset: f64, responses: Responses) {
+        let gains = gains.unwrap_or(&self.gains);
         let x = match responses {
             Responses::Current => &self.current.x,
             Responses::Trial => &self.trial.x,
@@ -130,15 +131,13 @@ impl<'p, 'a> FitState<'p, 'a> {
     }
 
     fn mean_offset(&mut self) -> f64 {
-        let gains = self.gains.clone();
-        self.fill_residual_of(&gains, 0.0, Responses::Current);
+        self.fill_residual_of(None, 0.0, Responses::Current);
         self.residual_current = false;
         sum_on(&self.residual, &self.rows) / self.rows.len() as f64
     }
 
     fn residual_sum_of_squares(&mut self) -> f64 {
-        let gains = self.gains.clone();
-        self.fill_residual_of(&gains, self.offset, Responses::Current);
+        self.fill_residual_of(None, self.offset, Responses::Current);
         self.residual_current = true;
         dot_on(&self.residual, &self.residual, &self.rows)
     }
@@ -176,7 +175,7 @@ impl<'p, 'a> FitState<'p, 'a> {
             gains[j] = theta[c];
         }
         let offset = theta[p - 1];
-        self.fill_residual_of(&gains, offset, Responses::Current);
+        self.fill_residual_of(Some(&gains), offset, Responses::Current);
         self.residual_current = false;
         Some((gains, offset, dot_on(&self.residual, &self.residual, &self.rows)))
     }
@@ -216,7 +215,7 @@ impl<'p, 'a> FitState<'p, 'a> {
                     simulate_columns(self.problem, j, dynamics[j], &mut self.trial);
                 }
                 // The RSS alone decides; the products are taken only at a point that is kept.
-                self.fill_residual_of(&gains, offset, Responses::Trial);
+                self.fill_residual_of(Some(&gains), offset, Responses::Trial);
                 let rss = dot_on(&self.residual, &self.residual, &self.rows);
                 self.residual_current = rss < self.rss;
                 if rss < self.rss {

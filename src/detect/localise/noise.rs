@@ -30,9 +30,8 @@ const LOAD_STEP_SEARCHES: usize = 4;
 /// the whitened rows ([`NOISE_MODEL_ROUNDS`]), Huber's M-estimate where a whitened row is
 /// heavy-tailed ([`RobustRow`]): least squares bent by a load step not yet found misses the
 /// setpoint moves by bursts that hide the step from [`find_load_steps`]. With the residuals
-/// of the last fits. When the
-/// last noise models show load steps ([`find_load_steps`]), the alternation starts again with
-/// their transients left out and a level after each.
+/// of the last fits. When the last noise models show load steps, the alternation starts again
+/// with their transients left out and a level after each.
 pub(super) fn noise_models(
     model: &TfMatrix,
     targets: &[Vec<f64>],
@@ -59,6 +58,7 @@ pub(super) fn noise_models(
     let mut perturbations: Vec<Vec<Perturbation>> = Vec::new();
     let mut round = 0;
     let mut searches = 0;
+    let onset_margin = longest_dead_time(model);
     loop {
         let breaks = steps.level_breaks();
         let residuals =
@@ -73,7 +73,7 @@ pub(super) fn noise_models(
             // Steps too small to stand out under a differenced model may stand out once the
             // larger ones have their levels, so the search is repeated on what is left.
             let found = if searches < LOAD_STEP_SEARCHES {
-                find_load_steps(&residuals, &noise, recorded, &steps, setpoints, longest_dead_time(model))
+                find_load_steps(&residuals, &noise, recorded, &steps, setpoints, onset_margin)
             } else {
                 steps.clone()
             };

@@ -226,32 +226,26 @@ const SETTLED_BLOCKS: usize = 20;
 /// level is still on its way there.
 const SETTLING_DEVIATIONS: f64 = 3.0;
 
-/// Where the residual `w` has settled after a transient that the noise model ends at `end`,
-/// at most at `limit`: the blocks from `end` on that lie off the level of the blocks after
-/// them ([`unsettled_blocks`]) are the transient's too. The model's level settles where its
-/// forecast from the burst does, but a load that reaches the output through a lag keeps moving
-/// it after the burst by innovations each too small to count: at 1500 noise deviations a
-/// step's tail was still four off its level there, and it followed the controller's moves.
+/// Where the residual `w` has settled after a transient that the noise model ends at `end`:
+/// block by block, until a block's mean lies within [`SETTLING_DEVIATIONS`] of the level the
+/// blocks after it share (their median, with their spread as the scale), at most up to `limit`.
+/// The model's level settles where its forecast from the burst does, but a load that reaches
+/// the output through a lag keeps moving it after the burst by innovations each too small to
+/// count: at 1500 noise deviations a step's tail was still four off its level there, and
+/// it followed the controller's moves.
 fn settled_in_data(w: &[f64], end: usize, limit: usize) -> usize {
-    let blocks = (0..).map(|b| end + b * SETTLING_BLOCK).take_while(|start| start + SETTLING_BLOCK <= limit);
-    end + SETTLING_BLOCK * unsettled_blocks(w, blocks)
-}
-
-/// How many of the blocks of [`SETTLING_BLOCK`] samples starting at `starts` (nearest the
-/// transient first) lie more than [`SETTLING_DEVIATIONS`] robust deviations of a block's mean
-/// off the level the first [`SETTLED_BLOCKS`] of them share (their median), counted from the
-/// nearest until one lies within. Too few blocks to say what the level is count none.
-fn unsettled_blocks(w: &[f64], starts: impl Iterator<Item = usize>) -> usize {
-    let means: Vec<f64> = starts
-        .take(SETTLED_BLOCKS)
+    let means: Vec<f64> = (0..SETTLED_BLOCKS)
+        .map(|b| end + b * SETTLING_BLOCK)
+        .take_while(|start| start + SETTLING_BLOCK <= limit)
         .map(|start| w[start..start + SETTLING_BLOCK].iter().sum::<f64>() / SETTLING_BLOCK as f64)
         .collect();
+    // Too short a stretch says nothing reliable of its own level.
     if means.len() < SETTLED_BLOCKS / 2 {
-        return 0;
+        return end;
     }
     let level = median(&means).unwrap_or(0.0);
     let spread = SETTLING_DEVIATIONS * robust_scale(&means);
-    means.iter().take_while(|mean| (*mean - level).abs() > spread).count()
+    end + SETTLING_BLOCK * means.iter().take_while(|mean| (*mean - level).abs() > spread).count()
 }
 
 /// The transient of every burst of `model`'s innovations that moves the level for good.
