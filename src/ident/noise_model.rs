@@ -32,10 +32,12 @@
 //! the model of each output's own residual flagged none. The order `p` and the
 //! differencing are chosen by BIC from one Gram matrix of the largest model, with the
 //! regressors interleaved by lag so that every order is a leading block of one Cholesky factor.
+//! The Gram is summed from lagged cross-products ([`LaggedGram`]), one pass over the rows per
+//! source rather than one per pair of regressors.
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::linalg::lower_dots;
+use crate::ident::gram::LaggedGram;
 use crate::signal::Samples;
 
 /// Knobs of the noise-model search.
@@ -235,21 +237,24 @@ pub fn fit_noise_model(
         // Only the sources are regressors, and only up to the last row: the filter is causal,
         // so what it gives there does not depend on the samples after (a long record's rows
         // end long before the record does).
-        let filtered = |o: usize| prefilter(&residuals[o][..rows.end()], differenced, moving_average);
-        let z: Vec<Vec<f64>> = (0..m).map(|o| if sources.contains(&o) { filtered(o) } else { Vec::new() }).collect();
+        let z: Vec<Vec<f64>> =
+            sources.iter().map(|&o| prefilter(&residuals[o][..rows.end()], differenced, moving_average)).collect();
+        let series: Vec<&[f64]> = z.iter().map(Vec::as_slice).collect();
         let extra = f64::from(u8::from(moving_average != 0.0));
-        // Columns interleaved by lag: (lag 1: every output), (lag 2: …), so order p is the
-        // leading p·m columns. The last column is the target. Each run of rows adds its own
-        // products.
+        // Columns (source, lag) interleaved by lag: (lag 1: every source), (lag 2: …), so order
+        // p is the leading p·m columns. The last column is the target, the output at lag 0.
+        // Each run of rows adds its own products.
+        let target = sources.iter().position(|&o| o == output).expect("the output is one of its sources");
         let lagged: Vec<(usize, usize)> =
-            (1..=p_max).flat_map(|lag| sources.iter().map(move |&o| (o, lag))).chain([(output, 0)]).collect();
+            (1..=p_max).flat_map(|lag| (0..m_eff).map(move |s| (s, lag))).chain([(target, 0)]).collect();
         let k = lagged.len();
         let mut gram = DMatrix::<f64>::zeros(k, k);
         for run in rows.runs() {
-            let columns: Vec<&[f64]> = lagged.iter().map(|&(o, lag)| &z[o][run.start - lag..run.end - lag]).collect();
-            let pairs = (0..k).flat_map(|a| (0..=a).map(move |b| (a, b)));
-            for ((a, b), product) in pairs.zip(lower_dots(&columns)) {
-                gram[(a, b)] += product;
+            let products = LaggedGram::new(&series, vec![0..p_max + 1; m_eff], run.clone());
+            for (a, &(sa, la)) in lagged.iter().enumerate() {
+                for (b, &(sb, lb)) in lagged.iter().enumerate().take(a + 1) {
+                    gram[(a, b)] += products.get(sa, la, sb, lb);
+                }
             }
         }
         gram.fill_upper_triangle_with_lower_triangle();

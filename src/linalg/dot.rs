@@ -45,60 +45,6 @@ with_avx2! {
     pub(crate) fn dispatched_dot(a: &[f64], b: &[f64]) -> f64 => dot
 }
 
-/// Rows of the columns that [`lower_dots`] takes at a time: a multiple of the lanes, and few
-/// enough that a block of every column stays in the first-level cache while each pair is
-/// summed over it.
-const PAIR_BLOCK: usize = 64 * DOT_LANES;
-
-with_avx2! {
-    /// `dot(columns[a], columns[b])` for every `b ≤ a`, in that order (`a` outer), with the bits
-    /// of [`dot`]: each pair keeps [`dot`]'s lanes across the blocks of rows, which run in
-    /// order, and folds them as it does. Pairs of columns that are long against the cache (a
-    /// Gram of lagged series) would otherwise each be read from memory once per pair. Every
-    /// column must have the same length.
-    pub(crate) fn lower_dots(columns: &[&[f64]]) -> Vec<f64> {
-        let k = columns.len();
-        let n = columns.first().map_or(0, |c| c.len());
-        debug_assert!(columns.iter().all(|c| c.len() == n));
-        let pairs = || (0..k).flat_map(|a| (0..=a).map(move |b| (a, b)));
-        if n < DOT_LANES {
-            return pairs().map(|(a, b)| dot(columns[a], columns[b])).collect();
-        }
-        let whole = n - n % DOT_LANES;
-        let mut lanes = vec![[0.0f64; DOT_LANES]; k * (k + 1) / 2];
-        for start in (0..whole).step_by(PAIR_BLOCK) {
-            let end = (start + PAIR_BLOCK).min(whole);
-            for ((a, b), acc) in pairs().zip(lanes.iter_mut()) {
-                let mut sums = *acc;
-                let (x, y) = (&columns[a][start..end], &columns[b][start..end]);
-                for (x, y) in x.chunks_exact(DOT_LANES).zip(y.chunks_exact(DOT_LANES)) {
-                    for i in 0..DOT_LANES {
-                        sums[i] += x[i] * y[i];
-                    }
-                }
-                *acc = sums;
-            }
-        }
-        pairs()
-            .zip(lanes)
-            .map(|((a, b), mut acc)| {
-                let (x, y) = (&columns[a][whole..], &columns[b][whole..]);
-                let tail: f64 = x.iter().zip(y).map(|(x, y)| x * y).sum();
-                // Folded as in `dot`, written out: `dot` is the hottest kernel of the crate and
-                // keeps its fold inline, as benched.
-                let mut half = DOT_LANES;
-                while half > 1 {
-                    half /= 2;
-                    for i in 0..half {
-                        acc[i] += acc[i + half];
-                    }
-                }
-                acc[0] + tail
-            })
-            .collect()
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -126,23 +72,5 @@ mod tests {
     #[test]
     fn dot_reads_the_common_length_of_its_arguments() {
         assert_eq!(dot(&[1.0, 2.0, 3.0], &[4.0, 5.0]), 14.0);
-    }
-
-    #[test]
-    fn lower_dots_are_the_dots_of_every_pair_bit_for_bit() {
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        for n in [0, 3, DOT_LANES, 2 * PAIR_BLOCK + 3 * DOT_LANES + 5] {
-            let series: Vec<f64> = (0..n + 4).map(|_| rng.random::<f64>() - 0.5).collect();
-            // Lagged copies of one series, as a Gram of lags takes them, and one of its own.
-            let other: Vec<f64> = (0..n).map(|_| rng.random::<f64>()).collect();
-            let columns: Vec<&[f64]> = (0..4).map(|lag| &series[4 - lag..n + 4 - lag]).chain([&other[..]]).collect();
-            let want: Vec<u64> = (0..columns.len())
-                .flat_map(|a| (0..=a).map(move |b| (a, b)))
-                .map(|(a, b)| dot(columns[a], columns[b]).to_bits())
-                .collect();
-            let got: Vec<u64> = lower_dots(&columns).iter().map(|v| v.to_bits()).collect();
-            assert_eq!(got, want, "n = {n}");
-        }
     }
 }

@@ -89,4 +89,4 @@ pub(crate) mod qr;
 pub(crate) mod svd;
 pub(crate) mod triangular;
 
-pub(crate) use dot::{DOT_LANES, dispatched_dot, dot, lower_dots};
+pub(crate) use dot::{DOT_LANES, dispatched_dot, dot};
