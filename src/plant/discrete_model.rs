@@ -158,17 +158,19 @@ impl DiscreteModel {
             "simulate needs one input channel per model input (callers check shapes at construction)"
         );
         let n_samples = u.n_samples();
-        let mut line = self.delay_line();
+        // The whole input is at hand: the lags read its past in place, with no ring to fill.
+        let mut states = LagStates::new(self);
         let mut uk = vec![0.0; self.n_inputs()];
         let mut y = vec![vec![0.0; n_samples]; self.n_outputs()];
         for k in 0..n_samples {
             for (j, value) in uk.iter_mut().enumerate() {
                 *value = u.channel(j)[k];
             }
-            for (channel, value) in y.iter_mut().zip(line.output_with(&uk)) {
+            let past = Recorded { u, k };
+            for (channel, value) in y.iter_mut().zip(states.output_with(&past, &uk)) {
                 channel[k] = *value;
             }
-            line.advance(&uk);
+            states.advance(&past, &uk);
         }
         Signals::from_channels(y).expect("every output channel was allocated with n_samples samples")
     }
@@ -189,7 +191,8 @@ fn feeds_through_now((age, d): (usize, f64)) -> bool {
 struct LagBlock {
     output: usize,
     input: usize,
-    phi: DMatrix<f64>,
+    /// `Φ`, row-major.
+    phi: Vec<f64>,
     /// `(t, Γₜ)` with `t ≥ 1`, newest first, read from the input history.
     past_taps: Vec<(usize, Vec<f64>)>,
     /// `Γ₀`, driven by the input of the same sample (`None` when the dead time is a sample or
@@ -210,14 +213,33 @@ struct InputHistory {
     oldest: Vec<usize>,
 }
 
-impl InputHistory {
+/// The inputs before the present sample, as the lags read them.
+trait PastInputs {
     /// `u_j(k − age)`, `1 ≤ age ≤ L_j`.
+    fn past(&self, j: usize, age: usize) -> f64;
+}
+
+impl PastInputs for InputHistory {
     fn past(&self, j: usize, age: usize) -> f64 {
         let ring = &self.rings[j];
         let index = self.oldest[j] + ring.len() - age;
         ring[if index >= ring.len() { index - ring.len() } else { index }]
     }
+}
 
+/// A whole input record at sample `k`, zero before it starts (the model starts at rest).
+struct Recorded<'u> {
+    u: &'u Signals,
+    k: usize,
+}
+
+impl PastInputs for Recorded<'_> {
+    fn past(&self, j: usize, age: usize) -> f64 {
+        self.k.checked_sub(age).map_or(0.0, |at| self.u.channel(j)[at])
+    }
+}
+
+impl InputHistory {
     fn push(&mut self, u: &[f64]) {
         for ((ring, oldest), &value) in self.rings.iter_mut().zip(&mut self.oldest).zip(u) {
             if !ring.is_empty() {
@@ -235,14 +257,45 @@ impl InputHistory {
 #[derive(Debug, Clone)]
 pub struct DelayLine {
     history: InputHistory,
-    blocks: Vec<LagBlock>,
-    y: Vec<f64>,
+    states: LagStates,
 }
 
 impl DelayLine {
     fn new(model: &DiscreteModel) -> Self {
         let rings: Vec<Vec<f64>> = model.history_lengths().into_iter().map(|len| vec![0.0; len]).collect();
         let history = InputHistory { oldest: vec![0; rings.len()], rings };
+        Self { history, states: LagStates::new(model) }
+    }
+
+    /// `y(k)` from the lag states and the past inputs, without any direct term of `u(k)`
+    /// (for a loop that measures before it acts; see [`DiscreteModel::direct_feedthrough`]).
+    pub fn output(&mut self) -> &[f64] {
+        self.states.output(&self.history)
+    }
+
+    /// `y(k)` for the input `u(k)`, direct terms included (the realisation's `D`, added by
+    /// input after everything else).
+    pub fn output_with(&mut self, u: &[f64]) -> &[f64] {
+        self.states.output_with(&self.history, u)
+    }
+
+    /// Steps every lag with `u(k)` and pushes `u(k)` into the history.
+    pub fn advance(&mut self, u: &[f64]) {
+        self.states.advance(&self.history, u);
+        self.history.push(u);
+    }
+}
+
+/// The lag states of every submodel and the outputs they make, stepped against a record of
+/// the past inputs: the [`DelayLine`]'s own ring in a loop, the whole input in a simulation.
+#[derive(Debug, Clone)]
+struct LagStates {
+    blocks: Vec<LagBlock>,
+    y: Vec<f64>,
+}
+
+impl LagStates {
+    fn new(model: &DiscreteModel) -> Self {
         let column = |gamma: &nalgebra::DVector<f64>| gamma.iter().copied().collect::<Vec<_>>();
         let mut blocks = Vec::new();
         for (output, row) in model.blocks.iter().enumerate() {
@@ -255,7 +308,7 @@ impl DelayLine {
                 blocks.push(LagBlock {
                     output,
                     input,
-                    phi: block.phi.clone(),
+                    phi: (0..n * n).map(|at| block.phi[(at / n, at % n)]).collect(),
                     past_taps,
                     present_tap: block.taps.iter().find(|(t, _)| *t == 0).map(|(_, g)| column(g)),
                     c: block.c.iter().copied().collect(),
@@ -265,19 +318,17 @@ impl DelayLine {
                 });
             }
         }
-        Self { history, blocks, y: vec![0.0; model.n_outputs()] }
+        Self { blocks, y: vec![0.0; model.n_outputs()] }
     }
 
-    /// `y(k)` from the lag states and the past inputs, without any direct term of `u(k)`
-    /// (for a loop that measures before it acts; see [`DiscreteModel::direct_feedthrough`]).
-    pub fn output(&mut self) -> &[f64] {
+    fn output(&mut self, history: &impl PastInputs) -> &[f64] {
         self.y.fill(0.0);
         // The realisation's C has the delayed direct terms (register columns) before every lag
         // state.
         for block in &self.blocks {
             let (age, d) = block.feedthrough;
             if d != 0.0 && age > 0 {
-                self.y[block.output] += d * self.history.past(block.input, age);
+                self.y[block.output] += d * history.past(block.input, age);
             }
         }
         // Term by term into the output, as the realisation's row of C sums them.
@@ -289,10 +340,8 @@ impl DelayLine {
         &self.y
     }
 
-    /// `y(k)` for the input `u(k)`, direct terms included (the realisation's `D`, added by
-    /// input after everything else).
-    pub fn output_with(&mut self, u: &[f64]) -> &[f64] {
-        self.output();
+    fn output_with(&mut self, history: &impl PastInputs, u: &[f64]) -> &[f64] {
+        self.output(history);
         for (j, &value) in u.iter().enumerate() {
             for block in &self.blocks {
                 if block.input == j && feeds_through_now(block.feedthrough) {
@@ -303,15 +352,13 @@ impl DelayLine {
         &self.y
     }
 
-    /// Steps every lag with `u(k)` and pushes `u(k)` into the history.
-    pub fn advance(&mut self, u: &[f64]) {
-        let history = &self.history;
+    fn advance(&mut self, history: &impl PastInputs, u: &[f64]) {
         for block in &mut self.blocks {
-            for r in 0..block.x.len() {
+            let n = block.x.len();
+            for r in 0..n {
                 let from_history =
                     block.past_taps.iter().map(|(age, gamma)| gamma[r] * history.past(block.input, *age));
-                let phi_row = block.phi.row(r);
-                let from_lags = phi_row.iter().zip(&block.x).map(|(a, x)| a * x);
+                let from_lags = block.phi[r * n..(r + 1) * n].iter().zip(&block.x).map(|(a, x)| a * x);
                 let sum: f64 = from_history.chain(from_lags).sum();
                 block.next[r] = match &block.present_tap {
                     Some(gamma) => sum + gamma[r] * u[block.input],
@@ -320,7 +367,6 @@ impl DelayLine {
             }
             std::mem::swap(&mut block.x, &mut block.next);
         }
-        self.history.push(u);
     }
 }
 
@@ -486,6 +532,21 @@ mod tests {
                 assert!((y.channel(i)[k] - want[i]).abs() <= 1e-12 * (1.0 + want[i].abs()), "y{} k={k}", i + 1);
             }
             ss.advance(&mut x, &uk);
+        }
+    }
+
+    #[test]
+    fn a_whole_record_simulated_gives_the_bits_of_the_line_stepped_sample_by_sample() {
+        let model = mixed_model().discretise();
+        let u = test_input(3, 300);
+        let y = model.simulate(&u);
+        let mut line = model.delay_line();
+        for k in 0..u.n_samples() {
+            let uk: Vec<f64> = (0..3).map(|j| u.channel(j)[k]).collect();
+            let stepped: Vec<u64> = line.output_with(&uk).iter().map(|v| v.to_bits()).collect();
+            let whole: Vec<u64> = (0..model.n_outputs()).map(|i| y.channel(i)[k].to_bits()).collect();
+            assert_eq!(whole, stepped, "k = {k}");
+            line.advance(&uk);
         }
     }
 
