@@ -2,6 +2,8 @@
 //! the responses at the current point and at a trial point), the linear solve of the gains,
 //! the damped iteration with its stopping rules, and the fitted row with its standard errors.
 
+use std::borrow::Cow;
+
 use nalgebra::{DMatrix, DVector};
 
 use super::grid::InputGrid;
@@ -31,8 +33,9 @@ pub(super) struct FitState<'p, 'a> {
     pub(super) derivatives_current: bool,
     /// Where a candidate is evaluated; swapped with `current` when it is accepted.
     pub(super) trial: Columns,
-    /// `target − Σ fixed responses` over the horizon: what the free part must explain.
-    pub(super) free_target: Vec<f64>,
+    /// `target − Σ fixed responses` over the horizon: what the free part must explain (the
+    /// target itself when nothing is held).
+    pub(super) free_target: Cow<'a, [f64]>,
     pub(super) residual: Vec<f64>,
     /// Whether `residual` is the current point's (the linearisation reuses it).
     pub(super) residual_current: bool,
@@ -66,9 +69,9 @@ impl<'p, 'a> FitState<'p, 'a> {
                 dynamics[j] = Dynamics { ln_tau: p.tau_factor.ln(), delay: p.added_delay };
             }
         }
-        let mut free_target = problem.target[..horizon].to_vec();
+        let mut free_target = Cow::Borrowed(&problem.target[..horizon]);
         for j in (0..n).filter(|&j| freedom[j] == Freedom::Fixed) {
-            for (t, x) in free_target.iter_mut().zip(problem.held_response(j)) {
+            for (t, x) in free_target.to_mut().iter_mut().zip(problem.held_response(j)) {
                 *t -= x;
             }
         }

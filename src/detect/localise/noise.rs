@@ -1,5 +1,7 @@
 //! The noise model of every output row, alternating with fits of the rows it whitens.
 
+use std::borrow::Cow;
+
 use rayon::prelude::*;
 
 use super::robust::RobustRow;
@@ -34,7 +36,7 @@ const LOAD_STEP_SEARCHES: usize = 4;
 /// with their transients left out and a level after each.
 pub(super) fn noise_models(
     model: &TfMatrix,
-    targets: &[Vec<f64>],
+    targets: &[Cow<'_, [f64]>],
     u: &Signals,
     recorded: &Samples,
     setpoints: &SetpointMoves,

@@ -2,6 +2,8 @@
 //! explain, the row seen through its noise model, the row's fit, and the residuals the noise
 //! models are estimated on.
 
+use std::borrow::Cow;
+
 use super::DetectError;
 use super::robust::RobustRow;
 use crate::data::Dataset;
@@ -38,14 +40,15 @@ pub fn check_dimensions(dataset: &Dataset, model: &TfMatrix) -> Result<(), Detec
 /// but a noise model's filter with a moving average remembers it for a while after: the held
 /// values a record's preparation filled in would leave a step in the residual there (the
 /// output moved while it was not recorded), the interpolation leaves about one noise level.
-pub fn row_targets(dataset: &Dataset, model: &TfMatrix) -> Vec<Vec<f64>> {
-    let mut targets = dataset.y.channels().to_vec();
+pub fn row_targets<'d>(dataset: &'d Dataset, model: &TfMatrix) -> Vec<Cow<'d, [f64]>> {
+    let mut targets: Vec<Cow<'d, [f64]>> = dataset.y.channels().iter().map(|y| Cow::Borrowed(&y[..])).collect();
     if dataset.n_excluded() == 0 {
         return targets;
     }
     let recorded = dataset.recorded();
     let prediction = model_predictions(dataset, model);
     for (target, ym) in targets.iter_mut().zip(prediction.channels()) {
+        let target = target.to_mut();
         let n = target.len();
         for gap in recorded.gaps(n) {
             let left = gap.start.checked_sub(1).map(|k| (k, target[k] - ym[k]));
@@ -67,11 +70,12 @@ pub fn row_targets(dataset: &Dataset, model: &TfMatrix) -> Vec<Vec<f64>> {
 /// outputs' residuals predict, and every input through `C(q)`. Responses simulated from the
 /// filtered inputs are the filtered responses (both start at rest), so a fit of these data
 /// in the model's structure is the prediction-error fit with that noise model.
-pub struct WhitenedRow {
-    /// The filtered target, less the other outputs' predicted residuals.
-    pub target: Vec<f64>,
-    /// The filtered inputs.
-    pub u: Signals,
+pub struct WhitenedRow<'d> {
+    /// The filtered target, less the other outputs' predicted residuals; the target itself
+    /// under a white noise model (a long record's row is not copied to be left as it is).
+    pub target: Cow<'d, [f64]>,
+    /// The filtered inputs, or the inputs themselves under a white noise model.
+    pub u: Cow<'d, Signals>,
     /// The samples whose prediction error the filter defines: the recorded ones whose
     /// filter window holds no gap and that the filter has forgotten the gaps by
     /// ([`NoiseModel::settling`]).
@@ -81,14 +85,14 @@ pub struct WhitenedRow {
     pub level_breaks: Vec<usize>,
 }
 
-impl WhitenedRow {
+impl<'d> WhitenedRow<'d> {
     /// The row on the `recorded` samples (the others were filled in, or lie in a load step's
     /// transient, and carry no output the fit can use), its level free to jump at
     /// `level_breaks`.
     pub fn new(
         noise: &NoiseModel,
-        target: &[f64],
-        u: &Signals,
+        target: &'d [f64],
+        u: &'d Signals,
         residuals: &[Vec<f64>],
         recorded: &Samples,
         level_breaks: &[usize],
@@ -96,7 +100,7 @@ impl WhitenedRow {
         let rows = noise.innovation_rows(recorded);
         let level_breaks = if noise.differenced { Vec::new() } else { level_breaks.to_vec() };
         if noise.is_white() {
-            return Self { target: target.to_vec(), u: u.clone(), rows, level_breaks };
+            return Self { target: Cow::Borrowed(target), u: Cow::Borrowed(u), rows, level_breaks };
         }
         let mut filtered = noise.filter(target);
         for (t, c) in filtered.iter_mut().zip(noise.cross_prediction(residuals)) {
@@ -105,7 +109,7 @@ impl WhitenedRow {
         let channels = u.channels().iter().map(|c| noise.filter(c)).collect();
         // Filtering keeps the channel count and the length, so the signals are well formed.
         let u = Signals::from_channels(channels).expect("filtered channels keep their shape");
-        Self { target: filtered, u, rows, level_breaks }
+        Self { target: Cow::Owned(filtered), u: Cow::Owned(u), rows, level_breaks }
     }
 
     /// The problem of fitting row `i` of `model` to this row's data, or to `target` in its
@@ -143,7 +147,7 @@ pub fn fit_row(
 /// (each level the mean over the `recorded` samples between two of `level_breaks`).
 pub(super) fn row_residuals(
     model: &TfMatrix,
-    targets: &[Vec<f64>],
+    targets: &[Cow<'_, [f64]>],
     u: &Signals,
     perturbations: &[Vec<Perturbation>],
     recorded: &Samples,
@@ -158,7 +162,7 @@ pub(super) fn row_residuals(
 /// `perturbations` over the `recorded` samples of a stretch) moves across `level_breaks[s]`.
 pub(super) fn level_changes(
     model: &TfMatrix,
-    targets: &[Vec<f64>],
+    targets: &[Cow<'_, [f64]>],
     u: &Signals,
     perturbations: &[Vec<Perturbation>],
     recorded: &Samples,
@@ -173,7 +177,7 @@ pub(super) fn level_changes(
 /// Each row's `y_i − Σ_j G'_ij u_j` at `perturbations`, over every sample.
 fn row_differences<'a>(
     model: &'a TfMatrix,
-    targets: &'a [Vec<f64>],
+    targets: &'a [Cow<'a, [f64]>],
     u: &'a Signals,
     perturbations: &'a [Vec<Perturbation>],
 ) -> impl Iterator<Item = Vec<f64>> + 'a {
