@@ -204,6 +204,26 @@ fn prefilter(x: &[f64], differenced: bool, c: f64) -> Vec<f64> {
     z
 }
 
+/// `x` under every candidate prefilter of the search, in its order: levels, then differences
+/// under each moving average of [`MOVING_AVERAGE_GRID`]. Each moving average's recursion waits
+/// on its own last value, so they run side by side, one lane each: the same operations as
+/// [`prefilter`], in the time of one.
+fn every_prefilter(x: &[f64]) -> Vec<Vec<f64>> {
+    const GRID: usize = MOVING_AVERAGE_GRID.len();
+    let differences = prefilter(x, true, 0.0);
+    let mut filtered = vec![vec![0.0; x.len()]; GRID];
+    let mut last = [0.0; GRID];
+    for (k, &d) in differences.iter().enumerate() {
+        for (lane, &c) in MOVING_AVERAGE_GRID.iter().enumerate() {
+            // As `prefilter` runs it: the first sample has no past, and `c = 0` is no filter.
+            let z = if k == 0 || c == 0.0 { d } else { d - c * last[lane] };
+            filtered[lane][k] = z;
+            last[lane] = z;
+        }
+    }
+    std::iter::once(x.to_vec()).chain(filtered).collect()
+}
+
 /// How much of a gap's filled values the innovations may still carry where the samples after
 /// the gap count again (see [`NoiseModel::settling`]).
 pub const GAP_ECHO: f64 = 0.05;
@@ -233,13 +253,13 @@ pub fn fit_noise_model(
     let n = rows.len() as f64;
     let mut best: Option<(f64, NoiseModel)> = None;
     let candidates = std::iter::once((false, 0.0)).chain(MOVING_AVERAGE_GRID.iter().map(|&c| (true, c)));
-    for (differenced, moving_average) in candidates {
-        // Only the sources are regressors, and only up to the last row: the filter is causal,
-        // so what it gives there does not depend on the samples after (a long record's rows
-        // end long before the record does).
-        let z: Vec<Vec<f64>> =
-            sources.iter().map(|&o| prefilter(&residuals[o][..rows.end()], differenced, moving_average)).collect();
-        let series: Vec<&[f64]> = z.iter().map(Vec::as_slice).collect();
+    // Only the sources are regressors, and only up to the last row: the filter is causal, so
+    // what it gives there does not depend on the samples after (a long record's rows end long
+    // before the record does).
+    let prefiltered: Vec<Vec<Vec<f64>>> =
+        sources.iter().map(|&o| every_prefilter(&residuals[o][..rows.end()])).collect();
+    for (candidate, (differenced, moving_average)) in candidates.enumerate() {
+        let z: Vec<&[f64]> = prefiltered.iter().map(|by_candidate| by_candidate[candidate].as_slice()).collect();
         let extra = f64::from(u8::from(moving_average != 0.0));
         // Columns (source, lag) interleaved by lag: (lag 1: every source), (lag 2: …), so order
         // p is the leading p·m columns. The last column is the target, the output at lag 0.
@@ -250,7 +270,7 @@ pub fn fit_noise_model(
         let k = lagged.len();
         let mut gram = DMatrix::<f64>::zeros(k, k);
         for run in rows.runs() {
-            let products = LaggedGram::new(&series, vec![0..p_max + 1; m_eff], run.clone());
+            let products = LaggedGram::new(&z, vec![0..p_max + 1; m_eff], run.clone());
             for (a, &(sa, la)) in lagged.iter().enumerate() {
                 for (b, &(sb, lb)) in lagged.iter().enumerate().take(a + 1) {
                     gram[(a, b)] += products.get(sa, la, sb, lb);
