@@ -412,6 +412,17 @@ mod tests {
     }
 
     #[test]
+    fn every_prefilter_at_once_gives_the_bits_of_each_alone() {
+        let x = white(500, 8);
+        let candidates = std::iter::once((false, 0.0)).chain(MOVING_AVERAGE_GRID.iter().map(|&c| (true, c)));
+        for ((differenced, c), together) in candidates.zip(every_prefilter(&x)) {
+            let alone = prefilter(&x, differenced, c);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&together), bits(&alone), "differenced {differenced}, c {c}");
+        }
+    }
+
+    #[test]
     fn the_filter_with_differencing_is_the_product_of_both() {
         let model = NoiseModel {
             output: 0,
