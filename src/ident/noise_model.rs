@@ -204,10 +204,15 @@ fn prefilter(x: &[f64], differenced: bool, c: f64) -> Vec<f64> {
     z
 }
 
-/// `x` under every candidate prefilter of the search, in its order: levels, then differences
-/// under each moving average of [`MOVING_AVERAGE_GRID`]. Each moving average's recursion waits
-/// on its own last value, so they run side by side, one lane each: the same operations as
-/// [`prefilter`], in the time of one.
+/// The prefilters the search tries, `(differenced, c)`, in its order: levels, then differences
+/// under each moving average of [`MOVING_AVERAGE_GRID`].
+fn candidate_prefilters() -> impl Iterator<Item = (bool, f64)> {
+    std::iter::once((false, 0.0)).chain(MOVING_AVERAGE_GRID.iter().map(|&c| (true, c)))
+}
+
+/// `x` under every prefilter of [`candidate_prefilters`], in its order. Each moving average's
+/// recursion waits on its own last value, so they run side by side, one lane each: the same
+/// operations as [`prefilter`], in the time of one.
 fn every_prefilter(x: &[f64]) -> Vec<Vec<f64>> {
     const GRID: usize = MOVING_AVERAGE_GRID.len();
     let differences = prefilter(x, true, 0.0);
@@ -252,23 +257,22 @@ pub fn fit_noise_model(
     }
     let n = rows.len() as f64;
     let mut best: Option<(f64, NoiseModel)> = None;
-    let candidates = std::iter::once((false, 0.0)).chain(MOVING_AVERAGE_GRID.iter().map(|&c| (true, c)));
     // Only the sources are regressors, and only up to the last row: the filter is causal, so
     // what it gives there does not depend on the samples after (a long record's rows end long
     // before the record does).
     let prefiltered: Vec<Vec<Vec<f64>>> =
         sources.iter().map(|&o| every_prefilter(&residuals[o][..rows.end()])).collect();
-    for (candidate, (differenced, moving_average)) in candidates.enumerate() {
+    // Columns (source, lag) interleaved by lag: (lag 1: every source), (lag 2: …), so order p
+    // is the leading p·m columns. The last column is the target, the output at lag 0.
+    let target = sources.iter().position(|&o| o == output).expect("the output is one of its sources");
+    let lagged: Vec<(usize, usize)> =
+        (1..=p_max).flat_map(|lag| (0..m_eff).map(move |s| (s, lag))).chain([(target, 0)]).collect();
+    for (candidate, (differenced, moving_average)) in candidate_prefilters().enumerate() {
         let z: Vec<&[f64]> = prefiltered.iter().map(|by_candidate| by_candidate[candidate].as_slice()).collect();
         let extra = f64::from(u8::from(moving_average != 0.0));
-        // Columns (source, lag) interleaved by lag: (lag 1: every source), (lag 2: …), so order
-        // p is the leading p·m columns. The last column is the target, the output at lag 0.
-        // Each run of rows adds its own products.
-        let target = sources.iter().position(|&o| o == output).expect("the output is one of its sources");
-        let lagged: Vec<(usize, usize)> =
-            (1..=p_max).flat_map(|lag| (0..m_eff).map(move |s| (s, lag))).chain([(target, 0)]).collect();
         let k = lagged.len();
         let mut gram = DMatrix::<f64>::zeros(k, k);
+        // Each run of rows adds its own products.
         for run in rows.runs() {
             let products = LaggedGram::new(&z, vec![0..p_max + 1; m_eff], run.clone());
             for (a, &(sa, la)) in lagged.iter().enumerate() {
@@ -414,8 +418,7 @@ mod tests {
     #[test]
     fn every_prefilter_at_once_gives_the_bits_of_each_alone() {
         let x = white(500, 8);
-        let candidates = std::iter::once((false, 0.0)).chain(MOVING_AVERAGE_GRID.iter().map(|&c| (true, c)));
-        for ((differenced, c), together) in candidates.zip(every_prefilter(&x)) {
+        for ((differenced, c), together) in candidate_prefilters().zip(every_prefilter(&x)) {
             let alone = prefilter(&x, differenced, c);
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&together), bits(&alone), "differenced {differenced}, c {c}");
