@@ -28,10 +28,13 @@ pub(super) struct FitState<'p, 'a> {
     pub(super) gains: Vec<f64>,
     pub(super) dynamics: Vec<Dynamics>,
     pub(super) offset: f64,
-    /// The columns at the current dynamics; the derivatives are stale after a grid move.
+    /// The columns at the current dynamics; the derivatives are stale after a grid move or an
+    /// accepted step.
     pub(super) current: Columns,
     pub(super) derivatives_current: bool,
-    /// Where a candidate is evaluated; swapped with `current` when it is accepted.
+    /// Where a candidate is evaluated: the responses alone, since the RSS decides and most
+    /// candidates are rejected or end the fit. They become the current point's when it is
+    /// accepted, whose derivatives follow once the fit goes on from it.
     pub(super) trial: Columns,
     /// `target − Σ fixed responses` over the horizon: what the free part must explain (the
     /// target itself when nothing is held).
@@ -96,7 +99,7 @@ impl<'p, 'a> FitState<'p, 'a> {
                 None => simulate_columns(problem, j, dynamics[j], &mut current),
             }
         }
-        let trial = Columns::new(&freedom, horizon).with_levels(problem.level_columns(), &levels, horizon);
+        let trial = Columns::responses(&freedom, horizon).with_levels(problem.level_columns(), &levels, horizon);
         let mut state = Self {
             problem,
             rows,
@@ -215,7 +218,7 @@ impl<'p, 'a> FitState<'p, 'a> {
                 };
                 let (gains, dynamics, offset, whole) = self.stepped(&step);
                 for &j in &self.free {
-                    simulate_columns(self.problem, j, dynamics[j], &mut self.trial);
+                    simulate_response(self.problem, j, dynamics[j], &mut self.trial.x[j]);
                 }
                 // The RSS alone decides; the products are taken only at a point that is kept.
                 self.fill_residual_of(Some(&gains), offset, Responses::Trial);
@@ -229,7 +232,8 @@ impl<'p, 'a> FitState<'p, 'a> {
                     // below the tolerance, and the new point needs no products of its own.
                     let short_of_full = full_step.map_or(f64::INFINITY, |full| (full - predicted).max(0.0));
                     converged = whole && short_of_full + (gained - predicted).abs() <= tolerance;
-                    std::mem::swap(&mut self.current, &mut self.trial);
+                    std::mem::swap(&mut self.current.x, &mut self.trial.x);
+                    self.derivatives_current = false;
                     (self.gains, self.dynamics, self.offset, self.rss) = (gains, dynamics, offset, rss);
                     self.converged_from = if converged { self.linear.take() } else { None };
                     self.linear = None;

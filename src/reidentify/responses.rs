@@ -36,13 +36,24 @@ pub(super) struct Segment {
 }
 
 impl Columns {
+    /// Responses and derivatives of the free submodels.
     pub(super) fn new(freedom: &[Freedom], horizon: usize) -> Self {
         let buffer = |j: usize| if freedom[j] == Freedom::Fixed { Vec::new() } else { vec![0.0; horizon] };
         let n = freedom.len();
         Self {
-            x: (0..n).map(buffer).collect(),
             d_ln_tau: (0..n).map(buffer).collect(),
             d_delay: (0..n).map(buffer).collect(),
+            ..Self::responses(freedom, horizon)
+        }
+    }
+
+    /// The free submodels' responses alone, for a point whose derivatives are not wanted (yet).
+    pub(super) fn responses(freedom: &[Freedom], horizon: usize) -> Self {
+        let n = freedom.len();
+        Self {
+            x: (0..n).map(|j| if freedom[j] == Freedom::Fixed { Vec::new() } else { vec![0.0; horizon] }).collect(),
+            d_ln_tau: vec![Vec::new(); n],
+            d_delay: vec![Vec::new(); n],
             // Allocated at the first kink: most fits never need one on most inputs.
             d_delay_below: vec![Vec::new(); n],
             segment: vec![None; n],

@@ -121,7 +121,7 @@ pub fn paper_method(dataset: &Dataset, model: &TfMatrix, settings: &PaperSetting
             .enumerate()
             .map(|(j, fitted)| {
                 models.push(fitted.model);
-                difference(&u_r[j], &fitted.simulated)
+                subtracted_from(&u_r[j], fitted.simulated)
             })
             .collect()
     };
@@ -132,6 +132,8 @@ pub fn paper_method(dataset: &Dataset, model: &TfMatrix, settings: &PaperSetting
     let zero_residual: Vec<bool> = (0..n_outputs)
         .map(|i| is_round_off(&residuals[i], rms(dataset.y.channel(i)).max(rms(ym.channel(i)))))
         .collect();
+    // A long record's prediction is as large as the data: nothing below needs it.
+    drop(ym);
     let status = |i: usize, j: usize| {
         if zero_residual[i] {
             CorrelationStatus::ZeroResidual
@@ -190,7 +192,7 @@ pub fn paper_method(dataset: &Dataset, model: &TfMatrix, settings: &PaperSetting
     let decorrelated: Vec<(Vec<f64>, Option<DecorrelationModel>)> = computed
         .iter()
         .map(|&(i, j)| match step_c_fits[j].next() {
-            Some(fitted) => (difference(&residuals[i], &fitted.simulated), Some(fitted.model)),
+            Some(fitted) => (subtracted_from(&residuals[i], fitted.simulated), Some(fitted.model)),
             None => (residuals[i].clone(), None),
         })
         .collect();
@@ -288,6 +290,14 @@ fn all_but(skip: usize, names: &[String], signals: &[Vec<f64>]) -> (Vec<String>,
 
 fn difference(a: &[f64], b: &[f64]) -> Vec<f64> {
     a.iter().zip(b).map(|(x, y)| x - y).collect()
+}
+
+/// `a − b` in `b`'s buffer: a long record's decorrelated signals then cost no second copy.
+fn subtracted_from(a: &[f64], mut b: Vec<f64>) -> Vec<f64> {
+    for (b, a) in b.iter_mut().zip(a) {
+        *b = a - *b;
+    }
+    b
 }
 
 fn rms(v: &[f64]) -> f64 {
