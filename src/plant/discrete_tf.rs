@@ -47,7 +47,7 @@ pub fn discretise(sub: &Submodel, ts: f64) -> DiscreteTf {
 /// first-order submodels thousands of times per analysis.
 ///
 /// The partial derivatives of the coefficients come with it, so that the response's own
-/// derivatives follow from one more filter pass ([`SampledLag::simulate_with_sensitivities`]).
+/// derivatives follow from the same recursion ([`SampledLag::sensitivities`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SampledLag {
     /// The pole, `e^{−ts/τ}`.
@@ -103,99 +103,160 @@ impl Fopdt {
 
 impl SampledLag {
     /// The first `y.len()` output samples for input `u` from zero initial conditions
-    /// (`u` at least as long as `y`).
+    /// (`u` at least as long as `y`), through the filtered input `w[k] = a w[k−1] + u[k−m]`
+    /// (one chain, two samples per step so that the chain is one multiply-add per two
+    /// samples) and `y[k] = b0 w[k] + b1 w[k−1]`; zero before `m`.
     pub fn simulate_into(&self, u: &[f64], y: &mut [f64]) {
-        self.filter(u, y, |_, _, _| {});
-    }
-
-    /// The lag's recursion in the form both simulations share: the filtered input
-    /// `w[k] = a w[k−1] + u[k−m]` (one chain, two samples per step so that the chain is one
-    /// multiply-add per two samples), the output `y[k] = b0 w[k] + b1 w[k−1]` written to `y`,
-    /// and `each(k, w, y)` with `w[k..]` and `y[k..]` for every pair of samples from `m` on
-    /// (then the last one alone; zero before `m`).
-    #[inline(always)]
-    fn filter(&self, u: &[f64], y: &mut [f64], mut each: impl FnMut(usize, &[f64], &[f64])) {
         let &Self { a, b0, b1, lag, .. } = self;
         let n = y.len();
         let head = lag.min(n);
         y[..head].fill(0.0);
         let a2 = a * a;
-        let (mut w_prev, mut k) = (0.0, head);
+        let mut w_prev = 0.0;
         let mut pairs = y[head..].chunks_exact_mut(2);
         for (out, v) in (&mut pairs).zip(u[..n - head].chunks_exact(2)) {
             let w0 = a * w_prev + v[0];
             let w1 = a2 * w_prev + (a * v[0] + v[1]);
             out[0] = b0 * w0 + b1 * w_prev;
             out[1] = b0 * w1 + b1 * w0;
-            each(k, &[w0, w1], out);
-            (w_prev, k) = (w1, k + 2);
+            w_prev = w1;
         }
         if let [last] = pairs.into_remainder() {
             let w = a * w_prev + u[n - 1 - head];
             *last = b0 * w + b1 * w_prev;
-            each(k, &[w], &[*last]);
         }
     }
 
-    /// At a whole-sample dead time (`fraction == 0`), the derivative of the response with
-    /// respect to the dead time from below, given the one from above (`dy_delay`, as
-    /// [`SampledLag::simulate_with_sensitivities`] fills it) over the same samples.
-    ///
-    /// From below, the dead time ends a whole sample earlier with `θ → ts`: the taps'
-    /// derivative is `(−K/τ, K/τ)` on `u(k−m+1), u(k−m)` where from above it is
-    /// `(−K a/τ, K a/τ)` on `u(k−m), u(k−m−1)`, so the derivative from below is the one from
-    /// above one sample later and divided by `a` (the last sample takes one more step of the
-    /// recursion). Zero for a pure gain, whose response only jumps with the dead time.
-    pub fn delay_derivative_from_below(&self, u: &[f64], dy_delay: &[f64], out: &mut [f64]) {
-        let n = dy_delay.len().min(out.len());
-        if self.a == 0.0 || n == 0 {
-            out[..n].fill(0.0);
+    /// The derivatives of this lag's response `y` to `u` (as [`SampledLag::simulate_into`]
+    /// computes it, over `y.len()` samples), handed out a block of samples at a time.
+    pub fn sensitivities<'a>(&self, u: &'a [f64], y: &'a [f64]) -> LagSensitivities<'a> {
+        LagSensitivities {
+            lag: *self,
+            u,
+            y,
+            base: 0,
+            w: Vec::new(),
+            f_part: Vec::new(),
+            computed: 0,
+            w_prev: 0.0,
+            f_prev: 0.0,
+        }
+    }
+}
+
+/// The derivatives of a lag's response with respect to `ln τ` and to the dead time, from above
+/// and from below, for any increasing sequence of sample blocks: a fit adds up their products
+/// block by block, so that a long record's derivatives are never stored whole.
+///
+/// Differentiating the recursion gives `s[k] = a s[k−1] + ∂a y[k−1] + ∂b0 u[k−m] + ∂b1 u[k−m−1]`
+/// (no `y` term for the dead time, which leaves `a` alone). In terms of the filtered input
+/// `w[k] = a w[k−1] + u[k−m]` of [`SampledLag::simulate_into`] and `F[k] = a F[k−1] + y[k]`
+/// that is `s[k] = ∂b0 w[k] + ∂b1 w[k−1] + ∂a F[k−1]` (derivatives by `ln τ`) and, for the
+/// dead time, `t[k] = q (w[k−1] − w[k])` with `q` = [`SampledLag::d_delay`]: two chains, `w`
+/// and `F`, stepped two samples at a time like the response's own.
+///
+/// From below, at a whole-sample dead time (`fraction == 0`), the dead time ends a whole
+/// sample earlier with `θ → ts`: the taps' derivative is `(−K/τ, K/τ)` on `u(k−m+1), u(k−m)`
+/// where from above it is `(−K a/τ, K a/τ)` on `u(k−m), u(k−m−1)`, so the derivative from below
+/// is the one from above one sample later, divided by `a` (the last sample takes one more step
+/// of the recursion). Zero for a pure gain, whose response only jumps with its dead time.
+#[derive(Debug, Clone)]
+pub struct LagSensitivities<'a> {
+    lag: SampledLag,
+    u: &'a [f64],
+    y: &'a [f64],
+    /// The sample of `w[0]` and `f_part[0]`: what the blocks still to come may read.
+    base: usize,
+    w: Vec<f64>,
+    /// `∂a F[k−1]`.
+    f_part: Vec<f64>,
+    /// Samples of both chains computed so far.
+    computed: usize,
+    /// The chains at the last sample computed.
+    w_prev: f64,
+    f_prev: f64,
+}
+
+impl LagSensitivities<'_> {
+    /// The derivatives at samples `start..end` into the first `end − start` entries of
+    /// `d_ln_tau`, `d_delay` (from above) and, when given, `d_delay_below`. Blocks must come
+    /// in increasing order; samples between them are stepped over.
+    pub fn fill(
+        &mut self,
+        start: usize,
+        end: usize,
+        d_ln_tau: &mut [f64],
+        d_delay: &mut [f64],
+        d_delay_below: Option<&mut [f64]>,
+    ) {
+        let n = self.y.len();
+        let &SampledLag { a, lag, d_ln_tau: [_, p0, p1], d_delay: q, .. } = &self.lag;
+        let head = lag.min(n);
+        // The derivative from below reads the one from above a sample later.
+        self.compute_to((end + 1).min(n));
+        let keep_from = start.saturating_sub(1).max(self.base);
+        self.w.drain(..keep_from - self.base);
+        self.f_part.drain(..keep_from - self.base);
+        self.base = keep_from;
+        let at = |k: usize| k - self.base;
+        let above = |k: usize| {
+            if k < head {
+                return (0.0, 0.0);
+            }
+            let w = self.w[at(k)];
+            let w_prev = if k == head { 0.0 } else { self.w[at(k - 1)] };
+            (self.f_part[at(k)] + (p0 * w + p1 * w_prev), q * (w_prev - w))
+        };
+        for k in start..end {
+            (d_ln_tau[k - start], d_delay[k - start]) = above(k);
+        }
+        let Some(below) = d_delay_below else { return };
+        if a == 0.0 {
+            below[..end - start].fill(0.0);
             return;
         }
-        let inverse = 1.0 / self.a;
-        for k in 0..n - 1 {
-            out[k] = dy_delay[k + 1] * inverse;
+        let inverse = 1.0 / a;
+        for k in start..end {
+            below[k - start] = if k + 1 < n {
+                above(k + 1).1 * inverse
+            } else {
+                let (u0, u1) = lagged_pair(self.u, n, lag);
+                (a * above(k).1 + q * (u1 - u0)) * inverse
+            };
         }
-        let q = self.d_delay;
-        let (u0, u1) = lagged_pair(u, n, self.lag);
-        out[n - 1] = (self.a * dy_delay[n - 1] + q * (u1 - u0)) * inverse;
     }
 
-    /// The response (as [`SampledLag::simulate_into`]) and its derivatives with respect to
-    /// `ln τ` and to the dead time (from above). Differentiating the recursion gives
-    /// `s[k] = a s[k−1] + ∂a y[k−1] + ∂b0 u[k−m] + ∂b1 u[k−m−1]` (no `y` term for the dead
-    /// time, which leaves `a` alone). In terms of the filtered input `w` of the recursion and
-    /// `F[k] = a F[k−1] + y[k]` that is `s[k] = ∂b0 w[k] + ∂b1 w[k−1] + ∂a F[k−1]` (derivatives
-    /// by `ln τ`) and, for the dead time, `t[k] = q (w[k−1] − w[k])` with `q` =
-    /// [`SampledLag::d_delay`]: two chains in one pass, then a pass without any. All three
-    /// slices are filled over `y.len()` samples.
-    pub fn simulate_with_sensitivities(&self, u: &[f64], y: &mut [f64], dy_ln_tau: &mut [f64], dy_delay: &mut [f64]) {
-        let &Self { a, lag, d_ln_tau: [pa, p0, p1], d_delay: q, .. } = self;
-        let n = y.len().min(dy_ln_tau.len()).min(dy_delay.len());
+    /// Steps both chains on to sample `to`, as [`SampledLag::simulate_into`] steps `w`: in
+    /// pairs from the first sample the input reaches, the last sample alone.
+    fn compute_to(&mut self, to: usize) {
+        let &SampledLag { a, lag, d_ln_tau: [pa, ..], .. } = &self.lag;
+        let n = self.y.len();
         let head = lag.min(n);
-        dy_ln_tau[..head].fill(0.0);
-        dy_delay[..head].fill(0.0);
-        // First `w` into `dy_delay` and `∂a F[k−1]` into `dy_ln_tau`, `F` two samples per step
-        // like `w`.
-        let (a2, mut f_prev) = (a * a, 0.0);
-        self.filter(u, &mut y[..n], |k, w, y| match (w, y) {
-            (&[w0, w1], &[y0, y1]) => {
-                (dy_delay[k], dy_delay[k + 1]) = (w0, w1);
-                let f0 = a * f_prev + y0;
-                (dy_ln_tau[k], dy_ln_tau[k + 1]) = (pa * f_prev, pa * f0);
-                f_prev = a2 * f_prev + (a * y0 + y1);
+        let a2 = a * a;
+        while self.computed < to {
+            let k = self.computed;
+            if k < head {
+                self.w.push(0.0);
+                self.f_part.push(0.0);
+                self.computed += 1;
+            } else if k + 1 < n {
+                let (v0, v1) = (self.u[k - head], self.u[k + 1 - head]);
+                let (y0, y1) = (self.y[k], self.y[k + 1]);
+                let w0 = a * self.w_prev + v0;
+                let w1 = a2 * self.w_prev + (a * v0 + v1);
+                let f0 = a * self.f_prev + y0;
+                self.w.extend([w0, w1]);
+                self.f_part.extend([pa * self.f_prev, pa * f0]);
+                self.f_prev = a2 * self.f_prev + (a * y0 + y1);
+                self.w_prev = w1;
+                self.computed += 2;
+            } else {
+                let w = a * self.w_prev + self.u[n - 1 - head];
+                self.w.push(w);
+                self.f_part.push(pa * self.f_prev);
+                self.w_prev = w;
+                self.computed += 1;
             }
-            _ => {
-                dy_delay[k] = w[0];
-                dy_ln_tau[k] = pa * f_prev;
-            }
-        });
-        let mut w_prev = 0.0;
-        for (s, t) in dy_ln_tau[head..n].iter_mut().zip(&mut dy_delay[head..n]) {
-            let w = *t;
-            *s += p0 * w + p1 * w_prev;
-            *t = q * (w_prev - w);
-            w_prev = w;
         }
     }
 }
@@ -387,11 +448,7 @@ mod tests {
             let f = Fopdt { gain: -3.1, tau: 8.0, delay };
             let lag = f.sampled(ts).expect("realisable lag");
             let n = u.len();
-            let (mut y, mut s, mut t) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-            lag.simulate_with_sensitivities(&u, &mut y, &mut s, &mut t);
-            let mut plain = vec![0.0; n];
-            lag.simulate_into(&u, &mut plain);
-            assert_eq!(y, plain, "the pass with sensitivities computes the same response");
+            let [_, s, t, _] = with_sensitivities(&lag, &u);
             let h = 1e-6_f64;
             let up = response(Fopdt { tau: f.tau * h.exp(), ..f });
             let down = response(Fopdt { tau: f.tau * (-h).exp(), ..f });
@@ -416,10 +473,7 @@ mod tests {
         let lag = f.sampled(ts).expect("realisable lag");
         assert_eq!(lag.fraction, 0.0);
         let n = u.len();
-        let (mut y, mut s, mut t) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-        lag.simulate_with_sensitivities(&u, &mut y, &mut s, &mut t);
-        let mut below = vec![0.0; n];
-        lag.delay_derivative_from_below(&u, &t, &mut below);
+        let [_, _, t, below] = with_sensitivities(&lag, &u);
         let h = 1e-6;
         let response = |delay: f64| discretise(&Submodel::Fopdt(Fopdt { delay, ..f }), ts).simulate(&u);
         let (base, earlier) = (response(f.delay), response(f.delay - h));
@@ -429,6 +483,47 @@ mod tests {
         for k in 0..n {
             let backward = (base[k] - earlier[k]) / h;
             assert!((below[k] - backward).abs() <= 1e-5 * scale, "k {k}: {} vs {backward}", below[k]);
+        }
+    }
+
+    /// The response to `u` and its derivatives by `ln τ`, by the dead time from above and from
+    /// below, over every sample in one block.
+    fn with_sensitivities(lag: &SampledLag, u: &[f64]) -> [Vec<f64>; 4] {
+        let n = u.len();
+        let mut y = vec![0.0; n];
+        lag.simulate_into(u, &mut y);
+        let (mut s, mut t, mut below) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        lag.sensitivities(u, &y).fill(0, n, &mut s, &mut t, Some(&mut below));
+        [y, s, t, below]
+    }
+
+    #[test]
+    fn derivatives_block_by_block_are_the_bits_of_one_block() {
+        let u = rich_input(301);
+        let n = u.len();
+        // Odd and even first samples, a kink, a pure gain, a dead time longer than the record.
+        let lags = [(2.4, 8.0), (3.0, 8.0), (4.0, 0.5), (2.0, 0.0), (400.0, 3.0)]
+            .map(|(delay, tau)| Fopdt { gain: -1.7, tau, delay }.sampled(1.0).expect("realisable lag"));
+        for lag in &lags {
+            let [y, s, t, below] = with_sensitivities(lag, &u);
+            // Blocks of 1 to 9 samples, with gaps after some of them.
+            let mut stream = lag.sensitivities(&u, &y);
+            let (mut start, mut size) = (0, 1);
+            while start < n {
+                let end = (start + size).min(n);
+                let (mut bs, mut bt, mut bb) = ([0.0; 9], [0.0; 9], [0.0; 9]);
+                stream.fill(start, end, &mut bs, &mut bt, Some(&mut bb));
+                for k in start..end {
+                    let i = k - start;
+                    assert_eq!(
+                        [bs[i], bt[i], bb[i]].map(f64::to_bits),
+                        [s[k], t[k], below[k]].map(f64::to_bits),
+                        "{lag:?} at k {k} in {start}..{end}"
+                    );
+                }
+                start = end + usize::from(size % 3 == 0) * 5;
+                size = size % 9 + 1;
+            }
         }
     }
 

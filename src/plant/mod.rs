@@ -11,7 +11,7 @@ mod state_space;
 mod zoh;
 
 pub use discrete_model::{DelayLine, DiscreteModel};
-pub use discrete_tf::{DiscreteTf, SampledLag, discretise};
+pub use discrete_tf::{DiscreteTf, LagSensitivities, SampledLag, discretise};
 pub use model::{Fopdt, OperatingPoint, PlantError, Rational, Submodel, SubmodelField, TfMatrix, TimeUnit, Units};
 pub use perturbation::Perturbation;
 pub use presets::{PRESET_NAMES, ogunnaike_ray, preset, wood_berry, wood_berry_feed};

@@ -50,36 +50,50 @@ fn fill_residual_lanes(
 
 /// Rows per block of [`products`]: every column's block stays in the first-level cache while
 /// all of its products are taken.
-const BLOCK: usize = 512;
+pub(super) const BLOCK: usize = 512;
+
+/// The columns whose products [`products`] takes, handed over a block of at most [`BLOCK`]
+/// rows at a time, so that some can be computed for the block alone instead of stored whole.
+pub(super) trait ColumnBlocks {
+    /// How many columns there are.
+    fn width(&self) -> usize;
+    /// Every column's values at samples `start..end`; blocks come in increasing order.
+    fn block(&mut self, start: usize, end: usize) -> Vec<&[f64]>;
+}
 
 with_avx2! {
     /// The Gram matrix of `columns` and a constant (last), their products with `residual`, and
     /// `Σ r²`, on `rows`, in one blocked pass.
     pub(super) fn products(
-        columns: &[&[f64]],
+        columns: &mut dyn ColumnBlocks,
         residual: &[f64],
         rows: &Samples,
     ) -> (DMatrix<f64>, DVector<f64>, f64) => products_portable
 }
 
 #[inline(always)]
-fn products_portable(columns: &[&[f64]], residual: &[f64], rows: &Samples) -> (DMatrix<f64>, DVector<f64>, f64) {
-    let m = columns.len();
+fn products_portable(
+    columns: &mut dyn ColumnBlocks,
+    residual: &[f64],
+    rows: &Samples,
+) -> (DMatrix<f64>, DVector<f64>, f64) {
+    let m = columns.width();
     let mut gram = DMatrix::<f64>::zeros(m + 1, m + 1);
     let mut gradient = DVector::<f64>::zeros(m + 1);
     let mut rss = 0.0;
     let blocks = rows.runs().iter().flat_map(|run| run.clone().step_by(BLOCK).map(move |start| (start, run.end)));
     for (start, run_end) in blocks {
         let end = (start + BLOCK).min(run_end);
+        let block = columns.block(start, end);
         let r = &residual[start..end];
         rss += dot(r, r);
         gradient[m] += sum_lanes(r);
         for a in 0..m {
-            let xa = &columns[a][start..end];
+            let xa = block[a];
             gradient[a] += dot(xa, r);
             gram[(m, a)] += sum_lanes(xa);
             for b in a..m {
-                gram[(b, a)] += dot(xa, &columns[b][start..end]);
+                gram[(b, a)] += dot(xa, block[b]);
             }
         }
     }
@@ -120,6 +134,19 @@ pub(super) fn sum_on(a: &[f64], rows: &Samples) -> f64 {
 mod tests {
     use super::*;
 
+    /// Columns stored over every sample.
+    struct Stored<'c>(Vec<&'c [f64]>);
+
+    impl ColumnBlocks for Stored<'_> {
+        fn width(&self) -> usize {
+            self.0.len()
+        }
+
+        fn block(&mut self, start: usize, end: usize) -> Vec<&[f64]> {
+            self.0.iter().map(|column| &column[start..end]).collect()
+        }
+    }
+
     #[test]
     fn the_products_chosen_at_run_time_equal_the_portable_ones_bit_for_bit() {
         use rand::{Rng, SeedableRng};
@@ -128,7 +155,7 @@ mod tests {
         let n = 2 * BLOCK + 13;
         let mut series = || (0..n).map(|_| rng.random::<f64>() - 0.5).collect::<Vec<f64>>();
         let (a, b, r) = (series(), series(), series());
-        let columns = [&a[..], &b[..]];
+        let mut columns = Stored(vec![&a[..], &b[..]]);
         let runs = [0..n, 5..n - 3, 7..7 + 5].map(Samples::range);
         let holed =
             Samples::clean(&(0..n).map(|k| (BLOCK - 3..BLOCK + 40).contains(&k) || k % 97 == 0).collect::<Vec<_>>());
@@ -136,14 +163,14 @@ mod tests {
             let whole = rows.runs()[0].clone();
             let x = &a[whole];
             assert_eq!(sum(x).to_bits(), sum_lanes(x).to_bits());
-            assert_eq!(products(&columns, &r, &rows), products_portable(&columns, &r, &rows));
+            assert_eq!(products(&mut columns, &r, &rows), products_portable(&mut columns, &r, &rows));
             let (mut wide, mut portable) = (vec![0.0; n], vec![0.0; n]);
             let x = vec![a.clone(), b.clone()];
             fill_residual(&mut wide, &r, &[0, 1], &[0.3, -1.7], 0.25, &x, &rows);
             fill_residual_lanes(&mut portable, &r, &[0, 1], &[0.3, -1.7], 0.25, &x, &rows);
             assert_eq!(wide, portable);
             // Every product reads the set's samples alone.
-            let (gram, gradient, rss) = products(&columns, &r, &rows);
+            let (gram, gradient, rss) = products(&mut columns, &r, &rows);
             let (ga, gb, gr) = (rows.gather(&a), rows.gather(&b), rows.gather(&r));
             let close = |x: f64, want: f64| (x - want).abs() <= 1e-9 * want.abs().max(1.0);
             assert!(close(rss, gr.iter().map(|v| v * v).sum()));

@@ -5,10 +5,11 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::Freedom;
-use super::kernels::products;
+use super::kernels::{BLOCK, ColumnBlocks, products};
 use super::lm::{FitState, Responses};
 use super::responses::simulate_columns;
 use crate::linalg::cholesky::{Cholesky, definite};
+use crate::plant::LagSensitivities;
 
 /// Which one-sided derivative a delay at a kink is stepped with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -105,29 +106,47 @@ impl FitState<'_, '_> {
             self.residual_current = true;
         }
         let (columns, gains) = (&self.current, &self.gains);
-        let mut raw: Vec<&[f64]> = self.gain_columns.iter().map(|&j| &columns.x[j][..]).collect();
+        let mut raw = RawColumns {
+            sources: self.gain_columns.iter().map(|&j| Source::Stored(&columns.x[j][..])).collect(),
+            lags: Vec::new(),
+            wants_below: Vec::new(),
+            blocks: Vec::new(),
+        };
         let mut scale: Vec<f64> = vec![1.0; self.gain_columns.len()];
         let mut kinked = Vec::new();
         for &j in &self.free {
+            let at_kink = columns.segment[j].is_some_and(|s| s.at_kink);
+            // Only a first-order lag has a kink, and its derivative from below.
+            let (ln_tau, delay, below) = match columns.lags[j] {
+                Some(lag) => {
+                    let lag_index = raw.lags.len();
+                    raw.lags.push(lag.sensitivities(self.problem.u.channel(j), &columns.x[j]));
+                    raw.wants_below.push(at_kink);
+                    raw.blocks.push([0; 3].map(|_| vec![0.0; BLOCK]));
+                    let derivative = |derivative| Source::Lag { lag: lag_index, derivative };
+                    (derivative(LN_TAU), derivative(DELAY), at_kink.then(|| derivative(DELAY_BELOW)))
+                }
+                None => (Source::Stored(&columns.d_ln_tau[j][..]), Source::Stored(&columns.d_delay[j][..]), None),
+            };
             if let Freedom::Free { with_tau: true } = self.freedom[j] {
-                raw.push(&columns.d_ln_tau[j][..]);
+                raw.sources.push(ln_tau);
                 scale.push(gains[j]);
             }
-            if columns.segment[j].is_some_and(|s| s.at_kink) {
-                kinked.push((raw.len(), j));
+            if let Some(below) = below {
+                kinked.push((raw.sources.len(), j, below));
             }
-            raw.push(&columns.d_delay[j][..]);
+            raw.sources.push(delay);
             scale.push(gains[j]);
         }
-        let n_params = raw.len() + 1;
+        let n_params = raw.sources.len() + 1;
         let mut kinks = Vec::with_capacity(kinked.len());
-        for &(param, j) in &kinked {
-            kinks.push((param, raw.len()));
-            raw.push(&columns.d_delay_below[j][..]);
+        for (param, j, below) in kinked {
+            kinks.push((param, raw.sources.len()));
+            raw.sources.push(below);
             scale.push(gains[j]);
         }
         scale.push(1.0);
-        let (mut gram, mut gradient, rss) = products(&raw, &self.residual, &self.rows);
+        let (mut gram, mut gradient, rss) = products(&mut raw, &self.residual, &self.rows);
         for a in 0..scale.len() {
             gradient[a] *= scale[a];
             for b in 0..scale.len() {
@@ -153,6 +172,53 @@ impl FitState<'_, '_> {
         let linear = self.linearise();
         self.rss = linear.rss;
         self.linear = Some(linear);
+    }
+}
+
+/// A fit's raw columns for its products: the stored ones, and the derivatives of each
+/// first-order lag, computed a block at a time.
+struct RawColumns<'c> {
+    sources: Vec<Source<'c>>,
+    lags: Vec<LagSensitivities<'c>>,
+    /// Whether each lag's derivative from below is a column.
+    wants_below: Vec<bool>,
+    /// Each lag's block of derivatives by `ln τ`, by the dead time from above and from below.
+    blocks: Vec<[Vec<f64>; 3]>,
+}
+
+/// Where a raw column comes from.
+#[derive(Debug, Clone, Copy)]
+enum Source<'c> {
+    Stored(&'c [f64]),
+    /// One of a lag's derivatives: [`LN_TAU`], [`DELAY`] or [`DELAY_BELOW`].
+    Lag {
+        lag: usize,
+        derivative: usize,
+    },
+}
+
+const LN_TAU: usize = 0;
+const DELAY: usize = 1;
+const DELAY_BELOW: usize = 2;
+
+impl ColumnBlocks for RawColumns<'_> {
+    fn width(&self) -> usize {
+        self.sources.len()
+    }
+
+    fn block(&mut self, start: usize, end: usize) -> Vec<&[f64]> {
+        for ((lag, [ln_tau, above, below]), &wants_below) in
+            self.lags.iter_mut().zip(&mut self.blocks).zip(&self.wants_below)
+        {
+            lag.fill(start, end, ln_tau, above, wants_below.then_some(&mut below[..]));
+        }
+        self.sources
+            .iter()
+            .map(|source| match *source {
+                Source::Stored(column) => &column[start..end],
+                Source::Lag { lag, derivative } => &self.blocks[lag][derivative][..end - start],
+            })
+            .collect()
     }
 }
 

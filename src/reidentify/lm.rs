@@ -99,7 +99,7 @@ impl<'p, 'a> FitState<'p, 'a> {
                 None => simulate_columns(problem, j, dynamics[j], &mut current),
             }
         }
-        let trial = Columns::responses(&freedom, horizon).with_levels(problem.level_columns(), &levels, horizon);
+        let trial = Columns::new(&freedom, horizon).with_levels(problem.level_columns(), &levels, horizon);
         let mut state = Self {
             problem,
             rows,

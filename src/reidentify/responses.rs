@@ -1,10 +1,10 @@
 //! The responses a row fit simulates: each free submodel's unit-gain-factor response at given
 //! dynamics and its derivatives with respect to `ln f` and the added delay, in closed form for
-//! a first-order lag (its own filter pass) and through [`discretise`] and forward differences
-//! for other shapes.
+//! a first-order lag (from its own recursion, a block at a time) and through [`discretise`]
+//! and forward differences for other shapes.
 
 use super::{Freedom, RowProblem};
-use crate::plant::{Fopdt, Perturbation, Submodel, discretise};
+use crate::plant::{Fopdt, Perturbation, SampledLag, Submodel, discretise};
 
 /// Parameters of one free submodel: the gain factor enters linearly; `ln f` and the added
 /// delay nonlinearly. `ln f` keeps the factor positive without a constraint.
@@ -14,15 +14,19 @@ pub(super) struct Dynamics {
     pub(super) delay: f64,
 }
 
-/// Unit-gain-factor responses of the free submodels and their derivatives with respect to
-/// `ln f` and the added delay, over the rows' horizon (`0..rows.end`); empty for held inputs.
+/// Unit-gain-factor responses of the free submodels over the rows' horizon (`0..rows.end`;
+/// empty for held inputs), with what their derivatives with respect to `ln f` and the added
+/// delay are made from: a first-order lag's are computed a block at a time from its sampled
+/// lag and its response ([`crate::plant::LagSensitivities`]), never stored whole; other
+/// shapes' are stored, by forward differences.
 pub(super) struct Columns {
     pub(super) x: Vec<Vec<f64>>,
+    /// The sampled lag of each first-order submodel at these dynamics.
+    pub(super) lags: Vec<Option<SampledLag>>,
+    /// Of the other shapes (and of a lag that cannot be sampled, as zeros); empty for lags.
     pub(super) d_ln_tau: Vec<Vec<f64>>,
-    /// From above (a longer dead time).
+    /// From above (a longer dead time), as `d_ln_tau`.
     pub(super) d_delay: Vec<Vec<f64>>,
-    /// From below, filled only where `segment` says the dead time is at a whole sample.
-    pub(super) d_delay_below: Vec<Vec<f64>>,
     /// Where the dead time of each first-order lag lies; `None` for other shapes.
     pub(super) segment: Vec<Option<Segment>>,
 }
@@ -36,26 +40,14 @@ pub(super) struct Segment {
 }
 
 impl Columns {
-    /// Responses and derivatives of the free submodels.
+    /// Room for the free submodels' responses.
     pub(super) fn new(freedom: &[Freedom], horizon: usize) -> Self {
-        let buffer = |j: usize| if freedom[j] == Freedom::Fixed { Vec::new() } else { vec![0.0; horizon] };
-        let n = freedom.len();
-        Self {
-            d_ln_tau: (0..n).map(buffer).collect(),
-            d_delay: (0..n).map(buffer).collect(),
-            ..Self::responses(freedom, horizon)
-        }
-    }
-
-    /// The free submodels' responses alone, for a point whose derivatives are not wanted (yet).
-    pub(super) fn responses(freedom: &[Freedom], horizon: usize) -> Self {
         let n = freedom.len();
         Self {
             x: (0..n).map(|j| if freedom[j] == Freedom::Fixed { Vec::new() } else { vec![0.0; horizon] }).collect(),
+            lags: vec![None; n],
             d_ln_tau: vec![Vec::new(); n],
             d_delay: vec![Vec::new(); n],
-            // Allocated at the first kink: most fits never need one on most inputs.
-            d_delay_below: vec![Vec::new(); n],
             segment: vec![None; n],
         }
     }
@@ -103,37 +95,41 @@ pub(super) fn simulate_response(problem: &RowProblem<'_>, j: usize, d: Dynamics,
     }
 }
 
-/// The response (as [`simulate_response`]) and its derivatives with respect to `ln f` and to
-/// the added delay into `columns`: from the closed form's own recursion for a first-order
-/// submodel (with the derivative from below too where the dead time is a whole number of
-/// samples), by forward differences (which never cross the non-negative delay bound) otherwise.
+/// The response (as [`simulate_response`]) into `columns`, with what its derivatives with
+/// respect to `ln f` and to the added delay are made from: the sampled lag of a first-order
+/// submodel (whose derivative from below is wanted too where the dead time is a whole number of
+/// samples), forward differences (which never cross the non-negative delay bound) otherwise.
 pub(super) fn simulate_columns(problem: &RowProblem<'_>, j: usize, d: Dynamics, columns: &mut Columns) {
     let ts = problem.model.ts();
     let u = problem.u.channel(j);
-    let Columns { x, d_ln_tau, d_delay, d_delay_below, segment } = columns;
-    let (x, d_ln_tau, d_delay) = (&mut x[j][..], &mut d_ln_tau[j][..], &mut d_delay[j][..]);
-    segment[j] = None;
+    let Columns { x, lags, d_ln_tau, d_delay, segment } = columns;
+    let x = &mut x[j][..];
+    (lags[j], segment[j]) = (None, None);
+    let horizon = x.len();
+    let stored = |d_ln_tau: &mut Vec<f64>, d_delay: &mut Vec<f64>| {
+        d_ln_tau.resize(horizon, 0.0);
+        d_delay.resize(horizon, 0.0);
+    };
     match problem.structure_submodel(j) {
         Submodel::Fopdt(f) => match perturbed_lag(f, d).and_then(|lag| lag.sampled(ts)) {
             Some(lag) => {
-                lag.simulate_with_sensitivities(u, x, d_ln_tau, d_delay);
+                lag.simulate_into(u, x);
+                lags[j] = Some(lag);
                 // A pure gain only jumps with its dead time: no side to choose.
                 if lag.a > 0.0 {
-                    let at_kink = lag.fraction == 0.0;
-                    if at_kink {
-                        d_delay_below[j].resize(d_delay.len(), 0.0);
-                        lag.delay_derivative_from_below(u, d_delay, &mut d_delay_below[j]);
-                    }
-                    segment[j] = Some(Segment { whole: lag.lag - 1, at_kink });
+                    segment[j] = Some(Segment { whole: lag.lag - 1, at_kink: lag.fraction == 0.0 });
                 }
             }
             None => {
                 x.fill(0.0);
-                d_ln_tau.fill(0.0);
-                d_delay.fill(0.0);
+                stored(&mut d_ln_tau[j], &mut d_delay[j]);
+                d_ln_tau[j].fill(0.0);
+                d_delay[j].fill(0.0);
             }
         },
         nominal => {
+            stored(&mut d_ln_tau[j], &mut d_delay[j]);
+            let (d_ln_tau, d_delay) = (&mut d_ln_tau[j][..], &mut d_delay[j][..]);
             let u = &u[..x.len()];
             x.copy_from_slice(&generic_response(nominal, d, ts, u));
             let h = 1e-5;

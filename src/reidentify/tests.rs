@@ -130,17 +130,20 @@ fn analytic_jacobian_columns_match_finite_differences_of_the_response() {
         let earlier = response_at(&problem, j, Dynamics { delay: d.delay - h, ..d });
         let base = response_at(&problem, j, d);
         assert_eq!(base, state.current.x[j], "the response of the columns is the response");
-        let columns = &state.current;
-        let (scale_tau, scale_delay) = (max_abs(&columns.d_ln_tau[j]), max_abs(&columns.d_delay[j]));
-        for k in 0..base.len() {
+        // The derivatives the linearisation takes block by block, here in one block.
+        let n = base.len();
+        let lag = state.current.lags[j].expect("both submodels are first-order lags");
+        let (mut d_ln_tau, mut d_delay, mut below) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        lag.sensitivities(u.channel(j), &state.current.x[j]).fill(0, n, &mut d_ln_tau, &mut d_delay, Some(&mut below));
+        let (scale_tau, scale_delay) = (max_abs(&d_ln_tau), max_abs(&d_delay));
+        for k in 0..n {
             let central = (up[k] - down[k]) / (2.0 * h);
-            assert!((columns.d_ln_tau[j][k] - central).abs() <= 1e-6 * scale_tau, "d/d ln f, input {j}, k {k}");
+            assert!((d_ln_tau[k] - central).abs() <= 1e-6 * scale_tau, "d/d ln f, input {j}, k {k}");
             let forward = (later[k] - base[k]) / h;
-            assert!((columns.d_delay[j][k] - forward).abs() <= 1e-5 * scale_delay, "d/d delay, input {j}, k {k}");
+            assert!((d_delay[k] - forward).abs() <= 1e-5 * scale_delay, "d/d delay, input {j}, k {k}");
             if j == 1 {
                 let backward = (base[k] - earlier[k]) / h;
-                let below = columns.d_delay_below[j][k];
-                assert!((below - backward).abs() <= 1e-5 * scale_delay, "from below, k {k}");
+                assert!((below[k] - backward).abs() <= 1e-5 * scale_delay, "from below, k {k}");
             }
         }
     }
