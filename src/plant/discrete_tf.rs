@@ -198,17 +198,23 @@ impl LagSensitivities<'_> {
         self.w.drain(..keep_from - self.base);
         self.f_part.drain(..keep_from - self.base);
         self.base = keep_from;
-        let at = |k: usize| k - self.base;
-        let above = |k: usize| {
-            if k < head {
-                return (0.0, 0.0);
-            }
-            let w = self.w[at(k)];
-            let w_prev = if k == head { 0.0 } else { self.w[at(k - 1)] };
-            (self.f_part[at(k)] + (p0 * w + p1 * w_prev), q * (w_prev - w))
-        };
-        for k in start..end {
-            (d_ln_tau[k - start], d_delay[k - start]) = above(k);
+        let (w, f_part, base) = (&self.w[..], &self.f_part[..], self.base);
+        // Before the input reaches the output every derivative is zero; `w` holds zeros there,
+        // so `w[head − 1]` reads as the zero the recursion starts from.
+        let mut first = start.max(head).min(end);
+        d_ln_tau[..first - start].fill(0.0);
+        d_delay[..first - start].fill(0.0);
+        if first == 0 && end > 0 {
+            d_ln_tau[0] = f_part[0] + (p0 * w[0] + p1 * 0.0);
+            d_delay[0] = q * (0.0 - w[0]);
+            first = 1;
+        }
+        let outputs = d_ln_tau[first - start..end - start].iter_mut().zip(&mut d_delay[first - start..end - start]);
+        let chains = w[first - 1 - base..end - base].windows(2).zip(&f_part[first - base..end - base]);
+        for ((s, t), (pair, f)) in outputs.zip(chains) {
+            let (w_prev, w_now) = (pair[0], pair[1]);
+            *s = f + (p0 * w_now + p1 * w_prev);
+            *t = q * (w_prev - w_now);
         }
         let Some(below) = d_delay_below else { return };
         if a == 0.0 {
@@ -216,48 +222,62 @@ impl LagSensitivities<'_> {
             return;
         }
         let inverse = 1.0 / a;
-        for k in start..end {
-            below[k - start] = if k + 1 < n {
-                above(k + 1).1 * inverse
-            } else {
-                let (u0, u1) = lagged_pair(self.u, n, lag);
-                (a * above(k).1 + q * (u1 - u0)) * inverse
-            };
+        // From above at k + 1, divided by a; zero until k + 1 reaches `head`.
+        let inner_end = end.min(n - 1);
+        let computed_from = start.max(head.saturating_sub(1)).min(inner_end);
+        below[..computed_from - start].fill(0.0);
+        let later = w[computed_from - base..inner_end + 1 - base].windows(2);
+        for (b, pair) in below[computed_from - start..inner_end - start].iter_mut().zip(later) {
+            *b = q * (pair[0] - pair[1]) * inverse;
+        }
+        if inner_end < end {
+            let (u0, u1) = lagged_pair(self.u, n, lag);
+            let at_last = if n - 1 < head { 0.0 } else { q * (w[n - 2 - base] - w[n - 1 - base]) };
+            below[n - 1 - start] = (a * at_last + q * (u1 - u0)) * inverse;
         }
     }
 
     /// Steps both chains on to sample `to`, as [`SampledLag::simulate_into`] steps `w`: in
     /// pairs from the first sample the input reaches, the last sample alone.
     fn compute_to(&mut self, to: usize) {
+        if self.computed >= to {
+            return;
+        }
         let &SampledLag { a, lag, d_ln_tau: [pa, ..], .. } = &self.lag;
-        let n = self.y.len();
+        let (u, y, n, base) = (self.u, self.y, self.y.len(), self.base);
         let head = lag.min(n);
         let a2 = a * a;
-        while self.computed < to {
-            let k = self.computed;
-            if k < head {
-                self.w.push(0.0);
-                self.f_part.push(0.0);
-                self.computed += 1;
-            } else if k + 1 < n {
-                let (v0, v1) = (self.u[k - head], self.u[k + 1 - head]);
-                let (y0, y1) = (self.y[k], self.y[k + 1]);
-                let w0 = a * self.w_prev + v0;
-                let w1 = a2 * self.w_prev + (a * v0 + v1);
-                let f0 = a * self.f_prev + y0;
-                self.w.extend([w0, w1]);
-                self.f_part.extend([pa * self.f_prev, pa * f0]);
-                self.f_prev = a2 * self.f_prev + (a * y0 + y1);
-                self.w_prev = w1;
-                self.computed += 2;
+        // A pair may step one sample past `to`.
+        let len = to + 1 - base;
+        self.w.resize(len, 0.0);
+        self.f_part.resize(len, 0.0);
+        let (w, f_part) = (&mut self.w[..], &mut self.f_part[..]);
+        let (mut k, mut w_prev, mut f_prev) = (self.computed, self.w_prev, self.f_prev);
+        // Before `head` both chains are zero, as `resize` left them.
+        k = k.max(head.min(to));
+        while k < to {
+            if k + 1 < n {
+                let (v0, v1) = (u[k - head], u[k + 1 - head]);
+                let (y0, y1) = (y[k], y[k + 1]);
+                let w0 = a * w_prev + v0;
+                let w1 = a2 * w_prev + (a * v0 + v1);
+                let f0 = a * f_prev + y0;
+                (w[k - base], w[k + 1 - base]) = (w0, w1);
+                (f_part[k - base], f_part[k + 1 - base]) = (pa * f_prev, pa * f0);
+                f_prev = a2 * f_prev + (a * y0 + y1);
+                w_prev = w1;
+                k += 2;
             } else {
-                let w = a * self.w_prev + self.u[n - 1 - head];
-                self.w.push(w);
-                self.f_part.push(pa * self.f_prev);
-                self.w_prev = w;
-                self.computed += 1;
+                let w_last = a * w_prev + u[n - 1 - head];
+                w[k - base] = w_last;
+                f_part[k - base] = pa * f_prev;
+                w_prev = w_last;
+                k += 1;
             }
         }
+        self.w.truncate(k - base);
+        self.f_part.truncate(k - base);
+        (self.computed, self.w_prev, self.f_prev) = (k, w_prev, f_prev);
     }
 }
 

@@ -9,7 +9,7 @@ use nalgebra::{DMatrix, DVector};
 use super::grid::InputGrid;
 use super::kernels::{dot_on, fill_residual, sum_on};
 use super::linearise::{Linearisation, invert_scaled, solve_scaled};
-use super::responses::{Columns, Dynamics, simulate_columns, simulate_response};
+use super::responses::{Columns, Dynamics, derivative_sources, simulate_columns, simulate_response};
 use super::{FittedRow, Freedom, RowFitSettings, RowProblem};
 use crate::plant::Perturbation;
 use crate::signal::Samples;
@@ -28,13 +28,11 @@ pub(super) struct FitState<'p, 'a> {
     pub(super) gains: Vec<f64>,
     pub(super) dynamics: Vec<Dynamics>,
     pub(super) offset: f64,
-    /// The columns at the current dynamics; the derivatives are stale after a grid move or an
-    /// accepted step.
+    /// The columns at the current dynamics; the derivatives are stale after a grid move.
     pub(super) current: Columns,
     pub(super) derivatives_current: bool,
-    /// Where a candidate is evaluated: the responses alone, since the RSS decides and most
-    /// candidates are rejected or end the fit. They become the current point's when it is
-    /// accepted, whose derivatives follow once the fit goes on from it.
+    /// Where a candidate is evaluated: the responses alone, since the RSS decides. They become
+    /// the current point's when it is accepted, with what its derivatives are made from.
     pub(super) trial: Columns,
     /// `target − Σ fixed responses` over the horizon: what the free part must explain (the
     /// target itself when nothing is held).
@@ -233,7 +231,9 @@ impl<'p, 'a> FitState<'p, 'a> {
                     let short_of_full = full_step.map_or(f64::INFINITY, |full| (full - predicted).max(0.0));
                     converged = whole && short_of_full + (gained - predicted).abs() <= tolerance;
                     std::mem::swap(&mut self.current.x, &mut self.trial.x);
-                    self.derivatives_current = false;
+                    for &j in &self.free {
+                        derivative_sources(self.problem, j, dynamics[j], &mut self.current);
+                    }
                     (self.gains, self.dynamics, self.offset, self.rss) = (gains, dynamics, offset, rss);
                     self.converged_from = if converged { self.linear.take() } else { None };
                     self.linear = None;

@@ -95,55 +95,52 @@ pub(super) fn simulate_response(problem: &RowProblem<'_>, j: usize, d: Dynamics,
     }
 }
 
-/// The response (as [`simulate_response`]) into `columns`, with what its derivatives with
-/// respect to `ln f` and to the added delay are made from: the sampled lag of a first-order
-/// submodel (whose derivative from below is wanted too where the dead time is a whole number of
-/// samples), forward differences (which never cross the non-negative delay bound) otherwise.
+/// The response (as [`simulate_response`]) into `columns`, with what its derivatives are made
+/// from ([`derivative_sources`]).
 pub(super) fn simulate_columns(problem: &RowProblem<'_>, j: usize, d: Dynamics, columns: &mut Columns) {
+    simulate_response(problem, j, d, &mut columns.x[j]);
+    derivative_sources(problem, j, d, columns);
+}
+
+/// What the derivatives of submodel `j`'s response in `columns` (at dynamics `d`) with respect
+/// to `ln f` and to the added delay are made from: the sampled lag of a first-order submodel
+/// (whose derivative from below is wanted too where the dead time is a whole number of
+/// samples), forward differences (which never cross the non-negative delay bound) otherwise.
+pub(super) fn derivative_sources(problem: &RowProblem<'_>, j: usize, d: Dynamics, columns: &mut Columns) {
     let ts = problem.model.ts();
-    let u = problem.u.channel(j);
     let Columns { x, lags, d_ln_tau, d_delay, segment } = columns;
-    let x = &mut x[j][..];
+    let (x, d_ln_tau, d_delay) = (&x[j][..], &mut d_ln_tau[j], &mut d_delay[j]);
     (lags[j], segment[j]) = (None, None);
-    let horizon = x.len();
-    let stored = |d_ln_tau: &mut Vec<f64>, d_delay: &mut Vec<f64>| {
-        d_ln_tau.resize(horizon, 0.0);
-        d_delay.resize(horizon, 0.0);
-    };
-    match problem.structure_submodel(j) {
-        Submodel::Fopdt(f) => match perturbed_lag(f, d).and_then(|lag| lag.sampled(ts)) {
-            Some(lag) => {
-                lag.simulate_into(u, x);
-                lags[j] = Some(lag);
-                // A pure gain only jumps with its dead time: no side to choose.
-                if lag.a > 0.0 {
-                    segment[j] = Some(Segment { whole: lag.lag - 1, at_kink: lag.fraction == 0.0 });
-                }
+    let nominal = problem.structure_submodel(j);
+    if let Submodel::Fopdt(f) = nominal {
+        if let Some(lag) = perturbed_lag(f, d).and_then(|lag| lag.sampled(ts)) {
+            lags[j] = Some(lag);
+            // A pure gain only jumps with its dead time: no side to choose.
+            if lag.a > 0.0 {
+                segment[j] = Some(Segment { whole: lag.lag - 1, at_kink: lag.fraction == 0.0 });
             }
-            None => {
-                x.fill(0.0);
-                stored(&mut d_ln_tau[j], &mut d_delay[j]);
-                d_ln_tau[j].fill(0.0);
-                d_delay[j].fill(0.0);
-            }
-        },
-        nominal => {
-            stored(&mut d_ln_tau[j], &mut d_delay[j]);
-            let (d_ln_tau, d_delay) = (&mut d_ln_tau[j][..], &mut d_delay[j][..]);
-            let u = &u[..x.len()];
-            x.copy_from_slice(&generic_response(nominal, d, ts, u));
-            let h = 1e-5;
-            let tau_step = generic_response(nominal, Dynamics { ln_tau: d.ln_tau + h, ..d }, ts, u);
-            for ((s, a), b) in d_ln_tau.iter_mut().zip(&tau_step).zip(&*x) {
-                *s = (a - b) / h;
-            }
-            let h = 1e-5 * ts;
-            let delay_step = generic_response(nominal, Dynamics { delay: d.delay + h, ..d }, ts, u);
-            for ((s, a), b) in d_delay.iter_mut().zip(&delay_step).zip(&*x) {
-                *s = (a - b) / h;
-            }
+            return;
         }
     }
+    d_ln_tau.resize(x.len(), 0.0);
+    d_delay.resize(x.len(), 0.0);
+    let Submodel::Fopdt(_) = nominal else {
+        let u = &problem.u.channel(j)[..x.len()];
+        let h = 1e-5;
+        let tau_step = generic_response(nominal, Dynamics { ln_tau: d.ln_tau + h, ..d }, ts, u);
+        for ((s, a), b) in d_ln_tau.iter_mut().zip(&tau_step).zip(x) {
+            *s = (a - b) / h;
+        }
+        let h = 1e-5 * ts;
+        let delay_step = generic_response(nominal, Dynamics { delay: d.delay + h, ..d }, ts, u);
+        for ((s, a), b) in d_delay.iter_mut().zip(&delay_step).zip(x) {
+            *s = (a - b) / h;
+        }
+        return;
+    };
+    // A lag that cannot be sampled has a zero response, and zero derivatives.
+    d_ln_tau.fill(0.0);
+    d_delay.fill(0.0);
 }
 
 /// The first-order submodel `f` with the fit's time-constant factor and added delay (unit gain
