@@ -192,12 +192,14 @@ impl LagSensitivities<'_> {
         let n = self.y.len();
         let &SampledLag { a, lag, d_ln_tau: [_, p0, p1], d_delay: q, .. } = &self.lag;
         let head = lag.min(n);
-        // The derivative from below reads the one from above a sample later.
-        self.compute_to((end + 1).min(n));
-        let keep_from = start.saturating_sub(1).max(self.base);
+        // Dropped before the chains step on, so that only the samples this block reads again
+        // are moved to the front.
+        let keep_from = start.saturating_sub(1).clamp(self.base, self.computed);
         self.w.drain(..keep_from - self.base);
         self.f_part.drain(..keep_from - self.base);
         self.base = keep_from;
+        // The derivative from below reads the one from above a sample later.
+        self.compute_to((end + 1).min(n));
         let (w, f_part, base) = (&self.w[..], &self.f_part[..], self.base);
         // Before the input reaches the output every derivative is zero; `w` holds zeros there,
         // so `w[head − 1]` reads as the zero the recursion starts from.
