@@ -147,10 +147,18 @@ pub fn analysis_report(
     progress: &(dyn Fn(f64, &str) + Sync),
 ) -> Result<AnalysisReport, JobFailure> {
     begin(progress, 0);
-    let prepared = prepare(dataset, model, &options.preparation).map_err(prepare_failure)?;
+    let mut prepared = prepare(dataset, model, &options.preparation).map_err(prepare_failure)?;
     let needed = super::required_samples(options, &prepared.model)
         .map_err(|e| JobFailure::new("invalid_value", e.to_string()))?;
     prepared.check_clean(needed).map_err(prepare_failure)?;
+    // The file's predictions are only compared with the model's. A long record's are as large
+    // as its outputs, so they are compared and let go before the analysis needs the memory; the
+    // model's prediction is cheap to simulate again for the report.
+    let predictions = prepared.dataset.ym.is_some().then(|| {
+        let nominal = model_predictions(&prepared.dataset, &prepared.model);
+        check_predictions(&prepared.dataset, &prepared.model, &nominal, PREDICTION_TOLERANCE)
+    });
+    prepared.dataset.ym = None;
     let defaults = analysis::AnalysisSettings::default();
     let settings = analysis::AnalysisSettings {
         method: options.method,
@@ -189,8 +197,7 @@ pub fn analysis_report(
     let report = AnalysisReport::new(&analysis, data.n_samples(), closed_loop.as_ref())
         .with_preparation(preparation)
         .with_comparison(ComparisonDto::from(&comparison), steps.iter().map(StepResponseDto::from).collect());
-    let predictions = check_predictions(data, model, &nominal, PREDICTION_TOLERANCE);
-    Ok(match predictions {
+    Ok(match predictions.flatten() {
         Some(check) => report.with_controller_predictions(ControllerPredictionsDto::new(&check, model)),
         None => report,
     })

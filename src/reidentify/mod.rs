@@ -81,7 +81,8 @@ pub struct FittedRow {
     /// Parameters estimated, the offset and the levels included (what the F tests' degrees of
     /// freedom count).
     pub n_params: usize,
-    /// The fitted output over every sample (not only the fitted rows).
+    /// The fitted output over every sample (not only the fitted rows); empty where a caller
+    /// that needs only the fit's sums has let it go.
     pub prediction: Vec<f64>,
 }
 

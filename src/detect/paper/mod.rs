@@ -188,6 +188,9 @@ pub fn paper_method(dataset: &Dataset, model: &TfMatrix, settings: &PaperSetting
     if let Some((_, err)) = first_failure {
         return Err(err);
     }
+    // Like the prediction, the setpoints' parts of the inputs are as large as the data, and the
+    // correlations below need neither them nor, once decorrelated, the residuals.
+    drop(u_r);
     // (d) the correlation of each computed submodel, in row order.
     let decorrelated: Vec<(Vec<f64>, Option<DecorrelationModel>)> = computed
         .iter()
@@ -196,6 +199,7 @@ pub fn paper_method(dataset: &Dataset, model: &TfMatrix, settings: &PaperSetting
             None => (residuals[i].clone(), None),
         })
         .collect();
+    drop(residuals);
     let step_c = in_parallel(computed.len(), |t| {
         let (i, j) = computed[t];
         crosscorr(&eps_u[j], &decorrelated[t].0, settings.max_lag).map_err(|err| correlation_failure(i, j, err))
