@@ -84,6 +84,27 @@ export async function waitForJob(kind, id, onProgress) {
       return job;
     }
     await sleep(delay);
-    delay = Math.min(delay * 1.5, 1000);
+    // A poll is a small read; a long job's end noticed a second late is a second lost.
+    delay = Math.min(delay * 1.5, 400);
   }
+}
+
+/** The one record kept: the dataset last read whole, as its fetch. */
+let kept = { id: '', series: /** @type {Promise<any> | null} */ (null) };
+
+/**
+ * The whole record of dataset `id` (its DatasetJson). The upload's look at the data and the
+ * results of its analysis read the same record, which for 10^6 samples is over 100 MB of
+ * JSON: it is fetched once. Stored datasets never change; a failed fetch is not kept.
+ * @param {string} id @returns {Promise<any>}
+ */
+export function datasetSeries(id) {
+  if (kept.id !== id || !kept.series) {
+    const series = api(`/datasets/${encodeURIComponent(id)}/json`);
+    kept = { id, series };
+    series.catch(() => {
+      if (kept.series === series) kept = { id: '', series: null };
+    });
+  }
+  return kept.series;
 }

@@ -6,6 +6,7 @@
 import { $, el, svgEl } from './dom.js';
 import { fmt, fmtPct, isNum } from './format.js';
 import { inputName, outputName, parseSubName, withUnit } from './models.js';
+import { envelope, windowed } from './thin.js';
 
 // Okabe–Ito colours: distinguishable with the common colour-vision deficiencies.
 const COLOURS = ['#0072B2', '#E69F00', '#009E73', '#CC79A7', '#D55E00', '#56B4E9', '#000000', '#F0E442'];
@@ -36,6 +37,38 @@ function seriesOptions(chart, width, timeLabel, syncKey, height = 210) {
   };
 }
 
+/**
+ * A chart of `lines` over `time` that draws no more than two points per pixel column: the
+ * whole record's envelope, thinned again for the window each time the time axis moves.
+ * `onZoom` hears the chart whose time axis moved.
+ * @param {any} options uPlot's @param {number[]} time @param {(number | null)[][]} lines
+ * @param {HTMLElement} box @param {(plot: any) => void} [onZoom]
+ */
+function thinnedChart(options, time, lines, box, onZoom) {
+  const buckets = Math.ceil(options.width);
+  const overview = envelope(time, lines, 0, time.length, buckets);
+  const thinned = overview[0].length < time.length;
+  let pending = false;
+  const redrawWindow = (/** @type {any} */ plot) => {
+    pending = false;
+    const { min, max } = plot.scales.x;
+    const whole = min <= time[0] && max >= time[time.length - 1];
+    // Chart data only: the scales stay where the zoom put them.
+    plot.setData(whole ? overview : windowed(time, lines, overview, min, max, buckets), false);
+    plot.redraw();
+  };
+  options.hooks = { setScale: [(/** @type {any} */ plot, /** @type {string} */ key) => {
+    if (key !== 'x') return;
+    // Once per frame, however many zoom steps come in it.
+    if (thinned && !pending) {
+      pending = true;
+      requestAnimationFrame(() => redrawWindow(plot));
+    }
+    onZoom?.(plot);
+  }] };
+  return new uPlot(options, overview, box);
+}
+
 const setpointLine = (series, i) => ({ label: `setpoint r${i + 1}`, data: series.r[i], stroke: '#555d66', dash: [6, 4], stepped: true });
 const inputLines = (model, series) => series.u.map((data, j) => ({ label: inputName(model, j), data, stroke: COLOURS[(j + 2) % COLOURS.length], stepped: true }));
 
@@ -58,7 +91,7 @@ export function drawPreparation(container, model, series, u, timeLabel) {
   for (const chart of charts) {
     const plotBox = el('div', { class: 'series-plot plot', dataset: { plot: 'preparation' } }, el('h4', { text: chart.title }));
     container.append(plotBox);
-    preparationPlots.push(new uPlot(seriesOptions(chart, width, timeLabel, null), [series.time, ...chart.lines.map((l) => l.data)], plotBox));
+    preparationPlots.push(thinnedChart(seriesOptions(chart, width, timeLabel, null), series.time, chart.lines.map((l) => l.data), plotBox));
   }
 }
 
@@ -129,8 +162,7 @@ export function drawSeries(container, model, series, u) {
     const box = el('div', { class: 'series-plot plot', dataset: { plot: 'series' } }, el('h4', { text: chart.title }));
     container.append(box);
     const options = seriesOptions(chart, width, model.ts === 1 ? `time (${u.time})` : 'time or sample index', 'mpmscope-series');
-    options.hooks = { setScale: [(plot, key) => { if (key === 'x') syncZoom(plot); }] };
-    seriesPlots.push(new uPlot(options, [t, ...chart.lines.map((l) => l.data)], box));
+    seriesPlots.push(thinnedChart(options, t, chart.lines.map((l) => l.data), box, syncZoom));
   }
 }
 

@@ -3,7 +3,7 @@
 // held-out data, the findings and every test, the extended model, the time series and the
 // paper's method; and the report's download.
 
-import { API, ApiError, api } from './api.js';
+import { API, ApiError, api, datasetSeries } from './api.js';
 import { $, $$, el, setStatus } from './dom.js';
 import { clearError } from './feedback.js';
 import { renderClosedLoop, renderDisturbances } from './closed-loop.js';
@@ -28,7 +28,7 @@ export async function showAnalysis(job) {
   const datasetId = job.dataset_id || job.request?.dataset_id;
   const [meta, series, model] = await Promise.all([
     api(`/datasets/${encodeURIComponent(datasetId)}`),
-    api(`/datasets/${encodeURIComponent(datasetId)}/json`),
+    datasetSeries(datasetId),
     resolveModel(job.request?.model ?? state.modelRef),
   ]);
   const sim = meta.simulation_id ? await api(`/simulations/${encodeURIComponent(meta.simulation_id)}`).catch((e) => {

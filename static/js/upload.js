@@ -3,7 +3,7 @@
 // before it is sent, mapped when its columns have other names than the service's, then shown
 // as the analysis will read it against the model of step 1.
 
-import { ApiError, api } from './api.js';
+import { ApiError, api, datasetSeries } from './api.js';
 import { $, $$, el, setStatus } from './dom.js';
 import { clearError, labelOf, showError } from './feedback.js';
 import { fmt } from './format.js';
@@ -162,7 +162,7 @@ async function showPreparation(meta) {
   try {
     [prep, series] = await Promise.all([
       api(`/datasets/${id}/preparation`, { method: 'POST', json: { model: state.modelRef } }),
-      api(`/datasets/${id}/json`),
+      datasetSeries(meta.id),
     ]);
   } catch (e) {
     showError($('#csv-error'), e, 'The analysis could not read these data against the model above');

@@ -12,6 +12,7 @@ import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync } from 'node:f
 import { tmpdir } from 'node:os';
 import { dirname, join } from 'node:path';
 import { fileURLToPath } from 'node:url';
+import { envelope, windowed } from '../../static/js/thin.js';
 import { checkExtendedDownload, checkGridUnits, checkHistory, checkPreview, checkReconciled, checkUnits } from './operator-views.mjs';
 
 const HERE = dirname(fileURLToPath(import.meta.url));
@@ -328,6 +329,28 @@ try {
   for (const [file, from] of [['uPlot.iife.min.js', 'dist'], ['uPlot.min.css', 'dist'], ['LICENSE', '.']]) {
     const same = readFileSync(join(vendored, file)).equals(readFileSync(join(packaged, from, file)));
     check(`static/vendor/uplot/${file} is the locked package's`, same);
+  }
+
+  // ---------------------------------------------------------------- thinning long records
+  // The time-series charts draw a record's envelope at the screen's resolution: every group's
+  // extremes survive, the whole record stays spanned, and a zoomed window is sample-exact.
+  {
+    const n = 100_000, buckets = 500;
+    const time = Array.from({ length: n }, (_, k) => k);
+    const line = time.map((k) => (k === 31_337 ? 50 : k === 77_777 ? -40 : Math.sin(k / 900)));
+    const gappy = time.map((k) => (k >= 2_000 && k < 2_400 ? null : k % 7));
+    const [t, y, g] = envelope(time, [line, gappy], 0, n, buckets);
+    check('a long record is drawn as two points per group', t.length === 2 * buckets && y.length === t.length, `${t.length} points`);
+    check('the envelope keeps the record\'s ends and its extremes',
+      t[0] === 0 && t[t.length - 1] === n - 1 && Math.max(...y) === 50 && Math.min(...y) === -40, `${t[0]}…${t[t.length - 1]}, ${Math.min(...y)}…${Math.max(...y)}`);
+    check('a group with no recorded value is a break, a partly missing one keeps its values',
+      g.includes(null) && g.filter((v) => v !== null).every((v) => v === 0 || v === 6), `${g.filter((v) => v === null).length} breaks`);
+    const overview = [t, y, g];
+    const [wt, wy] = windowed(time, [line, gappy], overview, 31_000, 31_600, buckets);
+    const from = wt.indexOf(30_999);
+    check('a zoomed window has every sample, the rest of the record around it',
+      from > 0 && wt.slice(from, from + 603).every((v, k) => v === 30_999 + k) && wy[from + 338] === 50 && wt[0] === 0 && wt[wt.length - 1] === n - 1,
+      `window starts at point ${from}`);
   }
 
   // ---------------------------------------------------------------- load
