@@ -13,14 +13,16 @@
 //! operator's own machine running the service. Needs what `scripts/install-browser-deps.sh`
 //! installs; `MPMSCOPE_CHROMIUM` names another Chromium.
 
+#[path = "../tests/browser/service.rs"]
+mod service;
+
 use serde_json::Value;
+use service::{browser_dir, start_service};
 use std::fs::File;
-use std::io::{BufRead, BufReader, Read};
-use std::net::{Ipv4Addr, SocketAddr, TcpListener, TcpStream};
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::thread::sleep;
-use std::time::{Duration, Instant};
+use std::process::{Command, Stdio};
+use std::time::Duration;
 
 const BINARY: &str = env!("CARGO_BIN_EXE_mpmscope");
 const RUNS: usize = 3;
@@ -29,39 +31,7 @@ const SAMPLES: &str = "1000000";
 const PAPER_MISMATCH: &str = "G11:gain=0.7692";
 /// What the figure is read against; printed beside it, never asserted.
 const TARGET: Duration = Duration::from_secs(5);
-/// A guard against a service that never listens, not a measurement.
-const START_DEADLINE: Duration = Duration::from_secs(60);
-/// Another process may take the probed port before the service binds it.
-const START_ATTEMPTS: usize = 3;
 const INSTALL: &str = "run `bash scripts/install-browser-deps.sh`";
-
-struct Service {
-    child: Child,
-    base: String,
-    log: PathBuf,
-}
-
-impl Drop for Service {
-    fn drop(&mut self) {
-        // The child is ours; it may already have exited, in which case kill fails harmlessly.
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-impl Service {
-    fn log_text(&self) -> String {
-        let mut text = String::new();
-        if let Ok(mut file) = File::open(&self.log) {
-            let _ = file.read_to_string(&mut text);
-        }
-        text
-    }
-}
-
-fn browser_dir() -> &'static Path {
-    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/browser"))
-}
 
 fn missing(what: &str) -> ! {
     eprintln!("dashboard bench: {what}: {INSTALL}");
@@ -82,43 +52,6 @@ fn check_browser_deps() {
     if !playwright.is_dir() {
         missing(&format!("{} is missing", playwright.display()));
     }
-}
-
-fn free_port() -> u16 {
-    let listener = TcpListener::bind((Ipv4Addr::LOCALHOST, 0)).expect("the loopback interface accepts a listener");
-    listener.local_addr().expect("a bound listener has an address").port()
-}
-
-/// Starts `mpmscope serve` with its store in `dir` and waits until it accepts connections.
-fn start_service(dir: &Path) -> Service {
-    let mut last_log = String::new();
-    for attempt in 0..START_ATTEMPTS {
-        let log = dir.join(format!("service-{attempt}.log"));
-        let port = free_port();
-        let output = File::create(&log).expect("the log file can be created in the temporary directory");
-        let child = Command::new(BINARY)
-            .args(["serve", "--host", "127.0.0.1", "--port", &port.to_string(), "--data"])
-            .arg(dir.join(format!("store-{attempt}")))
-            .stdin(Stdio::null())
-            .stdout(output.try_clone().expect("the log file handle can be duplicated"))
-            .stderr(output)
-            .spawn()
-            .expect("the mpmscope binary starts");
-        let mut service = Service { child, base: format!("http://127.0.0.1:{port}"), log };
-        let address = SocketAddr::from((Ipv4Addr::LOCALHOST, port));
-        let started = Instant::now();
-        while started.elapsed() < START_DEADLINE {
-            if TcpStream::connect_timeout(&address, Duration::from_millis(500)).is_ok() {
-                return service;
-            }
-            if service.child.try_wait().expect("the child's status can be read").is_some() {
-                break;
-            }
-            sleep(Duration::from_millis(100));
-        }
-        last_log = service.log_text();
-    }
-    panic!("the service did not start in {START_ATTEMPTS} attempts; its last log:\n{last_log}");
 }
 
 /// Simulates the paper's case for 10^6 samples into `path`, as `benches/cli.rs` does.
@@ -170,7 +103,7 @@ fn main() {
     let csv = dir.path().join("paper-case-1m.csv");
     simulate_csv(&csv);
     let megabytes = std::fs::metadata(&csv).expect("the CSV was written").len() as f64 / 1e6;
-    let service = start_service(dir.path());
+    let service = start_service();
 
     println!(
         "dashboard in headless Chromium, a 10^6-row CSV ({megabytes:.0} MB), from choosing the file to the verdict grid drawn:"

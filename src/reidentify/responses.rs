@@ -112,15 +112,15 @@ pub(super) fn derivative_sources(problem: &RowProblem<'_>, j: usize, d: Dynamics
     let (x, d_ln_tau, d_delay) = (&x[j][..], &mut d_ln_tau[j], &mut d_delay[j]);
     (lags[j], segment[j]) = (None, None);
     let nominal = problem.structure_submodel(j);
-    if let Submodel::Fopdt(f) = nominal {
-        if let Some(lag) = perturbed_lag(f, d).and_then(|lag| lag.sampled(ts)) {
-            lags[j] = Some(lag);
-            // A pure gain only jumps with its dead time: no side to choose.
-            if lag.a > 0.0 {
-                segment[j] = Some(Segment { whole: lag.lag - 1, at_kink: lag.fraction == 0.0 });
-            }
-            return;
+    if let Submodel::Fopdt(f) = nominal
+        && let Some(lag) = perturbed_lag(f, d).and_then(|lag| lag.sampled(ts))
+    {
+        lags[j] = Some(lag);
+        // A pure gain only jumps with its dead time: no side to choose.
+        if lag.a > 0.0 {
+            segment[j] = Some(Segment { whole: lag.lag - 1, at_kink: lag.fraction == 0.0 });
         }
+        return;
     }
     d_ln_tau.resize(x.len(), 0.0);
     d_delay.resize(x.len(), 0.0);

@@ -12,8 +12,8 @@
 import { existsSync, mkdtempSync, rmSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { join } from 'node:path';
+import { CHROMIUM, launch } from './chromium.mjs';
 
-const CHROMIUM = process.env.MPMSCOPE_CHROMIUM || '/usr/bin/chromium';
 // A guard against a hung page, far above any time worth reporting.
 const RUN_TIMEOUT_MS = 600_000;
 const INSTALL = 'run `bash scripts/install-browser-deps.sh`';
@@ -38,15 +38,7 @@ try {
 }
 
 const profile = mkdtempSync(join(tmpdir(), 'mpmscope-bench-chromium-'));
-const context = await chromium.launchPersistentContext(profile, {
-  executablePath: CHROMIUM,
-  headless: true,
-  args: [
-    '--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
-    '--disable-background-networking', '--disable-component-update', '--disable-sync',
-  ],
-  viewport: { width: 1280, height: 800 },
-});
+const context = await launch(chromium, profile);
 
 /**
  * Installed in the page before the file is chosen: the moments the operator would see

@@ -14,9 +14,9 @@ import { dirname, join } from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { envelope, windowed } from '../../static/js/thin.js';
 import { checkExtendedDownload, checkGridUnits, checkHistory, checkPreview, checkReconciled, checkUnits } from './operator-views.mjs';
+import { CHROMIUM, launch } from './chromium.mjs';
 
 const HERE = dirname(fileURLToPath(import.meta.url));
-const CHROMIUM = process.env.MPMSCOPE_CHROMIUM || '/usr/bin/chromium';
 const SHOTS = join(HERE, 'screenshots');
 // Generous ceilings for a slow shared machine; nothing asserts how fast anything is.
 const JOB_TIMEOUT_MS = 300_000;
@@ -75,16 +75,7 @@ const sameSet = (a, b) => a.length === b.length && [...a].sort().every((x, i) =>
 
 mkdirSync(SHOTS, { recursive: true });
 const profile = mkdtempSync(join(tmpdir(), 'mpmscope-chromium-'));
-const context = await chromium.launchPersistentContext(profile, {
-  executablePath: CHROMIUM,
-  headless: true,
-  args: [
-    '--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
-    '--disable-background-networking', '--disable-component-update', '--disable-sync',
-  ],
-  viewport: { width: 1280, height: 800 },
-  acceptDownloads: true,
-});
+const context = await launch(chromium, profile, { acceptDownloads: true });
 
 // Every console error, page error, failed request and HTTP error is recorded with the phase it
 // happened in; only the deliberate bad upload may produce errors, and only its own.
