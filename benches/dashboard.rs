@@ -79,13 +79,13 @@ fn describe(run: &Value) -> (Duration, String) {
         .as_array()
         .into_iter()
         .flatten()
-        .filter(|r| r["request"].as_str().is_some_and(|p| p.ends_with("/json")))
+        .filter(|r| r["request"].as_str().is_some_and(|p| p.ends_with("/json") || p.ends_with("/plot")))
         .collect();
-    let series_mb: f64 = series.iter().filter_map(|r| r["bytes"].as_f64()).sum::<f64>() / 1e6;
+    let series_mb = series.iter().filter_map(|r| r["bytes"].as_f64()).fold(0.0, |sum, b| sum + b) / 1e6;
     let flagged: Vec<&str> = run["flagged"].as_array().into_iter().flatten().filter_map(Value::as_str).collect();
     let line = format!(
         "upload {} · to Analyse {} · analysis seen by the page {} (the service's job {}) · report fetched and drawn {} · \
-         main thread in long tasks {} · {} whole-series downloads, {series_mb:.0} MB · flagged {flagged:?}",
+         main thread in long tasks {} · {} series requests, {series_mb:.1} MB · flagged {flagged:?}",
         seconds(gap("chosen", "stored")),
         seconds(gap("stored", "analyse_clicked")),
         seconds(gap("analyse_clicked", "job_finished")),

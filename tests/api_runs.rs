@@ -172,3 +172,76 @@ async fn a_preview_refuses_sizes_out_of_bounds_naming_the_parameter() {
     let missing = app.get("/api/v1/datasets/ds_0000000000000000/preview").await;
     assert_eq!(missing.status, StatusCode::NOT_FOUND, "{}", missing.text());
 }
+
+/// The smallest and largest of `values`, the earlier first.
+fn extremes_in_order(values: &[f64]) -> [f64; 2] {
+    let (low, high) =
+        values.iter().enumerate().fold(((0, f64::INFINITY), (0, f64::NEG_INFINITY)), |(low, high), (k, &v)| {
+            (if v < low.1 { (k, v) } else { low }, if v > high.1 { (k, v) } else { high })
+        });
+    if low.0 <= high.0 { [low.1, high.1] } else { [high.1, low.1] }
+}
+
+#[tokio::test]
+async fn a_plot_thins_the_record_to_each_groups_extremes_and_a_window_to_every_sample() {
+    let app = TestApp::new();
+    let dataset_id = upload(&app, FIXTURE_CSV).await;
+    let whole = app.get(&format!("/api/v1/datasets/{dataset_id}/plot?points=100")).await;
+    assert_eq!(whole.status, StatusCode::OK, "{}", whole.text());
+    let whole = whole.json();
+    assert_eq!(
+        (whole["n_samples"].as_u64(), whole["start"].as_u64(), whole["end"].as_u64()),
+        (Some(2000), Some(0), Some(2000))
+    );
+    assert_eq!(whole["group"], 40);
+    let time = whole["time"].as_array().unwrap();
+    assert_eq!(time.len(), 100);
+    assert_eq!((time[0].as_f64(), time[1].as_f64(), time[99].as_f64()), (Some(0.0), Some(39.0), Some(1999.0)));
+    let y1 = csv_column(FIXTURE_CSV, "y1");
+    let ym1 = csv_column(FIXTURE_CSV, "ym1");
+    let group = 7 * 40..8 * 40;
+    assert_eq!(
+        whole["y"][0].as_array().unwrap()[14..16],
+        *json!(extremes_in_order(&y1[group.clone()])).as_array().unwrap()
+    );
+    let e1: Vec<f64> = y1[group.clone()].iter().zip(&ym1[group]).map(|(y, m)| y - m).collect();
+    assert_eq!(
+        whole["residual"][0].as_array().unwrap()[14..16],
+        *json!(extremes_in_order(&e1)).as_array().unwrap(),
+        "the residual is thinned as itself"
+    );
+    assert_eq!(whole["r"].as_array().unwrap().len(), 2);
+    assert_eq!(whole["ym"][1].as_array().unwrap().len(), 100);
+
+    let zoomed = app.get(&format!("/api/v1/datasets/{dataset_id}/plot?points=100&from=500&to=520")).await.json();
+    assert_eq!(
+        (zoomed["start"].as_u64(), zoomed["end"].as_u64(), zoomed["group"].as_u64()),
+        (Some(499), Some(522), Some(1))
+    );
+    let u2 = csv_column(FIXTURE_CSV, "u2");
+    assert_eq!(zoomed["time"], json!((499..522).map(|k| k as f64).collect::<Vec<_>>()));
+    assert_eq!(zoomed["u"][1], json!(u2[499..522]), "every sample of the window");
+}
+
+#[tokio::test]
+async fn a_plot_refuses_a_window_or_size_it_cannot_draw_naming_the_parameter() {
+    let app = TestApp::new();
+    let dataset_id = upload(&app, FIXTURE_CSV).await;
+    for (query, field) in [
+        ("points=9", "points"),
+        ("points=20001", "points"),
+        ("from=NaN", "from"),
+        ("to=inf", "to"),
+        ("from=30&to=10", "to"),
+        ("from=early", "from"),
+        ("colums=3", ""),
+    ] {
+        let reply = app.get(&format!("/api/v1/datasets/{dataset_id}/plot?{query}")).await;
+        assert_eq!(reply.status, StatusCode::BAD_REQUEST, "{query}: {}", reply.text());
+        if !field.is_empty() {
+            assert_eq!(reply.json()["error"]["field"], field, "{query}: {}", reply.text());
+        }
+    }
+    let missing = app.get("/api/v1/datasets/ds_0000000000000000/plot").await;
+    assert_eq!(missing.status, StatusCode::NOT_FOUND, "{}", missing.text());
+}

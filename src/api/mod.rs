@@ -198,6 +198,7 @@ fn api_router() -> OpenApiRouter<ApiState> {
         .routes(routes!(get_dataset_csv))
         .routes(routes!(get_dataset_json))
         .routes(routes!(get_dataset_preview))
+        .routes(routes!(get_dataset_plot))
         .routes(routes!(check_preparation))
         .routes(routes!(pin_dataset, unpin_dataset))
         .routes(routes!(list_simulations, create_simulation))

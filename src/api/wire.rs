@@ -205,6 +205,38 @@ pub struct PreviewPlot {
     pub y: Vec<Vec<Option<f64>>>,
 }
 
+/// A dataset thinned for a chart: every sample of the window when `points` of them fit,
+/// otherwise groups of consecutive samples, each as its smallest and largest value in the
+/// order they occur, so that every spike a chart could show stays in it. Missing samples, and
+/// groups with nothing recorded, are `null`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct DatasetPlot {
+    /// The dataset's id.
+    pub id: String,
+    /// Samples of the whole record.
+    pub n_samples: usize,
+    /// The window's first sample: the last one before `from` when there is one.
+    pub start: usize,
+    /// One past the window's last sample, the first one after `to` included.
+    pub end: usize,
+    /// Samples per group (1: every sample of the window).
+    pub group: usize,
+    /// Per point, the index or time of the sample it stands for: per group, its first and
+    /// its last sample.
+    pub time: Vec<f64>,
+    /// Setpoints, one array per output.
+    pub r: Vec<Vec<Option<f64>>>,
+    /// Inputs (MVs), one array per input.
+    pub u: Vec<Vec<Option<f64>>>,
+    /// Outputs (CVs), one array per output.
+    pub y: Vec<Vec<Option<f64>>>,
+    /// The controller model's predictions, when the data has them.
+    pub ym: Option<Vec<Vec<Option<f64>>>>,
+    /// `y − ym` per output, thinned as a signal of its own (the extremes of a difference are
+    /// not the differences of the extremes); absent without `ym`.
+    pub residual: Option<Vec<Vec<Option<f64>>>>,
+}
+
 /// What a POST of a job answers at once.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct JobAccepted {

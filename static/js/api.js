@@ -89,22 +89,24 @@ export async function waitForJob(kind, id, onProgress) {
   }
 }
 
-/** The one record kept: the dataset last read whole, as its fetch. */
-let kept = { id: '', series: /** @type {Promise<any> | null} */ (null) };
-
 /**
- * The whole record of dataset `id` (its DatasetJson). The upload's look at the data and the
- * results of its analysis read the same record, which for 10^6 samples is over 100 MB of
- * JSON: it is fetched once. Stored datasets never change; a failed fetch is not kept.
- * @param {string} id @returns {Promise<any>}
+ * A dataset as its charts draw it: `overview`, the whole record thinned to `points` points per
+ * channel (a DatasetPlot), and `window(min, max)`, the samples between two times at the same
+ * resolution, or null when the overview already holds every sample there. The charts of one
+ * view share a zoom, so the window last asked for is asked once for all of them.
+ * @param {string} id @param {number} points
+ * @returns {Promise<{ overview: any, window: (min: number, max: number) => Promise<any | null> }>}
  */
-export function datasetSeries(id) {
-  if (kept.id !== id || !kept.series) {
-    const series = api(`/datasets/${encodeURIComponent(id)}/json`);
-    kept = { id, series };
-    series.catch(() => {
-      if (kept.series === series) kept = { id: '', series: null };
-    });
-  }
-  return kept.series;
+export async function plotSource(id, points) {
+  const path = `/datasets/${encodeURIComponent(id)}/plot?points=${points}`;
+  const overview = await api(path);
+  let last = { key: '', reply: /** @type {Promise<any | null>} */ (Promise.resolve(null)) };
+  const window = (/** @type {number} */ min, /** @type {number} */ max) => {
+    const time = overview.time;
+    if (overview.group === 1 || (min <= time[0] && max >= time[time.length - 1])) return Promise.resolve(null);
+    const key = `${min} ${max}`;
+    if (last.key !== key) last = { key, reply: api(`${path}&from=${min}&to=${max}`) };
+    return last.reply;
+  };
+  return { overview, window };
 }

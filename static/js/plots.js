@@ -6,7 +6,7 @@
 import { $, el, svgEl } from './dom.js';
 import { fmt, fmtPct, isNum } from './format.js';
 import { inputName, outputName, parseSubName, withUnit } from './models.js';
-import { envelope, windowed } from './thin.js';
+import { merged } from './thin.js';
 
 // Okabe–Ito colours: distinguishable with the common colour-vision deficiencies.
 const COLOURS = ['#0072B2', '#E69F00', '#009E73', '#CC79A7', '#D55E00', '#56B4E9', '#000000', '#F0E442'];
@@ -15,6 +15,9 @@ let seriesPlots = [];
 let preparationPlots = [];
 let previewPlots = [];
 let zoomSyncing = false;
+
+/** Points per channel a time-series chart is sent: two per pixel column of a wide screen. */
+export const CHART_POINTS = 4000;
 
 /** The width a plot takes in `container`. */
 const widthIn = (container) => Math.max(280, container.clientWidth - 4);
@@ -38,60 +41,61 @@ function seriesOptions(chart, width, timeLabel, syncKey, height = 210) {
 }
 
 /**
- * A chart of `lines` over `time` that draws no more than two points per pixel column: the
- * whole record's envelope, thinned again for the window each time the time axis moves.
- * `onZoom` hears the chart whose time axis moved.
- * @param {any} options uPlot's @param {number[]} time @param {(number | null)[][]} lines
- * @param {HTMLElement} box @param {(plot: any) => void} [onZoom]
+ * A chart of `lines`, each picking its column from a DatasetPlot, over the record of `source`
+ * (api.js `plotSource`): the whole record at the chart's resolution, and each window the time
+ * axis is zoomed to fetched at that resolution again. `onZoom` hears the chart whose time axis
+ * moved.
+ * @param {any} options uPlot's @param {{ overview: any, window: (min: number, max: number) => Promise<any | null> }} source
+ * @param {{ pick: (plot: any) => (number | null)[] }[]} lines @param {HTMLElement} box @param {(plot: any) => void} [onZoom]
  */
-function thinnedChart(options, time, lines, box, onZoom) {
-  const buckets = Math.ceil(options.width);
-  const overview = envelope(time, lines, 0, time.length, buckets);
-  const thinned = overview[0].length < time.length;
-  let pending = false;
-  const redrawWindow = (/** @type {any} */ plot) => {
-    pending = false;
-    const { min, max } = plot.scales.x;
-    const whole = min <= time[0] && max >= time[time.length - 1];
-    // Chart data only: the scales stay where the zoom put them.
-    plot.setData(whole ? overview : windowed(time, lines, overview, min, max, buckets), false);
-    plot.redraw();
-  };
+function thinnedChart(options, source, lines, box, onZoom) {
+  const columns = (/** @type {any} */ plot) => [plot.time, ...lines.map((line) => line.pick(plot))];
+  const whole = columns(source.overview);
+  let asked = '';
   options.hooks = { setScale: [(/** @type {any} */ plot, /** @type {string} */ key) => {
     if (key !== 'x') return;
-    // Once per frame, however many zoom steps come in it.
-    if (thinned && !pending) {
-      pending = true;
-      requestAnimationFrame(() => redrawWindow(plot));
-    }
     onZoom?.(plot);
+    const { min, max } = plot.scales.x;
+    const mine = asked = `${min} ${max}`;
+    source.window(min, max).then((part) => {
+      // A later zoom has asked for another window, or the chart was replaced.
+      if (asked !== mine || !plot.root.isConnected) return;
+      // Chart data only: the scales stay where the zoom put them.
+      plot.setData(part ? merged(whole, columns(part)) : whole, false);
+      plot.redraw();
+    }).catch(() => {
+      // The coarser view stays; the next zoom asks again.
+    });
   }] };
-  return new uPlot(options, overview, box);
+  return new uPlot(options, whole, box);
 }
 
-const setpointLine = (series, i) => ({ label: `setpoint r${i + 1}`, data: series.r[i], stroke: '#555d66', dash: [6, 4], stepped: true });
-const inputLines = (model, series) => series.u.map((data, j) => ({ label: inputName(model, j), data, stroke: COLOURS[(j + 2) % COLOURS.length], stepped: true }));
+const setpointLine = (/** @type {number} */ i) => ({ label: `setpoint r${i + 1}`, pick: (/** @type {any} */ p) => p.r[i], stroke: '#555d66', dash: [6, 4], stepped: true });
+const inputLines = (/** @type {import('./types.js').Model} */ model, /** @type {any} */ plot) => plot.u.map((/** @type {any} */ _, /** @type {number} */ j) => ({ label: inputName(model, j), pick: (/** @type {any} */ p) => p.u[j], stroke: COLOURS[(j + 2) % COLOURS.length], stepped: true }));
+const measuredLine = (/** @type {import('./types.js').Model} */ model, /** @type {number} */ i) => ({ label: `measured ${outputName(model, i)}`, pick: (/** @type {any} */ p) => p.y[i], stroke: COLOURS[0] });
 
 /**
  * The uploaded data as recorded, before the analysis: one chart per output, one of the inputs.
- * @param {HTMLElement} container @param {import('./types.js').Model} model @param {any} series the DatasetJson
+ * @param {HTMLElement} container @param {import('./types.js').Model} model
+ * @param {{ overview: any, window: (min: number, max: number) => Promise<any | null> }} source api.js `plotSource`
  * @param {import('./types.js').Units} u @param {string} timeLabel
  */
-export function drawPreparation(container, model, series, u, timeLabel) {
+export function drawPreparation(container, model, source, u, timeLabel) {
   preparationPlots.forEach((plot) => plot.destroy());
   preparationPlots = [];
   container.replaceChildren();
   if (typeof uPlot !== 'function') return;
-  const charts = series.y.map((y, i) => ({
+  const plot = source.overview;
+  const charts = plot.y.map((/** @type {any} */ _, /** @type {number} */ i) => ({
     title: `${outputName(model, i)} as recorded`, unit: u.output(i),
-    lines: [setpointLine(series, i), { label: `measured ${outputName(model, i)}`, data: y, stroke: COLOURS[0] }],
+    lines: [setpointLine(i), measuredLine(model, i)],
   }));
-  charts.push({ title: 'Inputs as recorded', unit: u.input(0), lines: inputLines(model, series) });
+  charts.push({ title: 'Inputs as recorded', unit: u.input(0), lines: inputLines(model, plot) });
   const width = widthIn(container);
   for (const chart of charts) {
     const plotBox = el('div', { class: 'series-plot plot', dataset: { plot: 'preparation' } }, el('h4', { text: chart.title }));
     container.append(plotBox);
-    preparationPlots.push(thinnedChart(seriesOptions(chart, width, timeLabel, null), series.time, chart.lines.map((l) => l.data), plotBox));
+    preparationPlots.push(thinnedChart(seriesOptions(chart, width, timeLabel, null), source, chart.lines, plotBox));
   }
 }
 
@@ -129,30 +133,33 @@ const previewWidth = (/** @type {HTMLElement} */ box) => Math.max(200, box.clien
 /**
  * The analysed run: outputs with setpoints and model predictions, inputs, residuals; the
  * charts share the cursor and the zoom.
- * @param {HTMLElement} container @param {import('./types.js').Model} model @param {any} series the DatasetJson @param {import('./types.js').Units} u
+ * @param {HTMLElement} container @param {import('./types.js').Model} model
+ * @param {{ overview: any, window: (min: number, max: number) => Promise<any | null> }} source api.js `plotSource`
+ * @param {import('./types.js').Units} u
  */
-export function drawSeries(container, model, series, u) {
+export function drawSeries(container, model, source, u) {
   for (const plot of seriesPlots) plot.destroy();
   seriesPlots = [];
   container.replaceChildren();
   if (typeof uPlot !== 'function') throw new Error('the plotting library (static/vendor/uplot) did not load');
-  const t = series.time;
-  const p = series.y.length, m = series.u.length;
-  const ym = series.ym;
+  const plot = source.overview;
+  const p = plot.y.length, m = plot.u.length;
+  const hasYm = Boolean(plot.ym);
   const charts = [];
   for (let i = 0; i < p; i++) {
-    const lines = [setpointLine(series, i), { label: `measured ${outputName(model, i)}`, data: series.y[i], stroke: COLOURS[0] }];
-    if (ym) lines.push({ label: `model prediction ym${i + 1}`, data: ym[i], stroke: COLOURS[1], dash: [2, 2] });
+    /** @type {any[]} */
+    const lines = [setpointLine(i), measuredLine(model, i)];
+    if (hasYm) lines.push({ label: `model prediction ym${i + 1}`, pick: (/** @type {any} */ q) => q.ym[i], stroke: COLOURS[1], dash: [2, 2] });
     charts.push({ title: `Output ${outputName(model, i)}: setpoint, measurement and model prediction`, unit: u.output(i), lines });
   }
   charts.push({
     title: 'Inputs (controller moves)', unit: m === 1 || new Set(Array.from({ length: m }, (_, j) => u.input(j))).size === 1 ? u.input(0) : '',
-    lines: inputLines(model, series),
+    lines: inputLines(model, plot),
   });
-  if (ym) {
+  if (hasYm) {
     charts.push({
       title: 'Residuals y − ym (what the model does not explain)', unit: p === 1 || new Set(Array.from({ length: p }, (_, i) => u.output(i))).size === 1 ? u.output(0) : '',
-      lines: series.y.map((y, i) => ({ label: `e${i + 1} (${outputName(model, i)})`, data: y.map((v, k) => v - ym[i][k]), stroke: COLOURS[(i + 4) % COLOURS.length] })),
+      lines: Array.from({ length: p }, (_, i) => ({ label: `e${i + 1} (${outputName(model, i)})`, pick: (/** @type {any} */ q) => q.residual[i], stroke: COLOURS[(i + 4) % COLOURS.length] })),
     });
   } else {
     container.append(el('p', { class: 'hint', text: 'These data carry no model predictions: the analysis computed them from the model and the inputs; residual plots need them stored with the data.' }));
@@ -162,7 +169,7 @@ export function drawSeries(container, model, series, u) {
     const box = el('div', { class: 'series-plot plot', dataset: { plot: 'series' } }, el('h4', { text: chart.title }));
     container.append(box);
     const options = seriesOptions(chart, width, model.ts === 1 ? `time (${u.time})` : 'time or sample index', 'mpmscope-series');
-    seriesPlots.push(thinnedChart(options, t, chart.lines.map((l) => l.data), box, syncZoom));
+    seriesPlots.push(thinnedChart(options, source, chart.lines, box, syncZoom));
   }
 }
 

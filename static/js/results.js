@@ -3,7 +3,7 @@
 // held-out data, the findings and every test, the extended model, the time series and the
 // paper's method; and the report's download.
 
-import { API, ApiError, api, datasetSeries } from './api.js';
+import { API, ApiError, api, plotSource } from './api.js';
 import { $, $$, el, setStatus } from './dom.js';
 import { clearError } from './feedback.js';
 import { renderClosedLoop, renderDisturbances } from './closed-loop.js';
@@ -12,7 +12,7 @@ import { fmt, fmtP, fmtTime, isNum, signedPct } from './format.js';
 import { adoptModel, renderModelView } from './model-editor.js';
 import { METHOD_LABELS, describeMismatches, dims, inputName, isZeroPath, outputName, parseSubName, resolveModel, subName, unitsFor, withUnit } from './models.js';
 import { renderPaper } from './paper.js';
-import { drawSeries, improvementChart, resizePreview, resizeSeries, zoomSeries } from './plots.js';
+import { CHART_POINTS, drawSeries, improvementChart, resizePreview, resizeSeries, zoomSeries } from './plots.js';
 import { addedDelay, factor, injectedFor, paperBlocks, submodelTests } from './report.js';
 import { setResult, state } from './state.js';
 
@@ -26,16 +26,16 @@ export async function showAnalysis(job) {
   const report = job.report;
   if (!report) throw new ApiError(0, 'no_report', `analysis ${job.id} has no report`, null);
   const datasetId = job.dataset_id || job.request?.dataset_id;
-  const [meta, series, model] = await Promise.all([
+  const [meta, plot, model] = await Promise.all([
     api(`/datasets/${encodeURIComponent(datasetId)}`),
-    datasetSeries(datasetId),
+    plotSource(datasetId, CHART_POINTS),
     resolveModel(job.request?.model ?? state.modelRef),
   ]);
   const sim = meta.simulation_id ? await api(`/simulations/${encodeURIComponent(meta.simulation_id)}`).catch((e) => {
     if (e.status === 404) return null; // the simulation was deleted; its dataset stays
     throw e;
   }) : null;
-  setResult({ job, report, meta, series, model, sim });
+  setResult({ job, report, meta, plot, model, sim });
   history.replaceState(null, '', `#analysis=${job.id}`);
   section.hidden = false;
   section.dataset.analysisId = job.id;
@@ -104,7 +104,7 @@ function renderResults() {
   guarded($('#res-tests'), "every submodel's test", () => renderTests(report));
   guarded($('#res-extended'), 'the extended model', () => renderExtended(model, report));
   guarded($('#res-paper'), "the paper's method", () => renderPaper($('#res-paper'), model, report, sim));
-  guarded($('#res-series'), 'the time series', () => drawSeries($('#res-series'), model, state.result.series, u));
+  guarded($('#res-series'), 'the time series', () => drawSeries($('#res-series'), model, state.result.plot, u));
 }
 
 /** @param {string} cause @param {any} perturbation @param {import('./types.js').Units} u @returns {string} */

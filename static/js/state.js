@@ -23,7 +23,7 @@ const current = {
   dataset: null, // DatasetMeta of the data to analyse
   datasetSim: null, // the simulation view that produced it, when simulated
   csvFile: null, // the file chosen for upload
-  result: null, // the analysis shown: { job, report, meta, series, model, sim }
+  result: null, // the analysis shown: { job, report, meta, plot, model, sim }
   rerunning: false, // a re-run with the extended model is under way
 };
 
@@ -101,7 +101,7 @@ export function setCsvFile(file) {
   current.csvFile = file || null;
 }
 
-/** @param {{ job: import('./types.js').Job, report: import('./types.js').Report, meta: any, series: any, model: import('./types.js').Model, sim: import('./types.js').Job | null }} result */
+/** @param {{ job: import('./types.js').Job, report: import('./types.js').Report, meta: any, plot: { overview: any, window: (min: number, max: number) => Promise<any | null> }, model: import('./types.js').Model, sim: import('./types.js').Job | null }} result */
 export function setResult(result) {
   current.result = result;
 }

@@ -3,12 +3,12 @@
 // before it is sent, mapped when its columns have other names than the service's, then shown
 // as the analysis will read it against the model of step 1.
 
-import { ApiError, api, datasetSeries } from './api.js';
+import { ApiError, api, plotSource } from './api.js';
 import { $, $$, el, setStatus } from './dom.js';
 import { clearError, labelOf, showError } from './feedback.js';
 import { fmt } from './format.js';
 import { dims, inputName, outputName, unitsFor } from './models.js';
-import { drawPreparation } from './plots.js';
+import { CHART_POINTS, drawPreparation } from './plots.js';
 import { jobsChanged, setCsvFile, setDataset, state } from './state.js';
 
 const STANDARD_COLUMN = /^(r|u|y|ym)\d+$|^(k|t)$/;
@@ -158,11 +158,11 @@ async function showPreparation(meta) {
   box.hidden = true;
   if (!state.modelRef || !state.model) return;
   const id = encodeURIComponent(meta.id);
-  let prep, series;
+  let prep, plot;
   try {
-    [prep, series] = await Promise.all([
+    [prep, plot] = await Promise.all([
       api(`/datasets/${id}/preparation`, { method: 'POST', json: { model: state.modelRef } }),
-      datasetSeries(meta.id),
+      plotSource(meta.id, CHART_POINTS),
     ]);
   } catch (e) {
     showError($('#csv-error'), e, 'The analysis could not read these data against the model above');
@@ -185,7 +185,7 @@ async function showPreparation(meta) {
   $('#prep-facts').replaceChildren(...facts.map((text) => el('li', { text })));
   box.hidden = false;
   const timeLabel = `time (${st.time_column === 'timestamp' ? 's since 1970' : unit})`;
-  drawPreparation($('#prep-plots'), state.model, series, unitsFor(state.model), timeLabel);
+  drawPreparation($('#prep-plots'), state.model, plot, unitsFor(state.model), timeLabel);
 }
 
 function setupDropZone() {

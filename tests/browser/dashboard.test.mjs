@@ -12,7 +12,7 @@ import { existsSync, mkdirSync, mkdtempSync, readFileSync, rmSync } from 'node:f
 import { tmpdir } from 'node:os';
 import { dirname, join } from 'node:path';
 import { fileURLToPath } from 'node:url';
-import { envelope, windowed } from '../../static/js/thin.js';
+import { merged } from '../../static/js/thin.js';
 import { checkExtendedDownload, checkGridUnits, checkHistory, checkPreview, checkReconciled, checkUnits } from './operator-views.mjs';
 import { CHROMIUM, launch } from './chromium.mjs';
 
@@ -323,25 +323,15 @@ try {
   }
 
   // ---------------------------------------------------------------- thinning long records
-  // The time-series charts draw a record's envelope at the screen's resolution: every group's
-  // extremes survive, the whole record stays spanned, and a zoomed window is sample-exact.
+  // A zoomed window's points go in place of its part of the whole record's view: the chart
+  // still spans the record, and the window is drawn from its own points alone.
   {
-    const n = 100_000, buckets = 500;
-    const time = Array.from({ length: n }, (_, k) => k);
-    const line = time.map((k) => (k === 31_337 ? 50 : k === 77_777 ? -40 : Math.sin(k / 900)));
-    const gappy = time.map((k) => (k >= 2_000 && k < 2_400 ? null : k % 7));
-    const [t, y, g] = envelope(time, [line, gappy], 0, n, buckets);
-    check('a long record is drawn as two points per group', t.length === 2 * buckets && y.length === t.length, `${t.length} points`);
-    check('the envelope keeps the record\'s ends and its extremes',
-      t[0] === 0 && t[t.length - 1] === n - 1 && Math.max(...y) === 50 && Math.min(...y) === -40, `${t[0]}…${t[t.length - 1]}, ${Math.min(...y)}…${Math.max(...y)}`);
-    check('a group with no recorded value is a break, a partly missing one keeps its values',
-      g.includes(null) && g.filter((v) => v !== null).every((v) => v === 0 || v === 6), `${g.filter((v) => v === null).length} breaks`);
-    const overview = [t, y, g];
-    const [wt, wy] = windowed(time, [line, gappy], overview, 31_000, 31_600, buckets);
-    const from = wt.indexOf(30_999);
-    check('a zoomed window has every sample, the rest of the record around it',
-      from > 0 && wt.slice(from, from + 603).every((v, k) => v === 30_999 + k) && wy[from + 338] === 50 && wt[0] === 0 && wt[wt.length - 1] === n - 1,
-      `window starts at point ${from}`);
+    const whole = [[0, 9, 10, 19, 20, 29], [1, 2, 3, 4, 5, 6]];
+    const part = [[9, 10, 11, 12, 13], [7, 7, 7, 7, 7]];
+    const [t, y] = merged(whole, part);
+    check('a zoomed window replaces its span of the whole view and keeps the rest',
+      t.join() === '0,9,10,11,12,13,19,20,29' && y.join() === '1,7,7,7,7,7,4,5,6', `${t.join()} / ${y.join()}`);
+    check('an empty window leaves the whole view', merged(whole, [[], []]) === whole);
   }
 
   // ---------------------------------------------------------------- load

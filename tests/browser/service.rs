@@ -82,4 +82,3 @@ pub fn start_service() -> Service {
 pub fn browser_dir() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/browser"))
 }
-

@@ -10,11 +10,13 @@ use crate::api::error::{
 };
 use crate::api::wire::*;
 use crate::app::{AppError, DatasetRow, store::rfc3339};
-use crate::data::{ColumnMapping, Dataset, MissingMarkers, to_csv_string};
+use crate::data::{ColumnMapping, Dataset, MissingMarkers, envelope, to_csv_string, window};
+use crate::signal::Signals;
 use axum::extract::{FromRequest, Multipart, Path, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
+use std::ops::Range;
 use utoipa::{IntoParams, ToSchema};
 
 fn dataset_meta(row: DatasetRow) -> Result<DatasetMeta, ApiError> {
@@ -385,6 +387,101 @@ fn dataset_preview(id: String, dataset: &Dataset, query: PreviewQuery) -> Datase
         rows,
         summary: dataset.column_summaries().into_iter().map(Into::into).collect(),
         plot,
+    }
+}
+
+/// How much of a dataset a chart is sent.
+#[derive(Debug, Clone, Copy, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct PlotQuery {
+    /// Most points per channel (10–20000, default 2000): twice the pixel columns of the chart.
+    #[serde(default = "PlotQuery::default_points")]
+    #[param(minimum = 10, maximum = 20000)]
+    pub points: usize,
+    /// The window's first time (index or time, as the data's `time`); the record's start when
+    /// absent.
+    pub from: Option<f64>,
+    /// The window's last time; the record's end when absent.
+    pub to: Option<f64>,
+}
+
+impl PlotQuery {
+    const POINTS: std::ops::RangeInclusive<usize> = 10..=20_000;
+
+    fn default_points() -> usize {
+        2000
+    }
+
+    fn check(self) -> Result<Self, ApiError> {
+        let invalid = |field: &'static str, message: String| {
+            Err(ApiError::new(StatusCode::BAD_REQUEST, "invalid_query", message).with_field(field))
+        };
+        if !Self::POINTS.contains(&self.points) {
+            let (lo, hi) = (Self::POINTS.start(), Self::POINTS.end());
+            return invalid("points", format!("points must be between {lo} and {hi}, got {}", self.points));
+        }
+        for (field, value) in [("from", self.from), ("to", self.to)] {
+            if let Some(value) = value.filter(|v| !v.is_finite()) {
+                return invalid(field, format!("{field} must be a finite number, got {value}"));
+            }
+        }
+        if let (Some(from), Some(to)) = (self.from, self.to)
+            && from > to
+        {
+            return invalid("to", format!("to ({to}) must not be before from ({from})"));
+        }
+        Ok(self)
+    }
+}
+
+/// The data thinned for a chart of `points` points per channel, over the whole record or the
+/// window `from..=to`: what a page draws instead of the whole record, whose `…/json` grows
+/// with it. Zoomed in far enough, every sample.
+#[utoipa::path(
+    get, path = "/datasets/{id}/plot", tag = TAG_DATASETS, params(("id" = String, Path), PlotQuery),
+    responses((status = 200, body = DatasetPlot), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody))
+)]
+pub async fn get_dataset_plot(
+    State(state): State<ApiState>,
+    Path(id): Path<String>,
+    ApiQuery(query): ApiQuery<PlotQuery>,
+) -> Result<axum::Json<DatasetPlot>, ApiError> {
+    let query = query.check()?;
+    let plot = blocking(move || state.app.dataset(&id).map(|dataset| dataset_plot(id, &dataset, query))).await?;
+    Ok(axum::Json(plot))
+}
+
+fn dataset_plot(id: String, dataset: &Dataset, query: PlotQuery) -> DatasetPlot {
+    let samples = window(&dataset.time, query.from, query.to);
+    let thin =
+        |time: &[f64], channels: &[&[f64]], samples: Range<usize>| envelope(time, channels, samples, query.points);
+    let signal = |signals: &Signals| {
+        let channels: Vec<&[f64]> = signals.channels().iter().map(Vec::as_slice).collect();
+        thin(&dataset.time, &channels, samples.clone())
+    };
+    let y = signal(&dataset.y);
+    // Over the window alone, as a signal of its own.
+    let residual = dataset.ym.as_ref().map(|ym| {
+        let time = &dataset.time[samples.clone()];
+        let differences: Vec<Vec<f64>> = (dataset.y.channels().iter().zip(ym.channels()))
+            .map(|(y, m)| y[samples.clone()].iter().zip(&m[samples.clone()]).map(|(y, m)| y - m).collect())
+            .collect();
+        let channels: Vec<&[f64]> = differences.iter().map(Vec::as_slice).collect();
+        thin(time, &channels, 0..time.len()).columns
+    });
+    DatasetPlot {
+        id,
+        n_samples: dataset.n_samples(),
+        start: y.samples.start,
+        end: y.samples.end,
+        group: y.group,
+        r: signal(&dataset.r).columns,
+        u: signal(&dataset.u).columns,
+        ym: dataset.ym.as_ref().map(|ym| signal(ym).columns),
+        residual,
+        time: y.time,
+        y: y.columns,
     }
 }
 
