@@ -667,6 +667,40 @@ try {
   const resumedMeta = await apiJson(`/datasets/${resumedData}`);
   check('the resumed simulation\'s data have all its samples', resumedMeta.n_samples === longRun, `${resumedMeta.n_samples} samples`);
 
+  // ---------------------------------------------------------------- a long record's charts
+  // 60 000 samples are more than a chart is sent: the page draws the record thinned by the
+  // service and asks again for each window it is zoomed to, once for all its charts.
+  phase = 'long-record-zoom';
+  const accepted = await (await fetch(`${base}/api/v1/analyses`, {
+    method: 'POST', headers: { 'content-type': 'application/json' }, body: JSON.stringify({ dataset_id: resumedData, model: 'wood-berry' }),
+  })).json();
+  let longJob = { status: 'queued' };
+  for (const started = Date.now(); !['succeeded', 'failed'].includes(longJob.status) && Date.now() - started < JOB_TIMEOUT_MS;) {
+    await new Promise((resolve) => setTimeout(resolve, 200));
+    longJob = await apiJson(`/analyses/${accepted.id}`);
+  }
+  await page.goto('about:blank');
+  await page.goto(`${base}/#analysis=${accepted.id}`);
+  await page.waitForFunction((id) => {
+    const section = document.getElementById('results');
+    return section.dataset.state === 'ready' && section.dataset.analysisId === id;
+  }, accepted.id, { timeout: JOB_TIMEOUT_MS });
+  const windowsAsked = () => page.evaluate(() => performance.getEntriesByType('resource')
+    .filter((e) => /\/plot\?/.test(e.name) && /[?&]from=/.test(e.name)).length);
+  const overviewAsked = await page.evaluate(() => performance.getEntriesByType('resource')
+    .filter((e) => /\/plot\?points=\d+$/.test(e.name)).length);
+  const zoomSteps = 3;
+  for (let step = 1; step <= zoomSteps; step++) {
+    await page.click('[data-zoom="in"]');
+    await page.waitForFunction((n) => performance.getEntriesByType('resource')
+      .filter((e) => /\/plot\?/.test(e.name) && /[?&]from=/.test(e.name)).length >= n, step, { timeout: 10_000 });
+  }
+  await page.waitForTimeout(300);
+  const longPlots = await plotsDrawn('#res-series [data-plot]');
+  check('a long record is sent to its charts thinned, once, and each zoom asks for its window once for all charts',
+    longJob.status === 'succeeded' && overviewAsked === 1 && (await windowsAsked()) === zoomSteps && longPlots.length >= 4 && longPlots.every((p) => p.ok),
+    `analysis ${longJob.status}; ${overviewAsked} overview, ${await windowsAsked()} windows for ${zoomSteps} zoom steps; ${longPlots.filter((p) => p.ok).length}/${longPlots.length} charts drawn`);
+
   // ---------------------------------------------------------------- nothing else went wrong
   // The reload cancels the requests the page had in flight.
   const cancelledByReload = (p) => p.phase === 'reload-simulation' && p.kind === 'requestfailed' && /ERR_ABORTED/.test(p.text);
