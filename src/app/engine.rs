@@ -154,7 +154,7 @@ pub fn analysis_report(
     // The file's predictions are only compared with the model's. A long record's are as large
     // as its outputs, so they are compared and let go before the analysis needs the memory; the
     // model's prediction is cheap to simulate again for the report.
-    let predictions = prepared.dataset.ym.is_some().then(|| {
+    let predictions = prepared.dataset.ym.as_ref().and_then(|_| {
         let nominal = model_predictions(&prepared.dataset, &prepared.model);
         check_predictions(&prepared.dataset, &prepared.model, &nominal, PREDICTION_TOLERANCE)
     });
@@ -197,7 +197,7 @@ pub fn analysis_report(
     let report = AnalysisReport::new(&analysis, data.n_samples(), closed_loop.as_ref())
         .with_preparation(preparation)
         .with_comparison(ComparisonDto::from(&comparison), steps.iter().map(StepResponseDto::from).collect());
-    Ok(match predictions.flatten() {
+    Ok(match predictions {
         Some(check) => report.with_controller_predictions(ControllerPredictionsDto::new(&check, model)),
         None => report,
     })

@@ -95,18 +95,21 @@ export async function waitForJob(kind, id, onProgress) {
  * resolution, or null when the overview already holds every sample there. The charts of one
  * view share a zoom, so the window last asked for is asked once for all of them.
  * @param {string} id @param {number} points
- * @returns {Promise<{ overview: any, window: (min: number, max: number) => Promise<any | null> }>}
+ * @returns {Promise<import('./types.js').PlotSource>}
  */
 export async function plotSource(id, points) {
   const path = `/datasets/${encodeURIComponent(id)}/plot?points=${points}`;
+  /** @type {import('./types.js').DatasetPlot} */
   const overview = await api(path);
-  let last = { key: '', reply: /** @type {Promise<any | null>} */ (Promise.resolve(null)) };
-  const window = (/** @type {number} */ min, /** @type {number} */ max) => {
-    const time = overview.time;
-    if (overview.group === 1 || (min <= time[0] && max >= time[time.length - 1])) return Promise.resolve(null);
-    const key = `${min} ${max}`;
-    if (last.key !== key) last = { key, reply: api(`${path}&from=${min}&to=${max}`) };
-    return last.reply;
+  let last = { key: '', reply: /** @type {Promise<import('./types.js').DatasetPlot | null>} */ (Promise.resolve(null)) };
+  return {
+    overview,
+    window: (min, max) => {
+      const time = overview.time;
+      if (overview.group === 1 || (min <= time[0] && max >= time[time.length - 1])) return Promise.resolve(null);
+      const key = `${min} ${max}`;
+      if (last.key !== key) last = { key, reply: api(`${path}&from=${min}&to=${max}`) };
+      return last.reply;
+    },
   };
-  return { overview, window };
 }

@@ -45,7 +45,7 @@ function seriesOptions(chart, width, timeLabel, syncKey, height = 210) {
  * (api.js `plotSource`): the whole record at the chart's resolution, and each window the time
  * axis is zoomed to fetched at that resolution again. `onZoom` hears the chart whose time axis
  * moved.
- * @param {any} options uPlot's @param {{ overview: any, window: (min: number, max: number) => Promise<any | null> }} source
+ * @param {any} options uPlot's @param {import('./types.js').PlotSource} source
  * @param {{ pick: (plot: any) => (number | null)[] }[]} lines @param {HTMLElement} box @param {(plot: any) => void} [onZoom]
  */
 function thinnedChart(options, source, lines, box, onZoom) {
@@ -77,7 +77,7 @@ const measuredLine = (/** @type {import('./types.js').Model} */ model, /** @type
 /**
  * The uploaded data as recorded, before the analysis: one chart per output, one of the inputs.
  * @param {HTMLElement} container @param {import('./types.js').Model} model
- * @param {{ overview: any, window: (min: number, max: number) => Promise<any | null> }} source api.js `plotSource`
+ * @param {import('./types.js').PlotSource} source api.js `plotSource`
  * @param {import('./types.js').Units} u @param {string} timeLabel
  */
 export function drawPreparation(container, model, source, u, timeLabel) {
@@ -85,12 +85,12 @@ export function drawPreparation(container, model, source, u, timeLabel) {
   preparationPlots = [];
   container.replaceChildren();
   if (typeof uPlot !== 'function') return;
-  const plot = source.overview;
-  const charts = plot.y.map((/** @type {any} */ _, /** @type {number} */ i) => ({
+  const overview = source.overview;
+  const charts = overview.y.map((/** @type {any} */ _, /** @type {number} */ i) => ({
     title: `${outputName(model, i)} as recorded`, unit: u.output(i),
     lines: [setpointLine(i), measuredLine(model, i)],
   }));
-  charts.push({ title: 'Inputs as recorded', unit: u.input(0), lines: inputLines(model, plot) });
+  charts.push({ title: 'Inputs as recorded', unit: u.input(0), lines: inputLines(model, overview) });
   const width = widthIn(container);
   for (const chart of charts) {
     const plotBox = el('div', { class: 'series-plot plot', dataset: { plot: 'preparation' } }, el('h4', { text: chart.title }));
@@ -134,7 +134,7 @@ const previewWidth = (/** @type {HTMLElement} */ box) => Math.max(200, box.clien
  * The analysed run: outputs with setpoints and model predictions, inputs, residuals; the
  * charts share the cursor and the zoom.
  * @param {HTMLElement} container @param {import('./types.js').Model} model
- * @param {{ overview: any, window: (min: number, max: number) => Promise<any | null> }} source api.js `plotSource`
+ * @param {import('./types.js').PlotSource} source api.js `plotSource`
  * @param {import('./types.js').Units} u
  */
 export function drawSeries(container, model, source, u) {
@@ -142,9 +142,9 @@ export function drawSeries(container, model, source, u) {
   seriesPlots = [];
   container.replaceChildren();
   if (typeof uPlot !== 'function') throw new Error('the plotting library (static/vendor/uplot) did not load');
-  const plot = source.overview;
-  const p = plot.y.length, m = plot.u.length;
-  const hasYm = Boolean(plot.ym);
+  const overview = source.overview;
+  const p = overview.y.length, m = overview.u.length;
+  const hasYm = Boolean(overview.ym);
   const charts = [];
   for (let i = 0; i < p; i++) {
     /** @type {any[]} */
@@ -154,7 +154,7 @@ export function drawSeries(container, model, source, u) {
   }
   charts.push({
     title: 'Inputs (controller moves)', unit: m === 1 || new Set(Array.from({ length: m }, (_, j) => u.input(j))).size === 1 ? u.input(0) : '',
-    lines: inputLines(model, plot),
+    lines: inputLines(model, overview),
   });
   if (hasYm) {
     charts.push({

@@ -101,7 +101,7 @@ export function setCsvFile(file) {
   current.csvFile = file || null;
 }
 
-/** @param {{ job: import('./types.js').Job, report: import('./types.js').Report, meta: any, plot: { overview: any, window: (min: number, max: number) => Promise<any | null> }, model: import('./types.js').Model, sim: import('./types.js').Job | null }} result */
+/** @param {{ job: import('./types.js').Job, report: import('./types.js').Report, meta: any, plot: import('./types.js').PlotSource, model: import('./types.js').Model, sim: import('./types.js').Job | null }} result */
 export function setResult(result) {
   current.result = result;
 }

@@ -55,4 +55,17 @@
  *   dataset_id?: string | null, error?: ErrorDetail, [more: string]: any }} Job
  */
 
+/**
+ * A dataset thinned for its charts (DatasetPlot in the OpenAPI document).
+ * @typedef {{ id: string, n_samples: number, start: number, end: number, group: number, time: number[],
+ *   r: (number | null)[][], u: (number | null)[][], y: (number | null)[][], ym?: (number | null)[][] | null,
+ *   residual?: (number | null)[][] | null }} DatasetPlot
+ */
+
+/**
+ * What a dataset's charts draw from (api.js `plotSource`): the whole record thinned, and the
+ * window between two times at the same resolution (null where the whole one holds every sample).
+ * @typedef {{ overview: DatasetPlot, window: (min: number, max: number) => Promise<DatasetPlot | null> }} PlotSource
+ */
+
 export {};

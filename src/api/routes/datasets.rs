@@ -2,7 +2,8 @@
 //! preparation, pins and deletes.
 
 use super::{
-    ApiState, MAX_NAME_CHARS, TAG_DATASETS, UPLOAD_HEADER, blocking, check_length, created, model_source, page_bounds,
+    ApiState, MAX_NAME_CHARS, TAG_DATASETS, UPLOAD_HEADER, blocking, check_in_range, check_length, created,
+    invalid_query, model_source, page_bounds,
 };
 use crate::api::error::{
     ApiError, ApiJson, ApiQuery, body_error, has_content_type, parse_json, read_body, uncompressed,
@@ -339,12 +340,8 @@ impl PreviewQuery {
     }
 
     fn check(self) -> Result<Self, ApiError> {
-        for (field, value, range) in [("rows", self.rows, Self::ROWS), ("points", self.points, Self::POINTS)] {
-            if !range.contains(&value) {
-                let message = format!("{field} must be between {} and {}, got {value}", range.start(), range.end());
-                return Err(ApiError::new(StatusCode::BAD_REQUEST, "invalid_query", message).with_field(field));
-            }
-        }
+        check_in_range("rows", self.rows, Self::ROWS)?;
+        check_in_range("points", self.points, Self::POINTS)?;
         Ok(self)
     }
 }
@@ -414,22 +411,16 @@ impl PlotQuery {
     }
 
     fn check(self) -> Result<Self, ApiError> {
-        let invalid = |field: &'static str, message: String| {
-            Err(ApiError::new(StatusCode::BAD_REQUEST, "invalid_query", message).with_field(field))
-        };
-        if !Self::POINTS.contains(&self.points) {
-            let (lo, hi) = (Self::POINTS.start(), Self::POINTS.end());
-            return invalid("points", format!("points must be between {lo} and {hi}, got {}", self.points));
-        }
+        check_in_range("points", self.points, Self::POINTS)?;
         for (field, value) in [("from", self.from), ("to", self.to)] {
             if let Some(value) = value.filter(|v| !v.is_finite()) {
-                return invalid(field, format!("{field} must be a finite number, got {value}"));
+                return Err(invalid_query(field, format!("{field} must be a finite number, got {value}")));
             }
         }
         if let (Some(from), Some(to)) = (self.from, self.to)
             && from > to
         {
-            return invalid("to", format!("to ({to}) must not be before from ({from})"));
+            return Err(invalid_query("to", format!("to ({to}) must not be before from ({from})")));
         }
         Ok(self)
     }

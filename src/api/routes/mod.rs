@@ -72,18 +72,25 @@ fn check_length(field: &str, text: Option<&str>, max: usize) -> Result<(), ApiEr
     Ok(())
 }
 
+/// A 400 `invalid_query` naming the query parameter at fault.
+fn invalid_query(field: &str, message: String) -> ApiError {
+    ApiError::new(StatusCode::BAD_REQUEST, "invalid_query", message).with_field(field)
+}
+
+/// Query parameter `field`'s `value` within `range`, or a 400 naming it and the range.
+fn check_in_range(field: &str, value: usize, range: std::ops::RangeInclusive<usize>) -> Result<(), ApiError> {
+    if range.contains(&value) {
+        return Ok(());
+    }
+    Err(invalid_query(field, format!("{field} must be between {} and {}, got {value}", range.start(), range.end())))
+}
+
 fn page_bounds(page: &Page) -> Result<(usize, usize), ApiError> {
     if page.limit == 0 || page.limit > Page::MAX_LIMIT {
-        return Err(ApiError::new(
-            StatusCode::BAD_REQUEST,
-            "invalid_query",
-            format!("limit must be between 1 and {}", Page::MAX_LIMIT),
-        )
-        .with_field("limit"));
+        return Err(invalid_query("limit", format!("limit must be between 1 and {}", Page::MAX_LIMIT)));
     }
     if page.offset > Page::MAX_OFFSET {
-        let message = format!("offset must be at most {}", Page::MAX_OFFSET);
-        return Err(ApiError::new(StatusCode::BAD_REQUEST, "invalid_query", message).with_field("offset"));
+        return Err(invalid_query("offset", format!("offset must be at most {}", Page::MAX_OFFSET)));
     }
     Ok((page.limit, page.offset))
 }
