@@ -2,7 +2,8 @@
 //!
 //! Prints the median wall time of the paper's 2000-sample run (construction included: plant
 //! discretisation, controller set-up, signals) over repetitions, and of a 100 000-sample run,
-//! with the ratio between the two, and of a one-sample run (the set-up alone). Then the same
+//! with the ratio between the two, and of the shortest run the paper's plant accepts (as long as
+//! its longest dead time: the set-up, nearly alone). Then the same
 //! 2000-sample run with strongly mismatched plants of the kind the hidden-mismatch studies draw
 //! (G22's time constant × 0.52; G11's gain × 1.6 with G12's dead time + 4), under which the
 //! constrained QP is active at nearly every step.
@@ -35,8 +36,11 @@ fn main() {
     let long_spec = ClosedLoopSpec { n_samples: long_samples, ..paper.clone() };
     let (long, qp_long) = median_run(&long_spec, reps_long);
 
-    // One sample: what a run costs before its loop (discretisation, controller, signals).
-    let (setup, _) = median_run(&ClosedLoopSpec { n_samples: 1, ..paper.clone() }, reps_short);
+    // What a run costs before its loop (discretisation, controller, signals): a run is refused
+    // when it is shorter than a dead time, so the shortest one lasts the longest dead time.
+    let longest_delay = paper.plant.submodels().iter().flatten().map(|g| g.delay()).fold(0.0, f64::max);
+    let setup_samples = (longest_delay / paper.plant.ts()).ceil().max(1.0) as usize;
+    let (setup, _) = median_run(&ClosedLoopSpec { n_samples: setup_samples, ..paper.clone() }, reps_short);
 
     let reps_qp = if quick { 1 } else { 11 };
     let mismatched: Vec<(&str, Duration, f64)> = mismatched_plants()
@@ -49,7 +53,10 @@ fn main() {
         .collect();
 
     let per_sample = |d: Duration, n: usize| d.as_secs_f64() * 1e9 / n as f64;
-    println!("closed_loop set-up (1 sample): median {:.3} ms over {reps_short} runs", setup.as_secs_f64() * 1e3);
+    println!(
+        "closed_loop set-up ({setup_samples} samples): median {:.3} ms over {reps_short} runs",
+        setup.as_secs_f64() * 1e3
+    );
     println!(
         "closed_loop paper 2000 samples: median {:.3} ms over {reps_short} runs ({:.0} ns/sample, QP at {:.2} % of steps)",
         short.as_secs_f64() * 1e3,
