@@ -139,6 +139,7 @@ impl MpcController {
                 source[(row, j)]
             }),
             &plan_bounds,
+            m,
         );
 
         // One slack per output with a finite bound, shared by every sample of the horizon.
@@ -251,7 +252,7 @@ impl MpcController {
 
         out.du.clear();
         out.status = if self.plan.evaluate(self.z.as_slice()) {
-            out.du.extend_from_slice(&self.plan.w()[..m]);
+            out.du.extend_from_slice(self.plan.leading());
             SolveStatus::Unconstrained
         } else {
             match self.qp.solve(&self.z) {
@@ -260,7 +261,7 @@ impl MpcController {
                     SolveStatus::Constrained
                 }
                 Err(reason) => {
-                    out.du.extend_from_slice(&self.plan.w()[..m]);
+                    out.du.extend_from_slice(self.plan.leading());
                     SolveStatus::Fallback(reason)
                 }
             }
