@@ -7,7 +7,8 @@ mod common;
 use common::hidden::{RateChecks, master_seed};
 use mpmscope::data::{CsvLimits, Dataset, read_csv};
 use mpmscope::detect::{
-    CorrelationStatus, DecorrelationFamily, PaperLimits, PaperReport, PaperSettings, baseline_limits, paper_method,
+    CorrelationStatus, DecorrelationFamily, DetectError, PaperLimits, PaperReport, PaperSettings, baseline_limits,
+    model_predictions, paper_method, paper_method_predicted,
 };
 use mpmscope::ident::SelectionStatus;
 use mpmscope::plant::{Perturbation, Submodel, TfMatrix, ogunnaike_ray, wood_berry};
@@ -105,6 +106,19 @@ fn fir_analyses_of_both_data_sets_reproduce_the_reference_correlations_lags_and_
         let report = analyse(name, &PaperSettings::fir());
         assert_reproduces_reference(&report, &reference(name, "fir"));
     }
+}
+
+#[test]
+fn the_method_given_the_models_prediction_reports_what_it_reports_on_its_own_and_refuses_a_wrong_one() {
+    let (data, model) = (fixture(PAPER_CASE), wood_berry());
+    let ym = model_predictions(&data, &model);
+    for settings in [PaperSettings::arx(), PaperSettings::fir()] {
+        let given = paper_method_predicted(&data, &model, &ym, &settings).expect("the fixture analyses");
+        assert_eq!(given, analyse(PAPER_CASE, &settings));
+    }
+    let short = model_predictions(&data.slice(0..data.n_samples() - 1), &model);
+    let refused = paper_method_predicted(&data, &model, &short, &PaperSettings::arx()).expect_err("one sample short");
+    assert!(matches!(refused, DetectError::Setting { field: "ym", .. }), "{refused:?}");
 }
 
 #[test]

@@ -14,11 +14,12 @@
 
 use crate::data::Dataset;
 use crate::detect::{
-    DecorrelationFamily, DetectError, Localisation, LocaliseSettings, PaperReport, PaperSettings, localise_reporting,
-    paper_method,
+    DecorrelationFamily, DetectError, Localisation, LocaliseSettings, PaperReport, PaperSettings, check_dimensions,
+    localise_reporting, model_predictions, paper_method_predicted,
 };
 use crate::diagnose::{self, Finding, Improvement, diagnose_flagged, improvement};
 use crate::plant::TfMatrix;
+use crate::signal::Signals;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Which method's verdict becomes `flagged` (and so the findings); the others are reported
@@ -86,6 +87,9 @@ pub struct Analysis {
     /// The samples `0..n_identification` estimate the held-out extension; the rest are held
     /// out.
     pub n_identification: usize,
+    /// The model's own prediction of the outputs from the inputs, `ym`, which the residuals
+    /// and the improvement are measured against.
+    pub prediction: Signals,
 }
 
 /// The paper's method's report, or why it could not run on the data.
@@ -93,7 +97,8 @@ pub type PaperOutcome = Result<PaperReport, DetectError>;
 
 /// The three methods, which are independent and read the same data, side by side on the
 /// work-stealing pool (as are the paper's decorrelation sweeps within each method), so that
-/// whichever core is free takes the next piece of work. A panic in a method reaches the
+/// whichever core is free takes the next piece of work (past [`SIDE_BY_SIDE_SAMPLES`], the
+/// paper's method first and then the structured one). A panic in a method reaches the
 /// caller (a job turns it into a failed job). The paper's method has no notion of excluded
 /// samples, so it runs on the longest stretch without any.
 pub fn run_methods(
@@ -103,6 +108,11 @@ pub fn run_methods(
 ) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
     run_methods_with(dataset, model, settings, &PaperSettings::arx(), &|| {})
 }
+
+/// Records up to this long have their methods run side by side. At 10^6 samples one after the
+/// other took the same time (`cargo bench --bench cli`) and 20 MB less; at 50 000 it took a
+/// tenth longer.
+const SIDE_BY_SIDE_SAMPLES: usize = 200_000;
 
 /// [`run_methods`] with the paper's method run with `paper`, once with its ARX decorrelation
 /// models and once with FIR ones; `row_tested` is called as the structured method finishes
@@ -118,10 +128,25 @@ pub fn run_methods_with(
     let fir = PaperSettings { family: DecorrelationFamily::Fir, ..paper.clone() };
     let clean = (dataset.n_excluded() > 0).then(|| dataset.slice(dataset.longest_clean_segment()));
     let paper_data = clean.as_ref().unwrap_or(dataset);
-    let ((arx, fir), structured) = rayon::join(
-        || rayon::join(|| paper_method(paper_data, model, &arx), || paper_method(paper_data, model, &fir)),
-        || localise_reporting(dataset, model, settings, row_tested),
-    );
+    // Both runs of the paper's method take their residuals from the same prediction.
+    let paper = || match check_dimensions(paper_data, model) {
+        Err(error) => (Err(error.clone()), Err(error)),
+        Ok(()) => {
+            let ym = model_predictions(paper_data, model);
+            let run = |settings| paper_method_predicted(paper_data, model, &ym, settings);
+            rayon::join(|| run(&arx), || run(&fir))
+        }
+    };
+    let structured = || localise_reporting(dataset, model, settings, row_tested);
+    // Each method holds several columns as long as the record while it runs, and within each
+    // the work already spreads over the cores: a long record's methods run one after the
+    // other, which bounds the memory by the larger of them at little cost in time.
+    let ((arx, fir), structured) = if dataset.n_samples() > SIDE_BY_SIDE_SAMPLES {
+        let paper = paper();
+        (paper, structured())
+    } else {
+        rayon::join(paper, structured)
+    };
     (structured, arx, fir)
 }
 
@@ -173,6 +198,7 @@ pub fn analyze_reporting(
         Method::Paper(DecorrelationFamily::Arx) => paper_arx.as_ref().map_err(Clone::clone)?.flagged.clone(),
         Method::Paper(DecorrelationFamily::Fir) => paper_fir.as_ref().map_err(Clone::clone)?.flagged.clone(),
     };
+    let prediction = model_predictions(dataset, model);
     let n_identification = ((dataset.n_samples() as f64) * fraction).round() as usize;
     let diagnose_on =
         |samples: usize| diagnose_flagged(dataset, model, &localisation, &flagged, samples, &settings.localise);
@@ -185,6 +211,7 @@ pub fn analyze_reporting(
             let improvement = improvement(
                 dataset,
                 model,
+                &prediction,
                 &held_out_extension,
                 &localisation.noise_models,
                 &localisation.load_steps,
@@ -206,5 +233,6 @@ pub fn analyze_reporting(
         held_out_extension,
         improvement,
         n_identification,
+        prediction,
     })
 }

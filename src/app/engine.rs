@@ -184,12 +184,11 @@ pub fn analysis_report(
     };
     begin(progress, 4);
     let preparation = PreparationDto::new(&prepared.preparation, model).with_offsets(&analysis, model);
-    let nominal = model_predictions(data, model);
     let comparison = diagnose::compare_predictions(
         data,
         model,
         &analysis.held_out_extension,
-        &nominal,
+        &analysis.prediction,
         analysis.improvement.held_out.clone(),
         PREDICTION_POINTS,
     );

@@ -22,5 +22,5 @@ mod paper;
 
 pub use paper::{
     CorrelationStatus, DecorrelationFamily, DecorrelationModel, DecorrelationRole, PaperDelays, PaperLimits,
-    PaperReport, PaperSettings, SubmodelCorrelation, baseline_limits, paper_method,
+    PaperReport, PaperSettings, SubmodelCorrelation, baseline_limits, paper_method, paper_method_predicted,
 };

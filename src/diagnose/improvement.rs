@@ -3,7 +3,7 @@
 use std::ops::Range;
 
 use crate::data::Dataset;
-use crate::detect::{LoadSteps, demeaned_difference, model_predictions};
+use crate::detect::{LoadSteps, demeaned_difference};
 use crate::ident::NoiseModel;
 use crate::plant::{TfMatrix, discretise};
 use crate::signal::{Samples, Signals};
@@ -46,19 +46,19 @@ pub struct Improvement {
     pub outputs: Vec<OutputImprovement>,
 }
 
-/// Residuals of `model`'s own prediction and of `extended`'s compared on the recorded samples
-/// of `held_out`. The extended prediction is the model's corrected by what the extension
-/// changes, `ym + (G_ext − G) u`, so an output whose submodels were left alone keeps exactly
-/// its residual.
+/// Residuals of `model`'s own prediction `before` ([`crate::detect::model_predictions`]) and of `extended`'s
+/// compared on the recorded samples of `held_out`. The extended prediction is the model's
+/// corrected by what the extension changes, `ym + (G_ext − G) u`, so an output whose
+/// submodels were left alone keeps exactly its residual.
 pub fn improvement(
     dataset: &Dataset,
     model: &TfMatrix,
+    before: &Signals,
     extended: &TfMatrix,
     noise_models: &[NoiseModel],
     load_steps: &LoadSteps,
     held_out: Range<usize>,
 ) -> Improvement {
-    let before = model_predictions(dataset, model);
     let after = before.plus(&extension_change(dataset, model, extended));
     // A load step's transient is no more a measurement of the model than a filled-in sample.
     let recorded = load_steps.judged(&dataset.recorded());
@@ -67,7 +67,7 @@ pub fn improvement(
         let residuals = residuals(dataset, prediction, &recorded, &breaks);
         noise_models.iter().map(|noise| noise.innovations(&residuals)).collect::<Vec<_>>()
     };
-    let (innovations_before, innovations_after) = (innovations(&before), innovations(&after));
+    let (innovations_before, innovations_after) = (innovations(before), innovations(&after));
     // Filled-in samples are no measurement to judge a prediction on, and a prediction error
     // whose filter reaches into a gap is no innovation.
     let judged = recorded.within(held_out.clone());

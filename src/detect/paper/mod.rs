@@ -68,19 +68,40 @@ pub fn baseline_limits(baseline: &PaperReport, n_samples: usize) -> Vec<Vec<f64>
     })
 }
 
-/// Runs the paper's partial-correlation analysis of `dataset` against `model`.
+/// Runs the paper's partial-correlation analysis of `dataset` against `model`, whose own
+/// prediction from `u` gives the residuals.
 ///
-/// Checks the shapes and settings first; `ym` is the dataset's or, when it has none, the
-/// model's simulation from `u`. Fails with a [`DetectError`] naming the field when a signal
-/// a decorrelation model needs does not vary over the validation samples or the data are too
-/// short for the largest order.
+/// Checks the shapes and settings first. Fails with a [`DetectError`] naming the field when
+/// a signal a decorrelation model needs does not vary over the validation samples or the data
+/// are too short for the largest order.
 pub fn paper_method(dataset: &Dataset, model: &TfMatrix, settings: &PaperSettings) -> Result<PaperReport, DetectError> {
     check_dimensions(dataset, model)?;
+    paper_method_predicted(dataset, model, &model_predictions(dataset, model), settings)
+}
+
+/// [`paper_method`] given the model's prediction `ym` of `dataset` ([`model_predictions`]),
+/// for callers that run the method more than once on the same data.
+pub fn paper_method_predicted(
+    dataset: &Dataset,
+    model: &TfMatrix,
+    ym: &Signals,
+    settings: &PaperSettings,
+) -> Result<PaperReport, DetectError> {
+    check_dimensions(dataset, model)?;
+    if (ym.n_channels(), ym.n_samples()) != (dataset.n_outputs(), dataset.n_samples()) {
+        let reason = format!(
+            "the prediction has {} outputs of {} samples, the data {} of {}",
+            ym.n_channels(),
+            ym.n_samples(),
+            dataset.n_outputs(),
+            dataset.n_samples()
+        );
+        return Err(DetectError::Setting { field: "ym", reason });
+    }
     let (n_outputs, n_inputs, n_samples) = (dataset.n_outputs(), dataset.n_inputs(), dataset.n_samples());
     settings.validate(n_outputs, n_inputs, n_samples)?;
     let (id_rows, val_rows) = settings.split(n_samples);
     let decorrelator = Decorrelator { settings, id_rows: id_rows.clone(), val_rows: val_rows.clone() };
-    let ym = model_predictions(dataset, model);
     let mut models = Vec::new();
 
     // (a) û^r_j: the part of each input the setpoints explain. Every input has the same
@@ -132,8 +153,6 @@ pub fn paper_method(dataset: &Dataset, model: &TfMatrix, settings: &PaperSetting
     let zero_residual: Vec<bool> = (0..n_outputs)
         .map(|i| is_round_off(&residuals[i], rms(dataset.y.channel(i)).max(rms(ym.channel(i)))))
         .collect();
-    // A long record's prediction is as large as the data: nothing below needs it.
-    drop(ym);
     let status = |i: usize, j: usize| {
         if zero_residual[i] {
             CorrelationStatus::ZeroResidual
