@@ -80,7 +80,7 @@ pub fn improvement(
             let mean = judged.iter().map(|k| y[k]).sum::<f64>() / judged.len().max(1) as f64;
             let spread = judged.iter().map(|k| (y[k] - mean).powi(2)).sum::<f64>() / judged.len().max(1) as f64;
             let (residual_variance_before, residual_variance_after) =
-                (mean_square(&error(&before), &judged), mean_square(&error(&after), &judged));
+                (mean_square(&error(before), &judged), mean_square(&error(&after), &judged));
             let reduction_pct = if residual_variance_before > 0.0 {
                 100.0 * (residual_variance_before - residual_variance_after) / residual_variance_before
             } else {
