@@ -50,13 +50,11 @@ impl BlockedMatrix {
     /// The first `out.len()` rows of `M z`, the same bits as [`Self::product_into`] gives them.
     pub fn leading_product_into(&self, z: &[f64], out: &mut [f64]) {
         debug_assert_eq!(z.len(), self.n_cols);
-        let rows = out.len();
-        out.fill(0.0);
-        for (col, &zc) in z.iter().enumerate() {
-            let at = col * self.padded_rows;
-            for (sum, value) in out.iter_mut().zip(&self.values[at..at + rows]) {
-                *sum += value * zc;
-            }
+        // Each sum stays in a register: the moves are few, and adding into `out` column by
+        // column would wait on a store and a load at every column.
+        for (row, sum) in out.iter_mut().enumerate() {
+            let column_entries = self.values[row..].iter().step_by(self.padded_rows);
+            *sum = column_entries.zip(z).fold(0.0, |acc, (value, zc)| acc + value * zc);
         }
     }
 }
