@@ -245,3 +245,38 @@ async fn a_plot_refuses_a_window_or_size_it_cannot_draw_naming_the_parameter() {
     let missing = app.get("/api/v1/datasets/ds_0000000000000000/plot").await;
     assert_eq!(missing.status, StatusCode::NOT_FOUND, "{}", missing.text());
 }
+
+#[tokio::test]
+async fn a_read_that_waits_answers_as_the_job_ends_and_otherwise_when_its_wait_is_over() {
+    let app = TestApp::new();
+    let rows: String = (0..200).map(|k| format!("1,{},{}\n", k % 7, k % 5)).collect();
+    let dataset_id = upload(&app, &format!("r1,u1,y1\n{rows}")).await;
+    let held =
+        json!({"dataset_id": dataset_id, "model": {"ts": 1, "inputs": [HOLD_INPUT], "submodels": [[{"gain": 1}]]}});
+    let submitted = app.post_json("/api/v1/analyses", &held).await;
+    assert_eq!(submitted.status, StatusCode::ACCEPTED, "{}", submitted.text());
+    let location = submitted.location();
+
+    // Held, the job does not end: the wait runs out and the job comes as it stands.
+    let waited = app.get(&format!("{location}?wait_ms=150")).await;
+    assert_eq!(waited.status, StatusCode::OK, "{}", waited.text());
+    let status = waited.json()["status"].clone();
+    assert!(status == "queued" || status == "running", "{status}");
+
+    // Released while the read waits: the read answers with the ended job, which a read that
+    // did not wait could not have seen (the job was still held when it was asked).
+    let release = tokio::spawn(async {
+        tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+        release_held();
+    });
+    let ended = app.get(&format!("{location}?wait_ms=30000")).await;
+    assert_eq!(ended.status, StatusCode::OK, "{}", ended.text());
+    assert_eq!(ended.json()["status"], "succeeded", "{}", ended.text());
+    release.await.unwrap();
+
+    for query in ["wait_ms=30001", "wait_ms=-1", "wait_ms=soon"] {
+        let refused = app.get(&format!("{location}?{query}")).await;
+        assert_eq!(refused.status, StatusCode::BAD_REQUEST, "{query}: {}", refused.text());
+        assert_eq!(refused.json()["error"]["field"], "wait_ms", "{query}: {}", refused.text());
+    }
+}

@@ -143,6 +143,8 @@ struct Shared {
     available: Condvar,
     /// Progress of the running jobs.
     live: Mutex<HashMap<String, Live>>,
+    /// Counts the jobs that have ended here, so that a reader waiting on one hears at once.
+    ended: tokio::sync::watch::Sender<u64>,
 }
 
 /// A job counts, for health checks.
@@ -180,6 +182,7 @@ impl JobRunner {
             state: Mutex::new(QueueState::default()),
             available: Condvar::new(),
             live: Mutex::new(HashMap::new()),
+            ended: tokio::sync::watch::Sender::new(0),
         });
         let n_workers = workers.max(1);
         let handles = (0..n_workers)
@@ -242,6 +245,11 @@ impl JobRunner {
         drop(state);
         self.shared.available.notify_one();
         Ok(true)
+    }
+
+    /// Changes each time a job ends here (succeeds or fails), from the moment it is called.
+    pub fn job_ends(&self) -> tokio::sync::watch::Receiver<u64> {
+        self.shared.ended.subscribe()
     }
 
     /// The progress of a running job and what it is doing, in words, when it said; `None` when
@@ -371,6 +379,7 @@ fn run(shared: &Arc<Shared>, job: Queued) {
     }
     tracing::debug!(job = %id, elapsed_ms = started.elapsed().as_millis() as u64, "job done");
     lock(&shared.live).remove(&id);
+    shared.ended.send_modify(|ended| *ended += 1);
 }
 
 fn record(result: Result<bool, StoreError>, id: &str) {

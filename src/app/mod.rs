@@ -415,6 +415,11 @@ impl App {
         Ok(row)
     }
 
+    /// Changes each time a job ends (see [`JobRunner::job_ends`]).
+    pub fn job_ends(&self) -> tokio::sync::watch::Receiver<u64> {
+        self.inner.runner.job_ends()
+    }
+
     fn overlay_progress(&self, row: &mut JobRow) {
         if let (JobStatus::Running, Some((progress, stage))) = (row.status, self.inner.runner.progress(&row.id)) {
             (row.progress, row.stage) = (progress, stage);

@@ -20,8 +20,6 @@ export class ApiError extends Error {
   }
 }
 
-const sleep = (/** @type {number} */ ms) => new Promise((resolve) => setTimeout(resolve, ms));
-
 /**
  * @param {string} path under /api/v1, or /healthz and /openapi.json
  * @param {{ method?: string, json?: unknown, body?: BodyInit, text?: boolean }} [options]
@@ -75,19 +73,20 @@ export function jobFailure(job, kind) {
  * @returns {Promise<import('./types.js').Job>}
  */
 export async function waitForJob(kind, id, onProgress) {
-  let delay = 150;
-  for (;;) {
-    const job = await api(`/${kind}/${encodeURIComponent(id)}`);
+  // The first read shows where the job stands at once. The service holds each later one until
+  // the job ends or the wait is over: the end is seen at once, the progress at least this often.
+  for (let wait = 0; ; wait = PROGRESS_EVERY_MS) {
+    const job = await api(`/${kind}/${encodeURIComponent(id)}?wait_ms=${wait}`);
     onProgress?.(job);
     if (DONE_STATES.has(job.status)) {
       if (job.status === 'failed') throw jobFailure(job, kind);
       return job;
     }
-    await sleep(delay);
-    // A poll is a small read; a long job's end noticed a second late is a second lost.
-    delay = Math.min(delay * 1.5, 400);
   }
 }
+
+/** How often a running job's progress is read again, at the longest. */
+const PROGRESS_EVERY_MS = 400;
 
 /**
  * A dataset as its charts draw it: `overview`, the whole record thinned to `points` points per

@@ -643,7 +643,8 @@ try {
   // A long run, so that it is still going when the page reloads: its progress counts samples,
   // and the reloaded page takes the job up again from its address.
   phase = 'reload-simulation';
-  const longRun = 60_000;
+  // Long enough to be running when the page first reads it, however fast the loop gets.
+  const longRun = 200_000;
   await page.click('#tab-sim');
   await page.fill('#sim-n', String(longRun));
   await page.click('#sim-run');
@@ -668,7 +669,7 @@ try {
   check('the resumed simulation\'s data have all its samples', resumedMeta.n_samples === longRun, `${resumedMeta.n_samples} samples`);
 
   // ---------------------------------------------------------------- a long record's charts
-  // 60 000 samples are more than a chart is sent: the page draws the record thinned by the
+  // 200 000 samples are more than a chart is sent: the page draws the record thinned by the
   // service and asks again for each window it is zoomed to, once for all its charts.
   phase = 'long-record-zoom';
   const accepted = await (await fetch(`${base}/api/v1/analyses`, {

@@ -1,10 +1,10 @@
 //! Simulations and analyses: jobs that run in the background. Both kinds are listed, shown,
 //! retried and deleted alike; they differ in what a submission takes and what a job shows.
 
-use super::{ApiState, MAX_NAME_CHARS, TAG_JOBS, blocking, check_length, created, page_bounds};
+use super::{ApiState, MAX_NAME_CHARS, TAG_JOBS, blocking, check_in_range, check_length, created, page_bounds};
 use crate::api::error::{ApiError, ApiJson, ApiQuery};
 use crate::api::wire::*;
-use crate::app::{JobKind, JobRow, store::rfc3339};
+use crate::app::{JobKind, JobRow, JobStatus, store::rfc3339};
 use axum::extract::{Path, State};
 use axum::http::StatusCode;
 use axum::response::Response;
@@ -76,6 +76,41 @@ fn accepted(kind: JobKind, row: &JobRow) -> Response {
     created(StatusCode::ACCEPTED, format!("/api/v1/{collection}/{}", row.id), &body)
 }
 
+/// How long a read of one job may wait for it to end.
+#[derive(Debug, Clone, Copy, serde::Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct JobWait {
+    /// Milliseconds (0–30000, default 0) to hold the answer while the job is queued or
+    /// running: it comes as soon as the job ends, or with the job as it stands once they have
+    /// passed. A client that waits this way hears of the end at once instead of at its next
+    /// poll.
+    #[serde(default)]
+    #[param(minimum = 0, maximum = 30000)]
+    pub wait_ms: usize,
+}
+
+impl JobWait {
+    const MAX_MS: usize = 30_000;
+}
+
+/// The job `id` once it has ended or `wait` has passed, whichever is first.
+async fn job_when_ended(state: &ApiState, kind: JobKind, id: String, wait: JobWait) -> Result<JobRow, ApiError> {
+    check_in_range("wait_ms", wait.wait_ms, 0..=JobWait::MAX_MS)?;
+    let deadline = tokio::time::Instant::now() + std::time::Duration::from_millis(wait.wait_ms as u64);
+    // Subscribed before the first read: an end between the read and the wait is not missed.
+    let mut ends = state.app.job_ends();
+    loop {
+        let (app, job_id) = (state.app.clone(), id.clone());
+        let row = blocking(move || app.job(kind, &job_id)).await?;
+        let ended = !matches!(row.status, JobStatus::Queued | JobStatus::Running);
+        // A runner that has stopped ends no more jobs: the job is answered as it stands.
+        if ended || tokio::time::timeout_at(deadline, ends.changed()).await.map_or(true, |heard| heard.is_err()) {
+            return Ok(row);
+        }
+    }
+}
+
 /// The handlers both kinds of job have alike: the listing, one job's view, a retry and a
 /// delete, each with its path and the doc comments that become its operation's description.
 /// `view` turns a stored row into the kind's view.
@@ -104,12 +139,15 @@ macro_rules! job_handlers {
 
         $(#[$get_doc])*
         #[utoipa::path(
-            get, path = $item_path, tag = TAG_JOBS, params(("id" = String, Path)),
-            responses((status = 200, body = $view), (status = 404, body = ErrorBody))
+            get, path = $item_path, tag = TAG_JOBS, params(("id" = String, Path), JobWait),
+            responses((status = 200, body = $view), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody))
         )]
-        pub async fn $get(State(state): State<ApiState>, Path(id): Path<String>) -> Result<axum::Json<$view>, ApiError> {
-            let row = blocking(move || state.app.job($kind, &id)).await?;
-            Ok(axum::Json($to_view(row)?))
+        pub async fn $get(
+            State(state): State<ApiState>,
+            Path(id): Path<String>,
+            ApiQuery(wait): ApiQuery<JobWait>,
+        ) -> Result<axum::Json<$view>, ApiError> {
+            Ok(axum::Json($to_view(job_when_ended(&state, $kind, id, wait).await?)?))
         }
 
         $(#[$retry_doc])*
