@@ -63,37 +63,40 @@ pub fn improvement(
     // A load step's transient is no more a measurement of the model than a filled-in sample.
     let recorded = load_steps.judged(&dataset.recorded());
     let breaks = load_steps.level_breaks();
-    let innovations = |prediction: &Signals| {
+    let innovation_rows: Vec<Samples> =
+        noise_models.iter().map(|noise| noise.innovation_rows(&recorded).within(held_out.clone())).collect();
+    // Each output's mean square innovation on its held-out rows; the innovations themselves,
+    // a column as long as the record per output, are dropped as each is summed.
+    let prediction_errors = |prediction: &Signals| {
         let residuals = residuals(dataset, prediction, &recorded, &breaks);
-        noise_models.iter().map(|noise| noise.innovations(&residuals)).collect::<Vec<_>>()
+        noise_models
+            .iter()
+            .zip(&innovation_rows)
+            .map(|(noise, rows)| {
+                let innovations = noise.innovations(&residuals);
+                mean_square(rows, |k| innovations[k])
+            })
+            .collect::<Vec<_>>()
     };
-    let (innovations_before, innovations_after) = (innovations(before), innovations(&after));
+    let (prediction_errors_before, prediction_errors_after) = (prediction_errors(before), prediction_errors(&after));
     // Filled-in samples are no measurement to judge a prediction on, and a prediction error
     // whose filter reaches into a gap is no innovation.
     let judged = recorded.within(held_out.clone());
-    let mean_square =
-        |x: &[f64], rows: &Samples| rows.iter().map(|k| x[k] * x[k]).sum::<f64>() / rows.len().max(1) as f64;
     let outputs = (0..dataset.n_outputs())
         .map(|i| {
             let y = dataset.y.channel(i);
-            let error = |ym: &Signals| y.iter().zip(ym.channel(i)).map(|(a, b)| a - b).collect::<Vec<f64>>();
+            let (before, after) = (before.channel(i), after.channel(i));
             let mean = judged.iter().map(|k| y[k]).sum::<f64>() / judged.len().max(1) as f64;
             let spread = judged.iter().map(|k| (y[k] - mean).powi(2)).sum::<f64>() / judged.len().max(1) as f64;
             let (residual_variance_before, residual_variance_after) =
-                (mean_square(&error(before), &judged), mean_square(&error(&after), &judged));
+                (mean_square(&judged, |k| y[k] - before[k]), mean_square(&judged, |k| y[k] - after[k]));
             let reduction_pct = if residual_variance_before > 0.0 {
                 100.0 * (residual_variance_before - residual_variance_after) / residual_variance_before
             } else {
                 0.0
             };
             let ppe = |v: f64| if spread > 0.0 { 100.0 * v / spread } else { f64::NAN };
-            let innovation_rows =
-                noise_models.get(i).map(|noise| noise.innovation_rows(&recorded).within(held_out.clone()));
-            let prediction_error = |innovations: &[Vec<f64>]| match (innovations.get(i), &innovation_rows) {
-                (Some(e), Some(rows)) => mean_square(e, rows),
-                _ => f64::NAN,
-            };
-            let change: Vec<f64> = after.channel(i).iter().zip(before.channel(i)).map(|(a, b)| a - b).collect();
+            let prediction_error = |errors: &[f64]| errors.get(i).copied().unwrap_or(f64::NAN);
             OutputImprovement {
                 output: i + 1,
                 residual_variance_before,
@@ -101,14 +104,19 @@ pub fn improvement(
                 reduction_pct,
                 ppe_before: ppe(residual_variance_before),
                 ppe_after: ppe(residual_variance_after),
-                model_error_variance: mean_square(&change, &judged),
+                model_error_variance: mean_square(&judged, |k| after[k] - before[k]),
                 disturbance_noise_variance: residual_variance_after,
-                prediction_error_variance_before: prediction_error(&innovations_before),
-                prediction_error_variance_after: prediction_error(&innovations_after),
+                prediction_error_variance_before: prediction_error(&prediction_errors_before),
+                prediction_error_variance_after: prediction_error(&prediction_errors_after),
             }
         })
         .collect();
     Improvement { held_out, outputs }
+}
+
+/// The mean of `x(k)²` over `rows` (zero when there are none).
+fn mean_square(rows: &Samples, x: impl Fn(usize) -> f64) -> f64 {
+    rows.iter().map(|k| x(k) * x(k)).sum::<f64>() / rows.len().max(1) as f64
 }
 
 /// Every output's residual `y − prediction` less its level on the `recorded` samples between

@@ -72,7 +72,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         }
         let mut free_target = Cow::Borrowed(&problem.target[..horizon]);
         for j in (0..n).filter(|&j| freedom[j] == Freedom::Fixed) {
-            for (t, x) in free_target.to_mut().iter_mut().zip(problem.held_response(j)) {
+            for (t, x) in free_target.to_mut().iter_mut().zip(&problem.held_response(j, horizon)) {
                 *t -= x;
             }
         }
@@ -357,7 +357,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         }
         for j in 0..self.freedom.len() {
             if self.freedom[j] == Freedom::Fixed {
-                for (p, x) in prediction.iter_mut().zip(self.problem.held_response(j)) {
+                for (p, x) in prediction.iter_mut().zip(&self.problem.held_response(j, n_all)) {
                     *p += x;
                 }
                 continue;

@@ -113,9 +113,6 @@ pub struct RowProblem<'a> {
     /// fit of this problem (the free fit and each restricted one): they depend only on the
     /// submodel and the grid point. One problem is fitted with one `RowFitSettings`.
     start_grid: OnceCell<Vec<InputGrid>>,
-    /// The model's own response of each input over every sample, computed on first use: what
-    /// a held submodel contributes.
-    held: Vec<OnceCell<Vec<f64>>>,
     /// Samples at which the row's level may jump (a load that steps), in increasing order:
     /// each adds a level, estimated with the gains.
     level_breaks: Vec<usize>,
@@ -133,7 +130,6 @@ impl<'a> RowProblem<'a> {
         u: &'a Signals,
         rows: impl Into<Samples>,
     ) -> Self {
-        let held = (0..model.n_inputs()).map(|_| OnceCell::new()).collect();
         Self {
             model,
             output,
@@ -142,7 +138,6 @@ impl<'a> RowProblem<'a> {
             rows: rows.into(),
             structure: model,
             start_grid: OnceCell::new(),
-            held,
             level_breaks: Vec::new(),
             level_columns: OnceCell::new(),
         }
@@ -223,10 +218,11 @@ impl<'a> RowProblem<'a> {
         total
     }
 
-    /// The model's own submodel `j` driven by the whole input `u_j`.
-    fn held_response(&self, j: usize) -> &[f64] {
-        self.held[j]
-            .get_or_init(|| submodel_response(self.model.submodel(self.output, j), self.model.ts(), self.u.channel(j)))
+    /// The model's own submodel `j` driven by the input `u_j` over its first `horizon` samples.
+    /// It is simulated again for each fit rather than kept: on a long record each kept
+    /// response is a column as long as the record, per held input and row.
+    fn held_response(&self, j: usize, horizon: usize) -> Vec<f64> {
+        submodel_response(self.model.submodel(self.output, j), self.model.ts(), &self.u.channel(j)[..horizon])
     }
 }
 
@@ -318,6 +314,8 @@ impl RowProblem<'_> {
         // the problem is nearly linear: a Gauss–Newton step or two on all rows finishes it, and
         // the RSS every test uses is the full data's at the full data's optimum.
         let start = best.perturbations();
+        // Its columns go before the polish allocates its own, as long as the record.
+        drop(best);
         let mut polished = FitState::new(self, freedom, Some(&start), self.rows.clone(), n_params, None);
         polished.levenberg_marquardt(settings);
         Ok(polished.finish(n_params))
