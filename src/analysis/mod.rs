@@ -128,20 +128,22 @@ pub fn run_methods_with(
     let fir = PaperSettings { family: DecorrelationFamily::Fir, ..paper.clone() };
     let clean = (dataset.n_excluded() > 0).then(|| dataset.slice(dataset.longest_clean_segment()));
     let paper_data = clean.as_ref().unwrap_or(dataset);
+    // Each method holds several columns as long as the record while it runs, and within each
+    // the work already spreads over the cores: a long record's methods (and the paper's two
+    // runs) go one after the other, which bounds the memory by the largest of them at little
+    // cost in time.
+    let one_at_a_time = dataset.n_samples() > SIDE_BY_SIDE_SAMPLES;
     // Both runs of the paper's method take their residuals from the same prediction.
     let paper = || match check_dimensions(paper_data, model) {
         Err(error) => (Err(error.clone()), Err(error)),
         Ok(()) => {
             let ym = model_predictions(paper_data, model);
             let run = |settings| paper_method_predicted(paper_data, model, &ym, settings);
-            rayon::join(|| run(&arx), || run(&fir))
+            if one_at_a_time { (run(&arx), run(&fir)) } else { rayon::join(|| run(&arx), || run(&fir)) }
         }
     };
     let structured = || localise_reporting(dataset, model, settings, row_tested);
-    // Each method holds several columns as long as the record while it runs, and within each
-    // the work already spreads over the cores: a long record's methods run one after the
-    // other, which bounds the memory by the larger of them at little cost in time.
-    let ((arx, fir), structured) = if dataset.n_samples() > SIDE_BY_SIDE_SAMPLES {
+    let ((arx, fir), structured) = if one_at_a_time {
         let paper = paper();
         (paper, structured())
     } else {
