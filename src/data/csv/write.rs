@@ -62,16 +62,16 @@ fn write_rows(
     groups: &[(ChannelKind, &Signals)],
     rows: Range<usize>,
 ) -> io::Result<()> {
-    let mut buffer = ryu::Buffer::new();
+    let mut text = NumberText::default();
     for k in rows {
         match dataset.time_base {
             TimeBase::Timestamp => write_timestamp(out, dataset.time[k])?,
-            TimeBase::Index | TimeBase::Number => write_number(out, &mut buffer, dataset.time[k])?,
+            TimeBase::Index | TimeBase::Number => out.write_all(text.format(dataset.time[k]).as_bytes())?,
         }
         for (_, signals) in groups {
             for channel in signals.channels() {
                 out.write_all(b",")?;
-                write_number(out, &mut buffer, channel[k])?;
+                out.write_all(text.format(channel[k]).as_bytes())?;
             }
         }
         out.write_all(b"\n")?;
@@ -95,17 +95,28 @@ fn write_timestamp<W: Write>(out: &mut W, seconds: f64) -> io::Result<()> {
     write!(out, "{timestamp}")
 }
 
-/// Whole numbers as integers (`3`, not `3.0`), everything else in ryu's shortest round-trip
-/// form; `-0` keeps its sign so that the round trip is exact; NaN (a missing sample) as an
-/// empty cell.
-fn write_number<W: Write>(out: &mut W, buffer: &mut ryu::Buffer, value: f64) -> io::Result<()> {
-    if value.is_nan() {
-        return Ok(());
-    }
-    // Below 2^53 every whole f64 is an exact i64 and prints back to itself.
-    if value.fract() == 0.0 && value.abs() < 9.007_199_254_740_992e15 && !(value == 0.0 && value.is_sign_negative()) {
-        write!(out, "{}", value as i64)
-    } else {
-        out.write_all(buffer.format(value).as_bytes())
+/// Where a number's text is made: whole numbers as integers (`3`, not `3.0`), everything else
+/// in ryu's shortest round-trip form; `-0` keeps its sign so that the round trip is exact; NaN
+/// (a missing sample) as an empty cell.
+#[derive(Default)]
+struct NumberText {
+    shortest: ryu::Buffer,
+    whole: itoa::Buffer,
+}
+
+impl NumberText {
+    fn format(&mut self, value: f64) -> &str {
+        if value.is_nan() {
+            return "";
+        }
+        // Below 2^53 every whole f64 is an exact i64 and prints back to itself. The cast's
+        // round trip tells a whole number without a call to `trunc`, which the baseline x86-64
+        // target makes a function call, once per cell.
+        let whole = value.abs() < 9.007_199_254_740_992e15 && (value as i64) as f64 == value;
+        if whole && !(value == 0.0 && value.is_sign_negative()) {
+            self.whole.format(value as i64)
+        } else {
+            self.shortest.format(value)
+        }
     }
 }
