@@ -174,6 +174,20 @@ fn writing_then_reading_is_lossless() {
     assert_eq!(to_csv_string(&back), text);
 }
 
+proptest::proptest! {
+    /// Every finite f64, whole or not, tiny or past 2^53, reads back to its own bits.
+    #[test]
+    fn any_finite_value_reads_back_to_its_own_bits(values in proptest::collection::vec(proptest::num::f64::NORMAL | proptest::num::f64::SUBNORMAL | proptest::num::f64::ZERO, 2..40)) {
+        let n = values.len();
+        let y = Signals::from_channels(vec![values.clone()]).unwrap();
+        let data = Dataset::new(None, Signals::zeros(1, n), Signals::zeros(1, n), y, None).unwrap();
+        let back = read(&to_csv_string(&data)).unwrap();
+        for (a, b) in back.y.channel(0).iter().zip(&values) {
+            proptest::prop_assert_eq!(a.to_bits(), b.to_bits());
+        }
+    }
+}
+
 #[test]
 fn the_reference_fixture_reads_and_survives_a_round_trip() {
     let text = include_str!("../../../tests/fixtures/baseline_no_mismatch.csv");

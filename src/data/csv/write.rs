@@ -96,11 +96,12 @@ fn write_timestamp<W: Write>(out: &mut W, seconds: f64) -> io::Result<()> {
 }
 
 /// Where a number's text is made: whole numbers as integers (`3`, not `3.0`), everything else
-/// in ryu's shortest round-trip form; `-0` keeps its sign so that the round trip is exact; NaN
-/// (a missing sample) as an empty cell.
+/// in the shortest form that reads back to the same f64 (zmij's, the form serde_json gives the
+/// reports, a positive exponent as `1e+16`); `-0` keeps its sign so that the round trip is
+/// exact; NaN (a missing sample) as an empty cell.
 #[derive(Default)]
 struct NumberText {
-    shortest: ryu::Buffer,
+    shortest: zmij::Buffer,
     whole: itoa::Buffer,
 }
 
