@@ -205,8 +205,10 @@ impl<'m> Markers<'m> {
     }
 
     /// The cell (trimmed) is empty, `NaN` or one of the markers.
-    fn matches(&self, text: &str) -> bool {
-        text.is_empty() || text.eq_ignore_ascii_case("nan") || self.texts.iter().any(|m| m.eq_ignore_ascii_case(text))
+    fn matches(&self, cell: &[u8]) -> bool {
+        cell.is_empty()
+            || cell.eq_ignore_ascii_case(b"nan")
+            || self.texts.iter().any(|m| m.as_bytes().eq_ignore_ascii_case(cell))
     }
 }
 
@@ -218,29 +220,35 @@ fn parse_cell(cell: &[u8], line: u64, column: &str, markers: &Markers<'_>) -> Re
         value: String::from_utf8_lossy(cell).into_owned(),
         markers: markers.given.0.join(", "),
     };
-    let text = std::str::from_utf8(cell).map_err(|_| not_numeric())?;
-    if markers.matches(text) {
+    if markers.matches(cell) {
         return Ok(f64::NAN);
     }
-    let value: f64 = text.parse().map_err(|_| not_numeric())?;
+    let value = parse_number(cell).ok_or_else(not_numeric)?;
     if value.is_finite() {
         Ok(value)
     } else {
-        Err(CsvError::NotFinite { line, column: column.to_string(), value: text.to_string() })
+        Err(CsvError::NotFinite { line, column: column.to_string(), value: String::from_utf8_lossy(cell).into_owned() })
     }
+}
+
+/// `cell` as a number, read as `str::parse::<f64>` reads it (the tests hold the two to the same
+/// answers), from the bytes themselves: reading a file's cells took about twice as long
+/// through the UTF-8 check and the standard parser.
+fn parse_number(cell: &[u8]) -> Option<f64> {
+    fast_float2::parse(cell).ok()
 }
 
 /// A time: a number, or an ISO 8601 timestamp as Unix seconds; `base` is set by the first row
 /// and every later row must be of the same kind.
 fn parse_time(cell: &[u8], line: u64, column: &str, base: &mut Option<TimeBase>) -> Result<f64, CsvError> {
-    let text = std::str::from_utf8(cell).unwrap_or_default();
-    let number = || text.parse::<f64>().ok().filter(|v| v.is_finite());
+    let number = || parse_number(cell).filter(|v| v.is_finite());
+    let timestamp = || parse_timestamp(std::str::from_utf8(cell).unwrap_or_default());
     let (value, found) = match *base {
         Some(TimeBase::Index | TimeBase::Number) => (number(), None),
-        Some(TimeBase::Timestamp) => (parse_timestamp(text), None),
+        Some(TimeBase::Timestamp) => (timestamp(), None),
         None => match number() {
             Some(value) => (Some(value), Some(TimeBase::Number)),
-            None => (parse_timestamp(text), Some(TimeBase::Timestamp)),
+            None => (timestamp(), Some(TimeBase::Timestamp)),
         },
     };
     let expected = match base.or(found) {

@@ -175,6 +175,18 @@ fn writing_then_reading_is_lossless() {
 }
 
 proptest::proptest! {
+    /// A cell reads as the standard parser reads its text: the same value, or no number.
+    #[test]
+    fn a_cell_reads_as_the_standard_parser_reads_it(cell in "[0-9.eE+\\-naifINFty_x ]{1,14}") {
+        let expected = cell.parse::<f64>().ok();
+        let found = parse_number(cell.as_bytes());
+        let same = match (expected, found) {
+            (Some(a), Some(b)) => a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+            (a, b) => a.is_none() && b.is_none(),
+        };
+        proptest::prop_assert!(same, "{cell:?}: {expected:?} against {found:?}");
+    }
+
     /// Every finite f64, whole or not, tiny or past 2^53, reads back to its own bits.
     #[test]
     fn any_finite_value_reads_back_to_its_own_bits(values in proptest::collection::vec(proptest::num::f64::NORMAL | proptest::num::f64::SUBNORMAL | proptest::num::f64::ZERO, 2..40)) {
