@@ -7,11 +7,13 @@
 //!   polling until the report is stored, several clients at once;
 //! - the median time to upload (parse and store) a 10^6-row CSV;
 //! - the median time from the start of that upload to the analysis's report in the client's
-//!   hands: upload, submit, poll until it succeeded, the report read.
+//!   hands: upload, submit, poll until it succeeded, the report read;
+//! - the median time from submitting a 10^6-sample simulation of the paper's case to its
+//!   stored dataset, heard of as the dashboard hears of it (a read that waits for the end).
 //!
 //! The clients run on the same two cores as the server, so the throughput is that of the whole
-//! exchange, not of the server alone. `-- throughput`, `-- upload` or `-- analysis` runs one
-//! part (for profiling).
+//! exchange, not of the server alone. `-- throughput`, `-- upload`, `-- analysis` or
+//! `-- simulation` runs one part (for profiling).
 
 use mpmscope::api::{ServeSettings, Server};
 use mpmscope::data::write_csv;
@@ -94,6 +96,45 @@ impl Running {
             }
         }
     }
+
+    /// Submits a simulation of the paper's case (G11's gain 30 % high in the model) and waits
+    /// for its dataset with reads that wait for the end, as the dashboard does.
+    async fn simulate(&self, samples: usize) {
+        let request = json!({
+            "plant": "wood-berry",
+            "mismatches": [{"submodel": "G11", "gain": 0.7692}],
+            "n_samples": samples,
+            "seed": 7,
+        });
+        let response = self
+            .client
+            .post(format!("{}/api/v1/simulations", self.base))
+            .json(&request)
+            .send()
+            .await
+            .expect("the server answers");
+        assert_eq!(response.status(), reqwest::StatusCode::ACCEPTED, "simulation accepted");
+        let location = response.headers()["location"].to_str().expect("ASCII").to_string();
+        loop {
+            let job: Value = self
+                .client
+                .get(format!("{}{location}?wait_ms=10000", self.base))
+                .send()
+                .await
+                .expect("the server answers")
+                .json()
+                .await
+                .expect("JSON");
+            match job["status"].as_str() {
+                Some("succeeded") => {
+                    assert!(job["dataset_id"].is_string(), "a finished simulation names its dataset");
+                    return;
+                }
+                Some("failed") => panic!("simulation {location} failed"),
+                _ => {}
+            }
+        }
+    }
 }
 
 /// A record of `samples` samples of the paper's case (G11's gain 20 % low in the model) from
@@ -137,6 +178,10 @@ async fn main() {
         if runs("analysis") {
             large_analysis(&running, csv);
         }
+    }
+    if runs("simulation") {
+        let whole = median(3, || block_on(running.simulate(1_000_000)));
+        println!("  simulation of 10^6 samples to its stored dataset, median of 3: {:>7.3} s", whole.as_secs_f64());
     }
     stop.send(()).expect("the server is still running");
     task.await.expect("the server task ends").expect("the server stops cleanly");
