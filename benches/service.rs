@@ -59,16 +59,13 @@ impl Running {
         body["id"].as_str().expect("a dataset id").to_string()
     }
 
-    /// Uploads, submits the analysis (retrying after a 503) and waits for its report; reads
-    /// the flagged submodels as a client would, without building a tree of the whole report.
-    async fn upload_and_analyse(&self, csv: String) -> Vec<String> {
-        let dataset_id = self.upload(csv).await;
-        let request = json!({"dataset_id": dataset_id, "model": "wood-berry"});
-        let location = loop {
+    /// Submits a job to `path` (again after a 503) and returns where it can be read.
+    async fn submit(&self, path: &str, request: &Value) -> String {
+        loop {
             let response = self
                 .client
-                .post(format!("{}/api/v1/analyses", self.base))
-                .json(&request)
+                .post(format!("{}{path}", self.base))
+                .json(request)
                 .send()
                 .await
                 .expect("the server answers");
@@ -76,19 +73,25 @@ impl Running {
                 tokio::time::sleep(Duration::from_millis(5)).await;
                 continue;
             }
-            assert_eq!(response.status(), reqwest::StatusCode::ACCEPTED, "analysis accepted");
-            break response.headers()["location"].to_str().expect("ASCII").to_string();
-        };
+            assert_eq!(response.status(), reqwest::StatusCode::ACCEPTED, "job accepted at {path}");
+            return response.headers()["location"].to_str().expect("ASCII").to_string();
+        }
+    }
+
+    /// The JSON at `path`.
+    async fn read<T: serde::de::DeserializeOwned>(&self, path: &str) -> T {
+        let response = self.client.get(format!("{}{path}", self.base)).send().await.expect("the server answers");
+        response.json().await.expect("JSON")
+    }
+
+    /// Uploads, submits the analysis and waits for its report; reads
+    /// the flagged submodels as a client would, without building a tree of the whole report.
+    async fn upload_and_analyse(&self, csv: String) -> Vec<String> {
+        let dataset_id = self.upload(csv).await;
+        let request = json!({"dataset_id": dataset_id, "model": "wood-berry"});
+        let location = self.submit("/api/v1/analyses", &request).await;
         loop {
-            let view: View = self
-                .client
-                .get(format!("{}{location}", self.base))
-                .send()
-                .await
-                .expect("the server answers")
-                .json()
-                .await
-                .expect("JSON");
+            let view: View = self.read(&location).await;
             match (view.status.as_str(), view.report) {
                 ("succeeded", Some(report)) => return report.flagged,
                 ("failed", _) => panic!("analysis {location} failed"),
@@ -106,25 +109,9 @@ impl Running {
             "n_samples": samples,
             "seed": 7,
         });
-        let response = self
-            .client
-            .post(format!("{}/api/v1/simulations", self.base))
-            .json(&request)
-            .send()
-            .await
-            .expect("the server answers");
-        assert_eq!(response.status(), reqwest::StatusCode::ACCEPTED, "simulation accepted");
-        let location = response.headers()["location"].to_str().expect("ASCII").to_string();
+        let location = self.submit("/api/v1/simulations", &request).await;
         loop {
-            let job: Value = self
-                .client
-                .get(format!("{}{location}?wait_ms=10000", self.base))
-                .send()
-                .await
-                .expect("the server answers")
-                .json()
-                .await
-                .expect("JSON");
+            let job: Value = self.read(&format!("{location}?wait_ms=10000")).await;
             match job["status"].as_str() {
                 Some("succeeded") => {
                     assert!(job["dataset_id"].is_string(), "a finished simulation names its dataset");
