@@ -94,7 +94,7 @@ pub(crate) struct PlanCheck {
     leading: usize,
     /// `‖M_r‖₁` of each row.
     row_norms: Vec<f64>,
-    /// The `z` of the last full product that passed.
+    /// The `z` of the last full product.
     reference: Vec<f64>,
     /// How far (∞-norm) `z` may be from `reference` with every row still within its bounds; 0
     /// until a full product passes.
@@ -137,6 +137,7 @@ impl PlanCheck {
             violated |= (v < l) | (v > h);
         }
         self.reach = if violated { 0.0 } else { self.reach_from(z) };
+        self.reference.copy_from_slice(z);
         !violated
     }
 
@@ -144,7 +145,7 @@ impl PlanCheck {
     /// more than the rounding of the two products it compares (each within `n ε ‖M_r‖₁ ‖z‖∞`
     /// for `n` columns; the reach is at most `‖z‖∞`, so `‖z‖∞` at most doubles within it), so
     /// that what the bound calls feasible the full product would have too.
-    fn reach_from(&mut self, z: &[f64]) -> f64 {
+    fn reach_from(&self, z: &[f64]) -> f64 {
         let scale = z.iter().fold(0.0, |m: f64, v| m.max(v.abs()));
         let rounding = 4.0 * z.len() as f64 * f64::EPSILON;
         let rows = self.w.iter().zip(&self.lo).zip(&self.hi).zip(&self.row_norms);
@@ -154,7 +155,6 @@ impl PlanCheck {
                 if norm == 0.0 { f64::INFINITY } else { slack / norm }
             })
             .fold(scale, f64::min);
-        self.reference.copy_from_slice(z);
         reach.max(0.0)
     }
 
