@@ -10,7 +10,7 @@
 
 mod common;
 
-use common::hidden::{Draw, Kinds, RateChecks, draw_set_seed, draws, master_seed, size_is_right};
+use common::hidden::{Draw, Kinds, RateChecks, draw_set_seed, draws, master_seed, pct, size_is_right};
 use mpmscope::analysis::{AnalysisSettings, analyze};
 use mpmscope::plant::wood_berry;
 use rayon::prelude::*;
@@ -47,6 +47,9 @@ struct Score {
     affected_small_reduction: usize,
     unaffected: usize,
     unaffected_worse: usize,
+    /// Each hidden effect's cause, and whether it was located, its cause named first and its
+    /// size right: the rates by kind are printed.
+    effects: Vec<(&'static str, [bool; 3])>,
 }
 
 fn score(draw: &Draw) -> Score {
@@ -61,8 +64,10 @@ fn score(draw: &Draw) -> Score {
     for ((i, j), hidden) in &draw.hidden {
         let Some(finding) = analysis.findings.iter().find(|f| (f.output, f.input) == (*i, *j)) else {
             println!("not located: {hidden:?} at G{}{} (seed {})", i + 1, j + 1, draw.seed);
+            s.effects.push((hidden.cause(), [false; 3]));
             continue;
         };
+        let (cause_before, size_before) = (s.cause_right, s.size_right);
         let pmr = finding.pmr.as_ref().expect("every finding has its frequency-domain reading");
         s.pmr_agrees += usize::from(pmr.causes.first().map(|c| c.as_str()) == Some(hidden.cause()));
         if finding.causes.first().map(|c| c.as_str()) == Some(hidden.cause()) {
@@ -81,6 +86,7 @@ fn score(draw: &Draw) -> Score {
         } else {
             println!("size: hidden {hidden:?}, estimate {:?} (seed {})", finding.estimate, draw.seed);
         }
+        s.effects.push((hidden.cause(), [true, s.cause_right > cause_before, s.size_right > size_before]));
     }
     let affected: Vec<usize> = draw.hidden.iter().map(|((i, _), _)| *i).collect();
     for out in &analysis.improvement.outputs {
@@ -153,6 +159,18 @@ fn diagnosis_names_the_hidden_cause_estimates_its_size_and_the_extension_explain
         unaffected,
         UNAFFECTED_WORSE_RATE,
     );
+    for kind in ["gain", "time_constant", "delay", "dynamics"] {
+        let of_kind: Vec<[bool; 3]> =
+            scores.iter().flat_map(|s| &s.effects).filter(|(cause, _)| *cause == kind).map(|(_, r)| *r).collect();
+        let rate = |k: usize| pct(of_kind.iter().filter(|r| r[k]).count(), of_kind.len());
+        println!(
+            "  {kind:<14} {:>3} effects: located {:5.1} %, cause named first {:5.1} %, size right {:5.1} %",
+            of_kind.len(),
+            rate(0),
+            rate(1),
+            rate(2)
+        );
+    }
     checks.assert_all();
 }
 

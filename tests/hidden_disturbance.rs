@@ -189,6 +189,15 @@ struct Score {
     undecided: usize,
     claimed_improvement_pct: f64,
     extended_is_model: bool,
+    /// Per kind of hidden change ([`KINDS`]): effects, located, first cause right, size right.
+    by_kind: [[usize; 4]; 4],
+}
+
+/// The kinds of hidden change, as [`Hidden::cause`] names them, in the order rates are printed.
+const KINDS: [&str; 4] = ["gain", "time_constant", "delay", "dynamics"];
+
+fn kind_index(hidden: &Hidden) -> usize {
+    KINDS.iter().position(|k| *k == hidden.cause()).expect("every hidden change is of a listed kind")
 }
 
 fn score(draw: &Draw, model: &TfMatrix, analysis: &Analysis) -> Score {
@@ -224,11 +233,16 @@ fn score(draw: &Draw, model: &TfMatrix, analysis: &Analysis) -> Score {
         if analysis.localisation.tests[*i][*j].verdict == Verdict::CannotTell {
             s.undecided += 1;
         }
+        let kind = &mut s.by_kind[kind_index(hidden)];
+        kind[0] += 1;
         let Some(finding) = analysis.findings.iter().find(|f| (f.output, f.input) == (*i, *j)) else { continue };
-        if finding.causes.first().map(|c| c.as_str()) == Some(hidden.cause()) {
-            s.cause_right += 1;
+        let cause_right = finding.causes.first().map(|c| c.as_str()) == Some(hidden.cause());
+        let size_right = size_is_right(hidden, model.submodel(*i, *j), &finding.estimate);
+        for (tally, counts) in kind[1..].iter_mut().zip([true, cause_right, size_right]) {
+            *tally += usize::from(counts);
         }
-        s.size_right += usize::from(size_is_right(hidden, model.submodel(*i, *j), &finding.estimate));
+        s.cause_right += usize::from(cause_right);
+        s.size_right += usize::from(size_right);
     }
     s
 }
@@ -263,6 +277,7 @@ struct Rates {
     undecided: usize,
     clean_improvements: Vec<f64>,
     clean_extended_is_model: usize,
+    by_kind: [[usize; 4]; 4],
 }
 
 /// The least rates a set of draws must reach (percentages; false alarms as a share).
@@ -327,6 +342,30 @@ impl Rates {
         self.undecided += other.undecided;
         self.clean_improvements.extend_from_slice(&other.clean_improvements);
         self.clean_extended_is_model += other.clean_extended_is_model;
+        self.add_kinds(&other.by_kind);
+    }
+
+    fn add_kinds(&mut self, by_kind: &[[usize; 4]; 4]) {
+        for (ours, theirs) in self.by_kind.iter_mut().flatten().zip(by_kind.iter().flatten()) {
+            *ours += theirs;
+        }
+    }
+
+    /// One line per kind of hidden change: located, first cause right and size right.
+    fn kinds_summary(&self) -> String {
+        KINDS
+            .iter()
+            .zip(&self.by_kind)
+            .map(|(kind, [effects, located, cause, size])| {
+                format!(
+                    "  {kind:<14} {effects:>3} effects: located {:>5.1} %, cause {:>5.1} %, size {:>5.1} %",
+                    pct(*located, *effects),
+                    pct(*cause, *effects),
+                    pct(*size, *effects)
+                )
+            })
+            .collect::<Vec<_>>()
+            .join("\n")
     }
 }
 
@@ -370,6 +409,7 @@ fn study(category: &Category, master: u64, per_kind: usize) -> Rates {
         r.cause_right += s.cause_right;
         r.size_right += s.size_right;
         r.undecided += s.undecided;
+        r.add_kinds(&s.by_kind);
     }
     r
 }
@@ -434,6 +474,7 @@ fn verdicts_hold_under_coloured_noise_and_unmeasured_feed_disturbances() {
         pooled.add(&r);
     }
     println!("{:<28} {}", "pooled (asserted)", pooled.summary());
+    println!("{}", pooled.kinds_summary());
     // The targets, on the pooled draws. False alarms: at most 3.1 % of the clean draws
     // (5 of 160); at the design's 1 %, six or more happen on about one master seed in 170.
     pooled.check(
