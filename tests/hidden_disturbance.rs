@@ -484,3 +484,28 @@ fn verdicts_hold_under_coloured_noise_and_unmeasured_feed_disturbances() {
     );
     assert!(failures.is_empty(), "{failures:?}");
 }
+
+/// A draw of the study (seed 7770001) that the start grid once got wrong: both submodels of
+/// row 1 are wrong, the loop swings hard, and a time constant 1.3 times the model's, halfway
+/// between grid points a factor of 2 apart, was matched better by two samples of dead time;
+/// the iteration from there stopped in another minimum and both sizes came out wrong.
+#[test]
+fn two_wrong_submodels_of_a_row_in_a_swinging_loop_get_their_causes_and_sizes() {
+    let draw = Draw {
+        three_by_three: false,
+        load: Load::None,
+        through_reflux: false,
+        colour: Some(0.9162350316203448),
+        gaps: false,
+        noise_scale: 1.0,
+        hold: 177,
+        n_samples: 3154,
+        hidden: vec![((0, 0), Hidden::Delay(4.0)), ((0, 1), Hidden::TimeConstant(1.305117070669919))],
+        seed: 317251,
+    };
+    let (model, dataset) = draw.simulate();
+    let analysis = analyze(&dataset, &model, &AnalysisSettings::default()).expect("the draw analyses");
+    let score = score(&draw, &model, &analysis);
+    assert!(score.exact, "flagged {:?}", analysis.flagged);
+    assert_eq!((score.cause_right, score.size_right), (2, 2), "{:#?}", analysis.findings);
+}

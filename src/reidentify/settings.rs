@@ -7,7 +7,10 @@ use std::ops::Range;
 pub struct RowFitSettings {
     /// Added dead times tried (in samples) when looking for a start point.
     pub delay_grid_samples: Range<i32>,
-    /// Time-constant factors tried when looking for a start point.
+    /// Time-constant factors tried when looking for a start point. The default steps by √2:
+    /// in a loop that swings, a time constant halfway between factors 2 apart is matched
+    /// better by a whole sample or two of dead time, and the iteration from that start stops
+    /// in another minimum.
     pub tau_grid: Vec<f64>,
     /// Most Levenberg–Marquardt iterations of one fit.
     pub max_iterations: usize,
@@ -27,7 +30,7 @@ impl Default for RowFitSettings {
     fn default() -> Self {
         Self {
             delay_grid_samples: -2..8,
-            tau_grid: vec![0.5, 1.0, 2.0],
+            tau_grid: vec![0.5, std::f64::consts::FRAC_1_SQRT_2, 1.0, std::f64::consts::SQRT_2, 2.0],
             max_iterations: 60,
             rss_tolerance: 1e-3,
             subset_rows: 20_000,
