@@ -1,6 +1,7 @@
 //! The start grid: every free submodel's response at a grid of added dead times and
 //! time-constant factors, and the search that picks a start point from it one submodel at a
-//! time, each candidate ranked by a one-column update of the others' solved regression.
+//! time and then two at a time, each candidate ranked by a one-column update of the others'
+//! solved regression.
 
 use std::ops::Range;
 
@@ -203,8 +204,9 @@ impl FitState<'_, '_> {
     }
 
     /// A start point: for each free submodel in turn, the best (dead time, time constant) on a
-    /// grid with the gains solved exactly, the others held where they are. The nominal model is
-    /// on the grid, so the start is never worse than "no mismatch".
+    /// grid with the gains solved exactly, the others held where they are; then for each pair
+    /// of free submodels, the best joint move. The nominal model is on the grid, so the start
+    /// is never worse than "no mismatch".
     pub(super) fn search_start(&mut self, settings: &RowFitSettings) {
         if let Some((gains, offset, rss)) = self.solve_linear() {
             (self.gains, self.offset, self.rss) = (gains, offset, rss);
@@ -220,26 +222,13 @@ impl FitState<'_, '_> {
                 grid[j].points.iter().map(|point| grid[j].shifted(point).dot(&self.free_target, &self.rows)).collect()
             })
             .collect();
-        // The best grid point of submodel `j` with the others where they are. It does not
-        // depend on `j`'s own response, so it stays valid until another submodel moves.
-        let best_point = |state: &Self, j: usize| {
-            let base = state.others_fit(j)?;
-            grid[j]
-                .points
-                .iter()
-                .enumerate()
-                .filter_map(|(index, point)| {
-                    state.rss_with(&base, grid[j].shifted(point), point, target_dots[j][index]).map(|rss| (index, rss))
-                })
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-        };
         // Greedy first: the one submodel whose best grid point alone explains the most goes
         // first, so that the usual single mismatch is placed before any other submodel can
         // move to compensate for it. Then two sweeps: the second revisits each submodel once
         // the others have moved, which matters when two submodels of a row are wrong at once.
         let mut known: Vec<Option<Option<(usize, f64)>>> = vec![None; self.freedom.len()];
         for &j in &free {
-            known[j] = Some(best_point(self, j));
+            known[j] = Some(self.best_point(grid, &target_dots, j));
         }
         let explained = |j: usize| known[j].flatten().map_or(f64::INFINITY, |(_, rss)| rss);
         let first = free.iter().copied().min_by(|&a, &b| explained(a).total_cmp(&explained(b)));
@@ -247,31 +236,105 @@ impl FitState<'_, '_> {
         for j in sweep {
             let found = match known[j] {
                 Some(found) => found,
-                None => best_point(self, j),
+                None => self.best_point(grid, &target_dots, j),
             };
             known[j] = Some(found);
             let Some((index, _)) = found else { continue };
-            let point = &grid[j].points[index];
-            let previous = std::mem::take(&mut self.current.x[j]);
-            let mut moved = vec![0.0; previous.len()];
-            grid[j].shifted(point).write_into(&mut moved);
-            self.current.x[j] = moved;
-            match self.solve_linear() {
-                Some((gains, offset, rss)) if rss < self.rss => {
-                    (self.gains, self.offset, self.rss) = (gains, offset, rss);
-                    if self.dynamics[j] != point.dynamics {
-                        self.dynamics[j] = point.dynamics;
-                        self.derivatives_current = false;
-                        self.linear = None;
-                        // Every other submodel's best point assumed `j` where it was.
-                        for &k in free.iter().filter(|&&k| k != j) {
-                            known[k] = None;
-                        }
-                    }
+            if self.move_to(grid, &[(j, index)]) {
+                // Every other submodel's best point assumed `j` where it was.
+                for &k in free.iter().filter(|&&k| k != j) {
+                    known[k] = None;
                 }
-                _ => self.current.x[j] = previous,
+            }
+        }
+        // Then pairs. Two wrong submodels of a row in a loop that swings can settle where one's
+        // dead time makes up for the other's, and no move of one submodel alone leaves that.
+        // Each free submodel in turn runs along its dead times (at its time constant) while
+        // another takes its best grid point with it.
+        for &moved in &free {
+            for &other in free.iter().filter(|&&k| k != moved) {
+                if let Some(pair) = self.best_pair(grid, &target_dots, moved, other) {
+                    self.move_to(grid, &pair);
+                }
             }
         }
         self.linear = None;
+    }
+
+    /// The best grid point of submodel `j` with the others where they are, and the RSS there.
+    /// It does not depend on `j`'s own response, so it stays valid until another submodel
+    /// moves.
+    fn best_point(&self, grid: &[InputGrid], target_dots: &[Vec<f64>], j: usize) -> Option<(usize, f64)> {
+        let base = self.others_fit(j)?;
+        grid[j]
+            .points
+            .iter()
+            .enumerate()
+            .filter_map(|(index, point)| {
+                self.rss_with(&base, grid[j].shifted(point), point, target_dots[j][index]).map(|rss| (index, rss))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
+    /// The grid points of `moved` (among its dead times at its current time constant) and of
+    /// `other` (its whole grid) whose responses together, the rest where they are, leave the
+    /// least RSS.
+    fn best_pair(
+        &mut self,
+        grid: &[InputGrid],
+        target_dots: &[Vec<f64>],
+        moved: usize,
+        other: usize,
+    ) -> Option<[(usize, usize); 2]> {
+        let ln_tau = self.dynamics[moved].ln_tau;
+        let mut column = vec![0.0; self.current.x[moved].len()];
+        let mut best: Option<(f64, [(usize, usize); 2])> = None;
+        for (index, point) in grid[moved].points.iter().enumerate().filter(|(_, p)| p.dynamics.ln_tau == ln_tau) {
+            grid[moved].shifted(point).write_into(&mut column);
+            std::mem::swap(&mut self.current.x[moved], &mut column);
+            let found = self.best_point(grid, target_dots, other);
+            std::mem::swap(&mut self.current.x[moved], &mut column);
+            if let Some((at, rss)) = found.filter(|&(_, rss)| best.is_none_or(|(least, _)| rss < least)) {
+                best = Some((rss, [(moved, index), (other, at)]));
+            }
+        }
+        best.map(|(_, pair)| pair)
+    }
+
+    /// Moves each `(submodel, grid point)` of `moves` there, and keeps the move when the gains
+    /// solved there lower the RSS; whether any submodel's dynamics changed.
+    fn move_to(&mut self, grid: &[InputGrid], moves: &[(usize, usize)]) -> bool {
+        let previous: Vec<Vec<f64>> = moves
+            .iter()
+            .map(|&(j, index)| {
+                let mut moved = vec![0.0; self.current.x[j].len()];
+                grid[j].shifted(&grid[j].points[index]).write_into(&mut moved);
+                std::mem::replace(&mut self.current.x[j], moved)
+            })
+            .collect();
+        match self.solve_linear() {
+            Some((gains, offset, rss)) if rss < self.rss => {
+                (self.gains, self.offset, self.rss) = (gains, offset, rss);
+                let mut changed = false;
+                for &(j, index) in moves {
+                    let dynamics = grid[j].points[index].dynamics;
+                    if self.dynamics[j] != dynamics {
+                        self.dynamics[j] = dynamics;
+                        changed = true;
+                    }
+                }
+                if changed {
+                    self.derivatives_current = false;
+                    self.linear = None;
+                }
+                changed
+            }
+            _ => {
+                for (&(j, _), x) in moves.iter().zip(previous) {
+                    self.current.x[j] = x;
+                }
+                false
+            }
+        }
     }
 }

@@ -338,7 +338,7 @@ impl RowProblem<'_> {
         let mut state = FitState::new(self, freedom.to_vec(), None, rows.clone(), n_params, Some(grid));
         // Two starts: the grid (robust to a dead time far from the model's) and the model
         // itself (robust when two submodels of the row are wrong at once and the grid, which
-        // moves one submodel at a time, pairs them wrongly). The better optimum wins. With one
+        // moves one submodel or one pair at a time, pairs them wrongly). The better optimum wins. With one
         // free submodel the grid is exhaustive and there is nothing to pair; and where the grid
         // kept every submodel at the model's dynamics the two starts are one.
         let n_free = freedom.iter().filter(|f| **f != Freedom::Fixed).count();
