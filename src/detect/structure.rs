@@ -57,7 +57,8 @@ const SHAPE_PASSES: usize = 3;
 /// through its normal equations, built run by run from lagged cross-products of the input in
 /// `O(N)` per lag rather than per pair of lags: the test needs only the sum of squares the lags
 /// explain, which does not depend on how they are combined. The input is known at every sample,
-/// so a lag may reach into a gap of the residual.
+/// so a lag may reach into a gap of the residual. The residual variance the test divides by is
+/// never taken below `variance_floor` (what the data can resolve, [`FittedRow::variance_floor`]).
 pub fn structure_test(
     residual: &[f64],
     rows: &Samples,
@@ -65,6 +66,7 @@ pub fn structure_test(
     input: usize,
     delay_samples: usize,
     alpha: f64,
+    variance_floor: f64,
 ) -> Option<StructureTest> {
     let n = residual.len();
     let x = u.channel(input).get(..n)?;
@@ -89,7 +91,8 @@ pub fn structure_test(
     }
     let left = (total - explained_sum_of_squares(gram, &cross, STRUCTURE_LAGS)).max(0.0);
     let dof = rows.len().checked_sub(STRUCTURE_LAGS)?;
-    let statistic = ((total - left).max(0.0) / STRUCTURE_LAGS as f64) / (left / dof as f64).max(f64::MIN_POSITIVE);
+    let statistic = ((total - left).max(0.0) / STRUCTURE_LAGS as f64)
+        / (left / dof as f64).max(variance_floor).max(f64::MIN_POSITIVE);
     let distribution = FisherSnedecor::new(STRUCTURE_LAGS as f64, dof as f64).ok()?;
     let p_value = distribution.sf(statistic);
     Some(StructureTest { statistic, dof: (STRUCTURE_LAGS, dof), p_value, significant: p_value < alpha })
@@ -376,13 +379,21 @@ fn structure_tests(problem: &RowProblem<'_>, fit: &FittedRow, alpha: f64) -> Vec
             let sub = model.submodel(i, j);
             // A path the model does not have is tested from the first sample on.
             if matches!(sub, Submodel::Zero) {
-                return structure_test(&residual, rows, u, j, 1, alpha);
+                return structure_test(&residual, rows, u, j, 1, alpha, fit.variance_floor);
             }
             if !fit.free[j] {
                 return None;
             }
             let delay = sub.delay() + fit.perturbations[j].added_delay.min(0.0);
-            structure_test(&residual, rows, u, j, (delay / model.ts()).floor().max(0.0) as usize, alpha)
+            structure_test(
+                &residual,
+                rows,
+                u,
+                j,
+                (delay / model.ts()).floor().max(0.0) as usize,
+                alpha,
+                fit.variance_floor,
+            )
         })
         .collect()
 }
@@ -463,11 +474,11 @@ mod tests {
         let shaped: Vec<f64> =
             (0..n).map(|k| noise[k] + if k >= 6 { 0.3 * held[k - 4] - 0.2 * held[k - 6] } else { 0.0 }).collect();
         for (residual, input, delay) in [(&noise, 0, 1), (&noise, 1, 3), (&shaped, 1, 2), (&shaped, 0, 0)] {
-            let test = structure_test(residual, &(0..n).into(), &u, input, delay, 0.01).expect("enough samples");
+            let test = structure_test(residual, &(0..n).into(), &u, input, delay, 0.01, 0.0).expect("enough samples");
             let want = by_qr(residual, &u, input, delay);
             assert!((test.statistic - want).abs() <= 1e-8 * want.abs().max(1.0), "{} vs {want}", test.statistic);
         }
-        let shaped_test = structure_test(&shaped, &(0..n).into(), &u, 1, 2, 0.01).expect("enough samples");
+        let shaped_test = structure_test(&shaped, &(0..n).into(), &u, 1, 2, 0.01, 0.0).expect("enough samples");
         assert!(shaped_test.significant, "{shaped_test:?}");
     }
 
@@ -476,7 +487,7 @@ mod tests {
         let n = 300;
         let residual = pseudo_random(n, 4);
         let u = Signals::from_channels(vec![vec![0.7; n]]).expect("one channel");
-        let test = structure_test(&residual, &(0..n).into(), &u, 0, 1, 0.01).expect("enough samples");
+        let test = structure_test(&residual, &(0..n).into(), &u, 0, 1, 0.01, 0.0).expect("enough samples");
         // Twenty identical lags span one direction: the explained part is the mean's.
         let rows = STRUCTURE_LAGS..n;
         let mean = residual[rows.clone()].iter().sum::<f64>() / rows.len() as f64;
@@ -490,11 +501,11 @@ mod tests {
     #[test]
     fn too_short_or_non_finite_data_have_no_structure_test() {
         let u = Signals::from_channels(vec![pseudo_random(40, 5)]).expect("one channel");
-        assert!(structure_test(&pseudo_random(40, 6), &(0..40).into(), &u, 0, 1, 0.01).is_none());
+        assert!(structure_test(&pseudo_random(40, 6), &(0..40).into(), &u, 0, 1, 0.01, 0.0).is_none());
         let mut residual = pseudo_random(40, 6);
         let long = Signals::from_channels(vec![pseudo_random(400, 5)]).expect("one channel");
         residual.extend(pseudo_random(360, 7));
         residual[100] = f64::NAN;
-        assert!(structure_test(&residual, &(0..400).into(), &long, 0, 1, 0.01).is_none());
+        assert!(structure_test(&residual, &(0..400).into(), &long, 0, 1, 0.01, 0.0).is_none());
     }
 }

@@ -10,7 +10,7 @@ use super::grid::InputGrid;
 use super::kernels::{dot_on, fill_residual, sum_on};
 use super::linearise::{Linearisation, invert_scaled, solve_scaled};
 use super::responses::{Columns, Dynamics, derivative_sources, simulate_columns, simulate_response};
-use super::{FittedRow, Freedom, RowFitSettings, RowProblem};
+use super::{FittedRow, Freedom, RELATIVE_RESOLUTION, RowFitSettings, RowProblem};
 use crate::plant::Perturbation;
 use crate::signal::Samples;
 
@@ -303,7 +303,10 @@ impl<'p, 'a> FitState<'p, 'a> {
     pub(super) fn finish(mut self, n_params: usize) -> FittedRow {
         let n = self.freedom.len();
         let n_rows = self.rows.len();
-        let sigma2 = self.rss / (n_rows.saturating_sub(n_params)).max(1) as f64;
+        let target = self.problem.target;
+        let mean_square = dot_on(target, target, &self.rows) / n_rows.max(1) as f64;
+        let variance_floor = RELATIVE_RESOLUTION * RELATIVE_RESOLUTION * mean_square;
+        let sigma2 = (self.rss / (n_rows.saturating_sub(n_params)).max(1) as f64).max(variance_floor);
         let covariance = if self.free.is_empty() {
             None
         } else {
@@ -340,6 +343,7 @@ impl<'p, 'a> FitState<'p, 'a> {
             n_rows,
             n_params,
             prediction,
+            variance_floor,
         }
     }
 

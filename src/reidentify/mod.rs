@@ -84,12 +84,23 @@ pub struct FittedRow {
     /// The fitted output over every sample (not only the fitted rows); empty where a caller
     /// that needs only the fit's sums has let it go.
     pub prediction: Vec<f64>,
+    /// The least noise variance the row's data can show: [`RELATIVE_RESOLUTION`] of the
+    /// target's root mean square, squared.
+    pub variance_floor: f64,
 }
 
+/// Relative size below which a residual is taken for the round-off of the arithmetic that made
+/// the data, not for noise. On noise-free data (a simulation with no noise) a right model
+/// leaves residuals near 10^-15 of the signal, and the differences between two fits at that
+/// level are no evidence of anything; measured data carry noise many orders of magnitude
+/// above it.
+pub const RELATIVE_RESOLUTION: f64 = 1e-10;
+
 impl FittedRow {
-    /// The residual variance `RSS / (N − p)`, the fit's estimate of the noise variance.
+    /// The residual variance `RSS / (N − p)`, the fit's estimate of the noise variance, and
+    /// never below what the data can resolve ([`FittedRow::variance_floor`]).
     pub fn noise_variance(&self) -> f64 {
-        self.rss / (self.n_rows.saturating_sub(self.n_params)).max(1) as f64
+        (self.rss / (self.n_rows.saturating_sub(self.n_params)).max(1) as f64).max(self.variance_floor)
     }
 }
 
