@@ -95,6 +95,35 @@ async fn a_plant_dead_time_of_thousands_of_samples_runs_as_a_delay_line() {
     assert!(started.elapsed() < Duration::from_secs(5), "{:?}", started.elapsed());
 }
 
+/// Each of these once ran forever or reported on infinities: nalgebra's exponential of a lag
+/// 10^50 times faster than the sampling, a count to 10^300 for the samples a delay of 1 at
+/// ts = 1e-300 needs (the job's check; the submission's, which knows the record's length, refuses
+/// it at once), and every method on the overflowing prediction of a gain of 1e308.
+#[tokio::test]
+async fn an_analysis_of_a_model_at_the_edge_of_floating_point_ends_with_its_answer_or_an_error_naming_the_model() {
+    let app = TestApp::with_engine(std::sync::Arc::new(mpmscope::app::Numerics), |_| {});
+    let dataset = app.upload_csv(G11_GAIN_CSV).await.json()["id"].clone();
+    let request = |g11: Value, ts: f64| json!({"dataset_id": dataset, "model": wood_berry_with(ts, g11)});
+
+    let fast_lag =
+        app.post_json("/api/v1/analyses", &request(json!({"gain": 12.8, "tau": 1e-50, "delay": 1.0}), 1.0)).await;
+    assert_eq!(fast_lag.status, StatusCode::ACCEPTED, "{}", fast_lag.text());
+    let job = app.finished(&fast_lag.location()).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+
+    let long_delay =
+        app.post_json("/api/v1/analyses", &request(json!({"gain": 12.8, "tau": 16.7, "delay": 1.0}), 1e-300)).await;
+    assert_eq!(long_delay.status, StatusCode::UNPROCESSABLE_ENTITY, "{}", long_delay.text());
+    assert_eq!(long_delay.json()["error"]["code"], "too_few_samples");
+
+    let huge_gain =
+        app.post_json("/api/v1/analyses", &request(json!({"gain": 1e308, "tau": 16.7, "delay": 1.0}), 1.0)).await;
+    assert_eq!(huge_gain.status, StatusCode::ACCEPTED, "{}", huge_gain.text());
+    let job = app.finished(&huge_gain.location()).await;
+    assert_eq!((job["status"].as_str(), job["error"]["code"].as_str()), (Some("failed"), Some("invalid_model")));
+    assert_eq!(job["error"]["field"], "model", "{job}");
+}
+
 #[tokio::test]
 async fn a_simulation_above_the_job_memory_limit_is_refused_naming_the_limit() {
     let app = TestApp::with(|settings| settings.max_job_bytes = 1_000_000);

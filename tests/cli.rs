@@ -167,6 +167,54 @@ fn bad_arguments_give_one_line_naming_the_argument_and_exit_code_2() {
     }
 }
 
+/// A model or a file beyond what the arithmetic holds ends in one line naming the argument at
+/// fault: a dead time of 10^300 samples once counted the samples it needs one by one, and
+/// outputs of 1e196 made a statistic NaN that panicked the F distribution.
+#[test]
+fn a_model_or_data_beyond_floating_point_is_refused_naming_the_argument() {
+    let sim = mpmscope(&["simulate", "--seed", "1"]);
+    assert!(sim.status.success());
+    let csv = String::from_utf8(sim.stdout).unwrap();
+    let data = temp_path("edge.csv");
+    std::fs::write(&data, &csv).unwrap();
+    let huge: String = csv
+        .lines()
+        .enumerate()
+        .map(|(row, line)| {
+            let cells: Vec<String> = line.split(',').map(str::to_string).collect();
+            let scale = |(column, cell): (usize, String)| match (row, column) {
+                (0, _) | (_, 0..=4) => cell,
+                _ => format!("{:e}", cell.parse::<f64>().unwrap() * 1e200),
+            };
+            cells.into_iter().enumerate().map(scale).collect::<Vec<_>>().join(",") + "\n"
+        })
+        .collect();
+    let huge_data = temp_path("huge.csv");
+    std::fs::write(&huge_data, huge).unwrap();
+    let model = temp_path("edge-model.json");
+    let wood_berry = |ts: f64, gain: f64| {
+        serde_json::json!({"ts": ts, "submodels": [
+            [{"gain": gain, "tau": 16.7, "delay": 1.0}, {"gain": -18.9, "tau": 21.0, "delay": 3.0}],
+            [{"gain": 6.6, "tau": 10.9, "delay": 7.0}, {"gain": -19.4, "tau": 14.4, "delay": 3.0}]]})
+    };
+    let cases = [
+        (&data, wood_berry(1e-300, 12.8), "--model", "dead time"),
+        (&data, wood_berry(1.0, 1e308), "--model", "prediction of y1"),
+        (&huge_data, wood_berry(1.0, 12.8), "--data", "y1 is"),
+    ];
+    for (data, document, argument, words) in cases {
+        std::fs::write(&model, document.to_string()).unwrap();
+        let out = mpmscope(&["analyze", "--data", data.to_str().unwrap(), "--model", model.to_str().unwrap()]);
+        let stderr = String::from_utf8(out.stderr).unwrap();
+        assert_eq!(out.status.code(), Some(2), "{document}: {stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+        assert!(stderr.starts_with(&format!("error: {argument}:")) && stderr.contains(words), "{stderr}");
+    }
+    for path in [data, huge_data, model] {
+        std::fs::remove_file(path).ok();
+    }
+}
+
 #[test]
 fn the_paper_method_can_produce_the_verdict_and_is_always_reported_beside_the_default() {
     let data = format!("{}/tests/fixtures/paper_case_g11_gain.csv", env!("CARGO_MANIFEST_DIR"));

@@ -15,7 +15,7 @@
 use crate::data::Dataset;
 use crate::detect::{
     DecorrelationFamily, DetectError, Localisation, LocaliseSettings, PaperReport, PaperSettings, check_dimensions,
-    localise_reporting, model_predictions, paper_method_predicted,
+    check_predictable, localise_reporting, model_predictions, paper_method_predicted,
 };
 use crate::diagnose::{self, Finding, Improvement, diagnose_flagged, improvement};
 use crate::plant::TfMatrix;
@@ -187,6 +187,7 @@ pub fn analyze_reporting(
             reason: format!("must lie strictly between 0 and 1, got {fraction}"),
         });
     }
+    check_predictable(dataset, model)?;
     let rows = model.n_outputs();
     let tested = AtomicUsize::new(0);
     step(AnalysisStep::Testing { done: 0, rows });

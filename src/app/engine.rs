@@ -148,8 +148,7 @@ pub fn analysis_report(
 ) -> Result<AnalysisReport, JobFailure> {
     begin(progress, 0);
     let mut prepared = prepare(dataset, model, &options.preparation).map_err(prepare_failure)?;
-    let needed = super::required_samples(options, &prepared.model)
-        .map_err(|e| JobFailure::new("invalid_value", e.to_string()))?;
+    let needed = super::required_samples(options, &prepared.model).map_err(|e| super::job_failure(&e))?;
     prepared.check_clean(needed).map_err(prepare_failure)?;
     // The file's predictions are only compared with the model's. A long record's are as large
     // as its outputs, so they are compared and let go before the analysis needs the memory; the
@@ -211,6 +210,7 @@ fn detect_failure(error: DetectError) -> JobFailure {
     let code = match error {
         DetectError::Dimension { .. } => "dimension_mismatch",
         DetectError::Setting { .. } => "invalid_value",
+        DetectError::Unpredictable(_) => "invalid_model",
         _ => "analysis_failed",
     };
     JobFailure::new(code, error.to_string()).with_field(error.field())

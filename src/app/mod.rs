@@ -507,8 +507,22 @@ fn sample_budget(options: &AnalysisOptions, model: &TfMatrix, n_samples: usize) 
 fn required_samples(options: &AnalysisOptions, model: &TfMatrix) -> Result<usize, AppError> {
     check_fractions(options)?;
     // The budget grows with the count (the held-out part too, since the fraction is below 1),
-    // so the first count that passes is the least.
-    Ok((1..).find(|&n| sample_budget(options, model, n).is_ok()).expect("a large enough count always passes"))
+    // so the least count that passes is found by bisection: a dead time of 10^300 samples (a
+    // delay of 1 at ts = 1e-300) costs some sixty checks, not a count to 10^300.
+    let passes = |n| sample_budget(options, model, n).is_ok();
+    if !passes(usize::MAX) {
+        return Err(AppError::invalid(
+            "too_few_samples",
+            "model",
+            "no record could carry this model: its longest dead time is more samples than a record can hold",
+        ));
+    }
+    let (mut failing, mut passing) = (0, usize::MAX);
+    while passing - failing > 1 {
+        let middle = failing + (passing - failing) / 2;
+        if passes(middle) { passing = middle } else { failing = middle }
+    }
+    Ok(passing)
 }
 
 fn request_text<T: serde::Serialize>(request: &T) -> String {

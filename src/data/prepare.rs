@@ -218,6 +218,18 @@ pub enum PrepareError {
         /// Samples in the record.
         n_samples: usize,
     },
+    /// A recorded value too large for the analysis's arithmetic.
+    #[error(
+        "{channel} is {value:e} at data row {row}, beyond the {LARGEST_VALUE:e} an analysis can take: check the file's units"
+    )]
+    TooLarge {
+        /// The channel (`u1`, `y2`, …).
+        channel: String,
+        /// The data row, 1-based.
+        row: usize,
+        /// The value.
+        value: f64,
+    },
     /// The operating point given does not fit the model.
     #[error("{0}")]
     OperatingPoint(PlantError),
@@ -242,7 +254,9 @@ impl PrepareError {
     pub fn field(&self) -> &'static str {
         match self {
             PrepareError::TimeNotIncreasing { .. } | PrepareError::IrregularSampling { .. } => "t",
-            PrepareError::NoValues { .. } | PrepareError::TooLittleCleanData { .. } => "dataset_id",
+            PrepareError::NoValues { .. } | PrepareError::TooLittleCleanData { .. } | PrepareError::TooLarge { .. } => {
+                "dataset_id"
+            }
             PrepareError::Dimension { .. } => "model.submodels",
             PrepareError::OperatingPoint(_) => "preparation.operating_point",
             PrepareError::Setting { field, .. } => field,
@@ -257,6 +271,7 @@ impl PrepareError {
             PrepareError::NoValues { .. } => "no_values",
             PrepareError::Dimension { .. } => "dimension_mismatch",
             PrepareError::TooLittleCleanData { .. } => "too_few_samples",
+            PrepareError::TooLarge { .. } => "value_too_large",
             PrepareError::OperatingPoint(_) | PrepareError::Setting { .. } => "invalid_value",
         }
     }
@@ -275,6 +290,7 @@ pub fn prepare(dataset: Dataset, model: &TfMatrix, settings: &PrepareSettings) -
             return Err(PrepareError::Dimension { what, model, data });
         }
     }
+    check_magnitudes(&dataset)?;
     let tolerance = settings.spacing_tolerance;
     if !(tolerance > 0.0 && tolerance < 0.5) {
         return Err(PrepareError::Setting {
@@ -291,6 +307,28 @@ pub fn prepare(dataset: Dataset, model: &TfMatrix, settings: &PrepareSettings) -
     let gaps = fill_gaps(&mut data)?;
     let levels = remove_levels(&mut data, &model, settings)?;
     Ok(Prepared { dataset: data, model, preparation: Preparation { sampling, levels, gaps } })
+}
+
+/// The largest magnitude of a recorded input or output the analysis takes: far above any
+/// quantity in any unit, far below where the sums of squares of a billion such values overflow
+/// (about 1e149 each), which the fits and their statistics are made of.
+pub const LARGEST_VALUE: f64 = 1e100;
+
+/// Refuses an input or output beyond [`LARGEST_VALUE`]; missing values (NaN) are for the gap
+/// filling.
+fn check_magnitudes(dataset: &Dataset) -> Result<(), PrepareError> {
+    for (kind, signals) in [("u", &dataset.u), ("y", &dataset.y)] {
+        for (channel, values) in signals.channels().iter().enumerate() {
+            if let Some(row) = values.iter().position(|v| v.abs() > LARGEST_VALUE) {
+                return Err(PrepareError::TooLarge {
+                    channel: format!("{kind}{}", channel + 1),
+                    row: row + 1,
+                    value: values[row],
+                });
+            }
+        }
+    }
+    Ok(())
 }
 
 impl Prepared {

@@ -168,15 +168,39 @@ impl ContinuousRealisation {
     }
 
     /// `(e^{A t}, ∫₀ᵗ e^{Aσ} dσ B)` from one exponential of the augmented matrix.
+    ///
+    /// nalgebra's exponential picks its own scaling from norms of powers of the matrix; past
+    /// about 2^37 those overflow and the count of squarings it derives saturates, so a lag far
+    /// faster than the sample time (τ = 1e-50 at ts = 1) would never finish. Such a matrix is
+    /// scaled down here by a power of two to a norm nalgebra handles exactly as it handles
+    /// ordinary ones, and its exponential squared back up, at most about a thousand times. A
+    /// matrix no arithmetic can hold (an infinite entry) samples to NaN, which the model's
+    /// checks then refuse.
     fn sampled(&self, t: f64) -> (DMatrix<f64>, DVector<f64>) {
         let n = self.a.nrows();
         let mut augmented = DMatrix::zeros(n + 1, n + 1);
         augmented.view_mut((0, 0), (n, n)).copy_from(&(&self.a * t));
         augmented.view_mut((0, n), (n, 1)).copy_from(&(&self.b * t));
-        let e = augmented.exp();
+        let norm = augmented.column_iter().map(|column| column.lp_norm(1)).fold(0.0, f64::max);
+        let e = if !norm.is_finite() {
+            DMatrix::from_element(n + 1, n + 1, f64::NAN)
+        } else if norm <= LARGEST_UNSCALED_NORM {
+            augmented.exp()
+        } else {
+            let squarings = (norm / LARGEST_UNSCALED_NORM).log2().ceil() as i32;
+            let mut e = (augmented * 2f64.powi(-squarings)).exp();
+            for _ in 0..squarings {
+                e = &e * &e;
+            }
+            e
+        };
         (e.view((0, 0), (n, n)).into_owned(), e.view((0, n), (n, 1)).column(0).into_owned())
     }
 }
+
+/// The largest one-norm of `A t` handed to nalgebra's exponential as it is: far above any
+/// ordinary model's (Wood-Berry's is 1), far below where its powers overflow.
+const LARGEST_UNSCALED_NORM: f64 = 1024.0;
 
 /// The companion matrix of a monic polynomial (highest power first), whose eigenvalues are
 /// its roots: ones above the diagonal, the negated coefficients in the last row.
@@ -287,6 +311,26 @@ mod tests {
         let step = 1.0 - decay * (c + sigma / wd * s);
         assert!(close(gamma[0] * omega * omega, step, 1e-14));
         assert!(close(gamma[1], decay * s / wd, 1e-14));
+    }
+
+    #[test]
+    fn a_lag_far_faster_than_the_sample_time_samples_to_its_static_gain() {
+        // τ from below the sample time to the smallest normal number: e^{-t/τ} and the step
+        // response after one sample, 1 − e^{-t/τ}, in closed form.
+        for tau in [0.1, 1e-3, 1e-20, 1e-50, 1e-150, 1e-300, f64::MIN_POSITIVE] {
+            let real = ContinuousRealisation::new(&[1.0 / tau], &[1.0, 1.0 / tau]).expect("non-zero numerator");
+            let (phi, gamma) = real.sampled(1.0);
+            let decay = (-1.0 / tau).exp();
+            assert!(close(phi[(0, 0)], decay, 1e-13), "τ = {tau}: Φ = {}", phi[(0, 0)]);
+            assert!(close(real.c[0] * gamma[0], 1.0 - decay, 1e-12), "τ = {tau}: step {}", real.c[0] * gamma[0]);
+        }
+    }
+
+    #[test]
+    fn a_realisation_no_float_can_hold_samples_to_nan() {
+        let real = ContinuousRealisation::new(&[1.0], &[f64::MIN_POSITIVE, 1.0]).expect("non-zero numerator");
+        let (phi, gamma) = real.sampled(1e10);
+        assert!(phi[(0, 0)].is_nan() && gamma[0].is_nan());
     }
 
     #[test]

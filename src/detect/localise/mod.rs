@@ -36,7 +36,7 @@ use noise::{NoiseRounds, noise_models};
 use robust::{RobustRow, sum_of_squares};
 pub(crate) use rows::demeaned_difference;
 use rows::with_enriched_row;
-pub use rows::{WhitenedRow, check_dimensions, fit_row, model_predictions, row_targets};
+pub use rows::{WhitenedRow, check_dimensions, check_predictable, fit_row, model_predictions, row_targets};
 pub use steps::LoadSteps;
 use steps::SetpointMoves;
 
@@ -174,6 +174,9 @@ pub enum DetectError {
     /// A row could not be fitted.
     #[error(transparent)]
     Fit(#[from] ReidentifyError),
+    /// The model's prediction of the data is not a number throughout.
+    #[error("{0}")]
+    Unpredictable(String),
     /// A setting is out of its range, or does not suit the data.
     #[error("{field}: {reason}")]
     Setting {
@@ -190,6 +193,7 @@ impl DetectError {
         match self {
             DetectError::Dimension { field, .. } | DetectError::Setting { field, .. } => field,
             DetectError::Fit(_) => "dataset",
+            DetectError::Unpredictable(_) => "model",
         }
     }
 }
