@@ -18,7 +18,7 @@ pub use dataset::{Dataset, DatasetError, TimeBase};
 pub use envelope::{Envelope, envelope, window};
 pub use predictions::{OutputPredictionCheck, PREDICTION_TOLERANCE, PredictionCheck, check_predictions};
 pub use prepare::{
-    DataUnits, Gaps, Levels, OperatingPointSource, Preparation, PrepareError, PrepareSettings, Prepared, Resampling,
-    Sampling, prepare,
+    DataUnits, Gaps, LARGEST_VALUE, Levels, OperatingPointSource, Preparation, PrepareError, PrepareSettings, Prepared,
+    Resampling, Sampling, prepare,
 };
 pub use summary::ColumnSummary;

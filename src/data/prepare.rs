@@ -309,9 +309,10 @@ pub fn prepare(dataset: Dataset, model: &TfMatrix, settings: &PrepareSettings) -
     Ok(Prepared { dataset: data, model, preparation: Preparation { sampling, levels, gaps } })
 }
 
-/// The largest magnitude of a recorded input or output the analysis takes: far above any
-/// quantity in any unit, far below where the sums of squares of a billion such values overflow
-/// (about 1e149 each), which the fits and their statistics are made of.
+/// The largest magnitude of a recorded input or output, or of the model's prediction of one,
+/// that an analysis takes: far above any quantity in any unit, far below where the sums of
+/// squares of a billion such values overflow (about 1e149 each), which the fits and their
+/// statistics are made of.
 pub const LARGEST_VALUE: f64 = 1e100;
 
 /// Refuses an input or output beyond [`LARGEST_VALUE`]; missing values (NaN) are for the gap

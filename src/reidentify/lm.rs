@@ -10,7 +10,7 @@ use super::grid::InputGrid;
 use super::kernels::{dot_on, fill_residual, sum_on};
 use super::linearise::{Linearisation, invert_scaled, solve_scaled};
 use super::responses::{Columns, Dynamics, derivative_sources, simulate_columns, simulate_response};
-use super::{FittedRow, Freedom, RELATIVE_RESOLUTION, RowFitSettings, RowProblem};
+use super::{FittedRow, Freedom, RELATIVE_RESOLUTION, RowFitSettings, RowProblem, residual_variance};
 use crate::plant::Perturbation;
 use crate::signal::Samples;
 
@@ -306,7 +306,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         let target = self.problem.target;
         let mean_square = dot_on(target, target, &self.rows) / n_rows.max(1) as f64;
         let variance_floor = RELATIVE_RESOLUTION * RELATIVE_RESOLUTION * mean_square;
-        let sigma2 = (self.rss / (n_rows.saturating_sub(n_params)).max(1) as f64).max(variance_floor);
+        let sigma2 = residual_variance(self.rss, n_rows, n_params, variance_floor);
         let covariance = if self.free.is_empty() {
             None
         } else {

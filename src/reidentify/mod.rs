@@ -100,8 +100,13 @@ impl FittedRow {
     /// The residual variance `RSS / (N − p)`, the fit's estimate of the noise variance, and
     /// never below what the data can resolve ([`FittedRow::variance_floor`]).
     pub fn noise_variance(&self) -> f64 {
-        (self.rss / (self.n_rows.saturating_sub(self.n_params)).max(1) as f64).max(self.variance_floor)
+        residual_variance(self.rss, self.n_rows, self.n_params, self.variance_floor)
     }
+}
+
+/// `RSS / (N − p)`, never below `floor`.
+fn residual_variance(rss: f64, n_rows: usize, n_params: usize, floor: f64) -> f64 {
+    (rss / (n_rows.saturating_sub(n_params)).max(1) as f64).max(floor)
 }
 
 /// Fitting problem for output `output` (0-based) of `model`.

@@ -6,7 +6,7 @@ use std::borrow::Cow;
 
 use super::DetectError;
 use super::robust::RobustRow;
-use crate::data::Dataset;
+use crate::data::{Dataset, LARGEST_VALUE};
 use crate::detect::structure::refit_shapes_when_held;
 use crate::ident::NoiseModel;
 use crate::plant::{Perturbation, Submodel, TfMatrix};
@@ -19,17 +19,17 @@ pub fn model_predictions(dataset: &Dataset, model: &TfMatrix) -> Signals {
     model.discretise().simulate(&dataset.u)
 }
 
-/// Checks that the model's prediction of every output stays within [`LARGEST_PREDICTION`]: a
-/// gain near the largest float, or dynamics beyond what floating point can sample, would
-/// otherwise run every method on infinities, or on values whose squares are, and report their
-/// verdicts as if they meant something.
+/// Checks that the model's prediction of every output stays within [`LARGEST_VALUE`], as the
+/// recorded values do: a gain near the largest float, or dynamics beyond what floating point
+/// can sample, would otherwise run every method on infinities, or on values whose squares are,
+/// and report their verdicts as if they meant something.
 pub fn check_predictable(dataset: &Dataset, model: &TfMatrix) -> Result<(), DetectError> {
     check_dimensions(dataset, model)?;
     let prediction = model_predictions(dataset, model);
     for (channel, name) in prediction.channels().iter().zip(model.outputs()) {
-        if let Some(k) = channel.iter().position(|v| v.is_nan() || v.abs() > LARGEST_PREDICTION) {
+        if let Some(k) = channel.iter().position(|v| v.is_nan() || v.abs() > LARGEST_VALUE) {
             return Err(DetectError::Unpredictable(format!(
-                "the model's prediction of {name} is {} at sample {}, beyond the {LARGEST_PREDICTION:e} the \
+                "the model's prediction of {name} is {} at sample {}, beyond the {LARGEST_VALUE:e} the \
                  analysis's sums of squares can hold: its gains or dynamics are out of all proportion",
                 channel[k],
                 k + 1
@@ -38,10 +38,6 @@ pub fn check_predictable(dataset: &Dataset, model: &TfMatrix) -> Result<(), Dete
     }
     Ok(())
 }
-
-/// The largest prediction an analysis takes: far above any quantity in any unit, far below
-/// where the sums of squares of a billion such values overflow (about 1e149 each).
-pub const LARGEST_PREDICTION: f64 = 1e100;
 
 /// Checks that the dataset and the model have the same inputs and outputs.
 pub fn check_dimensions(dataset: &Dataset, model: &TfMatrix) -> Result<(), DetectError> {
