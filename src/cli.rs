@@ -13,7 +13,7 @@ use clap::{Parser, Subcommand};
 use crate::analysis::Method;
 use crate::api::ServeSettings;
 use crate::app::{AnalysisOptions, StoragePolicy, analysis_report};
-use crate::data::{CsvLimits, MissingMarkers, read_csv_from, write_csv};
+use crate::data::{ChannelKind, CsvLimits, CsvRows, MissingMarkers, TimeBase, csv_header, read_csv_from};
 use crate::detect::DecorrelationFamily;
 use crate::document::report::DEFAULT_METHOD;
 use crate::document::{
@@ -21,7 +21,7 @@ use crate::document::{
     PaperOptionsDto, PreparationRequest, SimulationRequest, UnitsChoice,
 };
 use crate::plant::{TfMatrix, preset};
-use crate::sim::{ClosedLoopSpec, run_closed_loop};
+use crate::sim::{ClosedLoopSpec, LoopProgress, run_closed_loop_reporting};
 
 /// The command line as parsed: a command, or the service's settings when none is given.
 #[derive(Debug, Parser)]
@@ -376,6 +376,11 @@ fn load_model(source: &str, argument: &'static str) -> Result<TfMatrix, CliError
 
 /// `mpmscope simulate`: the dataset CSV of one closed-loop run.
 pub fn simulate(args: &SimulateArgs, out: impl std::io::Write) -> Result<(), CliError> {
+    write_while_simulating(&simulation_spec(args)?, out)
+}
+
+/// The closed loop `args` ask for.
+fn simulation_spec(args: &SimulateArgs) -> Result<ClosedLoopSpec, CliError> {
     let plant = load_model(&args.plant, "plant")?;
     let model = match &args.model {
         Some(source) => load_model(source, "model")?,
@@ -403,8 +408,88 @@ pub fn simulate(args: &SimulateArgs, out: impl std::io::Write) -> Result<(), Cli
         name: None,
     };
     request.apply_to(&mut spec).map_err(|e| CliError::at(cli_argument(&e.field), e.message))?;
-    let run = run_closed_loop(&spec).map_err(|e| CliError::at(cli_argument(&e.field()), e.to_string()))?;
-    write_csv(&run.dataset, out).map_err(|e| CliError { argument: None, message: format!("writing the CSV: {e}") })
+    Ok(spec)
+}
+
+/// The closed loop's CSV, as `write_csv` would write its dataset, written while the loop runs:
+/// each block of finished samples is formatted on the pool while the loop (one thread's work)
+/// goes on, and the blocks are written in order: formatted after the loop, the numbers took
+/// about a fifth of the command's time. The header goes out once the loop has started, so a
+/// request the loop refuses writes nothing; samples finished before a failure during the loop
+/// stay written, and the error names the sample.
+fn write_while_simulating(spec: &ClosedLoopSpec, out: impl std::io::Write) -> Result<(), CliError> {
+    let (outputs, inputs) = (spec.model.n_outputs(), spec.model.n_inputs());
+    let groups =
+        [(ChannelKind::R, outputs), (ChannelKind::U, inputs), (ChannelKind::Y, outputs), (ChannelKind::Ym, outputs)];
+    let mut csv = RowsInOrder::new(out);
+    let mut from = 0;
+    let run = run_closed_loop_reporting(spec, &mut |progress: LoopProgress<'_>| {
+        if progress.done == 0 {
+            csv.write(Ok(csv_header(TimeBase::Index, &groups)));
+        }
+        if progress.done > from {
+            csv.format(CsvRows {
+                time_base: TimeBase::Index,
+                time: (from..progress.done).map(|k| k as f64).collect(),
+                columns: progress.finished_columns(from).map(<[f64]>::to_vec).collect(),
+            });
+            from = progress.done;
+        }
+        csv.write_arrived();
+    });
+    let written = csv.finish();
+    run.map_err(|e| CliError::at(cli_argument(&e.field()), e.to_string()))?;
+    written.map_err(|e| CliError { argument: None, message: format!("writing the CSV: {e}") })
+}
+
+/// Blocks of CSV rows formatted on the pool and written in the order they were given; after a
+/// failed write nothing more is formatted or written.
+struct RowsInOrder<W: std::io::Write> {
+    out: std::io::BufWriter<W>,
+    written: std::io::Result<()>,
+    /// One per block still to be written, in order.
+    pending: std::collections::VecDeque<std::sync::mpsc::Receiver<std::io::Result<Vec<u8>>>>,
+}
+
+impl<W: std::io::Write> RowsInOrder<W> {
+    fn new(out: W) -> Self {
+        Self { out: std::io::BufWriter::with_capacity(1 << 16, out), written: Ok(()), pending: Default::default() }
+    }
+
+    fn format(&mut self, rows: CsvRows) {
+        if self.written.is_err() {
+            return;
+        }
+        let (sender, receiver) = std::sync::mpsc::channel();
+        rayon::spawn(move || {
+            // The receiver is only gone once the writer has given up.
+            let _ = sender.send(rows.lines());
+        });
+        self.pending.push_back(receiver);
+    }
+
+    fn write(&mut self, text: std::io::Result<Vec<u8>>) {
+        if self.written.is_ok() {
+            self.written = text.and_then(|text| std::io::Write::write_all(&mut self.out, &text));
+        }
+    }
+
+    /// Writes the leading blocks whose text has arrived.
+    fn write_arrived(&mut self) {
+        while let Some(text) = self.pending.front().and_then(|front| front.try_recv().ok()) {
+            self.pending.pop_front();
+            self.write(text);
+        }
+    }
+
+    /// Waits for every block, writes it and flushes.
+    fn finish(mut self) -> std::io::Result<()> {
+        while let Some(front) = self.pending.pop_front() {
+            let text = front.recv().unwrap_or_else(|_| Err(std::io::Error::other("a block of rows was not formatted")));
+            self.write(text);
+        }
+        self.written.and_then(|()| std::io::Write::flush(&mut self.out))
+    }
 }
 
 /// The command-line argument behind a request field.
@@ -464,4 +549,38 @@ pub fn analyze_command(
             .map_err(|e| CliError { argument: None, message: format!("writing a note: {e}") })?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::to_csv_string;
+    use crate::sim::{PROGRESS_EVERY, run_closed_loop};
+
+    /// The CSV written block by block while the loop runs is the finished dataset's CSV, byte
+    /// for byte, for records shorter than a block, a whole number of blocks and a part more.
+    #[test]
+    fn the_csv_written_while_simulating_is_the_finished_datasets() {
+        for (samples, extra) in [
+            (40, &[][..]),
+            (PROGRESS_EVERY, &["--mismatch", "G12:delay=+2"][..]),
+            (3 * PROGRESS_EVERY + 17, &["--disturbance", "random-walk:0.001", "--colour", "0.8"][..]),
+            (2500, &["--plant", "ogunnaike-ray", "--seed", "11"][..]),
+        ] {
+            let samples = samples.to_string();
+            let line = [&["mpmscope", "simulate", "--samples", &samples][..], extra].concat();
+            let Some(Command::Simulate(args)) = Cli::try_parse_from(line).expect("the arguments parse").command else {
+                panic!("a simulate command")
+            };
+            let mut written = Vec::new();
+            simulate(&args, &mut written).expect("the simulation runs");
+            let spec = simulation_spec(&args).expect("the same request");
+            let dataset = run_closed_loop(&spec).expect("the same loop").dataset;
+            assert_eq!(
+                String::from_utf8(written).expect("ASCII"),
+                to_csv_string(&dataset),
+                "{samples} samples {extra:?}"
+            );
+        }
+    }
 }

@@ -76,7 +76,7 @@ pub struct Numerics;
 impl Engine for Numerics {
     fn simulate(&self, spec: &ClosedLoopSpec, progress: &Progress) -> Result<SimulationOutput, JobFailure> {
         let n = spec.n_samples.max(1) as f64;
-        let run = run_closed_loop_reporting(spec, &mut |done| progress.set(done as f64 / n)).map_err(sim_failure)?;
+        let run = run_closed_loop_reporting(spec, &mut |p| progress.set(p.done as f64 / n)).map_err(sim_failure)?;
         let summary = serde_json::json!({
             "solve_counts": {
                 "unconstrained": run.counts.unconstrained,

@@ -19,7 +19,7 @@ mod rows;
 mod write;
 
 pub use error::CsvError;
-pub use write::{to_csv_string, write_csv};
+pub use write::{CsvRows, csv_header, to_csv_string, write_csv};
 
 use super::{Dataset, TimeBase};
 use crate::signal::Signals;

@@ -11,8 +11,8 @@ mod prepare;
 mod summary;
 
 pub use self::csv::{
-    ColumnMapping, CsvError, CsvLimits, MissingMarkers, read_csv, read_csv_from, read_csv_marked, to_csv_string,
-    write_csv,
+    ChannelKind, ColumnMapping, CsvError, CsvLimits, CsvRows, MissingMarkers, csv_header, read_csv, read_csv_from,
+    read_csv_marked, to_csv_string, write_csv,
 };
 pub use dataset::{Dataset, DatasetError, TimeBase};
 pub use envelope::{Envelope, envelope, window};

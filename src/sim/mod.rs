@@ -16,7 +16,7 @@ mod stability;
 pub use cost::{JobCost, MAX_DELAY_SAMPLES, MAX_MODEL_STATES, MAX_TAU_SAMPLES, MIN_TAU_SAMPLES};
 pub use error::SimError;
 pub use performance::{OutputTracking, TrackingPerformance, tracking_performance};
-pub use run::{ClosedLoopRun, PROGRESS_EVERY, SolveCounts, run_closed_loop, run_closed_loop_reporting};
+pub use run::{ClosedLoopRun, LoopProgress, PROGRESS_EVERY, SolveCounts, run_closed_loop, run_closed_loop_reporting};
 pub use spec::{
     ClosedLoopSpec, DEFAULT_NOISE_SIGMA, DisturbanceSignal, DisturbanceStep, FeedDisturbance, Mismatch,
     PAPER_N_SAMPLES, PAPER_NOISE_SIGMA,

@@ -69,11 +69,31 @@ pub fn run_closed_loop(spec: &ClosedLoopSpec) -> Result<ClosedLoopRun, SimError>
 /// for a progress bar, rarely enough to cost nothing against the MPC's step.
 pub const PROGRESS_EVERY: usize = 1024;
 
-/// [`run_closed_loop`], telling `samples_done` the number of samples simulated every
-/// [`PROGRESS_EVERY`] samples and once at the end.
+/// How far a closed loop has got, as [`run_closed_loop_reporting`] tells its caller: the
+/// samples `0..done` are final, so a caller can put them out while the loop goes on.
+pub struct LoopProgress<'a> {
+    /// Samples simulated so far.
+    pub done: usize,
+    r: &'a Signals,
+    u: &'a Signals,
+    y: &'a Signals,
+    ym: &'a Signals,
+}
+
+impl LoopProgress<'_> {
+    /// The finished samples `from..done` of every channel, in the order of a dataset's
+    /// columns: `r`, `u`, `y`, then `ym`.
+    pub fn finished_columns(&self, from: usize) -> impl Iterator<Item = &[f64]> {
+        let rows = from.min(self.done)..self.done;
+        [self.r, self.u, self.y, self.ym].into_iter().flat_map(|s| s.channels()).map(move |c| &c[rows.clone()])
+    }
+}
+
+/// [`run_closed_loop`], telling `samples_done` how far it has got (with the finished samples)
+/// every [`PROGRESS_EVERY`] samples and once at the end.
 pub fn run_closed_loop_reporting(
     spec: &ClosedLoopSpec,
-    samples_done: &mut dyn FnMut(usize),
+    samples_done: &mut dyn FnMut(LoopProgress<'_>),
 ) -> Result<ClosedLoopRun, SimError> {
     spec.validate()?;
     let plant_tf = spec.effective_plant()?;
@@ -117,7 +137,7 @@ pub fn run_closed_loop_reporting(
     let mut setpoint = vec![0.0; p];
     for k in 0..n {
         if k % PROGRESS_EVERY == 0 {
-            samples_done(k);
+            samples_done(LoopProgress { done: k, r: &r, u: &u, y: &y, ym: &ym });
         }
         let yp = plant_state.output();
         let ymk = model_state.output();
@@ -144,7 +164,7 @@ pub fn run_closed_loop_reporting(
         counts.record(mv.status);
         statuses.push(mv.status);
     }
-    samples_done(n);
+    samples_done(LoopProgress { done: n, r: &r, u: &u, y: &y, ym: &ym });
 
     let time = (0..n).map(|k| k as f64).collect();
     let dataset = Dataset::new(Some(time), r, u, y, Some(ym)).map_err(SimError::Dataset)?;

@@ -20,26 +20,21 @@ pub fn write_csv<W: Write>(dataset: &Dataset, out: W) -> io::Result<()> {
     .into_iter()
     .filter_map(|(kind, signals)| signals.map(|s| (kind, s)))
     .collect();
-    out.write_all(if dataset.time_base == TimeBase::Index { b"k" } else { b"t" })?;
-    for (kind, signals) in &groups {
-        for channel in 1..=signals.n_channels() {
-            write!(out, ",{kind}{channel}")?;
-        }
-    }
-    out.write_all(b"\n")?;
+    let counts: Vec<(ChannelKind, usize)> = groups.iter().map(|(kind, s)| (*kind, s.n_channels())).collect();
+    out.write_all(&csv_header(dataset.time_base, &counts))?;
+    let columns: Vec<&[f64]> = groups.iter().flat_map(|(_, s)| s.channels()).map(Vec::as_slice).collect();
     // Formatting the numbers is most of the writer's time, and rows format independently:
     // blocks of rows are formatted on the pool, a few blocks per thread at a time so that the
     // text held stays small, and written in order.
     let n = dataset.n_samples();
-    let columns = 1 + groups.iter().map(|(_, signals)| signals.n_channels()).sum::<usize>();
     let blocks: Vec<Range<usize>> =
         (0..n).step_by(FORMAT_ROWS).map(|start| start..(start + FORMAT_ROWS).min(n)).collect();
     for batch in blocks.chunks(2 * rayon::current_num_threads().max(1)) {
         let texts: Vec<(Vec<u8>, io::Result<()>)> = batch
             .par_iter()
             .map(|rows| {
-                let mut text = Vec::with_capacity(rows.len() * columns * 24);
-                let written = write_rows(&mut text, dataset, &groups, rows.clone());
+                let mut text = Vec::new();
+                let written = write_rows(&mut text, dataset.time_base, &dataset.time, &columns, rows.clone());
                 (text, written)
             })
             .collect();
@@ -55,24 +50,59 @@ pub fn write_csv<W: Write>(dataset: &Dataset, out: W) -> io::Result<()> {
 /// Rows formatted per task of [`write_csv`].
 const FORMAT_ROWS: usize = 4096;
 
+/// The header line of a dataset's CSV with `groups` channels of each kind, in order.
+pub fn csv_header(time_base: TimeBase, groups: &[(ChannelKind, usize)]) -> Vec<u8> {
+    let mut header = Vec::from(if time_base == TimeBase::Index { "k" } else { "t" });
+    for &(kind, count) in groups {
+        for channel in 1..=count {
+            header.extend_from_slice(format!(",{kind}{channel}").as_bytes());
+        }
+    }
+    header.push(b'\n');
+    header
+}
+
+/// Rows of a dataset as they are made, to be written before the whole dataset exists: each
+/// row's time and every channel's values, the channels in the order of [`csv_header`]'s
+/// columns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CsvRows {
+    /// How `time` is written.
+    pub time_base: TimeBase,
+    /// One per row.
+    pub time: Vec<f64>,
+    /// One per channel, each as long as `time`.
+    pub columns: Vec<Vec<f64>>,
+}
+
+impl CsvRows {
+    /// The rows' lines, as [`write_csv`] writes them.
+    pub fn lines(&self) -> io::Result<Vec<u8>> {
+        let columns: Vec<&[f64]> = self.columns.iter().map(Vec::as_slice).collect();
+        let mut text = Vec::new();
+        write_rows(&mut text, self.time_base, &self.time, &columns, 0..self.time.len())?;
+        Ok(text)
+    }
+}
+
 /// The lines of `rows`, each `time,values…\n`, onto `out`.
 fn write_rows(
     out: &mut Vec<u8>,
-    dataset: &Dataset,
-    groups: &[(ChannelKind, &Signals)],
+    time_base: TimeBase,
+    time: &[f64],
+    columns: &[&[f64]],
     rows: Range<usize>,
 ) -> io::Result<()> {
+    out.reserve(rows.len() * (1 + columns.len()) * 24);
     let mut text = NumberText::default();
     for k in rows {
-        match dataset.time_base {
-            TimeBase::Timestamp => write_timestamp(out, dataset.time[k])?,
-            TimeBase::Index | TimeBase::Number => out.write_all(text.format(dataset.time[k]).as_bytes())?,
+        match time_base {
+            TimeBase::Timestamp => write_timestamp(out, time[k])?,
+            TimeBase::Index | TimeBase::Number => out.write_all(text.format(time[k]).as_bytes())?,
         }
-        for (_, signals) in groups {
-            for channel in signals.channels() {
-                out.write_all(b",")?;
-                out.write_all(text.format(channel[k]).as_bytes())?;
-            }
+        for column in columns {
+            out.write_all(b",")?;
+            out.write_all(text.format(column[k]).as_bytes())?;
         }
         out.write_all(b"\n")?;
     }
