@@ -509,3 +509,29 @@ fn two_wrong_submodels_of_a_row_in_a_swinging_loop_get_their_causes_and_sizes() 
     assert!(score.exact, "flagged {:?}", analysis.flagged);
     assert_eq!((score.cause_right, score.size_right), (2, 2), "{:#?}", analysis.findings);
 }
+
+/// A draw of the study (seed 8675309, 64 draws of the 3×3 category) whose second-order G12
+/// showed in the structure tests of all of row 1, G11's (F 215) above its own (F 106): given a
+/// second-order shape each, in the order of those statistics, G13's flagged at p 1e-134.
+#[test]
+fn a_second_order_submodel_whose_misfit_its_neighbours_echo_is_the_only_one_enriched() {
+    let draw = Draw {
+        three_by_three: true,
+        load: Load::None,
+        through_reflux: false,
+        colour: Some(0.6320283596934224),
+        gaps: false,
+        noise_scale: 1.0,
+        hold: 116,
+        n_samples: 4196,
+        hidden: vec![((1, 1), Hidden::Delay(2.0)), ((0, 1), Hidden::SecondOrder { ratio: 0.7531457933811981 })],
+        seed: 745318,
+    };
+    let (model, dataset) = draw.simulate();
+    let analysis = analyze(&dataset, &model, &AnalysisSettings::default()).expect("the draw analyses");
+    let score = score(&draw, &model, &analysis);
+    assert!(score.exact, "flagged {:?}", analysis.flagged);
+    assert_eq!((score.cause_right, score.size_right), (2, 2), "{:#?}", analysis.findings);
+    let row = &analysis.localisation.structure.submodels()[0];
+    assert!(matches!((&row[0], &row[2]), (Submodel::Fopdt(_), Submodel::Fopdt(_))), "{row:?}");
+}

@@ -398,9 +398,11 @@ fn structure_tests(problem: &RowProblem<'_>, fit: &FittedRow, alpha: f64) -> Vec
         .collect()
 }
 
-/// Tests the structure of every free submodel of `fit`'s row and gives each first-order
-/// submodel whose test is significant the second-order shape that fits the row best, strongest
-/// evidence first. Returns the structure and the free fit in it.
+/// Tests the structure of every free submodel of `fit`'s row and gives the submodels whose
+/// tests are significant a richer structure (the second-order shape that fits the row best, or
+/// a path the model lacks) one at a time, the one that lowers the row's RSS most first, for as
+/// long as the tests of the others, against the enriched fit, stay significant. Returns the
+/// structure and the free fit in it.
 pub fn enrich_row(
     problem: &RowProblem<'_>,
     fit: FittedRow,
@@ -410,26 +412,45 @@ pub fn enrich_row(
     let model = problem.model;
     let i = problem.output;
     let tests = structure_tests(problem, &fit, alpha);
-    let mut order: Vec<usize> = (0..tests.len()).filter(|&j| tests[j].is_some_and(|t| t.significant)).collect();
-    let statistic = |j: usize| tests[j].map_or(0.0, |t| t.statistic);
-    order.sort_by(|&a, &b| statistic(b).total_cmp(&statistic(a)));
+    let significant = |tests: &[Option<StructureTest>], j: usize| tests[j].is_some_and(|t| t.significant);
+    let mut candidates: Vec<usize> = (0..tests.len()).filter(|&j| significant(&tests, j)).collect();
     let mut structure = model.clone();
     let mut best = fit;
     let mut shaped = Vec::new();
-    for &j in &order {
-        if matches!(model.submodel(i, j), Submodel::Zero) {
-            if let Some((trial, candidate)) = fit_missing_path(problem, &structure, j, settings)
-                && trial.rss < best.rss
+    // Forward selection: in closed loop the inputs are correlated, so one submodel's misfit
+    // shows in the structure tests of its neighbours in the row too, at times more strongly
+    // than in its own (a second-order G12 of the 3×3 column tested G11 at F 215 and itself at
+    // 106). Each round gives the richer structure to the candidate whose shape lowers the
+    // row's RSS most, then tests the others again against that fit: a neighbour that only
+    // echoed the misfit is no longer significant and keeps the model's structure.
+    while !candidates.is_empty() {
+        let trials = candidates.iter().map(|&j| {
+            let trial = if matches!(model.submodel(i, j), Submodel::Zero) {
+                fit_missing_path(problem, &structure, j, settings).filter(|(trial, _)| trial.rss < best.rss)
+            } else {
+                search_shape(problem, (best.clone(), structure.clone()), j, settings)
+            };
+            (j, trial)
+        });
+        let mut chosen: Option<(usize, (FittedRow, TfMatrix))> = None;
+        for (j, trial) in trials {
+            if let Some(trial) = trial
+                && chosen.as_ref().is_none_or(|(_, (fit, _))| trial.0.rss < fit.rss)
             {
-                (best, structure) = (trial, candidate);
+                chosen = Some((j, trial));
             }
-            continue;
         }
-        shaped.push(j);
-        if let Some(found) = search_shape(problem, (best.clone(), structure.clone()), j, settings) {
-            (best, structure) = found;
+        let Some((j, found)) = chosen else { break };
+        if !matches!(model.submodel(i, j), Submodel::Zero) {
+            shaped.push(j);
         }
+        (best, structure) = found;
+        let retested = structure_tests(problem, &best, alpha);
+        candidates.retain(|&k| k != j && significant(&retested, k));
     }
+    // What no shape of its own improved, though its test still holds, may need a neighbour's
+    // shape beside it: the joint search below takes it too.
+    shaped.extend(candidates.iter().filter(|&&j| !matches!(model.submodel(i, j), Submodel::Zero)));
     // Searched one at a time, a shape may fit no better than the first-order lag while another
     // submodel's misfit is still in the row, though together they fit far better; what the
     // one-at-a-time search leaves then still has a shape the structure test sees.
