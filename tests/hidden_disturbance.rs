@@ -503,11 +503,7 @@ fn two_wrong_submodels_of_a_row_in_a_swinging_loop_get_their_causes_and_sizes() 
         hidden: vec![((0, 0), Hidden::Delay(4.0)), ((0, 1), Hidden::TimeConstant(1.305117070669919))],
         seed: 317251,
     };
-    let (model, dataset) = draw.simulate();
-    let analysis = analyze(&dataset, &model, &AnalysisSettings::default()).expect("the draw analyses");
-    let score = score(&draw, &model, &analysis);
-    assert!(score.exact, "flagged {:?}", analysis.flagged);
-    assert_eq!((score.cause_right, score.size_right), (2, 2), "{:#?}", analysis.findings);
+    assert_exact_with_causes_and_sizes(&draw);
 }
 
 /// A draw of the study (seed 8675309, 64 draws of the 3×3 category) whose second-order G12
@@ -527,11 +523,19 @@ fn a_second_order_submodel_whose_misfit_its_neighbours_echo_is_the_only_one_enri
         hidden: vec![((1, 1), Hidden::Delay(2.0)), ((0, 1), Hidden::SecondOrder { ratio: 0.7531457933811981 })],
         seed: 745318,
     };
-    let (model, dataset) = draw.simulate();
-    let analysis = analyze(&dataset, &model, &AnalysisSettings::default()).expect("the draw analyses");
-    let score = score(&draw, &model, &analysis);
-    assert!(score.exact, "flagged {:?}", analysis.flagged);
-    assert_eq!((score.cause_right, score.size_right), (2, 2), "{:#?}", analysis.findings);
+    let analysis = assert_exact_with_causes_and_sizes(&draw);
     let row = &analysis.localisation.structure.submodels()[0];
     assert!(matches!((&row[0], &row[2]), (Submodel::Fopdt(_), Submodel::Fopdt(_))), "{row:?}");
+}
+
+/// Analyses `draw` and asserts that it flags exactly its hidden effects, each with its cause
+/// and size right.
+fn assert_exact_with_causes_and_sizes(draw: &Draw) -> Analysis {
+    let (model, dataset) = draw.simulate();
+    let analysis = analyze(&dataset, &model, &AnalysisSettings::default()).expect("the draw analyses");
+    let score = score(draw, &model, &analysis);
+    assert!(score.exact, "flagged {:?}", analysis.flagged);
+    let effects = draw.hidden.len();
+    assert_eq!((score.cause_right, score.size_right), (effects, effects), "{:#?}", analysis.findings);
+    analysis
 }
