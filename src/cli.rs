@@ -13,7 +13,7 @@ use clap::{Parser, Subcommand};
 use crate::analysis::Method;
 use crate::api::ServeSettings;
 use crate::app::{AnalysisOptions, StoragePolicy, analysis_report};
-use crate::data::{ChannelKind, CsvLimits, CsvRows, MissingMarkers, TimeBase, csv_header, read_csv_from};
+use crate::data::{CsvLimits, CsvRows, MissingMarkers, TimeBase, csv_header, read_csv_from};
 use crate::detect::DecorrelationFamily;
 use crate::document::report::DEFAULT_METHOD;
 use crate::document::{
@@ -418,20 +418,17 @@ fn simulation_spec(args: &SimulateArgs) -> Result<ClosedLoopSpec, CliError> {
 /// request the loop refuses writes nothing; samples finished before a failure during the loop
 /// stay written, and the error names the sample.
 fn write_while_simulating(spec: &ClosedLoopSpec, out: impl std::io::Write) -> Result<(), CliError> {
-    let (outputs, inputs) = (spec.model.n_outputs(), spec.model.n_inputs());
-    let groups =
-        [(ChannelKind::R, outputs), (ChannelKind::U, inputs), (ChannelKind::Y, outputs), (ChannelKind::Ym, outputs)];
     let mut csv = RowsInOrder::new(out);
     let mut from = 0;
     let run = run_closed_loop_reporting(spec, &mut |progress: LoopProgress<'_>| {
         if progress.done == 0 {
-            csv.write(Ok(csv_header(TimeBase::Index, &groups)));
+            csv.write(Ok(csv_header(TimeBase::Index, progress.finished_columns(0).map(|(kind, _)| kind))));
         }
         if progress.done > from {
             csv.format(CsvRows {
                 time_base: TimeBase::Index,
                 time: (from..progress.done).map(|k| k as f64).collect(),
-                columns: progress.finished_columns(from).map(<[f64]>::to_vec).collect(),
+                columns: progress.finished_columns(from).map(|(_, values)| values.to_vec()).collect(),
             });
             from = progress.done;
         }

@@ -423,25 +423,22 @@ pub fn enrich_row(
     // 106). Each round gives the richer structure to the candidate whose shape lowers the
     // row's RSS most, then tests the others again against that fit: a neighbour that only
     // echoed the misfit is no longer significant and keeps the model's structure.
+    let lacks_path = |j: usize| matches!(model.submodel(i, j), Submodel::Zero);
     while !candidates.is_empty() {
-        let trials = candidates.iter().map(|&j| {
-            let trial = if matches!(model.submodel(i, j), Submodel::Zero) {
+        let trial = |j: usize| {
+            if lacks_path(j) {
                 fit_missing_path(problem, &structure, j, settings).filter(|(trial, _)| trial.rss < best.rss)
             } else {
                 search_shape(problem, (best.clone(), structure.clone()), j, settings)
-            };
-            (j, trial)
-        });
-        let mut chosen: Option<(usize, (FittedRow, TfMatrix))> = None;
-        for (j, trial) in trials {
-            if let Some(trial) = trial
-                && chosen.as_ref().is_none_or(|(_, (fit, _))| trial.0.rss < fit.rss)
-            {
-                chosen = Some((j, trial));
             }
-        }
+        };
+        // The first of equal fits, as candidates are in input order.
+        let chosen = candidates
+            .iter()
+            .filter_map(|&j| trial(j).map(|found| (j, found)))
+            .min_by(|(_, (a, _)), (_, (b, _))| a.rss.total_cmp(&b.rss));
         let Some((j, found)) = chosen else { break };
-        if !matches!(model.submodel(i, j), Submodel::Zero) {
+        if !lacks_path(j) {
             shaped.push(j);
         }
         (best, structure) = found;
@@ -450,7 +447,7 @@ pub fn enrich_row(
     }
     // What no shape of its own improved, though its test still holds, may need a neighbour's
     // shape beside it: the joint search below takes it too.
-    shaped.extend(candidates.iter().filter(|&&j| !matches!(model.submodel(i, j), Submodel::Zero)));
+    shaped.extend(candidates.iter().filter(|&&j| !lacks_path(j)));
     // Searched one at a time, a shape may fit no better than the first-order lag while another
     // submodel's misfit is still in the row, though together they fit far better; what the
     // one-at-a-time search leaves then still has a shape the structure test sees.

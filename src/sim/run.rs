@@ -7,7 +7,7 @@
 
 use super::error::SimError;
 use super::spec::{ClosedLoopSpec, streams};
-use crate::data::Dataset;
+use crate::data::{ChannelKind, Dataset};
 use crate::mpc::{MpcController, MpcMove, SolveStatus};
 use crate::plant::{DiscreteModel, StateSpace, TfMatrix};
 use crate::signal::{Signals, derive_seed};
@@ -81,11 +81,13 @@ pub struct LoopProgress<'a> {
 }
 
 impl LoopProgress<'_> {
-    /// The finished samples `from..done` of every channel, in the order of a dataset's
-    /// columns: `r`, `u`, `y`, then `ym`.
-    pub fn finished_columns(&self, from: usize) -> impl Iterator<Item = &[f64]> {
-        let rows = from.min(self.done)..self.done;
-        [self.r, self.u, self.y, self.ym].into_iter().flat_map(|s| s.channels()).map(move |c| &c[rows.clone()])
+    /// The finished samples `from..done` of every channel with its kind, in the order of the
+    /// dataset's columns: `r`, `u`, `y`, then `ym`.
+    pub fn finished_columns(&self, from: usize) -> impl Iterator<Item = (ChannelKind, &[f64])> {
+        let (start, end) = (from.min(self.done), self.done);
+        let groups =
+            [(ChannelKind::R, self.r), (ChannelKind::U, self.u), (ChannelKind::Y, self.y), (ChannelKind::Ym, self.ym)];
+        groups.into_iter().flat_map(move |(kind, s)| s.channels().iter().map(move |c| (kind, &c[start..end])))
     }
 }
 

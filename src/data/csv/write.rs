@@ -20,8 +20,8 @@ pub fn write_csv<W: Write>(dataset: &Dataset, out: W) -> io::Result<()> {
     .into_iter()
     .filter_map(|(kind, signals)| signals.map(|s| (kind, s)))
     .collect();
-    let counts: Vec<(ChannelKind, usize)> = groups.iter().map(|(kind, s)| (*kind, s.n_channels())).collect();
-    out.write_all(&csv_header(dataset.time_base, &counts))?;
+    let kinds = groups.iter().flat_map(|(kind, s)| std::iter::repeat_n(*kind, s.n_channels()));
+    out.write_all(&csv_header(dataset.time_base, kinds))?;
     let columns: Vec<&[f64]> = groups.iter().flat_map(|(_, s)| s.channels()).map(Vec::as_slice).collect();
     // Formatting the numbers is most of the writer's time, and rows format independently:
     // blocks of rows are formatted on the pool, a few blocks per thread at a time so that the
@@ -50,13 +50,16 @@ pub fn write_csv<W: Write>(dataset: &Dataset, out: W) -> io::Result<()> {
 /// Rows formatted per task of [`write_csv`].
 const FORMAT_ROWS: usize = 4096;
 
-/// The header line of a dataset's CSV with `groups` channels of each kind, in order.
-pub fn csv_header(time_base: TimeBase, groups: &[(ChannelKind, usize)]) -> Vec<u8> {
+/// The header line of a dataset's CSV whose columns after the time hold channels of `kinds`,
+/// in order, a kind's channels together: each is named by its kind and its number within it.
+pub fn csv_header(time_base: TimeBase, kinds: impl IntoIterator<Item = ChannelKind>) -> Vec<u8> {
     let mut header = Vec::from(if time_base == TimeBase::Index { "k" } else { "t" });
-    for &(kind, count) in groups {
-        for channel in 1..=count {
-            header.extend_from_slice(format!(",{kind}{channel}").as_bytes());
-        }
+    let mut previous = None;
+    let mut channel = 0;
+    for kind in kinds {
+        channel = if previous == Some(kind) { channel + 1 } else { 1 };
+        previous = Some(kind);
+        header.extend_from_slice(format!(",{kind}{channel}").as_bytes());
     }
     header.push(b'\n');
     header
