@@ -63,7 +63,7 @@ pub fn compare_predictions(
     held_out: Range<usize>,
     max_points: usize,
 ) -> PredictionComparison {
-    let extended_prediction = nominal.plus(&extension_change(dataset, model, extended));
+    let extended_prediction = extension_change(dataset, model, extended).plus(nominal);
     let recorded = dataset.recorded();
     let judged = recorded.within(held_out.clone());
     let mut is_recorded = vec![false; dataset.n_samples()];

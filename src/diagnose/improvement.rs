@@ -59,7 +59,7 @@ pub fn improvement(
     load_steps: &LoadSteps,
     held_out: Range<usize>,
 ) -> Improvement {
-    let after = before.plus(&extension_change(dataset, model, extended));
+    let after = extension_change(dataset, model, extended).plus(before);
     // A load step's transient is no more a measurement of the model than a filled-in sample.
     let recorded = load_steps.judged(&dataset.recorded());
     let breaks = load_steps.level_breaks();

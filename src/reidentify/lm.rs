@@ -333,6 +333,9 @@ impl<'p, 'a> FitState<'p, 'a> {
             column += 1;
             std_errors[j] = Some(error);
         }
+        // The prediction covers every sample, a column as long as the record per row; the
+        // iteration's own columns of that length are let go first.
+        (self.trial, self.residual, self.free_target) = (Columns::default(), Vec::new(), Cow::Borrowed(&[][..]));
         let prediction = self.prediction();
         FittedRow {
             perturbations,

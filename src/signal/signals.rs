@@ -88,17 +88,20 @@ impl Signals {
         self.zip_with(other, |x, y| x - y)
     }
 
-    /// `self + other`, channel by channel; both must have the same shape.
-    pub fn plus(&self, other: &Signals) -> Signals {
-        self.zip_with(other, |x, y| x + y)
+    /// `self + other`, channel by channel, in `self`'s room (a long record's channels are
+    /// large); both must have the same shape.
+    pub fn plus(mut self, other: &Signals) -> Signals {
+        self.check_same_shape(other);
+        for (a, b) in self.channels.iter_mut().zip(&other.channels) {
+            for (x, y) in a.iter_mut().zip(b) {
+                *x += y;
+            }
+        }
+        self
     }
 
     fn zip_with(&self, other: &Signals, op: impl Fn(f64, f64) -> f64) -> Signals {
-        assert_eq!(
-            (self.n_channels(), self.n_samples()),
-            (other.n_channels(), other.n_samples()),
-            "element-wise operations need equal shapes (callers check shapes at construction)"
-        );
+        self.check_same_shape(other);
         let channels = self
             .channels
             .iter()
@@ -106,6 +109,14 @@ impl Signals {
             .map(|(a, b)| a.iter().zip(b).map(|(&x, &y)| op(x, y)).collect())
             .collect();
         Signals { channels }
+    }
+
+    fn check_same_shape(&self, other: &Signals) {
+        assert_eq!(
+            (self.n_channels(), self.n_samples()),
+            (other.n_channels(), other.n_samples()),
+            "element-wise operations need equal shapes (callers check shapes at construction)"
+        );
     }
 }
 

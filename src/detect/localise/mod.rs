@@ -267,7 +267,9 @@ pub fn localise_reporting(
         }
         structure = with_enriched_row(structure, i, enriched);
         tests.push(row_tests);
-        rows.push(full);
+        // What follows reads the fit's estimates and sums; its prediction is a column as long
+        // as the record, which a long record's diagnosis needs the room for.
+        rows.push(FittedRow { prediction: Vec::new(), ..full });
     }
     Ok(Localisation {
         tests,
