@@ -6,7 +6,7 @@
 //! are, so an estimate built for Gaussian errors is set by a handful of samples and describes
 //! neither the load nor the noise.
 
-use super::median;
+use super::signals::median_in_place;
 
 /// Errors beyond this many robust standard deviations are clipped (Huber's ψ).
 pub const HUBER_CLIP: f64 = 2.0;
@@ -18,9 +18,14 @@ const HEAVY_TAIL_MARGIN: f64 = 1.5;
 /// `1.4826 · median |e − median e|`: the standard deviation of Gaussian errors, which a few
 /// large ones do not move.
 pub fn robust_scale(errors: &[f64]) -> f64 {
-    let centre = median(errors).unwrap_or(0.0);
-    let deviations: Vec<f64> = errors.iter().map(|e| (e - centre).abs()).collect();
-    1.4826 * median(&deviations).unwrap_or(0.0)
+    // One working copy serves both medians: a long record's errors are a column as long as
+    // the record, and the deviations' median needs them only as a multiset.
+    let mut finite: Vec<f64> = errors.iter().copied().filter(|e| e.is_finite()).collect();
+    let centre = median_in_place(&mut finite).unwrap_or(0.0);
+    finite.iter_mut().for_each(|e| *e = (*e - centre).abs());
+    // A deviation can overflow where the error did not; the non-finite ones have no median.
+    finite.retain(|d| d.is_finite());
+    1.4826 * median_in_place(&mut finite).unwrap_or(0.0)
 }
 
 /// Whether the errors are heavy-tailed: their variance above the square of their robust

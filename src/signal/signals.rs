@@ -122,7 +122,11 @@ impl Signals {
 
 /// The median of the finite values, `None` when there are none.
 pub fn median(values: &[f64]) -> Option<f64> {
-    let mut finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    median_in_place(&mut values.iter().copied().filter(|v| v.is_finite()).collect::<Vec<f64>>())
+}
+
+/// The median of `finite`, all finite, reordered; `None` when it is empty.
+pub(super) fn median_in_place(finite: &mut [f64]) -> Option<f64> {
     if finite.is_empty() {
         return None;
     }
