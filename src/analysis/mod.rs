@@ -15,11 +15,12 @@
 use crate::data::Dataset;
 use crate::detect::{
     DecorrelationFamily, DetectError, Localisation, LocaliseSettings, PaperReport, PaperSettings, check_dimensions,
-    check_predictable, localise_reporting, model_predictions, paper_method_predicted,
+    checked_predictions, localise_reporting, model_predictions, paper_method_predicted,
 };
 use crate::diagnose::{self, Finding, Improvement, diagnose_flagged, improvement};
 use crate::plant::TfMatrix;
 use crate::signal::Signals;
+use std::borrow::Cow;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Which method's verdict becomes `flagged` (and so the findings); the others are reported
@@ -106,7 +107,13 @@ pub fn run_methods(
     model: &TfMatrix,
     settings: &LocaliseSettings,
 ) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
-    run_methods_with(dataset, model, settings, &PaperSettings::arx(), &|| {})
+    match check_dimensions(dataset, model) {
+        Err(error) => (Err(error.clone()), Err(error.clone()), Err(error)),
+        Ok(()) => {
+            let prediction = model_predictions(dataset, model);
+            run_methods_with(dataset, model, &prediction, settings, &PaperSettings::arx(), &|| {})
+        }
+    }
 }
 
 /// Records up to this long have their methods run side by side. At 10^6 samples one after the
@@ -114,12 +121,13 @@ pub fn run_methods(
 /// tenth longer.
 const SIDE_BY_SIDE_SAMPLES: usize = 200_000;
 
-/// [`run_methods`] with the paper's method run with `paper`, once with its ARX decorrelation
-/// models and once with FIR ones; `row_tested` is called as the structured method finishes
-/// each output row.
+/// [`run_methods`] given the model's prediction `ym` of `dataset` ([`model_predictions`]), with
+/// the paper's method run with `paper`, once with its ARX decorrelation models and once with
+/// FIR ones; `row_tested` is called as the structured method finishes each output row.
 pub fn run_methods_with(
     dataset: &Dataset,
     model: &TfMatrix,
+    ym: &Signals,
     settings: &LocaliseSettings,
     paper: &PaperSettings,
     row_tested: &(dyn Fn() + Sync),
@@ -137,7 +145,11 @@ pub fn run_methods_with(
     let paper = || match check_dimensions(paper_data, model) {
         Err(error) => (Err(error.clone()), Err(error)),
         Ok(()) => {
-            let ym = model_predictions(paper_data, model);
+            // The longest clean stretch is simulated from rest, as a record that began there.
+            let ym = match &clean {
+                Some(stretch) => Cow::Owned(model_predictions(stretch, model)),
+                None => Cow::Borrowed(ym),
+            };
             let run = |settings| paper_method_predicted(paper_data, model, &ym, settings);
             if one_at_a_time { (run(&arx), run(&fir)) } else { rayon::join(|| run(&arx), || run(&fir)) }
         }
@@ -180,6 +192,19 @@ pub fn analyze_reporting(
     settings: &AnalysisSettings,
     step: &(dyn Fn(AnalysisStep) + Sync),
 ) -> Result<Analysis, DetectError> {
+    analyze_predicted(dataset, model, checked_predictions(dataset, model)?, settings, step)
+}
+
+/// [`analyze_reporting`] given the model's prediction of `dataset` as [`checked_predictions`]
+/// makes it: a caller that needs it before the analysis (to compare a file's own predictions
+/// with it) hands it on, and the long simulation is made once.
+pub fn analyze_predicted(
+    dataset: &Dataset,
+    model: &TfMatrix,
+    prediction: Signals,
+    settings: &AnalysisSettings,
+    step: &(dyn Fn(AnalysisStep) + Sync),
+) -> Result<Analysis, DetectError> {
     let fraction = settings.identification_fraction;
     if !(fraction > 0.0 && fraction < 1.0) {
         return Err(DetectError::Setting {
@@ -187,13 +212,12 @@ pub fn analyze_reporting(
             reason: format!("must lie strictly between 0 and 1, got {fraction}"),
         });
     }
-    check_predictable(dataset, model)?;
     let rows = model.n_outputs();
     let tested = AtomicUsize::new(0);
     step(AnalysisStep::Testing { done: 0, rows });
     let row_tested = || step(AnalysisStep::Testing { done: tested.fetch_add(1, Ordering::Relaxed) + 1, rows });
     let (localisation, paper_arx, paper_fir) =
-        run_methods_with(dataset, model, &settings.localise, &settings.paper, &row_tested);
+        run_methods_with(dataset, model, &prediction, &settings.localise, &settings.paper, &row_tested);
     let localisation = localisation?;
     step(AnalysisStep::Diagnosing);
     let flagged = match settings.method {
@@ -201,7 +225,6 @@ pub fn analyze_reporting(
         Method::Paper(DecorrelationFamily::Arx) => paper_arx.as_ref().map_err(Clone::clone)?.flagged.clone(),
         Method::Paper(DecorrelationFamily::Fir) => paper_fir.as_ref().map_err(Clone::clone)?.flagged.clone(),
     };
-    let prediction = model_predictions(dataset, model);
     let n_identification = ((dataset.n_samples() as f64) * fraction).round() as usize;
     let diagnose_on =
         |samples: usize| diagnose_flagged(dataset, model, &localisation, &flagged, samples, &settings.localise);

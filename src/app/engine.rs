@@ -4,7 +4,7 @@
 
 use super::jobs::{JobFailure, Progress};
 use crate::data::{Dataset, PREDICTION_TOLERANCE, PrepareError, PrepareSettings, check_predictions, prepare};
-use crate::detect::{DetectError, LocaliseSettings, PaperSettings, model_predictions};
+use crate::detect::{DetectError, LocaliseSettings, PaperSettings, checked_predictions};
 use crate::document::PreparationDto;
 use crate::document::comparison::{ComparisonDto, PREDICTION_POINTS, STEP_POINTS, StepResponseDto};
 use crate::document::report::{AnalysisReport, ControllerPredictionsDto};
@@ -150,13 +150,15 @@ pub fn analysis_report(
     let mut prepared = prepare(dataset, model, &options.preparation).map_err(prepare_failure)?;
     let needed = super::required_samples(options, &prepared.model).map_err(|e| super::job_failure(&e))?;
     prepared.check_clean(needed).map_err(prepare_failure)?;
-    // The file's predictions are only compared with the model's. A long record's are as large
-    // as its outputs, so they are compared and let go before the analysis needs the memory; the
-    // model's prediction is cheap to simulate again for the report.
-    let predictions = prepared.dataset.ym.as_ref().and_then(|_| {
-        let nominal = model_predictions(&prepared.dataset, &prepared.model);
-        check_predictions(&prepared.dataset, &prepared.model, &nominal, PREDICTION_TOLERANCE)
-    });
+    // The model's own prediction is simulated once: the file's predictions are compared with
+    // it, and the analysis reads it. The file's are as large as the outputs, so they are let go
+    // before the analysis needs the memory.
+    let nominal = checked_predictions(&prepared.dataset, &prepared.model).map_err(detect_failure)?;
+    let predictions = prepared
+        .dataset
+        .ym
+        .as_ref()
+        .and_then(|_| check_predictions(&prepared.dataset, &prepared.model, &nominal, PREDICTION_TOLERANCE));
     prepared.dataset.ym = None;
     let defaults = analysis::AnalysisSettings::default();
     let settings = analysis::AnalysisSettings {
@@ -166,7 +168,7 @@ pub fn analysis_report(
         paper: options.paper.clone(),
     };
     let (data, model) = (&prepared.dataset, &prepared.model);
-    let analysis = analysis::analyze_reporting(data, model, &settings, &|step| analysis_step(progress, step))
+    let analysis = analysis::analyze_predicted(data, model, nominal, &settings, &|step| analysis_step(progress, step))
         .map_err(detect_failure)?;
     // The loop the data came from is re-run when it was simulated here; other data have the
     // extended model as the only estimate of their plant. A failure costs the comparison only.

@@ -11,7 +11,7 @@ pub(crate) use localise::demeaned_difference;
 
 pub use localise::{
     DetectError, LoadSteps, Localisation, LocaliseSettings, SubmodelTest, Verdict, WhitenedRow, check_dimensions,
-    check_predictable, fit_row, localise, localise_reporting, model_predictions, row_targets,
+    checked_predictions, fit_row, localise, localise_reporting, model_predictions, row_targets,
 };
 
 mod crosscorr;

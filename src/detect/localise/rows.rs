@@ -19,11 +19,12 @@ pub fn model_predictions(dataset: &Dataset, model: &TfMatrix) -> Signals {
     model.discretise().simulate(&dataset.u)
 }
 
-/// Checks that the model's prediction of every output stays within [`LARGEST_VALUE`], as the
-/// recorded values do: a gain near the largest float, or dynamics beyond what floating point
-/// can sample, would otherwise run every method on infinities, or on values whose squares are,
-/// and report their verdicts as if they meant something.
-pub fn check_predictable(dataset: &Dataset, model: &TfMatrix) -> Result<(), DetectError> {
+/// The model's own prediction ([`model_predictions`]), once it is known to stay within
+/// [`LARGEST_VALUE`] for every output, as the recorded values do: a gain near the largest
+/// float, or dynamics beyond what floating point can sample, would otherwise run every method
+/// on infinities, or on values whose squares are, and report their verdicts as if they meant
+/// something.
+pub fn checked_predictions(dataset: &Dataset, model: &TfMatrix) -> Result<Signals, DetectError> {
     check_dimensions(dataset, model)?;
     let prediction = model_predictions(dataset, model);
     for (channel, name) in prediction.channels().iter().zip(model.outputs()) {
@@ -36,7 +37,7 @@ pub fn check_predictable(dataset: &Dataset, model: &TfMatrix) -> Result<(), Dete
             )));
         }
     }
-    Ok(())
+    Ok(prediction)
 }
 
 /// Checks that the dataset and the model have the same inputs and outputs.
