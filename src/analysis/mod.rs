@@ -14,8 +14,8 @@
 
 use crate::data::Dataset;
 use crate::detect::{
-    DecorrelationFamily, DetectError, Localisation, LocaliseSettings, PaperReport, PaperSettings, check_dimensions,
-    checked_predictions, localise_reporting, model_predictions, paper_method_predicted,
+    DecorrelationFamily, DetectError, Localisation, LocaliseSettings, ModelPrediction, PaperReport, PaperSettings,
+    check_dimensions, checked_predictions, localise_reporting, model_predictions, paper_method_predicted,
 };
 use crate::diagnose::{self, Finding, Improvement, diagnose_flagged, improvement};
 use crate::plant::TfMatrix;
@@ -201,7 +201,7 @@ pub fn analyze_reporting(
 pub fn analyze_predicted(
     dataset: &Dataset,
     model: &TfMatrix,
-    prediction: Signals,
+    prediction: ModelPrediction,
     settings: &AnalysisSettings,
     step: &(dyn Fn(AnalysisStep) + Sync),
 ) -> Result<Analysis, DetectError> {
@@ -217,7 +217,7 @@ pub fn analyze_predicted(
     step(AnalysisStep::Testing { done: 0, rows });
     let row_tested = || step(AnalysisStep::Testing { done: tested.fetch_add(1, Ordering::Relaxed) + 1, rows });
     let (localisation, paper_arx, paper_fir) =
-        run_methods_with(dataset, model, &prediction, &settings.localise, &settings.paper, &row_tested);
+        run_methods_with(dataset, model, prediction.signals(), &settings.localise, &settings.paper, &row_tested);
     let localisation = localisation?;
     step(AnalysisStep::Diagnosing);
     let flagged = match settings.method {
@@ -237,7 +237,7 @@ pub fn analyze_predicted(
             let improvement = improvement(
                 dataset,
                 model,
-                &prediction,
+                prediction.signals(),
                 &held_out_extension,
                 &localisation.noise_models,
                 &localisation.load_steps,
@@ -259,6 +259,6 @@ pub fn analyze_predicted(
         held_out_extension,
         improvement,
         n_identification,
-        prediction,
+        prediction: prediction.into_signals(),
     })
 }

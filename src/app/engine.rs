@@ -154,11 +154,10 @@ pub fn analysis_report(
     // it, and the analysis reads it. The file's are as large as the outputs, so they are let go
     // before the analysis needs the memory.
     let nominal = checked_predictions(&prepared.dataset, &prepared.model).map_err(detect_failure)?;
-    let predictions = prepared
-        .dataset
-        .ym
-        .as_ref()
-        .and_then(|_| check_predictions(&prepared.dataset, &prepared.model, &nominal, PREDICTION_TOLERANCE));
+    let predictions =
+        prepared.dataset.ym.as_ref().and_then(|_| {
+            check_predictions(&prepared.dataset, &prepared.model, nominal.signals(), PREDICTION_TOLERANCE)
+        });
     prepared.dataset.ym = None;
     let defaults = analysis::AnalysisSettings::default();
     let settings = analysis::AnalysisSettings {

@@ -10,8 +10,8 @@ mod localise;
 pub(crate) use localise::demeaned_difference;
 
 pub use localise::{
-    DetectError, LoadSteps, Localisation, LocaliseSettings, SubmodelTest, Verdict, WhitenedRow, check_dimensions,
-    checked_predictions, fit_row, localise, localise_reporting, model_predictions, row_targets,
+    DetectError, LoadSteps, Localisation, LocaliseSettings, ModelPrediction, SubmodelTest, Verdict, WhitenedRow,
+    check_dimensions, checked_predictions, fit_row, localise, localise_reporting, model_predictions, row_targets,
 };
 
 mod crosscorr;

@@ -36,7 +36,9 @@ use noise::{NoiseRounds, noise_models};
 use robust::{RobustRow, sum_of_squares};
 pub(crate) use rows::demeaned_difference;
 use rows::with_enriched_row;
-pub use rows::{WhitenedRow, check_dimensions, checked_predictions, fit_row, model_predictions, row_targets};
+pub use rows::{
+    ModelPrediction, WhitenedRow, check_dimensions, checked_predictions, fit_row, model_predictions, row_targets,
+};
 pub use steps::LoadSteps;
 use steps::SetpointMoves;
 

@@ -19,12 +19,31 @@ pub fn model_predictions(dataset: &Dataset, model: &TfMatrix) -> Signals {
     model.discretise().simulate(&dataset.u)
 }
 
+/// The model's own prediction of a dataset's outputs ([`model_predictions`]), known to stay
+/// within [`LARGEST_VALUE`]. Only [`checked_predictions`] makes one, so that whatever is handed
+/// one to read (an analysis, the comparison with a file's own `ym`) reads the model's, never a
+/// file's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelPrediction(Signals);
+
+impl ModelPrediction {
+    /// Every output's prediction.
+    pub fn signals(&self) -> &Signals {
+        &self.0
+    }
+
+    /// The prediction, taken out.
+    pub fn into_signals(self) -> Signals {
+        self.0
+    }
+}
+
 /// The model's own prediction ([`model_predictions`]), once it is known to stay within
 /// [`LARGEST_VALUE`] for every output, as the recorded values do: a gain near the largest
 /// float, or dynamics beyond what floating point can sample, would otherwise run every method
 /// on infinities, or on values whose squares are, and report their verdicts as if they meant
 /// something.
-pub fn checked_predictions(dataset: &Dataset, model: &TfMatrix) -> Result<Signals, DetectError> {
+pub fn checked_predictions(dataset: &Dataset, model: &TfMatrix) -> Result<ModelPrediction, DetectError> {
     check_dimensions(dataset, model)?;
     let prediction = model_predictions(dataset, model);
     for (channel, name) in prediction.channels().iter().zip(model.outputs()) {
@@ -37,7 +56,7 @@ pub fn checked_predictions(dataset: &Dataset, model: &TfMatrix) -> Result<Signal
             )));
         }
     }
-    Ok(prediction)
+    Ok(ModelPrediction(prediction))
 }
 
 /// Checks that the dataset and the model have the same inputs and outputs.
