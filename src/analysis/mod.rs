@@ -15,7 +15,7 @@
 use crate::data::Dataset;
 use crate::detect::{
     DecorrelationFamily, DetectError, Localisation, LocaliseSettings, ModelPrediction, PaperReport, PaperSettings,
-    check_dimensions, checked_predictions, localise_reporting, model_predictions, paper_method_predicted,
+    checked_predictions, localise_reporting, model_predictions, paper_method_predicted,
 };
 use crate::diagnose::{self, Finding, Improvement, diagnose_flagged, improvement};
 use crate::plant::TfMatrix;
@@ -107,12 +107,9 @@ pub fn run_methods(
     model: &TfMatrix,
     settings: &LocaliseSettings,
 ) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
-    match check_dimensions(dataset, model) {
+    match checked_predictions(dataset, model) {
         Err(error) => (Err(error.clone()), Err(error.clone()), Err(error)),
-        Ok(()) => {
-            let prediction = model_predictions(dataset, model);
-            run_methods_with(dataset, model, &prediction, settings, &PaperSettings::arx(), &|| {})
-        }
+        Ok(ym) => run_methods_with(dataset, model, &ym, settings, &PaperSettings::arx(), &|| {}),
     }
 }
 
@@ -121,13 +118,13 @@ pub fn run_methods(
 /// tenth longer.
 const SIDE_BY_SIDE_SAMPLES: usize = 200_000;
 
-/// [`run_methods`] given the model's prediction `ym` of `dataset` ([`model_predictions`]), with
+/// [`run_methods`] given the model's prediction `ym` of `dataset` ([`checked_predictions`]), with
 /// the paper's method run with `paper`, once with its ARX decorrelation models and once with
 /// FIR ones; `row_tested` is called as the structured method finishes each output row.
 pub fn run_methods_with(
     dataset: &Dataset,
     model: &TfMatrix,
-    ym: &Signals,
+    ym: &ModelPrediction,
     settings: &LocaliseSettings,
     paper: &PaperSettings,
     row_tested: &(dyn Fn() + Sync),
@@ -142,17 +139,14 @@ pub fn run_methods_with(
     // cost in time.
     let one_at_a_time = dataset.n_samples() > SIDE_BY_SIDE_SAMPLES;
     // Both runs of the paper's method take their residuals from the same prediction.
-    let paper = || match check_dimensions(paper_data, model) {
-        Err(error) => (Err(error.clone()), Err(error)),
-        Ok(()) => {
-            // The longest clean stretch is simulated from rest, as a record that began there.
-            let ym = match &clean {
-                Some(stretch) => Cow::Owned(model_predictions(stretch, model)),
-                None => Cow::Borrowed(ym),
-            };
-            let run = |settings| paper_method_predicted(paper_data, model, &ym, settings);
-            if one_at_a_time { (run(&arx), run(&fir)) } else { rayon::join(|| run(&arx), || run(&fir)) }
-        }
+    let paper = || {
+        // The longest clean stretch is simulated from rest, as a record that began there.
+        let ym = match &clean {
+            Some(stretch) => Cow::Owned(model_predictions(stretch, model)),
+            None => Cow::Borrowed(ym.signals()),
+        };
+        let run = |settings| paper_method_predicted(paper_data, model, &ym, settings);
+        if one_at_a_time { (run(&arx), run(&fir)) } else { rayon::join(|| run(&arx), || run(&fir)) }
     };
     let structured = || localise_reporting(dataset, model, settings, row_tested);
     let ((arx, fir), structured) = if one_at_a_time {
@@ -217,7 +211,7 @@ pub fn analyze_predicted(
     step(AnalysisStep::Testing { done: 0, rows });
     let row_tested = || step(AnalysisStep::Testing { done: tested.fetch_add(1, Ordering::Relaxed) + 1, rows });
     let (localisation, paper_arx, paper_fir) =
-        run_methods_with(dataset, model, prediction.signals(), &settings.localise, &settings.paper, &row_tested);
+        run_methods_with(dataset, model, &prediction, &settings.localise, &settings.paper, &row_tested);
     let localisation = localisation?;
     step(AnalysisStep::Diagnosing);
     let flagged = match settings.method {
