@@ -17,7 +17,7 @@ pub use error::SignalError;
 pub use noise::{NoiseSpec, random_walk, white_noise};
 pub(crate) use prbs::check_levels;
 pub use prbs::{clock_period, prbs, prbs_channels};
-pub use samples::Samples;
+pub use samples::{SampleIndices, Samples};
 pub use seed::{derive_seed, seeded_rng};
 pub use setpoint::{PAPER_BAND, PAPER_LEVELS, SetpointSpec};
 pub use signals::{Signals, SignalsError, median};

@@ -5,6 +5,7 @@
 //! where every sample it reaches back to was recorded. Such a set is a few long runs, so the
 //! kernels keep their contiguous, vectorised loops and take one per run.
 
+use std::iter::{Cloned, Flatten};
 use std::ops::Range;
 
 /// A set of sample indices as sorted, disjoint, non-empty runs.
@@ -135,16 +136,44 @@ impl Samples {
         gaps
     }
 
-    /// Every sample, in order.
-    pub fn iter(&self) -> impl Iterator<Item = usize> + '_ {
-        self.runs.iter().cloned().flatten()
+    /// Every sample, in order. The iterator knows how many are left, so a column collected
+    /// from it is allocated once at its length (a long record's column grown by doubling
+    /// touched twice its memory and copied it as often).
+    pub fn iter(&self) -> SampleIndices<'_> {
+        SampleIndices { runs: self.runs.iter().cloned().flatten(), remaining: self.len() }
     }
 
     /// `x[k]` for every sample `k` of the set, in order.
     pub fn gather(&self, x: &[f64]) -> Vec<f64> {
-        self.runs.iter().flat_map(|r| x[r.clone()].iter().copied()).collect()
+        let mut gathered = Vec::with_capacity(self.len());
+        for run in &self.runs {
+            gathered.extend_from_slice(&x[run.clone()]);
+        }
+        gathered
     }
 }
+
+/// The indices of a [`Samples`], in order ([`Samples::iter`]).
+pub struct SampleIndices<'s> {
+    runs: Flatten<Cloned<std::slice::Iter<'s, Range<usize>>>>,
+    remaining: usize,
+}
+
+impl Iterator for SampleIndices<'_> {
+    type Item = usize;
+
+    fn next(&mut self) -> Option<usize> {
+        let k = self.runs.next()?;
+        self.remaining -= 1;
+        Some(k)
+    }
+
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        (self.remaining, Some(self.remaining))
+    }
+}
+
+impl ExactSizeIterator for SampleIndices<'_> {}
 
 impl From<Range<usize>> for Samples {
     fn from(range: Range<usize>) -> Self {

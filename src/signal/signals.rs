@@ -122,7 +122,9 @@ impl Signals {
 
 /// The median of the finite values, `None` when there are none.
 pub fn median(values: &[f64]) -> Option<f64> {
-    median_in_place(&mut values.iter().copied().filter(|v| v.is_finite()).collect::<Vec<f64>>())
+    let mut finite = Vec::with_capacity(values.len());
+    finite.extend(values.iter().copied().filter(|v| v.is_finite()));
+    median_in_place(&mut finite)
 }
 
 /// The median of `finite`, all finite, reordered; `None` when it is empty.
