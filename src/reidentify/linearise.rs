@@ -6,7 +6,7 @@ use nalgebra::{DMatrix, DVector};
 
 use super::Freedom;
 use super::kernels::{BLOCK, ColumnBlocks, products};
-use super::lm::{FitState, Responses};
+use super::lm::FitState;
 use super::responses::simulate_columns;
 use crate::linalg::cholesky::{Cholesky, definite};
 use crate::plant::LagSensitivities;
@@ -102,7 +102,7 @@ impl FitState<'_, '_> {
     /// `JᵀJ`, `Jᵀr` and the RSS at the current point.
     fn linearise(&mut self) -> Linearisation {
         if !self.residual_current {
-            self.fill_residual_of(None, self.offset, Responses::Current);
+            self.fill_residual_of(None, self.offset);
             self.residual_current = true;
         }
         let (columns, gains) = (&self.current, &self.gains);

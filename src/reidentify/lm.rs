@@ -1,6 +1,7 @@
 //! The Levenberg–Marquardt iteration of one row fit: the fit's state (gains, dynamics, offset,
-//! the responses at the current point and at a trial point), the linear solve of the gains,
-//! the damped iteration with its stopping rules, and the fitted row with its standard errors.
+//! the responses at the current point, where a trial point's are evaluated too), the linear
+//! solve of the gains, the damped iteration with its stopping rules, and the fitted row with
+//! its standard errors.
 
 use std::borrow::Cow;
 
@@ -29,11 +30,14 @@ pub(super) struct FitState<'p, 'a> {
     pub(super) dynamics: Vec<Dynamics>,
     pub(super) offset: f64,
     /// The columns at the current dynamics; the derivatives are stale after a grid move.
+    /// A candidate step's responses are simulated into the same columns, since the RSS alone
+    /// decides and an accepted step's become the current ones: a second set of responses as
+    /// long as the record would double a long record's largest columns.
     pub(super) current: Columns,
     pub(super) derivatives_current: bool,
-    /// Where a candidate is evaluated: the responses alone, since the RSS decides. They become
-    /// the current point's when it is accepted, with what its derivatives are made from.
-    pub(super) trial: Columns,
+    /// Whether the free responses in `current` are the current point's, not those of a
+    /// rejected candidate; [`Self::levenberg_marquardt`] makes them so again before it returns.
+    pub(super) responses_current: bool,
     /// `target − Σ fixed responses` over the horizon: what the free part must explain (the
     /// target itself when nothing is held).
     pub(super) free_target: Cow<'a, [f64]>,
@@ -97,7 +101,6 @@ impl<'p, 'a> FitState<'p, 'a> {
                 None => simulate_columns(problem, j, dynamics[j], &mut current),
             }
         }
-        let trial = Columns::new(&freedom, horizon).with_levels(problem.level_columns(), &levels, horizon);
         let mut state = Self {
             problem,
             rows,
@@ -110,7 +113,7 @@ impl<'p, 'a> FitState<'p, 'a> {
             offset: 0.0,
             current,
             derivatives_current,
-            trial,
+            responses_current: true,
             free_target,
             residual: vec![0.0; horizon],
             residual_current: false,
@@ -123,25 +126,30 @@ impl<'p, 'a> FitState<'p, 'a> {
         state
     }
 
-    /// `residual = free_target − Σ gains_j x_j − offset` on the fit's rows, from the current
-    /// point's responses or a trial step's; the current gains where `gains` is `None`.
-    pub(super) fn fill_residual_of(&mut self, gains: Option<&[f64]>, offset: f64, responses: Responses) {
+    /// `residual = free_target − Σ gains_j x_j − offset` on the fit's rows, from the responses
+    /// in `current` (a candidate's while one is evaluated); the current gains where `gains` is
+    /// `None`.
+    pub(super) fn fill_residual_of(&mut self, gains: Option<&[f64]>, offset: f64) {
         let gains = gains.unwrap_or(&self.gains);
-        let x = match responses {
-            Responses::Current => &self.current.x,
-            Responses::Trial => &self.trial.x,
-        };
-        fill_residual(&mut self.residual, &self.free_target, &self.gain_columns, gains, offset, x, &self.rows);
+        fill_residual(
+            &mut self.residual,
+            &self.free_target,
+            &self.gain_columns,
+            gains,
+            offset,
+            &self.current.x,
+            &self.rows,
+        );
     }
 
     fn mean_offset(&mut self) -> f64 {
-        self.fill_residual_of(None, 0.0, Responses::Current);
+        self.fill_residual_of(None, 0.0);
         self.residual_current = false;
         sum_on(&self.residual, &self.rows) / self.rows.len() as f64
     }
 
     fn residual_sum_of_squares(&mut self) -> f64 {
-        self.fill_residual_of(None, self.offset, Responses::Current);
+        self.fill_residual_of(None, self.offset);
         self.residual_current = true;
         dot_on(&self.residual, &self.residual, &self.rows)
     }
@@ -179,7 +187,7 @@ impl<'p, 'a> FitState<'p, 'a> {
             gains[j] = theta[c];
         }
         let offset = theta[p - 1];
-        self.fill_residual_of(Some(&gains), offset, Responses::Current);
+        self.fill_residual_of(Some(&gains), offset);
         self.residual_current = false;
         Some((gains, offset, dot_on(&self.residual, &self.residual, &self.rows)))
     }
@@ -216,10 +224,11 @@ impl<'p, 'a> FitState<'p, 'a> {
                 };
                 let (gains, dynamics, offset, whole) = self.stepped(&step);
                 for &j in &self.free {
-                    simulate_response(self.problem, j, dynamics[j], &mut self.trial.x[j]);
+                    simulate_response(self.problem, j, dynamics[j], &mut self.current.x[j]);
                 }
+                self.responses_current = false;
                 // The RSS alone decides; the products are taken only at a point that is kept.
-                self.fill_residual_of(Some(&gains), offset, Responses::Trial);
+                self.fill_residual_of(Some(&gains), offset);
                 let rss = dot_on(&self.residual, &self.residual, &self.rows);
                 self.residual_current = rss < self.rss;
                 if rss < self.rss {
@@ -230,7 +239,7 @@ impl<'p, 'a> FitState<'p, 'a> {
                     // below the tolerance, and the new point needs no products of its own.
                     let short_of_full = full_step.map_or(f64::INFINITY, |full| (full - predicted).max(0.0));
                     converged = whole && short_of_full + (gained - predicted).abs() <= tolerance;
-                    std::mem::swap(&mut self.current.x, &mut self.trial.x);
+                    self.responses_current = true;
                     for &j in &self.free {
                         derivative_sources(self.problem, j, dynamics[j], &mut self.current);
                     }
@@ -248,6 +257,21 @@ impl<'p, 'a> FitState<'p, 'a> {
                 break;
             }
         }
+        self.restore_responses();
+    }
+
+    /// The current point's free responses simulated again where a rejected candidate's took
+    /// their place: once per fit at most, where keeping them beside the candidate's cost a
+    /// column as long as the record per free submodel. The simulation is the one that made
+    /// them, so they are the same numbers.
+    fn restore_responses(&mut self) {
+        if self.responses_current {
+            return;
+        }
+        for &j in &self.free {
+            simulate_response(self.problem, j, self.dynamics[j], &mut self.current.x[j]);
+        }
+        self.responses_current = true;
     }
 
     /// The parameters moved by `step`: a time-constant factor by at most `e` per step, a dead
@@ -335,7 +359,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         }
         // The prediction covers every sample, a column as long as the record per row; the
         // iteration's own columns of that length are let go first.
-        (self.trial, self.residual, self.free_target) = (Columns::default(), Vec::new(), Cow::Borrowed(&[][..]));
+        (self.residual, self.free_target) = (Vec::new(), Cow::Borrowed(&[][..]));
         let prediction = self.prediction();
         FittedRow {
             perturbations,
@@ -385,15 +409,6 @@ impl<'p, 'a> FitState<'p, 'a> {
         }
         prediction
     }
-}
-
-/// Which responses a residual is formed from.
-#[derive(Debug, Clone, Copy)]
-pub(super) enum Responses {
-    /// The current point's.
-    Current,
-    /// A candidate step's, before it is accepted.
-    Trial,
 }
 
 struct NormalEquations {

@@ -19,7 +19,6 @@ pub(super) struct Dynamics {
 /// delay are made from: a first-order lag's are computed a block at a time from its sampled
 /// lag and its response ([`crate::plant::LagSensitivities`]), never stored whole; other
 /// shapes' are stored, by forward differences.
-#[derive(Default)]
 pub(super) struct Columns {
     pub(super) x: Vec<Vec<f64>>,
     /// The sampled lag of each first-order submodel at these dynamics.
