@@ -1,10 +1,14 @@
 //! CSV in and out of a [`Dataset`].
 //!
-//! Reading resolves the header once into a plan (which column feeds which channel), then streams
-//! the rows in batches of reused [`csv::ByteRecord`]s, parsing each cell in place while the next
-//! batch is read (`rows`): no allocation per row or cell, so a million-row upload costs little
-//! more than the values it carries, and a file is never held whole. Every failure names the line
-//! (1-based, as an editor shows it, the header being line 1) and the column.
+//! Reading resolves the header once into a plan (which column feeds which channel), then reads
+//! the rows a block at a time, parsing one block's cells in place on the pool while the next
+//! is read (`rows`): no allocation per row or cell, so a million-row upload costs little more
+//! than the values it carries, and a file is never held whole. Plain text (no quote, no lone
+//! `\r`), which is what historians and [`write_csv`] produce, is split into rows and cells by
+//! the reader itself (`plain`); the header, and the rest of a file from the first block that
+//! is not plain, go through the `csv` crate, with the same results to the bit and the same
+//! errors. Every failure names the line (1-based, the header being line 1, as the `csv`
+//! crate counts it) and the column.
 //!
 //! Plants record bad-quality samples with markers ([`MissingMarkers`]) or leave the cell
 //! empty: those cells are read as NaN, missing samples for [`super::prepare`] to fill and
@@ -15,6 +19,7 @@
 //! is missing, so CSV → [`Dataset`] → CSV → [`Dataset`] is lossless.
 
 mod error;
+mod plain;
 mod rows;
 mod write;
 
@@ -23,6 +28,7 @@ pub use write::{CsvRows, csv_header, to_csv_string, write_csv};
 
 use super::{Dataset, TimeBase};
 use crate::signal::Signals;
+use std::io::Read as _;
 
 /// Which header columns feed which channels when they are not named `r1.., u1.., y1.., ym1..`.
 ///
@@ -161,10 +167,68 @@ pub fn read_csv_from<R: std::io::Read + Send>(
     limits: &CsvLimits,
     markers: &MissingMarkers,
 ) -> Result<Dataset, CsvError> {
+    read_in_blocks(source, size_hint, mapping, limits, markers, plain::BLOCK_BYTES)
+}
+
+/// [`read_csv_from`], reading `block_bytes` at a time while the text is plain.
+fn read_in_blocks<R: std::io::Read + Send>(
+    source: R,
+    size_hint: usize,
+    mapping: Option<&ColumnMapping>,
+    limits: &CsvLimits,
+    markers: &MissingMarkers,
+    block_bytes: usize,
+) -> Result<Dataset, CsvError> {
+    let mut source = plain::Source::new(source);
+    let mut block = plain::Block::first(&mut source, block_bytes);
+    // The header may be quoted, so the `csv` crate reads it, from the first block.
+    let mut header_reader = csv_reader(block.text.as_slice());
+    let header = read_header(&mut header_reader)?;
+    let after_header = header_reader.position().clone();
+    if after_header.byte() == block.text.len() as u64 && !source.ended() {
+        // A header that reaches the end of the block may go on past it.
+        return read_with_csv_crate(block.text.as_slice().chain(source), size_hint, mapping, limits, markers);
+    }
+    let plan = plan_from_header(&header, mapping, limits)?;
+    block.start_after(&after_header, source.ended());
+    let markers = Markers::new(markers);
+    let columns = rows::RowReader::new(&plan, &markers, limits, size_hint).read_plain(block, source, block_bytes)?;
+    dataset_from_columns(&plan, columns, limits)
+}
+
+/// [`read_csv_from`] with every row tokenised by the `csv` crate.
+fn read_with_csv_crate<R: std::io::Read + Send>(
+    source: R,
+    size_hint: usize,
+    mapping: Option<&ColumnMapping>,
+    limits: &CsvLimits,
+    markers: &MissingMarkers,
+) -> Result<Dataset, CsvError> {
+    let mut reader = csv_reader(source);
+    let header = read_header(&mut reader)?;
+    let plan = plan_from_header(&header, mapping, limits)?;
+    let markers = Markers::new(markers);
+    let columns = rows::RowReader::new(&plan, &markers, limits, size_hint).read_csv(&mut reader, 0)?;
+    dataset_from_columns(&plan, columns, limits)
+}
+
+/// A reader of records, the header being the first: it may take over mid-file.
+fn csv_reader<R: std::io::Read>(source: R) -> csv::Reader<R> {
     // Cells are trimmed here rather than by the reader, whose trimming copies every record.
-    let mut reader =
-        csv::ReaderBuilder::new().has_headers(true).flexible(true).buffer_capacity(1 << 18).from_reader(source);
-    let header = reader.byte_headers().map_err(|e| malformed(&e, 1))?.clone();
+    csv::ReaderBuilder::new().has_headers(false).flexible(true).buffer_capacity(1 << 18).from_reader(source)
+}
+
+fn read_header<R: std::io::Read>(reader: &mut csv::Reader<R>) -> Result<csv::ByteRecord, CsvError> {
+    let mut header = csv::ByteRecord::new();
+    reader.read_byte_record(&mut header).map_err(|e| malformed(&e, 1))?;
+    Ok(header)
+}
+
+fn plan_from_header(
+    header: &csv::ByteRecord,
+    mapping: Option<&ColumnMapping>,
+    limits: &CsvLimits,
+) -> Result<Plan, CsvError> {
     if header.is_empty() || (header.len() == 1 && header[0].trim_ascii().is_empty()) {
         return Err(CsvError::Empty);
     }
@@ -178,7 +242,10 @@ pub fn read_csv_from<R: std::io::Read + Send>(
         None => plan_from_names(names)?,
     };
     plan.check_counts(limits)?;
-    let columns = rows::read_rows(&mut reader, &plan, size_hint, limits, &Markers::new(markers))?;
+    Ok(plan)
+}
+
+fn dataset_from_columns(plan: &Plan, columns: rows::Columns, limits: &CsvLimits) -> Result<Dataset, CsvError> {
     let rows = columns.n_rows();
     if rows < limits.min_samples {
         return Err(CsvError::TooFewRows { found: rows, min: limits.min_samples });

@@ -1,9 +1,15 @@
-//! The rows of a CSV, read in batches. The reader has to go through the text in order, but the
-//! cells of the rows it has read can be parsed anywhere: while it fills one batch of records,
-//! the previous batch's cells are parsed, split between the pool's threads, and the values
-//! appended in row order. Errors are those a row-by-row read would give, at the first row in
-//! the file where one happens.
+//! The rows of a CSV, read a block or a batch at a time while the one before is parsed.
+//!
+//! Plain text ([`super::plain`]) the reader splits itself: while the pool parses one block's
+//! parts, the next block is read and cut into parts. Anything else (a quoted cell, a lone `\r`,
+//! a line longer than a block) goes with the rest of the file through the `csv` crate, whose
+//! tokeniser has to go through the text in order: while it fills one batch of records, the
+//! previous batch's cells are parsed, split between the pool's threads. Both readers give rows
+//! to the same parser ([`Row`]: cells and a line), and the values are appended in row order.
+//! Errors are those a row-by-row read would give, at the first row in the file where one
+//! happens.
 
+use super::plain::{self, Block, Part, PlainRow, Source};
 use super::{ChannelKind, CsvError, CsvLimits, Markers, Plan, Target, malformed, parse_cell, parse_time};
 use crate::data::TimeBase;
 use rayon::prelude::*;
@@ -12,6 +18,42 @@ use std::io::Read;
 /// Records per batch: many enough that splitting one between threads pays, few enough that a
 /// batch's text stays in cache.
 const BATCH_ROWS: usize = 2048;
+
+/// A row as the parser reads it, whichever reader split it from the text.
+trait Row {
+    /// The line the `csv` crate reports the row on.
+    fn line(&self) -> u64;
+    fn n_cells(&self) -> usize;
+    fn cells(&self) -> impl Iterator<Item = &[u8]>;
+}
+
+impl Row for csv::ByteRecord {
+    fn line(&self) -> u64 {
+        self.position().expect("the reader gives every record it reads its position").line()
+    }
+
+    fn n_cells(&self) -> usize {
+        self.len()
+    }
+
+    fn cells(&self) -> impl Iterator<Item = &[u8]> {
+        self.iter()
+    }
+}
+
+impl Row for PlainRow<'_> {
+    fn line(&self) -> u64 {
+        self.line
+    }
+
+    fn n_cells(&self) -> usize {
+        PlainRow::n_cells(self)
+    }
+
+    fn cells(&self) -> impl Iterator<Item = &[u8]> {
+        PlainRow::cells(self)
+    }
+}
 
 /// The values of the rows read so far, one vector per channel, and what the time column holds.
 pub(super) struct Columns {
@@ -75,8 +117,15 @@ impl Batch {
     }
 
     /// Reads up to [`BATCH_ROWS`] data records, skipping blank lines; `rows_before` data rows
-    /// came before them.
-    fn fill<R: Read>(&mut self, reader: &mut csv::Reader<R>, plan: &Plan, limits: &CsvLimits, rows_before: usize) {
+    /// came before them, and `lines_before` lines before the text `reader` reads.
+    fn fill<R: Read>(
+        &mut self,
+        reader: &mut csv::Reader<R>,
+        lines_before: u64,
+        parser: &Parser<'_>,
+        limits: &CsvLimits,
+        rows_before: usize,
+    ) {
         self.len = 0;
         while self.len < BATCH_ROWS {
             let rows = rows_before + self.len;
@@ -92,14 +141,19 @@ impl Batch {
                     return;
                 }
             }
-            if record.len() != plan.names.len() {
-                // A lone blank field is a line of whitespace.
-                if record.len() == 1 && record[0].trim_ascii().is_empty() {
-                    continue;
+            if lines_before > 0 {
+                let mut position =
+                    record.position().expect("the reader gives every record it reads its position").clone();
+                position.set_line(position.line() + lines_before);
+                record.set_position(Some(position));
+            }
+            match parser.holds_data(record) {
+                Ok(true) => {}
+                Ok(false) => continue,
+                Err(error) => {
+                    self.error = Some(error);
+                    return;
                 }
-                let line = record.position().map_or(rows as u64 + 2, csv::Position::line);
-                self.error = Some(CsvError::Ragged { line, expected: plan.names.len(), found: record.len() });
-                return;
             }
             if rows == limits.max_samples {
                 self.error = Some(CsvError::TooManyRows { limit: limits.max_samples });
@@ -110,60 +164,76 @@ impl Batch {
     }
 }
 
-/// Everything a batch's cells are parsed with.
+/// Everything a row's cells are parsed with.
 struct Parser<'p> {
     plan: &'p Plan,
     markers: &'p Markers<'p>,
 }
 
 impl Parser<'_> {
-    /// Parses `records` (data rows `first_row..`) into `out`; `previous_time` is the time of
-    /// the row before them, which the first must follow.
-    fn parse(
-        &self,
-        records: &[csv::ByteRecord],
-        first_row: usize,
-        mut previous_time: Option<f64>,
-        out: &mut Columns,
-    ) -> Result<(), CsvError> {
-        for (index, record) in records.iter().enumerate() {
-            let line = record.position().map_or((first_row + index) as u64 + 2, csv::Position::line);
-            for (column, (cell, target)) in record.iter().zip(&self.plan.targets).enumerate() {
-                let Some(target) = target else { continue };
-                let cell = cell.trim_ascii();
-                let column = &self.plan.names[column];
-                match *target {
-                    Target::Time => {
-                        let at = parse_time(cell, line, column, &mut out.time_base)?;
-                        // Rows out of order or repeated would be read as a series they are not.
-                        if previous_time.is_some_and(|previous| at <= previous) {
-                            let value = String::from_utf8_lossy(cell).into_owned();
-                            return Err(CsvError::TimeNotIncreasing { line, column: column.clone(), value });
-                        }
-                        previous_time = Some(at);
-                        out.time.push(at);
+    /// Whether `row` is a data row: a line of whitespace is passed over, a row of another
+    /// length than the header refused.
+    fn holds_data(&self, row: &impl Row) -> Result<bool, CsvError> {
+        let (expected, found) = (self.plan.names.len(), row.n_cells());
+        if found == expected {
+            return Ok(true);
+        }
+        // A lone blank field is a line of whitespace.
+        if found == 1 && row.cells().all(|cell| cell.trim_ascii().is_empty()) {
+            return Ok(false);
+        }
+        Err(CsvError::Ragged { line: row.line(), expected, found })
+    }
+
+    /// Parses a data row into `out`; `previous_time` is the time of the row before, which it
+    /// must follow, and becomes its own.
+    fn parse_row(&self, row: &impl Row, previous_time: &mut Option<f64>, out: &mut Columns) -> Result<(), CsvError> {
+        let line = row.line();
+        for (column, (cell, target)) in row.cells().zip(&self.plan.targets).enumerate() {
+            let Some(target) = target else { continue };
+            let cell = cell.trim_ascii();
+            let column = &self.plan.names[column];
+            match *target {
+                Target::Time => {
+                    let at = parse_time(cell, line, column, &mut out.time_base)?;
+                    // Rows out of order or repeated would be read as a series they are not.
+                    if previous_time.is_some_and(|previous| at <= previous) {
+                        let value = String::from_utf8_lossy(cell).into_owned();
+                        return Err(CsvError::TimeNotIncreasing { line, column: column.clone(), value });
                     }
-                    Target::Channel(kind, channel) => {
-                        out.channels[kind.index()][channel].push(parse_cell(cell, line, column, self.markers)?)
-                    }
+                    *previous_time = Some(at);
+                    out.time.push(at);
+                }
+                Target::Channel(kind, channel) => {
+                    out.channels[kind.index()][channel].push(parse_cell(cell, line, column, self.markers)?)
                 }
             }
         }
         Ok(())
     }
 
-    /// The time of `record`, when it has a readable one.
-    fn time_of(&self, record: &csv::ByteRecord, base: Option<TimeBase>) -> Option<f64> {
-        let column = self.plan.targets.iter().position(|t| matches!(t, Some(Target::Time)))?;
-        parse_time(record.get(column)?.trim_ascii(), 0, "", &mut base.clone()).ok()
+    /// Parses `records` into `out`; `previous_time` is the time of the row before them, which
+    /// the first must follow.
+    fn parse(
+        &self,
+        records: &[csv::ByteRecord],
+        mut previous_time: Option<f64>,
+        out: &mut Columns,
+    ) -> Result<(), CsvError> {
+        records.iter().try_for_each(|record| self.parse_row(record, &mut previous_time, out))
     }
 
-    /// Parses `records` (data rows `first_row..`) split between `pieces`, each piece's values
-    /// left in it; the error is that of the first row with one.
+    /// The time of `row`, when it has a readable one.
+    fn time_of(&self, row: &impl Row, base: Option<TimeBase>) -> Option<f64> {
+        let column = self.plan.targets.iter().position(|t| matches!(t, Some(Target::Time)))?;
+        parse_time(row.cells().nth(column)?.trim_ascii(), 0, "", &mut base.clone()).ok()
+    }
+
+    /// Parses `records` split between `pieces`, each piece's values left in it; the error is
+    /// that of the first row with one.
     fn parse_split(
         &self,
         records: &[csv::ByteRecord],
-        first_row: usize,
         previous_time: Option<f64>,
         pieces: &mut [Columns],
     ) -> Result<(), CsvError> {
@@ -179,65 +249,202 @@ impl Parser<'_> {
                     0 => previous_time,
                     _ => self.time_of(&records[start - 1], piece.time_base),
                 };
-                self.parse(chunk, first_row + start, previous, piece)
+                self.parse(chunk, previous, piece)
             })
             .collect();
         outcomes.into_iter().collect()
     }
+
+    /// Parses the rows of `part` of plain `text` into `out`, up to the first that fails.
+    fn parse_part(&self, text: &[u8], part: &Part, mut previous_time: Option<f64>, out: &mut Columns) -> PartOutcome {
+        let mut rows = 0;
+        for row in plain::rows_of(text, part) {
+            let parsed = match self.holds_data(&row) {
+                Ok(true) => self.parse_row(&row, &mut previous_time, out),
+                Ok(false) => continue,
+                Err(error) => Err(error),
+            };
+            if let Err(error) = parsed {
+                return PartOutcome { rows, error: Some(error) };
+            }
+            rows += 1;
+        }
+        PartOutcome { rows, error: None }
+    }
 }
 
-/// Reads every data row after the header; `size_hint` is about the length of the text in bytes.
-pub(super) fn read_rows<R: Read + Send>(
-    reader: &mut csv::Reader<R>,
-    plan: &Plan,
+/// How far a part of a plain block was parsed: its data rows accepted, and what the row after
+/// them was refused for.
+struct PartOutcome {
+    rows: usize,
+    error: Option<CsvError>,
+}
+
+impl PartOutcome {
+    /// The error of the part's rows, which come after `rows_before` accepted ones: that of its
+    /// first row with one, or the row limit if that row is past it. A row-by-row read checks
+    /// the limit after a row's length and before its cells.
+    fn into_result(self, rows_before: usize, limits: &CsvLimits) -> Result<(), CsvError> {
+        let refused_row = rows_before + self.rows;
+        let past_limit = match self.error {
+            None | Some(CsvError::Ragged { .. }) => refused_row > limits.max_samples,
+            Some(_) => refused_row >= limits.max_samples,
+        };
+        if past_limit {
+            return Err(CsvError::TooManyRows { limit: limits.max_samples });
+        }
+        self.error.map_or(Ok(()), Err)
+    }
+}
+
+/// Reads the data rows after the header, holding their values and the pieces its threads
+/// parse into.
+pub(super) struct RowReader<'p> {
+    parser: Parser<'p>,
+    limits: &'p CsvLimits,
+    /// About the length of the text in bytes.
     size_hint: usize,
-    limits: &CsvLimits,
-    markers: &Markers<'_>,
-) -> Result<Columns, CsvError> {
-    let parser = Parser { plan, markers };
-    let mut columns = Columns::new(plan, 0);
-    let threads = rayon::current_num_threads().max(1);
-    let mut pieces: Vec<Columns> = (0..threads).map(|_| Columns::new(plan, BATCH_ROWS.div_ceil(threads))).collect();
-    let (mut current, mut next) = (Batch::new(), Batch::new());
-    current.fill(reader, plan, limits, 0);
-    // The first row decides what the time column holds, and so how every other row is read.
-    let first = current.len.min(1);
-    parser.parse(&current.records[..first], 0, None, &mut columns)?;
-    pieces.iter_mut().for_each(|piece| piece.time_base = columns.time_base);
-    if let Some(last) = current.records[..current.len].last().and_then(|r| r.position()) {
-        // The first batch tells the length of a row, and so about how many rows there are.
-        if current.ended || last.byte() == 0 {
-            columns.reserve(plan, current.len);
-        } else {
-            let rows = (size_hint as f64 * current.len as f64 / last.byte() as f64 * 1.01) as usize + BATCH_ROWS;
-            columns.reserve(plan, rows.min(limits.max_samples));
+    columns: Columns,
+    pieces: Vec<Columns>,
+}
+
+impl<'p> RowReader<'p> {
+    pub fn new(plan: &'p Plan, markers: &'p Markers<'p>, limits: &'p CsvLimits, size_hint: usize) -> Self {
+        let n_pieces = plain::n_parts();
+        let pieces = (0..n_pieces).map(|_| Columns::new(plan, BATCH_ROWS.div_ceil(n_pieces))).collect();
+        Self { parser: Parser { plan, markers }, limits, size_hint, columns: Columns::new(plan, 0), pieces }
+    }
+
+    /// The first row decides what the time column holds, and so how every later one is read,
+    /// wherever the pieces parse it.
+    fn share_time_base(&mut self) {
+        let base = self.columns.time_base;
+        self.pieces.iter_mut().for_each(|piece| piece.time_base = base);
+    }
+
+    /// Makes room for the rows of the whole text, judging from its first `rows` taking `bytes`.
+    fn reserve_like(&mut self, rows: usize, bytes: u64) {
+        let expected = (self.size_hint as f64 * rows as f64 / bytes as f64 * 1.01) as usize + BATCH_ROWS;
+        self.columns.reserve(self.parser.plan, expected.min(self.limits.max_samples));
+    }
+
+    /// Reads the rows `reader` reads, which start after `lines_before` lines of the file.
+    pub fn read_csv<R: Read + Send>(
+        mut self,
+        reader: &mut csv::Reader<R>,
+        lines_before: u64,
+    ) -> Result<Columns, CsvError> {
+        let (mut current, mut next) = (Batch::new(), Batch::new());
+        let mut rows = self.columns.n_rows();
+        current.fill(reader, lines_before, &self.parser, self.limits, rows);
+        let mut records = 0..current.len;
+        if rows == 0 {
+            let first = current.len.min(1);
+            self.parser.parse(&current.records[..first], None, &mut self.columns)?;
+            self.share_time_base();
+            records.start = first;
+            rows = first;
+            if let Some(last) = current.records[..current.len].last().and_then(|r| r.position()) {
+                // The first batch tells the length of a row, and so about how many rows there are.
+                if current.ended || last.byte() == 0 {
+                    self.columns.reserve(self.parser.plan, current.len);
+                } else {
+                    self.reserve_like(current.len, last.byte());
+                }
+            }
+        }
+        loop {
+            let batch = &current.records[records.clone()];
+            let previous_time = self.columns.time.last().copied();
+            let (parsed, ()) = rayon::join(
+                || self.parser.parse_split(batch, previous_time, &mut self.pieces),
+                || {
+                    if !current.is_last() {
+                        next.fill(reader, lines_before, &self.parser, self.limits, rows + batch.len());
+                    }
+                },
+            );
+            parsed?;
+            for piece in &mut self.pieces {
+                self.columns.append(piece);
+            }
+            rows += batch.len();
+            if let Some(error) = current.error.take() {
+                return Err(error);
+            }
+            if current.ended {
+                return Ok(self.columns);
+            }
+            std::mem::swap(&mut current, &mut next);
+            records = 0..current.len;
         }
     }
-    let mut rows = first;
-    let mut records = first..current.len;
-    loop {
-        let batch = &current.records[records.clone()];
-        let previous_time = columns.time.last().copied();
-        let (parsed, ()) = rayon::join(
-            || parser.parse_split(batch, rows, previous_time, &mut pieces),
-            || {
-                if !current.is_last() {
-                    next.fill(reader, plan, limits, rows + batch.len());
-                }
-            },
-        );
-        parsed?;
-        for piece in &mut pieces {
-            columns.append(piece);
+
+    /// Reads the rows from `block` on, reading `source` on `block_bytes` at a time while the
+    /// text is plain and handing the rest to the `csv` crate from the first block that is not.
+    pub fn read_plain<R: Read + Send>(
+        mut self,
+        mut block: Block,
+        mut source: Source<R>,
+        block_bytes: usize,
+    ) -> Result<Columns, CsvError> {
+        let mut next = Block::default();
+        loop {
+            let Some(parts) = &block.parts else {
+                // A first byte read on its own keeps the tokeniser from taking a BOM here for
+                // the file's, which it would drop.
+                let (first, rest) = block.text.split_at(block.text.len().min(1));
+                let mut reader = super::csv_reader(first.chain(rest).chain(&mut source));
+                return self.read_csv(&mut reader, block.line - 1);
+            };
+            let rows_before = self.columns.n_rows();
+            let (parsed, ()) = rayon::join(
+                || self.parse_block(&block.text, parts),
+                || {
+                    if !block.last {
+                        next.follow(&block, &mut source, block_bytes);
+                    }
+                },
+            );
+            parsed?;
+            if rows_before == 0 && self.columns.n_rows() > 0 {
+                // The first rows tell the length of a row, and so about how many rows there are.
+                self.reserve_like(self.columns.n_rows(), block.rows_bytes() as u64);
+            }
+            if block.last {
+                return Ok(self.columns);
+            }
+            std::mem::swap(&mut block, &mut next);
         }
-        rows += batch.len();
-        if let Some(error) = current.error.take() {
-            return Err(error);
+    }
+
+    /// Parses the rows of a plain block's `parts`, the parts between the pool's threads.
+    fn parse_block(&mut self, text: &[u8], mut parts: &[Part]) -> Result<(), CsvError> {
+        if self.columns.n_rows() == 0 {
+            let Some((first, rest)) = parts.split_first() else { return Ok(()) };
+            self.parser.parse_part(text, first, None, &mut self.columns).into_result(0, self.limits)?;
+            self.share_time_base();
+            parts = rest;
         }
-        if current.ended {
-            return Ok(columns);
+        let previous_time = self.columns.time.last().copied();
+        let parser = &self.parser;
+        let outcomes: Vec<PartOutcome> = self
+            .pieces
+            .par_iter_mut()
+            .zip(parts.par_iter())
+            .map(|(piece, part)| {
+                // A row that fails to parse is an error of the part before, which comes first.
+                let previous = match &part.row_above {
+                    None => previous_time,
+                    Some(cells) => parser.time_of(&PlainRow { cells: &text[cells.clone()], line: 0 }, piece.time_base),
+                };
+                parser.parse_part(text, part, previous, piece)
+            })
+            .collect();
+        for (piece, outcome) in self.pieces.iter_mut().zip(outcomes) {
+            outcome.into_result(self.columns.n_rows(), self.limits)?;
+            self.columns.append(piece);
         }
-        std::mem::swap(&mut current, &mut next);
-        records = 0..current.len;
+        Ok(())
     }
 }

@@ -281,3 +281,180 @@ fn a_stream_reads_as_the_same_bytes_whatever_its_size_is_thought_to_be() {
         assert_eq!(streamed, whole, "size hint {hint}");
     }
 }
+
+/// What a read gave, bit for bit: the values (NaN where a sample is missing) or the error.
+fn outcome(read: &Result<Dataset, CsvError>) -> String {
+    let bits = |values: &[f64]| values.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    match read {
+        Ok(data) => {
+            let groups = [Some(&data.r), Some(&data.u), Some(&data.y), data.ym.as_ref()];
+            let channels: Vec<Option<Vec<Vec<u64>>>> =
+                groups.iter().map(|group| group.map(|s| s.channels().iter().map(|c| bits(c)).collect())).collect();
+            format!("{:?} {:?} {channels:?}", data.time_base, bits(&data.time))
+        }
+        Err(error) => format!("{error:?}"),
+    }
+}
+
+/// `text` read in blocks of `block_bytes` and by the `csv` crate alone.
+fn read_in_blocks_and_by_csv_crate(text: &[u8], limits: &CsvLimits, block_bytes: usize) -> (String, String) {
+    let markers = MissingMarkers::default();
+    let blocks = read_in_blocks(text, text.len(), None, limits, &markers, block_bytes);
+    let tokenised = read_with_csv_crate(text, text.len(), None, limits, &markers);
+    (outcome(&blocks), outcome(&tokenised))
+}
+
+/// One line of a generated file, rendered by [`generated_csv`].
+#[derive(Debug, Clone)]
+enum Line {
+    Row([&'static str; 3]),
+    Blank,
+    Whitespace,
+    Quoted([&'static str; 3]),
+    Ragged,
+    /// Two rows that only a lone `\r` divides.
+    LoneCr([&'static str; 3]),
+    /// A time at or before the row above's.
+    Backwards,
+    Timestamp,
+    /// A row whose line starts with a byte order mark, which only the file's first line may.
+    ByteOrderMark,
+}
+
+fn arbitrary_line() -> impl proptest::strategy::Strategy<Value = Line> {
+    use proptest::prelude::*;
+    let cell = prop_oneof![
+        8 => proptest::sample::select(vec!["1", "-2.5", " 3 ", "0.1", "-0", "2e3", "\t4"]),
+        1 => proptest::sample::select(vec!["", "NA", "nan", "Bad Input", "x", "1e400", "inf", "1,5"]),
+    ];
+    let cells = [cell.clone(), cell.clone(), cell];
+    prop_oneof![
+        12 => cells.clone().prop_map(Line::Row),
+        1 => Just(Line::Blank),
+        1 => Just(Line::Whitespace),
+        1 => cells.clone().prop_map(Line::Quoted),
+        1 => Just(Line::Ragged),
+        1 => cells.prop_map(Line::LoneCr),
+        1 => Just(Line::Backwards),
+        1 => Just(Line::Timestamp),
+        1 => Just(Line::ByteOrderMark),
+    ]
+}
+
+/// A file of four columns, the first a time (or `r1`), whose rows' times increase unless a
+/// line says otherwise.
+fn generated_csv(header: &str, lines: &[(Line, bool)], last_ended: bool) -> String {
+    let mut text = header.to_string();
+    for (row, (line, crlf)) in lines.iter().enumerate() {
+        text.push_str(if *crlf { "\r\n" } else { "\n" });
+        let k = 2 * row + 10;
+        match line {
+            Line::Row([a, b, c]) => text.push_str(&format!("{k},{a},{b},{c}")),
+            Line::Blank => {}
+            Line::Whitespace => text.push_str(" \t "),
+            Line::Quoted([a, b, c]) => text.push_str(&format!("{k},\"{a}\",{b},\"{c}\"")),
+            Line::Ragged => text.push_str(&format!("{k},1")),
+            Line::LoneCr([a, b, c]) => text.push_str(&format!("{k},{a},{b},{c}\r{}.5,{c},{b},{a}", k)),
+            Line::Backwards => text.push_str(&format!("{},1,2,3", k - 3)),
+            Line::Timestamp => text.push_str("2026-12-01T00:00:00Z,1,2,3"),
+            Line::ByteOrderMark => text.push_str(&format!("\u{feff}{k},1,2,3")),
+        }
+    }
+    if last_ended {
+        text.push('\n');
+    }
+    text
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(400))]
+
+    /// Read in blocks of any size, plain text split by the reader itself and the rest
+    /// tokenised, a file gives the values or the error the `csv` crate alone gives.
+    #[test]
+    fn reading_in_blocks_gives_what_the_csv_crate_alone_gives(
+        header in proptest::sample::select(vec!["k,r1,u1,y1", " t ,y1,u1,r1", "r1,u1,y1,ym1", "\"k\",r1,u1,y1", "\u{feff}k,r1,u1,y1", "\n\r\nk,r1,u1,y1"]),
+        lines in proptest::collection::vec((arbitrary_line(), proptest::bool::ANY), 0..40),
+        last_ended in proptest::bool::ANY,
+        min_samples in 0..3usize,
+        max_samples in 0..30usize,
+        block_bytes in 8..120usize,
+    ) {
+        let text = generated_csv(header, &lines, last_ended);
+        let limits = CsvLimits { min_samples, max_samples, max_channels: 32 };
+        for block_bytes in [block_bytes, plain::BLOCK_BYTES] {
+            let (blocks, tokenised) = read_in_blocks_and_by_csv_crate(text.as_bytes(), &limits, block_bytes);
+            proptest::prop_assert_eq!(blocks, tokenised, "{:?} in blocks of {}", text, block_bytes);
+        }
+    }
+}
+
+#[test]
+fn errors_at_and_around_every_block_boundary_are_those_the_csv_crate_finds() {
+    let text = numbered_rows(40);
+    let lines: Vec<&str> = text.lines().collect();
+    let with_line = |index: usize, replacement: &str, ending: &str| {
+        let mut changed = lines.clone();
+        changed[index] = replacement;
+        changed.join(ending) + ending
+    };
+    let row = 25;
+    let variants = [
+        with_line(row + 1, "25,1,x,3", "\n"),
+        with_line(row + 1, "24,1,2,3", "\r\n"),
+        with_line(row + 1, "25,1", "\n"),
+        with_line(row + 1, "\n  \n\n25,1,x,3", "\r\n"),
+        with_line(row + 1, "25,\"1\",x,3", "\n"),
+        with_line(row + 1, "25,1,2,3\r25.5,1,x,3", "\n"),
+    ];
+    let limits = CsvLimits::default();
+    for text in &variants {
+        for block_bytes in 8..=text.len() + 1 {
+            let (blocks, tokenised) = read_in_blocks_and_by_csv_crate(text.as_bytes(), &limits, block_bytes);
+            assert_eq!(blocks, tokenised, "{text:?} in blocks of {block_bytes}");
+        }
+    }
+    let at_a_boundary = variants[0].find("25,1,x").unwrap();
+    let error = read_in_blocks(variants[0].as_bytes(), 0, None, &limits, &MissingMarkers::default(), at_a_boundary);
+    assert!(matches!(error, Err(CsvError::NotNumeric { line: 27, .. })), "{error:?}");
+}
+
+#[test]
+fn a_quote_far_into_a_file_hands_the_rest_to_the_csv_crate_without_losing_a_row() {
+    let text = numbered_rows(5000).replacen("\n4000,", "\n\"4000\",", 1);
+    let limits = CsvLimits::default();
+    let data = read_in_blocks(text.as_bytes(), text.len(), None, &limits, &MissingMarkers::default(), 4096).unwrap();
+    assert_eq!(data.n_samples(), 5000);
+    for k in [0, 3999, 4000, 4001, 4999] {
+        assert_eq!((data.time[k], data.y.channel(0)[k]), (k as f64, k as f64 + 0.5));
+    }
+    let (blocks, tokenised) = read_in_blocks_and_by_csv_crate(text.as_bytes(), &limits, 4096);
+    assert_eq!(blocks, tokenised);
+}
+
+/// A source that fails once it has given `text`.
+struct FailingAfter<'t> {
+    text: &'t [u8],
+}
+
+impl std::io::Read for FailingAfter<'_> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        if self.text.is_empty() {
+            return Err(std::io::Error::other("the disk went away"));
+        }
+        self.text.read(buf)
+    }
+}
+
+#[test]
+fn a_source_that_fails_is_reported_at_the_row_the_csv_crate_reports_it() {
+    let text = numbered_rows(300);
+    let (limits, markers) = (CsvLimits::default(), MissingMarkers::default());
+    for length in [0, 5, 11, 12, 100, 2000, text.len() - 1, text.len()] {
+        let source = || FailingAfter { text: &text.as_bytes()[..length] };
+        let blocks = read_in_blocks(source(), text.len(), None, &limits, &markers, 512);
+        let tokenised = read_with_csv_crate(source(), text.len(), None, &limits, &markers);
+        assert_eq!(outcome(&blocks), outcome(&tokenised), "failing after {length} bytes");
+        assert!(matches!(blocks, Err(CsvError::Malformed { .. })), "{blocks:?}");
+    }
+}
