@@ -264,11 +264,18 @@ fn signals(channels: Vec<Vec<f64>>) -> Signals {
 struct Markers<'m> {
     texts: Vec<&'m str>,
     given: &'m MissingMarkers,
+    /// Some marker reads as a finite number in some ASCII case (a historian's `-9999`), so a
+    /// cell must be compared with the markers before it is read as a number.
+    numeric: bool,
 }
 
 impl<'m> Markers<'m> {
     fn new(given: &'m MissingMarkers) -> Self {
-        Self { texts: given.0.iter().map(|m| m.trim()).collect(), given }
+        let texts: Vec<&str> = given.0.iter().map(|m| m.trim()).collect();
+        // A cell equal to a marker but for case reads as the marker in lower case does: a
+        // number's only letters are an exponent's and infinity's, read in either case.
+        let numeric = texts.iter().any(|m| parse_number(m.to_ascii_lowercase().as_bytes()).is_some_and(f64::is_finite));
+        Self { texts, given, numeric }
     }
 
     /// The cell (trimmed) is empty, `NaN` or one of the markers.
@@ -287,10 +294,18 @@ fn parse_cell(cell: &[u8], line: u64, column: &str, markers: &Markers<'_>) -> Re
         value: String::from_utf8_lossy(cell).into_owned(),
         markers: markers.given.0.join(", "),
     };
+    // A finite number is a value unless a marker reads as one: the comparisons with every
+    // marker, made first, took two fifths of a long file's parsing.
+    let number = parse_number(cell);
+    if !markers.numeric
+        && let Some(value) = number.filter(|v| v.is_finite())
+    {
+        return Ok(value);
+    }
     if markers.matches(cell) {
         return Ok(f64::NAN);
     }
-    let value = parse_number(cell).ok_or_else(not_numeric)?;
+    let value = number.ok_or_else(not_numeric)?;
     if value.is_finite() {
         Ok(value)
     } else {

@@ -197,19 +197,16 @@ pub(super) struct PlainRow<'t> {
     pub line: u64,
 }
 
+/// A row's cells are a dozen bytes each: a plain loop finds their commas sooner than a vector
+/// search, whose setup each short gap pays again.
 impl PlainRow<'_> {
     /// How many cells the row has.
     pub fn n_cells(&self) -> usize {
-        memchr_iter(b',', self.cells).count() + 1
+        self.cells.iter().filter(|&&b| b == b',').count() + 1
     }
 
     pub fn cells(&self) -> impl Iterator<Item = &[u8]> {
-        let mut start = 0;
-        memchr_iter(b',', self.cells).chain(std::iter::once(self.cells.len())).map(move |end| {
-            let cell = &self.cells[start..end];
-            start = end + 1;
-            cell
-        })
+        self.cells.split(|&b| b == b',')
     }
 }
 

@@ -92,6 +92,17 @@ fn empty_cells_nan_and_bad_quality_markers_are_missing_samples() {
 }
 
 #[test]
+fn a_marker_that_reads_as_a_number_marks_a_missing_sample_in_any_case() {
+    let sentinels = MissingMarkers(vec![" -9999 ".into(), "1E30".into()]);
+    let text = b"r1,u1,y1\n1,-9999,3\n1,2,1e30\n1,-9999.5,1E31\n";
+    let data = read_csv_marked(text, None, &CsvLimits::default(), &sentinels).unwrap();
+    assert!(data.u.channel(0)[0].is_nan() && data.y.channel(0)[1].is_nan());
+    assert_eq!((data.u.channel(0)[2], data.y.channel(0)[2]), (-9999.5, 1e31), "near the sentinels are values");
+    let data = read(std::str::from_utf8(text).unwrap()).unwrap();
+    assert_eq!((data.u.channel(0)[0], data.y.channel(0)[1]), (-9999.0, 1e30), "without the markers they are values");
+}
+
+#[test]
 fn a_time_column_holds_numbers_or_iso_timestamps_with_or_without_a_zone() {
     let numbers = read("t,r1,u1,y1\n0.5,1,2,3\n1,1,2,3\n").unwrap();
     assert_eq!((numbers.time_base, numbers.time.clone()), (TimeBase::Number, vec![0.5, 1.0]));
