@@ -15,7 +15,10 @@
 //! states and 4 lag states = 14, against 18 with a chain per submodel), which the MPC pays for
 //! at every step.
 
+use std::ops::Range;
+
 use nalgebra::DMatrix;
+use rayon::prelude::*;
 
 use super::discrete_tf::DiscreteTf;
 use super::model::TfMatrix;
@@ -157,22 +160,29 @@ impl DiscreteModel {
             self.n_inputs(),
             "simulate needs one input channel per model input (callers check shapes at construction)"
         );
+        // Each output sums only its own submodels' states, in the order the whole model sums
+        // them, so the outputs are simulated side by side with the same numbers: on a long
+        // record the prediction was a stretch of the analysis on one core.
+        let y = (0..self.n_outputs()).into_par_iter().map(|output| self.simulate_output(u, output)).collect();
+        Signals::from_channels(y).expect("every output channel was allocated with n_samples samples")
+    }
+
+    /// Output `output` of [`Self::simulate`].
+    fn simulate_output(&self, u: &Signals, output: usize) -> Vec<f64> {
         let n_samples = u.n_samples();
         // The whole input is at hand: the lags read its past in place, with no ring to fill.
-        let mut states = LagStates::new(self);
+        let mut states = LagStates::of_outputs(self, output..output + 1);
         let mut uk = vec![0.0; self.n_inputs()];
-        let mut y = vec![vec![0.0; n_samples]; self.n_outputs()];
+        let mut y = vec![0.0; n_samples];
         for k in 0..n_samples {
             for (j, value) in uk.iter_mut().enumerate() {
                 *value = u.channel(j)[k];
             }
             let past = Recorded { u, k };
-            for (channel, value) in y.iter_mut().zip(states.output_with(&past, &uk)) {
-                channel[k] = *value;
-            }
+            y[k] = states.output_with(&past, &uk)[output];
             states.advance(&past, &uk);
         }
-        Signals::from_channels(y).expect("every output channel was allocated with n_samples samples")
+        y
     }
 
     /// Unit-step responses `[output][input][k]`, `n` samples each, step applied at `k = 0`.
@@ -296,9 +306,14 @@ struct LagStates {
 
 impl LagStates {
     fn new(model: &DiscreteModel) -> Self {
+        Self::of_outputs(model, 0..model.n_outputs())
+    }
+
+    /// The states of the submodels of `outputs` alone; the other outputs stay zero.
+    fn of_outputs(model: &DiscreteModel, outputs: Range<usize>) -> Self {
         let column = |gamma: &nalgebra::DVector<f64>| gamma.iter().copied().collect::<Vec<_>>();
         let mut blocks = Vec::new();
-        for (output, row) in model.blocks.iter().enumerate() {
+        for (output, row) in model.blocks.iter().enumerate().filter(|(output, _)| outputs.contains(output)) {
             for (input, block) in row.iter().enumerate() {
                 let Some(block) = block else { continue };
                 let mut past_taps: Vec<(usize, Vec<f64>)> =
