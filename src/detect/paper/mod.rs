@@ -121,30 +121,33 @@ pub fn paper_method_predicted(
     models.extend(step_a_models);
     let u_r_names: Vec<String> = (1..=n_inputs).map(|j| format!("u{j}_r")).collect();
 
-    // (b) ε_uj: û^r_j without what the other inputs' û^r explain.
-    let eps_u = if n_inputs == 1 {
-        u_r.clone()
+    // (b) ε_uj: û^r_j without what the other inputs' û^r explain. Steps (b) and (c) read
+    // each input's û^r only among the others' regressors.
+    let (eps_u, others_of) = if n_inputs == 1 {
+        (u_r, Vec::new())
     } else {
+        let others_of = leave_one_out(&u_r_names, u_r);
         // Each input has other regressors: the sweeps run side by side.
         let step_b = in_parallel(n_inputs, |j| {
-            let (names, others) = all_but(j, &u_r_names, &u_r);
+            let (names, others) = &others_of[j];
             let explained = vec![Explained {
                 role: DecorrelationRole::InputFromOtherInputs { input: j },
                 name: format!("eps_u{}", j + 1),
                 target: u_r_names[j].clone(),
-                y: &u_r[j],
+                y: among_others(&others_of, j),
             }];
-            let mut fitted = decorrelator.fit(explained, names, &others, settings.delays.u_to_u)?;
+            let mut fitted = decorrelator.fit(explained, names.clone(), others, settings.delays.u_to_u)?;
             Ok(fitted.pop().expect("one model per signal explained"))
         })?;
-        step_b
+        let eps_u = step_b
             .into_iter()
             .enumerate()
             .map(|(j, fitted)| {
                 models.push(fitted.model);
-                subtracted_from(&u_r[j], fitted.simulated)
+                subtracted_from(among_others(&others_of, j), fitted.simulated)
             })
-            .collect()
+            .collect();
+        (eps_u, others_of)
     };
     let input_excited: Vec<bool> = (0..n_inputs).map(|j| !is_round_off(&eps_u[j], rms(dataset.u.channel(j)))).collect();
 
@@ -185,9 +188,9 @@ pub fn paper_method_predicted(
                     y: &residuals[i],
                 })
                 .collect();
-            let (names, others) = all_but(j, &u_r_names, &u_r);
+            let (names, others) = &others_of[j];
             decorrelator
-                .fit_reporting(explained, names, &others, settings.delays.u_to_e)
+                .fit_reporting(explained, names.clone(), others, settings.delays.u_to_e)
                 .map_err(|(t, err)| (outputs[t], err))
         })
         .collect();
@@ -209,7 +212,7 @@ pub fn paper_method_predicted(
     }
     // Like the prediction, the setpoints' parts of the inputs are as large as the data, and the
     // correlations below need neither them nor, once decorrelated, the residuals.
-    drop(u_r);
+    drop(others_of);
     // (d) the correlation of each computed submodel, in row order.
     let decorrelated: Vec<(Vec<f64>, Option<DecorrelationModel>)> = computed
         .iter()
@@ -302,13 +305,35 @@ fn in_parallel<T: Send>(
     results.into_iter().collect()
 }
 
-/// The names and signals of every channel but `skip`.
-fn all_but(skip: usize, names: &[String], signals: &[Vec<f64>]) -> (Vec<String>, Signals) {
-    let names = names.iter().enumerate().filter(|(k, _)| *k != skip).map(|(_, n)| n.clone()).collect();
-    let channels = signals.iter().enumerate().filter(|(k, _)| *k != skip).map(|(_, s)| s.clone()).collect();
-    // Every channel is a simulation over the same samples, so they cannot be ragged.
-    let signals = Signals::from_channels(channels).expect("simulations share one length");
-    (names, signals)
+/// For each of two or more channels, the names and signals of all the others. Each channel is
+/// moved into the last set that holds it and copied into the ones before: a long record's
+/// columns, which two inputs' sets hold once each, as the channels did.
+fn leave_one_out(names: &[String], signals: Vec<Vec<f64>>) -> Vec<(Vec<String>, Signals)> {
+    let n = signals.len();
+    let last_set_of = |k: usize| if k == n - 1 { n - 2 } else { n - 1 };
+    let mut channels: Vec<Option<Vec<f64>>> = signals.into_iter().map(Some).collect();
+    (0..n)
+        .map(|skip| {
+            let others: Vec<usize> = (0..n).filter(|&k| k != skip).collect();
+            let names = others.iter().map(|&k| names[k].clone()).collect();
+            let signals = others
+                .iter()
+                .map(|&k| {
+                    let channel = &mut channels[k];
+                    if last_set_of(k) == skip { channel.take() } else { channel.clone() }
+                        .expect("a channel is moved out only into its last set")
+                })
+                .collect();
+            // Every channel is a simulation over the same samples, so they cannot be ragged.
+            (names, Signals::from_channels(signals).expect("simulations share one length"))
+        })
+        .collect()
+}
+
+/// Channel `j` of [`leave_one_out`]'s sets, read from a set that holds it.
+fn among_others(others_of: &[(Vec<String>, Signals)], j: usize) -> &[f64] {
+    let set = if j == 0 { 1 } else { 0 };
+    others_of[set].1.channel(if j < set { j } else { j - 1 })
 }
 
 fn difference(a: &[f64], b: &[f64]) -> Vec<f64> {
