@@ -167,18 +167,24 @@ pub fn read_csv_from<R: std::io::Read + Send>(
     limits: &CsvLimits,
     markers: &MissingMarkers,
 ) -> Result<Dataset, CsvError> {
-    read_in_blocks(source, size_hint, mapping, limits, markers, plain::BLOCK_BYTES)
+    read_in_blocks(source, &ReadSettings { size_hint, mapping, limits, markers }, plain::BLOCK_BYTES)
+}
+
+/// What a read is given besides the text: [`read_csv_from`]'s arguments.
+struct ReadSettings<'a> {
+    size_hint: usize,
+    mapping: Option<&'a ColumnMapping>,
+    limits: &'a CsvLimits,
+    markers: &'a MissingMarkers,
 }
 
 /// [`read_csv_from`], reading `block_bytes` at a time while the text is plain.
 fn read_in_blocks<R: std::io::Read + Send>(
     source: R,
-    size_hint: usize,
-    mapping: Option<&ColumnMapping>,
-    limits: &CsvLimits,
-    markers: &MissingMarkers,
+    settings: &ReadSettings<'_>,
     block_bytes: usize,
 ) -> Result<Dataset, CsvError> {
+    let ReadSettings { size_hint, mapping, limits, markers } = *settings;
     let mut source = plain::Source::new(source);
     let mut block = plain::Block::first(&mut source, block_bytes);
     // The header may be quoted, so the `csv` crate reads it, from the first block.
@@ -187,7 +193,7 @@ fn read_in_blocks<R: std::io::Read + Send>(
     let after_header = header_reader.position().clone();
     if after_header.byte() == block.text.len() as u64 && !source.ended() {
         // A header that reaches the end of the block may go on past it.
-        return read_with_csv_crate(block.text.as_slice().chain(source), size_hint, mapping, limits, markers);
+        return read_with_csv_crate(block.text.as_slice().chain(source), settings);
     }
     let plan = plan_from_header(&header, mapping, limits)?;
     block.start_after(&after_header, source.ended());
@@ -197,13 +203,8 @@ fn read_in_blocks<R: std::io::Read + Send>(
 }
 
 /// [`read_csv_from`] with every row tokenised by the `csv` crate.
-fn read_with_csv_crate<R: std::io::Read + Send>(
-    source: R,
-    size_hint: usize,
-    mapping: Option<&ColumnMapping>,
-    limits: &CsvLimits,
-    markers: &MissingMarkers,
-) -> Result<Dataset, CsvError> {
+fn read_with_csv_crate<R: std::io::Read + Send>(source: R, settings: &ReadSettings<'_>) -> Result<Dataset, CsvError> {
+    let ReadSettings { size_hint, mapping, limits, markers } = *settings;
     let mut reader = csv_reader(source);
     let header = read_header(&mut reader)?;
     let plan = plan_from_header(&header, mapping, limits)?;

@@ -174,12 +174,12 @@ impl DiscreteModel {
         let mut states = LagStates::of_outputs(self, output..output + 1);
         let mut uk = vec![0.0; self.n_inputs()];
         let mut y = vec![0.0; n_samples];
-        for k in 0..n_samples {
+        for (k, out) in y.iter_mut().enumerate() {
             for (j, value) in uk.iter_mut().enumerate() {
                 *value = u.channel(j)[k];
             }
             let past = Recorded { u, k };
-            y[k] = states.output_with(&past, &uk)[output];
+            *out = states.output_with(&past, &uk)[output];
             states.advance(&past, &uk);
         }
         y

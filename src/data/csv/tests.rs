@@ -308,10 +308,15 @@ fn outcome(read: &Result<Dataset, CsvError>) -> String {
 }
 
 /// `text` read in blocks of `block_bytes` and by the `csv` crate alone.
+/// A read of `size_hint` bytes with the header's names and `limits`.
+fn settings<'a>(size_hint: usize, limits: &'a CsvLimits, markers: &'a MissingMarkers) -> ReadSettings<'a> {
+    ReadSettings { size_hint, mapping: None, limits, markers }
+}
+
 fn read_in_blocks_and_by_csv_crate(text: &[u8], limits: &CsvLimits, block_bytes: usize) -> (String, String) {
     let markers = MissingMarkers::default();
-    let blocks = read_in_blocks(text, text.len(), None, limits, &markers, block_bytes);
-    let tokenised = read_with_csv_crate(text, text.len(), None, limits, &markers);
+    let blocks = read_in_blocks(text, &settings(text.len(), limits, &markers), block_bytes);
+    let tokenised = read_with_csv_crate(text, &settings(text.len(), limits, &markers));
     (outcome(&blocks), outcome(&tokenised))
 }
 
@@ -426,7 +431,8 @@ fn errors_at_and_around_every_block_boundary_are_those_the_csv_crate_finds() {
         }
     }
     let at_a_boundary = variants[0].find("25,1,x").unwrap();
-    let error = read_in_blocks(variants[0].as_bytes(), 0, None, &limits, &MissingMarkers::default(), at_a_boundary);
+    let error =
+        read_in_blocks(variants[0].as_bytes(), &settings(0, &limits, &MissingMarkers::default()), at_a_boundary);
     assert!(matches!(error, Err(CsvError::NotNumeric { line: 27, .. })), "{error:?}");
 }
 
@@ -434,7 +440,8 @@ fn errors_at_and_around_every_block_boundary_are_those_the_csv_crate_finds() {
 fn a_quote_far_into_a_file_hands_the_rest_to_the_csv_crate_without_losing_a_row() {
     let text = numbered_rows(5000).replacen("\n4000,", "\n\"4000\",", 1);
     let limits = CsvLimits::default();
-    let data = read_in_blocks(text.as_bytes(), text.len(), None, &limits, &MissingMarkers::default(), 4096).unwrap();
+    let data =
+        read_in_blocks(text.as_bytes(), &settings(text.len(), &limits, &MissingMarkers::default()), 4096).unwrap();
     assert_eq!(data.n_samples(), 5000);
     for k in [0, 3999, 4000, 4001, 4999] {
         assert_eq!((data.time[k], data.y.channel(0)[k]), (k as f64, k as f64 + 0.5));
@@ -463,8 +470,8 @@ fn a_source_that_fails_is_reported_at_the_row_the_csv_crate_reports_it() {
     let (limits, markers) = (CsvLimits::default(), MissingMarkers::default());
     for length in [0, 5, 11, 12, 100, 2000, text.len() - 1, text.len()] {
         let source = || FailingAfter { text: &text.as_bytes()[..length] };
-        let blocks = read_in_blocks(source(), text.len(), None, &limits, &markers, 512);
-        let tokenised = read_with_csv_crate(source(), text.len(), None, &limits, &markers);
+        let blocks = read_in_blocks(source(), &settings(text.len(), &limits, &markers), 512);
+        let tokenised = read_with_csv_crate(source(), &settings(text.len(), &limits, &markers));
         assert_eq!(outcome(&blocks), outcome(&tokenised), "failing after {length} bytes");
         assert!(matches!(blocks, Err(CsvError::Malformed { .. })), "{blocks:?}");
     }
