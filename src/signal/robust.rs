@@ -6,7 +6,7 @@
 //! are, so an estimate built for Gaussian errors is set by a handful of samples and describes
 //! neither the load nor the noise.
 
-use super::signals::median_in_place;
+use super::signals::{finite_values, median_in_place};
 
 /// Errors beyond this many robust standard deviations are clipped (Huber's ψ).
 pub const HUBER_CLIP: f64 = 2.0;
@@ -19,11 +19,8 @@ const HEAVY_TAIL_MARGIN: f64 = 1.5;
 /// large ones do not move.
 pub fn robust_scale(errors: &[f64]) -> f64 {
     // One working copy serves both medians: a long record's errors are a column as long as
-    // the record, and the deviations' median needs them only as a multiset. It is allocated
-    // at the errors' length: collected through a filter, which cannot tell how many pass, it
-    // grew by doubling, copying and touching twice its memory.
-    let mut finite = Vec::with_capacity(errors.len());
-    finite.extend(errors.iter().copied().filter(|e| e.is_finite()));
+    // the record, and the deviations' median needs them only as a multiset.
+    let mut finite = finite_values(errors);
     let centre = median_in_place(&mut finite).unwrap_or(0.0);
     finite.iter_mut().for_each(|e| *e = (*e - centre).abs());
     // A deviation can overflow where the error did not; the non-finite ones have no median.

@@ -122,9 +122,16 @@ impl Signals {
 
 /// The median of the finite values, `None` when there are none.
 pub fn median(values: &[f64]) -> Option<f64> {
+    median_in_place(&mut finite_values(values))
+}
+
+/// The finite values, in order, in a column allocated once at `values`' length: collected
+/// through a filter, which cannot tell how many pass, a long record's column grew by doubling,
+/// copying and touching twice its memory.
+pub(super) fn finite_values(values: &[f64]) -> Vec<f64> {
     let mut finite = Vec::with_capacity(values.len());
     finite.extend(values.iter().copied().filter(|v| v.is_finite()));
-    median_in_place(&mut finite)
+    finite
 }
 
 /// The median of `finite`, all finite, reordered; `None` when it is empty.
