@@ -3,6 +3,7 @@
 //! time and then two at a time, each candidate ranked by a one-column update of the others'
 //! solved regression.
 
+use std::collections::HashMap;
 use std::ops::Range;
 
 use nalgebra::DMatrix;
@@ -97,6 +98,55 @@ impl Shifted<'_> {
     }
 }
 
+/// `Σ_{k ∈ rows} x[k] z[k]` for the response `x` of each point `xs` names in its grid and `z`
+/// of each point `zs` names in its: `products[a][b]` for `xs[a]` and `zs[b]`. The responses are
+/// bases shifted by whole samples, so the pairs of two bases whose shifts differ by the same
+/// lag take one product of the bases over a run, less the few terms at its ends that one pair's
+/// window leaves out: a pair search costs a product per lag, not per pair.
+fn grid_products(
+    (x_grid, xs): (&InputGrid, &[usize]),
+    (z_grid, zs): (&InputGrid, &[usize]),
+    rows: &Samples,
+) -> Vec<Vec<f64>> {
+    let x_points: Vec<&GridPoint> = xs.iter().map(|&i| &x_grid.points[i]).collect();
+    let z_points: Vec<&GridPoint> = zs.iter().map(|&i| &z_grid.points[i]).collect();
+    let mut groups: HashMap<(usize, usize, isize), Vec<(usize, usize)>> = HashMap::new();
+    for (a, x) in x_points.iter().enumerate() {
+        for (b, z) in z_points.iter().enumerate() {
+            groups.entry((x.base, z.base, x.shift as isize - z.shift as isize)).or_default().push((a, b));
+        }
+    }
+    let mut products = vec![vec![0.0; z_points.len()]; x_points.len()];
+    for (&(x_base, z_base, lag), pairs) in &groups {
+        let (x_base, z_base) = (&x_grid.bases[x_base][..], &z_grid.bases[z_base][..]);
+        // Indices into x's base: z's base is read `lag` further on.
+        let z_at = |m: usize| (m as isize + lag) as usize;
+        for run in rows.runs() {
+            // Where each pair's window lies in x's base: from the first row both responses reach.
+            let spans: Vec<Range<usize>> = pairs
+                .iter()
+                .map(|&(a, b)| {
+                    let (x, z) = (x_points[a], z_points[b]);
+                    let start = run.start.max(x.shift).max(z.shift).min(run.end);
+                    start - x.shift.min(start)..run.end - x.shift.min(run.end)
+                })
+                .collect();
+            let filled = || spans.iter().filter(|span| !span.is_empty());
+            let (Some(first), Some(last)) = (filled().map(|s| s.start).min(), filled().map(|s| s.end).max()) else {
+                continue;
+            };
+            let whole = dispatched_dot(&x_base[first..last], &z_base[z_at(first)..z_at(last)]);
+            let terms = |span: Range<usize>| span.map(|m| x_base[m] * z_base[z_at(m)]).sum::<f64>();
+            for (&(a, b), span) in pairs.iter().zip(spans) {
+                if !span.is_empty() {
+                    products[a][b] += whole - terms(first..span.start) - terms(span.end..last);
+                }
+            }
+        }
+    }
+    products
+}
+
 impl RowProblem<'_> {
     /// The start grid of every input, computed on first use.
     pub(super) fn start_grid(&self, settings: &RowFitSettings) -> &[InputGrid] {
@@ -182,9 +232,25 @@ impl FitState<'_, '_> {
     /// adding one column to a solved regression lowers its RSS by `(β − cᵀθ)² / (xᵀx − cᵀG⁻¹c)`
     /// (`c` the column's products with the others, `β` with the target), so a grid point costs
     /// a dot product per other free submodel and two small triangular solves.
-    fn rss_with(&self, base: &OthersFit, candidate: Shifted<'_>, point: &GridPoint, target_dot: f64) -> Option<f64> {
+    ///
+    /// `known` is the candidate's product with one other column, when the caller has it.
+    fn rss_with(
+        &self,
+        base: &OthersFit,
+        candidate: Shifted<'_>,
+        point: &GridPoint,
+        target_dot: f64,
+        known: Option<(usize, f64)>,
+    ) -> Option<f64> {
         let p = base.theta.len();
-        let mut c: Vec<f64> = base.others.iter().map(|&k| candidate.dot(&self.current.x[k], &self.rows)).collect();
+        let mut c: Vec<f64> = base
+            .others
+            .iter()
+            .map(|&k| match known {
+                Some((column, product)) if column == k => product,
+                _ => candidate.dot(&self.current.x[k], &self.rows),
+            })
+            .collect();
         c.push(point.sum);
         let mut w = vec![0.0; p];
         if !solve_into(&base.factor, &c, &mut w) {
@@ -228,7 +294,7 @@ impl FitState<'_, '_> {
         // the others have moved, which matters when two submodels of a row are wrong at once.
         let mut known: Vec<Option<Option<(usize, f64)>>> = vec![None; self.freedom.len()];
         for &j in &free {
-            known[j] = Some(self.best_point(grid, &target_dots, j));
+            known[j] = Some(self.best_point(grid, &target_dots, j, None));
         }
         let explained = |j: usize| known[j].flatten().map_or(f64::INFINITY, |(_, rss)| rss);
         let first = free.iter().copied().min_by(|&a, &b| explained(a).total_cmp(&explained(b)));
@@ -236,7 +302,7 @@ impl FitState<'_, '_> {
         for j in sweep {
             let found = match known[j] {
                 Some(found) => found,
-                None => self.best_point(grid, &target_dots, j),
+                None => self.best_point(grid, &target_dots, j, None),
             };
             known[j] = Some(found);
             let Some((index, _)) = found else { continue };
@@ -264,14 +330,25 @@ impl FitState<'_, '_> {
     /// The best grid point of submodel `j` with the others where they are, and the RSS there.
     /// It does not depend on `j`'s own response, so it stays valid until another submodel
     /// moves.
-    fn best_point(&self, grid: &[InputGrid], target_dots: &[Vec<f64>], j: usize) -> Option<(usize, f64)> {
+    ///
+    /// `known`, when given, holds the products of `j`'s grid points with one other submodel's
+    /// current response.
+    fn best_point(
+        &self,
+        grid: &[InputGrid],
+        target_dots: &[Vec<f64>],
+        j: usize,
+        known: Option<(usize, &[f64])>,
+    ) -> Option<(usize, f64)> {
         let base = self.others_fit(j)?;
         grid[j]
             .points
             .iter()
             .enumerate()
             .filter_map(|(index, point)| {
-                self.rss_with(&base, grid[j].shifted(point), point, target_dots[j][index]).map(|rss| (index, rss))
+                let product = known.map(|(column, products)| (column, products[index]));
+                self.rss_with(&base, grid[j].shifted(point), point, target_dots[j][index], product)
+                    .map(|rss| (index, rss))
             })
             .min_by(|a, b| a.1.total_cmp(&b.1))
     }
@@ -287,12 +364,17 @@ impl FitState<'_, '_> {
         other: usize,
     ) -> Option<[(usize, usize); 2]> {
         let ln_tau = self.dynamics[moved].ln_tau;
+        let positions: Vec<usize> = (0..grid[moved].points.len())
+            .filter(|&index| grid[moved].points[index].dynamics.ln_tau == ln_tau)
+            .collect();
+        let every_other: Vec<usize> = (0..grid[other].points.len()).collect();
+        let products = grid_products((&grid[moved], &positions), (&grid[other], &every_other), &self.rows);
         let mut column = vec![0.0; self.current.x[moved].len()];
         let mut best: Option<(f64, [(usize, usize); 2])> = None;
-        for (index, point) in grid[moved].points.iter().enumerate().filter(|(_, p)| p.dynamics.ln_tau == ln_tau) {
-            grid[moved].shifted(point).write_into(&mut column);
+        for (&index, products) in positions.iter().zip(&products) {
+            grid[moved].shifted(&grid[moved].points[index]).write_into(&mut column);
             std::mem::swap(&mut self.current.x[moved], &mut column);
-            let found = self.best_point(grid, target_dots, other);
+            let found = self.best_point(grid, target_dots, other, Some((moved, products)));
             std::mem::swap(&mut self.current.x[moved], &mut column);
             if let Some((at, rss)) = found.filter(|&(_, rss)| best.is_none_or(|(least, _)| rss < least)) {
                 best = Some((rss, [(moved, index), (other, at)]));
@@ -334,6 +416,60 @@ impl FitState<'_, '_> {
                     self.current.x[j] = x;
                 }
                 false
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A grid of `bases` pseudo-random responses of `n` samples, each at the shifts `0..shifts`.
+    fn grid(n: usize, bases: usize, shifts: usize, seed: u64) -> InputGrid {
+        let value = |k: usize, salt: usize| {
+            (((k as u64 * 2654435761 + seed * 97 + salt as u64 * 7919) % 1000) as f64 - 500.0) / 250.0
+        };
+        let bases: Vec<Vec<f64>> = (0..bases).map(|b| (0..n).map(|k| value(k, b)).collect()).collect();
+        let points = (0..shifts)
+            .flat_map(|shift| (0..bases.len()).map(move |base| (base, shift)))
+            .map(|(base, shift)| GridPoint {
+                dynamics: Dynamics { ln_tau: base as f64, delay: shift as f64 },
+                base,
+                shift,
+                square: 0.0,
+                sum: 0.0,
+            })
+            .collect();
+        InputGrid { bases, points }
+    }
+
+    proptest::proptest! {
+        /// The products shared by lag equal each pair's own windowed product, on rows that
+        /// start at or before the shifts, and on rows with gaps shorter and longer than them.
+        #[test]
+        fn products_shared_by_lag_equal_each_pairs_own(
+            n in 40usize..600,
+            shifts in 1usize..12,
+            gaps in proptest::collection::vec((0usize..600, 1usize..30), 0..5),
+            seed in 0u64..1000,
+        ) {
+            let (x_grid, z_grid) = (grid(n, 2, shifts, seed), grid(n, 3, shifts, seed + 1));
+            let left_out: Vec<Range<usize>> = gaps.iter().map(|&(at, len)| at.min(n)..(at + len).min(n)).collect();
+            let rows = Samples::range(0..n).without(&left_out);
+            let xs: Vec<usize> = (0..x_grid.points.len()).filter(|i| i % 2 == 0).collect();
+            let zs: Vec<usize> = (0..z_grid.points.len()).collect();
+            let products = grid_products((&x_grid, &xs), (&z_grid, &zs), &rows);
+            for (a, &x) in xs.iter().enumerate() {
+                let mut column = vec![0.0; n];
+                x_grid.shifted(&x_grid.points[x]).write_into(&mut column);
+                for (b, &z) in zs.iter().enumerate() {
+                    let direct = z_grid.shifted(&z_grid.points[z]).dot(&column, &rows);
+                    proptest::prop_assert!(
+                        (products[a][b] - direct).abs() <= 1e-12 * (1.0 + direct.abs()) * n as f64,
+                        "{} vs {}", products[a][b], direct
+                    );
+                }
             }
         }
     }
