@@ -220,12 +220,36 @@ pub fn localise_reporting(
             reason: format!("must lie strictly between 0 and 1, got {}", settings.family_alpha),
         });
     }
+    let first = localise_fitted_in(dataset, model, model, settings, row_tested)?;
+    // The load steps are searched for in the residuals of fits in the model's structure, where
+    // dynamics it cannot express (a second-order lag) miss every setpoint change by bursts that
+    // settle, and read as steps: 18 % of the diagnosis study's records, which have no load, had
+    // some, up to half of their samples left out. Searched again with the noise rounds fitted
+    // in the structure the tests called for, the misfit is gone and a real step is still there.
+    if first.structure == *model || first.load_steps.is_empty() {
+        return Ok(first);
+    }
+    localise_fitted_in(dataset, model, &first.structure, settings, &|| {})
+}
+
+/// [`localise_reporting`] with the noise rounds, and so the search for load steps, fitted in
+/// `fitted_in`: the model itself, or the structure an earlier localisation found.
+fn localise_fitted_in(
+    dataset: &Dataset,
+    model: &TfMatrix,
+    fitted_in: &TfMatrix,
+    settings: &LocaliseSettings,
+    row_tested: &(dyn Fn() + Sync),
+) -> Result<Localisation, DetectError> {
     let n_tests = model.n_outputs() * model.n_inputs();
     let per_test_alpha = settings.family_alpha / n_tests as f64;
     let targets = row_targets(dataset, model);
     let recorded = dataset.recorded();
-    let NoiseRounds { noise: noise_models, residuals, perturbations: starts, steps: load_steps } =
-        noise_models(model, &targets, &dataset.u, &recorded, &SetpointMoves::new(&dataset.r, model), settings)?;
+    let NoiseRounds { noise: noise_models, residuals, perturbations, steps: load_steps } =
+        noise_models(fitted_in, &targets, &dataset.u, &recorded, &SetpointMoves::new(&dataset.r, model), settings)?;
+    // A fit's perturbations are of the submodels it was fitted in: the rows' own fits start
+    // from them only when those are the model's.
+    let starts = if fitted_in == model { perturbations } else { Vec::new() };
     let judged = load_steps.judged(&recorded);
     let breaks = load_steps.level_breaks();
     // Each row's fits read only that row's submodels, so the rows are fitted side by side on
