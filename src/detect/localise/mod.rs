@@ -229,7 +229,9 @@ pub fn localise_reporting(
     if first.structure == *model || first.load_steps.is_empty() {
         return Ok(first);
     }
-    localise_fitted_in(dataset, model, &first.structure, settings, &|| {})
+    // Only the structure is read again: the first run's residuals, as long as the record, go.
+    let Localisation { structure, .. } = first;
+    localise_fitted_in(dataset, model, &structure, settings, &|| {})
 }
 
 /// [`localise_reporting`] with the noise rounds, and so the search for load steps, fitted in
