@@ -16,6 +16,8 @@
 //! The room's files: the rows' data and fit in `rows`, the noise models in `noise`, the F tests
 //! in `f_test`, Huber's M-estimate in `robust`.
 
+use std::borrow::Cow;
+
 use rayon::prelude::*;
 
 use super::structure::{StructureTest, enrich_row};
@@ -220,7 +222,12 @@ pub fn localise_reporting(
             reason: format!("must lie strictly between 0 and 1, got {}", settings.family_alpha),
         });
     }
-    let first = localise_fitted_in(dataset, model, model, settings, row_tested)?;
+    let record = Record {
+        targets: row_targets(dataset, model),
+        recorded: dataset.recorded(),
+        setpoints: SetpointMoves::new(&dataset.r, model),
+    };
+    let first = localise_fitted_in(dataset, model, model, &record, settings, row_tested)?;
     // The load steps are searched for in the residuals of fits in the model's structure, where
     // dynamics it cannot express (a second-order lag) miss every setpoint change by bursts that
     // settle, and read as steps: 18 % of the diagnosis study's records, which have no load, had
@@ -231,7 +238,16 @@ pub fn localise_reporting(
     }
     // Only the structure is read again: the first run's residuals, as long as the record, go.
     let Localisation { structure, .. } = first;
-    localise_fitted_in(dataset, model, &structure, settings, &|| {})
+    localise_fitted_in(dataset, model, &structure, &record, settings, &|| {})
+}
+
+/// What every run of the localisation reads of the record, made once: each row's target (a
+/// record with gaps simulates the whole model for it), the recorded samples and where the
+/// setpoints changed.
+struct Record<'d> {
+    targets: Vec<Cow<'d, [f64]>>,
+    recorded: Samples,
+    setpoints: SetpointMoves,
 }
 
 /// [`localise_reporting`] with the noise rounds, and so the search for load steps, fitted in
@@ -240,19 +256,18 @@ fn localise_fitted_in(
     dataset: &Dataset,
     model: &TfMatrix,
     fitted_in: &TfMatrix,
+    Record { targets, recorded, setpoints }: &Record<'_>,
     settings: &LocaliseSettings,
     row_tested: &(dyn Fn() + Sync),
 ) -> Result<Localisation, DetectError> {
     let n_tests = model.n_outputs() * model.n_inputs();
     let per_test_alpha = settings.family_alpha / n_tests as f64;
-    let targets = row_targets(dataset, model);
-    let recorded = dataset.recorded();
     let NoiseRounds { noise: noise_models, residuals, perturbations, steps: load_steps } =
-        noise_models(fitted_in, &targets, &dataset.u, &recorded, &SetpointMoves::new(&dataset.r, model), settings)?;
+        noise_models(fitted_in, targets, &dataset.u, recorded, setpoints, settings)?;
     // A fit's perturbations are of the submodels it was fitted in: the rows' own fits start
     // from them only when those are the model's.
     let starts = if fitted_in == model { perturbations } else { Vec::new() };
-    let judged = load_steps.judged(&recorded);
+    let judged = load_steps.judged(recorded);
     let breaks = load_steps.level_breaks();
     // Each row's fits read only that row's submodels, so the rows are fitted side by side on
     // the work-stealing pool; results (and the first error) are taken in row order.
