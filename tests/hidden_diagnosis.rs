@@ -193,3 +193,34 @@ fn simulated_paper_case_names_g11_gain_within_five_percent() {
     let gain = finding.estimate.steady_state_gain();
     assert!((gain / (12.8 / 1.3) - 1.0).abs() < 0.05, "gain {gain}");
 }
+
+/// A draw of the detection study (master seed 8128) whose loop diverges: G22's gain is 0.41 of
+/// the model's, G21's time constant 1.76 times, and output 2 runs to −1.7·10⁴. The load-step
+/// search took most of the record's first half for transients, which left the held-out check
+/// too few samples there to estimate row 2 on, and the whole analysis failed ("14 samples are
+/// needed to fit output 2, got 0"). It stands now, names G22's gain, and claims for output 2
+/// only what the held-out samples measured.
+#[test]
+fn a_diverging_loop_whose_leading_samples_cannot_estimate_a_row_is_still_analysed() {
+    use common::hidden::Hidden;
+    let draw = Draw {
+        hidden: vec![((1, 0), Hidden::TimeConstant(1.7639791783296466)), ((1, 1), Hidden::Gain(0.40910582193855105))],
+        noise_scale: 1.0,
+        seed: 657683,
+    };
+    let (model, data) = draw.simulate();
+    let analysis = analyze(&data, &model, &AnalysisSettings::default()).expect("the diverging record analyses");
+    let g22 = analysis.findings.iter().find(|f| (f.output, f.input) == (1, 1)).expect("G22 is flagged");
+    assert_eq!(g22.causes[0].as_str(), "gain");
+    let gain = g22.estimate.steady_state_gain() / model.submodel(1, 1).steady_state_gain();
+    assert!((gain / 0.40910582193855105 - 1.0).abs() < 0.05, "gain factor {gain}");
+    let output = &analysis.improvement.outputs[1];
+    if analysis.improvement.unestimated.contains(&1) {
+        let after =
+            [output.residual_variance_after, output.reduction_pct, output.ppe_after, output.model_error_variance];
+        assert!(after.iter().all(|v| v.is_nan()), "{output:?}");
+        assert!(output.residual_variance_before.is_finite(), "{output:?}");
+    } else {
+        assert!(output.reduction_pct >= 80.0, "{output:?}");
+    }
+}

@@ -17,7 +17,7 @@ use crate::detect::{
     DecorrelationFamily, DetectError, Localisation, LocaliseSettings, ModelPrediction, PaperReport, PaperSettings,
     checked_predictions, localise_reporting, model_predictions, paper_method_predicted,
 };
-use crate::diagnose::{self, Finding, Improvement, diagnose_flagged, improvement};
+use crate::diagnose::{self, Finding, Improvement, LeadingDiagnosis, diagnose_rows, every_finding, improvement};
 use crate::plant::TfMatrix;
 use crate::signal::Signals;
 use std::borrow::Cow;
@@ -81,7 +81,8 @@ pub struct Analysis {
     /// The model with every finding's estimate in place of its submodel.
     pub extended_model: TfMatrix,
     /// The extension estimated on the samples `0..n_identification` alone: the one
-    /// `improvement` judges on the rest.
+    /// `improvement` judges on the rest. A row those samples were too few to estimate keeps
+    /// the model's submodels (`improvement.unestimated`).
     pub held_out_extension: TfMatrix,
     /// What `held_out_extension` gains over the model on the held-out samples.
     pub improvement: Improvement,
@@ -221,13 +222,14 @@ pub fn analyze_predicted(
     };
     let n_identification = ((dataset.n_samples() as f64) * fraction).round() as usize;
     let diagnose_on =
-        |samples: usize| diagnose_flagged(dataset, model, &localisation, &flagged, samples, &settings.localise);
+        |samples: usize| diagnose_rows(dataset, model, &localisation, &flagged, samples, &settings.localise);
     // The diagnosis on every sample and the held-out check (its own diagnosis on the leading
     // samples, then the improvement on the rest) share nothing, so they run side by side.
     let (findings, improvement) = rayon::join(
-        || diagnose_on(dataset.n_samples()),
+        || every_finding(diagnose_on(dataset.n_samples())),
         || {
-            let held_out_extension = diagnose::extended_model(model, &diagnose_on(n_identification)?);
+            let leading = LeadingDiagnosis::from_rows(diagnose_on(n_identification))?;
+            let held_out_extension = diagnose::extended_model(model, &leading.findings);
             let improvement = improvement(
                 dataset,
                 model,
@@ -236,7 +238,8 @@ pub fn analyze_predicted(
                 &localisation.noise_models,
                 &localisation.load_steps,
                 n_identification..dataset.n_samples(),
-            );
+            )
+            .unestimated(&leading.unestimated);
             Ok::<_, DetectError>((held_out_extension, improvement))
         },
     );

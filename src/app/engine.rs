@@ -191,7 +191,8 @@ pub fn analysis_report(
         &analysis.prediction,
         analysis.improvement.held_out.clone(),
         PREDICTION_POINTS,
-    );
+    )
+    .unestimated(&analysis.improvement.unestimated);
     let steps = diagnose::step_responses(model, &analysis.extended_model, STEP_POINTS);
     let report = AnalysisReport::new(&analysis, data.n_samples(), closed_loop.as_ref())
         .with_preparation(preparation)

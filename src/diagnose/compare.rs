@@ -86,6 +86,17 @@ pub fn compare_predictions(
     PredictionComparison { held_out, samples, outputs }
 }
 
+impl PredictionComparison {
+    /// The comparison with no fit claimed for the extension of the `unestimated` outputs
+    /// (0-based; see [`super::Improvement::unestimated`]): their held-out extension is the model.
+    pub fn unestimated(mut self, unestimated: &[usize]) -> Self {
+        for output in self.outputs.iter_mut().filter(|o| unestimated.contains(&(o.output - 1))) {
+            output.fit_extended_pct = f64::NAN;
+        }
+        self
+    }
+}
+
 /// The unit-step response of one submodel under the given model and under the extension.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepComparison {

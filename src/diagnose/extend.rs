@@ -6,6 +6,7 @@ use super::pmr::{PmrCheck, pmr_check};
 use crate::data::Dataset;
 use crate::detect::{DetectError, Localisation, LocaliseSettings, SubmodelTest, WhitenedRow, fit_row, row_targets};
 use crate::plant::{Perturbation, Submodel, TfMatrix};
+use crate::reidentify::ReidentifyError;
 
 /// What is wrong with one flagged submodel.
 #[derive(Debug, Clone, PartialEq)]
@@ -32,26 +33,60 @@ pub struct Finding {
     pub pmr: Option<PmrCheck>,
 }
 
-/// The finding of each `flagged` submodel (`(output, input)`, 0-based), its row re-identified on
-/// the samples `0..n_samples` in the localisation's structure and with its noise model, the
-/// submodels the localisation found consistent held at the model's.
-pub fn diagnose_flagged(
+/// Every finding of `rows` ([`diagnose_rows`]), or the first row's error.
+pub fn every_finding(rows: Vec<Result<Vec<Finding>, DetectError>>) -> Result<Vec<Finding>, DetectError> {
+    Ok(rows.into_iter().collect::<Result<Vec<_>, _>>()?.into_iter().flatten().collect())
+}
+
+/// What the rows diagnosed on the leading samples alone, for the held-out check, could
+/// estimate there.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LeadingDiagnosis {
+    /// The findings of the rows it could estimate.
+    pub findings: Vec<Finding>,
+    /// 0-based outputs with flagged submodels whose leading samples were too few to fit.
+    pub unestimated: Vec<usize>,
+}
+
+impl LeadingDiagnosis {
+    /// A row whose leading samples are too few to estimate it on (a record whose first part is
+    /// mostly load steps' transients) is left as the model has it and listed as unestimated:
+    /// the extension estimated on every sample would be judged on samples it was fitted to.
+    /// Any other error is the diagnosis's.
+    pub fn from_rows(rows: Vec<Result<Vec<Finding>, DetectError>>) -> Result<Self, DetectError> {
+        let mut leading = Self::default();
+        for (i, row) in rows.into_iter().enumerate() {
+            match row {
+                Ok(findings) => leading.findings.extend(findings),
+                Err(DetectError::Fit(ReidentifyError::TooFewSamples { .. })) => leading.unestimated.push(i),
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(leading)
+    }
+}
+
+/// Row by row, the finding of each `flagged` submodel (`(output, input)`, 0-based), its row
+/// re-identified on the samples `0..n_samples` in the localisation's structure and with its
+/// noise model, the submodels the localisation found consistent held at the model's; or why
+/// the row's fit failed.
+pub fn diagnose_rows(
     dataset: &Dataset,
     model: &TfMatrix,
     localisation: &Localisation,
     flagged: &[(usize, usize)],
     n_samples: usize,
     settings: &LocaliseSettings,
-) -> Result<Vec<Finding>, DetectError> {
+) -> Vec<Result<Vec<Finding>, DetectError>> {
     let targets = row_targets(dataset, model);
     let alpha = localisation.per_test_alpha;
-    let mut findings = Vec::new();
-    for (i, target) in targets.iter().enumerate() {
+    let diagnose_row = |i: usize, target: &[f64]| -> Result<Vec<Finding>, DetectError> {
+        let mut findings = Vec::new();
         // A submodel without a path has nothing to re-identify, whatever a method says of it.
         let flagged: Vec<&SubmodelTest> =
             localisation.tests[i].iter().filter(|t| t.tested && flagged.contains(&(t.output, t.input))).collect();
         if flagged.is_empty() {
-            continue;
+            return Ok(findings);
         }
         // The extension keeps the submodels the analysis found consistent, so the flagged ones
         // are estimated with those held at the model's: the free fit's estimate of a flagged
@@ -118,8 +153,9 @@ pub fn diagnose_flagged(
                 pmr,
             });
         }
-    }
-    Ok(findings)
+        Ok(findings)
+    };
+    targets.iter().enumerate().map(|(i, target)| diagnose_row(i, target)).collect()
 }
 
 /// The model with every finding's estimate in place of the submodel it names.

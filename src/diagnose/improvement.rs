@@ -44,6 +44,31 @@ pub struct Improvement {
     pub held_out: Range<usize>,
     /// One per output.
     pub outputs: Vec<OutputImprovement>,
+    /// 0-based outputs whose flagged submodels the samples before `held_out` were too few to
+    /// estimate: their figures after the extension are NaN, none being measured.
+    pub unestimated: Vec<usize>,
+}
+
+impl Improvement {
+    /// The improvement with nothing claimed for the `unestimated` outputs: the held-out
+    /// extension keeps their model's submodels, so their figures "after" would be the model's
+    /// and read as an extension that changes nothing.
+    pub fn unestimated(mut self, unestimated: &[usize]) -> Self {
+        for output in self.outputs.iter_mut().filter(|o| unestimated.contains(&(o.output - 1))) {
+            for figure in [
+                &mut output.residual_variance_after,
+                &mut output.reduction_pct,
+                &mut output.ppe_after,
+                &mut output.model_error_variance,
+                &mut output.disturbance_noise_variance,
+                &mut output.prediction_error_variance_after,
+            ] {
+                *figure = f64::NAN;
+            }
+        }
+        self.unestimated = unestimated.to_vec();
+        self
+    }
 }
 
 /// Residuals of `model`'s own prediction `before` ([`crate::detect::model_predictions`]) and of `extended`'s
@@ -111,7 +136,7 @@ pub fn improvement(
             }
         })
         .collect();
-    Improvement { held_out, outputs }
+    Improvement { held_out, outputs, unestimated: Vec::new() }
 }
 
 /// The mean of `x(k)²` over `rows` (zero when there are none).

@@ -2,7 +2,7 @@
 //! brings on held-out data; and the comparisons the report shows beside them (predictions,
 //! step responses, closed-loop tracking).
 //!
-//! Each flagged submodel's row is re-identified ([`diagnose_flagged`]) and its causes named
+//! Each flagged submodel's row is re-identified ([`diagnose_rows`]) and its causes named
 //! ([`Cause`]), in a richer structure where detection found dynamics the model's cannot
 //! express; the findings replace their submodels in the extended model ([`extended_model`]),
 //! and [`improvement`] judges an extension on samples it was not estimated on.
@@ -23,6 +23,6 @@ pub use closed_loop::{
 pub use compare::{
     OutputComparison, PredictionComparison, StepComparison, compare_predictions, fit_pct, step_responses,
 };
-pub use extend::{Finding, diagnose_flagged, extended_model};
+pub use extend::{Finding, LeadingDiagnosis, diagnose_rows, every_finding, extended_model};
 pub use improvement::{Improvement, OutputImprovement, improvement};
 pub use pmr::{PmrCheck, pmr_check};

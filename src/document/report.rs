@@ -215,6 +215,12 @@ pub struct ImprovementDto {
     pub held_out: [usize; 2],
     /// One entry per output.
     pub outputs: Vec<OutputImprovementDto>,
+    /// 1-based outputs with flagged submodels that the samples before `held_out` were too few
+    /// to estimate (most of them in load steps' transients): nothing is measured for them after
+    /// the extension, so their `*_after`, `reduction_pct`, `model_error_variance` and
+    /// `disturbance_noise_variance` are null.
+    #[serde(default)]
+    pub unestimated_outputs: Vec<usize>,
     /// When something was flagged: a closed loop run with the given and with the extended model
     /// in the controller, its tracking and its stability margin, on the true plant for data
     /// simulated here (with each finding's distance from the true submodel) and on the extended
@@ -351,6 +357,7 @@ impl AnalysisReport {
             improvement: ImprovementDto {
                 held_out: [improvement.held_out.start, improvement.held_out.end],
                 outputs: improvement.outputs.iter().map(improvement_dto).collect(),
+                unestimated_outputs: improvement.unestimated.iter().map(|i| i + 1).collect(),
                 closed_loop: closed_loop.map(ClosedLoopDto::from),
             },
             tests,

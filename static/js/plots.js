@@ -248,7 +248,10 @@ export function improvementChart(model, outputs, u) {
       : Math.abs(o.reduction_pct) < 0.005 ? ', unchanged'
         : o.reduction_pct > 0 ? `, ${fmtPct(o.reduction_pct)} less` : `, ${fmtPct(-o.reduction_pct)} more`;
     bar(y0 + 4, 1, '#8a949e', 'before', `${fmt(before, 3)}${varUnit}`, true);
-    bar(y0 + 26, ratio, '#0072B2', 'after', `${fmt(after, 3)}${varUnit}${change}`);
+    // An output whose extension the samples before the held-out part could not estimate has
+    // nothing measured after it (the report lists it in improvement.unestimated_outputs).
+    const afterText = isNum(after) ? `${fmt(after, 3)}${varUnit}${change}` : 'not measured: too few samples to estimate';
+    bar(y0 + 26, ratio, '#0072B2', 'after', afterText);
     if (isNum(o.ppe_before)) {
       svg.append(svgEl('text', { x: left, y: y0 + 58, 'font-size': 10.5, fill: '#555d66' }, `PPE ${fmt(o.ppe_before, 3)} % → ${fmt(o.ppe_after, 3)} %`));
     }
