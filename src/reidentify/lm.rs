@@ -324,7 +324,9 @@ impl<'p, 'a> FitState<'p, 'a> {
             .collect()
     }
 
-    pub(super) fn finish(mut self, n_params: usize) -> FittedRow {
+    /// The fit's estimates, standard errors and sums; its prediction over every sample too
+    /// `with_prediction`.
+    pub(super) fn finish(mut self, n_params: usize, with_prediction: bool) -> FittedRow {
         let n = self.freedom.len();
         let n_rows = self.rows.len();
         let target = self.problem.target;
@@ -360,7 +362,7 @@ impl<'p, 'a> FitState<'p, 'a> {
         // The prediction covers every sample, a column as long as the record per row; the
         // iteration's own columns of that length are let go first.
         (self.residual, self.free_target) = (Vec::new(), Cow::Borrowed(&[][..]));
-        let prediction = self.prediction();
+        let prediction = if with_prediction { self.prediction() } else { Vec::new() };
         FittedRow {
             perturbations,
             std_errors,

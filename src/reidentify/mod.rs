@@ -278,6 +278,29 @@ impl RowProblem<'_> {
         starts: &[Option<&[Perturbation]>],
         settings: &RowFitSettings,
     ) -> Result<FittedRow, ReidentifyError> {
+        self.fit_best_of_keeping(held, starts, settings, true)
+    }
+
+    /// [`RowProblem::fit_best_of`] for a caller that reads only the fit's estimates and sums
+    /// (a restricted fit of a test): its `prediction` is left empty. A held submodel's part of
+    /// it would be simulated again over the whole record, and the column it fills is as long
+    /// as the record, in the tests' busiest moment.
+    pub fn fit_best_of_sums(
+        &self,
+        held: &[usize],
+        starts: &[Option<&[Perturbation]>],
+        settings: &RowFitSettings,
+    ) -> Result<FittedRow, ReidentifyError> {
+        self.fit_best_of_keeping(held, starts, settings, false)
+    }
+
+    fn fit_best_of_keeping(
+        &self,
+        held: &[usize],
+        starts: &[Option<&[Perturbation]>],
+        settings: &RowFitSettings,
+        with_prediction: bool,
+    ) -> Result<FittedRow, ReidentifyError> {
         let freedom: Vec<Freedom> = (0..self.model.n_inputs())
             .map(|j| {
                 // A path the model lacks is free once the structure gives it a shape.
@@ -321,10 +344,10 @@ impl RowProblem<'_> {
         }
         let Some(best) = best else {
             // No start given: as a fit without one.
-            return self.fit_best_of(held, &[None], settings);
+            return self.fit_best_of_keeping(held, &[None], settings, with_prediction);
         };
         if best.rows == self.rows {
-            return Ok(best.finish(n_params));
+            return Ok(best.finish(n_params, with_prediction));
         }
         // The subset's optimum is within a fraction of a standard error of the full one, where
         // the problem is nearly linear: a Gauss–Newton step or two on all rows finishes it, and
@@ -334,7 +357,7 @@ impl RowProblem<'_> {
         drop(best);
         let mut polished = FitState::new(self, freedom, Some(&start), self.rows.clone(), n_params, None);
         polished.levenberg_marquardt(settings);
-        Ok(polished.finish(n_params))
+        Ok(polished.finish(n_params, with_prediction))
     }
 
     fn iterate<'p>(

@@ -38,9 +38,8 @@ pub(super) fn test_row(
         // (a local minimum) is often found once the submodel that compensated for it is held,
         // and then repairs the free fit below. Both always run: a warm fit that clears the
         // submodel says nothing about whether the free fit it started from is the optimum.
-        let mut held = problem.fit_best_of(&[j], &[Some(&full.perturbations), None], settings)?;
-        // The tests compare sums: a long record's prediction, as large as the data, goes at once.
-        held.prediction = Vec::new();
+        // The tests compare sums: a long record's prediction, as large as the data, is not made.
+        let held = problem.fit_best_of_sums(&[j], &[Some(&full.perturbations), None], settings)?;
         // A restricted fit below the free one means the free fit stopped in a local minimum:
         // the restricted optimum is a point of the free fit's space too, so the free fit
         // restarts from it and can only improve. Every statistic stays non-negative and honest.
