@@ -8,7 +8,7 @@ use common::hidden::{RateChecks, master_seed};
 use mpmscope::data::{CsvLimits, Dataset, read_csv};
 use mpmscope::detect::{
     CorrelationStatus, DecorrelationFamily, DetectError, PaperLimits, PaperReport, PaperSettings, baseline_limits,
-    model_predictions, paper_method, paper_method_predicted,
+    model_predictions, model_residuals, paper_method, paper_method_on_residuals, paper_method_predicted,
 };
 use mpmscope::ident::SelectionStatus;
 use mpmscope::plant::{Perturbation, Submodel, TfMatrix, ogunnaike_ray, wood_berry};
@@ -119,6 +119,24 @@ fn the_method_given_the_models_prediction_reports_what_it_reports_on_its_own_and
     let short = model_predictions(&data.slice(0..data.n_samples() - 1), &model);
     let refused = paper_method_predicted(&data, &model, &short, &PaperSettings::arx()).expect_err("one sample short");
     assert!(matches!(refused, DetectError::Setting { field: "ym", .. }), "{refused:?}");
+}
+
+#[test]
+fn the_method_given_the_residuals_reports_what_it_reports_on_its_own_and_refuses_short_ones() {
+    let (data, model) = (fixture(PAPER_CASE), wood_berry());
+    let residuals = model_residuals(&data, &model_predictions(&data, &model));
+    for settings in [PaperSettings::arx(), PaperSettings::fir()] {
+        let given = paper_method_on_residuals(&data, &model, &residuals, &settings).expect("the fixture analyses");
+        assert_eq!(given, analyse(PAPER_CASE, &settings));
+    }
+    let mut short = residuals.clone();
+    short[1].pop();
+    let refused =
+        paper_method_on_residuals(&data, &model, &short, &PaperSettings::arx()).expect_err("one sample short");
+    assert!(matches!(refused, DetectError::Setting { field: "residuals", .. }), "{refused:?}");
+    let refused =
+        paper_method_on_residuals(&data, &model, &residuals[..1], &PaperSettings::arx()).expect_err("one output short");
+    assert!(matches!(refused, DetectError::Setting { field: "residuals", .. }), "{refused:?}");
 }
 
 #[test]

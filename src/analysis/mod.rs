@@ -15,12 +15,11 @@
 use crate::data::Dataset;
 use crate::detect::{
     DecorrelationFamily, DetectError, Localisation, LocaliseSettings, ModelPrediction, PaperReport, PaperSettings,
-    checked_predictions, localise_reporting, model_predictions, paper_method_predicted,
+    checked_predictions, localise_reporting, model_predictions, model_residuals, paper_method_on_residuals,
 };
 use crate::diagnose::{self, Finding, Improvement, LeadingDiagnosis, diagnose_rows, every_finding, improvement};
 use crate::plant::TfMatrix;
 use crate::signal::Signals;
-use std::borrow::Cow;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Which method's verdict becomes `flagged` (and so the findings); the others are reported
@@ -110,7 +109,11 @@ pub fn run_methods(
 ) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
     match checked_predictions(dataset, model) {
         Err(error) => (Err(error.clone()), Err(error.clone()), Err(error)),
-        Ok(ym) => run_methods_with(dataset, model, &ym, settings, &PaperSettings::arx(), &|| {}),
+        Ok(ym) => {
+            let (structured, arx, fir, _) =
+                run_methods_with(dataset, model, ym, settings, &PaperSettings::arx(), &|| {});
+            (structured, arx, fir)
+        }
     }
 }
 
@@ -121,15 +124,16 @@ const SIDE_BY_SIDE_SAMPLES: usize = 200_000;
 
 /// [`run_methods`] given the model's prediction `ym` of `dataset` ([`checked_predictions`]), with
 /// the paper's method run with `paper`, once with its ARX decorrelation models and once with
-/// FIR ones; `row_tested` is called as the structured method finishes each output row.
+/// FIR ones; `row_tested` is called as the structured method finishes each output row. The
+/// prediction is handed back for the diagnosis.
 pub fn run_methods_with(
     dataset: &Dataset,
     model: &TfMatrix,
-    ym: &ModelPrediction,
+    ym: ModelPrediction,
     settings: &LocaliseSettings,
     paper: &PaperSettings,
     row_tested: &(dyn Fn() + Sync),
-) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome) {
+) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome, ModelPrediction) {
     let arx = PaperSettings { family: DecorrelationFamily::Arx, ..paper.clone() };
     let fir = PaperSettings { family: DecorrelationFamily::Fir, ..paper.clone() };
     let clean = (dataset.n_excluded() > 0).then(|| dataset.slice(dataset.longest_clean_segment()));
@@ -139,24 +143,29 @@ pub fn run_methods_with(
     // runs) go one after the other, which bounds the memory by the largest of them at little
     // cost in time.
     let one_at_a_time = dataset.n_samples() > SIDE_BY_SIDE_SAMPLES;
-    // Both runs of the paper's method take their residuals from the same prediction.
-    let paper = || {
+    // Both runs of the paper's method read the same residuals.
+    let residuals = match &clean {
         // The longest clean stretch is simulated from rest, as a record that began there.
-        let ym = match &clean {
-            Some(stretch) => Cow::Owned(model_predictions(stretch, model)),
-            None => Cow::Borrowed(ym.signals()),
-        };
-        let run = |settings| paper_method_predicted(paper_data, model, &ym, settings);
+        Some(stretch) => model_residuals(stretch, &model_predictions(stretch, model)),
+        None => model_residuals(dataset, ym.signals()),
+    };
+    // Neither method reads the prediction itself: a long record's, as large as its outputs,
+    // goes while they run and is simulated again for the diagnosis.
+    let kept = (!one_at_a_time).then_some(ym);
+    let paper = || {
+        let run = |settings| paper_method_on_residuals(paper_data, model, &residuals, settings);
         if one_at_a_time { (run(&arx), run(&fir)) } else { rayon::join(|| run(&arx), || run(&fir)) }
     };
     let structured = || localise_reporting(dataset, model, settings, row_tested);
     let ((arx, fir), structured) = if one_at_a_time {
         let paper = paper();
+        drop(residuals);
         (paper, structured())
     } else {
         rayon::join(paper, structured)
     };
-    (structured, arx, fir)
+    let ym = kept.unwrap_or_else(|| ModelPrediction::remade(dataset, model));
+    (structured, arx, fir, ym)
 }
 
 /// How far an analysis has got, as [`analyze_reporting`] tells its caller.
@@ -211,8 +220,8 @@ pub fn analyze_predicted(
     let tested = AtomicUsize::new(0);
     step(AnalysisStep::Testing { done: 0, rows });
     let row_tested = || step(AnalysisStep::Testing { done: tested.fetch_add(1, Ordering::Relaxed) + 1, rows });
-    let (localisation, paper_arx, paper_fir) =
-        run_methods_with(dataset, model, &prediction, &settings.localise, &settings.paper, &row_tested);
+    let (localisation, paper_arx, paper_fir, prediction) =
+        run_methods_with(dataset, model, prediction, &settings.localise, &settings.paper, &row_tested);
     let localisation = localisation?;
     step(AnalysisStep::Diagnosing);
     let flagged = match settings.method {

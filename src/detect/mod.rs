@@ -22,5 +22,6 @@ mod paper;
 
 pub use paper::{
     CorrelationStatus, DecorrelationFamily, DecorrelationModel, DecorrelationRole, PaperDelays, PaperLimits,
-    PaperReport, PaperSettings, SubmodelCorrelation, baseline_limits, paper_method, paper_method_predicted,
+    PaperReport, PaperSettings, SubmodelCorrelation, baseline_limits, model_residuals, paper_method,
+    paper_method_on_residuals, paper_method_predicted,
 };

@@ -36,6 +36,13 @@ impl ModelPrediction {
     pub fn into_signals(self) -> Signals {
         self.0
     }
+
+    /// The prediction [`checked_predictions`] made of `dataset`, made again for a caller that
+    /// let it go while it needed the memory: the same simulation gives the same values, so
+    /// the check still holds.
+    pub(crate) fn remade(dataset: &Dataset, model: &TfMatrix) -> Self {
+        Self(model_predictions(dataset, model))
+    }
 }
 
 /// The model's own prediction ([`model_predictions`]), once it is known to stay within

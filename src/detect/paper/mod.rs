@@ -98,6 +98,34 @@ pub fn paper_method_predicted(
         );
         return Err(DetectError::Setting { field: "ym", reason });
     }
+    paper_method_on_residuals(dataset, model, &model_residuals(dataset, ym), settings)
+}
+
+/// Every output's residual `e = y − ym` given the model's prediction `ym` (of the same shape
+/// as the outputs): what [`paper_method_on_residuals`] reads.
+pub fn model_residuals(dataset: &Dataset, ym: &Signals) -> Vec<Vec<f64>> {
+    (0..dataset.n_outputs()).map(|i| difference(dataset.y.channel(i), ym.channel(i))).collect()
+}
+
+/// [`paper_method`] given every output's residual `e = y − ym` ([`model_residuals`]): a caller
+/// that runs the method more than once on a long record holds the residuals alone, not the
+/// prediction as well.
+pub fn paper_method_on_residuals(
+    dataset: &Dataset,
+    model: &TfMatrix,
+    residuals: &[Vec<f64>],
+    settings: &PaperSettings,
+) -> Result<PaperReport, DetectError> {
+    check_dimensions(dataset, model)?;
+    if residuals.len() != dataset.n_outputs() || residuals.iter().any(|e| e.len() != dataset.n_samples()) {
+        let reason = format!(
+            "the residuals have {} outputs, the data {} of {} samples each",
+            residuals.len(),
+            dataset.n_outputs(),
+            dataset.n_samples()
+        );
+        return Err(DetectError::Setting { field: "residuals", reason });
+    }
     let (n_outputs, n_inputs, n_samples) = (dataset.n_outputs(), dataset.n_inputs(), dataset.n_samples());
     settings.validate(n_outputs, n_inputs, n_samples)?;
     let (id_rows, val_rows) = settings.split(n_samples);
@@ -152,9 +180,12 @@ pub fn paper_method_predicted(
     let input_excited: Vec<bool> = (0..n_inputs).map(|j| !is_round_off(&eps_u[j], rms(dataset.u.channel(j)))).collect();
 
     // (c) ε_eij, for every submodel that has a residual and an excited input; then (d).
-    let residuals: Vec<Vec<f64>> = (0..n_outputs).map(|i| difference(dataset.y.channel(i), ym.channel(i))).collect();
     let zero_residual: Vec<bool> = (0..n_outputs)
-        .map(|i| is_round_off(&residuals[i], rms(dataset.y.channel(i)).max(rms(ym.channel(i)))))
+        .map(|i| {
+            let y = dataset.y.channel(i);
+            let ym_rms = rms_of(y.iter().zip(&residuals[i]).map(|(y, e)| y - e), y.len());
+            is_round_off(&residuals[i], rms(y).max(ym_rms))
+        })
         .collect();
     let status = |i: usize, j: usize| {
         if zero_residual[i] {
@@ -210,8 +241,8 @@ pub fn paper_method_predicted(
     if let Some((_, err)) = first_failure {
         return Err(err);
     }
-    // Like the prediction, the setpoints' parts of the inputs are as large as the data, and the
-    // correlations below need neither them nor, once decorrelated, the residuals.
+    // The setpoints' parts of the inputs are as large as the data, and the correlations below
+    // do not need them.
     drop(others_of);
     // (d) the correlation of each computed submodel, in row order.
     let decorrelated: Vec<(Vec<f64>, Option<DecorrelationModel>)> = computed
@@ -221,7 +252,6 @@ pub fn paper_method_predicted(
             None => (residuals[i].clone(), None),
         })
         .collect();
-    drop(residuals);
     let step_c = in_parallel(computed.len(), |t| {
         let (i, j) = computed[t];
         crosscorr(&eps_u[j], &decorrelated[t].0, settings.max_lag).map_err(|err| correlation_failure(i, j, err))
@@ -349,7 +379,12 @@ fn subtracted_from(a: &[f64], mut b: Vec<f64>) -> Vec<f64> {
 }
 
 fn rms(v: &[f64]) -> f64 {
-    (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
+    rms_of(v.iter().copied(), v.len())
+}
+
+/// The root mean square of the `n` values of `values`.
+fn rms_of(values: impl Iterator<Item = f64>, n: usize) -> f64 {
+    (values.map(|x| x * x).sum::<f64>() / n.max(1) as f64).sqrt()
 }
 
 fn is_round_off(signal: &[f64], scale: f64) -> bool {
