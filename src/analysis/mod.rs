@@ -125,7 +125,8 @@ const SIDE_BY_SIDE_SAMPLES: usize = 200_000;
 /// [`run_methods`] given the model's prediction `ym` of `dataset` ([`checked_predictions`]), with
 /// the paper's method run with `paper`, once with its ARX decorrelation models and once with
 /// FIR ones; `row_tested` is called as the structured method finishes each output row. The
-/// prediction is handed back for the diagnosis.
+/// prediction is handed back, unless a long record's was let go while the methods ran
+/// (the caller simulates it again).
 pub fn run_methods_with(
     dataset: &Dataset,
     model: &TfMatrix,
@@ -133,7 +134,7 @@ pub fn run_methods_with(
     settings: &LocaliseSettings,
     paper: &PaperSettings,
     row_tested: &(dyn Fn() + Sync),
-) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome, ModelPrediction) {
+) -> (Result<Localisation, DetectError>, PaperOutcome, PaperOutcome, Option<ModelPrediction>) {
     let arx = PaperSettings { family: DecorrelationFamily::Arx, ..paper.clone() };
     let fir = PaperSettings { family: DecorrelationFamily::Fir, ..paper.clone() };
     let clean = (dataset.n_excluded() > 0).then(|| dataset.slice(dataset.longest_clean_segment()));
@@ -150,7 +151,7 @@ pub fn run_methods_with(
         None => model_residuals(dataset, ym.signals()),
     };
     // Neither method reads the prediction itself: a long record's, as large as its outputs,
-    // goes while they run and is simulated again for the diagnosis.
+    // goes while they run.
     let kept = (!one_at_a_time).then_some(ym);
     let paper = || {
         let run = |settings| paper_method_on_residuals(paper_data, model, &residuals, settings);
@@ -164,8 +165,7 @@ pub fn run_methods_with(
     } else {
         rayon::join(paper, structured)
     };
-    let ym = kept.unwrap_or_else(|| ModelPrediction::remade(dataset, model));
-    (structured, arx, fir, ym)
+    (structured, arx, fir, kept)
 }
 
 /// How far an analysis has got, as [`analyze_reporting`] tells its caller.
@@ -220,8 +220,10 @@ pub fn analyze_predicted(
     let tested = AtomicUsize::new(0);
     step(AnalysisStep::Testing { done: 0, rows });
     let row_tested = || step(AnalysisStep::Testing { done: tested.fetch_add(1, Ordering::Relaxed) + 1, rows });
-    let (localisation, paper_arx, paper_fir, prediction) =
+    let (localisation, paper_arx, paper_fir, kept) =
         run_methods_with(dataset, model, prediction, &settings.localise, &settings.paper, &row_tested);
+    // A long record's prediction is simulated again for the diagnosis.
+    let prediction = kept.unwrap_or_else(|| ModelPrediction::remade(dataset, model));
     let localisation = localisation?;
     step(AnalysisStep::Diagnosing);
     let flagged = match settings.method {

@@ -87,7 +87,6 @@ pub fn paper_method_predicted(
     ym: &Signals,
     settings: &PaperSettings,
 ) -> Result<PaperReport, DetectError> {
-    check_dimensions(dataset, model)?;
     if (ym.n_channels(), ym.n_samples()) != (dataset.n_outputs(), dataset.n_samples()) {
         let reason = format!(
             "the prediction has {} outputs of {} samples, the data {} of {}",
